@@ -169,6 +169,9 @@ def read_npz(path: str | os.PathLike, schema: str) -> tuple[dict[str, np.ndarray
     path = Path(path)
     if not path.is_file():
         raise LfdFileError(f"{path}: no such file")
+    if not zipfile.is_zipfile(path):
+        # np.load would take any other file for a raw pickle; an .npz is always a zip archive.
+        raise LfdFileError(f"{path}: not a readable .npz file (not a zip archive)")
     try:
         with np.load(path, allow_pickle=False) as npz:
             arrays = {key: npz[key] for key in npz.files}

@@ -1,0 +1,40 @@
+# The two commands of the README:  make reproduce  (the paper sweep)  and  make test.
+# Both create the virtual environment in .venv on first use (Python 3.11: pybullet ships wheels up to 3.11).
+PYTHON ?= python3.11
+VENV   := .venv
+PY     := $(VENV)/bin/python
+STAMP  := $(VENV)/.installed
+JOBS   ?= 2
+SWEEP  ?= params/paper.yaml
+RUN    ?=
+
+.PHONY: reproduce test venv demos view lab clean-results
+
+venv: $(STAMP)
+
+$(STAMP): pyproject.toml
+	test -x $(PY) || $(PYTHON) -m venv $(VENV)
+	$(PY) -m pip install --quiet --upgrade pip
+	$(PY) -m pip install --quiet -e '.[test]'
+	$(PY) -m ipykernel install --sys-prefix --name lfd --display-name "Python (lfd)" >/dev/null
+	touch $(STAMP)
+
+# The main job: every notebook over both tasks, seeds 0-2 and K in {auto, 4, 6, 8, 10}, then the results table.
+reproduce: $(STAMP)
+	$(PY) -m lfd sweep $(SWEEP) --jobs $(JOBS)
+	$(PY) -m lfd report results/$(basename $(notdir $(SWEEP)))
+
+test: $(STAMP)
+	$(PY) -m pytest -q
+
+# Record and plot 10 demonstrations per task into results/demos/<task>/.
+demos: $(STAMP)
+	$(PY) -m lfd demos --task task1 --n 10 --seed 0 --out results/demos/task1
+	$(PY) -m lfd demos --task task2 --n 10 --seed 0 --out results/demos/task2
+
+# Open a run's recordings in the rerun viewer:  make view RUN=results/paper/task1-K6-s0
+view: $(STAMP)
+	$(PY) -m lfd view $(RUN)
+
+lab: $(STAMP)
+	$(VENV)/bin/jupyter lab notebooks/
