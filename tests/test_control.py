@@ -1,0 +1,105 @@
+"""The §4.4 closed form against numerical minimisation, and the unicycle mapping's limits."""
+import numpy as np
+import pytest
+from scipy.optimize import minimize
+
+from lfd import control
+
+
+def random_spd(rng, d):
+    a = rng.normal(size=(d, d))
+    return a @ a.T + 0.1 * np.eye(d)
+
+
+def random_problem(rng):
+    x_t = rng.uniform(0, 6, size=2)
+    goal = rng.uniform(0, 6, size=2)
+    n = rng.normal(size=2)
+    return dict(
+        x_t=x_t, horizon=rng.uniform(0.05, 1.5), goal=goal,
+        position=(rng.uniform(0, 6, 2), random_spd(rng, 2)),
+        velocity=(rng.normal(size=2), random_spd(rng, 2)),
+        goal_delta=(rng.normal(size=2), random_spd(rng, 2)),
+        obstacle=(rng.uniform(0.2, 2), n / np.linalg.norm(n), rng.uniform(0.2, 2), rng.uniform(0.01, 1)))
+
+
+@pytest.mark.parametrize("seed", range(8))
+def test_closed_form_equals_constrained_numerical_optimum(seed):
+    """Minimise H over the variables ξ_i and x jointly, with the constraints ξ_i = J_i x + c_i imposed as
+    equality constraints (SLSQP): the paper's Lagrangian problem solved without the closed form."""
+    rng = np.random.default_rng(seed)
+    prob = random_problem(rng)
+    terms = control.imitation_terms(prob["x_t"], prob["horizon"], position=prob["position"],
+                                    velocity=prob["velocity"], goal_delta=prob["goal_delta"], goal=prob["goal"],
+                                    obstacle=prob["obstacle"])
+    x_star, A = control.fuse(terms)
+    dims = [len(t.target) for t in terms]
+    splits = np.cumsum(dims)[:-1]
+
+    def unpack(z):
+        return np.split(z[:-2], splits), z[-2:]
+
+    def H(z):
+        xis, _ = unpack(z)
+        return sum(float((t.target - xi) @ t.precision @ (t.target - xi)) for t, xi in zip(terms, xis))
+
+    def constraints(z):
+        xis, x = unpack(z)
+        return np.concatenate([xi - (t.jacobian @ x + t.offset) for t, xi in zip(terms, xis)])
+
+    z0 = np.concatenate([t.target for t in terms] + [prob["x_t"]])
+    res = minimize(H, z0, method="SLSQP", constraints={"type": "eq", "fun": constraints},
+                   options={"ftol": 1e-14, "maxiter": 500})
+    assert res.success, res.message
+    _, x_num = unpack(res.x)
+    np.testing.assert_allclose(x_star, x_num, atol=1e-5 * (1 + np.abs(x_star).max()))
+    assert control.imitation_cost(x_star, terms) <= res.fun + 1e-8
+    # A is the Hessian/2 of H(x): H(x* + δ) − H(x*) = δᵀAδ for any δ.
+    delta = rng.normal(size=2)
+    assert control.imitation_cost(x_star + delta, terms) - control.imitation_cost(x_star, terms) == \
+        pytest.approx(delta @ A @ delta, rel=1e-8)
+
+
+def test_fusion_limits():
+    """One term gives its own target; an overwhelming precision wins; equal precisions average."""
+    x_t = np.array([1.0, 1.0])
+    tiny, huge = 1e-6 * np.eye(2), 1e6 * np.eye(2)
+    terms = control.imitation_terms(x_t, 0.5, position=([2.0, 3.0], np.eye(2)))
+    np.testing.assert_allclose(control.fuse(terms)[0], [2.0, 3.0])
+    terms = control.imitation_terms(x_t, 0.5, position=([2.0, 3.0], huge), velocity=([0.4, 0.0], tiny))
+    np.testing.assert_allclose(control.fuse(terms)[0], x_t + 0.5 * np.array([0.4, 0.0]), atol=1e-6)
+    goal = np.array([5.0, 3.0])
+    terms = control.imitation_terms(x_t, 0.5, position=([2.0, 2.0], np.eye(2)), goal_delta=([3.0, 3.0], np.eye(2)),
+                                    goal=goal)
+    np.testing.assert_allclose(control.fuse(terms)[0], ([2.0, 2.0] + (goal - [3.0, 3.0])) / 2)
+    with pytest.raises(ValueError, match="at least one term"):
+        control.fuse([])
+
+
+def test_unicycle_respects_limits_and_turns_toward_target():
+    rng = np.random.default_rng(3)
+    u = rng.normal(scale=2.0, size=(500, 2))
+    theta = rng.uniform(-np.pi, np.pi, 500)
+    v, w = control.unicycle_command(u, theta, v_max=0.7, omega_max=np.pi)
+    assert np.all((v >= 0) & (v <= 0.7)) and np.all(np.abs(w) <= np.pi)
+    err = control.wrap_angle(np.arctan2(u[:, 1], u[:, 0]) - theta)
+    assert np.all(np.sign(w[np.abs(err) > 1e-6]) == np.sign(err[np.abs(err) > 1e-6]))
+    assert np.all(v[np.abs(err) > np.pi / 2] == 0)          # facing away: turn in place first
+    # Aligned with the heading: v is the (clipped) speed, no turning.
+    assert control.unicycle_command([0.3, 0.0], 0.0, v_max=0.7, omega_max=np.pi) == pytest.approx((0.3, 0.0))
+    assert control.unicycle_command([0.0, 2.0], np.pi / 2, v_max=0.7, omega_max=np.pi) == pytest.approx((0.7, 0.0))
+    assert control.unicycle_command([0.0, 0.0], 1.0, v_max=0.7, omega_max=np.pi) == (0.0, 0.0)
+
+
+def test_integrate_unicycle_matches_fine_euler():
+    rng = np.random.default_rng(4)
+    v, w = rng.uniform(0, 0.7, 40), rng.uniform(-2, 2, 40)
+    w[::5] = 0.0
+    poses = control.integrate_unicycle(np.array([1.0, 2.0, 0.3]), v, w, 0.05)
+    sub = 2000
+    p = np.array([1.0, 2.0, 0.3])
+    for vk, wk in zip(v, w):
+        for _ in range(sub):
+            p = p + 0.05 / sub * np.array([vk * np.cos(p[2]), vk * np.sin(p[2]), wk])
+    np.testing.assert_allclose(poses[-1, :2], p[:2], atol=1e-4)
+    assert control.wrap_angle(poses[-1, 2] - p[2]) == pytest.approx(0.0, abs=1e-6)
