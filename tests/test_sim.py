@@ -1,0 +1,231 @@
+"""The pybullet world: robot model, drive kinematics, depth scan, contacts, noise, determinism, moving obstacle.
+
+Oracles are independent of pybullet: the closed-form unicycle arc for the drive, a slab-method ray/box
+intersection for the depth scan, the map's analytic clearance for contacts.
+"""
+from __future__ import annotations
+
+import dataclasses
+import math
+
+import numpy as np
+import pytest
+
+from lfd.maps import load_map
+from lfd.sim import WHEEL_JOINTS, World, wheel_speeds
+
+
+@pytest.fixture(scope="module")
+def task1():
+    return load_map("task1")
+
+
+@pytest.fixture(scope="module")
+def world(task1):
+    with World(task1) as w:
+        yield w
+
+
+def unicycle(pose, v, omega, t):
+    """Exact pose after driving at constant (v, omega) for t seconds."""
+    x, y, th = pose
+    if abs(omega) < 1e-12:
+        return np.array([x + v * t * math.cos(th), y + v * t * math.sin(th), th])
+    th1 = th + omega * t
+    return np.array([x + v / omega * (math.sin(th1) - math.sin(th)),
+                     y - v / omega * (math.cos(th1) - math.cos(th)), th1])
+
+
+def wrap(a):
+    return (a + np.pi) % (2 * np.pi) - np.pi
+
+
+def ray_box_oracle(origin, directions, boxes, range_max):
+    """Distance along each unit direction (n, 2) from origin (2,) to the first of the axis-aligned boxes."""
+    best = np.full(len(directions), np.inf)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        for b in boxes:
+            inv = 1.0 / directions
+            t1 = (np.array([b.xmin, b.ymin]) - origin) * inv
+            t2 = (np.array([b.xmax, b.ymax]) - origin) * inv
+            t_near = np.nanmax(np.minimum(t1, t2), axis=1)
+            t_far = np.nanmin(np.maximum(t1, t2), axis=1)
+            hit = (t_far >= t_near) & (t_far > 0)
+            best = np.where(hit & (t_near > 0), np.minimum(best, t_near), best)
+    return np.minimum(best, range_max)
+
+
+def test_robot_model_must_match_the_map_and_name_its_wheels(task1, tmp_path):
+    from lfd.sim import URDF_PATH
+
+    bigger = dataclasses.replace(task1, robot=dataclasses.replace(task1.robot, radius=0.2))
+    with pytest.raises(ValueError, match="radius"):
+        World(bigger)
+    wider = dataclasses.replace(task1, robot=dataclasses.replace(task1.robot, wheel_separation=0.3))
+    with pytest.raises(ValueError, match="wheel_separation"):
+        World(wider)
+    renamed = tmp_path / "robot.urdf"
+    renamed.write_text(URDF_PATH.read_text().replace(WHEEL_JOINTS[0], "left_wheel_hinge"))
+    with pytest.raises(ValueError, match=f"no joint named '{WHEEL_JOINTS[0]}'"):
+        World(task1, urdf=renamed)
+
+
+def test_wheel_speeds_invert_the_differential_drive():
+    left, right = wheel_speeds(0.4, 1.2, 0.035, 0.23)
+    assert math.isclose(0.035 * (left + right) / 2, 0.4)
+    assert math.isclose(0.035 * (right - left) / 0.23, 1.2)
+
+
+@pytest.mark.parametrize("v, omega", [(0.4, 0.0), (0.3, 0.8), (0.0, 1.5), (0.5, -0.6)])
+def test_drive_follows_the_unicycle_arc(world, v, omega):
+    world.reset([1.5, 3.0, 0.3])
+    for _ in range(10):  # let the wheels spin up (a few physics steps) before comparing
+        world.step(v, omega)
+    start = world.pose()
+    n = 40  # 2 s
+    for _ in range(n):
+        world.step(v, omega)
+    expected = unicycle(start, v, omega, n * world.command_period)
+    pose = world.pose()
+    assert np.hypot(*(pose[:2] - expected[:2])) < 0.015
+    assert abs(wrap(pose[2] - expected[2])) < 0.01 + 0.005 * abs(omega) * n * world.command_period
+    odom = world.odometry()
+    np.testing.assert_allclose(odom[:3], pose)
+    assert abs(odom[3] - v) < 0.01 and abs(odom[4] - omega) < 0.01
+    assert not world.had_contact
+
+
+def test_commands_are_clipped_to_the_robot_limits(world, task1):
+    world.reset([3.0 - 1.2, 3.0, 0.0])
+    applied = [world.step(5.0, 10.0) for _ in range(20)]
+    assert applied[-1] == (task1.robot.v_max, task1.robot.omega_max)
+    _, _, _, v, omega = world.odometry()
+    assert abs(v - task1.robot.v_max) < 0.02 and abs(omega - task1.robot.omega_max) < 0.05
+    assert world.step(-5.0, -10.0) == (-task1.robot.v_max, -task1.robot.omega_max)
+    with pytest.raises(ValueError, match="finite"):
+        world.step(float("nan"), 0.0)
+
+
+def test_clock_advances_one_command_period_per_step(world, task1):
+    world.reset([1.0, 3.0, 0.0])
+    for _ in range(7):
+        world.step(0.0, 0.0)
+    assert world.steps_per_command * task1.time_step == pytest.approx(1 / task1.command_rate)
+    assert world.time == pytest.approx(7 / task1.command_rate)
+    world.reset([1.0, 3.0, 0.0])
+    assert world.time == 0.0
+
+
+@pytest.mark.parametrize("pose", [(1.0, 3.0, 0.0), (2.0, 0.6, 0.7), (4.6, 5.0, -2.5), (0.3, 3.0, math.pi)])
+def test_depth_scan_matches_ray_box_geometry(world, task1, pose):
+    world.reset(pose)
+    ranges, angles = world.depth_scan()
+    assert ranges.shape == angles.shape == (task1.sensor.n_rays,)
+    np.testing.assert_allclose(angles[[0, -1]], [-task1.sensor.fov / 2, task1.sensor.fov / 2])
+    d = np.column_stack([np.cos(pose[2] + angles), np.sin(pose[2] + angles)])
+    expected = ray_box_oracle(np.array(pose[:2]), d, task1.boxes + task1.walls, task1.sensor.range_max)
+    expected = np.clip(expected, task1.sensor.range_min, task1.sensor.range_max)
+    np.testing.assert_allclose(ranges, expected, atol=2e-3)
+    dist, bearing = world.obstacle_distance()
+    assert dist == pytest.approx(ranges.min())
+    assert bearing == pytest.approx(angles[np.argmin(ranges)])
+
+
+def test_full_circle_scan_and_ray_count(task1):
+    with World(task1, full_circle=True, n_rays=72) as w:
+        pose = (1.0, 2.0, 0.4)
+        w.reset(pose)
+        ranges, angles = w.depth_scan()
+        assert ranges.shape == (72,)
+        np.testing.assert_allclose(np.diff(angles), 2 * np.pi / 72)
+        d = np.column_stack([np.cos(pose[2] + angles), np.sin(pose[2] + angles)])
+        expected = np.clip(ray_box_oracle(np.array(pose[:2]), d, task1.boxes + task1.walls, 4.0), 0.45, 4.0)
+        np.testing.assert_allclose(ranges, expected, atol=2e-3)
+        # the nearest wall is the left one, 1.0 m away, straight behind-left of the heading
+        dist, bearing = w.obstacle_distance()
+        assert dist == pytest.approx(1.0, abs=0.02)
+        assert abs(wrap(pose[2] + bearing - math.pi)) <= np.pi / 72 + 1e-9
+
+
+def test_contact_is_detected_when_driving_into_a_wall(world, task1):
+    world.reset([0.6, 3.0, math.pi])
+    clearance = []
+    while not world.in_contact() and world.time < 5.0:
+        world.step(0.3, 0.0)
+        clearance.append(task1.clearance(world.pose()[None, :2])[0] - task1.robot.radius)
+    assert world.in_contact() and world.had_contact and world.contact_steps >= 1
+    # contact comes when the footprint reaches the wall, not before
+    assert abs(clearance[-1]) < 0.01 and min(clearance[:-1]) > -0.01
+    world.reset([0.6, 3.0, 0.0])
+    for _ in range(20):
+        world.step(0.3, 0.0)
+    assert not world.had_contact and world.contact_steps == 0
+
+
+def test_reset_refuses_impossible_starts(world):
+    with pytest.raises(ValueError, match="inside an obstacle"):
+        world.reset([3.2, 3.0, 0.0])
+    with pytest.raises(ValueError, match="inside an obstacle"):
+        world.reset([2.9, 3.0, 0.0])  # 0.1 m from the box: the robot's footprint overlaps it
+    with pytest.raises(ValueError, match="outside the arena"):
+        world.reset([-1.0, 3.0, 0.0])
+    with pytest.raises(ValueError, match="outside the arena"):
+        world.reset([0.1, 3.0, 0.0])
+    with pytest.raises(ValueError, match="three finite numbers"):
+        world.reset([1.0, float("nan"), 0.0])
+
+
+def run_commands(world, seed):
+    world.reset([1.0, 3.0, 0.2], seed=seed)
+    out = []
+    for k in range(30):
+        world.step(0.4, 0.5 * math.sin(k / 5))
+        if k % 2 == 0:
+            out.append(np.concatenate([world.odometry(), world.depth_scan()[0]]))
+    return np.array(out)
+
+
+def test_same_seed_same_run_bit_for_bit(task1):
+    with World(task1, odometry_noise=0.02, depth_noise=0.01) as a, \
+            World(task1, odometry_noise=0.02, depth_noise=0.01) as b:
+        first = run_commands(a, seed=3)
+        run_commands(a, seed=4)
+        # a second world, and the first one after other runs, give the same bits
+        np.testing.assert_array_equal(run_commands(b, seed=3), first)
+        np.testing.assert_array_equal(run_commands(a, seed=3), first)
+        assert not np.array_equal(run_commands(a, seed=5), first)
+
+
+def test_odometry_noise_has_the_requested_spread(task1):
+    with World(task1, seed=1, odometry_noise=0.05) as w:
+        w.reset([1.0, 3.0, 0.0])
+        w.step(0.0, 0.0)
+        readings = np.array([w.odometry() for _ in range(2000)])
+    # the robot stands still: v and omega are pure noise, the pose is the true one
+    assert np.std(readings[:, 3]) == pytest.approx(0.05, rel=0.1)
+    assert np.std(readings[:, 4]) == pytest.approx(0.05, rel=0.1)
+    assert np.ptp(readings[:, :3], axis=0).max() == 0.0
+
+
+def test_moving_obstacle_moves_on_schedule_and_is_sensed(task1):
+    mo = task1.moving_obstacle
+    with World(task1, moving_obstacle=True) as w:
+        # robot above the box, looking down at its top face
+        w.reset([mo.start[0], mo.start[1] + 1.5, -math.pi / 2])
+        assert w.moving_box() == mo.box_at(0.0)
+        d0, _ = w.obstacle_distance()
+        assert d0 == pytest.approx(1.5 - mo.size[1] / 2, abs=2e-3)
+        n = int(round((mo.t_start + 2.0) * task1.command_rate))
+        for _ in range(n):
+            w.step(0.0, 0.0)
+        box = w.moving_box()
+        assert box == mo.box_at(w.time)
+        moved = 2.0 * mo.velocity[1]
+        d1, _ = w.obstacle_distance()
+        assert d1 == pytest.approx(d0 - moved, abs=5e-3)
+        assert not w.had_contact
+    with World(task1) as w:
+        assert w.moving_box() is None
+    no_box = dataclasses.replace(task1, moving_obstacle=None)
+    with pytest.raises(ValueError, match="no moving_obstacle"):
+        World(no_box, moving_obstacle=True)
