@@ -37,7 +37,7 @@ demonstration:
   odometry_noise: 0.0       # std of the Gaussian noise on odometry v [m/s] and omega [rad/s]
   depth_noise: 0.0          # std of the Gaussian noise on depth ranges [m]
   grid_resolution: 0.05     # m, occupancy grid cell
-  cost_decay: 0.4           # m, length scale of the costmap's exponential decay away from obstacles
+  cost_decay: 0.15          # m, length scale of the costmap's exponential decay away from obstacles
   cost_weight: 5.0          # costmap weight relative to distance
 moving_obstacle:
   size: [0.4, 0.4]          # m, box footprint (x, y)
