@@ -176,7 +176,9 @@ def test_goal_delta_x_falls_nearly_monotonically_to_zero(demos, name):
     for d in demos[name]:
         dx = d["goal_dx"]
         assert dx[0] > 2.0 and abs(dx[-1]) < 0.15
-        assert np.max(np.diff(dx)) < 0.02  # the robot never backs off in x by more than 2 cm per sample
+        # the costmap pushes starts close to box A away from its face first: a little x is given back, no more
+        back = np.clip(np.diff(dx), 0, None)
+        assert np.max(back) < 0.03 and np.sum(back) < 0.1 * dx[0]
 
 
 def test_goal_delta_y_grows_then_falls_on_task1(demos):
