@@ -1,0 +1,671 @@
+"""Gaussian mixture models of demonstrations (paper §3, §4.3): EM fitting, initialisation, model selection.
+
+EM runs in scikit-learn's :class:`~sklearn.mixture.GaussianMixture` (full covariances, ``reg_covar`` added to every
+covariance diagonal, stop when the mean log-likelihood changes by less than ``tol``); this module supplies the
+initialisation -- scikit-learn's k-means, or the time-sliced k-bins of Calinon et al. (every demo cut into K equal
+time bins, bin k of all demos starting component k) -- reads the per-iteration log-likelihood that scikit-learn
+keeps in ``lower_bounds_`` (for a GaussianMixture the lower bound *is* the mean log-likelihood), and wraps the
+result in a plain :class:`Mixture` that saves to ``.npz``.
+
+Model selection (:func:`select_n_components`) scores each K by BIC on all data and by cross-validation that holds
+out whole demonstrations: held-out log-likelihood and held-out reconstruction error of the time-driven GMR.
+"""
+from __future__ import annotations
+
+import math
+import os
+import warnings
+from dataclasses import dataclass, field
+from typing import Iterable, Sequence
+
+import numpy as np
+from scipy.linalg import cholesky, solve_triangular
+from scipy.special import logsumexp
+from sklearn.exceptions import ConvergenceWarning
+from sklearn.mixture import GaussianMixture
+
+from lfd.io import LfdFileError, atomic_write_npz, read_npz
+from lfd.preprocess import DEFAULT_VARIABLES, DataMatrix, build_data_matrix, preprocess_demos, resolve_columns
+
+__all__ = [
+    "MIXTURE_SCHEMA",
+    "GMMError",
+    "Mixture",
+    "GMMEstimator",
+    "kbins_responsibilities",
+    "Selection",
+    "select_n_components",
+    "FitResult",
+    "fit_from_demos",
+    "fit_command",
+]
+
+MIXTURE_SCHEMA = "lfd.mixture/1"
+_LOG_2PI = math.log(2 * math.pi)
+
+
+class GMMError(ValueError):
+    """Data or parameters a mixture cannot be fitted to or built from."""
+
+
+# --------------------------------------------------------------------------------------------- Mixture
+class Mixture:
+    """A Gaussian mixture over named columns.
+
+    Parameters
+    ----------
+    weights : array_like, shape (K,)
+        Component priors, non-negative, summing to 1 (renormalised when within 1e-6 of it).
+    means : array_like, shape (K, D)
+    covariances : array_like, shape (K, D, D)
+        Symmetric positive definite.
+    columns : sequence of str, optional
+        Names of the D dimensions (see :data:`lfd.preprocess.VARIABLES`); ``x0 .. x{D-1}`` when omitted.
+    info : dict, optional
+        JSON-serialisable metadata kept with the model (preprocessing, time horizon, selection scores).
+    """
+
+    def __init__(self, weights, means, covariances, columns: Sequence[str] | None = None,
+                 info: dict | None = None):
+        weights = np.array(weights, dtype=float)
+        means = np.array(means, dtype=float)
+        covariances = np.array(covariances, dtype=float)
+        if means.ndim != 2 or means.shape[0] < 1 or means.shape[1] < 1:
+            raise GMMError(f"means must have shape (K >= 1, D >= 1), got {means.shape}")
+        k, d = means.shape
+        if weights.shape != (k,):
+            raise GMMError(f"weights must have shape ({k},), got {weights.shape}")
+        if covariances.shape != (k, d, d):
+            raise GMMError(f"covariances must have shape ({k}, {d}, {d}), got {covariances.shape}")
+        for name, arr in (("weights", weights), ("means", means), ("covariances", covariances)):
+            if not np.all(np.isfinite(arr)):
+                raise GMMError(f"{name} hold non-finite values")
+        if np.any(weights < 0) or abs(weights.sum() - 1.0) > 1e-6:
+            raise GMMError(f"weights must be non-negative and sum to 1, got sum {weights.sum():.9g}")
+        asym = np.abs(covariances - covariances.transpose(0, 2, 1)).max()
+        if asym > 1e-8 * max(1.0, np.abs(covariances).max()):
+            raise GMMError(f"covariances are not symmetric (max asymmetry {asym:.3g})")
+        covariances = 0.5 * (covariances + covariances.transpose(0, 2, 1))
+        try:
+            self._chol = np.linalg.cholesky(covariances)
+        except np.linalg.LinAlgError:
+            bad = [i for i in range(k) if np.linalg.eigvalsh(covariances[i]).min() <= 0]
+            raise GMMError(f"covariance of component(s) {bad} is not positive definite") from None
+        if columns is None:
+            columns = tuple(f"x{i}" for i in range(d))
+        columns = tuple(str(c) for c in columns)
+        if len(columns) != d or len(set(columns)) != d:
+            raise GMMError(f"columns must be {d} distinct names, got {columns}")
+        self.weights = weights / weights.sum()
+        self.means = means
+        self.covariances = covariances
+        self.columns = columns
+        self.info = dict(info or {})
+
+    @property
+    def n_components(self) -> int:
+        return self.means.shape[0]
+
+    @property
+    def n_features(self) -> int:
+        return self.means.shape[1]
+
+    @property
+    def n_parameters(self) -> int:
+        """Free parameters: K-1 weights, K*D means, K*D*(D+1)/2 covariance entries (as scikit-learn counts)."""
+        k, d = self.means.shape
+        return int(k - 1 + k * d + k * d * (d + 1) // 2)
+
+    def __repr__(self) -> str:
+        return f"Mixture(n_components={self.n_components}, columns={self.columns})"
+
+    def index(self, names: str | int | Iterable[str | int]) -> list[int]:
+        """Dimension indices of column names, variable names (``"position"`` -> x, y) or integers."""
+        if isinstance(names, (str, int, np.integer)):
+            names = [names]
+        out: list[int] = []
+        for name in names:
+            if isinstance(name, (int, np.integer)) and not isinstance(name, bool):
+                if not -self.n_features <= name < self.n_features:
+                    raise GMMError(f"dimension index {name} out of range for {self.n_features} dimensions")
+                out.append(int(name) % self.n_features)
+            else:
+                try:
+                    out.extend(self.columns.index(c) for c in resolve_columns(str(name), self.columns))
+                except ValueError:
+                    raise GMMError(f"unknown variable or column {name!r}; the model has columns "
+                                   f"{', '.join(self.columns)}") from None
+        return out
+
+    def marginal(self, names) -> "Mixture":
+        """The mixture over a subset of dimensions."""
+        idx = self.index(names)
+        return Mixture(self.weights, self.means[:, idx], self.covariances[:, idx][:, :, idx],
+                       [self.columns[i] for i in idx], self.info)
+
+    def _check_X(self, X) -> np.ndarray:
+        X = np.asarray(X, dtype=float)
+        if X.ndim == 1:
+            X = X[None, :]
+        if X.ndim != 2 or X.shape[1] != self.n_features:
+            raise GMMError(f"data must have shape (n, {self.n_features}), got {X.shape}")
+        _check_finite(X, self.columns)
+        return X
+
+    def _log_joint(self, X: np.ndarray) -> np.ndarray:
+        """log w_k + log N(x; mu_k, S_k), shape (n, K)."""
+        n, d = X.shape
+        out = np.empty((n, self.n_components))
+        for k in range(self.n_components):  # K is small; each step is vectorised over the samples
+            z = solve_triangular(self._chol[k], (X - self.means[k]).T, lower=True, check_finite=False)
+            logdet = 2.0 * np.log(np.diag(self._chol[k])).sum()
+            out[:, k] = -0.5 * (np.einsum("ij,ij->j", z, z) + d * _LOG_2PI + logdet)
+        return out + np.log(np.maximum(self.weights, 1e-300))
+
+    def log_likelihood(self, X) -> np.ndarray:
+        """Per-sample log density, shape (n,), of data X (n, D) or one sample (D,)."""
+        return logsumexp(self._log_joint(self._check_X(X)), axis=1)
+
+    def score(self, X) -> float:
+        """Mean log density per sample."""
+        return float(self.log_likelihood(X).mean())
+
+    def responsibilities(self, X) -> np.ndarray:
+        """Posterior probability of every component for every sample, shape (n, K), computed in log space."""
+        lj = self._log_joint(self._check_X(X))
+        return np.exp(lj - logsumexp(lj, axis=1, keepdims=True))
+
+    def bic(self, X) -> float:
+        """Bayesian information criterion -2 log L + p log n (lower is better), as scikit-learn defines it."""
+        X = self._check_X(X)
+        return float(-2.0 * self.log_likelihood(X).sum() + self.n_parameters * math.log(len(X)))
+
+    def save(self, path: str | os.PathLike) -> os.PathLike:
+        """Write the model to ``path`` (``.npz``, schema ``lfd.mixture/1``) atomically."""
+        return atomic_write_npz(path, MIXTURE_SCHEMA,
+                                {"weights": self.weights, "means": self.means, "covariances": self.covariances,
+                                 "columns": np.array(self.columns, dtype=str)},
+                                {"info": self.info})
+
+    @classmethod
+    def load(cls, path: str | os.PathLike) -> "Mixture":
+        """Read a model written by :meth:`save`; raises :class:`lfd.io.LfdFileError` for anything else."""
+        arrays, meta = read_npz(path, MIXTURE_SCHEMA)
+        for key in ("weights", "means", "covariances", "columns"):
+            if key not in arrays:
+                raise LfdFileError(f"{path}: missing field {key!r}")
+        for key in ("weights", "means", "covariances"):
+            if not np.issubdtype(arrays[key].dtype, np.number):
+                raise LfdFileError(f"{path}: field {key!r} is not numeric (dtype {arrays[key].dtype})")
+        try:
+            return cls(arrays["weights"], arrays["means"], arrays["covariances"],
+                       [str(c) for c in np.atleast_1d(arrays["columns"])], meta.get("info", {}))
+        except GMMError as exc:
+            raise LfdFileError(f"{path}: {exc}") from None
+
+
+def _check_finite(X: np.ndarray, columns: Sequence[str] | None = None) -> None:
+    bad = ~np.isfinite(X)
+    if bad.any():
+        row, col = np.argwhere(bad)[0]
+        name = columns[col] if columns is not None and col < len(columns) else f"column {col}"
+        raise GMMError(f"data row {row} has a non-finite value ({X[row, col]}) in {name!r}")
+
+
+# --------------------------------------------------------------------------------------------- EM
+def kbins_responsibilities(X: np.ndarray, n_components: int, demo_index: np.ndarray | None = None,
+                           time_column: int | None = 0) -> np.ndarray:
+    """Hard assignments of the k-bins initialisation, shape (n, K).
+
+    Every demo's time span is cut into ``n_components`` equal bins; row i goes to the bin of its time. Without a
+    time column the rows of each demo are split into equal consecutive chunks in their stored order.
+    """
+    X = np.asarray(X, dtype=float)
+    n = len(X)
+    demo_index = np.zeros(n, dtype=int) if demo_index is None else np.asarray(demo_index)
+    _, inv = np.unique(demo_index, return_inverse=True)
+    n_demos = int(inv.max()) + 1
+    if time_column is not None:
+        key = X[:, time_column]
+    else:
+        order = np.lexsort((np.arange(n), inv))
+        key = np.empty(n)
+        starts = np.searchsorted(inv[order], np.arange(n_demos))
+        key[order] = np.arange(n) - starts[inv[order]]
+    lo = np.full(n_demos, np.inf)
+    hi = np.full(n_demos, -np.inf)
+    np.minimum.at(lo, inv, key)
+    np.maximum.at(hi, inv, key)
+    span = np.where(hi > lo, hi - lo, 1.0)
+    frac = (key - lo[inv]) / span[inv]
+    label = np.minimum((frac * n_components).astype(int), n_components - 1)
+    resp = np.zeros((n, n_components))
+    resp[np.arange(n), label] = 1.0
+    return resp
+
+
+def _params_from_resp(X: np.ndarray, resp: np.ndarray, reg_covar: float):
+    nk = resp.sum(axis=0) + 10 * np.finfo(float).eps
+    means = resp.T @ X / nk[:, None]
+    covs = np.empty((resp.shape[1], X.shape[1], X.shape[1]))
+    for k in range(resp.shape[1]):
+        diff = X - means[k]
+        covs[k] = (resp[:, k, None] * diff).T @ diff / nk[k]
+        covs[k].flat[::X.shape[1] + 1] += reg_covar
+    return nk / len(X), means, covs
+
+
+class GMMEstimator:
+    """EM fit of a full-covariance Gaussian mixture, scikit-learn style.
+
+    Parameters
+    ----------
+    n_components : int
+        K >= 1.
+    init : {"kbins", "kmeans"}
+        ``"kbins"``: equal time bins per demo (needs a time column or ordered rows); ``"kmeans"``: scikit-learn's
+        k-means initialisation with ``random_state``.
+    reg_covar : float
+        Added to every covariance diagonal [units of the data squared]; keeps components over collinear columns
+        (position and goal delta are exactly collinear, d_goal = g - x) positive definite.
+    tol : float
+        EM stops when the mean log-likelihood per sample changes by less than this (scikit-learn's default 1e-3).
+    max_iter : int
+        Upper bound on EM iterations.
+    random_state : int
+        Seed of the k-means initialisation.
+
+    Attributes
+    ----------
+    mixture_ : Mixture
+    log_likelihood_history_ : ndarray, shape (n_iter_,)
+        Mean log-likelihood per sample of the parameters entering every EM iteration (the first entry is that of
+        the initialisation); non-decreasing, as EM guarantees.
+    log_likelihood_ : float
+        Mean log-likelihood per sample of the final parameters on the training data.
+    n_iter_ : int
+    converged_ : bool
+    bic_ : float
+        BIC of the final model on the training data.
+    """
+
+    def __init__(self, n_components: int = 6, *, init: str = "kbins", reg_covar: float = 1e-6, tol: float = 1e-3,
+                 max_iter: int = 100, random_state: int | None = 0):
+        self.n_components = n_components
+        self.init = init
+        self.reg_covar = reg_covar
+        self.tol = tol
+        self.max_iter = max_iter
+        self.random_state = random_state
+
+    def _validate_params(self) -> None:
+        k = self.n_components
+        if isinstance(k, bool) or not isinstance(k, (int, np.integer)) or k < 1:
+            raise GMMError(f"n_components must be an integer >= 1, got {k!r}")
+        if self.init not in ("kbins", "kmeans"):
+            raise GMMError(f"init must be 'kbins' or 'kmeans', got {self.init!r}")
+        if not (self.reg_covar >= 0 and np.isfinite(self.reg_covar)):
+            raise GMMError(f"reg_covar must be a finite number >= 0, got {self.reg_covar!r}")
+        if not (self.tol >= 0):
+            raise GMMError(f"tol must be >= 0, got {self.tol!r}")
+        if isinstance(self.max_iter, bool) or not isinstance(self.max_iter, (int, np.integer)) or self.max_iter < 1:
+            raise GMMError(f"max_iter must be an integer >= 1, got {self.max_iter!r}")
+
+    def fit(self, X, demo_index=None, time_column: int | None = 0, columns: Sequence[str] | None = None,
+            info: dict | None = None) -> "GMMEstimator":
+        """Fit to data.
+
+        Parameters
+        ----------
+        X : ndarray, shape (N, D), or DataMatrix
+            A DataMatrix supplies ``demo_index``, ``columns`` and the time column (``t`` if present, else none).
+        demo_index : ndarray of int, shape (N,), optional
+            Demo of every row, for the k-bins initialisation (all rows one demo when omitted).
+        time_column : int or None
+            Column holding time for k-bins; ``None`` splits each demo's rows in order.
+        columns : sequence of str, optional
+            Column names, kept in the mixture and used in error messages.
+        info : dict, optional
+            Metadata stored in ``mixture_.info``.
+
+        Returns
+        -------
+        self
+        """
+        self._validate_params()
+        if isinstance(X, DataMatrix):
+            demo_index = X.demo_index if demo_index is None else demo_index
+            columns = X.columns if columns is None else columns
+            time_column = X.columns.index("t") if "t" in X.columns else None
+            X = X.X
+        X = np.asarray(X, dtype=float)
+        if X.ndim != 2 or X.shape[1] < 1:
+            raise GMMError(f"data must be a 2-D array (n_samples, n_features), got shape {X.shape}")
+        n, d = X.shape
+        if columns is not None and len(columns) != d:
+            raise GMMError(f"{len(columns)} column names for {d} data columns")
+        _check_finite(X, columns)
+        k = int(self.n_components)
+        if n < max(k, 2):
+            raise GMMError(f"{n} data rows are fewer than needed for {k} components (at least {max(k, 2)})")
+        spread = X.max(axis=0) - X.min(axis=0)
+        const = np.flatnonzero(spread <= 1e-12 * np.maximum(1.0, np.abs(X).max(axis=0)))
+        if const.size:
+            name = columns[const[0]] if columns is not None else f"column {const[0]}"
+            raise GMMError(f"data column {name!r} is constant ({X[0, const[0]]:g}); drop it, a Gaussian over it "
+                           f"is degenerate")
+        if demo_index is not None:
+            demo_index = np.asarray(demo_index)
+            if demo_index.shape != (n,):
+                raise GMMError(f"demo_index must have shape ({n},), got {demo_index.shape}")
+        if time_column is not None and not -d <= time_column < d:
+            raise GMMError(f"time_column {time_column} out of range for {d} columns")
+
+        gm_kwargs = dict(n_components=k, covariance_type="full", tol=self.tol, reg_covar=self.reg_covar,
+                         max_iter=int(self.max_iter), random_state=self.random_state)
+        if self.init == "kbins":
+            resp = kbins_responsibilities(X, k, demo_index, time_column)
+            counts = resp.sum(axis=0)
+            if np.any(counts == 0):
+                raise GMMError(f"k-bins initialisation: time bin(s) {np.flatnonzero(counts == 0).tolist()} hold no "
+                               f"rows; too few samples per demo for {k} components")
+            w0, m0, c0 = _params_from_resp(X, resp, self.reg_covar)
+            try:
+                chol = np.linalg.cholesky(c0)
+            except np.linalg.LinAlgError:
+                raise GMMError("k-bins initialisation gave a singular covariance; raise reg_covar") from None
+            inv_chol = np.linalg.inv(chol)
+            prec = inv_chol.transpose(0, 2, 1) @ inv_chol
+            gm_kwargs.update(weights_init=w0, means_init=m0, precisions_init=0.5 * (prec + prec.transpose(0, 2, 1)))
+        gm = GaussianMixture(**gm_kwargs)
+        with warnings.catch_warnings():
+            # Not converging within max_iter is reported through converged_, not as a warning per fit.
+            warnings.simplefilter("ignore", ConvergenceWarning)
+            gm.fit(X)
+        info = dict(info or {})
+        info.update(init=self.init, reg_covar=float(self.reg_covar), tol=float(self.tol),
+                    n_iter=int(gm.n_iter_), converged=bool(gm.converged_))
+        self.mixture_ = Mixture(gm.weights_, gm.means_, gm.covariances_, columns, info)
+        self.log_likelihood_history_ = np.asarray(gm.lower_bounds_, dtype=float)
+        self.n_iter_ = int(gm.n_iter_)
+        self.converged_ = bool(gm.converged_)
+        ll = self.mixture_.log_likelihood(X)
+        self.log_likelihood_ = float(ll.mean())
+        self.bic_ = float(-2.0 * ll.sum() + self.mixture_.n_parameters * math.log(n))
+        self.mixture_.info.update(log_likelihood=self.log_likelihood_)
+        return self
+
+
+# --------------------------------------------------------------------------------------------- selection
+@dataclass
+class Selection:
+    """Model-selection curves over K.
+
+    Attributes
+    ----------
+    k_values : ndarray of int, shape (M,)
+    method : str
+        ``"cv"`` (held-out GMR reconstruction RMSE), ``"cv_loglik"`` (held-out log-likelihood) or ``"bic"``.
+    rule : str
+        ``"best"``, ``"within"`` (smallest K within ``tolerance`` of the best, relative) or ``"1se"`` (smallest K
+        within one standard error of the best).
+    scores, score_std : ndarray, shape (M,)
+        The curve the choice is made on and its spread across folds (0 for BIC); lower is better for RMSE and
+        BIC, higher for log-likelihood.
+    chosen : int
+        K picked by the rule; ``best_k`` is the plain optimum.
+    bic : ndarray, shape (M,)
+        BIC of the model fitted on all data.
+    heldout_loglik, heldout_loglik_std : ndarray, shape (M,)
+        Mean log-likelihood per held-out row [nats], mean and std over folds.
+    heldout_rmse, heldout_rmse_std : ndarray, shape (M,)
+        Root-mean-square distance [units of the target, m for position] between the time-GMR mean and the
+        held-out demos, mean and std over folds.
+    fold_loglik, fold_rmse : ndarray, shape (M, n_folds)
+    folds : list of list of int
+        Demo indices held out in each fold.
+    """
+
+    k_values: np.ndarray
+    method: str
+    rule: str
+    tolerance: float
+    scores: np.ndarray
+    score_std: np.ndarray
+    chosen: int
+    best_k: int
+    bic: np.ndarray
+    heldout_loglik: np.ndarray
+    heldout_loglik_std: np.ndarray
+    heldout_rmse: np.ndarray
+    heldout_rmse_std: np.ndarray
+    fold_loglik: np.ndarray
+    fold_rmse: np.ndarray
+    folds: list = field(default_factory=list)
+    inputs: tuple = ("t",)
+    target: tuple = ("position",)
+
+    def to_dict(self) -> dict:
+        """JSON-serialisable summary (lists of floats)."""
+        out = {}
+        for key, value in self.__dict__.items():
+            out[key] = value.tolist() if isinstance(value, np.ndarray) else value
+        out["inputs"], out["target"] = list(self.inputs), list(self.target)
+        return out
+
+
+def _folds(n_demos: int, n_folds: int | None, random_state) -> list[list[int]]:
+    if n_demos < 2:
+        raise GMMError(f"cross-validation over demonstrations needs at least 2 demos, got {n_demos}")
+    if n_folds is None or n_folds >= n_demos:
+        return [[i] for i in range(n_demos)]
+    if n_folds < 2:
+        raise GMMError(f"n_folds must be >= 2, got {n_folds}")
+    perm = np.random.default_rng(random_state).permutation(n_demos)
+    return [sorted(int(i) for i in part) for part in np.array_split(perm, n_folds)]
+
+
+def _apply_rule(loss: np.ndarray, se: np.ndarray, k_values: np.ndarray, rule: str, tolerance: float) -> int:
+    best = int(np.argmin(loss))
+    if rule == "best":
+        return int(k_values[best])
+    if rule == "within":
+        limit = loss[best] + tolerance * abs(loss[best])
+    elif rule == "1se":
+        limit = loss[best] + se[best]
+    else:
+        raise GMMError(f"unknown selection rule {rule!r}; use 'within', '1se' or 'best'")
+    ok = np.flatnonzero(loss <= limit)
+    return int(k_values[ok[np.argmin(k_values[ok])]])
+
+
+def select_n_components(data: DataMatrix, k_values: Iterable[int] = range(1, 16), *, method: str = "cv",
+                        n_folds: int | None = None, rule: str | None = None, tolerance: float = 0.02,
+                        inputs: Sequence[str] = ("t",), target: Sequence[str] = ("position",),
+                        init: str = "kbins", reg_covar: float = 1e-6, tol: float = 1e-3, max_iter: int = 100,
+                        random_state: int = 0) -> Selection:
+    """Score every K by BIC and by demo-wise cross-validation and pick one.
+
+    Parameters
+    ----------
+    data : DataMatrix
+        The rows of all demos; folds never split a demo.
+    k_values : iterable of int
+        Candidate numbers of components.
+    method : {"cv", "cv_loglik", "bic"}
+        Curve the choice is made on. ``"cv"``: held-out reconstruction RMSE of the GMR mean of ``target`` given
+        ``inputs`` (time), lower is better. ``"cv_loglik"``: held-out mean log-likelihood. ``"bic"``: BIC of the
+        model on all data. All three curves are computed and returned whatever the method.
+    n_folds : int, optional
+        Number of folds over demos; leave-one-demo-out when omitted or >= the number of demos.
+    rule : {"within", "1se", "best"}, optional
+        Parsimony rule; default ``"within"`` for ``"cv"`` and ``"best"`` otherwise. Likelihood and BIC keep
+        improving with K on smooth demonstrations (DESIGN.md §4) while the reconstruction error flattens, so the
+        default picks the smallest K whose held-out RMSE is within ``tolerance`` (2 %) of the best.
+    tolerance : float
+        Relative tolerance of ``"within"``.
+    inputs, target : sequence of str
+        Variables or columns of the GMR used for the reconstruction error.
+
+    Returns
+    -------
+    Selection
+    """
+    from lfd.gmr import GMR  # gmr builds on this module; imported here to keep the import graph one-way
+
+    if method not in ("cv", "cv_loglik", "bic"):
+        raise GMMError(f"unknown selection method {method!r}; use 'cv', 'cv_loglik' or 'bic'")
+    rule = rule or ("within" if method == "cv" else "best")
+    if rule not in ("within", "1se", "best"):
+        raise GMMError(f"unknown selection rule {rule!r}; use 'within', '1se' or 'best'")
+    k_values = np.array(sorted({int(k) for k in k_values}), dtype=int)
+    if k_values.size == 0 or k_values[0] < 1:
+        raise GMMError(f"k_values must be integers >= 1, got {k_values.tolist()}")
+    in_idx = data.index(inputs)
+    out_idx = data.index(target)
+    folds = _folds(data.n_demos, n_folds, random_state)
+    lengths = np.bincount(data.demo_index, minlength=data.n_demos)
+    smallest_train = min(len(data.X) - lengths[f].sum() for f in folds)
+    if smallest_train < k_values[-1]:
+        raise GMMError(f"K={k_values[-1]} needs at least {k_values[-1]} training rows, a fold has {smallest_train}")
+
+    def estimator(k):
+        return GMMEstimator(int(k), init=init, reg_covar=reg_covar, tol=tol, max_iter=max_iter,
+                            random_state=random_state)
+
+    m, f = len(k_values), len(folds)
+    bic = np.empty(m)
+    fold_ll = np.empty((m, f))
+    fold_rmse = np.empty((m, f))
+    for a, k in enumerate(k_values):
+        bic[a] = estimator(k).fit(data).bic_
+        for b, held in enumerate(folds):
+            train = np.flatnonzero(~np.isin(data.demo_index, held))
+            test = np.flatnonzero(np.isin(data.demo_index, held))
+            mix = estimator(k).fit(data.X[train], data.demo_index[train], columns=data.columns,
+                                   time_column=data.columns.index("t") if "t" in data.columns else None).mixture_
+            fold_ll[a, b] = mix.score(data.X[test])
+            mean, _ = GMR(mix, in_idx, out_idx).predict(data.X[test][:, in_idx])
+            fold_rmse[a, b] = math.sqrt(np.mean(np.sum((mean - data.X[test][:, out_idx]) ** 2, axis=1)))
+    ll, ll_std = fold_ll.mean(axis=1), fold_ll.std(axis=1)
+    rmse, rmse_std = fold_rmse.mean(axis=1), fold_rmse.std(axis=1)
+    se = np.sqrt(1.0 / f)
+    if method == "cv":
+        scores, std, loss, loss_se = rmse, rmse_std, rmse, rmse_std * se
+    elif method == "cv_loglik":
+        scores, std, loss, loss_se = ll, ll_std, -ll, ll_std * se
+    else:
+        scores, std, loss, loss_se = bic, np.zeros(m), bic, np.zeros(m)
+    return Selection(k_values=k_values, method=method, rule=rule, tolerance=float(tolerance), scores=scores,
+                     score_std=std, chosen=_apply_rule(loss, loss_se, k_values, rule, tolerance),
+                     best_k=int(k_values[np.argmin(loss)]), bic=bic, heldout_loglik=ll, heldout_loglik_std=ll_std,
+                     heldout_rmse=rmse, heldout_rmse_std=rmse_std, fold_loglik=fold_ll, fold_rmse=fold_rmse,
+                     folds=folds, inputs=tuple(inputs), target=tuple(target))
+
+
+# --------------------------------------------------------------------------------------------- convenience
+@dataclass
+class FitResult:
+    """Everything :func:`fit_from_demos` produced.
+
+    Attributes
+    ----------
+    mixture : Mixture
+        The model fitted on all demos; ``mixture.info`` records preprocessing, ``duration`` (the common time
+        horizon T_mean [s]) and, with ``"auto"``, the selection curves.
+    estimator : GMMEstimator
+    data : DataMatrix
+    processed : list of Demo
+    selection : Selection or None
+    """
+
+    mixture: Mixture
+    estimator: GMMEstimator
+    data: DataMatrix
+    processed: list
+    selection: Selection | None = None
+
+
+def _parse_components(n_components) -> int | str:
+    if isinstance(n_components, str):
+        if n_components == "auto":
+            return "auto"
+        if n_components.strip().isdigit():
+            return int(n_components)
+        raise GMMError(f"components must be a positive integer or 'auto', got {n_components!r}")
+    if isinstance(n_components, bool) or not isinstance(n_components, (int, np.integer)) or n_components < 1:
+        raise GMMError(f"components must be a positive integer or 'auto', got {n_components!r}")
+    return int(n_components)
+
+
+def fit_from_demos(demos, n_components: int | str = 6, *, variables: Sequence[str] = DEFAULT_VARIABLES,
+                   preprocess: dict | None = None, k_values: Iterable[int] = range(2, 16), method: str = "cv",
+                   rule: str | None = None, tolerance: float = 0.02, n_folds: int | None = None,
+                   init: str = "kbins", reg_covar: float = 1e-6, tol: float = 1e-3, max_iter: int = 100,
+                   random_state: int = 0) -> FitResult:
+    """Preprocess raw demos, build the data matrix, choose K (``"auto"``) and fit the GMM on all demos.
+
+    Parameters
+    ----------
+    demos : list of Demo
+        Raw recorded demonstrations.
+    n_components : int or "auto"
+        K, or ``"auto"`` for :func:`select_n_components` over ``k_values`` with ``method``/``rule``.
+    variables : sequence of str
+        Variables of the data matrix (:data:`lfd.preprocess.VARIABLES`).
+    preprocess : dict, optional
+        Keyword arguments of :func:`lfd.preprocess.preprocess_demos`.
+
+    Returns
+    -------
+    FitResult
+    """
+    k = _parse_components(n_components)
+    processed = preprocess_demos(demos, **dict(preprocess or {}))
+    data = build_data_matrix(processed, variables)
+    selection = None
+    if k == "auto":
+        selection = select_n_components(data, k_values, method=method, n_folds=n_folds, rule=rule,
+                                        tolerance=tolerance, init=init, reg_covar=reg_covar, tol=tol,
+                                        max_iter=max_iter, random_state=random_state)
+        k = selection.chosen
+    info = dict(variables=list(data.variables), duration=float(processed[0].info["common_duration"]),
+                n_demos=len(processed), n_samples=int(len(processed[0].samples)),
+                preprocess=processed[0].info["preprocess"], map_names=sorted({d.map_name for d in demos}),
+                selection=selection.to_dict() if selection is not None else None)
+    est = GMMEstimator(k, init=init, reg_covar=reg_covar, tol=tol, max_iter=max_iter,
+                       random_state=random_state).fit(data, info=info)
+    return FitResult(est.mixture_, est, data, processed, selection)
+
+
+def fit_command(demos_path: str | os.PathLike, components: int | str, out_path: str | os.PathLike, *,
+                variables: Sequence[str] | None = None, k_values: Iterable[int] | None = None, method: str = "cv",
+                rule: str | None = None, n_samples: int = 200, init: str = "kbins", random_state: int = 0) -> dict:
+    """``lfd fit``: load demos, fit (choosing K when ``components == "auto"``), save the model, report.
+
+    Returns
+    -------
+    dict
+        ``n_components`` (the K fitted), ``out`` (path written), ``log_likelihood``, ``bic``, ``n_iter``,
+        ``converged``, ``n_demos``, ``duration`` [s], and with ``"auto"`` also ``method``, ``rule``,
+        ``k_values``, ``scores``, ``score_std``, ``bic_curve``, ``heldout_loglik``, ``heldout_rmse``.
+    """
+    from lfd.io import load_demos
+
+    demos, _ = load_demos(demos_path)
+    result = fit_from_demos(demos, components, variables=tuple(variables or DEFAULT_VARIABLES),
+                            preprocess=dict(n_samples=n_samples),
+                            k_values=range(2, 16) if k_values is None else k_values, method=method, rule=rule,
+                            init=init, random_state=random_state)
+    path = result.mixture.save(out_path)
+    est = result.estimator
+    report = dict(n_components=result.mixture.n_components, out=str(path), log_likelihood=est.log_likelihood_,
+                  bic=est.bic_, n_iter=est.n_iter_, converged=est.converged_, n_demos=len(demos),
+                  duration=result.mixture.info["duration"], columns=list(result.mixture.columns))
+    sel = result.selection
+    if sel is not None:
+        report.update(method=sel.method, rule=sel.rule, chosen=sel.chosen, best_k=sel.best_k,
+                      k_values=sel.k_values.tolist(), scores=sel.scores.tolist(), score_std=sel.score_std.tolist(),
+                      bic_curve=sel.bic.tolist(), heldout_loglik=sel.heldout_loglik.tolist(),
+                      heldout_rmse=sel.heldout_rmse.tolist())
+    return report

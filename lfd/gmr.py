@@ -1,0 +1,355 @@
+"""Gaussian mixture regression (paper §3.1, §4.3, eqs. 10-15): condition a :class:`lfd.gmm.Mixture` on any inputs.
+
+For component k with blocks (i = inputs, o = outputs) the conditional is linear-Gaussian,
+
+    mu_k(x) = mu_o,k + A_k (x - mu_i,k),   A_k = S_oi,k S_ii,k^-1,   S_k|i = S_oo,k - A_k S_io,k,
+
+and the responsibilities are h_k(x) ~ w_k N(x; mu_i,k, S_ii,k). The mixture of conditionals is approximated by one
+Gaussian with mean sum_k h_k mu_k(x) and covariance sum_k h_k (S_k|i + mu_k mu_k^T) - mean mean^T.
+
+Everything that does not depend on the query is computed once in :class:`GMR`: whitening matrices and
+log-normalisers of the input marginals, the regressors A_k and offsets, the conditional covariances. A batch is then
+a few array operations plus one matrix product: because mu_k(x) is affine in x, sum_k h_k mu_k mu_k^T is a fixed
+matrix applied to the features h_k * [1, x_j, x_j x_l]. That expanded form loses precision when the spread of the
+component means is tiny against their size; rows where that cancellation could matter are recomputed in the
+centred form sum_k h_k (S_k|i + d_k d_k^T), d_k = mu_k(x) - mean.
+"""
+from __future__ import annotations
+
+import math
+from typing import Iterable, Sequence
+
+import numpy as np
+
+from lfd.gmm import GMMError, Mixture
+
+__all__ = ["GMR", "GMRError"]
+
+_LOG_2PI = math.log(2 * math.pi)
+# Inputs beyond this distance from the data centre, in units of the input scale, are refused: squared
+# distances and features would overflow. Closer queries, however far outside the data, give finite results.
+_MAX_RANGE = 1e100
+# Queries per block in batch prediction.
+_CHUNK = 4096
+
+
+class GMRError(GMMError):
+    """Bad GMR inputs/outputs or query."""
+
+
+class GMR:
+    """Conditional of a Gaussian mixture: outputs given inputs, one Gaussian per query.
+
+    Parameters
+    ----------
+    mixture : Mixture
+    inputs, outputs : str, int or sequence of them
+        Column names, variable names (``"position"`` -> x, y) or dimension indices. ``outputs`` defaults to every
+        dimension not in ``inputs``. The two must not overlap.
+
+    Attributes
+    ----------
+    input_index, output_index : list of int
+        Dimensions of the mixture used as inputs and outputs, in the order of the query and result columns.
+    input_columns, output_columns : tuple of str
+
+    Examples
+    --------
+    Time-driven retrieval ``GMR(m, "t", ("position", "velocity", "goal_delta"))``; state-driven
+    ``GMR(m, ("obstacle_distance", "goal_delta"), "velocity")``.
+    """
+
+    def __init__(self, mixture: Mixture, inputs, outputs=None):
+        if not isinstance(mixture, Mixture):
+            raise GMRError(f"GMR needs an lfd.gmm.Mixture, got {type(mixture).__name__}")
+        self.mixture = mixture
+        try:
+            i = mixture.index(inputs)
+            o = [d for d in range(mixture.n_features) if d not in i] if outputs is None else mixture.index(outputs)
+        except GMRError:
+            raise
+        except GMMError as exc:
+            raise GMRError(str(exc)) from None
+        if not i:
+            raise GMRError("GMR needs at least one input dimension")
+        if not o:
+            raise GMRError("GMR needs at least one output dimension")
+        if len(set(i)) != len(i) or len(set(o)) != len(o):
+            raise GMRError(f"repeated dimensions in inputs {i} or outputs {o}")
+        both = sorted(set(i) & set(o))
+        if both:
+            raise GMRError(f"dimension(s) {[mixture.columns[d] for d in both]} are both input and output")
+        self.input_index, self.output_index = i, o
+        self.input_columns = tuple(mixture.columns[d] for d in i)
+        self.output_columns = tuple(mixture.columns[d] for d in o)
+        self._precompute()
+
+    @property
+    def n_inputs(self) -> int:
+        return len(self.input_index)
+
+    @property
+    def n_outputs(self) -> int:
+        return len(self.output_index)
+
+    def output_slice(self, name: str) -> list[int]:
+        """Positions in the result columns of an output variable or column, e.g. ``"velocity"`` -> [2, 3]."""
+        idx = self.mixture.index(name)
+        missing = [self.mixture.columns[d] for d in idx if d not in self.output_index]
+        if missing:
+            raise GMRError(f"{name!r} is not among the outputs {self.output_columns}")
+        return [self.output_index.index(d) for d in idx]
+
+    # ------------------------------------------------------------------------------------------ precompute
+    def _precompute(self) -> None:
+        m = self.mixture
+        i, o = np.array(self.input_index), np.array(self.output_index)
+        K, di, do = m.n_components, len(i), len(o)
+        S = m.covariances
+        s_ii = S[:, i][:, :, i]
+        s_oi = S[:, o][:, :, i]
+        s_oo = S[:, o][:, :, o]
+        mu_i, mu_o = m.means[:, i], m.means[:, o]
+        # The input marginal is whitened by its eigenbasis, clipped at a relative 1e-15 so that a marginal that
+        # is singular to machine precision still gives finite (if very peaked) densities.
+        lam, vec = np.linalg.eigh(s_ii)
+        lam = np.maximum(lam, lam.max(axis=1, keepdims=True) * 1e-15 + np.finfo(float).tiny)
+        white = vec.transpose(0, 2, 1) / np.sqrt(lam)[:, :, None]            # W_k with W_k S_ii W_k^T = I
+        prec = vec @ (vec.transpose(0, 2, 1) / lam[:, :, None])              # S_ii^-1
+        A = s_oi @ prec                                                       # (K, do, di)
+        cond = s_oo - A @ s_oi.transpose(0, 2, 1)
+        cond = 0.5 * (cond + cond.transpose(0, 2, 1))
+        lognorm = (np.log(np.maximum(m.weights, 1e-300)) - 0.5 * (di * _LOG_2PI + np.log(lam).sum(axis=1)))
+        # Centre inputs and outputs on the mixture means so that the expanded second moments below carry only
+        # the spread of the data, not its absolute position.
+        x_c = m.weights @ mu_i
+        y_c = m.weights @ mu_o
+        b = mu_o - np.einsum("koi,ki->ko", A, mu_i - x_c) - y_c            # mu_k(x) - y_c = b_k + A_k (x - x_c)
+        self._K, self._di, self._do = K, di, do
+        self._mu_i, self._white, self._lognorm = mu_i, white, lognorm
+        self._white_diag = white[:, 0, 0].copy() if di == 1 else None
+        self._half_prec = -0.5 * self._white_diag ** 2 if di == 1 else None
+        self._A, self._A2, self._b, self._cond = A, A.reshape(K * do, di), b, cond
+        self._cond_flat = cond.reshape(K, do * do)
+        self._x_c, self._y_c = x_c, y_c
+        self._x_scale = float(np.sqrt(np.max(np.diagonal(s_ii, axis1=1, axis2=2))) +
+                              np.max(np.abs(mu_i - x_c)) + 1e-300)
+        self._lo = float(x_c.min() - _MAX_RANGE * self._x_scale)
+        self._hi = float(x_c.max() + _MAX_RANGE * self._x_scale)
+        # A lower bound of the smallest eigenvalue of any mixture of conditionals: decides when the expanded
+        # second moment is precise enough.
+        self._cond_floor = float(max(np.linalg.eigvalsh(cond).min(), 0.0))
+        # Moments of the mixture of conditionals as sums over basis functions of the centred input,
+        # [1, x_j, x_j x_l (j <= l)]: sum_k h_k m_k = sum_f (h * f) @ Pm[f] and
+        # sum_k h_k (S_k|i + m_k m_k^T) = sum_f (h * f) @ Ps[f], each a (K, .) matrix fixed per model.
+        pairs = [(j, l) for j in range(di) for l in range(j, di)]
+        # The log-densities of the input marginals are quadratic in the same basis: log w_k N(x) = Q_k . basis.
+        u = mu_i - x_c
+        lu = np.einsum("kij,kj->ki", prec, u)
+        Q = np.empty((K, 1 + di + len(pairs)))
+        Q[:, 0] = lognorm - 0.5 * np.einsum("ki,ki->k", u, lu)
+        Q[:, 1:1 + di] = lu
+        for q, (j, l) in enumerate(pairs):
+            Q[:, 1 + di + q] = -0.5 * prec[:, j, j] if j == l else -prec[:, j, l]
+        self._Q, self._Q_abs = Q, np.abs(Q)
+        Pm = np.zeros((1 + di + len(pairs), K, do))
+        Ps = np.zeros((1 + di + len(pairs), K, do, do))
+        Pm[0] = b
+        Ps[0] = cond + b[:, :, None] * b[:, None, :]
+        for j in range(di):
+            a = A[:, :, j]
+            Pm[1 + j] = a
+            Ps[1 + j] = a[:, :, None] * b[:, None, :] + b[:, :, None] * a[:, None, :]
+        for q, (j, l) in enumerate(pairs):
+            aj, al = A[:, :, j], A[:, :, l]
+            outer = aj[:, :, None] * al[:, None, :]
+            Ps[1 + di + q] = outer + outer.transpose(0, 2, 1) if j != l else outer
+        self._pairs = pairs
+        self._nb = len(Pm)
+        # One (do + do^2, nb * K) matrix: rows = [mean | second moment], column block f = basis function f.
+        both = np.concatenate([Pm, Ps.reshape(len(Pm), K, do * do)], axis=2)      # (nb, K, do + do^2)
+        self._P_all = np.ascontiguousarray(both.reshape(len(Pm) * K, do + do * do).T)
+        self._Pm_all = np.ascontiguousarray(self._P_all[:do, :(1 + di) * K])
+
+    # ------------------------------------------------------------------------------------------ queries
+    def _check_queries(self, X) -> np.ndarray:
+        X = np.asarray(X, dtype=float)
+        if X.ndim == 0 and self._di == 1:
+            X = X.reshape(1, 1)
+        elif X.ndim == 1:
+            if X.shape[0] != self._di:
+                if self._di == 1:
+                    X = X[:, None]
+                else:
+                    raise GMRError(f"query must have {self._di} values ({', '.join(self.input_columns)}), "
+                                   f"got {X.shape[0]}")
+            else:
+                X = X[None, :]
+        if X.ndim != 2 or X.shape[1] != self._di:
+            raise GMRError(f"queries must have shape (n, {self._di}) for inputs {self.input_columns}, "
+                           f"got {np.shape(X)}")
+        if not np.all(np.isfinite(X)):
+            row = int(np.argmax(~np.all(np.isfinite(X), axis=1)))
+            raise GMRError(f"query row {row} is not finite: {X[row].tolist()}")
+        if X.min() < self._lo or X.max() > self._hi:
+            row = int(np.argmax(np.any((X < self._lo) | (X > self._hi), axis=1)))
+            raise GMRError(f"query row {row} {X[row].tolist()} is more than 1e100 input scales from the data")
+        return X
+
+    def responsibilities(self, X) -> np.ndarray:
+        """Posterior weights h_k(x) of the components, shape (n, K), computed in log space."""
+        return self._resp_t(self._check_queries(X)).T.copy()
+
+    def _resp_t(self, X: np.ndarray, out: np.ndarray | None = None) -> np.ndarray:
+        """Responsibilities transposed, shape (K, n): with the samples on the fast axis the reductions over the
+        few components are plain elementwise operations on long rows."""
+        # No clipping needed: _check_queries bounds |x - x_c| by 1e100 input scales and the whitening is at most
+        # ~3e7 / scale, so squared distances stay below ~1e216 and every log-density is finite.
+        if self._white_diag is not None:
+            z2 = np.subtract(X[:, 0], self._mu_i[:, :1], out=out)
+            z2 *= z2
+            z2 *= self._half_prec[:, None]
+        else:
+            z = self._white @ (X.T[None, :, :] - self._mu_i[:, :, None])           # (K, di, n)
+            z2 = np.einsum("kin,kin->kn", z, z, out=out)
+            z2 *= -0.5
+        z2 += self._lognorm[:, None]
+        z2 -= z2.max(axis=0)
+        np.exp(z2, out=z2)
+        z2 /= z2.sum(axis=0)
+        return z2
+
+    def _features(self, X: np.ndarray, second: bool) -> np.ndarray:
+        """h_k(x) times the basis functions [1, x_j, x_j x_l] of the centred inputs, stacked: (nb * K, n).
+
+        Filled in place in one buffer: fresh large temporaries cost more in page faults than the arithmetic."""
+        K, n, di = self._K, len(X), self._di
+        nb = self._nb if second else 1 + di
+        xc = (X - self._x_c).T.copy()                                            # (di, n)
+        basis = np.empty((self._nb, n))
+        basis[0] = 1.0
+        basis[1:1 + di] = xc
+        for q, (j, l) in enumerate(self._pairs):
+            np.multiply(xc[j], xc[l], out=basis[1 + di + q])
+        F = np.empty((nb * K, n))
+        # The expanded quadratic Q @ basis is one matrix product; its rounding error grows with |x|^2 / sigma^2,
+        # so far or very narrow queries take the direct (x - mu)^T S^-1 (x - mu) route.
+        m = float(np.abs(xc).max()) if n else 0.0
+        mags = np.concatenate([[1.0], np.full(di, m), np.full(len(self._pairs), m * m)])
+        if 8 * np.finfo(float).eps * float((self._Q_abs @ mags).max()) < 1e-9:
+            h = np.matmul(self._Q, basis, out=F[:K])
+            h -= h.max(axis=0)
+            np.exp(h, out=h)
+            h /= h.sum(axis=0)
+        else:
+            h = self._resp_t(X, out=F[:K])
+        for f in range(1, nb):
+            np.multiply(h, basis[f], out=F[f * K:(f + 1) * K])
+        return F
+
+    def predict(self, X) -> tuple[np.ndarray, np.ndarray]:
+        """Mean and covariance of the outputs for a batch of queries.
+
+        Parameters
+        ----------
+        X : array_like, shape (n, d_in) or (d_in,)
+            Input values in :attr:`input_columns` order (for one input, shape (n,) is read as n queries).
+
+        Returns
+        -------
+        means : ndarray, shape (n, d_out)
+        covariances : ndarray, shape (n, d_out, d_out)
+            Symmetric positive definite. A single query of shape (d_in,) gives n = 1; see :meth:`predict_one`.
+        """
+        X = self._check_queries(X)
+        n, do = len(X), self._do
+        means = np.empty((n, do))
+        covs = np.empty((n, do, do))
+        # Chunks keep the temporaries small enough to stay in cache and in reused heap memory.
+        for a in range(0, n, _CHUNK):
+            self._predict_chunk(X[a:a + _CHUNK], means[a:a + _CHUNK], covs[a:a + _CHUNK])
+        return means, covs
+
+    def _predict_chunk(self, X: np.ndarray, means: np.ndarray, covs: np.ndarray) -> None:
+        n, do = len(X), self._do
+        F = self._features(X, True)
+        out = self._P_all @ F                                                    # (do + do^2, n)
+        mean, second = out[:do], out[do:]
+        # The expanded form subtracts two numbers of size |m|^2; its rounding error (a few eps |m|^2) must stay
+        # well below the smallest conditional variance, else those rows are redone in the centred form.
+        limit = 1e9 * self._cond_floor
+        risky = second[::do + 1].sum(axis=0) > limit if second.max() > limit / do else None
+        cov = second.reshape(do, do, n)
+        for o in range(do):
+            cov[o] -= mean[o] * mean
+        for o in range(do):
+            for p in range(o + 1, do):
+                # symmetric by construction up to rounding; make it exact
+                cov[o, p] += cov[p, o]
+                cov[o, p] *= 0.5
+                cov[p, o] = cov[o, p]
+        covs[...] = cov.transpose(2, 0, 1)
+        if risky is not None and risky.any():
+            covs[risky] = self._centred_cov(X[risky], F[:self._K, risky].T)
+        mean += self._y_c[:, None]
+        means[...] = mean.T
+
+    def predict_mean(self, X) -> np.ndarray:
+        """Means only, shape (n, d_out)."""
+        X = self._check_queries(X)
+        means = np.empty((len(X), self._do))
+        for a in range(0, len(X), _CHUNK):
+            mean = self._Pm_all @ self._features(X[a:a + _CHUNK], False)
+            mean += self._y_c[:, None]
+            means[a:a + _CHUNK] = mean.T
+        return means
+
+    def _centred_cov(self, X: np.ndarray, h: np.ndarray) -> np.ndarray:
+        comp = ((X - self._x_c) @ self._A2.T).reshape(len(X), self._K, self._do) + self._b
+        mean = np.einsum("nk,nko->no", h, comp)
+        d = comp - mean[:, None, :]
+        cov = np.einsum("nk,nko,nkp->nop", h, d, d)
+        cov += (h @ self._cond_flat).reshape(len(X), self._do, self._do)
+        return 0.5 * (cov + cov.transpose(0, 2, 1))
+
+    def predict_one(self, x) -> tuple[np.ndarray, np.ndarray]:
+        """Fast path for one query (the control loop): mean (d_out,) and covariance (d_out, d_out).
+
+        Same result as ``predict`` for one row, computed in the centred form with a handful of small array
+        operations.
+
+        Parameters
+        ----------
+        x : float or array_like, shape (d_in,)
+        """
+        x = np.asarray(x, dtype=float).reshape(-1)
+        if x.shape[0] != self._di:
+            raise GMRError(f"query must have {self._di} values ({', '.join(self.input_columns)}), "
+                           f"got {x.shape[0]}")
+        if self._di == 1:
+            xf = x[0]
+            if not self._lo <= xf <= self._hi:                      # also catches NaN
+                self._check_queries(x)                              # raises the descriptive error
+            logp = xf - self._mu_i[:, 0]
+            logp *= logp
+            logp *= self._half_prec
+            logp += self._lognorm
+            comp = self._A[:, :, 0] * (xf - self._x_c[0])
+        else:
+            if not (x.min() >= self._lo and x.max() <= self._hi):
+                self._check_queries(x)
+            z = np.einsum("kij,kj->ki", self._white, x - self._mu_i)
+            logp = self._lognorm - 0.5 * np.einsum("ki,ki->k", z, z)
+            comp = (self._A2 @ (x - self._x_c)).reshape(self._K, self._do)
+        logp -= logp.max()
+        h = np.exp(logp, out=logp)
+        h /= h.sum()
+        comp += self._b
+        mean = h @ comp
+        comp -= mean
+        cov = (h @ self._cond_flat).reshape(self._do, self._do)
+        cov += (comp.T * h) @ comp
+        cov += cov.T
+        cov *= 0.5
+        mean += self._y_c
+        return mean, cov
