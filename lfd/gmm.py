@@ -639,24 +639,43 @@ def fit_from_demos(demos, n_components: int | str = 6, *, variables: Sequence[st
 
 
 def fit_command(demos_path: str | os.PathLike, components: int | str, out_path: str | os.PathLike, *,
-                variables: Sequence[str] | None = None, k_values: Iterable[int] | None = None, method: str = "cv",
-                rule: str | None = None, n_samples: int = 200, init: str = "kbins", random_state: int = 0) -> dict:
-    """``lfd fit``: load demos, fit (choosing K when ``components == "auto"``), save the model, report.
+                k_range: Iterable[int] | None = None, method: str = "cv", n_samples: int = 200, seed: int = 0,
+                variables: Sequence[str] | None = None, rule: str | None = None, n_folds: int | None = None,
+                init: str = "kbins") -> dict:
+    """``lfd fit``: load demos, fit (choosing K over ``k_range`` when ``components == "auto"``), save, report.
+
+    Parameters
+    ----------
+    demos_path : path
+        Demonstrations written by :func:`lfd.io.save_demos`.
+    components : int, str of digits, or "auto"
+    out_path : path
+        Where the model ``.npz`` (schema ``lfd.mixture/1``) is written.
+    k_range : iterable of int, optional
+        Candidate K for ``"auto"``; default 2..15.
+    method : {"cv", "cv_loglik", "bic"}
+        Model selection for ``"auto"`` (see :func:`select_n_components`).
+    n_samples : int
+        Samples per demo after resampling.
+    seed : int
+        Seed of the k-means initialisation and of the fold split.
 
     Returns
     -------
     dict
         ``n_components`` (the K fitted), ``out`` (path written), ``log_likelihood``, ``bic``, ``n_iter``,
-        ``converged``, ``n_demos``, ``duration`` [s], and with ``"auto"`` also ``method``, ``rule``,
-        ``k_values``, ``scores``, ``score_std``, ``bic_curve``, ``heldout_loglik``, ``heldout_rmse``.
+        ``converged``, ``n_demos``, ``duration`` [s], ``columns``; with ``"auto"`` also ``method``, ``rule``,
+        ``chosen``, ``best_k``, ``k_values``, ``scores``, ``score_std``, ``bic_curve``, ``heldout_loglik``,
+        ``heldout_rmse``.
     """
     from lfd.io import load_demos
 
+    components = _parse_components(components)
     demos, _ = load_demos(demos_path)
     result = fit_from_demos(demos, components, variables=tuple(variables or DEFAULT_VARIABLES),
                             preprocess=dict(n_samples=n_samples),
-                            k_values=range(2, 16) if k_values is None else k_values, method=method, rule=rule,
-                            init=init, random_state=random_state)
+                            k_values=range(2, 16) if k_range is None else k_range, method=method, rule=rule,
+                            n_folds=n_folds, init=init, random_state=seed)
     path = result.mixture.save(out_path)
     est = result.estimator
     report = dict(n_components=result.mixture.n_components, out=str(path), log_likelihood=est.log_likelihood_,

@@ -9,10 +9,18 @@ Gaussian with mean sum_k h_k mu_k(x) and covariance sum_k h_k (S_k|i + mu_k mu_k
 
 Everything that does not depend on the query is computed once in :class:`GMR`: whitening matrices and
 log-normalisers of the input marginals, the regressors A_k and offsets, the conditional covariances. A batch is then
-a few array operations plus one matrix product: because mu_k(x) is affine in x, sum_k h_k mu_k mu_k^T is a fixed
-matrix applied to the features h_k * [1, x_j, x_j x_l]. That expanded form loses precision when the spread of the
-component means is tiny against their size; rows where that cancellation could matter are recomputed in the
-centred form sum_k h_k (S_k|i + d_k d_k^T), d_k = mu_k(x) - mean.
+two small matrix products and a few elementwise passes, in blocks of queries:
+
+- the log-densities log w_k N(x; mu_i,k, S_ii,k) are quadratic in x, so they are one product of a fixed (K, nb)
+  matrix with the basis [1, x_j, x_j x_l] of the centred inputs; responsibilities follow by a max-shifted
+  softmax (log space, so no query underflows to 0 / 0);
+- because mu_k(x) is affine in x, sum_k h_k mu_k and sum_k h_k (S_k|i + mu_k mu_k^T) are one product of a fixed
+  matrix with the features h_k * [1, x_j, x_j x_l].
+
+Both expanded forms lose precision in corner cases (queries far out or very narrow components for the first,
+component means spread by much less than their size for the second); there the code switches to the direct forms
+(x - mu)^T S^-1 (x - mu) and sum_k h_k (S_k|i + d_k d_k^T), d_k = mu_k(x) - mean, for the block or rows concerned.
+:meth:`GMR.predict_one` always uses the direct forms; it serves the 20 Hz control loop.
 """
 from __future__ import annotations
 
@@ -166,9 +174,12 @@ class GMR:
             Ps[1 + di + q] = outer + outer.transpose(0, 2, 1) if j != l else outer
         self._pairs = pairs
         self._nb = len(Pm)
-        # One (do + do^2, nb * K) matrix: rows = [mean | second moment], column block f = basis function f.
-        both = np.concatenate([Pm, Ps.reshape(len(Pm), K, do * do)], axis=2)      # (nb, K, do + do^2)
-        self._P_all = np.ascontiguousarray(both.reshape(len(Pm) * K, do + do * do).T)
+        # One (do + do (do + 1) / 2, nb * K) matrix: rows = [mean | second moment], column block f = basis
+        # function f. Only the upper triangle of the (symmetric) second moment is computed: fewer rows, exact symmetry.
+        self._upper = [(a, c) for a in range(do) for c in range(a, do)]
+        upper = Ps[:, :, [a for a, _ in self._upper], [c for _, c in self._upper]]   # (nb, K, n_upper)
+        both = np.concatenate([Pm, upper], axis=2)                                      # (nb, K, do + n_upper)
+        self._P_all = np.ascontiguousarray(both.reshape(len(Pm) * K, -1).T)
         self._Pm_all = np.ascontiguousarray(self._P_all[:do, :(1 + di) * K])
 
     # ------------------------------------------------------------------------------------------ queries
@@ -191,7 +202,7 @@ class GMR:
         if not np.all(np.isfinite(X)):
             row = int(np.argmax(~np.all(np.isfinite(X), axis=1)))
             raise GMRError(f"query row {row} is not finite: {X[row].tolist()}")
-        if X.min() < self._lo or X.max() > self._hi:
+        if X.size and (X.min() < self._lo or X.max() > self._hi):
             row = int(np.argmax(np.any((X < self._lo) | (X > self._hi), axis=1)))
             raise GMRError(f"query row {row} {X[row].tolist()} is more than 1e100 input scales from the data")
         return X
@@ -240,7 +251,7 @@ class GMR:
             h = np.matmul(self._Q, basis, out=F[:K])
             h -= h.max(axis=0)
             np.exp(h, out=h)
-            h /= h.sum(axis=0)
+            h *= 1.0 / h.sum(axis=0)
         else:
             h = self._resp_t(X, out=F[:K])
         for f in range(1, nb):
@@ -273,21 +284,18 @@ class GMR:
     def _predict_chunk(self, X: np.ndarray, means: np.ndarray, covs: np.ndarray) -> None:
         n, do = len(X), self._do
         F = self._features(X, True)
-        out = self._P_all @ F                                                    # (do + do^2, n)
-        mean, second = out[:do], out[do:]
+        out = self._P_all @ F                                   # (do + do (do + 1) / 2, n): mean, upper triangle
+        mean, upper = out[:do], out[do:]
         # The expanded form subtracts two numbers of size |m|^2; its rounding error (a few eps |m|^2) must stay
         # well below the smallest conditional variance, else those rows are redone in the centred form.
         limit = 1e9 * self._cond_floor
-        risky = second[::do + 1].sum(axis=0) > limit if second.max() > limit / do else None
-        cov = second.reshape(do, do, n)
-        for o in range(do):
-            cov[o] -= mean[o] * mean
-        for o in range(do):
-            for p in range(o + 1, do):
-                # symmetric by construction up to rounding; make it exact
-                cov[o, p] += cov[p, o]
-                cov[o, p] *= 0.5
-                cov[p, o] = cov[o, p]
+        diag = [r for r, (a, c) in enumerate(self._upper) if a == c]
+        risky = upper[diag].sum(axis=0) > limit if upper.max() > limit / do else None
+        cov = np.empty((do, do, n))
+        for r, (a, c) in enumerate(self._upper):
+            np.subtract(upper[r], mean[a] * mean[c], out=cov[a, c])
+            if a != c:
+                cov[c, a] = cov[a, c]
         covs[...] = cov.transpose(2, 0, 1)
         if risky is not None and risky.any():
             covs[risky] = self._centred_cov(X[risky], F[:self._K, risky].T)

@@ -202,7 +202,7 @@ def test_fit_from_demos_and_fit_command(tmp_path, demos):
     assert result.mixture.n_components == 3 and info["n_demos"] == 5 and info["duration"] > 0
     assert result.mixture.columns == ("t", "x", "y", "vx", "vy", "obstacle_distance", "goal_dx", "goal_dy")
     path = save_demos(tmp_path / "demos.npz", demos)
-    report = fit_command(path, "auto", tmp_path / "model.npz", k_values=[2, 3], n_samples=60,
+    report = fit_command(path, "auto", tmp_path / "model.npz", k_range=[2, 3], n_samples=60,
                          variables=("t", "position"))
     assert report["n_components"] == report["chosen"] in (2, 3)
     assert len(report["heldout_rmse"]) == 2 and len(report["bic_curve"]) == 2

@@ -3,12 +3,12 @@
 - GMR with K=10, one input (t), four outputs (x, y, vx, vy), on a mixture fitted to synthetic demonstrations:
   one query with covariance against ``gmr``'s ``GMM.condition(...).to_mvn()`` (target: at least 30x faster), and
   10,000 queries with covariances against ``gmr``'s means-only ``GMM.predict`` (target: at least 5x faster).
-- EM on 10 demos x 200 samples x 5 dimensions, K=6 and K=10: our fit (k-bins initialisation, scikit-learn EM)
-  against scikit-learn's ``GaussianMixture`` with its default k-means initialisation, same tolerance
-  (target: no slower).
+- EM on 10 demos x 200 samples x 5 dimensions (three such data sets, times summed), K=6 and K=10: our fit (k-bins
+  initialisation, scikit-learn EM) against scikit-learn's ``GaussianMixture`` with its default k-means
+  initialisation, same tolerance (target: no slower).
 
-Every timing is the minimum over repeats, with BLAS limited to one thread for both sides (on a shared 2-core
-machine a second BLAS thread mostly measures contention).
+Every timing is the minimum over repeats, with BLAS and OpenMP limited to one thread for both sides (on a shared 2-core
+machine a second thread mostly measures contention).
 """
 from __future__ import annotations
 
@@ -99,24 +99,33 @@ def _em_rows(quick: bool) -> list[dict]:
 
     from lfd.gmm import GMMEstimator
 
-    X, demo_index = synthetic_data()
+    # Iteration counts depend on the data set as much as on the initialisation, so both sides fit the same three
+    # data sets and the times are summed.
+    datasets = [synthetic_data(seed=seed) for seed in (0, 1, 2)]
     rows = []
     rep = 2 if quick else 5
     for k in (6, 10):
-        ours = GMMEstimator(k, init="kbins", random_state=0)
-        peer = GaussianMixture(k, covariance_type="full", reg_covar=1e-6, tol=1e-3, max_iter=100, random_state=0)
+        t_ours = t_peer = 0.0
+        it_ours, it_peer, ll_ours, ll_peer = [], [], [], []
+        for X, demo_index in datasets:
+            ours = GMMEstimator(k, init="kbins", random_state=0)
+            peer = GaussianMixture(k, covariance_type="full", reg_covar=1e-6, tol=1e-3, max_iter=100, random_state=0)
 
-        def fit_peer():
-            with warnings.catch_warnings():
-                warnings.simplefilter("ignore", ConvergenceWarning)
-                peer.fit(X)
+            def fit_peer():
+                with warnings.catch_warnings():
+                    warnings.simplefilter("ignore", ConvergenceWarning)
+                    peer.fit(X)
 
-        t_ours = _best(lambda: ours.fit(X, demo_index), 1, rep)
-        t_peer = _best(fit_peer, 1, rep)
-        rows.append(dict(benchmark=f"EM K={k}, 10 demos x 200 x 5", ours="GMMEstimator kbins", ours_s=t_ours,
+            t_ours += _best(lambda: ours.fit(X, demo_index), 1, rep)
+            t_peer += _best(fit_peer, 1, rep)
+            it_ours.append(ours.n_iter_)
+            it_peer.append(peer.n_iter_)
+            ll_ours.append(ours.log_likelihood_)
+            ll_peer.append(peer.score(X))
+        rows.append(dict(benchmark=f"EM K={k}, 3 x (10 demos x 200 x 5)", ours="GMMEstimator kbins", ours_s=t_ours,
                          peer="sklearn GaussianMixture (kmeans)", peer_s=t_peer, target=1.0,
-                         note=f"iterations {ours.n_iter_} vs {peer.n_iter_}; mean log-lik "
-                              f"{ours.log_likelihood_:.3f} vs {peer.score(X):.3f}"))
+                         note=f"iterations {it_ours} vs {it_peer}; mean log-lik "
+                              f"{np.round(ll_ours, 3).tolist()} vs {np.round(ll_peer, 3).tolist()}"))
     return rows
 
 
@@ -132,7 +141,7 @@ def run(quick: bool = False) -> list[dict]:
 
     import lfd.gmr  # noqa: F401
 
-    with threadpool_limits(limits=1, user_api="blas"):
+    with threadpool_limits(limits=1):
         rows = _gmr_rows(quick) + _em_rows(quick)
     for row in rows:
         row["ratio"] = row["peer_s"] / row["ours_s"]
@@ -164,5 +173,5 @@ def format_table(rows: list[dict]) -> str:
     notes = [f"  {r['benchmark']}: {r['note']}" for r in rows if r.get("note")]
     if notes:
         out += ["", "notes:"] + notes
-    out.append("(minimum over repeats; BLAS limited to 1 thread for both sides)")
+    out.append("(minimum over repeats; BLAS and OpenMP limited to 1 thread for both sides)")
     return "\n".join(out)
