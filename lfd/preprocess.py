@@ -21,6 +21,7 @@ from typing import Iterable, Sequence
 
 import numpy as np
 from scipy import signal
+from scipy.ndimage import median_filter
 from scipy.spatial.distance import cdist
 
 from lfd.io import SAMPLE_FIELDS, Demo
@@ -209,7 +210,7 @@ def filter_demo(demo: Demo, method: str | None = "savgol", *, window: float = 0.
 
 
 def idle_window(demo: Demo, idle_speed: float = 0.02, idle_omega: float = 0.05, pad: float = 0.0,
-                source: str = "controls", index: int | None = None) -> tuple[float, float]:
+                source: str = "controls", median: int = 5, index: int | None = None) -> tuple[float, float]:
     """Time window [s] of the demo's motion: from the first to the last moving sample, widened by ``pad``.
 
     A sample is moving when its speed is at least ``idle_speed`` [m/s] or its turn rate is at least
@@ -217,7 +218,10 @@ def idle_window(demo: Demo, idle_speed: float = 0.02, idle_omega: float = 0.05, 
     ``source="controls"`` speed and turn rate are the recorded odometry twist (columns ``v``, ``omega``), which is
     zero while the wheels stand still; with ``source="position"`` they are finite differences of x, y and the
     unwrapped heading, which position noise of a few millimetres per sample at 10 Hz already pushes above
-    2 cm/s, so filter first.
+    2 cm/s, so filter first. Both signals pass a running median of ``median`` samples first: it removes isolated
+    noise spikes but keeps the step from standing to driving where it is. Odometry noise with a standard
+    deviation near ``idle_speed`` still needs a larger threshold (or ``source="position"`` when the pose is
+    exact, as in the simulator).
 
     Returns
     -------
@@ -237,6 +241,9 @@ def idle_window(demo: Demo, idle_speed: float = 0.02, idle_omega: float = 0.05, 
         turn = np.abs(np.gradient(np.unwrap(s[:, _COL["theta"]]), t))
     else:
         raise PreprocessError(f"{label}: idle source must be 'controls' or 'position', got {source!r}")
+    if median > 1:
+        speed = median_filter(speed, size=int(median), mode="nearest")
+        turn = median_filter(turn, size=int(median), mode="nearest")
     moving = (speed >= idle_speed) | (turn >= idle_omega)
     if not moving.any():
         raise PreprocessError(f"{label}: never moves (speed < {idle_speed} m/s and turn rate < {idle_omega} "
@@ -270,7 +277,7 @@ def trim_idle(demo: Demo, idle_speed: float = 0.02, idle_omega: float = 0.05, pa
     """
     label = _label(demo, index)
     if window is None:
-        window = idle_window(demo, idle_speed, idle_omega, pad, source, index)
+        window = idle_window(demo, idle_speed, idle_omega, pad, source, index=index)
     check_demo(demo, index)
     s = demo.samples
     t = s[:, 0]

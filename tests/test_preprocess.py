@@ -78,6 +78,15 @@ def test_trim_finds_the_motion_window(source):
     assert trimmed.commands[:, 0].min() >= 0 and trimmed.commands[:, 0].max() <= trimmed.duration + 1e-12
 
 
+def test_trim_tolerates_odometry_noise():
+    demo = make_demo(1, seed=4)
+    rng = np.random.default_rng(0)
+    demo.samples[:, [COL["v"], COL["omega"]]] += rng.normal(0.0, 0.006, (len(demo.samples), 2))
+    t0, t1 = idle_window(demo)
+    assert abs(t0 - demo.info["idle_before"]) <= 0.25
+    assert abs((demo.duration - t1) - demo.info["idle_after"]) <= 0.25
+
+
 def test_trim_rejects_a_demo_that_never_moves():
     t = np.arange(0.0, 5.0, 0.1)
     with pytest.raises(PreprocessError, match="never moves"):
