@@ -38,7 +38,7 @@ _LOG_2PI = math.log(2 * math.pi)
 # distances and features would overflow. Closer queries, however far outside the data, give finite results.
 _MAX_RANGE = 1e100
 # Queries per block in batch prediction.
-_CHUNK = 4096
+_CHUNK = 1024
 
 
 class GMRError(GMMError):
@@ -147,6 +147,9 @@ class GMR:
         # A lower bound of the smallest eigenvalue of any mixture of conditionals: decides when the expanded
         # second moment is precise enough.
         self._cond_floor = float(max(np.linalg.eigvalsh(cond).min(), 0.0))
+        self._cond_trace = np.trace(cond, axis1=1, axis2=2)
+        self._b_norm = np.linalg.norm(b, axis=1)
+        self._A_norm = np.linalg.norm(A, axis=(1, 2))                          # Frobenius, bounds the 2-norm
         # Moments of the mixture of conditionals as sums over basis functions of the centred input,
         # [1, x_j, x_j x_l (j <= l)]: sum_k h_k m_k = sum_f (h * f) @ Pm[f] and
         # sum_k h_k (S_k|i + m_k m_k^T) = sum_f (h * f) @ Ps[f], each a (K, .) matrix fixed per model.
@@ -177,6 +180,13 @@ class GMR:
         # One (do + do (do + 1) / 2, nb * K) matrix: rows = [mean | second moment], column block f = basis
         # function f. Only the upper triangle of the (symmetric) second moment is computed: fewer rows, exact symmetry.
         self._upper = [(a, c) for a in range(do) for c in range(a, do)]
+        self._upper_a = np.array([a for a, _ in self._upper])
+        self._upper_c = np.array([c for _, c in self._upper])
+        self._diag_rows = np.flatnonzero(self._upper_a == self._upper_c)
+        # row of the upper triangle holding entry (a, c) of the flattened (do, do) covariance
+        self._full_from_upper = np.empty(do * do, dtype=int)
+        for r, (a, c) in enumerate(self._upper):
+            self._full_from_upper[[a * do + c, c * do + a]] = r
         upper = Ps[:, :, [a for a, _ in self._upper], [c for _, c in self._upper]]   # (nb, K, n_upper)
         both = np.concatenate([Pm, upper], axis=2)                                      # (nb, K, do + n_upper)
         self._P_all = np.ascontiguousarray(both.reshape(len(Pm) * K, -1).T)
@@ -230,24 +240,33 @@ class GMR:
         z2 /= z2.sum(axis=0)
         return z2
 
-    def _features(self, X: np.ndarray, second: bool) -> np.ndarray:
+    def _precision_checks(self, X: np.ndarray) -> tuple[bool, bool]:
+        """Which expanded forms are precise enough for these queries.
+
+        Returns ``quadratic``: the log-densities Q @ basis, whose rounding error grows with |x|^2 / sigma^2, may be
+        used (else the direct (x - mu)^T S^-1 (x - mu)); ``check_rows``: some row's second moment could be large
+        enough against the smallest conditional variance that its covariance must be checked (and maybe redone
+        in the centred form)."""
+        m = float(np.abs(X - self._x_c).max()) if len(X) else 0.0
+        mags = np.concatenate([[1.0], np.full(self._di, m), np.full(len(self._pairs), m * m)])
+        quadratic = 8 * np.finfo(float).eps * float((self._Q_abs @ mags).max()) < 1e-9
+        # sum_k h_k (tr S_k|i + |m_k(x)|^2) <= max_k (tr S_k|i + (|b_k| + ||A_k|| |x - x_c|)^2)
+        bound = float(np.max(self._cond_trace + (self._b_norm + self._A_norm * m * math.sqrt(self._di)) ** 2))
+        return quadratic, bound > 1e9 * self._cond_floor
+
+    def _features(self, X: np.ndarray, second: bool, quadratic: bool) -> np.ndarray:
         """h_k(x) times the basis functions [1, x_j, x_j x_l] of the centred inputs, stacked: (nb * K, n).
 
         Filled in place in one buffer: fresh large temporaries cost more in page faults than the arithmetic."""
         K, n, di = self._K, len(X), self._di
         nb = self._nb if second else 1 + di
-        xc = (X - self._x_c).T.copy()                                            # (di, n)
         basis = np.empty((self._nb, n))
         basis[0] = 1.0
-        basis[1:1 + di] = xc
+        np.subtract(X.T, self._x_c[:, None], out=basis[1:1 + di])
         for q, (j, l) in enumerate(self._pairs):
-            np.multiply(xc[j], xc[l], out=basis[1 + di + q])
+            np.multiply(basis[1 + j], basis[1 + l], out=basis[1 + di + q])
         F = np.empty((nb * K, n))
-        # The expanded quadratic Q @ basis is one matrix product; its rounding error grows with |x|^2 / sigma^2,
-        # so far or very narrow queries take the direct (x - mu)^T S^-1 (x - mu) route.
-        m = float(np.abs(xc).max()) if n else 0.0
-        mags = np.concatenate([[1.0], np.full(di, m), np.full(len(self._pairs), m * m)])
-        if 8 * np.finfo(float).eps * float((self._Q_abs @ mags).max()) < 1e-9:
+        if quadratic:
             h = np.matmul(self._Q, basis, out=F[:K])
             h -= h.max(axis=0)
             np.exp(h, out=h)
@@ -276,27 +295,23 @@ class GMR:
         n, do = len(X), self._do
         means = np.empty((n, do))
         covs = np.empty((n, do, do))
+        quadratic, check_rows = self._precision_checks(X)
         # Chunks keep the temporaries small enough to stay in cache and in reused heap memory.
         for a in range(0, n, _CHUNK):
-            self._predict_chunk(X[a:a + _CHUNK], means[a:a + _CHUNK], covs[a:a + _CHUNK])
+            self._predict_chunk(X[a:a + _CHUNK], means[a:a + _CHUNK], covs[a:a + _CHUNK], quadratic, check_rows)
         return means, covs
 
-    def _predict_chunk(self, X: np.ndarray, means: np.ndarray, covs: np.ndarray) -> None:
+    def _predict_chunk(self, X: np.ndarray, means: np.ndarray, covs: np.ndarray, quadratic: bool,
+                       check_rows: bool) -> None:
         n, do = len(X), self._do
-        F = self._features(X, True)
+        F = self._features(X, True, quadratic)
         out = self._P_all @ F                                   # (do + do (do + 1) / 2, n): mean, upper triangle
         mean, upper = out[:do], out[do:]
         # The expanded form subtracts two numbers of size |m|^2; its rounding error (a few eps |m|^2) must stay
         # well below the smallest conditional variance, else those rows are redone in the centred form.
-        limit = 1e9 * self._cond_floor
-        diag = [r for r, (a, c) in enumerate(self._upper) if a == c]
-        risky = upper[diag].sum(axis=0) > limit if upper.max() > limit / do else None
-        cov = np.empty((do, do, n))
-        for r, (a, c) in enumerate(self._upper):
-            np.subtract(upper[r], mean[a] * mean[c], out=cov[a, c])
-            if a != c:
-                cov[c, a] = cov[a, c]
-        covs[...] = cov.transpose(2, 0, 1)
+        risky = upper[self._diag_rows].sum(axis=0) > 1e9 * self._cond_floor if check_rows else None
+        upper -= mean[self._upper_a] * mean[self._upper_c]
+        covs.reshape(n, do * do)[...] = upper[self._full_from_upper].T
         if risky is not None and risky.any():
             covs[risky] = self._centred_cov(X[risky], F[:self._K, risky].T)
         mean += self._y_c[:, None]
@@ -306,8 +321,9 @@ class GMR:
         """Means only, shape (n, d_out)."""
         X = self._check_queries(X)
         means = np.empty((len(X), self._do))
+        quadratic, _ = self._precision_checks(X)
         for a in range(0, len(X), _CHUNK):
-            mean = self._Pm_all @ self._features(X[a:a + _CHUNK], False)
+            mean = self._Pm_all @ self._features(X[a:a + _CHUNK], False, quadratic)
             mean += self._y_c[:, None]
             means[a:a + _CHUNK] = mean.T
         return means

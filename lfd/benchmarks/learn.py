@@ -7,7 +7,7 @@
   initialisation, scikit-learn EM) against scikit-learn's ``GaussianMixture`` with its default k-means
   initialisation, same tolerance (target: no slower).
 
-Every timing is the minimum over repeats, with BLAS and OpenMP limited to one thread for both sides (on a shared 2-core
+Every timing is the minimum over repeats that alternate between the two sides, with BLAS and OpenMP limited to one thread for both sides (on a shared 2-core
 machine a second thread mostly measures contention).
 """
 from __future__ import annotations
@@ -51,6 +51,16 @@ def _best(fn, number: int, repeat: int) -> float:
     return min(timeit.repeat(fn, number=number, repeat=repeat)) / number
 
 
+def _paired(ours, peer, number_ours: int, number_peer: int, repeat: int) -> tuple[float, float]:
+    """Seconds per call of both sides, minimum over ``repeat`` rounds that alternate between them, so that a
+    change in the machine's load hits both alike."""
+    t_ours, t_peer = np.inf, np.inf
+    for _ in range(repeat):
+        t_ours = min(t_ours, timeit.timeit(ours, number=number_ours) / number_ours)
+        t_peer = min(t_peer, timeit.timeit(peer, number=number_peer) / number_peer)
+    return t_ours, t_peer
+
+
 def _gmr_rows(quick: bool) -> list[dict]:
     from gmr import GMM
 
@@ -72,13 +82,13 @@ def _gmr_rows(quick: bool) -> list[dict]:
 
     rep = 3 if quick else 7
     n1 = 200 if quick else 2000
-    t_one = _best(lambda: ours.predict_one(q1), n1, rep)
+    n_peer = max(n1 // 20, 10)
+    t_one, t_peer_one = _paired(lambda: ours.predict_one(q1), lambda: peer.condition([0], q1).to_mvn(), n1,
+                                n_peer, rep)
     t_one_batch_api = _best(lambda: ours.predict(q1), n1, rep)
-    t_peer_one = _best(lambda: peer.condition([0], q1).to_mvn(), max(n1 // 20, 10), rep)
     nb = 3 if quick else 10
-    t_batch = _best(lambda: ours.predict(qn), nb, rep)
+    t_batch, t_peer_batch = _paired(lambda: ours.predict(qn), lambda: peer.predict([0], qn), nb, nb, rep)
     t_batch_mean = _best(lambda: ours.predict_mean(qn), nb, rep)
-    t_peer_batch = _best(lambda: peer.predict([0], qn), nb, rep)
     return [
         dict(benchmark="GMR 1 query, K=10, 1 in, 4 out, with cov", ours="GMR.predict_one", ours_s=t_one,
              peer="gmr GMM.condition().to_mvn()", peer_s=t_peer_one, target=30.0),
@@ -116,8 +126,8 @@ def _em_rows(quick: bool) -> list[dict]:
                     warnings.simplefilter("ignore", ConvergenceWarning)
                     peer.fit(X)
 
-            t_ours += _best(lambda: ours.fit(X, demo_index), 1, rep)
-            t_peer += _best(fit_peer, 1, rep)
+            a, b = _paired(lambda: ours.fit(X, demo_index), fit_peer, 1, 1, rep)
+            t_ours, t_peer = t_ours + a, t_peer + b
             it_ours.append(ours.n_iter_)
             it_peer.append(peer.n_iter_)
             ll_ours.append(ours.log_likelihood_)
@@ -173,5 +183,5 @@ def format_table(rows: list[dict]) -> str:
     notes = [f"  {r['benchmark']}: {r['note']}" for r in rows if r.get("note")]
     if notes:
         out += ["", "notes:"] + notes
-    out.append("(minimum over repeats; BLAS and OpenMP limited to 1 thread for both sides)")
+    out.append("(minimum over repeats alternating between the sides; BLAS and OpenMP at 1 thread for both)")
     return "\n".join(out)
