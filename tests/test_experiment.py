@@ -1,0 +1,259 @@
+"""The sweep runner and the report, on the stand-in notebooks of tests/notebooks_fixtures/ (fast kernels)."""
+from __future__ import annotations
+
+import csv
+import json
+import statistics
+import subprocess
+import sys
+from pathlib import Path
+
+import nbformat
+import numpy as np
+import pytest
+
+from lfd import experiment, record
+from lfd.experiment import SweepError, load_sweep, notebook_parameters, run_sweep, write_report
+
+FIXTURES = Path(__file__).parent / "notebooks_fixtures"
+
+
+@pytest.fixture(scope="module", autouse=True)
+def lfd_kernel(tmp_path_factory):
+    """The project kernel "lfd" (registered by the set-up command); registered in a temporary prefix if missing."""
+    from jupyter_client.kernelspec import KernelSpecManager, NoSuchKernel
+
+    try:
+        KernelSpecManager().get_kernel_spec("lfd")
+        yield
+        return
+    except NoSuchKernel:
+        pass
+    prefix = tmp_path_factory.mktemp("kernel")
+    subprocess.run([sys.executable, "-m", "ipykernel", "install", "--prefix", str(prefix), "--name", "lfd",
+                    "--env", "OMP_NUM_THREADS", "1"], check=True, capture_output=True)
+    mp = pytest.MonkeyPatch()
+    mp.setenv("JUPYTER_PATH", str(prefix / "share" / "jupyter"))
+    yield
+    mp.undo()
+
+
+def write_sweep(path: Path, body: str) -> Path:
+    path.write_text(f"notebooks_dir: {FIXTURES}\n" + body)
+    return path
+
+
+# --------------------------------------------------------------------------------------------- parameters
+def test_notebook_parameters_types_and_defaults():
+    a = notebook_parameters(FIXTURES / "a_data.ipynb")
+    assert list(a) == ["task", "seed", "n_items", "run_dir", "run_name"]
+    assert a["n_items"].default == 3 and a["n_items"].annotation == "int"
+    b = notebook_parameters(FIXTURES / "b_model.ipynb")
+    k = b["n_components"]
+    assert k.default == "auto" and k.annotation == "int | str"
+    assert k.accepts(4) and k.accepts("auto")
+    assert not k.accepts(4.5) and not k.accepts(True) and not k.accepts(None)
+    assert b["fail"].accepts(False) and not b["fail"].accepts(0)
+    assert experiment.Parameter("x", 1.0, (float,), "float").accepts(2)
+
+
+def test_parameters_cell_rules(tmp_path):
+    with pytest.raises(SweepError, match="exactly one cell tagged 'parameters', found 2"):
+        notebook_parameters(FIXTURES / "two_parameter_cells.ipynb")
+    nb = nbformat.v4.new_notebook()
+    cell = nbformat.v4.new_code_cell("import os\nx = os.getcwd()")
+    cell.metadata["tags"] = ["parameters"]
+    nb.cells = [cell]
+    nbformat.write(nb, tmp_path / "bad.ipynb")
+    with pytest.raises(SweepError, match="only plain assignments"):
+        notebook_parameters(tmp_path / "bad.ipynb")
+    cell.source = "x = os.getcwd()"
+    nbformat.write(nb, tmp_path / "bad.ipynb")
+    with pytest.raises(SweepError, match="not a literal"):
+        notebook_parameters(tmp_path / "bad.ipynb")
+
+
+GOOD = """
+notebooks: [a_data, b_model]
+shared: [a_data]
+grid:
+  task: [task1]
+  seed: [0, 1]
+  n_components: [2]
+"""
+
+
+@pytest.mark.parametrize("body, match", [
+    ("notebooks: [a_data, nope]\n", r"field 'notebooks\[1\]': unknown notebook 'nope'"),
+    ("notebooks: [a_data]\nparameters: {n_itemz: 4}\n", "field 'parameters.n_itemz': unknown parameter 'n_itemz'"),
+    ("notebooks: [a_data]\ngrid: {seed: [0, one]}\n", r"field 'grid.seed\[1\]': seed='one' has type str, but "
+                                                      r"a_data declares seed: int"),
+    ("notebooks: [b_model]\ngrid: {n_components: [2.5]}\n", r"n_components: int \| str"),
+    ("notebooks: [b_model]\nparameters: {fail: 1}\n", "fail=1 has type int"),
+    ("notebooks: [a_data]\nparameters: {run_dir: /tmp}\n", "parameter 'run_dir' is set by the runner"),
+    ("notebooks: [a_data]\nrun_name: '../{task}-s{seed}'\n", r"run name '\.\./task1-s0'.* is not a plain folder name"),
+    ("notebooks: [a_data]\ngrid: {task: ['../../etc'], seed: [0]}\n", r"run name '\.\./\.\./etc-s0'"),
+    ("notebooks: [a_data]\nrun_name: '/abs/{seed}'\n", "is not a plain folder name"),
+    ("name: ../outside\nnotebooks: [a_data]\n", r"sweep name '\.\./outside' is not a plain folder name"),
+    ("notebooks: [a_data]\nrun_name: '{task}'\ngrid: {seed: [0, 1]}\n", "gives 'task1' for both"),
+    ("notebooks: [a_data]\ngrid: {task: [nomap]}\n", "no such map file"),
+    ("notebooks: [a_data, b_model]\nshared: [b_model]\n", "field 'shared': must list the first notebooks"),
+    ("notebooks: [a_data]\njobs: 3\n", "field 'jobs': unknown key"),
+    ("notebooks: [a_data]\ngrid: {seed: 3}\n", "field 'grid.seed': must be a non-empty list"),
+    ("notebooks: [a_data]\noverrides: [{when: {seed: 0}}]\n", r"field 'overrides\[0\]'"),
+    ("notebooks: [a_data]\noverrides: [{when: {sed: 0}, set: {}}]\n", r"overrides\[0\].when.sed"),
+    ("notebooks: a_data\n", "field 'notebooks': must be a non-empty list"),
+    ("notebooks: [a_data]\ntimeout: -1\n", "field 'timeout'"),
+    ("notebooks: [a_data\n", "not valid YAML"),
+])
+def test_bad_sweep_files_are_one_line_errors(tmp_path, body, match):
+    path = write_sweep(tmp_path / "bad.yaml", body)
+    with pytest.raises(SweepError, match=match) as info:
+        load_sweep(path, results_root=tmp_path / "results")
+    message = str(info.value)
+    assert "\n" not in message and str(path) in message
+
+
+def test_good_sweep_resolves_runs_and_shares_stages(tmp_path):
+    sweep = load_sweep(write_sweep(tmp_path / "good.yaml", GOOD + "parameters: {n_items: 5}\n"),
+                       results_root=tmp_path / "results")
+    assert sweep.name == "good"
+    assert [r.name for r in sweep.runs] == ["task1-K2-s0", "task1-K2-s1"]
+    assert all(r.parameters["n_items"] == 5 and r.parameters["fail"] is False for r in sweep.runs)
+    # One shared stage per seed: a_data declares seed, not n_components.
+    assert len(sweep.shared_stages) == 2 and len({r.shared_key for r in sweep.runs}) == 2
+    again = load_sweep(tmp_path / "good.yaml", results_root=tmp_path / "results")
+    assert [r.key for r in again.runs] == [r.key for r in sweep.runs]       # keys are reproducible
+    grid_k = load_sweep(write_sweep(tmp_path / "k.yaml", GOOD.replace("[2]", "[2, auto]")),
+                        results_root=tmp_path / "results")
+    assert len(grid_k.runs) == 4 and len(grid_k.shared_stages) == 2          # K does not redo the demos
+
+
+def test_missing_kernel_is_a_clear_error(tmp_path):
+    path = write_sweep(tmp_path / "k.yaml", GOOD + "kernel: no-such-kernel\n")
+    with pytest.raises(SweepError, match="kernel 'no-such-kernel' is not registered.*ipykernel install"):
+        run_sweep(path, results_root=tmp_path / "results", progress=False)
+
+
+# --------------------------------------------------------------------------------------------- end to end
+def _status(run_dir: Path) -> dict:
+    return json.loads((run_dir / "run.json").read_text())
+
+
+def test_code_changes_invalidate_runs_and_stages(tmp_path, monkeypatch):
+    path = write_sweep(tmp_path / "good.yaml", GOOD)
+    monkeypatch.setattr(experiment, "_modules_hash", lambda names: f"v1-{names}")
+    a = load_sweep(path, results_root=tmp_path)
+    monkeypatch.setattr(experiment, "_modules_hash", lambda names: f"v2-{names}")
+    b = load_sweep(path, results_root=tmp_path)
+    assert all(x.key != y.key and x.shared_key != y.shared_key for x, y in zip(a.runs, b.runs))
+    # Only the stage modules enter the shared key: a change elsewhere (control, rollout) keeps the demos.
+    monkeypatch.setattr(experiment, "_modules_hash", lambda names: f"v1-{names}" if names else "v3")
+    c = load_sweep(path, results_root=tmp_path)
+    assert all(x.key != z.key and x.shared_key == z.shared_key for x, z in zip(a.runs, c.runs))
+
+
+def test_sweep_failing_run_resume_and_report(tmp_path, monkeypatch):
+    # Other work on lfd/ while the test runs must not change the runs' keys between the three sweeps.
+    monkeypatch.setattr(experiment, "_modules_hash", lambda names: "fixed")
+    results = tmp_path / "results"
+    sweep_file = write_sweep(tmp_path / "two.yaml", GOOD + "overrides:\n  - when: {seed: 1}\n    set: {fail: true}\n")
+    failed = run_sweep(sweep_file, jobs=2, results_root=results, progress=False)
+    assert failed == 1
+    sweep_dir = results / "two"
+    ok, bad = sweep_dir / "task1-K2-s0", sweep_dir / "task1-K2-s1"
+    assert _status(ok)["status"] == "complete"
+    st = _status(bad)
+    assert st["status"] == "failed"
+    assert st["error"]["notebook"] == "b_model" and st["error"]["ename"] == "RuntimeError"
+    assert "requested failure for seed 1" in st["error"]["evalue"]
+    kept = nbformat.read(bad / "b_model.ipynb", as_version=4)          # the output notebook is kept
+    assert any(o.get("output_type") == "error" for c in kept.cells for o in c.get("outputs", []))
+    assert not list(sweep_dir.glob(".tmp-*")) and not list((sweep_dir / "_cache").glob(".tmp-*"))
+
+    # The shared stage ran once per seed, in the cache; the run folder holds a copy with the run's recording id.
+    caches = sorted(p.name for p in (sweep_dir / "_cache").iterdir())
+    assert len(caches) == 2 and all(p.startswith("task1-s") for p in caches)
+    metrics = json.loads((ok / "metrics.json").read_text())
+    assert set(metrics) == {"a_data", "03_gmm_encoding", "06_generalization"}
+    assert metrics["a_data"]["n_items"] == 3
+    np.testing.assert_array_equal(np.load(ok / "data.npz")["data"].shape, (3, 2))
+    rec = record.read_recording(ok)
+    assert rec.recording_ids == {record.recording_id("two/task1-K2-s0")}
+    assert {"world/demos/raw/0", "controls/recorded/v", "world/rollouts/static/demo/0/pose"} <= set(rec.entities)
+    np.testing.assert_allclose(rec.times("controls/recorded/v"), [0.0, 0.1, 0.2])
+    assert (ok / "figures" / "b_plot.png").is_file()
+    params = json.loads((ok / "parameters.json").read_text())
+    assert params["seed"] == 0 and params["n_components"] == 2 and "run_dir" not in params
+    info = json.loads((sweep_dir / "sweep.json").read_text())
+    assert (info["executed"], info["shared_executed"], info["failed"]) == (2, 2, 1)
+    with open(sweep_dir / "summary.csv") as fh:
+        row, = list(csv.DictReader(fh))
+    assert (row["n_runs"], row["n_failed"]) == ("1", "1")
+
+    # Resume with the failure fixed: the complete run is skipped, the failed one redone, the cache reused;
+    # a left-over temporary folder of an interrupted run never counts and is cleaned up.
+    stale = sweep_dir / ".tmp-task1-K2-s1-interrupted"
+    stale.mkdir()
+    (stale / "run.json").write_text(json.dumps({"status": "complete"}))
+    before = (ok / "run.json").read_text()
+    sweep_file.write_text(sweep_file.read_text().replace("fail: true", "fail: false"))
+    assert run_sweep(sweep_file, jobs=2, results_root=results, progress=False) == 0
+    info = json.loads((sweep_dir / "sweep.json").read_text())
+    assert (info["executed"], info["shared_executed"], info["skipped"]) == (1, 0, 1)
+    assert (ok / "run.json").read_text() == before
+    assert _status(bad)["status"] == "complete" and not stale.exists()
+
+    # A run folder without a complete status (e.g. copied in by hand) is redone.
+    (ok / "run.json").unlink()
+    assert run_sweep(sweep_file, jobs=1, results_root=results, progress=False, report=False) == 0
+    assert json.loads((sweep_dir / "sweep.json").read_text())["executed"] == 1
+    assert _status(ok)["status"] == "complete"
+
+    # The report, checked against the metrics files it was built from.
+    paths = write_report(sweep_dir)
+    assert {p.name for p in paths} == {"summary.csv", "summary.md", "score_vs_k.png", "success_vs_k.png"}
+    runs = [json.loads((d / "metrics.json").read_text()) for d in (ok, bad)]
+    with open(sweep_dir / "summary.csv") as fh:
+        row, = list(csv.DictReader(fh))
+    assert (row["task"], row["n_components"], row["n_runs"], row["n_failed"]) == ("task1", "2", "2", "0")
+    for section, key in (("03_gmm_encoding", "score"), ("06_generalization", "success_rate"),
+                         ("a_data", "mean")):
+        values = [r[section][key] for r in runs]
+        assert float(row[f"{section}.{key}:mean"]) == pytest.approx(statistics.fmean(values), rel=1e-12)
+        assert float(row[f"{section}.{key}:std"]) == pytest.approx(statistics.stdev(values), rel=1e-12)
+    md = (sweep_dir / "summary.md").read_text()
+    mean, std = statistics.fmean(r["03_gmm_encoding"]["score"] for r in runs), \
+        statistics.stdev(r["03_gmm_encoding"]["score"] for r in runs)
+    assert f"| task1 | 2 | 2 | {mean:.3g} ± {std:.2g} |" in md
+    assert "## Where the time goes" in md and "b_model" in md
+
+
+def test_dask_cluster_runs_notebooks_in_one_kernel(tmp_path):
+    """The same sweep on a dask.distributed LocalCluster; without a shared stage both notebooks share a kernel,
+    and b_model checks that nothing of a_data's namespace leaked into it."""
+    from distributed import LocalCluster
+
+    sweep_file = write_sweep(tmp_path / "dask.yaml", "notebooks: [a_data, b_model]\ngrid: {seed: [3]}\n")
+    with LocalCluster(n_workers=1, threads_per_worker=1, processes=True, dashboard_address=None) as cluster:
+        failed = run_sweep(sweep_file, jobs=1, scheduler=cluster.scheduler_address, results_root=tmp_path,
+                           progress=False, report=False)
+    assert failed == 0
+    run = tmp_path / "dask" / "s3"
+    st = _status(run)
+    assert st["status"] == "complete", st["error"]
+    assert set(st["timing"]["notebooks"]) == {"a_data", "b_model"}
+    assert "dask" in json.loads((tmp_path / "dask" / "sweep.json").read_text())["executor"]
+    assert record.read_recording(run).recording_ids == {record.recording_id("dask/s3")}
+
+
+# --------------------------------------------------------------------------------------------- helpers
+def test_metrics_helpers(tmp_path):
+    experiment.update_metrics(tmp_path, "a", {"x": np.float64(1.5), "k": np.int64(3), "v": np.arange(3),
+                                              "nan": float("nan"), "flag": np.bool_(True)})
+    experiment.update_metrics(tmp_path, "b", {"y": 2})
+    data = json.loads((tmp_path / "metrics.json").read_text())        # strict JSON: NaN became null
+    assert data == {"a": {"x": 1.5, "k": 3, "v": [0, 1, 2], "nan": None, "flag": True}, "b": {"y": 2}}
+    with pytest.raises(FileNotFoundError, match="run notebook 02_preprocessing first"):
+        experiment.require_file(tmp_path, "processed.npz", "02_preprocessing")
+    assert experiment.run_directory(str(tmp_path / "r")).is_dir()
