@@ -1,0 +1,37 @@
+# The default sweep, the README's main command: `lfd sweep params/paper.yaml` (results/paper/).
+# Both tasks, seeds 0-2, K in {auto, 4, 6, 8, 10}: 30 runs. Demonstrations and preprocessing (01, 02) depend only
+# on the task and seed, so they run once per (task, seed) under results/paper/_cache/ and every K reuses them.
+name: paper
+notebooks: [01_demonstrations, 02_preprocessing, 03_gmm_encoding, 04_gmr_retrieval, 05_control_policy,
+            06_generalization]
+shared: [01_demonstrations, 02_preprocessing]
+kernel: lfd              # registered by the set-up command (python -m ipykernel install --sys-prefix --name lfd)
+timeout: 900             # s per cell
+reuse_kernel: true       # one kernel per run; its namespace is reset between notebooks
+run_name: "{task}-K{n_components}-s{seed}"
+parameters:
+  n_demos: 10            # training demonstrations per (task, seed)
+  n_heldout: 3           # held-out demonstrations for the GMR error
+  n_samples: 100         # samples per processed demo
+  method: cv             # K selection for "auto": held-out GMR reconstruction error
+  k_min: 2
+  k_max: 12
+  n_folds: 5
+  n_starts: 10           # closed-loop starts in the demo region ...
+  n_wide: 10             # ... in the wider region around it ...
+  n_moving: 5            # ... and with the moving obstacle
+grid:
+  # Runs start in this order (axis by axis, the first axis slowest): the paper's K first, whose full evaluation
+  # (below) is the longest, so that no long run starts last and leaves a worker idle. Re-runs start with the
+  # runs that took longest last time. The report sorts by task and K whatever the order here.
+  n_components: [10, 6, auto, 8, 4]
+  task: [task1, task2]
+  seed: [0, 1, 2]
+overrides:
+  # The paper's K (6 for task 1, 10 for task 2) gets the full evaluation: 50 + 50 new starts and 10 with the
+  # moving obstacle. The other K get 10 + 10 + 5, which keeps the sweep within 10 minutes on 2 cores; their
+  # success rates are therefore coarser (steps of 10 %).
+  - when: {task: task1, n_components: 6}
+    set: {n_starts: 50, n_wide: 50, n_moving: 10}
+  - when: {task: task2, n_components: 10}
+    set: {n_starts: 50, n_wide: 50, n_moving: 10}

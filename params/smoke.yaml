@@ -1,0 +1,22 @@
+# A tiny sweep for the tests and a quick check of the set-up: `lfd sweep params/smoke.yaml` (about a minute).
+# One task and seed, K in {auto, 2}: every notebook runs with few demos, small K and few rollouts.
+name: smoke
+notebooks: [01_demonstrations, 02_preprocessing, 03_gmm_encoding, 04_gmr_retrieval, 05_control_policy,
+            06_generalization]
+shared: [01_demonstrations, 02_preprocessing]
+kernel: lfd
+timeout: 300
+parameters:
+  n_demos: 4
+  n_heldout: 1
+  n_samples: 40
+  k_min: 2
+  k_max: 3
+  n_folds: 2
+  n_starts: 1
+  n_wide: 1
+  n_moving: 1
+grid:
+  task: [task1]
+  seed: [0]
+  n_components: [auto, 2]
