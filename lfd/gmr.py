@@ -25,7 +25,6 @@ component means spread by much less than their size for the second); there the c
 from __future__ import annotations
 
 import math
-from typing import Iterable, Sequence
 
 import numpy as np
 
