@@ -12,6 +12,7 @@ out whole demonstrations: held-out log-likelihood and held-out reconstruction er
 """
 from __future__ import annotations
 
+import functools
 import math
 import os
 import warnings
@@ -19,6 +20,7 @@ from dataclasses import dataclass, field
 from typing import Iterable, Sequence
 
 import numpy as np
+from threadpoolctl import threadpool_limits
 from scipy.linalg import solve_triangular
 from scipy.special import logsumexp
 from sklearn.exceptions import ConvergenceWarning
@@ -378,7 +380,7 @@ class GMMEstimator:
             prec = inv_chol.transpose(0, 2, 1) @ inv_chol
             gm_kwargs.update(weights_init=w0, means_init=m0, precisions_init=0.5 * (prec + prec.transpose(0, 2, 1)))
         gm = GaussianMixture(**gm_kwargs)
-        with warnings.catch_warnings():
+        with warnings.catch_warnings(), threadpool_limits(limits=1):
             # Not converging within max_iter is reported through converged_, not as a warning per fit.
             warnings.simplefilter("ignore", ConvergenceWarning)
             gm.fit(X)
@@ -479,6 +481,20 @@ def _apply_rule(loss: np.ndarray, se: np.ndarray, k_values: np.ndarray, rule: st
     return int(k_values[ok[np.argmin(k_values[ok])]])
 
 
+def _single_threaded(func):
+    """Run ``func`` with BLAS/OpenMP limited to one thread.
+
+    Threads only cost on matrices of this size (N x D with D <= 10): with two busy cores, oversubscribed BLAS made
+    model selection 10-20x slower. Parallelism belongs to the sweep's processes instead.
+    """
+    @functools.wraps(func)
+    def wrapper(*args, **kwargs):
+        with threadpool_limits(limits=1):
+            return func(*args, **kwargs)
+    return wrapper
+
+
+@_single_threaded
 def select_n_components(data: DataMatrix, k_values: Iterable[int] = range(1, 16), *, method: str = "cv",
                         n_folds: int | None = None, rule: str | None = None, tolerance: float = 0.02,
                         inputs: Sequence[str] = ("t",), target: Sequence[str] = ("position",),
