@@ -39,7 +39,6 @@ a Dask cluster when ``scheduler`` is given (the workers must see the same file s
 from __future__ import annotations
 
 import ast
-import copy
 import hashlib
 import io
 import itertools
@@ -82,6 +81,9 @@ _NAME_RE = re.compile(r"^[A-Za-z0-9][A-Za-z0-9_.+=-]*$")
 _SWEEP_KEYS = {"name", "notebooks", "notebooks_dir", "shared", "kernel", "timeout", "reuse_kernel", "run_name",
                "parameters", "grid", "overrides"}
 _ENGINE_NAME = "lfd-shared-kernel"
+# Read once at import (setting and restoring it later would race with other threads creating files).
+_UMASK = os.umask(0o022)
+os.umask(_UMASK)
 
 
 class SweepError(ValueError):
@@ -490,6 +492,13 @@ def _is_complete(path: Path, key: str) -> bool:
     return bool(st) and st.get("status") == "complete" and st.get("key") == key
 
 
+def _make_tmp_dir(final: Path) -> Path:
+    tmp = Path(tempfile.mkdtemp(prefix=f"{_TMP_PREFIX}{final.name}-", dir=final.parent))
+    # mkdtemp makes the folder private (0700); once renamed it is an ordinary results folder.
+    os.chmod(tmp, 0o777 & ~_UMASK)
+    return tmp
+
+
 def _replace_dir(tmp: Path, final: Path) -> None:
     """Move a finished temporary folder into place, replacing an older (failed or stale) one."""
     old = None
@@ -612,7 +621,7 @@ def _execute_job(job: dict) -> dict:
     t_start = time.perf_counter()
     final = Path(job["final_dir"])
     final.parent.mkdir(parents=True, exist_ok=True)
-    tmp = Path(tempfile.mkdtemp(prefix=f"{_TMP_PREFIX}{final.name}-", dir=final.parent))
+    tmp = _make_tmp_dir(final)
     timing: dict = {"notebooks": {}}
     error = None
     kernel = None
@@ -665,7 +674,7 @@ def _execute_job(job: dict) -> dict:
 
 def _write_failed(final: Path, job: dict, error: dict) -> dict:
     """Mark a run failed without executing it (its shared stage failed)."""
-    tmp = Path(tempfile.mkdtemp(prefix=f"{_TMP_PREFIX}{final.name}-", dir=final.parent))
+    tmp = _make_tmp_dir(final)
     status = {"status": "failed", "kind": job["kind"], "name": final.name, "label": job["label"], "key": job["key"],
               "shared": job.get("shared_name"), "error": error, "timing": {"notebooks": {}, "total": 0.0},
               "kernel": job["kernel"], "reuse_kernel": job["reuse_kernel"],
@@ -867,9 +876,12 @@ def run_sweep(sweep_file: str | os.PathLike, *, jobs: int = 2, scheduler=None,
                         failed.append(res)
                     bar.update(1)
                 bar.set_postfix(failed=len(failed), refresh=False)
-    except BaseException:
+    except BaseException as exc:
         executor.close(cancel=True)
         bar.close()
+        if isinstance(exc, KeyboardInterrupt):
+            # Runs in flight stay in their temporary folders, which never count as complete.
+            print(f"sweep {sweep.name} interrupted; run the same command again to resume", file=sys.stderr)
         raise
     executor.close()
     bar.close()
