@@ -16,7 +16,7 @@ parameters:
   method: cv             # K selection for "auto": held-out GMR reconstruction error
   k_min: 2
   k_max: 12
-  n_folds: 5
+  n_folds: 10            # leave one demonstration out
   n_starts: 10           # closed-loop starts in the demo region ...
   n_wide: 10             # ... in the wider region around it ...
   n_moving: 5            # ... and with the moving obstacle
