@@ -16,7 +16,8 @@ $(STAMP): pyproject.toml
 	test -x $(PY) || $(PYTHON) -m venv $(VENV)
 	$(PY) -m pip install --quiet --upgrade pip
 	$(PY) -m pip install --quiet -e '.[test]'
-	$(PY) -m ipykernel install --sys-prefix --name lfd --display-name "Python (lfd)" >/dev/null
+	$(PY) -m ipykernel install --sys-prefix --name lfd --display-name "Python (lfd)" \
+	    --env OMP_NUM_THREADS 1 --env OPENBLAS_NUM_THREADS 1 --env MKL_NUM_THREADS 1 >/dev/null
 	touch $(STAMP)
 
 # The main job: every notebook over both tasks, seeds 0-2 and K in {auto, 4, 6, 8, 10}, then the results table.

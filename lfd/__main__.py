@@ -164,6 +164,9 @@ def main(argv: list[str] | None = None) -> int:
     from lfd.maps import MapError
     try:
         return args.func(args)
+    except KeyboardInterrupt:
+        print(f"lfd {args.command}: interrupted", file=sys.stderr)
+        return 130
     except (MapError, LfdFileError, ValueError, FileNotFoundError) as exc:
         # One line for the user's mistakes; genuine bugs (other exceptions) keep their traceback.
         print(f"lfd {args.command}: error: {exc}", file=sys.stderr)

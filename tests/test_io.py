@@ -1,4 +1,6 @@
 """Demo files: round trip, and every corrupt or wrong file refused with a clear error, never unpickled."""
+import os
+
 import numpy as np
 import pytest
 
@@ -30,6 +32,9 @@ def test_round_trip_is_exact(tmp_path):
         loaded[0]["speed"]
     assert len(SAMPLE_FIELDS) == 10 and COMMAND_FIELDS == ("t", "v", "omega")
     assert not list(tmp_path.glob("*.tmp*")), "temporary files left behind"
+    mask = os.umask(0)
+    os.umask(mask)
+    assert path.stat().st_mode & 0o777 == 0o666 & ~mask
 
 
 def test_refuses_nan_empty_and_bad_shapes(tmp_path):
