@@ -6,6 +6,7 @@ anything is returned.
 """
 from __future__ import annotations
 
+import io
 import json
 import os
 import tempfile
@@ -145,19 +146,9 @@ def atomic_write_npz(path: str | os.PathLike, schema: str, arrays: dict[str, np.
         payload[key] = arr
     payload["__schema__"] = np.array(schema)
     payload["__meta__"] = np.array(json.dumps(meta or {}, sort_keys=True))
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp.npz", dir=path.parent)
-    os.close(fd)
-    try:
-        np.savez_compressed(tmp, **payload)
-        os.chmod(tmp, _umask_mode())
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
-    _fsync_dir(path.parent)
-    return path
+    buffer = io.BytesIO()
+    np.savez_compressed(buffer, **payload)
+    return atomic_write_bytes(path, buffer.getvalue())
 
 
 def read_npz(path: str | os.PathLike, schema: str) -> tuple[dict[str, np.ndarray], dict]:

@@ -4,8 +4,6 @@ from __future__ import annotations
 import csv
 import json
 import statistics
-import subprocess
-import sys
 from pathlib import Path
 
 import nbformat
@@ -15,27 +13,9 @@ import pytest
 from lfd import experiment, record
 from lfd.experiment import SweepError, load_sweep, notebook_parameters, run_sweep, write_report
 
+pytestmark = pytest.mark.usefixtures("lfd_kernel")
+
 FIXTURES = Path(__file__).parent / "notebooks_fixtures"
-
-
-@pytest.fixture(scope="module", autouse=True)
-def lfd_kernel(tmp_path_factory):
-    """The project kernel "lfd" (registered by the set-up command); registered in a temporary prefix if missing."""
-    from jupyter_client.kernelspec import KernelSpecManager, NoSuchKernel
-
-    try:
-        KernelSpecManager().get_kernel_spec("lfd")
-        yield
-        return
-    except NoSuchKernel:
-        pass
-    prefix = tmp_path_factory.mktemp("kernel")
-    subprocess.run([sys.executable, "-m", "ipykernel", "install", "--prefix", str(prefix), "--name", "lfd",
-                    "--env", "OMP_NUM_THREADS", "1"], check=True, capture_output=True)
-    mp = pytest.MonkeyPatch()
-    mp.setenv("JUPYTER_PATH", str(prefix / "share" / "jupyter"))
-    yield
-    mp.undo()
 
 
 def write_sweep(path: Path, body: str) -> Path:

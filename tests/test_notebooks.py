@@ -4,8 +4,6 @@ from __future__ import annotations
 import csv
 import json
 import logging
-import subprocess
-import sys
 from pathlib import Path
 
 import nbformat
@@ -13,6 +11,8 @@ import pytest
 
 from lfd import experiment, record
 from lfd.experiment import load_sweep, notebook_parameters, run_sweep
+
+pytestmark = pytest.mark.usefixtures("lfd_kernel")
 
 ROOT = Path(__file__).resolve().parent.parent
 NOTEBOOKS = ["01_demonstrations", "02_preprocessing", "03_gmm_encoding", "04_gmr_retrieval", "05_control_policy",
@@ -27,26 +27,6 @@ METRIC_KEYS = {
     "06_generalization": {"success_rate", "wide_success_rate", "moving_success_rate", "min_clearance",
                           "path_length"},
 }
-
-
-@pytest.fixture(scope="module", autouse=True)
-def lfd_kernel(tmp_path_factory):
-    """The project kernel "lfd" (registered by the set-up command); registered in a temporary prefix if missing."""
-    from jupyter_client.kernelspec import KernelSpecManager, NoSuchKernel
-
-    try:
-        KernelSpecManager().get_kernel_spec("lfd")
-        yield
-        return
-    except NoSuchKernel:
-        pass
-    prefix = tmp_path_factory.mktemp("kernel")
-    subprocess.run([sys.executable, "-m", "ipykernel", "install", "--prefix", str(prefix), "--name", "lfd",
-                    "--env", "OMP_NUM_THREADS", "1"], check=True, capture_output=True)
-    mp = pytest.MonkeyPatch()
-    mp.setenv("JUPYTER_PATH", str(prefix / "share" / "jupyter"))
-    yield
-    mp.undo()
 
 
 @pytest.mark.parametrize("name", NOTEBOOKS)

@@ -1,0 +1,25 @@
+"""Fixtures shared by the test modules."""
+import subprocess
+import sys
+
+import pytest
+
+
+@pytest.fixture(scope="session")
+def lfd_kernel(tmp_path_factory):
+    """The project kernel "lfd" (registered by the set-up command); registered in a temporary prefix if missing."""
+    from jupyter_client.kernelspec import KernelSpecManager, NoSuchKernel
+
+    try:
+        KernelSpecManager().get_kernel_spec("lfd")
+        yield
+        return
+    except NoSuchKernel:
+        pass
+    prefix = tmp_path_factory.mktemp("kernel")
+    subprocess.run([sys.executable, "-m", "ipykernel", "install", "--prefix", str(prefix), "--name", "lfd",
+                    "--env", "OMP_NUM_THREADS", "1"], check=True, capture_output=True)
+    mp = pytest.MonkeyPatch()
+    mp.setenv("JUPYTER_PATH", str(prefix / "share" / "jupyter"))
+    yield
+    mp.undo()
