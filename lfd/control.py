@@ -41,6 +41,7 @@ direction of ``u``, ``ω = k_θ e``, with ``e`` the heading error; both clipped 
 """
 from __future__ import annotations
 
+import math
 from typing import NamedTuple, Sequence
 
 import numpy as np
@@ -196,3 +197,582 @@ def integrate_unicycle(pose: np.ndarray, v: np.ndarray, omega: np.ndarray, dt: f
     xy = pose[:2] + np.column_stack([np.concatenate(([0.0], np.cumsum(dx))),
                                      np.concatenate(([0.0], np.cumsum(dy)))])
     return np.column_stack([xy, wrap_angle(theta)])
+
+
+# ---------------------------------------------------------------------------------------------------------------
+# The same law on Python floats, for the control loop
+
+def _inv2(p: float, q: float, r: float, jitter: float = 1e-9) -> tuple[float, float, float]:
+    """(w11, w12, w22) of the inverse of [[p, q], [q, r]], regularised as :func:`precision` does."""
+    j = jitter * max(0.5 * (p + r), 1e-12)
+    p += j
+    r += j
+    det = p * r - q * q
+    return r / det, -q / det, p / det
+
+
+class _Fusion:
+    """Accumulates A = Σ JᵀWJ and b = Σ JᵀW(ξ̂ − c) of :func:`fuse` in floats.
+
+    At one query per command period the 2 × 2 algebra is a few dozen float operations; as numpy arrays of
+    shape (2,) and (2, 2) each would cost a microsecond or more of call overhead (see ``lfd bench control``).
+    ``tests/test_control.py`` checks it against :func:`fuse`.
+    """
+
+    __slots__ = ("a", "b", "c", "u", "v")
+
+    def __init__(self):
+        self.a = self.b = self.c = self.u = self.v = 0.0
+
+    def add_isotropic(self, alpha: float, w: tuple[float, float, float], target, offset=(0.0, 0.0)) -> None:
+        """A term with J = alpha I and precision w = (w11, w12, w22)."""
+        w11, w12, w22 = w
+        e1 = target[0] - offset[0]
+        e2 = target[1] - offset[1]
+        a2 = alpha * alpha
+        self.a += a2 * w11
+        self.b += a2 * w12
+        self.c += a2 * w22
+        self.u += alpha * (w11 * e1 + w12 * e2)
+        self.v += alpha * (w12 * e1 + w22 * e2)
+
+    def add_row(self, n1: float, n2: float, w: float, target: float, offset: float) -> None:
+        """A scalar term with J = (n1, n2) and precision w."""
+        e = w * (target - offset)
+        self.a += w * n1 * n1
+        self.b += w * n1 * n2
+        self.c += w * n2 * n2
+        self.u += n1 * e
+        self.v += n2 * e
+
+    def solve(self) -> tuple[float, float]:
+        det = self.a * self.c - self.b * self.b
+        return (self.c * self.u - self.b * self.v) / det, (self.a * self.v - self.b * self.u) / det
+
+
+def _unicycle(u1: float, u2: float, theta: float, v_max: float, omega_max: float, k_heading: float,
+              min_speed: float = 1e-3) -> tuple[float, float]:
+    """:func:`unicycle_command` for one velocity, in floats."""
+    speed = math.hypot(u1, u2)
+    if speed < min_speed:
+        return 0.0, 0.0
+    err = (math.atan2(u2, u1) - theta + math.pi) % (2 * math.pi) - math.pi
+    v = min(max(speed * math.cos(err), 0.0), v_max)
+    return v, min(max(k_heading * err, -omega_max), omega_max)
+
+
+# ---------------------------------------------------------------------------------------------------------------
+# Policies
+
+def _gmr(mixture, inputs, outputs):
+    from lfd.gmr import GMR  # the learning core; imported late so the control law works on plain arrays alone
+    return GMR(mixture, inputs=inputs, outputs=outputs)
+
+
+def _output_slices(gmr, variables: Sequence[str]) -> dict[str, slice]:
+    out = {}
+    for var in variables:
+        idx = gmr.output_slice(var)
+        out[var] = slice(idx[0], idx[-1] + 1)
+    return out
+
+
+def mixture_duration(mixture) -> float:
+    """Length T [s] of the common time axis a time-based mixture was fitted on.
+
+    ``mixture.info["duration"]`` when the fit recorded it; otherwise from the data: the processed demos sample t
+    uniformly on [0, T], so the mixture's mean of t is T / 2.
+    """
+    info = getattr(mixture, "info", None) or {}
+    if info.get("duration"):
+        return float(info["duration"])
+    cols = list(mixture.columns)
+    if "t" not in cols:
+        raise ValueError(f"the mixture has no time column (columns {tuple(cols)})")
+    k = cols.index("t")
+    return float(2.0 * np.dot(mixture.weights, mixture.means[:, k]))
+
+
+class _Policy:
+    """Shared parts: robot limits, the unicycle mapping, and what the last command was made of."""
+
+    def __init__(self, goal, *, command_period: float, horizon: float, v_max: float, omega_max: float,
+                 k_heading: float):
+        self.goal = np.asarray(goal, dtype=float)
+        if self.goal.shape != (2,):
+            raise ValueError(f"goal must be (x, y), got {self.goal.tolist()}")
+        for name, value in (("command_period", command_period), ("horizon", horizon), ("v_max", v_max),
+                            ("omega_max", omega_max), ("k_heading", k_heading)):
+            if not np.isfinite(value) or value <= 0:
+                raise ValueError(f"{name} must be positive, got {value!r}")
+        self.command_period = float(command_period)
+        self.horizon = float(horizon)
+        self.v_max = float(v_max)
+        self.omega_max = float(omega_max)
+        self.k_heading = float(k_heading)
+        self.last_: dict = {}
+
+    @classmethod
+    def for_map(cls, mixture, map, **kwargs):
+        """The policy with the goal, command period and robot limits of ``map`` (an :class:`lfd.maps.Map`)."""
+        kwargs.setdefault("command_period", 1.0 / map.command_rate)
+        kwargs.setdefault("v_max", map.robot.v_max)
+        kwargs.setdefault("omega_max", map.robot.omega_max)
+        return cls(mixture, map.goal, **kwargs)
+
+
+
+class TimeDrivenPolicy(_Policy):
+    """The paper's policy: GMR on time gives position, velocity, goal-delta (and obstacle-distance) targets, fused
+    by :func:`fuse` at every command step.
+
+    Parameters
+    ----------
+    mixture : lfd.gmm.Mixture
+        A GMM over ``t`` and at least ``position`` and ``velocity``.
+    goal : array-like (2,)
+        Goal position [m].
+    command_period : float
+        Seconds between commands.
+    horizon : float
+        Look-ahead h [s] of the position and goal constraints (see the module docstring); ``command_period``
+        gives the paper's literal law.
+    variables : sequence of str
+        Which GMR outputs enter the metric; any of "position", "velocity", "goal_delta", "obstacle_distance"
+        present in the mixture.
+    phase : {"progress", "clock"}
+        "clock": GMR is queried at the time since the start. "progress": the query time (phase) advances with
+        the clock only as fast as the robot keeps up with the retrieved path: ``ds/dt = 1 / (1 + lag / lag_scale)``
+        with ``lag`` [m] how far the robot is behind the retrieved position along the retrieved velocity, and
+        ``ds/dt = min(1 + |lag| / lag_scale, max_rate)`` when it is ahead. A robot that starts facing away, or is
+        held up, then does not see its targets run ahead and cut corners; one that starts further along the
+        demonstrated paths does not wait for the clock while the velocity target still points backward.
+    lag_scale : float
+        [m], see ``phase``.
+    max_rate : float
+        Fastest phase rate, see ``phase``.
+    obstacle_sigmas, obstacle_weight, obstacle_noise : float
+        The obstacle-distance term is one-sided: it acts only when the sensed distance is below
+        ``d̂ − obstacle_sigmas · σ``, closer than nearly all demonstrations were at that time, and then asks for
+        that floor with precision ``obstacle_weight / σ²``: it pushes away, never pulls closer. (An equality
+        target would pull the robot toward obstacles whenever it is farther from them than the average demo.)
+        ``σ² = σ̂² + obstacle_noise²``: the sensed distance is the shortest range of a 57° scan, so it depends on
+        the heading as much as on the position, and where all demonstrations arrive alike (at the goal) σ̂ is
+        millimetres; without the floor a robot arriving at another heading would be held off the goal.
+    v_max, omega_max, k_heading
+        See :func:`unicycle_command`.
+    duration : float, optional
+        Length [s] of the mixture's time axis; default :func:`mixture_duration`.
+    """
+
+    def __init__(self, mixture, goal, *, command_period: float = 0.05, horizon: float = 1.0,
+                 variables: Sequence[str] = ("position", "velocity", "goal_delta", "obstacle_distance"),
+                 phase: str = "progress", lag_scale: float = 0.3, max_rate: float = 3.0,
+                 obstacle_sigmas: float = 2.0, obstacle_weight: float = 20.0, obstacle_noise: float = 0.15,
+                 v_max: float = 0.7, omega_max: float = np.pi, k_heading: float = 4.0,
+                 duration: float | None = None, retrieval: str = "precomputed", grid_step: float = 0.01):
+        super().__init__(goal, command_period=command_period, horizon=horizon, v_max=v_max, omega_max=omega_max,
+                         k_heading=k_heading)
+        if retrieval not in ("precomputed", "live"):
+            raise ValueError(f"retrieval must be 'precomputed' or 'live', got {retrieval!r}")
+        if phase not in ("progress", "clock"):
+            raise ValueError(f"phase must be 'progress' or 'clock', got {phase!r}")
+        known = ("position", "velocity", "goal_delta", "obstacle_distance")
+        variables = tuple(v for v in known if v in tuple(variables))
+        bad = [v for v in variables if v not in known]
+        if bad or not variables:
+            raise ValueError(f"variables must be among {known}, got {bad or variables}")
+        # Phase and lag need the retrieved position and velocity even when the metric leaves one out.
+        outputs = tuple(v for v in known if v in variables or v in ("position", "velocity"))
+        self.variables = variables
+        self.phase_mode = phase
+        self.lag_scale = float(lag_scale)
+        self.max_rate = float(max_rate)
+        self.obstacle_sigmas = float(obstacle_sigmas)
+        self.obstacle_weight = float(obstacle_weight)
+        self.obstacle_noise = float(obstacle_noise)
+        self.gmr = _gmr(mixture, ("t",), outputs)
+        self._slices = _output_slices(self.gmr, outputs)
+        self.duration = float(mixture_duration(mixture) if duration is None else duration)
+        self.retrieval = retrieval
+        self._d_out = len(self.gmr.output_columns)
+        if retrieval == "precomputed":
+            # GMR on time does not depend on the robot: the retrieved means and covariances (the paper's "general
+            # trajectory") are computed once on a fine grid and interpolated linearly in the loop.
+            n = max(int(math.ceil(self.duration / grid_step)), 1) + 1
+            grid = np.linspace(0.0, self.duration, n)
+            means, covs = self.gmr.predict(grid[:, None])
+            self._grid_step = self.duration / (n - 1) if n > 1 else 1.0
+            self._table = np.hstack([means, covs.reshape(n, -1)])
+        self.reset()
+
+    def retrieve(self, s) -> tuple[np.ndarray, np.ndarray]:
+        """GMR means (n, d_out) and covariances (n, d_out, d_out) at phases s (n,) [s], clipped to [0, T]."""
+        s = np.clip(np.atleast_1d(np.asarray(s, dtype=float)), 0.0, self.duration)
+        if self.retrieval == "live":
+            return self.gmr.predict(s[:, None])
+        x = s / self._grid_step
+        i = np.minimum(x.astype(int), len(self._table) - 2) if len(self._table) > 1 else np.zeros(len(s), int)
+        f = (x - i)[:, None]
+        rows = self._table[i] * (1.0 - f) + self._table[np.minimum(i + 1, len(self._table) - 1)] * f
+        d = self._d_out
+        return rows[:, :d], rows[:, d:].reshape(len(s), d, d)
+
+    def reset(self, start=None) -> None:
+        """Start a new episode: phase 0."""
+        self.phase_ = 0.0
+        self.last_ = {}
+
+    def command(self, t: float, odometry: np.ndarray, obstacle_distance: float = np.inf,
+                obstacle_bearing: float = 0.0) -> tuple[float, float]:
+        """(v [m/s], ω [rad/s]) for the robot's sensed state at time ``t`` [s] since the start.
+
+        Parameters
+        ----------
+        odometry : array (5,)
+            x, y [m], theta [rad], v [m/s], ω [rad/s] as sensed.
+        obstacle_distance, obstacle_bearing : float
+            Shortest depth range [m] and its bearing [rad, robot frame]; ``inf`` for nothing sensed.
+        """
+        x1, x2, theta = float(odometry[0]), float(odometry[1]), float(odometry[2])
+        if self.phase_mode == "clock":
+            self.phase_ = float(t)
+        s = min(self.phase_, self.duration)
+        h = self.horizon
+        means, covs = self.retrieve([s, s + h / 2, s + h])
+        m = means.tolist()
+        c = covs.tolist()
+        sl = self._slices
+
+        def mean2(row, var):
+            i = sl[var].start
+            return m[row][i], m[row][i + 1]
+
+        def cov2(row, var):
+            i = sl[var].start
+            return c[row][i][i], c[row][i][i + 1], c[row][i + 1][i + 1]
+
+        # How well the robot keeps up with the retrieved path sets the phase rate ds/dt.
+        p1, p2 = mean2(0, "position")
+        v1, v2 = mean2(0, "velocity")
+        speed = math.hypot(v1, v2)
+        lag = ((p1 - x1) * v1 + (p2 - x2) * v2) / speed if speed > 1e-6 else 0.0
+        if self.phase_mode == "clock":
+            rate = 1.0
+        elif lag >= 0:
+            rate = 1.0 / (1.0 + lag / self.lag_scale)
+        else:
+            rate = min(1.0 - lag / self.lag_scale, self.max_rate)
+
+        fusion = _Fusion()
+        if "position" in self.variables:
+            fusion.add_isotropic(1.0, _inv2(*cov2(2, "position")), mean2(2, "position"))
+        if "velocity" in self.variables:
+            # On the warped clock the retrieved path moves at (ds/dt) dp̂/ds: a robot held up is asked to wait,
+            # not to rush (never faster than demonstrated, though). J = I/h, c = −x_t/h.
+            k = min(rate, 1.0)
+            w1, w2 = mean2(1, "velocity")
+            fusion.add_isotropic(1.0 / h, _inv2(*cov2(1, "velocity")), (k * w1, k * w2), (-x1 / h, -x2 / h))
+        if "goal_delta" in self.variables:
+            g1, g2 = self.goal.tolist()
+            fusion.add_isotropic(-1.0, _inv2(*cov2(2, "goal_delta")), mean2(2, "goal_delta"), (g1, g2))
+        obstacle_active = False
+        if "obstacle_distance" in self.variables and math.isfinite(obstacle_distance):
+            i = sl["obstacle_distance"].start
+            var = c[2][i][i] + self.obstacle_noise ** 2
+            floor = m[2][i] - self.obstacle_sigmas * math.sqrt(var)
+            if obstacle_distance < floor:
+                obstacle_active = True
+                # Linearised about the sensed distance: d(x) ≈ d_t + nᵀ(x − x_t), n pointing away from the
+                # nearest scan point.
+                a = theta + obstacle_bearing
+                n1, n2 = -math.cos(a), -math.sin(a)
+                fusion.add_row(n1, n2, self.obstacle_weight / var, floor, obstacle_distance - n1 * x1 - n2 * x2)
+        xs1, xs2 = fusion.solve()
+        u1, u2 = (xs1 - x1) / h, (xs2 - x2) / h
+        v, w = _unicycle(u1, u2, theta, self.v_max, self.omega_max, self.k_heading)
+        if self.phase_mode == "progress":
+            self.phase_ = min(self.phase_ + rate * self.command_period, self.duration)
+        self.last_ = dict(phase=s, target=(xs1, xs2), u=(u1, u2), lag=lag, rate=rate,
+                          obstacle_active=obstacle_active)
+        return v, w
+
+
+class _PositionMarginal:
+    """The mixture's marginal over position (from its ``x, y`` or its ``goal_dx, goal_dy`` columns)."""
+
+    def __init__(self, weights, means, covariances):
+        self.log_w = np.log(np.maximum(weights, 1e-300))
+        self.means = means
+        self.prec = np.linalg.inv(covariances)
+        self.prec_means = np.einsum("kij,kj->ki", self.prec, means)
+        self.log_norm = -0.5 * np.linalg.slogdet(covariances)[1]
+        self.goal_component = 0
+
+    def responsibilities(self, x: np.ndarray) -> np.ndarray:
+        d = x - self.means
+        logp = self.log_w + self.log_norm - 0.5 * np.einsum("ki,kij,kj->k", d, self.prec, d)
+        h = np.exp(logp - logp.max())
+        return h / h.sum()
+
+    def mean_shift(self, x: np.ndarray, h: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+        """Mean-shift target (2,) and its precision (2, 2) at position x (2,), over responsibilities h (K,)."""
+        if h is None:
+            h = self.responsibilities(x)
+        A = np.einsum("k,kij->ij", h, self.prec)
+        return np.linalg.solve(A, h @ self.prec_means), A
+
+
+def _position_marginal(mixture, goal) -> _PositionMarginal:
+    cols = list(mixture.columns)
+    if "x" in cols and "y" in cols:
+        idx, sign, offset = [cols.index("x"), cols.index("y")], 1.0, np.zeros(2)
+    elif "goal_dx" in cols and "goal_dy" in cols:
+        # goal delta = g − x: the same Gaussian, mirrored and shifted
+        idx, sign, offset = [cols.index("goal_dx"), cols.index("goal_dy")], -1.0, np.asarray(goal, float)
+    else:
+        raise ValueError(f"the tube term needs position or goal-delta columns, mixture has {tuple(cols)}")
+    means = offset + sign * mixture.means[:, idx]
+    covs = mixture.covariances[:, idx][:, :, idx]
+    marginal = _PositionMarginal(np.asarray(mixture.weights), means, covs)
+    marginal.goal_component = int(np.argmin(np.linalg.norm(means - np.asarray(goal, float), axis=1)))
+    return marginal
+
+
+def _widen_inputs(mixture, inputs: Sequence[str], floor: float):
+    """A copy of the mixture with ``floor²`` added to the variances of the input columns."""
+    if floor == 0:
+        return mixture
+    from lfd.preprocess import VARIABLES
+    cols = list(mixture.columns)
+    idx = [cols.index(c) for var in inputs for c in VARIABLES[var] if c in cols]
+    covs = np.array(mixture.covariances, dtype=float)
+    covs[:, idx, idx] += floor ** 2
+    return type(mixture)(mixture.weights, mixture.means, covs, mixture.columns, info=dict(mixture.info))
+
+
+class StateDrivenPolicy(_Policy):
+    """The paper's future work (ii): GMR on the robot's sensed state gives the velocity directly.
+
+    The inputs are what the robot senses now (default: the goal delta ``g − x`` [m] from odometry and the
+    obstacle distance [m] from the depth scan); the output is the planar velocity [m/s] with its covariance. The
+    metric then has the velocity term (and, optionally, the one-sided obstacle term), so the fusion returns the
+    GMR velocity itself, mapped to (v, ω). Nothing depends on the clock: a robot held up resumes where it is.
+
+    A velocity field learned from a handful of paths has no pull back toward them: a robot that drifts off the
+    demonstrated corridor (late in a turn, say) meets velocities that were never demonstrated there. The tube
+    term adds that pull within the same metric: a position target at the mean-shift point of the mixture's
+    position marginal, ``x̂ = (Σ_k h_k Λ_k)⁻¹ Σ_k h_k Λ_k μ_k`` with ``Λ_k`` the inverse position covariance of
+    component k and ``h_k`` its responsibility for the robot's position, and precision ``Σ_k h_k Λ_k``. The
+    components are long along the paths and narrow across them. The term acts across the GMR velocity only
+    (``J = nᵀ`` with n normal to it), so it pulls the robot back into the corridor without holding it back at a
+    component's centre. Every demonstration ends at the goal, so the goal itself is a position target too, with
+    the precision of the component nearest it times that component's responsibility: the robot settles at the
+    goal rather than coasting through it on the demonstrations' arrival speed.
+
+    The demonstrations of a task often share their last stretch exactly (the planner's path into the goal), so
+    some components are millimetres thin across it; their conditional slopes ``Σ_oi Σ_ii⁻¹`` are then huge and
+    a robot a few centimetres off that line meets wild extrapolated velocities. ``input_floor`` adds a variance
+    floor ``input_floor²`` to the input block of every component before conditioning: ridge regression, or
+    equivalently saying the robot's state is not known better than that.
+
+    Parameters
+    ----------
+    mixture : lfd.gmm.Mixture
+        A GMM over the inputs, ``velocity`` and ``position`` or ``goal_delta`` (for the tube term).
+    inputs : sequence of str
+        Variables conditioned on: "goal_delta", "obstacle_distance" and/or "position".
+    tube_weight : float
+        Scales the tube term's precision; 0 leaves the GMR velocity alone.
+    input_floor : float
+        Standard deviation [m] added to every component's inputs (and to the tube's position marginal).
+    """
+
+    def __init__(self, mixture, goal, *, command_period: float = 0.05, horizon: float = 1.0,
+                 inputs: Sequence[str] = ("goal_delta", "obstacle_distance"), v_max: float = 0.7,
+                 omega_max: float = np.pi, k_heading: float = 4.0, range_max: float | None = None,
+                 tube_weight: float = 10.0, min_flow: float = 0.05, input_floor: float = 0.1):
+        super().__init__(goal, command_period=command_period, horizon=horizon, v_max=v_max, omega_max=omega_max,
+                         k_heading=k_heading)
+        known = ("position", "goal_delta", "obstacle_distance")
+        inputs = tuple(inputs)
+        bad = [v for v in inputs if v not in known]
+        if bad or not inputs:
+            raise ValueError(f"state inputs must be among {known}, got {bad or inputs}")
+        self.inputs = inputs
+        if input_floor < 0:
+            raise ValueError(f"input_floor must not be negative, got {input_floor!r}")
+        self.input_floor = float(input_floor)
+        mixture = _widen_inputs(mixture, inputs, self.input_floor)
+        self.gmr = _gmr(mixture, inputs, ("velocity",))
+        self.range_max = range_max
+        if tube_weight < 0:
+            raise ValueError(f"tube_weight must not be negative, got {tube_weight!r}")
+        self.tube_weight = float(tube_weight)
+        self.min_flow = float(min_flow)
+        self._tube = _position_marginal(_widen_inputs(mixture, ("position", "goal_delta"), self.input_floor)
+                                        if self.input_floor > 0 else mixture, self.goal) if tube_weight > 0 else None
+        self.reset()
+
+    def reset(self, start=None) -> None:
+        self.last_ = {}
+
+    def state(self, odometry: np.ndarray, obstacle_distance: float) -> np.ndarray:
+        """The GMR input vector for the sensed state."""
+        x_t = np.asarray(odometry[:2], dtype=float)
+        parts = []
+        for name in self.inputs:
+            if name == "position":
+                parts.append(x_t)
+            elif name == "goal_delta":
+                parts.append(self.goal - x_t)
+            else:
+                d = obstacle_distance
+                if not np.isfinite(d):
+                    d = self.range_max if self.range_max is not None else 4.0
+                parts.append([d])
+        return np.concatenate(parts)
+
+    def command(self, t: float, odometry: np.ndarray, obstacle_distance: float = np.inf,
+                obstacle_bearing: float = 0.0) -> tuple[float, float]:
+        """(v [m/s], ω [rad/s]) for the sensed state; ``t`` is ignored."""
+        x1, x2, theta = float(odometry[0]), float(odometry[1]), float(odometry[2])
+        mean, cov = self.gmr.predict_one(self.state(odometry, obstacle_distance))
+        m1, m2 = mean.tolist()
+        (c11, c12), (_, c22) = cov.tolist()
+        h = self.horizon
+        fusion = _Fusion()
+        fusion.add_isotropic(1.0 / h, _inv2(c11, c12, c22), (m1, m2), (-x1 / h, -x2 / h))
+        if self._tube is not None:
+            tube = self._tube
+            x_t = np.array([x1, x2])
+            resp = tube.responsibilities(x_t)
+            speed = math.hypot(m1, m2)
+            if speed > self.min_flow:
+                # Across the flow only: along it the velocity term decides, else the robot would be held back
+                # at the component centres.
+                target, prec = tube.mean_shift(x_t, resp)
+                (t1, t2), ((a11, a12), (_, a22)) = target.tolist(), prec.tolist()
+                n1, n2 = -m2 / speed, m1 / speed
+                w_n = self.tube_weight * (n1 * n1 * a11 + 2 * n1 * n2 * a12 + n2 * n2 * a22)
+                fusion.add_row(n1, n2, w_n, n1 * t1 + n2 * t2, 0.0)
+            # Every demonstration ends at the goal: within the last component it attracts, in full.
+            g = tube.goal_component
+            wg = self.tube_weight * float(resp[g])
+            (p11, p12), (_, p22) = tube.prec[g].tolist()
+            fusion.add_isotropic(1.0, (wg * p11, wg * p12, wg * p22), self.goal.tolist())
+        xs1, xs2 = fusion.solve()
+        u1, u2 = (xs1 - x1) / h, (xs2 - x2) / h
+        v, w = _unicycle(u1, u2, theta, self.v_max, self.omega_max, self.k_heading)
+        self.last_ = dict(phase=float(t), target=(xs1, xs2), u=(u1, u2))
+        return v, w
+
+
+# ---------------------------------------------------------------------------------------------------------------
+# The paper's check (§5.2, Figs. 11-12)
+
+def reference_check(demo, mixture, goal, *, command_rate: float = 20.0, horizon: float = 1.0,
+                    variables: Sequence[str] = ("position", "velocity", "goal_delta"), v_max: float = 0.7,
+                    omega_max: float = np.pi, k_heading: float = 4.0) -> tuple[dict, dict]:
+    """Controls computed for one demonstration, compared with the ones it recorded (paper §5.2).
+
+    The demonstration (its moving part, :func:`lfd.preprocess.idle_window`) is the desired trajectory: at every
+    command period the law fuses its position, velocity and goal delta a horizon ahead, weighted by the GMR
+    precisions of the mixture at the matching time of the mixture's axis (the demo's time scaled by
+    ``T_mixture / T_demo``, velocity covariances scaled to match), and maps the result to (v, ω) for a unicycle
+    that starts at the demo's first moving pose and integrates the commands exactly. The command-rate sequence
+    is aligned with the sensor-rate recording by DTW, one channel at a time.
+
+    Parameters
+    ----------
+    demo : lfd.io.Demo
+        A raw recorded demonstration (the paper uses the second one).
+    mixture : lfd.gmm.Mixture
+        The model, over ``t`` and ``variables``.
+    goal : array-like (2,)
+        Goal [m].
+
+    Returns
+    -------
+    metrics : dict
+        ``dtw_v``, ``dtw_omega`` (DTW distance per aligned pair, m/s and rad/s), ``dtw_v_total``,
+        ``dtw_omega_total``, ``corr_v``, ``corr_omega`` (Pearson correlation after alignment),
+        ``path_rmse`` (integrated path vs the demo's, time-matched [m]), ``path_shape_rmse`` (arc-length
+        matched [m]), ``final_error`` [m], ``n_computed``, ``n_recorded``.
+    arrays : dict
+        ``t_cmd`` (n,), ``v_cmd``, ``omega_cmd``, ``t_rec`` (m,), ``v_rec``, ``omega_rec``, ``path_v`` and
+        ``path_omega`` (L, 2) DTW index pairs (computed, recorded), ``poses`` (n+1, 3) integrated, ``reference``
+        (m, 2) the demo's positions.
+    """
+    from lfd import metrics
+    from lfd.preprocess import idle_window
+
+    goal = np.asarray(goal, dtype=float)
+    t0, t1 = idle_window(demo)
+    s = demo.samples
+    moving = (s[:, 0] >= t0) & (s[:, 0] <= t1)
+    t_rec = s[moving, 0] - t0
+    ref_xy = s[moving][:, 1:3]
+    v_rec, w_rec = s[moving, 4], s[moving, 5]
+    start = np.array([ref_xy[0, 0], ref_xy[0, 1], s[moving][0, 3]])
+    T_demo = float(t_rec[-1])
+    if T_demo <= 0:
+        raise ValueError("the reference demonstration never moves")
+    ref_vel = np.gradient(ref_xy, t_rec, axis=0)
+
+    gmr_vars = tuple(v for v in ("position", "velocity", "goal_delta") if v in variables)
+    gmr = _gmr(mixture, ("t",), gmr_vars)
+    sl = _output_slices(gmr, gmr_vars)
+    T_mix = mixture_duration(mixture)
+    scale = T_mix / T_demo                        # mixture time per demo second
+    dt = 1.0 / command_rate
+    n = int(round(T_demo * command_rate))
+    t_cmd = np.arange(n) * dt
+
+    def ref_at(t, arr):
+        t = np.clip(t, 0.0, T_demo)
+        return np.array([np.interp(t, t_rec, arr[:, 0]), np.interp(t, t_rec, arr[:, 1])])
+
+    # The weights depend on time only: all of them in one batched GMR query.
+    tau = np.clip(np.column_stack([t_cmd + horizon, t_cmd + horizon / 2]) * scale, 0.0, T_mix)
+    means_h, covs_h = gmr.predict(tau[:, 0])
+    means_m, covs_m = gmr.predict(tau[:, 1])
+    pose = start.copy()
+    poses = [pose]
+    v_cmd = np.empty(n)
+    w_cmd = np.empty(n)
+    for k, t in enumerate(t_cmd):
+        x_t = pose[:2]
+        kw = {}
+        p_target = ref_at(t + horizon, ref_xy)
+        if "position" in sl:
+            kw["position"] = (p_target, covs_h[k, sl["position"], sl["position"]])
+        if "velocity" in sl:
+            # Velocities on the mixture's axis are (demo velocity) / scale; their covariance scales by scale².
+            kw["velocity"] = (ref_at(t + horizon / 2, ref_vel), covs_m[k, sl["velocity"], sl["velocity"]] * scale ** 2)
+        if "goal_delta" in sl:
+            kw["goal_delta"] = (goal - p_target, covs_h[k, sl["goal_delta"], sl["goal_delta"]])
+            kw["goal"] = goal
+        x_star, _ = fuse(imitation_terms(x_t, horizon, **kw))
+        u = (x_star - x_t) / horizon
+        v_cmd[k], w_cmd[k] = unicycle_command(u, pose[2], v_max=v_max, omega_max=omega_max, k_heading=k_heading)
+        pose = integrate_unicycle(pose, v_cmd[k:k + 1], w_cmd[k:k + 1], dt)[-1]
+        poses.append(pose)
+    poses = np.array(poses)
+
+    d_v, path_v = metrics.dtw(v_cmd, v_rec)
+    d_w, path_w = metrics.dtw(w_cmd, w_rec)
+    t_pose = np.arange(n + 1) * dt
+    ref_now = np.column_stack([np.interp(np.minimum(t_pose, T_demo), t_rec, ref_xy[:, i]) for i in range(2)])
+    out = {
+        "dtw_v": d_v / len(path_v), "dtw_omega": d_w / len(path_w), "dtw_v_total": d_v, "dtw_omega_total": d_w,
+        "corr_v": float(metrics.aligned_correlation(v_cmd, v_rec, path_v)[0]),
+        "corr_omega": float(metrics.aligned_correlation(w_cmd, w_rec, path_w)[0]),
+        "path_rmse": metrics.rmse(poses[:, :2], ref_now),
+        "path_shape_rmse": metrics.path_rmse(poses[:, :2], ref_xy),
+        "final_error": float(np.hypot(*(poses[-1, :2] - ref_xy[-1]))),
+        "n_computed": int(n), "n_recorded": int(len(t_rec)), "duration": T_demo,
+    }
+    arrays = {"t_cmd": t_cmd, "v_cmd": v_cmd, "omega_cmd": w_cmd, "t_rec": t_rec, "v_rec": v_rec,
+              "omega_rec": w_rec, "path_v": path_v, "path_omega": path_w, "poses": poses, "reference": ref_xy}
+    return out, arrays

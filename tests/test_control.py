@@ -103,3 +103,97 @@ def test_integrate_unicycle_matches_fine_euler():
             p = p + 0.05 / sub * np.array([vk * np.cos(p[2]), vk * np.sin(p[2]), wk])
     np.testing.assert_allclose(poses[-1, :2], p[:2], atol=1e-4)
     assert control.wrap_angle(poses[-1, 2] - p[2]) == pytest.approx(0.0, abs=1e-6)
+
+
+def test_float_fusion_equals_fuse():
+    """The control loop's float version of the law is the same law."""
+    rng = np.random.default_rng(11)
+    for _ in range(20):
+        prob = random_problem(rng)
+        terms = control.imitation_terms(prob["x_t"], prob["horizon"], position=prob["position"],
+                                        velocity=prob["velocity"], goal_delta=prob["goal_delta"],
+                                        goal=prob["goal"], obstacle=prob["obstacle"])
+        f = control._Fusion()
+        for t in terms:
+            if t.jacobian.shape == (2, 2):
+                alpha = t.jacobian[0, 0]
+                cov = np.linalg.inv(t.precision)
+                f.add_isotropic(alpha, control._inv2(cov[0, 0], cov[0, 1], cov[1, 1]), t.target, t.offset)
+            else:
+                f.add_row(*t.jacobian[0], t.precision[0, 0], t.target[0], t.offset[0])
+        np.testing.assert_allclose(f.solve(), control.fuse(terms)[0], rtol=1e-6, atol=1e-9)
+        u = rng.normal(size=2)
+        theta = rng.uniform(-np.pi, np.pi)
+        assert control._unicycle(*u, theta, 0.7, np.pi, 4.0) == pytest.approx(
+            control.unicycle_command(u, theta, v_max=0.7, omega_max=np.pi))
+
+
+@pytest.fixture(scope="module")
+def mixture_and_map():
+    from lfd.benchmarks.control import synthetic_mixture
+    from lfd.maps import load_map
+    m = load_map("task1")
+    return synthetic_mixture(m, 6), m
+
+
+def test_time_driven_step_is_the_documented_law(mixture_and_map):
+    """One command of the policy equals the law assembled from the public pieces: GMR at s, s + h/2, s + h,
+    imitation_terms, fuse, unicycle_command; and the precomputed retrieval equals live GMR."""
+    mixture, m = mixture_and_map
+    live = control.TimeDrivenPolicy.for_map(mixture, m, retrieval="live", phase="clock")
+    table = control.TimeDrivenPolicy.for_map(mixture, m, phase="clock")
+    s = np.linspace(0, live.duration, 37)
+    mu_l, cov_l = live.retrieve(s)
+    mu_t, cov_t = table.retrieve(s)
+    np.testing.assert_allclose(mu_t, mu_l, atol=1e-3)
+    np.testing.assert_allclose(cov_t, cov_l, atol=1e-4)
+    rng = np.random.default_rng(2)
+    h = live.horizon
+    for _ in range(10):
+        t = rng.uniform(0, live.duration)
+        odo = np.array([*rng.uniform(1, 5, 2), rng.uniform(-np.pi, np.pi), 0.3, 0.0])
+        d_obs = rng.uniform(0.45, 1.5)
+        bearing = rng.uniform(-0.5, 0.5)
+        v, w = live.command(t, odo, d_obs, bearing)
+        mu, cov = live.gmr.predict(np.array([[t], [t + h / 2], [t + h]]).clip(0, live.duration))
+        sl = {var: live.gmr.output_slice(var) for var in ("position", "velocity", "goal_delta",
+                                                            "obstacle_distance")}
+        blk = lambda row, var: (mu[row, sl[var]], cov[row][np.ix_(sl[var], sl[var])])
+        kw = dict(position=blk(2, "position"), velocity=blk(1, "velocity"), goal_delta=blk(2, "goal_delta"),
+                  goal=m.goal)
+        d_hat, d_var = blk(2, "obstacle_distance")
+        var = d_var[0, 0] + live.obstacle_noise ** 2
+        floor = d_hat[0] - live.obstacle_sigmas * np.sqrt(var)
+        if d_obs < floor:
+            n = -np.array([np.cos(odo[2] + bearing), np.sin(odo[2] + bearing)])
+            kw["obstacle"] = (d_obs, n, floor, var / live.obstacle_weight)
+        x_star, _ = control.fuse(control.imitation_terms(odo[:2], h, **kw))
+        expected = control.unicycle_command((x_star - odo[:2]) / h, odo[2], v_max=m.robot.v_max,
+                                            omega_max=m.robot.omega_max)
+        assert (v, w) == pytest.approx(expected, rel=1e-6, abs=1e-9)
+        assert live.last_["obstacle_active"] == ("obstacle" in kw)
+
+
+def test_phase_waits_for_a_lagging_robot(mixture_and_map):
+    """With the progress phase a robot that does not move holds the phase back; with the clock it does not."""
+    mixture, m = mixture_and_map
+    stuck = np.array([*m.start_region.center, np.pi, 0.0, 0.0])
+    progress = control.TimeDrivenPolicy.for_map(mixture, m)
+    clock = control.TimeDrivenPolicy.for_map(mixture, m, phase="clock")
+    for k in range(100):
+        progress.command(k * 0.05, stuck)
+        clock.command(k * 0.05, stuck)
+    assert clock.last_["phase"] == pytest.approx(99 * 0.05)
+    assert progress.last_["phase"] < 0.5 * clock.last_["phase"]
+
+
+def test_policy_parameters_are_checked(mixture_and_map):
+    mixture, m = mixture_and_map
+    with pytest.raises(ValueError, match="phase"):
+        control.TimeDrivenPolicy.for_map(mixture, m, phase="sundial")
+    with pytest.raises(ValueError, match="horizon"):
+        control.TimeDrivenPolicy.for_map(mixture, m, horizon=0.0)
+    with pytest.raises(ValueError, match="state inputs"):
+        control.StateDrivenPolicy.for_map(mixture, m, inputs=("t",))
+    v, w = control.StateDrivenPolicy.for_map(mixture, m).command(0.0, np.array([1.5, 3.0, 0.0, 0.0, 0.0]), 1.0)
+    assert 0 <= v <= m.robot.v_max and abs(w) <= m.robot.omega_max

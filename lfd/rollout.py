@@ -1,0 +1,379 @@
+"""Closed-loop runs of a learned policy in the pybullet world: success, collisions, clearance, path, time.
+
+A rollout starts the robot at rest at a pose, then every command period reads the robot's odometry (and, at the
+sensor rate, the depth scan), asks the policy for (v, ω) and steps the world. It ends when the robot is within
+``map.goal_tolerance`` of the goal (success), touches anything (pybullet contact points: failure), or runs out of
+``map.time_limit``.
+
+Conditions
+----------
+``static``  the map as recorded;
+``moving``  plus ``map.moving_obstacle``, a box crossing the corridor the demonstrations use;
+``noise``   noisy odometry and depth: the robot localises by integrating its noisy (v, ω) from the known start
+            (the world's noise is on v and ω only, its sensed pose is the true one, so the noise would otherwise
+            never reach a policy that reads positions), and every depth range carries Gaussian noise;
+``moving+noise`` both.
+
+Start regions
+-------------
+``demo``  uniform in the map's start region (where the demonstrations started);
+``wide``  uniform in the start region grown by ``WIDE_MARGIN`` on each side, inside the arena, outside the
+          demonstrations' region itself, and free by the robot radius plus ``START_MARGIN``.
+Headings are uniform in ``START_HEADING`` around the direction of +x (the demonstrations' direction of travel).
+"""
+from __future__ import annotations
+
+import json
+import math
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from lfd import metrics
+from lfd.control import StateDrivenPolicy, TimeDrivenPolicy, integrate_unicycle
+from lfd.maps import Box, Map, load_map
+
+__all__ = ["Rollout", "CONDITIONS", "REGIONS", "NOISE", "sample_starts", "run_rollout", "evaluate",
+           "summarize", "rollout_command", "save_traces", "make_policy"]
+
+CONDITIONS = ("static", "moving", "noise", "moving+noise")
+REGIONS = ("demo", "wide")
+#: Sensor noise of the "noise" conditions: std of odometry v [m/s] and ω [rad/s], and of each depth range [m].
+NOISE = {"odometry": 0.03, "depth": 0.03}
+#: How far the wide region extends beyond the demonstrations' start region on each side [m].
+WIDE_MARGIN = 1.0
+#: Extra clearance [m] beyond the robot radius a start must have.
+START_MARGIN = 0.05
+#: Start headings are drawn uniformly in +-START_HEADING [rad] around +x.
+START_HEADING = math.pi / 4
+
+TRACE_FIELDS = ("t", "x", "y", "theta", "x_est", "y_est", "theta_est", "v_cmd", "omega_cmd", "obstacle_distance",
+                "obstacle_bearing", "phase", "clearance")
+
+
+@dataclass
+class Rollout:
+    """One closed-loop run.
+
+    Attributes
+    ----------
+    start : ndarray (3,)
+        Start pose x, y [m], theta [rad].
+    success : bool
+        Reached the goal within tolerance, without contact, within the time limit.
+    outcome : str
+        "goal", "contact" or "timeout".
+    min_clearance : float
+        Smallest distance [m] between the robot's body and any obstacle, wall or the moving box over the run
+        (robot radius subtracted; 0 or below is touching).
+    path_length : float
+        Length [m] of the path driven.
+    reference_length : float
+        Length [m] of the demonstrator's planned path from the same start (nan if none was computed).
+    time_to_goal : float
+        Seconds to reach the goal (nan if not reached).
+    trace : ndarray (n, len(TRACE_FIELDS))
+        Per command step: columns :data:`TRACE_FIELDS`.
+    """
+
+    start: np.ndarray
+    success: bool
+    outcome: str
+    min_clearance: float
+    path_length: float
+    reference_length: float
+    time_to_goal: float
+    trace: np.ndarray
+    info: dict = field(default_factory=dict)
+
+    @property
+    def relative_path_length(self) -> float:
+        """Path length over the demonstrator's planned length from the same start."""
+        if not np.isfinite(self.reference_length) or self.reference_length <= 0:
+            return float("nan")
+        return self.path_length / self.reference_length
+
+    def column(self, name: str) -> np.ndarray:
+        return self.trace[:, TRACE_FIELDS.index(name)]
+
+
+def _wide_region(map: Map) -> Box:
+    sr = map.start_region
+    w, h = map.arena_size
+    r = map.robot.radius + START_MARGIN
+    return Box(max(sr.xmin - WIDE_MARGIN, r), min(sr.xmax + WIDE_MARGIN, w - r),
+               max(sr.ymin - WIDE_MARGIN, r), min(sr.ymax + WIDE_MARGIN, h - r))
+
+
+def sample_starts(map: Map, n: int, region: str = "demo", seed: int = 0) -> np.ndarray:
+    """``n`` start poses (n, 3) drawn with ``np.random.default_rng(seed)``.
+
+    Raises
+    ------
+    ValueError
+        For an unknown region, or when rejection sampling finds too few free starts.
+    """
+    if region not in REGIONS:
+        raise ValueError(f"unknown start region {region!r}; choose from {', '.join(REGIONS)}")
+    n = int(n)
+    if n < 1:
+        raise ValueError(f"number of starts must be at least 1, got {n}")
+    rng = np.random.default_rng(seed)
+    sr = map.start_region
+    margin = map.robot.radius + START_MARGIN
+    box = sr if region == "demo" else _wide_region(map)
+    out = np.empty((0, 2))
+    for _ in range(100):
+        cand = np.column_stack([rng.uniform(box.xmin, box.xmax, 4 * n), rng.uniform(box.ymin, box.ymax, 4 * n)])
+        keep = map.is_free(cand, margin)
+        if region == "wide":
+            keep &= ~sr.contains(cand)
+        out = np.vstack([out, cand[keep]])
+        if len(out) >= n:
+            break
+    if len(out) < n:
+        raise ValueError(f"map {map.name!r}: found only {len(out)} free starts in the {region} region")
+    heading = rng.uniform(-START_HEADING, START_HEADING, n)
+    return np.column_stack([out[:n], heading])
+
+
+def _reference_length(map: Map, start_xy: np.ndarray, costmap) -> float:
+    try:
+        from lfd.demonstrate import path_length, plan_path
+    except ImportError:  # the demonstrator is optional for a rollout
+        return float("nan")
+    try:
+        return float(path_length(plan_path(map, start_xy, costmap=costmap)))
+    except ValueError:
+        return float("nan")
+
+
+def run_rollout(map: Map, policy, start, *, seed: int = 0, moving_obstacle: bool = False,
+                odometry_noise: float = 0.0, depth_noise: float = 0.0, dead_reckoning: bool | None = None,
+                time_limit: float | None = None, world=None, costmap=None, reference: bool = True) -> Rollout:
+    """Run ``policy`` in closed loop from ``start``.
+
+    Parameters
+    ----------
+    map : Map
+    policy : TimeDrivenPolicy or StateDrivenPolicy
+        Anything with ``reset(start)`` and ``command(t, odometry, obstacle_distance, obstacle_bearing)``.
+    start : array-like (3,)
+        x, y [m], theta [rad].
+    seed : int
+        Seed of the sensor noise.
+    moving_obstacle : bool
+        Add the map's moving box.
+    odometry_noise, depth_noise : float
+        Noise std [m/s and rad/s; m].
+    dead_reckoning : bool, optional
+        Localise by integrating the sensed (v, ω) instead of reading the true pose; default: when there is
+        odometry noise.
+    time_limit : float, optional
+        Seconds; default ``map.time_limit``.
+    world : lfd.sim.World, optional
+        A world to reuse (its noise and moving-obstacle settings must match); a new one is made otherwise.
+    costmap : optional
+        The demonstrator's costmap, reused for the reference path.
+    reference : bool
+        Plan the demonstrator's path from the start for ``reference_length``.
+
+    Raises
+    ------
+    ValueError
+        If the start is outside the arena or inside an obstacle (from :meth:`lfd.sim.World.reset`).
+    """
+    from lfd.sim import World
+
+    start = np.asarray(start, dtype=float)
+    limit = float(map.time_limit if time_limit is None else time_limit)
+    if dead_reckoning is None:
+        dead_reckoning = odometry_noise > 0
+    own = world is None
+    if own:
+        world = World(map, seed=seed, odometry_noise=odometry_noise, depth_noise=depth_noise,
+                      moving_obstacle=moving_obstacle)
+    try:
+        world.reset(start, seed=seed)
+        policy.reset(start)
+        dt = world.command_period
+        sensor_every = max(1, int(round(1.0 / (map.sensor.rate * dt))))
+        n_max = int(math.ceil(limit / dt))
+        radius = map.robot.radius
+        rows = []
+        est = start.copy()
+        d_obs, bearing = world.obstacle_distance()
+        outcome = "timeout"
+        for k in range(n_max):
+            t = world.time
+            odo = world.odometry()
+            if dead_reckoning:
+                if k > 0:
+                    est = integrate_unicycle(est, [odo[3]], [odo[4]], dt)[-1]
+                odo = np.concatenate([est, odo[3:]])
+            if k % sensor_every == 0:
+                d_obs, bearing = world.obstacle_distance()
+            v, w = policy.command(t, odo, d_obs, bearing)
+            pose = world.pose()
+            boxes = map.boxes + ((world.moving_box(),) if moving_obstacle else ())
+            clearance = float(map.clearance(pose[None, :2], boxes=boxes)[0]) - radius
+            rows.append((t, *pose, *odo[:3], v, w, d_obs, bearing, policy.last_.get("phase", t), clearance))
+            world.step(v, w)
+            if world.had_contact:
+                outcome = "contact"
+                break
+            if np.hypot(*(world.pose()[:2] - map.goal)) <= map.goal_tolerance:
+                outcome = "goal"
+                break
+        pose = world.pose()
+        boxes = map.boxes + ((world.moving_box(),) if moving_obstacle else ())
+        clearance = float(map.clearance(pose[None, :2], boxes=boxes)[0]) - radius
+        odo = world.odometry()
+        rows.append((world.time, *pose, *(est if dead_reckoning else pose), 0.0, 0.0, d_obs, bearing,
+                     policy.last_.get("phase", world.time), clearance))
+        trace = np.array(rows, dtype=float)
+    finally:
+        if own:
+            world.close()
+    xy = trace[:, 1:3]
+    min_clearance = float(trace[:, -1].min())
+    if outcome == "contact":
+        min_clearance = min(min_clearance, 0.0)
+    ref = _reference_length(map, start[:2], costmap) if reference else float("nan")
+    return Rollout(start=start, success=outcome == "goal", outcome=outcome, min_clearance=min_clearance,
+                   path_length=metrics.path_length(xy), reference_length=ref,
+                   time_to_goal=float(trace[-1, 0]) if outcome == "goal" else float("nan"), trace=trace,
+                   info={"contact_steps": int(world.contact_steps) if not own else None})
+
+
+def _condition_settings(condition: str) -> dict:
+    if condition not in CONDITIONS:
+        raise ValueError(f"unknown condition {condition!r}; choose from {', '.join(CONDITIONS)}")
+    noisy = "noise" in condition
+    return dict(moving_obstacle="moving" in condition, odometry_noise=NOISE["odometry"] if noisy else 0.0,
+                depth_noise=NOISE["depth"] if noisy else 0.0)
+
+
+def evaluate(map: Map, policy, starts: np.ndarray, *, seed: int = 0, condition: str = "static",
+             reference: bool = True, time_limit: float | None = None) -> tuple[dict, list[Rollout]]:
+    """Run ``policy`` from every start (n, 3) under ``condition``; returns the summary and the rollouts.
+
+    Rollout ``i`` draws its sensor noise from the seed ``(seed, i)``, so a rollout does not depend on which
+    others ran before it.
+    """
+    from lfd.sim import World
+
+    settings = _condition_settings(condition)
+    costmap = None
+    if reference:
+        try:
+            from lfd.demonstrate import Costmap
+            costmap = Costmap(map)
+        except ImportError:
+            reference = False
+    seeds = np.random.SeedSequence([int(seed), 0x5eed]).spawn(len(starts))
+    rollouts = []
+    with World(map, seed=seed, odometry_noise=settings["odometry_noise"], depth_noise=settings["depth_noise"],
+               moving_obstacle=settings["moving_obstacle"]) as world:
+        for start, ss in zip(np.asarray(starts, dtype=float), seeds):
+            rollouts.append(run_rollout(map, policy, start, seed=int(ss.generate_state(1)[0]), world=world,
+                                        costmap=costmap, reference=reference, time_limit=time_limit,
+                                        **settings))
+    return summarize(rollouts), rollouts
+
+
+def _stats(values) -> dict | None:
+    v = np.asarray([x for x in values if np.isfinite(x)], dtype=float)
+    if len(v) == 0:
+        return None
+    return {"mean": float(v.mean()), "median": float(np.median(v)), "min": float(v.min()), "max": float(v.max())}
+
+
+def summarize(rollouts: list[Rollout]) -> dict:
+    """Success rate, collisions, timeouts, clearance, relative path length, time to goal of a set of rollouts."""
+    n = len(rollouts)
+    ok = [r for r in rollouts if r.success]
+    return {
+        "n": n,
+        "success_rate": sum(r.success for r in rollouts) / n if n else float("nan"),
+        "collisions": sum(r.outcome == "contact" for r in rollouts),
+        "timeouts": sum(r.outcome == "timeout" for r in rollouts),
+        "min_clearance": _stats([r.min_clearance for r in rollouts]),
+        "relative_path_length": _stats([r.relative_path_length for r in ok]),
+        "path_length": _stats([r.path_length for r in ok]),
+        "time_to_goal": _stats([r.time_to_goal for r in ok]),
+        "failed_starts": [[round(float(c), 3) for c in r.start] + [r.outcome] for r in rollouts if not r.success],
+    }
+
+
+def make_policy(kind: str, mixture, map: Map, **kwargs):
+    """A :class:`TimeDrivenPolicy` ("time") or :class:`StateDrivenPolicy` ("state") for ``map``."""
+    if kind == "time":
+        return TimeDrivenPolicy.for_map(mixture, map, **kwargs)
+    if kind == "state":
+        kwargs.setdefault("range_max", map.sensor.range_max)
+        return StateDrivenPolicy.for_map(mixture, map, **kwargs)
+    raise ValueError(f"unknown policy {kind!r}; choose 'time' or 'state'")
+
+
+def save_traces(path, results: dict[tuple[str, str, str], list[Rollout]], meta: dict | None = None) -> Path:
+    """Write every trace to one ``.npz`` (schema ``lfd.traces/1``): per (policy, condition, region) the starts,
+    outcomes and a concatenated trace with a rollout index column."""
+    from lfd.io import atomic_write_npz
+
+    arrays = {}
+    keys = []
+    for (policy, condition, region), rollouts in results.items():
+        key = f"{policy}__{condition}__{region}".replace("+", "_")
+        keys.append([policy, condition, region, key])
+        arrays[f"{key}__starts"] = np.array([r.start for r in rollouts])
+        arrays[f"{key}__outcomes"] = np.array([r.outcome for r in rollouts])
+        arrays[f"{key}__trace"] = np.vstack([np.column_stack([np.full(len(r.trace), i), r.trace])
+                                             for i, r in enumerate(rollouts)])
+    meta = dict(meta or {})
+    meta.update(groups=keys, trace_fields=["rollout", *TRACE_FIELDS])
+    return atomic_write_npz(path, "lfd.traces/1", arrays, meta)
+
+
+def rollout_command(task: str, model_path: str, n_starts: int, seed: int, *, policy: str = "time",
+                    conditions=("static",), regions=REGIONS, traces_out=None, policy_options: dict | None = None,
+                    time_limit: float | None = None) -> dict:
+    """What ``lfd rollout`` runs: evaluate the policy (or both) per condition and start region.
+
+    Returns
+    -------
+    dict
+        JSON-ready: ``task``, ``model``, ``seed``, ``n_starts`` and ``results[policy][condition][region]``, each a
+        :func:`summarize` dict (``success_rate``, ``collisions``, ``min_clearance``, ``relative_path_length``,
+        ``time_to_goal``, ...).
+    """
+    from lfd.gmm import Mixture
+
+    map = load_map(task)
+    mixture = Mixture.load(model_path)
+    kinds = ("time", "state") if policy == "both" else (policy,)
+    for c in conditions:
+        _condition_settings(c)
+    starts = {}
+    for i, region in enumerate(regions):
+        starts[region] = sample_starts(map, n_starts, region, seed=np.random.SeedSequence([int(seed), i])
+                                       .generate_state(1)[0])
+    summary = {"task": map.name, "model": str(model_path), "seed": int(seed), "n_starts": int(n_starts),
+               "noise": dict(NOISE), "results": {}}
+    all_rollouts = {}
+    for kind in kinds:
+        pol = make_policy(kind, mixture, map, **dict(policy_options or {}))
+        summary["results"][kind] = {}
+        for condition in conditions:
+            summary["results"][kind][condition] = {}
+            for region in regions:
+                s, rollouts = evaluate(map, pol, starts[region], seed=seed, condition=condition,
+                                       time_limit=time_limit)
+                summary["results"][kind][condition][region] = s
+                all_rollouts[(kind, condition, region)] = rollouts
+    if traces_out is not None:
+        save_traces(traces_out, all_rollouts, meta={k: v for k, v in summary.items() if k != "results"})
+        summary["traces"] = str(traces_out)
+    json.dumps(summary)  # fail here, not in the CLI, if anything is not JSON-ready
+    return summary
