@@ -40,9 +40,13 @@ demonstration:
   grid_resolution: 0.05     # m, occupancy grid cell
   cost_decay: 0.15          # m, length scale of the costmap's exponential decay away from obstacles
   cost_weight: 5.0          # costmap weight relative to distance
+# A box that crosses the demonstrations' last leg (down from the top gap to the goal at x ~ 5.3) from the right
+# wall toward box B, when the robot comes down there (~22 s into a rollout), and stops clear of that leg. (It
+# must not block: the corridor between the boxes is 1 m wide, and a 0.4 m box in it leaves 0.3 m either side,
+# less than the robot's 0.354 m diameter.)
 moving_obstacle:
   size: [0.4, 0.4]          # m, box footprint (x, y)
-  start: [3.5, 0.4]         # m, centre at t_start
-  velocity: [0.0, 0.25]     # m/s
-  t_start: 4.0              # s after the rollout starts
-  t_end: 16.0               # s; the box stops there
+  start: [5.75, 3.8]        # m, centre at t_start
+  velocity: [-0.15, 0.0]    # m/s
+  t_start: 19.0             # s after the rollout starts
+  t_end: 25.6               # s; the box stops there, centre x = 4.76 (footprint 0.06 m from box B)
