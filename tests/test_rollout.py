@@ -145,3 +145,15 @@ def test_reference_check_reproduces_the_recorded_controls(task1):
     wrong = arr["omega_rec"][::-1]
     _, path = metrics.dtw(arr["omega_cmd"], wrong)
     assert metrics.aligned_correlation(arr["omega_cmd"], wrong, path)[0] < res["corr_omega"] - 0.2
+
+
+def test_control_figures_build(task1):
+    from lfd import figures_control
+
+    m, demos, mixture = task1
+    res, arr = control.reference_check(demos[1], mixture, m.goal)
+    assert len(figures_control.controls_figure(res, arr).axes) == 4
+    assert len(figures_control.integrated_path_figure(m, res, arr).axes) == 1
+    r = rollout.run_rollout(m, Constant(0.3, 0.0), [1.0, 3.0, 0.0], time_limit=1.0, reference=False)
+    fig = figures_control.closed_loop_figure(m, {"static, demo": [r], "moving, demo": [r]})
+    assert len(fig.axes) == 2 and "0% of 1" in fig.axes[0].get_title()
