@@ -20,7 +20,7 @@ from dataclasses import dataclass, field
 from typing import Iterable, Sequence
 
 import numpy as np
-from threadpoolctl import threadpool_limits
+from threadpoolctl import ThreadpoolController
 from scipy.linalg import solve_triangular
 from scipy.special import logsumexp
 from sklearn.exceptions import ConvergenceWarning
@@ -380,7 +380,7 @@ class GMMEstimator:
             prec = inv_chol.transpose(0, 2, 1) @ inv_chol
             gm_kwargs.update(weights_init=w0, means_init=m0, precisions_init=0.5 * (prec + prec.transpose(0, 2, 1)))
         gm = GaussianMixture(**gm_kwargs)
-        with warnings.catch_warnings(), threadpool_limits(limits=1):
+        with warnings.catch_warnings(), _threadpools().limit(limits=1):
             # Not converging within max_iter is reported through converged_, not as a warning per fit.
             warnings.simplefilter("ignore", ConvergenceWarning)
             gm.fit(X)
@@ -481,6 +481,12 @@ def _apply_rule(loss: np.ndarray, se: np.ndarray, k_values: np.ndarray, rule: st
     return int(k_values[ok[np.argmin(k_values[ok])]])
 
 
+@functools.cache
+def _threadpools() -> ThreadpoolController:
+    # Made once: inspecting the loaded BLAS/OpenMP libraries costs ~1 ms, as much as a few EM iterations.
+    return ThreadpoolController()
+
+
 def _single_threaded(func):
     """Run ``func`` with BLAS/OpenMP limited to one thread.
 
@@ -489,7 +495,7 @@ def _single_threaded(func):
     """
     @functools.wraps(func)
     def wrapper(*args, **kwargs):
-        with threadpool_limits(limits=1):
+        with _threadpools().limit(limits=1):
             return func(*args, **kwargs)
     return wrapper
 
