@@ -368,7 +368,7 @@ class TimeDrivenPolicy(_Policy):
     def __init__(self, mixture, goal, *, command_period: float = 0.05, horizon: float = 1.0,
                  variables: Sequence[str] = ("position", "velocity", "goal_delta", "obstacle_distance"),
                  phase: str = "progress", lag_scale: float = 0.3, max_rate: float = 3.0,
-                 obstacle_sigmas: float = 2.0, obstacle_weight: float = 20.0, obstacle_noise: float = 0.15,
+                 obstacle_sigmas: float = 2.0, obstacle_weight: float = 50.0, obstacle_noise: float = 0.15,
                  v_max: float = 0.7, omega_max: float = np.pi, k_heading: float = 4.0,
                  duration: float | None = None, retrieval: str = "precomputed", grid_step: float = 0.01):
         super().__init__(goal, command_period=command_period, horizon=horizon, v_max=v_max, omega_max=omega_max,
@@ -539,6 +539,10 @@ def _position_marginal(mixture, goal) -> _PositionMarginal:
     return marginal
 
 
+def _columns_of(mixture) -> tuple[str, ...]:
+    return tuple(mixture.columns)
+
+
 def _widen_inputs(mixture, inputs: Sequence[str], floor: float):
     """A copy of the mixture with ``floor²`` added to the variances of the input columns."""
     if floor == 0:
@@ -556,8 +560,8 @@ class StateDrivenPolicy(_Policy):
 
     The inputs are what the robot senses now (default: the goal delta ``g − x`` [m] from odometry and the
     obstacle distance [m] from the depth scan); the output is the planar velocity [m/s] with its covariance. The
-    metric then has the velocity term (and, optionally, the one-sided obstacle term), so the fusion returns the
-    GMR velocity itself, mapped to (v, ω). Nothing depends on the clock: a robot held up resumes where it is.
+    metric has that velocity term, the tube terms below and, optionally, the one-sided obstacle term; the fused
+    velocity is mapped to (v, ω). Nothing depends on the clock: a robot held up resumes where it is.
 
     A velocity field learned from a handful of paths has no pull back toward them: a robot that drifts off the
     demonstrated corridor (late in a turn, say) meets velocities that were never demonstrated there. The tube
@@ -586,12 +590,20 @@ class StateDrivenPolicy(_Policy):
         Scales the tube term's precision; 0 leaves the GMR velocity alone.
     input_floor : float
         Standard deviation [m] added to every component's inputs (and to the tube's position marginal).
+    obstacle_sigmas, obstacle_weight, obstacle_noise : float
+        The one-sided obstacle term of :class:`TimeDrivenPolicy`, with the demonstrations' obstacle distance at
+        the robot's place (GMR of ``obstacle_distance`` on the goal delta) in place of the one at that time;
+        ``obstacle_weight=0`` (the default) leaves it out. Off by default because without a clock to slow down
+        it trades one failure for another: with weight 20-50 the crossing box of task 2 hits the robot about
+        half as often, but from starts outside the demonstrations' region the term and the velocity field
+        balance into standstills (task 2 wide region: 94 % success without it, 60-70 % with it).
     """
 
     def __init__(self, mixture, goal, *, command_period: float = 0.05, horizon: float = 1.0,
                  inputs: Sequence[str] = ("goal_delta", "obstacle_distance"), v_max: float = 0.7,
                  omega_max: float = np.pi, k_heading: float = 4.0, range_max: float | None = None,
-                 tube_weight: float = 10.0, min_flow: float = 0.05, input_floor: float = 0.1):
+                 tube_weight: float = 10.0, min_flow: float = 0.05, input_floor: float = 0.1,
+                 obstacle_sigmas: float = 2.0, obstacle_weight: float = 0.0, obstacle_noise: float = 0.15):
         super().__init__(goal, command_period=command_period, horizon=horizon, v_max=v_max, omega_max=omega_max,
                          k_heading=k_heading)
         known = ("position", "goal_delta", "obstacle_distance")
@@ -603,15 +615,22 @@ class StateDrivenPolicy(_Policy):
         if input_floor < 0:
             raise ValueError(f"input_floor must not be negative, got {input_floor!r}")
         self.input_floor = float(input_floor)
-        mixture = _widen_inputs(mixture, inputs, self.input_floor)
-        self.gmr = _gmr(mixture, inputs, ("velocity",))
+        self.gmr = _gmr(_widen_inputs(mixture, inputs, self.input_floor), inputs, ("velocity",))
         self.range_max = range_max
-        if tube_weight < 0:
-            raise ValueError(f"tube_weight must not be negative, got {tube_weight!r}")
+        if tube_weight < 0 or obstacle_weight < 0:
+            raise ValueError(f"tube_weight and obstacle_weight must not be negative, got {tube_weight!r}, "
+                             f"{obstacle_weight!r}")
         self.tube_weight = float(tube_weight)
         self.min_flow = float(min_flow)
-        self._tube = _position_marginal(_widen_inputs(mixture, ("position", "goal_delta"), self.input_floor)
-                                        if self.input_floor > 0 else mixture, self.goal) if tube_weight > 0 else None
+        where = _widen_inputs(mixture, ("position", "goal_delta"), self.input_floor)
+        self._tube = _position_marginal(where, self.goal) if tube_weight > 0 else None
+        # The obstacle distance the demonstrations had at this place: GMR on where the robot is.
+        self._where = tuple(v for v in inputs if v != "obstacle_distance") or ("goal_delta",)
+        self.obstacle_sigmas = float(obstacle_sigmas)
+        self.obstacle_weight = float(obstacle_weight)
+        self.obstacle_noise = float(obstacle_noise)
+        self._obstacle_gmr = (_gmr(where, self._where, ("obstacle_distance",))
+                              if obstacle_weight > 0 and "obstacle_distance" in _columns_of(mixture) else None)
         self.reset()
 
     def reset(self, start=None) -> None:
@@ -661,11 +680,28 @@ class StateDrivenPolicy(_Policy):
             wg = self.tube_weight * float(resp[g])
             (p11, p12), (_, p22) = tube.prec[g].tolist()
             fusion.add_isotropic(1.0, (wg * p11, wg * p12, wg * p22), self.goal.tolist())
+        obstacle_active = False
+        if self._obstacle_gmr is not None and math.isfinite(obstacle_distance):
+            d_mean, d_cov = self._obstacle_gmr.predict_one(self._place(x1, x2))
+            var = float(d_cov[0, 0]) + self.obstacle_noise ** 2
+            floor = float(d_mean[0]) - self.obstacle_sigmas * math.sqrt(var)
+            if obstacle_distance < floor:
+                obstacle_active = True
+                a = theta + obstacle_bearing
+                n1, n2 = -math.cos(a), -math.sin(a)
+                fusion.add_row(n1, n2, self.obstacle_weight / var, floor, obstacle_distance - n1 * x1 - n2 * x2)
         xs1, xs2 = fusion.solve()
         u1, u2 = (xs1 - x1) / h, (xs2 - x2) / h
         v, w = _unicycle(u1, u2, theta, self.v_max, self.omega_max, self.k_heading)
-        self.last_ = dict(phase=float(t), target=(xs1, xs2), u=(u1, u2))
+        self.last_ = dict(phase=float(t), target=(xs1, xs2), u=(u1, u2), obstacle_active=obstacle_active)
         return v, w
+
+    def _place(self, x1: float, x2: float) -> list[float]:
+        g1, g2 = self.goal.tolist()
+        out = []
+        for name in self._where:
+            out.extend((x1, x2) if name == "position" else (g1 - x1, g2 - x2))
+        return out
 
 
 # ---------------------------------------------------------------------------------------------------------------

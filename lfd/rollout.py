@@ -229,10 +229,10 @@ def run_rollout(map: Map, policy, start, *, seed: int = 0, moving_obstacle: bool
         pose = world.pose()
         boxes = map.boxes + ((world.moving_box(),) if moving_obstacle else ())
         clearance = float(map.clearance(pose[None, :2], boxes=boxes)[0]) - radius
-        odo = world.odometry()
         rows.append((world.time, *pose, *(est if dead_reckoning else pose), 0.0, 0.0, d_obs, bearing,
                      policy.last_.get("phase", world.time), clearance))
         trace = np.array(rows, dtype=float)
+        contact_steps = int(world.contact_steps)
     finally:
         if own:
             world.close()
@@ -244,7 +244,7 @@ def run_rollout(map: Map, policy, start, *, seed: int = 0, moving_obstacle: bool
     return Rollout(start=start, success=outcome == "goal", outcome=outcome, min_clearance=min_clearance,
                    path_length=metrics.path_length(xy), reference_length=ref,
                    time_to_goal=float(trace[-1, 0]) if outcome == "goal" else float("nan"), trace=trace,
-                   info={"contact_steps": int(world.contact_steps) if not own else None})
+                   info={"contact_steps": contact_steps})
 
 
 def _condition_settings(condition: str) -> dict:

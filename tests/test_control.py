@@ -197,3 +197,23 @@ def test_policy_parameters_are_checked(mixture_and_map):
         control.StateDrivenPolicy.for_map(mixture, m, inputs=("t",))
     v, w = control.StateDrivenPolicy.for_map(mixture, m).command(0.0, np.array([1.5, 3.0, 0.0, 0.0, 0.0]), 1.0)
     assert 0 <= v <= m.robot.v_max and abs(w) <= m.robot.omega_max
+
+
+@pytest.mark.parametrize("kind", ["time", "state"])
+def test_obstacle_term_pushes_away_never_pulls(mixture_and_map, kind):
+    """An obstacle sensed straight ahead, much closer than the demonstrations were, slows the robot; one sensed
+    farther away than they were changes nothing (the term is one-sided)."""
+    mixture, m = mixture_and_map
+    cls = control.TimeDrivenPolicy if kind == "time" else control.StateDrivenPolicy
+    pol = cls.for_map(mixture, m, obstacle_weight=50.0, phase="clock") if kind == "time" else \
+        cls.for_map(mixture, m, obstacle_weight=50.0, inputs=("goal_delta",))
+    free = cls.for_map(mixture, m, obstacle_weight=0.0, phase="clock") if kind == "time" else \
+        cls.for_map(mixture, m, obstacle_weight=0.0, inputs=("goal_delta",))
+    start = m.start_region.center
+    heading = float(np.arctan2(*(m.goal - start)[::-1]))
+    odo = np.array([*start, heading, 0.3, 0.0])
+    v_free, _ = free.command(5.0, odo, 0.45, 0.0)
+    v_near, _ = pol.command(5.0, odo, 0.05, 0.0)
+    assert pol.last_["obstacle_active"] and v_near < v_free
+    assert pol.command(5.0, odo, 50.0, 0.0) == pytest.approx(free.command(5.0, odo, 50.0, 0.0))
+    assert not pol.last_["obstacle_active"]
