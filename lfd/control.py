@@ -33,6 +33,13 @@ the retrieved path decays over tens of seconds; a horizon of the order of a seco
 paper's fusion but lets the position term correct drift within a couple of seconds. ``h`` equal to the command
 period is the paper's law exactly.
 
+Policies
+--------
+:class:`TimeDrivenPolicy` (the paper's, GMR on time) and :class:`StateDrivenPolicy` (the paper's future work ii,
+GMR on the sensed goal delta and obstacle distance) both assemble terms of this metric every command period and
+solve it in closed form; their docstrings give the terms each adds beyond the paper and why.
+:func:`reference_check` is the paper's §5.2 check of the law against a recorded demonstration.
+
 Unicycle
 --------
 The Turtlebot cannot move sideways: ``u`` becomes a linear speed along the heading, ``v = |u| cos(e)`` (zero
@@ -47,7 +54,7 @@ from typing import NamedTuple, Sequence
 import numpy as np
 
 __all__ = ["Term", "precision", "fuse", "imitation_cost", "imitation_terms", "wrap_angle", "unicycle_command",
-           "integrate_unicycle"]
+           "integrate_unicycle", "mixture_duration", "TimeDrivenPolicy", "StateDrivenPolicy", "reference_check"]
 
 
 class Term(NamedTuple):
@@ -346,7 +353,9 @@ class TimeDrivenPolicy(_Policy):
         with ``lag`` [m] how far the robot is behind the retrieved position along the retrieved velocity, and
         ``ds/dt = min(1 + |lag| / lag_scale, max_rate)`` when it is ahead. A robot that starts facing away, or is
         held up, then does not see its targets run ahead and cut corners; one that starts further along the
-        demonstrated paths does not wait for the clock while the velocity target still points backward.
+        demonstrated paths does not wait for the clock while the velocity target still points backward. On the
+        warped clock the retrieved path moves at ``(ds/dt) dp̂/ds``, so the velocity target is scaled by
+        ``min(ds/dt, 1)``: a robot held up (by a box in its way, say) is asked to wait, not to rush.
     lag_scale : float
         [m], see ``phase``.
     max_rate : float
