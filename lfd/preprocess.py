@@ -22,9 +22,9 @@ from typing import Iterable, Sequence
 import numpy as np
 from scipy import signal
 from scipy.ndimage import median_filter
-from scipy.spatial.distance import cdist
 
 from lfd.io import SAMPLE_FIELDS, Demo
+from lfd.metrics import dtw
 
 __all__ = [
     "VARIABLES",
@@ -38,7 +38,6 @@ __all__ = [
     "trim_idle",
     "resample",
     "rescale_time",
-    "dtw_path",
     "dtw_align",
     "preprocess_demos",
     "build_data_matrix",
@@ -346,56 +345,6 @@ def rescale_time(demo: Demo, duration: float, index: int | None = None) -> Demo:
     return _copy(demo, samples, commands, time_scale=float(demo.info.get("time_scale", 1.0)) * scale)
 
 
-def dtw_path(a: np.ndarray, b: np.ndarray) -> tuple[float, np.ndarray]:
-    """Dynamic time warping with Euclidean local cost, vectorised over anti-diagonals.
-
-    Parameters
-    ----------
-    a : ndarray, shape (n, d) or (n,)
-    b : ndarray, shape (m, d) or (m,)
-
-    Returns
-    -------
-    distance : float
-        Total local cost along the optimal warping path.
-    path : ndarray of int, shape (L, 2)
-        Index pairs (i into ``a``, j into ``b``) from (0, 0) to (n-1, m-1), monotone in both.
-    """
-    a = np.asarray(a, dtype=float)
-    b = np.asarray(b, dtype=float)
-    a = a[:, None] if a.ndim == 1 else a
-    b = b[:, None] if b.ndim == 1 else b
-    if a.ndim != 2 or b.ndim != 2 or a.shape[1] != b.shape[1] or len(a) == 0 or len(b) == 0:
-        raise ValueError(f"dtw_path: need non-empty (n, d) and (m, d) arrays, got {a.shape} and {b.shape}")
-    n, m = len(a), len(b)
-    cost = cdist(a, b)
-    acc = np.full((n + 1, m + 1), np.inf)
-    acc[0, 0] = 0.0
-    # step[i, j]: 0 = diagonal, 1 = from (i-1, j), 2 = from (i, j-1); filled one anti-diagonal at a time, since
-    # every cell of a diagonal depends only on the two previous diagonals.
-    step = np.zeros((n, m), dtype=np.int8)
-    for s in range(n + m - 1):
-        i = np.arange(max(0, s - m + 1), min(n, s + 1))
-        j = s - i
-        cand = np.stack([acc[i, j], acc[i, j + 1], acc[i + 1, j]])
-        choice = np.argmin(cand, axis=0)
-        acc[i + 1, j + 1] = cost[i, j] + cand[choice, np.arange(len(i))]
-        step[i, j] = choice
-    # Backtracking is inherently sequential; it is O(n + m) scalar steps.
-    i, j = n - 1, m - 1
-    path = [(i, j)]
-    while i > 0 or j > 0:
-        c = step[i, j]
-        if c == 0:
-            i, j = i - 1, j - 1
-        elif c == 1:
-            i -= 1
-        else:
-            j -= 1
-        path.append((i, j))
-    return float(acc[n, m]), np.array(path[::-1], dtype=int)
-
-
 def dtw_align(demos: Sequence[Demo], reference: int = 0, fields: Sequence[str] = ("x", "y")) -> list[Demo]:
     """Warp every demo onto the time axis of ``demos[reference]`` by DTW on the columns ``fields``.
 
@@ -426,7 +375,7 @@ def dtw_align(demos: Sequence[Demo], reference: int = 0, fields: Sequence[str] =
             out.append(_copy(demo, ref_samples.copy(), dtw_distance=0.0, dtw_reference=reference))
             continue
         samples = _unwrap_angles(demo.samples)
-        dist, path = dtw_path(ref_samples[:, cols], samples[:, cols])
+        dist, path = dtw(ref_samples[:, cols], samples[:, cols])
         counts = np.bincount(path[:, 0], minlength=n_ref).astype(float)
         warped = np.zeros((n_ref, samples.shape[1]))
         np.add.at(warped, path[:, 0], samples[path[:, 1]])

@@ -1,5 +1,4 @@
 """DTW against a brute-force dynamic programme and an exhaustive search over warping paths."""
-import itertools
 
 import numpy as np
 import pytest

@@ -1,13 +1,11 @@
 """Preprocessing: zero-phase filters, idle trimming, resampling, DTW alignment, the data matrix, bad input."""
 from __future__ import annotations
 
-import itertools
-
 import numpy as np
 import pytest
 
 from lfd.io import SAMPLE_FIELDS, Demo
-from lfd.preprocess import (VARIABLES, PreprocessError, build_data_matrix, dtw_align, dtw_path, filter_demo,
+from lfd.preprocess import (VARIABLES, PreprocessError, build_data_matrix, dtw_align, filter_demo,
                             idle_window, preprocess_demos, resample, trim_idle)
 from synthetic import make_demo, make_demos
 
@@ -133,30 +131,6 @@ def test_normalized_time_axis(raw):
     np.testing.assert_allclose(out[0]["t"], np.linspace(0.0, 1.0, 50))
     with pytest.raises(PreprocessError, match="time_axis"):
         preprocess_demos(raw[:2], time_axis="seconds")
-
-
-def _dtw_brute(a, b):
-    n, m = len(a), len(b)
-    cost = np.linalg.norm(a[:, None, :] - b[None, :, :], axis=2)
-    acc = np.full((n, m), np.inf)
-    for i, j in itertools.product(range(n), range(m)):
-        prev = 0.0 if i == j == 0 else min(acc[i - 1, j - 1] if i and j else np.inf, acc[i - 1, j] if i else np.inf,
-                                           acc[i, j - 1] if j else np.inf)
-        acc[i, j] = cost[i, j] + prev
-    return acc[-1, -1], cost
-
-
-@pytest.mark.parametrize("n, m, d", [(1, 1, 1), (1, 6, 2), (9, 4, 1), (12, 15, 3)])
-def test_dtw_path_matches_brute_force(n, m, d):
-    rng = np.random.default_rng(n * 100 + m)
-    a, b = rng.normal(size=(n, d)), rng.normal(size=(m, d))
-    dist, path = dtw_path(a, b)
-    expected, cost = _dtw_brute(a, b)
-    assert dist == pytest.approx(expected, rel=1e-12)
-    assert tuple(path[0]) == (0, 0) and tuple(path[-1]) == (n - 1, m - 1)
-    steps = np.diff(path, axis=0)
-    assert np.all((steps >= 0) & (steps <= 1)) and np.all(steps.sum(axis=1) >= 1)
-    assert cost[path[:, 0], path[:, 1]].sum() == pytest.approx(dist, rel=1e-12)
 
 
 def test_dtw_align_undoes_a_time_warp():
