@@ -917,9 +917,12 @@ REPORT_COLUMNS = (
     ("corr_v", "05_control_policy.corr_v", "corr v"),
     ("corr_omega", "05_control_policy.corr_omega", "corr ω"),
     ("success", "06_generalization.success_rate", "success"),
+    ("wide_success", "06_generalization.wide_success_rate", "success (wide)"),
     ("moving_success", "06_generalization.moving_success_rate", "success (moving)"),
     ("clearance", "06_generalization.min_clearance", "min clearance [m]"),
     ("path_length", "06_generalization.path_length", "path length [m]"),
+    ("relative_path_length", "06_generalization.relative_path_length", "path / demonstrator's"),
+    ("time_to_goal", "06_generalization.time_to_goal", "time to goal [s]"),
 )
 
 
