@@ -327,6 +327,20 @@ class _Policy:
         kwargs.setdefault("omega_max", map.robot.omega_max)
         return cls(mixture, map.goal, **kwargs)
 
+    def _add_obstacle_term(self, fusion: "_Fusion", d_mean: float, d_var: float, obstacle_distance: float,
+                           obstacle_bearing: float, theta: float, x1: float, x2: float) -> bool:
+        """The one-sided obstacle term: active only below ``d̂ − obstacle_sigmas · σ``; True when it acted."""
+        var = d_var + self.obstacle_noise ** 2
+        floor = d_mean - self.obstacle_sigmas * math.sqrt(var)
+        if obstacle_distance >= floor:
+            return False
+        # Linearised about the sensed distance: d(x) ≈ d_t + nᵀ(x − x_t), n pointing away from the nearest scan
+        # point.
+        a = theta + obstacle_bearing
+        n1, n2 = -math.cos(a), -math.sin(a)
+        fusion.add_row(n1, n2, self.obstacle_weight / var, floor, obstacle_distance - n1 * x1 - n2 * x2)
+        return True
+
 
 
 class TimeDrivenPolicy(_Policy):
@@ -488,15 +502,8 @@ class TimeDrivenPolicy(_Policy):
         obstacle_active = False
         if "obstacle_distance" in self.variables and math.isfinite(obstacle_distance):
             i = sl["obstacle_distance"].start
-            var = c[2][i][i] + self.obstacle_noise ** 2
-            floor = m[2][i] - self.obstacle_sigmas * math.sqrt(var)
-            if obstacle_distance < floor:
-                obstacle_active = True
-                # Linearised about the sensed distance: d(x) ≈ d_t + nᵀ(x − x_t), n pointing away from the
-                # nearest scan point.
-                a = theta + obstacle_bearing
-                n1, n2 = -math.cos(a), -math.sin(a)
-                fusion.add_row(n1, n2, self.obstacle_weight / var, floor, obstacle_distance - n1 * x1 - n2 * x2)
+            obstacle_active = self._add_obstacle_term(fusion, m[2][i], c[2][i][i], obstacle_distance,
+                                                      obstacle_bearing, theta, x1, x2)
         xs1, xs2 = fusion.solve()
         u1, u2 = (xs1 - x1) / h, (xs2 - x2) / h
         v, w = _unicycle(u1, u2, theta, self.v_max, self.omega_max, self.k_heading)
@@ -692,13 +699,8 @@ class StateDrivenPolicy(_Policy):
         obstacle_active = False
         if self._obstacle_gmr is not None and math.isfinite(obstacle_distance):
             d_mean, d_cov = self._obstacle_gmr.predict_one(self._place(x1, x2))
-            var = float(d_cov[0, 0]) + self.obstacle_noise ** 2
-            floor = float(d_mean[0]) - self.obstacle_sigmas * math.sqrt(var)
-            if obstacle_distance < floor:
-                obstacle_active = True
-                a = theta + obstacle_bearing
-                n1, n2 = -math.cos(a), -math.sin(a)
-                fusion.add_row(n1, n2, self.obstacle_weight / var, floor, obstacle_distance - n1 * x1 - n2 * x2)
+            obstacle_active = self._add_obstacle_term(fusion, float(d_mean[0]), float(d_cov[0, 0]),
+                                                      obstacle_distance, obstacle_bearing, theta, x1, x2)
         xs1, xs2 = fusion.solve()
         u1, u2 = (xs1 - x1) / h, (xs2 - x2) / h
         v, w = _unicycle(u1, u2, theta, self.v_max, self.omega_max, self.k_heading)
