@@ -246,6 +246,39 @@ def kbins_responsibilities(X: np.ndarray, n_components: int, demo_index: np.ndar
     return resp
 
 
+def refine_assignments(X: np.ndarray, resp: np.ndarray, n_iter: int) -> np.ndarray:
+    """Lloyd (k-means) steps on standardised data, started from hard assignments ``resp`` (n, K).
+
+    k-bins cuts every demo at the same phase, which puts a bin edge in the middle of a fast turn whatever the
+    data do; a few Lloyd steps from the bin means move those edges to where the data cluster, keep the
+    deterministic, time-ordered start, and cut the EM iterations that follow (``python -m lfd bench learn``).
+    A step that would leave a component with no more rows than dimensions (a singular covariance) is not
+    taken: the steps stop there.
+    Returns hard assignments of the same shape.
+    """
+    X = np.asarray(X, dtype=float)
+    if n_iter <= 0:
+        return resp
+    scale = X.std(axis=0)
+    Z = (X - X.mean(axis=0)) / np.where(scale > 0, scale, 1.0)
+    k = resp.shape[1]
+    labels = resp.argmax(axis=1)
+    z2 = np.einsum("ij,ij->i", Z, Z)
+    for _ in range(n_iter):
+        counts = np.bincount(labels, minlength=k)
+        centres = np.zeros((k, Z.shape[1]))
+        np.add.at(centres, labels, Z)
+        centres /= np.maximum(counts, 1)[:, None]
+        dist = z2[:, None] - 2.0 * Z @ centres.T + np.einsum("ij,ij->i", centres, centres)[None, :]
+        new = dist.argmin(axis=1)
+        if np.array_equal(new, labels) or np.bincount(new, minlength=k).min() <= Z.shape[1]:
+            break
+        labels = new
+    out = np.zeros_like(resp)
+    out[np.arange(len(X)), labels] = 1.0
+    return out
+
+
 def _params_from_resp(X: np.ndarray, resp: np.ndarray, reg_covar: float):
     nk = resp.sum(axis=0) + 10 * np.finfo(float).eps
     means = resp.T @ X / nk[:, None]
@@ -276,6 +309,8 @@ class GMMEstimator:
         Upper bound on EM iterations.
     random_state : int
         Seed of the k-means initialisation.
+    kbins_refine : int
+        Lloyd steps on the k-bins assignment before EM (:func:`refine_assignments`); 0 is plain k-bins.
 
     Attributes
     ----------
@@ -292,8 +327,9 @@ class GMMEstimator:
     """
 
     def __init__(self, n_components: int = 6, *, init: str = "kbins", reg_covar: float = 1e-6, tol: float = 1e-3,
-                 max_iter: int = 100, random_state: int | None = 0):
+                 max_iter: int = 100, random_state: int | None = 0, kbins_refine: int = 5):
         self.n_components = n_components
+        self.kbins_refine = kbins_refine
         self.init = init
         self.reg_covar = reg_covar
         self.tol = tol
@@ -312,6 +348,9 @@ class GMMEstimator:
             raise GMMError(f"tol must be >= 0, got {self.tol!r}")
         if isinstance(self.max_iter, bool) or not isinstance(self.max_iter, (int, np.integer)) or self.max_iter < 1:
             raise GMMError(f"max_iter must be an integer >= 1, got {self.max_iter!r}")
+        r = self.kbins_refine
+        if isinstance(r, bool) or not isinstance(r, (int, np.integer)) or r < 0:
+            raise GMMError(f"kbins_refine must be an integer >= 0, got {r!r}")
 
     def fit(self, X, demo_index=None, time_column: int | None = 0, columns: Sequence[str] | None = None,
             info: dict | None = None) -> "GMMEstimator":
@@ -371,6 +410,7 @@ class GMMEstimator:
             if np.any(counts == 0):
                 raise GMMError(f"k-bins initialisation: time bin(s) {np.flatnonzero(counts == 0).tolist()} hold no "
                                f"rows; too few samples per demo for {k} components")
+            resp = refine_assignments(X, resp, int(self.kbins_refine))
             w0, m0, c0 = _params_from_resp(X, resp, self.reg_covar)
             try:
                 chol = np.linalg.cholesky(c0)

@@ -9,6 +9,7 @@ from scipy.stats import multivariate_normal
 from sklearn.mixture import GaussianMixture
 
 from lfd.gmm import (GMMError, GMMEstimator, Mixture, fit_command, fit_from_demos, kbins_responsibilities,
+                     refine_assignments,
                      select_n_components)
 from lfd.gmr import GMR
 from lfd.io import LfdFileError, atomic_write_npz, save_demos
@@ -42,7 +43,7 @@ def _reference_em(X, weights, means, covs, reg_covar, n_iter):
 
 
 def test_em_history_matches_independent_em_from_the_kbins_start(data):
-    est = GMMEstimator(4, init="kbins", tol=1e-6, max_iter=12).fit(data)
+    est = GMMEstimator(4, init="kbins", tol=1e-6, max_iter=12, kbins_refine=0).fit(data)
     resp = kbins_responsibilities(data.X, 4, data.demo_index, 0)
     nk = resp.sum(axis=0)
     means0 = resp.T @ data.X / nk[:, None]
@@ -79,6 +80,31 @@ def test_fit_is_deterministic(data):
     a = GMMEstimator(5, init="kmeans", random_state=7).fit(data).mixture_
     b = GMMEstimator(5, init="kmeans", random_state=7).fit(data).mixture_
     np.testing.assert_array_equal(a.means, b.means)
+
+
+def test_kbins_refinement_is_lloyd_from_the_bin_means(data):
+    X = data.X
+    start = kbins_responsibilities(X, 5, data.demo_index, 0)
+    assert refine_assignments(X, start, 0) is start
+    # Independent oracle: Lloyd's algorithm written out with loops over components, on standardised data.
+    Z = (X - X.mean(axis=0)) / X.std(axis=0)
+    labels = start.argmax(axis=1)
+    for _ in range(3):
+        centres = np.array([Z[labels == j].mean(axis=0) for j in range(5)])
+        new = np.array([np.argmin([np.sum((z - c) ** 2) for c in centres]) for z in Z])
+        if np.array_equal(new, labels):
+            break
+        labels = new
+    refined = refine_assignments(X, start, 3)
+    np.testing.assert_array_equal(refined.argmax(axis=1), labels)
+    assert np.all(refined.sum(axis=1) == 1.0) and np.all(refined.sum(axis=0) > X.shape[1])
+    # The fit from the refined start is still a converged EM fit, no worse than from the plain bins.
+    plain = GMMEstimator(5, kbins_refine=0).fit(data)
+    lloyd = GMMEstimator(5, kbins_refine=5).fit(data)
+    assert lloyd.converged_ and np.all(np.diff(lloyd.log_likelihood_history_) >= -1e-9)
+    assert lloyd.log_likelihood_ >= plain.log_likelihood_ - 0.05 * abs(plain.log_likelihood_)
+    with pytest.raises(GMMError, match="kbins_refine must be an integer >= 0"):
+        GMMEstimator(5, kbins_refine=-1).fit(data)
 
 
 def test_kbins_splits_every_demo_into_equal_time_bins():
