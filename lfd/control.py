@@ -53,6 +53,8 @@ from typing import NamedTuple, Sequence
 
 import numpy as np
 
+from lfd.metrics import wrap_angle
+
 __all__ = ["Term", "precision", "fuse", "imitation_cost", "imitation_terms", "wrap_angle", "unicycle_command",
            "integrate_unicycle", "mixture_duration", "TimeDrivenPolicy", "StateDrivenPolicy", "reference_check"]
 
@@ -148,11 +150,6 @@ def imitation_terms(x_t: np.ndarray, horizon: float, *, position=None, velocity=
         terms.append(Term(np.array([target], float), np.array([[1.0 / var]]), n,
                           np.array([d_t - (n @ x_t)[0]])))
     return terms
-
-
-def wrap_angle(a):
-    """Angles wrapped to [−π, π)."""
-    return (np.asarray(a) + np.pi) % (2 * np.pi) - np.pi
 
 
 def unicycle_command(u: np.ndarray, theta, *, v_max: float, omega_max: float, k_heading: float = 4.0,

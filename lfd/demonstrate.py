@@ -22,6 +22,7 @@ from scipy.sparse.csgraph import dijkstra
 
 from lfd.io import Demo, SAMPLE_FIELDS, COMMAND_FIELDS
 from lfd.maps import Map, load_map
+from lfd.metrics import path_length, wrap_angle
 
 __all__ = ["DemonstrationError", "Costmap", "plan_path", "path_length", "PathFollower", "record_demonstration",
            "record_demonstrations", "demos_command"]
@@ -34,9 +35,6 @@ _EXTRA_INFLATION_CELLS = 1.0
 class DemonstrationError(ValueError):
     """A start with no path, or a demonstration that misses the goal, touches an obstacle or runs out of time."""
 
-
-def _wrap(angle):
-    return (np.asarray(angle) + np.pi) % (2 * np.pi) - np.pi
 
 
 # ----------------------------------------------------------------------------------------------------- costmap
@@ -152,12 +150,6 @@ class Costmap:
 
 
 # -------------------------------------------------------------------------------------------------- planning
-def path_length(path) -> float:
-    """Length [m] of a polyline ``path`` (n, 2)."""
-    p = np.asarray(path, dtype=float)
-    return float(np.sum(np.linalg.norm(np.diff(p, axis=0), axis=1))) if len(p) > 1 else 0.0
-
-
 def _resample(path: np.ndarray, spacing: float) -> np.ndarray:
     """Points at (nearly) uniform arc-length ``spacing`` along ``path``, both ends kept."""
     seg = np.linalg.norm(np.diff(path, axis=0), axis=1)
@@ -340,7 +332,7 @@ class PathFollower:
         target = goal if k >= len(self.path) else self.path[k]
         dx, dy = target[0] - x, target[1] - y
         dist = max(math.hypot(dx, dy), 1e-6)
-        alpha = float(_wrap(math.atan2(dy, dx) - theta))
+        alpha = float(wrap_angle(math.atan2(dy, dx) - theta))
 
         if self.arrived or d_goal < self.arrive_radius or (
                 d_goal < 2 * self.arrive_radius and k >= len(self.path) and math.cos(alpha) < 0):

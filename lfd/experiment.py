@@ -57,7 +57,7 @@ from pathlib import Path
 
 import yaml
 
-from lfd.io import atomic_write_bytes, atomic_write_text, results_path
+from lfd.io import atomic_write_text, results_path
 
 __all__ = [
     "SweepError", "Parameter", "Sweep", "Run", "notebook_parameters", "load_sweep", "run_sweep",
@@ -1200,11 +1200,11 @@ def update_metrics(run_dir: str | os.PathLike, section: str, values: dict) -> Pa
 def save_figure(fig, run_dir: str | os.PathLike, name: str, *, subdir: str | None = "figures",
                 dpi: int = 110) -> Path:
     """Save a matplotlib figure as ``<run_dir>/figures/<name>.png`` atomically."""
-    buf = io.BytesIO()
-    fig.savefig(buf, format="png", dpi=dpi, bbox_inches="tight")
+    from lfd.figures_demos import save_figure as write_figure
+
     folder = Path(run_dir) / subdir if subdir else Path(run_dir)
     fname = name if name.endswith(".png") else f"{name}.png"
-    return atomic_write_bytes(folder / fname, buf.getvalue())
+    return write_figure(fig, folder / fname, dpi=dpi, bbox_inches="tight")
 
 
 def show_figure(fig, run_dir: str | os.PathLike, name: str, *, dpi: int = 110):

@@ -107,9 +107,10 @@ def demos_figure(map: Map, demos: list[Demo], *, costmap=None) -> Figure:
     return fig
 
 
-def save_figure(fig: Figure, path: str | os.PathLike, *, dpi: int = 120) -> Path:
-    """Render ``fig`` to PNG (or the format of the suffix) and write it atomically."""
+def save_figure(fig: Figure, path: str | os.PathLike, *, dpi: int = 120, **savefig) -> Path:
+    """Render ``fig`` to PNG (or the format of the suffix) and write it atomically; ``savefig`` goes to
+    :meth:`matplotlib.figure.Figure.savefig`."""
     path = Path(path)
     buf = io.BytesIO()
-    fig.savefig(buf, format=path.suffix.lstrip(".") or "png", dpi=dpi)
+    fig.savefig(buf, format=path.suffix.lstrip(".") or "png", dpi=dpi, **savefig)
     return atomic_write_bytes(path, buf.getvalue())

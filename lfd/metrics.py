@@ -132,6 +132,11 @@ def rmse(a: np.ndarray, b: np.ndarray) -> float:
     return float(np.sqrt(err.reshape(len(a), -1).sum(axis=1).mean()))
 
 
+def wrap_angle(a):
+    """Angles [rad] wrapped to [−π, π)."""
+    return (np.asarray(a) + np.pi) % (2 * np.pi) - np.pi
+
+
 def path_length(path: np.ndarray) -> float:
     """Length [m] of a polyline (n, 2)."""
     p = np.asarray(path, dtype=float)

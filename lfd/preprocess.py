@@ -24,7 +24,7 @@ from scipy import signal
 from scipy.ndimage import median_filter
 
 from lfd.io import SAMPLE_FIELDS, Demo
-from lfd.metrics import dtw
+from lfd.metrics import dtw, wrap_angle
 
 __all__ = [
     "VARIABLES",
@@ -104,9 +104,6 @@ def _copy(demo: Demo, samples: np.ndarray, commands: np.ndarray | None = None, *
                    start=np.array(demo.start, dtype=float), info=new_info)
 
 
-def _wrap(angle: np.ndarray) -> np.ndarray:
-    return (angle + np.pi) % (2 * np.pi) - np.pi
-
 
 def _unwrap_angles(samples: np.ndarray) -> np.ndarray:
     out = np.array(samples, dtype=float)
@@ -135,7 +132,7 @@ def _interp_samples(demo: Demo, grid: np.ndarray, new_t: np.ndarray) -> Demo:
     for col in range(1, src.shape[1]):
         out[:, col] = np.interp(grid, t, src[:, col])
     out[:, 0] = new_t
-    out[:, _COL["obstacle_bearing"]] = _wrap(out[:, _COL["obstacle_bearing"]])
+    out[:, _COL["obstacle_bearing"]] = wrap_angle(out[:, _COL["obstacle_bearing"]])
     return _copy(demo, out)
 
 
@@ -381,7 +378,7 @@ def dtw_align(demos: Sequence[Demo], reference: int = 0, fields: Sequence[str] =
         np.add.at(warped, path[:, 0], samples[path[:, 1]])
         warped /= counts[:, None]
         warped[:, 0] = ref_samples[:, 0]
-        warped[:, _COL["obstacle_bearing"]] = _wrap(warped[:, _COL["obstacle_bearing"]])
+        warped[:, _COL["obstacle_bearing"]] = wrap_angle(warped[:, _COL["obstacle_bearing"]])
         out.append(_copy(demo, warped, dtw_distance=dist, dtw_reference=reference))
     return out
 

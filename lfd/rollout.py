@@ -140,11 +140,11 @@ def sample_starts(map: Map, n: int, region: str = "demo", seed: int = 0) -> np.n
 
 def _reference_length(map: Map, start_xy: np.ndarray, costmap) -> float:
     try:
-        from lfd.demonstrate import path_length, plan_path
+        from lfd.demonstrate import plan_path
     except ImportError:  # the demonstrator is optional for a rollout
         return float("nan")
     try:
-        return float(path_length(plan_path(map, start_xy, costmap=costmap)))
+        return metrics.path_length(plan_path(map, start_xy, costmap=costmap))
     except ValueError:
         return float("nan")
 
