@@ -253,10 +253,6 @@ class Recorder:
                 raise ValueError(f"controls {name}: shape {values.shape} does not match times {t.shape}")
             self._series(f"controls/{kind}/{name}", t, rr.Scalars.columns(scalars=values))
 
-    def log_scalar_series(self, entity: str, t: np.ndarray, values: np.ndarray) -> None:
-        """Any scalar series on the time timeline (e.g. ``plots/em/log_likelihood``)."""
-        self._series(entity, np.asarray(t, float), rr.Scalars.columns(scalars=np.asarray(values, float)))
-
     def log_rollout(self, group: str, index: int, t: np.ndarray, poses: np.ndarray,
                     success: bool | None = None) -> None:
         """One closed-loop rollout: ``world/rollouts/<group>/<index>/pose`` over time and its static path.
@@ -280,10 +276,6 @@ class Recorder:
         heading = 0.25 * np.column_stack([np.cos(poses[:, 2]), np.sin(poses[:, 2])])
         self._series(f"{base}/pose", t, rr.Points2D.columns(positions=poses[:, :2]))
         self._series(f"{base}/heading", t, rr.Arrows2D.columns(origins=poses[:, :2], vectors=heading))
-
-    def log_text(self, entity: str, text: str) -> None:
-        """A static markdown note (e.g. the run's metrics)."""
-        self.stream.log(entity, rr.TextDocument(text, media_type="text/markdown"), static=True)
 
 
 def open_recording(run_dir: str | os.PathLike, notebook: str, run_name: str = "") -> Recorder:
