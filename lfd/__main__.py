@@ -41,7 +41,7 @@ def cmd_demos(args) -> int:
 
 
 def cmd_fit(args) -> int:
-    from lfd.gmm import fit_command
+    from lfd.models.selection import fit_command
     summary = fit_command(args.demos, args.components, args.out, k_range=range(args.k_min, args.k_max + 1),
                           method=args.method, n_samples=args.samples, seed=args.seed)
     print(json.dumps(summary, indent=2))

@@ -269,7 +269,7 @@ def _unicycle(u1: float, u2: float, theta: float, v_max: float, omega_max: float
 # Policies
 
 def _gmr(mixture, inputs, outputs):
-    from lfd.gmr import GMR  # the learning core; imported late so the control law works on plain arrays alone
+    from lfd.models.gmr import GMR  # the learning core; imported late so the control law works on plain arrays alone
     return GMR(mixture, inputs=inputs, outputs=outputs)
 
 
@@ -346,7 +346,7 @@ class TimeDrivenPolicy(_Policy):
 
     Parameters
     ----------
-    mixture : lfd.gmm.Mixture
+    mixture : lfd.models.gmm.Mixture
         A GMM over ``t`` and at least ``position`` and ``velocity``.
     goal : array-like (2,)
         Goal position [m].
@@ -595,7 +595,7 @@ class StateDrivenPolicy(_Policy):
 
     Parameters
     ----------
-    mixture : lfd.gmm.Mixture
+    mixture : lfd.models.gmm.Mixture
         A GMM over the inputs, ``velocity`` and ``position`` or ``goal_delta`` (for the tube term).
     inputs : sequence of str
         Variables conditioned on: "goal_delta", "obstacle_distance" and/or "position".
@@ -731,7 +731,7 @@ def reference_check(demo, mixture, goal, *, command_rate: float = 20.0, horizon:
     ----------
     demo : lfd.io.Demo
         A raw recorded demonstration (the paper uses the second one).
-    mixture : lfd.gmm.Mixture
+    mixture : lfd.models.gmm.Mixture
         The model, over ``t`` and ``variables``.
     goal : array-like (2,)
         Goal [m].

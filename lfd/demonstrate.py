@@ -584,7 +584,7 @@ def demos_command(task: str, n: int, seed: int, out_dir: str | os.PathLike, *,
             "sample_fields": list(SAMPLE_FIELDS), "command_fields": list(COMMAND_FIELDS)}
     files = [str(save_demos(out / "demos.npz", demos, meta))]
     if figure:
-        from lfd.figures_demos import demos_figure, save_figure
+        from lfd.figures.demos import demos_figure, save_figure
         fig = demos_figure(m, demos, costmap=cm)
         files.append(str(save_figure(fig, out / "demos.png")))
     return {

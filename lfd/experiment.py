@@ -58,11 +58,12 @@ from pathlib import Path
 import yaml
 
 from lfd.io import atomic_write_text, results_path
+from lfd.notebook import save_figure
 
 __all__ = [
     "SweepError", "Parameter", "Sweep", "Run", "notebook_parameters", "load_sweep", "run_sweep",
-    "collect_runs", "summarize", "write_report", "run_directory", "update_metrics", "read_metrics",
-    "save_figure", "show_figure", "require_file", "NOTEBOOKS_DIR", "RUNNER_PARAMETERS",
+    "collect_runs", "summarize", "write_report",
+    "NOTEBOOKS_DIR", "RUNNER_PARAMETERS",
 ]
 
 REPO_ROOT = Path(__file__).resolve().parent.parent
@@ -71,7 +72,9 @@ NOTEBOOKS_DIR = REPO_ROOT / "notebooks"
 RUNNER_PARAMETERS = ("run_dir", "run_name")
 #: lfd modules whose code the shared stages (demonstrations, preprocessing) depend on; their source is part of
 #: the cache key, so a change there recomputes the demos.
-SHARED_STAGE_MODULES = ("io", "maps", "sim", "demonstrate", "preprocess", "record")
+SHARED_STAGE_MODULES = ("io", "maps", "metrics", "sim", "demonstrate", "preprocess", "record", "notebook",
+                        "figures/__init__", "figures/demos", "figures/ellipses", "figures/learning",
+                        "models/__init__", "models/gmm", "models/gmr", "models/selection")
 #: Modules left out of a run's code hash: they organise runs but do not change their results.
 _NOT_RESULT_CODE = ("experiment.py", "__main__.py")
 STATUS_FILE = "run.json"
@@ -221,7 +224,7 @@ def _modules_hash(names: tuple[str, ...] | None) -> str:
     """Hash of lfd source files: ``names`` (module stems), or every result-producing module when None."""
     pkg = Path(__file__).resolve().parent
     if names is None:
-        files = sorted(p for p in pkg.glob("*.py") if p.name not in _NOT_RESULT_CODE)
+        files = sorted(p for p in pkg.rglob("*.py") if p.name not in _NOT_RESULT_CODE)
     else:
         files = [pkg / f"{n}.py" for n in names]
     files += sorted((pkg / "urdf").glob("*.urdf"))
@@ -1147,81 +1150,3 @@ def _plot_against_k(sweep_dir: Path, summary: list[dict], group_by: tuple[str, .
         written.append(save_figure(fig, sweep_dir, fname, subdir=None))
         plt.close(fig)
     return written
-
-
-# ---------------------------------------------------------------------------------------------------------------
-# Helpers the notebooks call
-
-
-def run_directory(run_dir: str, *default_parts: str) -> Path:
-    """The folder a notebook writes to: ``run_dir`` when given (the runner passes ``"."``), else
-    ``results/notebooks/<default_parts...>`` (interactive use), created if needed."""
-    path = Path(run_dir) if run_dir else results_path("notebooks", *map(str, default_parts))
-    path.mkdir(parents=True, exist_ok=True)
-    return path
-
-
-def _jsonable(obj):
-    import numpy as np
-
-    if isinstance(obj, dict):
-        return {str(k): _jsonable(v) for k, v in obj.items()}
-    if isinstance(obj, (list, tuple)):
-        return [_jsonable(v) for v in obj]
-    if isinstance(obj, np.ndarray):
-        return _jsonable(obj.tolist())
-    if isinstance(obj, np.generic):
-        obj = obj.item()
-    if isinstance(obj, float) and not math.isfinite(obj):
-        return None          # strict JSON has no NaN; the report treats null as missing
-    if isinstance(obj, Path):
-        return str(obj)
-    return obj
-
-
-def read_metrics(run_dir: str | os.PathLike) -> dict:
-    """The run's ``metrics.json`` (empty when there is none yet)."""
-    path = Path(run_dir) / "metrics.json"
-    if not path.is_file():
-        return {}
-    try:
-        return json.loads(path.read_text())
-    except json.JSONDecodeError as exc:
-        raise SweepError(f"{path}: not valid JSON ({exc})") from None
-
-
-def update_metrics(run_dir: str | os.PathLike, section: str, values: dict) -> Path:
-    """Set ``metrics.json[section] = values`` (numpy scalars and arrays converted; NaN written as null)."""
-    metrics = read_metrics(run_dir)
-    metrics[section] = _jsonable(values)
-    return atomic_write_text(Path(run_dir) / "metrics.json", json.dumps(metrics, indent=2, sort_keys=True) + "\n")
-
-
-def save_figure(fig, run_dir: str | os.PathLike, name: str, *, subdir: str | None = "figures",
-                dpi: int = 110) -> Path:
-    """Save a matplotlib figure as ``<run_dir>/figures/<name>.png`` atomically."""
-    from lfd.figures_demos import save_figure as write_figure
-
-    folder = Path(run_dir) / subdir if subdir else Path(run_dir)
-    fname = name if name.endswith(".png") else f"{name}.png"
-    return write_figure(fig, folder / fname, dpi=dpi, bbox_inches="tight")
-
-
-def show_figure(fig, run_dir: str | os.PathLike, name: str, *, dpi: int = 110):
-    """Save ``fig`` like :func:`save_figure` and return the same PNG as an ``IPython.display.Image``.
-
-    As a cell's last expression it shows the figure; rendering it once instead of once for the file and again for
-    the notebook halves the cost of every figure.
-    """
-    from IPython.display import Image
-
-    path = save_figure(fig, run_dir, name, dpi=dpi)
-    return Image(data=path.read_bytes(), format="png")
-
-
-def require_file(run_dir: str | os.PathLike, name: str, producer: str) -> Path:
-    """``<run_dir>/<name>``, or a one-line error saying which notebook writes it."""
-    path = Path(run_dir) / name
-    if not path.is_file():
-        raise FileNotFoundError(f"{path} is missing: run notebook {producer} first with the same run_dir")
-    return path

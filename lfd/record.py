@@ -33,8 +33,10 @@ from pathlib import Path
 import numpy as np
 import rerun as rr
 
+from lfd.figures.ellipses import ellipse_outlines
+
 __all__ = ["APPLICATION_ID", "TIMELINE", "RecordingError", "recording_id", "Recorder", "open_recording",
-           "recording_files", "restamp", "ellipse_outlines", "read_recording", "RecordingContents", "view"]
+           "recording_files", "restamp", "read_recording", "RecordingContents", "view"]
 
 APPLICATION_ID = "lfd"
 TIMELINE = "time"
@@ -58,35 +60,6 @@ def recording_id(run_name: str) -> str:
     if not run_name:
         raise ValueError("a recording needs a non-empty run name")
     return str(uuid.uuid5(_NAMESPACE, str(run_name)))
-
-
-def ellipse_outlines(means: np.ndarray, covariances: np.ndarray, n_sigma: float = 2.0,
-                     n_points: int = 48) -> np.ndarray:
-    """Closed outlines of the ``n_sigma`` ellipses of 2-D Gaussians.
-
-    Parameters
-    ----------
-    means : ndarray, shape (k, 2)
-    covariances : ndarray, shape (k, 2, 2)
-        Symmetric positive semi-definite.
-    n_sigma : float
-        Mahalanobis radius of the outline.
-    n_points : int
-        Points per outline; the last equals the first.
-
-    Returns
-    -------
-    ndarray, shape (k, n_points, 2)
-    """
-    means = np.atleast_2d(np.asarray(means, dtype=float))
-    covariances = np.asarray(covariances, dtype=float).reshape(-1, 2, 2)
-    if means.shape[1] != 2 or len(means) != len(covariances):
-        raise ValueError(f"means (k, 2) and covariances (k, 2, 2) disagree: {means.shape}, {covariances.shape}")
-    w, v = np.linalg.eigh(0.5 * (covariances + np.swapaxes(covariances, 1, 2)))
-    axes = v * np.sqrt(np.clip(w, 0.0, None))[:, None, :]           # columns scaled by the std devs
-    phi = np.linspace(0.0, 2.0 * np.pi, n_points)
-    circle = np.stack([np.cos(phi), np.sin(phi)])                    # (2, n_points)
-    return means[:, None, :] + n_sigma * np.einsum("kij,jn->kni", axes, circle)
 
 
 class Recorder:

@@ -348,7 +348,7 @@ def rollout_command(task: str, model_path: str, n_starts: int, seed: int, *, pol
         :func:`summarize` dict (``success_rate``, ``collisions``, ``min_clearance``, ``relative_path_length``,
         ``time_to_goal``, ...).
     """
-    from lfd.gmm import Mixture
+    from lfd.models.gmm import Mixture
 
     map = load_map(task)
     mixture = Mixture.load(model_path)

@@ -270,7 +270,7 @@ def test_draw_map_draws_every_box(maps):
     from matplotlib.figure import Figure
     from matplotlib.patches import Rectangle
 
-    from lfd.figures_demos import draw_map
+    from lfd.figures.demos import draw_map
 
     m = maps["task2"]
     ax = Figure().subplots()

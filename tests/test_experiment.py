@@ -10,7 +10,7 @@ import nbformat
 import numpy as np
 import pytest
 
-from lfd import experiment, record
+from lfd import experiment, notebook, record
 from lfd.experiment import SweepError, load_sweep, notebook_parameters, run_sweep, write_report
 
 pytestmark = pytest.mark.usefixtures("lfd_kernel")
@@ -229,11 +229,11 @@ def test_dask_cluster_runs_notebooks_in_one_kernel(tmp_path):
 
 # --------------------------------------------------------------------------------------------- helpers
 def test_metrics_helpers(tmp_path):
-    experiment.update_metrics(tmp_path, "a", {"x": np.float64(1.5), "k": np.int64(3), "v": np.arange(3),
+    notebook.update_metrics(tmp_path, "a", {"x": np.float64(1.5), "k": np.int64(3), "v": np.arange(3),
                                               "nan": float("nan"), "flag": np.bool_(True)})
-    experiment.update_metrics(tmp_path, "b", {"y": 2})
+    notebook.update_metrics(tmp_path, "b", {"y": 2})
     data = json.loads((tmp_path / "metrics.json").read_text())        # strict JSON: NaN became null
     assert data == {"a": {"x": 1.5, "k": 3, "v": [0, 1, 2], "nan": None, "flag": True}, "b": {"y": 2}}
     with pytest.raises(FileNotFoundError, match="run notebook 02_preprocessing first"):
-        experiment.require_file(tmp_path, "processed.npz", "02_preprocessing")
-    assert experiment.run_directory(str(tmp_path / "r")).is_dir()
+        notebook.require_file(tmp_path, "processed.npz", "02_preprocessing")
+    assert notebook.run_directory(str(tmp_path / "r")).is_dir()

@@ -8,10 +8,9 @@ import pytest
 from scipy.stats import multivariate_normal
 from sklearn.mixture import GaussianMixture
 
-from lfd.gmm import (GMMError, GMMEstimator, Mixture, fit_command, fit_from_demos, kbins_responsibilities,
-                     refine_assignments,
-                     select_n_components)
-from lfd.gmr import GMR
+from lfd.models.gmm import GMMError, GMMEstimator, Mixture, kbins_responsibilities, refine_assignments
+from lfd.models.selection import fit_command, fit_from_demos, select_n_components
+from lfd.models.gmr import GMR
 from lfd.io import LfdFileError, atomic_write_npz, save_demos
 from lfd.preprocess import build_data_matrix, preprocess_demos
 from synthetic import make_demos

@@ -5,8 +5,8 @@ import numpy as np
 import pytest
 from gmr import GMM
 
-from lfd.gmm import GMMEstimator, Mixture
-from lfd.gmr import GMR, GMRError
+from lfd.models.gmm import GMMEstimator, Mixture
+from lfd.models.gmr import GMR, GMRError
 from lfd.preprocess import build_data_matrix, preprocess_demos
 from synthetic import make_demos
 
@@ -158,8 +158,8 @@ def test_variance_at_the_start_exceeds_the_goal(task_model):
 
 
 def test_learning_figures(task_model, tmp_path):
-    from lfd.figures_learning import plot_em_convergence, plot_gmm_gmr, plot_model_selection
-    from lfd.gmm import select_n_components
+    from lfd.figures.learning import plot_em_convergence, plot_gmm_gmr, plot_model_selection
+    from lfd.models.selection import select_n_components
 
     data, mix = task_model
     fig = plot_gmm_gmr(data, mix, ("position",), n_query=40)

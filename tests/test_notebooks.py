@@ -9,7 +9,7 @@ from pathlib import Path
 import nbformat
 import pytest
 
-from lfd import experiment, record
+from lfd import experiment, notebook, record
 from lfd.experiment import load_sweep, notebook_parameters, run_sweep
 
 pytestmark = pytest.mark.usefixtures("lfd_kernel")
@@ -115,7 +115,7 @@ def test_notebooks_run_standalone_with_their_default_folders(tmp_path, monkeypat
         pm.execute_notebook(str(ROOT / "notebooks" / f"{name}.ipynb"), str(tmp_path / f"{name}.ipynb"),
                             parameters=params, kernel_name="lfd", progress_bar=False, cwd=str(tmp_path))
     run_dir = tmp_path / "notebooks" / "task2-s1"
-    metrics = experiment.read_metrics(run_dir)
+    metrics = notebook.read_metrics(run_dir)
     assert set(metrics) == set(NOTEBOOKS)
     assert metrics["03_gmm_encoding"]["n_components"] == 2
     assert set(metrics["06_generalization"]["conditions"]) == {"static/demo"}

@@ -191,7 +191,7 @@ def test_non_finite_samples_are_refused(value):
 
 
 def test_preprocessing_figure(raw, processed, tmp_path):
-    from lfd.figures_learning import plot_preprocessing
+    from lfd.figures.learning import plot_preprocessing
 
     fig = plot_preprocessing(raw, processed, fields=("x", "y", "v"))
     assert len(fig.axes) == 6

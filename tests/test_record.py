@@ -5,6 +5,7 @@ import numpy as np
 import pytest
 
 from lfd import record
+from lfd.figures import ellipses
 from lfd.maps import load_map
 
 
@@ -13,7 +14,7 @@ def test_ellipse_outlines_lie_on_the_mahalanobis_contour():
     a = rng.normal(size=(5, 2, 2))
     cov = a @ np.swapaxes(a, 1, 2) + 0.05 * np.eye(2)     # rotated, anisotropic
     means = rng.normal(size=(5, 2))
-    out = record.ellipse_outlines(means, cov, n_sigma=2.0, n_points=40)
+    out = ellipses.ellipse_outlines(means, cov, n_sigma=2.0, n_points=40)
     assert out.shape == (5, 40, 2)
     np.testing.assert_allclose(out[:, 0], out[:, -1], atol=1e-12)     # closed
     d = out - means[:, None, :]

@@ -12,7 +12,7 @@ from lfd.maps import load_map
 @pytest.fixture(scope="module")
 def task1():
     from lfd.demonstrate import record_demonstrations
-    from lfd.gmm import fit_from_demos
+    from lfd.models.selection import fit_from_demos
 
     m = load_map("task1")
     demos = record_demonstrations(m, 6, seed=0)
@@ -148,7 +148,7 @@ def test_reference_check_reproduces_the_recorded_controls(task1):
 
 
 def test_control_figures_build(task1):
-    from lfd import figures_control
+    from lfd.figures import control as figures_control
 
     m, demos, mixture = task1
     res, arr = control.reference_check(demos[1], mixture, m.goal)

@@ -26,7 +26,7 @@ COLUMNS = ("t", "x", "y", "vx", "vy", "obstacle_distance", "goal_dx", "goal_dy")
 def synthetic_mixture(map, n_components: int, seed: int = 0, duration: float = 15.0):
     """A Mixture over :data:`COLUMNS` whose components follow a straight-ish path from the start region to the
     goal, with random positive-definite covariances."""
-    from lfd.gmm import Mixture
+    from lfd.models.gmm import Mixture
 
     rng = np.random.default_rng(seed)
     start = map.start_region.center

@@ -64,8 +64,8 @@ def _paired(ours, peer, number_ours: int, number_peer: int, repeat: int) -> tupl
 def _gmr_rows(quick: bool) -> list[dict]:
     from gmr import GMM
 
-    from lfd.gmm import GMMEstimator
-    from lfd.gmr import GMR
+    from lfd.models.gmm import GMMEstimator
+    from lfd.models.gmr import GMR
 
     X, demo_index = synthetic_data()
     mix = GMMEstimator(10, init="kbins").fit(X, demo_index, columns=("t", "x", "y", "vx", "vy")).mixture_
@@ -107,7 +107,7 @@ def _em_rows(quick: bool) -> list[dict]:
     from sklearn.exceptions import ConvergenceWarning
     from sklearn.mixture import GaussianMixture
 
-    from lfd.gmm import GMMEstimator
+    from lfd.models.gmm import GMMEstimator
 
     # Iteration counts depend on the data set as much as on the initialisation, so both sides fit the same three
     # data sets and the times are summed.
@@ -149,7 +149,7 @@ def run(quick: bool = False) -> list[dict]:
     import scipy.linalg  # noqa: F401
     import sklearn.mixture  # noqa: F401
 
-    import lfd.gmr  # noqa: F401
+    import lfd.models.gmr  # noqa: F401
 
     with threadpool_limits(limits=1):
         rows = _gmr_rows(quick) + _em_rows(quick)

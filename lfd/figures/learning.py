@@ -10,14 +10,15 @@ from typing import Mapping, Sequence
 
 import numpy as np
 from matplotlib.figure import Figure
-from matplotlib.patches import Ellipse
 
-from lfd.gmm import GMMEstimator, Mixture, Selection
-from lfd.gmr import GMR
+from lfd.figures.ellipses import ellipse
+from lfd.models.gmm import GMMEstimator, Mixture
+from lfd.models.gmr import GMR
+from lfd.models.selection import Selection
 from lfd.io import Demo
 from lfd.preprocess import DataMatrix
 
-__all__ = ["ellipse", "plot_preprocessing", "plot_gmm_gmr", "plot_em_convergence", "plot_model_selection"]
+__all__ = ["plot_preprocessing", "plot_gmm_gmr", "plot_em_convergence", "plot_model_selection"]
 
 _UNITS = {"t": "s", "x": "m", "y": "m", "theta": "rad", "heading": "rad", "v": "m/s", "omega": "rad/s",
           "vx": "m/s", "vy": "m/s", "obstacle_distance": "m", "obstacle_bearing": "rad", "goal_dx": "m",
@@ -26,14 +27,6 @@ _UNITS = {"t": "s", "x": "m", "y": "m", "theta": "rad", "heading": "rad", "v": "
 
 def _label(name: str) -> str:
     return f"{name} [{_UNITS[name]}]" if name in _UNITS else name
-
-
-def ellipse(mean: np.ndarray, cov: np.ndarray, n_std: float = 2.0, **kwargs) -> Ellipse:
-    """The ``n_std``-sigma ellipse of a 2-D Gaussian (mean (2,), cov (2, 2)) as a matplotlib patch."""
-    lam, vec = np.linalg.eigh(np.asarray(cov, dtype=float))
-    lam = np.maximum(lam, 0.0)
-    angle = np.degrees(np.arctan2(vec[1, 1], vec[0, 1]))
-    return Ellipse(tuple(mean), 2 * n_std * np.sqrt(lam[1]), 2 * n_std * np.sqrt(lam[0]), angle=angle, **kwargs)
 
 
 def plot_preprocessing(raw: Sequence[Demo], processed: Sequence[Demo],

@@ -1,14 +1,14 @@
 """Figures of the control policy: the paper's Fig. 11-12 check and closed-loop paths over the map.
 
-Built on ``matplotlib.figure.Figure`` (no pyplot), like :mod:`lfd.figures_demos`; save with
-:func:`lfd.figures_demos.save_figure`.
+Built on ``matplotlib.figure.Figure`` (no pyplot), like :mod:`lfd.figures.demos`; save with
+:func:`lfd.figures.demos.save_figure`.
 """
 from __future__ import annotations
 
 import numpy as np
 from matplotlib.figure import Figure
 
-from lfd.figures_demos import draw_map
+from lfd.figures.demos import draw_map
 from lfd.maps import Map
 
 __all__ = ["controls_figure", "integrated_path_figure", "closed_loop_figure"]

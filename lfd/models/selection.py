@@ -1,0 +1,313 @@
+"""Model selection over the number of components K: BIC and demonstration-wise cross-validation on the GMR
+reconstruction error, and the convenience fit from raw demonstrations.
+
+Lives apart from :mod:`lfd.models.gmm` because it scores models through :mod:`lfd.models.gmr`, which builds on
+the mixture: gmm <- gmr <- selection keeps the import graph one-way.
+"""
+from __future__ import annotations
+
+import math
+import os
+from dataclasses import dataclass, field
+from typing import Iterable, Sequence
+
+import numpy as np
+
+from lfd.models.gmm import GMMError, GMMEstimator, Mixture, _single_threaded
+from lfd.models.gmr import GMR
+from lfd.preprocess import DEFAULT_VARIABLES, DataMatrix, build_data_matrix, preprocess_demos
+
+__all__ = ["Selection", "select_n_components", "FitResult", "fit_from_demos", "fit_command"]
+
+
+# --------------------------------------------------------------------------------------------- selection
+@dataclass
+class Selection:
+    """Model-selection curves over K.
+
+    Attributes
+    ----------
+    k_values : ndarray of int, shape (M,)
+    method : str
+        ``"cv"`` (held-out GMR reconstruction RMSE), ``"cv_loglik"`` (held-out log-likelihood) or ``"bic"``.
+    rule : str
+        ``"best"``, ``"within"`` (smallest K within ``tolerance`` of the best, relative) or ``"1se"`` (smallest K
+        within one standard error of the best).
+    scores, score_std : ndarray, shape (M,)
+        The curve the choice is made on and its spread across folds (0 for BIC); lower is better for RMSE and
+        BIC, higher for log-likelihood.
+    chosen : int
+        K picked by the rule; ``best_k`` is the plain optimum.
+    bic : ndarray, shape (M,)
+        BIC of the model fitted on all data.
+    heldout_loglik, heldout_loglik_std : ndarray, shape (M,)
+        Mean log-likelihood per held-out row [nats], mean and std over folds.
+    heldout_rmse, heldout_rmse_std : ndarray, shape (M,)
+        Root-mean-square distance [units of the target, m for position] between the time-GMR mean and the
+        held-out demos, mean and std over folds.
+    fold_loglik, fold_rmse : ndarray, shape (M, n_folds)
+    folds : list of list of int
+        Demo indices held out in each fold.
+    """
+
+    k_values: np.ndarray
+    method: str
+    rule: str
+    tolerance: float
+    scores: np.ndarray
+    score_std: np.ndarray
+    chosen: int
+    best_k: int
+    bic: np.ndarray
+    heldout_loglik: np.ndarray
+    heldout_loglik_std: np.ndarray
+    heldout_rmse: np.ndarray
+    heldout_rmse_std: np.ndarray
+    fold_loglik: np.ndarray
+    fold_rmse: np.ndarray
+    folds: list = field(default_factory=list)
+    inputs: tuple = ("t",)
+    target: tuple = ("position",)
+
+    def to_dict(self) -> dict:
+        """JSON-serialisable summary (lists of floats)."""
+        out = {}
+        for key, value in self.__dict__.items():
+            out[key] = value.tolist() if isinstance(value, np.ndarray) else value
+        out["inputs"], out["target"] = list(self.inputs), list(self.target)
+        return out
+
+
+def _folds(n_demos: int, n_folds: int | None, random_state) -> list[list[int]]:
+    if n_demos < 2:
+        raise GMMError(f"cross-validation over demonstrations needs at least 2 demos, got {n_demos}")
+    if n_folds is None or n_folds >= n_demos:
+        return [[i] for i in range(n_demos)]
+    if n_folds < 2:
+        raise GMMError(f"n_folds must be >= 2, got {n_folds}")
+    perm = np.random.default_rng(random_state).permutation(n_demos)
+    return [sorted(int(i) for i in part) for part in np.array_split(perm, n_folds)]
+
+
+def _apply_rule(loss: np.ndarray, se: np.ndarray, k_values: np.ndarray, rule: str, tolerance: float) -> int:
+    best = int(np.argmin(loss))
+    if rule == "best":
+        return int(k_values[best])
+    if rule == "within":
+        limit = loss[best] + tolerance * abs(loss[best])
+    elif rule == "1se":
+        limit = loss[best] + se[best]
+    else:
+        raise GMMError(f"unknown selection rule {rule!r}; use 'within', '1se' or 'best'")
+    ok = np.flatnonzero(loss <= limit)
+    return int(k_values[ok[np.argmin(k_values[ok])]])
+
+
+@_single_threaded
+def select_n_components(data: DataMatrix, k_values: Iterable[int] = range(1, 16), *, method: str = "cv",
+                        n_folds: int | None = None, rule: str | None = None, tolerance: float = 0.02,
+                        inputs: Sequence[str] = ("t",), target: Sequence[str] = ("position",),
+                        init: str = "kbins", reg_covar: float = 1e-6, tol: float = 1e-3, max_iter: int = 100,
+                        random_state: int = 0) -> Selection:
+    """Score every K by BIC and by demo-wise cross-validation and pick one.
+
+    Parameters
+    ----------
+    data : DataMatrix
+        The rows of all demos; folds never split a demo.
+    k_values : iterable of int
+        Candidate numbers of components.
+    method : {"cv", "cv_loglik", "bic"}
+        Curve the choice is made on. ``"cv"``: held-out reconstruction RMSE of the GMR mean of ``target`` given
+        ``inputs`` (time), lower is better. ``"cv_loglik"``: held-out mean log-likelihood. ``"bic"``: BIC of the
+        model on all data. All three curves are computed and returned whatever the method.
+    n_folds : int, optional
+        Number of folds over demos; leave-one-demo-out when omitted or >= the number of demos.
+    rule : {"within", "1se", "best"}, optional
+        Parsimony rule; default ``"within"`` for ``"cv"`` and ``"best"`` otherwise. Likelihood and BIC keep
+        improving with K on smooth demonstrations (DESIGN.md §4) while the reconstruction error flattens, so the
+        default picks the smallest K whose held-out RMSE is within ``tolerance`` (2 %) of the best.
+    tolerance : float
+        Relative tolerance of ``"within"``.
+    inputs, target : sequence of str
+        Variables or columns of the GMR used for the reconstruction error.
+
+    Returns
+    -------
+    Selection
+    """
+    if method not in ("cv", "cv_loglik", "bic"):
+        raise GMMError(f"unknown selection method {method!r}; use 'cv', 'cv_loglik' or 'bic'")
+    rule = rule or ("within" if method == "cv" else "best")
+    if rule not in ("within", "1se", "best"):
+        raise GMMError(f"unknown selection rule {rule!r}; use 'within', '1se' or 'best'")
+    k_values = np.array(sorted({int(k) for k in k_values}), dtype=int)
+    if k_values.size == 0 or k_values[0] < 1:
+        raise GMMError(f"k_values must be integers >= 1, got {k_values.tolist()}")
+    in_idx = data.index(inputs)
+    out_idx = data.index(target)
+    folds = _folds(data.n_demos, n_folds, random_state)
+    lengths = np.bincount(data.demo_index, minlength=data.n_demos)
+    smallest_train = min(len(data.X) - lengths[f].sum() for f in folds)
+    if smallest_train < k_values[-1]:
+        raise GMMError(f"K={k_values[-1]} needs at least {k_values[-1]} training rows, a fold has {smallest_train}")
+
+    def estimator(k):
+        return GMMEstimator(int(k), init=init, reg_covar=reg_covar, tol=tol, max_iter=max_iter,
+                            random_state=random_state)
+
+    m, f = len(k_values), len(folds)
+    bic = np.empty(m)
+    fold_ll = np.empty((m, f))
+    fold_rmse = np.empty((m, f))
+    for a, k in enumerate(k_values):
+        bic[a] = estimator(k).fit(data).bic_
+        for b, held in enumerate(folds):
+            train = np.flatnonzero(~np.isin(data.demo_index, held))
+            test = np.flatnonzero(np.isin(data.demo_index, held))
+            mix = estimator(k).fit(data.X[train], data.demo_index[train], columns=data.columns,
+                                   time_column=data.columns.index("t") if "t" in data.columns else None).mixture_
+            fold_ll[a, b] = mix.score(data.X[test])
+            mean, _ = GMR(mix, in_idx, out_idx).predict(data.X[test][:, in_idx])
+            fold_rmse[a, b] = math.sqrt(np.mean(np.sum((mean - data.X[test][:, out_idx]) ** 2, axis=1)))
+    ll, ll_std = fold_ll.mean(axis=1), fold_ll.std(axis=1)
+    rmse, rmse_std = fold_rmse.mean(axis=1), fold_rmse.std(axis=1)
+    se = np.sqrt(1.0 / f)
+    if method == "cv":
+        scores, std, loss, loss_se = rmse, rmse_std, rmse, rmse_std * se
+    elif method == "cv_loglik":
+        scores, std, loss, loss_se = ll, ll_std, -ll, ll_std * se
+    else:
+        scores, std, loss, loss_se = bic, np.zeros(m), bic, np.zeros(m)
+    return Selection(k_values=k_values, method=method, rule=rule, tolerance=float(tolerance), scores=scores,
+                     score_std=std, chosen=_apply_rule(loss, loss_se, k_values, rule, tolerance),
+                     best_k=int(k_values[np.argmin(loss)]), bic=bic, heldout_loglik=ll, heldout_loglik_std=ll_std,
+                     heldout_rmse=rmse, heldout_rmse_std=rmse_std, fold_loglik=fold_ll, fold_rmse=fold_rmse,
+                     folds=folds, inputs=tuple(inputs), target=tuple(target))
+
+
+# --------------------------------------------------------------------------------------------- convenience
+@dataclass
+class FitResult:
+    """Everything :func:`fit_from_demos` produced.
+
+    Attributes
+    ----------
+    mixture : Mixture
+        The model fitted on all demos; ``mixture.info`` records preprocessing, ``duration`` (the common time
+        horizon T_mean [s]) and, with ``"auto"``, the selection curves.
+    estimator : GMMEstimator
+    data : DataMatrix
+    processed : list of Demo
+    selection : Selection or None
+    """
+
+    mixture: Mixture
+    estimator: GMMEstimator
+    data: DataMatrix
+    processed: list
+    selection: Selection | None = None
+
+
+def _parse_components(n_components) -> int | str:
+    if isinstance(n_components, str):
+        if n_components == "auto":
+            return "auto"
+        if n_components.strip().isdigit():
+            return int(n_components)
+        raise GMMError(f"components must be a positive integer or 'auto', got {n_components!r}")
+    if isinstance(n_components, bool) or not isinstance(n_components, (int, np.integer)) or n_components < 1:
+        raise GMMError(f"components must be a positive integer or 'auto', got {n_components!r}")
+    return int(n_components)
+
+
+def fit_from_demos(demos, n_components: int | str = 6, *, variables: Sequence[str] = DEFAULT_VARIABLES,
+                   preprocess: dict | None = None, k_values: Iterable[int] = range(2, 16), method: str = "cv",
+                   rule: str | None = None, tolerance: float = 0.02, n_folds: int | None = None,
+                   init: str = "kbins", reg_covar: float = 1e-6, tol: float = 1e-3, max_iter: int = 100,
+                   random_state: int = 0) -> FitResult:
+    """Preprocess raw demos, build the data matrix, choose K (``"auto"``) and fit the GMM on all demos.
+
+    Parameters
+    ----------
+    demos : list of Demo
+        Raw recorded demonstrations.
+    n_components : int or "auto"
+        K, or ``"auto"`` for :func:`select_n_components` over ``k_values`` with ``method``/``rule``.
+    variables : sequence of str
+        Variables of the data matrix (:data:`lfd.preprocess.VARIABLES`).
+    preprocess : dict, optional
+        Keyword arguments of :func:`lfd.preprocess.preprocess_demos`.
+
+    Returns
+    -------
+    FitResult
+    """
+    k = _parse_components(n_components)
+    processed = preprocess_demos(demos, **dict(preprocess or {}))
+    data = build_data_matrix(processed, variables)
+    selection = None
+    if k == "auto":
+        selection = select_n_components(data, k_values, method=method, n_folds=n_folds, rule=rule,
+                                        tolerance=tolerance, init=init, reg_covar=reg_covar, tol=tol,
+                                        max_iter=max_iter, random_state=random_state)
+        k = selection.chosen
+    info = dict(variables=list(data.variables), duration=float(processed[0].info["common_duration"]),
+                n_demos=len(processed), n_samples=int(len(processed[0].samples)),
+                preprocess=processed[0].info["preprocess"], map_names=sorted({d.map_name for d in demos}),
+                selection=selection.to_dict() if selection is not None else None)
+    est = GMMEstimator(k, init=init, reg_covar=reg_covar, tol=tol, max_iter=max_iter,
+                       random_state=random_state).fit(data, info=info)
+    return FitResult(est.mixture_, est, data, processed, selection)
+
+
+def fit_command(demos_path: str | os.PathLike, components: int | str, out_path: str | os.PathLike, *,
+                k_range: Iterable[int] | None = None, method: str = "cv", n_samples: int = 200, seed: int = 0,
+                variables: Sequence[str] | None = None, rule: str | None = None, n_folds: int | None = None,
+                init: str = "kbins") -> dict:
+    """``lfd fit``: load demos, fit (choosing K over ``k_range`` when ``components == "auto"``), save, report.
+
+    Parameters
+    ----------
+    demos_path : path
+        Demonstrations written by :func:`lfd.io.save_demos`.
+    components : int, str of digits, or "auto"
+    out_path : path
+        Where the model ``.npz`` (schema ``lfd.mixture/1``) is written.
+    k_range : iterable of int, optional
+        Candidate K for ``"auto"``; default 2..15.
+    method : {"cv", "cv_loglik", "bic"}
+        Model selection for ``"auto"`` (see :func:`select_n_components`).
+    n_samples : int
+        Samples per demo after resampling.
+    seed : int
+        Seed of the k-means initialisation and of the fold split.
+
+    Returns
+    -------
+    dict
+        ``n_components`` (the K fitted), ``out`` (path written), ``log_likelihood``, ``bic``, ``n_iter``,
+        ``converged``, ``n_demos``, ``duration`` [s], ``columns``; with ``"auto"`` also ``method``, ``rule``,
+        ``chosen``, ``best_k``, ``k_values``, ``scores``, ``score_std``, ``bic_curve``, ``heldout_loglik``,
+        ``heldout_rmse``.
+    """
+    from lfd.io import load_demos
+
+    components = _parse_components(components)
+    demos, _ = load_demos(demos_path)
+    result = fit_from_demos(demos, components, variables=tuple(variables or DEFAULT_VARIABLES),
+                            preprocess=dict(n_samples=n_samples),
+                            k_values=range(2, 16) if k_range is None else k_range, method=method, rule=rule,
+                            n_folds=n_folds, init=init, random_state=seed)
+    path = result.mixture.save(out_path)
+    est = result.estimator
+    report = dict(n_components=result.mixture.n_components, out=str(path), log_likelihood=est.log_likelihood_,
+                  bic=est.bic_, n_iter=est.n_iter_, converged=est.converged_, n_demos=len(demos),
+                  duration=result.mixture.info["duration"], columns=list(result.mixture.columns))
+    sel = result.selection
+    if sel is not None:
+        report.update(method=sel.method, rule=sel.rule, chosen=sel.chosen, best_k=sel.best_k,
+                      k_values=sel.k_values.tolist(), scores=sel.scores.tolist(), score_std=sel.score_std.tolist(),
+                      bic_curve=sel.bic.tolist(), heldout_loglik=sel.heldout_loglik.tolist(),
+                      heldout_rmse=sel.heldout_rmse.tolist())
+    return report
