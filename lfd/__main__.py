@@ -57,13 +57,13 @@ def cmd_rollout(args) -> int:
 
 
 def cmd_sweep(args) -> int:
-    from lfd.experiment import run_sweep
+    from lfd.sweep import run_sweep
     failed = run_sweep(args.sweep, jobs=args.jobs, scheduler=args.scheduler, results_root=args.results)
     return min(failed, 125)
 
 
 def cmd_report(args) -> int:
-    from lfd.experiment import write_report
+    from lfd.sweep import write_report
     paths = write_report(args.sweep_dir)
     for path in paths:
         print(path)

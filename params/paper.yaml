@@ -35,3 +35,27 @@ overrides:
     set: {n_starts: 50, n_wide: 50, n_moving: 10}
   - when: {task: task2, n_components: 10}
     set: {n_starts: 50, n_wide: 50, n_moving: 10}
+report:
+  # Rows: task, then K (whatever order the grid lists its axes in); mean ± std over the seeds.
+  group_by: [task, n_components]
+  columns:
+    - {metric: 03_gmm_encoding.score, header: CV/BIC score}
+    - {metric: 03_gmm_encoding.n_components, header: K}
+    - {metric: 04_gmr_retrieval.heldout_rmse, header: "GMR RMSE held-out [m]"}
+    - {metric: 05_control_policy.dtw_v, header: DTW v}
+    - {metric: 05_control_policy.dtw_omega, header: DTW ω}
+    - {metric: 05_control_policy.corr_v, header: corr v}
+    - {metric: 05_control_policy.corr_omega, header: corr ω}
+    - {metric: 06_generalization.success_rate, header: success}
+    - {metric: 06_generalization.wide_success_rate, header: success (wide)}
+    - {metric: 06_generalization.moving_success_rate, header: success (moving)}
+    - {metric: 06_generalization.min_clearance, header: "min clearance [m]"}
+    - {metric: 06_generalization.path_length, header: "path length [m]"}
+    - {metric: 06_generalization.relative_path_length, header: path / demonstrator's}
+    - {metric: 06_generalization.time_to_goal, header: "time to goal [s]"}
+  plots:
+    # "auto" is drawn as a star at the mean K it chose.
+    - {metric: 03_gmm_encoding.score, x: n_components, ylabel: model-selection score, file: score_vs_k.png,
+       x_metric: 03_gmm_encoding.n_components}
+    - {metric: 06_generalization.success_rate, x: n_components, ylabel: closed-loop success rate,
+       file: success_vs_k.png, x_metric: 03_gmm_encoding.n_components}

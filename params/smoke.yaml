@@ -20,3 +20,13 @@ grid:
   task: [task1]
   seed: [0]
   n_components: [auto, 2]
+report:
+  group_by: [task, n_components]
+  columns:
+    - {metric: 03_gmm_encoding.n_components, header: K}
+    - {metric: 04_gmr_retrieval.heldout_rmse, header: "GMR RMSE held-out [m]"}
+    - {metric: 05_control_policy.corr_v, header: corr v}
+    - {metric: 06_generalization.success_rate, header: success}
+  plots:
+    - {metric: 06_generalization.success_rate, x: n_components, ylabel: closed-loop success rate,
+       file: success_vs_k.png, x_metric: 03_gmm_encoding.n_components}

@@ -9,8 +9,8 @@ from pathlib import Path
 import nbformat
 import pytest
 
-from lfd import experiment, notebook, record
-from lfd.experiment import load_sweep, notebook_parameters, run_sweep
+from lfd import notebook, record
+from lfd.sweep import load_sweep, notebook_parameters, run_sweep
 
 pytestmark = pytest.mark.usefixtures("lfd_kernel")
 

@@ -1,4 +1,5 @@
-"""The sweep runner and the report, on the stand-in notebooks of tests/notebooks_fixtures/ (fast kernels)."""
+"""Executing sweeps and their report (lfd.sweep.runner, lfd.sweep.report) on the stand-in notebooks of
+tests/notebooks_fixtures/ (fast kernels)."""
 from __future__ import annotations
 
 import csv
@@ -10,134 +11,36 @@ import nbformat
 import numpy as np
 import pytest
 
-from lfd import experiment, notebook, record
-from lfd.experiment import SweepError, load_sweep, notebook_parameters, run_sweep, write_report
+from lfd import notebook, record
+from lfd.sweep import cache, run_sweep, write_report
+from lfd.sweep import load_sweep
+from sweep_helpers import GOOD, REPORT, write_sweep
 
 pytestmark = pytest.mark.usefixtures("lfd_kernel")
 
-FIXTURES = Path(__file__).parent / "notebooks_fixtures"
 
-
-def write_sweep(path: Path, body: str) -> Path:
-    path.write_text(f"notebooks_dir: {FIXTURES}\n" + body)
-    return path
-
-
-# --------------------------------------------------------------------------------------------- parameters
-def test_notebook_parameters_types_and_defaults():
-    a = notebook_parameters(FIXTURES / "a_data.ipynb")
-    assert list(a) == ["task", "seed", "n_items", "run_dir", "run_name"]
-    assert a["n_items"].default == 3 and a["n_items"].annotation == "int"
-    b = notebook_parameters(FIXTURES / "b_model.ipynb")
-    k = b["n_components"]
-    assert k.default == "auto" and k.annotation == "int | str"
-    assert k.accepts(4) and k.accepts("auto")
-    assert not k.accepts(4.5) and not k.accepts(True) and not k.accepts(None)
-    assert b["fail"].accepts(False) and not b["fail"].accepts(0)
-    assert experiment.Parameter("x", 1.0, (float,), "float").accepts(2)
-
-
-def test_parameters_cell_rules(tmp_path):
-    with pytest.raises(SweepError, match="exactly one cell tagged 'parameters', found 2"):
-        notebook_parameters(FIXTURES / "two_parameter_cells.ipynb")
-    nb = nbformat.v4.new_notebook()
-    cell = nbformat.v4.new_code_cell("import os\nx = os.getcwd()")
-    cell.metadata["tags"] = ["parameters"]
-    nb.cells = [cell]
-    nbformat.write(nb, tmp_path / "bad.ipynb")
-    with pytest.raises(SweepError, match="only plain assignments"):
-        notebook_parameters(tmp_path / "bad.ipynb")
-    cell.source = "x = os.getcwd()"
-    nbformat.write(nb, tmp_path / "bad.ipynb")
-    with pytest.raises(SweepError, match="not a literal"):
-        notebook_parameters(tmp_path / "bad.ipynb")
-
-
-GOOD = """
-notebooks: [a_data, b_model]
-shared: [a_data]
-grid:
-  task: [task1]
-  seed: [0, 1]
-  n_components: [2]
-"""
-
-
-@pytest.mark.parametrize("body, match", [
-    ("notebooks: [a_data, nope]\n", r"field 'notebooks\[1\]': unknown notebook 'nope'"),
-    ("notebooks: [a_data]\nparameters: {n_itemz: 4}\n", "field 'parameters.n_itemz': unknown parameter 'n_itemz'"),
-    ("notebooks: [a_data]\ngrid: {seed: [0, one]}\n", r"field 'grid.seed\[1\]': seed='one' has type str, but "
-                                                      r"a_data declares seed: int"),
-    ("notebooks: [b_model]\ngrid: {n_components: [2.5]}\n", r"n_components: int \| str"),
-    ("notebooks: [b_model]\nparameters: {fail: 1}\n", "fail=1 has type int"),
-    ("notebooks: [a_data]\nparameters: {run_dir: /tmp}\n", "parameter 'run_dir' is set by the runner"),
-    ("notebooks: [a_data]\nrun_name: '../{task}-s{seed}'\n", r"run name '\.\./task1-s0'.* is not a plain folder name"),
-    ("notebooks: [a_data]\ngrid: {task: ['../../etc'], seed: [0]}\n", r"run name '\.\./\.\./etc-s0'"),
-    ("notebooks: [a_data]\nrun_name: '/abs/{seed}'\n", "is not a plain folder name"),
-    ("name: ../outside\nnotebooks: [a_data]\n", r"sweep name '\.\./outside' is not a plain folder name"),
-    ("notebooks: [a_data]\nrun_name: '{task}'\ngrid: {seed: [0, 1]}\n", "gives 'task1' for both"),
-    ("notebooks: [a_data]\ngrid: {task: [nomap]}\n", "no such map file"),
-    ("notebooks: [a_data, b_model]\nshared: [b_model]\n", "field 'shared': must list the first notebooks"),
-    ("notebooks: [a_data]\njobs: 3\n", "field 'jobs': unknown key"),
-    ("notebooks: [a_data]\ngrid: {seed: 3}\n", "field 'grid.seed': must be a non-empty list"),
-    ("notebooks: [a_data]\noverrides: [{when: {seed: 0}}]\n", r"field 'overrides\[0\]'"),
-    ("notebooks: [a_data]\noverrides: [{when: {sed: 0}, set: {}}]\n", r"overrides\[0\].when.sed"),
-    ("notebooks: a_data\n", "field 'notebooks': must be a non-empty list"),
-    ("notebooks: [a_data]\ntimeout: -1\n", "field 'timeout'"),
-    ("notebooks: [a_data\n", "not valid YAML"),
-])
-def test_bad_sweep_files_are_one_line_errors(tmp_path, body, match):
-    path = write_sweep(tmp_path / "bad.yaml", body)
-    with pytest.raises(SweepError, match=match) as info:
-        load_sweep(path, results_root=tmp_path / "results")
-    message = str(info.value)
-    assert "\n" not in message and str(path) in message
-
-
-def test_good_sweep_resolves_runs_and_shares_stages(tmp_path):
-    sweep = load_sweep(write_sweep(tmp_path / "good.yaml", GOOD + "parameters: {n_items: 5}\n"),
-                       results_root=tmp_path / "results")
-    assert sweep.name == "good"
-    assert [r.name for r in sweep.runs] == ["task1-K2-s0", "task1-K2-s1"]
-    assert all(r.parameters["n_items"] == 5 and r.parameters["fail"] is False for r in sweep.runs)
-    # One shared stage per seed: a_data declares seed, not n_components.
-    assert len(sweep.shared_stages) == 2 and len({r.shared_key for r in sweep.runs}) == 2
-    again = load_sweep(tmp_path / "good.yaml", results_root=tmp_path / "results")
-    assert [r.key for r in again.runs] == [r.key for r in sweep.runs]       # keys are reproducible
-    grid_k = load_sweep(write_sweep(tmp_path / "k.yaml", GOOD.replace("[2]", "[2, auto]")),
-                        results_root=tmp_path / "results")
-    assert len(grid_k.runs) == 4 and len(grid_k.shared_stages) == 2          # K does not redo the demos
-
-
-def test_missing_kernel_is_a_clear_error(tmp_path):
-    path = write_sweep(tmp_path / "k.yaml", GOOD + "kernel: no-such-kernel\n")
-    with pytest.raises(SweepError, match="kernel 'no-such-kernel' is not registered.*ipykernel install"):
-        run_sweep(path, results_root=tmp_path / "results", progress=False)
-
-
-# --------------------------------------------------------------------------------------------- end to end
 def _status(run_dir: Path) -> dict:
     return json.loads((run_dir / "run.json").read_text())
 
 
 def test_code_changes_invalidate_runs_and_stages(tmp_path, monkeypatch):
     path = write_sweep(tmp_path / "good.yaml", GOOD)
-    monkeypatch.setattr(experiment, "_modules_hash", lambda names: f"v1-{names}")
+    monkeypatch.setattr(cache, "modules_hash", lambda names: f"v1-{names}")
     a = load_sweep(path, results_root=tmp_path)
-    monkeypatch.setattr(experiment, "_modules_hash", lambda names: f"v2-{names}")
+    monkeypatch.setattr(cache, "modules_hash", lambda names: f"v2-{names}")
     b = load_sweep(path, results_root=tmp_path)
     assert all(x.key != y.key and x.shared_key != y.shared_key for x, y in zip(a.runs, b.runs))
     # Only the stage modules enter the shared key: a change elsewhere (control, rollout) keeps the demos.
-    monkeypatch.setattr(experiment, "_modules_hash", lambda names: f"v1-{names}" if names else "v3")
+    monkeypatch.setattr(cache, "modules_hash", lambda names: f"v1-{names}" if names else "v3")
     c = load_sweep(path, results_root=tmp_path)
     assert all(x.key != z.key and x.shared_key == z.shared_key for x, z in zip(a.runs, c.runs))
 
 
 def test_sweep_failing_run_resume_and_report(tmp_path, monkeypatch):
     # Other work on lfd/ while the test runs must not change the runs' keys between the three sweeps.
-    monkeypatch.setattr(experiment, "_modules_hash", lambda names: "fixed")
+    monkeypatch.setattr(cache, "modules_hash", lambda names: "fixed")
     results = tmp_path / "results"
-    sweep_file = write_sweep(tmp_path / "two.yaml", GOOD + "overrides:\n  - when: {seed: 1}\n    set: {fail: true}\n")
+    sweep_file = write_sweep(tmp_path / "two.yaml", GOOD + REPORT + "overrides:\n  - when: {seed: 1}\n    set: {fail: true}\n")
     failed = run_sweep(sweep_file, jobs=2, results_root=results, progress=False)
     assert failed == 1
     sweep_dir = results / "two"

@@ -1,0 +1,254 @@
+"""The report of a sweep: ``summary.csv``, ``summary.md`` and plots, from the run folders' ``metrics.json``.
+
+The table's rows, columns and plots come from the sweep file's ``report:`` section (:class:`~lfd.sweep.spec.ReportSpec`,
+saved in ``sweep.json`` by the runner), or from the metrics themselves when it has none.
+"""
+from __future__ import annotations
+
+import csv
+import io
+import json
+import math
+import os
+import statistics
+from pathlib import Path
+
+from lfd.io import atomic_write_text
+from lfd.notebook import save_figure
+from lfd.sweep.layout import CACHE_DIR, METRICS_FILE, PARAMETERS_FILE, SWEEP_FILE, try_status
+from lfd.sweep.spec import Column, ReportSpec, SweepError
+
+__all__ = ["collect_runs", "summarize", "write_report"]
+
+
+def _flatten(d: dict, prefix: str = "") -> dict:
+    out = {}
+    for k, v in d.items():
+        key = f"{prefix}{k}"
+        if isinstance(v, dict):
+            out.update(_flatten(v, f"{key}."))
+        elif isinstance(v, (int, float)) and not isinstance(v, bool):
+            out[key] = float(v)
+        elif isinstance(v, bool):
+            out[key] = float(v)
+    return out
+
+
+def collect_runs(sweep_dir: str | os.PathLike) -> list[dict]:
+    """Every run folder of a sweep: ``{"name", "status", "parameters", "metrics" (flat), "timing"}``."""
+    sweep_dir = Path(sweep_dir)
+    if not sweep_dir.is_dir():
+        raise SweepError(f"{sweep_dir}: no such sweep folder")
+    rows = []
+    for d in sorted(p for p in sweep_dir.iterdir() if p.is_dir() and not p.name.startswith((".", "_"))):
+        st = try_status(d)
+        if st is None:
+            continue
+        try:
+            params = json.loads((d / "parameters.json").read_text())
+        except (OSError, json.JSONDecodeError):
+            params = {}
+        metrics = {}
+        if st.get("status") == "complete":
+            try:
+                metrics = _flatten(json.loads((d / "metrics.json").read_text()))
+            except (OSError, json.JSONDecodeError) as exc:
+                raise SweepError(f"{d / 'metrics.json'}: unreadable metrics of a complete run ({exc})") from None
+        rows.append({"name": d.name, "status": st.get("status"), "parameters": params, "metrics": metrics,
+                     "timing": st.get("timing", {}), "shared": st.get("shared"), "error": st.get("error")})
+    return rows
+
+
+def _sort_key(value):
+    return (isinstance(value, str), value if not isinstance(value, str) else 0, str(value))
+
+
+def summarize(rows: list[dict], group_by: tuple[str, ...]) -> list[dict]:
+    """Mean and sample std (ddof=1; NaN for one run) over runs of every metric, per ``group_by`` values."""
+    groups: dict[tuple, list[dict]] = {}
+    for r in rows:
+        key = tuple(r["parameters"].get(g) for g in group_by)
+        groups.setdefault(key, []).append(r)
+    out = []
+    for key in sorted(groups, key=lambda k: tuple(_sort_key(v) for v in k)):
+        members = groups[key]
+        done = [r for r in members if r["status"] == "complete"]
+        entry = dict(zip(group_by, key))
+        entry["n_runs"] = len(done)
+        entry["n_failed"] = len(members) - len(done)
+        names = sorted({m for r in done for m in r["metrics"]})
+        for m in names:
+            vals = [r["metrics"][m] for r in done if m in r["metrics"] and math.isfinite(r["metrics"][m])]
+            entry[f"{m}:mean"] = statistics.fmean(vals) if vals else math.nan
+            entry[f"{m}:std"] = statistics.stdev(vals) if len(vals) > 1 else math.nan
+        out.append(entry)
+    return out
+
+
+def _fmt(mean: float, std: float) -> str:
+    if mean is None or not math.isfinite(mean):
+        return "–"
+    if std is None or not math.isfinite(std):
+        return f"{mean:.3g}"
+    return f"{mean:.3g} ± {std:.2g}"
+
+
+def _report_spec(info: dict) -> ReportSpec:
+    return ReportSpec.from_json(info.get("report") or {})
+
+
+def write_report(sweep_dir: str | os.PathLike) -> list[Path]:
+    """Aggregate a sweep folder into ``summary.csv``, ``summary.md`` and the plots its report spec asks for.
+
+    Rows, columns and plots follow the ``report`` section that the last ``lfd sweep`` saved in ``sweep.json``
+    (:class:`~lfd.sweep.spec.ReportSpec`): by default one row per value of every grid axis but ``seed``, and one
+    column per numeric metric. ``summary.csv`` holds every numeric metric whatever the columns.
+
+    Returns
+    -------
+    list of Path
+        The files written.
+    """
+    sweep_dir = Path(sweep_dir)
+    rows = collect_runs(sweep_dir)
+    if not rows:
+        raise SweepError(f"{sweep_dir}: holds no runs")
+    try:
+        info = json.loads((sweep_dir / SWEEP_FILE).read_text())
+    except (OSError, json.JSONDecodeError):
+        info = {}
+    if not isinstance(info, dict):
+        info = {}
+    spec = _report_spec(info)
+    grid_axes = info.get("grid_axes") or sorted({k for r in rows for k in r["parameters"]})
+    group_by = spec.axes(grid_axes)
+    summary = summarize(rows, group_by)
+    metric_names = sorted({k.rsplit(":", 1)[0] for s in summary for k in s if ":" in k})
+    header = list(group_by) + ["n_runs", "n_failed"] + [f"{m}:{s}" for m in metric_names for s in ("mean", "std")]
+    buf = io.StringIO()
+    writer = csv.writer(buf, lineterminator="\n")
+    writer.writerow(header)
+    for s in summary:
+        writer.writerow(["" if (isinstance(s.get(h), float) and not math.isfinite(s[h])) else s.get(h, "")
+                         for h in header])
+    written = [atomic_write_text(sweep_dir / "summary.csv", buf.getvalue())]
+
+    columns = spec.columns if spec.columns is not None else tuple(Column(m, m) for m in metric_names)
+    cols = [c for c in columns if c.metric in metric_names]
+    lines = [f"# Sweep `{info.get('name', sweep_dir.name)}`", ""]
+    n_done = sum(r["status"] == "complete" for r in rows)
+    lines.append(f"{n_done} complete and {len(rows) - n_done} failed runs; mean ± std (sample, ddof=1) over "
+                 f"{spec.over}.")
+    lines.append("")
+    lines += _table(summary, group_by, cols)
+    failed = [r for r in rows if r["status"] != "complete"]
+    if failed:
+        lines.append("## Failed runs")
+        lines.append("")
+        for r in failed:
+            e = r.get("error") or {}
+            lines.append(f"- `{r['name']}`: {e.get('notebook')} cell {e.get('cell')}: {e.get('ename')}: "
+                         f"{str(e.get('evalue', '')).splitlines()[0] if e.get('evalue') else ''}")
+        lines.append("")
+    lines += _timing_section(sweep_dir, rows, info)
+    plots = [p for p in (_plot(sweep_dir, summary, group_by, plot) for plot in spec.plots) if p is not None]
+    written += plots
+    if plots:
+        lines += ["## Plots", ""] + [f"![{p.stem}]({p.name})" for p in plots] + [""]
+    written.insert(1, atomic_write_text(sweep_dir / "summary.md", "\n".join(lines)))
+    return written
+
+
+def _table(summary: list[dict], group_by: tuple[str, ...], cols) -> list[str]:
+    """The markdown table: one row per group, ``mean ± std`` per column."""
+    lines = ["| " + " | ".join(list(group_by) + ["runs"] + [c.header for c in cols]) + " |",
+             "|" + "---|" * (len(group_by) + 1 + len(cols))]
+    for s in summary:
+        cells = [str(s[g]) for g in group_by] + [f"{s['n_runs']}" + (f" (+{s['n_failed']} failed)"
+                                                                      if s["n_failed"] else "")]
+        cells += [_fmt(s.get(f"{c.metric}:mean"), s.get(f"{c.metric}:std")) for c in cols]
+        lines.append("| " + " | ".join(cells) + " |")
+    lines.append("")
+    return lines
+
+
+def _timing_section(sweep_dir: Path, rows: list[dict], info: dict) -> list[str]:
+    """Where the time goes: mean seconds per notebook over runs and shared stages."""
+    per_nb: dict[str, list[float]] = {}
+    kernel, imports, totals = [], [], []
+    stages = []
+    cache = sweep_dir / CACHE_DIR
+    if cache.is_dir():
+        for d in sorted(cache.iterdir()):
+            st = try_status(d)
+            if st:
+                stages.append(st.get("timing", {}))
+    for t in [r["timing"] for r in rows] + stages:
+        for nb, s in (t.get("notebooks") or {}).items():
+            per_nb.setdefault(nb, []).append(s)
+        if "kernel_start" in t:
+            kernel.append(t["kernel_start"])
+        if "import_shared" in t:
+            imports.append(t["import_shared"])
+        if t.get("total"):
+            totals.append(t["total"])
+    if not totals:
+        return []
+    lines = ["## Where the time goes", ""]
+    if info.get("wall_seconds") is not None:
+        lines.append(f"Last `lfd sweep`: {info['wall_seconds']:.1f} s wall time with {info.get('jobs')} jobs on "
+                     f"{info.get('executor')}; {info.get('executed')} runs and {info.get('shared_executed')} shared "
+                     f"stages executed, {info.get('skipped')} skipped as complete.")
+        lines.append("")
+    lines += ["| step | count | mean [s] | total [s] |", "|---|---|---|---|"]
+    for name, vals in [("kernel start", kernel), ("copy shared stage", imports)] + sorted(per_nb.items()):
+        if vals:
+            lines.append(f"| {name} | {len(vals)} | {statistics.fmean(vals):.2f} | {sum(vals):.1f} |")
+    lines.append(f"| whole job | {len(totals)} | {statistics.fmean(totals):.2f} | {sum(totals):.1f} |")
+    lines += ["", "Times are of the last execution of each run folder (summed over workers, so the total exceeds "
+              "the wall time when jobs run in parallel).", ""]
+    return lines
+
+
+def _plot(sweep_dir: Path, summary: list[dict], group_by: tuple[str, ...], plot) -> Path | None:
+    """One plot of the report spec: the mean ± std of ``plot.metric`` against ``plot.x``, one series per value of
+    the other grouping parameters; None when no group has that metric or ``x`` is not a grouping parameter."""
+    if plot.x not in group_by or not any(f"{plot.metric}:mean" in s for s in summary):
+        return None
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    metric, x = plot.metric, plot.x
+    others = [g for g in group_by if g != x]
+    fig, ax = plt.subplots(figsize=(5.5, 3.6))
+    series: dict[tuple, list[dict]] = {}
+    for s in summary:
+        series.setdefault(tuple(s[g] for g in others), []).append(s)
+
+    def spread(s):
+        e = s.get(f"{metric}:std", math.nan)
+        return 0.0 if not math.isfinite(e) else e
+
+    for label, members in series.items():
+        numeric = sorted((s for s in members if isinstance(s[x], (int, float)) and not isinstance(s[x], bool)),
+                         key=lambda s: s[x])
+        line = ax.errorbar([s[x] for s in numeric], [s.get(f"{metric}:mean", math.nan) for s in numeric],
+                           yerr=[spread(s) for s in numeric], marker="o", capsize=3,
+                           label=" ".join(map(str, label)) or "runs")
+        for s in members:
+            if s in numeric or f"{metric}:mean" not in s or plot.x_metric is None:
+                continue
+            at = s.get(f"{plot.x_metric}:mean", math.nan)
+            if math.isfinite(at):
+                ax.errorbar([at], [s[f"{metric}:mean"]], yerr=[spread(s)], marker="*", markersize=12, capsize=3,
+                            color=line.lines[0].get_color(), linestyle="none",
+                            label=f"{' '.join(map(str, label))} {s[x]} (mean {at:.1f})".strip())
+    ax.set_xlabel(x)
+    ax.set_ylabel(plot.ylabel)
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=7)
+    fig.tight_layout()
+    path = save_figure(fig, sweep_dir, plot.file, subdir=None)
+    plt.close(fig)
+    return path

@@ -1,0 +1,33 @@
+"""Sweep files over the stand-in notebooks of tests/notebooks_fixtures/, shared by the sweep tests."""
+from __future__ import annotations
+
+from pathlib import Path
+
+FIXTURES = Path(__file__).parent / "notebooks_fixtures"
+
+#: Two runs (seeds 0, 1) of a_data (shared) and b_model.
+GOOD = """
+notebooks: [a_data, b_model]
+shared: [a_data]
+grid:
+  task: [task1]
+  seed: [0, 1]
+  n_components: [2]
+"""
+
+#: A report section for the stand-in metrics of b_model.
+REPORT = """
+report:
+  columns:
+    - {metric: 03_gmm_encoding.score, header: score}
+    - {metric: 06_generalization.success_rate, header: success}
+  plots:
+    - {metric: 03_gmm_encoding.score, x: n_components, ylabel: score, file: score_vs_k.png}
+    - {metric: 06_generalization.success_rate, x: n_components, ylabel: success, file: success_vs_k.png}
+"""
+
+
+def write_sweep(path: Path, body: str) -> Path:
+    """A sweep file at ``path`` over the fixture notebooks."""
+    path.write_text(f"notebooks_dir: {FIXTURES}\n" + body)
+    return path
