@@ -59,7 +59,7 @@ def test_a_set_shares_one_layout_and_processed_sets_one_time_axis():
     with pytest.raises(DemoError, match="demo 1: processed demonstrations share one time axis"):
         ProcessedDemos(list(raw))
     ProcessedDemos([_demo(5), _demo(5)])
-    assert isinstance(raw[:1], RawDemos) and len(raw[:1]) == 1
+    assert raw[:1] == [raw[0]] and raw[5:] == []
 
 
 def test_files_round_trip_and_raw_and_processed_are_told_apart(tmp_path):

@@ -24,7 +24,7 @@ from lfd.data.layouts import Layout
 from lfd.io import LfdFileError, atomic_write_npz, read_npz
 
 __all__ = ["DemoError", "Channels", "Demonstration", "DemoSet", "RawDemos", "ProcessedDemos", "validate",
-           "TIME"]
+           "describe", "TIME"]
 
 #: The reserved name of the time axis in :meth:`Channels.channels` and ``demo["t"]``.
 TIME = "t"
@@ -208,7 +208,7 @@ def validate(demos: Sequence[Demonstration], *, common_time: bool = False, min_s
                 raise DemoError(f"{label}: stream {name!r} must be Channels, got {type(stream).__name__}")
             _check_series(stream, f"{label} stream {name!r}", 1)
         if (demo.names, demo.units) != (first.names, first.units):
-            raise DemoError(f"{label}: channels {_describe(demo)} differ from demo 0's {_describe(first)}; "
+            raise DemoError(f"{label}: channels {describe(demo)} differ from demo 0's {describe(first)}; "
                             f"a set shares one layout")
         if sorted(demo.streams) != sorted(first.streams) or any(
                 (s.names, s.units) != (first.streams[k].names, first.streams[k].units)
@@ -219,7 +219,8 @@ def validate(demos: Sequence[Demonstration], *, common_time: bool = False, min_s
                             f"demo 0's ({len(demo.time)} vs {len(first.time)} samples)")
 
 
-def _describe(series: Channels) -> str:
+def describe(series) -> str:
+    """``[x [m], y [m]]``: the names and units of anything with ``names`` and ``units`` (a series, a layout)."""
     return "[" + ", ".join(f"{n} [{u}]" for n, u in zip(series.names, series.units)) + "]"
 
 
@@ -241,15 +242,16 @@ class DemoSet(Sequence[Demonstration]):
         return len(self._demos)
 
     def __getitem__(self, index):
+        """Demo ``index``; a slice gives a list (wrap it in the set type again to save it)."""
         if isinstance(index, slice):
-            return type(self)(self._demos[index], self.meta)
+            return list(self._demos[index])
         return self._demos[index]
 
     def __iter__(self) -> Iterator[Demonstration]:
         return iter(self._demos)
 
     def __repr__(self) -> str:
-        return f"{type(self).__name__}({len(self)} demos, channels {_describe(self._demos[0])})"
+        return f"{type(self).__name__}({len(self)} demos, channels {describe(self._demos[0])})"
 
     @property
     def names(self) -> tuple[str, ...]:

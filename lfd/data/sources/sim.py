@@ -13,7 +13,7 @@ from lfd.data.demos import Channels, DemoError, Demonstration, RawDemos
 from lfd.data.layouts import TURTLEBOT, TURTLEBOT_COMMANDS
 from lfd.io import COMMAND_FIELDS, SAMPLE_FIELDS, Demo
 
-__all__ = ["from_demo", "to_demo", "from_demos", "to_demos", "record"]
+__all__ = ["from_demo", "to_demo", "from_demos", "to_demos", "record", "from_traces"]
 
 #: Frame of the simulator's poses: the map's (origin at the arena's lower-left corner).
 FRAME = "map"
@@ -83,3 +83,41 @@ def record(map, n: int, seed: int, **kwargs) -> RawDemos:
 
     demos = record_demonstrations(map, n, seed, **kwargs)
     return from_demos(demos, {"source": "sim", "map_name": demos[0].map_name, "n": int(n), "seed": int(seed)})
+
+
+def from_traces(path, map=None) -> RawDemos:
+    """Rollout traces (``lfd rollout --traces``, schema ``lfd.traces/1``) as :class:`RawDemos` in the Turtlebot
+    layout, one demo per rollout: the true pose, the commanded (v, omega) as the twist and as the ``commands``
+    stream, the sensed obstacle distance and bearing, the goal delta from ``map`` (default: the traces' task).
+    Demo meta: policy, condition, region, rollout index, outcome."""
+    from lfd.io import read_npz
+    from lfd.maps import load_map
+
+    arrays, meta = read_npz(path, "lfd.traces/1")
+    m = map if map is not None else load_map(meta.get("task", ""))
+    fields = list(meta.get("trace_fields", []))
+    needed = ["rollout", "t", "x", "y", "theta", "v_cmd", "omega_cmd", "obstacle_distance", "obstacle_bearing"]
+    missing = [f for f in needed if f not in fields]
+    if missing:
+        raise DemoError(f"{path}: traces have no field(s) {missing} (fields: {fields})")
+    col = {f: fields.index(f) for f in needed}
+    goal = np.asarray(m.goal, dtype=float)
+    demos = []
+    for policy, condition, region, key in meta.get("groups", []):
+        trace = arrays[f"{key}__trace"]
+        outcomes = arrays[f"{key}__outcomes"]
+        for i in np.unique(trace[:, col["rollout"]]).astype(int):
+            tr = trace[trace[:, col["rollout"]] == i]
+            xy = tr[:, [col["x"], col["y"]]]
+            values = np.column_stack([xy, tr[:, [col["theta"], col["v_cmd"], col["omega_cmd"],
+                                                 col["obstacle_distance"], col["obstacle_bearing"]]],
+                                      goal[0] - xy[:, 0], goal[1] - xy[:, 1]])
+            cmd = Channels(tr[:, col["t"]], tr[:, [col["v_cmd"], col["omega_cmd"]]], TURTLEBOT_COMMANDS.names,
+                           TURTLEBOT_COMMANDS.units)
+            demos.append(Demonstration(tr[:, col["t"]], values, TURTLEBOT.names, TURTLEBOT.units, frame=FRAME,
+                                       meta={"policy": policy, "condition": condition, "region": region,
+                                             "rollout": int(i), "outcome": str(outcomes[i]),
+                                             "map_name": m.name, "seed": int(meta.get("seed", 0)),
+                                             "start": [float(v) for v in values[0, :3]]},
+                                       streams={"commands": cmd}))
+    return RawDemos(demos, {"source": "rollouts", "file": str(path), "task": m.name})

@@ -1,0 +1,162 @@
+"""What ``lfd import`` and ``lfd export`` run: other people's data in, ours out as ROS bags.
+
+``lfd import`` takes ROS bags (``.bag``, ``.db3``, ``.mcap`` or ROS 2 bag folders), CSV files, LASA shapes
+(``lasa:Angle``, ``lasa:all``) -> a :class:`~lfd.data.RawDemos` ``.npz``; or one map_server YAML -> an lfd map YAML.
+``lfd export`` writes demonstrations (``lfd.raw-demos/1`` or today's ``lfd.demos/1``) or rollout traces
+(``lfd.traces/1``) as a ROS 1 ``.bag`` or a ROS 2 bag folder (MCAP or SQLite).
+"""
+from __future__ import annotations
+
+import glob
+import os
+import zipfile
+from pathlib import Path
+
+import numpy as np
+
+from lfd.data.demos import RawDemos
+from lfd.io import LfdFileError
+
+__all__ = ["input_kind", "import_command", "export_command", "load_any_demos"]
+
+_BAG_SUFFIXES = (".bag", ".db3", ".mcap")
+
+
+def _expand(inputs: list[str]) -> list[str]:
+    out = []
+    for item in inputs:
+        if item.startswith("lasa:") or not glob.has_magic(item):
+            out.append(item)
+            continue
+        hits = sorted(glob.glob(item))
+        if not hits:
+            raise LfdFileError(f"{item}: no file matches")
+        out.extend(hits)
+    return out
+
+
+def input_kind(path: str) -> str:
+    """``"bag"``, ``"csv"``, ``"lasa"`` or ``"rosmap"`` for one input; :class:`LfdFileError` otherwise."""
+    if path.startswith("lasa:"):
+        return "lasa"
+    p = Path(path)
+    if p.suffix in _BAG_SUFFIXES or (p.is_dir() and (p / "metadata.yaml").is_file()):
+        return "bag"
+    if p.suffix == ".csv":
+        return "csv"
+    if p.suffix in (".yaml", ".yml"):
+        return "rosmap"
+    if not p.exists():
+        raise LfdFileError(f"{p}: no such file")
+    raise LfdFileError(f"{p}: unsupported format {p.suffix or '(no suffix)'!r}; lfd import reads ROS bags (.bag, "
+                       f".db3, .mcap or a ROS 2 bag folder), .csv files, lasa:SHAPE and map_server .yaml maps")
+
+
+def import_command(inputs: list[str], out: str, **options) -> dict:
+    """``lfd import``: see the module docstring. Returns a JSON-ready summary."""
+    paths = _expand(list(inputs))
+    if not paths:
+        raise LfdFileError("nothing to import")
+    kinds = sorted({input_kind(p) for p in paths})
+    if len(kinds) > 1:
+        raise LfdFileError(f"inputs mix {' and '.join(kinds)}; import one kind at a time")
+    kind = kinds[0]
+    if kind == "rosmap":
+        return _import_map(paths, out, options)
+    if Path(out).suffix != ".npz":
+        raise LfdFileError(f"{out}: demonstrations are written as .npz; name the output so")
+    if kind == "bag":
+        demos = _import_bags(paths, options)
+    elif kind == "csv":
+        from lfd.data.sources.csv import read_csv
+        demos = read_csv(paths, time=options.get("time_column") or "t", demo_column=options.get("demo_column"),
+                         frame=options.get("frame") or "")
+    else:
+        from lfd.data.sources import lasa
+        names = [p[len("lasa:"):] for p in paths]
+        if names == ["all"]:
+            names = list(lasa.SHAPES)
+        sets = [lasa.load_shape(n) for n in names]
+        demos = RawDemos([d for s in sets for d in s], {"source": "lasa", "shapes": names,
+                                                          "dt": [s.meta["dt"] for s in sets]})
+    path = demos.save(out)
+    return {"kind": kind, "inputs": paths, "out": str(path), "n_demos": len(demos),
+            "channels": [f"{n} [{u}]" for n, u in zip(demos.names, demos.units)],
+            "samples": [len(d) for d in demos], "durations": [round(d.duration, 3) for d in demos],
+            "streams": sorted(demos[0].streams)}
+
+
+def _import_bags(paths: list[str], options: dict) -> RawDemos:
+    from lfd.data.sources import rosbag
+
+    topics = rosbag.Topics(
+        odom=options.get("odom_topic") or "/odom", cmd_vel=options.get("cmd_vel_topic") or "/cmd_vel",
+        scan=options.get("scan_topic") or "/scan", depth=options.get("depth_topic"),
+        goals=tuple(options.get("goal_topics") or rosbag.Topics.goals))
+    map_ = None
+    if options.get("map"):
+        from lfd.maps import load_map
+        map_ = load_map(options["map"])
+    shift = (0.0, 0.0)
+    if options.get("ros_map"):
+        from lfd.data.rosmap import frame_shift
+        shift = tuple(frame_shift(options["ros_map"]))
+    kwargs = {k: options[k] for k in ("split", "idle_split", "max_gap") if options.get(k) is not None}
+    if options.get("sector") is not None:
+        kwargs["sector"] = tuple(options["sector"])
+    return rosbag.read_bags(paths, topics=topics, goal=options.get("goal"), map=map_, shift=shift, **kwargs)
+
+
+def _import_map(paths: list[str], out: str, options: dict) -> dict:
+    from lfd.data.rosmap import convert_ros_map
+
+    if len(paths) != 1:
+        raise LfdFileError(f"one map_server map at a time, got {len(paths)}")
+    m = convert_ros_map(paths[0], out, goal=options.get("goal"), start_region=options.get("start_region"),
+                        side_file=options.get("side"), name=options.get("name"))
+    return {"kind": "rosmap", "inputs": paths, "out": str(out), "name": m.name, "arena": list(m.arena_size),
+            "boxes": len(m.boxes), "goal": [float(v) for v in m.goal]}
+
+
+def load_any_demos(path: str | os.PathLike, map=None) -> RawDemos:
+    """Demonstrations from any of our files: ``lfd.raw-demos/1``, today's ``lfd.demos/1`` or ``lfd.traces/1``."""
+    from lfd.data.sources import sim
+    from lfd.io import load_demos
+
+    schema = _schema(path)
+    if schema == "lfd.demos/1":
+        demos, meta = load_demos(path)
+        return sim.from_demos(demos, {k: v for k, v in meta.items() if k != "demo_info"})
+    if schema == "lfd.traces/1":
+        return sim.from_traces(path, map)
+    return RawDemos.load(path)  # and its one-line error for anything else
+
+
+def _schema(path) -> str | None:
+    """The schema string of one of our .npz files, or None; the loaders do the real checks."""
+    try:
+        with np.load(path, allow_pickle=False) as npz:
+            return str(npz["__schema__"]) if "__schema__" in npz.files else None
+    except (OSError, ValueError, EOFError, zipfile.BadZipFile):
+        return None
+
+
+def export_command(source: str, out: str, *, format: str | None = None, map: str | None = None,
+                   odom_rate: float = 30.0, jitter: float = 0.0, latency: float = 0.0, drop: float = 0.0,
+                   odom_offset=(0.0, 0.0, 0.0), seed: int = 0) -> dict:
+    """``lfd export``: demonstrations or rollout traces as one ROS bag. Returns a JSON-ready summary."""
+    from lfd.data.sources import rosbag
+    from lfd.maps import load_map
+
+    m = load_map(map) if map else None
+    demos = load_any_demos(source, m)
+    if m is None and demos[0].meta.get("map_name"):
+        try:
+            m = load_map(demos[0].meta["map_name"])
+        except ValueError:
+            m = None  # a map that is not in params/: scans without the ray-cast walls
+    path = rosbag.write_bag(out, demos, format=format, map=m, odom_rate=odom_rate, jitter=jitter, latency=latency,
+                            drop=drop, odom_offset=tuple(odom_offset), seed=seed)
+    return {"source": str(source), "out": str(path), "format": format or ("bag" if path.suffix == ".bag" else "mcap"),
+            "n_demos": len(demos), "map": m.name if m else None,
+            "duration": round(float(np.sum([d.duration for d in demos])), 3)}
