@@ -177,7 +177,7 @@ def _check_series(series: Channels, label: str, min_samples: int) -> None:
     if np.any(steps <= 0):
         row = int(np.argmax(steps <= 0)) + 1
         raise DemoError(f"{label}: time is not strictly increasing at sample {row} "
-                        f"({time[row - 1]!r} then {time[row]!r} s)")
+                        f"({float(time[row - 1])!r} then {float(time[row])!r} s)")
 
 
 def validate(demos: Sequence[Demonstration], *, common_time: bool = False, min_samples: int = 2) -> None:

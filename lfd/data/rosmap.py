@@ -38,6 +38,8 @@ def read_pgm(path: str | os.PathLike) -> np.ndarray:
         data = path.read_bytes()
     except FileNotFoundError:
         raise MapError(f"{path}: no such image file") from None
+    if data[:2] not in (b"P5", b"P2"):
+        raise MapError(f"{path}: not a PGM image (magic {data[:2]!r}); map_server maps here must be PGM (P5 or P2)")
     tokens, pos = [], 0
     while len(tokens) < 4:
         while pos < len(data) and data[pos:pos + 1].isspace():
@@ -52,8 +54,6 @@ def read_pgm(path: str | os.PathLike) -> np.ndarray:
             raise MapError(f"{path}: truncated PGM header")
         tokens.append(data[start:pos])
     magic = tokens[0]
-    if magic not in (b"P5", b"P2"):
-        raise MapError(f"{path}: not a PGM image (magic {magic[:2]!r}); map_server maps here must be PGM (P5 or P2)")
     try:
         width, height, maxval = (int(t) for t in tokens[1:])
     except ValueError:

@@ -151,8 +151,8 @@ def read_csv(paths: Iterable[str | os.PathLike], *, time: str = "t", demo_column
                 raise CsvError(f"{label}: {len(t)} rows, at least {min_samples} needed")
             bad = np.flatnonzero(np.diff(t) <= 0)
             if len(bad):
-                raise CsvError(f"{label}: line {group[bad[0] + 1][0]}: time {t[bad[0] + 1]!r} s does not increase "
-                               f"(previous {t[bad[0]]!r} s)")
+                raise CsvError(f"{label}: line {group[bad[0] + 1][0]}: time {float(t[bad[0] + 1])!r} s does not "
+                               f"increase (previous {float(t[bad[0]])!r} s)")
             nonfinite = np.argwhere(~np.isfinite(values))
             if len(nonfinite):
                 r, c = nonfinite[0]
