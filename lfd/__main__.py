@@ -1,26 +1,72 @@
 """Command line: ``python -m lfd`` (installed as ``lfd``).
 
-Each subcommand parses its arguments here and calls one plain function of the stage module, imported only when
-the subcommand runs, so ``lfd --help`` stays fast and a stage's heavy imports cost only the commands that use it.
-Errors of the user's making (a bad map field, a corrupt file, an impossible start) print one line and exit 2.
+Each subcommand parses its arguments here and calls one function of :mod:`lfd.pipeline` (or of the sweep, the
+recorder, the benchmarks), imported only when the subcommand runs, so ``lfd --help`` stays fast. Options take
+their defaults and allowed values from the pipeline's parameter declarations, and are checked before anything
+runs.
+
+Errors of the user's making (a bad option, map field or file, a folder that cannot be written, a full disk) print
+one line, ``lfd <command>: error: <what and what to do>``, and exit 2; anything else prints one line too and
+exits 1. ``--debug`` (or ``LFD_DEBUG=1``) shows the traceback as well.
 """
 from __future__ import annotations
 
 import argparse
 import json
+import os
 import sys
 
 
-def _components(value: str) -> int | str:
-    if value == "auto":
+class UsageError(Exception):
+    """A command line argparse refused; the message is the whole line to print."""
+
+
+class _Parser(argparse.ArgumentParser):
+    # argparse prints the usage and then the error, two lines or more; one line is what a user and a script need
+    # (``--help`` still shows the usage).
+    def error(self, message):
+        raise UsageError(f"{self.prog}: error: {message}")
+
+
+def _value(name: str):
+    """An argparse type for pipeline parameter ``name``: parse, then check against its declaration."""
+    from lfd.pipeline import PARAMS
+
+    param = PARAMS[name]
+
+    def parse(text: str):
+        specials = {str(v): v for v in param.special}
+        if text in specials:
+            value = specials[text]
+        elif param.nullable and text.lower() in ("none", "null"):
+            value = None
+        elif param.kind is int:
+            try:
+                value = int(text)
+            except ValueError:
+                raise argparse.ArgumentTypeError(f"{text!r} is not a whole number (allowed: "
+                                                 f"{param.allowed()})") from None
+        elif param.kind is float:
+            try:
+                value = float(text)
+            except ValueError:
+                raise argparse.ArgumentTypeError(f"{text!r} is not a number (allowed: {param.allowed()})") from None
+        else:
+            value = text
+        problem = param.problem(value)
+        if problem is not None:
+            raise argparse.ArgumentTypeError(f"{value!r} {problem} (allowed: {param.allowed()})")
         return value
-    try:
-        k = int(value)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"--components must be a whole number or 'auto', got {value!r}") from None
-    if k < 1:
-        raise argparse.ArgumentTypeError(f"--components must be at least 1, got {k}")
-    return k
+
+    parse.__name__ = name
+    return parse
+
+
+def _help(name: str, text: str | None = None) -> str:
+    from lfd.pipeline import PARAMS
+
+    param = PARAMS[name]
+    return f"{text or param.doc} (default {param.default!r}; allowed: {param.allowed()})".replace("%", "%%")
 
 
 def _positive_int(value: str) -> int:
@@ -33,25 +79,51 @@ def _positive_int(value: str) -> int:
     return n
 
 
+#: The options of demos, fit and rollout that are pipeline parameters, as the messages name them.
+OPTION_LABELS = {"n_demos": "--n", "n_heldout": "--heldout", "seed": "--seed", "odometry_noise": "--odometry-noise",
+                 "task": "--task", "n_components": "--components", "method": "--method", "k_min": "--k-min",
+                 "k_max": "--k-max", "n_folds": "--folds", "n_samples": "--samples", "filter": "--filter",
+                 "variables": "--variables", "n_starts": "--starts", "policy": "--policy"}
+
+
+def _check_options(**values) -> None:
+    """Relations between options (``--k-min`` <= ``--k-max``, ...), named as options."""
+    from lfd.pipeline import check_parameters
+
+    check_parameters(values, "", labels=OPTION_LABELS)
+
+
 def cmd_demos(args) -> int:
-    from lfd.demonstrate import demos_command
-    summary = demos_command(args.task, args.n, args.seed, args.out, odometry_noise=args.odometry_noise)
+    from lfd.pipeline import demos_command
+
+    _check_options(task=args.task, n_demos=args.n, n_heldout=args.heldout, seed=args.seed,
+                   odometry_noise=args.odometry_noise)
+    summary = demos_command(args.task, args.out, n_demos=args.n, seed=args.seed, n_heldout=args.heldout,
+                            odometry_noise=args.odometry_noise)
     print(json.dumps(summary, indent=2))
     return 0
 
 
 def cmd_fit(args) -> int:
-    from lfd.models.selection import fit_command
-    summary = fit_command(args.demos, args.components, args.out, k_range=range(args.k_min, args.k_max + 1),
-                          method=args.method, n_samples=args.samples, seed=args.seed)
+    from lfd.pipeline import fit_command
+
+    _check_options(n_components=args.components, method=args.method, k_min=args.k_min, k_max=args.k_max,
+                   n_folds=args.folds, n_samples=args.samples, filter=args.filter, seed=args.seed,
+                   variables=args.variables)
+    summary = fit_command(args.demos, args.out, n_components=args.components, method=args.method,
+                          k_min=args.k_min, k_max=args.k_max, n_folds=args.folds, n_samples=args.samples,
+                          filter=args.filter, seed=args.seed, variables=args.variables)
     print(json.dumps(summary, indent=2))
     return 0
 
 
 def cmd_rollout(args) -> int:
-    from lfd.rollout import rollout_command
-    summary = rollout_command(args.task, args.model, args.starts, args.seed, policy=args.policy,
-                              conditions=args.conditions, regions=args.regions, traces_out=args.traces)
+    from lfd.pipeline import rollout_command
+
+    _check_options(task=args.task, n_starts=args.starts, seed=args.seed)
+    summary = rollout_command(args.task, args.model, n_starts=args.starts, seed=args.seed, policy=args.policy,
+                              conditions=args.conditions, regions=args.regions, traces_out=args.traces,
+                              allow_other_map=args.allow_other_map)
     print(json.dumps(summary, indent=2))
     return 0
 
@@ -104,51 +176,65 @@ _BENCH_MODULES = {"import": "bag_import"}  # "import" is a keyword, not a module
 
 
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(prog="lfd", description="Learning obstacle avoidance from demonstration "
-                                     "with Gaussian mixture models (Zhang et al. 2016).")
+    from lfd.pipeline import DEFAULTS, PARAMS, POLICIES
+    from lfd.rollout import CONDITIONS, REGIONS
+
+    debug = _Parser(add_help=False)
+    debug.add_argument("--debug", action="store_true", default=argparse.SUPPRESS,
+                       help="show the traceback of an error too (or set LFD_DEBUG=1)")
+    parser = _Parser(prog="lfd", parents=[debug], description="Learning obstacle avoidance from demonstration "
+                     "with Gaussian mixture models (Zhang et al. 2016).")
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
 
-    p = sub.add_parser("demos", help="record demonstrations in the simulator",
+    p = sub.add_parser("demos", parents=[debug], help="record demonstrations in the simulator",
                        description="Record obstacle-avoiding demonstrations with the costmap planner and local "
-                                   "controller in pybullet; writes demos.npz and demos.png to --out.")
+                                   "controller in pybullet; writes demos.npz, heldout.npz and demos.png to --out.")
     p.add_argument("--task", required=True, help="map name in params/ (task1, task2, ...) or a map YAML file")
-    p.add_argument("--n", type=_positive_int, default=10, help="number of demonstrations (default 10)")
-    p.add_argument("--seed", type=int, default=0, help="seed of the random starts and idle times (default 0)")
+    p.add_argument("--n", type=_value("n_demos"), default=DEFAULTS["n_demos"], help=_help("n_demos"))
+    p.add_argument("--heldout", type=_value("n_heldout"), default=DEFAULTS["n_heldout"], help=_help("n_heldout"))
+    p.add_argument("--seed", type=_value("seed"), default=DEFAULTS["seed"], help=_help("seed"))
     p.add_argument("--out", required=True, help="output folder")
-    p.add_argument("--odometry-noise", type=float, default=None,
-                   help="std of odometry noise on v [m/s] and omega [rad/s] (default: the map's)")
+    p.add_argument("--odometry-noise", type=_value("odometry_noise"), default=DEFAULTS["odometry_noise"],
+                   help=_help("odometry_noise"))
     p.set_defaults(func=cmd_demos)
 
-    p = sub.add_parser("fit", help="fit a GMM to recorded demonstrations",
+    p = sub.add_parser("fit", parents=[debug], help="fit a GMM to recorded demonstrations",
                        description="Preprocess demonstrations, fit a GMM by EM (K fixed or chosen by held-out "
                                    "demonstrations) and save it as a model .npz.")
     p.add_argument("--demos", required=True, help="demos.npz written by 'lfd demos'")
-    p.add_argument("--components", type=_components, default="auto", help="K, or 'auto' (default)")
+    p.add_argument("--components", type=_value("n_components"), default=DEFAULTS["n_components"],
+                   help=_help("n_components"))
     p.add_argument("--out", required=True, help="model .npz to write")
-    p.add_argument("--method", choices=("cv", "bic"), default="cv", help="model selection for 'auto' (default cv)")
-    p.add_argument("--k-min", type=_positive_int, default=2, help="smallest K tried by 'auto' (default 2)")
-    p.add_argument("--k-max", type=_positive_int, default=14, help="largest K tried by 'auto' (default 14)")
-    p.add_argument("--samples", type=_positive_int, default=200, help="samples per demo after resampling")
-    p.add_argument("--seed", type=int, default=0, help="seed of EM initialisation and CV folds (default 0)")
+    p.add_argument("--method", choices=PARAMS["method"].choices, default=DEFAULTS["method"], help=_help("method"))
+    p.add_argument("--k-min", type=_value("k_min"), default=DEFAULTS["k_min"], help=_help("k_min"))
+    p.add_argument("--k-max", type=_value("k_max"), default=DEFAULTS["k_max"], help=_help("k_max"))
+    p.add_argument("--folds", type=_value("n_folds"), default=DEFAULTS["n_folds"], help=_help("n_folds"))
+    p.add_argument("--samples", type=_value("n_samples"), default=DEFAULTS["n_samples"], help=_help("n_samples"))
+    p.add_argument("--filter", choices=PARAMS["filter"].choices, default=DEFAULTS["filter"], help=_help("filter"))
+    p.add_argument("--variables", nargs="+", choices=PARAMS["variables"].choices, default=DEFAULTS["variables"],
+                   help=_help("variables"))
+    p.add_argument("--seed", type=_value("seed"), default=DEFAULTS["seed"], help=_help("seed"))
     p.set_defaults(func=cmd_fit)
 
-    p = sub.add_parser("rollout", help="run a learned policy in closed loop from new starts",
+    p = sub.add_parser("rollout", parents=[debug], help="run a learned policy in closed loop from new starts",
                        description="Run the time- and/or state-driven policy in pybullet from random starts "
                                    "in the demo region and a wider one; prints a JSON summary.")
     p.add_argument("--task", required=True, help="map name or file")
     p.add_argument("--model", required=True, help="model .npz written by 'lfd fit'")
-    p.add_argument("--starts", type=_positive_int, default=50, help="starts per region (default 50)")
-    p.add_argument("--seed", type=int, default=0, help="seed of the starts and sensor noise (default 0)")
-    p.add_argument("--policy", choices=("time", "state", "both"), default="time", help="default time")
-    p.add_argument("--conditions", nargs="+", default=["static"],
-                   choices=("static", "moving", "noise", "moving+noise"),
+    p.add_argument("--starts", type=_value("n_starts"), default=DEFAULTS["n_starts"],
+                   help=_help("n_starts", "starts per start region"))
+    p.add_argument("--seed", type=_value("seed"), default=DEFAULTS["seed"], help=_help("seed"))
+    p.add_argument("--policy", choices=(*POLICIES, "both"), default=DEFAULTS["policy"], help=_help("policy"))
+    p.add_argument("--conditions", nargs="+", default=["static"], choices=CONDITIONS,
                    help="environment conditions to run (default static)")
-    p.add_argument("--regions", nargs="+", default=["demo", "wide"], choices=("demo", "wide"),
+    p.add_argument("--regions", nargs="+", default=list(REGIONS), choices=REGIONS,
                    help="start regions (default both)")
     p.add_argument("--traces", default=None, help="write every trace to this .npz")
+    p.add_argument("--allow-other-map", action="store_true",
+                   help="run a model fitted on another map's demonstrations (refused otherwise)")
     p.set_defaults(func=cmd_rollout)
 
-    p = sub.add_parser("sweep", help="execute the notebooks over a parameter grid with papermill",
+    p = sub.add_parser("sweep", parents=[debug], help="execute the notebooks over a parameter grid with papermill",
                        description="Run every (task, seed, K) of a sweep file; skips complete runs; the exit "
                                    "code is the number of failed runs.")
     p.add_argument("sweep", help="sweep file, e.g. params/paper.yaml")
@@ -157,19 +243,19 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--results", default=None, help="results folder (default results/)")
     p.set_defaults(func=cmd_sweep)
 
-    p = sub.add_parser("report", help="aggregate a sweep into summary.csv, summary.md and plots",
+    p = sub.add_parser("report", parents=[debug], help="aggregate a sweep into summary.csv, summary.md and plots",
                        description="Mean and std over seeds per task and K of every metric of a sweep.")
     p.add_argument("sweep_dir", help="results/<sweep>")
     p.set_defaults(func=cmd_report)
 
-    p = sub.add_parser("view", help="open a run's rerun recordings in the viewer",
+    p = sub.add_parser("view", parents=[debug], help="open a run's rerun recordings in the viewer",
                        description="Open every .rrd file of a run folder in the rerun viewer (they share one "
                                    "recording id, so they show as one recording).")
     p.add_argument("run_dir", help="results/<sweep>/<run>")
     p.add_argument("--print-only", action="store_true", help="print the viewer command instead of running it")
     p.set_defaults(func=cmd_view)
 
-    p = sub.add_parser("import", help="import ROS bags, CSV files, LASA shapes or a map_server map",
+    p = sub.add_parser("import", parents=[debug], help="import ROS bags, CSV files, LASA shapes or a map_server map",
                        description="ROS 1 .bag / ROS 2 .db3 .mcap (or bag folders), .csv files or lasa:SHAPE "
                                    "(lasa:all) -> demonstrations .npz; one map_server .yaml (+ PGM) -> an lfd "
                                    "map .yaml. Prints a JSON summary.")
@@ -202,7 +288,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--name", default=None, help="map_server map: name of the lfd map (default the file's)")
     p.set_defaults(func=cmd_import)
 
-    p = sub.add_parser("export", help="write demonstrations or rollouts as a ROS 1 .bag or ROS 2 bag",
+    p = sub.add_parser("export", parents=[debug], help="write demonstrations or rollouts as a ROS 1 .bag or ROS 2 bag",
                        description="Demonstrations (.npz from lfd demos or lfd import) or rollout traces "
                                    "(lfd rollout --traces) as /odom, /scan, /cmd_vel, /tf, /tf_static and a goal "
                                    "per demo, for Foxglove, rviz or lfd import.")
@@ -220,7 +306,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--seed", type=int, default=0, help="seed of jitter and drops (default 0)")
     p.set_defaults(func=cmd_export)
 
-    p = sub.add_parser("bench", help="benchmarks against peers, measured in one run",
+    p = sub.add_parser("bench", parents=[debug], help="benchmarks against peers, measured in one run",
                        description="sim: demo recording wall time and real-time factor; learn: GMR and EM "
                                    "against gmr and scikit-learn; control: one policy step against the period; "
                                    "import: bag import messages/s against reading the bag with rosbags alone.")
@@ -230,19 +316,48 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+def _one_line(text: str) -> str:
+    lines = [line.strip() for line in str(text).splitlines() if line.strip()]
+    return lines[0] if lines else ""
+
+
+def explain(exc: BaseException) -> tuple[str, int]:
+    """The one line a user sees for ``exc`` and the exit code: 2 for their mistakes, 1 for anything else."""
+    from lfd.io import describe_os_error
+
+    if isinstance(exc, OSError):
+        return describe_os_error(exc), 2
+    if isinstance(exc, ValueError):        # every lfd error class: maps, files, parameters, sweeps, demos, ...
+        return _one_line(exc) or type(exc).__name__, 2
+    if isinstance(exc, MemoryError):
+        return "out of memory: ask for fewer demos, samples, starts or components", 2
+    return f"internal error {type(exc).__name__}: {_one_line(exc)} (run with --debug for the traceback)", 1
+
+
 def main(argv: list[str] | None = None) -> int:
-    args = build_parser().parse_args(argv)
-    from lfd.io import LfdFileError
-    from lfd.maps import MapError
+    import traceback
+
+    argv = list(sys.argv[1:] if argv is None else argv)
+    debug = "--debug" in argv or os.environ.get("LFD_DEBUG", "") not in ("", "0")
     try:
+        args = build_parser().parse_args(argv)
+    except UsageError as exc:
+        print(exc, file=sys.stderr)
+        return 2
+    prog = f"lfd {args.command}"
+    try:
+        from lfd.io import results_root
+        results_root()           # LFD_RESULTS="" is an error, whatever the command
         return args.func(args)
     except KeyboardInterrupt:
-        print(f"lfd {args.command}: interrupted", file=sys.stderr)
+        print(f"{prog}: interrupted", file=sys.stderr)
         return 130
-    except (MapError, LfdFileError, ValueError, FileNotFoundError) as exc:
-        # One line for the user's mistakes; genuine bugs (other exceptions) keep their traceback.
-        print(f"lfd {args.command}: error: {exc}", file=sys.stderr)
-        return 2
+    except Exception as exc:
+        message, code = explain(exc)
+        if debug:
+            traceback.print_exc()
+        print(f"{prog}: error: {message}", file=sys.stderr)
+        return code
 
 
 if __name__ == "__main__":

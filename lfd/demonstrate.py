@@ -13,19 +13,18 @@ from __future__ import annotations
 import math
 import os
 from dataclasses import dataclass
-from pathlib import Path
 
 import numpy as np
 from scipy.ndimage import gaussian_filter1d, map_coordinates
 from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import dijkstra
 
-from lfd.io import Demo, SAMPLE_FIELDS, COMMAND_FIELDS
+from lfd.io import Demo
 from lfd.maps import Map, load_map
 from lfd.metrics import path_length, wrap_angle
 
 __all__ = ["DemonstrationError", "Costmap", "plan_path", "path_length", "PathFollower", "record_demonstration",
-           "record_demonstrations", "demos_command"]
+           "record_demonstrations"]
 
 # Lethal inflation beyond the robot radius: one grid cell, so the straight segment between two free cell centres
 # (up to one diagonal apart) cannot clip the robot's footprint into an obstacle.
@@ -546,52 +545,3 @@ def record_demonstrations(map: Map | str, n: int, seed: int, *, odometry_noise: 
                 failures = []
             attempt += 1
     return demos
-
-
-# --------------------------------------------------------------------------------------------------- command
-def demos_command(task: str, n: int, seed: int, out_dir: str | os.PathLike, *,
-                  odometry_noise: float | None = None, figure: bool = True) -> dict:
-    """``lfd demos``: record demonstrations and write ``demos.npz`` (and ``demos.png``) into ``out_dir``.
-
-    Parameters
-    ----------
-    task : str
-        Map name in ``params/`` or a map file path.
-    n, seed : int
-        Number of demonstrations and random seed.
-    out_dir : path
-        Folder for the outputs (created); each file is written atomically.
-    odometry_noise : float, optional
-        Overrides the map's odometry noise.
-    figure : bool
-        Also write the Fig. 5/6-like figure ``demos.png``.
-
-    Returns
-    -------
-    dict
-        JSON-ready summary: task, n, seed, retries (total), failures, files, and per-demo duration, path length,
-        arrival time, minimum clearance and final distance.
-    """
-    from lfd.io import save_demos
-
-    m = load_map(task)
-    cm = Costmap(m)
-    demos = record_demonstrations(m, n, seed, odometry_noise=odometry_noise, costmap=cm)
-    out = Path(out_dir)
-    out.mkdir(parents=True, exist_ok=True)
-    retries = int(sum(d.info["retries"] for d in demos))
-    meta = {"task": m.name, "n": int(n), "seed": int(seed), "retries": retries, "map_source": m.source,
-            "sample_fields": list(SAMPLE_FIELDS), "command_fields": list(COMMAND_FIELDS)}
-    files = [str(save_demos(out / "demos.npz", demos, meta))]
-    if figure:
-        from lfd.figures.demos import demos_figure, save_figure
-        fig = demos_figure(m, demos, costmap=cm)
-        files.append(str(save_figure(fig, out / "demos.png")))
-    return {
-        "task": m.name, "n": int(n), "seed": int(seed), "retries": retries,
-        "failures": [f for d in demos for f in d.info["failures"]],
-        "files": files,
-        "demos": [{"duration": d.duration, "path_length": d.info["path_length"],
-                   "arrival_time": d.info["arrival_time"], "min_clearance": d.info["min_clearance"],
-                   "final_distance": d.info["final_distance"]} for d in demos],
-    }

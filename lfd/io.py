@@ -1,33 +1,43 @@
-"""Files on disk: demonstrations, models and traces as ``.npz`` with a schema version.
+"""Files on disk: demonstrations, models and traces as ``.npz`` with a schema version; YAML parameter files.
 
 Every file is written to a temporary path in the destination folder and renamed into place, so a reader never
 sees a half-written file. Every file is read with ``allow_pickle=False`` and checked against its schema before
-anything is returned.
+anything is returned. YAML files (maps, sweeps) are read by :func:`load_yaml` only: safe, and a key given twice
+is an error instead of the last one silently winning.
 """
 from __future__ import annotations
 
+import errno
 import io
 import json
 import os
 import tempfile
 import zipfile
+import zlib
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
+import yaml
 
 __all__ = [
     "LfdFileError",
     "SAMPLE_FIELDS",
     "COMMAND_FIELDS",
+    "MAX_ABS_VALUE",
     "Demo",
+    "check_demo",
     "atomic_write_bytes",
     "atomic_write_text",
     "atomic_write_npz",
     "read_npz",
     "save_demos",
     "load_demos",
+    "load_yaml",
+    "results_root",
     "results_path",
+    "prepare_output",
+    "describe_os_error",
 ]
 
 DEMOS_SCHEMA = "lfd.demos/1"
@@ -39,6 +49,14 @@ SAMPLE_FIELDS = ("t", "x", "y", "theta", "v", "omega", "obstacle_distance", "obs
                  "goal_dx", "goal_dy")
 #: Columns of :attr:`Demo.commands`, one row per command: t [s], v [m/s], omega [rad/s].
 COMMAND_FIELDS = ("t", "v", "omega")
+#: Largest magnitude a demo value may have (SI units: a position of 1000 km or a speed of 1000 km/s is a corrupt
+#: file, and squaring it in a covariance would overflow long before anything useful came out).
+MAX_ABS_VALUE = 1e6
+#: Largest uncompressed size of an ``.npz`` that is read [bytes]: a few kilobytes of zeros compress to gigabytes,
+#: and loading them would exhaust memory before any check ran.
+MAX_NPZ_BYTES = 1 << 30
+#: Largest YAML parameter file that is read [bytes].
+MAX_YAML_BYTES = 1 << 20
 
 
 class LfdFileError(ValueError):
@@ -105,21 +123,38 @@ def _umask_mode() -> int:
     return 0o666 & ~mask
 
 
+def _write_all(fd: int, data: bytes) -> None:
+    view = memoryview(data)
+    while view:
+        view = view[os.write(fd, view):]
+
+
 def atomic_write_bytes(path: str | os.PathLike, data: bytes) -> Path:
-    """Write ``data`` to ``path`` through a temporary file in the same folder and a rename."""
+    """Write ``data`` to ``path`` through a temporary file in the same folder and a rename.
+
+    Raises
+    ------
+    OSError
+        With ``filename`` set to ``path`` (not the temporary file) whatever failed: the folder cannot be made,
+        the disk is full, the folder is read-only. Nothing is left behind: ``path`` keeps its old content.
+    """
     path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+    tmp = None
     try:
-        with os.fdopen(fd, "wb") as fh:
-            fh.write(data)
-            fh.flush()
-            os.fsync(fh.fileno())
+        path.parent.mkdir(parents=True, exist_ok=True)
+        fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+        try:
+            _write_all(fd, data)
+            os.fsync(fd)
+        finally:
+            os.close(fd)
         os.chmod(tmp, _umask_mode())
         os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
+    except BaseException as exc:
+        if tmp is not None and os.path.exists(tmp):
             os.unlink(tmp)
+        if isinstance(exc, OSError) and exc.filename != str(path.parent) and exc.errno is not None:
+            raise OSError(exc.errno, exc.strerror, str(path)) from exc
         raise
     _fsync_dir(path.parent)
     return path
@@ -167,30 +202,58 @@ def read_npz(path: str | os.PathLike, schema: str) -> tuple[dict[str, np.ndarray
         Missing file, not an npz archive, pickled content, no or a different schema.
     """
     path = Path(path)
+    if path.is_dir():
+        raise LfdFileError(f"{path}: is a folder, not an .npz file")
     if not path.is_file():
         raise LfdFileError(f"{path}: no such file")
     if not zipfile.is_zipfile(path):
         # np.load would take any other file for a raw pickle; an .npz is always a zip archive.
         raise LfdFileError(f"{path}: not a readable .npz file (not a zip archive)")
     try:
+        with zipfile.ZipFile(path) as archive:
+            size = sum(info.file_size for info in archive.infolist())
+    except (zipfile.BadZipFile, OSError, EOFError, ValueError) as exc:
+        raise LfdFileError(f"{path}: not a readable .npz file ({_first_line(exc)})") from None
+    if size > MAX_NPZ_BYTES:
+        raise LfdFileError(f"{path}: holds {size / 2**30:.1f} GiB uncompressed, more than the "
+                           f"{MAX_NPZ_BYTES / 2**30:.0f} GiB an lfd file may hold")
+    try:
         with np.load(path, allow_pickle=False) as npz:
             arrays = {key: npz[key] for key in npz.files}
     except ValueError as exc:
         if "pickle" in str(exc).lower():
             raise LfdFileError(f"{path}: holds pickled objects, which are never loaded") from None
-        raise LfdFileError(f"{path}: not a readable .npz file ({exc})") from None
-    except (OSError, zipfile.BadZipFile, EOFError) as exc:
-        raise LfdFileError(f"{path}: not a readable .npz file ({exc})") from None
+        raise LfdFileError(f"{path}: not a readable .npz file ({_first_line(exc)})") from None
+    except (OSError, zipfile.BadZipFile, EOFError, zlib.error, NotImplementedError) as exc:
+        # zlib.error and CRC mismatches: bytes changed inside the archive; NotImplementedError: an unknown
+        # compression method.
+        raise LfdFileError(f"{path}: not a readable .npz file, corrupt or truncated "
+                           f"({type(exc).__name__}: {_first_line(exc)})") from None
     if "__schema__" not in arrays:
         raise LfdFileError(f"{path}: no schema field; expected schema {schema!r}")
-    found = str(arrays.pop("__schema__"))
+    found = _scalar_string(arrays.pop("__schema__"))
     if found != schema:
         raise LfdFileError(f"{path}: schema is {found!r}, expected {schema!r}")
+    raw_meta = _scalar_string(arrays.pop("__meta__", np.array("{}")))
     try:
-        meta = json.loads(str(arrays.pop("__meta__", np.array("{}"))))
-    except json.JSONDecodeError as exc:
-        raise LfdFileError(f"{path}: field __meta__ is not valid JSON ({exc})") from None
+        meta = json.loads(raw_meta)
+    except (json.JSONDecodeError, RecursionError) as exc:
+        raise LfdFileError(f"{path}: field __meta__ is not valid JSON ({_first_line(exc)})") from None
+    if not isinstance(meta, dict):
+        raise LfdFileError(f"{path}: field __meta__ must be a JSON object, got {type(meta).__name__}")
     return arrays, meta
+
+
+def _first_line(exc: BaseException) -> str:
+    text = str(exc).strip()
+    return text.splitlines()[0] if text else type(exc).__name__
+
+
+def _scalar_string(arr: np.ndarray) -> str | None:
+    """The text of a 0-d string array, or None for anything else (a number, a list of strings, ...)."""
+    if arr.shape != () or arr.dtype.kind not in "US":
+        return None
+    return str(arr)
 
 
 def save_demos(path: str | os.PathLike, demos: list[Demo], meta: dict | None = None) -> Path:
@@ -199,7 +262,7 @@ def save_demos(path: str | os.PathLike, demos: list[Demo], meta: dict | None = N
         raise ValueError("no demonstrations to save")
     arrays: dict[str, np.ndarray] = {}
     for i, demo in enumerate(demos):
-        _check_demo(demo, f"demo {i}")
+        check_demo(demo, i)
         arrays[f"samples_{i}"] = np.asarray(demo.samples, dtype=float)
         arrays[f"commands_{i}"] = np.asarray(demo.commands, dtype=float)
     arrays["starts"] = np.array([d.start for d in demos], dtype=float)
@@ -216,58 +279,176 @@ def load_demos(path: str | os.PathLike) -> tuple[list[Demo], dict]:
     for key in ("starts", "seeds", "map_names"):
         if key not in arrays:
             raise LfdFileError(f"{path}: missing field {key!r}")
-    n = len(arrays["starts"])
+    starts, seeds, names = arrays["starts"], arrays["seeds"], arrays["map_names"]
+    n = len(starts) if starts.ndim else 0
     if n == 0:
         raise LfdFileError(f"{path}: holds no demonstrations")
-    if arrays["starts"].shape != (n, 3) or arrays["seeds"].shape != (n,) or arrays["map_names"].shape != (n,):
+    if starts.shape != (n, 3) or seeds.shape != (n,) or names.shape != (n,):
         raise LfdFileError(f"{path}: fields starts/seeds/map_names disagree on the number of demos")
+    if seeds.dtype.kind not in "iu":
+        raise LfdFileError(f"{path}: field 'seeds' must hold whole numbers, got dtype {seeds.dtype}")
+    if names.dtype.kind not in "US":
+        raise LfdFileError(f"{path}: field 'map_names' must hold text, got dtype {names.dtype}")
     infos = meta.get("demo_info", [{}] * n)
+    if not isinstance(infos, list) or not all(isinstance(i, dict) for i in infos):
+        raise LfdFileError(f"{path}: field __meta__.demo_info must be a list of JSON objects")
     demos = []
     for i in range(n):
         for key in (f"samples_{i}", f"commands_{i}"):
             if key not in arrays:
                 raise LfdFileError(f"{path}: missing field {key!r}")
         demo = Demo(samples=arrays[f"samples_{i}"], commands=arrays[f"commands_{i}"],
-                    start=arrays["starts"][i], seed=int(arrays["seeds"][i]),
-                    map_name=str(arrays["map_names"][i]), info=infos[i] if i < len(infos) else {})
-        try:
-            _check_demo(demo, f"demo {i}")
-        except ValueError as exc:
-            raise LfdFileError(f"{path}: {exc}") from None
+                    start=starts[i], seed=int(seeds[i]), map_name=str(names[i]),
+                    info=infos[i] if i < len(infos) else {})
+        check_demo(demo, i, error=LfdFileError, where=f"{path}: ")
         demos.append(demo)
     return demos, meta
 
 
-def _check_demo(demo: Demo, label: str) -> None:
+def check_demo(demo: Demo, index: int | None = None, *, min_samples: int = 2, error: type = ValueError,
+               where: str = "") -> None:
+    """The one validator of a demonstration, raising ``error`` with a one-line message.
+
+    Checks that ``samples`` is a numeric (n >= ``min_samples``, 10) array and ``commands`` a numeric (m >= 1, 3)
+    array, both finite and within :data:`MAX_ABS_VALUE`, that sample times strictly increase and that the start
+    pose is 3 finite numbers.
+
+    Parameters
+    ----------
+    index : int, optional
+        Position of the demo in its list, for the message (``demo 3``); the demo's seed otherwise.
+    error : type
+        Exception class raised (``LfdFileError`` when reading a file, ``PreprocessError`` in preprocessing).
+    where : str
+        Prefix of the message, e.g. the file's path.
+    """
+    label = f"{where}demo {index}" if index is not None else f"{where}demo (seed {demo.seed})"
     samples = np.asarray(demo.samples)
     commands = np.asarray(demo.commands)
     if samples.ndim != 2 or samples.shape[1] != len(SAMPLE_FIELDS):
-        raise ValueError(f"{label}: samples must have shape (n, {len(SAMPLE_FIELDS)}), got {samples.shape}")
-    if samples.shape[0] < 2:
-        raise ValueError(f"{label}: empty demonstration ({samples.shape[0]} samples)")
+        raise error(f"{label}: samples must have shape (n, {len(SAMPLE_FIELDS)}), got {samples.shape}")
+    if samples.shape[0] < min_samples:
+        raise error(f"{label}: {samples.shape[0]} samples, at least {min_samples} needed"
+                    + (" (an empty demonstration)" if samples.shape[0] < 2 else ""))
     if commands.ndim != 2 or commands.shape[1] != len(COMMAND_FIELDS) or commands.shape[0] < 1:
-        raise ValueError(f"{label}: commands must have shape (m>=1, {len(COMMAND_FIELDS)}), got {commands.shape}")
-    for name, arr in (("samples", samples), ("commands", commands)):
-        if not np.issubdtype(arr.dtype, np.number):
-            raise ValueError(f"{label}: {name} are not numeric (dtype {arr.dtype})")
-        bad = ~np.isfinite(arr)
+        raise error(f"{label}: commands must have shape (m>=1, {len(COMMAND_FIELDS)}), got {commands.shape}")
+    for name, arr, fields in (("samples", samples, SAMPLE_FIELDS), ("commands", commands, COMMAND_FIELDS)):
+        if arr.dtype.kind not in "iuf":
+            raise error(f"{label}: {name} are not numeric (dtype {arr.dtype})")
+        bad = ~np.isfinite(arr) | (np.abs(arr) > MAX_ABS_VALUE)
         if bad.any():
             row, col = np.argwhere(bad)[0]
-            fields = SAMPLE_FIELDS if name == "samples" else COMMAND_FIELDS
-            raise ValueError(f"{label}: {name} field {fields[col]!r} is not finite at row {row}")
-    if np.any(np.diff(samples[:, 0]) <= 0):
-        raise ValueError(f"{label}: sample times are not strictly increasing")
+            value = arr[row, col]
+            why = "must be finite" if not np.isfinite(value) else f"must lie within ±{MAX_ABS_VALUE:g}"
+            raise error(f"{label}: {name} field {fields[col]!r} is {value} at row {row} ({why})")
+    steps = np.diff(samples[:, 0])
+    if np.any(steps <= 0):
+        raise error(f"{label}: sample times are not strictly increasing at row {int(np.argmax(steps <= 0)) + 1}")
+    start = np.asarray(demo.start)
+    if start.shape != (3,) or start.dtype.kind not in "iuf" or not np.all(np.abs(start) <= MAX_ABS_VALUE):
+        raise error(f"{label}: start must be 3 finite numbers (x, y, theta), got {start.tolist()}")
 
+
+# ---------------------------------------------------------------------------------------------------------------
+# YAML parameter files
+
+
+class _DuplicateKeyError(yaml.constructor.ConstructorError):
+    pass
+
+
+class _StrictLoader(yaml.SafeLoader):
+    """``yaml.SafeLoader`` that refuses a mapping key given twice (PyYAML keeps the last one silently)."""
+
+    def construct_mapping(self, node, deep=False):
+        if isinstance(node, yaml.MappingNode):
+            first: dict = {}
+            for key_node, _ in node.value:
+                if key_node.tag == "tag:yaml.org,2002:merge":
+                    continue            # "<<: *base" merges on purpose; its keys may be overridden
+                key = self.construct_object(key_node, deep=True)
+                try:
+                    if key in first:
+                        raise _DuplicateKeyError(
+                            None, None, f"duplicate key {key!r} (first given at line {first[key] + 1})",
+                            key_node.start_mark)
+                    first[key] = key_node.start_mark.line
+                except TypeError:       # an unhashable key: the base class says so
+                    pass
+        return super().construct_mapping(node, deep=deep)
+
+
+def load_yaml(path: str | os.PathLike):
+    """Read a YAML parameter file (a map or a sweep) safely; a key given twice in a mapping is an error.
+
+    Raises
+    ------
+    LfdFileError
+        One line naming the file: missing, a folder, unreadable, larger than :data:`MAX_YAML_BYTES`, not UTF-8,
+        not valid YAML (with the line), or a duplicate key (with both lines).
+    """
+    path = Path(path)
+    if path.is_dir():
+        raise LfdFileError(f"{path}: is a folder, not a YAML file")
+    try:
+        with open(path, "rb") as fh:
+            raw = fh.read(MAX_YAML_BYTES + 1)
+    except FileNotFoundError:
+        raise LfdFileError(f"{path}: no such file") from None
+    except OSError as exc:
+        raise LfdFileError(describe_os_error(exc, path)) from None
+    if len(raw) > MAX_YAML_BYTES:
+        raise LfdFileError(f"{path}: larger than {MAX_YAML_BYTES // 1024} KiB, too large for a parameter file")
+    try:
+        text = raw.decode("utf-8")
+    except UnicodeDecodeError as exc:
+        raise LfdFileError(f"{path}: not a UTF-8 text file (byte {exc.start})") from None
+    try:
+        return yaml.load(text, Loader=_StrictLoader)
+    except _DuplicateKeyError as exc:
+        raise LfdFileError(f"{path}: line {exc.problem_mark.line + 1}: {exc.problem}") from None
+    except yaml.YAMLError as exc:
+        mark = getattr(exc, "problem_mark", None)
+        where = f"line {mark.line + 1}: " if mark is not None else ""
+        problem = getattr(exc, "problem", None) or _first_line(exc)
+        raise LfdFileError(f"{path}: not valid YAML ({where}{problem})") from None
+    except RecursionError:
+        raise LfdFileError(f"{path}: not valid YAML (nested too deeply)") from None
+
+
+# ---------------------------------------------------------------------------------------------------------------
+# Where results go, and what an OSError means to the user
 
 RESULTS_ROOT = Path(__file__).resolve().parent.parent / "results"
+
+
+def results_root(root: str | os.PathLike | None = None) -> Path:
+    """The results folder: ``root`` when given, else ``$LFD_RESULTS`` when set, else the repository's
+    ``results/``.
+
+    Raises
+    ------
+    ValueError
+        ``LFD_RESULTS`` set to an empty (or blank) value: it would silently mean the current folder, so it is an
+        error rather than treated as unset.
+    """
+    if root is not None and str(root) != "":
+        return Path(root).resolve()
+    env = os.environ.get("LFD_RESULTS")
+    if env is None:
+        return RESULTS_ROOT
+    if not env.strip():
+        raise ValueError("environment variable LFD_RESULTS is set but empty: unset it (results go to the "
+                         "repository's results/) or set it to a folder")
+    return Path(env).resolve()
 
 
 def results_path(*parts: str, root: str | os.PathLike | None = None) -> Path:
     """A path under the results folder built from parameter values, refused if it would leave that folder.
 
-    ``root`` defaults to the repository's ``results/`` (or ``$LFD_RESULTS`` when set).
+    ``root`` defaults to :func:`results_root` (the repository's ``results/``, or ``$LFD_RESULTS``).
     """
-    base = Path(root or os.environ.get("LFD_RESULTS", RESULTS_ROOT)).resolve()
+    base = results_root(root)
     for part in parts:
         part = str(part)
         if not part or part in (".", "..") or Path(part).is_absolute():
@@ -276,3 +457,61 @@ def results_path(*parts: str, root: str | os.PathLike | None = None) -> Path:
     if candidate != base and base not in candidate.parents:
         raise ValueError(f"path {'/'.join(map(str, parts))!r} leaves the results folder {base}")
     return candidate
+
+
+def prepare_output(path: str | os.PathLike, *, folder: bool = False) -> Path:
+    """Check before any work that ``path`` can be written: a folder (``folder=True``, created) or a file.
+
+    So that a command fails at once, not after minutes of simulation, when its output cannot be written.
+
+    Raises
+    ------
+    OSError
+        With the offending path: a parent that is a file, a read-only or unwritable folder, a file where a folder
+        is wanted or the other way round.
+    """
+    path = Path(path)
+    target = path if folder else path.parent
+    if folder and path.exists() and not path.is_dir():
+        raise OSError(errno.ENOTDIR, "exists and is a file, not a folder", str(path))
+    if not folder and path.is_dir():
+        raise OSError(errno.EISDIR, "is a folder, not a file", str(path))
+    target.mkdir(parents=True, exist_ok=True)
+    try:
+        # A real write, not os.access: root passes every permission check, a read-only mount does not.
+        with tempfile.TemporaryFile(dir=target):
+            pass
+    except OSError as exc:
+        raise OSError(exc.errno, exc.strerror, str(target)) from exc
+    return path
+
+
+_OS_ADVICE = {
+    errno.EACCES: "permission denied: choose a folder you can write to, or change its permissions",
+    errno.EPERM: "operation not permitted: choose a folder you can write to, or change its permissions",
+    errno.EROFS: "read-only file system: choose a writable folder (--out, --results or LFD_RESULTS)",
+    errno.ENOSPC: "no space left on the device: free some space or write to another disk",
+    errno.EDQUOT: "disk quota exceeded: free some space or write to another disk",
+    errno.ENOTDIR: "a part of this path is a file, not a folder: remove or rename it, or choose another path",
+    errno.EISDIR: "is a folder, where a file is expected: choose a file name",
+    errno.EEXIST: "already exists and is in the way: remove or rename it, or choose another path",
+    errno.ENOENT: "no such file or folder: check the path",
+    errno.ENAMETOOLONG: "a name in this path is too long for the file system (at most 255 bytes a name)",
+    errno.ELOOP: "too many symbolic links: check the path",
+    errno.EMFILE: "too many open files: close other programs or raise the limit (ulimit -n)",
+    errno.EIO: "input/output error: the disk may be failing",
+}
+
+
+def describe_os_error(exc: OSError, path: str | os.PathLike | None = None) -> str:
+    """One line for an OSError: the path it concerns and what to do about it."""
+    where = exc.filename if exc.filename is not None else path
+    if exc.errno in _OS_ADVICE:
+        what = _OS_ADVICE[exc.errno]
+        if exc.errno in (errno.ENOTDIR, errno.EISDIR) and exc.strerror and "," in str(exc.strerror):
+            what = f"{exc.strerror}: choose another path"
+    else:
+        what = exc.strerror or _first_line(exc)
+    if exc.filename2 is not None:
+        where = f"{where} -> {exc.filename2}"
+    return f"{where}: {what}" if where is not None else what

@@ -12,12 +12,23 @@ from dataclasses import dataclass, fields
 from pathlib import Path
 
 import numpy as np
-import yaml
+
+from lfd.io import LfdFileError, load_yaml
 
 __all__ = ["MapError", "Box", "Robot", "Sensor", "Demonstration", "MovingObstacle", "Map", "load_map",
-           "PARAMS_DIR", "available_maps"]
+           "PARAMS_DIR", "available_maps", "MAX_GRID_CELLS", "MAX_RAYS", "MAX_STEPS"]
 
 PARAMS_DIR = Path(__file__).resolve().parent.parent / "params"
+
+#: Limits on sizes that would exhaust memory or time before anything useful ran. The demonstrator's costmap has
+#: one node per cell (a 6 m arena at 0.05 m has 14 400; a million cells take about 1 GB and a minute to build).
+MAX_GRID_CELLS = 1_000_000
+#: Depth rays per scan (pybullet casts them in one batch; 64 is the default).
+MAX_RAYS = 4096
+#: Physics steps in one run (time_limit / time_step; the default is 6000).
+MAX_STEPS = 1_000_000
+#: Longest idle time before or after a demonstration [s].
+MAX_IDLE = 600.0
 
 
 class MapError(ValueError):
@@ -198,9 +209,8 @@ def available_maps(params_dir: str | os.PathLike | None = None) -> list[str]:
     names = []
     for f in sorted(d.glob("*.yaml")):
         try:
-            with open(f) as fh:
-                data = yaml.safe_load(fh)
-        except (OSError, yaml.YAMLError):
+            data = load_yaml(f)
+        except LfdFileError:
             continue
         if isinstance(data, dict) and "obstacles" in data and "arena" in data:
             names.append(f.stem)
@@ -243,7 +253,7 @@ class _Reader:
                             f"unknown key (known: {', '.join(sorted(allowed))})")
 
     def number(self, data: dict, key: str, field: str, default=None, *, positive=False, nonnegative=False,
-               integer=False) -> float:
+               integer=False, maximum: float | None = None) -> float:
         if key not in data:
             if default is None:
                 raise self.fail(field, "missing")
@@ -259,10 +269,12 @@ class _Reader:
             raise self.fail(field, f"must be positive, got {value!r}")
         if nonnegative and value < 0:
             raise self.fail(field, f"must not be negative, got {value!r}")
+        if maximum is not None and value > maximum:
+            raise self.fail(field, f"{value!r} is above the limit of {maximum:g}")
         return int(value) if integer else float(value)
 
     def vector(self, data: dict, key: str, field: str, length: int, default=None, *, nonnegative=False,
-               ordered=False) -> tuple[float, ...]:
+               ordered=False, maximum: float | None = None) -> tuple[float, ...]:
         if key not in data:
             if default is None:
                 raise self.fail(field, "missing")
@@ -270,7 +282,7 @@ class _Reader:
         value = data[key]
         if not isinstance(value, (list, tuple)) or len(value) != length:
             raise self.fail(field, f"must be a list of {length} numbers, got {value!r}")
-        out = tuple(self.number({"v": v}, "v", f"{field}[{i}]", nonnegative=nonnegative)
+        out = tuple(self.number({"v": v}, "v", f"{field}[{i}]", nonnegative=nonnegative, maximum=maximum)
                     for i, v in enumerate(value))
         if ordered and any(b < a for a, b in zip(out, out[1:])):
             raise self.fail(field, f"must be a [min, max] range, got {list(out)}")
@@ -316,14 +328,13 @@ def load_map(name_or_path: str | os.PathLike, params_dir: str | os.PathLike | No
     """
     path = _resolve(name_or_path, params_dir)
     source = str(path)
-    if not path.is_file():
+    if not path.exists():
         known = ", ".join(available_maps(params_dir)) or "none"
         raise MapError(f"{source}: no such map file (maps in params/: {known})")
     try:
-        with open(path) as fh:
-            data = yaml.safe_load(fh)
-    except yaml.YAMLError as exc:
-        raise MapError(f"{source}: not valid YAML ({str(exc).splitlines()[0]})") from None
+        data = load_yaml(path)
+    except LfdFileError as exc:
+        raise MapError(str(exc)) from None
     if not isinstance(data, dict):
         raise MapError(f"{source}: must hold a mapping of fields, got {type(data).__name__}")
     r = _Reader(source)
@@ -369,7 +380,8 @@ def load_map(name_or_path: str | os.PathLike, params_dir: str | os.PathLike | No
     sensor = Sensor(fov=r.number(sen, "fov", "sensor.fov", Sensor.fov, positive=True),
                     range_min=r.number(sen, "range_min", "sensor.range_min", Sensor.range_min, nonnegative=True),
                     range_max=r.number(sen, "range_max", "sensor.range_max", Sensor.range_max, positive=True),
-                    n_rays=r.number(sen, "n_rays", "sensor.n_rays", Sensor.n_rays, positive=True, integer=True),
+                    n_rays=r.number(sen, "n_rays", "sensor.n_rays", Sensor.n_rays, positive=True, integer=True,
+                                    maximum=MAX_RAYS),
                     full_circle=full_circle,
                     rate=r.number(sen, "rate", "sensor.rate", Sensor.rate, positive=True),
                     height=r.number(sen, "height", "sensor.height", Sensor.height, positive=True))
@@ -383,6 +395,10 @@ def load_map(name_or_path: str | os.PathLike, params_dir: str | os.PathLike | No
     command_rate = r.number(sim, "command_rate", "simulation.command_rate", 20.0, positive=True)
     goal_tolerance = r.number(sim, "goal_tolerance", "simulation.goal_tolerance", 0.15, positive=True)
     time_limit = r.number(sim, "time_limit", "simulation.time_limit", 60.0, positive=True)
+    if time_limit / time_step > MAX_STEPS:
+        raise r.fail("simulation.time_step", f"time_limit {time_limit} s / time_step {time_step} s is "
+                                             f"{time_limit / time_step:.3g} physics steps a run, above the limit "
+                                             f"of {MAX_STEPS:g}")
     for rate, field in ((command_rate, "simulation.command_rate"), (sensor.rate, "sensor.rate")):
         steps = 1.0 / (rate * time_step)
         if abs(steps - round(steps)) > 1e-6 or round(steps) < 1:
@@ -391,14 +407,20 @@ def load_map(name_or_path: str | os.PathLike, params_dir: str | os.PathLike | No
     dem = r.section(data, "demonstration", {f.name for f in fields(Demonstration)}, set())
     demo = Demonstration(
         idle_before=r.vector(dem, "idle_before", "demonstration.idle_before", 2, Demonstration.idle_before,
-                             nonnegative=True, ordered=True),
+                             nonnegative=True, ordered=True, maximum=MAX_IDLE),
         idle_after=r.vector(dem, "idle_after", "demonstration.idle_after", 2, Demonstration.idle_after,
-                            nonnegative=True, ordered=True),
+                            nonnegative=True, ordered=True, maximum=MAX_IDLE),
         odometry_noise=r.number(dem, "odometry_noise", "demonstration.odometry_noise", 0.0, nonnegative=True),
         depth_noise=r.number(dem, "depth_noise", "demonstration.depth_noise", 0.0, nonnegative=True),
         grid_resolution=r.number(dem, "grid_resolution", "demonstration.grid_resolution", 0.05, positive=True),
         cost_decay=r.number(dem, "cost_decay", "demonstration.cost_decay", 0.4, positive=True),
         cost_weight=r.number(dem, "cost_weight", "demonstration.cost_weight", 5.0, nonnegative=True))
+    cells = (width / demo.grid_resolution) * (height / demo.grid_resolution)   # float: never overflows
+    if cells > MAX_GRID_CELLS:
+        raise r.fail("demonstration.grid_resolution",
+                     f"{demo.grid_resolution} m cells over the {width} x {height} m arena make {cells:.3g} cells, "
+                     f"above the limit of {MAX_GRID_CELLS:g} (use cells of at least "
+                     f"{math.sqrt(width * height / MAX_GRID_CELLS):.3g} m)")
 
     moving = None
     if data.get("moving_obstacle") is not None:
@@ -413,6 +435,19 @@ def load_map(name_or_path: str | os.PathLike, params_dir: str | os.PathLike | No
             raise r.fail("moving_obstacle.size", f"must be positive, got {list(moving.size)}")
         if moving.t_end < moving.t_start:
             raise r.fail("moving_obstacle.t_end", f"must not precede t_start={moving.t_start}")
+        for field, at in (("moving_obstacle.start", moving.t_start), ("moving_obstacle.t_end", moving.t_end)):
+            c = moving.center_at(at)
+            if not (0 < c[0] < width and 0 < c[1] < height):
+                raise r.fail(field, f"the box's centre at t = {at:g} s, ({c[0]:.3g}, {c[1]:.3g}), lies outside "
+                                    f"the {width} x {height} m arena")
+    if moving is not None:
+        parked = moving.box_at(moving.t_end)
+        gap = float(parked.signed_distance(goal)[0])
+        if gap < robot.radius:
+            raise r.fail("moving_obstacle", f"parks at t_end = {moving.t_end:g} s on "
+                                            f"[{parked.xmin:.3g}, {parked.xmax:.3g}] x [{parked.ymin:.3g}, "
+                                            f"{parked.ymax:.3g}], within the robot radius {robot.radius} m of the "
+                                            f"goal {list(goal)}: no run could ever reach it")
 
     m = Map(name=name, arena_size=(width, height), wall_thickness=wall_thickness, wall_height=wall_height,
             boxes=boxes, goal=goal, start_region=start_region, robot=robot, sensor=sensor, time_step=time_step,

@@ -20,10 +20,8 @@ from dataclasses import dataclass, field, replace
 from typing import Iterable, Sequence
 
 import numpy as np
-from scipy import signal
-from scipy.ndimage import median_filter
 
-from lfd.io import SAMPLE_FIELDS, Demo
+from lfd.io import SAMPLE_FIELDS, Demo, check_demo
 from lfd.metrics import dtw, wrap_angle
 
 __all__ = [
@@ -32,7 +30,6 @@ __all__ = [
     "FILTERED_FIELDS",
     "PreprocessError",
     "DataMatrix",
-    "check_demo",
     "filter_demo",
     "idle_window",
     "trim_idle",
@@ -79,22 +76,9 @@ def _label(demo: Demo, index: int | None) -> str:
     return f"demo {index}" if index is not None else f"demo (seed {demo.seed})"
 
 
-def check_demo(demo: Demo, index: int | None = None, min_samples: int = 2) -> None:
-    """Raise :class:`PreprocessError` unless ``demo.samples`` is a finite (n >= min_samples, 10) array with
-    strictly increasing time."""
-    label = _label(demo, index)
-    samples = np.asarray(demo.samples)
-    if samples.ndim != 2 or samples.shape[1] != len(SAMPLE_FIELDS):
-        raise PreprocessError(f"{label}: samples must have shape (n, {len(SAMPLE_FIELDS)}), got {samples.shape}")
-    if samples.shape[0] < min_samples:
-        raise PreprocessError(f"{label}: {samples.shape[0]} samples, at least {min_samples} needed")
-    bad = ~np.isfinite(samples)
-    if bad.any():
-        row, col = np.argwhere(bad)[0]
-        raise PreprocessError(f"{label}: field {SAMPLE_FIELDS[col]!r} is {samples[row, col]} at row {row}")
-    if np.any(np.diff(samples[:, 0]) <= 0):
-        row = int(np.argmax(np.diff(samples[:, 0]) <= 0)) + 1
-        raise PreprocessError(f"{label}: sample times are not strictly increasing at row {row}")
+def _check(demo: Demo, index: int | None = None, min_samples: int = 2) -> None:
+    """:func:`lfd.io.check_demo`, the one demo validator, raising :class:`PreprocessError`."""
+    check_demo(demo, index, min_samples=min_samples, error=PreprocessError)
 
 
 def _copy(demo: Demo, samples: np.ndarray, commands: np.ndarray | None = None, **info) -> Demo:
@@ -137,7 +121,7 @@ def _interp_samples(demo: Demo, grid: np.ndarray, new_t: np.ndarray) -> Demo:
 
 
 # --------------------------------------------------------------------------------------------- single steps
-def filter_demo(demo: Demo, method: str | None = "savgol", *, window: float = 0.9, polyorder: int = 2,
+def filter_demo(demo: Demo, method: str | None, *, window: float = 0.9, polyorder: int = 2,
                 cutoff: float = 1.0, order: int = 2, fields: Sequence[str] = FILTERED_FIELDS,
                 index: int | None = None) -> Demo:
     """Zero-phase low-pass filter of the sample columns ``fields``.
@@ -167,8 +151,10 @@ def filter_demo(demo: Demo, method: str | None = "savgol", *, window: float = 0.
     Demo
         A filtered copy; ``theta`` is returned unwrapped.
     """
+    from scipy import signal   # here, not at the top: the parameter checks import this module, fast
+
     label = _label(demo, index)
-    check_demo(demo, index)
+    _check(demo, index)
     unknown = [f for f in fields if f not in _COL or f == "t"]
     if unknown:
         raise PreprocessError(f"{label}: cannot filter field(s) {unknown}; choose from {SAMPLE_FIELDS[1:]}")
@@ -200,7 +186,7 @@ def filter_demo(demo: Demo, method: str | None = "savgol", *, window: float = 0.
         padlen = min(3 * max(len(a), len(b)), n - 1)
         data = signal.filtfilt(b, a, data, axis=0, padlen=padlen)
     else:
-        raise PreprocessError(f"{label}: unknown filter method {method!r}; use 'savgol', 'butter' or None")
+        raise PreprocessError(f"{label}: unknown filter method {method!r}; use 'savgol', 'butter' or 'none'")
     samples[:, cols] = data
     return _copy(demo, samples)
 
@@ -224,8 +210,10 @@ def idle_window(demo: Demo, idle_speed: float = 0.02, idle_omega: float = 0.05, 
     (t_first, t_last) : tuple of float
         Sample times [s] of the first and last kept sample.
     """
+    from scipy.ndimage import median_filter
+
     label = _label(demo, index)
-    check_demo(demo, index, min_samples=3)
+    _check(demo, index, min_samples=3)
     if idle_speed < 0 or idle_omega < 0 or pad < 0:
         raise PreprocessError(f"{label}: idle_speed, idle_omega and pad must be >= 0")
     s = demo.samples
@@ -274,7 +262,7 @@ def trim_idle(demo: Demo, idle_speed: float = 0.02, idle_omega: float = 0.05, pa
     label = _label(demo, index)
     if window is None:
         window = idle_window(demo, idle_speed, idle_omega, pad, source, index=index)
-    check_demo(demo, index)
+    _check(demo, index)
     s = demo.samples
     t = s[:, 0]
     keep_rows = (t >= window[0]) & (t <= window[1])
@@ -294,7 +282,7 @@ def trim_idle(demo: Demo, idle_speed: float = 0.02, idle_omega: float = 0.05, pa
     return _copy(demo, samples, commands, trim=[t0, t1], raw_duration=demo.duration)
 
 
-def resample(demo: Demo, n_samples: int = 200, duration: float | None = None, index: int | None = None) -> Demo:
+def resample(demo: Demo, n_samples: int, duration: float | None = None, index: int | None = None) -> Demo:
     """Linear interpolation onto ``n_samples`` equally spaced times over the demo's own span.
 
     Parameters
@@ -311,7 +299,7 @@ def resample(demo: Demo, n_samples: int = 200, duration: float | None = None, in
         Samples (n_samples, 10); angles interpolated unwrapped (``theta`` stays unwrapped).
     """
     label = _label(demo, index)
-    check_demo(demo, index)
+    _check(demo, index)
     if int(n_samples) != n_samples or n_samples < 2:
         raise PreprocessError(f"{label}: n_samples must be an integer >= 2, got {n_samples!r}")
     t = demo.samples[:, 0]
@@ -367,7 +355,7 @@ def dtw_align(demos: Sequence[Demo], reference: int = 0, fields: Sequence[str] =
     n_ref = len(ref_samples)
     out = []
     for k, demo in enumerate(demos):
-        check_demo(demo, k)
+        _check(demo, k)
         if k == reference:
             out.append(_copy(demo, ref_samples.copy(), dtw_distance=0.0, dtw_reference=reference))
             continue
@@ -384,9 +372,8 @@ def dtw_align(demos: Sequence[Demo], reference: int = 0, fields: Sequence[str] =
 
 
 # --------------------------------------------------------------------------------------------- pipeline
-def preprocess_demos(demos: Sequence[Demo], *, n_samples: int = 200, idle_speed: float = 0.02,
+def preprocess_demos(demos: Sequence[Demo], *, n_samples: int, filter: str | None, idle_speed: float = 0.02,
                      idle_omega: float = 0.05, pad: float = 0.0, idle_source: str = "controls",
-                     filter: str | None = "savgol",
                      filter_options: dict | None = None, time_axis: str = "mean", align: bool = False,
                      reference: int | None = None, align_fields: Sequence[str] = ("x", "y")) -> list[Demo]:
     """Filter, trim, resample (and optionally DTW-align) demonstrations onto one common time axis.
@@ -396,12 +383,12 @@ def preprocess_demos(demos: Sequence[Demo], *, n_samples: int = 200, idle_speed:
     demos : sequence of Demo
         Raw demonstrations, samples (n_i, 10) each.
     n_samples : int
-        Length of every processed demo.
-    idle_speed, idle_omega, pad, idle_source
-        Idle detection of :func:`trim_idle` [m/s], [rad/s], [s], ``"controls"`` or ``"position"``.
-    filter : {"savgol", "butter", None}
+        Length of every processed demo (the pipeline's default: :data:`lfd.pipeline.DEFAULTS`).
+    filter : {"savgol", "butter", "none", None}
         Noise filter of :func:`filter_demo`; ``filter_options`` are passed on to it (window, polyorder, cutoff,
         order, fields).
+    idle_speed, idle_omega, pad, idle_source
+        Idle detection of :func:`trim_idle` [m/s], [rad/s], [s], ``"controls"`` or ``"position"``.
     time_axis : {"mean", "normalized"}
         ``"mean"``: time runs ``0 .. T_mean`` [s], the mean trimmed duration; ``"normalized"``: ``0 .. 1``.
     align : bool
@@ -422,7 +409,7 @@ def preprocess_demos(demos: Sequence[Demo], *, n_samples: int = 200, idle_speed:
     opts = dict(filter_options or {})
     trimmed = []
     for k, demo in enumerate(demos):
-        check_demo(demo, k, min_samples=3)
+        _check(demo, k, min_samples=3)
         filtered = filter_demo(demo, filter, index=k, **opts)
         # The odometry twist is exactly zero while standing, so the motion window is found on the raw demo;
         # noisy positions have to be filtered before their differences say anything.
@@ -591,7 +578,7 @@ def build_data_matrix(demos: Sequence[Demo], variables: Sequence[str] = DEFAULT_
                               f"first (preprocess_demos)")
     blocks, index = [], []
     for k, demo in enumerate(demos):
-        check_demo(demo, k)
+        _check(demo, k)
         s = np.asarray(demo.samples, dtype=float)
         blocks.append(np.hstack([_variable_columns(v, s) for v in variables]))
         index.append(np.full(len(s), k))

@@ -23,7 +23,6 @@ Headings are uniform in ``START_HEADING`` around the direction of +x (the demons
 """
 from __future__ import annotations
 
-import json
 import math
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -32,10 +31,10 @@ import numpy as np
 
 from lfd import metrics
 from lfd.control import StateDrivenPolicy, TimeDrivenPolicy, integrate_unicycle
-from lfd.maps import Box, Map, load_map
+from lfd.maps import Box, Map
 
 __all__ = ["Rollout", "CONDITIONS", "REGIONS", "NOISE", "sample_starts", "run_rollout", "evaluate",
-           "summarize", "rollout_command", "save_traces", "make_policy"]
+           "summarize", "save_traces", "make_policy"]
 
 CONDITIONS = ("static", "moving", "noise", "moving+noise")
 REGIONS = ("demo", "wide")
@@ -334,46 +333,3 @@ def save_traces(path, results: dict[tuple[str, str, str], list[Rollout]], meta: 
     meta = dict(meta or {})
     meta.update(groups=keys, trace_fields=["rollout", *TRACE_FIELDS])
     return atomic_write_npz(path, "lfd.traces/1", arrays, meta)
-
-
-def rollout_command(task: str, model_path: str, n_starts: int, seed: int, *, policy: str = "time",
-                    conditions=("static",), regions=REGIONS, traces_out=None, policy_options: dict | None = None,
-                    time_limit: float | None = None) -> dict:
-    """What ``lfd rollout`` runs: evaluate the policy (or both) per condition and start region.
-
-    Returns
-    -------
-    dict
-        JSON-ready: ``task``, ``model``, ``seed``, ``n_starts`` and ``results[policy][condition][region]``, each a
-        :func:`summarize` dict (``success_rate``, ``collisions``, ``min_clearance``, ``relative_path_length``,
-        ``time_to_goal``, ...).
-    """
-    from lfd.models.gmm import Mixture
-
-    map = load_map(task)
-    mixture = Mixture.load(model_path)
-    kinds = ("time", "state") if policy == "both" else (policy,)
-    for c in conditions:
-        _condition_settings(c)
-    starts = {}
-    for i, region in enumerate(regions):
-        starts[region] = sample_starts(map, n_starts, region, seed=np.random.SeedSequence([int(seed), i])
-                                       .generate_state(1)[0])
-    summary = {"task": map.name, "model": str(model_path), "seed": int(seed), "n_starts": int(n_starts),
-               "noise": dict(NOISE), "results": {}}
-    all_rollouts = {}
-    for kind in kinds:
-        pol = make_policy(kind, mixture, map, **dict(policy_options or {}))
-        summary["results"][kind] = {}
-        for condition in conditions:
-            summary["results"][kind][condition] = {}
-            for region in regions:
-                s, rollouts = evaluate(map, pol, starts[region], seed=seed, condition=condition,
-                                       time_limit=time_limit)
-                summary["results"][kind][condition][region] = s
-                all_rollouts[(kind, condition, region)] = rollouts
-    if traces_out is not None:
-        save_traces(traces_out, all_rollouts, meta={k: v for k, v in summary.items() if k != "results"})
-        summary["traces"] = str(traces_out)
-    json.dumps(summary)  # fail here, not in the CLI, if anything is not JSON-ready
-    return summary

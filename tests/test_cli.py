@@ -4,7 +4,7 @@ import sys
 
 import pytest
 
-from lfd.__main__ import build_parser, main
+from lfd.__main__ import UsageError, build_parser, main
 
 SUBCOMMANDS = ("demos", "fit", "rollout", "sweep", "report", "view", "bench")
 
@@ -27,11 +27,12 @@ def test_bad_arguments_are_rejected_by_the_parser(capsys):
                  ["fit", "--demos", "d.npz", "--out", "m.npz", "--components", "six"],
                  ["demos", "--task", "task1", "--n", "-3", "--out", "x"],
                  ["bench", "everything"]):
-        with pytest.raises(SystemExit) as exit_:
+        with pytest.raises(UsageError):
             build_parser().parse_args(argv)
-        assert exit_.value.code == 2
-    err = capsys.readouterr().err
-    assert "--components must be at least 1" in err and "'six'" in err
+        assert main(argv) == 2
+    err = capsys.readouterr().err.splitlines()
+    assert err[0].startswith("lfd fit: error: argument --components: 0 is below the minimum 1")
+    assert "'six' is not a whole number" in err[1] and "or 'auto'" in err[1]
 
 
 def test_module_entry_point_runs():

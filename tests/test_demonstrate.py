@@ -9,7 +9,8 @@ import numpy as np
 import pytest
 
 import lfd.demonstrate as demonstrate
-from lfd.demonstrate import (Costmap, DemonstrationError, demos_command, path_length, plan_path,
+from lfd.pipeline import demos_command
+from lfd.demonstrate import (Costmap, DemonstrationError, path_length, plan_path,
                              record_demonstration, record_demonstrations)
 from lfd.io import COMMAND_FIELDS, SAMPLE_FIELDS, load_demos, save_demos
 from lfd.maps import load_map
@@ -257,7 +258,7 @@ def test_demos_save_and_load_round_trip(demos, tmp_path):
 
 
 def test_demos_command_writes_demos_and_figure(tmp_path):
-    summary = demos_command("task1", 2, 3, tmp_path / "out")
+    summary = demos_command("task1", tmp_path / "out", n_demos=2, seed=3, n_heldout=0)
     assert summary["retries"] == 0 and summary["n"] == 2 and len(summary["demos"]) == 2
     loaded, meta = load_demos(tmp_path / "out" / "demos.npz")
     assert len(loaded) == 2 and meta["task"] == "task1" and meta["seed"] == 3

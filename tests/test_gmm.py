@@ -9,7 +9,7 @@ from scipy.stats import multivariate_normal
 from sklearn.mixture import GaussianMixture
 
 from lfd.models.gmm import GMMError, GMMEstimator, Mixture, kbins_responsibilities, refine_assignments
-from lfd.models.selection import fit_command, fit_from_demos, select_n_components
+from lfd.models.selection import select_n_components
 from lfd.models.gmr import GMR
 from lfd.io import LfdFileError, atomic_write_npz, save_demos
 from lfd.preprocess import build_data_matrix, preprocess_demos
@@ -23,7 +23,7 @@ def demos():
 
 @pytest.fixture(scope="module")
 def data(demos):
-    return build_data_matrix(preprocess_demos(demos, n_samples=80), ("t", "position", "goal_delta"))
+    return build_data_matrix(preprocess_demos(demos, n_samples=80, filter="savgol"), ("t", "position", "goal_delta"))
 
 
 def _reference_em(X, weights, means, covs, reg_covar, n_iter):
@@ -219,20 +219,3 @@ def test_selection_methods_and_rules(data):
         select_n_components(data, [1, 2], rule="elbow")
     with pytest.raises(GMMError, match="k_values must be integers >= 1"):
         select_n_components(data, [0, 1])
-
-
-def test_fit_from_demos_and_fit_command(tmp_path, demos):
-    result = fit_from_demos(demos, 3, preprocess={"n_samples": 60})
-    info = result.mixture.info
-    assert result.mixture.n_components == 3 and info["n_demos"] == 5 and info["duration"] > 0
-    assert result.mixture.columns == ("t", "x", "y", "vx", "vy", "obstacle_distance", "goal_dx", "goal_dy")
-    path = save_demos(tmp_path / "demos.npz", demos)
-    report = fit_command(path, "auto", tmp_path / "model.npz", k_range=[2, 3], n_samples=60,
-                         variables=("t", "position"))
-    assert report["n_components"] == report["chosen"] in (2, 3)
-    assert len(report["heldout_rmse"]) == 2 and len(report["bic_curve"]) == 2
-    back = Mixture.load(report["out"])
-    assert back.n_components == report["n_components"]
-    assert back.info["selection"]["chosen"] == report["chosen"]
-    with pytest.raises(GMMError, match="components must be a positive integer or 'auto'"):
-        fit_command(path, "six", tmp_path / "x.npz")

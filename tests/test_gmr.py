@@ -124,7 +124,7 @@ def test_bad_queries_and_dimensions():
 @pytest.fixture(scope="module")
 def task_model():
     demos = make_demos(1, n_demos=6, seed=40, noise=0.002)
-    data = build_data_matrix(preprocess_demos(demos, n_samples=100))
+    data = build_data_matrix(preprocess_demos(demos, n_samples=100, filter="savgol"))
     return data, GMMEstimator(6).fit(data).mixture_
 
 

@@ -40,7 +40,7 @@ def test_round_trip_is_exact(tmp_path):
 def test_refuses_nan_empty_and_bad_shapes(tmp_path):
     d = _demo()
     d.samples[5, SAMPLE_FIELDS.index("obstacle_distance")] = np.nan
-    with pytest.raises(ValueError, match="'obstacle_distance' is not finite at row 5"):
+    with pytest.raises(ValueError, match="'obstacle_distance' is nan at row 5"):
         save_demos(tmp_path / "x.npz", [d])
     assert not (tmp_path / "x.npz").exists()
     # Written by hand to look like a demos file: the loader must catch what the saver would have refused.
@@ -49,7 +49,7 @@ def test_refuses_nan_empty_and_bad_shapes(tmp_path):
               "seeds": np.array([0]), "map_names": np.array(["task1"])}
     arrays["samples_0"][3, 1] = np.inf
     atomic_write_npz(tmp_path / "inf.npz", "lfd.demos/1", arrays)
-    with pytest.raises(LfdFileError, match="inf.npz: demo 0: samples field 'x' is not finite at row 3"):
+    with pytest.raises(LfdFileError, match="inf.npz: demo 0: samples field 'x' is inf at row 3"):
         load_demos(tmp_path / "inf.npz")
     arrays["samples_0"] = good.samples[:1]
     atomic_write_npz(tmp_path / "empty.npz", "lfd.demos/1", arrays)

@@ -19,7 +19,7 @@ def raw():
 
 @pytest.fixture(scope="module")
 def processed(raw):
-    return preprocess_demos(raw, n_samples=120)
+    return preprocess_demos(raw, n_samples=120, filter="savgol")
 
 
 def _signal_demo(t, columns: dict) -> Demo:
@@ -48,7 +48,7 @@ def test_filter_unwraps_heading_across_the_seam():
     t = np.arange(0.0, 10.0, 0.1)
     theta = np.pi - 0.3 + 0.1 * t                # crosses +pi at t = 3 s
     wrapped = (theta + np.pi) % (2 * np.pi) - np.pi
-    out = filter_demo(_signal_demo(t, {"theta": wrapped}))["theta"]
+    out = filter_demo(_signal_demo(t, {"theta": wrapped}), "savgol")["theta"]
     assert np.abs(np.diff(out)).max() < 0.05
     np.testing.assert_allclose(out, theta, atol=1e-9)
 
@@ -60,7 +60,7 @@ def test_filter_rejects_bad_options():
     with pytest.raises(PreprocessError, match="Nyquist"):
         filter_demo(demo, "butter", cutoff=7.0)
     with pytest.raises(PreprocessError, match="cannot filter"):
-        filter_demo(demo, fields=("speed",))
+        filter_demo(demo, "savgol", fields=("speed",))
 
 
 @pytest.mark.parametrize("source", ["controls", "position"])
@@ -130,7 +130,7 @@ def test_normalized_time_axis(raw):
     out = preprocess_demos(raw[:2], n_samples=50, time_axis="normalized", filter="butter")
     np.testing.assert_allclose(out[0]["t"], np.linspace(0.0, 1.0, 50))
     with pytest.raises(PreprocessError, match="time_axis"):
-        preprocess_demos(raw[:2], time_axis="seconds")
+        preprocess_demos(raw[:2], n_samples=50, filter="savgol", time_axis="seconds")
 
 
 def test_dtw_align_undoes_a_time_warp():
@@ -149,7 +149,7 @@ def test_dtw_align_undoes_a_time_warp():
 
 
 def test_pipeline_with_alignment(raw):
-    out = preprocess_demos(raw[:3], n_samples=60, align=True)
+    out = preprocess_demos(raw[:3], n_samples=60, filter="savgol", align=True)
     assert all(d.samples.shape == (60, len(SAMPLE_FIELDS)) for d in out)
     ref = out[0].info["dtw_reference"]
     assert all(d.info["dtw_reference"] == ref for d in out)
@@ -184,10 +184,10 @@ def test_data_matrix_bad_input(processed, raw):
 def test_non_finite_samples_are_refused(value):
     demo = make_demo(1, seed=2)
     demo.samples[17, COL["obstacle_distance"]] = value
-    with pytest.raises(PreprocessError, match=r"demo 1: field 'obstacle_distance' is .* at row 17"):
-        preprocess_demos([make_demo(1, seed=1), demo])
+    with pytest.raises(PreprocessError, match=r"demo 1: samples field 'obstacle_distance' is .* at row 17"):
+        preprocess_demos([make_demo(1, seed=1), demo], n_samples=50, filter="savgol")
     with pytest.raises(PreprocessError, match="no demonstrations"):
-        preprocess_demos([])
+        preprocess_demos([], n_samples=50, filter="savgol")
 
 
 def test_preprocessing_figure(raw, processed, tmp_path):

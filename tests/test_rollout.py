@@ -4,7 +4,7 @@ import json
 import numpy as np
 import pytest
 
-from lfd import control, rollout
+from lfd import control, pipeline, rollout
 from lfd.io import read_npz
 from lfd.maps import load_map
 
@@ -12,7 +12,7 @@ from lfd.maps import load_map
 @pytest.fixture(scope="module")
 def task1():
     from lfd.demonstrate import record_demonstrations
-    from lfd.models.selection import fit_from_demos
+    from lfd.pipeline import fit_from_demos
 
     m = load_map("task1")
     demos = record_demonstrations(m, 6, seed=0)
@@ -115,8 +115,8 @@ def test_rollout_command_json_and_traces(task1, tmp_path):
     m, _, mixture = task1
     model = mixture.save(tmp_path / "model.npz")
     traces = tmp_path / "traces.npz"
-    summary = rollout.rollout_command("task1", str(model), 1, 0, policy="both", conditions=["static"],
-                                      regions=["demo"], traces_out=str(traces))
+    summary = pipeline.rollout_command("task1", str(model), n_starts=1, seed=0, policy="both",
+                                       conditions=["static"], regions=["demo"], traces_out=str(traces))
     json.dumps(summary)
     for kind in ("time", "state"):
         s = summary["results"][kind]["static"]["demo"]

@@ -90,11 +90,13 @@ def draw_demos(ax, demos: list[Demo], *, color=None, lw: float = 1.2, starts: bo
     return ax
 
 
-def demos_figure(map: Map, demos: list[Demo], *, costmap=None) -> Figure:
-    """Two panels: (a) the map with its costmap (paper Fig. 5a/b); (b) the demonstrated paths (Fig. 6)."""
-    if costmap is None:
-        from lfd.demonstrate import Costmap
-        costmap = Costmap(map)
+def demos_figure(map: Map, demos: list[Demo], *, costmap) -> Figure:
+    """Two panels: (a) the map with its costmap (paper Fig. 5a/b); (b) the demonstrated paths (Fig. 6).
+
+    ``costmap`` is the demonstrator's (:class:`lfd.demonstrate.Costmap`), or anything with its ``cost``
+    (ny, nx) [per m], ``origin`` (2,) [m], ``resolution`` [m] and ``shape``: figures draw data, they never
+    compute it.
+    """
     fig = Figure(figsize=(11, 5), layout="constrained")
     ax_cost, ax_demo = fig.subplots(1, 2)
     draw_costmap(ax_cost, costmap)

@@ -1,5 +1,5 @@
 """Model selection over the number of components K: BIC and demonstration-wise cross-validation on the GMR
-reconstruction error, and the convenience fit from raw demonstrations.
+reconstruction error. (The fit from raw demonstrations, with the pipeline's defaults, is :func:`lfd.pipeline.fit`.)
 
 Lives apart from :mod:`lfd.models.gmm` because it scores models through :mod:`lfd.models.gmr`, which builds on
 the mixture: gmm <- gmr <- selection keeps the import graph one-way.
@@ -7,17 +7,16 @@ the mixture: gmm <- gmr <- selection keeps the import graph one-way.
 from __future__ import annotations
 
 import math
-import os
 from dataclasses import dataclass, field
 from typing import Iterable, Sequence
 
 import numpy as np
 
-from lfd.models.gmm import GMMError, GMMEstimator, Mixture, _single_threaded
+from lfd.models.gmm import GMMError, GMMEstimator, _single_threaded
 from lfd.models.gmr import GMR
-from lfd.preprocess import DEFAULT_VARIABLES, DataMatrix, build_data_matrix, preprocess_demos
+from lfd.preprocess import DataMatrix
 
-__all__ = ["Selection", "select_n_components", "FitResult", "fit_from_demos", "fit_command"]
+__all__ = ["Selection", "select_n_components"]
 
 
 # --------------------------------------------------------------------------------------------- selection
@@ -104,7 +103,7 @@ def _apply_rule(loss: np.ndarray, se: np.ndarray, k_values: np.ndarray, rule: st
 
 
 @_single_threaded
-def select_n_components(data: DataMatrix, k_values: Iterable[int] = range(1, 16), *, method: str = "cv",
+def select_n_components(data: DataMatrix, k_values: Iterable[int], *, method: str = "cv",
                         n_folds: int | None = None, rule: str | None = None, tolerance: float = 0.02,
                         inputs: Sequence[str] = ("t",), target: Sequence[str] = ("position",),
                         init: str = "kbins", reg_covar: float = 1e-6, tol: float = 1e-3, max_iter: int = 100,
@@ -116,7 +115,7 @@ def select_n_components(data: DataMatrix, k_values: Iterable[int] = range(1, 16)
     data : DataMatrix
         The rows of all demos; folds never split a demo.
     k_values : iterable of int
-        Candidate numbers of components.
+        Candidate numbers of components (the pipeline's range: ``k_min .. k_max`` of :mod:`lfd.pipeline`).
     method : {"cv", "cv_loglik", "bic"}
         Curve the choice is made on. ``"cv"``: held-out reconstruction RMSE of the GMR mean of ``target`` given
         ``inputs`` (time), lower is better. ``"cv_loglik"``: held-out mean log-likelihood. ``"bic"``: BIC of the
@@ -184,130 +183,3 @@ def select_n_components(data: DataMatrix, k_values: Iterable[int] = range(1, 16)
                      best_k=int(k_values[np.argmin(loss)]), bic=bic, heldout_loglik=ll, heldout_loglik_std=ll_std,
                      heldout_rmse=rmse, heldout_rmse_std=rmse_std, fold_loglik=fold_ll, fold_rmse=fold_rmse,
                      folds=folds, inputs=tuple(inputs), target=tuple(target))
-
-
-# --------------------------------------------------------------------------------------------- convenience
-@dataclass
-class FitResult:
-    """Everything :func:`fit_from_demos` produced.
-
-    Attributes
-    ----------
-    mixture : Mixture
-        The model fitted on all demos; ``mixture.info`` records preprocessing, ``duration`` (the common time
-        horizon T_mean [s]) and, with ``"auto"``, the selection curves.
-    estimator : GMMEstimator
-    data : DataMatrix
-    processed : list of Demo
-    selection : Selection or None
-    """
-
-    mixture: Mixture
-    estimator: GMMEstimator
-    data: DataMatrix
-    processed: list
-    selection: Selection | None = None
-
-
-def _parse_components(n_components) -> int | str:
-    if isinstance(n_components, str):
-        if n_components == "auto":
-            return "auto"
-        if n_components.strip().isdigit():
-            return int(n_components)
-        raise GMMError(f"components must be a positive integer or 'auto', got {n_components!r}")
-    if isinstance(n_components, bool) or not isinstance(n_components, (int, np.integer)) or n_components < 1:
-        raise GMMError(f"components must be a positive integer or 'auto', got {n_components!r}")
-    return int(n_components)
-
-
-def fit_from_demos(demos, n_components: int | str = 6, *, variables: Sequence[str] = DEFAULT_VARIABLES,
-                   preprocess: dict | None = None, k_values: Iterable[int] = range(2, 16), method: str = "cv",
-                   rule: str | None = None, tolerance: float = 0.02, n_folds: int | None = None,
-                   init: str = "kbins", reg_covar: float = 1e-6, tol: float = 1e-3, max_iter: int = 100,
-                   random_state: int = 0) -> FitResult:
-    """Preprocess raw demos, build the data matrix, choose K (``"auto"``) and fit the GMM on all demos.
-
-    Parameters
-    ----------
-    demos : list of Demo
-        Raw recorded demonstrations.
-    n_components : int or "auto"
-        K, or ``"auto"`` for :func:`select_n_components` over ``k_values`` with ``method``/``rule``.
-    variables : sequence of str
-        Variables of the data matrix (:data:`lfd.preprocess.VARIABLES`).
-    preprocess : dict, optional
-        Keyword arguments of :func:`lfd.preprocess.preprocess_demos`.
-
-    Returns
-    -------
-    FitResult
-    """
-    k = _parse_components(n_components)
-    processed = preprocess_demos(demos, **dict(preprocess or {}))
-    data = build_data_matrix(processed, variables)
-    selection = None
-    if k == "auto":
-        selection = select_n_components(data, k_values, method=method, n_folds=n_folds, rule=rule,
-                                        tolerance=tolerance, init=init, reg_covar=reg_covar, tol=tol,
-                                        max_iter=max_iter, random_state=random_state)
-        k = selection.chosen
-    info = dict(variables=list(data.variables), duration=float(processed[0].info["common_duration"]),
-                n_demos=len(processed), n_samples=int(len(processed[0].samples)),
-                preprocess=processed[0].info["preprocess"], map_names=sorted({d.map_name for d in demos}),
-                selection=selection.to_dict() if selection is not None else None)
-    est = GMMEstimator(k, init=init, reg_covar=reg_covar, tol=tol, max_iter=max_iter,
-                       random_state=random_state).fit(data, info=info)
-    return FitResult(est.mixture_, est, data, processed, selection)
-
-
-def fit_command(demos_path: str | os.PathLike, components: int | str, out_path: str | os.PathLike, *,
-                k_range: Iterable[int] | None = None, method: str = "cv", n_samples: int = 200, seed: int = 0,
-                variables: Sequence[str] | None = None, rule: str | None = None, n_folds: int | None = None,
-                init: str = "kbins") -> dict:
-    """``lfd fit``: load demos, fit (choosing K over ``k_range`` when ``components == "auto"``), save, report.
-
-    Parameters
-    ----------
-    demos_path : path
-        Demonstrations written by :func:`lfd.io.save_demos`.
-    components : int, str of digits, or "auto"
-    out_path : path
-        Where the model ``.npz`` (schema ``lfd.mixture/1``) is written.
-    k_range : iterable of int, optional
-        Candidate K for ``"auto"``; default 2..15.
-    method : {"cv", "cv_loglik", "bic"}
-        Model selection for ``"auto"`` (see :func:`select_n_components`).
-    n_samples : int
-        Samples per demo after resampling.
-    seed : int
-        Seed of the k-means initialisation and of the fold split.
-
-    Returns
-    -------
-    dict
-        ``n_components`` (the K fitted), ``out`` (path written), ``log_likelihood``, ``bic``, ``n_iter``,
-        ``converged``, ``n_demos``, ``duration`` [s], ``columns``; with ``"auto"`` also ``method``, ``rule``,
-        ``chosen``, ``best_k``, ``k_values``, ``scores``, ``score_std``, ``bic_curve``, ``heldout_loglik``,
-        ``heldout_rmse``.
-    """
-    from lfd.io import load_demos
-
-    components = _parse_components(components)
-    demos, _ = load_demos(demos_path)
-    result = fit_from_demos(demos, components, variables=tuple(variables or DEFAULT_VARIABLES),
-                            preprocess=dict(n_samples=n_samples),
-                            k_values=range(2, 16) if k_range is None else k_range, method=method, rule=rule,
-                            n_folds=n_folds, init=init, random_state=seed)
-    path = result.mixture.save(out_path)
-    est = result.estimator
-    report = dict(n_components=result.mixture.n_components, out=str(path), log_likelihood=est.log_likelihood_,
-                  bic=est.bic_, n_iter=est.n_iter_, converged=est.converged_, n_demos=len(demos),
-                  duration=result.mixture.info["duration"], columns=list(result.mixture.columns))
-    sel = result.selection
-    if sel is not None:
-        report.update(method=sel.method, rule=sel.rule, chosen=sel.chosen, best_k=sel.best_k,
-                      k_values=sel.k_values.tolist(), scores=sel.scores.tolist(), score_std=sel.score_std.tolist(),
-                      bic_curve=sel.bic.tolist(), heldout_loglik=sel.heldout_loglik.tolist(),
-                      heldout_rmse=sel.heldout_rmse.tolist())
-    return report

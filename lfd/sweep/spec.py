@@ -539,6 +539,8 @@ def load_sweep(path: str | os.PathLike, *, results_root: str | os.PathLike | Non
         key = cache.hash_object({"parameters": params, "notebooks": [s.code_hash for s in specs], "map": map_hash,
                      "code": all_code, "shared": shared_key, "reuse_kernel": reuse})[:16]
         runs.append(Run(run_name, params, shared_key, key))
+    from lfd.pipeline import check_sweep_runs   # every run's values and folder name, before anything runs
+    check_sweep_runs(source, runs, sweep_dir)
     return Sweep(name=name, source=source, notebooks=tuple(specs), shared=tuple(shared), kernel=kernel,
                  timeout=None if timeout is None else float(timeout), reuse_kernel=reuse, grid=grid,
                  runs=tuple(runs), shared_stages=stages, results_root=root, report=report)
