@@ -340,7 +340,10 @@ def main(argv: list[str] | None = None) -> int:
     argv = list(sys.argv[1:] if argv is None else argv)
     debug = "--debug" in argv or os.environ.get("LFD_DEBUG", "") not in ("", "0")
     try:
-        args = build_parser().parse_args(argv)
+        args, extra = build_parser().parse_known_args(argv)
+        if extra:
+            # argparse reports these from the top-level parser ("lfd: error:"); they belong to the subcommand.
+            raise UsageError(f"lfd {args.command}: error: unrecognized arguments: {' '.join(extra)}")
     except UsageError as exc:
         print(exc, file=sys.stderr)
         return 2

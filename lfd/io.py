@@ -235,6 +235,8 @@ def read_npz(path: str | os.PathLike, schema: str) -> tuple[dict[str, np.ndarray
     if found != schema:
         raise LfdFileError(f"{path}: schema is {found!r}, expected {schema!r}")
     raw_meta = _scalar_string(arrays.pop("__meta__", np.array("{}")))
+    if raw_meta is None:
+        raise LfdFileError(f"{path}: field __meta__ must hold one JSON text")
     try:
         meta = json.loads(raw_meta)
     except (json.JSONDecodeError, RecursionError) as exc:
@@ -506,6 +508,9 @@ _OS_ADVICE = {
 def describe_os_error(exc: OSError, path: str | os.PathLike | None = None) -> str:
     """One line for an OSError: the path it concerns and what to do about it."""
     where = exc.filename if exc.filename is not None else path
+    if exc.errno == errno.EEXIST and where is not None and os.path.isfile(where):
+        # mkdir(parents=True) on a path through a file: the file is what is in the way
+        return f"{where}: is a file, not a folder: remove or rename it, or choose another path"
     if exc.errno in _OS_ADVICE:
         what = _OS_ADVICE[exc.errno]
         if exc.errno in (errno.ENOTDIR, errno.EISDIR) and exc.strerror and "," in str(exc.strerror):

@@ -447,7 +447,7 @@ def load_map(name_or_path: str | os.PathLike, params_dir: str | os.PathLike | No
             raise r.fail("moving_obstacle", f"parks at t_end = {moving.t_end:g} s on "
                                             f"[{parked.xmin:.3g}, {parked.xmax:.3g}] x [{parked.ymin:.3g}, "
                                             f"{parked.ymax:.3g}], within the robot radius {robot.radius} m of the "
-                                            f"goal {list(goal)}: no run could ever reach it")
+                                            f"goal {goal.tolist()}: no run could ever reach it")
 
     m = Map(name=name, arena_size=(width, height), wall_thickness=wall_thickness, wall_height=wall_height,
             boxes=boxes, goal=goal, start_region=start_region, robot=robot, sensor=sensor, time_step=time_step,
@@ -458,7 +458,7 @@ def load_map(name_or_path: str | os.PathLike, params_dir: str | os.PathLike | No
     if not m.is_free(goal, robot.radius)[0]:
         where = "outside the arena" if not (0 < goal[0] < width and 0 < goal[1] < height) else \
             "inside an obstacle or closer than the robot radius to one"
-        raise r.fail("goal", f"{list(goal)} is {where}")
+        raise r.fail("goal", f"{goal.tolist()} is {where}")
     sr = start_region
     if sr.xmin < robot.radius or sr.ymin < robot.radius or sr.xmax > width - robot.radius \
             or sr.ymax > height - robot.radius:

@@ -56,6 +56,9 @@ class Param:
         the reason, e.g. the map loader's message).
     allowed_text : str, optional
         How the allowed values read in messages, when the generated text would not say it well.
+    explains : bool
+        ``check``'s reason is a whole message (e.g. the map loader's, naming the file and field): shown as it is,
+        without the value and the allowed values again.
     """
 
     name: str
@@ -70,6 +73,7 @@ class Param:
     required_items: tuple = ()
     check: Callable[[object], str | None] | None = None
     allowed_text: str | None = None
+    explains: bool = False
 
     def allowed(self) -> str:
         """The allowed values, as a message shows them."""
@@ -166,6 +170,8 @@ def check(values: Mapping, source: str, params: Mapping[str, Param], relations: 
             continue
         problem = param.problem(value)
         if problem is not None:
+            if param.explains and param.check is not None and problem == param.check(value):
+                raise ParameterError(f"{where}{labels.get(name, name)}: {problem}")
             raise ParameterError(f"{where}{labels.get(name, name)}: {value!r} {problem} "
                                  f"(allowed: {param.allowed()})")
     for rel in relations:

@@ -33,13 +33,13 @@ import numpy as np
 from lfd.io import Demo, prepare_output
 from lfd.maps import Map, MapError, load_map
 from lfd.parameters import Param, ParameterError, Relation, check
-from lfd.preprocess import VARIABLES
+from lfd.preprocess import VARIABLES, PreprocessError
 
 __all__ = [
     "PAPER_K", "PARAMS", "RELATIONS", "DEFAULTS", "ParameterError", "check_parameters", "check_sweep_runs",
     "start_seed", "record_demos", "save_demo_files", "demos_metrics", "preprocess", "preprocess_metrics", "FitResult", "fit",
     "fit_from_demos", "fit_metrics", "Retrieval", "retrieve", "retrieval_rmse", "ReferenceCheck",
-    "check_reference", "closed_loop_plan", "closed_loop", "closed_loop_metrics", "check_model_map",
+    "check_reference", "closed_loop_plan", "closed_loop", "closed_loop_metrics", "check_model",
     "demos_command", "fit_command", "rollout_command",
 ]
 
@@ -152,13 +152,14 @@ def _task_problem(value: str) -> str | None:
     try:
         load_map(value)
     except MapError as exc:
-        return f"is not a loadable map ({exc})"
+        return str(exc)
     return None
 
 
 _declare(
     Param("task", "task1", str, "map in params/ (task1: one obstacle, task2: two) or a map file",
-          check=_task_problem, allowed_text="a map name in params/ (task1, task2, ...) or a map YAML file"),
+          check=_task_problem, explains=True,
+          allowed_text="a map name in params/ (task1, task2, ...) or a map YAML file"),
     Param("seed", 0, int, "seed of the starts, idle times, sensor noise, EM initialisation and folds",
           low=0, high=SEED_MAX),
     Param("n_demos", 10, int, "training demonstrations (at least 2: model selection holds demos out)",
@@ -462,11 +463,29 @@ _declare(
 )
 
 
-def check_model_map(mixture, map: Map, source: str = "the model") -> None:
-    """Refuse a model fitted on another map's demonstrations (``mixture.info["map_names"]``, when recorded)."""
-    names = mixture.info.get("map_names")
-    if names and map.name not in names:
-        fitted_on = ", ".join(str(n) for n in names)
+#: Longest time axis [s] a model may have (a rollout's time limit is 60 s; the policy tabulates GMR over it).
+MAX_DURATION = 3600.0
+
+
+def check_model(mixture, map: Map, source: str = "the model", *, allow_other_map: bool = False) -> None:
+    """Refuse a model that cannot run on ``map``: fitted on another map's demonstrations (its
+    ``info["map_names"]``, when recorded; unless ``allow_other_map``), or whose time axis (``info["duration"]``) is not a positive number of
+    at most :data:`MAX_DURATION` seconds, or whose means are not within :data:`lfd.io.MAX_ABS_VALUE`."""
+    from lfd.io import MAX_ABS_VALUE
+
+    info = mixture.info
+    duration = info.get("duration")
+    if duration is not None and (isinstance(duration, bool) or not isinstance(duration, (int, float))
+                                 or not 0 < duration <= MAX_DURATION):
+        raise ParameterError(f"{source}: info.duration {duration!r} is not a time axis (allowed: a number of seconds "
+                             f"in (0, {MAX_DURATION:g}])")
+    if not np.all(np.abs(mixture.means) <= MAX_ABS_VALUE):
+        raise ParameterError(f"{source}: component means beyond ±{MAX_ABS_VALUE:g}: not a model of a robot's motion")
+    names = info.get("map_names")
+    if names is not None and not (isinstance(names, list) and all(isinstance(n, str) for n in names)):
+        raise ParameterError(f"{source}: info.map_names must be a list of map names, got {names!r}")
+    if names and map.name not in names and not allow_other_map:
+        fitted_on = ", ".join(names)
         raise ParameterError(f"{source}: fitted on demonstrations of {fitted_on}, not of {map.name}: fit a model "
                              f"on {map.name}'s demonstrations (or pass --allow-other-map to run it there anyway)")
 
@@ -500,7 +519,7 @@ def check_reference(demos: Sequence[Demo], mixture, map: Map, *, reference_demo:
                      "check_reference")
     if reference_demo >= len(demos):
         raise ParameterError(f"reference_demo={reference_demo}: only {len(demos)} demonstrations (numbered from 0)")
-    check_model_map(mixture, map)
+    check_model(mixture, map)
     check, arrays = reference_check(demos[reference_demo], mixture, map.goal, command_rate=map.command_rate,
                                     v_max=map.robot.v_max, omega_max=map.robot.omega_max)
     start = arrays["poses"][0]                 # x, y, theta where the reference demo starts to move
@@ -556,8 +575,7 @@ def closed_loop(map: Map, mixture, plan: Iterable[tuple[str, str, int]], *, poli
             raise ParameterError(f"closed_loop: unknown condition {condition!r} or region {region!r} (conditions: "
                                  f"{', '.join(CONDITIONS)}; regions: {', '.join(REGIONS)})")
         check_parameters(dict(n_starts=n), f"closed_loop {condition}/{region}")
-    if not allow_other_map:
-        check_model_map(mixture, map)
+    check_model(mixture, map, allow_other_map=allow_other_map)
     controller = make_policy(policy, mixture, map, **dict(policy_options or {}))
     starts: dict[tuple[str, int], np.ndarray] = {}
     out = {}
@@ -649,8 +667,12 @@ def fit_command(demos_path: str | os.PathLike, out_path: str | os.PathLike, *,
                           n_samples=n_samples, filter=filter, seed=seed, variables=list(variables)), "fit")
     prepare_output(out_path)
     demos, _ = load_demos(demos_path)
-    result = fit(preprocess(demos, n_samples=n_samples, filter=filter), n_components=n_components, method=method,
-                 k_min=k_min, k_max=k_max, n_folds=n_folds, variables=variables, seed=seed)
+    try:
+        processed = preprocess(demos, n_samples=n_samples, filter=filter)
+    except PreprocessError as exc:
+        raise PreprocessError(f"{demos_path}: {exc}") from None
+    result = fit(processed, n_components=n_components, method=method, k_min=k_min, k_max=k_max, n_folds=n_folds,
+                 variables=variables, seed=seed)
     path = result.mixture.save(out_path)
     return {"out": str(path), "n_demos": len(demos), "duration": result.mixture.info["duration"],
             "columns": list(result.mixture.columns), **fit_metrics(result)}
@@ -680,8 +702,12 @@ def rollout_command(task: str, model_path: str | os.PathLike, *, n_starts: int =
         prepare_output(traces_out)
     m = load_map(task)
     mixture = Mixture.load(model_path)
-    if not allow_other_map:
-        check_model_map(mixture, m, str(model_path))
+    check_model(mixture, m, str(model_path), allow_other_map=allow_other_map)
+    for kind in kinds:
+        try:     # a model the policy cannot use fails here, naming the file, before any run
+            make_policy(kind, mixture, m, **dict(policy_options or {}))
+        except ValueError as exc:
+            raise ParameterError(f"{model_path}: the {kind}-driven policy cannot use this model: {exc}") from None
     plan = [(c, r, n_starts) for c in dict.fromkeys(conditions) for r in dict.fromkeys(regions)]
     summary = {"task": m.name, "model": str(model_path), "seed": int(seed), "n_starts": int(n_starts),
                "noise": dict(NOISE), "results": {}}

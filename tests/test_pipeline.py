@@ -123,10 +123,15 @@ def test_a_model_runs_only_on_its_own_map(tmp_path):
     from lfd.maps import load_map
 
     mix = Mixture(np.ones(1), np.zeros((1, 2)), np.eye(2)[None], ["t", "x"], {"map_names": ["task1"]})
-    pipeline.check_model_map(mix, load_map("task1"))
+    pipeline.check_model(mix, load_map("task1"))
     with pytest.raises(ParameterError, match="m.npz: fitted on demonstrations of task1, not of task2"):
-        pipeline.check_model_map(mix, load_map("task2"), "m.npz")
-    pipeline.check_model_map(Mixture(np.ones(1), np.zeros((1, 2)), np.eye(2)[None]), load_map("task2"))
+        pipeline.check_model(mix, load_map("task2"), "m.npz")
+    pipeline.check_model(mix, load_map("task2"), allow_other_map=True)
+    pipeline.check_model(Mixture(np.ones(1), np.zeros((1, 2)), np.eye(2)[None]), load_map("task2"))
+    for info in ({"duration": 1e12}, {"duration": -1.0}, {"duration": "long"}):
+        with pytest.raises(ParameterError, match="info.duration"):
+            pipeline.check_model(Mixture(np.ones(1), np.zeros((1, 2)), np.eye(2)[None], info=info),
+                                 load_map("task1"), allow_other_map=True)
 
 
 def test_fit_from_demos_and_fit_command(tmp_path):

@@ -193,9 +193,12 @@ class Mixture:
         for key in ("weights", "means", "covariances"):
             if not np.issubdtype(arrays[key].dtype, np.number):
                 raise LfdFileError(f"{path}: field {key!r} is not numeric (dtype {arrays[key].dtype})")
+        info = meta.get("info", {})
+        if not isinstance(info, dict):
+            raise LfdFileError(f"{path}: field __meta__.info must be a JSON object, got {type(info).__name__}")
         try:
             return cls(arrays["weights"], arrays["means"], arrays["covariances"],
-                       [str(c) for c in np.atleast_1d(arrays["columns"])], meta.get("info", {}))
+                       [str(c) for c in np.atleast_1d(arrays["columns"])], info)
         except GMMError as exc:
             raise LfdFileError(f"{path}: {exc}") from None
 
