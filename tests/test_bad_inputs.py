@@ -686,7 +686,7 @@ SWEEPS = [
 
 @pytest.mark.parametrize("name", [s[0] for s in SWEEPS])
 def test_bad_sweep_file_is_one_line(name, ctx, tmp_path):
-    from lfd.experiment import load_sweep
+    from lfd.sweep import load_sweep
 
     change, needles = {s[0]: (s[1], s[2]) for s in SWEEPS}[name]
     data = _sweep_base()
