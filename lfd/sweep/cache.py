@@ -1,51 +1,224 @@
 """Cache keys: what a run or a shared stage depends on, hashed.
 
 A key changes whenever anything that can change the outputs changes: the parameters, the notebooks' code cells,
-the map file and the source of the ``lfd`` modules the notebooks run.
+the map file, the versions of the pinned dependencies, and the source of every ``lfd`` module the notebooks can
+run. That last set is the *import closure* of the notebooks, found by reading source, never by importing it:
+
+- every ``import`` statement of the notebooks' code cells that names the package (``import lfd.x``,
+  ``from lfd import x``, ``from lfd.x import y``), followed transitively through the package's modules, including
+  imports inside functions and relative imports (``from .gmm import Mixture``);
+- importing ``lfd.a.b`` runs ``lfd/__init__.py`` and ``lfd/a/__init__.py`` first, so those count too;
+- ``importlib.import_module("lfd.x")`` counts; with a computed name (``f"lfd.benchmarks.{what}"``) every module
+  under the constant prefix counts;
+- data files of the package that a module in the closure names in a string literal (the robot model: ``sim``
+  says ``"urdf"`` and ``"turtlebot.urdf"``): a file by its name, a data folder (one without ``__init__.py``) by
+  its name, with everything in it.
+
+Modules outside the closure (the sweep engine, the CLI, the benchmarks, stages a notebook never imports) do not
+enter the key, so changing them recomputes nothing.
 """
 from __future__ import annotations
 
+import ast
+import functools
 import hashlib
 import json
 from pathlib import Path
+from typing import Iterable
 
-__all__ = ["notebook_code_hash", "modules_hash", "hash_object", "SHARED_STAGE_MODULES"]
+__all__ = ["PACKAGE_DIR", "notebook_code_hash", "notebook_imports", "import_closure", "files_hash", "code_hash",
+           "hash_object"]
 
+#: The ``lfd`` package whose modules the keys hash (a test points it at a copy).
 PACKAGE_DIR = Path(__file__).resolve().parent.parent
-#: lfd modules whose code the shared stages (demonstrations, preprocessing) depend on; their source is part of
-#: the cache key, so a change there recomputes the demos.
-SHARED_STAGE_MODULES = ("io", "maps", "metrics", "sim", "demonstrate", "preprocess", "record", "notebook",
-                        "figures/__init__", "figures/demos", "figures/ellipses", "figures/learning",
-                        "models/__init__", "models/gmm", "models/gmr", "models/selection")
-#: Modules left out of a run's code hash: they organise runs but do not change their results.
-_NOT_RESULT_CODE = ("__main__.py",)
 
 
-def notebook_code_hash(nb) -> str:
-    """Hash of a notebook's code cells (outputs and markdown do not change results)."""
+def notebook_code_hash(cells) -> str:
+    """Hash of a notebook's code cells (:func:`lfd.sweep.notebooks.read_cells`; outputs and markdown do not
+    change results)."""
     h = hashlib.sha256()
-    for cell in nb.cells:
+    for cell in cells:
         if cell.cell_type == "code":
             h.update(cell.source.encode())
             h.update(b"\0")
     return h.hexdigest()
 
 
-def modules_hash(names: tuple[str, ...] | None) -> str:
-    """Hash of lfd source files: ``names`` (module stems), or every result-producing module when None."""
-    files = []
-    if names is None:
-        files = sorted(p for p in PACKAGE_DIR.rglob("*.py")
-                       if p.name not in _NOT_RESULT_CODE and "sweep" not in p.relative_to(PACKAGE_DIR).parts)
-    else:
-        files = [PACKAGE_DIR / f"{n}.py" for n in names]
-    files += sorted((PACKAGE_DIR / "urdf").glob("*.urdf"))
+def _cell_tree(source: str) -> ast.AST | None:
+    """A code cell's AST with IPython syntax (``%magic``, ``!cmd``) turned into Python; None if unparsable."""
+    from IPython.core.inputtransformer2 import TransformerManager
+
+    try:
+        return ast.parse(TransformerManager().transform_cell(source))
+    except SyntaxError:
+        return None     # papermill will fail on it anyway; its text is in the notebook's code hash
+
+
+class _Package:
+    """The modules of one package on disk, by dotted name."""
+
+    def __init__(self, package_dir: Path):
+        self.dir = Path(package_dir).resolve()
+        self.name = self.dir.name
+
+    def file(self, module: str) -> Path | None:
+        """The source file of a module or package of this package, None if it is not one."""
+        parts = module.split(".")
+        if parts[0] != self.name:
+            return None
+        base = self.dir.joinpath(*parts[1:])
+        if (base / "__init__.py").is_file():
+            return base / "__init__.py"
+        if base.with_suffix(".py").is_file() and parts[1:]:
+            return base.with_suffix(".py")
+        return None
+
+    def module_name(self, path: Path) -> str:
+        rel = path.relative_to(self.dir).with_suffix("")
+        parts = list(rel.parts)
+        if parts[-1] == "__init__":
+            parts = parts[:-1]
+        return ".".join([self.name] + parts)
+
+    def under(self, prefix: str) -> list[str]:
+        """Every module whose dotted name starts with ``prefix`` (a package path like ``lfd.benchmarks.``)."""
+        return sorted(self.module_name(p) for p in self.dir.rglob("*.py")
+                      if self.module_name(p).startswith(prefix) and "__pycache__" not in p.parts)
+
+
+def _imported_names(tree: ast.AST, module: str | None, is_package: bool) -> set[str]:
+    """Dotted names a module (``module``; None for a notebook) may import, relative imports resolved.
+
+    ``from a import b`` yields both ``a`` and ``a.b`` (``b`` may be a submodule); names that are not modules of the
+    package are dropped later. A computed ``import_module`` name yields ``prefix*`` (see the module docstring).
+    """
+    names: set[str] = set()
+    here = module.split(".") if module else []
+    package = here if is_package else here[:-1]
+    for node in ast.walk(tree):
+        if isinstance(node, ast.Import):
+            names.update(alias.name for alias in node.names)
+        elif isinstance(node, ast.ImportFrom):
+            if node.level:
+                if not module or node.level > len(package):
+                    continue
+                base = ".".join(package[:len(package) - node.level + 1] + ([node.module] if node.module else []))
+            else:
+                base = node.module or ""
+            names.add(base)
+            names.update(f"{base}.{alias.name}" for alias in node.names if alias.name != "*")
+        elif isinstance(node, ast.Call) and node.args and (
+                (isinstance(node.func, ast.Attribute) and node.func.attr == "import_module")
+                or (isinstance(node.func, ast.Name) and node.func.id == "import_module")):
+            arg = node.args[0]
+            if isinstance(arg, ast.Constant) and isinstance(arg.value, str):
+                names.add(arg.value)
+            elif isinstance(arg, ast.JoinedStr) and arg.values and isinstance(arg.values[0], ast.Constant):
+                names.add(str(arg.values[0].value) + "*")
+    return names
+
+
+@functools.lru_cache(maxsize=512)
+def _module_facts(path: Path, mtime_ns: int, size: int, module: str) -> tuple[frozenset, frozenset]:
+    """(imported names, string constants) of one source file; cached on its modification time and size."""
+    tree = ast.parse(path.read_bytes(), filename=str(path))
+    return frozenset(_imported_names(tree, module, path.name == "__init__.py")), frozenset(_string_constants(tree))
+
+
+def _string_constants(tree: ast.AST) -> set[str]:
+    return {n.value for n in ast.walk(tree) if isinstance(n, ast.Constant) and isinstance(n.value, str)}
+
+
+def _data_files(package: _Package, named: set[str]) -> set[Path]:
+    """The package's non-Python files named in ``named``: files by name, data folders by name (all inside)."""
+    out: set[Path] = set()
+    for path in package.dir.rglob("*"):
+        if "__pycache__" in path.parts or path.suffix in (".py", ".pyc"):
+            continue
+        if path.is_file() and path.name in named:
+            out.add(path)
+        elif path.is_dir() and path.name in named and not (path / "__init__.py").exists():
+            out.update(p for p in path.rglob("*") if p.is_file() and p.suffix not in (".py", ".pyc"))
+    return out
+
+
+def notebook_imports(paths: Iterable[str | Path]) -> set[str]:
+    """Dotted names imported by the code cells of these notebooks."""
+    names: set[str] = set()
+    for path in paths:
+        st = Path(path).stat()
+        names |= _notebook_imports(Path(path).resolve(), st.st_mtime_ns, st.st_size)
+    return names
+
+
+@functools.lru_cache(maxsize=64)
+def _notebook_imports(path: Path, mtime_ns: int, size: int) -> frozenset:
+    from lfd.sweep.notebooks import read_cells
+
+    names: set[str] = set()
+    for cell in read_cells(path):
+        if cell.cell_type == "code":
+            tree = _cell_tree(cell.source)
+            if tree is not None:
+                names |= _imported_names(tree, None, False)
+    return frozenset(names)
+
+
+def import_closure(roots: Iterable[str], package_dir: str | Path | None = None) -> list[Path]:
+    """The files of the package that importing ``roots`` (dotted names) can run or read, sorted.
+
+    Parameters
+    ----------
+    roots : iterable of str
+        Dotted names as imported (``lfd.notebook``, ``lfd.figures.demos.demos_figure``, ``numpy``); names outside
+        the package are ignored, and a name that is an attribute rather than a module stands for its module.
+    package_dir : path, optional
+        The package's folder (default: the installed ``lfd``).
+    """
+    package = _Package(Path(package_dir) if package_dir is not None else PACKAGE_DIR)
+    files: set[Path] = set()
+    named: set[str] = set()
+    todo = list(roots)
+    seen: set[str] = set()
+    while todo:
+        name = todo.pop()
+        if name in seen:
+            continue
+        seen.add(name)
+        if name.endswith("*"):
+            todo.extend(package.under(name[:-1]))
+            continue
+        parts = name.split(".")
+        # Importing a.b.c runs a, a.b and a.b.c; for an attribute (a.b.f) the longest module prefix is the one.
+        for i in range(1, len(parts) + 1):
+            module = ".".join(parts[:i])
+            path = package.file(module)
+            if path is None or path in files:
+                continue
+            files.add(path)
+            st = path.stat()
+            imported, constants = _module_facts(path, st.st_mtime_ns, st.st_size, module)
+            todo.extend(imported)
+            named |= constants
+    return sorted(files | _data_files(package, named))
+
+
+def files_hash(files: Iterable[Path], root: Path | None = None) -> str:
+    """Hash of files' contents and of their paths relative to ``root`` (default: the package's parent)."""
+    root = Path(root) if root is not None else PACKAGE_DIR.parent
     h = hashlib.sha256()
-    for f in files:
-        if f.is_file():
-            h.update(f.name.encode())
-            h.update(f.read_bytes())
+    for f in sorted(files):
+        h.update(str(Path(f).resolve().relative_to(root.resolve())).encode())
+        h.update(b"\0")
+        h.update(Path(f).read_bytes())
+        h.update(b"\0")
     return h.hexdigest()
+
+
+def code_hash(notebook_paths: Iterable[str | Path]) -> str:
+    """Hash of the package code that these notebooks can run: the files of their import closure."""
+    closure = import_closure(notebook_imports(notebook_paths), PACKAGE_DIR)
+    return files_hash(closure, PACKAGE_DIR.parent)
 
 
 def hash_object(obj) -> str:

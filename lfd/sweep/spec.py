@@ -39,7 +39,8 @@ from pathlib import Path
 import yaml
 
 from lfd.io import results_path
-from lfd.sweep import cache
+from lfd.sweep import cache, provenance
+from lfd.sweep.notebooks import Cell, NotebookError, read_cells
 
 __all__ = ["SweepError", "Parameter", "NotebookSpec", "Run", "Sweep", "ReportSpec", "notebook_parameters",
            "load_sweep", "NOTEBOOKS_DIR", "RUNNER_PARAMETERS"]
@@ -118,15 +119,11 @@ def _annotation_types(node: ast.AST, where: str) -> tuple:
                      f"{', '.join(sorted(_TYPE_NAMES))} (or a union of them with |)")
 
 
-def _read_notebook(path: Path):
-    import nbformat
-
+def _read_cells(path: Path) -> list[Cell]:
     try:
-        return nbformat.read(path, as_version=4)
-    except FileNotFoundError:
-        raise SweepError(f"{path}: no such notebook") from None
-    except Exception as exc:  # nbformat raises several unrelated types for a broken file
-        raise SweepError(f"{path}: not a readable notebook ({type(exc).__name__}: {exc})") from None
+        return read_cells(path)
+    except NotebookError as exc:
+        raise SweepError(str(exc)) from None
 
 
 def notebook_parameters(path: str | os.PathLike) -> dict[str, Parameter]:
@@ -140,8 +137,7 @@ def notebook_parameters(path: str | os.PathLike) -> dict[str, Parameter]:
         No cell, or more than one, tagged ``parameters``; anything but literal assignments in it.
     """
     path = Path(path)
-    nb = _read_notebook(path)
-    cells = [c for c in nb.cells if "parameters" in c.get("metadata", {}).get("tags", [])]
+    cells = [c for c in _read_cells(path) if "parameters" in c.tags]
     if len(cells) != 1:
         raise SweepError(f"{path}: needs exactly one cell tagged 'parameters', found {len(cells)}")
     source = cells[0].source
@@ -424,7 +420,7 @@ def load_sweep(path: str | os.PathLike, *, results_root: str | os.PathLike | Non
         params = notebook_parameters(nb_path)
         if "run_dir" not in params:
             raise SweepError(f"{nb_path}: parameters cell must declare run_dir (where the notebook writes)")
-        specs.append(NotebookSpec(nb_path.stem, nb_path, params, cache.notebook_code_hash(_read_notebook(nb_path))))
+        specs.append(NotebookSpec(nb_path.stem, nb_path, params, cache.notebook_code_hash(_read_cells(nb_path))))
     declared: dict[str, list[tuple[str, Parameter]]] = {}
     for spec in specs:
         for p in spec.parameters.values():
@@ -497,8 +493,10 @@ def load_sweep(path: str | os.PathLike, *, results_root: str | os.PathLike | Non
             defaults.setdefault(p.name, p.default)
     tasks_checked: dict[str, str] = {}
     shared_specs = specs[:len(shared)]
-    shared_code = cache.modules_hash(cache.SHARED_STAGE_MODULES) if shared else ""
-    all_code = cache.modules_hash(None)
+    # The package code each part can run: the import closure of its notebooks (see lfd.sweep.cache).
+    shared_code = cache.code_hash([s.path for s in shared_specs]) if shared_specs else ""
+    all_code = cache.code_hash([s.path for s in specs])
+    versions = provenance.pinned_versions()     # a new numpy or pybullet may change results too
     runs, seen, stages = [], {}, {}
     for combo in itertools.product(*grid.values()) if grid else [()]:
         params = {k: v for k, v in defaults.items() if k not in RUNNER_PARAMETERS}
@@ -534,10 +532,11 @@ def load_sweep(path: str | os.PathLike, *, results_root: str | os.PathLike | Non
             stage_params = {k: v for k, v in params.items()
                             if any(k in s.parameters for s in shared_specs)}
             shared_key = cache.hash_object({"parameters": stage_params, "notebooks": [s.code_hash for s in shared_specs],
-                                "map": map_hash, "code": shared_code})[:16]
+                                "map": map_hash, "code": shared_code, "versions": versions})[:16]
             stages.setdefault(shared_key, stage_params)
         key = cache.hash_object({"parameters": params, "notebooks": [s.code_hash for s in specs], "map": map_hash,
-                     "code": all_code, "shared": shared_key, "reuse_kernel": reuse})[:16]
+                     "code": all_code, "shared": shared_key, "reuse_kernel": reuse,
+                                 "versions": versions})[:16]
         runs.append(Run(run_name, params, shared_key, key))
     from lfd.pipeline import check_sweep_runs   # every run's values and folder name, before anything runs
     check_sweep_runs(source, runs, sweep_dir)

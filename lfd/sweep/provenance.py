@@ -1,0 +1,84 @@
+"""Provenance of a run, as an experiment tracker records it: code version, environment, time and command.
+
+Each ``run.json`` holds a ``provenance`` mapping::
+
+    git:       {commit: <sha> | "unknown", dirty: true | false | "unknown"}   of the repository holding lfd
+    versions:  {numpy: 2.4.6, ...}     installed versions of lfd's pinned dependencies (pyproject's lists)
+    python:    3.11.x (implementation)
+    platform:  Linux-...-x86_64 (platform.platform()), host
+    started, finished: local time, ISO 8601 with the UTC offset
+    command:   the command line of the sweep
+"""
+from __future__ import annotations
+
+import functools
+import os
+import platform
+import re
+import socket
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+__all__ = ["git_state", "pinned_versions", "environment", "now"]
+
+REPO_ROOT = Path(__file__).resolve().parents[2]
+_REQUIREMENT_NAME = re.compile(r"^\s*([A-Za-z0-9][A-Za-z0-9._-]*)")
+_EXTRA = re.compile(r"extra\s*==\s*['\"]([^'\"]+)['\"]")
+
+
+def now() -> str:
+    """The local time, ISO 8601 with the UTC offset (``2026-01-31T12:00:00+0100``)."""
+    return time.strftime("%Y-%m-%dT%H:%M:%S%z")
+
+
+def git_state(repo: str | os.PathLike = REPO_ROOT) -> dict:
+    """``{"commit": sha, "dirty": bool}`` of the git work tree at ``repo``; ``"unknown"`` for what cannot be
+    read (no git, not a repository, a timeout).
+
+    Dirty means a tracked file differs from the commit (``git status --porcelain --untracked-files=no``):
+    untracked files (scratch notebooks, results) do not make a run irreproducible from the commit.
+    """
+    def git(*args) -> str | None:
+        try:
+            out = subprocess.run(["git", "-C", str(repo), *args], capture_output=True, text=True, timeout=10)
+        except (OSError, subprocess.SubprocessError):
+            return None
+        return out.stdout if out.returncode == 0 else None
+
+    commit = git("rev-parse", "HEAD")
+    status = git("status", "--porcelain", "--untracked-files=no") if commit is not None else None
+    return {"commit": commit.strip() if commit else "unknown",
+            "dirty": "unknown" if status is None else bool(status.strip())}
+
+
+@functools.lru_cache(maxsize=1)
+def pinned_versions() -> dict:
+    """Installed versions of the distributions lfd's metadata pins: the core ones (``"not installed"`` when
+    missing) and those of the extras that are installed, but not the ``test`` extra's tools."""
+    from importlib import metadata
+
+    try:
+        requirements = metadata.requires("lfd") or []
+    except metadata.PackageNotFoundError:
+        return {}
+    out = {}
+    for req in requirements:
+        spec, _, marker = req.partition(";")
+        m = _REQUIREMENT_NAME.match(spec)
+        extra = _EXTRA.search(marker)
+        if not m or m.group(1).lower() == "lfd" or (extra and extra.group(1) == "test"):
+            continue
+        try:
+            out[m.group(1)] = metadata.version(m.group(1))
+        except metadata.PackageNotFoundError:
+            if not extra:
+                out[m.group(1)] = "not installed"
+    return dict(sorted(out.items(), key=lambda kv: kv[0].lower()))
+
+
+def environment() -> dict:
+    """Where a run executes: Python, platform, host and the pinned dependencies' versions."""
+    return {"python": f"{platform.python_version()} ({sys.implementation.name})",
+            "platform": platform.platform(), "host": socket.gethostname(), "versions": pinned_versions()}
