@@ -23,22 +23,9 @@ def _status(run_dir: Path) -> dict:
     return json.loads((run_dir / "run.json").read_text())
 
 
-def test_code_changes_invalidate_runs_and_stages(tmp_path, monkeypatch):
-    path = write_sweep(tmp_path / "good.yaml", GOOD)
-    monkeypatch.setattr(cache, "modules_hash", lambda names: f"v1-{names}")
-    a = load_sweep(path, results_root=tmp_path)
-    monkeypatch.setattr(cache, "modules_hash", lambda names: f"v2-{names}")
-    b = load_sweep(path, results_root=tmp_path)
-    assert all(x.key != y.key and x.shared_key != y.shared_key for x, y in zip(a.runs, b.runs))
-    # Only the stage modules enter the shared key: a change elsewhere (control, rollout) keeps the demos.
-    monkeypatch.setattr(cache, "modules_hash", lambda names: f"v1-{names}" if names else "v3")
-    c = load_sweep(path, results_root=tmp_path)
-    assert all(x.key != z.key and x.shared_key == z.shared_key for x, z in zip(a.runs, c.runs))
-
-
 def test_sweep_failing_run_resume_and_report(tmp_path, monkeypatch):
     # Other work on lfd/ while the test runs must not change the runs' keys between the three sweeps.
-    monkeypatch.setattr(cache, "modules_hash", lambda names: "fixed")
+    monkeypatch.setattr(cache, "code_hash", lambda notebooks: "fixed")
     results = tmp_path / "results"
     sweep_file = write_sweep(tmp_path / "two.yaml", GOOD + REPORT + "overrides:\n  - when: {seed: 1}\n    set: {fail: true}\n")
     failed = run_sweep(sweep_file, jobs=2, results_root=results, progress=False)

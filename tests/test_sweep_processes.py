@@ -1,0 +1,139 @@
+"""The sweep's processes under signals and crashes: ``lfd sweep`` in a subprocess over the sleeper fixture.
+
+Every process of a sweep started here has its working directory inside the test's temporary folder (the sweep
+and its workers run there, each kernel in its run folder), so "nothing left behind" is checked on every process
+of the machine, whoever its parent is now: none may have its cwd in that folder.
+"""
+from __future__ import annotations
+
+import json
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import psutil
+import pytest
+
+from sweep_helpers import write_sweep
+
+pytestmark = pytest.mark.usefixtures("lfd_kernel")
+
+LONG = "notebooks: [sleeper]\nparameters: {seconds: 60.0}\ngrid: {seed: [0, 1, 2, 3]}\n"
+
+
+def processes_in(folder: Path) -> list[psutil.Process]:
+    """Every process whose working directory is ``folder`` or inside it."""
+    prefix = str(folder.resolve())
+    found = []
+    for p in psutil.process_iter():
+        try:
+            cwd = p.cwd()
+        except psutil.Error:
+            continue
+        if cwd == prefix or cwd.startswith(prefix + "/"):
+            found.append(p)
+    return found
+
+
+def kernels_in(folder: Path) -> dict[str, psutil.Process]:
+    """The kernels running in ``folder``'s runs, by run folder name."""
+    out = {}
+    for p in processes_in(folder):
+        try:
+            if any("ipykernel" in part for part in p.cmdline()):
+                out[Path(p.cwd()).name] = p
+        except psutil.Error:
+            continue
+    return out
+
+
+def wait_for(predicate, timeout: float, what: str):
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        value = predicate()
+        if value:
+            return value
+        time.sleep(0.05)
+    raise AssertionError(f"timed out after {timeout} s waiting for {what}")
+
+
+def start_sweep(tmp_path: Path, body: str, jobs: int = 2) -> subprocess.Popen:
+    sweep_file = write_sweep(tmp_path / "p.yaml", body)
+    return subprocess.Popen([sys.executable, "-m", "lfd", "sweep", str(sweep_file), "--jobs", str(jobs),
+                             "--results", str(tmp_path / "results")], cwd=tmp_path, stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, text=True, start_new_session=True)
+
+
+def assert_nothing_left(tmp_path: Path, within: float = 5.0) -> None:
+    wait_for(lambda: not processes_in(tmp_path), within,
+             f"no process in {tmp_path}; left: {[(p.pid, p.name()) for p in processes_in(tmp_path)]}")
+
+
+@pytest.mark.parametrize("signals, status", [
+    ((signal.SIGINT,), 130),
+    ((signal.SIGINT, signal.SIGINT), 130),
+    ((signal.SIGTERM,), 143),
+])
+def test_signals_stop_the_sweep_and_every_process_it_started(tmp_path, signals, status):
+    proc = start_sweep(tmp_path, LONG)
+    try:
+        wait_for(lambda: len(kernels_in(tmp_path)) == 2, 60, "two kernels running")
+        started = [p.pid for p in processes_in(tmp_path)]
+        assert len(started) >= 5              # the sweep, two workers, two kernels
+        t0 = time.monotonic()
+        for signum in signals:
+            proc.send_signal(signum)
+            time.sleep(0.05)
+        _, err = proc.communicate(timeout=15)
+        elapsed = time.monotonic() - t0
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    assert proc.returncode == status, err
+    assert elapsed < 5.0, f"took {elapsed:.1f} s to exit"
+    assert "Traceback" not in err and "resume" in err
+    assert_nothing_left(tmp_path)
+    # The interrupted runs have no status: the next sweep redoes them.
+    assert not any((tmp_path / "results" / "p" / f"s{i}" / "run.json").exists() for i in range(4))
+
+
+def test_sigkill_of_the_sweep_takes_its_workers_and_kernels_along(tmp_path):
+    proc = start_sweep(tmp_path, LONG)
+    try:
+        wait_for(lambda: len(kernels_in(tmp_path)) == 2, 60, "two kernels running")
+        proc.kill()
+        proc.wait(timeout=5)
+        assert_nothing_left(tmp_path, within=6.0)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+
+
+def test_a_dead_kernel_or_worker_fails_only_its_own_run(tmp_path):
+    body = "notebooks: [sleeper]\nparameters: {seconds: 3.0}\ngrid: {seed: [0, 1, 2, 3]}\n"
+    proc = start_sweep(tmp_path, body)
+    try:
+        sweep_dir = tmp_path / "results" / "p"
+        # Once papermill has written the output notebook, the kernel is up and executing its cells.
+        wait_for(lambda: (sweep_dir / "s1" / "sleeper.ipynb").exists(), 60, "run s1 executing")
+        kernels_in(tmp_path)["s1"].kill()
+        kernel = wait_for(lambda: kernels_in(tmp_path).get("s2"), 60, "the kernel of run s2")
+        worker = kernel.parent()
+        assert "lfd.sweep.worker" in " ".join(worker.cmdline())
+        worker.kill()
+        _, err = proc.communicate(timeout=90)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    status = {i: json.loads((sweep_dir / f"s{i}" / "run.json").read_text()) for i in range(4)}
+    assert proc.returncode == 2, err                       # the exit status counts the failed runs
+    assert status[0]["status"] == status[3]["status"] == "complete"
+    assert status[1]["status"] == "failed" and status[1]["error"]["notebook"] == "sleeper"
+    assert status[2]["status"] == "failed" and status[2]["error"]["ename"] == "WorkerDied"
+    assert "SIGKILL" in status[2]["error"]["evalue"]
+    assert "Traceback" not in err
+    md = (sweep_dir / "summary.md").read_text()
+    assert "2 complete and 2 failed runs" in md and "`s2`: None cell None: WorkerDied" in md
+    assert_nothing_left(tmp_path)
