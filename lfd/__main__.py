@@ -139,8 +139,14 @@ def cmd_sweep(args) -> int:
 
 
 def cmd_report(args) -> int:
+    if args.compare:
+        from lfd.sweep.compare import compare_sweeps
+        print(compare_sweeps(*args.compare, include_all=args.all))
+        return 0
+    if args.sweep_dir is None:
+        raise ValueError("give a sweep folder (results/<sweep>) or --compare A B")
     from lfd.sweep import write_report
-    paths = write_report(args.sweep_dir)
+    paths = write_report(args.sweep_dir, include_all=args.all)
     for path in paths:
         print(path)
     return 0
@@ -248,8 +254,14 @@ def build_parser() -> argparse.ArgumentParser:
     p.set_defaults(func=cmd_sweep)
 
     p = sub.add_parser("report", parents=[debug], help="aggregate a sweep into summary.csv, summary.md and plots",
-                       description="Mean and std over seeds per task and K of every metric of a sweep.")
-    p.add_argument("sweep_dir", help="results/<sweep>")
+                       description="Mean and std over seeds per task and K of a sweep's metrics (the runs of "
+                                   "its current grid), or two sweeps side by side with --compare.")
+    p.add_argument("sweep_dir", nargs="?", default=None, help="results/<sweep>")
+    p.add_argument("--all", action="store_true",
+                   help="include run folders that are not in the sweep's current grid")
+    p.add_argument("--compare", nargs=2, metavar=("A", "B"), default=None,
+                   help="print sweeps A and B side by side: mean ± std over seeds, B − A, and which differences "
+                        "exceed the seed spread (|Δ| > std A + std B)")
     p.set_defaults(func=cmd_report)
 
     p = sub.add_parser("view", parents=[debug], help="open a run's rerun recordings in the viewer",

@@ -33,9 +33,11 @@ def fake_sweep(sweep_dir: Path, grid: dict, report: ReportSpec, runs: list[str] 
 
 def table(md: str) -> list[list[str]]:
     """The first markdown table of a report, as rows of cells (header first, separator dropped)."""
-    rows = [line.strip("|").split("|") for line in md.splitlines() if line.startswith("|")]
-    rows = [[c.strip() for c in r] for r in rows if not set("".join(r)) <= set("-")]
-    return rows
+    lines = md.splitlines()
+    start = next(i for i, line in enumerate(lines) if line.startswith("|"))
+    end = next((i for i in range(start, len(lines)) if not lines[i].startswith("|")), len(lines))
+    rows = [line.strip("|").split("|") for line in lines[start:end]]
+    return [[c.strip() for c in r] for r in rows if not set("".join(r)) <= set("-")]
 
 
 GRID = {"task": ["t1"], "seed": [0, 1, 2], "k": [2, 3]}
@@ -79,3 +81,72 @@ def test_without_a_report_section_every_metric_is_a_column(tmp_path):
         csv_rows = list(csv.DictReader(fh))
     assert [(r["k"], r["n_runs"]) for r in csv_rows] == [("2", "3"), ("3", "3")]
     assert float(csv_rows[0]["fit.score:mean"]) == pytest.approx(statistics.fmean([20, 21, 24]))
+
+
+def test_the_report_tabulates_the_current_grid_and_lists_the_rest(tmp_path):
+    sweep_dir = tmp_path / "s"
+    three_seeds(sweep_dir)                                    # an earlier grid: k in {2, 3}
+    current = [f"t1-k2-s{s}" for s in range(3)] + ["t1-k4-s0"]
+    fake_sweep(sweep_dir, {"task": ["t1"], "seed": [0, 1, 2], "k": [2, 4]}, ReportSpec(), runs=current)
+    write_report(sweep_dir)
+    md = (sweep_dir / "summary.md").read_text()
+    rows = table(md)
+    assert [r[:3] for r in rows[1:]] == [["t1", "2", "3"]]
+    assert md.count("\n3 complete and 0 failed runs; 1 of the grid not run yet;") == 1
+    assert "- `t1-k4-s0`: not run yet" in md
+    assert "3 folder(s) from an earlier grid" in md and "`t1-k3-s2`" in md and "lfd report --all" in md
+    write_report(sweep_dir, include_all=True)
+    md = (sweep_dir / "summary.md").read_text()
+    assert [r[:3] for r in table(md)[1:]] == [["t1", "2", "3"], ["t1", "3", "3"]]
+    assert "6 complete and 0 failed runs, including 3 not in the current grid" in md
+
+
+def test_unreadable_runs_are_lines_of_the_report_not_crashes_or_silence(tmp_path):
+    sweep_dir = tmp_path / "s"
+    three_seeds(sweep_dir)
+    (sweep_dir / "t1-k2-s0" / "run.json").write_text('{"status": "compl')           # truncated
+    (sweep_dir / "t1-k2-s1" / "metrics.json").write_text("not json")
+    (sweep_dir / "t1-k3-s0" / "metrics.json").unlink()
+    (sweep_dir / "t1-k3-s1" / "run.json").write_text("[1, 2]")                        # JSON, not an object
+    (sweep_dir / "t1-k3-s2" / "run.json").unlink()                                    # interrupted
+    fake_sweep(sweep_dir, GRID, ReportSpec(), runs=[f"t1-k{k}-s{s}" for k in (2, 3) for s in range(3)])
+    write_report(sweep_dir)
+    md = (sweep_dir / "summary.md").read_text()
+    assert "1 complete and 4 failed runs; 1 of the grid not run yet" in md
+    assert [r[:3] for r in table(md)[1:]] == [["t1", "2", "1 (+2 failed)"], ["t1", "3", "0 (+2 failed)"]]
+    problems = md.split("## Problems")[1].split("##")[0]
+    assert "`t1-k2-s0`: run.json is not valid JSON" in problems
+    assert "`t1-k2-s1`: metrics.json is not valid JSON" in problems
+    assert "`t1-k3-s0`: metrics.json is missing" in problems
+    assert "`t1-k3-s1`: run.json does not hold a JSON object" in problems
+    assert "`t1-k3-s2`: no run.json" in problems
+
+
+def test_compare_flags_differences_beyond_the_seed_spread(tmp_path):
+    spec = ReportSpec(columns=(Column("m.x", "x"), Column("m.y", "y")))
+    grid = {"seed": [0, 1, 2], "k": [2, 3]}
+    a_vals = {2: ([1.0, 1.1, 0.9], [5.0, 5.0, 5.0]), 3: ([2.0], [1.0])}
+    b_vals = {2: ([1.05, 1.15, 0.95], [7.0, 7.1, 6.9]), 4: ([1.0, 2.0], [0.0, 0.0])}
+    for name, vals in (("A", a_vals), ("B", b_vals)):
+        for k, (xs, ys) in vals.items():
+            for seed, (x, y) in enumerate(zip(xs, ys)):
+                fake_run(tmp_path / name, f"k{k}-s{seed}", {"seed": seed, "k": k}, {"m": {"x": x, "y": y}})
+        fake_sweep(tmp_path / name, grid, spec)
+    from lfd.__main__ import main
+    import contextlib
+    import io
+
+    out = io.StringIO()
+    with contextlib.redirect_stdout(out):
+        assert main(["report", "--compare", str(tmp_path / "A"), str(tmp_path / "B")]) == 0
+    rows = {(r[0], r[1]): r[2:] for r in table(out.getvalue())[1:]}
+    sx = statistics.stdev([1.0, 1.1, 0.9])
+    assert rows[("2", "x")] == [f"1 ± {sx:.2g}", f"1.05 ± {sx:.2g}", "+0.05", ""]         # within the spread
+    sy = statistics.stdev([7.0, 7.1, 6.9])
+    assert rows[("2", "y")] == ["5 ± 0", f"7 ± {sy:.2g}", "+2", "yes"]                     # |2| > 0 + 0.1
+    assert rows[("3", "x")] == ["2", "not in B", "–", ""]
+    assert rows[("4", "y")][:2] == ["not in A", "0 ± 0"]
+    assert "1 difference(s) beyond the seed spread" in out.getvalue()
+    from lfd.sweep.compare import beyond_spread
+    assert beyond_spread(1.0, 0.1, 3, 1.25, 0.1, 3) == "yes" and beyond_spread(1.0, 0.1, 3, 1.15, 0.1, 3) == ""
+    assert beyond_spread(1.0, float("nan"), 1, 3.0, 0.1, 3) == "n < 2"

@@ -15,10 +15,10 @@ from pathlib import Path
 
 from lfd.io import atomic_write_text
 from lfd.notebook import save_figure
-from lfd.sweep.layout import CACHE_DIR, METRICS_FILE, PARAMETERS_FILE, SWEEP_FILE, try_status
+from lfd.sweep.layout import CACHE_DIR, METRICS_FILE, PARAMETERS_FILE, STATUS_FILE, SWEEP_FILE, try_status
 from lfd.sweep.spec import Column, ReportSpec, SweepError
 
-__all__ = ["collect_runs", "summarize", "write_report"]
+__all__ = ["collect_runs", "summarize", "write_report", "select_runs", "read_sweep_info"]
 
 
 def _flatten(d: dict, prefix: str = "") -> dict:
@@ -34,28 +34,62 @@ def _flatten(d: dict, prefix: str = "") -> dict:
     return out
 
 
+#: Row states besides "complete" and "failed": a folder without run.json (never finished: interrupted, or still
+#: running), an unreadable run.json, and a complete run whose metrics.json is missing or unreadable.
+INCOMPLETE, UNREADABLE, BAD_METRICS = "incomplete", "unreadable", "metrics unreadable"
+
+
+def _read_json(path: Path):
+    """(value, None) or (None, why it cannot be read)."""
+    try:
+        return json.loads(path.read_text()), None
+    except FileNotFoundError:
+        return None, f"{path.name} is missing"
+    except OSError as exc:
+        return None, f"{path.name} is unreadable ({exc.strerror})"
+    except (UnicodeDecodeError, json.JSONDecodeError) as exc:
+        return None, f"{path.name} is not valid JSON ({exc})"
+
+
+def read_sweep_info(sweep_dir: str | os.PathLike) -> dict:
+    """``sweep.json`` of a sweep folder (written by ``lfd sweep``), empty when missing or unreadable."""
+    info, _ = _read_json(Path(sweep_dir) / SWEEP_FILE)
+    return info if isinstance(info, dict) else {}
+
+
 def collect_runs(sweep_dir: str | os.PathLike) -> list[dict]:
-    """Every run folder of a sweep: ``{"name", "status", "parameters", "metrics" (flat), "timing"}``."""
+    """Every run folder of a sweep, readable or not.
+
+    Returns
+    -------
+    list of dict
+        ``{"name", "status", "parameters", "metrics" (flat), "timing", "shared", "error", "problem"}``, sorted by
+        name. ``status`` is ``complete``, ``failed``, or one of :data:`INCOMPLETE`, :data:`UNREADABLE`,
+        :data:`BAD_METRICS`, with ``problem`` saying what is wrong.
+    """
     sweep_dir = Path(sweep_dir)
     if not sweep_dir.is_dir():
         raise SweepError(f"{sweep_dir}: no such sweep folder")
     rows = []
     for d in sorted(p for p in sweep_dir.iterdir() if p.is_dir() and not p.name.startswith((".", "_"))):
-        st = try_status(d)
-        if st is None:
-            continue
-        try:
-            params = json.loads((d / "parameters.json").read_text())
-        except (OSError, json.JSONDecodeError):
-            params = {}
-        metrics = {}
-        if st.get("status") == "complete":
-            try:
-                metrics = _flatten(json.loads((d / "metrics.json").read_text()))
-            except (OSError, json.JSONDecodeError) as exc:
-                raise SweepError(f"{d / 'metrics.json'}: unreadable metrics of a complete run ({exc})") from None
-        rows.append({"name": d.name, "status": st.get("status"), "parameters": params, "metrics": metrics,
-                     "timing": st.get("timing", {}), "shared": st.get("shared"), "error": st.get("error")})
+        params, _ = _read_json(d / PARAMETERS_FILE)
+        row = {"name": d.name, "status": None, "parameters": params if isinstance(params, dict) else {},
+               "metrics": {}, "timing": {}, "shared": None, "error": None, "problem": None}
+        st, why = _read_json(d / STATUS_FILE)
+        if st is None and not (d / STATUS_FILE).exists():
+            row.update(status=INCOMPLETE, problem="no run.json (interrupted, or still running)")
+        elif not isinstance(st, dict):
+            row.update(status=UNREADABLE, problem=why or "run.json does not hold a JSON object")
+        else:
+            row.update(status=st.get("status"), timing=st.get("timing") or {}, shared=st.get("shared"),
+                       error=st.get("error"))
+            if row["status"] == "complete":
+                metrics, why = _read_json(d / METRICS_FILE)
+                if isinstance(metrics, dict):
+                    row["metrics"] = _flatten(metrics)
+                else:
+                    row.update(status=BAD_METRICS, problem=why or "metrics.json does not hold a JSON object")
+        rows.append(row)
     return rows
 
 
@@ -97,12 +131,35 @@ def _report_spec(info: dict) -> ReportSpec:
     return ReportSpec.from_json(info.get("report") or {})
 
 
-def write_report(sweep_dir: str | os.PathLike) -> list[Path]:
+def select_runs(rows: list[dict], info: dict, include_all: bool = False) -> tuple[list, list, list]:
+    """Split a sweep folder's rows by the grid of its last sweep (``sweep.json``'s ``run_names``).
+
+    Returns
+    -------
+    (rows, others, missing)
+        The rows to tabulate (the current grid's; every row with ``include_all`` or without a recorded grid), the
+        rows of folders not in the current grid, and the names of the grid's runs that have no folder.
+    """
+    names = info.get("run_names")
+    if not isinstance(names, list):
+        return rows, [], []
+    grid = {str(n) for n in names}
+    present = {r["name"] for r in rows}
+    others = [r for r in rows if r["name"] not in grid]
+    missing = [str(n) for n in names if str(n) not in present]
+    return (rows if include_all else [r for r in rows if r["name"] in grid]), others, missing
+
+
+def write_report(sweep_dir: str | os.PathLike, *, include_all: bool = False) -> list[Path]:
     """Aggregate a sweep folder into ``summary.csv``, ``summary.md`` and the plots its report spec asks for.
 
     Rows, columns and plots follow the ``report`` section that the last ``lfd sweep`` saved in ``sweep.json``
     (:class:`~lfd.sweep.spec.ReportSpec`): by default one row per value of every grid axis but ``seed``, and one
     column per numeric metric. ``summary.csv`` holds every numeric metric whatever the columns.
+
+    Only the runs of the last sweep's grid are tabulated; folders of other grids are listed as such
+    (``include_all`` tabulates them too). A run that cannot be read (no or corrupt ``run.json``, a complete run
+    with a missing or corrupt ``metrics.json``) is a line under "Problems", and counts as failed in its row.
 
     Returns
     -------
@@ -110,19 +167,16 @@ def write_report(sweep_dir: str | os.PathLike) -> list[Path]:
         The files written.
     """
     sweep_dir = Path(sweep_dir)
-    rows = collect_runs(sweep_dir)
-    if not rows:
+    every = collect_runs(sweep_dir)
+    info = read_sweep_info(sweep_dir)
+    rows, others, missing = select_runs(every, info, include_all)
+    if not every and not missing:
         raise SweepError(f"{sweep_dir}: holds no runs")
-    try:
-        info = json.loads((sweep_dir / SWEEP_FILE).read_text())
-    except (OSError, json.JSONDecodeError):
-        info = {}
-    if not isinstance(info, dict):
-        info = {}
     spec = _report_spec(info)
-    grid_axes = info.get("grid_axes") or sorted({k for r in rows for k in r["parameters"]})
+    grid_axes = info.get("grid_axes") or sorted({k for r in every for k in r["parameters"]})
     group_by = spec.axes(grid_axes)
-    summary = summarize(rows, group_by)
+    tabulated = [r for r in rows if r["status"] != INCOMPLETE]
+    summary = summarize(tabulated, group_by)
     metric_names = sorted({k.rsplit(":", 1)[0] for s in summary for k in s if ":" in k})
     header = list(group_by) + ["n_runs", "n_failed"] + [f"{m}:{s}" for m in metric_names for s in ("mean", "std")]
     buf = io.StringIO()
@@ -136,20 +190,30 @@ def write_report(sweep_dir: str | os.PathLike) -> list[Path]:
     columns = spec.columns if spec.columns is not None else tuple(Column(m, m) for m in metric_names)
     cols = [c for c in columns if c.metric in metric_names]
     lines = [f"# Sweep `{info.get('name', sweep_dir.name)}`", ""]
-    n_done = sum(r["status"] == "complete" for r in rows)
-    lines.append(f"{n_done} complete and {len(rows) - n_done} failed runs; mean ± std (sample, ddof=1) over "
-                 f"{spec.over}.")
+    n_done = sum(r["status"] == "complete" for r in tabulated)
+    not_run = len(missing) + sum(r["status"] == INCOMPLETE for r in rows)
+    scope = (f", including {len(others)} not in the current grid" if include_all and others else "")
+    lines.append(f"{n_done} complete and {len(tabulated) - n_done} failed runs{scope}"
+                 + (f"; {not_run} of the grid not run yet" if not_run else "")
+                 + f"; mean ± std (sample, ddof=1) over {spec.over}.")
     lines.append("")
     lines += _table(summary, group_by, cols)
-    failed = [r for r in rows if r["status"] != "complete"]
+    failed = [r for r in tabulated if r["status"] == "failed"]
     if failed:
-        lines.append("## Failed runs")
-        lines.append("")
+        lines += ["## Failed runs", ""]
         for r in failed:
             e = r.get("error") or {}
             lines.append(f"- `{r['name']}`: {e.get('notebook')} cell {e.get('cell')}: {e.get('ename')}: "
                          f"{str(e.get('evalue', '')).splitlines()[0] if e.get('evalue') else ''}")
         lines.append("")
+    problems = [f"- `{r['name']}`: {r['problem']}" for r in rows if r["problem"]]
+    problems += [f"- `{name}`: not run yet" for name in missing]
+    if problems:
+        lines += ["## Problems", "", "The next `lfd sweep` redoes these runs.", ""] + problems + [""]
+    if others and not include_all:
+        lines += ["## Not in the current grid", "",
+                  f"{len(others)} folder(s) from an earlier grid of this sweep, left out of the table "
+                  f"(`lfd report --all` includes them): " + ", ".join(f"`{r['name']}`" for r in others), ""]
     lines += _timing_section(sweep_dir, rows, info)
     plots = [p for p in (_plot(sweep_dir, summary, group_by, plot) for plot in spec.plots) if p is not None]
     written += plots
