@@ -14,12 +14,26 @@ never on the episodes run before it in the same world.
 from __future__ import annotations
 
 import math
+import os
+import sys
 from pathlib import Path
 
 import numpy as np
-import pybullet as pb
 
 from lfd.maps import Box, Map
+
+# pybullet's C extension prints "pybullet build time: ..." on fd 2 when imported: a red stderr box in every
+# notebook that simulates. Point fd 2 at /dev/null for the import only.
+sys.stderr.flush()
+_stderr = os.dup(2)
+try:
+    _null = os.open(os.devnull, os.O_WRONLY)
+    os.dup2(_null, 2)
+    os.close(_null)
+    import pybullet as pb
+finally:
+    os.dup2(_stderr, 2)
+    os.close(_stderr)
 
 __all__ = ["World", "URDF_PATH", "WHEEL_JOINTS", "wheel_speeds"]
 
