@@ -13,50 +13,13 @@ import sys
 import time
 from pathlib import Path
 
-import psutil
 import pytest
 
-from sweep_helpers import write_sweep
+from sweep_helpers import kernels_in, processes_in, wait_for, write_sweep
 
 pytestmark = pytest.mark.usefixtures("lfd_kernel")
 
 LONG = "notebooks: [sleeper]\nparameters: {seconds: 60.0}\ngrid: {seed: [0, 1, 2, 3]}\n"
-
-
-def processes_in(folder: Path) -> list[psutil.Process]:
-    """Every process whose working directory is ``folder`` or inside it."""
-    prefix = str(folder.resolve())
-    found = []
-    for p in psutil.process_iter():
-        try:
-            cwd = p.cwd()
-        except psutil.Error:
-            continue
-        if cwd == prefix or cwd.startswith(prefix + "/"):
-            found.append(p)
-    return found
-
-
-def kernels_in(folder: Path) -> dict[str, psutil.Process]:
-    """The kernels running in ``folder``'s runs, by run folder name."""
-    out = {}
-    for p in processes_in(folder):
-        try:
-            if any("ipykernel" in part for part in p.cmdline()):
-                out[Path(p.cwd()).name] = p
-        except psutil.Error:
-            continue
-    return out
-
-
-def wait_for(predicate, timeout: float, what: str):
-    deadline = time.monotonic() + timeout
-    while time.monotonic() < deadline:
-        value = predicate()
-        if value:
-            return value
-        time.sleep(0.05)
-    raise AssertionError(f"timed out after {timeout} s waiting for {what}")
 
 
 def start_sweep(tmp_path: Path, body: str, jobs: int = 2) -> subprocess.Popen:

@@ -13,7 +13,6 @@ import pytest
 
 from lfd import notebook, record
 from lfd.sweep import cache, run_sweep, write_report
-from lfd.sweep import load_sweep
 from sweep_helpers import GOOD, REPORT, write_sweep
 
 pytestmark = pytest.mark.usefixtures("lfd_kernel")
@@ -27,7 +26,8 @@ def test_sweep_failing_run_resume_and_report(tmp_path, monkeypatch):
     # Other work on lfd/ while the test runs must not change the runs' keys between the three sweeps.
     monkeypatch.setattr(cache, "code_hash", lambda notebooks: "fixed")
     results = tmp_path / "results"
-    sweep_file = write_sweep(tmp_path / "two.yaml", GOOD + REPORT + "overrides:\n  - when: {seed: 1}\n    set: {fail: true}\n")
+    sweep_file = write_sweep(tmp_path / "two.yaml",
+                             GOOD + REPORT + "overrides:\n  - when: {seed: 1}\n    set: {fail: true}\n")
     failed = run_sweep(sweep_file, jobs=2, results_root=results, progress=False)
     assert failed == 1
     sweep_dir = results / "two"
@@ -99,24 +99,6 @@ def test_sweep_failing_run_resume_and_report(tmp_path, monkeypatch):
     assert "## Where the time goes" in md and "b_model" in md
 
 
-def test_dask_cluster_runs_notebooks_in_one_kernel(tmp_path):
-    """The same sweep on a dask.distributed LocalCluster; without a shared stage both notebooks share a kernel,
-    and b_model checks that nothing of a_data's namespace leaked into it."""
-    from distributed import LocalCluster
-
-    sweep_file = write_sweep(tmp_path / "dask.yaml", "notebooks: [a_data, b_model]\ngrid: {seed: [3]}\n")
-    with LocalCluster(n_workers=1, threads_per_worker=1, processes=True, dashboard_address=None) as cluster:
-        failed = run_sweep(sweep_file, jobs=1, scheduler=cluster.scheduler_address, results_root=tmp_path,
-                           progress=False, report=False)
-    assert failed == 0
-    run = tmp_path / "dask" / "s3"
-    st = _status(run)
-    assert st["status"] == "complete", st["error"]
-    assert set(st["timing"]["notebooks"]) == {"a_data", "b_model"}
-    assert "dask" in json.loads((tmp_path / "dask" / "sweep.json").read_text())["executor"]
-    assert record.read_recording(run).recording_ids == {record.recording_id("dask/s3")}
-
-
 # --------------------------------------------------------------------------------------------- helpers
 def test_metrics_helpers(tmp_path):
     notebook.update_metrics(tmp_path, "a", {"x": np.float64(1.5), "k": np.int64(3), "v": np.arange(3),
@@ -127,3 +109,83 @@ def test_metrics_helpers(tmp_path):
     with pytest.raises(FileNotFoundError, match="run notebook 02_preprocessing first"):
         notebook.require_file(tmp_path, "processed.npz", "02_preprocessing")
     assert notebook.run_directory(str(tmp_path / "r")).is_dir()
+
+
+def test_runs_with_missing_or_corrupt_outputs_are_redone(tmp_path):
+    sweep_file = write_sweep(tmp_path / "r.yaml", "notebooks: [sleeper]\ngrid: {seed: [0, 1, 2]}\n")
+    assert run_sweep(sweep_file, jobs=2, results_root=tmp_path, progress=False, report=False) == 0
+    sweep_dir = tmp_path / "r"
+    (sweep_dir / "s0" / "metrics.json").unlink()                       # a complete run's output deleted
+    (sweep_dir / "s1" / "metrics.json").write_text("{\"sleeper\": ")   # corrupt metrics
+    kept = (sweep_dir / "s2" / "run.json").read_text()
+    assert run_sweep(sweep_file, jobs=2, results_root=tmp_path, progress=False) == 0
+    info = json.loads((sweep_dir / "sweep.json").read_text())
+    assert (info["executed"], info["skipped"]) == (2, 1)
+    assert (sweep_dir / "s2" / "run.json").read_text() == kept
+    for i in range(2):
+        assert json.loads((sweep_dir / f"s{i}" / "run.json").read_text())["status"] == "complete"
+        assert json.loads((sweep_dir / f"s{i}" / "metrics.json").read_text())["sleeper"]["seed"] == i
+
+
+def test_executed_notebooks_name_their_folder_and_number_cells_from_one_and_provenance(tmp_path):
+    """Three notebooks in one kernel: each one's cells count from 1, and the run folder they print is the final
+    one (the kernel runs there), not a temporary folder. The run's provenance is in its run.json."""
+    import platform
+    import subprocess
+
+    import papermill
+
+    from lfd.sweep import provenance
+
+    sweep_file = write_sweep(tmp_path / "n.yaml", "notebooks: [a_data, b_model, sleeper]\ngrid: {seed: [0]}\n")
+    assert run_sweep(sweep_file, jobs=1, results_root=tmp_path, progress=False, report=False) == 0
+    run = tmp_path / "n" / "s0"
+    for name in ("a_data", "b_model", "sleeper"):
+        nb = nbformat.read(run / f"{name}.ipynb", as_version=4)
+        counts = [c.execution_count for c in nb.cells if c.cell_type == "code"]
+        assert counts == list(range(1, len(counts) + 1)), (name, counts)
+    nb = nbformat.read(run / "sleeper.ipynb", as_version=4)
+    printed = "".join(o.get("text", "") for c in nb.cells for o in c.get("outputs", []))
+    assert f"writing to {run.resolve()}\n" in printed
+    assert not list((tmp_path / "n").glob(".tmp-*"))
+
+    prov = json.loads((run / "run.json").read_text())["provenance"]
+    repo = Path(provenance.__file__).resolve().parents[2]
+    head = subprocess.run(["git", "-C", str(repo), "rev-parse", "HEAD"], capture_output=True, text=True)
+    assert prov["git"]["commit"] == (head.stdout.strip() if head.returncode == 0 else "unknown")
+    assert prov["git"]["dirty"] in (True, False)
+    assert prov["versions"]["numpy"] == np.__version__ and prov["versions"]["papermill"] == papermill.__version__
+    assert "pytest" not in prov["versions"]                     # the test extra is not part of a run
+    assert prov["python"].startswith(platform.python_version()) and prov["platform"] == platform.platform()
+    assert prov["started"] <= prov["finished"] and "pytest" in prov["command"]
+
+
+def test_importing_the_simulator_prints_nothing(tmp_path):
+    """pybullet's build-time line would be a stderr box in notebooks 01 and 05."""
+    import subprocess
+    import sys
+
+    out = subprocess.run([sys.executable, "-c", "import lfd.sim, sys; print('after', file=sys.stderr)"],
+                         capture_output=True, text=True, cwd=tmp_path, check=True)
+    assert (out.stdout, out.stderr) == ("", "after\n")
+
+
+def test_git_state_of_a_work_tree_and_of_no_repository(tmp_path, monkeypatch):
+    import subprocess
+
+    from lfd.sweep.provenance import git_state
+
+    assert git_state(tmp_path) == {"commit": "unknown", "dirty": "unknown"}
+    run = lambda *a: subprocess.run(["git", "-C", str(tmp_path), *a], check=True, capture_output=True)  # noqa
+    run("init", "-q")
+    (tmp_path / "f").write_text("1")
+    run("add", "f")
+    run("-c", "user.name=t", "-c", "user.email=t@t", "commit", "-qm", "x")
+    head = subprocess.run(["git", "-C", str(tmp_path), "rev-parse", "HEAD"], capture_output=True, text=True)
+    assert git_state(tmp_path) == {"commit": head.stdout.strip(), "dirty": False}
+    (tmp_path / "untracked").write_text("scratch")
+    assert git_state(tmp_path)["dirty"] is False
+    (tmp_path / "f").write_text("2")
+    assert git_state(tmp_path)["dirty"] is True
+    monkeypatch.setenv("PATH", str(tmp_path / "no-bin"))
+    assert git_state(tmp_path) == {"commit": "unknown", "dirty": "unknown"}

@@ -230,6 +230,13 @@ def execute_job(job: dict, on_kernel=None) -> dict:
         Called with the PID of each kernel the job starts (the local worker tells its parent, which kills the
         kernel should the worker die), and with None when it is gone.
     """
+    import sys
+
+    # papermill imports nbformat, which imports jsonschema, which compiles ~40 grammars of the optional IRI
+    # checker rfc3987_syntax at import (measured: 2.1-2.5 s of CPU per worker process against 0.6-0.7 s without
+    # it, on this 2-core machine). Notebook validation uses no IRI format; a None entry makes that import fail
+    # fast. Workers (local or Dask) are the only processes that execute jobs.
+    sys.modules.setdefault("rfc3987_syntax", None)
     import papermill as pm
     from papermill.exceptions import PapermillExecutionError
 

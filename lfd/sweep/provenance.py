@@ -21,7 +21,7 @@ import sys
 import time
 from pathlib import Path
 
-__all__ = ["git_state", "pinned_versions", "environment", "now"]
+__all__ = ["git_state", "pinned_versions", "environment", "now", "command_line"]
 
 REPO_ROOT = Path(__file__).resolve().parents[2]
 _REQUIREMENT_NAME = re.compile(r"^\s*([A-Za-z0-9][A-Za-z0-9._-]*)")
@@ -31,6 +31,19 @@ _EXTRA = re.compile(r"extra\s*==\s*['\"]([^'\"]+)['\"]")
 def now() -> str:
     """The local time, ISO 8601 with the UTC offset (``2026-01-31T12:00:00+0100``)."""
     return time.strftime("%Y-%m-%dT%H:%M:%S%z")
+
+
+def command_line() -> str:
+    """This process's command line, ``python -m lfd ...`` when it runs lfd's CLI as a module."""
+    import shlex
+
+    argv = list(sys.argv) or [""]
+    try:
+        as_module = Path(argv[0]).resolve() == Path(__file__).resolve().parents[1] / "__main__.py"
+    except OSError:
+        as_module = False
+    head = ["python", "-m", "lfd"] if as_module else [argv[0] or sys.executable]
+    return shlex.join(head + argv[1:])
 
 
 def git_state(repo: str | os.PathLike = REPO_ROOT) -> dict:

@@ -22,7 +22,6 @@ from __future__ import annotations
 
 import json
 import os
-import shlex
 import shutil
 import signal
 import sys
@@ -140,8 +139,7 @@ def run_sweep(sweep_file: str | os.PathLike, *, jobs: int = 2, scheduler=None,
     sweep = load_sweep(sweep_file, results_root=results_root)
     _check_kernel(sweep.kernel)
     sweep_dir = sweep.directory
-    command = shlex.join([Path(sys.executable).name, "-m", "lfd"] + sys.argv[1:]) \
-        if Path(sys.argv[0]).name in ("__main__.py", "lfd") else shlex.join(sys.argv)
+    command = provenance.command_line()
     with SweepLock(sweep_dir, command=command) as lock:
         _clean_stale(sweep_dir)
         return _run_locked(sweep, sweep_dir, jobs, scheduler, progress, report, command, lock)

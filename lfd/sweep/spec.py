@@ -531,11 +531,12 @@ def load_sweep(path: str | os.PathLike, *, results_root: str | os.PathLike | Non
         if shared_specs:
             stage_params = {k: v for k, v in params.items()
                             if any(k in s.parameters for s in shared_specs)}
-            shared_key = cache.hash_object({"parameters": stage_params, "notebooks": [s.code_hash for s in shared_specs],
-                                "map": map_hash, "code": shared_code, "versions": versions})[:16]
+            shared_key = cache.hash_object({"parameters": stage_params,
+                                            "notebooks": [s.code_hash for s in shared_specs], "map": map_hash,
+                                            "code": shared_code, "versions": versions})[:16]
             stages.setdefault(shared_key, stage_params)
         key = cache.hash_object({"parameters": params, "notebooks": [s.code_hash for s in specs], "map": map_hash,
-                     "code": all_code, "shared": shared_key, "reuse_kernel": reuse,
+                                 "code": all_code, "shared": shared_key, "reuse_kernel": reuse,
                                  "versions": versions})[:16]
         runs.append(Run(run_name, params, shared_key, key))
     from lfd.pipeline import check_sweep_runs   # every run's values and folder name, before anything runs

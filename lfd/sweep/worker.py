@@ -1,4 +1,4 @@
-"""Local worker processes: the parent's pool (:class:`LocalPool`) and the worker's side (``python -m lfd.sweep.worker``).
+"""Local worker processes: the pool (:class:`LocalPool`) and the worker side (``python -m lfd.sweep.worker``).
 
 Each worker is a plain subprocess in a session of its own (a Ctrl-C on the terminal reaches only the sweep, which
 then stops the workers itself). The parent writes one job per line, as JSON, on the worker's stdin; the worker
@@ -198,10 +198,6 @@ def _die_with_parent(parent: int) -> None:
 
 
 def main(argv: list[str] | None = None) -> None:
-    # papermill imports nbformat, which imports jsonschema, which compiles ~40 grammars of the optional IRI
-    # checker rfc3987_syntax at import (measured: 2.1-2.5 s of CPU per worker against 0.6-0.7 s without it, on
-    # this 2-core machine). Notebook validation uses no IRI format; a None entry makes that import fail fast.
-    sys.modules.setdefault("rfc3987_syntax", None)
     from lfd.sweep.job import execute_job
 
     parent = int((argv if argv is not None else sys.argv[1:])[0])
