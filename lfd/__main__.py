@@ -144,7 +144,7 @@ def cmd_report(args) -> int:
         print(compare_sweeps(*args.compare, include_all=args.all))
         return 0
     if args.sweep_dir is None:
-        raise ValueError("give a sweep folder (results/<sweep>) or --compare A B")
+        raise ValueError("the following arguments are required: sweep_dir (or --compare A B)")
     from lfd.sweep import write_report
     paths = write_report(args.sweep_dir, include_all=args.all)
     for path in paths:
