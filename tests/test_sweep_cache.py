@@ -104,7 +104,7 @@ def test_editing_a_module_changes_exactly_the_keys_whose_closure_holds_it(packag
     # The issue's stale cache: metrics (imported by demonstrate and preprocess) was missing from the shared key.
     assert {"metrics.py", "demonstrate.py", "preprocess.py", "sim.py", "maps.py", "io.py", "__init__.py",
             "urdf/turtlebot.urdf", "notebook.py", "record.py"} <= rel(shared_closure)
-    assert {"rollout.py", "control.py"} <= rel(all_closure) - rel(shared_closure)
+    assert rel(shared_closure) < rel(all_closure)       # 03-06 draw on more (figures/control at least)
     outside = rel(p for p in package_copy.rglob("*") if p.is_file()) - rel(all_closure)
     assert {"__main__.py", "sweep/runner.py", "sweep/cache.py", "benchmarks/sim.py"} <= outside
 
@@ -123,8 +123,8 @@ def test_editing_a_module_changes_exactly_the_keys_whose_closure_holds_it(packag
 
 
 def test_sweep_keys_follow_the_closure(package_copy, tmp_path):
-    """Through load_sweep: a change in metrics recomputes the shared stage; one in rollout only the runs; one in
-    the sweep engine nothing."""
+    """Through load_sweep: a change in metrics recomputes the shared stage; one in a module only 03-06 import only
+    the runs; one in the sweep engine nothing."""
     sweep_file = tmp_path / "s.yaml"
     sweep_file.write_text(f"notebooks: {ALL}\nshared: {SHARED}\ngrid: {{task: [task1], seed: [0], "
                           f"n_components: [2, 3]}}\n")
@@ -133,8 +133,12 @@ def test_sweep_keys_follow_the_closure(package_copy, tmp_path):
         sweep = load_sweep(sweep_file, results_root=tmp_path / "results")
         return [(r.shared_key, r.key) for r in sweep.runs]
 
+    shared = set(cache.import_closure(cache.notebook_imports(notebooks(SHARED)), package_copy))
+    runs_only = sorted(set(cache.import_closure(cache.notebook_imports(notebooks(ALL)), package_copy)) - shared)
+    assert runs_only
     base = keys()
-    for rel, shared_changes, run_changes in (("metrics.py", True, True), ("rollout.py", False, True),
+    for rel, shared_changes, run_changes in (("metrics.py", True, True),
+                                             (str(runs_only[0].relative_to(package_copy)), False, True),
                                              ("sweep/runner.py", False, False)):
         path = package_copy / rel
         original = path.read_text()

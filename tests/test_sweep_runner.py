@@ -152,8 +152,10 @@ def test_executed_notebooks_name_their_folder_and_number_cells_from_one_and_prov
     prov = json.loads((run / "run.json").read_text())["provenance"]
     repo = Path(provenance.__file__).resolve().parents[2]
     head = subprocess.run(["git", "-C", str(repo), "rev-parse", "HEAD"], capture_output=True, text=True)
-    assert prov["git"]["commit"] == (head.stdout.strip() if head.returncode == 0 else "unknown")
-    assert prov["git"]["dirty"] in (True, False)
+    if head.returncode == 0:
+        assert prov["git"]["commit"] == head.stdout.strip() and prov["git"]["dirty"] in (True, False)
+    else:                                                       # e.g. a source tree without .git
+        assert prov["git"] == {"commit": "unknown", "dirty": "unknown"}
     assert prov["versions"]["numpy"] == np.__version__ and prov["versions"]["papermill"] == papermill.__version__
     assert "pytest" not in prov["versions"]                     # the test extra is not part of a run
     assert prov["python"].startswith(platform.python_version()) and prov["platform"] == platform.platform()
