@@ -1,0 +1,387 @@
+"""The LASA handwriting benchmark of state-driven and stable dynamical systems: every method on the same data.
+
+A :class:`Shape` is one pattern: its demonstrations (positions, velocities and times, the target at the origin as
+LASA records it). :data:`METHODS` names every learner; each turns a shape into a :class:`Reproducer` that
+integrates from any start and (if it is a field over positions) gives the velocity at any position:
+
+``time_gmr``   GMR on time (the paper's model): GMM over ``[t, x, ẋ]``, the reproduction tracks the retrieved path,
+               ``ẋ = v̂(t) + k_track (p̂(t) − x)`` (after the last retrieved time the path holds its end);
+``state_gmr``  GMR of velocity on position with :mod:`lfd.models.gmr` (today's state-driven policy's model);
+``gmr``        the same with the ``gmr`` package (peer);
+``seds``       :class:`lfd.models.stable.StableDS` with V = |x|² (SEDS, T-RO 2011);
+``lpv``        :class:`lfd.models.stable.StableDS` with a learned V = xᵀPx (P-QLF of LPV-DS);
+``dmp``        ``movement_primitives``' discrete DMP imitating the mean demonstration (peer), restarted from each
+               start with the goal at the target.
+
+Metrics (:func:`evaluate_shape`) per method and shape, every reproduction integrated from the start for
+``horizon`` times the demonstration's duration:
+
+- ``position_rmse``: time-aligned position error over the demonstration's duration, mean over demonstrations;
+- ``swept_area``: the swept error area (Khansari-Zadeh & Billard), the area between the reproduction and the
+  demonstration swept step by step over the demonstration's time stamps (:func:`swept_error_area`), mean over
+  demonstrations;
+- ``dtw``: DTW distance between reproduction and demonstration per aligned pair, mean over demonstrations;
+- ``velocity_rmse``: the method's velocity at the demonstrated positions (and times) against the demonstrated one;
+- ``demo_reach``: fraction of demonstration starts whose reproduction ends within ``reach_tolerance`` times the
+  shape's extent of the target;
+- ``random_reach``: the same for ``n_random`` starts uniform in the workspace (the demonstrations' bounding box
+  grown by ``workspace_margin`` of the extent on each side).
+"""
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass, field
+from typing import Callable, Sequence
+
+import numpy as np
+
+from lfd import metrics
+
+__all__ = ["Shape", "Reproducer", "METHODS", "PEER_METHODS", "MULTI_PATTERN", "fit_method", "evaluate_shape",
+           "run_benchmark", "swept_error_area", "integrate_field", "summary_table"]
+
+#: The LASA shapes made of several patterns (demonstrations from different starts along different paths).
+MULTI_PATTERN = ("Multi_Models_1", "Multi_Models_2", "Multi_Models_3", "Multi_Models_4")
+
+
+@dataclass
+class Shape:
+    """One LASA pattern.
+
+    Attributes
+    ----------
+    name : str
+    positions, velocities : list of ndarray (n_i, d)
+        Per demonstration [mm, mm/s in LASA].
+    times : list of ndarray (n_i,)
+        [s], starting at 0.
+    target : ndarray (d,)
+        The attractor (the origin in LASA).
+    """
+
+    name: str
+    positions: list
+    velocities: list
+    times: list
+    target: np.ndarray = field(default_factory=lambda: np.zeros(2))
+
+    @property
+    def extent(self) -> float:
+        """Largest side of the demonstrations' bounding box."""
+        X = np.vstack(self.positions)
+        return float(np.ptp(X, axis=0).max())
+
+    @property
+    def dt(self) -> float:
+        return float(np.median(np.concatenate([np.diff(t) for t in self.times])))
+
+    @property
+    def duration(self) -> float:
+        return float(max(t[-1] - t[0] for t in self.times))
+
+    def stacked(self) -> tuple[np.ndarray, np.ndarray]:
+        return np.vstack(self.positions), np.vstack(self.velocities)
+
+
+@dataclass
+class Reproducer:
+    """A learned model as the benchmark uses it.
+
+    Attributes
+    ----------
+    rollout : callable (starts (m, d), duration [s], dt [s]) -> ndarray (n_steps + 1, m, d)
+    velocity : callable (positions (n, d), times (n,)) -> velocities (n, d)
+    field : callable (positions (n, d)) -> velocities (n, d), or None for a time-driven model
+    fit_time : float
+        Seconds the fit took.
+    model : object
+    """
+
+    rollout: Callable
+    velocity: Callable
+    field: Callable | None
+    fit_time: float
+    model: object = None
+
+
+def integrate_field(f: Callable, starts: np.ndarray, duration: float, dt: float) -> np.ndarray:
+    """RK4 trajectories (n_steps + 1, m, d) of ``ẋ = f(x)`` from every start at once; a step that leaves the
+    finite numbers (a diverging field) freezes that trajectory where it was last finite."""
+    x = np.array(starts, dtype=float)
+    n = int(math.ceil(duration / dt))
+    out = np.empty((n + 1,) + x.shape)
+    out[0] = x
+    alive = np.ones(len(x), bool)
+    with np.errstate(over="ignore", invalid="ignore"):
+        for i in range(n):
+            xa = x[alive]
+            if len(xa):
+                k1 = f(xa)
+                k2 = f(xa + 0.5 * dt * k1)
+                k3 = f(xa + 0.5 * dt * k2)
+                k4 = f(xa + dt * k3)
+                new = xa + dt / 6.0 * (k1 + 2 * k2 + 2 * k3 + k4)
+                ok = np.all(np.isfinite(new), axis=1) & (np.abs(new).max(axis=1) < 1e12)
+                idx = np.flatnonzero(alive)
+                x[idx[ok]] = new[ok]
+                alive[idx[~ok]] = False
+            out[i + 1] = x
+    return out
+
+
+def _state_reproducer(f: Callable, fit_time: float, model=None) -> Reproducer:
+    return Reproducer(rollout=lambda starts, duration, dt: integrate_field(f, starts, duration, dt),
+                      velocity=lambda X, t: f(X), field=f, fit_time=fit_time, model=model)
+
+
+# --------------------------------------------------------------------------------------------- methods
+def _fit_time_gmr(shape: Shape, n_components: int = 8, k_track: float = 5.0, random_state: int = 0) -> Reproducer:
+    from lfd.models.gmm import GMMEstimator
+    from lfd.models.gmr import GMR
+
+    t0 = time.perf_counter()
+    X = np.vstack([np.column_stack([t, p, v]) for t, p, v in zip(shape.times, shape.positions, shape.velocities)])
+    index = np.concatenate([np.full(len(t), i) for i, t in enumerate(shape.times)])
+    d = shape.positions[0].shape[1]
+    est = GMMEstimator(n_components, init="kbins", random_state=random_state).fit(X, index, time_column=0)
+    gmr = GMR(est.mixture_, inputs=[0], outputs=list(range(1, 1 + 2 * d)))
+    t_end = float(max(t[-1] for t in shape.times))
+    fit_time = time.perf_counter() - t0
+
+    def reference(t):
+        out = gmr.predict_mean(np.clip(np.atleast_1d(t), 0.0, t_end)[:, None])
+        return out[:, :d], np.where((np.atleast_1d(t) <= t_end)[:, None], out[:, d:], 0.0)
+
+    def rollout(starts, duration, dt):
+        n = int(math.ceil(duration / dt))
+        ts = np.arange(n + 1) * dt
+        p_all, v_all = reference(np.concatenate([ts, ts + 0.5 * dt]))
+        x = np.array(starts, dtype=float)
+        out = np.empty((n + 1,) + x.shape)
+        out[0] = x
+        for i in range(n):
+            # the tracking law is linear in x between reference samples: midpoint rule on the reference
+            p, v = p_all[n + 1 + i], v_all[n + 1 + i]
+            xm = x + 0.5 * dt * (v + k_track * (p - x))
+            x = x + dt * (v + k_track * (p - xm))
+            out[i + 1] = x
+        return out
+
+    def velocity(X, t):
+        p, v = reference(t)
+        return v + k_track * (p - X)
+
+    return Reproducer(rollout=rollout, velocity=velocity, field=None, fit_time=fit_time, model=est.mixture_)
+
+
+def _fit_state_gmr(shape: Shape, n_components: int = 8, random_state: int = 0) -> Reproducer:
+    from lfd.models.gmm import GMMEstimator
+    from lfd.models.gmr import GMR
+
+    t0 = time.perf_counter()
+    X, V = shape.stacked()
+    d = X.shape[1]
+    est = GMMEstimator(n_components, init="kmeans", random_state=random_state).fit(np.hstack([X, V]),
+                                                                                   time_column=None)
+    gmr = GMR(est.mixture_, inputs=list(range(d)), outputs=list(range(d, 2 * d)))
+    return _state_reproducer(gmr.predict_mean, time.perf_counter() - t0, est.mixture_)
+
+
+def _fit_gmr_package(shape: Shape, n_components: int = 8, random_state: int = 0) -> Reproducer:
+    from gmr import GMM
+
+    t0 = time.perf_counter()
+    X, V = shape.stacked()
+    d = X.shape[1]
+    gmm = GMM(n_components=n_components, random_state=random_state).from_samples(np.hstack([X, V]))
+    idx = np.arange(d)
+    return _state_reproducer(lambda P: gmm.predict(idx, P), time.perf_counter() - t0, gmm)
+
+
+def _fit_stable(shape: Shape, lyapunov: str, n_components: int = 8, **kwargs) -> Reproducer:
+    from lfd.models.stable import StableDS
+
+    X, V = shape.stacked()
+    model = StableDS(n_components, lyapunov=lyapunov, **kwargs).fit(X, V, target=shape.target)
+    return _state_reproducer(model.predict, model.fit_time_, model)
+
+
+def _fit_dmp(shape: Shape, n_weights: int = 50) -> Reproducer:
+    from movement_primitives.dmp import DMP
+
+    t0 = time.perf_counter()
+    n = min(len(p) for p in shape.positions)
+    # The mean demonstration, each resampled to n points on its own time axis.
+    grid = np.linspace(0.0, 1.0, n)
+    Y = np.mean([np.column_stack([np.interp(grid, (t - t[0]) / (t[-1] - t[0]), p[:, j])
+                                  for j in range(p.shape[1])]) for t, p in zip(shape.times, shape.positions)],
+                axis=0)
+    T_demo = float(np.mean([t[-1] - t[0] for t in shape.times]))
+    T = grid * T_demo
+    d = Y.shape[1]
+    dmp = DMP(n_dims=d, execution_time=T_demo, dt=shape.dt, n_weights_per_dim=n_weights)
+    dmp.imitate(T, Y)
+    fit_time = time.perf_counter() - t0
+
+    def rollout(starts, duration, dt):
+        steps = int(math.ceil(duration / dt))
+        out = np.empty((steps + 1, len(starts), d))
+        for j, s in enumerate(np.asarray(starts, float)):
+            dmp.configure(start_y=s, goal_y=shape.target)
+            ts, Yr = dmp.open_loop(run_t=duration)
+            ts = ts - ts[0]
+            grid_t = np.arange(steps + 1) * dt
+            out[:, j] = np.column_stack([np.interp(grid_t, ts, Yr[:, i]) for i in range(d)])
+        return out
+
+    def velocity(X, t):
+        # The DMP's velocity along its own reproduction from the first demonstration's start, at those times.
+        dmp.configure(start_y=shape.positions[0][0], goal_y=shape.target)
+        ts, Yr = dmp.open_loop(run_t=float(np.max(t)) + shape.dt)
+        Vr = np.gradient(Yr, ts, axis=0)
+        return np.column_stack([np.interp(t, ts - ts[0], Vr[:, i]) for i in range(d)])
+
+    return Reproducer(rollout=rollout, velocity=velocity, field=None, fit_time=fit_time, model=dmp)
+
+
+METHODS: dict[str, Callable[..., Reproducer]] = {
+    "time_gmr": _fit_time_gmr,
+    "state_gmr": _fit_state_gmr,
+    "gmr": _fit_gmr_package,
+    "seds": lambda shape, **kw: _fit_stable(shape, "identity", **kw),
+    "lpv": lambda shape, **kw: _fit_stable(shape, "learned", **kw),
+    "dmp": _fit_dmp,
+}
+#: Methods that need the optional ``[bench]`` packages (``gmr``, ``movement_primitives``).
+PEER_METHODS = ("gmr", "dmp")
+
+
+def fit_method(name: str, shape: Shape, **options) -> Reproducer:
+    """Fit method ``name`` (a key of :data:`METHODS`) to ``shape``."""
+    if name not in METHODS:
+        raise ValueError(f"unknown method {name!r}; choose from {', '.join(METHODS)}")
+    return METHODS[name](shape, **options)
+
+
+# --------------------------------------------------------------------------------------------- metrics
+def _triangle_areas(a: np.ndarray, b: np.ndarray, c: np.ndarray) -> np.ndarray:
+    """Areas of triangles (a, b, c), rows of (n, d) arrays, in any dimension."""
+    u, v = b - a, c - a
+    uu, vv, uv = np.sum(u * u, axis=1), np.sum(v * v, axis=1), np.sum(u * v, axis=1)
+    return 0.5 * np.sqrt(np.maximum(uu * vv - uv * uv, 0.0))
+
+
+def swept_error_area(reproduction: np.ndarray, demonstration: np.ndarray) -> float:
+    """Area swept between two time-aligned paths (n, d): the sum over steps of the quadrilateral
+    (r_t, r_{t+1}, x_{t+1}, x_t), as two triangles. A step where the paths cross (a self-intersecting
+    quadrilateral) counts the two triangles' area, an upper bound of the area between them, where a signed area
+    would cancel; with the benchmark's sampling such steps are a few per crossing."""
+    r = np.asarray(reproduction, float)
+    x = np.asarray(demonstration, float)
+    if r.shape != x.shape or r.ndim != 2 or len(r) < 2:
+        raise ValueError(f"swept_error_area needs two paths of one shape (n >= 2, d), got {r.shape}, {x.shape}")
+    return float(np.sum(_triangle_areas(r[:-1], r[1:], x[1:]) + _triangle_areas(r[:-1], x[1:], x[:-1])))
+
+
+def _resample_at(traj: np.ndarray, dt: float, t: np.ndarray) -> np.ndarray:
+    """A trajectory (n, d) sampled every dt, read at times t by linear interpolation."""
+    grid = np.arange(len(traj)) * dt
+    return np.column_stack([np.interp(t, grid, traj[:, j]) for j in range(traj.shape[1])])
+
+
+def evaluate_shape(shape: Shape, rep: Reproducer, *, horizon: float = 3.0, n_random: int = 100,
+                   reach_tolerance: float = 0.01, workspace_margin: float = 0.1, step: float | None = None,
+                   seed: int = 0) -> dict:
+    """Every metric of the module docstring for one fitted method on one shape.
+
+    Returns
+    -------
+    dict
+        Scalars ``position_rmse``, ``swept_area``, ``dtw``, ``velocity_rmse``, ``demo_reach``, ``random_reach``,
+        ``fit_time`` and the arrays ``demo_ends`` (7, d), ``random_starts`` (n_random, d), ``random_ends``,
+        ``demo_rollouts`` (list of (n, d) over the demonstration's duration).
+    """
+    dt = float(step if step is not None else 5.0 * shape.dt)
+    ext = shape.extent
+    tol = reach_tolerance * ext
+    starts = np.array([p[0] for p in shape.positions])
+    duration = horizon * shape.duration
+    traj = rep.rollout(starts, duration, dt)
+    rmse, area, dtw, repro = [], [], [], []
+    for j, (t, p) in enumerate(zip(shape.times, shape.positions)):
+        r = _resample_at(traj[:, j], dt, t - t[0])
+        repro.append(r)
+        rmse.append(metrics.rmse(r, p))
+        area.append(swept_error_area(r, p))
+        cost, path = metrics.dtw(r[::5], p[::5])
+        dtw.append(cost / len(path))
+    v_err = [np.mean(np.sum((rep.velocity(p, t - t[0]) - v) ** 2, axis=1))
+             for t, p, v in zip(shape.times, shape.positions, shape.velocities)]
+    demo_ends = traj[-1]
+    X = np.vstack(shape.positions)
+    lo, hi = X.min(axis=0) - workspace_margin * ext, X.max(axis=0) + workspace_margin * ext
+    rng = np.random.default_rng(seed)
+    random_starts = rng.uniform(lo, hi, (n_random, X.shape[1]))
+    random_ends = rep.rollout(random_starts, duration, dt)[-1] if n_random else np.empty((0, X.shape[1]))
+
+    def reach(ends):
+        dist = np.linalg.norm(ends - shape.target, axis=1)
+        return float(np.mean(np.isfinite(dist) & (dist <= tol))) if len(ends) else float("nan")
+
+    return {"position_rmse": float(np.mean(rmse)), "swept_area": float(np.mean(area)), "dtw": float(np.mean(dtw)),
+            "velocity_rmse": float(np.sqrt(np.mean(v_err))), "demo_reach": reach(demo_ends),
+            "random_reach": reach(random_ends), "fit_time": float(rep.fit_time),
+            "demo_end_distance": float(np.nanmax(np.linalg.norm(demo_ends - shape.target, axis=1)) / ext),
+            "random_end_distance": (float(np.nanmax(np.linalg.norm(random_ends - shape.target, axis=1)) / ext)
+                                    if n_random else float("nan")),
+            "demo_ends": demo_ends, "random_starts": random_starts, "random_ends": random_ends,
+            "demo_rollouts": repro}
+
+
+def run_benchmark(shapes: Sequence[Shape], methods: Sequence[str] = tuple(METHODS), *,
+                  method_options: dict | None = None, progress: Callable[[str], None] | None = None,
+                  **eval_options) -> tuple[list[dict], dict]:
+    """Fit and evaluate every method on every shape.
+
+    Returns
+    -------
+    rows : list of dict
+        One per (shape, method): ``shape``, ``method`` and the scalar metrics of :func:`evaluate_shape`.
+    fitted : dict
+        ``(shape name, method) -> (Reproducer, full metrics dict)`` for figures.
+    """
+    options = dict(method_options or {})
+    rows, fitted = [], {}
+    for shape in shapes:
+        for name in methods:
+            rep = fit_method(name, shape, **options.get(name, {}))
+            result = evaluate_shape(shape, rep, **eval_options)
+            rows.append({"shape": shape.name, "method": name,
+                         **{k: v for k, v in result.items() if np.isscalar(v)}})
+            fitted[(shape.name, name)] = (rep, result)
+            if progress is not None:
+                progress(f"{shape.name} {name}: area {result['swept_area']:.4g}, demo reach "
+                         f"{result['demo_reach']:.2f}, random reach {result['random_reach']:.2f}")
+    return rows, fitted
+
+
+def summary_table(rows: Sequence[dict], *, single_pattern_only: bool = False,
+                  metrics_: Sequence[str] = ("position_rmse", "swept_area", "dtw", "velocity_rmse", "demo_reach",
+                                             "random_reach", "fit_time")) -> dict[str, dict]:
+    """Per method: the median of every metric over shapes, the mean reach fractions, the number of shapes where
+    every start reached the target, and the worst shape by swept area."""
+    out: dict[str, dict] = {}
+    for method in dict.fromkeys(r["method"] for r in rows):
+        sel = [r for r in rows if r["method"] == method
+               and not (single_pattern_only and r["shape"] in MULTI_PATTERN)]
+        entry = {f"median_{m}": float(np.nanmedian([r[m] for r in sel])) for m in metrics_}
+        entry["mean_demo_reach"] = float(np.mean([r["demo_reach"] for r in sel]))
+        entry["mean_random_reach"] = float(np.mean([r["random_reach"] for r in sel]))
+        entry["shapes_all_reach"] = int(sum(r["demo_reach"] == 1.0 and r["random_reach"] == 1.0 for r in sel))
+        worst = max(sel, key=lambda r: r["swept_area"] if np.isfinite(r["swept_area"]) else np.inf)
+        entry["worst_shape"] = worst["shape"]
+        entry["worst_swept_area"] = float(worst["swept_area"])
+        entry["n_shapes"] = len(sel)
+        out[method] = entry
+    return out

@@ -1,0 +1,63 @@
+"""lfd.lasa_benchmark: the swept error area against geometry, and every lfd method on a small synthetic shape."""
+import numpy as np
+import pytest
+
+from lfd import lasa_benchmark as B
+
+
+def test_swept_error_area_of_parallel_and_crossing_paths():
+    t = np.linspace(0, 1, 11)
+    demo = np.column_stack([3 * t, np.zeros_like(t)])
+    # a copy shifted by 0.5 sweeps a 3 × 0.5 rectangle
+    assert B.swept_error_area(demo + [0, 0.5], demo) == pytest.approx(1.5)
+    assert B.swept_error_area(demo, demo) == 0.0
+    # two segments crossing in an X enclose 0.5 (two triangles of 0.25); the step's two triangles count 1.0, an
+    # upper bound, where the signed (shoelace) area of the crossed quadrilateral would cancel to 0
+    a = np.array([[0.0, 0.0], [1.0, 1.0]])
+    b = np.array([[0.0, 1.0], [1.0, 0.0]])
+    assert B.swept_error_area(a, b) == pytest.approx(1.0)
+    # in 3-D the same rectangle, tilted
+    demo3 = np.column_stack([demo, np.zeros_like(t)])
+    assert B.swept_error_area(demo3 + [0, 0.3, 0.4], demo3) == pytest.approx(1.5)
+    with pytest.raises(ValueError, match="one shape"):
+        B.swept_error_area(demo[:5], demo)
+
+
+def synthetic_shape(n_demos=3, n=120):
+    """A LASA-like pattern: arcs into the origin, slowing down at the end."""
+    positions, velocities, times = [], [], []
+    for k in range(n_demos):
+        t = np.linspace(0, 2.0, n)
+        s = 1 - (1 - t / 2.0) ** 2                      # progress, zero speed at the end
+        ang = (0.9 + 0.05 * k) * np.pi * (1 - s)
+        p = np.column_stack([30 * (np.cos(ang) - 1) * (1 - s) + 0.0, 30 * np.sin(ang) * (1 - s)])
+        positions.append(p)
+        velocities.append(np.gradient(p, t, axis=0))
+        times.append(t)
+    return B.Shape("arcs", positions, velocities, times)
+
+
+@pytest.mark.parametrize("method", ["time_gmr", "state_gmr", "seds", "lpv"])
+def test_each_method_runs_and_the_stable_ones_reach_the_target(method):
+    shape = synthetic_shape()
+    options = {"n_components": 3}
+    if method in ("seds", "lpv"):
+        options["max_iter"] = 100
+    rep = B.fit_method(method, shape, **options)
+    result = B.evaluate_shape(shape, rep, n_random=20)
+    assert np.isfinite(result["swept_area"]) and result["position_rmse"] < shape.extent
+    if method in ("seds", "lpv"):
+        assert result["demo_reach"] == 1.0 and result["random_reach"] == 1.0
+    assert (rep.field is None) == (method == "time_gmr")
+
+
+def test_unknown_method_and_summary():
+    with pytest.raises(ValueError, match="unknown method"):
+        B.fit_method("nope", synthetic_shape())
+    rows = [{"shape": "a", "method": "m", "swept_area": 1.0, "position_rmse": 1.0, "dtw": 1.0, "velocity_rmse": 1.0,
+             "demo_reach": 1.0, "random_reach": 1.0, "fit_time": 0.1},
+            {"shape": "Multi_Models_1", "method": "m", "swept_area": 9.0, "position_rmse": 1.0, "dtw": 1.0,
+             "velocity_rmse": 1.0, "demo_reach": 0.0, "random_reach": 1.0, "fit_time": 0.1}]
+    table = B.summary_table(rows, single_pattern_only=True)
+    assert table["m"]["n_shapes"] == 1 and table["m"]["median_swept_area"] == 1.0
+    assert B.summary_table(rows)["m"]["worst_shape"] == "Multi_Models_1"
