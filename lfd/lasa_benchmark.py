@@ -39,7 +39,7 @@ import numpy as np
 from lfd import metrics
 
 __all__ = ["Shape", "Reproducer", "METHODS", "PEER_METHODS", "MULTI_PATTERN", "fit_method", "evaluate_shape",
-           "run_benchmark", "swept_error_area", "integrate_field", "summary_table"]
+           "run_benchmark", "swept_error_area", "integrate_field", "summary_table", "lasa_shapes"]
 
 #: The LASA shapes made of several patterns (demonstrations from different starts along different paths).
 MULTI_PATTERN = ("Multi_Models_1", "Multi_Models_2", "Multi_Models_3", "Multi_Models_4")
@@ -82,6 +82,21 @@ class Shape:
 
     def stacked(self) -> tuple[np.ndarray, np.ndarray]:
         return np.vstack(self.positions), np.vstack(self.velocities)
+
+    @classmethod
+    def from_demos(cls, name: str, demos, position=("x", "y"), velocity=("vx", "vy"), target=None) -> "Shape":
+        """A shape from :class:`lfd.data.RawDemos` (any source), channels picked by name."""
+        pos = [d.channels(list(position)) for d in demos]
+        vel = [d.channels(list(velocity)) for d in demos]
+        times = [np.asarray(d.time, float) - float(d.time[0]) for d in demos]
+        return cls(name, pos, vel, times, np.zeros(len(position)) if target is None else np.asarray(target, float))
+
+
+def lasa_shapes(names: Sequence[str] | None = None) -> list[Shape]:
+    """LASA shapes (default all 30) through :mod:`lfd.data.sources.lasa`."""
+    from lfd.data.sources import lasa
+
+    return [Shape.from_demos(name, lasa.load_shape(name)) for name in (names or lasa.SHAPES)]
 
 
 @dataclass

@@ -307,13 +307,18 @@ def summarize(rollouts: list[Rollout]) -> dict:
 
 
 def make_policy(kind: str, mixture, map: Map, **kwargs):
-    """A :class:`TimeDrivenPolicy` ("time") or :class:`StateDrivenPolicy` ("state") for ``map``."""
+    """A :class:`TimeDrivenPolicy` ("time") or :class:`StateDrivenPolicy` ("state") for ``map``, or a
+    :class:`lfd.stable_policy.StablePolicy` ("stable", ``mixture`` then a :class:`lfd.models.stable.StableDS`)."""
     if kind == "time":
         return TimeDrivenPolicy.for_map(mixture, map, **kwargs)
     if kind == "state":
         kwargs.setdefault("range_max", map.sensor.range_max)
         return StateDrivenPolicy.for_map(mixture, map, **kwargs)
-    raise ValueError(f"unknown policy {kind!r}; choose 'time' or 'state'")
+    if kind == "stable":
+        from lfd.stable_policy import StablePolicy
+        kwargs.setdefault("range_max", map.sensor.range_max)
+        return StablePolicy.for_map(mixture, map, **kwargs)
+    raise ValueError(f"unknown policy {kind!r}; choose 'time', 'state' or 'stable'")
 
 
 def save_traces(path, results: dict[tuple[str, str, str], list[Rollout]], meta: dict | None = None) -> Path:

@@ -1,0 +1,66 @@
+"""lfd.stable_policy: the stable field drives a kinematic unicycle to the goal; the sensed obstacle's speed."""
+import math
+
+import numpy as np
+import pytest
+
+from lfd.control import integrate_unicycle
+from lfd.stable_policy import StablePolicy, fit_stable_from_demos
+from synthetic import TASKS, make_demos
+
+
+@pytest.fixture(scope="module")
+def task1_model():
+    return fit_stable_from_demos(make_demos(1, n_demos=4), 4, lyapunov="identity", max_iter=80,
+                                 preprocess={"n_samples": 100})
+
+
+def drive(policy, start, steps=1200, dt=0.05, sense=None):
+    pose = np.array(start, float)
+    policy.reset(pose)
+    v = w = 0.0
+    for k in range(steps):
+        d, b = sense(k * dt, pose) if sense else (np.inf, 0.0)
+        v, w = policy.command(k * dt, np.array([*pose, v, w]), d, b)
+        pose = integrate_unicycle(pose, [v], [w], dt)[-1]
+        if np.hypot(*(pose[:2] - policy.goal)) < 0.15:
+            return pose, k
+    return pose, None
+
+
+def test_stable_field_is_goal_relative_and_drives_the_unicycle_home(task1_model):
+    goal = np.array(TASKS[1]["goal"])
+    assert np.allclose(task1_model.target_, 0.0)
+    policy = StablePolicy(task1_model, goal)
+    rng = np.random.default_rng(0)
+    for start in np.column_stack([rng.uniform(0.5, 2.5, 4), rng.uniform(2, 4, 4), rng.uniform(-0.7, 0.7, 4)]):
+        _, k = drive(policy, start)
+        assert k is not None, start
+    # any goal: the same field translated
+    policy = StablePolicy(task1_model, goal + [0.5, -1.0])
+    assert drive(policy, (1.0, 1.0, 0.0))[1] is not None
+
+
+def test_obstacle_speed_from_successive_ranges(task1_model):
+    # A wall ahead (+x) approaches a robot standing still at 0.4 m/s: the range falls by 0.04 m per 0.1 s scan.
+    policy = StablePolicy(task1_model, (5.0, 3.0), memory=0.0)
+    speeds = []
+    for k in range(10):
+        t = 0.1 * k
+        policy.command(t, np.array([1.0, 3.0, 0.0, 0.0, 0.0]), 2.0 - 0.4 * t, 0.0)
+        speeds.append(policy.last_["obstacle_speed"])
+    assert speeds[-1] == pytest.approx(0.4)
+    # a range jump (another face became the nearest) gives no speed
+    policy.command(1.0, np.array([1.0, 3.0, 0.0, 0.0, 0.0]), 0.9, 0.0)
+    assert policy.last_["obstacle_speed"] == 0.0
+
+
+def test_sensed_wall_ahead_stops_the_approach(task1_model):
+    # Facing a wall 0.45 m ahead (Γ = 1) the commanded planar velocity has no component toward it.
+    policy = StablePolicy(task1_model, (5.0, 3.0), safe_distance=0.45)
+    policy.command(0.0, np.array([2.0, 3.0, 0.0, 0.0, 0.0]), 0.45, 0.0)
+    assert policy.last_["modulated"] and policy.last_["u"][0] <= 1e-12
+    with pytest.raises(ValueError, match="safe_distance"):
+        StablePolicy(task1_model, (5.0, 3.0), safe_distance=0.0)
+    with pytest.raises(ValueError, match="StableDS"):
+        StablePolicy(object(), (5.0, 3.0))
