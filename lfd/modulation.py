@@ -50,7 +50,7 @@ from __future__ import annotations
 
 import numpy as np
 
-__all__ = ["modulation_matrices", "modulate", "box_gamma", "circle_gamma", "sensed_gamma", "obstacle_weights",
+__all__ = ["modulation_matrices", "modulate", "modulate_single", "box_gamma", "circle_gamma", "sensed_gamma", "obstacle_weights",
            "reference_directions"]
 
 _GAMMA_FLOOR = 0.05
@@ -182,6 +182,20 @@ def modulate(velocity, gamma, normal, obstacle_velocity=None, *, reactivity: flo
         out = np.where(active[:, i:i + 1], moved, out)
     out = out + v_obs
     return out[0] if single else out
+
+
+def modulate_single(u1: float, u2: float, gamma: float, n1: float, n2: float, normal_speed: float = 0.0, *,
+                    reactivity: float = 1.0) -> tuple[float, float]:
+    """:func:`modulate` for one planar velocity and one obstacle (normal (n1, n2), moving at ``normal_speed``
+    along it), in floats: the control loop's fast path (``tests/test_modulation.py`` checks it equals
+    :func:`modulate`)."""
+    o1, o2 = normal_speed * n1, normal_speed * n2
+    r1, r2 = u1 - o1, u2 - o2
+    rn = r1 * n1 + r2 * n2
+    t1, t2 = r1 - rn * n1, r2 - rn * n2
+    inv = 1.0 / max(gamma, _GAMMA_FLOOR) ** (1.0 / reactivity)
+    k = 1.0 - inv if rn < 0 else 1.0
+    return k * rn * n1 + (1.0 + inv) * t1 + o1, k * rn * n2 + (1.0 + inv) * t2 + o2
 
 
 # --------------------------------------------------------------------------------------------- distance functions

@@ -28,7 +28,7 @@ import math
 import numpy as np
 
 from lfd.control import _Policy, _unicycle
-from lfd.modulation import modulate
+from lfd.modulation import modulate_single
 
 __all__ = ["StablePolicy", "fit_stable_from_demos"]
 
@@ -115,7 +115,7 @@ class StablePolicy(_Policy):
         x1, x2, theta = float(odometry[0]), float(odometry[1]), float(odometry[2])
         v_now = float(odometry[3]) if len(odometry) > 3 else 0.0
         g1, g2 = self.goal.tolist()
-        u = self.speed_gain * self.model.predict(np.array([x1 - g1, x2 - g2]))
+        u1, u2 = (self.speed_gain * self.model.predict_one(np.array([x1 - g1, x2 - g2]))).tolist()
         modulated = False
         seen = math.isfinite(obstacle_distance) and (self.range_max is None or obstacle_distance < self.range_max)
         vn = 0.0
@@ -137,11 +137,10 @@ class StablePolicy(_Policy):
             i = int(np.argmin(dist))
             gamma = dist[i] / self.safe_distance
             if gamma < 1.0 + self.cutoff and dist[i] > 1e-9:
-                n = delta[i] / dist[i]
+                n1, n2 = (delta[i] / dist[i]).tolist()
                 # an obstacle moving away is no reason to hurry after it: only its approach counts
-                u = modulate(u, gamma, n, max(vn, 0.0) * n, reactivity=self.reactivity)
+                u1, u2 = modulate_single(u1, u2, float(gamma), n1, n2, max(vn, 0.0), reactivity=self.reactivity)
                 modulated = True
-        u1, u2 = float(u[0]), float(u[1])
         v, w = _unicycle(u1, u2, theta, self.v_max, self.omega_max, self.k_heading)
         self.last_ = dict(phase=float(t), u=(u1, u2), modulated=modulated, obstacle_speed=self._obstacle_speed)
         return v, w
@@ -149,7 +148,8 @@ class StablePolicy(_Policy):
 
 def fit_stable_from_demos(demos, n_components: int = 6, *, preprocess: dict | None = None, **options):
     """A :class:`lfd.models.stable.StableDS` on the goal-relative positions ``x − g = −(goal delta)`` and planar
-    velocities of processed demonstrations (the pipeline of :func:`lfd.preprocess.preprocess_demos`).
+    velocities of processed demonstrations (the pipeline's stage :func:`lfd.pipeline.preprocess`, with its
+    defaults; ``preprocess`` overrides them).
 
     Returns
     -------
@@ -157,9 +157,10 @@ def fit_stable_from_demos(demos, n_components: int = 6, *, preprocess: dict | No
         With ``info_`` recording the number of demonstrations, the preprocessing and the map names.
     """
     from lfd.models.stable import StableDS
-    from lfd.preprocess import build_data_matrix, preprocess_demos
+    from lfd.pipeline import preprocess as preprocess_stage
+    from lfd.preprocess import build_data_matrix
 
-    processed = preprocess_demos(list(demos), **dict(preprocess or {}))
+    processed = preprocess_stage(list(demos), **dict(preprocess or {}))
     data = build_data_matrix(processed, ("velocity", "goal_delta"))
     X = -data.X[:, data.slice("goal_delta")]
     V = data.X[:, data.slice("velocity")]

@@ -2,8 +2,8 @@
 import numpy as np
 import pytest
 
-from lfd.modulation import (_tangent_basis, box_gamma, circle_gamma, modulate, modulation_matrices,
-                            obstacle_weights, reference_directions, sensed_gamma)
+from lfd.modulation import (_tangent_basis, box_gamma, circle_gamma, modulate, modulate_single,
+                            modulation_matrices, obstacle_weights, reference_directions, sensed_gamma)
 
 BOX = (2.0, 3.0, -1.0, 1.5)
 SAFE = 0.3
@@ -172,3 +172,16 @@ def test_sensed_point_as_a_wall():
     np.testing.assert_allclose(normal, [0.0, -1.0], atol=1e-12)
     out = modulate(np.array([0.0, 1.0]), gamma, normal)
     assert out[1] == pytest.approx(0.5)                  # λ_n = 1 − 1/2
+
+
+def test_float_fast_path_equals_modulate():
+    rng = np.random.default_rng(7)
+    for _ in range(300):
+        u = rng.normal(size=2)
+        a = rng.uniform(0, 2 * np.pi)
+        n = np.array([np.cos(a), np.sin(a)])
+        gamma = rng.uniform(0.01, 4.0)
+        speed = rng.uniform(0, 0.5)
+        rho = rng.choice([1.0, 2.0])
+        fast = modulate_single(*u, gamma, *n, speed, reactivity=rho)
+        np.testing.assert_allclose(fast, modulate(u, gamma, n, speed * n, reactivity=rho), atol=1e-12)

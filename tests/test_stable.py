@@ -128,6 +128,8 @@ def test_fitted_model_satisfies_every_constraint_and_vdot_is_negative(fitted, ly
     # and the rate the constraints promise: V̇ ≤ −2 ε V
     assert np.all(vdot <= -2 * model.eps_ * V * (1 - 1e-9))
     assert model.predict(np.zeros(2)) == pytest.approx(np.zeros(2))
+    for p in pts[::997]:
+        np.testing.assert_allclose(model.predict_one(p), model.predict(p), rtol=1e-10, atol=1e-12)
 
 
 @pytest.mark.parametrize("lyap", ["identity", "learned"])

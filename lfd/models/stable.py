@@ -291,6 +291,16 @@ class StableDS:
     def _prepare(self) -> None:
         self._gating = _Gating.from_moments(self.priors_, self.means_, self.covariances_)
         self._R = np.linalg.cholesky(self.P_).T
+        g = self._gating
+        self._logit0 = g.w + np.log(np.abs(np.diagonal(g.U, axis1=1, axis2=2))).sum(axis=1)
+
+    def predict_one(self, x) -> np.ndarray:
+        """:meth:`predict` for one position (d,) without validation: the control loop's fast path."""
+        g = self._gating
+        u = np.matmul(g.U, (x - g.means)[:, :, None])[:, :, 0]
+        ell = self._logit0 - 0.5 * np.sum(u * u, axis=1)
+        h = np.exp(ell - ell.max())
+        return (h / h.sum()) @ np.matmul(self.A_, x - self.target_)
 
     def _check_fitted(self) -> None:
         if not hasattr(self, "A_"):
