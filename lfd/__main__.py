@@ -154,7 +154,7 @@ def cmd_report(args) -> int:
 
 def cmd_view(args) -> int:
     from lfd.record import view
-    return view(args.run_dir, dry_run=args.print_only) or 0
+    return view(args.run_dir, web=args.web, dry_run=args.print_only) or 0
 
 
 def cmd_import(args) -> int:
@@ -265,9 +265,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.set_defaults(func=cmd_report)
 
     p = sub.add_parser("view", parents=[debug], help="open a run's rerun recordings in the viewer",
-                       description="Open every .rrd file of a run folder in the rerun viewer (they share one "
-                                   "recording id, so they show as one recording).")
+                       description="Open every .rrd file of a run folder in a rerun viewer of its own, on "
+                                   "127.0.0.1 (they share one recording id, so they show as one recording).")
     p.add_argument("run_dir", help="results/<sweep>/<run>")
+    p.add_argument("--web", action="store_true", help="serve the web viewer on 127.0.0.1 and print its address")
     p.add_argument("--print-only", action="store_true", help="print the viewer command instead of running it")
     p.set_defaults(func=cmd_view)
 

@@ -5,17 +5,22 @@ the previous minor version only, so open them with the ``rerun`` of this environ
 
 Every notebook of a run writes its own ``<run_dir>/recordings/<notebook>.rrd``; all of them carry the same
 recording id, derived deterministically from the run's name (:func:`recording_id`), so the viewer merges them
-into one recording when they are opened together. Each file is written to a temporary name and renamed when the
-:class:`Recorder` closes, so a crashed notebook never leaves a half-written recording behind.
+into one recording when they are opened together, and the run's name as the recording's name. Each file holds
+the layout the viewer shows (:func:`blueprint`), the y-up transform of ``world`` and the static map, so any one
+of them also opens alone. Each file is written to a temporary name and renamed when the :class:`Recorder`
+closes, so a crashed notebook never leaves a half-written recording behind.
 
 Entity tree (2-D world in metres, ROS frame: x forward/right on the map, y up)::
 
-    world/map/{arena, obstacles, goal, start_region}
-    world/demos/{raw, processed}/<i>          line strips of each demonstration
-    world/gmm/components/<k>                  1-sigma and 2-sigma covariance outlines (sampled, they rotate)
+    world                                     static transform mirroring y: rerun's 2-D views draw y down
+    world/map/{arena, obstacles, goal, start_region, moving_obstacle}
+    world/demos/{raw, processed}/<i>          line strips of each demonstration; .../processed/<i>/now on "time"
+    world/gmm/components/<k>                  1-sigma and 2-sigma covariance outlines, labelled k on the outer one
+    world/gmm/centers
     world/gmr/{mean, tube}                    GMR mean path and its 2-sigma outlines; world/gmr/now on "time"
-    controls/{computed, recorded}/{v, omega}  scalars on the "time" timeline [s]
-    world/rollouts/<group>/<i>/{pose, path}   robot position and heading on "time"; the whole path, static
+    controls/{computed, recorded}/{v, omega}  scalars on the "time" timeline [s], named and coloured series
+    world/rollouts/<group>/<i>/{path, pose, heading}  coloured by outcome; pose and heading on "time"
+    notes/{legend, gmm}                       markdown: what each colour means; the components' priors
 
 Times are logged on the timeline ``time`` as durations in seconds (the demo's or rollout's own clock).
 """
@@ -23,36 +28,71 @@ from __future__ import annotations
 
 import os
 import shutil
+import socket
 import subprocess
 import sys
-import tempfile
+import time
 import uuid
 from dataclasses import dataclass, field
 from pathlib import Path
+from urllib.parse import quote
 
 import numpy as np
 import rerun as rr
+import rerun.blueprint as rrb
 
 from lfd.figures.ellipses import ellipse_outlines
 
-__all__ = ["APPLICATION_ID", "TIMELINE", "RecordingError", "recording_id", "Recorder", "open_recording",
-           "recording_files", "restamp", "read_recording", "RecordingContents", "view"]
+__all__ = ["APPLICATION_ID", "TIMELINE", "OUTCOMES", "RecordingError", "recording_id", "blueprint", "Recorder",
+           "open_recording", "recording_files", "restamp", "read_recording", "RecordingContents", "ViewInfo",
+           "viewer_command", "web_viewer_url", "WebViewer", "view"]
 
 APPLICATION_ID = "lfd"
 TIMELINE = "time"
 RECORDINGS_DIR = "recordings"
+#: The world's transform: x stays, y is mirrored, so that y points up in rerun's 2-D views (which draw y down).
+WORLD_SCALE = (1.0, -1.0, 1.0)
 # Fixed namespace so the same run name always maps to the same recording id, on any machine.
 _NAMESPACE = uuid.UUID("5f0c1d2e-8a3b-4c6d-9e7f-0a1b2c3d4e5f")
 
 _COLORS = {
-    "obstacle": (90, 90, 90), "arena": (40, 40, 40), "goal": (220, 40, 40), "start": (60, 160, 60),
-    "raw": (150, 150, 150), "processed": (30, 110, 200), "gmm": (240, 140, 20), "gmr": (200, 20, 120),
-    "tube": (200, 20, 120, 110), "success": (20, 150, 60), "failure": (210, 40, 40),
+    "obstacle": (90, 90, 90), "arena": (40, 40, 40), "goal": (220, 40, 40, 150), "start": (60, 160, 60),
+    "moving": (120, 60, 160), "raw": (150, 150, 150), "processed": (30, 110, 200), "gmm": (240, 140, 20),
+    "gmr": (200, 20, 120), "tube": (200, 20, 120, 110), "computed": (30, 110, 200), "recorded": (240, 140, 20),
+    "unknown": (150, 150, 150),
 }
+#: Rollout outcomes (as :class:`lfd.rollout.Rollout` names them), their colour and what the legend says.
+OUTCOMES = {"goal": ((20, 150, 60), "green"), "contact": ((215, 35, 35), "red"), "timeout": ((235, 150, 0), "amber")}
+LEGEND = f"""\
+**Map**: walls and obstacles (grey), the goal and its tolerance (red disc), where demonstrations start (green box).
+
+**Demonstrations**: as recorded (grey), processed (blue, drawn over the rollouts).
+
+**GMM**: each component's 1\u03c3 and 2\u03c3 outlines in x, y (orange), labelled with its index k; priors under \
+*GMM components*.
+
+**GMR**: the mean path (magenta) and its 2\u03c3 tube; the dot and outline at the time cursor.
+
+**Rollouts**: reached the goal ({OUTCOMES["goal"][1]}), collided ({OUTCOMES["contact"][1]}), timed out \
+({OUTCOMES["timeout"][1]}); path, robot position and heading at the time cursor; failures over successes.
+
+**Controls**: computed (blue) and recorded (orange) v [m/s] and \u03c9 [rad/s].
+
+Each demonstration and rollout runs on its own clock from 0 on the `time` timeline [s].
+"""
+# Larger draws on top: rollouts at the bottom (failures above successes), the demonstrations and the model over
+# them, the moving markers on top of everything.
+_DRAW_ORDER = {"map": 10.0, "rollout": 20.0, "rollout_failed": 21.0, "raw": 30.0, "processed": 31.0,
+               "gmm": 35.0, "tube": 36.0, "gmr": 37.0, "now": 40.0, "pose": 41.0, "heading": 42.0}
+_SERIES = {"v": "v [m/s]", "omega": "\u03c9 [rad/s]"}
+_MAP_VIEWS = {"Demonstrations": ["/world/demos/**"],
+              "GMM": ["/world/demos/processed/**", "/world/gmm/**"],
+              "GMR": ["/world/demos/processed/**", "/world/gmr/**"],
+              "Rollouts": ["/world/rollouts/**", "/world/demos/processed/**"]}
 
 
 class RecordingError(ValueError):
-    """A run folder without recordings, or a recording file that cannot be read."""
+    """A run folder without recordings, a recording file that cannot be read, or no way to show it."""
 
 
 def recording_id(run_name: str) -> str:
@@ -62,31 +102,73 @@ def recording_id(run_name: str) -> str:
     return str(uuid.uuid5(_NAMESPACE, str(run_name)))
 
 
+def blueprint(active_tab: str = "Rollouts") -> rrb.Blueprint:
+    """The viewer layout every recording carries.
+
+    Left, one tab per stage on the map (y up through the ``world`` transform): demonstrations, GMM, GMR and
+    rollouts, each over the map; right, computed and recorded v and omega overlaid in one plot each, and the
+    notes (what the colours mean, the component priors). The time panel shows the ``time`` timeline.
+
+    View and container ids are derived from their place in the layout, so every file carries the same one.
+    """
+    if active_tab not in _MAP_VIEWS:
+        raise ValueError(f"active_tab must be one of {sorted(_MAP_VIEWS)}, got {active_tab!r}")
+    maps = [rrb.Spatial2DView(name=name, origin="/",
+                              contents=[f"+ {p}" for p in ["/world", "/world/map/**", *extra]])
+            for name, extra in _MAP_VIEWS.items()]
+    plots = [rrb.TimeSeriesView(name=label, origin="/",
+                                contents=[f"+ /controls/{kind}/{series}" for kind in ("computed", "recorded")],
+                                plot_legend=rrb.PlotLegend(corner="RightBottom"))
+             for series, label in _SERIES.items()]
+    notes = rrb.Tabs(rrb.TextDocumentView(name="Legend", origin="/notes/legend"),
+                     rrb.TextDocumentView(name="GMM components", origin="/notes/gmm"))
+    root = rrb.Horizontal(rrb.Tabs(*maps, active_tab=active_tab),
+                          rrb.Vertical(*plots, notes, row_shares=[2, 2, 1]), column_shares=[3, 2])
+    _stable_ids(root, "root")
+    return rrb.Blueprint(root, rrb.TimePanel(timeline=TIMELINE, state="collapsed", play_state="paused"),
+                         collapse_panels=True)
+
+
+def _stable_ids(part, where: str) -> None:
+    part.id = uuid.uuid5(_NAMESPACE, where)
+    for i, child in enumerate(getattr(part, "contents", None) or []):
+        if isinstance(child, (rrb.Container, rrb.View)):
+            _stable_ids(child, f"{where}/{i}")
+
+
 class Recorder:
     """Writes one ``.rrd`` file of a run (a context manager).
 
     Parameters
     ----------
     path : path
-        The ``.rrd`` file to write; it appears only when the recorder closes without error.
+        The ``.rrd`` file to write; it appears only when the recorder closes without error, readable as the
+        umask says.
     run_name : str
-        Name of the run; gives the recording id shared by every file of the run.
+        Name of the run; gives the recording id shared by every file of the run and the recording's name.
+    world_map : lfd.maps.Map, optional
+        Logged first (:meth:`log_map`), so the file shows the map even when opened alone.
     """
 
-    def __init__(self, path: str | os.PathLike, run_name: str):
+    def __init__(self, path: str | os.PathLike, run_name: str, world_map=None):
         self.path = Path(path)
         self.run_name = str(run_name)
         self.recording_id = recording_id(self.run_name)
         self.path.parent.mkdir(parents=True, exist_ok=True)
-        fd, tmp = tempfile.mkstemp(prefix=f".{self.path.name}.", suffix=".tmp", dir=self.path.parent)
-        os.close(fd)
-        self._tmp = Path(tmp)
-        # No recording properties: they hold the wall-clock start time, which would make files differ per run.
+        # rerun creates the file itself, with the umask's mode (a mkstemp file would stay 0600).
+        self._tmp = self.path.with_name(f".{self.path.name}.{uuid.uuid4().hex[:12]}.tmp")
+        # No default recording properties: they hold the wall-clock start time. The name is sent below.
         self.stream = rr.RecordingStream(APPLICATION_ID, recording_id=self.recording_id, send_properties=False)
         self.stream.set_log_time_enabled(False)
         self.stream.set_log_tick_enabled(False)
         self.stream.save(self._tmp)
         self._closed = False
+        self.stream.send_blueprint(blueprint(), make_active=True, make_default=True)
+        self.stream.send_recording_name(self.run_name)
+        self.stream.log("world", rr.Transform3D(scale=WORLD_SCALE), static=True)
+        self.stream.log("notes/legend", rr.TextDocument(LEGEND, media_type=rr.MediaType.MARKDOWN), static=True)
+        if world_map is not None:
+            self.log_map(world_map)
 
     # -- lifecycle -------------------------------------------------------------------------------------------
     def close(self, *, keep: bool = True) -> Path | None:
@@ -115,30 +197,37 @@ class Recorder:
         self.stream.send_columns(entity, indexes=[rr.TimeColumn(TIMELINE, duration=t)], columns=archetype_columns)
 
     def log_map(self, m) -> None:
-        """The arena outline, obstacles, goal and start region of a :class:`lfd.maps.Map` (static)."""
+        """The walls, obstacles, goal and start region of a :class:`lfd.maps.Map` (static).
+
+        rerun draws boxes as outlines; walls and obstacles are drawn as outlines as thick as the box, shrunk by
+        half that, so they show solid and as large as they are.
+        """
         w, h = m.arena_size
-        self.stream.log("world/map/arena", rr.LineStrips2D([[[0, 0], [w, 0], [w, h], [0, h], [0, 0]]],
-                                                            colors=[_COLORS["arena"]]), static=True)
+        t = m.wall_thickness
+        self.stream.log("world/map/arena", rr.LineStrips2D(
+            [[[-t / 2, -t / 2], [w + t / 2, -t / 2], [w + t / 2, h + t / 2], [-t / 2, h + t / 2], [-t / 2, -t / 2]]],
+            radii=[t / 2], colors=[_COLORS["arena"]], draw_order=_DRAW_ORDER["map"]), static=True)
         if m.boxes:
-            mins = [[b.xmin, b.ymin] for b in m.boxes]
-            sizes = [[b.xmax - b.xmin, b.ymax - b.ymin] for b in m.boxes]
-            self.stream.log("world/map/obstacles", rr.Boxes2D(mins=mins, sizes=sizes, colors=[_COLORS["obstacle"]],
-                                                              labels=[f"obstacle {i}" for i in range(len(mins))]),
-                            static=True)
+            self.stream.log("world/map/obstacles", _solid_boxes(m.boxes, _COLORS["obstacle"]), static=True)
         self.stream.log("world/map/goal", rr.Points2D([np.asarray(m.goal, float)], radii=[m.goal_tolerance],
-                                                      colors=[_COLORS["goal"]], labels=["goal"]), static=True)
+                                                      colors=[_COLORS["goal"]], labels=["goal"],
+                                                      draw_order=_DRAW_ORDER["map"]), static=True)
         sr = m.start_region
-        self.stream.log("world/map/start_region", rr.Boxes2D(mins=[[sr.xmin, sr.ymin]],
-                                                             sizes=[[sr.xmax - sr.xmin, sr.ymax - sr.ymin]],
-                                                             colors=[_COLORS["start"]], labels=["start region"]),
-                        static=True)
+        self.stream.log("world/map/start_region", rr.Boxes2D(
+            mins=[[sr.xmin, sr.ymin]], sizes=[[sr.xmax - sr.xmin, sr.ymax - sr.ymin]], radii=[0.01],
+            colors=[_COLORS["start"]], labels=["demo starts"], draw_order=_DRAW_ORDER["map"]), static=True)
 
     def log_moving_obstacle(self, t: np.ndarray, boxes) -> None:
         """Footprints of the moving obstacle (``lfd.maps.Box`` per time ``t`` (n,) [s])."""
         mins = np.array([[b.xmin, b.ymin] for b in boxes], dtype=float)
         sizes = np.array([[b.xmax - b.xmin, b.ymax - b.ymin] for b in boxes], dtype=float)
-        self._series("world/map/moving_obstacle", t, rr.Boxes2D.columns(half_sizes=sizes / 2,
-                                                                         centers=mins + sizes / 2))
+        entity = "world/map/moving_obstacle"
+        self.stream.log(entity, rr.Boxes2D.from_fields(colors=[_COLORS["moving"]], radii=[float(sizes.min()) / 4],
+                                                       labels=["moving obstacle"], draw_order=_DRAW_ORDER["map"]),
+                        static=True)
+        # Shrunk by the outline's half width, as the static obstacles (see log_map).
+        self._series(entity, t, rr.Boxes2D.columns(half_sizes=sizes / 2 - float(sizes.min()) / 4,
+                                                   centers=mins + sizes / 2))
 
     def log_demos(self, demos, kind: str = "raw") -> None:
         """Each demonstration's path as a static line strip under ``world/demos/<kind>/<i>``.
@@ -153,15 +242,18 @@ class Recorder:
             raise ValueError(f"demo kind must be 'raw' or 'processed', got {kind!r}")
         for i, d in enumerate(demos):
             xy = np.column_stack([d["x"], d["y"]]) if hasattr(d, "samples") else np.asarray(d, float)[:, :2]
-            self.stream.log(f"world/demos/{kind}/{i}", rr.LineStrips2D([xy], colors=[_COLORS[kind]],
-                                                                        radii=[0.01 if kind == "raw" else 0.015]),
-                            static=True)
+            self.stream.log(f"world/demos/{kind}/{i}", rr.LineStrips2D(
+                [xy], colors=[_COLORS[kind]], radii=[0.01 if kind == "raw" else 0.015],
+                draw_order=_DRAW_ORDER[kind]), static=True)
 
     def log_demo_timeseries(self, demo, index: int, kind: str = "processed") -> None:
         """The demo's position over its own time, ``world/demos/<kind>/<i>/now`` on the time timeline."""
         t = np.asarray(demo["t"], float)
         xy = np.column_stack([demo["x"], demo["y"]])
-        self._series(f"world/demos/{kind}/{index}/now", t, rr.Points2D.columns(positions=xy))
+        entity = f"world/demos/{kind}/{index}/now"
+        self.stream.log(entity, rr.Points2D.from_fields(colors=[_COLORS[kind]], radii=[0.05],
+                                                        draw_order=_DRAW_ORDER["now"]), static=True)
+        self._series(entity, t, rr.Points2D.columns(positions=xy))
 
     def log_gmm(self, means: np.ndarray, covariances: np.ndarray, weights: np.ndarray | None = None,
                 n_sigmas: tuple[float, ...] = (1.0, 2.0)) -> None:
@@ -174,16 +266,26 @@ class Recorder:
         covariances : ndarray, shape (k, 2, 2)
             Their (x, y) covariance blocks [m^2].
         weights : ndarray, shape (k,), optional
-            Priors, shown as labels.
+            Priors, listed with the means in the markdown note ``notes/gmm``.
+
+        Only the outermost outline of each component carries a label (its index ``k``), so labels do not pile
+        up where components overlap.
         """
         means = np.atleast_2d(np.asarray(means, float))
+        n_sigmas = sorted(n_sigmas)
         outlines = [ellipse_outlines(means, covariances, s) for s in n_sigmas]
         for k in range(len(means)):
-            label = f"component {k}" + (f" (prior {weights[k]:.2f})" if weights is not None else "")
-            self.stream.log(f"world/gmm/components/{k}",
-                            rr.LineStrips2D([o[k] for o in outlines], colors=[_COLORS["gmm"]], radii=[0.008],
-                                            labels=[label] * len(outlines)), static=True)
-        self.stream.log("world/gmm/centers", rr.Points2D(means, colors=[_COLORS["gmm"]], radii=[0.03]), static=True)
+            self.stream.log(f"world/gmm/components/{k}", rr.LineStrips2D(
+                [o[k] for o in outlines], colors=[_COLORS["gmm"]], radii=[0.008],
+                labels=[""] * (len(outlines) - 1) + [str(k)], draw_order=_DRAW_ORDER["gmm"]), static=True)
+        self.stream.log("world/gmm/centers", rr.Points2D(means, colors=[_COLORS["gmm"]], radii=[0.03],
+                                                         draw_order=_DRAW_ORDER["gmm"]), static=True)
+        rows = [f"| {k} | {'' if weights is None else f'{weights[k]:.3f}'} | {x:.2f} | {y:.2f} |"
+                for k, (x, y) in enumerate(means)]
+        sigmas = " and ".join(f"{s:g}" for s in n_sigmas)
+        text = "\n".join([f"**{len(means)} components** (outlines at {sigmas} \u03c3 in x, y)", "",
+                          "| k | prior | mean x [m] | mean y [m] |", "|---|---|---|---|", *rows])
+        self.stream.log("notes/gmm", rr.TextDocument(text, media_type=rr.MediaType.MARKDOWN), static=True)
 
     def log_gmr(self, t: np.ndarray, mean: np.ndarray, covariance: np.ndarray, n_sigma: float = 2.0,
                 n_outlines: int = 25) -> None:
@@ -205,18 +307,25 @@ class Recorder:
         t = np.asarray(t, float)
         mean = np.asarray(mean, float)
         covariance = np.asarray(covariance, float)
-        self.stream.log("world/gmr/mean", rr.LineStrips2D([mean], colors=[_COLORS["gmr"]], radii=[0.015]),
-                        static=True)
+        self.stream.log("world/gmr/mean", rr.LineStrips2D([mean], colors=[_COLORS["gmr"]], radii=[0.015],
+                                                          draw_order=_DRAW_ORDER["gmr"]), static=True)
         pick = np.unique(np.linspace(0, len(t) - 1, min(n_outlines, len(t))).round().astype(int))
         outlines = ellipse_outlines(mean[pick], covariance[pick], n_sigma)
-        self.stream.log("world/gmr/tube", rr.LineStrips2D(list(outlines), colors=[_COLORS["tube"]],
-                                                          radii=[0.006]), static=True)
+        self.stream.log("world/gmr/tube", rr.LineStrips2D(list(outlines), colors=[_COLORS["tube"]], radii=[0.006],
+                                                          draw_order=_DRAW_ORDER["tube"]), static=True)
+        self.stream.log("world/gmr/now", rr.Points2D.from_fields(colors=[_COLORS["gmr"]], radii=[0.06],
+                                                                 draw_order=_DRAW_ORDER["pose"]), static=True)
         self._series("world/gmr/now", t, rr.Points2D.columns(positions=mean))
+        self.stream.log("world/gmr/now/tube", rr.LineStrips2D.from_fields(
+            colors=[_COLORS["gmr"]], radii=[0.008], draw_order=_DRAW_ORDER["pose"]), static=True)
         every = ellipse_outlines(mean, covariance, n_sigma, n_points=32)
         self._series("world/gmr/now/tube", t, rr.LineStrips2D.columns(strips=list(every)))
 
     def log_controls(self, t: np.ndarray, v: np.ndarray, omega: np.ndarray, kind: str = "computed") -> None:
-        """Linear v [m/s] and angular omega [rad/s] commands at times t (n,) [s], ``controls/<kind>/{v,omega}``."""
+        """Linear v [m/s] and angular omega [rad/s] commands at times t (n,) [s], ``controls/<kind>/{v,omega}``.
+
+        Each series is named (``computed v [m/s]``, ...) and coloured by kind, the same in both plots.
+        """
         if kind not in ("computed", "recorded"):
             raise ValueError(f"control kind must be 'computed' or 'recorded', got {kind!r}")
         t = np.asarray(t, float)
@@ -224,11 +333,14 @@ class Recorder:
             values = np.asarray(values, float)
             if values.shape != t.shape:
                 raise ValueError(f"controls {name}: shape {values.shape} does not match times {t.shape}")
-            self._series(f"controls/{kind}/{name}", t, rr.Scalars.columns(scalars=values))
+            entity = f"controls/{kind}/{name}"
+            self.stream.log(entity, rr.SeriesLines(names=[f"{kind} {_SERIES[name]}"], colors=[_COLORS[kind]],
+                                                   widths=[2.0]), static=True)
+            self._series(entity, t, rr.Scalars.columns(scalars=values))
 
     def log_rollout(self, group: str, index: int, t: np.ndarray, poses: np.ndarray,
-                    success: bool | None = None) -> None:
-        """One closed-loop rollout: ``world/rollouts/<group>/<index>/pose`` over time and its static path.
+                    outcome: str | None = None) -> None:
+        """One closed-loop rollout: its static path, and its pose and heading over time, coloured by outcome.
 
         Parameters
         ----------
@@ -238,27 +350,54 @@ class Recorder:
             Rollout times [s].
         poses : ndarray, shape (n, 3)
             x [m], y [m], theta [rad].
-        success : bool, optional
-            Colours the path green (reached the goal) or red.
+        outcome : {"goal", "contact", "timeout"}, optional
+            ``Rollout.outcome``: green, red, amber (:data:`OUTCOMES`); grey if not given.
+
+        Logs ``world/rollouts/<group>/<index>/{path, pose, heading}``.
         """
+        if outcome is not None and outcome not in OUTCOMES:
+            raise ValueError(f"rollout outcome must be one of {sorted(OUTCOMES)}, got {outcome!r}")
         t = np.asarray(t, float)
         poses = np.asarray(poses, float)
         base = f"world/rollouts/{group}/{index}"
-        color = _COLORS["raw"] if success is None else _COLORS["success" if success else "failure"]
-        self.stream.log(f"{base}/path", rr.LineStrips2D([poses[:, :2]], colors=[color], radii=[0.01]), static=True)
-        heading = 0.25 * np.column_stack([np.cos(poses[:, 2]), np.sin(poses[:, 2])])
+        color = _COLORS["unknown"] if outcome is None else OUTCOMES[outcome][0]
+        on_top = "rollout" if outcome in (None, "goal") else "rollout_failed"
+        # Successful paths are thin and light: a hundred of them must not hide the demonstrations or a failure.
+        path_style = ((*color, 60), 0.006) if on_top == "rollout" else ((*color, 230), 0.01)
+        self.stream.log(f"{base}/path", rr.LineStrips2D([poses[:, :2]], colors=[path_style[0]],
+                                                        radii=[path_style[1]], draw_order=_DRAW_ORDER[on_top]),
+                        static=True)
+        self.stream.log(f"{base}/pose", rr.Points2D.from_fields(colors=[color], radii=[0.06],
+                                                                draw_order=_DRAW_ORDER["pose"]), static=True)
         self._series(f"{base}/pose", t, rr.Points2D.columns(positions=poses[:, :2]))
+        heading = 0.3 * np.column_stack([np.cos(poses[:, 2]), np.sin(poses[:, 2])])
+        self.stream.log(f"{base}/heading", rr.Arrows2D.from_fields(colors=[color], radii=[0.012],
+                                                                   draw_order=_DRAW_ORDER["heading"]), static=True)
         self._series(f"{base}/heading", t, rr.Arrows2D.columns(origins=poses[:, :2], vectors=heading))
 
 
-def open_recording(run_dir: str | os.PathLike, notebook: str, run_name: str = "") -> Recorder:
+def _solid_boxes(boxes, color, stroke: float = 0.02) -> rr.Boxes2D:
+    """Boxes drawn solid: rerun draws box outlines only, so each box is filled with concentric outlines of width
+    ``2 * stroke`` [m] (their corners round off by no more than ``stroke``)."""
+    half = np.array([b.half_extents for b in boxes], dtype=float)
+    centers = np.array([b.center for b in boxes], dtype=float)
+    rings = int(np.ceil(half.min() / (1.5 * stroke)))
+    # Ring i's outer edge lies i * 1.5 stroke inside the box: neighbouring rings overlap, leaving no gap.
+    inset = stroke + 1.5 * stroke * np.arange(rings)
+    sizes = np.maximum(half[:, None, :] - inset[None, :, None], 0.0).reshape(-1, 2)
+    return rr.Boxes2D(half_sizes=sizes, centers=np.repeat(centers, rings, axis=0), radii=[stroke],
+                      colors=[color], draw_order=_DRAW_ORDER["map"])
+
+
+def open_recording(run_dir: str | os.PathLike, notebook: str, run_name: str = "", world_map=None) -> Recorder:
     """A :class:`Recorder` for ``<run_dir>/recordings/<notebook>.rrd``.
 
-    ``run_name`` defaults to the run folder's name; the sweep runner passes ``<sweep>/<run>``.
+    ``run_name`` defaults to the run folder's name; the sweep runner passes ``<sweep>/<run>``. ``world_map``
+    (the task's :class:`lfd.maps.Map`) is logged first, so the file opens alone with its map.
     """
     run_dir = Path(run_dir)
     name = run_name or run_dir.resolve().name
-    return Recorder(run_dir / RECORDINGS_DIR / f"{notebook}.rrd", name)
+    return Recorder(run_dir / RECORDINGS_DIR / f"{notebook}.rrd", name, world_map)
 
 
 def recording_files(run_dir: str | os.PathLike) -> list[Path]:
@@ -267,23 +406,40 @@ def recording_files(run_dir: str | os.PathLike) -> list[Path]:
 
 
 def restamp(src: str | os.PathLike, dst: str | os.PathLike, run_name: str) -> Path:
-    """Copy the recording ``src`` to ``dst`` under the recording id of ``run_name`` (atomically).
+    """Copy the recording ``src`` to ``dst`` as a recording of the run ``run_name`` (atomically).
 
-    Used when a run reuses the notebooks of a shared stage (demos, preprocessing) computed under another name.
+    Used when a run reuses the notebooks of a shared stage (demos, preprocessing) computed under another name:
+    the copy gets the run's recording id, name and the layout; the data chunks are copied as they are.
     """
+    reader = _reader(Path(src))
+    chunks = [c for c in reader.stream() if not c.entity_path.startswith("/__")]
+    with Recorder(dst, run_name) as rec:
+        rec.stream.send_chunks(chunks)
+    return Path(dst)
+
+
+def _reader(path: Path):
     from rerun.chunk import RrdReader
 
-    dst = Path(dst)
-    dst.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{dst.name}.", suffix=".tmp", dir=dst.parent)
-    os.close(fd)
+    if not path.is_file():
+        raise RecordingError(f"{path}: no such recording")
     try:
-        RrdReader(src).stream().write_rrd(tmp, application_id=APPLICATION_ID, recording_id=recording_id(run_name))
-        os.replace(tmp, dst)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
-    return dst
+        reader = RrdReader(path)
+        reader.recordings()
+    except Exception as exc:  # the reader raises its own error types
+        raise RecordingError(f"{path}: not a readable rerun recording ({exc})") from None
+    return reader
+
+
+@dataclass(frozen=True)
+class ViewInfo:
+    """One view of a recording's blueprint: its class (``2D``, ``TimeSeries``, ``TextDocument``), name, origin
+    and content queries (``+ /world/map/**``, ...)."""
+
+    kind: str
+    name: str
+    origin: str
+    contents: tuple[str, ...]
 
 
 @dataclass
@@ -295,17 +451,29 @@ class RecordingContents:
     recording_ids : set of str
         Recording ids of every recording store in the files.
     application_ids : set of str
+    names : set of str
+        Recording names (the ``RecordingInfo:name`` property).
     entities : dict of str to dict of str to ndarray
         Entity path (without the leading ``/``) -> timeline name -> sorted unique times; a static entity maps
         to an empty dict. Duration timelines are in seconds.
     components : dict of str to set of str
         Entity path -> component column names (e.g. ``Points2D:positions``).
+    static : dict of str to dict of str to list
+        Entity path -> component -> the values last logged statically (one row, as Python lists).
+    views : dict of str to list of ViewInfo
+        File name -> the views of the blueprint it carries (empty if it carries none).
+    time_panel_timelines : set of str
+        Timelines the blueprints put in the time panel.
     """
 
     recording_ids: set[str] = field(default_factory=set)
     application_ids: set[str] = field(default_factory=set)
+    names: set[str] = field(default_factory=set)
     entities: dict[str, dict[str, np.ndarray]] = field(default_factory=dict)
     components: dict[str, set[str]] = field(default_factory=dict)
+    static: dict[str, dict[str, list]] = field(default_factory=dict)
+    views: dict[str, list[ViewInfo]] = field(default_factory=dict)
+    time_panel_timelines: set[str] = field(default_factory=set)
 
     def times(self, entity: str, timeline: str = TIMELINE) -> np.ndarray:
         """Times [s] at which ``entity`` was logged on ``timeline`` (empty if static or absent)."""
@@ -314,9 +482,6 @@ class RecordingContents:
 
 def read_recording(paths) -> RecordingContents:
     """Read ``.rrd`` files (a path, a list of paths, or a run folder) back with ``rerun.chunk.RrdReader``."""
-    from rerun.chunk import RrdReader
-    import pyarrow as pa
-
     if isinstance(paths, (str, os.PathLike)) and Path(paths).is_dir():
         paths = recording_files(paths)
     elif isinstance(paths, (str, os.PathLike)):
@@ -324,59 +489,196 @@ def read_recording(paths) -> RecordingContents:
     out = RecordingContents()
     for path in paths:
         path = Path(path)
-        if not path.is_file():
-            raise RecordingError(f"{path}: no such recording")
-        try:
-            reader = RrdReader(path)
-            stores = reader.recordings()
-        except Exception as exc:  # the reader raises its own error types
-            raise RecordingError(f"{path}: not a readable rerun recording ({exc})") from None
-        for store in stores:
+        reader = _reader(path)
+        for store in reader.recordings():
             out.recording_ids.add(store.recording_id)
             out.application_ids.add(store.application_id)
             for chunk in reader.stream(store=store):
-                entity = chunk.entity_path.lstrip("/")
-                if entity.startswith("__"):
-                    continue
-                batch = chunk.to_record_batch()
-                timelines = out.entities.setdefault(entity, {})
-                comps = out.components.setdefault(entity, set())
-                for name in batch.schema.names:
-                    if ":" in name:
-                        comps.add(name)
-                for timeline in chunk.timeline_names:
-                    column = batch.column(timeline)
-                    if pa.types.is_duration(column.type):
-                        values = column.cast(pa.int64()).to_numpy(zero_copy_only=False) * 1e-9
-                    else:
-                        values = column.cast(pa.int64()).to_numpy(zero_copy_only=False).astype(float)
-                    old = timelines.get(timeline, np.empty(0))
-                    timelines[timeline] = np.unique(np.concatenate([old, values]))
+                _read_chunk(chunk, out)
+        out.views[path.name] = []
+        for store in reader.blueprints():
+            out.views[path.name] += _read_blueprint(reader, store, out)
     return out
 
 
-def _viewer_command() -> list[str]:
-    exe = Path(sys.executable).with_name("rerun")
-    if exe.is_file():
-        return [str(exe)]
+def _read_chunk(chunk, out: RecordingContents) -> None:
+    import pyarrow as pa
+
+    entity = chunk.entity_path.lstrip("/")
+    batch = chunk.to_record_batch()
+    if entity == "__properties":
+        if "RecordingInfo:name" in batch.schema.names:
+            out.names.update(n for row in batch.column("RecordingInfo:name").to_pylist() if row for n in row)
+        return
+    if entity.startswith("__"):
+        return
+    timelines = out.entities.setdefault(entity, {})
+    comps = out.components.setdefault(entity, set())
+    columns = [name for name in batch.schema.names if ":" in name]
+    comps.update(columns)
+    if chunk.is_static:
+        static = out.static.setdefault(entity, {})
+        for name in columns:
+            rows = [r for r in batch.column(name).to_pylist() if r is not None]
+            if rows:
+                static[name] = rows[-1]
+    for timeline in chunk.timeline_names:
+        column = batch.column(timeline)
+        values = column.cast(pa.int64()).to_numpy(zero_copy_only=False).astype(float)
+        if pa.types.is_duration(column.type):
+            values = values * 1e-9
+        old = timelines.get(timeline, np.empty(0))
+        timelines[timeline] = np.unique(np.concatenate([old, values]))
+
+
+def _read_blueprint(reader, store, out: RecordingContents) -> list[ViewInfo]:
+    fields_of: dict[str, dict[str, list]] = {}
+    for chunk in reader.stream(store=store):
+        batch = chunk.to_record_batch()
+        comps = fields_of.setdefault(chunk.entity_path.lstrip("/"), {})
+        for name in batch.schema.names:
+            if ":" in name:
+                rows = [r for r in batch.column(name).to_pylist() if r is not None]
+                if rows:
+                    comps[name] = rows[-1]
+    out.time_panel_timelines.update(fields_of.get("time_panel", {}).get("TimePanelBlueprint:timeline", []))
+    views = []
+    for path, comps in sorted(fields_of.items()):
+        if "ViewBlueprint:class_identifier" in comps:
+            views.append(ViewInfo(kind=comps["ViewBlueprint:class_identifier"][0],
+                                  name=(comps.get("ViewBlueprint:display_name") or [""])[0],
+                                  origin=(comps.get("ViewBlueprint:space_origin") or ["/"])[0],
+                                  contents=tuple(fields_of.get(f"{path}/ViewContents", {})
+                                                 .get("ViewContents:query", []))))
+    return views
+
+
+# -- the viewer ----------------------------------------------------------------------------------------------
+
+def _viewer_executable() -> list[str]:
+    # The viewer binary itself, not the ``rerun`` entry-point script: that one runs the binary as a child of
+    # its own, which stopping the script would leave running.
+    import importlib.util
+
+    spec = importlib.util.find_spec("rerun_cli")
+    if spec is not None and spec.origin:
+        exe = Path(spec.origin).with_name("rerun.exe" if sys.platform.startswith("win") else "rerun")
+        if exe.is_file():
+            return [str(exe)]
     found = shutil.which("rerun")
-    return [found] if found else [sys.executable, "-m", "rerun"]
+    if found is None:
+        raise RecordingError("no rerun viewer found: install the project ('make venv') or rerun-sdk==0.41.0")
+    return [found]
 
 
-def view(run_dir: str | os.PathLike, *, dry_run: bool = False) -> int:
-    """Open every recording of a run folder in the rerun viewer of this environment.
+def _free_port() -> int:
+    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
 
-    They share one recording id, so the viewer shows them as one recording. With ``dry_run`` the command is
-    printed instead. Returns the viewer's exit code.
+
+def viewer_command(files, *, port: int, web_port: int | None = None) -> list[str]:
+    """The ``rerun`` command that opens ``files`` in a viewer of its own, listening on 127.0.0.1 only.
+
+    ``port`` is the viewer's own gRPC port: it must be free, since a ``rerun`` that finds a viewer on its port
+    hands the files to that one instead. With ``web_port``, it serves the web viewer there (HTTP) instead of
+    opening a window.
     """
+    cmd = _viewer_executable() + ["--bind", "127.0.0.1", "--port", str(port)]
+    if web_port is not None:
+        cmd += ["--serve-web", "--web-viewer-port", str(web_port)]
+    return cmd + [str(f) for f in files]
+
+
+def web_viewer_url(port: int, web_port: int) -> str:
+    """The address of the web viewer served by :func:`viewer_command`, connected to its data."""
+    return f"http://127.0.0.1:{web_port}/?url=" + quote(f"rerun+http://127.0.0.1:{port}/proxy", safe="")
+
+
+def _viewer_env() -> dict[str, str]:
+    # rerun logs every step at INFO, including an address of its own for the web viewer; keep its warnings.
+    return {**os.environ, "RUST_LOG": os.environ.get("RUST_LOG", "warn")}
+
+
+class WebViewer:
+    """The rerun web viewer serving a run's recordings on 127.0.0.1 (a context manager; stops it on exit).
+
+    Attributes
+    ----------
+    url : str
+        Open this in a browser on the same machine.
+    process : subprocess.Popen
+    """
+
+    def __init__(self, run_dir: str | os.PathLike, *, startup_timeout: float = 30.0):
+        files = _run_files(run_dir)
+        self.port, self.web_port = _free_port(), _free_port()
+        self.url = web_viewer_url(self.port, self.web_port)
+        self.process = subprocess.Popen(viewer_command(files, port=self.port, web_port=self.web_port),
+                                        env=_viewer_env())
+        deadline = time.monotonic() + startup_timeout
+        while not _listening(self.web_port):
+            if self.process.poll() is not None:
+                raise RecordingError(f"the rerun web viewer exited with code {self.process.returncode} "
+                                     f"before serving {run_dir}")
+            if time.monotonic() > deadline:
+                self.close()
+                raise RecordingError(f"the rerun web viewer did not serve on port {self.web_port} within "
+                                     f"{startup_timeout:g} s")
+            time.sleep(0.1)
+
+    def close(self) -> None:
+        if self.process.poll() is None:
+            self.process.terminate()
+            try:
+                self.process.wait(timeout=10)
+            except subprocess.TimeoutExpired:
+                self.process.kill()
+                self.process.wait()
+
+    def __enter__(self) -> "WebViewer":
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+
+def _listening(port: int) -> bool:
+    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
+        return s.connect_ex(("127.0.0.1", port)) == 0
+
+
+def _run_files(run_dir) -> list[Path]:
     run_dir = Path(run_dir)
     if not run_dir.is_dir():
         raise RecordingError(f"{run_dir}: no such run folder")
     files = recording_files(run_dir)
     if not files:
         raise RecordingError(f"{run_dir}: no recordings in {run_dir / RECORDINGS_DIR}")
-    cmd = _viewer_command() + [str(f) for f in files]
+    return files
+
+
+def _require_display() -> None:
+    if sys.platform.startswith("linux") and not (os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY")):
+        raise RecordingError("no display for the viewer window (DISPLAY and WAYLAND_DISPLAY are unset): run "
+                             "'lfd view RUN --web' and open the address it prints in a browser")
+
+
+def view(run_dir: str | os.PathLike, *, web: bool = False, dry_run: bool = False) -> int:
+    """Open every recording of a run folder in a rerun viewer of its own (never one already running).
+
+    They share one recording id, so the viewer shows them as one recording. The viewer listens on 127.0.0.1
+    only, on a free port. With ``web``, the web viewer is served instead and its address printed; it runs until
+    interrupted. With ``dry_run`` the command is printed instead. Returns the viewer's exit code.
+    """
+    files = _run_files(run_dir)
     if dry_run:
-        print(" ".join(cmd))
+        port = _free_port()
+        print(" ".join(viewer_command(files, port=port, web_port=_free_port() if web else None)))
         return 0
-    return subprocess.call(cmd)
+    if web:
+        with WebViewer(run_dir) as viewer:
+            print(f"lfd view: the web viewer of {run_dir} is at {viewer.url} (Ctrl-C stops it)", flush=True)
+            return viewer.process.wait()
+    _require_display()
+    return subprocess.call(viewer_command(files, port=_free_port()), env=_viewer_env())
