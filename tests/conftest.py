@@ -18,7 +18,8 @@ def lfd_kernel(tmp_path_factory):
         pass
     prefix = tmp_path_factory.mktemp("kernel")
     subprocess.run([sys.executable, "-m", "ipykernel", "install", "--prefix", str(prefix), "--name", "lfd",
-                    "--env", "OMP_NUM_THREADS", "1"], check=True, capture_output=True)
+                    "--display-name", "Python (lfd)", "--env", "OMP_NUM_THREADS", "1"], check=True,
+                   capture_output=True)
     mp = pytest.MonkeyPatch()
     mp.setenv("JUPYTER_PATH", str(prefix / "share" / "jupyter"))
     yield
