@@ -58,7 +58,7 @@ _NAMESPACE = uuid.UUID("5f0c1d2e-8a3b-4c6d-9e7f-0a1b2c3d4e5f")
 _COLORS = {
     "obstacle": (90, 90, 90), "arena": (40, 40, 40), "goal": (220, 40, 40, 150), "start": (60, 160, 60),
     "moving": (120, 60, 160), "raw": (150, 150, 150), "processed": (30, 110, 200), "gmm": (240, 140, 20),
-    "gmr": (200, 20, 120), "tube": (200, 20, 120, 110), "computed": (30, 110, 200), "recorded": (240, 140, 20),
+    "gmr": (200, 20, 120), "tube": (225, 140, 190), "computed": (30, 110, 200), "recorded": (240, 140, 20),
     "unknown": (150, 150, 150),
 }
 #: Rollout outcomes (as :class:`lfd.rollout.Rollout` names them), their colour and what the legend says.
@@ -113,8 +113,9 @@ def blueprint(active_tab: str = "Rollouts") -> rrb.Blueprint:
     """
     if active_tab not in _MAP_VIEWS:
         raise ValueError(f"active_tab must be one of {sorted(_MAP_VIEWS)}, got {active_tab!r}")
-    maps = [rrb.Spatial2DView(name=name, origin="/",
-                              contents=[f"+ {p}" for p in ["/world", "/world/map/**", *extra]])
+    # The moving box belongs with the rollouts that met it; elsewhere it would pass for a fixed obstacle.
+    maps = [rrb.Spatial2DView(name=name, origin="/", contents=[f"+ {p}" for p in ["/world", "/world/map/**", *extra]]
+                              + ([] if name == "Rollouts" else ["- /world/map/moving_obstacle"]))
             for name, extra in _MAP_VIEWS.items()]
     plots = [rrb.TimeSeriesView(name=label, origin="/",
                                 contents=[f"+ /controls/{kind}/{series}" for kind in ("computed", "recorded")],
@@ -362,8 +363,9 @@ class Recorder:
         base = f"world/rollouts/{group}/{index}"
         color = _COLORS["unknown"] if outcome is None else OUTCOMES[outcome][0]
         on_top = "rollout" if outcome in (None, "goal") else "rollout_failed"
-        # Successful paths are thin and light: a hundred of them must not hide the demonstrations or a failure.
-        path_style = ((*color, 60), 0.006) if on_top == "rollout" else ((*color, 230), 0.01)
+        # Successful paths are thin and pale (opaque: rerun darkens translucent lines): a hundred of them must not
+        # hide the demonstrations or a failure.
+        path_style = (_pale(color), 0.006) if on_top == "rollout" else (color, 0.01)
         self.stream.log(f"{base}/path", rr.LineStrips2D([poses[:, :2]], colors=[path_style[0]],
                                                         radii=[path_style[1]], draw_order=_DRAW_ORDER[on_top]),
                         static=True)
@@ -374,6 +376,11 @@ class Recorder:
         self.stream.log(f"{base}/heading", rr.Arrows2D.from_fields(colors=[color], radii=[0.012],
                                                                    draw_order=_DRAW_ORDER["heading"]), static=True)
         self._series(f"{base}/heading", t, rr.Arrows2D.columns(origins=poses[:, :2], vectors=heading))
+
+
+def _pale(color) -> tuple[int, int, int]:
+    """``color`` mixed half with white."""
+    return tuple(int(round(c + (255 - c) * 0.5)) for c in color[:3])
 
 
 def _solid_boxes(boxes, color, stroke: float = 0.02) -> rr.Boxes2D:

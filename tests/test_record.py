@@ -138,6 +138,8 @@ def _check_layout(views, where):
         # Rooted at "/" so that the transform logged on "world" applies to everything drawn.
         assert view.origin == "/" and {"+ /world", "+ /world/map/**"} <= set(view.contents), (where, view)
     assert "+ /world/demos/processed/**" in by_name["Rollouts"].contents     # demos drawn over the rollouts
+    # The moving box only where the rollouts that met it are.
+    assert all(("- /world/map/moving_obstacle" in by_name[n].contents) == (n != "Rollouts") for n in maps)
     assert "+ /world/gmm/**" in by_name["GMM"].contents and "+ /world/gmr/**" in by_name["GMR"].contents
     v, omega = by_name["v [m/s]"], by_name["\u03c9 [rad/s]"]
     assert v.kind == omega.kind == "TimeSeries"
@@ -157,6 +159,8 @@ def test_blueprint_queries_match_logged_entities(tmp_path):
     views = rec.views["04_gmr_retrieval.rrd"]
     for view in views:
         for query in view.contents:
+            if query.startswith("- "):
+                continue
             path = query.removeprefix("+ ")
             if path.endswith("/**"):
                 hit = any(e == path[:-3] or e.startswith(path[:-2]) for e in entities)
@@ -186,13 +190,17 @@ def test_rollouts_coloured_by_outcome_under_the_demos(tmp_path):
     _write_run(tmp_path / "run", "s/run")
     rec = record.read_recording(tmp_path / "run")
     base = "world/rollouts/static/demo"
+    outcomes = ["goal", "contact", "timeout", "goal"]
+    for i, outcome in enumerate(outcomes):
+        rgb = _rgb(int.from_bytes(bytes([*record.OUTCOMES[outcome][0], 255]), "big"))
+        assert _rgb(rec.static[f"{base}/{i}/pose"]["Points2D:colors"][0]) == rgb, outcome
+        assert _rgb(rec.static[f"{base}/{i}/heading"]["Arrows2D:colors"][0]) == rgb, outcome
     path_rgb = [_rgb(rec.static[f"{base}/{i}/path"]["LineStrips2D:colors"][0]) for i in range(4)]
-    assert len(set(path_rgb[:3])) == 3 and path_rgb[3] == path_rgb[0]       # goal, contact, timeout, goal
-    for i in range(4):
-        assert _rgb(rec.static[f"{base}/{i}/pose"]["Points2D:colors"][0]) == path_rgb[i]
-        assert _rgb(rec.static[f"{base}/{i}/heading"]["Arrows2D:colors"][0]) == path_rgb[i]
-    assert _rgb(rec.static[f"{base}/0/path"]["LineStrips2D:colors"][0]) == _rgb(
-        int.from_bytes(bytes([*record.OUTCOMES["goal"][0], 255]), "big"))
+    assert len(set(path_rgb[:3])) == 3 and path_rgb[3] == path_rgb[0]       # one colour per outcome
+    # A successful path is paler than its robot marker (a hundred of them stay in the background).
+    pale = [(path_rgb[0] >> s) & 255 for s in (16, 8, 0)]
+    full = record.OUTCOMES["goal"][0]
+    assert all(p >= f for p, f in zip(pale, full)) and sum(pale) > sum(full)
     # Draw order: the demonstrations above every rollout path, the failed paths above the successful ones.
     demo = rec.static["world/demos/processed/0"]["LineStrips2D:draw_order"]
     orders = [rec.static[f"{base}/{i}/path"]["LineStrips2D:draw_order"] for i in range(4)]
