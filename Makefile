@@ -8,7 +8,7 @@ JOBS   ?= 2
 SWEEP  ?= params/paper.yaml
 RUN    ?=
 
-.PHONY: reproduce test venv demos view lab clean-results
+.PHONY: reproduce test venv demos view lab screenshots clean-results
 
 venv: $(STAMP)
 
@@ -37,5 +37,11 @@ demos: $(STAMP)
 view: $(STAMP)
 	$(PY) -m lfd view $(RUN)
 
+# JupyterLab on 127.0.0.1; Jupyter refuses to run as root unless told, so say so only when root.
 lab: $(STAMP)
-	$(VENV)/bin/jupyter lab notebooks/
+	$(VENV)/bin/jupyter lab --ip=127.0.0.1 $(if $(filter 0,$(shell id -u)),--allow-root) notebooks/
+
+# PNGs of a run in the rerun web viewer and in JupyterLab (headless Chromium) under docs/screenshots/:
+#   make screenshots RUN=results/paper/task1-K6-s0     (needs Chromium: apt-get install chromium)
+screenshots: $(STAMP)
+	$(PY) docs/screenshots.py $(RUN)
