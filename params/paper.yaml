@@ -9,17 +9,10 @@ kernel: lfd              # registered by the set-up command (python -m ipykernel
 timeout: 900             # s per cell
 reuse_kernel: true       # one kernel per run; its namespace is reset between notebooks
 run_name: "{task}-K{n_components}-s{seed}"
-parameters:
-  n_demos: 10            # training demonstrations per (task, seed)
-  n_heldout: 3           # held-out demonstrations for the GMR error
-  n_samples: 100         # samples per processed demo
-  method: cv             # K selection for "auto": held-out GMR reconstruction error
-  k_min: 2
-  k_max: 12
-  n_folds: 10            # leave one demonstration out
-  n_starts: 10           # closed-loop starts in the demo region ...
-  n_wide: 10             # ... in the wider region around it ...
-  n_moving: 5            # ... and with the moving obstacle
+# Every other parameter is the pipeline's default (lfd.pipeline.DEFAULTS, the one place; the notebooks repeat
+# them literally and a test checks they agree): 10 training + 3 held-out demos, 100 samples per processed demo,
+# K by "cv" (held-out GMR error) over 2..12 with 10 folds (leave one demo out), 10 + 10 + 5 closed-loop starts
+# (demo region, wider region, moving obstacle).
 grid:
   # Runs start in this order (axis by axis, the first axis slowest): the paper's K first, whose full evaluation
   # (below) is the longest, so that no long run starts last and leaves a worker idle. Re-runs start with the
