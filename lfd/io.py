@@ -479,6 +479,8 @@ def prepare_output(path: str | os.PathLike, *, folder: bool = False) -> Path:
     if not folder and path.is_dir():
         raise OSError(errno.EISDIR, "is a folder, not a file", str(path))
     target.mkdir(parents=True, exist_ok=True)
+    if len(path.name.encode()) > os.pathconf(target, "PC_NAME_MAX"):
+        raise OSError(errno.ENAMETOOLONG, "File name too long", str(path))
     try:
         # A real write, not os.access: root passes every permission check, a read-only mount does not.
         with tempfile.TemporaryFile(dir=target):

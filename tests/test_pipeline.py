@@ -167,7 +167,7 @@ def test_cli_and_notebooks_give_the_same_numbers(tmp_path, capsys):
     from lfd.__main__ import main
 
     logging.getLogger("papermill").setLevel(logging.ERROR)
-    params = {"task": "task2", "seed": 1, "n_demos": 3, "n_heldout": 1, "n_samples": 30, "k_min": 2, "k_max": 3,
+    params = {"task": "task1", "seed": 1, "n_demos": 3, "n_heldout": 1, "n_samples": 30, "k_min": 2, "k_max": 3,
               "n_folds": 10, "n_starts": 2, "n_wide": 0, "n_moving": 0}
     cli = tmp_path / "cli"
 
@@ -175,10 +175,10 @@ def test_cli_and_notebooks_give_the_same_numbers(tmp_path, capsys):
         assert main(argv) == 0, capsys.readouterr().err
         return json.loads(capsys.readouterr().out)
 
-    demos = run(["demos", "--task", "task2", "--seed", "1", "--n", "3", "--heldout", "1", "--out", str(cli)])
+    demos = run(["demos", "--task", "task1", "--seed", "1", "--n", "3", "--heldout", "1", "--out", str(cli)])
     fit = run(["fit", "--demos", str(cli / "demos.npz"), "--out", str(cli / "model.npz"), "--seed", "1",
                "--samples", "30", "--k-min", "2", "--k-max", "3"])
-    rollout = run(["rollout", "--task", "task2", "--model", str(cli / "model.npz"), "--seed", "1", "--starts", "2",
+    rollout = run(["rollout", "--task", "task1", "--model", str(cli / "model.npz"), "--seed", "1", "--starts", "2",
                    "--regions", "demo"])
 
     nb = tmp_path / "nb"
