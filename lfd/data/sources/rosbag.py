@@ -161,17 +161,25 @@ def _check_order(path, topic: str, t: np.ndarray) -> None:
                        f"({t[i] / _NS:.9f} s after {t[i - 1] / _NS:.9f} s)")
 
 
-def _scan_minimum(msg, sector: tuple[float, float]) -> tuple[float, float]:
-    ranges = np.asarray(msg.ranges, dtype=float)
-    angles = msg.angle_min + msg.angle_increment * np.arange(len(ranges))
-    valid = (np.isfinite(ranges) & (ranges >= msg.range_min) & (ranges <= msg.range_max)
+def _scan_minima(scans: list, sector: tuple[float, float]) -> np.ndarray:
+    """Shortest valid range in the sector and its bearing (m, 2) of m LaserScans; range_max and 0 if none.
+
+    Scans of one geometry (the usual case) are stacked and reduced at once."""
+    n = {len(m.ranges) for m in scans}
+    if len(n) > 1:
+        return np.vstack([_scan_minima([m], sector) for m in scans])
+    ranges = np.stack([np.asarray(m.ranges, dtype=float) for m in scans]) if n != {0} else np.zeros((len(scans), 0))
+    head = np.array([(m.angle_min, m.angle_increment, m.range_min, m.range_max) for m in scans])
+    angles = head[:, :1] + head[:, 1:2] * np.arange(ranges.shape[1])[None, :]
+    valid = (np.isfinite(ranges) & (ranges >= head[:, 2:3]) & (ranges <= head[:, 3:4])
              & (angles >= sector[0] - 1e-6) & (angles <= sector[1] + 1e-6))
-    if not valid.any():
-        return float(msg.range_max), 0.0
-    i = int(np.argmin(np.where(valid, ranges, np.inf)))
-    if ranges[i] >= msg.range_max:
-        return float(msg.range_max), 0.0
-    return float(ranges[i]), float(angles[i])
+    masked = np.where(valid, ranges, np.inf)
+    i = masked.argmin(axis=1) if ranges.shape[1] else np.zeros(len(scans), dtype=int)
+    rows = np.arange(len(scans))
+    best = masked[rows, i] if ranges.shape[1] else np.full(len(scans), np.inf)
+    seen = best < head[:, 3]
+    return np.column_stack([np.where(seen, best, head[:, 3]),
+                            np.where(seen, angles[rows, i] if ranges.shape[1] else 0.0, 0.0)])
 
 
 def _depth_minimum(msg, path, band: tuple[float, float], fov: float, range_max: float) -> tuple[float, float]:
@@ -236,7 +244,10 @@ def _read_streams(path: Path, topics: Topics, *, sector, depth_band, depth_fov, 
         sensor_ids = {c.id for c in sensor_c}
         cmd_ids = {c.id for c in cmd_c}
         tf_ids = {c.id for c in tf_c}
-        for conn, bag_t, raw in reader.messages(connections=list(wanted.values())):
+        # no filter when every connection is wanted: rosbags then skips a per-message membership test
+        selected = [] if len(wanted) == len(reader.connections) else list(wanted.values())
+        scans = []
+        for conn, bag_t, raw in reader.messages(connections=selected):
             msg = reader.deserialize(raw, conn.msgtype)
             cid = conn.id
             if cid in odom_ids:
@@ -246,8 +257,10 @@ def _read_streams(path: Path, topics: Topics, *, sector, depth_band, depth_fov, 
                 odom_frames.add(msg.header.frame_id)
             elif cid in sensor_ids:
                 sensor_t.append(_stamp_ns(msg.header.stamp))
-                sensor.append(_depth_minimum(msg, path, depth_band, depth_fov, range_max) if topics.depth
-                              else _scan_minimum(msg, sector))
+                if topics.depth:
+                    sensor.append(_depth_minimum(msg, path, depth_band, depth_fov, range_max))
+                else:
+                    scans.append(msg)
             elif cid in cmd_ids:
                 if conn.msgtype == TWIST_STAMPED:
                     cmd_t.append(_stamp_ns(msg.header.stamp))
@@ -274,9 +287,11 @@ def _read_streams(path: Path, topics: Topics, *, sector, depth_band, depth_fov, 
                        f"{' '.join(str(exc).split()) or type(exc).__name__})") from None
     finally:
         reader.close()
+    if scans:
+        sensor = _scan_minima(scans, sector)
     for topic, t, msgs in ((topics.odom, odom_t, odom), (topics.depth or topics.scan, sensor_t, sensor),
                            (topics.cmd_vel, cmd_t, cmd)):
-        if not msgs:
+        if len(msgs) == 0:
             raise BagError(f"{path}: topic {topic!r} has no messages")
     if len(odom_frames) > 1:
         raise BagError(f"{path}: topic {topics.odom!r} mixes frames {sorted(odom_frames)}")
