@@ -126,7 +126,7 @@ def _em_rows(quick: bool) -> list[dict]:
                     warnings.simplefilter("ignore", ConvergenceWarning)
                     peer.fit(X)
 
-            a, b = _paired(lambda: ours.fit(X, demo_index), fit_peer, 1, 1, rep)
+            a, b = _paired(lambda: ours.fit(X, demo_index, time_column=0), fit_peer, 1, 1, rep)
             t_ours, t_peer = t_ours + a, t_peer + b
             it_ours.append(ours.n_iter_)
             it_peer.append(peer.n_iter_)

@@ -22,6 +22,7 @@ import numpy as np
 from threadpoolctl import ThreadpoolController
 from scipy.linalg import solve_triangular
 from scipy.special import logsumexp
+from sklearn.base import BaseEstimator, DensityMixin
 from sklearn.exceptions import ConvergenceWarning
 from sklearn.mixture import GaussianMixture
 
@@ -287,8 +288,13 @@ def _params_from_resp(X: np.ndarray, resp: np.ndarray, reg_covar: float):
     return nk / len(X), means, covs
 
 
-class GMMEstimator:
-    """EM fit of a full-covariance Gaussian mixture, scikit-learn style.
+class GMMEstimator(DensityMixin, BaseEstimator):
+    """EM fit of a full-covariance Gaussian mixture, a scikit-learn estimator.
+
+    ``get_params``/``set_params``, :func:`sklearn.base.clone`, Pipelines and ``GridSearchCV`` work as for any
+    estimator; fit data of several demonstrations with their ``demo_index`` (GridSearchCV slices it with the
+    rows: ``GridSearchCV(GMMEstimator(), {"n_components": [...]}, cv=GroupKFold(5)).fit(X, groups=demo,
+    demo_index=demo)``), and ``score`` is the mean log-likelihood per sample.
 
     Parameters
     ----------
@@ -349,18 +355,22 @@ class GMMEstimator:
         if isinstance(r, bool) or not isinstance(r, (int, np.integer)) or r < 0:
             raise GMMError(f"kbins_refine must be an integer >= 0, got {r!r}")
 
-    def fit(self, X, demo_index=None, time_column: int | None = 0, columns: Sequence[str] | None = None,
+    def fit(self, X, demo_index=None, time_column: int | str | None = None, columns: Sequence[str] | None = None,
             info: dict | None = None) -> "GMMEstimator":
         """Fit to data.
 
         Parameters
         ----------
-        X : ndarray, shape (N, D), or DataMatrix
-            A DataMatrix supplies ``demo_index``, ``columns`` and the time column (``t`` if present, else none).
+        X : ndarray (N, D), list of per-demo ndarrays (N_i, D), or DataMatrix
+            A list stacks the demos and numbers them for ``demo_index``; a DataMatrix supplies ``demo_index``,
+            ``columns`` and its time column ``t``.
         demo_index : ndarray of int, shape (N,), optional
-            Demo of every row, for the k-bins initialisation (all rows one demo when omitted).
-        time_column : int or None
-            Column holding time for k-bins; ``None`` splits each demo's rows in order.
+            Demo of every row, for the k-bins initialisation (all rows one demo when omitted). In the second
+            position, where scikit-learn passes ``y`` (None for a density).
+        time_column : int, str or None
+            Column holding time for k-bins, by index or by name in ``columns``. Never guessed: by default the
+            column named ``"t"`` when ``columns`` has one, else none, and k-bins splits each demo's rows in their
+            stored order.
         columns : sequence of str, optional
             Column names, kept in the mixture and used in error messages.
         info : dict, optional
@@ -374,11 +384,24 @@ class GMMEstimator:
         if isinstance(X, DataMatrix):
             demo_index = X.demo_index if demo_index is None else demo_index
             columns = X.columns if columns is None else columns
-            time_column = X.columns.index("t") if "t" in X.columns else None
             X = X.X
+        elif isinstance(X, (list, tuple)) and X and all(np.ndim(a) == 2 for a in X):
+            if len({np.shape(a)[1] for a in X}) > 1:
+                raise GMMError(f"per-demo arrays differ in columns: {[np.shape(a)[1] for a in X]}")
+            if demo_index is None:
+                demo_index = np.repeat(np.arange(len(X)), [len(a) for a in X])
+            X = np.vstack([np.asarray(a, dtype=float) for a in X])
         X = np.asarray(X, dtype=float)
         if X.ndim != 2 or X.shape[1] < 1:
             raise GMMError(f"data must be a 2-D array (n_samples, n_features), got shape {X.shape}")
+        if columns is not None:
+            columns = tuple(columns)
+        if time_column is None and columns is not None and "t" in columns:
+            time_column = columns.index("t")
+        elif isinstance(time_column, str):
+            if columns is None or time_column not in columns:
+                raise GMMError(f"time_column {time_column!r} is not among the columns {list(columns or [])}")
+            time_column = columns.index(time_column)
         n, d = X.shape
         if columns is not None and len(columns) != d:
             raise GMMError(f"{len(columns)} column names for {d} data columns")
@@ -433,6 +456,14 @@ class GMMEstimator:
         self.bic_ = float(-2.0 * ll.sum() + self.mixture_.n_parameters * math.log(n))
         self.mixture_.info.update(log_likelihood=self.log_likelihood_)
         return self
+
+    def score_samples(self, X) -> np.ndarray:
+        """Log-likelihood (N,) of every row under the fitted mixture."""
+        return self.mixture_.log_likelihood(X)
+
+    def score(self, X, y=None) -> float:
+        """Mean log-likelihood per row (higher is better: GridSearchCV's default scoring)."""
+        return float(np.mean(self.score_samples(X)))
 
 
 @functools.cache

@@ -7,6 +7,7 @@ the mixture: gmm <- gmr <- selection keeps the import graph one-way.
 from __future__ import annotations
 
 import math
+import warnings
 from dataclasses import dataclass, field
 from typing import Iterable, Sequence
 
@@ -77,6 +78,26 @@ class Selection:
         return out
 
 
+def _as_data_matrix(data, columns, demo_index) -> DataMatrix:
+    """A DataMatrix as is; a plain array with ``columns`` and ``demo_index``, or a list of per-demo arrays with
+    ``columns``, as one."""
+    if isinstance(data, DataMatrix):
+        return data
+    if isinstance(data, (list, tuple)) and data and all(np.ndim(a) == 2 for a in data):
+        demo_index = np.repeat(np.arange(len(data)), [len(a) for a in data]) if demo_index is None else demo_index
+        data = np.vstack([np.asarray(a, dtype=float) for a in data])
+    X = np.asarray(data, dtype=float)
+    if X.ndim != 2:
+        raise GMMError(f"data must be a DataMatrix, a 2-D array or a list of per-demo 2-D arrays, got shape "
+                       f"{X.shape}")
+    if columns is None or len(columns) != X.shape[1]:
+        raise GMMError(f"a plain array of {X.shape[1]} columns needs columns= naming each of them, got "
+                       f"{None if columns is None else list(columns)}")
+    if demo_index is None or np.shape(demo_index) != (len(X),):
+        raise GMMError(f"a plain array needs demo_index= of shape ({len(X)},) (folds hold out whole demos)")
+    return DataMatrix(X, tuple(columns), np.unique(np.asarray(demo_index), return_inverse=True)[1])
+
+
 def _folds(n_demos: int, n_folds: int | None, random_state) -> list[list[int]]:
     if n_demos < 2:
         raise GMMError(f"cross-validation over demonstrations needs at least 2 demos, got {n_demos}")
@@ -103,8 +124,8 @@ def _apply_rule(loss: np.ndarray, se: np.ndarray, k_values: np.ndarray, rule: st
 
 
 @_single_threaded
-def select_n_components(data: DataMatrix, k_values: Iterable[int], *, method: str = "cv",
-                        n_folds: int | None = None, rule: str | None = None, tolerance: float = 0.02,
+def select_n_components(data, k_values: Iterable[int], *, columns: Sequence[str] | None = None, demo_index=None,
+                        method: str = "cv", n_folds: int | None = None, rule: str | None = None, tolerance: float = 0.02,
                         inputs: Sequence[str] = ("t",), target: Sequence[str] = ("position",),
                         init: str = "kbins", reg_covar: float = 1e-6, tol: float = 1e-3, max_iter: int = 100,
                         random_state: int = 0) -> Selection:
@@ -112,8 +133,14 @@ def select_n_components(data: DataMatrix, k_values: Iterable[int], *, method: st
 
     Parameters
     ----------
-    data : DataMatrix
-        The rows of all demos; folds never split a demo.
+    data : DataMatrix, ndarray (N, D) or list of per-demo ndarrays (N_i, D)
+        The rows of all demos; folds never split a demo. A plain array needs ``columns`` and ``demo_index``, a
+        list needs ``columns`` (each array is one demo).
+    columns : sequence of str, optional
+        Names of the columns of a plain array or list; ``inputs`` and ``target`` name some of them (the time
+        column is the one named ``"t"``, never a guess).
+    demo_index : ndarray of int (N,), optional
+        Demo of every row of a plain array.
     k_values : iterable of int
         Candidate numbers of components (the pipeline's range: ``k_min .. k_max`` of :mod:`lfd.pipeline`).
     method : {"cv", "cv_loglik", "bic"}
@@ -134,7 +161,13 @@ def select_n_components(data: DataMatrix, k_values: Iterable[int], *, method: st
     Returns
     -------
     Selection
+
+    Warns
+    -----
+    UserWarning
+        When the chosen K is the smallest or the largest of ``k_values``: the best may lie outside the range.
     """
+    data = _as_data_matrix(data, columns, demo_index)
     if method not in ("cv", "cv_loglik", "bic"):
         raise GMMError(f"unknown selection method {method!r}; use 'cv', 'cv_loglik' or 'bic'")
     rule = rule or ("within" if method == "cv" else "best")
@@ -143,8 +176,12 @@ def select_n_components(data: DataMatrix, k_values: Iterable[int], *, method: st
     k_values = np.array(sorted({int(k) for k in k_values}), dtype=int)
     if k_values.size == 0 or k_values[0] < 1:
         raise GMMError(f"k_values must be integers >= 1, got {k_values.tolist()}")
-    in_idx = data.index(inputs)
-    out_idx = data.index(target)
+    try:
+        in_idx = data.index(inputs)
+        out_idx = data.index(target)
+    except (KeyError, ValueError) as exc:
+        raise GMMError(f"inputs {list(inputs)} / target {list(target)} do not name columns of the data "
+                       f"{list(data.columns)} ({exc}); pass inputs= and target=") from None
     folds = _folds(data.n_demos, n_folds, random_state)
     lengths = np.bincount(data.demo_index, minlength=data.n_demos)
     smallest_train = min(len(data.X) - lengths[f].sum() for f in folds)
@@ -178,8 +215,13 @@ def select_n_components(data: DataMatrix, k_values: Iterable[int], *, method: st
         scores, std, loss, loss_se = ll, ll_std, -ll, ll_std * se
     else:
         scores, std, loss, loss_se = bic, np.zeros(m), bic, np.zeros(m)
+    chosen = _apply_rule(loss, loss_se, k_values, rule, tolerance)
+    if len(k_values) > 1 and chosen in (k_values[0], k_values[-1]):
+        edge = "smallest" if chosen == k_values[0] else "largest"
+        warnings.warn(f"chosen K={chosen} is the {edge} of k_values {k_values[0]}..{k_values[-1]} ({method}, rule "
+                      f"{rule!r}); the best K may lie outside the range: widen it", UserWarning, stacklevel=2)
     return Selection(k_values=k_values, method=method, rule=rule, tolerance=float(tolerance), scores=scores,
-                     score_std=std, chosen=_apply_rule(loss, loss_se, k_values, rule, tolerance),
+                     score_std=std, chosen=chosen,
                      best_k=int(k_values[np.argmin(loss)]), bic=bic, heldout_loglik=ll, heldout_loglik_std=ll_std,
                      heldout_rmse=rmse, heldout_rmse_std=rmse_std, fold_loglik=fold_ll, fold_rmse=fold_rmse,
                      folds=folds, inputs=tuple(inputs), target=tuple(target))
