@@ -161,4 +161,3 @@ def path_rmse(path: np.ndarray, reference: np.ndarray, n: int = 200) -> float:
     Arc-length resampling compares shapes regardless of how fast either path was travelled.
     """
     return rmse(resample_path(path, n), resample_path(reference, n))
-
