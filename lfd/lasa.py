@@ -22,6 +22,7 @@ from lfd.data.process import process
 from lfd.data.sources import lasa as source
 from lfd.lasa_benchmark import swept_error_area
 from lfd.metrics import dtw
+from lfd.pipeline import default
 
 __all__ = ["ShapeResult", "learn_shape", "state_gmr", "benchmark", "medians"]
 
@@ -39,7 +40,8 @@ class ShapeResult:
     metrics: dict
 
 
-def learn_shape(name_or_demos, n_components: int = 8, *, n_samples: int = 200, seed: int = 0) -> ShapeResult:
+def learn_shape(name_or_demos, n_components: int = default("lasa_k"), *,
+                n_samples: int = default("lasa_samples"), seed: int = default("seed")) -> ShapeResult:
     """Fit and score one shape (a name in :data:`lfd.data.sources.lasa.SHAPES` or its RawDemos)."""
     from lfd.models.gmm import GMMEstimator
     from lfd.models.gmr import GMR
@@ -73,7 +75,8 @@ def state_gmr(result: ShapeResult, n_components: int | None = None, *, seed: int
     return GMR(est.mixture_, ["x", "y"], ["vx", "vy"])
 
 
-def benchmark(shapes=source.SHAPES, n_components: int = 8, *, n_samples: int = 200, seed: int = 0):
+def benchmark(shapes=source.SHAPES, n_components: int = default("lasa_k"), *,
+              n_samples: int = default("lasa_samples"), seed: int = default("seed")):
     """:func:`learn_shape` for every shape; returns the results by name."""
     return {name: learn_shape(name, n_components, n_samples=n_samples, seed=seed) for name in shapes}
 

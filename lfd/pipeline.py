@@ -167,6 +167,8 @@ _declare(
     Param("n_heldout", 3, int, "extra demonstrations kept for testing the GMR", low=0, high=500),
     Param("odometry_noise", None, float, "std of odometry noise [m/s, rad/s]; None: the map's value",
           low=0.0, high=1.0, nullable=True),
+    Param("source", "sim", str, "where demonstrations come from: 'sim' (the demonstrator) or a path or glob of "
+          "ROS bags or CSV files with the Turtlebot channels (lfd.data.commands.load_source)"),
 )
 
 
@@ -724,6 +726,16 @@ def rollout_command(task: str, model_path: str | os.PathLike, *, n_starts: int =
         summary["traces"] = str(traces_out)
     json.dumps(summary)  # fail here, not in the CLI, if anything is not JSON-ready
     return summary
+
+
+# ---------------------------------------------------------------------------------------------------------------
+# The LASA benchmark (notebook 07, lfd.lasa)
+
+_declare(
+    Param("lasa_shapes", "all", str, "LASA shapes: 'all' or comma-separated names (lfd.data.sources.lasa.SHAPES)"),
+    Param("lasa_k", 8, int, "K of every LASA shape's GMM on (t, x, y)", low=1, high=K_MAX),
+    Param("lasa_samples", 200, int, "samples per processed LASA demonstration", low=2, high=2000),
+)
 
 
 #: Every parameter's declared default.

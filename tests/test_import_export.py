@@ -107,3 +107,32 @@ def test_bench_import_measures_both_readers(monkeypatch):
     for r in rows:
         assert r["demos"] == 1 and r["messages"] > 500 and r["lfd_msgs_per_s"] > 0 and r["ratio"] > 0
     assert "lfd / rosbags speed" in bag_import.format_table(rows)
+
+
+def test_notebook_01_takes_a_source_of_bags(tmp_path, lfd_kernel):
+    import papermill as pm
+    from pathlib import Path
+
+    from lfd.data.commands import load_source
+    from lfd.data.sources import rosbag, sim
+    from lfd.io import load_demos
+    from lfd.maps import load_map
+
+    raw = sim.from_demos(make_demos(1, 4))
+    for i in (0, 1):
+        rosbag.write_bag(tmp_path / f"run{i}.bag", raw[2 * i:2 * i + 2], jitter=0.002, seed=i)
+    m = load_map("task1")
+    train, heldout = load_source(str(tmp_path / "run*.bag"), m, n_demos=3, n_heldout=1)
+    assert len(train) == 3 and len(heldout) == 1 and train[0].map_name == "task1"
+    assert train[0].info["path_length"] > 1.0 and train[0].info["arrival_time"] <= train[0].duration
+    with pytest.raises(Exception, match="4 demonstrations, n_demos \\+ n_heldout = 6 needed"):
+        load_source(str(tmp_path / "run*.bag"), m, n_demos=5, n_heldout=1)
+    root = Path(__file__).resolve().parent.parent
+    pm.execute_notebook(str(root / "notebooks" / "01_demonstrations.ipynb"), str(tmp_path / "01.ipynb"),
+                        parameters={"source": str(tmp_path / "run*.bag"), "n_demos": 3, "n_heldout": 1,
+                                    "run_dir": str(tmp_path / "run")},
+                        kernel_name="lfd", progress_bar=False, cwd=str(tmp_path))
+    demos, meta = load_demos(tmp_path / "run" / "demos.npz")
+    assert len(demos) == 3 and meta["task"] == "task1"
+    metrics = json.loads((tmp_path / "run" / "metrics.json").read_text())["01_demonstrations"]
+    assert metrics["n_demos"] == 3 and metrics["n_heldout"] == 1

@@ -60,7 +60,7 @@ def test_notebook_07_on_two_shapes(tmp_path, lfd_kernel):
 
     root = Path(__file__).resolve().parent.parent
     pm.execute_notebook(str(root / "notebooks" / "07_lasa.ipynb"), str(tmp_path / "07.ipynb"),
-                        parameters={"shapes": "Line,Sine", "n_components": 5, "n_samples": 60,
+                        parameters={"lasa_shapes": "Line,Sine", "lasa_k": 5, "lasa_samples": 60,
                                     "run_dir": str(tmp_path / "run")},
                         kernel_name="lfd", progress_bar=False, cwd=str(tmp_path))
     metrics = json.loads((tmp_path / "run" / "metrics.json").read_text())["07_lasa"]

@@ -17,7 +17,7 @@ import numpy as np
 from lfd.data.demos import RawDemos
 from lfd.io import LfdFileError
 
-__all__ = ["input_kind", "import_command", "export_command", "load_any_demos"]
+__all__ = ["input_kind", "import_command", "export_command", "load_any_demos", "load_source"]
 
 _BAG_SUFFIXES = (".bag", ".db3", ".mcap")
 
@@ -160,3 +160,47 @@ def export_command(source: str, out: str, *, format: str | None = None, map: str
     return {"source": str(source), "out": str(path), "format": format or ("bag" if path.suffix == ".bag" else "mcap"),
             "n_demos": len(demos), "map": m.name if m else None,
             "duration": round(float(np.sum([d.duration for d in demos])), 3)}
+
+
+def load_source(source: str, map, *, n_demos: int, n_heldout: int = 0, **import_options):
+    """Demonstrations of ``source`` (a path or glob of ROS bags or CSV files with the Turtlebot channels) for the
+    pipeline, as today's :class:`lfd.io.Demo` lists ``(train, heldout)``: the first ``n_demos`` and the
+    ``n_heldout`` after them.
+
+    ``info`` gets what the simulator's demonstrator records and the pipeline reports, computed from the data and
+    ``map``: path_length [m], min_clearance [m] (robot edge to the nearest obstacle), arrival_time [s] (first sample
+    within the map's goal tolerance, else the end) and retries 0.
+
+    Raises
+    ------
+    LfdFileError
+        Fewer demonstrations than ``n_demos + n_heldout``, or anything the importers refuse.
+    """
+    from lfd.data.sources import sim
+    from lfd.metrics import path_length
+
+    paths = _expand([source])
+    kinds = sorted({input_kind(p) for p in paths})
+    if kinds not in (["bag"], ["csv"]):
+        raise LfdFileError(f"source {source!r}: expected ROS bags or CSV files, got {', '.join(kinds)}")
+    if kinds == ["bag"]:
+        from lfd.data.sources.rosbag import read_bags
+        demos = read_bags(paths, map=map, **import_options)
+    else:
+        from lfd.data.sources.csv import read_csv
+        demos = read_csv(paths, frame="map")
+    need = n_demos + n_heldout
+    if len(demos) < need:
+        raise LfdFileError(f"source {source!r}: {len(demos)} demonstrations, n_demos + n_heldout = {need} needed")
+    out = []
+    for i, d in enumerate(list(demos)[:need]):
+        demo = sim.to_demo(d, i)
+        xy = demo.samples[:, 1:3]
+        near = np.flatnonzero(np.hypot(*(np.asarray(map.goal) - xy).T) <= map.goal_tolerance)
+        demo.info.update(path_length=path_length(xy), retries=0,
+                         min_clearance=float(np.min(map.clearance(xy)) - map.robot.radius),
+                         arrival_time=float(demo.samples[near[0], 0] if len(near) else demo.samples[-1, 0]),
+                         source=str(d.meta.get("file", source)))
+        demo.map_name = map.name
+        out.append(demo)
+    return out[:n_demos], out[n_demos:]
