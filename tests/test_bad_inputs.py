@@ -690,15 +690,10 @@ SWEEPS = [
 ]
 
 
-@pytest.mark.parametrize("name", [s[0] for s in SWEEPS])
-def test_bad_sweep_file_is_one_line(name, ctx, tmp_path):
+def assert_load_sweep_refuses(path, tmp_path, needles):
+    """load_sweep refuses the file with one line naming it and every needle, and writes no results folder."""
     from lfd.sweep import load_sweep
 
-    change, needles = {s[0]: (s[1], s[2]) for s in SWEEPS}[name]
-    data = _sweep_base()
-    change(data)
-    path = tmp_path / "sweep.yaml"
-    path.write_text(yaml.safe_dump(data))
     with pytest.raises(ValueError) as err:
         load_sweep(path, results_root=tmp_path / "results")
     message = str(err.value)
@@ -706,6 +701,16 @@ def test_bad_sweep_file_is_one_line(name, ctx, tmp_path):
     for needle in needles:
         assert needle in message, f"{needle!r} not in {message!r}"
     assert not (tmp_path / "results").exists()
+
+
+@pytest.mark.parametrize("name", [s[0] for s in SWEEPS])
+def test_bad_sweep_file_is_one_line(name, ctx, tmp_path):
+    change, needles = {s[0]: (s[1], s[2]) for s in SWEEPS}[name]
+    data = _sweep_base()
+    change(data)
+    path = tmp_path / "sweep.yaml"
+    path.write_text(yaml.safe_dump(data))
+    assert_load_sweep_refuses(path, tmp_path, needles)
 
 
 def test_the_table_has_at_least_200_probes():
@@ -738,3 +743,27 @@ def test_debug_shows_the_traceback(ctx, tmp_path):
         assert proc.returncode == 2
         assert "Traceback (most recent call last)" in proc.stderr
         assert proc.stderr.strip().splitlines()[-1].startswith("lfd fit: error: ")
+
+
+@pytest.mark.parametrize("text, needles", [
+    ("parameters: {n_demos: 4}\nparameters: {n_demos: 5}\n", ["line 2", "duplicate key 'parameters'", "line 1"]),
+    ("grid:\n  seed: [0]\n  seed: [1]\n", ["duplicate key 'seed'"]),
+])
+def test_duplicate_keys_in_a_sweep_file_are_an_error(text, needles, tmp_path):
+    """The last of two equal keys used to win silently; a sweep file is read by lfd.io.load_yaml like a map."""
+    base = yaml.safe_dump({k: v for k, v in _sweep_base().items() if k not in ("parameters", "grid")})
+    path = tmp_path / "sweep.yaml"
+    path.write_text(text + base)
+    assert_load_sweep_refuses(path, tmp_path, needles)
+
+
+def test_empty_lfd_results_is_refused_by_load_sweep_too(monkeypatch, tmp_path):
+    from lfd.sweep import load_sweep
+
+    monkeypatch.setenv("LFD_RESULTS", "")
+    monkeypatch.chdir(tmp_path)
+    path = tmp_path / "sweep.yaml"
+    path.write_text(yaml.safe_dump(_sweep_base()))
+    with pytest.raises(ValueError, match=r"sweep\.yaml: environment variable LFD_RESULTS is set but empty"):
+        load_sweep(path)
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["sweep.yaml"]

@@ -36,9 +36,9 @@ import re
 from dataclasses import dataclass, field
 from pathlib import Path
 
-import yaml
 
-from lfd.io import results_path
+from lfd.io import LfdFileError, load_yaml, results_path
+from lfd.io import results_root as results_root_folder
 from lfd.sweep import cache, provenance
 from lfd.sweep.notebooks import Cell, NotebookError, read_cells
 
@@ -386,16 +386,19 @@ def load_sweep(path: str | os.PathLike, *, results_root: str | os.PathLike | Non
     if not path.is_file():
         raise SweepError(f"{source}: no such sweep file")
     try:
-        data = yaml.safe_load(path.read_text())
-    except yaml.YAMLError as exc:
-        raise SweepError(f"{source}: not valid YAML ({str(exc).splitlines()[0]})") from None
+        data = load_yaml(path)          # the one YAML loader: a key given twice is an error, not the last one kept
+    except LfdFileError as exc:
+        raise SweepError(str(exc)) from None
     if not isinstance(data, dict):
         raise SweepError(f"{source}: must hold a mapping of fields, got {type(data).__name__}")
     unknown = sorted(set(map(str, data)) - _SWEEP_KEYS)
     if unknown:
         raise SweepError(f"{source}: field {unknown[0]!r}: unknown key (known: {', '.join(sorted(_SWEEP_KEYS))})")
 
-    root = Path(results_root or os.environ.get("LFD_RESULTS", REPO_ROOT / "results")).resolve()
+    try:
+        root = results_root_folder(results_root).resolve()
+    except ValueError as exc:            # LFD_RESULTS="" would silently mean the current folder
+        raise SweepError(f"{source}: {exc}") from None
     name = _plain_name(data.get("name", path.stem), "sweep name", source, root)
 
     nb_dir = data.get("notebooks_dir")
