@@ -227,8 +227,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.set_defaults(func=cmd_fit)
 
     p = sub.add_parser("rollout", parents=[debug], help="run a learned policy in closed loop from new starts",
-                       description="Run the time- and/or state-driven policy in pybullet from random starts "
-                                   "in the demo region and a wider one; prints a JSON summary.")
+                       description="Run the time-driven, state-driven or stable policy in pybullet from random "
+                                   "starts in the demo region and a wider one; prints a JSON summary.")
     p.add_argument("--task", required=True, help="map name or file")
     p.add_argument("--model", required=True, help="model .npz written by 'lfd fit'")
     p.add_argument("--starts", type=_value("n_starts"), default=DEFAULTS["n_starts"],

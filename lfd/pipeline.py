@@ -448,12 +448,15 @@ def retrieval_rmse(retrieval: Retrieval, demos: Sequence[Demo]) -> float:
 # ---------------------------------------------------------------------------------------------------------------
 # 5. The paper's reference check (§5.2)
 
-POLICIES = ("time", "state")
+POLICIES = ("time", "state", "stable")
+#: What ``--policy both`` runs: the paper's policy and its state-driven GMR counterpart.
+BOTH_POLICIES = ("time", "state")
 
 _declare(
     Param("reference_demo", 1, int, "which training demo is the reference (the paper uses the second)",
           low=0, high=499),
-    Param("policy", "time", str, "'time' (the paper's time-driven GMR) or 'state' (GMR on the sensed state)",
+    Param("policy", "time", str, "'time' (the paper's time-driven GMR), 'state' (GMR on the sensed state) or "
+          "'stable' (a stable dynamical system distilled from the model, modulated by the sensed obstacle)",
           choices=POLICIES),
     relations=(
         Relation(("reference_demo", "n_demos"), lambda ref, n: ref < n,
@@ -493,7 +496,7 @@ def check_model(mixture, map: Map, source: str = "the model", *, allow_other_map
 
 
 def make_policy(kind: str, mixture, map: Map, **options):
-    """The time-driven ("time") or state-driven ("state") policy of ``mixture`` on ``map``."""
+    """The time-driven ("time"), state-driven ("state") or stable ("stable") policy of ``mixture`` on ``map``."""
     from lfd.rollout import make_policy as _make
 
     return _make(kind, mixture, map, **options)
@@ -697,7 +700,7 @@ def rollout_command(task: str, model_path: str | os.PathLike, *, n_starts: int =
     from lfd.models.gmm import Mixture
     from lfd.rollout import NOISE, save_traces
 
-    kinds = POLICIES if policy == "both" else (policy,)
+    kinds = BOTH_POLICIES if policy == "both" else (policy,)
     for kind in kinds:
         check_parameters(dict(task=task, n_starts=n_starts, seed=seed, policy=kind), "rollout")
     if traces_out is not None:

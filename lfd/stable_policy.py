@@ -30,7 +30,7 @@ import numpy as np
 from lfd.control import _Policy, _unicycle
 from lfd.modulation import modulate_single
 
-__all__ = ["StablePolicy", "fit_stable_from_demos"]
+__all__ = ["StablePolicy", "fit_stable_from_demos", "stable_from_mixture"]
 
 
 class StablePolicy(_Policy):
@@ -88,6 +88,16 @@ class StablePolicy(_Policy):
             raise ValueError(f"memory must be a non-negative number of seconds, got {memory!r}")
         self.memory = float(memory)
         self.reset()
+
+    @classmethod
+    def for_map(cls, model, map, **kwargs):
+        """The policy on ``map`` from a :class:`lfd.models.stable.StableDS`, or from a time-driven
+        :class:`lfd.models.gmm.Mixture` (what ``lfd fit`` writes), distilled by :func:`stable_from_mixture`."""
+        from lfd.models.gmm import Mixture
+
+        if isinstance(model, Mixture):
+            model = stable_from_mixture(model)
+        return super().for_map(model, map, **kwargs)
 
     def reset(self, start=None) -> None:
         self.last_ = {}
@@ -167,4 +177,34 @@ def fit_stable_from_demos(demos, n_components: int = 6, *, preprocess: dict | No
     model = StableDS(n_components, **options).fit(X, V)
     model.info_ = {"n_demos": len(processed), "preprocess": processed[0].info.get("preprocess"),
                    "map_names": sorted({getattr(d, "map_name", "") for d in demos}), "inputs": "x - goal"}
+    return model
+
+
+def stable_from_mixture(mixture, n_samples: int = 200, **options):
+    """A :class:`lfd.models.stable.StableDS` distilled from a time-driven mixture over ``t``, ``velocity`` and
+    ``goal_delta`` (``lfd fit``'s default variables): the GMR retrieval of velocity and goal delta on time at
+    ``n_samples`` instants of ``[0, info["duration"]]`` is the demonstration the field is fitted to (positions
+    ``x − g = −goal delta``), with as many components as the mixture (``options`` override
+    :class:`StableDS`'s; default ``lyapunov="identity"``: SEDS, which held the robot best). Deterministic.
+
+    Raises
+    ------
+    ValueError
+        When the mixture lacks one of those variables or its time axis.
+    """
+    from lfd.models.gmr import GMR
+    from lfd.models.stable import StableDS
+
+    duration = mixture.info.get("duration")
+    try:
+        gmr = GMR(mixture, "t", ("goal_delta", "velocity"))
+    except ValueError as exc:
+        raise ValueError(f"the stable policy distils a mixture over t, velocity and goal_delta: {exc}") from None
+    if not (isinstance(duration, (int, float)) and duration > 0):
+        raise ValueError(f"the stable policy needs the mixture's time axis (info.duration), got {duration!r}")
+    mean = gmr.predict_mean(np.linspace(0.0, float(duration), int(n_samples))[:, None])
+    options = {"lyapunov": "identity", **options}
+    model = StableDS(options.pop("n_components", mixture.n_components), **options).fit(-mean[:, :2], mean[:, 2:])
+    model.info_ = {"distilled_from": "mixture", "n_samples": int(n_samples),
+                   "map_names": list(mixture.info.get("map_names") or []), "inputs": "x - goal"}
     return model

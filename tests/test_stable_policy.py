@@ -64,3 +64,32 @@ def test_sensed_wall_ahead_stops_the_approach(task1_model):
         StablePolicy(task1_model, (5.0, 3.0), safe_distance=0.0)
     with pytest.raises(ValueError, match="StableDS"):
         StablePolicy(object(), (5.0, 3.0))
+
+
+def test_a_fitted_mixture_is_distilled_into_a_stable_field_that_drives_home(tmp_path):
+    """``lfd fit``'s time-driven mixture is what ``--policy stable`` gets: the distilled field is Lyapunov-stable
+    (every constraint holds), follows the GMR path's direction, and drives the unicycle home from anywhere."""
+    from lfd import pipeline
+    from lfd.models.gmr import GMR
+    from lfd.stable_policy import stable_from_mixture
+
+    demos = make_demos(1, n_demos=4)
+    mixture = pipeline.fit_from_demos(demos, 4).mixture
+    model = stable_from_mixture(mixture, max_iter=80)
+    assert model.n_components == 4 and np.allclose(model.target_, 0.0)
+    assert min(c["slack"] for c in model.constraints().values()) >= -1e-12
+    grid = np.stack(np.meshgrid(np.linspace(-5, 5, 41), np.linspace(-5, 5, 41)), -1).reshape(-1, 2)
+    grid = grid[np.linalg.norm(grid, axis=1) > 1e-9]
+    assert np.all(model.lyapunov_derivative(grid) < 0)
+    path = GMR(mixture, "t", ("goal_delta", "velocity")).predict_mean(
+        np.linspace(0, mixture.info["duration"], 50)[:, None])
+    field = model.predict(-path[:, :2])
+    speed = np.linalg.norm(field, axis=1) * np.linalg.norm(path[:, 2:], axis=1)
+    cosine = np.sum(field * path[:, 2:], axis=1) / speed
+    assert np.median(cosine) > 0.9
+    goal = np.array(TASKS[1]["goal"])
+    policy = StablePolicy(model, goal)
+    for start in ([0.5, 4.0, 0.0], [2.5, 1.0, 1.5], [4.5, 4.5, -2.0]):
+        assert drive(policy, start)[1] is not None, start
+    with pytest.raises(ValueError, match="goal_delta"):
+        stable_from_mixture(mixture.marginal(["t", "position", "velocity"]))
