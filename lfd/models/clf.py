@@ -1,0 +1,364 @@
+"""CLF-DM (Khansari-Zadeh & Billard, RAS 2014): a learned control-Lyapunov function and the minimal run-time
+correction of an unconstrained GMR field that makes it provably reach the target.
+
+The Lyapunov function (WSAQF)
+-----------------------------
+A weighted sum of asymmetric quadratic functions of ``e = x − x*`` (target x*):
+
+    V(x) = eᵀP₀e + Σ_{l=1..L} β_l(e) s_l(e)²,   s_l(e) = eᵀP_l(e − μ_l),   β_l = 1 if s_l ≥ 0 else 0,
+
+i.e. ``V = eᵀP₀e + Σ_l max(0, s_l)²``, with symmetric ``P₀ ≻ 0`` and ``P_l ⪰ 0`` and free centres ``μ_l`` (d,).
+``max(0, s)²`` has the continuous derivative ``2 max(0, s)``, so V is C¹ with
+
+    ∇V(x) = 2P₀e + Σ_l 2 max(0, s_l) (2P_l e − P_l μ_l).
+
+What the fit must satisfy, and why it then is a Lyapunov candidate with a unique minimum at the target
+(named constraints ``p0_positive``: λ_min(P₀) > 0, and ``pl_psd_l``: λ_min(P_l) ≥ 0, both true by construction:
+``P₀ = L₀L₀ᵀ + η tr(L₀L₀ᵀ) I``, ``P_l = L_lL_lᵀ``):
+
+1. ``V(x*) = 0`` and ``V(x) ≥ eᵀP₀e ≥ λ_min(P₀)|e|² > 0`` off the target: positive definite, radially unbounded,
+   the target its unique (global) minimum.
+2. No other stationary point. Where ``s_l > 0``: ``eᵀ(2P_l e − P_l μ_l) = eᵀP_l e + s_l > 0``; so
+
+       eᵀ∇V(x) = 2eᵀP₀e + Σ_l 2 max(0, s_l)(eᵀP_l e + s_l) ≥ 2 λ_min(P₀) |e|²,
+
+   V increases strictly along every ray from the target (its sublevel sets are star-shaped about it) and
+   ``|∇V(x)| ≥ 2 λ_min(P₀) |e| > 0`` off the target: the correction below is finite everywhere.
+
+The fit (:class:`WSAQF`) only shapes V to the demonstrations: it minimises the Khansari-Zadeh & Billard objective
+over the cosines ``ψ_n = ∇V(x_n)ᵀẋ_n / (|∇V(x_n)| |ẋ_n|)``: ``ψ²`` where ψ > 0 (the demonstration climbs V), a
+small reward ``−w ψ²`` where ψ < 0. Properties 1 and 2 hold for any parameters, so they hold after fitting
+whatever the optimiser did; :meth:`WSAQF.constraints` reports both and the tests check them numerically
+(V > 0 and eᵀ∇V > 0 on grids and random points).
+
+The run-time correction (:class:`CLFDM`)
+----------------------------------------
+``f̂(x)`` is the unconstrained GMR of ẋ on x, blended near the target into the linear sink ``−λ e``:
+``f̂ = α GMR(x) − (1 − α) λ e`` with ``α = 1 − exp(−|e|² / r₀²)`` (r₀ = ``blend_radius`` times the data's RMS
+distance from the target). The demonstrations end at rest at the target, where the GMR's velocity is whatever
+the last samples left (not zero, and rough at the scale of a millimetre in LASA): a fixed integration step there
+chatters round a point instead of following the flow. Far from the data the GMR extrapolates its linear
+pieces without bound, so its speed is also capped at ``speed_cap`` times the fastest demonstrated speed (a
+continuous rescaling; the guarantee does not depend on f̂). Near the target the WSAQF is homogeneous of degree two
+(``s_l ≈ −eᵀP_lμ_l`` is linear there), so ``∇Vᵀe = 2V`` and the sink needs no correction. With
+``ρ(x) = λ V(x)`` (λ = ``rate`` [1/s])
+
+    ẋ = f̂(x) + u(x),   u = −max(0, ∇Vᵀf̂ + ρ) / |∇V|² ∇V,
+
+the smallest (Euclidean) change of f̂ with ``∇Vᵀẋ ≤ −ρ``: where the GMR already decreases V fast enough it is used
+unchanged; elsewhere only its component along ∇V is changed, to ``V̇ = −ρ``. So everywhere
+
+    V̇ = ∇Vᵀ(f̂ + u) ≤ −λ V   ⇒   V(x(t)) ≤ V(x(0)) e^{−λt},
+    |x(t) − x*|² ≤ V(x(0)) e^{−λt} / λ_min(P₀),
+
+global exponential stability of the target, and a bound on the time to come within any distance r of it:
+``t ≥ ln(V(x(0)) / (λ_min(P₀) r²)) / λ`` (:meth:`CLFDM.time_to_reach`). u is continuous (a continuous f̂ and ∇V,
+∇V ≠ 0 off the target), so solutions exist; λ trades the guaranteed rate against how much the demonstrations'
+own (GMR) motion is changed.
+"""
+from __future__ import annotations
+
+import math
+import time
+
+import numpy as np
+from scipy import optimize
+
+from lfd.models.gmm import _single_threaded
+
+__all__ = ["CLFDM", "CLFDMError", "WSAQF"]
+
+
+class CLFDMError(ValueError):
+    """Data or parameters a control-Lyapunov function cannot be fitted to."""
+
+
+def _check_pairs(X, y, target):
+    """The shared validation of :mod:`lfd.models.stable`, raising :class:`CLFDMError`."""
+    from lfd.models.stable import StableDSError, _check_data
+
+    try:
+        return _check_data(X, y, target)
+    except StableDSError as exc:
+        raise CLFDMError(str(exc)) from None
+
+
+class WSAQF:
+    """A weighted sum of asymmetric quadratic functions fitted so the demonstrations descend it.
+
+    Parameters
+    ----------
+    n_asymmetric : int
+        L, the number of asymmetric terms (0: a quadratic ``eᵀP₀e``).
+    p_floor : float
+        η: ``P₀ = L₀L₀ᵀ + η tr(L₀L₀ᵀ) I`` (λ_min(P₀) ≥ η tr(L₀L₀ᵀ) > 0).
+    reward : float
+        w of the objective (the reward for descending directions).
+    max_iter : int
+        L-BFGS iterations per start.
+    n_starts : int
+        Random starts of the (non-convex) fit besides the deterministic one; the best objective wins.
+    max_samples : int
+        The fit uses at most this many samples (evenly strided).
+    random_state : int
+
+    Attributes
+    ----------
+    target_, scale_ : the target (d,) and the RMS distance of the data from it (V is built in ``e / scale_``)
+    P0_ (d, d), P_ (L, d, d), centers_ (L, d) : in scaled coordinates
+    objective_ : the final objective; ``violations_``: the fraction of training samples with ψ > 0
+    """
+
+    def __init__(self, n_asymmetric: int = 3, *, p_floor: float = 0.02, reward: float = 1e-3, max_iter: int = 300,
+                 n_starts: int = 2, max_samples: int = 1000, random_state: int = 0):
+        self.n_asymmetric = n_asymmetric
+        self.p_floor = p_floor
+        self.reward = reward
+        self.max_iter = max_iter
+        self.n_starts = n_starts
+        self.max_samples = max_samples
+        self.random_state = random_state
+
+    def _validate_params(self) -> None:
+        for name in ("n_asymmetric", "n_starts"):
+            v = getattr(self, name)
+            if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or v < 0:
+                raise CLFDMError(f"{name} must be a non-negative integer, got {v!r}")
+        for name in ("max_iter", "max_samples"):
+            v = getattr(self, name)
+            if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or v < 1:
+                raise CLFDMError(f"{name} must be a positive integer, got {v!r}")
+        for name in ("p_floor", "reward"):
+            v = getattr(self, name)
+            if not (isinstance(v, (int, float)) and math.isfinite(v) and v >= 0):
+                raise CLFDMError(f"{name} must be a non-negative number, got {v!r}")
+        if not self.p_floor > 0:
+            raise CLFDMError("p_floor must be positive: it keeps P₀ positive definite")
+
+    # -------------------------------------------------------------- parameters <-> matrices
+    def _unpack(self, theta, d):
+        tril = np.tril_indices(d)
+        m = len(tril[0])
+        L0 = np.zeros((d, d))
+        L0[tril] = theta[:m]
+        P0 = L0 @ L0.T
+        P0 = P0 + self.p_floor * np.trace(P0) * np.eye(d)
+        P0 = P0 / np.trace(P0)                    # V's scale is free: fix it
+        rest = theta[m:].reshape(self.n_asymmetric, m + d)
+        Ls = np.zeros((self.n_asymmetric, d, d))
+        Ls[:, tril[0], tril[1]] = rest[:, :m]
+        return P0, Ls @ np.swapaxes(Ls, 1, 2), rest[:, m:]
+
+    @staticmethod
+    def _value_grad(z, P0, P, mu):
+        """V (n,) and ∇V (n, d) in scaled coordinates z (n, d)."""
+        Pz = np.einsum("lij,nj->nli", P, z)                       # (n, L, d)
+        Pmu = np.einsum("lij,lj->li", P, mu)                      # (L, d)
+        s = np.einsum("nli,ni->nl", Pz, z) - z @ Pmu.T            # (n, L)
+        sp = np.maximum(s, 0.0)
+        V = np.einsum("ni,ij,nj->n", z, P0, z) + np.sum(sp * sp, axis=1)
+        G = 2.0 * z @ P0 + 2.0 * np.einsum("nl,nli->ni", sp, 2.0 * Pz - Pmu[None])
+        return V, G
+
+    @_single_threaded
+    def fit(self, X, y, target=None) -> "WSAQF":
+        """Fit V to positions X (n, d) and velocities y (n, d)."""
+        self._validate_params()
+        X, y, target = _check_pairs(X, y, target)
+        stride = max(1, int(math.ceil(len(X) / self.max_samples)))
+        X, y = X[::stride], y[::stride]
+        e = X - target
+        scale = float(np.sqrt(np.mean(np.sum(e * e, axis=1))))
+        if not scale > 0:
+            raise CLFDMError("every sample is at the target: nothing to learn")
+        z = e / scale
+        speed = np.linalg.norm(y, axis=1)
+        keep = (np.linalg.norm(z, axis=1) > 1e-6) & (speed > 1e-9 * max(speed.max(), 1e-300))
+        if not keep.any():
+            raise CLFDMError("no sample moves: the velocities are all zero")
+        z, u = z[keep], y[keep] / speed[keep, None]
+        d = z.shape[1]
+        m = d * (d + 1) // 2
+        eye = np.eye(d)[np.tril_indices(d)]
+        w = float(self.reward)
+
+        def objective(theta):
+            P0, P, mu = self._unpack(theta, d)
+            _, G = self._value_grad(z, P0, P, mu)
+            psi = np.sum(G * u, axis=1) / np.maximum(np.linalg.norm(G, axis=1), 1e-300)
+            return float(np.mean(np.where(psi > 0, psi * psi, -w * psi * psi)))
+
+        rng = np.random.default_rng(self.random_state)
+        L = self.n_asymmetric
+        starts = []
+        for k in range(self.n_starts + 1):
+            # centres on demonstrated points (deterministic first start: evenly along the data), small P_l
+            idx = (np.linspace(0, len(z) - 1, L + 2)[1:-1].astype(int) if k == 0
+                   else rng.choice(len(z), size=L, replace=L > len(z)))
+            rest = np.hstack([np.tile(0.3 * eye, (L, 1)), z[idx]]) if L else np.empty((0, m + d))
+            starts.append(np.concatenate([eye, rest.ravel()]))
+        best = None
+        for theta0 in starts:
+            res = optimize.minimize(objective, theta0, method="L-BFGS-B",
+                                    options={"maxiter": int(self.max_iter)})
+            theta = res.x if np.all(np.isfinite(res.x)) else theta0
+            value = objective(theta)
+            if best is None or value < best[0]:
+                best = (value, theta)
+        self.objective_, theta = best
+        self.target_ = target
+        self.scale_ = scale
+        self.P0_, self.P_, self.centers_ = self._unpack(theta, d)
+        _, G = self._value_grad(z, self.P0_, self.P_, self.centers_)
+        self.violations_ = float(np.mean(np.sum(G * u, axis=1) > 0))
+        return self
+
+    # -------------------------------------------------------------- use
+    def _check_X(self, X) -> np.ndarray:
+        if not hasattr(self, "P0_"):
+            raise CLFDMError("this WSAQF is not fitted yet; call fit(X, y) first")
+        X = np.atleast_2d(np.asarray(X, dtype=float))
+        if X.ndim != 2 or X.shape[1] != self.target_.shape[0]:
+            raise CLFDMError(f"positions must have shape (n, {self.target_.shape[0]}), got {np.shape(X)}")
+        return X
+
+    def value_and_gradient(self, X) -> tuple[np.ndarray, np.ndarray]:
+        """V(x) (n,) and ∇V(x) (n, d) in the data's units (V of ``(x − x*) / scale_``)."""
+        X = self._check_X(X)
+        V, G = self._value_grad((X - self.target_) / self.scale_, self.P0_, self.P_, self.centers_)
+        return V, G / self.scale_
+
+    def __call__(self, X) -> np.ndarray:
+        return self.value_and_gradient(X)[0]
+
+    def constraints(self) -> dict[str, dict]:
+        """The conditions of the module docstring with their values (slack ≥ 0 when they hold)."""
+        p0 = float(np.linalg.eigvalsh(self.P0_)[0])
+        out = {"p0_positive": {"value": p0, "bound": 0.0, "slack": p0, "meaning": "λ_min(P₀) > 0"}}
+        for l, P in enumerate(self.P_):
+            v = float(np.linalg.eigvalsh(P)[0])
+            out[f"pl_psd_{l}"] = {"value": v, "bound": 0.0, "slack": v + 1e-12 * max(1.0, np.abs(P).max()),
+                                  "meaning": "λ_min(P_l) ≥ 0"}
+        return out
+
+
+class CLFDM:
+    """Unconstrained GMR of ẋ on x, corrected at run time by a learned control-Lyapunov function (CLF-DM).
+
+    Parameters
+    ----------
+    n_components : int
+        K of the GMM over ``[x, ẋ]`` (the unconstrained state-driven GMR).
+    n_asymmetric : int
+        L of the :class:`WSAQF`.
+    rate : float, optional
+        λ [1/s] of ``V̇ ≤ −λV``. Default: ``rate_factor`` times the data's median ``|ẋ| / |x − x*|``.
+    rate_factor : float
+    speed_cap : float
+        The GMR's speed is capped at this multiple of the fastest demonstrated speed (inf: no cap).
+    blend_radius : float
+        r₀ of the blend into the linear sink, relative to the data's RMS distance from the target (0: none).
+    wsaqf : dict, optional
+        Further :class:`WSAQF` parameters.
+    random_state : int
+
+    Attributes
+    ----------
+    gmr_ : lfd.models.gmr.GMR
+    lyapunov_ : WSAQF
+    rate_ : float
+    fit_time_ : float
+    """
+
+    def __init__(self, n_components: int = 8, *, n_asymmetric: int = 3, rate: float | None = None,
+                 rate_factor: float = 0.5, blend_radius: float = 0.05, speed_cap: float = 1.5,
+                 wsaqf: dict | None = None, random_state: int = 0):
+        self.n_components = n_components
+        self.n_asymmetric = n_asymmetric
+        self.rate = rate
+        self.rate_factor = rate_factor
+        self.blend_radius = blend_radius
+        self.speed_cap = speed_cap
+        self.wsaqf = wsaqf
+        self.random_state = random_state
+
+    def fit(self, X, y, target=None) -> "CLFDM":
+        from lfd.models.gmm import GMMEstimator
+        from lfd.models.gmr import GMR
+
+        X, y, target = _check_pairs(X, y, target)
+        k = self.n_components
+        if isinstance(k, bool) or not isinstance(k, (int, np.integer)) or k < 1:
+            raise CLFDMError(f"n_components must be a positive integer, got {k!r}")
+        if not (isinstance(self.speed_cap, (int, float)) and self.speed_cap > 0):
+            raise CLFDMError(f"speed_cap must be a positive number, got {self.speed_cap!r}")
+        if not (isinstance(self.blend_radius, (int, float)) and 0 <= self.blend_radius < math.inf):
+            raise CLFDMError(f"blend_radius must be a non-negative number, got {self.blend_radius!r}")
+        if self.rate is not None and not (isinstance(self.rate, (int, float)) and self.rate > 0
+                                          and math.isfinite(self.rate)):
+            raise CLFDMError(f"rate must be a positive number of 1/s, got {self.rate!r}")
+        t0 = time.perf_counter()
+        d = X.shape[1]
+        est = GMMEstimator(k, init="kmeans", random_state=self.random_state).fit(np.hstack([X, y]),
+                                                                              time_column=None)
+        self.gmr_ = GMR(est.mixture_, inputs=list(range(d)), outputs=list(range(d, 2 * d)))
+        self.lyapunov_ = WSAQF(self.n_asymmetric, random_state=self.random_state,
+                               **dict(self.wsaqf or {})).fit(X, y, target)
+        if self.rate is None:
+            dist, speed = np.linalg.norm(X - target, axis=1), np.linalg.norm(y, axis=1)
+            moving = (dist > 1e-9 * max(dist.max(), 1e-300)) & (speed > 0)
+            self.rate_ = float(self.rate_factor * np.median(speed[moving] / dist[moving]))
+        else:
+            self.rate_ = float(self.rate)
+        self.target_ = target
+        self.max_speed_ = float(self.speed_cap * np.linalg.norm(y, axis=1).max())
+        self.fit_time_ = time.perf_counter() - t0
+        return self
+
+    def _check_fitted(self):
+        if not hasattr(self, "lyapunov_"):
+            raise CLFDMError("this CLFDM is not fitted yet; call fit(X, y) first")
+
+    def unconstrained(self, X) -> np.ndarray:
+        """f̂(x) (n, d): the GMR velocity, speed-capped, blended into the sink ``−λ e`` near the target."""
+        self._check_fitted()
+        X = np.atleast_2d(np.asarray(X, dtype=float))
+        f = self.gmr_.predict_mean(X)
+        speed = np.linalg.norm(f, axis=1, keepdims=True)
+        f = f * np.minimum(1.0, self.max_speed_ / np.maximum(speed, 1e-300))
+        r0 = self.blend_radius * self.lyapunov_.scale_
+        if r0 > 0:
+            e = X - self.target_
+            alpha = -np.expm1(-np.sum(e * e, axis=1) / r0 ** 2)[:, None]
+            f = alpha * f - (1.0 - alpha) * self.rate_ * e
+        return f
+
+    def predict(self, X) -> np.ndarray:
+        """The corrected velocity ``f̂ + u`` (n, d) (module docstring)."""
+        self._check_fitted()
+        X = np.atleast_2d(np.asarray(X, dtype=float))
+        f = self.unconstrained(X)
+        V, G = self.lyapunov_.value_and_gradient(X)
+        excess = np.sum(G * f, axis=1) + self.rate_ * V
+        g2 = np.sum(G * G, axis=1)
+        fix = np.where(excess > 0, excess / np.where(g2 > 0, g2, 1.0), 0.0)
+        return f - fix[:, None] * G
+
+    def lyapunov_derivative(self, X) -> np.ndarray:
+        """V̇ = ∇V(x)ᵀ ẋ along the corrected flow, (n,)."""
+        _, G = self.lyapunov_.value_and_gradient(X)
+        return np.sum(G * self.predict(X), axis=1)
+
+    def rate_to_reach(self, X, radius: float, duration: float) -> float:
+        """The smallest λ [1/s] whose guarantee brings every start in X (n, d) within ``radius`` of the target in
+        ``duration`` seconds: ``max ln(V(x₀) / (λ_min(P₀) r²)) / duration``. V is convex (a sum of squares of
+        non-negative convex functions plus a quadratic), so over a box its maximum is at a corner: pass the
+        corners to cover the whole box."""
+        return float(self.time_to_reach(X, radius).max() * self.rate_ / duration)
+
+    def time_to_reach(self, X, radius: float) -> np.ndarray:
+        """The guaranteed time [s] (n,) after which a trajectory from X stays within ``radius`` of the target:
+        ``ln(V(x₀) / (λ_min(P₀) r²)) / λ`` (0 where that is negative), V and P₀ in the data's units."""
+        V = self.lyapunov_(X)
+        lam = float(np.linalg.eigvalsh(self.lyapunov_.P0_)[0]) / self.lyapunov_.scale_ ** 2
+        return np.maximum(np.log(V / (lam * radius ** 2)), 0.0) / self.rate_
