@@ -10,6 +10,8 @@ integrates from any start and (if it is a field over positions) gives the veloci
 ``gmr``        the same with the ``gmr`` package (peer);
 ``seds``       :class:`lfd.models.stable.StableDS` with V = |x|² (SEDS, T-RO 2011);
 ``lpv``        :class:`lfd.models.stable.StableDS` with a learned V = xᵀPx (P-QLF of LPV-DS);
+``clf_dm``     :class:`lfd.models.clf.CLFDM`: ``state_gmr``'s field corrected at run time by a learned
+               control-Lyapunov function (CLF-DM, RAS 2014);
 ``dmp``        ``movement_primitives``' discrete DMP imitating the mean demonstration (peer), restarted from each
                start with the goal at the target.
 
@@ -222,6 +224,25 @@ def _fit_stable(shape: Shape, lyapunov: str, n_components: int = 8, **kwargs) ->
     return _state_reproducer(model.predict, model.fit_time_, model)
 
 
+def _fit_clf_dm(shape: Shape, n_components: int = 8, *, reach_time: float | None = 2.5,
+                reach_tolerance: float = 0.01, workspace_margin: float = 0.1, **kwargs) -> Reproducer:
+    """CLF-DM; with ``reach_time`` the rate λ is raised (never lowered) so the guarantee brings every start in the
+    workspace (its corners: V is convex) and every demonstration start within 0.9 ``reach_tolerance`` of the
+    extent from the target in ``reach_time`` demonstration durations."""
+    from lfd.models.clf import CLFDM
+
+    X, V = shape.stacked()
+    model = CLFDM(n_components, **kwargs).fit(X, V, target=shape.target)
+    if reach_time is not None:
+        ext = shape.extent
+        lo, hi = X.min(axis=0) - workspace_margin * ext, X.max(axis=0) + workspace_margin * ext
+        corners = np.array(np.meshgrid(*zip(lo, hi))).reshape(X.shape[1], -1).T
+        starts = np.vstack([corners, [p[0] for p in shape.positions]])
+        needed = model.rate_to_reach(starts, 0.9 * reach_tolerance * ext, reach_time * shape.duration)
+        model.rate_ = max(model.rate_, needed)
+    return _state_reproducer(model.predict, model.fit_time_, model)
+
+
 def _fit_dmp(shape: Shape, n_weights: int = 50) -> Reproducer:
     from movement_primitives.dmp import DMP
 
@@ -266,6 +287,7 @@ METHODS: dict[str, Callable[..., Reproducer]] = {
     "gmr": _fit_gmr_package,
     "seds": lambda shape, **kw: _fit_stable(shape, "identity", **kw),
     "lpv": lambda shape, **kw: _fit_stable(shape, "learned", **kw),
+    "clf_dm": _fit_clf_dm,
     "dmp": _fit_dmp,
 }
 #: Methods that need the optional ``[bench]`` packages (``gmr``, ``movement_primitives``).
