@@ -326,8 +326,9 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("bench", parents=[debug], help="benchmarks against peers, measured in one run",
                        description="sim: demo recording wall time and real-time factor; learn: GMR and EM "
                                    "against gmr and scikit-learn; control: one policy step against the period; "
-                                   "import: bag import messages/s against reading the bag with rosbags alone.")
-    p.add_argument("what", choices=("sim", "learn", "control", "import"))
+                                   "import: bag import messages/s against reading the bag with rosbags alone; stable: SEDS and "
+                                   "CLF-DM fit time and rollout steps/s against gmr and the DMP on LASA shapes.")
+    p.add_argument("what", choices=("sim", "learn", "control", "import", "stable"))
     p.add_argument("--quick", action="store_true", help="fewer repetitions")
     p.set_defaults(func=cmd_bench)
     return parser
