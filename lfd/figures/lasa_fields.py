@@ -1,5 +1,5 @@
-"""LASA benchmark figures of lfd.lasa_benchmark: one panel per shape with the learned field's streamlines, the
-reproductions from their starts (:mod:`lfd.lasa_benchmark`)."""
+"""LASA benchmark figures of :mod:`lfd.lasa_benchmark`: one panel per shape with the learned field's streamlines,
+the demonstrations and the reproductions from their starts."""
 from __future__ import annotations
 
 import math
