@@ -30,6 +30,7 @@ from typing import Iterable, Mapping, Sequence
 
 import numpy as np
 
+from lfd.data.sources.lasa import SHAPES as LASA_SHAPES
 from lfd.io import Demo, prepare_output
 from lfd.maps import Map, MapError, load_map
 from lfd.parameters import Param, ParameterError, Relation, check
@@ -738,6 +739,20 @@ _declare(
     Param("lasa_shapes", "all", str, "LASA shapes: 'all' or comma-separated names (lfd.data.sources.lasa.SHAPES)"),
     Param("lasa_k", 8, int, "K of every LASA shape's GMM on (t, x, y)", low=1, high=K_MAX),
     Param("lasa_samples", 200, int, "samples per processed LASA demonstration", low=2, high=2000),
+)
+
+
+# ---------------------------------------------------------------------------------------------------------------
+# Notebook 08: the LASA benchmark of stable dynamical systems (lfd.lasa_benchmark)
+
+LASA_METHODS = ("time_gmr", "state_gmr", "seds", "lpv", "clf_dm", "gmr", "dmp")
+
+_declare(
+    Param("shapes", [], list, "LASA shapes of notebook 08 ([]: all 30)", choices=LASA_SHAPES),
+    Param("methods", ["time_gmr", "state_gmr", "seds", "clf_dm", "gmr", "dmp"], list,
+          "methods of the LASA benchmark (lfd.lasa_benchmark.METHODS)", choices=LASA_METHODS),
+    Param("n_random", 100, int, "random starts per LASA shape", low=0, high=10_000),
+    Param("horizon", 3.0, float, "LASA integration time / demonstration duration", low=0.1, high=100.0),
 )
 
 
