@@ -483,6 +483,17 @@ class DataMatrix:
     demo_index: np.ndarray
     variables: tuple[str, ...] = field(default_factory=tuple)
 
+    def __post_init__(self):
+        X = np.asarray(self.X)
+        if X.ndim != 2:
+            raise PreprocessError(f"DataMatrix: X must be 2-D (rows, columns), got shape {X.shape}")
+        if len(self.columns) != X.shape[1]:
+            raise PreprocessError(f"DataMatrix: {len(self.columns)} column names {list(self.columns)} for "
+                                  f"{X.shape[1]} columns")
+        if np.shape(self.demo_index) != (X.shape[0],):
+            raise PreprocessError(f"DataMatrix: demo_index must have shape ({X.shape[0]},), got "
+                                  f"{np.shape(self.demo_index)}")
+
     @property
     def n_demos(self) -> int:
         return int(self.demo_index.max()) + 1 if len(self.demo_index) else 0

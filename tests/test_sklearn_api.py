@@ -106,3 +106,12 @@ def test_main_names_at_the_top():
         assert getattr(lfd, name) is not None and name in lfd.__all__
     with pytest.raises(AttributeError):
         lfd.no_such_name
+
+
+def test_data_matrix_names_every_column():
+    from lfd.preprocess import DataMatrix, PreprocessError
+
+    with pytest.raises(PreprocessError, match=r"2 column names \['t', 'x'\] for 4 columns"):
+        DataMatrix(np.zeros((5, 4)), ("t", "x"), np.zeros(5, dtype=int))
+    with pytest.raises(PreprocessError, match=r"demo_index must have shape \(5,\)"):
+        DataMatrix(np.zeros((5, 2)), ("t", "x"), np.zeros(4, dtype=int))
