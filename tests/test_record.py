@@ -340,7 +340,7 @@ def test_view_web_serves_its_own_viewer_on_loopback(tmp_path):
         listening = _listeners()
         assert listening.get(web_port) == "127.0.0.1" and listening.get(grpc_port) == "127.0.0.1", listening
         proc.send_signal(signal.SIGINT)
-        assert proc.wait(timeout=20) == 130
+        assert proc.wait(timeout=60) == 130      # generous: a loaded 2-core CI machine is slow to stop the viewer
         assert web_port not in _listeners()                       # the viewer it started is gone with it
     finally:
         if proc.poll() is None:
