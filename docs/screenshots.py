@@ -183,8 +183,9 @@ def _wait_for_idle_kernel(base: str, token: str, path: str, timeout: float = 90)
     raise SystemExit(f"screenshots: the kernel of {path} did not become idle in JupyterLab")
 
 
-def lab_screenshots(browser: Chromium, run: Path) -> list[str]:
-    """The executed control notebook of ``run`` in JupyterLab; returns the committed notebooks it marks modified."""
+def lab_screenshots(browser: Chromium, run: Path, notebooks: Path = ROOT / "notebooks") -> list[str]:
+    """The executed control notebook of ``run`` in JupyterLab; returns the notebooks in ``notebooks`` (a folder
+    under the repository) that JupyterLab marks modified once their kernel is up."""
     port, token = _free_port(), secrets.token_hex(16)
     with tempfile.TemporaryDirectory(prefix="lfd-lab-") as workspaces:
         lab = subprocess.Popen(_lab_command(port, token, workspaces), stdout=subprocess.DEVNULL,
@@ -201,10 +202,11 @@ def lab_screenshots(browser: Chromium, run: Path) -> list[str]:
                         raise SystemExit("screenshots: JupyterLab did not start") from None
                     time.sleep(0.5)
             dirty = []
-            for nb in sorted((ROOT / "notebooks").glob("*.ipynb")):
-                browser.goto(f"{base}/lab/tree/notebooks/{nb.name}?token={token}&reset")
+            for nb in sorted(notebooks.resolve().glob("*.ipynb")):
+                rel = nb.relative_to(ROOT).as_posix()
+                browser.goto(f"{base}/lab/tree/{rel}?token={token}&reset")
                 # Once its kernel is idle, JupyterLab has applied the kernel's language_info to the notebook.
-                _wait_for_idle_kernel(base, token, f"notebooks/{nb.name}")
+                _wait_for_idle_kernel(base, token, rel)
                 time.sleep(3)
                 if browser.evaluate("!!document.querySelector('.jp-mod-dirty')"):
                     dirty.append(nb.name)
@@ -212,11 +214,16 @@ def lab_screenshots(browser: Chromium, run: Path) -> list[str]:
             browser.goto(f"{base}/lab/tree/{rel}?token={token}&reset")
             browser.wait_for("document.querySelectorAll('.jp-OutputArea-output img').length > 0", timeout=60)
             # Scroll to the control plots (the figure the paper's Fig. 12 shows).
-            browser.evaluate("""(() => {
-                const imgs = [...document.querySelectorAll('.jp-OutputArea-output img')];
-                const img = imgs[Math.min(1, imgs.length - 1)];
-                if (img) img.scrollIntoView({block: 'start'});
-            })()""")
+            # JupyterLab asks about news in a toast: answer it, so it does not cover the figure.
+            browser.evaluate("[...document.querySelectorAll('button')].find(b => b.textContent.trim() === 'No')"
+                             "?.click()")
+            for _ in range(2):          # again once the outputs above have laid themselves out
+                browser.evaluate("""(() => {
+                    const imgs = [...document.querySelectorAll('.jp-OutputArea-output img')];
+                    const img = imgs[Math.min(1, imgs.length - 1)];
+                    if (img) img.scrollIntoView({block: 'start'});
+                })()""")
+                time.sleep(2)
             write(OUT / "jupyterlab.png", browser.settled_png(at_least=3, at_most=30))
             return dirty
         finally:
@@ -231,6 +238,8 @@ def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("run", help="a complete run folder, e.g. results/paper/task1-K6-s0")
     parser.add_argument("--only", choices=("viewer", "lab"), help="take only these screenshots")
+    parser.add_argument("--notebooks", type=Path, default=ROOT / "notebooks",
+                        help="folder (inside the repository) of the notebooks to check in JupyterLab")
     args = parser.parse_args(argv)
     run = Path(args.run).resolve()
     if not (run / "recordings").is_dir() or not (run / "05_control_policy.ipynb").is_file():
@@ -252,14 +261,15 @@ def main(argv: list[str] | None = None) -> int:
     try:
         if args.only in (None, "viewer"):
             viewer_screenshots(browser, run)
-        dirty = lab_screenshots(browser, run) if args.only in (None, "lab") else []
+        dirty = lab_screenshots(browser, run, args.notebooks) if args.only in (None, "lab") else []
     finally:
         browser.close()
     if dirty:
         print(f"screenshots: JupyterLab marks these committed notebooks modified on open: {', '.join(dirty)}",
               file=sys.stderr)
         return 1
-    print("screenshots: JupyterLab opened every committed notebook without marking it modified")
+    if args.only in (None, "lab"):
+        print(f"screenshots: JupyterLab opened every notebook in {args.notebooks} without marking it modified")
     return 0
 
 
