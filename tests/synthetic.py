@@ -15,6 +15,9 @@ TASKS = {
             waypoints=[(2.5, 0.5), (3.9, 0.5), (4.6, 1.5)]),
     2: dict(goal=(5.3, 3.0), boxes=[(2.5, 3.0, 1.2, 6.0), (4.0, 4.5, 0.0, 4.8)], start=(0.5, 2.0, 2.0, 3.5),
             waypoints=[(2.1, 0.6), (3.4, 0.6), (3.5, 2.0), (3.5, 5.4), (4.25, 5.4), (4.9, 5.0)]),
+    # Task 1 after the box moved down: the gap is now at the top (the map-change scenario of incremental learning).
+    3: dict(goal=(5.0, 3.0), boxes=[(3.0, 3.5, 0.0, 5.0)], start=(0.5, 2.5, 2.0, 4.0),
+            waypoints=[(2.5, 5.5), (3.9, 5.5), (4.6, 4.5)]),
 }
 
 
@@ -35,7 +38,7 @@ def _obstacle(points: np.ndarray, theta: np.ndarray, boxes) -> tuple[np.ndarray,
 def make_demo(task: int = 1, seed: int = 0, *, rate: float = 10.0, command_rate: float = 20.0,
               idle: tuple[float, float] = (1.0, 3.0), noise: float = 0.0, speed: tuple[float, float] = (0.3, 0.45),
               jitter: float = 0.1) -> Demo:
-    """One demonstration on ``task`` (1 or 2) from a random start; everything drawn from ``default_rng(seed)``."""
+    """One demonstration on ``task`` (1, 2, or 3: task 1 with the gap at the top) from a random start; everything drawn from ``default_rng(seed)``."""
     spec = TASKS[task]
     rng = np.random.default_rng(seed)
     x0, x1, y0, y1 = spec["start"]

@@ -34,6 +34,7 @@ __all__ = [
     "GMMError",
     "Mixture",
     "GMMEstimator",
+    "SufficientStatistics",
     "kbins_responsibilities",
 ]
 
@@ -43,6 +44,193 @@ _LOG_2PI = math.log(2 * math.pi)
 
 class GMMError(ValueError):
     """Data or parameters a mixture cannot be fitted to or built from."""
+
+
+# --------------------------------------------------------------------------------------------- statistics
+#: Time bins of the summary a model keeps of its data (:func:`summarise`).
+SUMMARY_BINS = 100
+
+
+@dataclass(frozen=True)
+class SufficientStatistics:
+    """What the M-step needs of the data, and all that an incremental update keeps of the data it has seen.
+
+    Statistics of C groups of rows (components, or the cells of a summary): for responsibilities r (N, C) of data
+    X (N, D), ``counts`` N_c = sum_i r_ic, ``sums`` S_c = sum_i r_ic x_i and ``outer`` Q_c = sum_i r_ic x_i x_i^T.
+    They add over disjoint sets of rows, scale with a forgetting factor, and give the M-step of EM
+    (:meth:`m_step`) without the rows themselves. See :mod:`lfd.models.incremental`.
+
+    Attributes
+    ----------
+    counts : ndarray, shape (C,)
+        Soft row counts, >= 0 [rows; effective rows once forgetting has scaled them].
+    sums : ndarray, shape (C, D)
+        [units of the data x rows]
+    outer : ndarray, shape (C, D, D)
+        Symmetric [units of the data squared x rows].
+    """
+
+    counts: np.ndarray
+    sums: np.ndarray
+    outer: np.ndarray
+
+    def __post_init__(self):
+        counts = np.array(self.counts, dtype=float)
+        sums = np.array(self.sums, dtype=float)
+        outer = np.array(self.outer, dtype=float)
+        if counts.ndim != 1 or sums.ndim != 2 or sums.shape[0] != counts.shape[0]:
+            raise GMMError(f"statistics: counts (C,) and sums (C, D) disagree: {counts.shape} and {sums.shape}")
+        c, d = sums.shape
+        if outer.shape != (c, d, d):
+            raise GMMError(f"statistics: outer products must have shape ({c}, {d}, {d}), got {outer.shape}")
+        for name, arr in (("counts", counts), ("sums", sums), ("outer products", outer)):
+            if not np.all(np.isfinite(arr)):
+                raise GMMError(f"statistics: {name} hold non-finite values")
+        if np.any(counts < 0):
+            raise GMMError(f"statistics: negative count(s) {counts[counts < 0].tolist()}")
+        for name, arr in (("counts", counts), ("sums", sums), ("outer", outer)):
+            arr.flags.writeable = False
+            object.__setattr__(self, name, arr)
+
+    @classmethod
+    def _trusted(cls, counts, sums, outer) -> "SufficientStatistics":
+        """Build from arrays known to be valid (results of arithmetic on valid statistics), unchecked: the
+        incremental EM makes thousands of these."""
+        out = object.__new__(cls)
+        for name, arr in (("counts", counts), ("sums", sums), ("outer", outer)):
+            arr = np.asarray(arr, dtype=float)
+            arr.flags.writeable = False
+            object.__setattr__(out, name, arr)
+        return out
+
+    @classmethod
+    def from_data(cls, X, resp) -> "SufficientStatistics":
+        """Statistics of rows X (N, D) under responsibilities ``resp`` (N, C)."""
+        X = np.asarray(X, dtype=float)
+        resp = np.asarray(resp, dtype=float)
+        n, d = X.shape
+        c = resp.shape[1]
+        # One matrix product for all C outer-product sums: row i of the left factor is r_i1 x_i, ..., r_iC x_i.
+        outer = (resp[:, :, None] * X[:, None, :]).reshape(n, c * d).T @ X
+        return cls._trusted(resp.sum(axis=0), resp.T @ X, outer.reshape(c, d, d))
+
+    @classmethod
+    def of_rows(cls, X) -> "SufficientStatistics":
+        """Every row its own group: counts 1, sums x_i, outer x_i x_i^T."""
+        X = np.asarray(X, dtype=float)
+        return cls(np.ones(len(X)), X, X[:, :, None] * X[:, None, :])
+
+    @classmethod
+    def zeros(cls, n_groups: int, n_features: int) -> "SufficientStatistics":
+        return cls(np.zeros(n_groups), np.zeros((n_groups, n_features)), np.zeros((n_groups, n_features, n_features)))
+
+    @classmethod
+    def concatenate(cls, parts: Sequence["SufficientStatistics"]) -> "SufficientStatistics":
+        """The groups of all ``parts`` side by side."""
+        return cls(np.concatenate([p.counts for p in parts]), np.concatenate([p.sums for p in parts]),
+                   np.concatenate([p.outer for p in parts]))
+
+    @property
+    def n_groups(self) -> int:
+        return self.counts.shape[0]
+
+    n_components = n_groups
+
+    @property
+    def n_features(self) -> int:
+        return self.sums.shape[1]
+
+    @property
+    def total(self) -> float:
+        """Sum of the counts: the (effective) number of rows seen."""
+        return float(self.counts.sum())
+
+    @property
+    def means(self) -> np.ndarray:
+        """Mean of every group, shape (C, D) (zero for an empty group)."""
+        return self.sums / np.maximum(self.counts, 1e-300)[:, None]
+
+    def __add__(self, other: "SufficientStatistics") -> "SufficientStatistics":
+        if not isinstance(other, SufficientStatistics):
+            return NotImplemented
+        if other.sums.shape != self.sums.shape:
+            raise GMMError(f"statistics of shapes {self.sums.shape} and {other.sums.shape} cannot be added")
+        return SufficientStatistics._trusted(self.counts + other.counts, self.sums + other.sums,
+                                             self.outer + other.outer)
+
+    def scaled(self, factor: float) -> "SufficientStatistics":
+        """Every statistic times ``factor`` (a forgetting factor in (0, 1])."""
+        return SufficientStatistics._trusted(factor * self.counts, factor * self.sums, factor * self.outer)
+
+    def select(self, index) -> "SufficientStatistics":
+        """The groups ``index`` (a boolean mask or integer indices)."""
+        return SufficientStatistics._trusted(self.counts[index], self.sums[index], self.outer[index])
+
+    def weighted(self, resp) -> "SufficientStatistics":
+        """Statistics of K groups from these C groups shared out by ``resp`` (C, K)."""
+        resp = np.asarray(resp, dtype=float)
+        return SufficientStatistics._trusted(resp.T @ self.counts, resp.T @ self.sums,
+                                             np.tensordot(resp, self.outer, axes=(0, 0)))
+
+    def grouped(self, keys) -> "SufficientStatistics":
+        """Groups with equal ``keys`` (C,) summed into one, in the order of the sorted keys."""
+        if self.n_groups == 0:
+            return self
+        _, inverse = np.unique(np.asarray(keys), return_inverse=True)
+        order = np.argsort(inverse, kind="stable")
+        starts = np.flatnonzero(np.r_[True, np.diff(inverse[order]) != 0])
+        return SufficientStatistics._trusted(*(np.add.reduceat(arr[order], starts, axis=0)
+                                               for arr in (self.counts, self.sums, self.outer)))
+
+    def m_step(self, reg_covar: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Weights (C,), means (C, D) and covariances (C, D, D) maximising the expected complete-data likelihood.
+
+        The same arithmetic as scikit-learn's M-step (``10 eps`` added to every count, ``reg_covar`` to every
+        covariance diagonal): sum_i r_ic (x_i - mu_c)(x_i - mu_c)^T is expanded as
+        Q_c - S_c mu_c^T - mu_c S_c^T + N_c mu_c mu_c^T.
+        """
+        nk = self.counts + 10 * np.finfo(float).eps
+        means = self.sums / nk[:, None]
+        cross = self.sums[:, :, None] * means[:, None, :]
+        scatter = (self.outer - cross - cross.transpose(0, 2, 1)
+                   + self.counts[:, None, None] * means[:, :, None] * means[:, None, :])
+        covs = scatter / nk[:, None, None]
+        covs = 0.5 * (covs + covs.transpose(0, 2, 1))
+        diag = np.arange(self.n_features)
+        covs[:, diag, diag] += reg_covar
+        return nk / nk.sum(), means, covs
+
+
+def summarise(cells: SufficientStatistics, resp: np.ndarray, time_column: int | None, t_range,
+              n_bins: int = SUMMARY_BINS) -> SufficientStatistics:
+    """The summary a model keeps of its data: cells grouped by (time bin of their mean, most responsible
+    component) and summed.
+
+    Parameters
+    ----------
+    cells : SufficientStatistics
+        C groups of rows (single rows: :meth:`SufficientStatistics.of_rows`).
+    resp : ndarray, shape (C, K)
+        Responsibilities of the cells under the model (or their log joints: only the largest counts).
+    time_column : int or None
+        Index of ``t``; without one every cell falls in one bin.
+    t_range : (float, float)
+        Span [s] cut into ``n_bins`` equal bins; means outside it fall in the end bins.
+
+    Returns
+    -------
+    SufficientStatistics
+        At most n_bins x K cells; empty ones are left out.
+    """
+    k = resp.shape[1]
+    if time_column is None:
+        bins = np.zeros(cells.n_groups, dtype=int)
+    else:
+        lo, hi = float(t_range[0]), float(t_range[1])
+        frac = (cells.means[:, time_column] - lo) / (hi - lo if hi > lo else 1.0)
+        bins = np.clip((frac * n_bins).astype(int), 0, n_bins - 1)
+    out = cells.grouped(bins * k + resp.argmax(axis=1))
+    return out.select(out.counts > 1e-12 * max(out.total, 1e-300))
 
 
 # --------------------------------------------------------------------------------------------- Mixture
@@ -60,10 +248,17 @@ class Mixture:
         Names of the D dimensions (see :data:`lfd.preprocess.VARIABLES`); ``x0 .. x{D-1}`` when omitted.
     info : dict, optional
         JSON-serialisable metadata kept with the model (preprocessing, time horizon, selection scores).
+    statistics : SufficientStatistics, optional
+        The sufficient statistics of the data the model was fitted to (K components, D features), which
+        :meth:`GMMEstimator.partial_fit` updates with new data; ``None`` for a model that cannot be updated.
+    summary : SufficientStatistics, optional
+        A finer summary of the same data (C cells over D features, :func:`summarise`), which the incremental EM
+        revisits; ``info["summary"]`` records its time bins.
     """
 
     def __init__(self, weights, means, covariances, columns: Sequence[str] | None = None,
-                 info: dict | None = None):
+                 info: dict | None = None, statistics: SufficientStatistics | None = None,
+                 summary: SufficientStatistics | None = None):
         weights = np.array(weights, dtype=float)
         means = np.array(means, dtype=float)
         covariances = np.array(covariances, dtype=float)
@@ -98,6 +293,13 @@ class Mixture:
         self.covariances = covariances
         self.columns = columns
         self.info = dict(info or {})
+        if statistics is not None and statistics.sums.shape != (k, d):
+            raise GMMError(f"statistics are for {statistics.n_components} components x {statistics.n_features} "
+                           f"features, the mixture has {k} x {d}")
+        self.statistics = statistics
+        if summary is not None and summary.n_features != d:
+            raise GMMError(f"summary cells have {summary.n_features} features, the mixture has {d}")
+        self.summary = summary
 
     @property
     def n_components(self) -> int:
@@ -135,7 +337,7 @@ class Mixture:
         return out
 
     def marginal(self, names) -> "Mixture":
-        """The mixture over a subset of dimensions."""
+        """The mixture over a subset of dimensions (without statistics)."""
         idx = self.index(names)
         return Mixture(self.weights, self.means[:, idx], self.covariances[:, idx][:, :, idx],
                        [self.columns[i] for i in idx], self.info)
@@ -178,11 +380,18 @@ class Mixture:
         return float(-2.0 * self.log_likelihood(X).sum() + self.n_parameters * math.log(len(X)))
 
     def save(self, path: str | os.PathLike) -> os.PathLike:
-        """Write the model to ``path`` (``.npz``, schema ``lfd.mixture/1``) atomically."""
-        return atomic_write_npz(path, MIXTURE_SCHEMA,
-                                {"weights": self.weights, "means": self.means, "covariances": self.covariances,
-                                 "columns": np.array(self.columns, dtype=str)},
-                                {"info": self.info})
+        """Write the model to ``path`` (``.npz``, schema ``lfd.mixture/1``) atomically.
+
+        The sufficient statistics and the summary, when the model has them, are the optional fields
+        ``stat_counts``, ``stat_sums``, ``stat_outer`` and ``summary_counts``, ``summary_sums``,
+        ``summary_outer``; files without them (older ones) load with ``statistics=None`` and ``summary=None``.
+        """
+        arrays = {"weights": self.weights, "means": self.means, "covariances": self.covariances,
+                  "columns": np.array(self.columns, dtype=str)}
+        for prefix, stats in (("stat", self.statistics), ("summary", self.summary)):
+            if stats is not None:
+                arrays.update({f"{prefix}_{name}": getattr(stats, name) for name in _STAT_FIELDS})
+        return atomic_write_npz(path, MIXTURE_SCHEMA, arrays, {"info": self.info})
 
     @classmethod
     def load(cls, path: str | os.PathLike) -> "Mixture":
@@ -198,10 +407,32 @@ class Mixture:
         if not isinstance(info, dict):
             raise LfdFileError(f"{path}: field __meta__.info must be a JSON object, got {type(info).__name__}")
         try:
+            stats, summary = (_read_statistics(arrays, prefix, path) for prefix in ("stat", "summary"))
             return cls(arrays["weights"], arrays["means"], arrays["covariances"],
-                       [str(c) for c in np.atleast_1d(arrays["columns"])], info)
+                       [str(c) for c in np.atleast_1d(arrays["columns"])], info, stats, summary)
         except GMMError as exc:
             raise LfdFileError(f"{path}: {exc}") from None
+
+
+def _read_statistics(arrays: dict, prefix: str, path) -> SufficientStatistics | None:
+    """The optional statistics fields ``{prefix}_counts/sums/outer`` of a model file, or None."""
+    keys = [f"{prefix}_{name}" for name in _STAT_FIELDS]
+    present = [key for key in keys if key in arrays]
+    if not present:
+        return None
+    if len(present) < len(keys):
+        missing = next(key for key in keys if key not in arrays)
+        raise LfdFileError(f"{path}: missing field {missing!r} (statistics are stored in three fields)")
+    for key in keys:
+        if not np.issubdtype(arrays[key].dtype, np.number):
+            raise LfdFileError(f"{path}: field {key!r} is not numeric (dtype {arrays[key].dtype})")
+    try:
+        return SufficientStatistics(*(arrays[key] for key in keys))
+    except GMMError as exc:
+        raise LfdFileError(f"{path}: fields {prefix}_*: {exc}") from None
+
+
+_STAT_FIELDS = ("counts", "sums", "outer")
 
 
 def _check_finite(X: np.ndarray, columns: Sequence[str] | None = None) -> None:
@@ -451,7 +682,17 @@ class GMMEstimator(DensityMixin, BaseEstimator):
         self.log_likelihood_history_ = np.asarray(gm.lower_bounds_, dtype=float)
         self.n_iter_ = int(gm.n_iter_)
         self.converged_ = bool(gm.converged_)
-        ll = self.mixture_.log_likelihood(X)
+        # The statistics of the final E-step and the summary of the rows: what partial_fit builds on instead of
+        # the rows themselves.
+        lj = self.mixture_._log_joint(X)
+        ll = logsumexp(lj, axis=1)
+        resp = np.exp(lj - ll[:, None])
+        self.mixture_.statistics = SufficientStatistics.from_data(X, resp)
+        t_col = None if time_column is None else int(time_column) % d
+        t_range = [0.0, 1.0] if t_col is None else [float(X[:, t_col].min()), float(X[:, t_col].max())]
+        n_bins = SUMMARY_BINS if t_col is not None else 1
+        self.mixture_.summary = summarise(SufficientStatistics.of_rows(X), resp, t_col, t_range, n_bins)
+        self.mixture_.info["summary"] = dict(n_bins=n_bins, t_range=t_range, time_column=t_col)
         self.log_likelihood_ = float(ll.mean())
         self.bic_ = float(-2.0 * ll.sum() + self.mixture_.n_parameters * math.log(n))
         self.mixture_.info.update(log_likelihood=self.log_likelihood_)
@@ -464,6 +705,67 @@ class GMMEstimator(DensityMixin, BaseEstimator):
     def score(self, X, y=None) -> float:
         """Mean log-likelihood per row (higher is better: GridSearchCV's default scoring)."""
         return float(np.mean(self.score_samples(X)))
+
+    def partial_fit(self, X, demo_index=None, *, method: str = "em", forgetting: float = 1.0,
+                    novelty: bool = True, merge: bool = True, columns: Sequence[str] | None = None,
+                    **thresholds) -> "GMMEstimator":
+        """Update the fitted model with new data only, from its sufficient statistics (paper §6, future work i).
+
+        The first call on an estimator that has no model yet is :meth:`fit`. Otherwise the update is
+        :func:`lfd.models.incremental.update`: ``method="em"`` is incremental EM (Neal & Hinton 1998) over the
+        model's summary of its old data and the new demos, ``"direct"`` holds the old statistics fixed (Calinon &
+        Billard's direct update), ``"generative"`` refits on samples drawn from the current model plus the new
+        data (Calinon & Billard 2007). A model without statistics (a file from before they were stored) is
+        refused. No new rows leave the model untouched.
+
+        Parameters
+        ----------
+        X : ndarray, shape (N, D), or DataMatrix
+            New processed rows, on the model's columns and time axis (``t`` over ``0 .. info["duration"]``).
+        demo_index : ndarray of int, shape (N,), optional
+            Demo of every row (a DataMatrix supplies it); each demo is one block of the incremental EM and is
+            tested for novelty on its own.
+        method : {"em", "direct", "generative"}
+        forgetting : float
+            Factor in (0, 1] applied to the old statistics before the new data enter; 1 keeps everything.
+        novelty : bool
+            Add components where a new demo is poorly explained (:func:`lfd.models.incremental.novelty_test`).
+        merge : bool
+            Merge components that become redundant (:func:`lfd.models.incremental.redundant_pairs`).
+        **thresholds
+            ``novelty_alpha``, ``novelty_fraction``, ``novelty_floor``, ``merge_threshold``: see
+            :func:`lfd.models.incremental.update`.
+
+        Returns
+        -------
+        self
+            ``mixture_`` is the updated model (with its statistics); ``update_report_`` says what the update did;
+            ``log_likelihood_history_`` is the free energy after every sweep, ``n_iter_`` the sweeps,
+            ``log_likelihood_`` the mean log-likelihood of the new rows under the updated model. ``bic_`` is
+            NaN after an update: it needs all the data.
+        """
+        if not hasattr(self, "mixture_"):
+            return self.fit(X, demo_index, columns=columns)
+        from lfd.models import incremental
+
+        self._validate_params()
+        if isinstance(X, DataMatrix):
+            demo_index = X.demo_index if demo_index is None else demo_index
+            columns = X.columns if columns is None else columns
+            X = X.X
+        mixture, report = incremental.update(self.mixture_, X, demo_index, columns=columns, method=method,
+                                             forgetting=forgetting, novelty=novelty, merge=merge,
+                                             reg_covar=self.reg_covar, tol=self.tol, max_iter=int(self.max_iter),
+                                             random_state=self.random_state, **thresholds)
+        self.mixture_ = mixture
+        self.update_report_ = report
+        if report.n_rows:
+            self.log_likelihood_history_ = np.asarray(report.bound_history, dtype=float)
+            self.n_iter_ = report.n_sweeps
+            self.converged_ = report.converged
+            self.log_likelihood_ = report.log_likelihood
+            self.bic_ = float("nan")
+        return self
 
 
 @functools.cache
