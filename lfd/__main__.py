@@ -327,8 +327,9 @@ def build_parser() -> argparse.ArgumentParser:
                        description="sim: demo recording wall time and real-time factor; learn: GMR and EM "
                                    "against gmr and scikit-learn; control: one policy step against the period; "
                                    "import: bag import messages/s against reading the bag with rosbags alone; stable: SEDS and "
-                                   "CLF-DM fit time and rollout steps/s against gmr and the DMP on LASA shapes.")
-    p.add_argument("what", choices=("sim", "learn", "control", "import", "stable"))
+                                   "CLF-DM fit time and rollout steps/s against gmr and the DMP on LASA shapes; "
+                                   "incremental: one model update against a batch refit.")
+    p.add_argument("what", choices=("sim", "learn", "control", "import", "stable", "incremental"))
     p.add_argument("--quick", action="store_true", help="fewer repetitions")
     p.set_defaults(func=cmd_bench)
     return parser
