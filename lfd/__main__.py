@@ -83,7 +83,8 @@ def _positive_int(value: str) -> int:
 OPTION_LABELS = {"n_demos": "--n", "n_heldout": "--heldout", "seed": "--seed", "odometry_noise": "--odometry-noise",
                  "task": "--task", "n_components": "--components", "method": "--method", "k_min": "--k-min",
                  "k_max": "--k-max", "n_folds": "--folds", "n_samples": "--samples", "filter": "--filter",
-                 "variables": "--variables", "n_starts": "--starts", "policy": "--policy"}
+                 "variables": "--variables", "n_starts": "--starts", "policy": "--policy",
+                 "update_method": "--method", "forgetting": "--forgetting", "novelty": "--novelty", "merge": "--merge"}
 
 
 def _check_options(**values) -> None:
@@ -124,6 +125,17 @@ def cmd_rollout(args) -> int:
     summary = rollout_command(args.task, args.model, n_starts=args.starts, seed=args.seed, policy=args.policy,
                               conditions=args.conditions, regions=args.regions, traces_out=args.traces,
                               allow_other_map=args.allow_other_map)
+    print(json.dumps(summary, indent=2))
+    return 0
+
+
+def cmd_update(args) -> int:
+    from lfd.pipeline import update_command
+
+    _check_options(update_method=args.method, forgetting=args.forgetting, novelty=args.novelty, merge=args.merge,
+                   seed=args.seed)
+    summary = update_command(args.model, args.demos, args.out, update_method=args.method,
+                             forgetting=args.forgetting, novelty=args.novelty, merge=args.merge, seed=args.seed)
     print(json.dumps(summary, indent=2))
     return 0
 
@@ -225,6 +237,23 @@ def build_parser() -> argparse.ArgumentParser:
                    help=_help("variables"))
     p.add_argument("--seed", type=_value("seed"), default=DEFAULTS["seed"], help=_help("seed"))
     p.set_defaults(func=cmd_fit)
+
+    p = sub.add_parser("update", parents=[debug], help="add demonstrations to a model without the old ones",
+                       description="Preprocess new demonstrations onto the model's time base and update the model "
+                                   "from the sufficient statistics it keeps (incremental EM, or Calinon & "
+                                   "Billard's direct or generative update); writes the updated model.")
+    p.add_argument("--model", required=True, help="model .npz written by 'lfd fit' or 'lfd update'")
+    p.add_argument("--demos", required=True, help="new demonstrations: demos.npz ('lfd demos') or an 'lfd import' file")
+    p.add_argument("--out", required=True, help="updated model .npz to write")
+    p.add_argument("--method", choices=PARAMS["update_method"].choices, default=DEFAULTS["update_method"],
+                   help=_help("update_method"))
+    p.add_argument("--forgetting", type=_value("forgetting"), default=DEFAULTS["forgetting"],
+                   help=_help("forgetting"))
+    p.add_argument("--novelty", choices=PARAMS["novelty"].choices, default=DEFAULTS["novelty"],
+                   help=_help("novelty"))
+    p.add_argument("--merge", choices=PARAMS["merge"].choices, default=DEFAULTS["merge"], help=_help("merge"))
+    p.add_argument("--seed", type=_value("seed"), default=DEFAULTS["seed"], help=_help("seed"))
+    p.set_defaults(func=cmd_update)
 
     p = sub.add_parser("rollout", parents=[debug], help="run a learned policy in closed loop from new starts",
                        description="Run the time-driven, state-driven or stable policy in pybullet from random "

@@ -8,7 +8,9 @@ demonstrations can come in at the second one:
 3. :func:`fit` -- the data matrix, K chosen by cross-validation (or given), EM on all demos (``lfd fit``, 03);
 4. :func:`retrieve` -- time-driven GMR of the model (notebook 04);
 5. :func:`check_reference` -- the paper's §5.2 check on one demonstration (notebook 05);
-6. :func:`closed_loop` -- the learned policy from new starts under each condition (``lfd rollout``, 06).
+6. :func:`closed_loop` -- the learned policy from new starts under each condition (``lfd rollout``, 06);
+7. :func:`update` -- new demonstrations (:func:`preprocess_onto` the model's time base) into an existing model,
+   from its statistics alone (``lfd update``, notebook 10).
 
 Each stage's parameters are declared with :class:`lfd.parameters.Param` right above it: the default (the only
 one: the stage functions, the CLI options and the notebooks' ``parameters`` cells take it from here, and a test
@@ -41,7 +43,8 @@ __all__ = [
     "start_seed", "record_demos", "save_demo_files", "demos_metrics", "preprocess", "preprocess_metrics", "FitResult", "fit",
     "fit_from_demos", "fit_metrics", "Retrieval", "retrieve", "retrieval_rmse", "ReferenceCheck",
     "check_reference", "closed_loop_plan", "closed_loop", "closed_loop_metrics", "check_model",
-    "demos_command", "fit_command", "rollout_command",
+    "demos_command", "fit_command", "rollout_command", "UPDATE_METHODS", "UpdateResult", "preprocess_onto",
+    "update", "update_command",
 ]
 
 #: The number of components the paper reports (§5: chosen by cross-validation), per task.
@@ -233,8 +236,11 @@ _declare(
 
 
 def preprocess(demos: Sequence[Demo], *, n_samples: int = default("n_samples"),
-               filter: str = default("filter")) -> list[Demo]:
+               filter: str = default("filter"), duration: float | None = None) -> list[Demo]:
     """Filter, trim the idle ends and resample every demo onto one time axis (:func:`lfd.preprocess.preprocess_demos`).
+
+    ``duration`` [s], when given, is that time axis (an existing model's: :func:`preprocess_onto`) instead of the
+    demos' mean duration.
 
     Returns
     -------
@@ -244,7 +250,8 @@ def preprocess(demos: Sequence[Demo], *, n_samples: int = default("n_samples"),
     from lfd.preprocess import preprocess_demos
 
     check_parameters(dict(n_samples=n_samples, filter=filter), "preprocess")
-    return preprocess_demos(demos, n_samples=n_samples, filter=None if filter == "none" else filter)
+    return preprocess_demos(demos, n_samples=n_samples, filter=None if filter == "none" else filter,
+                            duration=duration)
 
 
 def preprocess_metrics(processed: Sequence[Demo]) -> dict:
@@ -616,6 +623,122 @@ def closed_loop_metrics(results: dict, policy: str, n_components: int) -> dict:
 
 
 # ---------------------------------------------------------------------------------------------------------------
+# 7. Incremental learning: new demonstrations into an existing model, without the old ones
+
+#: Update methods of :func:`lfd.models.incremental.update`.
+UPDATE_METHODS = ("em", "direct", "generative")
+ON_OFF = ("on", "off")
+
+
+def _forgetting_factors_problem(value) -> str | None:
+    if not value or not all(isinstance(v, (int, float)) and not isinstance(v, bool) and 0 < v <= 1 for v in value):
+        return "must hold numbers in (0, 1]"
+    return None
+
+
+def _shift_problem(value) -> str | None:
+    if len(value) != 2 or not all(isinstance(v, (int, float)) and not isinstance(v, bool) and abs(v) <= 100
+                                  for v in value):
+        return "must be two numbers [dx, dy] in metres"
+    return None
+
+
+_declare(
+    Param("update_method", "em", str, "incremental update: 'em' (incremental EM over the model's summary and the "
+          "new demos), 'direct' (old statistics held; Calinon & Billard) or 'generative' (refit on samples of the "
+          "model plus the new demos)", choices=UPDATE_METHODS),
+    Param("forgetting", 1.0, float, "factor on the old statistics at every update (1: keep everything)",
+          low=0.001, high=1.0),
+    Param("novelty", "on", str, "add components where new demos are poorly explained ('on' or 'off')",
+          choices=ON_OFF),
+    Param("merge", "on", str, "merge components that become redundant ('on' or 'off')", choices=ON_OFF),
+    Param("n_orders", 3, int, "orders of adding the demos compared (the first: as recorded)", low=1, high=50),
+    Param("n_new_demos", 5, int, "demonstrations recorded after the map change", low=2, high=500),
+    Param("box_shift", [0.0, -1.0], list, "map change: how far the first obstacle moves, [dx, dy] [m]",
+          check=_shift_problem, allowed_text="two numbers [dx, dy] in metres"),
+    Param("forgetting_factors", [1.0, 0.1], list, "forgetting factors compared after the map change",
+          check=_forgetting_factors_problem, allowed_text="a list of numbers in (0, 1]"),
+)
+
+
+@dataclass
+class UpdateResult:
+    """What :func:`update` produced: the updated ``mixture`` (with its statistics), the ``estimator``, the new
+    ``data`` and the ``report`` (:class:`lfd.models.incremental.UpdateReport`; None when the model was fitted)."""
+
+    mixture: object
+    estimator: object
+    data: object
+    report: object = None
+
+
+def preprocess_onto(mixture, demos: Sequence[Demo]) -> list[Demo]:
+    """:func:`preprocess` new raw demos as the model's own were (its ``info["n_samples"]`` and filter) onto its
+    time base ``info["duration"]`` -- not a new common duration."""
+    info = mixture.info
+    missing = [key for key in ("duration", "n_samples") if not info.get(key)]
+    if missing:
+        raise ParameterError(f"the model records no {' or '.join(missing)} (info), so new demonstrations cannot be "
+                             f"put on its time base; refit it with lfd fit")
+    filt = (info.get("preprocess") or {}).get("filter", default("filter"))
+    return preprocess(demos, n_samples=int(info["n_samples"]), filter="none" if filt is None else filt,
+                      duration=float(info["duration"]))
+
+
+def update(processed: Sequence[Demo], mixture=None, *, n_components: int | str = default("n_components"),
+           update_method: str = default("update_method"), forgetting: float = default("forgetting"),
+           novelty: str = default("novelty"), merge: str = default("merge"),
+           variables: Sequence[str] | None = None, seed: int = default("seed")) -> UpdateResult:
+    """Add processed demos to ``mixture`` from its statistics alone (:meth:`GMMEstimator.partial_fit`); with no
+    mixture yet, fit them with ``n_components`` (a number) instead.
+
+    Parameters
+    ----------
+    processed : sequence of Demo
+        On the model's time base (:func:`preprocess_onto`); every demo is one block of the update.
+    mixture : Mixture, optional
+        The model to update, with its statistics (``lfd fit`` keeps them).
+    variables : sequence of str, optional
+        Of a new model; an existing one keeps its own (``info["variables"]``).
+
+    Returns
+    -------
+    UpdateResult
+        ``mixture.info`` records the update (``updates``), the demos' count and their maps (``map_names``).
+    """
+    from lfd.models.gmm import GMMEstimator
+    from lfd.preprocess import build_data_matrix
+
+    processed = list(processed)
+    check_parameters(dict(update_method=update_method, forgetting=forgetting, novelty=novelty, merge=merge,
+                          seed=seed), "update")
+    if not processed:
+        raise ParameterError("update: no demonstrations to add")
+    if mixture is None:
+        if n_components == "auto":
+            raise ParameterError("update: a first model needs a number of components, not 'auto'")
+        check_parameters(dict(n_components=n_components), "update")
+        data = build_data_matrix(processed, list(variables or default("variables")))
+        info = dict(variables=list(data.variables), duration=float(processed[0].info["common_duration"]),
+                    n_demos=len(processed), n_samples=int(len(processed[0].samples)),
+                    preprocess=processed[0].info["preprocess"], map_names=sorted({d.map_name for d in processed}))
+        est = GMMEstimator(int(n_components), random_state=seed).fit(data, info=info)
+        return UpdateResult(est.mixture_, est, data)
+    model_variables = mixture.info.get("variables")
+    if not model_variables:
+        raise ParameterError("update: the model records no variables (info), so new demos cannot be laid out as "
+                             "its columns; refit it with lfd fit")
+    data = build_data_matrix(processed, list(model_variables))
+    est = GMMEstimator(mixture.n_components, reg_covar=float(mixture.info.get("reg_covar", 1e-6)),
+                       tol=float(mixture.info.get("tol", 1e-3)), random_state=seed)
+    est.mixture_ = mixture
+    est.partial_fit(data, method=update_method, forgetting=forgetting, novelty=novelty == "on", merge=merge == "on")
+    updated = est.mixture_
+    updated.info["map_names"] = sorted(set(mixture.info.get("map_names") or []) | {d.map_name for d in processed})
+    return UpdateResult(updated, est, data, est.update_report_)
+
+
+# ---------------------------------------------------------------------------------------------------------------
 # Commands: files in, files out (what the CLI runs)
 
 def demos_command(task: str, out_dir: str | os.PathLike, *, n_demos: int = default("n_demos"),
@@ -730,6 +853,52 @@ def rollout_command(task: str, model_path: str | os.PathLike, *, n_starts: int =
         summary["traces"] = str(traces_out)
     json.dumps(summary)  # fail here, not in the CLI, if anything is not JSON-ready
     return summary
+
+
+def update_command(model_path: str | os.PathLike, demos_path: str | os.PathLike, out_path: str | os.PathLike, *,
+                   update_method: str = default("update_method"), forgetting: float = default("forgetting"),
+                   novelty: str = default("novelty"), merge: str = default("merge"),
+                   seed: int = default("seed")) -> dict:
+    """``lfd update``: load a model and new demos (any of our demonstration files), put them on the model's time
+    base, :func:`update`, save the updated model to ``out_path``.
+
+    Returns
+    -------
+    dict
+        JSON-ready: ``out``, ``n_new_demos``, ``duration`` [s] and what the update did (K before and after,
+        components added and merged, per-demo novelty fractions, EM sweeps, mean log-likelihood of the new rows).
+    """
+    from lfd.data import DemoError
+    from lfd.data.commands import load_any_demos
+    from lfd.data.sources.sim import to_demos
+    from lfd.io import LfdFileError
+    from lfd.models.gmm import GMMError, Mixture
+
+    check_parameters(dict(update_method=update_method, forgetting=forgetting, novelty=novelty, merge=merge,
+                          seed=seed), "update")
+    prepare_output(out_path)
+    mixture = Mixture.load(model_path)
+    if mixture.statistics is None:
+        raise LfdFileError(f"{model_path}: the model keeps no sufficient statistics (written before models kept "
+                           f"them), so it cannot be updated; refit it with lfd fit")
+    try:
+        demos = to_demos(load_any_demos(demos_path))
+    except DemoError as exc:
+        raise LfdFileError(f"{demos_path}: {exc}") from None
+    try:
+        processed = preprocess_onto(mixture, demos)
+        result = update(processed, mixture, update_method=update_method, forgetting=forgetting, novelty=novelty,
+                        merge=merge, seed=seed)
+    except (PreprocessError, GMMError, ParameterError) as exc:
+        raise type(exc)(f"{demos_path}: {exc}") from None
+    path = result.mixture.save(out_path)
+    report = result.report
+    return {"out": str(path), "model": str(model_path), "n_new_demos": len(demos),
+            "duration": float(mixture.info["duration"]), "method": report.method, "forgetting": report.forgetting,
+            "n_components_before": report.n_components_before, "n_components": report.n_components_after,
+            "added": report.added, "merged": report.merged, "novelty_fraction": report.novelty_fraction,
+            "n_sweeps": report.n_sweeps, "converged": report.converged, "restarted": report.restarted,
+            "log_likelihood_new": report.log_likelihood}
 
 
 # ---------------------------------------------------------------------------------------------------------------

@@ -16,6 +16,7 @@ wrapped angle across the +-pi seam gives nonsense; ``obstacle_bearing`` is wrapp
 """
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field, replace
 from typing import Iterable, Sequence
 
@@ -375,7 +376,8 @@ def dtw_align(demos: Sequence[Demo], reference: int = 0, fields: Sequence[str] =
 def preprocess_demos(demos: Sequence[Demo], *, n_samples: int, filter: str | None, idle_speed: float = 0.02,
                      idle_omega: float = 0.05, pad: float = 0.0, idle_source: str = "controls",
                      filter_options: dict | None = None, time_axis: str = "mean", align: bool = False,
-                     reference: int | None = None, align_fields: Sequence[str] = ("x", "y")) -> list[Demo]:
+                     reference: int | None = None, align_fields: Sequence[str] = ("x", "y"),
+                     duration: float | None = None) -> list[Demo]:
     """Filter, trim, resample (and optionally DTW-align) demonstrations onto one common time axis.
 
     Parameters
@@ -394,6 +396,9 @@ def preprocess_demos(demos: Sequence[Demo], *, n_samples: int, filter: str | Non
     align : bool
         Warp every demo onto ``demos[reference]`` by DTW on ``align_fields`` after resampling. ``reference``
         defaults to the demo whose trimmed duration is the median one.
+    duration : float, optional
+        A given time axis ``0 .. duration`` [s] instead of ``time_axis``: an existing model's time base, which new
+        demonstrations for it must share (:func:`lfd.pipeline.preprocess_onto`).
 
     Returns
     -------
@@ -406,6 +411,9 @@ def preprocess_demos(demos: Sequence[Demo], *, n_samples: int, filter: str | Non
         raise PreprocessError("no demonstrations to preprocess")
     if time_axis not in ("mean", "normalized"):
         raise PreprocessError(f"time_axis must be 'mean' or 'normalized', got {time_axis!r}")
+    if duration is not None and not (isinstance(duration, (int, float)) and math.isfinite(duration)
+                                     and duration > 0):
+        raise PreprocessError(f"duration must be a positive number of seconds, got {duration!r}")
     opts = dict(filter_options or {})
     trimmed = []
     for k, demo in enumerate(demos):
@@ -417,13 +425,14 @@ def preprocess_demos(demos: Sequence[Demo], *, n_samples: int, filter: str | Non
                              idle_source, index=k)
         trimmed.append(trim_idle(filtered, window=window, index=k))
     durations = np.array([d.duration for d in trimmed])
-    common = float(durations.mean()) if time_axis == "mean" else 1.0
+    common = float(duration) if duration is not None else float(durations.mean()) if time_axis == "mean" else 1.0
     out = []
     for k, demo in enumerate(trimmed):
         r = resample(demo, n_samples, duration=common, index=k)
         r.info.update(duration=float(durations[k]), common_duration=common,
                       preprocess=dict(n_samples=int(n_samples), idle_speed=idle_speed, idle_omega=idle_omega,
-                                      pad=pad, idle_source=idle_source, filter=filter, time_axis=time_axis,
+                                      pad=pad, idle_source=idle_source, filter=filter,
+                                      time_axis=time_axis if duration is None else "given",
                                       align=bool(align)))
         out.append(r)
     if align:

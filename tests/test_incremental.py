@@ -351,3 +351,103 @@ def test_partial_fit_first_call_fits(task1):
     est.partial_fit(train.subset([1, 2]))
     assert est.update_report_.n_demos == 2 and np.isnan(est.bic_)
     assert est.mixture_.statistics.total == pytest.approx(3 * N_SAMPLES)
+
+
+# --------------------------------------------------------------------------------------------- pipeline, CLI
+@pytest.fixture(scope="module")
+def fitted(tmp_path_factory):
+    """A model file fitted by ``lfd fit`` on five task-1 demos, and files of new demos."""
+    from lfd.io import save_demos
+    from lfd.pipeline import fit_command
+
+    folder = tmp_path_factory.mktemp("update")
+    old = save_demos(folder / "old.npz", make_demos(1, n_demos=5, seed=60, noise=0.002))
+    new = save_demos(folder / "new.npz", make_demos(1, n_demos=2, seed=70, noise=0.002))
+    moved = save_demos(folder / "moved.npz", make_demos(3, n_demos=2, seed=80, noise=0.002))
+    fit_command(old, folder / "model.npz", n_components=3, n_folds=2, n_samples=N_SAMPLES)
+    return folder, folder / "model.npz", new, moved
+
+
+def test_new_demos_are_preprocessed_onto_the_models_time_base(fitted):
+    from lfd import pipeline
+
+    _, model_path, new, _ = fitted
+    model = Mixture.load(model_path)
+    demos = make_demos(1, n_demos=2, seed=70, noise=0.002)
+    processed = pipeline.preprocess_onto(model, demos)
+    own = pipeline.preprocess(demos, n_samples=N_SAMPLES)           # what a fit of them alone would use
+    for p in processed:
+        assert p["t"][0] == 0.0 and p["t"][-1] == pytest.approx(model.info["duration"], rel=1e-12)
+        assert len(p["t"]) == model.info["n_samples"] == N_SAMPLES
+    assert abs(own[0].info["common_duration"] - model.info["duration"]) > 0.01   # so the choice matters
+    # Resampled over each demo's own trimmed span, only the time axis differs from the demos' own processing.
+    np.testing.assert_allclose(processed[0].samples[:, 1:], own[0].samples[:, 1:], atol=1e-12)
+    bare = Mixture(model.weights, model.means, model.covariances, model.columns, {"variables": ["t"]})
+    with pytest.raises(ValueError, match="records no duration or n_samples"):
+        pipeline.preprocess_onto(bare, demos)
+
+
+def test_update_command_adds_demos_to_the_model_file(fitted, tmp_path):
+    from lfd.pipeline import update_command
+
+    _, model_path, new, moved = fitted
+    model = Mixture.load(model_path)
+    summary = update_command(model_path, new, tmp_path / "m2.npz", forgetting=0.5)
+    m2 = Mixture.load(summary["out"])
+    assert summary["n_new_demos"] == 2 and summary["added"] == 0 and m2.n_components == model.n_components
+    assert m2.statistics.total == pytest.approx(0.5 * model.statistics.total + 2 * N_SAMPLES)
+    assert m2.info["n_demos"] == 7 and m2.info["updates"][-1]["forgetting"] == 0.5
+    assert m2.info["duration"] == model.info["duration"]
+    summary = update_command(summary["out"], moved, tmp_path / "m3.npz")
+    m3 = Mixture.load(summary["out"])
+    assert summary["added"] >= 1 and m3.n_components == model.n_components + summary["added"] - summary["merged"]
+    assert m3.info["map_names"] == ["task1", "task3"] and len(m3.info["updates"]) == 2
+
+
+def test_lfd_update_bad_input_is_one_line_and_writes_nothing(fitted, tmp_path, capsys):
+    from lfd.__main__ import main
+    from lfd.data import RawDemos
+    from lfd.data.sources import sim
+    from lfd.io import load_demos
+
+    folder, model_path, new, _ = fitted
+    model = Mixture.load(model_path)
+    old_file = Mixture(model.weights, model.means, model.covariances, model.columns, model.info).save(
+        tmp_path / "old_model.npz")
+    raw = sim.from_demos(load_demos(new)[0])
+    d = raw[0]
+    in_mm = RawDemos([d.replace(units=tuple("mm" if n == "x" else u for n, u in zip(d.names, d.units)))],
+                     raw.meta).save(tmp_path / "mm.npz")
+    renamed = RawDemos([d.replace(names=tuple("px" if n == "x" else n for n in d.names))], raw.meta).save(
+        tmp_path / "px.npz")
+    out = tmp_path / "out.npz"
+    cases = [(["--model", old_file, "--demos", new], "the model keeps no sufficient statistics"),
+             (["--model", model_path, "--demos", in_mm], "channel 'x' is in 'mm', the Turtlebot layout wants 'm'"),
+             (["--model", model_path, "--demos", renamed], "has no channel 'x' of the Turtlebot layout"),
+             (["--model", model_path, "--demos", new, "--forgetting", "0"], "--forgetting: 0.0 is below the minimum"),
+             (["--model", model_path, "--demos", new, "--method", "online"], "invalid choice: 'online'"),
+             (["--model", tmp_path / "none.npz", "--demos", new], "none.npz: no such file")]
+    for argv, needle in cases:
+        code = main(["update", *map(str, argv), "--out", str(out)])
+        err = capsys.readouterr().err.strip().splitlines()
+        assert code == 2 and len(err) == 1 and err[0].startswith("lfd update: error: "), err
+        assert needle in err[0], err[0]
+        assert not out.exists() and not list(tmp_path.glob(".out.npz*"))
+    assert main(["update", "--model", str(model_path), "--demos", str(new), "--out", str(out)]) == 0
+    assert Mixture.load(out).statistics is not None
+
+
+def test_moved_box_map_change():
+    from lfd.incremental_study import moved_box
+    from lfd.maps import MapError, load_map
+
+    task1 = load_map("task1")
+    moved = moved_box(task1, [0.0, -1.0])
+    assert moved.name == "task1_moved" and moved.boxes[0].ymin == 0.0 and moved.boxes[0].ymax == 5.0
+    assert moved.boxes[0].xmin == task1.boxes[0].xmin and task1.boxes[0].ymin == 1.0     # the original stays
+    with pytest.raises(MapError, match="no obstacle 3 to move"):
+        moved_box(task1, [0.0, -1.0], index=3)
+    with pytest.raises(MapError, match="overlaps the start region"):
+        moved_box(task1, [-1.5, 0.0])
+    with pytest.raises(MapError, match="covers the goal"):
+        moved_box(task1, [1.7, -1.0])

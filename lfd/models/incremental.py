@@ -162,7 +162,8 @@ class _Gaussians:
         return np.log(np.maximum(self.weights, 1e-300))
 
     def mahalanobis(self, X: np.ndarray) -> np.ndarray:
-        """Squared Mahalanobis distances (x_i - mu_k)^T Sigma_k^{-1} (x_i - mu_k), shape (n, K), as |L^{-1} (x - mu)|^2."""
+        """Squared Mahalanobis distances (x_i - mu_k)^T Sigma_k^{-1} (x_i - mu_k), shape (n, K), computed as
+        |L^{-1} (x - mu)|^2."""
         z = (X[None, :, :] - self.means[:, None, :]) @ self.inv_chol.transpose(0, 2, 1)   # (K, n, D)
         return np.einsum("knd,knd->nk", z, z)
 
