@@ -25,7 +25,8 @@ import numpy as np
 from lfd import pipeline
 from lfd.maps import Box, Map, MapError
 
-__all__ = ["moved_box", "heldout_scores", "Growth", "grow", "MapChange", "map_change", "success_rate"]
+__all__ = ["moved_box", "heldout_scores", "Growth", "grow", "MapChange", "map_change", "success_rate",
+           "forgetting_key"]
 
 
 def moved_box(map: Map, shift: Sequence[float], index: int = 0, name: str | None = None) -> Map:
@@ -229,12 +230,19 @@ class MapChange:
                "old_model_success_new": float(self.success_new[self.forgetting[0]][0]),
                "old_model_success_old": float(self.success_old[self.forgetting[0]][0])}
         for lam in self.forgetting:
-            key = f"{lam:g}"
+            key = forgetting_key(lam)
             out[f"success_new_{key}"] = self.success_new[lam].tolist()
             out[f"success_old_{key}"] = self.success_old[lam].tolist()
+            out[f"final_success_new_{key}"] = float(self.success_new[lam][-1])
+            out[f"final_success_old_{key}"] = float(self.success_old[lam][-1])
             out[f"n_components_{key}"] = list(self.n_components[lam])
             out[f"added_{key}"] = [r.added for r in self.reports[lam]]
         return out
+
+
+def forgetting_key(factor: float) -> str:
+    """How a forgetting factor appears in metric names: 0.1 -> "0_1" (a dot would read as a section)."""
+    return f"{factor:g}".replace(".", "_")
 
 
 def map_change(model, new_demos: Sequence, old_map: Map, new_map: Map, *, forgetting_factors: Sequence[float],
