@@ -144,7 +144,8 @@ def cmd_sweep(args) -> int:
     from lfd.sweep import run_sweep
     from lfd.sweep.runner import SweepInterrupted
     try:
-        failed = run_sweep(args.sweep, jobs=args.jobs, scheduler=args.scheduler, results_root=args.results)
+        failed = run_sweep(args.sweep, jobs=args.jobs, scheduler=args.scheduler, results_root=args.results,
+                           exit_after_interrupt=True)
     except SweepInterrupted as exc:
         return 128 + exc.signum          # 130 for SIGINT, 143 for SIGTERM, as a shell reports them
     return min(failed, 125)

@@ -100,3 +100,38 @@ def test_a_dead_kernel_or_worker_fails_only_its_own_run(tmp_path):
     md = (sweep_dir / "summary.md").read_text()
     assert "2 complete and 2 failed runs" in md and "`s2`: None cell None: WorkerDied" in md
     assert_nothing_left(tmp_path)
+
+
+@pytest.mark.parametrize("exits", [True, False])
+def test_a_late_second_sigint_cannot_turn_the_exit_status_into_a_traceback(exits):
+    # The CI race: the first SIGINT's stop finished within the 50 ms before the second one arrived, which then
+    # met Python's default handler (exit -2 instead of 130). In-process, deterministic: interrupt, leave the
+    # handler's scope, signal again.
+    from lfd.sweep.runner import SweepInterrupted, _Signals
+
+    seconds = []
+    previous, previous_term = signal.getsignal(signal.SIGINT), signal.getsignal(signal.SIGTERM)
+    try:
+        with pytest.raises(SweepInterrupted):
+            with _Signals(lambda: seconds.append(1), ignore_after_interrupt=exits):
+                signal.raise_signal(signal.SIGINT)
+        if exits:
+            assert signal.getsignal(signal.SIGINT) is signal.SIG_IGN
+            signal.raise_signal(signal.SIGINT)          # ignored: nothing raised
+        else:
+            assert signal.getsignal(signal.SIGINT) is previous
+            with pytest.raises(KeyboardInterrupt):
+                signal.raise_signal(signal.SIGINT)
+        assert seconds == []
+    finally:
+        signal.signal(signal.SIGINT, previous)
+        signal.signal(signal.SIGTERM, previous_term)
+
+
+def test_a_sweep_not_interrupted_gets_its_handlers_back():
+    from lfd.sweep.runner import _Signals
+
+    previous = signal.getsignal(signal.SIGINT)
+    with _Signals(lambda: None, ignore_after_interrupt=True):
+        assert signal.getsignal(signal.SIGINT) is not previous
+    assert signal.getsignal(signal.SIGINT) is previous

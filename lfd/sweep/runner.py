@@ -78,10 +78,15 @@ def _clean_stale(sweep_dir: Path) -> None:
 
 class _Signals:
     """SIGINT/SIGTERM while the sweep executes: the first raises :class:`SweepInterrupted` in the main loop,
-    a second SIGINT during the stop kills everything and exits at once."""
+    a second SIGINT during the stop kills everything and exits at once.
 
-    def __init__(self, on_second):
+    With ``ignore_after_interrupt`` (a process that exits once the sweep is interrupted: the CLI), the handlers
+    are not restored after an interrupt but set to ignore: a second Ctrl-C that arrives after a fast stop
+    finished would otherwise hit Python's default handler and turn exit status 130 into a KeyboardInterrupt."""
+
+    def __init__(self, on_second, ignore_after_interrupt: bool = False):
         self.on_second = on_second
+        self.ignore_after_interrupt = ignore_after_interrupt
         self.received: list[int] = []
         self.previous = {}
 
@@ -99,12 +104,14 @@ class _Signals:
             self.on_second()
 
     def __exit__(self, *exc):
+        keep_ignoring = self.ignore_after_interrupt and bool(self.received)
         for signum, handler in self.previous.items():
-            signal.signal(signum, handler)
+            signal.signal(signum, signal.SIG_IGN if keep_ignoring else handler)
 
 
 def run_sweep(sweep_file: str | os.PathLike, *, jobs: int = 2, scheduler=None,
-              results_root: str | os.PathLike | None = None, progress: bool = True, report: bool = True) -> int:
+              results_root: str | os.PathLike | None = None, progress: bool = True, report: bool = True,
+              exit_after_interrupt: bool = False) -> int:
     """Execute every run of a sweep file that is not complete yet.
 
     Parameters
@@ -121,6 +128,9 @@ def run_sweep(sweep_file: str | os.PathLike, *, jobs: int = 2, scheduler=None,
         Show one progress bar over the sweep (stderr).
     report : bool
         Write the report (:func:`~lfd.sweep.report.write_report`) when done.
+    exit_after_interrupt : bool
+        The caller exits once this raises :class:`SweepInterrupted` (the CLI): SIGINT and SIGTERM stay ignored
+        after an interrupt instead of getting their previous handlers back.
 
     Returns
     -------
@@ -142,11 +152,11 @@ def run_sweep(sweep_file: str | os.PathLike, *, jobs: int = 2, scheduler=None,
     command = provenance.command_line()
     with SweepLock(sweep_dir, command=command) as lock:
         _clean_stale(sweep_dir)
-        return _run_locked(sweep, sweep_dir, jobs, scheduler, progress, report, command, lock)
+        return _run_locked(sweep, sweep_dir, jobs, scheduler, progress, report, command, lock, exit_after_interrupt)
 
 
 def _run_locked(sweep, sweep_dir: Path, jobs: int, scheduler, progress: bool, report: bool, command: str,
-                lock: SweepLock) -> int:
+                lock: SweepLock, exit_after_interrupt: bool) -> int:
     from tqdm import tqdm
 
     t0 = time.perf_counter()
@@ -226,7 +236,7 @@ def _run_locked(sweep, sweep_dir: Path, jobs: int, scheduler, progress: bool, re
         os._exit(130)
 
     try:
-        with _Signals(hard_stop):
+        with _Signals(hard_stop, ignore_after_interrupt=exit_after_interrupt):
             try:
                 while ready or pool.busy:
                     while ready and pool.has_room():
