@@ -56,7 +56,7 @@ import numpy as np
 from lfd.metrics import wrap_angle
 
 __all__ = ["Term", "precision", "fuse", "imitation_cost", "imitation_terms", "wrap_angle", "unicycle_command",
-           "integrate_unicycle", "mixture_duration", "TimeDrivenPolicy", "StateDrivenPolicy", "reference_check"]
+           "integrate_unicycle", "unicycle_step", "mixture_duration", "TimeDrivenPolicy", "StateDrivenPolicy", "reference_check"]
 
 
 class Term(NamedTuple):
@@ -203,24 +203,40 @@ def integrate_unicycle(pose: np.ndarray, v: np.ndarray, omega: np.ndarray, dt: f
     return np.column_stack([xy, wrap_angle(theta)])
 
 
-# ---------------------------------------------------------------------------------------------------------------
-# The same law on Python floats, for the control loop
+def unicycle_step(poses: np.ndarray, v, omega, dt: float) -> np.ndarray:
+    """Poses (n, 3) of n unicycles after holding (v, ω) (n,) for ``dt`` [s]: one step of
+    :func:`integrate_unicycle` per row, with the same arithmetic (dead reckoning in the batched control loop)."""
+    poses = np.asarray(poses, dtype=float)
+    v = np.asarray(v, dtype=float)
+    omega = np.asarray(omega, dtype=float)
+    th0 = poses[:, 2]
+    th1 = th0 + omega * dt
+    small = np.abs(omega) < 1e-9
+    w = np.where(small, 1.0, omega)
+    dx = np.where(small, v * dt * np.cos(th0), v / w * (np.sin(th1) - np.sin(th0)))
+    dy = np.where(small, v * dt * np.sin(th0), -v / w * (np.cos(th1) - np.cos(th0)))
+    return np.column_stack([poses[:, 0] + dx, poses[:, 1] + dy, wrap_angle(th1)])
 
-def _inv2(p: float, q: float, r: float, jitter: float = 1e-9) -> tuple[float, float, float]:
-    """(w11, w12, w22) of the inverse of [[p, q], [q, r]], regularised as :func:`precision` does."""
-    j = jitter * max(0.5 * (p + r), 1e-12)
-    p += j
-    r += j
+
+# ---------------------------------------------------------------------------------------------------------------
+# The same law for a batch of robots, for the control loop
+
+def _inv2(p, q, r, jitter: float = 1e-9):
+    """(w11, w12, w22) of the inverses of [[p, q], [q, r]] (floats or arrays (n,)), regularised as
+    :func:`precision` does."""
+    j = jitter * np.maximum(0.5 * (p + r), 1e-12)
+    p = p + j
+    r = r + j
     det = p * r - q * q
     return r / det, -q / det, p / det
 
 
 class _Fusion:
-    """Accumulates A = Σ JᵀWJ and b = Σ JᵀW(ξ̂ − c) of :func:`fuse` in floats.
+    """Accumulates A = Σ JᵀWJ and b = Σ JᵀW(ξ̂ − c) of :func:`fuse` for n robots at once, as arrays (n,) of the
+    entries of the symmetric 2 × 2 A and of b.
 
-    At one query per command period the 2 × 2 algebra is a few dozen float operations; as numpy arrays of
-    shape (2,) and (2, 2) each would cost a microsecond or more of call overhead (see ``lfd bench control``).
-    ``tests/test_control.py`` checks it against :func:`fuse`.
+    Elementwise arithmetic only, so each robot's numbers do not depend on which other robots share the batch
+    (``tests/test_control.py`` checks it, and checks the law against :func:`fuse`).
     """
 
     __slots__ = ("a", "b", "c", "u", "v")
@@ -228,41 +244,48 @@ class _Fusion:
     def __init__(self):
         self.a = self.b = self.c = self.u = self.v = 0.0
 
-    def add_isotropic(self, alpha: float, w: tuple[float, float, float], target, offset=(0.0, 0.0)) -> None:
+    def add_isotropic(self, alpha, w, target, offset=(0.0, 0.0)) -> None:
         """A term with J = alpha I and precision w = (w11, w12, w22)."""
         w11, w12, w22 = w
         e1 = target[0] - offset[0]
         e2 = target[1] - offset[1]
         a2 = alpha * alpha
-        self.a += a2 * w11
-        self.b += a2 * w12
-        self.c += a2 * w22
-        self.u += alpha * (w11 * e1 + w12 * e2)
-        self.v += alpha * (w12 * e1 + w22 * e2)
+        self.a = self.a + a2 * w11
+        self.b = self.b + a2 * w12
+        self.c = self.c + a2 * w22
+        self.u = self.u + alpha * (w11 * e1 + w12 * e2)
+        self.v = self.v + alpha * (w12 * e1 + w22 * e2)
 
-    def add_row(self, n1: float, n2: float, w: float, target: float, offset: float) -> None:
-        """A scalar term with J = (n1, n2) and precision w."""
+    def add_row(self, n1, n2, w, target, offset, where=None) -> None:
+        """A scalar term with J = (n1, n2) and precision w; ``where`` (bool (n,)) adds it for those robots only."""
         e = w * (target - offset)
-        self.a += w * n1 * n1
-        self.b += w * n1 * n2
-        self.c += w * n2 * n2
-        self.u += n1 * e
-        self.v += n2 * e
+        terms = (w * n1 * n1, w * n1 * n2, w * n2 * n2, n1 * e, n2 * e)
+        for name, term in zip(self.__slots__, terms):
+            total = getattr(self, name) + term
+            setattr(self, name, total if where is None else np.where(where, total, getattr(self, name)))
 
-    def solve(self) -> tuple[float, float]:
+    def solve(self):
         det = self.a * self.c - self.b * self.b
         return (self.c * self.u - self.b * self.v) / det, (self.a * self.v - self.b * self.u) / det
 
 
-def _unicycle(u1: float, u2: float, theta: float, v_max: float, omega_max: float, k_heading: float,
-              min_speed: float = 1e-3) -> tuple[float, float]:
-    """:func:`unicycle_command` for one velocity, in floats."""
-    speed = math.hypot(u1, u2)
-    if speed < min_speed:
-        return 0.0, 0.0
-    err = (math.atan2(u2, u1) - theta + math.pi) % (2 * math.pi) - math.pi
-    v = min(max(speed * math.cos(err), 0.0), v_max)
-    return v, min(max(k_heading * err, -omega_max), omega_max)
+def _as_rows(odometry, obstacle_distance, obstacle_bearing):
+    """Odometry (n, 5) and the obstacle distance and bearing broadcast to (n,)."""
+    odo = np.asarray(odometry, dtype=float).reshape(-1, 5)
+    n = len(odo)
+    return (odo, np.broadcast_to(np.asarray(obstacle_distance, dtype=float), (n,)),
+            np.broadcast_to(np.asarray(obstacle_bearing, dtype=float), (n,)))
+
+
+def _first_row(info: dict) -> dict:
+    """The scalar ``last_`` of one robot from the batch ``info`` of :meth:`_Policy.commands`."""
+    out = {}
+    for key, value in info.items():
+        if key == "next_phase":
+            continue
+        row = np.asarray(value)[0]
+        out[key] = tuple(row.tolist()) if row.ndim else (bool(row) if row.dtype == bool else float(row))
+    return out
 
 
 # ---------------------------------------------------------------------------------------------------------------
@@ -324,20 +347,53 @@ class _Policy:
         kwargs.setdefault("omega_max", map.robot.omega_max)
         return cls(mixture, map.goal, **kwargs)
 
-    def _add_obstacle_term(self, fusion: "_Fusion", d_mean: float, d_var: float, obstacle_distance: float,
-                           obstacle_bearing: float, theta: float, x1: float, x2: float) -> bool:
-        """The one-sided obstacle term: active only below ``d̂ − obstacle_sigmas · σ``; True when it acted."""
+    def reset(self, start=None) -> None:
+        """Start a new episode (phase 0)."""
+        self.phase_ = 0.0
+        self.last_ = {}
+
+    def command(self, t: float, odometry: np.ndarray, obstacle_distance: float = np.inf,
+                obstacle_bearing: float = 0.0) -> tuple[float, float]:
+        """(v [m/s], ω [rad/s]) for the robot's sensed state at time ``t`` [s] since the start.
+
+        Parameters
+        ----------
+        odometry : array (5,)
+            x, y [m], theta [rad], v [m/s], ω [rad/s] as sensed.
+        obstacle_distance, obstacle_bearing : float
+            Shortest depth range [m] and its bearing [rad, robot frame]; ``inf`` for nothing sensed.
+
+        The one-robot case of :meth:`commands`; ``last_`` says what the command was made of.
+        """
+        v, w, info = self.commands(t, odometry, obstacle_distance, obstacle_bearing, self.phase_)
+        self.phase_ = float(info["next_phase"][0])
+        self.last_ = _first_row(info)
+        return float(v[0]), float(w[0])
+
+    def _to_commands(self, fusion: "_Fusion", x1, x2, theta):
+        """Fused target, planar velocity and (v, ω) of the unicycle mapping."""
+        xs1, xs2 = fusion.solve()
+        h = self.horizon
+        u = np.column_stack([(xs1 - x1) / h, (xs2 - x2) / h])
+        v, w = unicycle_command(u, theta, v_max=self.v_max, omega_max=self.omega_max, k_heading=self.k_heading)
+        return v, w, np.column_stack([xs1, xs2]), u
+
+    def _add_obstacle_term(self, fusion: "_Fusion", d_mean, d_var, obstacle_distance, obstacle_bearing, theta,
+                           x1, x2):
+        """The one-sided obstacle term: active only below ``d̂ − obstacle_sigmas · σ`` (and for a finite sensed
+        distance); returns where it acted (bool (n,))."""
         var = d_var + self.obstacle_noise ** 2
-        floor = d_mean - self.obstacle_sigmas * math.sqrt(var)
-        if obstacle_distance >= floor:
-            return False
+        floor = d_mean - self.obstacle_sigmas * np.sqrt(var)
+        active = np.isfinite(obstacle_distance) & (obstacle_distance < floor)
+        if not active.any():
+            return active
+        d = np.where(active, obstacle_distance, floor)
         # Linearised about the sensed distance: d(x) ≈ d_t + nᵀ(x − x_t), n pointing away from the nearest scan
         # point.
         a = theta + obstacle_bearing
-        n1, n2 = -math.cos(a), -math.sin(a)
-        fusion.add_row(n1, n2, self.obstacle_weight / var, floor, obstacle_distance - n1 * x1 - n2 * x2)
-        return True
-
+        n1, n2 = -np.cos(a), -np.sin(a)
+        fusion.add_row(n1, n2, self.obstacle_weight / var, floor, d - n1 * x1 - n2 * x2, where=active)
+        return active
 
 
 class TimeDrivenPolicy(_Policy):
@@ -438,51 +494,57 @@ class TimeDrivenPolicy(_Policy):
         d = self._d_out
         return rows[:, :d], rows[:, d:].reshape(len(s), d, d)
 
-    def reset(self, start=None) -> None:
-        """Start a new episode: phase 0."""
-        self.phase_ = 0.0
-        self.last_ = {}
-
-    def command(self, t: float, odometry: np.ndarray, obstacle_distance: float = np.inf,
-                obstacle_bearing: float = 0.0) -> tuple[float, float]:
-        """(v [m/s], ω [rad/s]) for the robot's sensed state at time ``t`` [s] since the start.
+    def commands(self, t: float, odometry, obstacle_distance, obstacle_bearing, phase):
+        """Commands for n robots at once, one row per robot.
 
         Parameters
         ----------
-        odometry : array (5,)
-            x, y [m], theta [rad], v [m/s], ω [rad/s] as sensed.
-        obstacle_distance, obstacle_bearing : float
-            Shortest depth range [m] and its bearing [rad, robot frame]; ``inf`` for nothing sensed.
+        t : float
+            Time [s] since the start (all robots started together).
+        odometry : array (n, 5)
+        obstacle_distance, obstacle_bearing : array (n,)
+        phase : array (n,)
+            Each robot's phase [s] (0 at the start; the ``next_phase`` of its previous command).
+
+        Returns
+        -------
+        v, omega : ndarray (n,)
+        info : dict of arrays (n, ...)
+            ``phase`` (the phase queried), ``next_phase``, ``target`` (n, 2), ``u`` (n, 2), ``lag``, ``rate``,
+            ``obstacle_active``.
         """
-        x1, x2, theta = float(odometry[0]), float(odometry[1]), float(odometry[2])
+        odo, d_obs, bearing = _as_rows(odometry, obstacle_distance, obstacle_bearing)
+        n = len(odo)
+        x1, x2, theta = odo[:, 0], odo[:, 1], odo[:, 2]
         if self.phase_mode == "clock":
-            self.phase_ = float(t)
-        s = min(self.phase_, self.duration)
+            phase = np.full(n, float(t))
+        phase = np.broadcast_to(np.asarray(phase, dtype=float), (n,))
+        s = np.minimum(phase, self.duration)
         h = self.horizon
-        means, covs = self.retrieve([s, s + h / 2, s + h])
-        m = means.tolist()
-        c = covs.tolist()
+        means, covs = self.retrieve(np.column_stack([s, s + h / 2, s + h]).ravel())
+        d = self._d_out
+        means, covs = means.reshape(n, 3, d), covs.reshape(n, 3, d, d)
         sl = self._slices
 
         def mean2(row, var):
             i = sl[var].start
-            return m[row][i], m[row][i + 1]
+            return means[:, row, i], means[:, row, i + 1]
 
         def cov2(row, var):
             i = sl[var].start
-            return c[row][i][i], c[row][i][i + 1], c[row][i + 1][i + 1]
+            return covs[:, row, i, i], covs[:, row, i, i + 1], covs[:, row, i + 1, i + 1]
 
         # How well the robot keeps up with the retrieved path sets the phase rate ds/dt.
         p1, p2 = mean2(0, "position")
         v1, v2 = mean2(0, "velocity")
-        speed = math.hypot(v1, v2)
-        lag = ((p1 - x1) * v1 + (p2 - x2) * v2) / speed if speed > 1e-6 else 0.0
+        speed = np.hypot(v1, v2)
+        moving = speed > 1e-6
+        lag = np.where(moving, ((p1 - x1) * v1 + (p2 - x2) * v2) / np.where(moving, speed, 1.0), 0.0)
         if self.phase_mode == "clock":
-            rate = 1.0
-        elif lag >= 0:
-            rate = 1.0 / (1.0 + lag / self.lag_scale)
+            rate = np.ones(n)
         else:
-            rate = min(1.0 - lag / self.lag_scale, self.max_rate)
+            rate = np.where(lag >= 0, 1.0 / (1.0 + np.maximum(lag, 0.0) / self.lag_scale),
+                            np.minimum(1.0 - lag / self.lag_scale, self.max_rate))
 
         fusion = _Fusion()
         if "position" in self.variables:
@@ -490,25 +552,23 @@ class TimeDrivenPolicy(_Policy):
         if "velocity" in self.variables:
             # On the warped clock the retrieved path moves at (ds/dt) dp̂/ds: a robot held up is asked to wait,
             # not to rush (never faster than demonstrated, though). J = I/h, c = −x_t/h.
-            k = min(rate, 1.0)
+            k = np.minimum(rate, 1.0)
             w1, w2 = mean2(1, "velocity")
             fusion.add_isotropic(1.0 / h, _inv2(*cov2(1, "velocity")), (k * w1, k * w2), (-x1 / h, -x2 / h))
         if "goal_delta" in self.variables:
             g1, g2 = self.goal.tolist()
             fusion.add_isotropic(-1.0, _inv2(*cov2(2, "goal_delta")), mean2(2, "goal_delta"), (g1, g2))
-        obstacle_active = False
-        if "obstacle_distance" in self.variables and math.isfinite(obstacle_distance):
+        obstacle_active = np.zeros(n, dtype=bool)
+        if "obstacle_distance" in self.variables:
             i = sl["obstacle_distance"].start
-            obstacle_active = self._add_obstacle_term(fusion, m[2][i], c[2][i][i], obstacle_distance,
-                                                      obstacle_bearing, theta, x1, x2)
-        xs1, xs2 = fusion.solve()
-        u1, u2 = (xs1 - x1) / h, (xs2 - x2) / h
-        v, w = _unicycle(u1, u2, theta, self.v_max, self.omega_max, self.k_heading)
+            obstacle_active = self._add_obstacle_term(fusion, means[:, 2, i], covs[:, 2, i, i], d_obs, bearing,
+                                                      theta, x1, x2)
+        v, w, target, u = self._to_commands(fusion, x1, x2, theta)
+        next_phase = phase
         if self.phase_mode == "progress":
-            self.phase_ = min(self.phase_ + rate * self.command_period, self.duration)
-        self.last_ = dict(phase=s, target=(xs1, xs2), u=(u1, u2), lag=lag, rate=rate,
+            next_phase = np.minimum(phase + rate * self.command_period, self.duration)
+        return v, w, dict(phase=s, next_phase=next_phase, target=target, u=u, lag=lag, rate=rate,
                           obstacle_active=obstacle_active)
-        return v, w
 
 
 class _PositionMarginal:
@@ -523,17 +583,20 @@ class _PositionMarginal:
         self.goal_component = 0
 
     def responsibilities(self, x: np.ndarray) -> np.ndarray:
-        d = x - self.means
-        logp = self.log_w + self.log_norm - 0.5 * np.einsum("ki,kij,kj->k", d, self.prec, d)
-        h = np.exp(logp - logp.max())
-        return h / h.sum()
+        """Responsibilities (n, K) of the components for positions x (n, 2)."""
+        d = np.asarray(x, dtype=float)[:, None, :] - self.means
+        logp = self.log_w + self.log_norm - 0.5 * np.einsum("nki,kij,nkj->nk", d, self.prec, d)
+        logp -= logp.max(axis=1, keepdims=True)
+        h = np.exp(logp)
+        return h / h.sum(axis=1, keepdims=True)
 
-    def mean_shift(self, x: np.ndarray, h: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
-        """Mean-shift target (2,) and its precision (2, 2) at position x (2,), over responsibilities h (K,)."""
-        if h is None:
-            h = self.responsibilities(x)
-        A = np.einsum("k,kij->ij", h, self.prec)
-        return np.linalg.solve(A, h @ self.prec_means), A
+    def mean_shift(self, h: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Mean-shift targets (n, 2) and their precisions (n, 2, 2) for responsibilities h (n, K)."""
+        A = np.einsum("nk,kij->nij", h, self.prec)
+        b = np.einsum("nk,ki->ni", h, self.prec_means)
+        a11, a12, a22 = A[:, 0, 0], A[:, 0, 1], A[:, 1, 1]
+        det = a11 * a22 - a12 * a12
+        return np.column_stack([(a22 * b[:, 0] - a12 * b[:, 1]) / det, (a11 * b[:, 1] - a12 * b[:, 0]) / det]), A
 
 
 def _position_marginal(mixture, goal) -> _PositionMarginal:
@@ -646,70 +709,65 @@ class StateDrivenPolicy(_Policy):
                               if obstacle_weight > 0 and "obstacle_distance" in _columns_of(mixture) else None)
         self.reset()
 
-    def reset(self, start=None) -> None:
-        self.last_ = {}
-
-    def state(self, odometry: np.ndarray, obstacle_distance: float) -> np.ndarray:
-        """The GMR input vector for the sensed state."""
-        x_t = np.asarray(odometry[:2], dtype=float)
+    def state(self, odometry, obstacle_distance) -> np.ndarray:
+        """The GMR inputs (n, d_in) for sensed states: odometry (n, 5) or (5,), obstacle distances (n,)."""
+        odo, d_obs, _ = _as_rows(odometry, obstacle_distance, 0.0)
         parts = []
         for name in self.inputs:
             if name == "position":
-                parts.append(x_t)
+                parts.append(odo[:, :2])
             elif name == "goal_delta":
-                parts.append(self.goal - x_t)
+                parts.append(self.goal - odo[:, :2])
             else:
-                d = obstacle_distance
-                if not np.isfinite(d):
-                    d = self.range_max if self.range_max is not None else 4.0
-                parts.append([d])
-        return np.concatenate(parts)
+                fill = self.range_max if self.range_max is not None else 4.0
+                parts.append(np.where(np.isfinite(d_obs), d_obs, fill)[:, None])
+        return np.hstack(parts)
 
-    def command(self, t: float, odometry: np.ndarray, obstacle_distance: float = np.inf,
-                obstacle_bearing: float = 0.0) -> tuple[float, float]:
-        """(v [m/s], ω [rad/s]) for the sensed state; ``t`` is ignored."""
-        x1, x2, theta = float(odometry[0]), float(odometry[1]), float(odometry[2])
-        mean, cov = self.gmr.predict_one(self.state(odometry, obstacle_distance))
-        m1, m2 = mean.tolist()
-        (c11, c12), (_, c22) = cov.tolist()
+    def commands(self, t: float, odometry, obstacle_distance, obstacle_bearing, phase=0.0):
+        """Commands for n robots at once, one row per robot; as :meth:`TimeDrivenPolicy.commands` (``t`` and
+        ``phase`` are not used; ``info["phase"]`` is ``t``)."""
+        odo, d_obs, bearing = _as_rows(odometry, obstacle_distance, obstacle_bearing)
+        n = len(odo)
+        x1, x2, theta = odo[:, 0], odo[:, 1], odo[:, 2]
+        mean, cov = self.gmr.predict_rows(self.state(odo, d_obs))
+        m1, m2 = mean[:, 0], mean[:, 1]
         h = self.horizon
         fusion = _Fusion()
-        fusion.add_isotropic(1.0 / h, _inv2(c11, c12, c22), (m1, m2), (-x1 / h, -x2 / h))
+        fusion.add_isotropic(1.0 / h, _inv2(cov[:, 0, 0], cov[:, 0, 1], cov[:, 1, 1]), (m1, m2), (-x1 / h, -x2 / h))
         if self._tube is not None:
             tube = self._tube
-            x_t = np.array([x1, x2])
-            resp = tube.responsibilities(x_t)
-            speed = math.hypot(m1, m2)
-            if speed > self.min_flow:
+            resp = tube.responsibilities(odo[:, :2])
+            speed = np.hypot(m1, m2)
+            flowing = speed > self.min_flow
+            if flowing.any():
                 # Across the flow only: along it the velocity term decides, else the robot would be held back
                 # at the component centres.
-                target, prec = tube.mean_shift(x_t, resp)
-                (t1, t2), ((a11, a12), (_, a22)) = target.tolist(), prec.tolist()
-                n1, n2 = -m2 / speed, m1 / speed
-                w_n = self.tube_weight * (n1 * n1 * a11 + 2 * n1 * n2 * a12 + n2 * n2 * a22)
-                fusion.add_row(n1, n2, w_n, n1 * t1 + n2 * t2, 0.0)
+                target, prec = tube.mean_shift(resp)
+                norm = np.where(flowing, speed, 1.0)
+                n1, n2 = -m2 / norm, m1 / norm
+                w_n = self.tube_weight * (n1 * n1 * prec[:, 0, 0] + 2 * n1 * n2 * prec[:, 0, 1]
+                                          + n2 * n2 * prec[:, 1, 1])
+                fusion.add_row(n1, n2, w_n, n1 * target[:, 0] + n2 * target[:, 1], 0.0, where=flowing)
             # Every demonstration ends at the goal: within the last component it attracts, in full.
             g = tube.goal_component
-            wg = self.tube_weight * float(resp[g])
+            wg = self.tube_weight * resp[:, g]
             (p11, p12), (_, p22) = tube.prec[g].tolist()
             fusion.add_isotropic(1.0, (wg * p11, wg * p12, wg * p22), self.goal.tolist())
-        obstacle_active = False
-        if self._obstacle_gmr is not None and math.isfinite(obstacle_distance):
-            d_mean, d_cov = self._obstacle_gmr.predict_one(self._place(x1, x2))
-            obstacle_active = self._add_obstacle_term(fusion, float(d_mean[0]), float(d_cov[0, 0]),
-                                                      obstacle_distance, obstacle_bearing, theta, x1, x2)
-        xs1, xs2 = fusion.solve()
-        u1, u2 = (xs1 - x1) / h, (xs2 - x2) / h
-        v, w = _unicycle(u1, u2, theta, self.v_max, self.omega_max, self.k_heading)
-        self.last_ = dict(phase=float(t), target=(xs1, xs2), u=(u1, u2), obstacle_active=obstacle_active)
-        return v, w
+        obstacle_active = np.zeros(n, dtype=bool)
+        if self._obstacle_gmr is not None:
+            d_mean, d_cov = self._obstacle_gmr.predict_rows(self._place(x1, x2))
+            obstacle_active = self._add_obstacle_term(fusion, d_mean[:, 0], d_cov[:, 0, 0], d_obs, bearing, theta,
+                                                      x1, x2)
+        v, w, target, u = self._to_commands(fusion, x1, x2, theta)
+        now = np.full(n, float(t))
+        return v, w, dict(phase=now, next_phase=now, target=target, u=u, obstacle_active=obstacle_active)
 
-    def _place(self, x1: float, x2: float) -> list[float]:
+    def _place(self, x1, x2) -> np.ndarray:
         g1, g2 = self.goal.tolist()
         out = []
         for name in self._where:
             out.extend((x1, x2) if name == "position" else (g1 - x1, g2 - x2))
-        return out
+        return np.column_stack(out)
 
 
 # ---------------------------------------------------------------------------------------------------------------

@@ -23,6 +23,7 @@ Headings are uniform in ``START_HEADING`` around the direction of +x (the demons
 """
 from __future__ import annotations
 
+import copy
 import math
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -30,7 +31,7 @@ from pathlib import Path
 import numpy as np
 
 from lfd import metrics
-from lfd.control import StateDrivenPolicy, TimeDrivenPolicy, integrate_unicycle
+from lfd.control import StateDrivenPolicy, TimeDrivenPolicy, unicycle_step
 from lfd.maps import Box, Map
 
 __all__ = ["Rollout", "CONDITIONS", "REGIONS", "NOISE", "sample_starts", "run_rollout", "evaluate",
@@ -148,16 +149,130 @@ def _reference_length(map: Map, start_xy: np.ndarray, costmap) -> float:
         return float("nan")
 
 
+def _clearance(map: Map, poses: np.ndarray, moving_box: Box | None) -> np.ndarray:
+    """Distance (n,) [m] between each robot's body and the nearest obstacle, wall or the moving box."""
+    boxes = map.boxes + ((moving_box,) if moving_box is not None else ())
+    return map.clearance(poses[:, :2], boxes=boxes) - map.robot.radius
+
+
+class _EachRobot:
+    """A policy without :meth:`commands` (anything with ``reset`` and ``command``), one copy per robot."""
+
+    def __init__(self, policy, starts: np.ndarray):
+        self.policies = [policy] if len(starts) == 1 else [copy.deepcopy(policy) for _ in starts]
+        for p, start in zip(self.policies, starts):
+            p.reset(start)
+
+    def commands(self, t, odometry, obstacle_distance, obstacle_bearing, phase, rows):
+        out = [p.command(t, o, d, b) for p, o, d, b in
+               zip((self.policies[i] for i in rows), odometry, obstacle_distance.tolist(), obstacle_bearing.tolist())]
+        v, w = np.array(out, dtype=float).reshape(-1, 2).T
+        return v, w, {"phase": self.phases(rows, t), "next_phase": phase}
+
+    def phases(self, rows, t) -> np.ndarray:
+        return np.array([self.policies[i].last_.get("phase", t) for i in rows], dtype=float)
+
+
+def _closed_loop(map: Map, policy, starts: np.ndarray, seeds, *, moving_obstacle: bool, odometry_noise: float,
+                 depth_noise: float, dead_reckoning: bool, time_limit: float) -> list[tuple]:
+    """Run ``policy`` from all ``starts`` at once in one :class:`lfd.sim.MultiRobotWorld`.
+
+    Every robot goes through exactly the steps of a rollout of its own (see the module docstring); it leaves the
+    world when it reaches the goal, touches anything, or at the time limit. Returns per start
+    ``(trace, outcome, contact_steps)``.
+    """
+    from lfd.sim import MultiRobotWorld
+
+    n = len(starts)
+    own_batch = hasattr(policy, "commands")
+    each = None if own_batch else _EachRobot(policy, starts)
+    n_fields = len(TRACE_FIELDS)
+    with MultiRobotWorld(map, starts, seeds, odometry_noise=odometry_noise, depth_noise=depth_noise,
+                         moving_obstacle=moving_obstacle) as world:
+        dt = world.command_period
+        sensor_every = max(1, int(round(1.0 / (map.sensor.rate * dt))))
+        n_max = int(math.ceil(time_limit / dt))
+        traces = np.empty((n, n_max + 1, n_fields))
+        lengths = np.full(n, n_max + 1)
+        outcomes = ["timeout"] * n
+        phase = np.zeros(n)
+        used_phase = np.zeros(n)
+        est = starts.copy()
+        d_obs, bearing = np.empty(n), np.empty(n)
+        d_obs[:], bearing[:] = world.obstacle_distance()
+
+        def finish(rows: np.ndarray, poses: np.ndarray) -> None:
+            """The last trace row of robots whose run ends now: at rest, as sensed last."""
+            t_end = world.time
+            final = used_phase[rows] if own_batch else each.phases(rows, t_end)
+            last = np.column_stack([np.full(len(rows), t_end), poses, est[rows] if dead_reckoning else poses,
+                                    np.zeros((len(rows), 2)), d_obs[rows], bearing[rows], final,
+                                    _clearance(map, poses, world.moving_box())])
+            traces[rows, lengths[rows] - 1] = last
+
+        for k in range(n_max):
+            act = world.active
+            if len(act) == 0:
+                break
+            t = world.time
+            odo = world.odometry()
+            if dead_reckoning:
+                if k > 0:
+                    est[act] = unicycle_step(est[act], odo[:, 3], odo[:, 4], dt)
+                odo = np.column_stack([est[act], odo[:, 3:]])
+            if k > 0 and k % sensor_every == 0:          # k = 0 reads the scan taken at the start
+                d_obs[act], bearing[act] = world.obstacle_distance()
+            if own_batch:
+                v, w, info = policy.commands(t, odo, d_obs[act], bearing[act], phase[act])
+            else:
+                v, w, info = each.commands(t, odo, d_obs[act], bearing[act], phase[act], act)
+            phase[act] = info["next_phase"]
+            used_phase[act] = info["phase"]
+            poses = world.poses()
+            traces[act, k] = np.column_stack([np.full(len(act), t), poses, odo[:, :3], v, w, d_obs[act],
+                                              bearing[act], used_phase[act],
+                                              _clearance(map, poses, world.moving_box())])
+            world.step(v, w)
+            contact = world.had_contact
+            poses = world.poses()
+            goal = ~contact & (np.hypot(poses[:, 0] - map.goal[0], poses[:, 1] - map.goal[1])
+                               <= map.goal_tolerance)
+            done = contact | goal
+            if done.any():
+                for i, hit in zip(act[done].tolist(), contact[done].tolist()):
+                    outcomes[i] = "contact" if hit else "goal"
+                lengths[act[done]] = k + 2
+                finish(act[done], poses[done])
+                world.retire(done)
+        act = world.active
+        if len(act):
+            finish(act, world.poses())
+        contact_steps = world.contact_steps
+    return [(traces[i, :lengths[i]], outcomes[i], int(contact_steps[i])) for i in range(n)]
+
+
+def _rollout(map: Map, start: np.ndarray, trace: np.ndarray, outcome: str, contact_steps: int, *, costmap,
+             reference: bool) -> Rollout:
+    min_clearance = float(trace[:, -1].min())
+    if outcome == "contact":
+        min_clearance = min(min_clearance, 0.0)
+    ref = _reference_length(map, start[:2], costmap) if reference else float("nan")
+    return Rollout(start=start, success=outcome == "goal", outcome=outcome, min_clearance=min_clearance,
+                   path_length=metrics.path_length(trace[:, 1:3]), reference_length=ref,
+                   time_to_goal=float(trace[-1, 0]) if outcome == "goal" else float("nan"), trace=trace,
+                   info={"contact_steps": contact_steps})
+
+
 def run_rollout(map: Map, policy, start, *, seed: int = 0, moving_obstacle: bool = False,
                 odometry_noise: float = 0.0, depth_noise: float = 0.0, dead_reckoning: bool | None = None,
-                time_limit: float | None = None, world=None, costmap=None, reference: bool = True) -> Rollout:
+                time_limit: float | None = None, costmap=None, reference: bool = True) -> Rollout:
     """Run ``policy`` in closed loop from ``start``.
 
     Parameters
     ----------
     map : Map
     policy : TimeDrivenPolicy or StateDrivenPolicy
-        Anything with ``reset(start)`` and ``command(t, odometry, obstacle_distance, obstacle_bearing)``.
+        Or anything with ``reset(start)`` and ``command(t, odometry, obstacle_distance, obstacle_bearing)``.
     start : array-like (3,)
         x, y [m], theta [rad].
     seed : int
@@ -171,8 +286,6 @@ def run_rollout(map: Map, policy, start, *, seed: int = 0, moving_obstacle: bool
         odometry noise.
     time_limit : float, optional
         Seconds; default ``map.time_limit``.
-    world : lfd.sim.World, optional
-        A world to reuse (its noise and moving-obstacle settings must match); a new one is made otherwise.
     costmap : optional
         The demonstrator's costmap, reused for the reference path.
     reference : bool
@@ -181,69 +294,14 @@ def run_rollout(map: Map, policy, start, *, seed: int = 0, moving_obstacle: bool
     Raises
     ------
     ValueError
-        If the start is outside the arena or inside an obstacle (from :meth:`lfd.sim.World.reset`).
+        If the start is outside the arena or inside an obstacle.
     """
-    from lfd.sim import World
-
     start = np.asarray(start, dtype=float)
-    limit = float(map.time_limit if time_limit is None else time_limit)
-    if dead_reckoning is None:
-        dead_reckoning = odometry_noise > 0
-    own = world is None
-    if own:
-        world = World(map, seed=seed, odometry_noise=odometry_noise, depth_noise=depth_noise,
-                      moving_obstacle=moving_obstacle)
-    try:
-        world.reset(start, seed=seed)
-        policy.reset(start)
-        dt = world.command_period
-        sensor_every = max(1, int(round(1.0 / (map.sensor.rate * dt))))
-        n_max = int(math.ceil(limit / dt))
-        radius = map.robot.radius
-        rows = []
-        est = start.copy()
-        d_obs, bearing = world.obstacle_distance()
-        outcome = "timeout"
-        for k in range(n_max):
-            t = world.time
-            odo = world.odometry()
-            if dead_reckoning:
-                if k > 0:
-                    est = integrate_unicycle(est, [odo[3]], [odo[4]], dt)[-1]
-                odo = np.concatenate([est, odo[3:]])
-            if k % sensor_every == 0:
-                d_obs, bearing = world.obstacle_distance()
-            v, w = policy.command(t, odo, d_obs, bearing)
-            pose = world.pose()
-            boxes = map.boxes + ((world.moving_box(),) if moving_obstacle else ())
-            clearance = float(map.clearance(pose[None, :2], boxes=boxes)[0]) - radius
-            rows.append((t, *pose, *odo[:3], v, w, d_obs, bearing, policy.last_.get("phase", t), clearance))
-            world.step(v, w)
-            if world.had_contact:
-                outcome = "contact"
-                break
-            if np.hypot(*(world.pose()[:2] - map.goal)) <= map.goal_tolerance:
-                outcome = "goal"
-                break
-        pose = world.pose()
-        boxes = map.boxes + ((world.moving_box(),) if moving_obstacle else ())
-        clearance = float(map.clearance(pose[None, :2], boxes=boxes)[0]) - radius
-        rows.append((world.time, *pose, *(est if dead_reckoning else pose), 0.0, 0.0, d_obs, bearing,
-                     policy.last_.get("phase", world.time), clearance))
-        trace = np.array(rows, dtype=float)
-        contact_steps = int(world.contact_steps)
-    finally:
-        if own:
-            world.close()
-    xy = trace[:, 1:3]
-    min_clearance = float(trace[:, -1].min())
-    if outcome == "contact":
-        min_clearance = min(min_clearance, 0.0)
-    ref = _reference_length(map, start[:2], costmap) if reference else float("nan")
-    return Rollout(start=start, success=outcome == "goal", outcome=outcome, min_clearance=min_clearance,
-                   path_length=metrics.path_length(xy), reference_length=ref,
-                   time_to_goal=float(trace[-1, 0]) if outcome == "goal" else float("nan"), trace=trace,
-                   info={"contact_steps": contact_steps})
+    (trace, outcome, contact_steps), = _closed_loop(
+        map, policy, start[None, :], [seed], moving_obstacle=moving_obstacle, odometry_noise=odometry_noise,
+        depth_noise=depth_noise, dead_reckoning=odometry_noise > 0 if dead_reckoning is None else dead_reckoning,
+        time_limit=float(map.time_limit if time_limit is None else time_limit))
+    return _rollout(map, start, trace, outcome, contact_steps, costmap=costmap, reference=reference)
 
 
 def _condition_settings(condition: str) -> dict:
@@ -255,15 +313,18 @@ def _condition_settings(condition: str) -> dict:
 
 
 def evaluate(map: Map, policy, starts: np.ndarray, *, seed: int = 0, condition: str = "static",
-             reference: bool = True, time_limit: float | None = None) -> tuple[dict, list[Rollout]]:
+             reference: bool = True, time_limit: float | None = None,
+             batch_size: int | None = None) -> tuple[dict, list[Rollout]]:
     """Run ``policy`` from every start (n, 3) under ``condition``; returns the summary and the rollouts.
 
     Rollout ``i`` draws its sensor noise from the seed ``(seed, i)``, so a rollout does not depend on which
-    others ran before it.
+    others ran before or beside it. ``batch_size`` robots share one simulation (default: all starts at once;
+    1 runs them one at a time); every rollout's outcome and trace are the same whatever the batch size.
     """
-    from lfd.sim import World
-
     settings = _condition_settings(condition)
+    starts = np.asarray(starts, dtype=float).reshape(-1, 3)
+    if batch_size is not None and int(batch_size) < 1:
+        raise ValueError(f"batch_size must be at least 1, got {batch_size!r}")
     costmap = None
     if reference:
         try:
@@ -271,14 +332,16 @@ def evaluate(map: Map, policy, starts: np.ndarray, *, seed: int = 0, condition: 
             costmap = Costmap(map)
         except ImportError:
             reference = False
-    seeds = np.random.SeedSequence([int(seed), 0x5eed]).spawn(len(starts))
+    seeds = [int(ss.generate_state(1)[0]) for ss in np.random.SeedSequence([int(seed), 0x5eed]).spawn(len(starts))]
+    size = len(starts) if batch_size is None else int(batch_size)
+    limit = float(map.time_limit if time_limit is None else time_limit)
+    dead_reckoning = settings["odometry_noise"] > 0
     rollouts = []
-    with World(map, seed=seed, odometry_noise=settings["odometry_noise"], depth_noise=settings["depth_noise"],
-               moving_obstacle=settings["moving_obstacle"]) as world:
-        for start, ss in zip(np.asarray(starts, dtype=float), seeds):
-            rollouts.append(run_rollout(map, policy, start, seed=int(ss.generate_state(1)[0]), world=world,
-                                        costmap=costmap, reference=reference, time_limit=time_limit,
-                                        **settings))
+    for a in range(0, len(starts), max(size, 1)):
+        batch = starts[a:a + size]
+        for start, run in zip(batch, _closed_loop(map, policy, batch, seeds[a:a + size], dead_reckoning=dead_reckoning,
+                                                  time_limit=limit, **settings)):
+            rollouts.append(_rollout(map, start, *run, costmap=costmap, reference=reference))
     return summarize(rollouts), rollouts
 
 

@@ -8,8 +8,14 @@ clock) at the map's fixed ``time_step``; a command ``(v, omega)`` is held for on
 Frames follow ROS: the world's x, y span the arena from its lower-left corner, z is up, theta is the heading
 counter-clockwise from +x; the robot's x points forward. Units SI.
 
-``reset`` rebuilds the whole simulation, so an episode depends only on its start pose, its commands and its seed,
-never on the episodes run before it in the same world.
+:class:`World` simulates one robot; ``reset`` rebuilds the whole simulation, so an episode depends only on its
+start pose, its commands and its seed, never on the episodes run before it in the same world.
+:class:`MultiRobotWorld` puts many robots in one simulation, all started at the same instant, for batched
+closed-loop evaluation. Robots there ignore each other: collision filter groups keep every pair of robots out of
+the broadphase (robots still hit the ground, the walls, the boxes and the moving box), and the depth rays are
+cast with a filter mask that sees obstacles only. Bullet solves bodies that share no contact as separate
+islands, so every robot of a :class:`MultiRobotWorld` moves bit for bit as it would alone in a :class:`World`
+(``tests/test_sim.py`` checks it): the two share every piece of code that touches a number.
 """
 from __future__ import annotations
 
@@ -17,6 +23,7 @@ import math
 import os
 import sys
 from pathlib import Path
+from typing import NamedTuple
 
 import numpy as np
 
@@ -35,7 +42,7 @@ finally:
     os.dup2(_stderr, 2)
     os.close(_stderr)
 
-__all__ = ["World", "URDF_PATH", "WHEEL_JOINTS", "wheel_speeds"]
+__all__ = ["World", "MultiRobotWorld", "URDF_PATH", "WHEEL_JOINTS", "wheel_speeds"]
 
 #: The robot model shipped with the package.
 URDF_PATH = Path(__file__).resolve().parent / "urdf" / "turtlebot.urdf"
@@ -48,15 +55,343 @@ _MOTOR_FORCE = 2.0
 # Rays start just outside the robot's body so they never hit the robot itself.
 _RAY_START_CLEARANCE = 0.005
 _GEOMETRY_TOL = 1e-6
+# Collision filter groups (bits). A pair of bodies collides when each one's group is in the other's mask. Rays
+# are cast with mask _OBSTACLES from pybullet's ray group _RAY (Bullet's default filter), so they see walls, boxes
+# and the moving box only. Robots leave their own bit out of their mask, so robots sharing a world pass through
+# each other; the static bodies leave each other out (no pairs to test).
+_RAY, _GROUND, _OBSTACLES, _ROBOTS = 1, 2, 4, 8
 
 
-def wheel_speeds(v: float, omega: float, wheel_radius: float, wheel_separation: float) -> tuple[float, float]:
-    """Wheel angular speeds (left, right) [rad/s] of a differential drive for body speeds v [m/s], omega [rad/s]."""
+def wheel_speeds(v, omega, wheel_radius: float, wheel_separation: float):
+    """Wheel angular speeds (left, right) [rad/s] of a differential drive for body speeds v [m/s], omega [rad/s]
+    (floats or arrays)."""
     half = 0.5 * wheel_separation
     return (v - omega * half) / wheel_radius, (v + omega * half) / wheel_radius
 
 
-class World:
+# ---------------------------------------------------------------------------------------------------- shared
+# World and MultiRobotWorld build, drive and sense robots through these functions only, so that a robot's numbers
+# cannot depend on which of the two it runs in.
+
+class _Robot(NamedTuple):
+    body: int
+    wheels: tuple[int, int]
+    com_height: float
+
+
+class _Scene(NamedTuple):
+    ground: int
+    static: int
+    moving: int            # -1 without a moving obstacle
+    moving_height: float
+
+
+def _command_steps(map: Map) -> int:
+    steps = 1.0 / (map.command_rate * map.time_step)
+    if abs(steps - round(steps)) > 1e-6 or round(steps) < 1:
+        raise ValueError(f"command period 1/{map.command_rate} s is not a whole number of time steps "
+                         f"of {map.time_step} s")
+    return int(round(steps))
+
+
+def _ray_angles(map: Map, full_circle: bool, n_rays: int) -> np.ndarray:
+    if n_rays < 1:
+        raise ValueError(f"n_rays must be at least 1, got {n_rays!r}")
+    if full_circle:
+        # n rays evenly around the circle, none duplicated at +-pi
+        return -math.pi + 2.0 * math.pi * np.arange(n_rays) / n_rays
+    if n_rays == 1:
+        return np.zeros(1)
+    return np.linspace(-0.5 * map.sensor.fov, 0.5 * map.sensor.fov, n_rays)
+
+
+def _connect() -> int:
+    client = pb.connect(pb.DIRECT)
+    if client < 0:
+        raise RuntimeError("pybullet could not start a DIRECT physics server")
+    return client
+
+
+def _build_scene(c: int, m: Map, moving_obstacle: bool) -> _Scene:
+    """Reset the simulation and add the ground, the walls and boxes, and the moving box."""
+    pb.resetSimulation(physicsClientId=c)
+    pb.setGravity(0, 0, -9.81, physicsClientId=c)
+    # 20 solver iterations keep odometry within ~1e-3 of the commands at half the cost of the default 50.
+    pb.setPhysicsEngineParameter(fixedTimeStep=m.time_step, numSubSteps=0, numSolverIterations=20,
+                                 deterministicOverlappingPairs=1, physicsClientId=c)
+    # The ground is a thin slab under the arena: a GEOM_PLANE body costs ~10 ms to create (its infinite
+    # bounding box), which would dominate World.reset().
+    w, h = m.arena_size
+    pad = 1.0 + m.wall_thickness
+    ground_shape = pb.createCollisionShape(pb.GEOM_BOX, halfExtents=[w / 2 + pad, h / 2 + pad, 0.05],
+                                           physicsClientId=c)
+    ground = pb.createMultiBody(0, ground_shape, basePosition=[w / 2, h / 2, -0.05], physicsClientId=c)
+    pb.changeDynamics(ground, -1, lateralFriction=1.0, physicsClientId=c)
+    pb.setCollisionFilterGroupMask(ground, -1, _GROUND, _ROBOTS, physicsClientId=c)
+
+    # All walls and boxes in one static compound body: one contact query covers them all.
+    boxes = list(m.walls) + list(m.boxes)
+    shape = pb.createCollisionShapeArray(
+        [pb.GEOM_BOX] * len(boxes),
+        halfExtents=[[*b.half_extents, b.height / 2] for b in boxes],
+        collisionFramePositions=[[*b.center, b.height / 2] for b in boxes],
+        physicsClientId=c)
+    static = pb.createMultiBody(0, shape, physicsClientId=c)
+    pb.setCollisionFilterGroupMask(static, -1, _OBSTACLES, _ROBOTS | _RAY, physicsClientId=c)
+
+    moving, height = -1, 0.0
+    if moving_obstacle:
+        mo = m.moving_obstacle
+        height = max(b.height for b in m.boxes) if m.boxes else m.wall_height
+        mshape = pb.createCollisionShape(pb.GEOM_BOX, halfExtents=[mo.size[0] / 2, mo.size[1] / 2, height / 2],
+                                         physicsClientId=c)
+        centre = mo.center_at(0.0)
+        moving = pb.createMultiBody(0, mshape, basePosition=[centre[0], centre[1], height / 2], physicsClientId=c)
+        pb.setCollisionFilterGroupMask(moving, -1, _OBSTACLES, _ROBOTS | _RAY, physicsClientId=c)
+    return _Scene(ground, static, moving, height)
+
+
+def _load_robot(c: int, urdf: Path, m: Map) -> _Robot:
+    """Load the robot model (parked above the arena), its wheel motors off."""
+    # Implicit cylinders: pybullet otherwise turns URDF cylinders into convex meshes.
+    body = pb.loadURDF(str(urdf), basePosition=[0, 0, 1.0],
+                       flags=pb.URDF_USE_IMPLICIT_CYLINDER | pb.URDF_USE_INERTIA_FROM_FILE, physicsClientId=c)
+    # pybullet places a base by its centre of mass; the URDF's base frame is at axle height.
+    com_height = pb.getDynamicsInfo(body, -1, physicsClientId=c)[3][2]
+    names = {pb.getJointInfo(body, j, physicsClientId=c)[1].decode(): j
+             for j in range(pb.getNumJoints(body, physicsClientId=c))}
+    missing = [n for n in WHEEL_JOINTS if n not in names]
+    if missing:
+        raise ValueError(f"robot model {urdf}: no joint named {missing[0]!r} "
+                         f"(joints: {', '.join(sorted(names))})")
+    pb.changeDynamics(body, -1, mass=m.robot.mass, physicsClientId=c)
+    for link in (-1, *names.values()):
+        pb.setCollisionFilterGroupMask(body, link, _ROBOTS, _GROUND | _OBSTACLES, physicsClientId=c)
+        # Bullet keeps a rolling wheel's old manifold points (up to four, a few mm apart and no longer touching)
+        # and solves a friction row for each; with threshold 0 the solver takes only points that touch. Same
+        # drive accuracy (tests/test_sim.py), ~40 % less physics time per step.
+        pb.changeDynamics(body, link, contactProcessingThreshold=0.0, physicsClientId=c)
+    # The URDF's default joint motors would brake the wheels; the velocity motors replace them.
+    for j in names.values():
+        pb.setJointMotorControl2(body, j, pb.VELOCITY_CONTROL, targetVelocity=0, force=0, physicsClientId=c)
+    return _Robot(body, (names[WHEEL_JOINTS[0]], names[WHEEL_JOINTS[1]]), com_height)
+
+
+def _check_robot_geometry(c: int, robot: _Robot, urdf: Path, m: Map) -> None:
+    """Refuse a robot model whose geometry disagrees with ``map.robot`` (the planner and controller use it)."""
+    r = m.robot
+    base = pb.getCollisionShapeData(robot.body, -1, physicsClientId=c)
+    wheel = pb.getCollisionShapeData(robot.body, robot.wheels[0], physicsClientId=c)
+    found = {}
+    # getCollisionShapeData dimensions: cylinder (length, radius, -), sphere (radius, radius, radius)
+    if base and base[0][2] == pb.GEOM_CYLINDER:
+        found["radius"] = base[0][3][1]
+    if wheel and wheel[0][2] in (pb.GEOM_CYLINDER, pb.GEOM_SPHERE):
+        found["wheel_radius"] = wheel[0][3][1] if wheel[0][2] == pb.GEOM_CYLINDER else wheel[0][3][0]
+    y = [pb.getJointInfo(robot.body, j, physicsClientId=c)[14][1] for j in robot.wheels]
+    found["wheel_separation"] = y[0] - y[1]
+    for key, value in found.items():
+        want = getattr(r, key)
+        if abs(value - want) > _GEOMETRY_TOL:
+            raise ValueError(f"robot model {urdf}: {key} is {value:g} m but map {m.name!r} "
+                             f"says robot.{key} = {want:g} m")
+
+
+def _check_start(m: Map, pose, moving_obstacle: bool) -> np.ndarray:
+    """The start pose as an array (3,), or a ValueError saying why the robot cannot stand there."""
+    pose = np.asarray(pose, dtype=float)
+    if pose.shape != (3,) or not np.all(np.isfinite(pose)):
+        raise ValueError(f"start pose must be three finite numbers (x, y, theta), got {pose.tolist()}")
+    x, y, _ = pose
+    w, h = m.arena_size
+    radius = m.robot.radius
+    if not (radius <= x <= w - radius and radius <= y <= h - radius):
+        raise ValueError(f"start ({x:.3f}, {y:.3f}) is outside the arena of map {m.name!r} "
+                         f"(the robot of radius {radius} m must fit in [0, {w}] x [0, {h}] m)")
+    boxes = m.boxes + ((m.moving_obstacle.box_at(0.0),) if moving_obstacle else ())
+    clearance = float(m.clearance(pose[None, :2], boxes=boxes)[0])
+    if clearance < radius:
+        raise ValueError(f"start ({x:.3f}, {y:.3f}) is inside an obstacle of map {m.name!r}: "
+                         f"clearance {clearance:.3f} m < robot radius {radius} m")
+    return pose
+
+
+def _place_robot(c: int, robot: _Robot, pose: np.ndarray, m: Map) -> None:
+    """The robot at rest at ``pose``, wheels commanded to stand still."""
+    x, y, theta = pose
+    # The base frame sits at axle height, so the wheels rest exactly on the ground.
+    pb.resetBasePositionAndOrientation(robot.body, [x, y, m.robot.wheel_radius + robot.com_height],
+                                       pb.getQuaternionFromEuler([0.0, 0.0, theta]), physicsClientId=c)
+    _set_wheels(c, robot, m, 0.0, 0.0)
+
+
+def _set_wheels(c: int, robot: _Robot, m: Map, v: float, omega: float) -> None:
+    left, right = wheel_speeds(v, omega, m.robot.wheel_radius, m.robot.wheel_separation)
+    pb.setJointMotorControlArray(robot.body, list(robot.wheels), pb.VELOCITY_CONTROL,
+                                 targetVelocities=[left, right], forces=[_MOTOR_FORCE, _MOTOR_FORCE],
+                                 physicsClientId=c)
+
+
+def _clip_command(m: Map, v: float, omega: float) -> tuple[float, float]:
+    v, omega = float(v), float(omega)
+    if not (math.isfinite(v) and math.isfinite(omega)):
+        raise ValueError(f"command must be finite, got v={v!r}, omega={omega!r}")
+    r = m.robot
+    return min(max(v, -r.v_max), r.v_max), min(max(omega, -r.omega_max), r.omega_max)
+
+
+def _move_box(c: int, m: Map, scene: _Scene, step: int) -> None:
+    """Put the moving box where it is at the end of physics step ``step + 1``."""
+    mo = m.moving_obstacle
+    dt = m.time_step
+    t_next = (step + 1) * dt
+    if mo.t_start <= t_next <= mo.t_end + dt:
+        centre = mo.center_at(t_next)
+        pb.resetBasePositionAndOrientation(scene.moving, [centre[0], centre[1], scene.moving_height / 2],
+                                           [0, 0, 0, 1], physicsClientId=c)
+
+
+def _touching(points) -> bool:
+    # Bullet keeps manifold points up to a few mm apart; only penetration or touch counts as contact.
+    return any(p[8] <= 0.0 for p in points)
+
+
+def _base_state(c: int, body: int) -> tuple[float, float, float, float, float]:
+    """True x, y [m], theta [rad], v along the heading [m/s] and yaw rate [rad/s] of a robot's base."""
+    pos, orn = pb.getBasePositionAndOrientation(body, physicsClientId=c)
+    lin, ang = pb.getBaseVelocity(body, physicsClientId=c)
+    theta = pb.getEulerFromQuaternion(orn)[2]
+    return pos[0], pos[1], theta, lin[0] * math.cos(theta) + lin[1] * math.sin(theta), ang[2]
+
+
+def _scan(c: int, m: Map, poses: np.ndarray, cos_sin: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """One ``rayTestBatch`` for the scans of all robots at ``poses`` (m, 3).
+
+    Returns
+    -------
+    ranges : ndarray (m, n_rays)
+        Noise-free distances [m] from each robot's centre, ``range_max`` where nothing is hit (not yet clipped
+        to the sensor's range).
+    hit : ndarray of bool (m, n_rays)
+    """
+    s = m.sensor
+    n_robots, n_rays = len(poses), len(cos_sin)
+    ct = np.cos(poses[:, 2])[:, None]
+    st = np.sin(poses[:, 2])[:, None]
+    # ray directions in the world frame, (m, n_rays) each
+    dx = cos_sin[:, 0] * ct - cos_sin[:, 1] * st
+    dy = cos_sin[:, 0] * st + cos_sin[:, 1] * ct
+    r0 = m.robot.radius + _RAY_START_CLEARANCE
+    r1 = max(s.range_max, r0 + 1e-3)
+    starts = np.empty((n_robots, n_rays, 3))
+    starts[..., 0] = poses[:, :1] + r0 * dx
+    starts[..., 1] = poses[:, 1:2] + r0 * dy
+    starts[..., 2] = s.height
+    ends = starts.copy()
+    ends[..., 0] += (r1 - r0) * dx
+    ends[..., 1] += (r1 - r0) * dy
+    # numpy arrays go to pybullet about twice as fast as nested lists; the mask keeps other robots out of sight
+    hits = pb.rayTestBatch(starts.reshape(-1, 3), ends.reshape(-1, 3), numThreads=1,
+                           collisionFilterMask=_OBSTACLES, physicsClientId=c)
+    body = np.fromiter((h[0] for h in hits), dtype=float, count=len(hits)).reshape(n_robots, n_rays)
+    fraction = np.fromiter((h[2] for h in hits), dtype=float, count=len(hits)).reshape(n_robots, n_rays)
+    hit = body >= 0
+    return np.where(hit, r0 + fraction * (r1 - r0), s.range_max), hit
+
+
+def _sense(m: Map, ranges: np.ndarray, hit: np.ndarray, noise: float, rng: np.random.Generator) -> np.ndarray:
+    """One robot's scan (n_rays,) with its depth noise drawn from ``rng``, clipped to the sensor's range."""
+    if noise > 0:
+        ranges = np.where(hit, ranges + rng.normal(0.0, noise, len(ranges)), ranges)
+    return np.clip(ranges, m.sensor.range_min, m.sensor.range_max)
+
+
+def _nearest(m: Map, ranges: np.ndarray, angles: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Shortest ranges (m,) [m] of scans (m, n_rays) and their bearings [rad]; nothing in range: range_max, 0."""
+    i = np.argmin(ranges, axis=1)
+    d = ranges[np.arange(len(ranges)), i]
+    none = d >= m.sensor.range_max
+    return np.where(none, m.sensor.range_max, d), np.where(none, 0.0, angles[i])
+
+
+def _check_noise(m: Map, odometry_noise, depth_noise) -> tuple[float, float]:
+    odo = float(m.demo.odometry_noise if odometry_noise is None else odometry_noise)
+    depth = float(m.demo.depth_noise if depth_noise is None else depth_noise)
+    for name, value in (("odometry_noise", odo), ("depth_noise", depth)):
+        if not math.isfinite(value) or value < 0:
+            raise ValueError(f"{name} must be a finite non-negative standard deviation, got {value!r}")
+    return odo, depth
+
+
+def _check_map(map, moving_obstacle: bool, urdf) -> Path:
+    if not isinstance(map, Map):
+        raise TypeError(f"map must be an lfd.maps.Map, got {type(map).__name__}")
+    if moving_obstacle and map.moving_obstacle is None:
+        raise ValueError(f"map {map.name!r} has no moving_obstacle section")
+    urdf = Path(urdf) if urdf is not None else URDF_PATH
+    if not urdf.is_file():
+        raise ValueError(f"robot model {urdf}: no such file")
+    return urdf
+
+
+# ---------------------------------------------------------------------------------------------------- worlds
+class _Simulation:
+    """What :class:`World` and :class:`MultiRobotWorld` share: the map, sensor and noise settings, the pybullet
+    client and its lifecycle."""
+
+    def __init__(self, map: Map, *, odometry_noise, depth_noise, moving_obstacle: bool, full_circle, n_rays, urdf):
+        self.urdf = _check_map(map, moving_obstacle, urdf)
+        self.map = map
+        self.odometry_noise, self.depth_noise = _check_noise(map, odometry_noise, depth_noise)
+        self.moving_obstacle = bool(moving_obstacle)
+        self.full_circle = bool(map.sensor.full_circle if full_circle is None else full_circle)
+        self.n_rays = int(map.sensor.n_rays if n_rays is None else n_rays)
+        self.angles = _ray_angles(map, self.full_circle, self.n_rays)
+        self._cos_sin = np.column_stack([np.cos(self.angles), np.sin(self.angles)])
+        #: Physics steps per command period.
+        self.steps_per_command = _command_steps(map)
+        self._steps = 0
+        self._client = _connect()
+
+    @property
+    def time(self) -> float:
+        """Simulated time [s] since the start (:meth:`World.reset`)."""
+        return self._steps * self.map.time_step
+
+    @property
+    def command_period(self) -> float:
+        """Time [s] one ``step`` advances the clock."""
+        return self.steps_per_command * self.map.time_step
+
+    def moving_box(self) -> Box | None:
+        """Footprint of the moving obstacle now, or None without one."""
+        if not self.moving_obstacle:
+            return None
+        return self.map.moving_obstacle.box_at(self.time)
+
+    def close(self) -> None:
+        """Disconnect from pybullet; safe to call twice."""
+        if self._client >= 0:
+            try:
+                pb.disconnect(physicsClientId=self._client)
+            except pb.error:
+                pass
+            self._client = -1
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+    def __del__(self):
+        try:
+            self.close()
+        except Exception:
+            pass
+
+
+class World(_Simulation):
     """A pybullet simulation of one map with a differential-drive robot.
 
     Parameters
@@ -91,148 +426,23 @@ class World:
     def __init__(self, map: Map, *, seed: int = 0, odometry_noise: float | None = None,
                  depth_noise: float | None = None, moving_obstacle: bool = False, full_circle: bool | None = None,
                  n_rays: int | None = None, urdf: str | Path | None = None):
-        if not isinstance(map, Map):
-            raise TypeError(f"map must be an lfd.maps.Map, got {type(map).__name__}")
-        self.map = map
-        self.odometry_noise = float(map.demo.odometry_noise if odometry_noise is None else odometry_noise)
-        self.depth_noise = float(map.demo.depth_noise if depth_noise is None else depth_noise)
-        for name, value in (("odometry_noise", self.odometry_noise), ("depth_noise", self.depth_noise)):
-            if not math.isfinite(value) or value < 0:
-                raise ValueError(f"{name} must be a finite non-negative standard deviation, got {value!r}")
-        if moving_obstacle and map.moving_obstacle is None:
-            raise ValueError(f"map {map.name!r} has no moving_obstacle section")
-        self.moving_obstacle = bool(moving_obstacle)
-        self.full_circle = bool(map.sensor.full_circle if full_circle is None else full_circle)
-        self.n_rays = int(map.sensor.n_rays if n_rays is None else n_rays)
-        if self.n_rays < 1:
-            raise ValueError(f"n_rays must be at least 1, got {n_rays!r}")
-        self.urdf = Path(urdf) if urdf is not None else URDF_PATH
-        if not self.urdf.is_file():
-            raise ValueError(f"robot model {self.urdf}: no such file")
         self.seed = int(seed)
         self.rng = np.random.default_rng(self.seed)
-
-        steps = 1.0 / (map.command_rate * map.time_step)
-        if abs(steps - round(steps)) > 1e-6 or round(steps) < 1:
-            raise ValueError(f"command period 1/{map.command_rate} s is not a whole number of time steps "
-                             f"of {map.time_step} s")
-        #: Physics steps per command period.
-        self.steps_per_command = int(round(steps))
-
-        if self.full_circle:
-            # n rays evenly around the circle, none duplicated at +-pi
-            self.angles = -math.pi + 2.0 * math.pi * np.arange(self.n_rays) / self.n_rays
-        elif self.n_rays == 1:
-            self.angles = np.zeros(1)
-        else:
-            self.angles = np.linspace(-0.5 * map.sensor.fov, 0.5 * map.sensor.fov, self.n_rays)
-        self._cos_sin = np.column_stack([np.cos(self.angles), np.sin(self.angles)])
-
-        self._client = pb.connect(pb.DIRECT)
-        if self._client < 0:
-            raise RuntimeError("pybullet could not start a DIRECT physics server")
-        self._steps = 0
-        self._robot = -1
-        self._static = -1
-        self._moving = -1
-        self._wheels = (-1, -1)
+        super().__init__(map, odometry_noise=odometry_noise, depth_noise=depth_noise,
+                         moving_obstacle=moving_obstacle, full_circle=full_circle, n_rays=n_rays, urdf=urdf)
+        self._robot: _Robot | None = None
         self._contact_now = False
         self._contact_steps = 0
         self._scan_cache: tuple[int, np.ndarray] | None = None
         self._command = (0.0, 0.0)
         self._build()
-        self._check_robot_geometry()
+        _check_robot_geometry(self._client, self._robot, self.urdf, map)
 
-    # ------------------------------------------------------------------------------------------------ building
     def _build(self) -> None:
-        c = self._client
-        m = self.map
-        pb.resetSimulation(physicsClientId=c)
-        pb.setGravity(0, 0, -9.81, physicsClientId=c)
-        # 20 solver iterations keep odometry within ~1e-3 of the commands at half the cost of the default 50.
-        pb.setPhysicsEngineParameter(fixedTimeStep=m.time_step, numSubSteps=0, numSolverIterations=20,
-                                     deterministicOverlappingPairs=1, physicsClientId=c)
-        # The ground is a thin slab under the arena: a GEOM_PLANE body costs ~10 ms to create (its infinite
-        # bounding box), which would dominate reset().
-        w, h = m.arena_size
-        pad = 1.0 + m.wall_thickness
-        ground = pb.createCollisionShape(pb.GEOM_BOX, halfExtents=[w / 2 + pad, h / 2 + pad, 0.05],
-                                         physicsClientId=c)
-        self._ground = pb.createMultiBody(0, ground, basePosition=[w / 2, h / 2, -0.05], physicsClientId=c)
-        pb.changeDynamics(self._ground, -1, lateralFriction=1.0, physicsClientId=c)
-
-        # All walls and boxes in one static compound body: one contact query covers them all.
-        boxes = list(m.walls) + list(m.boxes)
-        shape = pb.createCollisionShapeArray(
-            [pb.GEOM_BOX] * len(boxes),
-            halfExtents=[[*b.half_extents, b.height / 2] for b in boxes],
-            collisionFramePositions=[[*b.center, b.height / 2] for b in boxes],
-            physicsClientId=c)
-        self._static = pb.createMultiBody(0, shape, physicsClientId=c)
-
-        self._moving = -1
-        if self.moving_obstacle:
-            mo = m.moving_obstacle
-            height = max(b.height for b in m.boxes) if m.boxes else m.wall_height
-            self._moving_height = height
-            mshape = pb.createCollisionShape(pb.GEOM_BOX, halfExtents=[mo.size[0] / 2, mo.size[1] / 2, height / 2],
-                                             physicsClientId=c)
-            centre = mo.center_at(0.0)
-            self._moving = pb.createMultiBody(0, mshape, basePosition=[centre[0], centre[1], height / 2],
-                                              physicsClientId=c)
-
-        # Implicit cylinders: pybullet otherwise turns URDF cylinders into convex meshes.
-        self._robot = pb.loadURDF(str(self.urdf), basePosition=[0, 0, 1.0],
-                                  flags=pb.URDF_USE_IMPLICIT_CYLINDER | pb.URDF_USE_INERTIA_FROM_FILE,
-                                  physicsClientId=c)
-        # pybullet places a base by its centre of mass; the URDF's base frame is at axle height.
-        self._com_height = pb.getDynamicsInfo(self._robot, -1, physicsClientId=c)[3][2]
-        names = {pb.getJointInfo(self._robot, j, physicsClientId=c)[1].decode(): j
-                 for j in range(pb.getNumJoints(self._robot, physicsClientId=c))}
-        missing = [n for n in WHEEL_JOINTS if n not in names]
-        if missing:
-            raise ValueError(f"robot model {self.urdf}: no joint named {missing[0]!r} "
-                             f"(joints: {', '.join(sorted(names))})")
-        self._wheels = (names[WHEEL_JOINTS[0]], names[WHEEL_JOINTS[1]])
-        self._link_names = {pb.getJointInfo(self._robot, j, physicsClientId=c)[12].decode(): j
-                            for j in names.values()}
-        pb.changeDynamics(self._robot, -1, mass=self.map.robot.mass, physicsClientId=c)
-        # The URDF's default joint motors would brake the wheels; the velocity motors below replace them.
-        for j in names.values():
-            pb.setJointMotorControl2(self._robot, j, pb.VELOCITY_CONTROL, targetVelocity=0, force=0,
-                                     physicsClientId=c)
-
-    def _check_robot_geometry(self) -> None:
-        """Refuse a robot model whose geometry disagrees with ``map.robot`` (the planner and controller use it)."""
-        c = self._client
-        r = self.map.robot
-        base = pb.getCollisionShapeData(self._robot, -1, physicsClientId=c)
-        wheel = pb.getCollisionShapeData(self._robot, self._wheels[0], physicsClientId=c)
-        found = {}
-        # getCollisionShapeData dimensions: cylinder (length, radius, -), sphere (radius, radius, radius)
-        if base and base[0][2] == pb.GEOM_CYLINDER:
-            found["radius"] = base[0][3][1]
-        if wheel and wheel[0][2] in (pb.GEOM_CYLINDER, pb.GEOM_SPHERE):
-            found["wheel_radius"] = wheel[0][3][1] if wheel[0][2] == pb.GEOM_CYLINDER else wheel[0][3][0]
-        y = [pb.getJointInfo(self._robot, j, physicsClientId=c)[14][1] for j in self._wheels]
-        found["wheel_separation"] = y[0] - y[1]
-        for key, value in found.items():
-            want = getattr(r, key)
-            if abs(value - want) > _GEOMETRY_TOL:
-                raise ValueError(f"robot model {self.urdf}: {key} is {value:g} m but map {self.map.name!r} "
-                                 f"says robot.{key} = {want:g} m")
+        self._scene = _build_scene(self._client, self.map, self.moving_obstacle)
+        self._robot = _load_robot(self._client, self.urdf, self.map)
 
     # ------------------------------------------------------------------------------------------------ episodes
-    @property
-    def time(self) -> float:
-        """Simulated time [s] since the last :meth:`reset`."""
-        return self._steps * self.map.time_step
-
-    @property
-    def command_period(self) -> float:
-        """Time [s] one :meth:`step` advances the clock."""
-        return self.steps_per_command * self.map.time_step
-
     @property
     def contact_steps(self) -> int:
         """Number of physics steps since :meth:`reset` in which the robot touched an obstacle, wall or the box."""
@@ -259,41 +469,17 @@ class World:
             If the pose is not three finite numbers, or the robot's footprint there leaves the arena or
             overlaps an obstacle (clearance below the robot radius).
         """
-        pose = np.asarray(pose, dtype=float)
-        if pose.shape != (3,) or not np.all(np.isfinite(pose)):
-            raise ValueError(f"start pose must be three finite numbers (x, y, theta), got {pose.tolist()}")
-        x, y, theta = pose
-        w, h = self.map.arena_size
-        radius = self.map.robot.radius
-        if not (radius <= x <= w - radius and radius <= y <= h - radius):
-            raise ValueError(f"start ({x:.3f}, {y:.3f}) is outside the arena of map {self.map.name!r} "
-                             f"(the robot of radius {radius} m must fit in [0, {w}] x [0, {h}] m)")
-        boxes = self.map.boxes + ((self.map.moving_obstacle.box_at(0.0),) if self.moving_obstacle else ())
-        clearance = float(self.map.clearance(pose[None, :2], boxes=boxes)[0])
-        if clearance < radius:
-            raise ValueError(f"start ({x:.3f}, {y:.3f}) is inside an obstacle of map {self.map.name!r}: "
-                             f"clearance {clearance:.3f} m < robot radius {radius} m")
+        pose = _check_start(self.map, pose, self.moving_obstacle)
         if seed is not None:
             self.seed = int(seed)
             self.rng = np.random.default_rng(self.seed)
         self._build()
-        c = self._client
-        # The base frame sits at axle height, so the wheels rest exactly on the ground.
-        pb.resetBasePositionAndOrientation(self._robot, [x, y, self.map.robot.wheel_radius + self._com_height],
-                                           pb.getQuaternionFromEuler([0.0, 0.0, theta]), physicsClientId=c)
+        _place_robot(self._client, self._robot, pose, self.map)
+        self._command = (0.0, 0.0)
         self._steps = 0
         self._contact_now = False
         self._contact_steps = 0
         self._scan_cache = None
-        self._set_wheels(0.0, 0.0)
-
-    def _set_wheels(self, v: float, omega: float) -> None:
-        r = self.map.robot
-        left, right = wheel_speeds(v, omega, r.wheel_radius, r.wheel_separation)
-        pb.setJointMotorControlArray(self._robot, list(self._wheels), pb.VELOCITY_CONTROL,
-                                     targetVelocities=[left, right], forces=[_MOTOR_FORCE, _MOTOR_FORCE],
-                                     physicsClientId=self._client)
-        self._command = (v, omega)
 
     def step(self, v: float, omega: float) -> tuple[float, float]:
         """Hold the command for one command period, stepping physics at the map's time step.
@@ -310,32 +496,21 @@ class World:
         (v, omega) : tuple of float
             The command actually applied after clipping.
         """
-        if self._robot < 0:
+        if self._client < 0:
             raise RuntimeError("World is closed")
-        v, omega = float(v), float(omega)
-        if not (math.isfinite(v) and math.isfinite(omega)):
-            raise ValueError(f"command must be finite, got v={v!r}, omega={omega!r}")
-        r = self.map.robot
-        v = min(max(v, -r.v_max), r.v_max)
-        omega = min(max(omega, -r.omega_max), r.omega_max)
+        v, omega = _clip_command(self.map, v, omega)
+        c, robot, scene = self._client, self._robot, self._scene
         if (v, omega) != self._command:
-            self._set_wheels(v, omega)
-        c = self._client
-        robot, static, moving = self._robot, self._static, self._moving
-        mo = self.map.moving_obstacle if moving >= 0 else None
-        dt = self.map.time_step
+            _set_wheels(c, robot, self.map, v, omega)
+            self._command = (v, omega)
         for _ in range(self.steps_per_command):
-            if mo is not None:
-                t_next = (self._steps + 1) * dt
-                if mo.t_start <= t_next <= mo.t_end + dt:
-                    centre = mo.center_at(t_next)
-                    pb.resetBasePositionAndOrientation(moving, [centre[0], centre[1], self._moving_height / 2],
-                                                       [0, 0, 0, 1], physicsClientId=c)
+            if scene.moving >= 0:
+                _move_box(c, self.map, scene, self._steps)
             pb.stepSimulation(physicsClientId=c)
             self._steps += 1
-            touching = self._touching(pb.getContactPoints(robot, static, physicsClientId=c))
-            if not touching and moving >= 0:
-                touching = self._touching(pb.getContactPoints(robot, moving, physicsClientId=c))
+            touching = _touching(pb.getContactPoints(robot.body, scene.static, physicsClientId=c))
+            if not touching and scene.moving >= 0:
+                touching = _touching(pb.getContactPoints(robot.body, scene.moving, physicsClientId=c))
             self._contact_now = touching
             self._contact_steps += touching
         return v, omega
@@ -347,15 +522,10 @@ class World:
             pb.stepSimulation(physicsClientId=self._client)
         self._steps += int(n_steps)
 
-    @staticmethod
-    def _touching(points) -> bool:
-        # Bullet keeps manifold points up to a few mm apart; only penetration or touch counts as contact.
-        return any(p[8] <= 0.0 for p in points)
-
     # ------------------------------------------------------------------------------------------------- sensors
     def pose(self) -> np.ndarray:
         """True pose (3,): x [m], y [m], theta [rad] in (-pi, pi]."""
-        pos, orn = pb.getBasePositionAndOrientation(self._robot, physicsClientId=self._client)
+        pos, orn = pb.getBasePositionAndOrientation(self._robot.body, physicsClientId=self._client)
         return np.array([pos[0], pos[1], pb.getEulerFromQuaternion(orn)[2]])
 
     def odometry(self) -> np.ndarray:
@@ -364,16 +534,11 @@ class World:
         v is the base's true velocity projected on its heading and omega its yaw rate (pybullet's
         ``getBaseVelocity``), i.e. the motion the robot really makes, wheel slip included.
         """
-        c = self._client
-        pos, orn = pb.getBasePositionAndOrientation(self._robot, physicsClientId=c)
-        lin, ang = pb.getBaseVelocity(self._robot, physicsClientId=c)
-        theta = pb.getEulerFromQuaternion(orn)[2]
-        v = lin[0] * math.cos(theta) + lin[1] * math.sin(theta)
-        omega = ang[2]
+        x, y, theta, v, omega = _base_state(self._client, self._robot.body)
         if self.odometry_noise > 0:
             nv, nw = self.rng.normal(0.0, self.odometry_noise, 2)
             v, omega = v + nv, omega + nw
-        return np.array([pos[0], pos[1], theta, v, omega])
+        return np.array([x, y, theta, v, omega])
 
     def depth_scan(self) -> tuple[np.ndarray, np.ndarray]:
         """A Kinect-like planar depth scan at the sensor height.
@@ -390,30 +555,8 @@ class World:
         """
         if self._scan_cache is not None and self._scan_cache[0] == self._steps:
             return self._scan_cache[1].copy(), self.angles.copy()
-        c = self._client
-        s = self.map.sensor
-        pos, orn = pb.getBasePositionAndOrientation(self._robot, physicsClientId=c)
-        theta = pb.getEulerFromQuaternion(orn)[2]
-        ct, st = math.cos(theta), math.sin(theta)
-        # ray directions in the world frame
-        d = self._cos_sin @ np.array([[ct, st], [-st, ct]])
-        r0 = self.map.robot.radius + _RAY_START_CLEARANCE
-        r1 = max(s.range_max, r0 + 1e-3)
-        starts = np.empty((self.n_rays, 3))
-        starts[:, 0] = pos[0] + r0 * d[:, 0]
-        starts[:, 1] = pos[1] + r0 * d[:, 1]
-        starts[:, 2] = s.height
-        ends = starts.copy()
-        ends[:, :2] += (r1 - r0) * d
-        # numpy arrays go to pybullet about twice as fast as nested lists
-        hits = pb.rayTestBatch(starts, ends, numThreads=1, physicsClientId=c)
-        ids_fraction = np.array([(h[0], h[2]) for h in hits])
-        hit = ids_fraction[:, 0] >= 0
-        fraction = ids_fraction[:, 1]
-        ranges = np.where(hit, r0 + fraction * (r1 - r0), s.range_max)
-        if self.depth_noise > 0:
-            ranges = np.where(hit, ranges + self.rng.normal(0.0, self.depth_noise, self.n_rays), ranges)
-        ranges = np.clip(ranges, s.range_min, s.range_max)
+        ranges, hit = _scan(self._client, self.map, self.pose()[None, :], self._cos_sin)
+        ranges = _sense(self.map, ranges[0], hit[0], self.depth_noise, self.rng)
         self._scan_cache = (self._steps, ranges)
         return ranges.copy(), self.angles.copy()
 
@@ -422,46 +565,174 @@ class World:
 
         With nothing in range the distance is ``range_max`` and the bearing 0 (straight ahead).
         """
-        ranges, angles = self.depth_scan()
-        i = int(np.argmin(ranges))
-        if ranges[i] >= self.map.sensor.range_max:
-            return float(self.map.sensor.range_max), 0.0
-        return float(ranges[i]), float(angles[i])
+        ranges, _ = self.depth_scan()
+        d, bearing = _nearest(self.map, ranges[None, :], self.angles)
+        return float(d[0]), float(bearing[0])
 
     def in_contact(self) -> bool:
         """Whether the robot touched an obstacle, a wall or the moving box in the last physics step."""
         return self._contact_now
 
-    def moving_box(self) -> Box | None:
-        """Footprint of the moving obstacle now, or None without one."""
-        if not self.moving_obstacle:
-            return None
-        return self.map.moving_obstacle.box_at(self.time)
-
     def wheel_velocities(self) -> np.ndarray:
         """Angular speeds (2,) [rad/s] of the left and right wheel joints."""
-        states = pb.getJointStates(self._robot, list(self._wheels), physicsClientId=self._client)
+        states = pb.getJointStates(self._robot.body, list(self._robot.wheels), physicsClientId=self._client)
         return np.array([s[1] for s in states])
 
-    # --------------------------------------------------------------------------------------------- lifecycle
-    def close(self) -> None:
-        """Disconnect from pybullet; safe to call twice."""
-        if self._client >= 0:
+# ---------------------------------------------------------------------------------------------- MultiRobotWorld
+class MultiRobotWorld(_Simulation):
+    """Many robots in one pybullet simulation of a map, all started at rest at the same instant.
+
+    Every robot is the robot of :class:`World` with its own sensor-noise stream; robots pass through each other
+    and do not see each other, so each one moves, senses and touches exactly as it would alone (the module
+    docstring says why). One :meth:`step` advances all active robots by one command period; :meth:`depth_scan`
+    casts the rays of all of them in one ``rayTestBatch``. A robot whose episode is over is taken out of the
+    world with :meth:`retire`; the other methods then act on the robots still active, in the order of
+    :attr:`active`.
+
+    Parameters
+    ----------
+    map : lfd.maps.Map
+    starts : array-like (n, 3)
+        Start poses x, y [m], theta [rad].
+    seeds : sequence of int (n,)
+        Seed of each robot's sensor-noise stream (``np.random.default_rng``).
+    odometry_noise, depth_noise, moving_obstacle, full_circle, n_rays, urdf
+        As for :class:`World`.
+
+    Raises
+    ------
+    ValueError
+        For a start outside the arena or inside an obstacle (naming the start), and as :class:`World` does.
+    """
+
+    def __init__(self, map: Map, starts, seeds, *, odometry_noise: float | None = None,
+                 depth_noise: float | None = None, moving_obstacle: bool = False, full_circle: bool | None = None,
+                 n_rays: int | None = None, urdf: str | Path | None = None):
+        _check_map(map, moving_obstacle, urdf)
+        starts = np.asarray(starts, dtype=float)
+        if starts.ndim != 2 or starts.shape[1] != 3 or len(starts) < 1:
+            raise ValueError(f"starts must have shape (n >= 1, 3), got {starts.shape}")
+        seeds = [int(s) for s in seeds]
+        if len(seeds) != len(starts):
+            raise ValueError(f"{len(seeds)} seeds for {len(starts)} starts")
+        for i, pose in enumerate(starts):
             try:
-                pb.disconnect(physicsClientId=self._client)
-            except pb.error:
-                pass
-            self._client = -1
-            self._robot = -1
-
-    def __enter__(self) -> "World":
-        return self
-
-    def __exit__(self, *exc) -> None:
-        self.close()
-
-    def __del__(self):
+                _check_start(map, pose, moving_obstacle)
+            except ValueError as exc:
+                raise ValueError(f"start {i}: {exc}" if len(starts) > 1 else str(exc)) from None
+        self.starts = starts
+        self.rngs = [np.random.default_rng(s) for s in seeds]
+        super().__init__(map, odometry_noise=odometry_noise, depth_noise=depth_noise,
+                         moving_obstacle=moving_obstacle, full_circle=full_circle, n_rays=n_rays, urdf=urdf)
         try:
-            self.close()
+            self._scene = _build_scene(self._client, map, self.moving_obstacle)
+            self._robots = [_load_robot(self._client, self.urdf, map) for _ in starts]
+            _check_robot_geometry(self._client, self._robots[0], self.urdf, map)
+            for robot, pose in zip(self._robots, starts):
+                _place_robot(self._client, robot, pose, map)
         except Exception:
-            pass
+            self.close()
+            raise
+        n = len(starts)
+        self._active = np.arange(n)
+        self._body_index = {r.body: i for i, r in enumerate(self._robots)}
+        self._command = np.zeros((n, 2))
+        self._contact_steps = np.zeros(n, dtype=int)
+        self._steps = 0
+        self._state_step = -1
+        self._state = np.empty((0, 5))
+
+    # ------------------------------------------------------------------------------------------------ episodes
+    @property
+    def n_robots(self) -> int:
+        return len(self._robots)
+
+    @property
+    def active(self) -> np.ndarray:
+        """Indices (into the starts) of the robots still in the world, ascending."""
+        return self._active.copy()
+
+    @property
+    def contact_steps(self) -> np.ndarray:
+        """Physics steps (n,) in which each robot touched an obstacle, wall or the moving box."""
+        return self._contact_steps.copy()
+
+    @property
+    def had_contact(self) -> np.ndarray:
+        """Whether each active robot (in the order of :attr:`active`) has touched anything but the ground."""
+        return self._contact_steps[self._active] > 0
+
+    def retire(self, which) -> None:
+        """Take robots out of the world: ``which`` is a boolean mask over :attr:`active` or start indices."""
+        which = np.asarray(which)
+        idx = self._active[which] if which.dtype == bool else which
+        for i in np.atleast_1d(idx):
+            pb.removeBody(self._robots[int(i)].body, physicsClientId=self._client)
+        self._active = np.setdiff1d(self._active, idx)
+        self._state_step = -1
+
+    def step(self, v, omega) -> None:
+        """Hold the commands (one per active robot, clipped as :meth:`World.step` clips) for one command period."""
+        if self._client < 0:
+            raise RuntimeError("MultiRobotWorld is closed")
+        v = np.broadcast_to(np.asarray(v, dtype=float), self._active.shape)
+        omega = np.broadcast_to(np.asarray(omega, dtype=float), self._active.shape)
+        c, m, scene = self._client, self.map, self._scene
+        for i, vi, wi in zip(self._active.tolist(), v.tolist(), omega.tolist()):
+            cmd = _clip_command(m, vi, wi)
+            if cmd != tuple(self._command[i]):
+                _set_wheels(c, self._robots[i], m, *cmd)
+                self._command[i] = cmd
+        touched = np.zeros(self.n_robots, dtype=bool)
+        index = self._body_index
+        for _ in range(self.steps_per_command):
+            if scene.moving >= 0:
+                _move_box(c, m, scene, self._steps)
+            pb.stepSimulation(physicsClientId=c)
+            self._steps += 1
+            # One query per obstacle body for all robots (pybullet reports the queried body as body A).
+            touched[:] = False
+            for body in (scene.static, scene.moving) if scene.moving >= 0 else (scene.static,):
+                for p in pb.getContactPoints(bodyA=body, physicsClientId=c):
+                    if p[8] <= 0.0:
+                        touched[index[p[2]]] = True
+            self._contact_steps += touched
+        self._state_step = -1
+
+    # ------------------------------------------------------------------------------------------------- sensors
+    def _true_state(self) -> np.ndarray:
+        """x, y, theta, v, omega (m, 5) of the active robots now (read once per instant)."""
+        if self._state_step != self._steps:
+            c = self._client
+            self._state = np.array([_base_state(c, self._robots[i].body) for i in self._active.tolist()],
+                                   dtype=float).reshape(-1, 5)
+            self._state_step = self._steps
+        return self._state
+
+    def poses(self) -> np.ndarray:
+        """True poses (m, 3) of the active robots."""
+        return self._true_state()[:, :3].copy()
+
+    def odometry(self) -> np.ndarray:
+        """Odometry (m, 5) of the active robots, each with its own noise draw, as :meth:`World.odometry`."""
+        odo = self._true_state().copy()
+        if self.odometry_noise > 0:
+            for row, i in zip(odo, self._active.tolist()):
+                nv, nw = self.rngs[i].normal(0.0, self.odometry_noise, 2)
+                row[3] += nv
+                row[4] += nw
+        return odo
+
+    def depth_scan(self) -> np.ndarray:
+        """Scans (m, n_rays) of the active robots [m], noise and clipping as :meth:`World.depth_scan`; the ray
+        angles are :attr:`angles`. Every call draws new noise."""
+        ranges, hit = _scan(self._client, self.map, self._true_state()[:, :3], self._cos_sin)
+        if self.depth_noise == 0:
+            return np.clip(ranges, self.map.sensor.range_min, self.map.sensor.range_max)
+        return np.array([_sense(self.map, r, h, self.depth_noise, self.rngs[i])
+                         for r, h, i in zip(ranges, hit, self._active.tolist())]).reshape(-1, self.n_rays)
+
+    def obstacle_distance(self) -> tuple[np.ndarray, np.ndarray]:
+        """Shortest range (m,) [m] of each active robot's scan and its bearing [rad], as
+        :meth:`World.obstacle_distance`."""
+        return _nearest(self.map, self.depth_scan(), self.angles)

@@ -105,27 +105,43 @@ def test_integrate_unicycle_matches_fine_euler():
     assert control.wrap_angle(poses[-1, 2] - p[2]) == pytest.approx(0.0, abs=1e-6)
 
 
-def test_float_fusion_equals_fuse():
-    """The control loop's float version of the law is the same law."""
+def test_batched_fusion_equals_fuse():
+    """The control loop's fusion (arrays of robots) is the law of fuse, and each robot's numbers are the same bits
+    alone as in a batch."""
     rng = np.random.default_rng(11)
-    for _ in range(20):
-        prob = random_problem(rng)
+    problems = [random_problem(rng) for _ in range(20)]
+    alone = []
+    batch_args = []
+    for prob in problems:
         terms = control.imitation_terms(prob["x_t"], prob["horizon"], position=prob["position"],
                                         velocity=prob["velocity"], goal_delta=prob["goal_delta"],
                                         goal=prob["goal"], obstacle=prob["obstacle"])
-        f = control._Fusion()
+        args = []
         for t in terms:
             if t.jacobian.shape == (2, 2):
-                alpha = t.jacobian[0, 0]
                 cov = np.linalg.inv(t.precision)
-                f.add_isotropic(alpha, control._inv2(cov[0, 0], cov[0, 1], cov[1, 1]), t.target, t.offset)
+                args.append((t.jacobian[0, 0], (cov[0, 0], cov[0, 1], cov[1, 1]), t.target, t.offset))
             else:
-                f.add_row(*t.jacobian[0], t.precision[0, 0], t.target[0], t.offset[0])
-        np.testing.assert_allclose(f.solve(), control.fuse(terms)[0], rtol=1e-6, atol=1e-9)
-        u = rng.normal(size=2)
-        theta = rng.uniform(-np.pi, np.pi)
-        assert control._unicycle(*u, theta, 0.7, np.pi, 4.0) == pytest.approx(
-            control.unicycle_command(u, theta, v_max=0.7, omega_max=np.pi))
+                args.append((*t.jacobian[0], t.precision[0, 0], t.target[0], t.offset[0]))
+        f = control._Fusion()
+        for arg in args:
+            if len(arg) == 4:
+                f.add_isotropic(arg[0], control._inv2(*arg[1]), arg[2], arg[3])
+            else:
+                f.add_row(*arg)
+        x = np.array(f.solve(), dtype=float)
+        np.testing.assert_allclose(x, control.fuse(terms)[0], rtol=1e-6, atol=1e-9)
+        alone.append(x)
+        batch_args.append(args)
+    f = control._Fusion()
+    for j, first in enumerate(batch_args[0]):
+        col = [np.array([args[j][i] for args in batch_args]) for i in range(len(first))]
+        if len(first) == 4:
+            w = np.array([args[j][1] for args in batch_args]).T
+            f.add_isotropic(col[0], control._inv2(*w), col[2].T, col[3].T)
+        else:
+            f.add_row(*col)
+    np.testing.assert_array_equal(np.column_stack(f.solve()), np.array(alone))
 
 
 @pytest.fixture(scope="module")

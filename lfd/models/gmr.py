@@ -335,6 +335,31 @@ class GMR:
         cov += (h @ self._cond_flat).reshape(len(X), self._do, self._do)
         return 0.5 * (cov + cov.transpose(0, 2, 1))
 
+    def predict_rows(self, X) -> tuple[np.ndarray, np.ndarray]:
+        """Mean (n, d_out) and covariance (n, d_out, d_out) of each query row by the direct (centred) forms.
+
+        For the batched control loop: every row's result is the same, bit for bit, whichever other rows are in
+        the batch (no BLAS product, whose rounding can depend on the batch size, and no batch-wide choice of
+        form as in :meth:`predict`). Agrees with :meth:`predict_one` to rounding.
+
+        Parameters
+        ----------
+        X : array_like, shape (n, d_in)
+        """
+        X = self._check_queries(X)
+        d = X[:, None, :] - self._mu_i                                      # (n, K, di)
+        z = np.einsum("kij,nkj->nki", self._white, d)
+        logp = self._lognorm - 0.5 * np.einsum("nki,nki->nk", z, z)
+        logp -= logp.max(axis=1, keepdims=True)
+        h = np.exp(logp)
+        h /= h.sum(axis=1, keepdims=True)
+        comp = np.einsum("koi,ni->nko", self._A, X - self._x_c) + self._b    # (n, K, do)
+        mean = np.einsum("nk,nko->no", h, comp)
+        dev = comp - mean[:, None, :]
+        cov = np.einsum("nk,nko,nkp->nop", h, dev, dev) + np.einsum("nk,kop->nop", h, self._cond)
+        cov = 0.5 * (cov + cov.transpose(0, 2, 1))
+        return mean + self._y_c, cov
+
     def predict_one(self, x) -> tuple[np.ndarray, np.ndarray]:
         """Fast path for one query (the control loop): mean (d_out,) and covariance (d_out, d_out).
 
