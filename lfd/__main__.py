@@ -358,8 +358,11 @@ def build_parser() -> argparse.ArgumentParser:
                                    "against gmr and scikit-learn; control: one policy step against the period; "
                                    "import: bag import messages/s against reading the bag with rosbags alone; stable: SEDS and "
                                    "CLF-DM fit time and rollout steps/s against gmr and the DMP on LASA shapes; "
-                                   "incremental: one model update against a batch refit.")
-    p.add_argument("what", choices=("sim", "learn", "control", "import", "stable", "incremental"))
+                                   "incremental: one model update against a batch refit; "
+                                   "rollout: closed-loop rollouts per second, batched against one at a time; "
+                                   "selection: choosing K against the from-scratch reference.")
+    p.add_argument("what", choices=("sim", "learn", "control", "import", "stable", "incremental", "rollout",
+                                    "selection"))
     p.add_argument("--quick", action="store_true", help="fewer repetitions")
     p.set_defaults(func=cmd_bench)
     return parser

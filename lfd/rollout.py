@@ -173,81 +173,84 @@ class _EachRobot:
         return np.array([self.policies[i].last_.get("phase", t) for i in rows], dtype=float)
 
 
-def _closed_loop(map: Map, policy, starts: np.ndarray, seeds, *, moving_obstacle: bool, odometry_noise: float,
-                 depth_noise: float, dead_reckoning: bool, time_limit: float) -> list[tuple]:
-    """Run ``policy`` from all ``starts`` at once in one :class:`lfd.sim.MultiRobotWorld`.
+def _world(map: Map, starts: np.ndarray, seeds, *, moving_obstacle: bool, odometry_noise: float,
+           depth_noise: float):
+    from lfd.sim import MultiRobotWorld
+    return MultiRobotWorld(map, starts, seeds, odometry_noise=odometry_noise, depth_noise=depth_noise,
+                           moving_obstacle=moving_obstacle)
+
+
+def _closed_loop(world, policy, *, dead_reckoning: bool, time_limit: float) -> list[tuple]:
+    """Run ``policy`` from all starts of ``world`` (an :class:`lfd.sim.MultiRobotWorld` just reset) at once.
 
     Every robot goes through exactly the steps of a rollout of its own (see the module docstring); it leaves the
     world when it reaches the goal, touches anything, or at the time limit. Returns per start
     ``(trace, outcome, contact_steps)``.
     """
-    from lfd.sim import MultiRobotWorld
-
+    map, starts = world.map, world.starts
     n = len(starts)
     own_batch = hasattr(policy, "commands")
     each = None if own_batch else _EachRobot(policy, starts)
     n_fields = len(TRACE_FIELDS)
-    with MultiRobotWorld(map, starts, seeds, odometry_noise=odometry_noise, depth_noise=depth_noise,
-                         moving_obstacle=moving_obstacle) as world:
-        dt = world.command_period
-        sensor_every = max(1, int(round(1.0 / (map.sensor.rate * dt))))
-        n_max = int(math.ceil(time_limit / dt))
-        traces = np.empty((n, n_max + 1, n_fields))
-        lengths = np.full(n, n_max + 1)
-        outcomes = ["timeout"] * n
-        phase = np.zeros(n)
-        used_phase = np.zeros(n)
-        est = starts.copy()
-        d_obs, bearing = np.empty(n), np.empty(n)
-        d_obs[:], bearing[:] = world.obstacle_distance()
+    dt = world.command_period
+    sensor_every = max(1, int(round(1.0 / (map.sensor.rate * dt))))
+    n_max = int(math.ceil(time_limit / dt))
+    traces = np.empty((n, n_max + 1, n_fields))
+    lengths = np.full(n, n_max + 1)
+    outcomes = ["timeout"] * n
+    phase = np.zeros(n)
+    used_phase = np.zeros(n)
+    est = starts.copy()
+    d_obs, bearing = np.empty(n), np.empty(n)
+    d_obs[:], bearing[:] = world.obstacle_distance()
 
-        def finish(rows: np.ndarray, poses: np.ndarray) -> None:
-            """The last trace row of robots whose run ends now: at rest, as sensed last."""
-            t_end = world.time
-            final = used_phase[rows] if own_batch else each.phases(rows, t_end)
-            last = np.column_stack([np.full(len(rows), t_end), poses, est[rows] if dead_reckoning else poses,
-                                    np.zeros((len(rows), 2)), d_obs[rows], bearing[rows], final,
-                                    _clearance(map, poses, world.moving_box())])
-            traces[rows, lengths[rows] - 1] = last
+    def finish(rows: np.ndarray, poses: np.ndarray) -> None:
+        """The last trace row of robots whose run ends now: at rest, as sensed last."""
+        t_end = world.time
+        final = used_phase[rows] if own_batch else each.phases(rows, t_end)
+        last = np.column_stack([np.full(len(rows), t_end), poses, est[rows] if dead_reckoning else poses,
+                                np.zeros((len(rows), 2)), d_obs[rows], bearing[rows], final,
+                                _clearance(map, poses, world.moving_box())])
+        traces[rows, lengths[rows] - 1] = last
 
-        for k in range(n_max):
-            act = world.active
-            if len(act) == 0:
-                break
-            t = world.time
-            odo = world.odometry()
-            if dead_reckoning:
-                if k > 0:
-                    est[act] = unicycle_step(est[act], odo[:, 3], odo[:, 4], dt)
-                odo = np.column_stack([est[act], odo[:, 3:]])
-            if k > 0 and k % sensor_every == 0:          # k = 0 reads the scan taken at the start
-                d_obs[act], bearing[act] = world.obstacle_distance()
-            if own_batch:
-                v, w, info = policy.commands(t, odo, d_obs[act], bearing[act], phase[act])
-            else:
-                v, w, info = each.commands(t, odo, d_obs[act], bearing[act], phase[act], act)
-            phase[act] = info["next_phase"]
-            used_phase[act] = info["phase"]
-            poses = world.poses()
-            traces[act, k] = np.column_stack([np.full(len(act), t), poses, odo[:, :3], v, w, d_obs[act],
-                                              bearing[act], used_phase[act],
-                                              _clearance(map, poses, world.moving_box())])
-            world.step(v, w)
-            contact = world.had_contact
-            poses = world.poses()
-            goal = ~contact & (np.hypot(poses[:, 0] - map.goal[0], poses[:, 1] - map.goal[1])
-                               <= map.goal_tolerance)
-            done = contact | goal
-            if done.any():
-                for i, hit in zip(act[done].tolist(), contact[done].tolist()):
-                    outcomes[i] = "contact" if hit else "goal"
-                lengths[act[done]] = k + 2
-                finish(act[done], poses[done])
-                world.retire(done)
+    for k in range(n_max):
         act = world.active
-        if len(act):
-            finish(act, world.poses())
-        contact_steps = world.contact_steps
+        if len(act) == 0:
+            break
+        t = world.time
+        odo = world.odometry()
+        if dead_reckoning:
+            if k > 0:
+                est[act] = unicycle_step(est[act], odo[:, 3], odo[:, 4], dt)
+            odo = np.column_stack([est[act], odo[:, 3:]])
+        if k > 0 and k % sensor_every == 0:          # k = 0 reads the scan taken at the start
+            d_obs[act], bearing[act] = world.obstacle_distance()
+        if own_batch:
+            v, w, info = policy.commands(t, odo, d_obs[act], bearing[act], phase[act])
+        else:
+            v, w, info = each.commands(t, odo, d_obs[act], bearing[act], phase[act], act)
+        phase[act] = info["next_phase"]
+        used_phase[act] = info["phase"]
+        poses = world.poses()
+        traces[act, k] = np.column_stack([np.full(len(act), t), poses, odo[:, :3], v, w, d_obs[act],
+                                          bearing[act], used_phase[act],
+                                          _clearance(map, poses, world.moving_box())])
+        world.step(v, w)
+        contact = world.had_contact
+        poses = world.poses()
+        goal = ~contact & (np.hypot(poses[:, 0] - map.goal[0], poses[:, 1] - map.goal[1])
+                           <= map.goal_tolerance)
+        done = contact | goal
+        if done.any():
+            for i, hit in zip(act[done].tolist(), contact[done].tolist()):
+                outcomes[i] = "contact" if hit else "goal"
+            lengths[act[done]] = k + 2
+            finish(act[done], poses[done])
+            world.retire(done)
+    act = world.active
+    if len(act):
+        finish(act, world.poses())
+    contact_steps = world.contact_steps
     return [(traces[i, :lengths[i]], outcomes[i], int(contact_steps[i])) for i in range(n)]
 
 
@@ -297,10 +300,11 @@ def run_rollout(map: Map, policy, start, *, seed: int = 0, moving_obstacle: bool
         If the start is outside the arena or inside an obstacle.
     """
     start = np.asarray(start, dtype=float)
-    (trace, outcome, contact_steps), = _closed_loop(
-        map, policy, start[None, :], [seed], moving_obstacle=moving_obstacle, odometry_noise=odometry_noise,
-        depth_noise=depth_noise, dead_reckoning=odometry_noise > 0 if dead_reckoning is None else dead_reckoning,
-        time_limit=float(map.time_limit if time_limit is None else time_limit))
+    with _world(map, start[None, :], [seed], moving_obstacle=moving_obstacle, odometry_noise=odometry_noise,
+                depth_noise=depth_noise) as world:
+        (trace, outcome, contact_steps), = _closed_loop(
+            world, policy, dead_reckoning=odometry_noise > 0 if dead_reckoning is None else dead_reckoning,
+            time_limit=float(map.time_limit if time_limit is None else time_limit))
     return _rollout(map, start, trace, outcome, contact_steps, costmap=costmap, reference=reference)
 
 
@@ -337,11 +341,20 @@ def evaluate(map: Map, policy, starts: np.ndarray, *, seed: int = 0, condition: 
     limit = float(map.time_limit if time_limit is None else time_limit)
     dead_reckoning = settings["odometry_noise"] > 0
     rollouts = []
-    for a in range(0, len(starts), max(size, 1)):
-        batch = starts[a:a + size]
-        for start, run in zip(batch, _closed_loop(map, policy, batch, seeds[a:a + size], dead_reckoning=dead_reckoning,
-                                                  time_limit=limit, **settings)):
-            rollouts.append(_rollout(map, start, *run, costmap=costmap, reference=reference))
+    world = None
+    try:
+        for a in range(0, len(starts), size):
+            batch, batch_seeds = starts[a:a + size], seeds[a:a + size]
+            if world is None:
+                world = _world(map, batch, batch_seeds, **settings)
+            else:
+                world.reset(batch, batch_seeds)
+            for start, run in zip(batch, _closed_loop(world, policy, dead_reckoning=dead_reckoning,
+                                                      time_limit=limit)):
+                rollouts.append(_rollout(map, start, *run, costmap=costmap, reference=reference))
+    finally:
+        if world is not None:
+            world.close()
     return summarize(rollouts), rollouts
 
 

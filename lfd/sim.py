@@ -20,6 +20,7 @@ islands, so every robot of a :class:`MultiRobotWorld` moves bit for bit as it wo
 from __future__ import annotations
 
 import math
+import operator
 import os
 import sys
 from pathlib import Path
@@ -55,6 +56,8 @@ _MOTOR_FORCE = 2.0
 # Rays start just outside the robot's body so they never hit the robot itself.
 _RAY_START_CLEARANCE = 0.005
 _GEOMETRY_TOL = 1e-6
+# Body id and hit fraction of a rayTestBatch result.
+_FIRST, _THIRD = operator.itemgetter(0), operator.itemgetter(2)
 # Collision filter groups (bits). A pair of bodies collides when each one's group is in the other's mask. Rays
 # are cast with mask _OBSTACLES from pybullet's ray group _RAY (Bullet's default filter), so they see walls, boxes
 # and the moving box only. Robots leave their own bit out of their mask, so robots sharing a world pass through
@@ -225,19 +228,21 @@ def _place_robot(c: int, robot: _Robot, pose: np.ndarray, m: Map) -> None:
     _set_wheels(c, robot, m, 0.0, 0.0)
 
 
-def _set_wheels(c: int, robot: _Robot, m: Map, v: float, omega: float) -> None:
+def _set_wheels(c: int, robot: _Robot, m: Map, v, omega) -> None:
     left, right = wheel_speeds(v, omega, m.robot.wheel_radius, m.robot.wheel_separation)
     pb.setJointMotorControlArray(robot.body, list(robot.wheels), pb.VELOCITY_CONTROL,
-                                 targetVelocities=[left, right], forces=[_MOTOR_FORCE, _MOTOR_FORCE],
+                                 targetVelocities=[float(left), float(right)], forces=[_MOTOR_FORCE, _MOTOR_FORCE],
                                  physicsClientId=c)
 
 
-def _clip_command(m: Map, v: float, omega: float) -> tuple[float, float]:
-    v, omega = float(v), float(omega)
-    if not (math.isfinite(v) and math.isfinite(omega)):
-        raise ValueError(f"command must be finite, got v={v!r}, omega={omega!r}")
+def _clip_commands(m: Map, v, omega) -> tuple[np.ndarray, np.ndarray]:
+    """Commands (arrays) clipped to the robot's limits; a ValueError for any that is not finite."""
+    v, omega = np.asarray(v, dtype=float), np.asarray(omega, dtype=float)
+    if not (np.all(np.isfinite(v)) and np.all(np.isfinite(omega))):
+        bad = int(np.argmax(~(np.isfinite(v) & np.isfinite(omega)).ravel()))
+        raise ValueError(f"command must be finite, got v={v.ravel()[bad]!r}, omega={omega.ravel()[bad]!r}")
     r = m.robot
-    return min(max(v, -r.v_max), r.v_max), min(max(omega, -r.omega_max), r.omega_max)
+    return np.clip(v, -r.v_max, r.v_max), np.clip(omega, -r.omega_max, r.omega_max)
 
 
 def _move_box(c: int, m: Map, scene: _Scene, step: int) -> None:
@@ -293,8 +298,8 @@ def _scan(c: int, m: Map, poses: np.ndarray, cos_sin: np.ndarray) -> tuple[np.nd
     # numpy arrays go to pybullet about twice as fast as nested lists; the mask keeps other robots out of sight
     hits = pb.rayTestBatch(starts.reshape(-1, 3), ends.reshape(-1, 3), numThreads=1,
                            collisionFilterMask=_OBSTACLES, physicsClientId=c)
-    body = np.fromiter((h[0] for h in hits), dtype=float, count=len(hits)).reshape(n_robots, n_rays)
-    fraction = np.fromiter((h[2] for h in hits), dtype=float, count=len(hits)).reshape(n_robots, n_rays)
+    body = np.fromiter(map(_FIRST, hits), dtype=float, count=len(hits)).reshape(n_robots, n_rays)
+    fraction = np.fromiter(map(_THIRD, hits), dtype=float, count=len(hits)).reshape(n_robots, n_rays)
     hit = body >= 0
     return np.where(hit, r0 + fraction * (r1 - r0), s.range_max), hit
 
@@ -498,7 +503,7 @@ class World(_Simulation):
         """
         if self._client < 0:
             raise RuntimeError("World is closed")
-        v, omega = _clip_command(self.map, v, omega)
+        v, omega = (float(x) for x in _clip_commands(self.map, v, omega))
         c, robot, scene = self._client, self._robot, self._scene
         if (v, omega) != self._command:
             _set_wheels(c, robot, self.map, v, omega)
@@ -608,7 +613,18 @@ class MultiRobotWorld(_Simulation):
     def __init__(self, map: Map, starts, seeds, *, odometry_noise: float | None = None,
                  depth_noise: float | None = None, moving_obstacle: bool = False, full_circle: bool | None = None,
                  n_rays: int | None = None, urdf: str | Path | None = None):
-        _check_map(map, moving_obstacle, urdf)
+        super().__init__(map, odometry_noise=odometry_noise, depth_noise=depth_noise,
+                         moving_obstacle=moving_obstacle, full_circle=full_circle, n_rays=n_rays, urdf=urdf)
+        try:
+            self.reset(starts, seeds)
+        except Exception:
+            self.close()
+            raise
+
+    def reset(self, starts, seeds) -> None:
+        """Rebuild the simulation with new robots at rest at ``starts`` (n, 3), noise seeds ``seeds`` (n,), the
+        clock at 0 (the pybullet client is reused: a new one costs milliseconds)."""
+        m = self.map
         starts = np.asarray(starts, dtype=float)
         if starts.ndim != 2 or starts.shape[1] != 3 or len(starts) < 1:
             raise ValueError(f"starts must have shape (n >= 1, 3), got {starts.shape}")
@@ -617,22 +633,17 @@ class MultiRobotWorld(_Simulation):
             raise ValueError(f"{len(seeds)} seeds for {len(starts)} starts")
         for i, pose in enumerate(starts):
             try:
-                _check_start(map, pose, moving_obstacle)
+                _check_start(m, pose, self.moving_obstacle)
             except ValueError as exc:
                 raise ValueError(f"start {i}: {exc}" if len(starts) > 1 else str(exc)) from None
         self.starts = starts
         self.rngs = [np.random.default_rng(s) for s in seeds]
-        super().__init__(map, odometry_noise=odometry_noise, depth_noise=depth_noise,
-                         moving_obstacle=moving_obstacle, full_circle=full_circle, n_rays=n_rays, urdf=urdf)
-        try:
-            self._scene = _build_scene(self._client, map, self.moving_obstacle)
-            self._robots = [_load_robot(self._client, self.urdf, map) for _ in starts]
-            _check_robot_geometry(self._client, self._robots[0], self.urdf, map)
-            for robot, pose in zip(self._robots, starts):
-                _place_robot(self._client, robot, pose, map)
-        except Exception:
-            self.close()
-            raise
+        c = self._client
+        self._scene = _build_scene(c, m, self.moving_obstacle)
+        self._robots = [_load_robot(c, self.urdf, m) for _ in starts]
+        _check_robot_geometry(c, self._robots[0], self.urdf, m)
+        for robot, pose in zip(self._robots, starts):
+            _place_robot(c, robot, pose, m)
         n = len(starts)
         self._active = np.arange(n)
         self._body_index = {r.body: i for i, r in enumerate(self._robots)}
@@ -675,14 +686,12 @@ class MultiRobotWorld(_Simulation):
         """Hold the commands (one per active robot, clipped as :meth:`World.step` clips) for one command period."""
         if self._client < 0:
             raise RuntimeError("MultiRobotWorld is closed")
-        v = np.broadcast_to(np.asarray(v, dtype=float), self._active.shape)
-        omega = np.broadcast_to(np.asarray(omega, dtype=float), self._active.shape)
-        c, m, scene = self._client, self.map, self._scene
-        for i, vi, wi in zip(self._active.tolist(), v.tolist(), omega.tolist()):
-            cmd = _clip_command(m, vi, wi)
-            if cmd != tuple(self._command[i]):
-                _set_wheels(c, self._robots[i], m, *cmd)
-                self._command[i] = cmd
+        c, m, scene, act = self._client, self.map, self._scene, self._active
+        v, omega = _clip_commands(m, np.broadcast_to(v, act.shape), np.broadcast_to(omega, act.shape))
+        changed = (v != self._command[act, 0]) | (omega != self._command[act, 1])
+        for i, vi, wi in zip(act[changed].tolist(), v[changed], omega[changed]):
+            _set_wheels(c, self._robots[i], m, vi, wi)
+        self._command[act[changed]] = np.column_stack([v, omega])[changed]
         touched = np.zeros(self.n_robots, dtype=bool)
         index = self._body_index
         for _ in range(self.steps_per_command):
