@@ -229,3 +229,77 @@ def test_moving_obstacle_moves_on_schedule_and_is_sensed(task1):
     no_box = dataclasses.replace(task1, moving_obstacle=None)
     with pytest.raises(ValueError, match="no moving_obstacle"):
         World(no_box, moving_obstacle=True)
+
+
+# ------------------------------------------------------------------------------------------------ many robots
+def drive(world_or_starts, task1, commands, idx=None, moving=False):
+    """Poses (steps, n, 3) of robots from ``starts`` driven by ``commands`` (steps, n, 2) in one world."""
+    from lfd.sim import MultiRobotWorld
+
+    starts = np.asarray(world_or_starts)
+    with MultiRobotWorld(task1, starts, range(len(starts)), moving_obstacle=moving) as w:
+        out = []
+        for c in commands:
+            w.step(c[:, 0], c[:, 1])
+            out.append(w.poses())
+        return np.array(out), w.contact_steps
+
+
+def test_robots_in_one_world_move_bit_for_bit_as_alone(task1):
+    """Physics of robots sharing a world, with the moving box, equals each robot's physics alone (and a World's),
+    bit for bit, even for robots standing on top of each other."""
+    rng = np.random.default_rng(4)
+    # three overlapping robots driving about, one driving into the bottom wall, one standing in the box's way
+    starts = np.array([[1.0, 3.0, 0.2], [1.0, 3.0, 0.2], [1.05, 3.02, -0.4], [2.0, 0.6, -np.pi / 2],
+                       [4.2, 1.2, 1.6]])
+    n = 120
+    commands = np.column_stack([rng.uniform(0, 0.7, n), rng.uniform(-2, 2, n)])
+    commands = np.repeat(commands[:, None, :], len(starts), axis=1) * rng.uniform(0.5, 1.0, (1, len(starts), 1))
+    commands[:, 3] = (0.3, 0.0)
+    commands[:, 4] = (0.0, 0.0)
+    together, contacts = drive(starts, task1, commands, moving=True)
+    for i, start in enumerate(starts):
+        alone, alone_contacts = drive(start[None], task1, commands[:, i:i + 1], moving=True)
+        np.testing.assert_array_equal(together[:, i], alone[:, 0])
+        assert contacts[i] == alone_contacts[0]
+    with World(task1, moving_obstacle=True) as w:
+        w.reset(starts[4])
+        single = np.array([(w.step(*c), w.pose())[1] for c in commands[:, 4]])
+    np.testing.assert_array_equal(together[:, 4], single)
+    assert contacts[3] > 0 and contacts[4] > 0 and contacts[0] == 0   # walls and the moving box are still hit
+
+
+def test_robots_do_not_see_or_touch_each_other(task1):
+    from lfd.sim import MultiRobotWorld
+
+    # the second robot stands 0.6 m straight ahead of the first, inside its field of view
+    starts = np.array([[1.0, 3.0, 0.0], [1.6, 3.0, 0.0], [1.0, 3.0, 0.0]])
+    with MultiRobotWorld(task1, starts, [0, 1, 2]) as w, World(task1) as alone:
+        alone.reset(starts[0])
+        scans = w.depth_scan()
+        np.testing.assert_array_equal(scans[0], alone.depth_scan()[0])
+        np.testing.assert_array_equal(scans[0], scans[2])
+        assert scans[0].min() > 1.5                       # the box at x = 3.0 m, not the robot at 0.6 m
+        for _ in range(20):                               # drive the first robot through the second
+            w.step([0.5, 0.0, 0.0], [0.0, 0.0, 0.0])
+        assert not w.had_contact.any()
+        assert w.poses()[0, 0] > 1.4
+        w.retire(np.array([True, False, False]))
+        np.testing.assert_array_equal(w.active, [1, 2])
+        assert w.poses().shape == (2, 3) and w.depth_scan().shape == (2, task1.sensor.n_rays)
+        with pytest.raises(ValueError, match="start 1: .*inside an obstacle"):
+            w.reset([[1.0, 3.0, 0.0], [3.2, 3.0, 0.0]], [0, 1])
+
+
+def test_each_robot_draws_its_own_noise(task1):
+    """A robot's noisy readings depend on its seed only, not on the robots beside it."""
+    from lfd.sim import MultiRobotWorld
+
+    starts = np.array([[1.0, 3.0, 0.0], [2.0, 0.6, 0.5]])
+    kw = dict(odometry_noise=0.05, depth_noise=0.05)
+    with MultiRobotWorld(task1, starts, [7, 8], **kw) as both, MultiRobotWorld(task1, starts[1:], [8], **kw) as one:
+        for _ in range(3):
+            both.step([0.3, 0.3], [0.1, 0.1])
+            one.step([0.3], [0.1])
+            np.testing.assert_array_equal(both.odometry()[1], one.odometry()[0])
+            np.testing.assert_array_equal(both.depth_scan()[1], one.depth_scan()[0])

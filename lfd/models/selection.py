@@ -123,12 +123,58 @@ def _apply_rule(loss: np.ndarray, se: np.ndarray, k_values: np.ndarray, rule: st
     return int(k_values[ok[np.argmin(k_values[ok])]])
 
 
+_LOG_2PI = math.log(2 * math.pi)
+
+
+def _refit(mixture: Mixture, X: np.ndarray, *, reg_covar: float, tol: float, max_iter: int) -> Mixture:
+    """EM on ``X`` (n, D) started from ``mixture``: scikit-learn's EM for full covariances, step for step.
+
+    The same E-step (log-densities through the precision Cholesky factors, log-sum-exp), M-step (weights,
+    means, centred covariances plus ``reg_covar``, then the precision factors) and stopping rule (the mean
+    log-likelihood of an E-step changes by less than ``tol``) as :class:`sklearn.mixture.GaussianMixture`, with
+    every component handled in one array operation instead of a Python loop over them; the results agree with
+    scikit-learn's to rounding (``tests/test_selection.py``). Model selection runs this for every fold.
+    """
+    n, d = X.shape
+    k = mixture.n_components
+    weights, means = mixture.weights, mixture.means
+    covariances = mixture.covariances
+    prec_chol = np.swapaxes(np.linalg.inv(np.linalg.cholesky(covariances)), 1, 2)
+    diag = np.arange(d)
+    lower_bound = -np.inf
+    for _ in range(int(max_iter)):
+        # E-step: y = (x - mu_k)^T U_k with U_k the precision's Cholesky factor, all components in one product
+        y = X @ prec_chol.transpose(1, 0, 2).reshape(d, k * d) - np.einsum("kd,kde->ke", means, prec_chol).ravel()
+        y = y.reshape(n, k, d)
+        log_det = np.log(prec_chol[:, diag, diag]).sum(axis=1)
+        weighted = -0.5 * (d * _LOG_2PI + np.einsum("nkd,nkd->nk", y, y)) + log_det + np.log(weights)
+        top = weighted.max(axis=1, keepdims=True)
+        log_norm = np.log(np.exp(weighted - top).sum(axis=1)) + top[:, 0]
+        resp = np.exp(weighted - log_norm[:, None])
+        previous, lower_bound = lower_bound, float(log_norm.mean())
+        # M-step
+        nk = resp.sum(axis=0) + 10 * np.finfo(float).eps
+        means = resp.T @ X / nk[:, None]
+        diff = X[None, :, :] - means[:, None, :]
+        covariances = (resp.T[:, :, None] * diff).transpose(0, 2, 1) @ diff / nk[:, None, None]
+        covariances[:, diag, diag] += reg_covar
+        weights = nk / nk.sum()
+        try:
+            prec_chol = np.swapaxes(np.linalg.inv(np.linalg.cholesky(covariances)), 1, 2)
+        except np.linalg.LinAlgError:
+            raise GMMError(f"EM from the full-data fit with K={k}: a component's covariance became singular; "
+                           f"raise reg_covar") from None
+        if abs(lower_bound - previous) < tol:
+            break
+    return Mixture(weights, means, covariances, mixture.columns)
+
+
 @_single_threaded
 def select_n_components(data, k_values: Iterable[int], *, columns: Sequence[str] | None = None, demo_index=None,
                         method: str = "cv", n_folds: int | None = None, rule: str | None = None, tolerance: float = 0.02,
                         inputs: Sequence[str] = ("t",), target: Sequence[str] = ("position",),
                         init: str = "kbins", reg_covar: float = 1e-6, tol: float = 1e-3, max_iter: int = 100,
-                        random_state: int = 0) -> Selection:
+                        random_state: int = 0, warm_start: bool = True) -> Selection:
     """Score every K by BIC and by demo-wise cross-validation and pick one.
 
     Parameters
@@ -157,6 +203,13 @@ def select_n_components(data, k_values: Iterable[int], *, columns: Sequence[str]
         Relative tolerance of ``"within"``.
     inputs, target : sequence of str
         Variables or columns of the GMR used for the reconstruction error.
+    warm_start : bool
+        Start the EM of every fold from the model of the same K fitted on all demos (the BIC fit, which the
+        selection needs anyway) instead of from its own initialisation. A fold leaves out one demonstration in
+        ten, so its optimum lies next to the full fit's and EM gets there in a fifth of the iterations
+        (``lfd bench selection``); both stop by the same rule (``tol`` on the mean log-likelihood), so the
+        curves agree to within that rule's slack (``tests/test_selection.py``). False fits every fold from
+        scratch (the reference).
 
     Returns
     -------
@@ -196,13 +249,18 @@ def select_n_components(data, k_values: Iterable[int], *, columns: Sequence[str]
     bic = np.empty(m)
     fold_ll = np.empty((m, f))
     fold_rmse = np.empty((m, f))
+    time_column = data.columns.index("t") if "t" in data.columns else None
     for a, k in enumerate(k_values):
-        bic[a] = estimator(k).fit(data).bic_
+        full = estimator(k).fit(data)
+        bic[a] = full.bic_
         for b, held in enumerate(folds):
             train = np.flatnonzero(~np.isin(data.demo_index, held))
             test = np.flatnonzero(np.isin(data.demo_index, held))
-            mix = estimator(k).fit(data.X[train], data.demo_index[train], columns=data.columns,
-                                   time_column=data.columns.index("t") if "t" in data.columns else None).mixture_
+            if warm_start:
+                mix = _refit(full.mixture_, data.X[train], reg_covar=reg_covar, tol=tol, max_iter=max_iter)
+            else:
+                mix = estimator(k).fit(data.X[train], data.demo_index[train], columns=data.columns,
+                                       time_column=time_column).mixture_
             fold_ll[a, b] = mix.score(data.X[test])
             mean, _ = GMR(mix, in_idx, out_idx).predict(data.X[test][:, in_idx])
             fold_rmse[a, b] = math.sqrt(np.mean(np.sum((mean - data.X[test][:, out_idx]) ** 2, axis=1)))

@@ -1,0 +1,68 @@
+"""Batched closed-loop evaluation: many robots in one pybullet world give, start by start, the rollouts of one robot
+at a time, bit for bit (outcome, time to goal, every trace value)."""
+import numpy as np
+import pytest
+
+from lfd import rollout
+from lfd.maps import load_map
+
+
+@pytest.fixture(scope="module", params=["task1", "task2"])
+def model(request):
+    from lfd.demonstrate import record_demonstrations
+    from lfd.models.selection import fit_from_demos
+
+    m = load_map(request.param)
+    demos = record_demonstrations(m, 5, seed=1)
+    return m, fit_from_demos(demos, 6 if m.name == "task1" else 8, preprocess={"n_samples": 60}).mixture
+
+
+def assert_same_rollouts(batched, single):
+    assert len(batched) == len(single)
+    for a, b in zip(batched, single):
+        assert a.outcome == b.outcome
+        np.testing.assert_array_equal(a.trace, b.trace)
+        assert a.info == b.info
+    assert rollout.summarize(batched) == rollout.summarize(single)
+
+
+@pytest.mark.parametrize("condition", rollout.CONDITIONS)
+@pytest.mark.parametrize("kind", ["time", "state"])
+def test_batched_equals_one_at_a_time(model, kind, condition):
+    m, mixture = model
+    starts = np.vstack([rollout.sample_starts(m, 1, "demo", seed=3), rollout.sample_starts(m, 1, "wide", seed=4)])
+    policy = rollout.make_policy(kind, mixture, m)
+    # 12 s: past the moving box's start (4 s), not to the goal; every robot runs the whole batch long
+    kw = dict(seed=5, condition=condition, reference=False, time_limit=12.0)
+    _, batched = rollout.evaluate(m, policy, starts, **kw)
+    _, single = rollout.evaluate(m, policy, starts, batch_size=1, **kw)
+    assert_same_rollouts(batched, single)
+
+
+class Constant:
+    def __init__(self, v=0.0, w=0.0):
+        self.v, self.w, self.last_ = v, w, {}
+
+    def reset(self, start=None):
+        pass
+
+    def command(self, t, odometry, obstacle_distance=np.inf, obstacle_bearing=0.0):
+        return self.v, self.w
+
+
+def test_every_outcome_in_one_batch():
+    """Robots that reach the goal, touch a wall or run out of time leave the batch at their own step; the others
+    carry on as if alone (also for a policy without a batched ``commands``)."""
+    m = load_map("task1")
+    near_goal = [m.goal[0] - 0.2, m.goal[1], 0.0]          # 0.2 m behind the goal, driving at it
+    at_wall = [0.4, 3.0, np.pi]                            # facing the left wall
+    free = [1.0, 4.5, np.pi / 2]                           # driving up the open side
+    starts = np.array([near_goal, at_wall, free])
+    kw = dict(condition="static", reference=False, time_limit=3.0)
+    _, batched = rollout.evaluate(m, Constant(0.3, 0.0), starts, **kw)
+    _, single = rollout.evaluate(m, Constant(0.3, 0.0), starts, batch_size=1, **kw)
+    assert [r.outcome for r in batched] == ["goal", "contact", "timeout"]
+    assert_same_rollouts(batched, single)
+    lengths = [len(r.trace) for r in batched]
+    assert lengths[0] < lengths[1] < lengths[2] == 61            # 3 s at 20 Hz, plus the final row
+    assert all(r.trace[-1, 7] == 0.0 for r in batched)           # every run ends at rest in its trace
