@@ -5,6 +5,7 @@ import pytest
 
 from lfd import rollout
 from lfd.maps import load_map
+from test_rollout import Constant
 
 
 @pytest.fixture(scope="module", params=["task1", "task2"])
@@ -37,17 +38,6 @@ def test_batched_equals_one_at_a_time(model, kind, condition):
     _, batched = rollout.evaluate(m, policy, starts, **kw)
     _, single = rollout.evaluate(m, policy, starts, batch_size=1, **kw)
     assert_same_rollouts(batched, single)
-
-
-class Constant:
-    def __init__(self, v=0.0, w=0.0):
-        self.v, self.w, self.last_ = v, w, {}
-
-    def reset(self, start=None):
-        pass
-
-    def command(self, t, odometry, obstacle_distance=np.inf, obstacle_bearing=0.0):
-        return self.v, self.w
 
 
 def test_every_outcome_in_one_batch():
