@@ -1,0 +1,71 @@
+"""``python -m lfd bench selection``: choosing K as ``lfd fit --components auto`` does, against the from-scratch
+reference, in one run.
+
+The data are what ``make demos`` and ``lfd fit`` use: 10 simulator demonstrations per task (seed 0), 200 samples
+each, the default variables, K from 2 to 14, leave-one-demonstration-out folds, the held-out GMR RMSE within 2 % of
+the best. The new selection starts every fold's EM from the full-data fit of its K (:func:`select_n_components`
+with ``warm_start=True``, the default); the reference fits every fold from its own k-bins start
+(``warm_start=False``, the algorithm before). Both run with BLAS at one thread, alternating, so that a change in
+the machine's load hits both alike. Rows give both times (wall and CPU of this process), the speed-up, the K each
+chooses, and how far the two held-out RMSE curves are apart, past the elbow (K >= the chosen K, where the rule
+decides) and everywhere.
+"""
+from __future__ import annotations
+
+import time
+
+import numpy as np
+
+__all__ = ["run", "format_table"]
+
+
+def _data(task: str, n_demos: int, n_samples: int):
+    from lfd.demonstrate import record_demonstrations
+    from lfd.maps import load_map
+    from lfd.preprocess import DEFAULT_VARIABLES, build_data_matrix, preprocess_demos
+
+    demos = record_demonstrations(load_map(task), n_demos, seed=0)
+    return build_data_matrix(preprocess_demos(demos, n_samples=n_samples), DEFAULT_VARIABLES)
+
+
+def _timed(fn):
+    t0, c0 = time.perf_counter(), time.process_time()
+    out = fn()
+    return out, time.perf_counter() - t0, time.process_time() - c0
+
+
+def run(quick: bool = False) -> list[dict]:
+    """One row per task: ``wall_new``, ``wall_ref``, ``cpu_new``, ``cpu_ref`` [s], ``speedup`` (wall),
+    ``cpu_speedup``, ``chosen`` (new, reference), ``flat_diff`` and ``max_diff`` (largest relative difference
+    of the held-out RMSE curves past the elbow and anywhere)."""
+    from lfd.models.selection import select_n_components
+
+    k_values = range(2, 9) if quick else range(2, 15)
+    rows = []
+    for task in ("task1", "task2"):
+        data = _data(task, 6 if quick else 10, 100 if quick else 200)
+        new, wall_new, cpu_new = _timed(lambda: select_n_components(data, k_values))
+        ref, wall_ref, cpu_ref = _timed(lambda: select_n_components(data, k_values, warm_start=False))
+        rel = np.abs(new.heldout_rmse / ref.heldout_rmse - 1)
+        flat = new.k_values >= min(new.chosen, ref.chosen)
+        rows.append(dict(task=task, n_demos=data.n_demos, rows=len(data.X), k_values=f"{k_values.start}-"
+                         f"{k_values.stop - 1}", wall_new=wall_new, wall_ref=wall_ref, cpu_new=cpu_new,
+                         cpu_ref=cpu_ref, speedup=wall_ref / wall_new, cpu_speedup=cpu_ref / cpu_new,
+                         chosen=(new.chosen, ref.chosen), flat_diff=float(rel[flat].max()),
+                         max_diff=float(rel.max())))
+    return rows
+
+
+def format_table(rows: list[dict]) -> str:
+    """Plain-text table of :func:`run`'s rows."""
+    header = (f"{'task':6s} {'demos':>5s} {'rows':>5s} {'K':>5s} {'new [s]':>8s} {'from scratch [s]':>17s} "
+              f"{'speed-up':>8s} {'CPU':>6s} {'K new/ref':>9s} {'RMSE diff past elbow':>21s} {'anywhere':>9s}")
+    lines = [header, "-" * len(header)]
+    for r in rows:
+        lines.append(f"{r['task']:6s} {r['n_demos']:5d} {r['rows']:5d} {r['k_values']:>5s} {r['wall_new']:8.2f} "
+                     f"{r['wall_ref']:17.2f} {r['speedup']:7.2f}x {r['cpu_speedup']:5.2f}x "
+                     f"{r['chosen'][0]:>4d}/{r['chosen'][1]:<4d} {100 * r['flat_diff']:20.2f}% "
+                     f"{100 * r['max_diff']:8.2f}%")
+    lines.append("target: >= 3x faster than fitting every fold from scratch, the same K")
+    lines.append("(BLAS at one thread: model selection runs single-threaded, see lfd.models.gmm._single_threaded)")
+    return "\n".join(lines)
