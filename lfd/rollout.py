@@ -138,15 +138,36 @@ def sample_starts(map: Map, n: int, region: str = "demo", seed: int = 0) -> np.n
     return np.column_stack([out[:n], heading])
 
 
-def _reference_length(map: Map, start_xy: np.ndarray, costmap) -> float:
+# The demonstrator's planned path from a start depends on the map and the start only, and a plan costs 5-30 ms:
+# evaluations of several policies and conditions on the same starts plan each start once.
+_REFERENCE_CACHE: dict[tuple, float] = {}
+_COSTMAP_CACHE: dict[str, object] = {}
+_CACHE_SIZE = 20_000
+
+
+def _reference_length(map: Map, start_xy: np.ndarray, costmap=None) -> float:
+    """Length [m] of the demonstrator's planned path from ``start_xy`` (nan without a path or a demonstrator)."""
+    key = (repr(map), float(start_xy[0]), float(start_xy[1]))
+    if key in _REFERENCE_CACHE:
+        return _REFERENCE_CACHE[key]
     try:
-        from lfd.demonstrate import plan_path
+        from lfd.demonstrate import Costmap, plan_path
     except ImportError:  # the demonstrator is optional for a rollout
         return float("nan")
+    if costmap is None:
+        if key[0] not in _COSTMAP_CACHE:
+            if len(_COSTMAP_CACHE) >= 8:
+                _COSTMAP_CACHE.clear()
+            _COSTMAP_CACHE[key[0]] = Costmap(map)
+        costmap = _COSTMAP_CACHE[key[0]]
     try:
-        return metrics.path_length(plan_path(map, start_xy, costmap=costmap))
+        length = metrics.path_length(plan_path(map, start_xy, costmap=costmap))
     except ValueError:
-        return float("nan")
+        length = float("nan")
+    if len(_REFERENCE_CACHE) >= _CACHE_SIZE:
+        _REFERENCE_CACHE.clear()
+    _REFERENCE_CACHE[key] = length
+    return length
 
 
 def _clearance(map: Map, poses: np.ndarray, moving_box: Box | None) -> np.ndarray:
@@ -329,13 +350,6 @@ def evaluate(map: Map, policy, starts: np.ndarray, *, seed: int = 0, condition: 
     starts = np.asarray(starts, dtype=float).reshape(-1, 3)
     if batch_size is not None and int(batch_size) < 1:
         raise ValueError(f"batch_size must be at least 1, got {batch_size!r}")
-    costmap = None
-    if reference:
-        try:
-            from lfd.demonstrate import Costmap
-            costmap = Costmap(map)
-        except ImportError:
-            reference = False
     seeds = [int(ss.generate_state(1)[0]) for ss in np.random.SeedSequence([int(seed), 0x5eed]).spawn(len(starts))]
     size = len(starts) if batch_size is None else int(batch_size)
     limit = float(map.time_limit if time_limit is None else time_limit)
@@ -351,7 +365,7 @@ def evaluate(map: Map, policy, starts: np.ndarray, *, seed: int = 0, condition: 
                 world.reset(batch, batch_seeds)
             for start, run in zip(batch, _closed_loop(world, policy, dead_reckoning=dead_reckoning,
                                                       time_limit=limit)):
-                rollouts.append(_rollout(map, start, *run, costmap=costmap, reference=reference))
+                rollouts.append(_rollout(map, start, *run, costmap=None, reference=reference))
     finally:
         if world is not None:
             world.close()

@@ -9,25 +9,25 @@ kernel: lfd              # registered by the set-up command (python -m ipykernel
 timeout: 900             # s per cell
 reuse_kernel: true       # one kernel per run; its namespace is reset between notebooks
 run_name: "{task}-K{n_components}-s{seed}"
+parameters:
+  # Every K gets the full closed-loop evaluation, both policies on the same starts: 50 starts in the demo region,
+  # 50 in the wider region around it, 10 with the moving obstacle, 50 with sensor noise and 10 with the moving
+  # obstacle and noise (all starts of a condition run at once in one pybullet world).
+  more_policies: [state]  # GMR on the sensed state, next to the paper's time-driven policy (06_generalization.policies)
+  n_starts: 50
+  n_wide: 50
+  n_moving: 10
+  n_noise: 50
+  n_moving_noise: 10
 # Every other parameter is the pipeline's default (lfd.pipeline.DEFAULTS, the one place; the notebooks repeat
 # them literally and a test checks they agree): 10 training + 3 held-out demos, 100 samples per processed demo,
-# K by "cv" (held-out GMR error) over 2..12 with 10 folds (leave one demo out), 10 + 10 + 5 closed-loop starts
-# (demo region, wider region, moving obstacle).
+# K by "cv" (held-out GMR error) over 2..12 with 10 folds (leave one demo out), the time-driven policy first.
 grid:
-  # Runs start in this order (axis by axis, the first axis slowest): the paper's K first, whose full evaluation
-  # (below) is the longest, so that no long run starts last and leaves a worker idle. Re-runs start with the
-  # runs that took longest last time. The report sorts by task and K whatever the order here.
+  # Runs start in this order (axis by axis, the first axis slowest); re-runs start with the runs that took
+  # longest last time. The report sorts by task and K whatever the order here.
   n_components: [10, 6, auto, 8, 4]
   task: [task1, task2]
   seed: [0, 1, 2]
-overrides:
-  # The paper's K (6 for task 1, 10 for task 2) gets the full evaluation: 50 + 50 new starts and 10 with the
-  # moving obstacle. The other K get 10 + 10 + 5, which keeps the sweep within 10 minutes on 2 cores; their
-  # success rates are therefore coarser (steps of 10 %).
-  - when: {task: task1, n_components: 6}
-    set: {n_starts: 50, n_wide: 50, n_moving: 10}
-  - when: {task: task2, n_components: 10}
-    set: {n_starts: 50, n_wide: 50, n_moving: 10}
 report:
   # Rows: task, then K (whatever order the grid lists its axes in); mean ± std over the seeds.
   group_by: [task, n_components]
@@ -42,6 +42,14 @@ report:
     - {metric: 06_generalization.success_rate, header: success}
     - {metric: 06_generalization.wide_success_rate, header: success (wide)}
     - {metric: 06_generalization.moving_success_rate, header: success (moving)}
+    - {metric: "06_generalization.conditions.noise/demo.success_rate", header: success (noise)}
+    - {metric: "06_generalization.conditions.moving+noise/demo.success_rate", header: success (moving + noise)}
+    - {metric: 06_generalization.policies.state.success_rate, header: state-driven success}
+    - {metric: 06_generalization.policies.state.wide_success_rate, header: state-driven (wide)}
+    - {metric: 06_generalization.policies.state.moving_success_rate, header: state-driven (moving)}
+    - {metric: "06_generalization.policies.state.conditions.noise/demo.success_rate", header: state-driven (noise)}
+    - {metric: "06_generalization.policies.state.conditions.moving+noise/demo.success_rate",
+       header: state-driven (moving + noise)}
     - {metric: 06_generalization.min_clearance, header: "min clearance [m]"}
     - {metric: 06_generalization.path_length, header: "path length [m]"}
     - {metric: 06_generalization.relative_path_length, header: path / demonstrator's}

@@ -13,7 +13,7 @@ from typing import Iterable, Sequence
 
 import numpy as np
 
-from lfd.models.gmm import GMMError, GMMEstimator, _single_threaded
+from lfd.models.gmm import GMMError, GMMEstimator, Mixture, _single_threaded
 from lfd.models.gmr import GMR
 from lfd.preprocess import DataMatrix
 
