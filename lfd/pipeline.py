@@ -553,15 +553,22 @@ _declare(
     Param("n_starts", 10, int, "starts in the demonstrations' start region", low=1, high=MAX_STARTS),
     Param("n_wide", 10, int, "starts in the wider region around it", low=0, high=MAX_STARTS),
     Param("n_moving", 5, int, "starts with the moving obstacle", low=0, high=MAX_STARTS),
+    Param("n_noise", 0, int, "starts with sensor noise (odometry and depth), demonstrations' region", low=0,
+          high=MAX_STARTS),
+    Param("n_moving_noise", 0, int, "starts with the moving obstacle and sensor noise", low=0, high=MAX_STARTS),
+    Param("more_policies", [], list, "further policies run on the same starts", choices=POLICIES),
 )
 
 
 def closed_loop_plan(n_starts: int = default("n_starts"), n_wide: int = default("n_wide"),
-                     n_moving: int = default("n_moving")) -> list[tuple[str, str, int]]:
-    """Notebook 06's (condition, region, number of starts): static from the demo region and the wide one, moving
-    from the demo region; counts of 0 are left out."""
-    check_parameters(dict(n_starts=n_starts, n_wide=n_wide, n_moving=n_moving), "closed_loop_plan")
-    plan = [("static", "demo", n_starts), ("static", "wide", n_wide), ("moving", "demo", n_moving)]
+                     n_moving: int = default("n_moving"), n_noise: int = default("n_noise"),
+                     n_moving_noise: int = default("n_moving_noise")) -> list[tuple[str, str, int]]:
+    """Notebook 06's (condition, region, number of starts): static from the demo region and the wide one, moving,
+    noise and moving + noise from the demo region; counts of 0 are left out."""
+    check_parameters(dict(n_starts=n_starts, n_wide=n_wide, n_moving=n_moving, n_noise=n_noise,
+                          n_moving_noise=n_moving_noise), "closed_loop_plan")
+    plan = [("static", "demo", n_starts), ("static", "wide", n_wide), ("moving", "demo", n_moving),
+            ("noise", "demo", n_noise), ("moving+noise", "demo", n_moving_noise)]
     return [p for p in plan if p[2] > 0]
 
 

@@ -11,11 +11,11 @@ from test_rollout import Constant
 @pytest.fixture(scope="module", params=["task1", "task2"])
 def model(request):
     from lfd.demonstrate import record_demonstrations
-    from lfd.models.selection import fit_from_demos
+    from lfd.pipeline import fit_from_demos
 
     m = load_map(request.param)
     demos = record_demonstrations(m, 5, seed=1)
-    return m, fit_from_demos(demos, 6 if m.name == "task1" else 8, preprocess={"n_samples": 60}).mixture
+    return m, fit_from_demos(demos, 6 if m.name == "task1" else 8, n_samples=60).mixture
 
 
 def assert_same_rollouts(batched, single):

@@ -44,10 +44,9 @@ def test_every_declared_parameter_is_a_notebook_parameter():
 
 
 def test_paper_k_lives_in_one_place():
-    """params/paper.yaml gives the paper's K its full evaluation: the same (task, K) as lfd.pipeline.PAPER_K."""
+    """params/paper.yaml sweeps the paper's K (lfd.pipeline.PAPER_K) and gives every K the same full evaluation."""
     sweep = yaml.safe_load((ROOT / "params" / "paper.yaml").read_text())
-    overridden = {ov["when"]["task"]: ov["when"]["n_components"] for ov in sweep["overrides"]}
-    assert overridden == PAPER_K
+    assert not sweep.get("overrides")
     assert set(PAPER_K) <= set(sweep["grid"]["task"]) and set(PAPER_K.values()) <= set(sweep["grid"]["n_components"])
 
 

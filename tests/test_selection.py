@@ -14,7 +14,7 @@ from synthetic import make_demos
 
 def synthetic_data(task, seed):
     demos = make_demos(task, n_demos=6, seed=seed, noise=0.002)
-    return build_data_matrix(preprocess_demos(demos, n_samples=60), ("t", "position", "velocity", "goal_delta"))
+    return build_data_matrix(preprocess_demos(demos, n_samples=60, filter="savgol"), ("t", "position", "velocity", "goal_delta"))
 
 
 @pytest.mark.parametrize("k", [2, 5, 9])

@@ -26,7 +26,7 @@ TASKS = (("task1", 6), ("task2", 10))
 def _model(task: str, k: int, n_demos: int):
     from lfd.demonstrate import record_demonstrations
     from lfd.maps import load_map
-    from lfd.models.selection import fit_from_demos
+    from lfd.pipeline import fit_from_demos
 
     m = load_map(task)
     return m, fit_from_demos(record_demonstrations(m, n_demos, seed=0), k).mixture

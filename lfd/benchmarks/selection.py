@@ -1,9 +1,9 @@
 """``python -m lfd bench selection``: choosing K as ``lfd fit --components auto`` does, against the from-scratch
 reference, in one run.
 
-The data are what ``make demos`` and ``lfd fit`` use: 10 simulator demonstrations per task (seed 0), 200 samples
-each, the default variables, K from 2 to 14, leave-one-demonstration-out folds, the held-out GMR RMSE within 2 % of
-the best. The new selection starts every fold's EM from the full-data fit of its K (:func:`select_n_components`
+The data are what ``make demos`` and ``lfd fit --components auto`` use (:mod:`lfd.pipeline`'s defaults): 10
+simulator demonstrations per task (seed 0), 100 samples each, the default variables, K from 2 to 12,
+leave-one-demonstration-out folds, the held-out GMR RMSE within 2 % of the best. The new selection starts every fold's EM from the full-data fit of its K (:func:`select_n_components`
 with ``warm_start=True``, the default); the reference fits every fold from its own k-bins start
 (``warm_start=False``, the algorithm before). Both run with BLAS at one thread, alternating, so that a change in
 the machine's load hits both alike. Rows give both times (wall and CPU of this process), the speed-up, the K each
@@ -22,10 +22,11 @@ __all__ = ["run", "format_table"]
 def _data(task: str, n_demos: int, n_samples: int):
     from lfd.demonstrate import record_demonstrations
     from lfd.maps import load_map
-    from lfd.preprocess import DEFAULT_VARIABLES, build_data_matrix, preprocess_demos
+    from lfd import pipeline
+    from lfd.preprocess import build_data_matrix
 
-    demos = record_demonstrations(load_map(task), n_demos, seed=0)
-    return build_data_matrix(preprocess_demos(demos, n_samples=n_samples), DEFAULT_VARIABLES)
+    train, _ = pipeline.record_demos(load_map(task), n_demos=n_demos, seed=0)
+    return build_data_matrix(pipeline.preprocess(train, n_samples=n_samples), pipeline.default("variables"))
 
 
 def _timed(fn):
@@ -40,10 +41,10 @@ def run(quick: bool = False) -> list[dict]:
     of the held-out RMSE curves past the elbow and anywhere)."""
     from lfd.models.selection import select_n_components
 
-    k_values = range(2, 9) if quick else range(2, 15)
+    k_values = range(2, 9) if quick else range(2, 13)
     rows = []
     for task in ("task1", "task2"):
-        data = _data(task, 6 if quick else 10, 100 if quick else 200)
+        data = _data(task, 6 if quick else 10, 100)
         new, wall_new, cpu_new = _timed(lambda: select_n_components(data, k_values))
         ref, wall_ref, cpu_ref = _timed(lambda: select_n_components(data, k_values, warm_start=False))
         rel = np.abs(new.heldout_rmse / ref.heldout_rmse - 1)
