@@ -56,7 +56,8 @@ import numpy as np
 from lfd.metrics import wrap_angle
 
 __all__ = ["Term", "precision", "fuse", "imitation_cost", "imitation_terms", "wrap_angle", "unicycle_command",
-           "integrate_unicycle", "unicycle_step", "mixture_duration", "TimeDrivenPolicy", "StateDrivenPolicy", "reference_check"]
+           "integrate_unicycle", "unicycle_step", "mixture_duration", "TimeDrivenPolicy", "StateDrivenPolicy",
+           "reference_check"]
 
 
 class Term(NamedTuple):
@@ -232,8 +233,8 @@ def _inv2(p, q, r, jitter: float = 1e-9):
 
 
 class _Fusion:
-    """Accumulates A = Σ JᵀWJ and b = Σ JᵀW(ξ̂ − c) of :func:`fuse` for n robots at once, as arrays (n,) of the
-    entries of the symmetric 2 × 2 A and of b.
+    """Accumulates A = Σ JᵀWJ and b = Σ JᵀW(ξ̂ − c) of :func:`fuse` for n robots at once, as arrays (n,) of
+    the entries of the symmetric 2 × 2 A and of b.
 
     Elementwise arithmetic only, so each robot's numbers do not depend on which other robots share the batch
     (``tests/test_control.py`` checks it, and checks the law against :func:`fuse`).

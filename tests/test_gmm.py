@@ -189,7 +189,7 @@ def test_fit_bad_input(data):
 
 
 def test_selection_holds_out_whole_demos(data):
-    sel = select_n_components(data, [1, 2, 3], n_folds=None, warm_start=False)   # every fold from scratch
+    sel = select_n_components(data, [1, 2, 3], n_folds=None)
     assert [sorted(f) for f in sel.folds] == [[k] for k in range(data.n_demos)]
     assert sel.fold_rmse.shape == (3, data.n_demos) and sel.bic.shape == (3,)
     assert sel.chosen in (1, 2, 3) and sel.method == "cv" and sel.rule == "within"

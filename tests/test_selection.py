@@ -14,7 +14,8 @@ from synthetic import make_demos
 
 def synthetic_data(task, seed):
     demos = make_demos(task, n_demos=6, seed=seed, noise=0.002)
-    return build_data_matrix(preprocess_demos(demos, n_samples=60, filter="savgol"), ("t", "position", "velocity", "goal_delta"))
+    processed = preprocess_demos(demos, n_samples=60, filter="savgol")
+    return build_data_matrix(processed, ("t", "position", "velocity", "goal_delta"))
 
 
 @pytest.mark.parametrize("k", [2, 5, 9])
@@ -49,8 +50,8 @@ def test_warm_started_selection_matches_the_from_scratch_one(task):
     """
     data = synthetic_data(task, 0)
     ks = range(2, 9)
-    warm = select_n_components(data, ks)
-    cold = select_n_components(data, ks, warm_start=False)
+    warm = select_n_components(data, ks, warm_start=True)
+    cold = select_n_components(data, ks)
     assert warm.chosen == cold.chosen
     rel = np.abs(warm.heldout_rmse / cold.heldout_rmse - 1)
     assert np.all(rel[warm.k_values >= warm.chosen] <= 0.015) and np.all(rel <= 0.06)
@@ -62,7 +63,7 @@ def test_warm_fold_is_the_refit_of_the_full_fit():
     from lfd.models.gmr import GMR
 
     data = synthetic_data(1, 1)
-    sel = select_n_components(data, [3], n_folds=None)
+    sel = select_n_components(data, [3], n_folds=None, warm_start=True)
     full = GMMEstimator(3).fit(data).mixture_
     train = data.demo_index != 2
     mix = _refit(full, data.X[train], reg_covar=1e-6, tol=1e-3, max_iter=100)

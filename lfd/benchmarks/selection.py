@@ -1,14 +1,14 @@
-"""``python -m lfd bench selection``: choosing K as ``lfd fit --components auto`` does, against the from-scratch
-reference, in one run.
+"""``python -m lfd bench selection``: choosing K as ``lfd fit --components auto`` does, warm-started folds against
+the from-scratch reference, in one run.
 
 The data are what ``make demos`` and ``lfd fit --components auto`` use (:mod:`lfd.pipeline`'s defaults): 10
 simulator demonstrations per task (seed 0), 100 samples each, the default variables, K from 2 to 12,
-leave-one-demonstration-out folds, the held-out GMR RMSE within 2 % of the best. The new selection starts every fold's EM from the full-data fit of its K (:func:`select_n_components`
-with ``warm_start=True``, the default); the reference fits every fold from its own k-bins start
-(``warm_start=False``, the algorithm before). Both run with BLAS at one thread, alternating, so that a change in
-the machine's load hits both alike. Rows give both times (wall and CPU of this process), the speed-up, the K each
-chooses, and how far the two held-out RMSE curves are apart, past the elbow (K >= the chosen K, where the rule
-decides) and everywhere.
+leave-one-demonstration-out folds, the held-out GMR RMSE within 2 % of the best. The warm-started selection
+starts every fold's EM from the full-data fit of its K (:func:`select_n_components` with ``warm_start=True``, an
+option); the reference fits every fold from its own k-bins start (``warm_start=False``, the default). Both run
+with BLAS at one thread, one after the other. Rows give both times (wall and CPU of this process), the speed-up,
+the K each chooses, and how far the two held-out RMSE curves are apart, past the elbow (K >= the chosen K, where
+the rule decides) and everywhere.
 """
 from __future__ import annotations
 
@@ -45,8 +45,8 @@ def run(quick: bool = False) -> list[dict]:
     rows = []
     for task in ("task1", "task2"):
         data = _data(task, 6 if quick else 10, 100)
-        new, wall_new, cpu_new = _timed(lambda: select_n_components(data, k_values))
-        ref, wall_ref, cpu_ref = _timed(lambda: select_n_components(data, k_values, warm_start=False))
+        new, wall_new, cpu_new = _timed(lambda: select_n_components(data, k_values, warm_start=True))
+        ref, wall_ref, cpu_ref = _timed(lambda: select_n_components(data, k_values))
         rel = np.abs(new.heldout_rmse / ref.heldout_rmse - 1)
         flat = new.k_values >= min(new.chosen, ref.chosen)
         rows.append(dict(task=task, n_demos=data.n_demos, rows=len(data.X), k_values=f"{k_values.start}-"
@@ -59,13 +59,13 @@ def run(quick: bool = False) -> list[dict]:
 
 def format_table(rows: list[dict]) -> str:
     """Plain-text table of :func:`run`'s rows."""
-    header = (f"{'task':6s} {'demos':>5s} {'rows':>5s} {'K':>5s} {'new [s]':>8s} {'from scratch [s]':>17s} "
-              f"{'speed-up':>8s} {'CPU':>6s} {'K new/ref':>9s} {'RMSE diff past elbow':>21s} {'anywhere':>9s}")
+    header = (f"{'task':6s} {'demos':>5s} {'rows':>5s} {'K':>5s} {'warm [s]':>8s} {'from scratch [s]':>17s} "
+              f"{'speed-up':>8s} {'CPU':>6s} {'K warm/ref':>10s} {'RMSE diff past elbow':>21s} {'anywhere':>9s}")
     lines = [header, "-" * len(header)]
     for r in rows:
         lines.append(f"{r['task']:6s} {r['n_demos']:5d} {r['rows']:5d} {r['k_values']:>5s} {r['wall_new']:8.2f} "
                      f"{r['wall_ref']:17.2f} {r['speedup']:7.2f}x {r['cpu_speedup']:5.2f}x "
-                     f"{r['chosen'][0]:>4d}/{r['chosen'][1]:<4d} {100 * r['flat_diff']:20.2f}% "
+                     f"{r['chosen'][0]:>5d}/{r['chosen'][1]:<4d} {100 * r['flat_diff']:20.2f}% "
                      f"{100 * r['max_diff']:8.2f}%")
     lines.append("target: >= 3x faster than fitting every fold from scratch, the same K")
     lines.append("(BLAS at one thread: model selection runs single-threaded, see lfd.models.gmm._single_threaded)")

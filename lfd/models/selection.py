@@ -174,7 +174,7 @@ def select_n_components(data, k_values: Iterable[int], *, columns: Sequence[str]
                         method: str = "cv", n_folds: int | None = None, rule: str | None = None, tolerance: float = 0.02,
                         inputs: Sequence[str] = ("t",), target: Sequence[str] = ("position",),
                         init: str = "kbins", reg_covar: float = 1e-6, tol: float = 1e-3, max_iter: int = 100,
-                        random_state: int = 0, warm_start: bool = True) -> Selection:
+                        random_state: int = 0, warm_start: bool = False) -> Selection:
     """Score every K by BIC and by demo-wise cross-validation and pick one.
 
     Parameters
@@ -205,11 +205,13 @@ def select_n_components(data, k_values: Iterable[int], *, columns: Sequence[str]
         Variables or columns of the GMR used for the reconstruction error.
     warm_start : bool
         Start the EM of every fold from the model of the same K fitted on all demos (the BIC fit, which the
-        selection needs anyway) instead of from its own initialisation. A fold leaves out one demonstration in
-        ten, so its optimum lies next to the full fit's and EM gets there in a fifth of the iterations
-        (``lfd bench selection``); both stop by the same rule (``tol`` on the mean log-likelihood), so the
-        curves agree to within that rule's slack (``tests/test_selection.py``). False fits every fold from
-        scratch (the reference).
+        selection needs anyway) instead of from the fold's own k-bins start: 4-5x faster (``lfd bench
+        selection``: EM needs a fifth of the iterations), but an approximation. Past the elbow the held-out RMSE
+        curve agrees within ~1 % with the from-scratch one; below it a fold may settle in another optimum (up to
+        ~6 %). The 2 % rule can then pick another K when a K sits on its edge: on the paper's task 2 demos (seed
+        0) K=8's RMSE is 0.2323 from scratch, 0.2337 warm, against a limit of 0.2334, so 9 is chosen instead of
+        8; with 4-6 demos a fold leaves out a quarter of the data and the choice differs more often. Off by
+        default: every fold fitted from scratch (the reference).
 
     Returns
     -------
