@@ -20,8 +20,7 @@ import numpy as np
 
 from lfd.data.process import process
 from lfd.data.sources import lasa as source
-from lfd.lasa_benchmark import swept_error_area
-from lfd.metrics import dtw
+from lfd.metrics import dtw, swept_error_area
 from lfd.pipeline import default
 
 __all__ = ["ShapeResult", "learn_shape", "state_gmr", "benchmark", "medians"]

@@ -39,12 +39,14 @@ from typing import Callable, Sequence
 import numpy as np
 
 from lfd import metrics
+from lfd.data.sources.lasa import MULTI_MODEL_SHAPES
+from lfd.metrics import swept_error_area
 
 __all__ = ["Shape", "Reproducer", "METHODS", "PEER_METHODS", "MULTI_PATTERN", "fit_method", "evaluate_shape",
            "run_benchmark", "swept_error_area", "integrate_field", "summary_table", "lasa_shapes"]
 
 #: The LASA shapes made of several patterns (demonstrations from different starts along different paths).
-MULTI_PATTERN = ("Multi_Models_1", "Multi_Models_2", "Multi_Models_3", "Multi_Models_4")
+MULTI_PATTERN = MULTI_MODEL_SHAPES
 
 
 @dataclass
@@ -302,25 +304,6 @@ def fit_method(name: str, shape: Shape, **options) -> Reproducer:
 
 
 # --------------------------------------------------------------------------------------------- metrics
-def _triangle_areas(a: np.ndarray, b: np.ndarray, c: np.ndarray) -> np.ndarray:
-    """Areas of triangles (a, b, c), rows of (n, d) arrays, in any dimension."""
-    u, v = b - a, c - a
-    uu, vv, uv = np.sum(u * u, axis=1), np.sum(v * v, axis=1), np.sum(u * v, axis=1)
-    return 0.5 * np.sqrt(np.maximum(uu * vv - uv * uv, 0.0))
-
-
-def swept_error_area(reproduction: np.ndarray, demonstration: np.ndarray) -> float:
-    """Area swept between two time-aligned paths (n, d): the sum over steps of the quadrilateral
-    (r_t, r_{t+1}, x_{t+1}, x_t), as two triangles. A step where the paths cross (a self-intersecting
-    quadrilateral) counts the two triangles' area, an upper bound of the area between them, where a signed area
-    would cancel; with the benchmark's sampling such steps are a few per crossing."""
-    r = np.asarray(reproduction, float)
-    x = np.asarray(demonstration, float)
-    if r.shape != x.shape or r.ndim != 2 or len(r) < 2:
-        raise ValueError(f"swept_error_area needs two paths of one shape (n >= 2, d), got {r.shape}, {x.shape}")
-    return float(np.sum(_triangle_areas(r[:-1], r[1:], x[1:]) + _triangle_areas(r[:-1], x[1:], x[:-1])))
-
-
 def _resample_at(traj: np.ndarray, dt: float, t: np.ndarray) -> np.ndarray:
     """A trajectory (n, d) sampled every dt, read at times t by linear interpolation."""
     grid = np.arange(len(traj)) * dt

@@ -9,7 +9,7 @@ from __future__ import annotations
 import numpy as np
 
 __all__ = ["dtw", "dtw_cost_matrix", "warping_path_cost", "aligned_correlation", "pearson", "rmse",
-           "path_length", "resample_path", "path_rmse"]
+           "path_length", "resample_path", "path_rmse", "swept_error_area"]
 
 
 def _as_series(a: np.ndarray, name: str) -> np.ndarray:
@@ -161,3 +161,22 @@ def path_rmse(path: np.ndarray, reference: np.ndarray, n: int = 200) -> float:
     Arc-length resampling compares shapes regardless of how fast either path was travelled.
     """
     return rmse(resample_path(path, n), resample_path(reference, n))
+
+
+def _triangle_areas(a: np.ndarray, b: np.ndarray, c: np.ndarray) -> np.ndarray:
+    """Areas of triangles (a, b, c), rows of (n, d) arrays, in any dimension."""
+    u, v = b - a, c - a
+    uu, vv, uv = np.sum(u * u, axis=1), np.sum(v * v, axis=1), np.sum(u * v, axis=1)
+    return 0.5 * np.sqrt(np.maximum(uu * vv - uv * uv, 0.0))
+
+
+def swept_error_area(reproduction: np.ndarray, demonstration: np.ndarray) -> float:
+    """Area swept between two time-aligned paths (n, d): the sum over steps of the quadrilateral
+    (r_t, r_{t+1}, x_{t+1}, x_t), as two triangles. A step where the paths cross (a self-intersecting
+    quadrilateral) counts the two triangles' area, an upper bound of the area between them, where a signed area
+    would cancel; with the benchmark's sampling such steps are a few per crossing."""
+    r = np.asarray(reproduction, float)
+    x = np.asarray(demonstration, float)
+    if r.shape != x.shape or r.ndim != 2 or len(r) < 2:
+        raise ValueError(f"swept_error_area needs two paths of one shape (n >= 2, d), got {r.shape}, {x.shape}")
+    return float(np.sum(_triangle_areas(r[:-1], r[1:], x[1:]) + _triangle_areas(r[:-1], x[1:], x[:-1])))

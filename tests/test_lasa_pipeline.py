@@ -1,6 +1,7 @@
 """LASA through the channel pipeline: nothing distorted, metrics against oracles, GMR against the gmr package,
-and notebook 07 on two shapes."""
+and notebook 07 through its sweep file on two shapes."""
 import json
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -8,7 +9,7 @@ import pytest
 from lfd import lasa
 from lfd.data.process import process
 from lfd.data.sources import lasa as source
-from lfd.lasa_benchmark import swept_error_area
+from lfd.metrics import swept_error_area
 
 SHAPES = ("Angle", "Sine", "Khamesh")
 
@@ -53,17 +54,31 @@ def test_time_driven_gmr_against_the_gmr_package():
     assert np.median(ours) <= 1.05 * np.median(theirs)
 
 
-def test_notebook_07_on_two_shapes(tmp_path, lfd_kernel):
-    import papermill as pm
+def test_lasa_sweep_file_runs_notebook_07_and_reports_its_medians(tmp_path, lfd_kernel):
+    """params/lasa.yaml: 5 K x 3 seeds of notebook 07; the same file cut to one run on two shapes executes, and
+    its report's columns are the medians notebook 07 writes."""
+    import csv
 
-    from pathlib import Path
+    import yaml
+
+    from lfd.sweep import load_sweep, run_sweep
 
     root = Path(__file__).resolve().parent.parent
-    pm.execute_notebook(str(root / "notebooks" / "07_lasa.ipynb"), str(tmp_path / "07.ipynb"),
-                        parameters={"lasa_shapes": "Line,Sine", "lasa_k": 5, "lasa_samples": 60,
-                                    "run_dir": str(tmp_path / "run")},
-                        kernel_name="lfd", progress_bar=False, cwd=str(tmp_path))
-    metrics = json.loads((tmp_path / "run" / "metrics.json").read_text())["07_lasa"]
+    sweep = load_sweep(root / "params" / "lasa.yaml")
+    assert len(sweep.runs) == 15 and {r.parameters["lasa_k"] for r in sweep.runs} == {4, 6, 8, 10, 12}
+    spec = yaml.safe_load((root / "params" / "lasa.yaml").read_text())
+    spec.update(notebooks_dir=str(root / "notebooks"), grid={"lasa_k": [5], "seed": [0]},
+                parameters={"lasa_shapes": "Line,Sine", "lasa_samples": 60})
+    (tmp_path / "lasa.yaml").write_text(yaml.safe_dump(spec, allow_unicode=True))
+    assert run_sweep(tmp_path / "lasa.yaml", jobs=1, results_root=tmp_path / "results", progress=False) == 0
+    run = tmp_path / "results" / "lasa" / "lasa-K5-s0"
+    metrics = json.loads((run / "metrics.json").read_text())["07_lasa"]
     assert metrics["n_shapes"] == 2 and set(metrics["rmse"]) == {"Line", "Sine"}
-    assert (tmp_path / "run" / "lasa_metrics.csv").read_text().startswith("shape,rmse_mm")
-    assert (tmp_path / "run" / "figures" / "lasa_shapes.png").is_file()
+    assert metrics["median_rmse"] == pytest.approx(np.median(list(metrics["rmse"].values())))
+    assert (run / "lasa_metrics.csv").read_text().startswith("shape,rmse_mm")
+    assert (run / "figures" / "lasa_shapes.png").is_file()
+    with open(tmp_path / "results" / "lasa" / "summary.csv") as fh:
+        rows = list(csv.DictReader(fh))
+    assert len(rows) == 1 and rows[0]["lasa_k"] == "5"
+    assert float(rows[0]["07_lasa.median_rmse:mean"]) == pytest.approx(metrics["median_rmse"])
+    assert "median RMSE [mm]" in (tmp_path / "results" / "lasa" / "summary.md").read_text()
