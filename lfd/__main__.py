@@ -224,7 +224,7 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("fit", parents=[debug], help="fit a GMM to recorded demonstrations",
                        description="Preprocess demonstrations, fit a GMM by EM (K fixed or chosen by held-out "
                                    "demonstrations) and save it as a model .npz.")
-    p.add_argument("--demos", required=True, help="demos.npz written by 'lfd demos'")
+    p.add_argument("--demos", required=True, help="demos.npz written by 'lfd demos' or 'lfd import'")
     p.add_argument("--components", type=_value("n_components"), default=DEFAULTS["n_components"],
                    help=_help("n_components"))
     p.add_argument("--out", required=True, help="model .npz to write")

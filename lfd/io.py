@@ -97,6 +97,10 @@ class Demo:
         raise KeyError(f"unknown demo field {name!r}; known: {', '.join(SAMPLE_FIELDS)} "
                        f"and command_{{{', '.join(COMMAND_FIELDS)}}}")
 
+    def __len__(self) -> int:
+        """Number of samples (as for :class:`lfd.data.Demonstration`)."""
+        return len(self.samples)
+
     @property
     def duration(self) -> float:
         """Time from the first to the last sample [s]."""

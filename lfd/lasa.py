@@ -1,9 +1,9 @@
 """The LASA handwriting benchmark: every shape through the channel pipeline, with no Turtlebot vocabulary.
 
 Per shape: the 7 demonstrations (:mod:`lfd.data.sources.lasa`, x, y in mm, t in s) resampled onto one time axis
-(:func:`lfd.data.process.process`: no smoothing, no trimming -- nothing that would move a start point), a GMM
-on (t, x, y) by EM, and the time-driven GMR of (x, y) given t. Each demo is compared with the retrieval on its own
-(common) time axis:
+by the robot's own preprocessing stage (:func:`lfd.preprocess.preprocess_demos` with no filter and no idle trim
+-- nothing that would move a start point), a GMM on (t, x, y) by EM, and the time-driven GMR of (x, y) given t.
+Each demo is compared with the retrieval on its own (common) time axis:
 
 - ``rmse``: root-mean-square position error [mm] (mean over the demos);
 - ``swept_area``: swept error area [mm^2] (Khansari-Zadeh & Billard 2014, eq. 14; mean over the demos);
@@ -18,10 +18,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from lfd.data.process import process
 from lfd.data.sources import lasa as source
 from lfd.metrics import dtw, swept_error_area
 from lfd.pipeline import default
+from lfd.preprocess import preprocess_demos
 
 __all__ = ["ShapeResult", "learn_shape", "state_gmr", "benchmark", "medians"]
 
@@ -47,7 +47,7 @@ def learn_shape(name_or_demos, n_components: int = default("lasa_k"), *,
 
     demos = source.load_shape(name_or_demos) if isinstance(name_or_demos, str) else name_or_demos
     name = demos.meta.get("shape", "") if not isinstance(name_or_demos, str) else name_or_demos
-    processed = process(demos, n_samples=n_samples)
+    processed = preprocess_demos(demos, n_samples=n_samples, filter=None, idle_source=None)
     columns = ("t", "x", "y")
     est = GMMEstimator(n_components, random_state=seed).fit(processed.channels(list(columns)), columns=columns)
     t = processed[0].time

@@ -240,12 +240,13 @@ def preprocess(demos: Sequence[Demo], *, n_samples: int = default("n_samples"),
     """Filter, trim the idle ends and resample every demo onto one time axis (:func:`lfd.preprocess.preprocess_demos`).
 
     ``duration`` [s], when given, is that time axis (an existing model's: :func:`preprocess_onto`) instead of the
-    demos' mean duration.
+    demos' mean duration. ``demos`` are a list of :class:`lfd.io.Demo` or any source's :class:`lfd.data.RawDemos`
+    with the channels the idle trim reads (v, omega).
 
     Returns
     -------
-    list of Demo
-        Samples (n_samples, 10) each, on ``0 .. T_mean`` [s] (``info["common_duration"]``).
+    list of Demo, or ProcessedDemos for RawDemos
+        ``n_samples`` samples each, on ``0 .. T_mean`` [s] (``info["common_duration"]``).
     """
     from lfd.preprocess import preprocess_demos
 
@@ -257,7 +258,7 @@ def preprocess(demos: Sequence[Demo], *, n_samples: int = default("n_samples"),
 def preprocess_metrics(processed: Sequence[Demo]) -> dict:
     """What notebook 02 reports: samples, the common duration [s], mean raw duration and idle time trimmed [s]."""
     trimmed = np.array([d.info["raw_duration"] - d.info["duration"] for d in processed])
-    return {"n_samples": int(len(processed[0].samples)),
+    return {"n_samples": int(len(processed[0])),
             "common_duration": float(processed[0].info["common_duration"]),
             "raw_duration_mean": float(np.mean([d.info["raw_duration"] for d in processed])),
             "idle_trimmed_mean": float(trimmed.mean())}
@@ -367,7 +368,7 @@ def fit(processed: Sequence[Demo], *, n_components: int | str = default("n_compo
     values = dict(n_components=n_components, method=method, k_min=k_min, k_max=k_max, n_folds=n_folds,
                   variables=list(variables), seed=seed)
     if processed:
-        values.update(n_demos=len(processed), n_samples=len(processed[0].samples))
+        values.update(n_demos=len(processed), n_samples=len(processed[0]))
     check_parameters(values, "fit")
     data = build_data_matrix(processed, list(variables))
     auto = n_components == "auto"
@@ -375,8 +376,8 @@ def fit(processed: Sequence[Demo], *, n_components: int | str = default("n_compo
     selection = select_n_components(data, k_values, method=method, n_folds=n_folds, random_state=seed)
     k = selection.chosen if auto else int(n_components)
     info = dict(variables=list(data.variables), duration=float(processed[0].info["common_duration"]),
-                n_demos=len(processed), n_samples=int(len(processed[0].samples)),
-                preprocess=processed[0].info["preprocess"], map_names=sorted({d.map_name for d in processed}),
+                n_demos=len(processed), n_samples=int(len(processed[0])),
+                preprocess=processed[0].info["preprocess"], map_names=sorted({d.map_name for d in processed} - {""}),
                 selection=selection.to_dict() if auto else None)
     est = GMMEstimator(k, random_state=seed).fit(data, info=info)
     return FitResult(est.mixture_, est, data, selection, auto, processed)
@@ -727,8 +728,9 @@ def update(processed: Sequence[Demo], mixture=None, *, n_components: int | str =
         check_parameters(dict(n_components=n_components), "update")
         data = build_data_matrix(processed, list(variables or default("variables")))
         info = dict(variables=list(data.variables), duration=float(processed[0].info["common_duration"]),
-                    n_demos=len(processed), n_samples=int(len(processed[0].samples)),
-                    preprocess=processed[0].info["preprocess"], map_names=sorted({d.map_name for d in processed}))
+                    n_demos=len(processed), n_samples=int(len(processed[0])),
+                    preprocess=processed[0].info["preprocess"],
+                    map_names=sorted({d.map_name for d in processed} - {""}))
         est = GMMEstimator(int(n_components), random_state=seed).fit(data, info=info)
         return UpdateResult(est.mixture_, est, data)
     model_variables = mixture.info.get("variables")
@@ -789,7 +791,8 @@ def fit_command(demos_path: str | os.PathLike, out_path: str | os.PathLike, *,
                 k_min: int = default("k_min"), k_max: int = default("k_max"), n_folds: int = default("n_folds"),
                 n_samples: int = default("n_samples"), filter: str = default("filter"), seed: int = default("seed"),
                 variables: Sequence[str] = tuple(default("variables"))) -> dict:
-    """``lfd fit``: load demos, :func:`preprocess`, :func:`fit`, save the model (schema ``lfd.mixture/1``).
+    """``lfd fit``: load demos (``lfd demos``' or ``lfd import``'s), :func:`preprocess`, :func:`fit`, save the model
+    (schema ``lfd.mixture/1``).
 
     Returns
     -------
@@ -797,12 +800,12 @@ def fit_command(demos_path: str | os.PathLike, out_path: str | os.PathLike, *,
         JSON-ready: ``out`` (path written), ``n_demos``, ``duration`` [s], ``columns`` and what
         :func:`fit_metrics` reports (``n_components``, ``score``, ``log_likelihood``, ``bic``, ...).
     """
-    from lfd.io import load_demos
+    from lfd.data.commands import load_raw_demos
 
     check_parameters(dict(n_components=n_components, method=method, k_min=k_min, k_max=k_max, n_folds=n_folds,
                           n_samples=n_samples, filter=filter, seed=seed, variables=list(variables)), "fit")
     prepare_output(out_path)
-    demos, _ = load_demos(demos_path)
+    demos = load_raw_demos(demos_path)
     try:
         processed = preprocess(demos, n_samples=n_samples, filter=filter)
     except PreprocessError as exc:

@@ -30,6 +30,11 @@ def test_export_then_import_todays_demos(tmp_path, capsys):
     back = RawDemos.load(tmp_path / "back.npz")
     assert back.layout == TURTLEBOT and back[0].frame == "map"
     np.testing.assert_allclose(back[0]["x"][[0, -1]], demos[0].samples[[0, -1], 1], atol=5e-3)
+    # lfd fit takes the imported channels as they are, as it takes lfd demos' files
+    for name in ("back", "demos"):
+        code, fitted, _ = _run(capsys, ["fit", "--demos", str(tmp_path / f"{name}.npz"), "--out",
+                                        str(tmp_path / f"{name}_m.npz"), "--components", "2", "--samples", "40"])
+        assert code == 0 and fitted["n_demos"] == 2 and fitted["columns"][:3] == ["t", "x", "y"], fitted
 
 
 def test_import_csv_and_lasa(tmp_path, capsys):

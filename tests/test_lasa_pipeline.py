@@ -7,9 +7,10 @@ import numpy as np
 import pytest
 
 from lfd import lasa
-from lfd.data.process import process
+from lfd.data import ProcessedDemos, RawDemos
 from lfd.data.sources import lasa as source
 from lfd.metrics import swept_error_area
+from lfd.preprocess import PreprocessError, preprocess_demos
 
 SHAPES = ("Angle", "Sine", "Khamesh")
 
@@ -26,16 +27,26 @@ def test_swept_error_area_against_geometry():
         swept_error_area(line, line[:-1])
 
 
-def test_processing_moves_no_start_or_end():
+def test_preprocessing_moves_no_start_or_end_and_trims_in_the_datas_units():
     raw = source.load_shape("Angle")
-    processed = process(raw, n_samples=200)
-    assert processed.unit("x") == "mm" and len(processed[0]) == 200
+    processed = preprocess_demos(raw, n_samples=200, filter=None, idle_source=None)
+    assert isinstance(processed, ProcessedDemos) and processed.unit("x") == "mm" and len(processed[0]) == 200
     for a, b in zip(raw, processed):
         np.testing.assert_array_equal(b.channels(["x", "y"])[[0, -1]], a.channels(["x", "y"])[[0, -1]])
-        assert b.meta["span"] == pytest.approx(a.duration)
+        assert b.meta["duration"] == pytest.approx(a.duration)
     np.testing.assert_allclose(processed[0].time[-1], np.mean([d.duration for d in raw]))
-    trimmed = process(raw, n_samples=50, idle_fraction=0.02, smooth=11)  # opt-in, in the data's own terms
-    assert trimmed.meta["preprocessing"]["idle_fraction"] == 0.02 and len(trimmed[3]) == 50
+    # The idle trim's SI threshold (m/s) meets the positions in mm: the same demos in metres trim alike.
+    in_m = RawDemos([d.replace(values=d.values / 1000.0, units=tuple(u.replace("mm", "m") for u in d.units))
+                     for d in raw])
+    options = dict(n_samples=50, filter="savgol", filter_options={"window": 0.05}, idle_source="position",
+                   idle_speed=0.02)
+    trimmed_mm, trimmed_m = preprocess_demos(raw, **options), preprocess_demos(in_m, **options)
+    assert [d.meta["trim"] for d in trimmed_mm] == [d.meta["trim"] for d in trimmed_m]
+    assert any(d.meta["trim"][1] < r.time[-1] for d, r in zip(trimmed_mm, raw))   # it trims something
+    np.testing.assert_allclose(trimmed_mm[3].values / 1000.0, trimmed_m[3].values, rtol=1e-12, atol=1e-12)
+    with pytest.raises(PreprocessError, match=r"demo 0: the idle trim on the controls .* needs channel\(s\) "
+                                              r"\['v', 'omega'\]"):
+        preprocess_demos(raw, n_samples=50, filter=None)
 
 
 def test_time_driven_gmr_against_the_gmr_package():

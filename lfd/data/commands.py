@@ -17,7 +17,7 @@ import numpy as np
 from lfd.data.demos import RawDemos
 from lfd.io import LfdFileError
 
-__all__ = ["input_kind", "import_command", "export_command", "load_any_demos", "load_source"]
+__all__ = ["input_kind", "import_command", "export_command", "load_any_demos", "load_raw_demos", "load_source"]
 
 _BAG_SUFFIXES = (".bag", ".db3", ".mcap")
 
@@ -132,6 +132,17 @@ def load_any_demos(path: str | os.PathLike, map=None) -> RawDemos:
     return RawDemos.load(path)  # and its one-line error for anything else
 
 
+def load_raw_demos(path: str | os.PathLike):
+    """Raw demonstrations for ``lfd fit``: a list of :class:`lfd.io.Demo` from today's ``lfd.demos/1`` file, or the
+    :class:`RawDemos` of an ``lfd.raw-demos/1`` file (``lfd import``'s), which the pipeline's stages take as they
+    are (channels by name)."""
+    from lfd.io import load_demos
+
+    if _schema(path) == RawDemos.SCHEMA:
+        return RawDemos.load(path)
+    return load_demos(path)[0]  # and its one-line error for anything else
+
+
 def _schema(path) -> str | None:
     """The schema string of one of our .npz files, or None; the loaders do the real checks."""
     try:
@@ -195,11 +206,11 @@ def load_source(source: str, map, *, n_demos: int, n_heldout: int = 0, **import_
     out = []
     for i, d in enumerate(list(demos)[:need]):
         demo = sim.to_demo(d, i)
-        xy = demo.samples[:, 1:3]
+        xy = d.channels(["x", "y"])
         near = np.flatnonzero(np.hypot(*(np.asarray(map.goal) - xy).T) <= map.goal_tolerance)
         demo.info.update(path_length=path_length(xy), retries=0,
                          min_clearance=float(np.min(map.clearance(xy)) - map.robot.radius),
-                         arrival_time=float(demo.samples[near[0], 0] if len(near) else demo.samples[-1, 0]),
+                         arrival_time=float(d.time[near[0]] if len(near) else d.time[-1]),
                          source=str(d.meta.get("file", source)))
         demo.map_name = map.name
         out.append(demo)

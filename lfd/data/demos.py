@@ -135,6 +135,16 @@ class Demonstration(Channels):
         object.__setattr__(self, "meta", dict(self.meta))
         object.__setattr__(self, "streams", dict(self.streams))
 
+    @property
+    def info(self) -> dict:
+        """:attr:`meta` under the name :class:`lfd.io.Demo` gives it, so that a stage reads either type."""
+        return self.meta
+
+    @property
+    def map_name(self) -> str:
+        """``meta["map_name"]``: the map the demo was recorded on (``""`` when none is known)."""
+        return str(self.meta.get("map_name", ""))
+
     def replace(self, **changes) -> "Demonstration":
         """A copy with some fields replaced (``time``, ``values``, ``names``, ``units``, ``meta``, ...)."""
         fields_ = dict(time=self.time, values=self.values, names=self.names, units=self.units, frame=self.frame,
