@@ -799,8 +799,8 @@ def reference_check(demo, mixture, goal, *, command_rate: float = 20.0, horizon:
 
     Parameters
     ----------
-    demo : lfd.io.Demo
-        A raw recorded demonstration (the paper uses the second one).
+    demo : lfd.data.Demonstration or lfd.io.Demo
+        A raw recorded demonstration with the channels t, x, y, theta, v, omega (the paper uses the second one).
     mixture : lfd.models.gmm.Mixture
         The model, over ``t`` and ``variables``.
     goal : array-like (2,)
@@ -823,12 +823,12 @@ def reference_check(demo, mixture, goal, *, command_rate: float = 20.0, horizon:
 
     goal = np.asarray(goal, dtype=float)
     t0, t1 = idle_window(demo)
-    s = demo.samples
-    moving = (s[:, 0] >= t0) & (s[:, 0] <= t1)
-    t_rec = s[moving, 0] - t0
-    ref_xy = s[moving][:, 1:3]
-    v_rec, w_rec = s[moving, 4], s[moving, 5]
-    start = np.array([ref_xy[0, 0], ref_xy[0, 1], s[moving][0, 3]])
+    t = demo["t"]
+    moving = (t >= t0) & (t <= t1)
+    t_rec = t[moving] - t0
+    ref_xy = np.column_stack([demo["x"], demo["y"]])[moving]
+    v_rec, w_rec = demo["v"][moving], demo["omega"][moving]
+    start = np.array([ref_xy[0, 0], ref_xy[0, 1], demo["theta"][moving][0]])
     T_demo = float(t_rec[-1])
     if T_demo <= 0:
         raise ValueError("the reference demonstration never moves")

@@ -235,14 +235,15 @@ class Recorder:
 
         Parameters
         ----------
-        demos : sequence of lfd.io.Demo or of ndarray (n, 2)
-            Demonstrations (their x, y columns are used) or plain paths [m].
+        demos : sequence of lfd.data.Demonstration, lfd.io.Demo or ndarray (n, 2)
+            Demonstrations (their channels x, y) or plain paths [m].
         kind : {"raw", "processed"}
         """
         if kind not in ("raw", "processed"):
             raise ValueError(f"demo kind must be 'raw' or 'processed', got {kind!r}")
         for i, d in enumerate(demos):
-            xy = np.column_stack([d["x"], d["y"]]) if hasattr(d, "samples") else np.asarray(d, float)[:, :2]
+            xy = (np.asarray(d, float)[:, :2] if isinstance(d, (np.ndarray, list, tuple))
+                  else np.column_stack([d["x"], d["y"]]))
             self.stream.log(f"world/demos/{kind}/{i}", rr.LineStrips2D(
                 [xy], colors=[_COLORS[kind]], radii=[0.01 if kind == "raw" else 0.015],
                 draw_order=_DRAW_ORDER[kind]), static=True)

@@ -95,7 +95,12 @@ class Rollout:
         return self.path_length / self.reference_length
 
     def column(self, name: str) -> np.ndarray:
+        """The trace's column ``name`` (one of :data:`TRACE_FIELDS`), shape (n,)."""
         return self.trace[:, TRACE_FIELDS.index(name)]
+
+    def columns(self, names) -> np.ndarray:
+        """The trace's columns ``names``, shape (n, len(names)): ``columns(["x", "y", "theta"])`` is the pose."""
+        return self.trace[:, [TRACE_FIELDS.index(n) for n in names]]
 
 
 def _wide_region(map: Map) -> Box:
@@ -277,13 +282,15 @@ def _closed_loop(world, policy, *, dead_reckoning: bool, time_limit: float) -> l
 
 def _rollout(map: Map, start: np.ndarray, trace: np.ndarray, outcome: str, contact_steps: int, *, costmap,
              reference: bool) -> Rollout:
-    min_clearance = float(trace[:, -1].min())
+    min_clearance = float(trace[:, TRACE_FIELDS.index("clearance")].min())
     if outcome == "contact":
         min_clearance = min(min_clearance, 0.0)
     ref = _reference_length(map, start[:2], costmap) if reference else float("nan")
     return Rollout(start=start, success=outcome == "goal", outcome=outcome, min_clearance=min_clearance,
-                   path_length=metrics.path_length(trace[:, 1:3]), reference_length=ref,
-                   time_to_goal=float(trace[-1, 0]) if outcome == "goal" else float("nan"), trace=trace,
+                   path_length=metrics.path_length(trace[:, [TRACE_FIELDS.index("x"), TRACE_FIELDS.index("y")]]),
+                   reference_length=ref,
+                   time_to_goal=float(trace[-1, TRACE_FIELDS.index("t")]) if outcome == "goal" else float("nan"),
+                   trace=trace,
                    info={"contact_steps": contact_steps})
 
 

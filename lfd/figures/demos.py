@@ -76,21 +76,32 @@ def draw_costmap(ax, costmap, *, cmap: str = "viridis_r", colorbar: bool = True,
     return im
 
 
-def draw_demos(ax, demos: list[Demo], *, color=None, lw: float = 1.2, starts: bool = True):
-    """Plot each demo's recorded (x, y) path, with its start pose as an arrow."""
+def _start_pose(demo) -> tuple[float, float, float | None]:
+    """Start (x, y, heading or None): a Demo's ``start``, a Demonstration's ``meta["start"]`` or first sample."""
+    start = demo.start if isinstance(demo, Demo) else demo.meta.get("start")
+    if start is not None:
+        return float(start[0]), float(start[1]), float(start[2])
+    heading = float(demo["theta"][0]) if "theta" in demo.names else None
+    return float(demo["x"][0]), float(demo["y"][0]), heading
+
+
+def draw_demos(ax, demos: list, *, color=None, lw: float = 1.2, starts: bool = True):
+    """Plot each demo's recorded (x, y) path (channels by name, :class:`lfd.data.Demonstration` or
+    :class:`lfd.io.Demo`), with its start pose as an arrow (a dot when it has no heading)."""
     colors = color or [f"C{i % 10}" for i in range(len(demos))]
     for i, d in enumerate(demos):
         c = colors if isinstance(colors, str) else colors[i]
         ax.plot(d["x"], d["y"], color=c, lw=lw, zorder=6)
         if starts:
-            x, y, th = d.start
-            ax.annotate("", xy=(x + 0.25 * np.cos(th), y + 0.25 * np.sin(th)), xytext=(x, y),
-                        arrowprops=dict(arrowstyle="->", color=c, lw=1.2), zorder=7)
+            x, y, th = _start_pose(d)
+            if th is not None:
+                ax.annotate("", xy=(x + 0.25 * np.cos(th), y + 0.25 * np.sin(th)), xytext=(x, y),
+                            arrowprops=dict(arrowstyle="->", color=c, lw=1.2), zorder=7)
             ax.plot(x, y, "o", ms=4, color=c, zorder=7)
     return ax
 
 
-def demos_figure(map: Map, demos: list[Demo], *, costmap) -> Figure:
+def demos_figure(map: Map, demos: list, *, costmap) -> Figure:
     """Two panels: (a) the map with its costmap (paper Fig. 5a/b); (b) the demonstrated paths (Fig. 6).
 
     ``costmap`` is the demonstrator's (:class:`lfd.demonstrate.Costmap`), or anything with its ``cost``

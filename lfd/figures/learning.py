@@ -15,8 +15,7 @@ from lfd.figures.ellipses import ellipse
 from lfd.models.gmm import GMMEstimator, Mixture
 from lfd.models.gmr import GMR
 from lfd.models.selection import Selection
-from lfd.io import Demo
-from lfd.preprocess import DataMatrix
+from lfd.preprocess import BEARINGS, DataMatrix
 
 __all__ = ["plot_preprocessing", "plot_gmm_gmr", "plot_em_convergence", "plot_model_selection"]
 
@@ -25,28 +24,37 @@ _UNITS = {"t": "s", "x": "m", "y": "m", "theta": "rad", "heading": "rad", "v": "
           "goal_dy": "m"}
 
 
-def _label(name: str) -> str:
-    return f"{name} [{_UNITS[name]}]" if name in _UNITS else name
+def _label(name: str, demo=None) -> str:
+    """``name [unit]``: the unit a demonstration's channel has (``demo.unit``), else the Turtlebot's."""
+    unit = demo.unit(name) if hasattr(demo, "unit") else _UNITS.get(name)
+    return f"{name} [{unit}]" if unit else name
 
 
-def plot_preprocessing(raw: Sequence[Demo], processed: Sequence[Demo],
+def _is_angle(name: str, demo) -> bool:
+    """An angle channel to unwrap for the plot (a heading; bearings jump by nature and are drawn as they are)."""
+    return (demo.unit(name) if hasattr(demo, "unit") else _UNITS.get(name)) == "rad" and name not in BEARINGS
+
+
+def plot_preprocessing(raw: Sequence, processed: Sequence,
                        fields: Sequence[str] = ("x", "y", "theta", "v", "omega", "obstacle_distance"),
                        figsize: tuple[float, float] | None = None) -> Figure:
     """Raw against processed demonstrations, one row per field (paper Fig. 4).
 
     Left column: the recorded samples on their own time axes, idle ends included; right column: filtered, trimmed
-    and resampled demos on the common time axis.
+    and resampled demos on the common time axis. ``raw`` and ``processed`` hold :class:`lfd.data.Demonstration`
+    or :class:`lfd.io.Demo` (channels read by name, labelled with their units).
     """
     fig = Figure(figsize=figsize or (10, 1.9 * len(fields)), layout="constrained")
     axes = fig.subplots(len(fields), 2, sharex="col", squeeze=False)
+    raw, processed = list(raw), list(processed)
     for k, (r, p) in enumerate(zip(raw, processed)):
         color = f"C{k % 10}"
         for row, name in enumerate(fields):
-            y_raw = r[name] if name not in ("theta",) else np.unwrap(r[name])
+            y_raw = np.unwrap(r[name]) if _is_angle(name, r) else r[name]
             axes[row, 0].plot(r["t"], y_raw, color=color, lw=0.8)
             axes[row, 1].plot(p["t"], p[name], color=color, lw=0.8)
     for row, name in enumerate(fields):
-        axes[row, 0].set_ylabel(_label(name))
+        axes[row, 0].set_ylabel(_label(name, raw[0] if raw else None))
     axes[0, 0].set_title("recorded")
     axes[0, 1].set_title("filtered, trimmed, resampled")
     axes[-1, 0].set_xlabel("t [s]")
