@@ -64,11 +64,38 @@ def test_warm_fold_is_the_refit_of_the_full_fit():
 
     data = synthetic_data(1, 1)
     sel = select_n_components(data, [3], n_folds=None, warm_start=True)
+    # The selection's full-data fit is the vectorised EM from k-bins: GMMEstimator's fit to rounding, which
+    # the second EM carries on at ~1e-12.
     full = GMMEstimator(3).fit(data).mixture_
     train = data.demo_index != 2
     mix = _refit(full, data.X[train], reg_covar=1e-6, tol=1e-3, max_iter=100)
     held = data.X[~train]
     mean, _ = GMR(mix, "t", "position").predict(held[:, [0]])
     assert sel.fold_rmse[0, 2] == pytest.approx(np.sqrt(np.mean(np.sum((mean - held[:, 1:3]) ** 2, axis=1))),
-                                                rel=1e-12)
-    assert sel.fold_loglik[0, 2] == pytest.approx(mix.score(held), rel=1e-12)
+                                                rel=1e-9)
+    assert sel.fold_loglik[0, 2] == pytest.approx(mix.score(held), rel=1e-9)
+
+
+@pytest.mark.parametrize("task", [1, 2])
+def test_vectorised_folds_are_the_scikit_learn_reference(task):
+    """The default folds (own k-bins start, vectorised EM) give scikit-learn's fits to rounding: every curve
+    within 1e-9, hence the same K."""
+    data = synthetic_data(task, 1)
+    ks = range(2, 9)
+    ours = select_n_components(data, ks)
+    peer = select_n_components(data, ks, fold_em="sklearn")
+    assert ours.chosen == peer.chosen and ours.best_k == peer.best_k
+    for name in ("bic", "fold_rmse", "fold_loglik"):
+        np.testing.assert_allclose(getattr(ours, name), getattr(peer, name), rtol=1e-9, err_msg=name)
+
+
+def test_unknown_fold_em_is_named():
+    with pytest.raises(Exception, match="unknown fold_em 'fast'"):
+        select_n_components(synthetic_data(1, 0), [2, 3], fold_em="fast")
+
+
+def test_a_constant_column_is_refused_as_gmmestimator_refuses_it():
+    data = synthetic_data(1, 0)
+    data.X[:, -1] = 0.5
+    with pytest.raises(Exception, match="is constant"):
+        select_n_components(data, [2, 3])

@@ -1,14 +1,15 @@
-"""``python -m lfd bench selection``: choosing K as ``lfd fit --components auto`` does, warm-started folds against
-the from-scratch reference, in one run.
+"""``python -m lfd bench selection``: choosing K as ``lfd fit --components auto`` does, against the
+scikit-learn reference, in one run.
 
 The data are what ``make demos`` and ``lfd fit --components auto`` use (:mod:`lfd.pipeline`'s defaults): 10
 simulator demonstrations per task (seed 0), 100 samples each, the default variables, K from 2 to 12,
-leave-one-demonstration-out folds, the held-out GMR RMSE within 2 % of the best. The warm-started selection
-starts every fold's EM from the full-data fit of its K (:func:`select_n_components` with ``warm_start=True``, an
-option); the reference fits every fold from its own k-bins start (``warm_start=False``, the default). Both run
-with BLAS at one thread, one after the other. Rows give both times (wall and CPU of this process), the speed-up,
-the K each chooses, and how far the two held-out RMSE curves are apart, past the elbow (K >= the chosen K, where
-the rule decides) and everywhere.
+leave-one-demonstration-out folds, the held-out GMR RMSE within 2 % of the best. The default selection fits
+every fold (and the full data) from its own k-bins start with :func:`lfd.models.selection._refit`, scikit-learn's
+EM step for step vectorised over components; the reference fits every one with :class:`GMMEstimator`
+(scikit-learn's ``GaussianMixture``, ``fold_em="sklearn"``: what the selection did before); the option
+``warm_start=True`` starts every fold from the full-data fit (faster still, an approximation). All run with BLAS
+at one thread, one after the other. Rows give the times (wall and CPU of this process), the speed-ups, the K each
+chooses, and how far the held-out RMSE curves are from the reference's.
 """
 from __future__ import annotations
 
@@ -45,28 +46,30 @@ def run(quick: bool = False) -> list[dict]:
     rows = []
     for task in ("task1", "task2"):
         data = _data(task, 6 if quick else 10, 100)
-        new, wall_new, cpu_new = _timed(lambda: select_n_components(data, k_values, warm_start=True))
-        ref, wall_ref, cpu_ref = _timed(lambda: select_n_components(data, k_values))
-        rel = np.abs(new.heldout_rmse / ref.heldout_rmse - 1)
-        flat = new.k_values >= min(new.chosen, ref.chosen)
+        ref, wall_ref, cpu_ref = _timed(lambda: select_n_components(data, k_values, fold_em="sklearn"))
+        new, wall_new, cpu_new = _timed(lambda: select_n_components(data, k_values))
+        warm, wall_warm, _ = _timed(lambda: select_n_components(data, k_values, warm_start=True))
         rows.append(dict(task=task, n_demos=data.n_demos, rows=len(data.X), k_values=f"{k_values.start}-"
-                         f"{k_values.stop - 1}", wall_new=wall_new, wall_ref=wall_ref, cpu_new=cpu_new,
-                         cpu_ref=cpu_ref, speedup=wall_ref / wall_new, cpu_speedup=cpu_ref / cpu_new,
-                         chosen=(new.chosen, ref.chosen), flat_diff=float(rel[flat].max()),
-                         max_diff=float(rel.max())))
+                         f"{k_values.stop - 1}", wall_new=wall_new, wall_ref=wall_ref, wall_warm=wall_warm,
+                         cpu_new=cpu_new, cpu_ref=cpu_ref, speedup=wall_ref / wall_new,
+                         cpu_speedup=cpu_ref / cpu_new, warm_speedup=wall_ref / wall_warm,
+                         chosen=(new.chosen, ref.chosen, warm.chosen),
+                         max_diff=float(np.abs(new.heldout_rmse / ref.heldout_rmse - 1).max()),
+                         warm_diff=float(np.abs(warm.heldout_rmse / ref.heldout_rmse - 1).max())))
     return rows
 
 
 def format_table(rows: list[dict]) -> str:
     """Plain-text table of :func:`run`'s rows."""
-    header = (f"{'task':6s} {'demos':>5s} {'rows':>5s} {'K':>5s} {'warm [s]':>8s} {'from scratch [s]':>17s} "
-              f"{'speed-up':>8s} {'CPU':>6s} {'K warm/ref':>10s} {'RMSE diff past elbow':>21s} {'anywhere':>9s}")
+    header = (f"{'task':6s} {'demos':>5s} {'rows':>5s} {'K':>5s} {'sklearn [s]':>11s} {'lfd [s]':>8s} "
+              f"{'speed-up':>8s} {'CPU':>6s} {'warm [s]':>8s} {'speed-up':>8s} {'K lfd/sklearn/warm':>18s} "
+              f"{'RMSE diff lfd':>13s} {'warm':>6s}")
     lines = [header, "-" * len(header)]
     for r in rows:
-        lines.append(f"{r['task']:6s} {r['n_demos']:5d} {r['rows']:5d} {r['k_values']:>5s} {r['wall_new']:8.2f} "
-                     f"{r['wall_ref']:17.2f} {r['speedup']:7.2f}x {r['cpu_speedup']:5.2f}x "
-                     f"{r['chosen'][0]:>5d}/{r['chosen'][1]:<4d} {100 * r['flat_diff']:20.2f}% "
-                     f"{100 * r['max_diff']:8.2f}%")
-    lines.append("target: >= 3x faster than fitting every fold from scratch, the same K")
+        lines.append(f"{r['task']:6s} {r['n_demos']:5d} {r['rows']:5d} {r['k_values']:>5s} {r['wall_ref']:11.2f} "
+                     f"{r['wall_new']:8.2f} {r['speedup']:7.2f}x {r['cpu_speedup']:5.2f}x {r['wall_warm']:8.2f} "
+                     f"{r['warm_speedup']:7.2f}x {'/'.join(str(k) for k in r['chosen']):>18s} "
+                     f"{r['max_diff']:13.1e} {100 * r['warm_diff']:5.2f}%")
+    lines.append("target: >= 3x faster than scikit-learn's EM on every fold, the same K (lfd column; warm is an option)")
     lines.append("(BLAS at one thread: model selection runs single-threaded, see lfd.models.gmm._single_threaded)")
     return "\n".join(lines)

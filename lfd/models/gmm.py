@@ -444,6 +444,21 @@ def _check_finite(X: np.ndarray, columns: Sequence[str] | None = None) -> None:
 
 
 # --------------------------------------------------------------------------------------------- EM
+def check_fit_data(X: np.ndarray, n_components: int, columns: Sequence[str] | None = None) -> None:
+    """Refuse data a mixture of ``n_components`` cannot be fitted to: non-finite values, fewer rows than
+    components (or than 2), a constant column (a degenerate Gaussian). One-line :class:`GMMError`."""
+    _check_finite(X, columns)
+    n, k = len(X), int(n_components)
+    if n < max(k, 2):
+        raise GMMError(f"{n} data rows are fewer than needed for {k} components (at least {max(k, 2)})")
+    spread = X.max(axis=0) - X.min(axis=0)
+    const = np.flatnonzero(spread <= 1e-12 * np.maximum(1.0, np.abs(X).max(axis=0)))
+    if const.size:
+        name = columns[const[0]] if columns is not None else f"column {const[0]}"
+        raise GMMError(f"data column {name!r} is constant ({X[0, const[0]]:g}); drop it, a Gaussian over it "
+                       f"is degenerate")
+
+
 def kbins_responsibilities(X: np.ndarray, n_components: int, demo_index: np.ndarray | None = None,
                            time_column: int | None = 0) -> np.ndarray:
     """Hard assignments of the k-bins initialisation, shape (n, K).
@@ -636,16 +651,8 @@ class GMMEstimator(DensityMixin, BaseEstimator):
         n, d = X.shape
         if columns is not None and len(columns) != d:
             raise GMMError(f"{len(columns)} column names for {d} data columns")
-        _check_finite(X, columns)
         k = int(self.n_components)
-        if n < max(k, 2):
-            raise GMMError(f"{n} data rows are fewer than needed for {k} components (at least {max(k, 2)})")
-        spread = X.max(axis=0) - X.min(axis=0)
-        const = np.flatnonzero(spread <= 1e-12 * np.maximum(1.0, np.abs(X).max(axis=0)))
-        if const.size:
-            name = columns[const[0]] if columns is not None else f"column {const[0]}"
-            raise GMMError(f"data column {name!r} is constant ({X[0, const[0]]:g}); drop it, a Gaussian over it "
-                           f"is degenerate")
+        check_fit_data(X, k, columns)
         if demo_index is not None:
             demo_index = np.asarray(demo_index)
             if demo_index.shape != (n,):
@@ -656,18 +663,8 @@ class GMMEstimator(DensityMixin, BaseEstimator):
         gm_kwargs = dict(n_components=k, covariance_type="full", tol=self.tol, reg_covar=self.reg_covar,
                          max_iter=int(self.max_iter), random_state=self.random_state)
         if self.init == "kbins":
-            resp = kbins_responsibilities(X, k, demo_index, time_column)
-            counts = resp.sum(axis=0)
-            if np.any(counts == 0):
-                raise GMMError(f"k-bins initialisation: time bin(s) {np.flatnonzero(counts == 0).tolist()} hold no "
-                               f"rows; too few samples per demo for {k} components")
-            resp = refine_assignments(X, resp, int(self.kbins_refine))
-            w0, m0, c0 = _params_from_resp(X, resp, self.reg_covar)
-            try:
-                chol = np.linalg.cholesky(c0)
-            except np.linalg.LinAlgError:
-                raise GMMError("k-bins initialisation gave a singular covariance; raise reg_covar") from None
-            inv_chol = np.linalg.inv(chol)
+            w0, m0, c0 = self._kbins_start(X, demo_index, time_column)
+            inv_chol = np.linalg.inv(np.linalg.cholesky(c0))
             prec = inv_chol.transpose(0, 2, 1) @ inv_chol
             gm_kwargs.update(weights_init=w0, means_init=m0, precisions_init=0.5 * (prec + prec.transpose(0, 2, 1)))
         gm = GaussianMixture(**gm_kwargs)
@@ -697,6 +694,22 @@ class GMMEstimator(DensityMixin, BaseEstimator):
         self.bic_ = float(-2.0 * ll.sum() + self.mixture_.n_parameters * math.log(n))
         self.mixture_.info.update(log_likelihood=self.log_likelihood_)
         return self
+
+    def _kbins_start(self, X: np.ndarray, demo_index, time_column):
+        """The k-bins start (weights (K,), means (K, D), covariances (K, D, D)) of :meth:`fit` on checked data."""
+        k = int(self.n_components)
+        resp = kbins_responsibilities(X, k, demo_index, time_column)
+        counts = resp.sum(axis=0)
+        if np.any(counts == 0):
+            raise GMMError(f"k-bins initialisation: time bin(s) {np.flatnonzero(counts == 0).tolist()} hold no "
+                           f"rows; too few samples per demo for {k} components")
+        resp = refine_assignments(X, resp, int(self.kbins_refine))
+        w0, m0, c0 = _params_from_resp(X, resp, self.reg_covar)
+        try:
+            np.linalg.cholesky(c0)
+        except np.linalg.LinAlgError:
+            raise GMMError("k-bins initialisation gave a singular covariance; raise reg_covar") from None
+        return w0, m0, c0
 
     def score_samples(self, X) -> np.ndarray:
         """Log-likelihood (N,) of every row under the fitted mixture."""

@@ -13,7 +13,7 @@ from typing import Iterable, Sequence
 
 import numpy as np
 
-from lfd.models.gmm import GMMError, GMMEstimator, Mixture, _single_threaded
+from lfd.models.gmm import GMMError, GMMEstimator, Mixture, _single_threaded, check_fit_data
 from lfd.models.gmr import GMR
 from lfd.preprocess import DataMatrix
 
@@ -130,16 +130,24 @@ def _refit(mixture: Mixture, X: np.ndarray, *, reg_covar: float, tol: float, max
     """EM on ``X`` (n, D) started from ``mixture``: scikit-learn's EM for full covariances, step for step.
 
     The same E-step (log-densities through the precision Cholesky factors, log-sum-exp), M-step (weights,
-    means, centred covariances plus ``reg_covar``, then the precision factors) and stopping rule (the mean
+    means, covariances plus ``reg_covar``, then the precision factors) and stopping rule (the mean
     log-likelihood of an E-step changes by less than ``tol``) as :class:`sklearn.mixture.GaussianMixture`, with
     every component handled in one array operation instead of a Python loop over them; the results agree with
     scikit-learn's to rounding (``tests/test_selection.py``). Model selection runs this for every fold.
+
+    Two rearrangements keep it cheap without changing the numbers beyond rounding: the rows are centred on
+    their mean first (EM is translation-equivariant and ``reg_covar`` is added to variances, so nothing
+    changes but the cancellation in the next step), which lets the covariances come from one matrix product
+    of the responsibilities with the rows' outer products, ``Σ_k = Σ_n r_nk x_n x_nᵀ / N_k − μ_k μ_kᵀ``; and
+    the responsibilities reuse the exponentials of the log-sum-exp instead of a second ``exp``.
     """
     n, d = X.shape
     k = mixture.n_components
-    weights, means = mixture.weights, mixture.means
-    covariances = mixture.covariances
-    prec_chol = np.swapaxes(np.linalg.inv(np.linalg.cholesky(covariances)), 1, 2)
+    shift = X.mean(axis=0)
+    X = X - shift
+    outer = (X[:, :, None] * X[:, None, :]).reshape(n, d * d)
+    weights, means = mixture.weights, mixture.means - shift
+    prec_chol = np.swapaxes(np.linalg.inv(np.linalg.cholesky(mixture.covariances)), 1, 2)
     diag = np.arange(d)
     lower_bound = -np.inf
     for _ in range(int(max_iter)):
@@ -149,24 +157,23 @@ def _refit(mixture: Mixture, X: np.ndarray, *, reg_covar: float, tol: float, max
         log_det = np.log(prec_chol[:, diag, diag]).sum(axis=1)
         weighted = -0.5 * (d * _LOG_2PI + np.einsum("nkd,nkd->nk", y, y)) + log_det + np.log(weights)
         top = weighted.max(axis=1, keepdims=True)
-        log_norm = np.log(np.exp(weighted - top).sum(axis=1)) + top[:, 0]
-        resp = np.exp(weighted - log_norm[:, None])
-        previous, lower_bound = lower_bound, float(log_norm.mean())
+        scaled = np.exp(weighted - top)
+        total = scaled.sum(axis=1, keepdims=True)
+        resp = scaled / total
+        previous, lower_bound = lower_bound, float((np.log(total) + top).mean())
         # M-step
         nk = resp.sum(axis=0) + 10 * np.finfo(float).eps
         means = resp.T @ X / nk[:, None]
-        diff = X[None, :, :] - means[:, None, :]
-        covariances = (resp.T[:, :, None] * diff).transpose(0, 2, 1) @ diff / nk[:, None, None]
+        covariances = (resp.T @ outer).reshape(k, d, d) / nk[:, None, None] - means[:, :, None] * means[:, None, :]
         covariances[:, diag, diag] += reg_covar
         weights = nk / nk.sum()
         try:
             prec_chol = np.swapaxes(np.linalg.inv(np.linalg.cholesky(covariances)), 1, 2)
         except np.linalg.LinAlgError:
-            raise GMMError(f"EM from the full-data fit with K={k}: a component's covariance became singular; "
-                           f"raise reg_covar") from None
+            raise GMMError(f"EM with K={k}: a component's covariance became singular; raise reg_covar") from None
         if abs(lower_bound - previous) < tol:
             break
-    return Mixture(weights, means, covariances, mixture.columns)
+    return Mixture(weights, means + shift, covariances, mixture.columns)
 
 
 @_single_threaded
@@ -174,7 +181,7 @@ def select_n_components(data, k_values: Iterable[int], *, columns: Sequence[str]
                         method: str = "cv", n_folds: int | None = None, rule: str | None = None, tolerance: float = 0.02,
                         inputs: Sequence[str] = ("t",), target: Sequence[str] = ("position",),
                         init: str = "kbins", reg_covar: float = 1e-6, tol: float = 1e-3, max_iter: int = 100,
-                        random_state: int = 0, warm_start: bool = False) -> Selection:
+                        random_state: int = 0, warm_start: bool = False, fold_em: str = "lfd") -> Selection:
     """Score every K by BIC and by demo-wise cross-validation and pick one.
 
     Parameters
@@ -211,7 +218,12 @@ def select_n_components(data, k_values: Iterable[int], *, columns: Sequence[str]
         ~6 %). The 2 % rule can then pick another K when a K sits on its edge: on the paper's task 2 demos (seed
         0) K=8's RMSE is 0.2323 from scratch, 0.2337 warm, against a limit of 0.2334, so 9 is chosen instead of
         8; with 4-6 demos a fold leaves out a quarter of the data and the choice differs more often. Off by
-        default: every fold fitted from scratch (the reference).
+        default: every fold fitted from its own start.
+    fold_em : {"lfd", "sklearn"}
+        EM of a fold fitted from its own k-bins start: ``"lfd"`` runs scikit-learn's EM step for step with every
+        component in one array operation (:func:`_refit`; the same numbers to rounding, so the same K);
+        ``"sklearn"`` fits :class:`GMMEstimator` (scikit-learn's ``GaussianMixture``) on every fold, the
+        reference that tests and ``lfd bench selection`` compare to. ``init="kmeans"`` always uses the latter.
 
     Returns
     -------
@@ -225,6 +237,8 @@ def select_n_components(data, k_values: Iterable[int], *, columns: Sequence[str]
     data = _as_data_matrix(data, columns, demo_index)
     if method not in ("cv", "cv_loglik", "bic"):
         raise GMMError(f"unknown selection method {method!r}; use 'cv', 'cv_loglik' or 'bic'")
+    if fold_em not in ("lfd", "sklearn"):
+        raise GMMError(f"unknown fold_em {fold_em!r}; use 'lfd' or 'sklearn'")
     rule = rule or ("within" if method == "cv" else "best")
     if rule not in ("within", "1se", "best"):
         raise GMMError(f"unknown selection rule {rule!r}; use 'within', '1se' or 'best'")
@@ -252,17 +266,31 @@ def select_n_components(data, k_values: Iterable[int], *, columns: Sequence[str]
     fold_ll = np.empty((m, f))
     fold_rmse = np.empty((m, f))
     time_column = data.columns.index("t") if "t" in data.columns else None
+    fast = init == "kbins" and fold_em == "lfd"
+    if fast:
+        check_fit_data(data.X, k_values[-1], data.columns)     # what GMMEstimator.fit would refuse
+
+    def fit(k, rows):
+        if not fast:
+            return estimator(k).fit(data.X[rows], data.demo_index[rows], columns=data.columns,
+                                    time_column=time_column).mixture_
+        # The rows' own k-bins start and scikit-learn's EM step for step, vectorised over components: the
+        # reference's numbers to rounding, without GaussianMixture's per-component loops and the statistics a
+        # fitted estimator keeps for partial_fit.
+        start = Mixture(*estimator(k)._kbins_start(data.X[rows], data.demo_index[rows], time_column), data.columns)
+        return _refit(start, data.X[rows], reg_covar=reg_covar, tol=tol, max_iter=max_iter)
+
+    everything = np.arange(len(data.X))
     for a, k in enumerate(k_values):
-        full = estimator(k).fit(data)
-        bic[a] = full.bic_
+        full = fit(k, everything)
+        bic[a] = full.bic(data.X)
         for b, held in enumerate(folds):
             train = np.flatnonzero(~np.isin(data.demo_index, held))
             test = np.flatnonzero(np.isin(data.demo_index, held))
             if warm_start:
-                mix = _refit(full.mixture_, data.X[train], reg_covar=reg_covar, tol=tol, max_iter=max_iter)
+                mix = _refit(full, data.X[train], reg_covar=reg_covar, tol=tol, max_iter=max_iter)
             else:
-                mix = estimator(k).fit(data.X[train], data.demo_index[train], columns=data.columns,
-                                       time_column=time_column).mixture_
+                mix = fit(k, train)
             fold_ll[a, b] = mix.score(data.X[test])
             mean, _ = GMR(mix, in_idx, out_idx).predict(data.X[test][:, in_idx])
             fold_rmse[a, b] = math.sqrt(np.mean(np.sum((mean - data.X[test][:, out_idx]) ** 2, axis=1)))
