@@ -135,11 +135,12 @@ def _refit(mixture: Mixture, X: np.ndarray, *, reg_covar: float, tol: float, max
     every component handled in one array operation instead of a Python loop over them; the results agree with
     scikit-learn's to rounding (``tests/test_selection.py``). Model selection runs this for every fold.
 
-    Two rearrangements keep it cheap without changing the numbers beyond rounding: the rows are centred on
+    Three rearrangements keep it cheap without changing the numbers beyond rounding: the rows are centred on
     their mean first (EM is translation-equivariant and ``reg_covar`` is added to variances, so nothing
-    changes but the cancellation in the next step), which lets the covariances come from one matrix product
-    of the responsibilities with the rows' outer products, ``Σ_k = Σ_n r_nk x_n x_nᵀ / N_k − μ_k μ_kᵀ``; and
-    the responsibilities reuse the exponentials of the log-sum-exp instead of a second ``exp``.
+    changes but the cancellation in the next steps), which lets both the Mahalanobis distances and the
+    covariances come from matrix products with the rows' outer products ``x_n x_nᵀ`` (``<x xᵀ, P_k> −
+    2 xᵀP_kμ_k + μ_kᵀP_kμ_k`` and ``Σ_k = Σ_n r_nk x_n x_nᵀ / N_k − μ_k μ_kᵀ``); and the responsibilities reuse the
+    exponentials of the log-sum-exp instead of a second ``exp``.
     """
     n, d = X.shape
     k = mixture.n_components
@@ -151,11 +152,13 @@ def _refit(mixture: Mixture, X: np.ndarray, *, reg_covar: float, tol: float, max
     diag = np.arange(d)
     lower_bound = -np.inf
     for _ in range(int(max_iter)):
-        # E-step: y = (x - mu_k)^T U_k with U_k the precision's Cholesky factor, all components in one product
-        y = X @ prec_chol.transpose(1, 0, 2).reshape(d, k * d) - np.einsum("kd,kde->ke", means, prec_chol).ravel()
-        y = y.reshape(n, k, d)
+        # E-step: (x - mu_k)^T P_k (x - mu_k) = <x x^T, P_k> - 2 x^T P_k mu_k + mu_k^T P_k mu_k, two products
+        # for all components (the centred rows keep the cancellation at rounding: tests/test_selection.py)
+        precision = prec_chol @ np.swapaxes(prec_chol, 1, 2)
+        p_mu = np.einsum("kde,ke->kd", precision, means)
+        maha = outer @ precision.reshape(k, d * d).T - 2.0 * (X @ p_mu.T) + np.einsum("kd,kd->k", means, p_mu)
         log_det = np.log(prec_chol[:, diag, diag]).sum(axis=1)
-        weighted = -0.5 * (d * _LOG_2PI + np.einsum("nkd,nkd->nk", y, y)) + log_det + np.log(weights)
+        weighted = -0.5 * (d * _LOG_2PI + maha) + log_det + np.log(weights)
         top = weighted.max(axis=1, keepdims=True)
         scaled = np.exp(weighted - top)
         total = scaled.sum(axis=1, keepdims=True)
