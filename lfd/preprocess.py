@@ -672,18 +672,21 @@ class DataMatrix:
         return DataMatrix(self.X[mask], self.columns, remap[self.demo_index[mask]], self.variables)
 
 
-def _variable_columns(name: str, demo: Demonstration) -> np.ndarray:
-    t = demo.time
+def _variable_columns(name: str, demo: Demonstration, s: np.ndarray) -> np.ndarray:
+    """Columns of variable ``name``, read by channel name from ``s`` = [time, values] (n, 1 + c).
+
+    Indexing ``s`` as one table, as :class:`lfd.io.Demo`'s samples always were, keeps the data matrix's memory layout
+    (and so EM's rounding, bit for bit) what it was before the channels were named."""
+    col = {n: 1 + i for i, n in enumerate(demo.names)}
+    t = s[:, 0]
     if name == "t":
         return t[:, None]
     if name == "velocity":
         # Differentiated on the common time axis so that velocity = d position / dt holds for the data itself.
-        return np.gradient(demo.channels(list(_SOURCES["velocity"])), t, axis=0)
+        return np.gradient(s[:, [col[c] for c in _SOURCES["velocity"]]], t, axis=0)
     if name == "heading":
-        return np.unwrap(demo["theta"])[:, None]
-    if name in VARIABLES:
-        return demo.channels(list(VARIABLES[name]))
-    return demo[name][:, None]
+        return np.unwrap(s[:, col["theta"]])[:, None]
+    return s[:, [col[c] for c in VARIABLES.get(name, (name,))]]
 
 
 def _variable_sources(name: str) -> tuple[str, ...]:
@@ -740,7 +743,8 @@ def build_data_matrix(demos, variables: Sequence[str] = DEFAULT_VARIABLES, *,
     for k, demo in enumerate(channels):
         if demo.names != names:
             raise PreprocessError(f"demo {k}: channels {list(demo.names)} differ from demo 0's {list(names)}")
-        blocks.append(np.hstack([_variable_columns(v, demo) for v in variables]))
+        table = np.column_stack([demo.time, demo.values])
+        blocks.append(np.hstack([_variable_columns(v, demo, table) for v in variables]))
         index.append(np.full(len(demo), k))
     columns = tuple(c for v in variables for c in VARIABLES.get(v, (v,)))
     return DataMatrix(np.vstack(blocks), columns, np.concatenate(index), tuple(variables))

@@ -89,3 +89,26 @@ def test_a_csv_of_t_x_y_in_mm_goes_through_the_same_stages(tmp_path):
         preprocess_demos(in_pixels, n_samples=80, filter=None, idle_source="position")
     kept = preprocess_demos(in_pixels, n_samples=80, filter=None, idle_source=None)   # no trim: any unit
     assert kept.unit("x") == "px" and kept[0].meta["duration"] == pytest.approx(raw[0].duration)
+
+
+def test_the_data_matrix_is_the_one_the_ten_sample_columns_give_bit_for_bit():
+    """The paper's variables built by hand from Demo.samples' columns, as before channels had names: same values
+    and the same memory layout, so EM rounds alike and every model and metric stays what it was."""
+    from lfd.models.gmm import GMMEstimator
+    from lfd.preprocess import DataMatrix
+
+    processed = pipeline.preprocess([make_demo(2, seed=s, noise=0.003) for s in range(4)], n_samples=60)
+    data = build_data_matrix(processed)
+    blocks = []
+    for d in processed:
+        s = d.samples
+        t = s[:, 0]
+        blocks.append(np.hstack([t[:, None], s[:, [1, 2]], np.gradient(s[:, [1, 2]], t, axis=0), s[:, [6]],
+                                 s[:, [8, 9]]]))
+    by_hand = DataMatrix(np.vstack(blocks), data.columns, data.demo_index, data.variables)
+    np.testing.assert_array_equal(data.X, by_hand.X)
+    assert data.X.strides == by_hand.X.strides
+    ours = GMMEstimator(5, random_state=0).fit(data).mixture_
+    theirs = GMMEstimator(5, random_state=0).fit(by_hand).mixture_
+    np.testing.assert_array_equal(ours.means, theirs.means)
+    np.testing.assert_array_equal(ours.covariances, theirs.covariances)
