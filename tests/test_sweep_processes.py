@@ -72,33 +72,43 @@ def test_sigkill_of_the_sweep_takes_its_workers_and_kernels_along(tmp_path):
     finally:
         if proc.poll() is None:
             proc.kill()
+    # The workers killed their kernels: no kernel was left to notice by itself that its parent had gone.
+    logs = [p.read_text() for p in (tmp_path / "results" / "p").glob("s*/kernel.log")]
+    assert len(logs) == 2 and not any("Parent appears to have exited" in log for log in logs)
 
 
 def test_a_dead_kernel_or_worker_fails_only_its_own_run(tmp_path):
-    body = "notebooks: [sleeper]\nparameters: {seconds: 3.0}\ngrid: {seed: [0, 1, 2, 3]}\n"
+    body = "notebooks: [sleeper]\nparameters: {seconds: 3.0}\ngrid: {seed: [0, 1, 2, 3, 4]}\n"
     proc = start_sweep(tmp_path, body)
-    try:
-        sweep_dir = tmp_path / "results" / "p"
+    sweep_dir = tmp_path / "results" / "p"
+
+    def executing(run):
         # Once papermill has written the output notebook, the kernel is up and executing its cells.
-        wait_for(lambda: (sweep_dir / "s1" / "sleeper.ipynb").exists(), 60, "run s1 executing")
-        kernels_in(tmp_path)["s1"].kill()
-        kernel = wait_for(lambda: kernels_in(tmp_path).get("s2"), 60, "the kernel of run s2")
-        worker = kernel.parent()
-        assert "lfd.sweep.worker" in " ".join(worker.cmdline())
-        worker.kill()
+        wait_for(lambda: (sweep_dir / run / "sleeper.ipynb").exists(), 60, f"run {run} executing")
+        kernel = kernels_in(tmp_path)[run]
+        assert "lfd.sweep.worker" in " ".join(kernel.parent().cmdline())
+        return kernel
+
+    try:
+        executing("s1").kill()                       # SIGKILL of a kernel
+        executing("s2").parent().kill()              # SIGKILL of a worker
+        executing("s3").parent().terminate()         # SIGTERM of a worker: it kills its kernel itself
         _, err = proc.communicate(timeout=90)
     finally:
         if proc.poll() is None:
             proc.kill()
-    status = {i: json.loads((sweep_dir / f"s{i}" / "run.json").read_text()) for i in range(4)}
-    assert proc.returncode == 2, err                       # the exit status counts the failed runs
-    assert status[0]["status"] == status[3]["status"] == "complete"
+    status = {i: json.loads((sweep_dir / f"s{i}" / "run.json").read_text()) for i in range(5)}
+    assert proc.returncode == 3, err                       # the exit status counts the failed runs
+    assert status[0]["status"] == status[4]["status"] == "complete"
     assert status[1]["status"] == "failed" and status[1]["error"]["notebook"] == "sleeper"
-    assert status[2]["status"] == "failed" and status[2]["error"]["ename"] == "WorkerDied"
-    assert "SIGKILL" in status[2]["error"]["evalue"]
+    for i, signame in ((2, "SIGKILL"), (3, "SIGTERM")):
+        assert status[i]["status"] == "failed" and status[i]["error"]["ename"] == "WorkerDied"
+        assert signame in status[i]["error"]["evalue"]
+    # Killed by its worker, not left to notice its parent is gone (ipykernel's poller logs that it did).
+    assert "Parent appears to have exited" not in (sweep_dir / "s3" / "kernel.log").read_text()
     assert "Traceback" not in err
     md = (sweep_dir / "summary.md").read_text()
-    assert "2 complete and 2 failed runs" in md and "`s2`: None cell None: WorkerDied" in md
+    assert "2 complete and 3 failed runs" in md and "`s2`: None cell None: WorkerDied" in md
     assert_nothing_left(tmp_path)
 
 

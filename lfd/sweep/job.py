@@ -111,7 +111,8 @@ def _register_engine():
 
 
 class Kernel:
-    """A Jupyter kernel started in ``cwd`` and the client that talks to it.
+    """A Jupyter kernel started in ``cwd`` and the client that talks to it; ``on_start`` is called with its PID
+    as soon as the process exists (before the wait for readiness, which can take seconds).
 
     The kernel runs in a session of its own (jupyter_client starts it so); it exits by itself within a second
     when the process that started it dies (ipykernel's parent poller), and :meth:`shutdown` or :meth:`kill`
@@ -119,7 +120,7 @@ class Kernel:
     """
 
     def __init__(self, name: str, cwd: Path, threads: int | None, start_timeout: float = 120,
-                 log: Path | None = None):
+                 log: Path | None = None, on_start=None):
         from jupyter_client import AsyncKernelManager
         from jupyter_core.utils import run_sync
 
@@ -134,6 +135,8 @@ class Kernel:
         # console the progress bar is drawn on; cell outputs reach the notebook through the kernel protocol.
         self._log = open(log, "ab") if log is not None else None
         run_sync(self.km.start_kernel)(cwd=str(cwd), env=env, stdout=self._log, stderr=self._log)
+        if on_start is not None:
+            on_start(self.pid)       # before the (slow) wait for readiness: from now on it can be killed
         self.kc = self.km.client()
         self.kc.start_channels()
         try:
@@ -261,9 +264,8 @@ def execute_job(job: dict, on_kernel=None) -> dict:
             if kernel is None or not job["reuse_kernel"]:
                 if kernel is not None:
                     kernel.shutdown()
-                kernel = Kernel(job["kernel"], final, job.get("threads"), log=final / "kernel.log")
-                if on_kernel is not None:
-                    on_kernel(kernel.pid)
+                kernel = Kernel(job["kernel"], final, job.get("threads"), log=final / "kernel.log",
+                                on_start=on_kernel)
                 timing["kernel_start"] = timing.get("kernel_start", 0.0) + time.perf_counter() - t
             else:
                 kernel.reset()

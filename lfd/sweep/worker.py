@@ -35,11 +35,18 @@ _PR_SET_PDEATHSIG = 1
 
 
 def _signal_name(returncode: int) -> str:
-    if returncode is not None and returncode < 0:
+    """How a worker ended: killed by a signal (negative code), or stopped by one through its handler, which
+    exits with 128 + the signal's number."""
+    def name(signum: int) -> str:
         try:
-            return f"killed by {signal.Signals(-returncode).name}"
+            return signal.Signals(signum).name
         except ValueError:
-            return f"killed by signal {-returncode}"
+            return f"signal {signum}"
+
+    if returncode is not None and returncode < 0:
+        return f"killed by {name(-returncode)}"
+    if returncode is not None and 128 < returncode <= 128 + 64:
+        return f"stopped by {name(returncode - 128)} (exit status {returncode})"
     return f"exited with status {returncode}"
 
 
@@ -198,8 +205,6 @@ def _die_with_parent(parent: int) -> None:
 
 
 def main(argv: list[str] | None = None) -> None:
-    from lfd.sweep.job import execute_job
-
     parent = int((argv if argv is not None else sys.argv[1:])[0])
     _die_with_parent(parent)
     protocol = os.fdopen(os.dup(1), "w", buffering=1)
@@ -227,20 +232,29 @@ def main(argv: list[str] | None = None) -> None:
         protocol.write(json.dumps({"kernel": pid}) + "\n")
 
     for line in sys.stdin:
-        job = json.loads(line)
-        try:
-            result = execute_job(job, on_kernel=on_kernel)
-        except Exception as exc:      # outside the notebooks (e.g. the folder cannot be written): this job fails
-            from lfd.sweep.job import write_failed
+        # The job runs in a thread of its own: nbclient replaces the SIGINT and SIGTERM handlers of the main
+        # thread while it executes (and leaves the defaults behind), which would let a SIGTERM end this worker
+        # without killing its kernel. The main thread only waits, with its handlers in place.
+        outcome: list[dict] = []
+        thread = threading.Thread(target=_run_job, args=(json.loads(line), on_kernel, outcome), name="lfd-job")
+        thread.start()
+        while thread.is_alive():
+            thread.join(0.2)
+        protocol.write(json.dumps({"result": outcome[0]}, default=str) + "\n")
 
-            error = {"notebook": None, "cell": None, "ename": type(exc).__name__, "evalue": str(exc),
-                     "traceback": ""}
-            try:
-                result = write_failed(job, error, clear=False)
-            except Exception:
-                result = {"name": os.path.basename(job["final_dir"]), "kind": job["kind"], "status": "failed",
-                          "error": error, "timing": {}}
-        protocol.write(json.dumps({"result": result}, default=str) + "\n")
+
+def _run_job(job: dict, on_kernel, outcome: list) -> None:
+    from lfd.sweep.job import execute_job, write_failed
+
+    try:
+        outcome.append(execute_job(job, on_kernel=on_kernel))
+    except Exception as exc:      # outside the notebooks (e.g. the folder cannot be written): this job fails
+        error = {"notebook": None, "cell": None, "ename": type(exc).__name__, "evalue": str(exc), "traceback": ""}
+        try:
+            outcome.append(write_failed(job, error, clear=False))
+        except Exception:
+            outcome.append({"name": os.path.basename(job["final_dir"]), "kind": job["kind"], "status": "failed",
+                            "error": error, "timing": {}})
 
 
 if __name__ == "__main__":
