@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import os
 import signal
 import socket
 import subprocess
@@ -24,9 +25,10 @@ def free_port() -> int:
         return s.getsockname()[1]
 
 
-@pytest.fixture
-def cluster(tmp_path):
-    """A scheduler and two single-threaded workers, each its own ``dask`` process tree in ``tmp_path``."""
+@pytest.fixture(scope="module")
+def cluster(tmp_path_factory):
+    """A scheduler and two single-threaded workers, each its own ``dask`` process group, for this module."""
+    tmp_path = tmp_path_factory.mktemp("cluster")
     address = f"tcp://127.0.0.1:{free_port()}"
     common = dict(cwd=tmp_path, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True)
     procs = [subprocess.Popen([str(DASK), "scheduler", "--host", "127.0.0.1", "--port", address.rsplit(":", 1)[1],
@@ -41,17 +43,12 @@ def cluster(tmp_path):
             client.wait_for_workers(2, timeout=60)
         yield address
     finally:
-        for p in procs:
+        for p in procs:            # each CLI with what it started (a nanny's worker) is one process group
             try:
-                p.send_signal(signal.SIGTERM)
+                os.killpg(p.pid, signal.SIGKILL)
             except ProcessLookupError:
                 pass
-        for p in procs:
-            try:
-                p.wait(timeout=15)
-            except subprocess.TimeoutExpired:
-                p.kill()
-        # Nothing of the cluster or the sweep outlives them: no process has its cwd in the test's folder.
+            p.wait(timeout=15)
         wait_for(lambda: not processes_in(tmp_path), 15, f"no process left in {tmp_path}")
 
 
@@ -81,6 +78,27 @@ def test_sweep_on_a_dask_cluster_survives_a_killed_worker(tmp_path, cluster):
     info = json.loads((sweep_dir / "sweep.json").read_text())
     assert info["executor"].startswith("dask scheduler tcp://127.0.0.1:") and info["executed"] == 4
     assert json.loads((sweep_dir / "s0" / "metrics.json").read_text())["sleeper"]["seed"] == 0
-    # The killed worker's kernel went with it; only the cluster's own processes are left.
-    wait_for(lambda: not kernels_in(tmp_path), 10, "the killed worker's kernel to exit")
-    assert proc.pid not in {p.pid for p in processes_in(tmp_path)}
+    # The killed worker's kernel went with it, and the sweep left nothing behind.
+    wait_for(lambda: not processes_in(tmp_path), 10, "the sweep's processes and the killed worker's kernel")
+
+
+def test_interrupting_a_dask_sweep_stops_its_kernels_on_the_workers(tmp_path, cluster):
+    sweep_file = write_sweep(tmp_path / "i.yaml", "notebooks: [sleeper]\nparameters: {seconds: 60.0}\n"
+                                                  "grid: {seed: [0, 1, 2]}\n")
+    proc = subprocess.Popen([sys.executable, "-m", "lfd", "sweep", str(sweep_file), "--scheduler", cluster,
+                             "--jobs", "2", "--results", str(tmp_path / "results")], cwd=tmp_path,
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, start_new_session=True)
+    try:
+        sweep_dir = tmp_path / "results" / "i"
+        wait_for(lambda: all((sweep_dir / f"s{i}" / "sleeper.ipynb").exists() for i in (0, 1)), 60,
+                 "two runs executing")
+        assert len(kernels_in(tmp_path)) == 2
+        proc.send_signal(signal.SIGINT)
+        _, err = proc.communicate(timeout=15)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    assert proc.returncode == 130, err
+    # Dask cannot interrupt a task: the jobs saw the sweep's stop event and killed their kernels.
+    wait_for(lambda: not processes_in(tmp_path), 10, "the kernels on the cluster to stop")
+    assert not any((sweep_dir / f"s{i}" / "run.json").exists() for i in range(3))       # redone next time

@@ -4,6 +4,9 @@ The cluster's workers must see the same file system as the sweep (they write int
 ``lfd`` and the kernel installed. A worker that dies mid-job is Dask's to handle: the scheduler gives the job to
 another worker (a job clears its folder when it starts, so a second attempt starts clean) and, after repeated
 deaths (``distributed.scheduler.allowed-failures``), fails it with ``KilledWorker``, which fails that run only.
+
+Dask cannot interrupt a running task, so on SIGINT/SIGTERM the sweep sets a ``distributed.Event`` that every
+job watches: a job that sees it kills its kernel, writes no status (the next sweep redoes the run) and ends.
 """
 from __future__ import annotations
 
@@ -24,6 +27,8 @@ class DaskPool:
         self.size = size
         self.description = f"dask scheduler {self.client.scheduler.address}"
         self.pending: dict = {}
+        # Set on stop: each job watches it and kills its kernel (see lfd.sweep.job).
+        self.stop_event = f"lfd-stop-{uuid.uuid4().hex}"
 
     @property
     def busy(self) -> int:
@@ -39,7 +44,7 @@ class DaskPool:
         from lfd.sweep.job import execute_job
 
         # pure=False: a job has side effects (its folder), it must run even if an identical one ran before.
-        future = self.client.submit(execute_job, job, pure=False,
+        future = self.client.submit(execute_job, {**job, "stop_event": self.stop_event}, pure=False,
                                     key=f"lfd-{Path(job['final_dir']).name}-{uuid.uuid4().hex}")
         self.pending[future] = job
 
@@ -65,15 +70,18 @@ class DaskPool:
         return done
 
     def stop(self, grace: float = 3.0) -> None:
-        """Cancel every job (running ones end with their notebook's cell: Dask cannot interrupt a task)."""
+        """Cancel every job; running ones see the stop event and kill their kernels."""
+        from distributed import Event
+
         try:
+            Event(self.stop_event, client=self.client).set()
             self.client.cancel(list(self.pending), force=True)
         except Exception:
             pass
         self.close(timeout=grace)
 
     def kill(self) -> None:
-        self.stop(grace=1.0)
+        """Nothing that could block: the jobs' kernels are the cluster's to stop (the sweep exits at once)."""
 
     def close(self, timeout: float = 5.0) -> None:
         try:

@@ -253,6 +253,14 @@ def execute_job(job: dict, on_kernel=None) -> dict:
     timing: dict = {"notebooks": {}}
     error = None
     kernel = None
+    kernel_pid: list[int | None] = [None]
+
+    def started_kernel(pid):
+        kernel_pid[0] = pid
+        if on_kernel is not None:
+            on_kernel(pid)
+
+    watch = _StopWatch(job.get("stop_event"), kernel_pid)
     try:
         if job.get("copy_from"):
             t = time.perf_counter()
@@ -265,7 +273,7 @@ def execute_job(job: dict, on_kernel=None) -> dict:
                 if kernel is not None:
                     kernel.shutdown()
                 kernel = Kernel(job["kernel"], final, job.get("threads"), log=final / "kernel.log",
-                                on_start=on_kernel)
+                                on_start=started_kernel)
                 timing["kernel_start"] = timing.get("kernel_start", 0.0) + time.perf_counter() - t
             else:
                 kernel.reset()
@@ -286,12 +294,55 @@ def execute_job(job: dict, on_kernel=None) -> dict:
     except Exception as exc:
         error = _error(None, None, exc)
     finally:
+        watch.close()
         if kernel is not None:
             kernel.shutdown()
             if on_kernel is not None:
                 on_kernel(None)
     timing["total"] = time.perf_counter() - t_start
+    if watch.stopped:
+        # Like a local run stopped by Ctrl-C: no status, so the next sweep redoes it.
+        return {"name": final.name, "kind": job["kind"], "status": "failed", "timing": timing,
+                "error": {"notebook": None, "cell": None, "ename": "SweepInterrupted",
+                          "evalue": "the sweep was interrupted", "traceback": ""}}
     return _write_status(final, job, error, timing, started, provenance.environment())
+
+
+class _StopWatch:
+    """On a Dask worker: kill the job's kernel when the sweep sets its stop event (Dask cannot interrupt a
+    running task; without this, an interrupted sweep's notebooks would run on to their end)."""
+
+    def __init__(self, name: str | None, kernel_pid: list):
+        import threading
+
+        self.stopped = False
+        self._done = threading.Event()
+        self._thread = None
+        if not name:
+            return
+        from distributed import Event, get_client
+
+        client = get_client()            # in the task's thread, where it finds the worker's client
+
+        def watch():
+            try:
+                event = Event(name, client=client)
+            except Exception:
+                return
+            while not self._done.is_set():
+                try:
+                    if event.wait(timeout=1.0):
+                        self.stopped = True
+                        kill_group(kernel_pid[0])
+                        return
+                except Exception:        # the scheduler is gone: nothing to wait for
+                    return
+
+        self._thread = threading.Thread(target=watch, name="lfd-stop-watch", daemon=True)
+        self._thread.start()
+
+    def close(self) -> None:
+        self._done.set()
 
 
 def write_failed(job: dict, error: dict, *, clear: bool = True) -> dict:
