@@ -1,9 +1,14 @@
 """Sweeps: execute the notebooks over a parameter grid with papermill, then aggregate a report.
 
-- :mod:`~lfd.sweep.spec`: sweep files and the notebooks' ``parameters`` cells, validated;
-- :mod:`~lfd.sweep.cache`: the keys that say whether a run or shared stage is still up to date;
-- :mod:`~lfd.sweep.runner`: executing the runs (worker processes or Dask, kernels);
-- :mod:`~lfd.sweep.report`: tables and plots from the run folders;
+- :mod:`~lfd.sweep.spec`: sweep files (with their ``report:`` section) and the notebooks' ``parameters`` cells;
+- :mod:`~lfd.sweep.notebooks`: ``.ipynb`` files read as JSON;
+- :mod:`~lfd.sweep.cache`: keys from the notebooks' import closure, maps, parameters and dependency versions;
+- :mod:`~lfd.sweep.runner`: planning and scheduling the jobs, signals, ``sweep.json``;
+- :mod:`~lfd.sweep.job`: one job in its folder (papermill, the kernel, ``run.json``);
+- :mod:`~lfd.sweep.worker`, :mod:`~lfd.sweep.cluster`: local worker processes, or a Dask cluster;
+- :mod:`~lfd.sweep.lock`: one sweep at a time per results folder;
+- :mod:`~lfd.sweep.provenance`: git state, versions, platform, times and command of a run;
+- :mod:`~lfd.sweep.report`, :mod:`~lfd.sweep.compare`: tables and plots, and two sweeps side by side;
 - :mod:`~lfd.sweep.layout`: the results folder's file names, shared by runner and report.
 """
 from lfd.sweep.report import collect_runs, summarize, write_report
