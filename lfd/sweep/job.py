@@ -17,6 +17,7 @@ import os
 import re
 import shutil
 import socket
+import sys
 import time
 import uuid
 from pathlib import Path
@@ -233,8 +234,6 @@ def execute_job(job: dict, on_kernel=None) -> dict:
         Called with the PID of each kernel the job starts (the local worker tells its parent, which kills the
         kernel should the worker die), and with None when it is gone.
     """
-    import sys
-
     # papermill imports nbformat, which imports jsonschema, which compiles ~40 grammars of the optional IRI
     # checker rfc3987_syntax at import (measured: 2.1-2.5 s of CPU per worker process against 0.6-0.7 s without
     # it, on this 2-core machine). Notebook validation uses no IRI format; a None entry makes that import fail
@@ -268,6 +267,8 @@ def execute_job(job: dict, on_kernel=None) -> dict:
             timing["import_shared"] = time.perf_counter() - t
         _register_engine()
         for nb in job["notebooks"]:
+            if watch.stopped:
+                break
             t = time.perf_counter()
             if kernel is None or not job["reuse_kernel"]:
                 if kernel is not None:
@@ -317,6 +318,7 @@ class _StopWatch:
 
         self.stopped = False
         self._done = threading.Event()
+        self._lock = threading.Lock()      # ``stopped`` is final once close() returns
         self._thread = None
         if not name:
             return
@@ -329,20 +331,28 @@ class _StopWatch:
                 event = Event(name, client=client)
             except Exception:
                 return
-            while not self._done.is_set():
+            while True:
+                if self._done.is_set():
+                    return
                 try:
                     if event.wait(timeout=1.0):
-                        self.stopped = True
-                        kill_group(kernel_pid[0])
-                        return
+                        break
                 except Exception:        # the scheduler is gone: nothing to wait for
                     return
+            with self._lock:
+                if self._done.is_set():
+                    return
+                self.stopped = True
+            while not self._done.is_set():   # a kernel still starting gets its PID known a moment later
+                kill_group(kernel_pid[0])
+                self._done.wait(0.2)
 
         self._thread = threading.Thread(target=watch, name="lfd-stop-watch", daemon=True)
         self._thread.start()
 
     def close(self) -> None:
-        self._done.set()
+        with self._lock:
+            self._done.set()
 
 
 def write_failed(job: dict, error: dict, *, clear: bool = True) -> dict:
