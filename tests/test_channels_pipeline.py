@@ -76,6 +76,14 @@ def test_a_csv_of_t_x_y_in_mm_goes_through_the_same_stages(tmp_path):
     fig = plot_preprocessing(raw, processed, fields=("x", "y"))
     assert fig.axes[0].get_ylabel() == "x [mm]"
     draw_demos(Figure().subplots(), list(raw))                 # no heading channel: a dot, no arrow
+    from lfd import record
+
+    with record.open_recording(tmp_path / "run", "01_demonstrations") as rec:
+        rec.log_demos(raw)
+        rec.log_demos(processed, kind="processed")
+        rec.log_demo_timeseries(processed[0], 0)
+    entities = set(record.read_recording(record.recording_files(tmp_path / "run")).entities)
+    assert {"world/demos/raw/4", "world/demos/processed/0", "world/demos/processed/0/now"} <= entities
 
     with pytest.raises(PreprocessError, match=r"variable 'goal_delta' needs channel\(s\) \['goal_dx', 'goal_dy'\]"):
         build_data_matrix(processed, ("t", "goal_delta"))
