@@ -227,22 +227,58 @@ def _fit_stable(shape: Shape, lyapunov: str, n_components: int = 8, **kwargs) ->
 
 
 def _fit_clf_dm(shape: Shape, n_components: int = 8, *, reach_time: float | None = 2.5,
-                reach_tolerance: float = 0.01, workspace_margin: float = 0.1, **kwargs) -> Reproducer:
-    """CLF-DM; with ``reach_time`` the rate λ is raised (never lowered) so the guarantee brings every start in the
-    workspace (its corners: V is convex) and every demonstration start within 0.9 ``reach_tolerance`` of the
-    extent from the target in ``reach_time`` demonstration durations."""
+                reach_tolerance: float = 0.005, n_check: int = 100, max_doublings: int = 8,
+                workspace_margin: float = 0.1, check_seed: int = 1, path_rate: float = 0.1,
+                **kwargs) -> Reproducer:
+    """CLF-DM, integrated by :meth:`lfd.models.clf.CLFDM.integrate` (RK4 held to V).
+
+    The rate λ(x) of ``V̇ ≤ −λ(x)V`` trades how much the GMR's own motion is changed (a large λ speeds up the slow
+    start of a LASA demonstration along −∇V, which the time-aligned swept area punishes) against how fast every
+    start gets home; it matters most near the target, where the demonstrations come to rest and the GMR stalls
+    short of it, and away from the data. With ``reach_time`` the rates are chosen by simulation: along the data
+    ``path_rate`` times the model's default rate λ₀; near the target the smallest of ``λ₀ 2^k`` (k ≤
+    ``max_doublings``) for which the demonstration starts come within ``reach_tolerance`` of the extent from the
+    target in ``reach_time`` demonstration durations (if none does, the rate along the data is raised the same
+    way); away from the data the smallest ``path_rate λ₀ 2^k`` for which the workspace's corners and ``n_check`` random
+    workspace starts (seed ``check_seed``, not the evaluation's) do too. The guarantee of
+    :mod:`lfd.models.clf` holds whatever the rates (for any positive ones); the choice is about the horizon."""
     from lfd.models.clf import CLFDM
 
     X, V = shape.stacked()
     model = CLFDM(n_components, **kwargs).fit(X, V, target=shape.target)
+    dt = 5.0 * shape.dt
     if reach_time is not None:
+        t0 = time.perf_counter()
         ext = shape.extent
         lo, hi = X.min(axis=0) - workspace_margin * ext, X.max(axis=0) + workspace_margin * ext
         corners = np.array(np.meshgrid(*zip(lo, hi))).reshape(X.shape[1], -1).T
-        starts = np.vstack([corners, [p[0] for p in shape.positions]])
-        needed = model.rate_to_reach(starts, 0.9 * reach_tolerance * ext, reach_time * shape.duration)
-        model.rate_ = max(model.rate_, needed)
-    return _state_reproducer(model.predict, model.fit_time_, model)
+        rng = np.random.default_rng(check_seed)
+        demo_starts = np.array([p[0] for p in shape.positions])
+        others = np.vstack([corners, rng.uniform(lo, hi, (n_check, X.shape[1]))])
+
+        def reach(starts) -> bool:
+            ends = model.integrate(starts, reach_time * shape.duration, dt)[-1]
+            return bool(np.all(np.linalg.norm(ends - shape.target, axis=1) <= reach_tolerance * ext))
+
+        base = model.rate_
+        model.rate_ = model.far_rate_ = path_rate * base
+        for k in range(max_doublings + 1):
+            model.target_rate_ = base * 2.0 ** k
+            if reach(demo_starts):
+                break
+        else:                                    # the GMR stalls along the way, not only near the target
+            for k in range(max_doublings + 1):
+                model.rate_ = model.far_rate_ = base * 2.0 ** k
+                if reach(demo_starts):
+                    break
+        for k in range(max_doublings + 1):
+            model.far_rate_ = path_rate * base * 2.0 ** k
+            if reach(others):
+                break
+        model.fit_time_ += time.perf_counter() - t0
+    return Reproducer(rollout=lambda starts, duration, step: model.integrate(starts, duration, step),
+                      velocity=lambda P, t: model.predict(P), field=model.predict, fit_time=model.fit_time_,
+                      model=model)
 
 
 def _fit_dmp(shape: Shape, n_weights: int = 50) -> Reproducer:

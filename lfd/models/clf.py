@@ -41,7 +41,8 @@ chatters round a point instead of following the flow. Far from the data the GMR 
 pieces without bound, so its speed is also capped at ``speed_cap`` times the fastest demonstrated speed (a
 continuous rescaling; the guarantee does not depend on f̂). Near the target the WSAQF is homogeneous of degree two
 (``s_l ≈ −eᵀP_lμ_l`` is linear there), so ``∇Vᵀe = 2V`` and the sink needs no correction. With
-``ρ(x) = λ V(x)`` (λ = ``rate`` [1/s])
+``ρ(x) = λ(x) V(x)`` (λ(x) ≥ λ > 0 [1/s]: ``rate`` near the demonstrations, ``far_rate`` times it away from them,
+continuous in x; in the bounds below λ is the smaller of the two)
 
     ẋ = f̂(x) + u(x),   u = −max(0, ∇Vᵀf̂ + ρ) / |∇V|² ∇V,
 
@@ -54,7 +55,10 @@ unchanged; elsewhere only its component along ∇V is changed, to ``V̇ = −ρ`
 global exponential stability of the target, and a bound on the time to come within any distance r of it:
 ``t ≥ ln(V(x(0)) / (λ_min(P₀) r²)) / λ`` (:meth:`CLFDM.time_to_reach`). u is continuous (a continuous f̂ and ∇V,
 ∇V ≠ 0 off the target), so solutions exist; λ trades the guaranteed rate against how much the demonstrations'
-own (GMR) motion is changed.
+own (GMR) motion is changed, which is why it may be larger away from the data, where there is no motion to keep.
+
+Integration: :meth:`CLFDM.integrate` is RK4 with every step held to the guarantee (a step that increases V is
+pulled back along its ray from the target onto the level the continuous flow would at most have reached).
 """
 from __future__ import annotations
 
@@ -254,6 +258,18 @@ class CLFDM:
     rate : float, optional
         λ [1/s] of ``V̇ ≤ −λV``. Default: ``rate_factor`` times the data's median ``|ẋ| / |x − x*|``.
     rate_factor : float
+    far_rate, target_rate : float
+        λ away from the demonstrations and near the target, as multiples of λ (1: one rate everywhere). The rate is
+
+            λ(x) = λ_far − (λ_far − λ_data(x)) exp(−m(x)² / (2 · 2²)),
+            λ_data(x) = λ + (λ_target − λ) exp(−|x − x*|² / r_t²),
+
+        with m(x) the Mahalanobis distance of x to the nearest component of the GMM's position marginal and
+        r_t = ``target_radius`` times the data's RMS distance from the target: λ_far beyond about two standard
+        deviations of the data, λ_target close to the target (where the demonstrations come to rest and the GMR
+        stalls short of it), λ along the demonstrations (where a large rate would change their motion most).
+        Any positive continuous λ(x) ≥ min(λ, λ_far, λ_target) keeps the guarantee with that minimum as the rate.
+    target_radius : float
     speed_cap : float
         The GMR's speed is capped at this multiple of the fastest demonstrated speed (inf: no cap).
     blend_radius : float
@@ -266,17 +282,23 @@ class CLFDM:
     ----------
     gmr_ : lfd.models.gmr.GMR
     lyapunov_ : WSAQF
-    rate_ : float
+    rate_, far_rate_, target_rate_ : float
+        λ along the data, away from it and near the target [1/s] (both may be changed after fitting: the guarantee holds for any
+        positive values).
     fit_time_ : float
     """
 
     def __init__(self, n_components: int = 8, *, n_asymmetric: int = 3, rate: float | None = None,
-                 rate_factor: float = 0.5, blend_radius: float = 0.05, speed_cap: float = 1.5,
+                 rate_factor: float = 0.5, far_rate: float = 1.0, target_rate: float = 1.0,
+                 target_radius: float = 0.15, blend_radius: float = 0.05, speed_cap: float = 1.5,
                  wsaqf: dict | None = None, random_state: int = 0):
         self.n_components = n_components
         self.n_asymmetric = n_asymmetric
         self.rate = rate
         self.rate_factor = rate_factor
+        self.far_rate = far_rate
+        self.target_rate = target_rate
+        self.target_radius = target_radius
         self.blend_radius = blend_radius
         self.speed_cap = speed_cap
         self.wsaqf = wsaqf
@@ -310,6 +332,15 @@ class CLFDM:
             self.rate_ = float(self.rate_factor * np.median(speed[moving] / dist[moving]))
         else:
             self.rate_ = float(self.rate)
+        for name in ("far_rate", "target_rate", "target_radius"):
+            v = getattr(self, name)
+            if not (isinstance(v, (int, float)) and v > 0 and math.isfinite(v)):
+                raise CLFDMError(f"{name} must be a positive number, got {v!r}")
+        self.far_rate_ = float(self.far_rate * self.rate_)
+        self.target_rate_ = float(self.target_rate * self.rate_)
+        mix = est.mixture_
+        self._marginal_means = mix.means[:, :d]
+        self._marginal_precisions = np.linalg.inv(mix.covariances[:, :d, :d])
         self.target_ = target
         self.max_speed_ = float(self.speed_cap * np.linalg.norm(y, axis=1).max())
         self.fit_time_ = time.perf_counter() - t0
@@ -330,7 +361,7 @@ class CLFDM:
         if r0 > 0:
             e = X - self.target_
             alpha = -np.expm1(-np.sum(e * e, axis=1) / r0 ** 2)[:, None]
-            f = alpha * f - (1.0 - alpha) * self.rate_ * e
+            f = alpha * f - (1.0 - alpha) * self.target_rate_ * e
         return f
 
     def predict(self, X) -> np.ndarray:
@@ -339,10 +370,30 @@ class CLFDM:
         X = np.atleast_2d(np.asarray(X, dtype=float))
         f = self.unconstrained(X)
         V, G = self.lyapunov_.value_and_gradient(X)
-        excess = np.sum(G * f, axis=1) + self.rate_ * V
+        excess = np.sum(G * f, axis=1) + self.rate_at(X) * V
         g2 = np.sum(G * G, axis=1)
         fix = np.where(excess > 0, excess / np.where(g2 > 0, g2, 1.0), 0.0)
         return f - fix[:, None] * G
+
+    def rate_at(self, X) -> np.ndarray:
+        """λ(x) (n,) [1/s]: ``rate_`` along the demonstrations, ``target_rate_`` near the target, ``far_rate_``
+        away from the data (class docstring)."""
+        X = np.atleast_2d(np.asarray(X, dtype=float))
+        lam = np.full(len(X), self.rate_)
+        if self.target_rate_ != self.rate_:
+            e = X - self.target_
+            r_t = self.target_radius * self.lyapunov_.scale_
+            lam = lam + (self.target_rate_ - self.rate_) * np.exp(-np.sum(e * e, axis=1) / r_t ** 2)
+        if self.far_rate_ != self.rate_ or self.target_rate_ != self.rate_:
+            delta = X[:, None, :] - self._marginal_means[None]
+            m2 = np.einsum("nki,kij,nkj->nk", delta, self._marginal_precisions, delta).min(axis=1)
+            lam = self.far_rate_ - (self.far_rate_ - lam) * np.exp(-m2 / 8.0)
+        return lam
+
+    @property
+    def min_rate_(self) -> float:
+        """The rate the guarantee holds with everywhere: the smallest of λ, λ_far, λ_target."""
+        return min(self.rate_, self.far_rate_, self.target_rate_)
 
     def lyapunov_derivative(self, X) -> np.ndarray:
         """V̇ = ∇V(x)ᵀ ẋ along the corrected flow, (n,)."""
@@ -354,11 +405,56 @@ class CLFDM:
         ``duration`` seconds: ``max ln(V(x₀) / (λ_min(P₀) r²)) / duration``. V is convex (a sum of squares of
         non-negative convex functions plus a quadratic), so over a box its maximum is at a corner: pass the
         corners to cover the whole box."""
-        return float(self.time_to_reach(X, radius).max() * self.rate_ / duration)
+        return float(self.time_to_reach(X, radius).max() * self.min_rate_ / duration)
 
     def time_to_reach(self, X, radius: float) -> np.ndarray:
         """The guaranteed time [s] (n,) after which a trajectory from X stays within ``radius`` of the target:
         ``ln(V(x₀) / (λ_min(P₀) r²)) / λ`` (0 where that is negative), V and P₀ in the data's units."""
         V = self.lyapunov_(X)
         lam = float(np.linalg.eigvalsh(self.lyapunov_.P0_)[0]) / self.lyapunov_.scale_ ** 2
-        return np.maximum(np.log(V / (lam * radius ** 2)), 0.0) / self.rate_
+        return np.maximum(np.log(V / (lam * radius ** 2)), 0.0) / self.min_rate_
+
+    def integrate(self, starts, duration: float, dt: float) -> np.ndarray:
+        """Trajectories (n_steps + 1, m, d) of the corrected flow from every start (m, d) at once, sampled
+        every ``dt`` [s] for ``duration``.
+
+        RK4, with every step held to the guarantee: along the continuous flow ``V(t + h) ≤ V(t) e^{−λh}`` (λ the
+        smaller rate), so a step after which V is larger than before is a numerical artefact (the correction
+        has a kink where it switches on, and where the WSAQF's level sets are elongated the corrected field is
+        stiff for a fixed step). Such a step is pulled back along its ray from the target to the level
+        ``V(t) e^{−λh}``: V grows strictly along every ray (``eᵀ∇V > 0``, module docstring), so that point
+        exists, is unique, and bisection finds it.
+        """
+        self._check_fitted()
+        x = np.array(np.atleast_2d(starts), dtype=float)
+        n = int(math.ceil(duration / dt))
+        out = np.empty((n + 1,) + x.shape)
+        out[0] = x
+        f, V = self.predict, self.lyapunov_
+        decay = math.exp(-self.min_rate_ * float(dt))
+        v_now = V(x)
+        for i in range(n):
+            k1 = f(x)
+            k2 = f(x + 0.5 * dt * k1)
+            k3 = f(x + 0.5 * dt * k2)
+            k4 = f(x + dt * k3)
+            new = x + dt / 6.0 * (k1 + 2 * k2 + 2 * k3 + k4)
+            v_new = V(new)
+            bad = ~(v_new <= v_now)
+            if bad.any():
+                new[bad] = self._onto_level(new[bad], v_now[bad] * decay)
+                v_new[bad] = V(new[bad])
+            x, v_now = new, v_new
+            out[i + 1] = x
+        return out
+
+    def _onto_level(self, X: np.ndarray, level: np.ndarray, n_bisect: int = 50) -> np.ndarray:
+        """The points ``x* + c (x − x*)``, c ∈ (0, 1], on which V equals ``level`` (bisection on c)."""
+        e = X - self.target_
+        lo, hi = np.zeros(len(X)), np.ones(len(X))
+        for _ in range(n_bisect):
+            c = 0.5 * (lo + hi)
+            above = self.lyapunov_(self.target_ + c[:, None] * e) > level
+            hi = np.where(above, c, hi)
+            lo = np.where(above, lo, c)
+        return self.target_ + lo[:, None] * e
