@@ -119,12 +119,15 @@ def cmd_fit(args) -> int:
 
 
 def cmd_rollout(args) -> int:
-    from lfd.pipeline import rollout_command
+    from lfd.pipeline import ParameterError, rollout_command
 
     _check_options(task=args.task, n_starts=args.starts, seed=args.seed)
+    if args.obstacles != "sensed" and args.policy != "stable":
+        raise ParameterError(f"--obstacles {args.obstacles} is an option of --policy stable only")
+    options = {"obstacles": args.obstacles} if args.policy == "stable" else None
     summary = rollout_command(args.task, args.model, n_starts=args.starts, seed=args.seed, policy=args.policy,
                               conditions=args.conditions, regions=args.regions, traces_out=args.traces,
-                              allow_other_map=args.allow_other_map)
+                              allow_other_map=args.allow_other_map, policy_options=options)
     print(json.dumps(summary, indent=2))
     return 0
 
@@ -270,6 +273,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--regions", nargs="+", default=list(REGIONS), choices=REGIONS,
                    help="start regions (default both)")
     p.add_argument("--traces", default=None, help="write every trace to this .npz")
+    p.add_argument("--obstacles", choices=("sensed", "map"), default="sensed",
+                   help="the stable policy's static obstacles: sensed by the depth scan (default) or the map's "
+                        "boxes (for studies); with the moving box it always knows that box from the map")
     p.add_argument("--allow-other-map", action="store_true",
                    help="run a model fitted on another map's demonstrations (refused otherwise)")
     p.set_defaults(func=cmd_rollout)

@@ -598,12 +598,20 @@ def closed_loop(map: Map, mixture, plan: Iterable[tuple[str, str, int]], *, poli
         check_parameters(dict(n_starts=n), f"closed_loop {condition}/{region}")
     check_model(mixture, map, allow_other_map=allow_other_map)
     controller = make_policy(policy, mixture, map, **dict(policy_options or {}))
+    # The stable policy modulates by the map's moving box where there is one (its known footprint and velocity:
+    # the 57° scan does not see a box crossing from the side); the same field, no second fit.
+    knows_box = (policy == "stable" and map.moving_obstacle is not None
+                 and "moving_obstacle" not in (policy_options or {}))
+    with_box = (make_policy(policy, controller.model, map, **{**dict(policy_options or {}),
+                                                               "moving_obstacle": map.moving_obstacle})
+                if knows_box and any("moving" in c for c, _, _ in plan) else None)
     starts: dict[tuple[str, int], np.ndarray] = {}
     out = {}
     for condition, region, n in plan:
         if (region, n) not in starts:
             starts[region, n] = sample_starts(map, n, region, seed=start_seed(seed, region))
-        out[condition, region] = evaluate(map, controller, starts[region, n], seed=seed, condition=condition,
+        out[condition, region] = evaluate(map, with_box if with_box and "moving" in condition else controller,
+                                          starts[region, n], seed=seed, condition=condition,
                                           time_limit=time_limit)
     return out
 
