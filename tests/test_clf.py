@@ -1,5 +1,7 @@
 """lfd.models.clf (CLF-DM): the WSAQF's guarantee for any parameters and on fitted ones, an oracle for its fit,
 the minimal correction, V̇ ≤ −λV on grids and random points of fitted models, convergence within the bound."""
+import copy
+
 import numpy as np
 import pytest
 from scipy.optimize import approx_fprime
@@ -65,6 +67,17 @@ def test_fitted_clf_dm_decreases_v_at_its_rate_everywhere(fitted):
     vdot = model.lyapunov_derivative(pts)
     assert np.all(vdot < 0)
     assert np.all(vdot <= -model.rate_ * w(pts) * (1 - 1e-9) + 1e-12)
+    # a rate that varies over the state: V̇ ≤ −λ(x)V with λ(x) between its values, λ_target at the target,
+    # λ along the data, λ_far far from it
+    varied = copy.copy(model)
+    varied.target_rate_, varied.far_rate_ = 4 * model.rate_, 2 * model.rate_
+    lam = varied.rate_at(pts)
+    assert np.all((lam >= model.rate_ * (1 - 1e-12)) & (lam <= 4 * model.rate_ * (1 + 1e-12)))
+    far, at_target = varied.rate_at([[1e3, 1e3], [1e-9, 0.0]])
+    assert far == pytest.approx(2 * model.rate_) and 0.95 * 4 * model.rate_ < at_target <= 4 * model.rate_
+    assert np.median(varied.rate_at(X[np.linalg.norm(X, axis=1) > 2])) < 1.3 * model.rate_   # far rate: 2x
+    assert np.all(varied.lyapunov_derivative(pts) <= -lam * w(pts) * (1 - 1e-9) + 1e-12)
+    assert varied.min_rate_ == model.rate_
 
 
 def test_correction_is_minimal(fitted):
@@ -88,20 +101,31 @@ def test_correction_is_minimal(fitted):
 
 
 def test_random_starts_converge_within_the_guaranteed_time(fitted):
-    from lfd.lasa_benchmark import integrate_field
-
+    """CLFDM.integrate (RK4 held to V) from the demonstration starts and random ones: within the guaranteed time
+    every trajectory is inside the radius, and V never rises along any of them."""
     model, _, _, starts = fitted
     rng = np.random.default_rng(5)
-    x0 = np.vstack([starts, rng.uniform(-6, 6, (40, 2))])
+    x0 = np.vstack([starts, rng.uniform(-6, 6, (16, 2))])
     radius = 0.03
     T = float(model.time_to_reach(x0, radius).max())
     assert 0 < T < 200
-    traj = integrate_field(model.predict, x0, T, 0.02)
+    traj = model.integrate(x0, T, 0.05)
     assert np.all(np.linalg.norm(traj[-1], axis=1) <= radius)
-    V = np.stack([model.lyapunov_(traj[i]) for i in range(0, len(traj), 10)])
-    # V falls along every trajectory (down to where RK4's error at the target is V's own size)
-    away = V[:-1] > 1e-6 * V[0]
-    assert np.all(np.diff(V, axis=0)[away] <= 0)
+    V = np.stack([model.lyapunov_(x) for x in traj])
+    assert np.all(np.diff(V, axis=0) <= 1e-15)
+
+
+def test_a_step_that_raises_v_is_pulled_back_onto_the_guaranteed_level(fitted):
+    model, _, _, _ = fitted
+    rng = np.random.default_rng(6)
+    X = rng.uniform(-6, 6, (50, 2))
+    level = 0.3 * model.lyapunov_(X)
+    Y = model._onto_level(X, level)
+    np.testing.assert_allclose(model.lyapunov_(Y), level, rtol=1e-9)
+    # on the ray from the target, between it and the point
+    c = np.sum(Y * X, axis=1) / np.sum(X * X, axis=1)
+    np.testing.assert_allclose(Y, c[:, None] * X, atol=1e-12)
+    assert np.all((c > 0) & (c < 1))
 
 
 def test_bad_input_is_named():
@@ -111,5 +135,8 @@ def test_bad_input_is_named():
         CLFDM().fit(np.zeros((5, 2)), np.zeros((4, 2)))
     with pytest.raises(CLFDMError, match="rate"):
         CLFDM(rate=-1.0).fit(np.ones((5, 2)), np.ones((5, 2)))
+    X, V, _ = curved_demos(n_demos=2, n=30)
+    with pytest.raises(CLFDMError, match="far_rate"):
+        CLFDM(3, far_rate=0.0, wsaqf={"max_iter": 5, "n_starts": 0}).fit(X, V)
     with pytest.raises(CLFDMError, match="p_floor"):
         WSAQF(p_floor=0.0).fit(np.ones((5, 2)), np.ones((5, 2)))

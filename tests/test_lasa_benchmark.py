@@ -37,16 +37,18 @@ def synthetic_shape(n_demos=3, n=120):
     return B.Shape("arcs", positions, velocities, times)
 
 
-@pytest.mark.parametrize("method", ["time_gmr", "state_gmr", "seds", "lpv"])
+@pytest.mark.parametrize("method", ["time_gmr", "state_gmr", "seds", "lpv", "clf_dm"])
 def test_each_method_runs_and_the_stable_ones_reach_the_target(method):
     shape = synthetic_shape()
     options = {"n_components": 3}
     if method in ("seds", "lpv"):
         options["max_iter"] = 100
+    if method == "clf_dm":
+        options.update(n_check=20, wsaqf={"max_iter": 100, "n_starts": 0})
     rep = B.fit_method(method, shape, **options)
     result = B.evaluate_shape(shape, rep, n_random=20)
     assert np.isfinite(result["swept_area"]) and result["position_rmse"] < shape.extent
-    if method in ("seds", "lpv"):
+    if method in ("seds", "lpv", "clf_dm"):
         assert result["demo_reach"] == 1.0 and result["random_reach"] == 1.0
     assert (rep.field is None) == (method == "time_gmr")
 

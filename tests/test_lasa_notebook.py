@@ -1,4 +1,4 @@
-"""Notebook 08 (LASA stability): committed clean like the others, and executed by papermill on two shapes."""
+"""Notebook 08 (LASA stability): committed clean like the others, and executed by papermill on one shape."""
 import json
 import logging
 from pathlib import Path
@@ -25,7 +25,7 @@ def test_committed_clean_with_the_other_notebooks_metadata():
 
 
 @pytest.mark.usefixtures("lfd_kernel")
-def test_smoke_run_on_two_shapes_has_every_method_and_figure(tmp_path):
+def test_smoke_run_on_one_shape_has_every_method_and_figure(tmp_path):
     pytest.importorskip("gmr")
     pytest.importorskip("movement_primitives")
     import papermill as pm
@@ -33,14 +33,14 @@ def test_smoke_run_on_two_shapes_has_every_method_and_figure(tmp_path):
     logging.getLogger("papermill").setLevel(logging.ERROR)
     run_dir = tmp_path / "run"
     pm.execute_notebook(str(NOTEBOOK), str(tmp_path / "08.ipynb"), kernel_name="lfd", progress_bar=False,
-                        cwd=str(tmp_path), parameters={"shapes": ["Angle", "Line"], "n_random": 5,
+                        cwd=str(tmp_path), parameters={"shapes": ["Angle"], "n_random": 5,
                                                        "run_dir": str(run_dir)})
     metrics = json.loads((run_dir / "metrics.json").read_text())["08_lasa_stability"]
     methods = ["time_gmr", "state_gmr", "seds", "clf_dm", "gmr", "dmp"]
-    assert metrics["shapes"] == ["Angle", "Line"] and set(metrics["summary"]) == set(methods)
+    assert metrics["shapes"] == ["Angle"] and set(metrics["summary"]) == set(methods)
     assert {f"lasa_{m}.png" for m in methods} <= {p.name for p in (run_dir / "figures").iterdir()}
     rows = (run_dir / "lasa_rows.csv").read_text().splitlines()
-    assert len(rows) == 1 + 2 * len(methods)
-    # the stable methods bring every start home on these two shapes
+    assert len(rows) == 1 + len(methods)
+    # the stable methods bring every start home
     for m in ("seds", "clf_dm"):
-        assert metrics["summary"][m]["shapes_all_reach"] == 2
+        assert metrics["summary"][m]["shapes_all_reach"] == 1

@@ -93,3 +93,77 @@ def test_a_fitted_mixture_is_distilled_into_a_stable_field_that_drives_home(tmp_
         assert drive(policy, start)[1] is not None, start
     with pytest.raises(ValueError, match="goal_delta"):
         stable_from_mixture(mixture.marginal(["t", "position", "velocity"]))
+
+
+def test_known_moving_box_is_gone_round_and_its_sensed_face_is_not_remembered(task1_model):
+    """With the map's moving box known, a robot heading at it never comes inside the box distance (the box moving
+    toward it), and scan points on the box are not kept as walls (the box's footprint modulates instead)."""
+    from lfd.maps import MovingObstacle
+
+    box = MovingObstacle(size=(0.4, 0.4), start=(3.0, 1.6), velocity=(0.0, 0.25), t_start=0.0, t_end=8.0)
+    policy = StablePolicy(task1_model, (5.0, 3.0), moving_obstacle=box, box_distance=0.35, memory=2.0)
+    pose = np.array([1.5, 3.0, 0.0])
+    policy.reset(pose)
+    v = w = 0.0
+    gaps = []
+    for k in range(600):
+        t = 0.05 * k
+        b = box.box_at(t)
+        # a 360° "scan" of the box alone: nearest point on its footprint
+        near = np.clip(pose[:2], [b.xmin, b.ymin], [b.xmax, b.ymax])
+        d = float(np.hypot(*(pose[:2] - near)))
+        bearing = math.atan2(near[1] - pose[1], near[0] - pose[0]) - pose[2]
+        v, w = policy.command(t, np.array([*pose, v, w]), d, bearing)
+        gaps.append(d)
+        pose = integrate_unicycle(pose, [v], [w], 0.05)[-1]
+        if np.hypot(*(pose[:2] - policy.goal)) < 0.15:
+            break
+    assert np.hypot(*(pose[:2] - policy.goal)) < 0.15
+    assert min(gaps) > 0.177 and len(policy._points) == 0
+
+
+def test_unicycle_never_drives_into_the_wall_it_turns_away_from(task1_model):
+    """Facing a wall at Γ = 1 the field is tangential, and v is capped so the heading's own approach is nil."""
+    policy = StablePolicy(task1_model, (5.0, 3.0), safe_distance=0.45)
+    # wall straight ahead (+x), heading 30° to the left of the wall normal: the unicycle would drive on
+    v, _ = policy.command(0.0, np.array([2.0, 3.0, 0.5, 0.0, 0.0]), 0.45, -0.5)
+    assert policy.last_["modulated"] and v <= 1e-12
+    # far from the wall it drives
+    policy.reset()
+    assert policy.command(0.0, np.array([2.0, 3.0, 0.0, 0.0, 0.0]), 3.5, 0.0)[0] > 0
+
+
+def test_map_boxes_mounted_on_the_border_take_their_reference_point_there():
+    from lfd.maps import Box, load_map
+    from lfd.stable_policy import _reference_point
+
+    m = load_map("task2")
+    a, b = m.boxes
+    np.testing.assert_allclose(_reference_point(a, m.arena_size), [2.75, 6.0])   # hangs from the top wall
+    np.testing.assert_allclose(_reference_point(b, m.arena_size), [4.25, 0.0])   # stands on the bottom wall
+    np.testing.assert_allclose(_reference_point(Box(1, 2, 1, 2), m.arena_size), [1.5, 1.5])
+    # a flow pushing straight into box A's left face, high or low, is sent down to the open end; its approach is
+    # scaled by λ_n = 1 − 1/Γ (Γ = 0.4 m / 0.35 m)
+    model = _ConstantField([1.0, 0.0])
+    policy = StablePolicy.for_map(model, m, obstacles="map", box_distance=0.35)
+    for y in (2.0, 4.5, 5.5):
+        policy.command(0.0, np.array([2.1, y, 0.0, 0.0, 0.0]))
+        assert policy.last_["modulated"] and policy.last_["u"][1] < 0
+        assert policy.last_["u"][0] == pytest.approx(1 - 0.35 / 0.4)
+    with pytest.raises(ValueError, match="obstacles"):
+        StablePolicy.for_map(model, m, obstacles="psychic")
+
+
+class _ConstantField:
+    """A stand-in field of one constant velocity (the policy only calls ``predict_one``)."""
+
+    n_features_in_ = 2
+
+    def __init__(self, u):
+        self.u = np.asarray(u, float)
+
+    def predict(self, X):
+        return np.tile(self.u, (len(np.atleast_2d(X)), 1))
+
+    def predict_one(self, x):
+        return self.u
