@@ -41,7 +41,15 @@ import numpy as np
 from lfd.control import _Policy, _unicycle
 from lfd.modulation import box_gamma, modulate, modulate_single, reference_directions
 
-__all__ = ["StablePolicy", "fit_stable_from_demos", "stable_from_mixture"]
+__all__ = ["DISTILL_TUBE", "StablePolicy", "fit_stable_from_demos", "stable_from_mixture"]
+
+#: The GMR tube's width (in standard deviations, :func:`stable_from_mixture`) a mixture is distilled with, by how
+#: the policy knows the static obstacles. With the map's boxes the tube's funnel brings wide-region starts into
+#: the path and the boxes' reference points send the flow round their free ends (task 2: 100 % of 50 + 50 starts,
+#: 60 % of 20 wide starts with the mean alone). With only the scan a funnel field meets a flat sensed face head-on
+#: and stops at the goal's foot on it or grazes it (task 1: 74 % demo region, 13 contacts; task 2: 76 %,
+#: 12 timeouts), where the mean path's field slides along it (task 1: 100 %, task 2: 100 % demo region).
+DISTILL_TUBE = {"sensed": 0.0, "map": 1.5}
 
 #: A sensed point this close [m] to the known moving box is taken as the box's (three depth-noise sigmas and more).
 BOX_MATCH = 0.12
@@ -135,7 +143,7 @@ class StablePolicy(_Policy):
             kwargs.setdefault("known_boxes", map.boxes)
             kwargs.setdefault("arena_size", map.arena_size)
         if isinstance(model, Mixture):
-            model = stable_from_mixture(model)
+            model = stable_from_mixture(model, tube=DISTILL_TUBE[obstacles])
         return super().for_map(model, map, **kwargs)
 
     def reset(self, start=None) -> None:
