@@ -41,15 +41,7 @@ import numpy as np
 from lfd.control import _Policy, _unicycle
 from lfd.modulation import box_gamma, modulate, modulate_single, reference_directions
 
-__all__ = ["DISTILL_TUBE", "StablePolicy", "fit_stable_from_demos", "stable_from_mixture"]
-
-#: The GMR tube's width (in standard deviations, :func:`stable_from_mixture`) a mixture is distilled with, by how
-#: the policy knows the static obstacles. With the map's boxes the tube's funnel brings wide-region starts into
-#: the path and the boxes' reference points send the flow round their free ends (task 2: 100 % of 50 + 50 starts,
-#: 60 % of 20 wide starts with the mean alone). With only the scan a funnel field meets a flat sensed face head-on
-#: and stops at the goal's foot on it or grazes it (task 1: 74 % demo region, 13 contacts; task 2: 76 %,
-#: 12 timeouts), where the mean path's field slides along it (task 1: 100 %, task 2: 100 % demo region).
-DISTILL_TUBE = {"sensed": 0.0, "map": 1.5}
+__all__ = ["StablePolicy", "fit_stable_from_demos", "stable_from_mixture"]
 
 #: A sensed point this close [m] to the known moving box is taken as the box's (three depth-noise sigmas and more).
 BOX_MATCH = 0.12
@@ -143,7 +135,7 @@ class StablePolicy(_Policy):
             kwargs.setdefault("known_boxes", map.boxes)
             kwargs.setdefault("arena_size", map.arena_size)
         if isinstance(model, Mixture):
-            model = stable_from_mixture(model, tube=DISTILL_TUBE[obstacles])
+            model = stable_from_mixture(model)
         return super().for_map(model, map, **kwargs)
 
     def reset(self, start=None) -> None:
@@ -312,7 +304,7 @@ def fit_stable_from_demos(demos, n_components: int = 6, *, preprocess: dict | No
 def stable_from_mixture(mixture, n_samples: int = 200, *, tube: float = 1.5, k_track: float = 1.0, **options):
     """A :class:`lfd.models.stable.StableDS` distilled from a time-driven mixture over ``t``, ``velocity`` and
     ``goal_delta`` (``lfd fit``'s default variables), with as many components as the mixture (``options``
-    override :class:`StableDS`'s; default ``lyapunov="identity"``: SEDS). Deterministic.
+    override :class:`StableDS`'s). Deterministic.
 
     The demonstration the field is fitted to is the GMR tube: at ``n_samples`` instants of
     ``[0, info["duration"]]`` the retrieved mean position ``p̂(t) = g − goal delta`` with the retrieved velocity
@@ -321,10 +313,11 @@ def stable_from_mixture(mixture, n_samples: int = 200, *, tube: float = 1.5, k_t
     ``v̂(t) − k_track (p − p̂)`` [1/s]. The mean alone teaches the field nothing off the path (there it
     extrapolates its linear pieces, and on task 2 those climb into the dead end above the gap); the tube, wide
     where the demonstrations start apart and narrow at the goal (Fig. 7), teaches it to funnel into the path.
-    ``lyapunov="identity"`` (SEDS, V = |x − g|²) by default: a learned quadratic (``"learned"``, LPV-DS's
-    P-QLF) lets the field move away from the goal in Euclidean distance, but on these maps its P came out so
-    anisotropic (condition number ~40) that the field off the data ran at several m/s along the cheap axis
-    (task 1: no start reached the goal with the tube; task 2: 5–95 % depending on the tube's width).
+    The Lyapunov function is learned (``lyapunov="learned"``, LPV-DS's P-QLF) with its spectrum floored at
+    ``p_floor=0.2`` of its trace (condition number at most 7): SEDS's ``V = |x − g|²`` cannot follow task 1's
+    detour (from beside the box, down to the gap takes the robot farther from the goal), and a P learned with the
+    default floor 0.02 came out so anisotropic (condition ~40) that off the data the field ran at several m/s
+    along the cheap axis (task 1: no start reached the goal).
 
     Raises
     ------
@@ -355,7 +348,7 @@ def stable_from_mixture(mixture, n_samples: int = 200, *, tube: float = 1.5, k_t
             for sign in (-1.0, 1.0):
                 X.append(centre + sign * tube * axis)
                 V.append(velocity - k_track * sign * tube * axis)
-    options = {"lyapunov": "identity", **options}
+    options = {"lyapunov": "learned", "p_floor": 0.2, **options}
     model = StableDS(options.pop("n_components", mixture.n_components), **options).fit(np.vstack(X), np.vstack(V))
     model.info_ = {"distilled_from": "mixture", "n_samples": int(n_samples), "tube": float(tube),
                    "k_track": float(k_track), "map_names": list(mixture.info.get("map_names") or []),
