@@ -56,10 +56,51 @@ def test_statistics_reproduce_the_batch_m_step(task1, model):
         np.testing.assert_allclose(getattr(stats, name), getattr(expect, name), rtol=1e-12, atol=1e-9)
         np.testing.assert_allclose(getattr(model.summary, name).sum(axis=0), getattr(stats, name).sum(axis=0),
                                    rtol=1e-12)
-    assert stats.total == pytest.approx(len(X)) and model.summary.n_groups <= 50 * model.n_components
+    assert stats.total == pytest.approx(len(X))
+    spec = model.info["summary"]
+    assert model.summary.n_groups <= min(spec["n_bins"] * spec["cells_per_bin"], len(X))
     # The M-step of the kept statistics is one more EM step from a converged fit: it barely moves the model.
     w, m, c = stats.m_step(1e-6)
     assert np.abs(m - model.means).max() < 0.05 and np.abs(w - model.weights).max() < 0.01
+
+
+def test_summary_keeps_rows_up_to_its_cells_per_bin_and_merges_by_ward_beyond():
+    """Lossless while a time bin holds no more rows than cells_per_bin; beyond, the greedy weighted agglomeration
+    makes the same cells as scipy's Ward linkage (the fast path for rows), and the totals are kept."""
+    from lfd.models import gmm
+
+    rng = np.random.default_rng(3)
+    X = np.column_stack([np.repeat(np.arange(20) + 0.5, 6), rng.normal(size=(120, 3))])   # 20 bins x 6 rows
+    rows = SufficientStatistics.of_rows(X)
+    kept = gmm.summarise(rows, 0, [0.0, 20.0], 20, cells_per_bin=6)
+    assert kept.n_groups == 120
+    np.testing.assert_allclose(np.sort(kept.sums, axis=0), np.sort(X, axis=0))
+    fast = gmm.summarise(rows, 0, [0.0, 20.0], 20, cells_per_bin=3)           # scipy's linkage
+    weighted = SufficientStatistics(np.ones(120) * 2.0, 2.0 * X, 2.0 * rows.outer)
+    slow = gmm.summarise(weighted, 0, [0.0, 20.0], 20, cells_per_bin=3)        # the greedy loop, same merges
+    assert fast.n_groups == slow.n_groups == 60
+    key = lambda c: np.lexsort(c.means.T[::-1])
+    np.testing.assert_allclose(fast.means[key(fast)], slow.means[key(slow)], atol=1e-12)
+    for name in ("counts", "sums", "outer"):
+        np.testing.assert_allclose(getattr(fast, name).sum(axis=0), getattr(rows, name).sum(axis=0), rtol=1e-12)
+    # Every bin keeps its own rows: no cell mixes two bins.
+    t = X[:, 0]
+    assert np.all(np.abs(fast.outer[:, 0, 0] / fast.counts - fast.means[:, 0] ** 2) < 1e-9 * t.max() ** 2)
+
+
+def test_grown_summary_is_the_batch_summary_while_it_holds_every_row(task1):
+    """With at most cells_per_bin demos and one row per bin, the summary of a model grown one demo at a time holds
+    exactly the rows, whatever the order: the update revisits the same data a batch fit sees."""
+    train = task1[0]
+    batch = GMMEstimator(3).fit(train.subset(range(5))).mixture_.summary
+    for order in ([0, 1, 2, 3, 4], [4, 2, 0, 3, 1]):
+        est = GMMEstimator(3)
+        for i in order:
+            est.partial_fit(train.subset([i]), novelty=False, merge=False)
+        grown = est.mixture_.summary
+        assert grown.n_groups == batch.n_groups == 5 * N_SAMPLES
+        key = lambda c: np.lexsort(c.sums.T[::-1])
+        np.testing.assert_allclose(grown.sums[key(grown)], batch.sums[key(batch)], rtol=1e-12, atol=1e-12)
 
 
 def test_statistics_of_a_union_are_the_sum_of_its_parts(task1, model):
@@ -157,6 +198,19 @@ def test_counts_follow_the_forgetting_factor(task1, model):
                              merge=False)
     assert report.n_generated == round(0.5 * model.statistics.total)
     assert mix.statistics.total == pytest.approx(report.n_generated + len(new.X), rel=1e-9)
+
+
+def test_forgetting_on_novelty_applies_only_to_a_poorly_explained_demo(task1, model):
+    new = task1[1].subset([0])
+    kept, report = inc.update(model, new.X, forgetting=0.1, forget="on_novelty", novelty=False, merge=False)
+    assert report.forgetting == 1.0 and kept.statistics.total == pytest.approx(model.statistics.total + len(new.X))
+    odd = new.X.copy()
+    odd[:, 2] += 3.0                                   # the same demo 3 m aside: poorly explained
+    moved, report = inc.update(model, odd, forgetting=0.1, forget="on_novelty", novelty=False, merge=False)
+    assert report.forgetting == 0.1
+    assert moved.statistics.total == pytest.approx(0.1 * model.statistics.total + len(odd))
+    with pytest.raises(GMMError, match="forget must be one of"):
+        inc.update(model, new.X, forget="sometimes")
 
 
 def test_generative_update_matches_the_batch_fit_in_expectation():

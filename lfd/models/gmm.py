@@ -49,6 +49,8 @@ class GMMError(ValueError):
 # --------------------------------------------------------------------------------------------- statistics
 #: Time bins of the summary a model keeps of its data (:func:`summarise`).
 SUMMARY_BINS = 100
+#: Cells per time bin of that summary: up to this many demos (with one row per bin) it holds the rows themselves.
+SUMMARY_CELLS_PER_BIN = 8
 
 
 @dataclass(frozen=True)
@@ -201,36 +203,129 @@ class SufficientStatistics:
         return nk / nk.sum(), means, covs
 
 
-def summarise(cells: SufficientStatistics, resp: np.ndarray, time_column: int | None, t_range,
-              n_bins: int = SUMMARY_BINS) -> SufficientStatistics:
-    """The summary a model keeps of its data: cells grouped by (time bin of their mean, most responsible
-    component) and summed.
+def summarise(cells: SufficientStatistics, time_column: int | None, t_range, n_bins: int = SUMMARY_BINS,
+              cells_per_bin: int = SUMMARY_CELLS_PER_BIN) -> SufficientStatistics:
+    """The summary a model keeps of its data: in every time bin, the cells agglomerated by Ward's criterion until
+    at most ``cells_per_bin`` remain.
+
+    The incremental EM gives every cell's rows one posterior, so what a summary loses is the scatter inside its
+    cells. Ward's criterion merges, among the cells of one bin, the pair whose union adds the least scatter,
+    n_a n_b / (n_a + n_b) |m_a - m_b|^2 on data standardised by the cells' overall standard deviation -- the
+    compressed sub-clusters of Bradley, Fayyad & Reina 1998 (BIRCH's clustering features), cut by time. The cells
+    depend on the data alone, not on a model, so a cell formed early never lumps rows that a later model would
+    tell apart more than any other two nearby rows. Up to ``cells_per_bin`` rows per bin nothing is merged (the
+    summary holds the rows themselves: n_samples = n_bins and at most that many demos); beyond, the closest rows
+    share a cell.
 
     Parameters
     ----------
     cells : SufficientStatistics
         C groups of rows (single rows: :meth:`SufficientStatistics.of_rows`).
-    resp : ndarray, shape (C, K)
-        Responsibilities of the cells under the model (or their log joints: only the largest counts).
     time_column : int or None
         Index of ``t``; without one every cell falls in one bin.
     t_range : (float, float)
         Span [s] cut into ``n_bins`` equal bins; means outside it fall in the end bins.
+    cells_per_bin : int
 
     Returns
     -------
     SufficientStatistics
-        At most n_bins x K cells; empty ones are left out.
+        At most n_bins x cells_per_bin cells, ordered by bin; empty ones are left out.
     """
-    k = resp.shape[1]
+    cells = cells.select(cells.counts > 1e-12 * max(cells.total, 1e-300))
+    if cells.n_groups == 0:
+        return cells
     if time_column is None:
         bins = np.zeros(cells.n_groups, dtype=int)
     else:
         lo, hi = float(t_range[0]), float(t_range[1])
         frac = (cells.means[:, time_column] - lo) / (hi - lo if hi > lo else 1.0)
         bins = np.clip((frac * n_bins).astype(int), 0, n_bins - 1)
-    out = cells.grouped(bins * k + resp.argmax(axis=1))
-    return out.select(out.counts > 1e-12 * max(out.total, 1e-300))
+    n, s = cells.total, cells.sums.sum(axis=0)
+    var = np.diagonal(cells.outer.sum(axis=0)) / n - (s / n) ** 2
+    scale = np.sqrt(np.maximum(var, 0.0))
+    scale = np.where(scale > 1e-12 * max(scale.max(), 1e-300), scale, 1.0)
+    if np.all(cells.counts == 1.0) and np.bincount(bins).max() > cells_per_bin:
+        labels = _ward_labels_of_rows(cells.sums / scale, bins, cells_per_bin)
+    else:
+        labels = _ward_labels(cells.counts, cells.means / scale, bins, cells_per_bin)
+    return cells.grouped(labels)
+
+
+def _ward_labels_of_rows(Z: np.ndarray, bins: np.ndarray, cap: int) -> np.ndarray:
+    """:func:`_ward_labels` for rows of count 1, by scipy's Ward linkage (nearest-neighbour chain, O(n^2) per bin
+    in C): the same merges, fast enough for a fit on all the demos (200 rows per bin)."""
+    from scipy.cluster.hierarchy import fcluster, linkage
+
+    labels = np.empty(len(Z), dtype=np.int64)
+    size = np.bincount(bins)
+    for b in np.flatnonzero(size):
+        idx = np.flatnonzero(bins == b)
+        if len(idx) <= cap:
+            labels[idx] = b * len(Z) + np.arange(len(idx))
+        else:
+            labels[idx] = b * len(Z) + fcluster(linkage(Z[idx], method="ward"), cap, criterion="maxclust")
+    return labels
+
+
+def _ward_labels(counts: np.ndarray, Z: np.ndarray, bins: np.ndarray, cap: int) -> np.ndarray:
+    """Labels (C,) grouping the weighted points ``Z`` (C, D) so that no bin has more than ``cap`` groups: greedy
+    agglomeration, the pair of least Ward cost n_a n_b / (n_a + n_b) |z_a - z_b|^2 of every over-full bin merged
+    at every step, all bins at once (padded to the fullest one)."""
+    c = len(counts)
+    labels = np.arange(c)
+    size = np.bincount(bins)
+    full = np.flatnonzero(size > cap)
+    if not full.size:
+        return labels
+    width = int(size[full].max())
+    slot = np.full((len(full), width), -1)
+    where = np.isin(bins, full)
+    idx = np.flatnonzero(where)
+    row = np.searchsorted(full, bins[idx])
+    order = np.lexsort((idx, row))
+    idx, row = idx[order], row[order]
+    col = np.arange(len(idx)) - np.searchsorted(row, row)
+    slot[row, col] = idx
+    valid = slot >= 0
+    n = np.where(valid, counts[np.maximum(slot, 0)], 0.0)
+    z = np.where(valid[..., None], Z[np.maximum(slot, 0)], 0.0)
+
+    def cost(za, na, zb, nb):
+        with np.errstate(invalid="ignore", divide="ignore"):
+            return na * nb / (na + nb) * np.sum((za - zb) ** 2, axis=-1)
+
+    d = cost(z[:, :, None], n[:, :, None], z[:, None, :], n[:, None, :])
+    alive = valid.copy()
+    d[~(alive[:, :, None] & alive[:, None, :])] = np.inf
+    diag = np.arange(width)
+    d[:, diag, diag] = np.inf
+    remaining = size[full].copy()
+    while True:
+        active = np.flatnonzero(remaining > cap)
+        if not active.size:
+            break
+        flat = d[active].reshape(len(active), -1).argmin(axis=1)
+        i, j = np.minimum(flat // width, flat % width), np.maximum(flat // width, flat % width)
+        ni, nj = n[active, i], n[active, j]
+        z[active, i] = (ni[:, None] * z[active, i] + nj[:, None] * z[active, j]) / (ni + nj)[:, None]
+        n[active, i] = ni + nj
+        n[active, j] = 0.0
+        alive[active, j] = False
+        labels[slot[active, j]] = slot[active, i]     # a forest: every merged point points at its survivor
+        new = cost(z[active, i][:, None, :], n[active, i][:, None], z[active], n[active])
+        new[~alive[active]] = np.inf
+        new[np.arange(len(active)), i] = np.inf
+        d[active, i, :] = new
+        d[active, :, i] = new
+        d[active, j, :] = np.inf
+        d[active, :, j] = np.inf
+        remaining[active] -= 1
+    while True:                                     # pointer jumping to the roots
+        root = labels[labels]
+        if np.array_equal(root, labels):
+            return labels
+        labels = root
 
 
 # --------------------------------------------------------------------------------------------- Mixture
@@ -688,8 +783,9 @@ class GMMEstimator(DensityMixin, BaseEstimator):
         t_col = None if time_column is None else int(time_column) % d
         t_range = [0.0, 1.0] if t_col is None else [float(X[:, t_col].min()), float(X[:, t_col].max())]
         n_bins = SUMMARY_BINS if t_col is not None else 1
-        self.mixture_.summary = summarise(SufficientStatistics.of_rows(X), resp, t_col, t_range, n_bins)
-        self.mixture_.info["summary"] = dict(n_bins=n_bins, t_range=t_range, time_column=t_col)
+        self.mixture_.summary = summarise(SufficientStatistics.of_rows(X), t_col, t_range, n_bins)
+        self.mixture_.info["summary"] = dict(n_bins=n_bins, t_range=t_range, time_column=t_col,
+                                             cells_per_bin=SUMMARY_CELLS_PER_BIN)
         self.log_likelihood_ = float(ll.mean())
         self.bic_ = float(-2.0 * ll.sum() + self.mixture_.n_parameters * math.log(n))
         self.mixture_.info.update(log_likelihood=self.log_likelihood_)

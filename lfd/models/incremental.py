@@ -2,10 +2,13 @@
 
 The paper's future work (i). Besides its parameters a model keeps the :class:`~lfd.models.gmm.SufficientStatistics`
 of the data it has seen -- per component the soft count N_k, the sum S_k of the rows and the sum Q_k of their outer
-products, all the M-step of EM needs -- and a finer *summary* of the same kind: the rows grouped into cells by
-time bin (:data:`~lfd.models.gmm.SUMMARY_BINS` bins over the model's time span) and most responsible component,
-each cell's count, sum and outer-product sum (:func:`~lfd.models.gmm.summarise`). Neither grows with the number
-of demonstrations; the rows themselves are never needed again.
+products, all the M-step of EM needs -- and a finer *summary* of the same kind: the rows grouped into cells, at
+most :data:`~lfd.models.gmm.SUMMARY_CELLS_PER_BIN` (8) in each of :data:`~lfd.models.gmm.SUMMARY_BINS` (100) time
+bins over the model's time span, the closest rows of a bin merged by Ward's criterion, each cell's count, sum and
+outer-product sum (:func:`~lfd.models.gmm.summarise`). Neither grows with the number of demonstrations; the rows
+themselves are never needed again. (An earlier summary grouped a bin's rows by their most responsible component:
+a cell formed under an early model then lumped rows that later components split, and a model grown one demo at a
+time ended 2 % below the batch fit's held-out log-likelihood on task 1; cells of nearby rows do not go stale.)
 
 Updates
 -------
@@ -44,6 +47,11 @@ enter, so a demonstration added u updates ago counts lambda^u times as much as a
 demonstration: demos given in one update weigh alike). lambda = 1 keeps everything; with lambda < 1 the model
 keeps about 1 / (1 - lambda) updates' worth of data and follows a changed world.
 
+``forget="on_novelty"`` applies lambda only at an update that brings a poorly explained demo (the novelty test
+below): a changed world is forgotten once, when it shows, and the demos of the new world that follow keep equal
+weights instead of decaying like lambda^u (with lambda = 0.1 at every update the model of a new map is mostly its
+last demo).
+
 New components (:func:`novelty_test`)
 -------------------------------------
 A row is *explained* when some component k has it inside its 1 - ``alpha`` ellipsoid,
@@ -76,7 +84,7 @@ from typing import Sequence
 import numpy as np
 from scipy.stats import chi2
 
-from lfd.models.gmm import (SUMMARY_BINS, GMMError, Mixture, SufficientStatistics, _check_finite,
+from lfd.models.gmm import (SUMMARY_BINS, SUMMARY_CELLS_PER_BIN, GMMError, Mixture, SufficientStatistics, _check_finite,
                             _single_threaded, summarise)
 
 __all__ = [
@@ -111,6 +119,8 @@ NOVELTY_FRACTION = 0.1
 #: Components closer than this Bhattacharyya distance are merged (coefficient above exp(-0.1) = 0.90).
 MERGE_THRESHOLD = 0.1
 METHODS = ("em", "direct", "generative")
+#: When the forgetting factor applies: at every update, or only at one that brings a poorly explained demo.
+FORGET = ("always", "on_novelty")
 #: Lloyd steps of the k-bins restart (as GMMEstimator's kbins_refine).
 LLOYD_STEPS = 5
 #: The k-bins restart runs when the new rows are at least this fraction of all rows (after forgetting).
@@ -613,8 +623,8 @@ def _check_update_args(mixture: Mixture, X, demo_index, columns, method: str) ->
     return X, demo_index
 
 
-def _summary_bins(mixture: Mixture, X: np.ndarray) -> tuple[int | None, list, int]:
-    """Time column, time range and number of bins of the model's summary (from ``info["summary"]``)."""
+def _summary_bins(mixture: Mixture, X: np.ndarray) -> tuple[int | None, list, int, int]:
+    """Time column, time range, number of bins and cells per bin of the model's summary (``info["summary"]``)."""
     spec = mixture.info.get("summary") or {}
     t_col = mixture.columns.index("t") if "t" in mixture.columns else None
     t_col = spec.get("time_column", t_col)
@@ -622,7 +632,7 @@ def _summary_bins(mixture: Mixture, X: np.ndarray) -> tuple[int | None, list, in
                                       else [float(X[:, t_col].min()), float(X[:, t_col].max())]
                                       if t_col is not None else [0.0, 1.0])
     n_bins = int(spec.get("n_bins", SUMMARY_BINS if t_col is not None else 1))
-    return t_col, t_range, n_bins
+    return t_col, t_range, n_bins, int(spec.get("cells_per_bin", SUMMARY_CELLS_PER_BIN))
 
 
 @_single_threaded
@@ -631,7 +641,7 @@ def update(mixture: Mixture, X, demo_index=None, *, columns: Sequence[str] | Non
            tol: float = 1e-3, max_iter: int = 100, random_state=0, novelty_alpha: float = NOVELTY_ALPHA,
            novelty_fraction: float = NOVELTY_FRACTION, novelty_floor: float = NOVELTY_FLOOR,
            merge_threshold: float = MERGE_THRESHOLD, first_assignment: str = "time",
-           restart_fraction: float = RESTART_FRACTION) -> tuple[Mixture, UpdateReport]:
+           restart_fraction: float = RESTART_FRACTION, forget: str = "always") -> tuple[Mixture, UpdateReport]:
     """A mixture updated with new rows, from its statistics and summary alone (see the module docstring).
 
     Parameters
@@ -680,6 +690,8 @@ def update(mixture: Mixture, X, demo_index=None, *, columns: Sequence[str] | Non
         _positive(name, value, upper)
     if not (isinstance(restart_fraction, (int, float, np.integer, np.floating)) and restart_fraction >= 0):
         raise GMMError(f"restart_fraction must be a number >= 0, got {restart_fraction!r}")
+    if forget not in FORGET:
+        raise GMMError(f"forget must be one of {', '.join(FORGET)}, got {forget!r}")
     if first_assignment not in ("time", "posterior"):
         raise GMMError(f"first_assignment must be 'time' or 'posterior', got {first_assignment!r}")
     k0, d = mixture.n_components, mixture.n_features
@@ -688,6 +700,13 @@ def update(mixture: Mixture, X, demo_index=None, *, columns: Sequence[str] | Non
                           n_components_before=k0, n_components_after=k0)
     if len(X) == 0:
         return mixture, report
+    found = None
+    if novelty or forget == "on_novelty":
+        found = novelty_test(mixture, X, demo_index, alpha=novelty_alpha, floor=novelty_floor,
+                             fraction=novelty_fraction)
+    if forget == "on_novelty" and not found.novel.any():
+        forgetting = 1.0      # nothing new: the world has not changed, keep what was learnt
+    report.forgetting = float(forgetting)
     new_blocks = [X[group == b] for b in range(len(labels))]
     prior = None
     if method == "em":
@@ -703,8 +722,6 @@ def update(mixture: Mixture, X, demo_index=None, *, columns: Sequence[str] | Non
         old_total = report.n_generated
     start = mixture
     if novelty:
-        found = novelty_test(mixture, X, demo_index, alpha=novelty_alpha, floor=novelty_floor,
-                             fraction=novelty_fraction)
         report.novelty_fraction = found.fraction.tolist()
         if found.novel.any():
             rows = X[found.unexplained & found.novel[group]]
@@ -744,7 +761,7 @@ def update(mixture: Mixture, X, demo_index=None, *, columns: Sequence[str] | Non
         final = mixture_from_statistics(final.statistics.select(keep), reg_covar, mixture.columns, mixture.info)
 
     # The summary of everything seen, under the final model: old cells (or samples) and the new rows, regrouped.
-    t_col, t_range, n_bins = _summary_bins(mixture, X)
+    t_col, t_range, n_bins, per_bin = _summary_bins(mixture, X)
     if method == "generative":
         old_cells = [SufficientStatistics.of_rows(old_blocks[0])]
     elif mixture.summary is not None:
@@ -753,12 +770,12 @@ def update(mixture: Mixture, X, demo_index=None, *, columns: Sequence[str] | Non
         old_cells = []
     cells = SufficientStatistics.concatenate(old_cells + [SufficientStatistics.of_rows(X)])
     final_params = _Gaussians.of(final)
-    final.summary = summarise(cells, final_params.cell_log_joint(cells), t_col, t_range, n_bins)
+    final.summary = summarise(cells, t_col, t_range, n_bins, per_bin)
 
     info = dict(mixture.info)
     if "n_demos" in info:
         info["n_demos"] = int(info["n_demos"]) + len(labels)
-    info["summary"] = dict(n_bins=n_bins, t_range=list(t_range), time_column=t_col)
+    info["summary"] = dict(n_bins=n_bins, t_range=list(t_range), time_column=t_col, cells_per_bin=per_bin)
     report.n_components_after = final.n_components
     report.converged = result.converged
     report.bound_history = result.bound_history.tolist()
