@@ -84,7 +84,8 @@ OPTION_LABELS = {"n_demos": "--n", "n_heldout": "--heldout", "seed": "--seed", "
                  "task": "--task", "n_components": "--components", "method": "--method", "k_min": "--k-min",
                  "k_max": "--k-max", "n_folds": "--folds", "n_samples": "--samples", "filter": "--filter",
                  "variables": "--variables", "n_starts": "--starts", "policy": "--policy",
-                 "update_method": "--method", "forgetting": "--forgetting", "novelty": "--novelty", "merge": "--merge"}
+                 "update_method": "--method", "forgetting": "--forgetting", "novelty": "--novelty", "merge": "--merge",
+                 "forget": "--forget"}
 
 
 def _check_options(**values) -> None:
@@ -136,9 +137,10 @@ def cmd_update(args) -> int:
     from lfd.pipeline import update_command
 
     _check_options(update_method=args.method, forgetting=args.forgetting, novelty=args.novelty, merge=args.merge,
-                   seed=args.seed)
+                   seed=args.seed, forget=args.forget)
     summary = update_command(args.model, args.demos, args.out, update_method=args.method,
-                             forgetting=args.forgetting, novelty=args.novelty, merge=args.merge, seed=args.seed)
+                             forgetting=args.forgetting, novelty=args.novelty, merge=args.merge, seed=args.seed,
+                             forget=args.forget)
     print(json.dumps(summary, indent=2))
     return 0
 
@@ -253,6 +255,7 @@ def build_parser() -> argparse.ArgumentParser:
                    help=_help("update_method"))
     p.add_argument("--forgetting", type=_value("forgetting"), default=DEFAULTS["forgetting"],
                    help=_help("forgetting"))
+    p.add_argument("--forget", choices=PARAMS["forget"].choices, default=DEFAULTS["forget"], help=_help("forget"))
     p.add_argument("--novelty", choices=PARAMS["novelty"].choices, default=DEFAULTS["novelty"],
                    help=_help("novelty"))
     p.add_argument("--merge", choices=PARAMS["merge"].choices, default=DEFAULTS["merge"], help=_help("merge"))

@@ -11,7 +11,11 @@ Growth
 Map change
     :func:`moved_box` moves one box of the map; demonstrations recorded on the new map are added to the model of
     the old one, one at a time, with each forgetting factor; after every update the closed-loop success on the
-    new map and on the old one (same starts throughout).
+    new map and on the old one (same starts throughout). Notebook 10 forgets ``on_novelty``: with the factor at
+    every update (0.1) the model of the new map was mostly its last demo (success 1.0 after 4 new demos, 0.35
+    after 5 on seed 1), and a factor of 0.01 left enough of the old route for a broad component to soak it up
+    and pull the time-driven GMR mean onto the obstacle's corner; 0.001 at the updates that bring a poorly
+    explained demo forgets the old map when the change shows and keeps the new demos alike.
 """
 from __future__ import annotations
 
@@ -215,6 +219,8 @@ class MapChange:
     reports : dict of float to list of UpdateReport
     batch_new_success : float
         Success on the new map of a batch fit on the new demonstrations alone (the same K), for reference.
+    forget : str
+        When the forgetting factors applied ("always" or "on_novelty").
     """
 
     forgetting: list
@@ -224,9 +230,10 @@ class MapChange:
     models: dict
     reports: dict
     batch_new_success: float
+    forget: str = "always"
 
     def metrics(self) -> dict:
-        out = {"forgetting": list(self.forgetting), "batch_new_success": self.batch_new_success,
+        out = {"forgetting": list(self.forgetting), "forget": self.forget, "batch_new_success": self.batch_new_success,
                "old_model_success_new": float(self.success_new[self.forgetting[0]][0]),
                "old_model_success_old": float(self.success_old[self.forgetting[0]][0])}
         for lam in self.forgetting:
@@ -248,9 +255,10 @@ def forgetting_key(factor: float) -> str:
 def map_change(model, new_demos: Sequence, old_map: Map, new_map: Map, *, forgetting_factors: Sequence[float],
                n_starts: int, seed: int = pipeline.default("seed"),
                update_method: str = pipeline.default("update_method"), novelty: str = pipeline.default("novelty"),
-               merge: str = pipeline.default("merge")) -> MapChange:
+               merge: str = pipeline.default("merge"), forget: str = pipeline.default("forget")) -> MapChange:
     """Add ``new_demos`` (raw, recorded on ``new_map``) to ``model`` one at a time with each forgetting factor,
-    and measure the closed-loop success on both maps after each update (``n_starts`` starts each)."""
+    and measure the closed-loop success on both maps after each update (``n_starts`` starts each); ``forget``
+    says when the factor applies (:func:`lfd.models.incremental.update`)."""
     from lfd.models.gmm import GMMEstimator
     from lfd.preprocess import build_data_matrix
 
@@ -264,7 +272,7 @@ def map_change(model, new_demos: Sequence, old_map: Map, new_map: Map, *, forget
         chain = [model]
         for demo in processed:
             result = pipeline.update([demo], mixture, update_method=update_method, forgetting=lam, novelty=novelty,
-                                     merge=merge, seed=seed)
+                                     merge=merge, seed=seed, forget=forget)
             mixture = result.mixture
             chain.append(mixture)
             rep.append(result.report)
@@ -276,4 +284,4 @@ def map_change(model, new_demos: Sequence, old_map: Map, new_map: Map, *, forget
     data = build_data_matrix(processed, list(model.info.get("variables") or pipeline.default("variables")))
     batch = GMMEstimator(model.n_components, random_state=seed).fit(data, info=dict(model.info)).mixture_
     return MapChange(lams, success_new, success_old, ks, models, reports,
-                     success_rate(new_map, batch, n_starts, seed))
+                     success_rate(new_map, batch, n_starts, seed), forget)

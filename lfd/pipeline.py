@@ -665,6 +665,8 @@ _declare(
           "model plus the new demos)", choices=UPDATE_METHODS),
     Param("forgetting", 1.0, float, "factor on the old statistics at every update (1: keep everything)",
           low=0.001, high=1.0),
+    Param("forget", "always", str, "when the forgetting factor applies: 'always' (every update) or 'on_novelty' "
+          "(only at an update with a poorly explained demo: a changed world)", choices=("always", "on_novelty")),
     Param("novelty", "on", str, "add components where new demos are poorly explained ('on' or 'off')",
           choices=ON_OFF),
     Param("merge", "on", str, "merge components that become redundant ('on' or 'off')", choices=ON_OFF),
@@ -672,7 +674,7 @@ _declare(
     Param("n_new_demos", 5, int, "demonstrations recorded after the map change", low=2, high=500),
     Param("box_shift", [0.0, -1.0], list, "map change: how far the first obstacle moves, [dx, dy] [m]",
           check=_shift_problem, allowed_text="two numbers [dx, dy] in metres"),
-    Param("forgetting_factors", [1.0, 0.1], list, "forgetting factors compared after the map change",
+    Param("forgetting_factors", [1.0, 0.001], list, "forgetting factors compared after the map change",
           check=_forgetting_factors_problem, allowed_text="a list of numbers in (0, 1]"),
 )
 
@@ -704,7 +706,8 @@ def preprocess_onto(mixture, demos: Sequence[Demo]) -> list[Demo]:
 def update(processed: Sequence[Demo], mixture=None, *, n_components: int | str = default("n_components"),
            update_method: str = default("update_method"), forgetting: float = default("forgetting"),
            novelty: str = default("novelty"), merge: str = default("merge"),
-           variables: Sequence[str] | None = None, seed: int = default("seed")) -> UpdateResult:
+           variables: Sequence[str] | None = None, seed: int = default("seed"),
+           forget: str = default("forget")) -> UpdateResult:
     """Add processed demos to ``mixture`` from its statistics alone (:meth:`GMMEstimator.partial_fit`); with no
     mixture yet, fit them with ``n_components`` (a number) instead.
 
@@ -727,7 +730,7 @@ def update(processed: Sequence[Demo], mixture=None, *, n_components: int | str =
 
     processed = list(processed)
     check_parameters(dict(update_method=update_method, forgetting=forgetting, novelty=novelty, merge=merge,
-                          seed=seed), "update")
+                          seed=seed, forget=forget), "update")
     if not processed:
         raise ParameterError("update: no demonstrations to add")
     if mixture is None:
@@ -749,7 +752,8 @@ def update(processed: Sequence[Demo], mixture=None, *, n_components: int | str =
     est = GMMEstimator(mixture.n_components, reg_covar=float(mixture.info.get("reg_covar", 1e-6)),
                        tol=float(mixture.info.get("tol", 1e-3)), random_state=seed)
     est.mixture_ = mixture
-    est.partial_fit(data, method=update_method, forgetting=forgetting, novelty=novelty == "on", merge=merge == "on")
+    est.partial_fit(data, method=update_method, forgetting=forgetting, novelty=novelty == "on", merge=merge == "on",
+                    forget=forget)
     updated = est.mixture_
     updated.info["map_names"] = sorted(set(mixture.info.get("map_names") or []) | {d.map_name for d in processed})
     return UpdateResult(updated, est, data, est.update_report_)
@@ -876,7 +880,7 @@ def rollout_command(task: str, model_path: str | os.PathLike, *, n_starts: int =
 def update_command(model_path: str | os.PathLike, demos_path: str | os.PathLike, out_path: str | os.PathLike, *,
                    update_method: str = default("update_method"), forgetting: float = default("forgetting"),
                    novelty: str = default("novelty"), merge: str = default("merge"),
-                   seed: int = default("seed")) -> dict:
+                   seed: int = default("seed"), forget: str = default("forget")) -> dict:
     """``lfd update``: load a model and new demos (any of our demonstration files), put them on the model's time
     base, :func:`update`, save the updated model to ``out_path``.
 
@@ -893,7 +897,7 @@ def update_command(model_path: str | os.PathLike, demos_path: str | os.PathLike,
     from lfd.models.gmm import GMMError, Mixture
 
     check_parameters(dict(update_method=update_method, forgetting=forgetting, novelty=novelty, merge=merge,
-                          seed=seed), "update")
+                          seed=seed, forget=forget), "update")
     prepare_output(out_path)
     mixture = Mixture.load(model_path)
     if mixture.statistics is None:
@@ -906,7 +910,7 @@ def update_command(model_path: str | os.PathLike, demos_path: str | os.PathLike,
     try:
         processed = preprocess_onto(mixture, demos)
         result = update(processed, mixture, update_method=update_method, forgetting=forgetting, novelty=novelty,
-                        merge=merge, seed=seed)
+                        merge=merge, seed=seed, forget=forget)
     except (PreprocessError, GMMError, ParameterError) as exc:
         raise type(exc)(f"{demos_path}: {exc}") from None
     path = result.mixture.save(out_path)

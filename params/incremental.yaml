@@ -29,5 +29,5 @@ report:
     - {metric: 10_incremental.batch_new_success, header: batch on the new demos}
     - {metric: 10_incremental.final_success_new_1, header: "new map, forgetting off"}
     - {metric: 10_incremental.final_success_old_1, header: "old map, forgetting off"}
-    - {metric: 10_incremental.final_success_new_0_1, header: "new map, forgetting 0.1"}
-    - {metric: 10_incremental.final_success_old_0_1, header: "old map, forgetting 0.1"}
+    - {metric: 10_incremental.final_success_new_0_001, header: "new map, forgetting 0.001 on novelty"}
+    - {metric: 10_incremental.final_success_old_0_001, header: "old map, forgetting 0.001 on novelty"}

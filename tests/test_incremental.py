@@ -480,6 +480,7 @@ def test_lfd_update_bad_input_is_one_line_and_writes_nothing(fitted, tmp_path, c
              (["--model", model_path, "--demos", renamed], "has no channel 'x' of the Turtlebot layout"),
              (["--model", model_path, "--demos", new, "--forgetting", "0"], "--forgetting: 0.0 is below the minimum"),
              (["--model", model_path, "--demos", new, "--method", "online"], "invalid choice: 'online'"),
+             (["--model", model_path, "--demos", new, "--forget", "never"], "invalid choice: 'never'"),
              (["--model", tmp_path / "none.npz", "--demos", new], "none.npz: no such file")]
     for argv, needle in cases:
         code = main(["update", *map(str, argv), "--out", str(out)])
@@ -487,8 +488,11 @@ def test_lfd_update_bad_input_is_one_line_and_writes_nothing(fitted, tmp_path, c
         assert code == 2 and len(err) == 1 and err[0].startswith("lfd update: error: "), err
         assert needle in err[0], err[0]
         assert not out.exists() and not list(tmp_path.glob(".out.npz*"))
-    assert main(["update", "--model", str(model_path), "--demos", str(new), "--out", str(out)]) == 0
-    assert Mixture.load(out).statistics is not None
+    assert main(["update", "--model", str(model_path), "--demos", str(new), "--out", str(out), "--forgetting", "0.5",
+                 "--forget", "on_novelty"]) == 0
+    updated = Mixture.load(out)
+    # The new demos come from the model's own map: nothing novel, so nothing is forgotten.
+    assert updated.statistics is not None and updated.info["updates"][-1]["forgetting"] == 1.0
 
 
 def test_moved_box_map_change():

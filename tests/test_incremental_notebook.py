@@ -37,10 +37,10 @@ def test_notebook_runs_on_tiny_parameters(tmp_path):
     assert metrics["n_components"] == 2 and len(metrics["growth_loglik"]) == 2
     assert len(metrics["growth_loglik"][0]) == len(metrics["batch_loglik_curve"]) == 3
     for key in ("loglik_rel", "rmse_rel", "order_spread_loglik", "success", "batch_success",
-                "success_new_1", "success_old_0_1", "final_success_new_0_1", "final_success_old_1",
+                "success_new_1", "success_old_0_001", "final_success_new_0_001", "final_success_old_1",
                 "batch_new_success", "old_model_success_new"):
         assert key in metrics, key
-    assert len(metrics["success_new_0_1"]) == 3 and all(0.0 <= s <= 1.0 for s in metrics["success_old_1"])
+    assert len(metrics["success_new_0_001"]) == 3 and all(0.0 <= s <= 1.0 for s in metrics["success_old_1"])
     assert {p.stem for p in (tmp_path / "figures").glob("*.png")} == {"growth", "map_change_success",
                                                                        "map_change_paths"}
     assert "world/gmr/mean" in record.read_recording(tmp_path).entities
