@@ -665,8 +665,8 @@ _declare(
           "model plus the new demos)", choices=UPDATE_METHODS),
     Param("forgetting", 1.0, float, "factor on the old statistics at every update (1: keep everything)",
           low=0.001, high=1.0),
-    Param("forget", "always", str, "when the forgetting factor applies: 'always' (every update) or 'on_novelty' "
-          "(only at an update with a poorly explained demo: a changed world)", choices=("always", "on_novelty")),
+    Param("forget", "on_novelty", str, "when the forgetting factor applies: 'on_novelty' (only at an update with a "
+          "poorly explained demo: a changed world) or 'always' (every update)", choices=("always", "on_novelty")),
     Param("novelty", "on", str, "add components where new demos are poorly explained ('on' or 'off')",
           choices=ON_OFF),
     Param("merge", "on", str, "merge components that become redundant ('on' or 'off')", choices=ON_OFF),

@@ -670,6 +670,9 @@ def update(mixture: Mixture, X, demo_index=None, *, columns: Sequence[str] | Non
     first_assignment : {"time", "posterior"}
         How the new rows are first assigned: by the marginal over ``t`` (when the model has it) or by the full
         posterior.
+    forget : {"always", "on_novelty"}
+        When ``forgetting`` applies: at every update, or only when some new demo fails the novelty test (tested
+        even with ``novelty`` off); ``report.forgetting`` is the factor applied.
     restart_fraction : float
         Also run EM from a k-bins start over the summary and the new rows, and keep the run with the higher bound,
         when the new rows are at least this fraction of all rows after forgetting ("em" and "generative", models
