@@ -446,7 +446,7 @@ def test_update_command_adds_demos_to_the_model_file(fitted, tmp_path):
 
     _, model_path, new, moved = fitted
     model = Mixture.load(model_path)
-    summary = update_command(model_path, new, tmp_path / "m2.npz", forgetting=0.5)
+    summary = update_command(model_path, new, tmp_path / "m2.npz", forgetting=0.5, forget="always")
     m2 = Mixture.load(summary["out"])
     assert summary["n_new_demos"] == 2 and summary["added"] == 0 and m2.n_components == model.n_components
     assert m2.statistics.total == pytest.approx(0.5 * model.statistics.total + 2 * N_SAMPLES)

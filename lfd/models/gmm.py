@@ -254,17 +254,24 @@ def summarise(cells: SufficientStatistics, time_column: int | None, t_range, n_b
 
 def _ward_labels_of_rows(Z: np.ndarray, bins: np.ndarray, cap: int) -> np.ndarray:
     """:func:`_ward_labels` for rows of count 1, by scipy's Ward linkage (nearest-neighbour chain, O(n^2) per bin
-    in C): the same merges, fast enough for a fit on all the demos (200 rows per bin)."""
-    from scipy.cluster.hierarchy import fcluster, linkage
+    in C): the same merges, fast enough for a fit on all the demos (200 rows per bin). The tree is cut after its
+    first n - cap merges (what ``fcluster(..., "maxclust")`` does, at a third of its cost)."""
+    from scipy.cluster.hierarchy import linkage
 
-    labels = np.empty(len(Z), dtype=np.int64)
-    size = np.bincount(bins)
-    for b in np.flatnonzero(size):
+    labels = np.arange(len(Z))
+    for b in np.flatnonzero(np.bincount(bins) > cap):
         idx = np.flatnonzero(bins == b)
-        if len(idx) <= cap:
-            labels[idx] = b * len(Z) + np.arange(len(idx))
-        else:
-            labels[idx] = b * len(Z) + fcluster(linkage(Z[idx], method="ward"), cap, criterion="maxclust")
+        n = len(idx)
+        merges = linkage(Z[idx], method="ward")[: n - cap, :2].astype(int)
+        parent = np.arange(2 * n - 1)
+        parent[merges[:, 0]] = parent[merges[:, 1]] = n + np.arange(n - cap)
+        root = parent[:n]
+        while True:                                  # pointer jumping up the merge tree
+            up = parent[root]
+            if np.array_equal(up, root):
+                break
+            root = up
+        labels[idx] = idx[np.unique(root, return_inverse=True)[1]]
     return labels
 
 
