@@ -16,7 +16,7 @@ import numpy as np
 from lfd.io import LfdFileError, load_yaml
 
 __all__ = ["MapError", "Box", "Robot", "Sensor", "Demonstration", "MovingObstacle", "Map", "load_map",
-           "PARAMS_DIR", "available_maps", "MAX_GRID_CELLS", "MAX_RAYS", "MAX_STEPS"]
+           "map_from_dict", "PARAMS_DIR", "available_maps", "MAX_GRID_CELLS", "MAX_RAYS", "MAX_STEPS"]
 
 PARAMS_DIR = Path(__file__).resolve().parent.parent / "params"
 
@@ -37,13 +37,15 @@ class MapError(ValueError):
 
 @dataclass(frozen=True)
 class Box:
-    """Axis-aligned rectangle [xmin, xmax] x [ymin, ymax] in metres; ``height`` for the simulator's box."""
+    """Rectangle [xmin, xmax] x [ymin, ymax] in metres, turned by ``yaw`` [rad, counter-clockwise] about its
+    centre (0: axis-aligned); ``height`` for the simulator's box."""
 
     xmin: float
     xmax: float
     ymin: float
     ymax: float
     height: float = 0.5
+    yaw: float = 0.0
 
     @property
     def center(self) -> np.ndarray:
@@ -51,18 +53,41 @@ class Box:
 
     @property
     def half_extents(self) -> np.ndarray:
+        """Half sizes along the box's own axes."""
         return np.array([(self.xmax - self.xmin) / 2, (self.ymax - self.ymin) / 2])
 
+    def _local(self, points: np.ndarray) -> np.ndarray:
+        """Points (n, 2) relative to the centre, in the box's axes."""
+        p = np.atleast_2d(points) - self.center
+        if self.yaw == 0.0:
+            return p
+        c, s = math.cos(self.yaw), math.sin(self.yaw)
+        return np.column_stack([c * p[:, 0] + s * p[:, 1], -s * p[:, 0] + c * p[:, 1]])
+
+    @property
+    def corners(self) -> np.ndarray:
+        """The four corners (4, 2) in world coordinates, counter-clockwise."""
+        hx, hy = self.half_extents
+        local = np.array([[-hx, -hy], [hx, -hy], [hx, hy], [-hx, hy]])
+        c, s = math.cos(self.yaw), math.sin(self.yaw)
+        return self.center + local @ np.array([[c, s], [-s, c]])
+
+    @property
+    def bounds(self) -> tuple[float, float, float, float]:
+        """Axis-aligned bounding box (xmin, xmax, ymin, ymax) of the turned box."""
+        if self.yaw == 0.0:
+            return self.xmin, self.xmax, self.ymin, self.ymax
+        c = self.corners
+        return float(c[:, 0].min()), float(c[:, 0].max()), float(c[:, 1].min()), float(c[:, 1].max())
+
     def contains(self, points: np.ndarray, margin: float = 0.0) -> np.ndarray:
-        """Whether each point (n, 2) lies inside the box grown by ``margin`` [m]."""
-        p = np.atleast_2d(points)
-        return ((p[:, 0] >= self.xmin - margin) & (p[:, 0] <= self.xmax + margin)
-                & (p[:, 1] >= self.ymin - margin) & (p[:, 1] <= self.ymax + margin))
+        """Whether each point (n, 2) lies inside the box grown by ``margin`` [m] along its own axes."""
+        q = np.abs(self._local(points)) - self.half_extents
+        return (q[:, 0] <= margin) & (q[:, 1] <= margin)
 
     def signed_distance(self, points: np.ndarray) -> np.ndarray:
         """Signed Euclidean distance (n,) from points (n, 2) to the box: positive outside, negative inside."""
-        p = np.atleast_2d(points)
-        q = np.abs(p - self.center) - self.half_extents
+        q = np.abs(self._local(points)) - self.half_extents
         outside = np.linalg.norm(np.maximum(q, 0.0), axis=1)
         inside = np.minimum(np.max(q, axis=1), 0.0)
         return outside + inside
@@ -212,7 +237,7 @@ def available_maps(params_dir: str | os.PathLike | None = None) -> list[str]:
             data = load_yaml(f)
         except LfdFileError:
             continue
-        if isinstance(data, dict) and "obstacles" in data and "arena" in data:
+        if isinstance(data, dict) and "obstacles" in data and "arena" in data and "family" not in data:
             names.append(f.stem)
     return names
 
@@ -291,14 +316,15 @@ class _Reader:
     def box(self, data, field: str, *, with_height: bool) -> Box:
         if not isinstance(data, dict):
             raise self.fail(field, f"must be a mapping with xmin, xmax, ymin, ymax, got {data!r}")
-        keys = {"xmin", "xmax", "ymin", "ymax"} | ({"height"} if with_height else set())
+        keys = {"xmin", "xmax", "ymin", "ymax"} | ({"height", "yaw"} if with_height else set())
         self.check_keys(data, keys, field)
         vals = {k: self.number(data, k, f"{field}.{k}") for k in ("xmin", "xmax", "ymin", "ymax")}
         for lo, hi in (("xmin", "xmax"), ("ymin", "ymax")):
             if vals[hi] <= vals[lo]:
                 raise self.fail(f"{field}.{hi}", f"size must be positive: {hi}={vals[hi]} <= {lo}={vals[lo]}")
         height = self.number(data, "height", f"{field}.height", 0.5, positive=True) if with_height else 0.5
-        return Box(vals["xmin"], vals["xmax"], vals["ymin"], vals["ymax"], height)
+        yaw = self.number(data, "yaw", f"{field}.yaw", 0.0) if with_height else 0.0
+        return Box(vals["xmin"], vals["xmax"], vals["ymin"], vals["ymax"], height, yaw)
 
 
 def _resolve(name_or_path: str | os.PathLike, params_dir: str | os.PathLike | None) -> Path:
@@ -335,6 +361,14 @@ def load_map(name_or_path: str | os.PathLike, params_dir: str | os.PathLike | No
         data = load_yaml(path)
     except LfdFileError as exc:
         raise MapError(str(exc)) from None
+    return map_from_dict(data, source, default_name=path.stem)
+
+
+def map_from_dict(data, source: str, default_name: str = "map") -> Map:
+    """Validate the fields of a map (what a map file holds, as a dict) and build the :class:`Map`.
+
+    ``source`` names the data in error messages (a file path, or e.g. ``family.yaml, layout 3``).
+    """
     if not isinstance(data, dict):
         raise MapError(f"{source}: must hold a mapping of fields, got {type(data).__name__}")
     r = _Reader(source)
@@ -343,7 +377,7 @@ def load_map(name_or_path: str | os.PathLike, params_dir: str | os.PathLike | No
         if key not in data:
             raise r.fail(key, "missing")
 
-    name = data.get("name", path.stem)
+    name = data.get("name", default_name)
     if not isinstance(name, str) or not name or "/" in name:
         raise r.fail("name", f"must be a plain name, got {name!r}")
 
@@ -360,7 +394,8 @@ def load_map(name_or_path: str | os.PathLike, params_dir: str | os.PathLike | No
         raise r.fail("obstacles", f"must be a list of boxes, got {type(obstacles).__name__}")
     boxes = tuple(r.box(b, f"obstacles[{i}]", with_height=True) for i, b in enumerate(obstacles))
     for i, b in enumerate(boxes):
-        if b.xmax <= 0 or b.xmin >= width or b.ymax <= 0 or b.ymin >= height:
+        xmin, xmax, ymin, ymax = b.bounds
+        if xmax <= 0 or xmin >= width or ymax <= 0 or ymin >= height:
             raise r.fail(f"obstacles[{i}]", f"lies outside the {width} x {height} m arena")
 
     goal = np.array(r.vector(data, "goal", "goal", 2))
@@ -465,7 +500,8 @@ def load_map(name_or_path: str | os.PathLike, params_dir: str | os.PathLike | No
         raise r.fail("start_region", f"[{sr.xmin}, {sr.xmax}] x [{sr.ymin}, {sr.ymax}] is not inside the "
                                      f"{width} x {height} m arena (less the robot radius {robot.radius} m)")
     for i, b in enumerate(boxes):
-        if b.xmin - robot.radius < sr.xmax and sr.xmin < b.xmax + robot.radius \
-                and b.ymin - robot.radius < sr.ymax and sr.ymin < b.ymax + robot.radius:
+        xmin, xmax, ymin, ymax = b.bounds
+        if xmin - robot.radius < sr.xmax and sr.xmin < xmax + robot.radius \
+                and ymin - robot.radius < sr.ymax and sr.ymin < ymax + robot.radius:
             raise r.fail("start_region", f"overlaps obstacles[{i}] (grown by the robot radius {robot.radius} m)")
     return m

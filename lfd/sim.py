@@ -138,6 +138,7 @@ def _build_scene(c: int, m: Map, moving_obstacle: bool) -> _Scene:
         [pb.GEOM_BOX] * len(boxes),
         halfExtents=[[*b.half_extents, b.height / 2] for b in boxes],
         collisionFramePositions=[[*b.center, b.height / 2] for b in boxes],
+        collisionFrameOrientations=[pb.getQuaternionFromEuler([0.0, 0.0, b.yaw]) for b in boxes],
         physicsClientId=c)
     static = pb.createMultiBody(0, shape, physicsClientId=c)
     pb.setCollisionFilterGroupMask(static, -1, _OBSTACLES, _ROBOTS | _RAY, physicsClientId=c)

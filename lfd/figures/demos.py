@@ -41,8 +41,8 @@ def draw_map(ax, map: Map, *, goal: bool = True, start_region: bool = True, movi
         ax.add_patch(Rectangle((b.xmin, b.ymin), b.xmax - b.xmin, b.ymax - b.ymin, color=wall_color, lw=0,
                                zorder=3))
     for b in map.boxes:
-        ax.add_patch(Rectangle((b.xmin, b.ymin), b.xmax - b.xmin, b.ymax - b.ymin, facecolor=obstacle_color,
-                               edgecolor="k", lw=0.8, zorder=3))
+        ax.add_patch(Rectangle((b.xmin, b.ymin), b.xmax - b.xmin, b.ymax - b.ymin, angle=np.degrees(b.yaw),
+                               rotation_point="center", facecolor=obstacle_color, edgecolor="k", lw=0.8, zorder=3))
     if moving_box is not None:
         b = moving_box
         ax.add_patch(Rectangle((b.xmin, b.ymin), b.xmax - b.xmin, b.ymax - b.ymin, facecolor="none",

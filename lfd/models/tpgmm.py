@@ -235,11 +235,45 @@ def _gauss_logpdf(Y: np.ndarray, means: np.ndarray, chol: np.ndarray) -> np.ndar
     """log N(Y[n, p]; means[k, p], L Lᵀ) for rows Y (N, P, D), means (K, P, D), Cholesky factors (K, P, D, D):
     (K, P, N)."""
     d = Y.shape[-1]
-    inv_chol = np.linalg.inv(chol)                                             # (K, P, D, D), K·P small
-    diff = Y.transpose(1, 0, 2)[None] - means[:, :, None, :]                 # (K, P, N, D)
-    z = np.einsum("kpde,kpne->kpnd", inv_chol, diff)
+    inv_chol_t = np.linalg.inv(chol).swapaxes(-1, -2)                         # (K, P, D, D), K·P small
+    # Whitened rows L⁻¹ (y − μ) as batched matrix products (einsum would not use BLAS here).
+    z = Y.transpose(1, 0, 2)[None] @ inv_chol_t                               # (K, P, N, D)
+    z -= (means[:, :, None, :] @ inv_chol_t)
     logdet = 2.0 * np.log(np.diagonal(chol, axis1=2, axis2=3)).sum(axis=2)  # (K, P)
-    return -0.5 * (np.einsum("kpnd,kpnd->kpn", z, z) + d * _LOG_2PI + logdet[:, :, None])
+    return -0.5 * (np.square(z).sum(axis=-1) + d * _LOG_2PI + logdet[:, :, None])
+
+
+def _quadratic_features(U: np.ndarray, n_frames: int) -> np.ndarray:
+    """Per-row basis of centred frame views U (N, P·D): [1, u, the products u_a u_b (a <= b) within each frame],
+    shape (N, 1 + P·D + P·D(D+1)/2), in the order :func:`_quadratic_coefficients` uses."""
+    n, pd = U.shape
+    d = pd // n_frames
+    a, b = np.triu_indices(d)
+    V = U.reshape(n, n_frames, d)
+    pairs = (V[:, :, a] * V[:, :, b]).reshape(n, -1)
+    return np.hstack([np.ones((n, 1)), U, pairs])
+
+
+def _quadratic_coefficients(weights: np.ndarray, means: np.ndarray, covs: np.ndarray) -> np.ndarray:
+    """Coefficients (K, nb) with log πᵢ + Σⱼ log N(uⱼ; μᵢⱼ, Σᵢⱼ) = features(u) · coefficients[i].
+
+    Each log-density is quadratic in u: −½ uᵀΛu + (Λμ)ᵀu − ½ μᵀΛμ − ½ log|2πΣ|, with Λ = Σ⁻¹.
+    """
+    k, p, d = means.shape
+    try:
+        chol = np.linalg.cholesky(covs)
+    except np.linalg.LinAlgError:
+        raise TPGMMError("EM gave a degenerate component (a covariance is not positive definite); raise reg_covar") \
+            from None
+    inv_chol = np.linalg.inv(chol)
+    prec = inv_chol.swapaxes(-1, -2) @ inv_chol                                   # (K, P, D, D)
+    lin = (prec @ means[..., None])[..., 0]                                        # (K, P, D)
+    logdet = 2.0 * np.log(np.diagonal(chol, axis1=2, axis2=3)).sum(axis=2)
+    const = (np.log(np.maximum(weights, 1e-300))
+             - 0.5 * ((lin * means).sum(axis=2) + logdet + d * _LOG_2PI).sum(axis=1))
+    a, b = np.triu_indices(d)
+    quad = np.where(a == b, -0.5, -1.0) * prec[:, :, a, b]                          # (K, P, d(d+1)/2)
+    return np.hstack([const[:, None], lin.reshape(k, -1), quad.reshape(k, -1)])
 
 
 class TaskParameterizedMixture:
@@ -595,30 +629,35 @@ class TPGMMEstimator:
         groups = dict(points=[[columns[i] for i in g] for g in kinds.points],
                       vectors=[[columns[i] for i in g] for g in kinds.vectors])
 
+        # EM runs on the frame views centred on their means (shifted back at the end): the log-densities are
+        # then one product of fixed per-row features with per-model coefficients, and stay precise.
+        centre = Y.mean(axis=0)                                                  # (P, D)
+        flat = (Y - centre).reshape(n, P * d)
+        features = _quadratic_features(flat, P)
+
         def m_step(r):
             nk = r.sum(axis=0) + 10 * np.finfo(float).eps
-            means = np.einsum("nk,npd->kpd", r, Y) / nk[:, None, None]
+            means = (r.T @ flat) / nk[:, None]                                 # (K, P·D)
             covs = np.empty((k, P, d, d))
-            for i in range(k):  # K is small; each step is vectorised over rows and frames
-                diff = Y - means[i]
-                covs[i] = np.einsum("n,npd,npe->pde", r[:, i], diff, diff) / nk[i]
+            for i in range(k):  # K is small; each product is batched over the frames
+                diff = (flat - means[i]).reshape(n, P, d).transpose(1, 0, 2)     # (P, N, D)
+                covs[i] = diff.swapaxes(1, 2) @ (diff * r[None, :, i:i + 1]) / nk[i]
             covs[:, :, np.arange(d), np.arange(d)] += self.reg_covar
-            try:
-                return TaskParameterizedMixture(nk / nk.sum(), means, covs, columns, names, **groups)
-            except TPGMMError as exc:
-                raise TPGMMError(f"EM gave a degenerate component ({exc}); raise reg_covar") from None
+            return nk / nk.sum(), means.reshape(k, P, d), covs
 
-        model = m_step(resp)
+        params = m_step(resp)
         history = []
         converged = False
         for _ in range(int(self.max_iter)):
-            lj = model._log_joint(Y)
+            lj = features @ _quadratic_coefficients(*params).T
             ll = logsumexp(lj, axis=1, keepdims=True)
             history.append(float(ll.mean()))
             if len(history) > 1 and abs(history[-1] - history[-2]) < self.tol:
                 converged = True
                 break
-            model = m_step(np.exp(lj - ll))
+            params = m_step(np.exp(lj - ll))
+        weights, means, covs = params
+        model = TaskParameterizedMixture(weights, means + centre, covs, columns, names, **groups)
         info = dict(info or {})
         info.update(reg_covar=float(self.reg_covar), tol=float(self.tol), n_iter=len(history),
                     converged=converged, frame_names=list(names))

@@ -1,0 +1,52 @@
+# A family of layouts around task 1 (issue 11): the goal within +-1 m of task 1's, the box's centre shifted by up to
+# 0.5 m in x and y and its length changed by up to 0.5 m. See task2_family.yaml for the format.
+name: task1_family
+family:
+  seed: 0
+  max_draws: 500
+  min_passage: 0.8        # m
+  same_route: true        # under the box, as task 1
+arena:
+  width: 6.0            # m
+  height: 6.0           # m
+  wall_thickness: 0.1   # m, walls stand outside [0, width] x [0, height]
+  wall_height: 0.5      # m
+obstacles:               # task 1: x in [3.0, 3.5], y in [1.0, 6.0]
+  - {center: [[2.75, 3.75], [3.0, 4.0]], size: [0.5, [4.5, 5.5]], yaw: 0.0, height: 0.5}
+goal: [[4.0, 6.0], [2.0, 4.0]]   # m, task 1's (5.0, 3.0) +- 1
+start_region: {xmin: 0.5, xmax: 2.5, ymin: 2.0, ymax: 4.0}
+robot:
+  radius: 0.177          # m, Kobuki base
+  height: 0.4            # m
+  mass: 6.0              # kg
+  wheel_radius: 0.035    # m
+  wheel_separation: 0.230 # m
+  v_max: 0.7             # m/s
+  omega_max: 3.141592653589793  # rad/s
+sensor:
+  fov: 0.994837673636768 # rad (57 degrees, Kinect v1)
+  range_min: 0.45        # m
+  range_max: 4.0         # m
+  n_rays: 64
+  full_circle: false     # true: 360-degree scan for studies
+  rate: 10.0             # Hz, sensor log rate
+  height: 0.3            # m above the ground
+simulation:
+  time_step: 0.01        # s, fixed physics step
+  command_rate: 20.0     # Hz
+  goal_tolerance: 0.15   # m
+  time_limit: 60.0       # s
+demonstration:
+  idle_before: [1.0, 3.0]   # s, uniform range of idle time before moving
+  idle_after: [1.0, 3.0]    # s, uniform range of idle time after arriving
+  odometry_noise: 0.0       # std of the Gaussian noise on odometry v [m/s] and omega [rad/s]
+  depth_noise: 0.0          # std of the Gaussian noise on depth ranges [m]
+  grid_resolution: 0.05     # m, occupancy grid cell
+  cost_decay: 0.15          # m, length scale of the costmap's exponential decay away from obstacles
+  cost_weight: 5.0          # costmap weight relative to distance
+moving_obstacle:
+  size: [0.4, 0.4]          # m, box footprint (x, y)
+  start: [4.2, 0.6]         # m, centre at t_start
+  velocity: [0.0, 0.25]     # m/s
+  t_start: 4.0              # s after the rollout starts
+  t_end: 16.0               # s; the box stops there
