@@ -278,9 +278,11 @@ def _filter(demo: Demonstration, method, label: str, *, window: float = 0.9, pol
     return demo.replace(values=values)
 
 
-def idle_window(demo, idle_speed: float = 0.02, idle_omega: float = 0.05, pad: float = 0.0,
+def idle_window(demo, idle_speed: float = 0.02, idle_omega: float = 0.05,
+                pad: float | tuple[float, float] = 0.0,
                 source: str | None = "controls", median: int = 5, index: int | None = None) -> tuple[float, float]:
-    """Time window [s] of the demo's motion: from the first to the last moving sample, widened by ``pad``.
+    """Time window [s] of the demo's motion: from the first to the last moving sample, widened by ``pad``
+    (seconds, or a pair (before, after): a skill that ends at rest keeps some of its rest).
 
     A sample is moving when its speed is at least ``idle_speed`` [m/s] or its turn rate is at least
     ``idle_omega`` [rad/s], so a robot that turns on the spot before driving off is not idle. With
@@ -302,11 +304,12 @@ def idle_window(demo, idle_speed: float = 0.02, idle_omega: float = 0.05, pad: f
                         _label(demo, index))
 
 
-def _idle_window(demo: Demonstration, idle_speed: float, idle_omega: float, pad: float, source, median: int,
+def _idle_window(demo: Demonstration, idle_speed: float, idle_omega: float, pad, source, median: int,
                  label: str) -> tuple[float, float]:
     from scipy.ndimage import median_filter
 
-    if idle_speed < 0 or idle_omega < 0 or pad < 0:
+    pad_before, pad_after = (pad, pad) if np.ndim(pad) == 0 else pad
+    if idle_speed < 0 or idle_omega < 0 or pad_before < 0 or pad_after < 0:
         raise PreprocessError(f"{label}: idle_speed, idle_omega and pad must be >= 0")
     t = demo.time
     if source is None:
@@ -336,8 +339,8 @@ def _idle_window(demo: Demonstration, idle_speed: float, idle_omega: float, pad:
                               f"rad/s throughout)")
     first = int(np.argmax(moving))
     last = len(t) - 1 - int(np.argmax(moving[::-1]))
-    first = int(np.searchsorted(t, t[first] - pad, side="left"))
-    last = int(np.searchsorted(t, t[last] + pad, side="right")) - 1
+    first = int(np.searchsorted(t, t[first] - pad_before, side="left"))
+    last = int(np.searchsorted(t, t[last] + pad_after, side="right")) - 1
     if last - first < 1:
         raise PreprocessError(f"{label}: moves for a single sample only; nothing to learn from")
     return float(t[first]), float(t[last])

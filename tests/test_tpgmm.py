@@ -176,7 +176,7 @@ def test_tp_gmr_against_brute_force_conditional():
 
 # --------------------------------------------------------------------------------------------- plain GMM
 def test_one_identity_frame_is_plain_gmm_and_gmr():
-    demos = preprocess_demos(make_demos(2, 6, seed=3), n_samples=60)
+    demos = preprocess_demos(make_demos(2, 6, seed=3), n_samples=60, filter="savgol")
     data = build_data_matrix(demos, ("t", "position", "velocity", "obstacle_distance"))
     plain = GMMEstimator(6, tol=0.0, max_iter=25).fit(data).mixture_
     identity = {"world": (np.zeros(2), np.eye(2))}

@@ -1,0 +1,460 @@
+"""One skill for new goals and obstacle layouts (issue 11): a task-parameterised GMM learned from a map family's
+demonstrations, run in closed loop on layouts never demonstrated, beside its baselines.
+
+Stages (each plain data in, plain data out; the CLI and notebook 09 call them):
+
+1. :func:`preprocess_layout_demos` -- the pipeline's filter, trim and resample, keeping :data:`REST` seconds of
+   each demonstration's rest at the goal: every demonstration ends at rest there, and with that rest in the data
+   the mixture has a component at the goal, tight in the goal's frame, whose velocity is zero;
+2. :func:`fit_layouts` -- the TP-GMM (:mod:`lfd.models.tpgmm`; frames and K chosen on held-out layouts, or given)
+   and, on the same processed data, the paper's world-frame GMM (the baseline);
+3. :func:`layout_mixture` / :func:`layout_policy` -- the product of the frames' Gaussians for a layout and the
+   policy that runs on it (the §4.4 law of :mod:`lfd.control`, unchanged);
+4. :func:`evaluate_layouts` -- layouts drawn with a seed, starts in each, and side by side in the same run: the
+   TP-GMM policy, the world-frame GMM policy, the same GMM retrained on demonstrations of that layout (an upper
+   bound: it needs new demonstrations) and the demonstrator itself; success, collisions, timeouts, clearance and
+   path length over the demonstrator's, per layout and overall.
+
+Which policy: the state-driven one on position (:class:`lfd.control.StateDrivenPolicy` with
+``inputs=("position",)``: GMR of velocity on where the robot is, the tube term pulling back into the demonstrated
+corridor and the goal's component attracting at the end). The time-driven one runs too (``policy="time"``), but on
+new layouts it cut corners into boxes and stopped short of the goal where GMR extrapolates the last component's
+velocity past the data (notebook 09 and the issue's note have the numbers). The obstacle distance is not in the
+model: it is a number whose meaning changes with the layout (the goal 0.5 m or 1.5 m from a box), which no frame
+can carry.
+"""
+from __future__ import annotations
+
+import json
+import math
+import os
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Iterable, Sequence
+
+import numpy as np
+
+from lfd.families import Family, layout_frames, load_family
+from lfd.io import Demo
+from lfd.maps import Map
+from lfd.models.gmm import GMMEstimator, Mixture
+from lfd.models.tpgmm import TaskParameterizedMixture, TPGMMError, TPGMMEstimator, demo_frames, select_tp_model
+
+__all__ = ["REST", "TP_VARIABLES", "POLICY_KINDS", "METHODS", "DEFAULT_CANDIDATES", "preprocess_layout_demos",
+           "LayoutFit", "fit_layouts", "layout_mixture", "layout_policy", "layout_distance", "evaluate_layouts",
+           "summarize_methods", "fit_layouts_command", "rollout_layouts_command"]
+
+#: Seconds of each demonstration's rest at the goal kept by preprocessing.
+REST = 2.0
+#: Columns of the TP-GMM: time (for the k-bins start and the time-driven policy), position and velocity.
+TP_VARIABLES = ("t", "position", "velocity")
+POLICY_KINDS = ("state", "time")
+#: What evaluate_layouts runs side by side.
+METHODS = ("tp", "world", "relearn", "demonstrator")
+#: Frames model selection chooses from by default. ``start`` is left out: with it every start needs its own
+#: product (no batch of robots shares a policy), and on task 2's family it lowered the closest approach to the
+#: boxes (0.013 m against 0.068 m over the same 100 rollouts).
+DEFAULT_CANDIDATES = ("world", "goal", "box*", "box*_lo", "box*_hi")
+
+
+# ---------------------------------------------------------------------------------------------------------------
+# 1. Preprocessing
+
+def preprocess_layout_demos(demos: Sequence[Demo], *, n_samples: int = 100, filter: str = "savgol",
+                            rest: float = REST) -> list[Demo]:
+    """Filter, trim and resample demonstrations recorded across layouts, keeping ``rest`` [s] of the idle end.
+
+    Each demo keeps its ``info["frames"]`` and ``info["layout"]``.
+    """
+    from lfd.preprocess import preprocess_demos
+
+    if not (isinstance(rest, (int, float)) and 0 <= rest <= 60):
+        raise ValueError(f"rest must be between 0 and 60 s, got {rest!r}")
+    return preprocess_demos(demos, n_samples=n_samples, filter=None if filter == "none" else filter,
+                            pad=(0.0, float(rest)))
+
+
+def _layout_of(demo: Demo, k: int) -> str:
+    layout = (demo.info or {}).get("layout")
+    if not isinstance(layout, dict) or "index" not in layout:
+        raise TPGMMError(f"demo {k} carries no layout (info['layout']); record it with a map family "
+                         f"(lfd demos --task FAMILY --layouts N)")
+    return f"{layout.get('family', '')}/{layout.get('seed', '')}/{layout['index']}"
+
+
+def _expand_candidates(patterns: Iterable[str], names: Sequence[str]) -> tuple[str, ...]:
+    """Frame names matching the patterns (``*`` stands for a box number), in the order of ``names``."""
+    import fnmatch
+
+    patterns = list(patterns)
+    out = [n for n in names if any(fnmatch.fnmatchcase(n, p) and (p != "box*" or n[3:].isdigit())
+                                   for p in patterns)]
+    return tuple(out)
+
+
+# ---------------------------------------------------------------------------------------------------------------
+# 2. Fitting
+
+@dataclass
+class LayoutFit:
+    """What :func:`fit_layouts` produced.
+
+    Attributes
+    ----------
+    model : TaskParameterizedMixture
+        ``info`` holds ``duration`` [s], ``preprocess``, ``training_layouts`` (the frames of every training
+        layout, for :func:`layout_distance`) and the selection.
+    world : Mixture
+        The world-frame GMM on the same processed data and K (the paper's model, the baseline).
+    processed : list of Demo
+    selection : TPSelection or None
+    """
+
+    model: TaskParameterizedMixture
+    world: Mixture
+    processed: list
+    data: object
+    frames: list
+    layouts: list
+    selection: object = None
+
+
+def fit_layouts(demos: Sequence[Demo], *, n_components: int | str = "auto", frames: Sequence[str] | str = "auto",
+                candidates: Sequence[str] = DEFAULT_CANDIDATES, k_values: Iterable[int] = range(4, 13),
+                n_folds: int = 5, n_samples: int = 100, filter: str = "savgol", rest: float = REST,
+                variables: Sequence[str] = TP_VARIABLES, reg_covar: float = 1e-6, seed: int = 0) -> LayoutFit:
+    """Preprocess a family's demonstrations, choose the frames and K on held-out layouts, fit the TP-GMM and the
+    world-frame GMM.
+
+    Parameters
+    ----------
+    demos : list of Demo
+        Raw demonstrations carrying ``info["frames"]`` and ``info["layout"]`` (:func:`lfd.families.record_family_demos`).
+    n_components : int or "auto"
+    frames : "auto" or sequence of str
+        Frame names; ``"auto"``: greedy selection among ``candidates`` (patterns, ``*`` for a box number).
+    """
+    from lfd.preprocess import build_data_matrix
+
+    demos = list(demos)
+    if len(demos) < 2:
+        raise TPGMMError(f"a task-parameterised model needs demonstrations of at least 2 layouts, got {len(demos)} "
+                         f"demo(s)")
+    layouts = [_layout_of(d, k) for k, d in enumerate(demos)]
+    processed = preprocess_layout_demos(demos, n_samples=n_samples, filter=filter, rest=rest)
+    data = build_data_matrix(processed, tuple(variables))
+    demo_layout_frames = [demo_frames(d) for d in processed]
+    available = tuple(demo_layout_frames[0])
+    selection = None
+    if frames == "auto" or n_components == "auto":
+        cands = _expand_candidates(candidates, available) if frames == "auto" else tuple(frames)
+        if not cands:
+            raise TPGMMError(f"no frame matches the candidates {list(candidates)} (frames: {', '.join(available)})")
+        k_list = sorted({int(k) for k in k_values}) if n_components == "auto" else [int(n_components)]
+        selection = select_tp_model(data, demo_layout_frames, layouts, k_values=k_list, candidates=cands,
+                                    required=() if frames == "auto" else tuple(frames),
+                                    max_frames=None if frames == "auto" else len(cands), n_folds=n_folds,
+                                    random_state=seed, reg_covar=reg_covar)
+        names = selection.frames
+        k = selection.n_components if n_components == "auto" else int(n_components)
+    else:
+        names, k = tuple(frames), int(n_components)
+    duration = float(processed[0].info["common_duration"])
+    training = []
+    for f, layout in zip(demo_layout_frames, layouts):
+        if not training or training[-1][0] != layout:
+            training.append((layout, {n: {"origin": f[n].origin.tolist()} for n in f if n != "start"}))
+    seeds = sorted({int(d.info["layout"].get("seed", 0)) for d in demos})
+    info = dict(duration=duration, variables=list(variables), n_demos=len(demos), n_layouts=len(set(layouts)),
+                layout_seeds=seeds,
+                preprocess=dict(n_samples=int(n_samples), filter=filter, rest=float(rest)),
+                training_layouts=[t[1] for t in training],
+                selection=selection.to_dict() if selection is not None else None)
+    model = TPGMMEstimator(k, reg_covar=reg_covar).fit(data, demo_layout_frames, frame_names=names,
+                                                       info=info).model_
+    world = GMMEstimator(k, reg_covar=reg_covar, random_state=seed).fit(
+        data, info=dict(duration=duration, variables=list(variables), n_demos=len(demos),
+                        preprocess=info["preprocess"], baseline="world-frame GMM of the family's demos")).mixture_
+    return LayoutFit(model, world, processed, data, demo_layout_frames, layouts, selection)
+
+
+# ---------------------------------------------------------------------------------------------------------------
+# 3. A layout's mixture and policy
+
+def layout_mixture(model, map: Map, start=None) -> Mixture:
+    """The mixture that runs on ``map``: a TP-GMM's product of the frames' Gaussians for that layout (and that
+    start, if the model uses the start frame), or a plain mixture as it is."""
+    if isinstance(model, TaskParameterizedMixture):
+        if "start" in model.frame_names and start is None:
+            raise TPGMMError("the model uses the start frame: give the start")
+        return model.mixture_for(layout_frames(map, start if "start" in model.frame_names else None))
+    return model
+
+
+def layout_policy(kind: str, mixture: Mixture, map: Map, **options):
+    """The state-driven policy on position (``"state"``) or the time-driven one on position and velocity
+    (``"time"``) of a layout's mixture."""
+    from lfd.rollout import make_policy
+
+    if kind == "state":
+        options.setdefault("inputs", ("position",))
+    elif kind == "time":
+        options.setdefault("variables", ("position", "velocity"))
+    else:
+        raise ValueError(f"unknown policy {kind!r}; choose from {', '.join(POLICY_KINDS)}")
+    return make_policy(kind, mixture, map, **options)
+
+
+def layout_distance(map: Map, training_layouts: Sequence[dict]) -> float:
+    """How far a layout lies from the training ones [m]: the RMS distance between the origins of their common
+    frames (goal, boxes' centres and ends), to the nearest training layout."""
+    frames = layout_frames(map)
+    best = math.inf
+    for other in training_layouts:
+        names = [n for n in frames if n in other and n != "world"]
+        if not names:
+            continue
+        d = np.array([np.subtract(frames[n]["origin"], other[n]["origin"]) for n in names])
+        best = min(best, float(np.sqrt(np.mean(np.sum(d ** 2, axis=1)))))
+    return best
+
+
+# ---------------------------------------------------------------------------------------------------------------
+# 4. Closed loop on drawn layouts
+
+def _demonstrator_runs(map: Map, starts: np.ndarray, condition: str, seed: int) -> list[dict]:
+    """The demonstrator (costmap planner + path follower) from each start: outcome, clearance, path length."""
+    from lfd.demonstrate import Costmap, DemonstrationError, record_demonstration
+    from lfd.rollout import _condition_settings
+    from lfd.sim import World
+
+    settings = _condition_settings(condition)
+    costmap = Costmap(map)
+    out = []
+    with World(map, seed=seed, odometry_noise=settings["odometry_noise"], depth_noise=settings["depth_noise"],
+               moving_obstacle=settings["moving_obstacle"]) as world:
+        for start in starts:
+            try:
+                demo = record_demonstration(world, start, costmap=costmap, noise_seed=seed)
+            except DemonstrationError as exc:
+                text = str(exc)
+                outcome = "contact" if "touched" in text or "clearance" in text else "timeout"
+                out.append(dict(outcome=outcome, min_clearance=0.0 if outcome == "contact" else math.nan,
+                                path_length=math.nan))
+            else:
+                out.append(dict(outcome="goal", min_clearance=demo.info["min_clearance"],
+                                path_length=demo.info["path_length"]))
+    return out
+
+
+def _relearned(map: Map, n_demos: int, seed: int, k: int, preprocess: dict, variables) -> Mixture:
+    """The world-frame GMM retrained on ``n_demos`` new demonstrations of this very layout."""
+    from lfd.demonstrate import Costmap, record_demonstrations
+    from lfd.preprocess import build_data_matrix
+
+    demos = record_demonstrations(map, n_demos, seed, costmap=Costmap(map))
+    processed = preprocess_layout_demos(demos, **preprocess)
+    data = build_data_matrix(processed, tuple(variables))
+    return GMMEstimator(k, random_state=seed).fit(
+        data, info=dict(duration=float(processed[0].info["common_duration"]), map_names=[map.name])).mixture_
+
+
+def _row(method: str, runs: list[dict], reference: list[dict]) -> dict:
+    ok = [r for r in runs if r["outcome"] == "goal"]
+    ratios = [r["path_length"] / ref["path_length"] for r, ref in zip(runs, reference)
+              if r["outcome"] == "goal" and ref["outcome"] == "goal" and ref["path_length"] > 0]
+    clearance = [r["min_clearance"] for r in runs if np.isfinite(r["min_clearance"])]
+    return dict(method=method, n=len(runs), success=len(ok), collisions=sum(r["outcome"] == "contact" for r in runs),
+                timeouts=sum(r["outcome"] == "timeout" for r in runs),
+                min_clearance=float(min(clearance)) if clearance else math.nan,
+                path_ratio=float(np.mean(ratios)) if ratios else math.nan)
+
+
+def evaluate_layouts(family: Family, model: TaskParameterizedMixture, *, world: Mixture | None = None,
+                     n_layouts: int = 100, n_starts: int = 5, seed: int = 1, policy: str = "state",
+                     conditions: Sequence[str] = ("static",), methods: Sequence[str] = METHODS,
+                     n_relearn: int = 2, policy_options: dict | None = None, time_limit: float | None = None,
+                     progress=None) -> dict:
+    """Closed loop of the TP-GMM policy and its baselines on ``n_layouts`` layouts drawn with ``seed``.
+
+    Every method runs from the same starts (``n_starts`` per layout, in the layout's start region, from the
+    stream ``(seed, layout)``), under every condition (``static``, ``moving``: the family's moving box, ...).
+    Rollout i of a layout draws its sensor noise from ``(seed, i)``, whatever the method.
+
+    Parameters
+    ----------
+    model : TaskParameterizedMixture
+    world : Mixture, optional
+        The world-frame baseline (needed for method ``"world"``).
+    methods : sequence of {"tp", "world", "relearn", "demonstrator"}
+        ``relearn`` records ``n_relearn`` demonstrations in each layout (seed ``(seed, layout, 7)``) and fits the
+        world-frame GMM with the TP model's K on them.
+    progress : callable, optional
+        Called with (layout index, rows of that layout) after each layout.
+
+    Returns
+    -------
+    dict
+        ``layouts``: one entry per layout (index, goal, distance to the training layouts, draws it took, and
+        ``rows``: per condition and method, n, success, collisions, timeouts, min_clearance [m], path_ratio);
+        ``summary``: per condition and method, :func:`summarize_methods`; ``draw_report``; the settings.
+    """
+    from lfd.rollout import _condition_settings, evaluate, sample_starts
+
+    bad = [m for m in methods if m not in METHODS]
+    if bad:
+        raise ValueError(f"unknown method {bad[0]!r}; choose from {', '.join(METHODS)}")
+    if "world" in methods and world is None:
+        raise ValueError("method 'world' needs the world-frame baseline model")
+    for c in conditions:
+        _condition_settings(c)
+    layouts, report = family.draw(n_layouts, seed)
+    pre = dict(model.info.get("preprocess") or {})
+    variables = tuple(model.info.get("variables") or TP_VARIABLES)
+    training = model.info.get("training_layouts") or []
+    options = dict(policy_options or {})
+    out = []
+    for layout in layouts:
+        m = layout.map
+        stream = np.random.SeedSequence([int(seed), layout.index])
+        starts = sample_starts(m, n_starts, "demo", seed=int(stream.generate_state(1)[0]))
+        mixtures = {}
+        if "tp" in methods:
+            mixtures["tp"] = [layout_mixture(model, m, s) for s in starts] if "start" in model.frame_names \
+                else layout_mixture(model, m)
+        if "world" in methods:
+            mixtures["world"] = world
+        if "relearn" in methods:
+            relearn_seed = int(np.random.SeedSequence([int(seed), layout.index, 7]).generate_state(1)[0])
+            mixtures["relearn"] = _relearned(m, n_relearn, relearn_seed, model.n_components, pre, variables)
+        rows = {}
+        for condition in conditions:
+            noise_seed = int(stream.generate_state(2)[1])
+            reference = _demonstrator_runs(m, starts, condition, noise_seed)
+            results = {}
+            if "demonstrator" in methods:
+                results["demonstrator"] = reference
+            for method, mix in mixtures.items():
+                per_start = mix if isinstance(mix, list) else [mix] * len(starts)
+                runs = []
+                if isinstance(mix, list):
+                    for mixture, start in zip(per_start, starts):
+                        _, r = evaluate(m, layout_policy(policy, mixture, m, **options), start[None], seed=noise_seed,
+                                        condition=condition, reference=False, time_limit=time_limit)
+                        runs.extend(r)
+                else:
+                    _, runs = evaluate(m, layout_policy(policy, mix, m, **options), starts, seed=noise_seed,
+                                       condition=condition, reference=False, time_limit=time_limit)
+                results[method] = [dict(outcome=r.outcome, min_clearance=r.min_clearance,
+                                        path_length=r.path_length, start=r.start.tolist()) for r in runs]
+            rows[condition] = {method: _row(method, runs, reference) for method, runs in results.items()}
+            rows[condition]["_runs"] = results
+        entry = dict(index=layout.index, goal=[float(g) for g in m.goal], attempts=layout.attempts,
+                     distance=layout_distance(m, training) if training else math.nan,
+                     starts=starts.tolist(), rows={c: {k: v for k, v in r.items() if k != "_runs"}
+                                                   for c, r in rows.items()},
+                     runs={c: r["_runs"] for c, r in rows.items()})
+        out.append(entry)
+        if progress is not None:
+            progress(layout.index, entry)
+    summary = {c: summarize_methods(out, c, [m for m in METHODS if m in methods]) for c in conditions}
+    return dict(family=family.name, seed=int(seed), n_layouts=len(layouts), n_starts=int(n_starts), policy=policy,
+                conditions=list(conditions), methods=[m for m in METHODS if m in methods], draw_report=report,
+                summary=summary, layouts=out)
+
+
+def summarize_methods(layouts: list[dict], condition: str, methods: Sequence[str]) -> dict:
+    """Per method over all layouts: rollouts, success rate, collisions, timeouts, the smallest and the median
+    per-layout clearance [m], the mean path ratio to the demonstrator, and the layouts with every start a success."""
+    out = {}
+    for method in methods:
+        rows = [l["rows"][condition][method] for l in layouts if method in l["rows"][condition]]
+        if not rows:
+            continue
+        n = sum(r["n"] for r in rows)
+        clearance = [r["min_clearance"] for r in rows if np.isfinite(r["min_clearance"])]
+        ratios = [r["path_ratio"] for r in rows if np.isfinite(r["path_ratio"])]
+        out[method] = dict(n=n, success_rate=sum(r["success"] for r in rows) / n if n else math.nan,
+                           collisions=sum(r["collisions"] for r in rows), timeouts=sum(r["timeouts"] for r in rows),
+                           min_clearance=float(min(clearance)) if clearance else math.nan,
+                           median_layout_clearance=float(np.median(clearance)) if clearance else math.nan,
+                           path_ratio=float(np.mean(ratios)) if ratios else math.nan,
+                           layouts_all_success=sum(r["success"] == r["n"] for r in rows), n_layouts=len(rows))
+    return out
+
+
+# ---------------------------------------------------------------------------------------------------------------
+# Commands
+
+def fit_layouts_command(demos_path: str | os.PathLike, out_path: str | os.PathLike, *,
+                        n_components: int | str = "auto", frames: Sequence[str] | str = "auto",
+                        k_values: Iterable[int] = range(4, 13), n_folds: int = 5, n_samples: int = 100,
+                        seed: int = 0) -> dict:
+    """``lfd fit --layouts``: the TP-GMM of a family's demos into ``out_path`` and the world-frame baseline beside
+    it (``<stem>.world.npz``, named in the TP model's ``info["baseline"]``)."""
+    from lfd.io import load_demos
+
+    demos, _ = load_demos(demos_path)
+    fit = fit_layouts(demos, n_components=n_components, frames=frames, k_values=k_values, n_folds=n_folds,
+                      n_samples=n_samples, seed=seed)
+    out = Path(out_path)
+    baseline = out.with_name(f"{out.stem}.world.npz")
+    fit.world.save(baseline)
+    fit.model.info["baseline"] = baseline.name
+    fit.model.save(out)
+    sel = fit.selection
+    return {"out": str(out), "baseline": str(baseline), "frames": list(fit.model.frame_names),
+            "n_components": fit.model.n_components, "n_demos": len(demos), "n_layouts": len(set(fit.layouts)),
+            "duration": fit.model.info["duration"],
+            "selection": None if sel is None else {
+                "frame_steps": [{"frames": s["frames"], "rmse": round(s["rmse"], 4)} for s in sel.frame_steps],
+                "k_values": sel.k_values, "k_rmse": [round(r, 4) for r in sel.k_rmse]}}
+
+
+def rollout_layouts_command(task: str, model_path: str | os.PathLike, *, n_layouts: int = 100, n_starts: int = 5,
+                            seed: int = 1, policy: str = "state", conditions: Sequence[str] = ("static",),
+                            methods: Sequence[str] = METHODS, baseline_path: str | os.PathLike | None = None,
+                            out_path: str | os.PathLike | None = None) -> dict:
+    """``lfd rollout --task FAMILY --layouts N``: :func:`evaluate_layouts`; prints the summary, writes every
+    layout's rows (and runs) to ``out_path`` (JSON) when given.
+
+    The seed of the drawn layouts must differ from the training layouts' seed: the same seed draws the same
+    layouts (refused, with a message).
+    """
+    from lfd.io import atomic_write_text
+
+    family = load_family(task)
+    model = TaskParameterizedMixture.load(model_path)
+    trained = {str(t) for t in model.info.get("layout_seeds", [])}
+    if str(seed) in trained:
+        raise ValueError(f"--seed {seed} drew the training layouts; pick another seed for layouts never "
+                         f"demonstrated")
+    world = None
+    if "world" in methods:
+        path = Path(baseline_path) if baseline_path else Path(model_path).with_name(
+            model.info.get("baseline") or f"{Path(model_path).stem}.world.npz")
+        world = Mixture.load(path)
+    result = evaluate_layouts(family, model, world=world, n_layouts=n_layouts, n_starts=n_starts, seed=seed,
+                              policy=policy, conditions=conditions, methods=methods)
+    if out_path is not None:
+        atomic_write_text(out_path, json.dumps(_json_ready(result), indent=1))
+    summary = {k: v for k, v in result.items() if k != "layouts"}
+    summary["per_layout"] = [{"index": l["index"], "distance": round(l["distance"], 3),
+                              **{f"{c}/{m}": f"{r['success']}/{r['n']}" for c, rows in l["rows"].items()
+                                 for m, r in rows.items()}} for l in result["layouts"]]
+    if out_path is not None:
+        summary["out"] = str(out_path)
+    return _json_ready(summary)
+
+
+def _json_ready(value):
+    """NaN and infinities as None (strict JSON), numpy scalars as Python numbers."""
+    if isinstance(value, dict):
+        return {str(k): _json_ready(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [_json_ready(v) for v in value]
+    if isinstance(value, (float, np.floating)):
+        return float(value) if math.isfinite(value) else None
+    if isinstance(value, np.integer):
+        return int(value)
+    return value
