@@ -98,6 +98,14 @@ def _check_options(**values) -> None:
 def cmd_demos(args) -> int:
     from lfd.pipeline import demos_command
 
+    if args.layouts is not None:
+        from lfd.families import family_demos_command
+
+        _check_options(n_demos=args.n, seed=args.seed, odometry_noise=args.odometry_noise)
+        summary = family_demos_command(args.task, args.layouts, args.n, args.seed, args.out,
+                                       odometry_noise=args.odometry_noise)
+        print(json.dumps(summary, indent=2))
+        return 0
     _check_options(task=args.task, n_demos=args.n, n_heldout=args.heldout, seed=args.seed,
                    odometry_noise=args.odometry_noise)
     summary = demos_command(args.task, args.out, n_demos=args.n, seed=args.seed, n_heldout=args.heldout,
@@ -109,6 +117,17 @@ def cmd_demos(args) -> int:
 def cmd_fit(args) -> int:
     from lfd.pipeline import fit_command
 
+    if args.layouts:
+        from lfd.transfer import fit_layouts_command
+
+        _check_options(n_components=args.components, k_min=args.k_min, k_max=args.k_max, n_samples=args.samples,
+                       seed=args.seed)
+        frames = "auto" if args.frames == ["auto"] else args.frames
+        summary = fit_layouts_command(args.demos, args.out, n_components=args.components, frames=frames,
+                                      k_values=range(args.k_min, args.k_max + 1), n_folds=args.folds,
+                                      n_samples=args.samples, seed=args.seed)
+        print(json.dumps(summary, indent=2))
+        return 0
     _check_options(n_components=args.components, method=args.method, k_min=args.k_min, k_max=args.k_max,
                    n_folds=args.folds, n_samples=args.samples, filter=args.filter, seed=args.seed,
                    variables=args.variables)
@@ -122,6 +141,16 @@ def cmd_fit(args) -> int:
 def cmd_rollout(args) -> int:
     from lfd.pipeline import ParameterError, rollout_command
 
+    if args.layouts is not None:
+        from lfd.transfer import rollout_layouts_command
+
+        _check_options(n_starts=args.starts, seed=args.seed)
+        summary = rollout_layouts_command(args.task, args.model, n_layouts=args.layouts, n_starts=args.starts,
+                                          seed=args.seed, policy=args.layout_policy,
+                                          conditions=args.conditions, methods=args.methods,
+                                          baseline_path=args.baseline, out_path=args.out)
+        print(json.dumps(summary, indent=2))
+        return 0
     _check_options(task=args.task, n_starts=args.starts, seed=args.seed)
     if args.obstacles != "sensed" and args.policy != "stable":
         raise ParameterError(f"--obstacles {args.obstacles} is an option of --policy stable only")
@@ -224,6 +253,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", required=True, help="output folder")
     p.add_argument("--odometry-noise", type=_value("odometry_noise"), default=DEFAULTS["odometry_noise"],
                    help=_help("odometry_noise"))
+    p.add_argument("--layouts", type=_positive_int, default=None,
+                   help="--task is a map family: draw this many layouts (with --seed) and record --n demos in each")
     p.set_defaults(func=cmd_demos)
 
     p = sub.add_parser("fit", parents=[debug], help="fit a GMM to recorded demonstrations",
@@ -242,6 +273,12 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--variables", nargs="+", choices=PARAMS["variables"].choices, default=DEFAULTS["variables"],
                    help=_help("variables"))
     p.add_argument("--seed", type=_value("seed"), default=DEFAULTS["seed"], help=_help("seed"))
+    p.add_argument("--layouts", action="store_true",
+                   help="the demos were recorded across a family's layouts: fit the task-parameterised GMM and the "
+                        "world-frame GMM beside it (<out stem>.world.npz)")
+    p.add_argument("--frames", nargs="+", default=["auto"],
+                   help="with --layouts: frame names (world, goal, start, box0, box0_lo, ...) or 'auto' (default: "
+                        "chosen on held-out layouts)")
     p.set_defaults(func=cmd_fit)
 
     p = sub.add_parser("update", parents=[debug], help="add demonstrations to a model without the old ones",
@@ -270,7 +307,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--starts", type=_value("n_starts"), default=DEFAULTS["n_starts"],
                    help=_help("n_starts", "starts per start region"))
     p.add_argument("--seed", type=_value("seed"), default=DEFAULTS["seed"], help=_help("seed"))
-    p.add_argument("--policy", choices=(*POLICIES, "both"), default=DEFAULTS["policy"], help=_help("policy"))
+    p.add_argument("--policy", choices=(*POLICIES, "both"), default=DEFAULTS["policy"],
+                   help=_help("policy") + " (not with --layouts: see --layout-policy)")
     p.add_argument("--conditions", nargs="+", default=["static"], choices=CONDITIONS,
                    help="environment conditions to run (default static)")
     p.add_argument("--regions", nargs="+", default=list(REGIONS), choices=REGIONS,
@@ -281,6 +319,19 @@ def build_parser() -> argparse.ArgumentParser:
                         "boxes (for studies); with the moving box it always knows that box from the map")
     p.add_argument("--allow-other-map", action="store_true",
                    help="run a model fitted on another map's demonstrations (refused otherwise)")
+    p.add_argument("--layouts", type=_positive_int, default=None,
+                   help="--task is a map family and --model a TP-GMM ('lfd fit --layouts'): draw this many layouts "
+                        "with --seed (not the training one) and run --starts starts in each, with the baselines")
+    p.add_argument("--layout-policy", choices=("state", "time"), default="state",
+                   help="with --layouts: the policy every method's mixture runs (default state: GMR of velocity on "
+                        "position)")
+    p.add_argument("--methods", nargs="+", default=["tp", "world", "relearn", "demonstrator"],
+                   choices=("tp", "world", "relearn", "demonstrator"),
+                   help="with --layouts: the TP-GMM, the world-frame GMM, the GMM retrained on each layout's own "
+                        "demos, the demonstrator (default all)")
+    p.add_argument("--baseline", default=None,
+                   help="with --layouts: the world-frame model (default the one 'lfd fit --layouts' wrote)")
+    p.add_argument("--out", default=None, help="with --layouts: write every layout's rows and runs to this JSON")
     p.set_defaults(func=cmd_rollout)
 
     p = sub.add_parser("sweep", parents=[debug], help="execute the notebooks over a parameter grid with papermill",

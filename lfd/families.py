@@ -33,8 +33,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
-import yaml
 
+from lfd.io import LfdFileError, load_yaml
 from lfd.maps import Box, Map, MapError, _resolve, map_from_dict
 
 __all__ = ["FamilyError", "Range", "Family", "Layout", "is_family", "load_family", "layout_frames",
@@ -259,12 +259,9 @@ class Family:
 
 def _read_yaml(path: Path) -> dict:
     try:
-        with open(path) as fh:
-            data = yaml.safe_load(fh)
-    except yaml.YAMLError as exc:
-        raise FamilyError(f"{path}: not valid YAML ({str(exc).splitlines()[0]})") from None
-    except OSError as exc:
-        raise FamilyError(f"{path}: cannot be read ({exc.strerror})") from None
+        data = load_yaml(path)
+    except LfdFileError as exc:
+        raise FamilyError(str(exc)) from None
     if not isinstance(data, dict):
         raise FamilyError(f"{path}: must hold a mapping of fields, got {type(data).__name__}")
     return data
@@ -345,7 +342,8 @@ def route_signature(map: Map, path: np.ndarray) -> tuple:
         long_axis = 0 if box.half_extents[0] >= box.half_extents[1] else 1
         a, b = local[:, long_axis], local[:, 1 - long_axis]
         stack: list[tuple[int, int]] = []
-        for k in np.flatnonzero(np.sign(b[:-1]) * np.sign(b[1:]) < 0):
+        side = b >= 0
+        for k in np.flatnonzero(side[:-1] != side[1:]):
             f = b[k] / (b[k] - b[k + 1])
             crossing = (int(np.sign(a[k] + f * (a[k + 1] - a[k]))), int(np.sign(b[k + 1] - b[k])))
             if stack and stack[-1] == (crossing[0], -crossing[1]):
@@ -470,11 +468,11 @@ def family_demos_command(task: str, n_layouts: int, n: int, seed: int | None, ou
     dict
         JSON-ready: family, seed, layouts drawn (with redraws and their reasons), demos per layout, files.
     """
-    from lfd.io import COMMAND_FIELDS, SAMPLE_FIELDS, save_demos
+    from lfd.io import COMMAND_FIELDS, SAMPLE_FIELDS, prepare_output, save_demos
 
+    out = prepare_output(out_dir, folder=True)
     family = load_family(task)
     demos, layouts, report = record_family_demos(family, n_layouts, n, seed, odometry_noise=odometry_noise)
-    out = Path(out_dir)
     meta = {"task": family.name, "family_source": family.source, "n": int(n), "n_layouts": int(n_layouts),
             "seed": report["seed"], "draw_report": report, "sample_fields": list(SAMPLE_FIELDS),
             "command_fields": list(COMMAND_FIELDS)}

@@ -392,8 +392,9 @@ def fit_layouts_command(demos_path: str | os.PathLike, out_path: str | os.PathLi
                         seed: int = 0) -> dict:
     """``lfd fit --layouts``: the TP-GMM of a family's demos into ``out_path`` and the world-frame baseline beside
     it (``<stem>.world.npz``, named in the TP model's ``info["baseline"]``)."""
-    from lfd.io import load_demos
+    from lfd.io import load_demos, prepare_output
 
+    prepare_output(out_path)
     demos, _ = load_demos(demos_path)
     fit = fit_layouts(demos, n_components=n_components, frames=frames, k_values=k_values, n_folds=n_folds,
                       n_samples=n_samples, seed=seed)
@@ -421,8 +422,10 @@ def rollout_layouts_command(task: str, model_path: str | os.PathLike, *, n_layou
     The seed of the drawn layouts must differ from the training layouts' seed: the same seed draws the same
     layouts (refused, with a message).
     """
-    from lfd.io import atomic_write_text
+    from lfd.io import atomic_write_text, prepare_output
 
+    if out_path is not None:
+        prepare_output(out_path)
     family = load_family(task)
     model = TaskParameterizedMixture.load(model_path)
     trained = {str(t) for t in model.info.get("layout_seeds", [])}
