@@ -101,7 +101,7 @@ def cmd_demos(args) -> int:
     if args.layouts is not None:
         from lfd.families import family_demos_command
 
-        _check_options(n_demos=args.n, seed=args.seed, odometry_noise=args.odometry_noise)
+        _check_options(seed=args.seed, odometry_noise=args.odometry_noise)
         summary = family_demos_command(args.task, args.layouts, args.n, args.seed, args.out,
                                        odometry_noise=args.odometry_noise)
         print(json.dumps(summary, indent=2))
@@ -247,7 +247,9 @@ def build_parser() -> argparse.ArgumentParser:
                        description="Record obstacle-avoiding demonstrations with the costmap planner and local "
                                    "controller in pybullet; writes demos.npz, heldout.npz and demos.png to --out.")
     p.add_argument("--task", required=True, help="map name in params/ (task1, task2, ...) or a map YAML file")
-    p.add_argument("--n", type=_value("n_demos"), default=DEFAULTS["n_demos"], help=_help("n_demos"))
+    # a positive number here; the pipeline's declaration (at least 2) is checked by cmd_demos for a single map,
+    # where model selection holds demos out (a family's layouts can have one demo each)
+    p.add_argument("--n", type=_positive_int, default=DEFAULTS["n_demos"], help=_help("n_demos"))
     p.add_argument("--heldout", type=_value("n_heldout"), default=DEFAULTS["n_heldout"], help=_help("n_heldout"))
     p.add_argument("--seed", type=_value("seed"), default=DEFAULTS["seed"], help=_help("seed"))
     p.add_argument("--out", required=True, help="output folder")
@@ -420,9 +422,10 @@ def build_parser() -> argparse.ArgumentParser:
                                    "CLF-DM fit time and rollout steps/s against gmr and the DMP on LASA shapes; "
                                    "incremental: one model update against a batch refit; "
                                    "rollout: closed-loop rollouts per second, batched against one at a time; "
-                                   "selection: choosing K against the from-scratch reference.")
+                                   "selection: choosing K against the from-scratch reference; tpgmm: a TP-GMM's "
+                                   "product for a new layout and a policy step on it against plain GMR.")
     p.add_argument("what", choices=("sim", "learn", "control", "import", "stable", "incremental", "rollout",
-                                    "selection"))
+                                    "selection", "tpgmm"))
     p.add_argument("--quick", action="store_true", help="fewer repetitions")
     p.set_defaults(func=cmd_bench)
     return parser

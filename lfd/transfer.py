@@ -39,10 +39,11 @@ from lfd.io import Demo
 from lfd.maps import Map
 from lfd.models.gmm import GMMEstimator, Mixture
 from lfd.models.tpgmm import TaskParameterizedMixture, TPGMMError, TPGMMEstimator, demo_frames, select_tp_model
+from lfd.notebook import _jsonable as _json_ready
 
 __all__ = ["REST", "TP_VARIABLES", "POLICY_KINDS", "METHODS", "DEFAULT_CANDIDATES", "preprocess_layout_demos",
            "LayoutFit", "fit_layouts", "layout_mixture", "layout_policy", "layout_distance", "evaluate_layouts",
-           "summarize_methods", "fit_layouts_command", "rollout_layouts_command"]
+           "summarize_methods", "learning_curve", "fit_layouts_command", "rollout_layouts_command"]
 
 #: Seconds of each demonstration's rest at the goal kept by preprocessing.
 REST = 2.0
@@ -274,7 +275,7 @@ def evaluate_layouts(family: Family, model: TaskParameterizedMixture, *, world: 
                      n_layouts: int = 100, n_starts: int = 5, seed: int = 1, policy: str = "state",
                      conditions: Sequence[str] = ("static",), methods: Sequence[str] = METHODS,
                      n_relearn: int = 2, policy_options: dict | None = None, time_limit: float | None = None,
-                     progress=None) -> dict:
+                     keep_paths: bool = False, progress=None) -> dict:
     """Closed loop of the TP-GMM policy and its baselines on ``n_layouts`` layouts drawn with ``seed``.
 
     Every method runs from the same starts (``n_starts`` per layout, in the layout's start region, from the
@@ -289,6 +290,8 @@ def evaluate_layouts(family: Family, model: TaskParameterizedMixture, *, world: 
     methods : sequence of {"tp", "world", "relearn", "demonstrator"}
         ``relearn`` records ``n_relearn`` demonstrations in each layout (seed ``(seed, layout, 7)``) and fits the
         world-frame GMM with the TP model's K on them.
+    keep_paths : bool
+        Keep every run's path (x, y every 0.5 s) in its run entry, ``path``.
     progress : callable, optional
         Called with (layout index, rows of that layout) after each layout.
 
@@ -346,7 +349,9 @@ def evaluate_layouts(family: Family, model: TaskParameterizedMixture, *, world: 
                     _, runs = evaluate(m, layout_policy(policy, mix, m, **options), starts, seed=noise_seed,
                                        condition=condition, reference=False, time_limit=time_limit)
                 results[method] = [dict(outcome=r.outcome, min_clearance=r.min_clearance,
-                                        path_length=r.path_length, start=r.start.tolist()) for r in runs]
+                                        path_length=r.path_length, start=r.start.tolist(),
+                                        **({"path": r.trace[::10, 1:3].round(3).tolist()} if keep_paths else {}))
+                                   for r in runs]
             rows[condition] = {method: _row(method, runs, reference) for method, runs in results.items()}
             rows[condition]["_runs"] = results
         entry = dict(index=layout.index, goal=[float(g) for g in m.goal], attempts=layout.attempts,
@@ -381,6 +386,38 @@ def summarize_methods(layouts: list[dict], condition: str, methods: Sequence[str
                            path_ratio=float(np.mean(ratios)) if ratios else math.nan,
                            layouts_all_success=sum(r["success"] == r["n"] for r in rows), n_layouts=len(rows))
     return out
+
+
+def learning_curve(demos: Sequence[Demo], family: Family, layout_counts: Sequence[int], *, n_layouts: int = 20,
+                   n_starts: int = 2, seed: int = 1, n_components: int | str = "auto",
+                   frames: Sequence[str] | str = "auto", policy: str = "state", **fit_options) -> list[dict]:
+    """Closed-loop success of TP-GMMs trained on the demos of the first L training layouts, for every L of
+    ``layout_counts``, all on the same ``n_layouts`` new layouts (drawn with ``seed``) and starts.
+
+    Returns
+    -------
+    list of dict
+        Per L: ``n_train_layouts``, ``n_demos``, ``frames``, ``n_components`` and the TP policy's summary
+        (``success_rate``, ``collisions``, ``timeouts``, ``min_clearance``, ...).
+    """
+    demos = list(demos)
+    order = []
+    for k, d in enumerate(demos):
+        label = _layout_of(d, k)
+        if label not in order:
+            order.append(label)
+    rows = []
+    for count in layout_counts:
+        if not 2 <= count <= len(order):
+            raise ValueError(f"layout count {count} outside 2..{len(order)} (the demos cover {len(order)} layouts)")
+        keep = set(order[:count])
+        subset = [d for k, d in enumerate(demos) if _layout_of(d, k) in keep]
+        fit = fit_layouts(subset, n_components=n_components, frames=frames, **fit_options)
+        result = evaluate_layouts(family, fit.model, n_layouts=n_layouts, n_starts=n_starts, seed=seed,
+                                  policy=policy, methods=("tp",))
+        rows.append(dict(n_train_layouts=int(count), n_demos=len(subset), frames=list(fit.model.frame_names),
+                         n_components=fit.model.n_components, **result["summary"]["static"]["tp"]))
+    return rows
 
 
 # ---------------------------------------------------------------------------------------------------------------
@@ -449,15 +486,3 @@ def rollout_layouts_command(task: str, model_path: str | os.PathLike, *, n_layou
         summary["out"] = str(out_path)
     return _json_ready(summary)
 
-
-def _json_ready(value):
-    """NaN and infinities as None (strict JSON), numpy scalars as Python numbers."""
-    if isinstance(value, dict):
-        return {str(k): _json_ready(v) for k, v in value.items()}
-    if isinstance(value, (list, tuple)):
-        return [_json_ready(v) for v in value]
-    if isinstance(value, (float, np.floating)):
-        return float(value) if math.isfinite(value) else None
-    if isinstance(value, np.integer):
-        return int(value)
-    return value

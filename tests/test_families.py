@@ -19,8 +19,8 @@ TINY = {
     "obstacles": [{"center": [[1.4, 1.6], [1.9, 2.1]], "size": [0.3, [1.9, 2.1]], "yaw": [-0.1, 0.1]}],
     "goal": [[2.4, 2.6], [1.3, 1.7]],
     "start_region": {"xmin": 0.3, "xmax": 0.7, "ymin": 1.3, "ymax": 1.7},
-    "simulation": {"time_limit": 30.0},
-    "demonstration": {"idle_before": [0.2, 0.3], "idle_after": [0.5, 0.6], "grid_resolution": 0.1},
+    "simulation": {"time_limit": 15.0},
+    "demonstration": {"idle_before": [0.2, 0.3], "idle_after": [2.0, 2.2], "grid_resolution": 0.1},
 }
 
 

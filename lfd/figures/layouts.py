@@ -11,7 +11,11 @@ from matplotlib.figure import Figure
 from lfd.figures.demos import draw_demos, draw_map
 from lfd.figures.ellipses import ellipse
 
-__all__ = ["layouts_figure", "draw_frames", "frame_gaussians_figure", "retrievals_figure"]
+__all__ = ["layouts_figure", "draw_frames", "frame_gaussians_figure", "retrievals_figure", "closed_loop_figure",
+           "learning_curve_figure", "distance_figure", "selection_figure"]
+
+#: Colours of the methods compared on new layouts.
+METHOD_COLORS = {"tp": "tab:orange", "world": "tab:blue", "relearn": "tab:green", "demonstrator": "k"}
 
 
 def _grid(n: int, cols: int, size: float = 3.0) -> tuple[Figure, list]:
@@ -101,4 +105,83 @@ def retrievals_figure(items: Sequence[tuple], *, cols: int = 4, n_std: float = 2
         ax.set_title(label, fontsize=9)
         ax.set_xlabel("")
         ax.set_ylabel("")
+    return fig
+
+
+def closed_loop_figure(result: dict, layout_maps: dict, *, condition: str = "static", methods=("tp", "world"),
+                       cols: int = 4, max_layouts: int = 8) -> Figure:
+    """Panels of new layouts with every method's closed-loop paths (kept with ``keep_paths``), ending in a circle
+    where a run reached the goal and a cross where it touched or timed out."""
+    layouts = result["layouts"][:max_layouts]
+    fig, axes = _grid(len(layouts), cols)
+    for ax, entry in zip(axes, layouts):
+        draw_map(ax, layout_maps[entry["index"]])
+        rows = entry["rows"][condition]
+        for method in methods:
+            for run in entry["runs"][condition].get(method, []):
+                if "path" in run:
+                    path = np.asarray(run["path"])
+                    ax.plot(path[:, 0], path[:, 1], color=METHOD_COLORS.get(method), lw=0.9, zorder=6)
+                    ax.plot(*path[-1], "o" if run["outcome"] == "goal" else "x", ms=5,
+                            color=METHOD_COLORS.get(method), zorder=7)
+        for start in entry["starts"]:
+            ax.plot(*start[:2], "o", ms=3, color="0.3", zorder=7)
+        label = ", ".join(f"{m} {rows[m]['success']}/{rows[m]['n']}" for m in methods if m in rows)
+        ax.set_title(f"layout {entry['index']}: {label}", fontsize=8)
+        ax.set_xlabel("")
+        ax.set_ylabel("")
+    return fig
+
+
+def learning_curve_figure(rows: Sequence[dict]) -> Figure:
+    """Closed-loop success on new layouts against the number of training demonstrations."""
+    fig = Figure(figsize=(5.5, 3.8), layout="constrained")
+    ax = fig.subplots()
+    n = [r["n_demos"] for r in rows]
+    ax.plot(n, [r["success_rate"] for r in rows], "o-", color=METHOD_COLORS["tp"], label="TP-GMM")
+    for r in rows:
+        ax.annotate(f"{r['n_train_layouts']} layouts", (r["n_demos"], r["success_rate"]), fontsize=7,
+                    textcoords="offset points", xytext=(3, -10))
+    return _success_axes(fig, ax, "training demonstrations", "success on new layouts")
+
+
+def distance_figure(result: dict, *, condition: str = "static", methods=("tp", "world")) -> Figure:
+    """Per-layout success rate against the layout's distance to the nearest training layout."""
+    fig = Figure(figsize=(5.5, 3.8), layout="constrained")
+    ax = fig.subplots()
+    for method in methods:
+        pts = [(l["distance"], l["rows"][condition][method]["success"] / l["rows"][condition][method]["n"])
+               for l in result["layouts"] if method in l["rows"][condition]]
+        if pts:
+            d, s = np.array(pts).T
+            ax.scatter(d, s, s=14, alpha=0.7, color=METHOD_COLORS.get(method), label=method)
+    return _success_axes(fig, ax, "distance to the nearest training layout [m] (RMS over the frames' origins)",
+                         "success rate of the layout's starts")
+
+
+def _success_axes(fig: Figure, ax, xlabel: str, ylabel: str) -> Figure:
+    ax.set_xlabel(xlabel)
+    ax.set_ylabel(ylabel)
+    ax.set_ylim(-0.05, 1.05)
+    ax.grid(alpha=0.3)
+    ax.legend()
+    return fig
+
+
+def selection_figure(selection) -> Figure:
+    """Held-out-layout RMSE of the frame sets tried (greedy steps) and against K with the chosen frames."""
+    fig = Figure(figsize=(11, 3.8), layout="constrained")
+    ax_f, ax_k = fig.subplots(1, 2)
+    steps = selection.frame_steps
+    ax_f.barh(range(len(steps)), [s["rmse"] for s in steps], xerr=[s["rmse_std"] for s in steps], color="0.6")
+    ax_f.set_yticks(range(len(steps)), ["+".join(s["frames"]) for s in steps], fontsize=6)
+    ax_f.invert_yaxis()
+    ax_f.set_xlabel("held-out-layout RMSE of the time-GMR position [m]")
+    ax_f.set_title(f"frames (K = {selection.k_frames}): chose {', '.join(selection.frames)}", fontsize=9)
+    ax_k.errorbar(selection.k_values, selection.k_rmse, yerr=selection.k_rmse_std, marker="o", capsize=3)
+    ax_k.axvline(selection.n_components, color="tab:orange", ls="--", label=f"chosen K = {selection.n_components}")
+    ax_k.set_xlabel("K")
+    ax_k.set_ylabel("held-out-layout RMSE [m]")
+    ax_k.legend()
+    ax_k.grid(alpha=0.3)
     return fig

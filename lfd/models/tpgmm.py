@@ -384,8 +384,8 @@ class TaskParameterizedMixture:
     def transformed(self, frames) -> list[Mixture]:
         """Every frame's mixture mapped to world coordinates for a layout (``mᵢⱼ``, ``Sᵢⱼ``), one per frame."""
         A, b = self.kinds.transforms(*self.layout_arrays(frames))                       # (P, D, D), (P, D)
-        means = np.einsum("pij,kpj->kpi", A, self.means) + b[None]
-        covs = np.einsum("pij,kpjl,pml->kpim", A, self.covariances, A)
+        means = (A @ self.means[..., None])[..., 0] + b
+        covs = A @ self.covariances @ A.swapaxes(-1, -2)
         return [Mixture(self.weights, means[:, j], covs[:, j], self.columns, self.info)
                 for j in range(self.n_frames)]
 
@@ -410,8 +410,8 @@ class TaskParameterizedMixture:
             raise TPGMMError(f"invariant must be one of {INVARIANT_MODES}, got {invariant!r}")
         A, b = self.kinds.transforms(*self.layout_arrays(frames))
         # Sᵢⱼ⁻¹ = Aⱼ Σᵢⱼ⁻¹ Aⱼᵀ (A orthonormal); Sᵢⱼ⁻¹ mᵢⱼ = Aⱼ Σᵢⱼ⁻¹ μᵢⱼ + Sᵢⱼ⁻¹ bⱼ
-        prec = np.einsum("pij,kpjl,pml->kpim", A, self._precisions, A)
-        eta = np.einsum("pij,kpj->kpi", A, self._prec_means) + np.einsum("kpij,pj->kpi", prec, b)
+        prec = A @ self._precisions @ A.swapaxes(-1, -2)                     # (K, P, D, D), broadcast over K
+        eta = (A @ self._prec_means[..., None] + prec @ b[:, :, None])[..., 0]
         lam, eta = prec.sum(axis=1), eta.sum(axis=1)
         lam = 0.5 * (lam + lam.swapaxes(-1, -2))
         u = self._u
