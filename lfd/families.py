@@ -19,9 +19,10 @@ obstacles, inside the arena, ...), then its start region must reach the goal on 
 inflated to ``min_passage / 2``, then the route must match; a failed draw is redrawn and counted by reason.
 
 Frames (:func:`layout_frames`): ``world`` (the arena and its walls, which do not move), ``start`` (the demo's
-start position), ``goal``, and per box ``box{i}`` (its centre and turn) with ``box{i}_lo`` / ``box{i}_hi`` at the
-two ends of its longer axis, turned with it: the end a route goes around moves with the box's length, its centre
-only half as much.
+start position), ``goal``, per box ``box{i}`` (its centre and turn) with ``box{i}_lo`` / ``box{i}_hi`` at the
+two ends of its longer axis, turned with it (the end a route goes around moves with the box's length, its centre
+only half as much), and ``goal_box{i}``, the goal turned to face away from the end of box i the route goes
+around (the direction the robot arrives from).
 """
 from __future__ import annotations
 
@@ -403,11 +404,17 @@ def _frame(origin, yaw: float = 0.0) -> dict:
     return {"origin": [float(origin[0]), float(origin[1])], "rotation": [[c, -s], [s, c]]}
 
 
-def layout_frames(map: Map, start=None) -> dict[str, dict]:
+def layout_frames(map: Map, start=None, route: tuple | None = None) -> dict[str, dict]:
     """The task frames of a layout as ``name -> {"origin": [x, y], "rotation": 2x2}`` (JSON-ready).
 
     ``start`` (x, y[, theta]) adds the ``start`` frame at that position (axes of the world: a start heading is
     where the robot happens to face, not a direction the skill turns with).
+
+    ``goal_box{i}`` is the goal turned so that its x axis points from the end of box i the route goes around to
+    the goal: the direction the robot arrives from rotates with the layout, and a goal frame without it cannot
+    tell a goal below the usual ones from one at the usual height (the approach velocity is a vector, the same
+    in every unturned frame). ``route`` is the layout's :func:`route_signature` (planned from the start region's
+    centre when not given); boxes the route does not go around get no such frame.
     """
     frames = {"world": _frame((0.0, 0.0))}
     if start is not None:
@@ -422,6 +429,13 @@ def layout_frames(map: Map, start=None) -> dict[str, dict]:
         offset = np.array([[cy, -sy], [sy, cy]]) @ axis
         frames[f"box{i}_lo"] = _frame(c - offset, box.yaw)
         frames[f"box{i}_hi"] = _frame(c + offset, box.yaw)
+    if route is None:
+        route = check_layout(map)[1]
+    goal = np.asarray(map.goal, dtype=float)
+    for i, crossings in enumerate(route):
+        if crossings and i < len(map.boxes):
+            end = np.asarray(frames[f"box{i}_{'lo' if crossings[-1][0] < 0 else 'hi'}"]["origin"])
+            frames[f"goal_box{i}"] = _frame(goal, math.atan2(goal[1] - end[1], goal[0] - end[0]))
     return frames
 
 
@@ -449,9 +463,10 @@ def record_family_demos(family: Family, n_layouts: int, n_per_layout: int, seed:
         layout_seed = int(np.random.SeedSequence([report["seed"], layout.index]).generate_state(1)[0])
         recorded = record_demonstrations(layout.map, n_per_layout, layout_seed, odometry_noise=odometry_noise,
                                          costmap=Costmap(layout.map))
+        route = check_layout(layout.map, min_passage=family.min_passage)[1]
         for demo in recorded:
             retries += int(demo.info.get("retries", 0))
-            demo.info["frames"] = layout_frames(layout.map, demo.start)
+            demo.info["frames"] = layout_frames(layout.map, demo.start, route)
             demo.info["layout"] = {"family": family.name, "seed": report["seed"], "index": layout.index,
                                    "map": layout.data}
         demos.extend(recorded)

@@ -55,7 +55,7 @@ METHODS = ("tp", "world", "relearn", "demonstrator")
 #: Frames model selection chooses from by default. ``start`` is left out: with it every start needs its own
 #: product (no batch of robots shares a policy), and on task 2's family it lowered the closest approach to the
 #: boxes (0.013 m against 0.068 m over the same 100 rollouts).
-DEFAULT_CANDIDATES = ("world", "goal", "box*", "box*_lo", "box*_hi")
+DEFAULT_CANDIDATES = ("world", "goal", "goal_box*", "box*", "box*_lo", "box*_hi")
 
 
 # ---------------------------------------------------------------------------------------------------------------
@@ -81,6 +81,12 @@ def _layout_of(demo: Demo, k: int) -> str:
         raise TPGMMError(f"demo {k} carries no layout (info['layout']); record it with a map family "
                          f"(lfd demos --task FAMILY --layouts N)")
     return f"{layout.get('family', '')}/{layout.get('seed', '')}/{layout['index']}"
+
+
+def _outside_arena(origin, demo: Demo) -> bool:
+    arena = ((demo.info.get("layout") or {}).get("map") or {}).get("arena") or {}
+    width, height = arena.get("width", math.inf), arena.get("height", math.inf)
+    return not (0.0 <= origin[0] <= width and 0.0 <= origin[1] <= height)
 
 
 def _expand_candidates(patterns: Iterable[str], names: Sequence[str]) -> tuple[str, ...]:
@@ -133,7 +139,9 @@ def fit_layouts(demos: Sequence[Demo], *, n_components: int | str = "auto", fram
         Raw demonstrations carrying ``info["frames"]`` and ``info["layout"]`` (:func:`lfd.families.record_family_demos`).
     n_components : int or "auto"
     frames : "auto" or sequence of str
-        Frame names; ``"auto"``: greedy selection among ``candidates`` (patterns, ``*`` for a box number).
+        Frame names; ``"auto"``: backward selection on held-out layouts (:func:`lfd.models.tpgmm.select_tp_model`)
+        among ``candidates`` (patterns, ``*`` for a box number) less the frames whose origin lies outside the
+        arena in some training layout.
     """
     from lfd.preprocess import build_data_matrix
 
@@ -147,8 +155,15 @@ def fit_layouts(demos: Sequence[Demo], *, n_components: int | str = "auto", fram
     demo_layout_frames = [demo_frames(d) for d in processed]
     available = tuple(demo_layout_frames[0])
     selection = None
+    dropped = []
     if frames == "auto" or n_components == "auto":
         cands = _expand_candidates(candidates, available) if frames == "auto" else tuple(frames)
+        if frames == "auto":
+            # An end of a box that runs into a wall is a point inside the wall: it moves with the box's length,
+            # not with anything a route goes around.
+            dropped = [n for n in cands if any(_outside_arena(f[n].origin, d) for f, d in zip(demo_layout_frames,
+                                                                                                demos))]
+            cands = tuple(n for n in cands if n not in dropped)
         if not cands:
             raise TPGMMError(f"no frame matches the candidates {list(candidates)} (frames: {', '.join(available)})")
         k_list = sorted({int(k) for k in k_values}) if n_components == "auto" else [int(n_components)]
@@ -169,7 +184,7 @@ def fit_layouts(demos: Sequence[Demo], *, n_components: int | str = "auto", fram
     info = dict(duration=duration, variables=list(variables), n_demos=len(demos), n_layouts=len(set(layouts)),
                 layout_seeds=seeds,
                 preprocess=dict(n_samples=int(n_samples), filter=filter, rest=float(rest)),
-                training_layouts=[t[1] for t in training],
+                training_layouts=[t[1] for t in training], frames_outside_arena=dropped,
                 selection=selection.to_dict() if selection is not None else None)
     model = TPGMMEstimator(k, reg_covar=reg_covar).fit(data, demo_layout_frames, frame_names=names,
                                                        info=info).model_
@@ -474,8 +489,15 @@ def rollout_layouts_command(task: str, model_path: str | os.PathLike, *, n_layou
         path = Path(baseline_path) if baseline_path else Path(model_path).with_name(
             model.info.get("baseline") or f"{Path(model_path).stem}.world.npz")
         world = Mixture.load(path)
+    import sys
+
+    def progress(index, entry):
+        cells = ", ".join(f"{c}/{m} {r['success']}/{r['n']}" for c, rows in entry["rows"].items()
+                          for m, r in rows.items())
+        print(f"layout {index + 1}/{n_layouts}: {cells}", file=sys.stderr, flush=True)
+
     result = evaluate_layouts(family, model, world=world, n_layouts=n_layouts, n_starts=n_starts, seed=seed,
-                              policy=policy, conditions=conditions, methods=methods)
+                              policy=policy, conditions=conditions, methods=methods, progress=progress)
     if out_path is not None:
         atomic_write_text(out_path, json.dumps(_json_ready(result), indent=1))
     summary = {k: v for k, v in result.items() if k != "layouts"}

@@ -138,9 +138,15 @@ def test_rotated_box_in_the_simulator_and_the_grid(tmp_path):
 def test_layout_frames_follow_the_boxes():
     m = load_map("task2")
     frames = layout_frames(m, start=(1.0, 3.0, 0.4))
-    assert set(frames) == {"world", "start", "goal", "box0", "box0_lo", "box0_hi", "box1", "box1_lo", "box1_hi"}
+    assert set(frames) == {"world", "start", "goal", "box0", "box0_lo", "box0_hi", "box1", "box1_lo", "box1_hi",
+                           "goal_box0", "goal_box1"}
     np.testing.assert_allclose(frames["box0_lo"]["origin"], [2.75, 1.2])       # the gap end of box A
     np.testing.assert_allclose(frames["box1_hi"]["origin"], [4.25, 4.8])       # the gap end of box B
+    # the goal turned to face away from the end each route goes around: under A (its lower end), over B (upper)
+    for name, end in (("goal_box0", [2.75, 1.2]), ("goal_box1", [4.25, 4.8])):
+        np.testing.assert_allclose(frames[name]["origin"], m.goal)
+        away = (m.goal - np.array(end)) / np.linalg.norm(m.goal - np.array(end))
+        np.testing.assert_allclose(np.array(frames[name]["rotation"])[:, 0], away, atol=1e-12)
     np.testing.assert_allclose(frames["start"]["origin"], [1.0, 3.0])
     np.testing.assert_allclose(frames["start"]["rotation"], np.eye(2))
     turned = map_from_dict({"arena": {"width": 6.0, "height": 6.0},

@@ -281,10 +281,15 @@ def test_new_layouts_retrieved_better_than_the_world_frame_gmm(fitted):
     assert np.linalg.norm(mid - _via(layout)) < 0.25
 
 
-def test_selection_keeps_the_frames_the_skill_depends_on():
+@pytest.mark.parametrize("direction", ["forward", "backward"])
+def test_selection_keeps_the_frames_the_skill_depends_on(direction):
     data, frames, layouts = _dataset(6, 1, seed=1)
-    sel = select_tp_model(data, frames, layouts, k_values=[3, 5], n_folds=3, k_frames=5)
+    sel = select_tp_model(data, frames, layouts, k_values=[3, 5], n_folds=3, k_frames=5, direction=direction)
     assert set(sel.frames) == {"start", "box", "goal"}
+    if direction == "backward":
+        scored = {frozenset(s["frames"]): s["rmse"] for s in sel.frame_steps}
+        assert scored[frozenset(sel.frames) | {"distractor"}] > scored[frozenset(sel.frames)]
+        return
     assert sel.frames[0] == "box"                        # alone, the frame that holds the via point is best
     scored = {tuple(s["frames"]): s["rmse"] for s in sel.frame_steps}
     assert scored[sel.frames + ("distractor",)] > scored[sel.frames]

@@ -736,13 +736,21 @@ class TPSelection:
 def select_tp_model(data: DataMatrix, frames: Sequence, layouts: Sequence, *, k_values: Iterable[int] = range(3, 13),
                     candidates: Sequence[str] | None = None, required: Sequence[str] = (), k_frames: int | None = None,
                     n_folds: int | None = 5, tolerance: float = 0.02, max_frames: int | None = None,
-                    target=("position",), random_state: int = 0, **estimator_kwargs) -> TPSelection:
+                    direction: str = "backward", target=("position",), random_state: int = 0,
+                    **estimator_kwargs) -> TPSelection:
     """Choose which frames to use and K by the time-GMR reconstruction error on held-out layouts.
 
     Folds hold out whole layouts (every demo of a layout together), so a score says how well the model does on a
-    layout it never saw. Frames: greedy forward selection at ``k_frames`` components (default the middle of
-    ``k_values``), starting from ``required``; a frame is added while it lowers the held-out RMSE by more than
-    ``tolerance`` (relative). K: with those frames, the smallest K whose RMSE is within ``tolerance`` of the best.
+    layout it never saw. Frames, at ``k_frames`` components (default the middle of ``k_values``):
+
+    - ``direction="backward"`` (default): start from every candidate and drop, one at a time, the frame whose
+      removal lowers the held-out RMSE most, while that lowers it by more than ``tolerance`` (relative). A frame
+      stays unless held-out layouts say it hurts: the RMSE averages over the whole path, and a frame that places
+      one corner right (the end of a box a route goes around) barely moves it;
+    - ``"forward"``: start from ``required`` and add the frame that lowers the RMSE most, while it does so by more
+      than ``tolerance`` (at most ``max_frames``).
+
+    K: with those frames, the smallest K whose RMSE is within ``tolerance`` of the best.
 
     Parameters
     ----------
@@ -783,13 +791,34 @@ def select_tp_model(data: DataMatrix, frames: Sequence, layouts: Sequence, *, k_
             errs.append(heldout_rmse(est.model_, data.subset(test), [frames[i] for i in test], target))
         return float(np.mean(errs)), float(np.std(errs))
 
+    if direction not in ("forward", "backward"):
+        raise TPGMMError(f"direction must be 'forward' or 'backward', got {direction!r}")
     steps = []
     chosen = list(required)
     best = math.inf
-    if chosen:
+    if direction == "backward":
+        chosen = list(dict.fromkeys(list(required) + list(candidates)))
         best, std = score(chosen, k_frames)
         steps.append(dict(frames=list(chosen), rmse=best, rmse_std=std))
-    while len(chosen) < max_frames:
+        while len(chosen) > max(1, len(required)):
+            trials = []
+            for name in chosen:
+                if name not in required:
+                    rest = [n for n in chosen if n != name]
+                    rmse, std = score(rest, k_frames)
+                    steps.append(dict(frames=rest, rmse=rmse, rmse_std=std))
+                    trials.append((rmse, name))
+            if not trials:
+                break
+            rmse, name = min(trials)
+            if rmse >= best * (1.0 - tolerance):
+                break
+            chosen.remove(name)
+            best = rmse
+    elif chosen:
+        best, std = score(chosen, k_frames)
+        steps.append(dict(frames=list(chosen), rmse=best, rmse_std=std))
+    while direction == "forward" and len(chosen) < max_frames:
         trials = []
         for name in candidates:
             if name not in chosen:
