@@ -54,7 +54,7 @@ def lfd_metadata(lfd_kernel):
 
 
 def test_notebooks_are_found():
-    assert len(NOTEBOOKS) == 9, NOTEBOOKS  # 01-06 the paper, 07 LASA, 08 LASA stability, 10 incremental
+    assert len(NOTEBOOKS) == 10, NOTEBOOKS  # 01-06 the paper, 07 LASA, 08 LASA stability, 09 new layouts, 10 incremental
 
 
 @pytest.mark.parametrize("path", NOTEBOOKS, ids=lambda p: p.stem)
