@@ -116,7 +116,7 @@ def test_rotated_box_geometry_against_its_polygon():
 def test_rotated_box_in_the_simulator_and_the_grid(tmp_path):
     """A box turned by 45°: the depth ray straight ahead hits it where the geometry says, and the occupancy grid
     marks the turned footprint, not the unturned one."""
-    from lfd.sim import World
+    from lfd.sim import MultiRobotWorld, World
 
     data = {"arena": {"width": 4.0, "height": 4.0},
             "obstacles": [{"xmin": 2.5, "xmax": 3.5, "ymin": 1.5, "ymax": 2.5, "yaw": math.pi / 4}],
@@ -128,6 +128,16 @@ def test_rotated_box_in_the_simulator_and_the_grid(tmp_path):
         distance, _ = world.obstacle_distance()
     # the turned square's left corner is at x = 3 - sqrt(2)/2 on the line y = 2
     assert distance == pytest.approx(3.0 - math.sqrt(0.5) - 1.0, abs=2e-3)
+    # many robots in one world see and touch the turned box, not the unturned one: the first sees the corner as
+    # the lone robot does, the second stands where the unturned square would touch it (0.05 m from its corner,
+    # 0.207 m from the turned one), the third drives into the turned square's lower corner
+    starts = [[1.0, 2.0, 0.0], [2.55, 1.45, 0.0], [3.0, 1.05, math.pi / 2]]
+    with MultiRobotWorld(m, starts, [0, 1, 2]) as many:
+        distances, _ = many.obstacle_distance()
+        assert distances[0] == pytest.approx(distance, abs=1e-9)
+        for _ in range(200):
+            many.step([0.0, 0.0, 0.3], [0.0, 0.0, 0.0])
+        assert list(many.had_contact) == [False, False, True]
     grid, origin = m.occupancy_grid(0.05)
     corner = np.floor((np.array([2.55, 1.55]) - origin) / 0.05 + 0.5).astype(int)   # inside unturned, outside turned
     tip = np.floor((np.array([2.35, 2.0]) - origin) / 0.05 + 0.5).astype(int)      # the other way round
