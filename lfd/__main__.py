@@ -69,6 +69,12 @@ def _help(name: str, text: str | None = None) -> str:
     return f"{text or param.doc} (default {param.default!r}; allowed: {param.allowed()})".replace("%", "%%")
 
 
+def _n_demos(value: str) -> int:
+    """``--n``: the pipeline's declaration, except that 1 passes here (a family's layouts may have one demo each;
+    cmd_demos checks the declaration for a single map, where model selection holds demos out)."""
+    return 1 if value.strip() == "1" else _value("n_demos")(value)
+
+
 def _positive_int(value: str) -> int:
     try:
         n = int(value)
@@ -247,9 +253,8 @@ def build_parser() -> argparse.ArgumentParser:
                        description="Record obstacle-avoiding demonstrations with the costmap planner and local "
                                    "controller in pybullet; writes demos.npz, heldout.npz and demos.png to --out.")
     p.add_argument("--task", required=True, help="map name in params/ (task1, task2, ...) or a map YAML file")
-    # a positive number here; the pipeline's declaration (at least 2) is checked by cmd_demos for a single map,
-    # where model selection holds demos out (a family's layouts can have one demo each)
-    p.add_argument("--n", type=_positive_int, default=DEFAULTS["n_demos"], help=_help("n_demos"))
+    p.add_argument("--n", type=_n_demos, default=DEFAULTS["n_demos"],
+                   help=_help("n_demos") + "; with --layouts: per layout, at least 1")
     p.add_argument("--heldout", type=_value("n_heldout"), default=DEFAULTS["n_heldout"], help=_help("n_heldout"))
     p.add_argument("--seed", type=_value("seed"), default=DEFAULTS["seed"], help=_help("seed"))
     p.add_argument("--out", required=True, help="output folder")
