@@ -947,5 +947,31 @@ _declare(
 )
 
 
+# ---------------------------------------------------------------------------------------------------------------
+# Notebook 09: one skill across a map family's layouts (lfd.transfer)
+
+def _curve_layouts_problem(value) -> str | None:
+    if not value or not all(isinstance(v, int) and not isinstance(v, bool) and 2 <= v <= 200 for v in value):
+        return "must hold whole numbers of training layouts from 2 to 200"
+    return None
+
+
+_declare(
+    Param("family", "task2_family", str, "map family in params/ (task1_family, task2_family) or a family file"),
+    Param("test_seed", 1, int, "seed of the new layouts (not the training seed)", low=0, high=SEED_MAX),
+    Param("n_layouts", 10, int, "training layouts drawn from the family", low=2, high=200),
+    Param("n_per_layout", 2, int, "demonstrations per training layout", low=1, high=50),
+    Param("tp_components", "auto", int, "K of the TP-GMM, or 'auto' (chosen on held-out layouts)", low=1,
+          high=K_MAX, special=("auto",)),
+    Param("tp_frames", "auto", str, "frames of the TP-GMM, comma-separated (world,goal,box0_lo,...), or 'auto'"),
+    Param("n_test_layouts", 20, int, "new layouts in the closed loop", low=1, high=1000),
+    Param("layout_starts", 2, int, "starts per new layout", low=1, high=100),
+    Param("relearn", "off", str, "also the GMM retrained on 2 demonstrations of each new layout ('on' or 'off')",
+          choices=ON_OFF),
+    Param("curve_layouts", [2, 5, 10], list, "training layouts of the learning curve's points",
+          check=_curve_layouts_problem, allowed_text="a list of whole numbers from 2 to 200"),
+    Param("curve_test_layouts", 10, int, "new layouts of the learning curve", low=1, high=1000),
+)
+
 #: Every parameter's declared default.
 DEFAULTS = {name: p.default for name, p in PARAMS.items()}

@@ -303,7 +303,7 @@ def evaluate_layouts(family: Family, model: TaskParameterizedMixture, *, world: 
     world : Mixture, optional
         The world-frame baseline (needed for method ``"world"``).
     methods : sequence of {"tp", "world", "relearn", "demonstrator"}
-        ``relearn`` records ``n_relearn`` demonstrations in each layout (seed ``(seed, layout, 7)``) and fits the
+        Path ratios need ``demonstrator`` (NaN without it). ``relearn`` records ``n_relearn`` demonstrations in each layout (seed ``(seed, layout, 7)``) and fits the
         world-frame GMM with the TP model's K on them.
     keep_paths : bool
         Keep every run's path (x, y every 0.5 s) in its run entry, ``path``.
@@ -348,7 +348,10 @@ def evaluate_layouts(family: Family, model: TaskParameterizedMixture, *, world: 
         rows = {}
         for condition in conditions:
             noise_seed = int(stream.generate_state(2)[1])
-            reference = _demonstrator_runs(m, starts, condition, noise_seed)
+            # The demonstrator's runs are the reference of the path ratio; without it (a learning curve) the
+            # ratio is left out rather than paid for.
+            reference = (_demonstrator_runs(m, starts, condition, noise_seed) if "demonstrator" in methods
+                         else [dict(outcome="skipped", path_length=math.nan)] * len(starts))
             results = {}
             if "demonstrator" in methods:
                 results["demonstrator"] = reference

@@ -15,8 +15,8 @@ parameters:
   tp_components: auto
   test_seed: 1
   n_test_layouts: 20
-  n_starts: 2
-  relearn: false
+  layout_starts: 2
+  relearn: "off"
   curve_layouts: [2, 5, 10]
   curve_test_layouts: 10
 grid:

@@ -128,9 +128,9 @@ def test_notebook_09_runs_on_a_tiny_family(tmp_path):
     papermill.execute_notebook(
         str(Path(__file__).resolve().parent.parent / "notebooks" / "09_new_layouts.ipynb"), str(tmp_path / "out.ipynb"),
         kernel_name="lfd", progress_bar=False,
-        parameters=dict(family=str(family), n_layouts=3, n_per_layout=1, n_samples=40, tp_components="3",
+        parameters=dict(family=str(family), n_layouts=3, n_per_layout=1, n_samples=40, tp_components=3,
                         tp_frames="world,goal,box0_lo",
-                        n_test_layouts=1, n_starts=1, curve_layouts=[2], curve_test_layouts=1, run_dir=str(run)))
+                        n_test_layouts=1, layout_starts=1, curve_layouts=[2], curve_test_layouts=1, run_dir=str(run)))
     metrics = json.loads((run / "metrics.json").read_text())["09_new_layouts"]
     assert metrics["n_demos"] == 3 and metrics["n_components"] == 3
     assert 0.0 <= metrics["success_rate"] <= 1.0 and metrics["demonstrator_success_rate"] == 1.0
