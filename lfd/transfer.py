@@ -47,6 +47,8 @@ __all__ = ["REST", "TP_VARIABLES", "POLICY_KINDS", "METHODS", "DEFAULT_CANDIDATE
 
 #: Seconds of each demonstration's rest at the goal kept by preprocessing.
 REST = 2.0
+#: Smallest velocity standard deviation [m/s] of a layout's product (:func:`layout_mixture`).
+VELOCITY_FLOOR = 0.03
 #: Columns of the TP-GMM: time (for the k-bins start and the time-driven policy), position and velocity.
 TP_VARIABLES = ("t", "position", "velocity")
 POLICY_KINDS = ("state", "time")
@@ -197,14 +199,35 @@ def fit_layouts(demos: Sequence[Demo], *, n_components: int | str = "auto", fram
 # ---------------------------------------------------------------------------------------------------------------
 # 3. A layout's mixture and policy
 
-def layout_mixture(model, map: Map, start=None) -> Mixture:
+def layout_mixture(model, map: Map, start=None, *, velocity_floor: float = VELOCITY_FLOOR) -> Mixture:
     """The mixture that runs on ``map``: a TP-GMM's product of the frames' Gaussians for that layout (and that
-    start, if the model uses the start frame), or a plain mixture as it is."""
+    start, if the model uses the start frame), or a plain mixture as it is.
+
+    ``velocity_floor`` [m/s]: no velocity standard deviation of the product is below it (a variance below
+    ``velocity_floor²`` is raised to it). The component of the rest at the goal has velocity exactly 0 in every
+    demonstration, about 1 mm/s wide in each frame, and the product of the P frames narrows it √P-fold again; the
+    state-driven policy, which widens its position inputs by ``input_floor``, then meets a "do not move" term
+    10⁴ times stronger than its pull to the goal as soon as that component dominates, up to ~0.2 m before the
+    goal, and the robot stops there (task 1's family: 6 of 100 new layouts, every start, notebook 09 / README).
+    The demonstrated motion's components (0.03-0.1 m/s wide) are left as they are.
+    """
     if isinstance(model, TaskParameterizedMixture):
         if "start" in model.frame_names and start is None:
             raise TPGMMError("the model uses the start frame: give the start")
-        return model.mixture_for(layout_frames(map, start if "start" in model.frame_names else None))
+        mixture = model.mixture_for(layout_frames(map, start if "start" in model.frame_names else None))
+        return _floor_velocity(mixture, velocity_floor)
     return model
+
+
+def _floor_velocity(mixture: Mixture, floor: float) -> Mixture:
+    cols = list(mixture.columns)
+    idx = [cols.index(c) for c in ("vx", "vy") if c in cols]
+    if floor <= 0 or not idx:
+        return mixture
+    covs = np.array(mixture.covariances, dtype=float)
+    for i in idx:
+        covs[:, i, i] += np.maximum(floor ** 2 - covs[:, i, i], 0.0)
+    return type(mixture)(mixture.weights, mixture.means, covs, mixture.columns, info=dict(mixture.info))
 
 
 def layout_policy(kind: str, mixture: Mixture, map: Map, **options):

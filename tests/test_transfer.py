@@ -86,6 +86,24 @@ def test_layout_mixture_and_distance(flow):
     assert np.hypot(*(end[0, :2] - m.goal)) < 0.05 and np.hypot(*end[0, 2:]) < 0.05
 
 
+def test_layout_mixture_floors_the_velocity_spread_only(flow):
+    root, _ = flow
+    model = TaskParameterizedMixture.load(root / "tp.npz")
+    demos, _ = load_demos(root / "demos" / "demos.npz")
+    m = map_from_dict(demos[0].info["layout"]["map"], "layout 0")
+    bare, floored = layout_mixture(model, m, velocity_floor=0.0), layout_mixture(model, m, velocity_floor=0.03)
+    np.testing.assert_array_equal(bare.means, floored.means)
+    v = [list(bare.columns).index(c) for c in ("vx", "vy")]
+    var_bare, var_floored = bare.covariances[:, v, v], floored.covariances[:, v, v]
+    assert var_bare.min() < 0.03 ** 2                         # the rest at the goal: far narrower than the floor
+    np.testing.assert_allclose(var_floored, np.maximum(var_bare, 0.03 ** 2), rtol=0, atol=1e-15)
+    rest = np.argmin(np.linalg.norm(bare.means[:, v], axis=1))
+    keep = np.ones(len(bare.covariances[0]), bool)
+    keep[v] = False                                           # everything but the velocity variances as it was
+    np.testing.assert_array_equal(floored.covariances[:, keep][:, :, keep], bare.covariances[:, keep][:, :, keep])
+    assert np.all(np.linalg.eigvalsh(floored.covariances) > 0) and var_floored[rest].min() == pytest.approx(0.03 ** 2)
+
+
 def test_preprocessing_keeps_the_rest_at_the_goal(flow):
     root, _ = flow
     demos, _ = load_demos(root / "demos" / "demos.npz")
