@@ -13,27 +13,20 @@ chooses, and how far the held-out RMSE curves are from the reference's.
 """
 from __future__ import annotations
 
-import time
-
 import numpy as np
+
+from lfd.benchmarks.rollout import _timed
 
 __all__ = ["run", "format_table"]
 
 
 def _data(task: str, n_demos: int, n_samples: int):
-    from lfd.demonstrate import record_demonstrations
     from lfd.maps import load_map
     from lfd import pipeline
     from lfd.preprocess import build_data_matrix
 
     train, _ = pipeline.record_demos(load_map(task), n_demos=n_demos, seed=0)
     return build_data_matrix(pipeline.preprocess(train, n_samples=n_samples), pipeline.default("variables"))
-
-
-def _timed(fn):
-    t0, c0 = time.perf_counter(), time.process_time()
-    out = fn()
-    return out, time.perf_counter() - t0, time.process_time() - c0
 
 
 def run(quick: bool = False) -> list[dict]:
