@@ -546,6 +546,20 @@ def _check_finite(X: np.ndarray, columns: Sequence[str] | None = None) -> None:
 
 
 # --------------------------------------------------------------------------------------------- EM
+def is_demo_list(data) -> bool:
+    """Whether ``data`` is a non-empty list or tuple of 2-D arrays, one per demonstration."""
+    return isinstance(data, (list, tuple)) and bool(data) and all(np.ndim(a) == 2 for a in data)
+
+
+def stack_demos(demos, demo_index=None) -> tuple[np.ndarray, np.ndarray]:
+    """Per-demo arrays (N_i, D) stacked into rows (N, D) and, unless given, the demo of every row (N,)."""
+    if len({np.shape(a)[1] for a in demos}) > 1:
+        raise GMMError(f"per-demo arrays differ in columns: {[np.shape(a)[1] for a in demos]}")
+    if demo_index is None:
+        demo_index = np.repeat(np.arange(len(demos)), [len(a) for a in demos])
+    return np.vstack([np.asarray(a, dtype=float) for a in demos]), demo_index
+
+
 def check_fit_data(X: np.ndarray, n_components: int, columns: Sequence[str] | None = None) -> None:
     """Refuse data a mixture of ``n_components`` cannot be fitted to: non-finite values, fewer rows than
     components (or than 2), a constant column (a degenerate Gaussian). One-line :class:`GMMError`."""
@@ -733,12 +747,8 @@ class GMMEstimator(DensityMixin, BaseEstimator):
             demo_index = X.demo_index if demo_index is None else demo_index
             columns = X.columns if columns is None else columns
             X = X.X
-        elif isinstance(X, (list, tuple)) and X and all(np.ndim(a) == 2 for a in X):
-            if len({np.shape(a)[1] for a in X}) > 1:
-                raise GMMError(f"per-demo arrays differ in columns: {[np.shape(a)[1] for a in X]}")
-            if demo_index is None:
-                demo_index = np.repeat(np.arange(len(X)), [len(a) for a in X])
-            X = np.vstack([np.asarray(a, dtype=float) for a in X])
+        elif is_demo_list(X):
+            X, demo_index = stack_demos(X, demo_index)
         X = np.asarray(X, dtype=float)
         if X.ndim != 2 or X.shape[1] < 1:
             raise GMMError(f"data must be a 2-D array (n_samples, n_features), got shape {X.shape}")

@@ -13,7 +13,8 @@ from typing import Iterable, Sequence
 
 import numpy as np
 
-from lfd.models.gmm import GMMError, GMMEstimator, Mixture, _single_threaded, check_fit_data
+from lfd.models.gmm import (GMMError, GMMEstimator, Mixture, _single_threaded, check_fit_data, is_demo_list,
+                            stack_demos)
 from lfd.models.gmr import GMR
 from lfd.preprocess import DataMatrix
 
@@ -83,9 +84,8 @@ def _as_data_matrix(data, columns, demo_index) -> DataMatrix:
     ``columns``, as one."""
     if isinstance(data, DataMatrix):
         return data
-    if isinstance(data, (list, tuple)) and data and all(np.ndim(a) == 2 for a in data):
-        demo_index = np.repeat(np.arange(len(data)), [len(a) for a in data]) if demo_index is None else demo_index
-        data = np.vstack([np.asarray(a, dtype=float) for a in data])
+    if is_demo_list(data):
+        data, demo_index = stack_demos(data, demo_index)
     X = np.asarray(data, dtype=float)
     if X.ndim != 2:
         raise GMMError(f"data must be a DataMatrix, a 2-D array or a list of per-demo 2-D arrays, got shape "
@@ -284,12 +284,11 @@ def select_n_components(data, k_values: Iterable[int], *, columns: Sequence[str]
         return _refit(start, data.X[rows], reg_covar=reg_covar, tol=tol, max_iter=max_iter)
 
     everything = np.arange(len(data.X))
+    fold_rows = [(np.flatnonzero(~h), np.flatnonzero(h)) for h in (np.isin(data.demo_index, f) for f in folds)]
     for a, k in enumerate(k_values):
         full = fit(k, everything)
         bic[a] = full.bic(data.X)
-        for b, held in enumerate(folds):
-            train = np.flatnonzero(~np.isin(data.demo_index, held))
-            test = np.flatnonzero(np.isin(data.demo_index, held))
+        for b, (train, test) in enumerate(fold_rows):
             if warm_start:
                 mix = _refit(full, data.X[train], reg_covar=reg_covar, tol=tol, max_iter=max_iter)
             else:
