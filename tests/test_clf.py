@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 from scipy.optimize import approx_fprime
 
-from lfd.models.clf import CLFDM, CLFDMError, WSAQF
+from lfd.models.clf import CLFDM, CLFDMError, WSAQF, box_corners
 from test_stable import curved_demos
 
 
@@ -113,6 +113,40 @@ def test_random_starts_converge_within_the_guaranteed_time(fitted):
     assert np.all(np.linalg.norm(traj[-1], axis=1) <= radius)
     V = np.stack([model.lyapunov_(x) for x in traj])
     assert np.all(np.diff(V, axis=0) <= 1e-15)
+
+
+def test_the_bound_over_a_box_brings_every_start_home_by_its_time(fitted):
+    """The closed-form rate for a box (λ_B of the docstring): V's largest value over a dense grid of the box is at
+    a corner (convexity), c₁|e|² ≤ V there, and with that one rate every trajectory of integrate, from the grid's
+    worst-case start and from a coarser grid, keeps V(x_k) ≤ V(x₀)e^{−λkh} and is inside the ball by T."""
+    model, X, _, _ = fitted
+    model = copy.copy(model)
+    lo, hi = X.min(axis=0) - 1.0, X.max(axis=0) + 1.0
+    radius, T, dt = 0.05, 8.0, 0.1
+    corners = box_corners(lo, hi)
+    assert corners.shape == (4, 2) and {tuple(c) for c in corners} == {(a, b) for a in (lo[0], hi[0])
+                                                                       for b in (lo[1], hi[1])}
+    rate = model.rate_to_reach(corners, radius, T)
+    model.set_rate(rate)
+    assert model.min_rate_ == rate > 0
+    g = [np.linspace(a, b, 81) for a, b in zip(lo, hi)]
+    grid = np.stack(np.meshgrid(*g), -1).reshape(-1, 2)
+    V = model.lyapunov_(grid)
+    assert V.max() <= model.lyapunov_(corners).max() * (1 + 1e-12)
+    c1 = np.linalg.eigvalsh(model.lyapunov_.P0_)[0] / model.lyapunov_.scale_ ** 2
+    assert np.all(c1 * np.sum((grid - model.target_) ** 2, axis=1) <= V * (1 + 1e-12))
+    worst = grid[np.argmax(V)]
+    assert model.time_to_reach(worst[None], radius)[0] == pytest.approx(T)   # its time is the bound's
+    starts = np.vstack([worst, grid.reshape(81, 81, 2)[::10, ::10].reshape(-1, 2)])
+    traj = model.integrate(starts, T, dt)
+    steps = np.arange(len(traj)) * dt
+    Vt = np.stack([model.lyapunov_(x) for x in traj])
+    assert np.all(Vt <= Vt[0] * np.exp(-rate * steps)[:, None] * (1 + 1e-12))
+    dist = np.linalg.norm(traj - model.target_, axis=2)
+    assert np.all(dist[steps >= T] < radius)
+    # the rate is the least that guarantees the worst start: at a quarter of it, its guaranteed time exceeds T
+    slow = copy.copy(model).set_rate(rate / 4)
+    assert slow.time_to_reach(worst[None], radius)[0] > T
 
 
 def test_a_step_that_raises_v_is_pulled_back_onto_the_guaranteed_level(fitted):

@@ -41,8 +41,8 @@ chatters round a point instead of following the flow. Far from the data the GMR 
 pieces without bound, so its speed is also capped at ``speed_cap`` times the fastest demonstrated speed (a
 continuous rescaling; the guarantee does not depend on f̂). Near the target the WSAQF is homogeneous of degree two
 (``s_l ≈ −eᵀP_lμ_l`` is linear there), so ``∇Vᵀe = 2V`` and the sink needs no correction. With
-``ρ(x) = λ(x) V(x)`` (λ(x) ≥ λ > 0 [1/s]: ``rate`` near the demonstrations, ``far_rate`` times it away from them,
-continuous in x; in the bounds below λ is the smaller of the two)
+``ρ(x) = λ(x) V(x)`` (λ(x) ≥ λ > 0 [1/s], continuous in x: along the demonstrations, near the target and away
+from the data it may differ, :meth:`CLFDM.rate_at`; in the bounds below λ is the smallest, ``min_rate_``)
 
     ẋ = f̂(x) + u(x),   u = −max(0, ∇Vᵀf̂ + ρ) / |∇V|² ∇V,
 
@@ -57,8 +57,28 @@ global exponential stability of the target, and a bound on the time to come with
 ∇V ≠ 0 off the target), so solutions exist; λ trades the guaranteed rate against how much the demonstrations'
 own (GMR) motion is changed, which is why it may be larger away from the data, where there is no motion to keep.
 
-Integration: :meth:`CLFDM.integrate` is RK4 with every step held to the guarantee (a step that increases V is
-pulled back along its ray from the target onto the level the continuous flow would at most have reached).
+Reach from a whole workspace, by construction (:meth:`CLFDM.integrate`, :meth:`CLFDM.rate_to_reach`)
+------------------------------------------------------------------------------------------------------
+:meth:`CLFDM.integrate` is RK4 with every step held to the discrete form of the guarantee,
+``V(x_{k+1}) ≤ V(x_k) e^{−λh}`` (λ = :attr:`CLFDM.min_rate_`, h the step): a step that misses it (the correction
+has a kink where it switches on, and where the WSAQF's level sets are elongated the corrected field is stiff for
+a fixed step) is pulled back along its ray from the target onto the level ``V(x_k) e^{−λh}``; V grows strictly
+along every ray (``eᵀ∇V > 0``, property 2), so that point exists, is unique, and bisection finds it from below.
+By induction every sampled point satisfies ``V(x_k) ≤ V(x_0) e^{−λkh}``, whatever f̂ and h. With the two bounds
+of property 1 in the data's units, ``c₁|e|² ≤ V(e)`` with ``c₁ = λ_min(P₀) / scale²``, and ``V ≤ V_max`` on a
+box B of starts, where ``V_max`` is V's largest value at B's 2^d corners (V is convex: ``eᵀP₀e`` is, and so is
+each ``max(0, s_l)²``, the square of a non-negative convex function, as ``s_l`` is a convex quadratic for
+``P_l ⪰ 0``; a convex function's maximum over a box is at a vertex), every trajectory from every start in B
+satisfies ``c₁|x_k − x*|² ≤ V(x_k) ≤ V_max e^{−λkh}``. So it is within r of the target at every sample time
+``kh ≥ T`` once
+
+    λ ≥ λ_B(r, T) = ln(V_max / (c₁ r²)) / T,
+
+a closed form over the whole box, not a sample of it (:meth:`CLFDM.rate_to_reach` with
+:func:`box_corners`; :meth:`CLFDM.time_to_reach` gives the time per start for the rates a model has). The
+bound is tight for the worst flow the guarantee admits (V̇ = −λV exactly at the farthest corner); the learned
+f̂ usually gets home sooner. ``c₁ r²`` is V's least value on the sphere of radius r whenever every ``s_l ≤ 0``
+along one of the two directions of P₀'s weakest axis there (so on the LASA fits probed): c₁ loses nothing then.
 """
 from __future__ import annotations
 
@@ -70,11 +90,19 @@ from scipy import optimize
 
 from lfd.models.gmm import _single_threaded
 
-__all__ = ["CLFDM", "CLFDMError", "WSAQF"]
+__all__ = ["CLFDM", "CLFDMError", "WSAQF", "box_corners"]
 
 
 class CLFDMError(ValueError):
     """Data or parameters a control-Lyapunov function cannot be fitted to."""
+
+
+def box_corners(lo, hi) -> np.ndarray:
+    """The 2^d corners (2^d, d) of the box ``lo ≤ x ≤ hi`` (d,): where a convex V is largest over the box."""
+    lo, hi = np.asarray(lo, float), np.asarray(hi, float)
+    if lo.shape != hi.shape or lo.ndim != 1 or not np.all(lo <= hi):
+        raise CLFDMError(f"a box needs lo ≤ hi, both of shape (d,), got {lo.tolist()} and {hi.tolist()}")
+    return np.array(np.meshgrid(*zip(lo, hi), indexing="ij")).reshape(len(lo), -1).T
 
 
 def _check_pairs(X, y, target):
@@ -401,29 +429,40 @@ class CLFDM:
         return np.sum(G * self.predict(X), axis=1)
 
     def rate_to_reach(self, X, radius: float, duration: float) -> float:
-        """The smallest λ [1/s] whose guarantee brings every start in X (n, d) within ``radius`` of the target in
-        ``duration`` seconds: ``max ln(V(x₀) / (λ_min(P₀) r²)) / duration``. V is convex (a sum of squares of
-        non-negative convex functions plus a quadratic), so over a box its maximum is at a corner: pass the
-        corners to cover the whole box."""
-        return float(self.time_to_reach(X, radius).max() * self.min_rate_ / duration)
+        """λ_B [1/s] of the module docstring: with ``min_rate_ ≥`` it, :meth:`integrate` brings every start in X
+        (n, d) within ``radius`` of the target by ``duration`` seconds, ``max_x ln(V(x) / (c₁ r²)) / duration``
+        (0 if every start is already inside). V is convex, so over a box its maximum is at a corner: pass
+        :func:`box_corners` to cover the whole box."""
+        if not (radius > 0 and duration > 0):
+            raise CLFDMError(f"radius and duration must be positive, got {radius!r} and {duration!r}")
+        return float(self._log_excess(X, radius).max() / duration)
 
     def time_to_reach(self, X, radius: float) -> np.ndarray:
-        """The guaranteed time [s] (n,) after which a trajectory from X stays within ``radius`` of the target:
-        ``ln(V(x₀) / (λ_min(P₀) r²)) / λ`` (0 where that is negative), V and P₀ in the data's units."""
+        """The guaranteed time [s] (n,) after which :meth:`integrate` from X stays within ``radius`` of the
+        target: ``ln(V(x₀) / (c₁ r²)) / λ`` with λ = ``min_rate_`` (0 where that is negative)."""
+        return self._log_excess(X, radius) / self.min_rate_
+
+    def _log_excess(self, X, radius: float) -> np.ndarray:
+        """``max(0, ln(V(x) / (c₁ r²)))`` (n,), c₁ = λ_min(P₀) / scale² (V ≥ c₁|e|², in the data's units)."""
+        self._check_fitted()
         V = self.lyapunov_(X)
-        lam = float(np.linalg.eigvalsh(self.lyapunov_.P0_)[0]) / self.lyapunov_.scale_ ** 2
-        return np.maximum(np.log(V / (lam * radius ** 2)), 0.0) / self.min_rate_
+        c1 = float(np.linalg.eigvalsh(self.lyapunov_.P0_)[0]) / self.lyapunov_.scale_ ** 2
+        return np.maximum(np.log(V / (c1 * radius ** 2)), 0.0)
+
+    def set_rate(self, rate: float) -> "CLFDM":
+        """One rate λ [1/s] everywhere (along the data, near the target and away from it)."""
+        if not (isinstance(rate, (int, float)) and rate > 0 and math.isfinite(rate)):
+            raise CLFDMError(f"rate must be a positive number of 1/s, got {rate!r}")
+        self.rate_ = self.far_rate_ = self.target_rate_ = float(rate)
+        return self
 
     def integrate(self, starts, duration: float, dt: float) -> np.ndarray:
         """Trajectories (n_steps + 1, m, d) of the corrected flow from every start (m, d) at once, sampled
         every ``dt`` [s] for ``duration``.
 
-        RK4, with every step held to the guarantee: along the continuous flow ``V(t + h) ≤ V(t) e^{−λh}`` (λ the
-        smaller rate), so a step after which V is larger than before is a numerical artefact (the correction
-        has a kink where it switches on, and where the WSAQF's level sets are elongated the corrected field is
-        stiff for a fixed step). Such a step is pulled back along its ray from the target to the level
-        ``V(t) e^{−λh}``: V grows strictly along every ray (``eᵀ∇V > 0``, module docstring), so that point
-        exists, is unique, and bisection finds it.
+        RK4, with every step held to ``V(x_{k+1}) ≤ V(x_k) e^{−λ dt}`` (λ = ``min_rate_``): a step that misses
+        it is pulled back along its ray from the target onto that level (module docstring), so
+        ``V(x_k) ≤ V(x_0) e^{−λ k dt}`` on every returned sample, the bound :meth:`rate_to_reach` relies on.
         """
         self._check_fitted()
         x = np.array(np.atleast_2d(starts), dtype=float)
@@ -440,7 +479,7 @@ class CLFDM:
             k4 = f(x + dt * k3)
             new = x + dt / 6.0 * (k1 + 2 * k2 + 2 * k3 + k4)
             v_new = V(new)
-            bad = ~(v_new <= v_now)
+            bad = ~(v_new <= v_now * decay)
             if bad.any():
                 new[bad] = self._onto_level(new[bad], v_now[bad] * decay)
                 v_new[bad] = V(new[bad])
