@@ -943,7 +943,8 @@ _declare(
     Param("methods", ["time_gmr", "state_gmr", "seds", "clf_dm", "gmr", "dmp"], list,
           "methods of the LASA benchmark (lfd.lasa_benchmark.METHODS)", choices=LASA_METHODS),
     Param("n_random", 100, int, "random starts per LASA shape", low=0, high=10_000),
-    Param("horizon", 3.0, float, "LASA integration time / demonstration duration", low=0.1, high=100.0),
+    Param("horizon", 6.0, float, "LASA integration time / demonstration duration (lasa_benchmark.HORIZON)",
+          low=0.1, high=100.0),
 )
 
 
