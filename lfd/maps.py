@@ -15,7 +15,7 @@ import numpy as np
 
 from lfd.io import LfdFileError, load_yaml
 
-__all__ = ["MapError", "Box", "Robot", "Sensor", "Demonstration", "MovingObstacle", "Map", "load_map",
+__all__ = ["MapError", "DRIVES", "Box", "Robot", "Sensor", "Demonstration", "MovingObstacle", "Map", "load_map",
            "map_from_dict", "PARAMS_DIR", "available_maps", "MAX_GRID_CELLS", "MAX_RAYS", "MAX_STEPS"]
 
 PARAMS_DIR = Path(__file__).resolve().parent.parent / "params"
@@ -25,6 +25,8 @@ PARAMS_DIR = Path(__file__).resolve().parent.parent / "params"
 MAX_GRID_CELLS = 1_000_000
 #: Depth rays per scan (pybullet casts them in one batch; 64 is the default).
 MAX_RAYS = 4096
+#: How the simulator can drive the robot (``simulation.drive``; :mod:`lfd.sim` describes them).
+DRIVES = ("velocity", "wheels")
 #: Physics steps in one run (time_limit / time_step; the default is 6000).
 MAX_STEPS = 1_000_000
 #: Longest idle time before or after a demonstration [s].
@@ -173,6 +175,8 @@ class Map:
     demo: Demonstration
     moving_obstacle: MovingObstacle | None = None
     source: str = ""
+    #: How the simulator drives the robot: "velocity" or "wheels" (:mod:`lfd.sim`).
+    drive: str = "velocity"
 
     @property
     def walls(self) -> tuple[Box, ...]:
@@ -425,7 +429,11 @@ def map_from_dict(data, source: str, default_name: str = "map") -> Map:
     if sensor.range_max <= sensor.range_min:
         raise r.fail("sensor.range_max", f"must exceed range_min={sensor.range_min}, got {sensor.range_max}")
 
-    sim = r.section(data, "simulation", {"time_step", "command_rate", "goal_tolerance", "time_limit"}, set())
+    sim = r.section(data, "simulation", {"time_step", "command_rate", "goal_tolerance", "time_limit", "drive"},
+                    set())
+    drive = sim.get("drive", "velocity")
+    if drive not in DRIVES:
+        raise r.fail("simulation.drive", f"must be one of {', '.join(repr(d) for d in DRIVES)}, got {drive!r}")
     time_step = r.number(sim, "time_step", "simulation.time_step", 0.01, positive=True)
     command_rate = r.number(sim, "command_rate", "simulation.command_rate", 20.0, positive=True)
     goal_tolerance = r.number(sim, "goal_tolerance", "simulation.goal_tolerance", 0.15, positive=True)
@@ -487,7 +495,7 @@ def map_from_dict(data, source: str, default_name: str = "map") -> Map:
     m = Map(name=name, arena_size=(width, height), wall_thickness=wall_thickness, wall_height=wall_height,
             boxes=boxes, goal=goal, start_region=start_region, robot=robot, sensor=sensor, time_step=time_step,
             command_rate=command_rate, goal_tolerance=goal_tolerance, time_limit=time_limit, demo=demo,
-            moving_obstacle=moving, source=source)
+            moving_obstacle=moving, source=source, drive=drive)
 
     # Geometry: the goal and the whole start region must be reachable poses for the robot.
     if not m.is_free(goal, robot.radius)[0]:

@@ -1,9 +1,25 @@
 """The pybullet world: arena, box obstacles, a Turtlebot-2-like robot, odometry and a Kinect-like depth scan.
 
-The only module of the package that imports pybullet. Physics runs in DIRECT mode (no GUI, no real-time
+The only module of the package that imports pybullet. The simulation runs in DIRECT mode (no GUI, no real-time
 clock) at the map's fixed ``time_step``; a command ``(v, omega)`` is held for one command period
-(``1 / map.command_rate`` s) and turned into wheel speeds for the two velocity motors of the URDF
-(``lfd/urdf/turtlebot.urdf``), whose wheel joints are found by name.
+(``1 / map.command_rate`` s). Two drives (the map's ``simulation.drive``):
+
+``"velocity"`` (default)
+    The base follows the command through a first-order response (time constant :data:`DRIVE_TIME_CONSTANT`,
+    the wheeled model's measured step response) and moves on exact unicycle arcs, one per physics step,
+    integrated with numpy; pybullet places the robot's body (a cylinder of ``map.robot``'s radius and height)
+    there and detects its contacts with the walls, boxes and moving box (``performCollisionDetection``). There is
+    no contact response: in ``lfd`` a contact ends every episode (demonstrations, rollouts), so nothing past it is
+    simulated. Per robot and physics step this costs ~2 us against ~30 us for the wheeled multibody, which is
+    what makes batched closed-loop evaluation fast.
+``"wheels"``
+    Full rigid-body physics of the URDF (``lfd/urdf/turtlebot.urdf``): two velocity-servoed wheel joints found by
+    name, frictionless casters, gravity and friction, contact response. For studies of the drive itself.
+
+The depth scan is cast analytically against the map's boxes (walls, obstacles, the moving box where it is):
+a slab-method ray/box intersection in numpy for all rays of all robots at once, exactly what pybullet's
+``rayTestBatch`` returns on the same scene (``tests/test_sim.py`` checks it against ``rayTestBatch``) at ~1/30
+of its cost per ray.
 
 Frames follow ROS: the world's x, y span the arena from its lower-left corner, z is up, theta is the heading
 counter-clockwise from +x; the robot's x points forward. Units SI.
@@ -12,15 +28,16 @@ counter-clockwise from +x; the robot's x points forward. Units SI.
 start pose, its commands and its seed, never on the episodes run before it in the same world.
 :class:`MultiRobotWorld` puts many robots in one simulation, all started at the same instant, for batched
 closed-loop evaluation. Robots there ignore each other: collision filter groups keep every pair of robots out of
-the broadphase (robots still hit the ground, the walls, the boxes and the moving box), and the depth rays are
-cast with a filter mask that sees obstacles only. Bullet solves bodies that share no contact as separate
-islands, so every robot of a :class:`MultiRobotWorld` moves bit for bit as it would alone in a :class:`World`
-(``tests/test_sim.py`` checks it): the two share every piece of code that touches a number.
+the broadphase (robots still touch the walls, the boxes and the moving box; wheeled robots the ground too), and
+scans see obstacles only. The velocity drive's arithmetic is elementwise over robots, and Bullet solves bodies
+that share no contact as separate islands, so every robot of a :class:`MultiRobotWorld` moves bit for bit as it
+would alone in a :class:`World` with either drive (``tests/test_sim.py`` checks it): the two share every piece
+of code that touches a number.
 """
 from __future__ import annotations
 
+import dataclasses
 import math
-import operator
 import os
 import sys
 from pathlib import Path
@@ -28,7 +45,7 @@ from typing import NamedTuple
 
 import numpy as np
 
-from lfd.maps import Box, Map
+from lfd.maps import DRIVES, Box, Map
 
 # pybullet's C extension prints "pybullet build time: ..." on fd 2 when imported: a red stderr box in every
 # notebook that simulates. Point fd 2 at /dev/null for the import only.
@@ -43,7 +60,8 @@ finally:
     os.dup2(_stderr, 2)
     os.close(_stderr)
 
-__all__ = ["World", "MultiRobotWorld", "URDF_PATH", "WHEEL_JOINTS", "wheel_speeds"]
+__all__ = ["World", "MultiRobotWorld", "URDF_PATH", "WHEEL_JOINTS", "DRIVES", "DRIVE_TIME_CONSTANT",
+           "wheel_speeds"]
 
 #: The robot model shipped with the package.
 URDF_PATH = Path(__file__).resolve().parent / "urdf" / "turtlebot.urdf"
@@ -56,8 +74,10 @@ _MOTOR_FORCE = 2.0
 # Rays start just outside the robot's body so they never hit the robot itself.
 _RAY_START_CLEARANCE = 0.005
 _GEOMETRY_TOL = 1e-6
-# Body id and hit fraction of a rayTestBatch result.
-_FIRST, _THIRD = operator.itemgetter(0), operator.itemgetter(2)
+#: Time constant [s] of the velocity drive's first-order response to a command. The wheeled model's servos reach
+#: 68 % of a step in v after 0.05 s and 93 % after 0.1 s (tau 0.037-0.044 s), 64 % / 89 % in omega (0.041-0.049
+#: s); tests/test_sim.py checks that the two drives end within 2 cm of each other on the same commands.
+DRIVE_TIME_CONSTANT = 0.04
 # Collision filter groups (bits). A pair of bodies collides when each one's group is in the other's mask. Rays
 # are cast with mask _OBSTACLES from pybullet's ray group _RAY (Bullet's default filter), so they see walls, boxes
 # and the moving box only. Robots leave their own bit out of their mask, so robots sharing a world pass through
@@ -78,8 +98,8 @@ def wheel_speeds(v, omega, wheel_radius: float, wheel_separation: float):
 
 class _Robot(NamedTuple):
     body: int
-    wheels: tuple[int, int]
-    com_height: float
+    wheels: tuple[int, ...]    # () for the velocity drive
+    com_height: float          # height of the base's reference point above the ground
 
 
 class _Scene(NamedTuple):
@@ -155,8 +175,17 @@ def _build_scene(c: int, m: Map, moving_obstacle: bool) -> _Scene:
     return _Scene(ground, static, moving, height)
 
 
-def _load_robot(c: int, urdf: Path, m: Map) -> _Robot:
-    """Load the robot model (parked above the arena), its wheel motors off."""
+def _load_robot(c: int, urdf: Path, m: Map, drive: str) -> _Robot:
+    """Load the robot (parked above the arena): the URDF with its wheel motors off, or for the velocity drive a
+    cylinder of the map's robot that touches obstacles only."""
+    if drive == "velocity":
+        r = m.robot
+        # the URDF's body spans 0.02 m above the ground to the robot's height; the reference point is its centre
+        length = r.height - 0.02
+        shape = pb.createCollisionShape(pb.GEOM_CYLINDER, radius=r.radius, height=length, physicsClientId=c)
+        body = pb.createMultiBody(r.mass, shape, basePosition=[0, 0, 1.0 + r.height], physicsClientId=c)
+        pb.setCollisionFilterGroupMask(body, -1, _ROBOTS, _OBSTACLES, physicsClientId=c)
+        return _Robot(body, (), 0.02 + length / 2)
     # Implicit cylinders: pybullet otherwise turns URDF cylinders into convex meshes.
     body = pb.loadURDF(str(urdf), basePosition=[0, 0, 1.0],
                        flags=pb.URDF_USE_IMPLICIT_CYLINDER | pb.URDF_USE_INERTIA_FROM_FILE, physicsClientId=c)
@@ -223,10 +252,40 @@ def _check_start(m: Map, pose, moving_obstacle: bool) -> np.ndarray:
 def _place_robot(c: int, robot: _Robot, pose: np.ndarray, m: Map) -> None:
     """The robot at rest at ``pose``, wheels commanded to stand still."""
     x, y, theta = pose
+    if not robot.wheels:
+        _place_bodies(c, (robot,), np.asarray(pose, dtype=float)[None, :])
+        return
     # The base frame sits at axle height, so the wheels rest exactly on the ground.
     pb.resetBasePositionAndOrientation(robot.body, [x, y, m.robot.wheel_radius + robot.com_height],
                                        pb.getQuaternionFromEuler([0.0, 0.0, theta]), physicsClientId=c)
     _set_wheels(c, robot, m, 0.0, 0.0)
+
+
+def _place_bodies(c: int, robots, poses: np.ndarray) -> None:
+    """Put velocity-driven robots' bodies at ``poses`` (m, 3) (upright, turned by theta about z)."""
+    half = 0.5 * poses[:, 2]
+    quats = np.column_stack([np.zeros((len(poses), 2)), np.sin(half), np.cos(half)]).tolist()
+    for robot, (x, y), q in zip(robots, poses[:, :2].tolist(), quats):
+        pb.resetBasePositionAndOrientation(robot.body, [x, y, robot.com_height], q, physicsClientId=c)
+
+
+def _drive_step(state: np.ndarray, v: np.ndarray, omega: np.ndarray, alpha: float, dt: float) -> None:
+    """One physics step of the velocity drive, in place on ``state`` (m, 5) = x, y, theta, v, omega.
+
+    The speeds relax towards the command, ``s <- c + (s - c) alpha`` with ``alpha = exp(-dt / tau)`` (the exact
+    first-order response over the step, the command held), and the pose follows the exact unicycle arc at the
+    new speeds: a chord of length ``v dt sinc(omega dt / 2)`` along the mean heading. Elementwise only, so a
+    robot's numbers do not depend on the others in the batch.
+    """
+    state[:, 3] = v + (state[:, 3] - v) * alpha
+    state[:, 4] = omega + (state[:, 4] - omega) * alpha
+    turn = state[:, 4] * dt
+    mid = state[:, 2] + 0.5 * turn
+    chord = state[:, 3] * dt * np.sinc(turn / (2.0 * math.pi))
+    state[:, 0] += chord * np.cos(mid)
+    state[:, 1] += chord * np.sin(mid)
+    # heading kept in (-pi, pi], as pybullet's Euler angles are
+    state[:, 2] = math.pi - np.remainder(math.pi - (state[:, 2] + turn), 2.0 * math.pi)
 
 
 def _set_wheels(c: int, robot: _Robot, m: Map, v, omega) -> None:
@@ -270,8 +329,30 @@ def _base_state(c: int, body: int) -> tuple[float, float, float, float, float]:
     return pos[0], pos[1], theta, lin[0] * math.cos(theta) + lin[1] * math.sin(theta), ang[2]
 
 
-def _scan(c: int, m: Map, poses: np.ndarray, cos_sin: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """One ``rayTestBatch`` for the scans of all robots at ``poses`` (m, 3).
+class _ScanBoxes(NamedTuple):
+    """Boxes a horizontal scan at the sensor's height can hit, as arrays (b,): centre, half extents, cos/sin yaw."""
+    cx: np.ndarray
+    cy: np.ndarray
+    hx: np.ndarray
+    hy: np.ndarray
+    cos: np.ndarray
+    sin: np.ndarray
+
+
+def _scan_boxes(m: Map, boxes) -> _ScanBoxes:
+    tall = [b for b in boxes if b.height > m.sensor.height]
+    arr = np.array([[*b.center, *b.half_extents, math.cos(b.yaw), math.sin(b.yaw)] for b in tall],
+                   dtype=float).reshape(-1, 6)
+    return _ScanBoxes(*arr.T)
+
+
+def _scan(m: Map, boxes: _ScanBoxes, poses: np.ndarray, cos_sin: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The scans of all robots at ``poses`` (m, 3) against ``boxes``, by the slab method.
+
+    Each ray runs from ``radius + 5 mm`` off the robot's centre (never inside its own body) to ``range_max``, the
+    segment pybullet's ``rayTestBatch`` would cast; the range is the distance from the centre to the first box
+    face it crosses (a ray that starts inside a box reads its start). Elementwise only, so a robot's scan does not
+    depend on the others in the batch.
 
     Returns
     -------
@@ -281,7 +362,6 @@ def _scan(c: int, m: Map, poses: np.ndarray, cos_sin: np.ndarray) -> tuple[np.nd
     hit : ndarray of bool (m, n_rays)
     """
     s = m.sensor
-    n_robots, n_rays = len(poses), len(cos_sin)
     ct = np.cos(poses[:, 2])[:, None]
     st = np.sin(poses[:, 2])[:, None]
     # ray directions in the world frame, (m, n_rays) each
@@ -289,20 +369,22 @@ def _scan(c: int, m: Map, poses: np.ndarray, cos_sin: np.ndarray) -> tuple[np.nd
     dy = cos_sin[:, 0] * st + cos_sin[:, 1] * ct
     r0 = m.robot.radius + _RAY_START_CLEARANCE
     r1 = max(s.range_max, r0 + 1e-3)
-    starts = np.empty((n_robots, n_rays, 3))
-    starts[..., 0] = poses[:, :1] + r0 * dx
-    starts[..., 1] = poses[:, 1:2] + r0 * dy
-    starts[..., 2] = s.height
-    ends = starts.copy()
-    ends[..., 0] += (r1 - r0) * dx
-    ends[..., 1] += (r1 - r0) * dy
-    # numpy arrays go to pybullet about twice as fast as nested lists; the mask keeps other robots out of sight
-    hits = pb.rayTestBatch(starts.reshape(-1, 3), ends.reshape(-1, 3), numThreads=1,
-                           collisionFilterMask=_OBSTACLES, physicsClientId=c)
-    body = np.fromiter(map(_FIRST, hits), dtype=float, count=len(hits)).reshape(n_robots, n_rays)
-    fraction = np.fromiter(map(_THIRD, hits), dtype=float, count=len(hits)).reshape(n_robots, n_rays)
-    hit = body >= 0
-    return np.where(hit, r0 + fraction * (r1 - r0), s.range_max), hit
+    best = np.full(dx.shape, np.inf)
+    px, py = poses[:, :1], poses[:, 1:2]
+    with np.errstate(divide="ignore", invalid="ignore"):
+        for cx, cy, hx, hy, c, sn in zip(*boxes):
+            # the ray in the box's frame: origin (ox, oy), direction (ux, uy)
+            ox, oy = c * (px - cx) + sn * (py - cy), -sn * (px - cx) + c * (py - cy)
+            ux, uy = c * dx + sn * dy, -sn * dx + c * dy
+            ax, bx = (-hx - ox) / ux, (hx - ox) / ux
+            ay, by = (-hy - oy) / uy, (hy - oy) / uy
+            # fmin/fmax skip the nan of a ray lying exactly on a face's line (0 / 0): the other axis decides
+            near = np.fmax(np.fmin(ax, bx), np.fmin(ay, by))
+            far = np.fmin(np.fmax(ax, bx), np.fmax(ay, by))
+            crosses = (near <= far) & (far >= r0) & (near <= r1)
+            best = np.where(crosses, np.minimum(best, np.maximum(near, r0)), best)
+    hit = np.isfinite(best)
+    return np.where(hit, best, s.range_max), hit
 
 
 def _sense(m: Map, ranges: np.ndarray, hit: np.ndarray, noise: float, rng: np.random.Generator) -> np.ndarray:
@@ -329,6 +411,13 @@ def _check_noise(m: Map, odometry_noise, depth_noise) -> tuple[float, float]:
     return odo, depth
 
 
+def _check_drive(map: Map, drive) -> str:
+    drive = map.drive if drive is None else drive
+    if drive not in DRIVES:
+        raise ValueError(f"drive must be one of {', '.join(repr(d) for d in DRIVES)}, got {drive!r}")
+    return drive
+
+
 def _check_map(map, moving_obstacle: bool, urdf) -> Path:
     if not isinstance(map, Map):
         raise TypeError(f"map must be an lfd.maps.Map, got {type(map).__name__}")
@@ -345,9 +434,14 @@ class _Simulation:
     """What :class:`World` and :class:`MultiRobotWorld` share: the map, sensor and noise settings, the pybullet
     client and its lifecycle."""
 
-    def __init__(self, map: Map, *, odometry_noise, depth_noise, moving_obstacle: bool, full_circle, n_rays, urdf):
+    def __init__(self, map: Map, *, odometry_noise, depth_noise, moving_obstacle: bool, full_circle, n_rays, urdf,
+                 drive):
         self.urdf = _check_map(map, moving_obstacle, urdf)
         self.map = map
+        #: "velocity" or "wheels" (:data:`DRIVES`).
+        self.drive = _check_drive(map, drive)
+        self._alpha = math.exp(-map.time_step / DRIVE_TIME_CONSTANT)
+        self._static_scan_boxes = _scan_boxes(map, map.walls + map.boxes)
         self.odometry_noise, self.depth_noise = _check_noise(map, odometry_noise, depth_noise)
         self.moving_obstacle = bool(moving_obstacle)
         self.full_circle = bool(map.sensor.full_circle if full_circle is None else full_circle)
@@ -374,6 +468,29 @@ class _Simulation:
         if not self.moving_obstacle:
             return None
         return self.map.moving_obstacle.box_at(self.time)
+
+    def _scan_boxes_now(self) -> _ScanBoxes:
+        """The boxes a scan can hit now: walls, obstacles and the moving box where pybullet has it."""
+        if not self.moving_obstacle:
+            return self._static_scan_boxes
+        box = self.moving_box()
+        moving = _scan_boxes(self.map, (dataclasses.replace(box, height=self._scene.moving_height),))
+        return _ScanBoxes(*(np.concatenate([a, b]) for a, b in zip(self._static_scan_boxes, moving)))
+
+    def _velocity_physics(self, robots, state: np.ndarray, v: np.ndarray, omega: np.ndarray) -> list:
+        """One physics step of velocity-driven ``robots`` (their ``state`` (m, 5) in place): the drive, the bodies
+        placed, the moving box moved, collision detection; the contact points of the step (pybullet's)."""
+        c, scene = self._client, self._scene
+        _drive_step(state, v, omega, self._alpha, self.map.time_step)
+        _place_bodies(c, robots, state[:, :3])
+        if scene.moving >= 0:
+            _move_box(c, self.map, scene, self._steps)
+        pb.performCollisionDetection(physicsClientId=c)
+        self._steps += 1
+        points = pb.getContactPoints(bodyA=scene.static, physicsClientId=c)
+        if scene.moving >= 0:
+            points = points + pb.getContactPoints(bodyA=scene.moving, physicsClientId=c)
+        return points
 
     def close(self) -> None:
         """Disconnect from pybullet; safe to call twice."""
@@ -418,8 +535,10 @@ class World(_Simulation):
     n_rays : int, optional
         Number of depth rays; None takes ``map.sensor.n_rays``.
     urdf : path, optional
-        Robot model; defaults to :data:`URDF_PATH`. Its base radius, wheel radius and wheel separation must match
-        ``map.robot``.
+        Robot model of the wheels drive; defaults to :data:`URDF_PATH`. Its base radius, wheel radius and wheel
+        separation must match ``map.robot``.
+    drive : {"velocity", "wheels"}, optional
+        How the robot moves (the module docstring); None takes ``map.drive``.
 
     Examples
     --------
@@ -431,22 +550,26 @@ class World(_Simulation):
 
     def __init__(self, map: Map, *, seed: int = 0, odometry_noise: float | None = None,
                  depth_noise: float | None = None, moving_obstacle: bool = False, full_circle: bool | None = None,
-                 n_rays: int | None = None, urdf: str | Path | None = None):
+                 n_rays: int | None = None, urdf: str | Path | None = None, drive: str | None = None):
         self.seed = int(seed)
         self.rng = np.random.default_rng(self.seed)
         super().__init__(map, odometry_noise=odometry_noise, depth_noise=depth_noise,
-                         moving_obstacle=moving_obstacle, full_circle=full_circle, n_rays=n_rays, urdf=urdf)
+                         moving_obstacle=moving_obstacle, full_circle=full_circle, n_rays=n_rays, urdf=urdf,
+                         drive=drive)
         self._robot: _Robot | None = None
         self._contact_now = False
         self._contact_steps = 0
         self._scan_cache: tuple[int, np.ndarray] | None = None
         self._command = (0.0, 0.0)
+        # velocity drive: x, y, theta, v, omega (1, 5)
+        self._state = np.zeros((1, 5))
         self._build()
-        _check_robot_geometry(self._client, self._robot, self.urdf, map)
+        if self.drive == "wheels":
+            _check_robot_geometry(self._client, self._robot, self.urdf, map)
 
     def _build(self) -> None:
         self._scene = _build_scene(self._client, self.map, self.moving_obstacle)
-        self._robot = _load_robot(self._client, self.urdf, self.map)
+        self._robot = _load_robot(self._client, self.urdf, self.map, self.drive)
 
     # ------------------------------------------------------------------------------------------------ episodes
     @property
@@ -481,6 +604,7 @@ class World(_Simulation):
             self.rng = np.random.default_rng(self.seed)
         self._build()
         _place_robot(self._client, self._robot, pose, self.map)
+        self._state = np.array([[*pose, 0.0, 0.0]])
         self._command = (0.0, 0.0)
         self._steps = 0
         self._contact_now = False
@@ -506,6 +630,14 @@ class World(_Simulation):
             raise RuntimeError("World is closed")
         v, omega = (float(x) for x in _clip_commands(self.map, v, omega))
         c, robot, scene = self._client, self._robot, self._scene
+        if self.drive == "velocity":
+            cmd_v, cmd_w = np.full(1, v), np.full(1, omega)
+            for _ in range(self.steps_per_command):
+                points = self._velocity_physics((robot,), self._state, cmd_v, cmd_w)
+                self._contact_now = _touching(p for p in points if p[2] == robot.body)
+                self._contact_steps += self._contact_now
+            self._command = (v, omega)
+            return v, omega
         if (v, omega) != self._command:
             _set_wheels(c, robot, self.map, v, omega)
             self._command = (v, omega)
@@ -522,25 +654,38 @@ class World(_Simulation):
         return v, omega
 
     def advance_physics(self, n_steps: int) -> None:
-        """Step physics ``n_steps`` times with the current wheel command and no contact checks or moving box
-        (bare stepping, for benchmarks); the clock advances."""
-        for _ in range(int(n_steps)):
-            pb.stepSimulation(physicsClientId=self._client)
+        """Step physics ``n_steps`` times with the current command and no contact checks or moving box (bare
+        stepping, for benchmarks); the clock advances."""
+        if self.drive == "velocity":
+            cmd_v, cmd_w = np.full(1, self._command[0]), np.full(1, self._command[1])
+            for _ in range(int(n_steps)):
+                _drive_step(self._state, cmd_v, cmd_w, self._alpha, self.map.time_step)
+                _place_bodies(self._client, (self._robot,), self._state[:, :3])
+                pb.performCollisionDetection(physicsClientId=self._client)
+        else:
+            for _ in range(int(n_steps)):
+                pb.stepSimulation(physicsClientId=self._client)
         self._steps += int(n_steps)
 
     # ------------------------------------------------------------------------------------------------- sensors
     def pose(self) -> np.ndarray:
         """True pose (3,): x [m], y [m], theta [rad] in (-pi, pi]."""
+        if self.drive == "velocity":
+            return self._state[0, :3].copy()
         pos, orn = pb.getBasePositionAndOrientation(self._robot.body, physicsClientId=self._client)
         return np.array([pos[0], pos[1], pb.getEulerFromQuaternion(orn)[2]])
 
     def odometry(self) -> np.ndarray:
         """Odometry (5,): x, y [m], theta [rad], v [m/s], omega [rad/s], with Gaussian noise on v and omega.
 
-        v is the base's true velocity projected on its heading and omega its yaw rate (pybullet's
-        ``getBaseVelocity``), i.e. the motion the robot really makes, wheel slip included.
+        v is the base's true velocity projected on its heading and omega its yaw rate (the velocity drive's
+        state; with wheels pybullet's ``getBaseVelocity``, wheel slip included), i.e. the motion the robot really
+        makes.
         """
-        x, y, theta, v, omega = _base_state(self._client, self._robot.body)
+        if self.drive == "velocity":
+            x, y, theta, v, omega = self._state[0].tolist()
+        else:
+            x, y, theta, v, omega = _base_state(self._client, self._robot.body)
         if self.odometry_noise > 0:
             nv, nw = self.rng.normal(0.0, self.odometry_noise, 2)
             v, omega = v + nv, omega + nw
@@ -561,7 +706,7 @@ class World(_Simulation):
         """
         if self._scan_cache is not None and self._scan_cache[0] == self._steps:
             return self._scan_cache[1].copy(), self.angles.copy()
-        ranges, hit = _scan(self._client, self.map, self.pose()[None, :], self._cos_sin)
+        ranges, hit = _scan(self.map, self._scan_boxes_now(), self.pose()[None, :], self._cos_sin)
         ranges = _sense(self.map, ranges[0], hit[0], self.depth_noise, self.rng)
         self._scan_cache = (self._steps, ranges)
         return ranges.copy(), self.angles.copy()
@@ -580,7 +725,11 @@ class World(_Simulation):
         return self._contact_now
 
     def wheel_velocities(self) -> np.ndarray:
-        """Angular speeds (2,) [rad/s] of the left and right wheel joints."""
+        """Angular speeds (2,) [rad/s] of the left and right wheel joints (the velocity drive: the wheel speeds
+        of its v and omega)."""
+        if self.drive == "velocity":
+            r = self.map.robot
+            return np.array(wheel_speeds(self._state[0, 3], self._state[0, 4], r.wheel_radius, r.wheel_separation))
         states = pb.getJointStates(self._robot.body, list(self._robot.wheels), physicsClientId=self._client)
         return np.array([s[1] for s in states])
 
@@ -602,7 +751,7 @@ class MultiRobotWorld(_Simulation):
         Start poses x, y [m], theta [rad].
     seeds : sequence of int (n,)
         Seed of each robot's sensor-noise stream (``np.random.default_rng``).
-    odometry_noise, depth_noise, moving_obstacle, full_circle, n_rays, urdf
+    odometry_noise, depth_noise, moving_obstacle, full_circle, n_rays, urdf, drive
         As for :class:`World`.
 
     Raises
@@ -613,9 +762,10 @@ class MultiRobotWorld(_Simulation):
 
     def __init__(self, map: Map, starts, seeds, *, odometry_noise: float | None = None,
                  depth_noise: float | None = None, moving_obstacle: bool = False, full_circle: bool | None = None,
-                 n_rays: int | None = None, urdf: str | Path | None = None):
+                 n_rays: int | None = None, urdf: str | Path | None = None, drive: str | None = None):
         super().__init__(map, odometry_noise=odometry_noise, depth_noise=depth_noise,
-                         moving_obstacle=moving_obstacle, full_circle=full_circle, n_rays=n_rays, urdf=urdf)
+                         moving_obstacle=moving_obstacle, full_circle=full_circle, n_rays=n_rays, urdf=urdf,
+                         drive=drive)
         try:
             self.reset(starts, seeds)
         except Exception:
@@ -641,11 +791,14 @@ class MultiRobotWorld(_Simulation):
         self.rngs = [np.random.default_rng(s) for s in seeds]
         c = self._client
         self._scene = _build_scene(c, m, self.moving_obstacle)
-        self._robots = [_load_robot(c, self.urdf, m) for _ in starts]
-        _check_robot_geometry(c, self._robots[0], self.urdf, m)
+        self._robots = [_load_robot(c, self.urdf, m, self.drive) for _ in starts]
+        if self.drive == "wheels":
+            _check_robot_geometry(c, self._robots[0], self.urdf, m)
         for robot, pose in zip(self._robots, starts):
             _place_robot(c, robot, pose, m)
         n = len(starts)
+        # velocity drive: x, y, theta, v, omega of every robot (n, 5)
+        self._kinematics = np.column_stack([starts, np.zeros((n, 2))])
         self._active = np.arange(n)
         self._body_index = {r.body: i for i, r in enumerate(self._robots)}
         self._command = np.zeros((n, 2))
@@ -689,12 +842,24 @@ class MultiRobotWorld(_Simulation):
             raise RuntimeError("MultiRobotWorld is closed")
         c, m, scene, act = self._client, self.map, self._scene, self._active
         v, omega = _clip_commands(m, np.broadcast_to(v, act.shape), np.broadcast_to(omega, act.shape))
+        touched = np.zeros(self.n_robots, dtype=bool)
+        index = self._body_index
+        if self.drive == "velocity":
+            robots = [self._robots[i] for i in act.tolist()]
+            state = self._kinematics[act]
+            for _ in range(self.steps_per_command):
+                touched[:] = False
+                for p in self._velocity_physics(robots, state, v, omega):
+                    if p[8] <= 0.0:
+                        touched[index[p[2]]] = True
+                self._contact_steps += touched
+            self._kinematics[act] = state
+            self._state_step = -1
+            return
         changed = (v != self._command[act, 0]) | (omega != self._command[act, 1])
         for i, vi, wi in zip(act[changed].tolist(), v[changed], omega[changed]):
             _set_wheels(c, self._robots[i], m, vi, wi)
         self._command[act[changed]] = np.column_stack([v, omega])[changed]
-        touched = np.zeros(self.n_robots, dtype=bool)
-        index = self._body_index
         for _ in range(self.steps_per_command):
             if scene.moving >= 0:
                 _move_box(c, m, scene, self._steps)
@@ -712,7 +877,10 @@ class MultiRobotWorld(_Simulation):
     # ------------------------------------------------------------------------------------------------- sensors
     def _true_state(self) -> np.ndarray:
         """x, y, theta, v, omega (m, 5) of the active robots now (read once per instant)."""
-        if self._state_step != self._steps:
+        if self._state_step != self._steps and self.drive == "velocity":
+            self._state = self._kinematics[self._active]
+            self._state_step = self._steps
+        elif self._state_step != self._steps:
             c = self._client
             self._state = np.array([_base_state(c, self._robots[i].body) for i in self._active.tolist()],
                                    dtype=float).reshape(-1, 5)
@@ -736,7 +904,7 @@ class MultiRobotWorld(_Simulation):
     def depth_scan(self) -> np.ndarray:
         """Scans (m, n_rays) of the active robots [m], noise and clipping as :meth:`World.depth_scan`; the ray
         angles are :attr:`angles`. Every call draws new noise."""
-        ranges, hit = _scan(self._client, self.map, self._true_state()[:, :3], self._cos_sin)
+        ranges, hit = _scan(self.map, self._scan_boxes_now(), self._true_state()[:, :3], self._cos_sin)
         if self.depth_noise == 0:
             return np.clip(ranges, self.map.sensor.range_min, self.map.sensor.range_max)
         return np.array([_sense(self.map, r, h, self.depth_noise, self.rngs[i])

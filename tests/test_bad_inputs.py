@@ -236,6 +236,8 @@ MAPS = {
                        ["'simulation.time_step'", "limit"]),
     "negative_time_limit": (_map_file(_sub("simulation", time_limit=-1)), ["'simulation.time_limit'"]),
     "unknown_simulation_key": (_map_file(_sub("simulation", gravity=9.8)), ["'simulation.gravity'"]),
+    "drive_unknown": (_map_file(_sub("simulation", drive="tracks")), ["'simulation.drive'", "'velocity', 'wheels'",
+                                                                      "'tracks'"]),
     "idle_inverted": (_map_file(_sub("demonstration", idle_before=[3.0, 1.0])), ["'demonstration.idle_before'"]),
     "idle_huge": (_map_file(_sub("demonstration", idle_after=[1.0, 1e9])), ["'demonstration.idle_after[1]'",
                                                                             "limit"]),

@@ -1,7 +1,8 @@
-"""The pybullet world: robot model, drive kinematics, depth scan, contacts, noise, determinism, moving obstacle.
+"""The pybullet world: robot model, both drives, depth scan, contacts, noise, determinism, moving obstacle.
 
-Oracles are independent of pybullet: the closed-form unicycle arc for the drive, a slab-method ray/box
-intersection for the depth scan, the map's analytic clearance for contacts.
+Oracles: the closed-form unicycle arc and first-order response for the drives, a slab-method ray/box
+intersection of this file and pybullet's own ``rayTestBatch`` for the depth scan, the map's analytic clearance
+for contacts.
 """
 from __future__ import annotations
 
@@ -12,7 +13,7 @@ import numpy as np
 import pytest
 
 from lfd.maps import load_map
-from lfd.sim import WHEEL_JOINTS, World, wheel_speeds
+from lfd.sim import DRIVE_TIME_CONSTANT, DRIVES, WHEEL_JOINTS, World, wheel_speeds
 
 
 @pytest.fixture(scope="module")
@@ -20,9 +21,9 @@ def task1():
     return load_map("task1")
 
 
-@pytest.fixture(scope="module")
-def world(task1):
-    with World(task1) as w:
+@pytest.fixture(scope="module", params=DRIVES)
+def world(task1, request):
+    with World(task1, drive=request.param) as w:
         yield w
 
 
@@ -60,14 +61,23 @@ def test_robot_model_must_match_the_map_and_name_its_wheels(task1, tmp_path):
 
     bigger = dataclasses.replace(task1, robot=dataclasses.replace(task1.robot, radius=0.2))
     with pytest.raises(ValueError, match="radius"):
-        World(bigger)
+        World(bigger, drive="wheels")
     wider = dataclasses.replace(task1, robot=dataclasses.replace(task1.robot, wheel_separation=0.3))
     with pytest.raises(ValueError, match="wheel_separation"):
-        World(wider)
+        World(wider, drive="wheels")
     renamed = tmp_path / "robot.urdf"
     renamed.write_text(URDF_PATH.read_text().replace(WHEEL_JOINTS[0], "left_wheel_hinge"))
     with pytest.raises(ValueError, match=f"no joint named '{WHEEL_JOINTS[0]}'"):
-        World(task1, urdf=renamed)
+        World(task1, urdf=renamed, drive="wheels")
+    with pytest.raises(ValueError, match="drive must be one of 'velocity', 'wheels', got 'tracks'"):
+        World(task1, drive="tracks")
+    # the velocity drive's body is built from the map's robot: a bigger robot touches the wall sooner
+    for m in (task1, bigger):
+        with World(m, drive="velocity") as w:
+            w.reset([0.3, 3.0, math.pi])
+            while not w.had_contact:
+                w.step(0.1, 0.0)
+            assert w.pose()[0] == pytest.approx(m.robot.radius, abs=0.006)
 
 
 def test_wheel_speeds_invert_the_differential_drive():
@@ -93,6 +103,45 @@ def test_drive_follows_the_unicycle_arc(world, v, omega):
     np.testing.assert_allclose(odom[:3], pose)
     assert abs(odom[3] - v) < 0.01 and abs(odom[4] - omega) < 0.01
     assert not world.had_contact
+    if world.drive == "velocity":   # exact arcs once the response has settled (12.5 time constants)
+        assert np.hypot(*(pose[:2] - expected[:2])) < 1e-4 and abs(wrap(pose[2] - expected[2])) < 1e-5
+
+
+def test_velocity_drive_is_a_first_order_response(task1):
+    """From rest, v(t) = v_c (1 - exp(-t / tau)) at every physics step, and the path is the integral of the arcs."""
+    with World(task1, drive="velocity") as w:
+        w.reset([1.0, 3.0, 0.0])
+        t, v = [], []
+        for _ in range(4):
+            w.step(0.5, 1.0)
+            t.append(w.time)
+            v.append(w.odometry()[3:])
+        expected = np.outer(1 - np.exp(-np.array(t) / DRIVE_TIME_CONSTANT), [0.5, 1.0])
+        np.testing.assert_allclose(v, expected, rtol=1e-12)
+        # the heading is the sum of the per-step turns omega_k dt
+        steps = np.arange(1, int(round(t[-1] / task1.time_step)) + 1) * task1.time_step
+        turn = np.sum(1.0 * (1 - np.exp(-steps / DRIVE_TIME_CONSTANT)) * task1.time_step)
+        assert w.pose()[2] == pytest.approx(turn, rel=1e-12)
+
+
+def test_the_two_drives_agree(task1):
+    """The velocity drive stands in for the wheeled multibody: on the same commands (smooth random drives of 6 s,
+    v 0.1-0.4 m/s, turns up to 2 rad/s, ~1.5 m, nothing touched) the two stay within 5 cm and 0.06 rad of each
+    other all the way (4 such drives, tau 0.04 s: worst 4.0 cm, 0.042 rad)."""
+    for seed in (0, 2):
+        rng = np.random.default_rng(seed)
+        n = 120
+        knots = np.column_stack([rng.uniform(0.1, 0.4, 7), rng.uniform(-2.0, 2.0, 7)])
+        commands = np.column_stack([np.interp(np.arange(n), np.linspace(0, n, 7), knots[:, i]) for i in range(2)])
+        poses = {}
+        for drive in DRIVES:
+            with World(task1, drive=drive) as w:
+                w.reset([1.5, 3.0, 0.0])
+                poses[drive] = np.array([(w.step(*c), w.pose())[1] for c in commands])
+                assert not w.had_contact
+        gap = poses["velocity"] - poses["wheels"]
+        assert np.hypot(gap[:, 0], gap[:, 1]).max() < 0.05
+        assert np.abs(wrap(gap[:, 2])).max() < 0.06
 
 
 def test_commands_are_clipped_to_the_robot_limits(world, task1):
@@ -145,6 +194,48 @@ def test_full_circle_scan_and_ray_count(task1):
         dist, bearing = w.obstacle_distance()
         assert dist == pytest.approx(1.0, abs=0.02)
         assert abs(wrap(pose[2] + bearing - math.pi)) <= np.pi / 72 + 1e-9
+
+
+@pytest.mark.parametrize("task", ["task1", "task2"])
+def test_depth_scan_is_what_pybullet_ray_casts_see(task):
+    """The analytic scan against pybullet's own rayTestBatch on the same scene (walls, boxes, the moving box where
+    pybullet has it), 300 random free poses x 64 rays: the same hits, ranges equal to 1e-6 m except on rays that
+    graze a box (pybullet's convex ray cast reports hits up to ~1 mm outside a face or corner; there the hit point
+    of either lies within 2 mm of the other's box outline)."""
+    import pybullet as pb
+
+    from lfd import sim
+
+    m = load_map(task)
+    rng = np.random.default_rng(0)
+    with sim.MultiRobotWorld(m, [[1.0, 2.5, 0.0]], [0], moving_obstacle=True) as w:
+        for _ in range(int(round((m.moving_obstacle.t_start + 2.0) * m.command_rate))):
+            w.step(0.0, 0.0)
+        boxes = m.boxes + m.walls + (w.moving_box(),)
+        poses = rng.uniform([0, 0, -np.pi], [*m.arena_size, np.pi], (3000, 3))
+        poses = poses[m.clearance(poses[:, :2], boxes=boxes[:len(m.boxes)] + boxes[-1:]) > m.robot.radius + 0.01][:300]
+        ours, hit = sim._scan(m, w._scan_boxes_now(), poses, w._cos_sin)
+        # the segments the scan stands for, cast by pybullet
+        world_angle = poses[:, 2:] + w.angles
+        u = np.stack([np.cos(world_angle), np.sin(world_angle)], axis=-1)
+        r0, r1 = m.robot.radius + 0.005, m.sensor.range_max
+        z = np.full(u.shape[:2] + (1,), m.sensor.height)
+        a = np.concatenate([poses[:, None, :2] + r0 * u, z], axis=-1).reshape(-1, 3)
+        b = np.concatenate([poses[:, None, :2] + r1 * u, z], axis=-1).reshape(-1, 3)
+        res = [r for i in range(0, len(a), 4096) for r in
+               pb.rayTestBatch(a[i:i + 4096], b[i:i + 4096], numThreads=1, collisionFilterMask=sim._OBSTACLES,
+                               physicsClientId=w._client)]
+    pb_hit = np.array([r[0] >= 0 for r in res]).reshape(hit.shape)
+    pb_range = np.where(pb_hit, r0 + np.array([r[2] for r in res]).reshape(hit.shape) * (r1 - r0), r1)
+    assert hit.sum() > 0.8 * hit.size
+    differ = np.abs(pb_range - ours) > 1e-6
+    assert differ.mean() < 0.005
+    ours_xy = poses[:, None, :2] + ours[..., None] * u
+    pb_xy = np.array([r[3][:2] for r in res]).reshape(hit.shape + (2,))
+    outline = np.min([np.abs(bx.signed_distance(pb_xy[differ & pb_hit])) for bx in boxes], axis=0)
+    assert outline.max() < 2e-3
+    outline = np.min([np.abs(bx.signed_distance(ours_xy[differ & hit])) for bx in boxes], axis=0)
+    assert outline.max() < 1e-9
 
 
 def test_contact_is_detected_when_driving_into_a_wall(world, task1):
@@ -232,12 +323,12 @@ def test_moving_obstacle_moves_on_schedule_and_is_sensed(task1):
 
 
 # ------------------------------------------------------------------------------------------------ many robots
-def drive(world_or_starts, task1, commands, idx=None, moving=False):
+def drive(world_or_starts, task1, commands, idx=None, moving=False, drive=None):
     """Poses (steps, n, 3) of robots from ``starts`` driven by ``commands`` (steps, n, 2) in one world."""
     from lfd.sim import MultiRobotWorld
 
     starts = np.asarray(world_or_starts)
-    with MultiRobotWorld(task1, starts, range(len(starts)), moving_obstacle=moving) as w:
+    with MultiRobotWorld(task1, starts, range(len(starts)), moving_obstacle=moving, drive=drive) as w:
         out = []
         for c in commands:
             w.step(c[:, 0], c[:, 1])
@@ -245,7 +336,8 @@ def drive(world_or_starts, task1, commands, idx=None, moving=False):
         return np.array(out), w.contact_steps
 
 
-def test_robots_in_one_world_move_bit_for_bit_as_alone(task1):
+@pytest.mark.parametrize("drive_model", DRIVES)
+def test_robots_in_one_world_move_bit_for_bit_as_alone(task1, drive_model):
     """Physics of robots sharing a world, with the moving box, equals each robot's physics alone (and a World's),
     bit for bit, even for robots standing on top of each other."""
     rng = np.random.default_rng(4)
@@ -257,12 +349,12 @@ def test_robots_in_one_world_move_bit_for_bit_as_alone(task1):
     commands = np.repeat(commands[:, None, :], len(starts), axis=1) * rng.uniform(0.5, 1.0, (1, len(starts), 1))
     commands[:, 3] = (0.3, 0.0)
     commands[:, 4] = (0.0, 0.0)
-    together, contacts = drive(starts, task1, commands, moving=True)
+    together, contacts = drive(starts, task1, commands, moving=True, drive=drive_model)
     for i, start in enumerate(starts):
-        alone, alone_contacts = drive(start[None], task1, commands[:, i:i + 1], moving=True)
+        alone, alone_contacts = drive(start[None], task1, commands[:, i:i + 1], moving=True, drive=drive_model)
         np.testing.assert_array_equal(together[:, i], alone[:, 0])
         assert contacts[i] == alone_contacts[0]
-    with World(task1, moving_obstacle=True) as w:
+    with World(task1, moving_obstacle=True, drive=drive_model) as w:
         w.reset(starts[4])
         single = np.array([(w.step(*c), w.pose())[1] for c in commands[:, 4]])
     np.testing.assert_array_equal(together[:, 4], single)
