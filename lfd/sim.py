@@ -263,29 +263,45 @@ def _place_robot(c: int, robot: _Robot, pose: np.ndarray, m: Map) -> None:
 
 def _place_bodies(c: int, robots, poses: np.ndarray) -> None:
     """Put velocity-driven robots' bodies at ``poses`` (m, 3) (upright, turned by theta about z)."""
-    half = 0.5 * poses[:, 2]
-    quats = np.column_stack([np.zeros((len(poses), 2)), np.sin(half), np.cos(half)]).tolist()
-    for robot, (x, y), q in zip(robots, poses[:, :2].tolist(), quats):
-        pb.resetBasePositionAndOrientation(robot.body, [x, y, robot.com_height], q, physicsClientId=c)
+    for robot, (position, quat) in zip(robots, zip(*_body_frames(poses[None], robots))):
+        pb.resetBasePositionAndOrientation(robot.body, position[0], quat[0], physicsClientId=c)
 
 
-def _drive_step(state: np.ndarray, v: np.ndarray, omega: np.ndarray, alpha: float, dt: float) -> None:
-    """One physics step of the velocity drive, in place on ``state`` (m, 5) = x, y, theta, v, omega.
+def _body_frames(poses: np.ndarray, robots) -> tuple[list, list]:
+    """Positions and quaternions, as nested lists [robot][step], of bodies at ``poses`` (k, m, 3)."""
+    half = 0.5 * poses[..., 2]
+    z = np.broadcast_to(np.array([r.com_height for r in robots]), half.shape)
+    positions = np.stack([poses[..., 0], poses[..., 1], z], axis=-1).transpose(1, 0, 2).tolist()
+    zero = np.zeros_like(half)
+    quats = np.stack([zero, zero, np.sin(half), np.cos(half)], axis=-1).transpose(1, 0, 2).tolist()
+    return positions, quats
 
-    The speeds relax towards the command, ``s <- c + (s - c) alpha`` with ``alpha = exp(-dt / tau)`` (the exact
-    first-order response over the step, the command held), and the pose follows the exact unicycle arc at the
-    new speeds: a chord of length ``v dt sinc(omega dt / 2)`` along the mean heading. Elementwise only, so a
-    robot's numbers do not depend on the others in the batch.
+
+def _drive(state: np.ndarray, v: np.ndarray, omega: np.ndarray, alpha: float, dt: float, n_steps: int) -> np.ndarray:
+    """``n_steps`` physics steps of the velocity drive under a held command; ``state`` (m, 5) = x, y, theta, v,
+    omega is advanced in place and the poses (n_steps, m, 3) after each step are returned.
+
+    Over step j the speeds relax towards the command, ``s_j = c + (s_0 - c) alpha^j`` with ``alpha = exp(-dt /
+    tau)`` (the exact first-order response, the command held), and the pose follows the exact unicycle arc at
+    ``s_j``: a chord of length ``v_j dt sinc(omega_j dt / 2)`` along the mean heading of the step. Elementwise
+    and per-column sums only, so a robot's numbers do not depend on the others in the batch.
     """
-    state[:, 3] = v + (state[:, 3] - v) * alpha
-    state[:, 4] = omega + (state[:, 4] - omega) * alpha
-    turn = state[:, 4] * dt
-    mid = state[:, 2] + 0.5 * turn
-    chord = state[:, 3] * dt * np.sinc(turn / (2.0 * math.pi))
-    state[:, 0] += chord * np.cos(mid)
-    state[:, 1] += chord * np.sin(mid)
+    decay = alpha ** np.arange(1, n_steps + 1)[:, None]
+    speed = v + (state[:, 3] - v) * decay
+    rate = omega + (state[:, 4] - omega) * decay
+    turn = rate * dt
+    heading = state[:, 2] + np.cumsum(turn, axis=0)
+    mid = heading - 0.5 * turn
+    chord = speed * dt * np.sinc(turn / (2.0 * math.pi))
+    poses = np.empty((n_steps, len(state), 3))
+    poses[..., 0] = state[:, 0] + np.cumsum(chord * np.cos(mid), axis=0)
+    poses[..., 1] = state[:, 1] + np.cumsum(chord * np.sin(mid), axis=0)
     # heading kept in (-pi, pi], as pybullet's Euler angles are
-    state[:, 2] = math.pi - np.remainder(math.pi - (state[:, 2] + turn), 2.0 * math.pi)
+    poses[..., 2] = math.pi - np.remainder(math.pi - heading, 2.0 * math.pi)
+    state[:, :3] = poses[-1]
+    state[:, 3] = speed[-1]
+    state[:, 4] = rate[-1]
+    return poses
 
 
 def _set_wheels(c: int, robot: _Robot, m: Map, v, omega) -> None:
@@ -369,20 +385,20 @@ def _scan(m: Map, boxes: _ScanBoxes, poses: np.ndarray, cos_sin: np.ndarray) -> 
     dy = cos_sin[:, 0] * st + cos_sin[:, 1] * ct
     r0 = m.robot.radius + _RAY_START_CLEARANCE
     r1 = max(s.range_max, r0 + 1e-3)
-    best = np.full(dx.shape, np.inf)
-    px, py = poses[:, :1], poses[:, 1:2]
+    # everything (m, n_rays, b): the ray of each robot in the frame of each box, origin (ox, oy), direction (ux, uy)
+    c, sn = boxes.cos, boxes.sin
+    rx, ry = poses[:, 0, None] - boxes.cx, poses[:, 1, None] - boxes.cy
+    ox, oy = (c * rx + sn * ry)[:, None, :], (-sn * rx + c * ry)[:, None, :]
+    dx, dy = dx[..., None], dy[..., None]
+    ux, uy = c * dx + sn * dy, -sn * dx + c * dy
     with np.errstate(divide="ignore", invalid="ignore"):
-        for cx, cy, hx, hy, c, sn in zip(*boxes):
-            # the ray in the box's frame: origin (ox, oy), direction (ux, uy)
-            ox, oy = c * (px - cx) + sn * (py - cy), -sn * (px - cx) + c * (py - cy)
-            ux, uy = c * dx + sn * dy, -sn * dx + c * dy
-            ax, bx = (-hx - ox) / ux, (hx - ox) / ux
-            ay, by = (-hy - oy) / uy, (hy - oy) / uy
-            # fmin/fmax skip the nan of a ray lying exactly on a face's line (0 / 0): the other axis decides
-            near = np.fmax(np.fmin(ax, bx), np.fmin(ay, by))
-            far = np.fmin(np.fmax(ax, bx), np.fmax(ay, by))
-            crosses = (near <= far) & (far >= r0) & (near <= r1)
-            best = np.where(crosses, np.minimum(best, np.maximum(near, r0)), best)
+        ax, bx = (-boxes.hx - ox) / ux, (boxes.hx - ox) / ux
+        ay, by = (-boxes.hy - oy) / uy, (boxes.hy - oy) / uy
+        # fmin/fmax skip the nan of a ray lying exactly on a face's line (0 / 0): the other axis decides
+        near = np.fmax(np.fmin(ax, bx), np.fmin(ay, by))
+        far = np.fmin(np.fmax(ax, bx), np.fmax(ay, by))
+    crosses = (near <= far) & (far >= r0) & (near <= r1)
+    best = np.where(crosses, np.maximum(near, r0), np.inf).min(axis=2, initial=np.inf)
     hit = np.isfinite(best)
     return np.where(hit, best, s.range_max), hit
 
@@ -477,20 +493,27 @@ class _Simulation:
         moving = _scan_boxes(self.map, (dataclasses.replace(box, height=self._scene.moving_height),))
         return _ScanBoxes(*(np.concatenate([a, b]) for a, b in zip(self._static_scan_boxes, moving)))
 
-    def _velocity_physics(self, robots, state: np.ndarray, v: np.ndarray, omega: np.ndarray) -> list:
-        """One physics step of velocity-driven ``robots`` (their ``state`` (m, 5) in place): the drive, the bodies
-        placed, the moving box moved, collision detection; the contact points of the step (pybullet's)."""
+    def _velocity_period(self, robots, state: np.ndarray, v: np.ndarray, omega: np.ndarray, n_steps: int, *,
+                         contacts: bool = True):
+        """``n_steps`` physics steps of velocity-driven ``robots`` (their ``state`` (m, 5) in place) under a held
+        command: per step the bodies placed, the moving box moved, collision detection; yields each step's
+        contact points (pybullet's; nothing when ``contacts`` is false)."""
         c, scene = self._client, self._scene
-        _drive_step(state, v, omega, self._alpha, self.map.time_step)
-        _place_bodies(c, robots, state[:, :3])
-        if scene.moving >= 0:
-            _move_box(c, self.map, scene, self._steps)
-        pb.performCollisionDetection(physicsClientId=c)
-        self._steps += 1
-        points = pb.getContactPoints(bodyA=scene.static, physicsClientId=c)
-        if scene.moving >= 0:
-            points = points + pb.getContactPoints(bodyA=scene.moving, physicsClientId=c)
-        return points
+        positions, quats = _body_frames(_drive(state, v, omega, self._alpha, self.map.time_step, n_steps), robots)
+        bodies = [r.body for r in robots]
+        for j in range(n_steps):
+            for body, position, quat in zip(bodies, positions, quats):
+                pb.resetBasePositionAndOrientation(body, position[j], quat[j], physicsClientId=c)
+            if scene.moving >= 0 and contacts:
+                _move_box(c, self.map, scene, self._steps)
+            self._steps += 1
+            if not contacts:
+                continue
+            pb.performCollisionDetection(physicsClientId=c)
+            points = pb.getContactPoints(bodyA=scene.static, physicsClientId=c)
+            if scene.moving >= 0:
+                points = points + pb.getContactPoints(bodyA=scene.moving, physicsClientId=c)
+            yield points
 
     def close(self) -> None:
         """Disconnect from pybullet; safe to call twice."""
@@ -631,9 +654,8 @@ class World(_Simulation):
         v, omega = (float(x) for x in _clip_commands(self.map, v, omega))
         c, robot, scene = self._client, self._robot, self._scene
         if self.drive == "velocity":
-            cmd_v, cmd_w = np.full(1, v), np.full(1, omega)
-            for _ in range(self.steps_per_command):
-                points = self._velocity_physics((robot,), self._state, cmd_v, cmd_w)
+            for points in self._velocity_period((robot,), self._state, np.full(1, v), np.full(1, omega),
+                                                self.steps_per_command):
                 self._contact_now = _touching(p for p in points if p[2] == robot.body)
                 self._contact_steps += self._contact_now
             self._command = (v, omega)
@@ -657,11 +679,11 @@ class World(_Simulation):
         """Step physics ``n_steps`` times with the current command and no contact checks or moving box (bare
         stepping, for benchmarks); the clock advances."""
         if self.drive == "velocity":
-            cmd_v, cmd_w = np.full(1, self._command[0]), np.full(1, self._command[1])
-            for _ in range(int(n_steps)):
-                _drive_step(self._state, cmd_v, cmd_w, self._alpha, self.map.time_step)
-                _place_bodies(self._client, (self._robot,), self._state[:, :3])
-                pb.performCollisionDetection(physicsClientId=self._client)
+            steps = self._steps
+            for _ in self._velocity_period((self._robot,), self._state, np.full(1, self._command[0]),
+                                           np.full(1, self._command[1]), int(n_steps), contacts=False):
+                pass
+            self._steps = steps
         else:
             for _ in range(int(n_steps)):
                 pb.stepSimulation(physicsClientId=self._client)
@@ -847,9 +869,9 @@ class MultiRobotWorld(_Simulation):
         if self.drive == "velocity":
             robots = [self._robots[i] for i in act.tolist()]
             state = self._kinematics[act]
-            for _ in range(self.steps_per_command):
+            for points in self._velocity_period(robots, state, v, omega, self.steps_per_command):
                 touched[:] = False
-                for p in self._velocity_physics(robots, state, v, omega):
+                for p in points:
                     if p[8] <= 0.0:
                         touched[index[p[2]]] = True
                 self._contact_steps += touched
