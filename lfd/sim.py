@@ -78,6 +78,9 @@ _GEOMETRY_TOL = 1e-6
 #: 68 % of a step in v after 0.05 s and 93 % after 0.1 s (tau 0.037-0.044 s), 64 % / 89 % in omega (0.041-0.049
 #: s); tests/test_sim.py checks that the two drives end within 2 cm of each other on the same commands.
 DRIVE_TIME_CONSTANT = 0.04
+# Velocity-driven robots provably clear of everything for a command period wait this high above the arena (out of
+# every obstacle's bounding box, so Bullet skips them), with this much margin [m] on top of what they can travel.
+_PARKING_HEIGHT, _PARKING_MARGIN = 10.0, 0.02
 # Collision filter groups (bits). A pair of bodies collides when each one's group is in the other's mask. Rays
 # are cast with mask _OBSTACLES from pybullet's ray group _RAY (Bullet's default filter), so they see walls, boxes
 # and the moving box only. Robots leave their own bit out of their mask, so robots sharing a world pass through
@@ -493,13 +496,36 @@ class _Simulation:
         moving = _scan_boxes(self.map, (dataclasses.replace(box, height=self._scene.moving_height),))
         return _ScanBoxes(*(np.concatenate([a, b]) for a, b in zip(self._static_scan_boxes, moving)))
 
+    def _may_touch(self, xy: np.ndarray, n_steps: int) -> np.ndarray:
+        """Whether robots at ``xy`` (m, 2) could touch an obstacle, a wall or the moving box within ``n_steps``
+        physics steps: clearance within what robot and box can travel meanwhile, plus 2 cm (bool (m,))."""
+        m = self.map
+        box = self.moving_box()
+        reach = n_steps * m.time_step * (m.robot.v_max +
+                                         (math.hypot(*m.moving_obstacle.velocity) if box is not None else 0.0))
+        clearance = m.clearance(xy, boxes=m.boxes + ((box,) if box is not None else ())) - m.robot.radius
+        return clearance <= reach + _PARKING_MARGIN
+
     def _velocity_period(self, robots, state: np.ndarray, v: np.ndarray, omega: np.ndarray, n_steps: int, *,
                          contacts: bool = True):
         """``n_steps`` physics steps of velocity-driven ``robots`` (their ``state`` (m, 5) in place) under a held
         command: per step the bodies placed, the moving box moved, collision detection; yields each step's
         contact points (pybullet's; nothing when ``contacts`` is false)."""
         c, scene = self._client, self._scene
-        positions, quats = _body_frames(_drive(state, v, omega, self._alpha, self.map.time_step, n_steps), robots)
+        near = self._may_touch(state[:, :2], n_steps)
+        poses = _drive(state, v, omega, self._alpha, self.map.time_step, n_steps)
+        # A robot that cannot reach any obstacle within the period is parked above the arena, out of every
+        # obstacle's bounding box, so Bullet has nothing to test for it; the others are placed at every step.
+        parked = self._parked
+        for robot, far in zip(robots, (~near).tolist()):
+            if far and robot.body not in parked:
+                pb.resetBasePositionAndOrientation(robot.body, [0.0, 0.0, _PARKING_HEIGHT], [0, 0, 0, 1],
+                                                   physicsClientId=c)
+                parked.add(robot.body)
+            elif not far:
+                parked.discard(robot.body)
+        robots = [r for r, n in zip(robots, near.tolist()) if n]
+        positions, quats = _body_frames(poses[:, near], robots)
         bodies = [r.body for r in robots]
         for j in range(n_steps):
             for body, position, quat in zip(bodies, positions, quats):
@@ -592,6 +618,7 @@ class World(_Simulation):
 
     def _build(self) -> None:
         self._scene = _build_scene(self._client, self.map, self.moving_obstacle)
+        self._parked: set[int] = set()
         self._robot = _load_robot(self._client, self.urdf, self.map, self.drive)
 
     # ------------------------------------------------------------------------------------------------ episodes
@@ -813,6 +840,7 @@ class MultiRobotWorld(_Simulation):
         self.rngs = [np.random.default_rng(s) for s in seeds]
         c = self._client
         self._scene = _build_scene(c, m, self.moving_obstacle)
+        self._parked: set[int] = set()
         self._robots = [_load_robot(c, self.urdf, m, self.drive) for _ in starts]
         if self.drive == "wheels":
             _check_robot_geometry(c, self._robots[0], self.urdf, m)
