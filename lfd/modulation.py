@@ -50,8 +50,8 @@ from __future__ import annotations
 
 import numpy as np
 
-__all__ = ["modulation_matrices", "modulate", "modulate_single", "box_gamma", "circle_gamma", "sensed_gamma", "obstacle_weights",
-           "reference_directions"]
+__all__ = ["modulation_matrices", "modulate", "modulate_planar", "side_reference", "orient_tangent", "box_gamma", "circle_gamma",
+           "sensed_gamma", "obstacle_weights", "reference_directions"]
 
 _GAMMA_FLOOR = 0.05
 
@@ -76,17 +76,23 @@ def _tangent_basis(normal: np.ndarray) -> np.ndarray:
 def obstacle_weights(gamma: np.ndarray) -> np.ndarray:
     """ω (n, m) of m obstacles at n points: ``Π_{j≠i} (Γ_j − 1) / ((Γ_i − 1) + (Γ_j − 1))``; 1 for m = 1.
 
-    Points on or inside an obstacle's boundary give that obstacle weight 1 (shared equally if several)."""
+    Points on or inside an obstacle's boundary give that obstacle weight 1 (shared equally if several). An
+    obstacle with Γ = inf (absent, or beyond a cutoff) has weight 0 and leaves the others' weights alone.
+    Elementwise arithmetic: each point's weights depend on that point's Γ only."""
     g = np.maximum(np.asarray(gamma, float) - 1.0, 0.0)
     n, m = g.shape
     if m == 1:
         return np.ones((n, 1))
     w = np.ones((n, m))
+    absent = np.isinf(g)
     for i in range(m):
         for j in range(m):
             if i != j:
                 den = g[:, i] + g[:, j]
-                w[:, i] *= np.where(den > 0, g[:, j] / np.where(den > 0, den, 1.0), 0.5)
+                finite = np.isfinite(den) & (den > 0)
+                factor = np.where(finite, g[:, j] / np.where(finite, den, 1.0), 0.5)
+                # an absent obstacle j does not share; an absent obstacle i gets nothing
+                w[:, i] *= np.where(absent[:, i], 0.0, np.where(absent[:, j], 1.0, factor))
     touching = g <= 0
     any_touch = touching.any(axis=1)
     w[any_touch] = touching[any_touch] / touching[any_touch].sum(axis=1, keepdims=True)
@@ -184,18 +190,87 @@ def modulate(velocity, gamma, normal, obstacle_velocity=None, *, reactivity: flo
     return out[0] if single else out
 
 
-def modulate_single(u1: float, u2: float, gamma: float, n1: float, n2: float, normal_speed: float = 0.0, *,
-                    reactivity: float = 1.0) -> tuple[float, float]:
-    """:func:`modulate` for one planar velocity and one obstacle (normal (n1, n2), moving at ``normal_speed``
-    along it), in floats: the control loop's fast path (``tests/test_modulation.py`` checks it equals
-    :func:`modulate`)."""
-    o1, o2 = normal_speed * n1, normal_speed * n2
-    r1, r2 = u1 - o1, u2 - o2
-    rn = r1 * n1 + r2 * n2
-    t1, t2 = r1 - rn * n1, r2 - rn * n2
-    inv = 1.0 / max(gamma, _GAMMA_FLOOR) ** (1.0 / reactivity)
-    k = 1.0 - inv if rn < 0 else 1.0
-    return k * rn * n1 + (1.0 + inv) * t1 + o1, k * rn * n2 + (1.0 + inv) * t2 + o2
+def modulate_planar(velocity, gamma, normal, obstacle_velocity=None, *, reference=None, reactivity: float = 1.0,
+                    cutoff: float | None = None) -> np.ndarray:
+    """:func:`modulate` (``approaching_only``) for planar velocities (n, 2) and m obstacles, in elementwise
+    arithmetic only: every row's result depends on that row alone, bit for bit, whatever the number of rows (the
+    batched control loop needs that; a 2 × 2 ``matmul`` / ``inv`` over a stack need not give it).
+
+    Shapes as in :func:`modulate`: ``gamma`` (n, m), ``normal``, ``reference`` and ``obstacle_velocity``
+    (n, m, 2). With a reference direction r (r·n > 0) the flow relative to the obstacle is split as
+    ``a r + b t`` (t the surface tangent) and becomes ``λ_n a r + λ_e b t``: its normal component is
+    ``λ_n n·(f − ẋ_o)`` exactly as with r = n, so the boundary is never crossed whatever r is; only where the
+    blocked part goes along the surface changes (toward the side r leans to, see :func:`side_reference`).
+    ``tests/test_modulation.py`` checks it against :func:`modulate`.
+    """
+    f = np.asarray(velocity, float)
+    n = len(f)
+    gamma = np.asarray(gamma, float).reshape(n, -1)
+    m = gamma.shape[1]
+    normal = np.asarray(normal, float).reshape(n, m, 2)
+    ref = normal if reference is None else np.asarray(reference, float).reshape(n, m, 2)
+    vo = (np.zeros((n, m, 2)) if obstacle_velocity is None
+          else np.broadcast_to(np.asarray(obstacle_velocity, float), (n, m, 2)))
+    if reactivity < 1:
+        raise ValueError(f"reactivity must be at least 1, got {reactivity!r}")
+    active = np.isfinite(gamma) if cutoff is None else gamma < 1.0 + cutoff
+    w = np.where(active, obstacle_weights(np.where(active, gamma, np.inf)), 0.0)
+    o1 = o2 = 0.0
+    for i in range(m):
+        o1 = o1 + w[:, i] * vo[:, i, 0]
+        o2 = o2 + w[:, i] * vo[:, i, 1]
+    u1, u2 = f[:, 0] - o1, f[:, 1] - o2
+    for i in range(m):
+        n1, n2 = normal[:, i, 0], normal[:, i, 1]
+        t1, t2 = -n2, n1
+        r1, r2 = ref[:, i, 0], ref[:, i, 1]
+        rn = r1 * n1 + r2 * n2
+        outer = rn > 1e-6                           # r on the outer side of the tangent (else: the normal)
+        r1, r2, rn = np.where(outer, r1, n1), np.where(outer, r2, n2), np.where(outer, rn, 1.0)
+        inv = w[:, i] / np.maximum(np.where(active[:, i], gamma[:, i], 1.0), _GAMMA_FLOOR) ** (1.0 / reactivity)
+        un = u1 * n1 + u2 * n2
+        ut = u1 * t1 + u2 * t2
+        a = un / rn
+        b = ut - a * (r1 * t1 + r2 * t2)
+        approach = un < 0
+        lam_n, lam_e = 1.0 - inv, 1.0 + inv
+        # approaching: λ_n a r + λ_e b t; moving away: the normal part kept, the tangential one sped up
+        m1 = np.where(approach, lam_n * a * r1 + lam_e * b * t1, un * n1 + lam_e * ut * t1)
+        m2 = np.where(approach, lam_n * a * r2 + lam_e * b * t2, un * n2 + lam_e * ut * t2)
+        u1, u2 = np.where(active[:, i], m1, u1), np.where(active[:, i], m2, u2)
+    return np.column_stack([u1 + o1, u2 + o2])
+
+
+def side_reference(normal, side, angle: float) -> np.ndarray:
+    """Reference directions (n, 2) leaning from the unit normals (n, 2) toward the tangent ``t = (−n₂, n₁)``:
+    ``r ∝ n + side · tan(angle) · t`` with ``side`` (n,) in [−1, 1] (0: r = n, the plain modulation).
+
+    It is the direction from a reference point placed inside the obstacle, behind the surface and off toward its
+    −side·t end (Huber, Billard & Slotine 2019). With it the tangential part of an approaching flow f becomes
+    ``λ_e t·f − side · tan(angle) (λ_e − λ_n) n·f``: a flow that meets the surface head-on, ``f = −|f| n``, is
+    sent along ``side · t`` at ``2 |side| tan(angle) |f| / Γ^{1/ρ}``, so the saddle where a flat face meets the
+    flow head-on goes, and on the boundary every approaching flow within ``angle`` of head-on passes round the
+    end ``side`` names. The normal part is untouched (:func:`modulate_planar`)."""
+    normal = np.asarray(normal, float)
+    k = np.asarray(side, float) * np.tan(angle)
+    r1 = normal[:, 0] - k * normal[:, 1]
+    r2 = normal[:, 1] + k * normal[:, 0]
+    norm = np.hypot(r1, r2)
+    return np.column_stack([r1 / norm, r2 / norm])
+
+
+def orient_tangent(velocity, normal, side) -> np.ndarray:
+    """Velocities (n, 2) whose component along the surface tangent ``t = (−n₂, n₁)`` is turned toward
+    ``side · t`` (``side`` (n,) in [−1, 1]): ``f·t`` becomes ``f·t + |side| (sign(side) |f·t| − f·t)``, i.e.
+    kept where it already goes that way, reversed for |side| = 1, stopped for |side| = ½. The normal component
+    ``f·n`` is left exactly as it is, so whatever the modulation guarantees about entering still holds."""
+    f = np.asarray(velocity, float)
+    n1, n2 = np.asarray(normal, float).T
+    s = np.asarray(side, float)
+    fn = f[:, 0] * n1 + f[:, 1] * n2
+    ft = -f[:, 0] * n2 + f[:, 1] * n1
+    ft2 = ft + np.abs(s) * (np.sign(s) * np.abs(ft) - ft)
+    return np.column_stack([fn * n1 - ft2 * n2, fn * n2 + ft2 * n1])
 
 
 # --------------------------------------------------------------------------------------------- distance functions

@@ -38,8 +38,8 @@ import math
 
 import numpy as np
 
-from lfd.control import _Policy, _unicycle
-from lfd.modulation import box_gamma, modulate, modulate_single, reference_directions
+from lfd.control import _as_rows, _Policy, unicycle_command
+from lfd.modulation import box_gamma, modulate_planar, orient_tangent, side_reference
 
 __all__ = ["StablePolicy", "fit_stable_from_demos", "stable_from_mixture"]
 
@@ -64,13 +64,35 @@ class StablePolicy(_Policy):
         The modulation acts only where Γ < 1 + cutoff.
     range_max : float, optional
         The sensor's maximum range [m]: a reading at or beyond it (nothing seen) is no obstacle.
+    fov : float, optional
+        The sensor's field of view [rad]. A nearest point at its edge (``|bearing| ≥ fov / 2`` less half a ray,
+        ``n_rays`` rays) is not the nearest point of the surface, only of the part in view: no speed is
+        estimated from it (turning slides it along a wall, which successive ranges would take for motion).
+    n_rays : int, optional
+        Rays of the scan, for the edge above (default: the edge is ``fov / 2`` itself).
     max_obstacle_speed, jump : float
-        Clip [m/s] of the obstacle's estimated normal speed, and the range change [m] between two scans beyond
-        which the estimate is dropped.
+        Clip [m/s] of the obstacle's estimated normal speed, and the change [m] of its normal position between two
+        scans beyond which the estimate is dropped.
     memory : float
-        Seconds a sensed point is remembered (0: only the current reading).
+        Seconds a sensed point is remembered (0: only the current reading); one point per command, at most
+        ``memory / command_period + 2`` of them.
     speed_gain : float
         Scales the learned field (1: the demonstrations' speeds).
+    min_speed, goal_radius : float
+        Speed floor [m/s] of the field, reached ``goal_radius`` [m] from the goal and ramped down to 0 at it
+        (0: none). Where the demonstrations started at rest the learned field is a few cm/s; scaling f by
+        ``α(x) = max(1, floor(x) / |f(x)|) ≥ 1`` keeps its direction and its Lyapunov function (V̇ is α times
+        the learned one).
+    path : array (N, 2), optional
+        The learned path, positions relative to the goal (``x − g``) in the order travelled (default: the
+        model's ``reference_path_``, which :func:`stable_from_mixture` records: the GMR mean). It chooses the
+        side to pass a sensed surface (see the module docstring); without it the modulation is symmetric.
+    side_angle, side_lookahead, side_scale : float
+        The reference direction of a sensed surface leans ``side_angle`` [rad] toward the side the path takes
+        (:func:`lfd.modulation.side_reference`): the one where the path point ``side_lookahead`` [m] (along the
+        path) past the path's nearest point to the robot lies, along the surface; ``side`` is that tangential
+        offset over ``side_scale`` [m], clipped to [−1, 1] (so it fades where the path ahead is straight in front,
+        as at the goal).
     moving_obstacle : lfd.maps.MovingObstacle, optional
         The map's moving box, known (footprint and velocity at every t), modulating the field as a second obstacle.
     known_boxes : sequence of lfd.maps.Box
@@ -88,42 +110,67 @@ class StablePolicy(_Policy):
     def __init__(self, model, goal, *, command_period: float = 0.05, horizon: float = 1.0, v_max: float = 0.7,
                  omega_max: float = np.pi, k_heading: float = 4.0, safe_distance: float = 0.45,
                  reactivity: float = 1.0, cutoff: float = 2.0, range_max: float | None = None,
+                 fov: float | None = None, n_rays: int | None = None,
                  max_obstacle_speed: float = 0.5, jump: float = 0.15, speed_gain: float = 1.0,
-                 memory: float = 2.0, moving_obstacle=None, known_boxes=(), arena_size=None,
-                 box_distance: float = 0.35):
+                 memory: float = 2.0, min_speed: float = 0.15, goal_radius: float = 0.5, path=None,
+                 side_angle: float = math.radians(60.0), side_lookahead: float = 1.0, side_scale: float = 0.2,
+                 moving_obstacle=None, known_boxes=(), arena_size=None, box_distance: float = 0.35):
         super().__init__(goal, command_period=command_period, horizon=horizon, v_max=v_max, omega_max=omega_max,
                          k_heading=k_heading)
         if not hasattr(model, "predict") or getattr(model, "n_features_in_", 2) != 2:
             raise ValueError("the stable policy needs a fitted 2-D lfd.models.stable.StableDS")
         for name, value in (("safe_distance", safe_distance), ("cutoff", cutoff), ("speed_gain", speed_gain),
-                            ("jump", jump), ("box_distance", box_distance)):
+                            ("jump", jump), ("box_distance", box_distance), ("goal_radius", goal_radius),
+                            ("side_scale", side_scale)):
             if not (math.isfinite(value) and value > 0):
                 raise ValueError(f"{name} must be positive, got {value!r}")
+        for name, value in (("memory", memory), ("min_speed", min_speed), ("side_lookahead", side_lookahead)):
+            if not (math.isfinite(value) and value >= 0):
+                raise ValueError(f"{name} must be a non-negative number, got {value!r}")
+        if not (0 <= side_angle < math.pi / 2):
+            raise ValueError(f"side_angle must be in [0, π/2) rad, got {side_angle!r}")
         if reactivity < 1:
             raise ValueError(f"reactivity must be at least 1, got {reactivity!r}")
         self.model = model
+        self._field = getattr(model, "predict_rows", None) or model.predict
         self.safe_distance = float(safe_distance)
         self.reactivity = float(reactivity)
         self.cutoff = float(cutoff)
         self.range_max = range_max
+        self._edge = None
+        if fov is not None:
+            self._edge = 0.5 * float(fov) * (1.0 - (1.0 / (int(n_rays) - 1) if n_rays and n_rays > 1 else 1e-9))
         self.max_obstacle_speed = float(max_obstacle_speed)
         self.jump = float(jump)
         self.speed_gain = float(speed_gain)
-        if not (math.isfinite(memory) and memory >= 0):
-            raise ValueError(f"memory must be a non-negative number of seconds, got {memory!r}")
         self.memory = float(memory)
+        self.min_speed = float(min_speed)
+        self.goal_radius = float(goal_radius)
+        if path is None:
+            path = getattr(model, "reference_path_", None)
+        self.path = None if path is None else np.asarray(path, float).reshape(-1, 2)
+        if self.path is not None:
+            if len(self.path) < 2 or not np.all(np.isfinite(self.path)):
+                raise ValueError(f"path must be at least 2 finite points (N, 2), got shape {self.path.shape}")
+            step = np.hypot(*np.diff(self.path, axis=0).T)
+            self._arc = np.concatenate([[0.0], np.cumsum(step)])
+        self.side_angle = float(side_angle)
+        self.side_lookahead = float(side_lookahead)
+        self.side_scale = float(side_scale)
         if moving_obstacle is not None and not hasattr(moving_obstacle, "box_at"):
             raise ValueError(f"moving_obstacle must be a map's MovingObstacle, got {type(moving_obstacle).__name__}")
         self.moving_obstacle = moving_obstacle
         self.known_boxes = tuple(known_boxes)
         self._references = [_reference_point(b, arena_size) for b in self.known_boxes]
         self.box_distance = float(box_distance)
+        self._capacity = int(math.ceil(self.memory / self.command_period)) + 2
         self.reset()
 
     @classmethod
     def for_map(cls, model, map, *, obstacles: str = "sensed", **kwargs):
         """The policy on ``map`` from a :class:`lfd.models.stable.StableDS`, or from a time-driven
-        :class:`lfd.models.gmm.Mixture` (what ``lfd fit`` writes), distilled by :func:`stable_from_mixture`.
+        :class:`lfd.models.gmm.Mixture` (what ``lfd fit`` writes), distilled by :func:`stable_from_mixture`
+        (which also records the GMR path that chooses the side to pass sensed surfaces).
 
         ``obstacles="map"`` (for studies) gives it the map's static boxes (``known_boxes``); ``"sensed"`` (default)
         only the depth scan."""
@@ -134,91 +181,200 @@ class StablePolicy(_Policy):
         if obstacles == "map":
             kwargs.setdefault("known_boxes", map.boxes)
             kwargs.setdefault("arena_size", map.arena_size)
+        kwargs.setdefault("fov", None if map.sensor.full_circle else map.sensor.fov)
+        kwargs.setdefault("n_rays", map.sensor.n_rays)
         if isinstance(model, Mixture):
             model = stable_from_mixture(model)
         return super().for_map(model, map, **kwargs)
 
+    # ------------------------------------------------------------------------------------------ per-robot memory
     def reset(self, start=None) -> None:
-        self.last_ = {}
-        self._last_scan = None           # (t, d) of the last new range reading
-        self._obstacle_speed = 0.0       # estimated n·ẋ_o [m/s]
-        self._points = np.empty((0, 3))  # remembered obstacle points: t, x, y (odometry frame)
+        """Forget every robot (a new episode); :meth:`command`'s robot starts afresh."""
+        super().reset(start)
+        self._slots = 0
+        cap = self._capacity
+        self._last_t = np.empty(0)              # time of the last new range reading
+        self._last_d = np.empty(0)              # that range (nan: none)
+        self._last_p = np.empty((0, 2))         # its point (odometry frame)
+        self._last_inner = np.empty(0, bool)    # whether it was inside the field of view's edge
+        self._speed = np.empty(0)               # estimated n·ẋ_o [m/s]
+        self._points = np.empty((0, cap, 3))    # remembered points t, x, y (t = −inf: empty)
+        self._next = np.empty(0, int)           # where each robot's next point goes (ring buffer)
 
-    def _update_obstacle_speed(self, t: float, d: float, robot_normal_speed: float) -> float:
-        last = self._last_scan
-        if last is None or d != last[1]:
-            if last is not None and t > last[0]:
-                dd = d - last[1]
-                if abs(dd) <= self.jump:
-                    rate = dd / (t - last[0])
-                    speed = robot_normal_speed - rate
-                    self._obstacle_speed = min(max(speed, -self.max_obstacle_speed), self.max_obstacle_speed)
-                else:
-                    self._obstacle_speed = 0.0
-            self._last_scan = (t, d)
-        return self._obstacle_speed
+    def _new_slots(self, k: int) -> np.ndarray:
+        cap = self._capacity
+        ids = np.arange(self._slots, self._slots + k)
+        self._slots += k
+        self._last_t = np.concatenate([self._last_t, np.full(k, -np.inf)])
+        self._last_d = np.concatenate([self._last_d, np.full(k, np.nan)])
+        self._last_p = np.concatenate([self._last_p, np.zeros((k, 2))])
+        self._last_inner = np.concatenate([self._last_inner, np.zeros(k, bool)])
+        self._speed = np.concatenate([self._speed, np.zeros(k)])
+        empty = np.zeros((k, cap, 3))
+        empty[:, :, 0] = -np.inf
+        self._points = np.concatenate([self._points, empty])
+        self._next = np.concatenate([self._next, np.zeros(k, int)])
+        return ids
 
-    def command(self, t: float, odometry: np.ndarray, obstacle_distance: float = np.inf,
-                obstacle_bearing: float = 0.0) -> tuple[float, float]:
-        """(v [m/s], ω [rad/s]) for the sensed state; ``t`` only times the obstacle's motion."""
-        x1, x2, theta = float(odometry[0]), float(odometry[1]), float(odometry[2])
-        v_now = float(odometry[3]) if len(odometry) > 3 else 0.0
+    def remembered_points(self, robot: int = 0, t: float | None = None) -> np.ndarray:
+        """The points (k, 3: t, x, y) robot ``robot`` remembers (at time ``t``: those of the last ``memory`` s)."""
+        if robot >= self._slots:
+            return np.empty((0, 3))
+        pts = self._points[robot]
+        keep = np.isfinite(pts[:, 0]) if t is None else pts[:, 0] >= t - self.memory
+        return pts[keep][np.argsort(pts[keep, 0], kind="stable")]
+
+    # ------------------------------------------------------------------------------------------------- commands
+    def commands(self, t: float, odometry, obstacle_distance, obstacle_bearing, phase):
+        """Commands for n robots at once, one row per robot, each as if alone (elementwise arithmetic only).
+
+        Parameters
+        ----------
+        t : float
+            Time [s] since the start (all robots started together); it times the moving box, the memory and
+            the obstacle's speed.
+        odometry : array (n, 5)
+            x, y [m], theta [rad], v [m/s], ω [rad/s] as sensed.
+        obstacle_distance, obstacle_bearing : array (n,)
+            Shortest depth range [m] (``inf``: nothing) and its bearing [rad, robot frame].
+        phase : array (n,)
+            The field has no clock: a robot's "phase" is its handle on this policy's per-robot memory, 0 for a new
+            robot (when every row is new, as at the start of a batch, all memory is forgotten first), then the
+            ``next_phase`` its previous command returned.
+
+        Returns
+        -------
+        v, omega : ndarray (n,)
+        info : dict of arrays (n, ...)
+            ``phase`` (t: what the traces record), ``next_phase`` (the handle), ``u`` (n, 2) the modulated
+            field, ``modulated``, ``obstacle_speed``, ``side`` (the side chosen for the sensed surface).
+        """
+        odo, d_obs, bearing = _as_rows(odometry, obstacle_distance, obstacle_bearing)
+        n = len(odo)
+        t = float(t)
+        phase = np.broadcast_to(np.asarray(phase, float), (n,))
+        fresh = phase == 0
+        if fresh.all():
+            self.reset()
+            self.phase_ = 0.0
+        slot = np.rint(phase).astype(int) - 1
+        if fresh.any():
+            slot[fresh] = self._new_slots(int(fresh.sum()))
+        if np.any((slot < 0) | (slot >= self._slots)):
+            raise ValueError(f"phase holds handles this policy did not give out: {phase[~fresh].tolist()}")
+        x1, x2, theta, v_now = odo[:, 0], odo[:, 1], odo[:, 2], odo[:, 3]
         g1, g2 = self.goal.tolist()
-        u1, u2 = (self.speed_gain * self.model.predict_one(np.array([x1 - g1, x2 - g2]))).tolist()
-        modulated = False
-        seen = math.isfinite(obstacle_distance) and (self.range_max is None or obstacle_distance < self.range_max)
-        vn = 0.0
-        if seen:
-            a = theta + obstacle_bearing
-            n = np.array([-math.cos(a), -math.sin(a)])              # from the obstacle point to the robot
-            robot_normal = v_now * (math.cos(theta) * n[0] + math.sin(theta) * n[1])
-            vn = self._update_obstacle_speed(float(t), float(obstacle_distance), robot_normal)
-            point = (float(t), x1 - obstacle_distance * n[0], x2 - obstacle_distance * n[1])
-            if self._on_known_box(*point):
-                vn = 0.0                 # the known box is modulated with its own geometry and velocity
-            else:
-                self._points = np.vstack([self._points, point])
-        else:
-            self._last_scan = None
-            self._obstacle_speed = 0.0
-        if len(self._points):
-            self._points = self._points[self._points[:, 0] >= float(t) - self.memory]
-        sensed = None                    # (Γ, n1, n2) of the nearest remembered point, if near enough
-        if len(self._points):
-            delta = np.array([x1, x2]) - self._points[:, 1:]
-            dist = np.hypot(delta[:, 0], delta[:, 1])
-            i = int(np.argmin(dist))
-            gamma = dist[i] / self.safe_distance
-            if gamma < 1.0 + self.cutoff and dist[i] > 1e-9:
-                sensed = (float(gamma), *(delta[i] / dist[i]).tolist())
-        known = self._known_obstacles(float(t), x1, x2)
-        if known:
-            u1, u2 = self._modulate_known(u1, u2, sensed, max(vn, 0.0), known)
-            modulated = True
-        elif sensed is not None:
-            # an obstacle moving away is no reason to hurry after it: only its approach counts
-            u1, u2 = modulate_single(u1, u2, sensed[0], sensed[1], sensed[2], max(vn, 0.0),
-                                     reactivity=self.reactivity)
-            modulated = True
-        v, w = _unicycle(u1, u2, theta, self.v_max, self.omega_max, self.k_heading)
-        if modulated:
-            v = self._cap_approach(v, theta, u1, u2, sensed, known)
-        self.last_ = dict(phase=float(t), u=(u1, u2), modulated=modulated, obstacle_speed=self._obstacle_speed)
-        return v, w
+        f = self.speed_gain * np.asarray(self._field(np.column_stack([x1 - g1, x2 - g2])), float).reshape(n, 2)
+        f = self._speed_floor(f, x1 - g1, x2 - g2)
 
+        # the sensed point, its approach speed, and the memory
+        seen = np.isfinite(d_obs) & ((d_obs < self.range_max) if self.range_max is not None else True)
+        d = np.where(seen, d_obs, 1.0)
+        a = theta + bearing
+        c1, c2 = -np.cos(a), -np.sin(a)                     # from the obstacle point to the robot
+        p1, p2 = x1 - d * c1, x2 - d * c2
+        on_box = self._on_known_box(t, p1, p2) & seen
+        speed = self._update_speed(slot, t, seen, d, p1, p2, c1, c2, bearing)
+        vn = np.where(on_box, 0.0, np.maximum(speed, 0.0))  # only an approach counts; known boxes: their own
+        self._remember(slot, t, seen & ~on_box, p1, p2)
+        gamma, s1, s2 = self._nearest_point(slot, t, x1, x2)
+        side = self._side(x1 - g1, x2 - g2, s1, s2, np.isfinite(gamma))
+        # within the cutoff the flow along the surface goes the path's way (fully up to half the cutoff, fading
+        # to nothing at it), and the blocked part goes the same way (the leaning reference)
+        fade = np.clip((1.0 + self.cutoff - np.where(np.isfinite(gamma), gamma, 1e9)) / (0.5 * self.cutoff), 0, 1)
+        f = orient_tangent(f, np.column_stack([s1, s2]), side * fade)
+        ref = side_reference(np.column_stack([s1, s2]), side, self.side_angle)
+
+        # every obstacle: known boxes, then the sensed surface
+        gammas, normals, refs, vels = self._known_obstacles(t, x1, x2)
+        gammas.append(gamma)
+        normals.append(np.column_stack([s1, s2]))
+        refs.append(ref)
+        vels.append(np.column_stack([vn * s1, vn * s2]))
+        G = np.column_stack(gammas)
+        active = G < 1.0 + self.cutoff
+        u = modulate_planar(f, G, np.stack(normals, axis=1), np.stack(vels, axis=1), reference=np.stack(refs, axis=1),
+                            reactivity=self.reactivity, cutoff=self.cutoff)
+        modulated = active.any(axis=1)
+        u = np.where(modulated[:, None], u, f)
+        v, w = unicycle_command(u, theta, v_max=self.v_max, omega_max=self.omega_max, k_heading=self.k_heading)
+        v = self._cap_approach(v, theta, u, np.stack(normals, axis=1), active)
+        info = dict(phase=np.full(n, t), next_phase=(slot + 1).astype(float), u=u, modulated=modulated,
+                    obstacle_speed=np.asarray(self._speed[slot], float), side=side)
+        return v, w, info
+
+    def _speed_floor(self, f, z1, z2):
+        if self.min_speed == 0:
+            return f
+        floor = self.min_speed * np.minimum(np.hypot(z1, z2) / self.goal_radius, 1.0)
+        speed = np.hypot(f[:, 0], f[:, 1])
+        alpha = np.where(speed > 0, np.maximum(floor / np.where(speed > 0, speed, 1.0), 1.0), 1.0)
+        return f * alpha[:, None]
+
+    def _update_speed(self, slot, t, seen, d, p1, p2, c1, c2, bearing):
+        """The obstacle's speed along the normal from the motion of the nearest point between new readings:
+        ``n·(p_t − p_prev) / Δt`` (a flat face that only slides through the view as the robot turns does not
+        move along its normal). Readings at the view's edge, jumps (another face became the nearest) and
+        nothing seen give 0."""
+        last_d, last_t = self._last_d[slot], self._last_t[slot]
+        new = seen & ~(d == last_d)
+        prev = new & np.isfinite(last_d) & (t > last_t)
+        inner = np.ones(len(slot), bool) if self._edge is None else np.abs(bearing) < self._edge
+        dn = c1 * (p1 - self._last_p[slot, 0]) + c2 * (p2 - self._last_p[slot, 1])
+        ok = prev & inner & self._last_inner[slot] & (np.abs(dn) <= self.jump)
+        dt = np.where(prev, t - last_t, 1.0)
+        estimate = np.clip(dn / dt, -self.max_obstacle_speed, self.max_obstacle_speed)
+        speed = np.where(ok, estimate, np.where(prev | ~seen, 0.0, self._speed[slot]))
+        self._speed[slot] = speed
+        self._last_t[slot] = np.where(new, t, last_t)
+        self._last_d[slot] = np.where(new, d, np.where(seen, last_d, np.nan))
+        self._last_p[slot] = np.where(new[:, None], np.column_stack([p1, p2]), self._last_p[slot])
+        self._last_inner[slot] = np.where(new, inner, self._last_inner[slot])
+        return speed
+
+    def _remember(self, slot, t, keep, p1, p2) -> None:
+        rows = slot[keep]
+        if len(rows):
+            at = self._next[rows]
+            self._points[rows, at] = np.column_stack([np.full(len(rows), t), p1[keep], p2[keep]])
+            self._next[rows] = (at + 1) % self._capacity
+
+    def _nearest_point(self, slot, t, x1, x2):
+        """Γ (inf: none within the cutoff) and the unit normal of each robot's nearest remembered point."""
+        pts = self._points[slot]                               # (n, cap, 3)
+        q1, q2 = x1[:, None] - pts[:, :, 1], x2[:, None] - pts[:, :, 2]
+        dist = np.where(pts[:, :, 0] >= t - self.memory, np.hypot(q1, q2), np.inf)
+        i = np.argmin(dist, axis=1)
+        rows = np.arange(len(slot))
+        dmin = dist[rows, i]
+        ok = (dmin / self.safe_distance < 1.0 + self.cutoff) & (dmin > 1e-9)
+        safe = np.where(ok, dmin, 1.0)
+        return (np.where(ok, dmin / self.safe_distance, np.inf), np.where(ok, q1[rows, i] / safe, 1.0),
+                np.where(ok, q2[rows, i] / safe, 0.0))
+
+    def _side(self, z1, z2, n1, n2, near):
+        """Which end of the sensed surface to pass, in [−1, 1] along its tangent (−n₂, n₁): where the learned
+        path goes next (0 without a path)."""
+        if self.path is None or not near.any():
+            return np.zeros(len(z1))
+        P = self.path
+        k = np.argmin(np.hypot(z1[:, None] - P[None, :, 0], z2[:, None] - P[None, :, 1]), axis=1)
+        j = np.minimum(np.searchsorted(self._arc, self._arc[k] + self.side_lookahead), len(P) - 1)
+        along = -n2 * (P[j, 0] - z1) + n1 * (P[j, 1] - z2)
+        return np.where(near, np.clip(along / self.side_scale, -1.0, 1.0), 0.0)
 
     @staticmethod
-    def _cap_approach(v, theta, u1, u2, sensed, known) -> float:
+    def _cap_approach(v, theta, u, normals, active):
         """v, lowered so the robot's own velocity ``v h`` (h its heading) approaches no obstacle faster than the
-        modulated field ``u`` does: ``v h·n ≥ min(u·n, 0)`` for each obstacle's normal n. The unicycle drives
-        along its heading while it turns toward u; without this it would drive into a wall it is turning away
-        from, and the modulation's "never entering" would hold for u but not for the robot."""
-        h1, h2 = math.cos(theta), math.sin(theta)
-        normals = ([sensed[1:]] if sensed is not None else []) + [k[1].tolist() for k in known]
-        for n1, n2 in normals:
+        modulated field ``u`` does: ``v h·n ≥ min(u·n, 0)`` for each active obstacle's normal n. The unicycle
+        drives along its heading while it turns toward u; without this it would drive into a wall it is turning
+        away from, and the modulation's "never entering" would hold for u but not for the robot."""
+        h1, h2 = np.cos(theta), np.sin(theta)
+        for i in range(normals.shape[1]):
+            n1, n2 = normals[:, i, 0], normals[:, i, 1]
             hn = h1 * n1 + h2 * n2
-            if hn < 0:
-                v = min(v, max(-(u1 * n1 + u2 * n2), 0.0) / -hn)
+            cap = np.maximum(-(u[:, 0] * n1 + u[:, 1] * n2), 0.0) / np.where(hn < 0, -hn, 1.0)
+            v = np.where(active[:, i] & (hn < 0), np.minimum(v, cap), v)
         return v
 
     def _boxes_at(self, t: float):
@@ -230,32 +386,27 @@ class StablePolicy(_Policy):
             out.append((mo.box_at(t), mo.center_at(t), np.asarray(mo.velocity, float) if moving else np.zeros(2)))
         return out
 
-    def _on_known_box(self, t: float, p1: float, p2: float) -> bool:
-        """Whether a sensed point lies on a known box (within ``BOX_MATCH`` of its footprint at t)."""
-        return any(math.hypot(p1 - min(max(p1, b.xmin), b.xmax), p2 - min(max(p2, b.ymin), b.ymax)) <= BOX_MATCH
-                   for b, _, _ in self._boxes_at(t))
-
-    def _known_obstacles(self, t: float, x1: float, x2: float) -> list:
-        """(Γ, normal, reference direction, velocity) of every known box within the cutoff at time t."""
-        out = []
-        for box, ref, velocity in self._boxes_at(t):
-            gamma, normal = box_gamma([[x1, x2]], box, self.box_distance)
-            if gamma[0] < 1.0 + self.cutoff:
-                out.append((float(gamma[0]), normal[0], reference_directions([[x1, x2]], ref)[0], velocity))
+    def _on_known_box(self, t: float, p1, p2) -> np.ndarray:
+        """Whether sensed points lie on a known box (within ``BOX_MATCH`` of its footprint at t)."""
+        out = np.zeros(len(p1), bool)
+        for b, _, _ in self._boxes_at(t):
+            out |= np.hypot(p1 - np.clip(p1, b.xmin, b.xmax), p2 - np.clip(p2, b.ymin, b.ymax)) <= BOX_MATCH
         return out
 
-    def _modulate_known(self, u1, u2, sensed, sensed_speed, known):
-        """The field modulated by the known boxes and (if near) the sensed point, weighted as obstacles."""
-        gammas, normals, refs, vels = (list(c) for c in zip(*known))
-        if sensed is not None:
-            n = np.array(sensed[1:])
-            gammas.append(sensed[0])
-            normals.append(n)
-            refs.append(n)                       # a sensed wall has no reference point: its normal
-            vels.append(sensed_speed * n)
-        out = modulate(np.array([u1, u2]), np.array([gammas]), np.array([normals]), np.array([vels]),
-                       reactivity=self.reactivity, cutoff=self.cutoff, reference=np.array([refs]))
-        return float(out[0]), float(out[1])
+    def _known_obstacles(self, t: float, x1, x2):
+        """Lists of Γ (n,), normals, reference directions and velocities (n, 2) of every known box at time t."""
+        gammas, normals, refs, vels = [], [], [], []
+        x = np.column_stack([x1, x2])
+        for box, ref, velocity in self._boxes_at(t):
+            gamma, normal = box_gamma(x, box, self.box_distance)
+            r1, r2 = x1 - ref[0], x2 - ref[1]
+            dist = np.hypot(r1, r2)
+            dist = np.where(dist > 1e-12, dist, 1.0)
+            gammas.append(gamma)
+            normals.append(normal)
+            refs.append(np.column_stack([r1 / dist, r2 / dist]))
+            vels.append(np.broadcast_to(velocity, x.shape))
+        return gammas, normals, refs, vels
 
 
 def _reference_point(box, arena_size) -> np.ndarray:
@@ -353,4 +504,5 @@ def stable_from_mixture(mixture, n_samples: int = 200, *, tube: float = 1.5, k_t
     model.info_ = {"distilled_from": "mixture", "n_samples": int(n_samples), "tube": float(tube),
                    "k_track": float(k_track), "map_names": list(mixture.info.get("map_names") or []),
                    "inputs": "x - goal"}
+    model.reference_path_ = centre        # the GMR mean path (x − g), for the policy's choice of side
     return model

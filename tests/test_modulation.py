@@ -2,8 +2,9 @@
 import numpy as np
 import pytest
 
-from lfd.modulation import (_tangent_basis, box_gamma, circle_gamma, modulate, modulate_single,
-                            modulation_matrices, obstacle_weights, reference_directions, sensed_gamma)
+from lfd.modulation import (_tangent_basis, box_gamma, circle_gamma, modulate, modulate_planar,
+                            modulation_matrices, obstacle_weights, reference_directions, sensed_gamma,
+                            side_reference)
 
 BOX = (2.0, 3.0, -1.0, 1.5)
 SAFE = 0.3
@@ -174,14 +175,63 @@ def test_sensed_point_as_a_wall():
     assert out[1] == pytest.approx(0.5)                  # λ_n = 1 − 1/2
 
 
-def test_float_fast_path_equals_modulate():
+def test_planar_elementwise_modulation_equals_modulate_and_each_row_is_its_own():
+    """modulate_planar is modulate (with reference directions, moving obstacles, several obstacles, some beyond
+    the cutoff) and every row's result is bit for bit the same alone or in a batch."""
     rng = np.random.default_rng(7)
-    for _ in range(300):
-        u = rng.normal(size=2)
-        a = rng.uniform(0, 2 * np.pi)
-        n = np.array([np.cos(a), np.sin(a)])
-        gamma = rng.uniform(0.01, 4.0)
-        speed = rng.uniform(0, 0.5)
-        rho = rng.choice([1.0, 2.0])
-        fast = modulate_single(*u, gamma, *n, speed, reactivity=rho)
-        np.testing.assert_allclose(fast, modulate(u, gamma, n, speed * n, reactivity=rho), atol=1e-12)
+    n, m = 300, 3
+    u = rng.normal(size=(n, 2))
+    gamma = rng.uniform(0.01, 4.0, (n, m))
+    a = rng.uniform(0, 2 * np.pi, (n, m))
+    normal = np.stack([np.cos(a), np.sin(a)], axis=-1)
+    b = a + rng.uniform(-1.4, 1.4, (n, m))
+    ref = np.stack([np.cos(b), np.sin(b)], axis=-1)
+    vo = 0.5 * rng.normal(size=(n, m, 2))
+    for rho in (1.0, 2.0):
+        for reference in (None, ref):
+            batch = modulate_planar(u, gamma, normal, vo, reference=reference, reactivity=rho, cutoff=2.0)
+            np.testing.assert_allclose(batch, modulate(u, gamma, normal, vo, reference=reference, reactivity=rho,
+                                                       cutoff=2.0), atol=1e-12)
+            for i in range(0, n, 37):
+                one = modulate_planar(u[i:i + 1], gamma[i:i + 1], normal[i:i + 1], vo[i:i + 1],
+                                      reference=None if reference is None else reference[i:i + 1],
+                                      reactivity=rho, cutoff=2.0)
+                assert np.array_equal(one[0], batch[i])
+
+
+def test_an_obstacle_beyond_the_cutoff_leaves_the_others_alone():
+    # (a NaN weight once: Γ = inf for the far obstacle made inf / inf)
+    w = obstacle_weights(np.array([[1.5, np.inf, 2.0], [np.inf, np.inf, 3.0]]))
+    np.testing.assert_allclose(w, [[2 / 3, 0.0, 1 / 3], [0.0, 0.0, 1.0]])
+    near = np.array([[[-1.0, 0.0]]])
+    alone = modulate(np.array([[1.0, 0.0]]), np.array([[1.5]]), near, cutoff=2.0)
+    both = modulate(np.array([[1.0, 0.0]]), np.array([[1.5, 10.0]]), np.concatenate([near, [[[0.0, 1.0]]]], 1),
+                    cutoff=2.0)
+    np.testing.assert_allclose(both, alone)
+    np.testing.assert_allclose(alone, [[1 - 1 / 1.5, 0.0]])
+
+
+def test_a_leaning_reference_sends_a_head_on_flow_round_the_chosen_end_and_never_inward():
+    """A flat wall x = 0 (normal +x) met head-on by f = (−1, 0): plain modulation stops it on the boundary (the
+    saddle); leaning the reference toward +y or −y sends it that way; on a grid of flows and Γ ≥ 1 the modulated
+    flow never points into the wall more than λ_n times the flow's own approach."""
+    normal = np.array([[1.0, 0.0]])
+    head_on = np.array([[-1.0, 0.0]])
+    assert np.allclose(modulate_planar(head_on, [[1.0]], normal[:, None]), 0.0)
+    angle = np.radians(60)
+    for side, sign in ((1.0, 1.0), (-1.0, -1.0), (0.5, 1.0)):
+        ref = side_reference(normal, [side], angle)
+        out = modulate_planar(head_on, [[1.0]], normal[:, None], reference=ref[:, None])
+        assert out[0, 0] == pytest.approx(0.0, abs=1e-12)
+        assert out[0, 1] == pytest.approx(sign * 2 * abs(side) * np.tan(angle))
+    rng = np.random.default_rng(3)
+    f = rng.normal(size=(2000, 2))
+    gamma = rng.uniform(1.0, 3.0, (2000, 1))
+    side = rng.uniform(-1, 1, 2000)
+    n = np.tile(normal, (2000, 1))
+    out = modulate_planar(f, gamma, n[:, None], reference=side_reference(n, side, angle)[:, None], cutoff=2.0)
+    lam_n = 1 - 1 / gamma[:, 0]
+    approach = f[:, 0] < 0
+    np.testing.assert_allclose(out[approach, 0], lam_n[approach] * f[approach, 0], atol=1e-12)
+    assert np.all(out[~approach, 0] >= 0)
+    assert np.all(out[gamma[:, 0] == 1.0, 0] >= -1e-12)

@@ -119,7 +119,7 @@ def test_known_moving_box_is_gone_round_and_its_sensed_face_is_not_remembered(ta
         if np.hypot(*(pose[:2] - policy.goal)) < 0.15:
             break
     assert np.hypot(*(pose[:2] - policy.goal)) < 0.15
-    assert min(gaps) > 0.177 and len(policy._points) == 0
+    assert min(gaps) > 0.177 and len(policy.remembered_points()) == 0
 
 
 def test_unicycle_never_drives_into_the_wall_it_turns_away_from(task1_model):

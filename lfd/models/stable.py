@@ -302,6 +302,39 @@ class StableDS:
         h = np.exp(ell - ell.max())
         return (h / h.sum()) @ np.matmul(self.A_, x - self.target_)
 
+    def predict_rows(self, X) -> np.ndarray:
+        """:meth:`predict` (n, d) without validation, in elementwise arithmetic only (loops over components and
+        dimensions, no ``matmul``): each row's velocity depends on that row alone, bit for bit, whatever n is.
+        The batched control loop needs that; it equals :meth:`predict` to rounding."""
+        X = np.asarray(X, float)
+        g = self._gating
+        K, d = g.means.shape
+        e = [X[:, j] - self.target_[j] for j in range(d)]
+        logits = []
+        for k in range(K):
+            delta = [X[:, j] - g.means[k, j] for j in range(d)]
+            q = 0.0
+            for i in range(d):
+                ui = 0.0
+                for j in range(i, d):                    # U is upper triangular
+                    ui = ui + g.U[k, i, j] * delta[j]
+                q = q + ui * ui
+            logits.append(self._logit0[k] - 0.5 * q)
+        top = logits[0]
+        for ell in logits[1:]:
+            top = np.maximum(top, ell)
+        total = 0.0
+        out = [0.0] * d
+        for k in range(K):
+            h = np.exp(logits[k] - top)
+            total = total + h
+            for i in range(d):
+                Ae = 0.0
+                for j in range(d):
+                    Ae = Ae + self.A_[k, i, j] * e[j]
+                out[i] = out[i] + h * Ae
+        return np.column_stack([o / total for o in out])
+
     def _check_fitted(self) -> None:
         if not hasattr(self, "A_"):
             raise StableDSError("this StableDS is not fitted yet; call fit(X, y) first")
