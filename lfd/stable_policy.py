@@ -64,6 +64,10 @@ class StablePolicy(_Policy):
         The modulation acts only where Γ < 1 + cutoff.
     range_max : float, optional
         The sensor's maximum range [m]: a reading at or beyond it (nothing seen) is no obstacle.
+    range_min : float, optional
+        The sensor's minimum range [m]: a reading at or below it says only "something nearer than this" (its
+        bearing is any ray's): its point (at that range along that bearing) is remembered as a guess, which
+        modulates but chooses no side and gives no speed.
     fov : float, optional
         The sensor's field of view [rad]. A nearest point at its edge (``|bearing| ≥ fov / 2`` less half a ray,
         ``n_rays`` rays) is not the nearest point of the surface, only of the part in view: no speed is
@@ -73,9 +77,12 @@ class StablePolicy(_Policy):
     max_obstacle_speed, jump : float
         Clip [m/s] of the obstacle's estimated normal speed, and the change [m] of its normal position between two
         scans beyond which the estimate is dropped.
-    memory : float
-        Seconds a sensed point is remembered (0: only the current reading); one point per command, at most
-        ``memory / command_period + 2`` of them.
+    memory, memory_distance : float
+        A sensed point is remembered for ``memory`` seconds (0: only the current reading) and until the robot
+        has driven ``memory_distance`` [m] since (odometry drifts with distance; a robot held up turning on the
+        spot must not forget the wall beside it).
+    memory_points : int
+        At most this many points per robot; a new point replaces a forgotten one, else the farthest.
     speed_gain : float
         Scales the learned field (1: the demonstrations' speeds).
     min_speed, goal_radius : float
@@ -85,8 +92,9 @@ class StablePolicy(_Policy):
         the learned one).
     path : array (N, 2), optional
         The learned path, positions relative to the goal (``x − g``) in the order travelled (default: the
-        model's ``reference_path_``, which :func:`stable_from_mixture` records: the GMR mean). It chooses the
-        side to pass a sensed surface (see the module docstring); without it the modulation is symmetric.
+        model's ``reference_path_``, which :func:`stable_from_mixture` records: the GMR mean; ``False``: none).
+        It chooses the side to pass a sensed surface (see the module docstring); without it the modulation is
+        symmetric.
     side_angle, side_lookahead, side_scale : float
         The reference direction of a sensed surface leans ``side_angle`` [rad] toward the side the path takes
         (:func:`lfd.modulation.side_reference`): the one where the path point ``side_lookahead`` [m] (along the
@@ -110,9 +118,10 @@ class StablePolicy(_Policy):
     def __init__(self, model, goal, *, command_period: float = 0.05, horizon: float = 1.0, v_max: float = 0.7,
                  omega_max: float = np.pi, k_heading: float = 4.0, safe_distance: float = 0.45,
                  reactivity: float = 1.0, cutoff: float = 2.0, range_max: float | None = None,
-                 fov: float | None = None, n_rays: int | None = None,
+                 range_min: float | None = None, fov: float | None = None, n_rays: int | None = None,
                  max_obstacle_speed: float = 0.5, jump: float = 0.15, speed_gain: float = 1.0,
-                 memory: float = 2.0, min_speed: float = 0.15, goal_radius: float = 0.5, path=None,
+                 memory: float = 10.0, memory_distance: float = 1.5, memory_points: int = 48,
+                 approach_rate: float = 1.0, min_speed: float = 0.15, goal_radius: float = 0.5, path=None,
                  side_angle: float = math.radians(60.0), side_lookahead: float = 1.0, side_scale: float = 0.2,
                  moving_obstacle=None, known_boxes=(), arena_size=None, box_distance: float = 0.35):
         super().__init__(goal, command_period=command_period, horizon=horizon, v_max=v_max, omega_max=omega_max,
@@ -124,7 +133,8 @@ class StablePolicy(_Policy):
                             ("side_scale", side_scale)):
             if not (math.isfinite(value) and value > 0):
                 raise ValueError(f"{name} must be positive, got {value!r}")
-        for name, value in (("memory", memory), ("min_speed", min_speed), ("side_lookahead", side_lookahead)):
+        for name, value in (("memory", memory), ("min_speed", min_speed), ("side_lookahead", side_lookahead),
+                            ("memory_distance", memory_distance), ("approach_rate", approach_rate)):
             if not (math.isfinite(value) and value >= 0):
                 raise ValueError(f"{name} must be a non-negative number, got {value!r}")
         if not (0 <= side_angle < math.pi / 2):
@@ -137,6 +147,7 @@ class StablePolicy(_Policy):
         self.reactivity = float(reactivity)
         self.cutoff = float(cutoff)
         self.range_max = range_max
+        self.range_min = range_min
         self._edge = None
         if fov is not None:
             self._edge = 0.5 * float(fov) * (1.0 - (1.0 / (int(n_rays) - 1) if n_rays and n_rays > 1 else 1e-9))
@@ -144,11 +155,16 @@ class StablePolicy(_Policy):
         self.jump = float(jump)
         self.speed_gain = float(speed_gain)
         self.memory = float(memory)
+        self.memory_distance = float(memory_distance)
+        if int(memory_points) < 1:
+            raise ValueError(f"memory_points must be at least 1, got {memory_points!r}")
+        self._capacity = int(memory_points)
+        self.approach_rate = float(approach_rate)
         self.min_speed = float(min_speed)
         self.goal_radius = float(goal_radius)
         if path is None:
             path = getattr(model, "reference_path_", None)
-        self.path = None if path is None else np.asarray(path, float).reshape(-1, 2)
+        self.path = None if path is None or path is False else np.asarray(path, float).reshape(-1, 2)
         if self.path is not None:
             if len(self.path) < 2 or not np.all(np.isfinite(self.path)):
                 raise ValueError(f"path must be at least 2 finite points (N, 2), got shape {self.path.shape}")
@@ -163,7 +179,6 @@ class StablePolicy(_Policy):
         self.known_boxes = tuple(known_boxes)
         self._references = [_reference_point(b, arena_size) for b in self.known_boxes]
         self.box_distance = float(box_distance)
-        self._capacity = int(math.ceil(self.memory / self.command_period)) + 2
         self.reset()
 
     @classmethod
@@ -181,6 +196,7 @@ class StablePolicy(_Policy):
         if obstacles == "map":
             kwargs.setdefault("known_boxes", map.boxes)
             kwargs.setdefault("arena_size", map.arena_size)
+        kwargs.setdefault("range_min", map.sensor.range_min)
         kwargs.setdefault("fov", None if map.sensor.full_circle else map.sensor.fov)
         kwargs.setdefault("n_rays", map.sensor.n_rays)
         if isinstance(model, Mixture):
@@ -198,8 +214,9 @@ class StablePolicy(_Policy):
         self._last_p = np.empty((0, 2))         # its point (odometry frame)
         self._last_inner = np.empty(0, bool)    # whether it was inside the field of view's edge
         self._speed = np.empty(0)               # estimated n·ẋ_o [m/s]
-        self._points = np.empty((0, cap, 3))    # remembered points t, x, y (t = −inf: empty)
-        self._next = np.empty(0, int)           # where each robot's next point goes (ring buffer)
+        self._points = np.empty((0, cap, 5))    # remembered points t, x, y, guess, odometer (t = −inf: empty)
+        self._odometer = np.empty(0)            # distance driven [m]
+        self._last_x = np.empty((0, 2))         # position at the last command (nan: none)
 
     def _new_slots(self, k: int) -> np.ndarray:
         cap = self._capacity
@@ -210,19 +227,26 @@ class StablePolicy(_Policy):
         self._last_p = np.concatenate([self._last_p, np.zeros((k, 2))])
         self._last_inner = np.concatenate([self._last_inner, np.zeros(k, bool)])
         self._speed = np.concatenate([self._speed, np.zeros(k)])
-        empty = np.zeros((k, cap, 3))
+        empty = np.zeros((k, cap, 5))
         empty[:, :, 0] = -np.inf
         self._points = np.concatenate([self._points, empty])
-        self._next = np.concatenate([self._next, np.zeros(k, int)])
+        self._odometer = np.concatenate([self._odometer, np.zeros(k)])
+        self._last_x = np.concatenate([self._last_x, np.full((k, 2), np.nan)])
         return ids
 
     def remembered_points(self, robot: int = 0, t: float | None = None) -> np.ndarray:
-        """The points (k, 3: t, x, y) robot ``robot`` remembers (at time ``t``: those of the last ``memory`` s)."""
+        """The points (k, 3: t, x, y) robot ``robot`` remembers (at time ``t``: those not forgotten yet)."""
         if robot >= self._slots:
             return np.empty((0, 3))
         pts = self._points[robot]
-        keep = np.isfinite(pts[:, 0]) if t is None else pts[:, 0] >= t - self.memory
-        return pts[keep][np.argsort(pts[keep, 0], kind="stable")]
+        keep = np.isfinite(pts[:, 0])
+        if t is not None:
+            keep &= self._valid(pts[None], t, self._odometer[[robot]])[0]
+        return pts[keep][np.argsort(pts[keep, 0], kind="stable"), :3]
+
+    def _valid(self, pts, t, odometer):
+        """Which of the points (n, cap, 5) are remembered at time t with the robots' odometers (n,)."""
+        return (pts[:, :, 0] >= t - self.memory) & (odometer[:, None] - pts[:, :, 4] <= self.memory_distance)
 
     # ------------------------------------------------------------------------------------------------- commands
     def commands(self, t: float, odometry, obstacle_distance, obstacle_bearing, phase):
@@ -262,23 +286,29 @@ class StablePolicy(_Policy):
             slot[fresh] = self._new_slots(int(fresh.sum()))
         if np.any((slot < 0) | (slot >= self._slots)):
             raise ValueError(f"phase holds handles this policy did not give out: {phase[~fresh].tolist()}")
-        x1, x2, theta, v_now = odo[:, 0], odo[:, 1], odo[:, 2], odo[:, 3]
+        x1, x2, theta = odo[:, 0], odo[:, 1], odo[:, 2]
+        last = self._last_x[slot]
+        step = np.hypot(x1 - last[:, 0], x2 - last[:, 1])
+        self._odometer[slot] = self._odometer[slot] + np.where(np.isfinite(step), step, 0.0)
+        self._last_x[slot] = np.column_stack([x1, x2])
         g1, g2 = self.goal.tolist()
         f = self.speed_gain * np.asarray(self._field(np.column_stack([x1 - g1, x2 - g2])), float).reshape(n, 2)
         f = self._speed_floor(f, x1 - g1, x2 - g2)
 
         # the sensed point, its approach speed, and the memory
         seen = np.isfinite(d_obs) & ((d_obs < self.range_max) if self.range_max is not None else True)
+        blind = seen & (d_obs <= self.range_min) if self.range_min is not None else np.zeros(n, bool)
         d = np.where(seen, d_obs, 1.0)
         a = theta + bearing
         c1, c2 = -np.cos(a), -np.sin(a)                     # from the obstacle point to the robot
         p1, p2 = x1 - d * c1, x2 - d * c2
         on_box = self._on_known_box(t, p1, p2) & seen
-        speed = self._update_speed(slot, t, seen, d, p1, p2, c1, c2, bearing)
+        speed = self._update_speed(slot, t, seen, d, p1, p2, c1, c2, bearing, blind)
         vn = np.where(on_box, 0.0, np.maximum(speed, 0.0))  # only an approach counts; known boxes: their own
-        self._remember(slot, t, seen & ~on_box, p1, p2)
-        gamma, s1, s2 = self._nearest_point(slot, t, x1, x2)
-        side = self._side(x1 - g1, x2 - g2, s1, s2, np.isfinite(gamma))
+        valid = self._valid(self._points[slot], t, self._odometer[slot])
+        self._remember(slot, t, seen & ~on_box, p1, p2, blind, valid, x1, x2)
+        gamma, s1, s2, guessed = self._nearest_point(slot, t, x1, x2)
+        side = self._side(x1 - g1, x2 - g2, s1, s2, np.isfinite(gamma) & ~guessed)
         # within the cutoff the flow along the surface goes the path's way (fully up to half the cutoff, fading
         # to nothing at it), and the blocked part goes the same way (the leaning reference)
         fade = np.clip((1.0 + self.cutoff - np.where(np.isfinite(gamma), gamma, 1e9)) / (0.5 * self.cutoff), 0, 1)
@@ -298,7 +328,8 @@ class StablePolicy(_Policy):
         modulated = active.any(axis=1)
         u = np.where(modulated[:, None], u, f)
         v, w = unicycle_command(u, theta, v_max=self.v_max, omega_max=self.omega_max, k_heading=self.k_heading)
-        v = self._cap_approach(v, theta, u, np.stack(normals, axis=1), active)
+        gaps = [(g - 1.0) * self.box_distance for g in gammas[:-1]] + [(gamma - 1.0) * self.safe_distance]
+        v = self._cap_approach(v, theta, u, np.stack(normals, axis=1), active, np.column_stack(gaps))
         info = dict(phase=np.full(n, t), next_phase=(slot + 1).astype(float), u=u, modulated=modulated,
                     obstacle_speed=np.asarray(self._speed[slot], float), side=side)
         return v, w, info
@@ -311,7 +342,7 @@ class StablePolicy(_Policy):
         alpha = np.where(speed > 0, np.maximum(floor / np.where(speed > 0, speed, 1.0), 1.0), 1.0)
         return f * alpha[:, None]
 
-    def _update_speed(self, slot, t, seen, d, p1, p2, c1, c2, bearing):
+    def _update_speed(self, slot, t, seen, d, p1, p2, c1, c2, bearing, blind):
         """The obstacle's speed along the normal from the motion of the nearest point between new readings:
         ``n·(p_t − p_prev) / Δt`` (a flat face that only slides through the view as the robot turns does not
         move along its normal). Readings at the view's edge, jumps (another face became the nearest) and
@@ -319,7 +350,7 @@ class StablePolicy(_Policy):
         last_d, last_t = self._last_d[slot], self._last_t[slot]
         new = seen & ~(d == last_d)
         prev = new & np.isfinite(last_d) & (t > last_t)
-        inner = np.ones(len(slot), bool) if self._edge is None else np.abs(bearing) < self._edge
+        inner = ~blind if self._edge is None else ~blind & (np.abs(bearing) < self._edge)
         dn = c1 * (p1 - self._last_p[slot, 0]) + c2 * (p2 - self._last_p[slot, 1])
         ok = prev & inner & self._last_inner[slot] & (np.abs(dn) <= self.jump)
         dt = np.where(prev, t - last_t, 1.0)
@@ -332,25 +363,31 @@ class StablePolicy(_Policy):
         self._last_inner[slot] = np.where(new, inner, self._last_inner[slot])
         return speed
 
-    def _remember(self, slot, t, keep, p1, p2) -> None:
+    def _remember(self, slot, t, keep, p1, p2, blind, valid, x1, x2) -> None:
+        """Store the new points (those of blind readings, at the minimum range, flagged as guesses) in place of
+        a forgotten point, else of the one farthest from the robot."""
+        if not keep.any():
+            return
         rows = slot[keep]
-        if len(rows):
-            at = self._next[rows]
-            self._points[rows, at] = np.column_stack([np.full(len(rows), t), p1[keep], p2[keep]])
-            self._next[rows] = (at + 1) % self._capacity
+        pts = self._points[rows]
+        far = np.where(valid[keep], np.hypot(x1[keep, None] - pts[:, :, 1], x2[keep, None] - pts[:, :, 2]), np.inf)
+        at = np.argmax(far, axis=1)
+        self._points[rows, at] = np.column_stack([np.full(len(rows), t), p1[keep], p2[keep],
+                                                  blind[keep].astype(float), self._odometer[rows]])
 
     def _nearest_point(self, slot, t, x1, x2):
-        """Γ (inf: none within the cutoff) and the unit normal of each robot's nearest remembered point."""
-        pts = self._points[slot]                               # (n, cap, 3)
+        """Γ (inf: none within the cutoff), the unit normal of each robot's nearest remembered point, and
+        whether that point is a guess (a blind reading)."""
+        pts = self._points[slot]                               # (n, cap, 5)
         q1, q2 = x1[:, None] - pts[:, :, 1], x2[:, None] - pts[:, :, 2]
-        dist = np.where(pts[:, :, 0] >= t - self.memory, np.hypot(q1, q2), np.inf)
+        dist = np.where(self._valid(pts, t, self._odometer[slot]), np.hypot(q1, q2), np.inf)
         i = np.argmin(dist, axis=1)
         rows = np.arange(len(slot))
         dmin = dist[rows, i]
         ok = (dmin / self.safe_distance < 1.0 + self.cutoff) & (dmin > 1e-9)
         safe = np.where(ok, dmin, 1.0)
         return (np.where(ok, dmin / self.safe_distance, np.inf), np.where(ok, q1[rows, i] / safe, 1.0),
-                np.where(ok, q2[rows, i] / safe, 0.0))
+                np.where(ok, q2[rows, i] / safe, 0.0), ok & (pts[rows, i, 3] > 0))
 
     def _side(self, z1, z2, n1, n2, near):
         """Which end of the sensed surface to pass, in [−1, 1] along its tangent (−n₂, n₁): where the learned
@@ -363,17 +400,21 @@ class StablePolicy(_Policy):
         along = -n2 * (P[j, 0] - z1) + n1 * (P[j, 1] - z2)
         return np.where(near, np.clip(along / self.side_scale, -1.0, 1.0), 0.0)
 
-    @staticmethod
-    def _cap_approach(v, theta, u, normals, active):
+    def _cap_approach(self, v, theta, u, normals, active, gaps):
         """v, lowered so the robot's own velocity ``v h`` (h its heading) approaches no obstacle faster than the
-        modulated field ``u`` does: ``v h·n ≥ min(u·n, 0)`` for each active obstacle's normal n. The unicycle
-        drives along its heading while it turns toward u; without this it would drive into a wall it is turning
-        away from, and the modulation's "never entering" would hold for u but not for the robot."""
+        modulated field ``u`` does, give or take ``approach_rate`` times the gap g [m] to the obstacle's margin
+        (Γ = 1): ``v h·n ≥ min(u·n, 0) − approach_rate · max(g, 0)`` for each active obstacle's normal n. The
+        unicycle drives along its heading while it turns toward u; without the cap it would drive into a wall it
+        is turning away from, and the modulation's "never entering" would hold for u but not for the robot. The
+        allowance keeps a robot whose heading is a hair toward a wall it slides along from stopping dead, and
+        still never reaches the margin (the gap shrinks at most exponentially)."""
         h1, h2 = np.cos(theta), np.sin(theta)
         for i in range(normals.shape[1]):
             n1, n2 = normals[:, i, 0], normals[:, i, 1]
             hn = h1 * n1 + h2 * n2
-            cap = np.maximum(-(u[:, 0] * n1 + u[:, 1] * n2), 0.0) / np.where(hn < 0, -hn, 1.0)
+            allowed = np.maximum(-(u[:, 0] * n1 + u[:, 1] * n2), 0.0) + self.approach_rate * np.maximum(
+                np.where(active[:, i], gaps[:, i], 0.0), 0.0)
+            cap = allowed / np.where(hn < 0, -hn, 1.0)
             v = np.where(active[:, i] & (hn < 0), np.minimum(v, cap), v)
         return v
 

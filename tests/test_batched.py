@@ -27,12 +27,25 @@ def assert_same_rollouts(batched, single):
     assert rollout.summarize(batched) == rollout.summarize(single)
 
 
+@pytest.fixture(scope="module")
+def stable_model(model):
+    from lfd.stable_policy import stable_from_mixture
+
+    return stable_from_mixture(model[1], max_iter=60)
+
+
 @pytest.mark.parametrize("condition", rollout.CONDITIONS)
-@pytest.mark.parametrize("kind", ["time", "state"])
-def test_batched_equals_one_at_a_time(model, kind, condition):
+@pytest.mark.parametrize("kind", ["time", "state", "stable"])
+def test_batched_equals_one_at_a_time(model, kind, condition, request):
     m, mixture = model
     starts = np.vstack([rollout.sample_starts(m, 1, "demo", seed=3), rollout.sample_starts(m, 1, "wide", seed=4)])
-    policy = rollout.make_policy(kind, mixture, m)
+    if kind == "stable":
+        # its per-robot memory (remembered scan points, last range) and, where the box moves, the map's box
+        options = {"moving_obstacle": m.moving_obstacle} if "moving" in condition else {}
+        policy = rollout.make_policy(kind, request.getfixturevalue("stable_model"), m, **options)
+        assert hasattr(policy, "commands")
+    else:
+        policy = rollout.make_policy(kind, mixture, m)
     # 12 s: past the moving box's start (4 s), not to the goal; every robot runs the whole batch long
     kw = dict(seed=5, condition=condition, reference=False, time_limit=12.0)
     _, batched = rollout.evaluate(m, policy, starts, **kw)
