@@ -217,6 +217,7 @@ class StablePolicy(_Policy):
         self._points = np.empty((0, cap, 5))    # remembered points t, x, y, guess, odometer (t = −inf: empty)
         self._odometer = np.empty(0)            # distance driven [m]
         self._last_x = np.empty((0, 2))         # position at the last command (nan: none)
+        self._path_index = np.empty(0, int)     # place on the learned path (index)
 
     def _new_slots(self, k: int) -> np.ndarray:
         cap = self._capacity
@@ -232,6 +233,7 @@ class StablePolicy(_Policy):
         self._points = np.concatenate([self._points, empty])
         self._odometer = np.concatenate([self._odometer, np.zeros(k)])
         self._last_x = np.concatenate([self._last_x, np.full((k, 2), np.nan)])
+        self._path_index = np.concatenate([self._path_index, np.zeros(k, int)])
         return ids
 
     def remembered_points(self, robot: int = 0, t: float | None = None) -> np.ndarray:
@@ -271,12 +273,17 @@ class StablePolicy(_Policy):
         v, omega : ndarray (n,)
         info : dict of arrays (n, ...)
             ``phase`` (t: what the traces record), ``next_phase`` (the handle), ``u`` (n, 2) the modulated
-            field, ``modulated``, ``obstacle_speed``, ``side`` (the side chosen for the sensed surface).
+            field, ``field`` (n, 2) the learned one (with the speed floor), ``modulated``, ``obstacle_speed``,
+            ``side`` (the side chosen for the sensed surface).
         """
         odo, d_obs, bearing = _as_rows(odometry, obstacle_distance, obstacle_bearing)
         n = len(odo)
         t = float(t)
         phase = np.broadcast_to(np.asarray(phase, float), (n,))
+        if n == 0:
+            empty = np.empty(0)
+            return empty, empty, dict(phase=empty, next_phase=empty, u=np.empty((0, 2)), field=np.empty((0, 2)),
+                                      modulated=np.empty(0, bool), obstacle_speed=empty, side=empty)
         fresh = phase == 0
         if fresh.all():
             self.reset()
@@ -293,7 +300,7 @@ class StablePolicy(_Policy):
         self._last_x[slot] = np.column_stack([x1, x2])
         g1, g2 = self.goal.tolist()
         f = self.speed_gain * np.asarray(self._field(np.column_stack([x1 - g1, x2 - g2])), float).reshape(n, 2)
-        f = self._speed_floor(f, x1 - g1, x2 - g2)
+        f = field = self._speed_floor(f, x1 - g1, x2 - g2)
 
         # the sensed point, its approach speed, and the memory
         seen = np.isfinite(d_obs) & ((d_obs < self.range_max) if self.range_max is not None else True)
@@ -308,7 +315,7 @@ class StablePolicy(_Policy):
         valid = self._valid(self._points[slot], t, self._odometer[slot])
         self._remember(slot, t, seen & ~on_box, p1, p2, blind, valid, x1, x2)
         gamma, s1, s2, guessed = self._nearest_point(slot, t, x1, x2)
-        side = self._side(x1 - g1, x2 - g2, s1, s2, np.isfinite(gamma) & ~guessed)
+        side = self._side(slot, x1 - g1, x2 - g2, s1, s2, np.isfinite(gamma) & ~guessed)
         # within the cutoff the flow along the surface goes the path's way (fully up to half the cutoff, fading
         # to nothing at it), and the blocked part goes the same way (the leaning reference)
         fade = np.clip((1.0 + self.cutoff - np.where(np.isfinite(gamma), gamma, 1e9)) / (0.5 * self.cutoff), 0, 1)
@@ -330,7 +337,7 @@ class StablePolicy(_Policy):
         v, w = unicycle_command(u, theta, v_max=self.v_max, omega_max=self.omega_max, k_heading=self.k_heading)
         gaps = [(g - 1.0) * self.box_distance for g in gammas[:-1]] + [(gamma - 1.0) * self.safe_distance]
         v = self._cap_approach(v, theta, u, np.stack(normals, axis=1), active, np.column_stack(gaps))
-        info = dict(phase=np.full(n, t), next_phase=(slot + 1).astype(float), u=u, modulated=modulated,
+        info = dict(phase=np.full(n, t), next_phase=(slot + 1).astype(float), u=u, field=field, modulated=modulated,
                     obstacle_speed=np.asarray(self._speed[slot], float), side=side)
         return v, w, info
 
@@ -389,13 +396,19 @@ class StablePolicy(_Policy):
         return (np.where(ok, dmin / self.safe_distance, np.inf), np.where(ok, q1[rows, i] / safe, 1.0),
                 np.where(ok, q2[rows, i] / safe, 0.0), ok & (pts[rows, i, 3] > 0))
 
-    def _side(self, z1, z2, n1, n2, near):
+    def _side(self, slot, z1, z2, n1, n2, near):
         """Which end of the sensed surface to pass, in [−1, 1] along its tangent (−n₂, n₁): where the learned
-        path goes next (0 without a path)."""
-        if self.path is None or not near.any():
+        path goes next (0 without a path). Each robot's place on the path is the nearest path point within
+        ``side_lookahead`` + 0.5 m (along the path) of its place at the last command, starting from the path's
+        start (as the time-driven policy's phase does): the straight-line nearest point of the whole path can
+        lie on the far side of a wall (beside box A's upper half: the path's climb behind it)."""
+        if self.path is None:
             return np.zeros(len(z1))
-        P = self.path
-        k = np.argmin(np.hypot(z1[:, None] - P[None, :, 0], z2[:, None] - P[None, :, 1]), axis=1)
+        P, arc = self.path, self._arc
+        dist = np.hypot(z1[:, None] - P[None, :, 0], z2[:, None] - P[None, :, 1])
+        window = np.abs(arc[None, :] - arc[self._path_index[slot]][:, None]) <= self.side_lookahead + 0.5
+        k = np.argmin(np.where(window, dist, np.inf), axis=1)
+        self._path_index[slot] = k
         j = np.minimum(np.searchsorted(self._arc, self._arc[k] + self.side_lookahead), len(P) - 1)
         along = -n2 * (P[j, 0] - z1) + n1 * (P[j, 1] - z2)
         return np.where(near, np.clip(along / self.side_scale, -1.0, 1.0), 0.0)

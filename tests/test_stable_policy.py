@@ -167,3 +167,111 @@ class _ConstantField:
 
     def predict_one(self, x):
         return self.u
+
+
+# --------------------------------------------------------------------------------------------------------------
+# Task 2 with the scan alone: the side to pass a sensed face, on a field fitted to recorded demonstrations
+
+@pytest.fixture(scope="module")
+def task2_field():
+    """A stable field distilled from ``lfd fit``'s mixture of 10 recorded task-2 demonstrations (few samples and
+    iterations to keep it quick). Beside box A's left face it flows into the face: the demonstrations went down
+    round its lower end, the field's linear pieces go straight on toward the goal."""
+    from lfd.demonstrate import record_demonstrations
+    from lfd.maps import load_map
+    from lfd.pipeline import fit_from_demos
+    from lfd.stable_policy import stable_from_mixture
+
+    m = load_map("task2")
+    mixture = fit_from_demos(record_demonstrations(m, 10, seed=0), 10, n_samples=60).mixture
+    return m, stable_from_mixture(mixture, max_iter=60)
+
+
+def beside_box_a(m, policy, d, y):
+    """One command for fresh robots at (2.5 − d, y) facing box A's left face, which the scan sees straight ahead."""
+    n = len(y)
+    odometry = np.column_stack([2.5 - d, y, np.zeros((n, 3))])
+    return policy.commands(0.0, odometry, d, np.zeros(n), np.zeros(n))
+
+
+def test_beside_a_sensed_face_the_field_goes_round_the_end_the_demonstrations_took_and_never_into_it(task2_field):
+    m, model = task2_field
+    assert model.reference_path_.shape == (200, 2)
+    d, y = (a.ravel() for a in np.meshgrid(np.linspace(0.45, 1.3, 18), np.linspace(1.6, 5.2, 37)))
+    policy = StablePolicy.for_map(model, m, range_max=m.sensor.range_max)
+    _, _, info = beside_box_a(m, policy, d, y)
+    u, f, gamma = info["u"], info["field"], d / policy.safe_distance
+    # never into the face (normal (−1, 0)): the approach is λ_n = 1 − 1/Γ of the field's, nil on the margin
+    approach = f[:, 0]
+    np.testing.assert_allclose(u[:, 0], np.where(approach > 0, (1 - 1 / gamma) * approach, approach), atol=1e-12)
+    assert np.all(u[gamma == 1.0, 0] <= 1e-12)
+    # along the face it goes down, toward the gap the demonstrations used, wherever the side is in full force
+    # (a reading at the minimum range is blind: its point is a guess, modulated without a side)
+    sure = d > m.sensor.range_min
+    assert np.all(info["side"][sure] == 1.0) and np.all(info["side"][~sure] == 0.0)
+    full = sure & (gamma <= 2.0)
+    assert np.all(u[full, 1] <= 1e-12) and np.all(u[full & (approach > 0), 1] < 0)
+    # without the path (the symmetric modulation) the same field climbs the face in places, into the dead end
+    symmetric = StablePolicy.for_map(model, m, range_max=m.sensor.range_max, path=False)
+    u0 = beside_box_a(m, symmetric, d, y)[2]["u"]
+    assert np.any(u0[full, 1] > 0.05)
+    # high up beside the face the straight-line nearest path point is the path's climb behind box A; the
+    # robot's place on the path (tracked from the path's start) still says down
+    path = model.reference_path_ + m.goal
+    high = np.array([[2.0, y_, 0.0, 0.0, 0.0] for y_ in (4.6, 5.0, 5.4)])
+    assert np.all(path[np.argmin(np.hypot(*(path[None] - high[:, None, :2]).T), axis=0), 0] > 3.0)
+    assert np.all(beside_box_a(m, policy, np.full(3, 0.5), high[:, 1])[2]["side"] == 1.0)
+
+
+def test_a_start_that_stalled_at_the_face_now_reaches_the_goal(task2_field):
+    """Closed loop in pybullet, scan alone: from beside box A the symmetric modulation stops at the face (the
+    field's tangential part meets itself there); with the side from the learned path the robot goes down round
+    the end of box A and on to the goal."""
+    from lfd.rollout import run_rollout
+
+    m, model = task2_field
+    start = [2.0, 2.6, 0.0]
+    with_path = run_rollout(m, StablePolicy.for_map(model, m, range_max=m.sensor.range_max), start,
+                            reference=False, time_limit=45.0)
+    assert with_path.outcome == "goal"
+    symmetric = run_rollout(m, StablePolicy.for_map(model, m, range_max=m.sensor.range_max, path=False), start,
+                            reference=False, time_limit=45.0)
+    assert symmetric.outcome == "timeout" and symmetric.column("x")[-1] < 2.5 - 0.177
+
+
+def test_many_robots_at_once_are_each_robot_alone_bit_for_bit(task2_field):
+    """``commands`` for n robots, some leaving early, equals n one-robot ``command`` calls bit for bit (v, ω, u),
+    through the scan memory, blind readings, the side rule and the map's moving box."""
+    import copy
+
+    from lfd.control import unicycle_step
+
+    m, model = task2_field
+    policy = StablePolicy.for_map(model, m, range_max=m.sensor.range_max, moving_obstacle=m.moving_obstacle)
+    rng = np.random.default_rng(5)
+    n, steps = 7, 80
+    start = np.column_stack([rng.uniform(1.6, 2.3, n), rng.uniform(1.5, 4.5, n), rng.uniform(-1, 1, n)])
+    t0 = 18.0                                          # the moving box starts at 19 s
+    alone = [copy.deepcopy(policy) for _ in range(n)]
+    for p in alone:
+        p.reset()
+    pose = start.copy()
+    vw = np.zeros((n, 2))
+    phase = np.zeros(n)
+    leave = rng.integers(20, steps, n)
+    leave[0] = steps - 1                                   # the last command: for nobody
+    for k in range(steps):
+        rows = np.flatnonzero(leave > k)
+        t = t0 + 0.05 * k
+        d = np.where(rng.uniform(size=n) < 0.2, np.inf, rng.choice([0.45, 0.6, 0.9, 1.5], n))[rows]
+        b = rng.uniform(-0.497, 0.497, n)[rows]
+        odo = np.column_stack([pose[rows], vw[rows]])
+        v, w, info = policy.commands(t, odo, d, b, phase[rows])
+        phase[rows] = info["next_phase"]
+        for j, i in enumerate(rows):
+            vi, wi = alone[i].command(t, odo[j], d[j], b[j])
+            assert (vi, wi) == (v[j], w[j]) and alone[i].last_["u"] == tuple(info["u"][j]), (k, i)
+        vw[rows] = np.column_stack([v, w])
+        pose[rows] = unicycle_step(pose[rows], v, w, 0.05)
+    with pytest.raises(ValueError, match="handles"):
+        policy.commands(t0, np.zeros((1, 5)), [1.0], [0.0], [99.0])
