@@ -43,6 +43,11 @@ from lfd.modulation import box_gamma, modulate_planar, orient_tangent, side_refe
 
 __all__ = ["StablePolicy", "fit_stable_from_demos", "stable_from_mixture"]
 
+#: The v cap lets the robot approach an obstacle at this fraction of its speed on top of what it allows (a
+#: heading 3° off a wall the field slides along): exactly along the modulated flow, which is tangential on the
+#: margin, the heading's approach is nil only to rounding, and a cap of 0 there held robots still for good.
+HEADING_SLACK = 0.05
+
 #: A sensed point this close [m] to the known moving box is taken as the box's (three depth-noise sigmas and more).
 BOX_MATCH = 0.12
 
@@ -122,7 +127,7 @@ class StablePolicy(_Policy):
                  max_obstacle_speed: float = 0.5, jump: float = 0.15, speed_gain: float = 1.0,
                  memory: float = 10.0, memory_distance: float = 1.5, memory_points: int = 48,
                  approach_rate: float = 1.0, min_speed: float = 0.15, goal_radius: float = 0.5, path=None,
-                 side_angle: float = math.radians(60.0), side_lookahead: float = 1.0, side_scale: float = 0.2,
+                 side_angle: float = math.radians(60.0), side_lookahead: float = 1.0, side_scale: float = 0.05,
                  moving_obstacle=None, known_boxes=(), arena_size=None, box_distance: float = 0.35):
         super().__init__(goal, command_period=command_period, horizon=horizon, v_max=v_max, omega_max=omega_max,
                          k_heading=k_heading)
@@ -315,12 +320,15 @@ class StablePolicy(_Policy):
         valid = self._valid(self._points[slot], t, self._odometer[slot])
         self._remember(slot, t, seen & ~on_box, p1, p2, blind, valid, x1, x2)
         gamma, s1, s2, guessed = self._nearest_point(slot, t, x1, x2)
-        side = self._side(slot, x1 - g1, x2 - g2, s1, s2, np.isfinite(gamma) & ~guessed)
+        side = self._side(slot, x1 - g1, x2 - g2, s1, s2, np.isfinite(gamma))
         # within the cutoff the flow along the surface goes the path's way (fully up to half the cutoff, fading
         # to nothing at it), and the blocked part goes the same way (the leaning reference)
         fade = np.clip((1.0 + self.cutoff - np.where(np.isfinite(gamma), gamma, 1e9)) / (0.5 * self.cutoff), 0, 1)
         f = orient_tangent(f, np.column_stack([s1, s2]), side * fade)
-        ref = side_reference(np.column_stack([s1, s2]), side, self.side_angle)
+        # the lean only outside the margin and for a point seen (inside, getting out along the normal comes first;
+        # a guessed point's normal may be far off the surface's)
+        lean = np.where((gamma >= 1.0) & ~guessed, side, 0.0)
+        ref = side_reference(np.column_stack([s1, s2]), lean, self.side_angle)
 
         # every obstacle: known boxes, then the sensed surface
         gammas, normals, refs, vels = self._known_obstacles(t, x1, x2)
@@ -416,7 +424,8 @@ class StablePolicy(_Policy):
     def _cap_approach(self, v, theta, u, normals, active, gaps):
         """v, lowered so the robot's own velocity ``v h`` (h its heading) approaches no obstacle faster than the
         modulated field ``u`` does, give or take ``approach_rate`` times the gap g [m] to the obstacle's margin
-        (Γ = 1): ``v h·n ≥ min(u·n, 0) − approach_rate · max(g, 0)`` for each active obstacle's normal n. The
+        (Γ = 1), and ``HEADING_SLACK`` v: ``v h·n ≥ min(u·n, 0) − approach_rate · max(g, 0) − HEADING_SLACK v``
+        for each active obstacle's normal n. The
         unicycle drives along its heading while it turns toward u; without the cap it would drive into a wall it
         is turning away from, and the modulation's "never entering" would hold for u but not for the robot. The
         allowance keeps a robot whose heading is a hair toward a wall it slides along from stopping dead, and
@@ -427,8 +436,9 @@ class StablePolicy(_Policy):
             hn = h1 * n1 + h2 * n2
             allowed = np.maximum(-(u[:, 0] * n1 + u[:, 1] * n2), 0.0) + self.approach_rate * np.maximum(
                 np.where(active[:, i], gaps[:, i], 0.0), 0.0)
-            cap = allowed / np.where(hn < 0, -hn, 1.0)
-            v = np.where(active[:, i] & (hn < 0), np.minimum(v, cap), v)
+            toward = hn < -HEADING_SLACK
+            cap = allowed / np.where(toward, -hn - HEADING_SLACK, 1.0)
+            v = np.where(active[:, i] & toward, np.minimum(v, cap), v)
         return v
 
     def _boxes_at(self, t: float):

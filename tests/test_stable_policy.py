@@ -206,11 +206,11 @@ def test_beside_a_sensed_face_the_field_goes_round_the_end_the_demonstrations_to
     np.testing.assert_allclose(u[:, 0], np.where(approach > 0, (1 - 1 / gamma) * approach, approach), atol=1e-12)
     assert np.all(u[gamma == 1.0, 0] <= 1e-12)
     # along the face it goes down, toward the gap the demonstrations used, wherever the side is in full force
-    # (a reading at the minimum range is blind: its point is a guess, modulated without a side)
+    # (a reading at the minimum range is blind: its point is a guess, whose reference does not lean)
+    assert np.all(info["side"] == 1.0)
     sure = d > m.sensor.range_min
-    assert np.all(info["side"][sure] == 1.0) and np.all(info["side"][~sure] == 0.0)
-    full = sure & (gamma <= 2.0)
-    assert np.all(u[full, 1] <= 1e-12) and np.all(u[full & (approach > 0), 1] < 0)
+    full = gamma <= 2.0
+    assert np.all(u[full, 1] <= 1e-12) and np.all(u[full & sure & (approach > 0), 1] < 0)
     # without the path (the symmetric modulation) the same field climbs the face in places, into the dead end
     symmetric = StablePolicy.for_map(model, m, range_max=m.sensor.range_max, path=False)
     u0 = beside_box_a(m, symmetric, d, y)[2]["u"]
@@ -223,20 +223,22 @@ def test_beside_a_sensed_face_the_field_goes_round_the_end_the_demonstrations_to
     assert np.all(beside_box_a(m, policy, np.full(3, 0.5), high[:, 1])[2]["side"] == 1.0)
 
 
-def test_a_start_that_stalled_at_the_face_now_reaches_the_goal(task2_field):
-    """Closed loop in pybullet, scan alone: from beside box A the symmetric modulation stops at the face (the
-    field's tangential part meets itself there); with the side from the learned path the robot goes down round
-    the end of box A and on to the goal."""
+def test_a_start_that_failed_beside_the_face_now_reaches_the_goal(task2_field):
+    """Closed loop in pybullet, scan alone: from beside box A's upper half the symmetric modulation follows the
+    field up the face into the dead end under the top wall and touches it (before the simulator's velocity
+    drive, from lower starts, it stopped at the face); with the side from the learned path the robot goes down
+    round the lower end of box A and on to the goal."""
     from lfd.rollout import run_rollout
 
     m, model = task2_field
-    start = [2.0, 2.6, 0.0]
+    start = [2.0, 4.2, 0.0]
     with_path = run_rollout(m, StablePolicy.for_map(model, m, range_max=m.sensor.range_max), start,
                             reference=False, time_limit=45.0)
     assert with_path.outcome == "goal"
     symmetric = run_rollout(m, StablePolicy.for_map(model, m, range_max=m.sensor.range_max, path=False), start,
                             reference=False, time_limit=45.0)
-    assert symmetric.outcome == "timeout" and symmetric.column("x")[-1] < 2.5 - 0.177
+    assert symmetric.outcome != "goal" and symmetric.column("x").max() < 2.5
+    assert symmetric.column("y").max() > 5.0
 
 
 def test_many_robots_at_once_are_each_robot_alone_bit_for_bit(task2_field):
