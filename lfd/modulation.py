@@ -31,7 +31,10 @@ What this guarantees
   With a reference point inside the obstacle (``reference``: its centre, for a map's box) the first basis
   vector is the direction from it instead of the normal (Huber, Billard & Slotine, RA-L 2019), and the flow
   escapes round a star-shaped obstacle as round a circle. A sensed wall has no such point: modulation alone
-  does not know which end of a wall is open; the learned field has to (see the robot policy).
+  does not know which end of a wall is open. :func:`side_reference` places one for a chosen end (a reference
+  direction leaning toward it) and :func:`orient_tangent` turns the flow's tangential part that way; the robot
+  policy (:mod:`lfd.stable_policy`) takes the end from the learned path. Neither changes the normal component,
+  so never entering holds as above.
 
 Several obstacles: each gets weight ``ω_i = Π_{j≠i} (Γ_j − 1) / ((Γ_i − 1) + (Γ_j − 1))`` (the nearest dominates;
 ``ω_i = 1`` for one obstacle), ``λ_{n,i} = 1 − ω_i / Γ_i^{1/ρ}``, ``λ_{e,i} = 1 + ω_i / Γ_i^{1/ρ}``,
@@ -50,8 +53,8 @@ from __future__ import annotations
 
 import numpy as np
 
-__all__ = ["modulation_matrices", "modulate", "modulate_planar", "side_reference", "orient_tangent", "box_gamma", "circle_gamma",
-           "sensed_gamma", "obstacle_weights", "reference_directions"]
+__all__ = ["modulation_matrices", "modulate", "modulate_planar", "side_reference", "orient_tangent", "box_gamma",
+           "circle_gamma", "sensed_gamma", "obstacle_weights", "reference_directions"]
 
 _GAMMA_FLOOR = 0.05
 

@@ -3,17 +3,42 @@ obstacle, mapped to (v, ω) by the unicycle mapping of :mod:`lfd.control`.
 
 Every command period the policy
 
-1. reads the goal delta ``g − x`` from odometry and evaluates the stable field ``u = f(x − g)`` of a
+1. reads the goal delta ``g − x`` from odometry and evaluates the stable field ``f(x − g)`` of a
    :class:`lfd.models.stable.StableDS` fitted in goal-relative coordinates (target at the origin): it converges
-   to the goal from anywhere, by its Lyapunov function (:mod:`lfd.models.stable`);
-2. modulates ``u`` by the nearest sensed obstacle point (:mod:`lfd.modulation`, a wall through that point
+   to the goal from anywhere, by its Lyapunov function (:mod:`lfd.models.stable`); it is scaled up to a speed
+   floor (``min_speed``, ramped to 0 at the goal) where the demonstrations' idle starts left it at cm/s;
+2. modulates it by the nearest remembered scan point (:mod:`lfd.modulation`, a surface through that point
    facing the robot, ``Γ = d / safe_distance``), with the obstacle's approach speed along the normal estimated
-   from successive scans, so a box that moves toward the robot pushes it away (``ẋ = M (u − ẋ_o) + ẋ_o``);
-   beyond ``Γ = 1 + cutoff`` the field is left exactly as learned. The scan sees 57° ahead only, so a wall the
-   robot turns along leaves its view while it is still beside it: the nearest points of the last ``memory``
-   seconds are kept in the odometry frame and the nearest of them (to where the robot is now) counts;
-3. maps the planar velocity to (v, ω) with :func:`lfd.control._unicycle` (turn toward it, drive along the
-   heading, within the robot's limits).
+   from successive scans (``ẋ = M (f − ẋ_o) + ẋ_o``); beyond ``Γ = 1 + cutoff`` the field is left exactly as
+   learned. The scan sees 57° ahead only, so a wall the robot turns along leaves its view while it is still
+   beside it: sensed points are kept in the odometry frame (``memory`` s, ``memory_distance`` m driven) and the
+   nearest of them (to where the robot is now) counts;
+3. chooses the side to pass that surface from the learned path (below) and maps the planar velocity to (v, ω)
+   with :func:`lfd.control.unicycle_command` (turn toward it, drive along the heading, within the robot's
+   limits), v capped so the heading approaches no obstacle faster than the modulated flow does.
+
+The side to pass a sensed surface
+---------------------------------
+A flat face met head-on is a saddle of the modulated flow (the foot of the goal on the face attracts along it,
+:mod:`lfd.modulation`), and where the learned field's tangential part converges on a line into the face (task 2
+beside box A: the demonstrations went down round the lower end of the box, the field's linear pieces go
+straight on toward the goal) the flow stops on the face whatever the modulation does with the normal part.
+Which end is open is in the demonstrations: the GMR mean path (``path``, recorded by :func:`stable_from_mixture`)
+says where the robot goes next. Each robot's place on the path is tracked from the path's start (the nearest path
+point near its last place), and ``side ∈ [−1, 1]`` is the offset along the surface's tangent of the path point
+``side_lookahead`` m ahead, over ``side_scale``. Within the cutoff (fully up to half of it) the field's
+tangential part is turned that way (:func:`lfd.modulation.orient_tangent`, its normal part untouched), and for
+a surface seen (not a blind reading) outside the margin the modulation's reference direction leans
+``side_angle`` toward it (:func:`lfd.modulation.side_reference`), so the blocked normal part goes that way too.
+
+What still holds: away from sensed surfaces (Γ ≥ 1 + cutoff) and known boxes the field is the learned one times
+α(x) ≥ 1, so ``V̇ < 0`` of the learned Lyapunov function holds there unchanged (α only scales it) and the flow
+converges to the goal; near a surface the normal component of the flow relative to it is ``λ_n n·(f − ẋ_o)``
+whatever the side and the lean (they change the tangential part only), so on the margin Γ = 1 it is nil and
+inside it points out: the modulated obstacle is not entered (and the v cap keeps the unicycle's own approach to
+it within the flow's, give or take ``approach_rate`` times the gap and ``HEADING_SLACK``). What does not hold:
+global convergence among non-convex obstacles (no modulation gives it); the side rule removes the saddles the
+learned path disagrees with, it does not prove there are no others.
 
 The map's moving box (``moving_obstacle``, for studies): a depth scan of 57° does not see a box that crosses
 the robot's path from the side until it is already beside it (task 2's box comes from the right and parks next
@@ -21,16 +46,20 @@ to box B, right where the robot comes down to the goal). With the map's :class:`
 the policy knows that box's footprint and velocity at every ``t`` (the rollout's clock, which starts with the
 box's) and modulates the field by it as well, a second obstacle with Γ = (distance to the box) /
 ``box_distance``, its centre as reference point (so the flow goes round it instead of stopping at a face) and its
-velocity as ẋ_o, the weights of :func:`lfd.modulation.modulate` sharing the two; sensed points that lie on
-the known box (within :data:`BOX_MATCH`) are not remembered as walls (a box's face seen as a flat wall stops a
-flow that meets it head-on; its footprint lets the flow go round). This is map knowledge, not
-sensing: it is what the issue allows "for studies", and the results say which runs used it.
+velocity as ẋ_o, the weights of :func:`lfd.modulation.modulate_planar` sharing the two; sensed points that lie
+on the known box (within :data:`BOX_MATCH`) are not remembered as walls. This is map knowledge, not sensing: it
+is what the issue allows "for studies", and the results say which runs used it. The map's static boxes are
+never used unless asked for (``known_boxes``, ``--obstacles map``).
 
-The obstacle velocity: the scan gives the distance ``d`` of the nearest point along the normal n (from it to the
-robot), ``ḋ = n·(ẋ − ẋ_o)``; with the robot's own velocity from odometry, ``n·ẋ_o = n·ẋ − ḋ``. Only the normal
-component of a surface's motion is observable from one range, and only it matters for not entering. Estimates
-from scans whose nearest point jumped (another face or box became the nearest one: ``|Δd| > jump``) are dropped,
-and the estimate is clipped to ``±max_obstacle_speed``.
+The obstacle velocity: the nearest point p of successive new readings moves along the normal n (from it to the
+robot) at ``n·ẋ_o ≈ n·Δp / Δt``: only the normal component of a surface's motion is observable from one range,
+and only it matters for not entering; a flat face that only slides through the view as the robot turns does not
+move along its normal. Readings at the view's edge (``fov``) or the minimum range, and jumps (another face
+became the nearest one: ``|n·Δp| > jump``) give no estimate; it is clipped to ``±max_obstacle_speed``.
+
+Many robots at once: :meth:`StablePolicy.commands` steps n robots with elementwise numpy only (each row's result
+does not depend on the others, bit for bit); a robot's per-robot memory (points, last reading, place on the
+path) is found through the handle its ``phase`` carries (``tests/test_batched.py``).
 """
 from __future__ import annotations
 
@@ -533,6 +562,10 @@ def stable_from_mixture(mixture, n_samples: int = 200, *, tube: float = 1.5, k_t
     detour (from beside the box, down to the gap takes the robot farther from the goal), and a P learned with the
     default floor 0.02 came out so anisotropic (condition ~40) that off the data the field ran at several m/s
     along the cheap axis (task 1: no start reached the goal).
+
+    The returned model carries ``reference_path_`` (``n_samples`` × 2): the GMR mean path ``p̂ − g``,
+    from which :class:`StablePolicy` chooses the side to pass sensed surfaces (not saved by
+    :meth:`StableDS.save`).
 
     Raises
     ------
