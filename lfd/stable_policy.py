@@ -45,9 +45,9 @@ the robot's path from the side until it is already beside it (task 2's box comes
 to box B, right where the robot comes down to the goal). With the map's :class:`lfd.maps.MovingObstacle` given,
 the policy knows that box's footprint and velocity at every ``t`` (the rollout's clock, which starts with the
 box's) and modulates the field by it as well, a second obstacle with Γ = (distance to the box) /
-``box_distance``, its centre as reference point (so the flow goes round it instead of stopping at a face) and its
-velocity as ẋ_o, the weights of :func:`lfd.modulation.modulate_planar` sharing the two; sensed points that lie
-on the known box (within :data:`BOX_MATCH`) are not remembered as walls. This is map knowledge, not sensing: it
+``moving_distance``, its centre as reference point (so the flow goes round it instead of stopping at a face)
+and its velocity as ẋ_o, the weights of :func:`lfd.modulation.modulate_planar` sharing the two; sensed points
+that lie on the known box (within :data:`BOX_MATCH`) are not remembered as walls. This is map knowledge, not sensing: it
 is what the issue allows "for studies", and the results say which runs used it. The map's static boxes are
 never used unless asked for (``known_boxes``, ``--obstacles map``).
 
@@ -143,8 +143,11 @@ class StablePolicy(_Policy):
         of the face on the border, so the flow goes round the box's free end.
     arena_size : (width, height), optional
         The arena [m], for the reference points of ``known_boxes``.
-    box_distance : float
-        Distance [m] from the robot's centre to a known box at which its modulation stops any approach.
+    box_distance, moving_distance : float
+        Distance [m] from the robot's centre to a known static box / to the moving box at which its modulation
+        stops any approach. The moving box's is larger (0.5 m): with 0.35 m a robot that reached task 2's goal
+        corner early was caught between the box and box B (4 contacts in 50 demo-region starts on the velocity
+        drive; 0.4 m: 1, 0.45 m and 0.5 m: none).
     v_max, omega_max, k_heading, command_period
         As in :class:`lfd.control.TimeDrivenPolicy`; ``horizon`` is unused (kept for the common constructor).
     """
@@ -157,13 +160,15 @@ class StablePolicy(_Policy):
                  memory: float = 10.0, memory_distance: float = 1.5, memory_points: int = 48,
                  approach_rate: float = 1.0, min_speed: float = 0.15, goal_radius: float = 0.5, path=None,
                  side_angle: float = math.radians(60.0), side_lookahead: float = 1.0, side_scale: float = 0.05,
-                 moving_obstacle=None, known_boxes=(), arena_size=None, box_distance: float = 0.35):
+                 moving_obstacle=None, known_boxes=(), arena_size=None, box_distance: float = 0.35,
+                 moving_distance: float = 0.5):
         super().__init__(goal, command_period=command_period, horizon=horizon, v_max=v_max, omega_max=omega_max,
                          k_heading=k_heading)
         if not hasattr(model, "predict") or getattr(model, "n_features_in_", 2) != 2:
             raise ValueError("the stable policy needs a fitted 2-D lfd.models.stable.StableDS")
         for name, value in (("safe_distance", safe_distance), ("cutoff", cutoff), ("speed_gain", speed_gain),
-                            ("jump", jump), ("box_distance", box_distance), ("goal_radius", goal_radius),
+                            ("jump", jump), ("box_distance", box_distance),
+                            ("moving_distance", moving_distance), ("goal_radius", goal_radius),
                             ("side_scale", side_scale)):
             if not (math.isfinite(value) and value > 0):
                 raise ValueError(f"{name} must be positive, got {value!r}")
@@ -213,6 +218,7 @@ class StablePolicy(_Policy):
         self.known_boxes = tuple(known_boxes)
         self._references = [_reference_point(b, arena_size) for b in self.known_boxes]
         self.box_distance = float(box_distance)
+        self.moving_distance = float(moving_distance)
         self.reset()
 
     @classmethod
@@ -372,7 +378,8 @@ class StablePolicy(_Policy):
         modulated = active.any(axis=1)
         u = np.where(modulated[:, None], u, f)
         v, w = unicycle_command(u, theta, v_max=self.v_max, omega_max=self.omega_max, k_heading=self.k_heading)
-        gaps = [(g - 1.0) * self.box_distance for g in gammas[:-1]] + [(gamma - 1.0) * self.safe_distance]
+        scales = [scale for _, _, _, scale in self._boxes_at(t)] + [self.safe_distance]
+        gaps = [(g - 1.0) * scale for g, scale in zip(gammas, scales)]
         v = self._cap_approach(v, theta, u, np.stack(normals, axis=1), active, np.column_stack(gaps))
         info = dict(phase=np.full(n, t), next_phase=(slot + 1).astype(float), u=u, field=field, modulated=modulated,
                     obstacle_speed=np.asarray(self._speed[slot], float), side=side)
@@ -471,18 +478,19 @@ class StablePolicy(_Policy):
         return v
 
     def _boxes_at(self, t: float):
-        """Every known box at time t: (Box, reference point, velocity)."""
-        out = [(b, r, np.zeros(2)) for b, r in zip(self.known_boxes, self._references)]
+        """Every known box at time t: (Box, reference point, velocity, distance of Γ = 1)."""
+        out = [(b, r, np.zeros(2), self.box_distance) for b, r in zip(self.known_boxes, self._references)]
         mo = self.moving_obstacle
         if mo is not None:
             moving = mo.t_start <= t < mo.t_end
-            out.append((mo.box_at(t), mo.center_at(t), np.asarray(mo.velocity, float) if moving else np.zeros(2)))
+            out.append((mo.box_at(t), mo.center_at(t), np.asarray(mo.velocity, float) if moving else np.zeros(2),
+                        self.moving_distance))
         return out
 
     def _on_known_box(self, t: float, p1, p2) -> np.ndarray:
         """Whether sensed points lie on a known box (within ``BOX_MATCH`` of its footprint at t)."""
         out = np.zeros(len(p1), bool)
-        for b, _, _ in self._boxes_at(t):
+        for b, _, _, _ in self._boxes_at(t):
             out |= np.hypot(p1 - np.clip(p1, b.xmin, b.xmax), p2 - np.clip(p2, b.ymin, b.ymax)) <= BOX_MATCH
         return out
 
@@ -490,8 +498,8 @@ class StablePolicy(_Policy):
         """Lists of Γ (n,), normals, reference directions and velocities (n, 2) of every known box at time t."""
         gammas, normals, refs, vels = [], [], [], []
         x = np.column_stack([x1, x2])
-        for box, ref, velocity in self._boxes_at(t):
-            gamma, normal = box_gamma(x, box, self.box_distance)
+        for box, ref, velocity, scale in self._boxes_at(t):
+            gamma, normal = box_gamma(x, box, scale)
             r1, r2 = x1 - ref[0], x2 - ref[1]
             dist = np.hypot(r1, r2)
             dist = np.where(dist > 1e-12, dist, 1.0)

@@ -101,7 +101,7 @@ def test_known_moving_box_is_gone_round_and_its_sensed_face_is_not_remembered(ta
     from lfd.maps import MovingObstacle
 
     box = MovingObstacle(size=(0.4, 0.4), start=(3.0, 1.6), velocity=(0.0, 0.25), t_start=0.0, t_end=8.0)
-    policy = StablePolicy(task1_model, (5.0, 3.0), moving_obstacle=box, box_distance=0.35, memory=2.0)
+    policy = StablePolicy(task1_model, (5.0, 3.0), moving_obstacle=box, moving_distance=0.5, memory=2.0)
     pose = np.array([1.5, 3.0, 0.0])
     policy.reset(pose)
     v = w = 0.0
