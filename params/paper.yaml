@@ -10,10 +10,12 @@ timeout: 900             # s per cell
 reuse_kernel: true       # one kernel per run; its namespace is reset between notebooks
 run_name: "{task}-K{n_components}-s{seed}"
 parameters:
-  # Every K gets the full closed-loop evaluation, both policies on the same starts: 50 starts in the demo region,
+  # Every K gets the full closed-loop evaluation, every policy on the same starts: 50 starts in the demo region,
   # 50 in the wider region around it, 10 with the moving obstacle, 50 with sensor noise and 10 with the moving
   # obstacle and noise (all starts of a condition run at once in one pybullet world).
-  more_policies: [state]  # GMR on the sensed state, next to the paper's time-driven policy (06_generalization.policies)
+  # next to the paper's time-driven policy, on the same starts (06_generalization.policies): GMR on the sensed state,
+  # and the stable dynamical system distilled from the same model (it takes the moving box from the map)
+  more_policies: [state, stable]
   n_starts: 50
   n_wide: 50
   n_moving: 10
@@ -50,6 +52,12 @@ report:
     - {metric: "06_generalization.policies.state.conditions.noise/demo.success_rate", header: state-driven (noise)}
     - {metric: "06_generalization.policies.state.conditions.moving+noise/demo.success_rate",
        header: state-driven (moving + noise)}
+    - {metric: 06_generalization.policies.stable.success_rate, header: stable success}
+    - {metric: 06_generalization.policies.stable.wide_success_rate, header: stable (wide)}
+    - {metric: 06_generalization.policies.stable.moving_success_rate, header: stable (moving)}
+    - {metric: "06_generalization.policies.stable.conditions.noise/demo.success_rate", header: stable (noise)}
+    - {metric: "06_generalization.policies.stable.conditions.moving+noise/demo.success_rate",
+       header: stable (moving + noise)}
     - {metric: 06_generalization.min_clearance, header: "min clearance [m]"}
     - {metric: 06_generalization.path_length, header: "path length [m]"}
     - {metric: 06_generalization.relative_path_length, header: path / demonstrator's}

@@ -54,7 +54,7 @@ def test_sweep_files_load():
     assert {r.parameters["seed"] for r in paper.runs} == {0, 1, 2}
     by_name = {r.name: r.parameters for r in paper.runs}
     assert by_name["task1-K6-s0"]["n_starts"] == 50 and by_name["task2-K10-s2"]["n_wide"] == 50
-    assert by_name["task1-K4-s0"]["n_starts"] == 50 and by_name["task2-Kauto-s1"]["more_policies"] == ["state"]
+    assert by_name["task1-K4-s0"]["n_starts"] == 50 and by_name["task2-Kauto-s1"]["more_policies"] == ["state", "stable"]
     assert len(load_sweep(ROOT / "params" / "smoke.yaml").runs) == 2
 
 
