@@ -30,6 +30,8 @@ point near its last place), and ``side ∈ [−1, 1]`` is the offset along the s
 tangential part is turned that way (:func:`lfd.modulation.orient_tangent`, its normal part untouched), and for
 a surface seen (not a blind reading) outside the margin the modulation's reference direction leans
 ``side_angle`` toward it (:func:`lfd.modulation.side_reference`), so the blocked normal part goes that way too.
+With the map's static boxes known (``--obstacles map``) their tangential parts are turned the same way (their
+reference points on the arena border already send the blocked part round the free end).
 
 What still holds: away from sensed surfaces (Γ ≥ 1 + cutoff) and known boxes the field is the learned one times
 α(x) ≥ 1, so ``V̇ < 0`` of the learned Lyapunov function holds there unchanged (α only scales it) and the flow
@@ -355,18 +357,24 @@ class StablePolicy(_Policy):
         valid = self._valid(self._points[slot], t, self._odometer[slot])
         self._remember(slot, t, seen & ~on_box, p1, p2, blind, valid, x1, x2)
         gamma, s1, s2, guessed = self._nearest_point(slot, t, x1, x2)
-        side = self._side(slot, x1 - g1, x2 - g2, s1, s2, np.isfinite(gamma))
-        # within the cutoff the flow along the surface goes the path's way (fully up to half the cutoff, fading
-        # to nothing at it), and the blocked part goes the same way (the leaning reference)
-        fade = np.clip((1.0 + self.cutoff - np.where(np.isfinite(gamma), gamma, 1e9)) / (0.5 * self.cutoff), 0, 1)
-        f = orient_tangent(f, np.column_stack([s1, s2]), side * fade)
+        ahead = self._path_ahead(slot, x1 - g1, x2 - g2)
+        # every known box (static boxes first, then the moving one)
+        gammas, normals, refs, vels = self._known_obstacles(t, x1, x2)
+        # within the cutoff the flow along a surface goes the path's way (fully up to half the cutoff, fading to
+        # nothing at it): each known static box's (its reference point already sends the blocked part round its
+        # free end), then the sensed one's, whose blocked part goes that way too (the leaning reference)
+        # (the same reach as for a sensed surface: distances over safe_distance, not over box_distance)
+        for gb, nb in zip(gammas[:len(self.known_boxes)], normals):
+            gs = gb * self.box_distance / self.safe_distance
+            f = orient_tangent(f, nb, self._side(ahead, nb[:, 0], nb[:, 1], gs < 1.0 + self.cutoff) * self._fade(gs))
+        side = self._side(ahead, s1, s2, np.isfinite(gamma))
+        f = orient_tangent(f, np.column_stack([s1, s2]), side * self._fade(gamma))
         # the lean only outside the margin and for a point seen (inside, getting out along the normal comes first;
         # a guessed point's normal may be far off the surface's)
         lean = np.where((gamma >= 1.0) & ~guessed, side, 0.0)
         ref = side_reference(np.column_stack([s1, s2]), lean, self.side_angle)
 
         # every obstacle: known boxes, then the sensed surface
-        gammas, normals, refs, vels = self._known_obstacles(t, x1, x2)
         gammas.append(gamma)
         normals.append(np.column_stack([s1, s2]))
         refs.append(ref)
@@ -440,22 +448,34 @@ class StablePolicy(_Policy):
         return (np.where(ok, dmin / self.safe_distance, np.inf), np.where(ok, q1[rows, i] / safe, 1.0),
                 np.where(ok, q2[rows, i] / safe, 0.0), ok & (pts[rows, i, 3] > 0))
 
-    def _side(self, slot, z1, z2, n1, n2, near):
-        """Which end of the sensed surface to pass, in [−1, 1] along its tangent (−n₂, n₁): where the learned
-        path goes next (0 without a path). Each robot's place on the path is the nearest path point within
-        ``side_lookahead`` + 0.5 m (along the path) of its place at the last command, starting from the path's
-        start (as the time-driven policy's phase does): the straight-line nearest point of the whole path can
-        lie on the far side of a wall (beside box A's upper half: the path's climb behind it)."""
+    def _path_ahead(self, slot, z1, z2):
+        """Offsets (n, 2) from the robots to the path point ``side_lookahead`` m past their place on the path
+        (None without a path). Each robot's place is the nearest path point within ``side_lookahead`` + 0.5 m
+        (along the path) of its place at the last command, starting from the path's start (as the time-driven
+        policy's phase does): the straight-line nearest point of the whole path can lie on the far side of a
+        wall (beside box A's upper half: the path's climb behind it)."""
         if self.path is None:
-            return np.zeros(len(z1))
+            return None
         P, arc = self.path, self._arc
         dist = np.hypot(z1[:, None] - P[None, :, 0], z2[:, None] - P[None, :, 1])
         window = np.abs(arc[None, :] - arc[self._path_index[slot]][:, None]) <= self.side_lookahead + 0.5
         k = np.argmin(np.where(window, dist, np.inf), axis=1)
         self._path_index[slot] = k
-        j = np.minimum(np.searchsorted(self._arc, self._arc[k] + self.side_lookahead), len(P) - 1)
-        along = -n2 * (P[j, 0] - z1) + n1 * (P[j, 1] - z2)
+        j = np.minimum(np.searchsorted(arc, arc[k] + self.side_lookahead), len(P) - 1)
+        return np.column_stack([P[j, 0] - z1, P[j, 1] - z2])
+
+    def _side(self, ahead, n1, n2, near):
+        """Which end of a surface (unit normals n) to pass, in [−1, 1] along its tangent (−n₂, n₁): the offset of
+        the path point ahead along it, over ``side_scale`` (0 without a path, or where not ``near``)."""
+        if ahead is None:
+            return np.zeros(len(n1))
+        along = -n2 * ahead[:, 0] + n1 * ahead[:, 1]
         return np.where(near, np.clip(along / self.side_scale, -1.0, 1.0), 0.0)
+
+    def _fade(self, gamma):
+        """1 up to Γ = 1 + cutoff / 2, 0 from Γ = 1 + cutoff on (and for no obstacle), linear between."""
+        g = np.where(np.isfinite(gamma), gamma, 1e9)
+        return np.clip((1.0 + self.cutoff - g) / (0.5 * self.cutoff), 0.0, 1.0)
 
     def _cap_approach(self, v, theta, u, normals, active, gaps):
         """v, lowered so the robot's own velocity ``v h`` (h its heading) approaches no obstacle faster than the

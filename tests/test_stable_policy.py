@@ -215,6 +215,14 @@ def test_beside_a_sensed_face_the_field_goes_round_the_end_the_demonstrations_to
     symmetric = StablePolicy.for_map(model, m, range_max=m.sensor.range_max, path=False)
     u0 = beside_box_a(m, symmetric, d, y)[2]["u"]
     assert np.any(u0[full, 1] > 0.05)
+    # with the map's boxes known (--obstacles map, nothing sensed) the same: down along the face, never into it
+    mapped = StablePolicy.for_map(model, m, range_max=m.sensor.range_max, obstacles="map")
+    info_m = mapped.commands(0.0, np.column_stack([2.5 - d, y, np.zeros((len(d), 3))]), np.full(len(d), np.inf),
+                             np.zeros(len(d)), np.zeros(len(d)))[2]
+    um, fm, gm = info_m["u"], info_m["field"][:, 0], d / mapped.box_distance
+    np.testing.assert_allclose(um[:, 0], np.where((fm > 0) & (gm < 1 + mapped.cutoff), (1 - 1 / gm) * fm, fm),
+                               atol=1e-12)
+    assert np.all(um[d <= 0.9, 1] <= 1e-12)
     # high up beside the face the straight-line nearest path point is the path's climb behind box A; the
     # robot's place on the path (tracked from the path's start) still says down
     path = model.reference_path_ + m.goal
