@@ -12,9 +12,11 @@ less), and check that every rollout has the same outcome and the same trace, bit
 No reference paths are planned (``reference=False``): planning costs the same in both and is not part of the
 closed loop.
 
-Rows come for the maps' default drive (``velocity``) in every condition, and for the wheeled multibody
-(``simulation.drive: wheels``) in the static condition, the same models and starts: the last lines compare the
-default's batched evaluation with the wheeled one-at-a-time evaluation that closed-loop evaluation was before.
+Rows come for the maps' default drive (``velocity``): the time- and state-driven policies in every condition and
+the stable policy (``lfd.stable_policy``, distilled from the same model) in the static one; and for the wheeled
+multibody (``simulation.drive: wheels``) the time- and state-driven policies in the static condition, the same
+models and starts: the last lines compare the default's batched evaluation with the wheeled one-at-a-time
+evaluation that closed-loop evaluation was before.
 """
 from __future__ import annotations
 
@@ -66,14 +68,15 @@ def run(quick: bool = False) -> list[dict]:
     from lfd.rollout import CONDITIONS, evaluate, make_policy, sample_starts
 
     n_half = 3 if quick else 25
-    cells = {"velocity": CONDITIONS, "wheels": ("static",)}
+    cells = {"velocity": {"time": CONDITIONS, "state": CONDITIONS, "stable": ("static",)},
+             "wheels": {"time": ("static",), "state": ("static",)}}
     rows = {drive: [] for drive in cells}
     for task, k in TASKS:
         m, mixture = _model(task, k, 6 if quick else 10)
         starts = np.vstack([sample_starts(m, n_half, "demo", seed=101), sample_starts(m, n_half, "wide", seed=102)])
-        for drive, conditions in cells.items():
+        for drive, policies in cells.items():
             md = dataclasses.replace(m, drive=drive)
-            for kind in ("time", "state"):
+            for kind, conditions in policies.items():
                 policy = make_policy(kind, mixture, md)
                 for condition in conditions:
                     kw = dict(seed=7, condition=condition, reference=False)
@@ -119,7 +122,8 @@ def format_table(rows: list[dict]) -> str:
                      f"a time: {total['max_trace_diff']:g}")
     vel, wheels = totals.get("velocity"), totals.get("wheels")
     if vel and wheels:
-        static = [r for r in rows if r["drive"] == "velocity" and r["condition"] == "static"]
+        static = [r for r in rows if r["drive"] == "velocity" and r["condition"] == "static"
+                  and r["policy"] != "stable"]
         per_s = sum(r["n"] for r in static) / sum(r["wall_batched"] for r in static)
         lines.append(f"static cells: velocity drive batched {per_s:.1f} rollouts/s against the wheeled drive one at "
                      f"a time {wheels['single_per_s']:.1f}/s: {per_s / wheels['single_per_s']:.1f}x")
