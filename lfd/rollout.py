@@ -175,12 +175,6 @@ def _reference_length(map: Map, start_xy: np.ndarray, costmap=None) -> float:
     return length
 
 
-def _clearance(map: Map, poses: np.ndarray, moving_box: Box | None) -> np.ndarray:
-    """Distance (n,) [m] between each robot's body and the nearest obstacle, wall or the moving box."""
-    boxes = map.boxes + ((moving_box,) if moving_box is not None else ())
-    return map.clearance(poses[:, :2], boxes=boxes) - map.robot.radius
-
-
 class _EachRobot:
     """A policy without :meth:`commands` (anything with ``reset`` and ``command``), one copy per robot."""
 
@@ -230,13 +224,12 @@ def _closed_loop(world, policy, *, dead_reckoning: bool, time_limit: float) -> l
     d_obs, bearing = np.empty(n), np.empty(n)
     d_obs[:], bearing[:] = world.obstacle_distance()
 
-    def finish(rows: np.ndarray, poses: np.ndarray) -> None:
+    def finish(rows: np.ndarray, poses: np.ndarray, clearance: np.ndarray) -> None:
         """The last trace row of robots whose run ends now: at rest, as sensed last."""
         t_end = world.time
         final = used_phase[rows] if own_batch else each.phases(rows, t_end)
         last = np.column_stack([np.full(len(rows), t_end), poses, est[rows] if dead_reckoning else poses,
-                                np.zeros((len(rows), 2)), d_obs[rows], bearing[rows], final,
-                                _clearance(map, poses, world.moving_box())])
+                                np.zeros((len(rows), 2)), d_obs[rows], bearing[rows], final, clearance])
         traces[rows, lengths[rows] - 1] = last
 
     for k in range(n_max):
@@ -259,8 +252,7 @@ def _closed_loop(world, policy, *, dead_reckoning: bool, time_limit: float) -> l
         used_phase[act] = info["phase"]
         poses = world.poses()
         traces[act, k] = np.column_stack([np.full(len(act), t), poses, odo[:, :3], v, w, d_obs[act],
-                                          bearing[act], used_phase[act],
-                                          _clearance(map, poses, world.moving_box())])
+                                          bearing[act], used_phase[act], world.clearance()])
         world.step(v, w)
         contact = world.had_contact
         poses = world.poses()
@@ -271,11 +263,11 @@ def _closed_loop(world, policy, *, dead_reckoning: bool, time_limit: float) -> l
             for i, hit in zip(act[done].tolist(), contact[done].tolist()):
                 outcomes[i] = "contact" if hit else "goal"
             lengths[act[done]] = k + 2
-            finish(act[done], poses[done])
+            finish(act[done], poses[done], world.clearance()[done])
             world.retire(done)
     act = world.active
     if len(act):
-        finish(act, world.poses())
+        finish(act, world.poses(), world.clearance())
     contact_steps = world.contact_steps
     return [(traces[i, :lengths[i]], outcomes[i], int(contact_steps[i])) for i in range(n)]
 

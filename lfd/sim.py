@@ -266,7 +266,8 @@ def _place_robot(c: int, robot: _Robot, pose: np.ndarray, m: Map) -> None:
 
 def _place_bodies(c: int, robots, poses: np.ndarray) -> None:
     """Put velocity-driven robots' bodies at ``poses`` (m, 3) (upright, turned by theta about z)."""
-    for robot, (position, quat) in zip(robots, zip(*_body_frames(poses[None], robots))):
+    positions, quats = _body_frames(poses[None], robots)
+    for robot, position, quat in zip(robots, positions, quats):
         pb.resetBasePositionAndOrientation(robot.body, position[0], quat[0], physicsClientId=c)
 
 
@@ -496,23 +497,28 @@ class _Simulation:
         moving = _scan_boxes(self.map, (dataclasses.replace(box, height=self._scene.moving_height),))
         return _ScanBoxes(*(np.concatenate([a, b]) for a, b in zip(self._static_scan_boxes, moving)))
 
-    def _may_touch(self, xy: np.ndarray, n_steps: int) -> np.ndarray:
-        """Whether robots at ``xy`` (m, 2) could touch an obstacle, a wall or the moving box within ``n_steps``
-        physics steps: clearance within what robot and box can travel meanwhile, plus 2 cm (bool (m,))."""
-        m = self.map
-        box = self.moving_box()
-        reach = n_steps * m.time_step * (m.robot.v_max +
-                                         (math.hypot(*m.moving_obstacle.velocity) if box is not None else 0.0))
-        clearance = m.clearance(xy, boxes=m.boxes + ((box,) if box is not None else ())) - m.robot.radius
-        return clearance <= reach + _PARKING_MARGIN
+    def _body_clearance(self, xy: np.ndarray) -> np.ndarray:
+        """Distance (m,) [m] between the bodies of robots at ``xy`` (m, 2) and the nearest obstacle, wall or the
+        moving box now (negative when they overlap)."""
+        m, box = self.map, self.moving_box()
+        return m.clearance(xy, boxes=m.boxes + ((box,) if box is not None else ())) - m.robot.radius
 
-    def _velocity_period(self, robots, state: np.ndarray, v: np.ndarray, omega: np.ndarray, n_steps: int, *,
-                         contacts: bool = True):
-        """``n_steps`` physics steps of velocity-driven ``robots`` (their ``state`` (m, 5) in place) under a held
-        command: per step the bodies placed, the moving box moved, collision detection; yields each step's
-        contact points (pybullet's; nothing when ``contacts`` is false)."""
+    def _may_touch(self, clearance: np.ndarray, n_steps: int) -> np.ndarray:
+        """Whether robots whose bodies are ``clearance`` (m,) [m] from everything could touch an obstacle, a wall or
+        the moving box within ``n_steps`` physics steps: clearance within what robot and box can travel
+        meanwhile, plus 2 cm (bool (m,))."""
+        m = self.map
+        box_speed = math.hypot(*m.moving_obstacle.velocity) if self.moving_obstacle else 0.0
+        return clearance <= n_steps * m.time_step * (m.robot.v_max + box_speed) + _PARKING_MARGIN
+
+    def _velocity_period(self, robots, state: np.ndarray, clearance: np.ndarray, v: np.ndarray, omega: np.ndarray,
+                         n_steps: int, *, contacts: bool = True):
+        """``n_steps`` physics steps of velocity-driven ``robots`` (their ``state`` (m, 5) in place, their bodies
+        ``clearance`` (m,) from everything now) under a held command: per step the bodies placed, the moving box
+        moved, collision detection; yields each step's contact points (pybullet's; nothing when ``contacts`` is
+        false, the clock still advancing)."""
         c, scene = self._client, self._scene
-        near = self._may_touch(state[:, :2], n_steps)
+        near = self._may_touch(clearance, n_steps)
         poses = _drive(state, v, omega, self._alpha, self.map.time_step, n_steps)
         # A robot that cannot reach any obstacle within the period is parked above the arena, out of every
         # obstacle's bounding box, so Bullet has nothing to test for it; the others are placed at every step.
@@ -681,8 +687,8 @@ class World(_Simulation):
         v, omega = (float(x) for x in _clip_commands(self.map, v, omega))
         c, robot, scene = self._client, self._robot, self._scene
         if self.drive == "velocity":
-            for points in self._velocity_period((robot,), self._state, np.full(1, v), np.full(1, omega),
-                                                self.steps_per_command):
+            for points in self._velocity_period((robot,), self._state, self._body_clearance(self._state[:, :2]),
+                                                np.full(1, v), np.full(1, omega), self.steps_per_command):
                 self._contact_now = _touching(p for p in points if p[2] == robot.body)
                 self._contact_steps += self._contact_now
             self._command = (v, omega)
@@ -706,14 +712,13 @@ class World(_Simulation):
         """Step physics ``n_steps`` times with the current command and no contact checks or moving box (bare
         stepping, for benchmarks); the clock advances."""
         if self.drive == "velocity":
-            steps = self._steps
-            for _ in self._velocity_period((self._robot,), self._state, np.full(1, self._command[0]),
-                                           np.full(1, self._command[1]), int(n_steps), contacts=False):
+            for _ in self._velocity_period((self._robot,), self._state, self._body_clearance(self._state[:, :2]),
+                                           np.full(1, self._command[0]), np.full(1, self._command[1]),
+                                           int(n_steps), contacts=False):
                 pass
-            self._steps = steps
-        else:
-            for _ in range(int(n_steps)):
-                pb.stepSimulation(physicsClientId=self._client)
+            return
+        for _ in range(int(n_steps)):
+            pb.stepSimulation(physicsClientId=self._client)
         self._steps += int(n_steps)
 
     # ------------------------------------------------------------------------------------------------- sensors
@@ -856,6 +861,7 @@ class MultiRobotWorld(_Simulation):
         self._steps = 0
         self._state_step = -1
         self._state = np.empty((0, 5))
+        self._clearance: np.ndarray | None = None
 
     # ------------------------------------------------------------------------------------------------ episodes
     @property
@@ -897,7 +903,7 @@ class MultiRobotWorld(_Simulation):
         if self.drive == "velocity":
             robots = [self._robots[i] for i in act.tolist()]
             state = self._kinematics[act]
-            for points in self._velocity_period(robots, state, v, omega, self.steps_per_command):
+            for points in self._velocity_period(robots, state, self.clearance(), v, omega, self.steps_per_command):
                 touched[:] = False
                 for p in points:
                     if p[8] <= 0.0:
@@ -927,15 +933,25 @@ class MultiRobotWorld(_Simulation):
     # ------------------------------------------------------------------------------------------------- sensors
     def _true_state(self) -> np.ndarray:
         """x, y, theta, v, omega (m, 5) of the active robots now (read once per instant)."""
-        if self._state_step != self._steps and self.drive == "velocity":
-            self._state = self._kinematics[self._active]
+        if self._state_step != self._steps:
+            if self.drive == "velocity":
+                self._state = self._kinematics[self._active]
+            else:
+                c = self._client
+                self._state = np.array([_base_state(c, self._robots[i].body) for i in self._active.tolist()],
+                                       dtype=float).reshape(-1, 5)
             self._state_step = self._steps
-        elif self._state_step != self._steps:
-            c = self._client
-            self._state = np.array([_base_state(c, self._robots[i].body) for i in self._active.tolist()],
-                                   dtype=float).reshape(-1, 5)
-            self._state_step = self._steps
+            self._clearance = None
         return self._state
+
+    def clearance(self) -> np.ndarray:
+        """Distance (m,) [m] between each active robot's body and the nearest obstacle, wall or the moving box now
+        (negative when they overlap; computed once per instant, for the parking of the velocity drive and for
+        whoever traces it)."""
+        state = self._true_state()
+        if self._clearance is None:
+            self._clearance = self._body_clearance(state[:, :2])
+        return self._clearance.copy()
 
     def poses(self) -> np.ndarray:
         """True poses (m, 3) of the active robots."""
