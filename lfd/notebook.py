@@ -12,7 +12,7 @@ from pathlib import Path
 
 from lfd.io import LfdFileError, atomic_write_text, results_path
 
-__all__ = ["run_directory", "read_metrics", "update_metrics", "save_figure", "show_figure", "require_file"]
+__all__ = ["run_directory", "beside_run", "read_metrics", "update_metrics", "save_figure", "show_figure", "require_file"]
 
 
 def run_directory(run_dir: str, *default_parts: str) -> Path:
@@ -21,6 +21,22 @@ def run_directory(run_dir: str, *default_parts: str) -> Path:
     path = Path(run_dir) if run_dir else results_path("notebooks", *map(str, default_parts))
     path.mkdir(parents=True, exist_ok=True)
     return path
+
+
+def beside_run(run_dir: str | os.PathLike, name: str) -> Path | None:
+    """``<run_dir>/../<name>``, a folder the runs beside this one share (a sweep's runs, or the notebooks' runs
+    under ``results/notebooks/``); None for ``""``.
+
+    Raises
+    ------
+    ValueError
+        If ``name`` is not a plain folder name (it would lead out of the runs' folder).
+    """
+    if not name:
+        return None
+    if "/" in name or "\\" in name or name in (".", ".."):
+        raise ValueError(f"{name!r} is not a plain folder name")
+    return Path(run_dir).resolve().parent / name
 
 
 def _jsonable(obj):

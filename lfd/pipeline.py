@@ -558,7 +558,15 @@ _declare(
           high=MAX_STARTS),
     Param("n_moving_noise", 0, int, "starts with the moving obstacle and sensor noise", low=0, high=MAX_STARTS),
     Param("more_policies", [], list, "further policies run on the same starts", choices=POLICIES),
+    Param("reference_store", "_references", str, "folder beside the run folder that keeps the demonstrator's "
+          "planned path length per start for the runs beside it ('' plans in every run)",
+          check=lambda v: None if _plain_name(v) else "must be a plain folder name (no '/', not '.' or '..')",
+          allowed_text="a plain folder name, or ''"),
 )
+
+
+def _plain_name(value: str) -> bool:
+    return value == "" or ("/" not in value and "\\" not in value and value not in (".", ".."))
 
 
 def closed_loop_plan(n_starts: int = default("n_starts"), n_wide: int = default("n_wide"),
@@ -575,19 +583,20 @@ def closed_loop_plan(n_starts: int = default("n_starts"), n_wide: int = default(
 
 def closed_loop(map: Map, mixture, plan: Iterable[tuple[str, str, int]], *, policy: str = default("policy"),
                 seed: int = default("seed"), policy_options: dict | None = None, time_limit: float | None = None,
-                allow_other_map: bool = False) -> dict:
+                allow_other_map: bool = False, reference_store=None) -> dict:
     """Run the policy in closed loop for every (condition, region, n) of ``plan``.
 
     The starts of a region are drawn from :func:`start_seed` ``(seed, region)``: the same for every condition
     (with the same n), so conditions are compared on the same starts. Rollout i's sensor noise comes from the
-    stream ``(seed, i)`` (:func:`lfd.rollout.evaluate`).
+    stream ``(seed, i)`` (:func:`lfd.rollout.evaluate`). ``reference_store``: a folder that keeps the
+    demonstrator's planned path length per start across runs (:mod:`lfd.references`).
 
     Returns
     -------
     dict
         (condition, region) -> (summary, rollouts): :func:`lfd.rollout.summarize` and the runs.
     """
-    from lfd.rollout import CONDITIONS, REGIONS, evaluate, sample_starts
+    from lfd.rollout import CONDITIONS, REGIONS, evaluate_conditions, sample_starts
 
     plan = list(plan)
     check_parameters(dict(policy=policy, seed=seed), "closed_loop")
@@ -606,14 +615,20 @@ def closed_loop(map: Map, mixture, plan: Iterable[tuple[str, str, int]], *, poli
                                                                "moving_obstacle": map.moving_obstacle})
                 if knows_box and any("moving" in c for c, _, _ in plan) else None)
     starts: dict[tuple[str, int], np.ndarray] = {}
-    out = {}
     for condition, region, n in plan:
         if (region, n) not in starts:
             starts[region, n] = sample_starts(map, n, region, seed=start_seed(seed, region))
-        out[condition, region] = evaluate(map, with_box if with_box and "moving" in condition else controller,
-                                          starts[region, n], seed=seed, condition=condition,
-                                          time_limit=time_limit)
-    return out
+    # All runs of one controller at once (evaluate_conditions: one simulation per world, one policy call per
+    # period for all of them); each rollout is the one a run of its own would give.
+    results = {}
+    for ctrl in (controller, with_box):
+        mine = [(c, r, n) for c, r, n in plan if (with_box is not None and "moving" in c) == (ctrl is with_box)]
+        if ctrl is None or not mine:
+            continue
+        done = evaluate_conditions(map, ctrl, [(c, starts[r, n]) for c, r, n in mine], seed=seed,
+                                   time_limit=time_limit, reference_store=reference_store)
+        results.update({(c, r): result for (c, r, _), result in zip(mine, done)})
+    return {(c, r): results[c, r] for c, r, _ in plan}
 
 
 def _stat(summary: dict, key: str, field: str = "mean"):

@@ -33,9 +33,10 @@ import numpy as np
 from lfd import metrics
 from lfd.control import StateDrivenPolicy, TimeDrivenPolicy, unicycle_step
 from lfd.maps import Box, Map
+from lfd.references import reference_lengths
 
 __all__ = ["Rollout", "CONDITIONS", "REGIONS", "NOISE", "sample_starts", "run_rollout", "evaluate",
-           "summarize", "save_traces", "make_policy"]
+           "evaluate_conditions", "summarize", "save_traces", "make_policy"]
 
 CONDITIONS = ("static", "moving", "noise", "moving+noise")
 REGIONS = ("demo", "wide")
@@ -143,38 +144,6 @@ def sample_starts(map: Map, n: int, region: str = "demo", seed: int = 0) -> np.n
     return np.column_stack([out[:n], heading])
 
 
-# The demonstrator's planned path from a start depends on the map and the start only, and a plan costs 5-30 ms:
-# evaluations of several policies and conditions on the same starts plan each start once.
-_REFERENCE_CACHE: dict[tuple, float] = {}
-_COSTMAP_CACHE: dict[str, object] = {}
-_CACHE_SIZE = 20_000
-
-
-def _reference_length(map: Map, start_xy: np.ndarray, costmap=None) -> float:
-    """Length [m] of the demonstrator's planned path from ``start_xy`` (nan without a path or a demonstrator)."""
-    key = (repr(map), float(start_xy[0]), float(start_xy[1]))
-    if key in _REFERENCE_CACHE:
-        return _REFERENCE_CACHE[key]
-    try:
-        from lfd.demonstrate import Costmap, plan_path
-    except ImportError:  # the demonstrator is optional for a rollout
-        return float("nan")
-    if costmap is None:
-        if key[0] not in _COSTMAP_CACHE:
-            if len(_COSTMAP_CACHE) >= 8:
-                _COSTMAP_CACHE.clear()
-            _COSTMAP_CACHE[key[0]] = Costmap(map)
-        costmap = _COSTMAP_CACHE[key[0]]
-    try:
-        length = metrics.path_length(plan_path(map, start_xy, costmap=costmap))
-    except ValueError:
-        length = float("nan")
-    if len(_REFERENCE_CACHE) >= _CACHE_SIZE:
-        _REFERENCE_CACHE.clear()
-    _REFERENCE_CACHE[key] = length
-    return length
-
-
 class _EachRobot:
     """A policy without :meth:`commands` (anything with ``reset`` and ``command``), one copy per robot."""
 
@@ -193,8 +162,7 @@ class _EachRobot:
         return np.array([self.policies[i].last_.get("phase", t) for i in rows], dtype=float)
 
 
-def _world(map: Map, starts: np.ndarray, seeds, *, moving_obstacle: bool, odometry_noise: float,
-           depth_noise: float):
+def _world(map: Map, starts: np.ndarray, seeds, *, moving_obstacle: bool, odometry_noise, depth_noise):
     from lfd.sim import MultiRobotWorld
     return MultiRobotWorld(map, starts, seeds, odometry_noise=odometry_noise, depth_noise=depth_noise,
                            moving_obstacle=moving_obstacle)
@@ -204,8 +172,8 @@ def _closed_loop(world, policy, *, dead_reckoning: bool, time_limit: float) -> l
     """Run ``policy`` from all starts of ``world`` (an :class:`lfd.sim.MultiRobotWorld` just reset) at once.
 
     Every robot goes through exactly the steps of a rollout of its own (see the module docstring); it leaves the
-    world when it reaches the goal, touches anything, or at the time limit. Returns per start
-    ``(trace, outcome, contact_steps)``.
+    world when it reaches the goal, touches anything, or at the time limit. ``dead_reckoning`` is one flag or
+    one per start. Returns per start ``(trace, outcome, contact_steps)``.
     """
     map, starts = world.map, world.starts
     n = len(starts)
@@ -223,12 +191,14 @@ def _closed_loop(world, policy, *, dead_reckoning: bool, time_limit: float) -> l
     est = starts.copy()
     d_obs, bearing = np.empty(n), np.empty(n)
     d_obs[:], bearing[:] = world.obstacle_distance()
+    reckons = np.broadcast_to(np.asarray(dead_reckoning, dtype=bool), (n,))
+    all_reckon, any_reckon = bool(reckons.all()), bool(reckons.any())
 
     def finish(rows: np.ndarray, poses: np.ndarray, clearance: np.ndarray) -> None:
         """The last trace row of robots whose run ends now: at rest, as sensed last."""
         t_end = world.time
         final = used_phase[rows] if own_batch else each.phases(rows, t_end)
-        last = np.column_stack([np.full(len(rows), t_end), poses, est[rows] if dead_reckoning else poses,
+        last = np.column_stack([np.full(len(rows), t_end), poses, np.where(reckons[rows, None], est[rows], poses),
                                 np.zeros((len(rows), 2)), d_obs[rows], bearing[rows], final, clearance])
         traces[rows, lengths[rows] - 1] = last
 
@@ -238,10 +208,15 @@ def _closed_loop(world, policy, *, dead_reckoning: bool, time_limit: float) -> l
             break
         t = world.time
         odo = world.odometry()
-        if dead_reckoning:
+        if all_reckon:
             if k > 0:
                 est[act] = unicycle_step(est[act], odo[:, 3], odo[:, 4], dt)
             odo = np.column_stack([est[act], odo[:, 3:]])
+        elif any_reckon:
+            rows = np.flatnonzero(reckons[act])
+            if k > 0:
+                est[act[rows]] = unicycle_step(est[act[rows]], odo[rows, 3], odo[rows, 4], dt)
+            odo[rows, :3] = est[act[rows]]
         if k > 0 and k % sensor_every == 0:          # k = 0 reads the scan taken at the start
             d_obs[act], bearing[act] = world.obstacle_distance()
         if own_batch:
@@ -272,15 +247,14 @@ def _closed_loop(world, policy, *, dead_reckoning: bool, time_limit: float) -> l
     return [(traces[i, :lengths[i]], outcomes[i], int(contact_steps[i])) for i in range(n)]
 
 
-def _rollout(map: Map, start: np.ndarray, trace: np.ndarray, outcome: str, contact_steps: int, *, costmap,
-             reference: bool) -> Rollout:
+def _rollout(map: Map, start: np.ndarray, trace: np.ndarray, outcome: str, contact_steps: int, *,
+             reference_length: float) -> Rollout:
     min_clearance = float(trace[:, TRACE_FIELDS.index("clearance")].min())
     if outcome == "contact":
         min_clearance = min(min_clearance, 0.0)
-    ref = _reference_length(map, start[:2], costmap) if reference else float("nan")
     return Rollout(start=start, success=outcome == "goal", outcome=outcome, min_clearance=min_clearance,
                    path_length=metrics.path_length(trace[:, [TRACE_FIELDS.index("x"), TRACE_FIELDS.index("y")]]),
-                   reference_length=ref,
+                   reference_length=float(reference_length),
                    time_to_goal=float(trace[-1, TRACE_FIELDS.index("t")]) if outcome == "goal" else float("nan"),
                    trace=trace,
                    info={"contact_steps": contact_steps})
@@ -325,7 +299,8 @@ def run_rollout(map: Map, policy, start, *, seed: int = 0, moving_obstacle: bool
         (trace, outcome, contact_steps), = _closed_loop(
             world, policy, dead_reckoning=odometry_noise > 0 if dead_reckoning is None else dead_reckoning,
             time_limit=float(map.time_limit if time_limit is None else time_limit))
-    return _rollout(map, start, trace, outcome, contact_steps, costmap=costmap, reference=reference)
+    ref = reference_lengths(map, start[None, :2], costmap=costmap)[0] if reference else np.nan
+    return _rollout(map, start, trace, outcome, contact_steps, reference_length=ref)
 
 
 def _condition_settings(condition: str) -> dict:
@@ -336,21 +311,36 @@ def _condition_settings(condition: str) -> dict:
                 depth_noise=NOISE["depth"] if noisy else 0.0)
 
 
+def _noise_seeds(seed: int, n: int) -> list[int]:
+    """The sensor-noise seeds of rollouts 0..n-1 of a condition: the streams ``(seed, i)``."""
+    return [int(ss.generate_state(1)[0]) for ss in np.random.SeedSequence([int(seed), 0x5eed]).spawn(n)]
+
+
+def _references(map: Map, starts: np.ndarray, reference: bool, store) -> np.ndarray:
+    return reference_lengths(map, starts[:, :2], store=store) if reference else np.full(len(starts), np.nan)
+
+
 def evaluate(map: Map, policy, starts: np.ndarray, *, seed: int = 0, condition: str = "static",
              reference: bool = True, time_limit: float | None = None,
-             batch_size: int | None = None) -> tuple[dict, list[Rollout]]:
+             batch_size: int | None = None, reference_store=None) -> tuple[dict, list[Rollout]]:
     """Run ``policy`` from every start (n, 3) under ``condition``; returns the summary and the rollouts.
 
     Rollout ``i`` draws its sensor noise from the seed ``(seed, i)``, so a rollout does not depend on which
     others ran before or beside it. ``batch_size`` robots share one simulation (default: all starts at once;
     1 runs them one at a time); every rollout's outcome and trace are the same whatever the batch size.
+    :func:`evaluate_conditions` runs several conditions at once. ``reference`` plans the demonstrator's path
+    from each start for the path ratio (:func:`lfd.references.reference_lengths`, kept in the folder
+    ``reference_store`` when given).
     """
     settings = _condition_settings(condition)
     starts = np.asarray(starts, dtype=float).reshape(-1, 3)
     if batch_size is not None and int(batch_size) < 1:
         raise ValueError(f"batch_size must be at least 1, got {batch_size!r}")
-    seeds = [int(ss.generate_state(1)[0]) for ss in np.random.SeedSequence([int(seed), 0x5eed]).spawn(len(starts))]
-    size = len(starts) if batch_size is None else int(batch_size)
+    if batch_size is None:
+        return evaluate_conditions(map, policy, [(condition, starts)], seed=seed, reference=reference,
+                                   time_limit=time_limit, reference_store=reference_store)[0]
+    seeds = _noise_seeds(seed, len(starts))
+    size = int(batch_size)
     limit = float(map.time_limit if time_limit is None else time_limit)
     dead_reckoning = settings["odometry_noise"] > 0
     rollouts = []
@@ -362,13 +352,61 @@ def evaluate(map: Map, policy, starts: np.ndarray, *, seed: int = 0, condition: 
                 world = _world(map, batch, batch_seeds, **settings)
             else:
                 world.reset(batch, batch_seeds)
-            for start, run in zip(batch, _closed_loop(world, policy, dead_reckoning=dead_reckoning,
-                                                      time_limit=limit)):
-                rollouts.append(_rollout(map, start, *run, costmap=None, reference=reference))
+            refs = _references(map, batch, reference, reference_store)
+            for start, ref, run in zip(batch, refs, _closed_loop(world, policy, dead_reckoning=dead_reckoning,
+                                                                 time_limit=limit)):
+                rollouts.append(_rollout(map, start, *run, reference_length=ref))
     finally:
         if world is not None:
             world.close()
     return summarize(rollouts), rollouts
+
+
+def evaluate_conditions(map: Map, policy, runs, *, seed: int = 0, reference: bool = True,
+                        time_limit: float | None = None,
+                        reference_store=None) -> list[tuple[dict, list[Rollout]]]:
+    """:func:`evaluate` for several (condition, starts) at once; returns its (summary, rollouts) per run.
+
+    A batched rollout's cost is mostly per command period (the policy's and the world's numpy calls), not per
+    robot, so runs whose conditions share a world share one simulation and one policy call per period: the
+    static and noise conditions in one world, the moving-box conditions in another. Each robot keeps its own
+    noise (none, or :data:`NOISE` with dead reckoning) and its stream ``(seed, i)`` with ``i`` its index in
+    its own run, so every rollout is exactly the one ``evaluate(map, policy, starts, seed=seed,
+    condition=condition)`` gives (``tests/test_batched.py``).
+
+    Parameters
+    ----------
+    runs : sequence of (str, array-like (n, 3))
+        Condition (:data:`CONDITIONS`) and start poses of each run.
+    reference, reference_store
+        As for :func:`evaluate`.
+    """
+    jobs = [(condition, np.asarray(starts, dtype=float).reshape(-1, 3)) for condition, starts in runs]
+    if not jobs:
+        return []
+    settings = [_condition_settings(condition) for condition, _ in jobs]
+    limit = float(map.time_limit if time_limit is None else time_limit)
+    sizes = [len(starts) for _, starts in jobs]
+    refs = np.split(_references(map, np.vstack([starts for _, starts in jobs]).reshape(-1, 3), reference,
+                                reference_store), np.cumsum(sizes)[:-1])
+    out: list = [None] * len(jobs)
+    for moving in (False, True):
+        group = [j for j, st in enumerate(settings) if st["moving_obstacle"] == moving]
+        sizes = [len(jobs[j][1]) for j in group]
+        traces = []
+        if sum(sizes):
+            noise = {key: np.concatenate([np.full(k, settings[j][key]) for j, k in zip(group, sizes)])
+                     for key in ("odometry_noise", "depth_noise")}
+            with _world(map, np.vstack([jobs[j][1] for j in group]),
+                        [s for j, k in zip(group, sizes) for s in _noise_seeds(seed, k)],
+                        moving_obstacle=moving, **noise) as world:
+                traces = _closed_loop(world, policy, dead_reckoning=noise["odometry_noise"] > 0, time_limit=limit)
+        first = np.cumsum([0, *sizes])
+        for j, a, b in zip(group, first[:-1], first[1:]):
+            rollouts = [_rollout(map, start, *run, reference_length=ref)
+                        for start, ref, run in zip(jobs[j][1], refs[j], traces[a:b])]
+            out[j] = (summarize(rollouts), rollouts)
+    return out
 
 
 def _stats(values) -> dict | None:

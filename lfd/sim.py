@@ -431,6 +431,25 @@ def _check_noise(m: Map, odometry_noise, depth_noise) -> tuple[float, float]:
     return odo, depth
 
 
+def _robot_noise(m: Map, value, n: int) -> tuple[np.ndarray, np.ndarray]:
+    """Per-robot noise std (n,) of odometry and depth from a (odometry, depth) pair of floats, (n,) arrays or
+    None (the map's ``demo`` noise)."""
+    out = []
+    for name, given, default in (("odometry_noise", value[0], m.demo.odometry_noise),
+                                 ("depth_noise", value[1], m.demo.depth_noise)):
+        a = np.asarray(default if given is None else given, dtype=float)
+        if a.ndim == 0:
+            a = np.full(n, float(a))
+        if a.shape != (n,):
+            raise ValueError(f"{name} must be one standard deviation or one per start ({n}), got shape {a.shape}")
+        bad = ~(np.isfinite(a) & (a >= 0))
+        if bad.any():
+            raise ValueError(f"{name} must be a finite non-negative standard deviation, got {float(a[bad][0])!r}"
+                             + (f" (start {int(np.argmax(bad))})" if np.ndim(given) else ""))
+        out.append(a)
+    return out[0], out[1]
+
+
 def _check_drive(map: Map, drive) -> str:
     drive = map.drive if drive is None else drive
     if drive not in DRIVES:
@@ -454,15 +473,13 @@ class _Simulation:
     """What :class:`World` and :class:`MultiRobotWorld` share: the map, sensor and noise settings, the pybullet
     client and its lifecycle."""
 
-    def __init__(self, map: Map, *, odometry_noise, depth_noise, moving_obstacle: bool, full_circle, n_rays, urdf,
-                 drive):
+    def __init__(self, map: Map, *, moving_obstacle: bool, full_circle, n_rays, urdf, drive):
         self.urdf = _check_map(map, moving_obstacle, urdf)
         self.map = map
         #: "velocity" or "wheels" (:data:`DRIVES`).
         self.drive = _check_drive(map, drive)
         self._alpha = math.exp(-map.time_step / DRIVE_TIME_CONSTANT)
         self._static_scan_boxes = _scan_boxes(map, map.walls + map.boxes)
-        self.odometry_noise, self.depth_noise = _check_noise(map, odometry_noise, depth_noise)
         self.moving_obstacle = bool(moving_obstacle)
         self.full_circle = bool(map.sensor.full_circle if full_circle is None else full_circle)
         self.n_rays = int(map.sensor.n_rays if n_rays is None else n_rays)
@@ -608,8 +625,8 @@ class World(_Simulation):
                  n_rays: int | None = None, urdf: str | Path | None = None, drive: str | None = None):
         self.seed = int(seed)
         self.rng = np.random.default_rng(self.seed)
-        super().__init__(map, odometry_noise=odometry_noise, depth_noise=depth_noise,
-                         moving_obstacle=moving_obstacle, full_circle=full_circle, n_rays=n_rays, urdf=urdf,
+        self.odometry_noise, self.depth_noise = _check_noise(map, odometry_noise, depth_noise)
+        super().__init__(map, moving_obstacle=moving_obstacle, full_circle=full_circle, n_rays=n_rays, urdf=urdf,
                          drive=drive)
         self._robot: _Robot | None = None
         self._contact_now = False
@@ -805,7 +822,9 @@ class MultiRobotWorld(_Simulation):
         Start poses x, y [m], theta [rad].
     seeds : sequence of int (n,)
         Seed of each robot's sensor-noise stream (``np.random.default_rng``).
-    odometry_noise, depth_noise, moving_obstacle, full_circle, n_rays, urdf, drive
+    odometry_noise, depth_noise : float or array-like (n,), optional
+        As for :class:`World`, for all robots or one per start (robots with and without noise share a world).
+    moving_obstacle, full_circle, n_rays, urdf, drive
         As for :class:`World`.
 
     Raises
@@ -814,21 +833,22 @@ class MultiRobotWorld(_Simulation):
         For a start outside the arena or inside an obstacle (naming the start), and as :class:`World` does.
     """
 
-    def __init__(self, map: Map, starts, seeds, *, odometry_noise: float | None = None,
-                 depth_noise: float | None = None, moving_obstacle: bool = False, full_circle: bool | None = None,
+    def __init__(self, map: Map, starts, seeds, *, odometry_noise=None, depth_noise=None,
+                 moving_obstacle: bool = False, full_circle: bool | None = None,
                  n_rays: int | None = None, urdf: str | Path | None = None, drive: str | None = None):
-        super().__init__(map, odometry_noise=odometry_noise, depth_noise=depth_noise,
-                         moving_obstacle=moving_obstacle, full_circle=full_circle, n_rays=n_rays, urdf=urdf,
+        super().__init__(map, moving_obstacle=moving_obstacle, full_circle=full_circle, n_rays=n_rays, urdf=urdf,
                          drive=drive)
+        self._noise = (odometry_noise, depth_noise)
         try:
             self.reset(starts, seeds)
         except Exception:
             self.close()
             raise
 
-    def reset(self, starts, seeds) -> None:
+    def reset(self, starts, seeds, *, odometry_noise=None, depth_noise=None) -> None:
         """Rebuild the simulation with new robots at rest at ``starts`` (n, 3), noise seeds ``seeds`` (n,), the
-        clock at 0 (the pybullet client is reused: a new one costs milliseconds)."""
+        clock at 0 (the pybullet client is reused: a new one costs milliseconds). ``odometry_noise`` and
+        ``depth_noise`` (float or (n,)) replace the world's for these robots; None keeps the world's."""
         m = self.map
         starts = np.asarray(starts, dtype=float)
         if starts.ndim != 2 or starts.shape[1] != 3 or len(starts) < 1:
@@ -836,6 +856,10 @@ class MultiRobotWorld(_Simulation):
         seeds = [int(s) for s in seeds]
         if len(seeds) != len(starts):
             raise ValueError(f"{len(seeds)} seeds for {len(starts)} starts")
+        #: Noise std (n,) of each robot's odometry [m/s, rad/s] and depth ranges [m].
+        self.odometry_noise, self.depth_noise = _robot_noise(
+            m, (self._noise[0] if odometry_noise is None else odometry_noise,
+                self._noise[1] if depth_noise is None else depth_noise), len(starts))
         for i, pose in enumerate(starts):
             try:
                 _check_start(m, pose, self.moving_obstacle)
@@ -960,21 +984,22 @@ class MultiRobotWorld(_Simulation):
     def odometry(self) -> np.ndarray:
         """Odometry (m, 5) of the active robots, each with its own noise draw, as :meth:`World.odometry`."""
         odo = self._true_state().copy()
-        if self.odometry_noise > 0:
-            for row, i in zip(odo, self._active.tolist()):
-                nv, nw = self.rngs[i].normal(0.0, self.odometry_noise, 2)
-                row[3] += nv
-                row[4] += nw
+        sigma = self.odometry_noise[self._active]
+        for row in np.flatnonzero(sigma > 0).tolist():
+            nv, nw = self.rngs[self._active[row]].normal(0.0, sigma[row], 2)
+            odo[row, 3] += nv
+            odo[row, 4] += nw
         return odo
 
     def depth_scan(self) -> np.ndarray:
         """Scans (m, n_rays) of the active robots [m], noise and clipping as :meth:`World.depth_scan`; the ray
         angles are :attr:`angles`. Every call draws new noise."""
         ranges, hit = _scan(self.map, self._scan_boxes_now(), self._true_state()[:, :3], self._cos_sin)
-        if self.depth_noise == 0:
-            return np.clip(ranges, self.map.sensor.range_min, self.map.sensor.range_max)
-        return np.array([_sense(self.map, r, h, self.depth_noise, self.rngs[i])
-                         for r, h, i in zip(ranges, hit, self._active.tolist())]).reshape(-1, self.n_rays)
+        sigma = self.depth_noise[self._active]
+        out = np.clip(ranges, self.map.sensor.range_min, self.map.sensor.range_max)
+        for row in np.flatnonzero(sigma > 0).tolist():
+            out[row] = _sense(self.map, ranges[row], hit[row], sigma[row], self.rngs[self._active[row]])
+        return out
 
     def obstacle_distance(self) -> tuple[np.ndarray, np.ndarray]:
         """Shortest range (m,) [m] of each active robot's scan and its bearing [rad], as

@@ -69,3 +69,41 @@ def test_every_outcome_in_one_batch():
     lengths = [len(r.trace) for r in batched]
     assert lengths[0] < lengths[1] < lengths[2] == 61            # 3 s at 20 Hz, plus the final row
     assert all(r.trace[-1, 7] == 0.0 for r in batched)           # every run ends at rest in its trace
+
+
+@pytest.mark.parametrize("kind", ["time", "state", "stable"])
+def test_conditions_at_once_equal_each_run_alone(model, kind, request):
+    """evaluate_conditions puts the static and noise runs in one world and the moving-box runs in another, one
+    policy call per period for all: every rollout is the one its own run gives, one robot at a time."""
+    m, mixture = model
+    source = request.getfixturevalue("stable_model") if kind == "stable" else mixture
+    policy = rollout.make_policy(kind, source, m)
+    demo, wide = rollout.sample_starts(m, 2, "demo", seed=3), rollout.sample_starts(m, 1, "wide", seed=4)
+    runs = [("static", demo), ("noise", demo), ("moving", wide), ("static", wide), ("moving+noise", demo)]
+    kw = dict(seed=5, reference=False, time_limit=12.0)
+    together = rollout.evaluate_conditions(m, policy, runs, **kw)
+    assert len(together) == len(runs)
+    for (condition, starts), (summary, rollouts) in zip(runs, together):
+        alone_summary, alone = rollout.evaluate(m, policy, starts, condition=condition, batch_size=1, **kw)
+        assert_same_rollouts(rollouts, alone)
+        assert summary == alone_summary
+    # the noise runs did get noise and dead reckoning: their estimate leaves the true pose
+    est = together[1][1][0].trace
+    assert np.abs(est[:, 4:7] - est[:, 1:4]).max() > 1e-3
+    np.testing.assert_array_equal(together[0][1][0].trace[:, 4:7], together[0][1][0].trace[:, 1:4])
+
+
+def test_closed_loop_runs_the_plan_as_its_runs_alone(model):
+    """pipeline.closed_loop evaluates a whole plan at once; each (condition, region) as evaluate alone."""
+    from lfd import pipeline
+
+    m, mixture = model
+    plan = [("static", "demo", 2), ("moving", "demo", 1), ("noise", "demo", 2)]
+    results = pipeline.closed_loop(m, mixture, plan, policy="time", seed=2, time_limit=8.0)
+    assert list(results) == [(c, r) for c, r, _ in plan]
+    policy = rollout.make_policy("time", mixture, m)
+    for condition, region, n in plan:
+        starts = rollout.sample_starts(m, n, region, seed=pipeline.start_seed(2, region))
+        summary, alone = rollout.evaluate(m, policy, starts, seed=2, condition=condition, time_limit=8.0)
+        assert_same_rollouts(results[condition, region][1], alone)
+        assert results[condition, region][0] == summary

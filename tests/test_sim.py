@@ -395,3 +395,33 @@ def test_each_robot_draws_its_own_noise(task1):
             one.step([0.3], [0.1])
             np.testing.assert_array_equal(both.odometry()[1], one.odometry()[0])
             np.testing.assert_array_equal(both.depth_scan()[1], one.depth_scan()[0])
+
+
+def test_noise_per_robot(task1):
+    """Robots with and without noise in one world read exactly what each reads in a world of its own setting."""
+    from lfd.sim import MultiRobotWorld
+
+    starts = np.array([[1.0, 3.0, 0.0], [2.0, 0.6, 0.5], [1.5, 4.0, 0.2]])
+    odo, depth = [0.05, 0.0, 0.02], [0.0, 0.0, 0.05]
+    with MultiRobotWorld(task1, starts, [7, 8, 9], odometry_noise=odo, depth_noise=depth) as mixed:
+        alone = [MultiRobotWorld(task1, starts[i:i + 1], [7 + i], odometry_noise=odo[i], depth_noise=depth[i])
+                 for i in range(3)]
+        try:
+            for _ in range(3):
+                mixed.step([0.3] * 3, [0.1] * 3)
+                for w in alone:
+                    w.step([0.3], [0.1])
+                odometry, scans = mixed.odometry(), mixed.depth_scan()
+                for i, w in enumerate(alone):
+                    np.testing.assert_array_equal(odometry[i], w.odometry()[0])
+                    np.testing.assert_array_equal(scans[i], w.depth_scan()[0])
+            # same commands from rest, so the same true speed: only the noisy robots read another
+            assert odometry[0, 3] != odometry[1, 3] and odometry[2, 3] != odometry[1, 3]
+        finally:
+            for w in alone:
+                w.close()
+        np.testing.assert_array_equal(mixed.odometry_noise, odo)
+        with pytest.raises(ValueError, match=r"depth_noise must be one standard deviation or one per start \(2\)"):
+            mixed.reset(starts[:2], [1, 2], odometry_noise=0.0)
+        with pytest.raises(ValueError, match="odometry_noise must be a finite non-negative .* -0.1 \\(start 1\\)"):
+            mixed.reset(starts[:2], [1, 2], odometry_noise=[0.0, -0.1], depth_noise=0.0)
