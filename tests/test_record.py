@@ -325,8 +325,11 @@ def test_view_web_serves_its_own_viewer_on_loopback(tmp_path):
     except OSError:
         squatter.close()
         squatter = None                 # something already listens on 9876: the same situation
+    # Ctrl-C's default action even when the suite was started in a shell's background (with SIGINT ignored, an
+    # ignore every child inherits)
     proc = subprocess.Popen([sys.executable, "-m", "lfd", "view", str(tmp_path / "run"), "--web"],
-                            stdout=subprocess.PIPE, text=True)
+                            stdout=subprocess.PIPE, text=True,
+                            preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
     try:
         line = proc.stdout.readline()
         assert line.startswith("lfd view: the web viewer of ") and "Ctrl-C" in line, line

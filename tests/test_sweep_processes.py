@@ -122,7 +122,10 @@ def test_a_late_second_sigint_cannot_turn_the_exit_status_into_a_traceback(exits
     from lfd.sweep.runner import SweepInterrupted, _Signals
 
     seconds = []
-    previous, previous_term = signal.getsignal(signal.SIGINT), signal.getsignal(signal.SIGTERM)
+    saved, previous_term = signal.getsignal(signal.SIGINT), signal.getsignal(signal.SIGTERM)
+    # Python's own handler, even when the suite was started in a shell's background (with SIGINT ignored)
+    signal.signal(signal.SIGINT, signal.default_int_handler)
+    previous = signal.default_int_handler
     try:
         with pytest.raises(SweepInterrupted):
             with _Signals(lambda: seconds.append(1), ignore_after_interrupt=exits):
@@ -136,7 +139,7 @@ def test_a_late_second_sigint_cannot_turn_the_exit_status_into_a_traceback(exits
                 signal.raise_signal(signal.SIGINT)
         assert seconds == []
     finally:
-        signal.signal(signal.SIGINT, previous)
+        signal.signal(signal.SIGINT, saved)
         signal.signal(signal.SIGTERM, previous_term)
 
 
