@@ -149,10 +149,10 @@ def viewer_screenshots(browser: Chromium, run: Path, at: float = 0.3) -> None:
         browser.goto(viewer.url)
         # The wasm viewer loads, then ingests and draws the recordings in software, which takes a while on a
         # busy machine: wait for a picture that holds still over several seconds.
-        browser.settled_png(at_least=20 + 10 * size, at_most=150, every=8, stable=2)
+        browser.settled_png(at_least=20 + 10 * size, at_most=600, every=8, stable=2)
         x0, x1 = TIME_BAR["x0"], TIME_BAR["x1"]
         browser.drag(x0 + 2, x0 + at * (x1 - x0), TIME_BAR["y"])
-        write(OUT / "viewer-rollouts.png", browser.settled_png(at_least=5, at_most=120, every=4, stable=1))
+        write(OUT / "viewer-rollouts.png", browser.settled_png(at_least=5, at_most=300, every=4, stable=2))
         record.blueprint("GMR").connect_grpc(record.APPLICATION_ID,
                                              url=f"rerun+http://127.0.0.1:{viewer.port}/proxy")
         write(OUT / "viewer-gmr.png", browser.settled_png(at_least=8, at_most=120, every=4, stable=1))

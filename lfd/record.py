@@ -19,7 +19,9 @@ Entity tree (2-D world in metres, ROS frame: x forward/right on the map, y up)::
     world/gmm/centers
     world/gmr/{mean, tube}                    GMR mean path and its 2-sigma outlines; world/gmr/now on "time"
     controls/{computed, recorded}/{v, omega}  scalars on the "time" timeline [s], named and coloured series
-    world/rollouts/<group>/<i>/{path, pose, heading}  coloured by outcome; pose and heading on "time"
+    world/rollouts/<group>/<outcome>/{paths, poses, headings}  a group of rollouts (notebook 06: one condition and
+                                              start region), one entity per outcome; poses, headings on "time"
+    world/rollouts/<group>/<i>/{path, pose, heading}  one rollout (notebook 05's reference run)
     notes/{legend, gmm}                       markdown: what each colour means; the components' priors
 
 Times are logged on the timeline ``time`` as durations in seconds (the demo's or rollout's own clock).
@@ -357,18 +359,12 @@ class Recorder:
 
         Logs ``world/rollouts/<group>/<index>/{path, pose, heading}``.
         """
-        if outcome is not None and outcome not in OUTCOMES:
-            raise ValueError(f"rollout outcome must be one of {sorted(OUTCOMES)}, got {outcome!r}")
+        color, path_style, order = _rollout_style(outcome)
         t = np.asarray(t, float)
         poses = np.asarray(poses, float)
         base = f"world/rollouts/{group}/{index}"
-        color = _COLORS["unknown"] if outcome is None else OUTCOMES[outcome][0]
-        on_top = "rollout" if outcome in (None, "goal") else "rollout_failed"
-        # Successful paths are thin and pale (opaque: rerun darkens translucent lines): a hundred of them must not
-        # hide the demonstrations or a failure.
-        path_style = (_pale(color), 0.006) if on_top == "rollout" else (color, 0.01)
         self.stream.log(f"{base}/path", rr.LineStrips2D([poses[:, :2]], colors=[path_style[0]],
-                                                        radii=[path_style[1]], draw_order=_DRAW_ORDER[on_top]),
+                                                        radii=[path_style[1]], draw_order=order),
                         static=True)
         self.stream.log(f"{base}/pose", rr.Points2D.from_fields(colors=[color], radii=[0.06],
                                                                 draw_order=_DRAW_ORDER["pose"]), static=True)
@@ -377,6 +373,64 @@ class Recorder:
         self.stream.log(f"{base}/heading", rr.Arrows2D.from_fields(colors=[color], radii=[0.012],
                                                                    draw_order=_DRAW_ORDER["heading"]), static=True)
         self._series(f"{base}/heading", t, rr.Arrows2D.columns(origins=poses[:, :2], vectors=heading))
+
+    def log_rollouts(self, group: str, runs) -> None:
+        """A group of closed-loop rollouts (e.g. one condition and start region): one entity per outcome.
+
+        A run's hundreds of rollouts as entities of their own are thousands of entities, which the viewer draws
+        slowly (the web viewer's software renderer misplaced parts of the scene for notebook 06's 660 rollouts,
+        ~2,000 entities); batched, each outcome of a group is three entities whatever the number of rollouts.
+
+        Parameters
+        ----------
+        group : str
+            E.g. ``"static/demo"`` or ``"stable/moving/demo"``; may contain ``/``.
+        runs : sequence of (t, poses, outcome)
+            Per rollout its times (n_i,) [s], poses (n_i, 3) (x [m], y [m], theta [rad]) and
+            ``Rollout.outcome`` (or None), as for :meth:`log_rollout`.
+
+        Logs ``world/rollouts/<group>/<outcome>/{paths, poses, headings}``: the paths (static), and at every
+        time any of them has, each robot's pose and heading; a robot whose run has ended stays where it ended
+        (one before its first time shows at its start).
+        """
+        by_outcome: dict = {}
+        for t, poses, outcome in runs:
+            _rollout_style(outcome)                     # an unknown outcome fails before anything is logged
+            by_outcome.setdefault(outcome, []).append((np.asarray(t, float), np.asarray(poses, float)))
+        for outcome, members in by_outcome.items():
+            color, path_style, order = _rollout_style(outcome)
+            base = f"world/rollouts/{group}/{outcome or 'unknown'}"
+            self.stream.log(f"{base}/paths", rr.LineStrips2D([p[:, :2] for _, p in members],
+                                                             colors=[path_style[0]], radii=[path_style[1]],
+                                                             draw_order=order), static=True)
+            times = np.unique(np.concatenate([t for t, _ in members]))
+            # (len(times), n, 3): each robot's latest pose at each time
+            at = np.stack([p[np.clip(np.searchsorted(t, times, side="right") - 1, 0, len(t) - 1)]
+                           for t, p in members], axis=1)
+            n = len(members)
+            xy = at[..., :2].reshape(-1, 2)
+            heading = 0.3 * np.column_stack([np.cos(at[..., 2].ravel()), np.sin(at[..., 2].ravel())])
+            lengths = np.full(len(times), n)
+            self.stream.log(f"{base}/poses", rr.Points2D.from_fields(colors=[color], radii=[0.06],
+                                                                     draw_order=_DRAW_ORDER["pose"]), static=True)
+            self._series(f"{base}/poses", times, rr.Points2D.columns(positions=xy).partition(lengths))
+            self.stream.log(f"{base}/headings", rr.Arrows2D.from_fields(colors=[color], radii=[0.012],
+                                                                        draw_order=_DRAW_ORDER["heading"]),
+                            static=True)
+            self._series(f"{base}/headings", times,
+                         rr.Arrows2D.columns(origins=xy, vectors=heading).partition(lengths))
+
+
+def _rollout_style(outcome: str | None):
+    """Colour, path colour and radius, and draw order of a rollout with ``outcome``."""
+    if outcome is not None and outcome not in OUTCOMES:
+        raise ValueError(f"rollout outcome must be one of {sorted(OUTCOMES)}, got {outcome!r}")
+    color = _COLORS["unknown"] if outcome is None else OUTCOMES[outcome][0]
+    on_top = "rollout" if outcome in (None, "goal") else "rollout_failed"
+    # Successful paths are thin and pale (opaque: rerun darkens translucent lines): a hundred of them must not
+    # hide the demonstrations or a failure.
+    path_style = (_pale(color), 0.006) if on_top == "rollout" else (color, 0.01)
+    return color, path_style, _DRAW_ORDER[on_top]
 
 
 def _pale(color) -> tuple[int, int, int]:

@@ -87,14 +87,16 @@ def test_smoke_sweep_executes_every_notebook(tmp_path):
         assert rec.recording_ids == {record.recording_id(f"smoke/{run}")}
         expected = {"world/map/obstacles", "world/map/goal", "world/demos/raw/0", "world/demos/processed/3",
                     "world/gmm/components/0", "world/gmr/mean", "world/gmr/tube", "controls/computed/v",
-                    "controls/computed/omega", "controls/recorded/v", "world/rollouts/static/demo/0/pose",
-                    "world/rollouts/static/wide/0/pose", "world/rollouts/moving/demo/0/pose",
-                    "world/map/moving_obstacle"}
+                    "controls/computed/omega", "controls/recorded/v", "world/map/moving_obstacle"}
         assert expected <= set(rec.entities), expected - set(rec.entities)
+        # each condition's rollouts: one entity per outcome (log_rollouts)
+        for group in ("static/demo", "static/wide", "moving/demo"):
+            poses = [e for e in rec.entities if e.startswith(f"world/rollouts/{group}/") and e.endswith("/poses")]
+            assert poses and all(e.split("/")[-2] in record.OUTCOMES for e in poses), (group, poses)
         computed, recorded = rec.times("controls/computed/v"), rec.times("controls/recorded/v")
         # Commands at 20 Hz, recorded odometry at 10 Hz (the paper's rate mismatch).
         assert abs(computed[1] - computed[0] - 0.05) < 1e-6 and abs(recorded[1] - recorded[0] - 0.1) < 1e-6
-        assert len(rec.times("world/rollouts/static/demo/0/pose")) > 10
+        assert max(len(rec.times(e)) for e in rec.entities if e.startswith("world/rollouts/static/demo/")) > 10
     # The report covers both runs.
     with open(sweep_dir / "summary.csv") as fh:
         rows = {r["n_components"]: r for r in csv.DictReader(fh)}

@@ -351,3 +351,55 @@ def test_view_web_serves_its_own_viewer_on_loopback(tmp_path):
             proc.wait()
         if squatter is not None:
             squatter.close()
+
+
+def _timed_rows(path, entity, component):
+    """(times [s], rows) of a temporal component of ``entity`` in one recording file, sorted by time."""
+    from rerun.chunk import RrdReader
+
+    reader = RrdReader(path)
+    times, rows = [], []
+    for store in reader.recordings():
+        for chunk in reader.stream(store=store):
+            if chunk.entity_path.lstrip("/") != entity or chunk.is_static:
+                continue
+            batch = chunk.to_record_batch()
+            times += (batch.column(record.TIMELINE).cast("int64").to_numpy() * 1e-9).tolist()
+            rows += batch.column(component).to_pylist()
+    order = np.argsort(times, kind="stable")
+    return np.asarray(times)[order], [rows[i] for i in order]
+
+
+def test_a_group_of_rollouts_is_one_entity_per_outcome(tmp_path):
+    """log_rollouts: paths, and every robot's pose at every time of the group, ended robots where they ended."""
+    m = load_map("task1")
+    dt = 0.05
+    runs = []
+    for i, (n, outcome) in enumerate([(5, "goal"), (3, "contact"), (8, "goal"), (4, "timeout")]):
+        t = np.arange(n) * dt
+        runs.append((t, np.column_stack([1.0 + 0.1 * np.arange(n), np.full(n, 2.0 + i), 0.1 * np.arange(n)]),
+                     outcome))
+    with record.open_recording(tmp_path, "06_generalization", "s/r", m) as rec:
+        rec.log_rollouts("stable/static/demo", runs)
+    rec = record.read_recording(tmp_path)
+    base = "world/rollouts/stable/static/demo"
+    rollout_entities = {e for e in rec.entities if e.startswith("world/rollouts/")}
+    assert rollout_entities == {f"{base}/{o}/{kind}" for o in ("goal", "contact", "timeout")
+                                for kind in ("paths", "poses", "headings")}
+    strips = rec.static[f"{base}/goal/paths"]["LineStrips2D:strips"]
+    np.testing.assert_allclose(strips[0], runs[0][1][:, :2], atol=1e-6)
+    np.testing.assert_allclose(strips[1], runs[2][1][:, :2], atol=1e-6)
+    assert _rgb(rec.static[f"{base}/contact/poses"]["Points2D:colors"][0]) == _rgb(
+        int.from_bytes(bytes([*record.OUTCOMES["contact"][0], 255]), "big"))
+    times, rows = _timed_rows(tmp_path / "recordings" / "06_generalization.rrd", f"{base}/goal/poses",
+                              "Points2D:positions")
+    np.testing.assert_allclose(times, runs[2][0], atol=1e-9)          # the union of the two goal runs' times
+    for k, row in enumerate(rows):
+        first = runs[0][1][min(k, 4), :2]                               # ended at k = 4: stays there
+        np.testing.assert_allclose(row, [first, runs[2][1][k, :2]], atol=1e-6)
+    _, headings = _timed_rows(tmp_path / "recordings" / "06_generalization.rrd", f"{base}/goal/headings",
+                              "Arrows2D:vectors")
+    np.testing.assert_allclose(headings[6][1], 0.3 * np.array([np.cos(0.6), np.sin(0.6)]), atol=1e-6)
+    with record.open_recording(tmp_path / "bad", "x", "s/x") as bad:
+        with pytest.raises(ValueError, match="'crashed'"):
+            bad.log_rollouts("static/demo", [(runs[0][0], runs[0][1], "crashed")])
