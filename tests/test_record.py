@@ -327,8 +327,9 @@ def test_view_web_serves_its_own_viewer_on_loopback(tmp_path):
         squatter = None                 # something already listens on 9876: the same situation
     # Ctrl-C's default action even when the suite was started in a shell's background (with SIGINT ignored, an
     # ignore every child inherits)
+    # A session of its own: if the test fails, the viewer process `lfd view` started goes with it.
     proc = subprocess.Popen([sys.executable, "-m", "lfd", "view", str(tmp_path / "run"), "--web"],
-                            stdout=subprocess.PIPE, text=True,
+                            stdout=subprocess.PIPE, text=True, start_new_session=True,
                             preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
     try:
         line = proc.stdout.readline()
@@ -346,9 +347,11 @@ def test_view_web_serves_its_own_viewer_on_loopback(tmp_path):
         assert proc.wait(timeout=60) == 130      # generous: a loaded 2-core CI machine is slow to stop the viewer
         assert web_port not in _listeners()                       # the viewer it started is gone with it
     finally:
-        if proc.poll() is None:
-            proc.kill()
-            proc.wait()
+        try:
+            os.killpg(proc.pid, signal.SIGKILL)
+        except ProcessLookupError:
+            pass
+        proc.wait()
         if squatter is not None:
             squatter.close()
 
