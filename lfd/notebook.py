@@ -12,7 +12,8 @@ from pathlib import Path
 
 from lfd.io import LfdFileError, atomic_write_text, results_path
 
-__all__ = ["run_directory", "beside_run", "read_metrics", "update_metrics", "save_figure", "show_figure", "require_file"]
+__all__ = ["run_directory", "beside_run", "is_plain_name", "read_metrics", "update_metrics", "save_figure",
+           "show_figure", "require_file"]
 
 
 def run_directory(run_dir: str, *default_parts: str) -> Path:
@@ -21,6 +22,12 @@ def run_directory(run_dir: str, *default_parts: str) -> Path:
     path = Path(run_dir) if run_dir else results_path("notebooks", *map(str, default_parts))
     path.mkdir(parents=True, exist_ok=True)
     return path
+
+
+def is_plain_name(name: str) -> bool:
+    """Whether ``name`` names a folder right here: no path separator, not ``.`` or ``..`` (``""`` is allowed:
+    no folder)."""
+    return "/" not in name and "\\" not in name and name not in (".", "..")
 
 
 def beside_run(run_dir: str | os.PathLike, name: str) -> Path | None:
@@ -34,7 +41,7 @@ def beside_run(run_dir: str | os.PathLike, name: str) -> Path | None:
     """
     if not name:
         return None
-    if "/" in name or "\\" in name or name in (".", ".."):
+    if not is_plain_name(name):
         raise ValueError(f"{name!r} is not a plain folder name")
     return Path(run_dir).resolve().parent / name
 

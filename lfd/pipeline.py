@@ -35,6 +35,7 @@ import numpy as np
 from lfd.data.sources.lasa import SHAPES as LASA_SHAPES
 from lfd.io import Demo, prepare_output
 from lfd.maps import Map, MapError, load_map
+from lfd.notebook import is_plain_name
 from lfd.parameters import Param, ParameterError, Relation, check
 from lfd.preprocess import VARIABLES, PreprocessError
 
@@ -560,13 +561,9 @@ _declare(
     Param("more_policies", [], list, "further policies run on the same starts", choices=POLICIES),
     Param("reference_store", "_references", str, "folder beside the run folder that keeps the demonstrator's "
           "planned path length per start for the runs beside it ('' plans in every run)",
-          check=lambda v: None if _plain_name(v) else "must be a plain folder name (no '/', not '.' or '..')",
+          check=lambda v: None if is_plain_name(v) else "must be a plain folder name (no '/', not '.' or '..')",
           allowed_text="a plain folder name, or ''"),
 )
-
-
-def _plain_name(value: str) -> bool:
-    return value == "" or ("/" not in value and "\\" not in value and value not in (".", ".."))
 
 
 def closed_loop_plan(n_starts: int = default("n_starts"), n_wide: int = default("n_wide"),
@@ -620,10 +617,13 @@ def closed_loop(map: Map, mixture, plan: Iterable[tuple[str, str, int]], *, poli
             starts[region, n] = sample_starts(map, n, region, seed=start_seed(seed, region))
     # All runs of one controller at once (evaluate_conditions: one simulation per world, one policy call per
     # period for all of them); each rollout is the one a run of its own would give.
+    def uses_box(condition: str) -> bool:
+        return with_box is not None and "moving" in condition
+
     results = {}
-    for ctrl in (controller, with_box):
-        mine = [(c, r, n) for c, r, n in plan if (with_box is not None and "moving" in c) == (ctrl is with_box)]
-        if ctrl is None or not mine:
+    for ctrl, mine in ((controller, [run for run in plan if not uses_box(run[0])]),
+                       (with_box, [run for run in plan if uses_box(run[0])])):
+        if not mine:
             continue
         done = evaluate_conditions(map, ctrl, [(c, starts[r, n]) for c, r, n in mine], seed=seed,
                                    time_limit=time_limit, reference_store=reference_store)

@@ -369,7 +369,7 @@ class Recorder:
         self.stream.log(f"{base}/pose", rr.Points2D.from_fields(colors=[color], radii=[0.06],
                                                                 draw_order=_DRAW_ORDER["pose"]), static=True)
         self._series(f"{base}/pose", t, rr.Points2D.columns(positions=poses[:, :2]))
-        heading = 0.3 * np.column_stack([np.cos(poses[:, 2]), np.sin(poses[:, 2])])
+        heading = _heading_arrows(poses[:, 2])
         self.stream.log(f"{base}/heading", rr.Arrows2D.from_fields(colors=[color], radii=[0.012],
                                                                    draw_order=_DRAW_ORDER["heading"]), static=True)
         self._series(f"{base}/heading", t, rr.Arrows2D.columns(origins=poses[:, :2], vectors=heading))
@@ -409,7 +409,7 @@ class Recorder:
                            for t, p in members], axis=1)
             n = len(members)
             xy = at[..., :2].reshape(-1, 2)
-            heading = 0.3 * np.column_stack([np.cos(at[..., 2].ravel()), np.sin(at[..., 2].ravel())])
+            heading = _heading_arrows(at[..., 2].ravel())
             lengths = np.full(len(times), n)
             self.stream.log(f"{base}/poses", rr.Points2D.from_fields(colors=[color], radii=[0.06],
                                                                      draw_order=_DRAW_ORDER["pose"]), static=True)
@@ -419,6 +419,11 @@ class Recorder:
                             static=True)
             self._series(f"{base}/headings", times,
                          rr.Arrows2D.columns(origins=xy, vectors=heading).partition(lengths))
+
+
+def _heading_arrows(theta: np.ndarray) -> np.ndarray:
+    """Arrows (n, 2) [m] along headings ``theta`` (n,) [rad], 0.3 m long (about two robot radii)."""
+    return 0.3 * np.column_stack([np.cos(theta), np.sin(theta)])
 
 
 def _rollout_style(outcome: str | None):

@@ -119,10 +119,6 @@ def reference_lengths(map: Map, starts_xy, *, store: str | Path | None = None, c
         found.update({k: stored[k] for k in keys if k not in found and k in stored})
     missing = [k for k in dict.fromkeys(keys) if k not in found]
     if missing:
-        try:
-            importlib.import_module("lfd.demonstrate")
-        except ImportError:   # the demonstrator is optional for a rollout: no yardstick without it
-            return np.full(len(keys), np.nan)
         if costmap is None:
             costmap = _costmap(map, digest)
         planned = {k: _plan_length(map, np.array(k), costmap) for k in missing}

@@ -192,7 +192,7 @@ def _closed_loop(world, policy, *, dead_reckoning: bool, time_limit: float) -> l
     d_obs, bearing = np.empty(n), np.empty(n)
     d_obs[:], bearing[:] = world.obstacle_distance()
     reckons = np.broadcast_to(np.asarray(dead_reckoning, dtype=bool), (n,))
-    all_reckon, any_reckon = bool(reckons.all()), bool(reckons.any())
+    any_reckon = bool(reckons.any())
 
     def finish(rows: np.ndarray, poses: np.ndarray, clearance: np.ndarray) -> None:
         """The last trace row of robots whose run ends now: at rest, as sensed last."""
@@ -208,11 +208,7 @@ def _closed_loop(world, policy, *, dead_reckoning: bool, time_limit: float) -> l
             break
         t = world.time
         odo = world.odometry()
-        if all_reckon:
-            if k > 0:
-                est[act] = unicycle_step(est[act], odo[:, 3], odo[:, 4], dt)
-            odo = np.column_stack([est[act], odo[:, 3:]])
-        elif any_reckon:
+        if any_reckon:
             rows = np.flatnonzero(reckons[act])
             if k > 0:
                 est[act[rows]] = unicycle_step(est[act[rows]], odo[rows, 3], odo[rows, 4], dt)
@@ -386,9 +382,9 @@ def evaluate_conditions(map: Map, policy, runs, *, seed: int = 0, reference: boo
         return []
     settings = [_condition_settings(condition) for condition, _ in jobs]
     limit = float(map.time_limit if time_limit is None else time_limit)
-    sizes = [len(starts) for _, starts in jobs]
+    # every run's starts at once: one look-up (and at most one store write) for all of them
     refs = np.split(_references(map, np.vstack([starts for _, starts in jobs]).reshape(-1, 3), reference,
-                                reference_store), np.cumsum(sizes)[:-1])
+                                reference_store), np.cumsum([len(starts) for _, starts in jobs])[:-1])
     out: list = [None] * len(jobs)
     for moving in (False, True):
         group = [j for j, st in enumerate(settings) if st["moving_obstacle"] == moving]

@@ -422,13 +422,16 @@ def _nearest(m: Map, ranges: np.ndarray, angles: np.ndarray) -> tuple[np.ndarray
     return np.where(none, m.sensor.range_max, d), np.where(none, 0.0, angles[i])
 
 
+def _noise_std(name: str, value) -> float:
+    value = float(value)
+    if not math.isfinite(value) or value < 0:
+        raise ValueError(f"{name} must be a finite non-negative standard deviation, got {value!r}")
+    return value
+
+
 def _check_noise(m: Map, odometry_noise, depth_noise) -> tuple[float, float]:
-    odo = float(m.demo.odometry_noise if odometry_noise is None else odometry_noise)
-    depth = float(m.demo.depth_noise if depth_noise is None else depth_noise)
-    for name, value in (("odometry_noise", odo), ("depth_noise", depth)):
-        if not math.isfinite(value) or value < 0:
-            raise ValueError(f"{name} must be a finite non-negative standard deviation, got {value!r}")
-    return odo, depth
+    return (_noise_std("odometry_noise", m.demo.odometry_noise if odometry_noise is None else odometry_noise),
+            _noise_std("depth_noise", m.demo.depth_noise if depth_noise is None else depth_noise))
 
 
 def _robot_noise(m: Map, value, n: int) -> tuple[np.ndarray, np.ndarray]:
@@ -437,15 +440,18 @@ def _robot_noise(m: Map, value, n: int) -> tuple[np.ndarray, np.ndarray]:
     out = []
     for name, given, default in (("odometry_noise", value[0], m.demo.odometry_noise),
                                  ("depth_noise", value[1], m.demo.depth_noise)):
-        a = np.asarray(default if given is None else given, dtype=float)
-        if a.ndim == 0:
-            a = np.full(n, float(a))
+        given = default if given is None else given
+        if np.ndim(given) == 0:
+            out.append(np.full(n, _noise_std(name, given)))
+            continue
+        a = np.asarray(given, dtype=float)
         if a.shape != (n,):
             raise ValueError(f"{name} must be one standard deviation or one per start ({n}), got shape {a.shape}")
-        bad = ~(np.isfinite(a) & (a >= 0))
-        if bad.any():
-            raise ValueError(f"{name} must be a finite non-negative standard deviation, got {float(a[bad][0])!r}"
-                             + (f" (start {int(np.argmax(bad))})" if np.ndim(given) else ""))
+        for i, x in enumerate(a.tolist()):
+            try:
+                _noise_std(name, x)
+            except ValueError as exc:
+                raise ValueError(f"{exc} (start {i})") from None
         out.append(a)
     return out[0], out[1]
 

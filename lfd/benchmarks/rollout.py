@@ -59,10 +59,10 @@ def _compare(batched, single) -> tuple[int, bool, float]:
     return same, equal, diff
 
 
-def _conditions_at_once(evaluate_conditions, m, policy, starts, kind: str, cells: list[dict]) -> dict:
+def _conditions_at_once(m, policy, starts, kind: str, cells: list[dict]) -> dict:
     """One policy's conditions at once against its per-condition batched ``cells`` (timed above); the same
     rollouts are checked against a fresh per-condition evaluation kept in the cells' order."""
-    from lfd.rollout import evaluate
+    from lfd.rollout import evaluate, evaluate_conditions
 
     conditions = [c["condition"] for c in cells]
     kw = dict(seed=7, reference=False)
@@ -90,7 +90,7 @@ def run(quick: bool = False) -> list[dict]:
         "conditions" compare all conditions at once (``wall_batched``, ``cpu_batched``) with one batched call per
         condition (``wall_single``, ``cpu_single``).
     """
-    from lfd.rollout import CONDITIONS, evaluate, evaluate_conditions, make_policy, sample_starts
+    from lfd.rollout import CONDITIONS, evaluate, make_policy, sample_starts
 
     n_half = 3 if quick else 25
     cells = {"velocity": {"time": CONDITIONS, "state": CONDITIONS, "stable": ("static",)},
@@ -115,8 +115,7 @@ def run(quick: bool = False) -> list[dict]:
                                             max_trace_diff=diff, success=(s_b["success_rate"], s_1["success_rate"]),
                                             steps=sum(len(r.trace) for r in batched)))
                 if drive == "velocity" and tuple(conditions) == CONDITIONS:
-                    together.append(_conditions_at_once(evaluate_conditions, md, policy, starts, kind,
-                                                        rows[drive][-len(conditions):]))
+                    together.append(_conditions_at_once(md, policy, starts, kind, rows[drive][-len(conditions):]))
     out = []
     for drive, drive_rows in rows.items():
         total = {key: sum(r[key] for r in drive_rows) for key in ("n", "wall_batched", "wall_single", "cpu_batched",
