@@ -26,6 +26,7 @@ import tempfile
 import time
 import urllib.request
 from pathlib import Path
+from lfd.viz import viewer
 
 ROOT = Path(__file__).resolve().parent.parent
 OUT = ROOT / "docs" / "screenshots"
@@ -142,10 +143,10 @@ TIME_BAR = {"x0": 268, "x1": 1392, "y": 986}
 
 def viewer_screenshots(browser: Chromium, run: Path, at: float = 0.3) -> None:
     """The Rollouts and GMR tabs, with the time cursor at ``at`` of the timeline (robots on their way)."""
-    from lfd import record
+    from lfd.viz import recording as record
 
     size = sum(f.stat().st_size for f in record.recording_files(run)) / 1e6
-    with record.WebViewer(run) as viewer:
+    with viewer.WebViewer(run) as viewer:
         browser.goto(viewer.url)
         # The wasm viewer loads, then ingests and draws the recordings in software, which takes a while on a
         # busy machine: wait for a picture that holds still over several seconds.

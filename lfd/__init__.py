@@ -10,8 +10,8 @@ _NAMES = {
     "Demonstration": "lfd.data", "Channels": "lfd.data", "RawDemos": "lfd.data", "ProcessedDemos": "lfd.data",
     "TURTLEBOT": "lfd.data", "LASA": "lfd.data",
     "GMMEstimator": "lfd.models.gmm", "Mixture": "lfd.models.gmm", "GMR": "lfd.models.gmr",
-    "select_n_components": "lfd.models.selection", "fit_from_demos": "lfd.pipeline",
-    "load_map": "lfd.maps", "Map": "lfd.maps",
+    "select_n_components": "lfd.models.selection", "fit_from_demos": "lfd.pipeline.stages",
+    "load_map": "lfd.world.maps", "Map": "lfd.world.maps",
 }
 __all__ = sorted(_NAMES)
 

@@ -21,7 +21,7 @@ parameters:
   n_moving: 10
   n_noise: 50
   n_moving_noise: 10
-# Every other parameter is the pipeline's default (lfd.pipeline.DEFAULTS, the one place; the notebooks repeat
+# Every other parameter is the pipeline's default (lfd.pipeline.parameters.DEFAULTS, the one place; the notebooks repeat
 # them literally and a test checks they agree): 10 training + 3 held-out demos, 100 samples per processed demo,
 # K by "cv" (held-out GMR error) over 2..12 with 10 folds (leave one demo out), the time-driven policy first.
 grid:

@@ -33,7 +33,7 @@ simulation:
   goal_tolerance: 0.15   # m
   time_limit: 60.0       # s
   drive: velocity        # "velocity": first-order response + exact arcs, pybullet for contacts (fast);
-                         # "wheels": the URDF's wheeled multibody with full physics (lfd.sim)
+                         # "wheels": the URDF's wheeled multibody with full physics (lfd.world.sim)
 demonstration:
   idle_before: [1.0, 3.0]   # s, uniform range of idle time before moving
   idle_after: [1.0, 3.0]    # s, uniform range of idle time after arriving

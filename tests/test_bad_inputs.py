@@ -2,7 +2,7 @@
 
 Each probe must give one line on stderr, ``lfd <command>: error: ...``, naming the option, file or field (and the
 allowed values where there are any), exit code 2, no traceback, and leave nothing half-written. The probes run
-in-process (``lfd.__main__.main``) so the whole table takes seconds; a handful at the end check the real exit
+in-process (``lfd.cli.main.main``) so the whole table takes seconds; a handful at the end check the real exit
 code, the absence of a traceback and ``--debug`` through a subprocess. Sweep files go through ``load_sweep``
 (validation only: nothing is executed).
 """
@@ -22,9 +22,9 @@ import pytest
 import yaml
 
 from lfd import io as lfd_io
-from lfd.__main__ import main
+from lfd.cli.main import main
 from lfd.io import save_demos
-from lfd.maps import PARAMS_DIR
+from lfd.world.maps import PARAMS_DIR
 
 pytestmark = pytest.mark.usefixtures("lfd_kernel")   # lfd sweep checks the kernel before writing anything
 

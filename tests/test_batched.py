@@ -3,15 +3,16 @@ at a time, bit for bit (outcome, time to goal, every trace value)."""
 import numpy as np
 import pytest
 
-from lfd import rollout
-from lfd.maps import load_map
+from lfd.evaluation import rollout
+from lfd.world.maps import load_map
 from test_rollout import Constant
+from lfd.policies import registry
 
 
 @pytest.fixture(scope="module", params=["task1", "task2"])
 def model(request):
-    from lfd.demonstrate import record_demonstrations
-    from lfd.pipeline import fit_from_demos
+    from lfd.world.demonstrator import record_demonstrations
+    from lfd.pipeline.stages import fit_from_demos
 
     m = load_map(request.param)
     demos = record_demonstrations(m, 5, seed=1)
@@ -29,7 +30,7 @@ def assert_same_rollouts(batched, single):
 
 @pytest.fixture(scope="module")
 def stable_model(model):
-    from lfd.stable_policy import stable_from_mixture
+    from lfd.policies.stable import stable_from_mixture
 
     return stable_from_mixture(model[1], max_iter=60)
 
@@ -42,10 +43,10 @@ def test_batched_equals_one_at_a_time(model, kind, condition, request):
     if kind == "stable":
         # its per-robot memory (remembered scan points, last range) and, where the box moves, the map's box
         options = {"moving_obstacle": m.moving_obstacle} if "moving" in condition else {}
-        policy = rollout.make_policy(kind, request.getfixturevalue("stable_model"), m, **options)
+        policy = registry.make_policy(kind, request.getfixturevalue("stable_model"), m, **options)
         assert hasattr(policy, "commands")
     else:
-        policy = rollout.make_policy(kind, mixture, m)
+        policy = registry.make_policy(kind, mixture, m)
     # 12 s: past the moving box's start (4 s), not to the goal; every robot runs the whole batch long
     kw = dict(seed=5, condition=condition, reference=False, time_limit=12.0)
     _, batched = rollout.evaluate(m, policy, starts, **kw)
@@ -77,7 +78,7 @@ def test_conditions_at_once_equal_each_run_alone(model, kind, request):
     policy call per period for all: every rollout is the one its own run gives, one robot at a time."""
     m, mixture = model
     source = request.getfixturevalue("stable_model") if kind == "stable" else mixture
-    policy = rollout.make_policy(kind, source, m)
+    policy = registry.make_policy(kind, source, m)
     demo, wide = rollout.sample_starts(m, 2, "demo", seed=3), rollout.sample_starts(m, 1, "wide", seed=4)
     runs = [("static", demo), ("noise", demo), ("moving", wide), ("static", wide), ("moving+noise", demo)]
     kw = dict(seed=5, reference=False, time_limit=12.0)
@@ -101,7 +102,7 @@ def test_closed_loop_runs_the_plan_as_its_runs_alone(model):
     plan = [("static", "demo", 2), ("moving", "demo", 1), ("noise", "demo", 2)]
     results = pipeline.closed_loop(m, mixture, plan, policy="time", seed=2, time_limit=8.0)
     assert list(results) == [(c, r) for c, r, _ in plan]
-    policy = rollout.make_policy("time", mixture, m)
+    policy = registry.make_policy("time", mixture, m)
     for condition, region, n in plan:
         starts = rollout.sample_starts(m, n, region, seed=pipeline.start_seed(2, region))
         summary, alone = rollout.evaluate(m, policy, starts, seed=2, condition=condition, time_limit=8.0)

@@ -4,12 +4,14 @@ import numpy as np
 import pytest
 
 from lfd import pipeline
-from lfd.control import reference_check
+from lfd.evaluation.control_check import reference_check
 from lfd.data import ProcessedDemos, RawDemos
 from lfd.data.sources import sim
 from lfd.data.sources.csv import read_csv
-from lfd.preprocess import PreprocessError, build_data_matrix, preprocess_demos
+from lfd.data.preprocess import PreprocessError, preprocess_demos
+from lfd.data.matrix import build_data_matrix
 from synthetic import TASKS, make_demo
+from lfd.viz import viewer
 
 
 def test_a_demo_and_its_channels_give_the_same_numbers_in_any_channel_order():
@@ -69,20 +71,20 @@ def test_a_csv_of_t_x_y_in_mm_goes_through_the_same_stages(tmp_path):
     start, end = retrieval.mean[0, retrieval.position], retrieval.mean[-1, retrieval.position]
     assert np.hypot(*(start - [300.0, 0.0])) < 25.0 and np.hypot(*(end - [0.0, 300.0])) < 25.0
 
-    from lfd.figures.demos import draw_demos
-    from lfd.figures.learning import plot_preprocessing
+    from lfd.viz.demos import draw_demos
+    from lfd.viz.learning import plot_preprocessing
     from matplotlib.figure import Figure
 
     fig = plot_preprocessing(raw, processed, fields=("x", "y"))
     assert fig.axes[0].get_ylabel() == "x [mm]"
     draw_demos(Figure().subplots(), list(raw))                 # no heading channel: a dot, no arrow
-    from lfd import record
+    from lfd.viz import recording as record
 
     with record.open_recording(tmp_path / "run", "01_demonstrations") as rec:
         rec.log_demos(raw)
         rec.log_demos(processed, kind="processed")
         rec.log_demo_timeseries(processed[0], 0)
-    entities = set(record.read_recording(record.recording_files(tmp_path / "run")).entities)
+    entities = set(viewer.read_recording(record.recording_files(tmp_path / "run")).entities)
     assert {"world/demos/raw/4", "world/demos/processed/0", "world/demos/processed/0/now"} <= entities
 
     with pytest.raises(PreprocessError, match=r"variable 'goal_delta' needs channel\(s\) \['goal_dx', 'goal_dy'\]"):
@@ -103,7 +105,7 @@ def test_the_data_matrix_is_the_one_the_ten_sample_columns_give_bit_for_bit():
     """The paper's variables built by hand from Demo.samples' columns, as before channels had names: same values
     and the same memory layout, so EM rounds alike and every model and metric stays what it was."""
     from lfd.models.gmm import GMMEstimator
-    from lfd.preprocess import DataMatrix
+    from lfd.data.matrix import DataMatrix
 
     processed = pipeline.preprocess([make_demo(2, seed=s, noise=0.003) for s in range(4)], n_samples=60)
     data = build_data_matrix(processed)

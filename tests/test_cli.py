@@ -4,7 +4,7 @@ import sys
 
 import pytest
 
-from lfd.__main__ import UsageError, build_parser, main
+from lfd.cli.main import UsageError, build_parser, main
 
 SUBCOMMANDS = ("demos", "fit", "rollout", "sweep", "report", "view", "bench")
 

@@ -15,7 +15,7 @@ from lfd import pipeline
 from lfd.data import RawDemos
 from lfd.data import rosmap
 from lfd.data.sources import rosbag, sim
-from lfd.maps import load_map
+from lfd.world.maps import load_map
 from test_rosmap import _side, _task1_ros_map
 
 N_DEMOS, N_STARTS = 6, 10

@@ -3,7 +3,10 @@ import numpy as np
 import pytest
 from scipy.optimize import minimize
 
-from lfd import control
+from lfd import metrics
+from lfd.policies import state_driven
+from lfd.policies import time_driven
+from lfd.policies import unicycle
 
 
 def random_spd(rng, d):
@@ -29,10 +32,10 @@ def test_closed_form_equals_constrained_numerical_optimum(seed):
     equality constraints (SLSQP): the paper's Lagrangian problem solved without the closed form."""
     rng = np.random.default_rng(seed)
     prob = random_problem(rng)
-    terms = control.imitation_terms(prob["x_t"], prob["horizon"], position=prob["position"],
+    terms = unicycle.imitation_terms(prob["x_t"], prob["horizon"], position=prob["position"],
                                     velocity=prob["velocity"], goal_delta=prob["goal_delta"], goal=prob["goal"],
                                     obstacle=prob["obstacle"])
-    x_star, A = control.fuse(terms)
+    x_star, A = unicycle.fuse(terms)
     dims = [len(t.target) for t in terms]
     splits = np.cumsum(dims)[:-1]
 
@@ -53,10 +56,10 @@ def test_closed_form_equals_constrained_numerical_optimum(seed):
     assert res.success, res.message
     _, x_num = unpack(res.x)
     np.testing.assert_allclose(x_star, x_num, atol=1e-5 * (1 + np.abs(x_star).max()))
-    assert control.imitation_cost(x_star, terms) <= res.fun + 1e-8
+    assert unicycle.imitation_cost(x_star, terms) <= res.fun + 1e-8
     # A is the Hessian/2 of H(x): H(x* + δ) − H(x*) = δᵀAδ for any δ.
     delta = rng.normal(size=2)
-    assert control.imitation_cost(x_star + delta, terms) - control.imitation_cost(x_star, terms) == \
+    assert unicycle.imitation_cost(x_star + delta, terms) - unicycle.imitation_cost(x_star, terms) == \
         pytest.approx(delta @ A @ delta, rel=1e-8)
 
 
@@ -64,45 +67,45 @@ def test_fusion_limits():
     """One term gives its own target; an overwhelming precision wins; equal precisions average."""
     x_t = np.array([1.0, 1.0])
     tiny, huge = 1e-6 * np.eye(2), 1e6 * np.eye(2)
-    terms = control.imitation_terms(x_t, 0.5, position=([2.0, 3.0], np.eye(2)))
-    np.testing.assert_allclose(control.fuse(terms)[0], [2.0, 3.0])
-    terms = control.imitation_terms(x_t, 0.5, position=([2.0, 3.0], huge), velocity=([0.4, 0.0], tiny))
-    np.testing.assert_allclose(control.fuse(terms)[0], x_t + 0.5 * np.array([0.4, 0.0]), atol=1e-6)
+    terms = unicycle.imitation_terms(x_t, 0.5, position=([2.0, 3.0], np.eye(2)))
+    np.testing.assert_allclose(unicycle.fuse(terms)[0], [2.0, 3.0])
+    terms = unicycle.imitation_terms(x_t, 0.5, position=([2.0, 3.0], huge), velocity=([0.4, 0.0], tiny))
+    np.testing.assert_allclose(unicycle.fuse(terms)[0], x_t + 0.5 * np.array([0.4, 0.0]), atol=1e-6)
     goal = np.array([5.0, 3.0])
-    terms = control.imitation_terms(x_t, 0.5, position=([2.0, 2.0], np.eye(2)), goal_delta=([3.0, 3.0], np.eye(2)),
+    terms = unicycle.imitation_terms(x_t, 0.5, position=([2.0, 2.0], np.eye(2)), goal_delta=([3.0, 3.0], np.eye(2)),
                                     goal=goal)
-    np.testing.assert_allclose(control.fuse(terms)[0], ([2.0, 2.0] + (goal - [3.0, 3.0])) / 2)
+    np.testing.assert_allclose(unicycle.fuse(terms)[0], ([2.0, 2.0] + (goal - [3.0, 3.0])) / 2)
     with pytest.raises(ValueError, match="at least one term"):
-        control.fuse([])
+        unicycle.fuse([])
 
 
 def test_unicycle_respects_limits_and_turns_toward_target():
     rng = np.random.default_rng(3)
     u = rng.normal(scale=2.0, size=(500, 2))
     theta = rng.uniform(-np.pi, np.pi, 500)
-    v, w = control.unicycle_command(u, theta, v_max=0.7, omega_max=np.pi)
+    v, w = unicycle.unicycle_command(u, theta, v_max=0.7, omega_max=np.pi)
     assert np.all((v >= 0) & (v <= 0.7)) and np.all(np.abs(w) <= np.pi)
-    err = control.wrap_angle(np.arctan2(u[:, 1], u[:, 0]) - theta)
+    err = metrics.wrap_angle(np.arctan2(u[:, 1], u[:, 0]) - theta)
     assert np.all(np.sign(w[np.abs(err) > 1e-6]) == np.sign(err[np.abs(err) > 1e-6]))
     assert np.all(v[np.abs(err) > np.pi / 2] == 0)          # facing away: turn in place first
     # Aligned with the heading: v is the (clipped) speed, no turning.
-    assert control.unicycle_command([0.3, 0.0], 0.0, v_max=0.7, omega_max=np.pi) == pytest.approx((0.3, 0.0))
-    assert control.unicycle_command([0.0, 2.0], np.pi / 2, v_max=0.7, omega_max=np.pi) == pytest.approx((0.7, 0.0))
-    assert control.unicycle_command([0.0, 0.0], 1.0, v_max=0.7, omega_max=np.pi) == (0.0, 0.0)
+    assert unicycle.unicycle_command([0.3, 0.0], 0.0, v_max=0.7, omega_max=np.pi) == pytest.approx((0.3, 0.0))
+    assert unicycle.unicycle_command([0.0, 2.0], np.pi / 2, v_max=0.7, omega_max=np.pi) == pytest.approx((0.7, 0.0))
+    assert unicycle.unicycle_command([0.0, 0.0], 1.0, v_max=0.7, omega_max=np.pi) == (0.0, 0.0)
 
 
 def test_integrate_unicycle_matches_fine_euler():
     rng = np.random.default_rng(4)
     v, w = rng.uniform(0, 0.7, 40), rng.uniform(-2, 2, 40)
     w[::5] = 0.0
-    poses = control.integrate_unicycle(np.array([1.0, 2.0, 0.3]), v, w, 0.05)
+    poses = unicycle.integrate_unicycle(np.array([1.0, 2.0, 0.3]), v, w, 0.05)
     sub = 2000
     p = np.array([1.0, 2.0, 0.3])
     for vk, wk in zip(v, w):
         for _ in range(sub):
             p = p + 0.05 / sub * np.array([vk * np.cos(p[2]), vk * np.sin(p[2]), wk])
     np.testing.assert_allclose(poses[-1, :2], p[:2], atol=1e-4)
-    assert control.wrap_angle(poses[-1, 2] - p[2]) == pytest.approx(0.0, abs=1e-6)
+    assert metrics.wrap_angle(poses[-1, 2] - p[2]) == pytest.approx(0.0, abs=1e-6)
 
 
 def test_batched_fusion_equals_fuse():
@@ -113,7 +116,7 @@ def test_batched_fusion_equals_fuse():
     alone = []
     batch_args = []
     for prob in problems:
-        terms = control.imitation_terms(prob["x_t"], prob["horizon"], position=prob["position"],
+        terms = unicycle.imitation_terms(prob["x_t"], prob["horizon"], position=prob["position"],
                                         velocity=prob["velocity"], goal_delta=prob["goal_delta"],
                                         goal=prob["goal"], obstacle=prob["obstacle"])
         args = []
@@ -123,22 +126,22 @@ def test_batched_fusion_equals_fuse():
                 args.append((t.jacobian[0, 0], (cov[0, 0], cov[0, 1], cov[1, 1]), t.target, t.offset))
             else:
                 args.append((*t.jacobian[0], t.precision[0, 0], t.target[0], t.offset[0]))
-        f = control._Fusion()
+        f = unicycle.Fusion()
         for arg in args:
             if len(arg) == 4:
-                f.add_isotropic(arg[0], control._inv2(*arg[1]), arg[2], arg[3])
+                f.add_isotropic(arg[0], unicycle.inv2(*arg[1]), arg[2], arg[3])
             else:
                 f.add_row(*arg)
         x = np.array(f.solve(), dtype=float)
-        np.testing.assert_allclose(x, control.fuse(terms)[0], rtol=1e-6, atol=1e-9)
+        np.testing.assert_allclose(x, unicycle.fuse(terms)[0], rtol=1e-6, atol=1e-9)
         alone.append(x)
         batch_args.append(args)
-    f = control._Fusion()
+    f = unicycle.Fusion()
     for j, first in enumerate(batch_args[0]):
         col = [np.array([args[j][i] for args in batch_args]) for i in range(len(first))]
         if len(first) == 4:
             w = np.array([args[j][1] for args in batch_args]).T
-            f.add_isotropic(col[0], control._inv2(*w), col[2].T, col[3].T)
+            f.add_isotropic(col[0], unicycle.inv2(*w), col[2].T, col[3].T)
         else:
             f.add_row(*col)
     np.testing.assert_array_equal(np.column_stack(f.solve()), np.array(alone))
@@ -146,8 +149,8 @@ def test_batched_fusion_equals_fuse():
 
 @pytest.fixture(scope="module")
 def mixture_and_map():
-    from lfd.benchmarks.control import synthetic_mixture
-    from lfd.maps import load_map
+    from lfd.bench.control import synthetic_mixture
+    from lfd.world.maps import load_map
     m = load_map("task1")
     return synthetic_mixture(m, 6), m
 
@@ -156,8 +159,8 @@ def test_time_driven_step_is_the_documented_law(mixture_and_map):
     """One command of the policy equals the law assembled from the public pieces: GMR at s, s + h/2, s + h,
     imitation_terms, fuse, unicycle_command; and the precomputed retrieval equals live GMR."""
     mixture, m = mixture_and_map
-    live = control.TimeDrivenPolicy.for_map(mixture, m, retrieval="live", phase="clock")
-    table = control.TimeDrivenPolicy.for_map(mixture, m, phase="clock")
+    live = time_driven.TimeDrivenPolicy.for_map(mixture, m, retrieval="live", phase="clock")
+    table = time_driven.TimeDrivenPolicy.for_map(mixture, m, phase="clock")
     s = np.linspace(0, live.duration, 37)
     mu_l, cov_l = live.retrieve(s)
     mu_t, cov_t = table.retrieve(s)
@@ -183,8 +186,8 @@ def test_time_driven_step_is_the_documented_law(mixture_and_map):
         if d_obs < floor:
             n = -np.array([np.cos(odo[2] + bearing), np.sin(odo[2] + bearing)])
             kw["obstacle"] = (d_obs, n, floor, var / live.obstacle_weight)
-        x_star, _ = control.fuse(control.imitation_terms(odo[:2], h, **kw))
-        expected = control.unicycle_command((x_star - odo[:2]) / h, odo[2], v_max=m.robot.v_max,
+        x_star, _ = unicycle.fuse(unicycle.imitation_terms(odo[:2], h, **kw))
+        expected = unicycle.unicycle_command((x_star - odo[:2]) / h, odo[2], v_max=m.robot.v_max,
                                             omega_max=m.robot.omega_max)
         assert (v, w) == pytest.approx(expected, rel=1e-6, abs=1e-9)
         assert live.last_["obstacle_active"] == ("obstacle" in kw)
@@ -194,8 +197,8 @@ def test_phase_waits_for_a_lagging_robot(mixture_and_map):
     """With the progress phase a robot that does not move holds the phase back; with the clock it does not."""
     mixture, m = mixture_and_map
     stuck = np.array([*m.start_region.center, np.pi, 0.0, 0.0])
-    progress = control.TimeDrivenPolicy.for_map(mixture, m)
-    clock = control.TimeDrivenPolicy.for_map(mixture, m, phase="clock")
+    progress = time_driven.TimeDrivenPolicy.for_map(mixture, m)
+    clock = time_driven.TimeDrivenPolicy.for_map(mixture, m, phase="clock")
     for k in range(100):
         progress.command(k * 0.05, stuck)
         clock.command(k * 0.05, stuck)
@@ -206,12 +209,12 @@ def test_phase_waits_for_a_lagging_robot(mixture_and_map):
 def test_policy_parameters_are_checked(mixture_and_map):
     mixture, m = mixture_and_map
     with pytest.raises(ValueError, match="phase"):
-        control.TimeDrivenPolicy.for_map(mixture, m, phase="sundial")
+        time_driven.TimeDrivenPolicy.for_map(mixture, m, phase="sundial")
     with pytest.raises(ValueError, match="horizon"):
-        control.TimeDrivenPolicy.for_map(mixture, m, horizon=0.0)
+        time_driven.TimeDrivenPolicy.for_map(mixture, m, horizon=0.0)
     with pytest.raises(ValueError, match="state inputs"):
-        control.StateDrivenPolicy.for_map(mixture, m, inputs=("t",))
-    v, w = control.StateDrivenPolicy.for_map(mixture, m).command(0.0, np.array([1.5, 3.0, 0.0, 0.0, 0.0]), 1.0)
+        state_driven.StateDrivenPolicy.for_map(mixture, m, inputs=("t",))
+    v, w = state_driven.StateDrivenPolicy.for_map(mixture, m).command(0.0, np.array([1.5, 3.0, 0.0, 0.0, 0.0]), 1.0)
     assert 0 <= v <= m.robot.v_max and abs(w) <= m.robot.omega_max
 
 
@@ -220,7 +223,7 @@ def test_obstacle_term_pushes_away_never_pulls(mixture_and_map, kind):
     """An obstacle sensed straight ahead, much closer than the demonstrations were, slows the robot; one sensed
     farther away than they were changes nothing (the term is one-sided)."""
     mixture, m = mixture_and_map
-    cls = control.TimeDrivenPolicy if kind == "time" else control.StateDrivenPolicy
+    cls = time_driven.TimeDrivenPolicy if kind == "time" else state_driven.StateDrivenPolicy
     pol = cls.for_map(mixture, m, obstacle_weight=50.0, phase="clock") if kind == "time" else \
         cls.for_map(mixture, m, obstacle_weight=50.0, inputs=("goal_delta",))
     free = cls.for_map(mixture, m, obstacle_weight=0.0, phase="clock") if kind == "time" else \

@@ -8,13 +8,12 @@ import math
 import numpy as np
 import pytest
 
-import lfd.demonstrate as demonstrate
-from lfd.pipeline import demos_command
-from lfd.demonstrate import (Costmap, DemonstrationError, path_length, plan_path,
-                             record_demonstration, record_demonstrations)
+import lfd.world.demonstrator as demonstrate
+from lfd.cli.pipeline import demos_command
+from lfd.world.demonstrator import Costmap, DemonstrationError, path_length, plan_path, record_demonstration, record_demonstrations
 from lfd.io import COMMAND_FIELDS, SAMPLE_FIELDS, load_demos, save_demos
-from lfd.maps import load_map
-from lfd.sim import World
+from lfd.world.maps import load_map
+from lfd.world.sim import World
 
 N_DEMOS = 5
 
@@ -271,7 +270,7 @@ def test_draw_map_draws_every_box(maps):
     from matplotlib.figure import Figure
     from matplotlib.patches import Rectangle
 
-    from lfd.figures.demos import draw_map
+    from lfd.viz.demos import draw_map
 
     m = maps["task2"]
     ax = Figure().subplots()

@@ -8,9 +8,8 @@ import numpy as np
 import pytest
 import yaml
 
-from lfd.families import (FamilyError, check_layout, is_family, layout_frames, load_family, record_family_demos,
-                          route_signature)
-from lfd.maps import Box, MapError, load_map, map_from_dict
+from lfd.world.families import FamilyError, check_layout, is_family, layout_frames, load_family, record_family_demos, route_signature
+from lfd.world.maps import Box, MapError, load_map, map_from_dict
 
 TINY = {
     "name": "tiny_family",
@@ -46,7 +45,7 @@ def test_shipped_family_is_centred_on_its_task(family, task):
 
 
 def _task_path(m):
-    from lfd.demonstrate import plan_path
+    from lfd.world.demonstrator import plan_path
     return plan_path(m, m.start_region.center, smoothing=0.0)
 
 
@@ -70,7 +69,7 @@ def test_draws_are_seeded_valid_and_counted():
             assert 4.3 - 1e-9 <= box.ymax - box.ymin <= 5.3 + 1e-9
         # an independent look at the passage: every free start cell reaches the goal on a costmap inflated by
         # half the minimum passage
-        from lfd.demonstrate import Costmap
+        from lfd.world.demonstrator import Costmap
         cm = Costmap(m, inflation=0.5 * fam.min_passage)
         dist = cm.cost_to_goal(m.goal).ravel()
         centres, _, _ = m.grid_centres(cm.resolution)
@@ -116,7 +115,7 @@ def test_rotated_box_geometry_against_its_polygon():
 def test_rotated_box_in_the_simulator_and_the_grid(tmp_path):
     """A box turned by 45°: the depth ray straight ahead hits it where the geometry says, and the occupancy grid
     marks the turned footprint, not the unturned one."""
-    from lfd.sim import MultiRobotWorld, World
+    from lfd.world.sim import MultiRobotWorld, World
 
     data = {"arena": {"width": 4.0, "height": 4.0},
             "obstacles": [{"xmin": 2.5, "xmax": 3.5, "ymin": 1.5, "ymax": 2.5, "yaw": math.pi / 4}],

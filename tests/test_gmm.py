@@ -8,11 +8,13 @@ import pytest
 from scipy.stats import multivariate_normal
 from sklearn.mixture import GaussianMixture
 
-from lfd.models.gmm import GMMError, GMMEstimator, Mixture, kbins_responsibilities, refine_assignments
+from lfd.models.mixture import GMMError, Mixture
+from lfd.models.gmm import GMMEstimator, kbins_responsibilities, refine_assignments
 from lfd.models.selection import select_n_components
 from lfd.models.gmr import GMR
 from lfd.io import LfdFileError, atomic_write_npz, save_demos
-from lfd.preprocess import build_data_matrix, preprocess_demos
+from lfd.data.matrix import build_data_matrix
+from lfd.data.preprocess import preprocess_demos
 from synthetic import make_demos
 
 

@@ -5,9 +5,11 @@ import numpy as np
 import pytest
 from gmr import GMM
 
-from lfd.models.gmm import GMMEstimator, Mixture
+from lfd.models.gmm import GMMEstimator
+from lfd.models.mixture import Mixture
 from lfd.models.gmr import GMR, GMRError
-from lfd.preprocess import build_data_matrix, preprocess_demos
+from lfd.data.matrix import build_data_matrix
+from lfd.data.preprocess import preprocess_demos
 from synthetic import make_demos
 
 
@@ -158,7 +160,7 @@ def test_variance_at_the_start_exceeds_the_goal(task_model):
 
 
 def test_learning_figures(task_model, tmp_path):
-    from lfd.figures.learning import plot_em_convergence, plot_gmm_gmr, plot_model_selection
+    from lfd.viz.learning import plot_em_convergence, plot_gmm_gmr, plot_model_selection
     from lfd.models.selection import select_n_components
 
     data, mix = task_model

@@ -5,10 +5,10 @@ import numpy as np
 import pytest
 import yaml
 
-from lfd.__main__ import main
+from lfd.cli.main import main
 from lfd.data import LASA, TURTLEBOT, RawDemos
 from lfd.io import save_demos
-from lfd.rollout import TRACE_FIELDS, Rollout, save_traces
+from lfd.evaluation.rollout import TRACE_FIELDS, Rollout, save_traces
 from synthetic import make_demos
 
 
@@ -105,7 +105,7 @@ def test_bad_inputs_are_one_line_errors(tmp_path, capsys, argv, message):
 
 
 def test_bench_import_measures_both_readers(monkeypatch):
-    from lfd.benchmarks import bag_import
+    from lfd.bench import bag_import
 
     rows = bag_import.run(quick=True, n_demos=1)
     assert [r["format"] for r in rows] == ["bag", "mcap"]
@@ -118,10 +118,10 @@ def test_notebook_01_takes_a_source_of_bags(tmp_path, lfd_kernel):
     import papermill as pm
     from pathlib import Path
 
-    from lfd.data.commands import load_source
+    from lfd.data.loading import load_source
     from lfd.data.sources import rosbag, sim
     from lfd.io import load_demos
-    from lfd.maps import load_map
+    from lfd.world.maps import load_map
 
     raw = sim.from_demos(make_demos(1, 4))
     for i in (0, 1):

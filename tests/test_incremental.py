@@ -7,10 +7,13 @@ from sklearn.mixture import GaussianMixture
 
 from lfd.io import LfdFileError, atomic_write_npz
 from lfd.models import incremental as inc
-from lfd.models.gmm import GMMError, GMMEstimator, Mixture, SufficientStatistics, kbins_responsibilities
+from lfd.models.mixture import GMMError, Mixture, SufficientStatistics
+from lfd.models.gmm import GMMEstimator, kbins_responsibilities
 from lfd.models.gmr import GMR
-from lfd.preprocess import build_data_matrix, preprocess_demos, rescale_time
+from lfd.data.matrix import build_data_matrix
+from lfd.data.preprocess import preprocess_demos, rescale_time
 from synthetic import make_demo, make_demos
+from lfd.models import mixture
 
 VARIABLES = ("t", "position", "velocity", "obstacle_distance", "goal_delta")
 N_SAMPLES = 60
@@ -72,12 +75,12 @@ def test_summary_keeps_rows_up_to_its_cells_per_bin_and_merges_by_ward_beyond():
     rng = np.random.default_rng(3)
     X = np.column_stack([np.repeat(np.arange(20) + 0.5, 6), rng.normal(size=(120, 3))])   # 20 bins x 6 rows
     rows = SufficientStatistics.of_rows(X)
-    kept = gmm.summarise(rows, 0, [0.0, 20.0], 20, cells_per_bin=6)
+    kept = mixture.summarise(rows, 0, [0.0, 20.0], 20, cells_per_bin=6)
     assert kept.n_groups == 120
     np.testing.assert_allclose(np.sort(kept.sums, axis=0), np.sort(X, axis=0))
-    fast = gmm.summarise(rows, 0, [0.0, 20.0], 20, cells_per_bin=3)           # scipy's linkage
+    fast = mixture.summarise(rows, 0, [0.0, 20.0], 20, cells_per_bin=3)           # scipy's linkage
     weighted = SufficientStatistics(np.ones(120) * 2.0, 2.0 * X, 2.0 * rows.outer)
-    slow = gmm.summarise(weighted, 0, [0.0, 20.0], 20, cells_per_bin=3)        # the greedy loop, same merges
+    slow = mixture.summarise(weighted, 0, [0.0, 20.0], 20, cells_per_bin=3)        # the greedy loop, same merges
     assert fast.n_groups == slow.n_groups == 60
     key = lambda c: np.lexsort(c.means.T[::-1])
     np.testing.assert_allclose(fast.means[key(fast)], slow.means[key(slow)], atol=1e-12)
@@ -412,7 +415,7 @@ def test_partial_fit_first_call_fits(task1):
 def fitted(tmp_path_factory):
     """A model file fitted by ``lfd fit`` on five task-1 demos, and files of new demos."""
     from lfd.io import save_demos
-    from lfd.pipeline import fit_command
+    from lfd.cli.pipeline import fit_command
 
     folder = tmp_path_factory.mktemp("update")
     old = save_demos(folder / "old.npz", make_demos(1, n_demos=5, seed=60, noise=0.002))
@@ -442,7 +445,7 @@ def test_new_demos_are_preprocessed_onto_the_models_time_base(fitted):
 
 
 def test_update_command_adds_demos_to_the_model_file(fitted, tmp_path):
-    from lfd.pipeline import update_command
+    from lfd.cli.pipeline import update_command
 
     _, model_path, new, moved = fitted
     model = Mixture.load(model_path)
@@ -459,7 +462,7 @@ def test_update_command_adds_demos_to_the_model_file(fitted, tmp_path):
 
 
 def test_lfd_update_bad_input_is_one_line_and_writes_nothing(fitted, tmp_path, capsys):
-    from lfd.__main__ import main
+    from lfd.cli.main import main
     from lfd.data import RawDemos
     from lfd.data.sources import sim
     from lfd.io import load_demos
@@ -496,8 +499,8 @@ def test_lfd_update_bad_input_is_one_line_and_writes_nothing(fitted, tmp_path, c
 
 
 def test_moved_box_map_change():
-    from lfd.incremental_study import moved_box
-    from lfd.maps import MapError, load_map
+    from lfd.studies.incremental import moved_box
+    from lfd.world.maps import MapError, load_map
 
     task1 = load_map("task1")
     moved = moved_box(task1, [0.0, -1.0])

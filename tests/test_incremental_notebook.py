@@ -7,8 +7,10 @@ from pathlib import Path
 import nbformat
 import pytest
 
-from lfd import notebook, record
+from lfd.pipeline import artifacts as notebook
+from lfd.viz import recording as record
 from lfd.sweep import notebook_parameters
+from lfd.viz import viewer
 
 ROOT = Path(__file__).resolve().parent.parent
 PATH = ROOT / "notebooks" / "10_incremental.ipynb"
@@ -43,4 +45,4 @@ def test_notebook_runs_on_tiny_parameters(tmp_path):
     assert len(metrics["success_new_0_001"]) == 3 and all(0.0 <= s <= 1.0 for s in metrics["success_old_1"])
     assert {p.stem for p in (tmp_path / "figures").glob("*.png")} == {"growth", "map_change_success",
                                                                        "map_change_paths"}
-    assert "world/gmr/mean" in record.read_recording(tmp_path).entities
+    assert "world/gmr/mean" in viewer.read_recording(tmp_path).entities

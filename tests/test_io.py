@@ -4,8 +4,7 @@ import os
 import numpy as np
 import pytest
 
-from lfd.io import (COMMAND_FIELDS, SAMPLE_FIELDS, Demo, LfdFileError, atomic_write_npz, load_demos, read_npz,
-                    results_path, save_demos)
+from lfd.io import COMMAND_FIELDS, SAMPLE_FIELDS, Demo, LfdFileError, atomic_write_npz, load_demos, read_npz, results_path, save_demos
 
 
 def _demo(n=30, seed=0):

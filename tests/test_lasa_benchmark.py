@@ -1,8 +1,8 @@
-"""lfd.lasa_benchmark: the swept error area against geometry, and every lfd method on a small synthetic shape."""
+"""lfd.studies.lasa_benchmark: the swept error area against geometry, and every lfd method on a small synthetic shape."""
 import numpy as np
 import pytest
 
-from lfd import lasa_benchmark as B
+from lfd.studies import lasa_benchmark as B
 
 
 def test_swept_error_area_of_parallel_and_crossing_paths():

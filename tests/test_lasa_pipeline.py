@@ -6,11 +6,11 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from lfd import lasa
+from lfd.studies import lasa_gmr as lasa
 from lfd.data import ProcessedDemos, RawDemos
 from lfd.data.sources import lasa as source
 from lfd.metrics import swept_error_area
-from lfd.preprocess import PreprocessError, preprocess_demos
+from lfd.data.preprocess import PreprocessError, preprocess_demos
 
 SHAPES = ("Angle", "Sine", "Khamesh")
 

@@ -5,7 +5,7 @@ import numpy as np
 import pytest
 import yaml
 
-from lfd.maps import Box, MapError, PARAMS_DIR, available_maps, load_map
+from lfd.world.maps import Box, MapError, PARAMS_DIR, available_maps, load_map
 
 
 def test_shipped_maps_have_design_numbers():

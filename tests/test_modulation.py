@@ -1,10 +1,8 @@
-"""lfd.modulation: the modulated flow never points into an obstacle and never enters it, static or moving."""
+"""lfd.policies.modulation: the modulated flow never points into an obstacle and never enters it, static or moving."""
 import numpy as np
 import pytest
 
-from lfd.modulation import (_tangent_basis, box_gamma, circle_gamma, modulate, modulate_planar,
-                            modulation_matrices, obstacle_weights, reference_directions, sensed_gamma,
-                            side_reference)
+from lfd.policies.modulation import tangent_basis, box_gamma, circle_gamma, modulate, modulate_planar, modulation_matrices, obstacle_weights, reference_directions, sensed_gamma, side_reference
 
 BOX = (2.0, 3.0, -1.0, 1.5)
 SAFE = 0.3
@@ -158,7 +156,7 @@ def test_three_d_basis_and_sphere():
     rng = np.random.default_rng(2)
     normal = rng.normal(size=(200, 3))
     normal /= np.linalg.norm(normal, axis=1, keepdims=True)
-    E = _tangent_basis(normal)
+    E = tangent_basis(normal)
     np.testing.assert_allclose(np.einsum("nji,njk->nik", E, E), np.broadcast_to(np.eye(3), (200, 3, 3)),
                                atol=1e-12)
     np.testing.assert_allclose(E[:, :, 0], normal, atol=1e-12)

@@ -9,8 +9,10 @@ from pathlib import Path
 import nbformat
 import pytest
 
-from lfd import notebook, record
+from lfd.pipeline import artifacts as notebook
+from lfd.viz import recording as record
 from lfd.sweep import load_sweep, notebook_parameters, run_sweep
+from lfd.viz import viewer
 
 pytestmark = pytest.mark.usefixtures("lfd_kernel")
 
@@ -83,7 +85,7 @@ def test_smoke_sweep_executes_every_notebook(tmp_path):
         # The six recordings open as one recording, with every part of the run in the entity tree.
         files = record.recording_files(run_dir)
         assert [f.stem for f in files] == NOTEBOOKS
-        rec = record.read_recording(files)
+        rec = viewer.read_recording(files)
         assert rec.recording_ids == {record.recording_id(f"smoke/{run}")}
         expected = {"world/map/obstacles", "world/map/goal", "world/demos/raw/0", "world/demos/processed/3",
                     "world/gmm/components/0", "world/gmr/mean", "world/gmr/tube", "controls/computed/v",
@@ -121,4 +123,4 @@ def test_notebooks_run_standalone_with_their_default_folders(tmp_path, monkeypat
     assert set(metrics) == set(NOTEBOOKS)
     assert metrics["03_gmm_encoding"]["n_components"] == 2
     assert set(metrics["06_generalization"]["conditions"]) == {"static/demo"}
-    assert record.read_recording(run_dir).recording_ids == {record.recording_id("task2-s1")}
+    assert viewer.read_recording(run_dir).recording_ids == {record.recording_id("task2-s1")}

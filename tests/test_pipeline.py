@@ -14,9 +14,12 @@ import yaml
 from lfd import pipeline
 from lfd.sweep import notebook_parameters
 from lfd.io import load_demos, save_demos
-from lfd.models.gmm import Mixture
-from lfd.parameters import ParameterError
-from lfd.pipeline import DEFAULTS, PAPER_K, PARAMS, check_parameters, check_sweep_runs
+from lfd.models.mixture import Mixture
+from lfd.params import ParameterError
+from lfd.pipeline.parameters import DEFAULTS, PAPER_K, PARAMS, check_parameters
+from lfd.sweep.names import check_sweep_runs
+from lfd.cli import pipeline as cli_pipeline
+from lfd.sweep import names
 
 ROOT = Path(__file__).resolve().parent.parent
 NOTEBOOKS = sorted((ROOT / "notebooks").glob("*.ipynb"))
@@ -31,7 +34,7 @@ def test_notebook_parameter_defaults_are_the_pipelines(path):
     for name, p in declared.items():
         if name in RUNNER:
             continue
-        assert name in PARAMS, f"{path.stem} declares {name!r}, which lfd.pipeline does not"
+        assert name in PARAMS, f"{path.stem} declares {name!r}, which lfd.pipeline.stages does not"
         assert p.default == DEFAULTS[name], f"{path.stem}: {name} = {p.default!r}, pipeline: {DEFAULTS[name]!r}"
         assert PARAMS[name].problem(p.default) is None
         kind = PARAMS[name].kind
@@ -44,7 +47,7 @@ def test_every_declared_parameter_is_a_notebook_parameter():
 
 
 def test_paper_k_lives_in_one_place():
-    """params/paper.yaml sweeps the paper's K (lfd.pipeline.PAPER_K) and gives every K the same full evaluation."""
+    """params/paper.yaml sweeps the paper's K (lfd.pipeline.parameters.PAPER_K) and gives every K the same full evaluation."""
     sweep = yaml.safe_load((ROOT / "params" / "paper.yaml").read_text())
     assert not sweep.get("overrides")
     assert set(PAPER_K) <= set(sweep["grid"]["task"]) and set(PAPER_K.values()) <= set(sweep["grid"]["n_components"])
@@ -54,13 +57,13 @@ def test_stage_and_command_defaults_come_from_the_table():
     import inspect
 
     for func in (pipeline.record_demos, pipeline.preprocess, pipeline.fit, pipeline.check_reference,
-                 pipeline.closed_loop_plan, pipeline.demos_command, pipeline.fit_command, pipeline.rollout_command):
+                 pipeline.closed_loop_plan, cli_pipeline.demos_command, cli_pipeline.fit_command, cli_pipeline.rollout_command):
         for name, arg in inspect.signature(func).parameters.items():
             if name in PARAMS and arg.default is not inspect.Parameter.empty:
                 want = DEFAULTS[name]
                 got = list(arg.default) if isinstance(arg.default, tuple) and isinstance(want, list) else arg.default
                 assert got == want, (func.__name__, name)
-    from lfd.__main__ import build_parser
+    from lfd.cli.main import build_parser
 
     parser = build_parser()
     sub = next(a for a in parser._actions if a.dest == "command").choices
@@ -112,14 +115,14 @@ def test_sweep_runs_are_checked_with_their_names(tmp_path):
     runs = [("ok", {"n_demos": 3}), ("bad", {"n_demos": 0})]
     with pytest.raises(ParameterError, match=r"^sw.yaml: run bad: n_demos: 0 is below the minimum 2"):
         check_sweep_runs("sw.yaml", runs, tmp_path / "sweep")
-    long = "r" * (255 - pipeline.RUN_NAME_RESERVE + 1)
+    long = "r" * (255 - names.RUN_NAME_RESERVE + 1)
     with pytest.raises(ParameterError, match="run name 'rrrr.*'... is 224 bytes long; allowed: at most 223 bytes"):
         check_sweep_runs("sw.yaml", [(long, {})], tmp_path / "sweep")
     check_sweep_runs("sw.yaml", [(long[:-1], {})], tmp_path / "sweep")
 
 
 def test_a_model_runs_only_on_its_own_map(tmp_path):
-    from lfd.maps import load_map
+    from lfd.world.maps import load_map
 
     mix = Mixture(np.ones(1), np.zeros((1, 2)), np.eye(2)[None], ["t", "x"], {"map_names": ["task1"]})
     pipeline.check_model(mix, load_map("task1"))
@@ -144,7 +147,7 @@ def test_fit_from_demos_and_fit_command(tmp_path):
     assert result.mixture.columns == ("t", "x", "y", "vx", "vy", "obstacle_distance", "goal_dx", "goal_dy")
     assert list(result.selection.k_values) == [3] and math.isfinite(result.score[0])
     path = save_demos(tmp_path / "demos.npz", demos)
-    report = pipeline.fit_command(path, tmp_path / "model.npz", n_components="auto", k_min=2, k_max=3,
+    report = cli_pipeline.fit_command(path, tmp_path / "model.npz", n_components="auto", k_min=2, k_max=3,
                                   n_samples=60, variables=("t", "position", "velocity"))
     assert report["n_components"] == report["chosen"] in (2, 3)
     assert len(report["heldout_rmse"]) == 2 and len(report["bic_curve"]) == 2
@@ -152,7 +155,7 @@ def test_fit_from_demos_and_fit_command(tmp_path):
     assert back.n_components == report["n_components"]
     assert back.info["selection"]["chosen"] == report["chosen"]
     with pytest.raises(ParameterError, match="n_components: 'six' is not a whole number"):
-        pipeline.fit_command(path, tmp_path / "x.npz", n_components="six")
+        cli_pipeline.fit_command(path, tmp_path / "x.npz", n_components="six")
     assert not (tmp_path / "x.npz").exists()
 
 
@@ -163,7 +166,7 @@ def test_cli_and_notebooks_give_the_same_numbers(tmp_path, capsys):
     same small parameters: the same demos, K, scores, likelihood, model and closed-loop summary."""
     import papermill as pm
 
-    from lfd.__main__ import main
+    from lfd.cli.main import main
 
     logging.getLogger("papermill").setLevel(logging.ERROR)
     params = {"task": "task1", "seed": 1, "n_demos": 3, "n_heldout": 1, "n_samples": 30, "k_min": 2, "k_max": 3,

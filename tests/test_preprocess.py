@@ -5,8 +5,8 @@ import numpy as np
 import pytest
 
 from lfd.io import SAMPLE_FIELDS, Demo
-from lfd.preprocess import (VARIABLES, PreprocessError, build_data_matrix, dtw_align, filter_demo,
-                            idle_window, preprocess_demos, resample, trim_idle)
+from lfd.data.preprocess import VARIABLES, PreprocessError, dtw_align, filter_demo, idle_window, preprocess_demos, resample, trim_idle
+from lfd.data.matrix import build_data_matrix
 from synthetic import make_demo, make_demos
 
 COL = {name: i for i, name in enumerate(SAMPLE_FIELDS)}
@@ -191,7 +191,7 @@ def test_non_finite_samples_are_refused(value):
 
 
 def test_preprocessing_figure(raw, processed, tmp_path):
-    from lfd.figures.learning import plot_preprocessing
+    from lfd.viz.learning import plot_preprocessing
 
     fig = plot_preprocessing(raw, processed, fields=("x", "y", "v"))
     assert len(fig.axes) == 6

@@ -1,4 +1,4 @@
-"""Rerun recordings: written with lfd.record, read back with rerun's own reader (rerun.chunk.RrdReader)."""
+"""Rerun recordings: written with lfd.viz.recording, read back with rerun's own reader (rerun.chunk.RrdReader)."""
 from __future__ import annotations
 
 import os
@@ -12,10 +12,11 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from lfd import record
-from lfd.__main__ import main
-from lfd.figures import ellipses
-from lfd.maps import load_map
+from lfd.viz import recording as record
+from lfd.cli.main import main
+from lfd.viz import ellipses
+from lfd.world.maps import load_map
+from lfd.viz import viewer
 
 MAP_ENTITIES = {"world/map/arena", "world/map/obstacles", "world/map/goal", "world/map/start_region"}
 
@@ -75,7 +76,7 @@ def test_recordings_read_back_with_entities_times_and_one_id(tmp_path):
     assert [f.stem for f in files] == ["01_demonstrations", "03_gmm_encoding", "04_gmr_retrieval",
                                        "06_generalization"]
     assert not list((run_dir / "recordings").glob(".*"))           # no temporary files left
-    rec = record.read_recording(run_dir)
+    rec = viewer.read_recording(run_dir)
     # All files belong to one recording, named after the run: the viewer merges them under that name.
     assert rec.recording_ids == {record.recording_id("sweep/task1-K6-s0")}
     assert rec.application_ids == {record.APPLICATION_ID}
@@ -101,7 +102,7 @@ def test_every_file_opens_alone_with_map_y_up_transform_layout_and_name(tmp_path
     _write_run(run_dir, "s/run")
     m = load_map("task1")
     for path in record.recording_files(run_dir):
-        rec = record.read_recording(path)
+        rec = viewer.read_recording(path)
         assert MAP_ENTITIES <= set(rec.entities), (path.name, MAP_ENTITIES - set(rec.entities))
         assert rec.names == {"s/run"}, path.name
         # The world is mirrored in y: rerun's 2-D views draw +y downwards, so the mirror puts it up.
@@ -154,7 +155,7 @@ def _check_layout(views, where):
 
 def test_blueprint_queries_match_logged_entities(tmp_path):
     _write_run(tmp_path / "run", "s/run")
-    rec = record.read_recording(tmp_path / "run")
+    rec = viewer.read_recording(tmp_path / "run")
     entities = {"/" + e for e in rec.entities}
     views = rec.views["04_gmr_retrieval.rrd"]
     for view in views:
@@ -174,7 +175,7 @@ def test_blueprint_queries_match_logged_entities(tmp_path):
 
 def test_series_are_named_and_coloured_by_kind(tmp_path):
     _write_run(tmp_path / "run", "s/run")
-    static = record.read_recording(tmp_path / "run").static
+    static = viewer.read_recording(tmp_path / "run").static
     names = {e: static[e]["SeriesLines:names"] for e in static if e.startswith("controls/")}
     assert names == {"controls/computed/v": ["computed v [m/s]"], "controls/recorded/v": ["recorded v [m/s]"],
                      "controls/computed/omega": ["computed \u03c9 [rad/s]"],
@@ -188,7 +189,7 @@ def test_series_are_named_and_coloured_by_kind(tmp_path):
 
 def test_rollouts_coloured_by_outcome_under_the_demos(tmp_path):
     _write_run(tmp_path / "run", "s/run")
-    rec = record.read_recording(tmp_path / "run")
+    rec = viewer.read_recording(tmp_path / "run")
     base = "world/rollouts/static/demo"
     outcomes = ["goal", "contact", "timeout", "goal"]
     for i, outcome in enumerate(outcomes):
@@ -212,7 +213,7 @@ def test_rollouts_coloured_by_outcome_under_the_demos(tmp_path):
 
 def test_gmm_labels_do_not_pile_up_and_priors_are_a_note(tmp_path):
     _write_run(tmp_path / "run", "s/run")
-    static = record.read_recording(tmp_path / "run").static
+    static = viewer.read_recording(tmp_path / "run").static
     for k in range(5):
         labels = static[f"world/gmm/components/{k}"]["LineStrips2D:labels"]
         assert [x for x in labels if x] == [str(k)], labels          # one label per component, on the outline
@@ -237,7 +238,7 @@ def test_restamp_moves_a_recording_to_another_run(tmp_path):
     _write_run(tmp_path / "a", "s/a")
     src = record.recording_files(tmp_path / "a")[-1]
     dst = record.restamp(src, tmp_path / "b" / "recordings" / src.name, "s/b")
-    a, b = record.read_recording(src), record.read_recording(dst)
+    a, b = viewer.read_recording(src), viewer.read_recording(dst)
     assert b.recording_ids == {record.recording_id("s/b")} != a.recording_ids
     assert b.names == {"s/b"} and a.names == {"s/a"}
     assert set(a.entities) == set(b.entities)
@@ -265,7 +266,7 @@ def test_bad_inputs_are_clear_errors(tmp_path):
     bad = tmp_path / "bad.rrd"
     bad.write_bytes(b"not a recording")
     with pytest.raises(record.RecordingError, match="bad.rrd"):
-        record.read_recording(bad)
+        viewer.read_recording(bad)
     with pytest.raises(ValueError, match="active_tab"):
         record.blueprint("Everything")
 
@@ -284,21 +285,21 @@ def _listeners() -> dict[int, str]:
 def test_view_command(tmp_path, capsys):
     _write_run(tmp_path / "run", "s/run")
     files = [str(f) for f in record.recording_files(tmp_path / "run")]
-    assert record.view(tmp_path / "run", dry_run=True) == 0
+    assert viewer.view(tmp_path / "run", dry_run=True) == 0
     printed = capsys.readouterr().out.split()
     assert printed[-len(files):] == files
     assert "rerun" in printed[0] or "-m rerun" in " ".join(printed)
     assert printed[printed.index("--bind") + 1] == "127.0.0.1"
     assert "--serve-web" not in printed and int(printed[printed.index("--port") + 1]) > 0
-    assert record.view(tmp_path / "run", web=True, dry_run=True) == 0
+    assert viewer.view(tmp_path / "run", web=True, dry_run=True) == 0
     printed = capsys.readouterr().out.split()
     assert "--serve-web" in printed and printed[printed.index("--bind") + 1] == "127.0.0.1"
     assert printed[printed.index("--port") + 1] != printed[printed.index("--web-viewer-port") + 1]
     with pytest.raises(record.RecordingError, match="no recordings"):
         (tmp_path / "empty").mkdir()
-        record.view(tmp_path / "empty", dry_run=True)
+        viewer.view(tmp_path / "empty", dry_run=True)
     with pytest.raises(record.RecordingError, match="no such run folder"):
-        record.view(tmp_path / "missing", dry_run=True)
+        viewer.view(tmp_path / "missing", dry_run=True)
 
 
 def test_view_without_a_display_is_one_line_saying_what_to_do(tmp_path, monkeypatch, capsys):
@@ -384,7 +385,7 @@ def test_a_group_of_rollouts_is_one_entity_per_outcome(tmp_path):
                      outcome))
     with record.open_recording(tmp_path, "06_generalization", "s/r", m) as rec:
         rec.log_rollouts("stable/static/demo", runs)
-    rec = record.read_recording(tmp_path)
+    rec = viewer.read_recording(tmp_path)
     base = "world/rollouts/stable/static/demo"
     rollout_entities = {e for e in rec.entities if e.startswith("world/rollouts/")}
     assert rollout_entities == {f"{base}/{o}/{kind}" for o in ("goal", "contact", "timeout")

@@ -4,10 +4,11 @@ import dataclasses
 import numpy as np
 import pytest
 
-from lfd import metrics, references
-from lfd.demonstrate import plan_path
+from lfd import metrics
+from lfd.world import references
+from lfd.world.demonstrator import plan_path
 from lfd.io import read_npz
-from lfd.maps import load_map
+from lfd.world.maps import load_map
 
 
 @pytest.fixture
@@ -60,7 +61,7 @@ def test_another_map_or_planner_gets_its_own_file(fresh, tmp_path, monkeypatch):
     # the digest covers the planner's source: a changed module is another file
     before = references.store_file(tmp_path, m)
     monkeypatch.setattr(references, "_DIGESTS", {})
-    monkeypatch.setattr(references, "PLANNER_MODULES", ("lfd.demonstrate", "lfd.maps"))
+    monkeypatch.setattr(references, "PLANNER_MODULES", ("lfd.world.demonstrator", "lfd.world.maps"))
     assert references.store_file(tmp_path, m) != before
 
 
@@ -78,7 +79,7 @@ def test_unreadable_store_is_replaced(fresh, tmp_path):
 
 def test_evaluate_keeps_its_yardstick_in_the_store(fresh, tmp_path, monkeypatch):
     """A rollout's path ratio is the same with and without the store, and the second process plans nothing."""
-    from lfd import rollout
+    from lfd.evaluation import rollout
     from test_rollout import Constant
 
     m = load_map("task1")
@@ -96,7 +97,7 @@ def test_evaluate_keeps_its_yardstick_in_the_store(fresh, tmp_path, monkeypatch)
 
 
 def test_beside_run_stays_beside_it(tmp_path):
-    from lfd import notebook
+    from lfd.pipeline import artifacts as notebook
 
     assert notebook.beside_run(tmp_path / "run", "_references") == tmp_path.resolve() / "_references"
     assert notebook.beside_run(tmp_path / "run", "") is None

@@ -4,15 +4,20 @@ import json
 import numpy as np
 import pytest
 
-from lfd import control, pipeline, rollout
+from lfd.policies import base as control
+from lfd import pipeline
+from lfd.evaluation import rollout
 from lfd.io import read_npz
-from lfd.maps import load_map
+from lfd.world.maps import load_map
+from lfd.cli import pipeline as cli_pipeline
+from lfd.evaluation import control_check
+from lfd.policies import registry
 
 
 @pytest.fixture(scope="module")
 def task1():
-    from lfd.demonstrate import record_demonstrations
-    from lfd.pipeline import fit_from_demos
+    from lfd.world.demonstrator import record_demonstrations
+    from lfd.pipeline.stages import fit_from_demos
 
     m = load_map("task1")
     demos = record_demonstrations(m, 6, seed=0)
@@ -35,7 +40,7 @@ class Constant:
 @pytest.mark.parametrize("kind", ["time", "state"])
 def test_rollout_from_a_demo_start_reaches_the_goal(task1, kind):
     m, demos, mixture = task1
-    policy = rollout.make_policy(kind, mixture, m)
+    policy = registry.make_policy(kind, mixture, m)
     start = demos[1].start
     r = rollout.run_rollout(m, policy, start, seed=0)
     assert r.success and r.outcome == "goal"
@@ -52,7 +57,7 @@ def test_rollout_from_a_demo_start_reaches_the_goal(task1, kind):
 
 def test_impossible_starts_are_clear_errors(task1):
     m, _, mixture = task1
-    policy = rollout.make_policy("time", mixture, m)
+    policy = registry.make_policy("time", mixture, m)
     with pytest.raises(ValueError, match="inside an obstacle"):
         rollout.run_rollout(m, policy, [3.2, 3.0, 0.0])
     with pytest.raises(ValueError, match="outside the arena"):
@@ -104,7 +109,7 @@ def test_noisy_odometry_drives_the_pose_estimate_off():
 
 def test_same_seed_same_summary(task1):
     m, _, mixture = task1
-    policy = rollout.make_policy("time", mixture, m)
+    policy = registry.make_policy("time", mixture, m)
     starts = rollout.sample_starts(m, 2, "demo", seed=11)
     a, _ = rollout.evaluate(m, policy, starts, seed=3, condition="noise", reference=False)
     b, _ = rollout.evaluate(m, policy, starts, seed=3, condition="noise", reference=False)
@@ -115,7 +120,7 @@ def test_rollout_command_json_and_traces(task1, tmp_path):
     m, _, mixture = task1
     model = mixture.save(tmp_path / "model.npz")
     traces = tmp_path / "traces.npz"
-    summary = pipeline.rollout_command("task1", str(model), n_starts=1, seed=0, policy="both",
+    summary = cli_pipeline.rollout_command("task1", str(model), n_starts=1, seed=0, policy="both",
                                        conditions=["static"], regions=["demo"], traces_out=str(traces))
     json.dumps(summary)
     for kind in ("time", "state"):
@@ -137,7 +142,7 @@ def test_reference_check_reproduces_the_recorded_controls(task1):
     wrong way falls far below (checked here against the controls of another demo, played backward).
     """
     m, demos, mixture = task1
-    res, arr = control.reference_check(demos[1], mixture, m.goal)
+    res, arr = control_check.reference_check(demos[1], mixture, m.goal)
     assert res["corr_v"] > 0.8 and res["corr_omega"] > 0.8
     assert res["path_rmse"] < 0.25 and res["path_shape_rmse"] < 0.2
     assert res["n_computed"] == pytest.approx(2 * res["n_recorded"], abs=3)   # 20 Hz against 10 Hz
@@ -148,10 +153,10 @@ def test_reference_check_reproduces_the_recorded_controls(task1):
 
 
 def test_control_figures_build(task1):
-    from lfd.figures import control as figures_control
+    from lfd.viz import control as figures_control
 
     m, demos, mixture = task1
-    res, arr = control.reference_check(demos[1], mixture, m.goal)
+    res, arr = control_check.reference_check(demos[1], mixture, m.goal)
     assert len(figures_control.controls_figure(res, arr).axes) == 4
     assert len(figures_control.integrated_path_figure(m, res, arr).axes) == 1
     r = rollout.run_rollout(m, Constant(0.3, 0.0), [1.0, 3.0, 0.0], time_limit=1.0, reference=False)

@@ -15,7 +15,7 @@ import pytest
 from lfd.data import RawDemos
 from lfd.data.sources import rosbag, sim
 from lfd.data.sources.rosbag import BagError, Topics
-from lfd.maps import load_map
+from lfd.world.maps import load_map
 
 JITTER = 0.003
 OFFSET = (1.0, -0.5, 0.3)
@@ -111,7 +111,7 @@ def _depth_bag(path, encoding, ranges_m, bearing):
     """Odometry, cmd_vel and depth images whose band holds one close pixel at ``bearing``."""
     from rosbags.rosbag1 import Writer
 
-    store = rosbag._typestore(1)
+    store = rosbag.typestore(1)
     T = store.types
     w, h, fov = 64, 10, math.radians(57.0)
     fx = (w / 2) / math.tan(fov / 2)
@@ -193,7 +193,7 @@ def test_every_bad_bag_is_a_one_line_error(tmp_path, demos):
         "depth encoding": (good, {"topics": Topics(depth="/scan")},
                            "topic '/scan' has type sensor_msgs/msg/LaserScan, expected sensor_msgs/msg/Image"),
     }
-    store = rosbag._typestore(1)
+    store = rosbag.typestore(1)
     with Writer(tmp_path / "nomsg.bag") as w:
         w.add_connection("/odom", rosbag.ODOMETRY, typestore=store)
     cases["no messages"] = (tmp_path / "nomsg.bag", {}, "the bag holds no messages")

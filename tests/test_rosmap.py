@@ -4,7 +4,7 @@ import pytest
 import yaml
 
 from lfd.data import rosmap
-from lfd.maps import MapError, load_map
+from lfd.world.maps import MapError, load_map
 
 RES = 0.05
 

@@ -7,8 +7,9 @@ from sklearn.exceptions import ConvergenceWarning
 from sklearn.mixture import GaussianMixture
 
 from lfd.models.gmm import GMMEstimator
-from lfd.models.selection import _refit, select_n_components
-from lfd.preprocess import build_data_matrix, preprocess_demos
+from lfd.models.selection import refit, select_n_components
+from lfd.data.matrix import build_data_matrix
+from lfd.data.preprocess import preprocess_demos
 from synthetic import make_demos
 
 
@@ -24,7 +25,7 @@ def test_fold_em_is_scikit_learns_em(k):
     data = synthetic_data(2, 0)
     start = GMMEstimator(k, max_iter=3).fit(data).mixture_
     X = data.X[data.demo_index != 0]
-    ours = _refit(start, X, reg_covar=1e-6, tol=1e-3, max_iter=100)
+    ours = refit(start, X, reg_covar=1e-6, tol=1e-3, max_iter=100)
     prec = np.linalg.inv(start.covariances)
     prec = 0.5 * (prec + prec.transpose(0, 2, 1))
     peer = GaussianMixture(k, covariance_type="full", tol=1e-3, reg_covar=1e-6, max_iter=100,
@@ -68,7 +69,7 @@ def test_warm_fold_is_the_refit_of_the_full_fit():
     # the second EM carries on at ~1e-12.
     full = GMMEstimator(3).fit(data).mixture_
     train = data.demo_index != 2
-    mix = _refit(full, data.X[train], reg_covar=1e-6, tol=1e-3, max_iter=100)
+    mix = refit(full, data.X[train], reg_covar=1e-6, tol=1e-3, max_iter=100)
     held = data.X[~train]
     mean, _ = GMR(mix, "t", "position").predict(held[:, [0]])
     assert sel.fold_rmse[0, 2] == pytest.approx(np.sqrt(np.mean(np.sum((mean - held[:, 1:3]) ** 2, axis=1))),

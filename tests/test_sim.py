@@ -12,8 +12,8 @@ import math
 import numpy as np
 import pytest
 
-from lfd.maps import load_map
-from lfd.sim import DRIVE_TIME_CONSTANT, DRIVES, WHEEL_JOINTS, World, wheel_speeds
+from lfd.world.maps import load_map
+from lfd.world.sim import DRIVE_TIME_CONSTANT, DRIVES, WHEEL_JOINTS, World, wheel_speeds
 
 
 @pytest.fixture(scope="module")
@@ -57,7 +57,7 @@ def ray_box_oracle(origin, directions, boxes, range_max):
 
 
 def test_robot_model_must_match_the_map_and_name_its_wheels(task1, tmp_path):
-    from lfd.sim import URDF_PATH
+    from lfd.world.sim import URDF_PATH
 
     bigger = dataclasses.replace(task1, robot=dataclasses.replace(task1.robot, radius=0.2))
     with pytest.raises(ValueError, match="radius"):
@@ -204,7 +204,7 @@ def test_depth_scan_is_what_pybullet_ray_casts_see(task):
     of either lies within 2 mm of the other's box outline)."""
     import pybullet as pb
 
-    from lfd import sim
+    from lfd.world import sim
 
     m = load_map(task)
     rng = np.random.default_rng(0)
@@ -325,7 +325,7 @@ def test_moving_obstacle_moves_on_schedule_and_is_sensed(task1):
 # ------------------------------------------------------------------------------------------------ many robots
 def drive(world_or_starts, task1, commands, idx=None, moving=False, drive=None):
     """Poses (steps, n, 3) of robots from ``starts`` driven by ``commands`` (steps, n, 2) in one world."""
-    from lfd.sim import MultiRobotWorld
+    from lfd.world.sim import MultiRobotWorld
 
     starts = np.asarray(world_or_starts)
     with MultiRobotWorld(task1, starts, range(len(starts)), moving_obstacle=moving, drive=drive) as w:
@@ -362,7 +362,7 @@ def test_robots_in_one_world_move_bit_for_bit_as_alone(task1, drive_model):
 
 
 def test_robots_do_not_see_or_touch_each_other(task1):
-    from lfd.sim import MultiRobotWorld
+    from lfd.world.sim import MultiRobotWorld
 
     # the second robot stands 0.6 m straight ahead of the first, inside its field of view
     starts = np.array([[1.0, 3.0, 0.0], [1.6, 3.0, 0.0], [1.0, 3.0, 0.0]])
@@ -385,7 +385,7 @@ def test_robots_do_not_see_or_touch_each_other(task1):
 
 def test_each_robot_draws_its_own_noise(task1):
     """A robot's noisy readings depend on its seed only, not on the robots beside it."""
-    from lfd.sim import MultiRobotWorld
+    from lfd.world.sim import MultiRobotWorld
 
     starts = np.array([[1.0, 3.0, 0.0], [2.0, 0.6, 0.5]])
     kw = dict(odometry_noise=0.05, depth_noise=0.05)
@@ -399,7 +399,7 @@ def test_each_robot_draws_its_own_noise(task1):
 
 def test_noise_per_robot(task1):
     """Robots with and without noise in one world read exactly what each reads in a world of its own setting."""
-    from lfd.sim import MultiRobotWorld
+    from lfd.world.sim import MultiRobotWorld
 
     starts = np.array([[1.0, 3.0, 0.0], [2.0, 0.6, 0.5], [1.5, 4.0, 0.2]])
     odo, depth = [0.05, 0.0, 0.02], [0.0, 0.0, 0.05]

@@ -7,7 +7,8 @@ import pytest
 from sklearn.base import clone
 from sklearn.model_selection import GridSearchCV, GroupKFold
 
-from lfd.models.gmm import GMMError, GMMEstimator
+from lfd.models.mixture import GMMError
+from lfd.models.gmm import GMMEstimator
 from lfd.models.selection import select_n_components
 
 
@@ -109,7 +110,8 @@ def test_main_names_at_the_top():
 
 
 def test_data_matrix_names_every_column():
-    from lfd.preprocess import DataMatrix, PreprocessError
+    from lfd.data.matrix import DataMatrix
+    from lfd.data.preprocess import PreprocessError
 
     with pytest.raises(PreprocessError, match=r"2 column names \['t', 'x'\] for 4 columns"):
         DataMatrix(np.zeros((5, 4)), ("t", "x"), np.zeros(5, dtype=int))

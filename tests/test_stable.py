@@ -194,7 +194,7 @@ def test_save_load_round_trip_and_tampering(fitted, tmp_path):
     with pytest.raises(LfdFileError, match="stability constraints"):
         StableDS.load(tmp_path / "bad.npz")
     with pytest.raises(LfdFileError, match="schema"):
-        from lfd.models.gmm import Mixture
+        from lfd.models.mixture import Mixture
         Mixture(np.ones(1), np.zeros((1, 2)), np.eye(2)[None]).save(tmp_path / "mix.npz")
         StableDS.load(tmp_path / "mix.npz")
 

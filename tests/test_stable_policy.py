@@ -1,11 +1,12 @@
-"""lfd.stable_policy: the stable field drives a kinematic unicycle to the goal; the sensed obstacle's speed."""
+"""lfd.policies.stable: the stable field drives a kinematic unicycle to the goal; the sensed obstacle's speed."""
 import math
 
 import numpy as np
 import pytest
 
-from lfd.control import integrate_unicycle
-from lfd.stable_policy import StablePolicy, fit_stable_from_demos
+from lfd.policies.unicycle import integrate_unicycle
+from lfd.pipeline.stages import fit_stable_from_demos
+from lfd.policies.stable import StablePolicy
 from synthetic import TASKS, make_demos
 
 
@@ -71,7 +72,7 @@ def test_a_fitted_mixture_is_distilled_into_a_stable_field_that_drives_home(tmp_
     (every constraint holds), follows the GMR path's direction, and drives the unicycle home from anywhere."""
     from lfd import pipeline
     from lfd.models.gmr import GMR
-    from lfd.stable_policy import stable_from_mixture
+    from lfd.policies.stable import stable_from_mixture
 
     demos = make_demos(1, n_demos=4)
     mixture = pipeline.fit_from_demos(demos, 4).mixture
@@ -98,7 +99,7 @@ def test_a_fitted_mixture_is_distilled_into_a_stable_field_that_drives_home(tmp_
 def test_known_moving_box_is_gone_round_and_its_sensed_face_is_not_remembered(task1_model):
     """With the map's moving box known, a robot heading at it never comes inside the box distance (the box moving
     toward it), and scan points on the box are not kept as walls (the box's footprint modulates instead)."""
-    from lfd.maps import MovingObstacle
+    from lfd.world.maps import MovingObstacle
 
     box = MovingObstacle(size=(0.4, 0.4), start=(3.0, 1.6), velocity=(0.0, 0.25), t_start=0.0, t_end=8.0)
     policy = StablePolicy(task1_model, (5.0, 3.0), moving_obstacle=box, moving_distance=0.5, memory=2.0)
@@ -134,14 +135,14 @@ def test_unicycle_never_drives_into_the_wall_it_turns_away_from(task1_model):
 
 
 def test_map_boxes_mounted_on_the_border_take_their_reference_point_there():
-    from lfd.maps import Box, load_map
-    from lfd.stable_policy import _reference_point
+    from lfd.world.maps import Box, load_map
+    from lfd.policies.stable import reference_point
 
     m = load_map("task2")
     a, b = m.boxes
-    np.testing.assert_allclose(_reference_point(a, m.arena_size), [2.75, 6.0])   # hangs from the top wall
-    np.testing.assert_allclose(_reference_point(b, m.arena_size), [4.25, 0.0])   # stands on the bottom wall
-    np.testing.assert_allclose(_reference_point(Box(1, 2, 1, 2), m.arena_size), [1.5, 1.5])
+    np.testing.assert_allclose(reference_point(a, m.arena_size), [2.75, 6.0])   # hangs from the top wall
+    np.testing.assert_allclose(reference_point(b, m.arena_size), [4.25, 0.0])   # stands on the bottom wall
+    np.testing.assert_allclose(reference_point(Box(1, 2, 1, 2), m.arena_size), [1.5, 1.5])
     # a flow pushing straight into box A's left face, high or low, is sent down to the open end; its approach is
     # scaled by λ_n = 1 − 1/Γ (Γ = 0.4 m / 0.35 m)
     model = _ConstantField([1.0, 0.0])
@@ -177,10 +178,10 @@ def task2_field():
     """A stable field distilled from ``lfd fit``'s mixture of 10 recorded task-2 demonstrations (few samples and
     iterations to keep it quick). Beside box A's left face it flows into the face: the demonstrations went down
     round its lower end, the field's linear pieces go straight on toward the goal."""
-    from lfd.demonstrate import record_demonstrations
-    from lfd.maps import load_map
-    from lfd.pipeline import fit_from_demos
-    from lfd.stable_policy import stable_from_mixture
+    from lfd.world.demonstrator import record_demonstrations
+    from lfd.world.maps import load_map
+    from lfd.pipeline.stages import fit_from_demos
+    from lfd.policies.stable import stable_from_mixture
 
     m = load_map("task2")
     mixture = fit_from_demos(record_demonstrations(m, 10, seed=0), 10, n_samples=60).mixture
@@ -236,7 +237,7 @@ def test_a_start_that_failed_beside_the_face_now_reaches_the_goal(task2_field):
     field up the face into the dead end under the top wall and touches it (before the simulator's velocity
     drive, from lower starts, it stopped at the face); with the side from the learned path the robot goes down
     round the lower end of box A and on to the goal."""
-    from lfd.rollout import run_rollout
+    from lfd.evaluation.rollout import run_rollout
 
     m, model = task2_field
     start = [2.0, 4.2, 0.0]
@@ -254,7 +255,7 @@ def test_many_robots_at_once_are_each_robot_alone_bit_for_bit(task2_field):
     through the scan memory, blind readings, the side rule and the map's moving box."""
     import copy
 
-    from lfd.control import unicycle_step
+    from lfd.policies.unicycle import unicycle_step
 
     m, model = task2_field
     policy = StablePolicy.for_map(model, m, range_max=m.sensor.range_max, moving_obstacle=m.moving_obstacle)

@@ -59,13 +59,13 @@ def test_closure_follows_every_kind_of_import(tmp_path):
 
 def test_notebook_imports_read_every_code_cell_with_ipython_syntax(tmp_path):
     nb = nbformat.v4.new_notebook()
-    nb.cells = [nbformat.v4.new_code_cell("%matplotlib inline\nfrom lfd import notebook"),
+    nb.cells = [nbformat.v4.new_code_cell("%matplotlib inline\nfrom lfd.pipeline import artifacts"),
                 nbformat.v4.new_markdown_cell("import lfd.not_code"),
-                nbformat.v4.new_code_cell("!ls\ndef f():\n    import lfd.rollout as r\n"),
+                nbformat.v4.new_code_cell("!ls\ndef f():\n    import lfd.evaluation.rollout as r\n"),
                 nbformat.v4.new_code_cell("this is not python (")]
     nbformat.write(nb, tmp_path / "n.ipynb")
     names = cache.notebook_imports([tmp_path / "n.ipynb"])
-    assert {"lfd", "lfd.notebook", "lfd.rollout"} <= names and "lfd.not_code" not in names
+    assert {"lfd.pipeline.artifacts", "lfd.evaluation.rollout"} <= names and "lfd.not_code" not in names
 
 
 def test_closure_holds_every_module_the_notebooks_import_at_run_time(tmp_path):
@@ -84,8 +84,8 @@ def test_closure_holds_every_module_the_notebooks_import_at_run_time(tmp_path):
     loaded = {Path(f).resolve() for f in json.loads(out.stdout.splitlines()[-1])}
     closure = set(cache.import_closure(cache.notebook_imports(notebooks(ALL))))
     assert loaded and loaded <= closure, loaded - closure
-    assert (cache.PACKAGE_DIR / "sim.py") in closure        # imported inside a function of demonstrate
-    assert (cache.PACKAGE_DIR / "urdf" / "turtlebot.urdf") in closure
+    assert (cache.PACKAGE_DIR / "world" / "sim.py") in closure
+    assert (cache.PACKAGE_DIR / "world" / "urdf" / "turtlebot.urdf") in closure
 
 
 @pytest.fixture
@@ -102,11 +102,11 @@ def test_editing_a_module_changes_exactly_the_keys_whose_closure_holds_it(packag
     all_closure = set(cache.import_closure(cache.notebook_imports(notebooks(ALL)), package_copy))
     rel = lambda paths: {str(p.relative_to(package_copy)) for p in paths}         # noqa: E731
     # The stale cache: metrics (imported by demonstrate and preprocess) was missing from the shared key.
-    assert {"metrics.py", "demonstrate.py", "preprocess.py", "sim.py", "maps.py", "io.py", "__init__.py",
-            "urdf/turtlebot.urdf", "notebook.py", "record.py"} <= rel(shared_closure)
+    assert {"metrics.py", "world/demonstrator.py", "data/preprocess.py", "world/sim.py", "world/maps.py", "io.py",
+            "__init__.py", "world/urdf/turtlebot.urdf", "pipeline/artifacts.py", "viz/recording.py"} <= rel(shared_closure)
     assert rel(shared_closure) < rel(all_closure)       # 03-06 draw on more (figures/control at least)
     outside = rel(p for p in package_copy.rglob("*") if p.is_file()) - rel(all_closure)
-    assert {"__main__.py", "sweep/runner.py", "sweep/cache.py", "benchmarks/sim.py"} <= outside
+    assert {"__main__.py", "sweep/runner.py", "sweep/cache.py", "bench/sim.py", "cli/main.py"} <= outside
 
     base = cache.code_hash(notebooks(SHARED)), cache.code_hash(notebooks(ALL))
     for path in sorted(p for p in package_copy.rglob("*") if p.is_file() and "__pycache__" not in p.parts):

@@ -119,7 +119,7 @@ def test_a_late_second_sigint_cannot_turn_the_exit_status_into_a_traceback(exits
     # The CI race: the first SIGINT's stop finished within the 50 ms before the second one arrived, which then
     # met Python's default handler (exit -2 instead of 130). In-process, deterministic: interrupt, leave the
     # handler's scope, signal again.
-    from lfd.sweep.runner import SweepInterrupted, _Signals
+    from lfd.sweep.runner import SweepInterrupted, Signals
 
     seconds = []
     saved, previous_term = signal.getsignal(signal.SIGINT), signal.getsignal(signal.SIGTERM)
@@ -128,7 +128,7 @@ def test_a_late_second_sigint_cannot_turn_the_exit_status_into_a_traceback(exits
     previous = signal.default_int_handler
     try:
         with pytest.raises(SweepInterrupted):
-            with _Signals(lambda: seconds.append(1), ignore_after_interrupt=exits):
+            with Signals(lambda: seconds.append(1), ignore_after_interrupt=exits):
                 signal.raise_signal(signal.SIGINT)
         if exits:
             assert signal.getsignal(signal.SIGINT) is signal.SIG_IGN
@@ -144,9 +144,9 @@ def test_a_late_second_sigint_cannot_turn_the_exit_status_into_a_traceback(exits
 
 
 def test_a_sweep_not_interrupted_gets_its_handlers_back():
-    from lfd.sweep.runner import _Signals
+    from lfd.sweep.runner import Signals
 
     previous = signal.getsignal(signal.SIGINT)
-    with _Signals(lambda: None, ignore_after_interrupt=True):
+    with Signals(lambda: None, ignore_after_interrupt=True):
         assert signal.getsignal(signal.SIGINT) is not previous
     assert signal.getsignal(signal.SIGINT) is previous

@@ -132,7 +132,7 @@ def test_compare_flags_differences_beyond_the_seed_spread(tmp_path):
             for seed, (x, y) in enumerate(zip(xs, ys)):
                 fake_run(tmp_path / name, f"k{k}-s{seed}", {"seed": seed, "k": k}, {"m": {"x": x, "y": y}})
         fake_sweep(tmp_path / name, grid, spec)
-    from lfd.__main__ import main
+    from lfd.cli.main import main
     import contextlib
     import io
 

@@ -11,9 +11,11 @@ import nbformat
 import numpy as np
 import pytest
 
-from lfd import notebook, record
+from lfd.pipeline import artifacts as notebook
+from lfd.viz import recording as record
 from lfd.sweep import cache, run_sweep, write_report
 from sweep_helpers import GOOD, REPORT, write_sweep
+from lfd.viz import viewer
 
 pytestmark = pytest.mark.usefixtures("lfd_kernel")
 
@@ -48,7 +50,7 @@ def test_sweep_failing_run_resume_and_report(tmp_path, monkeypatch):
     assert set(metrics) == {"a_data", "03_gmm_encoding", "06_generalization"}
     assert metrics["a_data"]["n_items"] == 3
     np.testing.assert_array_equal(np.load(ok / "data.npz")["data"].shape, (3, 2))
-    rec = record.read_recording(ok)
+    rec = viewer.read_recording(ok)
     assert rec.recording_ids == {record.recording_id("two/task1-K2-s0")}
     assert {"world/demos/raw/0", "controls/recorded/v", "world/rollouts/static/demo/0/pose"} <= set(rec.entities)
     np.testing.assert_allclose(rec.times("controls/recorded/v"), [0.0, 0.1, 0.2])
@@ -167,7 +169,7 @@ def test_importing_the_simulator_prints_nothing(tmp_path):
     import subprocess
     import sys
 
-    out = subprocess.run([sys.executable, "-c", "import lfd.sim, sys; print('after', file=sys.stderr)"],
+    out = subprocess.run([sys.executable, "-c", "import lfd.world.sim, sys; print('after', file=sys.stderr)"],
                          capture_output=True, text=True, cwd=tmp_path, check=True)
     assert (out.stdout, out.stderr) == ("", "after\n")
 

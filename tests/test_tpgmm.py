@@ -6,11 +6,12 @@ import numpy as np
 import pytest
 
 from lfd.io import LfdFileError, atomic_write_npz
-from lfd.models.gmm import GMMEstimator, Mixture
+from lfd.models.gmm import GMMEstimator
+from lfd.models.mixture import Mixture
 from lfd.models.gmr import GMR
-from lfd.models.tpgmm import (TaskParameterizedMixture, TPGMMError, TPGMMEstimator, as_frame, column_kinds,
-                              heldout_rmse, rotation_2d, select_tp_model, to_frames)
-from lfd.preprocess import DataMatrix, build_data_matrix, preprocess_demos
+from lfd.models.tpgmm import TaskParameterizedMixture, TPGMMError, TPGMMEstimator, as_frame, column_kinds, heldout_rmse, rotation_2d, select_tp_model, to_frames
+from lfd.data.matrix import DataMatrix, build_data_matrix
+from lfd.data.preprocess import preprocess_demos
 from synthetic import make_demos
 
 COLUMNS = ("t", "x", "y", "vx", "vy", "obstacle_distance")

@@ -9,13 +9,13 @@ import numpy as np
 import pytest
 import yaml
 
-from lfd.__main__ import main
-from lfd.families import load_family
+from lfd.cli.main import main
+from lfd.world.families import load_family
 from lfd.io import load_demos
-from lfd.maps import map_from_dict
-from lfd.models.gmm import Mixture
+from lfd.world.maps import map_from_dict
+from lfd.models.mixture import Mixture
 from lfd.models.tpgmm import TaskParameterizedMixture
-from lfd.transfer import layout_distance, layout_mixture, preprocess_layout_demos
+from lfd.studies.new_layouts import layout_distance, layout_mixture, preprocess_layout_demos
 from test_families import TINY
 
 

@@ -20,7 +20,7 @@ from typing import ClassVar, Iterable, Iterator, Mapping, Sequence
 
 import numpy as np
 
-from lfd.data.layouts import Layout
+from lfd.data.channels import Layout
 from lfd.io import LfdFileError, atomic_write_npz, read_npz
 
 __all__ = ["DemoError", "Channels", "Demonstration", "DemoSet", "RawDemos", "ProcessedDemos", "validate",

@@ -10,7 +10,7 @@ axis-aligned boxes (runs along each row, stacked while rows repeat them) for pyb
 lfd maps put the arena's lower-left corner at (0, 0): the lfd frame is the ROS map frame shifted by ``-origin``
 (:func:`frame_shift`); goal and start region are given in the ROS map frame, as read in rviz, and shifted here.
 The lfd map (arena, boxes, goal, start region, and optional robot/sensor/simulation/demonstration sections from
-a side file) is written as YAML and validated by :func:`lfd.maps.load_map` before it is renamed into place.
+a side file) is written as YAML and validated by :func:`lfd.world.maps.load_map` before it is renamed into place.
 """
 from __future__ import annotations
 
@@ -23,7 +23,7 @@ import numpy as np
 import yaml
 
 from lfd.io import atomic_write_text
-from lfd.maps import Map, MapError, load_map
+from lfd.world.maps import Map, MapError, load_map
 
 __all__ = ["read_pgm", "read_ros_map", "occupied_boxes", "frame_shift", "lfd_map_fields", "convert_ros_map"]
 
@@ -241,7 +241,7 @@ def lfd_map_fields(yaml_path: str | os.PathLike, *, goal=None, start_region=None
 
 
 def convert_ros_map(yaml_path: str | os.PathLike, out: str | os.PathLike, **kwargs) -> Map:
-    """Write the lfd map of a map_server map to ``out`` (validated by :func:`lfd.maps.load_map` first, then
+    """Write the lfd map of a map_server map to ``out`` (validated by :func:`lfd.world.maps.load_map` first, then
     renamed into place) and return it. Arguments as :func:`lfd_map_fields`."""
     out = Path(out)
     if out.suffix not in (".yaml", ".yml"):

@@ -88,7 +88,7 @@ import time
 import numpy as np
 from scipy import optimize
 
-from lfd.models.gmm import _single_threaded
+from lfd.models.mixture import single_threaded
 
 __all__ = ["CLFDM", "CLFDMError", "WSAQF", "box_corners"]
 
@@ -107,10 +107,10 @@ def box_corners(lo, hi) -> np.ndarray:
 
 def _check_pairs(X, y, target):
     """The shared validation of :mod:`lfd.models.stable`, raising :class:`CLFDMError`."""
-    from lfd.models.stable import StableDSError, _check_data
+    from lfd.models.stable import StableDSError, check_data
 
     try:
-        return _check_data(X, y, target)
+        return check_data(X, y, target)
     except StableDSError as exc:
         raise CLFDMError(str(exc)) from None
 
@@ -192,7 +192,7 @@ class WSAQF:
         G = 2.0 * z @ P0 + 2.0 * np.einsum("nl,nli->ni", sp, 2.0 * Pz - Pmu[None])
         return V, G
 
-    @_single_threaded
+    @single_threaded
     def fit(self, X, y, target=None) -> "WSAQF":
         """Fit V to positions X (n, d) and velocities y (n, d)."""
         self._validate_params()

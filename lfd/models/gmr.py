@@ -28,7 +28,7 @@ import math
 
 import numpy as np
 
-from lfd.models.gmm import GMMError, Mixture
+from lfd.models.mixture import GMMError, Mixture
 
 __all__ = ["GMR", "GMRError"]
 

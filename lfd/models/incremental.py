@@ -1,11 +1,11 @@
 """Incremental learning: add demonstrations to a Gaussian mixture without the data it was fitted on.
 
-The paper's future work (i). Besides its parameters a model keeps the :class:`~lfd.models.gmm.SufficientStatistics`
+The paper's future work (i). Besides its parameters a model keeps the :class:`~lfd.models.mixture.SufficientStatistics`
 of the data it has seen -- per component the soft count N_k, the sum S_k of the rows and the sum Q_k of their outer
 products, all the M-step of EM needs -- and a finer *summary* of the same kind: the rows grouped into cells, at
-most :data:`~lfd.models.gmm.SUMMARY_CELLS_PER_BIN` (8) in each of :data:`~lfd.models.gmm.SUMMARY_BINS` (100) time
+most :data:`~lfd.models.mixture.SUMMARY_CELLS_PER_BIN` (8) in each of :data:`~lfd.models.mixture.SUMMARY_BINS` (100) time
 bins over the model's time span, the closest rows of a bin merged by Ward's criterion, each cell's count, sum and
-outer-product sum (:func:`~lfd.models.gmm.summarise`). Neither grows with the number of demonstrations; the rows
+outer-product sum (:func:`~lfd.models.mixture.summarise`). Neither grows with the number of demonstrations; the rows
 themselves are never needed again. (An earlier summary grouped a bin's rows by their most responsible component:
 a cell formed under an early model then lumped rows that later components split, and a model grown one demo at a
 time ended 2 % below the batch fit's held-out log-likelihood on task 1; cells of nearby rows do not go stale.)
@@ -84,8 +84,7 @@ from typing import Sequence
 import numpy as np
 from scipy.stats import chi2
 
-from lfd.models.gmm import (SUMMARY_BINS, SUMMARY_CELLS_PER_BIN, GMMError, Mixture, SufficientStatistics, _check_finite,
-                            _single_threaded, summarise)
+from lfd.models.mixture import SUMMARY_BINS, SUMMARY_CELLS_PER_BIN, GMMError, Mixture, SufficientStatistics, check_finite, single_threaded, summarise
 
 __all__ = [
     "NOVELTY_ALPHA",
@@ -601,7 +600,7 @@ def _check_update_args(mixture: Mixture, X, demo_index, columns, method: str) ->
     if columns is not None and tuple(columns) != mixture.columns:
         raise GMMError(f"new data have columns ({', '.join(columns)}), the model has "
                        f"({', '.join(mixture.columns)})")
-    _check_finite(X, mixture.columns)
+    check_finite(X, mixture.columns)
     demo_index = np.zeros(len(X), dtype=int) if demo_index is None else np.asarray(demo_index)
     if demo_index.shape != (len(X),):
         raise GMMError(f"demo_index must have shape ({len(X)},), got {demo_index.shape}")
@@ -635,7 +634,7 @@ def _summary_bins(mixture: Mixture, X: np.ndarray) -> tuple[int | None, list, in
     return t_col, t_range, n_bins, int(spec.get("cells_per_bin", SUMMARY_CELLS_PER_BIN))
 
 
-@_single_threaded
+@single_threaded
 def update(mixture: Mixture, X, demo_index=None, *, columns: Sequence[str] | None = None, method: str = "em",
            forgetting: float = 1.0, novelty: bool = True, merge: bool = True, reg_covar: float = 1e-6,
            tol: float = 1e-3, max_iter: int = 100, random_state=0, novelty_alpha: float = NOVELTY_ALPHA,

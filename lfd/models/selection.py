@@ -1,5 +1,5 @@
 """Model selection over the number of components K: BIC and demonstration-wise cross-validation on the GMR
-reconstruction error. (The fit from raw demonstrations, with the pipeline's defaults, is :func:`lfd.pipeline.fit`.)
+reconstruction error. (The fit from raw demonstrations, with the pipeline's defaults, is :func:`lfd.pipeline.stages.fit`.)
 
 Lives apart from :mod:`lfd.models.gmm` because it scores models through :mod:`lfd.models.gmr`, which builds on
 the mixture: gmm <- gmr <- selection keeps the import graph one-way.
@@ -13,10 +13,10 @@ from typing import Iterable, Sequence
 
 import numpy as np
 
-from lfd.models.gmm import (GMMError, GMMEstimator, Mixture, _single_threaded, check_fit_data, is_demo_list,
-                            stack_demos)
+from lfd.models.mixture import GMMError, Mixture, single_threaded, check_fit_data, is_demo_list, stack_demos
+from lfd.models.gmm import GMMEstimator
 from lfd.models.gmr import GMR
-from lfd.preprocess import DataMatrix
+from lfd.data.matrix import DataMatrix
 
 __all__ = ["Selection", "select_n_components"]
 
@@ -98,7 +98,7 @@ def _as_data_matrix(data, columns, demo_index) -> DataMatrix:
     return DataMatrix(X, tuple(columns), np.unique(np.asarray(demo_index), return_inverse=True)[1])
 
 
-def _folds(n_demos: int, n_folds: int | None, random_state) -> list[list[int]]:
+def demo_folds(n_demos: int, n_folds: int | None, random_state) -> list[list[int]]:
     if n_demos < 2:
         raise GMMError(f"cross-validation over demonstrations needs at least 2 demos, got {n_demos}")
     if n_folds is None or n_folds >= n_demos:
@@ -109,7 +109,7 @@ def _folds(n_demos: int, n_folds: int | None, random_state) -> list[list[int]]:
     return [sorted(int(i) for i in part) for part in np.array_split(perm, n_folds)]
 
 
-def _apply_rule(loss: np.ndarray, se: np.ndarray, k_values: np.ndarray, rule: str, tolerance: float) -> int:
+def apply_rule(loss: np.ndarray, se: np.ndarray, k_values: np.ndarray, rule: str, tolerance: float) -> int:
     best = int(np.argmin(loss))
     if rule == "best":
         return int(k_values[best])
@@ -126,7 +126,7 @@ def _apply_rule(loss: np.ndarray, se: np.ndarray, k_values: np.ndarray, rule: st
 _LOG_2PI = math.log(2 * math.pi)
 
 
-def _refit(mixture: Mixture, X: np.ndarray, *, reg_covar: float, tol: float, max_iter: int) -> Mixture:
+def refit(mixture: Mixture, X: np.ndarray, *, reg_covar: float, tol: float, max_iter: int) -> Mixture:
     """EM on ``X`` (n, D) started from ``mixture``: scikit-learn's EM for full covariances, step for step.
 
     The same E-step (log-densities through the precision Cholesky factors, log-sum-exp), M-step (weights,
@@ -179,7 +179,7 @@ def _refit(mixture: Mixture, X: np.ndarray, *, reg_covar: float, tol: float, max
     return Mixture(weights, means + shift, covariances, mixture.columns)
 
 
-@_single_threaded
+@single_threaded
 def select_n_components(data, k_values: Iterable[int], *, columns: Sequence[str] | None = None, demo_index=None,
                         method: str = "cv", n_folds: int | None = None, rule: str | None = None, tolerance: float = 0.02,
                         inputs: Sequence[str] = ("t",), target: Sequence[str] = ("position",),
@@ -198,7 +198,7 @@ def select_n_components(data, k_values: Iterable[int], *, columns: Sequence[str]
     demo_index : ndarray of int (N,), optional
         Demo of every row of a plain array.
     k_values : iterable of int
-        Candidate numbers of components (the pipeline's range: ``k_min .. k_max`` of :mod:`lfd.pipeline`).
+        Candidate numbers of components (the pipeline's range: ``k_min .. k_max`` of :mod:`lfd.pipeline.stages`).
     method : {"cv", "cv_loglik", "bic"}
         Curve the choice is made on. ``"cv"``: held-out reconstruction RMSE of the GMR mean of ``target`` given
         ``inputs`` (time), lower is better. ``"cv_loglik"``: held-out mean log-likelihood. ``"bic"``: BIC of the
@@ -224,7 +224,7 @@ def select_n_components(data, k_values: Iterable[int], *, columns: Sequence[str]
         default: every fold fitted from its own start.
     fold_em : {"lfd", "sklearn"}
         EM of a fold fitted from its own k-bins start: ``"lfd"`` runs scikit-learn's EM step for step with every
-        component in one array operation (:func:`_refit`; the same numbers to rounding, so the same K);
+        component in one array operation (:func:`refit`; the same numbers to rounding, so the same K);
         ``"sklearn"`` fits :class:`GMMEstimator` (scikit-learn's ``GaussianMixture``) on every fold, the
         reference that tests and ``lfd bench selection`` compare to. ``init="kmeans"`` always uses the latter.
 
@@ -254,7 +254,7 @@ def select_n_components(data, k_values: Iterable[int], *, columns: Sequence[str]
     except (KeyError, ValueError) as exc:
         raise GMMError(f"inputs {list(inputs)} / target {list(target)} do not name columns of the data "
                        f"{list(data.columns)} ({exc}); pass inputs= and target=") from None
-    folds = _folds(data.n_demos, n_folds, random_state)
+    folds = demo_folds(data.n_demos, n_folds, random_state)
     lengths = np.bincount(data.demo_index, minlength=data.n_demos)
     smallest_train = min(len(data.X) - lengths[f].sum() for f in folds)
     if smallest_train < k_values[-1]:
@@ -281,7 +281,7 @@ def select_n_components(data, k_values: Iterable[int], *, columns: Sequence[str]
         # reference's numbers to rounding, without GaussianMixture's per-component loops and the statistics a
         # fitted estimator keeps for partial_fit.
         start = Mixture(*estimator(k)._kbins_start(data.X[rows], data.demo_index[rows], time_column), data.columns)
-        return _refit(start, data.X[rows], reg_covar=reg_covar, tol=tol, max_iter=max_iter)
+        return refit(start, data.X[rows], reg_covar=reg_covar, tol=tol, max_iter=max_iter)
 
     everything = np.arange(len(data.X))
     fold_rows = [(np.flatnonzero(~h), np.flatnonzero(h)) for h in (np.isin(data.demo_index, f) for f in folds)]
@@ -290,7 +290,7 @@ def select_n_components(data, k_values: Iterable[int], *, columns: Sequence[str]
         bic[a] = full.bic(data.X)
         for b, (train, test) in enumerate(fold_rows):
             if warm_start:
-                mix = _refit(full, data.X[train], reg_covar=reg_covar, tol=tol, max_iter=max_iter)
+                mix = refit(full, data.X[train], reg_covar=reg_covar, tol=tol, max_iter=max_iter)
             else:
                 mix = fit(k, train)
             fold_ll[a, b] = mix.score(data.X[test])
@@ -305,7 +305,7 @@ def select_n_components(data, k_values: Iterable[int], *, columns: Sequence[str]
         scores, std, loss, loss_se = ll, ll_std, -ll, ll_std * se
     else:
         scores, std, loss, loss_se = bic, np.zeros(m), bic, np.zeros(m)
-    chosen = _apply_rule(loss, loss_se, k_values, rule, tolerance)
+    chosen = apply_rule(loss, loss_se, k_values, rule, tolerance)
     if len(k_values) > 1 and chosen in (k_values[0], k_values[-1]):
         edge = "smallest" if chosen == k_values[0] else "largest"
         warnings.warn(f"chosen K={chosen} is the {edge} of k_values {k_values[0]}..{k_values[-1]} ({method}, rule "

@@ -72,7 +72,7 @@ from scipy import optimize
 from scipy.special import logsumexp
 
 from lfd.io import LfdFileError, atomic_write_npz, read_npz
-from lfd.models.gmm import _single_threaded
+from lfd.models.mixture import single_threaded
 
 __all__ = ["STABLE_SCHEMA", "StableDS", "StableDSError", "project_lyapunov", "symmetric_max_eigenvalue"]
 
@@ -211,7 +211,7 @@ class StableDS:
                 raise StableDSError(f"{name} must be a positive integer, got {value!r}")
 
     # ------------------------------------------------------------------ fit
-    @_single_threaded
+    @single_threaded
     def fit(self, X, y, target=None) -> "StableDS":
         """Learn the field from positions X (N, d) and their velocities y (N, d) [units/s].
 
@@ -221,7 +221,7 @@ class StableDS:
             The attractor x*; default the origin (data given relative to the target).
         """
         self._validate_params()
-        X, y, target = _check_data(X, y, target)
+        X, y, target = check_data(X, y, target)
         t0 = time.perf_counter()
         stride = max(1, int(math.ceil(len(X) / self.max_samples)))
         X, y = X[::stride], y[::stride]
@@ -395,7 +395,7 @@ class StableDS:
         out["p_positive"] = {"value": p_min, "bound": 0.0, "slack": p_min, "meaning": "λ_min(P) > 0"}
         return out
 
-    @_single_threaded
+    @single_threaded
     def integrate(self, starts, duration: float, dt: float, *, stop_radius: float = 0.0) -> np.ndarray:
         """Trajectories from many starts at once by classical Runge-Kutta (RK4).
 
@@ -436,11 +436,11 @@ class StableDS:
         return out
 
     def to_mixture(self, columns: Sequence[str] | None = None):
-        """The SEDS GMM over ``[x, ẋ]`` whose GMR of ẋ on x is this field (an :class:`lfd.models.gmm.Mixture`).
+        """The SEDS GMM over ``[x, ẋ]`` whose GMR of ẋ on x is this field (an :class:`lfd.models.mixture.Mixture`).
 
         ``Σ_ẋx = A Σ_xx``, ``μ_ẋ = A (μ_x − x*)`` and ``Σ_ẋẋ = A Σ_xx Aᵀ + σ² I`` (σ² a small velocity noise).
         """
-        from lfd.models.gmm import Mixture
+        from lfd.models.mixture import Mixture
 
         self._check_fitted()
         d = self.target_.shape[0]
@@ -496,7 +496,7 @@ class StableDS:
 _FITTED_ARRAYS = ("target_", "priors_", "means_", "covariances_", "A_", "P_")
 
 
-def _check_data(X, y, target):
+def check_data(X, y, target):
     X = np.asarray(X, dtype=float)
     y = np.asarray(y, dtype=float)
     if X.ndim != 2 or X.shape[0] < 2 or X.shape[1] < 1:

@@ -29,9 +29,9 @@ With the layout's frames the frame Gaussians go to world coordinates, ``mᵢⱼ 
 
     Σ̂ᵢ = (Σⱼ Sᵢⱼ⁻¹)⁻¹,     μ̂ᵢ = Σ̂ᵢ Σⱼ Sᵢⱼ⁻¹ mᵢⱼ.
 
-:meth:`TaskParameterizedMixture.mixture_for` returns these as a plain :class:`lfd.models.gmm.Mixture` over the
+:meth:`TaskParameterizedMixture.mixture_for` returns these as a plain :class:`lfd.models.mixture.Mixture` over the
 world columns, so GMR (:class:`lfd.models.gmr.GMR`) on time (position, velocity, ... with covariances) or on the
-state (velocity given goal delta and obstacle distance) and the §4.4 control law (:mod:`lfd.control`) run on it
+state (velocity given goal delta and obstacle distance) and the §4.4 control law (:mod:`lfd.policies.base`) run on it
 unchanged.
 
 The invariant columns ``u`` (time) are the same numbers in every frame, so with shared responsibilities every
@@ -56,9 +56,11 @@ import numpy as np
 from scipy.special import logsumexp
 
 from lfd.io import LfdFileError, atomic_write_npz, read_npz
-from lfd.models.gmm import GMMError, Mixture, _single_threaded, kbins_responsibilities, refine_assignments
+from lfd.models.mixture import GMMError, Mixture, single_threaded
+from lfd.models.gmm import kbins_responsibilities, refine_assignments
 from lfd.models.gmr import GMR
-from lfd.preprocess import VARIABLES, DataMatrix
+from lfd.data.preprocess import VARIABLES
+from lfd.data.matrix import DataMatrix
 
 __all__ = ["TPMIXTURE_SCHEMA", "TPGMMError", "Frame", "as_frame", "rotation_2d", "ColumnKinds", "column_kinds",
            "to_frames", "TaskParameterizedMixture", "TPGMMEstimator", "TPSelection", "select_tp_model",
@@ -184,7 +186,7 @@ def column_kinds(columns: Sequence[str], points: Sequence[Sequence[str]] | None 
                  vectors: Sequence[Sequence[str]] | None = None) -> ColumnKinds:
     """Point and vector column groups of a data matrix.
 
-    By default from the variable names of :data:`lfd.preprocess.VARIABLES`: ``position`` is a point,
+    By default from the variable names of :data:`lfd.data.preprocess.VARIABLES`: ``position`` is a point,
     ``velocity`` and ``goal_delta`` are vectors, every other column (``t``, ``obstacle_distance``, controls) is
     invariant. Give ``points``/``vectors`` (groups of column names, all of one length d) for other data, in any
     dimension.
@@ -287,7 +289,7 @@ class TaskParameterizedMixture:
     covariances : array_like, shape (K, P, D, D)
         Symmetric positive definite.
     columns : sequence of str
-        Names of the D columns (world meaning; see :data:`lfd.preprocess.VARIABLES`).
+        Names of the D columns (world meaning; see :data:`lfd.data.preprocess.VARIABLES`).
     frame_names : sequence of str
         Names of the P frames (``start``, ``goal``, ``box0``, ...).
     points, vectors : sequence of sequences of str, optional
@@ -571,7 +573,7 @@ class TPGMMEstimator:
         if isinstance(r, bool) or not isinstance(r, (int, np.integer)) or r < 0:
             raise TPGMMError(f"kbins_refine must be an integer >= 0, got {r!r}")
 
-    @_single_threaded
+    @single_threaded
     def fit(self, data, frames, *, demo_index=None, columns: Sequence[str] | None = None,
             frame_names: Sequence[str] | None = None, points=None, vectors=None,
             info: dict | None = None) -> "TPGMMEstimator":
@@ -674,7 +676,7 @@ class TPGMMEstimator:
 
 # --------------------------------------------------------------------------------------------- demos
 def demo_frames(demo) -> dict[str, Frame]:
-    """The layout frames a demonstration carries in ``demo.info["frames"]`` (see :mod:`lfd.families`)."""
+    """The layout frames a demonstration carries in ``demo.info["frames"]`` (see :mod:`lfd.world.families`)."""
     stored = (getattr(demo, "info", None) or {}).get("frames")
     if not isinstance(stored, Mapping) or not stored:
         raise TPGMMError(f"demo (seed {getattr(demo, 'seed', '?')}) carries no layout frames in info['frames']; "
@@ -732,7 +734,7 @@ class TPSelection:
         return out
 
 
-@_single_threaded
+@single_threaded
 def select_tp_model(data: DataMatrix, frames: Sequence, layouts: Sequence, *, k_values: Iterable[int] = range(3, 13),
                     candidates: Sequence[str] | None = None, required: Sequence[str] = (), k_frames: int | None = None,
                     n_folds: int | None = 5, tolerance: float = 0.02, max_frames: int | None = None,
@@ -761,7 +763,7 @@ def select_tp_model(data: DataMatrix, frames: Sequence, layouts: Sequence, *, k_
     candidates : sequence of str, optional
         Frames to choose from; default all of the first demo's.
     """
-    from lfd.models.selection import _apply_rule, _folds
+    from lfd.models.selection import apply_rule, demo_folds
 
     layouts = list(layouts)
     if len(layouts) != data.n_demos or len(frames) != data.n_demos:
@@ -769,7 +771,7 @@ def select_tp_model(data: DataMatrix, frames: Sequence, layouts: Sequence, *, k_
     labels = sorted(set(layouts), key=str)
     if len(labels) < 2:
         raise TPGMMError(f"held-out layouts need at least 2 layouts, got {len(labels)}")
-    layout_folds = [[labels[i] for i in f] for f in _folds(len(labels), n_folds, random_state)]
+    layout_folds = [[labels[i] for i in f] for f in demo_folds(len(labels), n_folds, random_state)]
     candidates = tuple(candidates or tuple(frames[0]))
     required = tuple(required)
     bad = [f for f in required if f not in candidates]
@@ -835,7 +837,7 @@ def select_tp_model(data: DataMatrix, frames: Sequence, layouts: Sequence, *, k_
     k_scores = [score(chosen, k) for k in k_values]
     rmse = np.array([s[0] for s in k_scores])
     std = np.array([s[1] for s in k_scores])
-    k = _apply_rule(rmse, std / math.sqrt(len(layout_folds)), np.array(k_values), "within", tolerance)
+    k = apply_rule(rmse, std / math.sqrt(len(layout_folds)), np.array(k_values), "within", tolerance)
     return TPSelection(frames=tuple(chosen), n_components=int(k), k_frames=k_frames, frame_steps=steps,
                        k_values=list(k_values), k_rmse=rmse.tolist(), k_rmse_std=std.tolist(),
                        folds=[list(map(str, f)) for f in layout_folds], tolerance=float(tolerance),

@@ -8,7 +8,7 @@ run. That last set is the *import closure* of the notebooks, found by reading so
   ``from lfd import x``, ``from lfd.x import y``), followed transitively through the package's modules, including
   imports inside functions and relative imports (``from .gmm import Mixture``);
 - importing ``lfd.a.b`` runs ``lfd/__init__.py`` and ``lfd/a/__init__.py`` first, so those count too;
-- ``importlib.import_module("lfd.x")`` counts; with a computed name (``f"lfd.benchmarks.{what}"``) every module
+- ``importlib.import_module("lfd.x")`` counts; with a computed name (``f"lfd.bench.{what}"``) every module
   under the constant prefix counts;
 - data files of the package that a module in the closure names in a string literal (the robot model: ``sim``
   says ``"urdf"`` and ``"turtlebot.urdf"``): a file by its name, a data folder (one without ``__init__.py``) by
@@ -81,7 +81,7 @@ class _Package:
         return ".".join([self.name] + parts)
 
     def under(self, prefix: str) -> list[str]:
-        """Every module whose dotted name starts with ``prefix`` (a package path like ``lfd.benchmarks.``)."""
+        """Every module whose dotted name starts with ``prefix`` (a package path like ``lfd.bench.``)."""
         return sorted(self.module_name(p) for p in self.dir.rglob("*.py")
                       if self.module_name(p).startswith(prefix) and "__pycache__" not in p.parts)
 
@@ -170,7 +170,7 @@ def import_closure(roots: Iterable[str], package_dir: str | Path | None = None) 
     Parameters
     ----------
     roots : iterable of str
-        Dotted names as imported (``lfd.notebook``, ``lfd.figures.demos.demos_figure``, ``numpy``); names outside
+        Dotted names as imported (``lfd.pipeline.artifacts``, ``lfd.viz.demos.demos_figure``, ``numpy``); names outside
         the package are ignored, and a name that is an attribute rather than a module stands for its module.
     package_dir : path, optional
         The package's folder (default: the installed ``lfd``).

@@ -17,7 +17,7 @@ import math
 import os
 from pathlib import Path
 
-from lfd.sweep.report import INCOMPLETE, _fmt, _report_spec, collect_runs, read_sweep_info, select_runs, summarize
+from lfd.sweep.report import INCOMPLETE, format_value, report_spec, collect_runs, read_sweep_info, select_runs, summarize
 from lfd.sweep.spec import Column, SweepError
 
 __all__ = ["compare_sweeps", "beyond_spread"]
@@ -60,7 +60,7 @@ def compare_sweeps(dir_a: str | os.PathLike, dir_b: str | os.PathLike, *, includ
     dir_a, dir_b = Path(dir_a), Path(dir_b)
     info_a, rows_a = _side(dir_a, include_all)
     info_b, rows_b = _side(dir_b, include_all)
-    spec = _report_spec(info_a)
+    spec = report_spec(info_a)
     grid_axes = info_a.get("grid_axes") or sorted({k for r in rows_a + rows_b for k in r["parameters"]})
     group_by = spec.axes(grid_axes)
     sa = {tuple(s[g] for g in group_by): s for s in summarize(rows_a, group_by)}
@@ -86,7 +86,7 @@ def compare_sweeps(dir_a: str | os.PathLike, dir_b: str | os.PathLike, *, includ
             flag = beyond_spread(ma, sda, (a or {}).get("n_runs", 0), mb, sdb, (b or {}).get("n_runs", 0))
             n_flagged += flag == "yes"
             cells = [str(v) for v in key] + [col.header,
-                                             _fmt(ma, sda) if a else "not in A", _fmt(mb, sdb) if b else "not in B",
+                                             format_value(ma, sda) if a else "not in A", format_value(mb, sdb) if b else "not in B",
                                              f"{delta:+.3g}" if math.isfinite(delta) else "–", flag]
             lines.append("| " + " | ".join(cells) + " |")
     lines += ["", f"{n_flagged} difference(s) beyond the seed spread.", ""]

@@ -70,7 +70,7 @@ def _outputs(folder: Path) -> dict:
 
 def _import_shared(src: Path, dst: Path, run_name: str) -> None:
     """Copy a shared stage's outputs into a run folder: recordings re-stamped with the run's recording id."""
-    from lfd import record
+    from lfd.viz import recording as record
 
     for item in src.rglob("*"):
         rel = item.relative_to(src)

@@ -14,7 +14,7 @@ import statistics
 from pathlib import Path
 
 from lfd.io import atomic_write_text
-from lfd.notebook import save_figure
+from lfd.pipeline.artifacts import save_figure
 from lfd.sweep.layout import CACHE_DIR, METRICS_FILE, PARAMETERS_FILE, STATUS_FILE, SWEEP_FILE, try_status
 from lfd.sweep.spec import Column, ReportSpec, SweepError
 
@@ -119,7 +119,7 @@ def summarize(rows: list[dict], group_by: tuple[str, ...]) -> list[dict]:
     return out
 
 
-def _fmt(mean: float, std: float) -> str:
+def format_value(mean: float, std: float) -> str:
     if mean is None or not math.isfinite(mean):
         return "–"
     if std is None or not math.isfinite(std):
@@ -127,7 +127,7 @@ def _fmt(mean: float, std: float) -> str:
     return f"{mean:.3g} ± {std:.2g}"
 
 
-def _report_spec(info: dict) -> ReportSpec:
+def report_spec(info: dict) -> ReportSpec:
     return ReportSpec.from_json(info.get("report") or {})
 
 
@@ -172,7 +172,7 @@ def write_report(sweep_dir: str | os.PathLike, *, include_all: bool = False) -> 
     rows, others, missing = select_runs(every, info, include_all)
     if not every and not missing:
         raise SweepError(f"{sweep_dir}: holds no runs")
-    spec = _report_spec(info)
+    spec = report_spec(info)
     grid_axes = info.get("grid_axes") or sorted({k for r in every for k in r["parameters"]})
     group_by = spec.axes(grid_axes)
     tabulated = [r for r in rows if r["status"] != INCOMPLETE]
@@ -230,7 +230,7 @@ def _table(summary: list[dict], group_by: tuple[str, ...], cols) -> list[str]:
     for s in summary:
         cells = [str(s[g]) for g in group_by] + [f"{s['n_runs']}" + (f" (+{s['n_failed']} failed)"
                                                                       if s["n_failed"] else "")]
-        cells += [_fmt(s.get(f"{c.metric}:mean"), s.get(f"{c.metric}:std")) for c in cols]
+        cells += [format_value(s.get(f"{c.metric}:mean"), s.get(f"{c.metric}:std")) for c in cols]
         lines.append("| " + " | ".join(cells) + " |")
     lines.append("")
     return lines

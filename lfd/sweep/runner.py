@@ -76,7 +76,7 @@ def _clean_stale(sweep_dir: Path) -> None:
                 shutil.rmtree(p, ignore_errors=True)
 
 
-class _Signals:
+class Signals:
     """SIGINT/SIGTERM while the sweep executes: the first raises :class:`SweepInterrupted` in the main loop,
     a second SIGINT during the stop kills everything and exits at once.
 
@@ -236,7 +236,7 @@ def _run_locked(sweep, sweep_dir: Path, jobs: int, scheduler, progress: bool, re
         os._exit(130)
 
     try:
-        with _Signals(hard_stop, ignore_after_interrupt=exit_after_interrupt):
+        with Signals(hard_stop, ignore_after_interrupt=exit_after_interrupt):
             try:
                 while ready or pool.busy:
                     while ready and pool.has_room():

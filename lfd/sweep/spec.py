@@ -522,7 +522,7 @@ def load_sweep(path: str | os.PathLike, *, results_root: str | os.PathLike | Non
         if "task" in params:
             task = params["task"]
             if task not in tasks_checked:
-                from lfd.maps import MapError, load_map
+                from lfd.world.maps import MapError, load_map
                 if not isinstance(task, str) or not _NAME_RE.match(task):
                     raise SweepError(f"{source}: parameter task={task!r} is not a plain map name")
                 try:
@@ -542,7 +542,7 @@ def load_sweep(path: str | os.PathLike, *, results_root: str | os.PathLike | Non
                                  "code": all_code, "shared": shared_key, "reuse_kernel": reuse,
                                  "versions": versions})[:16]
         runs.append(Run(run_name, params, shared_key, key))
-    from lfd.pipeline import check_sweep_runs   # every run's values and folder name, before anything runs
+    from lfd.sweep.names import check_sweep_runs
     check_sweep_runs(source, runs, sweep_dir)
     return Sweep(name=name, source=source, notebooks=tuple(specs), shared=tuple(shared), kernel=kernel,
                  timeout=None if timeout is None else float(timeout), reuse_kernel=reuse, grid=grid,

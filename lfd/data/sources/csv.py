@@ -18,7 +18,7 @@ from typing import Iterable
 import numpy as np
 
 from lfd.data.demos import Demonstration, RawDemos, describe
-from lfd.data.layouts import Layout
+from lfd.data.channels import Layout
 from lfd.io import LfdFileError
 
 __all__ = ["CsvError", "TIME_UNITS", "parse_header", "read_csv"]

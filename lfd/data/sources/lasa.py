@@ -7,7 +7,7 @@ the installed package's data folder and reads the files with :func:`scipy.io.loa
 Units: the dataset's Readme gives none; positions are in millimetres as on the axes of Khansari-Zadeh & Billard
 (2011, 2014) — tablet coordinates, every shape ending at the target (0, 0) — and time in seconds (each demo is
 1000 samples over 2-9 s, ``dt`` a few ms). The channels say so: x, y [mm], vx, vy [mm/s], ax, ay [mm/s^2]
-(:data:`lfd.data.layouts.LASA`), frame ``"lasa"``.
+(:data:`lfd.data.channels.LASA`), frame ``"lasa"``.
 """
 from __future__ import annotations
 
@@ -18,7 +18,7 @@ from pathlib import Path
 import numpy as np
 
 from lfd.data.demos import Demonstration, RawDemos
-from lfd.data.layouts import LASA
+from lfd.data.channels import LASA
 from lfd.io import LfdFileError
 
 __all__ = ["SHAPES", "MULTI_MODEL_SHAPES", "SINGLE_PATTERN_SHAPES", "dataset_dir", "load_shape", "load_all"]

@@ -31,14 +31,14 @@ import math
 import os
 import shutil
 import tempfile
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Iterable, Sequence
 
 import numpy as np
 
 from lfd.data.demos import Channels, Demonstration, RawDemos
-from lfd.data.layouts import TURTLEBOT, TURTLEBOT_COMMANDS
+from lfd.data.channels import TURTLEBOT, TURTLEBOT_COMMANDS
 from lfd.io import LfdFileError
 
 __all__ = ["BagError", "Topics", "FORMATS", "bag_format", "read_bag", "read_bags", "write_bag", "raycast",
@@ -86,7 +86,7 @@ def _wrap(a):
     return (np.asarray(a) + np.pi) % (2 * np.pi) - np.pi
 
 
-def _typestore(ros: int):
+def typestore(ros: int):
     from rosbags.typesys import Stores, get_types_from_msg, get_typestore
 
     if ros == 1:
@@ -219,7 +219,7 @@ def _read_streams(path: Path, topics: Topics, *, sector, depth_band, depth_fov, 
 
     ros = bag_format(path)
     try:
-        reader = AnyReader([path], default_typestore=_typestore(ros))
+        reader = AnyReader([path], default_typestore=typestore(ros))
         reader.open()
     except (AnyReaderError, Reader1Error, Reader2Error, OSError, ValueError, KeyError, EOFError) as exc:
         raise BagError(f"{path}: not a readable ROS {ros} bag (empty, truncated or corrupt: "
@@ -434,7 +434,7 @@ def read_bags(paths: Iterable[str | os.PathLike], *, topics: Topics | None = Non
     topics : Topics, optional
         Topic names; defaults ``/odom``, ``/cmd_vel``, ``/scan``, ``/tf``, ``/tf_static`` and the two goal topics.
     goal : (2,) array-like, optional
-        Goal [m, map frame]; overrides goal messages. ``map`` (an :class:`lfd.maps.Map`) gives its goal if neither.
+        Goal [m, map frame]; overrides goal messages. ``map`` (an :class:`lfd.world.maps.Map`) gives its goal if neither.
     split : {"goal", "idle", "none"}
         How one bag is cut into demonstrations (module docstring).
     idle_split : float
@@ -581,7 +581,7 @@ def write_bag(path: str | os.PathLike, demos: Sequence[Demonstration], *, format
     demos : sequence of Demonstration
         With x, y, theta, v, omega, obstacle_distance, obstacle_bearing, goal_dx, goal_dy; the ``commands`` stream
         (v, omega) is cmd_vel if present, else v and omega at the sample times.
-    map : lfd.maps.Map, optional
+    map : lfd.world.maps.Map, optional
         Its sensor's geometry (rays, field of view, ranges) shapes the scans, its boxes and walls are ray-cast.
     odom_rate : float
         Odometry rate [Hz] (the samples interpolated linearly).
@@ -630,7 +630,7 @@ def write_bag(path: str | os.PathLike, demos: Sequence[Demonstration], *, format
             d.index(name)  # KeyError naming the channel
     topics = topics or Topics(goals=("/move_base_simple/goal",) if fmt == "bag" else ("/goal_pose",))
     ros = 1 if fmt == "bag" else 2
-    store = _typestore(ros)
+    store = typestore(ros)
     sensor = _Sensor() if map is None else _Sensor(map.sensor.fov, map.sensor.n_rays, map.sensor.full_circle,
                                                    map.sensor.range_min, map.sensor.range_max)
     boxes = () if map is None else (*map.boxes, *map.walls)

@@ -1,8 +1,8 @@
 """The simulator as a source: today's demonstrator's output as :class:`~lfd.data.RawDemos`, and the converters
 between :class:`lfd.io.Demo` (the fixed 10-column samples) and the channel type, so both live side by side.
 
-The Turtlebot layout (:data:`lfd.data.layouts.TURTLEBOT`) holds the sample columns by name; the commands are the
-stream ``"commands"`` (:data:`~lfd.data.layouts.TURTLEBOT_COMMANDS`); ``seed``, ``map_name``, ``start`` and
+The Turtlebot layout (:data:`lfd.data.channels.TURTLEBOT`) holds the sample columns by name; the commands are the
+stream ``"commands"`` (:data:`~lfd.data.channels.TURTLEBOT_COMMANDS`); ``seed``, ``map_name``, ``start`` and
 ``info`` go to the demo's metadata.
 """
 from __future__ import annotations
@@ -10,7 +10,7 @@ from __future__ import annotations
 import numpy as np
 
 from lfd.data.demos import Channels, DemoError, Demonstration, RawDemos
-from lfd.data.layouts import TURTLEBOT, TURTLEBOT_COMMANDS
+from lfd.data.channels import TURTLEBOT, TURTLEBOT_COMMANDS
 from lfd.io import COMMAND_FIELDS, SAMPLE_FIELDS, Demo
 
 __all__ = ["from_demo", "to_demo", "from_demos", "to_demos", "record", "from_traces"]
@@ -77,9 +77,9 @@ def to_demos(demos: RawDemos) -> list[Demo]:
 
 
 def record(map, n: int, seed: int, **kwargs) -> RawDemos:
-    """Record ``n`` demonstrations with the simulator's demonstrator (``lfd.demonstrate.record_demonstrations``,
+    """Record ``n`` demonstrations with the simulator's demonstrator (``lfd.world.demonstrator.record_demonstrations``,
     same arguments) as :class:`RawDemos`; the set's meta names the map, n and seed."""
-    from lfd.demonstrate import record_demonstrations
+    from lfd.world.demonstrator import record_demonstrations
 
     demos = record_demonstrations(map, n, seed, **kwargs)
     return from_demos(demos, {"source": "sim", "map_name": demos[0].map_name, "n": int(n), "seed": int(seed)})
@@ -91,7 +91,7 @@ def from_traces(path, map=None) -> RawDemos:
     stream, the sensed obstacle distance and bearing, the goal delta from ``map`` (default: the traces' task).
     Demo meta: policy, condition, region, rollout index, outcome."""
     from lfd.io import read_npz
-    from lfd.maps import load_map
+    from lfd.world.maps import load_map
 
     arrays, meta = read_npz(path, "lfd.traces/1")
     m = map if map is not None else load_map(meta.get("task", ""))

@@ -1,0 +1,187 @@
+"""The data matrix: demonstrations' channels and derived variables as rows for the GMM."""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Iterable, Sequence
+
+import numpy as np
+
+from lfd.data.demos import Demonstration
+from lfd.data.preprocess import DEFAULT_VARIABLES, PreprocessError, VARIABLES, VARIABLE_SOURCES, as_channels, require_channels
+
+
+
+# --------------------------------------------------------------------------------------------- data matrix
+def resolve_columns(names: str | Iterable[str], available: Sequence[str] | None = None) -> list[str]:
+    """Expand variable names (keys of :data:`VARIABLES`) and plain column names into a flat list of columns.
+
+    Raises
+    ------
+    ValueError
+        For a name that is neither a variable nor (when ``available`` is given) one of ``available``.
+    """
+    if isinstance(names, str):
+        names = [names]
+    cols: list[str] = []
+    for name in names:
+        if available is not None and name in available:
+            cols.append(name)
+        elif name in VARIABLES:
+            cols.extend(VARIABLES[name])
+        elif available is None and name in {c for v in VARIABLES.values() for c in v}:
+            cols.append(name)
+        else:
+            known = list(VARIABLES) + ([c for c in available if c not in VARIABLES] if available else [])
+            raise ValueError(f"unknown variable or column {name!r}; known: {', '.join(known)}")
+    if available is not None:
+        missing = [c for c in cols if c not in available]
+        if missing:
+            raise ValueError(f"column(s) {missing} not among the available columns {tuple(available)}")
+    return cols
+
+
+@dataclass
+class DataMatrix:
+    """Rows of all processed demos stacked, as the GMM sees them.
+
+    Attributes
+    ----------
+    X : ndarray, shape (N, D)
+        One row per processed sample; columns in :attr:`columns` order (``t`` first when included).
+    columns : tuple of str
+        Column names (see :data:`VARIABLES` for units).
+    demo_index : ndarray of int, shape (N,)
+        Which demo (position in the input list) each row came from.
+    variables : tuple of str
+        The variables, in column order.
+    """
+
+    X: np.ndarray
+    columns: tuple[str, ...]
+    demo_index: np.ndarray
+    variables: tuple[str, ...] = field(default_factory=tuple)
+
+    def __post_init__(self):
+        X = np.asarray(self.X)
+        if X.ndim != 2:
+            raise PreprocessError(f"DataMatrix: X must be 2-D (rows, columns), got shape {X.shape}")
+        if len(self.columns) != X.shape[1]:
+            raise PreprocessError(f"DataMatrix: {len(self.columns)} column names {list(self.columns)} for "
+                                  f"{X.shape[1]} columns")
+        if np.shape(self.demo_index) != (X.shape[0],):
+            raise PreprocessError(f"DataMatrix: demo_index must have shape ({X.shape[0]},), got "
+                                  f"{np.shape(self.demo_index)}")
+
+    @property
+    def n_demos(self) -> int:
+        return int(self.demo_index.max()) + 1 if len(self.demo_index) else 0
+
+    @property
+    def n_features(self) -> int:
+        return self.X.shape[1]
+
+    def index(self, names: str | Iterable[str]) -> list[int]:
+        """Column indices of variable or column names."""
+        return [self.columns.index(c) for c in resolve_columns(names, self.columns)]
+
+    def columns_of(self, variable: str) -> tuple[str, ...]:
+        """Column names of one variable (or the single column named so)."""
+        return tuple(resolve_columns(variable, self.columns))
+
+    def slice(self, variable: str) -> slice:
+        """Contiguous column slice of one variable; ``X[:, data.slice("position")]`` gives x, y."""
+        idx = self.index(variable)
+        if idx != list(range(idx[0], idx[-1] + 1)):
+            raise ValueError(f"columns of {variable!r} are not contiguous in {self.columns}")
+        return slice(idx[0], idx[-1] + 1)
+
+    def demo(self, k: int) -> np.ndarray:
+        """Rows of demo ``k``, shape (n_k, D)."""
+        return self.X[self.demo_index == k]
+
+    def subset(self, demos: Iterable[int]) -> "DataMatrix":
+        """The rows of the given demos, with ``demo_index`` renumbered 0.. in the order given."""
+        demos = list(demos)
+        mask = np.isin(self.demo_index, demos)
+        remap = np.full(self.n_demos, -1)
+        remap[demos] = np.arange(len(demos))
+        return DataMatrix(self.X[mask], self.columns, remap[self.demo_index[mask]], self.variables)
+
+
+def _variable_columns(name: str, demo: Demonstration, s: np.ndarray) -> np.ndarray:
+    """Columns of variable ``name``, read by channel name from ``s`` = [time, values] (n, 1 + c).
+
+    Indexing ``s`` as one table, as :class:`lfd.io.Demo`'s samples always were, keeps the data matrix's memory layout
+    (and so EM's rounding, bit for bit) what it was before the channels were named."""
+    col = {n: 1 + i for i, n in enumerate(demo.names)}
+    t = s[:, 0]
+    if name == "t":
+        return t[:, None]
+    if name == "velocity":
+        # Differentiated on the common time axis so that velocity = d position / dt holds for the data itself.
+        return np.gradient(s[:, [col[c] for c in VARIABLE_SOURCES["velocity"]]], t, axis=0)
+    if name == "heading":
+        return np.unwrap(s[:, col["theta"]])[:, None]
+    return s[:, [col[c] for c in VARIABLES.get(name, (name,))]]
+
+
+def _variable_sources(name: str) -> tuple[str, ...]:
+    """The channels variable ``name`` is read from (a channel name is its own)."""
+    return VARIABLE_SOURCES.get(name, VARIABLES.get(name, (name,)))
+
+
+def build_data_matrix(demos, variables: Sequence[str] = DEFAULT_VARIABLES, *,
+                      equal_length: bool = True) -> DataMatrix:
+    """Stack processed demos into the GMM data matrix.
+
+    Parameters
+    ----------
+    demos : ProcessedDemos or sequence of Demonstration or Demo
+        Processed demos (see :func:`preprocess_demos`), all on the same time axis.
+    variables : sequence of str
+        Keys of :data:`VARIABLES` (each read from the channels it names: ``position`` is x, y; ``velocity`` the
+        time derivative of x, y) or channel names of the demos (taken as recorded); ``t`` is moved first when
+        included, the rest keep their order.
+    equal_length : bool
+        Require every demo to have the same number of samples (what the time-based GMM and demo-wise
+        cross-validation assume).
+
+    Returns
+    -------
+    DataMatrix
+        X (N, D) with N the total number of samples.
+    """
+    demos = list(demos)
+    if not demos:
+        raise PreprocessError("build_data_matrix: no demonstrations")
+    if isinstance(variables, str):
+        variables = (variables,)
+    variables = list(dict.fromkeys(variables))
+    channels = [as_channels(d, k) for k, d in enumerate(demos)]
+    names = channels[0].names
+    unknown = [v for v in variables if v not in VARIABLES and v not in names]
+    if unknown:
+        raise PreprocessError(f"unknown variable name(s) {unknown}; known: {', '.join(VARIABLES)} and the "
+                              f"demos' channels {', '.join(names)}")
+    if not variables:
+        raise PreprocessError("build_data_matrix: no variables selected")
+    if "t" in variables:
+        variables.remove("t")
+        variables.insert(0, "t")
+    for v in variables:
+        if v != "t":
+            require_channels(channels[0], _variable_sources(v), "build_data_matrix", f"variable {v!r}")
+    lengths = [len(c) for c in channels]
+    if equal_length and len(set(lengths)) > 1:
+        raise PreprocessError(f"demos have different lengths {sorted(set(lengths))}; resample them to one length "
+                              f"first (preprocess_demos)")
+    blocks, index = [], []
+    for k, demo in enumerate(channels):
+        if demo.names != names:
+            raise PreprocessError(f"demo {k}: channels {list(demo.names)} differ from demo 0's {list(names)}")
+        table = np.column_stack([demo.time, demo.values])
+        blocks.append(np.hstack([_variable_columns(v, demo, table) for v in variables]))
+        index.append(np.full(len(demo), k))
+    columns = tuple(c for v in variables for c in VARIABLES.get(v, (v,)))
+    return DataMatrix(np.vstack(blocks), columns, np.concatenate(index), tuple(variables))
+

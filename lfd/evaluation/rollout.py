@@ -1,0 +1,446 @@
+"""Closed-loop runs of a learned policy in the pybullet world: success, collisions, clearance, path, time.
+
+A rollout starts the robot at rest at a pose, then every command period reads the robot's odometry (and, at the
+sensor rate, the depth scan), asks the policy for (v, ω) and steps the world. It ends when the robot is within
+``map.goal_tolerance`` of the goal (success), touches anything (pybullet contact points: failure), or runs out of
+``map.time_limit``.
+
+Conditions
+----------
+``static``  the map as recorded;
+``moving``  plus ``map.moving_obstacle``, a box crossing the corridor the demonstrations use;
+``noise``   noisy odometry and depth: the robot localises by integrating its noisy (v, ω) from the known start
+            (the world's noise is on v and ω only, its sensed pose is the true one, so the noise would otherwise
+            never reach a policy that reads positions), and every depth range carries Gaussian noise;
+``moving+noise`` both.
+
+Start regions
+-------------
+``demo``  uniform in the map's start region (where the demonstrations started);
+``wide``  uniform in the start region grown by ``WIDE_MARGIN`` on each side, inside the arena, outside the
+          demonstrations' region itself, and free by the robot radius plus ``START_MARGIN``.
+Headings are uniform in ``START_HEADING`` around the direction of +x (the demonstrations' direction of travel).
+"""
+from __future__ import annotations
+
+import copy
+import math
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from lfd import metrics
+from lfd.policies.unicycle import unicycle_step
+from lfd.world.maps import Box, Map
+from lfd.world.references import reference_lengths
+
+
+CONDITIONS = ("static", "moving", "noise", "moving+noise")
+REGIONS = ("demo", "wide")
+#: Sensor noise of the "noise" conditions: std of odometry v [m/s] and ω [rad/s], and of each depth range [m].
+NOISE = {"odometry": 0.03, "depth": 0.03}
+#: How far the wide region extends beyond the demonstrations' start region on each side [m].
+WIDE_MARGIN = 1.0
+#: Extra clearance [m] beyond the robot radius a start must have.
+START_MARGIN = 0.05
+#: Start headings are drawn uniformly in +-START_HEADING [rad] around +x.
+START_HEADING = math.pi / 4
+
+TRACE_FIELDS = ("t", "x", "y", "theta", "x_est", "y_est", "theta_est", "v_cmd", "omega_cmd", "obstacle_distance",
+                "obstacle_bearing", "phase", "clearance")
+
+
+@dataclass
+class Rollout:
+    """One closed-loop run.
+
+    Attributes
+    ----------
+    start : ndarray (3,)
+        Start pose x, y [m], theta [rad].
+    success : bool
+        Reached the goal within tolerance, without contact, within the time limit.
+    outcome : str
+        "goal", "contact" or "timeout".
+    min_clearance : float
+        Smallest distance [m] between the robot's body and any obstacle, wall or the moving box over the run
+        (robot radius subtracted; 0 or below is touching).
+    path_length : float
+        Length [m] of the path driven.
+    reference_length : float
+        Length [m] of the demonstrator's planned path from the same start (nan if none was computed).
+    time_to_goal : float
+        Seconds to reach the goal (nan if not reached).
+    trace : ndarray (n, len(TRACE_FIELDS))
+        Per command step: columns :data:`TRACE_FIELDS`.
+    """
+
+    start: np.ndarray
+    success: bool
+    outcome: str
+    min_clearance: float
+    path_length: float
+    reference_length: float
+    time_to_goal: float
+    trace: np.ndarray
+    info: dict = field(default_factory=dict)
+
+    @property
+    def relative_path_length(self) -> float:
+        """Path length over the demonstrator's planned length from the same start."""
+        if not np.isfinite(self.reference_length) or self.reference_length <= 0:
+            return float("nan")
+        return self.path_length / self.reference_length
+
+    def column(self, name: str) -> np.ndarray:
+        """The trace's column ``name`` (one of :data:`TRACE_FIELDS`), shape (n,)."""
+        return self.trace[:, TRACE_FIELDS.index(name)]
+
+    def columns(self, names) -> np.ndarray:
+        """The trace's columns ``names``, shape (n, len(names)): ``columns(["x", "y", "theta"])`` is the pose."""
+        return self.trace[:, [TRACE_FIELDS.index(n) for n in names]]
+
+
+def _wide_region(map: Map) -> Box:
+    sr = map.start_region
+    w, h = map.arena_size
+    r = map.robot.radius + START_MARGIN
+    return Box(max(sr.xmin - WIDE_MARGIN, r), min(sr.xmax + WIDE_MARGIN, w - r),
+               max(sr.ymin - WIDE_MARGIN, r), min(sr.ymax + WIDE_MARGIN, h - r))
+
+
+def sample_starts(map: Map, n: int, region: str = "demo", seed: int = 0) -> np.ndarray:
+    """``n`` start poses (n, 3) drawn with ``np.random.default_rng(seed)``.
+
+    Raises
+    ------
+    ValueError
+        For an unknown region, or when rejection sampling finds too few free starts.
+    """
+    if region not in REGIONS:
+        raise ValueError(f"unknown start region {region!r}; choose from {', '.join(REGIONS)}")
+    n = int(n)
+    if n < 1:
+        raise ValueError(f"number of starts must be at least 1, got {n}")
+    rng = np.random.default_rng(seed)
+    sr = map.start_region
+    margin = map.robot.radius + START_MARGIN
+    box = sr if region == "demo" else _wide_region(map)
+    out = np.empty((0, 2))
+    for _ in range(100):
+        cand = np.column_stack([rng.uniform(box.xmin, box.xmax, 4 * n), rng.uniform(box.ymin, box.ymax, 4 * n)])
+        keep = map.is_free(cand, margin)
+        if region == "wide":
+            keep &= ~sr.contains(cand)
+        out = np.vstack([out, cand[keep]])
+        if len(out) >= n:
+            break
+    if len(out) < n:
+        raise ValueError(f"map {map.name!r}: found only {len(out)} free starts in the {region} region")
+    heading = rng.uniform(-START_HEADING, START_HEADING, n)
+    return np.column_stack([out[:n], heading])
+
+
+class _EachRobot:
+    """A policy without :meth:`commands` (anything with ``reset`` and ``command``), one copy per robot."""
+
+    def __init__(self, policy, starts: np.ndarray):
+        self.policies = [policy] if len(starts) == 1 else [copy.deepcopy(policy) for _ in starts]
+        for p, start in zip(self.policies, starts):
+            p.reset(start)
+
+    def commands(self, t, odometry, obstacle_distance, obstacle_bearing, phase, rows):
+        out = [p.command(t, o, d, b) for p, o, d, b in
+               zip((self.policies[i] for i in rows), odometry, obstacle_distance.tolist(), obstacle_bearing.tolist())]
+        v, w = np.array(out, dtype=float).reshape(-1, 2).T
+        return v, w, {"phase": self.phases(rows, t), "next_phase": phase}
+
+    def phases(self, rows, t) -> np.ndarray:
+        return np.array([self.policies[i].last_.get("phase", t) for i in rows], dtype=float)
+
+
+def _world(map: Map, starts: np.ndarray, seeds, *, moving_obstacle: bool, odometry_noise, depth_noise):
+    from lfd.world.sim import MultiRobotWorld
+    return MultiRobotWorld(map, starts, seeds, odometry_noise=odometry_noise, depth_noise=depth_noise,
+                           moving_obstacle=moving_obstacle)
+
+
+def _closed_loop(world, policy, *, dead_reckoning: bool, time_limit: float) -> list[tuple]:
+    """Run ``policy`` from all starts of ``world`` (an :class:`lfd.world.sim.MultiRobotWorld` just reset) at once.
+
+    Every robot goes through exactly the steps of a rollout of its own (see the module docstring); it leaves the
+    world when it reaches the goal, touches anything, or at the time limit. ``dead_reckoning`` is one flag or
+    one per start. Returns per start ``(trace, outcome, contact_steps)``.
+    """
+    map, starts = world.map, world.starts
+    n = len(starts)
+    own_batch = hasattr(policy, "commands")
+    each = None if own_batch else _EachRobot(policy, starts)
+    n_fields = len(TRACE_FIELDS)
+    dt = world.command_period
+    sensor_every = max(1, int(round(1.0 / (map.sensor.rate * dt))))
+    n_max = int(math.ceil(time_limit / dt))
+    traces = np.empty((n, n_max + 1, n_fields))
+    lengths = np.full(n, n_max + 1)
+    outcomes = ["timeout"] * n
+    phase = np.zeros(n)
+    used_phase = np.zeros(n)
+    est = starts.copy()
+    d_obs, bearing = np.empty(n), np.empty(n)
+    d_obs[:], bearing[:] = world.obstacle_distance()
+    reckons = np.broadcast_to(np.asarray(dead_reckoning, dtype=bool), (n,))
+    any_reckon = bool(reckons.any())
+
+    def finish(rows: np.ndarray, poses: np.ndarray, clearance: np.ndarray) -> None:
+        """The last trace row of robots whose run ends now: at rest, as sensed last."""
+        t_end = world.time
+        final = used_phase[rows] if own_batch else each.phases(rows, t_end)
+        last = np.column_stack([np.full(len(rows), t_end), poses, np.where(reckons[rows, None], est[rows], poses),
+                                np.zeros((len(rows), 2)), d_obs[rows], bearing[rows], final, clearance])
+        traces[rows, lengths[rows] - 1] = last
+
+    for k in range(n_max):
+        act = world.active
+        if len(act) == 0:
+            break
+        t = world.time
+        odo = world.odometry()
+        if any_reckon:
+            rows = np.flatnonzero(reckons[act])
+            if k > 0:
+                est[act[rows]] = unicycle_step(est[act[rows]], odo[rows, 3], odo[rows, 4], dt)
+            odo[rows, :3] = est[act[rows]]
+        if k > 0 and k % sensor_every == 0:          # k = 0 reads the scan taken at the start
+            d_obs[act], bearing[act] = world.obstacle_distance()
+        if own_batch:
+            v, w, info = policy.commands(t, odo, d_obs[act], bearing[act], phase[act])
+        else:
+            v, w, info = each.commands(t, odo, d_obs[act], bearing[act], phase[act], act)
+        phase[act] = info["next_phase"]
+        used_phase[act] = info["phase"]
+        poses = world.poses()
+        traces[act, k] = np.column_stack([np.full(len(act), t), poses, odo[:, :3], v, w, d_obs[act],
+                                          bearing[act], used_phase[act], world.clearance()])
+        world.step(v, w)
+        contact = world.had_contact
+        poses = world.poses()
+        goal = ~contact & (np.hypot(poses[:, 0] - map.goal[0], poses[:, 1] - map.goal[1])
+                           <= map.goal_tolerance)
+        done = contact | goal
+        if done.any():
+            for i, hit in zip(act[done].tolist(), contact[done].tolist()):
+                outcomes[i] = "contact" if hit else "goal"
+            lengths[act[done]] = k + 2
+            finish(act[done], poses[done], world.clearance()[done])
+            world.retire(done)
+    act = world.active
+    if len(act):
+        finish(act, world.poses(), world.clearance())
+    contact_steps = world.contact_steps
+    return [(traces[i, :lengths[i]], outcomes[i], int(contact_steps[i])) for i in range(n)]
+
+
+def _rollout(map: Map, start: np.ndarray, trace: np.ndarray, outcome: str, contact_steps: int, *,
+             reference_length: float) -> Rollout:
+    min_clearance = float(trace[:, TRACE_FIELDS.index("clearance")].min())
+    if outcome == "contact":
+        min_clearance = min(min_clearance, 0.0)
+    return Rollout(start=start, success=outcome == "goal", outcome=outcome, min_clearance=min_clearance,
+                   path_length=metrics.path_length(trace[:, [TRACE_FIELDS.index("x"), TRACE_FIELDS.index("y")]]),
+                   reference_length=float(reference_length),
+                   time_to_goal=float(trace[-1, TRACE_FIELDS.index("t")]) if outcome == "goal" else float("nan"),
+                   trace=trace,
+                   info={"contact_steps": contact_steps})
+
+
+def run_rollout(map: Map, policy, start, *, seed: int = 0, moving_obstacle: bool = False,
+                odometry_noise: float = 0.0, depth_noise: float = 0.0, dead_reckoning: bool | None = None,
+                time_limit: float | None = None, costmap=None, reference: bool = True) -> Rollout:
+    """Run ``policy`` in closed loop from ``start``.
+
+    Parameters
+    ----------
+    map : Map
+    policy : TimeDrivenPolicy or StateDrivenPolicy
+        Or anything with ``reset(start)`` and ``command(t, odometry, obstacle_distance, obstacle_bearing)``.
+    start : array-like (3,)
+        x, y [m], theta [rad].
+    seed : int
+        Seed of the sensor noise.
+    moving_obstacle : bool
+        Add the map's moving box.
+    odometry_noise, depth_noise : float
+        Noise std [m/s and rad/s; m].
+    dead_reckoning : bool, optional
+        Localise by integrating the sensed (v, ω) instead of reading the true pose; default: when there is
+        odometry noise.
+    time_limit : float, optional
+        Seconds; default ``map.time_limit``.
+    costmap : optional
+        The demonstrator's costmap, reused for the reference path.
+    reference : bool
+        Plan the demonstrator's path from the start for ``reference_length``.
+
+    Raises
+    ------
+    ValueError
+        If the start is outside the arena or inside an obstacle.
+    """
+    start = np.asarray(start, dtype=float)
+    with _world(map, start[None, :], [seed], moving_obstacle=moving_obstacle, odometry_noise=odometry_noise,
+                depth_noise=depth_noise) as world:
+        (trace, outcome, contact_steps), = _closed_loop(
+            world, policy, dead_reckoning=odometry_noise > 0 if dead_reckoning is None else dead_reckoning,
+            time_limit=float(map.time_limit if time_limit is None else time_limit))
+    ref = reference_lengths(map, start[None, :2], costmap=costmap)[0] if reference else np.nan
+    return _rollout(map, start, trace, outcome, contact_steps, reference_length=ref)
+
+
+def condition_settings(condition: str) -> dict:
+    if condition not in CONDITIONS:
+        raise ValueError(f"unknown condition {condition!r}; choose from {', '.join(CONDITIONS)}")
+    noisy = "noise" in condition
+    return dict(moving_obstacle="moving" in condition, odometry_noise=NOISE["odometry"] if noisy else 0.0,
+                depth_noise=NOISE["depth"] if noisy else 0.0)
+
+
+def _noise_seeds(seed: int, n: int) -> list[int]:
+    """The sensor-noise seeds of rollouts 0..n-1 of a condition: the streams ``(seed, i)``."""
+    return [int(ss.generate_state(1)[0]) for ss in np.random.SeedSequence([int(seed), 0x5eed]).spawn(n)]
+
+
+def _references(map: Map, starts: np.ndarray, reference: bool, store) -> np.ndarray:
+    return reference_lengths(map, starts[:, :2], store=store) if reference else np.full(len(starts), np.nan)
+
+
+def evaluate(map: Map, policy, starts: np.ndarray, *, seed: int = 0, condition: str = "static",
+             reference: bool = True, time_limit: float | None = None,
+             batch_size: int | None = None, reference_store=None) -> tuple[dict, list[Rollout]]:
+    """Run ``policy`` from every start (n, 3) under ``condition``; returns the summary and the rollouts.
+
+    Rollout ``i`` draws its sensor noise from the seed ``(seed, i)``, so a rollout does not depend on which
+    others ran before or beside it. ``batch_size`` robots share one simulation (default: all starts at once;
+    1 runs them one at a time); every rollout's outcome and trace are the same whatever the batch size.
+    :func:`evaluate_conditions` runs several conditions at once. ``reference`` plans the demonstrator's path
+    from each start for the path ratio (:func:`lfd.world.references.reference_lengths`, kept in the folder
+    ``reference_store`` when given).
+    """
+    settings = condition_settings(condition)
+    starts = np.asarray(starts, dtype=float).reshape(-1, 3)
+    if batch_size is not None and int(batch_size) < 1:
+        raise ValueError(f"batch_size must be at least 1, got {batch_size!r}")
+    if batch_size is None:
+        return evaluate_conditions(map, policy, [(condition, starts)], seed=seed, reference=reference,
+                                   time_limit=time_limit, reference_store=reference_store)[0]
+    seeds = _noise_seeds(seed, len(starts))
+    size = int(batch_size)
+    limit = float(map.time_limit if time_limit is None else time_limit)
+    dead_reckoning = settings["odometry_noise"] > 0
+    rollouts = []
+    world = None
+    try:
+        for a in range(0, len(starts), size):
+            batch, batch_seeds = starts[a:a + size], seeds[a:a + size]
+            if world is None:
+                world = _world(map, batch, batch_seeds, **settings)
+            else:
+                world.reset(batch, batch_seeds)
+            refs = _references(map, batch, reference, reference_store)
+            for start, ref, run in zip(batch, refs, _closed_loop(world, policy, dead_reckoning=dead_reckoning,
+                                                                 time_limit=limit)):
+                rollouts.append(_rollout(map, start, *run, reference_length=ref))
+    finally:
+        if world is not None:
+            world.close()
+    return summarize(rollouts), rollouts
+
+
+def evaluate_conditions(map: Map, policy, runs, *, seed: int = 0, reference: bool = True,
+                        time_limit: float | None = None,
+                        reference_store=None) -> list[tuple[dict, list[Rollout]]]:
+    """:func:`evaluate` for several (condition, starts) at once; returns its (summary, rollouts) per run.
+
+    A batched rollout's cost is mostly per command period (the policy's and the world's numpy calls), not per
+    robot, so runs whose conditions share a world share one simulation and one policy call per period: the
+    static and noise conditions in one world, the moving-box conditions in another. Each robot keeps its own
+    noise (none, or :data:`NOISE` with dead reckoning) and its stream ``(seed, i)`` with ``i`` its index in
+    its own run, so every rollout is exactly the one ``evaluate(map, policy, starts, seed=seed,
+    condition=condition)`` gives (``tests/test_batched.py``).
+
+    Parameters
+    ----------
+    runs : sequence of (str, array-like (n, 3))
+        Condition (:data:`CONDITIONS`) and start poses of each run.
+    reference, reference_store
+        As for :func:`evaluate`.
+    """
+    jobs = [(condition, np.asarray(starts, dtype=float).reshape(-1, 3)) for condition, starts in runs]
+    if not jobs:
+        return []
+    settings = [condition_settings(condition) for condition, _ in jobs]
+    limit = float(map.time_limit if time_limit is None else time_limit)
+    # every run's starts at once: one look-up (and at most one store write) for all of them
+    refs = np.split(_references(map, np.vstack([starts for _, starts in jobs]).reshape(-1, 3), reference,
+                                reference_store), np.cumsum([len(starts) for _, starts in jobs])[:-1])
+    out: list = [None] * len(jobs)
+    for moving in (False, True):
+        group = [j for j, st in enumerate(settings) if st["moving_obstacle"] == moving]
+        sizes = [len(jobs[j][1]) for j in group]
+        traces = []
+        if sum(sizes):
+            noise = {key: np.concatenate([np.full(k, settings[j][key]) for j, k in zip(group, sizes)])
+                     for key in ("odometry_noise", "depth_noise")}
+            with _world(map, np.vstack([jobs[j][1] for j in group]),
+                        [s for j, k in zip(group, sizes) for s in _noise_seeds(seed, k)],
+                        moving_obstacle=moving, **noise) as world:
+                traces = _closed_loop(world, policy, dead_reckoning=noise["odometry_noise"] > 0, time_limit=limit)
+        first = np.cumsum([0, *sizes])
+        for j, a, b in zip(group, first[:-1], first[1:]):
+            rollouts = [_rollout(map, start, *run, reference_length=ref)
+                        for start, ref, run in zip(jobs[j][1], refs[j], traces[a:b])]
+            out[j] = (summarize(rollouts), rollouts)
+    return out
+
+
+def _stats(values) -> dict | None:
+    v = np.asarray([x for x in values if np.isfinite(x)], dtype=float)
+    if len(v) == 0:
+        return None
+    return {"mean": float(v.mean()), "median": float(np.median(v)), "min": float(v.min()), "max": float(v.max())}
+
+
+def summarize(rollouts: list[Rollout]) -> dict:
+    """Success rate, collisions, timeouts, clearance, relative path length, time to goal of a set of rollouts."""
+    n = len(rollouts)
+    ok = [r for r in rollouts if r.success]
+    return {
+        "n": n,
+        "success_rate": sum(r.success for r in rollouts) / n if n else float("nan"),
+        "collisions": sum(r.outcome == "contact" for r in rollouts),
+        "timeouts": sum(r.outcome == "timeout" for r in rollouts),
+        "min_clearance": _stats([r.min_clearance for r in rollouts]),
+        "relative_path_length": _stats([r.relative_path_length for r in ok]),
+        "path_length": _stats([r.path_length for r in ok]),
+        "time_to_goal": _stats([r.time_to_goal for r in ok]),
+        "failed_starts": [[round(float(c), 3) for c in r.start] + [r.outcome] for r in rollouts if not r.success],
+    }
+
+
+def save_traces(path, results: dict[tuple[str, str, str], list[Rollout]], meta: dict | None = None) -> Path:
+    """Write every trace to one ``.npz`` (schema ``lfd.traces/1``): per (policy, condition, region) the starts,
+    outcomes and a concatenated trace with a rollout index column."""
+    from lfd.io import atomic_write_npz
+
+    arrays = {}
+    keys = []
+    for (policy, condition, region), rollouts in results.items():
+        key = f"{policy}__{condition}__{region}".replace("+", "_")
+        keys.append([policy, condition, region, key])
+        arrays[f"{key}__starts"] = np.array([r.start for r in rollouts])
+        arrays[f"{key}__outcomes"] = np.array([r.outcome for r in rollouts])
+        arrays[f"{key}__trace"] = np.vstack([np.column_stack([np.full(len(r.trace), i), r.trace])
+                                             for i, r in enumerate(rollouts)])
+    meta = dict(meta or {})
+    meta.update(groups=keys, trace_fields=["rollout", *TRACE_FIELDS])
+    return atomic_write_npz(path, "lfd.traces/1", arrays, meta)

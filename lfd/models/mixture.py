@@ -1,0 +1,574 @@
+"""The Gaussian mixture and its sufficient statistics (what a fitted model is, saved and loaded)."""
+from __future__ import annotations
+
+import functools
+import math
+import os
+from dataclasses import dataclass
+from typing import Iterable, Sequence
+
+import numpy as np
+from threadpoolctl import ThreadpoolController
+from scipy.linalg import solve_triangular
+from scipy.special import logsumexp
+
+from lfd.io import LfdFileError, atomic_write_npz, read_npz
+from lfd.data.matrix import resolve_columns
+
+
+_LOG_2PI = math.log(2 * math.pi)
+
+MIXTURE_SCHEMA = "lfd.mixture/1"
+
+
+class GMMError(ValueError):
+    """Data or parameters a mixture cannot be fitted to or built from."""
+
+
+# --------------------------------------------------------------------------------------------- statistics
+#: Time bins of the summary a model keeps of its data (:func:`summarise`).
+SUMMARY_BINS = 100
+#: Cells per time bin of that summary: up to this many demos (with one row per bin) it holds the rows themselves.
+SUMMARY_CELLS_PER_BIN = 8
+
+
+@dataclass(frozen=True)
+class SufficientStatistics:
+    """What the M-step needs of the data, and all that an incremental update keeps of the data it has seen.
+
+    Statistics of C groups of rows (components, or the cells of a summary): for responsibilities r (N, C) of data
+    X (N, D), ``counts`` N_c = sum_i r_ic, ``sums`` S_c = sum_i r_ic x_i and ``outer`` Q_c = sum_i r_ic x_i x_i^T.
+    They add over disjoint sets of rows, scale with a forgetting factor, and give the M-step of EM
+    (:meth:`m_step`) without the rows themselves. See :mod:`lfd.models.incremental`.
+
+    Attributes
+    ----------
+    counts : ndarray, shape (C,)
+        Soft row counts, >= 0 [rows; effective rows once forgetting has scaled them].
+    sums : ndarray, shape (C, D)
+        [units of the data x rows]
+    outer : ndarray, shape (C, D, D)
+        Symmetric [units of the data squared x rows].
+    """
+
+    counts: np.ndarray
+    sums: np.ndarray
+    outer: np.ndarray
+
+    def __post_init__(self):
+        counts = np.array(self.counts, dtype=float)
+        sums = np.array(self.sums, dtype=float)
+        outer = np.array(self.outer, dtype=float)
+        if counts.ndim != 1 or sums.ndim != 2 or sums.shape[0] != counts.shape[0]:
+            raise GMMError(f"statistics: counts (C,) and sums (C, D) disagree: {counts.shape} and {sums.shape}")
+        c, d = sums.shape
+        if outer.shape != (c, d, d):
+            raise GMMError(f"statistics: outer products must have shape ({c}, {d}, {d}), got {outer.shape}")
+        for name, arr in (("counts", counts), ("sums", sums), ("outer products", outer)):
+            if not np.all(np.isfinite(arr)):
+                raise GMMError(f"statistics: {name} hold non-finite values")
+        if np.any(counts < 0):
+            raise GMMError(f"statistics: negative count(s) {counts[counts < 0].tolist()}")
+        for name, arr in (("counts", counts), ("sums", sums), ("outer", outer)):
+            arr.flags.writeable = False
+            object.__setattr__(self, name, arr)
+
+    @classmethod
+    def _trusted(cls, counts, sums, outer) -> "SufficientStatistics":
+        """Build from arrays known to be valid (results of arithmetic on valid statistics), unchecked: the
+        incremental EM makes thousands of these."""
+        out = object.__new__(cls)
+        for name, arr in (("counts", counts), ("sums", sums), ("outer", outer)):
+            arr = np.asarray(arr, dtype=float)
+            arr.flags.writeable = False
+            object.__setattr__(out, name, arr)
+        return out
+
+    @classmethod
+    def from_data(cls, X, resp) -> "SufficientStatistics":
+        """Statistics of rows X (N, D) under responsibilities ``resp`` (N, C)."""
+        X = np.asarray(X, dtype=float)
+        resp = np.asarray(resp, dtype=float)
+        n, d = X.shape
+        c = resp.shape[1]
+        # One matrix product for all C outer-product sums: row i of the left factor is r_i1 x_i, ..., r_iC x_i.
+        outer = (resp[:, :, None] * X[:, None, :]).reshape(n, c * d).T @ X
+        return cls._trusted(resp.sum(axis=0), resp.T @ X, outer.reshape(c, d, d))
+
+    @classmethod
+    def of_rows(cls, X) -> "SufficientStatistics":
+        """Every row its own group: counts 1, sums x_i, outer x_i x_i^T."""
+        X = np.asarray(X, dtype=float)
+        return cls(np.ones(len(X)), X, X[:, :, None] * X[:, None, :])
+
+    @classmethod
+    def zeros(cls, n_groups: int, n_features: int) -> "SufficientStatistics":
+        return cls(np.zeros(n_groups), np.zeros((n_groups, n_features)), np.zeros((n_groups, n_features, n_features)))
+
+    @classmethod
+    def concatenate(cls, parts: Sequence["SufficientStatistics"]) -> "SufficientStatistics":
+        """The groups of all ``parts`` side by side."""
+        return cls(np.concatenate([p.counts for p in parts]), np.concatenate([p.sums for p in parts]),
+                   np.concatenate([p.outer for p in parts]))
+
+    @property
+    def n_groups(self) -> int:
+        return self.counts.shape[0]
+
+    n_components = n_groups
+
+    @property
+    def n_features(self) -> int:
+        return self.sums.shape[1]
+
+    @property
+    def total(self) -> float:
+        """Sum of the counts: the (effective) number of rows seen."""
+        return float(self.counts.sum())
+
+    @property
+    def means(self) -> np.ndarray:
+        """Mean of every group, shape (C, D) (zero for an empty group)."""
+        return self.sums / np.maximum(self.counts, 1e-300)[:, None]
+
+    def __add__(self, other: "SufficientStatistics") -> "SufficientStatistics":
+        if not isinstance(other, SufficientStatistics):
+            return NotImplemented
+        if other.sums.shape != self.sums.shape:
+            raise GMMError(f"statistics of shapes {self.sums.shape} and {other.sums.shape} cannot be added")
+        return SufficientStatistics._trusted(self.counts + other.counts, self.sums + other.sums,
+                                             self.outer + other.outer)
+
+    def scaled(self, factor: float) -> "SufficientStatistics":
+        """Every statistic times ``factor`` (a forgetting factor in (0, 1])."""
+        return SufficientStatistics._trusted(factor * self.counts, factor * self.sums, factor * self.outer)
+
+    def select(self, index) -> "SufficientStatistics":
+        """The groups ``index`` (a boolean mask or integer indices)."""
+        return SufficientStatistics._trusted(self.counts[index], self.sums[index], self.outer[index])
+
+    def weighted(self, resp) -> "SufficientStatistics":
+        """Statistics of K groups from these C groups shared out by ``resp`` (C, K)."""
+        resp = np.asarray(resp, dtype=float)
+        return SufficientStatistics._trusted(resp.T @ self.counts, resp.T @ self.sums,
+                                             np.tensordot(resp, self.outer, axes=(0, 0)))
+
+    def grouped(self, keys) -> "SufficientStatistics":
+        """Groups with equal ``keys`` (C,) summed into one, in the order of the sorted keys."""
+        if self.n_groups == 0:
+            return self
+        _, inverse = np.unique(np.asarray(keys), return_inverse=True)
+        order = np.argsort(inverse, kind="stable")
+        starts = np.flatnonzero(np.r_[True, np.diff(inverse[order]) != 0])
+        return SufficientStatistics._trusted(*(np.add.reduceat(arr[order], starts, axis=0)
+                                               for arr in (self.counts, self.sums, self.outer)))
+
+    def m_step(self, reg_covar: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Weights (C,), means (C, D) and covariances (C, D, D) maximising the expected complete-data likelihood.
+
+        The same arithmetic as scikit-learn's M-step (``10 eps`` added to every count, ``reg_covar`` to every
+        covariance diagonal): sum_i r_ic (x_i - mu_c)(x_i - mu_c)^T is expanded as
+        Q_c - S_c mu_c^T - mu_c S_c^T + N_c mu_c mu_c^T.
+        """
+        nk = self.counts + 10 * np.finfo(float).eps
+        means = self.sums / nk[:, None]
+        cross = self.sums[:, :, None] * means[:, None, :]
+        scatter = (self.outer - cross - cross.transpose(0, 2, 1)
+                   + self.counts[:, None, None] * means[:, :, None] * means[:, None, :])
+        covs = scatter / nk[:, None, None]
+        covs = 0.5 * (covs + covs.transpose(0, 2, 1))
+        diag = np.arange(self.n_features)
+        covs[:, diag, diag] += reg_covar
+        return nk / nk.sum(), means, covs
+
+
+def summarise(cells: SufficientStatistics, time_column: int | None, t_range, n_bins: int = SUMMARY_BINS,
+              cells_per_bin: int = SUMMARY_CELLS_PER_BIN) -> SufficientStatistics:
+    """The summary a model keeps of its data: in every time bin, the cells agglomerated by Ward's criterion until
+    at most ``cells_per_bin`` remain.
+
+    The incremental EM gives every cell's rows one posterior, so what a summary loses is the scatter inside its
+    cells. Ward's criterion merges, among the cells of one bin, the pair whose union adds the least scatter,
+    n_a n_b / (n_a + n_b) |m_a - m_b|^2 on data standardised by the cells' overall standard deviation -- the
+    compressed sub-clusters of Bradley, Fayyad & Reina 1998 (BIRCH's clustering features), cut by time. The cells
+    depend on the data alone, not on a model, so a cell formed early never lumps rows that a later model would
+    tell apart more than any other two nearby rows. Up to ``cells_per_bin`` rows per bin nothing is merged (the
+    summary holds the rows themselves: n_samples = n_bins and at most that many demos); beyond, the closest rows
+    share a cell.
+
+    Parameters
+    ----------
+    cells : SufficientStatistics
+        C groups of rows (single rows: :meth:`SufficientStatistics.of_rows`).
+    time_column : int or None
+        Index of ``t``; without one every cell falls in one bin.
+    t_range : (float, float)
+        Span [s] cut into ``n_bins`` equal bins; means outside it fall in the end bins.
+    cells_per_bin : int
+
+    Returns
+    -------
+    SufficientStatistics
+        At most n_bins x cells_per_bin cells, ordered by bin; empty ones are left out.
+    """
+    cells = cells.select(cells.counts > 1e-12 * max(cells.total, 1e-300))
+    if cells.n_groups == 0:
+        return cells
+    if time_column is None:
+        bins = np.zeros(cells.n_groups, dtype=int)
+    else:
+        lo, hi = float(t_range[0]), float(t_range[1])
+        frac = (cells.means[:, time_column] - lo) / (hi - lo if hi > lo else 1.0)
+        bins = np.clip((frac * n_bins).astype(int), 0, n_bins - 1)
+    n, s = cells.total, cells.sums.sum(axis=0)
+    var = np.diagonal(cells.outer.sum(axis=0)) / n - (s / n) ** 2
+    scale = np.sqrt(np.maximum(var, 0.0))
+    scale = np.where(scale > 1e-12 * max(scale.max(), 1e-300), scale, 1.0)
+    if np.all(cells.counts == 1.0) and np.bincount(bins).max() > cells_per_bin:
+        labels = _ward_labels_of_rows(cells.sums / scale, bins, cells_per_bin)
+    else:
+        labels = _ward_labels(cells.counts, cells.means / scale, bins, cells_per_bin)
+    return cells.grouped(labels)
+
+
+def _ward_labels_of_rows(Z: np.ndarray, bins: np.ndarray, cap: int) -> np.ndarray:
+    """:func:`_ward_labels` for rows of count 1, by scipy's Ward linkage (nearest-neighbour chain, O(n^2) per bin
+    in C): the same merges, fast enough for a fit on all the demos (200 rows per bin). The tree is cut after its
+    first n - cap merges (what ``fcluster(..., "maxclust")`` does, at a third of its cost)."""
+    from scipy.cluster.hierarchy import linkage
+
+    labels = np.arange(len(Z))
+    for b in np.flatnonzero(np.bincount(bins) > cap):
+        idx = np.flatnonzero(bins == b)
+        n = len(idx)
+        merges = linkage(Z[idx], method="ward")[: n - cap, :2].astype(int)
+        parent = np.arange(2 * n - 1)
+        parent[merges[:, 0]] = parent[merges[:, 1]] = n + np.arange(n - cap)
+        root = parent[:n]
+        while True:                                  # pointer jumping up the merge tree
+            up = parent[root]
+            if np.array_equal(up, root):
+                break
+            root = up
+        labels[idx] = idx[np.unique(root, return_inverse=True)[1]]
+    return labels
+
+
+def _ward_labels(counts: np.ndarray, Z: np.ndarray, bins: np.ndarray, cap: int) -> np.ndarray:
+    """Labels (C,) grouping the weighted points ``Z`` (C, D) so that no bin has more than ``cap`` groups: greedy
+    agglomeration, the pair of least Ward cost n_a n_b / (n_a + n_b) |z_a - z_b|^2 of every over-full bin merged
+    at every step, all bins at once (padded to the fullest one)."""
+    c = len(counts)
+    labels = np.arange(c)
+    size = np.bincount(bins)
+    full = np.flatnonzero(size > cap)
+    if not full.size:
+        return labels
+    width = int(size[full].max())
+    slot = np.full((len(full), width), -1)
+    where = np.isin(bins, full)
+    idx = np.flatnonzero(where)
+    row = np.searchsorted(full, bins[idx])
+    order = np.lexsort((idx, row))
+    idx, row = idx[order], row[order]
+    col = np.arange(len(idx)) - np.searchsorted(row, row)
+    slot[row, col] = idx
+    valid = slot >= 0
+    n = np.where(valid, counts[np.maximum(slot, 0)], 0.0)
+    z = np.where(valid[..., None], Z[np.maximum(slot, 0)], 0.0)
+
+    def cost(za, na, zb, nb):
+        with np.errstate(invalid="ignore", divide="ignore"):
+            return na * nb / (na + nb) * np.sum((za - zb) ** 2, axis=-1)
+
+    d = cost(z[:, :, None], n[:, :, None], z[:, None, :], n[:, None, :])
+    alive = valid.copy()
+    d[~(alive[:, :, None] & alive[:, None, :])] = np.inf
+    diag = np.arange(width)
+    d[:, diag, diag] = np.inf
+    remaining = size[full].copy()
+    while True:
+        active = np.flatnonzero(remaining > cap)
+        if not active.size:
+            break
+        flat = d[active].reshape(len(active), -1).argmin(axis=1)
+        i, j = np.minimum(flat // width, flat % width), np.maximum(flat // width, flat % width)
+        ni, nj = n[active, i], n[active, j]
+        z[active, i] = (ni[:, None] * z[active, i] + nj[:, None] * z[active, j]) / (ni + nj)[:, None]
+        n[active, i] = ni + nj
+        n[active, j] = 0.0
+        alive[active, j] = False
+        labels[slot[active, j]] = slot[active, i]     # a forest: every merged point points at its survivor
+        new = cost(z[active, i][:, None, :], n[active, i][:, None], z[active], n[active])
+        new[~alive[active]] = np.inf
+        new[np.arange(len(active)), i] = np.inf
+        d[active, i, :] = new
+        d[active, :, i] = new
+        d[active, j, :] = np.inf
+        d[active, :, j] = np.inf
+        remaining[active] -= 1
+    while True:                                     # pointer jumping to the roots
+        root = labels[labels]
+        if np.array_equal(root, labels):
+            return labels
+        labels = root
+
+
+# --------------------------------------------------------------------------------------------- Mixture
+class Mixture:
+    """A Gaussian mixture over named columns.
+
+    Parameters
+    ----------
+    weights : array_like, shape (K,)
+        Component priors, non-negative, summing to 1 (renormalised when within 1e-6 of it).
+    means : array_like, shape (K, D)
+    covariances : array_like, shape (K, D, D)
+        Symmetric positive definite.
+    columns : sequence of str, optional
+        Names of the D dimensions (see :data:`lfd.data.preprocess.VARIABLES`); ``x0 .. x{D-1}`` when omitted.
+    info : dict, optional
+        JSON-serialisable metadata kept with the model (preprocessing, time horizon, selection scores).
+    statistics : SufficientStatistics, optional
+        The sufficient statistics of the data the model was fitted to (K components, D features), which
+        :meth:`GMMEstimator.partial_fit` updates with new data; ``None`` for a model that cannot be updated.
+    summary : SufficientStatistics, optional
+        A finer summary of the same data (C cells over D features, :func:`summarise`), which the incremental EM
+        revisits; ``info["summary"]`` records its time bins.
+    """
+
+    def __init__(self, weights, means, covariances, columns: Sequence[str] | None = None,
+                 info: dict | None = None, statistics: SufficientStatistics | None = None,
+                 summary: SufficientStatistics | None = None):
+        weights = np.array(weights, dtype=float)
+        means = np.array(means, dtype=float)
+        covariances = np.array(covariances, dtype=float)
+        if means.ndim != 2 or means.shape[0] < 1 or means.shape[1] < 1:
+            raise GMMError(f"means must have shape (K >= 1, D >= 1), got {means.shape}")
+        k, d = means.shape
+        if weights.shape != (k,):
+            raise GMMError(f"weights must have shape ({k},), got {weights.shape}")
+        if covariances.shape != (k, d, d):
+            raise GMMError(f"covariances must have shape ({k}, {d}, {d}), got {covariances.shape}")
+        for name, arr in (("weights", weights), ("means", means), ("covariances", covariances)):
+            if not np.all(np.isfinite(arr)):
+                raise GMMError(f"{name} hold non-finite values")
+        if np.any(weights < 0) or abs(weights.sum() - 1.0) > 1e-6:
+            raise GMMError(f"weights must be non-negative and sum to 1, got sum {weights.sum():.9g}")
+        asym = np.abs(covariances - covariances.transpose(0, 2, 1)).max()
+        if asym > 1e-8 * max(1.0, np.abs(covariances).max()):
+            raise GMMError(f"covariances are not symmetric (max asymmetry {asym:.3g})")
+        covariances = 0.5 * (covariances + covariances.transpose(0, 2, 1))
+        try:
+            self._chol = np.linalg.cholesky(covariances)
+        except np.linalg.LinAlgError:
+            bad = [i for i in range(k) if np.linalg.eigvalsh(covariances[i]).min() <= 0]
+            raise GMMError(f"covariance of component(s) {bad} is not positive definite") from None
+        if columns is None:
+            columns = tuple(f"x{i}" for i in range(d))
+        columns = tuple(str(c) for c in columns)
+        if len(columns) != d or len(set(columns)) != d:
+            raise GMMError(f"columns must be {d} distinct names, got {columns}")
+        self.weights = weights / weights.sum()
+        self.means = means
+        self.covariances = covariances
+        self.columns = columns
+        self.info = dict(info or {})
+        if statistics is not None and statistics.sums.shape != (k, d):
+            raise GMMError(f"statistics are for {statistics.n_components} components x {statistics.n_features} "
+                           f"features, the mixture has {k} x {d}")
+        self.statistics = statistics
+        if summary is not None and summary.n_features != d:
+            raise GMMError(f"summary cells have {summary.n_features} features, the mixture has {d}")
+        self.summary = summary
+
+    @property
+    def n_components(self) -> int:
+        return self.means.shape[0]
+
+    @property
+    def n_features(self) -> int:
+        return self.means.shape[1]
+
+    @property
+    def n_parameters(self) -> int:
+        """Free parameters: K-1 weights, K*D means, K*D*(D+1)/2 covariance entries (as scikit-learn counts)."""
+        k, d = self.means.shape
+        return int(k - 1 + k * d + k * d * (d + 1) // 2)
+
+    def __repr__(self) -> str:
+        return f"Mixture(n_components={self.n_components}, columns={self.columns})"
+
+    def index(self, names: str | int | Iterable[str | int]) -> list[int]:
+        """Dimension indices of column names, variable names (``"position"`` -> x, y) or integers."""
+        if isinstance(names, (str, int, np.integer)):
+            names = [names]
+        out: list[int] = []
+        for name in names:
+            if isinstance(name, (int, np.integer)) and not isinstance(name, bool):
+                if not -self.n_features <= name < self.n_features:
+                    raise GMMError(f"dimension index {name} out of range for {self.n_features} dimensions")
+                out.append(int(name) % self.n_features)
+            else:
+                try:
+                    out.extend(self.columns.index(c) for c in resolve_columns(str(name), self.columns))
+                except ValueError:
+                    raise GMMError(f"unknown variable or column {name!r}; the model has columns "
+                                   f"{', '.join(self.columns)}") from None
+        return out
+
+    def marginal(self, names) -> "Mixture":
+        """The mixture over a subset of dimensions (without statistics)."""
+        idx = self.index(names)
+        return Mixture(self.weights, self.means[:, idx], self.covariances[:, idx][:, :, idx],
+                       [self.columns[i] for i in idx], self.info)
+
+    def _check_X(self, X) -> np.ndarray:
+        X = np.asarray(X, dtype=float)
+        if X.ndim == 1:
+            X = X[None, :]
+        if X.ndim != 2 or X.shape[1] != self.n_features:
+            raise GMMError(f"data must have shape (n, {self.n_features}), got {X.shape}")
+        check_finite(X, self.columns)
+        return X
+
+    def _log_joint(self, X: np.ndarray) -> np.ndarray:
+        """log w_k + log N(x; mu_k, S_k), shape (n, K)."""
+        n, d = X.shape
+        out = np.empty((n, self.n_components))
+        for k in range(self.n_components):  # K is small; each step is vectorised over the samples
+            z = solve_triangular(self._chol[k], (X - self.means[k]).T, lower=True, check_finite=False)
+            logdet = 2.0 * np.log(np.diag(self._chol[k])).sum()
+            out[:, k] = -0.5 * (np.einsum("ij,ij->j", z, z) + d * _LOG_2PI + logdet)
+        return out + np.log(np.maximum(self.weights, 1e-300))
+
+    def log_likelihood(self, X) -> np.ndarray:
+        """Per-sample log density, shape (n,), of data X (n, D) or one sample (D,)."""
+        return logsumexp(self._log_joint(self._check_X(X)), axis=1)
+
+    def score(self, X) -> float:
+        """Mean log density per sample."""
+        return float(self.log_likelihood(X).mean())
+
+    def responsibilities(self, X) -> np.ndarray:
+        """Posterior probability of every component for every sample, shape (n, K), computed in log space."""
+        lj = self._log_joint(self._check_X(X))
+        return np.exp(lj - logsumexp(lj, axis=1, keepdims=True))
+
+    def bic(self, X) -> float:
+        """Bayesian information criterion -2 log L + p log n (lower is better), as scikit-learn defines it."""
+        X = self._check_X(X)
+        return float(-2.0 * self.log_likelihood(X).sum() + self.n_parameters * math.log(len(X)))
+
+    def save(self, path: str | os.PathLike) -> os.PathLike:
+        """Write the model to ``path`` (``.npz``, schema ``lfd.mixture/1``) atomically.
+
+        The sufficient statistics and the summary, when the model has them, are the optional fields
+        ``stat_counts``, ``stat_sums``, ``stat_outer`` and ``summary_counts``, ``summary_sums``,
+        ``summary_outer``; files without them (older ones) load with ``statistics=None`` and ``summary=None``.
+        """
+        arrays = {"weights": self.weights, "means": self.means, "covariances": self.covariances,
+                  "columns": np.array(self.columns, dtype=str)}
+        for prefix, stats in (("stat", self.statistics), ("summary", self.summary)):
+            if stats is not None:
+                arrays.update({f"{prefix}_{name}": getattr(stats, name) for name in _STAT_FIELDS})
+        return atomic_write_npz(path, MIXTURE_SCHEMA, arrays, {"info": self.info})
+
+    @classmethod
+    def load(cls, path: str | os.PathLike) -> "Mixture":
+        """Read a model written by :meth:`save`; raises :class:`lfd.io.LfdFileError` for anything else."""
+        arrays, meta = read_npz(path, MIXTURE_SCHEMA)
+        for key in ("weights", "means", "covariances", "columns"):
+            if key not in arrays:
+                raise LfdFileError(f"{path}: missing field {key!r}")
+        for key in ("weights", "means", "covariances"):
+            if not np.issubdtype(arrays[key].dtype, np.number):
+                raise LfdFileError(f"{path}: field {key!r} is not numeric (dtype {arrays[key].dtype})")
+        info = meta.get("info", {})
+        if not isinstance(info, dict):
+            raise LfdFileError(f"{path}: field __meta__.info must be a JSON object, got {type(info).__name__}")
+        try:
+            stats, summary = (_read_statistics(arrays, prefix, path) for prefix in ("stat", "summary"))
+            return cls(arrays["weights"], arrays["means"], arrays["covariances"],
+                       [str(c) for c in np.atleast_1d(arrays["columns"])], info, stats, summary)
+        except GMMError as exc:
+            raise LfdFileError(f"{path}: {exc}") from None
+
+
+def _read_statistics(arrays: dict, prefix: str, path) -> SufficientStatistics | None:
+    """The optional statistics fields ``{prefix}_counts/sums/outer`` of a model file, or None."""
+    keys = [f"{prefix}_{name}" for name in _STAT_FIELDS]
+    present = [key for key in keys if key in arrays]
+    if not present:
+        return None
+    if len(present) < len(keys):
+        missing = next(key for key in keys if key not in arrays)
+        raise LfdFileError(f"{path}: missing field {missing!r} (statistics are stored in three fields)")
+    for key in keys:
+        if not np.issubdtype(arrays[key].dtype, np.number):
+            raise LfdFileError(f"{path}: field {key!r} is not numeric (dtype {arrays[key].dtype})")
+    try:
+        return SufficientStatistics(*(arrays[key] for key in keys))
+    except GMMError as exc:
+        raise LfdFileError(f"{path}: fields {prefix}_*: {exc}") from None
+
+
+_STAT_FIELDS = ("counts", "sums", "outer")
+
+
+def check_finite(X: np.ndarray, columns: Sequence[str] | None = None) -> None:
+    bad = ~np.isfinite(X)
+    if bad.any():
+        row, col = np.argwhere(bad)[0]
+        name = columns[col] if columns is not None and col < len(columns) else f"column {col}"
+        raise GMMError(f"data row {row} has a non-finite value ({X[row, col]}) in {name!r}")
+
+
+# --------------------------------------------------------------------------------------------- EM
+def is_demo_list(data) -> bool:
+    """Whether ``data`` is a non-empty list or tuple of 2-D arrays, one per demonstration."""
+    return isinstance(data, (list, tuple)) and bool(data) and all(np.ndim(a) == 2 for a in data)
+
+
+def stack_demos(demos, demo_index=None) -> tuple[np.ndarray, np.ndarray]:
+    """Per-demo arrays (N_i, D) stacked into rows (N, D) and, unless given, the demo of every row (N,)."""
+    if len({np.shape(a)[1] for a in demos}) > 1:
+        raise GMMError(f"per-demo arrays differ in columns: {[np.shape(a)[1] for a in demos]}")
+    if demo_index is None:
+        demo_index = np.repeat(np.arange(len(demos)), [len(a) for a in demos])
+    return np.vstack([np.asarray(a, dtype=float) for a in demos]), demo_index
+
+
+def check_fit_data(X: np.ndarray, n_components: int, columns: Sequence[str] | None = None) -> None:
+    """Refuse data a mixture of ``n_components`` cannot be fitted to: non-finite values, fewer rows than
+    components (or than 2), a constant column (a degenerate Gaussian). One-line :class:`GMMError`."""
+    check_finite(X, columns)
+    n, k = len(X), int(n_components)
+    if n < max(k, 2):
+        raise GMMError(f"{n} data rows are fewer than needed for {k} components (at least {max(k, 2)})")
+    spread = X.max(axis=0) - X.min(axis=0)
+    const = np.flatnonzero(spread <= 1e-12 * np.maximum(1.0, np.abs(X).max(axis=0)))
+    if const.size:
+        name = columns[const[0]] if columns is not None else f"column {const[0]}"
+        raise GMMError(f"data column {name!r} is constant ({X[0, const[0]]:g}); drop it, a Gaussian over it "
+                       f"is degenerate")
+
+
+@functools.cache
+def threadpools() -> ThreadpoolController:
+    # Made once: inspecting the loaded BLAS/OpenMP libraries costs ~1 ms, as much as a few EM iterations.
+    return ThreadpoolController()
+
+
+def single_threaded(func):
+    """Run ``func`` with BLAS/OpenMP limited to one thread.
+
+    Threads only cost on matrices of this size (N x D with D <= 10): with two busy cores, oversubscribed BLAS made
+    model selection 10-20x slower. Parallelism belongs to the sweep's processes instead.
+    """
+    @functools.wraps(func)
+    def wrapper(*args, **kwargs):
+        with threadpools().limit(limits=1):
+            return func(*args, **kwargs)
+    return wrapper
+

@@ -1,0 +1,612 @@
+"""The third robot policy: a learned stable dynamical system on the sensed goal delta, modulated by the sensed
+obstacle, mapped to (v, ω) by the unicycle mapping of :mod:`lfd.policies.base`.
+
+Every command period the policy
+
+1. reads the goal delta ``g − x`` from odometry and evaluates the stable field ``f(x − g)`` of a
+   :class:`lfd.models.stable.StableDS` fitted in goal-relative coordinates (target at the origin): it converges
+   to the goal from anywhere, by its Lyapunov function (:mod:`lfd.models.stable`); it is scaled up to a speed
+   floor (``min_speed``, ramped to 0 at the goal) where the demonstrations' idle starts left it at cm/s;
+2. modulates it by the nearest remembered scan point (:mod:`lfd.policies.modulation`, a surface through that point
+   facing the robot, ``Γ = d / safe_distance``), with the obstacle's approach speed along the normal estimated
+   from successive scans (``ẋ = M (f − ẋ_o) + ẋ_o``); beyond ``Γ = 1 + cutoff`` the field is left exactly as
+   learned. The scan sees 57° ahead only, so a wall the robot turns along leaves its view while it is still
+   beside it: sensed points are kept in the odometry frame (``memory`` s, ``memory_distance`` m driven) and the
+   nearest of them (to where the robot is now) counts;
+3. chooses the side to pass that surface from the learned path (below) and maps the planar velocity to (v, ω)
+   with :func:`lfd.policies.unicycle.unicycle_command` (turn toward it, drive along the heading, within the robot's
+   limits), v capped so the heading approaches no obstacle faster than the modulated flow does.
+
+The side to pass a sensed surface
+---------------------------------
+A flat face met head-on is a saddle of the modulated flow (the foot of the goal on the face attracts along it,
+:mod:`lfd.policies.modulation`), and where the learned field's tangential part converges on a line into the face (task 2
+beside box A: the demonstrations went down round the lower end of the box, the field's linear pieces go
+straight on toward the goal) the flow stops on the face whatever the modulation does with the normal part.
+Which end is open is in the demonstrations: the GMR mean path (``path``, recorded by :func:`stable_from_mixture`)
+says where the robot goes next. Each robot's place on the path is tracked from the path's start (the nearest path
+point near its last place), and ``side ∈ [−1, 1]`` is the offset along the surface's tangent of the path point
+``side_lookahead`` m ahead, over ``side_scale``. Within the cutoff (fully up to half of it) the field's
+tangential part is turned that way (:func:`lfd.policies.modulation.orient_tangent`, its normal part untouched), and for
+a surface seen (not a blind reading) outside the margin the modulation's reference direction leans
+``side_angle`` toward it (:func:`lfd.policies.modulation.side_reference`), so the blocked normal part goes that way too.
+With the map's static boxes known (``--obstacles map``) their tangential parts are turned the same way (their
+reference points on the arena border already send the blocked part round the free end).
+
+What still holds: away from sensed surfaces (Γ ≥ 1 + cutoff) and known boxes the field is the learned one times
+α(x) ≥ 1, so ``V̇ < 0`` of the learned Lyapunov function holds there unchanged (α only scales it) and the flow
+converges to the goal; near a surface the normal component of the flow relative to it is ``λ_n n·(f − ẋ_o)``
+whatever the side and the lean (they change the tangential part only), so on the margin Γ = 1 it is nil and
+inside it points out: the modulated obstacle is not entered (and the v cap keeps the unicycle's own approach to
+it within the flow's, give or take ``approach_rate`` times the gap and ``HEADING_SLACK``). What does not hold:
+global convergence among non-convex obstacles (no modulation gives it); the side rule removes the saddles the
+learned path disagrees with, it does not prove there are no others.
+
+The map's moving box (``moving_obstacle``, for studies): a depth scan of 57° does not see a box that crosses
+the robot's path from the side until it is already beside it (task 2's box comes from the right and parks next
+to box B, right where the robot comes down to the goal). With the map's :class:`lfd.world.maps.MovingObstacle` given,
+the policy knows that box's footprint and velocity at every ``t`` (the rollout's clock, which starts with the
+box's) and modulates the field by it as well, a second obstacle with Γ = (distance to the box) /
+``moving_distance``, its centre as reference point (so the flow goes round it instead of stopping at a face)
+and its velocity as ẋ_o, the weights of :func:`lfd.policies.modulation.modulate_planar` sharing the two; sensed points
+that lie on the known box (within :data:`BOX_MATCH`) are not remembered as walls. This is map knowledge, not sensing: it
+is what the issue allows "for studies", and the results say which runs used it. The map's static boxes are
+never used unless asked for (``known_boxes``, ``--obstacles map``).
+
+The obstacle velocity: the nearest point p of successive new readings moves along the normal n (from it to the
+robot) at ``n·ẋ_o ≈ n·Δp / Δt``: only the normal component of a surface's motion is observable from one range,
+and only it matters for not entering; a flat face that only slides through the view as the robot turns does not
+move along its normal. Readings at the view's edge (``fov``) or the minimum range, and jumps (another face
+became the nearest one: ``|n·Δp| > jump``) give no estimate; it is clipped to ``±max_obstacle_speed``.
+
+Many robots at once: :meth:`StablePolicy.commands` steps n robots with elementwise numpy only (each row's result
+does not depend on the others, bit for bit); a robot's per-robot memory (points, last reading, place on the
+path) is found through the handle its ``phase`` carries (``tests/test_batched.py``).
+"""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from lfd.policies.base import as_rows, Policy
+from lfd.policies.unicycle import unicycle_command
+from lfd.policies.modulation import box_gamma, modulate_planar, orient_tangent, side_reference
+
+__all__ = ["StablePolicy", "stable_from_mixture"]
+
+#: The v cap lets the robot approach an obstacle at this fraction of its speed on top of what it allows (a
+#: heading 3° off a wall the field slides along): exactly along the modulated flow, which is tangential on the
+#: margin, the heading's approach is nil only to rounding, and a cap of 0 there held robots still for good.
+HEADING_SLACK = 0.05
+
+#: A sensed point this close [m] to the known moving box is taken as the box's (three depth-noise sigmas and more).
+BOX_MATCH = 0.12
+
+
+class StablePolicy(Policy):
+    """(v, ω) from a stable field on the goal delta, modulated by the sensed obstacle.
+
+    Parameters
+    ----------
+    model : lfd.models.stable.StableDS
+        Fitted on positions relative to the goal (``x − g``) and planar velocities [m/s], target the origin.
+    goal : array-like (2,)
+        Goal position [m].
+    safe_distance : float
+        Sensed range [m] (from the robot's centre) at which the modulation stops any approach (Γ = 1).
+    reactivity : float
+        ρ of the modulation.
+    cutoff : float
+        The modulation acts only where Γ < 1 + cutoff.
+    range_max : float, optional
+        The sensor's maximum range [m]: a reading at or beyond it (nothing seen) is no obstacle.
+    range_min : float, optional
+        The sensor's minimum range [m]: a reading at or below it says only "something nearer than this" (its
+        bearing is any ray's): its point (at that range along that bearing) is remembered as a guess, which
+        modulates but chooses no side and gives no speed.
+    fov : float, optional
+        The sensor's field of view [rad]. A nearest point at its edge (``|bearing| ≥ fov / 2`` less half a ray,
+        ``n_rays`` rays) is not the nearest point of the surface, only of the part in view: no speed is
+        estimated from it (turning slides it along a wall, which successive ranges would take for motion).
+    n_rays : int, optional
+        Rays of the scan, for the edge above (default: the edge is ``fov / 2`` itself).
+    max_obstacle_speed, jump : float
+        Clip [m/s] of the obstacle's estimated normal speed, and the change [m] of its normal position between two
+        scans beyond which the estimate is dropped.
+    memory, memory_distance : float
+        A sensed point is remembered for ``memory`` seconds (0: only the current reading) and until the robot
+        has driven ``memory_distance`` [m] since (odometry drifts with distance; a robot held up turning on the
+        spot must not forget the wall beside it).
+    memory_points : int
+        At most this many points per robot; a new point replaces a forgotten one, else the farthest.
+    speed_gain : float
+        Scales the learned field (1: the demonstrations' speeds).
+    min_speed, goal_radius : float
+        Speed floor [m/s] of the field, reached ``goal_radius`` [m] from the goal and ramped down to 0 at it
+        (0: none). Where the demonstrations started at rest the learned field is a few cm/s; scaling f by
+        ``α(x) = max(1, floor(x) / |f(x)|) ≥ 1`` keeps its direction and its Lyapunov function (V̇ is α times
+        the learned one).
+    path : array (N, 2), optional
+        The learned path, positions relative to the goal (``x − g``) in the order travelled (default: the
+        model's ``reference_path_``, which :func:`stable_from_mixture` records: the GMR mean; ``False``: none).
+        It chooses the side to pass a sensed surface (see the module docstring); without it the modulation is
+        symmetric.
+    side_angle, side_lookahead, side_scale : float
+        The reference direction of a sensed surface leans ``side_angle`` [rad] toward the side the path takes
+        (:func:`lfd.policies.modulation.side_reference`): the one where the path point ``side_lookahead`` [m] (along the
+        path) past the path's nearest point to the robot lies, along the surface; ``side`` is that tangential
+        offset over ``side_scale`` [m], clipped to [−1, 1] (so it fades where the path ahead is straight in front,
+        as at the goal).
+    moving_obstacle : lfd.world.maps.MovingObstacle, optional
+        The map's moving box, known (footprint and velocity at every t), modulating the field as a second obstacle.
+    known_boxes : sequence of lfd.world.maps.Box
+        The map's static boxes, known (for studies; default none: they are sensed). Each modulates the field with
+        a reference point: its centre, or for a box that touches the arena's border (``arena_size``) the middle
+        of the face on the border, so the flow goes round the box's free end.
+    arena_size : (width, height), optional
+        The arena [m], for the reference points of ``known_boxes``.
+    box_distance, moving_distance : float
+        Distance [m] from the robot's centre to a known static box / to the moving box at which its modulation
+        stops any approach. The moving box's is larger (0.5 m): with 0.35 m a robot that reached task 2's goal
+        corner early was caught between the box and box B (4 contacts in 50 demo-region starts on the velocity
+        drive; 0.4 m: 1, 0.45 m and 0.5 m: none).
+    v_max, omega_max, k_heading, command_period
+        As in :class:`lfd.policies.time_driven.TimeDrivenPolicy`; ``horizon`` is unused (kept for the common constructor).
+    """
+
+    def __init__(self, model, goal, *, command_period: float = 0.05, horizon: float = 1.0, v_max: float = 0.7,
+                 omega_max: float = np.pi, k_heading: float = 4.0, safe_distance: float = 0.45,
+                 reactivity: float = 1.0, cutoff: float = 2.0, range_max: float | None = None,
+                 range_min: float | None = None, fov: float | None = None, n_rays: int | None = None,
+                 max_obstacle_speed: float = 0.5, jump: float = 0.15, speed_gain: float = 1.0,
+                 memory: float = 10.0, memory_distance: float = 1.5, memory_points: int = 48,
+                 approach_rate: float = 1.0, min_speed: float = 0.15, goal_radius: float = 0.5, path=None,
+                 side_angle: float = math.radians(60.0), side_lookahead: float = 1.0, side_scale: float = 0.05,
+                 moving_obstacle=None, known_boxes=(), arena_size=None, box_distance: float = 0.35,
+                 moving_distance: float = 0.5):
+        super().__init__(goal, command_period=command_period, horizon=horizon, v_max=v_max, omega_max=omega_max,
+                         k_heading=k_heading)
+        if not hasattr(model, "predict") or getattr(model, "n_features_in_", 2) != 2:
+            raise ValueError("the stable policy needs a fitted 2-D lfd.models.stable.StableDS")
+        for name, value in (("safe_distance", safe_distance), ("cutoff", cutoff), ("speed_gain", speed_gain),
+                            ("jump", jump), ("box_distance", box_distance),
+                            ("moving_distance", moving_distance), ("goal_radius", goal_radius),
+                            ("side_scale", side_scale)):
+            if not (math.isfinite(value) and value > 0):
+                raise ValueError(f"{name} must be positive, got {value!r}")
+        for name, value in (("memory", memory), ("min_speed", min_speed), ("side_lookahead", side_lookahead),
+                            ("memory_distance", memory_distance), ("approach_rate", approach_rate)):
+            if not (math.isfinite(value) and value >= 0):
+                raise ValueError(f"{name} must be a non-negative number, got {value!r}")
+        if not (0 <= side_angle < math.pi / 2):
+            raise ValueError(f"side_angle must be in [0, π/2) rad, got {side_angle!r}")
+        if reactivity < 1:
+            raise ValueError(f"reactivity must be at least 1, got {reactivity!r}")
+        self.model = model
+        self._field = getattr(model, "predict_rows", None) or model.predict
+        self.safe_distance = float(safe_distance)
+        self.reactivity = float(reactivity)
+        self.cutoff = float(cutoff)
+        self.range_max = range_max
+        self.range_min = range_min
+        self._edge = None
+        if fov is not None:
+            self._edge = 0.5 * float(fov) * (1.0 - (1.0 / (int(n_rays) - 1) if n_rays and n_rays > 1 else 1e-9))
+        self.max_obstacle_speed = float(max_obstacle_speed)
+        self.jump = float(jump)
+        self.speed_gain = float(speed_gain)
+        self.memory = float(memory)
+        self.memory_distance = float(memory_distance)
+        if int(memory_points) < 1:
+            raise ValueError(f"memory_points must be at least 1, got {memory_points!r}")
+        self._capacity = int(memory_points)
+        self.approach_rate = float(approach_rate)
+        self.min_speed = float(min_speed)
+        self.goal_radius = float(goal_radius)
+        if path is None:
+            path = getattr(model, "reference_path_", None)
+        self.path = None if path is None or path is False else np.asarray(path, float).reshape(-1, 2)
+        if self.path is not None:
+            if len(self.path) < 2 or not np.all(np.isfinite(self.path)):
+                raise ValueError(f"path must be at least 2 finite points (N, 2), got shape {self.path.shape}")
+            step = np.hypot(*np.diff(self.path, axis=0).T)
+            self._arc = np.concatenate([[0.0], np.cumsum(step)])
+        self.side_angle = float(side_angle)
+        self.side_lookahead = float(side_lookahead)
+        self.side_scale = float(side_scale)
+        if moving_obstacle is not None and not hasattr(moving_obstacle, "box_at"):
+            raise ValueError(f"moving_obstacle must be a map's MovingObstacle, got {type(moving_obstacle).__name__}")
+        self.moving_obstacle = moving_obstacle
+        self.known_boxes = tuple(known_boxes)
+        self._references = [reference_point(b, arena_size) for b in self.known_boxes]
+        self.box_distance = float(box_distance)
+        self.moving_distance = float(moving_distance)
+        self.reset()
+
+    @classmethod
+    def for_map(cls, model, map, *, obstacles: str = "sensed", **kwargs):
+        """The policy on ``map`` from a :class:`lfd.models.stable.StableDS`, or from a time-driven
+        :class:`lfd.models.mixture.Mixture` (what ``lfd fit`` writes), distilled by :func:`stable_from_mixture`
+        (which also records the GMR path that chooses the side to pass sensed surfaces).
+
+        ``obstacles="map"`` (for studies) gives it the map's static boxes (``known_boxes``); ``"sensed"`` (default)
+        only the depth scan."""
+        from lfd.models.mixture import Mixture
+
+        if obstacles not in ("sensed", "map"):
+            raise ValueError(f"obstacles must be 'sensed' or 'map', got {obstacles!r}")
+        if obstacles == "map":
+            kwargs.setdefault("known_boxes", map.boxes)
+            kwargs.setdefault("arena_size", map.arena_size)
+        kwargs.setdefault("range_min", map.sensor.range_min)
+        kwargs.setdefault("fov", None if map.sensor.full_circle else map.sensor.fov)
+        kwargs.setdefault("n_rays", map.sensor.n_rays)
+        if isinstance(model, Mixture):
+            model = stable_from_mixture(model)
+        return super().for_map(model, map, **kwargs)
+
+    # ------------------------------------------------------------------------------------------ per-robot memory
+    def reset(self, start=None) -> None:
+        """Forget every robot (a new episode); :meth:`command`'s robot starts afresh."""
+        super().reset(start)
+        self._slots = 0
+        cap = self._capacity
+        self._last_t = np.empty(0)              # time of the last new range reading
+        self._last_d = np.empty(0)              # that range (nan: none)
+        self._last_p = np.empty((0, 2))         # its point (odometry frame)
+        self._last_inner = np.empty(0, bool)    # whether it was inside the field of view's edge
+        self._speed = np.empty(0)               # estimated n·ẋ_o [m/s]
+        self._points = np.empty((0, cap, 5))    # remembered points t, x, y, guess, odometer (t = −inf: empty)
+        self._odometer = np.empty(0)            # distance driven [m]
+        self._last_x = np.empty((0, 2))         # position at the last command (nan: none)
+        self._path_index = np.empty(0, int)     # place on the learned path (index)
+
+    def _new_slots(self, k: int) -> np.ndarray:
+        cap = self._capacity
+        ids = np.arange(self._slots, self._slots + k)
+        self._slots += k
+        self._last_t = np.concatenate([self._last_t, np.full(k, -np.inf)])
+        self._last_d = np.concatenate([self._last_d, np.full(k, np.nan)])
+        self._last_p = np.concatenate([self._last_p, np.zeros((k, 2))])
+        self._last_inner = np.concatenate([self._last_inner, np.zeros(k, bool)])
+        self._speed = np.concatenate([self._speed, np.zeros(k)])
+        empty = np.zeros((k, cap, 5))
+        empty[:, :, 0] = -np.inf
+        self._points = np.concatenate([self._points, empty])
+        self._odometer = np.concatenate([self._odometer, np.zeros(k)])
+        self._last_x = np.concatenate([self._last_x, np.full((k, 2), np.nan)])
+        self._path_index = np.concatenate([self._path_index, np.zeros(k, int)])
+        return ids
+
+    def remembered_points(self, robot: int = 0, t: float | None = None) -> np.ndarray:
+        """The points (k, 3: t, x, y) robot ``robot`` remembers (at time ``t``: those not forgotten yet)."""
+        if robot >= self._slots:
+            return np.empty((0, 3))
+        pts = self._points[robot]
+        keep = np.isfinite(pts[:, 0])
+        if t is not None:
+            keep &= self._valid(pts[None], t, self._odometer[[robot]])[0]
+        return pts[keep][np.argsort(pts[keep, 0], kind="stable"), :3]
+
+    def _valid(self, pts, t, odometer):
+        """Which of the points (n, cap, 5) are remembered at time t with the robots' odometers (n,)."""
+        return (pts[:, :, 0] >= t - self.memory) & (odometer[:, None] - pts[:, :, 4] <= self.memory_distance)
+
+    # ------------------------------------------------------------------------------------------------- commands
+    def commands(self, t: float, odometry, obstacle_distance, obstacle_bearing, phase):
+        """Commands for n robots at once, one row per robot, each as if alone (elementwise arithmetic only).
+
+        Parameters
+        ----------
+        t : float
+            Time [s] since the start (all robots started together); it times the moving box, the memory and
+            the obstacle's speed.
+        odometry : array (n, 5)
+            x, y [m], theta [rad], v [m/s], ω [rad/s] as sensed.
+        obstacle_distance, obstacle_bearing : array (n,)
+            Shortest depth range [m] (``inf``: nothing) and its bearing [rad, robot frame].
+        phase : array (n,)
+            The field has no clock: a robot's "phase" is its handle on this policy's per-robot memory, 0 for a new
+            robot (when every row is new, as at the start of a batch, all memory is forgotten first), then the
+            ``next_phase`` its previous command returned.
+
+        Returns
+        -------
+        v, omega : ndarray (n,)
+        info : dict of arrays (n, ...)
+            ``phase`` (t: what the traces record), ``next_phase`` (the handle), ``u`` (n, 2) the modulated
+            field, ``field`` (n, 2) the learned one (with the speed floor), ``modulated``, ``obstacle_speed``,
+            ``side`` (the side chosen for the sensed surface).
+        """
+        odo, d_obs, bearing = as_rows(odometry, obstacle_distance, obstacle_bearing)
+        n = len(odo)
+        t = float(t)
+        phase = np.broadcast_to(np.asarray(phase, float), (n,))
+        if n == 0:
+            empty = np.empty(0)
+            return empty, empty, dict(phase=empty, next_phase=empty, u=np.empty((0, 2)), field=np.empty((0, 2)),
+                                      modulated=np.empty(0, bool), obstacle_speed=empty, side=empty)
+        fresh = phase == 0
+        if fresh.all():
+            self.reset()
+            self.phase_ = 0.0
+        slot = np.rint(phase).astype(int) - 1
+        if fresh.any():
+            slot[fresh] = self._new_slots(int(fresh.sum()))
+        if np.any((slot < 0) | (slot >= self._slots)):
+            raise ValueError(f"phase holds handles this policy did not give out: {phase[~fresh].tolist()}")
+        x1, x2, theta = odo[:, 0], odo[:, 1], odo[:, 2]
+        last = self._last_x[slot]
+        step = np.hypot(x1 - last[:, 0], x2 - last[:, 1])
+        self._odometer[slot] = self._odometer[slot] + np.where(np.isfinite(step), step, 0.0)
+        self._last_x[slot] = np.column_stack([x1, x2])
+        g1, g2 = self.goal.tolist()
+        f = self.speed_gain * np.asarray(self._field(np.column_stack([x1 - g1, x2 - g2])), float).reshape(n, 2)
+        f = field = self._speed_floor(f, x1 - g1, x2 - g2)
+
+        # the sensed point, its approach speed, and the memory
+        seen = np.isfinite(d_obs) & ((d_obs < self.range_max) if self.range_max is not None else True)
+        blind = seen & (d_obs <= self.range_min) if self.range_min is not None else np.zeros(n, bool)
+        d = np.where(seen, d_obs, 1.0)
+        a = theta + bearing
+        c1, c2 = -np.cos(a), -np.sin(a)                     # from the obstacle point to the robot
+        p1, p2 = x1 - d * c1, x2 - d * c2
+        on_box = self._on_known_box(t, p1, p2) & seen
+        speed = self._update_speed(slot, t, seen, d, p1, p2, c1, c2, bearing, blind)
+        vn = np.where(on_box, 0.0, np.maximum(speed, 0.0))  # only an approach counts; known boxes: their own
+        valid = self._valid(self._points[slot], t, self._odometer[slot])
+        self._remember(slot, t, seen & ~on_box, p1, p2, blind, valid, x1, x2)
+        gamma, s1, s2, guessed = self._nearest_point(slot, t, x1, x2)
+        ahead = self._path_ahead(slot, x1 - g1, x2 - g2)
+        # every known box (static boxes first, then the moving one)
+        gammas, normals, refs, vels = self._known_obstacles(t, x1, x2)
+        # within the cutoff the flow along a surface goes the path's way (fully up to half the cutoff, fading to
+        # nothing at it): each known static box's (its reference point already sends the blocked part round its
+        # free end), then the sensed one's, whose blocked part goes that way too (the leaning reference)
+        # (the same reach as for a sensed surface: distances over safe_distance, not over box_distance)
+        for gb, nb in zip(gammas[:len(self.known_boxes)], normals):
+            gs = gb * self.box_distance / self.safe_distance
+            f = orient_tangent(f, nb, self._side(ahead, nb[:, 0], nb[:, 1], gs < 1.0 + self.cutoff) * self._fade(gs))
+        side = self._side(ahead, s1, s2, np.isfinite(gamma))
+        f = orient_tangent(f, np.column_stack([s1, s2]), side * self._fade(gamma))
+        # the lean only outside the margin and for a point seen (inside, getting out along the normal comes first;
+        # a guessed point's normal may be far off the surface's)
+        lean = np.where((gamma >= 1.0) & ~guessed, side, 0.0)
+        ref = side_reference(np.column_stack([s1, s2]), lean, self.side_angle)
+
+        # every obstacle: known boxes, then the sensed surface
+        gammas.append(gamma)
+        normals.append(np.column_stack([s1, s2]))
+        refs.append(ref)
+        vels.append(np.column_stack([vn * s1, vn * s2]))
+        G = np.column_stack(gammas)
+        active = G < 1.0 + self.cutoff
+        u = modulate_planar(f, G, np.stack(normals, axis=1), np.stack(vels, axis=1), reference=np.stack(refs, axis=1),
+                            reactivity=self.reactivity, cutoff=self.cutoff)
+        modulated = active.any(axis=1)
+        u = np.where(modulated[:, None], u, f)
+        v, w = unicycle_command(u, theta, v_max=self.v_max, omega_max=self.omega_max, k_heading=self.k_heading)
+        scales = [scale for _, _, _, scale in self._boxes_at(t)] + [self.safe_distance]
+        gaps = [(g - 1.0) * scale for g, scale in zip(gammas, scales)]
+        v = self._cap_approach(v, theta, u, np.stack(normals, axis=1), active, np.column_stack(gaps))
+        info = dict(phase=np.full(n, t), next_phase=(slot + 1).astype(float), u=u, field=field, modulated=modulated,
+                    obstacle_speed=np.asarray(self._speed[slot], float), side=side)
+        return v, w, info
+
+    def _speed_floor(self, f, z1, z2):
+        if self.min_speed == 0:
+            return f
+        floor = self.min_speed * np.minimum(np.hypot(z1, z2) / self.goal_radius, 1.0)
+        speed = np.hypot(f[:, 0], f[:, 1])
+        alpha = np.where(speed > 0, np.maximum(floor / np.where(speed > 0, speed, 1.0), 1.0), 1.0)
+        return f * alpha[:, None]
+
+    def _update_speed(self, slot, t, seen, d, p1, p2, c1, c2, bearing, blind):
+        """The obstacle's speed along the normal from the motion of the nearest point between new readings:
+        ``n·(p_t − p_prev) / Δt`` (a flat face that only slides through the view as the robot turns does not
+        move along its normal). Readings at the view's edge, jumps (another face became the nearest) and
+        nothing seen give 0."""
+        last_d, last_t = self._last_d[slot], self._last_t[slot]
+        new = seen & ~(d == last_d)
+        prev = new & np.isfinite(last_d) & (t > last_t)
+        inner = ~blind if self._edge is None else ~blind & (np.abs(bearing) < self._edge)
+        dn = c1 * (p1 - self._last_p[slot, 0]) + c2 * (p2 - self._last_p[slot, 1])
+        ok = prev & inner & self._last_inner[slot] & (np.abs(dn) <= self.jump)
+        dt = np.where(prev, t - last_t, 1.0)
+        estimate = np.clip(dn / dt, -self.max_obstacle_speed, self.max_obstacle_speed)
+        speed = np.where(ok, estimate, np.where(prev | ~seen, 0.0, self._speed[slot]))
+        self._speed[slot] = speed
+        self._last_t[slot] = np.where(new, t, last_t)
+        self._last_d[slot] = np.where(new, d, np.where(seen, last_d, np.nan))
+        self._last_p[slot] = np.where(new[:, None], np.column_stack([p1, p2]), self._last_p[slot])
+        self._last_inner[slot] = np.where(new, inner, self._last_inner[slot])
+        return speed
+
+    def _remember(self, slot, t, keep, p1, p2, blind, valid, x1, x2) -> None:
+        """Store the new points (those of blind readings, at the minimum range, flagged as guesses) in place of
+        a forgotten point, else of the one farthest from the robot."""
+        if not keep.any():
+            return
+        rows = slot[keep]
+        pts = self._points[rows]
+        far = np.where(valid[keep], np.hypot(x1[keep, None] - pts[:, :, 1], x2[keep, None] - pts[:, :, 2]), np.inf)
+        at = np.argmax(far, axis=1)
+        self._points[rows, at] = np.column_stack([np.full(len(rows), t), p1[keep], p2[keep],
+                                                  blind[keep].astype(float), self._odometer[rows]])
+
+    def _nearest_point(self, slot, t, x1, x2):
+        """Γ (inf: none within the cutoff), the unit normal of each robot's nearest remembered point, and
+        whether that point is a guess (a blind reading)."""
+        pts = self._points[slot]                               # (n, cap, 5)
+        q1, q2 = x1[:, None] - pts[:, :, 1], x2[:, None] - pts[:, :, 2]
+        dist = np.where(self._valid(pts, t, self._odometer[slot]), np.hypot(q1, q2), np.inf)
+        i = np.argmin(dist, axis=1)
+        rows = np.arange(len(slot))
+        dmin = dist[rows, i]
+        ok = (dmin / self.safe_distance < 1.0 + self.cutoff) & (dmin > 1e-9)
+        safe = np.where(ok, dmin, 1.0)
+        return (np.where(ok, dmin / self.safe_distance, np.inf), np.where(ok, q1[rows, i] / safe, 1.0),
+                np.where(ok, q2[rows, i] / safe, 0.0), ok & (pts[rows, i, 3] > 0))
+
+    def _path_ahead(self, slot, z1, z2):
+        """Offsets (n, 2) from the robots to the path point ``side_lookahead`` m past their place on the path
+        (None without a path). Each robot's place is the nearest path point within ``side_lookahead`` + 0.5 m
+        (along the path) of its place at the last command, starting from the path's start (as the time-driven
+        policy's phase does): the straight-line nearest point of the whole path can lie on the far side of a
+        wall (beside box A's upper half: the path's climb behind it)."""
+        if self.path is None:
+            return None
+        P, arc = self.path, self._arc
+        dist = np.hypot(z1[:, None] - P[None, :, 0], z2[:, None] - P[None, :, 1])
+        window = np.abs(arc[None, :] - arc[self._path_index[slot]][:, None]) <= self.side_lookahead + 0.5
+        k = np.argmin(np.where(window, dist, np.inf), axis=1)
+        self._path_index[slot] = k
+        j = np.minimum(np.searchsorted(arc, arc[k] + self.side_lookahead), len(P) - 1)
+        return np.column_stack([P[j, 0] - z1, P[j, 1] - z2])
+
+    def _side(self, ahead, n1, n2, near):
+        """Which end of a surface (unit normals n) to pass, in [−1, 1] along its tangent (−n₂, n₁): the offset of
+        the path point ahead along it, over ``side_scale`` (0 without a path, or where not ``near``)."""
+        if ahead is None:
+            return np.zeros(len(n1))
+        along = -n2 * ahead[:, 0] + n1 * ahead[:, 1]
+        return np.where(near, np.clip(along / self.side_scale, -1.0, 1.0), 0.0)
+
+    def _fade(self, gamma):
+        """1 up to Γ = 1 + cutoff / 2, 0 from Γ = 1 + cutoff on (and for no obstacle), linear between."""
+        g = np.where(np.isfinite(gamma), gamma, 1e9)
+        return np.clip((1.0 + self.cutoff - g) / (0.5 * self.cutoff), 0.0, 1.0)
+
+    def _cap_approach(self, v, theta, u, normals, active, gaps):
+        """v, lowered so the robot's own velocity ``v h`` (h its heading) approaches no obstacle faster than the
+        modulated field ``u`` does, give or take ``approach_rate`` times the gap g [m] to the obstacle's margin
+        (Γ = 1), and ``HEADING_SLACK`` v: ``v h·n ≥ min(u·n, 0) − approach_rate · max(g, 0) − HEADING_SLACK v``
+        for each active obstacle's normal n. The
+        unicycle drives along its heading while it turns toward u; without the cap it would drive into a wall it
+        is turning away from, and the modulation's "never entering" would hold for u but not for the robot. The
+        allowance keeps a robot whose heading is a hair toward a wall it slides along from stopping dead, and
+        still never reaches the margin (the gap shrinks at most exponentially)."""
+        h1, h2 = np.cos(theta), np.sin(theta)
+        for i in range(normals.shape[1]):
+            n1, n2 = normals[:, i, 0], normals[:, i, 1]
+            hn = h1 * n1 + h2 * n2
+            allowed = np.maximum(-(u[:, 0] * n1 + u[:, 1] * n2), 0.0) + self.approach_rate * np.maximum(
+                np.where(active[:, i], gaps[:, i], 0.0), 0.0)
+            toward = hn < -HEADING_SLACK
+            cap = allowed / np.where(toward, -hn - HEADING_SLACK, 1.0)
+            v = np.where(active[:, i] & toward, np.minimum(v, cap), v)
+        return v
+
+    def _boxes_at(self, t: float):
+        """Every known box at time t: (Box, reference point, velocity, distance of Γ = 1)."""
+        out = [(b, r, np.zeros(2), self.box_distance) for b, r in zip(self.known_boxes, self._references)]
+        mo = self.moving_obstacle
+        if mo is not None:
+            moving = mo.t_start <= t < mo.t_end
+            out.append((mo.box_at(t), mo.center_at(t), np.asarray(mo.velocity, float) if moving else np.zeros(2),
+                        self.moving_distance))
+        return out
+
+    def _on_known_box(self, t: float, p1, p2) -> np.ndarray:
+        """Whether sensed points lie on a known box (within ``BOX_MATCH`` of its footprint at t)."""
+        out = np.zeros(len(p1), bool)
+        for b, _, _, _ in self._boxes_at(t):
+            out |= np.hypot(p1 - np.clip(p1, b.xmin, b.xmax), p2 - np.clip(p2, b.ymin, b.ymax)) <= BOX_MATCH
+        return out
+
+    def _known_obstacles(self, t: float, x1, x2):
+        """Lists of Γ (n,), normals, reference directions and velocities (n, 2) of every known box at time t."""
+        gammas, normals, refs, vels = [], [], [], []
+        x = np.column_stack([x1, x2])
+        for box, ref, velocity, scale in self._boxes_at(t):
+            gamma, normal = box_gamma(x, box, scale)
+            r1, r2 = x1 - ref[0], x2 - ref[1]
+            dist = np.hypot(r1, r2)
+            dist = np.where(dist > 1e-12, dist, 1.0)
+            gammas.append(gamma)
+            normals.append(normal)
+            refs.append(np.column_stack([r1 / dist, r2 / dist]))
+            vels.append(np.broadcast_to(velocity, x.shape))
+        return gammas, normals, refs, vels
+
+
+def reference_point(box, arena_size) -> np.ndarray:
+    """A known box's reference point: the middle of its face on the arena's border if it touches one, else its
+    centre (Huber, Billard & Slotine 2019: a wall-mounted obstacle's reference point on the wall)."""
+    c = np.array([(box.xmin + box.xmax) / 2, (box.ymin + box.ymax) / 2])
+    if arena_size is None:
+        return c
+    w, h = map(float, arena_size)
+    tol = 1e-6
+    if box.ymax >= h - tol:
+        return np.array([c[0], box.ymax])
+    if box.ymin <= tol:
+        return np.array([c[0], box.ymin])
+    if box.xmax >= w - tol:
+        return np.array([box.xmax, c[1]])
+    if box.xmin <= tol:
+        return np.array([box.xmin, c[1]])
+    return c
+
+
+
+
+def stable_from_mixture(mixture, n_samples: int = 200, *, tube: float = 1.5, k_track: float = 1.0, **options):
+    """A :class:`lfd.models.stable.StableDS` distilled from a time-driven mixture over ``t``, ``velocity`` and
+    ``goal_delta`` (``lfd fit``'s default variables), with as many components as the mixture (``options``
+    override :class:`StableDS`'s). Deterministic.
+
+    The demonstration the field is fitted to is the GMR tube: at ``n_samples`` instants of
+    ``[0, info["duration"]]`` the retrieved mean position ``p̂(t) = g − goal delta`` with the retrieved velocity
+    ``v̂(t)``, and ``tube`` standard deviations off it along both principal axes of the retrieved position
+    covariance ``Σ(t)``, ``p = p̂ ± tube √λ_j u_j``, with the velocity that tracks the mean back,
+    ``v̂(t) − k_track (p − p̂)`` [1/s]. The mean alone teaches the field nothing off the path (there it
+    extrapolates its linear pieces, and on task 2 those climb into the dead end above the gap); the tube, wide
+    where the demonstrations start apart and narrow at the goal (Fig. 7), teaches it to funnel into the path.
+    The Lyapunov function is learned (``lyapunov="learned"``, LPV-DS's P-QLF) with its spectrum floored at
+    ``p_floor=0.2`` of its trace (condition number at most 7): SEDS's ``V = |x − g|²`` cannot follow task 1's
+    detour (from beside the box, down to the gap takes the robot farther from the goal), and a P learned with the
+    default floor 0.02 came out so anisotropic (condition ~40) that off the data the field ran at several m/s
+    along the cheap axis (task 1: no start reached the goal).
+
+    The returned model carries ``reference_path_`` (``n_samples`` × 2): the GMR mean path ``p̂ − g``,
+    from which :class:`StablePolicy` chooses the side to pass sensed surfaces (not saved by
+    :meth:`StableDS.save`).
+
+    Raises
+    ------
+    ValueError
+        When the mixture lacks one of those variables or its time axis, or ``tube`` / ``k_track`` are negative.
+    """
+    from lfd.models.gmr import GMR
+    from lfd.models.stable import StableDS
+
+    duration = mixture.info.get("duration")
+    try:
+        gmr = GMR(mixture, "t", ("goal_delta", "velocity"))
+    except ValueError as exc:
+        raise ValueError(f"the stable policy distils a mixture over t, velocity and goal_delta: {exc}") from None
+    if not (isinstance(duration, (int, float)) and duration > 0):
+        raise ValueError(f"the stable policy needs the mixture's time axis (info.duration), got {duration!r}")
+    for name, value in (("tube", tube), ("k_track", k_track)):
+        if not (math.isfinite(value) and value >= 0):
+            raise ValueError(f"{name} must be a non-negative number, got {value!r}")
+    mean, cov = gmr.predict(np.linspace(0.0, float(duration), int(n_samples))[:, None])
+    centre, velocity = -mean[:, :2], mean[:, 2:]          # x − g = −goal delta
+    X, V = [centre], [velocity]
+    if tube > 0:
+        # goal delta = g − x: its covariance is the position's
+        w, U = np.linalg.eigh(cov[:, :2, :2])
+        for j in range(2):
+            axis = np.sqrt(np.maximum(w[:, j], 0.0))[:, None] * U[:, :, j]
+            for sign in (-1.0, 1.0):
+                X.append(centre + sign * tube * axis)
+                V.append(velocity - k_track * sign * tube * axis)
+    options = {"lyapunov": "learned", "p_floor": 0.2, **options}
+    model = StableDS(options.pop("n_components", mixture.n_components), **options).fit(np.vstack(X), np.vstack(V))
+    model.info_ = {"distilled_from": "mixture", "n_samples": int(n_samples), "tube": float(tube),
+                   "k_track": float(k_track), "map_names": list(mixture.info.get("map_names") or []),
+                   "inputs": "x - goal"}
+    model.reference_path_ = centre        # the GMR mean path (x − g), for the policy's choice of side
+    return model

@@ -1,0 +1,232 @@
+"""The §4.4 control law: precision-weighted fusion of what every variable asks for, and the unicycle mapping."""
+from __future__ import annotations
+
+import math
+from typing import NamedTuple, Sequence
+
+import numpy as np
+
+from lfd.metrics import wrap_angle
+
+
+
+class Term(NamedTuple):
+    """One variable of the imitation metric: ``(target − (J x + c))ᵀ W (target − (J x + c))``.
+
+    Attributes
+    ----------
+    target : ndarray (d,)
+        The GMR mean ξ̂ of the variable.
+    precision : ndarray (d, d)
+        W = Σ̂⁻¹.
+    jacobian : ndarray (d, 2)
+        J, how the variable depends on the position x.
+    offset : ndarray (d,)
+        c.
+    """
+
+    target: np.ndarray
+    precision: np.ndarray
+    jacobian: np.ndarray
+    offset: np.ndarray
+
+
+def precision(cov: np.ndarray, jitter: float = 1e-9) -> np.ndarray:
+    """Inverse of covariance matrices (..., d, d), regularised by ``jitter`` times the mean variance."""
+    cov = np.asarray(cov, dtype=float)
+    d = cov.shape[-1]
+    scale = np.trace(cov, axis1=-2, axis2=-1)[..., None, None] / d
+    eye = np.eye(d)
+    return np.linalg.inv(cov + jitter * np.maximum(scale, 1e-12) * eye)
+
+
+def fuse(terms: Sequence[Term]) -> tuple[np.ndarray, np.ndarray]:
+    """Closed-form minimiser of the imitation metric over the position x.
+
+    Returns
+    -------
+    x : ndarray (2,)
+        x* = (Σ JᵀWJ)⁻¹ Σ JᵀW(ξ̂ − c).
+    A : ndarray (2, 2)
+        Σ JᵀWJ, the precision of x*.
+    """
+    if not terms:
+        raise ValueError("the imitation metric needs at least one term")
+    A = np.zeros((2, 2))
+    b = np.zeros(2)
+    for term in terms:
+        JtW = term.jacobian.T @ term.precision
+        A += JtW @ term.jacobian
+        b += JtW @ (term.target - term.offset)
+    return np.linalg.solve(A, b), A
+
+
+def imitation_cost(x: np.ndarray, terms: Sequence[Term]) -> float:
+    """The metric H(x) with every constraint substituted."""
+    total = 0.0
+    for term in terms:
+        r = term.target - (term.jacobian @ x + term.offset)
+        total += float(r @ term.precision @ r)
+    return total
+
+
+def imitation_terms(x_t: np.ndarray, horizon: float, *, position=None, velocity=None, goal_delta=None,
+                    goal=None, obstacle=None) -> list[Term]:
+    """The terms of §4.4 for a robot at ``x_t`` (2,) looking ``horizon`` [s] ahead.
+
+    Parameters
+    ----------
+    position, velocity, goal_delta : (mean (2,), covariance (2, 2)) or None
+        GMR targets: position [m] at the horizon, mean planar velocity [m/s] over it, goal minus position [m].
+    goal : ndarray (2,)
+        Needed with ``goal_delta``.
+    obstacle : (sensed distance d_t [m], gradient n (2,), target [m], variance [m²]) or None
+        The obstacle-distance term, linearised about the sensed distance.
+    """
+    x_t = np.asarray(x_t, dtype=float)
+    eye = np.eye(2)
+    terms = []
+    if position is not None:
+        terms.append(Term(np.asarray(position[0], float), precision(position[1]), eye, np.zeros(2)))
+    if velocity is not None:
+        terms.append(Term(np.asarray(velocity[0], float), precision(velocity[1]), eye / horizon, -x_t / horizon))
+    if goal_delta is not None:
+        if goal is None:
+            raise ValueError("the goal-delta term needs the goal position")
+        terms.append(Term(np.asarray(goal_delta[0], float), precision(goal_delta[1]), -eye,
+                          np.asarray(goal, float)))
+    if obstacle is not None:
+        d_t, n, target, var = obstacle
+        n = np.asarray(n, dtype=float).reshape(1, 2)
+        terms.append(Term(np.array([target], float), np.array([[1.0 / var]]), n,
+                          np.array([d_t - (n @ x_t)[0]])))
+    return terms
+
+
+def unicycle_command(u: np.ndarray, theta, *, v_max: float, omega_max: float, k_heading: float = 4.0,
+                     min_speed: float = 1e-3) -> tuple[np.ndarray, np.ndarray]:
+    """Planar velocities to differential-drive commands.
+
+    Parameters
+    ----------
+    u : ndarray (2,) or (n, 2)
+        Desired planar velocity [m/s], world frame.
+    theta : float or ndarray (n,)
+        Current heading [rad].
+    v_max, omega_max : float
+        Limits [m/s], [rad/s]; v is in [0, v_max] (the robot drives forward only), |ω| ≤ omega_max.
+    k_heading : float
+        Heading gain [1/s]: ω = k_heading · heading error before clipping.
+    min_speed : float
+        Below this desired speed [m/s] the direction is meaningless: v = ω = 0.
+
+    Returns
+    -------
+    v, omega : float or ndarray (n,)
+    """
+    u = np.asarray(u, dtype=float)
+    single = u.ndim == 1
+    u = np.atleast_2d(u)
+    theta = np.broadcast_to(np.asarray(theta, dtype=float), (len(u),))
+    speed = np.hypot(u[:, 0], u[:, 1])
+    err = wrap_angle(np.arctan2(u[:, 1], u[:, 0]) - theta)
+    moving = speed >= min_speed
+    v = np.where(moving, np.clip(speed * np.cos(err), 0.0, v_max), 0.0)
+    omega = np.where(moving, np.clip(k_heading * err, -omega_max, omega_max), 0.0)
+    if single:
+        return float(v[0]), float(omega[0])
+    return v, omega
+
+
+def integrate_unicycle(pose: np.ndarray, v: np.ndarray, omega: np.ndarray, dt: float) -> np.ndarray:
+    """Poses (n+1, 3) of a unicycle holding each command (v_k, ω_k) for ``dt`` [s], exact along arcs."""
+    v = np.asarray(v, dtype=float)
+    omega = np.asarray(omega, dtype=float)
+    theta = pose[2] + np.concatenate(([0.0], np.cumsum(omega * dt)))
+    th0, th1 = theta[:-1], theta[1:]
+    small = np.abs(omega) < 1e-9
+    w = np.where(small, 1.0, omega)
+    # Exact displacement along a circular arc; the straight-line limit where ω ≈ 0.
+    dx = np.where(small, v * dt * np.cos(th0), v / w * (np.sin(th1) - np.sin(th0)))
+    dy = np.where(small, v * dt * np.sin(th0), -v / w * (np.cos(th1) - np.cos(th0)))
+    xy = pose[:2] + np.column_stack([np.concatenate(([0.0], np.cumsum(dx))),
+                                     np.concatenate(([0.0], np.cumsum(dy)))])
+    return np.column_stack([xy, wrap_angle(theta)])
+
+
+def unicycle_step(poses: np.ndarray, v, omega, dt: float) -> np.ndarray:
+    """Poses (n, 3) of n unicycles after holding (v, ω) (n,) for ``dt`` [s]: one step of
+    :func:`integrate_unicycle` per row, with the same arithmetic (dead reckoning in the batched control loop)."""
+    poses = np.asarray(poses, dtype=float)
+    v = np.asarray(v, dtype=float)
+    omega = np.asarray(omega, dtype=float)
+    th0 = poses[:, 2]
+    th1 = th0 + omega * dt
+    small = np.abs(omega) < 1e-9
+    w = np.where(small, 1.0, omega)
+    dx = np.where(small, v * dt * np.cos(th0), v / w * (np.sin(th1) - np.sin(th0)))
+    dy = np.where(small, v * dt * np.sin(th0), -v / w * (np.cos(th1) - np.cos(th0)))
+    return np.column_stack([poses[:, 0] + dx, poses[:, 1] + dy, wrap_angle(th1)])
+
+
+# ---------------------------------------------------------------------------------------------------------------
+# The same law for a batch of robots, for the control loop
+
+def inv2(p, q, r, jitter: float = 1e-9):
+    """(w11, w12, w22) of the inverses of [[p, q], [q, r]] (floats or arrays (n,)), regularised as
+    :func:`precision` does."""
+    j = jitter * np.maximum(0.5 * (p + r), 1e-12)
+    p = p + j
+    r = r + j
+    det = p * r - q * q
+    return r / det, -q / det, p / det
+
+
+class Fusion:
+    """Accumulates A = Σ JᵀWJ and b = Σ JᵀW(ξ̂ − c) of :func:`fuse` for n robots at once, as arrays (n,) of
+    the entries of the symmetric 2 × 2 A and of b.
+
+    Elementwise arithmetic only, so each robot's numbers do not depend on which other robots share the batch
+    (``tests/test_control.py`` checks it, and checks the law against :func:`fuse`).
+    """
+
+    __slots__ = ("a", "b", "c", "u", "v")
+
+    def __init__(self):
+        self.a = self.b = self.c = self.u = self.v = 0.0
+
+    def add_isotropic(self, alpha, w, target, offset=(0.0, 0.0)) -> None:
+        """A term with J = alpha I and precision w = (w11, w12, w22)."""
+        w11, w12, w22 = w
+        e1 = target[0] - offset[0]
+        e2 = target[1] - offset[1]
+        a2 = alpha * alpha
+        self.a = self.a + a2 * w11
+        self.b = self.b + a2 * w12
+        self.c = self.c + a2 * w22
+        self.u = self.u + alpha * (w11 * e1 + w12 * e2)
+        self.v = self.v + alpha * (w12 * e1 + w22 * e2)
+
+    def add_row(self, n1, n2, w, target, offset, where=None) -> None:
+        """A scalar term with J = (n1, n2) and precision w; ``where`` (bool (n,)) adds it for those robots only."""
+        e = w * (target - offset)
+        terms = (w * n1 * n1, w * n1 * n2, w * n2 * n2, n1 * e, n2 * e)
+        for name, term in zip(self.__slots__, terms):
+            total = getattr(self, name) + term
+            setattr(self, name, total if where is None else np.where(where, total, getattr(self, name)))
+
+    def solve(self):
+        det = self.a * self.c - self.b * self.b
+        return (self.c * self.u - self.b * self.v) / det, (self.a * self.v - self.b * self.u) / det
+
+
+def _unicycle(u1: float, u2: float, theta: float, v_max: float, omega_max: float, k_heading: float,
+              min_speed: float = 1e-3) -> tuple[float, float]:
+    """:func:`unicycle_command` for one velocity, in floats (for policies stepped one robot at a time)."""
+    speed = math.hypot(u1, u2)
+    if speed < min_speed:
+        return 0.0, 0.0
+    err = (math.atan2(u2, u1) - theta + math.pi) % (2 * math.pi) - math.pi
+    v = min(max(speed * math.cos(err), 0.0), v_max)
+    return v, min(max(k_heading * err, -omega_max), omega_max)
+

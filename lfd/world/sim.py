@@ -1,0 +1,1013 @@
+"""The pybullet world: arena, box obstacles, a Turtlebot-2-like robot, odometry and a Kinect-like depth scan.
+
+The only module of the package that imports pybullet. The simulation runs in DIRECT mode (no GUI, no real-time
+clock) at the map's fixed ``time_step``; a command ``(v, omega)`` is held for one command period
+(``1 / map.command_rate`` s). Two drives (the map's ``simulation.drive``):
+
+``"velocity"`` (default)
+    The base follows the command through a first-order response (time constant :data:`DRIVE_TIME_CONSTANT`,
+    the wheeled model's measured step response) and moves on exact unicycle arcs, one per physics step,
+    integrated with numpy; pybullet places the robot's body (a cylinder of ``map.robot``'s radius and height)
+    there and detects its contacts with the walls, boxes and moving box (``performCollisionDetection``). There is
+    no contact response: in ``lfd`` a contact ends every episode (demonstrations, rollouts), so nothing past it is
+    simulated. Per robot and physics step this costs ~2 us against ~30 us for the wheeled multibody, which is
+    what makes batched closed-loop evaluation fast.
+``"wheels"``
+    Full rigid-body physics of the URDF (``lfd/urdf/turtlebot.urdf``): two velocity-servoed wheel joints found by
+    name, frictionless casters, gravity and friction, contact response. For studies of the drive itself.
+
+The depth scan is cast analytically against the map's boxes (walls, obstacles, the moving box where it is):
+a slab-method ray/box intersection in numpy for all rays of all robots at once, exactly what pybullet's
+``rayTestBatch`` returns on the same scene (``tests/test_sim.py`` checks it against ``rayTestBatch``) at ~1/30
+of its cost per ray.
+
+Frames follow ROS: the world's x, y span the arena from its lower-left corner, z is up, theta is the heading
+counter-clockwise from +x; the robot's x points forward. Units SI.
+
+:class:`World` simulates one robot; ``reset`` rebuilds the whole simulation, so an episode depends only on its
+start pose, its commands and its seed, never on the episodes run before it in the same world.
+:class:`MultiRobotWorld` puts many robots in one simulation, all started at the same instant, for batched
+closed-loop evaluation. Robots there ignore each other: collision filter groups keep every pair of robots out of
+the broadphase (robots still touch the walls, the boxes and the moving box; wheeled robots the ground too), and
+scans see obstacles only. The velocity drive's arithmetic is elementwise over robots, and Bullet solves bodies
+that share no contact as separate islands, so every robot of a :class:`MultiRobotWorld` moves bit for bit as it
+would alone in a :class:`World` with either drive (``tests/test_sim.py`` checks it): the two share every piece
+of code that touches a number.
+"""
+from __future__ import annotations
+
+import dataclasses
+import math
+import os
+import sys
+from pathlib import Path
+from typing import NamedTuple
+
+import numpy as np
+
+from lfd.world.maps import DRIVES, Box, Map
+
+# pybullet's C extension prints "pybullet build time: ..." on fd 2 when imported: a red stderr box in every
+# notebook that simulates. Point fd 2 at /dev/null for the import only.
+sys.stderr.flush()
+_stderr = os.dup(2)
+try:
+    _null = os.open(os.devnull, os.O_WRONLY)
+    os.dup2(_null, 2)
+    os.close(_null)
+    import pybullet as pb
+finally:
+    os.dup2(_stderr, 2)
+    os.close(_stderr)
+
+__all__ = ["World", "MultiRobotWorld", "URDF_PATH", "WHEEL_JOINTS", "DRIVES", "DRIVE_TIME_CONSTANT",
+           "wheel_speeds"]
+
+#: The robot model shipped with the package.
+URDF_PATH = Path(__file__).resolve().parent / "urdf" / "turtlebot.urdf"
+#: Names of the (left, right) wheel joints looked up in the URDF.
+WHEEL_JOINTS = ("wheel_left_joint", "wheel_right_joint")
+
+# Wheel motors are stiff velocity servos; this torque limit [N m] is far above what a 6 kg base needs for the
+# demonstrator's accelerations (~0.1 N m per wheel), so the wheels track their targets.
+_MOTOR_FORCE = 2.0
+# Rays start just outside the robot's body so they never hit the robot itself.
+_RAY_START_CLEARANCE = 0.005
+_GEOMETRY_TOL = 1e-6
+#: Time constant [s] of the velocity drive's first-order response to a command. The wheeled model's servos reach
+#: 68 % of a step in v after 0.05 s and 93 % after 0.1 s (tau 0.037-0.044 s), 64 % / 89 % in omega (0.041-0.049
+#: s); tests/test_sim.py checks that the two drives end within 2 cm of each other on the same commands.
+DRIVE_TIME_CONSTANT = 0.04
+# Velocity-driven robots provably clear of everything for a command period wait this high above the arena (out of
+# every obstacle's bounding box, so Bullet skips them), with this much margin [m] on top of what they can travel.
+_PARKING_HEIGHT, _PARKING_MARGIN = 10.0, 0.02
+# Collision filter groups (bits). A pair of bodies collides when each one's group is in the other's mask. Rays
+# are cast with mask _OBSTACLES from pybullet's ray group _RAY (Bullet's default filter), so they see walls, boxes
+# and the moving box only. Robots leave their own bit out of their mask, so robots sharing a world pass through
+# each other; the static bodies leave each other out (no pairs to test).
+_RAY, _GROUND, _OBSTACLES, _ROBOTS = 1, 2, 4, 8
+
+
+def wheel_speeds(v, omega, wheel_radius: float, wheel_separation: float):
+    """Wheel angular speeds (left, right) [rad/s] of a differential drive for body speeds v [m/s], omega [rad/s]
+    (floats or arrays)."""
+    half = 0.5 * wheel_separation
+    return (v - omega * half) / wheel_radius, (v + omega * half) / wheel_radius
+
+
+# ---------------------------------------------------------------------------------------------------- shared
+# World and MultiRobotWorld build, drive and sense robots through these functions only, so that a robot's numbers
+# cannot depend on which of the two it runs in.
+
+class _Robot(NamedTuple):
+    body: int
+    wheels: tuple[int, ...]    # () for the velocity drive
+    com_height: float          # height of the base's reference point above the ground
+
+
+class _Scene(NamedTuple):
+    ground: int
+    static: int
+    moving: int            # -1 without a moving obstacle
+    moving_height: float
+
+
+def _command_steps(map: Map) -> int:
+    steps = 1.0 / (map.command_rate * map.time_step)
+    if abs(steps - round(steps)) > 1e-6 or round(steps) < 1:
+        raise ValueError(f"command period 1/{map.command_rate} s is not a whole number of time steps "
+                         f"of {map.time_step} s")
+    return int(round(steps))
+
+
+def _ray_angles(map: Map, full_circle: bool, n_rays: int) -> np.ndarray:
+    if n_rays < 1:
+        raise ValueError(f"n_rays must be at least 1, got {n_rays!r}")
+    if full_circle:
+        # n rays evenly around the circle, none duplicated at +-pi
+        return -math.pi + 2.0 * math.pi * np.arange(n_rays) / n_rays
+    if n_rays == 1:
+        return np.zeros(1)
+    return np.linspace(-0.5 * map.sensor.fov, 0.5 * map.sensor.fov, n_rays)
+
+
+def _connect() -> int:
+    client = pb.connect(pb.DIRECT)
+    if client < 0:
+        raise RuntimeError("pybullet could not start a DIRECT physics server")
+    return client
+
+
+def _build_scene(c: int, m: Map, moving_obstacle: bool) -> _Scene:
+    """Reset the simulation and add the ground, the walls and boxes, and the moving box."""
+    pb.resetSimulation(physicsClientId=c)
+    pb.setGravity(0, 0, -9.81, physicsClientId=c)
+    # 20 solver iterations keep odometry within ~1e-3 of the commands at half the cost of the default 50.
+    pb.setPhysicsEngineParameter(fixedTimeStep=m.time_step, numSubSteps=0, numSolverIterations=20,
+                                 deterministicOverlappingPairs=1, physicsClientId=c)
+    # The ground is a thin slab under the arena: a GEOM_PLANE body costs ~10 ms to create (its infinite
+    # bounding box), which would dominate World.reset().
+    w, h = m.arena_size
+    pad = 1.0 + m.wall_thickness
+    ground_shape = pb.createCollisionShape(pb.GEOM_BOX, halfExtents=[w / 2 + pad, h / 2 + pad, 0.05],
+                                           physicsClientId=c)
+    ground = pb.createMultiBody(0, ground_shape, basePosition=[w / 2, h / 2, -0.05], physicsClientId=c)
+    pb.changeDynamics(ground, -1, lateralFriction=1.0, physicsClientId=c)
+    pb.setCollisionFilterGroupMask(ground, -1, _GROUND, _ROBOTS, physicsClientId=c)
+
+    # All walls and boxes in one static compound body: one contact query covers them all.
+    boxes = list(m.walls) + list(m.boxes)
+    shape = pb.createCollisionShapeArray(
+        [pb.GEOM_BOX] * len(boxes),
+        halfExtents=[[*b.half_extents, b.height / 2] for b in boxes],
+        collisionFramePositions=[[*b.center, b.height / 2] for b in boxes],
+        collisionFrameOrientations=[pb.getQuaternionFromEuler([0.0, 0.0, b.yaw]) for b in boxes],
+        physicsClientId=c)
+    static = pb.createMultiBody(0, shape, physicsClientId=c)
+    pb.setCollisionFilterGroupMask(static, -1, _OBSTACLES, _ROBOTS | _RAY, physicsClientId=c)
+
+    moving, height = -1, 0.0
+    if moving_obstacle:
+        mo = m.moving_obstacle
+        height = max(b.height for b in m.boxes) if m.boxes else m.wall_height
+        mshape = pb.createCollisionShape(pb.GEOM_BOX, halfExtents=[mo.size[0] / 2, mo.size[1] / 2, height / 2],
+                                         physicsClientId=c)
+        centre = mo.center_at(0.0)
+        moving = pb.createMultiBody(0, mshape, basePosition=[centre[0], centre[1], height / 2], physicsClientId=c)
+        pb.setCollisionFilterGroupMask(moving, -1, _OBSTACLES, _ROBOTS | _RAY, physicsClientId=c)
+    return _Scene(ground, static, moving, height)
+
+
+def _load_robot(c: int, urdf: Path, m: Map, drive: str) -> _Robot:
+    """Load the robot (parked above the arena): the URDF with its wheel motors off, or for the velocity drive a
+    cylinder of the map's robot that touches obstacles only."""
+    if drive == "velocity":
+        r = m.robot
+        # the URDF's body spans 0.02 m above the ground to the robot's height; the reference point is its centre
+        length = r.height - 0.02
+        shape = pb.createCollisionShape(pb.GEOM_CYLINDER, radius=r.radius, height=length, physicsClientId=c)
+        body = pb.createMultiBody(r.mass, shape, basePosition=[0, 0, 1.0 + r.height], physicsClientId=c)
+        pb.setCollisionFilterGroupMask(body, -1, _ROBOTS, _OBSTACLES, physicsClientId=c)
+        return _Robot(body, (), 0.02 + length / 2)
+    # Implicit cylinders: pybullet otherwise turns URDF cylinders into convex meshes.
+    body = pb.loadURDF(str(urdf), basePosition=[0, 0, 1.0],
+                       flags=pb.URDF_USE_IMPLICIT_CYLINDER | pb.URDF_USE_INERTIA_FROM_FILE, physicsClientId=c)
+    # pybullet places a base by its centre of mass; the URDF's base frame is at axle height.
+    com_height = pb.getDynamicsInfo(body, -1, physicsClientId=c)[3][2]
+    names = {pb.getJointInfo(body, j, physicsClientId=c)[1].decode(): j
+             for j in range(pb.getNumJoints(body, physicsClientId=c))}
+    missing = [n for n in WHEEL_JOINTS if n not in names]
+    if missing:
+        raise ValueError(f"robot model {urdf}: no joint named {missing[0]!r} "
+                         f"(joints: {', '.join(sorted(names))})")
+    pb.changeDynamics(body, -1, mass=m.robot.mass, physicsClientId=c)
+    for link in (-1, *names.values()):
+        pb.setCollisionFilterGroupMask(body, link, _ROBOTS, _GROUND | _OBSTACLES, physicsClientId=c)
+        # Bullet keeps a rolling wheel's old manifold points (up to four, a few mm apart and no longer touching)
+        # and solves a friction row for each; with threshold 0 the solver takes only points that touch. Same
+        # drive accuracy (tests/test_sim.py), ~40 % less physics time per step.
+        pb.changeDynamics(body, link, contactProcessingThreshold=0.0, physicsClientId=c)
+    # The URDF's default joint motors would brake the wheels; the velocity motors replace them.
+    for j in names.values():
+        pb.setJointMotorControl2(body, j, pb.VELOCITY_CONTROL, targetVelocity=0, force=0, physicsClientId=c)
+    return _Robot(body, (names[WHEEL_JOINTS[0]], names[WHEEL_JOINTS[1]]), com_height)
+
+
+def _check_robot_geometry(c: int, robot: _Robot, urdf: Path, m: Map) -> None:
+    """Refuse a robot model whose geometry disagrees with ``map.robot`` (the planner and controller use it)."""
+    r = m.robot
+    base = pb.getCollisionShapeData(robot.body, -1, physicsClientId=c)
+    wheel = pb.getCollisionShapeData(robot.body, robot.wheels[0], physicsClientId=c)
+    found = {}
+    # getCollisionShapeData dimensions: cylinder (length, radius, -), sphere (radius, radius, radius)
+    if base and base[0][2] == pb.GEOM_CYLINDER:
+        found["radius"] = base[0][3][1]
+    if wheel and wheel[0][2] in (pb.GEOM_CYLINDER, pb.GEOM_SPHERE):
+        found["wheel_radius"] = wheel[0][3][1] if wheel[0][2] == pb.GEOM_CYLINDER else wheel[0][3][0]
+    y = [pb.getJointInfo(robot.body, j, physicsClientId=c)[14][1] for j in robot.wheels]
+    found["wheel_separation"] = y[0] - y[1]
+    for key, value in found.items():
+        want = getattr(r, key)
+        if abs(value - want) > _GEOMETRY_TOL:
+            raise ValueError(f"robot model {urdf}: {key} is {value:g} m but map {m.name!r} "
+                             f"says robot.{key} = {want:g} m")
+
+
+def _check_start(m: Map, pose, moving_obstacle: bool) -> np.ndarray:
+    """The start pose as an array (3,), or a ValueError saying why the robot cannot stand there."""
+    pose = np.asarray(pose, dtype=float)
+    if pose.shape != (3,) or not np.all(np.isfinite(pose)):
+        raise ValueError(f"start pose must be three finite numbers (x, y, theta), got {pose.tolist()}")
+    x, y, _ = pose
+    w, h = m.arena_size
+    radius = m.robot.radius
+    if not (radius <= x <= w - radius and radius <= y <= h - radius):
+        raise ValueError(f"start ({x:.3f}, {y:.3f}) is outside the arena of map {m.name!r} "
+                         f"(the robot of radius {radius} m must fit in [0, {w}] x [0, {h}] m)")
+    boxes = m.boxes + ((m.moving_obstacle.box_at(0.0),) if moving_obstacle else ())
+    clearance = float(m.clearance(pose[None, :2], boxes=boxes)[0])
+    if clearance < radius:
+        raise ValueError(f"start ({x:.3f}, {y:.3f}) is inside an obstacle of map {m.name!r}: "
+                         f"clearance {clearance:.3f} m < robot radius {radius} m")
+    return pose
+
+
+def _place_robot(c: int, robot: _Robot, pose: np.ndarray, m: Map) -> None:
+    """The robot at rest at ``pose``, wheels commanded to stand still."""
+    x, y, theta = pose
+    if not robot.wheels:
+        _place_bodies(c, (robot,), np.asarray(pose, dtype=float)[None, :])
+        return
+    # The base frame sits at axle height, so the wheels rest exactly on the ground.
+    pb.resetBasePositionAndOrientation(robot.body, [x, y, m.robot.wheel_radius + robot.com_height],
+                                       pb.getQuaternionFromEuler([0.0, 0.0, theta]), physicsClientId=c)
+    _set_wheels(c, robot, m, 0.0, 0.0)
+
+
+def _place_bodies(c: int, robots, poses: np.ndarray) -> None:
+    """Put velocity-driven robots' bodies at ``poses`` (m, 3) (upright, turned by theta about z)."""
+    positions, quats = _body_frames(poses[None], robots)
+    for robot, position, quat in zip(robots, positions, quats):
+        pb.resetBasePositionAndOrientation(robot.body, position[0], quat[0], physicsClientId=c)
+
+
+def _body_frames(poses: np.ndarray, robots) -> tuple[list, list]:
+    """Positions and quaternions, as nested lists [robot][step], of bodies at ``poses`` (k, m, 3)."""
+    half = 0.5 * poses[..., 2]
+    z = np.broadcast_to(np.array([r.com_height for r in robots]), half.shape)
+    positions = np.stack([poses[..., 0], poses[..., 1], z], axis=-1).transpose(1, 0, 2).tolist()
+    zero = np.zeros_like(half)
+    quats = np.stack([zero, zero, np.sin(half), np.cos(half)], axis=-1).transpose(1, 0, 2).tolist()
+    return positions, quats
+
+
+def _drive(state: np.ndarray, v: np.ndarray, omega: np.ndarray, alpha: float, dt: float, n_steps: int) -> np.ndarray:
+    """``n_steps`` physics steps of the velocity drive under a held command; ``state`` (m, 5) = x, y, theta, v,
+    omega is advanced in place and the poses (n_steps, m, 3) after each step are returned.
+
+    Over step j the speeds relax towards the command, ``s_j = c + (s_0 - c) alpha^j`` with ``alpha = exp(-dt /
+    tau)`` (the exact first-order response, the command held), and the pose follows the exact unicycle arc at
+    ``s_j``: a chord of length ``v_j dt sinc(omega_j dt / 2)`` along the mean heading of the step. Elementwise
+    and per-column sums only, so a robot's numbers do not depend on the others in the batch.
+    """
+    decay = alpha ** np.arange(1, n_steps + 1)[:, None]
+    speed = v + (state[:, 3] - v) * decay
+    rate = omega + (state[:, 4] - omega) * decay
+    turn = rate * dt
+    heading = state[:, 2] + np.cumsum(turn, axis=0)
+    mid = heading - 0.5 * turn
+    chord = speed * dt * np.sinc(turn / (2.0 * math.pi))
+    poses = np.empty((n_steps, len(state), 3))
+    poses[..., 0] = state[:, 0] + np.cumsum(chord * np.cos(mid), axis=0)
+    poses[..., 1] = state[:, 1] + np.cumsum(chord * np.sin(mid), axis=0)
+    # heading kept in (-pi, pi], as pybullet's Euler angles are
+    poses[..., 2] = math.pi - np.remainder(math.pi - heading, 2.0 * math.pi)
+    state[:, :3] = poses[-1]
+    state[:, 3] = speed[-1]
+    state[:, 4] = rate[-1]
+    return poses
+
+
+def _set_wheels(c: int, robot: _Robot, m: Map, v, omega) -> None:
+    left, right = wheel_speeds(v, omega, m.robot.wheel_radius, m.robot.wheel_separation)
+    pb.setJointMotorControlArray(robot.body, list(robot.wheels), pb.VELOCITY_CONTROL,
+                                 targetVelocities=[float(left), float(right)], forces=[_MOTOR_FORCE, _MOTOR_FORCE],
+                                 physicsClientId=c)
+
+
+def _clip_commands(m: Map, v, omega) -> tuple[np.ndarray, np.ndarray]:
+    """Commands (arrays) clipped to the robot's limits; a ValueError for any that is not finite."""
+    v, omega = np.asarray(v, dtype=float), np.asarray(omega, dtype=float)
+    if not (np.all(np.isfinite(v)) and np.all(np.isfinite(omega))):
+        bad = int(np.argmax(~(np.isfinite(v) & np.isfinite(omega)).ravel()))
+        raise ValueError(f"command must be finite, got v={v.ravel()[bad]!r}, omega={omega.ravel()[bad]!r}")
+    r = m.robot
+    return np.clip(v, -r.v_max, r.v_max), np.clip(omega, -r.omega_max, r.omega_max)
+
+
+def _move_box(c: int, m: Map, scene: _Scene, step: int) -> None:
+    """Put the moving box where it is at the end of physics step ``step + 1``."""
+    mo = m.moving_obstacle
+    dt = m.time_step
+    t_next = (step + 1) * dt
+    if mo.t_start <= t_next <= mo.t_end + dt:
+        centre = mo.center_at(t_next)
+        pb.resetBasePositionAndOrientation(scene.moving, [centre[0], centre[1], scene.moving_height / 2],
+                                           [0, 0, 0, 1], physicsClientId=c)
+
+
+def _touching(points) -> bool:
+    # Bullet keeps manifold points up to a few mm apart; only penetration or touch counts as contact.
+    return any(p[8] <= 0.0 for p in points)
+
+
+def _base_state(c: int, body: int) -> tuple[float, float, float, float, float]:
+    """True x, y [m], theta [rad], v along the heading [m/s] and yaw rate [rad/s] of a robot's base."""
+    pos, orn = pb.getBasePositionAndOrientation(body, physicsClientId=c)
+    lin, ang = pb.getBaseVelocity(body, physicsClientId=c)
+    theta = pb.getEulerFromQuaternion(orn)[2]
+    return pos[0], pos[1], theta, lin[0] * math.cos(theta) + lin[1] * math.sin(theta), ang[2]
+
+
+class _ScanBoxes(NamedTuple):
+    """Boxes a horizontal scan at the sensor's height can hit, as arrays (b,): centre, half extents, cos/sin yaw."""
+    cx: np.ndarray
+    cy: np.ndarray
+    hx: np.ndarray
+    hy: np.ndarray
+    cos: np.ndarray
+    sin: np.ndarray
+
+
+def _scan_boxes(m: Map, boxes) -> _ScanBoxes:
+    tall = [b for b in boxes if b.height > m.sensor.height]
+    arr = np.array([[*b.center, *b.half_extents, math.cos(b.yaw), math.sin(b.yaw)] for b in tall],
+                   dtype=float).reshape(-1, 6)
+    return _ScanBoxes(*arr.T)
+
+
+def _scan(m: Map, boxes: _ScanBoxes, poses: np.ndarray, cos_sin: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The scans of all robots at ``poses`` (m, 3) against ``boxes``, by the slab method.
+
+    Each ray runs from ``radius + 5 mm`` off the robot's centre (never inside its own body) to ``range_max``, the
+    segment pybullet's ``rayTestBatch`` would cast; the range is the distance from the centre to the first box
+    face it crosses (a ray that starts inside a box reads its start). Elementwise only, so a robot's scan does not
+    depend on the others in the batch.
+
+    Returns
+    -------
+    ranges : ndarray (m, n_rays)
+        Noise-free distances [m] from each robot's centre, ``range_max`` where nothing is hit (not yet clipped
+        to the sensor's range).
+    hit : ndarray of bool (m, n_rays)
+    """
+    s = m.sensor
+    ct = np.cos(poses[:, 2])[:, None]
+    st = np.sin(poses[:, 2])[:, None]
+    # ray directions in the world frame, (m, n_rays) each
+    dx = cos_sin[:, 0] * ct - cos_sin[:, 1] * st
+    dy = cos_sin[:, 0] * st + cos_sin[:, 1] * ct
+    r0 = m.robot.radius + _RAY_START_CLEARANCE
+    r1 = max(s.range_max, r0 + 1e-3)
+    # everything (m, n_rays, b): the ray of each robot in the frame of each box, origin (ox, oy), direction (ux, uy)
+    c, sn = boxes.cos, boxes.sin
+    rx, ry = poses[:, 0, None] - boxes.cx, poses[:, 1, None] - boxes.cy
+    ox, oy = (c * rx + sn * ry)[:, None, :], (-sn * rx + c * ry)[:, None, :]
+    dx, dy = dx[..., None], dy[..., None]
+    ux, uy = c * dx + sn * dy, -sn * dx + c * dy
+    with np.errstate(divide="ignore", invalid="ignore"):
+        ax, bx = (-boxes.hx - ox) / ux, (boxes.hx - ox) / ux
+        ay, by = (-boxes.hy - oy) / uy, (boxes.hy - oy) / uy
+        # fmin/fmax skip the nan of a ray lying exactly on a face's line (0 / 0): the other axis decides
+        near = np.fmax(np.fmin(ax, bx), np.fmin(ay, by))
+        far = np.fmin(np.fmax(ax, bx), np.fmax(ay, by))
+    crosses = (near <= far) & (far >= r0) & (near <= r1)
+    best = np.where(crosses, np.maximum(near, r0), np.inf).min(axis=2, initial=np.inf)
+    hit = np.isfinite(best)
+    return np.where(hit, best, s.range_max), hit
+
+
+def _sense(m: Map, ranges: np.ndarray, hit: np.ndarray, noise: float, rng: np.random.Generator) -> np.ndarray:
+    """One robot's scan (n_rays,) with its depth noise drawn from ``rng``, clipped to the sensor's range."""
+    if noise > 0:
+        ranges = np.where(hit, ranges + rng.normal(0.0, noise, len(ranges)), ranges)
+    return np.clip(ranges, m.sensor.range_min, m.sensor.range_max)
+
+
+def _nearest(m: Map, ranges: np.ndarray, angles: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Shortest ranges (m,) [m] of scans (m, n_rays) and their bearings [rad]; nothing in range: range_max, 0."""
+    i = np.argmin(ranges, axis=1)
+    d = ranges[np.arange(len(ranges)), i]
+    none = d >= m.sensor.range_max
+    return np.where(none, m.sensor.range_max, d), np.where(none, 0.0, angles[i])
+
+
+def _noise_std(name: str, value) -> float:
+    value = float(value)
+    if not math.isfinite(value) or value < 0:
+        raise ValueError(f"{name} must be a finite non-negative standard deviation, got {value!r}")
+    return value
+
+
+def _check_noise(m: Map, odometry_noise, depth_noise) -> tuple[float, float]:
+    return (_noise_std("odometry_noise", m.demo.odometry_noise if odometry_noise is None else odometry_noise),
+            _noise_std("depth_noise", m.demo.depth_noise if depth_noise is None else depth_noise))
+
+
+def _robot_noise(m: Map, value, n: int) -> tuple[np.ndarray, np.ndarray]:
+    """Per-robot noise std (n,) of odometry and depth from a (odometry, depth) pair of floats, (n,) arrays or
+    None (the map's ``demo`` noise)."""
+    out = []
+    for name, given, default in (("odometry_noise", value[0], m.demo.odometry_noise),
+                                 ("depth_noise", value[1], m.demo.depth_noise)):
+        given = default if given is None else given
+        if np.ndim(given) == 0:
+            out.append(np.full(n, _noise_std(name, given)))
+            continue
+        a = np.asarray(given, dtype=float)
+        if a.shape != (n,):
+            raise ValueError(f"{name} must be one standard deviation or one per start ({n}), got shape {a.shape}")
+        for i, x in enumerate(a.tolist()):
+            try:
+                _noise_std(name, x)
+            except ValueError as exc:
+                raise ValueError(f"{exc} (start {i})") from None
+        out.append(a)
+    return out[0], out[1]
+
+
+def _check_drive(map: Map, drive) -> str:
+    drive = map.drive if drive is None else drive
+    if drive not in DRIVES:
+        raise ValueError(f"drive must be one of {', '.join(repr(d) for d in DRIVES)}, got {drive!r}")
+    return drive
+
+
+def _check_map(map, moving_obstacle: bool, urdf) -> Path:
+    if not isinstance(map, Map):
+        raise TypeError(f"map must be an lfd.world.maps.Map, got {type(map).__name__}")
+    if moving_obstacle and map.moving_obstacle is None:
+        raise ValueError(f"map {map.name!r} has no moving_obstacle section")
+    urdf = Path(urdf) if urdf is not None else URDF_PATH
+    if not urdf.is_file():
+        raise ValueError(f"robot model {urdf}: no such file")
+    return urdf
+
+
+# ---------------------------------------------------------------------------------------------------- worlds
+class _Simulation:
+    """What :class:`World` and :class:`MultiRobotWorld` share: the map, sensor and noise settings, the pybullet
+    client and its lifecycle."""
+
+    def __init__(self, map: Map, *, moving_obstacle: bool, full_circle, n_rays, urdf, drive):
+        self.urdf = _check_map(map, moving_obstacle, urdf)
+        self.map = map
+        #: "velocity" or "wheels" (:data:`DRIVES`).
+        self.drive = _check_drive(map, drive)
+        self._alpha = math.exp(-map.time_step / DRIVE_TIME_CONSTANT)
+        self._static_scan_boxes = _scan_boxes(map, map.walls + map.boxes)
+        self.moving_obstacle = bool(moving_obstacle)
+        self.full_circle = bool(map.sensor.full_circle if full_circle is None else full_circle)
+        self.n_rays = int(map.sensor.n_rays if n_rays is None else n_rays)
+        self.angles = _ray_angles(map, self.full_circle, self.n_rays)
+        self._cos_sin = np.column_stack([np.cos(self.angles), np.sin(self.angles)])
+        #: Physics steps per command period.
+        self.steps_per_command = _command_steps(map)
+        self._steps = 0
+        self._client = _connect()
+
+    @property
+    def time(self) -> float:
+        """Simulated time [s] since the start (:meth:`World.reset`)."""
+        return self._steps * self.map.time_step
+
+    @property
+    def command_period(self) -> float:
+        """Time [s] one ``step`` advances the clock."""
+        return self.steps_per_command * self.map.time_step
+
+    def moving_box(self) -> Box | None:
+        """Footprint of the moving obstacle now, or None without one."""
+        if not self.moving_obstacle:
+            return None
+        return self.map.moving_obstacle.box_at(self.time)
+
+    def _scan_boxes_now(self) -> _ScanBoxes:
+        """The boxes a scan can hit now: walls, obstacles and the moving box where pybullet has it."""
+        if not self.moving_obstacle:
+            return self._static_scan_boxes
+        box = self.moving_box()
+        moving = _scan_boxes(self.map, (dataclasses.replace(box, height=self._scene.moving_height),))
+        return _ScanBoxes(*(np.concatenate([a, b]) for a, b in zip(self._static_scan_boxes, moving)))
+
+    def _body_clearance(self, xy: np.ndarray) -> np.ndarray:
+        """Distance (m,) [m] between the bodies of robots at ``xy`` (m, 2) and the nearest obstacle, wall or the
+        moving box now (negative when they overlap)."""
+        m, box = self.map, self.moving_box()
+        return m.clearance(xy, boxes=m.boxes + ((box,) if box is not None else ())) - m.robot.radius
+
+    def _may_touch(self, clearance: np.ndarray, n_steps: int) -> np.ndarray:
+        """Whether robots whose bodies are ``clearance`` (m,) [m] from everything could touch an obstacle, a wall or
+        the moving box within ``n_steps`` physics steps: clearance within what robot and box can travel
+        meanwhile, plus 2 cm (bool (m,))."""
+        m = self.map
+        box_speed = math.hypot(*m.moving_obstacle.velocity) if self.moving_obstacle else 0.0
+        return clearance <= n_steps * m.time_step * (m.robot.v_max + box_speed) + _PARKING_MARGIN
+
+    def _velocity_period(self, robots, state: np.ndarray, clearance: np.ndarray, v: np.ndarray, omega: np.ndarray,
+                         n_steps: int, *, contacts: bool = True):
+        """``n_steps`` physics steps of velocity-driven ``robots`` (their ``state`` (m, 5) in place, their bodies
+        ``clearance`` (m,) from everything now) under a held command: per step the bodies placed, the moving box
+        moved, collision detection; yields each step's contact points (pybullet's; nothing when ``contacts`` is
+        false, the clock still advancing)."""
+        c, scene = self._client, self._scene
+        near = self._may_touch(clearance, n_steps)
+        poses = _drive(state, v, omega, self._alpha, self.map.time_step, n_steps)
+        # A robot that cannot reach any obstacle within the period is parked above the arena, out of every
+        # obstacle's bounding box, so Bullet has nothing to test for it; the others are placed at every step.
+        parked = self._parked
+        for robot, far in zip(robots, (~near).tolist()):
+            if far and robot.body not in parked:
+                pb.resetBasePositionAndOrientation(robot.body, [0.0, 0.0, _PARKING_HEIGHT], [0, 0, 0, 1],
+                                                   physicsClientId=c)
+                parked.add(robot.body)
+            elif not far:
+                parked.discard(robot.body)
+        robots = [r for r, n in zip(robots, near.tolist()) if n]
+        positions, quats = _body_frames(poses[:, near], robots)
+        bodies = [r.body for r in robots]
+        for j in range(n_steps):
+            for body, position, quat in zip(bodies, positions, quats):
+                pb.resetBasePositionAndOrientation(body, position[j], quat[j], physicsClientId=c)
+            if scene.moving >= 0 and contacts:
+                _move_box(c, self.map, scene, self._steps)
+            self._steps += 1
+            if not contacts:
+                continue
+            pb.performCollisionDetection(physicsClientId=c)
+            points = pb.getContactPoints(bodyA=scene.static, physicsClientId=c)
+            if scene.moving >= 0:
+                points = points + pb.getContactPoints(bodyA=scene.moving, physicsClientId=c)
+            yield points
+
+    def close(self) -> None:
+        """Disconnect from pybullet; safe to call twice."""
+        if self._client >= 0:
+            try:
+                pb.disconnect(physicsClientId=self._client)
+            except pb.error:
+                pass
+            self._client = -1
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+    def __del__(self):
+        try:
+            self.close()
+        except Exception:
+            pass
+
+
+class World(_Simulation):
+    """A pybullet simulation of one map with a differential-drive robot.
+
+    Parameters
+    ----------
+    map : lfd.world.maps.Map
+        Arena, obstacles, robot, sensor and timing.
+    seed : int
+        Seed of the sensor-noise stream (``np.random.default_rng``); ``reset(seed=...)`` can restart it.
+    odometry_noise : float, optional
+        Standard deviation of the Gaussian noise on the sensed v [m/s] and omega [rad/s]; None takes
+        ``map.demo.odometry_noise``. The sensed pose stays the true one (a localised robot).
+    depth_noise : float, optional
+        Standard deviation [m] of the Gaussian noise on each depth range; None takes ``map.demo.depth_noise``.
+    moving_obstacle : bool
+        Add ``map.moving_obstacle`` as a kinematic box that moves with the clock since ``reset``.
+    full_circle : bool, optional
+        Scan 360 degrees instead of the sensor's field of view; None takes ``map.sensor.full_circle``.
+    n_rays : int, optional
+        Number of depth rays; None takes ``map.sensor.n_rays``.
+    urdf : path, optional
+        Robot model of the wheels drive; defaults to :data:`URDF_PATH`. Its base radius, wheel radius and wheel
+        separation must match ``map.robot``.
+    drive : {"velocity", "wheels"}, optional
+        How the robot moves (the module docstring); None takes ``map.drive``.
+
+    Examples
+    --------
+    >>> with World(load_map("task1")) as world:          # doctest: +SKIP
+    ...     world.reset([1.0, 3.0, 0.0])
+    ...     world.step(0.3, 0.0)
+    ...     x, y, theta, v, omega = world.odometry()
+    """
+
+    def __init__(self, map: Map, *, seed: int = 0, odometry_noise: float | None = None,
+                 depth_noise: float | None = None, moving_obstacle: bool = False, full_circle: bool | None = None,
+                 n_rays: int | None = None, urdf: str | Path | None = None, drive: str | None = None):
+        self.seed = int(seed)
+        self.rng = np.random.default_rng(self.seed)
+        self.odometry_noise, self.depth_noise = _check_noise(map, odometry_noise, depth_noise)
+        super().__init__(map, moving_obstacle=moving_obstacle, full_circle=full_circle, n_rays=n_rays, urdf=urdf,
+                         drive=drive)
+        self._robot: _Robot | None = None
+        self._contact_now = False
+        self._contact_steps = 0
+        self._scan_cache: tuple[int, np.ndarray] | None = None
+        self._command = (0.0, 0.0)
+        # velocity drive: x, y, theta, v, omega (1, 5)
+        self._state = np.zeros((1, 5))
+        self._build()
+        if self.drive == "wheels":
+            _check_robot_geometry(self._client, self._robot, self.urdf, map)
+
+    def _build(self) -> None:
+        self._scene = _build_scene(self._client, self.map, self.moving_obstacle)
+        self._parked: set[int] = set()
+        self._robot = _load_robot(self._client, self.urdf, self.map, self.drive)
+
+    # ------------------------------------------------------------------------------------------------ episodes
+    @property
+    def contact_steps(self) -> int:
+        """Number of physics steps since :meth:`reset` in which the robot touched an obstacle, wall or the box."""
+        return self._contact_steps
+
+    @property
+    def had_contact(self) -> bool:
+        """Whether the robot touched anything but the ground since :meth:`reset`."""
+        return self._contact_steps > 0
+
+    def reset(self, pose, *, seed: int | None = None) -> None:
+        """Rebuild the simulation with the robot at rest at ``pose`` and the clock at 0.
+
+        Parameters
+        ----------
+        pose : array-like, shape (3,)
+            x [m], y [m], theta [rad].
+        seed : int, optional
+            Restart the sensor-noise stream from this seed; None continues the current stream.
+
+        Raises
+        ------
+        ValueError
+            If the pose is not three finite numbers, or the robot's footprint there leaves the arena or
+            overlaps an obstacle (clearance below the robot radius).
+        """
+        pose = _check_start(self.map, pose, self.moving_obstacle)
+        if seed is not None:
+            self.seed = int(seed)
+            self.rng = np.random.default_rng(self.seed)
+        self._build()
+        _place_robot(self._client, self._robot, pose, self.map)
+        self._state = np.array([[*pose, 0.0, 0.0]])
+        self._command = (0.0, 0.0)
+        self._steps = 0
+        self._contact_now = False
+        self._contact_steps = 0
+        self._scan_cache = None
+
+    def step(self, v: float, omega: float) -> tuple[float, float]:
+        """Hold the command for one command period, stepping physics at the map's time step.
+
+        Parameters
+        ----------
+        v : float
+            Linear speed command [m/s], clipped to +-``robot.v_max``.
+        omega : float
+            Angular speed command [rad/s] (counter-clockwise), clipped to +-``robot.omega_max``.
+
+        Returns
+        -------
+        (v, omega) : tuple of float
+            The command actually applied after clipping.
+        """
+        if self._client < 0:
+            raise RuntimeError("World is closed")
+        v, omega = (float(x) for x in _clip_commands(self.map, v, omega))
+        c, robot, scene = self._client, self._robot, self._scene
+        if self.drive == "velocity":
+            for points in self._velocity_period((robot,), self._state, self._body_clearance(self._state[:, :2]),
+                                                np.full(1, v), np.full(1, omega), self.steps_per_command):
+                self._contact_now = _touching(p for p in points if p[2] == robot.body)
+                self._contact_steps += self._contact_now
+            self._command = (v, omega)
+            return v, omega
+        if (v, omega) != self._command:
+            _set_wheels(c, robot, self.map, v, omega)
+            self._command = (v, omega)
+        for _ in range(self.steps_per_command):
+            if scene.moving >= 0:
+                _move_box(c, self.map, scene, self._steps)
+            pb.stepSimulation(physicsClientId=c)
+            self._steps += 1
+            touching = _touching(pb.getContactPoints(robot.body, scene.static, physicsClientId=c))
+            if not touching and scene.moving >= 0:
+                touching = _touching(pb.getContactPoints(robot.body, scene.moving, physicsClientId=c))
+            self._contact_now = touching
+            self._contact_steps += touching
+        return v, omega
+
+    def advance_physics(self, n_steps: int) -> None:
+        """Step physics ``n_steps`` times with the current command and no contact checks or moving box (bare
+        stepping, for benchmarks); the clock advances."""
+        if self.drive == "velocity":
+            for _ in self._velocity_period((self._robot,), self._state, self._body_clearance(self._state[:, :2]),
+                                           np.full(1, self._command[0]), np.full(1, self._command[1]),
+                                           int(n_steps), contacts=False):
+                pass
+            return
+        for _ in range(int(n_steps)):
+            pb.stepSimulation(physicsClientId=self._client)
+        self._steps += int(n_steps)
+
+    # ------------------------------------------------------------------------------------------------- sensors
+    def pose(self) -> np.ndarray:
+        """True pose (3,): x [m], y [m], theta [rad] in (-pi, pi]."""
+        if self.drive == "velocity":
+            return self._state[0, :3].copy()
+        pos, orn = pb.getBasePositionAndOrientation(self._robot.body, physicsClientId=self._client)
+        return np.array([pos[0], pos[1], pb.getEulerFromQuaternion(orn)[2]])
+
+    def odometry(self) -> np.ndarray:
+        """Odometry (5,): x, y [m], theta [rad], v [m/s], omega [rad/s], with Gaussian noise on v and omega.
+
+        v is the base's true velocity projected on its heading and omega its yaw rate (the velocity drive's
+        state; with wheels pybullet's ``getBaseVelocity``, wheel slip included), i.e. the motion the robot really
+        makes.
+        """
+        if self.drive == "velocity":
+            x, y, theta, v, omega = self._state[0].tolist()
+        else:
+            x, y, theta, v, omega = _base_state(self._client, self._robot.body)
+        if self.odometry_noise > 0:
+            nv, nw = self.rng.normal(0.0, self.odometry_noise, 2)
+            v, omega = v + nv, omega + nw
+        return np.array([x, y, theta, v, omega])
+
+    def depth_scan(self) -> tuple[np.ndarray, np.ndarray]:
+        """A Kinect-like planar depth scan at the sensor height.
+
+        Returns
+        -------
+        ranges : ndarray, shape (n_rays,)
+            Distance [m] from the robot's centre to the first obstacle, wall or moving box along each ray,
+            with Gaussian noise if set, clipped to [range_min, range_max] (no hit reads range_max).
+        angles : ndarray, shape (n_rays,)
+            Ray directions [rad] in the robot frame (0 = forward, counter-clockwise positive).
+
+        Repeated calls at the same simulated instant return the same scan (and draw noise once).
+        """
+        if self._scan_cache is not None and self._scan_cache[0] == self._steps:
+            return self._scan_cache[1].copy(), self.angles.copy()
+        ranges, hit = _scan(self.map, self._scan_boxes_now(), self.pose()[None, :], self._cos_sin)
+        ranges = _sense(self.map, ranges[0], hit[0], self.depth_noise, self.rng)
+        self._scan_cache = (self._steps, ranges)
+        return ranges.copy(), self.angles.copy()
+
+    def obstacle_distance(self) -> tuple[float, float]:
+        """The shortest range of the depth scan [m] and its bearing [rad, robot frame].
+
+        With nothing in range the distance is ``range_max`` and the bearing 0 (straight ahead).
+        """
+        ranges, _ = self.depth_scan()
+        d, bearing = _nearest(self.map, ranges[None, :], self.angles)
+        return float(d[0]), float(bearing[0])
+
+    def in_contact(self) -> bool:
+        """Whether the robot touched an obstacle, a wall or the moving box in the last physics step."""
+        return self._contact_now
+
+    def wheel_velocities(self) -> np.ndarray:
+        """Angular speeds (2,) [rad/s] of the left and right wheel joints (the velocity drive: the wheel speeds
+        of its v and omega)."""
+        if self.drive == "velocity":
+            r = self.map.robot
+            return np.array(wheel_speeds(self._state[0, 3], self._state[0, 4], r.wheel_radius, r.wheel_separation))
+        states = pb.getJointStates(self._robot.body, list(self._robot.wheels), physicsClientId=self._client)
+        return np.array([s[1] for s in states])
+
+# ---------------------------------------------------------------------------------------------- MultiRobotWorld
+class MultiRobotWorld(_Simulation):
+    """Many robots in one pybullet simulation of a map, all started at rest at the same instant.
+
+    Every robot is the robot of :class:`World` with its own sensor-noise stream; robots pass through each other
+    and do not see each other, so each one moves, senses and touches exactly as it would alone (the module
+    docstring says why). One :meth:`step` advances all active robots by one command period; :meth:`depth_scan`
+    casts the rays of all of them in one ``rayTestBatch``. A robot whose episode is over is taken out of the
+    world with :meth:`retire`; the other methods then act on the robots still active, in the order of
+    :attr:`active`.
+
+    Parameters
+    ----------
+    map : lfd.world.maps.Map
+    starts : array-like (n, 3)
+        Start poses x, y [m], theta [rad].
+    seeds : sequence of int (n,)
+        Seed of each robot's sensor-noise stream (``np.random.default_rng``).
+    odometry_noise, depth_noise : float or array-like (n,), optional
+        As for :class:`World`, for all robots or one per start (robots with and without noise share a world).
+    moving_obstacle, full_circle, n_rays, urdf, drive
+        As for :class:`World`.
+
+    Raises
+    ------
+    ValueError
+        For a start outside the arena or inside an obstacle (naming the start), and as :class:`World` does.
+    """
+
+    def __init__(self, map: Map, starts, seeds, *, odometry_noise=None, depth_noise=None,
+                 moving_obstacle: bool = False, full_circle: bool | None = None,
+                 n_rays: int | None = None, urdf: str | Path | None = None, drive: str | None = None):
+        super().__init__(map, moving_obstacle=moving_obstacle, full_circle=full_circle, n_rays=n_rays, urdf=urdf,
+                         drive=drive)
+        self._noise = (odometry_noise, depth_noise)
+        try:
+            self.reset(starts, seeds)
+        except Exception:
+            self.close()
+            raise
+
+    def reset(self, starts, seeds, *, odometry_noise=None, depth_noise=None) -> None:
+        """Rebuild the simulation with new robots at rest at ``starts`` (n, 3), noise seeds ``seeds`` (n,), the
+        clock at 0 (the pybullet client is reused: a new one costs milliseconds). ``odometry_noise`` and
+        ``depth_noise`` (float or (n,)) replace the world's for these robots; None keeps the world's."""
+        m = self.map
+        starts = np.asarray(starts, dtype=float)
+        if starts.ndim != 2 or starts.shape[1] != 3 or len(starts) < 1:
+            raise ValueError(f"starts must have shape (n >= 1, 3), got {starts.shape}")
+        seeds = [int(s) for s in seeds]
+        if len(seeds) != len(starts):
+            raise ValueError(f"{len(seeds)} seeds for {len(starts)} starts")
+        #: Noise std (n,) of each robot's odometry [m/s, rad/s] and depth ranges [m].
+        self.odometry_noise, self.depth_noise = _robot_noise(
+            m, (self._noise[0] if odometry_noise is None else odometry_noise,
+                self._noise[1] if depth_noise is None else depth_noise), len(starts))
+        for i, pose in enumerate(starts):
+            try:
+                _check_start(m, pose, self.moving_obstacle)
+            except ValueError as exc:
+                raise ValueError(f"start {i}: {exc}" if len(starts) > 1 else str(exc)) from None
+        self.starts = starts
+        self.rngs = [np.random.default_rng(s) for s in seeds]
+        c = self._client
+        self._scene = _build_scene(c, m, self.moving_obstacle)
+        self._parked: set[int] = set()
+        self._robots = [_load_robot(c, self.urdf, m, self.drive) for _ in starts]
+        if self.drive == "wheels":
+            _check_robot_geometry(c, self._robots[0], self.urdf, m)
+        for robot, pose in zip(self._robots, starts):
+            _place_robot(c, robot, pose, m)
+        n = len(starts)
+        # velocity drive: x, y, theta, v, omega of every robot (n, 5)
+        self._kinematics = np.column_stack([starts, np.zeros((n, 2))])
+        self._active = np.arange(n)
+        self._body_index = {r.body: i for i, r in enumerate(self._robots)}
+        self._command = np.zeros((n, 2))
+        self._contact_steps = np.zeros(n, dtype=int)
+        self._steps = 0
+        self._state_step = -1
+        self._state = np.empty((0, 5))
+        self._clearance: np.ndarray | None = None
+
+    # ------------------------------------------------------------------------------------------------ episodes
+    @property
+    def n_robots(self) -> int:
+        return len(self._robots)
+
+    @property
+    def active(self) -> np.ndarray:
+        """Indices (into the starts) of the robots still in the world, ascending."""
+        return self._active.copy()
+
+    @property
+    def contact_steps(self) -> np.ndarray:
+        """Physics steps (n,) in which each robot touched an obstacle, wall or the moving box."""
+        return self._contact_steps.copy()
+
+    @property
+    def had_contact(self) -> np.ndarray:
+        """Whether each active robot (in the order of :attr:`active`) has touched anything but the ground."""
+        return self._contact_steps[self._active] > 0
+
+    def retire(self, which) -> None:
+        """Take robots out of the world: ``which`` is a boolean mask over :attr:`active` or start indices."""
+        which = np.asarray(which)
+        idx = self._active[which] if which.dtype == bool else which
+        for i in np.atleast_1d(idx):
+            pb.removeBody(self._robots[int(i)].body, physicsClientId=self._client)
+        self._active = np.setdiff1d(self._active, idx)
+        self._state_step = -1
+
+    def step(self, v, omega) -> None:
+        """Hold the commands (one per active robot, clipped as :meth:`World.step` clips) for one command period."""
+        if self._client < 0:
+            raise RuntimeError("MultiRobotWorld is closed")
+        c, m, scene, act = self._client, self.map, self._scene, self._active
+        v, omega = _clip_commands(m, np.broadcast_to(v, act.shape), np.broadcast_to(omega, act.shape))
+        touched = np.zeros(self.n_robots, dtype=bool)
+        index = self._body_index
+        if self.drive == "velocity":
+            robots = [self._robots[i] for i in act.tolist()]
+            state = self._kinematics[act]
+            for points in self._velocity_period(robots, state, self.clearance(), v, omega, self.steps_per_command):
+                touched[:] = False
+                for p in points:
+                    if p[8] <= 0.0:
+                        touched[index[p[2]]] = True
+                self._contact_steps += touched
+            self._kinematics[act] = state
+            self._state_step = -1
+            return
+        changed = (v != self._command[act, 0]) | (omega != self._command[act, 1])
+        for i, vi, wi in zip(act[changed].tolist(), v[changed], omega[changed]):
+            _set_wheels(c, self._robots[i], m, vi, wi)
+        self._command[act[changed]] = np.column_stack([v, omega])[changed]
+        for _ in range(self.steps_per_command):
+            if scene.moving >= 0:
+                _move_box(c, m, scene, self._steps)
+            pb.stepSimulation(physicsClientId=c)
+            self._steps += 1
+            # One query per obstacle body for all robots (pybullet reports the queried body as body A).
+            touched[:] = False
+            for body in (scene.static, scene.moving) if scene.moving >= 0 else (scene.static,):
+                for p in pb.getContactPoints(bodyA=body, physicsClientId=c):
+                    if p[8] <= 0.0:
+                        touched[index[p[2]]] = True
+            self._contact_steps += touched
+        self._state_step = -1
+
+    # ------------------------------------------------------------------------------------------------- sensors
+    def _true_state(self) -> np.ndarray:
+        """x, y, theta, v, omega (m, 5) of the active robots now (read once per instant)."""
+        if self._state_step != self._steps:
+            if self.drive == "velocity":
+                self._state = self._kinematics[self._active]
+            else:
+                c = self._client
+                self._state = np.array([_base_state(c, self._robots[i].body) for i in self._active.tolist()],
+                                       dtype=float).reshape(-1, 5)
+            self._state_step = self._steps
+            self._clearance = None
+        return self._state
+
+    def clearance(self) -> np.ndarray:
+        """Distance (m,) [m] between each active robot's body and the nearest obstacle, wall or the moving box now
+        (negative when they overlap; computed once per instant, for the parking of the velocity drive and for
+        whoever traces it)."""
+        state = self._true_state()
+        if self._clearance is None:
+            self._clearance = self._body_clearance(state[:, :2])
+        return self._clearance.copy()
+
+    def poses(self) -> np.ndarray:
+        """True poses (m, 3) of the active robots."""
+        return self._true_state()[:, :3].copy()
+
+    def odometry(self) -> np.ndarray:
+        """Odometry (m, 5) of the active robots, each with its own noise draw, as :meth:`World.odometry`."""
+        odo = self._true_state().copy()
+        sigma = self.odometry_noise[self._active]
+        for row in np.flatnonzero(sigma > 0).tolist():
+            nv, nw = self.rngs[self._active[row]].normal(0.0, sigma[row], 2)
+            odo[row, 3] += nv
+            odo[row, 4] += nw
+        return odo
+
+    def depth_scan(self) -> np.ndarray:
+        """Scans (m, n_rays) of the active robots [m], noise and clipping as :meth:`World.depth_scan`; the ray
+        angles are :attr:`angles`. Every call draws new noise."""
+        ranges, hit = _scan(self.map, self._scan_boxes_now(), self._true_state()[:, :3], self._cos_sin)
+        sigma = self.depth_noise[self._active]
+        out = np.clip(ranges, self.map.sensor.range_min, self.map.sensor.range_max)
+        for row in np.flatnonzero(sigma > 0).tolist():
+            out[row] = _sense(self.map, ranges[row], hit[row], sigma[row], self.rngs[self._active[row]])
+        return out
+
+    def obstacle_distance(self) -> tuple[np.ndarray, np.ndarray]:
+        """Shortest range (m,) [m] of each active robot's scan and its bearing [rad], as
+        :meth:`World.obstacle_distance`."""
+        return _nearest(self.map, self.depth_scan(), self.angles)
