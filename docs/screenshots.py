@@ -11,6 +11,7 @@ It installs nothing: it needs Chromium (Debian: ``apt-get install chromium``), w
 in software (SwiftShader). Chromium is driven over its DevTools protocol with ``websocket-client``, which
 JupyterLab's server already depends on. Not part of ``make test``.
 """
+
 from __future__ import annotations
 
 import argparse
@@ -26,6 +27,7 @@ import tempfile
 import time
 import urllib.request
 from pathlib import Path
+
 from lfd.viz import viewer
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -42,11 +44,24 @@ class Chromium:
 
         self.profile = tempfile.mkdtemp(prefix="lfd-chromium-")
         self.process = subprocess.Popen(
-            [exe, "--headless=new", "--no-sandbox", "--remote-debugging-address=127.0.0.1",
-             "--remote-debugging-port=0", f"--user-data-dir={self.profile}", "--use-angle=swiftshader",
-             "--enable-unsafe-swiftshader", "--no-first-run", "--hide-scrollbars", "--mute-audio",
-             f"--window-size={size[0]},{size[1]}", "about:blank"],
-            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+            [
+                exe,
+                "--headless=new",
+                "--no-sandbox",
+                "--remote-debugging-address=127.0.0.1",
+                "--remote-debugging-port=0",
+                f"--user-data-dir={self.profile}",
+                "--use-angle=swiftshader",
+                "--enable-unsafe-swiftshader",
+                "--no-first-run",
+                "--hide-scrollbars",
+                "--mute-audio",
+                f"--window-size={size[0]},{size[1]}",
+                "about:blank",
+            ],
+            stdout=subprocess.DEVNULL,
+            stderr=subprocess.DEVNULL,
+        )
         port_file = Path(self.profile) / "DevToolsActivePort"
         deadline = time.monotonic() + 30
         while not (port_file.is_file() and port_file.read_text().strip()):
@@ -60,8 +75,9 @@ class Chromium:
         self.ws = websocket.create_connection(page["webSocketDebuggerUrl"], timeout=120, suppress_origin=True)
         self._id = 0
         self.call("Page.enable")
-        self.call("Emulation.setDeviceMetricsOverride", width=size[0], height=size[1], deviceScaleFactor=1,
-                  mobile=False)
+        self.call(
+            "Emulation.setDeviceMetricsOverride", width=size[0], height=size[1], deviceScaleFactor=1, mobile=False
+        )
 
     def call(self, method: str, **params):
         self._id += 1
@@ -108,8 +124,9 @@ class Chromium:
             if same >= stable:
                 return current
             previous = current
-        print(f"screenshots: the page did not settle within {at_least + at_most:g} s; taking it as it is",
-              file=sys.stderr)
+        print(
+            f"screenshots: the page did not settle within {at_least + at_most:g} s; taking it as it is", file=sys.stderr
+        )
         return previous
 
     def wait_for(self, expression: str, timeout: float) -> bool:
@@ -146,16 +163,15 @@ def viewer_screenshots(browser: Chromium, run: Path, at: float = 0.3) -> None:
     from lfd.viz import recording as record
 
     size = sum(f.stat().st_size for f in record.recording_files(run)) / 1e6
-    with viewer.WebViewer(run) as viewer:
-        browser.goto(viewer.url)
+    with viewer.WebViewer(run) as web:
+        browser.goto(web.url)
         # The wasm viewer loads, then ingests and draws the recordings in software, which takes a while on a
         # busy machine: wait for a picture that holds still over several seconds.
         browser.settled_png(at_least=20 + 10 * size, at_most=600, every=8, stable=2)
         x0, x1 = TIME_BAR["x0"], TIME_BAR["x1"]
         browser.drag(x0 + 2, x0 + at * (x1 - x0), TIME_BAR["y"])
         write(OUT / "viewer-rollouts.png", browser.settled_png(at_least=5, at_most=300, every=4, stable=2))
-        record.blueprint("GMR").connect_grpc(record.APPLICATION_ID,
-                                             url=f"rerun+http://127.0.0.1:{viewer.port}/proxy")
+        record.blueprint("GMR").connect_grpc(record.APPLICATION_ID, url=f"rerun+http://127.0.0.1:{viewer.port}/proxy")
         write(OUT / "viewer-gmr.png", browser.settled_png(at_least=8, at_most=120, every=4, stable=1))
 
 
@@ -166,10 +182,18 @@ def _free_port() -> int:
 
 
 def _lab_command(port: int, token: str, workspaces: str) -> list[str]:
-    cmd = [str(Path(sys.executable).with_name("jupyter")), "lab", "--no-browser", "--ip=127.0.0.1",
-           f"--port={port}", f"--ServerApp.root_dir={ROOT}", f"--IdentityProvider.token={token}",
-           f"--LabApp.workspaces_dir={workspaces}", "--LabApp.news_url=",
-           "--LabApp.check_for_updates_class=jupyterlab.NeverCheckForUpdate"]
+    cmd = [
+        str(Path(sys.executable).with_name("jupyter")),
+        "lab",
+        "--no-browser",
+        "--ip=127.0.0.1",
+        f"--port={port}",
+        f"--ServerApp.root_dir={ROOT}",
+        f"--IdentityProvider.token={token}",
+        f"--LabApp.workspaces_dir={workspaces}",
+        "--LabApp.news_url=",
+        "--LabApp.check_for_updates_class=jupyterlab.NeverCheckForUpdate",
+    ]
     return cmd + (["--allow-root"] if os.geteuid() == 0 else [])
 
 
@@ -189,8 +213,9 @@ def lab_screenshots(browser: Chromium, run: Path, notebooks: Path = ROOT / "note
     under the repository) that JupyterLab marks modified once their kernel is up."""
     port, token = _free_port(), secrets.token_hex(16)
     with tempfile.TemporaryDirectory(prefix="lfd-lab-") as workspaces:
-        lab = subprocess.Popen(_lab_command(port, token, workspaces), stdout=subprocess.DEVNULL,
-                               stderr=subprocess.DEVNULL)
+        lab = subprocess.Popen(
+            _lab_command(port, token, workspaces), stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL
+        )
         try:
             base = f"http://127.0.0.1:{port}"
             deadline = time.monotonic() + 60
@@ -216,9 +241,10 @@ def lab_screenshots(browser: Chromium, run: Path, notebooks: Path = ROOT / "note
             browser.wait_for("document.querySelectorAll('.jp-OutputArea-output img').length > 0", timeout=60)
             # Scroll to the control plots (the figure the paper's Fig. 12 shows).
             # JupyterLab asks about news in a toast: answer it, so it does not cover the figure.
-            browser.evaluate("[...document.querySelectorAll('button')].find(b => b.textContent.trim() === 'No')"
-                             "?.click()")
-            for _ in range(2):          # again once the outputs above have laid themselves out
+            browser.evaluate(
+                "[...document.querySelectorAll('button')].find(b => b.textContent.trim() === 'No')?.click()"
+            )
+            for _ in range(2):  # again once the outputs above have laid themselves out
                 browser.evaluate("""(() => {
                     const imgs = [...document.querySelectorAll('.jp-OutputArea-output img')];
                     const img = imgs[Math.min(1, imgs.length - 1)];
@@ -239,24 +265,35 @@ def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("run", help="a complete run folder, e.g. results/paper/task1-K6-s0")
     parser.add_argument("--only", choices=("viewer", "lab"), help="take only these screenshots")
-    parser.add_argument("--notebooks", type=Path, default=ROOT / "notebooks",
-                        help="folder (inside the repository) of the notebooks to check in JupyterLab")
+    parser.add_argument(
+        "--notebooks",
+        type=Path,
+        default=ROOT / "notebooks",
+        help="folder (inside the repository) of the notebooks to check in JupyterLab",
+    )
     args = parser.parse_args(argv)
     run = Path(args.run).resolve()
     if not (run / "recordings").is_dir() or not (run / "05_control_policy.ipynb").is_file():
-        print(f"screenshots: {args.run} is not a complete run folder (recordings/ and 05_control_policy.ipynb); "
-              "run a sweep first, e.g. make reproduce", file=sys.stderr)
+        print(
+            f"screenshots: {args.run} is not a complete run folder (recordings/ and 05_control_policy.ipynb); "
+            "run a sweep first, e.g. make reproduce",
+            file=sys.stderr,
+        )
         return 2
     exe = next((shutil.which(b) for b in BROWSERS if shutil.which(b)), None)
     if exe is None:
-        print("screenshots: needs Chromium, which is not installed (Debian/Ubuntu: apt-get install chromium)",
-              file=sys.stderr)
+        print(
+            "screenshots: needs Chromium, which is not installed (Debian/Ubuntu: apt-get install chromium)",
+            file=sys.stderr,
+        )
         return 2
     try:
         import websocket  # noqa: F401  (a dependency of jupyter_server)
     except ImportError:
-        print("screenshots: needs the Python package websocket-client in .venv (pip install websocket-client)",
-              file=sys.stderr)
+        print(
+            "screenshots: needs the Python package websocket-client in .venv (pip install websocket-client)",
+            file=sys.stderr,
+        )
         return 2
     browser = Chromium(exe)
     try:
@@ -266,8 +303,10 @@ def main(argv: list[str] | None = None) -> int:
     finally:
         browser.close()
     if dirty:
-        print(f"screenshots: JupyterLab marks these committed notebooks modified on open: {', '.join(dirty)}",
-              file=sys.stderr)
+        print(
+            f"screenshots: JupyterLab marks these committed notebooks modified on open: {', '.join(dirty)}",
+            file=sys.stderr,
+        )
         return 1
     if args.only in (None, "lab"):
         print(f"screenshots: JupyterLab opened every notebook in {args.notebooks} without marking it modified")

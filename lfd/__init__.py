@@ -4,14 +4,23 @@ The main names are here, imported on first use (so ``lfd --help`` and the data t
 demonstrations (:class:`RawDemos`, :class:`ProcessedDemos`, :class:`Demonstration`), learning
 (:class:`GMMEstimator`, :class:`Mixture`, :class:`GMR`, :func:`select_n_components`) and maps (:func:`load_map`).
 """
+
 import importlib
 
 _NAMES = {
-    "Demonstration": "lfd.data", "Channels": "lfd.data", "RawDemos": "lfd.data", "ProcessedDemos": "lfd.data",
-    "TURTLEBOT": "lfd.data", "LASA": "lfd.data",
-    "GMMEstimator": "lfd.models.gmm", "Mixture": "lfd.models.gmm", "GMR": "lfd.models.gmr",
-    "select_n_components": "lfd.models.selection", "fit_from_demos": "lfd.pipeline.stages",
-    "load_map": "lfd.world.maps", "Map": "lfd.world.maps",
+    "Demonstration": "lfd.data",
+    "Channels": "lfd.data",
+    "RawDemos": "lfd.data",
+    "ProcessedDemos": "lfd.data",
+    "TURTLEBOT": "lfd.data",
+    "LASA": "lfd.data",
+    "GMMEstimator": "lfd.models.gmm",
+    "Mixture": "lfd.models.gmm",
+    "GMR": "lfd.models.gmr",
+    "select_n_components": "lfd.models.selection",
+    "fit_from_demos": "lfd.pipeline.stages",
+    "load_map": "lfd.world.maps",
+    "Map": "lfd.world.maps",
 }
 __all__ = sorted(_NAMES)
 

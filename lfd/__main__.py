@@ -1,4 +1,5 @@
 """``python -m lfd``: the command line (:mod:`lfd.cli.main`)."""
+
 from lfd.cli.main import main
 
 if __name__ == "__main__":

@@ -5,6 +5,7 @@ sees a half-written file. Every file is read with ``allow_pickle=False`` and che
 anything is returned. YAML files (maps, sweeps) are read by :func:`load_yaml` only: safe, and a key given twice
 is an error instead of the last one silently winning.
 """
+
 from __future__ import annotations
 
 import errno
@@ -45,8 +46,7 @@ DEMOS_SCHEMA = "lfd.demos/1"
 #: Columns of :attr:`Demo.samples`, one row per sensor sample. SI units, ROS frames: t [s], x, y [m],
 #: theta [rad, counter-clockwise from +x], v [m/s], omega [rad/s], obstacle_distance [m] (shortest depth range),
 #: obstacle_bearing [rad, in the robot frame], goal_dx, goal_dy [m] (goal minus position).
-SAMPLE_FIELDS = ("t", "x", "y", "theta", "v", "omega", "obstacle_distance", "obstacle_bearing",
-                 "goal_dx", "goal_dy")
+SAMPLE_FIELDS = ("t", "x", "y", "theta", "v", "omega", "obstacle_distance", "obstacle_bearing", "goal_dx", "goal_dy")
 #: Columns of :attr:`Demo.commands`, one row per command: t [s], v [m/s], omega [rad/s].
 COMMAND_FIELDS = ("t", "v", "omega")
 #: Largest magnitude a demo value may have (SI units: a position of 1000 km or a speed of 1000 km/s is a corrupt
@@ -92,10 +92,12 @@ class Demo:
         """Column ``name`` of the samples (or ``command_<name>`` of the commands)."""
         if name in SAMPLE_FIELDS:
             return self.samples[:, SAMPLE_FIELDS.index(name)]
-        if name.startswith("command_") and name[len("command_"):] in COMMAND_FIELDS:
-            return self.commands[:, COMMAND_FIELDS.index(name[len("command_"):])]
-        raise KeyError(f"unknown demo field {name!r}; known: {', '.join(SAMPLE_FIELDS)} "
-                       f"and command_{{{', '.join(COMMAND_FIELDS)}}}")
+        if name.startswith("command_") and name[len("command_") :] in COMMAND_FIELDS:
+            return self.commands[:, COMMAND_FIELDS.index(name[len("command_") :])]
+        raise KeyError(
+            f"unknown demo field {name!r}; known: {', '.join(SAMPLE_FIELDS)} "
+            f"and command_{{{', '.join(COMMAND_FIELDS)}}}"
+        )
 
     def __len__(self) -> int:
         """Number of samples (as for :class:`lfd.data.Demonstration`)."""
@@ -130,7 +132,7 @@ def _umask_mode() -> int:
 def _write_all(fd: int, data: bytes) -> None:
     view = memoryview(data)
     while view:
-        view = view[os.write(fd, view):]
+        view = view[os.write(fd, view) :]
 
 
 def atomic_write_bytes(path: str | os.PathLike, data: bytes) -> Path:
@@ -169,8 +171,9 @@ def atomic_write_text(path: str | os.PathLike, text: str) -> Path:
     return atomic_write_bytes(path, text.encode("utf-8"))
 
 
-def atomic_write_npz(path: str | os.PathLike, schema: str, arrays: dict[str, np.ndarray],
-                     meta: dict | None = None) -> Path:
+def atomic_write_npz(
+    path: str | os.PathLike, schema: str, arrays: dict[str, np.ndarray], meta: dict | None = None
+) -> Path:
     """Write ``arrays`` to a compressed ``.npz`` at ``path`` atomically.
 
     The schema string and a JSON ``meta`` dict are stored as the arrays ``__schema__`` and ``__meta__``.
@@ -219,8 +222,10 @@ def read_npz(path: str | os.PathLike, schema: str) -> tuple[dict[str, np.ndarray
     except (zipfile.BadZipFile, OSError, EOFError, ValueError) as exc:
         raise LfdFileError(f"{path}: not a readable .npz file ({_first_line(exc)})") from None
     if size > MAX_NPZ_BYTES:
-        raise LfdFileError(f"{path}: holds {size / 2**30:.1f} GiB uncompressed, more than the "
-                           f"{MAX_NPZ_BYTES / 2**30:.0f} GiB an lfd file may hold")
+        raise LfdFileError(
+            f"{path}: holds {size / 2**30:.1f} GiB uncompressed, more than the "
+            f"{MAX_NPZ_BYTES / 2**30:.0f} GiB an lfd file may hold"
+        )
     try:
         with np.load(path, allow_pickle=False) as npz:
             arrays = {key: npz[key] for key in npz.files}
@@ -231,8 +236,9 @@ def read_npz(path: str | os.PathLike, schema: str) -> tuple[dict[str, np.ndarray
     except (OSError, zipfile.BadZipFile, EOFError, zlib.error, NotImplementedError) as exc:
         # zlib.error and CRC mismatches: bytes changed inside the archive; NotImplementedError: an unknown
         # compression method.
-        raise LfdFileError(f"{path}: not a readable .npz file, corrupt or truncated "
-                           f"({type(exc).__name__}: {_first_line(exc)})") from None
+        raise LfdFileError(
+            f"{path}: not a readable .npz file, corrupt or truncated ({type(exc).__name__}: {_first_line(exc)})"
+        ) from None
     if "__schema__" not in arrays:
         raise LfdFileError(f"{path}: no schema field; expected schema {schema!r}")
     found = _scalar_string(arrays.pop("__schema__"))
@@ -303,16 +309,22 @@ def load_demos(path: str | os.PathLike) -> tuple[list[Demo], dict]:
         for key in (f"samples_{i}", f"commands_{i}"):
             if key not in arrays:
                 raise LfdFileError(f"{path}: missing field {key!r}")
-        demo = Demo(samples=arrays[f"samples_{i}"], commands=arrays[f"commands_{i}"],
-                    start=starts[i], seed=int(seeds[i]), map_name=str(names[i]),
-                    info=infos[i] if i < len(infos) else {})
+        demo = Demo(
+            samples=arrays[f"samples_{i}"],
+            commands=arrays[f"commands_{i}"],
+            start=starts[i],
+            seed=int(seeds[i]),
+            map_name=str(names[i]),
+            info=infos[i] if i < len(infos) else {},
+        )
         check_demo(demo, i, error=LfdFileError, where=f"{path}: ")
         demos.append(demo)
     return demos, meta
 
 
-def check_demo(demo: Demo, index: int | None = None, *, min_samples: int = 2, error: type = ValueError,
-               where: str = "") -> None:
+def check_demo(
+    demo: Demo, index: int | None = None, *, min_samples: int = 2, error: type = ValueError, where: str = ""
+) -> None:
     """The one validator of a demonstration, raising ``error`` with a one-line message.
 
     Checks that ``samples`` is a numeric (n >= ``min_samples``, 10) array and ``commands`` a numeric (m >= 1, 3)
@@ -334,8 +346,10 @@ def check_demo(demo: Demo, index: int | None = None, *, min_samples: int = 2, er
     if samples.ndim != 2 or samples.shape[1] != len(SAMPLE_FIELDS):
         raise error(f"{label}: samples must have shape (n, {len(SAMPLE_FIELDS)}), got {samples.shape}")
     if samples.shape[0] < min_samples:
-        raise error(f"{label}: {samples.shape[0]} samples, at least {min_samples} needed"
-                    + (" (an empty demonstration)" if samples.shape[0] < 2 else ""))
+        raise error(
+            f"{label}: {samples.shape[0]} samples, at least {min_samples} needed"
+            + (" (an empty demonstration)" if samples.shape[0] < 2 else "")
+        )
     if commands.ndim != 2 or commands.shape[1] != len(COMMAND_FIELDS) or commands.shape[0] < 1:
         raise error(f"{label}: commands must have shape (m>=1, {len(COMMAND_FIELDS)}), got {commands.shape}")
     for name, arr, fields in (("samples", samples, SAMPLE_FIELDS), ("commands", commands, COMMAND_FIELDS)):
@@ -371,15 +385,18 @@ class _StrictLoader(yaml.SafeLoader):
             first: dict = {}
             for key_node, _ in node.value:
                 if key_node.tag == "tag:yaml.org,2002:merge":
-                    continue            # "<<: *base" merges on purpose; its keys may be overridden
+                    continue  # "<<: *base" merges on purpose; its keys may be overridden
                 key = self.construct_object(key_node, deep=True)
                 try:
                     if key in first:
                         raise _DuplicateKeyError(
-                            None, None, f"duplicate key {key!r} (first given at line {first[key] + 1})",
-                            key_node.start_mark)
+                            None,
+                            None,
+                            f"duplicate key {key!r} (first given at line {first[key] + 1})",
+                            key_node.start_mark,
+                        )
                     first[key] = key_node.start_mark.line
-                except TypeError:       # an unhashable key: the base class says so
+                except TypeError:  # an unhashable key: the base class says so
                     pass
         return super().construct_mapping(node, deep=deep)
 
@@ -444,8 +461,10 @@ def results_root(root: str | os.PathLike | None = None) -> Path:
     if env is None:
         return RESULTS_ROOT
     if not env.strip():
-        raise ValueError("environment variable LFD_RESULTS is set but empty: unset it (results go to the "
-                         "repository's results/) or set it to a folder")
+        raise ValueError(
+            "environment variable LFD_RESULTS is set but empty: unset it (results go to the "
+            "repository's results/) or set it to a folder"
+        )
     return Path(env).resolve()
 
 

@@ -4,12 +4,23 @@ The paper's §5.2 compares a control sequence computed at the command rate (20 H
 sensor rate (10 Hz). The two have different lengths and slightly different timing, so they are aligned by DTW
 before their correlation is taken.
 """
+
 from __future__ import annotations
 
 import numpy as np
 
-__all__ = ["dtw", "dtw_cost_matrix", "warping_path_cost", "aligned_correlation", "pearson", "rmse",
-           "path_length", "resample_path", "path_rmse", "swept_error_area"]
+__all__ = [
+    "dtw",
+    "dtw_cost_matrix",
+    "warping_path_cost",
+    "aligned_correlation",
+    "pearson",
+    "rmse",
+    "path_length",
+    "resample_path",
+    "path_rmse",
+    "swept_error_area",
+]
 
 
 def _as_series(a: np.ndarray, name: str) -> np.ndarray:
@@ -109,7 +120,7 @@ def pearson(x: np.ndarray, y: np.ndarray) -> float:
     if x.shape != y.shape or x.ndim != 1:
         raise ValueError(f"pearson needs two 1-D arrays of one length, got {x.shape} and {y.shape}")
     xc, yc = x - x.mean(), y - y.mean()
-    denom = np.sqrt((xc ** 2).sum() * (yc ** 2).sum())
+    denom = np.sqrt((xc**2).sum() * (yc**2).sum())
     return float((xc * yc).sum() / denom) if denom > 0 else float("nan")
 
 

@@ -5,11 +5,12 @@ two or more of them with :class:`Relation`) beside the stage function that uses 
 the sweep all check values against those declarations before anything runs. This module holds only the
 machinery, so that reading the declarations costs no heavy import.
 """
+
 from __future__ import annotations
 
 import math
+from collections.abc import Callable, Iterable, Mapping
 from dataclasses import dataclass
-from typing import Callable, Iterable, Mapping
 
 __all__ = ["ParameterError", "Param", "Relation", "check"]
 
@@ -150,8 +151,14 @@ class Relation:
     text: str
 
 
-def check(values: Mapping, source: str, params: Mapping[str, Param], relations: Iterable[Relation] = (), *,
-          labels: Mapping[str, str] | None = None) -> None:
+def check(
+    values: Mapping,
+    source: str,
+    params: Mapping[str, Param],
+    relations: Iterable[Relation] = (),
+    *,
+    labels: Mapping[str, str] | None = None,
+) -> None:
     """Check every value of ``values`` that ``params`` declares, then every relation whose names are all present.
 
     Names that ``params`` does not declare are left to whoever owns them.
@@ -172,8 +179,7 @@ def check(values: Mapping, source: str, params: Mapping[str, Param], relations: 
         if problem is not None:
             if param.explains and param.check is not None and problem == param.check(value):
                 raise ParameterError(f"{where}{labels.get(name, name)}: {problem}")
-            raise ParameterError(f"{where}{labels.get(name, name)}: {value!r} {problem} "
-                                 f"(allowed: {param.allowed()})")
+            raise ParameterError(f"{where}{labels.get(name, name)}: {value!r} {problem} (allowed: {param.allowed()})")
     for rel in relations:
         if all(n in values for n in rel.names):
             args = [values[n] for n in rel.names]

@@ -1,4 +1,5 @@
 """Fixtures shared by the test modules."""
+
 import subprocess
 import sys
 
@@ -17,9 +18,25 @@ def lfd_kernel(tmp_path_factory):
     except NoSuchKernel:
         pass
     prefix = tmp_path_factory.mktemp("kernel")
-    subprocess.run([sys.executable, "-m", "ipykernel", "install", "--prefix", str(prefix), "--name", "lfd",
-                    "--display-name", "Python (lfd)", "--env", "OMP_NUM_THREADS", "1"], check=True,
-                   capture_output=True)
+    subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "ipykernel",
+            "install",
+            "--prefix",
+            str(prefix),
+            "--name",
+            "lfd",
+            "--display-name",
+            "Python (lfd)",
+            "--env",
+            "OMP_NUM_THREADS",
+            "1",
+        ],
+        check=True,
+        capture_output=True,
+    )
     mp = pytest.MonkeyPatch()
     mp.setenv("JUPYTER_PATH", str(prefix / "share" / "jupyter"))
     yield

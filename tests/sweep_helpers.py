@@ -1,4 +1,5 @@
 """Sweep files over the stand-in notebooks of tests/notebooks_fixtures/, shared by the sweep tests."""
+
 from __future__ import annotations
 
 import time

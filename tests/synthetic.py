@@ -4,6 +4,7 @@ The maps follow DESIGN.md §2 (task 1: one box with a gap at the bottom; task 2:
 the top). A pure-pursuit controller follows jittered waypoints through the gaps at 20 Hz; samples are logged at
 10 Hz, with idle time before and after the motion and optional odometry noise, as :class:`lfd.io.Demo` objects.
 """
+
 from __future__ import annotations
 
 import numpy as np
@@ -11,13 +12,25 @@ import numpy as np
 from lfd.io import Demo
 
 TASKS = {
-    1: dict(goal=(5.0, 3.0), boxes=[(3.0, 3.5, 1.0, 6.0)], start=(0.5, 2.5, 2.0, 4.0),
-            waypoints=[(2.5, 0.5), (3.9, 0.5), (4.6, 1.5)]),
-    2: dict(goal=(5.3, 3.0), boxes=[(2.5, 3.0, 1.2, 6.0), (4.0, 4.5, 0.0, 4.8)], start=(0.5, 2.0, 2.0, 3.5),
-            waypoints=[(2.1, 0.6), (3.4, 0.6), (3.5, 2.0), (3.5, 5.4), (4.25, 5.4), (4.9, 5.0)]),
+    1: dict(
+        goal=(5.0, 3.0),
+        boxes=[(3.0, 3.5, 1.0, 6.0)],
+        start=(0.5, 2.5, 2.0, 4.0),
+        waypoints=[(2.5, 0.5), (3.9, 0.5), (4.6, 1.5)],
+    ),
+    2: dict(
+        goal=(5.3, 3.0),
+        boxes=[(2.5, 3.0, 1.2, 6.0), (4.0, 4.5, 0.0, 4.8)],
+        start=(0.5, 2.0, 2.0, 3.5),
+        waypoints=[(2.1, 0.6), (3.4, 0.6), (3.5, 2.0), (3.5, 5.4), (4.25, 5.4), (4.9, 5.0)],
+    ),
     # Task 1 after the box moved down: the gap is now at the top (the map-change scenario of incremental learning).
-    3: dict(goal=(5.0, 3.0), boxes=[(3.0, 3.5, 0.0, 5.0)], start=(0.5, 2.5, 2.0, 4.0),
-            waypoints=[(2.5, 5.5), (3.9, 5.5), (4.6, 4.5)]),
+    3: dict(
+        goal=(5.0, 3.0),
+        boxes=[(3.0, 3.5, 0.0, 5.0)],
+        start=(0.5, 2.5, 2.0, 4.0),
+        waypoints=[(2.5, 5.5), (3.9, 5.5), (4.6, 4.5)],
+    ),
 }
 
 
@@ -35,10 +48,19 @@ def _obstacle(points: np.ndarray, theta: np.ndarray, boxes) -> tuple[np.ndarray,
     return np.minimum(best, 4.0), (bearing + np.pi) % (2 * np.pi) - np.pi
 
 
-def make_demo(task: int = 1, seed: int = 0, *, rate: float = 10.0, command_rate: float = 20.0,
-              idle: tuple[float, float] = (1.0, 3.0), noise: float = 0.0, speed: tuple[float, float] = (0.3, 0.45),
-              jitter: float = 0.1) -> Demo:
-    """One demonstration on ``task`` (1, 2, or 3: task 1 with the gap at the top) from a random start; everything drawn from ``default_rng(seed)``."""
+def make_demo(
+    task: int = 1,
+    seed: int = 0,
+    *,
+    rate: float = 10.0,
+    command_rate: float = 20.0,
+    idle: tuple[float, float] = (1.0, 3.0),
+    noise: float = 0.0,
+    speed: tuple[float, float] = (0.3, 0.45),
+    jitter: float = 0.1,
+) -> Demo:
+    """One demonstration on ``task`` (1, 2, or 3: task 1 with the gap at the top) from a random start; everything
+    drawn from ``default_rng(seed)``."""
     spec = TASKS[task]
     rng = np.random.default_rng(seed)
     x0, x1, y0, y1 = spec["start"]
@@ -69,8 +91,9 @@ def make_demo(task: int = 1, seed: int = 0, *, rate: float = 10.0, command_rate:
             break
         err = (np.arctan2(d[1], d[0]) - pose[2] + np.pi) % (2 * np.pi) - np.pi
         w = float(np.clip(2.0 * err, -1.5, 1.5))
-        v = float(v_des * max(0.0, np.cos(err)) ** 2 * min(1.0, np.hypot(*d) / 0.3 if wp == len(waypoints) - 1
-                                                           else 1.0))
+        v = float(
+            v_des * max(0.0, np.cos(err)) ** 2 * min(1.0, np.hypot(*d) / 0.3 if wp == len(waypoints) - 1 else 1.0)
+        )
         log(v, w)
         pose[0] += v * np.cos(pose[2]) * dt
         pose[1] += v * np.sin(pose[2]) * dt
@@ -88,10 +111,28 @@ def make_demo(task: int = 1, seed: int = 0, *, rate: float = 10.0, command_rate:
         arr[:, 3] += rng.normal(0.0, noise, len(arr))
     theta = (arr[:, 3] + np.pi) % (2 * np.pi) - np.pi
     dist, bearing = _obstacle(arr[:, 1:3], arr[:, 3], spec["boxes"])
-    samples = np.column_stack([arr[:, 0], arr[:, 1], arr[:, 2], theta, arr[:, 4], arr[:, 5], dist, bearing,
-                               goal[0] - arr[:, 1], goal[1] - arr[:, 2]])
-    return Demo(samples=samples, commands=np.array(cmds), start=start, seed=seed, map_name=f"task{task}",
-                info={"idle_before": float(idle_before), "idle_after": float(idle_after)})
+    samples = np.column_stack(
+        [
+            arr[:, 0],
+            arr[:, 1],
+            arr[:, 2],
+            theta,
+            arr[:, 4],
+            arr[:, 5],
+            dist,
+            bearing,
+            goal[0] - arr[:, 1],
+            goal[1] - arr[:, 2],
+        ]
+    )
+    return Demo(
+        samples=samples,
+        commands=np.array(cmds),
+        start=start,
+        seed=seed,
+        map_name=f"task{task}",
+        info={"idle_before": float(idle_before), "idle_after": float(idle_after)},
+    )
 
 
 def make_demos(task: int = 1, n_demos: int = 8, seed: int = 0, **kwargs) -> list[Demo]:

@@ -1,10 +1,21 @@
 """Demo files: round trip, and every corrupt or wrong file refused with a clear error, never unpickled."""
+
 import os
 
 import numpy as np
 import pytest
 
-from lfd.io import COMMAND_FIELDS, SAMPLE_FIELDS, Demo, LfdFileError, atomic_write_npz, load_demos, read_npz, results_path, save_demos
+from lfd.io import (
+    COMMAND_FIELDS,
+    SAMPLE_FIELDS,
+    Demo,
+    LfdFileError,
+    atomic_write_npz,
+    load_demos,
+    read_npz,
+    results_path,
+    save_demos,
+)
 
 
 def _demo(n=30, seed=0):
@@ -12,8 +23,14 @@ def _demo(n=30, seed=0):
     samples = rng.normal(size=(n, len(SAMPLE_FIELDS)))
     samples[:, 0] = np.arange(n) * 0.1
     commands = np.c_[np.arange(2 * n) * 0.05, rng.normal(size=(2 * n, 2))]
-    return Demo(samples=samples, commands=commands, start=np.array([1.0, 2.0, 0.1]), seed=seed, map_name="task1",
-                info={"retries": 0})
+    return Demo(
+        samples=samples,
+        commands=commands,
+        start=np.array([1.0, 2.0, 0.1]),
+        seed=seed,
+        map_name="task1",
+        info={"retries": 0},
+    )
 
 
 def test_round_trip_is_exact(tmp_path):
@@ -44,8 +61,13 @@ def test_refuses_nan_empty_and_bad_shapes(tmp_path):
     assert not (tmp_path / "x.npz").exists()
     # Written by hand to look like a demos file: the loader must catch what the saver would have refused.
     good = _demo()
-    arrays = {"samples_0": good.samples.copy(), "commands_0": good.commands, "starts": good.start[None],
-              "seeds": np.array([0]), "map_names": np.array(["task1"])}
+    arrays = {
+        "samples_0": good.samples.copy(),
+        "commands_0": good.commands,
+        "starts": good.start[None],
+        "seeds": np.array([0]),
+        "map_names": np.array(["task1"]),
+    }
     arrays["samples_0"][3, 1] = np.inf
     atomic_write_npz(tmp_path / "inf.npz", "lfd.demos/1", arrays)
     with pytest.raises(LfdFileError, match="inf.npz: demo 0: samples field 'x' is inf at row 3"):
@@ -77,8 +99,7 @@ def test_refuses_wrong_schema_corrupt_and_pickled_files(tmp_path):
     (tmp_path / "truncated.npz").write_bytes(data[: len(data) // 2])
     with pytest.raises(LfdFileError, match="truncated.npz"):
         load_demos(tmp_path / "truncated.npz")
-    np.savez(tmp_path / "pickled.npz", __schema__=np.array("lfd.demos/1"),
-             starts=np.array([{"evil": 1}], dtype=object))
+    np.savez(tmp_path / "pickled.npz", __schema__=np.array("lfd.demos/1"), starts=np.array([{"evil": 1}], dtype=object))
     with pytest.raises(LfdFileError, match="pickled objects, which are never loaded"):
         read_npz(tmp_path / "pickled.npz", "lfd.demos/1")
     with pytest.raises(LfdFileError, match="no such file"):

@@ -22,6 +22,7 @@ def dtw_brute_force(a, b):
 
 def all_warping_paths(n, m):
     """Every monotone path from (0, 0) to (n-1, m-1) with steps (1,0), (0,1), (1,1)."""
+
     def walk(i, j):
         if (i, j) == (n - 1, m - 1):
             yield [(i, j)]
@@ -30,6 +31,7 @@ def all_warping_paths(n, m):
             if i + di < n and j + dj < m:
                 for rest in walk(i + di, j + dj):
                     yield [(i, j)] + rest
+
     return walk(0, 0)
 
 

@@ -11,15 +11,18 @@ The mixtures have the paper's K (6 for task 1, 10 for task 2) over the default c
 (t, x, y, vx, vy, obstacle_distance, goal_dx, goal_dy), with components strung along a path from the start
 region to the goal so that every query lands where a model fitted to demonstrations would put it.
 """
+
 from __future__ import annotations
 
 import time
 
 import numpy as np
 
+from lfd.models.mixture import Mixture
 from lfd.policies.state_driven import StateDrivenPolicy
 from lfd.policies.time_driven import TimeDrivenPolicy
 from lfd.world.maps import load_map
+from lfd.world.sim import World
 
 COLUMNS = ("t", "x", "y", "vx", "vy", "obstacle_distance", "goal_dx", "goal_dy")
 
@@ -27,7 +30,6 @@ COLUMNS = ("t", "x", "y", "vx", "vy", "obstacle_distance", "goal_dx", "goal_dy")
 def synthetic_mixture(map, n_components: int, seed: int = 0, duration: float = 15.0):
     """A Mixture over :data:`COLUMNS` whose components follow a straight-ish path from the start region to the
     goal, with random positive-definite covariances."""
-    from lfd.models.mixture import Mixture
 
     rng = np.random.default_rng(seed)
     start = map.start_region.center
@@ -42,8 +44,7 @@ def synthetic_mixture(map, n_components: int, seed: int = 0, duration: float = 1
     for k in range(n_components):
         a = rng.normal(size=(d, d)) * 0.3
         covs[k] = np.diag(scales) @ (a @ a.T + np.eye(d)) @ np.diag(scales)
-    return Mixture(np.full(n_components, 1.0 / n_components), means, covs, COLUMNS,
-                   info={"duration": duration})
+    return Mixture(np.full(n_components, 1.0 / n_components), means, covs, COLUMNS, info={"duration": duration})
 
 
 def _states(map, n: int, seed: int) -> tuple[np.ndarray, np.ndarray]:
@@ -85,31 +86,56 @@ def run(quick: bool = False) -> list[dict]:
         period = 1.0 / m.command_rate
         mixture = synthetic_mixture(m, k)
         odo, obstacle = _states(m, n, seed=k)
-        for name, policy in (("time-driven step", TimeDrivenPolicy.for_map(mixture, m)),
-                             ("time-driven step, live GMR", TimeDrivenPolicy.for_map(mixture, m, retrieval="live")),
-                             ("state-driven step", StateDrivenPolicy.for_map(mixture, m))):
+        for name, policy in (
+            ("time-driven step", TimeDrivenPolicy.for_map(mixture, m)),
+            ("time-driven step, live GMR", TimeDrivenPolicy.for_map(mixture, m, retrieval="live")),
+            ("state-driven step", StateDrivenPolicy.for_map(mixture, m)),
+        ):
             t_query = np.linspace(0, mixture.info["duration"], n)
 
             def step(i, policy=policy):
                 policy.command(t_query[i], odo[i], obstacle[i, 0], obstacle[i, 1])
+
             step(0)
             sec = time_per_call(step, n, repeats)
-            rows.append({"what": name, "task": task, "K": k, "us_per_step": sec * 1e6, "period_ms": period * 1e3,
-                         "fraction_of_period": sec / period})
+            rows.append(
+                {
+                    "what": name,
+                    "task": task,
+                    "K": k,
+                    "us_per_step": sec * 1e6,
+                    "period_ms": period * 1e3,
+                    "fraction_of_period": sec / period,
+                }
+            )
         gmr = TimeDrivenPolicy.for_map(mixture, m).gmr
-        sec = time_per_call(lambda i: gmr.predict(np.array([[t_query[i]], [t_query[i]], [t_query[i]]])), n,
-                             repeats)
-        rows.append({"what": "  of which GMR on t (3 rows)", "task": task, "K": k, "us_per_step": sec * 1e6,
-                     "period_ms": period * 1e3, "fraction_of_period": sec / period})
+        sec = time_per_call(lambda i: gmr.predict(np.array([[t_query[i]], [t_query[i]], [t_query[i]]])), n, repeats)
+        rows.append(
+            {
+                "what": "  of which GMR on t (3 rows)",
+                "task": task,
+                "K": k,
+                "us_per_step": sec * 1e6,
+                "period_ms": period * 1e3,
+                "fraction_of_period": sec / period,
+            }
+        )
         if sim_us is None:
-            from lfd.world.sim import World
             with World(m) as world:
                 world.reset([*m.start_region.center, 0.0])
                 n_sim = 50 if quick else 200
                 sec = time_per_call(lambda i: world.step(0.3, 0.2), n_sim, repeats)
             sim_us = sec * 1e6
-            rows.append({"what": "simulator command period (peer)", "task": task, "K": None, "us_per_step": sim_us,
-                         "period_ms": period * 1e3, "fraction_of_period": sec / period})
+            rows.append(
+                {
+                    "what": "simulator command period (peer)",
+                    "task": task,
+                    "K": None,
+                    "us_per_step": sim_us,
+                    "period_ms": period * 1e3,
+                    "fraction_of_period": sec / period,
+                }
+            )
     for row in rows:
         if "step" in row["what"] and "peer" not in row["what"]:
             row["vs_sim_step"] = row["us_per_step"] / sim_us
@@ -122,7 +148,9 @@ def format_table(rows: list[dict]) -> str:
     for r in rows:
         k = "" if r["K"] is None else str(r["K"])
         ratio = f"{r['vs_sim_step']:.3f}" if "vs_sim_step" in r else ""
-        lines.append(f"{r['what']:34s} {r['task']:6s} {k:>3s} {r['us_per_step']:9.1f} "
-                     f"{100 * r['fraction_of_period']:11.3f}% {ratio:>11s}")
+        lines.append(
+            f"{r['what']:34s} {r['task']:6s} {k:>3s} {r['us_per_step']:9.1f} "
+            f"{100 * r['fraction_of_period']:11.3f}% {ratio:>11s}"
+        )
     lines.append("target: a policy step under 100 µs, i.e. under 1 % of the 50 ms command period (20 Hz)")
     return "\n".join(lines)

@@ -7,14 +7,25 @@
   initialisation, scikit-learn EM) against scikit-learn's ``GaussianMixture`` with its default k-means
   initialisation, same tolerance (target: no slower).
 
-Every timing is the minimum over repeats that alternate between the two sides, with BLAS and OpenMP limited to one thread for both sides (on a shared 2-core
+Every timing is the minimum over repeats that alternate between the two sides, with BLAS and OpenMP limited to one
+thread for both sides (on a shared 2-core
 machine a second thread mostly measures contention).
 """
+
 from __future__ import annotations
 
 import timeit
+import warnings
 
 import numpy as np
+from scipy.interpolate import make_interp_spline
+from sklearn.exceptions import ConvergenceWarning
+from sklearn.mixture import GaussianMixture
+from threadpoolctl import threadpool_limits
+
+from lfd.models.gmm import GMMEstimator
+from lfd.models.gmr import GMR
+from lfd.optional import require
 
 __all__ = ["synthetic_data", "run", "format_table"]
 
@@ -28,7 +39,6 @@ def synthetic_data(n_demos: int = 10, n_samples: int = 200, seed: int = 0) -> tu
         t [s] on a common 0..20 s axis, position [m], velocity [m/s] (the time derivative of the position).
     demo_index : ndarray of int, shape (n_demos * n_samples,)
     """
-    from scipy.interpolate import make_interp_spline
 
     rng = np.random.default_rng(seed)
     t = np.linspace(0.0, 20.0, n_samples)
@@ -38,7 +48,7 @@ def synthetic_data(n_demos: int = 10, n_samples: int = 200, seed: int = 0) -> tu
         knots[1:3] += rng.uniform(-0.1, 0.1, (2, 2))
         s = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(knots, axis=0), axis=1))])
         path = make_interp_spline(s / s[-1] * 20.0, knots, k=2)
-        warp = t + rng.uniform(-0.8, 0.8) * np.sin(np.pi * t / 20.0)           # demo-specific timing
+        warp = t + rng.uniform(-0.8, 0.8) * np.sin(np.pi * t / 20.0)  # demo-specific timing
         pos = path(warp) + rng.normal(0.0, 0.002, (n_samples, 2))
         vel = np.gradient(pos, t, axis=0)
         rows.append(np.column_stack([t, pos, vel]))
@@ -62,10 +72,7 @@ def paired(ours, peer, number_ours: int, number_peer: int, repeat: int) -> tuple
 
 
 def _gmr_rows(quick: bool) -> list[dict]:
-    from gmr import GMM
-
-    from lfd.models.gmm import GMMEstimator
-    from lfd.models.gmr import GMR
+    GMM = require("gmr").GMM
 
     X, demo_index = synthetic_data()
     mix = GMMEstimator(10, init="kbins").fit(X, demo_index, columns=("t", "x", "y", "vx", "vy")).mixture_
@@ -83,31 +90,48 @@ def _gmr_rows(quick: bool) -> list[dict]:
     rep = 3 if quick else 7
     n1 = 200 if quick else 2000
     n_peer = max(n1 // 20, 10)
-    t_one, t_peer_one = paired(lambda: ours.predict_one(q1), lambda: peer.condition([0], q1).to_mvn(), n1,
-                                n_peer, rep)
+    t_one, t_peer_one = paired(lambda: ours.predict_one(q1), lambda: peer.condition([0], q1).to_mvn(), n1, n_peer, rep)
     t_one_batch_api = _best(lambda: ours.predict(q1), n1, rep)
     nb = 3 if quick else 10
     t_batch, t_peer_batch = paired(lambda: ours.predict(qn), lambda: peer.predict([0], qn), nb, nb, rep)
     t_batch_mean = _best(lambda: ours.predict_mean(qn), nb, rep)
     return [
-        dict(benchmark="GMR 1 query, K=10, 1 in, 4 out, with cov", ours="GMR.predict_one", ours_s=t_one,
-             peer="gmr GMM.condition().to_mvn()", peer_s=t_peer_one, target=30.0),
-        dict(benchmark="GMR 1 query via batch API", ours="GMR.predict (n=1)", ours_s=t_one_batch_api,
-             peer="gmr GMM.condition().to_mvn()", peer_s=t_peer_one, target=None),
-        dict(benchmark="GMR 10,000 queries, with cov", ours="GMR.predict", ours_s=t_batch,
-             peer="gmr GMM.predict (means only)", peer_s=t_peer_batch, target=5.0),
-        dict(benchmark="GMR 10,000 queries, means only", ours="GMR.predict_mean", ours_s=t_batch_mean,
-             peer="gmr GMM.predict (means only)", peer_s=t_peer_batch, target=None),
+        dict(
+            benchmark="GMR 1 query, K=10, 1 in, 4 out, with cov",
+            ours="GMR.predict_one",
+            ours_s=t_one,
+            peer="gmr GMM.condition().to_mvn()",
+            peer_s=t_peer_one,
+            target=30.0,
+        ),
+        dict(
+            benchmark="GMR 1 query via batch API",
+            ours="GMR.predict (n=1)",
+            ours_s=t_one_batch_api,
+            peer="gmr GMM.condition().to_mvn()",
+            peer_s=t_peer_one,
+            target=None,
+        ),
+        dict(
+            benchmark="GMR 10,000 queries, with cov",
+            ours="GMR.predict",
+            ours_s=t_batch,
+            peer="gmr GMM.predict (means only)",
+            peer_s=t_peer_batch,
+            target=5.0,
+        ),
+        dict(
+            benchmark="GMR 10,000 queries, means only",
+            ours="GMR.predict_mean",
+            ours_s=t_batch_mean,
+            peer="gmr GMM.predict (means only)",
+            peer_s=t_peer_batch,
+            target=None,
+        ),
     ]
 
 
 def _em_rows(quick: bool) -> list[dict]:
-    import warnings
-
-    from sklearn.exceptions import ConvergenceWarning
-    from sklearn.mixture import GaussianMixture
-
-    from lfd.models.gmm import GMMEstimator
 
     # Iteration counts depend on the data set as much as on the initialisation, so both sides fit the same three
     # data sets and the times are summed.
@@ -132,24 +156,27 @@ def _em_rows(quick: bool) -> list[dict]:
             it_peer.append(peer.n_iter_)
             ll_ours.append(ours.log_likelihood_)
             ll_peer.append(peer.score(X))
-        rows.append(dict(benchmark=f"EM K={k}, 3 x (10 demos x 200 x 5)", ours="GMMEstimator kbins", ours_s=t_ours,
-                         peer="sklearn GaussianMixture (kmeans)", peer_s=t_peer, target=1.0,
-                         note=f"iterations {it_ours} vs {it_peer}; mean log-lik "
-                              f"{np.round(ll_ours, 3).tolist()} vs {np.round(ll_peer, 3).tolist()}"))
+        rows.append(
+            dict(
+                benchmark=f"EM K={k}, 3 x (10 demos x 200 x 5)",
+                ours="GMMEstimator kbins",
+                ours_s=t_ours,
+                peer="sklearn GaussianMixture (kmeans)",
+                peer_s=t_peer,
+                target=1.0,
+                note=f"iterations {it_ours} vs {it_peer}; mean log-lik "
+                f"{np.round(ll_ours, 3).tolist()} vs {np.round(ll_peer, 3).tolist()}",
+            )
+        )
     return rows
 
 
 def run(quick: bool = False) -> list[dict]:
     """Run every benchmark; rows with ``benchmark``, ``ours``, ``ours_s``, ``peer``, ``peer_s``, ``ratio``
     (peer time / our time, > 1 means we are faster), ``target`` (minimum ratio or None) and ``met``."""
-    from threadpoolctl import threadpool_limits
 
     # threadpool_limits only reaches libraries already loaded, so load every BLAS user of both sides first.
-    import gmr  # noqa: F401
-    import scipy.linalg  # noqa: F401
-    import sklearn.mixture  # noqa: F401
-
-    import lfd.models.gmr  # noqa: F401
+    require("gmr")
 
     with threadpool_limits(limits=1):
         rows = _gmr_rows(quick) + _em_rows(quick)
@@ -175,8 +202,18 @@ def format_table(rows: list[dict]) -> str:
     for r in rows:
         target = "-" if r["target"] is None else f">= {r['target']:g}x"
         met = "-" if r["met"] is None else ("yes" if r["met"] else "NO")
-        lines.append((r["benchmark"], r["ours"], _fmt_time(r["ours_s"]), r["peer"], _fmt_time(r["peer_s"]),
-                      f"{r['ratio']:.1f}x", target, met))
+        lines.append(
+            (
+                r["benchmark"],
+                r["ours"],
+                _fmt_time(r["ours_s"]),
+                r["peer"],
+                _fmt_time(r["peer_s"]),
+                f"{r['ratio']:.1f}x",
+                target,
+                met,
+            )
+        )
     widths = [max(len(line[i]) for line in lines) for i in range(len(header))]
     out = ["  ".join(cell.ljust(w) for cell, w in zip(line, widths)).rstrip() for line in lines]
     out.insert(1, "  ".join("-" * w for w in widths))

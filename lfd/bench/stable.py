@@ -12,13 +12,17 @@ On LASA shapes (:mod:`lfd.studies.lasa_benchmark`, the same fits the notebook 08
 No targets: the peers give no stability guarantee, so these are the price of it, not a race. Every timing is
 the minimum over ``repeat`` rounds alternating between the sides, BLAS and OpenMP at one thread for all.
 """
+
 from __future__ import annotations
 
 import time
 
 import numpy as np
+from threadpoolctl import threadpool_limits
 
 from lfd.bench.learn import format_table
+from lfd.optional import require
+from lfd.studies.lasa_benchmark import fit_method, lasa_shapes
 
 __all__ = ["run", "format_table"]
 
@@ -39,14 +43,10 @@ def _rollout_seconds(rep, starts, dt: float, n_steps: int, repeat: int) -> float
 
 def run(quick: bool = False) -> list[dict]:
     """Rows as :func:`lfd.bench.learn.run` gives them (``ratio`` = peer time / our time)."""
-    from threadpoolctl import threadpool_limits
 
-    import gmr  # noqa: F401  (load every BLAS user before limiting the pools)
-    import movement_primitives.dmp  # noqa: F401
-    import scipy.linalg  # noqa: F401
-    import sklearn.mixture  # noqa: F401
-
-    from lfd.studies.lasa_benchmark import fit_method, lasa_shapes
+    # threadpool_limits only reaches libraries already loaded: load the peers' BLAS users first.
+    require("gmr")
+    require("movement_primitives.dmp")
 
     shapes = lasa_shapes(SHAPES[:2] if quick else SHAPES)
     repeat = 1 if quick else 3
@@ -55,11 +55,12 @@ def run(quick: bool = False) -> list[dict]:
     step_s = {m: [] for m in OURS + PEERS}
     with threadpool_limits(limits=1):
         for shape in shapes:
-            starts = np.random.default_rng(0).uniform(*np.percentile(np.vstack(shape.positions), [0, 100], axis=0),
-                                                      (100, 2))
+            starts = np.random.default_rng(0).uniform(
+                *np.percentile(np.vstack(shape.positions), [0, 100], axis=0), (100, 2)
+            )
             dt = 5.0 * shape.dt
-            best = {m: np.inf for m in OURS + PEERS}
-            for _ in range(repeat):                   # alternating between the methods, minimum per method
+            best = dict.fromkeys(OURS + PEERS, np.inf)
+            for _ in range(repeat):  # alternating between the methods, minimum per method
                 fitted = {m: fit_method(m, shape) for m in OURS + PEERS}
                 for m, rep in fitted.items():
                     best[m] = min(best[m], rep.fit_time)
@@ -70,15 +71,30 @@ def run(quick: bool = False) -> list[dict]:
     rows = []
     for ours in OURS:
         for peer in PEERS:
-            rows.append(dict(benchmark=f"fit one LASA shape (median of {len(shapes)})", ours=ours,
-                             ours_s=float(np.median(fit_s[ours])), peer=peer, peer_s=float(np.median(fit_s[peer])),
-                             target=None))
+            rows.append(
+                dict(
+                    benchmark=f"fit one LASA shape (median of {len(shapes)})",
+                    ours=ours,
+                    ours_s=float(np.median(fit_s[ours])),
+                    peer=peer,
+                    peer_s=float(np.median(fit_s[peer])),
+                    target=None,
+                )
+            )
     for ours in OURS:
         for peer in PEERS:
             o, p = float(np.median(step_s[ours])), float(np.median(step_s[peer]))
-            rows.append(dict(benchmark="rollout, 100 starts, per start-step", ours=ours, ours_s=o, peer=peer,
-                             peer_s=p, target=None,
-                             note=f"{ours} {1 / o:,.0f} start-steps/s, {peer} {1 / p:,.0f}"))
+            rows.append(
+                dict(
+                    benchmark="rollout, 100 starts, per start-step",
+                    ours=ours,
+                    ours_s=o,
+                    peer=peer,
+                    peer_s=p,
+                    target=None,
+                    note=f"{ours} {1 / o:,.0f} start-steps/s, {peer} {1 / p:,.0f}",
+                )
+            )
     for row in rows:
         row["ratio"] = row["peer_s"] / row["ours_s"]
         row["met"] = None

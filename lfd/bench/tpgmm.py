@@ -14,12 +14,17 @@ The models are task 2's family (frames world, goal, box0, box0_lo, box1, box1_hi
 path from the start region to the goal, K = 8 and 12, columns t, x, y, vx, vy; the layouts are drawn from the
 family.
 """
-from __future__ import annotations
 
+from __future__ import annotations
 
 import numpy as np
 
 from lfd.bench.control import time_per_call
+from lfd.models.gmr import GMR
+from lfd.models.tpgmm import TaskParameterizedMixture, as_frame
+from lfd.policies.state_driven import StateDrivenPolicy
+from lfd.policies.time_driven import TimeDrivenPolicy
+from lfd.world.families import layout_frames, load_family
 
 COLUMNS = ("t", "x", "y", "vx", "vy")
 FRAMES = ("world", "goal", "box0", "box0_lo", "box1", "box1_hi")
@@ -28,8 +33,6 @@ FRAMES = ("world", "goal", "box0", "box0_lo", "box1", "box1_hi")
 def synthetic_tp_model(layout_map, n_components: int, seed: int = 0, duration: float = 25.0):
     """A TaskParameterizedMixture over :data:`COLUMNS` and :data:`FRAMES` whose components, carried into
     ``layout_map``, lie along a path from its start region to its goal."""
-    from lfd.world.families import layout_frames
-    from lfd.models.tpgmm import TaskParameterizedMixture, as_frame
 
     rng = np.random.default_rng(seed)
     frames = layout_frames(layout_map)
@@ -48,19 +51,16 @@ def synthetic_tp_model(layout_map, n_components: int, seed: int = 0, duration: f
         for k in range(n_components):
             a = rng.normal(size=(d, d)) * 0.3
             covs[k, j] = np.diag(scales) @ (a @ a.T + np.eye(d)) @ np.diag(scales)
-        covs[:, j, 0, :] = covs[:, 0, 0, :] if j else covs[:, j, 0, :]   # one time marginal, as EM fits it
+        covs[:, j, 0, :] = covs[:, 0, 0, :] if j else covs[:, j, 0, :]  # one time marginal, as EM fits it
         covs[:, j, :, 0] = covs[:, j, 0, :]
     means[:, :, 0] = means[:, :1, 0]
-    return TaskParameterizedMixture(np.full(n_components, 1.0 / n_components), means, covs, COLUMNS, FRAMES,
-                                    info={"duration": duration})
+    return TaskParameterizedMixture(
+        np.full(n_components, 1.0 / n_components), means, covs, COLUMNS, FRAMES, info={"duration": duration}
+    )
 
 
 def run(quick: bool = False) -> list[dict]:
     """Rows ``what``, ``K``, ``us`` [µs per call] and ``vs_plain`` (TP over the plain peer in the same run)."""
-    from lfd.policies.state_driven import StateDrivenPolicy
-    from lfd.policies.time_driven import TimeDrivenPolicy
-    from lfd.world.families import layout_frames, load_family
-    from lfd.models.gmr import GMR
 
     n, repeats = (20, 3) if quick else (100, 5)
     n_steps = 200 if quick else 2000
@@ -69,7 +69,7 @@ def run(quick: bool = False) -> list[dict]:
     rows = []
     for k in (8, 12):
         model = synthetic_tp_model(m, k)
-        plain = model.mixture_for(layout_frames(layouts[1].map))        # a world-frame mixture of the same size
+        plain = model.mixture_for(layout_frames(layouts[1].map))  # a world-frame mixture of the same size
         frame_sets = [layout_frames(l.map) for l in layouts]
 
         def product(i):
@@ -82,18 +82,24 @@ def run(quick: bool = False) -> list[dict]:
             GMR(plain, "t", ("position", "velocity"))
 
         measured = {}
-        for name, fn in (("product for a new layout", product),
-                         ("product + time-GMR precompute", product_and_gmr),
-                         ("time-GMR precompute, plain (peer)", plain_gmr)):
+        for name, fn in (
+            ("product for a new layout", product),
+            ("product + time-GMR precompute", product_and_gmr),
+            ("time-GMR precompute, plain (peer)", plain_gmr),
+        ):
             fn(0)
             measured[name] = time_per_call(fn, n, repeats)
-        for name, cls, kw in (("state-driven policy", StateDrivenPolicy, dict(inputs=("position",))),
-                              ("time-driven policy", TimeDrivenPolicy, dict(variables=("position", "velocity")))):
+        for name, cls, kw in (
+            ("state-driven policy", StateDrivenPolicy, dict(inputs=("position",))),
+            ("time-driven policy", TimeDrivenPolicy, dict(variables=("position", "velocity"))),
+        ):
+
             def build_tp(i, cls=cls, kw=kw):
                 return cls.for_map(model.mixture_for(frame_sets[i % len(frame_sets)]), m, **kw)
 
             def build_plain(i, cls=cls, kw=kw):
                 return cls.for_map(plain, m, **kw)
+
             measured[f"build {name}, TP"] = time_per_call(build_tp, n, repeats)
             measured[f"build {name}, plain (peer)"] = time_per_call(build_plain, n, repeats)
             rng = np.random.default_rng(k)
@@ -102,16 +108,19 @@ def run(quick: bool = False) -> list[dict]:
             odo = np.column_stack([xy, rng.uniform(-np.pi, np.pi, n_steps), np.zeros(n_steps), np.zeros(n_steps)])
             t_query = s * model.info["duration"]
             for label, policy in (("TP", build_tp(0)), ("plain (peer)", build_plain(0))):
+
                 def step(i, policy=policy):
                     policy.command(t_query[i], odo[i], 1.0, 0.0)
+
                 step(0)
                 measured[f"{name} step, {label}"] = time_per_call(step, n_steps, repeats)
-        peers = {"product for a new layout": "time-GMR precompute, plain (peer)",
-                 "product + time-GMR precompute": "time-GMR precompute, plain (peer)"}
+        peers = {
+            "product for a new layout": "time-GMR precompute, plain (peer)",
+            "product + time-GMR precompute": "time-GMR precompute, plain (peer)",
+        }
         for name, sec in measured.items():
             peer = peers.get(name) or (name.replace(", TP", ", plain (peer)") if name.endswith(", TP") else None)
-            rows.append({"what": name, "K": k, "us": sec * 1e6,
-                         "vs_plain": sec / measured[peer] if peer else None})
+            rows.append({"what": name, "K": k, "us": sec * 1e6, "vs_plain": sec / measured[peer] if peer else None})
     return rows
 
 

@@ -1,4 +1,5 @@
 """The data commands: ``lfd import`` and ``lfd export``."""
+
 from __future__ import annotations
 
 from pathlib import Path
@@ -6,11 +7,12 @@ from pathlib import Path
 import numpy as np
 
 from lfd.data.demos import RawDemos
-from lfd.io import LfdFileError
 from lfd.data.loading import expand_paths, input_kind, load_any_demos
-
-
-
+from lfd.data.rosmap import convert_ros_map, frame_shift
+from lfd.data.sources import lasa, rosbag
+from lfd.data.sources.csv import read_csv
+from lfd.io import LfdFileError
+from lfd.world.maps import load_map
 
 
 def import_command(inputs: list[str], out: str, **options) -> dict:
@@ -29,38 +31,47 @@ def import_command(inputs: list[str], out: str, **options) -> dict:
     if kind == "bag":
         demos = _import_bags(paths, options)
     elif kind == "csv":
-        from lfd.data.sources.csv import read_csv
-        demos = read_csv(paths, time=options.get("time_column") or "t", demo_column=options.get("demo_column"),
-                         frame=options.get("frame") or "")
+        demos = read_csv(
+            paths,
+            time=options.get("time_column") or "t",
+            demo_column=options.get("demo_column"),
+            frame=options.get("frame") or "",
+        )
     else:
-        from lfd.data.sources import lasa
-        names = [p[len("lasa:"):] for p in paths]
+        names = [p[len("lasa:") :] for p in paths]
         if names == ["all"]:
             names = list(lasa.SHAPES)
         sets = [lasa.load_shape(n) for n in names]
-        demos = RawDemos([d for s in sets for d in s], {"source": "lasa", "shapes": names,
-                                                          "dt": [s.meta["dt"] for s in sets]})
+        demos = RawDemos(
+            [d for s in sets for d in s], {"source": "lasa", "shapes": names, "dt": [s.meta["dt"] for s in sets]}
+        )
     path = demos.save(out)
-    return {"kind": kind, "inputs": paths, "out": str(path), "n_demos": len(demos),
-            "channels": [f"{n} [{u}]" for n, u in zip(demos.names, demos.units)],
-            "samples": [len(d) for d in demos], "durations": [round(d.duration, 3) for d in demos],
-            "streams": sorted(demos[0].streams)}
+    return {
+        "kind": kind,
+        "inputs": paths,
+        "out": str(path),
+        "n_demos": len(demos),
+        "channels": [f"{n} [{u}]" for n, u in zip(demos.names, demos.units)],
+        "samples": [len(d) for d in demos],
+        "durations": [round(d.duration, 3) for d in demos],
+        "streams": sorted(demos[0].streams),
+    }
 
 
 def _import_bags(paths: list[str], options: dict) -> RawDemos:
-    from lfd.data.sources import rosbag
 
     topics = rosbag.Topics(
-        odom=options.get("odom_topic") or "/odom", cmd_vel=options.get("cmd_vel_topic") or "/cmd_vel",
-        scan=options.get("scan_topic") or "/scan", depth=options.get("depth_topic"),
-        goals=tuple(options.get("goal_topics") or rosbag.Topics.goals))
+        odom=options.get("odom_topic") or "/odom",
+        cmd_vel=options.get("cmd_vel_topic") or "/cmd_vel",
+        scan=options.get("scan_topic") or "/scan",
+        depth=options.get("depth_topic"),
+        goals=tuple(options.get("goal_topics") or rosbag.Topics.goals),
+    )
     map_ = None
     if options.get("map"):
-        from lfd.world.maps import load_map
         map_ = load_map(options["map"])
     shift = (0.0, 0.0)
     if options.get("ros_map"):
-        from lfd.data.rosmap import frame_shift
         shift = tuple(frame_shift(options["ros_map"]))
     kwargs = {k: options[k] for k in ("split", "idle_split", "max_gap") if options.get(k) is not None}
     if options.get("sector") is not None:
@@ -69,22 +80,42 @@ def _import_bags(paths: list[str], options: dict) -> RawDemos:
 
 
 def _import_map(paths: list[str], out: str, options: dict) -> dict:
-    from lfd.data.rosmap import convert_ros_map
 
     if len(paths) != 1:
         raise LfdFileError(f"one map_server map at a time, got {len(paths)}")
-    m = convert_ros_map(paths[0], out, goal=options.get("goal"), start_region=options.get("start_region"),
-                        side_file=options.get("side"), name=options.get("name"))
-    return {"kind": "rosmap", "inputs": paths, "out": str(out), "name": m.name, "arena": list(m.arena_size),
-            "boxes": len(m.boxes), "goal": [float(v) for v in m.goal]}
+    m = convert_ros_map(
+        paths[0],
+        out,
+        goal=options.get("goal"),
+        start_region=options.get("start_region"),
+        side_file=options.get("side"),
+        name=options.get("name"),
+    )
+    return {
+        "kind": "rosmap",
+        "inputs": paths,
+        "out": str(out),
+        "name": m.name,
+        "arena": list(m.arena_size),
+        "boxes": len(m.boxes),
+        "goal": [float(v) for v in m.goal],
+    }
 
 
-def export_command(source: str, out: str, *, format: str | None = None, map: str | None = None,
-                   odom_rate: float = 30.0, jitter: float = 0.0, latency: float = 0.0, drop: float = 0.0,
-                   odom_offset=(0.0, 0.0, 0.0), seed: int = 0) -> dict:
+def export_command(
+    source: str,
+    out: str,
+    *,
+    format: str | None = None,
+    map: str | None = None,
+    odom_rate: float = 30.0,
+    jitter: float = 0.0,
+    latency: float = 0.0,
+    drop: float = 0.0,
+    odom_offset=(0.0, 0.0, 0.0),
+    seed: int = 0,
+) -> dict:
     """``lfd export``: demonstrations or rollout traces as one ROS bag. Returns a JSON-ready summary."""
-    from lfd.data.sources import rosbag
-    from lfd.world.maps import load_map
 
     m = load_map(map) if map else None
     demos = load_any_demos(source, m)
@@ -93,9 +124,23 @@ def export_command(source: str, out: str, *, format: str | None = None, map: str
             m = load_map(demos[0].meta["map_name"])
         except ValueError:
             m = None  # a map that is not in params/: scans without the ray-cast walls
-    path = rosbag.write_bag(out, demos, format=format, map=m, odom_rate=odom_rate, jitter=jitter, latency=latency,
-                            drop=drop, odom_offset=tuple(odom_offset), seed=seed)
-    return {"source": str(source), "out": str(path), "format": format or ("bag" if path.suffix == ".bag" else "mcap"),
-            "n_demos": len(demos), "map": m.name if m else None,
-            "duration": round(float(np.sum([d.duration for d in demos])), 3)}
-
+    path = rosbag.write_bag(
+        out,
+        demos,
+        format=format,
+        map=m,
+        odom_rate=odom_rate,
+        jitter=jitter,
+        latency=latency,
+        drop=drop,
+        odom_offset=tuple(odom_offset),
+        seed=seed,
+    )
+    return {
+        "source": str(source),
+        "out": str(path),
+        "format": format or ("bag" if path.suffix == ".bag" else "mcap"),
+        "n_demos": len(demos),
+        "map": m.name if m else None,
+        "duration": round(float(np.sum([d.duration for d in demos])), 3),
+    }

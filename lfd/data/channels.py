@@ -4,6 +4,7 @@ A layout is only a convention a source follows (the simulator, a ROS bag import)
 :mod:`lfd.data.demos` accept any channels. Units are SI strings as a person writes them (``m``, ``rad``,
 ``m/s``); LASA's are ``mm`` and ``mm/s``.
 """
+
 from __future__ import annotations
 
 from dataclasses import dataclass
@@ -35,11 +36,11 @@ class Layout:
 #: omega [rad/s]; the shortest depth/scan range [m] and its bearing [rad, robot frame]; goal minus position [m].
 TURTLEBOT = Layout(
     names=("x", "y", "theta", "v", "omega", "obstacle_distance", "obstacle_bearing", "goal_dx", "goal_dy"),
-    units=("m", "m", "rad", "m/s", "rad/s", "m", "rad", "m", "m"))
+    units=("m", "m", "rad", "m/s", "rad/s", "m", "rad", "m", "m"),
+)
 
 #: The velocity commands sent to the base (``lfd.io.COMMAND_FIELDS`` without the time), the stream ``commands``.
 TURTLEBOT_COMMANDS = Layout(names=("v", "omega"), units=("m/s", "rad/s"))
 
 #: The LASA handwriting dataset: pen position [mm], its velocity [mm/s] and acceleration [mm/s^2].
-LASA = Layout(names=("x", "y", "vx", "vy", "ax", "ay"),
-              units=("mm", "mm", "mm/s", "mm/s", "mm/s^2", "mm/s^2"))
+LASA = Layout(names=("x", "y", "vx", "vy", "ax", "ay"), units=("mm", "mm", "mm/s", "mm/s", "mm/s^2", "mm/s^2"))

@@ -10,21 +10,32 @@ recorded; :class:`ProcessedDemos` as preprocessing leaves them, on one common ti
 by type and by the schema of their ``.npz`` files (``lfd.raw-demos/1``, ``lfd.processed-demos/1``), written
 atomically and read without pickle. :func:`validate` is the one check both construction and loading go through.
 """
+
 from __future__ import annotations
 
 import os
 import re
+from collections.abc import Iterable, Iterator, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import ClassVar, Iterable, Iterator, Mapping, Sequence
+from typing import ClassVar
 
 import numpy as np
 
 from lfd.data.channels import Layout
 from lfd.io import LfdFileError, atomic_write_npz, read_npz
 
-__all__ = ["DemoError", "Channels", "Demonstration", "DemoSet", "RawDemos", "ProcessedDemos", "validate",
-           "describe", "TIME"]
+__all__ = [
+    "DemoError",
+    "Channels",
+    "Demonstration",
+    "DemoSet",
+    "RawDemos",
+    "ProcessedDemos",
+    "validate",
+    "describe",
+    "TIME",
+]
 
 #: The reserved name of the time axis in :meth:`Channels.channels` and ``demo["t"]``.
 TIME = "t"
@@ -145,10 +156,17 @@ class Demonstration(Channels):
         """``meta["map_name"]``: the map the demo was recorded on (``""`` when none is known)."""
         return str(self.meta.get("map_name", ""))
 
-    def replace(self, **changes) -> "Demonstration":
+    def replace(self, **changes) -> Demonstration:
         """A copy with some fields replaced (``time``, ``values``, ``names``, ``units``, ``meta``, ...)."""
-        fields_ = dict(time=self.time, values=self.values, names=self.names, units=self.units, frame=self.frame,
-                       meta=self.meta, streams=self.streams)
+        fields_ = dict(
+            time=self.time,
+            values=self.values,
+            names=self.names,
+            units=self.units,
+            frame=self.frame,
+            meta=self.meta,
+            streams=self.streams,
+        )
         fields_.update(changes)
         return Demonstration(**fields_)
 
@@ -173,8 +191,10 @@ def _check_series(series: Channels, label: str, min_samples: int) -> None:
     if time.ndim != 1:
         raise DemoError(f"{label}: time must have shape (n,), got {time.shape}")
     if values.ndim != 2 or values.shape != (len(time), len(names)):
-        raise DemoError(f"{label}: values must have shape ({len(time)}, {len(names)}) for {len(time)} times and "
-                        f"channels {list(names)}, got {values.shape}")
+        raise DemoError(
+            f"{label}: values must have shape ({len(time)}, {len(names)}) for {len(time)} times and "
+            f"channels {list(names)}, got {values.shape}"
+        )
     if len(time) < min_samples:
         raise DemoError(f"{label}: {len(time)} samples, at least {min_samples} needed")
     if not np.all(np.isfinite(time)):
@@ -186,8 +206,10 @@ def _check_series(series: Channels, label: str, min_samples: int) -> None:
     steps = np.diff(time)
     if np.any(steps <= 0):
         row = int(np.argmax(steps <= 0)) + 1
-        raise DemoError(f"{label}: time is not strictly increasing at sample {row} "
-                        f"({float(time[row - 1])!r} then {float(time[row])!r} s)")
+        raise DemoError(
+            f"{label}: time is not strictly increasing at sample {row} "
+            f"({float(time[row - 1])!r} then {float(time[row])!r} s)"
+        )
 
 
 def validate(demos: Sequence[Demonstration], *, common_time: bool = False, min_samples: int = 2) -> None:
@@ -218,15 +240,18 @@ def validate(demos: Sequence[Demonstration], *, common_time: bool = False, min_s
                 raise DemoError(f"{label}: stream {name!r} must be Channels, got {type(stream).__name__}")
             _check_series(stream, f"{label} stream {name!r}", 1)
         if (demo.names, demo.units) != (first.names, first.units):
-            raise DemoError(f"{label}: channels {describe(demo)} differ from demo 0's {describe(first)}; "
-                            f"a set shares one layout")
+            raise DemoError(
+                f"{label}: channels {describe(demo)} differ from demo 0's {describe(first)}; a set shares one layout"
+            )
         if sorted(demo.streams) != sorted(first.streams) or any(
-                (s.names, s.units) != (first.streams[k].names, first.streams[k].units)
-                for k, s in demo.streams.items()):
+            (s.names, s.units) != (first.streams[k].names, first.streams[k].units) for k, s in demo.streams.items()
+        ):
             raise DemoError(f"{label}: streams {sorted(demo.streams)} differ from demo 0's {sorted(first.streams)}")
         if common_time and (len(demo.time) != len(first.time) or not np.array_equal(demo.time, first.time)):
-            raise DemoError(f"{label}: processed demonstrations share one time axis; this one differs from "
-                            f"demo 0's ({len(demo.time)} vs {len(first.time)} samples)")
+            raise DemoError(
+                f"{label}: processed demonstrations share one time axis; this one differs from "
+                f"demo 0's ({len(demo.time)} vs {len(first.time)} samples)"
+            )
 
 
 def describe(series) -> str:
@@ -285,11 +310,14 @@ class DemoSet(Sequence[Demonstration]):
     # ----------------------------------------------------------------------------------------------- files
     def save(self, path: str | os.PathLike) -> Path:
         """Write the set to ``path`` (``.npz``, schema :attr:`SCHEMA`), atomically."""
-        arrays: dict[str, np.ndarray] = {"names": np.array(self.names, dtype=str),
-                                         "units": np.array(self.units, dtype=str),
-                                         "frames": np.array([d.frame for d in self], dtype=str)}
-        stream_layouts = {k: {"names": list(s.names), "units": list(s.units)}
-                          for k, s in self._demos[0].streams.items()}
+        arrays: dict[str, np.ndarray] = {
+            "names": np.array(self.names, dtype=str),
+            "units": np.array(self.units, dtype=str),
+            "frames": np.array([d.frame for d in self], dtype=str),
+        }
+        stream_layouts = {
+            k: {"names": list(s.names), "units": list(s.units)} for k, s in self._demos[0].streams.items()
+        }
         for i, demo in enumerate(self):
             arrays[f"time_{i}"] = demo.time
             arrays[f"values_{i}"] = demo.values
@@ -309,8 +337,11 @@ class DemoSet(Sequence[Demonstration]):
         for key in ("names", "units", "frames"):
             if key not in arrays:
                 raise LfdFileError(f"{path}: missing field {key!r}")
-        if not isinstance(meta.get("demos"), list) or not isinstance(meta.get("set", {}), dict) \
-                or not isinstance(meta.get("streams", {}), dict):
+        if (
+            not isinstance(meta.get("demos"), list)
+            or not isinstance(meta.get("set", {}), dict)
+            or not isinstance(meta.get("streams", {}), dict)
+        ):
             raise LfdFileError(f"{path}: field __meta__ must hold 'set' (dict), 'demos' (list), 'streams' (dict)")
         n = len(arrays["frames"])
         if len(meta["demos"]) != n:
@@ -322,14 +353,25 @@ class DemoSet(Sequence[Demonstration]):
             streams = {}
             for k, lay in meta["streams"].items():
                 try:
-                    streams[k] = Channels(_field(arrays, f"stream_{k}_time_{i}", path),
-                                          _field(arrays, f"stream_{k}_values_{i}", path),
-                                          tuple(lay["names"]), tuple(lay["units"]))
+                    streams[k] = Channels(
+                        _field(arrays, f"stream_{k}_time_{i}", path),
+                        _field(arrays, f"stream_{k}_values_{i}", path),
+                        tuple(lay["names"]),
+                        tuple(lay["units"]),
+                    )
                 except (KeyError, TypeError):
                     raise LfdFileError(f"{path}: stream {k!r} has no valid names/units in __meta__") from None
-            demos.append(Demonstration(_field(arrays, f"time_{i}", path), _field(arrays, f"values_{i}", path),
-                                       names, units, frame=str(arrays["frames"][i]), meta=meta["demos"][i],
-                                       streams=streams))
+            demos.append(
+                Demonstration(
+                    _field(arrays, f"time_{i}", path),
+                    _field(arrays, f"values_{i}", path),
+                    names,
+                    units,
+                    frame=str(arrays["frames"][i]),
+                    meta=meta["demos"][i],
+                    streams=streams,
+                )
+            )
         try:
             return cls(demos, meta.get("set", {}))
         except DemoError as exc:

@@ -5,10 +5,10 @@
 ``lfd export`` writes demonstrations (``lfd.raw-demos/1`` or today's ``lfd.demos/1``) or rollout traces
 (``lfd.traces/1``) as a ROS 1 ``.bag`` or a ROS 2 bag folder (MCAP or SQLite).
 """
+
 from __future__ import annotations
 
 import glob
-
 import os
 import zipfile
 from pathlib import Path
@@ -16,8 +16,11 @@ from pathlib import Path
 import numpy as np
 
 from lfd.data.demos import RawDemos
-from lfd.io import LfdFileError
-
+from lfd.data.sources import sim
+from lfd.data.sources.csv import read_csv
+from lfd.data.sources.rosbag import read_bags
+from lfd.io import LfdFileError, load_demos
+from lfd.metrics import path_length
 
 _BAG_SUFFIXES = (".bag", ".db3", ".mcap")
 
@@ -35,14 +38,14 @@ def input_kind(path: str) -> str:
         return "rosmap"
     if not p.exists():
         raise LfdFileError(f"{p}: no such file")
-    raise LfdFileError(f"{p}: unsupported format {p.suffix or '(no suffix)'!r}; lfd import reads ROS bags (.bag, "
-                       f".db3, .mcap or a ROS 2 bag folder), .csv files, lasa:SHAPE and map_server .yaml maps")
+    raise LfdFileError(
+        f"{p}: unsupported format {p.suffix or '(no suffix)'!r}; lfd import reads ROS bags (.bag, "
+        f".db3, .mcap or a ROS 2 bag folder), .csv files, lasa:SHAPE and map_server .yaml maps"
+    )
 
 
 def load_any_demos(path: str | os.PathLike, map=None) -> RawDemos:
     """Demonstrations from any of our files: ``lfd.raw-demos/1``, today's ``lfd.demos/1`` or ``lfd.traces/1``."""
-    from lfd.data.sources import sim
-    from lfd.io import load_demos
 
     schema = _schema(path)
     if schema == "lfd.demos/1":
@@ -57,7 +60,6 @@ def load_raw_demos(path: str | os.PathLike):
     """Raw demonstrations for ``lfd fit``: a list of :class:`lfd.io.Demo` from today's ``lfd.demos/1`` file, or the
     :class:`RawDemos` of an ``lfd.raw-demos/1`` file (``lfd import``'s), which the pipeline's stages take as they
     are (channels by name)."""
-    from lfd.io import load_demos
 
     if _schema(path) == RawDemos.SCHEMA:
         return RawDemos.load(path)
@@ -87,18 +89,14 @@ def load_source(source: str, map, *, n_demos: int, n_heldout: int = 0, **import_
     LfdFileError
         Fewer demonstrations than ``n_demos + n_heldout``, or anything the importers refuse.
     """
-    from lfd.data.sources import sim
-    from lfd.metrics import path_length
 
     paths = expand_paths([source])
     kinds = sorted({input_kind(p) for p in paths})
     if kinds not in (["bag"], ["csv"]):
         raise LfdFileError(f"source {source!r}: expected ROS bags or CSV files, got {', '.join(kinds)}")
     if kinds == ["bag"]:
-        from lfd.data.sources.rosbag import read_bags
         demos = read_bags(paths, map=map, **import_options)
     else:
-        from lfd.data.sources.csv import read_csv
         demos = read_csv(paths, frame="map")
     need = n_demos + n_heldout
     if len(demos) < need:
@@ -108,10 +106,13 @@ def load_source(source: str, map, *, n_demos: int, n_heldout: int = 0, **import_
         demo = sim.to_demo(d, i)
         xy = d.channels(["x", "y"])
         near = np.flatnonzero(np.hypot(*(np.asarray(map.goal) - xy).T) <= map.goal_tolerance)
-        demo.info.update(path_length=path_length(xy), retries=0,
-                         min_clearance=float(np.min(map.clearance(xy)) - map.robot.radius),
-                         arrival_time=float(d.time[near[0]] if len(near) else d.time[-1]),
-                         source=str(d.meta.get("file", source)))
+        demo.info.update(
+            path_length=path_length(xy),
+            retries=0,
+            min_clearance=float(np.min(map.clearance(xy)) - map.robot.radius),
+            arrival_time=float(d.time[near[0]] if len(near) else d.time[-1]),
+            source=str(d.meta.get("file", source)),
+        )
         demo.map_name = map.name
         out.append(demo)
     return out[:n_demos], out[n_demos:]

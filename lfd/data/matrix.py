@@ -1,14 +1,21 @@
 """The data matrix: demonstrations' channels and derived variables as rows for the GMM."""
+
 from __future__ import annotations
 
+from collections.abc import Iterable, Sequence
 from dataclasses import dataclass, field
-from typing import Iterable, Sequence
 
 import numpy as np
 
 from lfd.data.demos import Demonstration
-from lfd.data.preprocess import DEFAULT_VARIABLES, PreprocessError, VARIABLES, VARIABLE_SOURCES, as_channels, require_channels
-
+from lfd.data.preprocess import (
+    DEFAULT_VARIABLES,
+    VARIABLE_SOURCES,
+    VARIABLES,
+    PreprocessError,
+    as_channels,
+    require_channels,
+)
 
 
 # --------------------------------------------------------------------------------------------- data matrix
@@ -66,11 +73,13 @@ class DataMatrix:
         if X.ndim != 2:
             raise PreprocessError(f"DataMatrix: X must be 2-D (rows, columns), got shape {X.shape}")
         if len(self.columns) != X.shape[1]:
-            raise PreprocessError(f"DataMatrix: {len(self.columns)} column names {list(self.columns)} for "
-                                  f"{X.shape[1]} columns")
+            raise PreprocessError(
+                f"DataMatrix: {len(self.columns)} column names {list(self.columns)} for {X.shape[1]} columns"
+            )
         if np.shape(self.demo_index) != (X.shape[0],):
-            raise PreprocessError(f"DataMatrix: demo_index must have shape ({X.shape[0]},), got "
-                                  f"{np.shape(self.demo_index)}")
+            raise PreprocessError(
+                f"DataMatrix: demo_index must have shape ({X.shape[0]},), got {np.shape(self.demo_index)}"
+            )
 
     @property
     def n_demos(self) -> int:
@@ -99,7 +108,7 @@ class DataMatrix:
         """Rows of demo ``k``, shape (n_k, D)."""
         return self.X[self.demo_index == k]
 
-    def subset(self, demos: Iterable[int]) -> "DataMatrix":
+    def subset(self, demos: Iterable[int]) -> DataMatrix:
         """The rows of the given demos, with ``demo_index`` renumbered 0.. in the order given."""
         demos = list(demos)
         mask = np.isin(self.demo_index, demos)
@@ -130,8 +139,7 @@ def _variable_sources(name: str) -> tuple[str, ...]:
     return VARIABLE_SOURCES.get(name, VARIABLES.get(name, (name,)))
 
 
-def build_data_matrix(demos, variables: Sequence[str] = DEFAULT_VARIABLES, *,
-                      equal_length: bool = True) -> DataMatrix:
+def build_data_matrix(demos, variables: Sequence[str] = DEFAULT_VARIABLES, *, equal_length: bool = True) -> DataMatrix:
     """Stack processed demos into the GMM data matrix.
 
     Parameters
@@ -161,8 +169,10 @@ def build_data_matrix(demos, variables: Sequence[str] = DEFAULT_VARIABLES, *,
     names = channels[0].names
     unknown = [v for v in variables if v not in VARIABLES and v not in names]
     if unknown:
-        raise PreprocessError(f"unknown variable name(s) {unknown}; known: {', '.join(VARIABLES)} and the "
-                              f"demos' channels {', '.join(names)}")
+        raise PreprocessError(
+            f"unknown variable name(s) {unknown}; known: {', '.join(VARIABLES)} and the "
+            f"demos' channels {', '.join(names)}"
+        )
     if not variables:
         raise PreprocessError("build_data_matrix: no variables selected")
     if "t" in variables:
@@ -173,8 +183,9 @@ def build_data_matrix(demos, variables: Sequence[str] = DEFAULT_VARIABLES, *,
             require_channels(channels[0], _variable_sources(v), "build_data_matrix", f"variable {v!r}")
     lengths = [len(c) for c in channels]
     if equal_length and len(set(lengths)) > 1:
-        raise PreprocessError(f"demos have different lengths {sorted(set(lengths))}; resample them to one length "
-                              f"first (preprocess_demos)")
+        raise PreprocessError(
+            f"demos have different lengths {sorted(set(lengths))}; resample them to one length first (preprocess_demos)"
+        )
     blocks, index = [], []
     for k, demo in enumerate(channels):
         if demo.names != names:
@@ -184,4 +195,3 @@ def build_data_matrix(demos, variables: Sequence[str] = DEFAULT_VARIABLES, *,
         index.append(np.full(len(demo), k))
     columns = tuple(c for v in variables for c in VARIABLES.get(v, (v,)))
     return DataMatrix(np.vstack(blocks), columns, np.concatenate(index), tuple(variables))
-

@@ -26,18 +26,20 @@ The pipeline of :func:`preprocess_demos` is, per demonstration:
 
 Time is in seconds; every other channel keeps its own unit.
 """
+
 from __future__ import annotations
 
 import math
-from typing import Sequence
+from collections.abc import Sequence
 
 import numpy as np
+from scipy import signal
+from scipy.ndimage import median_filter
 
-from lfd.data.demos import Channels, DemoError, DemoSet, Demonstration, ProcessedDemos, validate
 from lfd.data.channels import TURTLEBOT, TURTLEBOT_COMMANDS
+from lfd.data.demos import Channels, DemoError, Demonstration, DemoSet, ProcessedDemos, validate
 from lfd.io import Demo, check_demo
 from lfd.metrics import dtw, wrap_angle
-
 
 #: Variable name -> the data-matrix columns it expands to. Units are the channels': for the Turtlebot t [s];
 #: x, y [m] (world frame); vx, vy [m/s] (world-frame planar velocity, the time derivative of the processed position
@@ -100,14 +102,22 @@ def as_channels(demo, index: int | None = None, min_samples: int = 2) -> Demonst
             raise PreprocessError(str(exc).replace("demo 0", _label(demo, index), 1)) from None
         return demo
     if not isinstance(demo, Demo):
-        raise PreprocessError(f"{_label(demo, index)}: expected an lfd.data.Demonstration or an lfd.io.Demo, "
-                              f"got {type(demo).__name__}")
+        raise PreprocessError(
+            f"{_label(demo, index)}: expected an lfd.data.Demonstration or an lfd.io.Demo, got {type(demo).__name__}"
+        )
     _check(demo, index, min_samples)
     samples = np.asarray(demo.samples, dtype=float)
     commands = np.asarray(demo.commands, dtype=float)
-    return Demonstration(samples[:, 0], samples[:, 1:], TURTLEBOT.names, TURTLEBOT.units, meta=demo.info,
-                         streams={"commands": Channels(commands[:, 0], commands[:, 1:], TURTLEBOT_COMMANDS.names,
-                                                       TURTLEBOT_COMMANDS.units)})
+    return Demonstration(
+        samples[:, 0],
+        samples[:, 1:],
+        TURTLEBOT.names,
+        TURTLEBOT.units,
+        meta=demo.info,
+        streams={
+            "commands": Channels(commands[:, 0], commands[:, 1:], TURTLEBOT_COMMANDS.names, TURTLEBOT_COMMANDS.units)
+        },
+    )
 
 
 def _like(original, demo: Demonstration):
@@ -115,10 +125,14 @@ def _like(original, demo: Demonstration):
     if not isinstance(original, Demo):
         return demo
     commands = demo.streams["commands"]
-    return Demo(samples=np.column_stack([demo.time, demo.values]),
-                commands=np.column_stack([commands.time, commands.values]),
-                start=np.array(original.start, dtype=float), seed=original.seed, map_name=original.map_name,
-                info=dict(demo.meta))
+    return Demo(
+        samples=np.column_stack([demo.time, demo.values]),
+        commands=np.column_stack([commands.time, commands.values]),
+        start=np.array(original.start, dtype=float),
+        seed=original.seed,
+        map_name=original.map_name,
+        info=dict(demo.meta),
+    )
 
 
 def _with_meta(demo: Demonstration, **meta) -> dict:
@@ -136,9 +150,11 @@ def _si(demo: Demonstration, name: str, label: str) -> float:
     unit = demo.unit(name)
     base = unit[:-2] if unit.endswith("/s") else unit
     if base not in _TO_SI:
-        raise PreprocessError(f"{label}: channel {name!r} is in {unit!r}, which the idle thresholds (m/s, rad/s) "
-                              f"cannot be compared with; give it in m, cm, mm, rad or deg (per second for rates), "
-                              f"or trim nothing (idle_source=None)")
+        raise PreprocessError(
+            f"{label}: channel {name!r} is in {unit!r}, which the idle thresholds (m/s, rad/s) "
+            f"cannot be compared with; give it in m, cm, mm, rad or deg (per second for rates), "
+            f"or trim nothing (idle_source=None)"
+        )
     return _TO_SI[base]
 
 
@@ -182,9 +198,17 @@ def _interpolate(demo: Demonstration, grid: np.ndarray, new_t: np.ndarray) -> De
 
 
 # --------------------------------------------------------------------------------------------- single steps
-def filter_demo(demo, method: str | None, *, window: float = 0.9, polyorder: int = 2,
-                cutoff: float = 1.0, order: int = 2, fields: Sequence[str] | None = None,
-                index: int | None = None):
+def filter_demo(
+    demo,
+    method: str | None,
+    *,
+    window: float = 0.9,
+    polyorder: int = 2,
+    cutoff: float = 1.0,
+    order: int = 2,
+    fields: Sequence[str] | None = None,
+    index: int | None = None,
+):
     """Zero-phase low-pass filter of the channels ``fields``.
 
     Parameters
@@ -214,13 +238,32 @@ def filter_demo(demo, method: str | None, *, window: float = 0.9, polyorder: int
         A filtered copy of the type given; angle channels are returned unwrapped.
     """
     label = _label(demo, index)
-    return _like(demo, _filter(as_channels(demo, index), method, label, window=window, polyorder=polyorder,
-                               cutoff=cutoff, order=order, fields=fields))
+    return _like(
+        demo,
+        _filter(
+            as_channels(demo, index),
+            method,
+            label,
+            window=window,
+            polyorder=polyorder,
+            cutoff=cutoff,
+            order=order,
+            fields=fields,
+        ),
+    )
 
 
-def _filter(demo: Demonstration, method, label: str, *, window: float = 0.9, polyorder: int = 2,
-            cutoff: float = 1.0, order: int = 2, fields: Sequence[str] | None = None) -> Demonstration:
-    from scipy import signal   # here, not at the top: the parameter checks import this module, fast
+def _filter(
+    demo: Demonstration,
+    method,
+    label: str,
+    *,
+    window: float = 0.9,
+    polyorder: int = 2,
+    cutoff: float = 1.0,
+    order: int = 2,
+    fields: Sequence[str] | None = None,
+) -> Demonstration:
 
     if fields is None:
         fields = [n for n in demo.names if n not in BEARINGS]
@@ -249,8 +292,10 @@ def _filter(demo: Demonstration, method, label: str, *, window: float = 0.9, pol
     elif method == "butter":
         nyquist = 0.5 / dt
         if not 0 < cutoff < nyquist:
-            raise PreprocessError(f"{label}: butter cutoff {cutoff} Hz must lie in (0, {nyquist:g}) Hz "
-                                  f"(the Nyquist frequency of the {1 / dt:g} Hz samples)")
+            raise PreprocessError(
+                f"{label}: butter cutoff {cutoff} Hz must lie in (0, {nyquist:g}) Hz "
+                f"(the Nyquist frequency of the {1 / dt:g} Hz samples)"
+            )
         b, a = signal.butter(order, cutoff / nyquist)
         padlen = min(3 * max(len(a), len(b)), n - 1)
         data = signal.filtfilt(b, a, data, axis=0, padlen=padlen)
@@ -260,9 +305,15 @@ def _filter(demo: Demonstration, method, label: str, *, window: float = 0.9, pol
     return demo.replace(values=values)
 
 
-def idle_window(demo, idle_speed: float = 0.02, idle_omega: float = 0.05,
-                pad: float | tuple[float, float] = 0.0,
-                source: str | None = "controls", median: int = 5, index: int | None = None) -> tuple[float, float]:
+def idle_window(
+    demo,
+    idle_speed: float = 0.02,
+    idle_omega: float = 0.05,
+    pad: float | tuple[float, float] = 0.0,
+    source: str | None = "controls",
+    median: int = 5,
+    index: int | None = None,
+) -> tuple[float, float]:
     """Time window [s] of the demo's motion: from the first to the last moving sample, widened by ``pad``
     (seconds, or a pair (before, after): a skill that ends at rest keeps some of its rest).
 
@@ -282,13 +333,14 @@ def idle_window(demo, idle_speed: float = 0.02, idle_omega: float = 0.05,
     (t_first, t_last) : tuple of float
         Sample times [s] of the first and last kept sample.
     """
-    return _idle_window(as_channels(demo, index, min_samples=3), idle_speed, idle_omega, pad, source, median,
-                        _label(demo, index))
+    return _idle_window(
+        as_channels(demo, index, min_samples=3), idle_speed, idle_omega, pad, source, median, _label(demo, index)
+    )
 
 
-def _idle_window(demo: Demonstration, idle_speed: float, idle_omega: float, pad, source, median: int,
-                 label: str) -> tuple[float, float]:
-    from scipy.ndimage import median_filter
+def _idle_window(
+    demo: Demonstration, idle_speed: float, idle_omega: float, pad, source, median: int, label: str
+) -> tuple[float, float]:
 
     pad_before, pad_after = (pad, pad) if np.ndim(pad) == 0 else pad
     if idle_speed < 0 or idle_omega < 0 or pad_before < 0 or pad_after < 0:
@@ -303,8 +355,9 @@ def _idle_window(demo: Demonstration, idle_speed: float, idle_omega: float, pad,
     elif source == "position":
         require_channels(demo, ("x", "y"), label, "the idle trim on the position (idle_source='position')")
         if demo.unit("x") != demo.unit("y"):
-            raise PreprocessError(f"{label}: channels 'x' and 'y' are in different units ({demo.unit('x')!r}, "
-                                  f"{demo.unit('y')!r})")
+            raise PreprocessError(
+                f"{label}: channels 'x' and 'y' are in different units ({demo.unit('x')!r}, {demo.unit('y')!r})"
+            )
         speed = np.hypot(np.gradient(demo["x"], t), np.gradient(demo["y"], t)) * _si(demo, "x", label)
         if "theta" in demo.names:
             turn = np.abs(np.gradient(np.unwrap(demo["theta"]), t)) * _si(demo, "theta", label)
@@ -317,8 +370,9 @@ def _idle_window(demo: Demonstration, idle_speed: float, idle_omega: float, pad,
         turn = median_filter(turn, size=int(median), mode="nearest")
     moving = (speed >= idle_speed) | (turn >= idle_omega)
     if not moving.any():
-        raise PreprocessError(f"{label}: never moves (speed < {idle_speed} m/s and turn rate < {idle_omega} "
-                              f"rad/s throughout)")
+        raise PreprocessError(
+            f"{label}: never moves (speed < {idle_speed} m/s and turn rate < {idle_omega} rad/s throughout)"
+        )
     first = int(np.argmax(moving))
     last = len(t) - 1 - int(np.argmax(moving[::-1]))
     first = int(np.searchsorted(t, t[first] - pad_before, side="left"))
@@ -328,9 +382,15 @@ def _idle_window(demo: Demonstration, idle_speed: float, idle_omega: float, pad,
     return float(t[first]), float(t[last])
 
 
-def trim_idle(demo, idle_speed: float = 0.02, idle_omega: float = 0.05, pad: float = 0.0,
-              source: str | None = "controls", window: tuple[float, float] | None = None,
-              index: int | None = None):
+def trim_idle(
+    demo,
+    idle_speed: float = 0.02,
+    idle_omega: float = 0.05,
+    pad: float = 0.0,
+    source: str | None = "controls",
+    window: tuple[float, float] | None = None,
+    index: int | None = None,
+):
     """Drop the idle start and end of a demo (see :func:`idle_window`) and shift its time to start at 0.
 
     Parameters
@@ -370,10 +430,10 @@ def _trim(demo: Demonstration, window: tuple[float, float], label: str) -> Demon
             # A stream keeps at least one sample; keep the one closest to the motion.
             keep = np.zeros(len(st), bool)
             keep[int(np.argmin(np.abs(st - t0)))] = True
-        streams[name] = Channels(np.clip(st[keep] - t0, 0.0, t1 - t0), stream.values[keep], stream.names,
-                                 stream.units)
-    return demo.replace(time=time, values=values, streams=streams,
-                        meta=_with_meta(demo, trim=[t0, t1], raw_duration=demo.duration))
+        streams[name] = Channels(np.clip(st[keep] - t0, 0.0, t1 - t0), stream.values[keep], stream.names, stream.units)
+    return demo.replace(
+        time=time, values=values, streams=streams, meta=_with_meta(demo, trim=[t0, t1], raw_duration=demo.duration)
+    )
 
 
 def resample(demo, n_samples: int, duration: float | None = None, index: int | None = None):
@@ -428,10 +488,13 @@ def _rescale(demo: Demonstration, duration: float, label: str) -> Demonstration:
     scale = duration / span
     time = (t - t0) * scale
     time[-1] = duration
-    streams = {name: Channels(np.clip((s.time - t0) * scale, 0.0, duration), s.values, s.names, s.units)
-               for name, s in demo.streams.items()}
-    return demo.replace(time=time, streams=streams,
-                        meta=_with_meta(demo, time_scale=float(demo.meta.get("time_scale", 1.0)) * scale))
+    streams = {
+        name: Channels(np.clip((s.time - t0) * scale, 0.0, duration), s.values, s.names, s.units)
+        for name, s in demo.streams.items()
+    }
+    return demo.replace(
+        time=time, streams=streams, meta=_with_meta(demo, time_scale=float(demo.meta.get("time_scale", 1.0)) * scale)
+    )
 
 
 def dtw_align(demos: Sequence, reference: int = 0, fields: Sequence[str] = ("x", "y")) -> list:
@@ -466,8 +529,9 @@ def _dtw_align(demos: list[Demonstration], reference: int, fields: Sequence[str]
     out = []
     for k, demo in enumerate(demos):
         if k == reference:
-            out.append(demo.replace(values=ref_values.copy(),
-                                    meta=_with_meta(demo, dtw_distance=0.0, dtw_reference=reference)))
+            out.append(
+                demo.replace(values=ref_values.copy(), meta=_with_meta(demo, dtw_distance=0.0, dtw_reference=reference))
+            )
             continue
         values = _unwrap(demo)
         dist, path = dtw(ref_values[:, cols], values[:, cols])
@@ -476,17 +540,31 @@ def _dtw_align(demos: list[Demonstration], reference: int, fields: Sequence[str]
         np.add.at(warped, path[:, 0], values[path[:, 1]])
         warped /= counts[:, None]
         _rewrap_bearings(demo, warped)
-        out.append(demo.replace(time=ref.time, values=warped,
-                                meta=_with_meta(demo, dtw_distance=dist, dtw_reference=reference)))
+        out.append(
+            demo.replace(
+                time=ref.time, values=warped, meta=_with_meta(demo, dtw_distance=dist, dtw_reference=reference)
+            )
+        )
     return out
 
 
 # --------------------------------------------------------------------------------------------- pipeline
-def preprocess_demos(demos, *, n_samples: int, filter: str | None, idle_speed: float = 0.02,
-                     idle_omega: float = 0.05, pad: float = 0.0, idle_source: str | None = "controls",
-                     filter_options: dict | None = None, time_axis: str = "mean", align: bool = False,
-                     reference: int | None = None, align_fields: Sequence[str] = ("x", "y"),
-                     duration: float | None = None):
+def preprocess_demos(
+    demos,
+    *,
+    n_samples: int,
+    filter: str | None,
+    idle_speed: float = 0.02,
+    idle_omega: float = 0.05,
+    pad: float = 0.0,
+    idle_source: str | None = "controls",
+    filter_options: dict | None = None,
+    time_axis: str = "mean",
+    align: bool = False,
+    reference: int | None = None,
+    align_fields: Sequence[str] = ("x", "y"),
+    duration: float | None = None,
+):
     """Filter, trim, resample (and optionally DTW-align) demonstrations onto one common time axis.
 
     Parameters
@@ -524,8 +602,7 @@ def preprocess_demos(demos, *, n_samples: int, filter: str | None, idle_speed: f
         raise PreprocessError("no demonstrations to preprocess")
     if time_axis not in ("mean", "normalized"):
         raise PreprocessError(f"time_axis must be 'mean' or 'normalized', got {time_axis!r}")
-    if duration is not None and not (isinstance(duration, (int, float)) and math.isfinite(duration)
-                                     and duration > 0):
+    if duration is not None and not (isinstance(duration, (int, float)) and math.isfinite(duration) and duration > 0):
         raise PreprocessError(f"duration must be a positive number of seconds, got {duration!r}")
     opts = dict(filter_options or {})
     trimmed = []
@@ -535,19 +612,28 @@ def preprocess_demos(demos, *, n_samples: int, filter: str | None, idle_speed: f
         filtered = _filter(raw, filter, label, **opts)
         # The odometry twist is exactly zero while standing, so the motion window is found on the raw demo;
         # noisy positions have to be filtered before their differences say anything.
-        window = _idle_window(raw if idle_source == "controls" else filtered, idle_speed, idle_omega, pad,
-                              idle_source, 5, label)
+        window = _idle_window(
+            raw if idle_source == "controls" else filtered, idle_speed, idle_omega, pad, idle_source, 5, label
+        )
         trimmed.append(_trim(filtered, window, label))
     durations = np.array([d.duration for d in trimmed])
     common = float(duration) if duration is not None else float(durations.mean()) if time_axis == "mean" else 1.0
-    params = dict(n_samples=int(n_samples), idle_speed=idle_speed, idle_omega=idle_omega, pad=pad,
-                  idle_source=idle_source, filter=filter, time_axis=time_axis if duration is None else "given",
-                  align=bool(align))
+    params = dict(
+        n_samples=int(n_samples),
+        idle_speed=idle_speed,
+        idle_omega=idle_omega,
+        pad=pad,
+        idle_source=idle_source,
+        filter=filter,
+        time_axis=time_axis if duration is None else "given",
+        align=bool(align),
+    )
     out = []
     for k, demo in enumerate(trimmed):
         r = _resample(demo, n_samples, common, _label(demos[k], k))
-        out.append(r.replace(meta=_with_meta(r, duration=float(durations[k]), common_duration=common,
-                                             preprocess=dict(params))))
+        out.append(
+            r.replace(meta=_with_meta(r, duration=float(durations[k]), common_duration=common, preprocess=dict(params)))
+        )
     if align:
         if reference is None:
             reference = int(np.argsort(durations)[len(durations) // 2])
@@ -555,6 +641,6 @@ def preprocess_demos(demos, *, n_samples: int, filter: str | None, idle_speed: f
     if as_set:
         axis = out[0].time
         worst = max(float(np.max(np.abs(d.time - axis))) for d in out)
-        assert worst <= 1e-9 * max(common, 1.0), worst   # each demo's rescaled axis, equal up to rounding
+        assert worst <= 1e-9 * max(common, 1.0), worst  # each demo's rescaled axis, equal up to rounding
         return ProcessedDemos([d.replace(time=axis) for d in out], {**set_meta, "preprocessing": params})
     return [_like(d, c) for d, c in zip(demos, out)]

@@ -12,6 +12,7 @@ lfd maps put the arena's lower-left corner at (0, 0): the lfd frame is the ROS m
 The lfd map (arena, boxes, goal, start region, and optional robot/sensor/simulation/demonstration sections from
 a side file) is written as YAML and validated by :func:`lfd.world.maps.load_map` before it is renamed into place.
 """
+
 from __future__ import annotations
 
 import math
@@ -42,13 +43,13 @@ def read_pgm(path: str | os.PathLike) -> np.ndarray:
         raise MapError(f"{path}: not a PGM image (magic {data[:2]!r}); map_server maps here must be PGM (P5 or P2)")
     tokens, pos = [], 0
     while len(tokens) < 4:
-        while pos < len(data) and data[pos:pos + 1].isspace():
+        while pos < len(data) and data[pos : pos + 1].isspace():
             pos += 1
-        if data[pos:pos + 1] == b"#":
+        if data[pos : pos + 1] == b"#":
             pos = data.find(b"\n", pos) + 1 or len(data)
             continue
         start = pos
-        while pos < len(data) and not data[pos:pos + 1].isspace():
+        while pos < len(data) and not data[pos : pos + 1].isspace():
             pos += 1
         if start == pos:
             raise MapError(f"{path}: truncated PGM header")
@@ -62,7 +63,7 @@ def read_pgm(path: str | os.PathLike) -> np.ndarray:
         raise MapError(f"{path}: PGM size {width} x {height} with maxval {maxval} is invalid")
     dtype = np.dtype(np.uint8 if maxval < 256 else ">u2")
     if magic == b"P5":
-        body = data[pos + 1:]
+        body = data[pos + 1 :]
         need = width * height * dtype.itemsize
         if len(body) < need:
             raise MapError(f"{path}: PGM holds {len(body)} bytes of pixels, {width} x {height} needs {need}")
@@ -71,7 +72,7 @@ def read_pgm(path: str | os.PathLike) -> np.ndarray:
         values = data[pos:].split()
         if len(values) < width * height:
             raise MapError(f"{path}: PGM holds {len(values)} pixels, {width} x {height} needs {width * height}")
-        img = np.array(values[:width * height], dtype=np.int64).reshape(height, width)
+        img = np.array(values[: width * height], dtype=np.int64).reshape(height, width)
     return (img.astype(np.float64) * (255.0 / maxval)).round().astype(np.uint8)
 
 
@@ -137,8 +138,10 @@ def read_ros_map(yaml_path: str | os.PathLike, *, unknown: str = "occupied") -> 
     occupied_thresh = _number(data, "occupied_thresh", source, 0.65)
     free_thresh = _number(data, "free_thresh", source, 0.196)
     if not 0 <= free_thresh <= occupied_thresh <= 1:
-        raise MapError(f"{source}: fields 'free_thresh' {free_thresh} and 'occupied_thresh' {occupied_thresh} "
-                       f"must satisfy 0 <= free_thresh <= occupied_thresh <= 1")
+        raise MapError(
+            f"{source}: fields 'free_thresh' {free_thresh} and 'occupied_thresh' {occupied_thresh} "
+            f"must satisfy 0 <= free_thresh <= occupied_thresh <= 1"
+        )
     if data.get("mode", "trinary") not in ("trinary", "scale"):
         raise MapError(f"{source}: field 'mode': {data['mode']!r} is not supported (trinary or scale)")
     image = Path(data["image"])
@@ -155,7 +158,7 @@ def occupied_boxes(occupied: np.ndarray, resolution: float) -> list[tuple[float,
     """Occupied cells (ny, nx; row 0 at the bottom) merged into boxes (xmin, xmax, ymin, ymax) [m] from the grid's
     lower-left corner: runs of cells along each row, a run extended upward while the next row has the same run."""
     occ = np.asarray(occupied, dtype=bool)
-    open_runs: dict[tuple[int, int], int] = {}   # (j0, j1) -> first row
+    open_runs: dict[tuple[int, int], int] = {}  # (j0, j1) -> first row
     boxes = []
     for i in range(occ.shape[0] + 1):
         row = occ[i] if i < occ.shape[0] else np.zeros(occ.shape[1], dtype=bool)
@@ -182,8 +185,16 @@ def _region(value, source: str) -> dict:
     raise MapError(f"{source}: field 'start_region': must be xmin, xmax, ymin, ymax, got {value!r}")
 
 
-def lfd_map_fields(yaml_path: str | os.PathLike, *, goal=None, start_region=None, side_file=None, name=None,
-                   unknown: str = "occupied", box_height: float = 0.5) -> dict:
+def lfd_map_fields(
+    yaml_path: str | os.PathLike,
+    *,
+    goal=None,
+    start_region=None,
+    side_file=None,
+    name=None,
+    unknown: str = "occupied",
+    box_height: float = 0.5,
+) -> dict:
     """The fields of an lfd map file (``params/<name>.yaml``) for a map_server map.
 
     ``goal`` (x, y) and ``start_region`` (xmin, xmax, ymin, ymax) are in the ROS map frame [m]; given here they
@@ -212,21 +223,29 @@ def lfd_map_fields(yaml_path: str | os.PathLike, *, goal=None, start_region=None
     if goal is None:
         raise MapError(f"{yaml_path}: no goal: pass --goal X Y or a side file with 'goal'")
     if region is None:
-        raise MapError(f"{yaml_path}: no start region: pass --start-region XMIN XMAX YMIN YMAX or a side file "
-                       f"with 'start_region'")
+        raise MapError(
+            f"{yaml_path}: no start region: pass --start-region XMIN XMAX YMIN YMAX or a side file with 'start_region'"
+        )
     if not isinstance(goal, (list, tuple)) or len(goal) != 2:
         raise MapError(f"{source}: field 'goal': must be [x, y], got {goal!r}")
     region = _region(region, source)
     shift = [float(-origin[0]), float(-origin[1])]
-    fields: dict = {"name": name or side.get("name") or Path(yaml_path).stem,
-                    "arena": {"width": round(occupied.shape[1] * resolution, 9),
-                              "height": round(occupied.shape[0] * resolution, 9)},
-                    "obstacles": [{"xmin": b[0], "xmax": b[1], "ymin": b[2], "ymax": b[3], "height": box_height}
-                                  for b in occupied_boxes(occupied, resolution)]}
+    fields: dict = {
+        "name": name or side.get("name") or Path(yaml_path).stem,
+        "arena": {
+            "width": round(occupied.shape[1] * resolution, 9),
+            "height": round(occupied.shape[0] * resolution, 9),
+        },
+        "obstacles": [
+            {"xmin": b[0], "xmax": b[1], "ymin": b[2], "ymax": b[3], "height": box_height}
+            for b in occupied_boxes(occupied, resolution)
+        ],
+    }
     try:
         fields["goal"] = [round(float(goal[0]) + shift[0], 9), round(float(goal[1]) + shift[1], 9)]
-        fields["start_region"] = {k: round(float(region[k]) + shift[0 if k[0] == "x" else 1], 9)
-                                  for k in ("xmin", "xmax", "ymin", "ymax")}
+        fields["start_region"] = {
+            k: round(float(region[k]) + shift[0 if k[0] == "x" else 1], 9) for k in ("xmin", "xmax", "ymin", "ymax")
+        }
     except (KeyError, TypeError, ValueError):
         raise MapError(f"{source}: goal {goal!r} or start_region {region!r} is not numbers") from None
     for key in ("robot", "sensor", "simulation", "demonstration"):
@@ -248,8 +267,10 @@ def convert_ros_map(yaml_path: str | os.PathLike, out: str | os.PathLike, **kwar
         raise MapError(f"{out}: an lfd map file must end in .yaml")
     fields = lfd_map_fields(yaml_path, **kwargs)
     origin = read_ros_map(yaml_path)[2]
-    text = (f"# lfd map from the map_server map {yaml_path}: the ROS map frame shifted by {(-origin).tolist()} m\n"
-            + yaml.safe_dump(fields, sort_keys=False))
+    text = (
+        f"# lfd map from the map_server map {yaml_path}: the ROS map frame shifted by {(-origin).tolist()} m\n"
+        + yaml.safe_dump(fields, sort_keys=False)
+    )
     out.parent.mkdir(parents=True, exist_ok=True)
     # validated through the lfd loader before anything is in place, errors naming the map_server file
     fd, tmp = tempfile.mkstemp(prefix=f".{out.stem}.", suffix=".yaml", dir=out.parent)

@@ -1,21 +1,32 @@
 """The paper's §5.2 check: controls computed along a recorded demonstration against the recorded ones."""
+
 from __future__ import annotations
 
-from typing import Sequence
+from collections.abc import Sequence
 
 import numpy as np
-from lfd.policies.base import gmr_of, output_slices, mixture_duration
+
+from lfd import metrics
+from lfd.data.preprocess import idle_window
+from lfd.policies.base import gmr_of, mixture_duration, output_slices
 from lfd.policies.unicycle import fuse, imitation_terms, integrate_unicycle, unicycle_command
-
-
-
 
 # ---------------------------------------------------------------------------------------------------------------
 # The paper's check (§5.2, Figs. 11-12)
 
-def reference_check(demo, mixture, goal, *, command_rate: float = 20.0, horizon: float = 1.0,
-                    variables: Sequence[str] = ("position", "velocity", "goal_delta"), v_max: float = 0.7,
-                    omega_max: float = np.pi, k_heading: float = 4.0) -> tuple[dict, dict]:
+
+def reference_check(
+    demo,
+    mixture,
+    goal,
+    *,
+    command_rate: float = 20.0,
+    horizon: float = 1.0,
+    variables: Sequence[str] = ("position", "velocity", "goal_delta"),
+    v_max: float = 0.7,
+    omega_max: float = np.pi,
+    k_heading: float = 4.0,
+) -> tuple[dict, dict]:
     """Controls computed for one demonstration, compared with the ones it recorded (paper §5.2).
 
     The demonstration (its moving part, :func:`lfd.data.preprocess.idle_window`) is the desired trajectory: at every
@@ -46,8 +57,6 @@ def reference_check(demo, mixture, goal, *, command_rate: float = 20.0, horizon:
         ``path_omega`` (L, 2) DTW index pairs (computed, recorded), ``poses`` (n+1, 3) integrated, ``reference``
         (m, 2) the demo's positions.
     """
-    from lfd import metrics
-    from lfd.data.preprocess import idle_window
 
     goal = np.asarray(goal, dtype=float)
     t0, t1 = idle_window(demo)
@@ -66,7 +75,7 @@ def reference_check(demo, mixture, goal, *, command_rate: float = 20.0, horizon:
     gmr = gmr_of(mixture, ("t",), gmr_vars)
     sl = output_slices(gmr, gmr_vars)
     T_mix = mixture_duration(mixture)
-    scale = T_mix / T_demo                        # mixture time per demo second
+    scale = T_mix / T_demo  # mixture time per demo second
     dt = 1.0 / command_rate
     n = int(round(T_demo * command_rate))
     t_cmd = np.arange(n) * dt
@@ -91,14 +100,14 @@ def reference_check(demo, mixture, goal, *, command_rate: float = 20.0, horizon:
             kw["position"] = (p_target, covs_h[k, sl["position"], sl["position"]])
         if "velocity" in sl:
             # Velocities on the mixture's axis are (demo velocity) / scale; their covariance scales by scale².
-            kw["velocity"] = (ref_at(t + horizon / 2, ref_vel), covs_m[k, sl["velocity"], sl["velocity"]] * scale ** 2)
+            kw["velocity"] = (ref_at(t + horizon / 2, ref_vel), covs_m[k, sl["velocity"], sl["velocity"]] * scale**2)
         if "goal_delta" in sl:
             kw["goal_delta"] = (goal - p_target, covs_h[k, sl["goal_delta"], sl["goal_delta"]])
             kw["goal"] = goal
         x_star, _ = fuse(imitation_terms(x_t, horizon, **kw))
         u = (x_star - x_t) / horizon
         v_cmd[k], w_cmd[k] = unicycle_command(u, pose[2], v_max=v_max, omega_max=omega_max, k_heading=k_heading)
-        pose = integrate_unicycle(pose, v_cmd[k:k + 1], w_cmd[k:k + 1], dt)[-1]
+        pose = integrate_unicycle(pose, v_cmd[k : k + 1], w_cmd[k : k + 1], dt)[-1]
         poses.append(pose)
     poses = np.array(poses)
 
@@ -107,15 +116,29 @@ def reference_check(demo, mixture, goal, *, command_rate: float = 20.0, horizon:
     t_pose = np.arange(n + 1) * dt
     ref_now = np.column_stack([np.interp(np.minimum(t_pose, T_demo), t_rec, ref_xy[:, i]) for i in range(2)])
     out = {
-        "dtw_v": d_v / len(path_v), "dtw_omega": d_w / len(path_w), "dtw_v_total": d_v, "dtw_omega_total": d_w,
+        "dtw_v": d_v / len(path_v),
+        "dtw_omega": d_w / len(path_w),
+        "dtw_v_total": d_v,
+        "dtw_omega_total": d_w,
         "corr_v": float(metrics.aligned_correlation(v_cmd, v_rec, path_v)[0]),
         "corr_omega": float(metrics.aligned_correlation(w_cmd, w_rec, path_w)[0]),
         "path_rmse": metrics.rmse(poses[:, :2], ref_now),
         "path_shape_rmse": metrics.path_rmse(poses[:, :2], ref_xy),
         "final_error": float(np.hypot(*(poses[-1, :2] - ref_xy[-1]))),
-        "n_computed": int(n), "n_recorded": int(len(t_rec)), "duration": T_demo,
+        "n_computed": int(n),
+        "n_recorded": int(len(t_rec)),
+        "duration": T_demo,
     }
-    arrays = {"t_cmd": t_cmd, "v_cmd": v_cmd, "omega_cmd": w_cmd, "t_rec": t_rec, "v_rec": v_rec,
-              "omega_rec": w_rec, "path_v": path_v, "path_omega": path_w, "poses": poses, "reference": ref_xy}
+    arrays = {
+        "t_cmd": t_cmd,
+        "v_cmd": v_cmd,
+        "omega_cmd": w_cmd,
+        "t_rec": t_rec,
+        "v_rec": v_rec,
+        "omega_rec": w_rec,
+        "path_v": path_v,
+        "path_omega": path_w,
+        "poses": poses,
+        "reference": ref_xy,
+    }
     return out, arrays
-

@@ -21,6 +21,7 @@ Start regions
           demonstrations' region itself, and free by the robot radius plus ``START_MARGIN``.
 Headings are uniform in ``START_HEADING`` around the direction of +x (the demonstrations' direction of travel).
 """
+
 from __future__ import annotations
 
 import copy
@@ -31,10 +32,11 @@ from pathlib import Path
 import numpy as np
 
 from lfd import metrics
+from lfd.io import atomic_write_npz
 from lfd.policies.unicycle import unicycle_step
 from lfd.world.maps import Box, Map
 from lfd.world.references import reference_lengths
-
+from lfd.world.sim import MultiRobotWorld
 
 CONDITIONS = ("static", "moving", "noise", "moving+noise")
 REGIONS = ("demo", "wide")
@@ -47,8 +49,21 @@ START_MARGIN = 0.05
 #: Start headings are drawn uniformly in +-START_HEADING [rad] around +x.
 START_HEADING = math.pi / 4
 
-TRACE_FIELDS = ("t", "x", "y", "theta", "x_est", "y_est", "theta_est", "v_cmd", "omega_cmd", "obstacle_distance",
-                "obstacle_bearing", "phase", "clearance")
+TRACE_FIELDS = (
+    "t",
+    "x",
+    "y",
+    "theta",
+    "x_est",
+    "y_est",
+    "theta_est",
+    "v_cmd",
+    "omega_cmd",
+    "obstacle_distance",
+    "obstacle_bearing",
+    "phase",
+    "clearance",
+)
 
 
 @dataclass
@@ -106,8 +121,12 @@ def _wide_region(map: Map) -> Box:
     sr = map.start_region
     w, h = map.arena_size
     r = map.robot.radius + START_MARGIN
-    return Box(max(sr.xmin - WIDE_MARGIN, r), min(sr.xmax + WIDE_MARGIN, w - r),
-               max(sr.ymin - WIDE_MARGIN, r), min(sr.ymax + WIDE_MARGIN, h - r))
+    return Box(
+        max(sr.xmin - WIDE_MARGIN, r),
+        min(sr.xmax + WIDE_MARGIN, w - r),
+        max(sr.ymin - WIDE_MARGIN, r),
+        min(sr.ymax + WIDE_MARGIN, h - r),
+    )
 
 
 def sample_starts(map: Map, n: int, region: str = "demo", seed: int = 0) -> np.ndarray:
@@ -151,8 +170,12 @@ class _EachRobot:
             p.reset(start)
 
     def commands(self, t, odometry, obstacle_distance, obstacle_bearing, phase, rows):
-        out = [p.command(t, o, d, b) for p, o, d, b in
-               zip((self.policies[i] for i in rows), odometry, obstacle_distance.tolist(), obstacle_bearing.tolist())]
+        out = [
+            p.command(t, o, d, b)
+            for p, o, d, b in zip(
+                (self.policies[i] for i in rows), odometry, obstacle_distance.tolist(), obstacle_bearing.tolist()
+            )
+        ]
         v, w = np.array(out, dtype=float).reshape(-1, 2).T
         return v, w, {"phase": self.phases(rows, t), "next_phase": phase}
 
@@ -161,9 +184,9 @@ class _EachRobot:
 
 
 def _world(map: Map, starts: np.ndarray, seeds, *, moving_obstacle: bool, odometry_noise, depth_noise):
-    from lfd.world.sim import MultiRobotWorld
-    return MultiRobotWorld(map, starts, seeds, odometry_noise=odometry_noise, depth_noise=depth_noise,
-                           moving_obstacle=moving_obstacle)
+    return MultiRobotWorld(
+        map, starts, seeds, odometry_noise=odometry_noise, depth_noise=depth_noise, moving_obstacle=moving_obstacle
+    )
 
 
 def _closed_loop(world, policy, *, dead_reckoning: bool, time_limit: float) -> list[tuple]:
@@ -196,8 +219,18 @@ def _closed_loop(world, policy, *, dead_reckoning: bool, time_limit: float) -> l
         """The last trace row of robots whose run ends now: at rest, as sensed last."""
         t_end = world.time
         final = used_phase[rows] if own_batch else each.phases(rows, t_end)
-        last = np.column_stack([np.full(len(rows), t_end), poses, np.where(reckons[rows, None], est[rows], poses),
-                                np.zeros((len(rows), 2)), d_obs[rows], bearing[rows], final, clearance])
+        last = np.column_stack(
+            [
+                np.full(len(rows), t_end),
+                poses,
+                np.where(reckons[rows, None], est[rows], poses),
+                np.zeros((len(rows), 2)),
+                d_obs[rows],
+                bearing[rows],
+                final,
+                clearance,
+            ]
+        )
         traces[rows, lengths[rows] - 1] = last
 
     for k in range(n_max):
@@ -211,7 +244,7 @@ def _closed_loop(world, policy, *, dead_reckoning: bool, time_limit: float) -> l
             if k > 0:
                 est[act[rows]] = unicycle_step(est[act[rows]], odo[rows, 3], odo[rows, 4], dt)
             odo[rows, :3] = est[act[rows]]
-        if k > 0 and k % sensor_every == 0:          # k = 0 reads the scan taken at the start
+        if k > 0 and k % sensor_every == 0:  # k = 0 reads the scan taken at the start
             d_obs[act], bearing[act] = world.obstacle_distance()
         if own_batch:
             v, w, info = policy.commands(t, odo, d_obs[act], bearing[act], phase[act])
@@ -220,13 +253,23 @@ def _closed_loop(world, policy, *, dead_reckoning: bool, time_limit: float) -> l
         phase[act] = info["next_phase"]
         used_phase[act] = info["phase"]
         poses = world.poses()
-        traces[act, k] = np.column_stack([np.full(len(act), t), poses, odo[:, :3], v, w, d_obs[act],
-                                          bearing[act], used_phase[act], world.clearance()])
+        traces[act, k] = np.column_stack(
+            [
+                np.full(len(act), t),
+                poses,
+                odo[:, :3],
+                v,
+                w,
+                d_obs[act],
+                bearing[act],
+                used_phase[act],
+                world.clearance(),
+            ]
+        )
         world.step(v, w)
         contact = world.had_contact
         poses = world.poses()
-        goal = ~contact & (np.hypot(poses[:, 0] - map.goal[0], poses[:, 1] - map.goal[1])
-                           <= map.goal_tolerance)
+        goal = ~contact & (np.hypot(poses[:, 0] - map.goal[0], poses[:, 1] - map.goal[1]) <= map.goal_tolerance)
         done = contact | goal
         if done.any():
             for i, hit in zip(act[done].tolist(), contact[done].tolist()):
@@ -238,25 +281,42 @@ def _closed_loop(world, policy, *, dead_reckoning: bool, time_limit: float) -> l
     if len(act):
         finish(act, world.poses(), world.clearance())
     contact_steps = world.contact_steps
-    return [(traces[i, :lengths[i]], outcomes[i], int(contact_steps[i])) for i in range(n)]
+    return [(traces[i, : lengths[i]], outcomes[i], int(contact_steps[i])) for i in range(n)]
 
 
-def _rollout(map: Map, start: np.ndarray, trace: np.ndarray, outcome: str, contact_steps: int, *,
-             reference_length: float) -> Rollout:
+def _rollout(
+    map: Map, start: np.ndarray, trace: np.ndarray, outcome: str, contact_steps: int, *, reference_length: float
+) -> Rollout:
     min_clearance = float(trace[:, TRACE_FIELDS.index("clearance")].min())
     if outcome == "contact":
         min_clearance = min(min_clearance, 0.0)
-    return Rollout(start=start, success=outcome == "goal", outcome=outcome, min_clearance=min_clearance,
-                   path_length=metrics.path_length(trace[:, [TRACE_FIELDS.index("x"), TRACE_FIELDS.index("y")]]),
-                   reference_length=float(reference_length),
-                   time_to_goal=float(trace[-1, TRACE_FIELDS.index("t")]) if outcome == "goal" else float("nan"),
-                   trace=trace,
-                   info={"contact_steps": contact_steps})
+    return Rollout(
+        start=start,
+        success=outcome == "goal",
+        outcome=outcome,
+        min_clearance=min_clearance,
+        path_length=metrics.path_length(trace[:, [TRACE_FIELDS.index("x"), TRACE_FIELDS.index("y")]]),
+        reference_length=float(reference_length),
+        time_to_goal=float(trace[-1, TRACE_FIELDS.index("t")]) if outcome == "goal" else float("nan"),
+        trace=trace,
+        info={"contact_steps": contact_steps},
+    )
 
 
-def run_rollout(map: Map, policy, start, *, seed: int = 0, moving_obstacle: bool = False,
-                odometry_noise: float = 0.0, depth_noise: float = 0.0, dead_reckoning: bool | None = None,
-                time_limit: float | None = None, costmap=None, reference: bool = True) -> Rollout:
+def run_rollout(
+    map: Map,
+    policy,
+    start,
+    *,
+    seed: int = 0,
+    moving_obstacle: bool = False,
+    odometry_noise: float = 0.0,
+    depth_noise: float = 0.0,
+    dead_reckoning: bool | None = None,
+    time_limit: float | None = None,
+    costmap=None,
+    reference: bool = True,
+) -> Rollout:
     """Run ``policy`` in closed loop from ``start``.
 
     Parameters
@@ -288,11 +348,20 @@ def run_rollout(map: Map, policy, start, *, seed: int = 0, moving_obstacle: bool
         If the start is outside the arena or inside an obstacle.
     """
     start = np.asarray(start, dtype=float)
-    with _world(map, start[None, :], [seed], moving_obstacle=moving_obstacle, odometry_noise=odometry_noise,
-                depth_noise=depth_noise) as world:
-        (trace, outcome, contact_steps), = _closed_loop(
-            world, policy, dead_reckoning=odometry_noise > 0 if dead_reckoning is None else dead_reckoning,
-            time_limit=float(map.time_limit if time_limit is None else time_limit))
+    with _world(
+        map,
+        start[None, :],
+        [seed],
+        moving_obstacle=moving_obstacle,
+        odometry_noise=odometry_noise,
+        depth_noise=depth_noise,
+    ) as world:
+        ((trace, outcome, contact_steps),) = _closed_loop(
+            world,
+            policy,
+            dead_reckoning=odometry_noise > 0 if dead_reckoning is None else dead_reckoning,
+            time_limit=float(map.time_limit if time_limit is None else time_limit),
+        )
     ref = reference_lengths(map, start[None, :2], costmap=costmap)[0] if reference else np.nan
     return _rollout(map, start, trace, outcome, contact_steps, reference_length=ref)
 
@@ -301,22 +370,34 @@ def condition_settings(condition: str) -> dict:
     if condition not in CONDITIONS:
         raise ValueError(f"unknown condition {condition!r}; choose from {', '.join(CONDITIONS)}")
     noisy = "noise" in condition
-    return dict(moving_obstacle="moving" in condition, odometry_noise=NOISE["odometry"] if noisy else 0.0,
-                depth_noise=NOISE["depth"] if noisy else 0.0)
+    return dict(
+        moving_obstacle="moving" in condition,
+        odometry_noise=NOISE["odometry"] if noisy else 0.0,
+        depth_noise=NOISE["depth"] if noisy else 0.0,
+    )
 
 
 def _noise_seeds(seed: int, n: int) -> list[int]:
     """The sensor-noise seeds of rollouts 0..n-1 of a condition: the streams ``(seed, i)``."""
-    return [int(ss.generate_state(1)[0]) for ss in np.random.SeedSequence([int(seed), 0x5eed]).spawn(n)]
+    return [int(ss.generate_state(1)[0]) for ss in np.random.SeedSequence([int(seed), 0x5EED]).spawn(n)]
 
 
 def _references(map: Map, starts: np.ndarray, reference: bool, store) -> np.ndarray:
     return reference_lengths(map, starts[:, :2], store=store) if reference else np.full(len(starts), np.nan)
 
 
-def evaluate(map: Map, policy, starts: np.ndarray, *, seed: int = 0, condition: str = "static",
-             reference: bool = True, time_limit: float | None = None,
-             batch_size: int | None = None, reference_store=None) -> tuple[dict, list[Rollout]]:
+def evaluate(
+    map: Map,
+    policy,
+    starts: np.ndarray,
+    *,
+    seed: int = 0,
+    condition: str = "static",
+    reference: bool = True,
+    time_limit: float | None = None,
+    batch_size: int | None = None,
+    reference_store=None,
+) -> tuple[dict, list[Rollout]]:
     """Run ``policy`` from every start (n, 3) under ``condition``; returns the summary and the rollouts.
 
     Rollout ``i`` draws its sensor noise from the seed ``(seed, i)``, so a rollout does not depend on which
@@ -331,8 +412,15 @@ def evaluate(map: Map, policy, starts: np.ndarray, *, seed: int = 0, condition: 
     if batch_size is not None and int(batch_size) < 1:
         raise ValueError(f"batch_size must be at least 1, got {batch_size!r}")
     if batch_size is None:
-        return evaluate_conditions(map, policy, [(condition, starts)], seed=seed, reference=reference,
-                                   time_limit=time_limit, reference_store=reference_store)[0]
+        return evaluate_conditions(
+            map,
+            policy,
+            [(condition, starts)],
+            seed=seed,
+            reference=reference,
+            time_limit=time_limit,
+            reference_store=reference_store,
+        )[0]
     seeds = _noise_seeds(seed, len(starts))
     size = int(batch_size)
     limit = float(map.time_limit if time_limit is None else time_limit)
@@ -341,14 +429,15 @@ def evaluate(map: Map, policy, starts: np.ndarray, *, seed: int = 0, condition: 
     world = None
     try:
         for a in range(0, len(starts), size):
-            batch, batch_seeds = starts[a:a + size], seeds[a:a + size]
+            batch, batch_seeds = starts[a : a + size], seeds[a : a + size]
             if world is None:
                 world = _world(map, batch, batch_seeds, **settings)
             else:
                 world.reset(batch, batch_seeds)
             refs = _references(map, batch, reference, reference_store)
-            for start, ref, run in zip(batch, refs, _closed_loop(world, policy, dead_reckoning=dead_reckoning,
-                                                                 time_limit=limit)):
+            for start, ref, run in zip(
+                batch, refs, _closed_loop(world, policy, dead_reckoning=dead_reckoning, time_limit=limit)
+            ):
                 rollouts.append(_rollout(map, start, *run, reference_length=ref))
     finally:
         if world is not None:
@@ -356,9 +445,16 @@ def evaluate(map: Map, policy, starts: np.ndarray, *, seed: int = 0, condition: 
     return summarize(rollouts), rollouts
 
 
-def evaluate_conditions(map: Map, policy, runs, *, seed: int = 0, reference: bool = True,
-                        time_limit: float | None = None,
-                        reference_store=None) -> list[tuple[dict, list[Rollout]]]:
+def evaluate_conditions(
+    map: Map,
+    policy,
+    runs,
+    *,
+    seed: int = 0,
+    reference: bool = True,
+    time_limit: float | None = None,
+    reference_store=None,
+) -> list[tuple[dict, list[Rollout]]]:
     """:func:`evaluate` for several (condition, starts) at once; returns its (summary, rollouts) per run.
 
     A batched rollout's cost is mostly per command period (the policy's and the world's numpy calls), not per
@@ -366,7 +462,7 @@ def evaluate_conditions(map: Map, policy, runs, *, seed: int = 0, reference: boo
     static and noise conditions in one world, the moving-box conditions in another. Each robot keeps its own
     noise (none, or :data:`NOISE` with dead reckoning) and its stream ``(seed, i)`` with ``i`` its index in
     its own run, so every rollout is exactly the one ``evaluate(map, policy, starts, seed=seed,
-    condition=condition)`` gives (``tests/test_batched.py``).
+    condition=condition)`` gives (``tests/evaluation/test_batched.py``).
 
     Parameters
     ----------
@@ -381,24 +477,34 @@ def evaluate_conditions(map: Map, policy, runs, *, seed: int = 0, reference: boo
     settings = [condition_settings(condition) for condition, _ in jobs]
     limit = float(map.time_limit if time_limit is None else time_limit)
     # every run's starts at once: one look-up (and at most one store write) for all of them
-    refs = np.split(_references(map, np.vstack([starts for _, starts in jobs]).reshape(-1, 3), reference,
-                                reference_store), np.cumsum([len(starts) for _, starts in jobs])[:-1])
+    refs = np.split(
+        _references(map, np.vstack([starts for _, starts in jobs]).reshape(-1, 3), reference, reference_store),
+        np.cumsum([len(starts) for _, starts in jobs])[:-1],
+    )
     out: list = [None] * len(jobs)
     for moving in (False, True):
         group = [j for j, st in enumerate(settings) if st["moving_obstacle"] == moving]
         sizes = [len(jobs[j][1]) for j in group]
         traces = []
         if sum(sizes):
-            noise = {key: np.concatenate([np.full(k, settings[j][key]) for j, k in zip(group, sizes)])
-                     for key in ("odometry_noise", "depth_noise")}
-            with _world(map, np.vstack([jobs[j][1] for j in group]),
-                        [s for j, k in zip(group, sizes) for s in _noise_seeds(seed, k)],
-                        moving_obstacle=moving, **noise) as world:
+            noise = {
+                key: np.concatenate([np.full(k, settings[j][key]) for j, k in zip(group, sizes)])
+                for key in ("odometry_noise", "depth_noise")
+            }
+            with _world(
+                map,
+                np.vstack([jobs[j][1] for j in group]),
+                [s for j, k in zip(group, sizes) for s in _noise_seeds(seed, k)],
+                moving_obstacle=moving,
+                **noise,
+            ) as world:
                 traces = _closed_loop(world, policy, dead_reckoning=noise["odometry_noise"] > 0, time_limit=limit)
         first = np.cumsum([0, *sizes])
         for j, a, b in zip(group, first[:-1], first[1:]):
-            rollouts = [_rollout(map, start, *run, reference_length=ref)
-                        for start, ref, run in zip(jobs[j][1], refs[j], traces[a:b])]
+            rollouts = [
+                _rollout(map, start, *run, reference_length=ref)
+                for start, ref, run in zip(jobs[j][1], refs[j], traces[a:b])
+            ]
             out[j] = (summarize(rollouts), rollouts)
     return out
 
@@ -430,7 +536,6 @@ def summarize(rollouts: list[Rollout]) -> dict:
 def save_traces(path, results: dict[tuple[str, str, str], list[Rollout]], meta: dict | None = None) -> Path:
     """Write every trace to one ``.npz`` (schema ``lfd.traces/1``): per (policy, condition, region) the starts,
     outcomes and a concatenated trace with a rollout index column."""
-    from lfd.io import atomic_write_npz
 
     arrays = {}
     keys = []
@@ -439,8 +544,9 @@ def save_traces(path, results: dict[tuple[str, str, str], list[Rollout]], meta: 
         keys.append([policy, condition, region, key])
         arrays[f"{key}__starts"] = np.array([r.start for r in rollouts])
         arrays[f"{key}__outcomes"] = np.array([r.outcome for r in rollouts])
-        arrays[f"{key}__trace"] = np.vstack([np.column_stack([np.full(len(r.trace), i), r.trace])
-                                             for i, r in enumerate(rollouts)])
+        arrays[f"{key}__trace"] = np.vstack(
+            [np.column_stack([np.full(len(r.trace), i), r.trace]) for i, r in enumerate(rollouts)]
+        )
     meta = dict(meta or {})
     meta.update(groups=keys, trace_fields=["rollout", *TRACE_FIELDS])
     return atomic_write_npz(path, "lfd.traces/1", arrays, meta)

@@ -80,6 +80,7 @@ bound is tight for the worst flow the guarantee admits (V̇ = −λV exactly at 
 f̂ usually gets home sooner. ``c₁ r²`` is V's least value on the sphere of radius r whenever every ``s_l ≤ 0``
 along one of the two directions of P₀'s weakest axis there (so on the LASA fits probed): c₁ loses nothing then.
 """
+
 from __future__ import annotations
 
 import math
@@ -88,7 +89,10 @@ import time
 import numpy as np
 from scipy import optimize
 
+from lfd.models.gmm import GMMEstimator
+from lfd.models.gmr import GMR
 from lfd.models.mixture import single_threaded
+from lfd.models.stable import StableDSError, check_data
 
 __all__ = ["CLFDM", "CLFDMError", "WSAQF", "box_corners"]
 
@@ -107,7 +111,6 @@ def box_corners(lo, hi) -> np.ndarray:
 
 def _check_pairs(X, y, target):
     """The shared validation of :mod:`lfd.models.stable`, raising :class:`CLFDMError`."""
-    from lfd.models.stable import StableDSError, check_data
 
     try:
         return check_data(X, y, target)
@@ -141,8 +144,17 @@ class WSAQF:
     objective_ : the final objective; ``violations_``: the fraction of training samples with ψ > 0
     """
 
-    def __init__(self, n_asymmetric: int = 3, *, p_floor: float = 0.02, reward: float = 1e-3, max_iter: int = 300,
-                 n_starts: int = 2, max_samples: int = 1000, random_state: int = 0):
+    def __init__(
+        self,
+        n_asymmetric: int = 3,
+        *,
+        p_floor: float = 0.02,
+        reward: float = 1e-3,
+        max_iter: int = 300,
+        n_starts: int = 2,
+        max_samples: int = 1000,
+        random_state: int = 0,
+    ):
         self.n_asymmetric = n_asymmetric
         self.p_floor = p_floor
         self.reward = reward
@@ -175,7 +187,7 @@ class WSAQF:
         L0[tril] = theta[:m]
         P0 = L0 @ L0.T
         P0 = P0 + self.p_floor * np.trace(P0) * np.eye(d)
-        P0 = P0 / np.trace(P0)                    # V's scale is free: fix it
+        P0 = P0 / np.trace(P0)  # V's scale is free: fix it
         rest = theta[m:].reshape(self.n_asymmetric, m + d)
         Ls = np.zeros((self.n_asymmetric, d, d))
         Ls[:, tril[0], tril[1]] = rest[:, :m]
@@ -184,16 +196,16 @@ class WSAQF:
     @staticmethod
     def _value_grad(z, P0, P, mu):
         """V (n,) and ∇V (n, d) in scaled coordinates z (n, d)."""
-        Pz = np.einsum("lij,nj->nli", P, z)                       # (n, L, d)
-        Pmu = np.einsum("lij,lj->li", P, mu)                      # (L, d)
-        s = np.einsum("nli,ni->nl", Pz, z) - z @ Pmu.T            # (n, L)
+        Pz = np.einsum("lij,nj->nli", P, z)  # (n, L, d)
+        Pmu = np.einsum("lij,lj->li", P, mu)  # (L, d)
+        s = np.einsum("nli,ni->nl", Pz, z) - z @ Pmu.T  # (n, L)
         sp = np.maximum(s, 0.0)
         V = np.einsum("ni,ij,nj->n", z, P0, z) + np.sum(sp * sp, axis=1)
         G = 2.0 * z @ P0 + 2.0 * np.einsum("nl,nli->ni", sp, 2.0 * Pz - Pmu[None])
         return V, G
 
     @single_threaded
-    def fit(self, X, y, target=None) -> "WSAQF":
+    def fit(self, X, y, target=None) -> WSAQF:
         """Fit V to positions X (n, d) and velocities y (n, d)."""
         self._validate_params()
         X, y, target = _check_pairs(X, y, target)
@@ -225,14 +237,16 @@ class WSAQF:
         starts = []
         for k in range(self.n_starts + 1):
             # centres on demonstrated points (deterministic first start: evenly along the data), small P_l
-            idx = (np.linspace(0, len(z) - 1, L + 2)[1:-1].astype(int) if k == 0
-                   else rng.choice(len(z), size=L, replace=L > len(z)))
+            idx = (
+                np.linspace(0, len(z) - 1, L + 2)[1:-1].astype(int)
+                if k == 0
+                else rng.choice(len(z), size=L, replace=len(z) < L)
+            )
             rest = np.hstack([np.tile(0.3 * eye, (L, 1)), z[idx]]) if L else np.empty((0, m + d))
             starts.append(np.concatenate([eye, rest.ravel()]))
         best = None
         for theta0 in starts:
-            res = optimize.minimize(objective, theta0, method="L-BFGS-B",
-                                    options={"maxiter": int(self.max_iter)})
+            res = optimize.minimize(objective, theta0, method="L-BFGS-B", options={"maxiter": int(self.max_iter)})
             theta = res.x if np.all(np.isfinite(res.x)) else theta0
             value = objective(theta)
             if best is None or value < best[0]:
@@ -269,8 +283,12 @@ class WSAQF:
         out = {"p0_positive": {"value": p0, "bound": 0.0, "slack": p0, "meaning": "λ_min(P₀) > 0"}}
         for l, P in enumerate(self.P_):
             v = float(np.linalg.eigvalsh(P)[0])
-            out[f"pl_psd_{l}"] = {"value": v, "bound": 0.0, "slack": v + 1e-12 * max(1.0, np.abs(P).max()),
-                                  "meaning": "λ_min(P_l) ≥ 0"}
+            out[f"pl_psd_{l}"] = {
+                "value": v,
+                "bound": 0.0,
+                "slack": v + 1e-12 * max(1.0, np.abs(P).max()),
+                "meaning": "λ_min(P_l) ≥ 0",
+            }
         return out
 
 
@@ -311,15 +329,27 @@ class CLFDM:
     gmr_ : lfd.models.gmr.GMR
     lyapunov_ : WSAQF
     rate_, far_rate_, target_rate_ : float
-        λ along the data, away from it and near the target [1/s] (both may be changed after fitting: the guarantee holds for any
+        λ along the data, away from it and near the target [1/s] (both may be changed after fitting: the guarantee
+        holds for any
         positive values).
     fit_time_ : float
     """
 
-    def __init__(self, n_components: int = 8, *, n_asymmetric: int = 3, rate: float | None = None,
-                 rate_factor: float = 0.5, far_rate: float = 1.0, target_rate: float = 1.0,
-                 target_radius: float = 0.15, blend_radius: float = 0.05, speed_cap: float = 1.5,
-                 wsaqf: dict | None = None, random_state: int = 0):
+    def __init__(
+        self,
+        n_components: int = 8,
+        *,
+        n_asymmetric: int = 3,
+        rate: float | None = None,
+        rate_factor: float = 0.5,
+        far_rate: float = 1.0,
+        target_rate: float = 1.0,
+        target_radius: float = 0.15,
+        blend_radius: float = 0.05,
+        speed_cap: float = 1.5,
+        wsaqf: dict | None = None,
+        random_state: int = 0,
+    ):
         self.n_components = n_components
         self.n_asymmetric = n_asymmetric
         self.rate = rate
@@ -332,9 +362,7 @@ class CLFDM:
         self.wsaqf = wsaqf
         self.random_state = random_state
 
-    def fit(self, X, y, target=None) -> "CLFDM":
-        from lfd.models.gmm import GMMEstimator
-        from lfd.models.gmr import GMR
+    def fit(self, X, y, target=None) -> CLFDM:
 
         X, y, target = _check_pairs(X, y, target)
         k = self.n_components
@@ -344,16 +372,17 @@ class CLFDM:
             raise CLFDMError(f"speed_cap must be a positive number, got {self.speed_cap!r}")
         if not (isinstance(self.blend_radius, (int, float)) and 0 <= self.blend_radius < math.inf):
             raise CLFDMError(f"blend_radius must be a non-negative number, got {self.blend_radius!r}")
-        if self.rate is not None and not (isinstance(self.rate, (int, float)) and self.rate > 0
-                                          and math.isfinite(self.rate)):
+        if self.rate is not None and not (
+            isinstance(self.rate, (int, float)) and self.rate > 0 and math.isfinite(self.rate)
+        ):
             raise CLFDMError(f"rate must be a positive number of 1/s, got {self.rate!r}")
         t0 = time.perf_counter()
         d = X.shape[1]
-        est = GMMEstimator(k, init="kmeans", random_state=self.random_state).fit(np.hstack([X, y]),
-                                                                              time_column=None)
+        est = GMMEstimator(k, init="kmeans", random_state=self.random_state).fit(np.hstack([X, y]), time_column=None)
         self.gmr_ = GMR(est.mixture_, inputs=list(range(d)), outputs=list(range(d, 2 * d)))
-        self.lyapunov_ = WSAQF(self.n_asymmetric, random_state=self.random_state,
-                               **dict(self.wsaqf or {})).fit(X, y, target)
+        self.lyapunov_ = WSAQF(self.n_asymmetric, random_state=self.random_state, **dict(self.wsaqf or {})).fit(
+            X, y, target
+        )
         if self.rate is None:
             dist, speed = np.linalg.norm(X - target, axis=1), np.linalg.norm(y, axis=1)
             moving = (dist > 1e-9 * max(dist.max(), 1e-300)) & (speed > 0)
@@ -388,7 +417,7 @@ class CLFDM:
         r0 = self.blend_radius * self.lyapunov_.scale_
         if r0 > 0:
             e = X - self.target_
-            alpha = -np.expm1(-np.sum(e * e, axis=1) / r0 ** 2)[:, None]
+            alpha = -np.expm1(-np.sum(e * e, axis=1) / r0**2)[:, None]
             f = alpha * f - (1.0 - alpha) * self.target_rate_ * e
         return f
 
@@ -411,7 +440,7 @@ class CLFDM:
         if self.target_rate_ != self.rate_:
             e = X - self.target_
             r_t = self.target_radius * self.lyapunov_.scale_
-            lam = lam + (self.target_rate_ - self.rate_) * np.exp(-np.sum(e * e, axis=1) / r_t ** 2)
+            lam = lam + (self.target_rate_ - self.rate_) * np.exp(-np.sum(e * e, axis=1) / r_t**2)
         if self.far_rate_ != self.rate_ or self.target_rate_ != self.rate_:
             delta = X[:, None, :] - self._marginal_means[None]
             m2 = np.einsum("nki,kij,nkj->nk", delta, self._marginal_precisions, delta).min(axis=1)
@@ -446,10 +475,10 @@ class CLFDM:
         """``max(0, ln(V(x) / (c₁ r²)))`` (n,), c₁ = λ_min(P₀) / scale² (V ≥ c₁|e|², in the data's units)."""
         self._check_fitted()
         V = self.lyapunov_(X)
-        c1 = float(np.linalg.eigvalsh(self.lyapunov_.P0_)[0]) / self.lyapunov_.scale_ ** 2
-        return np.maximum(np.log(V / (c1 * radius ** 2)), 0.0)
+        c1 = float(np.linalg.eigvalsh(self.lyapunov_.P0_)[0]) / self.lyapunov_.scale_**2
+        return np.maximum(np.log(V / (c1 * radius**2)), 0.0)
 
-    def set_rate(self, rate: float) -> "CLFDM":
+    def set_rate(self, rate: float) -> CLFDM:
         """One rate λ [1/s] everywhere (along the data, near the target and away from it)."""
         if not (isinstance(rate, (int, float)) and rate > 0 and math.isfinite(rate)):
             raise CLFDMError(f"rate must be a positive number of 1/s, got {rate!r}")

@@ -9,11 +9,12 @@ result in a plain :class:`Mixture` that saves to ``.npz``.
 
 Model selection over K lives in :mod:`lfd.models.selection`.
 """
+
 from __future__ import annotations
 
 import math
 import warnings
-from typing import Sequence
+from collections.abc import Sequence
 
 import numpy as np
 from scipy.special import logsumexp
@@ -22,13 +23,26 @@ from sklearn.exceptions import ConvergenceWarning
 from sklearn.mixture import GaussianMixture
 
 from lfd.data.matrix import DataMatrix
-from lfd.models.mixture import GMMError, Mixture, SUMMARY_BINS, SUMMARY_CELLS_PER_BIN, SufficientStatistics, threadpools, check_fit_data, is_demo_list, stack_demos, summarise
+from lfd.models import incremental
+from lfd.models.mixture import (
+    SUMMARY_BINS,
+    SUMMARY_CELLS_PER_BIN,
+    GMMError,
+    Mixture,
+    SufficientStatistics,
+    check_fit_data,
+    is_demo_list,
+    stack_demos,
+    summarise,
+    threadpools,
+)
 
 _LOG_2PI = math.log(2 * math.pi)
 
 
-def kbins_responsibilities(X: np.ndarray, n_components: int, demo_index: np.ndarray | None = None,
-                           time_column: int | None = 0) -> np.ndarray:
+def kbins_responsibilities(
+    X: np.ndarray, n_components: int, demo_index: np.ndarray | None = None, time_column: int | None = 0
+) -> np.ndarray:
     """Hard assignments of the k-bins initialisation, shape (n, K).
 
     Every demo's time span is cut into ``n_components`` equal bins; row i goes to the bin of its time. Without a
@@ -98,7 +112,7 @@ def _params_from_resp(X: np.ndarray, resp: np.ndarray, reg_covar: float):
     for k in range(resp.shape[1]):
         diff = X - means[k]
         covs[k] = (resp[:, k, None] * diff).T @ diff / nk[k]
-        covs[k].flat[::X.shape[1] + 1] += reg_covar
+        covs[k].flat[:: X.shape[1] + 1] += reg_covar
     return nk / len(X), means, covs
 
 
@@ -143,8 +157,17 @@ class GMMEstimator(DensityMixin, BaseEstimator):
         BIC of the final model on the training data.
     """
 
-    def __init__(self, n_components: int = 6, *, init: str = "kbins", reg_covar: float = 1e-6, tol: float = 1e-3,
-                 max_iter: int = 100, random_state: int | None = 0, kbins_refine: int = 5):
+    def __init__(
+        self,
+        n_components: int = 6,
+        *,
+        init: str = "kbins",
+        reg_covar: float = 1e-6,
+        tol: float = 1e-3,
+        max_iter: int = 100,
+        random_state: int | None = 0,
+        kbins_refine: int = 5,
+    ):
         self.n_components = n_components
         self.kbins_refine = kbins_refine
         self.init = init
@@ -169,8 +192,14 @@ class GMMEstimator(DensityMixin, BaseEstimator):
         if isinstance(r, bool) or not isinstance(r, (int, np.integer)) or r < 0:
             raise GMMError(f"kbins_refine must be an integer >= 0, got {r!r}")
 
-    def fit(self, X, demo_index=None, time_column: int | str | None = None, columns: Sequence[str] | None = None,
-            info: dict | None = None) -> "GMMEstimator":
+    def fit(
+        self,
+        X,
+        demo_index=None,
+        time_column: int | str | None = None,
+        columns: Sequence[str] | None = None,
+        info: dict | None = None,
+    ) -> GMMEstimator:
         """Fit to data.
 
         Parameters
@@ -224,8 +253,14 @@ class GMMEstimator(DensityMixin, BaseEstimator):
         if time_column is not None and not -d <= time_column < d:
             raise GMMError(f"time_column {time_column} out of range for {d} columns")
 
-        gm_kwargs = dict(n_components=k, covariance_type="full", tol=self.tol, reg_covar=self.reg_covar,
-                         max_iter=int(self.max_iter), random_state=self.random_state)
+        gm_kwargs = dict(
+            n_components=k,
+            covariance_type="full",
+            tol=self.tol,
+            reg_covar=self.reg_covar,
+            max_iter=int(self.max_iter),
+            random_state=self.random_state,
+        )
         if self.init == "kbins":
             w0, m0, c0 = self._kbins_start(X, demo_index, time_column)
             inv_chol = np.linalg.inv(np.linalg.cholesky(c0))
@@ -237,8 +272,13 @@ class GMMEstimator(DensityMixin, BaseEstimator):
             warnings.simplefilter("ignore", ConvergenceWarning)
             gm.fit(X)
         info = dict(info or {})
-        info.update(init=self.init, reg_covar=float(self.reg_covar), tol=float(self.tol),
-                    n_iter=int(gm.n_iter_), converged=bool(gm.converged_))
+        info.update(
+            init=self.init,
+            reg_covar=float(self.reg_covar),
+            tol=float(self.tol),
+            n_iter=int(gm.n_iter_),
+            converged=bool(gm.converged_),
+        )
         self.mixture_ = Mixture(gm.weights_, gm.means_, gm.covariances_, columns, info)
         self.log_likelihood_history_ = np.asarray(gm.lower_bounds_, dtype=float)
         self.n_iter_ = int(gm.n_iter_)
@@ -253,8 +293,9 @@ class GMMEstimator(DensityMixin, BaseEstimator):
         t_range = [0.0, 1.0] if t_col is None else [float(X[:, t_col].min()), float(X[:, t_col].max())]
         n_bins = SUMMARY_BINS if t_col is not None else 1
         self.mixture_.summary = summarise(SufficientStatistics.of_rows(X), t_col, t_range, n_bins)
-        self.mixture_.info["summary"] = dict(n_bins=n_bins, t_range=t_range, time_column=t_col,
-                                             cells_per_bin=SUMMARY_CELLS_PER_BIN)
+        self.mixture_.info["summary"] = dict(
+            n_bins=n_bins, t_range=t_range, time_column=t_col, cells_per_bin=SUMMARY_CELLS_PER_BIN
+        )
         self.log_likelihood_ = float(ll.mean())
         self.bic_ = float(-2.0 * ll.sum() + self.mixture_.n_parameters * math.log(n))
         self.mixture_.info.update(log_likelihood=self.log_likelihood_)
@@ -266,8 +307,10 @@ class GMMEstimator(DensityMixin, BaseEstimator):
         resp = kbins_responsibilities(X, k, demo_index, time_column)
         counts = resp.sum(axis=0)
         if np.any(counts == 0):
-            raise GMMError(f"k-bins initialisation: time bin(s) {np.flatnonzero(counts == 0).tolist()} hold no "
-                           f"rows; too few samples per demo for {k} components")
+            raise GMMError(
+                f"k-bins initialisation: time bin(s) {np.flatnonzero(counts == 0).tolist()} hold no "
+                f"rows; too few samples per demo for {k} components"
+            )
         resp = refine_assignments(X, resp, int(self.kbins_refine))
         w0, m0, c0 = _params_from_resp(X, resp, self.reg_covar)
         try:
@@ -284,9 +327,18 @@ class GMMEstimator(DensityMixin, BaseEstimator):
         """Mean log-likelihood per row (higher is better: GridSearchCV's default scoring)."""
         return float(np.mean(self.score_samples(X)))
 
-    def partial_fit(self, X, demo_index=None, *, method: str = "em", forgetting: float = 1.0,
-                    novelty: bool = True, merge: bool = True, columns: Sequence[str] | None = None,
-                    **thresholds) -> "GMMEstimator":
+    def partial_fit(
+        self,
+        X,
+        demo_index=None,
+        *,
+        method: str = "em",
+        forgetting: float = 1.0,
+        novelty: bool = True,
+        merge: bool = True,
+        columns: Sequence[str] | None = None,
+        **thresholds,
+    ) -> GMMEstimator:
         """Update the fitted model with new data only, from its sufficient statistics (paper §6, future work i).
 
         The first call on an estimator that has no model yet is :meth:`fit`. Otherwise the update is
@@ -324,17 +376,27 @@ class GMMEstimator(DensityMixin, BaseEstimator):
         """
         if not hasattr(self, "mixture_"):
             return self.fit(X, demo_index, columns=columns)
-        from lfd.models import incremental
 
         self._validate_params()
         if isinstance(X, DataMatrix):
             demo_index = X.demo_index if demo_index is None else demo_index
             columns = X.columns if columns is None else columns
             X = X.X
-        mixture, report = incremental.update(self.mixture_, X, demo_index, columns=columns, method=method,
-                                             forgetting=forgetting, novelty=novelty, merge=merge,
-                                             reg_covar=self.reg_covar, tol=self.tol, max_iter=int(self.max_iter),
-                                             random_state=self.random_state, **thresholds)
+        mixture, report = incremental.update(
+            self.mixture_,
+            X,
+            demo_index,
+            columns=columns,
+            method=method,
+            forgetting=forgetting,
+            novelty=novelty,
+            merge=merge,
+            reg_covar=self.reg_covar,
+            tol=self.tol,
+            max_iter=int(self.max_iter),
+            random_state=self.random_state,
+            **thresholds,
+        )
         self.mixture_ = mixture
         self.update_report_ = report
         if report.n_rows:

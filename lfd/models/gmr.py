@@ -22,6 +22,7 @@ component means spread by much less than their size for the second); there the c
 (x - mu)^T S^-1 (x - mu) and sum_k h_k (S_k|i + d_k d_k^T), d_k = mu_k(x) - mean, for the block or rows concerned.
 :meth:`GMR.predict_one` always uses the direct forms; it serves the 20 Hz control loop.
 """
+
 from __future__ import annotations
 
 import math
@@ -121,26 +122,27 @@ class GMR:
         # is singular to machine precision still gives finite (if very peaked) densities.
         lam, vec = np.linalg.eigh(s_ii)
         lam = np.maximum(lam, lam.max(axis=1, keepdims=True) * 1e-15 + np.finfo(float).tiny)
-        white = vec.transpose(0, 2, 1) / np.sqrt(lam)[:, :, None]            # W_k with W_k S_ii W_k^T = I
-        prec = vec @ (vec.transpose(0, 2, 1) / lam[:, :, None])              # S_ii^-1
-        A = s_oi @ prec                                                       # (K, do, di)
+        white = vec.transpose(0, 2, 1) / np.sqrt(lam)[:, :, None]  # W_k with W_k S_ii W_k^T = I
+        prec = vec @ (vec.transpose(0, 2, 1) / lam[:, :, None])  # S_ii^-1
+        A = s_oi @ prec  # (K, do, di)
         cond = s_oo - A @ s_oi.transpose(0, 2, 1)
         cond = 0.5 * (cond + cond.transpose(0, 2, 1))
-        lognorm = (np.log(np.maximum(m.weights, 1e-300)) - 0.5 * (di * _LOG_2PI + np.log(lam).sum(axis=1)))
+        lognorm = np.log(np.maximum(m.weights, 1e-300)) - 0.5 * (di * _LOG_2PI + np.log(lam).sum(axis=1))
         # Centre inputs and outputs on the mixture means so that the expanded second moments below carry only
         # the spread of the data, not its absolute position.
         x_c = m.weights @ mu_i
         y_c = m.weights @ mu_o
-        b = mu_o - np.einsum("koi,ki->ko", A, mu_i - x_c) - y_c            # mu_k(x) - y_c = b_k + A_k (x - x_c)
+        b = mu_o - np.einsum("koi,ki->ko", A, mu_i - x_c) - y_c  # mu_k(x) - y_c = b_k + A_k (x - x_c)
         self._K, self._di, self._do = K, di, do
         self._mu_i, self._white, self._lognorm = mu_i, white, lognorm
         self._white_diag = white[:, 0, 0].copy() if di == 1 else None
-        self._half_prec = -0.5 * self._white_diag ** 2 if di == 1 else None
+        self._half_prec = -0.5 * self._white_diag**2 if di == 1 else None
         self._A, self._A2, self._b, self._cond = A, A.reshape(K * do, di), b, cond
         self._cond_flat = cond.reshape(K, do * do)
         self._x_c, self._y_c = x_c, y_c
-        self._x_scale = float(np.sqrt(np.max(np.diagonal(s_ii, axis1=1, axis2=2))) +
-                              np.max(np.abs(mu_i - x_c)) + 1e-300)
+        self._x_scale = float(
+            np.sqrt(np.max(np.diagonal(s_ii, axis1=1, axis2=2))) + np.max(np.abs(mu_i - x_c)) + 1e-300
+        )
         self._lo = float(x_c.min() - _MAX_RANGE * self._x_scale)
         self._hi = float(x_c.max() + _MAX_RANGE * self._x_scale)
         # A lower bound of the smallest eigenvalue of any mixture of conditionals: decides when the expanded
@@ -148,7 +150,7 @@ class GMR:
         self._cond_floor = float(max(np.linalg.eigvalsh(cond).min(), 0.0))
         self._cond_trace = np.trace(cond, axis1=1, axis2=2)
         self._b_norm = np.linalg.norm(b, axis=1)
-        self._A_norm = np.linalg.norm(A, axis=(1, 2))                          # Frobenius, bounds the 2-norm
+        self._A_norm = np.linalg.norm(A, axis=(1, 2))  # Frobenius, bounds the 2-norm
         # Moments of the mixture of conditionals as sums over basis functions of the centred input,
         # [1, x_j, x_j x_l (j <= l)]: sum_k h_k m_k = sum_f (h * f) @ Pm[f] and
         # sum_k h_k (S_k|i + m_k m_k^T) = sum_f (h * f) @ Ps[f], each a (K, .) matrix fixed per model.
@@ -158,7 +160,7 @@ class GMR:
         lu = np.einsum("kij,kj->ki", prec, u)
         Q = np.empty((K, 1 + di + len(pairs)))
         Q[:, 0] = lognorm - 0.5 * np.einsum("ki,ki->k", u, lu)
-        Q[:, 1:1 + di] = lu
+        Q[:, 1 : 1 + di] = lu
         for q, (j, l) in enumerate(pairs):
             Q[:, 1 + di + q] = -0.5 * prec[:, j, j] if j == l else -prec[:, j, l]
         self._Q, self._Q_abs = Q, np.abs(Q)
@@ -186,10 +188,10 @@ class GMR:
         self._full_from_upper = np.empty(do * do, dtype=int)
         for r, (a, c) in enumerate(self._upper):
             self._full_from_upper[[a * do + c, c * do + a]] = r
-        upper = Ps[:, :, [a for a, _ in self._upper], [c for _, c in self._upper]]   # (nb, K, n_upper)
-        both = np.concatenate([Pm, upper], axis=2)                                      # (nb, K, do + n_upper)
+        upper = Ps[:, :, [a for a, _ in self._upper], [c for _, c in self._upper]]  # (nb, K, n_upper)
+        both = np.concatenate([Pm, upper], axis=2)  # (nb, K, do + n_upper)
         self._P_all = np.ascontiguousarray(both.reshape(len(Pm) * K, -1).T)
-        self._Pm_all = np.ascontiguousarray(self._P_all[:do, :(1 + di) * K])
+        self._Pm_all = np.ascontiguousarray(self._P_all[:do, : (1 + di) * K])
 
     # ------------------------------------------------------------------------------------------ queries
     def _check_queries(self, X) -> np.ndarray:
@@ -201,18 +203,20 @@ class GMR:
                 if self._di == 1:
                     X = X[:, None]
                 else:
-                    raise GMRError(f"query must have {self._di} values ({', '.join(self.input_columns)}), "
-                                   f"got {X.shape[0]}")
+                    raise GMRError(
+                        f"query must have {self._di} values ({', '.join(self.input_columns)}), got {X.shape[0]}"
+                    )
             else:
                 X = X[None, :]
         if X.ndim != 2 or X.shape[1] != self._di:
-            raise GMRError(f"queries must have shape (n, {self._di}) for inputs {self.input_columns}, "
-                           f"got {np.shape(X)}")
+            raise GMRError(
+                f"queries must have shape (n, {self._di}) for inputs {self.input_columns}, got {np.shape(X)}"
+            )
         if not np.all(np.isfinite(X)):
             row = int(np.argmax(~np.all(np.isfinite(X), axis=1)))
             raise GMRError(f"query row {row} is not finite: {X[row].tolist()}")
         if X.size and (X.min() < self._lo or X.max() > self._hi):
-            row = int(np.argmax(np.any((X < self._lo) | (X > self._hi), axis=1)))
+            row = int(np.argmax(np.any((self._lo > X) | (self._hi < X), axis=1)))
             raise GMRError(f"query row {row} {X[row].tolist()} is more than 1e100 input scales from the data")
         return X
 
@@ -230,7 +234,7 @@ class GMR:
             z2 *= z2
             z2 *= self._half_prec[:, None]
         else:
-            z = self._white @ (X.T[None, :, :] - self._mu_i[:, :, None])           # (K, di, n)
+            z = self._white @ (X.T[None, :, :] - self._mu_i[:, :, None])  # (K, di, n)
             z2 = np.einsum("kin,kin->kn", z, z, out=out)
             z2 *= -0.5
         z2 += self._lognorm[:, None]
@@ -261,7 +265,7 @@ class GMR:
         nb = self._nb if second else 1 + di
         basis = np.empty((self._nb, n))
         basis[0] = 1.0
-        np.subtract(X.T, self._x_c[:, None], out=basis[1:1 + di])
+        np.subtract(X.T, self._x_c[:, None], out=basis[1 : 1 + di])
         for q, (j, l) in enumerate(self._pairs):
             np.multiply(basis[1 + j], basis[1 + l], out=basis[1 + di + q])
         F = np.empty((nb * K, n))
@@ -273,7 +277,7 @@ class GMR:
         else:
             h = self._resp_t(X, out=F[:K])
         for f in range(1, nb):
-            np.multiply(h, basis[f], out=F[f * K:(f + 1) * K])
+            np.multiply(h, basis[f], out=F[f * K : (f + 1) * K])
         return F
 
     def predict(self, X) -> tuple[np.ndarray, np.ndarray]:
@@ -297,14 +301,15 @@ class GMR:
         quadratic, check_rows = self._precision_checks(X)
         # Chunks keep the temporaries small enough to stay in cache and in reused heap memory.
         for a in range(0, n, _CHUNK):
-            self._predict_chunk(X[a:a + _CHUNK], means[a:a + _CHUNK], covs[a:a + _CHUNK], quadratic, check_rows)
+            self._predict_chunk(X[a : a + _CHUNK], means[a : a + _CHUNK], covs[a : a + _CHUNK], quadratic, check_rows)
         return means, covs
 
-    def _predict_chunk(self, X: np.ndarray, means: np.ndarray, covs: np.ndarray, quadratic: bool,
-                       check_rows: bool) -> None:
+    def _predict_chunk(
+        self, X: np.ndarray, means: np.ndarray, covs: np.ndarray, quadratic: bool, check_rows: bool
+    ) -> None:
         n, do = len(X), self._do
         F = self._features(X, True, quadratic)
-        out = self._P_all @ F                                   # (do + do (do + 1) / 2, n): mean, upper triangle
+        out = self._P_all @ F  # (do + do (do + 1) / 2, n): mean, upper triangle
         mean, upper = out[:do], out[do:]
         # The expanded form subtracts two numbers of size |m|^2; its rounding error (a few eps |m|^2) must stay
         # well below the smallest conditional variance, else those rows are redone in the centred form.
@@ -312,7 +317,7 @@ class GMR:
         upper -= mean[self._upper_a] * mean[self._upper_c]
         covs.reshape(n, do * do)[...] = upper[self._full_from_upper].T
         if risky is not None and risky.any():
-            covs[risky] = self._centred_cov(X[risky], F[:self._K, risky].T)
+            covs[risky] = self._centred_cov(X[risky], F[: self._K, risky].T)
         mean += self._y_c[:, None]
         means[...] = mean.T
 
@@ -322,9 +327,9 @@ class GMR:
         means = np.empty((len(X), self._do))
         quadratic, _ = self._precision_checks(X)
         for a in range(0, len(X), _CHUNK):
-            mean = self._Pm_all @ self._features(X[a:a + _CHUNK], False, quadratic)
+            mean = self._Pm_all @ self._features(X[a : a + _CHUNK], False, quadratic)
             mean += self._y_c[:, None]
-            means[a:a + _CHUNK] = mean.T
+            means[a : a + _CHUNK] = mean.T
         return means
 
     def _centred_cov(self, X: np.ndarray, h: np.ndarray) -> np.ndarray:
@@ -347,13 +352,13 @@ class GMR:
         X : array_like, shape (n, d_in)
         """
         X = self._check_queries(X)
-        d = X[:, None, :] - self._mu_i                                      # (n, K, di)
+        d = X[:, None, :] - self._mu_i  # (n, K, di)
         z = np.einsum("kij,nkj->nki", self._white, d)
         logp = self._lognorm - 0.5 * np.einsum("nki,nki->nk", z, z)
         logp -= logp.max(axis=1, keepdims=True)
         h = np.exp(logp)
         h /= h.sum(axis=1, keepdims=True)
-        comp = np.einsum("koi,ni->nko", self._A, X - self._x_c) + self._b    # (n, K, do)
+        comp = np.einsum("koi,ni->nko", self._A, X - self._x_c) + self._b  # (n, K, do)
         mean = np.einsum("nk,nko->no", h, comp)
         dev = comp - mean[:, None, :]
         cov = np.einsum("nk,nko,nkp->nop", h, dev, dev) + np.einsum("nk,kop->nop", h, self._cond)
@@ -372,12 +377,11 @@ class GMR:
         """
         x = np.asarray(x, dtype=float).reshape(-1)
         if x.shape[0] != self._di:
-            raise GMRError(f"query must have {self._di} values ({', '.join(self.input_columns)}), "
-                           f"got {x.shape[0]}")
+            raise GMRError(f"query must have {self._di} values ({', '.join(self.input_columns)}), got {x.shape[0]}")
         if self._di == 1:
             xf = x[0]
-            if not self._lo <= xf <= self._hi:                      # also catches NaN
-                self._check_queries(x)                              # raises the descriptive error
+            if not self._lo <= xf <= self._hi:  # also catches NaN
+                self._check_queries(x)  # raises the descriptive error
             logp = xf - self._mu_i[:, 0]
             logp *= logp
             logp *= self._half_prec

@@ -3,7 +3,8 @@
 The paper's future work (i). Besides its parameters a model keeps the :class:`~lfd.models.mixture.SufficientStatistics`
 of the data it has seen -- per component the soft count N_k, the sum S_k of the rows and the sum Q_k of their outer
 products, all the M-step of EM needs -- and a finer *summary* of the same kind: the rows grouped into cells, at
-most :data:`~lfd.models.mixture.SUMMARY_CELLS_PER_BIN` (8) in each of :data:`~lfd.models.mixture.SUMMARY_BINS` (100) time
+most :data:`~lfd.models.mixture.SUMMARY_CELLS_PER_BIN` (8) in each of :data:`~lfd.models.mixture.SUMMARY_BINS` (100)
+time
 bins over the model's time span, the closest rows of a bin merged by Ward's criterion, each cell's count, sum and
 outer-product sum (:func:`~lfd.models.mixture.summarise`). Neither grows with the number of demonstrations; the rows
 themselves are never needed again. (An earlier summary grouped a bin's rows by their most responsible component:
@@ -75,16 +76,26 @@ their Bhattacharyya coefficient (the overlap integral of the square-rooted densi
 for equal covariances that is means less than 0.9 Mahalanobis units apart. They are merged by adding their
 statistics -- exactly the moment-matched Gaussian of the two -- and EM runs on.
 """
+
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from dataclasses import asdict, dataclass, field
-from typing import Sequence
 
 import numpy as np
 from scipy.stats import chi2
 
-from lfd.models.mixture import SUMMARY_BINS, SUMMARY_CELLS_PER_BIN, GMMError, Mixture, SufficientStatistics, check_finite, single_threaded, summarise
+from lfd.models.mixture import (
+    SUMMARY_BINS,
+    SUMMARY_CELLS_PER_BIN,
+    GMMError,
+    Mixture,
+    SufficientStatistics,
+    check_finite,
+    single_threaded,
+    summarise,
+)
 
 __all__ = [
     "NOVELTY_ALPHA",
@@ -144,26 +155,33 @@ class _Gaussians:
     logdet: np.ndarray
 
     @classmethod
-    def build(cls, weights, means, covariances, chol=None) -> "_Gaussians":
+    def build(cls, weights, means, covariances, chol=None) -> _Gaussians:
         if chol is None:
             try:
                 chol = np.linalg.cholesky(covariances)
             except np.linalg.LinAlgError:
-                raise GMMError("the M-step of the update gave a covariance that is not positive definite; "
-                               "raise reg_covar") from None
-        inv_chol = np.linalg.inv(chol)    # one batched call; per-component triangular solves cost more here
-        return cls(weights, means, covariances, inv_chol, inv_chol.transpose(0, 2, 1) @ inv_chol,
-                   2.0 * np.log(np.diagonal(chol, axis1=1, axis2=2)).sum(axis=1))
+                raise GMMError(
+                    "the M-step of the update gave a covariance that is not positive definite; raise reg_covar"
+                ) from None
+        inv_chol = np.linalg.inv(chol)  # one batched call; per-component triangular solves cost more here
+        return cls(
+            weights,
+            means,
+            covariances,
+            inv_chol,
+            inv_chol.transpose(0, 2, 1) @ inv_chol,
+            2.0 * np.log(np.diagonal(chol, axis1=1, axis2=2)).sum(axis=1),
+        )
 
     @classmethod
-    def of(cls, mixture: Mixture) -> "_Gaussians":
+    def of(cls, mixture: Mixture) -> _Gaussians:
         return cls.build(mixture.weights, mixture.means, mixture.covariances, mixture._chol)
 
     @classmethod
-    def from_statistics(cls, stats: SufficientStatistics, reg_covar: float) -> "_Gaussians":
+    def from_statistics(cls, stats: SufficientStatistics, reg_covar: float) -> _Gaussians:
         return cls.build(*stats.m_step(reg_covar))
 
-    def marginal(self, cols: list) -> "_Gaussians":
+    def marginal(self, cols: list) -> _Gaussians:
         return _Gaussians.build(self.weights, self.means[:, cols], self.covariances[:, cols][:, :, cols])
 
     @property
@@ -173,7 +191,7 @@ class _Gaussians:
     def mahalanobis(self, X: np.ndarray) -> np.ndarray:
         """Squared Mahalanobis distances (x_i - mu_k)^T Sigma_k^{-1} (x_i - mu_k), shape (n, K), computed as
         |L^{-1} (x - mu)|^2."""
-        z = (X[None, :, :] - self.means[:, None, :]) @ self.inv_chol.transpose(0, 2, 1)   # (K, n, D)
+        z = (X[None, :, :] - self.means[:, None, :]) @ self.inv_chol.transpose(0, 2, 1)  # (K, n, D)
         return np.einsum("knd,knd->nk", z, z)
 
     def row_log_joint(self, X: np.ndarray) -> np.ndarray:
@@ -186,8 +204,11 @@ class _Gaussians:
         d = self.means.shape[1]
         second = cells.outer / np.maximum(cells.counts, 1e-300)[:, None, None]
         p_mu = np.einsum("kde,ke->kd", self.precisions, self.means)
-        quad = (second.reshape(cells.n_groups, d * d) @ self.precisions.reshape(-1, d * d).T
-                - 2.0 * cells.means @ p_mu.T + np.einsum("kd,kd->k", self.means, p_mu))
+        quad = (
+            second.reshape(cells.n_groups, d * d) @ self.precisions.reshape(-1, d * d).T
+            - 2.0 * cells.means @ p_mu.T
+            + np.einsum("kd,kd->k", self.means, p_mu)
+        )
         return self.log_weights - 0.5 * (quad + d * _LOG_2PI + self.logdet)
 
     def to_mixture(self, columns, info, statistics=None) -> Mixture:
@@ -251,8 +272,9 @@ def expected_log_likelihood(stats: SufficientStatistics, mixture: Mixture) -> fl
     return _expected_log_likelihood(stats, _Gaussians.of(mixture))
 
 
-def mixture_from_statistics(stats: SufficientStatistics, reg_covar: float, columns: Sequence[str],
-                            info: dict | None = None) -> Mixture:
+def mixture_from_statistics(
+    stats: SufficientStatistics, reg_covar: float, columns: Sequence[str], info: dict | None = None
+) -> Mixture:
     """The M-step: the mixture whose parameters maximise the expected likelihood of ``stats`` (kept with it)."""
     weights, means, covs = stats.m_step(reg_covar)
     try:
@@ -286,9 +308,16 @@ class BlockEM:
     converged: bool
 
 
-def em_on_blocks(mixture: Mixture, blocks: Sequence, prior: SufficientStatistics | None = None, *,
-                 reg_covar: float = 1e-6, tol: float = 1e-3, max_iter: int = 100,
-                 init_columns: Sequence | None = None) -> BlockEM:
+def em_on_blocks(
+    mixture: Mixture,
+    blocks: Sequence,
+    prior: SufficientStatistics | None = None,
+    *,
+    reg_covar: float = 1e-6,
+    tol: float = 1e-3,
+    max_iter: int = 100,
+    init_columns: Sequence | None = None,
+) -> BlockEM:
     """Incremental EM (Neal & Hinton 1998) over ``blocks``, with frozen ``prior`` statistics.
 
     Every block is first given its posterior under ``mixture``; a sweep then visits the blocks in order, each
@@ -326,8 +355,9 @@ def em_on_blocks(mixture: Mixture, blocks: Sequence, prior: SufficientStatistics
         entropy.append(h)
 
     def total():
-        return SufficientStatistics._trusted(*(sum((getattr(s, name) for s in stats), getattr(prior, name))
-                                               for name in ("counts", "sums", "outer")))
+        return SufficientStatistics._trusted(
+            *(sum((getattr(s, name) for s in stats), getattr(prior, name)) for name in ("counts", "sums", "outer"))
+        )
 
     def bound(stats_, params_):
         # The free energy less the regulariser's penalty reg/2 sum_k N_k tr(Sigma_k^{-1}): the objective whose
@@ -398,8 +428,8 @@ def _overall_std(mixture: Mixture) -> np.ndarray:
     """Standard deviation of the mixture as a whole in every dimension, shape (D,)."""
     w, mu = mixture.weights, mixture.means
     mean = w @ mu
-    second = np.einsum("k,kd->d", w, np.diagonal(mixture.covariances, axis1=1, axis2=2) + mu ** 2)
-    return np.sqrt(np.maximum(second - mean ** 2, 0.0))
+    second = np.einsum("k,kd->d", w, np.diagonal(mixture.covariances, axis1=1, axis2=2) + mu**2)
+    return np.sqrt(np.maximum(second - mean**2, 0.0))
 
 
 def _demo_groups(demo_index: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -411,9 +441,15 @@ def _demo_groups(demo_index: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return labels[order], rank[inverse]
 
 
-def novelty_test(mixture: Mixture, X: np.ndarray, demo_index: np.ndarray | None = None, *,
-                 alpha: float = NOVELTY_ALPHA, floor: float = NOVELTY_FLOOR,
-                 fraction: float = NOVELTY_FRACTION) -> Novelty:
+def novelty_test(
+    mixture: Mixture,
+    X: np.ndarray,
+    demo_index: np.ndarray | None = None,
+    *,
+    alpha: float = NOVELTY_ALPHA,
+    floor: float = NOVELTY_FLOOR,
+    fraction: float = NOVELTY_FRACTION,
+) -> Novelty:
     """Which rows no component explains, and which demos are poorly explained (see the module docstring)."""
     X = np.asarray(X, dtype=float)
     demo_index = np.zeros(len(X), dtype=int) if demo_index is None else np.asarray(demo_index)
@@ -439,8 +475,9 @@ def _n_new_components(mixture: Mixture, fraction: float, t_range) -> int:
     return max(1, int(round(fraction * (float(t_range[1]) - float(t_range[0])) / width)))
 
 
-def _add_components(mixture: Mixture, prior_counts: np.ndarray, rows: np.ndarray, n_new: int, floor: float,
-                    reg_covar: float) -> Mixture:
+def _add_components(
+    mixture: Mixture, prior_counts: np.ndarray, rows: np.ndarray, n_new: int, floor: float, reg_covar: float
+) -> Mixture:
     """The mixture with ``n_new`` components seeded from ``rows`` (equal time bins), weighted by row counts
     against the old components' ``prior_counts``."""
     t_col = mixture.columns.index("t") if "t" in mixture.columns else None
@@ -448,11 +485,17 @@ def _add_components(mixture: Mixture, prior_counts: np.ndarray, rows: np.ndarray
     chunks = [rows[idx] for idx in np.array_split(order, min(n_new, len(rows)))]
     floor_cov = np.diag((floor * _overall_std(mixture)) ** 2) + reg_covar * np.eye(mixture.n_features)
     means = np.array([c.mean(axis=0) for c in chunks])
-    covs = np.array([(np.cov(c.T, bias=True).reshape(mixture.n_features, -1) if len(c) > 1 else 0.0) + floor_cov
-                     for c in chunks])
+    covs = np.array(
+        [(np.cov(c.T, bias=True).reshape(mixture.n_features, -1) if len(c) > 1 else 0.0) + floor_cov for c in chunks]
+    )
     counts = np.concatenate([prior_counts, [len(c) for c in chunks]])
-    return Mixture(counts / counts.sum(), np.vstack([mixture.means, means]),
-                   np.concatenate([mixture.covariances, covs]), mixture.columns, mixture.info)
+    return Mixture(
+        counts / counts.sum(),
+        np.vstack([mixture.means, means]),
+        np.concatenate([mixture.covariances, covs]),
+        mixture.columns,
+        mixture.info,
+    )
 
 
 # --------------------------------------------------------------------------------------------- merging
@@ -484,8 +527,9 @@ def _kbins_start(blocks: Sequence, mixture: Mixture, reg_covar: float) -> Mixtur
     """The M-step of a k-bins assignment of every block's rows or cells: K equal bins of their time span, by
     the time of each row or cell mean (every demo is on the same time base, so this is k-bins over demos)."""
     t_col = mixture.columns.index("t")
-    cells = SufficientStatistics.concatenate([b if isinstance(b, SufficientStatistics)
-                                              else SufficientStatistics.of_rows(b) for b in blocks])
+    cells = SufficientStatistics.concatenate(
+        [b if isinstance(b, SufficientStatistics) else SufficientStatistics.of_rows(b) for b in blocks]
+    )
     t = cells.means[:, t_col]
     k = mixture.n_components
     span = t.max() - t.min()
@@ -507,8 +551,11 @@ def _weighted_lloyd(points: np.ndarray, weights: np.ndarray, labels: np.ndarray,
         centres = np.zeros((k, Z.shape[1]))
         np.add.at(centres, labels, weights[:, None] * Z)
         centres /= np.maximum(mass, 1e-300)[:, None]
-        new = (np.einsum("ij,ij->i", Z, Z)[:, None] - 2.0 * Z @ centres.T
-               + np.einsum("ij,ij->i", centres, centres)[None, :]).argmin(axis=1)
+        new = (
+            np.einsum("ij,ij->i", Z, Z)[:, None]
+            - 2.0 * Z @ centres.T
+            + np.einsum("ij,ij->i", centres, centres)[None, :]
+        ).argmin(axis=1)
         if np.array_equal(new, labels) or np.bincount(new, weights=weights, minlength=k).min() <= Z.shape[1]:
             break
         labels = new
@@ -588,18 +635,23 @@ def _check_update_args(mixture: Mixture, X, demo_index, columns, method: str) ->
     if method not in METHODS:
         raise GMMError(f"update method must be one of {', '.join(METHODS)}, got {method!r}")
     if mixture.statistics is None:
-        raise GMMError("the model has no sufficient statistics (saved before models kept them, or built by hand), "
-                       "so it cannot be updated; refit it on its demonstrations with 'lfd fit'")
+        raise GMMError(
+            "the model has no sufficient statistics (saved before models kept them, or built by hand), "
+            "so it cannot be updated; refit it on its demonstrations with 'lfd fit'"
+        )
     if method == "em" and mixture.summary is None:
-        raise GMMError("the model has statistics but no summary of its data, which the 'em' update revisits; "
-                       "use method 'direct' or 'generative'")
+        raise GMMError(
+            "the model has statistics but no summary of its data, which the 'em' update revisits; "
+            "use method 'direct' or 'generative'"
+        )
     X = np.asarray(X, dtype=float)
     if X.ndim != 2 or X.shape[1] != mixture.n_features:
-        raise GMMError(f"new data must have shape (n, {mixture.n_features}) for the model's columns "
-                       f"({', '.join(mixture.columns)}); got shape {X.shape}")
+        raise GMMError(
+            f"new data must have shape (n, {mixture.n_features}) for the model's columns "
+            f"({', '.join(mixture.columns)}); got shape {X.shape}"
+        )
     if columns is not None and tuple(columns) != mixture.columns:
-        raise GMMError(f"new data have columns ({', '.join(columns)}), the model has "
-                       f"({', '.join(mixture.columns)})")
+        raise GMMError(f"new data have columns ({', '.join(columns)}), the model has ({', '.join(mixture.columns)})")
     check_finite(X, mixture.columns)
     demo_index = np.zeros(len(X), dtype=int) if demo_index is None else np.asarray(demo_index)
     if demo_index.shape != (len(X),):
@@ -616,9 +668,11 @@ def _check_update_args(mixture: Mixture, X, demo_index, columns, method: str) ->
         off = np.flatnonzero((np.abs(lo) > 1e-6 * duration) | (np.abs(hi - duration) > 1e-6 * duration))
         if off.size:
             b = off[0]
-            raise GMMError(f"new demo {labels[b]} runs t = {lo[b]:.6g} .. {hi[b]:.6g} s, the model's time base is "
-                           f"0 .. {duration:.6g} s (info['duration']); preprocess new demos onto the model's "
-                           f"duration")
+            raise GMMError(
+                f"new demo {labels[b]} runs t = {lo[b]:.6g} .. {hi[b]:.6g} s, the model's time base is "
+                f"0 .. {duration:.6g} s (info['duration']); preprocess new demos onto the model's "
+                f"duration"
+            )
     return X, demo_index
 
 
@@ -627,20 +681,40 @@ def _summary_bins(mixture: Mixture, X: np.ndarray) -> tuple[int | None, list, in
     spec = mixture.info.get("summary") or {}
     t_col = mixture.columns.index("t") if "t" in mixture.columns else None
     t_col = spec.get("time_column", t_col)
-    t_range = spec.get("t_range") or ([0.0, float(mixture.info["duration"])] if mixture.info.get("duration")
-                                      else [float(X[:, t_col].min()), float(X[:, t_col].max())]
-                                      if t_col is not None else [0.0, 1.0])
+    t_range = spec.get("t_range") or (
+        [0.0, float(mixture.info["duration"])]
+        if mixture.info.get("duration")
+        else [float(X[:, t_col].min()), float(X[:, t_col].max())]
+        if t_col is not None
+        else [0.0, 1.0]
+    )
     n_bins = int(spec.get("n_bins", SUMMARY_BINS if t_col is not None else 1))
     return t_col, t_range, n_bins, int(spec.get("cells_per_bin", SUMMARY_CELLS_PER_BIN))
 
 
 @single_threaded
-def update(mixture: Mixture, X, demo_index=None, *, columns: Sequence[str] | None = None, method: str = "em",
-           forgetting: float = 1.0, novelty: bool = True, merge: bool = True, reg_covar: float = 1e-6,
-           tol: float = 1e-3, max_iter: int = 100, random_state=0, novelty_alpha: float = NOVELTY_ALPHA,
-           novelty_fraction: float = NOVELTY_FRACTION, novelty_floor: float = NOVELTY_FLOOR,
-           merge_threshold: float = MERGE_THRESHOLD, first_assignment: str = "time",
-           restart_fraction: float = RESTART_FRACTION, forget: str = "always") -> tuple[Mixture, UpdateReport]:
+def update(
+    mixture: Mixture,
+    X,
+    demo_index=None,
+    *,
+    columns: Sequence[str] | None = None,
+    method: str = "em",
+    forgetting: float = 1.0,
+    novelty: bool = True,
+    merge: bool = True,
+    reg_covar: float = 1e-6,
+    tol: float = 1e-3,
+    max_iter: int = 100,
+    random_state=0,
+    novelty_alpha: float = NOVELTY_ALPHA,
+    novelty_fraction: float = NOVELTY_FRACTION,
+    novelty_floor: float = NOVELTY_FLOOR,
+    merge_threshold: float = MERGE_THRESHOLD,
+    first_assignment: str = "time",
+    restart_fraction: float = RESTART_FRACTION,
+    forget: str = "always",
+) -> tuple[Mixture, UpdateReport]:
     """A mixture updated with new rows, from its statistics and summary alone (see the module docstring).
 
     Parameters
@@ -687,8 +761,12 @@ def update(mixture: Mixture, X, demo_index=None, *, columns: Sequence[str] | Non
     """
     X, demo_index = _check_update_args(mixture, X, demo_index, columns, method)
     _positive("forgetting", forgetting, 1.0)
-    for name, value, upper in (("novelty_alpha", novelty_alpha, 1.0), ("novelty_fraction", novelty_fraction, 1.0),
-                               ("novelty_floor", novelty_floor, None), ("merge_threshold", merge_threshold, None)):
+    for name, value, upper in (
+        ("novelty_alpha", novelty_alpha, 1.0),
+        ("novelty_fraction", novelty_fraction, 1.0),
+        ("novelty_floor", novelty_floor, None),
+        ("merge_threshold", merge_threshold, None),
+    ):
         _positive(name, value, upper)
     if not (isinstance(restart_fraction, (int, float, np.integer, np.floating)) and restart_fraction >= 0):
         raise GMMError(f"restart_fraction must be a number >= 0, got {restart_fraction!r}")
@@ -698,16 +776,23 @@ def update(mixture: Mixture, X, demo_index=None, *, columns: Sequence[str] | Non
         raise GMMError(f"first_assignment must be 'time' or 'posterior', got {first_assignment!r}")
     k0, d = mixture.n_components, mixture.n_features
     labels, group = _demo_groups(demo_index)
-    report = UpdateReport(method=method, forgetting=float(forgetting), n_rows=len(X), n_demos=len(labels),
-                          n_components_before=k0, n_components_after=k0)
+    report = UpdateReport(
+        method=method,
+        forgetting=float(forgetting),
+        n_rows=len(X),
+        n_demos=len(labels),
+        n_components_before=k0,
+        n_components_after=k0,
+    )
     if len(X) == 0:
         return mixture, report
     found = None
     if novelty or forget == "on_novelty":
-        found = novelty_test(mixture, X, demo_index, alpha=novelty_alpha, floor=novelty_floor,
-                             fraction=novelty_fraction)
+        found = novelty_test(
+            mixture, X, demo_index, alpha=novelty_alpha, floor=novelty_floor, fraction=novelty_fraction
+        )
     if forget == "on_novelty" and not found.novel.any():
-        forgetting = 1.0      # nothing new: the world has not changed, keep what was learnt
+        forgetting = 1.0  # nothing new: the world has not changed, keep what was learnt
     report.forgetting = float(forgetting)
     new_blocks = [X[group == b] for b in range(len(labels))]
     prior = None
@@ -733,7 +818,7 @@ def update(mixture: Mixture, X, demo_index=None, *, columns: Sequence[str] | Non
             if prior is not None:
                 prior = SufficientStatistics.concatenate([prior, SufficientStatistics.zeros(report.added, d)])
     blocks = old_blocks + new_blocks
-    t_first = ([mixture.columns.index("t")] if first_assignment == "time" and "t" in mixture.columns else None)
+    t_first = [mixture.columns.index("t")] if first_assignment == "time" and "t" in mixture.columns else None
     init_columns = [None] * len(old_blocks) + [t_first] * len(new_blocks)
     fit_kw = dict(reg_covar=reg_covar, tol=tol, max_iter=max_iter, init_columns=init_columns)
     result = em_on_blocks(start, blocks, prior, **fit_kw)
@@ -744,13 +829,13 @@ def update(mixture: Mixture, X, demo_index=None, *, columns: Sequence[str] | Non
             break
         _, i, j = pairs[0]
         prior = None if prior is None else _merge_rows(prior, i, j)
-        start = mixture_from_statistics(_merge_rows(result.mixture.statistics, i, j), reg_covar, mixture.columns,
-                                        mixture.info)
+        start = mixture_from_statistics(
+            _merge_rows(result.mixture.statistics, i, j), reg_covar, mixture.columns, mixture.info
+        )
         result = em_on_blocks(start, blocks, prior, **fit_kw)
         report.merged += 1
         report.n_sweeps += result.n_sweeps
-    if (prior is None and "t" in mixture.columns
-            and len(X) >= restart_fraction * (old_total + len(X))):
+    if prior is None and "t" in mixture.columns and len(X) >= restart_fraction * (old_total + len(X)):
         other = em_on_blocks(_kbins_start(blocks, result.mixture, reg_covar), blocks, None, **fit_kw)
         report.n_sweeps += other.n_sweeps
         if other.bound_history[-1] > result.bound_history[-1]:
@@ -782,8 +867,17 @@ def update(mixture: Mixture, X, demo_index=None, *, columns: Sequence[str] | Non
     report.converged = result.converged
     report.bound_history = result.bound_history.tolist()
     report.log_likelihood = float(_logsumexp_rows(final_params.row_log_joint(X)).mean())
-    info["updates"] = list(info.get("updates", [])) + [dict(
-        method=method, forgetting=float(forgetting), n_demos=len(labels), n_rows=len(X), added=report.added,
-        merged=report.merged, dropped=report.dropped, n_components=final.n_components)]
+    info["updates"] = list(info.get("updates", [])) + [
+        dict(
+            method=method,
+            forgetting=float(forgetting),
+            n_demos=len(labels),
+            n_rows=len(X),
+            added=report.added,
+            merged=report.merged,
+            dropped=report.dropped,
+            n_components=final.n_components,
+        )
+    ]
     final.info = info
     return final, report

@@ -1,20 +1,21 @@
 """The Gaussian mixture and its sufficient statistics (what a fitted model is, saved and loaded)."""
+
 from __future__ import annotations
 
 import functools
 import math
 import os
+from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
-from typing import Iterable, Sequence
 
 import numpy as np
-from threadpoolctl import ThreadpoolController
+from scipy.cluster.hierarchy import linkage
 from scipy.linalg import solve_triangular
 from scipy.special import logsumexp
+from threadpoolctl import ThreadpoolController
 
-from lfd.io import LfdFileError, atomic_write_npz, read_npz
 from lfd.data.matrix import resolve_columns
-
+from lfd.io import LfdFileError, atomic_write_npz, read_npz
 
 _LOG_2PI = math.log(2 * math.pi)
 
@@ -74,7 +75,7 @@ class SufficientStatistics:
             object.__setattr__(self, name, arr)
 
     @classmethod
-    def _trusted(cls, counts, sums, outer) -> "SufficientStatistics":
+    def _trusted(cls, counts, sums, outer) -> SufficientStatistics:
         """Build from arrays known to be valid (results of arithmetic on valid statistics), unchecked: the
         incremental EM makes thousands of these."""
         out = object.__new__(cls)
@@ -85,7 +86,7 @@ class SufficientStatistics:
         return out
 
     @classmethod
-    def from_data(cls, X, resp) -> "SufficientStatistics":
+    def from_data(cls, X, resp) -> SufficientStatistics:
         """Statistics of rows X (N, D) under responsibilities ``resp`` (N, C)."""
         X = np.asarray(X, dtype=float)
         resp = np.asarray(resp, dtype=float)
@@ -96,20 +97,23 @@ class SufficientStatistics:
         return cls._trusted(resp.sum(axis=0), resp.T @ X, outer.reshape(c, d, d))
 
     @classmethod
-    def of_rows(cls, X) -> "SufficientStatistics":
+    def of_rows(cls, X) -> SufficientStatistics:
         """Every row its own group: counts 1, sums x_i, outer x_i x_i^T."""
         X = np.asarray(X, dtype=float)
         return cls(np.ones(len(X)), X, X[:, :, None] * X[:, None, :])
 
     @classmethod
-    def zeros(cls, n_groups: int, n_features: int) -> "SufficientStatistics":
+    def zeros(cls, n_groups: int, n_features: int) -> SufficientStatistics:
         return cls(np.zeros(n_groups), np.zeros((n_groups, n_features)), np.zeros((n_groups, n_features, n_features)))
 
     @classmethod
-    def concatenate(cls, parts: Sequence["SufficientStatistics"]) -> "SufficientStatistics":
+    def concatenate(cls, parts: Sequence[SufficientStatistics]) -> SufficientStatistics:
         """The groups of all ``parts`` side by side."""
-        return cls(np.concatenate([p.counts for p in parts]), np.concatenate([p.sums for p in parts]),
-                   np.concatenate([p.outer for p in parts]))
+        return cls(
+            np.concatenate([p.counts for p in parts]),
+            np.concatenate([p.sums for p in parts]),
+            np.concatenate([p.outer for p in parts]),
+        )
 
     @property
     def n_groups(self) -> int:
@@ -131,37 +135,40 @@ class SufficientStatistics:
         """Mean of every group, shape (C, D) (zero for an empty group)."""
         return self.sums / np.maximum(self.counts, 1e-300)[:, None]
 
-    def __add__(self, other: "SufficientStatistics") -> "SufficientStatistics":
+    def __add__(self, other: SufficientStatistics) -> SufficientStatistics:
         if not isinstance(other, SufficientStatistics):
             return NotImplemented
         if other.sums.shape != self.sums.shape:
             raise GMMError(f"statistics of shapes {self.sums.shape} and {other.sums.shape} cannot be added")
-        return SufficientStatistics._trusted(self.counts + other.counts, self.sums + other.sums,
-                                             self.outer + other.outer)
+        return SufficientStatistics._trusted(
+            self.counts + other.counts, self.sums + other.sums, self.outer + other.outer
+        )
 
-    def scaled(self, factor: float) -> "SufficientStatistics":
+    def scaled(self, factor: float) -> SufficientStatistics:
         """Every statistic times ``factor`` (a forgetting factor in (0, 1])."""
         return SufficientStatistics._trusted(factor * self.counts, factor * self.sums, factor * self.outer)
 
-    def select(self, index) -> "SufficientStatistics":
+    def select(self, index) -> SufficientStatistics:
         """The groups ``index`` (a boolean mask or integer indices)."""
         return SufficientStatistics._trusted(self.counts[index], self.sums[index], self.outer[index])
 
-    def weighted(self, resp) -> "SufficientStatistics":
+    def weighted(self, resp) -> SufficientStatistics:
         """Statistics of K groups from these C groups shared out by ``resp`` (C, K)."""
         resp = np.asarray(resp, dtype=float)
-        return SufficientStatistics._trusted(resp.T @ self.counts, resp.T @ self.sums,
-                                             np.tensordot(resp, self.outer, axes=(0, 0)))
+        return SufficientStatistics._trusted(
+            resp.T @ self.counts, resp.T @ self.sums, np.tensordot(resp, self.outer, axes=(0, 0))
+        )
 
-    def grouped(self, keys) -> "SufficientStatistics":
+    def grouped(self, keys) -> SufficientStatistics:
         """Groups with equal ``keys`` (C,) summed into one, in the order of the sorted keys."""
         if self.n_groups == 0:
             return self
         _, inverse = np.unique(np.asarray(keys), return_inverse=True)
         order = np.argsort(inverse, kind="stable")
         starts = np.flatnonzero(np.r_[True, np.diff(inverse[order]) != 0])
-        return SufficientStatistics._trusted(*(np.add.reduceat(arr[order], starts, axis=0)
-                                               for arr in (self.counts, self.sums, self.outer)))
+        return SufficientStatistics._trusted(
+            *(np.add.reduceat(arr[order], starts, axis=0) for arr in (self.counts, self.sums, self.outer))
+        )
 
     def m_step(self, reg_covar: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Weights (C,), means (C, D) and covariances (C, D, D) maximising the expected complete-data likelihood.
@@ -173,8 +180,12 @@ class SufficientStatistics:
         nk = self.counts + 10 * np.finfo(float).eps
         means = self.sums / nk[:, None]
         cross = self.sums[:, :, None] * means[:, None, :]
-        scatter = (self.outer - cross - cross.transpose(0, 2, 1)
-                   + self.counts[:, None, None] * means[:, :, None] * means[:, None, :])
+        scatter = (
+            self.outer
+            - cross
+            - cross.transpose(0, 2, 1)
+            + self.counts[:, None, None] * means[:, :, None] * means[:, None, :]
+        )
         covs = scatter / nk[:, None, None]
         covs = 0.5 * (covs + covs.transpose(0, 2, 1))
         diag = np.arange(self.n_features)
@@ -182,8 +193,13 @@ class SufficientStatistics:
         return nk / nk.sum(), means, covs
 
 
-def summarise(cells: SufficientStatistics, time_column: int | None, t_range, n_bins: int = SUMMARY_BINS,
-              cells_per_bin: int = SUMMARY_CELLS_PER_BIN) -> SufficientStatistics:
+def summarise(
+    cells: SufficientStatistics,
+    time_column: int | None,
+    t_range,
+    n_bins: int = SUMMARY_BINS,
+    cells_per_bin: int = SUMMARY_CELLS_PER_BIN,
+) -> SufficientStatistics:
     """The summary a model keeps of its data: in every time bin, the cells agglomerated by Ward's criterion until
     at most ``cells_per_bin`` remain.
 
@@ -235,7 +251,6 @@ def _ward_labels_of_rows(Z: np.ndarray, bins: np.ndarray, cap: int) -> np.ndarra
     """:func:`_ward_labels` for rows of count 1, by scipy's Ward linkage (nearest-neighbour chain, O(n^2) per bin
     in C): the same merges, fast enough for a fit on all the demos (200 rows per bin). The tree is cut after its
     first n - cap merges (what ``fcluster(..., "maxclust")`` does, at a third of its cost)."""
-    from scipy.cluster.hierarchy import linkage
 
     labels = np.arange(len(Z))
     for b in np.flatnonzero(np.bincount(bins) > cap):
@@ -245,7 +260,7 @@ def _ward_labels_of_rows(Z: np.ndarray, bins: np.ndarray, cap: int) -> np.ndarra
         parent = np.arange(2 * n - 1)
         parent[merges[:, 0]] = parent[merges[:, 1]] = n + np.arange(n - cap)
         root = parent[:n]
-        while True:                                  # pointer jumping up the merge tree
+        while True:  # pointer jumping up the merge tree
             up = parent[root]
             if np.array_equal(up, root):
                 break
@@ -298,7 +313,7 @@ def _ward_labels(counts: np.ndarray, Z: np.ndarray, bins: np.ndarray, cap: int) 
         n[active, i] = ni + nj
         n[active, j] = 0.0
         alive[active, j] = False
-        labels[slot[active, j]] = slot[active, i]     # a forest: every merged point points at its survivor
+        labels[slot[active, j]] = slot[active, i]  # a forest: every merged point points at its survivor
         new = cost(z[active, i][:, None, :], n[active, i][:, None], z[active], n[active])
         new[~alive[active]] = np.inf
         new[np.arange(len(active)), i] = np.inf
@@ -307,7 +322,7 @@ def _ward_labels(counts: np.ndarray, Z: np.ndarray, bins: np.ndarray, cap: int) 
         d[active, j, :] = np.inf
         d[active, :, j] = np.inf
         remaining[active] -= 1
-    while True:                                     # pointer jumping to the roots
+    while True:  # pointer jumping to the roots
         root = labels[labels]
         if np.array_equal(root, labels):
             return labels
@@ -337,9 +352,16 @@ class Mixture:
         revisits; ``info["summary"]`` records its time bins.
     """
 
-    def __init__(self, weights, means, covariances, columns: Sequence[str] | None = None,
-                 info: dict | None = None, statistics: SufficientStatistics | None = None,
-                 summary: SufficientStatistics | None = None):
+    def __init__(
+        self,
+        weights,
+        means,
+        covariances,
+        columns: Sequence[str] | None = None,
+        info: dict | None = None,
+        statistics: SufficientStatistics | None = None,
+        summary: SufficientStatistics | None = None,
+    ):
         weights = np.array(weights, dtype=float)
         means = np.array(means, dtype=float)
         covariances = np.array(covariances, dtype=float)
@@ -375,8 +397,10 @@ class Mixture:
         self.columns = columns
         self.info = dict(info or {})
         if statistics is not None and statistics.sums.shape != (k, d):
-            raise GMMError(f"statistics are for {statistics.n_components} components x {statistics.n_features} "
-                           f"features, the mixture has {k} x {d}")
+            raise GMMError(
+                f"statistics are for {statistics.n_components} components x {statistics.n_features} "
+                f"features, the mixture has {k} x {d}"
+            )
         self.statistics = statistics
         if summary is not None and summary.n_features != d:
             raise GMMError(f"summary cells have {summary.n_features} features, the mixture has {d}")
@@ -413,15 +437,21 @@ class Mixture:
                 try:
                     out.extend(self.columns.index(c) for c in resolve_columns(str(name), self.columns))
                 except ValueError:
-                    raise GMMError(f"unknown variable or column {name!r}; the model has columns "
-                                   f"{', '.join(self.columns)}") from None
+                    raise GMMError(
+                        f"unknown variable or column {name!r}; the model has columns {', '.join(self.columns)}"
+                    ) from None
         return out
 
-    def marginal(self, names) -> "Mixture":
+    def marginal(self, names) -> Mixture:
         """The mixture over a subset of dimensions (without statistics)."""
         idx = self.index(names)
-        return Mixture(self.weights, self.means[:, idx], self.covariances[:, idx][:, :, idx],
-                       [self.columns[i] for i in idx], self.info)
+        return Mixture(
+            self.weights,
+            self.means[:, idx],
+            self.covariances[:, idx][:, :, idx],
+            [self.columns[i] for i in idx],
+            self.info,
+        )
 
     def _check_X(self, X) -> np.ndarray:
         X = np.asarray(X, dtype=float)
@@ -467,15 +497,19 @@ class Mixture:
         ``stat_counts``, ``stat_sums``, ``stat_outer`` and ``summary_counts``, ``summary_sums``,
         ``summary_outer``; files without them (older ones) load with ``statistics=None`` and ``summary=None``.
         """
-        arrays = {"weights": self.weights, "means": self.means, "covariances": self.covariances,
-                  "columns": np.array(self.columns, dtype=str)}
+        arrays = {
+            "weights": self.weights,
+            "means": self.means,
+            "covariances": self.covariances,
+            "columns": np.array(self.columns, dtype=str),
+        }
         for prefix, stats in (("stat", self.statistics), ("summary", self.summary)):
             if stats is not None:
                 arrays.update({f"{prefix}_{name}": getattr(stats, name) for name in _STAT_FIELDS})
         return atomic_write_npz(path, MIXTURE_SCHEMA, arrays, {"info": self.info})
 
     @classmethod
-    def load(cls, path: str | os.PathLike) -> "Mixture":
+    def load(cls, path: str | os.PathLike) -> Mixture:
         """Read a model written by :meth:`save`; raises :class:`lfd.io.LfdFileError` for anything else."""
         arrays, meta = read_npz(path, MIXTURE_SCHEMA)
         for key in ("weights", "means", "covariances", "columns"):
@@ -489,8 +523,15 @@ class Mixture:
             raise LfdFileError(f"{path}: field __meta__.info must be a JSON object, got {type(info).__name__}")
         try:
             stats, summary = (_read_statistics(arrays, prefix, path) for prefix in ("stat", "summary"))
-            return cls(arrays["weights"], arrays["means"], arrays["covariances"],
-                       [str(c) for c in np.atleast_1d(arrays["columns"])], info, stats, summary)
+            return cls(
+                arrays["weights"],
+                arrays["means"],
+                arrays["covariances"],
+                [str(c) for c in np.atleast_1d(arrays["columns"])],
+                info,
+                stats,
+                summary,
+            )
         except GMMError as exc:
             raise LfdFileError(f"{path}: {exc}") from None
 
@@ -550,8 +591,9 @@ def check_fit_data(X: np.ndarray, n_components: int, columns: Sequence[str] | No
     const = np.flatnonzero(spread <= 1e-12 * np.maximum(1.0, np.abs(X).max(axis=0)))
     if const.size:
         name = columns[const[0]] if columns is not None else f"column {const[0]}"
-        raise GMMError(f"data column {name!r} is constant ({X[0, const[0]]:g}); drop it, a Gaussian over it "
-                       f"is degenerate")
+        raise GMMError(
+            f"data column {name!r} is constant ({X[0, const[0]]:g}); drop it, a Gaussian over it is degenerate"
+        )
 
 
 @functools.cache
@@ -566,9 +608,10 @@ def single_threaded(func):
     Threads only cost on matrices of this size (N x D with D <= 10): with two busy cores, oversubscribed BLAS made
     model selection 10-20x slower. Parallelism belongs to the sweep's processes instead.
     """
+
     @functools.wraps(func)
     def wrapper(*args, **kwargs):
         with threadpools().limit(limits=1):
             return func(*args, **kwargs)
-    return wrapper
 
+    return wrapper

@@ -1,22 +1,24 @@
 """Model selection over the number of components K: BIC and demonstration-wise cross-validation on the GMR
-reconstruction error. (The fit from raw demonstrations, with the pipeline's defaults, is :func:`lfd.pipeline.stages.fit`.)
+reconstruction error. (The fit from raw demonstrations, with the pipeline's defaults, is
+:func:`lfd.pipeline.stages.fit`.)
 
 Lives apart from :mod:`lfd.models.gmm` because it scores models through :mod:`lfd.models.gmr`, which builds on
 the mixture: gmm <- gmr <- selection keeps the import graph one-way.
 """
+
 from __future__ import annotations
 
 import math
 import warnings
+from collections.abc import Iterable, Sequence
 from dataclasses import dataclass, field
-from typing import Iterable, Sequence
 
 import numpy as np
 
-from lfd.models.mixture import GMMError, Mixture, single_threaded, check_fit_data, is_demo_list, stack_demos
+from lfd.data.matrix import DataMatrix
 from lfd.models.gmm import GMMEstimator
 from lfd.models.gmr import GMR
-from lfd.data.matrix import DataMatrix
+from lfd.models.mixture import GMMError, Mixture, check_fit_data, is_demo_list, single_threaded, stack_demos
 
 __all__ = ["Selection", "select_n_components"]
 
@@ -88,11 +90,12 @@ def _as_data_matrix(data, columns, demo_index) -> DataMatrix:
         data, demo_index = stack_demos(data, demo_index)
     X = np.asarray(data, dtype=float)
     if X.ndim != 2:
-        raise GMMError(f"data must be a DataMatrix, a 2-D array or a list of per-demo 2-D arrays, got shape "
-                       f"{X.shape}")
+        raise GMMError(f"data must be a DataMatrix, a 2-D array or a list of per-demo 2-D arrays, got shape {X.shape}")
     if columns is None or len(columns) != X.shape[1]:
-        raise GMMError(f"a plain array of {X.shape[1]} columns needs columns= naming each of them, got "
-                       f"{None if columns is None else list(columns)}")
+        raise GMMError(
+            f"a plain array of {X.shape[1]} columns needs columns= naming each of them, got "
+            f"{None if columns is None else list(columns)}"
+        )
     if demo_index is None or np.shape(demo_index) != (len(X),):
         raise GMMError(f"a plain array needs demo_index= of shape ({len(X)},) (folds hold out whole demos)")
     return DataMatrix(X, tuple(columns), np.unique(np.asarray(demo_index), return_inverse=True)[1])
@@ -133,7 +136,7 @@ def refit(mixture: Mixture, X: np.ndarray, *, reg_covar: float, tol: float, max_
     means, covariances plus ``reg_covar``, then the precision factors) and stopping rule (the mean
     log-likelihood of an E-step changes by less than ``tol``) as :class:`sklearn.mixture.GaussianMixture`, with
     every component handled in one array operation instead of a Python loop over them; the results agree with
-    scikit-learn's to rounding (``tests/test_selection.py``). Model selection runs this for every fold.
+    scikit-learn's to rounding (``tests/models/test_selection.py``). Model selection runs this for every fold.
 
     Three rearrangements keep it cheap without changing the numbers beyond rounding: the rows are centred on
     their mean first (EM is translation-equivariant and ``reg_covar`` is added to variances, so nothing
@@ -153,7 +156,7 @@ def refit(mixture: Mixture, X: np.ndarray, *, reg_covar: float, tol: float, max_
     lower_bound = -np.inf
     for _ in range(int(max_iter)):
         # E-step: (x - mu_k)^T P_k (x - mu_k) = <x x^T, P_k> - 2 x^T P_k mu_k + mu_k^T P_k mu_k, two products
-        # for all components (the centred rows keep the cancellation at rounding: tests/test_selection.py)
+        # for all components (the centred rows keep the cancellation at rounding: tests/models/test_selection.py)
         precision = prec_chol @ np.swapaxes(prec_chol, 1, 2)
         p_mu = np.einsum("kde,ke->kd", precision, means)
         maha = outer @ precision.reshape(k, d * d).T - 2.0 * (X @ p_mu.T) + np.einsum("kd,kd->k", means, p_mu)
@@ -180,11 +183,26 @@ def refit(mixture: Mixture, X: np.ndarray, *, reg_covar: float, tol: float, max_
 
 
 @single_threaded
-def select_n_components(data, k_values: Iterable[int], *, columns: Sequence[str] | None = None, demo_index=None,
-                        method: str = "cv", n_folds: int | None = None, rule: str | None = None, tolerance: float = 0.02,
-                        inputs: Sequence[str] = ("t",), target: Sequence[str] = ("position",),
-                        init: str = "kbins", reg_covar: float = 1e-6, tol: float = 1e-3, max_iter: int = 100,
-                        random_state: int = 0, warm_start: bool = False, fold_em: str = "lfd") -> Selection:
+def select_n_components(
+    data,
+    k_values: Iterable[int],
+    *,
+    columns: Sequence[str] | None = None,
+    demo_index=None,
+    method: str = "cv",
+    n_folds: int | None = None,
+    rule: str | None = None,
+    tolerance: float = 0.02,
+    inputs: Sequence[str] = ("t",),
+    target: Sequence[str] = ("position",),
+    init: str = "kbins",
+    reg_covar: float = 1e-6,
+    tol: float = 1e-3,
+    max_iter: int = 100,
+    random_state: int = 0,
+    warm_start: bool = False,
+    fold_em: str = "lfd",
+) -> Selection:
     """Score every K by BIC and by demo-wise cross-validation and pick one.
 
     Parameters
@@ -252,8 +270,10 @@ def select_n_components(data, k_values: Iterable[int], *, columns: Sequence[str]
         in_idx = data.index(inputs)
         out_idx = data.index(target)
     except (KeyError, ValueError) as exc:
-        raise GMMError(f"inputs {list(inputs)} / target {list(target)} do not name columns of the data "
-                       f"{list(data.columns)} ({exc}); pass inputs= and target=") from None
+        raise GMMError(
+            f"inputs {list(inputs)} / target {list(target)} do not name columns of the data "
+            f"{list(data.columns)} ({exc}); pass inputs= and target="
+        ) from None
     folds = demo_folds(data.n_demos, n_folds, random_state)
     lengths = np.bincount(data.demo_index, minlength=data.n_demos)
     smallest_train = min(len(data.X) - lengths[f].sum() for f in folds)
@@ -261,8 +281,9 @@ def select_n_components(data, k_values: Iterable[int], *, columns: Sequence[str]
         raise GMMError(f"K={k_values[-1]} needs at least {k_values[-1]} training rows, a fold has {smallest_train}")
 
     def estimator(k):
-        return GMMEstimator(int(k), init=init, reg_covar=reg_covar, tol=tol, max_iter=max_iter,
-                            random_state=random_state)
+        return GMMEstimator(
+            int(k), init=init, reg_covar=reg_covar, tol=tol, max_iter=max_iter, random_state=random_state
+        )
 
     m, f = len(k_values), len(folds)
     bic = np.empty(m)
@@ -271,12 +292,15 @@ def select_n_components(data, k_values: Iterable[int], *, columns: Sequence[str]
     time_column = data.columns.index("t") if "t" in data.columns else None
     fast = init == "kbins" and fold_em == "lfd"
     if fast:
-        check_fit_data(data.X, k_values[-1], data.columns)     # what GMMEstimator.fit would refuse
+        check_fit_data(data.X, k_values[-1], data.columns)  # what GMMEstimator.fit would refuse
 
     def fit(k, rows):
         if not fast:
-            return estimator(k).fit(data.X[rows], data.demo_index[rows], columns=data.columns,
-                                    time_column=time_column).mixture_
+            return (
+                estimator(k)
+                .fit(data.X[rows], data.demo_index[rows], columns=data.columns, time_column=time_column)
+                .mixture_
+            )
         # The rows' own k-bins start and scikit-learn's EM step for step, vectorised over components: the
         # reference's numbers to rounding, without GaussianMixture's per-component loops and the statistics a
         # fitted estimator keeps for partial_fit.
@@ -308,10 +332,29 @@ def select_n_components(data, k_values: Iterable[int], *, columns: Sequence[str]
     chosen = apply_rule(loss, loss_se, k_values, rule, tolerance)
     if len(k_values) > 1 and chosen in (k_values[0], k_values[-1]):
         edge = "smallest" if chosen == k_values[0] else "largest"
-        warnings.warn(f"chosen K={chosen} is the {edge} of k_values {k_values[0]}..{k_values[-1]} ({method}, rule "
-                      f"{rule!r}); the best K may lie outside the range: widen it", UserWarning, stacklevel=2)
-    return Selection(k_values=k_values, method=method, rule=rule, tolerance=float(tolerance), scores=scores,
-                     score_std=std, chosen=chosen,
-                     best_k=int(k_values[np.argmin(loss)]), bic=bic, heldout_loglik=ll, heldout_loglik_std=ll_std,
-                     heldout_rmse=rmse, heldout_rmse_std=rmse_std, fold_loglik=fold_ll, fold_rmse=fold_rmse,
-                     folds=folds, inputs=tuple(inputs), target=tuple(target))
+        warnings.warn(
+            f"chosen K={chosen} is the {edge} of k_values {k_values[0]}..{k_values[-1]} ({method}, rule "
+            f"{rule!r}); the best K may lie outside the range: widen it",
+            UserWarning,
+            stacklevel=2,
+        )
+    return Selection(
+        k_values=k_values,
+        method=method,
+        rule=rule,
+        tolerance=float(tolerance),
+        scores=scores,
+        score_std=std,
+        chosen=chosen,
+        best_k=int(k_values[np.argmin(loss)]),
+        bic=bic,
+        heldout_loglik=ll,
+        heldout_loglik_std=ll_std,
+        heldout_rmse=rmse,
+        heldout_rmse_std=rmse_std,
+        fold_loglik=fold_ll,
+        fold_rmse=fold_rmse,
+        folds=folds,
+        inputs=tuple(inputs),
+        target=tuple(target),
+    )

@@ -61,18 +61,20 @@ A_k is unchanged by this scaling).
    objective and of the constraints (``dλ_max(S)/dÃ = v vᵀ`` for the top eigenvector v of the symmetric part S).
    Nothing here depends on d: demonstrations of any dimension.
 """
+
 from __future__ import annotations
 
 import math
 import time
-from typing import Sequence
+from collections.abc import Sequence
 
 import numpy as np
 from scipy import optimize
 from scipy.special import logsumexp
+from sklearn.mixture import GaussianMixture
 
 from lfd.io import LfdFileError, atomic_write_npz, read_npz
-from lfd.models.mixture import single_threaded
+from lfd.models.mixture import Mixture, single_threaded
 
 __all__ = ["STABLE_SCHEMA", "StableDS", "StableDSError", "project_lyapunov", "symmetric_max_eigenvalue"]
 
@@ -159,10 +161,22 @@ class StableDS:
         How far SLSQP's result broke a ``lyapunov_k`` before the final projection (≤ 0: it did not).
     """
 
-    def __init__(self, n_components: int = 6, *, lyapunov: str = "learned", margin: float = 0.05,
-                 optimize_gating: bool = True, max_iter: int = 300, tol: float = 1e-7, reg_covar: float = 1e-4,
-                 p_floor: float = 0.02, psi_margin: float = 0.1, max_samples: int = 700,
-                 solver: str = "lbfgs", random_state: int = 0):
+    def __init__(
+        self,
+        n_components: int = 6,
+        *,
+        lyapunov: str = "learned",
+        margin: float = 0.05,
+        optimize_gating: bool = True,
+        max_iter: int = 300,
+        tol: float = 1e-7,
+        reg_covar: float = 1e-4,
+        p_floor: float = 0.02,
+        psi_margin: float = 0.1,
+        max_samples: int = 700,
+        solver: str = "lbfgs",
+        random_state: int = 0,
+    ):
         self.n_components = n_components
         self.lyapunov = lyapunov
         self.margin = margin
@@ -177,13 +191,25 @@ class StableDS:
         self.random_state = random_state
 
     # ------------------------------------------------------------------ scikit-learn protocol
-    _PARAMS = ("n_components", "lyapunov", "margin", "optimize_gating", "max_iter", "tol", "reg_covar", "p_floor",
-               "psi_margin", "max_samples", "solver", "random_state")
+    _PARAMS = (
+        "n_components",
+        "lyapunov",
+        "margin",
+        "optimize_gating",
+        "max_iter",
+        "tol",
+        "reg_covar",
+        "p_floor",
+        "psi_margin",
+        "max_samples",
+        "solver",
+        "random_state",
+    )
 
     def get_params(self, deep: bool = True) -> dict:
         return {name: getattr(self, name) for name in self._PARAMS}
 
-    def set_params(self, **params) -> "StableDS":
+    def set_params(self, **params) -> StableDS:
         for name, value in params.items():
             if name not in self._PARAMS:
                 raise StableDSError(f"unknown parameter {name!r}; known: {', '.join(self._PARAMS)}")
@@ -212,7 +238,7 @@ class StableDS:
 
     # ------------------------------------------------------------------ fit
     @single_threaded
-    def fit(self, X, y, target=None) -> "StableDS":
+    def fit(self, X, y, target=None) -> StableDS:
         """Learn the field from positions X (N, d) and their velocities y (N, d) [units/s].
 
         Parameters
@@ -241,10 +267,10 @@ class StableDS:
         eps = float(self.margin * self.rate_scale_)
 
         P = _fit_lyapunov_matrix(z, zd, self.p_floor, self.psi_margin) if self.lyapunov == "learned" else np.eye(d)
-        R = np.linalg.cholesky(P).T                  # P = RᵀR, R upper triangular
+        R = np.linalg.cholesky(P).T  # P = RᵀR, R upper triangular
         Rinv = np.linalg.inv(R)
-        yz, yzd = z @ R.T, zd @ R.T                  # coordinates in which V = |y|²
-        W = Rinv.T @ Rinv                            # the loss stays the velocity error in z: |R⁻¹ (ŷ̇ − ẏ)|²
+        yz, yzd = z @ R.T, zd @ R.T  # coordinates in which V = |y|²
+        W = Rinv.T @ Rinv  # the loss stays the velocity error in z: |R⁻¹ (ŷ̇ − ẏ)|²
         weight = 1.0 / float(np.mean(np.sum(zd * zd, axis=1)))
 
         priors, means, covs = _em_gating(yz, yzd, self.n_components, self.reg_covar, self.random_state)
@@ -255,19 +281,28 @@ class StableDS:
         theta0 = problem.pack(A0, gating)
         self.loss_init_ = float(problem.loss(theta0))
         if factored:
-            res = optimize.minimize(problem.loss, theta0, jac=problem.gradient, method="L-BFGS-B",
-                                    options={"maxiter": int(self.max_iter), "ftol": float(self.tol), "gtol": 1e-9})
+            res = optimize.minimize(
+                problem.loss,
+                theta0,
+                jac=problem.gradient,
+                method="L-BFGS-B",
+                options={"maxiter": int(self.max_iter), "ftol": float(self.tol), "gtol": 1e-9},
+            )
         else:
-            res = optimize.minimize(problem.loss, theta0, jac=problem.gradient, method="SLSQP",
-                                    constraints=[{"type": "ineq", "fun": problem.slack,
-                                                  "jac": problem.slack_jacobian}],
-                                    options={"maxiter": int(self.max_iter), "ftol": float(self.tol)})
+            res = optimize.minimize(
+                problem.loss,
+                theta0,
+                jac=problem.gradient,
+                method="SLSQP",
+                constraints=[{"type": "ineq", "fun": problem.slack, "jac": problem.slack_jacobian}],
+                options={"maxiter": int(self.max_iter), "ftol": float(self.tol)},
+            )
         theta = res.x if np.all(np.isfinite(res.x)) else theta0
         A_tilde, gating = problem.unpack(theta)
         self.max_violation_before_projection_ = float((symmetric_max_eigenvalue(A_tilde)[0] + eps).max())
         A_tilde = project_lyapunov(A_tilde, eps)
         self.loss_ = float(problem.loss(problem.pack(A_tilde, gating)))
-        if not self.loss_ <= self.loss_init_:        # SLSQP may stop worse than its feasible start
+        if not self.loss_ <= self.loss_init_:  # SLSQP may stop worse than its feasible start
             A_tilde, gating = project_lyapunov(A0, eps), problem.unpack(theta0)[1]
             self.loss_ = self.loss_init_
 
@@ -280,7 +315,7 @@ class StableDS:
         self.priors_ = gating.priors()
         self.means_ = target + scale * gating.means @ Rinv.T
         cov_y = gating.covariances()
-        self.covariances_ = scale ** 2 * np.einsum("ij,kjl,ml->kim", Rinv, cov_y, Rinv)
+        self.covariances_ = scale**2 * np.einsum("ij,kjl,ml->kim", Rinv, cov_y, Rinv)
         self.n_iter_ = int(res.nit)
         self.optimizer_message_ = str(res.message)
         self.fit_time_ = time.perf_counter() - t0
@@ -316,7 +351,7 @@ class StableDS:
             q = 0.0
             for i in range(d):
                 ui = 0.0
-                for j in range(i, d):                    # U is upper triangular
+                for j in range(i, d):  # U is upper triangular
                     ui = ui + g.U[k, i, j] * delta[j]
                 q = q + ui * ui
             logits.append(self._logit0[k] - 0.5 * q)
@@ -388,9 +423,15 @@ class StableDS:
         self._check_fitted()
         A_tilde = np.einsum("ij,kjl,lm->kim", self._R, self.A_, np.linalg.inv(self._R))
         lam, _ = symmetric_max_eigenvalue(A_tilde)
-        out = {f"lyapunov_{k}": {"value": float(lam[k]), "bound": -self.eps_, "slack": float(-self.eps_ - lam[k]),
-                                 "meaning": "λ_max(½(Ã_k + Ã_kᵀ)) ≤ −ε, Ã_k = R A_k R⁻¹, P = RᵀR"}
-               for k in range(len(lam))}
+        out = {
+            f"lyapunov_{k}": {
+                "value": float(lam[k]),
+                "bound": -self.eps_,
+                "slack": float(-self.eps_ - lam[k]),
+                "meaning": "λ_max(½(Ã_k + Ã_kᵀ)) ≤ −ε, Ã_k = R A_k R⁻¹, P = RᵀR",
+            }
+            for k in range(len(lam))
+        }
         p_min = float(np.linalg.eigvalsh(self.P_)[0])
         out["p_positive"] = {"value": p_min, "bound": 0.0, "slack": p_min, "meaning": "λ_min(P) > 0"}
         return out
@@ -424,7 +465,7 @@ class StableDS:
             if stop_radius > 0:
                 active &= np.linalg.norm(x - self.target_, axis=1) > stop_radius
                 if not active.any():
-                    out[i + 1:] = x
+                    out[i + 1 :] = x
                     break
             xa = x[active]
             k1 = f(xa)
@@ -440,13 +481,12 @@ class StableDS:
 
         ``Σ_ẋx = A Σ_xx``, ``μ_ẋ = A (μ_x − x*)`` and ``Σ_ẋẋ = A Σ_xx Aᵀ + σ² I`` (σ² a small velocity noise).
         """
-        from lfd.models.mixture import Mixture
 
         self._check_fitted()
         d = self.target_.shape[0]
         mu_v = np.einsum("kij,kj->ki", self.A_, self.means_ - self.target_)
         cxv = np.einsum("kij,kjl->kil", self.covariances_, np.swapaxes(self.A_, 1, 2))
-        noise = 1e-3 * self.rate_scale_ ** 2 * self.scale_ ** 2 * np.eye(d)
+        noise = 1e-3 * self.rate_scale_**2 * self.scale_**2 * np.eye(d)
         cvv = np.einsum("kij,kjl,kml->kim", self.A_, self.covariances_, self.A_) + noise
         cov = np.block([[self.covariances_, cxv], [np.swapaxes(cxv, 1, 2), cvv]])
         return Mixture(self.priors_, np.hstack([self.means_, mu_v]), cov, columns)
@@ -456,12 +496,17 @@ class StableDS:
         """Write to ``path`` (``.npz``, schema ``lfd.stable/1``) atomically."""
         self._check_fitted()
         arrays = {name: getattr(self, name) for name in _FITTED_ARRAYS}
-        meta = {"params": self.get_params(), "eps": self.eps_, "rate_scale": self.rate_scale_,
-                "scale": self.scale_, "info": dict(info or getattr(self, "info_", {}) or {})}
+        meta = {
+            "params": self.get_params(),
+            "eps": self.eps_,
+            "rate_scale": self.rate_scale_,
+            "scale": self.scale_,
+            "info": dict(info or getattr(self, "info_", {}) or {}),
+        }
         return atomic_write_npz(path, STABLE_SCHEMA, arrays, meta)
 
     @classmethod
-    def load(cls, path) -> "StableDS":
+    def load(cls, path) -> StableDS:
         """Read a model written by :meth:`save`; raises :class:`lfd.io.LfdFileError` for anything else."""
         arrays, meta = read_npz(path, STABLE_SCHEMA)
         for key in _FITTED_ARRAYS:
@@ -525,7 +570,7 @@ class _Gating:
     @classmethod
     def from_moments(cls, priors, means, covs):
         prec = np.linalg.inv(covs)
-        U = np.swapaxes(np.linalg.cholesky(prec), 1, 2)   # Λ = L Lᵀ = Uᵀ U with U = Lᵀ
+        U = np.swapaxes(np.linalg.cholesky(prec), 1, 2)  # Λ = L Lᵀ = Uᵀ U with U = Lᵀ
         return cls(np.log(np.maximum(priors, 1e-300)), means, U)
 
     def priors(self) -> np.ndarray:
@@ -549,12 +594,12 @@ class _Gating:
 
 def _em_gating(z, zd, K, reg_covar, seed):
     """EM on [z, c ż] (c: positions and velocities of one size); the position marginal."""
-    from sklearn.mixture import GaussianMixture
 
     c = float(np.sqrt(np.mean(np.sum(z * z, axis=1)) / max(np.mean(np.sum(zd * zd, axis=1)), 1e-300)))
     data = np.hstack([z, c * zd])
-    gm = GaussianMixture(K, covariance_type="full", reg_covar=reg_covar, random_state=seed, max_iter=200,
-                         n_init=1).fit(data)
+    gm = GaussianMixture(K, covariance_type="full", reg_covar=reg_covar, random_state=seed, max_iter=200, n_init=1).fit(
+        data
+    )
     d = z.shape[1]
     return gm.weights_, gm.means_[:, :d], gm.covariances_[:, :d, :d] + reg_covar * np.eye(d)
 
@@ -570,7 +615,7 @@ def _least_squares_A(h, z, zd, W, ridge: float = 1e-6):
     phi = (h[:, :, None] * z[:, None, :]).reshape(n, K * d)
     G = phi.T @ phi
     G += ridge * np.trace(G) / (K * d) * np.eye(K * d)
-    coef = np.linalg.solve(G, phi.T @ zd)           # (K d, d): column i holds row i of every A_k
+    coef = np.linalg.solve(G, phi.T @ zd)  # (K d, d): column i holds row i of every A_k
     return coef.reshape(K, d, d).transpose(0, 2, 1)
 
 
@@ -601,14 +646,13 @@ class _SEDSProblem:
     def _encode_A(self, A) -> np.ndarray:
         if not self.factored:
             return A.ravel()
-        K, d = self.K, self.d
+        d = self.d
         sym = 0.5 * (A + np.swapaxes(A, 1, 2))
-        M = -(sym + self.eps * np.eye(d))                              # ≽ 0 for a feasible A
+        M = -(sym + self.eps * np.eye(d))  # ≽ 0 for a feasible A
         w, v = np.linalg.eigh(M)
         L = np.linalg.cholesky(np.einsum("kij,kj,klj->kil", v, np.maximum(w, 0.0), v) + 1e-12 * np.eye(d))
         S = 0.5 * (A - np.swapaxes(A, 1, 2))
-        return np.concatenate([L[:, self.tril[0], self.tril[1]], S[:, self.strict[0], self.strict[1]]],
-                              axis=1).ravel()
+        return np.concatenate([L[:, self.tril[0], self.tril[1]], S[:, self.strict[0], self.strict[1]]], axis=1).ravel()
 
     def _decode_A(self, a) -> np.ndarray:
         K, d = self.K, self.d
@@ -633,8 +677,9 @@ class _SEDSProblem:
         L[:, self.tril[0], self.tril[1]] = a[:, :n_l]
         gL = -np.matmul(grad_A + np.swapaxes(grad_A, 1, 2), L)
         gS = grad_A - np.swapaxes(grad_A, 1, 2)
-        return np.concatenate([gL[:, self.tril[0], self.tril[1]], gS[:, self.strict[0], self.strict[1]]],
-                              axis=1).ravel()
+        return np.concatenate(
+            [gL[:, self.tril[0], self.tril[1]], gS[:, self.strict[0], self.strict[1]]], axis=1
+        ).ravel()
 
     # layout: Ã (K d²) [, w (K), means (K d), U upper-triangular entries (K d(d+1)/2), diagonal in log]
     def pack(self, A, gating: _Gating) -> np.ndarray:
@@ -647,14 +692,14 @@ class _SEDSProblem:
 
     def unpack(self, theta) -> tuple[np.ndarray, _Gating]:
         K, d = self.K, self.d
-        A = self._decode_A(theta[:K * d * d])
+        A = self._decode_A(theta[: K * d * d])
         if not self.optimize_gating:
             return A, self.fixed
         i = K * d * d
-        w = theta[i:i + K]
-        means = theta[i + K:i + K + K * d].reshape(K, d)
+        w = theta[i : i + K]
+        means = theta[i + K : i + K + K * d].reshape(K, d)
         U = np.zeros((K, d, d))
-        U[:, self.triu[0], self.triu[1]] = theta[i + K + K * d:].reshape(K, -1)
+        U[:, self.triu[0], self.triu[1]] = theta[i + K + K * d :].reshape(K, -1)
         U[:, self.diag, self.diag] = np.exp(np.clip(U[:, self.diag, self.diag], -30.0, 30.0))
         return A, _Gating(w, means, U)
 
@@ -663,9 +708,9 @@ class _SEDSProblem:
         if self._cache_key == key:
             return self._cache
         A, gating = self.unpack(theta)
-        ell, delta, u = gating.logits(self.y)                         # (K, n), (K, n, d), (K, n, d)
-        h = np.exp(ell - logsumexp(ell, axis=0, keepdims=True))       # (K, n)
-        g = np.matmul(self.y[None], np.swapaxes(A, 1, 2))             # A_k y_n, (K, n, d)
+        ell, delta, u = gating.logits(self.y)  # (K, n), (K, n, d), (K, n, d)
+        h = np.exp(ell - logsumexp(ell, axis=0, keepdims=True))  # (K, n)
+        g = np.matmul(self.y[None], np.swapaxes(A, 1, 2))  # A_k y_n, (K, n, d)
         err = np.sum(h[:, :, None] * g, axis=0) - self.yd
         We = err @ self.W
         loss = self.weight * float(np.mean(np.sum(err * We, axis=1)))
@@ -678,35 +723,35 @@ class _SEDSProblem:
     def gradient(self, theta) -> np.ndarray:
         A, gating, h, g, We, delta, u, _ = self._evaluate(theta)
         n = len(self.y)
-        G = (2.0 * self.weight / n) * We                              # ∂loss/∂ŷ̇_n, (n, d)
-        hG = h[:, :, None] * G[None]                                  # (K, n, d)
-        grad_A = self._chain_A(theta[:self.K * self.d * self.d],
-                               np.matmul(np.swapaxes(hG, 1, 2), self.y))  # Σ_n h_nk G_n y_nᵀ
+        G = (2.0 * self.weight / n) * We  # ∂loss/∂ŷ̇_n, (n, d)
+        hG = h[:, :, None] * G[None]  # (K, n, d)
+        grad_A = self._chain_A(
+            theta[: self.K * self.d * self.d], np.matmul(np.swapaxes(hG, 1, 2), self.y)
+        )  # Σ_n h_nk G_n y_nᵀ
         if not self.optimize_gating:
             return grad_A
-        q = np.sum(g * G[None], axis=2)                               # ∂loss/∂h_nk, (K, n)
-        s = h * (q - np.sum(h * q, axis=0, keepdims=True))           # ∂loss/∂ℓ_nk
+        q = np.sum(g * G[None], axis=2)  # ∂loss/∂h_nk, (K, n)
+        s = h * (q - np.sum(h * q, axis=0, keepdims=True))  # ∂loss/∂ℓ_nk
         grad_w = s.sum(axis=1)
         su = s[:, :, None] * u
         grad_mu = np.matmul(gating.U.transpose(0, 2, 1), su.sum(axis=1)[:, :, None])[:, :, 0]
-        grad_U = -np.matmul(np.swapaxes(su, 1, 2), delta)             # −Σ_n s_nk u_nk δ_nkᵀ
+        grad_U = -np.matmul(np.swapaxes(su, 1, 2), delta)  # −Σ_n s_nk u_nk δ_nkᵀ
         diag_U = gating.U[:, self.diag, self.diag]
         # ℓ has + log U_ii; U_ii = exp(θ_ii)
         grad_U[:, self.diag, self.diag] = grad_U[:, self.diag, self.diag] * diag_U + grad_w[:, None]
-        return np.concatenate([grad_A, grad_w, grad_mu.ravel(),
-                               grad_U[:, self.triu[0], self.triu[1]].ravel()])
+        return np.concatenate([grad_A, grad_w, grad_mu.ravel(), grad_U[:, self.triu[0], self.triu[1]].ravel()])
 
     def slack(self, theta) -> np.ndarray:
         """−ε − λ_max(½(Ã_k + Ã_kᵀ)) per component: ``lyapunov_k`` holds where it is ≥ 0."""
-        return -self.eps - symmetric_max_eigenvalue(self._decode_A(theta[:self.K * self.d * self.d]))[0]
+        return -self.eps - symmetric_max_eigenvalue(self._decode_A(theta[: self.K * self.d * self.d]))[0]
 
     def slack_jacobian(self, theta) -> np.ndarray:
         """For the direct parametrisation: ∂λ_max/∂Ã_k = v_k v_kᵀ."""
         K, d = self.K, self.d
-        _, v = symmetric_max_eigenvalue(self._decode_A(theta[:K * d * d]))
+        _, v = symmetric_max_eigenvalue(self._decode_A(theta[: K * d * d]))
         jac = np.zeros((K, len(theta)))
-        for k in range(K):                                            # K rows, each a d×d block
-            jac[k, k * d * d:(k + 1) * d * d] = -np.outer(v[k], v[k]).ravel()
+        for k in range(K):  # K rows, each a d×d block
+            jac[k, k * d * d : (k + 1) * d * d] = -np.outer(v[k], v[k]).ravel()
         return jac
 
 

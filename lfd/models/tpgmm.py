@@ -45,26 +45,42 @@ against 0.10 m), because the P spatial views outvote the clock.
 
 Model selection (K and which frames, scored on held-out layouts) is :func:`select_tp_model`.
 """
+
 from __future__ import annotations
 
 import math
 import os
+from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass
-from typing import Iterable, Mapping, NamedTuple, Sequence
+from typing import NamedTuple
 
 import numpy as np
 from scipy.special import logsumexp
 
+from lfd.data.matrix import DataMatrix
+from lfd.data.preprocess import VARIABLES
 from lfd.io import LfdFileError, atomic_write_npz, read_npz
-from lfd.models.mixture import GMMError, Mixture, single_threaded
 from lfd.models.gmm import kbins_responsibilities, refine_assignments
 from lfd.models.gmr import GMR
-from lfd.data.preprocess import VARIABLES
-from lfd.data.matrix import DataMatrix
+from lfd.models.mixture import GMMError, Mixture, single_threaded
+from lfd.models.selection import apply_rule, demo_folds
 
-__all__ = ["TPMIXTURE_SCHEMA", "TPGMMError", "Frame", "as_frame", "rotation_2d", "ColumnKinds", "column_kinds",
-           "to_frames", "TaskParameterizedMixture", "TPGMMEstimator", "TPSelection", "select_tp_model",
-           "demo_frames", "heldout_rmse"]
+__all__ = [
+    "TPMIXTURE_SCHEMA",
+    "TPGMMError",
+    "Frame",
+    "as_frame",
+    "rotation_2d",
+    "ColumnKinds",
+    "column_kinds",
+    "to_frames",
+    "TaskParameterizedMixture",
+    "TPGMMEstimator",
+    "TPSelection",
+    "select_tp_model",
+    "demo_frames",
+    "heldout_rmse",
+]
 
 TPMIXTURE_SCHEMA = "lfd.tpmixture/1"
 INVARIANT_MODES = ("product", "marginal")
@@ -109,8 +125,9 @@ def as_frame(value, dim: int | None = None, label: str = "frame") -> Frame:
     origin = np.array(origin, dtype=float).reshape(-1)
     d = origin.shape[0]
     if d < 1 or (dim is not None and d != dim):
-        raise TPGMMError(f"{label}: origin must have {dim if dim is not None else '>= 1'} coordinates, "
-                         f"got {origin.tolist()}")
+        raise TPGMMError(
+            f"{label}: origin must have {dim if dim is not None else '>= 1'} coordinates, got {origin.tolist()}"
+        )
     if rotation is None:
         rotation = np.eye(d)
     elif np.ndim(rotation) == 0:
@@ -123,13 +140,15 @@ def as_frame(value, dim: int | None = None, label: str = "frame") -> Frame:
     if not (np.all(np.isfinite(origin)) and np.all(np.isfinite(rotation))):
         raise TPGMMError(f"{label}: origin and rotation must be finite")
     if np.abs(rotation.T @ rotation - np.eye(d)).max() > 1e-6 or np.linalg.det(rotation) < 0:
-        raise TPGMMError(f"{label}: rotation is not a rotation matrix (orthonormal, determinant +1): "
-                         f"{rotation.tolist()}")
+        raise TPGMMError(
+            f"{label}: rotation is not a rotation matrix (orthonormal, determinant +1): {rotation.tolist()}"
+        )
     return Frame(origin, rotation)
 
 
-def _frame_arrays(frames, names: Sequence[str] | None, dim: int, label: str) -> tuple[np.ndarray, np.ndarray,
-                                                                                        tuple[str, ...]]:
+def _frame_arrays(
+    frames, names: Sequence[str] | None, dim: int, label: str
+) -> tuple[np.ndarray, np.ndarray, tuple[str, ...]]:
     """Origins (P, d) and rotations (P, d, d) of one layout's frames, in ``names`` order.
 
     ``frames`` is a mapping name -> pair (extra names are ignored) or a sequence of pairs in ``names`` order.
@@ -182,8 +201,11 @@ class ColumnKinds:
         return A, b
 
 
-def column_kinds(columns: Sequence[str], points: Sequence[Sequence[str]] | None = None,
-                 vectors: Sequence[Sequence[str]] | None = None) -> ColumnKinds:
+def column_kinds(
+    columns: Sequence[str],
+    points: Sequence[Sequence[str]] | None = None,
+    vectors: Sequence[Sequence[str]] | None = None,
+) -> ColumnKinds:
     """Point and vector column groups of a data matrix.
 
     By default from the variable names of :data:`lfd.data.preprocess.VARIABLES`: ``position`` is a point,
@@ -197,8 +219,10 @@ def column_kinds(columns: Sequence[str], points: Sequence[Sequence[str]] | None 
         vectors = [VARIABLES[v] for v in VECTOR_VARIABLES if all(c in columns for c in VARIABLES[v])]
         angles = [c for c in _ANGLE_COLUMNS if c in columns]
         if angles:
-            raise TPGMMError(f"column {angles[0]!r} is an angle; a frame change rotates points and vectors only "
-                             f"(drop it, or give points/vectors explicitly)")
+            raise TPGMMError(
+                f"column {angles[0]!r} is an angle; a frame change rotates points and vectors only "
+                f"(drop it, or give points/vectors explicitly)"
+            )
     groups = {}
     for kind, spec in (("points", points or []), ("vectors", vectors or [])):
         out = []
@@ -237,10 +261,10 @@ def _gauss_logpdf(Y: np.ndarray, means: np.ndarray, chol: np.ndarray) -> np.ndar
     """log N(Y[n, p]; means[k, p], L Lᵀ) for rows Y (N, P, D), means (K, P, D), Cholesky factors (K, P, D, D):
     (K, P, N)."""
     d = Y.shape[-1]
-    inv_chol_t = np.linalg.inv(chol).swapaxes(-1, -2)                         # (K, P, D, D), K·P small
+    inv_chol_t = np.linalg.inv(chol).swapaxes(-1, -2)  # (K, P, D, D), K·P small
     # Whitened rows L⁻¹ (y − μ) as batched matrix products (einsum would not use BLAS here).
-    z = Y.transpose(1, 0, 2)[None] @ inv_chol_t                               # (K, P, N, D)
-    z -= (means[:, :, None, :] @ inv_chol_t)
+    z = Y.transpose(1, 0, 2)[None] @ inv_chol_t  # (K, P, N, D)
+    z -= means[:, :, None, :] @ inv_chol_t
     logdet = 2.0 * np.log(np.diagonal(chol, axis1=2, axis2=3)).sum(axis=2)  # (K, P)
     return -0.5 * (np.square(z).sum(axis=-1) + d * _LOG_2PI + logdet[:, :, None])
 
@@ -265,16 +289,16 @@ def _quadratic_coefficients(weights: np.ndarray, means: np.ndarray, covs: np.nda
     try:
         chol = np.linalg.cholesky(covs)
     except np.linalg.LinAlgError:
-        raise TPGMMError("EM gave a degenerate component (a covariance is not positive definite); raise reg_covar") \
-            from None
+        raise TPGMMError(
+            "EM gave a degenerate component (a covariance is not positive definite); raise reg_covar"
+        ) from None
     inv_chol = np.linalg.inv(chol)
-    prec = inv_chol.swapaxes(-1, -2) @ inv_chol                                   # (K, P, D, D)
-    lin = (prec @ means[..., None])[..., 0]                                        # (K, P, D)
+    prec = inv_chol.swapaxes(-1, -2) @ inv_chol  # (K, P, D, D)
+    lin = (prec @ means[..., None])[..., 0]  # (K, P, D)
     logdet = 2.0 * np.log(np.diagonal(chol, axis1=2, axis2=3)).sum(axis=2)
-    const = (np.log(np.maximum(weights, 1e-300))
-             - 0.5 * ((lin * means).sum(axis=2) + logdet + d * _LOG_2PI).sum(axis=1))
+    const = np.log(np.maximum(weights, 1e-300)) - 0.5 * ((lin * means).sum(axis=2) + logdet + d * _LOG_2PI).sum(axis=1)
     a, b = np.triu_indices(d)
-    quad = np.where(a == b, -0.5, -1.0) * prec[:, :, a, b]                          # (K, P, d(d+1)/2)
+    quad = np.where(a == b, -0.5, -1.0) * prec[:, :, a, b]  # (K, P, d(d+1)/2)
     return np.hstack([const[:, None], lin.reshape(k, -1), quad.reshape(k, -1)])
 
 
@@ -298,8 +322,18 @@ class TaskParameterizedMixture:
         JSON-serialisable metadata (``duration`` [s] of the time axis, preprocessing, selection).
     """
 
-    def __init__(self, weights, means, covariances, columns: Sequence[str], frame_names: Sequence[str], *,
-                 points=None, vectors=None, info: dict | None = None):
+    def __init__(
+        self,
+        weights,
+        means,
+        covariances,
+        columns: Sequence[str],
+        frame_names: Sequence[str],
+        *,
+        points=None,
+        vectors=None,
+        info: dict | None = None,
+    ):
         weights = np.array(weights, dtype=float)
         means = np.array(means, dtype=float)
         covariances = np.array(covariances, dtype=float)
@@ -338,7 +372,7 @@ class TaskParameterizedMixture:
         self.frame_names = frame_names
         self.info = dict(info or {})
         inv_chol = np.linalg.inv(self._chol)
-        self._precisions = inv_chol.swapaxes(-1, -2) @ inv_chol                 # (K, P, D, D)
+        self._precisions = inv_chol.swapaxes(-1, -2) @ inv_chol  # (K, P, D, D)
         self._prec_means = np.einsum("kpij,kpj->kpi", self._precisions, means)
         # The invariant marginal N(u; μᵤ, Σᵤᵤ), the same in every frame (averaged against rounding).
         u = np.array(self.kinds.invariant, dtype=int)
@@ -366,8 +400,10 @@ class TaskParameterizedMixture:
         return int(k - 1 + k * p * (d + d * (d + 1) // 2))
 
     def __repr__(self) -> str:
-        return (f"TaskParameterizedMixture(n_components={self.n_components}, frames={self.frame_names}, "
-                f"columns={self.columns})")
+        return (
+            f"TaskParameterizedMixture(n_components={self.n_components}, frames={self.frame_names}, "
+            f"columns={self.columns})"
+        )
 
     def _groups(self, which) -> list[list[str]]:
         return [[self.columns[i] for i in g] for g in which]
@@ -385,11 +421,10 @@ class TaskParameterizedMixture:
 
     def transformed(self, frames) -> list[Mixture]:
         """Every frame's mixture mapped to world coordinates for a layout (``mᵢⱼ``, ``Sᵢⱼ``), one per frame."""
-        A, b = self.kinds.transforms(*self.layout_arrays(frames))                       # (P, D, D), (P, D)
+        A, b = self.kinds.transforms(*self.layout_arrays(frames))  # (P, D, D), (P, D)
         means = (A @ self.means[..., None])[..., 0] + b
         covs = A @ self.covariances @ A.swapaxes(-1, -2)
-        return [Mixture(self.weights, means[:, j], covs[:, j], self.columns, self.info)
-                for j in range(self.n_frames)]
+        return [Mixture(self.weights, means[:, j], covs[:, j], self.columns, self.info) for j in range(self.n_frames)]
 
     def mixture_for(self, frames, invariant: str = "product") -> Mixture:
         """The product of the frames' Gaussians for a layout: one world-frame :class:`Mixture`.
@@ -412,7 +447,7 @@ class TaskParameterizedMixture:
             raise TPGMMError(f"invariant must be one of {INVARIANT_MODES}, got {invariant!r}")
         A, b = self.kinds.transforms(*self.layout_arrays(frames))
         # Sᵢⱼ⁻¹ = Aⱼ Σᵢⱼ⁻¹ Aⱼᵀ (A orthonormal); Sᵢⱼ⁻¹ mᵢⱼ = Aⱼ Σᵢⱼ⁻¹ μᵢⱼ + Sᵢⱼ⁻¹ bⱼ
-        prec = A @ self._precisions @ A.swapaxes(-1, -2)                     # (K, P, D, D), broadcast over K
+        prec = A @ self._precisions @ A.swapaxes(-1, -2)  # (K, P, D, D), broadcast over K
         eta = (A @ self._prec_means[..., None] + prec @ b[:, :, None])[..., 0]
         lam, eta = prec.sum(axis=1), eta.sum(axis=1)
         lam = 0.5 * (lam + lam.swapaxes(-1, -2))
@@ -440,7 +475,7 @@ class TaskParameterizedMixture:
         l_ss = lam[:, s[:, None], s[None, :]]
         l_su = lam[:, s[:, None], u[None, :]]
         cond_cov = np.linalg.inv(l_ss)
-        B = -cond_cov @ l_su                                                    # (K, |s|, |u|)
+        B = -cond_cov @ l_su  # (K, |s|, |u|)
         c = np.einsum("kij,kj->ki", cond_cov, eta[:, s] - np.einsum("kij,kj->ki", l_su, self._u_mean))
         mean = np.empty_like(eta)
         mean[:, u], mean[:, s] = self._u_mean, c
@@ -458,12 +493,19 @@ class TaskParameterizedMixture:
         ``gmr(frames, ("goal_delta", "obstacle_distance"), "velocity")`` for the state-driven policy."""
         return GMR(self.mixture_for(frames), inputs, outputs)
 
-    def select_frames(self, names: Sequence[str]) -> "TaskParameterizedMixture":
+    def select_frames(self, names: Sequence[str]) -> TaskParameterizedMixture:
         """The model restricted to some of its frames (their blocks as fitted; refit to learn without the rest)."""
         idx = [self.frame_names.index(n) for n in names]
-        return TaskParameterizedMixture(self.weights, self.means[:, idx], self.covariances[:, idx], self.columns,
-                                        [self.frame_names[j] for j in idx], points=self._groups(self.kinds.points),
-                                        vectors=self._groups(self.kinds.vectors), info=self.info)
+        return TaskParameterizedMixture(
+            self.weights,
+            self.means[:, idx],
+            self.covariances[:, idx],
+            self.columns,
+            [self.frame_names[j] for j in idx],
+            points=self._groups(self.kinds.points),
+            vectors=self._groups(self.kinds.vectors),
+            info=self.info,
+        )
 
     # ------------------------------------------------------------------------------------------ densities
     def _log_joint(self, Y: np.ndarray) -> np.ndarray:
@@ -478,14 +520,26 @@ class TaskParameterizedMixture:
     # ------------------------------------------------------------------------------------------ files
     def save(self, path: str | os.PathLike) -> os.PathLike:
         """Write the model to ``path`` (``.npz``, schema ``lfd.tpmixture/1``) atomically."""
-        meta = {"info": self.info, "points": self._groups(self.kinds.points), "vectors": self._groups(self.kinds.vectors)}
-        return atomic_write_npz(path, TPMIXTURE_SCHEMA,
-                                {"weights": self.weights, "means": self.means, "covariances": self.covariances,
-                                 "columns": np.array(self.columns, dtype=str),
-                                 "frame_names": np.array(self.frame_names, dtype=str)}, meta)
+        meta = {
+            "info": self.info,
+            "points": self._groups(self.kinds.points),
+            "vectors": self._groups(self.kinds.vectors),
+        }
+        return atomic_write_npz(
+            path,
+            TPMIXTURE_SCHEMA,
+            {
+                "weights": self.weights,
+                "means": self.means,
+                "covariances": self.covariances,
+                "columns": np.array(self.columns, dtype=str),
+                "frame_names": np.array(self.frame_names, dtype=str),
+            },
+            meta,
+        )
 
     @classmethod
-    def load(cls, path: str | os.PathLike) -> "TaskParameterizedMixture":
+    def load(cls, path: str | os.PathLike) -> TaskParameterizedMixture:
         """Read a model written by :meth:`save`; raises :class:`lfd.io.LfdFileError` for anything else."""
         arrays, meta = read_npz(path, TPMIXTURE_SCHEMA)
         for key in ("weights", "means", "covariances", "columns", "frame_names"):
@@ -496,14 +550,21 @@ class TaskParameterizedMixture:
                 raise LfdFileError(f"{path}: field {key!r} is not numeric (dtype {arrays[key].dtype})")
         for key in ("points", "vectors"):
             groups = meta.get(key)
-            if not isinstance(groups, list) or not all(isinstance(g, list) and all(isinstance(c, str) for c in g)
-                                                       for g in groups):
+            if not isinstance(groups, list) or not all(
+                isinstance(g, list) and all(isinstance(c, str) for c in g) for g in groups
+            ):
                 raise LfdFileError(f"{path}: field {key!r} must be a list of column-name lists, got {groups!r}")
         try:
-            return cls(arrays["weights"], arrays["means"], arrays["covariances"],
-                       [str(c) for c in np.atleast_1d(arrays["columns"])],
-                       [str(f) for f in np.atleast_1d(arrays["frame_names"])], points=meta["points"],
-                       vectors=meta["vectors"], info=meta.get("info", {}))
+            return cls(
+                arrays["weights"],
+                arrays["means"],
+                arrays["covariances"],
+                [str(c) for c in np.atleast_1d(arrays["columns"])],
+                [str(f) for f in np.atleast_1d(arrays["frame_names"])],
+                points=meta["points"],
+                vectors=meta["vectors"],
+                info=meta.get("info", {}),
+            )
         except GMMError as exc:
             raise LfdFileError(f"{path}: {exc}") from None
 
@@ -552,8 +613,15 @@ class TPGMMEstimator:
     converged_ : bool
     """
 
-    def __init__(self, n_components: int = 6, *, reg_covar: float = 1e-6, tol: float = 1e-3, max_iter: int = 100,
-                 kbins_refine: int = 5):
+    def __init__(
+        self,
+        n_components: int = 6,
+        *,
+        reg_covar: float = 1e-6,
+        tol: float = 1e-3,
+        max_iter: int = 100,
+        kbins_refine: int = 5,
+    ):
         self.n_components = n_components
         self.reg_covar = reg_covar
         self.tol = tol
@@ -574,9 +642,18 @@ class TPGMMEstimator:
             raise TPGMMError(f"kbins_refine must be an integer >= 0, got {r!r}")
 
     @single_threaded
-    def fit(self, data, frames, *, demo_index=None, columns: Sequence[str] | None = None,
-            frame_names: Sequence[str] | None = None, points=None, vectors=None,
-            info: dict | None = None) -> "TPGMMEstimator":
+    def fit(
+        self,
+        data,
+        frames,
+        *,
+        demo_index=None,
+        columns: Sequence[str] | None = None,
+        frame_names: Sequence[str] | None = None,
+        points=None,
+        vectors=None,
+        info: dict | None = None,
+    ) -> TPGMMEstimator:
         """Fit to world-frame rows and the frames of each row's demonstration.
 
         Parameters
@@ -619,31 +696,35 @@ class TPGMMEstimator:
         k = int(self.n_components)
         if n < max(k, 2):
             raise TPGMMError(f"{n} data rows are fewer than needed for {k} components (at least {max(k, 2)})")
-        Y = to_frames(X, kinds, origins[inv], rotations[inv])                      # (N, P, D)
+        Y = to_frames(X, kinds, origins[inv], rotations[inv])  # (N, P, D)
         P = Y.shape[1]
         time_col = columns.index("t") if "t" in columns else None
         resp = kbins_responsibilities(X, k, demo_index, time_col)
         empty = np.flatnonzero(resp.sum(axis=0) == 0)
         if empty.size:
-            raise TPGMMError(f"k-bins initialisation: time bin(s) {empty.tolist()} hold no rows; too few samples "
-                             f"per demo for {k} components")
+            raise TPGMMError(
+                f"k-bins initialisation: time bin(s) {empty.tolist()} hold no rows; too few samples "
+                f"per demo for {k} components"
+            )
         resp = refine_assignments(Y.reshape(n, P * d), resp, int(self.kbins_refine))
-        groups = dict(points=[[columns[i] for i in g] for g in kinds.points],
-                      vectors=[[columns[i] for i in g] for g in kinds.vectors])
+        groups = dict(
+            points=[[columns[i] for i in g] for g in kinds.points],
+            vectors=[[columns[i] for i in g] for g in kinds.vectors],
+        )
 
         # EM runs on the frame views centred on their means (shifted back at the end): the log-densities are
         # then one product of fixed per-row features with per-model coefficients, and stay precise.
-        centre = Y.mean(axis=0)                                                  # (P, D)
+        centre = Y.mean(axis=0)  # (P, D)
         flat = (Y - centre).reshape(n, P * d)
         features = _quadratic_features(flat, P)
 
         def m_step(r):
             nk = r.sum(axis=0) + 10 * np.finfo(float).eps
-            means = (r.T @ flat) / nk[:, None]                                 # (K, P·D)
+            means = (r.T @ flat) / nk[:, None]  # (K, P·D)
             covs = np.empty((k, P, d, d))
             for i in range(k):  # K is small; each product is batched over the frames
-                diff = (flat - means[i]).reshape(n, P, d).transpose(1, 0, 2)     # (P, N, D)
-                covs[i] = diff.swapaxes(1, 2) @ (diff * r[None, :, i:i + 1]) / nk[i]
+                diff = (flat - means[i]).reshape(n, P, d).transpose(1, 0, 2)  # (P, N, D)
+                covs[i] = diff.swapaxes(1, 2) @ (diff * r[None, :, i : i + 1]) / nk[i]
             covs[:, :, np.arange(d), np.arange(d)] += self.reg_covar
             return nk / nk.sum(), means.reshape(k, P, d), covs
 
@@ -661,8 +742,13 @@ class TPGMMEstimator:
         weights, means, covs = params
         model = TaskParameterizedMixture(weights, means + centre, covs, columns, names, **groups)
         info = dict(info or {})
-        info.update(reg_covar=float(self.reg_covar), tol=float(self.tol), n_iter=len(history),
-                    converged=converged, frame_names=list(names))
+        info.update(
+            reg_covar=float(self.reg_covar),
+            tol=float(self.tol),
+            n_iter=len(history),
+            converged=converged,
+            frame_names=list(names),
+        )
         ll = model.log_likelihood(Y)
         self.log_likelihood_ = float(ll.mean())
         info.update(log_likelihood=self.log_likelihood_)
@@ -679,8 +765,10 @@ def demo_frames(demo) -> dict[str, Frame]:
     """The layout frames a demonstration carries in ``demo.info["frames"]`` (see :mod:`lfd.world.families`)."""
     stored = (getattr(demo, "info", None) or {}).get("frames")
     if not isinstance(stored, Mapping) or not stored:
-        raise TPGMMError(f"demo (seed {getattr(demo, 'seed', '?')}) carries no layout frames in info['frames']; "
-                         f"record it with a map family (lfd demos --task FAMILY --layouts N)")
+        raise TPGMMError(
+            f"demo (seed {getattr(demo, 'seed', '?')}) carries no layout frames in info['frames']; "
+            f"record it with a map family (lfd demos --task FAMILY --layouts N)"
+        )
     return {str(name): as_frame(value, label=f"demo frame {name!r}") for name, value in stored.items()}
 
 
@@ -735,11 +823,23 @@ class TPSelection:
 
 
 @single_threaded
-def select_tp_model(data: DataMatrix, frames: Sequence, layouts: Sequence, *, k_values: Iterable[int] = range(3, 13),
-                    candidates: Sequence[str] | None = None, required: Sequence[str] = (), k_frames: int | None = None,
-                    n_folds: int | None = 5, tolerance: float = 0.02, max_frames: int | None = None,
-                    direction: str = "backward", target=("position",), random_state: int = 0,
-                    **estimator_kwargs) -> TPSelection:
+def select_tp_model(
+    data: DataMatrix,
+    frames: Sequence,
+    layouts: Sequence,
+    *,
+    k_values: Iterable[int] = range(3, 13),
+    candidates: Sequence[str] | None = None,
+    required: Sequence[str] = (),
+    k_frames: int | None = None,
+    n_folds: int | None = 5,
+    tolerance: float = 0.02,
+    max_frames: int | None = None,
+    direction: str = "backward",
+    target=("position",),
+    random_state: int = 0,
+    **estimator_kwargs,
+) -> TPSelection:
     """Choose which frames to use and K by the time-GMR reconstruction error on held-out layouts.
 
     Folds hold out whole layouts (every demo of a layout together), so a score says how well the model does on a
@@ -763,7 +863,6 @@ def select_tp_model(data: DataMatrix, frames: Sequence, layouts: Sequence, *, k_
     candidates : sequence of str, optional
         Frames to choose from; default all of the first demo's.
     """
-    from lfd.models.selection import apply_rule, demo_folds
 
     layouts = list(layouts)
     if len(layouts) != data.n_demos or len(frames) != data.n_demos:
@@ -788,8 +887,9 @@ def select_tp_model(data: DataMatrix, frames: Sequence, layouts: Sequence, *, k_
         for held in layout_folds:
             train = [i for i in range(data.n_demos) if layouts[i] not in held]
             test = [i for i in range(data.n_demos) if layouts[i] in held]
-            est = TPGMMEstimator(k, **estimator_kwargs).fit(data.subset(train), [frames[i] for i in train],
-                                                            frame_names=names)
+            est = TPGMMEstimator(k, **estimator_kwargs).fit(
+                data.subset(train), [frames[i] for i in train], frame_names=names
+            )
             errs.append(heldout_rmse(est.model_, data.subset(test), [frames[i] for i in test], target))
         return float(np.mean(errs)), float(np.std(errs))
 
@@ -838,7 +938,15 @@ def select_tp_model(data: DataMatrix, frames: Sequence, layouts: Sequence, *, k_
     rmse = np.array([s[0] for s in k_scores])
     std = np.array([s[1] for s in k_scores])
     k = apply_rule(rmse, std / math.sqrt(len(layout_folds)), np.array(k_values), "within", tolerance)
-    return TPSelection(frames=tuple(chosen), n_components=int(k), k_frames=k_frames, frame_steps=steps,
-                       k_values=list(k_values), k_rmse=rmse.tolist(), k_rmse_std=std.tolist(),
-                       folds=[list(map(str, f)) for f in layout_folds], tolerance=float(tolerance),
-                       candidates=candidates)
+    return TPSelection(
+        frames=tuple(chosen),
+        n_components=int(k),
+        k_frames=k_frames,
+        frame_steps=steps,
+        k_values=list(k_values),
+        k_rmse=rmse.tolist(),
+        k_rmse_std=std.tolist(),
+        folds=[list(map(str, f)) for f in layout_folds],
+        tolerance=float(tolerance),
+        candidates=candidates,
+    )

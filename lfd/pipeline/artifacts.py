@@ -3,6 +3,7 @@
 Kept apart from the sweep engine (:mod:`lfd.sweep`) so that a notebook run by hand in JupyterLab imports nothing
 of the runner.
 """
+
 from __future__ import annotations
 
 import json
@@ -10,10 +11,22 @@ import math
 import os
 from pathlib import Path
 
-from lfd.io import LfdFileError, atomic_write_text, results_path
+import numpy as np
 
-__all__ = ["run_directory", "beside_run", "is_plain_name", "read_metrics", "update_metrics", "save_figure",
-           "show_figure", "require_file"]
+from lfd.io import LfdFileError, atomic_write_text, results_path
+from lfd.optional import require
+from lfd.viz.demos import save_figure as write_figure
+
+__all__ = [
+    "run_directory",
+    "beside_run",
+    "is_plain_name",
+    "read_metrics",
+    "update_metrics",
+    "save_figure",
+    "show_figure",
+    "require_file",
+]
 
 
 def run_directory(run_dir: str, *default_parts: str) -> Path:
@@ -47,7 +60,6 @@ def beside_run(run_dir: str | os.PathLike, name: str) -> Path | None:
 
 
 def jsonable(obj):
-    import numpy as np
 
     if isinstance(obj, dict):
         return {str(k): jsonable(v) for k, v in obj.items()}
@@ -58,7 +70,7 @@ def jsonable(obj):
     if isinstance(obj, np.generic):
         obj = obj.item()
     if isinstance(obj, float) and not math.isfinite(obj):
-        return None          # strict JSON has no NaN; the report treats null as missing
+        return None  # strict JSON has no NaN; the report treats null as missing
     if isinstance(obj, Path):
         return str(obj)
     return obj
@@ -82,10 +94,8 @@ def update_metrics(run_dir: str | os.PathLike, section: str, values: dict) -> Pa
     return atomic_write_text(Path(run_dir) / "metrics.json", json.dumps(metrics, indent=2, sort_keys=True) + "\n")
 
 
-def save_figure(fig, run_dir: str | os.PathLike, name: str, *, subdir: str | None = "figures",
-                dpi: int = 110) -> Path:
+def save_figure(fig, run_dir: str | os.PathLike, name: str, *, subdir: str | None = "figures", dpi: int = 110) -> Path:
     """Save a matplotlib figure as ``<run_dir>/figures/<name>.png`` atomically."""
-    from lfd.viz.demos import save_figure as write_figure
 
     folder = Path(run_dir) / subdir if subdir else Path(run_dir)
     fname = name if name.endswith(".png") else f"{name}.png"
@@ -98,7 +108,7 @@ def show_figure(fig, run_dir: str | os.PathLike, name: str, *, dpi: int = 110):
     As a cell's last expression it shows the figure; rendering it once instead of once for the file and again for
     the notebook halves the cost of every figure.
     """
-    from IPython.display import Image
+    Image = require("IPython.display").Image
 
     path = save_figure(fig, run_dir, name, dpi=dpi)
     return Image(data=path.read_bytes(), format="png")

@@ -1,16 +1,15 @@
 """Every parameter of the pipeline's stages, declared once: defaults, allowed values, limits, relations."""
+
 from __future__ import annotations
 
 import math
+from collections.abc import Mapping, Sequence
 
-from typing import Mapping, Sequence
-
-
-from lfd.data.sources.lasa import SHAPES as LASA_SHAPES
-from lfd.world.maps import MapError, load_map
-from lfd.pipeline.artifacts import is_plain_name
-from lfd.params import Param, Relation, check
 from lfd.data.preprocess import VARIABLES
+from lfd.data.sources.lasa import SHAPES as LASA_SHAPES
+from lfd.params import Param, Relation, check
+from lfd.pipeline.artifacts import is_plain_name
+from lfd.world.maps import MapError, load_map
 
 
 def _training_rows(n_demos: int, n_folds: int, n_samples: int) -> int:
@@ -21,8 +20,6 @@ def _training_rows(n_demos: int, n_folds: int, n_samples: int) -> int:
 
 def _largest_k(n_components, k_max) -> int:
     return k_max if n_components == "auto" else n_components
-
-
 
 
 #: The number of components the paper reports (§5: chosen by cross-validation), per task.
@@ -83,18 +80,41 @@ def _task_problem(value: str) -> str | None:
 
 
 _declare(
-    Param("task", "task1", str, "map in params/ (task1: one obstacle, task2: two) or a map file",
-          check=_task_problem, explains=True,
-          allowed_text="a map name in params/ (task1, task2, ...) or a map YAML file"),
-    Param("seed", 0, int, "seed of the starts, idle times, sensor noise, EM initialisation and folds",
-          low=0, high=SEED_MAX),
-    Param("n_demos", 10, int, "training demonstrations (at least 2: model selection holds demos out)",
-          low=2, high=500),
+    Param(
+        "task",
+        "task1",
+        str,
+        "map in params/ (task1: one obstacle, task2: two) or a map file",
+        check=_task_problem,
+        explains=True,
+        allowed_text="a map name in params/ (task1, task2, ...) or a map YAML file",
+    ),
+    Param(
+        "seed",
+        0,
+        int,
+        "seed of the starts, idle times, sensor noise, EM initialisation and folds",
+        low=0,
+        high=SEED_MAX,
+    ),
+    Param("n_demos", 10, int, "training demonstrations (at least 2: model selection holds demos out)", low=2, high=500),
     Param("n_heldout", 3, int, "extra demonstrations kept for testing the GMR", low=0, high=500),
-    Param("odometry_noise", None, float, "std of odometry noise [m/s, rad/s]; None: the map's value",
-          low=0.0, high=1.0, nullable=True),
-    Param("source", "sim", str, "where demonstrations come from: 'sim' (the demonstrator) or a path or glob of "
-          "ROS bags or CSV files with the Turtlebot channels (lfd.data.loading.load_source)"),
+    Param(
+        "odometry_noise",
+        None,
+        float,
+        "std of odometry noise [m/s, rad/s]; None: the map's value",
+        low=0.0,
+        high=1.0,
+        nullable=True,
+    ),
+    Param(
+        "source",
+        "sim",
+        str,
+        "where demonstrations come from: 'sim' (the demonstrator) or a path or glob of "
+        "ROS bags or CSV files with the Turtlebot channels (lfd.data.loading.load_source)",
+    ),
 )
 
 
@@ -120,21 +140,42 @@ REQUIRED_VARIABLES = ("t", "position", "velocity")
 
 
 _declare(
-    Param("n_components", "auto", int, "K, or 'auto' (cross-validation over k_min..k_max)", low=1, high=K_MAX,
-          special=("auto",)),
+    Param(
+        "n_components",
+        "auto",
+        int,
+        "K, or 'auto' (cross-validation over k_min..k_max)",
+        low=1,
+        high=K_MAX,
+        special=("auto",),
+    ),
     Param("method", "cv", str, "selection curve: 'cv' (held-out GMR RMSE), 'cv_loglik' or 'bic'", choices=METHODS),
     Param("k_min", 2, int, "smallest K tried by 'auto'", low=1, high=K_MAX),
     Param("k_max", 12, int, "largest K tried by 'auto'", low=1, high=K_MAX),
-    Param("n_folds", 10, int, "folds over demonstrations (a demo is never split; >= n_demos: leave-one-out)",
-          low=2, high=500),
-    Param("variables", ["t", "position", "velocity", "obstacle_distance", "goal_delta"], list,
-          "variables of the data matrix", choices=tuple(VARIABLES), required_items=REQUIRED_VARIABLES),
+    Param(
+        "n_folds",
+        10,
+        int,
+        "folds over demonstrations (a demo is never split; >= n_demos: leave-one-out)",
+        low=2,
+        high=500,
+    ),
+    Param(
+        "variables",
+        ["t", "position", "velocity", "obstacle_distance", "goal_delta"],
+        list,
+        "variables of the data matrix",
+        choices=tuple(VARIABLES),
+        required_items=REQUIRED_VARIABLES,
+    ),
     relations=(
         Relation(("k_min", "k_max"), lambda lo, hi: lo <= hi, "k_min must not exceed k_max"),
-        Relation(("n_components", "k_max", "n_demos", "n_folds", "n_samples"),
-                 lambda k, k_max, n, folds, samples: _largest_k(k, k_max) <= _training_rows(n, folds, samples),
-                 "the largest K must not exceed the rows of the smallest training fold "
-                 "((n_demos - held-out demos) * n_samples)"),
+        Relation(
+            ("n_components", "k_max", "n_demos", "n_folds", "n_samples"),
+            lambda k, k_max, n, folds, samples: _largest_k(k, k_max) <= _training_rows(n, folds, samples),
+            "the largest K must not exceed the rows of the smallest training fold "
+            "((n_demos - held-out demos) * n_samples)",
+        ),
     ),
 )
 
@@ -153,17 +194,28 @@ POLICIES = ("time", "state", "stable")
 BOTH_POLICIES = ("time", "state")
 
 _declare(
-    Param("reference_demo", 1, int, "which training demo is the reference (the paper uses the second)",
-          low=0, high=499),
-    Param("policy", "time", str, "'time' (the paper's time-driven GMR), 'state' (GMR on the sensed state) or "
-          "'stable' (a stable dynamical system distilled from the model, modulated by the sensed obstacle)",
-          choices=POLICIES),
+    Param(
+        "reference_demo", 1, int, "which training demo is the reference (the paper uses the second)", low=0, high=499
+    ),
+    Param(
+        "policy",
+        "time",
+        str,
+        "'time' (the paper's time-driven GMR), 'state' (GMR on the sensed state) or "
+        "'stable' (a stable dynamical system distilled from the model, modulated by the sensed obstacle)",
+        choices=POLICIES,
+    ),
     relations=(
-        Relation(("reference_demo", "n_demos"), lambda ref, n: ref < n,
-                 "reference_demo must be less than n_demos (demos are numbered from 0)"),
-        Relation(("policy", "variables"),
-                 lambda policy, v: policy != "state" or {"goal_delta", "obstacle_distance"} <= set(v),
-                 "the state-driven policy needs 'goal_delta' and 'obstacle_distance' among the variables"),
+        Relation(
+            ("reference_demo", "n_demos"),
+            lambda ref, n: ref < n,
+            "reference_demo must be less than n_demos (demos are numbered from 0)",
+        ),
+        Relation(
+            ("policy", "variables"),
+            lambda policy, v: policy != "state" or {"goal_delta", "obstacle_distance"} <= set(v),
+            "the state-driven policy needs 'goal_delta' and 'obstacle_distance' among the variables",
+        ),
     ),
 )
 
@@ -182,14 +234,25 @@ _declare(
     Param("n_starts", 10, int, "starts in the demonstrations' start region", low=1, high=MAX_STARTS),
     Param("n_wide", 10, int, "starts in the wider region around it", low=0, high=MAX_STARTS),
     Param("n_moving", 5, int, "starts with the moving obstacle", low=0, high=MAX_STARTS),
-    Param("n_noise", 0, int, "starts with sensor noise (odometry and depth), demonstrations' region", low=0,
-          high=MAX_STARTS),
+    Param(
+        "n_noise",
+        0,
+        int,
+        "starts with sensor noise (odometry and depth), demonstrations' region",
+        low=0,
+        high=MAX_STARTS,
+    ),
     Param("n_moving_noise", 0, int, "starts with the moving obstacle and sensor noise", low=0, high=MAX_STARTS),
     Param("more_policies", [], list, "further policies run on the same starts", choices=POLICIES),
-    Param("reference_store", "_references", str, "folder beside the run folder that keeps the demonstrator's "
-          "planned path length per start for the runs beside it ('' plans in every run)",
-          check=lambda v: None if is_plain_name(v) else "must be a plain folder name (no '/', not '.' or '..')",
-          allowed_text="a plain folder name, or ''"),
+    Param(
+        "reference_store",
+        "_references",
+        str,
+        "folder beside the run folder that keeps the demonstrator's "
+        "planned path length per start for the runs beside it ('' plans in every run)",
+        check=lambda v: None if is_plain_name(v) else "must be a plain folder name (no '/', not '.' or '..')",
+        allowed_text="a plain folder name, or ''",
+    ),
 )
 
 
@@ -208,29 +271,59 @@ def _forgetting_factors_problem(value) -> str | None:
 
 
 def _shift_problem(value) -> str | None:
-    if len(value) != 2 or not all(isinstance(v, (int, float)) and not isinstance(v, bool) and abs(v) <= 100
-                                  for v in value):
+    if len(value) != 2 or not all(
+        isinstance(v, (int, float)) and not isinstance(v, bool) and abs(v) <= 100 for v in value
+    ):
         return "must be two numbers [dx, dy] in metres"
     return None
 
 
 _declare(
-    Param("update_method", "em", str, "incremental update: 'em' (incremental EM over the model's summary and the "
-          "new demos), 'direct' (old statistics held; Calinon & Billard) or 'generative' (refit on samples of the "
-          "model plus the new demos)", choices=UPDATE_METHODS),
-    Param("forgetting", 1.0, float, "factor on the old statistics at every update (1: keep everything)",
-          low=0.001, high=1.0),
-    Param("forget", "on_novelty", str, "when the forgetting factor applies: 'on_novelty' (only at an update with a "
-          "poorly explained demo: a changed world) or 'always' (every update)", choices=("always", "on_novelty")),
-    Param("novelty", "on", str, "add components where new demos are poorly explained ('on' or 'off')",
-          choices=ON_OFF),
+    Param(
+        "update_method",
+        "em",
+        str,
+        "incremental update: 'em' (incremental EM over the model's summary and the "
+        "new demos), 'direct' (old statistics held; Calinon & Billard) or 'generative' (refit on samples of the "
+        "model plus the new demos)",
+        choices=UPDATE_METHODS,
+    ),
+    Param(
+        "forgetting",
+        1.0,
+        float,
+        "factor on the old statistics at every update (1: keep everything)",
+        low=0.001,
+        high=1.0,
+    ),
+    Param(
+        "forget",
+        "on_novelty",
+        str,
+        "when the forgetting factor applies: 'on_novelty' (only at an update with a "
+        "poorly explained demo: a changed world) or 'always' (every update)",
+        choices=("always", "on_novelty"),
+    ),
+    Param("novelty", "on", str, "add components where new demos are poorly explained ('on' or 'off')", choices=ON_OFF),
     Param("merge", "on", str, "merge components that become redundant ('on' or 'off')", choices=ON_OFF),
     Param("n_orders", 3, int, "orders of adding the demos compared (the first: as recorded)", low=1, high=50),
     Param("n_new_demos", 5, int, "demonstrations recorded after the map change", low=2, high=500),
-    Param("box_shift", [0.0, -1.0], list, "map change: how far the first obstacle moves, [dx, dy] [m]",
-          check=_shift_problem, allowed_text="two numbers [dx, dy] in metres"),
-    Param("forgetting_factors", [1.0, 0.001], list, "forgetting factors compared after the map change",
-          check=_forgetting_factors_problem, allowed_text="a list of numbers in (0, 1]"),
+    Param(
+        "box_shift",
+        [0.0, -1.0],
+        list,
+        "map change: how far the first obstacle moves, [dx, dy] [m]",
+        check=_shift_problem,
+        allowed_text="two numbers [dx, dy] in metres",
+    ),
+    Param(
+        "forgetting_factors",
+        [1.0, 0.001],
+        list,
+        "forgetting factors compared after the map change",
+        check=_forgetting_factors_problem,
+        allowed_text="a list of numbers in (0, 1]",
+    ),
 )
 
 
@@ -251,16 +344,28 @@ LASA_METHODS = ("time_gmr", "state_gmr", "seds", "lpv", "clf_dm", "gmr", "dmp")
 
 _declare(
     Param("shapes", [], list, "LASA shapes of notebook 08 ([]: all 30)", choices=LASA_SHAPES),
-    Param("methods", ["time_gmr", "state_gmr", "seds", "clf_dm", "gmr", "dmp"], list,
-          "methods of the LASA benchmark (lfd.studies.lasa_benchmark.METHODS)", choices=LASA_METHODS),
+    Param(
+        "methods",
+        ["time_gmr", "state_gmr", "seds", "clf_dm", "gmr", "dmp"],
+        list,
+        "methods of the LASA benchmark (lfd.studies.lasa_benchmark.METHODS)",
+        choices=LASA_METHODS,
+    ),
     Param("n_random", 100, int, "random starts per LASA shape", low=0, high=10_000),
-    Param("horizon", 6.0, float, "LASA integration time / demonstration duration (lasa_benchmark.HORIZON)",
-          low=0.1, high=100.0),
+    Param(
+        "horizon",
+        6.0,
+        float,
+        "LASA integration time / demonstration duration (lasa_benchmark.HORIZON)",
+        low=0.1,
+        high=100.0,
+    ),
 )
 
 
 # ---------------------------------------------------------------------------------------------------------------
 # Notebook 09: one skill across a map family's layouts (lfd.studies.new_layouts)
+
 
 def _curve_layouts_problem(value) -> str | None:
     if not value or not all(isinstance(v, int) and not isinstance(v, bool) and 2 <= v <= 200 for v in value):
@@ -273,18 +378,35 @@ _declare(
     Param("test_seed", 1, int, "seed of the new layouts (not the training seed)", low=0, high=SEED_MAX),
     Param("n_layouts", 10, int, "training layouts drawn from the family", low=2, high=200),
     Param("n_per_layout", 2, int, "demonstrations per training layout", low=1, high=50),
-    Param("tp_components", "auto", int, "K of the TP-GMM, or 'auto' (chosen on held-out layouts)", low=1,
-          high=K_MAX, special=("auto",)),
+    Param(
+        "tp_components",
+        "auto",
+        int,
+        "K of the TP-GMM, or 'auto' (chosen on held-out layouts)",
+        low=1,
+        high=K_MAX,
+        special=("auto",),
+    ),
     Param("tp_frames", "auto", str, "frames of the TP-GMM, comma-separated (world,goal,box0_lo,...), or 'auto'"),
     Param("n_test_layouts", 20, int, "new layouts in the closed loop", low=1, high=1000),
     Param("layout_starts", 2, int, "starts per new layout", low=1, high=100),
-    Param("relearn", "off", str, "also the GMM retrained on 2 demonstrations of each new layout ('on' or 'off')",
-          choices=ON_OFF),
-    Param("curve_layouts", [2, 5, 10], list, "training layouts of the learning curve's points",
-          check=_curve_layouts_problem, allowed_text="a list of whole numbers from 2 to 200"),
+    Param(
+        "relearn",
+        "off",
+        str,
+        "also the GMM retrained on 2 demonstrations of each new layout ('on' or 'off')",
+        choices=ON_OFF,
+    ),
+    Param(
+        "curve_layouts",
+        [2, 5, 10],
+        list,
+        "training layouts of the learning curve's points",
+        check=_curve_layouts_problem,
+        allowed_text="a list of whole numbers from 2 to 200",
+    ),
     Param("curve_test_layouts", 10, int, "new layouts of the learning curve", low=1, high=1000),
 )
 
 #: Every parameter's declared default.
 DEFAULTS = {name: p.default for name, p in PARAMS.items()}
-

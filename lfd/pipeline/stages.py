@@ -21,33 +21,49 @@ the CLI checks its options with it, the sweep checks every run of its grid with 
 The heavy modules (scikit-learn, scipy's signal processing, the simulator) are imported inside the stages, so
 that reading the declarations and checking values stays fast.
 """
+
 from __future__ import annotations
 
 import os
+from collections.abc import Iterable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Iterable, Sequence
 
 import numpy as np
 
-from lfd.io import Demo
-from lfd.world.maps import Map
+from lfd import metrics
+from lfd.data.matrix import build_data_matrix
+from lfd.data.preprocess import preprocess_demos
+from lfd.evaluation.control_check import reference_check
+from lfd.evaluation.rollout import CONDITIONS, REGIONS, evaluate_conditions, run_rollout, sample_starts
+from lfd.io import COMMAND_FIELDS, MAX_ABS_VALUE, SAMPLE_FIELDS, Demo, save_demos
+from lfd.models.gmm import GMMEstimator
+from lfd.models.gmr import GMR
+from lfd.models.selection import select_n_components
+from lfd.models.stable import StableDS
 from lfd.params import ParameterError
 from lfd.pipeline.parameters import MAX_DURATION, check_parameters, default
-
+from lfd.policies.registry import make_policy as _make
+from lfd.world.demonstrator import Costmap, record_demonstrations
+from lfd.world.maps import Map
 
 
 def start_seed(seed: int, region: str) -> int:
     """The seed of the starts drawn in start ``region`` for a run of seed ``seed``: one stream per (seed, region),
     the same for every condition, so that the conditions are compared on the same starts."""
-    from lfd.evaluation.rollout import REGIONS
 
     return int(np.random.SeedSequence([int(seed), REGIONS.index(region)]).generate_state(1)[0])
 
 
-def record_demos(map: Map, *, n_demos: int = default("n_demos"), seed: int = default("seed"),
-                 n_heldout: int = default("n_heldout"), odometry_noise: float | None = default("odometry_noise"),
-                 costmap=None) -> tuple[list[Demo], list[Demo]]:
+def record_demos(
+    map: Map,
+    *,
+    n_demos: int = default("n_demos"),
+    seed: int = default("seed"),
+    n_heldout: int = default("n_heldout"),
+    odometry_noise: float | None = default("odometry_noise"),
+    costmap=None,
+) -> tuple[list[Demo], list[Demo]]:
     """Record ``n_demos + n_heldout`` demonstrations with the costmap demonstrator.
 
     Demo i does not depend on how many are drawn, so the training set is the same whatever ``n_heldout`` is.
@@ -57,23 +73,28 @@ def record_demos(map: Map, *, n_demos: int = default("n_demos"), seed: int = def
     train, heldout : list of Demo
         The first ``n_demos`` and the ``n_heldout`` after them.
     """
-    from lfd.world.demonstrator import Costmap, record_demonstrations
 
-    check_parameters(dict(n_demos=n_demos, seed=seed, n_heldout=n_heldout, odometry_noise=odometry_noise),
-                     "record_demos")
+    check_parameters(
+        dict(n_demos=n_demos, seed=seed, n_heldout=n_heldout, odometry_noise=odometry_noise), "record_demos"
+    )
     costmap = costmap if costmap is not None else Costmap(map)
     demos = record_demonstrations(map, n_demos + n_heldout, seed, odometry_noise=odometry_noise, costmap=costmap)
     return demos[:n_demos], demos[n_demos:]
 
 
-def save_demo_files(out_dir: str | os.PathLike, map: Map, train: Sequence[Demo], heldout: Sequence[Demo] = (), *,
-                    seed: int) -> list[Path]:
+def save_demo_files(
+    out_dir: str | os.PathLike, map: Map, train: Sequence[Demo], heldout: Sequence[Demo] = (), *, seed: int
+) -> list[Path]:
     """Write ``demos.npz`` (training demos) and, when there are any, ``heldout.npz`` into ``out_dir``."""
-    from lfd.io import COMMAND_FIELDS, SAMPLE_FIELDS, save_demos
 
     out = Path(out_dir)
-    meta = {"task": map.name, "seed": int(seed), "map_source": map.source, "sample_fields": list(SAMPLE_FIELDS),
-            "command_fields": list(COMMAND_FIELDS)}
+    meta = {
+        "task": map.name,
+        "seed": int(seed),
+        "map_source": map.source,
+        "sample_fields": list(SAMPLE_FIELDS),
+        "command_fields": list(COMMAND_FIELDS),
+    }
     files = [save_demos(out / "demos.npz", train, {**meta, "role": "train"})]
     if heldout:
         files.append(save_demos(out / "heldout.npz", heldout, {**meta, "role": "heldout"}))
@@ -84,7 +105,8 @@ def demos_metrics(train: Sequence[Demo], heldout: Sequence[Demo] = ()) -> dict:
     """What notebook 01 reports and ``lfd demos`` prints: counts, retries, mean duration, arrival time, path
     length [s, m] and the smallest clearance [m] of the training demos."""
     return {
-        "n_demos": len(train), "n_heldout": len(heldout),
+        "n_demos": len(train),
+        "n_heldout": len(heldout),
         "retries": int(sum(d.info.get("retries", 0) for d in [*train, *heldout])),
         "duration_mean": float(np.mean([d.duration for d in train])),
         "arrival_time_mean": float(np.mean([d.info["arrival_time"] for d in train])),
@@ -93,9 +115,15 @@ def demos_metrics(train: Sequence[Demo], heldout: Sequence[Demo] = ()) -> dict:
     }
 
 
-def preprocess(demos: Sequence[Demo], *, n_samples: int = default("n_samples"),
-               filter: str = default("filter"), duration: float | None = None) -> list[Demo]:
-    """Filter, trim the idle ends and resample every demo onto one time axis (:func:`lfd.data.preprocess.preprocess_demos`).
+def preprocess(
+    demos: Sequence[Demo],
+    *,
+    n_samples: int = default("n_samples"),
+    filter: str = default("filter"),
+    duration: float | None = None,
+) -> list[Demo]:
+    """Filter, trim the idle ends and resample every demo onto one time axis
+    (:func:`lfd.data.preprocess.preprocess_demos`).
 
     ``duration`` [s], when given, is that time axis (an existing model's: :func:`preprocess_onto`) instead of the
     demos' mean duration. ``demos`` are a list of :class:`lfd.io.Demo` or any source's :class:`lfd.data.RawDemos`
@@ -106,11 +134,9 @@ def preprocess(demos: Sequence[Demo], *, n_samples: int = default("n_samples"),
     list of Demo, or ProcessedDemos for RawDemos
         ``n_samples`` samples each, on ``0 .. T_mean`` [s] (``info["common_duration"]``).
     """
-    from lfd.data.preprocess import preprocess_demos
 
     check_parameters(dict(n_samples=n_samples, filter=filter), "preprocess")
-    return preprocess_demos(demos, n_samples=n_samples, filter=None if filter == "none" else filter,
-                            duration=duration)
+    return preprocess_demos(demos, n_samples=n_samples, filter=None if filter == "none" else filter, duration=duration)
 
 
 # fit_stable_from_demos takes a ``preprocess`` argument that shadows the stage
@@ -120,14 +146,12 @@ _preprocess_stage = preprocess
 def preprocess_metrics(processed: Sequence[Demo]) -> dict:
     """What notebook 02 reports: samples, the common duration [s], mean raw duration and idle time trimmed [s]."""
     trimmed = np.array([d.info["raw_duration"] - d.info["duration"] for d in processed])
-    return {"n_samples": int(len(processed[0])),
-            "common_duration": float(processed[0].info["common_duration"]),
-            "raw_duration_mean": float(np.mean([d.info["raw_duration"] for d in processed])),
-            "idle_trimmed_mean": float(trimmed.mean())}
-
-
-
-
+    return {
+        "n_samples": int(len(processed[0])),
+        "common_duration": float(processed[0].info["common_duration"]),
+        "raw_duration_mean": float(np.mean([d.info["raw_duration"] for d in processed])),
+        "idle_trimmed_mean": float(trimmed.mean()),
+    }
 
 
 @dataclass
@@ -164,10 +188,17 @@ class FitResult:
         return float(self.selection.scores[at]), float(self.selection.score_std[at])
 
 
-def fit(processed: Sequence[Demo], *, n_components: int | str = default("n_components"),
-        method: str = default("method"), k_min: int = default("k_min"), k_max: int = default("k_max"),
-        n_folds: int = default("n_folds"), variables: Sequence[str] = tuple(default("variables")),
-        seed: int = default("seed")) -> FitResult:
+def fit(
+    processed: Sequence[Demo],
+    *,
+    n_components: int | str = default("n_components"),
+    method: str = default("method"),
+    k_min: int = default("k_min"),
+    k_max: int = default("k_max"),
+    n_folds: int = default("n_folds"),
+    variables: Sequence[str] = tuple(default("variables")),
+    seed: int = default("seed"),
+) -> FitResult:
     """Build the data matrix, score K by demo-wise cross-validation (choose it with ``"auto"``), fit EM on all.
 
     Parameters
@@ -186,13 +217,17 @@ def fit(processed: Sequence[Demo], *, n_components: int | str = default("n_compo
     seed : int
         Seed of the EM initialisation and of the fold split.
     """
-    from lfd.models.gmm import GMMEstimator
-    from lfd.models.selection import select_n_components
-    from lfd.data.matrix import build_data_matrix
 
     processed = list(processed)
-    values = dict(n_components=n_components, method=method, k_min=k_min, k_max=k_max, n_folds=n_folds,
-                  variables=list(variables), seed=seed)
+    values = dict(
+        n_components=n_components,
+        method=method,
+        k_min=k_min,
+        k_max=k_max,
+        n_folds=n_folds,
+        variables=list(variables),
+        seed=seed,
+    )
     if processed:
         values.update(n_demos=len(processed), n_samples=len(processed[0]))
     check_parameters(values, "fit")
@@ -201,16 +236,27 @@ def fit(processed: Sequence[Demo], *, n_components: int | str = default("n_compo
     k_values = range(k_min, k_max + 1) if auto else [int(n_components)]
     selection = select_n_components(data, k_values, method=method, n_folds=n_folds, random_state=seed)
     k = selection.chosen if auto else int(n_components)
-    info = dict(variables=list(data.variables), duration=float(processed[0].info["common_duration"]),
-                n_demos=len(processed), n_samples=int(len(processed[0])),
-                preprocess=processed[0].info["preprocess"], map_names=sorted({d.map_name for d in processed} - {""}),
-                selection=selection.to_dict() if auto else None)
+    info = dict(
+        variables=list(data.variables),
+        duration=float(processed[0].info["common_duration"]),
+        n_demos=len(processed),
+        n_samples=int(len(processed[0])),
+        preprocess=processed[0].info["preprocess"],
+        map_names=sorted({d.map_name for d in processed} - {""}),
+        selection=selection.to_dict() if auto else None,
+    )
     est = GMMEstimator(k, random_state=seed).fit(data, info=info)
     return FitResult(est.mixture_, est, data, selection, auto, processed)
 
 
-def fit_from_demos(demos: Sequence[Demo], n_components: int | str = default("n_components"), *,
-                   n_samples: int = default("n_samples"), filter: str = default("filter"), **fit_options) -> FitResult:
+def fit_from_demos(
+    demos: Sequence[Demo],
+    n_components: int | str = default("n_components"),
+    *,
+    n_samples: int = default("n_samples"),
+    filter: str = default("filter"),
+    **fit_options,
+) -> FitResult:
     """:func:`preprocess` then :func:`fit`, from raw demonstrations."""
     return fit(preprocess(demos, n_samples=n_samples, filter=filter), n_components=n_components, **fit_options)
 
@@ -220,14 +266,31 @@ def fit_metrics(result: FitResult) -> dict:
     selection curves."""
     sel, est = result.selection, result.estimator
     score, score_std = result.score
-    values = {"n_components": result.n_components, "auto": result.auto, "method": sel.method, "rule": sel.rule,
-              "score": score, "score_std": score_std, "bic": est.bic_, "log_likelihood": est.log_likelihood_,
-              "n_iter": est.n_iter_, "converged": est.converged_, "n_features": result.data.n_features}
+    values = {
+        "n_components": result.n_components,
+        "auto": result.auto,
+        "method": sel.method,
+        "rule": sel.rule,
+        "score": score,
+        "score_std": score_std,
+        "bic": est.bic_,
+        "log_likelihood": est.log_likelihood_,
+        "n_iter": est.n_iter_,
+        "converged": est.converged_,
+        "n_features": result.data.n_features,
+    }
     if result.auto:
-        values.update(chosen=sel.chosen, best_k=sel.best_k, k_values=sel.k_values.tolist(),
-                      scores=sel.scores.tolist(), bic_curve=sel.bic.tolist(),
-                      heldout_loglik=sel.heldout_loglik.tolist(), heldout_rmse=sel.heldout_rmse.tolist())
+        values.update(
+            chosen=sel.chosen,
+            best_k=sel.best_k,
+            k_values=sel.k_values.tolist(),
+            scores=sel.scores.tolist(),
+            bic_curve=sel.bic.tolist(),
+            heldout_loglik=sel.heldout_loglik.tolist(),
+            heldout_rmse=sel.heldout_rmse.tolist(),
+        )
     return values
+
 
 #: GMR outputs retrieved over time, when the model has them.
 RETRIEVED = ("position", "velocity", "goal_delta", "obstacle_distance")
@@ -250,7 +313,6 @@ class Retrieval:
 
 def retrieve(mixture, *, n_points: int = 200) -> Retrieval:
     """GMR of every retrievable variable of ``mixture`` given time, on ``n_points`` times over ``0 .. T``."""
-    from lfd.models.gmr import GMR
 
     variables = mixture.info.get("variables") or []
     outputs = tuple(v for v in RETRIEVED if v in variables)
@@ -276,16 +338,19 @@ def retrieval_rmse(retrieval: Retrieval, demos: Sequence[Demo]) -> float:
 
 def check_model(mixture, map: Map, source: str = "the model", *, allow_other_map: bool = False) -> None:
     """Refuse a model that cannot run on ``map``: fitted on another map's demonstrations (its
-    ``info["map_names"]``, when recorded; unless ``allow_other_map``), or whose time axis (``info["duration"]``) is not a positive number of
+    ``info["map_names"]``, when recorded; unless ``allow_other_map``), or whose time axis (``info["duration"]``) is
+    not a positive number of
     at most :data:`MAX_DURATION` seconds, or whose means are not within :data:`lfd.io.MAX_ABS_VALUE`."""
-    from lfd.io import MAX_ABS_VALUE
 
     info = mixture.info
     duration = info.get("duration")
-    if duration is not None and (isinstance(duration, bool) or not isinstance(duration, (int, float))
-                                 or not 0 < duration <= MAX_DURATION):
-        raise ParameterError(f"{source}: info.duration {duration!r} is not a time axis (allowed: a number of seconds "
-                             f"in (0, {MAX_DURATION:g}])")
+    if duration is not None and (
+        isinstance(duration, bool) or not isinstance(duration, (int, float)) or not 0 < duration <= MAX_DURATION
+    ):
+        raise ParameterError(
+            f"{source}: info.duration {duration!r} is not a time axis (allowed: a number of seconds "
+            f"in (0, {MAX_DURATION:g}])"
+        )
     if not np.all(np.abs(mixture.means) <= MAX_ABS_VALUE):
         raise ParameterError(f"{source}: component means beyond ±{MAX_ABS_VALUE:g}: not a model of a robot's motion")
     names = info.get("map_names")
@@ -293,20 +358,22 @@ def check_model(mixture, map: Map, source: str = "the model", *, allow_other_map
         raise ParameterError(f"{source}: info.map_names must be a list of map names, got {names!r}")
     if names and map.name not in names and not allow_other_map:
         fitted_on = ", ".join(names)
-        raise ParameterError(f"{source}: fitted on demonstrations of {fitted_on}, not of {map.name}: fit a model "
-                             f"on {map.name}'s demonstrations (or pass --allow-other-map to run it there anyway)")
+        raise ParameterError(
+            f"{source}: fitted on demonstrations of {fitted_on}, not of {map.name}: fit a model "
+            f"on {map.name}'s demonstrations (or pass --allow-other-map to run it there anyway)"
+        )
 
 
 def make_policy(kind: str, mixture, map: Map, **options):
     """The time-driven ("time"), state-driven ("state") or stable ("stable") policy of ``mixture`` on ``map``."""
-    from lfd.policies.registry import make_policy as _make
 
     return _make(kind, mixture, map, **options)
 
 
 @dataclass
 class ReferenceCheck:
-    """The §5.2 check of one demo (``metrics``, ``arrays`` of :func:`lfd.evaluation.control_check.reference_check`, with the
+    """The §5.2 check of one demo (``metrics``, ``arrays`` of :func:`lfd.evaluation.control_check.reference_check`,
+    with the
     closed loop from the demo's start) and that closed-loop ``rollout``."""
 
     metrics: dict
@@ -314,44 +381,81 @@ class ReferenceCheck:
     rollout: object
 
 
-def check_reference(demos: Sequence[Demo], mixture, map: Map, *, reference_demo: int = default("reference_demo"),
-                    policy: str = default("policy"), seed: int = default("seed")) -> ReferenceCheck:
+def check_reference(
+    demos: Sequence[Demo],
+    mixture,
+    map: Map,
+    *,
+    reference_demo: int = default("reference_demo"),
+    policy: str = default("policy"),
+    seed: int = default("seed"),
+) -> ReferenceCheck:
     """Controls computed for ``demos[reference_demo]`` (raw) against its recorded ones, and the policy run in
     closed loop from where that demo starts to move."""
-    from lfd import metrics
-    from lfd.evaluation.control_check import reference_check
-    from lfd.evaluation.rollout import run_rollout
 
-    check_parameters(dict(reference_demo=reference_demo, n_demos=max(len(demos), 2), policy=policy, seed=seed),
-                     "check_reference")
+    check_parameters(
+        dict(reference_demo=reference_demo, n_demos=max(len(demos), 2), policy=policy, seed=seed), "check_reference"
+    )
     if reference_demo >= len(demos):
         raise ParameterError(f"reference_demo={reference_demo}: only {len(demos)} demonstrations (numbered from 0)")
     check_model(mixture, map)
-    check, arrays = reference_check(demos[reference_demo], mixture, map.goal, command_rate=map.command_rate,
-                                    v_max=map.robot.v_max, omega_max=map.robot.omega_max)
-    start = arrays["poses"][0]                 # x, y, theta where the reference demo starts to move
+    check, arrays = reference_check(
+        demos[reference_demo],
+        mixture,
+        map.goal,
+        command_rate=map.command_rate,
+        v_max=map.robot.v_max,
+        omega_max=map.robot.omega_max,
+    )
+    start = arrays["poses"][0]  # x, y, theta where the reference demo starts to move
     ro = run_rollout(map, make_policy(policy, mixture, map), start, seed=seed, reference=False)
     sim_xy = np.column_stack([ro.column("x"), ro.column("y")])
-    res = {**check, "path_rmse_integrated": check["path_rmse"], "policy": policy, "reached_goal": ro.success,
-           "outcome": ro.outcome, "path_rmse_closed_loop": metrics.path_rmse(sim_xy, arrays["reference"])}
+    res = {
+        **check,
+        "path_rmse_integrated": check["path_rmse"],
+        "policy": policy,
+        "reached_goal": ro.success,
+        "outcome": ro.outcome,
+        "path_rmse_closed_loop": metrics.path_rmse(sim_xy, arrays["reference"]),
+    }
     return ReferenceCheck(res, arrays, ro)
 
 
-def closed_loop_plan(n_starts: int = default("n_starts"), n_wide: int = default("n_wide"),
-                     n_moving: int = default("n_moving"), n_noise: int = default("n_noise"),
-                     n_moving_noise: int = default("n_moving_noise")) -> list[tuple[str, str, int]]:
+def closed_loop_plan(
+    n_starts: int = default("n_starts"),
+    n_wide: int = default("n_wide"),
+    n_moving: int = default("n_moving"),
+    n_noise: int = default("n_noise"),
+    n_moving_noise: int = default("n_moving_noise"),
+) -> list[tuple[str, str, int]]:
     """Notebook 06's (condition, region, number of starts): static from the demo region and the wide one, moving,
     noise and moving + noise from the demo region; counts of 0 are left out."""
-    check_parameters(dict(n_starts=n_starts, n_wide=n_wide, n_moving=n_moving, n_noise=n_noise,
-                          n_moving_noise=n_moving_noise), "closed_loop_plan")
-    plan = [("static", "demo", n_starts), ("static", "wide", n_wide), ("moving", "demo", n_moving),
-            ("noise", "demo", n_noise), ("moving+noise", "demo", n_moving_noise)]
+    check_parameters(
+        dict(n_starts=n_starts, n_wide=n_wide, n_moving=n_moving, n_noise=n_noise, n_moving_noise=n_moving_noise),
+        "closed_loop_plan",
+    )
+    plan = [
+        ("static", "demo", n_starts),
+        ("static", "wide", n_wide),
+        ("moving", "demo", n_moving),
+        ("noise", "demo", n_noise),
+        ("moving+noise", "demo", n_moving_noise),
+    ]
     return [p for p in plan if p[2] > 0]
 
 
-def closed_loop(map: Map, mixture, plan: Iterable[tuple[str, str, int]], *, policy: str = default("policy"),
-                seed: int = default("seed"), policy_options: dict | None = None, time_limit: float | None = None,
-                allow_other_map: bool = False, reference_store=None) -> dict:
+def closed_loop(
+    map: Map,
+    mixture,
+    plan: Iterable[tuple[str, str, int]],
+    *,
+    policy: str = default("policy"),
+    seed: int = default("seed"),
+    policy_options: dict | None = None,
+    time_limit: float | None = None,
+    allow_other_map: bool = False,
+    reference_store=None,
+) -> dict:
     """Run the policy in closed loop for every (condition, region, n) of ``plan``.
 
     The starts of a region are drawn from :func:`start_seed` ``(seed, region)``: the same for every condition
@@ -364,40 +468,55 @@ def closed_loop(map: Map, mixture, plan: Iterable[tuple[str, str, int]], *, poli
     dict
         (condition, region) -> (summary, rollouts): :func:`lfd.evaluation.rollout.summarize` and the runs.
     """
-    from lfd.evaluation.rollout import CONDITIONS, REGIONS, evaluate_conditions, sample_starts
 
     plan = list(plan)
     check_parameters(dict(policy=policy, seed=seed), "closed_loop")
     for condition, region, n in plan:
         if condition not in CONDITIONS or region not in REGIONS:
-            raise ParameterError(f"closed_loop: unknown condition {condition!r} or region {region!r} (conditions: "
-                                 f"{', '.join(CONDITIONS)}; regions: {', '.join(REGIONS)})")
+            raise ParameterError(
+                f"closed_loop: unknown condition {condition!r} or region {region!r} (conditions: "
+                f"{', '.join(CONDITIONS)}; regions: {', '.join(REGIONS)})"
+            )
         check_parameters(dict(n_starts=n), f"closed_loop {condition}/{region}")
     check_model(mixture, map, allow_other_map=allow_other_map)
     controller = make_policy(policy, mixture, map, **dict(policy_options or {}))
     # The stable policy modulates by the map's moving box where there is one (its known footprint and velocity:
     # the 57° scan does not see a box crossing from the side); the same field, no second fit.
-    knows_box = (policy == "stable" and map.moving_obstacle is not None
-                 and "moving_obstacle" not in (policy_options or {}))
-    with_box = (make_policy(policy, controller.model, map, **{**dict(policy_options or {}),
-                                                               "moving_obstacle": map.moving_obstacle})
-                if knows_box and any("moving" in c for c, _, _ in plan) else None)
+    knows_box = (
+        policy == "stable" and map.moving_obstacle is not None and "moving_obstacle" not in (policy_options or {})
+    )
+    with_box = (
+        make_policy(
+            policy, controller.model, map, **{**dict(policy_options or {}), "moving_obstacle": map.moving_obstacle}
+        )
+        if knows_box and any("moving" in c for c, _, _ in plan)
+        else None
+    )
     starts: dict[tuple[str, int], np.ndarray] = {}
     for condition, region, n in plan:
         if (region, n) not in starts:
             starts[region, n] = sample_starts(map, n, region, seed=start_seed(seed, region))
+
     # All runs of one controller at once (evaluate_conditions: one simulation per world, one policy call per
     # period for all of them); each rollout is the one a run of its own would give.
     def uses_box(condition: str) -> bool:
         return with_box is not None and "moving" in condition
 
     results = {}
-    for ctrl, mine in ((controller, [run for run in plan if not uses_box(run[0])]),
-                       (with_box, [run for run in plan if uses_box(run[0])])):
+    for ctrl, mine in (
+        (controller, [run for run in plan if not uses_box(run[0])]),
+        (with_box, [run for run in plan if uses_box(run[0])]),
+    ):
         if not mine:
             continue
-        done = evaluate_conditions(map, ctrl, [(c, starts[r, n]) for c, r, n in mine], seed=seed,
-                                   time_limit=time_limit, reference_store=reference_store)
+        done = evaluate_conditions(
+            map,
+            ctrl,
+            [(c, starts[r, n]) for c, r, n in mine],
+            seed=seed,
+            time_limit=time_limit,
+            reference_store=reference_store,
+        )
         results.update({(c, r): result for (c, r, _), result in zip(mine, done)})
     return {(c, r): results[c, r] for c, r, _ in plan}
 
@@ -411,11 +530,16 @@ def closed_loop_metrics(results: dict, policy: str, n_components: int) -> dict:
     """What notebook 06 reports: the static demo-region summary, the wide and moving success rates, and every
     (condition, region)'s summary under ``conditions``."""
     static = results.get(("static", "demo"), ({},))[0]
-    values = {"policy": policy, "n_components": n_components,
-              "success_rate": static.get("success_rate"), "collisions": static.get("collisions"),
-              "min_clearance": _stat(static, "min_clearance"), "path_length": _stat(static, "path_length"),
-              "relative_path_length": _stat(static, "relative_path_length"),
-              "time_to_goal": _stat(static, "time_to_goal")}
+    values = {
+        "policy": policy,
+        "n_components": n_components,
+        "success_rate": static.get("success_rate"),
+        "collisions": static.get("collisions"),
+        "min_clearance": _stat(static, "min_clearance"),
+        "path_length": _stat(static, "path_length"),
+        "relative_path_length": _stat(static, "relative_path_length"),
+        "time_to_goal": _stat(static, "time_to_goal"),
+    }
     if ("static", "wide") in results:
         values["wide_success_rate"] = results["static", "wide"][0]["success_rate"]
     if ("moving", "demo") in results:
@@ -441,18 +565,32 @@ def preprocess_onto(mixture, demos: Sequence[Demo]) -> list[Demo]:
     info = mixture.info
     missing = [key for key in ("duration", "n_samples") if not info.get(key)]
     if missing:
-        raise ParameterError(f"the model records no {' or '.join(missing)} (info), so new demonstrations cannot be "
-                             f"put on its time base; refit it with lfd fit")
+        raise ParameterError(
+            f"the model records no {' or '.join(missing)} (info), so new demonstrations cannot be "
+            f"put on its time base; refit it with lfd fit"
+        )
     filt = (info.get("preprocess") or {}).get("filter", default("filter"))
-    return preprocess(demos, n_samples=int(info["n_samples"]), filter="none" if filt is None else filt,
-                      duration=float(info["duration"]))
+    return preprocess(
+        demos,
+        n_samples=int(info["n_samples"]),
+        filter="none" if filt is None else filt,
+        duration=float(info["duration"]),
+    )
 
 
-def update(processed: Sequence[Demo], mixture=None, *, n_components: int | str = default("n_components"),
-           update_method: str = default("update_method"), forgetting: float = default("forgetting"),
-           novelty: str = default("novelty"), merge: str = default("merge"),
-           variables: Sequence[str] | None = None, seed: int = default("seed"),
-           forget: str = default("forget")) -> UpdateResult:
+def update(
+    processed: Sequence[Demo],
+    mixture=None,
+    *,
+    n_components: int | str = default("n_components"),
+    update_method: str = default("update_method"),
+    forgetting: float = default("forgetting"),
+    novelty: str = default("novelty"),
+    merge: str = default("merge"),
+    variables: Sequence[str] | None = None,
+    seed: int = default("seed"),
+    forget: str = default("forget"),
+) -> UpdateResult:
     """Add processed demos to ``mixture`` from its statistics alone (:meth:`GMMEstimator.partial_fit`); with no
     mixture yet, fit them with ``n_components`` (a number) instead.
 
@@ -470,12 +608,14 @@ def update(processed: Sequence[Demo], mixture=None, *, n_components: int | str =
     UpdateResult
         ``mixture.info`` records the update (``updates``), the demos' count and their maps (``map_names``).
     """
-    from lfd.models.gmm import GMMEstimator
-    from lfd.data.matrix import build_data_matrix
 
     processed = list(processed)
-    check_parameters(dict(update_method=update_method, forgetting=forgetting, novelty=novelty, merge=merge,
-                          seed=seed, forget=forget), "update")
+    check_parameters(
+        dict(
+            update_method=update_method, forgetting=forgetting, novelty=novelty, merge=merge, seed=seed, forget=forget
+        ),
+        "update",
+    )
     if not processed:
         raise ParameterError("update: no demonstrations to add")
     if mixture is None:
@@ -483,22 +623,33 @@ def update(processed: Sequence[Demo], mixture=None, *, n_components: int | str =
             raise ParameterError("update: a first model needs a number of components, not 'auto'")
         check_parameters(dict(n_components=n_components), "update")
         data = build_data_matrix(processed, list(variables or default("variables")))
-        info = dict(variables=list(data.variables), duration=float(processed[0].info["common_duration"]),
-                    n_demos=len(processed), n_samples=int(len(processed[0])),
-                    preprocess=processed[0].info["preprocess"],
-                    map_names=sorted({d.map_name for d in processed} - {""}))
+        info = dict(
+            variables=list(data.variables),
+            duration=float(processed[0].info["common_duration"]),
+            n_demos=len(processed),
+            n_samples=int(len(processed[0])),
+            preprocess=processed[0].info["preprocess"],
+            map_names=sorted({d.map_name for d in processed} - {""}),
+        )
         est = GMMEstimator(int(n_components), random_state=seed).fit(data, info=info)
         return UpdateResult(est.mixture_, est, data)
     model_variables = mixture.info.get("variables")
     if not model_variables:
-        raise ParameterError("update: the model records no variables (info), so new demos cannot be laid out as "
-                             "its columns; refit it with lfd fit")
+        raise ParameterError(
+            "update: the model records no variables (info), so new demos cannot be laid out as "
+            "its columns; refit it with lfd fit"
+        )
     data = build_data_matrix(processed, list(model_variables))
-    est = GMMEstimator(mixture.n_components, reg_covar=float(mixture.info.get("reg_covar", 1e-6)),
-                       tol=float(mixture.info.get("tol", 1e-3)), random_state=seed)
+    est = GMMEstimator(
+        mixture.n_components,
+        reg_covar=float(mixture.info.get("reg_covar", 1e-6)),
+        tol=float(mixture.info.get("tol", 1e-3)),
+        random_state=seed,
+    )
     est.mixture_ = mixture
-    est.partial_fit(data, method=update_method, forgetting=forgetting, novelty=novelty == "on", merge=merge == "on",
-                    forget=forget)
+    est.partial_fit(
+        data, method=update_method, forgetting=forgetting, novelty=novelty == "on", merge=merge == "on", forget=forget
+    )
     updated = est.mixture_
     updated.info["map_names"] = sorted(set(mixture.info.get("map_names") or []) | {d.map_name for d in processed})
     return UpdateResult(updated, est, data, est.update_report_)
@@ -514,14 +665,16 @@ def fit_stable_from_demos(demos, n_components: int = 6, *, preprocess: dict | No
     StableDS
         With ``info_`` recording the number of demonstrations, the preprocessing and the map names.
     """
-    from lfd.models.stable import StableDS
-    from lfd.data.matrix import build_data_matrix
 
     processed = _preprocess_stage(list(demos), **dict(preprocess or {}))
     data = build_data_matrix(processed, ("velocity", "goal_delta"))
     X = -data.X[:, data.slice("goal_delta")]
     V = data.X[:, data.slice("velocity")]
     model = StableDS(n_components, **options).fit(X, V)
-    model.info_ = {"n_demos": len(processed), "preprocess": processed[0].info.get("preprocess"),
-                   "map_names": sorted({getattr(d, "map_name", "") for d in demos}), "inputs": "x - goal"}
+    model.info_ = {
+        "n_demos": len(processed),
+        "preprocess": processed[0].info.get("preprocess"),
+        "map_names": sorted({getattr(d, "map_name", "") for d in demos}),
+        "inputs": "x - goal",
+    }
     return model

@@ -46,22 +46,26 @@ The Turtlebot cannot move sideways: ``u`` becomes a linear speed along the headi
 when the robot faces away by more than 90°, so it turns in place first), and an angular rate turning toward the
 direction of ``u``, ``ω = k_θ e``, with ``e`` the heading error; both clipped to the robot's limits.
 """
+
 from __future__ import annotations
 
-from typing import Sequence
+from collections.abc import Sequence
 
 import numpy as np
+
+from lfd.models.gmr import GMR
 from lfd.policies.unicycle import Fusion, unicycle_command
-
-
 
 
 def as_rows(odometry, obstacle_distance, obstacle_bearing):
     """Odometry (n, 5) and the obstacle distance and bearing broadcast to (n,)."""
     odo = np.asarray(odometry, dtype=float).reshape(-1, 5)
     n = len(odo)
-    return (odo, np.broadcast_to(np.asarray(obstacle_distance, dtype=float), (n,)),
-            np.broadcast_to(np.asarray(obstacle_bearing, dtype=float), (n,)))
+    return (
+        odo,
+        np.broadcast_to(np.asarray(obstacle_distance, dtype=float), (n,)),
+        np.broadcast_to(np.asarray(obstacle_bearing, dtype=float), (n,)),
+    )
 
 
 def _first_row(info: dict) -> dict:
@@ -78,8 +82,8 @@ def _first_row(info: dict) -> dict:
 # ---------------------------------------------------------------------------------------------------------------
 # Policies
 
+
 def gmr_of(mixture, inputs, outputs):
-    from lfd.models.gmr import GMR
     return GMR(mixture, inputs=inputs, outputs=outputs)
 
 
@@ -110,13 +114,19 @@ def mixture_duration(mixture) -> float:
 class Policy:
     """Shared parts: robot limits, the unicycle mapping, and what the last command was made of."""
 
-    def __init__(self, goal, *, command_period: float, horizon: float, v_max: float, omega_max: float,
-                 k_heading: float):
+    def __init__(
+        self, goal, *, command_period: float, horizon: float, v_max: float, omega_max: float, k_heading: float
+    ):
         self.goal = np.asarray(goal, dtype=float)
         if self.goal.shape != (2,):
             raise ValueError(f"goal must be (x, y), got {self.goal.tolist()}")
-        for name, value in (("command_period", command_period), ("horizon", horizon), ("v_max", v_max),
-                            ("omega_max", omega_max), ("k_heading", k_heading)):
+        for name, value in (
+            ("command_period", command_period),
+            ("horizon", horizon),
+            ("v_max", v_max),
+            ("omega_max", omega_max),
+            ("k_heading", k_heading),
+        ):
             if not np.isfinite(value) or value <= 0:
                 raise ValueError(f"{name} must be positive, got {value!r}")
         self.command_period = float(command_period)
@@ -139,8 +149,9 @@ class Policy:
         self.phase_ = 0.0
         self.last_ = {}
 
-    def command(self, t: float, odometry: np.ndarray, obstacle_distance: float = np.inf,
-                obstacle_bearing: float = 0.0) -> tuple[float, float]:
+    def command(
+        self, t: float, odometry: np.ndarray, obstacle_distance: float = np.inf, obstacle_bearing: float = 0.0
+    ) -> tuple[float, float]:
         """(v [m/s], ω [rad/s]) for the robot's sensed state at time ``t`` [s] since the start.
 
         Parameters
@@ -157,7 +168,7 @@ class Policy:
         self.last_ = _first_row(info)
         return float(v[0]), float(w[0])
 
-    def _to_commands(self, fusion: "Fusion", x1, x2, theta):
+    def _to_commands(self, fusion: Fusion, x1, x2, theta):
         """Fused target, planar velocity and (v, ω) of the unicycle mapping."""
         xs1, xs2 = fusion.solve()
         h = self.horizon
@@ -165,11 +176,10 @@ class Policy:
         v, w = unicycle_command(u, theta, v_max=self.v_max, omega_max=self.omega_max, k_heading=self.k_heading)
         return v, w, np.column_stack([xs1, xs2]), u
 
-    def _add_obstacle_term(self, fusion: "Fusion", d_mean, d_var, obstacle_distance, obstacle_bearing, theta,
-                           x1, x2):
+    def _add_obstacle_term(self, fusion: Fusion, d_mean, d_var, obstacle_distance, obstacle_bearing, theta, x1, x2):
         """The one-sided obstacle term: active only below ``d̂ − obstacle_sigmas · σ`` (and for a finite sensed
         distance); returns where it acted (bool (n,))."""
-        var = d_var + self.obstacle_noise ** 2
+        var = d_var + self.obstacle_noise**2
         floor = d_mean - self.obstacle_sigmas * np.sqrt(var)
         active = np.isfinite(obstacle_distance) & (obstacle_distance < floor)
         if not active.any():

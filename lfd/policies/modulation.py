@@ -49,12 +49,23 @@ taken as a wall through that point facing the robot. All are ``Γ = distance / s
 
 Everything is vectorised over points: arrays (n, d).
 """
+
 from __future__ import annotations
 
 import numpy as np
 
-__all__ = ["modulation_matrices", "modulate", "modulate_planar", "side_reference", "orient_tangent", "box_gamma",
-           "circle_gamma", "sensed_gamma", "obstacle_weights", "reference_directions"]
+__all__ = [
+    "modulation_matrices",
+    "modulate",
+    "modulate_planar",
+    "side_reference",
+    "orient_tangent",
+    "box_gamma",
+    "circle_gamma",
+    "sensed_gamma",
+    "obstacle_weights",
+    "reference_directions",
+]
 
 _GAMMA_FLOOR = 0.05
 
@@ -129,8 +140,17 @@ def modulation_matrices(gamma, normal, *, reactivity: float = 1.0, weight=None, 
     return np.matmul(E * diag[:, None, :], np.linalg.inv(E))
 
 
-def modulate(velocity, gamma, normal, obstacle_velocity=None, *, reactivity: float = 1.0,
-             approaching_only: bool = True, cutoff: float | None = None, reference=None) -> np.ndarray:
+def modulate(
+    velocity,
+    gamma,
+    normal,
+    obstacle_velocity=None,
+    *,
+    reactivity: float = 1.0,
+    approaching_only: bool = True,
+    cutoff: float | None = None,
+    reference=None,
+) -> np.ndarray:
     """The modulated velocities (n, d).
 
     Parameters
@@ -175,8 +195,13 @@ def modulate(velocity, gamma, normal, obstacle_velocity=None, *, reactivity: flo
     rel = f - v_obs
     out = rel.copy()
     for i in range(m):
-        M = modulation_matrices(gamma[:, i], normal[:, i], reactivity=reactivity, weight=w[:, i],
-                                reference=None if reference is None else reference[:, i])
+        M = modulation_matrices(
+            gamma[:, i],
+            normal[:, i],
+            reactivity=reactivity,
+            weight=w[:, i],
+            reference=None if reference is None else reference[:, i],
+        )
         moved = np.einsum("nij,nj->ni", M, out)
         if approaching_only:
             # Leave the normal part alone where the (relative) flow moves away (also inside the margin: it is
@@ -188,13 +213,21 @@ def modulate(velocity, gamma, normal, obstacle_velocity=None, *, reactivity: flo
                 tangential = out[keep] - normal_part
                 scale = (1.0 + w[keep, i] / np.maximum(gamma[keep, i], _GAMMA_FLOOR) ** (1.0 / reactivity))[:, None]
                 moved[keep] = normal_part + scale * tangential
-        out = np.where(active[:, i:i + 1], moved, out)
+        out = np.where(active[:, i : i + 1], moved, out)
     out = out + v_obs
     return out[0] if single else out
 
 
-def modulate_planar(velocity, gamma, normal, obstacle_velocity=None, *, reference=None, reactivity: float = 1.0,
-                    cutoff: float | None = None) -> np.ndarray:
+def modulate_planar(
+    velocity,
+    gamma,
+    normal,
+    obstacle_velocity=None,
+    *,
+    reference=None,
+    reactivity: float = 1.0,
+    cutoff: float | None = None,
+) -> np.ndarray:
     """:func:`modulate` (``approaching_only``) for planar velocities (n, 2) and m obstacles, in elementwise
     arithmetic only: every row's result depends on that row alone, bit for bit, whatever the number of rows (the
     batched control loop needs that; a 2 × 2 ``matmul`` / ``inv`` over a stack need not give it).
@@ -204,7 +237,7 @@ def modulate_planar(velocity, gamma, normal, obstacle_velocity=None, *, referenc
     ``a r + b t`` (t the surface tangent) and becomes ``λ_n a r + λ_e b t``: its normal component is
     ``λ_n n·(f − ẋ_o)`` exactly as with r = n, so the boundary is never crossed whatever r is; only where the
     blocked part goes along the surface changes (toward the side r leans to, see :func:`side_reference`).
-    ``tests/test_modulation.py`` checks it against :func:`modulate`.
+    ``tests/policies/test_modulation.py`` checks it against :func:`modulate`.
     """
     f = np.asarray(velocity, float)
     n = len(f)
@@ -212,8 +245,11 @@ def modulate_planar(velocity, gamma, normal, obstacle_velocity=None, *, referenc
     m = gamma.shape[1]
     normal = np.asarray(normal, float).reshape(n, m, 2)
     ref = normal if reference is None else np.asarray(reference, float).reshape(n, m, 2)
-    vo = (np.zeros((n, m, 2)) if obstacle_velocity is None
-          else np.broadcast_to(np.asarray(obstacle_velocity, float), (n, m, 2)))
+    vo = (
+        np.zeros((n, m, 2))
+        if obstacle_velocity is None
+        else np.broadcast_to(np.asarray(obstacle_velocity, float), (n, m, 2))
+    )
     if reactivity < 1:
         raise ValueError(f"reactivity must be at least 1, got {reactivity!r}")
     active = np.isfinite(gamma) if cutoff is None else gamma < 1.0 + cutoff
@@ -228,7 +264,7 @@ def modulate_planar(velocity, gamma, normal, obstacle_velocity=None, *, referenc
         t1, t2 = -n2, n1
         r1, r2 = ref[:, i, 0], ref[:, i, 1]
         rn = r1 * n1 + r2 * n2
-        outer = rn > 1e-6                           # r on the outer side of the tangent (else: the normal)
+        outer = rn > 1e-6  # r on the outer side of the tangent (else: the normal)
         r1, r2, rn = np.where(outer, r1, n1), np.where(outer, r2, n2), np.where(outer, rn, 1.0)
         inv = w[:, i] / np.maximum(np.where(active[:, i], gamma[:, i], 1.0), _GAMMA_FLOOR) ** (1.0 / reactivity)
         un = u1 * n1 + u2 * n2

@@ -61,17 +61,21 @@ became the nearest one: ``|n·Δp| > jump``) give no estimate; it is clipped to 
 
 Many robots at once: :meth:`StablePolicy.commands` steps n robots with elementwise numpy only (each row's result
 does not depend on the others, bit for bit); a robot's per-robot memory (points, last reading, place on the
-path) is found through the handle its ``phase`` carries (``tests/test_batched.py``).
+path) is found through the handle its ``phase`` carries (``tests/evaluation/test_batched.py``).
 """
+
 from __future__ import annotations
 
 import math
 
 import numpy as np
 
-from lfd.policies.base import as_rows, Policy
-from lfd.policies.unicycle import unicycle_command
+from lfd.models.gmr import GMR
+from lfd.models.mixture import Mixture
+from lfd.models.stable import StableDS
+from lfd.policies.base import Policy, as_rows
 from lfd.policies.modulation import box_gamma, modulate_planar, orient_tangent, side_reference
+from lfd.policies.unicycle import unicycle_command
 
 __all__ = ["StablePolicy", "stable_from_mixture"]
 
@@ -152,31 +156,70 @@ class StablePolicy(Policy):
         corner early was caught between the box and box B (4 contacts in 50 demo-region starts on the velocity
         drive; 0.4 m: 1, 0.45 m and 0.5 m: none).
     v_max, omega_max, k_heading, command_period
-        As in :class:`lfd.policies.time_driven.TimeDrivenPolicy`; ``horizon`` is unused (kept for the common constructor).
+        As in :class:`lfd.policies.time_driven.TimeDrivenPolicy`; ``horizon`` is unused (kept for the common
+        constructor).
     """
 
-    def __init__(self, model, goal, *, command_period: float = 0.05, horizon: float = 1.0, v_max: float = 0.7,
-                 omega_max: float = np.pi, k_heading: float = 4.0, safe_distance: float = 0.45,
-                 reactivity: float = 1.0, cutoff: float = 2.0, range_max: float | None = None,
-                 range_min: float | None = None, fov: float | None = None, n_rays: int | None = None,
-                 max_obstacle_speed: float = 0.5, jump: float = 0.15, speed_gain: float = 1.0,
-                 memory: float = 10.0, memory_distance: float = 1.5, memory_points: int = 48,
-                 approach_rate: float = 1.0, min_speed: float = 0.15, goal_radius: float = 0.5, path=None,
-                 side_angle: float = math.radians(60.0), side_lookahead: float = 1.0, side_scale: float = 0.05,
-                 moving_obstacle=None, known_boxes=(), arena_size=None, box_distance: float = 0.35,
-                 moving_distance: float = 0.5):
-        super().__init__(goal, command_period=command_period, horizon=horizon, v_max=v_max, omega_max=omega_max,
-                         k_heading=k_heading)
+    def __init__(
+        self,
+        model,
+        goal,
+        *,
+        command_period: float = 0.05,
+        horizon: float = 1.0,
+        v_max: float = 0.7,
+        omega_max: float = np.pi,
+        k_heading: float = 4.0,
+        safe_distance: float = 0.45,
+        reactivity: float = 1.0,
+        cutoff: float = 2.0,
+        range_max: float | None = None,
+        range_min: float | None = None,
+        fov: float | None = None,
+        n_rays: int | None = None,
+        max_obstacle_speed: float = 0.5,
+        jump: float = 0.15,
+        speed_gain: float = 1.0,
+        memory: float = 10.0,
+        memory_distance: float = 1.5,
+        memory_points: int = 48,
+        approach_rate: float = 1.0,
+        min_speed: float = 0.15,
+        goal_radius: float = 0.5,
+        path=None,
+        side_angle: float = math.radians(60.0),
+        side_lookahead: float = 1.0,
+        side_scale: float = 0.05,
+        moving_obstacle=None,
+        known_boxes=(),
+        arena_size=None,
+        box_distance: float = 0.35,
+        moving_distance: float = 0.5,
+    ):
+        super().__init__(
+            goal, command_period=command_period, horizon=horizon, v_max=v_max, omega_max=omega_max, k_heading=k_heading
+        )
         if not hasattr(model, "predict") or getattr(model, "n_features_in_", 2) != 2:
             raise ValueError("the stable policy needs a fitted 2-D lfd.models.stable.StableDS")
-        for name, value in (("safe_distance", safe_distance), ("cutoff", cutoff), ("speed_gain", speed_gain),
-                            ("jump", jump), ("box_distance", box_distance),
-                            ("moving_distance", moving_distance), ("goal_radius", goal_radius),
-                            ("side_scale", side_scale)):
+        for name, value in (
+            ("safe_distance", safe_distance),
+            ("cutoff", cutoff),
+            ("speed_gain", speed_gain),
+            ("jump", jump),
+            ("box_distance", box_distance),
+            ("moving_distance", moving_distance),
+            ("goal_radius", goal_radius),
+            ("side_scale", side_scale),
+        ):
             if not (math.isfinite(value) and value > 0):
                 raise ValueError(f"{name} must be positive, got {value!r}")
-        for name, value in (("memory", memory), ("min_speed", min_speed), ("side_lookahead", side_lookahead),
-                            ("memory_distance", memory_distance), ("approach_rate", approach_rate)):
+        for name, value in (
+            ("memory", memory),
+            ("min_speed", min_speed),
+            ("side_lookahead", side_lookahead),
+            ("memory_distance", memory_distance),
+            ("approach_rate", approach_rate),
+        ):
             if not (math.isfinite(value) and value >= 0):
                 raise ValueError(f"{name} must be a non-negative number, got {value!r}")
         if not (0 <= side_angle < math.pi / 2):
@@ -232,7 +275,6 @@ class StablePolicy(Policy):
 
         ``obstacles="map"`` (for studies) gives it the map's static boxes (``known_boxes``); ``"sensed"`` (default)
         only the depth scan."""
-        from lfd.models.mixture import Mixture
 
         if obstacles not in ("sensed", "map"):
             raise ValueError(f"obstacles must be 'sensed' or 'map', got {obstacles!r}")
@@ -252,15 +294,15 @@ class StablePolicy(Policy):
         super().reset(start)
         self._slots = 0
         cap = self._capacity
-        self._last_t = np.empty(0)              # time of the last new range reading
-        self._last_d = np.empty(0)              # that range (nan: none)
-        self._last_p = np.empty((0, 2))         # its point (odometry frame)
-        self._last_inner = np.empty(0, bool)    # whether it was inside the field of view's edge
-        self._speed = np.empty(0)               # estimated n·ẋ_o [m/s]
-        self._points = np.empty((0, cap, 5))    # remembered points t, x, y, guess, odometer (t = −inf: empty)
-        self._odometer = np.empty(0)            # distance driven [m]
-        self._last_x = np.empty((0, 2))         # position at the last command (nan: none)
-        self._path_index = np.empty(0, int)     # place on the learned path (index)
+        self._last_t = np.empty(0)  # time of the last new range reading
+        self._last_d = np.empty(0)  # that range (nan: none)
+        self._last_p = np.empty((0, 2))  # its point (odometry frame)
+        self._last_inner = np.empty(0, bool)  # whether it was inside the field of view's edge
+        self._speed = np.empty(0)  # estimated n·ẋ_o [m/s]
+        self._points = np.empty((0, cap, 5))  # remembered points t, x, y, guess, odometer (t = −inf: empty)
+        self._odometer = np.empty(0)  # distance driven [m]
+        self._last_x = np.empty((0, 2))  # position at the last command (nan: none)
+        self._path_index = np.empty(0, int)  # place on the learned path (index)
 
     def _new_slots(self, k: int) -> np.ndarray:
         cap = self._capacity
@@ -325,8 +367,19 @@ class StablePolicy(Policy):
         phase = np.broadcast_to(np.asarray(phase, float), (n,))
         if n == 0:
             empty = np.empty(0)
-            return empty, empty, dict(phase=empty, next_phase=empty, u=np.empty((0, 2)), field=np.empty((0, 2)),
-                                      modulated=np.empty(0, bool), obstacle_speed=empty, side=empty)
+            return (
+                empty,
+                empty,
+                dict(
+                    phase=empty,
+                    next_phase=empty,
+                    u=np.empty((0, 2)),
+                    field=np.empty((0, 2)),
+                    modulated=np.empty(0, bool),
+                    obstacle_speed=empty,
+                    side=empty,
+                ),
+            )
         fresh = phase == 0
         if fresh.all():
             self.reset()
@@ -350,7 +403,7 @@ class StablePolicy(Policy):
         blind = seen & (d_obs <= self.range_min) if self.range_min is not None else np.zeros(n, bool)
         d = np.where(seen, d_obs, 1.0)
         a = theta + bearing
-        c1, c2 = -np.cos(a), -np.sin(a)                     # from the obstacle point to the robot
+        c1, c2 = -np.cos(a), -np.sin(a)  # from the obstacle point to the robot
         p1, p2 = x1 - d * c1, x2 - d * c2
         on_box = self._on_known_box(t, p1, p2) & seen
         speed = self._update_speed(slot, t, seen, d, p1, p2, c1, c2, bearing, blind)
@@ -365,7 +418,7 @@ class StablePolicy(Policy):
         # nothing at it): each known static box's (its reference point already sends the blocked part round its
         # free end), then the sensed one's, whose blocked part goes that way too (the leaning reference)
         # (the same reach as for a sensed surface: distances over safe_distance, not over box_distance)
-        for gb, nb in zip(gammas[:len(self.known_boxes)], normals):
+        for gb, nb in zip(gammas[: len(self.known_boxes)], normals):
             gs = gb * self.box_distance / self.safe_distance
             f = orient_tangent(f, nb, self._side(ahead, nb[:, 0], nb[:, 1], gs < 1.0 + self.cutoff) * self._fade(gs))
         side = self._side(ahead, s1, s2, np.isfinite(gamma))
@@ -381,17 +434,31 @@ class StablePolicy(Policy):
         refs.append(ref)
         vels.append(np.column_stack([vn * s1, vn * s2]))
         G = np.column_stack(gammas)
-        active = G < 1.0 + self.cutoff
-        u = modulate_planar(f, G, np.stack(normals, axis=1), np.stack(vels, axis=1), reference=np.stack(refs, axis=1),
-                            reactivity=self.reactivity, cutoff=self.cutoff)
+        active = 1.0 + self.cutoff > G
+        u = modulate_planar(
+            f,
+            G,
+            np.stack(normals, axis=1),
+            np.stack(vels, axis=1),
+            reference=np.stack(refs, axis=1),
+            reactivity=self.reactivity,
+            cutoff=self.cutoff,
+        )
         modulated = active.any(axis=1)
         u = np.where(modulated[:, None], u, f)
         v, w = unicycle_command(u, theta, v_max=self.v_max, omega_max=self.omega_max, k_heading=self.k_heading)
         scales = [scale for _, _, _, scale in self._boxes_at(t)] + [self.safe_distance]
         gaps = [(g - 1.0) * scale for g, scale in zip(gammas, scales)]
         v = self._cap_approach(v, theta, u, np.stack(normals, axis=1), active, np.column_stack(gaps))
-        info = dict(phase=np.full(n, t), next_phase=(slot + 1).astype(float), u=u, field=field, modulated=modulated,
-                    obstacle_speed=np.asarray(self._speed[slot], float), side=side)
+        info = dict(
+            phase=np.full(n, t),
+            next_phase=(slot + 1).astype(float),
+            u=u,
+            field=field,
+            modulated=modulated,
+            obstacle_speed=np.asarray(self._speed[slot], float),
+            side=side,
+        )
         return v, w, info
 
     def _speed_floor(self, f, z1, z2):
@@ -432,13 +499,14 @@ class StablePolicy(Policy):
         pts = self._points[rows]
         far = np.where(valid[keep], np.hypot(x1[keep, None] - pts[:, :, 1], x2[keep, None] - pts[:, :, 2]), np.inf)
         at = np.argmax(far, axis=1)
-        self._points[rows, at] = np.column_stack([np.full(len(rows), t), p1[keep], p2[keep],
-                                                  blind[keep].astype(float), self._odometer[rows]])
+        self._points[rows, at] = np.column_stack(
+            [np.full(len(rows), t), p1[keep], p2[keep], blind[keep].astype(float), self._odometer[rows]]
+        )
 
     def _nearest_point(self, slot, t, x1, x2):
         """Γ (inf: none within the cutoff), the unit normal of each robot's nearest remembered point, and
         whether that point is a guess (a blind reading)."""
-        pts = self._points[slot]                               # (n, cap, 5)
+        pts = self._points[slot]  # (n, cap, 5)
         q1, q2 = x1[:, None] - pts[:, :, 1], x2[:, None] - pts[:, :, 2]
         dist = np.where(self._valid(pts, t, self._odometer[slot]), np.hypot(q1, q2), np.inf)
         i = np.argmin(dist, axis=1)
@@ -446,8 +514,12 @@ class StablePolicy(Policy):
         dmin = dist[rows, i]
         ok = (dmin / self.safe_distance < 1.0 + self.cutoff) & (dmin > 1e-9)
         safe = np.where(ok, dmin, 1.0)
-        return (np.where(ok, dmin / self.safe_distance, np.inf), np.where(ok, q1[rows, i] / safe, 1.0),
-                np.where(ok, q2[rows, i] / safe, 0.0), ok & (pts[rows, i, 3] > 0))
+        return (
+            np.where(ok, dmin / self.safe_distance, np.inf),
+            np.where(ok, q1[rows, i] / safe, 1.0),
+            np.where(ok, q2[rows, i] / safe, 0.0),
+            ok & (pts[rows, i, 3] > 0),
+        )
 
     def _path_ahead(self, slot, z1, z2):
         """Offsets (n, 2) from the robots to the path point ``side_lookahead`` m past their place on the path
@@ -492,7 +564,8 @@ class StablePolicy(Policy):
             n1, n2 = normals[:, i, 0], normals[:, i, 1]
             hn = h1 * n1 + h2 * n2
             allowed = np.maximum(-(u[:, 0] * n1 + u[:, 1] * n2), 0.0) + self.approach_rate * np.maximum(
-                np.where(active[:, i], gaps[:, i], 0.0), 0.0)
+                np.where(active[:, i], gaps[:, i], 0.0), 0.0
+            )
             toward = hn < -HEADING_SLACK
             cap = allowed / np.where(toward, -hn - HEADING_SLACK, 1.0)
             v = np.where(active[:, i] & toward, np.minimum(v, cap), v)
@@ -504,8 +577,14 @@ class StablePolicy(Policy):
         mo = self.moving_obstacle
         if mo is not None:
             moving = mo.t_start <= t < mo.t_end
-            out.append((mo.box_at(t), mo.center_at(t), np.asarray(mo.velocity, float) if moving else np.zeros(2),
-                        self.moving_distance))
+            out.append(
+                (
+                    mo.box_at(t),
+                    mo.center_at(t),
+                    np.asarray(mo.velocity, float) if moving else np.zeros(2),
+                    self.moving_distance,
+                )
+            )
         return out
 
     def _on_known_box(self, t: float, p1, p2) -> np.ndarray:
@@ -550,8 +629,6 @@ def reference_point(box, arena_size) -> np.ndarray:
     return c
 
 
-
-
 def stable_from_mixture(mixture, n_samples: int = 200, *, tube: float = 1.5, k_track: float = 1.0, **options):
     """A :class:`lfd.models.stable.StableDS` distilled from a time-driven mixture over ``t``, ``velocity`` and
     ``goal_delta`` (``lfd fit``'s default variables), with as many components as the mixture (``options``
@@ -579,8 +656,6 @@ def stable_from_mixture(mixture, n_samples: int = 200, *, tube: float = 1.5, k_t
     ValueError
         When the mixture lacks one of those variables or its time axis, or ``tube`` / ``k_track`` are negative.
     """
-    from lfd.models.gmr import GMR
-    from lfd.models.stable import StableDS
 
     duration = mixture.info.get("duration")
     try:
@@ -593,7 +668,7 @@ def stable_from_mixture(mixture, n_samples: int = 200, *, tube: float = 1.5, k_t
         if not (math.isfinite(value) and value >= 0):
             raise ValueError(f"{name} must be a non-negative number, got {value!r}")
     mean, cov = gmr.predict(np.linspace(0.0, float(duration), int(n_samples))[:, None])
-    centre, velocity = -mean[:, :2], mean[:, 2:]          # x − g = −goal delta
+    centre, velocity = -mean[:, :2], mean[:, 2:]  # x − g = −goal delta
     X, V = [centre], [velocity]
     if tube > 0:
         # goal delta = g − x: its covariance is the position's
@@ -605,8 +680,13 @@ def stable_from_mixture(mixture, n_samples: int = 200, *, tube: float = 1.5, k_t
                 V.append(velocity - k_track * sign * tube * axis)
     options = {"lyapunov": "learned", "p_floor": 0.2, **options}
     model = StableDS(options.pop("n_components", mixture.n_components), **options).fit(np.vstack(X), np.vstack(V))
-    model.info_ = {"distilled_from": "mixture", "n_samples": int(n_samples), "tube": float(tube),
-                   "k_track": float(k_track), "map_names": list(mixture.info.get("map_names") or []),
-                   "inputs": "x - goal"}
-    model.reference_path_ = centre        # the GMR mean path (x − g), for the policy's choice of side
+    model.info_ = {
+        "distilled_from": "mixture",
+        "n_samples": int(n_samples),
+        "tube": float(tube),
+        "k_track": float(k_track),
+        "map_names": list(mixture.info.get("map_names") or []),
+        "inputs": "x - goal",
+    }
+    model.reference_path_ = centre  # the GMR mean path (x − g), for the policy's choice of side
     return model

@@ -1,13 +1,14 @@
 """The state-driven policy: GMR on the robot's state (position, obstacle distance), tracked with the §4.4 law."""
+
 from __future__ import annotations
 
-from typing import Sequence
+from collections.abc import Sequence
 
 import numpy as np
+
+from lfd.data.preprocess import VARIABLES
 from lfd.policies.base import Policy, as_rows, gmr_of
 from lfd.policies.unicycle import Fusion, inv2
-
-
 
 
 class _PositionMarginal:
@@ -62,11 +63,10 @@ def _widen_inputs(mixture, inputs: Sequence[str], floor: float):
     """A copy of the mixture with ``floor²`` added to the variances of the input columns."""
     if floor == 0:
         return mixture
-    from lfd.data.preprocess import VARIABLES
     cols = list(mixture.columns)
     idx = [cols.index(c) for var in inputs for c in VARIABLES[var] if c in cols]
     covs = np.array(mixture.covariances, dtype=float)
-    covs[:, idx, idx] += floor ** 2
+    covs[:, idx, idx] += floor**2
     return type(mixture)(mixture.weights, mixture.means, covs, mixture.columns, info=dict(mixture.info))
 
 
@@ -114,13 +114,28 @@ class StateDrivenPolicy(Policy):
         balance into standstills (task 2 wide region: 94 % success without it, 60-70 % with it).
     """
 
-    def __init__(self, mixture, goal, *, command_period: float = 0.05, horizon: float = 1.0,
-                 inputs: Sequence[str] = ("goal_delta", "obstacle_distance"), v_max: float = 0.7,
-                 omega_max: float = np.pi, k_heading: float = 4.0, range_max: float | None = None,
-                 tube_weight: float = 10.0, min_flow: float = 0.05, input_floor: float = 0.1,
-                 obstacle_sigmas: float = 2.0, obstacle_weight: float = 0.0, obstacle_noise: float = 0.15):
-        super().__init__(goal, command_period=command_period, horizon=horizon, v_max=v_max, omega_max=omega_max,
-                         k_heading=k_heading)
+    def __init__(
+        self,
+        mixture,
+        goal,
+        *,
+        command_period: float = 0.05,
+        horizon: float = 1.0,
+        inputs: Sequence[str] = ("goal_delta", "obstacle_distance"),
+        v_max: float = 0.7,
+        omega_max: float = np.pi,
+        k_heading: float = 4.0,
+        range_max: float | None = None,
+        tube_weight: float = 10.0,
+        min_flow: float = 0.05,
+        input_floor: float = 0.1,
+        obstacle_sigmas: float = 2.0,
+        obstacle_weight: float = 0.0,
+        obstacle_noise: float = 0.15,
+    ):
+        super().__init__(
+            goal, command_period=command_period, horizon=horizon, v_max=v_max, omega_max=omega_max, k_heading=k_heading
+        )
         known = ("position", "goal_delta", "obstacle_distance")
         inputs = tuple(inputs)
         bad = [v for v in inputs if v not in known]
@@ -133,8 +148,9 @@ class StateDrivenPolicy(Policy):
         self.gmr = gmr_of(_widen_inputs(mixture, inputs, self.input_floor), inputs, ("velocity",))
         self.range_max = range_max
         if tube_weight < 0 or obstacle_weight < 0:
-            raise ValueError(f"tube_weight and obstacle_weight must not be negative, got {tube_weight!r}, "
-                             f"{obstacle_weight!r}")
+            raise ValueError(
+                f"tube_weight and obstacle_weight must not be negative, got {tube_weight!r}, {obstacle_weight!r}"
+            )
         self.tube_weight = float(tube_weight)
         self.min_flow = float(min_flow)
         where = _widen_inputs(mixture, ("position", "goal_delta"), self.input_floor)
@@ -144,8 +160,11 @@ class StateDrivenPolicy(Policy):
         self.obstacle_sigmas = float(obstacle_sigmas)
         self.obstacle_weight = float(obstacle_weight)
         self.obstacle_noise = float(obstacle_noise)
-        self._obstacle_gmr = (gmr_of(where, self._where, ("obstacle_distance",))
-                              if obstacle_weight > 0 and "obstacle_distance" in _columns_of(mixture) else None)
+        self._obstacle_gmr = (
+            gmr_of(where, self._where, ("obstacle_distance",))
+            if obstacle_weight > 0 and "obstacle_distance" in _columns_of(mixture)
+            else None
+        )
         self.reset()
 
     def state(self, odometry, obstacle_distance) -> np.ndarray:
@@ -184,8 +203,9 @@ class StateDrivenPolicy(Policy):
                 target, prec = tube.mean_shift(resp)
                 norm = np.where(flowing, speed, 1.0)
                 n1, n2 = -m2 / norm, m1 / norm
-                w_n = self.tube_weight * (n1 * n1 * prec[:, 0, 0] + 2 * n1 * n2 * prec[:, 0, 1]
-                                          + n2 * n2 * prec[:, 1, 1])
+                w_n = self.tube_weight * (
+                    n1 * n1 * prec[:, 0, 0] + 2 * n1 * n2 * prec[:, 0, 1] + n2 * n2 * prec[:, 1, 1]
+                )
                 fusion.add_row(n1, n2, w_n, n1 * target[:, 0] + n2 * target[:, 1], 0.0, where=flowing)
             # Every demonstration ends at the goal: within the last component it attracts, in full.
             g = tube.goal_component
@@ -195,8 +215,9 @@ class StateDrivenPolicy(Policy):
         obstacle_active = np.zeros(n, dtype=bool)
         if self._obstacle_gmr is not None:
             d_mean, d_cov = self._obstacle_gmr.predict_rows(self._place(x1, x2))
-            obstacle_active = self._add_obstacle_term(fusion, d_mean[:, 0], d_cov[:, 0, 0], d_obs, bearing, theta,
-                                                      x1, x2)
+            obstacle_active = self._add_obstacle_term(
+                fusion, d_mean[:, 0], d_cov[:, 0, 0], d_obs, bearing, theta, x1, x2
+            )
         v, w, target, u = self._to_commands(fusion, x1, x2, theta)
         now = np.full(n, float(t))
         return v, w, dict(phase=now, next_phase=now, target=target, u=u, obstacle_active=obstacle_active)
@@ -207,4 +228,3 @@ class StateDrivenPolicy(Policy):
         for name in self._where:
             out.extend((x1, x2) if name == "position" else (g1 - x1, g2 - x2))
         return np.column_stack(out)
-

@@ -1,14 +1,14 @@
 """The time-driven policy: GMR on time, tracked with the §4.4 law."""
+
 from __future__ import annotations
 
 import math
-from typing import Sequence
+from collections.abc import Sequence
 
 import numpy as np
-from lfd.policies.base import Policy, as_rows, gmr_of, output_slices, mixture_duration
+
+from lfd.policies.base import Policy, as_rows, gmr_of, mixture_duration, output_slices
 from lfd.policies.unicycle import Fusion, inv2
-
-
 
 
 class TimeDrivenPolicy(Policy):
@@ -56,14 +56,30 @@ class TimeDrivenPolicy(Policy):
         Length [s] of the mixture's time axis; default :func:`mixture_duration`.
     """
 
-    def __init__(self, mixture, goal, *, command_period: float = 0.05, horizon: float = 1.0,
-                 variables: Sequence[str] = ("position", "velocity", "goal_delta", "obstacle_distance"),
-                 phase: str = "progress", lag_scale: float = 0.3, max_rate: float = 3.0,
-                 obstacle_sigmas: float = 2.0, obstacle_weight: float = 50.0, obstacle_noise: float = 0.15,
-                 v_max: float = 0.7, omega_max: float = np.pi, k_heading: float = 4.0,
-                 duration: float | None = None, retrieval: str = "precomputed", grid_step: float = 0.01):
-        super().__init__(goal, command_period=command_period, horizon=horizon, v_max=v_max, omega_max=omega_max,
-                         k_heading=k_heading)
+    def __init__(
+        self,
+        mixture,
+        goal,
+        *,
+        command_period: float = 0.05,
+        horizon: float = 1.0,
+        variables: Sequence[str] = ("position", "velocity", "goal_delta", "obstacle_distance"),
+        phase: str = "progress",
+        lag_scale: float = 0.3,
+        max_rate: float = 3.0,
+        obstacle_sigmas: float = 2.0,
+        obstacle_weight: float = 50.0,
+        obstacle_noise: float = 0.15,
+        v_max: float = 0.7,
+        omega_max: float = np.pi,
+        k_heading: float = 4.0,
+        duration: float | None = None,
+        retrieval: str = "precomputed",
+        grid_step: float = 0.01,
+    ):
+        super().__init__(
+            goal, command_period=command_period, horizon=horizon, v_max=v_max, omega_max=omega_max, k_heading=k_heading
+        )
         if retrieval not in ("precomputed", "live"):
             raise ValueError(f"retrieval must be 'precomputed' or 'live', got {retrieval!r}")
         if phase not in ("progress", "clock"):
@@ -158,8 +174,11 @@ class TimeDrivenPolicy(Policy):
         if self.phase_mode == "clock":
             rate = np.ones(n)
         else:
-            rate = np.where(lag >= 0, 1.0 / (1.0 + np.maximum(lag, 0.0) / self.lag_scale),
-                            np.minimum(1.0 - lag / self.lag_scale, self.max_rate))
+            rate = np.where(
+                lag >= 0,
+                1.0 / (1.0 + np.maximum(lag, 0.0) / self.lag_scale),
+                np.minimum(1.0 - lag / self.lag_scale, self.max_rate),
+            )
 
         fusion = Fusion()
         if "position" in self.variables:
@@ -176,12 +195,17 @@ class TimeDrivenPolicy(Policy):
         obstacle_active = np.zeros(n, dtype=bool)
         if "obstacle_distance" in self.variables:
             i = sl["obstacle_distance"].start
-            obstacle_active = self._add_obstacle_term(fusion, means[:, 2, i], covs[:, 2, i, i], d_obs, bearing,
-                                                      theta, x1, x2)
+            obstacle_active = self._add_obstacle_term(
+                fusion, means[:, 2, i], covs[:, 2, i, i], d_obs, bearing, theta, x1, x2
+            )
         v, w, target, u = self._to_commands(fusion, x1, x2, theta)
         next_phase = phase
         if self.phase_mode == "progress":
             next_phase = np.minimum(phase + rate * self.command_period, self.duration)
-        return v, w, dict(phase=s, next_phase=next_phase, target=target, u=u, lag=lag, rate=rate,
-                          obstacle_active=obstacle_active)
-
+        return (
+            v,
+            w,
+            dict(
+                phase=s, next_phase=next_phase, target=target, u=u, lag=lag, rate=rate, obstacle_active=obstacle_active
+            ),
+        )

@@ -1,13 +1,14 @@
 """The §4.4 control law: precision-weighted fusion of what every variable asks for, and the unicycle mapping."""
+
 from __future__ import annotations
 
 import math
-from typing import NamedTuple, Sequence
+from collections.abc import Sequence
+from typing import NamedTuple
 
 import numpy as np
 
 from lfd.metrics import wrap_angle
-
 
 
 class Term(NamedTuple):
@@ -70,8 +71,9 @@ def imitation_cost(x: np.ndarray, terms: Sequence[Term]) -> float:
     return total
 
 
-def imitation_terms(x_t: np.ndarray, horizon: float, *, position=None, velocity=None, goal_delta=None,
-                    goal=None, obstacle=None) -> list[Term]:
+def imitation_terms(
+    x_t: np.ndarray, horizon: float, *, position=None, velocity=None, goal_delta=None, goal=None, obstacle=None
+) -> list[Term]:
     """The terms of §4.4 for a robot at ``x_t`` (2,) looking ``horizon`` [s] ahead.
 
     Parameters
@@ -93,18 +95,17 @@ def imitation_terms(x_t: np.ndarray, horizon: float, *, position=None, velocity=
     if goal_delta is not None:
         if goal is None:
             raise ValueError("the goal-delta term needs the goal position")
-        terms.append(Term(np.asarray(goal_delta[0], float), precision(goal_delta[1]), -eye,
-                          np.asarray(goal, float)))
+        terms.append(Term(np.asarray(goal_delta[0], float), precision(goal_delta[1]), -eye, np.asarray(goal, float)))
     if obstacle is not None:
         d_t, n, target, var = obstacle
         n = np.asarray(n, dtype=float).reshape(1, 2)
-        terms.append(Term(np.array([target], float), np.array([[1.0 / var]]), n,
-                          np.array([d_t - (n @ x_t)[0]])))
+        terms.append(Term(np.array([target], float), np.array([[1.0 / var]]), n, np.array([d_t - (n @ x_t)[0]])))
     return terms
 
 
-def unicycle_command(u: np.ndarray, theta, *, v_max: float, omega_max: float, k_heading: float = 4.0,
-                     min_speed: float = 1e-3) -> tuple[np.ndarray, np.ndarray]:
+def unicycle_command(
+    u: np.ndarray, theta, *, v_max: float, omega_max: float, k_heading: float = 4.0, min_speed: float = 1e-3
+) -> tuple[np.ndarray, np.ndarray]:
     """Planar velocities to differential-drive commands.
 
     Parameters
@@ -149,8 +150,7 @@ def integrate_unicycle(pose: np.ndarray, v: np.ndarray, omega: np.ndarray, dt: f
     # Exact displacement along a circular arc; the straight-line limit where ω ≈ 0.
     dx = np.where(small, v * dt * np.cos(th0), v / w * (np.sin(th1) - np.sin(th0)))
     dy = np.where(small, v * dt * np.sin(th0), -v / w * (np.cos(th1) - np.cos(th0)))
-    xy = pose[:2] + np.column_stack([np.concatenate(([0.0], np.cumsum(dx))),
-                                     np.concatenate(([0.0], np.cumsum(dy)))])
+    xy = pose[:2] + np.column_stack([np.concatenate(([0.0], np.cumsum(dx))), np.concatenate(([0.0], np.cumsum(dy)))])
     return np.column_stack([xy, wrap_angle(theta)])
 
 
@@ -172,6 +172,7 @@ def unicycle_step(poses: np.ndarray, v, omega, dt: float) -> np.ndarray:
 # ---------------------------------------------------------------------------------------------------------------
 # The same law for a batch of robots, for the control loop
 
+
 def inv2(p, q, r, jitter: float = 1e-9):
     """(w11, w12, w22) of the inverses of [[p, q], [q, r]] (floats or arrays (n,)), regularised as
     :func:`precision` does."""
@@ -187,7 +188,7 @@ class Fusion:
     the entries of the symmetric 2 × 2 A and of b.
 
     Elementwise arithmetic only, so each robot's numbers do not depend on which other robots share the batch
-    (``tests/test_control.py`` checks it, and checks the law against :func:`fuse`).
+    (``tests/policies/test_control_law.py`` checks it, and checks the law against :func:`fuse`).
     """
 
     __slots__ = ("a", "b", "c", "u", "v")
@@ -220,8 +221,9 @@ class Fusion:
         return (self.c * self.u - self.b * self.v) / det, (self.a * self.v - self.b * self.u) / det
 
 
-def _unicycle(u1: float, u2: float, theta: float, v_max: float, omega_max: float, k_heading: float,
-              min_speed: float = 1e-3) -> tuple[float, float]:
+def _unicycle(
+    u1: float, u2: float, theta: float, v_max: float, omega_max: float, k_heading: float, min_speed: float = 1e-3
+) -> tuple[float, float]:
     """:func:`unicycle_command` for one velocity, in floats (for policies stepped one robot at a time)."""
     speed = math.hypot(u1, u2)
     if speed < min_speed:
@@ -229,4 +231,3 @@ def _unicycle(u1: float, u2: float, theta: float, v_max: float, omega_max: float
     err = (math.atan2(u2, u1) - theta + math.pi) % (2 * math.pi) - math.pi
     v = min(max(speed * math.cos(err), 0.0), v_max)
     return v, min(max(k_heading * err, -omega_max), omega_max)
-

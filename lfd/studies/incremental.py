@@ -17,20 +17,23 @@ Map change
     and pull the time-driven GMR mean onto the obstacle's corner; 0.001 at the updates that bring a poorly
     explained demo forgets the old map when the change shows and keeps the new demos alike.
 """
+
 from __future__ import annotations
 
 import dataclasses
 import time
+from collections.abc import Sequence
 from dataclasses import dataclass, field
-from typing import Sequence
 
 import numpy as np
 
 from lfd import pipeline
+from lfd.data.matrix import build_data_matrix
+from lfd.models.gmm import GMMEstimator
+from lfd.models.gmr import GMR
 from lfd.world.maps import Box, Map, MapError
 
-__all__ = ["moved_box", "heldout_scores", "Growth", "grow", "MapChange", "map_change", "success_rate",
-           "forgetting_key"]
+__all__ = ["moved_box", "heldout_scores", "Growth", "grow", "MapChange", "map_change", "success_rate", "forgetting_key"]
 
 
 def moved_box(map: Map, shift: Sequence[float], index: int = 0, name: str | None = None) -> Map:
@@ -63,7 +66,6 @@ def moved_box(map: Map, shift: Sequence[float], index: int = 0, name: str | None
 def heldout_scores(mixture, held) -> tuple[float, float]:
     """Mean log-likelihood per row [nats] and position RMSE [m] of the time-driven GMR mean on ``held`` (a
     DataMatrix on the model's columns and time base)."""
-    from lfd.models.gmr import GMR
 
     t, pos = held.index("t"), held.index("position")
     mean = GMR(mixture, t, pos).predict_mean(held.X[:, t])
@@ -123,22 +125,39 @@ class Growth:
         held-out log-likelihood and GMR error per order, their spread over orders, and the times."""
         rel_ll = (self.loglik[:, -1] - self.batch_loglik[-1]) / abs(self.batch_loglik[-1])
         rel_rmse = (self.rmse[:, -1] - self.batch_rmse[-1]) / self.batch_rmse[-1]
-        return {"loglik_rel": rel_ll.tolist(), "rmse_rel": rel_rmse.tolist(),
-                "loglik_rel_max": float(np.abs(rel_ll).max()), "rmse_rel_max": float(np.abs(rel_rmse).max()),
-                "order_spread_loglik": float(np.ptp(self.loglik[:, -1]) / abs(self.batch_loglik[-1])),
-                "order_spread_rmse": float(np.ptp(self.rmse[:, -1]) / self.batch_rmse[-1]),
-                "loglik": float(self.loglik[0, -1]), "batch_loglik": float(self.batch_loglik[-1]),
-                "rmse": float(self.rmse[0, -1]), "batch_rmse": float(self.batch_rmse[-1]),
-                "success": float(self.success[-1]), "batch_success": float(self.batch_success[-1]),
-                "update_seconds_mean": float(self.update_seconds.mean()) if self.update_seconds.size else None,
-                "refit_seconds_last": float(self.refit_seconds[-1]) if self.refit_seconds.size else None}
+        return {
+            "loglik_rel": rel_ll.tolist(),
+            "rmse_rel": rel_rmse.tolist(),
+            "loglik_rel_max": float(np.abs(rel_ll).max()),
+            "rmse_rel_max": float(np.abs(rel_rmse).max()),
+            "order_spread_loglik": float(np.ptp(self.loglik[:, -1]) / abs(self.batch_loglik[-1])),
+            "order_spread_rmse": float(np.ptp(self.rmse[:, -1]) / self.batch_rmse[-1]),
+            "loglik": float(self.loglik[0, -1]),
+            "batch_loglik": float(self.batch_loglik[-1]),
+            "rmse": float(self.rmse[0, -1]),
+            "batch_rmse": float(self.batch_rmse[-1]),
+            "success": float(self.success[-1]),
+            "batch_success": float(self.batch_success[-1]),
+            "update_seconds_mean": float(self.update_seconds.mean()) if self.update_seconds.size else None,
+            "refit_seconds_last": float(self.refit_seconds[-1]) if self.refit_seconds.size else None,
+        }
 
 
-def grow(train: Sequence, heldout: Sequence, map: Map, *, n_components: int, n_orders: int = 1,
-         n_samples: int = pipeline.default("n_samples"), filter: str = pipeline.default("filter"),
-         variables: Sequence[str] = tuple(pipeline.default("variables")),
-         update_method: str = pipeline.default("update_method"), forgetting: float = pipeline.default("forgetting"),
-         seed: int = pipeline.default("seed"), n_starts: int = 0) -> Growth:
+def grow(
+    train: Sequence,
+    heldout: Sequence,
+    map: Map,
+    *,
+    n_components: int,
+    n_orders: int = 1,
+    n_samples: int = pipeline.default("n_samples"),
+    filter: str = pipeline.default("filter"),
+    variables: Sequence[str] = tuple(pipeline.default("variables")),
+    update_method: str = pipeline.default("update_method"),
+    forgetting: float = pipeline.default("forgetting"),
+    seed: int = pipeline.default("seed"),
+    n_starts: int = 0,
+) -> Growth:
     """Grow models one demonstration at a time in ``n_orders`` orders and refit in batch after every step.
 
     Parameters
@@ -154,14 +173,13 @@ def grow(train: Sequence, heldout: Sequence, map: Map, *, n_components: int, n_o
     forgetting : float
         Of every update (1 for the comparison with the batch fit, which forgets nothing).
     """
-    from lfd.models.gmm import GMMEstimator
-    from lfd.data.matrix import build_data_matrix
 
     train, heldout = list(train), list(heldout)
     duration = float(pipeline.preprocess(train[:1], n_samples=n_samples, filter=filter)[0].info["duration"])
     processed = pipeline.preprocess(train, n_samples=n_samples, filter=filter, duration=duration)
-    held = build_data_matrix(pipeline.preprocess(heldout, n_samples=n_samples, filter=filter, duration=duration),
-                             list(variables))
+    held = build_data_matrix(
+        pipeline.preprocess(heldout, n_samples=n_samples, filter=filter, duration=duration), list(variables)
+    )
     rng = np.random.default_rng(seed)
     orders = [list(range(len(train)))] + [rng.permutation(len(train)).tolist() for _ in range(n_orders - 1)]
     n = len(train)
@@ -172,9 +190,17 @@ def grow(train: Sequence, heldout: Sequence, map: Map, *, n_components: int, n_o
         mixture = None
         for step, i in enumerate(order):
             t0 = time.perf_counter()
-            result = pipeline.update([processed[i]], mixture, n_components=n_components, update_method=update_method,
-                                     forgetting=forgetting, novelty="off", merge="off", variables=variables,
-                                     seed=seed)
+            result = pipeline.update(
+                [processed[i]],
+                mixture,
+                n_components=n_components,
+                update_method=update_method,
+                forgetting=forgetting,
+                novelty="off",
+                merge="off",
+                variables=variables,
+                seed=seed,
+            )
             if step:
                 update_seconds[o, step - 1] = time.perf_counter() - t0
             mixture = result.mixture
@@ -184,7 +210,7 @@ def grow(train: Sequence, heldout: Sequence, map: Map, *, n_components: int, n_o
                 models.append(mixture)
     batch_ll, batch_rmse, refit_seconds, batch_models = np.empty(n), np.empty(n), [], []
     for step in range(n):
-        data = build_data_matrix([processed[i] for i in orders[0][:step + 1]], list(variables))
+        data = build_data_matrix([processed[i] for i in orders[0][: step + 1]], list(variables))
         t0 = time.perf_counter()
         est = GMMEstimator(int(n_components), random_state=seed).fit(data, info=dict(models[step].info))
         if step:
@@ -199,8 +225,21 @@ def grow(train: Sequence, heldout: Sequence, map: Map, *, n_components: int, n_o
         for step in range(n):
             success[step] = success_rate(map, models[step], n_starts, seed)
             batch_success[step] = success_rate(map, batch_models[step], n_starts, seed)
-    return Growth(orders, loglik, rmse, batch_ll, batch_rmse, ks, success, batch_success, update_seconds,
-                  np.array(refit_seconds), models, batch_models, duration)
+    return Growth(
+        orders,
+        loglik,
+        rmse,
+        batch_ll,
+        batch_rmse,
+        ks,
+        success,
+        batch_success,
+        update_seconds,
+        np.array(refit_seconds),
+        models,
+        batch_models,
+        duration,
+    )
 
 
 @dataclass
@@ -233,9 +272,13 @@ class MapChange:
     forget: str = "always"
 
     def metrics(self) -> dict:
-        out = {"forgetting": list(self.forgetting), "forget": self.forget, "batch_new_success": self.batch_new_success,
-               "old_model_success_new": float(self.success_new[self.forgetting[0]][0]),
-               "old_model_success_old": float(self.success_old[self.forgetting[0]][0])}
+        out = {
+            "forgetting": list(self.forgetting),
+            "forget": self.forget,
+            "batch_new_success": self.batch_new_success,
+            "old_model_success_new": float(self.success_new[self.forgetting[0]][0]),
+            "old_model_success_old": float(self.success_old[self.forgetting[0]][0]),
+        }
         for lam in self.forgetting:
             key = forgetting_key(lam)
             out[f"success_new_{key}"] = self.success_new[lam].tolist()
@@ -252,15 +295,23 @@ def forgetting_key(factor: float) -> str:
     return f"{factor:g}".replace(".", "_")
 
 
-def map_change(model, new_demos: Sequence, old_map: Map, new_map: Map, *, forgetting_factors: Sequence[float],
-               n_starts: int, seed: int = pipeline.default("seed"),
-               update_method: str = pipeline.default("update_method"), novelty: str = pipeline.default("novelty"),
-               merge: str = pipeline.default("merge"), forget: str = pipeline.default("forget")) -> MapChange:
+def map_change(
+    model,
+    new_demos: Sequence,
+    old_map: Map,
+    new_map: Map,
+    *,
+    forgetting_factors: Sequence[float],
+    n_starts: int,
+    seed: int = pipeline.default("seed"),
+    update_method: str = pipeline.default("update_method"),
+    novelty: str = pipeline.default("novelty"),
+    merge: str = pipeline.default("merge"),
+    forget: str = pipeline.default("forget"),
+) -> MapChange:
     """Add ``new_demos`` (raw, recorded on ``new_map``) to ``model`` one at a time with each forgetting factor,
     and measure the closed-loop success on both maps after each update (``n_starts`` starts each); ``forget``
     says when the factor applies (:func:`lfd.models.incremental.update`)."""
-    from lfd.models.gmm import GMMEstimator
-    from lfd.data.matrix import build_data_matrix
 
     lams = [float(v) for v in forgetting_factors]
     processed = pipeline.preprocess_onto(model, new_demos)
@@ -271,17 +322,31 @@ def map_change(model, new_demos: Sequence, old_map: Map, new_map: Map, *, forget
         mixture, sn, so, k, rep = model, [before_new], [before_old], [model.n_components], []
         chain = [model]
         for demo in processed:
-            result = pipeline.update([demo], mixture, update_method=update_method, forgetting=lam, novelty=novelty,
-                                     merge=merge, seed=seed, forget=forget)
+            result = pipeline.update(
+                [demo],
+                mixture,
+                update_method=update_method,
+                forgetting=lam,
+                novelty=novelty,
+                merge=merge,
+                seed=seed,
+                forget=forget,
+            )
             mixture = result.mixture
             chain.append(mixture)
             rep.append(result.report)
             k.append(mixture.n_components)
             sn.append(success_rate(new_map, mixture, n_starts, seed))
             so.append(success_rate(old_map, mixture, n_starts, seed))
-        success_new[lam], success_old[lam], ks[lam], models[lam], reports[lam] = \
-            np.array(sn), np.array(so), k, chain, rep
+        success_new[lam], success_old[lam], ks[lam], models[lam], reports[lam] = (
+            np.array(sn),
+            np.array(so),
+            k,
+            chain,
+            rep,
+        )
     data = build_data_matrix(processed, list(model.info.get("variables") or pipeline.default("variables")))
     batch = GMMEstimator(model.n_components, random_state=seed).fit(data, info=dict(model.info)).mixture_
-    return MapChange(lams, success_new, success_old, ks, models, reports,
-                     success_rate(new_map, batch, n_starts, seed), forget)
+    return MapChange(
+        lams, success_new, success_old, ks, models, reports, success_rate(new_map, batch, n_starts, seed), forget
+    )

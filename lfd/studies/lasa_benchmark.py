@@ -39,22 +39,44 @@ starts up. Median CLF-DM swept area over the 26 single-pattern shapes against th
 145.2 at any horizon; probes of this rule, no random starts): 3 durations 272.4, 4: 168.1, 5: 140.1,
 6: 130.2, 10: 130.2. :data:`HORIZON` is 6, twice the 3 durations of the issue's first test.
 """
+
 from __future__ import annotations
 
 import math
 import time
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
-from typing import Callable, Sequence
 
 import numpy as np
 
 from lfd import metrics
+from lfd.data.sources import lasa
 from lfd.data.sources.lasa import MULTI_MODEL_SHAPES
 from lfd.metrics import swept_error_area
+from lfd.models.clf import CLFDM, box_corners
+from lfd.models.gmm import GMMEstimator
+from lfd.models.gmr import GMR
+from lfd.models.stable import StableDS
+from lfd.optional import require
 
-__all__ = ["Shape", "Reproducer", "METHODS", "PEER_METHODS", "MULTI_PATTERN", "fit_method", "evaluate_shape",
-           "run_benchmark", "swept_error_area", "integrate_field", "summary_table", "lasa_shapes", "workspace_box",
-           "HORIZON", "REACH_TOLERANCE", "WORKSPACE_MARGIN"]
+__all__ = [
+    "Shape",
+    "Reproducer",
+    "METHODS",
+    "PEER_METHODS",
+    "MULTI_PATTERN",
+    "fit_method",
+    "evaluate_shape",
+    "run_benchmark",
+    "swept_error_area",
+    "integrate_field",
+    "summary_table",
+    "lasa_shapes",
+    "workspace_box",
+    "HORIZON",
+    "REACH_TOLERANCE",
+    "WORKSPACE_MARGIN",
+]
 
 #: The LASA shapes made of several patterns (demonstrations from different starts along different paths).
 MULTI_PATTERN = MULTI_MODEL_SHAPES
@@ -106,7 +128,7 @@ class Shape:
         return np.vstack(self.positions), np.vstack(self.velocities)
 
     @classmethod
-    def from_demos(cls, name: str, demos, position=("x", "y"), velocity=("vx", "vy"), target=None) -> "Shape":
+    def from_demos(cls, name: str, demos, position=("x", "y"), velocity=("vx", "vy"), target=None) -> Shape:
         """A shape from :class:`lfd.data.RawDemos` (any source), channels picked by name."""
         pos = [d.channels(list(position)) for d in demos]
         vel = [d.channels(list(velocity)) for d in demos]
@@ -116,7 +138,6 @@ class Shape:
 
 def lasa_shapes(names: Sequence[str] | None = None) -> list[Shape]:
     """LASA shapes (default all 30) through :mod:`lfd.data.sources.lasa`."""
-    from lfd.data.sources import lasa
 
     return [Shape.from_demos(name, lasa.load_shape(name)) for name in (names or lasa.SHAPES)]
 
@@ -168,14 +189,17 @@ def integrate_field(f: Callable, starts: np.ndarray, duration: float, dt: float)
 
 
 def _state_reproducer(f: Callable, fit_time: float, model=None) -> Reproducer:
-    return Reproducer(rollout=lambda starts, duration, dt: integrate_field(f, starts, duration, dt),
-                      velocity=lambda X, t: f(X), field=f, fit_time=fit_time, model=model)
+    return Reproducer(
+        rollout=lambda starts, duration, dt: integrate_field(f, starts, duration, dt),
+        velocity=lambda X, t: f(X),
+        field=f,
+        fit_time=fit_time,
+        model=model,
+    )
 
 
 # --------------------------------------------------------------------------------------------- methods
 def _fit_time_gmr(shape: Shape, n_components: int = 8, k_track: float = 5.0, random_state: int = 0) -> Reproducer:
-    from lfd.models.gmm import GMMEstimator
-    from lfd.models.gmr import GMR
 
     t0 = time.perf_counter()
     X = np.vstack([np.column_stack([t, p, v]) for t, p, v in zip(shape.times, shape.positions, shape.velocities)])
@@ -213,20 +237,17 @@ def _fit_time_gmr(shape: Shape, n_components: int = 8, k_track: float = 5.0, ran
 
 
 def _fit_state_gmr(shape: Shape, n_components: int = 8, random_state: int = 0) -> Reproducer:
-    from lfd.models.gmm import GMMEstimator
-    from lfd.models.gmr import GMR
 
     t0 = time.perf_counter()
     X, V = shape.stacked()
     d = X.shape[1]
-    est = GMMEstimator(n_components, init="kmeans", random_state=random_state).fit(np.hstack([X, V]),
-                                                                                   time_column=None)
+    est = GMMEstimator(n_components, init="kmeans", random_state=random_state).fit(np.hstack([X, V]), time_column=None)
     gmr = GMR(est.mixture_, inputs=list(range(d)), outputs=list(range(d, 2 * d)))
     return _state_reproducer(gmr.predict_mean, time.perf_counter() - t0, est.mixture_)
 
 
 def _fit_gmr_package(shape: Shape, n_components: int = 8, random_state: int = 0) -> Reproducer:
-    from gmr import GMM
+    GMM = require("gmr").GMM
 
     t0 = time.perf_counter()
     X, V = shape.stacked()
@@ -237,16 +258,21 @@ def _fit_gmr_package(shape: Shape, n_components: int = 8, random_state: int = 0)
 
 
 def _fit_stable(shape: Shape, lyapunov: str, n_components: int = 8, **kwargs) -> Reproducer:
-    from lfd.models.stable import StableDS
 
     X, V = shape.stacked()
     model = StableDS(n_components, lyapunov=lyapunov, **kwargs).fit(X, V, target=shape.target)
     return _state_reproducer(model.predict, model.fit_time_, model)
 
 
-def _fit_clf_dm(shape: Shape, n_components: int = 8, *, horizon: float | None = HORIZON,
-                reach_tolerance: float = REACH_TOLERANCE, workspace_margin: float = WORKSPACE_MARGIN,
-                **kwargs) -> Reproducer:
+def _fit_clf_dm(
+    shape: Shape,
+    n_components: int = 8,
+    *,
+    horizon: float | None = HORIZON,
+    reach_tolerance: float = REACH_TOLERANCE,
+    workspace_margin: float = WORKSPACE_MARGIN,
+    **kwargs,
+) -> Reproducer:
     """CLF-DM, integrated by :meth:`lfd.models.clf.CLFDM.integrate` (RK4 held to V), with one rate λ everywhere:
     the bound's rate for the evaluation's own rule (:func:`evaluate_shape`), so every start in the workspace
     box is home by construction, not by sampling.
@@ -258,7 +284,6 @@ def _fit_clf_dm(shape: Shape, n_components: int = 8, *, horizon: float | None = 
     guaranteed home against how much the GMR's own motion is changed (a large λ speeds up the slow start of a
     LASA demonstration along −∇V, which the time-aligned swept area punishes), so the horizon sets the accuracy
     (module docstring). ``horizon=None`` keeps :class:`lfd.models.clf.CLFDM`'s own rates (no reach promise)."""
-    from lfd.models.clf import CLFDM, box_corners
 
     X, V = shape.stacked()
     model = CLFDM(n_components, **kwargs).fit(X, V, target=shape.target)
@@ -266,24 +291,32 @@ def _fit_clf_dm(shape: Shape, n_components: int = 8, *, horizon: float | None = 
         t0 = time.perf_counter()
         corners = box_corners(*workspace_box(shape, workspace_margin))
         rate = model.rate_to_reach(corners, 0.99 * reach_tolerance * shape.extent, horizon * shape.duration)
-        if rate > 0:                             # 0: the whole box is inside the ball already, any rate does
+        if rate > 0:  # 0: the whole box is inside the ball already, any rate does
             model.set_rate(rate)
         model.fit_time_ += time.perf_counter() - t0
-    return Reproducer(rollout=lambda starts, duration, step: model.integrate(starts, duration, step),
-                      velocity=lambda P, t: model.predict(P), field=model.predict, fit_time=model.fit_time_,
-                      model=model)
+    return Reproducer(
+        rollout=lambda starts, duration, step: model.integrate(starts, duration, step),
+        velocity=lambda P, t: model.predict(P),
+        field=model.predict,
+        fit_time=model.fit_time_,
+        model=model,
+    )
 
 
 def _fit_dmp(shape: Shape, n_weights: int = 50) -> Reproducer:
-    from movement_primitives.dmp import DMP
+    DMP = require("movement_primitives.dmp").DMP
 
     t0 = time.perf_counter()
     n = min(len(p) for p in shape.positions)
     # The mean demonstration, each resampled to n points on its own time axis.
     grid = np.linspace(0.0, 1.0, n)
-    Y = np.mean([np.column_stack([np.interp(grid, (t - t[0]) / (t[-1] - t[0]), p[:, j])
-                                  for j in range(p.shape[1])]) for t, p in zip(shape.times, shape.positions)],
-                axis=0)
+    Y = np.mean(
+        [
+            np.column_stack([np.interp(grid, (t - t[0]) / (t[-1] - t[0]), p[:, j]) for j in range(p.shape[1])])
+            for t, p in zip(shape.times, shape.positions)
+        ],
+        axis=0,
+    )
     T_demo = float(np.mean([t[-1] - t[0] for t in shape.times]))
     T = grid * T_demo
     d = Y.shape[1]
@@ -347,9 +380,17 @@ def workspace_box(shape: Shape, margin: float = WORKSPACE_MARGIN) -> tuple[np.nd
     return X.min(axis=0) - margin * shape.extent, X.max(axis=0) + margin * shape.extent
 
 
-def evaluate_shape(shape: Shape, rep: Reproducer, *, horizon: float = HORIZON, n_random: int = 100,
-                   reach_tolerance: float = REACH_TOLERANCE, workspace_margin: float = WORKSPACE_MARGIN,
-                   step: float | None = None, seed: int = 0) -> dict:
+def evaluate_shape(
+    shape: Shape,
+    rep: Reproducer,
+    *,
+    horizon: float = HORIZON,
+    n_random: int = 100,
+    reach_tolerance: float = REACH_TOLERANCE,
+    workspace_margin: float = WORKSPACE_MARGIN,
+    step: float | None = None,
+    seed: int = 0,
+) -> dict:
     """Every metric of the module docstring for one fitted method on one shape.
 
     Returns
@@ -357,7 +398,8 @@ def evaluate_shape(shape: Shape, rep: Reproducer, *, horizon: float = HORIZON, n
     dict
         Scalars ``position_rmse``, ``swept_area``, ``dtw``, ``velocity_rmse``, ``demo_reach``, ``random_reach``,
         ``fit_time``, ``demo_time_home`` / ``random_time_home`` (the latest time, in demonstration durations,
-        at which any of those starts entered the ball for good; inf if one never did) and the arrays ``demo_ends`` (7, d), ``random_starts`` (n_random, d), ``random_ends``,
+        at which any of those starts entered the ball for good; inf if one never did) and the arrays ``demo_ends``
+        (7, d), ``random_starts`` (n_random, d), ``random_ends``,
         ``demo_rollouts`` (list of (n, d) over the demonstration's duration).
     """
     dt = float(step if step is not None else 5.0 * shape.dt)
@@ -374,8 +416,10 @@ def evaluate_shape(shape: Shape, rep: Reproducer, *, horizon: float = HORIZON, n
         area.append(swept_error_area(r, p))
         cost, path = metrics.dtw(r[::5], p[::5])
         dtw.append(cost / len(path))
-    v_err = [np.mean(np.sum((rep.velocity(p, t - t[0]) - v) ** 2, axis=1))
-             for t, p, v in zip(shape.times, shape.positions, shape.velocities)]
+    v_err = [
+        np.mean(np.sum((rep.velocity(p, t - t[0]) - v) ** 2, axis=1))
+        for t, p, v in zip(shape.times, shape.positions, shape.velocities)
+    ]
     demo_ends = traj[-1]
     lo, hi = workspace_box(shape, workspace_margin)
     rng = np.random.default_rng(seed)
@@ -388,7 +432,7 @@ def evaluate_shape(shape: Shape, rep: Reproducer, *, horizon: float = HORIZON, n
         ends outside it."""
         if not tr.shape[1]:
             return float("nan")
-        outside = ~(np.linalg.norm(tr - shape.target, axis=2) <= tol)            # NaN counts as outside
+        outside = ~(np.linalg.norm(tr - shape.target, axis=2) <= tol)  # NaN counts as outside
         if outside[-1].any():
             return math.inf
         last_out = np.where(outside.any(axis=0), len(tr) - 1 - np.argmax(outside[::-1], axis=0), -1)
@@ -398,20 +442,35 @@ def evaluate_shape(shape: Shape, rep: Reproducer, *, horizon: float = HORIZON, n
         dist = np.linalg.norm(ends - shape.target, axis=1)
         return float(np.mean(np.isfinite(dist) & (dist <= tol))) if len(ends) else float("nan")
 
-    return {"position_rmse": float(np.mean(rmse)), "swept_area": float(np.mean(area)), "dtw": float(np.mean(dtw)),
-            "velocity_rmse": float(np.sqrt(np.mean(v_err))), "demo_reach": reach(demo_ends),
-            "random_reach": reach(random_ends), "fit_time": float(rep.fit_time),
-            "demo_time_home": time_home(traj), "random_time_home": time_home(random_traj),
-            "demo_end_distance": float(np.nanmax(np.linalg.norm(demo_ends - shape.target, axis=1)) / ext),
-            "random_end_distance": (float(np.nanmax(np.linalg.norm(random_ends - shape.target, axis=1)) / ext)
-                                    if n_random else float("nan")),
-            "demo_ends": demo_ends, "random_starts": random_starts, "random_ends": random_ends,
-            "demo_rollouts": repro}
+    return {
+        "position_rmse": float(np.mean(rmse)),
+        "swept_area": float(np.mean(area)),
+        "dtw": float(np.mean(dtw)),
+        "velocity_rmse": float(np.sqrt(np.mean(v_err))),
+        "demo_reach": reach(demo_ends),
+        "random_reach": reach(random_ends),
+        "fit_time": float(rep.fit_time),
+        "demo_time_home": time_home(traj),
+        "random_time_home": time_home(random_traj),
+        "demo_end_distance": float(np.nanmax(np.linalg.norm(demo_ends - shape.target, axis=1)) / ext),
+        "random_end_distance": (
+            float(np.nanmax(np.linalg.norm(random_ends - shape.target, axis=1)) / ext) if n_random else float("nan")
+        ),
+        "demo_ends": demo_ends,
+        "random_starts": random_starts,
+        "random_ends": random_ends,
+        "demo_rollouts": repro,
+    }
 
 
-def run_benchmark(shapes: Sequence[Shape], methods: Sequence[str] = tuple(METHODS), *,
-                  method_options: dict | None = None, progress: Callable[[str], None] | None = None,
-                  **eval_options) -> tuple[list[dict], dict]:
+def run_benchmark(
+    shapes: Sequence[Shape],
+    methods: Sequence[str] = tuple(METHODS),
+    *,
+    method_options: dict | None = None,
+    progress: Callable[[str], None] | None = None,
+    **eval_options,
+) -> tuple[list[dict], dict]:
     """Fit and evaluate every method on every shape.
 
     Returns
@@ -430,24 +489,35 @@ def run_benchmark(shapes: Sequence[Shape], methods: Sequence[str] = tuple(METHOD
             fit_options = {**rule, **options.get(name, {})} if name in REACH_BY_CONSTRUCTION else options.get(name, {})
             rep = fit_method(name, shape, **fit_options)
             result = evaluate_shape(shape, rep, **eval_options)
-            rows.append({"shape": shape.name, "method": name,
-                         **{k: v for k, v in result.items() if np.isscalar(v)}})
+            rows.append({"shape": shape.name, "method": name, **{k: v for k, v in result.items() if np.isscalar(v)}})
             fitted[(shape.name, name)] = (rep, result)
             if progress is not None:
-                progress(f"{shape.name} {name}: area {result['swept_area']:.4g}, demo reach "
-                         f"{result['demo_reach']:.2f}, random reach {result['random_reach']:.2f}")
+                progress(
+                    f"{shape.name} {name}: area {result['swept_area']:.4g}, demo reach "
+                    f"{result['demo_reach']:.2f}, random reach {result['random_reach']:.2f}"
+                )
     return rows, fitted
 
 
-def summary_table(rows: Sequence[dict], *, single_pattern_only: bool = False,
-                  metrics_: Sequence[str] = ("position_rmse", "swept_area", "dtw", "velocity_rmse", "demo_reach",
-                                             "random_reach", "fit_time")) -> dict[str, dict]:
+def summary_table(
+    rows: Sequence[dict],
+    *,
+    single_pattern_only: bool = False,
+    metrics_: Sequence[str] = (
+        "position_rmse",
+        "swept_area",
+        "dtw",
+        "velocity_rmse",
+        "demo_reach",
+        "random_reach",
+        "fit_time",
+    ),
+) -> dict[str, dict]:
     """Per method: the median of every metric over shapes, the mean reach fractions, the number of shapes where
     every start reached the target, and the worst shape by swept area."""
     out: dict[str, dict] = {}
     for method in dict.fromkeys(r["method"] for r in rows):
-        sel = [r for r in rows if r["method"] == method
-               and not (single_pattern_only and r["shape"] in MULTI_PATTERN)]
+        sel = [r for r in rows if r["method"] == method and not (single_pattern_only and r["shape"] in MULTI_PATTERN)]
         entry = {f"median_{m}": float(np.nanmedian([r[m] for r in sel])) for m in metrics_}
         entry["mean_demo_reach"] = float(np.mean([r["demo_reach"] for r in sel]))
         entry["mean_random_reach"] = float(np.mean([r["random_reach"] for r in sel]))

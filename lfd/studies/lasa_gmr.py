@@ -12,16 +12,19 @@ Each demo is compared with the retrieval on its own (common) time axis:
 The state-driven model (velocity given position, :func:`state_gmr`) is the other half of item 6; the notebook
 draws its field.
 """
+
 from __future__ import annotations
 
 from dataclasses import dataclass
 
 import numpy as np
 
+from lfd.data.preprocess import preprocess_demos
 from lfd.data.sources import lasa as source
 from lfd.metrics import dtw, swept_error_area
+from lfd.models.gmm import GMMEstimator
+from lfd.models.gmr import GMR
 from lfd.pipeline.parameters import default
-from lfd.data.preprocess import preprocess_demos
 
 __all__ = ["ShapeResult", "learn_shape", "state_gmr", "benchmark", "medians"]
 
@@ -39,11 +42,14 @@ class ShapeResult:
     metrics: dict
 
 
-def learn_shape(name_or_demos, n_components: int = default("lasa_k"), *,
-                n_samples: int = default("lasa_samples"), seed: int = default("seed")) -> ShapeResult:
+def learn_shape(
+    name_or_demos,
+    n_components: int = default("lasa_k"),
+    *,
+    n_samples: int = default("lasa_samples"),
+    seed: int = default("seed"),
+) -> ShapeResult:
     """Fit and score one shape (a name in :data:`lfd.data.sources.lasa.SHAPES` or its RawDemos)."""
-    from lfd.models.gmm import GMMEstimator
-    from lfd.models.gmr import GMR
 
     demos = source.load_shape(name_or_demos) if isinstance(name_or_demos, str) else name_or_demos
     name = demos.meta.get("shape", "") if not isinstance(name_or_demos, str) else name_or_demos
@@ -58,15 +64,15 @@ def learn_shape(name_or_demos, n_components: int = default("lasa_k"), *,
 def score(processed, mean: np.ndarray) -> dict:
     """The three metrics of a retrieval ``mean`` (n, 2) against every processed demo (means over the demos)."""
     paths = [d.channels(["x", "y"]) for d in processed]
-    return {"rmse": float(np.mean([np.sqrt(np.mean(np.sum((mean - p) ** 2, axis=1))) for p in paths])),
-            "swept_area": float(np.mean([swept_error_area(mean, p) for p in paths])),
-            "dtw": float(np.mean([dtw(mean, p)[0] / len(p) for p in paths]))}
+    return {
+        "rmse": float(np.mean([np.sqrt(np.mean(np.sum((mean - p) ** 2, axis=1))) for p in paths])),
+        "swept_area": float(np.mean([swept_error_area(mean, p) for p in paths])),
+        "dtw": float(np.mean([dtw(mean, p)[0] / len(p) for p in paths])),
+    }
 
 
 def state_gmr(result: ShapeResult, n_components: int | None = None, *, seed: int = 0):
     """GMR of velocity (vx, vy) [mm/s] given position (x, y) [mm] on the shape's processed demos."""
-    from lfd.models.gmm import GMMEstimator
-    from lfd.models.gmr import GMR
 
     columns = ("x", "y", "vx", "vy")
     est = GMMEstimator(n_components or result.mixture.n_components, random_state=seed)
@@ -74,8 +80,13 @@ def state_gmr(result: ShapeResult, n_components: int | None = None, *, seed: int
     return GMR(est.mixture_, ["x", "y"], ["vx", "vy"])
 
 
-def benchmark(shapes=source.SHAPES, n_components: int = default("lasa_k"), *,
-              n_samples: int = default("lasa_samples"), seed: int = default("seed")):
+def benchmark(
+    shapes=source.SHAPES,
+    n_components: int = default("lasa_k"),
+    *,
+    n_samples: int = default("lasa_samples"),
+    seed: int = default("seed"),
+):
     """:func:`learn_shape` for every shape; returns the results by name."""
     return {name: learn_shape(name, n_components, n_samples=n_samples, seed=seed) for name in shapes}
 

@@ -23,21 +23,28 @@ velocity past the data (notebook 09 and the issue's note have the numbers). The 
 model: it is a number whose meaning changes with the layout (the goal 0.5 m or 1.5 m from a box), which no frame
 can carry.
 """
+
 from __future__ import annotations
 
+import fnmatch
 import math
+from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
-from typing import Iterable, Sequence
 
 import numpy as np
 
-from lfd.world.families import Family, layout_frames
+from lfd.data.matrix import build_data_matrix
+from lfd.data.preprocess import preprocess_demos
+from lfd.evaluation.rollout import condition_settings, evaluate, sample_starts
 from lfd.io import Demo
-from lfd.world.maps import Map
 from lfd.models.gmm import GMMEstimator
 from lfd.models.mixture import Mixture
 from lfd.models.tpgmm import TaskParameterizedMixture, TPGMMError, TPGMMEstimator, demo_frames, select_tp_model
-
+from lfd.policies.registry import make_policy
+from lfd.world.demonstrator import Costmap, DemonstrationError, record_demonstration, record_demonstrations
+from lfd.world.families import Family, layout_frames
+from lfd.world.maps import Map
+from lfd.world.sim import World
 
 #: Seconds of each demonstration's rest at the goal kept by preprocessing.
 REST = 2.0
@@ -57,25 +64,29 @@ DEFAULT_CANDIDATES = ("world", "goal", "goal_box*", "box*", "box*_lo", "box*_hi"
 # ---------------------------------------------------------------------------------------------------------------
 # 1. Preprocessing
 
-def preprocess_layout_demos(demos: Sequence[Demo], *, n_samples: int = 100, filter: str = "savgol",
-                            rest: float = REST) -> list[Demo]:
+
+def preprocess_layout_demos(
+    demos: Sequence[Demo], *, n_samples: int = 100, filter: str = "savgol", rest: float = REST
+) -> list[Demo]:
     """Filter, trim and resample demonstrations recorded across layouts, keeping ``rest`` [s] of the idle end.
 
     Each demo keeps its ``info["frames"]`` and ``info["layout"]``.
     """
-    from lfd.data.preprocess import preprocess_demos
 
     if not (isinstance(rest, (int, float)) and 0 <= rest <= 60):
         raise ValueError(f"rest must be between 0 and 60 s, got {rest!r}")
-    return preprocess_demos(demos, n_samples=n_samples, filter=None if filter == "none" else filter,
-                            pad=(0.0, float(rest)))
+    return preprocess_demos(
+        demos, n_samples=n_samples, filter=None if filter == "none" else filter, pad=(0.0, float(rest))
+    )
 
 
 def _layout_of(demo: Demo, k: int) -> str:
     layout = (demo.info or {}).get("layout")
     if not isinstance(layout, dict) or "index" not in layout:
-        raise TPGMMError(f"demo {k} carries no layout (info['layout']); record it with a map family "
-                         f"(lfd demos --task FAMILY --layouts N)")
+        raise TPGMMError(
+            f"demo {k} carries no layout (info['layout']); record it with a map family "
+            f"(lfd demos --task FAMILY --layouts N)"
+        )
     return f"{layout.get('family', '')}/{layout.get('seed', '')}/{layout['index']}"
 
 
@@ -87,16 +98,15 @@ def _outside_arena(origin, demo: Demo) -> bool:
 
 def _expand_candidates(patterns: Iterable[str], names: Sequence[str]) -> tuple[str, ...]:
     """Frame names matching the patterns (``*`` stands for a box number), in the order of ``names``."""
-    import fnmatch
 
     patterns = list(patterns)
-    out = [n for n in names if any(fnmatch.fnmatchcase(n, p) and (p != "box*" or n[3:].isdigit())
-                                   for p in patterns)]
+    out = [n for n in names if any(fnmatch.fnmatchcase(n, p) and (p != "box*" or n[3:].isdigit()) for p in patterns)]
     return tuple(out)
 
 
 # ---------------------------------------------------------------------------------------------------------------
 # 2. Fitting
+
 
 @dataclass
 class LayoutFit:
@@ -122,29 +132,41 @@ class LayoutFit:
     selection: object = None
 
 
-def fit_layouts(demos: Sequence[Demo], *, n_components: int | str = "auto", frames: Sequence[str] | str = "auto",
-                candidates: Sequence[str] = DEFAULT_CANDIDATES, k_values: Iterable[int] = range(4, 13),
-                n_folds: int = 5, n_samples: int = 100, filter: str = "savgol", rest: float = REST,
-                variables: Sequence[str] = TP_VARIABLES, reg_covar: float = 1e-6, seed: int = 0) -> LayoutFit:
+def fit_layouts(
+    demos: Sequence[Demo],
+    *,
+    n_components: int | str = "auto",
+    frames: Sequence[str] | str = "auto",
+    candidates: Sequence[str] = DEFAULT_CANDIDATES,
+    k_values: Iterable[int] = range(4, 13),
+    n_folds: int = 5,
+    n_samples: int = 100,
+    filter: str = "savgol",
+    rest: float = REST,
+    variables: Sequence[str] = TP_VARIABLES,
+    reg_covar: float = 1e-6,
+    seed: int = 0,
+) -> LayoutFit:
     """Preprocess a family's demonstrations, choose the frames and K on held-out layouts, fit the TP-GMM and the
     world-frame GMM.
 
     Parameters
     ----------
     demos : list of Demo
-        Raw demonstrations carrying ``info["frames"]`` and ``info["layout"]`` (:func:`lfd.world.families.record_family_demos`).
+        Raw demonstrations carrying ``info["frames"]`` and ``info["layout"]``
+        (:func:`lfd.world.families.record_family_demos`).
     n_components : int or "auto"
     frames : "auto" or sequence of str
         Frame names; ``"auto"``: backward selection on held-out layouts (:func:`lfd.models.tpgmm.select_tp_model`)
         among ``candidates`` (patterns, ``*`` for a box number) less the frames whose origin lies outside the
         arena in some training layout.
     """
-    from lfd.data.matrix import build_data_matrix
 
     demos = list(demos)
     if len(demos) < 2:
-        raise TPGMMError(f"a task-parameterised model needs demonstrations of at least 2 layouts, got {len(demos)} "
-                         f"demo(s)")
+        raise TPGMMError(
+            f"a task-parameterised model needs demonstrations of at least 2 layouts, got {len(demos)} demo(s)"
+        )
     layouts = [_layout_of(d, k) for k, d in enumerate(demos)]
     processed = preprocess_layout_demos(demos, n_samples=n_samples, filter=filter, rest=rest)
     data = build_data_matrix(processed, tuple(variables))
@@ -157,16 +179,25 @@ def fit_layouts(demos: Sequence[Demo], *, n_components: int | str = "auto", fram
         if frames == "auto":
             # An end of a box that runs into a wall is a point inside the wall: it moves with the box's length,
             # not with anything a route goes around.
-            dropped = [n for n in cands if any(_outside_arena(f[n].origin, d) for f, d in zip(demo_layout_frames,
-                                                                                                demos))]
+            dropped = [
+                n for n in cands if any(_outside_arena(f[n].origin, d) for f, d in zip(demo_layout_frames, demos))
+            ]
             cands = tuple(n for n in cands if n not in dropped)
         if not cands:
             raise TPGMMError(f"no frame matches the candidates {list(candidates)} (frames: {', '.join(available)})")
         k_list = sorted({int(k) for k in k_values}) if n_components == "auto" else [int(n_components)]
-        selection = select_tp_model(data, demo_layout_frames, layouts, k_values=k_list, candidates=cands,
-                                    required=() if frames == "auto" else tuple(frames),
-                                    max_frames=None if frames == "auto" else len(cands), n_folds=n_folds,
-                                    random_state=seed, reg_covar=reg_covar)
+        selection = select_tp_model(
+            data,
+            demo_layout_frames,
+            layouts,
+            k_values=k_list,
+            candidates=cands,
+            required=() if frames == "auto" else tuple(frames),
+            max_frames=None if frames == "auto" else len(cands),
+            n_folds=n_folds,
+            random_state=seed,
+            reg_covar=reg_covar,
+        )
         names = selection.frames
         k = selection.n_components if n_components == "auto" else int(n_components)
     else:
@@ -177,21 +208,38 @@ def fit_layouts(demos: Sequence[Demo], *, n_components: int | str = "auto", fram
         if not training or training[-1][0] != layout:
             training.append((layout, {n: {"origin": f[n].origin.tolist()} for n in f if n != "start"}))
     seeds = sorted({int(d.info["layout"].get("seed", 0)) for d in demos})
-    info = dict(duration=duration, variables=list(variables), n_demos=len(demos), n_layouts=len(set(layouts)),
-                layout_seeds=seeds,
-                preprocess=dict(n_samples=int(n_samples), filter=filter, rest=float(rest)),
-                training_layouts=[t[1] for t in training], frames_outside_arena=dropped,
-                selection=selection.to_dict() if selection is not None else None)
-    model = TPGMMEstimator(k, reg_covar=reg_covar).fit(data, demo_layout_frames, frame_names=names,
-                                                       info=info).model_
-    world = GMMEstimator(k, reg_covar=reg_covar, random_state=seed).fit(
-        data, info=dict(duration=duration, variables=list(variables), n_demos=len(demos),
-                        preprocess=info["preprocess"], baseline="world-frame GMM of the family's demos")).mixture_
+    info = dict(
+        duration=duration,
+        variables=list(variables),
+        n_demos=len(demos),
+        n_layouts=len(set(layouts)),
+        layout_seeds=seeds,
+        preprocess=dict(n_samples=int(n_samples), filter=filter, rest=float(rest)),
+        training_layouts=[t[1] for t in training],
+        frames_outside_arena=dropped,
+        selection=selection.to_dict() if selection is not None else None,
+    )
+    model = TPGMMEstimator(k, reg_covar=reg_covar).fit(data, demo_layout_frames, frame_names=names, info=info).model_
+    world = (
+        GMMEstimator(k, reg_covar=reg_covar, random_state=seed)
+        .fit(
+            data,
+            info=dict(
+                duration=duration,
+                variables=list(variables),
+                n_demos=len(demos),
+                preprocess=info["preprocess"],
+                baseline="world-frame GMM of the family's demos",
+            ),
+        )
+        .mixture_
+    )
     return LayoutFit(model, world, processed, data, demo_layout_frames, layouts, selection)
 
 
 # ---------------------------------------------------------------------------------------------------------------
 # 3. A layout's mixture and policy
+
 
 def layout_mixture(model, map: Map, start=None, *, velocity_floor: float = VELOCITY_FLOOR) -> Mixture:
     """The mixture that runs on ``map``: a TP-GMM's product of the frames' Gaussians for that layout (and that
@@ -220,14 +268,13 @@ def _floor_velocity(mixture: Mixture, floor: float) -> Mixture:
         return mixture
     covs = np.array(mixture.covariances, dtype=float)
     for i in idx:
-        covs[:, i, i] += np.maximum(floor ** 2 - covs[:, i, i], 0.0)
+        covs[:, i, i] += np.maximum(floor**2 - covs[:, i, i], 0.0)
     return type(mixture)(mixture.weights, mixture.means, covs, mixture.columns, info=dict(mixture.info))
 
 
 def layout_policy(kind: str, mixture: Mixture, map: Map, **options):
     """The state-driven policy on position (``"state"``) or the time-driven one on position and velocity
     (``"time"``) of a layout's mixture."""
-    from lfd.policies.registry import make_policy
 
     if kind == "state":
         options.setdefault("inputs", ("position",))
@@ -248,66 +295,92 @@ def layout_distance(map: Map, training_layouts: Sequence[dict]) -> float:
         if not names:
             continue
         d = np.array([np.subtract(frames[n]["origin"], other[n]["origin"]) for n in names])
-        best = min(best, float(np.sqrt(np.mean(np.sum(d ** 2, axis=1)))))
+        best = min(best, float(np.sqrt(np.mean(np.sum(d**2, axis=1)))))
     return best
 
 
 # ---------------------------------------------------------------------------------------------------------------
 # 4. Closed loop on drawn layouts
 
+
 def _demonstrator_runs(map: Map, starts: np.ndarray, condition: str, seed: int) -> list[dict]:
     """The demonstrator (costmap planner + path follower) from each start: outcome, clearance, path length."""
-    from lfd.world.demonstrator import Costmap, DemonstrationError, record_demonstration
-    from lfd.evaluation.rollout import condition_settings
-    from lfd.world.sim import World
 
     settings = condition_settings(condition)
     costmap = Costmap(map)
     out = []
-    with World(map, seed=seed, odometry_noise=settings["odometry_noise"], depth_noise=settings["depth_noise"],
-               moving_obstacle=settings["moving_obstacle"]) as world:
+    with World(
+        map,
+        seed=seed,
+        odometry_noise=settings["odometry_noise"],
+        depth_noise=settings["depth_noise"],
+        moving_obstacle=settings["moving_obstacle"],
+    ) as world:
         for start in starts:
             try:
                 demo = record_demonstration(world, start, costmap=costmap, noise_seed=seed)
             except DemonstrationError as exc:
                 text = str(exc)
                 outcome = "contact" if "touched" in text or "clearance" in text else "timeout"
-                out.append(dict(outcome=outcome, min_clearance=0.0 if outcome == "contact" else math.nan,
-                                path_length=math.nan))
+                out.append(
+                    dict(outcome=outcome, min_clearance=0.0 if outcome == "contact" else math.nan, path_length=math.nan)
+                )
             else:
-                out.append(dict(outcome="goal", min_clearance=demo.info["min_clearance"],
-                                path_length=demo.info["path_length"]))
+                out.append(
+                    dict(outcome="goal", min_clearance=demo.info["min_clearance"], path_length=demo.info["path_length"])
+                )
     return out
 
 
 def _relearned(map: Map, n_demos: int, seed: int, k: int, preprocess: dict, variables) -> Mixture:
     """The world-frame GMM retrained on ``n_demos`` new demonstrations of this very layout."""
-    from lfd.world.demonstrator import Costmap, record_demonstrations
-    from lfd.data.matrix import build_data_matrix
 
     demos = record_demonstrations(map, n_demos, seed, costmap=Costmap(map))
     processed = preprocess_layout_demos(demos, **preprocess)
     data = build_data_matrix(processed, tuple(variables))
-    return GMMEstimator(k, random_state=seed).fit(
-        data, info=dict(duration=float(processed[0].info["common_duration"]), map_names=[map.name])).mixture_
+    return (
+        GMMEstimator(k, random_state=seed)
+        .fit(data, info=dict(duration=float(processed[0].info["common_duration"]), map_names=[map.name]))
+        .mixture_
+    )
 
 
 def _row(method: str, runs: list[dict], reference: list[dict]) -> dict:
     ok = [r for r in runs if r["outcome"] == "goal"]
-    ratios = [r["path_length"] / ref["path_length"] for r, ref in zip(runs, reference)
-              if r["outcome"] == "goal" and ref["outcome"] == "goal" and ref["path_length"] > 0]
+    ratios = [
+        r["path_length"] / ref["path_length"]
+        for r, ref in zip(runs, reference)
+        if r["outcome"] == "goal" and ref["outcome"] == "goal" and ref["path_length"] > 0
+    ]
     clearance = [r["min_clearance"] for r in runs if np.isfinite(r["min_clearance"])]
-    return dict(method=method, n=len(runs), success=len(ok), collisions=sum(r["outcome"] == "contact" for r in runs),
-                timeouts=sum(r["outcome"] == "timeout" for r in runs),
-                min_clearance=float(min(clearance)) if clearance else math.nan,
-                path_ratio=float(np.mean(ratios)) if ratios else math.nan)
+    return dict(
+        method=method,
+        n=len(runs),
+        success=len(ok),
+        collisions=sum(r["outcome"] == "contact" for r in runs),
+        timeouts=sum(r["outcome"] == "timeout" for r in runs),
+        min_clearance=float(min(clearance)) if clearance else math.nan,
+        path_ratio=float(np.mean(ratios)) if ratios else math.nan,
+    )
 
 
-def evaluate_layouts(family: Family, model: TaskParameterizedMixture, *, world: Mixture | None = None,
-                     n_layouts: int = 100, n_starts: int = 5, seed: int = 1, policy: str = "state",
-                     conditions: Sequence[str] = ("static",), methods: Sequence[str] = METHODS,
-                     n_relearn: int = 2, policy_options: dict | None = None, time_limit: float | None = None,
-                     keep_paths: bool = False, progress=None) -> dict:
+def evaluate_layouts(
+    family: Family,
+    model: TaskParameterizedMixture,
+    *,
+    world: Mixture | None = None,
+    n_layouts: int = 100,
+    n_starts: int = 5,
+    seed: int = 1,
+    policy: str = "state",
+    conditions: Sequence[str] = ("static",),
+    methods: Sequence[str] = METHODS,
+    n_relearn: int = 2,
+    policy_options: dict | None = None,
+    time_limit: float | None = None,
+    keep_paths: bool = False,
+    progress=None,
+) -> dict:
     """Closed loop of the TP-GMM policy and its baselines on ``n_layouts`` layouts drawn with ``seed``.
 
     Every method runs from the same starts (``n_starts`` per layout, in the layout's start region, from the
@@ -320,7 +393,8 @@ def evaluate_layouts(family: Family, model: TaskParameterizedMixture, *, world: 
     world : Mixture, optional
         The world-frame baseline (needed for method ``"world"``).
     methods : sequence of {"tp", "world", "relearn", "demonstrator"}
-        Path ratios need ``demonstrator`` (NaN without it). ``relearn`` records ``n_relearn`` demonstrations in each layout (seed ``(seed, layout, 7)``) and fits the
+        Path ratios need ``demonstrator`` (NaN without it). ``relearn`` records ``n_relearn`` demonstrations in each
+        layout (seed ``(seed, layout, 7)``) and fits the
         world-frame GMM with the TP model's K on them.
     keep_paths : bool
         Keep every run's path (x, y every 0.5 s) in its run entry, ``path``.
@@ -334,7 +408,6 @@ def evaluate_layouts(family: Family, model: TaskParameterizedMixture, *, world: 
         ``rows``: per condition and method, n, success, collisions, timeouts, min_clearance [m], path_ratio);
         ``summary``: per condition and method, :func:`summarize_methods`; ``draw_report``; the settings.
     """
-    from lfd.evaluation.rollout import condition_settings, evaluate, sample_starts
 
     bad = [m for m in methods if m not in METHODS]
     if bad:
@@ -355,8 +428,11 @@ def evaluate_layouts(family: Family, model: TaskParameterizedMixture, *, world: 
         starts = sample_starts(m, n_starts, "demo", seed=int(stream.generate_state(1)[0]))
         mixtures = {}
         if "tp" in methods:
-            mixtures["tp"] = [layout_mixture(model, m, s) for s in starts] if "start" in model.frame_names \
+            mixtures["tp"] = (
+                [layout_mixture(model, m, s) for s in starts]
+                if "start" in model.frame_names
                 else layout_mixture(model, m)
+            )
         if "world" in methods:
             mixtures["world"] = world
         if "relearn" in methods:
@@ -367,8 +443,11 @@ def evaluate_layouts(family: Family, model: TaskParameterizedMixture, *, world: 
             noise_seed = int(stream.generate_state(2)[1])
             # The demonstrator's runs are the reference of the path ratio; without it (a learning curve) the
             # ratio is left out rather than paid for.
-            reference = (_demonstrator_runs(m, starts, condition, noise_seed) if "demonstrator" in methods
-                         else [dict(outcome="skipped", path_length=math.nan)] * len(starts))
+            reference = (
+                _demonstrator_runs(m, starts, condition, noise_seed)
+                if "demonstrator" in methods
+                else [dict(outcome="skipped", path_length=math.nan)] * len(starts)
+            )
             results = {}
             if "demonstrator" in methods:
                 results["demonstrator"] = reference
@@ -377,30 +456,63 @@ def evaluate_layouts(family: Family, model: TaskParameterizedMixture, *, world: 
                 runs = []
                 if isinstance(mix, list):
                     for mixture, start in zip(per_start, starts):
-                        _, r = evaluate(m, layout_policy(policy, mixture, m, **options), start[None], seed=noise_seed,
-                                        condition=condition, reference=False, time_limit=time_limit)
+                        _, r = evaluate(
+                            m,
+                            layout_policy(policy, mixture, m, **options),
+                            start[None],
+                            seed=noise_seed,
+                            condition=condition,
+                            reference=False,
+                            time_limit=time_limit,
+                        )
                         runs.extend(r)
                 else:
-                    _, runs = evaluate(m, layout_policy(policy, mix, m, **options), starts, seed=noise_seed,
-                                       condition=condition, reference=False, time_limit=time_limit)
-                results[method] = [dict(outcome=r.outcome, min_clearance=r.min_clearance,
-                                        path_length=r.path_length, start=r.start.tolist(),
-                                        **({"path": r.trace[::10, 1:3].round(3).tolist()} if keep_paths else {}))
-                                   for r in runs]
+                    _, runs = evaluate(
+                        m,
+                        layout_policy(policy, mix, m, **options),
+                        starts,
+                        seed=noise_seed,
+                        condition=condition,
+                        reference=False,
+                        time_limit=time_limit,
+                    )
+                results[method] = [
+                    dict(
+                        outcome=r.outcome,
+                        min_clearance=r.min_clearance,
+                        path_length=r.path_length,
+                        start=r.start.tolist(),
+                        **({"path": r.trace[::10, 1:3].round(3).tolist()} if keep_paths else {}),
+                    )
+                    for r in runs
+                ]
             rows[condition] = {method: _row(method, runs, reference) for method, runs in results.items()}
             rows[condition]["_runs"] = results
-        entry = dict(index=layout.index, goal=[float(g) for g in m.goal], attempts=layout.attempts,
-                     distance=layout_distance(m, training) if training else math.nan,
-                     starts=starts.tolist(), rows={c: {k: v for k, v in r.items() if k != "_runs"}
-                                                   for c, r in rows.items()},
-                     runs={c: r["_runs"] for c, r in rows.items()})
+        entry = dict(
+            index=layout.index,
+            goal=[float(g) for g in m.goal],
+            attempts=layout.attempts,
+            distance=layout_distance(m, training) if training else math.nan,
+            starts=starts.tolist(),
+            rows={c: {k: v for k, v in r.items() if k != "_runs"} for c, r in rows.items()},
+            runs={c: r["_runs"] for c, r in rows.items()},
+        )
         out.append(entry)
         if progress is not None:
             progress(layout.index, entry)
     summary = {c: summarize_methods(out, c, [m for m in METHODS if m in methods]) for c in conditions}
-    return dict(family=family.name, seed=int(seed), n_layouts=len(layouts), n_starts=int(n_starts), policy=policy,
-                conditions=list(conditions), methods=[m for m in METHODS if m in methods], draw_report=report,
-                summary=summary, layouts=out)
+    return dict(
+        family=family.name,
+        seed=int(seed),
+        n_layouts=len(layouts),
+        n_starts=int(n_starts),
+        policy=policy,
+        conditions=list(conditions),
+        methods=[m for m in METHODS if m in methods],
+        draw_report=report,
+        summary=summary,
+        layouts=out,
+    )
 
 
 def summarize_methods(layouts: list[dict], condition: str, methods: Sequence[str]) -> dict:
@@ -414,18 +526,33 @@ def summarize_methods(layouts: list[dict], condition: str, methods: Sequence[str
         n = sum(r["n"] for r in rows)
         clearance = [r["min_clearance"] for r in rows if np.isfinite(r["min_clearance"])]
         ratios = [r["path_ratio"] for r in rows if np.isfinite(r["path_ratio"])]
-        out[method] = dict(n=n, success_rate=sum(r["success"] for r in rows) / n if n else math.nan,
-                           collisions=sum(r["collisions"] for r in rows), timeouts=sum(r["timeouts"] for r in rows),
-                           min_clearance=float(min(clearance)) if clearance else math.nan,
-                           median_layout_clearance=float(np.median(clearance)) if clearance else math.nan,
-                           path_ratio=float(np.mean(ratios)) if ratios else math.nan,
-                           layouts_all_success=sum(r["success"] == r["n"] for r in rows), n_layouts=len(rows))
+        out[method] = dict(
+            n=n,
+            success_rate=sum(r["success"] for r in rows) / n if n else math.nan,
+            collisions=sum(r["collisions"] for r in rows),
+            timeouts=sum(r["timeouts"] for r in rows),
+            min_clearance=float(min(clearance)) if clearance else math.nan,
+            median_layout_clearance=float(np.median(clearance)) if clearance else math.nan,
+            path_ratio=float(np.mean(ratios)) if ratios else math.nan,
+            layouts_all_success=sum(r["success"] == r["n"] for r in rows),
+            n_layouts=len(rows),
+        )
     return out
 
 
-def learning_curve(demos: Sequence[Demo], family: Family, layout_counts: Sequence[int], *, n_layouts: int = 20,
-                   n_starts: int = 2, seed: int = 1, n_components: int | str = "auto",
-                   frames: Sequence[str] | str = "auto", policy: str = "state", **fit_options) -> list[dict]:
+def learning_curve(
+    demos: Sequence[Demo],
+    family: Family,
+    layout_counts: Sequence[int],
+    *,
+    n_layouts: int = 20,
+    n_starts: int = 2,
+    seed: int = 1,
+    n_components: int | str = "auto",
+    frames: Sequence[str] | str = "auto",
+    policy: str = "state",
+    **fit_options,
+) -> list[dict]:
     """Closed-loop success of TP-GMMs trained on the demos of the first L training layouts, for every L of
     ``layout_counts``, all on the same ``n_layouts`` new layouts (drawn with ``seed``) and starts.
 
@@ -448,9 +575,16 @@ def learning_curve(demos: Sequence[Demo], family: Family, layout_counts: Sequenc
         keep = set(order[:count])
         subset = [d for k, d in enumerate(demos) if _layout_of(d, k) in keep]
         fit = fit_layouts(subset, n_components=n_components, frames=frames, **fit_options)
-        result = evaluate_layouts(family, fit.model, n_layouts=n_layouts, n_starts=n_starts, seed=seed,
-                                  policy=policy, methods=("tp",))
-        rows.append(dict(n_train_layouts=int(count), n_demos=len(subset), frames=list(fit.model.frame_names),
-                         n_components=fit.model.n_components, **result["summary"]["static"]["tp"]))
+        result = evaluate_layouts(
+            family, fit.model, n_layouts=n_layouts, n_starts=n_starts, seed=seed, policy=policy, methods=("tp",)
+        )
+        rows.append(
+            dict(
+                n_train_layouts=int(count),
+                n_demos=len(subset),
+                frames=list(fit.model.frame_names),
+                n_components=fit.model.n_components,
+                **result["summary"]["static"]["tp"],
+            )
+        )
     return rows
-

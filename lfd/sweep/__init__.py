@@ -11,9 +11,33 @@
 - :mod:`~lfd.sweep.report`, :mod:`~lfd.sweep.compare`: tables and plots, and two sweeps side by side;
 - :mod:`~lfd.sweep.layout`: the results folder's file names, shared by runner and report.
 """
+
 from lfd.sweep.report import collect_runs, summarize, write_report
 from lfd.sweep.runner import run_sweep
-from lfd.sweep.spec import NOTEBOOKS_DIR, RUNNER_PARAMETERS, Parameter, ReportSpec, Run, Sweep, SweepError, load_sweep, notebook_parameters
+from lfd.sweep.spec import (
+    NOTEBOOKS_DIR,
+    RUNNER_PARAMETERS,
+    Parameter,
+    ReportSpec,
+    Run,
+    Sweep,
+    SweepError,
+    load_sweep,
+    notebook_parameters,
+)
 
-__all__ = ["SweepError", "Parameter", "Sweep", "Run", "ReportSpec", "notebook_parameters", "load_sweep",
-           "run_sweep", "collect_runs", "summarize", "write_report", "NOTEBOOKS_DIR", "RUNNER_PARAMETERS"]
+__all__ = [
+    "SweepError",
+    "Parameter",
+    "Sweep",
+    "Run",
+    "ReportSpec",
+    "notebook_parameters",
+    "load_sweep",
+    "run_sweep",
+    "collect_runs",
+    "summarize",
+    "write_report",
+    "NOTEBOOKS_DIR",
+    "RUNNER_PARAMETERS",
+]

@@ -17,17 +17,28 @@ run. That last set is the *import closure* of the notebooks, found by reading so
 Modules outside the closure (the sweep engine, the CLI, the benchmarks, stages a notebook never imports) do not
 enter the key, so changing them recomputes nothing.
 """
+
 from __future__ import annotations
 
 import ast
 import functools
 import hashlib
 import json
+from collections.abc import Iterable
 from pathlib import Path
-from typing import Iterable
 
-__all__ = ["PACKAGE_DIR", "notebook_code_hash", "notebook_imports", "import_closure", "files_hash", "code_hash",
-           "hash_object"]
+from lfd.optional import require
+from lfd.sweep.notebooks import read_cells
+
+__all__ = [
+    "PACKAGE_DIR",
+    "notebook_code_hash",
+    "notebook_imports",
+    "import_closure",
+    "files_hash",
+    "code_hash",
+    "hash_object",
+]
 
 #: The ``lfd`` package whose modules the keys hash (a test points it at a copy).
 PACKAGE_DIR = Path(__file__).resolve().parent.parent
@@ -46,12 +57,12 @@ def notebook_code_hash(cells) -> str:
 
 def _cell_tree(source: str) -> ast.AST | None:
     """A code cell's AST with IPython syntax (``%magic``, ``!cmd``) turned into Python; None if unparsable."""
-    from IPython.core.inputtransformer2 import TransformerManager
+    TransformerManager = require("IPython.core.inputtransformer2").TransformerManager
 
     try:
         return ast.parse(TransformerManager().transform_cell(source))
     except SyntaxError:
-        return None     # papermill will fail on it anyway; its text is in the notebook's code hash
+        return None  # papermill will fail on it anyway; its text is in the notebook's code hash
 
 
 class _Package:
@@ -82,8 +93,11 @@ class _Package:
 
     def under(self, prefix: str) -> list[str]:
         """Every module whose dotted name starts with ``prefix`` (a package path like ``lfd.bench.``)."""
-        return sorted(self.module_name(p) for p in self.dir.rglob("*.py")
-                      if self.module_name(p).startswith(prefix) and "__pycache__" not in p.parts)
+        return sorted(
+            self.module_name(p)
+            for p in self.dir.rglob("*.py")
+            if self.module_name(p).startswith(prefix) and "__pycache__" not in p.parts
+        )
 
 
 def _imported_names(tree: ast.AST, module: str | None, is_package: bool) -> set[str]:
@@ -102,14 +116,19 @@ def _imported_names(tree: ast.AST, module: str | None, is_package: bool) -> set[
             if node.level:
                 if not module or node.level > len(package):
                     continue
-                base = ".".join(package[:len(package) - node.level + 1] + ([node.module] if node.module else []))
+                base = ".".join(package[: len(package) - node.level + 1] + ([node.module] if node.module else []))
             else:
                 base = node.module or ""
             names.add(base)
             names.update(f"{base}.{alias.name}" for alias in node.names if alias.name != "*")
-        elif isinstance(node, ast.Call) and node.args and (
+        elif (
+            isinstance(node, ast.Call)
+            and node.args
+            and (
                 (isinstance(node.func, ast.Attribute) and node.func.attr == "import_module")
-                or (isinstance(node.func, ast.Name) and node.func.id == "import_module")):
+                or (isinstance(node.func, ast.Name) and node.func.id == "import_module")
+            )
+        ):
             arg = node.args[0]
             if isinstance(arg, ast.Constant) and isinstance(arg.value, str):
                 names.add(arg.value)
@@ -153,7 +172,6 @@ def notebook_imports(paths: Iterable[str | Path]) -> set[str]:
 
 @functools.lru_cache(maxsize=64)
 def _notebook_imports(path: Path, mtime_ns: int, size: int) -> frozenset:
-    from lfd.sweep.notebooks import read_cells
 
     names: set[str] = set()
     for cell in read_cells(path):

@@ -8,11 +8,15 @@ deaths (``distributed.scheduler.allowed-failures``), fails it with ``KilledWorke
 Dask cannot interrupt a running task, so on SIGINT/SIGTERM the sweep sets a ``distributed.Event`` that every
 job watches: a job that sees it kills its kernel, writes no status (the next sweep redoes the run) and ends.
 """
+
 from __future__ import annotations
 
 import time
 import uuid
 from pathlib import Path
+
+from lfd.optional import require
+from lfd.sweep.job import execute_job, write_failed
 
 __all__ = ["DaskPool"]
 
@@ -21,7 +25,7 @@ class DaskPool:
     """Up to ``size`` jobs in flight on the cluster at ``scheduler`` (an address or a Cluster object)."""
 
     def __init__(self, scheduler, size: int):
-        from distributed import Client
+        Client = require("distributed").Client
 
         self.client = Client(scheduler, timeout="20s")
         self.size = size
@@ -41,15 +45,17 @@ class DaskPool:
         return []
 
     def submit(self, job: dict) -> None:
-        from lfd.sweep.job import execute_job
 
         # pure=False: a job has side effects (its folder), it must run even if an identical one ran before.
-        future = self.client.submit(execute_job, {**job, "stop_event": self.stop_event}, pure=False,
-                                    key=f"lfd-{Path(job['final_dir']).name}-{uuid.uuid4().hex}")
+        future = self.client.submit(
+            execute_job,
+            {**job, "stop_event": self.stop_event},
+            pure=False,
+            key=f"lfd-{Path(job['final_dir']).name}-{uuid.uuid4().hex}",
+        )
         self.pending[future] = job
 
     def wait(self, timeout: float) -> list[tuple[dict, dict]]:
-        from lfd.sweep.job import write_failed
 
         deadline = time.monotonic() + timeout
         while True:
@@ -62,16 +68,21 @@ class DaskPool:
             job = self.pending.pop(future)
             try:
                 result = future.result()
-            except Exception as exc:   # KilledWorker, a job that raised outside the notebooks, a lost scheduler
-                error = {"notebook": None, "cell": None, "ename": type(exc).__name__,
-                         "evalue": str(exc).strip().splitlines()[-1] if str(exc).strip() else "", "traceback": ""}
+            except Exception as exc:  # KilledWorker, a job that raised outside the notebooks, a lost scheduler
+                error = {
+                    "notebook": None,
+                    "cell": None,
+                    "ename": type(exc).__name__,
+                    "evalue": str(exc).strip().splitlines()[-1] if str(exc).strip() else "",
+                    "traceback": "",
+                }
                 result = write_failed(job, error, clear=False)
             done.append((job, result))
         return done
 
     def stop(self, grace: float = 3.0) -> None:
         """Cancel every job; running ones see the stop event and kill their kernels."""
-        from distributed import Event
+        Event = require("distributed").Event
 
         try:
             Event(self.stop_event, client=self.client).set()

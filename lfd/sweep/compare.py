@@ -11,13 +11,22 @@ table, not a significance test: with three seeds a t-test has almost no power, a
 shows do not overlap" is what a reader would check by eye. A side with fewer than two runs has no spread, and
 the flag says ``n < 2`` instead.
 """
+
 from __future__ import annotations
 
 import math
 import os
 from pathlib import Path
 
-from lfd.sweep.report import INCOMPLETE, format_value, report_spec, collect_runs, read_sweep_info, select_runs, summarize
+from lfd.sweep.report import (
+    INCOMPLETE,
+    collect_runs,
+    format_value,
+    read_sweep_info,
+    report_spec,
+    select_runs,
+    summarize,
+)
 from lfd.sweep.spec import Column, SweepError
 
 __all__ = ["compare_sweeps", "beyond_spread"]
@@ -44,11 +53,16 @@ def _provenance(label: str, sweep_dir: Path, info: dict, rows: list[dict]) -> st
     git = info.get("git") or {}
     commit = str(git.get("commit", "unknown"))
     dirty = git.get("dirty")
-    state = "unknown" if commit == "unknown" else commit[:10] + (" (dirty)" if dirty is True else
-                                                                  " (dirty: unknown)" if dirty == "unknown" else "")
+    state = (
+        "unknown"
+        if commit == "unknown"
+        else commit[:10] + (" (dirty)" if dirty is True else " (dirty: unknown)" if dirty == "unknown" else "")
+    )
     done = sum(r["status"] == "complete" for r in rows)
-    return (f"- {label}: `{sweep_dir}`: {done} complete of {len(rows)} runs, commit {state}, "
-            f"started {info.get('started', 'unknown')}")
+    return (
+        f"- {label}: `{sweep_dir}`: {done} complete of {len(rows)} runs, commit {state}, "
+        f"started {info.get('started', 'unknown')}"
+    )
 
 
 def compare_sweeps(dir_a: str | os.PathLike, dir_b: str | os.PathLike, *, include_all: bool = False) -> str:
@@ -66,14 +80,23 @@ def compare_sweeps(dir_a: str | os.PathLike, dir_b: str | os.PathLike, *, includ
     sa = {tuple(s[g] for g in group_by): s for s in summarize(rows_a, group_by)}
     sb = {tuple(s[g] for g in group_by): s for s in summarize(rows_b, group_by)}
     metrics = sorted({k.rsplit(":", 1)[0] for s in list(sa.values()) + list(sb.values()) for k in s if ":" in k})
-    columns = [c for c in (spec.columns if spec.columns is not None else [Column(m, m) for m in metrics])
-               if c.metric in metrics]
+    columns = [
+        c
+        for c in (spec.columns if spec.columns is not None else [Column(m, m) for m in metrics])
+        if c.metric in metrics
+    ]
     keys = list(sa) + [k for k in sb if k not in sa]
-    lines = [f"# `{dir_a.name}` (A) against `{dir_b.name}` (B)", "",
-             _provenance("A", dir_a, info_a, rows_a), _provenance("B", dir_b, info_b, rows_b), "",
-             "Mean ± std (sample, ddof=1) over seeds; Δ = B − A; beyond spread: |Δ| > std A + std B.", "",
-             "| " + " | ".join(list(group_by) + ["metric", "A", "B", "Δ (B − A)", "beyond spread"]) + " |",
-             "|" + "---|" * (len(group_by) + 5)]
+    lines = [
+        f"# `{dir_a.name}` (A) against `{dir_b.name}` (B)",
+        "",
+        _provenance("A", dir_a, info_a, rows_a),
+        _provenance("B", dir_b, info_b, rows_b),
+        "",
+        "Mean ± std (sample, ddof=1) over seeds; Δ = B − A; beyond spread: |Δ| > std A + std B.",
+        "",
+        "| " + " | ".join(list(group_by) + ["metric", "A", "B", "Δ (B − A)", "beyond spread"]) + " |",
+        "|" + "---|" * (len(group_by) + 5),
+    ]
     n_flagged = 0
     for key in keys:
         a, b = sa.get(key), sb.get(key)
@@ -85,9 +108,13 @@ def compare_sweeps(dir_a: str | os.PathLike, dir_b: str | os.PathLike, *, includ
             delta = mb - ma if math.isfinite(ma) and math.isfinite(mb) else math.nan
             flag = beyond_spread(ma, sda, (a or {}).get("n_runs", 0), mb, sdb, (b or {}).get("n_runs", 0))
             n_flagged += flag == "yes"
-            cells = [str(v) for v in key] + [col.header,
-                                             format_value(ma, sda) if a else "not in A", format_value(mb, sdb) if b else "not in B",
-                                             f"{delta:+.3g}" if math.isfinite(delta) else "–", flag]
+            cells = [str(v) for v in key] + [
+                col.header,
+                format_value(ma, sda) if a else "not in A",
+                format_value(mb, sdb) if b else "not in B",
+                f"{delta:+.3g}" if math.isfinite(delta) else "–",
+                flag,
+            ]
             lines.append("| " + " | ".join(cells) + " |")
     lines += ["", f"{n_flagged} difference(s) beyond the seed spread.", ""]
     return "\n".join(lines)

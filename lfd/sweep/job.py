@@ -9,6 +9,7 @@ The notebooks run under papermill in one Jupyter kernel the job starts itself (o
 ``reuse_kernel`` is false); between notebooks the namespace is reset and the execution counter restarted, so every
 executed notebook numbers its cells from 1.
 """
+
 from __future__ import annotations
 
 import json
@@ -16,15 +17,19 @@ import logging
 import os
 import re
 import shutil
+import signal
 import socket
 import sys
+import threading
 import time
 import uuid
 from pathlib import Path
 
 from lfd.io import atomic_write_text
+from lfd.optional import require
 from lfd.sweep import provenance
 from lfd.sweep.layout import METRICS_FILE, PARAMETERS_FILE, STATUS_FILE, TMP_PREFIX, try_status
+from lfd.viz import recording as record
 
 __all__ = ["execute_job", "write_failed", "is_complete", "clear_folder"]
 
@@ -64,13 +69,15 @@ def clear_folder(final: Path) -> None:
 
 
 def _outputs(folder: Path) -> dict:
-    return {str(p.relative_to(folder)): p.stat().st_size for p in sorted(folder.rglob("*"))
-            if p.is_file() and p.name != STATUS_FILE}
+    return {
+        str(p.relative_to(folder)): p.stat().st_size
+        for p in sorted(folder.rglob("*"))
+        if p.is_file() and p.name != STATUS_FILE
+    }
 
 
 def _import_shared(src: Path, dst: Path, run_name: str) -> None:
     """Copy a shared stage's outputs into a run folder: recordings re-stamped with the run's recording id."""
-    from lfd.viz import recording as record
 
     for item in src.rglob("*"):
         rel = item.relative_to(src)
@@ -82,7 +89,7 @@ def _import_shared(src: Path, dst: Path, run_name: str) -> None:
             record.restamp(item, target, run_name)
         elif item.suffix == ".npz":
             try:
-                os.link(item, target)      # data files are never modified in place: a hard link is a copy
+                os.link(item, target)  # data files are never modified in place: a hard link is a copy
             except OSError:
                 shutil.copy2(item, target)
         else:
@@ -90,21 +97,39 @@ def _import_shared(src: Path, dst: Path, run_name: str) -> None:
 
 
 def _register_engine():
-    from papermill.clientwrap import PapermillNotebookClient
-    from papermill.engines import NBClientEngine, papermill_engines
-    from papermill.log import logger
+    PapermillNotebookClient = require("papermill.clientwrap").PapermillNotebookClient
+    _module = require("papermill.engines")
+    NBClientEngine, papermill_engines = _module.NBClientEngine, _module.papermill_engines
+    logger = require("papermill.log").logger
 
     class SharedKernelEngine(NBClientEngine):
         """Papermill's nbclient engine on a kernel the job started (and owns) itself."""
 
         @classmethod
-        def execute_managed_notebook(cls, nb_man, kernel_name, log_output=False, stdout_file=None,
-                                     stderr_file=None, start_timeout=60, execution_timeout=None, km=None,
-                                     kc=None, **kwargs):
-            client = PapermillNotebookClient(nb_man, km=km, timeout=execution_timeout,
-                                             startup_timeout=start_timeout, kernel_name=kernel_name, log=logger,
-                                             log_output=log_output, stdout_file=stdout_file,
-                                             stderr_file=stderr_file)
+        def execute_managed_notebook(
+            cls,
+            nb_man,
+            kernel_name,
+            log_output=False,
+            stdout_file=None,
+            stderr_file=None,
+            start_timeout=60,
+            execution_timeout=None,
+            km=None,
+            kc=None,
+            **kwargs,
+        ):
+            client = PapermillNotebookClient(
+                nb_man,
+                km=km,
+                timeout=execution_timeout,
+                startup_timeout=start_timeout,
+                kernel_name=kernel_name,
+                log=logger,
+                log_output=log_output,
+                stdout_file=stdout_file,
+                stderr_file=stderr_file,
+            )
             client.kc = kc
             return client.execute()
 
@@ -120,10 +145,17 @@ class Kernel:
     stop it before that.
     """
 
-    def __init__(self, name: str, cwd: Path, threads: int | None, start_timeout: float = 120,
-                 log: Path | None = None, on_start=None):
-        from jupyter_client import AsyncKernelManager
-        from jupyter_core.utils import run_sync
+    def __init__(
+        self,
+        name: str,
+        cwd: Path,
+        threads: int | None,
+        start_timeout: float = 120,
+        log: Path | None = None,
+        on_start=None,
+    ):
+        AsyncKernelManager = require("jupyter_client").AsyncKernelManager
+        run_sync = require("jupyter_core.utils").run_sync
 
         self._run_sync = run_sync
         env = dict(os.environ)
@@ -137,7 +169,7 @@ class Kernel:
         self._log = open(log, "ab") if log is not None else None
         run_sync(self.km.start_kernel)(cwd=str(cwd), env=env, stdout=self._log, stderr=self._log)
         if on_start is not None:
-            on_start(self.pid)       # before the (slow) wait for readiness: from now on it can be killed
+            on_start(self.pid)  # before the (slow) wait for readiness: from now on it can be killed
         self.kc = self.km.client()
         self.kc.start_channels()
         try:
@@ -154,13 +186,16 @@ class Kernel:
     def reset(self) -> None:
         """Clear the user namespace, close figures and restart the cell counter: the next notebook starts clean
         (its cells numbered from 1) but imports stay warm."""
-        code = ("import sys as _s\n"
-                "_p = _s.modules.get('matplotlib.pyplot')\n"
-                "_p is not None and _p.close('all')\n"
-                "get_ipython().run_line_magic('reset', '-f')\n"
-                "get_ipython().execution_count = 1\n")
-        reply = self._run_sync(self.kc.execute_interactive)(code, store_history=False, timeout=60,
-                                                            output_hook=lambda msg: None)
+        code = (
+            "import sys as _s\n"
+            "_p = _s.modules.get('matplotlib.pyplot')\n"
+            "_p is not None and _p.close('all')\n"
+            "get_ipython().run_line_magic('reset', '-f')\n"
+            "get_ipython().execution_count = 1\n"
+        )
+        reply = self._run_sync(self.kc.execute_interactive)(
+            code, store_history=False, timeout=60, output_hook=lambda msg: None
+        )
         if reply["content"].get("status") != "ok":
             raise RuntimeError(f"namespace reset failed: {reply['content'].get('evalue')}")
 
@@ -183,7 +218,6 @@ class Kernel:
 
 def kill_group(pid: int | None) -> None:
     """SIGKILL the process group led by ``pid`` (a kernel: jupyter_client starts it as a session leader)."""
-    import signal
 
     if not pid:
         return
@@ -204,19 +238,39 @@ def _error(notebook, cell, exc: BaseException) -> dict:
     text = _strip_ansi(str(exc)).strip()
     # nbclient's timeout message starts with a rule of dashes; the line that says what happened is the last.
     lines = [ln for ln in text.splitlines() if ln.strip() and not set(ln.strip()) <= set("-")]
-    return {"notebook": notebook, "cell": cell, "ename": type(exc).__name__, "evalue": lines[-1] if lines else "",
-            "traceback": ""}
+    return {
+        "notebook": notebook,
+        "cell": cell,
+        "ename": type(exc).__name__,
+        "evalue": lines[-1] if lines else "",
+        "traceback": "",
+    }
 
 
-def _write_status(folder: Path, job: dict, error: dict | None, timing: dict, started: str,
-                  environment: dict | None) -> dict:
-    status = {"status": "failed" if error else "complete", "kind": job["kind"], "name": folder.name,
-              "label": job["label"], "key": job["key"], "shared": job.get("shared_name"), "error": error,
-              "timing": timing, "kernel": job["kernel"], "reuse_kernel": job["reuse_kernel"],
-              "notebooks": [nb["name"] for nb in job["notebooks"]], "host": socket.gethostname(),
-              "provenance": {"git": job.get("git", {"commit": "unknown", "dirty": "unknown"}),
-                             **(environment or {}), "started": started, "finished": provenance.now(),
-                             "command": job.get("command", "")}}
+def _write_status(
+    folder: Path, job: dict, error: dict | None, timing: dict, started: str, environment: dict | None
+) -> dict:
+    status = {
+        "status": "failed" if error else "complete",
+        "kind": job["kind"],
+        "name": folder.name,
+        "label": job["label"],
+        "key": job["key"],
+        "shared": job.get("shared_name"),
+        "error": error,
+        "timing": timing,
+        "kernel": job["kernel"],
+        "reuse_kernel": job["reuse_kernel"],
+        "notebooks": [nb["name"] for nb in job["notebooks"]],
+        "host": socket.gethostname(),
+        "provenance": {
+            "git": job.get("git", {"commit": "unknown", "dirty": "unknown"}),
+            **(environment or {}),
+            "started": started,
+            "finished": provenance.now(),
+            "command": job.get("command", ""),
+        },
+    }
     atomic_write_text(folder / PARAMETERS_FILE, json.dumps(job["parameters"], indent=2, sort_keys=True) + "\n")
     status["outputs"] = _outputs(folder)
     atomic_write_text(folder / STATUS_FILE, json.dumps(status, indent=2, sort_keys=True, default=str) + "\n")
@@ -239,8 +293,8 @@ def execute_job(job: dict, on_kernel=None) -> dict:
     # it, on this 2-core machine). Notebook validation uses no IRI format; a None entry makes that import fail
     # fast. Workers (local or Dask) are the only processes that execute jobs.
     sys.modules.setdefault("rfc3987_syntax", None)
-    import papermill as pm
-    from papermill.exceptions import PapermillExecutionError
+    pm = require("papermill")
+    PapermillExecutionError = require("papermill.exceptions").PapermillExecutionError
 
     # Papermill cannot parse union annotations (``k: int | str``) and warns about every such parameter; the
     # runner has already checked each parameter against the notebook's own declaration.
@@ -273,20 +327,33 @@ def execute_job(job: dict, on_kernel=None) -> dict:
             if kernel is None or not job["reuse_kernel"]:
                 if kernel is not None:
                     kernel.shutdown()
-                kernel = Kernel(job["kernel"], final, job.get("threads"), log=final / "kernel.log",
-                                on_start=started_kernel)
+                kernel = Kernel(
+                    job["kernel"], final, job.get("threads"), log=final / "kernel.log", on_start=started_kernel
+                )
                 timing["kernel_start"] = timing.get("kernel_start", 0.0) + time.perf_counter() - t
             else:
                 kernel.reset()
             t = time.perf_counter()
             try:
-                pm.execute_notebook(nb["path"], str(final / f"{nb['name']}.ipynb"), parameters=nb["parameters"],
-                                    engine_name=_ENGINE_NAME, kernel_name=job["kernel"], km=kernel.km,
-                                    kc=kernel.kc, progress_bar=False, execution_timeout=job["timeout"])
+                pm.execute_notebook(
+                    nb["path"],
+                    str(final / f"{nb['name']}.ipynb"),
+                    parameters=nb["parameters"],
+                    engine_name=_ENGINE_NAME,
+                    kernel_name=job["kernel"],
+                    km=kernel.km,
+                    kc=kernel.kc,
+                    progress_bar=False,
+                    execution_timeout=job["timeout"],
+                )
             except PapermillExecutionError as exc:
-                error = {"notebook": nb["name"], "cell": exc.cell_index, "ename": exc.ename,
-                         "evalue": _strip_ansi(str(exc.evalue)),
-                         "traceback": _strip_ansi("\n".join(exc.traceback))}
+                error = {
+                    "notebook": nb["name"],
+                    "cell": exc.cell_index,
+                    "ename": exc.ename,
+                    "evalue": _strip_ansi(str(exc.evalue)),
+                    "traceback": _strip_ansi("\n".join(exc.traceback)),
+                }
             except Exception as exc:  # timeouts, a dead kernel: the run fails, the sweep goes on
                 error = _error(nb["name"], None, exc)
             timing["notebooks"][nb["name"]] = time.perf_counter() - t
@@ -303,9 +370,19 @@ def execute_job(job: dict, on_kernel=None) -> dict:
     timing["total"] = time.perf_counter() - t_start
     if watch.stopped:
         # Like a local run stopped by Ctrl-C: no status, so the next sweep redoes it.
-        return {"name": final.name, "kind": job["kind"], "status": "failed", "timing": timing,
-                "error": {"notebook": None, "cell": None, "ename": "SweepInterrupted",
-                          "evalue": "the sweep was interrupted", "traceback": ""}}
+        return {
+            "name": final.name,
+            "kind": job["kind"],
+            "status": "failed",
+            "timing": timing,
+            "error": {
+                "notebook": None,
+                "cell": None,
+                "ename": "SweepInterrupted",
+                "evalue": "the sweep was interrupted",
+                "traceback": "",
+            },
+        }
     return _write_status(final, job, error, timing, started, provenance.environment())
 
 
@@ -314,17 +391,17 @@ class _StopWatch:
     running task; without this, an interrupted sweep's notebooks would run on to their end)."""
 
     def __init__(self, name: str | None, kernel_pid: list):
-        import threading
 
         self.stopped = False
         self._done = threading.Event()
-        self._lock = threading.Lock()      # ``stopped`` is final once close() returns
+        self._lock = threading.Lock()  # ``stopped`` is final once close() returns
         self._thread = None
         if not name:
             return
-        from distributed import Event, get_client
+        _module = require("distributed")
+        Event, get_client = _module.Event, _module.get_client
 
-        client = get_client()            # in the task's thread, where it finds the worker's client
+        client = get_client()  # in the task's thread, where it finds the worker's client
 
         def watch():
             try:
@@ -337,13 +414,13 @@ class _StopWatch:
                 try:
                     if event.wait(timeout=1.0):
                         break
-                except Exception:        # the scheduler is gone: nothing to wait for
+                except Exception:  # the scheduler is gone: nothing to wait for
                     return
             with self._lock:
                 if self._done.is_set():
                     return
                 self.stopped = True
-            while not self._done.is_set():   # a kernel still starting gets its PID known a moment later
+            while not self._done.is_set():  # a kernel still starting gets its PID known a moment later
                 kill_group(kernel_pid[0])
                 self._done.wait(0.2)
 

@@ -9,6 +9,7 @@
     sweep.json             the last sweep's grid, report configuration and timing
     summary.csv, summary.md, plots
 """
+
 from __future__ import annotations
 
 import json

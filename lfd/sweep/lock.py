@@ -10,6 +10,7 @@ host that is certain (flock is authoritative there), and the new sweep takes it 
 another host (a results folder on a network file system) cannot be checked from here: the sweep refuses and
 names the file to delete once that sweep is known to be gone.
 """
+
 from __future__ import annotations
 
 import errno
@@ -32,8 +33,10 @@ class SweepLocked(SweepError):
 
 
 def _describe(holder: dict) -> str:
-    return (f"PID {holder.get('pid', '?')} on host {holder.get('host', '?')}, started "
-            f"{holder.get('started', '?')}: {holder.get('command', '?')}")
+    return (
+        f"PID {holder.get('pid', '?')} on host {holder.get('host', '?')}, started "
+        f"{holder.get('started', '?')}: {holder.get('command', '?')}"
+    )
 
 
 def _pid_alive(pid) -> bool:
@@ -42,7 +45,7 @@ def _pid_alive(pid) -> bool:
     except ProcessLookupError:
         return False
     except (PermissionError, ValueError, TypeError, OverflowError):
-        return True     # someone else's process, or a value we cannot check: assume alive
+        return True  # someone else's process, or a value we cannot check: assume alive
     return True
 
 
@@ -82,7 +85,7 @@ class SweepLock:
             return {"command": text.strip()[:200]}
         return holder if isinstance(holder, dict) else {}
 
-    def acquire(self) -> "SweepLock":
+    def acquire(self) -> SweepLock:
         self.path.parent.mkdir(parents=True, exist_ok=True)
         host = socket.gethostname()
         while True:
@@ -94,14 +97,16 @@ class SweepLock:
                     os.close(fd)
                     raise
                 holder = {}
-                for _ in range(20):          # the holder writes its line right after locking: give it a moment
+                for _ in range(20):  # the holder writes its line right after locking: give it a moment
                     holder = self._read(fd)
                     if holder:
                         break
                     time.sleep(0.05)
                 os.close(fd)
-                raise SweepLocked(f"{self.path.parent}: another sweep is running on this folder "
-                                  f"({_describe(holder) if holder else 'holder unknown'}); wait for it or stop it")
+                raise SweepLocked(
+                    f"{self.path.parent}: another sweep is running on this folder "
+                    f"({_describe(holder) if holder else 'holder unknown'}); wait for it or stop it"
+                ) from None
             # A holder that released the lock may have unlinked the file between our open and our flock: then we
             # hold a lock on a deleted file, and must start again on the path's current file.
             try:
@@ -116,14 +121,21 @@ class SweepLock:
             if previous.get("host") not in (None, host):
                 fcntl.flock(fd, fcntl.LOCK_UN)
                 os.close(fd)
-                raise SweepLocked(f"{self.path.parent}: locked by a sweep on another host ({_describe(previous)}); "
-                                  f"if it is no longer running, delete {self.path}")
+                raise SweepLocked(
+                    f"{self.path.parent}: locked by a sweep on another host ({_describe(previous)}); "
+                    f"if it is no longer running, delete {self.path}"
+                )
             self.taken_over = previous
             state = "gone" if not _pid_alive(previous.get("pid")) else "no longer holding the lock"
-            self.notify(f"{self.path.parent}: taking over the stale lock of {_describe(previous)} "
-                        f"(that process is {state})")
-        info = {"pid": os.getpid(), "host": host, "started": time.strftime("%Y-%m-%dT%H:%M:%S%z"),
-                "command": self.command}
+            self.notify(
+                f"{self.path.parent}: taking over the stale lock of {_describe(previous)} (that process is {state})"
+            )
+        info = {
+            "pid": os.getpid(),
+            "host": host,
+            "started": time.strftime("%Y-%m-%dT%H:%M:%S%z"),
+            "command": self.command,
+        }
         os.ftruncate(fd, 0)
         os.pwrite(fd, (json.dumps(info) + "\n").encode(), 0)
         os.fsync(fd)
@@ -142,7 +154,7 @@ class SweepLock:
         os.close(self._fd)
         self._fd = None
 
-    def __enter__(self) -> "SweepLock":
+    def __enter__(self) -> SweepLock:
         return self.acquire()
 
     def __exit__(self, *exc) -> None:

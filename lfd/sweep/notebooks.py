@@ -4,6 +4,7 @@ The sweep's own process never imports ``nbformat``: its import pulls in jsonsche
 compile dozens of grammars (about 1 s of CPU on an idle machine, 10 s measured on the loaded 2-core one) for
 nothing the sweep uses. Executing a notebook (papermill, in the workers) still goes through nbformat.
 """
+
 from __future__ import annotations
 
 import json
@@ -36,8 +37,9 @@ def read_cells(path: str | os.PathLike) -> list[Cell]:
         raise NotebookError(f"{path}: not a readable notebook ({type(exc).__name__}: {exc})") from None
     if not isinstance(data, dict) or data.get("nbformat") != 4 or not isinstance(data.get("cells"), list):
         version = data.get("nbformat") if isinstance(data, dict) else None
-        raise NotebookError(f"{path}: not a version-4 notebook (nbformat {version!r}); open and save it in "
-                            f"JupyterLab to upgrade it")
+        raise NotebookError(
+            f"{path}: not a version-4 notebook (nbformat {version!r}); open and save it in JupyterLab to upgrade it"
+        )
     cells = []
     for i, cell in enumerate(data["cells"]):
         source = cell.get("source", "") if isinstance(cell, dict) else None

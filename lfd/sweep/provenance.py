@@ -9,16 +9,19 @@ Each ``run.json`` holds a ``provenance`` mapping::
     started, finished: local time, ISO 8601 with the UTC offset
     command:   the command line of the sweep
 """
+
 from __future__ import annotations
 
 import functools
 import os
 import platform
 import re
+import shlex
 import socket
 import subprocess
 import sys
 import time
+from importlib import metadata
 from pathlib import Path
 
 __all__ = ["git_state", "pinned_versions", "environment", "now", "command_line"]
@@ -35,7 +38,6 @@ def now() -> str:
 
 def command_line() -> str:
     """This process's command line, ``python -m lfd ...`` when it runs lfd's CLI as a module."""
-    import shlex
 
     argv = list(sys.argv) or [""]
     try:
@@ -53,6 +55,7 @@ def git_state(repo: str | os.PathLike = REPO_ROOT) -> dict:
     Dirty means a tracked file differs from the commit (``git status --porcelain --untracked-files=no``):
     untracked files (scratch notebooks, results) do not make a run irreproducible from the commit.
     """
+
     def git(*args) -> str | None:
         try:
             out = subprocess.run(["git", "-C", str(repo), *args], capture_output=True, text=True, timeout=10)
@@ -62,15 +65,16 @@ def git_state(repo: str | os.PathLike = REPO_ROOT) -> dict:
 
     commit = git("rev-parse", "HEAD")
     status = git("status", "--porcelain", "--untracked-files=no") if commit is not None else None
-    return {"commit": commit.strip() if commit else "unknown",
-            "dirty": "unknown" if status is None else bool(status.strip())}
+    return {
+        "commit": commit.strip() if commit else "unknown",
+        "dirty": "unknown" if status is None else bool(status.strip()),
+    }
 
 
 @functools.lru_cache(maxsize=1)
 def pinned_versions() -> dict:
     """Installed versions of the distributions lfd's metadata pins: the core ones (``"not installed"`` when
     missing) and those of the extras that are installed, but not the ``test`` extra's tools."""
-    from importlib import metadata
 
     try:
         requirements = metadata.requires("lfd") or []
@@ -93,5 +97,9 @@ def pinned_versions() -> dict:
 
 def environment() -> dict:
     """Where a run executes: Python, platform, host and the pinned dependencies' versions."""
-    return {"python": f"{platform.python_version()} ({sys.implementation.name})",
-            "platform": platform.platform(), "host": socket.gethostname(), "versions": pinned_versions()}
+    return {
+        "python": f"{platform.python_version()} ({sys.implementation.name})",
+        "platform": platform.platform(),
+        "host": socket.gethostname(),
+        "versions": pinned_versions(),
+    }

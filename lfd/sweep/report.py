@@ -3,6 +3,7 @@
 The table's rows, columns and plots come from the sweep file's ``report:`` section (:class:`~lfd.sweep.spec.ReportSpec`,
 saved in ``sweep.json`` by the runner), or from the metrics themselves when it has none.
 """
+
 from __future__ import annotations
 
 import csv
@@ -14,6 +15,7 @@ import statistics
 from pathlib import Path
 
 from lfd.io import atomic_write_text
+from lfd.optional import require
 from lfd.pipeline.artifacts import save_figure
 from lfd.sweep.layout import CACHE_DIR, METRICS_FILE, PARAMETERS_FILE, STATUS_FILE, SWEEP_FILE, try_status
 from lfd.sweep.spec import Column, ReportSpec, SweepError
@@ -27,9 +29,7 @@ def _flatten(d: dict, prefix: str = "") -> dict:
         key = f"{prefix}{k}"
         if isinstance(v, dict):
             out.update(_flatten(v, f"{key}."))
-        elif isinstance(v, (int, float)) and not isinstance(v, bool):
-            out[key] = float(v)
-        elif isinstance(v, bool):
+        elif isinstance(v, (int, float)) and not isinstance(v, bool) or isinstance(v, bool):
             out[key] = float(v)
     return out
 
@@ -73,16 +73,25 @@ def collect_runs(sweep_dir: str | os.PathLike) -> list[dict]:
     rows = []
     for d in sorted(p for p in sweep_dir.iterdir() if p.is_dir() and not p.name.startswith((".", "_"))):
         params, _ = _read_json(d / PARAMETERS_FILE)
-        row = {"name": d.name, "status": None, "parameters": params if isinstance(params, dict) else {},
-               "metrics": {}, "timing": {}, "shared": None, "error": None, "problem": None}
+        row = {
+            "name": d.name,
+            "status": None,
+            "parameters": params if isinstance(params, dict) else {},
+            "metrics": {},
+            "timing": {},
+            "shared": None,
+            "error": None,
+            "problem": None,
+        }
         st, why = _read_json(d / STATUS_FILE)
         if st is None and not (d / STATUS_FILE).exists():
             row.update(status=INCOMPLETE, problem="no run.json (interrupted, or still running)")
         elif not isinstance(st, dict):
             row.update(status=UNREADABLE, problem=why or "run.json does not hold a JSON object")
         else:
-            row.update(status=st.get("status"), timing=st.get("timing") or {}, shared=st.get("shared"),
-                       error=st.get("error"))
+            row.update(
+                status=st.get("status"), timing=st.get("timing") or {}, shared=st.get("shared"), error=st.get("error")
+            )
             if row["status"] == "complete":
                 metrics, why = _read_json(d / METRICS_FILE)
                 if isinstance(metrics, dict):
@@ -183,8 +192,9 @@ def write_report(sweep_dir: str | os.PathLike, *, include_all: bool = False) -> 
     writer = csv.writer(buf, lineterminator="\n")
     writer.writerow(header)
     for s in summary:
-        writer.writerow(["" if (isinstance(s.get(h), float) and not math.isfinite(s[h])) else s.get(h, "")
-                         for h in header])
+        writer.writerow(
+            ["" if (isinstance(s.get(h), float) and not math.isfinite(s[h])) else s.get(h, "") for h in header]
+        )
     written = [atomic_write_text(sweep_dir / "summary.csv", buf.getvalue())]
 
     columns = spec.columns if spec.columns is not None else tuple(Column(m, m) for m in metric_names)
@@ -192,10 +202,12 @@ def write_report(sweep_dir: str | os.PathLike, *, include_all: bool = False) -> 
     lines = [f"# Sweep `{info.get('name', sweep_dir.name)}`", ""]
     n_done = sum(r["status"] == "complete" for r in tabulated)
     not_run = len(missing) + sum(r["status"] == INCOMPLETE for r in rows)
-    scope = (f", including {len(others)} not in the current grid" if include_all and others else "")
-    lines.append(f"{n_done} complete and {len(tabulated) - n_done} failed runs{scope}"
-                 + (f"; {not_run} of the grid not run yet" if not_run else "")
-                 + f"; mean ± std (sample, ddof=1) over {spec.over}.")
+    scope = f", including {len(others)} not in the current grid" if include_all and others else ""
+    lines.append(
+        f"{n_done} complete and {len(tabulated) - n_done} failed runs{scope}"
+        + (f"; {not_run} of the grid not run yet" if not_run else "")
+        + f"; mean ± std (sample, ddof=1) over {spec.over}."
+    )
     lines.append("")
     lines += _table(summary, group_by, cols)
     failed = [r for r in tabulated if r["status"] == "failed"]
@@ -203,17 +215,23 @@ def write_report(sweep_dir: str | os.PathLike, *, include_all: bool = False) -> 
         lines += ["## Failed runs", ""]
         for r in failed:
             e = r.get("error") or {}
-            lines.append(f"- `{r['name']}`: {e.get('notebook')} cell {e.get('cell')}: {e.get('ename')}: "
-                         f"{str(e.get('evalue', '')).splitlines()[0] if e.get('evalue') else ''}")
+            lines.append(
+                f"- `{r['name']}`: {e.get('notebook')} cell {e.get('cell')}: {e.get('ename')}: "
+                f"{str(e.get('evalue', '')).splitlines()[0] if e.get('evalue') else ''}"
+            )
         lines.append("")
     problems = [f"- `{r['name']}`: {r['problem']}" for r in rows if r["problem"]]
     problems += [f"- `{name}`: not run yet" for name in missing]
     if problems:
         lines += ["## Problems", "", "The next `lfd sweep` redoes these runs.", ""] + problems + [""]
     if others and not include_all:
-        lines += ["## Not in the current grid", "",
-                  f"{len(others)} folder(s) from an earlier grid of this sweep, left out of the table "
-                  f"(`lfd report --all` includes them): " + ", ".join(f"`{r['name']}`" for r in others), ""]
+        lines += [
+            "## Not in the current grid",
+            "",
+            f"{len(others)} folder(s) from an earlier grid of this sweep, left out of the table "
+            f"(`lfd report --all` includes them): " + ", ".join(f"`{r['name']}`" for r in others),
+            "",
+        ]
     lines += _timing_section(sweep_dir, rows, info)
     plots = [p for p in (_plot(sweep_dir, summary, group_by, plot) for plot in spec.plots) if p is not None]
     written += plots
@@ -225,11 +243,14 @@ def write_report(sweep_dir: str | os.PathLike, *, include_all: bool = False) -> 
 
 def _table(summary: list[dict], group_by: tuple[str, ...], cols) -> list[str]:
     """The markdown table: one row per group, ``mean ± std`` per column."""
-    lines = ["| " + " | ".join(list(group_by) + ["runs"] + [c.header for c in cols]) + " |",
-             "|" + "---|" * (len(group_by) + 1 + len(cols))]
+    lines = [
+        "| " + " | ".join(list(group_by) + ["runs"] + [c.header for c in cols]) + " |",
+        "|" + "---|" * (len(group_by) + 1 + len(cols)),
+    ]
     for s in summary:
-        cells = [str(s[g]) for g in group_by] + [f"{s['n_runs']}" + (f" (+{s['n_failed']} failed)"
-                                                                      if s["n_failed"] else "")]
+        cells = [str(s[g]) for g in group_by] + [
+            f"{s['n_runs']}" + (f" (+{s['n_failed']} failed)" if s["n_failed"] else "")
+        ]
         cells += [format_value(s.get(f"{c.metric}:mean"), s.get(f"{c.metric}:std")) for c in cols]
         lines.append("| " + " | ".join(cells) + " |")
     lines.append("")
@@ -260,17 +281,23 @@ def _timing_section(sweep_dir: Path, rows: list[dict], info: dict) -> list[str]:
         return []
     lines = ["## Where the time goes", ""]
     if info.get("wall_seconds") is not None:
-        lines.append(f"Last `lfd sweep`: {info['wall_seconds']:.1f} s wall time with {info.get('jobs')} jobs on "
-                     f"{info.get('executor')}; {info.get('executed')} runs and {info.get('shared_executed')} shared "
-                     f"stages executed, {info.get('skipped')} skipped as complete.")
+        lines.append(
+            f"Last `lfd sweep`: {info['wall_seconds']:.1f} s wall time with {info.get('jobs')} jobs on "
+            f"{info.get('executor')}; {info.get('executed')} runs and {info.get('shared_executed')} shared "
+            f"stages executed, {info.get('skipped')} skipped as complete."
+        )
         lines.append("")
     lines += ["| step | count | mean [s] | total [s] |", "|---|---|---|---|"]
     for name, vals in [("kernel start", kernel), ("copy shared stage", imports)] + sorted(per_nb.items()):
         if vals:
             lines.append(f"| {name} | {len(vals)} | {statistics.fmean(vals):.2f} | {sum(vals):.1f} |")
     lines.append(f"| whole job | {len(totals)} | {statistics.fmean(totals):.2f} | {sum(totals):.1f} |")
-    lines += ["", "Times are of the last execution of each run folder (summed over workers, so the total exceeds "
-              "the wall time when jobs run in parallel).", ""]
+    lines += [
+        "",
+        "Times are of the last execution of each run folder (summed over workers, so the total exceeds "
+        "the wall time when jobs run in parallel).",
+        "",
+    ]
     return lines
 
 
@@ -279,9 +306,9 @@ def _plot(sweep_dir: Path, summary: list[dict], group_by: tuple[str, ...], plot)
     the other grouping parameters; None when no group has that metric or ``x`` is not a grouping parameter."""
     if plot.x not in group_by or not any(f"{plot.metric}:mean" in s for s in summary):
         return None
-    import matplotlib
+    matplotlib = require("matplotlib")
     matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    plt = require("matplotlib.pyplot")
 
     metric, x = plot.metric, plot.x
     others = [g for g in group_by if g != x]
@@ -295,19 +322,33 @@ def _plot(sweep_dir: Path, summary: list[dict], group_by: tuple[str, ...], plot)
         return 0.0 if not math.isfinite(e) else e
 
     for label, members in series.items():
-        numeric = sorted((s for s in members if isinstance(s[x], (int, float)) and not isinstance(s[x], bool)),
-                         key=lambda s: s[x])
-        line = ax.errorbar([s[x] for s in numeric], [s.get(f"{metric}:mean", math.nan) for s in numeric],
-                           yerr=[spread(s) for s in numeric], marker="o", capsize=3,
-                           label=" ".join(map(str, label)) or "runs")
+        numeric = sorted(
+            (s for s in members if isinstance(s[x], (int, float)) and not isinstance(s[x], bool)), key=lambda s: s[x]
+        )
+        line = ax.errorbar(
+            [s[x] for s in numeric],
+            [s.get(f"{metric}:mean", math.nan) for s in numeric],
+            yerr=[spread(s) for s in numeric],
+            marker="o",
+            capsize=3,
+            label=" ".join(map(str, label)) or "runs",
+        )
         for s in members:
             if s in numeric or f"{metric}:mean" not in s or plot.x_metric is None:
                 continue
             at = s.get(f"{plot.x_metric}:mean", math.nan)
             if math.isfinite(at):
-                ax.errorbar([at], [s[f"{metric}:mean"]], yerr=[spread(s)], marker="*", markersize=12, capsize=3,
-                            color=line.lines[0].get_color(), linestyle="none",
-                            label=f"{' '.join(map(str, label))} {s[x]} (mean {at:.1f})".strip())
+                ax.errorbar(
+                    [at],
+                    [s[f"{metric}:mean"]],
+                    yerr=[spread(s)],
+                    marker="*",
+                    markersize=12,
+                    capsize=3,
+                    color=line.lines[0].get_color(),
+                    linestyle="none",
+                    label=f"{' '.join(map(str, label))} {s[x]} (mean {at:.1f})".strip(),
+                )
     ax.set_xlabel(x)
     ax.set_ylabel(plot.ylabel)
     ax.grid(alpha=0.3)

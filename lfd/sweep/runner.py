@@ -18,6 +18,7 @@ What can go wrong, and what happens:
 
 The exit status of ``lfd sweep`` is the number of failed runs (capped at 125).
 """
+
 from __future__ import annotations
 
 import json
@@ -30,12 +31,15 @@ import time
 from pathlib import Path
 
 from lfd.io import atomic_write_text
+from lfd.optional import require
 from lfd.sweep import provenance
+from lfd.sweep.cluster import DaskPool
 from lfd.sweep.job import is_complete, write_failed
 from lfd.sweep.layout import CACHE_DIR, SWEEP_FILE, TMP_PREFIX, try_status
 from lfd.sweep.lock import SweepLock
 from lfd.sweep.report import write_report
 from lfd.sweep.spec import SweepError, load_sweep
+from lfd.sweep.worker import LocalPool
 
 __all__ = ["run_sweep", "SweepInterrupted"]
 
@@ -59,13 +63,16 @@ def _stage_dir_name(key: str, params: dict) -> str:
 
 
 def _check_kernel(name: str) -> None:
-    from jupyter_client.kernelspec import KernelSpecManager, NoSuchKernel
+    _module = require("jupyter_client.kernelspec")
+    KernelSpecManager, NoSuchKernel = _module.KernelSpecManager, _module.NoSuchKernel
 
     try:
         KernelSpecManager().get_kernel_spec(name)
     except NoSuchKernel:
-        raise SweepError(f"Jupyter kernel {name!r} is not registered; run the set-up command "
-                         f"`{sys.executable} -m ipykernel install --sys-prefix --name {name}`") from None
+        raise SweepError(
+            f"Jupyter kernel {name!r} is not registered; run the set-up command "
+            f"`{sys.executable} -m ipykernel install --sys-prefix --name {name}`"
+        ) from None
 
 
 def _clean_stale(sweep_dir: Path) -> None:
@@ -109,9 +116,16 @@ class Signals:
             signal.signal(signum, signal.SIG_IGN if keep_ignoring else handler)
 
 
-def run_sweep(sweep_file: str | os.PathLike, *, jobs: int = 2, scheduler=None,
-              results_root: str | os.PathLike | None = None, progress: bool = True, report: bool = True,
-              exit_after_interrupt: bool = False) -> int:
+def run_sweep(
+    sweep_file: str | os.PathLike,
+    *,
+    jobs: int = 2,
+    scheduler=None,
+    results_root: str | os.PathLike | None = None,
+    progress: bool = True,
+    report: bool = True,
+    exit_after_interrupt: bool = False,
+) -> int:
     """Execute every run of a sweep file that is not complete yet.
 
     Parameters
@@ -155,9 +169,18 @@ def run_sweep(sweep_file: str | os.PathLike, *, jobs: int = 2, scheduler=None,
         return _run_locked(sweep, sweep_dir, jobs, scheduler, progress, report, command, lock, exit_after_interrupt)
 
 
-def _run_locked(sweep, sweep_dir: Path, jobs: int, scheduler, progress: bool, report: bool, command: str,
-                lock: SweepLock, exit_after_interrupt: bool) -> int:
-    from tqdm import tqdm
+def _run_locked(
+    sweep,
+    sweep_dir: Path,
+    jobs: int,
+    scheduler,
+    progress: bool,
+    report: bool,
+    command: str,
+    lock: SweepLock,
+    exit_after_interrupt: bool,
+) -> int:
+    tqdm = require("tqdm").tqdm
 
     t0 = time.perf_counter()
     started = provenance.now()
@@ -165,22 +188,51 @@ def _run_locked(sweep, sweep_dir: Path, jobs: int, scheduler, progress: bool, re
     # One BLAS thread per kernel: the matrices are small (D <= 10), and multithreaded BLAS on cores that other
     # runs keep busy spins and slows EM by an order of magnitude (measured: 1.3 s against 0.1 s for one CV fit).
     threads = 1
-    info = {"name": sweep.name, "source": sweep.source, "jobs": jobs, "runs": len(sweep.runs),
-            "run_names": [r.name for r in sweep.runs], "kernel": sweep.kernel, "reuse_kernel": sweep.reuse_kernel,
-            "grid": sweep.grid, "grid_axes": list(sweep.grid), "report": sweep.report.to_json(),
-            "started": started, "command": command, "git": git, "state": "running"}
+    info = {
+        "name": sweep.name,
+        "source": sweep.source,
+        "jobs": jobs,
+        "runs": len(sweep.runs),
+        "run_names": [r.name for r in sweep.runs],
+        "kernel": sweep.kernel,
+        "reuse_kernel": sweep.reuse_kernel,
+        "grid": sweep.grid,
+        "grid_axes": list(sweep.grid),
+        "report": sweep.report.to_json(),
+        "started": started,
+        "command": command,
+        "git": git,
+        "state": "running",
+    }
     # Written first, so that a report made while (or after) this sweep runs knows the current grid.
     atomic_write_text(sweep_dir / SWEEP_FILE, json.dumps(info, indent=2, sort_keys=True, default=str) + "\n")
 
-    def job_for(final: Path, kind: str, params: dict, notebooks, key: str, label: str, copy_from=None,
-                shared_name=None) -> dict:
-        return {"kind": kind, "final_dir": str(final), "label": label, "key": key, "parameters": params,
-                "kernel": sweep.kernel, "timeout": sweep.timeout, "reuse_kernel": sweep.reuse_kernel,
-                "threads": threads, "copy_from": copy_from, "shared_name": shared_name, "git": git,
-                "command": command,
-                "notebooks": [{"name": s.name, "path": str(s.path),
-                               "parameters": sweep.notebook_parameters_for(s, params, str(final), label)}
-                              for s in notebooks]}
+    def job_for(
+        final: Path, kind: str, params: dict, notebooks, key: str, label: str, copy_from=None, shared_name=None
+    ) -> dict:
+        return {
+            "kind": kind,
+            "final_dir": str(final),
+            "label": label,
+            "key": key,
+            "parameters": params,
+            "kernel": sweep.kernel,
+            "timeout": sweep.timeout,
+            "reuse_kernel": sweep.reuse_kernel,
+            "threads": threads,
+            "copy_from": copy_from,
+            "shared_name": shared_name,
+            "git": git,
+            "command": command,
+            "notebooks": [
+                {
+                    "name": s.name,
+                    "path": str(s.path),
+                    "parameters": sweep.notebook_parameters_for(s, params, str(final), label),
+                }
+                for s in notebooks
+            ],
+        }
 
     shared_specs = [s for s in sweep.notebooks if s.name in sweep.shared]
     run_specs = [s for s in sweep.notebooks if s.name not in sweep.shared]
@@ -203,8 +255,9 @@ def _run_locked(sweep, sweep_dir: Path, jobs: int, scheduler, progress: bool, re
         if run.shared_key is not None:
             copy_from = stage_jobs[run.shared_key]["final_dir"]
             shared_name = Path(copy_from).name
-        job = job_for(final, "run", run.parameters, run_specs, run.key, f"{sweep.name}/{run.name}", copy_from,
-                      shared_name)
+        job = job_for(
+            final, "run", run.parameters, run_specs, run.key, f"{sweep.name}/{run.name}", copy_from, shared_name
+        )
         job["shared_key"] = run.shared_key
         # Longest first (by the time this run took when it last executed, if it did), so that a long run does
         # not start last and leave the other workers idle; otherwise the sweep file's order.
@@ -217,16 +270,22 @@ def _run_locked(sweep, sweep_dir: Path, jobs: int, scheduler, progress: bool, re
     # one unblocks several runs, so all runs are available early and the long ones can go first.
     waiting = [j for j in run_jobs if j["shared_key"] is not None and j["shared_key"] not in stage_done]
     ready = [stage_jobs[k] for k in stage_jobs if k in needed and k not in stage_done]
-    ready += sorted((j for j in run_jobs if j["shared_key"] is None or j["shared_key"] in stage_done),
-                    key=lambda j: j["order"])
+    ready += sorted(
+        (j for j in run_jobs if j["shared_key"] is None or j["shared_key"] in stage_done), key=lambda j: j["order"]
+    )
     results, failed = [], []
-    bar = tqdm(total=len(sweep.runs), initial=n_skipped, desc=f"sweep {sweep.name}", unit="run",
-               disable=not progress, file=sys.stderr, dynamic_ncols=True)
+    bar = tqdm(
+        total=len(sweep.runs),
+        initial=n_skipped,
+        desc=f"sweep {sweep.name}",
+        unit="run",
+        disable=not progress,
+        file=sys.stderr,
+        dynamic_ncols=True,
+    )
     if scheduler is not None:
-        from lfd.sweep.cluster import DaskPool
         pool = DaskPool(scheduler, jobs)
     else:
-        from lfd.sweep.worker import LocalPool
         pool = LocalPool(jobs)
 
     def hard_stop():
@@ -252,11 +311,17 @@ def _run_locked(sweep, sweep_dir: Path, jobs: int, scheduler, progress: bool, re
                             else:
                                 err = res.get("error") or {}
                                 for j in mine:
-                                    r = write_failed(j, {
-                                        "notebook": err.get("notebook"), "cell": err.get("cell"),
-                                        "ename": "SharedStageFailed",
-                                        "evalue": f"shared stage {Path(job['final_dir']).name} failed: "
-                                                  f"{err.get('ename')}: {err.get('evalue')}", "traceback": ""})
+                                    r = write_failed(
+                                        j,
+                                        {
+                                            "notebook": err.get("notebook"),
+                                            "cell": err.get("cell"),
+                                            "ename": "SharedStageFailed",
+                                            "evalue": f"shared stage {Path(job['final_dir']).name} failed: "
+                                            f"{err.get('ename')}: {err.get('evalue')}",
+                                            "traceback": "",
+                                        },
+                                    )
                                     results.append(r)
                                     failed.append(r)
                                     bar.update(1)
@@ -268,8 +333,11 @@ def _run_locked(sweep, sweep_dir: Path, jobs: int, scheduler, progress: bool, re
             except SweepInterrupted as exc:
                 bar.close()
                 name = signal.Signals(exc.signum).name
-                print(f"sweep {sweep.name}: {name}: stopping {pool.busy} running job(s) (again to stop at once); "
-                      f"run the same command to resume", file=sys.stderr)
+                print(
+                    f"sweep {sweep.name}: {name}: stopping {pool.busy} running job(s) (again to stop at once); "
+                    f"run the same command to resume",
+                    file=sys.stderr,
+                )
                 pool.stop(STOP_GRACE)
                 raise
     finally:
@@ -279,13 +347,24 @@ def _run_locked(sweep, sweep_dir: Path, jobs: int, scheduler, progress: bool, re
     for res in failed:
         err = res.get("error") or {}
         where = f"{err.get('notebook')} cell {err.get('cell')}" if err.get("notebook") else "runner"
-        print(f"run {res['name']} failed in {where}: {err.get('ename')}: {err.get('evalue')} "
-              f"(see {sweep_dir / res['name']})", file=sys.stderr)
+        print(
+            f"run {res['name']} failed in {where}: {err.get('ename')}: {err.get('evalue')} "
+            f"(see {sweep_dir / res['name']})",
+            file=sys.stderr,
+        )
     _clean_stale(sweep_dir)
-    info.update({"wall_seconds": wall, "executor": pool.description, "skipped": n_skipped,
-                 "executed": sum(1 for r in results if r["kind"] == "run"),
-                 "shared_executed": sum(1 for r in results if r["kind"] == "shared"), "failed": len(failed),
-                 "finished": provenance.now(), "state": "finished"})
+    info.update(
+        {
+            "wall_seconds": wall,
+            "executor": pool.description,
+            "skipped": n_skipped,
+            "executed": sum(1 for r in results if r["kind"] == "run"),
+            "shared_executed": sum(1 for r in results if r["kind"] == "shared"),
+            "failed": len(failed),
+            "finished": provenance.now(),
+            "state": "finished",
+        }
+    )
     atomic_write_text(sweep_dir / SWEEP_FILE, json.dumps(info, indent=2, sort_keys=True, default=str) + "\n")
     if report:
         write_report(sweep_dir)

@@ -26,6 +26,7 @@ must match the declared type (the annotation, or the default's type). Each noteb
 it declares, plus ``run_dir`` (the run folder) and ``run_name`` (``<sweep>/<run>``, which gives the run's rerun
 recording id).
 """
+
 from __future__ import annotations
 
 import ast
@@ -36,22 +37,45 @@ import re
 from dataclasses import dataclass, field
 from pathlib import Path
 
-
 from lfd.io import LfdFileError, load_yaml, results_path
 from lfd.io import results_root as results_root_folder
 from lfd.sweep import cache, provenance
+from lfd.sweep.names import check_sweep_runs
 from lfd.sweep.notebooks import Cell, NotebookError, read_cells
+from lfd.world.maps import MapError, load_map
 
-__all__ = ["SweepError", "Parameter", "NotebookSpec", "Run", "Sweep", "ReportSpec", "notebook_parameters",
-           "load_sweep", "NOTEBOOKS_DIR", "RUNNER_PARAMETERS"]
+__all__ = [
+    "SweepError",
+    "Parameter",
+    "NotebookSpec",
+    "Run",
+    "Sweep",
+    "ReportSpec",
+    "notebook_parameters",
+    "load_sweep",
+    "NOTEBOOKS_DIR",
+    "RUNNER_PARAMETERS",
+]
 
 REPO_ROOT = Path(__file__).resolve().parents[2]
 NOTEBOOKS_DIR = REPO_ROOT / "notebooks"
 #: Parameters the runner sets itself; a sweep file may not.
 RUNNER_PARAMETERS = ("run_dir", "run_name")
 _NAME_RE = re.compile(r"^[A-Za-z0-9][A-Za-z0-9_.+=-]*$")
-_SWEEP_KEYS = {"name", "notebooks", "notebooks_dir", "shared", "kernel", "timeout", "reuse_kernel", "run_name",
-               "parameters", "grid", "overrides", "report"}
+_SWEEP_KEYS = {
+    "name",
+    "notebooks",
+    "notebooks_dir",
+    "shared",
+    "kernel",
+    "timeout",
+    "reuse_kernel",
+    "run_name",
+    "parameters",
+    "grid",
+    "overrides",
+    "report",
+}
 
 
 class SweepError(ValueError):
@@ -100,8 +124,16 @@ class Parameter:
         return False
 
 
-_TYPE_NAMES = {"int": int, "float": float, "str": str, "bool": bool, "list": list, "dict": dict, "None": type(None),
-               "tuple": list}
+_TYPE_NAMES = {
+    "int": int,
+    "float": float,
+    "str": str,
+    "bool": bool,
+    "list": list,
+    "dict": dict,
+    "None": type(None),
+    "tuple": list,
+}
 
 
 def _annotation_types(node: ast.AST, where: str) -> tuple:
@@ -115,8 +147,10 @@ def _annotation_types(node: ast.AST, where: str) -> tuple:
         return (_TYPE_NAMES[node.id],)
     if isinstance(node, ast.Subscript) and isinstance(node.value, ast.Name) and node.value.id in ("list", "tuple"):
         return (list,)
-    raise SweepError(f"{where}: annotation {ast.unparse(node)!r} is not one of "
-                     f"{', '.join(sorted(_TYPE_NAMES))} (or a union of them with |)")
+    raise SweepError(
+        f"{where}: annotation {ast.unparse(node)!r} is not one of "
+        f"{', '.join(sorted(_TYPE_NAMES))} (or a union of them with |)"
+    )
 
 
 def _read_cells(path: Path) -> list[Cell]:
@@ -214,18 +248,23 @@ class ReportSpec:
     plots: tuple[Plot, ...] = ()
 
     def to_json(self) -> dict:
-        return {"group_by": None if self.group_by is None else list(self.group_by), "over": self.over,
-                "columns": None if self.columns is None else [vars(c) for c in self.columns],
-                "plots": [vars(p) for p in self.plots]}
+        return {
+            "group_by": None if self.group_by is None else list(self.group_by),
+            "over": self.over,
+            "columns": None if self.columns is None else [vars(c) for c in self.columns],
+            "plots": [vars(p) for p in self.plots],
+        }
 
     @classmethod
-    def from_json(cls, data) -> "ReportSpec":
+    def from_json(cls, data) -> ReportSpec:
         """The inverse of :meth:`to_json`; the default spec for anything that is not such a mapping."""
         try:
-            return cls(group_by=None if data.get("group_by") is None else tuple(data["group_by"]),
-                       over=data.get("over", "seed"),
-                       columns=None if data.get("columns") is None else tuple(Column(**c) for c in data["columns"]),
-                       plots=tuple(Plot(**p) for p in data.get("plots") or ()))
+            return cls(
+                group_by=None if data.get("group_by") is None else tuple(data["group_by"]),
+                over=data.get("over", "seed"),
+                columns=None if data.get("columns") is None else tuple(Column(**c) for c in data["columns"]),
+                plots=tuple(Plot(**p) for p in data.get("plots") or ()),
+            )
         except (AttributeError, TypeError, KeyError):
             return cls()
 
@@ -254,14 +293,16 @@ def _report_spec(data, source: str, known: set[str]) -> ReportSpec:
 
     def parameter(value, field_name):
         if not isinstance(value, str) or value not in known:
-            raise SweepError(f"{where}.{field_name}': {value!r} is not a parameter of the notebooks "
-                             f"({', '.join(sorted(known))})")
+            raise SweepError(
+                f"{where}.{field_name}': {value!r} is not a parameter of the notebooks ({', '.join(sorted(known))})"
+            )
         return value
 
     def metric(value, field_name):
         if not isinstance(value, str) or not _METRIC_RE.match(value):
-            raise SweepError(f"{where}.{field_name}': {value!r} is not a metrics key 'section.key' "
-                             f"(e.g. 03_gmm_encoding.score)")
+            raise SweepError(
+                f"{where}.{field_name}': {value!r} is not a metrics key 'section.key' (e.g. 03_gmm_encoding.score)"
+            )
         return value
 
     over = parameter(data.get("over", "seed"), "over") if "over" in data else "seed"
@@ -281,12 +322,12 @@ def _report_spec(data, source: str, known: set[str]) -> ReportSpec:
             if isinstance(c, str):
                 c = {"metric": c}
             if not isinstance(c, dict) or not set(c) <= {"metric", "header"} or "metric" not in c:
-                raise SweepError(f"{where}.columns[{i}]': must be a metrics key or {{metric: ..., header: ...}}, "
-                                 f"got {c!r}")
+                raise SweepError(
+                    f"{where}.columns[{i}]': must be a metrics key or {{metric: ..., header: ...}}, got {c!r}"
+                )
             header = c.get("header", c["metric"])
             if not isinstance(header, str) or not header.strip() or "|" in header:
-                raise SweepError(f"{where}.columns[{i}].header': must be non-empty text without '|', "
-                                 f"got {header!r}")
+                raise SweepError(f"{where}.columns[{i}].header': must be non-empty text without '|', got {header!r}")
             parsed.append(Column(metric(c["metric"], f"columns[{i}].metric"), header))
         columns = tuple(parsed)
     plots = data.get("plots") or []
@@ -295,17 +336,25 @@ def _report_spec(data, source: str, known: set[str]) -> ReportSpec:
     parsed_plots = []
     for i, p in enumerate(plots):
         if not isinstance(p, dict) or not {"metric", "x", "file"} <= set(p) or not set(p) <= _PLOT_KEYS:
-            raise SweepError(f"{where}.plots[{i}]': must be a mapping with metric, x, file (and optionally "
-                             f"ylabel, x_metric), got {p!r}")
+            raise SweepError(
+                f"{where}.plots[{i}]': must be a mapping with metric, x, file (and optionally "
+                f"ylabel, x_metric), got {p!r}"
+            )
         file = p["file"]
         if not isinstance(file, str) or not _NAME_RE.match(file) or not file.endswith(".png"):
             raise SweepError(f"{where}.plots[{i}].file': {file!r} is not a plain file name ending in .png")
         ylabel = p.get("ylabel", p["metric"])
         if not isinstance(ylabel, str):
             raise SweepError(f"{where}.plots[{i}].ylabel': must be text, got {ylabel!r}")
-        parsed_plots.append(Plot(metric(p["metric"], f"plots[{i}].metric"), parameter(p["x"], f"plots[{i}].x"),
-                                 ylabel, file, None if p.get("x_metric") is None
-                                 else metric(p["x_metric"], f"plots[{i}].x_metric")))
+        parsed_plots.append(
+            Plot(
+                metric(p["metric"], f"plots[{i}].metric"),
+                parameter(p["x"], f"plots[{i}].x"),
+                ylabel,
+                file,
+                None if p.get("x_metric") is None else metric(p["x_metric"], f"plots[{i}].x_metric"),
+            )
+        )
     return ReportSpec(group_by=group_by, over=over, columns=columns, plots=tuple(parsed_plots))
 
 
@@ -340,7 +389,7 @@ class Sweep:
     reuse_kernel: bool
     grid: dict
     runs: tuple[Run, ...]
-    shared_stages: dict = field(default_factory=dict)   # key -> parameters of the shared notebooks
+    shared_stages: dict = field(default_factory=dict)  # key -> parameters of the shared notebooks
     results_root: Path | None = None
     report: ReportSpec = field(default_factory=ReportSpec)
 
@@ -359,9 +408,11 @@ class Sweep:
 
 def _plain_name(name: str, what: str, source: str, base: Path, note: str = "") -> str:
     if not isinstance(name, str) or not _NAME_RE.match(name):
-        raise SweepError(f"{source}: {what} {name!r}{note} is not a plain folder name inside {base} (letters, "
-                         f"digits, '_.+=-'; no '/', no leading '.' or '_')")
-    results_path(name, root=base)      # second guard: refuses anything that would leave base
+        raise SweepError(
+            f"{source}: {what} {name!r}{note} is not a plain folder name inside {base} (letters, "
+            f"digits, '_.+=-'; no '/', no leading '.' or '_')"
+        )
+    results_path(name, root=base)  # second guard: refuses anything that would leave base
     return name
 
 
@@ -386,7 +437,7 @@ def load_sweep(path: str | os.PathLike, *, results_root: str | os.PathLike | Non
     if not path.is_file():
         raise SweepError(f"{source}: no such sweep file")
     try:
-        data = load_yaml(path)          # the one YAML loader: a key given twice is an error, not the last one kept
+        data = load_yaml(path)  # the one YAML loader: a key given twice is an error, not the last one kept
     except LfdFileError as exc:
         raise SweepError(str(exc)) from None
     if not isinstance(data, dict):
@@ -397,7 +448,7 @@ def load_sweep(path: str | os.PathLike, *, results_root: str | os.PathLike | Non
 
     try:
         root = results_root_folder(results_root).resolve()
-    except ValueError as exc:            # LFD_RESULTS="" would silently mean the current folder
+    except ValueError as exc:  # LFD_RESULTS="" would silently mean the current folder
         raise SweepError(f"{source}: {exc}") from None
     name = _plain_name(data.get("name", path.stem), "sweep name", source, root)
 
@@ -418,8 +469,10 @@ def load_sweep(path: str | os.PathLike, *, results_root: str | os.PathLike | Non
     for i, nb_name in enumerate(names):
         nb_path = Path(nb_dir) / (nb_name if nb_name.endswith(".ipynb") else f"{nb_name}.ipynb")
         if "/" in nb_name or not nb_path.is_file():
-            raise SweepError(f"{source}: field 'notebooks[{i}]': unknown notebook {nb_name!r} "
-                             f"(in {nb_dir}: {', '.join(available) or 'none'})")
+            raise SweepError(
+                f"{source}: field 'notebooks[{i}]': unknown notebook {nb_name!r} "
+                f"(in {nb_dir}: {', '.join(available) or 'none'})"
+            )
         params = notebook_parameters(nb_path)
         if "run_dir" not in params:
             raise SweepError(f"{nb_path}: parameters cell must declare run_dir (where the notebook writes)")
@@ -430,9 +483,10 @@ def load_sweep(path: str | os.PathLike, *, results_root: str | os.PathLike | Non
             declared.setdefault(p.name, []).append((spec.name, p))
 
     shared = data.get("shared", [])
-    if not isinstance(shared, list) or shared != [s.name for s in specs[:len(shared)]]:
-        raise SweepError(f"{source}: field 'shared': must list the first notebooks of 'notebooks' in order, "
-                         f"got {shared!r}")
+    if not isinstance(shared, list) or shared != [s.name for s in specs[: len(shared)]]:
+        raise SweepError(
+            f"{source}: field 'shared': must list the first notebooks of 'notebooks' in order, got {shared!r}"
+        )
 
     kernel = data.get("kernel", "lfd")
     if not isinstance(kernel, str) or not kernel:
@@ -447,14 +501,17 @@ def load_sweep(path: str | os.PathLike, *, results_root: str | os.PathLike | Non
     def check(field_name: str, key, value):
         if not isinstance(key, str) or key not in declared:
             known = ", ".join(sorted(k for k in declared if k not in RUNNER_PARAMETERS))
-            raise SweepError(f"{source}: field '{field_name}': unknown parameter {key!r} (declared by the "
-                             f"notebooks: {known})")
+            raise SweepError(
+                f"{source}: field '{field_name}': unknown parameter {key!r} (declared by the notebooks: {known})"
+            )
         if key in RUNNER_PARAMETERS:
             raise SweepError(f"{source}: field '{field_name}': parameter {key!r} is set by the runner")
         for nb_name, p in declared[key]:
             if not p.accepts(value):
-                raise SweepError(f"{source}: field '{field_name}': {key}={value!r} has type "
-                                 f"{type(value).__name__}, but {nb_name} declares {key}: {p.annotation}")
+                raise SweepError(
+                    f"{source}: field '{field_name}': {key}={value!r} has type "
+                    f"{type(value).__name__}, but {nb_name} declares {key}: {p.annotation}"
+                )
 
     fixed = data.get("parameters", {}) or {}
     if not isinstance(fixed, dict):
@@ -475,8 +532,12 @@ def load_sweep(path: str | os.PathLike, *, results_root: str | os.PathLike | Non
     if not isinstance(overrides, list):
         raise SweepError(f"{source}: field 'overrides': must be a list of {{when: ..., set: ...}}")
     for i, ov in enumerate(overrides):
-        if not isinstance(ov, dict) or set(ov) != {"when", "set"} or not isinstance(ov["when"], dict) \
-                or not isinstance(ov["set"], dict):
+        if (
+            not isinstance(ov, dict)
+            or set(ov) != {"when", "set"}
+            or not isinstance(ov["when"], dict)
+            or not isinstance(ov["set"], dict)
+        ):
             raise SweepError(f"{source}: field 'overrides[{i}]': must be a mapping with 'when' and 'set' mappings")
         for k, v in ov["when"].items():
             check(f"overrides[{i}].when.{k}", k, v)
@@ -495,11 +556,11 @@ def load_sweep(path: str | os.PathLike, *, results_root: str | os.PathLike | Non
         for p in spec.parameters.values():
             defaults.setdefault(p.name, p.default)
     tasks_checked: dict[str, str] = {}
-    shared_specs = specs[:len(shared)]
+    shared_specs = specs[: len(shared)]
     # The package code each part can run: the import closure of its notebooks (see lfd.sweep.cache).
     shared_code = cache.code_hash([s.path for s in shared_specs]) if shared_specs else ""
     all_code = cache.code_hash([s.path for s in specs])
-    versions = provenance.pinned_versions()     # a new numpy or pybullet may change results too
+    versions = provenance.pinned_versions()  # a new numpy or pybullet may change results too
     runs, seen, stages = [], {}, {}
     for combo in itertools.product(*grid.values()) if grid else [()]:
         params = {k: v for k, v in defaults.items() if k not in RUNNER_PARAMETERS}
@@ -515,14 +576,15 @@ def load_sweep(path: str | os.PathLike, *, results_root: str | os.PathLike | Non
             raise SweepError(f"{source}: field 'run_name': {template!r} cannot be filled ({exc!r})") from None
         _plain_name(run_name, "run name", source, sweep_dir, f" (from run_name {template!r})")
         if run_name in seen:
-            raise SweepError(f"{source}: field 'run_name': {template!r} gives {run_name!r} for both {seen[run_name]} "
-                             f"and {point}; add the differing parameter to it")
+            raise SweepError(
+                f"{source}: field 'run_name': {template!r} gives {run_name!r} for both {seen[run_name]} "
+                f"and {point}; add the differing parameter to it"
+            )
         seen[run_name] = point
         map_hash = ""
         if "task" in params:
             task = params["task"]
             if task not in tasks_checked:
-                from lfd.world.maps import MapError, load_map
                 if not isinstance(task, str) or not _NAME_RE.match(task):
                     raise SweepError(f"{source}: parameter task={task!r} is not a plain map name")
                 try:
@@ -532,20 +594,41 @@ def load_sweep(path: str | os.PathLike, *, results_root: str | os.PathLike | Non
             map_hash = tasks_checked[task]
         shared_key = None
         if shared_specs:
-            stage_params = {k: v for k, v in params.items()
-                            if any(k in s.parameters for s in shared_specs)}
-            shared_key = cache.hash_object({"parameters": stage_params,
-                                            "notebooks": [s.code_hash for s in shared_specs], "map": map_hash,
-                                            "code": shared_code, "versions": versions})[:16]
+            stage_params = {k: v for k, v in params.items() if any(k in s.parameters for s in shared_specs)}
+            shared_key = cache.hash_object(
+                {
+                    "parameters": stage_params,
+                    "notebooks": [s.code_hash for s in shared_specs],
+                    "map": map_hash,
+                    "code": shared_code,
+                    "versions": versions,
+                }
+            )[:16]
             stages.setdefault(shared_key, stage_params)
-        key = cache.hash_object({"parameters": params, "notebooks": [s.code_hash for s in specs], "map": map_hash,
-                                 "code": all_code, "shared": shared_key, "reuse_kernel": reuse,
-                                 "versions": versions})[:16]
+        key = cache.hash_object(
+            {
+                "parameters": params,
+                "notebooks": [s.code_hash for s in specs],
+                "map": map_hash,
+                "code": all_code,
+                "shared": shared_key,
+                "reuse_kernel": reuse,
+                "versions": versions,
+            }
+        )[:16]
         runs.append(Run(run_name, params, shared_key, key))
-    from lfd.sweep.names import check_sweep_runs
     check_sweep_runs(source, runs, sweep_dir)
-    return Sweep(name=name, source=source, notebooks=tuple(specs), shared=tuple(shared), kernel=kernel,
-                 timeout=None if timeout is None else float(timeout), reuse_kernel=reuse, grid=grid,
-                 runs=tuple(runs), shared_stages=stages, results_root=root, report=report)
-
-
+    return Sweep(
+        name=name,
+        source=source,
+        notebooks=tuple(specs),
+        shared=tuple(shared),
+        kernel=kernel,
+        timeout=None if timeout is None else float(timeout),
+        reuse_kernel=reuse,
+        grid=grid,
+        runs=tuple(runs),
+        shared_stages=stages,
+        results_root=root,
+        report=report,
+    )

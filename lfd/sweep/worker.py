@@ -16,8 +16,10 @@ No process outlives the sweep:
 - a worker that dies fails only the job it was running (``WorkerDied``; its partial outputs are kept) and is
   replaced for the next job.
 """
+
 from __future__ import annotations
 
+import ctypes
 import json
 import os
 import selectors
@@ -27,7 +29,7 @@ import sys
 import threading
 import time
 
-from lfd.sweep.job import kill_group
+from lfd.sweep.job import execute_job, kill_group, write_failed
 
 __all__ = ["LocalPool", "main"]
 
@@ -37,6 +39,7 @@ _PR_SET_PDEATHSIG = 1
 def _signal_name(returncode: int) -> str:
     """How a worker ended: killed by a signal (negative code), or stopped by one through its handler, which
     exits with 128 + the signal's number."""
+
     def name(signum: int) -> str:
         try:
             return signal.Signals(signum).name
@@ -70,8 +73,13 @@ class LocalPool:
 
     # ---------------------------------------------------------------- parent side
     def _spawn(self) -> _Worker:
-        proc = subprocess.Popen([sys.executable, "-m", "lfd.sweep.worker", str(os.getpid())],
-                                stdin=subprocess.PIPE, stdout=subprocess.PIPE, start_new_session=True, bufsize=0)
+        proc = subprocess.Popen(
+            [sys.executable, "-m", "lfd.sweep.worker", str(os.getpid())],
+            stdin=subprocess.PIPE,
+            stdout=subprocess.PIPE,
+            start_new_session=True,
+            bufsize=0,
+        )
         worker = _Worker(proc)
         os.set_blocking(proc.stdout.fileno(), False)
         self.selector.register(proc.stdout, selectors.EVENT_READ, worker)
@@ -96,7 +104,7 @@ class LocalPool:
                 worker.proc.stdin.write(line)
                 worker.proc.stdin.flush()
             except (BrokenPipeError, OSError):
-                self._forget(worker)          # died while idle: nothing of ours was running there
+                self._forget(worker)  # died while idle: nothing of ours was running there
                 continue
             worker.job = job
             return
@@ -120,7 +128,6 @@ class LocalPool:
 
     def wait(self, timeout: float) -> list[tuple[dict, dict]]:
         """Jobs that ended within ``timeout`` seconds, with their results (a dead worker's job as failed)."""
-        from lfd.sweep.job import write_failed
 
         done = []
         for key, _ in self.selector.select(timeout):
@@ -129,15 +136,18 @@ class LocalPool:
                 data = os.read(worker.proc.stdout.fileno(), 1 << 16)
             except BlockingIOError:
                 continue
-            if not data:                       # the worker is gone
+            if not data:  # the worker is gone
                 job, kernel = worker.job, worker.kernel
                 self._forget(worker)
                 if job is not None:
-                    error = {"notebook": None, "cell": None, "ename": "WorkerDied",
-                             "evalue": f"worker process {worker.proc.pid} {_signal_name(worker.proc.returncode)}"
-                                       f" while running this job" + (f" (its kernel {kernel} was killed too)"
-                                                                     if kernel else ""),
-                             "traceback": ""}
+                    error = {
+                        "notebook": None,
+                        "cell": None,
+                        "ename": "WorkerDied",
+                        "evalue": f"worker process {worker.proc.pid} {_signal_name(worker.proc.returncode)}"
+                        f" while running this job" + (f" (its kernel {kernel} was killed too)" if kernel else ""),
+                        "traceback": "",
+                    }
                     done.append((job, write_failed(job, error, clear=False)))
                 continue
             worker.buffer += data
@@ -194,13 +204,11 @@ class LocalPool:
 def _die_with_parent(parent: int) -> None:
     if sys.platform.startswith("linux"):
         try:
-            import ctypes
-
             libc = ctypes.CDLL(None, use_errno=True)
             libc.prctl(_PR_SET_PDEATHSIG, int(signal.SIGTERM), 0, 0, 0)
         except (OSError, AttributeError):
             pass
-    if os.getppid() != parent:      # the parent died before prctl took effect
+    if os.getppid() != parent:  # the parent died before prctl took effect
         os._exit(1)
 
 
@@ -208,7 +216,7 @@ def main(argv: list[str] | None = None) -> None:
     parent = int((argv if argv is not None else sys.argv[1:])[0])
     _die_with_parent(parent)
     protocol = os.fdopen(os.dup(1), "w", buffering=1)
-    os.dup2(2, 1)                    # stray prints of libraries must not garble the protocol
+    os.dup2(2, 1)  # stray prints of libraries must not garble the protocol
     kernel: list[int | None] = [None]
 
     def die(code: int) -> None:
@@ -217,7 +225,7 @@ def main(argv: list[str] | None = None) -> None:
 
     for signum in (signal.SIGTERM, signal.SIGHUP):
         signal.signal(signum, lambda s, frame: die(128 + s))
-    signal.signal(signal.SIGINT, signal.SIG_IGN)     # the parent decides what an interrupt stops
+    signal.signal(signal.SIGINT, signal.SIG_IGN)  # the parent decides what an interrupt stops
 
     def watch_parent() -> None:
         while True:
@@ -244,17 +252,23 @@ def main(argv: list[str] | None = None) -> None:
 
 
 def _run_job(job: dict, on_kernel, outcome: list) -> None:
-    from lfd.sweep.job import execute_job, write_failed
 
     try:
         outcome.append(execute_job(job, on_kernel=on_kernel))
-    except Exception as exc:      # outside the notebooks (e.g. the folder cannot be written): this job fails
+    except Exception as exc:  # outside the notebooks (e.g. the folder cannot be written): this job fails
         error = {"notebook": None, "cell": None, "ename": type(exc).__name__, "evalue": str(exc), "traceback": ""}
         try:
             outcome.append(write_failed(job, error, clear=False))
         except Exception:
-            outcome.append({"name": os.path.basename(job["final_dir"]), "kind": job["kind"], "status": "failed",
-                            "error": error, "timing": {}})
+            outcome.append(
+                {
+                    "name": os.path.basename(job["final_dir"]),
+                    "kind": job["kind"],
+                    "status": "failed",
+                    "error": error,
+                    "timing": {},
+                }
+            )
 
 
 if __name__ == "__main__":

@@ -3,13 +3,21 @@
 Built on ``matplotlib.figure.Figure`` (no pyplot), like :mod:`lfd.viz.demos`; save with
 :func:`lfd.viz.demos.save_figure`.
 """
+
 from __future__ import annotations
 
-import numpy as np
-from matplotlib.figure import Figure
+from typing import TYPE_CHECKING
 
+import numpy as np
+
+from lfd.optional import lazy
 from lfd.viz.demos import draw_map
 from lfd.world.maps import Map
+
+mpl_figure = lazy("matplotlib.figure")
+
+if TYPE_CHECKING:
+    from matplotlib.figure import Figure
 
 __all__ = ["controls_figure", "integrated_path_figure", "closed_loop_figure"]
 
@@ -23,7 +31,7 @@ def controls_figure(check: dict, arrays: dict, title: str = "") -> Figure:
     check, arrays : dict
         The two results of :func:`lfd.evaluation.control_check.reference_check`.
     """
-    fig = Figure(figsize=(11, 6), layout="constrained")
+    fig = mpl_figure.Figure(figsize=(11, 6), layout="constrained")
     axes = fig.subplots(2, 2)
     for col, (name, key, unit) in enumerate((("v", "v", "m/s"), ("ω", "omega", "rad/s"))):
         comp, rec = arrays[f"{key}_cmd"], arrays[f"{key}_rec"]
@@ -36,8 +44,11 @@ def controls_figure(check: dict, arrays: dict, title: str = "") -> Figure:
         ax = axes[1, col]
         ax.plot(comp[path[:, 0]], lw=1.2, label="computed")
         ax.plot(rec[path[:, 1]], lw=1.2, alpha=0.8, label="recorded")
-        ax.set(xlabel="aligned step", ylabel=f"{name} [{unit}]",
-               title=f"after DTW: r = {check[f'corr_{key}']:.3f}, {check[f'dtw_{key}']:.4f} {unit} per pair")
+        ax.set(
+            xlabel="aligned step",
+            ylabel=f"{name} [{unit}]",
+            title=f"after DTW: r = {check[f'corr_{key}']:.3f}, {check[f'dtw_{key}']:.4f} {unit} per pair",
+        )
     if title:
         fig.suptitle(title)
     return fig
@@ -45,13 +56,20 @@ def controls_figure(check: dict, arrays: dict, title: str = "") -> Figure:
 
 def integrated_path_figure(map: Map, check: dict, arrays: dict, title: str = "") -> Figure:
     """Paper Fig. 11: the path obtained by integrating the computed controls against the reference demo's."""
-    fig = Figure(figsize=(5.5, 5.5), layout="constrained")
+    fig = mpl_figure.Figure(figsize=(5.5, 5.5), layout="constrained")
     ax = fig.subplots()
     draw_map(ax, map)
     ref, poses = arrays["reference"], arrays["poses"]
     ax.plot(ref[:, 0], ref[:, 1], color="0.3", lw=3, alpha=0.5, zorder=6, label="reference demonstration")
-    ax.plot(poses[:, 0], poses[:, 1], color="C1", lw=1.4, ls="--", zorder=7,
-            label=f"integrated controls (RMSE {check['path_rmse']:.3f} m)")
+    ax.plot(
+        poses[:, 0],
+        poses[:, 1],
+        color="C1",
+        lw=1.4,
+        ls="--",
+        zorder=7,
+        label=f"integrated controls (RMSE {check['path_rmse']:.3f} m)",
+    )
     ax.legend(loc="upper left", fontsize=8)
     ax.set_title(title or "integrated controls vs reference path")
     return fig
@@ -68,7 +86,7 @@ def closed_loop_figure(map: Map, groups: dict, summaries: dict | None = None, ti
         Panel title -> :func:`lfd.evaluation.rollout.summarize` result, for the success rate in the title.
     """
     n = max(len(groups), 1)
-    fig = Figure(figsize=(4.6 * n, 4.8), layout="constrained")
+    fig = mpl_figure.Figure(figsize=(4.6 * n, 4.8), layout="constrained")
     axes = np.atleast_1d(fig.subplots(1, n))
     colours = {"goal": "tab:green", "contact": "tab:red", "timeout": "tab:orange"}
     for ax, (name, rollouts) in zip(axes, groups.items()):

@@ -3,24 +3,39 @@
 Built on ``matplotlib.figure.Figure`` directly (no pyplot, no GUI backend), so they render the same in a notebook,
 a test or a headless run. ``draw_map`` is the plain map drawing other figure modules reuse.
 """
+
 from __future__ import annotations
 
 import io
 import os
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
-from matplotlib.figure import Figure
-from matplotlib.patches import Circle, Rectangle
 
 from lfd.io import Demo, atomic_write_bytes
+from lfd.optional import lazy
 from lfd.world.maps import Box, Map
+
+mpl_figure = lazy("matplotlib.figure")
+mpl_patches = lazy("matplotlib.patches")
+
+if TYPE_CHECKING:
+    from matplotlib.figure import Figure
 
 __all__ = ["draw_map", "draw_costmap", "draw_demos", "demos_figure", "save_figure"]
 
 
-def draw_map(ax, map: Map, *, goal: bool = True, start_region: bool = True, moving_box: Box | None = None,
-             obstacle_color: str = "0.35", wall_color: str = "0.15"):
+def draw_map(
+    ax,
+    map: Map,
+    *,
+    goal: bool = True,
+    start_region: bool = True,
+    moving_box: Box | None = None,
+    obstacle_color: str = "0.35",
+    wall_color: str = "0.15",
+):
     """Draw the arena, walls, obstacles, goal and start region on ``ax`` (metres, equal aspect).
 
     Parameters
@@ -38,21 +53,56 @@ def draw_map(ax, map: Map, *, goal: bool = True, start_region: bool = True, movi
     """
     w, h = map.arena_size
     for b in map.walls:
-        ax.add_patch(Rectangle((b.xmin, b.ymin), b.xmax - b.xmin, b.ymax - b.ymin, color=wall_color, lw=0,
-                               zorder=3))
+        ax.add_patch(
+            mpl_patches.Rectangle((b.xmin, b.ymin), b.xmax - b.xmin, b.ymax - b.ymin, color=wall_color, lw=0, zorder=3)
+        )
     for b in map.boxes:
-        ax.add_patch(Rectangle((b.xmin, b.ymin), b.xmax - b.xmin, b.ymax - b.ymin, angle=np.degrees(b.yaw),
-                               rotation_point="center", facecolor=obstacle_color, edgecolor="k", lw=0.8, zorder=3))
+        ax.add_patch(
+            mpl_patches.Rectangle(
+                (b.xmin, b.ymin),
+                b.xmax - b.xmin,
+                b.ymax - b.ymin,
+                angle=np.degrees(b.yaw),
+                rotation_point="center",
+                facecolor=obstacle_color,
+                edgecolor="k",
+                lw=0.8,
+                zorder=3,
+            )
+        )
     if moving_box is not None:
         b = moving_box
-        ax.add_patch(Rectangle((b.xmin, b.ymin), b.xmax - b.xmin, b.ymax - b.ymin, facecolor="none",
-                               edgecolor="tab:red", hatch="//", lw=1.0, zorder=3))
+        ax.add_patch(
+            mpl_patches.Rectangle(
+                (b.xmin, b.ymin),
+                b.xmax - b.xmin,
+                b.ymax - b.ymin,
+                facecolor="none",
+                edgecolor="tab:red",
+                hatch="//",
+                lw=1.0,
+                zorder=3,
+            )
+        )
     if start_region:
         r = map.start_region
-        ax.add_patch(Rectangle((r.xmin, r.ymin), r.xmax - r.xmin, r.ymax - r.ymin, fill=False, ls="--",
-                               edgecolor="tab:blue", lw=1.0, zorder=4, label="start region"))
+        ax.add_patch(
+            mpl_patches.Rectangle(
+                (r.xmin, r.ymin),
+                r.xmax - r.xmin,
+                r.ymax - r.ymin,
+                fill=False,
+                ls="--",
+                edgecolor="tab:blue",
+                lw=1.0,
+                zorder=4,
+                label="start region",
+            )
+        )
     if goal:
-        ax.add_patch(Circle(map.goal, map.goal_tolerance, fill=False, edgecolor="tab:green", lw=1.0, zorder=4))
+        ax.add_patch(
+            mpl_patches.Circle(map.goal, map.goal_tolerance, fill=False, edgecolor="tab:green", lw=1.0, zorder=4)
+        )
         ax.plot(*map.goal, marker="*", ms=12, color="tab:green", mec="k", zorder=5, ls="none", label="goal")
     t = map.wall_thickness
     ax.set_xlim(-t, w + t)
@@ -69,8 +119,15 @@ def draw_costmap(ax, costmap, *, cmap: str = "viridis_r", colorbar: bool = True,
     r = costmap.resolution
     x0, y0 = costmap.origin - r / 2
     cost = np.ma.masked_invalid(costmap.cost)
-    im = ax.imshow(cost, origin="lower", extent=(x0, x0 + nx * r, y0, y0 + ny * r), cmap=cmap, alpha=alpha,
-                   interpolation="nearest", zorder=1)
+    im = ax.imshow(
+        cost,
+        origin="lower",
+        extent=(x0, x0 + nx * r, y0, y0 + ny * r),
+        cmap=cmap,
+        alpha=alpha,
+        interpolation="nearest",
+        zorder=1,
+    )
     if colorbar:
         ax.figure.colorbar(im, ax=ax, fraction=0.046, pad=0.04, label="cost per metre")
     return im
@@ -95,8 +152,13 @@ def draw_demos(ax, demos: list, *, color=None, lw: float = 1.2, starts: bool = T
         if starts:
             x, y, th = _start_pose(d)
             if th is not None:
-                ax.annotate("", xy=(x + 0.25 * np.cos(th), y + 0.25 * np.sin(th)), xytext=(x, y),
-                            arrowprops=dict(arrowstyle="->", color=c, lw=1.2), zorder=7)
+                ax.annotate(
+                    "",
+                    xy=(x + 0.25 * np.cos(th), y + 0.25 * np.sin(th)),
+                    xytext=(x, y),
+                    arrowprops=dict(arrowstyle="->", color=c, lw=1.2),
+                    zorder=7,
+                )
             ax.plot(x, y, "o", ms=4, color=c, zorder=7)
     return ax
 
@@ -108,7 +170,7 @@ def demos_figure(map: Map, demos: list, *, costmap) -> Figure:
     (ny, nx) [per m], ``origin`` (2,) [m], ``resolution`` [m] and ``shape``: figures draw data, they never
     compute it.
     """
-    fig = Figure(figsize=(11, 5), layout="constrained")
+    fig = mpl_figure.Figure(figsize=(11, 5), layout="constrained")
     ax_cost, ax_demo = fig.subplots(1, 2)
     draw_costmap(ax_cost, costmap)
     draw_map(ax_cost, map)

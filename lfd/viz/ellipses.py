@@ -3,15 +3,24 @@ and as a matplotlib patch.
 
 numpy only at import: :mod:`lfd.viz.recording` draws its ellipses with it without loading matplotlib.
 """
+
 from __future__ import annotations
 
+from typing import TYPE_CHECKING
+
 import numpy as np
+
+from lfd.optional import require
+
+if TYPE_CHECKING:
+    from matplotlib.patches import Ellipse
 
 __all__ = ["ellipse_outlines", "ellipse"]
 
 
-def ellipse_outlines(means: np.ndarray, covariances: np.ndarray, n_sigma: float = 2.0,
-                     n_points: int = 48) -> np.ndarray:
+def ellipse_outlines(
+    means: np.ndarray, covariances: np.ndarray, n_sigma: float = 2.0, n_points: int = 48
+) -> np.ndarray:
     """Closed outlines of the ``n_sigma`` ellipses of 2-D Gaussians.
 
     Parameters
@@ -33,15 +42,15 @@ def ellipse_outlines(means: np.ndarray, covariances: np.ndarray, n_sigma: float 
     if means.shape[1] != 2 or len(means) != len(covariances):
         raise ValueError(f"means (k, 2) and covariances (k, 2, 2) disagree: {means.shape}, {covariances.shape}")
     w, v = np.linalg.eigh(0.5 * (covariances + np.swapaxes(covariances, 1, 2)))
-    axes = v * np.sqrt(np.clip(w, 0.0, None))[:, None, :]           # columns scaled by the std devs
+    axes = v * np.sqrt(np.clip(w, 0.0, None))[:, None, :]  # columns scaled by the std devs
     phi = np.linspace(0.0, 2.0 * np.pi, n_points)
-    circle = np.stack([np.cos(phi), np.sin(phi)])                    # (2, n_points)
+    circle = np.stack([np.cos(phi), np.sin(phi)])  # (2, n_points)
     return means[:, None, :] + n_sigma * np.einsum("kij,jn->kni", axes, circle)
 
 
-def ellipse(mean: np.ndarray, cov: np.ndarray, n_std: float = 2.0, **kwargs) -> "matplotlib.patches.Ellipse":
+def ellipse(mean: np.ndarray, cov: np.ndarray, n_std: float = 2.0, **kwargs) -> Ellipse:
     """The ``n_std``-sigma ellipse of a 2-D Gaussian (mean (2,), cov (2, 2)) as a matplotlib patch."""
-    from matplotlib.patches import Ellipse
+    Ellipse = require("matplotlib.patches").Ellipse
 
     lam, vec = np.linalg.eigh(np.asarray(cov, dtype=float))
     lam = np.maximum(lam, 0.0)

@@ -1,11 +1,21 @@
-"""LASA benchmark figures of :mod:`lfd.studies.lasa_benchmark`: one panel per shape with the learned field's streamlines,
+"""LASA benchmark figures of :mod:`lfd.studies.lasa_benchmark`: one panel per shape with the learned field's
+streamlines,
 the demonstrations and the reproductions from their starts."""
+
 from __future__ import annotations
 
 import math
+from typing import TYPE_CHECKING
 
 import numpy as np
-from matplotlib.figure import Figure
+
+from lfd.optional import lazy
+
+mpl_figure = lazy("matplotlib.figure")
+
+if TYPE_CHECKING:
+    from matplotlib.figure import Figure
+
 
 __all__ = ["shape_grid"]
 
@@ -25,9 +35,9 @@ def shape_grid(shapes, fitted: dict, method: str, *, n_cols: int = 6, grid: int 
     """
     n_cols = min(n_cols, len(shapes))
     n_rows = math.ceil(len(shapes) / n_cols)
-    fig = Figure(figsize=(panel * n_cols, panel * n_rows), layout="constrained")
+    fig = mpl_figure.Figure(figsize=(panel * n_cols, panel * n_rows), layout="constrained")
     axes = np.atleast_1d(fig.subplots(n_rows, n_cols, squeeze=False)).ravel()
-    for ax in axes[len(shapes):]:
+    for ax in axes[len(shapes) :]:
         ax.set_axis_off()
     for ax, shape in zip(axes, shapes):
         rep, result = fitted[(shape.name, method)]
@@ -51,7 +61,6 @@ def shape_grid(shapes, fitted: dict, method: str, *, n_cols: int = 6, grid: int 
         ax.set_aspect("equal")
         ax.set_xticks([])
         ax.set_yticks([])
-        ax.set_title(f"{shape.name}\narea {result['swept_area']:.0f}, reach {result['random_reach']:.0%}",
-                     fontsize=7)
+        ax.set_title(f"{shape.name}\narea {result['swept_area']:.0f}, reach {result['random_reach']:.0%}", fontsize=7)
     fig.suptitle(method)
     return fig

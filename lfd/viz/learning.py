@@ -4,26 +4,45 @@ convergence (§3) and model selection curves.
 Every function builds a :class:`matplotlib.figure.Figure` without pyplot (no global state, no GUI backend); save it
 with ``fig.savefig(path)`` or show it as the last expression of a notebook cell.
 """
+
 from __future__ import annotations
 
-from typing import Mapping, Sequence
+from collections.abc import Mapping, Sequence
+from typing import TYPE_CHECKING
 
 import numpy as np
-from matplotlib.figure import Figure
 
-from lfd.viz.ellipses import ellipse
-from lfd.models.gmm import GMMEstimator
-from lfd.models.mixture import Mixture
-from lfd.models.gmr import GMR
-from lfd.models.selection import Selection
-from lfd.data.preprocess import BEARINGS
 from lfd.data.matrix import DataMatrix
+from lfd.data.preprocess import BEARINGS
+from lfd.models.gmm import GMMEstimator
+from lfd.models.gmr import GMR
+from lfd.models.mixture import Mixture
+from lfd.models.selection import Selection
+from lfd.optional import lazy
+from lfd.viz.ellipses import ellipse
+
+mpl_figure = lazy("matplotlib.figure")
+
+if TYPE_CHECKING:
+    from matplotlib.figure import Figure
 
 __all__ = ["plot_preprocessing", "plot_gmm_gmr", "plot_em_convergence", "plot_model_selection"]
 
-_UNITS = {"t": "s", "x": "m", "y": "m", "theta": "rad", "heading": "rad", "v": "m/s", "omega": "rad/s",
-          "vx": "m/s", "vy": "m/s", "obstacle_distance": "m", "obstacle_bearing": "rad", "goal_dx": "m",
-          "goal_dy": "m"}
+_UNITS = {
+    "t": "s",
+    "x": "m",
+    "y": "m",
+    "theta": "rad",
+    "heading": "rad",
+    "v": "m/s",
+    "omega": "rad/s",
+    "vx": "m/s",
+    "vy": "m/s",
+    "obstacle_distance": "m",
+    "obstacle_bearing": "rad",
+    "goal_dx": "m",
+    "goal_dy": "m",
+}
 
 
 def _label(name: str, demo=None) -> str:
@@ -37,16 +56,19 @@ def _is_angle(name: str, demo) -> bool:
     return (demo.unit(name) if hasattr(demo, "unit") else _UNITS.get(name)) == "rad" and name not in BEARINGS
 
 
-def plot_preprocessing(raw: Sequence, processed: Sequence,
-                       fields: Sequence[str] = ("x", "y", "theta", "v", "omega", "obstacle_distance"),
-                       figsize: tuple[float, float] | None = None) -> Figure:
+def plot_preprocessing(
+    raw: Sequence,
+    processed: Sequence,
+    fields: Sequence[str] = ("x", "y", "theta", "v", "omega", "obstacle_distance"),
+    figsize: tuple[float, float] | None = None,
+) -> Figure:
     """Raw against processed demonstrations, one row per field (paper Fig. 4).
 
     Left column: the recorded samples on their own time axes, idle ends included; right column: filtered, trimmed
     and resampled demos on the common time axis. ``raw`` and ``processed`` hold :class:`lfd.data.Demonstration`
     or :class:`lfd.io.Demo` (channels read by name, labelled with their units).
     """
-    fig = Figure(figsize=figsize or (10, 1.9 * len(fields)), layout="constrained")
+    fig = mpl_figure.Figure(figsize=figsize or (10, 1.9 * len(fields)), layout="constrained")
     axes = fig.subplots(len(fields), 2, sharex="col", squeeze=False)
     raw, processed = list(raw), list(processed)
     for k, (r, p) in enumerate(zip(raw, processed)):
@@ -64,9 +86,15 @@ def plot_preprocessing(raw: Sequence, processed: Sequence,
     return fig
 
 
-def plot_gmm_gmr(data: DataMatrix, mixture: Mixture, variables: Sequence[str] = ("position", "goal_delta"),
-                 n_std: float = 2.0, n_query: int = 200, time: str = "t",
-                 figsize: tuple[float, float] | None = None) -> Figure:
+def plot_gmm_gmr(
+    data: DataMatrix,
+    mixture: Mixture,
+    variables: Sequence[str] = ("position", "goal_delta"),
+    n_std: float = 2.0,
+    n_query: int = 200,
+    time: str = "t",
+    figsize: tuple[float, float] | None = None,
+) -> Figure:
     """GMM encoding and time-driven GMR retrieval per variable and dimension (paper Figs. 7-10).
 
     Left column: every demo against time with the components' ``n_std``-sigma ellipses in the (t, dimension)
@@ -78,7 +106,7 @@ def plot_gmm_gmr(data: DataMatrix, mixture: Mixture, variables: Sequence[str] = 
     t = data.X[:, t_idx]
     tq = np.linspace(t.min(), t.max(), n_query)
     mean, cov = gmr.predict(tq[:, None])
-    fig = Figure(figsize=figsize or (10, 2.2 * len(cols)), layout="constrained")
+    fig = mpl_figure.Figure(figsize=figsize or (10, 2.2 * len(cols)), layout="constrained")
     axes = fig.subplots(len(cols), 2, sharex=True, squeeze=False)
     for row, name in enumerate(cols):
         d = data.index(name)[0]
@@ -90,11 +118,18 @@ def plot_gmm_gmr(data: DataMatrix, mixture: Mixture, variables: Sequence[str] = 
                 ax.plot(t[rows], data.X[rows, d], color="0.6", lw=0.6)
         for k in range(mixture.n_components):
             idx = [mt, m_idx]
-            axes[row, 0].add_patch(ellipse(mixture.means[k, idx], mixture.covariances[k][np.ix_(idx, idx)],
-                                           n_std, facecolor=f"C{k % 10}", alpha=0.35, edgecolor=f"C{k % 10}"))
+            axes[row, 0].add_patch(
+                ellipse(
+                    mixture.means[k, idx],
+                    mixture.covariances[k][np.ix_(idx, idx)],
+                    n_std,
+                    facecolor=f"C{k % 10}",
+                    alpha=0.35,
+                    edgecolor=f"C{k % 10}",
+                )
+            )
         sd = np.sqrt(np.maximum(cov[:, row, row], 0.0))
-        axes[row, 1].fill_between(tq, mean[:, row] - n_std * sd, mean[:, row] + n_std * sd, color="C3", alpha=0.3,
-                                  lw=0)
+        axes[row, 1].fill_between(tq, mean[:, row] - n_std * sd, mean[:, row] + n_std * sd, color="C3", alpha=0.3, lw=0)
         axes[row, 1].plot(tq, mean[:, row], color="C3", lw=1.5)
         axes[row, 0].set_ylabel(_label(name))
     axes[0, 0].set_title(f"GMM, K = {mixture.n_components} ({n_std:g} sigma)")
@@ -104,12 +139,14 @@ def plot_gmm_gmr(data: DataMatrix, mixture: Mixture, variables: Sequence[str] = 
     return fig
 
 
-def plot_em_convergence(history: np.ndarray | GMMEstimator | Mapping[str, np.ndarray | GMMEstimator],
-                        figsize: tuple[float, float] = (6, 3.5)) -> Figure:
+def plot_em_convergence(
+    history: np.ndarray | GMMEstimator | Mapping[str, np.ndarray | GMMEstimator],
+    figsize: tuple[float, float] = (6, 3.5),
+) -> Figure:
     """Mean log-likelihood per sample against EM iteration, for one or several labelled fits."""
     if not isinstance(history, Mapping):
         history = {"": history}
-    fig = Figure(figsize=figsize, layout="constrained")
+    fig = mpl_figure.Figure(figsize=figsize, layout="constrained")
     ax = fig.subplots()
     for label, h in history.items():
         h = h.log_likelihood_history_ if isinstance(h, GMMEstimator) else np.asarray(h)
@@ -121,11 +158,12 @@ def plot_em_convergence(history: np.ndarray | GMMEstimator | Mapping[str, np.nda
     return fig
 
 
-def plot_model_selection(selection: Selection, paper_k: int | None = None,
-                         figsize: tuple[float, float] = (12, 3.5)) -> Figure:
+def plot_model_selection(
+    selection: Selection, paper_k: int | None = None, figsize: tuple[float, float] = (12, 3.5)
+) -> Figure:
     """Held-out GMR reconstruction RMSE, held-out log-likelihood and BIC against K, with the chosen K marked."""
     k = selection.k_values
-    fig = Figure(figsize=figsize, layout="constrained")
+    fig = mpl_figure.Figure(figsize=figsize, layout="constrained")
     axes = fig.subplots(1, 3)
     axes[0].errorbar(k, selection.heldout_rmse, selection.heldout_rmse_std, marker="o", capsize=3)
     axes[0].set_ylabel(f"held-out RMSE of GMR {'+'.join(selection.target)} [m]")

@@ -26,6 +26,7 @@ Entity tree (2-D world in metres, ROS frame: x forward/right on the map, y up)::
 
 Times are logged on the timeline ``time`` as durations in seconds (the demo's or rollout's own clock).
 """
+
 from __future__ import annotations
 
 import os
@@ -33,10 +34,12 @@ import uuid
 from pathlib import Path
 
 import numpy as np
-import rerun as rr
-import rerun.blueprint as rrb
 
+from lfd.optional import lazy, require
 from lfd.viz.ellipses import ellipse_outlines
+
+rr = lazy("rerun")
+rrb = lazy("rerun.blueprint")
 
 
 APPLICATION_ID = "lfd"
@@ -48,9 +51,18 @@ WORLD_SCALE = (1.0, -1.0, 1.0)
 _NAMESPACE = uuid.UUID("5f0c1d2e-8a3b-4c6d-9e7f-0a1b2c3d4e5f")
 
 _COLORS = {
-    "obstacle": (90, 90, 90), "arena": (40, 40, 40), "goal": (220, 40, 40, 150), "start": (60, 160, 60),
-    "moving": (120, 60, 160), "raw": (150, 150, 150), "processed": (30, 110, 200), "gmm": (240, 140, 20),
-    "gmr": (200, 20, 120), "tube": (225, 140, 190), "computed": (30, 110, 200), "recorded": (240, 140, 20),
+    "obstacle": (90, 90, 90),
+    "arena": (40, 40, 40),
+    "goal": (220, 40, 40, 150),
+    "start": (60, 160, 60),
+    "moving": (120, 60, 160),
+    "raw": (150, 150, 150),
+    "processed": (30, 110, 200),
+    "gmm": (240, 140, 20),
+    "gmr": (200, 20, 120),
+    "tube": (225, 140, 190),
+    "computed": (30, 110, 200),
+    "recorded": (240, 140, 20),
     "unknown": (150, 150, 150),
 }
 #: Rollout outcomes (as :class:`lfd.evaluation.rollout.Rollout` names them), their colour and what the legend says.
@@ -74,13 +86,26 @@ Each demonstration and rollout runs on its own clock from 0 on the `time` timeli
 """
 # Larger draws on top: rollouts at the bottom (failures above successes), the demonstrations and the model over
 # them, the moving markers on top of everything.
-_DRAW_ORDER = {"map": 10.0, "rollout": 20.0, "rollout_failed": 21.0, "raw": 30.0, "processed": 31.0,
-               "gmm": 35.0, "tube": 36.0, "gmr": 37.0, "now": 40.0, "pose": 41.0, "heading": 42.0}
+_DRAW_ORDER = {
+    "map": 10.0,
+    "rollout": 20.0,
+    "rollout_failed": 21.0,
+    "raw": 30.0,
+    "processed": 31.0,
+    "gmm": 35.0,
+    "tube": 36.0,
+    "gmr": 37.0,
+    "now": 40.0,
+    "pose": 41.0,
+    "heading": 42.0,
+}
 _SERIES = {"v": "v [m/s]", "omega": "\u03c9 [rad/s]"}
-_MAP_VIEWS = {"Demonstrations": ["/world/demos/**"],
-              "GMM": ["/world/demos/processed/**", "/world/gmm/**"],
-              "GMR": ["/world/demos/processed/**", "/world/gmr/**"],
-              "Rollouts": ["/world/rollouts/**", "/world/demos/processed/**"]}
+_MAP_VIEWS = {
+    "Demonstrations": ["/world/demos/**"],
+    "GMM": ["/world/demos/processed/**", "/world/gmm/**"],
+    "GMR": ["/world/demos/processed/**", "/world/gmr/**"],
+    "Rollouts": ["/world/rollouts/**", "/world/demos/processed/**"],
+}
 
 
 class RecordingError(ValueError):
@@ -106,20 +131,35 @@ def blueprint(active_tab: str = "Rollouts") -> rrb.Blueprint:
     if active_tab not in _MAP_VIEWS:
         raise ValueError(f"active_tab must be one of {sorted(_MAP_VIEWS)}, got {active_tab!r}")
     # The moving box belongs with the rollouts that met it; elsewhere it would pass for a fixed obstacle.
-    maps = [rrb.Spatial2DView(name=name, origin="/", contents=[f"+ {p}" for p in ["/world", "/world/map/**", *extra]]
-                              + ([] if name == "Rollouts" else ["- /world/map/moving_obstacle"]))
-            for name, extra in _MAP_VIEWS.items()]
-    plots = [rrb.TimeSeriesView(name=label, origin="/",
-                                contents=[f"+ /controls/{kind}/{series}" for kind in ("computed", "recorded")],
-                                plot_legend=rrb.PlotLegend(corner="RightBottom"))
-             for series, label in _SERIES.items()]
-    notes = rrb.Tabs(rrb.TextDocumentView(name="Legend", origin="/notes/legend"),
-                     rrb.TextDocumentView(name="GMM components", origin="/notes/gmm"))
-    root = rrb.Horizontal(rrb.Tabs(*maps, active_tab=active_tab),
-                          rrb.Vertical(*plots, notes, row_shares=[2, 2, 1]), column_shares=[3, 2])
+    maps = [
+        rrb.Spatial2DView(
+            name=name,
+            origin="/",
+            contents=[f"+ {p}" for p in ["/world", "/world/map/**", *extra]]
+            + ([] if name == "Rollouts" else ["- /world/map/moving_obstacle"]),
+        )
+        for name, extra in _MAP_VIEWS.items()
+    ]
+    plots = [
+        rrb.TimeSeriesView(
+            name=label,
+            origin="/",
+            contents=[f"+ /controls/{kind}/{series}" for kind in ("computed", "recorded")],
+            plot_legend=rrb.PlotLegend(corner="RightBottom"),
+        )
+        for series, label in _SERIES.items()
+    ]
+    notes = rrb.Tabs(
+        rrb.TextDocumentView(name="Legend", origin="/notes/legend"),
+        rrb.TextDocumentView(name="GMM components", origin="/notes/gmm"),
+    )
+    root = rrb.Horizontal(
+        rrb.Tabs(*maps, active_tab=active_tab), rrb.Vertical(*plots, notes, row_shares=[2, 2, 1]), column_shares=[3, 2]
+    )
     _stable_ids(root, "root")
-    return rrb.Blueprint(root, rrb.TimePanel(timeline=TIMELINE, state="collapsed", play_state="paused"),
-                         collapse_panels=True)
+    return rrb.Blueprint(
+        root, rrb.TimePanel(timeline=TIMELINE, state="collapsed", play_state="paused"), collapse_panels=True
+    )
 
 
 def _stable_ids(part, where: str) -> None:
@@ -178,7 +218,7 @@ class Recorder:
         self._tmp.unlink(missing_ok=True)
         return None
 
-    def __enter__(self) -> "Recorder":
+    def __enter__(self) -> Recorder:
         return self
 
     def __exit__(self, exc_type, exc, tb) -> None:
@@ -197,30 +237,70 @@ class Recorder:
         """
         w, h = m.arena_size
         t = m.wall_thickness
-        self.stream.log("world/map/arena", rr.LineStrips2D(
-            [[[-t / 2, -t / 2], [w + t / 2, -t / 2], [w + t / 2, h + t / 2], [-t / 2, h + t / 2], [-t / 2, -t / 2]]],
-            radii=[t / 2], colors=[_COLORS["arena"]], draw_order=_DRAW_ORDER["map"]), static=True)
+        self.stream.log(
+            "world/map/arena",
+            rr.LineStrips2D(
+                [
+                    [
+                        [-t / 2, -t / 2],
+                        [w + t / 2, -t / 2],
+                        [w + t / 2, h + t / 2],
+                        [-t / 2, h + t / 2],
+                        [-t / 2, -t / 2],
+                    ]
+                ],
+                radii=[t / 2],
+                colors=[_COLORS["arena"]],
+                draw_order=_DRAW_ORDER["map"],
+            ),
+            static=True,
+        )
         if m.boxes:
             self.stream.log("world/map/obstacles", _solid_boxes(m.boxes, _COLORS["obstacle"]), static=True)
-        self.stream.log("world/map/goal", rr.Points2D([np.asarray(m.goal, float)], radii=[m.goal_tolerance],
-                                                      colors=[_COLORS["goal"]], labels=["goal"],
-                                                      draw_order=_DRAW_ORDER["map"]), static=True)
+        self.stream.log(
+            "world/map/goal",
+            rr.Points2D(
+                [np.asarray(m.goal, float)],
+                radii=[m.goal_tolerance],
+                colors=[_COLORS["goal"]],
+                labels=["goal"],
+                draw_order=_DRAW_ORDER["map"],
+            ),
+            static=True,
+        )
         sr = m.start_region
-        self.stream.log("world/map/start_region", rr.Boxes2D(
-            mins=[[sr.xmin, sr.ymin]], sizes=[[sr.xmax - sr.xmin, sr.ymax - sr.ymin]], radii=[0.01],
-            colors=[_COLORS["start"]], labels=["demo starts"], draw_order=_DRAW_ORDER["map"]), static=True)
+        self.stream.log(
+            "world/map/start_region",
+            rr.Boxes2D(
+                mins=[[sr.xmin, sr.ymin]],
+                sizes=[[sr.xmax - sr.xmin, sr.ymax - sr.ymin]],
+                radii=[0.01],
+                colors=[_COLORS["start"]],
+                labels=["demo starts"],
+                draw_order=_DRAW_ORDER["map"],
+            ),
+            static=True,
+        )
 
     def log_moving_obstacle(self, t: np.ndarray, boxes) -> None:
         """Footprints of the moving obstacle (``lfd.world.maps.Box`` per time ``t`` (n,) [s])."""
         mins = np.array([[b.xmin, b.ymin] for b in boxes], dtype=float)
         sizes = np.array([[b.xmax - b.xmin, b.ymax - b.ymin] for b in boxes], dtype=float)
         entity = "world/map/moving_obstacle"
-        self.stream.log(entity, rr.Boxes2D.from_fields(colors=[_COLORS["moving"]], radii=[float(sizes.min()) / 4],
-                                                       labels=["moving obstacle"], draw_order=_DRAW_ORDER["map"]),
-                        static=True)
+        self.stream.log(
+            entity,
+            rr.Boxes2D.from_fields(
+                colors=[_COLORS["moving"]],
+                radii=[float(sizes.min()) / 4],
+                labels=["moving obstacle"],
+                draw_order=_DRAW_ORDER["map"],
+            ),
+            static=True,
+        )
         # Shrunk by the outline's half width, as the static obstacles (see log_map).
-        self._series(entity, t, rr.Boxes2D.columns(half_sizes=sizes / 2 - float(sizes.min()) / 4,
-                                                   centers=mins + sizes / 2))
+        self._series(
+            entity, t, rr.Boxes2D.columns(half_sizes=sizes / 2 - float(sizes.min()) / 4, centers=mins + sizes / 2)
+        )
 
     def log_demos(self, demos, kind: str = "raw") -> None:
         """Each demonstration's path as a static line strip under ``world/demos/<kind>/<i>``.
@@ -234,23 +314,38 @@ class Recorder:
         if kind not in ("raw", "processed"):
             raise ValueError(f"demo kind must be 'raw' or 'processed', got {kind!r}")
         for i, d in enumerate(demos):
-            xy = (np.asarray(d, float)[:, :2] if isinstance(d, (np.ndarray, list, tuple))
-                  else np.column_stack([d["x"], d["y"]]))
-            self.stream.log(f"world/demos/{kind}/{i}", rr.LineStrips2D(
-                [xy], colors=[_COLORS[kind]], radii=[0.01 if kind == "raw" else 0.015],
-                draw_order=_DRAW_ORDER[kind]), static=True)
+            xy = (
+                np.asarray(d, float)[:, :2]
+                if isinstance(d, (np.ndarray, list, tuple))
+                else np.column_stack([d["x"], d["y"]])
+            )
+            self.stream.log(
+                f"world/demos/{kind}/{i}",
+                rr.LineStrips2D(
+                    [xy], colors=[_COLORS[kind]], radii=[0.01 if kind == "raw" else 0.015], draw_order=_DRAW_ORDER[kind]
+                ),
+                static=True,
+            )
 
     def log_demo_timeseries(self, demo, index: int, kind: str = "processed") -> None:
         """The demo's position over its own time, ``world/demos/<kind>/<i>/now`` on the time timeline."""
         t = np.asarray(demo["t"], float)
         xy = np.column_stack([demo["x"], demo["y"]])
         entity = f"world/demos/{kind}/{index}/now"
-        self.stream.log(entity, rr.Points2D.from_fields(colors=[_COLORS[kind]], radii=[0.05],
-                                                        draw_order=_DRAW_ORDER["now"]), static=True)
+        self.stream.log(
+            entity,
+            rr.Points2D.from_fields(colors=[_COLORS[kind]], radii=[0.05], draw_order=_DRAW_ORDER["now"]),
+            static=True,
+        )
         self._series(entity, t, rr.Points2D.columns(positions=xy))
 
-    def log_gmm(self, means: np.ndarray, covariances: np.ndarray, weights: np.ndarray | None = None,
-                n_sigmas: tuple[float, ...] = (1.0, 2.0)) -> None:
+    def log_gmm(
+        self,
+        means: np.ndarray,
+        covariances: np.ndarray,
+        weights: np.ndarray | None = None,
+        n_sigmas: tuple[float, ...] = (1.0, 2.0),
+    ) -> None:
         """GMM components projected on (x, y): outlines at each of ``n_sigmas`` under world/gmm/components/<k>.
 
         Parameters
@@ -269,20 +364,41 @@ class Recorder:
         n_sigmas = sorted(n_sigmas)
         outlines = [ellipse_outlines(means, covariances, s) for s in n_sigmas]
         for k in range(len(means)):
-            self.stream.log(f"world/gmm/components/{k}", rr.LineStrips2D(
-                [o[k] for o in outlines], colors=[_COLORS["gmm"]], radii=[0.008],
-                labels=[""] * (len(outlines) - 1) + [str(k)], draw_order=_DRAW_ORDER["gmm"]), static=True)
-        self.stream.log("world/gmm/centers", rr.Points2D(means, colors=[_COLORS["gmm"]], radii=[0.03],
-                                                         draw_order=_DRAW_ORDER["gmm"]), static=True)
-        rows = [f"| {k} | {'' if weights is None else f'{weights[k]:.3f}'} | {x:.2f} | {y:.2f} |"
-                for k, (x, y) in enumerate(means)]
+            self.stream.log(
+                f"world/gmm/components/{k}",
+                rr.LineStrips2D(
+                    [o[k] for o in outlines],
+                    colors=[_COLORS["gmm"]],
+                    radii=[0.008],
+                    labels=[""] * (len(outlines) - 1) + [str(k)],
+                    draw_order=_DRAW_ORDER["gmm"],
+                ),
+                static=True,
+            )
+        self.stream.log(
+            "world/gmm/centers",
+            rr.Points2D(means, colors=[_COLORS["gmm"]], radii=[0.03], draw_order=_DRAW_ORDER["gmm"]),
+            static=True,
+        )
+        rows = [
+            f"| {k} | {'' if weights is None else f'{weights[k]:.3f}'} | {x:.2f} | {y:.2f} |"
+            for k, (x, y) in enumerate(means)
+        ]
         sigmas = " and ".join(f"{s:g}" for s in n_sigmas)
-        text = "\n".join([f"**{len(means)} components** (outlines at {sigmas} \u03c3 in x, y)", "",
-                          "| k | prior | mean x [m] | mean y [m] |", "|---|---|---|---|", *rows])
+        text = "\n".join(
+            [
+                f"**{len(means)} components** (outlines at {sigmas} \u03c3 in x, y)",
+                "",
+                "| k | prior | mean x [m] | mean y [m] |",
+                "|---|---|---|---|",
+                *rows,
+            ]
+        )
         self.stream.log("notes/gmm", rr.TextDocument(text, media_type=rr.MediaType.MARKDOWN), static=True)
 
-    def log_gmr(self, t: np.ndarray, mean: np.ndarray, covariance: np.ndarray, n_sigma: float = 2.0,
-                n_outlines: int = 25) -> None:
+    def log_gmr(
+        self, t: np.ndarray, mean: np.ndarray, covariance: np.ndarray, n_sigma: float = 2.0, n_outlines: int = 25
+    ) -> None:
         """The GMR mean path and its ``n_sigma`` tube.
 
         Parameters
@@ -301,17 +417,29 @@ class Recorder:
         t = np.asarray(t, float)
         mean = np.asarray(mean, float)
         covariance = np.asarray(covariance, float)
-        self.stream.log("world/gmr/mean", rr.LineStrips2D([mean], colors=[_COLORS["gmr"]], radii=[0.015],
-                                                          draw_order=_DRAW_ORDER["gmr"]), static=True)
+        self.stream.log(
+            "world/gmr/mean",
+            rr.LineStrips2D([mean], colors=[_COLORS["gmr"]], radii=[0.015], draw_order=_DRAW_ORDER["gmr"]),
+            static=True,
+        )
         pick = np.unique(np.linspace(0, len(t) - 1, min(n_outlines, len(t))).round().astype(int))
         outlines = ellipse_outlines(mean[pick], covariance[pick], n_sigma)
-        self.stream.log("world/gmr/tube", rr.LineStrips2D(list(outlines), colors=[_COLORS["tube"]], radii=[0.006],
-                                                          draw_order=_DRAW_ORDER["tube"]), static=True)
-        self.stream.log("world/gmr/now", rr.Points2D.from_fields(colors=[_COLORS["gmr"]], radii=[0.06],
-                                                                 draw_order=_DRAW_ORDER["pose"]), static=True)
+        self.stream.log(
+            "world/gmr/tube",
+            rr.LineStrips2D(list(outlines), colors=[_COLORS["tube"]], radii=[0.006], draw_order=_DRAW_ORDER["tube"]),
+            static=True,
+        )
+        self.stream.log(
+            "world/gmr/now",
+            rr.Points2D.from_fields(colors=[_COLORS["gmr"]], radii=[0.06], draw_order=_DRAW_ORDER["pose"]),
+            static=True,
+        )
         self._series("world/gmr/now", t, rr.Points2D.columns(positions=mean))
-        self.stream.log("world/gmr/now/tube", rr.LineStrips2D.from_fields(
-            colors=[_COLORS["gmr"]], radii=[0.008], draw_order=_DRAW_ORDER["pose"]), static=True)
+        self.stream.log(
+            "world/gmr/now/tube",
+            rr.LineStrips2D.from_fields(colors=[_COLORS["gmr"]], radii=[0.008], draw_order=_DRAW_ORDER["pose"]),
+            static=True,
+        )
         every = ellipse_outlines(mean, covariance, n_sigma, n_points=32)
         self._series("world/gmr/now/tube", t, rr.LineStrips2D.columns(strips=list(every)))
 
@@ -328,12 +456,14 @@ class Recorder:
             if values.shape != t.shape:
                 raise ValueError(f"controls {name}: shape {values.shape} does not match times {t.shape}")
             entity = f"controls/{kind}/{name}"
-            self.stream.log(entity, rr.SeriesLines(names=[f"{kind} {_SERIES[name]}"], colors=[_COLORS[kind]],
-                                                   widths=[2.0]), static=True)
+            self.stream.log(
+                entity,
+                rr.SeriesLines(names=[f"{kind} {_SERIES[name]}"], colors=[_COLORS[kind]], widths=[2.0]),
+                static=True,
+            )
             self._series(entity, t, rr.Scalars.columns(scalars=values))
 
-    def log_rollout(self, group: str, index: int, t: np.ndarray, poses: np.ndarray,
-                    outcome: str | None = None) -> None:
+    def log_rollout(self, group: str, index: int, t: np.ndarray, poses: np.ndarray, outcome: str | None = None) -> None:
         """One closed-loop rollout: its static path, and its pose and heading over time, coloured by outcome.
 
         Parameters
@@ -353,15 +483,23 @@ class Recorder:
         t = np.asarray(t, float)
         poses = np.asarray(poses, float)
         base = f"world/rollouts/{group}/{index}"
-        self.stream.log(f"{base}/path", rr.LineStrips2D([poses[:, :2]], colors=[path_style[0]],
-                                                        radii=[path_style[1]], draw_order=order),
-                        static=True)
-        self.stream.log(f"{base}/pose", rr.Points2D.from_fields(colors=[color], radii=[0.06],
-                                                                draw_order=_DRAW_ORDER["pose"]), static=True)
+        self.stream.log(
+            f"{base}/path",
+            rr.LineStrips2D([poses[:, :2]], colors=[path_style[0]], radii=[path_style[1]], draw_order=order),
+            static=True,
+        )
+        self.stream.log(
+            f"{base}/pose",
+            rr.Points2D.from_fields(colors=[color], radii=[0.06], draw_order=_DRAW_ORDER["pose"]),
+            static=True,
+        )
         self._series(f"{base}/pose", t, rr.Points2D.columns(positions=poses[:, :2]))
         heading = _heading_arrows(poses[:, 2])
-        self.stream.log(f"{base}/heading", rr.Arrows2D.from_fields(colors=[color], radii=[0.012],
-                                                                   draw_order=_DRAW_ORDER["heading"]), static=True)
+        self.stream.log(
+            f"{base}/heading",
+            rr.Arrows2D.from_fields(colors=[color], radii=[0.012], draw_order=_DRAW_ORDER["heading"]),
+            static=True,
+        )
         self._series(f"{base}/heading", t, rr.Arrows2D.columns(origins=poses[:, :2], vectors=heading))
 
     def log_rollouts(self, group: str, runs) -> None:
@@ -385,30 +523,39 @@ class Recorder:
         """
         by_outcome: dict = {}
         for t, poses, outcome in runs:
-            _rollout_style(outcome)                     # an unknown outcome fails before anything is logged
+            _rollout_style(outcome)  # an unknown outcome fails before anything is logged
             by_outcome.setdefault(outcome, []).append((np.asarray(t, float), np.asarray(poses, float)))
         for outcome, members in by_outcome.items():
             color, path_style, order = _rollout_style(outcome)
             base = f"world/rollouts/{group}/{outcome or 'unknown'}"
-            self.stream.log(f"{base}/paths", rr.LineStrips2D([p[:, :2] for _, p in members],
-                                                             colors=[path_style[0]], radii=[path_style[1]],
-                                                             draw_order=order), static=True)
+            self.stream.log(
+                f"{base}/paths",
+                rr.LineStrips2D(
+                    [p[:, :2] for _, p in members], colors=[path_style[0]], radii=[path_style[1]], draw_order=order
+                ),
+                static=True,
+            )
             times = np.unique(np.concatenate([t for t, _ in members]))
             # (len(times), n, 3): each robot's latest pose at each time
-            at = np.stack([p[np.clip(np.searchsorted(t, times, side="right") - 1, 0, len(t) - 1)]
-                           for t, p in members], axis=1)
+            at = np.stack(
+                [p[np.clip(np.searchsorted(t, times, side="right") - 1, 0, len(t) - 1)] for t, p in members], axis=1
+            )
             n = len(members)
             xy = at[..., :2].reshape(-1, 2)
             heading = _heading_arrows(at[..., 2].ravel())
             lengths = np.full(len(times), n)
-            self.stream.log(f"{base}/poses", rr.Points2D.from_fields(colors=[color], radii=[0.06],
-                                                                     draw_order=_DRAW_ORDER["pose"]), static=True)
+            self.stream.log(
+                f"{base}/poses",
+                rr.Points2D.from_fields(colors=[color], radii=[0.06], draw_order=_DRAW_ORDER["pose"]),
+                static=True,
+            )
             self._series(f"{base}/poses", times, rr.Points2D.columns(positions=xy).partition(lengths))
-            self.stream.log(f"{base}/headings", rr.Arrows2D.from_fields(colors=[color], radii=[0.012],
-                                                                        draw_order=_DRAW_ORDER["heading"]),
-                            static=True)
-            self._series(f"{base}/headings", times,
-                         rr.Arrows2D.columns(origins=xy, vectors=heading).partition(lengths))
+            self.stream.log(
+                f"{base}/headings",
+                rr.Arrows2D.from_fields(colors=[color], radii=[0.012], draw_order=_DRAW_ORDER["heading"]),
+                static=True,
+            )
+            self._series(f"{base}/headings", times, rr.Arrows2D.columns(origins=xy, vectors=heading).partition(lengths))
 
 
 def _heading_arrows(theta: np.ndarray) -> np.ndarray:
@@ -442,8 +589,13 @@ def _solid_boxes(boxes, color, stroke: float = 0.02) -> rr.Boxes2D:
     # Ring i's outer edge lies i * 1.5 stroke inside the box: neighbouring rings overlap, leaving no gap.
     inset = stroke + 1.5 * stroke * np.arange(rings)
     sizes = np.maximum(half[:, None, :] - inset[None, :, None], 0.0).reshape(-1, 2)
-    return rr.Boxes2D(half_sizes=sizes, centers=np.repeat(centers, rings, axis=0), radii=[stroke],
-                      colors=[color], draw_order=_DRAW_ORDER["map"])
+    return rr.Boxes2D(
+        half_sizes=sizes,
+        centers=np.repeat(centers, rings, axis=0),
+        radii=[stroke],
+        colors=[color],
+        draw_order=_DRAW_ORDER["map"],
+    )
 
 
 def open_recording(run_dir: str | os.PathLike, notebook: str, run_name: str = "", world_map=None) -> Recorder:
@@ -476,7 +628,7 @@ def restamp(src: str | os.PathLike, dst: str | os.PathLike, run_name: str) -> Pa
 
 
 def recording_reader(path: Path):
-    from rerun.chunk import RrdReader
+    RrdReader = require("rerun.chunk").RrdReader
 
     if not path.is_file():
         raise RecordingError(f"{path}: no such recording")

@@ -1,6 +1,8 @@
 """Reading rerun recordings and starting the rerun viewer on a run's files (``lfd view``)."""
+
 from __future__ import annotations
 
+import importlib.util
 import os
 import shutil
 import socket
@@ -12,11 +14,9 @@ from pathlib import Path
 from urllib.parse import quote
 
 import numpy as np
-from lfd.viz.recording import RECORDINGS_DIR, TIMELINE, RecordingError, recording_reader, recording_files
 
-
-
-
+from lfd.optional import require
+from lfd.viz.recording import RECORDINGS_DIR, TIMELINE, RecordingError, recording_files, recording_reader
 
 
 @dataclass(frozen=True)
@@ -90,7 +90,7 @@ def read_recording(paths) -> RecordingContents:
 
 
 def _read_chunk(chunk, out: RecordingContents) -> None:
-    import pyarrow as pa
+    pa = require("pyarrow")
 
     entity = chunk.entity_path.lstrip("/")
     batch = chunk.to_record_batch()
@@ -133,20 +133,23 @@ def _read_blueprint(reader, store, out: RecordingContents) -> list[ViewInfo]:
     views = []
     for path, comps in sorted(fields_of.items()):
         if "ViewBlueprint:class_identifier" in comps:
-            views.append(ViewInfo(kind=comps["ViewBlueprint:class_identifier"][0],
-                                  name=(comps.get("ViewBlueprint:display_name") or [""])[0],
-                                  origin=(comps.get("ViewBlueprint:space_origin") or ["/"])[0],
-                                  contents=tuple(fields_of.get(f"{path}/ViewContents", {})
-                                                 .get("ViewContents:query", []))))
+            views.append(
+                ViewInfo(
+                    kind=comps["ViewBlueprint:class_identifier"][0],
+                    name=(comps.get("ViewBlueprint:display_name") or [""])[0],
+                    origin=(comps.get("ViewBlueprint:space_origin") or ["/"])[0],
+                    contents=tuple(fields_of.get(f"{path}/ViewContents", {}).get("ViewContents:query", [])),
+                )
+            )
     return views
 
 
 # -- the viewer ----------------------------------------------------------------------------------------------
 
+
 def _viewer_executable() -> list[str]:
     # The viewer binary itself, not the ``rerun`` entry-point script: that one runs the binary as a child of
     # its own, which stopping the script would leave running.
-    import importlib.util
 
     spec = importlib.util.find_spec("rerun_cli")
     if spec is not None and spec.origin:
@@ -202,17 +205,20 @@ class WebViewer:
         files = _run_files(run_dir)
         self.port, self.web_port = _free_port(), _free_port()
         self.url = web_viewer_url(self.port, self.web_port)
-        self.process = subprocess.Popen(viewer_command(files, port=self.port, web_port=self.web_port),
-                                        env=_viewer_env())
+        self.process = subprocess.Popen(
+            viewer_command(files, port=self.port, web_port=self.web_port), env=_viewer_env()
+        )
         deadline = time.monotonic() + startup_timeout
         while not _listening(self.web_port):
             if self.process.poll() is not None:
-                raise RecordingError(f"the rerun web viewer exited with code {self.process.returncode} "
-                                     f"before serving {run_dir}")
+                raise RecordingError(
+                    f"the rerun web viewer exited with code {self.process.returncode} before serving {run_dir}"
+                )
             if time.monotonic() > deadline:
                 self.close()
-                raise RecordingError(f"the rerun web viewer did not serve on port {self.web_port} within "
-                                     f"{startup_timeout:g} s")
+                raise RecordingError(
+                    f"the rerun web viewer did not serve on port {self.web_port} within {startup_timeout:g} s"
+                )
             time.sleep(0.1)
 
     def close(self) -> None:
@@ -224,7 +230,7 @@ class WebViewer:
                 self.process.kill()
                 self.process.wait()
 
-    def __enter__(self) -> "WebViewer":
+    def __enter__(self) -> WebViewer:
         return self
 
     def __exit__(self, *exc) -> None:
@@ -248,8 +254,10 @@ def _run_files(run_dir) -> list[Path]:
 
 def _require_display() -> None:
     if sys.platform.startswith("linux") and not (os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY")):
-        raise RecordingError("no display for the viewer window (DISPLAY and WAYLAND_DISPLAY are unset): run "
-                             "'lfd view RUN --web' and open the address it prints in a browser")
+        raise RecordingError(
+            "no display for the viewer window (DISPLAY and WAYLAND_DISPLAY are unset): run "
+            "'lfd view RUN --web' and open the address it prints in a browser"
+        )
 
 
 def view(run_dir: str | os.PathLike, *, web: bool = False, dry_run: bool = False) -> int:
@@ -270,4 +278,3 @@ def view(run_dir: str | os.PathLike, *, web: bool = False, dry_run: bool = False
             return viewer.process.wait()
     _require_display()
     return subprocess.call(viewer_command(files, port=_free_port()), env=_viewer_env())
-

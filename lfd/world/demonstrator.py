@@ -8,6 +8,7 @@ simulator (odometry, depth scan), not the planned path, with idle time before th
 Every demonstration is checked (goal reached within the map's tolerance, no contact, positive clearance); a start
 that has no path or a run that fails is retried with the next random start, and the retries are counted.
 """
+
 from __future__ import annotations
 
 import math
@@ -20,11 +21,19 @@ from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import dijkstra
 
 from lfd.io import Demo
-from lfd.world.maps import Map, load_map
 from lfd.metrics import path_length, wrap_angle
+from lfd.world.maps import Map, load_map
+from lfd.world.sim import World
 
-__all__ = ["DemonstrationError", "Costmap", "plan_path", "path_length", "PathFollower", "record_demonstration",
-           "record_demonstrations"]
+__all__ = [
+    "DemonstrationError",
+    "Costmap",
+    "plan_path",
+    "path_length",
+    "PathFollower",
+    "record_demonstration",
+    "record_demonstrations",
+]
 
 # Lethal inflation beyond the robot radius: one grid cell, so the straight segment between two free cell centres
 # (up to one diagonal apart) cannot clip the robot's footprint into an obstacle.
@@ -33,7 +42,6 @@ _EXTRA_INFLATION_CELLS = 1.0
 
 class DemonstrationError(ValueError):
     """A start with no path, or a demonstration that misses the goal, touches an obstacle or runs out of time."""
-
 
 
 # ----------------------------------------------------------------------------------------------------- costmap
@@ -64,12 +72,20 @@ class Costmap:
     resolution : float
     """
 
-    def __init__(self, map: Map, *, resolution: float | None = None, inflation: float | None = None,
-                 cost_decay: float | None = None, cost_weight: float | None = None):
+    def __init__(
+        self,
+        map: Map,
+        *,
+        resolution: float | None = None,
+        inflation: float | None = None,
+        cost_decay: float | None = None,
+        cost_weight: float | None = None,
+    ):
         self.map = map
         self.resolution = float(resolution or map.demo.grid_resolution)
-        self.inflation = float(inflation if inflation is not None
-                               else map.robot.radius + _EXTRA_INFLATION_CELLS * self.resolution)
+        self.inflation = float(
+            inflation if inflation is not None else map.robot.radius + _EXTRA_INFLATION_CELLS * self.resolution
+        )
         self.cost_decay = float(cost_decay or map.demo.cost_decay)
         self.cost_weight = float(map.demo.cost_weight if cost_weight is None else cost_weight)
         centres, origin, shape = map.grid_centres(self.resolution)
@@ -109,17 +125,16 @@ class Costmap:
             i0, i1 = max(0, -di), ny - max(0, di)
             j0, j1 = max(0, -dj), nx - max(0, dj)
             a = idx[i0:i1, j0:j1]
-            b = idx[i0 + di:i1 + di, j0 + dj:j1 + dj]
-            ok = free[i0:i1, j0:j1] & free[i0 + di:i1 + di, j0 + dj:j1 + dj]
+            b = idx[i0 + di : i1 + di, j0 + dj : j1 + dj]
+            ok = free[i0:i1, j0:j1] & free[i0 + di : i1 + di, j0 + dj : j1 + dj]
             length = self.resolution * math.hypot(di, dj)
             ca = self.cost[i0:i1, j0:j1][ok]
-            cb = self.cost[i0 + di:i1 + di, j0 + dj:j1 + dj][ok]
+            cb = self.cost[i0 + di : i1 + di, j0 + dj : j1 + dj][ok]
             rows.append(a[ok])
             cols.append(b[ok])
             weights.append(length * 0.5 * (ca + cb))
         n = ny * nx
-        return coo_matrix((np.concatenate(weights), (np.concatenate(rows), np.concatenate(cols))),
-                          shape=(n, n)).tocsr()
+        return coo_matrix((np.concatenate(weights), (np.concatenate(rows), np.concatenate(cols))), shape=(n, n)).tocsr()
 
     def cell(self, xy) -> tuple[int, int]:
         """Grid index (row i, column j) of the cell containing world point ``xy`` [m]."""
@@ -135,8 +150,10 @@ class Costmap:
         """Cost-to-goal (ny*nx,) and next-cell-toward-goal (ny*nx,) of every cell (one Dijkstra, cached)."""
         i, j = self.cell(goal_xy)
         if self.grid[i, j]:
-            raise DemonstrationError(f"map {self.map.name!r}: goal ({goal_xy[0]:.3f}, {goal_xy[1]:.3f}) is within "
-                                     f"{self.inflation:.3f} m of an obstacle or wall; the planner cannot reach it")
+            raise DemonstrationError(
+                f"map {self.map.name!r}: goal ({goal_xy[0]:.3f}, {goal_xy[1]:.3f}) is within "
+                f"{self.inflation:.3f} m of an obstacle or wall; the planner cannot reach it"
+            )
         key = i * self.shape[1] + j
         if key not in self._trees:
             dist, pred = dijkstra(self._graph, directed=False, indices=key, return_predecessors=True)
@@ -168,10 +185,10 @@ def _smooth(path: np.ndarray, sigma_samples: float) -> np.ndarray:
     pad = min(n - 1, int(math.ceil(4 * sigma_samples)))
     if pad < 1:
         return path.copy()
-    head = 2 * path[0] - path[1:pad + 1][::-1]
-    tail = 2 * path[-1] - path[-pad - 1:-1][::-1]
+    head = 2 * path[0] - path[1 : pad + 1][::-1]
+    tail = 2 * path[-1] - path[-pad - 1 : -1][::-1]
     ext = np.vstack([head, path, tail])
-    out = gaussian_filter1d(ext, sigma_samples, axis=0, mode="nearest")[pad:pad + n]
+    out = gaussian_filter1d(ext, sigma_samples, axis=0, mode="nearest")[pad : pad + n]
     out[0], out[-1] = path[0], path[-1]
     return out
 
@@ -192,7 +209,7 @@ def _shortcut(raw: np.ndarray, cost_to_goal: np.ndarray, costmap: Costmap, step:
         length = np.linalg.norm(seg, axis=1)
         n_s = max(2, int(math.ceil(length.max() / step)) + 1)
         u = np.linspace(0.0, 1.0, n_s)
-        pts = raw[i] + u[None, :, None] * seg[:, None, :]          # (len(j), n_s, 2)
+        pts = raw[i] + u[None, :, None] * seg[:, None, :]  # (len(j), n_s, 2)
         c = costmap.cost_at(pts.reshape(-1, 2)).reshape(len(j), n_s)
         # trapezoid rule with each segment's own spacing; the extra samples of short segments only refine it
         seg_cost = length * np.mean(0.5 * (c[:, 1:] + c[:, :-1]), axis=1)
@@ -203,8 +220,16 @@ def _shortcut(raw: np.ndarray, cost_to_goal: np.ndarray, costmap: Costmap, step:
     return raw[keep]
 
 
-def plan_path(map: Map, start_xy, goal_xy=None, costmap: Costmap | None = None, *, smoothing: float = 0.25,
-              spacing: float = 0.05, min_clearance: float | None = None) -> np.ndarray:
+def plan_path(
+    map: Map,
+    start_xy,
+    goal_xy=None,
+    costmap: Costmap | None = None,
+    *,
+    smoothing: float = 0.25,
+    spacing: float = 0.05,
+    min_clearance: float | None = None,
+) -> np.ndarray:
     """Least-cost path on the costmap from ``start_xy`` to the goal, smoothed and resampled.
 
     Parameters
@@ -241,12 +266,16 @@ def plan_path(map: Map, start_xy, goal_xy=None, costmap: Costmap | None = None, 
     dist, pred = cm.tree(goal)
     i, j = cm.cell(start)
     if cm.grid[i, j]:
-        raise DemonstrationError(f"map {map.name!r}: start ({start[0]:.3f}, {start[1]:.3f}) is within "
-                                 f"{cm.inflation:.3f} m of an obstacle or wall; no path planned")
+        raise DemonstrationError(
+            f"map {map.name!r}: start ({start[0]:.3f}, {start[1]:.3f}) is within "
+            f"{cm.inflation:.3f} m of an obstacle or wall; no path planned"
+        )
     node = i * cm.shape[1] + j
     if not np.isfinite(dist[node]):
-        raise DemonstrationError(f"map {map.name!r}: no path from start ({start[0]:.3f}, {start[1]:.3f}) "
-                                 f"to goal ({goal[0]:.3f}, {goal[1]:.3f})")
+        raise DemonstrationError(
+            f"map {map.name!r}: no path from start ({start[0]:.3f}, {start[1]:.3f}) "
+            f"to goal ({goal[0]:.3f}, {goal[1]:.3f})"
+        )
     nodes = [node]
     while pred[node] >= 0:
         node = int(pred[node])
@@ -333,8 +362,11 @@ class PathFollower:
         dist = max(math.hypot(dx, dy), 1e-6)
         alpha = float(wrap_angle(math.atan2(dy, dx) - theta))
 
-        if self.arrived or d_goal < self.arrive_radius or (
-                d_goal < 2 * self.arrive_radius and k >= len(self.path) and math.cos(alpha) < 0):
+        if (
+            self.arrived
+            or d_goal < self.arrive_radius
+            or (d_goal < 2 * self.arrive_radius and k >= len(self.path) and math.cos(alpha) < 0)
+        ):
             self.arrived = True
             v_des, w_des = 0.0, 0.0
         else:
@@ -357,9 +389,17 @@ class PathFollower:
 
 
 # ------------------------------------------------------------------------------------------------- recording
-def record_demonstration(world, start, *, costmap: Costmap | None = None, idle_before: float = 0.0,
-                         idle_after: float = 0.0, noise_seed: int | None = None, cruise_speed: float = 0.5,
-                         seed: int = 0) -> Demo:
+def record_demonstration(
+    world,
+    start,
+    *,
+    costmap: Costmap | None = None,
+    idle_before: float = 0.0,
+    idle_after: float = 0.0,
+    noise_seed: int | None = None,
+    cruise_speed: float = 0.5,
+    seed: int = 0,
+) -> Demo:
     """Drive ``world``'s robot from ``start`` to the map's goal with the planner and controller; record it.
 
     Parameters
@@ -401,10 +441,10 @@ def record_demonstration(world, start, *, costmap: Costmap | None = None, idle_b
     dt = world.command_period
     sensor_every = int(round(1.0 / (m.sensor.rate * dt)))
     if sensor_every < 1 or abs(sensor_every * m.sensor.rate * dt - 1.0) > 1e-6:
-        raise DemonstrationError(f"map {m.name!r}: sensor period 1/{m.sensor.rate} s is not a whole number of "
-                                 f"command periods of {dt} s")
-    follower = PathFollower(path, cruise_speed=cruise_speed, v_max=m.robot.v_max, omega_max=m.robot.omega_max,
-                            dt=dt)
+        raise DemonstrationError(
+            f"map {m.name!r}: sensor period 1/{m.sensor.rate} s is not a whole number of command periods of {dt} s"
+        )
+    follower = PathFollower(path, cruise_speed=cruise_speed, v_max=m.robot.v_max, omega_max=m.robot.omega_max, dt=dt)
     world.reset(start, seed=noise_seed)
     n_idle_before = int(round(idle_before / dt))
     n_idle_after = int(round(idle_after / dt))
@@ -430,14 +470,18 @@ def record_demonstration(world, start, *, costmap: Costmap | None = None, idle_b
             if follower.arrived and arrived_at is None and v == 0.0 and w == 0.0:
                 arrived_at = k
         if arrived_at is None and k - n_idle_before > max_moving:
-            raise DemonstrationError(f"map {m.name!r}: start ({start[0]:.3f}, {start[1]:.3f}) did not reach the "
-                                     f"goal within time_limit={m.time_limit} s")
+            raise DemonstrationError(
+                f"map {m.name!r}: start ({start[0]:.3f}, {start[1]:.3f}) did not reach the "
+                f"goal within time_limit={m.time_limit} s"
+            )
         v, w = world.step(v, w)
         commands.append((t, v, w))
         k += 1
         if world.had_contact:  # fail fast: a touching run is never kept
-            raise DemonstrationError(f"map {m.name!r}, start ({start[0]:.3f}, {start[1]:.3f}): the robot touched "
-                                     f"an obstacle at t = {world.time:.2f} s")
+            raise DemonstrationError(
+                f"map {m.name!r}, start ({start[0]:.3f}, {start[1]:.3f}): the robot touched "
+                f"an obstacle at t = {world.time:.2f} s"
+            )
 
     samples = np.asarray(samples, dtype=float)
     commands = np.asarray(commands, dtype=float)
@@ -449,8 +493,9 @@ def record_demonstration(world, start, *, costmap: Costmap | None = None, idle_b
     if min_clearance <= 0:
         raise DemonstrationError(f"{label}: clearance fell to {min_clearance:.3f} m")
     if final_distance > m.goal_tolerance:
-        raise DemonstrationError(f"{label}: stopped {final_distance:.3f} m from the goal "
-                                 f"(tolerance {m.goal_tolerance} m)")
+        raise DemonstrationError(
+            f"{label}: stopped {final_distance:.3f} m from the goal (tolerance {m.goal_tolerance} m)"
+        )
     info = {
         "planned_length": path_length(path),
         "path_length": path_length(poses),
@@ -467,9 +512,18 @@ def record_demonstration(world, start, *, costmap: Costmap | None = None, idle_b
     return Demo(samples=samples, commands=commands, start=start.copy(), seed=int(seed), map_name=m.name, info=info)
 
 
-def record_demonstrations(map: Map | str, n: int, seed: int, *, odometry_noise: float | None = None,
-                          depth_noise: float | None = None, max_retries: int = 10, heading_spread: float = math.pi / 4,
-                          cruise_speed: float = 0.5, costmap: Costmap | None = None) -> list[Demo]:
+def record_demonstrations(
+    map: Map | str,
+    n: int,
+    seed: int,
+    *,
+    odometry_noise: float | None = None,
+    depth_noise: float | None = None,
+    max_retries: int = 10,
+    heading_spread: float = math.pi / 4,
+    cruise_speed: float = 0.5,
+    costmap: Costmap | None = None,
+) -> list[Demo]:
     """Record ``n`` demonstrations from random starts in the map's start region.
 
     Every attempt draws, from one ``np.random.default_rng(seed)`` stream, a start (x, y) uniform in the start region,
@@ -507,7 +561,6 @@ def record_demonstrations(map: Map | str, n: int, seed: int, *, odometry_noise: 
     DemonstrationError
         More than ``max_retries`` failed attempts (the message gives the last reason).
     """
-    from lfd.world.sim import World
 
     m = load_map(map) if isinstance(map, (str, os.PathLike)) else map
     if isinstance(n, bool) or int(n) != n or n < 1:
@@ -530,15 +583,24 @@ def record_demonstrations(map: Map | str, n: int, seed: int, *, odometry_noise: 
             idle_after = rng.uniform(*m.demo.idle_after)
             noise_seed = int(rng.integers(2**32))
             try:
-                demo = record_demonstration(world, [x, y, theta], costmap=cm, idle_before=idle_before,
-                                            idle_after=idle_after, noise_seed=noise_seed,
-                                            cruise_speed=cruise_speed, seed=seed)
+                demo = record_demonstration(
+                    world,
+                    [x, y, theta],
+                    costmap=cm,
+                    idle_before=idle_before,
+                    idle_after=idle_after,
+                    noise_seed=noise_seed,
+                    cruise_speed=cruise_speed,
+                    seed=seed,
+                )
             except ValueError as exc:  # DemonstrationError, or a start the world refuses
                 failures.append(str(exc))
                 total_failures += 1
                 if total_failures > max_retries:
-                    raise DemonstrationError(f"map {m.name!r}: {total_failures} failed attempts for {n} demos "
-                                             f"(max_retries={max_retries}); last: {exc}") from None
+                    raise DemonstrationError(
+                        f"map {m.name!r}: {total_failures} failed attempts for {n} demos "
+                        f"(max_retries={max_retries}); last: {exc}"
+                    ) from None
             else:
                 demo.info.update(retries=len(failures), failures=failures, attempt=attempt)
                 demos.append(demo)

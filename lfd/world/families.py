@@ -24,6 +24,7 @@ two ends of its longer axis, turned with it (the end a route goes around moves w
 only half as much), and ``goal_box{i}``, the goal turned to face away from the end of box i the route goes
 around (the direction the robot arrives from).
 """
+
 from __future__ import annotations
 
 import copy
@@ -36,8 +37,8 @@ from pathlib import Path
 import numpy as np
 
 from lfd.io import LfdFileError, load_yaml
-from lfd.world.maps import Map, MapError, resolve_map, map_from_dict
-
+from lfd.world.demonstrator import Costmap, DemonstrationError, plan_path, record_demonstrations
+from lfd.world.maps import Map, MapError, map_from_dict, resolve_map
 
 FAMILY_KEYS = {"seed", "max_draws", "min_passage", "same_route"}
 
@@ -78,8 +79,11 @@ def _range(value, source: str, field: str, *, positive: bool = False) -> Range:
     else:
         lo = hi = _number(value, source, field)
     if positive and lo <= 0:
-        raise _fail(source, field, f"must be positive, got {lo}" if lo == hi else
-                    f"must be positive, the range [{lo}, {hi}] reaches {lo}")
+        raise _fail(
+            source,
+            field,
+            f"must be positive, got {lo}" if lo == hi else f"must be positive, the range [{lo}, {hi}] reaches {lo}",
+        )
     return Range(lo, hi)
 
 
@@ -131,9 +135,12 @@ def _box_spec(value, source: str, field: str, *, obstacle: bool) -> _BoxSpec | d
     height = value.get("height")
     if height is not None:
         height = _number(height, source, f"{field}.height")
-    return _BoxSpec(_pair(value["center"], source, f"{field}.center"),
-                    _pair(value["size"], source, f"{field}.size", positive=True),
-                    _range(value.get("yaw", 0.0), source, f"{field}.yaw"), height)
+    return _BoxSpec(
+        _pair(value["center"], source, f"{field}.center"),
+        _pair(value["size"], source, f"{field}.size", positive=True),
+        _range(value.get("yaw", 0.0), source, f"{field}.yaw"),
+        height,
+    )
 
 
 @dataclass
@@ -202,12 +209,16 @@ class Family:
             try:
                 m = map_from_dict(data, f"{self.source}, nominal layout")
             except MapError as exc:
-                raise FamilyError(f"{exc} (the nominal layout, every range at its middle, must be a valid map "
-                                  f"for same_route; set family.same_route: false otherwise)") from None
+                raise FamilyError(
+                    f"{exc} (the nominal layout, every range at its middle, must be a valid map "
+                    f"for same_route; set family.same_route: false otherwise)"
+                ) from None
             reason, signature = check_layout(m, min_passage=self.min_passage)
             if reason:
-                raise FamilyError(f"{self.source}: the nominal layout (every range at its middle) is not valid: "
-                                  f"{reason} (same_route needs it; set family.same_route: false otherwise)")
+                raise FamilyError(
+                    f"{self.source}: the nominal layout (every range at its middle) is not valid: "
+                    f"{reason} (same_route needs it; set family.same_route: false otherwise)"
+                )
             self._nominal = (m, signature)
         return self._nominal
 
@@ -248,11 +259,18 @@ class Family:
                 last[kind] = message
             else:
                 detail = "; ".join(f"{k}: {c} (last: {last[k]})" for k, c in reasons.most_common())
-                raise FamilyError(f"{self.source}: no valid layout in {self.max_draws} draws (layout {i}, "
-                                  f"seed {seed}); failures {detail}")
-        report = {"family": self.name, "seed": seed, "n_layouts": len(layouts),
-                  "draws": int(sum(l.attempts for l in layouts)),
-                  "redraws": int(sum(l.attempts - 1 for l in layouts)), "reasons": dict(reasons)}
+                raise FamilyError(
+                    f"{self.source}: no valid layout in {self.max_draws} draws (layout {i}, "
+                    f"seed {seed}); failures {detail}"
+                )
+        report = {
+            "family": self.name,
+            "seed": seed,
+            "n_layouts": len(layouts),
+            "draws": int(sum(l.attempts for l in layouts)),
+            "redraws": int(sum(l.attempts - 1 for l in layouts)),
+            "reasons": dict(reasons),
+        }
         return layouts, report
 
 
@@ -289,8 +307,10 @@ def load_family(name_or_path: str | os.PathLike, params_dir: str | os.PathLike |
     data = _read_yaml(path)
     fam = data.get("family")
     if not isinstance(fam, dict):
-        raise FamilyError(f"{source}: field 'family': must be a mapping ({', '.join(sorted(FAMILY_KEYS))}); "
-                          f"without it the file is a plain map")
+        raise FamilyError(
+            f"{source}: field 'family': must be a mapping ({', '.join(sorted(FAMILY_KEYS))}); "
+            f"without it the file is a plain map"
+        )
     unknown = sorted(set(map(str, fam)) - FAMILY_KEYS)
     if unknown:
         raise _fail(source, f"family.{unknown[0]}", f"unknown key (known: {', '.join(sorted(FAMILY_KEYS))})")
@@ -313,12 +333,18 @@ def load_family(name_or_path: str | os.PathLike, params_dir: str | os.PathLike |
     if not isinstance(obstacles, list):
         raise _fail(source, "obstacles", f"must be a list of boxes, got {type(obstacles).__name__}")
     template = {k: v for k, v in data.items() if k not in ("family", "goal", "obstacles", "start_region")}
-    family = Family(name=str(data.get("name", path.stem)), source=source, template=template,
-                    goal=_pair(data["goal"], source, "goal"),
-                    obstacles=[_box_spec(o, source, f"obstacles[{i}]", obstacle=True)
-                               for i, o in enumerate(obstacles)],
-                    start_region=_box_spec(data["start_region"], source, "start_region", obstacle=False),
-                    seed=seed, max_draws=max_draws, min_passage=min_passage, same_route=same_route)
+    family = Family(
+        name=str(data.get("name", path.stem)),
+        source=source,
+        template=template,
+        goal=_pair(data["goal"], source, "goal"),
+        obstacles=[_box_spec(o, source, f"obstacles[{i}]", obstacle=True) for i, o in enumerate(obstacles)],
+        start_region=_box_spec(data["start_region"], source, "start_region", obstacle=False),
+        seed=seed,
+        max_draws=max_draws,
+        min_passage=min_passage,
+        same_route=same_route,
+    )
     if not isinstance(family.start_region, _BoxSpec):
         family.template["start_region"] = family.start_region
     if same_route:
@@ -365,7 +391,6 @@ def check_layout(map: Map, *, min_passage: float = 0.0) -> tuple[str | None, tup
         nearest the centre), empty when invalid. The demonstrator's own costmap (inflated by the robot radius
         and a cell only) must give the same route, else it would demonstrate a narrower way.
     """
-    from lfd.world.demonstrator import Costmap, DemonstrationError, plan_path
 
     inflation = max(map.robot.radius + map.demo.grid_resolution, 0.5 * min_passage)
     cm = Costmap(map, inflation=inflation)
@@ -438,8 +463,9 @@ def layout_frames(map: Map, start=None, route: tuple | None = None) -> dict[str,
 
 
 # --------------------------------------------------------------------------------------------- demos
-def record_family_demos(family: Family, n_layouts: int, n_per_layout: int, seed: int | None = None, *,
-                        odometry_noise: float | None = None) -> tuple[list, list[Layout], dict]:
+def record_family_demos(
+    family: Family, n_layouts: int, n_per_layout: int, seed: int | None = None, *, odometry_noise: float | None = None
+) -> tuple[list, list[Layout], dict]:
     """Draw ``n_layouts`` layouts and record ``n_per_layout`` demonstrations in each.
 
     Every demo carries ``info["frames"]`` (:func:`layout_frames` with its start) and ``info["layout"]``
@@ -452,21 +478,25 @@ def record_family_demos(family: Family, n_layouts: int, n_per_layout: int, seed:
     report : dict
         The draw report of :meth:`Family.draw` plus ``demo_retries``.
     """
-    from lfd.world.demonstrator import Costmap, record_demonstrations
 
     layouts, report = family.draw(n_layouts, seed)
     demos = []
     retries = 0
     for layout in layouts:
         layout_seed = int(np.random.SeedSequence([report["seed"], layout.index]).generate_state(1)[0])
-        recorded = record_demonstrations(layout.map, n_per_layout, layout_seed, odometry_noise=odometry_noise,
-                                         costmap=Costmap(layout.map))
+        recorded = record_demonstrations(
+            layout.map, n_per_layout, layout_seed, odometry_noise=odometry_noise, costmap=Costmap(layout.map)
+        )
         route = check_layout(layout.map, min_passage=family.min_passage)[1]
         for demo in recorded:
             retries += int(demo.info.get("retries", 0))
             demo.info["frames"] = layout_frames(layout.map, demo.start, route)
-            demo.info["layout"] = {"family": family.name, "seed": report["seed"], "index": layout.index,
-                                   "map": layout.data}
+            demo.info["layout"] = {
+                "family": family.name,
+                "seed": report["seed"],
+                "index": layout.index,
+                "map": layout.data,
+            }
         demos.extend(recorded)
     report = dict(report, demo_retries=retries)
     return demos, layouts, report

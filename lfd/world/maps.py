@@ -4,6 +4,7 @@ A map file is data: a user adds ``params/mymap.yaml`` and every command takes ``
 validates every field and stops at the first problem with a one-line error naming the file and the field.
 All lengths are metres, angles radians, rates hertz; the origin is the arena's lower-left corner.
 """
+
 from __future__ import annotations
 
 import math
@@ -15,8 +16,23 @@ import numpy as np
 
 from lfd.io import LfdFileError, load_yaml
 
-__all__ = ["MapError", "DRIVES", "Box", "Robot", "Sensor", "Demonstration", "MovingObstacle", "Map", "load_map",
-           "map_from_dict", "PARAMS_DIR", "available_maps", "MAX_GRID_CELLS", "MAX_RAYS", "MAX_STEPS"]
+__all__ = [
+    "MapError",
+    "DRIVES",
+    "Box",
+    "Robot",
+    "Sensor",
+    "Demonstration",
+    "MovingObstacle",
+    "Map",
+    "load_map",
+    "map_from_dict",
+    "PARAMS_DIR",
+    "available_maps",
+    "MAX_GRID_CELLS",
+    "MAX_RAYS",
+    "MAX_STEPS",
+]
 
 PARAMS_DIR = Path(__file__).resolve().parents[2] / "params"
 
@@ -183,8 +199,12 @@ class Map:
         """The four walls as boxes just outside the arena."""
         w, h = self.arena_size
         t = self.wall_thickness
-        return (Box(-t, w + t, -t, 0.0, self.wall_height), Box(-t, w + t, h, h + t, self.wall_height),
-                Box(-t, 0.0, 0.0, h, self.wall_height), Box(w, w + t, 0.0, h, self.wall_height))
+        return (
+            Box(-t, w + t, -t, 0.0, self.wall_height),
+            Box(-t, w + t, h, h + t, self.wall_height),
+            Box(-t, 0.0, 0.0, h, self.wall_height),
+            Box(w, w + t, 0.0, h, self.wall_height),
+        )
 
     def clearance(self, points: np.ndarray, boxes: tuple[Box, ...] | None = None) -> np.ndarray:
         """Signed distance (n,) [m] from points (n, 2) to the nearest obstacle or wall (negative inside one).
@@ -249,8 +269,18 @@ def available_maps(params_dir: str | os.PathLike | None = None) -> list[str]:
 # ---------------------------------------------------------------------------------------------------------------
 # Loading and validation
 
-_TOP_KEYS = {"name", "arena", "obstacles", "goal", "start_region", "robot", "sensor", "simulation",
-             "demonstration", "moving_obstacle"}
+_TOP_KEYS = {
+    "name",
+    "arena",
+    "obstacles",
+    "goal",
+    "start_region",
+    "robot",
+    "sensor",
+    "simulation",
+    "demonstration",
+    "moving_obstacle",
+}
 _REQUIRED_TOP = {"arena", "obstacles", "goal", "start_region"}
 
 
@@ -278,11 +308,22 @@ class _Reader:
     def check_keys(self, value: dict, allowed: set[str], field: str) -> None:
         unknown = sorted(set(map(str, value)) - allowed)
         if unknown:
-            raise self.fail(f"{field}.{unknown[0]}" if field else unknown[0],
-                            f"unknown key (known: {', '.join(sorted(allowed))})")
+            raise self.fail(
+                f"{field}.{unknown[0]}" if field else unknown[0], f"unknown key (known: {', '.join(sorted(allowed))})"
+            )
 
-    def number(self, data: dict, key: str, field: str, default=None, *, positive=False, nonnegative=False,
-               integer=False, maximum: float | None = None) -> float:
+    def number(
+        self,
+        data: dict,
+        key: str,
+        field: str,
+        default=None,
+        *,
+        positive=False,
+        nonnegative=False,
+        integer=False,
+        maximum: float | None = None,
+    ) -> float:
         if key not in data:
             if default is None:
                 raise self.fail(field, "missing")
@@ -302,8 +343,18 @@ class _Reader:
             raise self.fail(field, f"{value!r} is above the limit of {maximum:g}")
         return int(value) if integer else float(value)
 
-    def vector(self, data: dict, key: str, field: str, length: int, default=None, *, nonnegative=False,
-               ordered=False, maximum: float | None = None) -> tuple[float, ...]:
+    def vector(
+        self,
+        data: dict,
+        key: str,
+        field: str,
+        length: int,
+        default=None,
+        *,
+        nonnegative=False,
+        ordered=False,
+        maximum: float | None = None,
+    ) -> tuple[float, ...]:
         if key not in data:
             if default is None:
                 raise self.fail(field, "missing")
@@ -311,8 +362,10 @@ class _Reader:
         value = data[key]
         if not isinstance(value, (list, tuple)) or len(value) != length:
             raise self.fail(field, f"must be a list of {length} numbers, got {value!r}")
-        out = tuple(self.number({"v": v}, "v", f"{field}[{i}]", nonnegative=nonnegative, maximum=maximum)
-                    for i, v in enumerate(value))
+        out = tuple(
+            self.number({"v": v}, "v", f"{field}[{i}]", nonnegative=nonnegative, maximum=maximum)
+            for i, v in enumerate(value)
+        )
         if ordered and any(b < a for a, b in zip(out, out[1:])):
             raise self.fail(field, f"must be a [min, max] range, got {list(out)}")
         return out
@@ -406,31 +459,31 @@ def map_from_dict(data, source: str, default_name: str = "map") -> Map:
     start_region = r.box(data["start_region"], "start_region", with_height=False)
 
     rob = r.section(data, "robot", {f.name for f in fields(Robot)}, set())
-    robot = Robot(**{f.name: r.number(rob, f.name, f"robot.{f.name}", f.default, positive=True)
-                     for f in fields(Robot)})
+    robot = Robot(**{f.name: r.number(rob, f.name, f"robot.{f.name}", f.default, positive=True) for f in fields(Robot)})
     if robot.wheel_separation >= 2 * robot.radius:
-        raise r.fail("robot.wheel_separation", f"{robot.wheel_separation} m does not fit in a base of radius "
-                                               f"{robot.radius} m")
+        raise r.fail(
+            "robot.wheel_separation", f"{robot.wheel_separation} m does not fit in a base of radius {robot.radius} m"
+        )
 
     sen = r.section(data, "sensor", {f.name for f in fields(Sensor)}, set())
     full_circle = sen.get("full_circle", False)
     if not isinstance(full_circle, bool):
         raise r.fail("sensor.full_circle", f"must be true or false, got {full_circle!r}")
-    sensor = Sensor(fov=r.number(sen, "fov", "sensor.fov", Sensor.fov, positive=True),
-                    range_min=r.number(sen, "range_min", "sensor.range_min", Sensor.range_min, nonnegative=True),
-                    range_max=r.number(sen, "range_max", "sensor.range_max", Sensor.range_max, positive=True),
-                    n_rays=r.number(sen, "n_rays", "sensor.n_rays", Sensor.n_rays, positive=True, integer=True,
-                                    maximum=MAX_RAYS),
-                    full_circle=full_circle,
-                    rate=r.number(sen, "rate", "sensor.rate", Sensor.rate, positive=True),
-                    height=r.number(sen, "height", "sensor.height", Sensor.height, positive=True))
+    sensor = Sensor(
+        fov=r.number(sen, "fov", "sensor.fov", Sensor.fov, positive=True),
+        range_min=r.number(sen, "range_min", "sensor.range_min", Sensor.range_min, nonnegative=True),
+        range_max=r.number(sen, "range_max", "sensor.range_max", Sensor.range_max, positive=True),
+        n_rays=r.number(sen, "n_rays", "sensor.n_rays", Sensor.n_rays, positive=True, integer=True, maximum=MAX_RAYS),
+        full_circle=full_circle,
+        rate=r.number(sen, "rate", "sensor.rate", Sensor.rate, positive=True),
+        height=r.number(sen, "height", "sensor.height", Sensor.height, positive=True),
+    )
     if sensor.fov > 2 * math.pi:
         raise r.fail("sensor.fov", f"must be at most 2*pi rad, got {sensor.fov}")
     if sensor.range_max <= sensor.range_min:
         raise r.fail("sensor.range_max", f"must exceed range_min={sensor.range_min}, got {sensor.range_max}")
 
-    sim = r.section(data, "simulation", {"time_step", "command_rate", "goal_tolerance", "time_limit", "drive"},
-                    set())
+    sim = r.section(data, "simulation", {"time_step", "command_rate", "goal_tolerance", "time_limit", "drive"}, set())
     drive = sim.get("drive", "velocity")
     if drive not in DRIVES:
         raise r.fail("simulation.drive", f"must be one of {', '.join(repr(d) for d in DRIVES)}, got {drive!r}")
@@ -439,9 +492,12 @@ def map_from_dict(data, source: str, default_name: str = "map") -> Map:
     goal_tolerance = r.number(sim, "goal_tolerance", "simulation.goal_tolerance", 0.15, positive=True)
     time_limit = r.number(sim, "time_limit", "simulation.time_limit", 60.0, positive=True)
     if time_limit / time_step > MAX_STEPS:
-        raise r.fail("simulation.time_step", f"time_limit {time_limit} s / time_step {time_step} s is "
-                                             f"{time_limit / time_step:.3g} physics steps a run, above the limit "
-                                             f"of {MAX_STEPS:g}")
+        raise r.fail(
+            "simulation.time_step",
+            f"time_limit {time_limit} s / time_step {time_step} s is "
+            f"{time_limit / time_step:.3g} physics steps a run, above the limit "
+            f"of {MAX_STEPS:g}",
+        )
     for rate, field in ((command_rate, "simulation.command_rate"), (sensor.rate, "sensor.rate")):
         steps = 1.0 / (rate * time_step)
         if abs(steps - round(steps)) > 1e-6 or round(steps) < 1:
@@ -449,21 +505,40 @@ def map_from_dict(data, source: str, default_name: str = "map") -> Map:
 
     dem = r.section(data, "demonstration", {f.name for f in fields(Demonstration)}, set())
     demo = Demonstration(
-        idle_before=r.vector(dem, "idle_before", "demonstration.idle_before", 2, Demonstration.idle_before,
-                             nonnegative=True, ordered=True, maximum=MAX_IDLE),
-        idle_after=r.vector(dem, "idle_after", "demonstration.idle_after", 2, Demonstration.idle_after,
-                            nonnegative=True, ordered=True, maximum=MAX_IDLE),
+        idle_before=r.vector(
+            dem,
+            "idle_before",
+            "demonstration.idle_before",
+            2,
+            Demonstration.idle_before,
+            nonnegative=True,
+            ordered=True,
+            maximum=MAX_IDLE,
+        ),
+        idle_after=r.vector(
+            dem,
+            "idle_after",
+            "demonstration.idle_after",
+            2,
+            Demonstration.idle_after,
+            nonnegative=True,
+            ordered=True,
+            maximum=MAX_IDLE,
+        ),
         odometry_noise=r.number(dem, "odometry_noise", "demonstration.odometry_noise", 0.0, nonnegative=True),
         depth_noise=r.number(dem, "depth_noise", "demonstration.depth_noise", 0.0, nonnegative=True),
         grid_resolution=r.number(dem, "grid_resolution", "demonstration.grid_resolution", 0.05, positive=True),
         cost_decay=r.number(dem, "cost_decay", "demonstration.cost_decay", 0.4, positive=True),
-        cost_weight=r.number(dem, "cost_weight", "demonstration.cost_weight", 5.0, nonnegative=True))
-    cells = (width / demo.grid_resolution) * (height / demo.grid_resolution)   # float: never overflows
+        cost_weight=r.number(dem, "cost_weight", "demonstration.cost_weight", 5.0, nonnegative=True),
+    )
+    cells = (width / demo.grid_resolution) * (height / demo.grid_resolution)  # float: never overflows
     if cells > MAX_GRID_CELLS:
-        raise r.fail("demonstration.grid_resolution",
-                     f"{demo.grid_resolution} m cells over the {width} x {height} m arena make {cells:.3g} cells, "
-                     f"above the limit of {MAX_GRID_CELLS:g} (use cells of at least "
-                     f"{math.sqrt(width * height / MAX_GRID_CELLS):.3g} m)")
+        raise r.fail(
+            "demonstration.grid_resolution",
+            f"{demo.grid_resolution} m cells over the {width} x {height} m arena make {cells:.3g} cells, "
+            f"above the limit of {MAX_GRID_CELLS:g} (use cells of at least "
+            f"{math.sqrt(width * height / MAX_GRID_CELLS):.3g} m)",
+        )
 
     moving = None
     if data.get("moving_obstacle") is not None:
@@ -473,7 +548,8 @@ def map_from_dict(data, source: str, default_name: str = "map") -> Map:
             start=r.vector(mov, "start", "moving_obstacle.start", 2, MovingObstacle.start),
             velocity=r.vector(mov, "velocity", "moving_obstacle.velocity", 2, MovingObstacle.velocity),
             t_start=r.number(mov, "t_start", "moving_obstacle.t_start", MovingObstacle.t_start, nonnegative=True),
-            t_end=r.number(mov, "t_end", "moving_obstacle.t_end", MovingObstacle.t_end, nonnegative=True))
+            t_end=r.number(mov, "t_end", "moving_obstacle.t_end", MovingObstacle.t_end, nonnegative=True),
+        )
         if min(moving.size) <= 0:
             raise r.fail("moving_obstacle.size", f"must be positive, got {list(moving.size)}")
         if moving.t_end < moving.t_start:
@@ -481,35 +557,70 @@ def map_from_dict(data, source: str, default_name: str = "map") -> Map:
         for field, at in (("moving_obstacle.start", moving.t_start), ("moving_obstacle.t_end", moving.t_end)):
             c = moving.center_at(at)
             if not (0 < c[0] < width and 0 < c[1] < height):
-                raise r.fail(field, f"the box's centre at t = {at:g} s, ({c[0]:.3g}, {c[1]:.3g}), lies outside "
-                                    f"the {width} x {height} m arena")
+                raise r.fail(
+                    field,
+                    f"the box's centre at t = {at:g} s, ({c[0]:.3g}, {c[1]:.3g}), lies outside "
+                    f"the {width} x {height} m arena",
+                )
     if moving is not None:
         parked = moving.box_at(moving.t_end)
         gap = float(parked.signed_distance(goal)[0])
         if gap < robot.radius:
-            raise r.fail("moving_obstacle", f"parks at t_end = {moving.t_end:g} s on "
-                                            f"[{parked.xmin:.3g}, {parked.xmax:.3g}] x [{parked.ymin:.3g}, "
-                                            f"{parked.ymax:.3g}], within the robot radius {robot.radius} m of the "
-                                            f"goal {goal.tolist()}: no run could ever reach it")
+            raise r.fail(
+                "moving_obstacle",
+                f"parks at t_end = {moving.t_end:g} s on "
+                f"[{parked.xmin:.3g}, {parked.xmax:.3g}] x [{parked.ymin:.3g}, "
+                f"{parked.ymax:.3g}], within the robot radius {robot.radius} m of the "
+                f"goal {goal.tolist()}: no run could ever reach it",
+            )
 
-    m = Map(name=name, arena_size=(width, height), wall_thickness=wall_thickness, wall_height=wall_height,
-            boxes=boxes, goal=goal, start_region=start_region, robot=robot, sensor=sensor, time_step=time_step,
-            command_rate=command_rate, goal_tolerance=goal_tolerance, time_limit=time_limit, demo=demo,
-            moving_obstacle=moving, source=source, drive=drive)
+    m = Map(
+        name=name,
+        arena_size=(width, height),
+        wall_thickness=wall_thickness,
+        wall_height=wall_height,
+        boxes=boxes,
+        goal=goal,
+        start_region=start_region,
+        robot=robot,
+        sensor=sensor,
+        time_step=time_step,
+        command_rate=command_rate,
+        goal_tolerance=goal_tolerance,
+        time_limit=time_limit,
+        demo=demo,
+        moving_obstacle=moving,
+        source=source,
+        drive=drive,
+    )
 
     # Geometry: the goal and the whole start region must be reachable poses for the robot.
     if not m.is_free(goal, robot.radius)[0]:
-        where = "outside the arena" if not (0 < goal[0] < width and 0 < goal[1] < height) else \
-            "inside an obstacle or closer than the robot radius to one"
+        where = (
+            "outside the arena"
+            if not (0 < goal[0] < width and 0 < goal[1] < height)
+            else "inside an obstacle or closer than the robot radius to one"
+        )
         raise r.fail("goal", f"{goal.tolist()} is {where}")
     sr = start_region
-    if sr.xmin < robot.radius or sr.ymin < robot.radius or sr.xmax > width - robot.radius \
-            or sr.ymax > height - robot.radius:
-        raise r.fail("start_region", f"[{sr.xmin}, {sr.xmax}] x [{sr.ymin}, {sr.ymax}] is not inside the "
-                                     f"{width} x {height} m arena (less the robot radius {robot.radius} m)")
+    if (
+        sr.xmin < robot.radius
+        or sr.ymin < robot.radius
+        or sr.xmax > width - robot.radius
+        or sr.ymax > height - robot.radius
+    ):
+        raise r.fail(
+            "start_region",
+            f"[{sr.xmin}, {sr.xmax}] x [{sr.ymin}, {sr.ymax}] is not inside the "
+            f"{width} x {height} m arena (less the robot radius {robot.radius} m)",
+        )
     for i, b in enumerate(boxes):
         xmin, xmax, ymin, ymax = b.bounds
-        if xmin - robot.radius < sr.xmax and sr.xmin < xmax + robot.radius \
-                and ymin - robot.radius < sr.ymax and sr.ymin < ymax + robot.radius:
+        if (
+            xmin - robot.radius < sr.xmax
+            and sr.xmin < xmax + robot.radius
+            and ymin - robot.radius < sr.ymax
+            and sr.ymin < ymax + robot.radius
+        ):
             raise r.fail("start_region", f"overlaps obstacles[{i}] (grown by the robot radius {robot.radius} m)")
     return m

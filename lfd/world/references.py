@@ -12,6 +12,7 @@ versions, so a changed map, planner or library never reads another's numbers. Fi
 (temporary file and rename); two processes that add starts at once can lose one's additions, never corrupt a
 file, and a lost length is planned again. An unreadable store file is planned over and replaced.
 """
+
 from __future__ import annotations
 
 import hashlib
@@ -20,8 +21,11 @@ import warnings
 from pathlib import Path
 
 import numpy as np
+import scipy
 
 from lfd import metrics
+from lfd.io import LfdFileError, atomic_write_npz, read_npz
+from lfd.world.demonstrator import Costmap, plan_path
 from lfd.world.maps import Map
 
 __all__ = ["reference_lengths", "store_file", "PLANNER_MODULES", "SCHEMA"]
@@ -41,8 +45,6 @@ def _digest(map: Map) -> str:
     """Digest of what a planned length depends on: the map, the planner's code, numpy's and scipy's versions."""
     key = repr(map)
     if key not in _DIGESTS:
-        import scipy
-
         h = hashlib.sha256(key.encode())
         for name in PLANNER_MODULES:
             h.update(Path(importlib.import_module(name).__file__).read_bytes())
@@ -57,16 +59,14 @@ def store_file(store: str | Path, map: Map) -> Path:
 
 
 def _plan_length(map: Map, xy: np.ndarray, costmap) -> float:
-    from lfd.world.demonstrator import plan_path
 
     try:
         return float(metrics.path_length(plan_path(map, xy, costmap=costmap)))
-    except ValueError:        # no path from there (DemonstrationError): no yardstick
+    except ValueError:  # no path from there (DemonstrationError): no yardstick
         return float("nan")
 
 
 def _read(path: Path) -> dict[tuple[float, float], float]:
-    from lfd.io import LfdFileError, read_npz
 
     if not path.is_file():
         return {}
@@ -76,20 +76,22 @@ def _read(path: Path) -> dict[tuple[float, float], float]:
         if xy.ndim != 2 or xy.shape[1] != 2 or length.shape != (len(xy),):
             raise LfdFileError(f"{path}: xy {xy.shape} and length {length.shape} do not match")
     except (LfdFileError, KeyError) as exc:
-        warnings.warn(f"reference store {path} is unreadable ({exc}); planning again and replacing it",
-                      stacklevel=3)
+        warnings.warn(f"reference store {path} is unreadable ({exc}); planning again and replacing it", stacklevel=3)
         return {}
     return {(float(x), float(y)): float(v) for (x, y), v in zip(xy.tolist(), length.tolist())}
 
 
 def _write(path: Path, map: Map, lengths: dict[tuple[float, float], float]) -> None:
-    from lfd.io import atomic_write_npz
 
-    merged = {**_read(path), **lengths}          # another process may have added starts meanwhile
+    merged = {**_read(path), **lengths}  # another process may have added starts meanwhile
     xy = np.array(list(merged), dtype=float).reshape(-1, 2)
     path.parent.mkdir(parents=True, exist_ok=True)
-    atomic_write_npz(path, SCHEMA, {"xy": xy, "length": np.array(list(merged.values()), dtype=float)},
-                     {"map": map.name, "digest": _digest(map), "planner_modules": list(PLANNER_MODULES)})
+    atomic_write_npz(
+        path,
+        SCHEMA,
+        {"xy": xy, "length": np.array(list(merged.values()), dtype=float)},
+        {"map": map.name, "digest": _digest(map), "planner_modules": list(PLANNER_MODULES)},
+    )
 
 
 def reference_lengths(map: Map, starts_xy, *, store: str | Path | None = None, costmap=None) -> np.ndarray:
@@ -137,7 +139,6 @@ def _remember(digest: str, key: tuple[float, float], length: float) -> None:
 
 
 def _costmap(map: Map, digest: str):
-    from lfd.world.demonstrator import Costmap
 
     if digest not in _COSTMAPS:
         if len(_COSTMAPS) >= 8:

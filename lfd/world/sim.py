@@ -18,7 +18,7 @@ clock) at the map's fixed ``time_step``; a command ``(v, omega)`` is held for on
 
 The depth scan is cast analytically against the map's boxes (walls, obstacles, the moving box where it is):
 a slab-method ray/box intersection in numpy for all rays of all robots at once, exactly what pybullet's
-``rayTestBatch`` returns on the same scene (``tests/test_sim.py`` checks it against ``rayTestBatch``) at ~1/30
+``rayTestBatch`` returns on the same scene (``tests/world/test_sim.py`` checks it against ``rayTestBatch``) at ~1/30
 of its cost per ray.
 
 Frames follow ROS: the world's x, y span the arena from its lower-left corner, z is up, theta is the heading
@@ -31,37 +31,25 @@ closed-loop evaluation. Robots there ignore each other: collision filter groups 
 the broadphase (robots still touch the walls, the boxes and the moving box; wheeled robots the ground too), and
 scans see obstacles only. The velocity drive's arithmetic is elementwise over robots, and Bullet solves bodies
 that share no contact as separate islands, so every robot of a :class:`MultiRobotWorld` moves bit for bit as it
-would alone in a :class:`World` with either drive (``tests/test_sim.py`` checks it): the two share every piece
+would alone in a :class:`World` with either drive (``tests/world/test_sim.py`` checks it): the two share every piece
 of code that touches a number.
 """
+
 from __future__ import annotations
 
 import dataclasses
 import math
-import os
-import sys
 from pathlib import Path
 from typing import NamedTuple
 
 import numpy as np
 
+from lfd.optional import lazy
 from lfd.world.maps import DRIVES, Box, Map
 
-# pybullet's C extension prints "pybullet build time: ..." on fd 2 when imported: a red stderr box in every
-# notebook that simulates. Point fd 2 at /dev/null for the import only.
-sys.stderr.flush()
-_stderr = os.dup(2)
-try:
-    _null = os.open(os.devnull, os.O_WRONLY)
-    os.dup2(_null, 2)
-    os.close(_null)
-    import pybullet as pb
-finally:
-    os.dup2(_stderr, 2)
-    os.close(_stderr)
+pb = lazy("pybullet")
 
-__all__ = ["World", "MultiRobotWorld", "URDF_PATH", "WHEEL_JOINTS", "DRIVES", "DRIVE_TIME_CONSTANT",
-           "wheel_speeds"]
+__all__ = ["World", "MultiRobotWorld", "URDF_PATH", "WHEEL_JOINTS", "DRIVES", "DRIVE_TIME_CONSTANT", "wheel_speeds"]
 
 #: The robot model shipped with the package.
 URDF_PATH = Path(__file__).resolve().parent / "urdf" / "turtlebot.urdf"
@@ -76,7 +64,7 @@ _RAY_START_CLEARANCE = 0.005
 _GEOMETRY_TOL = 1e-6
 #: Time constant [s] of the velocity drive's first-order response to a command. The wheeled model's servos reach
 #: 68 % of a step in v after 0.05 s and 93 % after 0.1 s (tau 0.037-0.044 s), 64 % / 89 % in omega (0.041-0.049
-#: s); tests/test_sim.py checks that the two drives end within 2 cm of each other on the same commands.
+#: s); tests/world/test_sim.py checks that the two drives end within 2 cm of each other on the same commands.
 DRIVE_TIME_CONSTANT = 0.04
 # Velocity-driven robots provably clear of everything for a command period wait this high above the arena (out of
 # every obstacle's bounding box, so Bullet skips them), with this much margin [m] on top of what they can travel.
@@ -99,24 +87,26 @@ def wheel_speeds(v, omega, wheel_radius: float, wheel_separation: float):
 # World and MultiRobotWorld build, drive and sense robots through these functions only, so that a robot's numbers
 # cannot depend on which of the two it runs in.
 
+
 class _Robot(NamedTuple):
     body: int
-    wheels: tuple[int, ...]    # () for the velocity drive
-    com_height: float          # height of the base's reference point above the ground
+    wheels: tuple[int, ...]  # () for the velocity drive
+    com_height: float  # height of the base's reference point above the ground
 
 
 class _Scene(NamedTuple):
     ground: int
     static: int
-    moving: int            # -1 without a moving obstacle
+    moving: int  # -1 without a moving obstacle
     moving_height: float
 
 
 def _command_steps(map: Map) -> int:
     steps = 1.0 / (map.command_rate * map.time_step)
     if abs(steps - round(steps)) > 1e-6 or round(steps) < 1:
-        raise ValueError(f"command period 1/{map.command_rate} s is not a whole number of time steps "
-                         f"of {map.time_step} s")
+        raise ValueError(
+            f"command period 1/{map.command_rate} s is not a whole number of time steps of {map.time_step} s"
+        )
     return int(round(steps))
 
 
@@ -143,14 +133,18 @@ def _build_scene(c: int, m: Map, moving_obstacle: bool) -> _Scene:
     pb.resetSimulation(physicsClientId=c)
     pb.setGravity(0, 0, -9.81, physicsClientId=c)
     # 20 solver iterations keep odometry within ~1e-3 of the commands at half the cost of the default 50.
-    pb.setPhysicsEngineParameter(fixedTimeStep=m.time_step, numSubSteps=0, numSolverIterations=20,
-                                 deterministicOverlappingPairs=1, physicsClientId=c)
+    pb.setPhysicsEngineParameter(
+        fixedTimeStep=m.time_step,
+        numSubSteps=0,
+        numSolverIterations=20,
+        deterministicOverlappingPairs=1,
+        physicsClientId=c,
+    )
     # The ground is a thin slab under the arena: a GEOM_PLANE body costs ~10 ms to create (its infinite
     # bounding box), which would dominate World.reset().
     w, h = m.arena_size
     pad = 1.0 + m.wall_thickness
-    ground_shape = pb.createCollisionShape(pb.GEOM_BOX, halfExtents=[w / 2 + pad, h / 2 + pad, 0.05],
-                                           physicsClientId=c)
+    ground_shape = pb.createCollisionShape(pb.GEOM_BOX, halfExtents=[w / 2 + pad, h / 2 + pad, 0.05], physicsClientId=c)
     ground = pb.createMultiBody(0, ground_shape, basePosition=[w / 2, h / 2, -0.05], physicsClientId=c)
     pb.changeDynamics(ground, -1, lateralFriction=1.0, physicsClientId=c)
     pb.setCollisionFilterGroupMask(ground, -1, _GROUND, _ROBOTS, physicsClientId=c)
@@ -162,7 +156,8 @@ def _build_scene(c: int, m: Map, moving_obstacle: bool) -> _Scene:
         halfExtents=[[*b.half_extents, b.height / 2] for b in boxes],
         collisionFramePositions=[[*b.center, b.height / 2] for b in boxes],
         collisionFrameOrientations=[pb.getQuaternionFromEuler([0.0, 0.0, b.yaw]) for b in boxes],
-        physicsClientId=c)
+        physicsClientId=c,
+    )
     static = pb.createMultiBody(0, shape, physicsClientId=c)
     pb.setCollisionFilterGroupMask(static, -1, _OBSTACLES, _ROBOTS | _RAY, physicsClientId=c)
 
@@ -170,8 +165,9 @@ def _build_scene(c: int, m: Map, moving_obstacle: bool) -> _Scene:
     if moving_obstacle:
         mo = m.moving_obstacle
         height = max(b.height for b in m.boxes) if m.boxes else m.wall_height
-        mshape = pb.createCollisionShape(pb.GEOM_BOX, halfExtents=[mo.size[0] / 2, mo.size[1] / 2, height / 2],
-                                         physicsClientId=c)
+        mshape = pb.createCollisionShape(
+            pb.GEOM_BOX, halfExtents=[mo.size[0] / 2, mo.size[1] / 2, height / 2], physicsClientId=c
+        )
         centre = mo.center_at(0.0)
         moving = pb.createMultiBody(0, mshape, basePosition=[centre[0], centre[1], height / 2], physicsClientId=c)
         pb.setCollisionFilterGroupMask(moving, -1, _OBSTACLES, _ROBOTS | _RAY, physicsClientId=c)
@@ -190,22 +186,27 @@ def _load_robot(c: int, urdf: Path, m: Map, drive: str) -> _Robot:
         pb.setCollisionFilterGroupMask(body, -1, _ROBOTS, _OBSTACLES, physicsClientId=c)
         return _Robot(body, (), 0.02 + length / 2)
     # Implicit cylinders: pybullet otherwise turns URDF cylinders into convex meshes.
-    body = pb.loadURDF(str(urdf), basePosition=[0, 0, 1.0],
-                       flags=pb.URDF_USE_IMPLICIT_CYLINDER | pb.URDF_USE_INERTIA_FROM_FILE, physicsClientId=c)
+    body = pb.loadURDF(
+        str(urdf),
+        basePosition=[0, 0, 1.0],
+        flags=pb.URDF_USE_IMPLICIT_CYLINDER | pb.URDF_USE_INERTIA_FROM_FILE,
+        physicsClientId=c,
+    )
     # pybullet places a base by its centre of mass; the URDF's base frame is at axle height.
     com_height = pb.getDynamicsInfo(body, -1, physicsClientId=c)[3][2]
-    names = {pb.getJointInfo(body, j, physicsClientId=c)[1].decode(): j
-             for j in range(pb.getNumJoints(body, physicsClientId=c))}
+    names = {
+        pb.getJointInfo(body, j, physicsClientId=c)[1].decode(): j
+        for j in range(pb.getNumJoints(body, physicsClientId=c))
+    }
     missing = [n for n in WHEEL_JOINTS if n not in names]
     if missing:
-        raise ValueError(f"robot model {urdf}: no joint named {missing[0]!r} "
-                         f"(joints: {', '.join(sorted(names))})")
+        raise ValueError(f"robot model {urdf}: no joint named {missing[0]!r} (joints: {', '.join(sorted(names))})")
     pb.changeDynamics(body, -1, mass=m.robot.mass, physicsClientId=c)
     for link in (-1, *names.values()):
         pb.setCollisionFilterGroupMask(body, link, _ROBOTS, _GROUND | _OBSTACLES, physicsClientId=c)
         # Bullet keeps a rolling wheel's old manifold points (up to four, a few mm apart and no longer touching)
         # and solves a friction row for each; with threshold 0 the solver takes only points that touch. Same
-        # drive accuracy (tests/test_sim.py), ~40 % less physics time per step.
+        # drive accuracy (tests/world/test_sim.py), ~40 % less physics time per step.
         pb.changeDynamics(body, link, contactProcessingThreshold=0.0, physicsClientId=c)
     # The URDF's default joint motors would brake the wheels; the velocity motors replace them.
     for j in names.values():
@@ -229,8 +230,9 @@ def _check_robot_geometry(c: int, robot: _Robot, urdf: Path, m: Map) -> None:
     for key, value in found.items():
         want = getattr(r, key)
         if abs(value - want) > _GEOMETRY_TOL:
-            raise ValueError(f"robot model {urdf}: {key} is {value:g} m but map {m.name!r} "
-                             f"says robot.{key} = {want:g} m")
+            raise ValueError(
+                f"robot model {urdf}: {key} is {value:g} m but map {m.name!r} says robot.{key} = {want:g} m"
+            )
 
 
 def _check_start(m: Map, pose, moving_obstacle: bool) -> np.ndarray:
@@ -242,13 +244,17 @@ def _check_start(m: Map, pose, moving_obstacle: bool) -> np.ndarray:
     w, h = m.arena_size
     radius = m.robot.radius
     if not (radius <= x <= w - radius and radius <= y <= h - radius):
-        raise ValueError(f"start ({x:.3f}, {y:.3f}) is outside the arena of map {m.name!r} "
-                         f"(the robot of radius {radius} m must fit in [0, {w}] x [0, {h}] m)")
+        raise ValueError(
+            f"start ({x:.3f}, {y:.3f}) is outside the arena of map {m.name!r} "
+            f"(the robot of radius {radius} m must fit in [0, {w}] x [0, {h}] m)"
+        )
     boxes = m.boxes + ((m.moving_obstacle.box_at(0.0),) if moving_obstacle else ())
     clearance = float(m.clearance(pose[None, :2], boxes=boxes)[0])
     if clearance < radius:
-        raise ValueError(f"start ({x:.3f}, {y:.3f}) is inside an obstacle of map {m.name!r}: "
-                         f"clearance {clearance:.3f} m < robot radius {radius} m")
+        raise ValueError(
+            f"start ({x:.3f}, {y:.3f}) is inside an obstacle of map {m.name!r}: "
+            f"clearance {clearance:.3f} m < robot radius {radius} m"
+        )
     return pose
 
 
@@ -259,8 +265,12 @@ def _place_robot(c: int, robot: _Robot, pose: np.ndarray, m: Map) -> None:
         _place_bodies(c, (robot,), np.asarray(pose, dtype=float)[None, :])
         return
     # The base frame sits at axle height, so the wheels rest exactly on the ground.
-    pb.resetBasePositionAndOrientation(robot.body, [x, y, m.robot.wheel_radius + robot.com_height],
-                                       pb.getQuaternionFromEuler([0.0, 0.0, theta]), physicsClientId=c)
+    pb.resetBasePositionAndOrientation(
+        robot.body,
+        [x, y, m.robot.wheel_radius + robot.com_height],
+        pb.getQuaternionFromEuler([0.0, 0.0, theta]),
+        physicsClientId=c,
+    )
     _set_wheels(c, robot, m, 0.0, 0.0)
 
 
@@ -310,9 +320,14 @@ def _drive(state: np.ndarray, v: np.ndarray, omega: np.ndarray, alpha: float, dt
 
 def _set_wheels(c: int, robot: _Robot, m: Map, v, omega) -> None:
     left, right = wheel_speeds(v, omega, m.robot.wheel_radius, m.robot.wheel_separation)
-    pb.setJointMotorControlArray(robot.body, list(robot.wheels), pb.VELOCITY_CONTROL,
-                                 targetVelocities=[float(left), float(right)], forces=[_MOTOR_FORCE, _MOTOR_FORCE],
-                                 physicsClientId=c)
+    pb.setJointMotorControlArray(
+        robot.body,
+        list(robot.wheels),
+        pb.VELOCITY_CONTROL,
+        targetVelocities=[float(left), float(right)],
+        forces=[_MOTOR_FORCE, _MOTOR_FORCE],
+        physicsClientId=c,
+    )
 
 
 def _clip_commands(m: Map, v, omega) -> tuple[np.ndarray, np.ndarray]:
@@ -332,8 +347,9 @@ def _move_box(c: int, m: Map, scene: _Scene, step: int) -> None:
     t_next = (step + 1) * dt
     if mo.t_start <= t_next <= mo.t_end + dt:
         centre = mo.center_at(t_next)
-        pb.resetBasePositionAndOrientation(scene.moving, [centre[0], centre[1], scene.moving_height / 2],
-                                           [0, 0, 0, 1], physicsClientId=c)
+        pb.resetBasePositionAndOrientation(
+            scene.moving, [centre[0], centre[1], scene.moving_height / 2], [0, 0, 0, 1], physicsClientId=c
+        )
 
 
 def _touching(points) -> bool:
@@ -351,6 +367,7 @@ def _base_state(c: int, body: int) -> tuple[float, float, float, float, float]:
 
 class _ScanBoxes(NamedTuple):
     """Boxes a horizontal scan at the sensor's height can hit, as arrays (b,): centre, half extents, cos/sin yaw."""
+
     cx: np.ndarray
     cy: np.ndarray
     hx: np.ndarray
@@ -361,8 +378,9 @@ class _ScanBoxes(NamedTuple):
 
 def _scan_boxes(m: Map, boxes) -> _ScanBoxes:
     tall = [b for b in boxes if b.height > m.sensor.height]
-    arr = np.array([[*b.center, *b.half_extents, math.cos(b.yaw), math.sin(b.yaw)] for b in tall],
-                   dtype=float).reshape(-1, 6)
+    arr = np.array([[*b.center, *b.half_extents, math.cos(b.yaw), math.sin(b.yaw)] for b in tall], dtype=float).reshape(
+        -1, 6
+    )
     return _ScanBoxes(*arr.T)
 
 
@@ -430,16 +448,20 @@ def _noise_std(name: str, value) -> float:
 
 
 def _check_noise(m: Map, odometry_noise, depth_noise) -> tuple[float, float]:
-    return (_noise_std("odometry_noise", m.demo.odometry_noise if odometry_noise is None else odometry_noise),
-            _noise_std("depth_noise", m.demo.depth_noise if depth_noise is None else depth_noise))
+    return (
+        _noise_std("odometry_noise", m.demo.odometry_noise if odometry_noise is None else odometry_noise),
+        _noise_std("depth_noise", m.demo.depth_noise if depth_noise is None else depth_noise),
+    )
 
 
 def _robot_noise(m: Map, value, n: int) -> tuple[np.ndarray, np.ndarray]:
     """Per-robot noise std (n,) of odometry and depth from a (odometry, depth) pair of floats, (n,) arrays or
     None (the map's ``demo`` noise)."""
     out = []
-    for name, given, default in (("odometry_noise", value[0], m.demo.odometry_noise),
-                                 ("depth_noise", value[1], m.demo.depth_noise)):
+    for name, given, default in (
+        ("odometry_noise", value[0], m.demo.odometry_noise),
+        ("depth_noise", value[1], m.demo.depth_noise),
+    ):
         given = default if given is None else given
         if np.ndim(given) == 0:
             out.append(np.full(n, _noise_std(name, given)))
@@ -534,8 +556,17 @@ class _Simulation:
         box_speed = math.hypot(*m.moving_obstacle.velocity) if self.moving_obstacle else 0.0
         return clearance <= n_steps * m.time_step * (m.robot.v_max + box_speed) + _PARKING_MARGIN
 
-    def _velocity_period(self, robots, state: np.ndarray, clearance: np.ndarray, v: np.ndarray, omega: np.ndarray,
-                         n_steps: int, *, contacts: bool = True):
+    def _velocity_period(
+        self,
+        robots,
+        state: np.ndarray,
+        clearance: np.ndarray,
+        v: np.ndarray,
+        omega: np.ndarray,
+        n_steps: int,
+        *,
+        contacts: bool = True,
+    ):
         """``n_steps`` physics steps of velocity-driven ``robots`` (their ``state`` (m, 5) in place, their bodies
         ``clearance`` (m,) from everything now) under a held command: per step the bodies placed, the moving box
         moved, collision detection; yields each step's contact points (pybullet's; nothing when ``contacts`` is
@@ -548,8 +579,9 @@ class _Simulation:
         parked = self._parked
         for robot, far in zip(robots, (~near).tolist()):
             if far and robot.body not in parked:
-                pb.resetBasePositionAndOrientation(robot.body, [0.0, 0.0, _PARKING_HEIGHT], [0, 0, 0, 1],
-                                                   physicsClientId=c)
+                pb.resetBasePositionAndOrientation(
+                    robot.body, [0.0, 0.0, _PARKING_HEIGHT], [0, 0, 0, 1], physicsClientId=c
+                )
                 parked.add(robot.body)
             elif not far:
                 parked.discard(robot.body)
@@ -626,14 +658,25 @@ class World(_Simulation):
     ...     x, y, theta, v, omega = world.odometry()
     """
 
-    def __init__(self, map: Map, *, seed: int = 0, odometry_noise: float | None = None,
-                 depth_noise: float | None = None, moving_obstacle: bool = False, full_circle: bool | None = None,
-                 n_rays: int | None = None, urdf: str | Path | None = None, drive: str | None = None):
+    def __init__(
+        self,
+        map: Map,
+        *,
+        seed: int = 0,
+        odometry_noise: float | None = None,
+        depth_noise: float | None = None,
+        moving_obstacle: bool = False,
+        full_circle: bool | None = None,
+        n_rays: int | None = None,
+        urdf: str | Path | None = None,
+        drive: str | None = None,
+    ):
         self.seed = int(seed)
         self.rng = np.random.default_rng(self.seed)
         self.odometry_noise, self.depth_noise = _check_noise(map, odometry_noise, depth_noise)
-        super().__init__(map, moving_obstacle=moving_obstacle, full_circle=full_circle, n_rays=n_rays, urdf=urdf,
-                         drive=drive)
+        super().__init__(
+            map, moving_obstacle=moving_obstacle, full_circle=full_circle, n_rays=n_rays, urdf=urdf, drive=drive
+        )
         self._robot: _Robot | None = None
         self._contact_now = False
         self._contact_steps = 0
@@ -710,8 +753,14 @@ class World(_Simulation):
         v, omega = (float(x) for x in _clip_commands(self.map, v, omega))
         c, robot, scene = self._client, self._robot, self._scene
         if self.drive == "velocity":
-            for points in self._velocity_period((robot,), self._state, self._body_clearance(self._state[:, :2]),
-                                                np.full(1, v), np.full(1, omega), self.steps_per_command):
+            for points in self._velocity_period(
+                (robot,),
+                self._state,
+                self._body_clearance(self._state[:, :2]),
+                np.full(1, v),
+                np.full(1, omega),
+                self.steps_per_command,
+            ):
                 self._contact_now = _touching(p for p in points if p[2] == robot.body)
                 self._contact_steps += self._contact_now
             self._command = (v, omega)
@@ -735,9 +784,15 @@ class World(_Simulation):
         """Step physics ``n_steps`` times with the current command and no contact checks or moving box (bare
         stepping, for benchmarks); the clock advances."""
         if self.drive == "velocity":
-            for _ in self._velocity_period((self._robot,), self._state, self._body_clearance(self._state[:, :2]),
-                                           np.full(1, self._command[0]), np.full(1, self._command[1]),
-                                           int(n_steps), contacts=False):
+            for _ in self._velocity_period(
+                (self._robot,),
+                self._state,
+                self._body_clearance(self._state[:, :2]),
+                np.full(1, self._command[0]),
+                np.full(1, self._command[1]),
+                int(n_steps),
+                contacts=False,
+            ):
                 pass
             return
         for _ in range(int(n_steps)):
@@ -810,6 +865,7 @@ class World(_Simulation):
         states = pb.getJointStates(self._robot.body, list(self._robot.wheels), physicsClientId=self._client)
         return np.array([s[1] for s in states])
 
+
 # ---------------------------------------------------------------------------------------------- MultiRobotWorld
 class MultiRobotWorld(_Simulation):
     """Many robots in one pybullet simulation of a map, all started at rest at the same instant.
@@ -839,11 +895,23 @@ class MultiRobotWorld(_Simulation):
         For a start outside the arena or inside an obstacle (naming the start), and as :class:`World` does.
     """
 
-    def __init__(self, map: Map, starts, seeds, *, odometry_noise=None, depth_noise=None,
-                 moving_obstacle: bool = False, full_circle: bool | None = None,
-                 n_rays: int | None = None, urdf: str | Path | None = None, drive: str | None = None):
-        super().__init__(map, moving_obstacle=moving_obstacle, full_circle=full_circle, n_rays=n_rays, urdf=urdf,
-                         drive=drive)
+    def __init__(
+        self,
+        map: Map,
+        starts,
+        seeds,
+        *,
+        odometry_noise=None,
+        depth_noise=None,
+        moving_obstacle: bool = False,
+        full_circle: bool | None = None,
+        n_rays: int | None = None,
+        urdf: str | Path | None = None,
+        drive: str | None = None,
+    ):
+        super().__init__(
+            map, moving_obstacle=moving_obstacle, full_circle=full_circle, n_rays=n_rays, urdf=urdf, drive=drive
+        )
         self._noise = (odometry_noise, depth_noise)
         try:
             self.reset(starts, seeds)
@@ -864,8 +932,13 @@ class MultiRobotWorld(_Simulation):
             raise ValueError(f"{len(seeds)} seeds for {len(starts)} starts")
         #: Noise std (n,) of each robot's odometry [m/s, rad/s] and depth ranges [m].
         self.odometry_noise, self.depth_noise = _robot_noise(
-            m, (self._noise[0] if odometry_noise is None else odometry_noise,
-                self._noise[1] if depth_noise is None else depth_noise), len(starts))
+            m,
+            (
+                self._noise[0] if odometry_noise is None else odometry_noise,
+                self._noise[1] if depth_noise is None else depth_noise,
+            ),
+            len(starts),
+        )
         for i, pose in enumerate(starts):
             try:
                 _check_start(m, pose, self.moving_obstacle)
@@ -968,8 +1041,9 @@ class MultiRobotWorld(_Simulation):
                 self._state = self._kinematics[self._active]
             else:
                 c = self._client
-                self._state = np.array([_base_state(c, self._robots[i].body) for i in self._active.tolist()],
-                                       dtype=float).reshape(-1, 5)
+                self._state = np.array(
+                    [_base_state(c, self._robots[i].body) for i in self._active.tolist()], dtype=float
+                ).reshape(-1, 5)
             self._state_step = self._steps
             self._clearance = None
         return self._state

@@ -7,18 +7,19 @@ without brackets is dimensionless (unit ``""``). The time column (``time``, defa
 is not a channel. Lines starting with ``#`` are comments. Every problem is one line naming the file, the line and
 the column.
 """
+
 from __future__ import annotations
 
 import csv
 import os
 import re
+from collections.abc import Iterable
 from pathlib import Path
-from typing import Iterable
 
 import numpy as np
 
-from lfd.data.demos import Demonstration, RawDemos, describe
 from lfd.data.channels import Layout
+from lfd.data.demos import Demonstration, RawDemos, describe
 from lfd.io import LfdFileError
 
 __all__ = ["CsvError", "TIME_UNITS", "parse_header", "read_csv"]
@@ -59,8 +60,9 @@ def _rows(path: Path) -> tuple[list[str], list[tuple[int, list[str]]]]:
         raise CsvError(f"{path}: not UTF-8 text ({exc.reason} at byte {exc.start})") from None
     except csv.Error as exc:
         raise CsvError(f"{path}: not valid CSV ({exc})") from None
-    lines = [(n, row) for n, row in lines if row and any(c.strip() for c in row)
-             and not row[0].lstrip().startswith("#")]
+    lines = [
+        (n, row) for n, row in lines if row and any(c.strip() for c in row) and not row[0].lstrip().startswith("#")
+    ]
     if not lines:
         raise CsvError(f"{path}: empty file (no header)")
     return lines[0][1], lines[1:]
@@ -81,8 +83,14 @@ def _numbers(path: Path, rows: list[tuple[int, list[str]]], columns: list[int], 
         raise
 
 
-def read_csv(paths: Iterable[str | os.PathLike], *, time: str = "t", demo_column: str | None = None,
-             frame: str = "", min_samples: int = 2) -> RawDemos:
+def read_csv(
+    paths: Iterable[str | os.PathLike],
+    *,
+    time: str = "t",
+    demo_column: str | None = None,
+    frame: str = "",
+    min_samples: int = 2,
+) -> RawDemos:
     """Read CSV files as :class:`RawDemos`.
 
     Parameters
@@ -113,12 +121,14 @@ def read_csv(paths: Iterable[str | os.PathLike], *, time: str = "t", demo_column
         header, rows = _rows(path)
         names, units = parse_header(header, str(path))
         if time not in names:
-            raise CsvError(f"{path}: no time column {time!r} (columns: {', '.join(names)}); name it or pass "
-                           f"the time column's name")
+            raise CsvError(
+                f"{path}: no time column {time!r} (columns: {', '.join(names)}); name it or pass the time column's name"
+            )
         ti = names.index(time)
         if units[ti] not in TIME_UNITS:
-            raise CsvError(f"{path}: time column {time!r} has unit {units[ti]!r}; write it as "
-                           f"'{time} [s]' (or ms, us, ns)")
+            raise CsvError(
+                f"{path}: time column {time!r} has unit {units[ti]!r}; write it as '{time} [s]' (or ms, us, ns)"
+            )
         di = None
         if demo_column is not None:
             if demo_column not in names:
@@ -134,8 +144,10 @@ def read_csv(paths: Iterable[str | os.PathLike], *, time: str = "t", demo_column
         if first_layout is None:
             first_layout, first_path = layout, path
         elif layout != first_layout:
-            raise CsvError(f"{path}: channels {describe(Layout(*layout))} differ from {first_path}'s "
-                           f"{describe(Layout(*first_layout))}")
+            raise CsvError(
+                f"{path}: channels {describe(Layout(*layout))} differ from {first_path}'s "
+                f"{describe(Layout(*first_layout))}"
+            )
         if di is None:
             groups = [(path.stem, rows)]
         else:
@@ -151,12 +163,17 @@ def read_csv(paths: Iterable[str | os.PathLike], *, time: str = "t", demo_column
                 raise CsvError(f"{label}: {len(t)} rows, at least {min_samples} needed")
             bad = np.flatnonzero(np.diff(t) <= 0)
             if len(bad):
-                raise CsvError(f"{label}: line {group[bad[0] + 1][0]}: time {float(t[bad[0] + 1])!r} s does not "
-                               f"increase (previous {float(t[bad[0]])!r} s)")
+                raise CsvError(
+                    f"{label}: line {group[bad[0] + 1][0]}: time {float(t[bad[0] + 1])!r} s does not "
+                    f"increase (previous {float(t[bad[0]])!r} s)"
+                )
             nonfinite = np.argwhere(~np.isfinite(values))
             if len(nonfinite):
                 r, c = nonfinite[0]
                 raise CsvError(f"{label}: line {group[r][0]}, column {layout[0][c]!r} is {values[r, c]}")
-            demos.append(Demonstration(t, values, layout[0], layout[1], frame=frame,
-                                       meta={"source": "csv", "file": str(path), "demo": key}))
+            demos.append(
+                Demonstration(
+                    t, values, layout[0], layout[1], frame=frame, meta={"source": "csv", "file": str(path), "demo": key}
+                )
+            )
     return RawDemos(demos, {"source": "csv", "files": [str(p) for p in paths]})

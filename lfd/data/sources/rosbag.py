@@ -25,24 +25,35 @@ offset make the streams look like a robot's.
 ROS 1 bags are read and written with the Noetic type store (the default store is ROS 2's), ROS 2 bags with Humble's;
 bags with embedded definitions use those.
 """
+
 from __future__ import annotations
 
 import math
 import os
 import shutil
 import tempfile
+from collections.abc import Iterable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Iterable, Sequence
 
 import numpy as np
 
-from lfd.data.demos import Channels, Demonstration, RawDemos
 from lfd.data.channels import TURTLEBOT, TURTLEBOT_COMMANDS
+from lfd.data.demos import Channels, Demonstration, RawDemos
 from lfd.io import LfdFileError
+from lfd.optional import require
 
-__all__ = ["BagError", "Topics", "FORMATS", "bag_format", "read_bag", "read_bags", "write_bag", "raycast",
-           "yaw_from_quaternion"]
+__all__ = [
+    "BagError",
+    "Topics",
+    "FORMATS",
+    "bag_format",
+    "read_bag",
+    "read_bags",
+    "write_bag",
+    "raycast",
+    "yaw_from_quaternion",
+]
 
 ODOMETRY = "nav_msgs/msg/Odometry"
 LASER_SCAN = "sensor_msgs/msg/LaserScan"
@@ -87,7 +98,8 @@ def _wrap(a):
 
 
 def typestore(ros: int):
-    from rosbags.typesys import Stores, get_types_from_msg, get_typestore
+    _module = require("rosbags.typesys")
+    Stores, get_types_from_msg, get_typestore = _module.Stores, _module.get_types_from_msg, _module.get_typestore
 
     if ros == 1:
         store = get_typestore(Stores.ROS1_NOETIC)
@@ -110,8 +122,10 @@ def bag_format(path: str | os.PathLike) -> int:
         return 1
     if p.suffix in (".db3", ".mcap"):
         return 2
-    raise BagError(f"{p}: unsupported format {p.suffix or '(no suffix)'!r}; bags are ROS 1 .bag, ROS 2 .db3 or "
-                   f".mcap (or a ROS 2 bag folder)")
+    raise BagError(
+        f"{p}: unsupported format {p.suffix or '(no suffix)'!r}; bags are ROS 1 .bag, ROS 2 .db3 or "
+        f".mcap (or a ROS 2 bag folder)"
+    )
 
 
 def _stamp_ns(stamp) -> int:
@@ -123,16 +137,16 @@ class _Streams:
     """The messages of one bag, as arrays; times in ns (int64)."""
 
     odom_t: np.ndarray
-    odom: np.ndarray          # (n, 5): x, y, yaw, v, omega in the odometry frame
+    odom: np.ndarray  # (n, 5): x, y, yaw, v, omega in the odometry frame
     odom_frame: str
     sensor_t: np.ndarray
-    sensor: np.ndarray        # (m, 2): obstacle distance [m], bearing [rad]
+    sensor: np.ndarray  # (m, 2): obstacle distance [m], bearing [rad]
     cmd_t: np.ndarray
-    cmd: np.ndarray           # (k, 2): v, omega
-    tf_t: np.ndarray          # map -> odom transforms: (j,) ns and (j, 3) x, y, yaw
+    cmd: np.ndarray  # (k, 2): v, omega
+    tf_t: np.ndarray  # map -> odom transforms: (j,) ns and (j, 3) x, y, yaw
     tf: np.ndarray
     goal_t: np.ndarray
-    goals: np.ndarray         # (g, 2) x, y
+    goals: np.ndarray  # (g, 2) x, y
     goal_frames: list[str]
     counts: dict[str, int] = field(default_factory=dict)
 
@@ -157,8 +171,10 @@ def _check_order(path, topic: str, t: np.ndarray) -> None:
     back = np.nonzero(np.diff(t) < 0)[0]
     if len(back):
         i = int(back[0]) + 1
-        raise BagError(f"{path}: topic {topic!r}: time stamp goes backwards at message {i} "
-                       f"({t[i] / _NS:.9f} s after {t[i - 1] / _NS:.9f} s)")
+        raise BagError(
+            f"{path}: topic {topic!r}: time stamp goes backwards at message {i} "
+            f"({t[i] / _NS:.9f} s after {t[i - 1] / _NS:.9f} s)"
+        )
 
 
 def _scan_minima(scans: list, sector: tuple[float, float]) -> np.ndarray:
@@ -171,15 +187,21 @@ def _scan_minima(scans: list, sector: tuple[float, float]) -> np.ndarray:
     ranges = np.stack([np.asarray(m.ranges, dtype=float) for m in scans]) if n != {0} else np.zeros((len(scans), 0))
     head = np.array([(m.angle_min, m.angle_increment, m.range_min, m.range_max) for m in scans])
     angles = head[:, :1] + head[:, 1:2] * np.arange(ranges.shape[1])[None, :]
-    valid = (np.isfinite(ranges) & (ranges >= head[:, 2:3]) & (ranges <= head[:, 3:4])
-             & (angles >= sector[0] - 1e-6) & (angles <= sector[1] + 1e-6))
+    valid = (
+        np.isfinite(ranges)
+        & (ranges >= head[:, 2:3])
+        & (ranges <= head[:, 3:4])
+        & (angles >= sector[0] - 1e-6)
+        & (angles <= sector[1] + 1e-6)
+    )
     masked = np.where(valid, ranges, np.inf)
     i = masked.argmin(axis=1) if ranges.shape[1] else np.zeros(len(scans), dtype=int)
     rows = np.arange(len(scans))
     best = masked[rows, i] if ranges.shape[1] else np.full(len(scans), np.inf)
     seen = best < head[:, 3]
-    return np.column_stack([np.where(seen, best, head[:, 3]),
-                            np.where(seen, angles[rows, i] if ranges.shape[1] else 0.0, 0.0)])
+    return np.column_stack(
+        [np.where(seen, best, head[:, 3]), np.where(seen, angles[rows, i] if ranges.shape[1] else 0.0, 0.0)]
+    )
 
 
 def _depth_minimum(msg, path, band: tuple[float, float], fov: float, range_max: float) -> tuple[float, float]:
@@ -193,13 +215,13 @@ def _depth_minimum(msg, path, band: tuple[float, float], fov: float, range_max: 
     data = np.asarray(msg.data, dtype=np.uint8)
     if h * int(msg.step) > data.size or int(msg.step) < w * dtype.itemsize:
         raise BagError(f"{path}: depth image of {w} x {h} with step {msg.step} holds only {data.size} bytes")
-    rows = data[:h * int(msg.step)].reshape(h, int(msg.step))[:, :w * dtype.itemsize]
+    rows = data[: h * int(msg.step)].reshape(h, int(msg.step))[:, : w * dtype.itemsize]
     depth = rows.copy().view(dtype).astype(float) * scale
     r0, r1 = int(math.floor(band[0] * h)), max(int(math.ceil(band[1] * h)), int(math.floor(band[0] * h)) + 1)
     z = depth[r0:r1]
     fx = (w / 2) / math.tan(fov / 2)
     u = np.arange(w) + 0.5 - w / 2
-    lateral = np.sqrt(1.0 + (u / fx) ** 2)          # planar range over depth, per column
+    lateral = np.sqrt(1.0 + (u / fx) ** 2)  # planar range over depth, per column
     rng = z * lateral
     valid = np.isfinite(rng) & (z > 0)
     if not valid.any():
@@ -213,17 +235,20 @@ def _depth_minimum(msg, path, band: tuple[float, float], fov: float, range_max: 
 
 
 def _read_streams(path: Path, topics: Topics, *, sector, depth_band, depth_fov, range_max) -> _Streams:
-    from rosbags.highlevel import AnyReader, AnyReaderError
-    from rosbags.rosbag1 import ReaderError as Reader1Error
-    from rosbags.rosbag2 import ReaderError as Reader2Error
+    _module = require("rosbags.highlevel")
+    AnyReader, AnyReaderError = _module.AnyReader, _module.AnyReaderError
+    Reader1Error = require("rosbags.rosbag1").ReaderError
+    Reader2Error = require("rosbags.rosbag2").ReaderError
 
     ros = bag_format(path)
     try:
         reader = AnyReader([path], default_typestore=typestore(ros))
         reader.open()
     except (AnyReaderError, Reader1Error, Reader2Error, OSError, ValueError, KeyError, EOFError) as exc:
-        raise BagError(f"{path}: not a readable ROS {ros} bag (empty, truncated or corrupt: "
-                       f"{' '.join(str(exc).split()) or type(exc).__name__})") from None
+        raise BagError(
+            f"{path}: not a readable ROS {ros} bag (empty, truncated or corrupt: "
+            f"{' '.join(str(exc).split()) or type(exc).__name__})"
+        ) from None
     try:
         if not reader.connections or reader.message_count == 0:
             raise BagError(f"{path}: the bag holds no messages")
@@ -232,10 +257,10 @@ def _read_streams(path: Path, topics: Topics, *, sector, depth_band, depth_fov, 
         if topics.depth:
             sensor_c = _connections(reader, path, topics.depth, (IMAGE,), True, "--depth-topic")
         else:
-            sensor_c = _connections(reader, path, topics.scan, (LASER_SCAN,), True,
-                                    "--scan-topic (or --depth-topic)")
-        tf_c = (_connections(reader, path, topics.tf, (TF_MESSAGE,), False, "")
-                + _connections(reader, path, topics.tf_static, (TF_MESSAGE,), False, ""))
+            sensor_c = _connections(reader, path, topics.scan, (LASER_SCAN,), True, "--scan-topic (or --depth-topic)")
+        tf_c = _connections(reader, path, topics.tf, (TF_MESSAGE,), False, "") + _connections(
+            reader, path, topics.tf_static, (TF_MESSAGE,), False, ""
+        )
         goal_c = [c for g in topics.goals for c in _connections(reader, path, g, (POSE_STAMPED,), False, "")]
         wanted = {c.id: c for c in (*odom_c, *cmd_c, *sensor_c, *tf_c, *goal_c)}
         odom_t, odom, sensor_t, sensor, cmd_t, cmd, tf_t, tf, goal_t, goals, goal_frames = ([] for _ in range(11))
@@ -281,31 +306,44 @@ def _read_streams(path: Path, topics: Topics, *, sector, depth_band, depth_fov, 
                 goal_frames.append(msg.header.frame_id.lstrip("/"))
     except BagError:
         raise
-    except (AnyReaderError, Reader1Error, Reader2Error, OSError, ValueError, KeyError, EOFError,
-            AssertionError) as exc:
-        raise BagError(f"{path}: reading its messages failed (truncated or corrupt: "
-                       f"{' '.join(str(exc).split()) or type(exc).__name__})") from None
+    except (AnyReaderError, Reader1Error, Reader2Error, OSError, ValueError, KeyError, EOFError, AssertionError) as exc:
+        raise BagError(
+            f"{path}: reading its messages failed (truncated or corrupt: "
+            f"{' '.join(str(exc).split()) or type(exc).__name__})"
+        ) from None
     finally:
         reader.close()
     if scans:
         sensor = _scan_minima(scans, sector)
-    for topic, t, msgs in ((topics.odom, odom_t, odom), (topics.depth or topics.scan, sensor_t, sensor),
-                           (topics.cmd_vel, cmd_t, cmd)):
+    for topic, t, msgs in (
+        (topics.odom, odom_t, odom),
+        (topics.depth or topics.scan, sensor_t, sensor),
+        (topics.cmd_vel, cmd_t, cmd),
+    ):
         if len(msgs) == 0:
             raise BagError(f"{path}: topic {topic!r} has no messages")
     if len(odom_frames) > 1:
         raise BagError(f"{path}: topic {topics.odom!r} mixes frames {sorted(odom_frames)}")
     order = np.argsort(np.asarray(tf_t, dtype=np.int64), kind="stable")
     streams = _Streams(
-        odom_t=np.asarray(odom_t, dtype=np.int64), odom=np.asarray(odom, dtype=float),
+        odom_t=np.asarray(odom_t, dtype=np.int64),
+        odom=np.asarray(odom, dtype=float),
         odom_frame=odom_frames.pop().lstrip("/") or "odom",
-        sensor_t=np.asarray(sensor_t, dtype=np.int64), sensor=np.asarray(sensor, dtype=float),
-        cmd_t=np.asarray(cmd_t, dtype=np.int64), cmd=np.asarray(cmd, dtype=float),
-        tf_t=np.asarray(tf_t, dtype=np.int64)[order], tf=np.asarray(tf, dtype=float).reshape(-1, 3)[order],
-        goal_t=np.asarray(goal_t, dtype=np.int64), goals=np.asarray(goals, dtype=float).reshape(-1, 2),
-        goal_frames=goal_frames)
-    for topic, t in ((topics.odom, streams.odom_t), (topics.depth or topics.scan, streams.sensor_t),
-                     (topics.cmd_vel, streams.cmd_t)):
+        sensor_t=np.asarray(sensor_t, dtype=np.int64),
+        sensor=np.asarray(sensor, dtype=float),
+        cmd_t=np.asarray(cmd_t, dtype=np.int64),
+        cmd=np.asarray(cmd, dtype=float),
+        tf_t=np.asarray(tf_t, dtype=np.int64)[order],
+        tf=np.asarray(tf, dtype=float).reshape(-1, 3)[order],
+        goal_t=np.asarray(goal_t, dtype=np.int64),
+        goals=np.asarray(goals, dtype=float).reshape(-1, 2),
+        goal_frames=goal_frames,
+    )
+    for topic, t in (
+        (topics.odom, streams.odom_t),
+        (topics.depth or topics.scan, streams.sensor_t),
+        (topics.cmd_vel, streams.cmd_t),
+    ):
         _check_order(path, topic, t)
     return streams
 
@@ -321,9 +359,13 @@ def _compose(tf: np.ndarray, pose: np.ndarray) -> np.ndarray:
 def _interp_odom(t_ns: np.ndarray, odom_t: np.ndarray, odom: np.ndarray) -> np.ndarray:
     t = (t_ns - odom_t[0]).astype(float)
     ot = (odom_t - odom_t[0]).astype(float)
-    cols = [np.interp(t, ot, odom[:, 0]), np.interp(t, ot, odom[:, 1]),
-            _wrap(np.interp(t, ot, np.unwrap(odom[:, 2]))), np.interp(t, ot, odom[:, 3]),
-            np.interp(t, ot, odom[:, 4])]
+    cols = [
+        np.interp(t, ot, odom[:, 0]),
+        np.interp(t, ot, odom[:, 1]),
+        _wrap(np.interp(t, ot, np.unwrap(odom[:, 2]))),
+        np.interp(t, ot, odom[:, 3]),
+        np.interp(t, ot, odom[:, 4]),
+    ]
     return np.column_stack(cols)
 
 
@@ -360,8 +402,18 @@ def _map_to_odom(streams: _Streams, t_ns: np.ndarray) -> np.ndarray | None:
     return streams.tf[i]
 
 
-def _demo(path: Path, streams: _Streams, window, index: int, *, goal, max_gap: float, topics: Topics,
-          map_name: str, shift: np.ndarray) -> Demonstration:
+def _demo(
+    path: Path,
+    streams: _Streams,
+    window,
+    index: int,
+    *,
+    goal,
+    max_gap: float,
+    topics: Topics,
+    map_name: str,
+    shift: np.ndarray,
+) -> Demonstration:
     a, b = window
     in_s = (streams.sensor_t >= a) & (streams.sensor_t < b)
     sensor_t = streams.sensor_t[in_s]
@@ -378,8 +430,10 @@ def _demo(path: Path, streams: _Streams, window, index: int, *, goal, max_gap: f
             gaps = np.diff(t) / _NS
             if gaps.max() > max_gap:
                 i = int(np.argmax(gaps))
-                raise BagError(f"{label}: topic {topic!r} has a gap of {gaps[i]:.3f} s after "
-                               f"{(t[i] - sensor_t[0]) / _NS:.3f} s, longer than max_gap={max_gap} s")
+                raise BagError(
+                    f"{label}: topic {topic!r} has a gap of {gaps[i]:.3f} s after "
+                    f"{(t[i] - sensor_t[0]) / _NS:.3f} s, longer than max_gap={max_gap} s"
+                )
     odom = _interp_odom(sensor_t, streams.odom_t, streams.odom)
     tf = _map_to_odom(streams, sensor_t)
     frame = streams.odom_frame
@@ -390,13 +444,14 @@ def _demo(path: Path, streams: _Streams, window, index: int, *, goal, max_gap: f
     if goal_xy is None:
         before = np.flatnonzero(streams.goal_t <= b - 1)
         if len(before) == 0:
-            raise BagError(f"{label}: no goal: no message on {' or '.join(topics.goals)} before it; pass a map "
-                           f"(--map) or --goal X Y")
+            raise BagError(
+                f"{label}: no goal: no message on {' or '.join(topics.goals)} before it; pass a map "
+                f"(--map) or --goal X Y"
+            )
         g = int(before[np.argmax(streams.goal_t[before])])
         goal_xy = streams.goals[g]
         if streams.goal_frames[g] == streams.odom_frame and tf is not None:
-            goal_xy = _compose(_map_to_odom(streams, streams.goal_t[g:g + 1]),
-                               np.array([[*goal_xy, 0.0]]))[0, :2]
+            goal_xy = _compose(_map_to_odom(streams, streams.goal_t[g : g + 1]), np.array([[*goal_xy, 0.0]]))[0, :2]
         goal_xy = np.asarray(goal_xy, dtype=float) + shift
     goal_xy = np.asarray(goal_xy, dtype=float)
     odom[:, :2] += shift
@@ -405,14 +460,27 @@ def _demo(path: Path, streams: _Streams, window, index: int, *, goal, max_gap: f
     in_c = (streams.cmd_t >= a) & (streams.cmd_t < b)
     if not in_c.any():
         raise BagError(f"{label}: no {topics.cmd_vel!r} messages in it")
-    commands = Channels((streams.cmd_t[in_c] - t0) / _NS, streams.cmd[in_c], TURTLEBOT_COMMANDS.names,
-                        TURTLEBOT_COMMANDS.units)
+    commands = Channels(
+        (streams.cmd_t[in_c] - t0) / _NS, streams.cmd[in_c], TURTLEBOT_COMMANDS.names, TURTLEBOT_COMMANDS.units
+    )
     return Demonstration(
-        time=(sensor_t - t0) / _NS, values=values, names=TURTLEBOT.names, units=TURTLEBOT.units, frame=frame,
-        meta={"source": "rosbag", "file": str(path), "t0": t0 / _NS, "seed": 0, "map_name": map_name,
-              "start": [float(v) for v in odom[0, :3]], "goal": [float(v) for v in goal_xy],
-              "info": {"bag_index": index}},
-        streams={"commands": commands})
+        time=(sensor_t - t0) / _NS,
+        values=values,
+        names=TURTLEBOT.names,
+        units=TURTLEBOT.units,
+        frame=frame,
+        meta={
+            "source": "rosbag",
+            "file": str(path),
+            "t0": t0 / _NS,
+            "seed": 0,
+            "map_name": map_name,
+            "start": [float(v) for v in odom[0, :3]],
+            "goal": [float(v) for v in goal_xy],
+            "info": {"bag_index": index},
+        },
+        streams={"commands": commands},
+    )
 
 
 def read_bag(path: str | os.PathLike, **kwargs) -> list[Demonstration]:
@@ -420,11 +488,23 @@ def read_bag(path: str | os.PathLike, **kwargs) -> list[Demonstration]:
     return list(read_bags([path], **kwargs))
 
 
-def read_bags(paths: Iterable[str | os.PathLike], *, topics: Topics | None = None, goal=None, map=None,
-              split: str = "goal", idle_split: float = 2.0, idle_speed: float = 0.01, idle_omega: float = 0.05,
-              max_gap: float = 0.5, sector: tuple[float, float] = (-FRONT_SECTOR, FRONT_SECTOR),
-              depth_band: tuple[float, float] = (0.45, 0.55), depth_fov: float = math.radians(57.0),
-              range_max: float = 4.0, shift=(0.0, 0.0)) -> RawDemos:
+def read_bags(
+    paths: Iterable[str | os.PathLike],
+    *,
+    topics: Topics | None = None,
+    goal=None,
+    map=None,
+    split: str = "goal",
+    idle_split: float = 2.0,
+    idle_speed: float = 0.01,
+    idle_omega: float = 0.05,
+    max_gap: float = 0.5,
+    sector: tuple[float, float] = (-FRONT_SECTOR, FRONT_SECTOR),
+    depth_band: tuple[float, float] = (0.45, 0.55),
+    depth_fov: float = math.radians(57.0),
+    range_max: float = 4.0,
+    shift=(0.0, 0.0),
+) -> RawDemos:
     """Import bags as :class:`RawDemos` in the Turtlebot layout (ROS is SI: m, rad, s).
 
     Parameters
@@ -434,7 +514,8 @@ def read_bags(paths: Iterable[str | os.PathLike], *, topics: Topics | None = Non
     topics : Topics, optional
         Topic names; defaults ``/odom``, ``/cmd_vel``, ``/scan``, ``/tf``, ``/tf_static`` and the two goal topics.
     goal : (2,) array-like, optional
-        Goal [m, map frame]; overrides goal messages. ``map`` (an :class:`lfd.world.maps.Map`) gives its goal if neither.
+        Goal [m, map frame]; overrides goal messages. ``map`` (an :class:`lfd.world.maps.Map`) gives its goal if
+        neither.
     split : {"goal", "idle", "none"}
         How one bag is cut into demonstrations (module docstring).
     idle_split : float
@@ -470,11 +551,23 @@ def read_bags(paths: Iterable[str | os.PathLike], *, topics: Topics | None = Non
     if not paths:
         raise BagError("no bags given")
     for path in paths:
-        streams = _read_streams(path, topics, sector=sector, depth_band=depth_band, depth_fov=depth_fov,
-                                range_max=range_max)
+        streams = _read_streams(
+            path, topics, sector=sector, depth_band=depth_band, depth_fov=depth_fov, range_max=range_max
+        )
         for i, window in enumerate(_segments(streams, split, idle_split, idle_speed, idle_omega)):
-            demos.append(_demo(path, streams, window, i, goal=goal, max_gap=max_gap, topics=topics,
-                               map_name=map_name, shift=np.asarray(shift, dtype=float)))
+            demos.append(
+                _demo(
+                    path,
+                    streams,
+                    window,
+                    i,
+                    goal=goal,
+                    max_gap=max_gap,
+                    topics=topics,
+                    map_name=map_name,
+                    shift=np.asarray(shift, dtype=float),
+                )
+            )
     if not demos:
         raise BagError(f"{paths[0]}: no demonstration found (split={split!r})")
     return RawDemos(demos, {"source": "rosbag", "files": [str(p) for p in paths], "split": split})
@@ -522,8 +615,7 @@ def _scans(demo: Demonstration, sensor: _Sensor, boxes) -> np.ndarray:
     pose = demo.channels(["x", "y", "theta"])
     dist, bearing = demo["obstacle_distance"], demo["obstacle_bearing"]
     world = pose[:, 2:3] + angles[None, :]
-    ranges = raycast(pose[:, :2], world, boxes, sensor.range_max) if boxes else \
-        np.full(world.shape, sensor.range_max)
+    ranges = raycast(pose[:, :2], world, boxes, sensor.range_max) if boxes else np.full(world.shape, sensor.range_max)
     ranges = np.clip(np.maximum(ranges, dist[:, None]), sensor.range_min, sensor.range_max)
     nearest = np.argmin(np.abs(_wrap(angles[None, :] - bearing[:, None])), axis=1)
     seen = dist < sensor.range_max
@@ -563,15 +655,29 @@ def _vec(store, x=0.0, y=0.0, z=0.0):
 def _transform(store, ros, t_s, parent, child, x, y, yaw):
     T = store.types
     return T["geometry_msgs/msg/TransformStamped"](
-        header=_header(store, ros, t_s, parent), child_frame_id=child,
-        transform=T["geometry_msgs/msg/Transform"](translation=_vec(store, x, y), rotation=_quat(store, yaw)))
+        header=_header(store, ros, t_s, parent),
+        child_frame_id=child,
+        transform=T["geometry_msgs/msg/Transform"](translation=_vec(store, x, y), rotation=_quat(store, yaw)),
+    )
 
 
-def write_bag(path: str | os.PathLike, demos: Sequence[Demonstration], *, format: str | None = None, map=None,
-              odom_rate: float = 30.0, jitter: float = 0.0, latency: float = 0.0, drop: float = 0.0,
-              odom_offset: tuple[float, float, float] = (0.0, 0.0, 0.0), seed: int = 0,
-              start_time: float = 1_700_000_000.0, pause: float = 1.0, cmd_vel_stamped: bool = False,
-              topics: Topics | None = None) -> Path:
+def write_bag(
+    path: str | os.PathLike,
+    demos: Sequence[Demonstration],
+    *,
+    format: str | None = None,
+    map=None,
+    odom_rate: float = 30.0,
+    jitter: float = 0.0,
+    latency: float = 0.0,
+    drop: float = 0.0,
+    odom_offset: tuple[float, float, float] = (0.0, 0.0, 0.0),
+    seed: int = 0,
+    start_time: float = 1_700_000_000.0,
+    pause: float = 1.0,
+    cmd_vel_stamped: bool = False,
+    topics: Topics | None = None,
+) -> Path:
     """Write demonstrations (Turtlebot channels) as one ROS bag, each demo after the previous one.
 
     Parameters
@@ -602,16 +708,19 @@ def write_bag(path: str | os.PathLike, demos: Sequence[Demonstration], *, format
     Path
         The bag written (atomically: in a temporary name, then renamed).
     """
-    from rosbags.rosbag1 import Writer as Writer1
-    from rosbags.rosbag2 import StoragePlugin, Writer as Writer2
+    Writer1 = require("rosbags.rosbag1").Writer
+    _module = require("rosbags.rosbag2")
+    StoragePlugin, Writer2 = _module.StoragePlugin, _module.Writer
 
     path = Path(path)
     fmt = format or ("bag" if path.suffix == ".bag" else "mcap")
     if fmt not in FORMATS:
         raise ValueError(f"export format must be one of {', '.join(FORMATS)}, got {fmt!r}")
     if (fmt == "bag") != (path.suffix == ".bag"):
-        raise ValueError(f"{path}: a ROS 1 bag is a .bag file and a ROS 2 bag ({fmt}) a folder; choose a name "
-                         f"{'ending in .bag' if fmt == 'bag' else 'without .bag'}")
+        raise ValueError(
+            f"{path}: a ROS 1 bag is a .bag file and a ROS 2 bag ({fmt}) a folder; choose a name "
+            f"{'ending in .bag' if fmt == 'bag' else 'without .bag'}"
+        )
     if fmt != "bag" and path.exists():
         raise BagError(f"{path}: exists already; remove it or choose another name")
     for name, value in (("odom_rate", odom_rate),):
@@ -631,8 +740,13 @@ def write_bag(path: str | os.PathLike, demos: Sequence[Demonstration], *, format
     topics = topics or Topics(goals=("/move_base_simple/goal",) if fmt == "bag" else ("/goal_pose",))
     ros = 1 if fmt == "bag" else 2
     store = typestore(ros)
-    sensor = _Sensor() if map is None else _Sensor(map.sensor.fov, map.sensor.n_rays, map.sensor.full_circle,
-                                                   map.sensor.range_min, map.sensor.range_max)
+    sensor = (
+        _Sensor()
+        if map is None
+        else _Sensor(
+            map.sensor.fov, map.sensor.n_rays, map.sensor.full_circle, map.sensor.range_min, map.sensor.range_max
+        )
+    )
     boxes = () if map is None else (*map.boxes, *map.walls)
     rng = np.random.default_rng(seed)
     path.parent.mkdir(parents=True, exist_ok=True)
@@ -642,14 +756,17 @@ def write_bag(path: str | os.PathLike, demos: Sequence[Demonstration], *, format
         if ros == 1:
             writer = Writer1(target)
         else:
-            writer = Writer2(target, version=9,
-                             storage_plugin=StoragePlugin.MCAP if fmt == "mcap" else StoragePlugin.SQLITE3)
-        messages = []   # (bag time ns, topic, msgtype, message)
+            writer = Writer2(
+                target, version=9, storage_plugin=StoragePlugin.MCAP if fmt == "mcap" else StoragePlugin.SQLITE3
+            )
+        messages = []  # (bag time ns, topic, msgtype, message)
         conns = {}
         with writer:
+
             def add(topic, msgtype):
                 if topic not in conns:
                     conns[topic] = writer.add_connection(topic, msgtype, typestore=store)
+
             add(topics.odom, ODOMETRY)
             add(topics.scan, LASER_SCAN)
             add(topics.cmd_vel, TWIST_STAMPED if cmd_vel_stamped else TWIST)
@@ -657,13 +774,35 @@ def write_bag(path: str | os.PathLike, demos: Sequence[Demonstration], *, format
             add(topics.tf_static, TF_MESSAGE)
             add(topics.goals[0], POSE_STAMPED)
             ox, oy, oyaw = (float(v) for v in odom_offset)
-            messages.append((start_time - 0.5, topics.tf_static, TF_MESSAGE, store.types[TF_MESSAGE](
-                transforms=[_transform(store, ros, start_time - 0.5, "map", "odom", ox, oy, oyaw)])))
+            messages.append(
+                (
+                    start_time - 0.5,
+                    topics.tf_static,
+                    TF_MESSAGE,
+                    store.types[TF_MESSAGE](
+                        transforms=[_transform(store, ros, start_time - 0.5, "map", "odom", ox, oy, oyaw)]
+                    ),
+                )
+            )
             t_base = start_time
             for demo in demos:
-                messages.extend(_demo_messages(store, ros, demo, t_base, sensor, boxes, rng, topics,
-                                               odom_rate=odom_rate, jitter=jitter, drop=drop,
-                                               offset=(ox, oy, oyaw), stamped=cmd_vel_stamped))
+                messages.extend(
+                    _demo_messages(
+                        store,
+                        ros,
+                        demo,
+                        t_base,
+                        sensor,
+                        boxes,
+                        rng,
+                        topics,
+                        odom_rate=odom_rate,
+                        jitter=jitter,
+                        drop=drop,
+                        offset=(ox, oy, oyaw),
+                        stamped=cmd_vel_stamped,
+                    )
+                )
                 t_base += demo.duration + pause
             lat = rng.uniform(0.0, latency, len(messages)) if latency > 0 else np.zeros(len(messages))
             bag_t = np.array([m[0] for m in messages]) + lat
@@ -680,8 +819,9 @@ def write_bag(path: str | os.PathLike, demos: Sequence[Demonstration], *, format
     return path
 
 
-def _demo_messages(store, ros, demo, t_base, sensor: _Sensor, boxes, rng, topics: Topics, *, odom_rate, jitter,
-                   drop, offset, stamped):
+def _demo_messages(
+    store, ros, demo, t_base, sensor: _Sensor, boxes, rng, topics: Topics, *, odom_rate, jitter, drop, offset, stamped
+):
     T = store.types
     out = []
     t = demo.time - demo.time[0]
@@ -690,10 +830,19 @@ def _demo_messages(store, ros, demo, t_base, sensor: _Sensor, boxes, rng, topics
     goal = np.array([demo["goal_dx"][0] + pose[0, 0], demo["goal_dy"][0] + pose[0, 1]])
     # the goal arrives just before the first (jittered) sample, so a goal split starts the demo there
     t_goal = t_base - jitter - 1e-3
-    out.append((t_goal, topics.goals[0], POSE_STAMPED, T[POSE_STAMPED](
-        header=_header(store, ros, t_goal, "map"),
-        pose=T["geometry_msgs/msg/Pose"](position=T["geometry_msgs/msg/Point"](x=goal[0], y=goal[1], z=0.0),
-                                         orientation=_quat(store, 0.0)))))
+    out.append(
+        (
+            t_goal,
+            topics.goals[0],
+            POSE_STAMPED,
+            T[POSE_STAMPED](
+                header=_header(store, ros, t_goal, "map"),
+                pose=T["geometry_msgs/msg/Pose"](
+                    position=T["geometry_msgs/msg/Point"](x=goal[0], y=goal[1], z=0.0), orientation=_quat(store, 0.0)
+                ),
+            ),
+        )
+    )
     # odometry in the odom frame: inverse of map -> odom applied to the map-frame pose
     ox, oy, oyaw = offset
     c, s = math.cos(oyaw), math.sin(oyaw)
@@ -708,25 +857,60 @@ def _demo_messages(store, ros, demo, t_base, sensor: _Sensor, boxes, rng, topics
     stamps, keep = _jittered(t_base + to, rng, jitter, drop)
     for i in keep:
         ts = float(stamps[i])
-        out.append((ts, topics.odom, ODOMETRY, T[ODOMETRY](
-            header=_header(store, ros, ts, "odom"), child_frame_id="base_link",
-            pose=T["geometry_msgs/msg/PoseWithCovariance"](pose=T["geometry_msgs/msg/Pose"](
-                position=T["geometry_msgs/msg/Point"](x=float(qx[i]), y=float(qy[i]), z=0.0),
-                orientation=_quat(store, float(qyaw[i]))), covariance=cov),
-            twist=T["geometry_msgs/msg/TwistWithCovariance"](twist=T[TWIST](
-                linear=_vec(store, v[i]), angular=_vec(store, 0.0, 0.0, w[i])), covariance=cov))))
-        out.append((ts, topics.tf, TF_MESSAGE, T[TF_MESSAGE](transforms=[
-            _transform(store, ros, ts, "odom", "base_link", qx[i], qy[i], qyaw[i])])))
+        out.append(
+            (
+                ts,
+                topics.odom,
+                ODOMETRY,
+                T[ODOMETRY](
+                    header=_header(store, ros, ts, "odom"),
+                    child_frame_id="base_link",
+                    pose=T["geometry_msgs/msg/PoseWithCovariance"](
+                        pose=T["geometry_msgs/msg/Pose"](
+                            position=T["geometry_msgs/msg/Point"](x=float(qx[i]), y=float(qy[i]), z=0.0),
+                            orientation=_quat(store, float(qyaw[i])),
+                        ),
+                        covariance=cov,
+                    ),
+                    twist=T["geometry_msgs/msg/TwistWithCovariance"](
+                        twist=T[TWIST](linear=_vec(store, v[i]), angular=_vec(store, 0.0, 0.0, w[i])), covariance=cov
+                    ),
+                ),
+            )
+        )
+        out.append(
+            (
+                ts,
+                topics.tf,
+                TF_MESSAGE,
+                T[TF_MESSAGE](transforms=[_transform(store, ros, ts, "odom", "base_link", qx[i], qy[i], qyaw[i])]),
+            )
+        )
     ranges = _scans(demo, sensor, boxes).astype(np.float32)
     angles = sensor.angles
     stamps, keep = _jittered(t_base + t, rng, jitter, drop)
     increment = float(angles[1] - angles[0]) if len(angles) > 1 else 0.0
     for i in keep:
         ts = float(stamps[i])
-        out.append((ts, topics.scan, LASER_SCAN, T[LASER_SCAN](
-            header=_header(store, ros, ts, "base_link"), angle_min=float(angles[0]), angle_max=float(angles[-1]),
-            angle_increment=increment, time_increment=0.0, scan_time=0.0, range_min=float(sensor.range_min),
-            range_max=float(sensor.range_max), ranges=ranges[i], intensities=np.zeros(0, dtype=np.float32))))
+        out.append(
+            (
+                ts,
+                topics.scan,
+                LASER_SCAN,
+                T[LASER_SCAN](
+                    header=_header(store, ros, ts, "base_link"),
+                    angle_min=float(angles[0]),
+                    angle_max=float(angles[-1]),
+                    angle_increment=increment,
+                    time_increment=0.0,
+                    scan_time=0.0,
+                    range_min=float(sensor.range_min),
+                    range_max=float(sensor.range_max),
+                    ranges=ranges[i],
+                    intensities=np.zeros(0, dtype=np.float32),
+                ),
+            )
+        )
     if "commands" in demo.streams:
         cs = demo.streams["commands"]
         tc, vc = cs.time - demo.time[0], cs.channels(["v", "omega"])

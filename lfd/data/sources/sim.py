@@ -5,13 +5,16 @@ The Turtlebot layout (:data:`lfd.data.channels.TURTLEBOT`) holds the sample colu
 stream ``"commands"`` (:data:`~lfd.data.channels.TURTLEBOT_COMMANDS`); ``seed``, ``map_name``, ``start`` and
 ``info`` go to the demo's metadata.
 """
+
 from __future__ import annotations
 
 import numpy as np
 
-from lfd.data.demos import Channels, DemoError, Demonstration, RawDemos
 from lfd.data.channels import TURTLEBOT, TURTLEBOT_COMMANDS
-from lfd.io import COMMAND_FIELDS, SAMPLE_FIELDS, Demo
+from lfd.data.demos import Channels, DemoError, Demonstration, RawDemos
+from lfd.io import COMMAND_FIELDS, SAMPLE_FIELDS, Demo, read_npz
+from lfd.world.demonstrator import record_demonstrations
+from lfd.world.maps import load_map
 
 __all__ = ["from_demo", "to_demo", "from_demos", "to_demos", "record", "from_traces"]
 
@@ -24,13 +27,26 @@ def from_demo(demo: Demo) -> Demonstration:
     samples = np.asarray(demo.samples, dtype=float)
     commands = np.asarray(demo.commands, dtype=float)
     return Demonstration(
-        time=samples[:, 0], values=samples[:, [SAMPLE_FIELDS.index(n) for n in TURTLEBOT.names]],
-        names=TURTLEBOT.names, units=TURTLEBOT.units, frame=FRAME,
-        meta={"seed": int(demo.seed), "map_name": str(demo.map_name),
-              "start": [float(v) for v in np.asarray(demo.start, dtype=float)], "info": dict(demo.info)},
-        streams={"commands": Channels(commands[:, 0],
-                                      commands[:, [COMMAND_FIELDS.index(n) for n in TURTLEBOT_COMMANDS.names]],
-                                      TURTLEBOT_COMMANDS.names, TURTLEBOT_COMMANDS.units)})
+        time=samples[:, 0],
+        values=samples[:, [SAMPLE_FIELDS.index(n) for n in TURTLEBOT.names]],
+        names=TURTLEBOT.names,
+        units=TURTLEBOT.units,
+        frame=FRAME,
+        meta={
+            "seed": int(demo.seed),
+            "map_name": str(demo.map_name),
+            "start": [float(v) for v in np.asarray(demo.start, dtype=float)],
+            "info": dict(demo.info),
+        },
+        streams={
+            "commands": Channels(
+                commands[:, 0],
+                commands[:, [COMMAND_FIELDS.index(n) for n in TURTLEBOT_COMMANDS.names]],
+                TURTLEBOT_COMMANDS.names,
+                TURTLEBOT_COMMANDS.units,
+            )
+        },
+    )
 
 
 def to_demo(demo: Demonstration, index: int | None = None) -> Demo:
@@ -49,11 +65,11 @@ def to_demo(demo: Demonstration, index: int | None = None) -> Demo:
     label = f"demo {index}" if index is not None else "demo"
     for name, unit in zip(TURTLEBOT.names, TURTLEBOT.units):
         if name not in demo.names:
-            raise DemoError(f"{label}: has no channel {name!r} of the Turtlebot layout (it has "
-                            f"{', '.join(demo.names)})")
+            raise DemoError(
+                f"{label}: has no channel {name!r} of the Turtlebot layout (it has {', '.join(demo.names)})"
+            )
         if demo.unit(name) != unit:
-            raise DemoError(f"{label}: channel {name!r} is in {demo.unit(name)!r}, the Turtlebot layout wants "
-                            f"{unit!r}")
+            raise DemoError(f"{label}: channel {name!r} is in {demo.unit(name)!r}, the Turtlebot layout wants {unit!r}")
     samples = demo.channels(list(SAMPLE_FIELDS))
     stream = demo.streams.get("commands")
     if stream is not None:
@@ -61,9 +77,14 @@ def to_demo(demo: Demonstration, index: int | None = None) -> Demo:
     else:
         commands = demo.channels(list(COMMAND_FIELDS))
     start = demo.meta.get("start", [demo["x"][0], demo["y"][0], demo["theta"][0]])
-    return Demo(samples=np.array(samples), commands=np.array(commands), start=np.asarray(start, dtype=float),
-                seed=int(demo.meta.get("seed", 0)), map_name=str(demo.meta.get("map_name", "")),
-                info=dict(demo.meta.get("info", {})))
+    return Demo(
+        samples=np.array(samples),
+        commands=np.array(commands),
+        start=np.asarray(start, dtype=float),
+        seed=int(demo.meta.get("seed", 0)),
+        map_name=str(demo.meta.get("map_name", "")),
+        info=dict(demo.meta.get("info", {})),
+    )
 
 
 def from_demos(demos: list[Demo], meta: dict | None = None) -> RawDemos:
@@ -79,7 +100,6 @@ def to_demos(demos: RawDemos) -> list[Demo]:
 def record(map, n: int, seed: int, **kwargs) -> RawDemos:
     """Record ``n`` demonstrations with the simulator's demonstrator (``lfd.world.demonstrator.record_demonstrations``,
     same arguments) as :class:`RawDemos`; the set's meta names the map, n and seed."""
-    from lfd.world.demonstrator import record_demonstrations
 
     demos = record_demonstrations(map, n, seed, **kwargs)
     return from_demos(demos, {"source": "sim", "map_name": demos[0].map_name, "n": int(n), "seed": int(seed)})
@@ -90,8 +110,6 @@ def from_traces(path, map=None) -> RawDemos:
     layout, one demo per rollout: the true pose, the commanded (v, omega) as the twist and as the ``commands``
     stream, the sensed obstacle distance and bearing, the goal delta from ``map`` (default: the traces' task).
     Demo meta: policy, condition, region, rollout index, outcome."""
-    from lfd.io import read_npz
-    from lfd.world.maps import load_map
 
     arrays, meta = read_npz(path, "lfd.traces/1")
     m = map if map is not None else load_map(meta.get("task", ""))
@@ -109,15 +127,47 @@ def from_traces(path, map=None) -> RawDemos:
         for i in np.unique(trace[:, col["rollout"]]).astype(int):
             tr = trace[trace[:, col["rollout"]] == i]
             xy = tr[:, [col["x"], col["y"]]]
-            values = np.column_stack([xy, tr[:, [col["theta"], col["v_cmd"], col["omega_cmd"],
-                                                 col["obstacle_distance"], col["obstacle_bearing"]]],
-                                      goal[0] - xy[:, 0], goal[1] - xy[:, 1]])
-            cmd = Channels(tr[:, col["t"]], tr[:, [col["v_cmd"], col["omega_cmd"]]], TURTLEBOT_COMMANDS.names,
-                           TURTLEBOT_COMMANDS.units)
-            demos.append(Demonstration(tr[:, col["t"]], values, TURTLEBOT.names, TURTLEBOT.units, frame=FRAME,
-                                       meta={"policy": policy, "condition": condition, "region": region,
-                                             "rollout": int(i), "outcome": str(outcomes[i]),
-                                             "map_name": m.name, "seed": int(meta.get("seed", 0)),
-                                             "start": [float(v) for v in values[0, :3]]},
-                                       streams={"commands": cmd}))
+            values = np.column_stack(
+                [
+                    xy,
+                    tr[
+                        :,
+                        [
+                            col["theta"],
+                            col["v_cmd"],
+                            col["omega_cmd"],
+                            col["obstacle_distance"],
+                            col["obstacle_bearing"],
+                        ],
+                    ],
+                    goal[0] - xy[:, 0],
+                    goal[1] - xy[:, 1],
+                ]
+            )
+            cmd = Channels(
+                tr[:, col["t"]],
+                tr[:, [col["v_cmd"], col["omega_cmd"]]],
+                TURTLEBOT_COMMANDS.names,
+                TURTLEBOT_COMMANDS.units,
+            )
+            demos.append(
+                Demonstration(
+                    tr[:, col["t"]],
+                    values,
+                    TURTLEBOT.names,
+                    TURTLEBOT.units,
+                    frame=FRAME,
+                    meta={
+                        "policy": policy,
+                        "condition": condition,
+                        "region": region,
+                        "rollout": int(i),
+                        "outcome": str(outcomes[i]),
+                        "map_name": m.name,
+                        "seed": int(meta.get("seed", 0)),
+                        "start": [float(v) for v in values[0, :3]],
+                    },
+                    streams={"commands": cmd},
+                )
+            )
     return RawDemos(demos, {"source": "rollouts", "file": str(path), "task": m.name})

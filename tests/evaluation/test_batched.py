@@ -1,0 +1,111 @@
+"""Batched closed-loop evaluation: many robots in one pybullet world give, start by start, the rollouts of one robot
+at a time, bit for bit (outcome, time to goal, every trace value)."""
+
+import numpy as np
+import pytest
+from helpers import Constant
+
+from lfd.evaluation import rollout
+from lfd.policies import registry
+from lfd.world.maps import load_map
+
+
+@pytest.fixture(scope="module", params=["task1", "task2"])
+def model(request):
+    from lfd.pipeline.stages import fit_from_demos
+    from lfd.world.demonstrator import record_demonstrations
+
+    m = load_map(request.param)
+    demos = record_demonstrations(m, 5, seed=1)
+    return m, fit_from_demos(demos, 6 if m.name == "task1" else 8, n_samples=60).mixture
+
+
+def assert_same_rollouts(batched, single):
+    assert len(batched) == len(single)
+    for a, b in zip(batched, single):
+        assert a.outcome == b.outcome
+        np.testing.assert_array_equal(a.trace, b.trace)
+        assert a.info == b.info
+    assert rollout.summarize(batched) == rollout.summarize(single)
+
+
+@pytest.fixture(scope="module")
+def stable_model(model):
+    from lfd.policies.stable import stable_from_mixture
+
+    return stable_from_mixture(model[1], max_iter=60)
+
+
+@pytest.mark.parametrize("condition", rollout.CONDITIONS)
+@pytest.mark.parametrize("kind", ["time", "state", "stable"])
+def test_batched_equals_one_at_a_time(model, kind, condition, request):
+    m, mixture = model
+    starts = np.vstack([rollout.sample_starts(m, 1, "demo", seed=3), rollout.sample_starts(m, 1, "wide", seed=4)])
+    if kind == "stable":
+        # its per-robot memory (remembered scan points, last range) and, where the box moves, the map's box
+        options = {"moving_obstacle": m.moving_obstacle} if "moving" in condition else {}
+        policy = registry.make_policy(kind, request.getfixturevalue("stable_model"), m, **options)
+        assert hasattr(policy, "commands")
+    else:
+        policy = registry.make_policy(kind, mixture, m)
+    # 12 s: past the moving box's start (4 s), not to the goal; every robot runs the whole batch long
+    kw = dict(seed=5, condition=condition, reference=False, time_limit=12.0)
+    _, batched = rollout.evaluate(m, policy, starts, **kw)
+    _, single = rollout.evaluate(m, policy, starts, batch_size=1, **kw)
+    assert_same_rollouts(batched, single)
+
+
+def test_every_outcome_in_one_batch():
+    """Robots that reach the goal, touch a wall or run out of time leave the batch at their own step; the others
+    carry on as if alone (also for a policy without a batched ``commands``)."""
+    m = load_map("task1")
+    near_goal = [m.goal[0] - 0.2, m.goal[1], 0.0]  # 0.2 m behind the goal, driving at it
+    at_wall = [0.4, 3.0, np.pi]  # facing the left wall
+    free = [1.0, 4.5, np.pi / 2]  # driving up the open side
+    starts = np.array([near_goal, at_wall, free])
+    kw = dict(condition="static", reference=False, time_limit=3.0)
+    _, batched = rollout.evaluate(m, Constant(0.3, 0.0), starts, **kw)
+    _, single = rollout.evaluate(m, Constant(0.3, 0.0), starts, batch_size=1, **kw)
+    assert [r.outcome for r in batched] == ["goal", "contact", "timeout"]
+    assert_same_rollouts(batched, single)
+    lengths = [len(r.trace) for r in batched]
+    assert lengths[0] < lengths[1] < lengths[2] == 61  # 3 s at 20 Hz, plus the final row
+    assert all(r.trace[-1, 7] == 0.0 for r in batched)  # every run ends at rest in its trace
+
+
+@pytest.mark.parametrize("kind", ["time", "state", "stable"])
+def test_conditions_at_once_equal_each_run_alone(model, kind, request):
+    """evaluate_conditions puts the static and noise runs in one world and the moving-box runs in another, one
+    policy call per period for all: every rollout is the one its own run gives, one robot at a time."""
+    m, mixture = model
+    source = request.getfixturevalue("stable_model") if kind == "stable" else mixture
+    policy = registry.make_policy(kind, source, m)
+    demo, wide = rollout.sample_starts(m, 2, "demo", seed=3), rollout.sample_starts(m, 1, "wide", seed=4)
+    runs = [("static", demo), ("noise", demo), ("moving", wide), ("static", wide), ("moving+noise", demo)]
+    kw = dict(seed=5, reference=False, time_limit=12.0)
+    together = rollout.evaluate_conditions(m, policy, runs, **kw)
+    assert len(together) == len(runs)
+    for (condition, starts), (summary, rollouts) in zip(runs, together):
+        alone_summary, alone = rollout.evaluate(m, policy, starts, condition=condition, batch_size=1, **kw)
+        assert_same_rollouts(rollouts, alone)
+        assert summary == alone_summary
+    # the noise runs did get noise and dead reckoning: their estimate leaves the true pose
+    est = together[1][1][0].trace
+    assert np.abs(est[:, 4:7] - est[:, 1:4]).max() > 1e-3
+    np.testing.assert_array_equal(together[0][1][0].trace[:, 4:7], together[0][1][0].trace[:, 1:4])
+
+
+def test_closed_loop_runs_the_plan_as_its_runs_alone(model):
+    """pipeline.closed_loop evaluates a whole plan at once; each (condition, region) as evaluate alone."""
+    from lfd import pipeline
+
+    m, mixture = model
+    plan = [("static", "demo", 2), ("moving", "demo", 1), ("noise", "demo", 2)]
+    results = pipeline.closed_loop(m, mixture, plan, policy="time", seed=2, time_limit=8.0)
+    assert list(results) == [(c, r) for c, r, _ in plan]
+    policy = registry.make_policy("time", mixture, m)
+    for condition, region, n in plan:
+        starts = rollout.sample_starts(m, n, region, seed=pipeline.start_seed(2, region))
+        summary, alone = rollout.evaluate(m, policy, starts, seed=2, condition=condition, time_limit=8.0)
+        assert_same_rollouts(results[condition, region][1], alone)
+        assert results[condition, region][0] == summary

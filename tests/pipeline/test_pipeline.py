@@ -1,0 +1,298 @@
+"""The one pipeline: its declared parameters, the notebooks' literal defaults, and the CLI and the notebooks giving
+the same numbers for the same parameters."""
+
+from __future__ import annotations
+
+import json
+import logging
+import math
+from pathlib import Path
+
+import numpy as np
+import pytest
+import yaml
+
+from lfd import pipeline
+from lfd.cli import pipeline as cli_pipeline
+from lfd.io import load_demos, save_demos
+from lfd.models.mixture import Mixture
+from lfd.params import ParameterError
+from lfd.pipeline.parameters import DEFAULTS, PAPER_K, PARAMS, check_parameters
+from lfd.sweep import names as sweep_names
+from lfd.sweep import notebook_parameters
+from lfd.sweep.names import check_sweep_runs
+
+ROOT = Path(__file__).resolve().parents[2]
+NOTEBOOKS = sorted((ROOT / "notebooks").glob("*.ipynb"))
+RUNNER = ("run_dir", "run_name")
+
+
+# --------------------------------------------------------------------------------------------- one place
+@pytest.mark.parametrize("path", NOTEBOOKS, ids=lambda p: p.stem)
+def test_notebook_parameter_defaults_are_the_pipelines(path):
+    """papermill needs literal defaults in the parameters cell: they must be the pipeline's declared ones."""
+    declared = notebook_parameters(path)
+    for name, p in declared.items():
+        if name in RUNNER:
+            continue
+        assert name in PARAMS, f"{path.stem} declares {name!r}, which lfd.pipeline.stages does not"
+        assert p.default == DEFAULTS[name], f"{path.stem}: {name} = {p.default!r}, pipeline: {DEFAULTS[name]!r}"
+        assert PARAMS[name].problem(p.default) is None
+        kind = PARAMS[name].kind
+        assert kind in p.types or (kind is float and float in p.types), (name, p.annotation)
+
+
+def test_every_declared_parameter_is_a_notebook_parameter():
+    declared = set().union(*(notebook_parameters(p) for p in NOTEBOOKS))
+    assert set(PARAMS) <= declared, set(PARAMS) - declared
+
+
+def test_paper_k_lives_in_one_place():
+    """params/paper.yaml sweeps the paper's K (lfd.pipeline.parameters.PAPER_K) and gives every K the same full
+    evaluation."""
+    sweep = yaml.safe_load((ROOT / "params" / "paper.yaml").read_text())
+    assert not sweep.get("overrides")
+    assert set(PAPER_K) <= set(sweep["grid"]["task"]) and set(PAPER_K.values()) <= set(sweep["grid"]["n_components"])
+
+
+def test_stage_and_command_defaults_come_from_the_table():
+    import inspect
+
+    for func in (
+        pipeline.record_demos,
+        pipeline.preprocess,
+        pipeline.fit,
+        pipeline.check_reference,
+        pipeline.closed_loop_plan,
+        cli_pipeline.demos_command,
+        cli_pipeline.fit_command,
+        cli_pipeline.rollout_command,
+    ):
+        for name, arg in inspect.signature(func).parameters.items():
+            if name in PARAMS and arg.default is not inspect.Parameter.empty:
+                want = DEFAULTS[name]
+                got = list(arg.default) if isinstance(arg.default, tuple) and isinstance(want, list) else arg.default
+                assert got == want, (func.__name__, name)
+    from lfd.cli.main import build_parser
+
+    parser = build_parser()
+    sub = next(a for a in parser._actions if a.dest == "command").choices
+    options = {
+        "demos": {"n": "n_demos", "heldout": "n_heldout", "seed": "seed", "odometry_noise": "odometry_noise"},
+        "fit": {
+            "components": "n_components",
+            "method": "method",
+            "k_min": "k_min",
+            "k_max": "k_max",
+            "folds": "n_folds",
+            "samples": "n_samples",
+            "filter": "filter",
+            "variables": "variables",
+            "seed": "seed",
+        },
+        "rollout": {"starts": "n_starts", "seed": "seed", "policy": "policy"},
+    }
+    for command, names in options.items():
+        defaults = {a.dest: a.default for a in sub[command]._actions}
+        for dest, param in names.items():
+            assert defaults[dest] == DEFAULTS[param], (command, dest)
+
+
+def test_start_seed_is_one_stream_per_seed_and_region():
+    seeds = {(s, r): pipeline.start_seed(s, r) for s in (0, 1, 2**63 - 1) for r in ("demo", "wide")}
+    assert len(set(seeds.values())) == len(seeds)
+    assert pipeline.start_seed(0, "demo") == pipeline.start_seed(0, "demo")
+
+
+# --------------------------------------------------------------------------------------------- declarations
+@pytest.mark.parametrize("name", sorted(n for n, p in PARAMS.items() if p.kind is int))
+def test_whole_number_bounds_are_inclusive(name):
+    p = PARAMS[name]
+    for ok in (p.low, p.high):
+        check_parameters({name: int(ok)}, "t")
+    for bad in (int(p.low) - 1, int(p.high) + 1, 2.0, True, "3"):
+        with pytest.raises(ParameterError) as err:
+            check_parameters({name: bad}, "src.yaml")
+        message = str(err.value)
+        assert message.startswith(f"src.yaml: {name}: {bad!r} ") and "allowed: a whole number from" in message
+
+
+def test_relations_name_every_field_involved():
+    with pytest.raises(ParameterError, match=r"^s: k_min=5, k_max=3: k_min must not exceed k_max$"):
+        check_parameters({"k_min": 5, "k_max": 3}, "s")
+    with pytest.raises(ParameterError, match=r"reference_demo=99, n_demos=10: reference_demo must be less"):
+        check_parameters({"reference_demo": 99, "n_demos": 10}, "s")
+    with pytest.raises(ParameterError, match="the largest K must not exceed"):
+        check_parameters({"n_components": "auto", "k_max": 12, "n_demos": 2, "n_folds": 10, "n_samples": 5}, "s")
+    # leave-one-out over 3 demos of 30 samples trains on 60 rows: K = 12 fits
+    check_parameters({"n_components": "auto", "k_max": 12, "n_demos": 3, "n_folds": 10, "n_samples": 30}, "s")
+    with pytest.raises(ParameterError, match="state-driven policy needs"):
+        check_parameters({"policy": "state", "variables": ["t", "position", "velocity"]}, "s")
+    check_parameters({"policy": "time", "variables": ["t", "position", "velocity"], "unknown_to_us": 3}, "s")
+
+
+def test_sweep_runs_are_checked_with_their_names(tmp_path):
+    runs = [("ok", {"n_demos": 3}), ("bad", {"n_demos": 0})]
+    with pytest.raises(ParameterError, match=r"^sw.yaml: run bad: n_demos: 0 is below the minimum 2"):
+        check_sweep_runs("sw.yaml", runs, tmp_path / "sweep")
+    long = "r" * (255 - sweep_names.RUN_NAME_RESERVE + 1)
+    with pytest.raises(ParameterError, match="run name 'rrrr.*'... is 224 bytes long; allowed: at most 223 bytes"):
+        check_sweep_runs("sw.yaml", [(long, {})], tmp_path / "sweep")
+    check_sweep_runs("sw.yaml", [(long[:-1], {})], tmp_path / "sweep")
+
+
+def test_a_model_runs_only_on_its_own_map(tmp_path):
+    from lfd.world.maps import load_map
+
+    mix = Mixture(np.ones(1), np.zeros((1, 2)), np.eye(2)[None], ["t", "x"], {"map_names": ["task1"]})
+    pipeline.check_model(mix, load_map("task1"))
+    with pytest.raises(ParameterError, match="m.npz: fitted on demonstrations of task1, not of task2"):
+        pipeline.check_model(mix, load_map("task2"), "m.npz")
+    pipeline.check_model(mix, load_map("task2"), allow_other_map=True)
+    pipeline.check_model(Mixture(np.ones(1), np.zeros((1, 2)), np.eye(2)[None]), load_map("task2"))
+    for info in ({"duration": 1e12}, {"duration": -1.0}, {"duration": "long"}):
+        with pytest.raises(ParameterError, match="info.duration"):
+            pipeline.check_model(
+                Mixture(np.ones(1), np.zeros((1, 2)), np.eye(2)[None], info=info),
+                load_map("task1"),
+                allow_other_map=True,
+            )
+
+
+def test_fit_from_demos_and_fit_command(tmp_path):
+    from synthetic import make_demos
+
+    demos = make_demos(1, 5)
+    result = pipeline.fit_from_demos(demos, 3, n_samples=60)
+    info = result.mixture.info
+    assert result.n_components == 3 and info["n_demos"] == 5 and info["duration"] > 0
+    assert info["map_names"] == ["task1"] and info["preprocess"]["n_samples"] == 60
+    assert result.mixture.columns == ("t", "x", "y", "vx", "vy", "obstacle_distance", "goal_dx", "goal_dy")
+    assert list(result.selection.k_values) == [3] and math.isfinite(result.score[0])
+    path = save_demos(tmp_path / "demos.npz", demos)
+    report = cli_pipeline.fit_command(
+        path,
+        tmp_path / "model.npz",
+        n_components="auto",
+        k_min=2,
+        k_max=3,
+        n_samples=60,
+        variables=("t", "position", "velocity"),
+    )
+    assert report["n_components"] == report["chosen"] in (2, 3)
+    assert len(report["heldout_rmse"]) == 2 and len(report["bic_curve"]) == 2
+    back = Mixture.load(report["out"])
+    assert back.n_components == report["n_components"]
+    assert back.info["selection"]["chosen"] == report["chosen"]
+    with pytest.raises(ParameterError, match="n_components: 'six' is not a whole number"):
+        cli_pipeline.fit_command(path, tmp_path / "x.npz", n_components="six")
+    assert not (tmp_path / "x.npz").exists()
+
+
+# --------------------------------------------------------------------------------------------- CLI == notebooks
+@pytest.mark.usefixtures("lfd_kernel")
+def test_cli_and_notebooks_give_the_same_numbers(tmp_path, capsys):
+    """``lfd demos`` + ``lfd fit`` + ``lfd rollout`` against notebooks 01, 02, 03 and 06 under papermill, with the
+    same small parameters: the same demos, K, scores, likelihood, model and closed-loop summary."""
+    import papermill as pm
+
+    from lfd.cli.main import main
+
+    logging.getLogger("papermill").setLevel(logging.ERROR)
+    params = {
+        "task": "task1",
+        "seed": 1,
+        "n_demos": 3,
+        "n_heldout": 1,
+        "n_samples": 30,
+        "k_min": 2,
+        "k_max": 3,
+        "n_folds": 10,
+        "n_starts": 2,
+        "n_wide": 0,
+        "n_moving": 0,
+    }
+    cli = tmp_path / "cli"
+
+    def run(argv):
+        assert main(argv) == 0, capsys.readouterr().err
+        return json.loads(capsys.readouterr().out)
+
+    demos = run(["demos", "--task", "task1", "--seed", "1", "--n", "3", "--heldout", "1", "--out", str(cli)])
+    fit = run(
+        [
+            "fit",
+            "--demos",
+            str(cli / "demos.npz"),
+            "--out",
+            str(cli / "model.npz"),
+            "--seed",
+            "1",
+            "--samples",
+            "30",
+            "--k-min",
+            "2",
+            "--k-max",
+            "3",
+        ]
+    )
+    rollout = run(
+        [
+            "rollout",
+            "--task",
+            "task1",
+            "--model",
+            str(cli / "model.npz"),
+            "--seed",
+            "1",
+            "--starts",
+            "2",
+            "--regions",
+            "demo",
+        ]
+    )
+
+    nb = tmp_path / "nb"
+    nb.mkdir()
+    for name in ("01_demonstrations", "02_preprocessing", "03_gmm_encoding", "06_generalization"):
+        path = ROOT / "notebooks" / f"{name}.ipynb"
+        own = {k: v for k, v in params.items() if k in notebook_parameters(path)}
+        pm.execute_notebook(
+            str(path),
+            str(tmp_path / f"{name}.ipynb"),
+            parameters={**own, "run_dir": str(nb)},
+            kernel_name="lfd",
+            progress_bar=False,
+            cwd=str(tmp_path),
+        )
+    metrics = json.loads((nb / "metrics.json").read_text())
+
+    assert metrics["01_demonstrations"] == demos["metrics"]
+    for a, b in zip(
+        load_demos(cli / "demos.npz")[0] + load_demos(cli / "heldout.npz")[0],
+        load_demos(nb / "demos.npz")[0] + load_demos(nb / "heldout.npz")[0],
+    ):
+        np.testing.assert_array_equal(a.samples, b.samples)
+
+    enc = metrics["03_gmm_encoding"]
+    assert enc["n_components"] == fit["n_components"] and enc["chosen"] == fit["chosen"]
+    assert enc["k_values"] == fit["k_values"] == [2, 3]
+    for key in ("log_likelihood", "bic", "score", "score_std"):
+        assert enc[key] == pytest.approx(fit[key], rel=1e-9, abs=1e-12), key
+    for key in ("scores", "heldout_rmse", "heldout_loglik", "bic_curve"):
+        np.testing.assert_allclose(enc[key], fit[key], rtol=1e-9)
+    np.testing.assert_allclose(
+        Mixture.load(nb / "model.npz").means, Mixture.load(cli / "model.npz").means, rtol=1e-9, atol=1e-12
+    )
+
+    loop = metrics["06_generalization"]["conditions"]
+    assert set(loop) == {"static/demo"}
+    cli_loop = rollout["results"]["time"]["static"]["demo"]
+    assert loop["static/demo"]["failed_starts"] == cli_loop["failed_starts"]
+    assert loop["static/demo"]["n"] == cli_loop["n"] == 2
+    assert loop["static/demo"]["success_rate"] == cli_loop["success_rate"]
+    for key in ("min_clearance", "path_length", "time_to_goal"):
+        a, b = loop["static/demo"][key], cli_loop[key]
+        assert (a is None) == (b is None), key
+        if a is not None:
+            assert a["mean"] == pytest.approx(b["mean"], rel=1e-6), key

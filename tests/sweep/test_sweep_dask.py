@@ -1,0 +1,162 @@
+"""Scale-out for real: ``dask scheduler`` and two ``dask worker`` processes from the venv's CLI on 127.0.0.1,
+``lfd sweep --scheduler``, and one worker killed mid-run."""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import socket
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+from sweep_helpers import kernels_in, processes_in, wait_for, write_sweep
+
+pytestmark = pytest.mark.usefixtures("lfd_kernel")
+
+DASK = Path(sys.executable).parent / "dask"
+
+
+def free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+@pytest.fixture(scope="module")
+def cluster(tmp_path_factory):
+    """A scheduler and two single-threaded workers, each its own ``dask`` process group, for this module."""
+    tmp_path = tmp_path_factory.mktemp("cluster")
+    address = f"tcp://127.0.0.1:{free_port()}"
+    common = dict(cwd=tmp_path, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True)
+    procs = [
+        subprocess.Popen(
+            [str(DASK), "scheduler", "--host", "127.0.0.1", "--port", address.rsplit(":", 1)[1], "--no-dashboard"],
+            **common,
+        )
+    ]
+    procs += [
+        subprocess.Popen(
+            [
+                str(DASK),
+                "worker",
+                address,
+                "--nworkers",
+                "1",
+                "--nthreads",
+                "1",
+                "--host",
+                "127.0.0.1",
+                "--no-dashboard",
+                "--name",
+                f"w{i}",
+            ],
+            **common,
+        )
+        for i in range(2)
+    ]
+    try:
+        from distributed import Client
+
+        with Client(address, timeout="60s") as client:
+            client.wait_for_workers(2, timeout=60)
+        yield address
+    finally:
+        for p in procs:  # each CLI with what it started (a nanny's worker) is one process group
+            try:
+                os.killpg(p.pid, signal.SIGKILL)
+            except ProcessLookupError:
+                pass
+            p.wait(timeout=15)
+        wait_for(lambda: not processes_in(tmp_path), 15, f"no process left in {tmp_path}")
+
+
+def test_sweep_on_a_dask_cluster_survives_a_killed_worker(tmp_path, cluster):
+    sweep_file = write_sweep(
+        tmp_path / "d.yaml", "notebooks: [sleeper]\nparameters: {seconds: 2.0}\ngrid: {seed: [0, 1, 2, 3]}\n"
+    )
+    sweep_dir = tmp_path / "results" / "d"
+    proc = subprocess.Popen(
+        [
+            sys.executable,
+            "-m",
+            "lfd",
+            "sweep",
+            str(sweep_file),
+            "--scheduler",
+            cluster,
+            "--jobs",
+            "2",
+            "--results",
+            str(tmp_path / "results"),
+        ],
+        cwd=tmp_path,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+        start_new_session=True,
+    )
+    try:
+        # Once run s1 is executing, kill the Dask worker process that runs its kernel (its nanny restarts it).
+        wait_for(lambda: (sweep_dir / "s1" / "sleeper.ipynb").exists(), 60, "run s1 executing")
+        kernel = kernels_in(tmp_path)["s1"]
+        worker = kernel.parent()
+        assert "worker" in worker.parent().cmdline(), worker.parent().cmdline()  # under a `dask worker` nanny
+        worker.kill()
+        _, err = proc.communicate(timeout=120)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    status = {i: json.loads((sweep_dir / f"s{i}" / "run.json").read_text())["status"] for i in range(4)}
+    assert set(status.values()) <= {"complete", "failed"}  # every run accounted for
+    assert proc.returncode == sum(s == "failed" for s in status.values()), err
+    assert status[0] == status[2] == status[3] == "complete"
+    # The scheduler gave s1 to a worker again: it completed there, or failed as a killed worker's job.
+    info = json.loads((sweep_dir / "sweep.json").read_text())
+    assert info["executor"].startswith("dask scheduler tcp://127.0.0.1:") and info["executed"] == 4
+    assert json.loads((sweep_dir / "s0" / "metrics.json").read_text())["sleeper"]["seed"] == 0
+    # The killed worker's kernel went with it, and the sweep left nothing behind.
+    wait_for(lambda: not processes_in(tmp_path), 10, "the sweep's processes and the killed worker's kernel")
+
+
+def test_interrupting_a_dask_sweep_stops_its_kernels_on_the_workers(tmp_path, cluster):
+    sweep_file = write_sweep(
+        tmp_path / "i.yaml", "notebooks: [sleeper]\nparameters: {seconds: 60.0}\ngrid: {seed: [0, 1, 2]}\n"
+    )
+    proc = subprocess.Popen(
+        [
+            sys.executable,
+            "-m",
+            "lfd",
+            "sweep",
+            str(sweep_file),
+            "--scheduler",
+            cluster,
+            "--jobs",
+            "2",
+            "--results",
+            str(tmp_path / "results"),
+        ],
+        cwd=tmp_path,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+        start_new_session=True,
+    )
+    try:
+        sweep_dir = tmp_path / "results" / "i"
+        wait_for(
+            lambda: all((sweep_dir / f"s{i}" / "sleeper.ipynb").exists() for i in (0, 1)), 60, "two runs executing"
+        )
+        assert len(kernels_in(tmp_path)) == 2
+        proc.send_signal(signal.SIGINT)
+        _, err = proc.communicate(timeout=15)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    assert proc.returncode == 130, err
+    # Dask cannot interrupt a task: the jobs saw the sweep's stop event and killed their kernels.
+    wait_for(lambda: not processes_in(tmp_path), 10, "the kernels on the cluster to stop")
+    assert not any((sweep_dir / f"s{i}" / "run.json").exists() for i in range(3))  # redone next time
