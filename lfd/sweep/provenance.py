@@ -5,9 +5,12 @@ Each ``run.json`` holds a ``provenance`` mapping::
     git:       {commit: <sha> | "unknown", dirty: true | false | "unknown"}   of the repository holding lfd
     versions:  {numpy: 2.4.6, ...}     installed versions of lfd's pinned dependencies (pyproject's lists)
     python:    3.11.x (implementation)
-    platform:  Linux-...-x86_64 (platform.platform()), host
+    platform:  Linux-...-x86_64 (platform.platform()), host, cpu_count (logical CPUs this process may use)
     started, finished: local time, ISO 8601 with the UTC offset
     command:   the command line of the sweep
+
+and ``sweep.json`` the sweep's ``machine`` (the same, without the versions) and ``cpu_seconds``
+(:func:`cpu_seconds` at its end).
 """
 
 from __future__ import annotations
@@ -16,6 +19,7 @@ import functools
 import os
 import platform
 import re
+import resource
 import shlex
 import socket
 import subprocess
@@ -24,7 +28,7 @@ import time
 from importlib import metadata
 from pathlib import Path
 
-__all__ = ["git_state", "pinned_versions", "environment", "now", "command_line"]
+__all__ = ["git_state", "pinned_versions", "environment", "machine", "cpu_seconds", "now", "command_line"]
 
 REPO_ROOT = Path(__file__).resolve().parents[2]
 _REQUIREMENT_NAME = re.compile(r"^\s*([A-Za-z0-9][A-Za-z0-9._-]*)")
@@ -95,11 +99,30 @@ def pinned_versions() -> dict:
     return dict(sorted(out.items(), key=lambda kv: kv[0].lower()))
 
 
-def environment() -> dict:
-    """Where a run executes: Python, platform, host and the pinned dependencies' versions."""
+def machine() -> dict:
+    """The machine this process runs on: Python, platform, host and the number of CPUs it may use."""
+    try:
+        cpus = len(os.sched_getaffinity(0))  # what a container or taskset leaves us, not the host's count
+    except (AttributeError, OSError):
+        cpus = os.cpu_count()
     return {
         "python": f"{platform.python_version()} ({sys.implementation.name})",
         "platform": platform.platform(),
         "host": socket.gethostname(),
-        "versions": pinned_versions(),
+        "cpu_count": cpus,
     }
+
+
+def environment() -> dict:
+    """Where a run executes: :func:`machine` and the pinned dependencies' versions."""
+    return {**machine(), "versions": pinned_versions()}
+
+
+def cpu_seconds() -> float:
+    """User + system CPU time [s] of this process and of its children that have ended and been waited for.
+
+    Called by the sweep at its end, after its local workers (and, through them, their kernels) are reaped, it is
+    the CPU the sweep cost on this machine; the workers of a Dask cluster elsewhere are not in it.
+    """
+    own, children = resource.getrusage(resource.RUSAGE_SELF), resource.getrusage(resource.RUSAGE_CHILDREN)
+    return own.ru_utime + own.ru_stime + children.ru_utime + children.ru_stime

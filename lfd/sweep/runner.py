@@ -356,6 +356,8 @@ def _run_locked(
     info.update(
         {
             "wall_seconds": wall,
+            "cpu_seconds": provenance.cpu_seconds(),
+            "machine": provenance.machine(),
             "executor": pool.description,
             "skipped": n_skipped,
             "executed": sum(1 for r in results if r["kind"] == "run"),
