@@ -20,10 +20,12 @@ $(STAMP): pyproject.toml
 	    --env OMP_NUM_THREADS 1 --env OPENBLAS_NUM_THREADS 1 --env MKL_NUM_THREADS 1 >/dev/null
 	touch $(STAMP)
 
-# The main job: every notebook over both tasks, seeds 0-2 and K in {auto, 4, 6, 8, 10}, then the results table.
+# The main job: every notebook over both tasks, seeds 0-2 and K in {auto, 4, 6, 8, 10}, then the results table;
+# the default sweep's is published into docs/results/ with its provenance, and the README's results block rewritten.
+PUBLISH := $(if $(filter params/paper.yaml,$(SWEEP)),--publish docs/results --readme README.md)
 reproduce: $(STAMP)
 	$(PY) -m lfd sweep $(SWEEP) --jobs $(JOBS)
-	$(PY) -m lfd report results/$(basename $(notdir $(SWEEP)))
+	$(PY) -m lfd report results/$(basename $(notdir $(SWEEP))) $(PUBLISH)
 
 # Lint, format check, then the tests on every core (pytest-xdist).
 test: $(STAMP)

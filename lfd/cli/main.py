@@ -28,6 +28,7 @@ from lfd.params import ParameterError
 from lfd.pipeline.parameters import DEFAULTS, PARAMS, POLICIES, check_parameters
 from lfd.sweep import run_sweep, write_report
 from lfd.sweep.compare import compare_sweeps
+from lfd.sweep.publish import publish_results
 from lfd.sweep.runner import SweepInterrupted
 from lfd.viz.viewer import view
 
@@ -275,7 +276,14 @@ def cmd_report(args) -> int:
         return 0
     if args.sweep_dir is None:
         raise ValueError("the following arguments are required: sweep_dir (or --compare A B)")
-    paths = write_report(args.sweep_dir, include_all=args.all)
+    if args.publish is not None and args.all:
+        raise ValueError("--all does not go with --publish: a publication is of the sweep's current grid")
+    if args.publish is not None:
+        paths = publish_results(args.sweep_dir, args.publish, readme=args.readme)
+    elif args.readme is not None:
+        raise ValueError("--readme goes with --publish DIR")
+    else:
+        paths = write_report(args.sweep_dir, include_all=args.all)
     for path in paths:
         print(path)
     return 0
@@ -534,6 +542,14 @@ def build_parser() -> argparse.ArgumentParser:
         help="print sweeps A and B side by side: mean ± std over seeds, B − A, and which differences "
         "exceed the seed spread (|Δ| > std A + std B)",
     )
+    p.add_argument(
+        "--publish",
+        metavar="DIR",
+        default=None,
+        help="also write the report, every run's metrics and their provenance into DIR (replaced whole); only a "
+        "finished sweep whose runs are all complete and current",
+    )
+    p.add_argument("--readme", metavar="FILE", default=None, help="with --publish: rewrite FILE's results block")
     p.set_defaults(func=cmd_report)
 
     p = sub.add_parser(
