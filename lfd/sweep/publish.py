@@ -216,7 +216,8 @@ def _headline(summary_rows: list[dict], spec, group_by: tuple[str, ...], prov: d
         lines.append("| " + " | ".join(cells) + " |")
     return "\n".join(
         [
-            f"Mean ± std over {spec.over} (sample std); every column is in [summary.md]({summary_link}). Success is "
+            f"Mean ± sample std over the runs of a row, one per `{spec.over}`; every column is in "
+            f"[summary.md]({summary_link}). Success is "
             "the closed-loop success rate from new starts: goal reached, no contact, within the time limit.",
             "",
             *lines,
