@@ -101,6 +101,7 @@ def pinned_versions() -> dict:
 
 def machine() -> dict:
     """The machine this process runs on: Python, platform, host and the number of CPUs it may use."""
+    cpus: int | None
     try:
         cpus = len(os.sched_getaffinity(0))  # what a container or taskset leaves us, not the host's count
     except (AttributeError, OSError):

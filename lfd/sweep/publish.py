@@ -45,7 +45,7 @@ from lfd.sweep.spec import Column, SweepError, load_sweep
 __all__ = ["publish_results", "replace_block", "HEADLINE", "BEGIN", "END", "PROVENANCE_FILE", "RUNS_FILE"]
 
 #: The README's results block: the lines between these two are :data:`HEADLINE_FILE`, rewritten on publishing.
-BEGIN = "<!-- results: written by lfd report --publish from docs/results/headline.md; do not edit -->"
+BEGIN = "<!-- results: written by `lfd report --publish` (headline.md of the published folder); do not edit -->"
 END = "<!-- /results -->"
 PROVENANCE_FILE = "provenance.json"
 RUNS_FILE = "runs.csv"
@@ -137,14 +137,15 @@ def _provenance(sweep_dir: Path, info: dict, grid: list[dict], checked: bool) ->
     """What the published numbers come from; ``None`` where the sweep did not record it (older sweeps)."""
     statuses = [try_status(sweep_dir / r["name"]) or {} for r in grid]
     cache = sweep_dir / CACHE_DIR
-    stages = [s for s in (try_status(d) for d in sorted(cache.iterdir())) if s] if cache.is_dir() else []
+    used = {s.get("shared") for s in statuses} - {None}  # the grid's shared stages, not older ones left in _cache
+    stages = [s for s in (try_status(cache / name) for name in sorted(used)) if s]
     run_prov = [s.get("provenance") or {} for s in statuses + stages]
     first = run_prov[0] if run_prov else {}
     machine = info.get("machine") or {
         k: first.get(k) for k in ("python", "platform", "host", "cpu_count")
     }  # sweeps before sweep.json held the machine: the runs' record of it
     commits = sorted({str((p.get("git") or {}).get("commit")) for p in run_prov})
-    versions = [p.get("versions") for p in run_prov]
+    versions = list({json.dumps(p.get("versions"), sort_keys=True): p.get("versions") for p in run_prov}.values())
     source = info.get("source")
     return {
         "sweep": info.get("name"),
@@ -170,7 +171,7 @@ def _provenance(sweep_dir: Path, info: dict, grid: list[dict], checked: bool) ->
         "executed": info.get("executed"),
         "shared_executed": info.get("shared_executed"),
         "skipped": info.get("skipped"),
-        "versions": versions[0] if versions and all(v == versions[0] for v in versions) else versions,
+        "versions": versions[0] if len(versions) == 1 else versions,  # a list when runs had different ones
         "command": info.get("command"),
         "publish_command": provenance.command_line(),
     }
@@ -187,7 +188,8 @@ def provenance_line(prov: dict) -> str:
     """The provenance in one sentence, as the README and the folder's README give it."""
     git = prov.get("git") or {}
     commit = str(git.get("commit", "unknown"))
-    state = {True: "with uncommitted changes", False: "clean"}.get(git.get("dirty"), "state unknown")
+    dirty = git.get("dirty")
+    state = "clean" if dirty is False else "with uncommitted changes" if dirty is True else "state unknown"
     m = prov.get("machine") or {}
     cpus = m.get("cpu_count")
     redone = ""
@@ -212,7 +214,7 @@ def _headline(summary_rows: list[dict], spec, group_by: tuple[str, ...], prov: d
     lines = ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
     for s in summary_rows:
         cells = [str(s[g]) for g in group_by]
-        cells += [format_value(s.get(f"{c.metric}:mean"), s.get(f"{c.metric}:std")) for c in cols]
+        cells += [format_value(s.get(f"{c.metric}:mean", math.nan), s.get(f"{c.metric}:std", math.nan)) for c in cols]
         lines.append("| " + " | ".join(cells) + " |")
     return "\n".join(
         [

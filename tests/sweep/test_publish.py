@@ -52,8 +52,19 @@ def laid_out_sweep(tmp_path: Path, *, seeds=(0, 1), ks=(2, 3)) -> tuple[Path, Pa
             "error": None,
             "timing": {"total": 2.5, "notebooks": {"b_model": 2.0}},
             "provenance": {"git": commit, **machine, "versions": {"numpy": "2"}},
+            "shared": "task1-stage",
         }
         (d / "run.json").write_text(json.dumps(status))
+    # The grid's shared stage, and one an earlier grid left in _cache (not part of this publication).
+    for name, total in (("task1-stage", 1.0), ("task1-old-stage", 100.0)):
+        (sweep_dir / "_cache" / name).mkdir(parents=True)
+        stage = {
+            "status": "complete",
+            "kind": "shared",
+            "timing": {"total": total},
+            "provenance": {"git": commit, "versions": {"numpy": "2"}},
+        }
+        (sweep_dir / "_cache" / name / "run.json").write_text(json.dumps(stage))
     info = {
         "name": sweep.name,
         "source": str(sweep_file),
@@ -124,7 +135,7 @@ def test_publishing_writes_the_report_every_run_and_the_provenance(tmp_path):
     assert prov["git"]["commit"].startswith("c0ffee") and prov["git"]["dirty"] is False
     assert prov["wall_seconds"] == 450.2 and prov["cpu_seconds"] == 830.7
     assert prov["machine"]["cpu_count"] == 2 and prov["machine"]["platform"] == "Linux-x"
-    assert prov["runs"] == 4 and prov["job_seconds"] == pytest.approx(4 * 2.5)
+    assert prov["runs"] == 4 and prov["shared_stages"] == 1 and prov["job_seconds"] == pytest.approx(4 * 2.5 + 1.0)
     assert prov["sweep_file"] == str(sweep_file) and prov["runs_checked_current"] is True
     assert prov["versions"] == {"numpy": "2"} and prov["started"].startswith("2026-01-01T10:00")
 
