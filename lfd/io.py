@@ -189,7 +189,8 @@ def atomic_write_npz(
     payload["__schema__"] = np.array(schema)
     payload["__meta__"] = np.array(json.dumps(meta or {}, sort_keys=True))
     buffer = io.BytesIO()
-    np.savez_compressed(buffer, **payload)
+    # allow_pickle=False: an array named "allow_pickle" is then an error, not silently taken for the flag
+    np.savez_compressed(buffer, allow_pickle=False, **payload)
     return atomic_write_bytes(path, buffer.getvalue())
 
 
@@ -374,7 +375,7 @@ def check_demo(
 
 
 class _DuplicateKeyError(yaml.constructor.ConstructorError):
-    pass
+    problem_mark: yaml.Mark  # always given: where the repeated key is
 
 
 class _StrictLoader(yaml.SafeLoader):

@@ -18,7 +18,7 @@ import re
 from collections.abc import Iterable, Iterator, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import ClassVar
+from typing import Any, ClassVar
 
 import numpy as np
 
@@ -158,7 +158,7 @@ class Demonstration(Channels):
 
     def replace(self, **changes) -> Demonstration:
         """A copy with some fields replaced (``time``, ``values``, ``names``, ``units``, ``meta``, ...)."""
-        fields_ = dict(
+        fields_: dict[str, Any] = dict(
             time=self.time,
             values=self.values,
             names=self.names,

@@ -244,13 +244,14 @@ class WSAQF:
             )
             rest = np.hstack([np.tile(0.3 * eye, (L, 1)), z[idx]]) if L else np.empty((0, m + d))
             starts.append(np.concatenate([eye, rest.ravel()]))
-        best = None
+        best: tuple[float, np.ndarray] | None = None
         for theta0 in starts:
             res = optimize.minimize(objective, theta0, method="L-BFGS-B", options={"maxiter": int(self.max_iter)})
             theta = res.x if np.all(np.isfinite(res.x)) else theta0
             value = objective(theta)
             if best is None or value < best[0]:
                 best = (value, theta)
+        assert best is not None  # n_starts >= 0, so there is at least the first start
         self.objective_, theta = best
         self.target_ = target
         self.scale_ = scale

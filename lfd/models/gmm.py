@@ -301,7 +301,7 @@ class GMMEstimator(DensityMixin, BaseEstimator):
         self.mixture_.info.update(log_likelihood=self.log_likelihood_)
         return self
 
-    def _kbins_start(self, X: np.ndarray, demo_index, time_column):
+    def _kbins_start(self, X: np.ndarray, demo_index, time_column) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """The k-bins start (weights (K,), means (K, D), covariances (K, D, D)) of :meth:`fit` on checked data."""
         k = int(self.n_components)
         resp = kbins_responsibilities(X, k, demo_index, time_column)

@@ -135,8 +135,7 @@ class GMR:
         b = mu_o - np.einsum("koi,ki->ko", A, mu_i - x_c) - y_c  # mu_k(x) - y_c = b_k + A_k (x - x_c)
         self._K, self._di, self._do = K, di, do
         self._mu_i, self._white, self._lognorm = mu_i, white, lognorm
-        self._white_diag = white[:, 0, 0].copy() if di == 1 else None
-        self._half_prec = -0.5 * self._white_diag**2 if di == 1 else None
+        self._half_prec = -0.5 * white[:, 0, 0] ** 2 if di == 1 else None
         self._A, self._A2, self._b, self._cond = A, A.reshape(K * do, di), b, cond
         self._cond_flat = cond.reshape(K, do * do)
         self._x_c, self._y_c = x_c, y_c
@@ -229,7 +228,7 @@ class GMR:
         few components are plain elementwise operations on long rows."""
         # No clipping needed: _check_queries bounds |x - x_c| by 1e100 input scales and the whitening is at most
         # ~3e7 / scale, so squared distances stay below ~1e216 and every log-density is finite.
-        if self._white_diag is not None:
+        if self._half_prec is not None:  # one input
             z2 = np.subtract(X[:, 0], self._mu_i[:, :1], out=out)
             z2 *= z2
             z2 *= self._half_prec[:, None]
@@ -252,7 +251,7 @@ class GMR:
         in the centred form)."""
         m = float(np.abs(X - self._x_c).max()) if len(X) else 0.0
         mags = np.concatenate([[1.0], np.full(self._di, m), np.full(len(self._pairs), m * m)])
-        quadratic = 8 * np.finfo(float).eps * float((self._Q_abs @ mags).max()) < 1e-9
+        quadratic = bool(8 * np.finfo(float).eps * float((self._Q_abs @ mags).max()) < 1e-9)
         # sum_k h_k (tr S_k|i + |m_k(x)|^2) <= max_k (tr S_k|i + (|b_k| + ||A_k|| |x - x_c|)^2)
         bound = float(np.max(self._cond_trace + (self._b_norm + self._A_norm * m * math.sqrt(self._di)) ** 2))
         return quadratic, bound > 1e9 * self._cond_floor

@@ -82,6 +82,7 @@ from __future__ import annotations
 import math
 from collections.abc import Sequence
 from dataclasses import asdict, dataclass, field
+from typing import Any
 
 import numpy as np
 from scipy.stats import chi2
@@ -760,6 +761,7 @@ def update(
     report : UpdateReport
     """
     X, demo_index = _check_update_args(mixture, X, demo_index, columns, method)
+    assert mixture.statistics is not None  # _check_update_args raised otherwise
     _positive("forgetting", forgetting, 1.0)
     for name, value, upper in (
         ("novelty_alpha", novelty_alpha, 1.0),
@@ -791,12 +793,14 @@ def update(
         found = novelty_test(
             mixture, X, demo_index, alpha=novelty_alpha, floor=novelty_floor, fraction=novelty_fraction
         )
-    if forget == "on_novelty" and not found.novel.any():
+    if forget == "on_novelty" and found is not None and not found.novel.any():
         forgetting = 1.0  # nothing new: the world has not changed, keep what was learnt
     report.forgetting = float(forgetting)
     new_blocks = [X[group == b] for b in range(len(labels))]
     prior = None
+    old_blocks: list  # the old data as statistics (em, direct) or as sampled rows (generative)
     if method == "em":
+        assert mixture.summary is not None  # _check_update_args raised otherwise
         old_blocks = [mixture.summary.scaled(forgetting)]
         old_total = old_blocks[0].total
     elif method == "direct":
@@ -809,6 +813,7 @@ def update(
         old_total = report.n_generated
     start = mixture
     if novelty:
+        assert found is not None  # tested above
         report.novelty_fraction = found.fraction.tolist()
         if found.novel.any():
             rows = X[found.unexplained & found.novel[group]]
@@ -820,7 +825,7 @@ def update(
     blocks = old_blocks + new_blocks
     t_first = [mixture.columns.index("t")] if first_assignment == "time" and "t" in mixture.columns else None
     init_columns = [None] * len(old_blocks) + [t_first] * len(new_blocks)
-    fit_kw = dict(reg_covar=reg_covar, tol=tol, max_iter=max_iter, init_columns=init_columns)
+    fit_kw: dict[str, Any] = dict(reg_covar=reg_covar, tol=tol, max_iter=max_iter, init_columns=init_columns)
     result = em_on_blocks(start, blocks, prior, **fit_kw)
     report.n_sweeps = result.n_sweeps
     while merge and result.mixture.n_components > 1:
@@ -829,6 +834,7 @@ def update(
             break
         _, i, j = pairs[0]
         prior = None if prior is None else _merge_rows(prior, i, j)
+        assert result.mixture.statistics is not None  # an M-step's mixture keeps its statistics
         start = mixture_from_statistics(
             _merge_rows(result.mixture.statistics, i, j), reg_covar, mixture.columns, mixture.info
         )
@@ -842,6 +848,7 @@ def update(
             result = other
             report.restarted = True
     final = result.mixture
+    assert final.statistics is not None  # an M-step's mixture keeps its statistics
     keep = final.statistics.counts > _EMPTY * final.statistics.total
     if not keep.all():
         report.dropped = int((~keep).sum())

@@ -280,7 +280,7 @@ def select_n_components(
     if smallest_train < k_values[-1]:
         raise GMMError(f"K={k_values[-1]} needs at least {k_values[-1]} training rows, a fold has {smallest_train}")
 
-    def estimator(k):
+    def estimator(k) -> GMMEstimator:
         return GMMEstimator(
             int(k), init=init, reg_covar=reg_covar, tol=tol, max_iter=max_iter, random_state=random_state
         )

@@ -161,6 +161,9 @@ class StableDS:
         How far SLSQP's result broke a ``lyapunov_k`` before the final projection (≤ 0: it did not).
     """
 
+    #: The ``info`` a loaded model was saved with (set only by :meth:`load`; :meth:`save` falls back to it).
+    info_: dict
+
     def __init__(
         self,
         n_components: int = 6,
@@ -627,6 +630,9 @@ class _SEDSProblem:
     ``½(Ã_k + Ã_kᵀ) = −L_k L_kᵀ − ε I ≼ −ε I``: every ``lyapunov_k`` holds for any parameter vector, and the
     constrained problem is an unconstrained one over (S, L) for L-BFGS. Both use d² numbers per component.
     """
+
+    #: :meth:`_evaluate`'s last result (A, gating, h, g, We, delta, u, loss), for the parameter bytes ``_cache_key``.
+    _cache: tuple
 
     def __init__(self, y, yd, W, weight, gating: _Gating, eps, optimize_gating, factored):
         self.y, self.yd, self.W = y, yd, W

@@ -707,10 +707,8 @@ class TPGMMEstimator:
                 f"per demo for {k} components"
             )
         resp = refine_assignments(Y.reshape(n, P * d), resp, int(self.kbins_refine))
-        groups = dict(
-            points=[[columns[i] for i in g] for g in kinds.points],
-            vectors=[[columns[i] for i in g] for g in kinds.vectors],
-        )
+        points = [[columns[i] for i in g] for g in kinds.points]
+        vectors = [[columns[i] for i in g] for g in kinds.vectors]
 
         # EM runs on the frame views centred on their means (shifted back at the end): the log-densities are
         # then one product of fixed per-row features with per-model coefficients, and stay precise.
@@ -740,7 +738,7 @@ class TPGMMEstimator:
                 break
             params = m_step(np.exp(lj - ll))
         weights, means, covs = params
-        model = TaskParameterizedMixture(weights, means + centre, covs, columns, names, **groups)
+        model = TaskParameterizedMixture(weights, means + centre, covs, columns, names, points=points, vectors=vectors)
         info = dict(info or {})
         info.update(
             reg_covar=float(self.reg_covar),

@@ -32,6 +32,7 @@ from __future__ import annotations
 import os
 import uuid
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 
@@ -40,6 +41,10 @@ from lfd.viz.ellipses import ellipse_outlines
 
 rr = lazy("rerun")
 rrb = lazy("rerun.blueprint")
+
+if TYPE_CHECKING:
+    import rerun
+    import rerun.blueprint
 
 
 APPLICATION_ID = "lfd"
@@ -119,7 +124,7 @@ def recording_id(run_name: str) -> str:
     return str(uuid.uuid5(_NAMESPACE, str(run_name)))
 
 
-def blueprint(active_tab: str = "Rollouts") -> rrb.Blueprint:
+def blueprint(active_tab: str = "Rollouts") -> rerun.blueprint.Blueprint:
     """The viewer layout every recording carries.
 
     Left, one tab per stage on the map (y up through the ``world`` transform): demonstrations, GMM, GMR and
@@ -361,7 +366,7 @@ class Recorder:
         up where components overlap.
         """
         means = np.atleast_2d(np.asarray(means, float))
-        n_sigmas = sorted(n_sigmas)
+        n_sigmas = tuple(sorted(n_sigmas))
         outlines = [ellipse_outlines(means, covariances, s) for s in n_sigmas]
         for k in range(len(means)):
             self.stream.log(
@@ -577,10 +582,11 @@ def _rollout_style(outcome: str | None):
 
 def _pale(color) -> tuple[int, int, int]:
     """``color`` mixed half with white."""
-    return tuple(int(round(c + (255 - c) * 0.5)) for c in color[:3])
+    r, g, b = (int(round(c + (255 - c) * 0.5)) for c in color[:3])
+    return r, g, b
 
 
-def _solid_boxes(boxes, color, stroke: float = 0.02) -> rr.Boxes2D:
+def _solid_boxes(boxes, color, stroke: float = 0.02) -> rerun.Boxes2D:
     """Boxes drawn solid: rerun draws box outlines only, so each box is filled with concentric outlines of width
     ``2 * stroke`` [m] (their corners round off by no more than ``stroke``)."""
     half = np.array([b.half_extents for b in boxes], dtype=float)

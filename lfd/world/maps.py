@@ -370,6 +370,11 @@ class _Reader:
             raise self.fail(field, f"must be a [min, max] range, got {list(out)}")
         return out
 
+    def pair(self, data: dict, key: str, field: str, default=None, **checks) -> tuple[float, float]:
+        """:meth:`vector` of two numbers (typed as a pair)."""
+        a, b = self.vector(data, key, field, 2, default, **checks)
+        return a, b
+
     def box(self, data, field: str, *, with_height: bool) -> Box:
         if not isinstance(data, dict):
             raise self.fail(field, f"must be a mapping with xmin, xmax, ymin, ymax, got {data!r}")
@@ -473,7 +478,9 @@ def map_from_dict(data, source: str, default_name: str = "map") -> Map:
         fov=r.number(sen, "fov", "sensor.fov", Sensor.fov, positive=True),
         range_min=r.number(sen, "range_min", "sensor.range_min", Sensor.range_min, nonnegative=True),
         range_max=r.number(sen, "range_max", "sensor.range_max", Sensor.range_max, positive=True),
-        n_rays=r.number(sen, "n_rays", "sensor.n_rays", Sensor.n_rays, positive=True, integer=True, maximum=MAX_RAYS),
+        n_rays=int(
+            r.number(sen, "n_rays", "sensor.n_rays", Sensor.n_rays, positive=True, integer=True, maximum=MAX_RAYS)
+        ),
         full_circle=full_circle,
         rate=r.number(sen, "rate", "sensor.rate", Sensor.rate, positive=True),
         height=r.number(sen, "height", "sensor.height", Sensor.height, positive=True),
@@ -505,21 +512,19 @@ def map_from_dict(data, source: str, default_name: str = "map") -> Map:
 
     dem = r.section(data, "demonstration", {f.name for f in fields(Demonstration)}, set())
     demo = Demonstration(
-        idle_before=r.vector(
+        idle_before=r.pair(
             dem,
             "idle_before",
             "demonstration.idle_before",
-            2,
             Demonstration.idle_before,
             nonnegative=True,
             ordered=True,
             maximum=MAX_IDLE,
         ),
-        idle_after=r.vector(
+        idle_after=r.pair(
             dem,
             "idle_after",
             "demonstration.idle_after",
-            2,
             Demonstration.idle_after,
             nonnegative=True,
             ordered=True,
@@ -544,9 +549,9 @@ def map_from_dict(data, source: str, default_name: str = "map") -> Map:
     if data.get("moving_obstacle") is not None:
         mov = r.section(data, "moving_obstacle", {f.name for f in fields(MovingObstacle)}, set())
         moving = MovingObstacle(
-            size=r.vector(mov, "size", "moving_obstacle.size", 2, MovingObstacle.size),
-            start=r.vector(mov, "start", "moving_obstacle.start", 2, MovingObstacle.start),
-            velocity=r.vector(mov, "velocity", "moving_obstacle.velocity", 2, MovingObstacle.velocity),
+            size=r.pair(mov, "size", "moving_obstacle.size", MovingObstacle.size),
+            start=r.pair(mov, "start", "moving_obstacle.start", MovingObstacle.start),
+            velocity=r.pair(mov, "velocity", "moving_obstacle.velocity", MovingObstacle.velocity),
             t_start=r.number(mov, "t_start", "moving_obstacle.t_start", MovingObstacle.t_start, nonnegative=True),
             t_end=r.number(mov, "t_end", "moving_obstacle.t_end", MovingObstacle.t_end, nonnegative=True),
         )
