@@ -25,10 +25,11 @@ reproduce: $(STAMP)
 	$(PY) -m lfd sweep $(SWEEP) --jobs $(JOBS)
 	$(PY) -m lfd report results/$(basename $(notdir $(SWEEP)))
 
-# Lint, format check, then the tests on every core (pytest-xdist).
+# Lint, format check, the static type check (files in pyproject.toml), then the tests on every core (pytest-xdist).
 test: $(STAMP)
 	$(VENV)/bin/ruff check lfd tests docs
 	$(VENV)/bin/ruff format --check lfd tests docs
+	$(VENV)/bin/mypy
 	$(PY) -m pytest -q -n $(JOBS)
 
 # Record and plot 10 demonstrations per task into results/demos/<task>/.
