@@ -4,12 +4,10 @@ The paper's future work (i). Besides its parameters a model keeps the :class:`~l
 of the data it has seen -- per component the soft count N_k, the sum S_k of the rows and the sum Q_k of their outer
 products, all the M-step of EM needs -- and a finer *summary* of the same kind: the rows grouped into cells, at
 most :data:`~lfd.models.mixture.SUMMARY_CELLS_PER_BIN` (8) in each of :data:`~lfd.models.mixture.SUMMARY_BINS` (100)
-time
-bins over the model's time span, the closest rows of a bin merged by Ward's criterion, each cell's count, sum and
-outer-product sum (:func:`~lfd.models.mixture.summarise`). Neither grows with the number of demonstrations; the rows
-themselves are never needed again. (An earlier summary grouped a bin's rows by their most responsible component:
-a cell formed under an early model then lumped rows that later components split, and a model grown one demo at a
-time ended 2 % below the batch fit's held-out log-likelihood on task 1; cells of nearby rows do not go stale.)
+time bins over the model's time span, the closest rows of a bin merged by Ward's criterion, each cell's count, sum
+and outer-product sum (:func:`~lfd.models.mixture.summarise`). Neither grows with the number of demonstrations; the
+rows themselves are never needed again. The cells depend on the data alone, not on a model, so they do not go stale
+as the components move (the summary tried before it: ``docs/notes/incremental-learning.md``).
 
 Updates
 -------
@@ -60,10 +58,8 @@ A row is *explained* when some component k has it inside its 1 - ``alpha`` ellip
 (1e-3: a row drawn from a component fails with probability 1e-3). F = diag((``floor`` s_d)^2) adds
 :data:`NOVELTY_FLOOR` (20 %) of the mixture's overall standard deviation s_d in every dimension d: components
 learnt from one demonstration are thin across the path, and without the floor the next demonstration of the same
-new skill would count as novel wherever it runs a few centimetres aside. (Measured on task 1, 10 demos learnt,
-K = 6: held-out demos of the same map had up to 14 % of their rows unexplained with a 5 % floor, 12 % with 10 %,
-7 % with 20 %; after the box moved, the first new demo had 93-98 % of its rows unexplained whatever the floor,
-and the second 30 % with a 5 % floor against 0 % with 20 %.) A new demonstration is *poorly explained*
+new skill would count as novel wherever it runs a few centimetres aside (the floors compared:
+``docs/notes/incremental-learning.md``). A new demonstration is *poorly explained*
 when more than :data:`NOVELTY_FRACTION` (10 %) of its rows are unexplained; the unexplained rows of the poorly
 explained demos then seed new components, cut into equal time bins (as k-bins cuts demos), before EM: as many as
 the model spends on that much of its time span (the fraction of the span over the median time width of a

@@ -225,21 +225,18 @@ def select_n_components(
         Number of folds over demos; leave-one-demo-out when omitted or >= the number of demos.
     rule : {"within", "1se", "best"}, optional
         Parsimony rule; default ``"within"`` for ``"cv"`` and ``"best"`` otherwise. Likelihood and BIC keep
-        improving with K on smooth demonstrations (DESIGN.md §4) while the reconstruction error flattens, so the
-        default picks the smallest K whose held-out RMSE is within ``tolerance`` (2 %) of the best.
+        improving with K on smooth demonstrations (``docs/architecture.md``) while the reconstruction error
+        flattens, so the default picks the smallest K whose held-out RMSE is within ``tolerance`` (2 %) of the best.
     tolerance : float
         Relative tolerance of ``"within"``.
     inputs, target : sequence of str
         Variables or columns of the GMR used for the reconstruction error.
     warm_start : bool
         Start the EM of every fold from the model of the same K fitted on all demos (the BIC fit, which the
-        selection needs anyway) instead of from the fold's own k-bins start: 4-5x faster (``lfd bench
-        selection``: EM needs a fifth of the iterations), but an approximation. Past the elbow the held-out RMSE
-        curve agrees within ~1 % with the from-scratch one; below it a fold may settle in another optimum (up to
-        ~6 %). The 2 % rule can then pick another K when a K sits on its edge: on the paper's task 2 demos (seed
-        0) K=8's RMSE is 0.2323 from scratch, 0.2337 warm, against a limit of 0.2334, so 9 is chosen instead of
-        8; with 4-6 demos a fold leaves out a quarter of the data and the choice differs more often. Off by
-        default: every fold fitted from its own start.
+        selection needs anyway) instead of from the fold's own k-bins start: faster (``lfd bench selection``), but
+        an approximation: a fold may settle in another optimum, and the 2 % rule can then pick another K when a K
+        sits on its edge (measured: ``docs/notes/model-selection.md``). Off by default: every fold fitted from its
+        own start.
     fold_em : {"lfd", "sklearn"}
         EM of a fold fitted from its own k-bins start: ``"lfd"`` runs scikit-learn's EM step for step with every
         component in one array operation (:func:`refit`; the same numbers to rounding, so the same K);

@@ -39,9 +39,8 @@ frame fits them the same marginal ``N(u; μᵤ, Σᵤᵤ)``, and the product abo
 product's time variance is about P times smaller than the component's, and its time mean moves toward where
 the frames agree. ``invariant="marginal"`` keeps the fitted marginal instead and multiplies only the frames'
 conditionals given u, ``N(u; μᵤ, Σᵤᵤ) Πⱼ Nⱼ(ξ | u)`` (conditioning the product on u gives exactly the product of
-the conditionals). Counting time once in EM as well (an E-step with ``N(u) Πⱼ Nⱼ(ξ⁽ʲ⁾ | u)``) was tried and
-dropped: the components then spread over time (on the synthetic layouts of the tests, held-out RMSE 0.25 m
-against 0.10 m), because the P spatial views outvote the clock.
+the conditionals). EM itself counts time in every frame: counting it once there would let the P spatial views
+outvote the clock and spread the components over time (``docs/notes/tp-gmm.md``).
 
 Model selection (K and which frames, scored on held-out layouts) is :func:`select_tp_model`.
 """

@@ -11,11 +11,9 @@ Growth
 Map change
     :func:`moved_box` moves one box of the map; demonstrations recorded on the new map are added to the model of
     the old one, one at a time, with each forgetting factor; after every update the closed-loop success on the
-    new map and on the old one (same starts throughout). Notebook 10 forgets ``on_novelty``: with the factor at
-    every update (0.1) the model of the new map was mostly its last demo (success 1.0 after 4 new demos, 0.35
-    after 5 on seed 1), and a factor of 0.01 left enough of the old route for a broad component to soak it up
-    and pull the time-driven GMR mean onto the obstacle's corner; 0.001 at the updates that bring a poorly
-    explained demo forgets the old map when the change shows and keeps the new demos alike.
+    new map and on the old one (same starts throughout). Notebook 10 forgets ``on_novelty``, 0.001 at the updates
+    that bring a poorly explained demo: the old map is forgotten when the change shows, and the new demos keep
+    equal weights (the factors tried before: ``docs/notes/incremental-learning.md``).
 """
 
 from __future__ import annotations

@@ -35,9 +35,8 @@ CLF-DM's reach is by construction: its fit is told the evaluation's rule (:data:
 takes one rate λ everywhere, the closed-form λ_B of :mod:`lfd.models.clf` for the workspace box, the tolerance
 and the horizon, so every start in the box (the demonstration starts among them) is inside the ball by the
 horizon. The horizon prices that guarantee: λ_B ∝ 1/horizon, and a large λ speeds the demonstrations' slow
-starts up. Median CLF-DM swept area over the 26 single-pattern shapes against the horizon (state-driven GMR
-145.2 at any horizon; probes of this rule, no random starts): 3 durations 272.4, 4: 168.1, 5: 140.1,
-6: 130.2, 10: 130.2. :data:`HORIZON` is 6, twice the 3 durations of the issue's first test.
+starts up. :data:`HORIZON` is 6 demonstration durations, where CLF-DM's swept area stops improving (the horizons
+compared: ``docs/notes/lasa-benchmark.md``).
 """
 
 from __future__ import annotations

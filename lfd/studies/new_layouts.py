@@ -57,7 +57,7 @@ POLICY_KINDS = ("state", "time")
 METHODS = ("tp", "world", "relearn", "demonstrator")
 #: Frames model selection chooses from by default. ``start`` is left out: with it every start needs its own
 #: product (no batch of robots shares a policy), and on task 2's family it lowered the closest approach to the
-#: boxes (0.013 m against 0.068 m over the same 100 rollouts).
+#: boxes (``docs/notes/new-layouts.md``).
 DEFAULT_CANDIDATES = ("world", "goal", "goal_box*", "box*", "box*_lo", "box*_hi")
 
 
@@ -250,7 +250,7 @@ def layout_mixture(model, map: Map, start=None, *, velocity_floor: float = VELOC
     demonstration, about 1 mm/s wide in each frame, and the product of the P frames narrows it √P-fold again; the
     state-driven policy, which widens its position inputs by ``input_floor``, then meets a "do not move" term
     10⁴ times stronger than its pull to the goal as soon as that component dominates, up to ~0.2 m before the
-    goal, and the robot stops there (task 1's family: 6 of 100 new layouts, every start, notebook 09 / README).
+    goal, and the robot stops there (how often: ``docs/notes/new-layouts.md``).
     The demonstrated motion's components (0.03-0.1 m/s wide) are left as they are.
     """
     if isinstance(model, TaskParameterizedMixture):
@@ -394,8 +394,7 @@ def evaluate_layouts(
         The world-frame baseline (needed for method ``"world"``).
     methods : sequence of {"tp", "world", "relearn", "demonstrator"}
         Path ratios need ``demonstrator`` (NaN without it). ``relearn`` records ``n_relearn`` demonstrations in each
-        layout (seed ``(seed, layout, 7)``) and fits the
-        world-frame GMM with the TP model's K on them.
+        layout (seed ``(seed, layout, 7)``) and fits the world-frame GMM with the TP model's K on them.
     keep_paths : bool
         Keep every run's path (x, y every 0.5 s) in its run entry, ``path``.
     progress : callable, optional
