@@ -1,7 +1,7 @@
 """Synthetic demonstrations for the learning tests: a unicycle that drives around box obstacles to a goal.
 
-The maps follow DESIGN.md §2 (task 1: one box with a gap at the bottom; task 2: two boxes, gaps at the bottom and
-the top). A pure-pursuit controller follows jittered waypoints through the gaps at 20 Hz; samples are logged at
+The maps follow docs/architecture.md (task 1: one box with a gap at the bottom; task 2: two boxes, gaps at the bottom
+and the top). A pure-pursuit controller follows jittered waypoints through the gaps at 20 Hz; samples are logged at
 10 Hz, with idle time before and after the motion and optional odometry noise, as :class:`lfd.io.Demo` objects.
 """
 

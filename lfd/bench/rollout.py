@@ -3,10 +3,9 @@
 For both tasks (a model of 10 simulator demonstrations, the paper's K: 6 for task 1, 10 for task 2), both policies
 and every condition (static, moving box, sensor noise, both), the same starts (half in the demonstrations' start
 region, half in the wide region) are evaluated twice by :func:`lfd.evaluation.rollout.evaluate`: all of them in one
-pybullet
-world (``batch_size=None``: one :class:`lfd.world.sim.MultiRobotWorld`, one ``rayTestBatch`` per sensor tick, the
-policy stepped for all robots at once) and one at a time (``batch_size=1``: a world per rollout). The two runs
-alternate per cell, so a change in the machine's load hits both alike. Rows give rollouts per second of wall
+pybullet world (``batch_size=None``: one :class:`lfd.world.sim.MultiRobotWorld`, one ``rayTestBatch`` per sensor
+tick, the policy stepped for all robots at once) and one at a time (``batch_size=1``: a world per rollout). The two
+runs alternate per cell, so a change in the machine's load hits both alike. Rows give rollouts per second of wall
 time and the speed-up both in wall and in CPU time of this process (which other jobs on a shared machine inflate
 less), and check that every rollout has the same outcome and the same trace, bit for bit, both ways.
 
@@ -14,10 +13,9 @@ No reference paths are planned (``reference=False``): planning costs the same in
 closed loop.
 
 A last table times what the sweep runs, :func:`lfd.evaluation.rollout.evaluate_conditions`: for the time- and
-state-driven
-policies all four conditions on the same starts at once (static and noise robots in one world, the moving-box
-ones in another) against the four batched ``evaluate`` calls of the rows above, and checks the rollouts are the
-same bit for bit.
+state-driven policies all four conditions on the same starts at once (static and noise robots in one world, the
+moving-box ones in another) against the four batched ``evaluate`` calls of the rows above, and checks the rollouts
+are the same bit for bit.
 
 Rows come for the maps' default drive (``velocity``): the time- and state-driven policies in every condition and
 the stable policy (``lfd.policies.stable``, distilled from the same model) in the static one; and for the wheeled

@@ -330,9 +330,8 @@ class CLFDM:
     gmr_ : lfd.models.gmr.GMR
     lyapunov_ : WSAQF
     rate_, far_rate_, target_rate_ : float
-        λ along the data, away from it and near the target [1/s] (both may be changed after fitting: the guarantee
-        holds for any
-        positive values).
+        λ along the data, away from it and near the target [1/s] (all may be changed after fitting: the guarantee
+        holds for any positive values).
     fit_time_ : float
     """
 

@@ -1,4 +1,5 @@
-"""Gaussian mixture regression (paper §3.1, §4.3, eqs. 10-15): condition a :class:`lfd.gmm.Mixture` on any inputs.
+"""Gaussian mixture regression (paper §3.1, §4.3, eqs. 10-15): condition a mixture
+(:class:`lfd.models.mixture.Mixture`) on any inputs.
 
 For component k with blocks (i = inputs, o = outputs) the conditional is linear-Gaussian,
 
@@ -69,7 +70,7 @@ class GMR:
 
     def __init__(self, mixture: Mixture, inputs, outputs=None):
         if not isinstance(mixture, Mixture):
-            raise GMRError(f"GMR needs an lfd.gmm.Mixture, got {type(mixture).__name__}")
+            raise GMRError(f"GMR needs an lfd.models.mixture.Mixture, got {type(mixture).__name__}")
         self.mixture = mixture
         try:
             i = mixture.index(inputs)

@@ -12,14 +12,12 @@ demonstrations can come in at the second one:
 7. :func:`update` -- new demonstrations (:func:`preprocess_onto` the model's time base) into an existing model,
    from its statistics alone (``lfd update``, notebook 10).
 
-Each stage's parameters are declared with :class:`lfd.params.Param` right above it: the default (the only
-one: the stage functions, the CLI options and the notebooks' ``parameters`` cells take it from here, and a test
-checks the notebooks' literal defaults equal it), the allowed values, the limits that keep memory and time
-bounded, and the relations between parameters. :func:`check_parameters` checks a dict of values against them;
-the CLI checks its options with it, the sweep checks every run of its grid with it before anything runs.
-
-The heavy modules (scikit-learn, scipy's signal processing, the simulator) are imported inside the stages, so
-that reading the declarations and checking values stays fast.
+Each stage's parameters are declared with :class:`lfd.params.Param` in :mod:`lfd.pipeline.parameters`: the
+default (the only one: the stage functions, the CLI options and the notebooks' ``parameters`` cells take it from
+there, and a test checks the notebooks' literal defaults equal it), the allowed values, the limits that keep memory
+and time bounded, and the relations between parameters. :func:`~lfd.pipeline.parameters.check_parameters` checks a
+dict of values against them; the CLI checks its options with it, the sweep checks every run of its grid with it
+before anything runs.
 """
 
 from __future__ import annotations
@@ -339,8 +337,8 @@ def retrieval_rmse(retrieval: Retrieval, demos: Sequence[Demo]) -> float:
 def check_model(mixture, map: Map, source: str = "the model", *, allow_other_map: bool = False) -> None:
     """Refuse a model that cannot run on ``map``: fitted on another map's demonstrations (its
     ``info["map_names"]``, when recorded; unless ``allow_other_map``), or whose time axis (``info["duration"]``) is
-    not a positive number of
-    at most :data:`MAX_DURATION` seconds, or whose means are not within :data:`lfd.io.MAX_ABS_VALUE`."""
+    not a positive number of at most :data:`MAX_DURATION` seconds, or whose means are not within
+    :data:`lfd.io.MAX_ABS_VALUE`."""
 
     info = mixture.info
     duration = info.get("duration")

@@ -1,6 +1,5 @@
 """LASA benchmark figures of :mod:`lfd.studies.lasa_benchmark`: one panel per shape with the learned field's
-streamlines,
-the demonstrations and the reproductions from their starts."""
+streamlines, the demonstrations and the reproductions from their starts."""
 
 from __future__ import annotations
 

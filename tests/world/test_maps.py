@@ -1,4 +1,5 @@
-"""Map files: the shipped maps load with DESIGN.md's numbers; every bad field is a one-line error naming it."""
+"""Map files: the shipped maps load with the numbers of docs/architecture.md; every bad field is a one-line error
+naming it."""
 
 import math
 
