@@ -4,20 +4,20 @@ curved demonstrations for the stable systems."""
 import numpy as np
 import yaml
 
+from lfd.policies.base import Policy
 from lfd.world.maps import load_map
 
 
-class Constant:
+class Constant(Policy):
     """A policy that always sends the same command (for plumbing tests)."""
 
     def __init__(self, v=0.0, w=0.0):
-        self.v, self.w, self.last_ = v, w, {}
+        self.v, self.w = v, w
+        self.reset()
 
-    def reset(self, start=None):
-        pass
-
-    def command(self, t, odometry, obstacle_distance=np.inf, obstacle_bearing=0.0):
-        return self.v, self.w
+    def commands(self, observation):
+        n = observation.n
+        return np.full(n, float(self.v)), np.full(n, float(self.w))
 
 
 RES = 0.05

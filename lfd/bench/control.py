@@ -20,7 +20,7 @@ import numpy as np
 
 from lfd.models.mixture import Mixture
 from lfd.policies.state_driven import StateDrivenPolicy
-from lfd.policies.time_driven import TimeDrivenPolicy
+from lfd.policies.time_driven import TimeDrivenPolicy, TimeDrivenSettings
 from lfd.world.maps import load_map
 from lfd.world.sim import World
 
@@ -88,7 +88,7 @@ def run(quick: bool = False) -> list[dict]:
         odo, obstacle = _states(m, n, seed=k)
         for name, policy in (
             ("time-driven step", TimeDrivenPolicy.for_map(mixture, m)),
-            ("time-driven step, live GMR", TimeDrivenPolicy.for_map(mixture, m, retrieval="live")),
+            ("time-driven step, live GMR", TimeDrivenPolicy.for_map(mixture, m, TimeDrivenSettings(retrieval="live"))),
             ("state-driven step", StateDrivenPolicy.for_map(mixture, m)),
         ):
             t_query = np.linspace(0, mixture.info["duration"], n)

@@ -22,8 +22,8 @@ import numpy as np
 from lfd.bench.control import time_per_call
 from lfd.models.gmr import GMR
 from lfd.models.tpgmm import TaskParameterizedMixture, as_frame
-from lfd.policies.state_driven import StateDrivenPolicy
-from lfd.policies.time_driven import TimeDrivenPolicy
+from lfd.policies.registry import make_policy
+from lfd.studies.new_layouts import LAYOUT_SETTINGS
 from lfd.world.families import layout_frames, load_family
 
 COLUMNS = ("t", "x", "y", "vx", "vy")
@@ -89,16 +89,13 @@ def run(quick: bool = False) -> list[dict]:
         ):
             fn(0)
             measured[name] = time_per_call(fn, n, repeats)
-        for name, cls, kw in (
-            ("state-driven policy", StateDrivenPolicy, dict(inputs=("position",))),
-            ("time-driven policy", TimeDrivenPolicy, dict(variables=("position", "velocity"))),
-        ):
+        for name, kind in (("state-driven policy", "state"), ("time-driven policy", "time")):
 
-            def build_tp(i, cls=cls, kw=kw):
-                return cls.for_map(model.mixture_for(frame_sets[i % len(frame_sets)]), m, **kw)
+            def build_tp(i, kind=kind):
+                return make_policy(kind, model.mixture_for(frame_sets[i % len(frame_sets)]), m, LAYOUT_SETTINGS[kind])
 
-            def build_plain(i, cls=cls, kw=kw):
-                return cls.for_map(plain, m, **kw)
+            def build_plain(i, kind=kind):
+                return make_policy(kind, plain, m, LAYOUT_SETTINGS[kind])
 
             measured[f"build {name}, TP"] = time_per_call(build_tp, n, repeats)
             measured[f"build {name}, plain (peer)"] = time_per_call(build_plain, n, repeats)

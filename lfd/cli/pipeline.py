@@ -21,13 +21,13 @@ from lfd.pipeline.stages import (
     demos_metrics,
     fit,
     fit_metrics,
-    make_policy,
     preprocess,
     preprocess_onto,
     record_demos,
     save_demo_files,
     update,
 )
+from lfd.policies.registry import make_policy
 from lfd.viz.demos import demos_figure, save_figure
 from lfd.world.demonstrator import Costmap
 from lfd.world.maps import load_map

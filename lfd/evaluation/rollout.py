@@ -24,7 +24,6 @@ Headings are uniform in ``START_HEADING`` around the direction of +x (the demons
 
 from __future__ import annotations
 
-import copy
 import math
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -33,6 +32,7 @@ import numpy as np
 
 from lfd import metrics
 from lfd.io import atomic_write_npz
+from lfd.policies.base import Observation, Policy
 from lfd.policies.unicycle import unicycle_step
 from lfd.world.maps import Box, Map
 from lfd.world.references import reference_lengths
@@ -161,35 +161,13 @@ def sample_starts(map: Map, n: int, region: str = "demo", seed: int = 0) -> np.n
     return np.column_stack([out[:n], heading])
 
 
-class _EachRobot:
-    """A policy without :meth:`commands` (anything with ``reset`` and ``command``), one copy per robot."""
-
-    def __init__(self, policy, starts: np.ndarray):
-        self.policies = [policy] if len(starts) == 1 else [copy.deepcopy(policy) for _ in starts]
-        for p, start in zip(self.policies, starts):
-            p.reset(start)
-
-    def commands(self, t, odometry, obstacle_distance, obstacle_bearing, phase, rows):
-        out = [
-            p.command(t, o, d, b)
-            for p, o, d, b in zip(
-                (self.policies[i] for i in rows), odometry, obstacle_distance.tolist(), obstacle_bearing.tolist()
-            )
-        ]
-        v, w = np.array(out, dtype=float).reshape(-1, 2).T
-        return v, w, {"phase": self.phases(rows, t), "next_phase": phase}
-
-    def phases(self, rows, t) -> np.ndarray:
-        return np.array([self.policies[i].last_.get("phase", t) for i in rows], dtype=float)
-
-
 def _world(map: Map, starts: np.ndarray, seeds, *, moving_obstacle: bool, odometry_noise, depth_noise):
     return MultiRobotWorld(
         map, starts, seeds, odometry_noise=odometry_noise, depth_noise=depth_noise, moving_obstacle=moving_obstacle
     )
 
 
-def _closed_loop(world, policy, *, dead_reckoning: bool, time_limit: float) -> list[tuple]:
+def _closed_loop(world, policy: Policy, *, dead_reckoning: bool, time_limit: float) -> list[tuple]:
     """Run ``policy`` from all starts of ``world`` (an :class:`lfd.world.sim.MultiRobotWorld` just reset) at once.
 
     Every robot goes through exactly the steps of a rollout of its own (see the module docstring); it leaves the
@@ -198,8 +176,9 @@ def _closed_loop(world, policy, *, dead_reckoning: bool, time_limit: float) -> l
     """
     map, starts = world.map, world.starts
     n = len(starts)
-    own_batch = hasattr(policy, "commands")
-    each = None if own_batch else _EachRobot(policy, starts)
+    if not callable(getattr(policy, "commands", None)) or not callable(getattr(policy, "reset", None)):
+        raise TypeError(f"a rollout needs an lfd.policies.base.Policy (reset, commands), got {type(policy).__name__}")
+    policy.reset(starts)
     n_fields = len(TRACE_FIELDS)
     dt = world.command_period
     sensor_every = max(1, int(round(1.0 / (map.sensor.rate * dt))))
@@ -207,7 +186,6 @@ def _closed_loop(world, policy, *, dead_reckoning: bool, time_limit: float) -> l
     traces = np.empty((n, n_max + 1, n_fields))
     lengths = np.full(n, n_max + 1)
     outcomes = ["timeout"] * n
-    phase = np.zeros(n)
     used_phase = np.zeros(n)
     est = starts.copy()
     d_obs, bearing = np.empty(n), np.empty(n)
@@ -217,17 +195,15 @@ def _closed_loop(world, policy, *, dead_reckoning: bool, time_limit: float) -> l
 
     def finish(rows: np.ndarray, poses: np.ndarray, clearance: np.ndarray) -> None:
         """The last trace row of robots whose run ends now: at rest, as sensed last."""
-        t_end = world.time
-        final = used_phase[rows] if own_batch else each.phases(rows, t_end)
         last = np.column_stack(
             [
-                np.full(len(rows), t_end),
+                np.full(len(rows), world.time),
                 poses,
                 np.where(reckons[rows, None], est[rows], poses),
                 np.zeros((len(rows), 2)),
                 d_obs[rows],
                 bearing[rows],
-                final,
+                used_phase[rows],
                 clearance,
             ]
         )
@@ -246,12 +222,9 @@ def _closed_loop(world, policy, *, dead_reckoning: bool, time_limit: float) -> l
             odo[rows, :3] = est[act[rows]]
         if k > 0 and k % sensor_every == 0:  # k = 0 reads the scan taken at the start
             d_obs[act], bearing[act] = world.obstacle_distance()
-        if own_batch:
-            v, w, info = policy.commands(t, odo, d_obs[act], bearing[act], phase[act])
-        else:
-            v, w, info = each.commands(t, odo, d_obs[act], bearing[act], phase[act], act)
-        phase[act] = info["next_phase"]
-        used_phase[act] = info["phase"]
+        v, w = policy.commands(Observation(t, odo, d_obs[act], bearing[act], robots=act))
+        # the phase each command was made for (the clock for a policy without one)
+        used_phase[act] = policy.last_.get("phase", t)
         poses = world.poses()
         traces[act, k] = np.column_stack(
             [
@@ -322,8 +295,7 @@ def run_rollout(
     Parameters
     ----------
     map : Map
-    policy : TimeDrivenPolicy or StateDrivenPolicy
-        Or anything with ``reset(start)`` and ``command(t, odometry, obstacle_distance, obstacle_bearing)``.
+    policy : lfd.policies.base.Policy
     start : array-like (3,)
         x, y [m], theta [rad].
     seed : int

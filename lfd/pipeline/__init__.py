@@ -21,7 +21,6 @@ from lfd.pipeline.stages import (
     fit_from_demos,
     fit_metrics,
     fit_stable_from_demos,
-    make_policy,
     preprocess,
     preprocess_metrics,
     preprocess_onto,
@@ -32,6 +31,7 @@ from lfd.pipeline.stages import (
     start_seed,
     update,
 )
+from lfd.policies.registry import make_policy
 
 __all__ = [
     "DEFAULTS",

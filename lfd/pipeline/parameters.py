@@ -9,6 +9,7 @@ from lfd.data.preprocess import VARIABLES
 from lfd.data.sources.lasa import SHAPES as LASA_SHAPES
 from lfd.params import Param, Relation, check
 from lfd.pipeline.artifacts import is_plain_name
+from lfd.policies import registry
 from lfd.world.maps import MapError, load_map
 
 
@@ -189,7 +190,8 @@ _declare(Param("n_std", 2.0, float, "width of the drawn band, in standard deviat
 # ---------------------------------------------------------------------------------------------------------------
 # 5. The paper's reference check (§5.2)
 
-POLICIES = ("time", "state", "stable")
+#: The policies of :mod:`lfd.policies.registry`, by name.
+POLICIES = tuple(registry.POLICIES)
 #: What ``--policy both`` runs: the paper's policy and its state-driven GMR counterpart.
 BOTH_POLICIES = ("time", "state")
 

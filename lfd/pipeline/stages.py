@@ -43,7 +43,7 @@ from lfd.models.selection import select_n_components
 from lfd.models.stable import StableDS
 from lfd.params import ParameterError
 from lfd.pipeline.parameters import MAX_DURATION, check_parameters, default
-from lfd.policies.registry import make_policy as _make
+from lfd.policies.registry import make_policy
 from lfd.world.demonstrator import Costmap, record_demonstrations
 from lfd.world.maps import Map
 
@@ -364,12 +364,6 @@ def check_model(mixture, map: Map, source: str = "the model", *, allow_other_map
         )
 
 
-def make_policy(kind: str, mixture, map: Map, **options):
-    """The time-driven ("time"), state-driven ("state") or stable ("stable") policy of ``mixture`` on ``map``."""
-
-    return _make(kind, mixture, map, **options)
-
-
 @dataclass
 class ReferenceCheck:
     """The §5.2 check of one demo (``metrics``, ``arrays`` of :func:`lfd.evaluation.control_check.reference_check`,
@@ -462,6 +456,8 @@ def closed_loop(
     (with the same n), so conditions are compared on the same starts. Rollout i's sensor noise comes from the
     stream ``(seed, i)`` (:func:`lfd.evaluation.rollout.evaluate`). ``reference_store``: a folder that keeps the
     demonstrator's planned path length per start across runs (:mod:`lfd.world.references`).
+    ``policy_options``: keyword arguments of :func:`lfd.policies.registry.make_policy` (``settings``; for the
+    stable policy also ``obstacles``, ``moving_obstacle``).
 
     Returns
     -------

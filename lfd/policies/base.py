@@ -1,86 +1,254 @@
-"""The paper's §4.4 control law: GMR targets fused by precision into a planar velocity, then unicycle commands.
+"""The robot policy interface, and the parts lfd's policies share.
 
-The imitation metric
---------------------
-At a command step the robot is at position ``x_t`` (2,) [m]. GMR gives, for each variable i, a target
-``ξ̂_i`` and its covariance ``Σ̂_i``; the metric is
+:class:`Policy` is what the rollout engine and anything else that drives robots call: ``reset`` for n robots, then
+every command period ``commands`` with an :class:`Observation` of them, giving (v, ω) per robot. A policy keeps
+what it carries from one period to the next (a phase, remembered scan points) per robot, so the batched engine and
+a node driving one robot make the same call, and a row's command is the one that robot would get alone.
 
-    H = Σ_i (ξ̂_i − ξ_i)ᵀ W_i (ξ̂_i − ξ_i),      W_i = Σ̂_i⁻¹,
-
-where every variable is tied to the position ``x`` the robot will reach a horizon ``h`` later by a linear
-constraint ``ξ_i = J_i x + c_i``:
-
-    position           ξ = x                    J = I,      c = 0
-    goal delta         ξ = g − x                J = −I,     c = g           (paper eq. 8)
-    velocity           ξ = (x − x_t) / h        J = I / h,  c = −x_t / h    (paper eq. 9, discretised)
-    obstacle distance  ξ ≈ d_t + nᵀ (x − x_t)   J = nᵀ,     c = d_t − nᵀ x_t
-                       (linearised about the sensed distance d_t; n is the unit vector from the nearest
-                       obstacle point to the robot, the distance's gradient)
-
-Lagrangian ``L = H + Σ_i λ_iᵀ (ξ_i − J_i x − c_i)``. Stationarity in ξ_i gives
-``λ_i = 2 W_i (ξ̂_i − ξ_i)``; stationarity in x gives ``Σ_i J_iᵀ λ_i = 0``. Substituting the constraints,
-
-    Σ_i J_iᵀ W_i (ξ̂_i − J_i x − c_i) = 0   ⇒   x* = (Σ_i J_iᵀ W_i J_i)⁻¹ Σ_i J_iᵀ W_i (ξ̂_i − c_i),
-
-a precision-weighted fusion of the positions every variable asks for (``ξ̂_i − c_i`` mapped back through J_i).
-The commanded planar velocity is ``u = (x* − x_t) / h``. The matrix ``A = Σ J_iᵀ W_i J_i`` is the precision of
-the fused target.
-
-Why a horizon: with only a position and a velocity term the law reads, per axis,
-``u = (v̂ + h ρ e) / (1 + h² ρ)`` with ``e = p̂ − x_t`` and ``ρ = W_p / W_v``, a position feedback of gain
-``h ρ / (1 + h² ρ) ≤ 1 / (2h)``. At the paper's literal ``h = 1/20 s`` the gain is ~ρ/20 s⁻¹, i.e. drift from
-the retrieved path decays over tens of seconds; a horizon of the order of a second (the default) keeps the
-paper's fusion but lets the position term correct drift within a couple of seconds. ``h`` equal to the command
-period is the paper's law exactly.
-
-Policies
---------
-:class:`TimeDrivenPolicy` (the paper's, GMR on time) and :class:`StateDrivenPolicy` (the paper's future work ii,
-GMR on the sensed goal delta and obstacle distance) both assemble terms of this metric every command period and
-solve it in closed form; their docstrings give the terms each adds beyond the paper and why.
-:func:`reference_check` is the paper's §5.2 check of the law against a recorded demonstration.
-
-Unicycle
---------
-The Turtlebot cannot move sideways: ``u`` becomes a linear speed along the heading, ``v = |u| cos(e)`` (zero
-when the robot faces away by more than 90°, so it turns in place first), and an angular rate turning toward the
-direction of ``u``, ``ω = k_θ e``, with ``e`` the heading error; both clipped to the robot's limits.
+:class:`UnicyclePolicy` is the shared part of the time-driven, state-driven and stable policies: a goal, a frozen
+settings object (the robot's :class:`Limits`, gains, margins; defaults and checks in the settings class), the
+unicycle mapping, and :meth:`UnicyclePolicy.for_map`.
 """
 
 from __future__ import annotations
 
+import abc
+import math
+import numbers
 from collections.abc import Sequence
+from dataclasses import dataclass, fields, replace
+from typing import Any, ClassVar
 
 import numpy as np
 
 from lfd.models.gmr import GMR
 from lfd.policies.unicycle import Fusion, unicycle_command
 
-
-def as_rows(odometry, obstacle_distance, obstacle_bearing):
-    """Odometry (n, 5) and the obstacle distance and bearing broadcast to (n,)."""
-    odo = np.asarray(odometry, dtype=float).reshape(-1, 5)
-    n = len(odo)
-    return (
-        odo,
-        np.broadcast_to(np.asarray(obstacle_distance, dtype=float), (n,)),
-        np.broadcast_to(np.asarray(obstacle_bearing, dtype=float), (n,)),
-    )
+#: The one robot of :meth:`Policy.command`.
+ROBOT_0 = np.zeros(1, dtype=int)
+ROBOT_0.setflags(write=False)
 
 
-def _first_row(info: dict) -> dict:
-    """The scalar ``last_`` of one robot from the batch ``info`` of :meth:`Policy.commands`."""
+@dataclass(frozen=True, eq=False)
+class Observation:
+    """What n robots sense at one command step: the input of :meth:`Policy.commands`.
+
+    Attributes
+    ----------
+    t : float
+        Time [s] since the start of the episode (one clock for all robots).
+    odometry : ndarray (n, 5)
+        x, y [m], theta [rad], v [m/s], ω [rad/s] as sensed; a row (5,) is one robot.
+    obstacle_distance : ndarray (n,)
+        Shortest depth range [m], ``inf`` for nothing sensed; one value is every robot's.
+    obstacle_bearing : ndarray (n,)
+        Its bearing [rad, robot frame]; one value is every robot's.
+    robots : ndarray (n,) of int
+        Which robots of the last :meth:`Policy.reset` the rows are; default all of them, in order. The rollout
+        engine passes the robots still running, so each keeps its own state while others leave the batch.
+    """
+
+    t: float
+    odometry: np.ndarray
+    obstacle_distance: Any = math.inf
+    obstacle_bearing: Any = 0.0
+    robots: Any = None
+
+    def __post_init__(self):
+        t = float(self.t)
+        if not math.isfinite(t):
+            raise ValueError(f"observation time must be a finite number of seconds, got {self.t!r}")
+        odo = np.asarray(self.odometry, dtype=float)
+        if odo.ndim == 1:
+            odo = odo.reshape(1, -1)
+        if odo.ndim != 2 or odo.shape[1] != 5:
+            raise ValueError(
+                f"odometry must be rows (n, 5) of x, y, theta, v, omega, got shape {np.shape(self.odometry)}"
+            )
+        n = len(odo)
+        rows = {"odometry": odo, "t": t}
+        for name in ("obstacle_distance", "obstacle_bearing"):
+            value = np.asarray(getattr(self, name), dtype=float)
+            if value.shape not in ((), (1,), (n,)):
+                raise ValueError(f"{name} must be one value or one per robot ({n},), got shape {value.shape}")
+            rows[name] = np.broadcast_to(value, (n,))
+        robots = np.arange(n) if self.robots is None else np.asarray(self.robots)
+        if robots.shape != (n,) or (n and robots.dtype.kind not in "iu"):
+            raise ValueError(f"robots must be {n} robot indices (one per odometry row), got {self.robots!r}")
+        rows["robots"] = robots
+        for name, value in rows.items():
+            object.__setattr__(self, name, value)
+
+    @property
+    def n(self) -> int:
+        """Number of robots (rows)."""
+        return len(self.odometry)
+
+
+def robot_count(robots) -> int:
+    """How many robots ``reset`` starts: a count, or start poses (3,) for one robot or (n, 3)."""
+    if isinstance(robots, (int, np.integer)) and not isinstance(robots, bool):
+        if robots < 0:
+            raise ValueError(f"reset needs a number of robots >= 0, got {robots}")
+        return int(robots)
+    shape = np.shape(robots)
+    if shape == (3,):
+        return 1
+    if len(shape) == 2 and shape[1] == 3:
+        return shape[0]
+    raise ValueError(f"reset takes a number of robots or start poses (n, 3), got {robots!r}")
+
+
+def first_row(info: dict) -> dict:
+    """One robot's ``last_`` (floats, bools, tuples) from a batch's (arrays with one row per robot)."""
     out = {}
     for key, value in info.items():
-        if key == "next_phase":
-            continue
         row = np.asarray(value)[0]
         out[key] = tuple(row.tolist()) if row.ndim else (bool(row) if row.dtype == bool else float(row))
     return out
 
 
+class Policy(abc.ABC):
+    """The interface of every robot policy: (v, ω) for n robots at once, one command each per period.
+
+    Attributes
+    ----------
+    n_robots : int
+        Robots of the last :meth:`reset`.
+    last_ : dict
+        What the last :meth:`commands` were made of: arrays with one row per robot of that observation (after
+        :meth:`command`, that robot's values). Its ``"phase"`` [s] is the time each command was made for, which
+        rollout traces record; a policy without one leaves it out (the traces then record the clock).
+    """
+
+    n_robots: int = 0
+    last_: dict
+
+    def reset(self, robots=1) -> None:
+        """Start an episode for ``robots`` (a count, or start poses (n, 3)): every robot's state afresh."""
+        self.n_robots = robot_count(robots)
+        self.last_ = {}
+
+    @abc.abstractmethod
+    def commands(self, observation: Observation) -> tuple[np.ndarray, np.ndarray]:
+        """Linear speed v [m/s] and angular rate ω [rad/s], arrays (n,), for the n robots of ``observation``."""
+
+    def command(
+        self, t: float, odometry, obstacle_distance: float = math.inf, obstacle_bearing: float = 0.0
+    ) -> tuple[float, float]:
+        """(v [m/s], ω [rad/s]) of one robot (robot 0 of the last :meth:`reset`): :meth:`commands` of an
+        observation of one row, ``odometry`` (5,) as in :class:`Observation`."""
+        v, w = self.commands(Observation(t, odometry, obstacle_distance, obstacle_bearing, robots=ROBOT_0))
+        self.last_ = first_row(self.last_)
+        return float(v[0]), float(w[0])
+
+    def robot_rows(self, observation: Observation) -> np.ndarray:
+        """``observation.robots``, checked against the robots of the last :meth:`reset`."""
+        robots = observation.robots
+        if len(robots) and (robots.min() < 0 or robots.max() >= self.n_robots):
+            raise ValueError(
+                f"observation robots {robots.tolist()} are not among the {self.n_robots} robots of the last reset"
+            )
+        return robots
+
+
 # ---------------------------------------------------------------------------------------------------------------
-# Policies
+# Settings
+
+
+def check_fields(settings, *, positive=(), non_negative=(), finite=()) -> None:
+    """Raise a one-line ValueError naming the first field of ``settings`` that is not a number of its kind."""
+    kind = type(settings).__name__
+    for names, ok, what in (
+        (positive, lambda x: x > 0, "a positive number"),
+        (non_negative, lambda x: x >= 0, "a number >= 0"),
+        (finite, lambda x: True, "a finite number"),
+    ):
+        for name in names:
+            value = getattr(settings, name)
+            number = isinstance(value, numbers.Real) and not isinstance(value, bool)
+            if not (number and math.isfinite(value) and ok(value)):
+                raise ValueError(f"{kind}.{name} must be {what}, got {value!r}")
+
+
+def check_choice(settings, name: str, choices: Sequence[str]) -> None:
+    value = getattr(settings, name)
+    if value not in choices:
+        raise ValueError(
+            f"{type(settings).__name__}.{name} must be one of {', '.join(map(repr, choices))}, got {value!r}"
+        )
+
+
+def check_names(settings, name: str, known: Sequence[str]) -> None:
+    """A non-empty tuple of names among ``known`` (a list given is stored as a tuple)."""
+    value = getattr(settings, name)
+    if isinstance(value, str) or not isinstance(value, Sequence):
+        raise ValueError(f"{type(settings).__name__}.{name} must be a sequence of names, got {value!r}")
+    value = tuple(value)
+    bad = [v for v in value if v not in known]
+    if bad or not value:
+        raise ValueError(
+            f"{type(settings).__name__}.{name} must be among {', '.join(map(repr, known))}, got {bad or list(value)}"
+        )
+    object.__setattr__(settings, name, value)
+
+
+@dataclass(frozen=True)
+class Limits:
+    """The robot's command period [s] and speed limits: v in [0, v_max] [m/s], |ω| <= omega_max [rad/s]."""
+
+    command_period: float = 0.05
+    v_max: float = 0.7
+    omega_max: float = math.pi
+
+    def __post_init__(self):
+        check_fields(self, positive=("command_period", "v_max", "omega_max"))
+
+    @classmethod
+    def of(cls, map) -> Limits:
+        """The command period and robot limits of ``map`` (an :class:`lfd.world.maps.Map`)."""
+        return cls(1.0 / map.command_rate, map.robot.v_max, map.robot.omega_max)
+
+
+# ---------------------------------------------------------------------------------------------------------------
+# The shared policy
+
+
+class UnicyclePolicy(Policy):
+    """A policy that drives a unicycle to a goal: the goal (2,) [m], ``settings`` (an instance of the subclass's
+    ``Settings``, with the robot's ``limits`` and the heading gain ``k_heading``) and the unicycle mapping."""
+
+    Settings: ClassVar[type]
+
+    def __init__(self, goal, settings):
+        self.goal = np.asarray(goal, dtype=float)
+        if self.goal.shape != (2,) or not np.all(np.isfinite(self.goal)):
+            raise ValueError(f"goal must be a finite (x, y) [m], got {np.asarray(goal).tolist()}")
+        if not isinstance(settings, self.Settings):
+            raise ValueError(f"{type(self).__name__} takes {self.Settings.__name__}, got {type(settings).__name__}")
+        self.settings = settings
+
+    @classmethod
+    def for_map(cls, model, map, settings=None, **options):
+        """The policy toward ``map.goal`` (an :class:`lfd.world.maps.Map`): ``settings`` (default
+        ``cls.Settings()``) with the map's :class:`Limits` (and its depth sensor, for settings that have one);
+        ``options`` go to the constructor."""
+        settings = cls.Settings() if settings is None else settings
+        if not isinstance(settings, cls.Settings):
+            raise ValueError(f"{cls.__name__} takes {cls.Settings.__name__}, got {type(settings).__name__}")
+        changes = {"limits": Limits.of(map)}
+        if "sensor" in {f.name for f in fields(settings)}:
+            changes["sensor"] = map.sensor
+        return cls(model, map.goal, replace(settings, **changes), **options)
+
+    def to_unicycle(self, u, theta) -> tuple[np.ndarray, np.ndarray]:
+        """(v, ω) (n,) turning toward planar velocities ``u`` (n, 2) [m/s] from headings ``theta`` (n,) [rad]."""
+        lim = self.settings.limits
+        return unicycle_command(u, theta, v_max=lim.v_max, omega_max=lim.omega_max, k_heading=self.settings.k_heading)
+
+
+# ---------------------------------------------------------------------------------------------------------------
+# Shared by the two GMR policies
 
 
 def gmr_of(mixture, inputs, outputs):
@@ -111,83 +279,24 @@ def mixture_duration(mixture) -> float:
     return float(2.0 * np.dot(mixture.weights, mixture.means[:, k]))
 
 
-class Policy:
-    """Shared parts: robot limits, the unicycle mapping, and what the last command was made of."""
+def fused_velocity(fusion: Fusion, x1, x2, horizon: float) -> tuple[np.ndarray, np.ndarray]:
+    """The fused target x* (n, 2) [m] of the imitation metric and the planar velocity ``(x* − x_t) / h`` (n, 2)."""
+    xs1, xs2 = fusion.solve()
+    return np.column_stack([xs1, xs2]), np.column_stack([(xs1 - x1) / horizon, (xs2 - x2) / horizon])
 
-    def __init__(
-        self, goal, *, command_period: float, horizon: float, v_max: float, omega_max: float, k_heading: float
-    ):
-        self.goal = np.asarray(goal, dtype=float)
-        if self.goal.shape != (2,):
-            raise ValueError(f"goal must be (x, y), got {self.goal.tolist()}")
-        for name, value in (
-            ("command_period", command_period),
-            ("horizon", horizon),
-            ("v_max", v_max),
-            ("omega_max", omega_max),
-            ("k_heading", k_heading),
-        ):
-            if not np.isfinite(value) or value <= 0:
-                raise ValueError(f"{name} must be positive, got {value!r}")
-        self.command_period = float(command_period)
-        self.horizon = float(horizon)
-        self.v_max = float(v_max)
-        self.omega_max = float(omega_max)
-        self.k_heading = float(k_heading)
-        self.last_: dict = {}
 
-    @classmethod
-    def for_map(cls, mixture, map, **kwargs):
-        """The policy with the goal, command period and robot limits of ``map`` (an :class:`lfd.world.maps.Map`)."""
-        kwargs.setdefault("command_period", 1.0 / map.command_rate)
-        kwargs.setdefault("v_max", map.robot.v_max)
-        kwargs.setdefault("omega_max", map.robot.omega_max)
-        return cls(mixture, map.goal, **kwargs)
-
-    def reset(self, start=None) -> None:
-        """Start a new episode (phase 0)."""
-        self.phase_ = 0.0
-        self.last_ = {}
-
-    def command(
-        self, t: float, odometry: np.ndarray, obstacle_distance: float = np.inf, obstacle_bearing: float = 0.0
-    ) -> tuple[float, float]:
-        """(v [m/s], ω [rad/s]) for the robot's sensed state at time ``t`` [s] since the start.
-
-        Parameters
-        ----------
-        odometry : array (5,)
-            x, y [m], theta [rad], v [m/s], ω [rad/s] as sensed.
-        obstacle_distance, obstacle_bearing : float
-            Shortest depth range [m] and its bearing [rad, robot frame]; ``inf`` for nothing sensed.
-
-        The one-robot case of :meth:`commands`; ``last_`` says what the command was made of.
-        """
-        v, w, info = self.commands(t, odometry, obstacle_distance, obstacle_bearing, self.phase_)
-        self.phase_ = float(info["next_phase"][0])
-        self.last_ = _first_row(info)
-        return float(v[0]), float(w[0])
-
-    def _to_commands(self, fusion: Fusion, x1, x2, theta):
-        """Fused target, planar velocity and (v, ω) of the unicycle mapping."""
-        xs1, xs2 = fusion.solve()
-        h = self.horizon
-        u = np.column_stack([(xs1 - x1) / h, (xs2 - x2) / h])
-        v, w = unicycle_command(u, theta, v_max=self.v_max, omega_max=self.omega_max, k_heading=self.k_heading)
-        return v, w, np.column_stack([xs1, xs2]), u
-
-    def _add_obstacle_term(self, fusion: Fusion, d_mean, d_var, obstacle_distance, obstacle_bearing, theta, x1, x2):
-        """The one-sided obstacle term: active only below ``d̂ − obstacle_sigmas · σ`` (and for a finite sensed
-        distance); returns where it acted (bool (n,))."""
-        var = d_var + self.obstacle_noise**2
-        floor = d_mean - self.obstacle_sigmas * np.sqrt(var)
-        active = np.isfinite(obstacle_distance) & (obstacle_distance < floor)
-        if not active.any():
-            return active
-        d = np.where(active, obstacle_distance, floor)
-        # Linearised about the sensed distance: d(x) ≈ d_t + nᵀ(x − x_t), n pointing away from the nearest scan
-        # point.
-        a = theta + obstacle_bearing
-        n1, n2 = -np.cos(a), -np.sin(a)
-        fusion.add_row(n1, n2, self.obstacle_weight / var, floor, d - n1 * x1 - n2 * x2, where=active)
+def add_obstacle_term(fusion: Fusion, settings, d_mean, d_var, obstacle_distance, obstacle_bearing, theta, x1, x2):
+    """The one-sided obstacle term of :mod:`lfd.policies.unicycle`'s metric, for settings with ``obstacle_sigmas``,
+    ``obstacle_weight`` and ``obstacle_noise``: active only below ``d̂ − obstacle_sigmas · σ`` (and for a finite
+    sensed distance), where it asks for that floor. Returns where it acted (bool (n,))."""
+    var = d_var + settings.obstacle_noise**2
+    floor = d_mean - settings.obstacle_sigmas * np.sqrt(var)
+    active = np.isfinite(obstacle_distance) & (obstacle_distance < floor)
+    if not active.any():
         return active
+    d = np.where(active, obstacle_distance, floor)
+    # Linearised about the sensed distance: d(x) ≈ d_t + nᵀ(x − x_t), n pointing away from the nearest scan point.
+    a = theta + obstacle_bearing
+    n1, n2 = -np.cos(a), -np.sin(a)
+    fusion.add_row(n1, n2, settings.obstacle_weight / var, floor, d - n1 * x1 - n2 * x2, where=active)
+    return active

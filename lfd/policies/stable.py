@@ -1,83 +1,33 @@
-"""The third robot policy: a learned stable dynamical system on the sensed goal delta, modulated by the sensed
-obstacle, mapped to (v, ω) by the unicycle mapping of :mod:`lfd.policies.base`.
+"""The stable policy: a learned stable dynamical system on the goal delta, modulated by the sensed obstacle, mapped
+to (v, ω) by the unicycle mapping.
 
-Every command period the policy
-
-1. reads the goal delta ``g − x`` from odometry and evaluates the stable field ``f(x − g)`` of a
-   :class:`lfd.models.stable.StableDS` fitted in goal-relative coordinates (target at the origin): it converges
-   to the goal from anywhere, by its Lyapunov function (:mod:`lfd.models.stable`); it is scaled up to a speed
-   floor (``min_speed``, ramped to 0 at the goal) where the demonstrations' idle starts left it at cm/s;
-2. modulates it by the nearest remembered scan point (:mod:`lfd.policies.modulation`, a surface through that point
-   facing the robot, ``Γ = d / safe_distance``), with the obstacle's approach speed along the normal estimated
-   from successive scans (``ẋ = M (f − ẋ_o) + ẋ_o``); beyond ``Γ = 1 + cutoff`` the field is left exactly as
-   learned. The scan sees 57° ahead only, so a wall the robot turns along leaves its view while it is still
-   beside it: sensed points are kept in the odometry frame (``memory`` s, ``memory_distance`` m driven) and the
-   nearest of them (to where the robot is now) counts;
-3. chooses the side to pass that surface from the learned path (below) and maps the planar velocity to (v, ω)
-   with :func:`lfd.policies.unicycle.unicycle_command` (turn toward it, drive along the heading, within the robot's
-   limits), v capped so the heading approaches no obstacle faster than the modulated flow does.
-
-The side to pass a sensed surface
----------------------------------
-A flat face met head-on is a saddle of the modulated flow (the foot of the goal on the face attracts along it,
-:mod:`lfd.policies.modulation`), and where the learned field's tangential part converges on a line into the face (task 2
-beside box A: the demonstrations went down round the lower end of the box, the field's linear pieces go
-straight on toward the goal) the flow stops on the face whatever the modulation does with the normal part.
-Which end is open is in the demonstrations: the GMR mean path (``path``, recorded by :func:`stable_from_mixture`)
-says where the robot goes next. Each robot's place on the path is tracked from the path's start (the nearest path
-point near its last place), and ``side ∈ [−1, 1]`` is the offset along the surface's tangent of the path point
-``side_lookahead`` m ahead, over ``side_scale``. Within the cutoff (fully up to half of it) the field's
-tangential part is turned that way (:func:`lfd.policies.modulation.orient_tangent`, its normal part untouched), and for
-a surface seen (not a blind reading) outside the margin the modulation's reference direction leans
-``side_angle`` toward it (:func:`lfd.policies.modulation.side_reference`), so the blocked normal part goes that way too.
-With the map's static boxes known (``--obstacles map``) their tangential parts are turned the same way (their
-reference points on the arena border already send the blocked part round the free end).
-
-What still holds: away from sensed surfaces (Γ ≥ 1 + cutoff) and known boxes the field is the learned one times
-α(x) ≥ 1, so ``V̇ < 0`` of the learned Lyapunov function holds there unchanged (α only scales it) and the flow
-converges to the goal; near a surface the normal component of the flow relative to it is ``λ_n n·(f − ẋ_o)``
-whatever the side and the lean (they change the tangential part only), so on the margin Γ = 1 it is nil and
-inside it points out: the modulated obstacle is not entered (and the v cap keeps the unicycle's own approach to
-it within the flow's, give or take ``approach_rate`` times the gap and ``HEADING_SLACK``). What does not hold:
-global convergence among non-convex obstacles (no modulation gives it); the side rule removes the saddles the
-learned path disagrees with, it does not prove there are no others.
-
-The map's moving box (``moving_obstacle``, for studies): a depth scan of 57° does not see a box that crosses
-the robot's path from the side until it is already beside it (task 2's box comes from the right and parks next
-to box B, right where the robot comes down to the goal). With the map's :class:`lfd.world.maps.MovingObstacle` given,
-the policy knows that box's footprint and velocity at every ``t`` (the rollout's clock, which starts with the
-box's) and modulates the field by it as well, a second obstacle with Γ = (distance to the box) /
-``moving_distance``, its centre as reference point (so the flow goes round it instead of stopping at a face)
-and its velocity as ẋ_o, the weights of :func:`lfd.policies.modulation.modulate_planar` sharing the two; sensed points
-that lie on the known box (within :data:`BOX_MATCH`) are not remembered as walls. This is map knowledge, not sensing: it
-is what the issue allows "for studies", and the results say which runs used it. The map's static boxes are
-never used unless asked for (``known_boxes``, ``--obstacles map``).
-
-The obstacle velocity: the nearest point p of successive new readings moves along the normal n (from it to the
-robot) at ``n·ẋ_o ≈ n·Δp / Δt``: only the normal component of a surface's motion is observable from one range,
-and only it matters for not entering; a flat face that only slides through the view as the robot turns does not
-move along its normal. Readings at the view's edge (``fov``) or the minimum range, and jumps (another face
-became the nearest one: ``|n·Δp| > jump``) give no estimate; it is clipped to ``±max_obstacle_speed``.
-
-Many robots at once: :meth:`StablePolicy.commands` steps n robots with elementwise numpy only (each row's result
-does not depend on the others, bit for bit); a robot's per-robot memory (points, last reading, place on the
-path) is found through the handle its ``phase`` carries (``tests/evaluation/test_batched.py``).
+Every command period the field ``f(x − g)`` of a :class:`lfd.models.stable.StableDS` fitted in goal-relative
+coordinates (it converges to the goal from anywhere, by its Lyapunov function) is scaled up to a speed floor,
+modulated (:mod:`lfd.policies.modulation`) by the nearest remembered scan point (a surface through it facing the
+robot, with its approach speed estimated from successive scans), by the map's boxes when they are known, and
+turned round a sensed surface on the side the learned path takes; then the unicycle's v is capped so its heading
+approaches no obstacle faster than the modulated flow does. Away from obstacles the flow is the learned one times
+a factor ≥ 1, so the Lyapunov function still decreases; on a surface's margin the normal component is nil, so
+the modulated obstacle is not entered. ``docs/notes/stable_policy.md`` has the rules in full (memory, the side to
+pass, the moving box, the obstacle's speed) with the trial results behind the defaults.
 """
 
 from __future__ import annotations
 
 import math
+import numbers
+from dataclasses import dataclass
 
 import numpy as np
 
 from lfd.models.gmr import GMR
 from lfd.models.mixture import Mixture
 from lfd.models.stable import StableDS
-from lfd.policies.base import Policy, as_rows
+from lfd.policies.base import Limits, Observation, UnicyclePolicy, check_fields
 from lfd.policies.modulation import box_gamma, modulate_planar, orient_tangent, side_reference
-from lfd.policies.unicycle import unicycle_command
+from lfd.world.maps import Sensor
 
-__all__ = ["StablePolicy", "stable_from_mixture"]
+__all__ = ["StablePolicy", "StableSettings", "stable_from_mixture"]
 
 #: The v cap lets the robot approach an obstacle at this fraction of its speed on top of what it allows (a
 #: heading 3° off a wall the field slides along): exactly along the modulated flow, which is tangential on the
@@ -88,8 +38,99 @@ HEADING_SLACK = 0.05
 BOX_MATCH = 0.12
 
 
-class StablePolicy(Policy):
-    """(v, ω) from a stable field on the goal delta, modulated by the sensed obstacle.
+@dataclass(frozen=True)
+class StableSettings:
+    """Settings of :class:`StablePolicy`.
+
+    Attributes
+    ----------
+    limits : Limits
+        The robot's command period and speed limits.
+    sensor : lfd.world.maps.Sensor, optional
+        The depth sensor. A reading at or beyond ``range_max`` is nothing seen; one at or below ``range_min`` says
+        only "something nearer" (its point is remembered as a guess, which modulates but chooses no side and gives
+        no speed); a nearest point at the edge of the field of view (``fov``, ``n_rays``; none when
+        ``full_circle``) is not the surface's nearest point, and gives no speed. None: every finite reading is a
+        point, seen in full.
+    k_heading : float
+        Heading gain [1/s] of the unicycle mapping.
+    speed_gain : float
+        Scales the learned field (1: the demonstrations' speeds).
+    min_speed, goal_radius : float
+        Speed floor [m/s] of the field, reached ``goal_radius`` [m] from the goal and ramped down to 0 at it (0:
+        none): where the demonstrations started at rest the learned field is a few cm/s. Scaling f by
+        ``α(x) = max(1, floor(x) / |f(x)|) ≥ 1`` keeps its direction and its Lyapunov function.
+    safe_distance : float
+        Sensed range [m] (from the robot's centre) at which the modulation stops any approach (Γ = 1).
+    reactivity : float
+        ρ >= 1 of the modulation.
+    cutoff : float
+        The modulation acts only where Γ < 1 + cutoff.
+    approach_rate : float
+        [1/s] The v cap lets the heading approach an obstacle this many times the gap [m] to its margin faster
+        than the modulated flow does (see :meth:`StablePolicy.commands`).
+    max_obstacle_speed, jump : float
+        Clip [m/s] of the obstacle's estimated normal speed, and the change [m] of its normal position between
+        two scans beyond which the estimate is dropped (another face became the nearest).
+    memory, memory_distance : float
+        A sensed point is remembered for ``memory`` [s] (0: only the current reading) and until the robot has
+        driven ``memory_distance`` [m] since (odometry drifts with distance; a robot turning on the spot must not
+        forget the wall beside it): the scan sees ahead only, so a wall the robot turns along leaves its view.
+    memory_points : int
+        At most this many points per robot; a new point replaces a forgotten one, else the farthest.
+    side_angle, side_lookahead, side_scale : float
+        The side to pass a sensed surface: the reference direction leans ``side_angle`` [rad] toward the side
+        where the learned path point ``side_lookahead`` [m] (along the path) past the robot's place on it lies;
+        ``side`` is that point's offset along the surface over ``side_scale`` [m], clipped to [−1, 1].
+    box_distance, moving_distance : float
+        Distance [m] from the robot's centre to a known static box / to the known moving box at which its
+        modulation stops any approach.
+    """
+
+    limits: Limits = Limits()
+    sensor: Sensor | None = None
+    k_heading: float = 4.0
+    speed_gain: float = 1.0
+    min_speed: float = 0.15
+    goal_radius: float = 0.5
+    safe_distance: float = 0.45
+    reactivity: float = 1.0
+    cutoff: float = 2.0
+    approach_rate: float = 1.0
+    max_obstacle_speed: float = 0.5
+    jump: float = 0.15
+    memory: float = 10.0
+    memory_distance: float = 1.5
+    memory_points: int = 48
+    side_angle: float = math.radians(60.0)
+    side_lookahead: float = 1.0
+    side_scale: float = 0.05
+    box_distance: float = 0.35
+    moving_distance: float = 0.5
+
+    def __post_init__(self):
+        if not isinstance(self.limits, Limits):
+            raise ValueError(f"StableSettings.limits must be a Limits, got {self.limits!r}")
+        if self.sensor is not None and not isinstance(self.sensor, Sensor):
+            raise ValueError(f"StableSettings.sensor must be a lfd.world.maps.Sensor, got {self.sensor!r}")
+        positive = ("k_heading", "speed_gain", "goal_radius", "safe_distance", "cutoff", "jump", "side_scale")
+        check_fields(self, positive=(*positive, "box_distance", "moving_distance"))
+        non_negative = ("min_speed", "approach_rate", "max_obstacle_speed", "memory", "memory_distance")
+        check_fields(self, non_negative=(*non_negative, "side_lookahead"), finite=("reactivity", "side_angle"))
+        if not (self.reactivity >= 1):
+            raise ValueError(f"StableSettings.reactivity must be at least 1, got {self.reactivity!r}")
+        if not (0 <= self.side_angle < math.pi / 2):
+            raise ValueError(f"StableSettings.side_angle must be in [0, pi/2) rad, got {self.side_angle!r}")
+        if (
+            isinstance(self.memory_points, bool)
+            or not isinstance(self.memory_points, numbers.Integral)
+            or self.memory_points < 1
+        ):
+            raise ValueError(f"StableSettings.memory_points must be a whole number >= 1, got {self.memory_points!r}")
+
+
+class StablePolicy(UnicyclePolicy):
+    """(v, ω) from a stable field on the goal delta, modulated by the sensed obstacle (and known boxes).
 
     Parameters
     ----------
@@ -97,156 +138,48 @@ class StablePolicy(Policy):
         Fitted on positions relative to the goal (``x − g``) and planar velocities [m/s], target the origin.
     goal : array-like (2,)
         Goal position [m].
-    safe_distance : float
-        Sensed range [m] (from the robot's centre) at which the modulation stops any approach (Γ = 1).
-    reactivity : float
-        ρ of the modulation.
-    cutoff : float
-        The modulation acts only where Γ < 1 + cutoff.
-    range_max : float, optional
-        The sensor's maximum range [m]: a reading at or beyond it (nothing seen) is no obstacle.
-    range_min : float, optional
-        The sensor's minimum range [m]: a reading at or below it says only "something nearer than this" (its
-        bearing is any ray's): its point (at that range along that bearing) is remembered as a guess, which
-        modulates but chooses no side and gives no speed.
-    fov : float, optional
-        The sensor's field of view [rad]. A nearest point at its edge (``|bearing| ≥ fov / 2`` less half a ray,
-        ``n_rays`` rays) is not the nearest point of the surface, only of the part in view: no speed is
-        estimated from it (turning slides it along a wall, which successive ranges would take for motion).
-    n_rays : int, optional
-        Rays of the scan, for the edge above (default: the edge is ``fov / 2`` itself).
-    max_obstacle_speed, jump : float
-        Clip [m/s] of the obstacle's estimated normal speed, and the change [m] of its normal position between two
-        scans beyond which the estimate is dropped.
-    memory, memory_distance : float
-        A sensed point is remembered for ``memory`` seconds (0: only the current reading) and until the robot
-        has driven ``memory_distance`` [m] since (odometry drifts with distance; a robot held up turning on the
-        spot must not forget the wall beside it).
-    memory_points : int
-        At most this many points per robot; a new point replaces a forgotten one, else the farthest.
-    speed_gain : float
-        Scales the learned field (1: the demonstrations' speeds).
-    min_speed, goal_radius : float
-        Speed floor [m/s] of the field, reached ``goal_radius`` [m] from the goal and ramped down to 0 at it
-        (0: none). Where the demonstrations started at rest the learned field is a few cm/s; scaling f by
-        ``α(x) = max(1, floor(x) / |f(x)|) ≥ 1`` keeps its direction and its Lyapunov function (V̇ is α times
-        the learned one).
-    path : array (N, 2), optional
-        The learned path, positions relative to the goal (``x − g``) in the order travelled (default: the
-        model's ``reference_path_``, which :func:`stable_from_mixture` records: the GMR mean; ``False``: none).
-        It chooses the side to pass a sensed surface (see the module docstring); without it the modulation is
-        symmetric.
-    side_angle, side_lookahead, side_scale : float
-        The reference direction of a sensed surface leans ``side_angle`` [rad] toward the side the path takes
-        (:func:`lfd.policies.modulation.side_reference`): the one where the path point ``side_lookahead`` [m] (along the
-        path) past the path's nearest point to the robot lies, along the surface; ``side`` is that tangential
-        offset over ``side_scale`` [m], clipped to [−1, 1] (so it fades where the path ahead is straight in front,
-        as at the goal).
+    settings : StableSettings, optional
+    path : array (N, 2) or False, optional
+        The learned path, positions relative to the goal in the order travelled (default: the model's
+        ``reference_path_``, which :func:`stable_from_mixture` records: the GMR mean; False: none). It chooses the
+        side to pass a sensed surface; without it the modulation is symmetric.
     moving_obstacle : lfd.world.maps.MovingObstacle, optional
-        The map's moving box, known (footprint and velocity at every t), modulating the field as a second obstacle.
+        The map's moving box, known (footprint and velocity at every t of the rollout's clock): a second obstacle
+        with its centre as reference point. Scan points on it are not remembered. Map knowledge, for studies.
     known_boxes : sequence of lfd.world.maps.Box
         The map's static boxes, known (for studies; default none: they are sensed). Each modulates the field with
-        a reference point: its centre, or for a box that touches the arena's border (``arena_size``) the middle
-        of the face on the border, so the flow goes round the box's free end.
+        a reference point: its centre, or for a box that touches the arena's border the middle of the face on
+        the border, so the flow goes round the box's free end.
     arena_size : (width, height), optional
         The arena [m], for the reference points of ``known_boxes``.
-    box_distance, moving_distance : float
-        Distance [m] from the robot's centre to a known static box / to the moving box at which its modulation
-        stops any approach. The moving box's is larger (0.5 m): with 0.35 m a robot that reached task 2's goal
-        corner early was caught between the box and box B (4 contacts in 50 demo-region starts on the velocity
-        drive; 0.4 m: 1, 0.45 m and 0.5 m: none).
-    v_max, omega_max, k_heading, command_period
-        As in :class:`lfd.policies.time_driven.TimeDrivenPolicy`; ``horizon`` is unused (kept for the common
-        constructor).
     """
+
+    Settings = StableSettings
 
     def __init__(
         self,
         model,
         goal,
+        settings: StableSettings | None = None,
         *,
-        command_period: float = 0.05,
-        horizon: float = 1.0,
-        v_max: float = 0.7,
-        omega_max: float = np.pi,
-        k_heading: float = 4.0,
-        safe_distance: float = 0.45,
-        reactivity: float = 1.0,
-        cutoff: float = 2.0,
-        range_max: float | None = None,
-        range_min: float | None = None,
-        fov: float | None = None,
-        n_rays: int | None = None,
-        max_obstacle_speed: float = 0.5,
-        jump: float = 0.15,
-        speed_gain: float = 1.0,
-        memory: float = 10.0,
-        memory_distance: float = 1.5,
-        memory_points: int = 48,
-        approach_rate: float = 1.0,
-        min_speed: float = 0.15,
-        goal_radius: float = 0.5,
         path=None,
-        side_angle: float = math.radians(60.0),
-        side_lookahead: float = 1.0,
-        side_scale: float = 0.05,
         moving_obstacle=None,
         known_boxes=(),
         arena_size=None,
-        box_distance: float = 0.35,
-        moving_distance: float = 0.5,
     ):
-        super().__init__(
-            goal, command_period=command_period, horizon=horizon, v_max=v_max, omega_max=omega_max, k_heading=k_heading
-        )
+        super().__init__(goal, StableSettings() if settings is None else settings)
+        settings = self.settings
         if not hasattr(model, "predict") or getattr(model, "n_features_in_", 2) != 2:
             raise ValueError("the stable policy needs a fitted 2-D lfd.models.stable.StableDS")
-        for name, value in (
-            ("safe_distance", safe_distance),
-            ("cutoff", cutoff),
-            ("speed_gain", speed_gain),
-            ("jump", jump),
-            ("box_distance", box_distance),
-            ("moving_distance", moving_distance),
-            ("goal_radius", goal_radius),
-            ("side_scale", side_scale),
-        ):
-            if not (math.isfinite(value) and value > 0):
-                raise ValueError(f"{name} must be positive, got {value!r}")
-        for name, value in (
-            ("memory", memory),
-            ("min_speed", min_speed),
-            ("side_lookahead", side_lookahead),
-            ("memory_distance", memory_distance),
-            ("approach_rate", approach_rate),
-        ):
-            if not (math.isfinite(value) and value >= 0):
-                raise ValueError(f"{name} must be a non-negative number, got {value!r}")
-        if not (0 <= side_angle < math.pi / 2):
-            raise ValueError(f"side_angle must be in [0, π/2) rad, got {side_angle!r}")
-        if reactivity < 1:
-            raise ValueError(f"reactivity must be at least 1, got {reactivity!r}")
         self.model = model
         self._field = getattr(model, "predict_rows", None) or model.predict
-        self.safe_distance = float(safe_distance)
-        self.reactivity = float(reactivity)
-        self.cutoff = float(cutoff)
-        self.range_max = range_max
-        self.range_min = range_min
+        sensor = settings.sensor
+        self._range_max = None if sensor is None else sensor.range_max
+        self._range_min = None if sensor is None else sensor.range_min
         self._edge = None
-        if fov is not None:
-            self._edge = 0.5 * float(fov) * (1.0 - (1.0 / (int(n_rays) - 1) if n_rays and n_rays > 1 else 1e-9))
-        self.max_obstacle_speed = float(max_obstacle_speed)
-        self.jump = float(jump)
-        self.speed_gain = float(speed_gain)
-        self.memory = float(memory)
-        self.memory_distance = float(memory_distance)
-        if int(memory_points) < 1:
-            raise ValueError(f"memory_points must be at least 1, got {memory_points!r}")
-        self._capacity = int(memory_points)
-        self.approach_rate = float(approach_rate)
-        self.min_speed = float(min_speed)
-        self.goal_radius = float(goal_radius)
+        if sensor is not None and not sensor.full_circle:
+            n_rays = sensor.n_rays
+            self._edge = 0.5 * float(sensor.fov) * (1.0 - (1.0 / (int(n_rays) - 1) if n_rays and n_rays > 1 else 1e-9))
         if path is None:
             path = getattr(model, "reference_path_", None)
         self.path = None if path is None or path is False else np.asarray(path, float).reshape(-1, 2)
@@ -255,75 +188,50 @@ class StablePolicy(Policy):
                 raise ValueError(f"path must be at least 2 finite points (N, 2), got shape {self.path.shape}")
             step = np.hypot(*np.diff(self.path, axis=0).T)
             self._arc = np.concatenate([[0.0], np.cumsum(step)])
-        self.side_angle = float(side_angle)
-        self.side_lookahead = float(side_lookahead)
-        self.side_scale = float(side_scale)
         if moving_obstacle is not None and not hasattr(moving_obstacle, "box_at"):
             raise ValueError(f"moving_obstacle must be a map's MovingObstacle, got {type(moving_obstacle).__name__}")
         self.moving_obstacle = moving_obstacle
         self.known_boxes = tuple(known_boxes)
         self._references = [reference_point(b, arena_size) for b in self.known_boxes]
-        self.box_distance = float(box_distance)
-        self.moving_distance = float(moving_distance)
         self.reset()
 
     @classmethod
-    def for_map(cls, model, map, *, obstacles: str = "sensed", **kwargs):
-        """The policy on ``map`` from a :class:`lfd.models.stable.StableDS`, or from a time-driven
-        :class:`lfd.models.mixture.Mixture` (what ``lfd fit`` writes), distilled by :func:`stable_from_mixture`
-        (which also records the GMR path that chooses the side to pass sensed surfaces).
+    def for_map(cls, model, map, settings: StableSettings | None = None, *, obstacles: str = "sensed", **options):
+        """The policy on ``map`` (its goal, limits and sensor) from a :class:`lfd.models.stable.StableDS`, or from
+        a time-driven :class:`lfd.models.mixture.Mixture` (what ``lfd fit`` writes), distilled by
+        :func:`stable_from_mixture` (which also records the GMR path that chooses the side to pass surfaces).
 
         ``obstacles="map"`` (for studies) gives it the map's static boxes (``known_boxes``); ``"sensed"`` (default)
-        only the depth scan."""
+        only the depth scan. ``options`` (``path``, ``moving_obstacle``) go to the constructor."""
 
         if obstacles not in ("sensed", "map"):
             raise ValueError(f"obstacles must be 'sensed' or 'map', got {obstacles!r}")
         if obstacles == "map":
-            kwargs.setdefault("known_boxes", map.boxes)
-            kwargs.setdefault("arena_size", map.arena_size)
-        kwargs.setdefault("range_min", map.sensor.range_min)
-        kwargs.setdefault("fov", None if map.sensor.full_circle else map.sensor.fov)
-        kwargs.setdefault("n_rays", map.sensor.n_rays)
+            options.setdefault("known_boxes", map.boxes)
+            options.setdefault("arena_size", map.arena_size)
         if isinstance(model, Mixture):
             model = stable_from_mixture(model)
-        return super().for_map(model, map, **kwargs)
+        return super().for_map(model, map, settings, **options)
 
     # ------------------------------------------------------------------------------------------ per-robot memory
-    def reset(self, start=None) -> None:
-        """Forget every robot (a new episode); :meth:`command`'s robot starts afresh."""
-        super().reset(start)
-        self._slots = 0
-        cap = self._capacity
-        self._last_t = np.empty(0)  # time of the last new range reading
-        self._last_d = np.empty(0)  # that range (nan: none)
-        self._last_p = np.empty((0, 2))  # its point (odometry frame)
-        self._last_inner = np.empty(0, bool)  # whether it was inside the field of view's edge
-        self._speed = np.empty(0)  # estimated n·ẋ_o [m/s]
-        self._points = np.empty((0, cap, 5))  # remembered points t, x, y, guess, odometer (t = −inf: empty)
-        self._odometer = np.empty(0)  # distance driven [m]
-        self._last_x = np.empty((0, 2))  # position at the last command (nan: none)
-        self._path_index = np.empty(0, int)  # place on the learned path (index)
-
-    def _new_slots(self, k: int) -> np.ndarray:
-        cap = self._capacity
-        ids = np.arange(self._slots, self._slots + k)
-        self._slots += k
-        self._last_t = np.concatenate([self._last_t, np.full(k, -np.inf)])
-        self._last_d = np.concatenate([self._last_d, np.full(k, np.nan)])
-        self._last_p = np.concatenate([self._last_p, np.zeros((k, 2))])
-        self._last_inner = np.concatenate([self._last_inner, np.zeros(k, bool)])
-        self._speed = np.concatenate([self._speed, np.zeros(k)])
-        empty = np.zeros((k, cap, 5))
-        empty[:, :, 0] = -np.inf
-        self._points = np.concatenate([self._points, empty])
-        self._odometer = np.concatenate([self._odometer, np.zeros(k)])
-        self._last_x = np.concatenate([self._last_x, np.full((k, 2), np.nan)])
-        self._path_index = np.concatenate([self._path_index, np.zeros(k, int)])
-        return ids
+    def reset(self, robots=1) -> None:
+        """Start an episode for ``robots`` (a count, or start poses (n, 3)): every robot's memory afresh."""
+        super().reset(robots)
+        n, cap = self.n_robots, self.settings.memory_points
+        self._last_t = np.full(n, -np.inf)  # time of the last new range reading
+        self._last_d = np.full(n, np.nan)  # that range (nan: none)
+        self._last_p = np.zeros((n, 2))  # its point (odometry frame)
+        self._last_inner = np.zeros(n, bool)  # whether it was inside the field of view's edge
+        self._speed = np.zeros(n)  # estimated n·ẋ_o [m/s]
+        self._points = np.zeros((n, cap, 5))  # remembered points t, x, y, guess, odometer (t = −inf: empty)
+        self._points[:, :, 0] = -np.inf
+        self._odometer = np.zeros(n)  # distance driven [m]
+        self._last_x = np.full((n, 2), np.nan)  # position at the last command (nan: none)
+        self._path_index = np.zeros(n, int)  # place on the learned path (index)
 
     def remembered_points(self, robot: int = 0, t: float | None = None) -> np.ndarray:
         """The points (k, 3: t, x, y) robot ``robot`` remembers (at time ``t``: those not forgotten yet)."""
-        if robot >= self._slots:
+        if robot >= self.n_robots:
             return np.empty((0, 3))
         pts = self._points[robot]
         keep = np.isfinite(pts[:, 0])
@@ -333,74 +241,46 @@ class StablePolicy(Policy):
 
     def _valid(self, pts, t, odometer):
         """Which of the points (n, cap, 5) are remembered at time t with the robots' odometers (n,)."""
-        return (pts[:, :, 0] >= t - self.memory) & (odometer[:, None] - pts[:, :, 4] <= self.memory_distance)
+        settings = self.settings
+        return (pts[:, :, 0] >= t - settings.memory) & (odometer[:, None] - pts[:, :, 4] <= settings.memory_distance)
 
     # ------------------------------------------------------------------------------------------------- commands
-    def commands(self, t: float, odometry, obstacle_distance, obstacle_bearing, phase):
-        """Commands for n robots at once, one row per robot, each as if alone (elementwise arithmetic only).
+    def commands(self, observation: Observation) -> tuple[np.ndarray, np.ndarray]:
+        """(v [m/s], ω [rad/s]) (n,) for the robots of ``observation``, each as if alone (elementwise arithmetic
+        only); each robot's memory (scan points, last reading, place on the path) is updated.
 
-        Parameters
-        ----------
-        t : float
-            Time [s] since the start (all robots started together); it times the moving box, the memory and
-            the obstacle's speed.
-        odometry : array (n, 5)
-            x, y [m], theta [rad], v [m/s], ω [rad/s] as sensed.
-        obstacle_distance, obstacle_bearing : array (n,)
-            Shortest depth range [m] (``inf``: nothing) and its bearing [rad, robot frame].
-        phase : array (n,)
-            The field has no clock: a robot's "phase" is its handle on this policy's per-robot memory, 0 for a new
-            robot (when every row is new, as at the start of a batch, all memory is forgotten first), then the
-            ``next_phase`` its previous command returned.
-
-        Returns
-        -------
-        v, omega : ndarray (n,)
-        info : dict of arrays (n, ...)
-            ``phase`` (t: what the traces record), ``next_phase`` (the handle), ``u`` (n, 2) the modulated
-            field, ``field`` (n, 2) the learned one (with the speed floor), ``modulated``, ``obstacle_speed``,
-            ``side`` (the side chosen for the sensed surface).
+        The observation's time ``t`` [s] times the moving box, the memory and the obstacle's speed. ``last_``:
+        ``phase`` (t), ``u`` (n, 2) the modulated field, ``field`` (n, 2) the learned one (with the speed floor),
+        ``modulated``, ``obstacle_speed``, ``side`` (the side chosen for the sensed surface).
         """
-        odo, d_obs, bearing = as_rows(odometry, obstacle_distance, obstacle_bearing)
+        slot = self.robot_rows(observation)
+        odo, d_obs, bearing = observation.odometry, observation.obstacle_distance, observation.obstacle_bearing
         n = len(odo)
-        t = float(t)
-        phase = np.broadcast_to(np.asarray(phase, float), (n,))
+        t = observation.t
+        cfg = self.settings
         if n == 0:
             empty = np.empty(0)
-            return (
-                empty,
-                empty,
-                dict(
-                    phase=empty,
-                    next_phase=empty,
-                    u=np.empty((0, 2)),
-                    field=np.empty((0, 2)),
-                    modulated=np.empty(0, bool),
-                    obstacle_speed=empty,
-                    side=empty,
-                ),
+            self.last_ = dict(
+                phase=empty,
+                u=np.empty((0, 2)),
+                field=np.empty((0, 2)),
+                modulated=np.empty(0, bool),
+                obstacle_speed=empty,
+                side=empty,
             )
-        fresh = phase == 0
-        if fresh.all():
-            self.reset()
-            self.phase_ = 0.0
-        slot = np.rint(phase).astype(int) - 1
-        if fresh.any():
-            slot[fresh] = self._new_slots(int(fresh.sum()))
-        if np.any((slot < 0) | (slot >= self._slots)):
-            raise ValueError(f"phase holds handles this policy did not give out: {phase[~fresh].tolist()}")
+            return empty, empty
         x1, x2, theta = odo[:, 0], odo[:, 1], odo[:, 2]
         last = self._last_x[slot]
         step = np.hypot(x1 - last[:, 0], x2 - last[:, 1])
         self._odometer[slot] = self._odometer[slot] + np.where(np.isfinite(step), step, 0.0)
         self._last_x[slot] = np.column_stack([x1, x2])
         g1, g2 = self.goal.tolist()
-        f = self.speed_gain * np.asarray(self._field(np.column_stack([x1 - g1, x2 - g2])), float).reshape(n, 2)
+        f = cfg.speed_gain * np.asarray(self._field(np.column_stack([x1 - g1, x2 - g2])), float).reshape(n, 2)
         f = field = self._speed_floor(f, x1 - g1, x2 - g2)
 
         # the sensed point, its approach speed, and the memory
-        seen = np.isfinite(d_obs) & ((d_obs < self.range_max) if self.range_max is not None else True)
-        blind = seen & (d_obs <= self.range_min) if self.range_min is not None else np.zeros(n, bool)
+        seen = np.isfinite(d_obs) & ((d_obs < self._range_max) if self._range_max is not None else True)
+        blind = seen & (d_obs <= self._range_min) if self._range_min is not None else np.zeros(n, bool)
         d = np.where(seen, d_obs, 1.0)
         a = theta + bearing
         c1, c2 = -np.cos(a), -np.sin(a)  # from the obstacle point to the robot
@@ -419,14 +299,14 @@ class StablePolicy(Policy):
         # free end), then the sensed one's, whose blocked part goes that way too (the leaning reference)
         # (the same reach as for a sensed surface: distances over safe_distance, not over box_distance)
         for gb, nb in zip(gammas[: len(self.known_boxes)], normals):
-            gs = gb * self.box_distance / self.safe_distance
-            f = orient_tangent(f, nb, self._side(ahead, nb[:, 0], nb[:, 1], gs < 1.0 + self.cutoff) * self._fade(gs))
+            gs = gb * cfg.box_distance / cfg.safe_distance
+            f = orient_tangent(f, nb, self._side(ahead, nb[:, 0], nb[:, 1], gs < 1.0 + cfg.cutoff) * self._fade(gs))
         side = self._side(ahead, s1, s2, np.isfinite(gamma))
         f = orient_tangent(f, np.column_stack([s1, s2]), side * self._fade(gamma))
         # the lean only outside the margin and for a point seen (inside, getting out along the normal comes first;
         # a guessed point's normal may be far off the surface's)
         lean = np.where((gamma >= 1.0) & ~guessed, side, 0.0)
-        ref = side_reference(np.column_stack([s1, s2]), lean, self.side_angle)
+        ref = side_reference(np.column_stack([s1, s2]), lean, cfg.side_angle)
 
         # every obstacle: known boxes, then the sensed surface
         gammas.append(gamma)
@@ -434,37 +314,36 @@ class StablePolicy(Policy):
         refs.append(ref)
         vels.append(np.column_stack([vn * s1, vn * s2]))
         G = np.column_stack(gammas)
-        active = 1.0 + self.cutoff > G
+        active = 1.0 + cfg.cutoff > G
         u = modulate_planar(
             f,
             G,
             np.stack(normals, axis=1),
             np.stack(vels, axis=1),
             reference=np.stack(refs, axis=1),
-            reactivity=self.reactivity,
-            cutoff=self.cutoff,
+            reactivity=cfg.reactivity,
+            cutoff=cfg.cutoff,
         )
         modulated = active.any(axis=1)
         u = np.where(modulated[:, None], u, f)
-        v, w = unicycle_command(u, theta, v_max=self.v_max, omega_max=self.omega_max, k_heading=self.k_heading)
-        scales = [scale for _, _, _, scale in self._boxes_at(t)] + [self.safe_distance]
+        v, w = self.to_unicycle(u, theta)
+        scales = [scale for _, _, _, scale in self._boxes_at(t)] + [cfg.safe_distance]
         gaps = [(g - 1.0) * scale for g, scale in zip(gammas, scales)]
         v = self._cap_approach(v, theta, u, np.stack(normals, axis=1), active, np.column_stack(gaps))
-        info = dict(
+        self.last_ = dict(
             phase=np.full(n, t),
-            next_phase=(slot + 1).astype(float),
             u=u,
             field=field,
             modulated=modulated,
             obstacle_speed=np.asarray(self._speed[slot], float),
             side=side,
         )
-        return v, w, info
+        return v, w
 
     def _speed_floor(self, f, z1, z2):
-        if self.min_speed == 0:
+        if self.settings.min_speed == 0:
             return f
-        floor = self.min_speed * np.minimum(np.hypot(z1, z2) / self.goal_radius, 1.0)
+        floor = self.settings.min_speed * np.minimum(np.hypot(z1, z2) / self.settings.goal_radius, 1.0)
         speed = np.hypot(f[:, 0], f[:, 1])
         alpha = np.where(speed > 0, np.maximum(floor / np.where(speed > 0, speed, 1.0), 1.0), 1.0)
         return f * alpha[:, None]
@@ -479,9 +358,9 @@ class StablePolicy(Policy):
         prev = new & np.isfinite(last_d) & (t > last_t)
         inner = ~blind if self._edge is None else ~blind & (np.abs(bearing) < self._edge)
         dn = c1 * (p1 - self._last_p[slot, 0]) + c2 * (p2 - self._last_p[slot, 1])
-        ok = prev & inner & self._last_inner[slot] & (np.abs(dn) <= self.jump)
+        ok = prev & inner & self._last_inner[slot] & (np.abs(dn) <= self.settings.jump)
         dt = np.where(prev, t - last_t, 1.0)
-        estimate = np.clip(dn / dt, -self.max_obstacle_speed, self.max_obstacle_speed)
+        estimate = np.clip(dn / dt, -self.settings.max_obstacle_speed, self.settings.max_obstacle_speed)
         speed = np.where(ok, estimate, np.where(prev | ~seen, 0.0, self._speed[slot]))
         self._speed[slot] = speed
         self._last_t[slot] = np.where(new, t, last_t)
@@ -512,10 +391,10 @@ class StablePolicy(Policy):
         i = np.argmin(dist, axis=1)
         rows = np.arange(len(slot))
         dmin = dist[rows, i]
-        ok = (dmin / self.safe_distance < 1.0 + self.cutoff) & (dmin > 1e-9)
+        ok = (dmin / self.settings.safe_distance < 1.0 + self.settings.cutoff) & (dmin > 1e-9)
         safe = np.where(ok, dmin, 1.0)
         return (
-            np.where(ok, dmin / self.safe_distance, np.inf),
+            np.where(ok, dmin / self.settings.safe_distance, np.inf),
             np.where(ok, q1[rows, i] / safe, 1.0),
             np.where(ok, q2[rows, i] / safe, 0.0),
             ok & (pts[rows, i, 3] > 0),
@@ -531,10 +410,10 @@ class StablePolicy(Policy):
             return None
         P, arc = self.path, self._arc
         dist = np.hypot(z1[:, None] - P[None, :, 0], z2[:, None] - P[None, :, 1])
-        window = np.abs(arc[None, :] - arc[self._path_index[slot]][:, None]) <= self.side_lookahead + 0.5
+        window = np.abs(arc[None, :] - arc[self._path_index[slot]][:, None]) <= self.settings.side_lookahead + 0.5
         k = np.argmin(np.where(window, dist, np.inf), axis=1)
         self._path_index[slot] = k
-        j = np.minimum(np.searchsorted(arc, arc[k] + self.side_lookahead), len(P) - 1)
+        j = np.minimum(np.searchsorted(arc, arc[k] + self.settings.side_lookahead), len(P) - 1)
         return np.column_stack([P[j, 0] - z1, P[j, 1] - z2])
 
     def _side(self, ahead, n1, n2, near):
@@ -543,12 +422,12 @@ class StablePolicy(Policy):
         if ahead is None:
             return np.zeros(len(n1))
         along = -n2 * ahead[:, 0] + n1 * ahead[:, 1]
-        return np.where(near, np.clip(along / self.side_scale, -1.0, 1.0), 0.0)
+        return np.where(near, np.clip(along / self.settings.side_scale, -1.0, 1.0), 0.0)
 
     def _fade(self, gamma):
         """1 up to Γ = 1 + cutoff / 2, 0 from Γ = 1 + cutoff on (and for no obstacle), linear between."""
         g = np.where(np.isfinite(gamma), gamma, 1e9)
-        return np.clip((1.0 + self.cutoff - g) / (0.5 * self.cutoff), 0.0, 1.0)
+        return np.clip((1.0 + self.settings.cutoff - g) / (0.5 * self.settings.cutoff), 0.0, 1.0)
 
     def _cap_approach(self, v, theta, u, normals, active, gaps):
         """v, lowered so the robot's own velocity ``v h`` (h its heading) approaches no obstacle faster than the
@@ -563,7 +442,7 @@ class StablePolicy(Policy):
         for i in range(normals.shape[1]):
             n1, n2 = normals[:, i, 0], normals[:, i, 1]
             hn = h1 * n1 + h2 * n2
-            allowed = np.maximum(-(u[:, 0] * n1 + u[:, 1] * n2), 0.0) + self.approach_rate * np.maximum(
+            allowed = np.maximum(-(u[:, 0] * n1 + u[:, 1] * n2), 0.0) + self.settings.approach_rate * np.maximum(
                 np.where(active[:, i], gaps[:, i], 0.0), 0.0
             )
             toward = hn < -HEADING_SLACK
@@ -573,7 +452,7 @@ class StablePolicy(Policy):
 
     def _boxes_at(self, t: float):
         """Every known box at time t: (Box, reference point, velocity, distance of Γ = 1)."""
-        out = [(b, r, np.zeros(2), self.box_distance) for b, r in zip(self.known_boxes, self._references)]
+        out = [(b, r, np.zeros(2), self.settings.box_distance) for b, r in zip(self.known_boxes, self._references)]
         mo = self.moving_obstacle
         if mo is not None:
             moving = mo.t_start <= t < mo.t_end
@@ -582,7 +461,7 @@ class StablePolicy(Policy):
                     mo.box_at(t),
                     mo.center_at(t),
                     np.asarray(mo.velocity, float) if moving else np.zeros(2),
-                    self.moving_distance,
+                    self.settings.moving_distance,
                 )
             )
         return out
@@ -643,9 +522,8 @@ def stable_from_mixture(mixture, n_samples: int = 200, *, tube: float = 1.5, k_t
     where the demonstrations start apart and narrow at the goal (Fig. 7), teaches it to funnel into the path.
     The Lyapunov function is learned (``lyapunov="learned"``, LPV-DS's P-QLF) with its spectrum floored at
     ``p_floor=0.2`` of its trace (condition number at most 7): SEDS's ``V = |x − g|²`` cannot follow task 1's
-    detour (from beside the box, down to the gap takes the robot farther from the goal), and a P learned with the
-    default floor 0.02 came out so anisotropic (condition ~40) that off the data the field ran at several m/s
-    along the cheap axis (task 1: no start reached the goal).
+    detour (down to the gap takes the robot farther from the goal), and a more anisotropic P lets the field run
+    fast along its cheap axis off the data (``docs/notes/stable_policy.md``).
 
     The returned model carries ``reference_path_`` (``n_samples`` × 2): the GMR mean path ``p̂ − g``,
     from which :class:`StablePolicy` chooses the side to pass sensed surfaces (not saved by

@@ -1,14 +1,28 @@
-"""The state-driven policy: GMR on the robot's state (position, obstacle distance), tracked with the §4.4 law."""
+"""The state-driven policy (the paper's future work ii): GMR on what the robot senses now gives its velocity."""
 
 from __future__ import annotations
 
 from collections.abc import Sequence
+from dataclasses import dataclass
 
 import numpy as np
 
 from lfd.data.preprocess import VARIABLES
-from lfd.policies.base import Policy, as_rows, gmr_of
+from lfd.policies.base import (
+    Limits,
+    Observation,
+    UnicyclePolicy,
+    add_obstacle_term,
+    check_fields,
+    check_names,
+    fused_velocity,
+    gmr_of,
+)
 from lfd.policies.unicycle import Fusion, inv2
+from lfd.world.maps import Sensor
+
+#: The sensed variables GMR can condition on.
+INPUTS = ("position", "goal_delta", "obstacle_distance")
 
 
 class _PositionMarginal:
@@ -70,106 +84,111 @@ def _widen_inputs(mixture, inputs: Sequence[str], floor: float):
     return type(mixture)(mixture.weights, mixture.means, covs, mixture.columns, info=dict(mixture.info))
 
 
-class StateDrivenPolicy(Policy):
-    """The paper's future work (ii): GMR on the robot's sensed state gives the velocity directly.
+@dataclass(frozen=True)
+class StateDrivenSettings:
+    """Settings of :class:`StateDrivenPolicy`.
+
+    Attributes
+    ----------
+    limits : Limits
+        The robot's command period and speed limits.
+    sensor : lfd.world.maps.Sensor, optional
+        The depth sensor: a reading of nothing (``inf``) counts as its ``range_max`` [m] (default
+        ``Sensor()``'s).
+    k_heading : float
+        Heading gain [1/s] of the unicycle mapping.
+    horizon : float
+        Look-ahead h [s] of the velocity term (:mod:`lfd.policies.unicycle`).
+    inputs : tuple of str
+        Variables conditioned on: any of :data:`INPUTS`.
+    tube_weight : float
+        Scales the tube term's precision (see :class:`StateDrivenPolicy`); 0 leaves the GMR velocity alone.
+    min_flow : float
+        Below this GMR speed [m/s] the velocity has no direction to pull across: no tube term.
+    input_floor : float
+        Standard deviation [m] added to every component's inputs (and to the tube's position marginal).
+    obstacle_sigmas, obstacle_weight, obstacle_noise : float
+        The one-sided obstacle term of :class:`lfd.policies.time_driven.TimeDrivenSettings`, with the
+        demonstrations' obstacle distance at the robot's place (GMR of ``obstacle_distance`` on where it is) in
+        place of the one at that time; ``obstacle_weight=0`` (the default) leaves it out: without a clock to slow
+        down, the term and the velocity field can balance into standstills away from the demonstrations
+        (``docs/notes/stable_policy.md`` has the numbers).
+    """
+
+    limits: Limits = Limits()
+    sensor: Sensor | None = None
+    k_heading: float = 4.0
+    horizon: float = 1.0
+    inputs: tuple[str, ...] = ("goal_delta", "obstacle_distance")
+    tube_weight: float = 10.0
+    min_flow: float = 0.05
+    input_floor: float = 0.1
+    obstacle_sigmas: float = 2.0
+    obstacle_weight: float = 0.0
+    obstacle_noise: float = 0.15
+
+    def __post_init__(self):
+        if not isinstance(self.limits, Limits):
+            raise ValueError(f"StateDrivenSettings.limits must be a Limits, got {self.limits!r}")
+        if self.sensor is not None and not isinstance(self.sensor, Sensor):
+            raise ValueError(f"StateDrivenSettings.sensor must be a lfd.world.maps.Sensor, got {self.sensor!r}")
+        check_fields(self, positive=("k_heading", "horizon"), finite=("obstacle_sigmas",))
+        check_fields(self, non_negative=("tube_weight", "min_flow", "input_floor", "obstacle_weight", "obstacle_noise"))
+        check_names(self, "inputs", INPUTS)
+
+
+class StateDrivenPolicy(UnicyclePolicy):
+    """GMR on the robot's sensed state gives the planar velocity [m/s] with its covariance, fused by the §4.4 law
+    with a tube term and, optionally, the one-sided obstacle term. Nothing depends on the clock: a robot held up
+    resumes where it is.
 
     The inputs are what the robot senses now (default: the goal delta ``g − x`` [m] from odometry and the
-    obstacle distance [m] from the depth scan); the output is the planar velocity [m/s] with its covariance. The
-    metric has that velocity term, the tube terms below and, optionally, the one-sided obstacle term; the fused
-    velocity is mapped to (v, ω). Nothing depends on the clock: a robot held up resumes where it is.
-
-    A velocity field learned from a handful of paths has no pull back toward them: a robot that drifts off the
-    demonstrated corridor (late in a turn, say) meets velocities that were never demonstrated there. The tube
-    term adds that pull within the same metric: a position target at the mean-shift point of the mixture's
-    position marginal, ``x̂ = (Σ_k h_k Λ_k)⁻¹ Σ_k h_k Λ_k μ_k`` with ``Λ_k`` the inverse position covariance of
-    component k and ``h_k`` its responsibility for the robot's position, and precision ``Σ_k h_k Λ_k``. The
-    components are long along the paths and narrow across them. The term acts across the GMR velocity only
-    (``J = nᵀ`` with n normal to it), so it pulls the robot back into the corridor without holding it back at a
-    component's centre. Every demonstration ends at the goal, so the goal itself is a position target too, with
-    the precision of the component nearest it times that component's responsibility: the robot settles at the
-    goal rather than coasting through it on the demonstrations' arrival speed.
+    obstacle distance [m] from the depth scan). A velocity field learned from a handful of paths has no pull back
+    toward them: a robot that drifts off the demonstrated corridor meets velocities never demonstrated there. The
+    tube term adds that pull within the same metric: a position target at the mean-shift point of the mixture's
+    position marginal, ``x̂ = (Σ_k h_k Λ_k)⁻¹ Σ_k h_k Λ_k μ_k`` (``Λ_k`` the inverse position covariance of
+    component k, ``h_k`` its responsibility for the robot's position) with precision ``Σ_k h_k Λ_k``, acting
+    across the GMR velocity only (``J = nᵀ``, n normal to it), so it pulls the robot back into the corridor
+    without holding it back at a component's centre. Every demonstration ends at the goal, so the goal is a
+    position target too, with the precision of the component nearest it times that component's responsibility:
+    the robot settles at the goal rather than coasting through it.
 
     The demonstrations of a task often share their last stretch exactly (the planner's path into the goal), so
-    some components are millimetres thin across it; their conditional slopes ``Σ_oi Σ_ii⁻¹`` are then huge and
-    a robot a few centimetres off that line meets wild extrapolated velocities. ``input_floor`` adds a variance
-    floor ``input_floor²`` to the input block of every component before conditioning: ridge regression, or
-    equivalently saying the robot's state is not known better than that.
+    some components are millimetres thin across it and their conditional slopes ``Σ_oi Σ_ii⁻¹`` huge.
+    ``input_floor`` adds ``input_floor²`` to the input variances of every component before conditioning (ridge
+    regression: the robot's state is not known better than that).
 
     Parameters
     ----------
     mixture : lfd.models.mixture.Mixture
         A GMM over the inputs, ``velocity`` and ``position`` or ``goal_delta`` (for the tube term).
-    inputs : sequence of str
-        Variables conditioned on: "goal_delta", "obstacle_distance" and/or "position".
-    tube_weight : float
-        Scales the tube term's precision; 0 leaves the GMR velocity alone.
-    input_floor : float
-        Standard deviation [m] added to every component's inputs (and to the tube's position marginal).
-    obstacle_sigmas, obstacle_weight, obstacle_noise : float
-        The one-sided obstacle term of :class:`TimeDrivenPolicy`, with the demonstrations' obstacle distance at
-        the robot's place (GMR of ``obstacle_distance`` on the goal delta) in place of the one at that time;
-        ``obstacle_weight=0`` (the default) leaves it out. Off by default because without a clock to slow down
-        it trades one failure for another: with weight 20-50 the crossing box of task 2 hits the robot about
-        half as often, but from starts outside the demonstrations' region the term and the velocity field
-        balance into standstills (task 2 wide region: 94 % success without it, 60-70 % with it).
+    goal : array-like (2,)
+        Goal position [m].
+    settings : StateDrivenSettings, optional
     """
 
-    def __init__(
-        self,
-        mixture,
-        goal,
-        *,
-        command_period: float = 0.05,
-        horizon: float = 1.0,
-        inputs: Sequence[str] = ("goal_delta", "obstacle_distance"),
-        v_max: float = 0.7,
-        omega_max: float = np.pi,
-        k_heading: float = 4.0,
-        range_max: float | None = None,
-        tube_weight: float = 10.0,
-        min_flow: float = 0.05,
-        input_floor: float = 0.1,
-        obstacle_sigmas: float = 2.0,
-        obstacle_weight: float = 0.0,
-        obstacle_noise: float = 0.15,
-    ):
-        super().__init__(
-            goal, command_period=command_period, horizon=horizon, v_max=v_max, omega_max=omega_max, k_heading=k_heading
-        )
-        known = ("position", "goal_delta", "obstacle_distance")
-        inputs = tuple(inputs)
-        bad = [v for v in inputs if v not in known]
-        if bad or not inputs:
-            raise ValueError(f"state inputs must be among {known}, got {bad or inputs}")
-        self.inputs = inputs
-        if input_floor < 0:
-            raise ValueError(f"input_floor must not be negative, got {input_floor!r}")
-        self.input_floor = float(input_floor)
-        self.gmr = gmr_of(_widen_inputs(mixture, inputs, self.input_floor), inputs, ("velocity",))
-        self.range_max = range_max
-        if tube_weight < 0 or obstacle_weight < 0:
-            raise ValueError(
-                f"tube_weight and obstacle_weight must not be negative, got {tube_weight!r}, {obstacle_weight!r}"
-            )
-        self.tube_weight = float(tube_weight)
-        self.min_flow = float(min_flow)
-        where = _widen_inputs(mixture, ("position", "goal_delta"), self.input_floor)
-        self._tube = _position_marginal(where, self.goal) if tube_weight > 0 else None
+    Settings = StateDrivenSettings
+
+    def __init__(self, mixture, goal, settings: StateDrivenSettings | None = None):
+        super().__init__(goal, StateDrivenSettings() if settings is None else settings)
+        settings = self.settings
+        self.inputs = settings.inputs
+        self.gmr = gmr_of(_widen_inputs(mixture, self.inputs, settings.input_floor), self.inputs, ("velocity",))
+        self._fill = (settings.sensor or Sensor()).range_max
+        where = _widen_inputs(mixture, ("position", "goal_delta"), settings.input_floor)
+        self._tube = _position_marginal(where, self.goal) if settings.tube_weight > 0 else None
         # The obstacle distance the demonstrations had at this place: GMR on where the robot is.
-        self._where = tuple(v for v in inputs if v != "obstacle_distance") or ("goal_delta",)
-        self.obstacle_sigmas = float(obstacle_sigmas)
-        self.obstacle_weight = float(obstacle_weight)
-        self.obstacle_noise = float(obstacle_noise)
+        self._where = tuple(v for v in self.inputs if v != "obstacle_distance") or ("goal_delta",)
         self._obstacle_gmr = (
             gmr_of(where, self._where, ("obstacle_distance",))
-            if obstacle_weight > 0 and "obstacle_distance" in _columns_of(mixture)
+            if settings.obstacle_weight > 0 and "obstacle_distance" in _columns_of(mixture)
             else None
         )
         self.reset()
 
     def state(self, odometry, obstacle_distance) -> np.ndarray:
-        """The GMR inputs (n, d_in) for sensed states: odometry (n, 5) or (5,), obstacle distances (n,)."""
-        odo, d_obs, _ = as_rows(odometry, obstacle_distance, 0.0)
+        """The GMR inputs (n, d_in) for sensed states: odometry (n, 5), obstacle distances (n,) [m]."""
+        odo, d_obs = odometry, obstacle_distance
         parts = []
         for name in self.inputs:
             if name == "position":
@@ -177,50 +196,55 @@ class StateDrivenPolicy(Policy):
             elif name == "goal_delta":
                 parts.append(self.goal - odo[:, :2])
             else:
-                fill = self.range_max if self.range_max is not None else 4.0
-                parts.append(np.where(np.isfinite(d_obs), d_obs, fill)[:, None])
+                parts.append(np.where(np.isfinite(d_obs), d_obs, self._fill)[:, None])
         return np.hstack(parts)
 
-    def commands(self, t: float, odometry, obstacle_distance, obstacle_bearing, phase=0.0):
-        """Commands for n robots at once, one row per robot; as :meth:`TimeDrivenPolicy.commands` (``t`` and
-        ``phase`` are not used; ``info["phase"]`` is ``t``)."""
-        odo, d_obs, bearing = as_rows(odometry, obstacle_distance, obstacle_bearing)
+    def commands(self, observation: Observation) -> tuple[np.ndarray, np.ndarray]:
+        """(v [m/s], ω [rad/s]) (n,) for the robots of ``observation`` (no state: each row alone).
+
+        ``last_``: ``phase`` (the clock [s]), ``target`` (n, 2) the fused position [m], ``u`` (n, 2) the planar
+        velocity [m/s], ``obstacle_active``.
+        """
+        self.robot_rows(observation)
+        settings = self.settings
+        odo, d_obs, bearing = observation.odometry, observation.obstacle_distance, observation.obstacle_bearing
         n = len(odo)
         x1, x2, theta = odo[:, 0], odo[:, 1], odo[:, 2]
         mean, cov = self.gmr.predict_rows(self.state(odo, d_obs))
         m1, m2 = mean[:, 0], mean[:, 1]
-        h = self.horizon
+        h = settings.horizon
         fusion = Fusion()
         fusion.add_isotropic(1.0 / h, inv2(cov[:, 0, 0], cov[:, 0, 1], cov[:, 1, 1]), (m1, m2), (-x1 / h, -x2 / h))
         if self._tube is not None:
             tube = self._tube
             resp = tube.responsibilities(odo[:, :2])
             speed = np.hypot(m1, m2)
-            flowing = speed > self.min_flow
+            flowing = speed > settings.min_flow
             if flowing.any():
                 # Across the flow only: along it the velocity term decides, else the robot would be held back
                 # at the component centres.
                 target, prec = tube.mean_shift(resp)
                 norm = np.where(flowing, speed, 1.0)
                 n1, n2 = -m2 / norm, m1 / norm
-                w_n = self.tube_weight * (
+                w_n = settings.tube_weight * (
                     n1 * n1 * prec[:, 0, 0] + 2 * n1 * n2 * prec[:, 0, 1] + n2 * n2 * prec[:, 1, 1]
                 )
                 fusion.add_row(n1, n2, w_n, n1 * target[:, 0] + n2 * target[:, 1], 0.0, where=flowing)
             # Every demonstration ends at the goal: within the last component it attracts, in full.
             g = tube.goal_component
-            wg = self.tube_weight * resp[:, g]
+            wg = settings.tube_weight * resp[:, g]
             (p11, p12), (_, p22) = tube.prec[g].tolist()
             fusion.add_isotropic(1.0, (wg * p11, wg * p12, wg * p22), self.goal.tolist())
         obstacle_active = np.zeros(n, dtype=bool)
         if self._obstacle_gmr is not None:
             d_mean, d_cov = self._obstacle_gmr.predict_rows(self._place(x1, x2))
-            obstacle_active = self._add_obstacle_term(
-                fusion, d_mean[:, 0], d_cov[:, 0, 0], d_obs, bearing, theta, x1, x2
+            obstacle_active = add_obstacle_term(
+                fusion, settings, d_mean[:, 0], d_cov[:, 0, 0], d_obs, bearing, theta, x1, x2
             )
-        v, w, target, u = self._to_commands(fusion, x1, x2, theta)
-        now = np.full(n, float(t))
-        return v, w, dict(phase=now, next_phase=now, target=target, u=u, obstacle_active=obstacle_active)
+        target, u = fused_velocity(fusion, x1, x2, h)
+        v, w = self.to_unicycle(u, theta)
+        self.last_ = dict(phase=np.full(n, observation.t), target=target, u=u, obstacle_active=obstacle_active)
+        return v, w
 
     def _place(self, x1, x2) -> np.ndarray:
         g1, g2 = self.goal.tolist()

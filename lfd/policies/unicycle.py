@@ -1,4 +1,49 @@
-"""The §4.4 control law: precision-weighted fusion of what every variable asks for, and the unicycle mapping."""
+"""The paper's §4.4 control law: GMR targets fused by precision into a planar velocity, then unicycle commands.
+
+:class:`lfd.policies.time_driven.TimeDrivenPolicy` and :class:`lfd.policies.state_driven.StateDrivenPolicy` assemble
+terms of this metric every command period (:class:`Fusion`, for n robots at once) and solve it in closed form;
+:func:`fuse` and :func:`imitation_terms` are the same law for one robot, which
+:func:`lfd.evaluation.control_check.reference_check` (the paper's §5.2 check) uses.
+
+The imitation metric
+--------------------
+At a command step the robot is at position ``x_t`` (2,) [m]. GMR gives, for each variable i, a target
+``ξ̂_i`` and its covariance ``Σ̂_i``; the metric is
+
+    H = Σ_i (ξ̂_i − ξ_i)ᵀ W_i (ξ̂_i − ξ_i),      W_i = Σ̂_i⁻¹,
+
+where every variable is tied to the position ``x`` the robot will reach a horizon ``h`` later by a linear
+constraint ``ξ_i = J_i x + c_i``:
+
+    position           ξ = x                    J = I,      c = 0
+    goal delta         ξ = g − x                J = −I,     c = g           (paper eq. 8)
+    velocity           ξ = (x − x_t) / h        J = I / h,  c = −x_t / h    (paper eq. 9, discretised)
+    obstacle distance  ξ ≈ d_t + nᵀ (x − x_t)   J = nᵀ,     c = d_t − nᵀ x_t
+                       (linearised about the sensed distance d_t; n is the unit vector from the nearest
+                       obstacle point to the robot, the distance's gradient)
+
+Lagrangian ``L = H + Σ_i λ_iᵀ (ξ_i − J_i x − c_i)``. Stationarity in ξ_i gives
+``λ_i = 2 W_i (ξ̂_i − ξ_i)``; stationarity in x gives ``Σ_i J_iᵀ λ_i = 0``. Substituting the constraints,
+
+    Σ_i J_iᵀ W_i (ξ̂_i − J_i x − c_i) = 0   ⇒   x* = (Σ_i J_iᵀ W_i J_i)⁻¹ Σ_i J_iᵀ W_i (ξ̂_i − c_i),
+
+a precision-weighted fusion of the positions every variable asks for (``ξ̂_i − c_i`` mapped back through J_i).
+The commanded planar velocity is ``u = (x* − x_t) / h``. The matrix ``A = Σ J_iᵀ W_i J_i`` is the precision of
+the fused target.
+
+Why a horizon: with only a position and a velocity term the law reads, per axis,
+``u = (v̂ + h ρ e) / (1 + h² ρ)`` with ``e = p̂ − x_t`` and ``ρ = W_p / W_v``, a position feedback of gain
+``h ρ / (1 + h² ρ) ≤ 1 / (2h)``. At the paper's literal ``h = 1/20 s`` the gain is ~ρ/20 s⁻¹, i.e. drift from
+the retrieved path decays over tens of seconds; a horizon of the order of a second (the default) keeps the
+paper's fusion but lets the position term correct drift within a couple of seconds. ``h`` equal to the command
+period is the paper's law exactly.
+
+Unicycle
+--------
+The Turtlebot cannot move sideways: ``u`` becomes a linear speed along the heading, ``v = |u| cos(e)`` (zero
+when the robot faces away by more than 90°, so it turns in place first), and an angular rate turning toward the
+direction of ``u``, ``ω = k_θ e``, with ``e`` the heading error; both clipped to the robot's limits.
+"""
 
 from __future__ import annotations
 

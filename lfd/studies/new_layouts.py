@@ -8,7 +8,7 @@ Stages (each plain data in, plain data out; the CLI and notebook 09 call them):
    the mixture has a component at the goal, tight in the goal's frame, whose velocity is zero;
 2. :func:`fit_layouts` -- the TP-GMM (:mod:`lfd.models.tpgmm`; frames and K chosen on held-out layouts, or given)
    and, on the same processed data, the paper's world-frame GMM (the baseline);
-3. :func:`layout_mixture` / :func:`layout_policy` -- the product of the frames' Gaussians for a layout and the
+3. :func:`layout_mixture` / :data:`LAYOUT_SETTINGS` -- the product of the frames' Gaussians for a layout and the
    policy that runs on it (the §4.4 law of :mod:`lfd.policies.base`, unchanged);
 4. :func:`evaluate_layouts` -- layouts drawn with a seed, starts in each, and side by side in the same run: the
    TP-GMM policy, the world-frame GMM policy, the same GMM retrained on demonstrations of that layout (an upper
@@ -41,6 +41,8 @@ from lfd.models.gmm import GMMEstimator
 from lfd.models.mixture import Mixture
 from lfd.models.tpgmm import TaskParameterizedMixture, TPGMMError, TPGMMEstimator, demo_frames, select_tp_model
 from lfd.policies.registry import make_policy
+from lfd.policies.state_driven import StateDrivenSettings
+from lfd.policies.time_driven import TimeDrivenSettings
 from lfd.world.demonstrator import Costmap, DemonstrationError, record_demonstration, record_demonstrations
 from lfd.world.families import Family, layout_frames
 from lfd.world.maps import Map
@@ -52,7 +54,13 @@ REST = 2.0
 VELOCITY_FLOOR = 0.03
 #: Columns of the TP-GMM: time (for the k-bins start and the time-driven policy), position and velocity.
 TP_VARIABLES = ("t", "position", "velocity")
-POLICY_KINDS = ("state", "time")
+#: The settings a policy runs with on a layout's mixture: the state-driven one on position, the time-driven one on
+#: position and velocity (the TP-GMM has neither goal delta nor obstacle distance).
+LAYOUT_SETTINGS = {
+    "state": StateDrivenSettings(inputs=("position",)),
+    "time": TimeDrivenSettings(variables=("position", "velocity")),
+}
+POLICY_KINDS = tuple(LAYOUT_SETTINGS)
 #: What evaluate_layouts runs side by side.
 METHODS = ("tp", "world", "relearn", "demonstrator")
 #: Frames model selection chooses from by default. ``start`` is left out: with it every start needs its own
@@ -272,19 +280,6 @@ def _floor_velocity(mixture: Mixture, floor: float) -> Mixture:
     return type(mixture)(mixture.weights, mixture.means, covs, mixture.columns, info=dict(mixture.info))
 
 
-def layout_policy(kind: str, mixture: Mixture, map: Map, **options):
-    """The state-driven policy on position (``"state"``) or the time-driven one on position and velocity
-    (``"time"``) of a layout's mixture."""
-
-    if kind == "state":
-        options.setdefault("inputs", ("position",))
-    elif kind == "time":
-        options.setdefault("variables", ("position", "velocity"))
-    else:
-        raise ValueError(f"unknown policy {kind!r}; choose from {', '.join(POLICY_KINDS)}")
-    return make_policy(kind, mixture, map, **options)
-
-
 def layout_distance(map: Map, training_layouts: Sequence[dict]) -> float:
     """How far a layout lies from the training ones [m]: the RMS distance between the origins of their common
     frames (goal, boxes' centres and ends), to the nearest training layout."""
@@ -376,7 +371,7 @@ def evaluate_layouts(
     conditions: Sequence[str] = ("static",),
     methods: Sequence[str] = METHODS,
     n_relearn: int = 2,
-    policy_options: dict | None = None,
+    settings=None,
     time_limit: float | None = None,
     keep_paths: bool = False,
     progress=None,
@@ -396,6 +391,9 @@ def evaluate_layouts(
         Path ratios need ``demonstrator`` (NaN without it). ``relearn`` records ``n_relearn`` demonstrations in each
         layout (seed ``(seed, layout, 7)``) and fits the
         world-frame GMM with the TP model's K on them.
+    policy, settings
+        The policy every method's mixture runs (:data:`POLICY_KINDS`) and its settings (default
+        :data:`LAYOUT_SETTINGS` ``[policy]``); the map's limits and sensor replace the settings'.
     keep_paths : bool
         Keep every run's path (x, y every 0.5 s) in its run entry, ``path``.
     progress : callable, optional
@@ -409,6 +407,9 @@ def evaluate_layouts(
         ``summary``: per condition and method, :func:`summarize_methods`; ``draw_report``; the settings.
     """
 
+    if policy not in LAYOUT_SETTINGS:
+        raise ValueError(f"unknown policy {policy!r}; choose from {', '.join(POLICY_KINDS)}")
+    settings = LAYOUT_SETTINGS[policy] if settings is None else settings
     bad = [m for m in methods if m not in METHODS]
     if bad:
         raise ValueError(f"unknown method {bad[0]!r}; choose from {', '.join(METHODS)}")
@@ -420,7 +421,6 @@ def evaluate_layouts(
     pre = dict(model.info.get("preprocess") or {})
     variables = tuple(model.info.get("variables") or TP_VARIABLES)
     training = model.info.get("training_layouts") or []
-    options = dict(policy_options or {})
     out = []
     for layout in layouts:
         m = layout.map
@@ -458,7 +458,7 @@ def evaluate_layouts(
                     for mixture, start in zip(per_start, starts):
                         _, r = evaluate(
                             m,
-                            layout_policy(policy, mixture, m, **options),
+                            make_policy(policy, mixture, m, settings),
                             start[None],
                             seed=noise_seed,
                             condition=condition,
@@ -469,7 +469,7 @@ def evaluate_layouts(
                 else:
                     _, runs = evaluate(
                         m,
-                        layout_policy(policy, mix, m, **options),
+                        make_policy(policy, mix, m, settings),
                         starts,
                         seed=noise_seed,
                         condition=condition,

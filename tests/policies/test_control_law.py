@@ -6,6 +6,9 @@ from scipy.optimize import minimize
 
 from lfd import metrics
 from lfd.policies import state_driven, time_driven, unicycle
+from lfd.policies.base import Limits
+from lfd.policies.state_driven import StateDrivenSettings as SDS
+from lfd.policies.time_driven import TimeDrivenSettings as TDS
 
 
 def random_spd(rng, d):
@@ -177,15 +180,15 @@ def test_time_driven_step_is_the_documented_law(mixture_and_map):
     """One command of the policy equals the law assembled from the public pieces: GMR at s, s + h/2, s + h,
     imitation_terms, fuse, unicycle_command; and the precomputed retrieval equals live GMR."""
     mixture, m = mixture_and_map
-    live = time_driven.TimeDrivenPolicy.for_map(mixture, m, retrieval="live", phase="clock")
-    table = time_driven.TimeDrivenPolicy.for_map(mixture, m, phase="clock")
+    live = time_driven.TimeDrivenPolicy.for_map(mixture, m, TDS(retrieval="live", phase="clock"))
+    table = time_driven.TimeDrivenPolicy.for_map(mixture, m, TDS(phase="clock"))
     s = np.linspace(0, live.duration, 37)
     mu_l, cov_l = live.retrieve(s)
     mu_t, cov_t = table.retrieve(s)
     np.testing.assert_allclose(mu_t, mu_l, atol=1e-3)
     np.testing.assert_allclose(cov_t, cov_l, atol=1e-4)
     rng = np.random.default_rng(2)
-    h = live.horizon
+    h = live.settings.horizon
     for _ in range(10):
         t = rng.uniform(0, live.duration)
         odo = np.array([*rng.uniform(1, 5, 2), rng.uniform(-np.pi, np.pi), 0.3, 0.0])
@@ -199,11 +202,11 @@ def test_time_driven_step_is_the_documented_law(mixture_and_map):
             position=blk(2, "position"), velocity=blk(1, "velocity"), goal_delta=blk(2, "goal_delta"), goal=m.goal
         )
         d_hat, d_var = blk(2, "obstacle_distance")
-        var = d_var[0, 0] + live.obstacle_noise**2
-        floor = d_hat[0] - live.obstacle_sigmas * np.sqrt(var)
+        var = d_var[0, 0] + live.settings.obstacle_noise**2
+        floor = d_hat[0] - live.settings.obstacle_sigmas * np.sqrt(var)
         if d_obs < floor:
             n = -np.array([np.cos(odo[2] + bearing), np.sin(odo[2] + bearing)])
-            kw["obstacle"] = (d_obs, n, floor, var / live.obstacle_weight)
+            kw["obstacle"] = (d_obs, n, floor, var / live.settings.obstacle_weight)
         x_star, _ = unicycle.fuse(unicycle.imitation_terms(odo[:2], h, **kw))
         expected = unicycle.unicycle_command(
             (x_star - odo[:2]) / h, odo[2], v_max=m.robot.v_max, omega_max=m.robot.omega_max
@@ -217,7 +220,7 @@ def test_phase_waits_for_a_lagging_robot(mixture_and_map):
     mixture, m = mixture_and_map
     stuck = np.array([*m.start_region.center, np.pi, 0.0, 0.0])
     progress = time_driven.TimeDrivenPolicy.for_map(mixture, m)
-    clock = time_driven.TimeDrivenPolicy.for_map(mixture, m, phase="clock")
+    clock = time_driven.TimeDrivenPolicy.for_map(mixture, m, TDS(phase="clock"))
     for k in range(100):
         progress.command(k * 0.05, stuck)
         clock.command(k * 0.05, stuck)
@@ -226,15 +229,37 @@ def test_phase_waits_for_a_lagging_robot(mixture_and_map):
 
 
 def test_policy_parameters_are_checked(mixture_and_map):
+    """Bad settings fail when the settings are made, in one line naming the class, the field and the value."""
     mixture, m = mixture_and_map
-    with pytest.raises(ValueError, match="phase"):
-        time_driven.TimeDrivenPolicy.for_map(mixture, m, phase="sundial")
-    with pytest.raises(ValueError, match="horizon"):
-        time_driven.TimeDrivenPolicy.for_map(mixture, m, horizon=0.0)
-    with pytest.raises(ValueError, match="state inputs"):
-        state_driven.StateDrivenPolicy.for_map(mixture, m, inputs=("t",))
+    with pytest.raises(
+        ValueError, match=r"^TimeDrivenSettings.phase must be one of 'progress', 'clock', got 'sundial'$"
+    ):
+        TDS(phase="sundial")
+    with pytest.raises(ValueError, match=r"^TimeDrivenSettings.horizon must be a positive number, got 0.0$"):
+        TDS(horizon=0.0)
+    with pytest.raises(ValueError, match=r"^TimeDrivenSettings.variables must be among .*, got \['speed'\]$"):
+        TDS(variables=("position", "speed"))
+    with pytest.raises(ValueError, match=r"^Limits.v_max must be a positive number, got nan$"):
+        Limits(v_max=float("nan"))
+    with pytest.raises(ValueError, match=r"^StateDrivenSettings.inputs must be among .*, got \['t'\]$"):
+        SDS(inputs=("t",))
+    with pytest.raises(ValueError, match=r"^StateDrivenSettings.inputs must be a sequence of names, got 'position'$"):
+        SDS(inputs="position")
+    with pytest.raises(ValueError, match=r"^StateDrivenSettings.tube_weight must be a number >= 0, got -1.0$"):
+        SDS(tube_weight=-1.0)
+    with pytest.raises(ValueError, match=r"^TimeDrivenPolicy takes TimeDrivenSettings, got StateDrivenSettings$"):
+        time_driven.TimeDrivenPolicy.for_map(mixture, m, SDS())
+    assert SDS(inputs=["position"]).inputs == ("position",)  # stored as a tuple: settings stay hashable
     v, w = state_driven.StateDrivenPolicy.for_map(mixture, m).command(0.0, np.array([1.5, 3.0, 0.0, 0.0, 0.0]), 1.0)
     assert 0 <= v <= m.robot.v_max and abs(w) <= m.robot.omega_max
+
+
+def test_for_map_takes_the_maps_goal_limits_and_sensor(mixture_and_map):
+    mixture, m = mixture_and_map
+    policy = state_driven.StateDrivenPolicy.for_map(mixture, m, SDS(limits=Limits(v_max=0.1), tube_weight=3.0))
+    assert policy.settings.limits == Limits(1.0 / m.command_rate, m.robot.v_max, m.robot.omega_max)
+    assert policy.settings.sensor == m.sensor and policy.settings.tube_weight == 3.0
+    np.testing.assert_array_equal(policy.goal, m.goal)
 
 
 @pytest.mark.parametrize("kind", ["time", "state"])
@@ -244,14 +269,14 @@ def test_obstacle_term_pushes_away_never_pulls(mixture_and_map, kind):
     mixture, m = mixture_and_map
     cls = time_driven.TimeDrivenPolicy if kind == "time" else state_driven.StateDrivenPolicy
     pol = (
-        cls.for_map(mixture, m, obstacle_weight=50.0, phase="clock")
+        cls.for_map(mixture, m, TDS(obstacle_weight=50.0, phase="clock"))
         if kind == "time"
-        else cls.for_map(mixture, m, obstacle_weight=50.0, inputs=("goal_delta",))
+        else cls.for_map(mixture, m, SDS(obstacle_weight=50.0, inputs=("goal_delta",)))
     )
     free = (
-        cls.for_map(mixture, m, obstacle_weight=0.0, phase="clock")
+        cls.for_map(mixture, m, TDS(obstacle_weight=0.0, phase="clock"))
         if kind == "time"
-        else cls.for_map(mixture, m, obstacle_weight=0.0, inputs=("goal_delta",))
+        else cls.for_map(mixture, m, SDS(obstacle_weight=0.0, inputs=("goal_delta",)))
     )
     start = m.start_region.center
     heading = float(np.arctan2(*(m.goal - start)[::-1]))

@@ -7,7 +7,8 @@ import pytest
 from synthetic import TASKS, make_demos
 
 from lfd.pipeline.stages import fit_stable_from_demos
-from lfd.policies.stable import StablePolicy
+from lfd.policies.base import Observation
+from lfd.policies.stable import StablePolicy, StableSettings
 from lfd.policies.unicycle import integrate_unicycle
 
 
@@ -46,7 +47,7 @@ def test_stable_field_is_goal_relative_and_drives_the_unicycle_home(task1_model)
 
 def test_obstacle_speed_from_successive_ranges(task1_model):
     # A wall ahead (+x) approaches a robot standing still at 0.4 m/s: the range falls by 0.04 m per 0.1 s scan.
-    policy = StablePolicy(task1_model, (5.0, 3.0), memory=0.0)
+    policy = StablePolicy(task1_model, (5.0, 3.0), StableSettings(memory=0.0))
     speeds = []
     for k in range(10):
         t = 0.1 * k
@@ -60,11 +61,15 @@ def test_obstacle_speed_from_successive_ranges(task1_model):
 
 def test_sensed_wall_ahead_stops_the_approach(task1_model):
     # Facing a wall 0.45 m ahead (Γ = 1) the commanded planar velocity has no component toward it.
-    policy = StablePolicy(task1_model, (5.0, 3.0), safe_distance=0.45)
+    policy = StablePolicy(task1_model, (5.0, 3.0), StableSettings(safe_distance=0.45))
     policy.command(0.0, np.array([2.0, 3.0, 0.0, 0.0, 0.0]), 0.45, 0.0)
     assert policy.last_["modulated"] and policy.last_["u"][0] <= 1e-12
-    with pytest.raises(ValueError, match="safe_distance"):
-        StablePolicy(task1_model, (5.0, 3.0), safe_distance=0.0)
+    with pytest.raises(ValueError, match=r"^StableSettings.safe_distance must be a positive number, got 0.0$"):
+        StableSettings(safe_distance=0.0)
+    with pytest.raises(ValueError, match=r"^StableSettings.memory_points must be a whole number >= 1, got 2.5$"):
+        StableSettings(memory_points=2.5)
+    with pytest.raises(ValueError, match=r"^StableSettings.side_angle must be in \[0, pi/2\) rad"):
+        StableSettings(side_angle=2.0)
     with pytest.raises(ValueError, match="StableDS"):
         StablePolicy(object(), (5.0, 3.0))
 
@@ -105,7 +110,7 @@ def test_known_moving_box_is_gone_round_and_its_sensed_face_is_not_remembered(ta
     from lfd.world.maps import MovingObstacle
 
     box = MovingObstacle(size=(0.4, 0.4), start=(3.0, 1.6), velocity=(0.0, 0.25), t_start=0.0, t_end=8.0)
-    policy = StablePolicy(task1_model, (5.0, 3.0), moving_obstacle=box, moving_distance=0.5, memory=2.0)
+    policy = StablePolicy(task1_model, (5.0, 3.0), StableSettings(moving_distance=0.5, memory=2.0), moving_obstacle=box)
     pose = np.array([1.5, 3.0, 0.0])
     policy.reset(pose)
     v = w = 0.0
@@ -128,7 +133,7 @@ def test_known_moving_box_is_gone_round_and_its_sensed_face_is_not_remembered(ta
 
 def test_unicycle_never_drives_into_the_wall_it_turns_away_from(task1_model):
     """Facing a wall at Γ = 1 the field is tangential, and v is capped so the heading's own approach is nil."""
-    policy = StablePolicy(task1_model, (5.0, 3.0), safe_distance=0.45)
+    policy = StablePolicy(task1_model, (5.0, 3.0), StableSettings(safe_distance=0.45))
     # wall straight ahead (+x), heading 30° to the left of the wall normal: the unicycle would drive on
     v, _ = policy.command(0.0, np.array([2.0, 3.0, 0.5, 0.0, 0.0]), 0.45, -0.5)
     assert policy.last_["modulated"] and v <= 1e-12
@@ -149,7 +154,7 @@ def test_map_boxes_mounted_on_the_border_take_their_reference_point_there():
     # a flow pushing straight into box A's left face, high or low, is sent down to the open end; its approach is
     # scaled by λ_n = 1 − 1/Γ (Γ = 0.4 m / 0.35 m)
     model = _ConstantField([1.0, 0.0])
-    policy = StablePolicy.for_map(model, m, obstacles="map", box_distance=0.35)
+    policy = StablePolicy.for_map(model, m, StableSettings(box_distance=0.35), obstacles="map")
     for y in (2.0, 4.5, 5.5):
         policy.command(0.0, np.array([2.1, y, 0.0, 0.0, 0.0]))
         assert policy.last_["modulated"] and policy.last_["u"][1] < 0
@@ -196,16 +201,18 @@ def beside_box_a(m, policy, d, y):
     """One command for fresh robots at (2.5 − d, y) facing box A's left face, which the scan sees straight ahead."""
     n = len(y)
     odometry = np.column_stack([2.5 - d, y, np.zeros((n, 3))])
-    return policy.commands(0.0, odometry, d, np.zeros(n), np.zeros(n))
+    policy.reset(n)
+    v, w = policy.commands(Observation(0.0, odometry, d, 0.0))
+    return v, w, policy.last_
 
 
 def test_beside_a_sensed_face_the_field_goes_round_the_end_the_demonstrations_took_and_never_into_it(task2_field):
     m, model = task2_field
     assert model.reference_path_.shape == (200, 2)
     d, y = (a.ravel() for a in np.meshgrid(np.linspace(0.45, 1.3, 18), np.linspace(1.6, 5.2, 37)))
-    policy = StablePolicy.for_map(model, m, range_max=m.sensor.range_max)
+    policy = StablePolicy.for_map(model, m)
     _, _, info = beside_box_a(m, policy, d, y)
-    u, f, gamma = info["u"], info["field"], d / policy.safe_distance
+    u, f, gamma = info["u"], info["field"], d / policy.settings.safe_distance
     # never into the face (normal (−1, 0)): the approach is λ_n = 1 − 1/Γ of the field's, nil on the margin
     approach = f[:, 0]
     np.testing.assert_allclose(u[:, 0], np.where(approach > 0, (1 - 1 / gamma) * approach, approach), atol=1e-12)
@@ -217,21 +224,17 @@ def test_beside_a_sensed_face_the_field_goes_round_the_end_the_demonstrations_to
     full = gamma <= 2.0
     assert np.all(u[full, 1] <= 1e-12) and np.all(u[full & sure & (approach > 0), 1] < 0)
     # without the path (the symmetric modulation) the same field climbs the face in places, into the dead end
-    symmetric = StablePolicy.for_map(model, m, range_max=m.sensor.range_max, path=False)
+    symmetric = StablePolicy.for_map(model, m, path=False)
     u0 = beside_box_a(m, symmetric, d, y)[2]["u"]
     assert np.any(u0[full, 1] > 0.05)
     # with the map's boxes known (--obstacles map, nothing sensed) the same: down along the face, never into it
-    mapped = StablePolicy.for_map(model, m, range_max=m.sensor.range_max, obstacles="map")
-    info_m = mapped.commands(
-        0.0,
-        np.column_stack([2.5 - d, y, np.zeros((len(d), 3))]),
-        np.full(len(d), np.inf),
-        np.zeros(len(d)),
-        np.zeros(len(d)),
-    )[2]
-    um, fm, gm = info_m["u"], info_m["field"][:, 0], d / mapped.box_distance
+    mapped = StablePolicy.for_map(model, m, obstacles="map")
+    mapped.reset(len(d))
+    mapped.commands(Observation(0.0, np.column_stack([2.5 - d, y, np.zeros((len(d), 3))])))
+    info_m = mapped.last_
+    um, fm, gm = info_m["u"], info_m["field"][:, 0], d / mapped.settings.box_distance
     np.testing.assert_allclose(
-        um[:, 0], np.where((fm > 0) & (gm < 1 + mapped.cutoff), (1 - 1 / gm) * fm, fm), atol=1e-12
+        um[:, 0], np.where((fm > 0) & (gm < 1 + mapped.settings.cutoff), (1 - 1 / gm) * fm, fm), atol=1e-12
     )
     assert np.all(um[d <= 0.9, 1] <= 1e-12)
     # high up beside the face the straight-line nearest path point is the path's climb behind box A; the
@@ -251,13 +254,11 @@ def test_a_start_that_failed_beside_the_face_now_reaches_the_goal(task2_field):
 
     m, model = task2_field
     start = [2.0, 4.2, 0.0]
-    with_path = run_rollout(
-        m, StablePolicy.for_map(model, m, range_max=m.sensor.range_max), start, reference=False, time_limit=45.0
-    )
+    with_path = run_rollout(m, StablePolicy.for_map(model, m), start, reference=False, time_limit=45.0)
     assert with_path.outcome == "goal"
     symmetric = run_rollout(
         m,
-        StablePolicy.for_map(model, m, range_max=m.sensor.range_max, path=False),
+        StablePolicy.for_map(model, m, path=False),
         start,
         reference=False,
         time_limit=45.0,
@@ -274,7 +275,7 @@ def test_many_robots_at_once_are_each_robot_alone_bit_for_bit(task2_field):
     from lfd.policies.unicycle import unicycle_step
 
     m, model = task2_field
-    policy = StablePolicy.for_map(model, m, range_max=m.sensor.range_max, moving_obstacle=m.moving_obstacle)
+    policy = StablePolicy.for_map(model, m, moving_obstacle=m.moving_obstacle)
     rng = np.random.default_rng(5)
     n, steps = 7, 80
     start = np.column_stack([rng.uniform(1.6, 2.3, n), rng.uniform(1.5, 4.5, n), rng.uniform(-1, 1, n)])
@@ -282,9 +283,9 @@ def test_many_robots_at_once_are_each_robot_alone_bit_for_bit(task2_field):
     alone = [copy.deepcopy(policy) for _ in range(n)]
     for p in alone:
         p.reset()
+    policy.reset(start)
     pose = start.copy()
     vw = np.zeros((n, 2))
-    phase = np.zeros(n)
     leave = rng.integers(20, steps, n)
     leave[0] = steps - 1  # the last command: for nobody
     for k in range(steps):
@@ -293,12 +294,12 @@ def test_many_robots_at_once_are_each_robot_alone_bit_for_bit(task2_field):
         d = np.where(rng.uniform(size=n) < 0.2, np.inf, rng.choice([0.45, 0.6, 0.9, 1.5], n))[rows]
         b = rng.uniform(-0.497, 0.497, n)[rows]
         odo = np.column_stack([pose[rows], vw[rows]])
-        v, w, info = policy.commands(t, odo, d, b, phase[rows])
-        phase[rows] = info["next_phase"]
+        v, w = policy.commands(Observation(t, odo, d, b, robots=rows))
+        info = policy.last_
         for j, i in enumerate(rows):
             vi, wi = alone[i].command(t, odo[j], d[j], b[j])
             assert (vi, wi) == (v[j], w[j]) and alone[i].last_["u"] == tuple(info["u"][j]), (k, i)
         vw[rows] = np.column_stack([v, w])
         pose[rows] = unicycle_step(pose[rows], v, w, 0.05)
-    with pytest.raises(ValueError, match="handles"):
-        policy.commands(t0, np.zeros((1, 5)), [1.0], [0.0], [99.0])
+    with pytest.raises(ValueError, match="not among the 7 robots"):
+        policy.commands(Observation(t0, np.zeros((1, 5)), [1.0], [0.0], robots=[99]))
