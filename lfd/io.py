@@ -15,7 +15,6 @@ import os
 import tempfile
 import zipfile
 import zlib
-from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
@@ -23,17 +22,11 @@ import yaml
 
 __all__ = [
     "LfdFileError",
-    "SAMPLE_FIELDS",
-    "COMMAND_FIELDS",
     "MAX_ABS_VALUE",
-    "Demo",
-    "check_demo",
     "atomic_write_bytes",
     "atomic_write_text",
     "atomic_write_npz",
     "read_npz",
-    "save_demos",
-    "load_demos",
     "load_yaml",
     "results_root",
     "results_path",
@@ -41,14 +34,6 @@ __all__ = [
     "describe_os_error",
 ]
 
-DEMOS_SCHEMA = "lfd.demos/1"
-
-#: Columns of :attr:`Demo.samples`, one row per sensor sample. SI units, ROS frames: t [s], x, y [m],
-#: theta [rad, counter-clockwise from +x], v [m/s], omega [rad/s], obstacle_distance [m] (shortest depth range),
-#: obstacle_bearing [rad, in the robot frame], goal_dx, goal_dy [m] (goal minus position).
-SAMPLE_FIELDS = ("t", "x", "y", "theta", "v", "omega", "obstacle_distance", "obstacle_bearing", "goal_dx", "goal_dy")
-#: Columns of :attr:`Demo.commands`, one row per command: t [s], v [m/s], omega [rad/s].
-COMMAND_FIELDS = ("t", "v", "omega")
 #: Largest magnitude a demo value may have (SI units: a position of 1000 km or a speed of 1000 km/s is a corrupt
 #: file, and squaring it in a covariance would overflow long before anything useful came out).
 MAX_ABS_VALUE = 1e6
@@ -61,52 +46,6 @@ MAX_YAML_BYTES = 1 << 20
 
 class LfdFileError(ValueError):
     """A file that is missing, corrupt, of the wrong schema, or holds invalid values."""
-
-
-@dataclass
-class Demo:
-    """One recorded demonstration.
-
-    Attributes
-    ----------
-    samples : ndarray, shape (n_samples, 10)
-        Sensor-rate samples, columns :data:`SAMPLE_FIELDS`.
-    commands : ndarray, shape (n_commands, 3)
-        Command-rate commands, columns :data:`COMMAND_FIELDS`.
-    start : ndarray, shape (3,)
-        Start pose (x [m], y [m], theta [rad]).
-    seed : int
-        Seed of the random stream this demo was drawn from.
-    map_name : str
-        Name of the map it was recorded on.
-    """
-
-    samples: np.ndarray
-    commands: np.ndarray
-    start: np.ndarray
-    seed: int
-    map_name: str
-    info: dict = field(default_factory=dict)
-
-    def __getitem__(self, name: str) -> np.ndarray:
-        """Column ``name`` of the samples (or ``command_<name>`` of the commands)."""
-        if name in SAMPLE_FIELDS:
-            return self.samples[:, SAMPLE_FIELDS.index(name)]
-        if name.startswith("command_") and name[len("command_") :] in COMMAND_FIELDS:
-            return self.commands[:, COMMAND_FIELDS.index(name[len("command_") :])]
-        raise KeyError(
-            f"unknown demo field {name!r}; known: {', '.join(SAMPLE_FIELDS)} "
-            f"and command_{{{', '.join(COMMAND_FIELDS)}}}"
-        )
-
-    def __len__(self) -> int:
-        """Number of samples (as for :class:`lfd.data.Demonstration`)."""
-        return len(self.samples)
-
-    @property
-    def duration(self) -> float:
-        """Time from the first to the last sample [s]."""
-        return float(self.samples[-1, 0] - self.samples[0, 0])
 
 
 def _fsync_dir(path: Path) -> None:
@@ -266,107 +205,6 @@ def _scalar_string(arr: np.ndarray) -> str | None:
     if arr.shape != () or arr.dtype.kind not in "US":
         return None
     return str(arr)
-
-
-def save_demos(path: str | os.PathLike, demos: list[Demo], meta: dict | None = None) -> Path:
-    """Save demonstrations to one ``.npz`` file (schema ``lfd.demos/1``)."""
-    if not demos:
-        raise ValueError("no demonstrations to save")
-    arrays: dict[str, np.ndarray] = {}
-    for i, demo in enumerate(demos):
-        check_demo(demo, i)
-        arrays[f"samples_{i}"] = np.asarray(demo.samples, dtype=float)
-        arrays[f"commands_{i}"] = np.asarray(demo.commands, dtype=float)
-    arrays["starts"] = np.array([d.start for d in demos], dtype=float)
-    arrays["seeds"] = np.array([d.seed for d in demos], dtype=np.int64)
-    arrays["map_names"] = np.array([d.map_name for d in demos])
-    meta = dict(meta or {})
-    meta["demo_info"] = [d.info for d in demos]
-    return atomic_write_npz(path, DEMOS_SCHEMA, arrays, meta)
-
-
-def load_demos(path: str | os.PathLike) -> tuple[list[Demo], dict]:
-    """Load demonstrations saved by :func:`save_demos`; every array is checked for shape and finiteness."""
-    arrays, meta = read_npz(path, DEMOS_SCHEMA)
-    for key in ("starts", "seeds", "map_names"):
-        if key not in arrays:
-            raise LfdFileError(f"{path}: missing field {key!r}")
-    starts, seeds, names = arrays["starts"], arrays["seeds"], arrays["map_names"]
-    n = len(starts) if starts.ndim else 0
-    if n == 0:
-        raise LfdFileError(f"{path}: holds no demonstrations")
-    if starts.shape != (n, 3) or seeds.shape != (n,) or names.shape != (n,):
-        raise LfdFileError(f"{path}: fields starts/seeds/map_names disagree on the number of demos")
-    if seeds.dtype.kind not in "iu":
-        raise LfdFileError(f"{path}: field 'seeds' must hold whole numbers, got dtype {seeds.dtype}")
-    if names.dtype.kind not in "US":
-        raise LfdFileError(f"{path}: field 'map_names' must hold text, got dtype {names.dtype}")
-    infos = meta.get("demo_info", [{}] * n)
-    if not isinstance(infos, list) or not all(isinstance(i, dict) for i in infos):
-        raise LfdFileError(f"{path}: field __meta__.demo_info must be a list of JSON objects")
-    demos = []
-    for i in range(n):
-        for key in (f"samples_{i}", f"commands_{i}"):
-            if key not in arrays:
-                raise LfdFileError(f"{path}: missing field {key!r}")
-        demo = Demo(
-            samples=arrays[f"samples_{i}"],
-            commands=arrays[f"commands_{i}"],
-            start=starts[i],
-            seed=int(seeds[i]),
-            map_name=str(names[i]),
-            info=infos[i] if i < len(infos) else {},
-        )
-        check_demo(demo, i, error=LfdFileError, where=f"{path}: ")
-        demos.append(demo)
-    return demos, meta
-
-
-def check_demo(
-    demo: Demo, index: int | None = None, *, min_samples: int = 2, error: type = ValueError, where: str = ""
-) -> None:
-    """The one validator of a demonstration, raising ``error`` with a one-line message.
-
-    Checks that ``samples`` is a numeric (n >= ``min_samples``, 10) array and ``commands`` a numeric (m >= 1, 3)
-    array, both finite and within :data:`MAX_ABS_VALUE`, that sample times strictly increase and that the start
-    pose is 3 finite numbers.
-
-    Parameters
-    ----------
-    index : int, optional
-        Position of the demo in its list, for the message (``demo 3``); the demo's seed otherwise.
-    error : type
-        Exception class raised (``LfdFileError`` when reading a file, ``PreprocessError`` in preprocessing).
-    where : str
-        Prefix of the message, e.g. the file's path.
-    """
-    label = f"{where}demo {index}" if index is not None else f"{where}demo (seed {demo.seed})"
-    samples = np.asarray(demo.samples)
-    commands = np.asarray(demo.commands)
-    if samples.ndim != 2 or samples.shape[1] != len(SAMPLE_FIELDS):
-        raise error(f"{label}: samples must have shape (n, {len(SAMPLE_FIELDS)}), got {samples.shape}")
-    if samples.shape[0] < min_samples:
-        raise error(
-            f"{label}: {samples.shape[0]} samples, at least {min_samples} needed"
-            + (" (an empty demonstration)" if samples.shape[0] < 2 else "")
-        )
-    if commands.ndim != 2 or commands.shape[1] != len(COMMAND_FIELDS) or commands.shape[0] < 1:
-        raise error(f"{label}: commands must have shape (m>=1, {len(COMMAND_FIELDS)}), got {commands.shape}")
-    for name, arr, fields in (("samples", samples, SAMPLE_FIELDS), ("commands", commands, COMMAND_FIELDS)):
-        if arr.dtype.kind not in "iuf":
-            raise error(f"{label}: {name} are not numeric (dtype {arr.dtype})")
-        bad = ~np.isfinite(arr) | (np.abs(arr) > MAX_ABS_VALUE)
-        if bad.any():
-            row, col = np.argwhere(bad)[0]
-            value = arr[row, col]
-            why = "must be finite" if not np.isfinite(value) else f"must lie within ±{MAX_ABS_VALUE:g}"
-            raise error(f"{label}: {name} field {fields[col]!r} is {value} at row {row} ({why})")
-    steps = np.diff(samples[:, 0])
-    if np.any(steps <= 0):
-        raise error(f"{label}: sample times are not strictly increasing at row {int(np.argmax(steps <= 0)) + 1}")
-    start = np.asarray(demo.start)
-    if start.shape != (3,) or start.dtype.kind not in "iuf" or not np.all(np.abs(start) <= MAX_ABS_VALUE):
-        raise error(f"{label}: start must be 3 finite numbers (x, y, theta), got {start.tolist()}")
 
 
 # ---------------------------------------------------------------------------------------------------------------

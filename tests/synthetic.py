@@ -2,14 +2,15 @@
 
 The maps follow DESIGN.md §2 (task 1: one box with a gap at the bottom; task 2: two boxes, gaps at the bottom and
 the top). A pure-pursuit controller follows jittered waypoints through the gaps at 20 Hz; samples are logged at
-10 Hz, with idle time before and after the motion and optional odometry noise, as :class:`lfd.io.Demo` objects.
+10 Hz, with idle time before and after the motion and optional odometry noise, as :class:`lfd.data.Demonstration`
+in the Turtlebot layout (what the simulator records).
 """
 
 from __future__ import annotations
 
 import numpy as np
 
-from lfd.io import Demo
+from lfd.data import TURTLEBOT, TURTLEBOT_COMMANDS, Channels, Demonstration
 
 TASKS = {
     1: dict(
@@ -58,7 +59,7 @@ def make_demo(
     noise: float = 0.0,
     speed: tuple[float, float] = (0.3, 0.45),
     jitter: float = 0.1,
-) -> Demo:
+) -> Demonstration:
     """One demonstration on ``task`` (1, 2, or 3: task 1 with the gap at the top) from a random start; everything
     drawn from ``default_rng(seed)``."""
     spec = TASKS[task]
@@ -125,16 +126,56 @@ def make_demo(
             goal[1] - arr[:, 2],
         ]
     )
-    return Demo(
-        samples=samples,
-        commands=np.array(cmds),
-        start=start,
+    return turtlebot(
+        samples,
+        np.array(cmds),
         seed=seed,
         map_name=f"task{task}",
-        info={"idle_before": float(idle_before), "idle_after": float(idle_after)},
+        start=start.tolist(),
+        idle_before=float(idle_before),
+        idle_after=float(idle_after),
     )
 
 
-def make_demos(task: int = 1, n_demos: int = 8, seed: int = 0, **kwargs) -> list[Demo]:
+def make_demos(task: int = 1, n_demos: int = 8, seed: int = 0, **kwargs) -> list[Demonstration]:
     """``n_demos`` demonstrations with seeds ``seed, seed + 1, ...``."""
     return [make_demo(task, seed + i, **kwargs) for i in range(n_demos)]
+
+
+#: Columns of :func:`samples_of`: the time, then the Turtlebot channels.
+SAMPLE_COLUMNS = ("t", *TURTLEBOT.names)
+#: Column of each name in :func:`samples_of`.
+COL = {name: j for j, name in enumerate(SAMPLE_COLUMNS)}
+
+
+def turtlebot(samples, commands, **meta) -> Demonstration:
+    """A Turtlebot demonstration from a table of samples (n, 10: :data:`SAMPLE_COLUMNS`) and one of commands
+    (m, 3: t, v, omega), as the simulator's come; ``meta`` as given."""
+    samples, commands = np.asarray(samples, dtype=float), np.asarray(commands, dtype=float)
+    return Demonstration(
+        samples[:, 0],
+        samples[:, 1:],
+        TURTLEBOT.names,
+        TURTLEBOT.units,
+        frame="map",
+        meta=meta,
+        streams={
+            "commands": Channels(commands[:, 0], commands[:, 1:], TURTLEBOT_COMMANDS.names, TURTLEBOT_COMMANDS.units)
+        },
+    )
+
+
+def samples_of(demo: Demonstration) -> np.ndarray:
+    """A writable copy of a Turtlebot demo's samples as one table (n, 10: :data:`SAMPLE_COLUMNS`)."""
+    return demo.channels(list(SAMPLE_COLUMNS)).copy()
+
+
+def commands_of(demo: Demonstration) -> np.ndarray:
+    """A writable copy of a Turtlebot demo's commands as one table (m, 3: t, v, omega)."""
+    stream = demo.streams["commands"]
+    return np.column_stack([stream.time, stream.values])
+
+
+def with_samples(demo: Demonstration, samples) -> Demonstration:
+    """``demo`` with its samples (n, 10: :data:`SAMPLE_COLUMNS`) replaced; commands and meta kept."""
+    return turtlebot(samples, commands_of(demo), **demo.meta)

@@ -33,10 +33,10 @@ import time
 
 import numpy as np
 
+from lfd.data.sources import sim
 from lfd.evaluation.rollout import CONDITIONS, evaluate, evaluate_conditions, sample_starts
 from lfd.pipeline.stages import fit_from_demos
 from lfd.policies.registry import make_policy
-from lfd.world.demonstrator import record_demonstrations
 from lfd.world.maps import load_map
 
 __all__ = ["run", "format_table"]
@@ -47,7 +47,7 @@ TASKS = (("task1", 6), ("task2", 10))
 def _model(task: str, k: int, n_demos: int):
 
     m = load_map(task)
-    return m, fit_from_demos(record_demonstrations(m, n_demos, seed=0), k).mixture
+    return m, fit_from_demos(sim.record(m, n_demos, 0), k).mixture
 
 
 def timed(fn):

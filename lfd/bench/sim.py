@@ -30,7 +30,7 @@ def _demo_rows(n_demos: int) -> list[dict]:
         demos = record_demonstrations(m, n_demos, seed=0, costmap=cm)
         wall, cpu = time.perf_counter() - t0, time.process_time() - c0
         # failed attempts (if any) count in the wall time only, so the factor errs low
-        simulated = sum(len(d.commands) for d in demos) / m.command_rate
+        simulated = sum(len(d.commands["t"]) for d in demos) / m.command_rate
         rows.append(
             {
                 "what": f"record {n_demos} demos {task}",

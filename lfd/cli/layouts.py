@@ -8,14 +8,17 @@ import sys
 from collections.abc import Iterable, Sequence
 from pathlib import Path
 
-from lfd.io import COMMAND_FIELDS, SAMPLE_FIELDS, atomic_write_text, load_demos, prepare_output, save_demos
+from lfd.data.demos import RawDemos
+from lfd.data.loading import load_any_demos
+from lfd.data.sources import sim
+from lfd.io import atomic_write_text, prepare_output
 from lfd.models.mixture import Mixture
 from lfd.models.tpgmm import TaskParameterizedMixture
 from lfd.pipeline.artifacts import jsonable as _json_ready
 from lfd.studies.new_layouts import METHODS, evaluate_layouts, fit_layouts
 from lfd.viz.demos import save_figure
 from lfd.viz.layouts import layouts_figure
-from lfd.world.families import load_family, record_family_demos
+from lfd.world.families import load_family
 
 
 def family_demos_command(
@@ -38,7 +41,7 @@ def family_demos_command(
 
     out = prepare_output(out_dir, folder=True)
     family = load_family(task)
-    demos, layouts, report = record_family_demos(family, n_layouts, n, seed, odometry_noise=odometry_noise)
+    demos, layouts, report = sim.record_family(family, n_layouts, n, seed, odometry_noise=odometry_noise)
     meta = {
         "task": family.name,
         "family_source": family.source,
@@ -46,10 +49,8 @@ def family_demos_command(
         "n_layouts": int(n_layouts),
         "seed": report["seed"],
         "draw_report": report,
-        "sample_fields": list(SAMPLE_FIELDS),
-        "command_fields": list(COMMAND_FIELDS),
     }
-    files = [str(save_demos(out / "demos.npz", demos, meta))]
+    files = [str(RawDemos(demos, meta).save(out / "demos.npz"))]
     if figure:
         files.append(str(save_figure(layouts_figure(layouts, demos), out / "layouts.png")))
     return {
@@ -88,7 +89,7 @@ def fit_layouts_command(
     it (``<stem>.world.npz``, named in the TP model's ``info["baseline"]``)."""
 
     prepare_output(out_path)
-    demos, _ = load_demos(demos_path)
+    demos = load_any_demos(demos_path)
     fit = fit_layouts(
         demos,
         n_components=n_components,

@@ -7,9 +7,9 @@ import os
 from collections.abc import Sequence
 
 from lfd.data import DemoError
-from lfd.data.loading import load_any_demos, load_raw_demos
+from lfd.data.loading import load_any_demos
 from lfd.data.preprocess import PreprocessError
-from lfd.data.sources.sim import to_demos
+from lfd.data.sources import sim
 from lfd.evaluation.rollout import NOISE, save_traces
 from lfd.io import LfdFileError, prepare_output
 from lfd.models.mixture import GMMError, Mixture
@@ -75,16 +75,16 @@ def demos_command(
         "n_heldout": int(n_heldout),
         "seed": int(seed),
         "retries": metrics["retries"],
-        "failures": [f for d in [*train, *heldout] for f in d.info["failures"]],
+        "failures": [f for d in [*train, *heldout] for f in d.meta["failures"]],
         "files": files,
         "metrics": metrics,
         "demos": [
             {
                 "duration": d.duration,
-                "path_length": d.info["path_length"],
-                "arrival_time": d.info["arrival_time"],
-                "min_clearance": d.info["min_clearance"],
-                "final_distance": d.info["final_distance"],
+                "path_length": d.meta["path_length"],
+                "arrival_time": d.meta["arrival_time"],
+                "min_clearance": d.meta["min_clearance"],
+                "final_distance": d.meta["final_distance"],
             }
             for d in train
         ],
@@ -130,7 +130,7 @@ def fit_command(
         "fit",
     )
     prepare_output(out_path)
-    demos = load_raw_demos(demos_path)
+    demos = load_any_demos(demos_path)
     try:
         processed = preprocess(demos, n_samples=n_samples, filter=filter)
     except PreprocessError as exc:
@@ -260,7 +260,7 @@ def update_command(
             f"them), so it cannot be updated; refit it with lfd fit"
         )
     try:
-        demos = to_demos(load_any_demos(demos_path))
+        demos = [sim.as_turtlebot(d, i) for i, d in enumerate(load_any_demos(demos_path))]
     except DemoError as exc:
         raise LfdFileError(f"{demos_path}: {exc}") from None
     try:

@@ -31,7 +31,7 @@ class Layout:
             raise KeyError(f"no channel {name!r} in layout ({', '.join(self.names)})") from None
 
 
-#: Today's Turtlebot samples (``lfd.io.SAMPLE_FIELDS`` without the time, which every demonstration carries):
+#: The Turtlebot's samples (the simulator's, a ROS bag's; the time is every demonstration's own axis):
 #: pose x, y [m] and heading theta [rad, counter-clockwise from +x] in the map frame; odometry v [m/s] and
 #: omega [rad/s]; the shortest depth/scan range [m] and its bearing [rad, robot frame]; goal minus position [m].
 TURTLEBOT = Layout(
@@ -39,7 +39,7 @@ TURTLEBOT = Layout(
     units=("m", "m", "rad", "m/s", "rad/s", "m", "rad", "m", "m"),
 )
 
-#: The velocity commands sent to the base (``lfd.io.COMMAND_FIELDS`` without the time), the stream ``commands``.
+#: The velocity commands sent to the base, the stream ``commands``.
 TURTLEBOT_COMMANDS = Layout(names=("v", "omega"), units=("m/s", "rad/s"))
 
 #: The LASA handwriting dataset: pen position [mm], its velocity [mm/s] and acceleration [mm/s^2].

@@ -39,6 +39,10 @@ __all__ = [
 
 #: The reserved name of the time axis in :meth:`Channels.channels` and ``demo["t"]``.
 TIME = "t"
+#: How far a processed demo's time axis may differ from demo 0's, relative to its duration: each demo is rescaled
+#: onto ``0 .. T`` on its own (:func:`lfd.data.preprocess.preprocess_demos` of a list), which gives the same axis
+#: up to rounding.
+COMMON_TIME_TOLERANCE = 1e-9
 _STREAM_NAME = re.compile(r"^[A-Za-z][A-Za-z0-9_]*$")
 
 
@@ -147,11 +151,6 @@ class Demonstration(Channels):
         object.__setattr__(self, "streams", dict(self.streams))
 
     @property
-    def info(self) -> dict:
-        """:attr:`meta` under the name :class:`lfd.io.Demo` gives it, so that a stage reads either type."""
-        return self.meta
-
-    @property
     def map_name(self) -> str:
         """``meta["map_name"]``: the map the demo was recorded on (``""`` when none is known)."""
         return str(self.meta.get("map_name", ""))
@@ -218,7 +217,7 @@ def validate(demos: Sequence[Demonstration], *, common_time: bool = False, min_s
     Every demo: a 1-D strictly increasing finite time axis, values (n, c) finite, unique channel names other
     than ``"t"``, one unit per channel, a string frame, a dict of metadata; its streams likewise. The set: at
     least one demo, all with the same names, units and streams (one layout). ``common_time``: all demos share one
-    time axis (processed sets).
+    time axis, to rounding (:data:`COMMON_TIME_TOLERANCE`; processed sets).
     """
     demos = list(demos)
     if not demos:
@@ -247,7 +246,10 @@ def validate(demos: Sequence[Demonstration], *, common_time: bool = False, min_s
             (s.names, s.units) != (first.streams[k].names, first.streams[k].units) for k, s in demo.streams.items()
         ):
             raise DemoError(f"{label}: streams {sorted(demo.streams)} differ from demo 0's {sorted(first.streams)}")
-        if common_time and (len(demo.time) != len(first.time) or not np.array_equal(demo.time, first.time)):
+        if common_time and (
+            len(demo.time) != len(first.time)
+            or np.max(np.abs(demo.time - first.time)) > COMMON_TIME_TOLERANCE * max(abs(first.time[-1]), 1.0)
+        ):
             raise DemoError(
                 f"{label}: processed demonstrations share one time axis; this one differs from "
                 f"demo 0's ({len(demo.time)} vs {len(first.time)} samples)"
@@ -391,7 +393,8 @@ class RawDemos(DemoSet):
 
 
 class ProcessedDemos(DemoSet):
-    """Demonstrations after preprocessing, all on one common time axis (``demo.time`` equal for every demo).
+    """Demonstrations after preprocessing, all on one common time axis (``demo.time`` the same for every demo, to
+    rounding: :data:`COMMON_TIME_TOLERANCE`).
 
     ``meta["preprocessing"]`` records the steps and their parameters.
     """

@@ -2,8 +2,8 @@
 
 ``lfd import`` takes ROS bags (``.bag``, ``.db3``, ``.mcap`` or ROS 2 bag folders), CSV files, LASA shapes
 (``lasa:Angle``, ``lasa:all``) -> a :class:`~lfd.data.RawDemos` ``.npz``; or one map_server YAML -> an lfd map YAML.
-``lfd export`` writes demonstrations (``lfd.raw-demos/1`` or today's ``lfd.demos/1``) or rollout traces
-(``lfd.traces/1``) as a ROS 1 ``.bag`` or a ROS 2 bag folder (MCAP or SQLite).
+``lfd export`` writes demonstrations (``lfd.raw-demos/1``, or ``lfd.demos/1`` of earlier versions) or rollout
+traces (``lfd.traces/1``) as a ROS 1 ``.bag`` or a ROS 2 bag folder (MCAP or SQLite).
 """
 
 from __future__ import annotations
@@ -19,7 +19,7 @@ from lfd.data.demos import RawDemos
 from lfd.data.sources import sim
 from lfd.data.sources.csv import read_csv
 from lfd.data.sources.rosbag import read_bags
-from lfd.io import LfdFileError, load_demos
+from lfd.io import LfdFileError
 from lfd.metrics import path_length
 
 _BAG_SUFFIXES = (".bag", ".db3", ".mcap")
@@ -45,25 +45,15 @@ def input_kind(path: str) -> str:
 
 
 def load_any_demos(path: str | os.PathLike, map=None) -> RawDemos:
-    """Demonstrations from any of our files: ``lfd.raw-demos/1``, today's ``lfd.demos/1`` or ``lfd.traces/1``."""
+    """Demonstrations from any of our files: ``lfd.raw-demos/1`` (``lfd demos``', ``lfd import``'s), ``lfd.demos/1``
+    (earlier versions', :func:`lfd.data.sources.sim.read_v1`) or ``lfd.traces/1`` (rollouts, with ``map``)."""
 
     schema = _schema(path)
-    if schema == "lfd.demos/1":
-        demos, meta = load_demos(path)
-        return sim.from_demos(demos, {k: v for k, v in meta.items() if k != "demo_info"})
+    if schema == sim.V1_SCHEMA:
+        return sim.read_v1(path)
     if schema == "lfd.traces/1":
         return sim.from_traces(path, map)
     return RawDemos.load(path)  # and its one-line error for anything else
-
-
-def load_raw_demos(path: str | os.PathLike):
-    """Raw demonstrations for ``lfd fit``: a list of :class:`lfd.io.Demo` from today's ``lfd.demos/1`` file, or the
-    :class:`RawDemos` of an ``lfd.raw-demos/1`` file (``lfd import``'s), which the pipeline's stages take as they
-    are (channels by name)."""
-
-    if _schema(path) == RawDemos.SCHEMA:
-        return RawDemos.load(path)
-    return load_demos(path)[0]  # and its one-line error for anything else
 
 
 def _schema(path) -> str | None:
@@ -77,12 +67,12 @@ def _schema(path) -> str | None:
 
 def load_source(source: str, map, *, n_demos: int, n_heldout: int = 0, **import_options):
     """Demonstrations of ``source`` (a path or glob of ROS bags or CSV files with the Turtlebot channels) for the
-    pipeline, as today's :class:`lfd.io.Demo` lists ``(train, heldout)``: the first ``n_demos`` and the
-    ``n_heldout`` after them.
+    pipeline, in the Turtlebot layout (:func:`lfd.data.sources.sim.as_turtlebot`) as lists ``(train, heldout)``:
+    the first ``n_demos`` and the ``n_heldout`` after them.
 
-    ``info`` gets what the simulator's demonstrator records and the pipeline reports, computed from the data and
+    ``meta`` gets what the simulator's demonstrator records and the pipeline reports, computed from the data and
     ``map``: path_length [m], min_clearance [m] (robot edge to the nearest obstacle), arrival_time [s] (first sample
-    within the map's goal tolerance, else the end) and retries 0.
+    within the map's goal tolerance, else the end), retries 0, the file and the map's name.
 
     Raises
     ------
@@ -103,18 +93,18 @@ def load_source(source: str, map, *, n_demos: int, n_heldout: int = 0, **import_
         raise LfdFileError(f"source {source!r}: {len(demos)} demonstrations, n_demos + n_heldout = {need} needed")
     out = []
     for i, d in enumerate(list(demos)[:need]):
-        demo = sim.to_demo(d, i)
+        demo = sim.as_turtlebot(d, i)
         xy = d.channels(["x", "y"])
         near = np.flatnonzero(np.hypot(*(np.asarray(map.goal) - xy).T) <= map.goal_tolerance)
-        demo.info.update(
+        facts = dict(
             path_length=path_length(xy),
             retries=0,
             min_clearance=float(np.min(map.clearance(xy)) - map.robot.radius),
             arrival_time=float(d.time[near[0]] if len(near) else d.time[-1]),
-            source=str(d.meta.get("file", source)),
+            file=str(d.meta.get("file", source)),
+            map_name=map.name,
         )
-        demo.map_name = map.name
-        out.append(demo)
+        out.append(demo.replace(meta={**demo.meta, **facts}))
     return out[:n_demos], out[n_demos:]
 
 

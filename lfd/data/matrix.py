@@ -13,7 +13,7 @@ from lfd.data.preprocess import (
     VARIABLE_SOURCES,
     VARIABLES,
     PreprocessError,
-    as_channels,
+    checked_demo,
     require_channels,
 )
 
@@ -120,8 +120,8 @@ class DataMatrix:
 def _variable_columns(name: str, demo: Demonstration, s: np.ndarray) -> np.ndarray:
     """Columns of variable ``name``, read by channel name from ``s`` = [time, values] (n, 1 + c).
 
-    Indexing ``s`` as one table, as :class:`lfd.io.Demo`'s samples always were, keeps the data matrix's memory layout
-    (and so EM's rounding, bit for bit) what it was before the channels were named."""
+    Indexing ``s`` as one table, as the simulator's samples were stored before channels had names, keeps the data
+    matrix's memory layout (and so EM's rounding, bit for bit) what it always was."""
     col = {n: 1 + i for i, n in enumerate(demo.names)}
     t = s[:, 0]
     if name == "t":
@@ -144,7 +144,7 @@ def build_data_matrix(demos, variables: Sequence[str] = DEFAULT_VARIABLES, *, eq
 
     Parameters
     ----------
-    demos : ProcessedDemos or sequence of Demonstration or Demo
+    demos : ProcessedDemos or sequence of Demonstration
         Processed demos (see :func:`preprocess_demos`), all on the same time axis.
     variables : sequence of str
         Keys of :data:`VARIABLES` (each read from the channels it names: ``position`` is x, y; ``velocity`` the
@@ -165,7 +165,7 @@ def build_data_matrix(demos, variables: Sequence[str] = DEFAULT_VARIABLES, *, eq
     if isinstance(variables, str):
         variables = (variables,)
     variables = list(dict.fromkeys(variables))
-    channels = [as_channels(d, k) for k, d in enumerate(demos)]
+    channels = [checked_demo(d, k) for k, d in enumerate(demos)]
     names = channels[0].names
     unknown = [v for v in variables if v not in VARIABLES and v not in names]
     if unknown:

@@ -1,10 +1,8 @@
 """Preprocessing of recorded demonstrations (paper §4.2) and the data matrix the GMM sees (§4.3), by channel name.
 
-Every stage takes demonstrations of any source: :class:`lfd.data.Demonstration` (named channels with units: a
-ROS bag's, a CSV file's, LASA's) or the simulator's :class:`lfd.io.Demo`, whose ten sample columns are the
-Turtlebot channels (:data:`lfd.data.channels.TURTLEBOT`) and whose commands are the stream ``"commands"``. A stage
-returns what it was given (a Demo for a Demo; :class:`~lfd.data.ProcessedDemos` for a set). Channels are found by
-name and unit, never by column position:
+Every stage takes :class:`lfd.data.Demonstration` of any source (named channels with units: the simulator's, a
+ROS bag's, a CSV file's, LASA's) and returns demonstrations (:class:`~lfd.data.ProcessedDemos` for a set, a list
+for a list). Channels are found by name and unit, never by column position:
 
 - angle channels are those in ``rad``: unwrapped before filtering and interpolation (``theta`` stays unwrapped);
   the bearings among them (:data:`BEARINGS`) are wrapped back to (-pi, pi] and are not smoothed;
@@ -36,9 +34,8 @@ import numpy as np
 from scipy import signal
 from scipy.ndimage import median_filter
 
-from lfd.data.channels import TURTLEBOT, TURTLEBOT_COMMANDS
+from lfd.data.channels import TURTLEBOT
 from lfd.data.demos import Channels, DemoError, Demonstration, DemoSet, ProcessedDemos, validate
-from lfd.io import Demo, check_demo
 from lfd.metrics import dtw, wrap_angle
 
 #: Variable name -> the data-matrix columns it expands to. Units are the channels': for the Turtlebot t [s];
@@ -79,60 +76,23 @@ class PreprocessError(ValueError):
     """Input that preprocessing cannot work with (non-finite values, too short, never moving, ...)."""
 
 
-# --------------------------------------------------------------------------------------------- the two types
+# --------------------------------------------------------------------------------------------- checks
 def _label(demo, index: int | None) -> str:
     if index is not None:
         return f"demo {index}"
-    seed = demo.seed if isinstance(demo, Demo) else getattr(demo, "meta", {}).get("seed")
+    seed = demo.meta.get("seed") if isinstance(demo, Demonstration) else None
     return f"demo (seed {seed})" if seed is not None else "demo"
 
 
-def _check(demo: Demo, index: int | None = None, min_samples: int = 2) -> None:
-    """:func:`lfd.io.check_demo`, the one demo validator, raising :class:`PreprocessError`."""
-    check_demo(demo, index, min_samples=min_samples, error=PreprocessError)
-
-
-def as_channels(demo, index: int | None = None, min_samples: int = 2) -> Demonstration:
-    """A validated demonstration as named channels; a :class:`lfd.io.Demo` in the Turtlebot layout, with its
-    commands as the stream ``"commands"`` and its ``info`` as the metadata."""
-    if isinstance(demo, Demonstration):
-        try:
-            validate([demo], min_samples=min_samples)
-        except DemoError as exc:
-            raise PreprocessError(str(exc).replace("demo 0", _label(demo, index), 1)) from None
-        return demo
-    if not isinstance(demo, Demo):
-        raise PreprocessError(
-            f"{_label(demo, index)}: expected an lfd.data.Demonstration or an lfd.io.Demo, got {type(demo).__name__}"
-        )
-    _check(demo, index, min_samples)
-    samples = np.asarray(demo.samples, dtype=float)
-    commands = np.asarray(demo.commands, dtype=float)
-    return Demonstration(
-        samples[:, 0],
-        samples[:, 1:],
-        TURTLEBOT.names,
-        TURTLEBOT.units,
-        meta=demo.info,
-        streams={
-            "commands": Channels(commands[:, 0], commands[:, 1:], TURTLEBOT_COMMANDS.names, TURTLEBOT_COMMANDS.units)
-        },
-    )
-
-
-def _like(original, demo: Demonstration):
-    """``demo`` as the type of ``original``: a :class:`lfd.io.Demo` again for a Demo (same start, seed, map)."""
-    if not isinstance(original, Demo):
-        return demo
-    commands = demo.streams["commands"]
-    return Demo(
-        samples=np.column_stack([demo.time, demo.values]),
-        commands=np.column_stack([commands.time, commands.values]),
-        start=np.array(original.start, dtype=float),
-        seed=original.seed,
-        map_name=original.map_name,
-        info=dict(demo.meta),
-    )
+def checked_demo(demo, index: int | None = None, min_samples: int = 2) -> Demonstration:
+    """``demo`` once :func:`lfd.data.validate` has passed it, or a :class:`PreprocessError` naming the demo."""
+    if not isinstance(demo, Demonstration):
+        raise PreprocessError(f"{_label(demo, index)}: expected an lfd.data.Demonstration, got {type(demo).__name__}")
+    try:
+        validate([demo], min_samples=min_samples)
+    except DemoError as exc:
+        raise PreprocessError(str(exc).replace("demo 0", _label(demo, index), 1)) from None
+    return demo
 
 
 def _with_meta(demo: Demonstration, **meta) -> dict:
@@ -213,7 +173,7 @@ def filter_demo(
 
     Parameters
     ----------
-    demo : Demonstration or Demo
+    demo : Demonstration
         Samples assumed close to equally spaced in time (resampled onto a uniform grid first when the spacing
         varies by more than 1 %).
     method : {"savgol", "butter", None}
@@ -234,22 +194,19 @@ def filter_demo(
 
     Returns
     -------
-    Demonstration or Demo
-        A filtered copy of the type given; angle channels are returned unwrapped.
+    Demonstration
+        A filtered copy; angle channels are returned unwrapped.
     """
     label = _label(demo, index)
-    return _like(
-        demo,
-        _filter(
-            as_channels(demo, index),
-            method,
-            label,
-            window=window,
-            polyorder=polyorder,
-            cutoff=cutoff,
-            order=order,
-            fields=fields,
-        ),
+    return _filter(
+        checked_demo(demo, index),
+        method,
+        label,
+        window=window,
+        polyorder=polyorder,
+        cutoff=cutoff,
+        order=order,
+        fields=fields,
     )
 
 
@@ -334,7 +291,7 @@ def idle_window(
         Sample times [s] of the first and last kept sample.
     """
     return _idle_window(
-        as_channels(demo, index, min_samples=3), idle_speed, idle_omega, pad, source, median, _label(demo, index)
+        checked_demo(demo, index, min_samples=3), idle_speed, idle_omega, pad, source, median, _label(demo, index)
     )
 
 
@@ -402,15 +359,15 @@ def trim_idle(
 
     Returns
     -------
-    Demonstration or Demo
+    Demonstration
         A trimmed copy; stream samples (commands) outside the kept time window are dropped (the nearest one is
-        kept when none is inside) and their times shifted alike. ``info["trim"]`` (``meta``) holds the kept
-        window ``[t_first, t_last]`` in the original times [s], ``raw_duration`` the demo's duration before.
+        kept when none is inside) and their times shifted alike. ``meta["trim"]`` holds the kept window
+        ``[t_first, t_last]`` in the original times [s], ``meta["raw_duration"]`` the demo's duration before.
     """
     label = _label(demo, index)
     if window is None:
         window = idle_window(demo, idle_speed, idle_omega, pad, source, index=index)
-    return _like(demo, _trim(as_channels(demo, index), window, label))
+    return _trim(checked_demo(demo, index), window, label)
 
 
 def _trim(demo: Demonstration, window: tuple[float, float], label: str) -> Demonstration:
@@ -449,11 +406,11 @@ def resample(demo, n_samples: int, duration: float | None = None, index: int | N
 
     Returns
     -------
-    Demonstration or Demo
+    Demonstration
         ``n_samples`` samples; angles interpolated unwrapped (``theta`` stays unwrapped).
     """
     label = _label(demo, index)
-    return _like(demo, _resample(as_channels(demo, index), n_samples, duration, label))
+    return _resample(checked_demo(demo, index), n_samples, duration, label)
 
 
 def _resample(demo: Demonstration, n_samples: int, duration: float | None, label: str) -> Demonstration:
@@ -471,13 +428,12 @@ def rescale_time(demo, duration: float, index: int | None = None):
     """Map the demo's time linearly onto ``0 .. duration`` [s] (samples and streams alike).
 
     Only the time changes: ``v`` and ``omega`` keep their recorded physical values, while the velocity of
-    the data matrix is differentiated on the new axis. ``info["time_scale"]`` (``meta``) accumulates the factor
-    applied.
+    the data matrix is differentiated on the new axis. ``meta["time_scale"]`` accumulates the factor applied.
     """
     label = _label(demo, index)
     if not np.isfinite(duration) or duration <= 0:
         raise PreprocessError(f"{label}: duration must be a positive number of seconds, got {duration!r}")
-    return _like(demo, _rescale(as_channels(demo, index), duration, label))
+    return _rescale(checked_demo(demo, index), duration, label)
 
 
 def _rescale(demo: Demonstration, duration: float, label: str) -> Demonstration:
@@ -505,17 +461,15 @@ def dtw_align(demos: Sequence, reference: int = 0, fields: Sequence[str] = ("x",
 
     Returns
     -------
-    list of Demonstration or Demo
-        Aligned copies, of the types given; ``info["dtw_distance"]`` holds the DTW cost [units of ``fields``] to
-        the reference.
+    list of Demonstration
+        Aligned copies; ``meta["dtw_distance"]`` holds the DTW cost [units of ``fields``] to the reference.
     """
     demos = list(demos)
     if not demos:
         raise PreprocessError("dtw_align: no demonstrations")
     if not 0 <= reference < len(demos):
         raise PreprocessError(f"dtw_align: reference {reference} out of range for {len(demos)} demos")
-    channels = [as_channels(d, k) for k, d in enumerate(demos)]
-    return [_like(d, c) for d, c in zip(demos, _dtw_align(channels, reference, fields))]
+    return _dtw_align([checked_demo(d, k) for k, d in enumerate(demos)], reference, fields)
 
 
 def _dtw_align(demos: list[Demonstration], reference: int, fields: Sequence[str]) -> list[Demonstration]:
@@ -569,7 +523,7 @@ def preprocess_demos(
 
     Parameters
     ----------
-    demos : RawDemos or sequence of Demonstration or Demo
+    demos : RawDemos or sequence of Demonstration
         Raw demonstrations, any channels (see the module docstring for what each step reads).
     n_samples : int
         Length of every processed demo (the pipeline's default: :data:`lfd.pipeline.parameters.DEFAULTS`).
@@ -589,11 +543,11 @@ def preprocess_demos(
 
     Returns
     -------
-    ProcessedDemos, or a list of Demonstration or Demo
-        A set for a set (every demo on demo 0's time axis, which the others equal to rounding), else copies of the
-        types given; ``n_samples`` samples each on the common time axis. ``info`` (``meta``) gains ``duration``
-        (the demo's own trimmed duration [s]), ``raw_duration``, ``trim``, ``time_scale``, ``common_duration``
-        (T_mean [s]) and ``preprocess`` (the parameters).
+    ProcessedDemos, or a list of Demonstration
+        A set for a set (every demo on demo 0's time axis, which the others equal to rounding), a list for a list
+        (every demo on its own axis ``0 .. T``); ``n_samples`` samples each. Every demo's ``meta`` gains
+        ``duration`` (its own trimmed duration [s]), ``raw_duration``, ``trim``, ``time_scale``,
+        ``common_duration`` (T_mean [s]) and ``preprocess`` (the parameters).
     """
     as_set = isinstance(demos, DemoSet)
     set_meta = dict(demos.meta) if as_set else {}
@@ -607,7 +561,7 @@ def preprocess_demos(
     opts = dict(filter_options or {})
     trimmed = []
     for k, demo in enumerate(demos):
-        raw = as_channels(demo, k, min_samples=3)
+        raw = checked_demo(demo, k, min_samples=3)
         label = _label(demo, k)
         filtered = _filter(raw, filter, label, **opts)
         # The odometry twist is exactly zero while standing, so the motion window is found on the raw demo;
@@ -643,4 +597,4 @@ def preprocess_demos(
         worst = max(float(np.max(np.abs(d.time - axis))) for d in out)
         assert worst <= 1e-9 * max(common, 1.0), worst  # each demo's rescaled axis, equal up to rounding
         return ProcessedDemos([d.replace(time=axis) for d in out], {**set_meta, "preprocessing": params})
-    return [_like(d, c) for d, c in zip(demos, out)]
+    return out

@@ -38,7 +38,7 @@ def reference_check(
 
     Parameters
     ----------
-    demo : lfd.data.Demonstration or lfd.io.Demo
+    demo : lfd.data.Demonstration
         A raw recorded demonstration with the channels t, x, y, theta, v, omega (the paper uses the second one).
     mixture : lfd.models.mixture.Mixture
         The model, over ``t`` and ``variables``.

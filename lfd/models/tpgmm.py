@@ -762,11 +762,12 @@ class TPGMMEstimator:
 
 # --------------------------------------------------------------------------------------------- demos
 def demo_frames(demo) -> dict[str, Frame]:
-    """The layout frames a demonstration carries in ``demo.info["frames"]`` (see :mod:`lfd.world.families`)."""
-    stored = (getattr(demo, "info", None) or {}).get("frames")
+    """The layout frames a demonstration (:class:`lfd.data.Demonstration`) carries in ``demo.meta["frames"]`` (see
+    :mod:`lfd.world.families`)."""
+    stored = demo.meta.get("frames")
     if not isinstance(stored, Mapping) or not stored:
         raise TPGMMError(
-            f"demo (seed {getattr(demo, 'seed', '?')}) carries no layout frames in info['frames']; "
+            f"demo (seed {demo.meta.get('seed', '?')}) carries no layout frames in meta['frames']; "
             f"record it with a map family (lfd demos --task FAMILY --layouts N)"
         )
     return {str(name): as_frame(value, label=f"demo frame {name!r}") for name, value in stored.items()}

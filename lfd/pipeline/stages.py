@@ -32,11 +32,13 @@ from pathlib import Path
 import numpy as np
 
 from lfd import metrics
+from lfd.data.demos import Demonstration, DemoSet, ProcessedDemos, RawDemos
 from lfd.data.matrix import build_data_matrix
 from lfd.data.preprocess import preprocess_demos
+from lfd.data.sources import sim
 from lfd.evaluation.control_check import reference_check
 from lfd.evaluation.rollout import CONDITIONS, REGIONS, evaluate_conditions, run_rollout, sample_starts
-from lfd.io import COMMAND_FIELDS, MAX_ABS_VALUE, SAMPLE_FIELDS, Demo, save_demos
+from lfd.io import MAX_ABS_VALUE
 from lfd.models.gmm import GMMEstimator
 from lfd.models.gmr import GMR
 from lfd.models.selection import select_n_components
@@ -44,7 +46,7 @@ from lfd.models.stable import StableDS
 from lfd.params import ParameterError
 from lfd.pipeline.parameters import MAX_DURATION, check_parameters, default
 from lfd.policies.registry import make_policy as _make
-from lfd.world.demonstrator import Costmap, record_demonstrations
+from lfd.world.demonstrator import Costmap
 from lfd.world.maps import Map
 
 
@@ -63,93 +65,101 @@ def record_demos(
     n_heldout: int = default("n_heldout"),
     odometry_noise: float | None = default("odometry_noise"),
     costmap=None,
-) -> tuple[list[Demo], list[Demo]]:
-    """Record ``n_demos + n_heldout`` demonstrations with the costmap demonstrator.
+) -> tuple[list[Demonstration], list[Demonstration]]:
+    """Record ``n_demos + n_heldout`` demonstrations with the costmap demonstrator
+    (:func:`lfd.data.sources.sim.record`).
 
     Demo i does not depend on how many are drawn, so the training set is the same whatever ``n_heldout`` is.
 
     Returns
     -------
-    train, heldout : list of Demo
-        The first ``n_demos`` and the ``n_heldout`` after them.
+    train, heldout : list of Demonstration
+        The first ``n_demos`` and the ``n_heldout`` after them, in the Turtlebot layout.
     """
 
     check_parameters(
         dict(n_demos=n_demos, seed=seed, n_heldout=n_heldout, odometry_noise=odometry_noise), "record_demos"
     )
     costmap = costmap if costmap is not None else Costmap(map)
-    demos = record_demonstrations(map, n_demos + n_heldout, seed, odometry_noise=odometry_noise, costmap=costmap)
+    demos = sim.record(map, n_demos + n_heldout, seed, odometry_noise=odometry_noise, costmap=costmap)
     return demos[:n_demos], demos[n_demos:]
 
 
 def save_demo_files(
-    out_dir: str | os.PathLike, map: Map, train: Sequence[Demo], heldout: Sequence[Demo] = (), *, seed: int
+    out_dir: str | os.PathLike,
+    map: Map,
+    train: Sequence[Demonstration],
+    heldout: Sequence[Demonstration] = (),
+    *,
+    seed: int,
 ) -> list[Path]:
-    """Write ``demos.npz`` (training demos) and, when there are any, ``heldout.npz`` into ``out_dir``."""
+    """Write ``demos.npz`` (training demos) and, when there are any, ``heldout.npz`` into ``out_dir``
+    (:class:`lfd.data.RawDemos`, schema ``lfd.raw-demos/1``)."""
 
     out = Path(out_dir)
-    meta = {
-        "task": map.name,
-        "seed": int(seed),
-        "map_source": map.source,
-        "sample_fields": list(SAMPLE_FIELDS),
-        "command_fields": list(COMMAND_FIELDS),
-    }
-    files = [save_demos(out / "demos.npz", train, {**meta, "role": "train"})]
+    meta = {"task": map.name, "seed": int(seed), "map_source": map.source}
+    files = [RawDemos(train, {**meta, "role": "train"}).save(out / "demos.npz")]
     if heldout:
-        files.append(save_demos(out / "heldout.npz", heldout, {**meta, "role": "heldout"}))
+        files.append(RawDemos(heldout, {**meta, "role": "heldout"}).save(out / "heldout.npz"))
     return files
 
 
-def demos_metrics(train: Sequence[Demo], heldout: Sequence[Demo] = ()) -> dict:
+def demos_metrics(train: Sequence[Demonstration], heldout: Sequence[Demonstration] = ()) -> dict:
     """What notebook 01 reports and ``lfd demos`` prints: counts, retries, mean duration, arrival time, path
     length [s, m] and the smallest clearance [m] of the training demos."""
     return {
         "n_demos": len(train),
         "n_heldout": len(heldout),
-        "retries": int(sum(d.info.get("retries", 0) for d in [*train, *heldout])),
+        "retries": int(sum(d.meta.get("retries", 0) for d in [*train, *heldout])),
         "duration_mean": float(np.mean([d.duration for d in train])),
-        "arrival_time_mean": float(np.mean([d.info["arrival_time"] for d in train])),
-        "path_length_mean": float(np.mean([d.info["path_length"] for d in train])),
-        "min_clearance": float(min(d.info["min_clearance"] for d in train)),
+        "arrival_time_mean": float(np.mean([d.meta["arrival_time"] for d in train])),
+        "path_length_mean": float(np.mean([d.meta["path_length"] for d in train])),
+        "min_clearance": float(min(d.meta["min_clearance"] for d in train)),
     }
 
 
 def preprocess(
-    demos: Sequence[Demo],
+    demos: Sequence[Demonstration],
     *,
     n_samples: int = default("n_samples"),
     filter: str = default("filter"),
     duration: float | None = None,
-) -> list[Demo]:
+) -> ProcessedDemos:
     """Filter, trim the idle ends and resample every demo onto one time axis
     (:func:`lfd.data.preprocess.preprocess_demos`).
 
     ``duration`` [s], when given, is that time axis (an existing model's: :func:`preprocess_onto`) instead of the
-    demos' mean duration. ``demos`` are a list of :class:`lfd.io.Demo` or any source's :class:`lfd.data.RawDemos`
-    with the channels the idle trim reads (v, omega).
+    demos' mean duration. ``demos``: a list or :class:`lfd.data.RawDemos` of any source, with the channels the
+    idle trim reads (v, omega).
 
     Returns
     -------
-    list of Demo, or ProcessedDemos for RawDemos
-        ``n_samples`` samples each, on ``0 .. T_mean`` [s] (``info["common_duration"]``).
+    ProcessedDemos
+        ``n_samples`` samples each, on ``0 .. T_mean`` [s] (``meta["common_duration"]``); the set's meta is the
+        raw set's with ``preprocessing`` (the parameters).
     """
 
     check_parameters(dict(n_samples=n_samples, filter=filter), "preprocess")
-    return preprocess_demos(demos, n_samples=n_samples, filter=None if filter == "none" else filter, duration=duration)
+    # Preprocessed as a list, each demo keeps its own axis rescaled onto 0 .. T (equal to rounding), as the
+    # pipeline always had them: every model and metric stays what it was, bit for bit.
+    processed = preprocess_demos(
+        list(demos), n_samples=n_samples, filter=None if filter == "none" else filter, duration=duration
+    )
+    set_meta = dict(demos.meta) if isinstance(demos, DemoSet) else {}
+    return ProcessedDemos(processed, {**set_meta, "preprocessing": processed[0].meta["preprocess"]})
 
 
 # fit_stable_from_demos takes a ``preprocess`` argument that shadows the stage
 _preprocess_stage = preprocess
 
 
-def preprocess_metrics(processed: Sequence[Demo]) -> dict:
+def preprocess_metrics(processed: Sequence[Demonstration]) -> dict:
     """What notebook 02 reports: samples, the common duration [s], mean raw duration and idle time trimmed [s]."""
-    trimmed = np.array([d.info["raw_duration"] - d.info["duration"] for d in processed])
+    trimmed = np.array([d.meta["raw_duration"] - d.meta["duration"] for d in processed])
     return {
         "n_samples": int(len(processed[0])),
-        "common_duration": float(processed[0].info["common_duration"]),
-        "raw_duration_mean": float(np.mean([d.info["raw_duration"] for d in processed])),
+        "common_duration": float(processed[0].meta["common_duration"]),
+        "raw_duration_mean": float(np.mean([d.meta["raw_duration"] for d in processed])),
         "idle_trimmed_mean": float(trimmed.mean()),
     }
 
@@ -189,7 +199,7 @@ class FitResult:
 
 
 def fit(
-    processed: Sequence[Demo],
+    processed: Sequence[Demonstration],
     *,
     n_components: int | str = default("n_components"),
     method: str = default("method"),
@@ -203,7 +213,7 @@ def fit(
 
     Parameters
     ----------
-    processed : sequence of Demo
+    processed : ProcessedDemos or sequence of Demonstration
         Processed demos on one time axis (:func:`preprocess`).
     n_components : int or "auto"
     method : {"cv", "cv_loglik", "bic"}
@@ -238,10 +248,10 @@ def fit(
     k = selection.chosen if auto else int(n_components)
     info = dict(
         variables=list(data.variables),
-        duration=float(processed[0].info["common_duration"]),
+        duration=float(processed[0].meta["common_duration"]),
         n_demos=len(processed),
         n_samples=int(len(processed[0])),
-        preprocess=processed[0].info["preprocess"],
+        preprocess=processed[0].meta["preprocess"],
         map_names=sorted({d.map_name for d in processed} - {""}),
         selection=selection.to_dict() if auto else None,
     )
@@ -250,7 +260,7 @@ def fit(
 
 
 def fit_from_demos(
-    demos: Sequence[Demo],
+    demos: Sequence[Demonstration],
     n_components: int | str = default("n_components"),
     *,
     n_samples: int = default("n_samples"),
@@ -325,7 +335,7 @@ def retrieve(mixture, *, n_points: int = 200) -> Retrieval:
     return Retrieval(gmr, outputs, times, mean, cov, p, sigma, duration)
 
 
-def retrieval_rmse(retrieval: Retrieval, demos: Sequence[Demo]) -> float:
+def retrieval_rmse(retrieval: Retrieval, demos: Sequence[Demonstration]) -> float:
     """Position RMSE [m] of processed ``demos`` against the GMR mean at the same phase (each demo's time scaled to
     the model's ``0 .. T`` axis)."""
     errs = []
@@ -382,7 +392,7 @@ class ReferenceCheck:
 
 
 def check_reference(
-    demos: Sequence[Demo],
+    demos: Sequence[Demonstration],
     mixture,
     map: Map,
     *,
@@ -559,7 +569,7 @@ class UpdateResult:
     report: object = None
 
 
-def preprocess_onto(mixture, demos: Sequence[Demo]) -> list[Demo]:
+def preprocess_onto(mixture, demos: Sequence[Demonstration]) -> ProcessedDemos:
     """:func:`preprocess` new raw demos as the model's own were (its ``info["n_samples"]`` and filter) onto its
     time base ``info["duration"]`` -- not a new common duration."""
     info = mixture.info
@@ -579,7 +589,7 @@ def preprocess_onto(mixture, demos: Sequence[Demo]) -> list[Demo]:
 
 
 def update(
-    processed: Sequence[Demo],
+    processed: Sequence[Demonstration],
     mixture=None,
     *,
     n_components: int | str = default("n_components"),
@@ -596,7 +606,7 @@ def update(
 
     Parameters
     ----------
-    processed : sequence of Demo
+    processed : ProcessedDemos or sequence of Demonstration
         On the model's time base (:func:`preprocess_onto`); every demo is one block of the update.
     mixture : Mixture, optional
         The model to update, with its statistics (``lfd fit`` keeps them).
@@ -625,10 +635,10 @@ def update(
         data = build_data_matrix(processed, list(variables or default("variables")))
         info = dict(
             variables=list(data.variables),
-            duration=float(processed[0].info["common_duration"]),
+            duration=float(processed[0].meta["common_duration"]),
             n_demos=len(processed),
             n_samples=int(len(processed[0])),
-            preprocess=processed[0].info["preprocess"],
+            preprocess=processed[0].meta["preprocess"],
             map_names=sorted({d.map_name for d in processed} - {""}),
         )
         est = GMMEstimator(int(n_components), random_state=seed).fit(data, info=info)
@@ -673,8 +683,8 @@ def fit_stable_from_demos(demos, n_components: int = 6, *, preprocess: dict | No
     model = StableDS(n_components, **options).fit(X, V)
     model.info_ = {
         "n_demos": len(processed),
-        "preprocess": processed[0].info.get("preprocess"),
-        "map_names": sorted({getattr(d, "map_name", "") for d in demos}),
+        "preprocess": processed[0].meta.get("preprocess"),
+        "map_names": sorted({d.map_name for d in processed}),
         "inputs": "x - goal",
     }
     return model

@@ -162,7 +162,7 @@ def grow(
 
     Parameters
     ----------
-    train, heldout : sequence of lfd.io.Demo
+    train, heldout : sequence of lfd.data.Demonstration
         Raw demonstrations: the ones added, and the ones scored on.
     map : Map
         Where the closed-loop success is measured (``n_starts`` starts per step, 0: not measured).
@@ -175,7 +175,7 @@ def grow(
     """
 
     train, heldout = list(train), list(heldout)
-    duration = float(pipeline.preprocess(train[:1], n_samples=n_samples, filter=filter)[0].info["duration"])
+    duration = float(pipeline.preprocess(train[:1], n_samples=n_samples, filter=filter)[0].meta["duration"])
     processed = pipeline.preprocess(train, n_samples=n_samples, filter=filter, duration=duration)
     held = build_data_matrix(
         pipeline.preprocess(heldout, n_samples=n_samples, filter=filter, duration=duration), list(variables)

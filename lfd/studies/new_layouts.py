@@ -33,15 +33,16 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from lfd.data.demos import Demonstration
 from lfd.data.matrix import build_data_matrix
 from lfd.data.preprocess import preprocess_demos
+from lfd.data.sources import sim
 from lfd.evaluation.rollout import condition_settings, evaluate, sample_starts
-from lfd.io import Demo
 from lfd.models.gmm import GMMEstimator
 from lfd.models.mixture import Mixture
 from lfd.models.tpgmm import TaskParameterizedMixture, TPGMMError, TPGMMEstimator, demo_frames, select_tp_model
 from lfd.policies.registry import make_policy
-from lfd.world.demonstrator import Costmap, DemonstrationError, record_demonstration, record_demonstrations
+from lfd.world.demonstrator import Costmap, DemonstrationError, record_demonstration
 from lfd.world.families import Family, layout_frames
 from lfd.world.maps import Map
 from lfd.world.sim import World
@@ -66,32 +67,33 @@ DEFAULT_CANDIDATES = ("world", "goal", "goal_box*", "box*", "box*_lo", "box*_hi"
 
 
 def preprocess_layout_demos(
-    demos: Sequence[Demo], *, n_samples: int = 100, filter: str = "savgol", rest: float = REST
-) -> list[Demo]:
+    demos: Sequence[Demonstration], *, n_samples: int = 100, filter: str = "savgol", rest: float = REST
+) -> list[Demonstration]:
     """Filter, trim and resample demonstrations recorded across layouts, keeping ``rest`` [s] of the idle end.
 
-    Each demo keeps its ``info["frames"]`` and ``info["layout"]``.
+    Each demo keeps its ``meta["frames"]`` and ``meta["layout"]``; each keeps its own time axis (a list in, a list
+    out: :func:`lfd.data.preprocess.preprocess_demos`).
     """
 
     if not (isinstance(rest, (int, float)) and 0 <= rest <= 60):
         raise ValueError(f"rest must be between 0 and 60 s, got {rest!r}")
     return preprocess_demos(
-        demos, n_samples=n_samples, filter=None if filter == "none" else filter, pad=(0.0, float(rest))
+        list(demos), n_samples=n_samples, filter=None if filter == "none" else filter, pad=(0.0, float(rest))
     )
 
 
-def _layout_of(demo: Demo, k: int) -> str:
-    layout = (demo.info or {}).get("layout")
+def _layout_of(demo: Demonstration, k: int) -> str:
+    layout = demo.meta.get("layout")
     if not isinstance(layout, dict) or "index" not in layout:
         raise TPGMMError(
-            f"demo {k} carries no layout (info['layout']); record it with a map family "
+            f"demo {k} carries no layout (meta['layout']); record it with a map family "
             f"(lfd demos --task FAMILY --layouts N)"
         )
     return f"{layout.get('family', '')}/{layout.get('seed', '')}/{layout['index']}"
 
 
-def _outside_arena(origin, demo: Demo) -> bool:
-    arena = ((demo.info.get("layout") or {}).get("map") or {}).get("arena") or {}
+def _outside_arena(origin, demo: Demonstration) -> bool:
+    arena = ((demo.meta.get("layout") or {}).get("map") or {}).get("arena") or {}
     width, height = arena.get("width", math.inf), arena.get("height", math.inf)
     return not (0.0 <= origin[0] <= width and 0.0 <= origin[1] <= height)
 
@@ -119,7 +121,7 @@ class LayoutFit:
         layout, for :func:`layout_distance`) and the selection.
     world : Mixture
         The world-frame GMM on the same processed data and K (the paper's model, the baseline).
-    processed : list of Demo
+    processed : list of Demonstration
     selection : TPSelection or None
     """
 
@@ -133,7 +135,7 @@ class LayoutFit:
 
 
 def fit_layouts(
-    demos: Sequence[Demo],
+    demos: Sequence[Demonstration],
     *,
     n_components: int | str = "auto",
     frames: Sequence[str] | str = "auto",
@@ -152,9 +154,9 @@ def fit_layouts(
 
     Parameters
     ----------
-    demos : list of Demo
-        Raw demonstrations carrying ``info["frames"]`` and ``info["layout"]``
-        (:func:`lfd.world.families.record_family_demos`).
+    demos : sequence of Demonstration
+        Raw demonstrations carrying ``meta["frames"]`` and ``meta["layout"]``
+        (:func:`lfd.data.sources.sim.record_family`).
     n_components : int or "auto"
     frames : "auto" or sequence of str
         Frame names; ``"auto"``: backward selection on held-out layouts (:func:`lfd.models.tpgmm.select_tp_model`)
@@ -202,12 +204,12 @@ def fit_layouts(
         k = selection.n_components if n_components == "auto" else int(n_components)
     else:
         names, k = tuple(frames), int(n_components)
-    duration = float(processed[0].info["common_duration"])
+    duration = float(processed[0].meta["common_duration"])
     training = []
     for f, layout in zip(demo_layout_frames, layouts):
         if not training or training[-1][0] != layout:
             training.append((layout, {n: {"origin": f[n].origin.tolist()} for n in f if n != "start"}))
-    seeds = sorted({int(d.info["layout"].get("seed", 0)) for d in demos})
+    seeds = sorted({int(d.meta["layout"].get("seed", 0)) for d in demos})
     info = dict(
         duration=duration,
         variables=list(variables),
@@ -335,12 +337,12 @@ def _demonstrator_runs(map: Map, starts: np.ndarray, condition: str, seed: int) 
 def _relearned(map: Map, n_demos: int, seed: int, k: int, preprocess: dict, variables) -> Mixture:
     """The world-frame GMM retrained on ``n_demos`` new demonstrations of this very layout."""
 
-    demos = record_demonstrations(map, n_demos, seed, costmap=Costmap(map))
+    demos = sim.record(map, n_demos, seed, costmap=Costmap(map))
     processed = preprocess_layout_demos(demos, **preprocess)
     data = build_data_matrix(processed, tuple(variables))
     return (
         GMMEstimator(k, random_state=seed)
-        .fit(data, info=dict(duration=float(processed[0].info["common_duration"]), map_names=[map.name]))
+        .fit(data, info=dict(duration=float(processed[0].meta["common_duration"]), map_names=[map.name]))
         .mixture_
     )
 
@@ -541,7 +543,7 @@ def summarize_methods(layouts: list[dict], condition: str, methods: Sequence[str
 
 
 def learning_curve(
-    demos: Sequence[Demo],
+    demos: Sequence[Demonstration],
     family: Family,
     layout_counts: Sequence[int],
     *,

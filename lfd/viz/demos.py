@@ -13,7 +13,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from lfd.io import Demo, atomic_write_bytes
+from lfd.io import atomic_write_bytes
 from lfd.optional import lazy
 from lfd.world.maps import Box, Map
 
@@ -134,8 +134,8 @@ def draw_costmap(ax, costmap, *, cmap: str = "viridis_r", colorbar: bool = True,
 
 
 def _start_pose(demo) -> tuple[float, float, float | None]:
-    """Start (x, y, heading or None): a Demo's ``start``, a Demonstration's ``meta["start"]`` or first sample."""
-    start = demo.start if isinstance(demo, Demo) else demo.meta.get("start")
+    """Start (x, y, heading or None): the demo's ``meta["start"]``, else its first sample."""
+    start = demo.meta.get("start")
     if start is not None:
         return float(start[0]), float(start[1]), float(start[2])
     heading = float(demo["theta"][0]) if "theta" in demo.names else None
@@ -143,8 +143,8 @@ def _start_pose(demo) -> tuple[float, float, float | None]:
 
 
 def draw_demos(ax, demos: list, *, color=None, lw: float = 1.2, starts: bool = True):
-    """Plot each demo's recorded (x, y) path (channels by name, :class:`lfd.data.Demonstration` or
-    :class:`lfd.io.Demo`), with its start pose as an arrow (a dot when it has no heading)."""
+    """Plot each demo's recorded (x, y) path (:class:`lfd.data.Demonstration`, channels by name), with its start
+    pose as an arrow (a dot when it has no heading)."""
     colors = color or [f"C{i % 10}" for i in range(len(demos))]
     for i, d in enumerate(demos):
         c = colors if isinstance(colors, str) else colors[i]

@@ -44,7 +44,7 @@ def _grid(n: int, cols: int, size: float = 3.0) -> tuple[Figure, list]:
 
 
 def _demos_of(demos, index: int) -> list:
-    return [d for d in demos if (d.info.get("layout") or {}).get("index") == index]
+    return [d for d in demos if (d.meta.get("layout") or {}).get("index") == index]
 
 
 def layouts_figure(layouts: Sequence, demos: Sequence = (), *, cols: int = 5) -> Figure:

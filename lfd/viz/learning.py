@@ -47,13 +47,13 @@ _UNITS = {
 
 def _label(name: str, demo=None) -> str:
     """``name [unit]``: the unit a demonstration's channel has (``demo.unit``), else the Turtlebot's."""
-    unit = demo.unit(name) if hasattr(demo, "unit") else _UNITS.get(name)
+    unit = demo.unit(name) if demo is not None else _UNITS.get(name)
     return f"{name} [{unit}]" if unit else name
 
 
 def _is_angle(name: str, demo) -> bool:
     """An angle channel to unwrap for the plot (a heading; bearings jump by nature and are drawn as they are)."""
-    return (demo.unit(name) if hasattr(demo, "unit") else _UNITS.get(name)) == "rad" and name not in BEARINGS
+    return demo.unit(name) == "rad" and name not in BEARINGS
 
 
 def plot_preprocessing(
@@ -66,7 +66,7 @@ def plot_preprocessing(
 
     Left column: the recorded samples on their own time axes, idle ends included; right column: filtered, trimmed
     and resampled demos on the common time axis. ``raw`` and ``processed`` hold :class:`lfd.data.Demonstration`
-    or :class:`lfd.io.Demo` (channels read by name, labelled with their units).
+    (channels read by name, labelled with their units).
     """
     fig = mpl_figure.Figure(figsize=figsize or (10, 1.9 * len(fields)), layout="constrained")
     axes = fig.subplots(len(fields), 2, sharex="col", squeeze=False)

@@ -307,7 +307,7 @@ class Recorder:
 
         Parameters
         ----------
-        demos : sequence of lfd.data.Demonstration, lfd.io.Demo or ndarray (n, 2)
+        demos : sequence of lfd.data.Demonstration or ndarray (n, 2)
             Demonstrations (their channels x, y) or plain paths [m].
         kind : {"raw", "processed"}
         """

@@ -13,20 +13,20 @@ from __future__ import annotations
 
 import math
 import os
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 from scipy.ndimage import gaussian_filter1d, map_coordinates
 from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import dijkstra
 
-from lfd.io import Demo
 from lfd.metrics import path_length, wrap_angle
 from lfd.world.maps import Map, load_map
 from lfd.world.sim import World
 
 __all__ = [
     "DemonstrationError",
+    "Recording",
     "Costmap",
     "plan_path",
     "path_length",
@@ -42,6 +42,48 @@ _EXTRA_INFLATION_CELLS = 1.0
 
 class DemonstrationError(ValueError):
     """A start with no path, or a demonstration that misses the goal, touches an obstacle or runs out of time."""
+
+
+#: Names of :attr:`Recording.samples`, in the order the recorder fills each row.
+_SAMPLE_NAMES = ("t", "x", "y", "theta", "v", "omega", "obstacle_distance", "obstacle_bearing", "goal_dx", "goal_dy")
+#: Names of :attr:`Recording.commands`: t [s], v [m/s], omega [rad/s].
+_COMMAND_NAMES = ("t", "v", "omega")
+
+
+@dataclass
+class Recording:
+    """One run of the demonstrator as plain named arrays; :mod:`lfd.data.sources.sim` makes it a demonstration.
+
+    Attributes
+    ----------
+    samples : dict of str to ndarray, each shape (n,)
+        Sensor-rate samples by name: ``t`` [s]; the true pose ``x``, ``y`` [m], ``theta`` [rad, counter-clockwise
+        from +x]; the odometry twist ``v`` [m/s], ``omega`` [rad/s]; ``obstacle_distance`` [m] (shortest depth
+        range) and ``obstacle_bearing`` [rad, robot frame]; ``goal_dx``, ``goal_dy`` [m] (goal minus position).
+    commands : dict of str to ndarray, each shape (m,)
+        Command-rate velocity commands: ``t`` [s], ``v`` [m/s], ``omega`` [rad/s].
+    start : ndarray, shape (3,)
+        Start pose x, y [m], theta [rad].
+    seed : int
+        Seed of the random stream the run was drawn from.
+    map_name : str
+        The map it ran on.
+    info : dict
+        JSON-ready facts of the run (see :func:`record_demonstration`).
+    """
+
+    samples: dict[str, np.ndarray]
+    commands: dict[str, np.ndarray]
+    start: np.ndarray
+    seed: int
+    map_name: str
+    info: dict = field(default_factory=dict)
+
+
+def _named_columns(rows: list, names: tuple[str, ...]) -> dict[str, np.ndarray]:
+    """Rows of numbers as one float table (n, len(names)), then one column (n,) per name."""
+    table = np.asarray(rows, dtype=float)
+    return {name: table[:, j] for j, name in enumerate(names)}
 
 
 # ----------------------------------------------------------------------------------------------------- costmap
@@ -399,7 +441,7 @@ def record_demonstration(
     noise_seed: int | None = None,
     cruise_speed: float = 0.5,
     seed: int = 0,
-) -> Demo:
+) -> Recording:
     """Drive ``world``'s robot from ``start`` to the map's goal with the planner and controller; record it.
 
     Parameters
@@ -417,11 +459,11 @@ def record_demonstration(
     cruise_speed : float
         Demonstrator's cruise speed [m/s].
     seed : int
-        Stored as ``Demo.seed``.
+        Stored as ``Recording.seed``.
 
     Returns
     -------
-    Demo
+    Recording
         Samples at the sensor rate (the pose is the true one, v and omega carry the odometry noise), commands at
         the command rate. ``info`` holds planned_length and path_length (recorded) [m], idle_before and
         idle_after [s], arrival_time [s] (the controller's first zero command at the goal; the base settles within
@@ -483,8 +525,6 @@ def record_demonstration(
                 f"an obstacle at t = {world.time:.2f} s"
             )
 
-    samples = np.asarray(samples, dtype=float)
-    commands = np.asarray(commands, dtype=float)
     poses = np.asarray(poses)
     true_final = world.pose()[:2]
     final_distance = float(np.hypot(*(goal - true_final)))
@@ -509,7 +549,14 @@ def record_demonstration(
         "depth_noise": world.depth_noise,
         "noise_seed": None if noise_seed is None else int(noise_seed),
     }
-    return Demo(samples=samples, commands=commands, start=start.copy(), seed=int(seed), map_name=m.name, info=info)
+    return Recording(
+        samples=_named_columns(samples, _SAMPLE_NAMES),
+        commands=_named_columns(commands, _COMMAND_NAMES),
+        start=start.copy(),
+        seed=int(seed),
+        map_name=m.name,
+        info=info,
+    )
 
 
 def record_demonstrations(
@@ -523,7 +570,7 @@ def record_demonstrations(
     heading_spread: float = math.pi / 4,
     cruise_speed: float = 0.5,
     costmap: Costmap | None = None,
-) -> list[Demo]:
+) -> list[Recording]:
     """Record ``n`` demonstrations from random starts in the map's start region.
 
     Every attempt draws, from one ``np.random.default_rng(seed)`` stream, a start (x, y) uniform in the start region,
@@ -552,7 +599,7 @@ def record_demonstrations(
 
     Returns
     -------
-    list of Demo
+    list of Recording
         ``demo.info["retries"]`` counts the failed attempts just before that demo and ``info["failures"]`` their
         reasons; their sum over the list is the total.
 
@@ -570,7 +617,7 @@ def record_demonstrations(
     rng = np.random.default_rng(seed)
     cm = costmap if costmap is not None else Costmap(m)
     region = m.start_region
-    demos: list[Demo] = []
+    demos: list[Recording] = []
     failures: list[str] = []
     total_failures = 0
     with World(m, seed=seed, odometry_noise=odometry_noise, depth_noise=depth_noise) as world:

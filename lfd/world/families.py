@@ -473,7 +473,8 @@ def record_family_demos(
 
     Returns
     -------
-    demos : list of Demo
+    demos : list of lfd.world.demonstrator.Recording
+        In layout order (:func:`lfd.data.sources.sim.record_family` gives them as demonstrations).
     layouts : list of Layout
     report : dict
         The draw report of :meth:`Family.draw` plus ``demo_retries``.

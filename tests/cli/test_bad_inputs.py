@@ -21,15 +21,17 @@ from pathlib import Path
 import numpy as np
 import pytest
 import yaml
+from synthetic import commands_of, samples_of
 
 from lfd import io as lfd_io
 from lfd.cli.main import main
-from lfd.io import save_demos
+from lfd.data import RawDemos
 from lfd.world.maps import PARAMS_DIR
 
 pytestmark = pytest.mark.usefixtures("lfd_kernel")  # lfd sweep checks the kernel before writing anything
 
 ROOT = Path(__file__).resolve().parents[2]
+#: The bad demos files are written in the layout of earlier versions (lfd.demos/1), which still loads with its checks.
 DEMOS_SCHEMA = "lfd.demos/1"
 
 
@@ -41,9 +43,9 @@ def _base_map() -> dict:
 def _good_demo_arrays(demos) -> dict:
     arrays = {}
     for i, d in enumerate(demos):
-        arrays[f"samples_{i}"] = d.samples.copy()
-        arrays[f"commands_{i}"] = d.commands.copy()
-    arrays["starts"] = np.array([d.start for d in demos])
+        arrays[f"samples_{i}"] = samples_of(d)
+        arrays[f"commands_{i}"] = commands_of(d)
+    arrays["starts"] = np.array([d.meta["start"] for d in demos])
     arrays["seeds"] = np.arange(len(demos))
     arrays["map_names"] = np.array(["task1"] * len(demos))
     return arrays
@@ -326,7 +328,7 @@ class Context:
 
         self.root = root
         self.demos = make_demos(1, 4)
-        self.demos_path = save_demos(root / "demos.npz", self.demos)
+        self.demos_path = RawDemos(self.demos).save(root / "demos.npz")
         self.model = pipeline.fit_from_demos(self.demos, 2, n_samples=30).mixture
         self.model_path = self.model.save(root / "model.npz")
         (root / "a_file").write_text("I am a file\n")
@@ -494,7 +496,7 @@ CLI = (
         (
             "fit-demos-model",
             ["fit", "--demos", "{model}", "--out", "{out}/m.npz"],
-            ["model.npz", "schema is 'lfd.mixture/1', expected 'lfd.demos/1'"],
+            ["model.npz", "schema is 'lfd.mixture/1', expected 'lfd.raw-demos/1'"],
         ),
     ]
     + [
@@ -591,7 +593,7 @@ CLI = (
         (
             "rollout-model-is-demos",
             ["rollout", "--task", "task1", "--model", "{demos}"],
-            ["demos.npz", "schema is 'lfd.demos/1', expected 'lfd.mixture/1'"],
+            ["demos.npz", "schema is 'lfd.raw-demos/1', expected 'lfd.mixture/1'"],
         ),
         ("rollout-model-corrupt", ["rollout", "--task", "task1", "--model", "{bad:corrupt}"], ["not a readable .npz"]),
         ("rollout-model-text", ["rollout", "--task", "task1", "--model", "{bad:text}"], ["not a zip archive"]),

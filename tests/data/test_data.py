@@ -1,4 +1,4 @@
-"""lfd.data: demonstrations as named channels with units, their files and the converters from lfd.io.Demo."""
+"""lfd.data: demonstrations as named channels with units, their files, and the simulator's recordings as them."""
 
 import json
 import os
@@ -6,11 +6,12 @@ import zipfile
 
 import numpy as np
 import pytest
-from synthetic import make_demos
+from synthetic import commands_of, make_demos, samples_of
 
 from lfd.data import TURTLEBOT, Channels, DemoError, Demonstration, ProcessedDemos, RawDemos, validate
 from lfd.data.sources import sim
-from lfd.io import SAMPLE_FIELDS, LfdFileError, load_demos, save_demos
+from lfd.io import LfdFileError
+from lfd.world.demonstrator import Recording
 
 
 def _demo(n=5, names=("x", "y"), units=("m", "m"), **kw):
@@ -62,6 +63,13 @@ def test_a_set_shares_one_layout_and_processed_sets_one_time_axis():
     with pytest.raises(DemoError, match="demo 1: processed demonstrations share one time axis"):
         ProcessedDemos(list(raw))
     ProcessedDemos([_demo(5), _demo(5)])
+    # Each demo rescaled onto 0 .. T on its own: the same axis to rounding is one axis, a shifted one is not.
+    a = _demo(5)
+    rounded = a.replace(time=np.linspace(0.0, 0.4 * 3, 5) / 3)
+    assert not np.array_equal(rounded.time, a.time)
+    ProcessedDemos([a, rounded])
+    with pytest.raises(DemoError, match="demo 1: processed demonstrations share one time axis"):
+        ProcessedDemos([a, a.replace(time=a.time + 1e-6)])
     assert raw[:1] == [raw[0]] and raw[5:] == []
 
 
@@ -116,40 +124,44 @@ def test_nothing_half_written_and_bad_files_are_one_line(tmp_path):
         RawDemos.load(tmp_path / "meta.npz")
 
 
-def test_converters_keep_todays_demos_intact(tmp_path):
-    demos = make_demos(1, 3)
-    raw = sim.from_demos(demos, {"task": "task1"})
-    assert raw.layout == TURTLEBOT and raw[0].frame == "map"
+def test_a_recording_of_the_demonstrator_becomes_a_turtlebot_demonstration(tmp_path):
+    rng = np.random.default_rng(0)
+    names = ("t", *TURTLEBOT.names)
+    samples = {n: rng.normal(size=12) for n in names} | {"t": np.arange(12) * 0.1}
+    commands = {"t": np.arange(24) * 0.05, "v": rng.normal(size=24), "omega": rng.normal(size=24)}
+    info = {"retries": 1, "failures": ["no path"], "path_length": 5.5}
+    rec = Recording(samples, commands, np.array([1.0, 2.0, 0.1]), seed=3, map_name="task2", info=info)
+    d = sim.from_recording(rec)
+    assert d.layout == TURTLEBOT and d.frame == "map" and d.map_name == "task2"
+    for n in names:
+        np.testing.assert_array_equal(d[n], samples[n])
+    np.testing.assert_array_equal(d.streams["commands"].time, commands["t"])
     np.testing.assert_array_equal(
-        raw[1]["obstacle_bearing"], demos[1].samples[:, SAMPLE_FIELDS.index("obstacle_bearing")]
+        d.streams["commands"].channels(["v", "omega"]), np.column_stack([commands["v"], commands["omega"]])
     )
-    back = sim.to_demos(RawDemos.load(raw.save(tmp_path / "raw.npz")))
-    for a, b in zip(demos, back):
-        np.testing.assert_array_equal(a.samples, b.samples)
-        np.testing.assert_array_equal(a.commands, b.commands)
-        np.testing.assert_array_equal(a.start, b.start)
-        assert (a.seed, a.map_name, a.info) == (b.seed, b.map_name, b.info)
-    save_demos(tmp_path / "demos.npz", back)  # today's file format takes them unchanged
-    assert len(load_demos(tmp_path / "demos.npz")[0]) == 3
+    assert d.meta == {**info, "seed": 3, "map_name": "task2", "start": [1.0, 2.0, 0.1]}
+    back = RawDemos.load(RawDemos([d, d]).save(tmp_path / "raw.npz"))  # the metadata is JSON, bit for bit back
+    assert back[1].meta == d.meta and np.array_equal(back[1].values, d.values)
 
 
-def test_to_demo_reads_channels_by_name_not_position():
-    d = sim.from_demo(make_demos(2, 1)[0])
+def test_as_turtlebot_reads_channels_by_name_not_position():
+    d = make_demos(2, 1)[0]
     order = list(reversed(d.names))
     shuffled = d.replace(values=d.channels(order), names=order, units=[d.unit(n) for n in order], streams={}, meta={})
-    out = sim.to_demo(shuffled)
-    np.testing.assert_array_equal(out.samples, sim.to_demo(d).samples)
-    np.testing.assert_array_equal(out.commands[:, 1:], d.channels(["v", "omega"]))  # commands from v, omega
-    np.testing.assert_array_equal(out.start, d.channels(["x", "y", "theta"])[0])
+    out = sim.as_turtlebot(shuffled)
+    assert out.names == TURTLEBOT.names and out.meta == {}
+    np.testing.assert_array_equal(samples_of(out), samples_of(d))
+    np.testing.assert_array_equal(commands_of(out)[:, 1:], d.channels(["v", "omega"]))  # commands from v, omega
+    np.testing.assert_array_equal(commands_of(sim.as_turtlebot(d)), commands_of(d))  # or the stream
     with pytest.raises(DemoError, match=r"has no channel 'theta' of the Turtlebot layout \(it has x, y\)"):
-        sim.to_demo(_demo(names=("x", "y")))
+        sim.as_turtlebot(_demo(names=("x", "y")))
     mm = d.replace(units=["mm" if n == "x" else u for n, u in zip(d.names, d.units)])
     with pytest.raises(DemoError, match="channel 'x' is in 'mm', the Turtlebot layout wants 'm'"):
-        sim.to_demo(mm)
+        sim.as_turtlebot(mm)
 
 
 def test_validate_accepts_what_sources_produce():
-    validate(list(sim.from_demos(make_demos(1, 2))))
+    validate(make_demos(1, 2))
 
 
 def test_core_modules_import_without_the_extras():

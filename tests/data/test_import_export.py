@@ -10,7 +10,6 @@ from synthetic import make_demos
 from lfd.cli.main import main
 from lfd.data import LASA, TURTLEBOT, RawDemos
 from lfd.evaluation.rollout import TRACE_FIELDS, Rollout, save_traces
-from lfd.io import save_demos
 
 
 def _run(capsys, argv):
@@ -21,7 +20,7 @@ def _run(capsys, argv):
 
 def test_export_then_import_todays_demos(tmp_path, capsys):
     demos = make_demos(1, 2)
-    save_demos(tmp_path / "demos.npz", demos, {"task": "task1"})
+    RawDemos(demos, {"task": "task1"}).save(tmp_path / "demos.npz")
     code, summary, _ = _run(
         capsys,
         [
@@ -47,7 +46,7 @@ def test_export_then_import_todays_demos(tmp_path, capsys):
     assert code == 0 and summary["kind"] == "bag" and summary["n_demos"] == 2 and summary["streams"] == ["commands"]
     back = RawDemos.load(tmp_path / "back.npz")
     assert back.layout == TURTLEBOT and back[0].frame == "map"
-    np.testing.assert_allclose(back[0]["x"][[0, -1]], demos[0].samples[[0, -1], 1], atol=5e-3)
+    np.testing.assert_allclose(back[0]["x"][[0, -1]], demos[0]["x"][[0, -1]], atol=5e-3)
     # lfd fit takes the imported channels as they are, as it takes lfd demos' files
     for name in ("back", "demos"):
         code, fitted, _ = _run(
@@ -162,9 +161,7 @@ def test_bad_inputs_are_one_line_errors(tmp_path, capsys, argv, message):
     (tmp_path / "a.csv").write_text("t [s],x [m]\n0,1\n1,2\n")
     (tmp_path / "b.bag").write_bytes(b"not a bag")
     (tmp_path / "notes.txt").write_text("hello")
-    from lfd.data.sources import sim
-
-    sim.from_demos(make_demos(1, 1)).save(tmp_path / "raw.npz")
+    RawDemos(make_demos(1, 1)).save(tmp_path / "raw.npz")
     code, _, err = _run(capsys, [a.replace("{tmp}", str(tmp_path)) for a in argv])
     assert code == 2 and message.replace("\\", "") in err.replace("\\", "") and err.count("\n") == 1
     assert not (tmp_path / "o.npz").exists() and not (tmp_path / "o.bag").exists()
@@ -186,17 +183,17 @@ def test_notebook_01_takes_a_source_of_bags(tmp_path, lfd_kernel):
     import papermill as pm
 
     from lfd.data.loading import load_source
-    from lfd.data.sources import rosbag, sim
-    from lfd.io import load_demos
+    from lfd.data.sources import rosbag
     from lfd.world.maps import load_map
 
-    raw = sim.from_demos(make_demos(1, 4))
+    raw = RawDemos(make_demos(1, 4))
     for i in (0, 1):
         rosbag.write_bag(tmp_path / f"run{i}.bag", raw[2 * i : 2 * i + 2], jitter=0.002, seed=i)
     m = load_map("task1")
     train, heldout = load_source(str(tmp_path / "run*.bag"), m, n_demos=3, n_heldout=1)
     assert len(train) == 3 and len(heldout) == 1 and train[0].map_name == "task1"
-    assert train[0].info["path_length"] > 1.0 and train[0].info["arrival_time"] <= train[0].duration
+    assert train[0].meta["path_length"] > 1.0 and train[0].meta["arrival_time"] <= train[0].duration
+    assert train[0].names == TURTLEBOT.names and train[0].meta["file"] == str(tmp_path / "run0.bag")
     with pytest.raises(Exception, match="4 demonstrations, n_demos \\+ n_heldout = 6 needed"):
         load_source(str(tmp_path / "run*.bag"), m, n_demos=5, n_heldout=1)
     root = Path(__file__).resolve().parents[2]
@@ -213,7 +210,7 @@ def test_notebook_01_takes_a_source_of_bags(tmp_path, lfd_kernel):
         progress_bar=False,
         cwd=str(tmp_path),
     )
-    demos, meta = load_demos(tmp_path / "run" / "demos.npz")
-    assert len(demos) == 3 and meta["task"] == "task1"
+    demos = RawDemos.load(tmp_path / "run" / "demos.npz")
+    assert len(demos) == 3 and demos.meta["task"] == "task1" and demos[0].meta["retries"] == 0
     metrics = json.loads((tmp_path / "run" / "metrics.json").read_text())["01_demonstrations"]
     assert metrics["n_demos"] == 3 and metrics["n_heldout"] == 1

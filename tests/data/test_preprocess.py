@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from synthetic import make_demo, make_demos
+from synthetic import COL, SAMPLE_COLUMNS, commands_of, make_demo, make_demos, samples_of, turtlebot, with_samples
 
 from lfd.data.matrix import build_data_matrix
 from lfd.data.preprocess import (
@@ -17,9 +17,6 @@ from lfd.data.preprocess import (
     resample,
     trim_idle,
 )
-from lfd.io import SAMPLE_FIELDS, Demo
-
-COL = {name: i for i, name in enumerate(SAMPLE_FIELDS)}
 
 
 @pytest.fixture(scope="module")
@@ -32,18 +29,12 @@ def processed(raw):
     return preprocess_demos(raw, n_samples=120, filter="savgol")
 
 
-def _signal_demo(t, columns: dict) -> Demo:
-    samples = np.zeros((len(t), len(SAMPLE_FIELDS)))
+def _signal_demo(t, columns: dict):
+    samples = np.zeros((len(t), len(SAMPLE_COLUMNS)))
     samples[:, 0] = t
     for name, values in columns.items():
         samples[:, COL[name]] = values
-    return Demo(
-        samples=samples,
-        commands=np.column_stack([t, np.zeros((len(t), 2))]),
-        start=np.zeros(3),
-        seed=0,
-        map_name="synthetic",
-    )
+    return turtlebot(samples, np.column_stack([t, np.zeros((len(t), 2))]), seed=0, map_name="synthetic")
 
 
 @pytest.mark.parametrize("method, options", [("savgol", {}), ("butter", {"cutoff": 0.8, "order": 3})])
@@ -84,20 +75,23 @@ def test_trim_finds_the_motion_window(source):
     t0, t1 = idle_window(demo, source=source)
     moving_t = demo["t"][(np.abs(demo["v"]) > 0) | (np.abs(demo["omega"]) > 0)]
     assert abs(t0 - moving_t[0]) <= 0.1 + 1e-9 and abs(t1 - moving_t[-1]) <= 0.1 + 1e-9
-    assert abs(t0 - demo.info["idle_before"]) <= 0.15
+    assert abs(t0 - demo.meta["idle_before"]) <= 0.15
     trimmed = trim_idle(demo, source=source)
     assert trimmed["t"][0] == 0.0
     np.testing.assert_allclose(trimmed.duration, t1 - t0)
-    assert trimmed.commands[:, 0].min() >= 0 and trimmed.commands[:, 0].max() <= trimmed.duration + 1e-12
+    command_t = commands_of(trimmed)[:, 0]
+    assert command_t.min() >= 0 and command_t.max() <= trimmed.duration + 1e-12
 
 
 def test_trim_tolerates_odometry_noise():
     demo = make_demo(1, seed=4)
     rng = np.random.default_rng(0)
-    demo.samples[:, [COL["v"], COL["omega"]]] += rng.normal(0.0, 0.006, (len(demo.samples), 2))
+    samples = samples_of(demo)
+    samples[:, [COL["v"], COL["omega"]]] += rng.normal(0.0, 0.006, (len(samples), 2))
+    demo = with_samples(demo, samples)
     t0, t1 = idle_window(demo)
-    assert abs(t0 - demo.info["idle_before"]) <= 0.25
-    assert abs((demo.duration - t1) - demo.info["idle_after"]) <= 0.25
+    assert abs(t0 - demo.meta["idle_before"]) <= 0.25
+    assert abs((demo.duration - t1) - demo.meta["idle_after"]) <= 0.25
 
 
 def test_trim_rejects_a_demo_that_never_moves():
@@ -110,7 +104,7 @@ def test_resample_is_exact_on_linear_signals():
     t = np.sort(np.random.default_rng(1).uniform(0.0, 10.0, 80))
     demo = _signal_demo(t, {"x": 2.0 * t + 1.0, "y": -0.5 * t})
     out = resample(demo, 37)
-    assert out.samples.shape == (37, len(SAMPLE_FIELDS))
+    assert out.values.shape == (37, len(SAMPLE_COLUMNS) - 1) and out.names == demo.names
     np.testing.assert_allclose(out["t"], np.linspace(t[0], t[-1], 37))
     np.testing.assert_allclose(out["x"], 2.0 * out["t"] + 1.0, atol=1e-12)
     rescaled = resample(demo, 37, duration=4.0)
@@ -121,14 +115,14 @@ def test_resample_is_exact_on_linear_signals():
 
 
 def test_pipeline_common_time_axis_and_constraints(raw, processed):
-    durations = np.array([d.info["duration"] for d in processed])
+    durations = np.array([d.meta["duration"] for d in processed])
     for r, p in zip(raw, processed):
-        assert p.samples.shape == (120, len(SAMPLE_FIELDS))
+        assert p.values.shape == (120, len(r.names)) and p.names == r.names
         np.testing.assert_allclose(p["t"], np.linspace(0.0, durations.mean(), 120), atol=1e-9)
-        assert 0.0 < p.info["duration"] < r.duration
+        assert 0.0 < p.meta["duration"] < r.duration
         # the recorded motion lasted about the trimmed duration (idle time removed to within half a second)
-        motion = r.duration - r.info["idle_before"] - r.info["idle_after"]
-        assert abs(p.info["duration"] - motion) < 0.5
+        motion = r.duration - r.meta["idle_before"] - r.meta["idle_after"]
+        assert abs(p.meta["duration"] - motion) < 0.5
         # linear zero-phase filters keep the goal constraint d_goal = g - x exactly
         np.testing.assert_allclose(p["goal_dx"] + p["x"], 5.0, atol=1e-9)
         np.testing.assert_allclose(p["goal_dy"] + p["y"], 3.0, atol=1e-9)
@@ -155,19 +149,19 @@ def test_dtw_align_undoes_a_time_warp():
     warped_time = 10.0 * (t / 10.0) ** 1.6  # same path, driven at a different pace
     other = _signal_demo(t, dict(zip(("x", "y"), shape(warped_time).T)))
     aligned = dtw_align([ref, other], reference=0)
-    assert aligned[1].samples.shape == ref.samples.shape
+    assert aligned[1].values.shape == ref.values.shape
     np.testing.assert_array_equal(aligned[1]["t"], ref["t"])
     before = np.abs(other["x"] - ref["x"]).max()
     after = np.abs(aligned[1]["x"] - ref["x"]).max()
     assert after < 0.1 * before
-    assert aligned[0].info["dtw_distance"] == 0.0 and aligned[1].info["dtw_distance"] > 0.0
+    assert aligned[0].meta["dtw_distance"] == 0.0 and aligned[1].meta["dtw_distance"] > 0.0
 
 
 def test_pipeline_with_alignment(raw):
     out = preprocess_demos(raw[:3], n_samples=60, filter="savgol", align=True)
-    assert all(d.samples.shape == (60, len(SAMPLE_FIELDS)) for d in out)
-    ref = out[0].info["dtw_reference"]
-    assert all(d.info["dtw_reference"] == ref for d in out)
+    assert all(d.values.shape == (60, len(d.names)) for d in out)
+    ref = out[0].meta["dtw_reference"]
+    assert all(d.meta["dtw_reference"] == ref for d in out)
     np.testing.assert_array_equal(out[1]["t"], out[ref]["t"])
 
 
@@ -177,7 +171,9 @@ def test_data_matrix_columns_and_rows(processed):
     assert data.variables == ("t", "goal_delta", "heading", "controls")
     assert data.X.shape == (len(processed) * 120, 6)
     np.testing.assert_array_equal(np.bincount(data.demo_index), [120] * len(processed))
-    np.testing.assert_array_equal(data.demo(2)[:, data.slice("goal_delta")], processed[2].samples[:, 8:10])
+    np.testing.assert_array_equal(
+        data.demo(2)[:, data.slice("goal_delta")], processed[2].channels(["goal_dx", "goal_dy"])
+    )
     assert data.index(["heading", "goal_dx"]) == [3, 1]
     sub = data.subset([3, 1])
     assert sub.n_demos == 2 and np.array_equal(sub.demo(0), data.demo(3))
@@ -190,7 +186,7 @@ def test_data_matrix_bad_input(processed, raw):
         build_data_matrix(processed, ("t", "speed"))
     with pytest.raises(PreprocessError, match="different lengths"):
         build_data_matrix(raw)
-    assert build_data_matrix(raw, equal_length=False).X.shape[0] == sum(len(d.samples) for d in raw)
+    assert build_data_matrix(raw, equal_length=False).X.shape[0] == sum(len(d) for d in raw)
     with pytest.raises(ValueError, match="unknown variable or column 'z'"):
         build_data_matrix(processed).index("z")
 
@@ -198,9 +194,12 @@ def test_data_matrix_bad_input(processed, raw):
 @pytest.mark.parametrize("value", [np.nan, np.inf])
 def test_non_finite_samples_are_refused(value):
     demo = make_demo(1, seed=2)
-    demo.samples[17, COL["obstacle_distance"]] = value
-    with pytest.raises(PreprocessError, match=r"demo 1: samples field 'obstacle_distance' is .* at row 17"):
-        preprocess_demos([make_demo(1, seed=1), demo], n_samples=50, filter="savgol")
+    samples = samples_of(demo)
+    samples[17, COL["obstacle_distance"]] = value
+    with pytest.raises(PreprocessError, match=r"demo 1: channel 'obstacle_distance' is .* at sample 17"):
+        preprocess_demos([make_demo(1, seed=1), with_samples(demo, samples)], n_samples=50, filter="savgol")
+    with pytest.raises(PreprocessError, match="demo 0: expected an lfd.data.Demonstration, got ndarray"):
+        preprocess_demos([samples], n_samples=50, filter="savgol")
     with pytest.raises(PreprocessError, match="no demonstrations"):
         preprocess_demos([], n_samples=50, filter="savgol")
 

@@ -42,7 +42,7 @@ def test_same_demonstrations_as_task1(tmp_path):
     m = rosmap.convert_ros_map(task1_ros_map(tmp_path), tmp_path / "t1.yaml", side_file=side_file(tmp_path))
     ours, theirs = sim.record(m, 2, 0), sim.record("task1", 2, 0)
     for a, b in zip(ours, theirs):  # same starts (shifted), every demo reaches the goal, the same way
-        info_a, info_b = a.meta["info"], b.meta["info"]
+        info_a, info_b = a.meta, b.meta
         assert info_a["retries"] == info_b["retries"] == 0
         assert info_a["final_distance"] < m.goal_tolerance and info_b["final_distance"] < m.goal_tolerance
         assert info_a["path_length"] == pytest.approx(info_b["path_length"], rel=0.02)

@@ -12,11 +12,11 @@ from lfd.world.maps import load_map
 
 @pytest.fixture(scope="module", params=["task1", "task2"])
 def model(request):
+    from lfd.data.sources import sim
     from lfd.pipeline.stages import fit_from_demos
-    from lfd.world.demonstrator import record_demonstrations
 
     m = load_map(request.param)
-    demos = record_demonstrations(m, 5, seed=1)
+    demos = sim.record(m, 5, 1)
     return m, fit_from_demos(demos, 6 if m.name == "task1" else 8, n_samples=60).mixture
 
 

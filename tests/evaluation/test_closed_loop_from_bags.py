@@ -1,6 +1,6 @@
 """Issue 9's closed loop from real-looking data: simulator demonstrations written as ROS bags by rosbags' own
 writers, with realistic streams (odom 30 Hz, scan 10 Hz, cmd_vel 20 Hz, +-3 ms jitter, 0-5 ms latency, 2 % of the
-messages dropped, an odom -> map offset), imported back and fed as channels (RawDemos, no lfd.io.Demo) to the
+messages dropped, an odom -> map offset), imported back and fed as channels (RawDemos) to the
 pipeline's stages give a time-driven policy that reaches the goal from >= 95 % of new starts on task1 and task2.
 A map_server map of task1's geometry (PGM written here) with the same bag imported into its frame gives the same
 success as params/task1.yaml.

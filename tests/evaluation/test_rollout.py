@@ -15,11 +15,11 @@ from lfd.world.maps import load_map
 
 @pytest.fixture(scope="module")
 def task1():
+    from lfd.data.sources import sim
     from lfd.pipeline.stages import fit_from_demos
-    from lfd.world.demonstrator import record_demonstrations
 
     m = load_map("task1")
-    demos = record_demonstrations(m, 6, seed=0)
+    demos = sim.record(m, 6, 0)
     return m, demos, fit_from_demos(demos, 5).mixture
 
 
@@ -27,7 +27,7 @@ def task1():
 def test_rollout_from_a_demo_start_reaches_the_goal(task1, kind):
     m, demos, mixture = task1
     policy = registry.make_policy(kind, mixture, m)
-    start = demos[1].start
+    start = demos[1].meta["start"]
     r = rollout.run_rollout(m, policy, start, seed=0)
     assert r.success and r.outcome == "goal"
     assert np.hypot(*(r.trace[-1, 1:3] - m.goal)) <= m.goal_tolerance

@@ -479,12 +479,12 @@ def test_partial_fit_first_call_fits(task1):
 def fitted(tmp_path_factory):
     """A model file fitted by ``lfd fit`` on five task-1 demos, and files of new demos."""
     from lfd.cli.pipeline import fit_command
-    from lfd.io import save_demos
+    from lfd.data import RawDemos
 
     folder = tmp_path_factory.mktemp("update")
-    old = save_demos(folder / "old.npz", make_demos(1, n_demos=5, seed=60, noise=0.002))
-    new = save_demos(folder / "new.npz", make_demos(1, n_demos=2, seed=70, noise=0.002))
-    moved = save_demos(folder / "moved.npz", make_demos(3, n_demos=2, seed=80, noise=0.002))
+    old = RawDemos(make_demos(1, n_demos=5, seed=60, noise=0.002)).save(folder / "old.npz")
+    new = RawDemos(make_demos(1, n_demos=2, seed=70, noise=0.002)).save(folder / "new.npz")
+    moved = RawDemos(make_demos(3, n_demos=2, seed=80, noise=0.002)).save(folder / "moved.npz")
     fit_command(old, folder / "model.npz", n_components=3, n_folds=2, n_samples=N_SAMPLES)
     return folder, folder / "model.npz", new, moved
 
@@ -500,9 +500,9 @@ def test_new_demos_are_preprocessed_onto_the_models_time_base(fitted):
     for p in processed:
         assert p["t"][0] == 0.0 and p["t"][-1] == pytest.approx(model.info["duration"], rel=1e-12)
         assert len(p["t"]) == model.info["n_samples"] == N_SAMPLES
-    assert abs(own[0].info["common_duration"] - model.info["duration"]) > 0.01  # so the choice matters
+    assert abs(own[0].meta["common_duration"] - model.info["duration"]) > 0.01  # so the choice matters
     # Resampled over each demo's own trimmed span, only the time axis differs from the demos' own processing.
-    np.testing.assert_allclose(processed[0].samples[:, 1:], own[0].samples[:, 1:], atol=1e-12)
+    np.testing.assert_allclose(processed[0].values, own[0].values, atol=1e-12)
     bare = Mixture(model.weights, model.means, model.covariances, model.columns, {"variables": ["t"]})
     with pytest.raises(ValueError, match="records no duration or n_samples"):
         pipeline.preprocess_onto(bare, demos)
@@ -528,15 +528,13 @@ def test_update_command_adds_demos_to_the_model_file(fitted, tmp_path):
 def test_lfd_update_bad_input_is_one_line_and_writes_nothing(fitted, tmp_path, capsys):
     from lfd.cli.main import main
     from lfd.data import RawDemos
-    from lfd.data.sources import sim
-    from lfd.io import load_demos
 
     folder, model_path, new, _ = fitted
     model = Mixture.load(model_path)
     old_file = Mixture(model.weights, model.means, model.covariances, model.columns, model.info).save(
         tmp_path / "old_model.npz"
     )
-    raw = sim.from_demos(load_demos(new)[0])
+    raw = RawDemos.load(new)
     d = raw[0]
     in_mm = RawDemos(
         [d.replace(units=tuple("mm" if n == "x" else u for n, u in zip(d.names, d.units)))], raw.meta

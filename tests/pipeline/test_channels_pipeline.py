@@ -1,34 +1,43 @@
 """One pipeline for any source: channels by name through preprocessing, the data matrix, EM, GMR, the reference
-check and the figures -- the simulator's Demo is one layout among others, and gives the same numbers either way."""
+check and the figures -- the simulator's Turtlebot layout is one layout among others, in any channel order."""
 
 import numpy as np
 import pytest
-from synthetic import TASKS, make_demo
+from synthetic import TASKS, make_demo, samples_of
 
 from lfd import pipeline
 from lfd.data import ProcessedDemos, RawDemos
 from lfd.data.matrix import build_data_matrix
 from lfd.data.preprocess import PreprocessError, preprocess_demos
-from lfd.data.sources import sim
 from lfd.data.sources.csv import read_csv
 from lfd.evaluation.control_check import reference_check
 from lfd.viz import viewer
 
 
-def test_a_demo_and_its_channels_give_the_same_numbers_in_any_channel_order():
+def test_a_list_a_set_and_any_channel_order_give_the_same_numbers():
     demos = [make_demo(1, seed=s, noise=0.003) for s in range(4)]
-    raw = sim.from_demos(demos)
+    raw = RawDemos(demos, {"task": "task1"})
     shuffled = RawDemos([d.replace(values=d.values[:, ::-1], names=d.names[::-1], units=d.units[::-1]) for d in raw])
     a = pipeline.preprocess(demos, n_samples=60)
     b = pipeline.preprocess(raw, n_samples=60)
     c = pipeline.preprocess(shuffled, n_samples=60)
-    assert isinstance(b, ProcessedDemos) and b.meta["preprocessing"]["n_samples"] == 60
-    for x, y, z in zip(a, b, c):
-        np.testing.assert_array_equal(x.samples[:, 1:], y.values)  # every channel, bit for bit
+    assert isinstance(a, ProcessedDemos) and isinstance(b, ProcessedDemos)
+    assert (
+        b.meta == {"task": "task1", "preprocessing": b[0].meta["preprocess"]}
+        and b.meta["preprocessing"]["n_samples"] == 60
+    )
+    # The stage keeps each demo's own axis rescaled onto 0 .. T, list or set; the data layer's set path puts every
+    # demo on demo 0's axis, which is the same to rounding.
+    on_demo_0 = preprocess_demos(raw, n_samples=60, filter=pipeline.default("filter"))
+    for x, y, z, w in zip(a, b, c, on_demo_0):
+        np.testing.assert_array_equal(x.time, y.time)
+        np.testing.assert_array_equal(x.values, y.values)  # every channel, bit for bit
         np.testing.assert_array_equal(y.channels(list(y.names)), z.channels(list(y.names)))
-        np.testing.assert_allclose(y.time, x.samples[:, 0], rtol=0, atol=1e-12)  # the set's one axis
-        np.testing.assert_array_equal(x.commands[:, 1:], y.streams["commands"].values)
-        assert x.info["trim"] == y.meta["trim"] and x.info["time_scale"] == y.meta["time_scale"]
+        np.testing.assert_array_equal(x.streams["commands"].values, y.streams["commands"].values)
+        assert x.meta == y.meta and x.meta["trim"] == z.meta["trim"]
+        np.testing.assert_array_equal(w.values, x.values)
+        np.testing.assert_allclose(w.time, x.time, rtol=0, atol=1e-12)
+        assert np.array_equal(w.time, on_demo_0[0].time)
     fa, fb = pipeline.fit(a, n_components=3), pipeline.fit(c, n_components=3)
     assert fa.data.columns == fb.data.columns and fb.mixture.info["map_names"] == fa.mixture.info["map_names"]
     np.testing.assert_allclose(fb.data.X, fa.data.X, rtol=0, atol=1e-9)
@@ -106,8 +115,9 @@ def test_a_csv_of_t_x_y_in_mm_goes_through_the_same_stages(tmp_path):
 
 
 def test_the_data_matrix_is_the_one_the_ten_sample_columns_give_bit_for_bit():
-    """The paper's variables built by hand from Demo.samples' columns, as before channels had names: same values
-    and the same memory layout, so EM rounds alike and every model and metric stays what it was."""
+    """The paper's variables built by hand from the ten sample columns (t and the Turtlebot channels), as before
+    channels had names: same values and the same memory layout, so EM rounds alike and every model and metric stays
+    what it was."""
     from lfd.data.matrix import DataMatrix
     from lfd.models.gmm import GMMEstimator
 
@@ -115,7 +125,7 @@ def test_the_data_matrix_is_the_one_the_ten_sample_columns_give_bit_for_bit():
     data = build_data_matrix(processed)
     blocks = []
     for d in processed:
-        s = d.samples
+        s = samples_of(d)
         t = s[:, 0]
         blocks.append(
             np.hstack([t[:, None], s[:, [1, 2]], np.gradient(s[:, [1, 2]], t, axis=0), s[:, [6]], s[:, [8, 9]]])

@@ -14,7 +14,7 @@ import yaml
 
 from lfd import pipeline
 from lfd.cli import pipeline as cli_pipeline
-from lfd.io import load_demos, save_demos
+from lfd.data import RawDemos
 from lfd.models.mixture import Mixture
 from lfd.params import ParameterError
 from lfd.pipeline.parameters import DEFAULTS, PAPER_K, PARAMS, check_parameters
@@ -169,7 +169,7 @@ def test_fit_from_demos_and_fit_command(tmp_path):
     assert info["map_names"] == ["task1"] and info["preprocess"]["n_samples"] == 60
     assert result.mixture.columns == ("t", "x", "y", "vx", "vy", "obstacle_distance", "goal_dx", "goal_dy")
     assert list(result.selection.k_values) == [3] and math.isfinite(result.score[0])
-    path = save_demos(tmp_path / "demos.npz", demos)
+    path = RawDemos(demos).save(tmp_path / "demos.npz")
     report = cli_pipeline.fit_command(
         path,
         tmp_path / "model.npz",
@@ -268,11 +268,11 @@ def test_cli_and_notebooks_give_the_same_numbers(tmp_path, capsys):
     metrics = json.loads((nb / "metrics.json").read_text())
 
     assert metrics["01_demonstrations"] == demos["metrics"]
-    for a, b in zip(
-        load_demos(cli / "demos.npz")[0] + load_demos(cli / "heldout.npz")[0],
-        load_demos(nb / "demos.npz")[0] + load_demos(nb / "heldout.npz")[0],
-    ):
-        np.testing.assert_array_equal(a.samples, b.samples)
+    for name in ("demos.npz", "heldout.npz"):
+        for a, b in zip(RawDemos.load(cli / name), RawDemos.load(nb / name)):
+            np.testing.assert_array_equal(a.time, b.time)
+            np.testing.assert_array_equal(a.values, b.values)
+            assert a.meta == b.meta
 
     enc = metrics["03_gmm_encoding"]
     assert enc["n_components"] == fit["n_components"] and enc["chosen"] == fit["chosen"]

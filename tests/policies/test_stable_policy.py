@@ -182,13 +182,13 @@ def task2_field():
     """A stable field distilled from ``lfd fit``'s mixture of 10 recorded task-2 demonstrations (few samples and
     iterations to keep it quick). Beside box A's left face it flows into the face: the demonstrations went down
     round its lower end, the field's linear pieces go straight on toward the goal."""
+    from lfd.data.sources import sim
     from lfd.pipeline.stages import fit_from_demos
     from lfd.policies.stable import stable_from_mixture
-    from lfd.world.demonstrator import record_demonstrations
     from lfd.world.maps import load_map
 
     m = load_map("task2")
-    mixture = fit_from_demos(record_demonstrations(m, 10, seed=0), 10, n_samples=60).mixture
+    mixture = fit_from_demos(sim.record(m, 10, 0), 10, n_samples=60).mixture
     return m, stable_from_mixture(mixture, max_iter=60)
 
 

@@ -12,7 +12,7 @@ import yaml
 from helpers import TINY
 
 from lfd.cli.main import main
-from lfd.io import load_demos
+from lfd.data import RawDemos
 from lfd.models.mixture import Mixture
 from lfd.models.tpgmm import TaskParameterizedMixture
 from lfd.studies.new_layouts import layout_distance, layout_mixture, preprocess_layout_demos
@@ -79,8 +79,9 @@ def flow(tmp_path_factory):
 
 def test_demos_fit_and_rollout_files(flow):
     root, family = flow
-    demos, meta = load_demos(root / "demos" / "demos.npz")
-    assert len(demos) == 3 and meta["draw_report"]["n_layouts"] == 3
+    demos = RawDemos.load(root / "demos" / "demos.npz")
+    assert len(demos) == 3 and demos.meta["draw_report"]["n_layouts"] == 3
+    assert [d.meta["layout"]["index"] for d in demos] == [0, 1, 2] and "box0_lo" in demos[0].meta["frames"]
     assert (root / "demos" / "layouts.png").is_file()
     model = TaskParameterizedMixture.load(root / "tp.npz")
     world = Mixture.load(root / "tp.world.npz")
@@ -125,8 +126,8 @@ def test_training_seed_is_refused_for_new_layouts(flow, capsys):
 def test_layout_mixture_and_distance(flow):
     root, family = flow
     model = TaskParameterizedMixture.load(root / "tp.npz")
-    demos, _ = load_demos(root / "demos" / "demos.npz")
-    data = demos[0].info["layout"]["map"]
+    demos = RawDemos.load(root / "demos" / "demos.npz")
+    data = demos[0].meta["layout"]["map"]
     m = map_from_dict(data, "layout 0")
     assert layout_distance(m, model.info["training_layouts"]) == pytest.approx(0.0, abs=1e-12)
     moved = dict(data, goal=[data["goal"][0] + 0.3, data["goal"][1]])
@@ -148,8 +149,8 @@ def test_layout_mixture_and_distance(flow):
 def test_layout_mixture_floors_the_velocity_spread_only(flow):
     root, _ = flow
     model = TaskParameterizedMixture.load(root / "tp.npz")
-    demos, _ = load_demos(root / "demos" / "demos.npz")
-    m = map_from_dict(demos[0].info["layout"]["map"], "layout 0")
+    demos = RawDemos.load(root / "demos" / "demos.npz")
+    m = map_from_dict(demos[0].meta["layout"]["map"], "layout 0")
     bare, floored = layout_mixture(model, m, velocity_floor=0.0), layout_mixture(model, m, velocity_floor=0.03)
     np.testing.assert_array_equal(bare.means, floored.means)
     v = [list(bare.columns).index(c) for c in ("vx", "vy")]
@@ -165,15 +166,15 @@ def test_layout_mixture_floors_the_velocity_spread_only(flow):
 
 def test_preprocessing_keeps_the_rest_at_the_goal(flow):
     root, _ = flow
-    demos, _ = load_demos(root / "demos" / "demos.npz")
+    demos = RawDemos.load(root / "demos" / "demos.npz")
     for rest in (0.0, 0.5):
         processed = preprocess_layout_demos(demos, n_samples=60, rest=rest)
         for raw, p in zip(demos, processed):
-            t, x, y = p.samples[:, 0], p.samples[:, 1], p.samples[:, 2]
+            t, x, y = p["t"], p["x"], p["y"]
             speed = np.hypot(np.gradient(x, t), np.gradient(y, t))
-            tail = t >= t[-1] - 0.4 * rest * p.info["common_duration"] / p.info["duration"]
+            tail = t >= t[-1] - 0.4 * rest * p.meta["common_duration"] / p.meta["duration"]
             assert (speed[tail].max() < 0.02) == (rest > 0)
-            assert p.info["frames"] == raw.info["frames"]
+            assert p.meta["frames"] == raw.meta["frames"]
 
 
 # --------------------------------------------------------------------------------------------- notebook 09

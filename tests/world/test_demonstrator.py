@@ -11,7 +11,8 @@ import pytest
 
 import lfd.world.demonstrator as demonstrate
 from lfd.cli.pipeline import demos_command
-from lfd.io import COMMAND_FIELDS, SAMPLE_FIELDS, load_demos, save_demos
+from lfd.data import TURTLEBOT, RawDemos
+from lfd.data.sources import sim
 from lfd.world.demonstrator import (
     Costmap,
     DemonstrationError,
@@ -141,15 +142,16 @@ def test_demos_reach_the_goal_without_contact(maps, demos, name):
     assert len(demos[name]) == N_DEMOS
     for d in demos[name]:
         assert d.map_name == name and d.seed == 0
-        assert d.samples.shape[1] == len(SAMPLE_FIELDS) and d.commands.shape[1] == len(COMMAND_FIELDS)
-        xy = np.column_stack([d["x"], d["y"]])
+        assert list(d.samples) == ["t", *TURTLEBOT.names] and list(d.commands) == ["t", "v", "omega"]
+        assert len({len(v) for v in d.samples.values()}) == 1 and len({len(v) for v in d.commands.values()}) == 1
+        xy = np.column_stack([d.samples["x"], d.samples["y"]])
         assert np.hypot(*(xy[-1] - m.goal)) <= m.goal_tolerance
         assert d.info["final_distance"] <= m.goal_tolerance
         assert np.min(m.clearance(xy)) - m.robot.radius > 0.05
         assert d.info["min_clearance"] > 0
         # the start region holds the start; the recorded motion, not the plan, is stored
         assert m.start_region.contains(d.start[None, :2])[0]
-        np.testing.assert_allclose(d.samples[0, 1:4], d.start, atol=1e-3)
+        np.testing.assert_allclose([d.samples[n][0] for n in ("x", "y", "theta")], d.start, atol=1e-3)
         assert d.info["path_length"] > np.hypot(*(m.goal - d.start[:2]))
 
 
@@ -157,31 +159,32 @@ def test_demos_reach_the_goal_without_contact(maps, demos, name):
 def test_rates_idle_ends_and_goal_delta_columns(maps, demos, name):
     m = maps[name]
     for d in demos[name]:
-        np.testing.assert_allclose(np.diff(d["t"]), 1 / m.sensor.rate, atol=1e-9)
-        np.testing.assert_allclose(np.diff(d["command_t"]), 1 / m.command_rate, atol=1e-9)
-        assert d.commands[-1, 0] < d.samples[-1, 0] <= d.commands[-1, 0] + 1 / m.command_rate + 1e-9
-        np.testing.assert_allclose(d["goal_dx"], m.goal[0] - d["x"])
-        np.testing.assert_allclose(d["goal_dy"], m.goal[1] - d["y"])
+        s, c = d.samples, d.commands
+        np.testing.assert_allclose(np.diff(s["t"]), 1 / m.sensor.rate, atol=1e-9)
+        np.testing.assert_allclose(np.diff(c["t"]), 1 / m.command_rate, atol=1e-9)
+        assert c["t"][-1] < s["t"][-1] <= c["t"][-1] + 1 / m.command_rate + 1e-9
+        np.testing.assert_allclose(s["goal_dx"], m.goal[0] - s["x"])
+        np.testing.assert_allclose(s["goal_dy"], m.goal[1] - s["y"])
         lo, hi = m.demo.idle_before
         assert lo <= d.info["idle_before"] <= hi and m.demo.idle_after[0] <= d.info["idle_after"] <= hi
-        before = d["t"] < d.info["idle_before"] - 1e-9
-        after = d["t"] > d.info["arrival_time"] + 0.2  # the base settles within a few physics steps of the stop
+        before = s["t"] < d.info["idle_before"] - 1e-9
+        after = s["t"] > d.info["arrival_time"] + 0.2  # the base settles within a few physics steps of the stop
         # stationary ends, sensors still logging
         assert before.sum() >= round(lo * m.sensor.rate)
         assert after.sum() >= round((m.demo.idle_after[0] - 0.2) * m.sensor.rate)
-        assert np.all(np.abs(d["v"][before | after]) < 1e-3) and np.all(np.abs(d["omega"][before | after]) < 1e-3)
-        assert np.ptp(d["x"][before]) < 1e-3 and np.ptp(d["x"][after]) < 1e-3
-        idle_commands = d["command_t"] < d.info["idle_before"] - 1e-9
-        assert np.all(d["command_v"][idle_commands] == 0) and np.all(d["command_omega"][idle_commands] == 0)
-        assert np.max(np.abs(d["v"])) <= m.robot.v_max + 0.02
-        assert np.all((d["obstacle_distance"] >= m.sensor.range_min) & (d["obstacle_distance"] <= m.sensor.range_max))
-        assert np.all(np.abs(d["obstacle_bearing"]) <= m.sensor.fov / 2 + 1e-9)
+        assert np.all(np.abs(s["v"][before | after]) < 1e-3) and np.all(np.abs(s["omega"][before | after]) < 1e-3)
+        assert np.ptp(s["x"][before]) < 1e-3 and np.ptp(s["x"][after]) < 1e-3
+        idle_commands = c["t"] < d.info["idle_before"] - 1e-9
+        assert np.all(c["v"][idle_commands] == 0) and np.all(c["omega"][idle_commands] == 0)
+        assert np.max(np.abs(s["v"])) <= m.robot.v_max + 0.02
+        assert np.all((s["obstacle_distance"] >= m.sensor.range_min) & (s["obstacle_distance"] <= m.sensor.range_max))
+        assert np.all(np.abs(s["obstacle_bearing"]) <= m.sensor.fov / 2 + 1e-9)
 
 
 @pytest.mark.parametrize("name", ["task1", "task2"])
 def test_goal_delta_x_falls_nearly_monotonically_to_zero(demos, name):
     for d in demos[name]:
-        dx = d["goal_dx"]
+        dx = d.samples["goal_dx"]
         assert dx[0] > 2.0 and abs(dx[-1]) < 0.15
         # the costmap pushes starts close to box A away from its face first: a little x is given back, no more
         back = np.clip(np.diff(dx), 0, None)
@@ -191,7 +194,7 @@ def test_goal_delta_x_falls_nearly_monotonically_to_zero(demos, name):
 def test_goal_delta_y_grows_then_falls_on_task1(demos):
     # §5.1: the detour through the gap below the obstacle takes the robot away from the goal's y first
     for d in demos["task1"]:
-        dy = d["goal_dy"]
+        dy = d.samples["goal_dy"]
         k = int(np.argmax(dy))
         assert dy[k] > 2.0 and abs(dy[-1]) < 0.15
         assert 0 < k < len(dy) - 1
@@ -201,7 +204,7 @@ def test_goal_delta_y_grows_then_falls_on_task1(demos):
 def test_goal_delta_y_rises_falls_and_rises_on_task2(demos):
     # task 2 goes below box A (goal_dy > 0), then above box B (goal_dy < 0), then back down to the goal
     for d in demos["task2"]:
-        dy = d["goal_dy"]
+        dy = d.samples["goal_dy"]
         k_max = int(np.argmax(dy))
         k_min = int(np.argmin(dy))
         assert 0 < k_max < k_min < len(dy) - 1
@@ -215,8 +218,10 @@ def test_same_seed_same_demos_bit_for_bit(demos, maps):
     # demo 0 of a batch does not depend on the batch size or on earlier runs in the process
     again = record_demonstrations(maps["task1"], 1, seed=0)[0]
     first = demos["task1"][0]
-    np.testing.assert_array_equal(again.samples, first.samples)
-    np.testing.assert_array_equal(again.commands, first.commands)
+    for name in first.samples:
+        np.testing.assert_array_equal(again.samples[name], first.samples[name])
+    for name in first.commands:
+        np.testing.assert_array_equal(again.commands[name], first.commands[name])
     np.testing.assert_array_equal(again.start, first.start)
     assert again.info == first.info
     starts = np.array([d.start for d in demos["task1"]])
@@ -254,20 +259,22 @@ def test_a_run_out_of_time_is_refused(maps):
         record_demonstration(world, [1.0, 3.0, 0.0])
 
 
-def test_demos_save_and_load_round_trip(demos, tmp_path):
-    path = save_demos(tmp_path / "demos.npz", demos["task2"])
-    loaded, _ = load_demos(path)
-    for a, b in zip(loaded, demos["task2"]):
-        np.testing.assert_array_equal(a.samples, b.samples)
-        np.testing.assert_array_equal(a.commands, b.commands)
-        assert a.info == b.info and a.map_name == b.map_name
+def test_recordings_save_and_load_as_demonstrations(demos, tmp_path):
+    path = RawDemos([sim.from_recording(r) for r in demos["task2"]]).save(tmp_path / "demos.npz")
+    for a, b in zip(RawDemos.load(path), demos["task2"]):
+        for name, values in b.samples.items():
+            np.testing.assert_array_equal(a[name], values)
+        np.testing.assert_array_equal(a.streams["commands"].time, b.commands["t"])
+        np.testing.assert_array_equal(a.streams["commands"]["omega"], b.commands["omega"])
+        assert a.meta == {**b.info, "seed": b.seed, "map_name": b.map_name, "start": b.start.tolist()}
 
 
 def test_demos_command_writes_demos_and_figure(tmp_path):
     summary = demos_command("task1", tmp_path / "out", n_demos=2, seed=3, n_heldout=0)
     assert summary["retries"] == 0 and summary["n"] == 2 and len(summary["demos"]) == 2
-    loaded, meta = load_demos(tmp_path / "out" / "demos.npz")
-    assert len(loaded) == 2 and meta["task"] == "task1" and meta["seed"] == 3
+    loaded = RawDemos.load(tmp_path / "out" / "demos.npz")
+    assert len(loaded) == 2 and loaded.meta["task"] == "task1" and loaded.meta["seed"] == 3
+    assert loaded.layout == TURTLEBOT and loaded[1].meta["seed"] == 3
     png = (tmp_path / "out" / "demos.png").read_bytes()
     assert png[:8] == b"\x89PNG\r\n\x1a\n"
     assert sorted(p.name for p in (tmp_path / "out").iterdir()) == ["demos.npz", "demos.png"]

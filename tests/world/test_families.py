@@ -246,5 +246,6 @@ def test_demos_across_layouts_carry_their_frames(tmp_path):
         np.testing.assert_allclose(frames["goal"]["origin"], layout.map.goal)
         np.testing.assert_allclose(frames["start"]["origin"], demo.start[:2])
         np.testing.assert_allclose(frames["box0"]["origin"], layout.map.boxes[0].center)
-        assert np.hypot(*(demo.samples[-1, 1:3] - layout.map.goal)) <= layout.map.goal_tolerance
+        end = np.array([demo.samples["x"][-1], demo.samples["y"][-1]])
+        assert np.hypot(*(end - layout.map.goal)) <= layout.map.goal_tolerance
     assert demos[0].info["layout"]["map"]["goal"] != demos[1].info["layout"]["map"]["goal"]

@@ -477,7 +477,7 @@ def _demo(
             "map_name": map_name,
             "start": [float(v) for v in odom[0, :3]],
             "goal": [float(v) for v in goal_xy],
-            "info": {"bag_index": index},
+            "bag_index": index,
         },
         streams={"commands": commands},
     )
