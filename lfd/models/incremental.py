@@ -4,12 +4,10 @@ The paper's future work (i). Besides its parameters a model keeps the :class:`~l
 of the data it has seen -- per component the soft count N_k, the sum S_k of the rows and the sum Q_k of their outer
 products, all the M-step of EM needs -- and a finer *summary* of the same kind: the rows grouped into cells, at
 most :data:`~lfd.models.mixture.SUMMARY_CELLS_PER_BIN` (8) in each of :data:`~lfd.models.mixture.SUMMARY_BINS` (100)
-time
-bins over the model's time span, the closest rows of a bin merged by Ward's criterion, each cell's count, sum and
-outer-product sum (:func:`~lfd.models.mixture.summarise`). Neither grows with the number of demonstrations; the rows
-themselves are never needed again. (An earlier summary grouped a bin's rows by their most responsible component:
-a cell formed under an early model then lumped rows that later components split, and a model grown one demo at a
-time ended 2 % below the batch fit's held-out log-likelihood on task 1; cells of nearby rows do not go stale.)
+time bins over the model's time span, the closest rows of a bin merged by Ward's criterion, each cell's count, sum
+and outer-product sum (:func:`~lfd.models.mixture.summarise`). Neither grows with the number of demonstrations; the
+rows themselves are never needed again. The cells depend on the data alone, not on a model, so they do not go stale
+as the components move (the summary tried before it: ``docs/notes/incremental-learning.md``).
 
 Updates
 -------
@@ -60,10 +58,8 @@ A row is *explained* when some component k has it inside its 1 - ``alpha`` ellip
 (1e-3: a row drawn from a component fails with probability 1e-3). F = diag((``floor`` s_d)^2) adds
 :data:`NOVELTY_FLOOR` (20 %) of the mixture's overall standard deviation s_d in every dimension d: components
 learnt from one demonstration are thin across the path, and without the floor the next demonstration of the same
-new skill would count as novel wherever it runs a few centimetres aside. (Measured on task 1, 10 demos learnt,
-K = 6: held-out demos of the same map had up to 14 % of their rows unexplained with a 5 % floor, 12 % with 10 %,
-7 % with 20 %; after the box moved, the first new demo had 93-98 % of its rows unexplained whatever the floor,
-and the second 30 % with a 5 % floor against 0 % with 20 %.) A new demonstration is *poorly explained*
+new skill would count as novel wherever it runs a few centimetres aside (the floors compared:
+``docs/notes/incremental-learning.md``). A new demonstration is *poorly explained*
 when more than :data:`NOVELTY_FRACTION` (10 %) of its rows are unexplained; the unexplained rows of the poorly
 explained demos then seed new components, cut into equal time bins (as k-bins cuts demos), before EM: as many as
 the model spends on that much of its time span (the fraction of the span over the median time width of a
@@ -82,6 +78,7 @@ from __future__ import annotations
 import math
 from collections.abc import Sequence
 from dataclasses import asdict, dataclass, field
+from typing import Any
 
 import numpy as np
 from scipy.stats import chi2
@@ -760,6 +757,7 @@ def update(
     report : UpdateReport
     """
     X, demo_index = _check_update_args(mixture, X, demo_index, columns, method)
+    assert mixture.statistics is not None  # _check_update_args raised otherwise
     _positive("forgetting", forgetting, 1.0)
     for name, value, upper in (
         ("novelty_alpha", novelty_alpha, 1.0),
@@ -791,12 +789,14 @@ def update(
         found = novelty_test(
             mixture, X, demo_index, alpha=novelty_alpha, floor=novelty_floor, fraction=novelty_fraction
         )
-    if forget == "on_novelty" and not found.novel.any():
+    if forget == "on_novelty" and found is not None and not found.novel.any():
         forgetting = 1.0  # nothing new: the world has not changed, keep what was learnt
     report.forgetting = float(forgetting)
     new_blocks = [X[group == b] for b in range(len(labels))]
     prior = None
+    old_blocks: list  # the old data as statistics (em, direct) or as sampled rows (generative)
     if method == "em":
+        assert mixture.summary is not None  # _check_update_args raised otherwise
         old_blocks = [mixture.summary.scaled(forgetting)]
         old_total = old_blocks[0].total
     elif method == "direct":
@@ -809,6 +809,7 @@ def update(
         old_total = report.n_generated
     start = mixture
     if novelty:
+        assert found is not None  # tested above
         report.novelty_fraction = found.fraction.tolist()
         if found.novel.any():
             rows = X[found.unexplained & found.novel[group]]
@@ -820,7 +821,7 @@ def update(
     blocks = old_blocks + new_blocks
     t_first = [mixture.columns.index("t")] if first_assignment == "time" and "t" in mixture.columns else None
     init_columns = [None] * len(old_blocks) + [t_first] * len(new_blocks)
-    fit_kw = dict(reg_covar=reg_covar, tol=tol, max_iter=max_iter, init_columns=init_columns)
+    fit_kw: dict[str, Any] = dict(reg_covar=reg_covar, tol=tol, max_iter=max_iter, init_columns=init_columns)
     result = em_on_blocks(start, blocks, prior, **fit_kw)
     report.n_sweeps = result.n_sweeps
     while merge and result.mixture.n_components > 1:
@@ -829,6 +830,7 @@ def update(
             break
         _, i, j = pairs[0]
         prior = None if prior is None else _merge_rows(prior, i, j)
+        assert result.mixture.statistics is not None  # an M-step's mixture keeps its statistics
         start = mixture_from_statistics(
             _merge_rows(result.mixture.statistics, i, j), reg_covar, mixture.columns, mixture.info
         )
@@ -842,6 +844,7 @@ def update(
             result = other
             report.restarted = True
     final = result.mixture
+    assert final.statistics is not None  # an M-step's mixture keeps its statistics
     keep = final.statistics.counts > _EMPTY * final.statistics.total
     if not keep.all():
         report.dropped = int((~keep).sum())

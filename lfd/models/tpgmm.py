@@ -39,9 +39,8 @@ frame fits them the same marginal ``N(u; μᵤ, Σᵤᵤ)``, and the product abo
 product's time variance is about P times smaller than the component's, and its time mean moves toward where
 the frames agree. ``invariant="marginal"`` keeps the fitted marginal instead and multiplies only the frames'
 conditionals given u, ``N(u; μᵤ, Σᵤᵤ) Πⱼ Nⱼ(ξ | u)`` (conditioning the product on u gives exactly the product of
-the conditionals). Counting time once in EM as well (an E-step with ``N(u) Πⱼ Nⱼ(ξ⁽ʲ⁾ | u)``) was tried and
-dropped: the components then spread over time (on the synthetic layouts of the tests, held-out RMSE 0.25 m
-against 0.10 m), because the P spatial views outvote the clock.
+the conditionals). EM itself counts time in every frame: counting it once there would let the P spatial views
+outvote the clock and spread the components over time (``docs/notes/tp-gmm.md``).
 
 Model selection (K and which frames, scored on held-out layouts) is :func:`select_tp_model`.
 """
@@ -707,10 +706,8 @@ class TPGMMEstimator:
                 f"per demo for {k} components"
             )
         resp = refine_assignments(Y.reshape(n, P * d), resp, int(self.kbins_refine))
-        groups = dict(
-            points=[[columns[i] for i in g] for g in kinds.points],
-            vectors=[[columns[i] for i in g] for g in kinds.vectors],
-        )
+        points = [[columns[i] for i in g] for g in kinds.points]
+        vectors = [[columns[i] for i in g] for g in kinds.vectors]
 
         # EM runs on the frame views centred on their means (shifted back at the end): the log-densities are
         # then one product of fixed per-row features with per-model coefficients, and stay precise.
@@ -740,7 +737,7 @@ class TPGMMEstimator:
                 break
             params = m_step(np.exp(lj - ll))
         weights, means, covs = params
-        model = TaskParameterizedMixture(weights, means + centre, covs, columns, names, **groups)
+        model = TaskParameterizedMixture(weights, means + centre, covs, columns, names, points=points, vectors=vectors)
         info = dict(info or {})
         info.update(
             reg_covar=float(self.reg_covar),
@@ -762,11 +759,12 @@ class TPGMMEstimator:
 
 # --------------------------------------------------------------------------------------------- demos
 def demo_frames(demo) -> dict[str, Frame]:
-    """The layout frames a demonstration carries in ``demo.info["frames"]`` (see :mod:`lfd.world.families`)."""
-    stored = (getattr(demo, "info", None) or {}).get("frames")
+    """The layout frames a demonstration (:class:`lfd.data.Demonstration`) carries in ``demo.meta["frames"]`` (see
+    :mod:`lfd.world.families`)."""
+    stored = demo.meta.get("frames")
     if not isinstance(stored, Mapping) or not stored:
         raise TPGMMError(
-            f"demo (seed {getattr(demo, 'seed', '?')}) carries no layout frames in info['frames']; "
+            f"demo (seed {demo.meta.get('seed', '?')}) carries no layout frames in meta['frames']; "
             f"record it with a map family (lfd demos --task FAMILY --layouts N)"
         )
     return {str(name): as_frame(value, label=f"demo frame {name!r}") for name, value in stored.items()}

@@ -8,7 +8,7 @@ Stages (each plain data in, plain data out; the CLI and notebook 09 call them):
    the mixture has a component at the goal, tight in the goal's frame, whose velocity is zero;
 2. :func:`fit_layouts` -- the TP-GMM (:mod:`lfd.models.tpgmm`; frames and K chosen on held-out layouts, or given)
    and, on the same processed data, the paper's world-frame GMM (the baseline);
-3. :func:`layout_mixture` / :func:`layout_policy` -- the product of the frames' Gaussians for a layout and the
+3. :func:`layout_mixture` / :data:`LAYOUT_SETTINGS` -- the product of the frames' Gaussians for a layout and the
    policy that runs on it (the §4.4 law of :mod:`lfd.policies.base`, unchanged);
 4. :func:`evaluate_layouts` -- layouts drawn with a seed, starts in each, and side by side in the same run: the
    TP-GMM policy, the world-frame GMM policy, the same GMM retrained on demonstrations of that layout (an upper
@@ -33,15 +33,18 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from lfd.data.demos import Demonstration
 from lfd.data.matrix import build_data_matrix
 from lfd.data.preprocess import preprocess_demos
+from lfd.data.sources import sim
 from lfd.evaluation.rollout import condition_settings, evaluate, sample_starts
-from lfd.io import Demo
 from lfd.models.gmm import GMMEstimator
 from lfd.models.mixture import Mixture
 from lfd.models.tpgmm import TaskParameterizedMixture, TPGMMError, TPGMMEstimator, demo_frames, select_tp_model
 from lfd.policies.registry import make_policy
-from lfd.world.demonstrator import Costmap, DemonstrationError, record_demonstration, record_demonstrations
+from lfd.policies.state_driven import StateDrivenSettings
+from lfd.policies.time_driven import TimeDrivenSettings
+from lfd.world.demonstrator import Costmap, DemonstrationError, record_demonstration
 from lfd.world.families import Family, layout_frames
 from lfd.world.maps import Map
 from lfd.world.sim import World
@@ -52,12 +55,18 @@ REST = 2.0
 VELOCITY_FLOOR = 0.03
 #: Columns of the TP-GMM: time (for the k-bins start and the time-driven policy), position and velocity.
 TP_VARIABLES = ("t", "position", "velocity")
-POLICY_KINDS = ("state", "time")
+#: The settings a policy runs with on a layout's mixture: the state-driven one on position, the time-driven one on
+#: position and velocity (the TP-GMM has neither goal delta nor obstacle distance).
+LAYOUT_SETTINGS = {
+    "state": StateDrivenSettings(inputs=("position",)),
+    "time": TimeDrivenSettings(variables=("position", "velocity")),
+}
+POLICY_KINDS = tuple(LAYOUT_SETTINGS)
 #: What evaluate_layouts runs side by side.
 METHODS = ("tp", "world", "relearn", "demonstrator")
 #: Frames model selection chooses from by default. ``start`` is left out: with it every start needs its own
 #: product (no batch of robots shares a policy), and on task 2's family it lowered the closest approach to the
-#: boxes (0.013 m against 0.068 m over the same 100 rollouts).
+#: boxes (``docs/notes/new-layouts.md``).
 DEFAULT_CANDIDATES = ("world", "goal", "goal_box*", "box*", "box*_lo", "box*_hi")
 
 
@@ -66,32 +75,33 @@ DEFAULT_CANDIDATES = ("world", "goal", "goal_box*", "box*", "box*_lo", "box*_hi"
 
 
 def preprocess_layout_demos(
-    demos: Sequence[Demo], *, n_samples: int = 100, filter: str = "savgol", rest: float = REST
-) -> list[Demo]:
+    demos: Sequence[Demonstration], *, n_samples: int = 100, filter: str = "savgol", rest: float = REST
+) -> list[Demonstration]:
     """Filter, trim and resample demonstrations recorded across layouts, keeping ``rest`` [s] of the idle end.
 
-    Each demo keeps its ``info["frames"]`` and ``info["layout"]``.
+    Each demo keeps its ``meta["frames"]`` and ``meta["layout"]``; each keeps its own time axis (a list in, a list
+    out: :func:`lfd.data.preprocess.preprocess_demos`).
     """
 
     if not (isinstance(rest, (int, float)) and 0 <= rest <= 60):
         raise ValueError(f"rest must be between 0 and 60 s, got {rest!r}")
     return preprocess_demos(
-        demos, n_samples=n_samples, filter=None if filter == "none" else filter, pad=(0.0, float(rest))
+        list(demos), n_samples=n_samples, filter=None if filter == "none" else filter, pad=(0.0, float(rest))
     )
 
 
-def _layout_of(demo: Demo, k: int) -> str:
-    layout = (demo.info or {}).get("layout")
+def _layout_of(demo: Demonstration, k: int) -> str:
+    layout = demo.meta.get("layout")
     if not isinstance(layout, dict) or "index" not in layout:
         raise TPGMMError(
-            f"demo {k} carries no layout (info['layout']); record it with a map family "
+            f"demo {k} carries no layout (meta['layout']); record it with a map family "
             f"(lfd demos --task FAMILY --layouts N)"
         )
     return f"{layout.get('family', '')}/{layout.get('seed', '')}/{layout['index']}"
 
 
-def _outside_arena(origin, demo: Demo) -> bool:
-    arena = ((demo.info.get("layout") or {}).get("map") or {}).get("arena") or {}
+def _outside_arena(origin, demo: Demonstration) -> bool:
+    arena = ((demo.meta.get("layout") or {}).get("map") or {}).get("arena") or {}
     width, height = arena.get("width", math.inf), arena.get("height", math.inf)
     return not (0.0 <= origin[0] <= width and 0.0 <= origin[1] <= height)
 
@@ -119,7 +129,7 @@ class LayoutFit:
         layout, for :func:`layout_distance`) and the selection.
     world : Mixture
         The world-frame GMM on the same processed data and K (the paper's model, the baseline).
-    processed : list of Demo
+    processed : list of Demonstration
     selection : TPSelection or None
     """
 
@@ -133,7 +143,7 @@ class LayoutFit:
 
 
 def fit_layouts(
-    demos: Sequence[Demo],
+    demos: Sequence[Demonstration],
     *,
     n_components: int | str = "auto",
     frames: Sequence[str] | str = "auto",
@@ -152,9 +162,9 @@ def fit_layouts(
 
     Parameters
     ----------
-    demos : list of Demo
-        Raw demonstrations carrying ``info["frames"]`` and ``info["layout"]``
-        (:func:`lfd.world.families.record_family_demos`).
+    demos : sequence of Demonstration
+        Raw demonstrations carrying ``meta["frames"]`` and ``meta["layout"]``
+        (:func:`lfd.data.sources.sim.record_family`).
     n_components : int or "auto"
     frames : "auto" or sequence of str
         Frame names; ``"auto"``: backward selection on held-out layouts (:func:`lfd.models.tpgmm.select_tp_model`)
@@ -202,12 +212,12 @@ def fit_layouts(
         k = selection.n_components if n_components == "auto" else int(n_components)
     else:
         names, k = tuple(frames), int(n_components)
-    duration = float(processed[0].info["common_duration"])
+    duration = float(processed[0].meta["common_duration"])
     training = []
     for f, layout in zip(demo_layout_frames, layouts):
         if not training or training[-1][0] != layout:
             training.append((layout, {n: {"origin": f[n].origin.tolist()} for n in f if n != "start"}))
-    seeds = sorted({int(d.info["layout"].get("seed", 0)) for d in demos})
+    seeds = sorted({int(d.meta["layout"].get("seed", 0)) for d in demos})
     info = dict(
         duration=duration,
         variables=list(variables),
@@ -250,7 +260,7 @@ def layout_mixture(model, map: Map, start=None, *, velocity_floor: float = VELOC
     demonstration, about 1 mm/s wide in each frame, and the product of the P frames narrows it √P-fold again; the
     state-driven policy, which widens its position inputs by ``input_floor``, then meets a "do not move" term
     10⁴ times stronger than its pull to the goal as soon as that component dominates, up to ~0.2 m before the
-    goal, and the robot stops there (task 1's family: 6 of 100 new layouts, every start, notebook 09 / README).
+    goal, and the robot stops there (how often: ``docs/notes/new-layouts.md``).
     The demonstrated motion's components (0.03-0.1 m/s wide) are left as they are.
     """
     if isinstance(model, TaskParameterizedMixture):
@@ -270,19 +280,6 @@ def _floor_velocity(mixture: Mixture, floor: float) -> Mixture:
     for i in idx:
         covs[:, i, i] += np.maximum(floor**2 - covs[:, i, i], 0.0)
     return type(mixture)(mixture.weights, mixture.means, covs, mixture.columns, info=dict(mixture.info))
-
-
-def layout_policy(kind: str, mixture: Mixture, map: Map, **options):
-    """The state-driven policy on position (``"state"``) or the time-driven one on position and velocity
-    (``"time"``) of a layout's mixture."""
-
-    if kind == "state":
-        options.setdefault("inputs", ("position",))
-    elif kind == "time":
-        options.setdefault("variables", ("position", "velocity"))
-    else:
-        raise ValueError(f"unknown policy {kind!r}; choose from {', '.join(POLICY_KINDS)}")
-    return make_policy(kind, mixture, map, **options)
 
 
 def layout_distance(map: Map, training_layouts: Sequence[dict]) -> float:
@@ -335,12 +332,12 @@ def _demonstrator_runs(map: Map, starts: np.ndarray, condition: str, seed: int) 
 def _relearned(map: Map, n_demos: int, seed: int, k: int, preprocess: dict, variables) -> Mixture:
     """The world-frame GMM retrained on ``n_demos`` new demonstrations of this very layout."""
 
-    demos = record_demonstrations(map, n_demos, seed, costmap=Costmap(map))
+    demos = sim.record(map, n_demos, seed, costmap=Costmap(map))
     processed = preprocess_layout_demos(demos, **preprocess)
     data = build_data_matrix(processed, tuple(variables))
     return (
         GMMEstimator(k, random_state=seed)
-        .fit(data, info=dict(duration=float(processed[0].info["common_duration"]), map_names=[map.name]))
+        .fit(data, info=dict(duration=float(processed[0].meta["common_duration"]), map_names=[map.name]))
         .mixture_
     )
 
@@ -376,7 +373,7 @@ def evaluate_layouts(
     conditions: Sequence[str] = ("static",),
     methods: Sequence[str] = METHODS,
     n_relearn: int = 2,
-    policy_options: dict | None = None,
+    settings=None,
     time_limit: float | None = None,
     keep_paths: bool = False,
     progress=None,
@@ -394,8 +391,10 @@ def evaluate_layouts(
         The world-frame baseline (needed for method ``"world"``).
     methods : sequence of {"tp", "world", "relearn", "demonstrator"}
         Path ratios need ``demonstrator`` (NaN without it). ``relearn`` records ``n_relearn`` demonstrations in each
-        layout (seed ``(seed, layout, 7)``) and fits the
-        world-frame GMM with the TP model's K on them.
+        layout (seed ``(seed, layout, 7)``) and fits the world-frame GMM with the TP model's K on them.
+    policy, settings
+        The policy every method's mixture runs (:data:`POLICY_KINDS`) and its settings (default
+        :data:`LAYOUT_SETTINGS` ``[policy]``); the map's limits and sensor replace the settings'.
     keep_paths : bool
         Keep every run's path (x, y every 0.5 s) in its run entry, ``path``.
     progress : callable, optional
@@ -409,6 +408,9 @@ def evaluate_layouts(
         ``summary``: per condition and method, :func:`summarize_methods`; ``draw_report``; the settings.
     """
 
+    if policy not in LAYOUT_SETTINGS:
+        raise ValueError(f"unknown policy {policy!r}; choose from {', '.join(POLICY_KINDS)}")
+    settings = LAYOUT_SETTINGS[policy] if settings is None else settings
     bad = [m for m in methods if m not in METHODS]
     if bad:
         raise ValueError(f"unknown method {bad[0]!r}; choose from {', '.join(METHODS)}")
@@ -420,7 +422,6 @@ def evaluate_layouts(
     pre = dict(model.info.get("preprocess") or {})
     variables = tuple(model.info.get("variables") or TP_VARIABLES)
     training = model.info.get("training_layouts") or []
-    options = dict(policy_options or {})
     out = []
     for layout in layouts:
         m = layout.map
@@ -458,7 +459,7 @@ def evaluate_layouts(
                     for mixture, start in zip(per_start, starts):
                         _, r = evaluate(
                             m,
-                            layout_policy(policy, mixture, m, **options),
+                            make_policy(policy, mixture, m, settings),
                             start[None],
                             seed=noise_seed,
                             condition=condition,
@@ -469,7 +470,7 @@ def evaluate_layouts(
                 else:
                     _, runs = evaluate(
                         m,
-                        layout_policy(policy, mix, m, **options),
+                        make_policy(policy, mix, m, settings),
                         starts,
                         seed=noise_seed,
                         condition=condition,
@@ -541,7 +542,7 @@ def summarize_methods(layouts: list[dict], condition: str, methods: Sequence[str
 
 
 def learning_curve(
-    demos: Sequence[Demo],
+    demos: Sequence[Demonstration],
     family: Family,
     layout_counts: Sequence[int],
     *,
