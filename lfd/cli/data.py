@@ -1,7 +1,10 @@
-"""The data commands: ``lfd import`` and ``lfd export``."""
+"""The data commands, ``lfd import`` and ``lfd export``: their arguments, their handlers and the functions they run."""
 
 from __future__ import annotations
 
+import argparse
+import json
+from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
@@ -144,3 +147,125 @@ def export_command(
         "map": m.name if m else None,
         "duration": round(float(np.sum([d.duration for d in demos])), 3),
     }
+
+
+# ---------------------------------------------------------------------------------------------------------------
+# The command line: arguments and handlers
+
+
+def cmd_import(args) -> int:
+    options = {k: v for k, v in vars(args).items() if k not in ("inputs", "out", "func", "command")}
+    print(json.dumps(import_command(args.inputs, args.out, **options), indent=2))
+    return 0
+
+
+def cmd_export(args) -> int:
+    summary = export_command(
+        args.source,
+        args.out,
+        format=args.format,
+        map=args.map,
+        odom_rate=args.odom_rate,
+        jitter=args.jitter,
+        latency=args.latency,
+        drop=args.drop,
+        odom_offset=args.odom_offset,
+        seed=args.seed,
+    )
+    print(json.dumps(summary, indent=2))
+    return 0
+
+
+def add_parsers(add: Callable[..., argparse.ArgumentParser]) -> None:
+    """Add ``import`` and ``export``: ``add(name, **kwargs)`` returns a new subparser."""
+
+    p = add(
+        "import",
+        description="ROS 1 .bag / ROS 2 .db3 .mcap (or bag folders), .csv files or lasa:SHAPE "
+        "(lasa:all) -> demonstrations .npz; one map_server .yaml (+ PGM) -> an lfd "
+        "map .yaml. Prints a JSON summary.",
+    )
+    p.add_argument("inputs", nargs="+", help="files or globs (quote them), lasa:NAME, or one map_server .yaml")
+    p.add_argument("--out", required=True, help="demonstrations .npz, or the lfd map .yaml for a map_server map")
+    p.add_argument("--odom-topic", default=None, help="nav_msgs/Odometry topic (default /odom)")
+    p.add_argument("--cmd-vel-topic", default=None, help="Twist or TwistStamped topic (default /cmd_vel)")
+    p.add_argument("--scan-topic", default=None, help="sensor_msgs/LaserScan topic (default /scan)")
+    p.add_argument(
+        "--depth-topic", default=None, help="sensor_msgs/Image depth topic (32FC1 or 16UC1) instead of the scan"
+    )
+    p.add_argument(
+        "--goal-topic",
+        dest="goal_topics",
+        action="append",
+        default=None,
+        help="PoseStamped goal topic (repeatable; default /move_base_simple/goal and /goal_pose)",
+    )
+    p.add_argument(
+        "--goal",
+        type=float,
+        nargs=2,
+        metavar=("X", "Y"),
+        default=None,
+        help="goal [m]: for bags overrides goal messages; for a map_server map, in its frame",
+    )
+    p.add_argument("--map", default=None, help="lfd map (name or file) of the bags: its goal and name")
+    p.add_argument(
+        "--ros-map",
+        default=None,
+        help="map_server YAML the bags' map frame belongs to: positions are shifted into the lfd map made from it",
+    )
+    p.add_argument(
+        "--split",
+        choices=("goal", "idle", "none"),
+        default=None,
+        help="demos per bag: one per goal message (default), cut at idle periods, or one",
+    )
+    p.add_argument("--idle-split", type=float, default=None, help="shortest idle period [s] --split idle cuts at")
+    p.add_argument("--max-gap", type=float, default=None, help="longest message gap [s] inside a demo (0.5)")
+    p.add_argument(
+        "--sector",
+        type=float,
+        nargs=2,
+        metavar=("MIN", "MAX"),
+        default=None,
+        help="scan front sector [rad, robot frame] (default +-0.497, the simulator's 57 degrees)",
+    )
+    p.add_argument("--time-column", default=None, help="CSV time column (default t; header 't [s]')")
+    p.add_argument("--demo-column", default=None, help="CSV column naming each row's demonstration")
+    p.add_argument("--frame", default=None, help="CSV: frame of the spatial channels")
+    p.add_argument(
+        "--start-region",
+        type=float,
+        nargs=4,
+        metavar=("XMIN", "XMAX", "YMIN", "YMAX"),
+        default=None,
+        help="map_server map: start region [m] in its frame",
+    )
+    p.add_argument("--side", default=None, help="map_server map: side YAML with goal, start_region, robot, ...")
+    p.add_argument("--name", default=None, help="map_server map: name of the lfd map (default the file's)")
+    p.set_defaults(func=cmd_import)
+
+    p = add(
+        "export",
+        description="Demonstrations (.npz from lfd demos or lfd import) or rollout traces "
+        "(lfd rollout --traces) as /odom, /scan, /cmd_vel, /tf, /tf_static and a goal "
+        "per demo, for Foxglove, rviz or lfd import.",
+    )
+    p.add_argument("source", help="demos.npz or traces.npz")
+    p.add_argument("--out", required=True, help="NAME.bag (ROS 1) or a folder for a ROS 2 bag")
+    p.add_argument("--format", choices=("bag", "mcap", "db3"), default=None, help="default: bag for .bag, else mcap")
+    p.add_argument("--map", default=None, help="map whose sensor and walls shape the scans (default the demos')")
+    p.add_argument("--odom-rate", type=float, default=30.0, help="odometry rate [Hz] (default 30)")
+    p.add_argument("--jitter", type=float, default=0.0, help="stamp jitter +-[s] (default 0)")
+    p.add_argument("--latency", type=float, default=0.0, help="bag-time latency 0..[s] (default 0)")
+    p.add_argument("--drop", type=float, default=0.0, help="fraction of messages dropped (default 0)")
+    p.add_argument(
+        "--odom-offset",
+        type=float,
+        nargs=3,
+        metavar=("X", "Y", "YAW"),
+        default=(0.0, 0.0, 0.0),
+        help="map -> odom transform [m, m, rad] (default 0 0 0)",
+    )
+    p.add_argument("--seed", type=int, default=0, help="seed of jitter and drops (default 0)")
+    p.set_defaults(func=cmd_export)

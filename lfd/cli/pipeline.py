@@ -1,20 +1,25 @@
-"""The pipeline's commands: ``lfd demos``, ``lfd fit``, ``lfd rollout``, ``lfd update``."""
+"""The pipeline's commands, ``lfd demos``, ``lfd fit``, ``lfd update`` and ``lfd rollout``: their arguments, their
+handlers and the functions they run (files in, files out).
+"""
 
 from __future__ import annotations
 
+import argparse
 import json
 import os
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 
+from lfd.cli.layouts import family_demos_command, fit_layouts_command, rollout_layouts_command
+from lfd.cli.options import parameter, parameter_help, positive_int
 from lfd.data import DemoError
 from lfd.data.loading import load_any_demos
 from lfd.data.preprocess import PreprocessError
 from lfd.data.sources import sim
-from lfd.evaluation.rollout import NOISE, save_traces
+from lfd.evaluation.rollout import CONDITIONS, NOISE, REGIONS, save_traces
 from lfd.io import LfdFileError, prepare_output
 from lfd.models.mixture import GMMError, Mixture
 from lfd.params import ParameterError
-from lfd.pipeline.parameters import BOTH_POLICIES, check_parameters, default
+from lfd.pipeline.parameters import BOTH_POLICIES, DEFAULTS, PARAMS, POLICIES, check_parameters, default
 from lfd.pipeline.stages import (
     check_model,
     closed_loop,
@@ -296,3 +301,356 @@ def update_command(
         "restarted": report.restarted,
         "log_likelihood_new": report.log_likelihood,
     }
+
+
+# ---------------------------------------------------------------------------------------------------------------
+# The command line: arguments and handlers
+
+#: The options of demos, fit, update and rollout that are pipeline parameters, as the messages name them.
+OPTION_LABELS = {
+    "n_demos": "--n",
+    "n_heldout": "--heldout",
+    "seed": "--seed",
+    "odometry_noise": "--odometry-noise",
+    "task": "--task",
+    "n_components": "--components",
+    "method": "--method",
+    "k_min": "--k-min",
+    "k_max": "--k-max",
+    "n_folds": "--folds",
+    "n_samples": "--samples",
+    "filter": "--filter",
+    "variables": "--variables",
+    "n_starts": "--starts",
+    "policy": "--policy",
+    "update_method": "--method",
+    "forgetting": "--forgetting",
+    "novelty": "--novelty",
+    "merge": "--merge",
+    "forget": "--forget",
+}
+
+
+def _check_options(**values) -> None:
+    """Relations between options (``--k-min`` <= ``--k-max``, ...), named as options."""
+
+    check_parameters(values, "", labels=OPTION_LABELS)
+
+
+def _n_demos(value: str) -> int:
+    """``--n``: the pipeline's declaration, except that 1 passes here (a family's layouts may have one demo each;
+    cmd_demos checks the declaration for a single map, where model selection holds demos out)."""
+    return 1 if value.strip() == "1" else parameter("n_demos")(value)
+
+
+def cmd_demos(args) -> int:
+
+    if args.layouts is not None:
+        _check_options(seed=args.seed, odometry_noise=args.odometry_noise)
+        summary = family_demos_command(
+            args.task, args.layouts, args.n, args.seed, args.out, odometry_noise=args.odometry_noise
+        )
+        print(json.dumps(summary, indent=2))
+        return 0
+    _check_options(
+        task=args.task, n_demos=args.n, n_heldout=args.heldout, seed=args.seed, odometry_noise=args.odometry_noise
+    )
+    summary = demos_command(
+        args.task, args.out, n_demos=args.n, seed=args.seed, n_heldout=args.heldout, odometry_noise=args.odometry_noise
+    )
+    print(json.dumps(summary, indent=2))
+    return 0
+
+
+def cmd_fit(args) -> int:
+
+    if args.layouts:
+        _check_options(
+            n_components=args.components, k_min=args.k_min, k_max=args.k_max, n_samples=args.samples, seed=args.seed
+        )
+        frames = "auto" if args.frames == ["auto"] else args.frames
+        summary = fit_layouts_command(
+            args.demos,
+            args.out,
+            n_components=args.components,
+            frames=frames,
+            k_values=range(args.k_min, args.k_max + 1),
+            n_folds=args.folds,
+            n_samples=args.samples,
+            seed=args.seed,
+        )
+        print(json.dumps(summary, indent=2))
+        return 0
+    _check_options(
+        n_components=args.components,
+        method=args.method,
+        k_min=args.k_min,
+        k_max=args.k_max,
+        n_folds=args.folds,
+        n_samples=args.samples,
+        filter=args.filter,
+        seed=args.seed,
+        variables=args.variables,
+    )
+    summary = fit_command(
+        args.demos,
+        args.out,
+        n_components=args.components,
+        method=args.method,
+        k_min=args.k_min,
+        k_max=args.k_max,
+        n_folds=args.folds,
+        n_samples=args.samples,
+        filter=args.filter,
+        seed=args.seed,
+        variables=args.variables,
+    )
+    print(json.dumps(summary, indent=2))
+    return 0
+
+
+def cmd_rollout(args) -> int:
+
+    if args.layouts is not None:
+        _check_options(n_starts=args.starts, seed=args.seed)
+        summary = rollout_layouts_command(
+            args.task,
+            args.model,
+            n_layouts=args.layouts,
+            n_starts=args.starts,
+            seed=args.seed,
+            policy=args.layout_policy,
+            conditions=args.conditions,
+            methods=args.methods,
+            baseline_path=args.baseline,
+            out_path=args.out,
+        )
+        print(json.dumps(summary, indent=2))
+        return 0
+    _check_options(task=args.task, n_starts=args.starts, seed=args.seed)
+    if args.obstacles != "sensed" and args.policy != "stable":
+        raise ParameterError(f"--obstacles {args.obstacles} is an option of --policy stable only")
+    options = {"obstacles": args.obstacles} if args.policy == "stable" else None
+    summary = rollout_command(
+        args.task,
+        args.model,
+        n_starts=args.starts,
+        seed=args.seed,
+        policy=args.policy,
+        conditions=args.conditions,
+        regions=args.regions,
+        traces_out=args.traces,
+        allow_other_map=args.allow_other_map,
+        policy_options=options,
+    )
+    print(json.dumps(summary, indent=2))
+    return 0
+
+
+def cmd_update(args) -> int:
+
+    _check_options(
+        update_method=args.method,
+        forgetting=args.forgetting,
+        novelty=args.novelty,
+        merge=args.merge,
+        seed=args.seed,
+        forget=args.forget,
+    )
+    summary = update_command(
+        args.model,
+        args.demos,
+        args.out,
+        update_method=args.method,
+        forgetting=args.forgetting,
+        novelty=args.novelty,
+        merge=args.merge,
+        seed=args.seed,
+        forget=args.forget,
+    )
+    print(json.dumps(summary, indent=2))
+    return 0
+
+
+def add_parsers(add: Callable[..., argparse.ArgumentParser]) -> None:
+    """Add ``demos``, ``fit``, ``update`` and ``rollout``: ``add(name, **kwargs)`` returns a new subparser."""
+
+    p = add(
+        "demos",
+        description="Record obstacle-avoiding demonstrations with the costmap planner and local "
+        "controller in pybullet; writes demos.npz, heldout.npz and demos.png to --out.",
+    )
+    p.add_argument("--task", required=True, help="map name in params/ (task1, task2, ...) or a map YAML file")
+    p.add_argument(
+        "--n",
+        type=_n_demos,
+        default=DEFAULTS["n_demos"],
+        help=parameter_help("n_demos") + "; with --layouts: per layout, at least 1",
+    )
+    p.add_argument(
+        "--heldout", type=parameter("n_heldout"), default=DEFAULTS["n_heldout"], help=parameter_help("n_heldout")
+    )
+    p.add_argument("--seed", type=parameter("seed"), default=DEFAULTS["seed"], help=parameter_help("seed"))
+    p.add_argument("--out", required=True, help="output folder")
+    p.add_argument(
+        "--odometry-noise",
+        type=parameter("odometry_noise"),
+        default=DEFAULTS["odometry_noise"],
+        help=parameter_help("odometry_noise"),
+    )
+    p.add_argument(
+        "--layouts",
+        type=positive_int,
+        default=None,
+        help="--task is a map family: draw this many layouts (with --seed) and record --n demos in each",
+    )
+    p.set_defaults(func=cmd_demos)
+
+    p = add(
+        "fit",
+        description="Preprocess demonstrations, fit a GMM by EM (K fixed or chosen by held-out "
+        "demonstrations) and save it as a model .npz.",
+    )
+    p.add_argument("--demos", required=True, help="demos.npz written by 'lfd demos' or 'lfd import'")
+    p.add_argument(
+        "--components",
+        type=parameter("n_components"),
+        default=DEFAULTS["n_components"],
+        help=parameter_help("n_components"),
+    )
+    p.add_argument("--out", required=True, help="model .npz to write")
+    p.add_argument(
+        "--method", choices=PARAMS["method"].choices, default=DEFAULTS["method"], help=parameter_help("method")
+    )
+    p.add_argument("--k-min", type=parameter("k_min"), default=DEFAULTS["k_min"], help=parameter_help("k_min"))
+    p.add_argument("--k-max", type=parameter("k_max"), default=DEFAULTS["k_max"], help=parameter_help("k_max"))
+    p.add_argument("--folds", type=parameter("n_folds"), default=DEFAULTS["n_folds"], help=parameter_help("n_folds"))
+    p.add_argument(
+        "--samples", type=parameter("n_samples"), default=DEFAULTS["n_samples"], help=parameter_help("n_samples")
+    )
+    p.add_argument(
+        "--filter", choices=PARAMS["filter"].choices, default=DEFAULTS["filter"], help=parameter_help("filter")
+    )
+    p.add_argument(
+        "--variables",
+        nargs="+",
+        choices=PARAMS["variables"].choices,
+        default=DEFAULTS["variables"],
+        help=parameter_help("variables"),
+    )
+    p.add_argument("--seed", type=parameter("seed"), default=DEFAULTS["seed"], help=parameter_help("seed"))
+    p.add_argument(
+        "--layouts",
+        action="store_true",
+        help="the demos were recorded across a family's layouts: fit the task-parameterised GMM and the "
+        "world-frame GMM beside it (<out stem>.world.npz)",
+    )
+    p.add_argument(
+        "--frames",
+        nargs="+",
+        default=["auto"],
+        help="with --layouts: frame names (world, goal, start, box0, box0_lo, ...) or 'auto' (default: "
+        "chosen on held-out layouts)",
+    )
+    p.set_defaults(func=cmd_fit)
+
+    p = add(
+        "update",
+        description="Preprocess new demonstrations onto the model's time base and update the model "
+        "from the sufficient statistics it keeps (incremental EM, or Calinon & "
+        "Billard's direct or generative update); writes the updated model.",
+    )
+    p.add_argument("--model", required=True, help="model .npz written by 'lfd fit' or 'lfd update'")
+    p.add_argument("--demos", required=True, help="new demonstrations: demos.npz ('lfd demos') or an 'lfd import' file")
+    p.add_argument("--out", required=True, help="updated model .npz to write")
+    p.add_argument(
+        "--method",
+        choices=PARAMS["update_method"].choices,
+        default=DEFAULTS["update_method"],
+        help=parameter_help("update_method"),
+    )
+    p.add_argument(
+        "--forgetting",
+        type=parameter("forgetting"),
+        default=DEFAULTS["forgetting"],
+        help=parameter_help("forgetting"),
+    )
+    p.add_argument(
+        "--forget", choices=PARAMS["forget"].choices, default=DEFAULTS["forget"], help=parameter_help("forget")
+    )
+    p.add_argument(
+        "--novelty", choices=PARAMS["novelty"].choices, default=DEFAULTS["novelty"], help=parameter_help("novelty")
+    )
+    p.add_argument("--merge", choices=PARAMS["merge"].choices, default=DEFAULTS["merge"], help=parameter_help("merge"))
+    p.add_argument("--seed", type=parameter("seed"), default=DEFAULTS["seed"], help=parameter_help("seed"))
+    p.set_defaults(func=cmd_update)
+
+    p = add(
+        "rollout",
+        description="Run the time-driven, state-driven or stable policy in pybullet from random "
+        "starts in the demo region and a wider one; prints a JSON summary.",
+    )
+    p.add_argument("--task", required=True, help="map name or file")
+    p.add_argument("--model", required=True, help="model .npz written by 'lfd fit'")
+    p.add_argument(
+        "--starts",
+        type=parameter("n_starts"),
+        default=DEFAULTS["n_starts"],
+        help=parameter_help("n_starts", "starts per start region"),
+    )
+    p.add_argument("--seed", type=parameter("seed"), default=DEFAULTS["seed"], help=parameter_help("seed"))
+    p.add_argument(
+        "--policy",
+        choices=(*POLICIES, "both"),
+        default=DEFAULTS["policy"],
+        help=parameter_help("policy") + " (not with --layouts: see --layout-policy)",
+    )
+    p.add_argument(
+        "--conditions",
+        nargs="+",
+        default=["static"],
+        choices=CONDITIONS,
+        help="environment conditions to run (default static)",
+    )
+    p.add_argument("--regions", nargs="+", default=list(REGIONS), choices=REGIONS, help="start regions (default both)")
+    p.add_argument("--traces", default=None, help="write every trace to this .npz")
+    p.add_argument(
+        "--obstacles",
+        choices=("sensed", "map"),
+        default="sensed",
+        help="the stable policy's static obstacles: sensed by the depth scan (default) or the map's "
+        "boxes (for studies); with the moving box it always knows that box from the map",
+    )
+    p.add_argument(
+        "--allow-other-map",
+        action="store_true",
+        help="run a model fitted on another map's demonstrations (refused otherwise)",
+    )
+    p.add_argument(
+        "--layouts",
+        type=positive_int,
+        default=None,
+        help="--task is a map family and --model a TP-GMM ('lfd fit --layouts'): draw this many layouts "
+        "with --seed (not the training one) and run --starts starts in each, with the baselines",
+    )
+    p.add_argument(
+        "--layout-policy",
+        choices=("state", "time"),
+        default="state",
+        help="with --layouts: the policy every method's mixture runs (default state: GMR of velocity on position)",
+    )
+    p.add_argument(
+        "--methods",
+        nargs="+",
+        default=["tp", "world", "relearn", "demonstrator"],
+        choices=("tp", "world", "relearn", "demonstrator"),
+        help="with --layouts: the TP-GMM, the world-frame GMM, the GMM retrained on each layout's own "
+        "demos, the demonstrator (default all)",
+    )
+    p.add_argument(
+        "--baseline",
+        default=None,
+        help="with --layouts: the world-frame model (default the one 'lfd fit --layouts' wrote)",
+    )
+    p.add_argument("--out", default=None, help="with --layouts: write every layout's rows and runs to this JSON")
+    p.set_defaults(func=cmd_rollout)

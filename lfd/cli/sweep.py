@@ -1,0 +1,65 @@
+"""The sweep commands, ``lfd sweep`` and ``lfd report``: their arguments and handlers."""
+
+from __future__ import annotations
+
+import argparse
+from collections.abc import Callable
+
+from lfd.cli.options import positive_int
+from lfd.sweep import run_sweep, write_report
+from lfd.sweep.compare import compare_sweeps
+from lfd.sweep.runner import SweepInterrupted
+
+
+def cmd_sweep(args) -> int:
+    try:
+        failed = run_sweep(
+            args.sweep, jobs=args.jobs, scheduler=args.scheduler, results_root=args.results, exit_after_interrupt=True
+        )
+    except SweepInterrupted as exc:
+        return 128 + exc.signum  # 130 for SIGINT, 143 for SIGTERM, as a shell reports them
+    return min(failed, 125)
+
+
+def cmd_report(args) -> int:
+    if args.compare:
+        print(compare_sweeps(*args.compare, include_all=args.all))
+        return 0
+    if args.sweep_dir is None:
+        raise ValueError("the following arguments are required: sweep_dir (or --compare A B)")
+    paths = write_report(args.sweep_dir, include_all=args.all)
+    for path in paths:
+        print(path)
+    return 0
+
+
+def add_parsers(add: Callable[..., argparse.ArgumentParser]) -> None:
+    """Add ``sweep`` and ``report``: ``add(name, **kwargs)`` returns a new subparser."""
+
+    p = add(
+        "sweep",
+        description="Run every (task, seed, K) of a sweep file; skips complete runs; the exit "
+        "code is the number of failed runs.",
+    )
+    p.add_argument("sweep", help="sweep file, e.g. params/paper.yaml")
+    p.add_argument("--jobs", type=positive_int, default=2, help="parallel runs (default 2)")
+    p.add_argument("--scheduler", default=None, help="address of a Dask scheduler to run on instead")
+    p.add_argument("--results", default=None, help="results folder (default results/)")
+    p.set_defaults(func=cmd_sweep)
+
+    p = add(
+        "report",
+        description="Mean and std over seeds per task and K of a sweep's metrics (the runs of "
+        "its current grid), or two sweeps side by side with --compare.",
+    )
+    p.add_argument("sweep_dir", nargs="?", default=None, help="results/<sweep>")
+    p.add_argument("--all", action="store_true", help="include run folders that are not in the sweep's current grid")
+    p.add_argument(
+        "--compare",
+        nargs=2,
+        metavar=("A", "B"),
+        default=None,
+        help="print sweeps A and B side by side: mean ± std over seeds, B − A, and which differences "
+        "exceed the seed spread (|Δ| > std A + std B)",
+    )
+    p.set_defaults(func=cmd_report)
