@@ -1,5 +1,10 @@
 """The pipeline's commands, ``lfd demos``, ``lfd fit``, ``lfd update`` and ``lfd rollout``: their arguments, their
 handlers and the functions they run (files in, files out).
+
+Each option's value is checked once, by the parser (:mod:`lfd.cli.options`: the option's declaration, named as the
+option); a handler checks only what one option alone cannot say (the relations between options, ``--task`` as a
+map rather than a family, ``--variables`` as a whole list), and the command functions leave the rest to the stages
+they call, which check their own parameters for every caller (:mod:`lfd.pipeline.stages`).
 """
 
 from __future__ import annotations
@@ -18,8 +23,8 @@ from lfd.data.sources import sim
 from lfd.evaluation.rollout import CONDITIONS, NOISE, REGIONS, save_traces
 from lfd.io import LfdFileError, prepare_output
 from lfd.models.mixture import GMMError, Mixture
-from lfd.params import ParameterError
-from lfd.pipeline.parameters import BOTH_POLICIES, DEFAULTS, PARAMS, POLICIES, check_parameters, default
+from lfd.params import ParameterError, check
+from lfd.pipeline.parameters import BOTH_POLICIES, DEFAULTS, PARAMS, POLICIES, RELATIONS, check_parameters, default
 from lfd.pipeline.stages import (
     check_model,
     closed_loop,
@@ -61,9 +66,6 @@ def demos_command(
         and per-demo duration, path length, arrival time, minimum clearance and final distance.
     """
 
-    check_parameters(
-        dict(task=task, n_demos=n_demos, seed=seed, n_heldout=n_heldout, odometry_noise=odometry_noise), "demos"
-    )
     out = prepare_output(out_dir, folder=True)
     m = load_map(task)
     cm = Costmap(m)
@@ -120,20 +122,6 @@ def fit_command(
         :func:`fit_metrics` reports (``n_components``, ``score``, ``log_likelihood``, ``bic``, ...).
     """
 
-    check_parameters(
-        dict(
-            n_components=n_components,
-            method=method,
-            k_min=k_min,
-            k_max=k_max,
-            n_folds=n_folds,
-            n_samples=n_samples,
-            filter=filter,
-            seed=seed,
-            variables=list(variables),
-        ),
-        "fit",
-    )
     prepare_output(out_path)
     demos = load_any_demos(demos_path)
     try:
@@ -185,8 +173,6 @@ def rollout_command(
     """
 
     kinds = BOTH_POLICIES if policy == "both" else (policy,)
-    for kind in kinds:
-        check_parameters(dict(task=task, n_starts=n_starts, seed=seed, policy=kind), "rollout")
     if traces_out is not None:
         prepare_output(traces_out)
     m = load_map(task)
@@ -251,12 +237,6 @@ def update_command(
         components added and merged, per-demo novelty fractions, EM sweeps, mean log-likelihood of the new rows).
     """
 
-    check_parameters(
-        dict(
-            update_method=update_method, forgetting=forgetting, novelty=novelty, merge=merge, seed=seed, forget=forget
-        ),
-        "update",
-    )
     prepare_output(out_path)
     mixture = Mixture.load(model_path)
     if mixture.statistics is None:
@@ -331,67 +311,61 @@ OPTION_LABELS = {
 }
 
 
-def _check_options(**values) -> None:
-    """Relations between options (``--k-min`` <= ``--k-max``, ...), named as options."""
-
+def _check_values(**values) -> None:
+    """Options the parser cannot check on their own (``--task``: a map here, a family with ``--layouts``; the
+    whole ``--variables`` list), against their declarations, named as options."""
     check_parameters(values, "", labels=OPTION_LABELS)
+
+
+def _check_relations(**values) -> None:
+    """The relations between options (``--k-min`` <= ``--k-max``), named as options; the parser checked each
+    value, so only the relations are checked here (no declaration is passed)."""
+    check(values, "", {}, RELATIONS, labels=OPTION_LABELS)
 
 
 def _n_demos(value: str) -> int:
     """``--n``: the pipeline's declaration, except that 1 passes here (a family's layouts may have one demo each;
-    cmd_demos checks the declaration for a single map, where model selection holds demos out)."""
+    :func:`cmd_demos` checks the declaration for a single map, where model selection holds demos out)."""
     return 1 if value.strip() == "1" else parameter("n_demos")(value)
+
+
+def _print_summary(summary: dict) -> int:
+    print(json.dumps(summary, indent=2))
+    return 0
 
 
 def cmd_demos(args) -> int:
 
     if args.layouts is not None:
-        _check_options(seed=args.seed, odometry_noise=args.odometry_noise)
         summary = family_demos_command(
             args.task, args.layouts, args.n, args.seed, args.out, odometry_noise=args.odometry_noise
         )
-        print(json.dumps(summary, indent=2))
-        return 0
-    _check_options(
-        task=args.task, n_demos=args.n, n_heldout=args.heldout, seed=args.seed, odometry_noise=args.odometry_noise
-    )
+        return _print_summary(summary)
+    # One map: --task must load as a map, and --n be at least 2 (the parser let 1 through for a family's layouts).
+    _check_values(task=args.task, n_demos=args.n)
     summary = demos_command(
         args.task, args.out, n_demos=args.n, seed=args.seed, n_heldout=args.heldout, odometry_noise=args.odometry_noise
     )
-    print(json.dumps(summary, indent=2))
-    return 0
+    return _print_summary(summary)
 
 
 def cmd_fit(args) -> int:
 
     if args.layouts:
-        _check_options(
-            n_components=args.components, k_min=args.k_min, k_max=args.k_max, n_samples=args.samples, seed=args.seed
-        )
-        frames = "auto" if args.frames == ["auto"] else args.frames
+        _check_relations(k_min=args.k_min, k_max=args.k_max)
         summary = fit_layouts_command(
             args.demos,
             args.out,
             n_components=args.components,
-            frames=frames,
+            frames="auto" if args.frames == ["auto"] else args.frames,
             k_values=range(args.k_min, args.k_max + 1),
             n_folds=args.folds,
             n_samples=args.samples,
             seed=args.seed,
         )
-        print(json.dumps(summary, indent=2))
-        return 0
-    _check_options(
-        n_components=args.components,
-        method=args.method,
-        k_min=args.k_min,
-        k_max=args.k_max,
-        n_folds=args.folds,
-        n_samples=args.samples,
-        filter=args.filter,
-        seed=args.seed,
-        variables=args.variables,
-    )
+        return _print_summary(summary)
+    _check_values(variables=args.variables)
+    _check_relations(k_min=args.k_min, k_max=args.k_max)
     summary = fit_command(
         args.demos,
         args.out,
@@ -405,14 +379,28 @@ def cmd_fit(args) -> int:
         seed=args.seed,
         variables=args.variables,
     )
-    print(json.dumps(summary, indent=2))
-    return 0
+    return _print_summary(summary)
+
+
+def cmd_update(args) -> int:
+
+    summary = update_command(
+        args.model,
+        args.demos,
+        args.out,
+        update_method=args.method,
+        forgetting=args.forgetting,
+        novelty=args.novelty,
+        merge=args.merge,
+        seed=args.seed,
+        forget=args.forget,
+    )
+    return _print_summary(summary)
 
 
 def cmd_rollout(args) -> int:
 
     if args.layouts is not None:
-        _check_options(n_starts=args.starts, seed=args.seed)
         summary = rollout_layouts_command(
             args.task,
             args.model,
@@ -425,12 +413,10 @@ def cmd_rollout(args) -> int:
             baseline_path=args.baseline,
             out_path=args.out,
         )
-        print(json.dumps(summary, indent=2))
-        return 0
-    _check_options(task=args.task, n_starts=args.starts, seed=args.seed)
+        return _print_summary(summary)
+    _check_values(task=args.task)
     if args.obstacles != "sensed" and args.policy != "stable":
         raise ParameterError(f"--obstacles {args.obstacles} is an option of --policy stable only")
-    options = {"obstacles": args.obstacles} if args.policy == "stable" else None
     summary = rollout_command(
         args.task,
         args.model,
@@ -441,35 +427,9 @@ def cmd_rollout(args) -> int:
         regions=args.regions,
         traces_out=args.traces,
         allow_other_map=args.allow_other_map,
-        policy_options=options,
+        policy_options={"obstacles": args.obstacles} if args.policy == "stable" else None,
     )
-    print(json.dumps(summary, indent=2))
-    return 0
-
-
-def cmd_update(args) -> int:
-
-    _check_options(
-        update_method=args.method,
-        forgetting=args.forgetting,
-        novelty=args.novelty,
-        merge=args.merge,
-        seed=args.seed,
-        forget=args.forget,
-    )
-    summary = update_command(
-        args.model,
-        args.demos,
-        args.out,
-        update_method=args.method,
-        forgetting=args.forgetting,
-        novelty=args.novelty,
-        merge=args.merge,
-        seed=args.seed,
-        forget=args.forget,
-    )
-    print(json.dumps(summary, indent=2))
-    return 0
+    return _print_summary(summary)
 
 
 def add_parsers(add: Callable[..., argparse.ArgumentParser]) -> None:
