@@ -7,7 +7,7 @@ import pytest
 
 from lfd.cli.main import UsageError, build_parser, main
 
-SUBCOMMANDS = ("demos", "fit", "rollout", "sweep", "report", "view", "bench")
+SUBCOMMANDS = ("demos", "fit", "update", "rollout", "sweep", "report", "view", "import", "export", "bench")
 
 
 def test_every_subcommand_is_listed_and_has_help(capsys):
@@ -41,3 +41,34 @@ def test_bad_arguments_are_rejected_by_the_parser(capsys):
 def test_module_entry_point_runs():
     out = subprocess.run([sys.executable, "-m", "lfd", "--help"], capture_output=True, text=True, check=True)
     assert "usage: lfd" in out.stdout
+
+
+@pytest.mark.parametrize(
+    "command, group",
+    [
+        (None, set()),
+        ("view", {"lfd.cli.view"}),
+        ("bench", {"lfd.cli.bench"}),
+        ("fit", {"lfd.cli.pipeline", "lfd.cli.layouts", "lfd.cli.options"}),
+    ],
+)
+def test_help_imports_only_the_commands_group(command, group):
+    """``lfd --help`` imports no command group and ``lfd <command> --help`` only its own: the groups between them
+    import every layer of lfd (the simulator, scikit-learn, papermill)."""
+    argv = [command, "--help"] if command else ["--help"]
+    code = (
+        f"import sys\nfrom lfd.cli.main import main\ntry:\n    main({argv!r})\nexcept SystemExit:\n    pass\n"
+        "print(' '.join(m for m in sys.modules if m.startswith(('lfd.cli.', 'sklearn'))))"
+    )
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout.split()
+    assert {m for m in out if m.startswith("lfd.cli.")} == {"lfd.cli.main", *group}
+    assert command == "fit" or not [m for m in out if m.startswith("sklearn")]
+
+
+def test_a_missing_optional_dependency_is_one_line(monkeypatch, capsys):
+    from lfd.cli import view as cli_view
+    from lfd.optional import require
+
+    monkeypatch.setattr(cli_view, "view", lambda *args, **kwargs: require("lfd_no_such_package.sub"))
+    assert main(["view", "results/some/run"]) == 2
+    assert capsys.readouterr().err == "lfd view: error: lfd_no_such_package is not installed: pip install 'lfd[all]'\n"
