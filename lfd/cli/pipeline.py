@@ -286,28 +286,13 @@ def update_command(
 # ---------------------------------------------------------------------------------------------------------------
 # The command line: arguments and handlers
 
-#: The options of demos, fit, update and rollout that are pipeline parameters, as the messages name them.
+#: How the handlers' messages name the options they check (the parser's messages name their option already).
 OPTION_LABELS = {
-    "n_demos": "--n",
-    "n_heldout": "--heldout",
-    "seed": "--seed",
-    "odometry_noise": "--odometry-noise",
     "task": "--task",
-    "n_components": "--components",
-    "method": "--method",
+    "n_demos": "--n",
+    "variables": "--variables",
     "k_min": "--k-min",
     "k_max": "--k-max",
-    "n_folds": "--folds",
-    "n_samples": "--samples",
-    "filter": "--filter",
-    "variables": "--variables",
-    "n_starts": "--starts",
-    "policy": "--policy",
-    "update_method": "--method",
-    "forgetting": "--forgetting",
-    "novelty": "--novelty",
-    "merge": "--merge",
-    "forget": "--forget",
 }
 
 
