@@ -74,9 +74,10 @@ def build_parser(commands: Iterable[str] | None = None) -> argparse.ArgumentPars
         if name in sub.choices:
             continue  # added with its group
         if module in groups:
-            # The one import inside a function: a command group's module, named as a string in COMMANDS, is
-            # imported here, when its command runs (or shows its --help); the groups between them import every
-            # layer of lfd (the simulator, scikit-learn, papermill), which `lfd --help` does not need.
+            # The exception to imports at the top (with lfd.cli.bench's of the benchmark it runs): a command
+            # group's module, named as a string in COMMANDS, is imported here, when its command runs (or shows its
+            # --help); the groups between them import every layer of lfd (the simulator, scikit-learn, papermill),
+            # which `lfd --help` does not need.
             importlib.import_module(module).add_parsers(add)
         else:
             add(name)
