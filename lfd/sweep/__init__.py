@@ -12,18 +12,22 @@
 - :mod:`~lfd.sweep.layout`: the results folder's file names, shared by runner and report.
 """
 
-from lfd.sweep.report import collect_runs, summarize, write_report
-from lfd.sweep.runner import run_sweep
-from lfd.sweep.spec import (
-    NOTEBOOKS_DIR,
-    RUNNER_PARAMETERS,
-    Parameter,
-    ReportSpec,
-    Run,
-    Sweep,
-    SweepError,
-    load_sweep,
-    notebook_parameters,
+import importlib
+
+# Imported on first use (see lfd.pipeline): a sweep's worker process (python -m lfd.sweep.worker) runs this file
+# first and needs none of the report's or the runner's imports.
+_REPORT = ("collect_runs", "summarize", "write_report")
+_RUNNER = ("run_sweep",)
+_SPEC = (
+    "NOTEBOOKS_DIR",
+    "RUNNER_PARAMETERS",
+    "Parameter",
+    "ReportSpec",
+    "Run",
+    "Sweep",
+    "SweepError",
+    "load_sweep",
+    "notebook_parameters",
 )
 
 __all__ = [
@@ -41,3 +45,18 @@ __all__ = [
     "NOTEBOOKS_DIR",
     "RUNNER_PARAMETERS",
 ]
+
+
+def __getattr__(name):
+    # Constant module names, so that lfd.sweep.cache's import closure still sees them.
+    if name in _REPORT:
+        return getattr(importlib.import_module("lfd.sweep.report"), name)
+    if name in _RUNNER:
+        return getattr(importlib.import_module("lfd.sweep.runner"), name)
+    if name in _SPEC:
+        return getattr(importlib.import_module("lfd.sweep.spec"), name)
+    raise AttributeError(f"module 'lfd.sweep' has no attribute {name!r}")
+
+
+def __dir__():
+    return sorted(set(globals()) | set(__all__))
