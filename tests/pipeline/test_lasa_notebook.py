@@ -38,7 +38,9 @@ def test_smoke_run_on_one_shape_has_every_method_and_figure(tmp_path):
         kernel_name="lfd",
         progress_bar=False,
         cwd=str(tmp_path),
-        parameters={"shapes": ["Angle"], "n_random": 5, "run_dir": str(run_dir)},
+        # 3 demonstration durations instead of 6: the peers integrate step by step (the gmr package conditions its
+        # mixture at every call), so this halves the test; the stable methods still have to be home by then
+        parameters={"shapes": ["Angle"], "n_random": 5, "horizon": 3.0, "run_dir": str(run_dir)},
     )
     metrics = json.loads((run_dir / "metrics.json").read_text())["08_lasa_stability"]
     methods = ["time_gmr", "state_gmr", "seds", "clf_dm", "gmr", "dmp"]
