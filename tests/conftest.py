@@ -41,3 +41,10 @@ def lfd_kernel(tmp_path_factory):
     mp.setenv("JUPYTER_PATH", str(prefix / "share" / "jupyter"))
     yield
     mp.undo()
+
+
+def pytest_collection_modifyitems(items):
+    """The tests that start Jupyter kernels (those using ``lfd_kernel``: the notebooks and the sweeps) run first,
+    each group in its own order: they take seconds to tens of seconds each, and one of them starting last would keep
+    one pytest-xdist worker busy long after the others ran out of tests."""
+    items.sort(key=lambda item: "lfd_kernel" not in item.fixturenames)
