@@ -39,7 +39,6 @@ def _best(fn, repeats: int) -> float:
 
 
 def run(quick: bool = False, n_demos: int = 10) -> list[dict]:
-
     m = load_map("task1")
     demos = sim.record(m, n_demos, 0)
     repeats = 2 if quick else 5

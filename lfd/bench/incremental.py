@@ -22,7 +22,6 @@ COLUMNS = ("t", "x", "y", "vx", "vy")
 
 
 def _rows(n_learnt: int, quick: bool) -> list[dict]:
-
     X, demo_index = synthetic_data(n_demos=n_learnt + 1, seed=n_learnt)
     old, new = demo_index < n_learnt, demo_index == n_learnt
     learnt = GMMEstimator(6).fit(X[old], demo_index[old], columns=COLUMNS)

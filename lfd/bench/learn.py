@@ -132,7 +132,6 @@ def _gmr_rows(quick: bool) -> list[dict]:
 
 
 def _em_rows(quick: bool) -> list[dict]:
-
     # Iteration counts depend on the data set as much as on the initialisation, so both sides fit the same three
     # data sets and the times are summed.
     datasets = [synthetic_data(seed=seed) for seed in (0, 1, 2)]

@@ -43,7 +43,6 @@ TASKS = (("task1", 6), ("task2", 10))
 
 
 def _model(task: str, k: int, n_demos: int):
-
     m = load_map(task)
     return m, fit_from_demos(sim.record(m, n_demos, 0), k).mixture
 

@@ -26,7 +26,6 @@ __all__ = ["run", "format_table"]
 
 
 def _data(task: str, n_demos: int, n_samples: int):
-
     train, _ = pipeline.record_demos(load_map(task), n_demos=n_demos, seed=0)
     return build_data_matrix(pipeline.preprocess(train, n_samples=n_samples), pipeline.default("variables"))
 

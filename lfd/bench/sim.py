@@ -19,7 +19,6 @@ __all__ = ["run", "format_table"]
 
 
 def _demo_rows(n_demos: int) -> list[dict]:
-
     rows = []
     for task in ("task1", "task2"):
         m = load_map(task)
@@ -45,7 +44,6 @@ def _demo_rows(n_demos: int) -> list[dict]:
 
 
 def _physics_rows(seconds: float) -> list[dict]:
-
     m = load_map("task1")
     rows = []
     with World(m) as world:

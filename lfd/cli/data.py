@@ -62,7 +62,6 @@ def import_command(inputs: list[str], out: str, **options) -> dict:
 
 
 def _import_bags(paths: list[str], options: dict) -> RawDemos:
-
     topics = rosbag.Topics(
         odom=options.get("odom_topic") or "/odom",
         cmd_vel=options.get("cmd_vel_topic") or "/cmd_vel",
@@ -83,7 +82,6 @@ def _import_bags(paths: list[str], options: dict) -> RawDemos:
 
 
 def _import_map(paths: list[str], out: str, options: dict) -> dict:
-
     if len(paths) != 1:
         raise LfdFileError(f"one map_server map at a time, got {len(paths)}")
     m = convert_ros_map(

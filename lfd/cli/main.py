@@ -104,7 +104,6 @@ def explain(exc: BaseException) -> tuple[str, int]:
 
 
 def main(argv: list[str] | None = None) -> int:
-
     argv = list(sys.argv[1:] if argv is None else argv)
     debug = "--debug" in argv or os.environ.get("LFD_DEBUG", "") not in ("", "0")
     # The command is the first word that is not an option (the only options before it are --debug and --help).

@@ -320,7 +320,6 @@ def _print_summary(summary: dict) -> int:
 
 
 def cmd_demos(args) -> int:
-
     if args.layouts is not None:
         summary = family_demos_command(
             args.task, args.layouts, args.n, args.seed, args.out, odometry_noise=args.odometry_noise
@@ -335,7 +334,6 @@ def cmd_demos(args) -> int:
 
 
 def cmd_fit(args) -> int:
-
     if args.layouts:
         _check_relations(k_min=args.k_min, k_max=args.k_max)
         summary = fit_layouts_command(
@@ -368,7 +366,6 @@ def cmd_fit(args) -> int:
 
 
 def cmd_update(args) -> int:
-
     summary = update_command(
         args.model,
         args.demos,
@@ -384,7 +381,6 @@ def cmd_update(args) -> int:
 
 
 def cmd_rollout(args) -> int:
-
     if args.layouts is not None:
         summary = rollout_layouts_command(
             args.task,

@@ -363,7 +363,6 @@ class CLFDM:
         self.random_state = random_state
 
     def fit(self, X, y, target=None) -> CLFDM:
-
         X, y, target = _check_pairs(X, y, target)
         k = self.n_components
         if isinstance(k, bool) or not isinstance(k, (int, np.integer)) or k < 1:

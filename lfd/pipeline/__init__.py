@@ -45,38 +45,7 @@ _STAGES = (
     "update",
 )
 
-__all__ = [
-    "DEFAULTS",
-    "PAPER_K",
-    "PARAMS",
-    "RELATIONS",
-    "check_parameters",
-    "default",
-    "FitResult",
-    "ReferenceCheck",
-    "Retrieval",
-    "UpdateResult",
-    "check_model",
-    "check_reference",
-    "closed_loop",
-    "closed_loop_metrics",
-    "closed_loop_plan",
-    "demos_metrics",
-    "fit",
-    "fit_from_demos",
-    "fit_metrics",
-    "fit_stable_from_demos",
-    "make_policy",
-    "preprocess",
-    "preprocess_metrics",
-    "preprocess_onto",
-    "record_demos",
-    "retrieval_rmse",
-    "retrieve",
-    "save_demo_files",
-    "start_seed",
-    "update",
-]
+__all__ = [*_PARAMETERS, *_STAGES]
 
 
 def __getattr__(name):

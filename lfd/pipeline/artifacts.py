@@ -60,7 +60,6 @@ def beside_run(run_dir: str | os.PathLike, name: str) -> Path | None:
 
 
 def jsonable(obj):
-
     if isinstance(obj, dict):
         return {str(k): jsonable(v) for k, v in obj.items()}
     if isinstance(obj, (list, tuple)):

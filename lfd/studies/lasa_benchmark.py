@@ -199,7 +199,6 @@ def _state_reproducer(f: Callable, fit_time: float, model=None) -> Reproducer:
 
 # --------------------------------------------------------------------------------------------- methods
 def _fit_time_gmr(shape: Shape, n_components: int = 8, k_track: float = 5.0, random_state: int = 0) -> Reproducer:
-
     t0 = time.perf_counter()
     X = np.vstack([np.column_stack([t, p, v]) for t, p, v in zip(shape.times, shape.positions, shape.velocities)])
     index = np.concatenate([np.full(len(t), i) for i, t in enumerate(shape.times)])
@@ -236,7 +235,6 @@ def _fit_time_gmr(shape: Shape, n_components: int = 8, k_track: float = 5.0, ran
 
 
 def _fit_state_gmr(shape: Shape, n_components: int = 8, random_state: int = 0) -> Reproducer:
-
     t0 = time.perf_counter()
     X, V = shape.stacked()
     d = X.shape[1]
@@ -257,7 +255,6 @@ def _fit_gmr_package(shape: Shape, n_components: int = 8, random_state: int = 0)
 
 
 def _fit_stable(shape: Shape, lyapunov: str, n_components: int = 8, **kwargs) -> Reproducer:
-
     X, V = shape.stacked()
     model = StableDS(n_components, lyapunov=lyapunov, **kwargs).fit(X, V, target=shape.target)
     return _state_reproducer(model.predict, model.fit_time_, model)

@@ -30,21 +30,7 @@ _SPEC = (
     "notebook_parameters",
 )
 
-__all__ = [
-    "SweepError",
-    "Parameter",
-    "Sweep",
-    "Run",
-    "ReportSpec",
-    "notebook_parameters",
-    "load_sweep",
-    "run_sweep",
-    "collect_runs",
-    "summarize",
-    "write_report",
-    "NOTEBOOKS_DIR",
-    "RUNNER_PARAMETERS",
-]
+__all__ = [*_SPEC, *_RUNNER, *_REPORT]
 
 
 def __getattr__(name):

@@ -172,7 +172,6 @@ def notebook_imports(paths: Iterable[str | Path]) -> set[str]:
 
 @functools.lru_cache(maxsize=64)
 def _notebook_imports(path: Path, mtime_ns: int, size: int) -> frozenset:
-
     names: set[str] = set()
     for cell in read_cells(path):
         if cell.cell_type == "code":

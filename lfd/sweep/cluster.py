@@ -45,7 +45,6 @@ class DaskPool:
         return []
 
     def submit(self, job: dict) -> None:
-
         # pure=False: a job has side effects (its folder), it must run even if an identical one ran before.
         future = self.client.submit(
             execute_job,
@@ -56,7 +55,6 @@ class DaskPool:
         self.pending[future] = job
 
     def wait(self, timeout: float) -> list[tuple[dict, dict]]:
-
         deadline = time.monotonic() + timeout
         while True:
             finished = [f for f in self.pending if f.done()]

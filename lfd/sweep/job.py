@@ -391,7 +391,6 @@ class _StopWatch:
     running task; without this, an interrupted sweep's notebooks would run on to their end)."""
 
     def __init__(self, name: str | None, kernel_pid: list):
-
         self.stopped = False
         self._done = threading.Event()
         self._lock = threading.Lock()  # ``stopped`` is final once close() returns

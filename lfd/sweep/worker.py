@@ -252,7 +252,6 @@ def main(argv: list[str] | None = None) -> None:
 
 
 def _run_job(job: dict, on_kernel, outcome: list) -> None:
-
     try:
         outcome.append(execute_job(job, on_kernel=on_kernel))
     except Exception as exc:  # outside the notebooks (e.g. the folder cannot be written): this job fails

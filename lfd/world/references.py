@@ -59,7 +59,6 @@ def store_file(store: str | Path, map: Map) -> Path:
 
 
 def _plan_length(map: Map, xy: np.ndarray, costmap) -> float:
-
     try:
         return float(metrics.path_length(plan_path(map, xy, costmap=costmap)))
     except ValueError:  # no path from there (DemonstrationError): no yardstick
@@ -67,7 +66,6 @@ def _plan_length(map: Map, xy: np.ndarray, costmap) -> float:
 
 
 def _read(path: Path) -> dict[tuple[float, float], float]:
-
     if not path.is_file():
         return {}
     try:
@@ -82,7 +80,6 @@ def _read(path: Path) -> dict[tuple[float, float], float]:
 
 
 def _write(path: Path, map: Map, lengths: dict[tuple[float, float], float]) -> None:
-
     merged = {**_read(path), **lengths}  # another process may have added starts meanwhile
     xy = np.array(list(merged), dtype=float).reshape(-1, 2)
     path.parent.mkdir(parents=True, exist_ok=True)
@@ -139,7 +136,6 @@ def _remember(digest: str, key: tuple[float, float], length: float) -> None:
 
 
 def _costmap(map: Map, digest: str):
-
     if digest not in _COSTMAPS:
         if len(_COSTMAPS) >= 8:
             _COSTMAPS.clear()
