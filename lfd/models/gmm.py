@@ -37,8 +37,6 @@ from lfd.models.mixture import (
     threadpools,
 )
 
-_LOG_2PI = math.log(2 * math.pi)
-
 
 def kbins_responsibilities(
     X: np.ndarray, n_components: int, demo_index: np.ndarray | None = None, time_column: int | None = 0

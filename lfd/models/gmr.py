@@ -30,11 +30,10 @@ import math
 
 import numpy as np
 
-from lfd.models.mixture import GMMError, Mixture
+from lfd.models.mixture import LOG_2PI, GMMError, Mixture
 
 __all__ = ["GMR", "GMRError"]
 
-_LOG_2PI = math.log(2 * math.pi)
 # Inputs beyond this distance from the data centre, in units of the input scale, are refused: squared
 # distances and features would overflow. Closer queries, however far outside the data, give finite results.
 _MAX_RANGE = 1e100
@@ -128,7 +127,7 @@ class GMR:
         A = s_oi @ prec  # (K, do, di)
         cond = s_oo - A @ s_oi.transpose(0, 2, 1)
         cond = 0.5 * (cond + cond.transpose(0, 2, 1))
-        lognorm = np.log(np.maximum(m.weights, 1e-300)) - 0.5 * (di * _LOG_2PI + np.log(lam).sum(axis=1))
+        lognorm = np.log(np.maximum(m.weights, 1e-300)) - 0.5 * (di * LOG_2PI + np.log(lam).sum(axis=1))
         # Centre inputs and outputs on the mixture means so that the expanded second moments below carry only
         # the spread of the data, not its absolute position.
         x_c = m.weights @ mu_i

@@ -75,7 +75,6 @@ statistics -- exactly the moment-matched Gaussian of the two -- and EM runs on.
 
 from __future__ import annotations
 
-import math
 from collections.abc import Sequence
 from dataclasses import asdict, dataclass, field
 from typing import Any
@@ -84,6 +83,7 @@ import numpy as np
 from scipy.stats import chi2
 
 from lfd.models.mixture import (
+    LOG_2PI,
     SUMMARY_BINS,
     SUMMARY_CELLS_PER_BIN,
     GMMError,
@@ -134,7 +134,6 @@ LLOYD_STEPS = 5
 RESTART_FRACTION = 0.1
 #: Components whose count falls below this fraction of the total are numerically empty and are dropped.
 _EMPTY = 1e-9
-_LOG_2PI = math.log(2 * math.pi)
 
 
 # --------------------------------------------------------------------------------------------- EM on blocks
@@ -193,7 +192,7 @@ class _Gaussians:
 
     def row_log_joint(self, X: np.ndarray) -> np.ndarray:
         """log w_k + log N(x_i; mu_k, Sigma_k), shape (n, K)."""
-        return self.log_weights - 0.5 * (self.mahalanobis(X) + self.means.shape[1] * _LOG_2PI + self.logdet)
+        return self.log_weights - 0.5 * (self.mahalanobis(X) + self.means.shape[1] * LOG_2PI + self.logdet)
 
     def cell_log_joint(self, cells: SufficientStatistics) -> np.ndarray:
         # (m - mu)^T P (m - mu) + tr(P C) = tr(P E) - 2 m^T P mu + mu^T P mu with E = Q / N the cell's second
@@ -206,7 +205,7 @@ class _Gaussians:
             - 2.0 * cells.means @ p_mu.T
             + np.einsum("kd,kd->k", self.means, p_mu)
         )
-        return self.log_weights - 0.5 * (quad + d * _LOG_2PI + self.logdet)
+        return self.log_weights - 0.5 * (quad + d * LOG_2PI + self.logdet)
 
     def to_mixture(self, columns, info, statistics=None) -> Mixture:
         return Mixture(self.weights, self.means, self.covariances, columns, info, statistics=statistics)
@@ -257,7 +256,7 @@ def _expected_log_likelihood(stats: SufficientStatistics, params: _Gaussians) ->
     scatter = q - cross - cross.transpose(0, 2, 1) + n[:, None, None] * mu[:, :, None] * mu[:, None, :]
     trace = np.einsum("kde,ked->k", params.precisions, scatter)
     d = mu.shape[1]
-    return float(np.sum(n * params.log_weights - 0.5 * n * (d * _LOG_2PI + params.logdet) - 0.5 * trace))
+    return float(np.sum(n * params.log_weights - 0.5 * n * (d * LOG_2PI + params.logdet) - 0.5 * trace))
 
 
 def expected_log_likelihood(stats: SufficientStatistics, mixture: Mixture) -> float:

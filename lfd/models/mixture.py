@@ -17,7 +17,8 @@ from threadpoolctl import ThreadpoolController
 from lfd.data.matrix import resolve_columns
 from lfd.io import LfdFileError, atomic_write_npz, read_npz
 
-_LOG_2PI = math.log(2 * math.pi)
+#: log(2π), the constant of every Gaussian log-density in models/.
+LOG_2PI = math.log(2 * math.pi)
 
 MIXTURE_SCHEMA = "lfd.mixture/1"
 
@@ -469,7 +470,7 @@ class Mixture:
         for k in range(self.n_components):  # K is small; each step is vectorised over the samples
             z = solve_triangular(self._chol[k], (X - self.means[k]).T, lower=True, check_finite=False)
             logdet = 2.0 * np.log(np.diag(self._chol[k])).sum()
-            out[:, k] = -0.5 * (np.einsum("ij,ij->j", z, z) + d * _LOG_2PI + logdet)
+            out[:, k] = -0.5 * (np.einsum("ij,ij->j", z, z) + d * LOG_2PI + logdet)
         return out + np.log(np.maximum(self.weights, 1e-300))
 
     def log_likelihood(self, X) -> np.ndarray:

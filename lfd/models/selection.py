@@ -18,7 +18,7 @@ import numpy as np
 from lfd.data.matrix import DataMatrix
 from lfd.models.gmm import GMMEstimator
 from lfd.models.gmr import GMR
-from lfd.models.mixture import GMMError, Mixture, check_fit_data, is_demo_list, single_threaded, stack_demos
+from lfd.models.mixture import LOG_2PI, GMMError, Mixture, check_fit_data, is_demo_list, single_threaded, stack_demos
 
 __all__ = ["Selection", "select_n_components"]
 
@@ -126,9 +126,6 @@ def apply_rule(loss: np.ndarray, se: np.ndarray, k_values: np.ndarray, rule: str
     return int(k_values[ok[np.argmin(k_values[ok])]])
 
 
-_LOG_2PI = math.log(2 * math.pi)
-
-
 def refit(mixture: Mixture, X: np.ndarray, *, reg_covar: float, tol: float, max_iter: int) -> Mixture:
     """EM on ``X`` (n, D) started from ``mixture``: scikit-learn's EM for full covariances, step for step.
 
@@ -161,7 +158,7 @@ def refit(mixture: Mixture, X: np.ndarray, *, reg_covar: float, tol: float, max_
         p_mu = np.einsum("kde,ke->kd", precision, means)
         maha = outer @ precision.reshape(k, d * d).T - 2.0 * (X @ p_mu.T) + np.einsum("kd,kd->k", means, p_mu)
         log_det = np.log(prec_chol[:, diag, diag]).sum(axis=1)
-        weighted = -0.5 * (d * _LOG_2PI + maha) + log_det + np.log(weights)
+        weighted = -0.5 * (d * LOG_2PI + maha) + log_det + np.log(weights)
         top = weighted.max(axis=1, keepdims=True)
         scaled = np.exp(weighted - top)
         total = scaled.sum(axis=1, keepdims=True)

@@ -61,7 +61,7 @@ from lfd.data.preprocess import VARIABLES
 from lfd.io import LfdFileError, atomic_write_npz, read_npz
 from lfd.models.gmm import kbins_responsibilities, refine_assignments
 from lfd.models.gmr import GMR
-from lfd.models.mixture import GMMError, Mixture, single_threaded
+from lfd.models.mixture import LOG_2PI, GMMError, Mixture, single_threaded
 from lfd.models.selection import apply_rule, demo_folds
 
 __all__ = [
@@ -83,7 +83,6 @@ __all__ = [
 
 TPMIXTURE_SCHEMA = "lfd.tpmixture/1"
 INVARIANT_MODES = ("product", "marginal")
-_LOG_2PI = math.log(2 * math.pi)
 #: Variables whose columns are points or vectors; every other variable is invariant under a frame change.
 POINT_VARIABLES = ("position",)
 VECTOR_VARIABLES = ("velocity", "goal_delta")
@@ -265,7 +264,7 @@ def _gauss_logpdf(Y: np.ndarray, means: np.ndarray, chol: np.ndarray) -> np.ndar
     z = Y.transpose(1, 0, 2)[None] @ inv_chol_t  # (K, P, N, D)
     z -= means[:, :, None, :] @ inv_chol_t
     logdet = 2.0 * np.log(np.diagonal(chol, axis1=2, axis2=3)).sum(axis=2)  # (K, P)
-    return -0.5 * (np.square(z).sum(axis=-1) + d * _LOG_2PI + logdet[:, :, None])
+    return -0.5 * (np.square(z).sum(axis=-1) + d * LOG_2PI + logdet[:, :, None])
 
 
 def _quadratic_features(U: np.ndarray, n_frames: int) -> np.ndarray:
@@ -295,7 +294,7 @@ def _quadratic_coefficients(weights: np.ndarray, means: np.ndarray, covs: np.nda
     prec = inv_chol.swapaxes(-1, -2) @ inv_chol  # (K, P, D, D)
     lin = (prec @ means[..., None])[..., 0]  # (K, P, D)
     logdet = 2.0 * np.log(np.diagonal(chol, axis1=2, axis2=3)).sum(axis=2)
-    const = np.log(np.maximum(weights, 1e-300)) - 0.5 * ((lin * means).sum(axis=2) + logdet + d * _LOG_2PI).sum(axis=1)
+    const = np.log(np.maximum(weights, 1e-300)) - 0.5 * ((lin * means).sum(axis=2) + logdet + d * LOG_2PI).sum(axis=1)
     a, b = np.triu_indices(d)
     quad = np.where(a == b, -0.5, -1.0) * prec[:, :, a, b]  # (K, P, d(d+1)/2)
     return np.hstack([const[:, None], lin.reshape(k, -1), quad.reshape(k, -1)])
