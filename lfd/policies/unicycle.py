@@ -47,7 +47,6 @@ direction of ``u``, ``ω = k_θ e``, with ``e`` the heading error; both clipped 
 
 from __future__ import annotations
 
-import math
 from collections.abc import Sequence
 from typing import NamedTuple
 
@@ -264,15 +263,3 @@ class Fusion:
     def solve(self):
         det = self.a * self.c - self.b * self.b
         return (self.c * self.u - self.b * self.v) / det, (self.a * self.v - self.b * self.u) / det
-
-
-def _unicycle(
-    u1: float, u2: float, theta: float, v_max: float, omega_max: float, k_heading: float, min_speed: float = 1e-3
-) -> tuple[float, float]:
-    """:func:`unicycle_command` for one velocity, in floats (for policies stepped one robot at a time)."""
-    speed = math.hypot(u1, u2)
-    if speed < min_speed:
-        return 0.0, 0.0
-    err = (math.atan2(u2, u1) - theta + math.pi) % (2 * math.pi) - math.pi
-    v = min(max(speed * math.cos(err), 0.0), v_max)
-    return v, min(max(k_heading * err, -omega_max), omega_max)
