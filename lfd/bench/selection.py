@@ -19,6 +19,7 @@ import numpy as np
 from lfd import pipeline
 from lfd.bench.rollout import timed
 from lfd.data.matrix import build_data_matrix
+from lfd.data.preprocess import DEFAULT_VARIABLES
 from lfd.models.selection import select_n_components
 from lfd.world.maps import load_map
 
@@ -27,7 +28,7 @@ __all__ = ["run", "format_table"]
 
 def _data(task: str, n_demos: int, n_samples: int):
     train, _ = pipeline.record_demos(load_map(task), n_demos=n_demos, seed=0)
-    return build_data_matrix(pipeline.preprocess(train, n_samples=n_samples), pipeline.default("variables"))
+    return build_data_matrix(pipeline.preprocess(train, n_samples=n_samples), DEFAULT_VARIABLES)
 
 
 def run(quick: bool = False) -> list[dict]:

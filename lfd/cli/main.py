@@ -7,6 +7,8 @@ handlers and the functions they run; only the group of the command being run is 
 Errors of the user's making (a bad option, map field or file, a folder that cannot be written, a full disk, an
 optional dependency that is not installed) print one line, ``lfd <command>: error: <what and what to do>``, and
 exit 2; anything else prints one line too and exits 1. ``--debug`` (or ``LFD_DEBUG=1``) shows the traceback as well.
+Warnings print one line each too, ``lfd <command>: warning: <what>``, without the source line Python adds (with
+``--debug``, Python's own form, file and line included).
 """
 
 from __future__ import annotations
@@ -16,6 +18,7 @@ import importlib
 import os
 import sys
 import traceback
+import warnings
 from collections.abc import Iterable
 
 from lfd.io import describe_os_error, results_root
@@ -109,6 +112,20 @@ def main(argv: list[str] | None = None) -> int:
     # The command is the first word that is not an option (the only options before it are --debug and --help).
     command = next((a for a in argv if not a.startswith("-")), None)
     prog = f"lfd {command}" if command in COMMANDS else "lfd"
+    with warnings.catch_warnings():
+        if not debug:
+            warnings.showwarning = _one_line_warning(prog)
+        return _run(argv, command, prog, debug)
+
+
+def _one_line_warning(prog: str):
+    def show(message, category, filename, lineno, file=None, line=None):
+        print(f"{prog}: warning: {_one_line(message)}", file=sys.stderr if file is None else file, flush=True)
+
+    return show
+
+
+def _run(argv: list[str], command: str | None, prog: str, debug: bool) -> int:
     try:
         parser = build_parser([command] if command in COMMANDS else [])
         args, extra = parser.parse_known_args(argv)

@@ -1,8 +1,10 @@
-"""The command line's argparse types: a pipeline parameter's text checked against its declaration, a count."""
+"""The command line's argparse types (a pipeline parameter's text checked against its declaration, a count) and
+its one-line notes on stderr."""
 
 from __future__ import annotations
 
 import argparse
+import sys
 from collections.abc import Callable
 
 from lfd.pipeline.parameters import PARAMS
@@ -61,3 +63,8 @@ def positive_int(value: str) -> int:
     if n < 1:
         raise argparse.ArgumentTypeError(f"expected at least 1, got {n}")
     return n
+
+
+def note(command: str, text: str) -> None:
+    """One line on stderr, ``lfd <command>: <text>``: what a command chose for the user (stdout stays the JSON)."""
+    print(f"lfd {command}: {' '.join(str(text).split())}", file=sys.stderr, flush=True)

@@ -15,10 +15,10 @@ import os
 from collections.abc import Callable, Sequence
 
 from lfd.cli.layouts import family_demos_command, fit_layouts_command, rollout_layouts_command
-from lfd.cli.options import parameter, parameter_help, positive_int
+from lfd.cli.options import note, parameter, parameter_help, positive_int
 from lfd.data import DemoError
 from lfd.data.loading import load_any_demos
-from lfd.data.preprocess import PreprocessError
+from lfd.data.preprocess import PreprocessError, describe_preprocessing
 from lfd.data.sources import sim
 from lfd.evaluation.rollout import CONDITIONS, NOISE, REGIONS, save_traces
 from lfd.io import LfdFileError, prepare_output
@@ -109,41 +109,48 @@ def fit_command(
     n_folds: int = default("n_folds"),
     n_samples: int = default("n_samples"),
     filter: str = default("filter"),
+    idle: str = default("idle"),
+    window: float | None = default("window"),
     seed: int = default("seed"),
-    variables: Sequence[str] = tuple(default("variables")),
+    variables: Sequence[str] | None = None,
 ) -> dict:
-    """``lfd fit``: load demos (``lfd demos``' or ``lfd import``'s), :func:`preprocess`, :func:`fit`, save the model
-    (schema ``lfd.mixture/1``).
+    """``lfd fit``: load demos (``lfd demos``', ``lfd import``'s: any channels), :func:`preprocess` (the idle
+    trim chosen from the channels with ``idle="auto"``), :func:`fit` (``variables`` None: what the channels
+    allow), save the model (schema ``lfd.mixture/1``, with its columns' units).
 
     Returns
     -------
     dict
-        JSON-ready: ``out`` (path written), ``n_demos``, ``duration`` [s], ``columns`` and what
-        :func:`fit_metrics` reports (``n_components``, ``score``, ``log_likelihood``, ``bic``, ...).
+        JSON-ready: ``out`` (path written), ``n_demos``, ``duration`` [s], ``columns``, ``units``,
+        ``variables``, ``preprocessing`` (one line: what was done) and what :func:`fit_metrics` reports
+        (``n_components``, ``score``, ``log_likelihood``, ``bic``, ...).
     """
 
     prepare_output(out_path)
     demos = load_any_demos(demos_path)
     try:
-        processed = preprocess(demos, n_samples=n_samples, filter=filter)
-    except PreprocessError as exc:
-        raise PreprocessError(f"{demos_path}: {exc}") from None
-    result = fit(
-        processed,
-        n_components=n_components,
-        method=method,
-        k_min=k_min,
-        k_max=k_max,
-        n_folds=n_folds,
-        variables=variables,
-        seed=seed,
-    )
+        processed = preprocess(demos, n_samples=n_samples, filter=filter, idle=idle, window=window)
+        result = fit(
+            processed,
+            n_components=n_components,
+            method=method,
+            k_min=k_min,
+            k_max=k_max,
+            n_folds=n_folds,
+            variables=variables,
+            seed=seed,
+        )
+    except (PreprocessError, ParameterError) as exc:
+        raise type(exc)(f"{demos_path}: {exc}") from None
     path = result.mixture.save(out_path)
     return {
         "out": str(path),
         "n_demos": len(demos),
         "duration": result.mixture.info["duration"],
         "columns": list(result.mixture.columns),
+        "units": result.mixture.info["units"],
+        "variables": list(result.data.variables),
+        "preprocessing": describe_preprocessing(processed.meta["preprocessing"], processed[0]),
         **fit_metrics(result),
     }
 
@@ -347,7 +354,8 @@ def cmd_fit(args) -> int:
             seed=args.seed,
         )
         return _print_summary(summary)
-    _check_values(variables=args.variables)
+    if args.variables is not None:
+        _check_values(variables=args.variables)
     _check_relations(k_min=args.k_min, k_max=args.k_max)
     summary = fit_command(
         args.demos,
@@ -359,9 +367,12 @@ def cmd_fit(args) -> int:
         n_folds=args.folds,
         n_samples=args.samples,
         filter=args.filter,
+        idle=args.idle,
+        window=args.window,
         seed=args.seed,
         variables=args.variables,
     )
+    note("fit", f"preprocessing: {summary['preprocessing']}; variables {', '.join(summary['variables'])}")
     return _print_summary(summary)
 
 
@@ -472,12 +483,15 @@ def add_parsers(add: Callable[..., argparse.ArgumentParser]) -> None:
     p.add_argument(
         "--filter", choices=PARAMS["filter"].choices, default=DEFAULTS["filter"], help=parameter_help("filter")
     )
+    p.add_argument("--idle", choices=PARAMS["idle"].choices, default=DEFAULTS["idle"], help=parameter_help("idle"))
+    p.add_argument("--window", type=parameter("window"), default=DEFAULTS["window"], help=parameter_help("window"))
     p.add_argument(
         "--variables",
         nargs="+",
         choices=PARAMS["variables"].choices,
-        default=DEFAULTS["variables"],
-        help=parameter_help("variables"),
+        default=None,
+        help="variables of the data matrix (default: of the paper's t, position, velocity, obstacle_distance, "
+        "goal_delta, those the demonstrations' channels allow)",
     )
     p.add_argument("--seed", type=parameter("seed"), default=DEFAULTS["seed"], help=parameter_help("seed"))
     p.add_argument(

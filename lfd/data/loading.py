@@ -66,13 +66,16 @@ def _schema(path) -> str | None:
 
 
 def load_source(source: str, map, *, n_demos: int, n_heldout: int = 0, **import_options):
-    """Demonstrations of ``source`` (a path or glob of ROS bags or CSV files with the Turtlebot channels) for the
-    pipeline, in the Turtlebot layout (:func:`lfd.data.sources.sim.as_turtlebot`) as lists ``(train, heldout)``:
-    the first ``n_demos`` and the ``n_heldout`` after them.
+    """Demonstrations of ``source`` (a path or glob of ROS bags or CSV files) for the pipeline as lists
+    ``(train, heldout)``: the first ``n_demos`` and the ``n_heldout`` after them.
 
-    ``meta`` gets what the simulator's demonstrator records and the pipeline reports, computed from the data and
-    ``map``: path_length [m], min_clearance [m] (robot edge to the nearest obstacle), arrival_time [s] (first sample
-    within the map's goal tolerance, else the end), retries 0, the file and the map's name.
+    With the Turtlebot's channels (bags always; CSV files with them, in metres) the demonstrations are the robot's,
+    in the Turtlebot layout (:func:`lfd.data.sources.sim.as_turtlebot`), and ``meta`` gets what the simulator's
+    demonstrator records and the pipeline reports, computed from the data and ``map``: path_length [m],
+    min_clearance [m] (robot edge to the nearest obstacle), arrival_time [s] (first sample within the map's goal
+    tolerance, else the end), retries 0, the file and the map's name. Other channels (a pen's x, y in mm) are a
+    user's own data: kept as recorded, in their units and frame, with path_length [their unit], retries 0 and the
+    file; ``map`` is not used for them.
 
     Raises
     ------
@@ -92,6 +95,13 @@ def load_source(source: str, map, *, n_demos: int, n_heldout: int = 0, **import_
     if len(demos) < need:
         raise LfdFileError(f"source {source!r}: {len(demos)} demonstrations, n_demos + n_heldout = {need} needed")
     out = []
+    if not sim.is_turtlebot(demos[0]):
+        for d in list(demos)[:need]:
+            facts = dict(retries=0, file=str(d.meta.get("file", source)))
+            if {"x", "y"} <= set(d.names):
+                facts["path_length"] = path_length(d.channels(["x", "y"]))
+            out.append(d.replace(meta={**d.meta, **facts}))
+        return out[:n_demos], out[n_demos:]
     for i, d in enumerate(list(demos)[:need]):
         demo = sim.as_turtlebot(d, i)
         xy = d.channels(["x", "y"])

@@ -56,17 +56,20 @@ class DataMatrix:
     X : ndarray, shape (N, D)
         One row per processed sample; columns in :attr:`columns` order (``t`` first when included).
     columns : tuple of str
-        Column names (see :data:`VARIABLES` for units).
+        Column names (see :data:`VARIABLES`).
     demo_index : ndarray of int, shape (N,)
         Which demo (position in the input list) each row came from.
     variables : tuple of str
         The variables, in column order.
+    units : tuple of str
+        The unit of every column, from the demos' channels (``"mm"``, ``"mm/s"``, ``"s"``); empty when unknown.
     """
 
     X: np.ndarray
     columns: tuple[str, ...]
     demo_index: np.ndarray
     variables: tuple[str, ...] = field(default_factory=tuple)
+    units: tuple[str, ...] = field(default_factory=tuple)
 
     def __post_init__(self):
         X = np.asarray(self.X)
@@ -76,6 +79,8 @@ class DataMatrix:
             raise PreprocessError(
                 f"DataMatrix: {len(self.columns)} column names {list(self.columns)} for {X.shape[1]} columns"
             )
+        if self.units and len(self.units) != X.shape[1]:
+            raise PreprocessError(f"DataMatrix: {len(self.units)} units {list(self.units)} for {X.shape[1]} columns")
         if np.shape(self.demo_index) != (X.shape[0],):
             raise PreprocessError(
                 f"DataMatrix: demo_index must have shape ({X.shape[0]},), got {np.shape(self.demo_index)}"
@@ -114,7 +119,11 @@ class DataMatrix:
         mask = np.isin(self.demo_index, demos)
         remap = np.full(self.n_demos, -1)
         remap[demos] = np.arange(len(demos))
-        return DataMatrix(self.X[mask], self.columns, remap[self.demo_index[mask]], self.variables)
+        return DataMatrix(self.X[mask], self.columns, remap[self.demo_index[mask]], self.variables, self.units)
+
+    def unit_of(self) -> dict[str, str]:
+        """Column name -> unit (empty when the units are unknown)."""
+        return dict(zip(self.columns, self.units))
 
 
 def _variable_columns(name: str, demo: Demonstration, s: np.ndarray) -> np.ndarray:
@@ -137,6 +146,28 @@ def _variable_columns(name: str, demo: Demonstration, s: np.ndarray) -> np.ndarr
 def _variable_sources(name: str) -> tuple[str, ...]:
     """The channels variable ``name`` is read from (a channel name is its own)."""
     return VARIABLE_SOURCES.get(name, VARIABLES.get(name, (name,)))
+
+
+def rate_unit(unit: str) -> str:
+    """The unit of a time derivative: ``"mm"`` -> ``"mm/s"`` (``""`` stays unknown)."""
+    return f"{unit}/s" if unit else ""
+
+
+def variable_units(name: str, demo: Demonstration) -> tuple[str, ...]:
+    """The units of variable ``name``'s columns, read from ``demo``'s channels."""
+    if name == "t":
+        return ("s",)
+    if name == "velocity":
+        return tuple(rate_unit(demo.unit(c)) for c in VARIABLE_SOURCES["velocity"])
+    return tuple(demo.unit(c) for c in _variable_sources(name))
+
+
+def default_variables(demo: Demonstration) -> tuple[str, ...]:
+    """The variables of the data matrix when none are given: those of the paper's encoding
+    (:data:`~lfd.data.preprocess.DEFAULT_VARIABLES`) whose channels ``demo`` has -- all five for the robot's
+    demonstrations, ``("t", "position", "velocity")`` for a recording of x, y."""
+    names = set(demo.names)
+    return tuple(v for v in DEFAULT_VARIABLES if v == "t" or set(_variable_sources(v)) <= names)
 
 
 def build_data_matrix(demos, variables: Sequence[str] = DEFAULT_VARIABLES, *, equal_length: bool = True) -> DataMatrix:
@@ -194,4 +225,5 @@ def build_data_matrix(demos, variables: Sequence[str] = DEFAULT_VARIABLES, *, eq
         blocks.append(np.hstack([_variable_columns(v, demo, table) for v in variables]))
         index.append(np.full(len(demo), k))
     columns = tuple(c for v in variables for c in VARIABLES.get(v, (v,)))
-    return DataMatrix(np.vstack(blocks), columns, np.concatenate(index), tuple(variables))
+    units = tuple(u for v in variables for u in variable_units(v, channels[0]))
+    return DataMatrix(np.vstack(blocks), columns, np.concatenate(index), tuple(variables), units)

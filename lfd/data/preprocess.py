@@ -9,7 +9,10 @@ for a list). Channels are found by name and unit, never by column position:
 - the idle trim reads ``v`` and ``omega`` (``idle_source="controls"``) or ``x``, ``y`` and, when there is one,
   ``theta`` (``"position"``), converted from their units (m, cm, mm, rad, deg and their rates) to the SI
   thresholds ``idle_speed`` [m/s] and ``idle_omega`` [rad/s]; a unit that cannot be converted is an error, and
-  ``idle_source=None`` trims nothing;
+  ``idle_source=None`` trims nothing; ``"auto"`` takes what the channels allow (:func:`idle_source_for`):
+  the controls when there are controls, the positions when there are only positions, else nothing;
+- the Savitzky-Golay window defaults to the robot's 0.9 s, shortened to a tenth of the shortest demonstration
+  (:func:`default_window`), so a 3 s pen stroke is not smoothed over a third of its length;
 - streams (a robot's commands) are trimmed and rescaled in time with the samples.
 
 The pipeline of :func:`preprocess_demos` is, per demonstration:
@@ -72,6 +75,14 @@ _ANGLE_UNITS = {"rad": None, "deg": 360.0}
 _TO_SI = {"m": 1.0, "cm": 1e-2, "mm": 1e-3, "rad": 1.0, "deg": math.pi / 180.0}
 
 
+#: Values of ``idle_source`` besides None: ``"none"`` is None spelled as a string (for the CLI and the notebooks).
+IDLE_SOURCES = ("auto", "controls", "position", "none")
+#: The Savitzky-Golay window [s] of the robot's demonstrations (10 Hz odometry, 15-30 s each).
+ROBOT_WINDOW = 0.9
+#: The default window is at most this fraction of the shortest demonstration's duration.
+WINDOW_FRACTION = 0.1
+
+
 class PreprocessError(ValueError):
     """Input that preprocessing cannot work with (non-finite values, too short, never moving, ...)."""
 
@@ -116,6 +127,75 @@ def _si(demo: Demonstration, name: str, label: str) -> float:
             f"or trim nothing (idle_source=None)"
         )
     return _TO_SI[base]
+
+
+def _convertible(demo: Demonstration, name: str) -> bool:
+    unit = demo.unit(name)
+    return (unit[:-2] if unit.endswith("/s") else unit) in _TO_SI
+
+
+def idle_source_for(demo: Demonstration) -> tuple[str | None, str]:
+    """The idle trim ``demo``'s channels allow, and why: ``"controls"`` when it has ``v`` and ``omega`` (in units
+    the thresholds convert to), else ``"position"`` when it has ``x`` and ``y`` (in one such unit), else None.
+
+    Returns
+    -------
+    (source, reason) : (str or None, str)
+        ``reason`` says which channels were found (or missing) in a few words, for the printed choice.
+    """
+    names = demo.names
+    if {"v", "omega"} <= set(names) and _convertible(demo, "v") and _convertible(demo, "omega"):
+        return "controls", "the demonstrations have controls v, omega"
+    if {"x", "y"} <= set(names):
+        if demo.unit("x") == demo.unit("y") and _convertible(demo, "x"):
+            return "position", "no controls (v, omega), positions x, y"
+        return None, (
+            f"positions in {demo.unit('x')!r}, {demo.unit('y')!r}, which the thresholds (m/s) cannot be compared with"
+        )
+    return None, f"neither controls (v, omega) nor positions (x, y) among {list(names)}"
+
+
+def default_window(durations: Sequence[float]) -> float:
+    """The Savitzky-Golay window [s] for demonstrations of these raw durations [s]: :data:`ROBOT_WINDOW`, or
+    :data:`WINDOW_FRACTION` of the shortest when that is shorter (a window that long would smooth a short
+    stroke's idle ends into its motion, so the trim could no longer find them)."""
+    return float(min(ROBOT_WINDOW, WINDOW_FRACTION * min(durations)))
+
+
+def _in_unit(value_si: float, demo: Demonstration, name: str) -> str:
+    """``value_si`` (m/s or rad/s) written in channel ``name``'s rate unit (``20 mm/s``)."""
+    unit = demo.unit(name)
+    base = unit[:-2] if unit.endswith("/s") else unit
+    return f"{value_si / _TO_SI[base]:g} {base}/s"
+
+
+def describe_preprocessing(params: dict, demo: Demonstration) -> str:
+    """One line saying what :func:`preprocess_demos` did (its ``meta["preprocess"]`` ``params``) to demos with
+    ``demo``'s channels, thresholds in the channels' own units."""
+    filt = params.get("filter")
+    if filt in (None, "none"):
+        what = ["no noise filter"]
+    elif filt == "savgol":
+        what = [f"savgol filter over {params.get('window', ROBOT_WINDOW):.3g} s"]
+    else:
+        what = [f"{filt} filter"]
+    source = params.get("idle_source")
+    if source == "controls":
+        what.append(
+            f"idle ends trimmed on the controls (moving: v >= {_in_unit(params['idle_speed'], demo, 'v')} "
+            f"or omega >= {_in_unit(params['idle_omega'], demo, 'omega')})"
+        )
+    elif source == "position":
+        what.append(
+            f"idle ends trimmed on the positions (moving: speed >= {_in_unit(params['idle_speed'], demo, 'x')})"
+        )
+    else:
+        what.append("no idle trim")
+    reason = params.get("idle_reason")
+    if reason:
+        what[-1] += f" [{reason}]"
+    what.append(f"{params['n_samples']} samples per demonstration")
+    return "; ".join(what)
 
 
 def _unwrap(demo: Demonstration) -> np.ndarray:
@@ -327,8 +407,10 @@ def _idle_window(
         turn = median_filter(turn, size=int(median), mode="nearest")
     moving = (speed >= idle_speed) | (turn >= idle_omega)
     if not moving.any():
+        speed_channel, turn_channel = ("v", "omega") if source == "controls" else ("x", "theta")
+        turn_text = f" and turn rate < {_in_unit(idle_omega, demo, turn_channel)}" if turn_channel in demo.names else ""
         raise PreprocessError(
-            f"{label}: never moves (speed < {idle_speed} m/s and turn rate < {idle_omega} rad/s throughout)"
+            f"{label}: never moves (speed < {_in_unit(idle_speed, demo, speed_channel)}{turn_text} throughout)"
         )
     first = int(np.argmax(moving))
     last = len(t) - 1 - int(np.argmax(moving[::-1]))
@@ -513,6 +595,7 @@ def preprocess_demos(
     pad: float = 0.0,
     idle_source: str | None = "controls",
     filter_options: dict | None = None,
+    window: float | None = None,
     time_axis: str = "mean",
     align: bool = False,
     reference: int | None = None,
@@ -531,7 +614,11 @@ def preprocess_demos(
         Noise filter of :func:`filter_demo`; ``filter_options`` are passed on to it (window, polyorder, cutoff,
         order, fields).
     idle_speed, idle_omega, pad, idle_source
-        Idle detection of :func:`trim_idle` [m/s], [rad/s], [s], ``"controls"``, ``"position"`` or None (no trim).
+        Idle detection of :func:`trim_idle` [m/s], [rad/s], [s], ``"controls"``, ``"position"``, None or
+        ``"none"`` (no trim), or ``"auto"``: what the channels allow (:func:`idle_source_for`).
+    window : float, optional
+        The Savitzky-Golay window [s] (also accepted in ``filter_options``); default :func:`default_window` of the
+        raw durations.
     time_axis : {"mean", "normalized"}
         ``"mean"``: time runs ``0 .. T_mean`` [s], the mean trimmed duration; ``"normalized"``: ``0 .. 1``.
     align : bool
@@ -558,18 +645,34 @@ def preprocess_demos(
         raise PreprocessError(f"time_axis must be 'mean' or 'normalized', got {time_axis!r}")
     if duration is not None and not (isinstance(duration, (int, float)) and math.isfinite(duration) and duration > 0):
         raise PreprocessError(f"duration must be a positive number of seconds, got {duration!r}")
+    if idle_source not in (None, *IDLE_SOURCES):
+        raise PreprocessError(
+            f"idle_source must be one of {', '.join(map(repr, IDLE_SOURCES))} or None, got {idle_source!r}"
+        )
+    raws = [checked_demo(demo, k, min_samples=3) for k, demo in enumerate(demos)]
+    idle_reason = None
+    if idle_source == "auto":
+        idle_source, idle_reason = idle_source_for(raws[0])
+    elif idle_source == "none":
+        idle_source = None
     opts = dict(filter_options or {})
+    if window is not None:
+        opts["window"] = window
+    if filter == "savgol":
+        opts.setdefault("window", default_window([d.duration for d in raws]))
+        if not (isinstance(opts["window"], (int, float)) and math.isfinite(opts["window"]) and opts["window"] > 0):
+            raise PreprocessError(f"the savgol window must be a positive number of seconds, got {opts['window']!r}")
     trimmed = []
-    for k, demo in enumerate(demos):
-        raw = checked_demo(demo, k, min_samples=3)
+    for k, raw in enumerate(raws):
+        demo = demos[k]
         label = _label(demo, k)
         filtered = _filter(raw, filter, label, **opts)
         # The odometry twist is exactly zero while standing, so the motion window is found on the raw demo;
         # noisy positions have to be filtered before their differences say anything.
-        window = _idle_window(
+        motion = _idle_window(
             raw if idle_source == "controls" else filtered, idle_speed, idle_omega, pad, idle_source, 5, label
         )
-        trimmed.append(_trim(filtered, window, label))
+        trimmed.append(_trim(filtered, motion, label))
     durations = np.array([d.duration for d in trimmed])
     common = float(duration) if duration is not None else float(durations.mean()) if time_axis == "mean" else 1.0
     params = dict(
@@ -582,6 +685,10 @@ def preprocess_demos(
         time_axis=time_axis if duration is None else "given",
         align=bool(align),
     )
+    if filter == "savgol":
+        params["window"] = float(opts["window"])
+    if idle_reason is not None:
+        params["idle_reason"] = idle_reason
     out = []
     for k, demo in enumerate(trimmed):
         r = _resample(demo, n_samples, common, _label(demos[k], k))

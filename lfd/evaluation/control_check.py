@@ -7,7 +7,7 @@ from collections.abc import Sequence
 import numpy as np
 
 from lfd import metrics
-from lfd.data.preprocess import idle_window
+from lfd.data.preprocess import default_window, filter_demo, idle_window
 from lfd.policies.base import gmr_of, mixture_duration, output_slices
 from lfd.policies.unicycle import fuse, imitation_terms, integrate_unicycle, unicycle_command
 
@@ -40,6 +40,10 @@ def reference_check(
     ----------
     demo : lfd.data.Demonstration
         A raw recorded demonstration with the channels t, x, y, theta, v, omega (the paper uses the second one).
+        A demonstration of positions x, y only (a user's recording, any length unit) is compared with the
+        controls its own path implies instead: it is smoothed (savgol, the default window), its idle ends trimmed
+        on the positions, and v = |ṗ| [unit/s], θ = atan2(ẏ, ẋ), ω = dθ/dt [rad/s]; ``arrays["controls"]`` says
+        which (``"recorded"`` or ``"from the path"``) and ``arrays["units"]`` the units of v, ω and x, y.
     mixture : lfd.models.mixture.Mixture
         The model, over ``t`` and ``variables``.
     goal : array-like (2,)
@@ -59,17 +63,29 @@ def reference_check(
     """
 
     goal = np.asarray(goal, dtype=float)
-    t0, t1 = idle_window(demo)
+    recorded = {"theta", "v", "omega"} <= set(demo.names)
+    if recorded:
+        t0, t1 = idle_window(demo)
+    else:
+        # Positions only: smoothed first, since their differences are what the trim and the controls read.
+        demo = filter_demo(demo, "savgol", window=default_window([demo.duration]))
+        t0, t1 = idle_window(demo, source="position")
     t = demo["t"]
     moving = (t >= t0) & (t <= t1)
     t_rec = t[moving] - t0
     ref_xy = np.column_stack([demo["x"], demo["y"]])[moving]
-    v_rec, w_rec = demo["v"][moving], demo["omega"][moving]
-    start = np.array([ref_xy[0, 0], ref_xy[0, 1], demo["theta"][moving][0]])
     T_demo = float(t_rec[-1])
     if T_demo <= 0:
         raise ValueError("the reference demonstration never moves")
     ref_vel = np.gradient(ref_xy, t_rec, axis=0)
+    if recorded:
+        v_rec, w_rec = demo["v"][moving], demo["omega"][moving]
+        theta0 = demo["theta"][moving][0]
+    else:
+        heading = np.unwrap(np.arctan2(ref_vel[:, 1], ref_vel[:, 0]))
+        v_rec, w_rec = np.hypot(ref_vel[:, 0], ref_vel[:, 1]), np.gradient(heading, t_rec)
+        theta0 = heading[0]
+    start = np.array([ref_xy[0, 0], ref_xy[0, 1], theta0])
 
     gmr_vars = tuple(v for v in ("position", "velocity", "goal_delta") if v in variables)
     gmr = gmr_of(mixture, ("t",), gmr_vars)
@@ -140,5 +156,7 @@ def reference_check(
         "path_omega": path_w,
         "poses": poses,
         "reference": ref_xy,
+        "controls": "recorded" if recorded else "from the path",
+        "units": {"x": demo.unit("x"), "v": demo.unit("v") if recorded else f"{demo.unit('x')}/s", "omega": "rad/s"},
     }
     return out, arrays

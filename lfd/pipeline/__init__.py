@@ -29,11 +29,13 @@ _STAGES = (
     "closed_loop_metrics",
     "closed_loop_plan",
     "demos_metrics",
+    "describe_demo",
     "fit",
     "fit_from_demos",
     "fit_metrics",
     "fit_stable_from_demos",
     "make_policy",
+    "on_map",
     "preprocess",
     "preprocess_metrics",
     "preprocess_onto",
@@ -42,6 +44,7 @@ _STAGES = (
     "retrieve",
     "save_demo_files",
     "start_seed",
+    "units_info",
     "update",
 )
 

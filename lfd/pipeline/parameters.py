@@ -5,7 +5,7 @@ from __future__ import annotations
 import math
 from collections.abc import Mapping, Sequence
 
-from lfd.data.preprocess import VARIABLES
+from lfd.data.preprocess import IDLE_SOURCES, VARIABLES
 from lfd.data.sources.lasa import SHAPES as LASA_SHAPES
 from lfd.params import Param, Relation, check
 from lfd.pipeline.artifacts import is_plain_name
@@ -127,6 +127,23 @@ FILTERS = ("savgol", "butter", "none")
 _declare(
     Param("n_samples", 100, int, "samples per processed demo", low=2, high=2000),
     Param("filter", "savgol", str, "zero-phase noise filter: 'savgol', 'butter' or 'none'", choices=FILTERS),
+    Param(
+        "idle",
+        "auto",
+        str,
+        "what the idle trim reads: 'controls' (v, omega), 'position' (x, y), 'none', or 'auto' (the controls "
+        "when the demonstrations have them, else the positions, else none)",
+        choices=IDLE_SOURCES,
+    ),
+    Param(
+        "window",
+        None,
+        float,
+        "savgol window [s]; None: 0.9 s, or a tenth of the shortest demonstration when that is shorter",
+        low=0.001,
+        high=60.0,
+        nullable=True,
+    ),
 )
 
 
@@ -163,11 +180,13 @@ _declare(
     ),
     Param(
         "variables",
-        ["t", "position", "velocity", "obstacle_distance", "goal_delta"],
+        None,
         list,
-        "variables of the data matrix",
+        "variables of the data matrix; None: of the paper's t, position, velocity, obstacle_distance, goal_delta "
+        "those the demonstrations' channels allow (all five for the robot's)",
         choices=tuple(VARIABLES),
         required_items=REQUIRED_VARIABLES,
+        nullable=True,
     ),
     relations=(
         Relation(("k_min", "k_max"), lambda lo, hi: lo <= hi, "k_min must not exceed k_max"),
@@ -215,7 +234,7 @@ _declare(
         ),
         Relation(
             ("policy", "variables"),
-            lambda policy, v: policy != "state" or {"goal_delta", "obstacle_distance"} <= set(v),
+            lambda policy, v: policy != "state" or v is None or {"goal_delta", "obstacle_distance"} <= set(v),
             "the state-driven policy needs 'goal_delta' and 'obstacle_distance' among the variables",
         ),
     ),

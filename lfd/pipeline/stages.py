@@ -31,8 +31,8 @@ import numpy as np
 
 from lfd import metrics
 from lfd.data.demos import Demonstration, DemoSet, ProcessedDemos, RawDemos
-from lfd.data.matrix import build_data_matrix
-from lfd.data.preprocess import preprocess_demos
+from lfd.data.matrix import build_data_matrix, default_variables
+from lfd.data.preprocess import ROBOT_WINDOW, preprocess_demos
 from lfd.data.sources import sim
 from lfd.evaluation.control_check import reference_check
 from lfd.evaluation.rollout import CONDITIONS, REGIONS, evaluate_conditions, run_rollout, sample_starts
@@ -85,17 +85,17 @@ def record_demos(
 
 def save_demo_files(
     out_dir: str | os.PathLike,
-    map: Map,
+    map: Map | None,
     train: Sequence[Demonstration],
     heldout: Sequence[Demonstration] = (),
     *,
     seed: int,
 ) -> list[Path]:
     """Write ``demos.npz`` (training demos) and, when there are any, ``heldout.npz`` into ``out_dir``
-    (:class:`lfd.data.RawDemos`, schema ``lfd.raw-demos/1``)."""
+    (:class:`lfd.data.RawDemos`, schema ``lfd.raw-demos/1``); ``map`` None for a user's data off any map."""
 
     out = Path(out_dir)
-    meta = {"task": map.name, "seed": int(seed), "map_source": map.source}
+    meta = {"task": map.name if map else "", "seed": int(seed), "map_source": map.source if map else ""}
     files = [RawDemos(train, {**meta, "role": "train"}).save(out / "demos.npz")]
     if heldout:
         files.append(RawDemos(heldout, {**meta, "role": "heldout"}).save(out / "heldout.npz"))
@@ -104,16 +104,47 @@ def save_demo_files(
 
 def demos_metrics(train: Sequence[Demonstration], heldout: Sequence[Demonstration] = ()) -> dict:
     """What notebook 01 reports and ``lfd demos`` prints: counts, retries, mean duration, arrival time, path
-    length [s, m] and the smallest clearance [m] of the training demos."""
-    return {
+    length [s, m] and the smallest clearance [m] of the training demos (a user's data off the map: counts, retries,
+    duration and path length [its unit])."""
+    values = {
         "n_demos": len(train),
         "n_heldout": len(heldout),
         "retries": int(sum(d.meta.get("retries", 0) for d in [*train, *heldout])),
         "duration_mean": float(np.mean([d.duration for d in train])),
-        "arrival_time_mean": float(np.mean([d.meta["arrival_time"] for d in train])),
-        "path_length_mean": float(np.mean([d.meta["path_length"] for d in train])),
-        "min_clearance": float(min(d.meta["min_clearance"] for d in train)),
     }
+    if all("arrival_time" in d.meta for d in train):
+        values["arrival_time_mean"] = float(np.mean([d.meta["arrival_time"] for d in train]))
+    if all("path_length" in d.meta for d in train):
+        values["path_length_mean"] = float(np.mean([d.meta["path_length"] for d in train]))
+    if all("min_clearance" in d.meta for d in train):
+        values["min_clearance"] = float(min(d.meta["min_clearance"] for d in train))
+    return values
+
+
+def on_map(demo: Demonstration) -> bool:
+    """Whether ``demo`` is the robot's, in the map's frame and metres (drawn over the map, run in the simulator);
+    otherwise it is a user's own data, in its own frame and units."""
+    return sim.is_turtlebot(demo)
+
+
+def describe_demo(demo: Demonstration, index: int, role: str) -> str:
+    """One line about a raw demonstration for notebook 01: its start, duration and path, in its units."""
+    if on_map(demo) and "start" in demo.meta:
+        x, y, theta = demo.meta["start"]
+        return (
+            f"demo {index:2d} ({role}): start ({x:.2f}, {y:.2f}, {theta:+.2f} rad), {demo.duration:5.1f} s, "
+            f"path {demo.meta['path_length']:.2f} m, min clearance {demo.meta['min_clearance']:.3f} m, "
+            f"retries {demo.meta['retries']}"
+        )
+    text = f"demo {index:2d} ({role}): {len(demo)} samples over {demo.duration:.2f} s"
+    if {"x", "y"} <= set(demo.names):
+        unit = demo.unit("x")
+        x0, y0 = demo.channels(["x", "y"])[0]
+        x1, y1 = demo.channels(["x", "y"])[-1]
+        text += f", from ({x0:.4g}, {y0:.4g}) to ({x1:.4g}, {y1:.4g}) {unit}"
+        if "path_length" in demo.meta:
+            text += f", path {demo.meta['path_length']:.4g} {unit}"
+    return text
 
 
 def preprocess(
@@ -121,27 +152,37 @@ def preprocess(
     *,
     n_samples: int = default("n_samples"),
     filter: str = default("filter"),
+    idle: str = default("idle"),
+    window: float | None = default("window"),
     duration: float | None = None,
 ) -> ProcessedDemos:
     """Filter, trim the idle ends and resample every demo onto one time axis
     (:func:`lfd.data.preprocess.preprocess_demos`).
 
-    ``duration`` [s], when given, is that time axis (an existing model's: :func:`preprocess_onto`) instead of the
-    demos' mean duration. ``demos``: a list or :class:`lfd.data.RawDemos` of any source, with the channels the
-    idle trim reads (v, omega).
+    ``demos``: a list or :class:`lfd.data.RawDemos` of any source. ``idle`` says what the idle trim reads:
+    ``"auto"`` chooses from the channels present (the controls v, omega when there are any, else the positions
+    x, y, else nothing), ``"controls"``, ``"position"`` or ``"none"``; ``window`` [s] is the savgol window
+    (None: 0.9 s, or a tenth of the shortest demonstration). ``duration`` [s], when given, is the time axis (an
+    existing model's: :func:`preprocess_onto`) instead of the demos' mean duration.
+    :func:`lfd.data.preprocess.describe_preprocessing` of ``meta["preprocessing"]`` says in one line what was done.
 
     Returns
     -------
     ProcessedDemos
         ``n_samples`` samples each, on ``0 .. T_mean`` [s] (``meta["common_duration"]``); the set's meta is the
-        raw set's with ``preprocessing`` (the parameters).
+        raw set's with ``preprocessing`` (the parameters, the idle trim as resolved).
     """
 
-    check_parameters(dict(n_samples=n_samples, filter=filter), "preprocess")
+    check_parameters(dict(n_samples=n_samples, filter=filter, idle=idle, window=window), "preprocess")
     # Preprocessed as a list, each demo keeps its own axis rescaled onto 0 .. T (equal to rounding), as the
     # pipeline always had them: every model and metric stays what it was, bit for bit.
     processed = preprocess_demos(
-        list(demos), n_samples=n_samples, filter=None if filter == "none" else filter, duration=duration
+        list(demos),
+        n_samples=n_samples,
+        filter=None if filter == "none" else filter,
+        idle_source=idle,
+        window=window,
+        duration=duration,
     )
     set_meta = dict(demos.meta) if isinstance(demos, DemoSet) else {}
     return ProcessedDemos(processed, {**set_meta, "preprocessing": processed[0].meta["preprocess"]})
@@ -204,7 +245,7 @@ def fit(
     k_min: int = default("k_min"),
     k_max: int = default("k_max"),
     n_folds: int = default("n_folds"),
-    variables: Sequence[str] = tuple(default("variables")),
+    variables: Sequence[str] | None = None,
     seed: int = default("seed"),
 ) -> FitResult:
     """Build the data matrix, score K by demo-wise cross-validation (choose it with ``"auto"``), fit EM on all.
@@ -220,13 +261,21 @@ def fit(
         Range of K tried by ``"auto"``.
     n_folds : int
         Folds over demos (leave-one-demo-out when >= the number of demos).
-    variables : sequence of str
-        Variables of the data matrix.
+    variables : sequence of str, optional
+        Variables of the data matrix; default what the channels allow of the paper's five
+        (:func:`lfd.data.matrix.default_variables`: all five for the robot, t, position, velocity for x, y).
     seed : int
         Seed of the EM initialisation and of the fold split.
+
+    The model's ``info`` records ``units`` (column -> unit, from the channels) and ``channels`` (the demos'
+    channel -> unit), which figures and messages label the data with.
     """
 
     processed = list(processed)
+    if variables is None:
+        if not processed:
+            raise ParameterError("fit: no demonstrations")
+        variables = default_variables(processed[0])
     values = dict(
         n_components=n_components,
         method=method,
@@ -252,9 +301,15 @@ def fit(
         preprocess=processed[0].meta["preprocess"],
         map_names=sorted({d.map_name for d in processed} - {""}),
         selection=selection.to_dict() if auto else None,
+        **units_info(data, processed[0]),
     )
     est = GMMEstimator(k, random_state=seed).fit(data, info=info)
     return FitResult(est.mixture_, est, data, selection, auto, processed)
+
+
+def units_info(data, demo: Demonstration) -> dict:
+    """What a model records of its data's units: ``units`` (column -> unit) and ``channels`` (channel -> unit)."""
+    return {"units": data.unit_of(), "channels": dict(zip(demo.names, demo.units))}
 
 
 def fit_from_demos(
@@ -263,10 +318,14 @@ def fit_from_demos(
     *,
     n_samples: int = default("n_samples"),
     filter: str = default("filter"),
+    idle: str = default("idle"),
+    window: float | None = default("window"),
     **fit_options,
 ) -> FitResult:
-    """:func:`preprocess` then :func:`fit`, from raw demonstrations."""
-    return fit(preprocess(demos, n_samples=n_samples, filter=filter), n_components=n_components, **fit_options)
+    """:func:`preprocess` then :func:`fit`, from raw demonstrations of any channels (the idle trim and the
+    variables chosen from the channels present unless given)."""
+    processed = preprocess(demos, n_samples=n_samples, filter=filter, idle=idle, window=window)
+    return fit(processed, n_components=n_components, **fit_options)
 
 
 def fit_metrics(result: FitResult) -> dict:
@@ -372,6 +431,10 @@ def check_model(mixture, map: Map, source: str = "the model", *, allow_other_map
         )
 
 
+#: The robot's demonstrations last about this long [s]: the time scale of the control law's look-ahead and gain.
+ROBOT_DEMO_DURATION = 15.0
+
+
 @dataclass
 class ReferenceCheck:
     """The §5.2 check of one demo (``metrics``, ``arrays`` of :func:`lfd.evaluation.control_check.reference_check`,
@@ -386,20 +449,44 @@ class ReferenceCheck:
 def check_reference(
     demos: Sequence[Demonstration],
     mixture,
-    map: Map,
+    map: Map | None,
     *,
     reference_demo: int = default("reference_demo"),
     policy: str = default("policy"),
     seed: int = default("seed"),
 ) -> ReferenceCheck:
     """Controls computed for ``demos[reference_demo]`` (raw) against its recorded ones, and the policy run in
-    closed loop from where that demo starts to move."""
+    closed loop from where that demo starts to move. With ``map`` None, or a user's demonstration off the map
+    (positions only, any unit), the controls are compared with those its path implies and there is no closed
+    loop (``rollout`` None)."""
 
     check_parameters(
         dict(reference_demo=reference_demo, n_demos=max(len(demos), 2), policy=policy, seed=seed), "check_reference"
     )
     if reference_demo >= len(demos):
         raise ParameterError(f"reference_demo={reference_demo}: only {len(demos)} demonstrations (numbered from 0)")
+    reference = demos[reference_demo]
+    if map is None or not on_map(reference):
+        # A user's data off any map: the control law along the demonstration against the controls its path
+        # implies, speeds bounded by twice the demonstrated ones; no robot to run in closed loop. The law's
+        # look-ahead and heading gain are the robot's (1 s and 4/s for its ~15 s demonstrations) in the
+        # demonstrations' own time scale, so a 3 s stroke is tracked as the robot tracks its path.
+        xy = reference.channels(["x", "y"])
+        speed = np.hypot(*np.gradient(xy, reference.time, axis=0).T)
+        time_scale = float(mixture.info.get("duration") or reference.duration) / ROBOT_DEMO_DURATION
+        known = mixture.info.get("variables") or ()
+        check, arrays = reference_check(
+            reference,
+            mixture,
+            xy[-1],
+            command_rate=20.0,
+            variables=tuple(v for v in ("position", "velocity", "goal_delta") if v in known),
+            v_max=2.0 * float(speed.max()),
+            omega_max=4.0 * np.pi,
+            horizon=1.0 * time_scale,
+            k_heading=4.0 / time_scale,
+        )
+        return ReferenceCheck({**check, "path_rmse_integrated": check["path_rmse"], "policy": policy}, arrays, None)
     check_model(mixture, map)
     check, arrays = reference_check(
         demos[reference_demo],
@@ -573,11 +660,16 @@ def preprocess_onto(mixture, demos: Sequence[Demonstration]) -> ProcessedDemos:
             f"the model records no {' or '.join(missing)} (info), so new demonstrations cannot be "
             f"put on its time base; refit it with lfd fit"
         )
-    filt = (info.get("preprocess") or {}).get("filter", default("filter"))
+    params = info.get("preprocess") or {}
+    filt = params.get("filter", default("filter"))
+    # Models written before the idle trim was chosen from the channels trimmed on the controls with a 0.9 s window.
+    idle = params.get("idle_source", "controls")
     return preprocess(
         demos,
         n_samples=int(info["n_samples"]),
         filter="none" if filt is None else filt,
+        idle="none" if idle is None else idle,
+        window=params.get("window", ROBOT_WINDOW) if filt == "savgol" else None,
         duration=float(info["duration"]),
     )
 
@@ -626,7 +718,7 @@ def update(
         if n_components == "auto":
             raise ParameterError("update: a first model needs a number of components, not 'auto'")
         check_parameters(dict(n_components=n_components), "update")
-        data = build_data_matrix(processed, list(variables or default("variables")))
+        data = build_data_matrix(processed, list(variables or default_variables(processed[0])))
         info = dict(
             variables=list(data.variables),
             duration=float(processed[0].meta["common_duration"]),
@@ -634,6 +726,7 @@ def update(
             n_samples=int(len(processed[0])),
             preprocess=processed[0].meta["preprocess"],
             map_names=sorted({d.map_name for d in processed} - {""}),
+            **units_info(data, processed[0]),
         )
         est = GMMEstimator(int(n_components), random_state=seed).fit(data, info=info)
         return UpdateResult(est.mixture_, est, data)

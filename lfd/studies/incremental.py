@@ -27,6 +27,7 @@ import numpy as np
 
 from lfd import pipeline
 from lfd.data.matrix import build_data_matrix
+from lfd.data.preprocess import DEFAULT_VARIABLES
 from lfd.models.gmm import GMMEstimator
 from lfd.models.gmr import GMR
 from lfd.world.maps import Box, Map, MapError
@@ -150,7 +151,7 @@ def grow(
     n_orders: int = 1,
     n_samples: int = pipeline.default("n_samples"),
     filter: str = pipeline.default("filter"),
-    variables: Sequence[str] = tuple(pipeline.default("variables")),
+    variables: Sequence[str] = tuple(DEFAULT_VARIABLES),
     update_method: str = pipeline.default("update_method"),
     forgetting: float = pipeline.default("forgetting"),
     seed: int = pipeline.default("seed"),
@@ -343,7 +344,7 @@ def map_change(
             chain,
             rep,
         )
-    data = build_data_matrix(processed, list(model.info.get("variables") or pipeline.default("variables")))
+    data = build_data_matrix(processed, list(model.info.get("variables") or DEFAULT_VARIABLES))
     batch = GMMEstimator(model.n_components, random_state=seed).fit(data, info=dict(model.info)).mixture_
     return MapChange(
         lams, success_new, success_old, ks, models, reports, success_rate(new_map, batch, n_starts, seed), forget

@@ -33,17 +33,20 @@ def controls_figure(check: dict, arrays: dict, title: str = "") -> Figure:
     """
     fig = mpl_figure.Figure(figsize=(11, 6), layout="constrained")
     axes = fig.subplots(2, 2)
-    for col, (name, key, unit) in enumerate((("v", "v", "m/s"), ("ω", "omega", "rad/s"))):
+    units = arrays.get("units", {"v": "m/s", "omega": "rad/s"})
+    recorded = arrays.get("controls", "recorded")
+    for col, (name, key) in enumerate((("v", "v"), ("ω", "omega"))):
+        unit = units[key]
         comp, rec = arrays[f"{key}_cmd"], arrays[f"{key}_rec"]
         path = arrays[f"path_{key}"]
         ax = axes[0, col]
         ax.plot(arrays["t_cmd"], comp, lw=1.2, label=f"computed ({len(comp)} commands)")
-        ax.plot(arrays["t_rec"], rec, lw=1.2, alpha=0.8, label=f"recorded ({len(rec)} samples)")
+        ax.plot(arrays["t_rec"], rec, lw=1.2, alpha=0.8, label=f"{recorded} ({len(rec)} samples)")
         ax.set(xlabel="t [s]", ylabel=f"{name} [{unit}]", title=f"{name} on their own time axes")
         ax.legend(fontsize=8)
         ax = axes[1, col]
         ax.plot(comp[path[:, 0]], lw=1.2, label="computed")
-        ax.plot(rec[path[:, 1]], lw=1.2, alpha=0.8, label="recorded")
+        ax.plot(rec[path[:, 1]], lw=1.2, alpha=0.8, label=recorded)
         ax.set(
             xlabel="aligned step",
             ylabel=f"{name} [{unit}]",
@@ -54,11 +57,16 @@ def controls_figure(check: dict, arrays: dict, title: str = "") -> Figure:
     return fig
 
 
-def integrated_path_figure(map: Map, check: dict, arrays: dict, title: str = "") -> Figure:
-    """Paper Fig. 11: the path obtained by integrating the computed controls against the reference demo's."""
+def integrated_path_figure(map: Map | None, check: dict, arrays: dict, title: str = "") -> Figure:
+    """Paper Fig. 11: the path obtained by integrating the computed controls against the reference demo's, over
+    the map (``None``: a user's data in its own frame and units, no map)."""
     fig = mpl_figure.Figure(figsize=(5.5, 5.5), layout="constrained")
     ax = fig.subplots()
-    draw_map(ax, map)
+    unit = arrays.get("units", {}).get("x", "m")
+    if map is not None:
+        draw_map(ax, map)
+    else:
+        ax.set(xlabel=f"x [{unit}]", ylabel=f"y [{unit}]", aspect="equal")
     ref, poses = arrays["reference"], arrays["poses"]
     ax.plot(ref[:, 0], ref[:, 1], color="0.3", lw=3, alpha=0.5, zorder=6, label="reference demonstration")
     ax.plot(
@@ -68,7 +76,7 @@ def integrated_path_figure(map: Map, check: dict, arrays: dict, title: str = "")
         lw=1.4,
         ls="--",
         zorder=7,
-        label=f"integrated controls (RMSE {check['path_rmse']:.3f} m)",
+        label=f"integrated controls (RMSE {check['path_rmse']:.3g} {unit})",
     )
     ax.legend(loc="upper left", fontsize=8)
     ax.set_title(title or "integrated controls vs reference path")

@@ -23,7 +23,7 @@ mpl_patches = lazy("matplotlib.patches")
 if TYPE_CHECKING:
     from matplotlib.figure import Figure
 
-__all__ = ["draw_map", "draw_costmap", "draw_demos", "demos_figure", "save_figure"]
+__all__ = ["draw_map", "draw_costmap", "draw_demos", "demos_figure", "own_demos_figure", "save_figure"]
 
 
 def draw_map(
@@ -179,6 +179,27 @@ def demos_figure(map: Map, demos: list, *, costmap) -> Figure:
     draw_map(ax_demo, map)
     draw_demos(ax_demo, demos)
     ax_demo.set_title(f"{map.name}: {len(demos)} demonstrations (recorded motion)")
+    return fig
+
+
+def own_demos_figure(demos: list, title: str = "") -> Figure:
+    """A user's demonstrations off any map: their (x, y) paths in their own frame and units, starts as dots and
+    ends as crosses, and x, y against time beside them (the recorded samples, idle ends included)."""
+    demos = list(demos)
+    unit = demos[0].unit("x") if demos else ""
+    label = (lambda name: f"{name} [{unit}]") if unit else (lambda name: name)
+    fig = mpl_figure.Figure(figsize=(11, 4.5), layout="constrained")
+    ax_xy, ax_t = fig.subplots(1, 2, gridspec_kw={"width_ratios": [1.2, 1]})
+    draw_demos(ax_xy, demos)
+    for i, d in enumerate(demos):
+        c = f"C{i % 10}"
+        ax_xy.plot(d["x"][-1], d["y"][-1], "x", ms=6, color=c, zorder=7)
+        ax_t.plot(d.time, d["x"], color=c, lw=1.0)
+        ax_t.plot(d.time, d["y"], color=c, lw=1.0, ls="--")
+    ax_xy.set(xlabel=label("x"), ylabel=label("y"), aspect="equal")
+    ax_xy.set_title(title or f"{len(demos)} demonstrations (start: dot, end: cross)")
+    ax_t.set(xlabel="t [s]", ylabel="x (solid), y (dashed)" + (f" [{unit}]" if unit else ""))
+    ax_t.set_title("as recorded")
     return fig
 
 

@@ -26,29 +26,25 @@ mpl_figure = lazy("matplotlib.figure")
 if TYPE_CHECKING:
     from matplotlib.figure import Figure
 
-__all__ = ["plot_preprocessing", "plot_gmm_gmr", "plot_em_convergence", "plot_model_selection"]
-
-_UNITS = {
-    "t": "s",
-    "x": "m",
-    "y": "m",
-    "theta": "rad",
-    "heading": "rad",
-    "v": "m/s",
-    "omega": "rad/s",
-    "vx": "m/s",
-    "vy": "m/s",
-    "obstacle_distance": "m",
-    "obstacle_bearing": "rad",
-    "goal_dx": "m",
-    "goal_dy": "m",
-}
+__all__ = ["column_label", "plot_preprocessing", "plot_gmm_gmr", "plot_em_convergence", "plot_model_selection"]
 
 
-def _label(name: str, demo=None) -> str:
-    """``name [unit]``: the unit a demonstration's channel has (``demo.unit``), else the Turtlebot's."""
-    unit = demo.unit(name) if demo is not None else _UNITS.get(name)
+def column_label(name: str, units: Mapping[str, str] | None = None) -> str:
+    """``name [unit]`` with the unit from ``units`` (a model's ``info["units"]``, a data matrix's
+    :meth:`~lfd.data.matrix.DataMatrix.unit_of`); the bare name when the unit is not known."""
+    unit = (units or {}).get(name)
     return f"{name} [{unit}]" if unit else name
+
+
+def _label(name: str, demo) -> str:
+    """``name [unit]``: the unit of a demonstration's channel."""
+    unit = demo.unit(name) if demo is not None and name in demo.names else ""
+    return f"{name} [{unit}]" if unit else name
+
+
+def _units(data: DataMatrix, mixture: Mixture) -> dict[str, str]:
+    """The columns' units: the data matrix's, else those the model recorded."""
+    return data.unit_of() or dict(mixture.info.get("units") or {})
 
 
 def _is_angle(name: str, demo) -> bool:
@@ -59,18 +55,21 @@ def _is_angle(name: str, demo) -> bool:
 def plot_preprocessing(
     raw: Sequence,
     processed: Sequence,
-    fields: Sequence[str] = ("x", "y", "theta", "v", "omega", "obstacle_distance"),
+    fields: Sequence[str] | None = ("x", "y", "theta", "v", "omega", "obstacle_distance"),
     figsize: tuple[float, float] | None = None,
 ) -> Figure:
     """Raw against processed demonstrations, one row per field (paper Fig. 4).
 
     Left column: the recorded samples on their own time axes, idle ends included; right column: filtered, trimmed
     and resampled demos on the common time axis. ``raw`` and ``processed`` hold :class:`lfd.data.Demonstration`
-    (channels read by name, labelled with their units).
+    (channels read by name, labelled with their units). Fields the demonstrations do not have are left out;
+    ``fields=None`` draws every channel.
     """
+    raw, processed = list(raw), list(processed)
+    names = raw[0].names if raw else ()
+    fields = [f for f in (names if fields is None else fields) if f in names]
     fig = mpl_figure.Figure(figsize=figsize or (10, 1.9 * len(fields)), layout="constrained")
     axes = fig.subplots(len(fields), 2, sharex="col", squeeze=False)
-    raw, processed = list(raw), list(processed)
     for k, (r, p) in enumerate(zip(raw, processed)):
         color = f"C{k % 10}"
         for row, name in enumerate(fields):
@@ -100,6 +99,7 @@ def plot_gmm_gmr(
     Left column: every demo against time with the components' ``n_std``-sigma ellipses in the (t, dimension)
     plane. Right column: the GMR mean given time with its ``n_std``-sigma band, over the demos.
     """
+    units = _units(data, mixture)
     cols = [c for v in variables for c in data.columns_of(v)]
     t_idx = data.index(time)[0]
     gmr = GMR(mixture, time, cols)
@@ -131,11 +131,11 @@ def plot_gmm_gmr(
         sd = np.sqrt(np.maximum(cov[:, row, row], 0.0))
         axes[row, 1].fill_between(tq, mean[:, row] - n_std * sd, mean[:, row] + n_std * sd, color="C3", alpha=0.3, lw=0)
         axes[row, 1].plot(tq, mean[:, row], color="C3", lw=1.5)
-        axes[row, 0].set_ylabel(_label(name))
+        axes[row, 0].set_ylabel(column_label(name, units))
     axes[0, 0].set_title(f"GMM, K = {mixture.n_components} ({n_std:g} sigma)")
     axes[0, 1].set_title(f"GMR given {time}: mean +- {n_std:g} sigma")
     for ax in axes[-1]:
-        ax.set_xlabel(_label(time))
+        ax.set_xlabel(column_label(time, units))
     return fig
 
 
@@ -159,14 +159,18 @@ def plot_em_convergence(
 
 
 def plot_model_selection(
-    selection: Selection, paper_k: int | None = None, figsize: tuple[float, float] = (12, 3.5)
+    selection: Selection,
+    paper_k: int | None = None,
+    figsize: tuple[float, float] = (12, 3.5),
+    unit: str | None = None,
 ) -> Figure:
-    """Held-out GMR reconstruction RMSE, held-out log-likelihood and BIC against K, with the chosen K marked."""
+    """Held-out GMR reconstruction RMSE, held-out log-likelihood and BIC against K, with the chosen K marked;
+    ``unit``: the RMSE's (the reconstructed columns'), not drawn when None."""
     k = selection.k_values
     fig = mpl_figure.Figure(figsize=figsize, layout="constrained")
     axes = fig.subplots(1, 3)
     axes[0].errorbar(k, selection.heldout_rmse, selection.heldout_rmse_std, marker="o", capsize=3)
-    axes[0].set_ylabel(f"held-out RMSE of GMR {'+'.join(selection.target)} [m]")
+    axes[0].set_ylabel(f"held-out RMSE of GMR {'+'.join(selection.target)}" + (f" [{unit}]" if unit else ""))
     axes[1].errorbar(k, selection.heldout_loglik, selection.heldout_loglik_std, marker="o", capsize=3)
     axes[1].set_ylabel("held-out log-likelihood [nats / sample]")
     axes[2].plot(k, selection.bic, marker="o")

@@ -87,6 +87,8 @@ def test_stage_and_command_defaults_come_from_the_table():
             "folds": "n_folds",
             "samples": "n_samples",
             "filter": "filter",
+            "idle": "idle",
+            "window": "window",
             "variables": "variables",
             "seed": "seed",
         },

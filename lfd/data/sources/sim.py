@@ -83,6 +83,11 @@ def record_family(
     return [from_recording(r) for r in recordings], layouts, report
 
 
+def is_turtlebot(demo: Demonstration) -> bool:
+    """Whether ``demo`` has every channel of the Turtlebot layout in its units (the robot's data, in metres)."""
+    return all(n in demo.names and demo.unit(n) == u for n, u in zip(TURTLEBOT.names, TURTLEBOT.units))
+
+
 def as_turtlebot(demo: Demonstration, index: int | None = None) -> Demonstration:
     """``demo`` in the Turtlebot layout, as the simulator records it: the :data:`TURTLEBOT` channels in their order
     (any order and extra channels in ``demo``), the ``"commands"`` stream (or, without one, the v and omega channels
