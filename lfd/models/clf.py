@@ -89,12 +89,15 @@ import time
 import numpy as np
 from scipy import optimize
 
+from lfd.io import LfdFileError, atomic_write_npz, read_npz
 from lfd.models.gmm import GMMEstimator
 from lfd.models.gmr import GMR
-from lfd.models.mixture import single_threaded
+from lfd.models.mixture import GMMError, Mixture, single_threaded
 from lfd.models.stable import StableDSError, check_data
 
-__all__ = ["CLFDM", "CLFDMError", "WSAQF", "box_corners"]
+__all__ = ["CLFDM", "CLFDMError", "CLFDM_SCHEMA", "WSAQF", "box_corners"]
+
+CLFDM_SCHEMA = "lfd.clfdm/1"
 
 
 class CLFDMError(ValueError):
@@ -333,7 +336,26 @@ class CLFDM:
         λ along the data, away from it and near the target [1/s] (all may be changed after fitting: the guarantee
         holds for any positive values).
     fit_time_ : float
+    info_ : dict
+        What the model was fitted to (set by a fit from demonstrations, or by :meth:`load`; :meth:`save` falls
+        back to it).
     """
+
+    info_: dict
+
+    _PARAMS = (
+        "n_components",
+        "n_asymmetric",
+        "rate",
+        "rate_factor",
+        "far_rate",
+        "target_rate",
+        "target_radius",
+        "blend_radius",
+        "speed_cap",
+        "wsaqf",
+        "random_state",
+    )
 
     def __init__(
         self,
@@ -361,6 +383,19 @@ class CLFDM:
         self.speed_cap = speed_cap
         self.wsaqf = wsaqf
         self.random_state = random_state
+
+    def get_params(self, deep: bool = True) -> dict:
+        return {name: getattr(self, name) for name in self._PARAMS}
+
+    def set_params(self, **params) -> CLFDM:
+        for name, value in params.items():
+            if name not in self._PARAMS:
+                raise CLFDMError(f"unknown parameter {name!r}; known: {', '.join(self._PARAMS)}")
+            setattr(self, name, value)
+        return self
+
+    def __repr__(self) -> str:
+        return f"CLFDM(n_components={self.n_components}, n_asymmetric={self.n_asymmetric})"
 
     def fit(self, X, y, target=None) -> CLFDM:
         X, y, target = _check_pairs(X, y, target)
@@ -394,13 +429,17 @@ class CLFDM:
                 raise CLFDMError(f"{name} must be a positive number, got {v!r}")
         self.far_rate_ = float(self.far_rate * self.rate_)
         self.target_rate_ = float(self.target_rate * self.rate_)
-        mix = est.mixture_
-        self._marginal_means = mix.means[:, :d]
-        self._marginal_precisions = np.linalg.inv(mix.covariances[:, :d, :d])
+        self._prepare()
         self.target_ = target
         self.max_speed_ = float(self.speed_cap * np.linalg.norm(y, axis=1).max())
         self.fit_time_ = time.perf_counter() - t0
         return self
+
+    def _prepare(self) -> None:
+        """The GMM's position marginal, which :meth:`rate_at` measures the distance to the data with."""
+        mix, d = self.gmr_.mixture, self.gmr_.n_inputs
+        self._marginal_means = mix.means[:, :d]
+        self._marginal_precisions = np.linalg.inv(mix.covariances[:, :d, :d])
 
     def _check_fitted(self):
         if not hasattr(self, "lyapunov_"):
@@ -525,3 +564,135 @@ class CLFDM:
             hi = np.where(above, c, hi)
             lo = np.where(above, lo, c)
         return self.target_ + lo[:, None] * e
+
+    # -------------------------------------------------------------- io
+    def save(self, path, info: dict | None = None):
+        """Write to ``path`` (``.npz``, schema ``lfd.clfdm/1``) atomically: the GMM of the unconstrained field,
+        the WSAQF, the rates and ``info`` (JSON; default :attr:`info_`).
+
+        Every number is stored exactly (arrays as float64, scalars as JSON floats, which round-trip), so the
+        loaded model predicts and integrates bit for bit as this one.
+        """
+        self._check_fitted()
+        w, mix = self.lyapunov_, self.gmr_.mixture
+        arrays = {
+            "target_": self.target_,
+            "weights": mix.weights,
+            "means": mix.means,
+            "covariances": mix.covariances,
+            "columns": np.array(mix.columns, dtype=str),
+            "P0_": w.P0_,
+            "P_": w.P_,
+            "centers_": w.centers_,
+        }
+        meta = {
+            "params": self.get_params(),
+            "wsaqf_params": {name: getattr(w, name) for name in _WSAQF_PARAMS},
+            "rate": self.rate_,
+            "far_rate": self.far_rate_,
+            "target_rate": self.target_rate_,
+            "max_speed": self.max_speed_,
+            "scale": w.scale_,
+            "objective": w.objective_,
+            "violations": w.violations_,
+            "fit_time": self.fit_time_,
+            "info": dict(info or getattr(self, "info_", {}) or {}),
+        }
+        return atomic_write_npz(path, CLFDM_SCHEMA, arrays, meta)
+
+    @classmethod
+    def load(cls, path) -> CLFDM:
+        """Read a model written by :meth:`save`; raises :class:`lfd.io.LfdFileError` (one line, naming the file
+        and the field) for anything else, and for a WSAQF that is no longer a Lyapunov candidate (P₀ not
+        symmetric positive definite, a P_l not symmetric positive semi-definite: properties 1 and 2 of the module
+        docstring, on which the guarantee rests)."""
+        arrays, meta = read_npz(path, CLFDM_SCHEMA)
+        numeric = ("target_", "weights", "means", "covariances", "P0_", "P_", "centers_")
+        for key in (*numeric, "columns"):
+            if key not in arrays:
+                raise LfdFileError(f"{path}: missing field {key!r}")
+        for key in numeric:
+            arr = arrays[key]
+            if not np.issubdtype(arr.dtype, np.number) or np.iscomplexobj(arr) or not np.all(np.isfinite(arr)):
+                raise LfdFileError(f"{path}: field {key!r} is not finite real numbers")
+        params, wparams = meta.get("params"), meta.get("wsaqf_params")
+        for key, value in (("params", params), ("wsaqf_params", wparams), ("info", meta.get("info", {}))):
+            if not isinstance(value, dict):
+                raise LfdFileError(f"{path}: field __meta__.{key} must be a JSON object, got {value!r}")
+        assert isinstance(params, dict) and isinstance(wparams, dict)
+        scalars = {}
+        for key in ("rate", "far_rate", "target_rate", "max_speed", "scale"):
+            value = meta.get(key)
+            if isinstance(value, bool) or not isinstance(value, (int, float)) or not (0 < value < math.inf):
+                raise LfdFileError(f"{path}: field __meta__.{key} must be a positive number, got {value!r}")
+            scalars[key] = float(value)
+        if arrays["target_"].ndim != 1 or arrays["target_"].shape[0] < 1:
+            raise LfdFileError(f"{path}: field 'target_' has shape {arrays['target_'].shape}, expected (d,)")
+        d = arrays["target_"].shape[0]
+        if arrays["means"].ndim != 2:
+            raise LfdFileError(f"{path}: field 'means' has shape {arrays['means'].shape}, expected (K, {2 * d})")
+        K = arrays["means"].shape[0]
+        L = arrays["centers_"].shape[0] if arrays["centers_"].ndim == 2 else -1
+        shapes = {
+            "weights": (K,),
+            "means": (K, 2 * d),
+            "covariances": (K, 2 * d, 2 * d),
+            "columns": (2 * d,),
+            "P0_": (d, d),
+            "P_": (L, d, d),
+            "centers_": (L, d),
+        }
+        for key, shape in shapes.items():
+            if arrays[key].shape != shape:
+                raise LfdFileError(f"{path}: field {key!r} has shape {arrays[key].shape}, expected {shape}")
+        if params.get("n_asymmetric", L) != L:
+            raise LfdFileError(f"{path}: {L} asymmetric terms stored, the parameters say {params['n_asymmetric']}")
+        try:
+            model = cls(**{k: v for k, v in params.items() if k in cls._PARAMS})
+            wsaqf = WSAQF(**{k: v for k, v in wparams.items() if k in _WSAQF_PARAMS})
+            wsaqf._validate_params()
+            mixture = Mixture(
+                arrays["weights"], arrays["means"], arrays["covariances"], [str(c) for c in arrays["columns"]]
+            )
+            # bit for bit the saved mixture's (the constructor renormalises the weights, which may move an ulp)
+            mixture.weights = np.array(arrays["weights"], dtype=float)
+            model.gmr_ = GMR(mixture, inputs=list(range(d)), outputs=list(range(d, 2 * d)))
+        except (CLFDMError, GMMError, TypeError, ValueError) as exc:
+            raise LfdFileError(f"{path}: not a valid CLF-DM model ({_one_line(exc)})") from None
+        wsaqf.target_ = np.array(arrays["target_"], dtype=float)
+        wsaqf.scale_ = scalars["scale"]
+        wsaqf.P0_, wsaqf.P_, wsaqf.centers_ = (np.array(arrays[k], dtype=float) for k in ("P0_", "P_", "centers_"))
+        wsaqf.objective_ = float(meta.get("objective", math.nan))
+        wsaqf.violations_ = float(meta.get("violations", math.nan))
+        for key, M in [("P0_", wsaqf.P0_[None])] + [(f"P_[{l}]", P[None]) for l, P in enumerate(wsaqf.P_)]:
+            asym = float(np.abs(M - np.swapaxes(M, 1, 2)).max())
+            if asym > 1e-12 * max(1.0, float(np.abs(M).max())):
+                raise LfdFileError(f"{path}: field {key!r} is not symmetric (max asymmetry {asym:.3g})")
+        # p0_positive must hold strictly (V ≥ λ_min(P₀)|e|² > 0), pl_psd_l with its rounding allowance
+        broken = [
+            (n, c)
+            for n, c in wsaqf.constraints().items()
+            if not (c["slack"] > 0 if n == "p0_positive" else c["slack"] >= 0)
+        ]
+        if broken:
+            name, c = broken[0]
+            raise LfdFileError(
+                f"{path}: the stored Lyapunov function breaks {name} ({c['meaning']}; value {c['value']:.3g})"
+            )
+        model.lyapunov_ = wsaqf
+        model.target_ = wsaqf.target_
+        model.rate_, model.far_rate_, model.target_rate_ = scalars["rate"], scalars["far_rate"], scalars["target_rate"]
+        model.max_speed_ = scalars["max_speed"]
+        model.fit_time_ = float(meta.get("fit_time", math.nan))
+        model.info_ = dict(meta.get("info", {}))
+        model._prepare()
+        return model
+
+
+#: The :class:`WSAQF` parameters a saved CLF-DM keeps.
+_WSAQF_PARAMS = ("n_asymmetric", "p_floor", "reward", "max_iter", "n_starts", "max_samples", "random_state")
+
+
+def _one_line(exc: BaseException) -> str:
+    text = str(exc).strip()
+    return text.splitlines()[0] if text else type(exc).__name__
