@@ -85,11 +85,13 @@ from __future__ import annotations
 
 import math
 import time
+from collections.abc import Sequence
 
 import numpy as np
 from scipy import optimize
 
 from lfd.io import LfdFileError, atomic_write_npz, read_npz
+from lfd.models.demos import fit_inputs
 from lfd.models.gmm import GMMEstimator
 from lfd.models.gmr import GMR
 from lfd.models.mixture import GMMError, Mixture, single_threaded
@@ -327,6 +329,8 @@ class CLFDM:
     wsaqf : dict, optional
         Further :class:`WSAQF` parameters.
     random_state : int
+    columns : sequence of str, optional
+        The position channels when :meth:`fit` is given demonstrations (default ``x``, ``y``).
 
     Attributes
     ----------
@@ -337,8 +341,9 @@ class CLFDM:
         holds for any positive values).
     fit_time_ : float
     info_ : dict
-        What the model was fitted to (set by a fit from demonstrations, or by :meth:`load`; :meth:`save` falls
-        back to it).
+        What the model was fitted to: a fit from demonstrations records :func:`lfd.models.demos.dynamics_data`'s
+        ``info`` (columns, units, target and where it came from, ...), a fit from arrays leaves it empty,
+        :meth:`load` restores the ``info`` saved; :meth:`save` falls back to it.
     """
 
     info_: dict
@@ -355,6 +360,7 @@ class CLFDM:
         "speed_cap",
         "wsaqf",
         "random_state",
+        "columns",
     )
 
     def __init__(
@@ -371,6 +377,7 @@ class CLFDM:
         speed_cap: float = 1.5,
         wsaqf: dict | None = None,
         random_state: int = 0,
+        columns: Sequence[str] | None = None,
     ):
         self.n_components = n_components
         self.n_asymmetric = n_asymmetric
@@ -383,6 +390,7 @@ class CLFDM:
         self.speed_cap = speed_cap
         self.wsaqf = wsaqf
         self.random_state = random_state
+        self.columns = columns
 
     def get_params(self, deep: bool = True) -> dict:
         return {name: getattr(self, name) for name in self._PARAMS}
@@ -397,7 +405,17 @@ class CLFDM:
     def __repr__(self) -> str:
         return f"CLFDM(n_components={self.n_components}, n_asymmetric={self.n_asymmetric})"
 
-    def fit(self, X, y, target=None) -> CLFDM:
+    def fit(self, X, y=None, target=None, *, columns: Sequence[str] | None = None) -> CLFDM:
+        """Fit the GMR and the WSAQF to positions X (N, d) and velocities y (N, d) [units/s], or to demonstrations
+        (as :meth:`lfd.models.stable.StableDS.fit`: positions from the channels ``columns``, velocities their time
+        derivative, target their common end, all checked; :attr:`info_` records them).
+
+        Parameters
+        ----------
+        target : array-like (d,), optional
+            The attractor; default the origin for arrays, the demonstrations' common end for demonstrations.
+        """
+        X, y, target, info = fit_inputs(X, y, target, self.columns if columns is None else columns, CLFDMError)
         X, y, target = _check_pairs(X, y, target)
         k = self.n_components
         if isinstance(k, bool) or not isinstance(k, (int, np.integer)) or k < 1:
@@ -433,6 +451,7 @@ class CLFDM:
         self.target_ = target
         self.max_speed_ = float(self.speed_cap * np.linalg.norm(y, axis=1).max())
         self.fit_time_ = time.perf_counter() - t0
+        self.info_ = info
         return self
 
     def _prepare(self) -> None:

@@ -74,6 +74,7 @@ from scipy.special import logsumexp
 from sklearn.mixture import GaussianMixture
 
 from lfd.io import LfdFileError, atomic_write_npz, read_npz
+from lfd.models.demos import fit_inputs
 from lfd.models.mixture import Mixture, single_threaded
 
 __all__ = ["STABLE_SCHEMA", "StableDS", "StableDSError", "project_lyapunov", "symmetric_max_eigenvalue"]
@@ -135,6 +136,8 @@ class StableDS:
         The fit uses at most this many samples (evenly strided); prediction and checks are not limited.
     random_state : int
         Seed of the EM start.
+    columns : sequence of str, optional
+        The position channels when :meth:`fit` is given demonstrations (default ``x``, ``y``).
 
     Attributes
     ----------
@@ -161,7 +164,9 @@ class StableDS:
         How far SLSQP's result broke a ``lyapunov_k`` before the final projection (≤ 0: it did not).
     """
 
-    #: The ``info`` a loaded model was saved with (set only by :meth:`load`; :meth:`save` falls back to it).
+    #: What the model was fitted to: a fit from demonstrations records it (:func:`lfd.models.demos.dynamics_data`'s
+    #: ``info``: columns, units, target and where it came from, ...), a fit from arrays leaves it empty, :meth:`load`
+    #: restores the ``info`` saved; :meth:`save` falls back to it.
     info_: dict
 
     def __init__(
@@ -179,6 +184,7 @@ class StableDS:
         max_samples: int = 700,
         solver: str = "lbfgs",
         random_state: int = 0,
+        columns: Sequence[str] | None = None,
     ):
         self.n_components = n_components
         self.lyapunov = lyapunov
@@ -192,6 +198,7 @@ class StableDS:
         self.max_samples = max_samples
         self.solver = solver
         self.random_state = random_state
+        self.columns = columns
 
     # ------------------------------------------------------------------ scikit-learn protocol
     _PARAMS = (
@@ -207,6 +214,7 @@ class StableDS:
         "max_samples",
         "solver",
         "random_state",
+        "columns",
     )
 
     def get_params(self, deep: bool = True) -> dict:
@@ -241,15 +249,27 @@ class StableDS:
 
     # ------------------------------------------------------------------ fit
     @single_threaded
-    def fit(self, X, y, target=None) -> StableDS:
-        """Learn the field from positions X (N, d) and their velocities y (N, d) [units/s].
+    def fit(self, X, y=None, target=None, *, columns: Sequence[str] | None = None) -> StableDS:
+        """Learn the field from positions X (N, d) and their velocities y (N, d) [units/s], or from demonstrations.
 
         Parameters
         ----------
+        X : array-like (N, d), or demonstrations
+            Positions; or a list of :class:`lfd.data.Demonstration`, a :class:`~lfd.data.RawDemos` or
+            :class:`~lfd.data.ProcessedDemos` set, whose positions (the channels ``columns``), velocities
+            (their time derivative on each demonstration's own time) and target come from
+            :func:`lfd.models.demos.dynamics_data`, which checks that they end at one point (an error) and at rest
+            (a :class:`lfd.models.demos.NotAtRestWarning`), and whose ``info`` becomes :attr:`info_`.
+        y : array-like (N, d)
+            Velocities for position arrays; None with demonstrations.
         target : array-like (d,), optional
-            The attractor x*; default the origin (data given relative to the target).
+            The attractor x*; default the origin for arrays (data given relative to the target), the
+            demonstrations' common end for demonstrations.
+        columns : sequence of str, optional
+            The position channels of demonstrations; default the ``columns`` parameter, else ``x``, ``y``.
         """
         self._validate_params()
+        X, y, target, info = fit_inputs(X, y, target, self.columns if columns is None else columns, StableDSError)
         X, y, target = check_data(X, y, target)
         t0 = time.perf_counter()
         stride = max(1, int(math.ceil(len(X) / self.max_samples)))
@@ -322,6 +342,7 @@ class StableDS:
         self.n_iter_ = int(res.nit)
         self.optimizer_message_ = str(res.message)
         self.fit_time_ = time.perf_counter() - t0
+        self.info_ = info
         self._prepare()
         return self
 
