@@ -389,13 +389,31 @@ class _Reader:
         return Box(vals["xmin"], vals["xmax"], vals["ymin"], vals["ymax"], height, yaw)
 
 
+def map_candidates(name: str, params_dir: str | os.PathLike | None = None) -> list[Path]:
+    """Where a plain map name is looked for, in order: ``params/<name>.yaml`` of the repository (or
+    ``params_dir``), then ``params/<name>.yaml`` and ``<name>.yaml`` in the working folder (a user's own maps)."""
+    first = Path(params_dir or PARAMS_DIR) / f"{name}.yaml"
+    local = [Path("params") / f"{name}.yaml", Path(f"{name}.yaml")]
+    return [first, *(c for c in local if c.resolve() != first.resolve())]
+
+
 def resolve_map(name_or_path: str | os.PathLike, params_dir: str | os.PathLike | None) -> Path:
+    """The file of a map name or path (:func:`map_candidates` for a name); a name found nowhere is a
+    :class:`MapError` listing where it was looked for."""
     p = Path(name_or_path)
     if p.suffix in (".yaml", ".yml") or p.is_file():
         return p
     if not str(name_or_path) or "/" in str(name_or_path) or str(name_or_path).startswith("."):
         raise MapError(f"map name {str(name_or_path)!r} is neither a file nor a plain map name")
-    return Path(params_dir or PARAMS_DIR) / f"{name_or_path}.yaml"
+    candidates = map_candidates(str(name_or_path), params_dir)
+    for candidate in candidates:
+        if candidate.is_file():
+            return candidate
+    known = ", ".join(available_maps(params_dir)) or "none"
+    raise MapError(
+        f"map {str(name_or_path)!r}: no such map file (looked for {', '.join(map(str, candidates))}; "
+        f"maps in params/: {known}); give a map name or the path of a map YAML file"
+    )
 
 
 def load_map(name_or_path: str | os.PathLike, params_dir: str | os.PathLike | None = None) -> Map:

@@ -2,12 +2,13 @@
 naming it."""
 
 import math
+from pathlib import Path
 
 import numpy as np
 import pytest
 import yaml
 
-from lfd.world.maps import PARAMS_DIR, Box, MapError, available_maps, load_map
+from lfd.world.maps import PARAMS_DIR, Box, MapError, available_maps, load_map, resolve_map
 
 
 def test_shipped_maps_have_design_numbers():
@@ -132,3 +133,24 @@ def test_missing_and_malformed_files(tmp_path):
         load_map(listy)
     with pytest.raises(MapError, match="plain map name"):
         load_map("../etc/passwd")
+
+
+def test_a_map_name_is_found_in_the_working_folder(tmp_path, monkeypatch):
+    """A user's own map: ``--task mymap`` finds ``./params/mymap.yaml`` or ``./mymap.yaml`` after the repository's."""
+    repo = tmp_path / "repo"
+    repo.mkdir()
+    work = tmp_path / "work"
+    (work / "params").mkdir(parents=True)
+    text = (PARAMS_DIR / "task1.yaml").read_text()
+    (work / "params" / "mymap.yaml").write_text(text)
+    (work / "other.yaml").write_text(text)
+    monkeypatch.chdir(work)
+    assert resolve_map("mymap", repo).resolve() == (work / "params" / "mymap.yaml").resolve()
+    assert resolve_map("other", repo).resolve() == (work / "other.yaml").resolve()
+    assert load_map("mymap", params_dir=repo).boxes == load_map(PARAMS_DIR / "task1.yaml").boxes
+    with pytest.raises(MapError) as err:
+        resolve_map("absent", repo)
+    message = str(err.value)
+    assert "\n" not in message and "no such map file" in message
+    for place in (repo / "absent.yaml", Path("params") / "absent.yaml", Path("absent.yaml")):
+        assert str(place) in message
