@@ -1,4 +1,5 @@
-"""The new-layout commands: ``lfd demos --family``, ``lfd fit-layouts``, ``lfd rollout-layouts``."""
+"""The new-layout forms of the pipeline commands: ``lfd demos --layouts N``, ``lfd fit --layouts`` and
+``lfd rollout --layouts N``."""
 
 from __future__ import annotations
 

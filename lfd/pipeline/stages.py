@@ -407,7 +407,7 @@ def check_model(mixture, map: Map, source: str = "the model", *, allow_other_map
     """Refuse a model that cannot run on ``map``: fitted on another map's demonstrations (its
     ``info["map_names"]``, when recorded; unless ``allow_other_map``), or whose time axis (``info["duration"]``) is
     not a positive number of at most :data:`MAX_DURATION` seconds, or whose means are not within
-    :data:`lfd.io.MAX_ABS_VALUE`."""
+    :data:`lfd.io.MAX_ABS_VALUE`, or whose positions are not in metres (a user's own data in its units)."""
 
     info = mixture.info
     duration = info.get("duration")
@@ -420,6 +420,13 @@ def check_model(mixture, map: Map, source: str = "the model", *, allow_other_map
         )
     if not np.all(np.abs(mixture.means) <= MAX_ABS_VALUE):
         raise ParameterError(f"{source}: component means beyond ±{MAX_ABS_VALUE:g}: not a model of a robot's motion")
+    units = info.get("units")
+    if isinstance(units, dict) and any(units.get(c, "m") != "m" for c in ("x", "y")):
+        columns = ", ".join(f"{c} [{units[c]}]" if units.get(c) else c for c in mixture.columns)
+        raise ParameterError(
+            f"{source}: fitted on {columns}, not on a robot's positions in m: the closed loop drives the "
+            f"Turtlebot on a map, so fit a model on its demonstrations ('lfd demos', or bags with its channels)"
+        )
     names = info.get("map_names")
     if names is not None and not (isinstance(names, list) and all(isinstance(n, str) for n in names)):
         raise ParameterError(f"{source}: info.map_names must be a list of map names, got {names!r}")

@@ -8,14 +8,16 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from lfd import fit_from_demos
+from lfd import fit_from_demos, pipeline
 from lfd.cli.main import main
 from lfd.data import Demonstration, RawDemos
 from lfd.data.preprocess import default_window, describe_preprocessing, idle_source_for, preprocess_demos
 from lfd.data.sources.csv import read_csv
 from lfd.models.mixture import Mixture
+from lfd.params import ParameterError
 from lfd.pipeline import artifacts
 from lfd.sweep.spec import notebook_parameters
+from lfd.world.maps import load_map
 
 ROOT = Path(__file__).resolve().parents[2]
 #: Rest before and after each stroke [s]: what the idle trim must remove.
@@ -98,6 +100,16 @@ def test_fit_from_demos_on_positions_alone(strokes):
     kept = np.array([d.meta["duration"] for d in result.processed])
     raw_durations = np.array([d.duration for d in raw])
     assert np.all(kept < raw_durations - 1.5 * REST) and np.all(kept > 0.8 * motion)
+
+
+def test_the_closed_loop_refuses_a_model_of_millimetre_data(strokes):
+    """The Turtlebot drives in metres: a model of a user's mm strokes is refused in one line naming its columns,
+    rather than failing inside a policy."""
+    mixture = fit_from_demos(read_csv(strokes), n_components=2, n_samples=30).mixture
+    with pytest.raises(ParameterError) as err:
+        pipeline.closed_loop(load_map("task1"), mixture, [("static", "demo", 1)])
+    message = str(err.value)
+    assert "\n" not in message and "x [mm]" in message and "in m" in message
 
 
 def test_lfd_fit_on_imported_csv_files_prints_its_choice(strokes, tmp_path, capsys):
