@@ -153,14 +153,20 @@ class WSAQF:
         self,
         n_asymmetric: int = 3,
         *,
-        p_floor: float = 0.02,
+        p_floor: float = 0.1,
         reward: float = 1e-3,
         max_iter: int = 300,
         n_starts: int = 2,
         max_samples: int = 1000,
         random_state: int = 0,
+        max_asymmetry: float | None = 1.0,
+        max_center: float | None = 2.0,
+        smooth: float = 0.3,
     ):
+        self.max_center = max_center
         self.n_asymmetric = n_asymmetric
+        self.max_asymmetry = max_asymmetry
+        self.smooth = smooth
         self.p_floor = p_floor
         self.reward = reward
         self.max_iter = max_iter
@@ -177,12 +183,18 @@ class WSAQF:
             v = getattr(self, name)
             if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or v < 1:
                 raise CLFDMError(f"{name} must be a positive integer, got {v!r}")
-        for name in ("p_floor", "reward"):
+        for name in ("p_floor", "reward", "smooth"):
             v = getattr(self, name)
             if not (isinstance(v, (int, float)) and math.isfinite(v) and v >= 0):
                 raise CLFDMError(f"{name} must be a non-negative number, got {v!r}")
         if not self.p_floor > 0:
             raise CLFDMError("p_floor must be positive: it keeps P₀ positive definite")
+        for name in ("max_asymmetry", "max_center"):
+            v = getattr(self, name)
+            if v is not None and not (
+                isinstance(v, (int, float)) and not isinstance(v, bool) and 0 < v < math.inf
+            ):
+                raise CLFDMError(f"{name} must be a positive number or None (unbounded), got {v!r}")
 
     # -------------------------------------------------------------- parameters <-> matrices
     def _unpack(self, theta, d):
@@ -196,17 +208,25 @@ class WSAQF:
         rest = theta[m:].reshape(self.n_asymmetric, m + d)
         Ls = np.zeros((self.n_asymmetric, d, d))
         Ls[:, tril[0], tril[1]] = rest[:, :m]
-        return P0, Ls @ np.swapaxes(Ls, 1, 2), rest[:, m:]
+        P = Ls @ np.swapaxes(Ls, 1, 2)
+        if self.max_asymmetry is not None:
+            # tr P_l = c t / (1 + t) < c with t = tr(L_l L_lᵀ): bounded by construction, smooth in θ
+            t = np.trace(P, axis1=1, axis2=2)
+            P = P * (self.max_asymmetry / (1.0 + t))[:, None, None]
+        mu = rest[:, m:]
+        if self.max_center is not None:
+            # |μ_l| = R |m| / sqrt(1 + |m|²) < R: the centres stay near the data (scaled units)
+            mu = mu * (self.max_center / np.sqrt(1.0 + np.sum(mu * mu, axis=1, keepdims=True)))
+        return P0, P, mu
 
-    @staticmethod
-    def _value_grad(z, P0, P, mu):
+    def _value_grad(self, z, P0, P, mu):
         """V (n,) and ∇V (n, d) in scaled coordinates z (n, d)."""
         Pz = np.einsum("lij,nj->nli", P, z)  # (n, L, d)
         Pmu = np.einsum("lij,lj->li", P, mu)  # (L, d)
         s = np.einsum("nli,ni->nl", Pz, z) - z @ Pmu.T  # (n, L)
-        sp = np.maximum(s, 0.0)
-        V = np.einsum("ni,ij,nj->n", z, P0, z) + np.sum(sp * sp, axis=1)
-        G = 2.0 * z @ P0 + 2.0 * np.einsum("nl,nli->ni", sp, 2.0 * Pz - Pmu[None])
+        psi, dpsi = _switch(s, float(self.smooth))
+        V = np.einsum("ni,ij,nj->n", z, P0, z) + np.sum(psi, axis=1)
+        G = 2.0 * z @ P0 + np.einsum("nl,nli->ni", dpsi, 2.0 * Pz - Pmu[None])
         return V, G
 
     @single_threaded
@@ -247,7 +267,12 @@ class WSAQF:
                 if k == 0
                 else rng.choice(len(z), size=L, replace=len(z) < L)
             )
-            rest = np.hstack([np.tile(0.3 * eye, (L, 1)), z[idx]]) if L else np.empty((0, m + d))
+            c0 = z[idx]
+            if self.max_center is not None:  # the parameters whose (squashed) centres are these points
+                r = np.linalg.norm(c0, axis=1, keepdims=True)
+                c0 = c0 * np.minimum(1.0, 0.9 * self.max_center / np.maximum(r, 1e-300))
+                c0 = c0 / np.sqrt(self.max_center**2 - np.sum(c0 * c0, axis=1, keepdims=True))
+            rest = np.hstack([np.tile(0.3 * eye, (L, 1)), c0]) if L else np.empty((0, m + d))
             starts.append(np.concatenate([eye, rest.ravel()]))
         best: tuple[float, np.ndarray] | None = None
         for theta0 in starts:
@@ -668,7 +693,7 @@ class CLFDM:
             raise LfdFileError(f"{path}: {L} asymmetric terms stored, the parameters say {params['n_asymmetric']}")
         try:
             model = cls(**{k: v for k, v in params.items() if k in cls._PARAMS})
-            wsaqf = WSAQF(**{k: v for k, v in wparams.items() if k in _WSAQF_PARAMS})
+            wsaqf = WSAQF(**{**_WSAQF_LEGACY, **{k: v for k, v in wparams.items() if k in _WSAQF_PARAMS}})
             wsaqf._validate_params()
             mixture = Mixture(
                 arrays["weights"], arrays["means"], arrays["covariances"], [str(c) for c in arrays["columns"]]
@@ -708,8 +733,31 @@ class CLFDM:
         return model
 
 
+def _switch(s: np.ndarray, delta: float) -> tuple[np.ndarray, np.ndarray]:
+    """The asymmetric terms' switch ψ(s) and ψ'(s): ``max(0, s)²`` (δ = 0), or ``s³ / (s + δ)`` for s > 0 and 0
+    otherwise, which is C² at s = 0 (ψ' and ψ'' vanish there), convex, non-decreasing and ``≤ max(0, s)²``."""
+    sp = np.maximum(s, 0.0)
+    if delta <= 0:
+        return sp * sp, 2.0 * sp
+    u = sp + delta
+    return sp**3 / u, sp * sp * (2.0 * sp + 3.0 * delta) / (u * u)
+
+
 #: The :class:`WSAQF` parameters a saved CLF-DM keeps.
-_WSAQF_PARAMS = ("n_asymmetric", "p_floor", "reward", "max_iter", "n_starts", "max_samples", "random_state")
+_WSAQF_PARAMS = (
+    "n_asymmetric",
+    "p_floor",
+    "reward",
+    "max_iter",
+    "n_starts",
+    "max_samples",
+    "random_state",
+    "max_asymmetry",
+    "max_center",
+    "smooth",
+)
+#: What a file written before a parameter existed was fitted and evaluated with (the parameter's old behaviour).
+_WSAQF_LEGACY = {"max_asymmetry": None, "max_center": None, "smooth": 0.0}
 
 
 def _one_line(exc: BaseException) -> str:
