@@ -191,9 +191,7 @@ class WSAQF:
             raise CLFDMError("p_floor must be positive: it keeps P₀ positive definite")
         for name in ("max_asymmetry", "max_center"):
             v = getattr(self, name)
-            if v is not None and not (
-                isinstance(v, (int, float)) and not isinstance(v, bool) and 0 < v < math.inf
-            ):
+            if v is not None and not (isinstance(v, (int, float)) and not isinstance(v, bool) and 0 < v < math.inf):
                 raise CLFDMError(f"{name} must be a positive number or None (unbounded), got {v!r}")
 
     # -------------------------------------------------------------- parameters <-> matrices
@@ -386,6 +384,8 @@ class CLFDM:
         "wsaqf",
         "random_state",
         "columns",
+        "rho0",
+        "kappa",
     )
 
     def __init__(
@@ -403,7 +403,11 @@ class CLFDM:
         wsaqf: dict | None = None,
         random_state: int = 0,
         columns: Sequence[str] | None = None,
+        rho0: float | None = None,
+        kappa: float | None = None,
     ):
+        self.rho0 = rho0
+        self.kappa = kappa
         self.n_components = n_components
         self.n_asymmetric = n_asymmetric
         self.rate = rate
@@ -453,6 +457,10 @@ class CLFDM:
             isinstance(self.rate, (int, float)) and self.rate > 0 and math.isfinite(self.rate)
         ):
             raise CLFDMError(f"rate must be a positive number of 1/s, got {self.rate!r}")
+        for name in ("rho0", "kappa"):
+            v = getattr(self, name)
+            if v is not None and not (isinstance(v, (int, float)) and not isinstance(v, bool) and 0 < v < math.inf):
+                raise CLFDMError(f"{name} must be a positive number or None, got {v!r}")
         t0 = time.perf_counter()
         d = X.shape[1]
         est = GMMEstimator(k, init="kmeans", random_state=self.random_state).fit(np.hstack([X, y]), time_column=None)
@@ -509,10 +517,22 @@ class CLFDM:
         X = np.atleast_2d(np.asarray(X, dtype=float))
         f = self.unconstrained(X)
         V, G = self.lyapunov_.value_and_gradient(X)
-        excess = np.sum(G * f, axis=1) + self.rate_at(X) * V
+        excess = np.sum(G * f, axis=1) + self.decrease(X, V)
         g2 = np.sum(G * G, axis=1)
         fix = np.where(excess > 0, excess / np.where(g2 > 0, g2, 1.0), 0.0)
         return f - fix[:, None] * G
+
+    def decrease(self, X, V=None) -> np.ndarray:
+        """ρ(x) (n,) [1/s]: the least rate at which the corrected flow decreases V, ``V̇ ≤ −ρ(x)``.
+
+        The paper's ``ρ₀ (1 − exp(−κ |x − x*|))`` when ``rho0`` is set (κ = ``kappa``, default 1 / the data's
+        RMS distance from the target); otherwise the exponential-rate variant ``λ(x) V(x)`` (:meth:`rate_at`).
+        ``V`` (n,), if given, is V at X (saves evaluating it again)."""
+        X = np.atleast_2d(np.asarray(X, dtype=float))
+        if self.rho0 is not None:
+            kappa = 1.0 / self.lyapunov_.scale_ if self.kappa is None else float(self.kappa)
+            return float(self.rho0) * -np.expm1(-kappa * np.linalg.norm(X - self.target_, axis=1))
+        return self.rate_at(X) * (self.lyapunov_(X) if V is None else V)
 
     def rate_at(self, X) -> np.ndarray:
         """λ(x) (n,) [1/s]: ``rate_`` along the demonstrations, ``target_rate_`` near the target, ``far_rate_``
@@ -567,19 +587,28 @@ class CLFDM:
         self.rate_ = self.far_rate_ = self.target_rate_ = float(rate)
         return self
 
-    def integrate(self, starts, duration: float, dt: float) -> np.ndarray:
+    def integrate(self, starts, duration: float, dt: float, *, pulls: bool = False):
         """Trajectories (n_steps + 1, m, d) of the corrected flow from every start (m, d) at once, sampled
-        every ``dt`` [s] for ``duration``.
+        every ``dt`` [s] for ``duration``: the projecting integrator, a discrete-time safeguard.
 
         RK4, with every step held to ``V(x_{k+1}) ≤ V(x_k) e^{−λ dt}`` (λ = ``min_rate_``): a step that misses
         it is pulled back along its ray from the target onto that level (module docstring), so
-        ``V(x_k) ≤ V(x_0) e^{−λ k dt}`` on every returned sample, the bound :meth:`rate_to_reach` relies on.
+        ``V(x_k) ≤ V(x_0) e^{−λ k dt}`` on every returned sample, the bound :meth:`rate_to_reach` relies on,
+        whatever the field. Plain RK4 of :meth:`predict` is the learned field's own behaviour; this is not.
+
+        Parameters
+        ----------
+        pulls : bool
+            Also return how far each step was pulled back: ``(trajectories, pull)`` with ``pull``
+            (n_steps, m) the distance [units of x] the projection moved step k's end (0 where the RK4 step kept
+            the level by itself).
         """
         self._check_fitted()
         x = np.array(np.atleast_2d(starts), dtype=float)
         n = int(math.ceil(duration / dt))
         out = np.empty((n + 1,) + x.shape)
         out[0] = x
+        pull = np.zeros((n, len(x)))
         f, V = self.predict, self.lyapunov_
         decay = math.exp(-self.min_rate_ * float(dt))
         v_now = V(x)
@@ -592,11 +621,13 @@ class CLFDM:
             v_new = V(new)
             bad = ~(v_new <= v_now * decay)
             if bad.any():
-                new[bad] = self._onto_level(new[bad], v_now[bad] * decay)
+                pulled = self._onto_level(new[bad], v_now[bad] * decay)
+                pull[i, bad] = np.linalg.norm(pulled - new[bad], axis=1)
+                new[bad] = pulled
                 v_new[bad] = V(new[bad])
             x, v_now = new, v_new
             out[i + 1] = x
-        return out
+        return (out, pull) if pulls else out
 
     def _onto_level(self, X: np.ndarray, level: np.ndarray, n_bisect: int = 50) -> np.ndarray:
         """The points ``x* + c (x − x*)``, c ∈ (0, 1], on which V equals ``level`` (bisection on c)."""

@@ -15,6 +15,12 @@ integrates from any start and (if it is a field over positions) gives the veloci
 ``dmp``        ``movement_primitives``' discrete DMP imitating the mean demonstration (peer), restarted from each
                start with the goal at the target.
 
+One integrator for every field: :func:`integrate_field`, plain RK4 at the benchmark's step (5 demonstration
+samples), for ``state_gmr``, ``gmr``, ``seds``, ``lpv`` and ``clf_dm`` alike (the time-driven ``time_gmr`` and
+``dmp`` follow their own clocks). CLF-DM's projecting integrator (:meth:`lfd.models.clf.CLFDM.integrate`, which
+pulls every step back onto a decrease of its Lyapunov function) is a separate row, ``clf_dm (projected)``
+(:data:`PROJECTED`, :func:`projected`): a discrete-time safeguard, not the learned field's behaviour.
+
 Metrics (:func:`evaluate_shape`) per method and shape, every reproduction integrated from the start for
 ``horizon`` times the demonstration's duration (:data:`HORIZON`, the same for every method):
 
@@ -28,15 +34,19 @@ Metrics (:func:`evaluate_shape`) per method and shape, every reproduction integr
   shape's extent of the target;
 - ``random_reach``: the same for ``n_random`` starts uniform in the workspace (the demonstrations' bounding box
   grown by ``workspace_margin`` of the extent on each side, :func:`workspace_box`);
+- ``random_unprojected``: the share of random starts home without any projection (``random_reach`` for every
+  row but a projected one); ``pulled_steps``, ``max_pull``: how often and how far (in extents) a projection
+  pulled a step back;
 - ``demo_time_home``, ``random_time_home``: the latest time, in demonstration durations, at which one of those
   starts entered that ball for good.
 
-CLF-DM's reach is by construction: its fit is told the evaluation's rule (:data:`REACH_BY_CONSTRUCTION`) and
-takes one rate λ everywhere, the closed-form λ_B of :mod:`lfd.models.clf` for the workspace box, the tolerance
-and the horizon, so every start in the box (the demonstration starts among them) is inside the ball by the
-horizon. The horizon prices that guarantee: λ_B ∝ 1/horizon, and a large λ speeds the demonstrations' slow
-starts up. :data:`HORIZON` is 6 demonstration durations, where CLF-DM's swept area stops improving (the horizons
-compared: ``docs/notes/lasa-benchmark.md``).
+CLF-DM's fit is told the evaluation's rule (:data:`REACH_BY_CONSTRUCTION`) and takes one rate λ everywhere, the
+closed-form λ_B of :mod:`lfd.models.clf` for the workspace box, the tolerance and the horizon: with it the
+projected row's reach is by construction (every start in the box, the demonstration starts among them, inside
+the ball by the horizon), while the ``clf_dm`` row integrates the same corrected field by plain RK4 and its reach
+is measured. The horizon prices that guarantee: λ_B ∝ 1/horizon, and a large λ speeds the demonstrations' slow
+starts up. :data:`HORIZON` is 6 demonstration durations, where CLF-DM's swept area stopped improving when it was
+chosen (the horizons compared: ``docs/notes/lasa-benchmark.md``).
 """
 
 from __future__ import annotations
@@ -69,6 +79,9 @@ __all__ = [
     "run_benchmark",
     "swept_error_area",
     "integrate_field",
+    "projected",
+    "projected_name",
+    "PROJECTED",
     "summary_table",
     "lasa_shapes",
     "workspace_box",
@@ -153,6 +166,9 @@ class Reproducer:
     fit_time : float
         Seconds the fit took.
     model : object
+    projecting : bool
+        The rollout is a projecting integrator: it returns ``(trajectories, pull)``, with ``pull``
+        (n_steps, m) the distance each step's end was moved by the projection (0 where it was not).
     """
 
     rollout: Callable
@@ -160,6 +176,7 @@ class Reproducer:
     field: Callable | None
     fit_time: float
     model: object = None
+    projecting: bool = False
 
 
 def integrate_field(f: Callable, starts: np.ndarray, duration: float, dt: float) -> np.ndarray:
@@ -269,17 +286,19 @@ def _fit_clf_dm(
     workspace_margin: float = WORKSPACE_MARGIN,
     **kwargs,
 ) -> Reproducer:
-    """CLF-DM, integrated by :meth:`lfd.models.clf.CLFDM.integrate` (RK4 held to V), with one rate λ everywhere:
-    the bound's rate for the evaluation's own rule (:func:`evaluate_shape`), so every start in the workspace
-    box is home by construction, not by sampling.
+    """CLF-DM's corrected field, integrated by :func:`integrate_field` like every other field, with one rate λ
+    everywhere: the bound's rate for the evaluation's own rule (:func:`evaluate_shape`), under which the
+    projecting integrator (:func:`projected`, the table's separate ``clf_dm (projected)`` row) brings every
+    start in the workspace box home by construction, not by sampling.
 
     The box is :func:`workspace_box` (where the random starts are drawn, which holds every demonstration start),
     r = ``reach_tolerance`` times the extent, T = ``horizon`` demonstration durations; λ = λ_B(0.99 r, T) of
-    :mod:`lfd.models.clf` (the 1 % keeps rounding off the ball's edge): every trajectory of ``integrate`` from
-    the box has ``|x_k − x*|² ≤ V_max e^{−λkh} / c₁ < r²`` for ``kh ≥ T``. λ trades how fast every start is
-    guaranteed home against how much the GMR's own motion is changed (a large λ speeds up the slow start of a
-    LASA demonstration along −∇V, which the time-aligned swept area punishes), so the horizon sets the accuracy
-    (module docstring). ``horizon=None`` keeps :class:`lfd.models.clf.CLFDM`'s own rates (no reach promise)."""
+    :mod:`lfd.models.clf` (the 1 % keeps rounding off the ball's edge): every trajectory of
+    :meth:`~lfd.models.clf.CLFDM.integrate` from the box has ``|x_k − x*|² ≤ V_max e^{−λkh} / c₁ < r²`` for
+    ``kh ≥ T``. Plain RK4 of the field has no such guarantee: its reach is measured. λ trades how fast every
+    start is guaranteed home against how much the GMR's own motion is changed (a large λ speeds up the slow start
+    of a LASA demonstration along −∇V, which the time-aligned swept area punishes), so the horizon sets the
+    accuracy (module docstring). ``horizon=None`` keeps :class:`lfd.models.clf.CLFDM`'s own rates."""
 
     X, V = shape.stacked()
     model = CLFDM(n_components, **kwargs).fit(X, V, target=shape.target)
@@ -290,12 +309,22 @@ def _fit_clf_dm(
         if rate > 0:  # 0: the whole box is inside the ball already, any rate does
             model.set_rate(rate)
         model.fit_time_ += time.perf_counter() - t0
+    return _state_reproducer(model.predict, model.fit_time_, model)
+
+
+def projected(rep: Reproducer) -> Reproducer:
+    """The same fitted CLF-DM integrated by its projecting safeguard :meth:`lfd.models.clf.CLFDM.integrate`
+    (RK4 with every step pulled back onto ``V(x_{k+1}) ≤ V(x_k) e^{−λh}``), reporting each step's pull."""
+    model = rep.model
+    if not isinstance(model, CLFDM):
+        raise ValueError(f"only a CLF-DM has a projecting integrator, got {type(model).__name__}")
     return Reproducer(
-        rollout=lambda starts, duration, step: model.integrate(starts, duration, step),
-        velocity=lambda P, t: model.predict(P),
-        field=model.predict,
-        fit_time=model.fit_time_,
+        rollout=lambda starts, duration, step: model.integrate(starts, duration, step, pulls=True),
+        velocity=rep.velocity,
+        field=rep.field,
+        fit_time=rep.fit_time,
         model=model,
+        projecting=True,
     )
 
 
@@ -354,6 +383,13 @@ METHODS: dict[str, Callable[..., Reproducer]] = {
 PEER_METHODS = ("gmr", "dmp")
 #: Methods whose fit takes the evaluation's rule (horizon, reach tolerance, workspace) to guarantee reach.
 REACH_BY_CONSTRUCTION = ("clf_dm",)
+#: Methods that also have a projecting integrator: :func:`run_benchmark` adds its row, ``"<method> (projected)"``.
+PROJECTED = ("clf_dm",)
+
+
+def projected_name(method: str) -> str:
+    """The table's label of ``method`` integrated by its projecting safeguard."""
+    return f"{method} (projected)"
 
 
 def fit_method(name: str, shape: Shape, **options) -> Reproducer:
@@ -393,9 +429,12 @@ def evaluate_shape(
     -------
     dict
         Scalars ``position_rmse``, ``swept_area``, ``dtw``, ``velocity_rmse``, ``demo_reach``, ``random_reach``,
-        ``fit_time``, ``demo_time_home`` / ``random_time_home`` (the latest time, in demonstration durations,
-        at which any of those starts entered the ball for good; inf if one never did) and the arrays ``demo_ends``
-        (7, d), ``random_starts`` (n_random, d), ``random_ends``,
+        ``random_unprojected`` (the share of random starts home whose rollout was never pulled by a projection:
+        ``random_reach`` for an integrator that does not project), ``pulled_steps`` (the share of all rollout
+        steps, demonstration and random starts, that a projection pulled back; 0 without one), ``max_pull``
+        (the farthest it pulled one step, in extents), ``fit_time``, ``demo_time_home`` / ``random_time_home``
+        (the latest time, in demonstration durations, at which any of those starts entered the ball for good; inf
+        if one never did) and the arrays ``demo_ends`` (7, d), ``random_starts`` (n_random, d), ``random_ends``,
         ``demo_rollouts`` (list of (n, d) over the demonstration's duration).
     """
     dt = float(step if step is not None else 5.0 * shape.dt)
@@ -403,7 +442,13 @@ def evaluate_shape(
     tol = reach_tolerance * ext
     starts = np.array([p[0] for p in shape.positions])
     duration = horizon * shape.duration
-    traj = rep.rollout(starts, duration, dt)
+
+    def rollout(x0):
+        """Trajectories and each step's pull (zeros unless the integrator projects)."""
+        out = rep.rollout(x0, duration, dt)
+        return out if rep.projecting else (out, np.zeros((len(out) - 1, len(x0))))
+
+    traj, demo_pull = rollout(starts)
     rmse, area, dtw, repro = [], [], [], []
     for j, (t, p) in enumerate(zip(shape.times, shape.positions)):
         r = _resample_at(traj[:, j], dt, t - t[0])
@@ -420,7 +465,7 @@ def evaluate_shape(
     lo, hi = workspace_box(shape, workspace_margin)
     rng = np.random.default_rng(seed)
     random_starts = rng.uniform(lo, hi, (n_random, len(lo)))
-    random_traj = rep.rollout(random_starts, duration, dt) if n_random else np.empty((1, 0, len(lo)))
+    random_traj, random_pull = rollout(random_starts) if n_random else (np.empty((1, 0, len(lo))), np.empty((0, 0)))
     random_ends = random_traj[-1]
 
     def time_home(tr) -> float:
@@ -434,9 +479,15 @@ def evaluate_shape(
         last_out = np.where(outside.any(axis=0), len(tr) - 1 - np.argmax(outside[::-1], axis=0), -1)
         return float((last_out.max() + 1) * dt / shape.duration)
 
-    def reach(ends):
+    def reach(ends, pull=None):
+        """The share of trajectories ending home (and, given ``pull``, never pulled by a projection)."""
         dist = np.linalg.norm(ends - shape.target, axis=1)
-        return float(np.mean(np.isfinite(dist) & (dist <= tol))) if len(ends) else float("nan")
+        home = np.isfinite(dist) & (dist <= tol)
+        if pull is not None:
+            home &= ~np.any(pull > 0, axis=0)
+        return float(np.mean(home)) if len(ends) else float("nan")
+
+    pulls = np.concatenate([demo_pull.ravel(), random_pull.ravel()])
 
     return {
         "position_rmse": float(np.mean(rmse)),
@@ -445,6 +496,9 @@ def evaluate_shape(
         "velocity_rmse": float(np.sqrt(np.mean(v_err))),
         "demo_reach": reach(demo_ends),
         "random_reach": reach(random_ends),
+        "random_unprojected": reach(random_ends, random_pull),
+        "pulled_steps": float(np.mean(pulls > 0)),
+        "max_pull": float(pulls.max() / ext) if len(pulls) else 0.0,
         "fit_time": float(rep.fit_time),
         "demo_time_home": time_home(traj),
         "random_time_home": time_home(random_traj),
@@ -472,7 +526,10 @@ def run_benchmark(
     Returns
     -------
     rows : list of dict
-        One per (shape, method): ``shape``, ``method`` and the scalar metrics of :func:`evaluate_shape`.
+        One per (shape, method): ``shape``, ``method`` and the scalar metrics of :func:`evaluate_shape`; every
+        method integrated as every other (:func:`integrate_field`'s RK4 for a field), and for a method of
+        :data:`PROJECTED` one more row, ``projected_name(method)``: the same fit integrated by its projecting
+        safeguard.
     fitted : dict
         ``(shape name, method) -> (Reproducer, full metrics dict)`` for figures.
     """
@@ -484,14 +541,18 @@ def run_benchmark(
             # a method whose fit promises reach is told the evaluation's rule (the same rule for every method)
             fit_options = {**rule, **options.get(name, {})} if name in REACH_BY_CONSTRUCTION else options.get(name, {})
             rep = fit_method(name, shape, **fit_options)
-            result = evaluate_shape(shape, rep, **eval_options)
-            rows.append({"shape": shape.name, "method": name, **{k: v for k, v in result.items() if np.isscalar(v)}})
-            fitted[(shape.name, name)] = (rep, result)
-            if progress is not None:
-                progress(
-                    f"{shape.name} {name}: area {result['swept_area']:.4g}, demo reach "
-                    f"{result['demo_reach']:.2f}, random reach {result['random_reach']:.2f}"
-                )
+            variants = [(name, rep)] + ([(projected_name(name), projected(rep))] if name in PROJECTED else [])
+            for label, r in variants:
+                result = evaluate_shape(shape, r, **eval_options)
+                scalars = {k: v for k, v in result.items() if np.isscalar(v)}
+                rows.append({"shape": shape.name, "method": label, **scalars})
+                fitted[(shape.name, label)] = (r, result)
+                if progress is not None:
+                    progress(
+                        f"{shape.name} {label}: area {result['swept_area']:.4g}, demo reach "
+                        f"{result['demo_reach']:.2f}, random reach {result['random_reach']:.2f} "
+                        f"({result['random_unprojected']:.2f} without projection)"
+                    )
     return rows, fitted
 
 
@@ -509,14 +570,17 @@ def summary_table(
         "fit_time",
     ),
 ) -> dict[str, dict]:
-    """Per method: the median of every metric over shapes, the mean reach fractions, the number of shapes where
-    every start reached the target, and the worst shape by swept area."""
+    """Per method: the median of every metric over shapes, the mean reach fractions (``mean_random_unprojected``:
+    of random starts home without any projection), the mean share of steps a projection pulled, the number of
+    shapes where every start reached the target, and the worst shape by swept area."""
     out: dict[str, dict] = {}
     for method in dict.fromkeys(r["method"] for r in rows):
         sel = [r for r in rows if r["method"] == method and not (single_pattern_only and r["shape"] in MULTI_PATTERN)]
         entry = {f"median_{m}": float(np.nanmedian([r[m] for r in sel])) for m in metrics_}
         entry["mean_demo_reach"] = float(np.mean([r["demo_reach"] for r in sel]))
         entry["mean_random_reach"] = float(np.mean([r["random_reach"] for r in sel]))
+        entry["mean_random_unprojected"] = float(np.mean([r.get("random_unprojected", r["random_reach"]) for r in sel]))
+        entry["mean_pulled_steps"] = float(np.mean([r.get("pulled_steps", 0.0) for r in sel]))
         entry["shapes_all_reach"] = int(sum(r["demo_reach"] == 1.0 and r["random_reach"] == 1.0 for r in sel))
         worst = max(sel, key=lambda r: r["swept_area"] if np.isfinite(r["swept_area"]) else np.inf)
         entry["worst_shape"] = worst["shape"]
