@@ -4,21 +4,27 @@ PYTHON ?= python3.11
 VENV   := .venv
 PY     := $(VENV)/bin/python
 STAMP  := $(VENV)/.installed
+LOCK   := requirements.lock
 JOBS   ?= 2
 SWEEP  ?= params/paper.yaml
 RUN    ?=
 
-.PHONY: reproduce test venv demos view lab screenshots clean-results
+.PHONY: reproduce test venv lock demos view lab screenshots clean-results
+
+# Python caches the byte code of what it imports (.venv, lfd/__pycache__): where PYTHONDONTWRITEBYTECODE is set,
+# every process of the tests and sweeps (each kernel, worker and CLI call) would compile its imports from source.
+# Cached as they are first imported, not all 8,300 files of the venv at install (30 s).
+unexport PYTHONDONTWRITEBYTECODE
 
 venv: $(STAMP)
 
-# uv (from PyPI, into the venv) downloads and installs in parallel: about 35 s where pip took 70, and no pip
-# upgrade first. Byte-compiled at install: where PYTHONDONTWRITEBYTECODE is set, every process of the tests (each
-# kernel, sweep worker and CLI call) would otherwise compile its imports from source.
-$(STAMP): pyproject.toml
+# uv (from PyPI, into the venv) installs the pinned set in requirements.lock as it is, in parallel: --no-deps, as
+# the lock lists every package, so nothing is resolved (1 s where resolving .[all,test] took 7 to 19 s, most of it
+# building movement-primitives' metadata from its sdist).
+$(STAMP): pyproject.toml $(LOCK)
 	test -x $(PY) || $(PYTHON) -m venv $(VENV)
 	$(PY) -m pip install --quiet uv==0.13.15
-	$(VENV)/bin/uv pip install --quiet --compile-bytecode --python $(PY) -e '.[all,test]'
+	$(VENV)/bin/uv pip install --quiet --python $(PY) --no-deps -r $(LOCK) -e .
 	$(PY) -m ipykernel install --sys-prefix --name lfd --display-name "Python (lfd)" \
 	    --env OMP_NUM_THREADS 1 --env OPENBLAS_NUM_THREADS 1 --env MKL_NUM_THREADS 1 >/dev/null
 	touch $(STAMP)
@@ -30,14 +36,20 @@ reproduce: $(STAMP)
 	$(PY) -m lfd sweep $(SWEEP) --jobs $(JOBS)
 	$(PY) -m lfd report results/$(basename $(notdir $(SWEEP))) $(PUBLISH)
 
+# requirements.lock again after a change of pyproject.toml's dependencies (tests/test_lock.py checks that the two
+# agree): every package for Python 3.11 on any platform, at the versions uv resolves to now.
+lock:
+	test -x $(PY) || $(PYTHON) -m venv $(VENV)
+	$(PY) -m pip install --quiet uv==0.13.15
+	$(VENV)/bin/uv pip compile --quiet pyproject.toml --extra all --extra test --universal --python-version 3.11 \
+	    --custom-compile-command 'make lock' -o $(LOCK)
+
 # Lint, format check, the static type check (files in pyproject.toml), then the tests on every core (pytest-xdist;
-# a worker that runs out of tests takes half of another's). lfd is byte-compiled first: where
-# PYTHONDONTWRITEBYTECODE is set, each of the tests' kernels, workers and CLI calls would otherwise compile it.
+# a worker that runs out of tests takes half of another's).
 test: $(STAMP)
 	$(VENV)/bin/ruff check lfd tests docs
 	$(VENV)/bin/ruff format --check lfd tests docs
 	$(VENV)/bin/mypy
-	$(PY) -m compileall -q lfd
 	$(PY) -m pytest -q -n $(JOBS) --dist worksteal
 
 # Record and plot 10 demonstrations per task into results/demos/<task>/.
