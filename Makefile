@@ -18,12 +18,19 @@ unexport PYTHONDONTWRITEBYTECODE
 
 venv: $(STAMP)
 
+# The venv without pip (its ensurepip took 6 s of CPU), uv into it by the Python's own pip; where that Python has no
+# pip, the venv's own.
+define UV_INTO_VENV
+test -x $(PY) || $(PYTHON) -m venv --without-pip $(VENV)
+test -x $(VENV)/bin/uv || $(PYTHON) -m pip --python $(PY) install --quiet uv==0.13.15 \
+    || { $(PY) -m ensurepip --default-pip && $(PY) -m pip install --quiet uv==0.13.15; }
+endef
+
 # uv (from PyPI, into the venv) installs the pinned set in requirements.lock as it is, in parallel: --no-deps, as
 # the lock lists every package, so nothing is resolved (1 s where resolving .[all,test] took 7 to 19 s, most of it
 # building movement-primitives' metadata from its sdist).
 $(STAMP): pyproject.toml $(LOCK)
-	test -x $(PY) || $(PYTHON) -m venv $(VENV)
-	$(PY) -m pip install --quiet uv==0.13.15
+	$(UV_INTO_VENV)
 	$(VENV)/bin/uv pip install --quiet --python $(PY) --no-deps -r $(LOCK) -e .
 	$(PY) -m ipykernel install --sys-prefix --name lfd --display-name "Python (lfd)" \
 	    --env OMP_NUM_THREADS 1 --env OPENBLAS_NUM_THREADS 1 --env MKL_NUM_THREADS 1 >/dev/null
@@ -39,8 +46,7 @@ reproduce: $(STAMP)
 # requirements.lock again after a change of pyproject.toml's dependencies (tests/test_lock.py checks that the two
 # agree): every package for Python 3.11 on any platform, at the versions uv resolves to now.
 lock:
-	test -x $(PY) || $(PYTHON) -m venv $(VENV)
-	$(PY) -m pip install --quiet uv==0.13.15
+	$(UV_INTO_VENV)
 	$(VENV)/bin/uv pip compile --quiet pyproject.toml --extra all --extra test --universal --python-version 3.11 \
 	    --custom-compile-command 'make lock' -o $(LOCK)
 
