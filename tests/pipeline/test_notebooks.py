@@ -11,7 +11,7 @@ import nbformat
 import pytest
 
 from lfd.pipeline import artifacts as notebook
-from lfd.sweep import load_sweep, notebook_parameters, run_sweep
+from lfd.sweep import load_sweep, notebook_parameters
 from lfd.viz import recording as record
 from lfd.viz import viewer
 
@@ -69,10 +69,10 @@ def test_sweep_files_load():
     assert len(load_sweep(ROOT / "params" / "smoke.yaml").runs) == 2
 
 
-def test_smoke_sweep_executes_every_notebook(tmp_path):
+def test_smoke_sweep_executes_every_notebook(smoke_sweep):
     """params/smoke.yaml end to end: one shared stage (01, 02) and two runs (K=auto, K=2) of 03-06."""
-    assert run_sweep(ROOT / "params" / "smoke.yaml", jobs=2, results_root=tmp_path, progress=False) == 0
-    sweep_dir = tmp_path / "smoke"
+    failed, sweep_dir = smoke_sweep
+    assert failed == 0
     for run in ("task1-Kauto-s0", "task1-K2-s0"):
         run_dir = sweep_dir / run
         status = json.loads((run_dir / "run.json").read_text())

@@ -2,11 +2,11 @@
 ``lfd import``, ``lfd fit`` and notebooks 01-05, in their own units."""
 
 import json
-import logging
 from pathlib import Path
 
 import numpy as np
 import pytest
+import yaml
 
 from lfd import fit_from_demos
 from lfd.cli.main import main
@@ -15,7 +15,7 @@ from lfd.data.preprocess import default_window, describe_preprocessing, idle_sou
 from lfd.data.sources.csv import read_csv
 from lfd.models.mixture import Mixture
 from lfd.pipeline import artifacts
-from lfd.sweep.spec import notebook_parameters
+from lfd.sweep import run_sweep
 
 ROOT = Path(__file__).resolve().parents[2]
 #: Rest before and after each stroke [s]: what the idle trim must remove.
@@ -151,24 +151,16 @@ def test_a_warning_is_one_line(tmp_path, capsys, strokes):
 
 
 def test_notebooks_01_to_05_on_a_csv_source_in_millimetres(strokes, tmp_path, lfd_kernel):
-    import papermill as pm
-
-    logging.getLogger("papermill").setLevel(logging.ERROR)
+    """As ``lfd sweep`` runs them: one kernel for the five notebooks, its namespace reset between them (where each
+    notebook in a kernel of its own started five kernels and imported lfd five times)."""
     source = str(strokes[0].parent / "stroke*.csv")
-    params = {"source": source, "n_demos": 4, "n_heldout": 1, "n_samples": 40, "n_components": 3, "run_dir": "run"}
+    params = {"source": source, "n_demos": 4, "n_heldout": 1, "n_samples": 40, "n_components": 3}
     names = ["01_demonstrations", "02_preprocessing", "03_gmm_encoding", "04_gmr_retrieval", "05_control_policy"]
-    for name in names:
-        path = ROOT / "notebooks" / f"{name}.ipynb"
-        given = {k: v for k, v in params.items() if k in notebook_parameters(path)}
-        pm.execute_notebook(
-            str(path),
-            str(tmp_path / f"{name}.ipynb"),
-            parameters=given,
-            kernel_name="lfd",
-            progress_bar=False,
-            cwd=str(tmp_path),
-        )
-    run = tmp_path / "run"
+    sweep_file = tmp_path / "own.yaml"
+    sweep_file.write_text(yaml.safe_dump({"notebooks": names, "run_name": "run", "parameters": params, "grid": {}}))
+    failed = run_sweep(sweep_file, jobs=1, results_root=tmp_path, progress=False, report=False)
+    run = tmp_path / "own" / "run"
+    assert failed == 0, json.loads((run / "run.json").read_text())["error"]
     metrics = artifacts.read_metrics(run)
     assert set(metrics) == set(names)
     assert metrics["01_demonstrations"]["path_length_mean"] > 600  # mm: the 300 mm S-curves are ~620 mm long
@@ -178,7 +170,7 @@ def test_notebooks_01_to_05_on_a_csv_source_in_millimetres(strokes, tmp_path, lf
     # The control law along a stroke, against the controls its path implies: the same speed profile.
     assert metrics["05_control_policy"]["corr_v"] > 0.95
     assert metrics["05_control_policy"]["path_rmse"] < 30.0  # mm, on a 300 mm stroke
-    text = (tmp_path / "04_gmr_retrieval.ipynb").read_text()
+    text = (run / "04_gmr_retrieval.ipynb").read_text()
     assert "mm" in text and " m," not in text.split("position sigma")[1][:60]
     assert {p.name for p in (run / "figures").iterdir()} >= {
         "fig05_06_demos.png",

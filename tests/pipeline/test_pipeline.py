@@ -4,7 +4,6 @@ the same numbers for the same parameters."""
 from __future__ import annotations
 
 import json
-import logging
 import math
 from pathlib import Path
 
@@ -192,81 +191,36 @@ def test_fit_from_demos_and_fit_command(tmp_path):
 
 
 # --------------------------------------------------------------------------------------------- CLI == notebooks
-@pytest.mark.usefixtures("lfd_kernel")
-def test_cli_and_notebooks_give_the_same_numbers(tmp_path, capsys):
-    """``lfd demos`` + ``lfd fit`` + ``lfd rollout`` against notebooks 01, 02, 03 and 06 under papermill, with the
-    same small parameters: the same demos, K, scores, likelihood, model and closed-loop summary."""
-    import papermill as pm
-
+def test_cli_and_notebooks_give_the_same_numbers(smoke_sweep, tmp_path, capsys):
+    """``lfd demos`` + ``lfd fit`` + ``lfd rollout`` with params/smoke.yaml's parameters against its K = auto run
+    (notebooks 01, 02, 03 and 06 under papermill, as the smoke sweep test executes them): the same demos, K,
+    scores, likelihood, model and closed-loop summary."""
     from lfd.cli.main import main
 
-    logging.getLogger("papermill").setLevel(logging.ERROR)
-    params = {
-        "task": "task1",
-        "seed": 1,
-        "n_demos": 3,
-        "n_heldout": 1,
-        "n_samples": 30,
-        "k_min": 2,
-        "k_max": 3,
-        "n_folds": 10,
-        "n_starts": 2,
-        "n_wide": 0,
-        "n_moving": 0,
-    }
+    failed, sweep_dir = smoke_sweep
+    assert failed == 0
+    smoke = yaml.safe_load((ROOT / "params" / "smoke.yaml").read_text())
+    params, (task,), (seed,) = smoke["parameters"], smoke["grid"]["task"], smoke["grid"]["seed"]
+    nb = sweep_dir / f"{task}-Kauto-s{seed}"
     cli = tmp_path / "cli"
 
     def run(argv):
-        assert main(argv) == 0, capsys.readouterr().err
+        assert main([str(a) for a in argv]) == 0, capsys.readouterr().err
         return json.loads(capsys.readouterr().out)
 
-    demos = run(["demos", "--task", "task1", "--seed", "1", "--n", "3", "--heldout", "1", "--out", str(cli)])
+    demos = run(
+        ["demos", "--task", task, "--seed", seed, "--n", params["n_demos"], "--heldout", params["n_heldout"]]
+        + ["--out", cli]
+    )
     fit = run(
-        [
-            "fit",
-            "--demos",
-            str(cli / "demos.npz"),
-            "--out",
-            str(cli / "model.npz"),
-            "--seed",
-            "1",
-            "--samples",
-            "30",
-            "--k-min",
-            "2",
-            "--k-max",
-            "3",
-        ]
+        ["fit", "--demos", cli / "demos.npz", "--out", cli / "model.npz", "--seed", seed]
+        + ["--samples", params["n_samples"], "--k-min", params["k_min"], "--k-max", params["k_max"]]
+        + ["--folds", params["n_folds"]]
     )
     rollout = run(
-        [
-            "rollout",
-            "--task",
-            "task1",
-            "--model",
-            str(cli / "model.npz"),
-            "--seed",
-            "1",
-            "--starts",
-            "2",
-            "--regions",
-            "demo",
-        ]
+        ["rollout", "--task", task, "--model", cli / "model.npz", "--seed", seed]
+        + ["--starts", params["n_starts"], "--regions", "demo"]
     )
-
-    nb = tmp_path / "nb"
-    nb.mkdir()
-    for name in ("01_demonstrations", "02_preprocessing", "03_gmm_encoding", "06_generalization"):
-        path = ROOT / "notebooks" / f"{name}.ipynb"
-        own = {k: v for k, v in params.items() if k in notebook_parameters(path)}
-        pm.execute_notebook(
-            str(path),
-            str(tmp_path / f"{name}.ipynb"),
-            parameters={**own, "run_dir": str(nb)},
-            kernel_name="lfd",
-            progress_bar=False,
-            cwd=str(tmp_path),
-        )
     metrics = json.loads((nb / "metrics.json").read_text())
 
     assert metrics["01_demonstrations"] == demos["metrics"]
@@ -278,7 +232,7 @@ def test_cli_and_notebooks_give_the_same_numbers(tmp_path, capsys):
 
     enc = metrics["03_gmm_encoding"]
     assert enc["n_components"] == fit["n_components"] and enc["chosen"] == fit["chosen"]
-    assert enc["k_values"] == fit["k_values"] == [2, 3]
+    assert enc["k_values"] == fit["k_values"] == list(range(params["k_min"], params["k_max"] + 1))
     for key in ("log_likelihood", "bic", "score", "score_std"):
         assert enc[key] == pytest.approx(fit[key], rel=1e-9, abs=1e-12), key
     for key in ("scores", "heldout_rmse", "heldout_loglik", "bic_curve"):
@@ -288,10 +242,10 @@ def test_cli_and_notebooks_give_the_same_numbers(tmp_path, capsys):
     )
 
     loop = metrics["06_generalization"]["conditions"]
-    assert set(loop) == {"static/demo"}
+    assert "static/demo" in loop
     cli_loop = rollout["results"]["time"]["static"]["demo"]
     assert loop["static/demo"]["failed_starts"] == cli_loop["failed_starts"]
-    assert loop["static/demo"]["n"] == cli_loop["n"] == 2
+    assert loop["static/demo"]["n"] == cli_loop["n"] == params["n_starts"]
     assert loop["static/demo"]["success_rate"] == cli_loop["success_rate"]
     for key in ("min_clearance", "path_length", "time_to_goal"):
         a, b = loop["static/demo"][key], cli_loop[key]
