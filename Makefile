@@ -50,13 +50,17 @@ lock:
 	$(VENV)/bin/uv pip compile --quiet pyproject.toml --extra all --extra test --universal --python-version 3.11 \
 	    --custom-compile-command 'make lock' -o $(LOCK)
 
-# Lint, format check, the static type check (files in pyproject.toml), then the tests on every core (pytest-xdist;
-# a worker that runs out of tests takes half of another's).
+# Lint and format check, then the tests and the static type check (files in pyproject.toml) side by side: the tests
+# (pytest-xdist; a worker that runs out of tests takes half of another's) leave a core idle whenever a worker waits
+# for a kernel or a process, and mypy takes 15 s of one core from a fresh clone. Its report follows theirs.
+# TEST_JOBS workers, one more than JOBS (the cores) to use that idle time.
+TEST_JOBS ?= $(shell echo $$(($(JOBS) + 1)))
 test: $(STAMP)
 	$(VENV)/bin/ruff check lfd tests docs
 	$(VENV)/bin/ruff format --check lfd tests docs
-	$(VENV)/bin/mypy
-	$(PY) -m pytest -q -n $(JOBS) --dist worksteal
+	$(VENV)/bin/mypy > $(VENV)/mypy.log 2>&1 & mypy=$$!; \
+	$(PY) -m pytest -q -n $(TEST_JOBS) --dist worksteal; tests=$$?; \
+	wait $$mypy; types=$$?; echo "mypy: $$(cat $(VENV)/mypy.log)"; test $$tests = 0 && test $$types = 0
 
 # Record and plot 10 demonstrations per task into results/demos/<task>/.
 demos: $(STAMP)
