@@ -180,15 +180,16 @@ def describe_preprocessing(params: dict, demo: Demonstration) -> str:
     else:
         what = [f"{filt} filter"]
     source = params.get("idle_source")
+    pad = params.get("pad")
+    # pad (before, None): only the idle start is trimmed, the end kept as recorded
+    ends = "idle start trimmed" if isinstance(pad, (list, tuple)) and pad[1] is None else "idle ends trimmed"
     if source == "controls":
         what.append(
-            f"idle ends trimmed on the controls (moving: v >= {_in_unit(params['idle_speed'], demo, 'v')} "
+            f"{ends} on the controls (moving: v >= {_in_unit(params['idle_speed'], demo, 'v')} "
             f"or omega >= {_in_unit(params['idle_omega'], demo, 'omega')})"
         )
     elif source == "position":
-        what.append(
-            f"idle ends trimmed on the positions (moving: speed >= {_in_unit(params['idle_speed'], demo, 'x')})"
-        )
+        what.append(f"{ends} on the positions (moving: speed >= {_in_unit(params['idle_speed'], demo, 'x')})")
     else:
         what.append("no idle trim")
     reason = params.get("idle_reason")
@@ -346,13 +347,14 @@ def idle_window(
     demo,
     idle_speed: float = 0.02,
     idle_omega: float = 0.05,
-    pad: float | tuple[float, float] = 0.0,
+    pad: float | tuple[float, float | None] = 0.0,
     source: str | None = "controls",
     median: int = 5,
     index: int | None = None,
 ) -> tuple[float, float]:
     """Time window [s] of the demo's motion: from the first to the last moving sample, widened by ``pad``
-    (seconds, or a pair (before, after): a skill that ends at rest keeps some of its rest).
+    (seconds, or a pair (before, after): a skill that ends at rest keeps some of its rest; after None keeps the
+    whole end, as recorded: only the idle start is trimmed).
 
     A sample is moving when its speed is at least ``idle_speed`` [m/s] or its turn rate is at least
     ``idle_omega`` [rad/s], so a robot that turns on the spot before driving off is not idle. With
@@ -380,7 +382,8 @@ def _idle_window(
 ) -> tuple[float, float]:
 
     pad_before, pad_after = (pad, pad) if np.ndim(pad) == 0 else pad
-    if idle_speed < 0 or idle_omega < 0 or pad_before < 0 or pad_after < 0:
+    keep_end = pad_after is None
+    if idle_speed < 0 or idle_omega < 0 or pad_before < 0 or (not keep_end and pad_after < 0):
         raise PreprocessError(f"{label}: idle_speed, idle_omega and pad must be >= 0")
     t = demo.time
     if source is None:
@@ -415,7 +418,7 @@ def _idle_window(
     first = int(np.argmax(moving))
     last = len(t) - 1 - int(np.argmax(moving[::-1]))
     first = int(np.searchsorted(t, t[first] - pad_before, side="left"))
-    last = int(np.searchsorted(t, t[last] + pad_after, side="right")) - 1
+    last = len(t) - 1 if keep_end else int(np.searchsorted(t, t[last] + pad_after, side="right")) - 1
     if last - first < 1:
         raise PreprocessError(f"{label}: moves for a single sample only; nothing to learn from")
     return float(t[first]), float(t[last])
@@ -592,7 +595,7 @@ def preprocess_demos(
     filter: str | None,
     idle_speed: float = 0.02,
     idle_omega: float = 0.05,
-    pad: float = 0.0,
+    pad: float | tuple[float, float | None] = 0.0,
     idle_source: str | None = "controls",
     filter_options: dict | None = None,
     window: float | None = None,
@@ -614,8 +617,9 @@ def preprocess_demos(
         Noise filter of :func:`filter_demo`; ``filter_options`` are passed on to it (window, polyorder, cutoff,
         order, fields).
     idle_speed, idle_omega, pad, idle_source
-        Idle detection of :func:`trim_idle` [m/s], [rad/s], [s], ``"controls"``, ``"position"``, None or
-        ``"none"`` (no trim), or ``"auto"``: what the channels allow (:func:`idle_source_for`).
+        Idle detection of :func:`trim_idle` [m/s], [rad/s], [s] (or a pair (before, after); after None keeps
+        every demo's end as recorded), ``"controls"``, ``"position"``, None or ``"none"`` (no trim), or
+        ``"auto"``: what the channels allow (:func:`idle_source_for`).
     window : float, optional
         The Savitzky-Golay window [s] (also accepted in ``filter_options``); default :func:`default_window` of the
         raw durations.

@@ -155,6 +155,7 @@ def preprocess(
     idle: str = default("idle"),
     window: float | None = default("window"),
     duration: float | None = None,
+    keep_end: bool = False,
 ) -> ProcessedDemos:
     """Filter, trim the idle ends and resample every demo onto one time axis
     (:func:`lfd.data.preprocess.preprocess_demos`).
@@ -163,7 +164,9 @@ def preprocess(
     ``"auto"`` chooses from the channels present (the controls v, omega when there are any, else the positions
     x, y, else nothing), ``"controls"``, ``"position"`` or ``"none"``; ``window`` [s] is the savgol window
     (None: 0.9 s, or a tenth of the shortest demonstration). ``duration`` [s], when given, is the time axis (an
-    existing model's: :func:`preprocess_onto`) instead of the demos' mean duration.
+    existing model's: :func:`preprocess_onto`) instead of the demos' mean duration. ``keep_end`` trims only the
+    idle start and keeps every demo's end as recorded (a dynamical system's demonstrations come to rest at its
+    target, and the trim would cut their approach there: :mod:`lfd.pipeline.dynamics`).
     :func:`lfd.data.preprocess.describe_preprocessing` of ``meta["preprocessing"]`` says in one line what was done.
 
     Returns
@@ -183,6 +186,7 @@ def preprocess(
         idle_source=idle,
         window=window,
         duration=duration,
+        pad=(0.0, None) if keep_end else 0.0,
     )
     set_meta = dict(demos.meta) if isinstance(demos, DemoSet) else {}
     return ProcessedDemos(processed, {**set_meta, "preprocessing": processed[0].meta["preprocess"]})
