@@ -199,6 +199,13 @@ class WSAQF:
         return P0, Ls @ np.swapaxes(Ls, 1, 2), rest[:, m:]
 
     @staticmethod
+    def _value(z, P0, P, mu):
+        """V (n,) alone in scaled coordinates z (n, d): what the integration's level checks need."""
+        s = np.einsum("nj,lij,ni->nl", z, P, z) - z @ np.einsum("lij,lj->li", P, mu).T  # (n, L)
+        sp = np.maximum(s, 0.0)
+        return np.einsum("ni,ij,nj->n", z, P0, z) + np.sum(sp * sp, axis=1)
+
+    @staticmethod
     def _value_grad(z, P0, P, mu):
         """V (n,) and ∇V (n, d) in scaled coordinates z (n, d)."""
         Pz = np.einsum("lij,nj->nli", P, z)  # (n, L, d)
@@ -281,7 +288,9 @@ class WSAQF:
         return V, G / self.scale_
 
     def __call__(self, X) -> np.ndarray:
-        return self.value_and_gradient(X)[0]
+        """V(x) (n,)."""
+        X = self._check_X(X)
+        return self._value((X - self.target_) / self.scale_, self.P0_, self.P_, self.centers_)
 
     def constraints(self) -> dict[str, dict]:
         """The conditions of the module docstring with their values (slack ≥ 0 when they hold)."""

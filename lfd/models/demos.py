@@ -158,7 +158,7 @@ def dynamics_data(demos, columns: Sequence[str] | None = None, target=None) -> D
         if missing:
             raise DynamicsDataError(
                 f"demo {k} has no channel {', '.join(map(repr, missing))} (channels: {', '.join(demo.names)}); "
-                f"choose the position channels with columns=[...]"
+                f"choose the position channels (columns=[...]; lfd fit --columns)"
             )
         units = {c: demo.unit(c) for c in columns}
         if len(set(units.values())) > 1:
@@ -193,7 +193,7 @@ def dynamics_data(demos, columns: Sequence[str] | None = None, target=None) -> D
             raise DynamicsDataError(
                 f"the demonstrations do not end at one point: an end lies {_quantity(spread, unit)} from their mean "
                 f"end, {100 * spread / extent:.3g} % of their extent {_quantity(extent, unit)} (more than "
-                f"{100 * END_SPREAD_TOLERANCE:g} %); pass the target"
+                f"{100 * END_SPREAD_TOLERANCE:g} %); pass the target (target=[...]; lfd fit --target)"
             )
         target, source = common_end, "common end"
     else:

@@ -460,6 +460,29 @@ class StableDS:
         out["p_positive"] = {"value": p_min, "bound": 0.0, "slack": p_min, "meaning": "λ_min(P) > 0"}
         return out
 
+    @property
+    def min_rate_(self) -> float:
+        """The rate [1/s] the guarantee holds with everywhere, ``V̇ ≤ −min_rate_ · V`` (so
+        ``V(x(t)) ≤ V(x(0)) e^{−min_rate_ t}``): ``2 ε`` (module docstring); the name and meaning of
+        :attr:`lfd.models.clf.CLFDM.min_rate_`."""
+        self._check_fitted()
+        return 2.0 * self.eps_
+
+    def time_to_reach(self, X, radius: float) -> np.ndarray:
+        """The guaranteed time [s] (n,) after which the flow from X (n, d) stays within ``radius`` [position units]
+        of the target: ``ln(V(x₀) / (λ_min(P) r²)) / min_rate_`` (0 where that is negative), from
+        ``λ_min(P) |x − x*|² ≤ V(x)`` and ``V(x(t)) ≤ V(x₀) e^{−min_rate_ t}``. A bound for the exact flow, as
+        :meth:`lfd.models.clf.CLFDM.time_to_reach`; :meth:`integrate`'s fixed RK4 step is not held to it."""
+        X, single = self._check_X(X)
+        if not (isinstance(radius, (int, float, np.floating)) and radius > 0 and math.isfinite(radius)):
+            raise StableDSError(f"radius must be a positive number, got {radius!r}")
+        e = X - self.target_
+        V = np.einsum("ni,ij,nj->n", e, self.P_, e)
+        p_min = float(np.linalg.eigvalsh(self.P_)[0])
+        with np.errstate(divide="ignore"):  # a start at the target: log 0 = -inf, clipped to 0
+            t = np.maximum(np.log(V / (p_min * radius**2)), 0.0) / self.min_rate_
+        return t[0] if single else t
+
     @single_threaded
     def integrate(self, starts, duration: float, dt: float, *, stop_radius: float = 0.0) -> np.ndarray:
         """Trajectories from many starts at once by classical Runge-Kutta (RK4).
@@ -612,8 +635,11 @@ class _Gating:
         return (self.w + logdet)[:, None] - 0.5 * np.sum(u * u, axis=2), delta, u
 
     def responsibilities(self, X) -> np.ndarray:
+        # A softmax over components in numpy: scipy's logsumexp costs ten times the rest of predict on the few
+        # points an integration step evaluates.
         ell = self.logits(X)[0]
-        return np.exp(ell - logsumexp(ell, axis=0, keepdims=True)).T
+        h = np.exp(ell - ell.max(axis=0, keepdims=True))
+        return (h / h.sum(axis=0, keepdims=True)).T
 
 
 def _em_gating(z, zd, K, reg_covar, seed):
