@@ -28,7 +28,7 @@ from lfd.optional import MissingDependency
 #: commands together, in the order its ``add_parsers`` adds them).
 COMMANDS = {
     "demos": ("lfd.cli.pipeline", "record demonstrations in the simulator"),
-    "fit": ("lfd.cli.pipeline", "fit a GMM to recorded demonstrations"),
+    "fit": ("lfd.cli.pipeline", "fit a GMM or a stable dynamical system to demonstrations"),
     "update": ("lfd.cli.pipeline", "add demonstrations to a model without the old ones"),
     "rollout": ("lfd.cli.pipeline", "run a learned policy in closed loop from new starts"),
     "sweep": ("lfd.cli.sweep", "execute the notebooks over a parameter grid with papermill"),

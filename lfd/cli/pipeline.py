@@ -1,5 +1,6 @@
 """The pipeline's commands, ``lfd demos``, ``lfd fit``, ``lfd update`` and ``lfd rollout``: their arguments, their
-handlers and the functions they run (files in, files out).
+handlers and the functions they run (files in, files out). ``lfd fit --model seds|lpvds|clfdm`` runs
+:func:`lfd.pipeline.dynamics.fit_dynamics_command` instead of the GMM's :func:`fit_command`.
 
 Each option's value is checked once, by the parser (:mod:`lfd.cli.options`: the option's declaration, named as the
 option); a handler checks only what one option alone cannot say (the relations between options, ``--task`` as a
@@ -24,6 +25,8 @@ from lfd.evaluation.rollout import CONDITIONS, NOISE, REGIONS, save_traces
 from lfd.io import LfdFileError, prepare_output
 from lfd.models.mixture import GMMError, Mixture
 from lfd.params import ParameterError, check
+from lfd.pipeline.dynamics import METHODS as DYNAMICS_METHODS
+from lfd.pipeline.dynamics import REACH_HORIZON, dynamics_note, fit_dynamics_command
 from lfd.pipeline.parameters import BOTH_POLICIES, DEFAULTS, PARAMS, POLICIES, RELATIONS, check_parameters, default
 from lfd.pipeline.stages import (
     check_model,
@@ -340,7 +343,84 @@ def cmd_demos(args) -> int:
     return _print_summary(summary)
 
 
+#: ``lfd fit``'s models: the GMM (default) and the stable dynamical systems.
+FIT_MODELS = ("gmm", *DYNAMICS_METHODS)
+#: Options of ``lfd fit`` for the GMM only (its choice of K, its data matrix, the layouts' TP-GMM): attribute ->
+#: (option, default). Their defaults are the pipeline's (one table for the CLI and the stages), so "given" is "not
+#: the default": the default spelled out is harmless with any model.
+GMM_OPTIONS = {
+    "method": ("--method", DEFAULTS["method"]),
+    "k_min": ("--k-min", DEFAULTS["k_min"]),
+    "k_max": ("--k-max", DEFAULTS["k_max"]),
+    "folds": ("--folds", DEFAULTS["n_folds"]),
+    "variables": ("--variables", None),
+    "layouts": ("--layouts", False),
+    "frames": ("--frames", ["auto"]),
+}
+#: Options of ``lfd fit`` for the stable dynamical systems only: attribute -> (option, default).
+DYNAMICS_OPTIONS = {
+    "columns": ("--columns", None),
+    "target": ("--target", None),
+    "horizon": ("--horizon", None),
+    "max_iter": ("--max-iter", None),
+}
+
+
+def _given(args, options: dict[str, tuple[str, object]]) -> list[str]:
+    """The options of ``options`` whose values are not their defaults."""
+    return [flag for name, (flag, default) in options.items() if getattr(args, name) != default]
+
+
+def _positive_number(text: str) -> float:
+    """An argparse type: a positive finite number."""
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not a number") from None
+    if not (0 < value < float("inf")):
+        raise argparse.ArgumentTypeError(f"expected a positive number, got {text}")
+    return value
+
+
+def _fit_dynamics(args) -> int:
+    """``lfd fit --model seds|lpvds|clfdm``: refuse the GMM's options, fit, print the summary and two notes."""
+    model = args.model
+    given = _given(args, GMM_OPTIONS)
+    if given:
+        raise ParameterError(
+            f"{', '.join(given)}: {'an option' if len(given) == 1 else 'options'} of --model gmm (the mixture's "
+            f"choice of K and its data matrix), not of --model {model}"
+        )
+    summary = fit_dynamics_command(
+        args.demos,
+        args.out,
+        method=model,
+        # 'auto' (the default) is the GMM's cross-validation; a stable system's K is then its class's default
+        n_components=None if args.components == "auto" else args.components,
+        seed=args.seed,
+        columns=args.columns,
+        target=args.target,
+        n_samples=args.samples,
+        filter=args.filter,
+        idle=args.idle,
+        window=args.window,
+        horizon=REACH_HORIZON if args.horizon is None else args.horizon,
+        max_iter=args.max_iter,
+    )
+    note("fit", f"preprocessing: {summary['preprocessing']}")
+    note("fit", dynamics_note(summary))
+    return _print_summary(summary)
+
+
 def cmd_fit(args) -> int:
+    if args.model != "gmm":
+        return _fit_dynamics(args)
+    given = _given(args, DYNAMICS_OPTIONS)
+    if given:
+        raise ParameterError(
+            f"{', '.join(given)}: {'an option' if len(given) == 1 else 'options'} of --model seds, lpvds or "
+            f"clfdm, not of --model gmm"
+        )
     if args.layouts:
         _check_relations(k_min=args.k_min, k_max=args.k_max)
         summary = fit_layouts_command(
@@ -461,14 +541,26 @@ def add_parsers(add: Callable[..., argparse.ArgumentParser]) -> None:
     p = add(
         "fit",
         description="Preprocess demonstrations, fit a GMM by EM (K fixed or chosen by held-out "
-        "demonstrations) and save it as a model .npz.",
+        "demonstrations) or a stable dynamical system (--model seds, lpvds, clfdm: reports its guaranteed "
+        "convergence rate and where it brings each demonstration's start) and save it as a model .npz.",
     )
     p.add_argument("--demos", required=True, help="demos.npz written by 'lfd demos' or 'lfd import'")
+    p.add_argument(
+        "--model",
+        choices=FIT_MODELS,
+        default="gmm",
+        help="gmm: the paper's mixture (default); seds, lpvds: a globally stable mixture of linear systems "
+        "(SEDS; LPV-DS with a learned Lyapunov function); clfdm: GMR corrected by a learned control-Lyapunov "
+        "function, its rate set so every start near the demonstrations reaches 1%% of their extent by --horizon",
+    )
     p.add_argument(
         "--components",
         type=parameter("n_components"),
         default=DEFAULTS["n_components"],
-        help=parameter_help("n_components"),
+        help=parameter_help(
+            "n_components",
+            "K, or 'auto' (--model gmm: cross-validation over k_min..k_max; --model seds, lpvds: 6, clfdm: 8)",
+        ),
     )
     p.add_argument("--out", required=True, help="model .npz to write")
     p.add_argument(
@@ -506,6 +598,35 @@ def add_parsers(add: Callable[..., argparse.ArgumentParser]) -> None:
         default=["auto"],
         help="with --layouts: frame names (world, goal, start, box0, box0_lo, ...) or 'auto' (default: "
         "chosen on held-out layouts)",
+    )
+    p.add_argument(
+        "--columns",
+        nargs="+",
+        default=None,
+        help="--model seds, lpvds, clfdm: the position channels, in one unit (default x y)",
+    )
+    p.add_argument(
+        "--target",
+        nargs="+",
+        type=float,
+        default=None,
+        help="--model seds, lpvds, clfdm: the attractor, one number per column in their unit (default: the "
+        "demonstrations' common end, which must be one point)",
+    )
+    p.add_argument(
+        "--horizon",
+        type=_positive_number,
+        default=None,
+        help=f"--model seds, lpvds, clfdm: how long the report integrates from each demonstration's start, and by "
+        f"when clfdm guarantees every start near the demonstrations within 1%% of their extent, in durations of "
+        f"the longest demonstration (default {REACH_HORIZON:g})",
+    )
+    p.add_argument(
+        "--max-iter",
+        type=positive_int,
+        default=None,
+        help="--model seds, lpvds, clfdm: iterations of the fit's optimiser (clfdm: of its Lyapunov function, "
+        "per start; default the method's: 300)",
     )
     p.set_defaults(func=cmd_fit)
 
