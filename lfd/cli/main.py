@@ -28,6 +28,8 @@ COMMANDS = {
     "fit": ("lfd.cli.pipeline", "fit a GMM to recorded demonstrations"),
     "update": ("lfd.cli.pipeline", "add demonstrations to a model without the old ones"),
     "rollout": ("lfd.cli.pipeline", "run a learned policy in closed loop from new starts"),
+    "predict": ("lfd.cli.model", "query a fitted model: GMR means and covariances, or a stable model's velocities"),
+    "plot": ("lfd.cli.model", "draw a fitted model and its demonstrations in the data's units (PNG)"),
     "sweep": ("lfd.cli.sweep", "execute the notebooks over a parameter grid with papermill"),
     "report": ("lfd.cli.sweep", "aggregate a sweep into summary.csv, summary.md and plots"),
     "view": ("lfd.cli.view", "open a run's rerun recordings in the viewer"),

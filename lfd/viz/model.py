@@ -11,6 +11,7 @@ Built on ``matplotlib.figure.Figure`` directly (no pyplot, no GUI backend); save
 
 from __future__ import annotations
 
+import math
 from collections.abc import Mapping, Sequence
 from typing import TYPE_CHECKING
 
@@ -37,6 +38,9 @@ __all__ = [
     "mixture_units",
     "ds_columns",
     "demo_positions",
+    "check_demos",
+    "rollout_step",
+    "lyapunov_climb",
     "time_range",
     "mixture_figure",
     "ds_figure",
@@ -44,8 +48,8 @@ __all__ = [
 
 #: The plane a mixture is drawn in, when it has these columns.
 POSITION = ("x", "y")
-#: Colours: demonstrations, model (components, GMR), rollouts, Lyapunov level sets.
-_DEMO, _MODEL, _ROLLOUT, _LEVELS = "0.55", "C0", "C3", "C1"
+#: Colours: demonstrations, GMR (and a DS's field), mixture components, rollouts, Lyapunov level sets.
+_DEMO, _MODEL, _COMPONENTS, _ROLLOUT, _LEVELS = "0.55", "C0", "C4", "C3", "C1"
 
 
 class FigureError(ValueError):
@@ -109,6 +113,15 @@ def _check_channel_units(demos: Sequence[Demonstration], units: Mapping[str, str
                 raise FigureError(
                     f"the demonstrations' channel {name!r} is in {demo.unit(name)!r}, the model's in {units[name]!r}"
                 )
+
+
+def check_demos(model: Mixture | StableDS | CLFDM, demos: Sequence[Demonstration]) -> None:
+    """Refuse demonstrations a figure of ``model`` cannot draw with it: a channel named like one of the model's
+    columns in another unit (both known), or (stable models) missing position channels. :class:`FigureError`."""
+    if isinstance(model, Mixture):
+        _check_channel_units(demos, mixture_units(model), model.columns)
+    else:
+        demo_positions(model, demos)
 
 
 def _legend(ax: Axes, **kwargs) -> None:
@@ -188,7 +201,7 @@ def mixture_figure(
         raise FigureError(f"n_std must be positive, got {n_std!r}")
     units = mixture_units(mixture)
     demos = list(demos or [])
-    _check_channel_units(demos, units, mixture.columns)
+    check_demos(mixture, demos)
     has_t = "t" in mixture.columns
     plane = _plane_columns(mixture)
     others = [c for c in mixture.columns if c != "t" and c not in (plane or ())] if has_t else []
@@ -212,6 +225,12 @@ def mixture_figure(
 
     if ax_plane is not None and plane is not None:
         px, py = plane
+        # Bottom to top: the GMR band, the demonstrations, the components' outlines, the GMR mean.
+        mean_path = None
+        if tq is not None:
+            mean_path, cov = GMR(mixture, "t", list(plane)).predict(tq)
+            outline = _tube(mean_path, cov, n_std)
+            ax_plane.fill(*outline.T, color=_MODEL, alpha=0.22, lw=0, label=f"GMR ±{n_std:g}σ across the path")
         _draw_plane_demos(ax_plane, demos, plane)
         idx = mixture.index(list(plane))
         for k in range(mixture.n_components):
@@ -220,20 +239,16 @@ def mixture_figure(
                     mixture.means[k, idx],
                     mixture.covariances[k][np.ix_(idx, idx)],
                     n_std,
-                    facecolor=_MODEL,
-                    edgecolor=_MODEL,
-                    alpha=0.18,
-                    lw=1.0,
+                    facecolor=mpl_colors.to_rgba(_COMPONENTS, 0.08),
+                    edgecolor=_COMPONENTS,
+                    lw=1.2,
                     label=f"GMM components ({n_std:g}σ)" if k == 0 else None,
                 )
             )
-        ax_plane.plot(*mixture.means[:, idx].T, "+", color=_MODEL, ms=8, mew=1.5)
-        if tq is not None:
-            mean, cov = GMR(mixture, "t", list(plane)).predict(tq)
-            outline = _tube(mean, cov, n_std)
-            ax_plane.fill(*outline.T, color=_MODEL, alpha=0.25, lw=0, label=f"GMR ±{n_std:g}σ")
-            ax_plane.plot(*mean.T, color=_MODEL, lw=2.0, label="GMR mean given t")
-            ax_plane.plot(*mean[0], "o", color=_MODEL, ms=6, mfc="white", label="GMR start (t = 0)")
+        ax_plane.plot(*mixture.means[:, idx].T, "+", color=_COMPONENTS, ms=8, mew=1.5)
+        if mean_path is not None:
+            ax_plane.plot(*mean_path.T, color=_MODEL, lw=2.0, label="GMR mean given t")
+            ax_plane.plot(*mean_path[0], "o", color=_MODEL, ms=6, mfc="white", label="GMR start (t = 0)")
         elif all(f"v{c}" in mixture.columns for c in plane):
             _gmr_streamlines(ax_plane, mixture, plane, units)
         ax_plane.set_xlabel(label(px, units))
@@ -316,6 +331,32 @@ def _ds_extent(model: StableDS | CLFDM) -> np.ndarray:
     scale = model.scale_ if isinstance(model, StableDS) else model.lyapunov_.scale_
     target = np.asarray(model.target_, dtype=float)
     return np.vstack([target - 1.5 * scale, target + 1.5 * scale])
+
+
+def rollout_step(model: StableDS | CLFDM, duration: float, n_steps: int) -> float:
+    """A step [s] for ``model.integrate`` over ``duration``: ``duration / n_steps``, and for a StableDS at most
+    ``1 / max_k |A_k|`` (its fastest linear system's rate), well inside RK4's stability bound of about 2.8 / rate;
+    always a whole fraction of ``duration``.
+    (CLFDM's ``integrate`` holds every step to its Lyapunov decrease whatever the step.)"""
+    step = duration / n_steps
+    if isinstance(model, StableDS):
+        fastest = float(np.linalg.norm(model.A_, ord=2, axis=(1, 2)).max())
+        if fastest * step > 1.0:
+            step = duration / math.ceil(duration * fastest)  # a whole number of steps: the last sample at duration
+    return step
+
+
+def lyapunov_climb(model: StableDS | CLFDM, paths: np.ndarray) -> tuple[int, int] | None:
+    """The first (sample, trajectory) at which trajectories (n_steps + 1, m, d) from ``integrate`` gain Lyapunov
+    value, or None: the guarantee makes V fall along every exact trajectory, so a climb means the step was too
+    large for the field (beyond rounding: 1e-9 of the start's value)."""
+    n, m, d = paths.shape
+    V = _lyapunov(model, paths.reshape(-1, d)).reshape(n, m)
+    rise = np.diff(V, axis=0) > 1e-9 * np.maximum(V[:1], 1e-300)
+    if not rise.any():
+        return None
+    k, j = np.argwhere(rise)[0]
+    return int(k + 1), int(j)
 
 
 def _padded_box(points: np.ndarray, margin: float) -> tuple[np.ndarray, np.ndarray]:
@@ -402,7 +443,8 @@ def ds_figure(
         ``info_["starts"]``, else the box's four corners.
     duration, dt : float, optional
         Rollout length and step [s]. Default duration: twice the longest demonstration, else five times the
-        field's median time scale ``|x − x*| / |f(x)|`` over the grid; default dt: duration / 500.
+        field's median time scale ``|x − x*| / |f(x)|`` over the grid; default dt: :func:`rollout_step` with 500
+        steps.
     n_grid : int
         Grid points per axis of the streamlines and level sets.
     margin : float
@@ -441,7 +483,7 @@ def ds_figure(
             speed = np.linalg.norm(model.predict(probe), axis=1)
             ok = speed > 1e-12 * max(float(speed.max()), 1e-300)
             duration = 5.0 * float(np.median(dist[ok] / speed[ok])) if ok.any() else 10.0
-    dt = duration / 500.0 if dt is None else dt
+    dt = rollout_step(model, duration, 500) if dt is None else dt
     rollouts = model.integrate(starts, duration, dt)  # (n_steps + 1, m, 2)
     # The rollouts may swing out of the data's box before they converge: the field is drawn where they go too.
     lo, hi = _padded_box(np.vstack([points, rollouts.reshape(-1, 2)]), margin)
