@@ -1,9 +1,14 @@
-"""Helpers shared by tests in several folders: a constant policy, task 1 as a ROS map, a tiny map family and
-curved demonstrations for the stable systems."""
+"""Helpers shared by tests in several folders: a constant policy, task 1 as a ROS map, a tiny map family,
+curved demonstrations for the stable systems, a hand-built mixture and a small stable system with units, and a
+user's own demonstrations: S-curve strokes as CSV files of t [s], x [mm], y [mm]."""
+
+from pathlib import Path
 
 import numpy as np
 import yaml
 
+from lfd.models.mixture import Mixture
+from lfd.models.stable import StableDS
 from lfd.policies.base import Policy
 from lfd.world.maps import load_map
 
@@ -107,3 +112,65 @@ def curved_demos(n_demos=5, n=150, seed=0, d=2):
     X = np.stack(X, 1).reshape(-1, d)
     V = np.stack(V, 1).reshape(-1, d)
     return X + rng.normal(0, 0.01, X.shape), V, starts
+
+
+def gaussian_mixture(units=True):
+    """A hand-built two-component mixture over (t, x, y) [s, mm, mm] on a 2 s time axis, for the model commands
+    and figures (``units=False``: a model saved without units)."""
+    covariances = np.array(
+        [
+            [[0.20, 3.0, -1.0], [3.0, 90.0, 10.0], [-1.0, 10.0, 40.0]],
+            [[0.15, -2.0, 1.5], [-2.0, 60.0, -8.0], [1.5, -8.0, 50.0]],
+        ]
+    )
+    info = {"duration": 2.0}
+    if units:
+        info["units"] = {"t": "s", "x": "mm", "y": "mm"}
+    return Mixture([0.4, 0.6], [[0.5, 20.0, 5.0], [1.5, 120.0, -30.0]], covariances, ["t", "x", "y"], info)
+
+
+def small_stable_ds():
+    """A StableDS on :func:`curved_demos` (three demos) with ``info_`` naming its columns x, y in mm, and the
+    demos' starts."""
+    X, V, starts = curved_demos(3, 60)
+    model = StableDS(2, max_iter=50).fit(X, V)
+    model.info_ = {"columns": ["x", "y"], "units": {"x": "mm", "y": "mm"}}
+    return model, starts
+
+
+#: Rest before and after each stroke [s]: what the idle trim must remove.
+REST = 0.5
+#: The strokes' size [mm]: length along x and the sine's amplitude in y (times 1 + 0.05 k for stroke k).
+STROKE_LENGTH, STROKE_AMPLITUDE = 300.0, 80.0
+
+
+def stroke(k: int, rng, unit_scale: float = 1.0):
+    """Demo ``k``: an S-curve over 300 mm in 3 + 0.2 k s at 100 Hz, with REST s at rest at both ends and 0.5 mm
+    of position noise; ``unit_scale`` 1e-3 gives it in metres. Returns (t, x, y, motion duration)."""
+    T = 3.0 + 0.2 * k
+    t = np.arange(0.0, T + 2 * REST, 0.01)
+    s = np.clip((t - REST) / T, 0.0, 1.0)
+    s = 3 * s**2 - 2 * s**3
+    x = STROKE_LENGTH * s + rng.normal(0.0, 0.5, len(t))
+    y = STROKE_AMPLITUDE * np.sin(2 * np.pi * s) * (1 + 0.05 * k) + rng.normal(0.0, 0.5, len(t))
+    return t, x * unit_scale, y * unit_scale, T
+
+
+def stroke_curve(n_demos: int = 5, n: int = 20001) -> np.ndarray:
+    """The noise-free curve under :func:`write_strokes`' ``n_demos`` strokes, (n, 2) [mm]: their S with the
+    mean of their amplitudes, densely sampled (for distances to it)."""
+    s = np.linspace(0.0, 1.0, n)
+    amplitude = STROKE_AMPLITUDE * np.mean(1 + 0.05 * np.arange(n_demos))
+    return np.column_stack([STROKE_LENGTH * s, amplitude * np.sin(2 * np.pi * s)])
+
+
+def write_strokes(folder: Path, n: int = 5) -> list[Path]:
+    """``n`` strokes (:func:`stroke`, seed 0) as ``stroke{k}.csv`` in ``folder``, header ``t [s],x [mm],y [mm]``."""
+    rng = np.random.default_rng(0)
+    paths = []
+    for k in range(n):
+        t, x, y, _ = stroke(k, rng)
+        path = Path(folder) / f"stroke{k}.csv"
+        np.savetxt(path, np.column_stack([t, x, y]), delimiter=",", header="t [s],x [mm],y [mm]", comments="")
+        paths.append(path)
+    return paths

@@ -7,6 +7,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from helpers import REST, stroke, write_strokes
 
 from lfd import fit_from_demos
 from lfd.cli.main import main
@@ -18,31 +19,6 @@ from lfd.pipeline import artifacts
 from lfd.sweep.spec import notebook_parameters
 
 ROOT = Path(__file__).resolve().parents[2]
-#: Rest before and after each stroke [s]: what the idle trim must remove.
-REST = 0.5
-
-
-def stroke(k: int, rng, unit_scale: float = 1.0):
-    """Demo ``k``: an S-curve over 300 mm in 3 + 0.2 k s at 100 Hz, with REST s at rest at both ends and 0.5 mm
-    of position noise; ``unit_scale`` 1e-3 gives it in metres. Returns (t, x, y, motion duration)."""
-    T = 3.0 + 0.2 * k
-    t = np.arange(0.0, T + 2 * REST, 0.01)
-    s = np.clip((t - REST) / T, 0.0, 1.0)
-    s = 3 * s**2 - 2 * s**3
-    x = 300.0 * s + rng.normal(0.0, 0.5, len(t))
-    y = 80.0 * np.sin(2 * np.pi * s) * (1 + 0.05 * k) + rng.normal(0.0, 0.5, len(t))
-    return t, x * unit_scale, y * unit_scale, T
-
-
-def write_strokes(folder: Path, n: int = 5) -> list[Path]:
-    rng = np.random.default_rng(0)
-    paths = []
-    for k in range(n):
-        t, x, y, _ = stroke(k, rng)
-        path = folder / f"stroke{k}.csv"
-        np.savetxt(path, np.column_stack([t, x, y]), delimiter=",", header="t [s],x [mm],y [mm]", comments="")
-        paths.append(path)
-    return paths
 
 
 @pytest.fixture(scope="module")
