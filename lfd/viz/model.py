@@ -83,7 +83,8 @@ def ds_columns(model: StableDS | CLFDM) -> tuple[list[str], list[str], dict[str,
     if not (isinstance(cols, list) and len(cols) == d and all(isinstance(c, str) and c for c in cols)):
         cols = [f"x{i + 1}" for i in range(d)]
     vel = [f"v{c}" for c in cols]
-    recorded = info.get("units") if isinstance(info.get("units"), dict) else {}
+    field = info.get("units")
+    recorded: dict = field if isinstance(field, dict) else {}
     units: dict[str, str] = {}
     for c, v in zip(cols, vel):
         unit = recorded.get(c)
@@ -257,7 +258,7 @@ def mixture_figure(
         ax_plane.set_title(f"{mixture.n_components} components" + (", GMR given t" if tq is not None else ""))
         _legend(ax_plane, loc="best")
 
-    if tq is not None:
+    if tq is not None and side:
         for ax, name in zip(side, others):
             for i, demo in enumerate(d for d in demos if name in d.names):
                 ax.plot(demo.time, demo[name], color=_DEMO, lw=0.7, label="demonstrations" if i == 0 else None)
@@ -422,6 +423,7 @@ def ds_figure(
     n_grid: int = 60,
     margin: float = 0.15,
     n_levels: int = 8,
+    density: float = 1.3,
     figsize: tuple[float, float] | None = None,
     title: str | None = None,
 ) -> Figure:
@@ -443,7 +445,7 @@ def ds_figure(
         ``info_["starts"]``, else the box's four corners.
     duration, dt : float, optional
         Rollout length and step [s]. Default duration: twice the longest demonstration, else five times the
-        field's median time scale ``|x − x*| / |f(x)|`` over the grid; default dt: :func:`rollout_step` with 500
+        field's median time scale ``|x − x*| / |f(x)|`` over the grid; default dt: :func:`rollout_step` with 300
         steps.
     n_grid : int
         Grid points per axis of the streamlines and level sets.
@@ -451,6 +453,8 @@ def ds_figure(
         Of the box's size, added on every side.
     n_levels : int
         Lyapunov level sets drawn.
+    density : float
+        Of the streamlines (matplotlib's ``streamplot``).
 
     Returns
     -------
@@ -483,7 +487,7 @@ def ds_figure(
             speed = np.linalg.norm(model.predict(probe), axis=1)
             ok = speed > 1e-12 * max(float(speed.max()), 1e-300)
             duration = 5.0 * float(np.median(dist[ok] / speed[ok])) if ok.any() else 10.0
-    dt = rollout_step(model, duration, 500) if dt is None else dt
+    dt = rollout_step(model, duration, 300) if dt is None else dt
     rollouts = model.integrate(starts, duration, dt)  # (n_steps + 1, m, 2)
     # The rollouts may swing out of the data's box before they converge: the field is drawn where they go too.
     lo, hi = _padded_box(np.vstack([points, rollouts.reshape(-1, 2)]), margin)
@@ -509,7 +513,7 @@ def ds_figure(
         color=speed.reshape(gx.shape),
         cmap="Blues",
         norm=norm,
-        density=1.3,
+        density=density,
         linewidth=0.7,
         arrowsize=0.8,
     )
