@@ -1,20 +1,22 @@
 """The model's commands, ``lfd predict`` and ``lfd plot``: query a fitted model and draw it, in its data's units.
 
-``lfd predict`` answers queries given on the command line (``--at``) or in a CSV file (``--inputs``):
+Any model file :func:`lfd.models.files.load_model` reads, but a task-parameterized mixture (whose queries need
+frames the command line has no form for). ``lfd predict`` answers queries given on the command line (``--at``) or
+in a CSV file (``--inputs``):
 
 - a mixture (``lfd.mixture/1``, ``lfd fit``'s): the GMR mean and covariance of the outputs given the inputs
   (default inputs ``t`` when the model has it, else its positions x, y; default outputs every other column);
-- a stable dynamical system (``lfd.stable/1``): the velocity at each position, or with ``--duration`` the
-  trajectories from those positions by the model's own ``integrate``.
+- a stable dynamical system (``lfd.stable/1``: SEDS, LPV-DS; ``lfd.clfdm/1``: CLF-DM): the velocity at each
+  position, or with ``--duration`` the trajectories from those positions by the model's own ``integrate``.
 
 Queries are checked before anything is computed, each problem one line naming the option or the file, line and
 column: the wrong number of values in a tuple, a value that is not a finite number, a column the model does not
 have, a CSV column in another unit than the model's (when both say theirs). A time outside the span the model was
-fitted on (``0 .. info["duration"]``) is answered -- the GMR is defined for any time, and there it repeats the
-nearest components -- with a one-line warning on stderr and the same line in the JSON's ``warnings``.
+fitted on (``0 .. info["duration"]``) is answered -- the GMR is defined for any time; there it extrapolates
+the nearest components' regressions -- with a one-line warning on stderr and the same line in the JSON's ``warnings``.
 
 ``lfd plot`` draws :func:`lfd.viz.model.mixture_figure` or :func:`lfd.viz.model.ds_figure` into a PNG (or SVG,
-PDF), written atomically.
+PDF), written atomically. Neither command writes anything (not even ``--out``'s folder) when it fails.
 """
 
 from __future__ import annotations
@@ -24,9 +26,8 @@ import csv
 import json
 import math
 import os
+import re
 import sys
-import zipfile
-import zlib
 from collections.abc import Callable, Sequence
 from pathlib import Path
 
@@ -35,10 +36,12 @@ import numpy as np
 from lfd.data.loading import load_any_demos
 from lfd.data.sources.csv import parse_header
 from lfd.io import LfdFileError, atomic_write_text, prepare_output
-from lfd.models.clf import CLFDM
+from lfd.models.clf import CLFDM, CLFDM_SCHEMA
+from lfd.models.files import load_model
 from lfd.models.gmr import GMR
 from lfd.models.mixture import MIXTURE_SCHEMA, GMMError, Mixture
 from lfd.models.stable import STABLE_SCHEMA, StableDS
+from lfd.models.tpgmm import TaskParameterizedMixture
 from lfd.params import ParameterError
 from lfd.viz.demos import save_figure
 from lfd.viz.model import (
@@ -54,12 +57,14 @@ from lfd.viz.model import (
     time_range,
 )
 
-__all__ = ["load_model", "predict_command", "plot_command", "result_json", "result_csv", "add_parsers"]
+__all__ = ["read_model", "predict_command", "plot_command", "result_json", "result_csv", "add_parsers"]
 
 Model = Mixture | StableDS | CLFDM
 
-#: The model files the commands read, by schema.
-LOADERS: dict[str, Callable[[str | os.PathLike], Model]] = {MIXTURE_SCHEMA: Mixture.load, STABLE_SCHEMA: StableDS.load}
+#: What the commands read: a mixture or a stable dynamical system.
+Model = Mixture | StableDS | CLFDM
+#: Their schemas, for the message that refuses any other model file.
+SCHEMAS = (MIXTURE_SCHEMA, STABLE_SCHEMA, CLFDM_SCHEMA)
 #: The figure formats ``lfd plot`` writes (by the suffix of ``--out``).
 FIGURE_SUFFIXES = (".png", ".svg", ".pdf")
 
@@ -68,18 +73,22 @@ FIGURE_SUFFIXES = (".png", ".svg", ".pdf")
 # Models and queries
 
 
-def load_model(path: str | os.PathLike) -> Model:
-    """The model in ``path``, by its schema (:data:`LOADERS`); :class:`LfdFileError` for anything else."""
-    try:
-        with np.load(path, allow_pickle=False) as npz:
-            schema = str(npz["__schema__"]) if "__schema__" in npz.files else None
-    except (OSError, ValueError, EOFError, zipfile.BadZipFile, zlib.error):
-        schema = None
-    if schema is None:
-        return Mixture.load(path)  # raises the file's one-line error (no such file, not an .npz, no schema)
-    if schema not in LOADERS:
-        raise LfdFileError(f"{path}: schema is {schema!r}; lfd predict and lfd plot read {', '.join(LOADERS)} models")
-    return LOADERS[schema](path)
+def read_model(path: str | os.PathLike) -> Model:
+    """The model in ``path`` (:func:`lfd.models.files.load_model`), one the commands can query.
+
+    Raises
+    ------
+    LfdFileError
+        One line naming the file: what ``load_model`` refuses (no such file, not a model file), or a
+        task-parameterized mixture.
+    """
+    model = load_model(path)
+    if isinstance(model, TaskParameterizedMixture):
+        raise LfdFileError(
+            f"{path}: a task-parameterized mixture (lfd.tpmixture/1), whose queries need its frames; lfd predict and "
+            f"lfd plot read {', '.join(SCHEMAS)}"
+        )
+    return model
 
 
 def kind_of(model: Model) -> str:
@@ -218,7 +227,7 @@ def _outside_time(mixture: Mixture, inputs: Sequence[str], X: np.ndarray) -> lis
     shown = ", ".join(f"{t[i]:g}" for i in out[:5]) + (", ..." if len(out) > 5 else "")
     return [
         f"{len(out)} quer{'y' if len(out) == 1 else 'ies'} outside the model's time span {lo:g} .. {hi:g} {unit} "
-        f"(t = {shown}): the GMR there repeats the nearest components, it has seen no data"
+        f"(t = {shown}): the GMR there extrapolates its nearest components, it has seen no data"
     ]
 
 
@@ -249,7 +258,7 @@ def predict_command(
 
     if (at is None) == (inputs_path is None):
         raise ParameterError("give the queries with --at or --inputs (one of them)")
-    model = load_model(model_path)
+    model = read_model(model_path)
     head: dict = {"model": str(model_path), "kind": kind_of(model)}
     if isinstance(model, Mixture):
         if duration is not None or dt is not None:
@@ -411,8 +420,7 @@ def plot_command(
     out = Path(out_path)
     if out.suffix.lower() not in FIGURE_SUFFIXES:
         raise ParameterError(f"--out {out}: the figure is written as {', '.join(FIGURE_SUFFIXES)} (by the suffix)")
-    prepare_output(out)
-    model = load_model(model_path)
+    model = read_model(model_path)
     demos = list(load_any_demos(demos_path)) if demos_path is not None else []
     try:
         check_demos(model, demos)
@@ -429,6 +437,7 @@ def plot_command(
             fig = ds_figure(model, demos, duration=duration)
     except FigureError as exc:
         raise FigureError(f"{model_path}: {exc}") from None
+    prepare_output(out)  # only now: a failed plot leaves no folder behind either
     save_figure(fig, out)
     return {
         "out": str(out),
@@ -460,8 +469,6 @@ def _warn(command: str, warnings: Sequence[str]) -> None:
 
 def cmd_predict(args) -> int:
     fmt = args.format or ("csv" if args.out is not None and Path(args.out).suffix.lower() == ".csv" else "json")
-    if args.out is not None:
-        prepare_output(args.out)
     result = predict_command(
         args.model,
         at=args.at,
@@ -476,6 +483,7 @@ def cmd_predict(args) -> int:
     if args.out is None:
         sys.stdout.write(text)
     else:
+        prepare_output(args.out)  # after the queries are answered: a failed query leaves no folder behind
         atomic_write_text(args.out, text)
         print(json.dumps({"out": str(args.out), "kind": result["kind"], "format": fmt, "n": len(result["at"])}))
     return 0
@@ -496,7 +504,11 @@ def add_parsers(add: Callable[..., argparse.ArgumentParser]) -> None:
         "or a stable model's velocity at positions (with --duration its trajectories from them). JSON (default) "
         "or CSV, in the model's units. A time outside the model's span is answered with a warning.",
     )
-    p.add_argument("--model", required=True, help="model .npz: 'lfd fit' (lfd.mixture/1) or a stable model")
+    p.add_argument(
+        "--model",
+        required=True,
+        help="model .npz: 'lfd fit' (lfd.mixture/1), a stable model (lfd.stable/1) or a CLF-DM (lfd.clfdm/1)",
+    )
     queries = p.add_mutually_exclusive_group(required=True)
     queries.add_argument(
         "--at",
@@ -535,6 +547,9 @@ def add_parsers(add: Callable[..., argparse.ArgumentParser]) -> None:
         "--format", choices=("json", "csv"), default=None, help="output format (default json; csv for an --out .csv)"
     )
     p.add_argument("--out", default=None, help="write to this file instead of stdout")
+    # A query such as -3,0 is not an option: argparse takes an argument for a negative number (not an option)
+    # only when it matches this pattern, by default a single number; here any word that starts like one.
+    p._negative_number_matcher = re.compile(r"^-\.?\d")
     p.set_defaults(func=cmd_predict)
 
     p = add(
@@ -542,7 +557,11 @@ def add_parsers(add: Callable[..., argparse.ArgumentParser]) -> None:
         description="Draw a fitted model in its data's units: a mixture's demonstrations, components and GMR tube; "
         "a stable model's streamlines, Lyapunov level sets and rollouts. Writes a PNG (or .svg, .pdf).",
     )
-    p.add_argument("--model", required=True, help="model .npz: 'lfd fit' (lfd.mixture/1) or a stable model")
+    p.add_argument(
+        "--model",
+        required=True,
+        help="model .npz: 'lfd fit' (lfd.mixture/1), a stable model (lfd.stable/1) or a CLF-DM (lfd.clfdm/1)",
+    )
     p.add_argument(
         "--demos", default=None, help="demonstrations to draw: any lfd demo file ('lfd import', 'lfd demos')"
     )
