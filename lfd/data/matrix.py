@@ -126,6 +126,41 @@ class DataMatrix:
         return dict(zip(self.columns, self.units))
 
 
+def independent_columns(X, rtol: float = 1e-9) -> list[int]:
+    """Columns of X that are not an exact affine function of the ones before them.
+
+    The paper's variables repeat information exactly: the goal delta is the goal minus the position, so a data
+    matrix with both spans two fewer dimensions than it has columns. A density over such rows is degenerate in
+    the repeated directions, and its log-likelihood there is set by the covariance regularisation alone (about
+    +6 nats per direction with ``reg_covar=1e-6``), not by the data. Scoring on these columns removes that.
+
+    Parameters
+    ----------
+    X : array-like (n, D)
+    rtol : float
+        A column whose least-squares residual on the kept columns (with an intercept) has an RMS below ``rtol``
+        times its own standard deviation (or is constant) is dependent.
+
+    Returns
+    -------
+    list of int
+        Indices of the kept columns, in order.
+    """
+    X = np.asarray(X, dtype=float)
+    if X.ndim != 2:
+        raise ValueError(f"X must be 2-D (n, D), got shape {X.shape}")
+    kept: list[int] = []
+    basis = np.ones((len(X), 1))
+    for j in range(X.shape[1]):  # D is at most ~10: one small least-squares problem per column
+        column = X[:, j]
+        scale = float(np.std(column))
+        residual = column - basis @ np.linalg.lstsq(basis, column, rcond=None)[0]
+        if scale > 0 and np.sqrt(np.mean(residual**2)) > rtol * scale:
+            kept.append(j)
+            basis = np.column_stack([basis, column])
+    return kept
+
+
 def _variable_columns(name: str, demo: Demonstration, s: np.ndarray) -> np.ndarray:
     """Columns of variable ``name``, read by channel name from ``s`` = [time, values] (n, 1 + c).
 

@@ -36,6 +36,10 @@ def reference_check(
     that starts at the demo's first moving pose and integrates the commands exactly. The command-rate sequence
     is aligned with the sensor-rate recording by DTW, one channel at a time.
 
+    When the demonstration is one the mixture was fitted to (notebook 05's, as in the paper), this is a
+    consistency check: the law reproduces its training data. How it generalises is the closed loop from new
+    starts (:mod:`lfd.evaluation.rollout`).
+
     Parameters
     ----------
     demo : lfd.data.Demonstration

@@ -146,7 +146,8 @@ class GMMEstimator(DensityMixin, BaseEstimator):
     mixture_ : Mixture
     log_likelihood_history_ : ndarray, shape (n_iter_,)
         Mean log-likelihood per sample of the parameters entering every EM iteration (the first entry is that of
-        the initialisation); non-decreasing, as EM guarantees.
+        the initialisation). EM guarantees it never decreases for the plain M-step; ``reg_covar`` added to
+        every covariance makes each step a slightly different one, so it can dip by about that much.
     log_likelihood_ : float
         Mean log-likelihood per sample of the final parameters on the training data.
     n_iter_ : int

@@ -1,4 +1,4 @@
-"""A state-driven dynamical system learned from demonstrations with a proof that it reaches the target.
+"""A state-driven dynamical system learned from demonstrations whose flow provably reaches the target.
 
 SEDS (Khansari-Zadeh & Billard, IEEE T-RO 2011), optionally with the learned quadratic Lyapunov function of
 LPV-DS (Figueroa & Billard, CoRL 2018, "P-QLF").
@@ -32,9 +32,14 @@ because the h_k are non-negative and sum to one,
 so V̇ < 0 everywhere off the target, the target is the only equilibrium and every trajectory, from anywhere,
 converges to it exponentially (global exponential stability; ``|x(t) − x*| ≤ √cond(P) |x(0) − x*| e^{−εt}``).
 For P = I the constraint reads ``A_k + A_kᵀ ≼ −2ε I``: the T-RO paper's ``A_k + A_kᵀ ≺ 0`` with a margin.
+What this covers: the exact flow ẋ = f(x) of this field, in continuous time, without obstacles. A numerical
+integration of it (:meth:`StableDS.integrate`, RK4) inherits it only up to the step's error, and a robot driven
+by it (:mod:`lfd.policies.stable`) is a different system.
 
-Why the constraints hold after fitting: the constrained optimiser (SLSQP) is started from a feasible point and
-its result is projected onto the constraint set once more before it is stored (:func:`project_lyapunov`: the
+Why the constraints hold after fitting: by default (``solver="lbfgs"``) every Ã_k is parameterised so that its
+symmetric part is ``−L_k L_kᵀ − ε I`` (``_SEDSProblem``), which satisfies ``lyapunov_k`` for any parameters, and
+L-BFGS-B solves the unconstrained problem; with ``solver="slsqp"`` SLSQP is started from a feasible point. Either
+way the result is projected onto the constraint set once more before it is stored (:func:`project_lyapunov`: the
 eigenvalues of the symmetric part of every Ã_k clipped to ``≤ −ε``, the skew part kept; this is the nearest
 feasible matrix in the Frobenius norm). So the stored A_k satisfy every ``lyapunov_k`` exactly, whatever the
 optimiser's own tolerance did; :meth:`StableDS.constraints` reports the slack of each, and the tests check V̇ < 0
@@ -57,8 +62,9 @@ A_k is unchanged by this scaling).
    projected onto the constraint set.
 4. SEDS: minimise the mean squared velocity error (SEDS-MSE), weighted by the inverse mean squared speed, over
    the A_k and, with ``optimize_gating=True``, the gating too (log-priors, means, Cholesky factors of the
-   precisions with log diagonals) subject to every ``lyapunov_k``, by SLSQP with the analytic gradient of the
-   objective and of the constraints (``dλ_max(S)/dÃ = v vᵀ`` for the top eigenvector v of the symmetric part S).
+   precisions with log diagonals) subject to every ``lyapunov_k``, by L-BFGS-B over the factored Ã_k (default)
+   or by SLSQP over free Ã_k, with the analytic gradient of the objective (and, for SLSQP, of the constraints:
+   ``dλ_max(S)/dÃ = v vᵀ`` for the top eigenvector v of the symmetric part S).
    Nothing here depends on d: demonstrations of any dimension.
 """
 
@@ -125,17 +131,21 @@ class StableDS:
         Optimise the gating Gaussians jointly with the A_k (SEDS); False keeps EM's gating (LPV-DS), a convex
         problem in the A_k.
     max_iter : int
-        SLSQP iterations.
+        Iterations of the optimiser (``solver``).
     tol : float
-        SLSQP's stopping tolerance on the (scaled) objective.
+        The optimiser's stopping tolerance on the (scaled) objective.
     reg_covar : float
         Added to the diagonal of the EM covariances (in scaled units).
     p_floor, psi_margin : float
-        P-QLF: the floor η of P's spectrum (relative to its trace) and the cosine margin of its loss.
+        P-QLF: the floor η of P's spectrum (P's smallest eigenvalue is at least η / (1 + d η) of its trace) and
+        the cosine margin of its loss.
     max_samples : int
         The fit uses at most this many samples (evenly strided); prediction and checks are not limited.
     random_state : int
         Seed of the EM start.
+    solver : {"lbfgs", "slsqp"}
+        ``"lbfgs"``: L-BFGS-B over Ã_k factored to satisfy the constraints by construction; ``"slsqp"``: SLSQP
+        over free Ã_k with the constraints.
     columns : sequence of str, optional
         The position channels when :meth:`fit` is given demonstrations (default ``x``, ``y``).
 

@@ -2,14 +2,22 @@
 to (v, ω) by the unicycle mapping.
 
 Every command period the field ``f(x − g)`` of a :class:`lfd.models.stable.StableDS` fitted in goal-relative
-coordinates (it converges to the goal from anywhere, by its Lyapunov function) is scaled up to a speed floor,
-modulated (:mod:`lfd.policies.modulation`) by the nearest remembered scan point (a surface through it facing the
-robot, with its approach speed estimated from successive scans), by the map's boxes when they are known, and
-turned round a sensed surface on the side the learned path takes; then the unicycle's v is capped so its heading
-approaches no obstacle faster than the modulated flow does. Away from obstacles the flow is the learned one times
-a factor ≥ 1, so the Lyapunov function still decreases; on a surface's margin the normal component is nil, so
-the modulated obstacle is not entered. ``docs/notes/stable_policy.md`` has the rules in full (memory, the side to
-pass, the moving box, the obstacle's speed) with the trial results behind the defaults.
+coordinates is scaled up to a speed floor, modulated (:mod:`lfd.policies.modulation`) by the nearest remembered
+scan point (a surface through it facing the robot, with its approach speed estimated from successive scans), by
+the map's boxes when they are known, and turned round a sensed surface on the side the learned path takes; then
+the unicycle's v is capped so its heading approaches no obstacle faster than the modulated flow does.
+``docs/notes/stable_policy.md`` has the rules in full (memory, the side to pass, the moving box, the obstacle's
+speed) with the trials behind the defaults.
+
+What is proven and what is measured
+    Proven, for the planar field alone in continuous time: the fitted field's Lyapunov function decreases along
+    its flow, so the flow reaches the goal from anywhere (:mod:`lfd.models.stable`); scaling it by a factor ≥ 1
+    keeps that. The policy is distilled from that field, not covered by it: the modulation's impenetrability holds
+    for the modulated planar flow around convex surfaces, and the side rule, which reverses the tangential flow
+    on one side, leaves that theorem's setting; the unicycle mapping (v = |u| cos e while the heading turns
+    toward u) can make V rise during a turn; control is discrete at the command rate; and the approach cap lets
+    the heading close on a surface at up to ``HEADING_SLACK`` v even at zero gap. Whether the robot reaches the
+    goal without contact is therefore measured (notebook 06, ``lfd rollout --policy stable``), not guaranteed.
 """
 
 from __future__ import annotations
@@ -436,8 +444,10 @@ class StablePolicy(UnicyclePolicy):
         for each active obstacle's normal n. The
         unicycle drives along its heading while it turns toward u; without the cap it would drive into a wall it
         is turning away from, and the modulation's "never entering" would hold for u but not for the robot. The
-        allowance keeps a robot whose heading is a hair toward a wall it slides along from stopping dead, and
-        still never reaches the margin (the gap shrinks at most exponentially)."""
+        allowance keeps a robot whose heading is a hair toward a wall it slides along from stopping dead. With the
+        ``approach_rate`` term alone the gap would shrink at most exponentially and never close; the slack term
+        does not vanish at zero gap, so a robot can still reach the margin at up to ``HEADING_SLACK`` v (what
+        keeps it off in practice is measured, not proven)."""
         h1, h2 = np.cos(theta), np.sin(theta)
         for i in range(normals.shape[1]):
             n1, n2 = normals[:, i, 0], normals[:, i, 1]
@@ -520,10 +530,11 @@ def stable_from_mixture(mixture, n_samples: int = 200, *, tube: float = 1.5, k_t
     ``v̂(t) − k_track (p − p̂)`` [1/s]. The mean alone teaches the field nothing off the path (there it
     extrapolates its linear pieces, and on task 2 those climb into the dead end above the gap); the tube, wide
     where the demonstrations start apart and narrow at the goal (Fig. 7), teaches it to funnel into the path.
-    The Lyapunov function is learned (``lyapunov="learned"``, LPV-DS's P-QLF) with its spectrum floored at
-    ``p_floor=0.2`` of its trace (condition number at most 7): SEDS's ``V = |x − g|²`` cannot follow task 1's
-    detour (down to the gap takes the robot farther from the goal), and a more anisotropic P lets the field run
-    fast along its cheap axis off the data (``docs/notes/stable_policy.md``).
+    The Lyapunov function is learned (``lyapunov="learned"``, LPV-DS's P-QLF) with its spectrum floored by
+    ``p_floor=0.2`` (its smallest eigenvalue at least 0.2 / 1.4 ≈ 0.14 of its trace, condition number at most
+    7): SEDS's ``V = |x − g|²`` cannot follow task 1's detour (down to the gap takes the robot farther from the
+    goal), and a more anisotropic P lets the field run fast along its cheap axis off the data
+    (``docs/notes/stable_policy.md``).
 
     The returned model carries ``reference_path_`` (``n_samples`` × 2): the GMR mean path ``p̂ − g``,
     from which :class:`StablePolicy` chooses the side to pass sensed surfaces (not saved by

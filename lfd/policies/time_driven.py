@@ -199,6 +199,8 @@ class TimeDrivenPolicy(UnicyclePolicy):
             w1, w2 = mean2(1, "velocity")
             fusion.add_isotropic(1.0 / h, inv2(*cov2(1, "velocity")), (k * w1, k * w2), (-x1 / h, -x2 / h))
         if "goal_delta" in self.variables:
+            # g − goal delta is the position again (a fixed goal): the paper's sum counts it a second time, so the
+            # position target is weighted twice. Kept as the paper has it (docs/notes/departures.md).
             g1, g2 = self.goal.tolist()
             fusion.add_isotropic(-1.0, inv2(*cov2(2, "goal_delta")), mean2(2, "goal_delta"), (g1, g2))
         obstacle_active = np.zeros(n, dtype=bool)

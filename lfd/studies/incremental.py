@@ -26,13 +26,23 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from lfd import pipeline
-from lfd.data.matrix import build_data_matrix
+from lfd.data.matrix import build_data_matrix, independent_columns
 from lfd.data.preprocess import DEFAULT_VARIABLES
 from lfd.models.gmm import GMMEstimator
 from lfd.models.gmr import GMR
 from lfd.world.maps import Box, Map, MapError
 
-__all__ = ["moved_box", "heldout_scores", "Growth", "grow", "MapChange", "map_change", "success_rate", "forgetting_key"]
+__all__ = [
+    "moved_box",
+    "scored_columns",
+    "heldout_scores",
+    "Growth",
+    "grow",
+    "MapChange",
+    "map_change",
+    "success_rate",
+    "forgetting_key",
+]
 
 
 def moved_box(map: Map, shift: Sequence[float], index: int = 0, name: str | None = None) -> Map:
@@ -62,13 +72,27 @@ def moved_box(map: Map, shift: Sequence[float], index: int = 0, name: str | None
     return out
 
 
-def heldout_scores(mixture, held) -> tuple[float, float]:
-    """Mean log-likelihood per row [nats] and position RMSE [m] of the time-driven GMR mean on ``held`` (a
-    DataMatrix on the model's columns and time base)."""
+def scored_columns(held) -> list[str]:
+    """The columns the held-out log-likelihood is taken over: those of ``held`` (a DataMatrix) that are not an
+    exact affine function of the ones before them (:func:`lfd.data.matrix.independent_columns`: the goal delta,
+    which is the goal minus the position, drops out)."""
+    return [held.columns[i] for i in independent_columns(held.X)]
+
+
+def heldout_scores(mixture, held, columns: Sequence[str] | None = None) -> tuple[float, float]:
+    """Mean log-likelihood per row [nats] of the mixture's marginal over ``columns`` (default
+    :func:`scored_columns`), and position RMSE [m] of the time-driven GMR mean, on ``held`` (a DataMatrix on the
+    model's columns and time base).
+
+    Scoring the full matrix would count, for each exactly repeated direction, the density the covariance
+    regularisation alone gives it (several nats per row); the marginal over independent columns is the density
+    of what the data actually vary in."""
 
     t, pos = held.index("t"), held.index("position")
     mean = GMR(mixture, t, pos).predict_mean(held.X[:, t])
-    return float(mixture.score(held.X)), float(np.sqrt(np.mean(np.sum((mean - held.X[:, pos]) ** 2, axis=1))))
+    names = scored_columns(held) if columns is None else list(columns)
+    loglik = mixture.marginal(names).score(held.X[:, held.index(names)])
+    return float(loglik), float(np.sqrt(np.mean(np.sum((mean - held.X[:, pos]) ** 2, axis=1))))
 
 
 def success_rate(map: Map, mixture, n_starts: int, seed: int) -> float:
@@ -99,6 +123,8 @@ class Growth:
         After each step (first order).
     duration : float
         The time base [s].
+    scored_columns : list of str
+        The columns the log-likelihoods are over (:func:`scored_columns`).
     """
 
     orders: list
@@ -114,17 +140,24 @@ class Growth:
     models: list = field(default_factory=list)
     batch_models: list = field(default_factory=list)
     duration: float = float("nan")
+    scored_columns: list = field(default_factory=list)
 
     @property
     def n_demos(self) -> np.ndarray:
         return np.arange(1, self.loglik.shape[1] + 1)
 
     def final(self) -> dict:
-        """The end of the growth against the batch fit: relative differences (grown - batch) / |batch| of the
-        held-out log-likelihood and GMR error per order, their spread over orders, and the times."""
-        rel_ll = (self.loglik[:, -1] - self.batch_loglik[-1]) / abs(self.batch_loglik[-1])
+        """The end of the growth against the batch fit: the differences grown - batch of the held-out
+        log-likelihood [nats per row, over ``scored_columns``] and those relative to |batch|, the relative
+        differences of the GMR error per order, their spread over orders, and the times. A relative
+        log-likelihood depends on the data's units (a density in 1/m^D); the difference in nats does not."""
+        delta_ll = self.loglik[:, -1] - self.batch_loglik[-1]
+        rel_ll = delta_ll / abs(self.batch_loglik[-1])
         rel_rmse = (self.rmse[:, -1] - self.batch_rmse[-1]) / self.batch_rmse[-1]
         return {
+            "loglik_columns": list(self.scored_columns),
+            "loglik_delta": delta_ll.tolist(),
+            "loglik_delta_max": float(np.abs(delta_ll).max()),
             "loglik_rel": rel_ll.tolist(),
             "rmse_rel": rel_rmse.tolist(),
             "loglik_rel_max": float(np.abs(rel_ll).max()),
@@ -179,6 +212,7 @@ def grow(
     held = build_data_matrix(
         pipeline.preprocess(heldout, n_samples=n_samples, filter=filter, duration=duration), list(variables)
     )
+    columns = scored_columns(held)
     rng = np.random.default_rng(seed)
     orders = [list(range(len(train)))] + [rng.permutation(len(train)).tolist() for _ in range(n_orders - 1)]
     n = len(train)
@@ -203,7 +237,7 @@ def grow(
             if step:
                 update_seconds[o, step - 1] = time.perf_counter() - t0
             mixture = result.mixture
-            loglik[o, step], rmse[o, step] = heldout_scores(mixture, held)
+            loglik[o, step], rmse[o, step] = heldout_scores(mixture, held, columns)
             ks[o, step] = mixture.n_components
             if o == 0:
                 models.append(mixture)
@@ -217,7 +251,7 @@ def grow(
         mix = est.mixture_
         mix.info.pop("updates", None)
         batch_models.append(mix)
-        batch_ll[step], batch_rmse[step] = heldout_scores(mix, held)
+        batch_ll[step], batch_rmse[step] = heldout_scores(mix, held, columns)
     success = np.full(n, np.nan)
     batch_success = np.full(n, np.nan)
     if n_starts:
@@ -238,6 +272,7 @@ def grow(
         models,
         batch_models,
         duration,
+        columns,
     )
 
 
