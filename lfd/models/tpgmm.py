@@ -56,9 +56,11 @@ from typing import NamedTuple
 import numpy as np
 from scipy.special import logsumexp
 
-from lfd.data.matrix import DataMatrix
+from lfd.data.demos import Demonstration
+from lfd.data.matrix import DataMatrix, build_data_matrix
 from lfd.data.preprocess import VARIABLES
 from lfd.io import LfdFileError, atomic_write_npz, read_npz
+from lfd.models.demos import is_demonstrations
 from lfd.models.gmm import kbins_responsibilities, refine_assignments
 from lfd.models.gmr import GMR
 from lfd.models.mixture import LOG_2PI, GMMError, Mixture, single_threaded
@@ -643,7 +645,7 @@ class TPGMMEstimator:
     def fit(
         self,
         data,
-        frames,
+        frames=None,
         *,
         demo_index=None,
         columns: Sequence[str] | None = None,
@@ -651,24 +653,39 @@ class TPGMMEstimator:
         points=None,
         vectors=None,
         info: dict | None = None,
+        variables: Sequence[str] = ("t", "position", "velocity"),
     ) -> TPGMMEstimator:
-        """Fit to world-frame rows and the frames of each row's demonstration.
+        """Fit to world-frame rows and the frames of each row's demonstration, or to demonstrations.
 
         Parameters
         ----------
-        data : DataMatrix, or ndarray (N, D) with ``demo_index`` and ``columns``
+        data : DataMatrix, ndarray (N, D) with ``demo_index`` and ``columns``, or demonstrations
+            Demonstrations (a sequence of :class:`lfd.data.Demonstration`, a ``RawDemos`` or ``ProcessedDemos``
+            set; preprocessed ones, e.g. by :func:`lfd.pipeline.preprocess`, as raw ones keep their idle ends)
+            become the rows of ``variables`` (:func:`lfd.data.matrix.build_data_matrix`, each demo on its own
+            time axis), and their frames default to the ones each carries (:func:`demo_frames`, recorded by
+            ``lfd demos --task FAMILY --layouts N``).
         frames : sequence over demos of (mapping name -> (origin, rotation)) or of pair sequences
-            Demo k's layout frames (constant over the demo).
+            Demo k's layout frames (constant over the demo); None with demonstrations that carry them.
         frame_names : sequence of str, optional
             Which frames to use, in order; default every frame of the first demo's mapping.
         points, vectors : optional
             Column groups (:func:`column_kinds`).
+        variables : sequence of str
+            With demonstrations: the data matrix's variables.
 
         Returns
         -------
         self
         """
         self._validate_params()
+        if is_demonstrations(data):
+            demos = [data] if isinstance(data, Demonstration) else list(data)
+            if frames is None:
+                frames = [demo_frames(d) for d in demos]
+            data = build_data_matrix(demos, tuple(variables), equal_length=False)
+        if frames is None:
+            raise TPGMMError("frames must be given for data rows (only demonstrations carry their own)")
         if isinstance(data, DataMatrix):
             demo_index = data.demo_index if demo_index is None else demo_index
             columns = data.columns if columns is None else columns

@@ -7,6 +7,7 @@ import numpy as np
 import pytest
 from synthetic import make_demos
 
+from lfd.data import Demonstration
 from lfd.data.matrix import DataMatrix, build_data_matrix
 from lfd.data.preprocess import preprocess_demos
 from lfd.io import LfdFileError, atomic_write_npz
@@ -348,3 +349,26 @@ def test_bad_frames_and_columns():
     data, frames, _ = _dataset(2, 1)
     with pytest.raises(TPGMMError, match="frames are given for 1 demos"):
         TPGMMEstimator(3).fit(data, frames[:1])
+
+
+def test_fit_takes_demonstrations_with_their_frames():
+    """Demonstrations that carry their layout frames (meta["frames"], as `lfd demos --layouts` records them) fit
+    the same model as the data matrix of the same rows with the frames given."""
+    data, frames, _ = _dataset(n_layouts=6)
+    demos = []
+    for k, f in enumerate(frames):
+        rows = data.demo(k)
+        demos.append(
+            Demonstration(rows[:, 0], rows[:, 1:3], ("x", "y"), ("m", "m"), meta={"frames": {n: f[n] for n in f}})
+        )
+    names = ("start", "box", "goal")
+    from_demos = TPGMMEstimator(4).fit(demos, frame_names=names).model_
+    rows = build_data_matrix(demos, ("t", "position", "velocity"), equal_length=False)
+    from_rows = TPGMMEstimator(4).fit(rows, frames, frame_names=names).model_
+    assert from_demos.columns == ("t", "x", "y", "vx", "vy") and from_demos.frame_names == names
+    np.testing.assert_allclose(from_demos.means, from_rows.means, atol=1e-12)
+    np.testing.assert_allclose(from_demos.covariances, from_rows.covariances, atol=1e-12)
+    with pytest.raises(TPGMMError, match="carries no layout frames"):
+        TPGMMEstimator(4).fit([d.replace(meta={}) for d in demos])
+    with pytest.raises(TPGMMError, match="frames must be given"):
+        TPGMMEstimator(4).fit(rows)
