@@ -1,6 +1,7 @@
 # Notebook 10 (incremental learning) over five seeds: `lfd sweep params/incremental.yaml` (results/incremental/),
 # then `lfd report results/incremental` for the means over seeds. Each run records 13 + 5 demonstrations on task 1,
-# grows the model one demonstration at a time in 3 orders against batch refits, and moves the box.
+# grows the model one demonstration at a time in 3 orders against batch refits, and moves the box. Log-likelihoods
+# are over the columns that are not an exact function of others (the goal delta repeats the position).
 name: incremental
 notebooks: [10_incremental]
 kernel: lfd
@@ -15,8 +16,9 @@ report:
   group_by: [task]
   columns:
     - {metric: 10_incremental.n_components, header: K}
-    - {metric: 10_incremental.loglik, header: held-out log-lik (grown)}
-    - {metric: 10_incremental.batch_loglik, header: held-out log-lik (batch)}
+    - {metric: 10_incremental.loglik, header: "held-out log-lik (grown) [nats/row]"}
+    - {metric: 10_incremental.batch_loglik, header: "held-out log-lik (batch) [nats/row]"}
+    - {metric: 10_incremental.loglik_delta_max, header: "max abs Δ log-lik [nats/row]"}
     - {metric: 10_incremental.loglik_rel_max, header: "max abs Δ log-lik / batch"}
     - {metric: 10_incremental.order_spread_loglik, header: "order spread log-lik"}
     - {metric: 10_incremental.rmse, header: "GMR RMSE grown [m]"}

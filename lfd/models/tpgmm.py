@@ -680,10 +680,10 @@ class TPGMMEstimator:
         """
         self._validate_params()
         if is_demonstrations(data):
-            demos = [data] if isinstance(data, Demonstration) else list(data)
+            given = [data] if isinstance(data, Demonstration) else list(data)
             if frames is None:
-                frames = [demo_frames(d) for d in demos]
-            data = build_data_matrix(demos, tuple(variables), equal_length=False)
+                frames = [demo_frames(d) for d in given]
+            data = build_data_matrix(given, tuple(variables), equal_length=False)
         if frames is None:
             raise TPGMMError("frames must be given for data rows (only demonstrations carry their own)")
         if isinstance(data, DataMatrix):
