@@ -3,10 +3,13 @@
 from __future__ import annotations
 
 import re
+import shlex
 from pathlib import Path
 
 import numpy as np
+from helpers import stroke_curve, write_strokes
 
+from lfd.cli.main import main
 from lfd.sweep.publish import BEGIN, END
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -27,42 +30,56 @@ def test_the_readme_is_a_product_page_of_at_most_12_kb():
     assert len(_text().encode()) <= 12 * 1024
 
 
-def _write_demos(folder: Path, n: int = 6, seed: int = 0) -> np.ndarray:
-    """Quarter circles of radius ~1.5 m about (2, 1) in m at 50 Hz, 4-6 s of motion between 1 s still at each
-    end, 2 mm noise: a user's CSV recordings. Returns where they end (the goal)."""
-    rng = np.random.default_rng(seed)
-    folder.mkdir()
-    for i in range(n):
-        motion = rng.uniform(4.0, 6.0)
-        t = np.arange(0.0, motion + 2.0, 0.02)
-        s = 0.5 - 0.5 * np.cos(np.pi * np.clip((t - 1.0) / motion, 0.0, 1.0))  # smooth start and stop
-        r = 1.5 + rng.normal(0.0, 0.03)
-        x = 2.0 - r * np.cos(0.5 * np.pi * s) + rng.normal(0.0, 0.002, len(t))
-        y = 1.0 + r * np.sin(0.5 * np.pi * s) + rng.normal(0.0, 0.002, len(t))
-        rows = "\n".join(f"{a:.3f},{b:.5f},{c:.5f}" for a, b, c in zip(t, x, y))
-        (folder / f"demo{i}.csv").write_text("t [s],x [m],y [m]\n" + rows + "\n")
-    return np.array([2.0, 2.5])
+def _quick_start_blocks(text: str) -> tuple[str, str]:
+    """The quick start's Python block and its command-line block."""
+    section = text.split("## Quick start", 1)[1].split("\n## ", 1)[0]
+    blocks = dict(FENCE.findall(section))
+    return blocks["python"], blocks["bash"]
 
 
 def test_the_quick_start_runs_as_written_on_a_folder_of_csv_demonstrations(tmp_path, monkeypatch):
-    blocks = [code for lang, code in FENCE.findall(_text()) if lang == "python"]
-    assert len(blocks) == 1, "the README has one Python block, the quick start"
-    end = _write_demos(tmp_path / "my_demos")
+    assert [lang for lang, _ in FENCE.findall(_text())].count("python") == 1, "one Python block, the quick start"
+    python, _ = _quick_start_blocks(_text())
+    (tmp_path / "my_demos").mkdir()
+    write_strokes(tmp_path / "my_demos")
     monkeypatch.chdir(tmp_path)
     ns: dict = {}
-    exec(compile(blocks[0], "README.md quick start", "exec"), ns)
+    exec(compile(python, "README.md quick start", "exec"), ns)
 
-    fit, mean, cov, field, paths, goal = (ns[k] for k in ("fit", "mean", "cov", "field", "paths", "goal"))
-    assert 2 <= fit.n_components <= 12 and fit.data.columns == ("t", "x", "y", "vx", "vy")
+    fit, mean, cov, stable, paths = (ns[k] for k in ("fit", "mean", "cov", "stable", "paths"))
+    assert fit.data.columns == ("t", "x", "y", "vx", "vy")
+    assert fit.mixture.info["units"] == {"t": "s", "x": "mm", "y": "mm", "vx": "mm/s", "vy": "mm/s"}
     assert mean.shape == (200, 4) and cov.shape == (200, 4, 4)
-    np.testing.assert_allclose(cov, np.swapaxes(cov, 1, 2), atol=1e-12)
+    np.testing.assert_allclose(cov, np.swapaxes(cov, 1, 2), atol=1e-9)
     assert np.linalg.eigvalsh(cov).min() > 0
-    assert np.hypot(*(mean[0, :2] - [0.5, 1.0])) < 0.1 and np.hypot(*(mean[-1, :2] - end)) < 0.1  # m
-    assert np.hypot(*(goal - end)) < 0.05
-    # The stable system: V decreases along the field at every demonstrated position, and from both starts (one
-    # far from every demonstration) the integration ends at the goal.
-    assert (field.lyapunov_derivative(fit.data.X[:, 1:3]) < 0).all()
-    assert paths.shape == (201, 2, 2) and np.linalg.norm(paths[-1] - goal, axis=1).max() < 0.02
+    # The retrieved path follows the strokes' noise-free S (mm) from its start to its end.
+    curve = stroke_curve()
+    gap = np.min(np.linalg.norm(mean[:, None, :2] - curve[None], axis=2), axis=1)
+    assert gap.max() < 5.0, gap.max()
+    assert np.hypot(*(mean[0, :2] - curve[0])) < 15 and np.hypot(*(mean[-1, :2] - curve[-1])) < 15
+    # The stable system: V decreases along its field at the demonstrated positions, and from both starts (one far
+    # from every demonstration) the integration ends at the demonstrations' common end.
+    model = stable.model
+    assert np.hypot(*(model.target_ - curve[-1])) < 5.0
+    assert (model.lyapunov_derivative(fit.data.X[:, 1:3]) < 0).all()
+    assert paths.shape == (201, 2, 2) and np.linalg.norm(paths[-1] - model.target_, axis=1).max() < 5.0
+
+
+def test_the_quick_starts_commands_run_as_written(tmp_path, monkeypatch, capsys):
+    _, bash = _quick_start_blocks(_text())
+    lines = [line.split("  #", 1)[0].strip() for line in bash.splitlines() if line.strip()]
+    assert [shlex.split(line)[1] for line in lines] == ["import", "fit", "predict", "plot"]
+    (tmp_path / "my_demos").mkdir()
+    write_strokes(tmp_path / "my_demos")
+    monkeypatch.chdir(tmp_path)
+    for line in lines:
+        argv = shlex.split(line)
+        assert argv[0] == "lfd"
+        assert main(argv[1:]) == 0, line
+    out = capsys.readouterr().out
+    assert "[mm]" in out  # the predictions' CSV header
+    png = tmp_path / "results" / "mine" / "model.png"
+    assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
 
 
 def test_the_results_block_is_what_docs_results_publishes():
