@@ -208,7 +208,7 @@ def dynamics_data(demos, columns: Sequence[str] | None = None, target=None) -> D
     if moving.any():
         warnings.warn(
             f"the demonstrations end at up to {_quantity(float(end_speed.max()), vunit)} ({int(moving.sum())} of "
-            f"{len(demos)} above {100 * REST_SPEED_FRACTION:g} % of their peak speed, median "
+            f"{len(demos)} above {100 * REST_SPEED_FRACTION:g} % of their peak speed, whose median is "
             f"{_quantity(float(np.median(peak)), vunit)}): the field comes to rest at the target, so it will not "
             f"reproduce their final motion; CLF-DM may overshoot",
             NotAtRestWarning,

@@ -136,7 +136,7 @@ def test_demonstrations_not_at_rest_are_warned_about_with_the_numbers():
         data = dynamics_data(demos)
     (message,) = [str(w.message) for w in record]
     assert message == (
-        f"the demonstrations end at up to {max(speeds):.3g} mm/s (3 of 3 above 5 % of their peak speed, median "
+        f"the demonstrations end at up to {max(speeds):.3g} mm/s (3 of 3 above 5 % of their peak speed, whose median is "
         f"{np.median(speeds):.3g} mm/s): the field comes to rest at the target, so it will not reproduce their "
         f"final motion; CLF-DM may overshoot"
     )
