@@ -155,6 +155,7 @@ def preprocess(
     idle: str = default("idle"),
     window: float | None = default("window"),
     duration: float | None = None,
+    keep_end: bool = False,
 ) -> ProcessedDemos:
     """Filter, trim the idle ends and resample every demo onto one time axis
     (:func:`lfd.data.preprocess.preprocess_demos`).
@@ -163,7 +164,9 @@ def preprocess(
     ``"auto"`` chooses from the channels present (the controls v, omega when there are any, else the positions
     x, y, else nothing), ``"controls"``, ``"position"`` or ``"none"``; ``window`` [s] is the savgol window
     (None: 0.9 s, or a tenth of the shortest demonstration). ``duration`` [s], when given, is the time axis (an
-    existing model's: :func:`preprocess_onto`) instead of the demos' mean duration.
+    existing model's: :func:`preprocess_onto`) instead of the demos' mean duration. ``keep_end`` trims only the
+    idle start and keeps every demo's end as recorded (a dynamical system's demonstrations come to rest at its
+    target, and the trim would cut their approach there: :mod:`lfd.pipeline.dynamics`).
     :func:`lfd.data.preprocess.describe_preprocessing` of ``meta["preprocessing"]`` says in one line what was done.
 
     Returns
@@ -183,6 +186,7 @@ def preprocess(
         idle_source=idle,
         window=window,
         duration=duration,
+        pad=(0.0, None) if keep_end else 0.0,
     )
     set_meta = dict(demos.meta) if isinstance(demos, DemoSet) else {}
     return ProcessedDemos(processed, {**set_meta, "preprocessing": processed[0].meta["preprocess"]})
@@ -407,7 +411,7 @@ def check_model(mixture, map: Map, source: str = "the model", *, allow_other_map
     """Refuse a model that cannot run on ``map``: fitted on another map's demonstrations (its
     ``info["map_names"]``, when recorded; unless ``allow_other_map``), or whose time axis (``info["duration"]``) is
     not a positive number of at most :data:`MAX_DURATION` seconds, or whose means are not within
-    :data:`lfd.io.MAX_ABS_VALUE`."""
+    :data:`lfd.io.MAX_ABS_VALUE`, or whose positions are not in metres (a user's own data in its units)."""
 
     info = mixture.info
     duration = info.get("duration")
@@ -420,6 +424,13 @@ def check_model(mixture, map: Map, source: str = "the model", *, allow_other_map
         )
     if not np.all(np.abs(mixture.means) <= MAX_ABS_VALUE):
         raise ParameterError(f"{source}: component means beyond ±{MAX_ABS_VALUE:g}: not a model of a robot's motion")
+    units = info.get("units")
+    if isinstance(units, dict) and any(units.get(c, "m") != "m" for c in ("x", "y")):
+        columns = ", ".join(f"{c} [{units[c]}]" if units.get(c) else c for c in mixture.columns)
+        raise ParameterError(
+            f"{source}: fitted on {columns}, not on a robot's positions in m: the closed loop drives the "
+            f"Turtlebot on a map, so fit a model on its demonstrations ('lfd demos', or bags with its channels)"
+        )
     names = info.get("map_names")
     if names is not None and not (isinstance(names, list) and all(isinstance(n, str) for n in names)):
         raise ParameterError(f"{source}: info.map_names must be a list of map names, got {names!r}")

@@ -7,42 +7,20 @@ from pathlib import Path
 import numpy as np
 import pytest
 import yaml
+from helpers import REST, stroke, write_strokes
 
-from lfd import fit_from_demos
+from lfd import fit_from_demos, pipeline
 from lfd.cli.main import main
 from lfd.data import Demonstration, RawDemos
 from lfd.data.preprocess import default_window, describe_preprocessing, idle_source_for, preprocess_demos
 from lfd.data.sources.csv import read_csv
 from lfd.models.mixture import Mixture
+from lfd.params import ParameterError
 from lfd.pipeline import artifacts
 from lfd.sweep import run_sweep
+from lfd.world.maps import load_map
 
 ROOT = Path(__file__).resolve().parents[2]
-#: Rest before and after each stroke [s]: what the idle trim must remove.
-REST = 0.5
-
-
-def stroke(k: int, rng, unit_scale: float = 1.0):
-    """Demo ``k``: an S-curve over 300 mm in 3 + 0.2 k s at 100 Hz, with REST s at rest at both ends and 0.5 mm
-    of position noise; ``unit_scale`` 1e-3 gives it in metres. Returns (t, x, y, motion duration)."""
-    T = 3.0 + 0.2 * k
-    t = np.arange(0.0, T + 2 * REST, 0.01)
-    s = np.clip((t - REST) / T, 0.0, 1.0)
-    s = 3 * s**2 - 2 * s**3
-    x = 300.0 * s + rng.normal(0.0, 0.5, len(t))
-    y = 80.0 * np.sin(2 * np.pi * s) * (1 + 0.05 * k) + rng.normal(0.0, 0.5, len(t))
-    return t, x * unit_scale, y * unit_scale, T
-
-
-def write_strokes(folder: Path, n: int = 5) -> list[Path]:
-    rng = np.random.default_rng(0)
-    paths = []
-    for k in range(n):
-        t, x, y, _ = stroke(k, rng)
-        path = folder / f"stroke{k}.csv"
-        np.savetxt(path, np.column_stack([t, x, y]), delimiter=",", header="t [s],x [mm],y [mm]", comments="")
-        paths.append(path)
-    return paths
 
 
 @pytest.fixture(scope="module")
@@ -98,6 +76,16 @@ def test_fit_from_demos_on_positions_alone(strokes):
     kept = np.array([d.meta["duration"] for d in result.processed])
     raw_durations = np.array([d.duration for d in raw])
     assert np.all(kept < raw_durations - 1.5 * REST) and np.all(kept > 0.8 * motion)
+
+
+def test_the_closed_loop_refuses_a_model_of_millimetre_data(strokes):
+    """The Turtlebot drives in metres: a model of a user's mm strokes is refused in one line naming its columns,
+    rather than failing inside a policy."""
+    mixture = fit_from_demos(read_csv(strokes), n_components=2, n_samples=30).mixture
+    with pytest.raises(ParameterError) as err:
+        pipeline.closed_loop(load_map("task1"), mixture, [("static", "demo", 1)])
+    message = str(err.value)
+    assert "\n" not in message and "x [mm]" in message and "in m" in message
 
 
 def test_lfd_fit_on_imported_csv_files_prints_its_choice(strokes, tmp_path, capsys):
