@@ -1,5 +1,6 @@
 """Fixtures shared by the test modules."""
 
+import os
 import subprocess
 import sys
 
@@ -46,5 +47,18 @@ def lfd_kernel(tmp_path_factory):
 def pytest_collection_modifyitems(items):
     """The tests that start Jupyter kernels (those using ``lfd_kernel``: the notebooks and the sweeps) run first,
     each group in its own order: they take seconds to tens of seconds each, and one of them starting last would keep
-    one pytest-xdist worker busy long after the others ran out of tests."""
-    items.sort(key=lambda item: "lfd_kernel" not in item.fixturenames)
+    one pytest-xdist worker busy long after the others ran out of tests.
+
+    pytest-xdist's worksteal hands worker ``w`` of ``n`` the ``w``-th of ``n`` contiguous slices of this list (then
+    moves tests from the end of a busy worker's queue to an idle one): every slice starts with its share of the kernel
+    tests, so that they run on every worker at once instead of one after the other on the first."""
+    kernel = [item for item in items if "lfd_kernel" in item.fixturenames]
+    rest = [item for item in items if "lfd_kernel" not in item.fixturenames]
+    n = int(os.environ.get("PYTEST_XDIST_WORKER_COUNT", "1"))
+    ordered, left = [], len(items)
+    for w in range(n):
+        size = left // (n - w)  # worksteal's own split of what is left
+        share = kernel[w::n]
+        ordered += share + rest[: size - len(share)]
+        rest, left = rest[size - len(share) :], left - size
+    items[:] = ordered + rest
