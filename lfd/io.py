@@ -1,20 +1,26 @@
 """Files on disk: demonstrations, models and traces as ``.npz`` with a schema version; YAML parameter files.
 
 Every file is written to a temporary path in the destination folder and renamed into place, so a reader never
-sees a half-written file. Every file is read with ``allow_pickle=False`` and checked against its schema before
-anything is returned. YAML files (maps, sweeps) are read by :func:`load_yaml` only: safe, and a key given twice
-is an error instead of the last one silently winning.
+sees a half-written file; inside :func:`all_or_nothing` the renames wait for the end of the block, so that the
+files of one command land together or not at all, and the folders it created go again when it fails. Every file
+is read with ``allow_pickle=False`` and checked against its schema before anything is returned. YAML files (maps,
+sweeps) are read by :func:`load_yaml` only: safe, and a key given twice is an error instead of the last one
+silently winning.
 """
 
 from __future__ import annotations
 
+import contextlib
+import contextvars
 import errno
 import io
 import json
 import os
+import shutil
 import tempfile
 import zipfile
 import zlib
+from collections.abc import Iterator
 from pathlib import Path
 
 import numpy as np
@@ -26,6 +32,8 @@ __all__ = [
     "atomic_write_bytes",
     "atomic_write_text",
     "atomic_write_npz",
+    "all_or_nothing",
+    "make_folders",
     "read_npz",
     "load_yaml",
     "results_root",
@@ -74,8 +82,106 @@ def _write_all(fd: int, data: bytes) -> None:
         view = view[os.write(fd, view) :]
 
 
+class _Outputs:
+    """The files and folders of one :func:`all_or_nothing` block: temporary files waiting for their rename, in the
+    order they were written, and the folders the block created (the first missing ancestor of each)."""
+
+    def __init__(self) -> None:
+        self.staged: dict[Path, Path] = {}
+        self.created: list[Path] = []
+
+    def stage(self, path: Path, tmp: Path) -> None:
+        key = path.absolute()
+        earlier = self.staged.pop(key, None)
+        if earlier is not None:  # written twice in the block: the last content wins, as it would on disk
+            earlier.unlink(missing_ok=True)
+        self.staged[key] = tmp
+
+    def commit(self) -> None:
+        # A rename takes no space: once every file is written (the part that fails on a full disk), the renames
+        # go through.
+        folders = set()
+        try:
+            while self.staged:
+                path, tmp = next(iter(self.staged.items()))
+                os.replace(tmp, path)
+                del self.staged[path]
+                folders.add(path.parent)
+        finally:
+            self.discard_staged()
+        for folder in folders:
+            _fsync_dir(folder)
+
+    def discard_staged(self) -> None:
+        for tmp in self.staged.values():
+            try:
+                tmp.unlink(missing_ok=True)
+            except OSError:
+                pass
+        self.staged.clear()
+
+    def rollback(self) -> None:
+        self.discard_staged()
+        for folder in reversed(self.created):
+            shutil.rmtree(folder, ignore_errors=True)
+        self.created.clear()
+
+
+_OUTPUTS: contextvars.ContextVar[_Outputs | None] = contextvars.ContextVar("lfd_outputs", default=None)
+
+
+@contextlib.contextmanager
+def all_or_nothing() -> Iterator[None]:
+    """The files written inside the block (through the atomic writers of this module) land together or not at all.
+
+    Each file is written in full to a temporary file beside its destination when the code asks (so a full disk
+    fails there, naming the file); the temporary files are renamed into place, in the order they were written, when
+    the block ends without an error. When it raises (or is interrupted), they are removed, and so is every folder the
+    block created (:func:`make_folders`, :func:`prepare_output`, the writers' own), with whatever else was put in
+    it: a failed command leaves the disk as it found it. A block inside another one is part of the outer one.
+
+    Code inside the block must not read back a file it wrote there: the file is not in place until the end.
+    """
+    if _OUTPUTS.get() is not None:
+        yield
+        return
+    outputs = _Outputs()
+    token = _OUTPUTS.set(outputs)
+    try:
+        yield
+    except BaseException:
+        _OUTPUTS.reset(token)
+        outputs.rollback()
+        raise
+    _OUTPUTS.reset(token)
+    try:
+        outputs.commit()
+    except BaseException:
+        outputs.rollback()
+        raise
+
+
+def make_folders(path: str | os.PathLike) -> Path:
+    """``mkdir -p path``; inside :func:`all_or_nothing`, the first folder it creates is removed again if the block
+    fails."""
+    path = Path(path)
+    if path.is_dir():
+        return path
+    first = path
+    while not first.parent.exists() and first.parent != first:
+        first = first.parent
+    path.mkdir(parents=True, exist_ok=True)
+    outputs = _OUTPUTS.get()
+    if outputs is not None and not any(first == c or c in first.parents for c in outputs.created):
+        outputs.created.append(first.absolute())
+    return path
+
+
 def atomic_write_bytes(path: str | os.PathLike, data: bytes) -> Path:
     """Write ``data`` to ``path`` through a temporary file in the same folder and a rename.
+
+    Inside :func:`all_or_nothing` the temporary file is written and synced now, and renamed into place when the
+    block ends without an error (removed when it does not).
 
     Raises
     ------
@@ -85,8 +191,9 @@ def atomic_write_bytes(path: str | os.PathLike, data: bytes) -> Path:
     """
     path = Path(path)
     tmp = None
+    outputs = _OUTPUTS.get()
     try:
-        path.parent.mkdir(parents=True, exist_ok=True)
+        make_folders(path.parent)
         fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
         try:
             _write_all(fd, data)
@@ -94,6 +201,9 @@ def atomic_write_bytes(path: str | os.PathLike, data: bytes) -> Path:
         finally:
             os.close(fd)
         os.chmod(tmp, _umask_mode())
+        if outputs is not None:
+            outputs.stage(path, Path(tmp))
+            return path
         os.replace(tmp, path)
     except BaseException as exc:
         if tmp is not None and os.path.exists(tmp):
@@ -326,7 +436,8 @@ def results_path(*parts: str, root: str | os.PathLike | None = None) -> Path:
 def prepare_output(path: str | os.PathLike, *, folder: bool = False) -> Path:
     """Check before any work that ``path`` can be written: a folder (``folder=True``, created) or a file.
 
-    So that a command fails at once, not after minutes of simulation, when its output cannot be written.
+    So that a command fails at once, not after minutes of simulation, when its output cannot be written. The
+    folders it creates are removed again if the :func:`all_or_nothing` block it runs in fails.
 
     Raises
     ------
@@ -340,7 +451,7 @@ def prepare_output(path: str | os.PathLike, *, folder: bool = False) -> Path:
         raise OSError(errno.ENOTDIR, "exists and is a file, not a folder", str(path))
     if not folder and path.is_dir():
         raise OSError(errno.EISDIR, "is a folder, not a file", str(path))
-    target.mkdir(parents=True, exist_ok=True)
+    make_folders(target)
     if len(path.name.encode()) > os.pathconf(target, "PC_NAME_MAX"):
         raise OSError(errno.ENAMETOOLONG, "File name too long", str(path))
     try:

@@ -9,12 +9,13 @@ from pathlib import Path
 
 import numpy as np
 
+from lfd.cli.options import writes_outputs
 from lfd.data.demos import RawDemos
 from lfd.data.loading import expand_paths, input_kind, load_any_demos
 from lfd.data.rosmap import convert_ros_map, frame_shift
 from lfd.data.sources import lasa, rosbag
 from lfd.data.sources.csv import read_csv
-from lfd.io import LfdFileError
+from lfd.io import LfdFileError, prepare_output
 from lfd.world.maps import load_map
 
 
@@ -28,9 +29,11 @@ def import_command(inputs: list[str], out: str, **options) -> dict:
         raise LfdFileError(f"inputs mix {' and '.join(kinds)}; import one kind at a time")
     kind = kinds[0]
     if kind == "rosmap":
+        prepare_output(out)
         return _import_map(paths, out, options)
     if Path(out).suffix != ".npz":
         raise LfdFileError(f"{out}: demonstrations are written as .npz; name the output so")
+    prepare_output(out)
     if kind == "bag":
         demos = _import_bags(paths, options)
     elif kind == "csv":
@@ -118,6 +121,7 @@ def export_command(
 ) -> dict:
     """``lfd export``: demonstrations or rollout traces as one ROS bag. Returns a JSON-ready summary."""
 
+    prepare_output(Path(out).parent, folder=True)  # the bag itself: a file (ROS 1) or a new folder (ROS 2)
     m = load_map(map) if map else None
     demos = load_any_demos(source, m)
     if m is None and demos[0].meta.get("map_name"):
@@ -151,12 +155,14 @@ def export_command(
 # The command line: arguments and handlers
 
 
+@writes_outputs
 def cmd_import(args) -> int:
     options = {k: v for k, v in vars(args).items() if k not in ("inputs", "out", "func", "command")}
     print(json.dumps(import_command(args.inputs, args.out, **options), indent=2))
     return 0
 
 
+@writes_outputs
 def cmd_export(args) -> int:
     summary = export_command(
         args.source,

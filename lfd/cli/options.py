@@ -1,12 +1,14 @@
-"""The command line's argparse types (a pipeline parameter's text checked against its declaration, a count) and
-its one-line notes on stderr."""
+"""The command line's argparse types (a pipeline parameter's text checked against its declaration, a count), its
+one-line notes on stderr, and :func:`writes_outputs`, the all-or-nothing rule of the commands that write files."""
 
 from __future__ import annotations
 
 import argparse
+import functools
 import sys
 from collections.abc import Callable
 
+from lfd.io import all_or_nothing
 from lfd.pipeline.parameters import PARAMS
 
 
@@ -68,3 +70,18 @@ def positive_int(value: str) -> int:
 def note(command: str, text: str) -> None:
     """One line on stderr, ``lfd <command>: <text>``: what a command chose for the user (stdout stays the JSON)."""
     print(f"lfd {command}: {' '.join(str(text).split())}", file=sys.stderr, flush=True)
+
+
+def writes_outputs(handler: Callable[[argparse.Namespace], int]) -> Callable[[argparse.Namespace], int]:
+    """A command handler whose files land together or not at all (:func:`lfd.io.all_or_nothing`).
+
+    A command that fails (an error, a full disk, Ctrl-C) leaves no file of its own behind, new or half-written, and
+    removes the output folders it created; the files it replaces keep their old content.
+    """
+
+    @functools.wraps(handler)
+    def run(args: argparse.Namespace) -> int:
+        with all_or_nothing():
+            return handler(args)
+
+    return run

@@ -15,7 +15,7 @@ import os
 from collections.abc import Callable, Sequence
 
 from lfd.cli.layouts import family_demos_command, fit_layouts_command, rollout_layouts_command
-from lfd.cli.options import note, parameter, parameter_help, positive_int
+from lfd.cli.options import note, parameter, parameter_help, positive_int, writes_outputs
 from lfd.data import DemoError
 from lfd.data.loading import load_any_demos
 from lfd.data.preprocess import PreprocessError, describe_preprocessing
@@ -326,6 +326,7 @@ def _print_summary(summary: dict) -> int:
     return 0
 
 
+@writes_outputs
 def cmd_demos(args) -> int:
     if args.layouts is not None:
         summary = family_demos_command(
@@ -340,6 +341,7 @@ def cmd_demos(args) -> int:
     return _print_summary(summary)
 
 
+@writes_outputs
 def cmd_fit(args) -> int:
     if args.layouts:
         _check_relations(k_min=args.k_min, k_max=args.k_max)
@@ -376,6 +378,7 @@ def cmd_fit(args) -> int:
     return _print_summary(summary)
 
 
+@writes_outputs
 def cmd_update(args) -> int:
     summary = update_command(
         args.model,
@@ -391,6 +394,7 @@ def cmd_update(args) -> int:
     return _print_summary(summary)
 
 
+@writes_outputs
 def cmd_rollout(args) -> int:
     if args.layouts is not None:
         summary = rollout_layouts_command(

@@ -24,7 +24,7 @@ import numpy as np
 import yaml
 
 from lfd.io import atomic_write_text
-from lfd.world.maps import Map, MapError, load_map
+from lfd.world.maps import Map, MapError, load_map, map_from_dict
 
 __all__ = ["read_pgm", "read_ros_map", "occupied_boxes", "frame_shift", "lfd_map_fields", "convert_ros_map"]
 
@@ -283,4 +283,5 @@ def convert_ros_map(yaml_path: str | os.PathLike, out: str | os.PathLike, **kwar
     finally:
         os.unlink(tmp)
     atomic_write_text(out, text)
-    return load_map(out)
+    # From the text, not the file: inside lfd.io.all_or_nothing the file is in place only when the command ends.
+    return map_from_dict(yaml.safe_load(text), str(out), default_name=out.stem)
