@@ -5,10 +5,11 @@ from __future__ import annotations
 import argparse
 from collections.abc import Callable
 
-from lfd.cli.options import positive_int
+from lfd.cli.options import note, positive_int
 from lfd.sweep import run_sweep, write_report
 from lfd.sweep.compare import compare_sweeps
 from lfd.sweep.publish import publish_results
+from lfd.sweep.report import run_problems
 from lfd.sweep.runner import SweepInterrupted
 
 
@@ -23,6 +24,9 @@ def cmd_sweep(args) -> int:
 
 
 def cmd_report(args) -> int:
+    """The report's files on stdout; then one line on stderr per run that is not complete with finite metrics (failed,
+    interrupted, not run, unreadable), and as many as the exit status (capped at 125), as ``lfd sweep`` counts its
+    failed runs."""
     if args.compare:
         print(compare_sweeps(*args.compare, include_all=args.all))
         return 0
@@ -38,7 +42,10 @@ def cmd_report(args) -> int:
         paths = write_report(args.sweep_dir, include_all=args.all)
     for path in paths:
         print(path)
-    return 0
+    problems = run_problems(args.sweep_dir, include_all=args.all)
+    for line in problems:
+        note("report", line)
+    return min(len(problems), 125)
 
 
 def add_parsers(add: Callable[..., argparse.ArgumentParser]) -> None:
@@ -58,7 +65,8 @@ def add_parsers(add: Callable[..., argparse.ArgumentParser]) -> None:
     p = add(
         "report",
         description="Mean and std over seeds per task and K of a sweep's metrics (the runs of "
-        "its current grid), or two sweeps side by side with --compare.",
+        "its current grid), or two sweeps side by side with --compare. Only a sweep folder (one with sweep.json); "
+        "the exit code is the number of runs that are not complete with finite metrics, each named on stderr.",
     )
     p.add_argument("sweep_dir", nargs="?", default=None, help="results/<sweep>")
     p.add_argument("--all", action="store_true", help="include run folders that are not in the sweep's current grid")

@@ -25,7 +25,7 @@ from pathlib import Path
 from lfd.sweep.layout import LOCK_FILE
 from lfd.sweep.spec import SweepError
 
-__all__ = ["SweepLocked", "SweepLock"]
+__all__ = ["SweepLocked", "SweepLock", "live_holder"]
 
 
 class SweepLocked(SweepError):
@@ -47,6 +47,30 @@ def _pid_alive(pid) -> bool:
     except (PermissionError, ValueError, TypeError, OverflowError):
         return True  # someone else's process, or a value we cannot check: assume alive
     return True
+
+
+def live_holder(sweep_dir: str | os.PathLike) -> dict | None:
+    """Who holds the lock of ``sweep_dir``, as far as can be told without taking it: the holder's line when its
+    process is alive on this host (or on another host, which cannot be checked), None when there is no lock or
+    only a stale one.
+
+    Read-only on purpose: probing with ``flock`` would hold the lock for a moment, and a sweep starting in that
+    moment would find its folder locked.
+    """
+    path = Path(sweep_dir) / LOCK_FILE
+    try:
+        text = path.read_text(errors="replace")
+    except OSError:
+        return None
+    try:
+        holder = json.loads(text)
+    except json.JSONDecodeError:
+        return None
+    if not isinstance(holder, dict):
+        return None
+    if holder.get("host") == socket.gethostname() and not _pid_alive(holder.get("pid")):
+        return None
+    return holder
 
 
 class SweepLock:

@@ -14,13 +14,23 @@ import os
 import statistics
 from pathlib import Path
 
-from lfd.io import atomic_write_text
+from lfd.io import all_or_nothing, atomic_write_text
 from lfd.optional import require
 from lfd.pipeline.artifacts import save_figure
 from lfd.sweep.layout import CACHE_DIR, METRICS_FILE, PARAMETERS_FILE, STATUS_FILE, SWEEP_FILE, try_status
+from lfd.sweep.lock import live_holder
 from lfd.sweep.spec import Column, ReportSpec, SweepError
 
-__all__ = ["collect_runs", "summarize", "write_report", "select_runs", "read_sweep_info"]
+__all__ = [
+    "collect_runs",
+    "summarize",
+    "write_report",
+    "select_runs",
+    "read_sweep_info",
+    "check_sweep_folder",
+    "run_problems",
+    "sweep_state",
+]
 
 
 def _flatten(d: dict, prefix: str = "") -> dict:
@@ -34,9 +44,36 @@ def _flatten(d: dict, prefix: str = "") -> dict:
     return out
 
 
-#: Row states besides "complete" and "failed": a folder without run.json (never finished: interrupted, or still
-#: running), an unreadable run.json, and a complete run whose metrics.json is missing or unreadable.
-INCOMPLETE, UNREADABLE, BAD_METRICS = "incomplete", "unreadable", "metrics unreadable"
+#: Row states besides "complete" and "failed": a folder without a final run.json (never finished: interrupted, or
+#: still running), an unreadable run.json, a complete run whose metrics.json is missing or unreadable, and one whose
+#: metrics are not finite numbers (NaN or infinite: lfd writes an undefined metric as null) or hold no number.
+INCOMPLETE, UNREADABLE, BAD_METRICS, NONFINITE = "incomplete", "unreadable", "metrics unreadable", "metrics not finite"
+
+
+def _leaves(d: dict, prefix: str = ""):
+    for k, v in d.items():
+        if isinstance(v, dict):
+            yield from _leaves(v, f"{prefix}{k}.")
+        elif isinstance(v, list):
+            for i, item in enumerate(v):
+                yield from _leaves({f"{k}[{i}]": item}, prefix)
+        else:
+            yield f"{prefix}{k}", v
+
+
+def metrics_problem(metrics: dict) -> str | None:
+    """What is wrong with a run's metrics, in words, or None: a value that is NaN or infinite (strict JSON has
+    neither; ``json.loads`` reads them), or no number at all."""
+    bad = [(k, v) for k, v in _leaves(metrics) if isinstance(v, float) and not math.isfinite(v)]
+    if bad:
+        more = f" (and {len(bad) - 1} more)" if len(bad) > 1 else ""
+        return (
+            f"{METRICS_FILE}: {bad[0][0]} is {bad[0][1]!r}{more}, not a finite number "
+            f"(an undefined metric is written as null)"
+        )
+    if not _flatten(metrics):
+        return f"{METRICS_FILE} holds no number"
+    return None
 
 
 def _read_json(path: Path):
@@ -57,6 +94,66 @@ def read_sweep_info(sweep_dir: str | os.PathLike) -> dict:
     return info if isinstance(info, dict) else {}
 
 
+def check_sweep_folder(sweep_dir: str | os.PathLike) -> Path:
+    """``sweep_dir`` if it is a sweep folder (it holds the ``sweep.json`` that ``lfd sweep`` writes when it starts).
+
+    Raises
+    ------
+    SweepError
+        One line saying what the folder is instead: missing, a file, a run folder or a shared stage (and the
+        sweep folder to give), a sweep's ``_cache``, a results folder of several sweeps (and one of them), a
+        folder without ``sweep.json``, or an unreadable ``sweep.json``.
+    """
+    d = Path(sweep_dir)
+    if not d.exists():
+        raise SweepError(f"{d}: no such sweep folder")
+    if not d.is_dir():
+        raise SweepError(f"{d}: is a file, not a sweep folder")
+    if (d / SWEEP_FILE).exists():
+        info, why = _read_json(d / SWEEP_FILE)
+        if not isinstance(info, dict):
+            raise SweepError(f"{d / SWEEP_FILE}: {why or 'does not hold a JSON object'}; run `lfd sweep` again")
+        return d
+    parent = d.resolve().parent
+    if (d / STATUS_FILE).exists():
+        if parent.name == CACHE_DIR:
+            what, sweep = "a shared stage of a sweep", parent.parent
+        else:
+            what, sweep = "a run folder", parent
+        raise SweepError(f"{d}: is {what} (it holds {STATUS_FILE}), not a sweep folder; give its sweep folder {sweep}")
+    if d.resolve().name == CACHE_DIR:
+        raise SweepError(
+            f"{d}: is a sweep's cache of shared stages, not a sweep folder; give its sweep folder {parent}"
+        )
+    try:
+        sweeps = sorted(c.name for c in d.iterdir() if (c / SWEEP_FILE).is_file())
+    except OSError:
+        sweeps = []
+    if sweeps:
+        raise SweepError(
+            f"{d}: is a results folder of {len(sweeps)} sweep(s) ({', '.join(sweeps[:5])}"
+            f"{', ...' if len(sweeps) > 5 else ''}), not a sweep folder; give one of them, e.g. {d / sweeps[0]}"
+        )
+    raise SweepError(f"{d}: not a sweep folder (no {SWEEP_FILE}, which `lfd sweep` writes when it starts)")
+
+
+def sweep_state(sweep_dir: str | os.PathLike, info: dict) -> str | None:
+    """One sentence when the last ``lfd sweep`` on this folder did not finish (or is still running), else None."""
+    state = info.get("state")
+    if state in (None, "finished"):
+        return None
+    holder = live_holder(sweep_dir)
+    if state == "running" and holder is not None:
+        return f"a sweep is running on this folder (PID {holder.get('pid', '?')}, started {info.get('started')})"
+    if state == "running":
+        return (
+            f"the last `lfd sweep` (started {info.get('started')}) stopped before it finished, without saying "
+            f"why (killed, or its disk full)"
+        )
+    why = f": {info['error']}" if info.get("error") else ""
+    return f"the last `lfd sweep` (started {info.get('started')}) did not finish: {state}{why}"
+
+
 def collect_runs(sweep_dir: str | os.PathLike) -> list[dict]:
     """Every run folder of a sweep, readable or not.
 
@@ -67,9 +164,7 @@ def collect_runs(sweep_dir: str | os.PathLike) -> list[dict]:
         name. ``status`` is ``complete``, ``failed``, or one of :data:`INCOMPLETE`, :data:`UNREADABLE`,
         :data:`BAD_METRICS`, with ``problem`` saying what is wrong.
     """
-    sweep_dir = Path(sweep_dir)
-    if not sweep_dir.is_dir():
-        raise SweepError(f"{sweep_dir}: no such sweep folder")
+    sweep_dir = check_sweep_folder(sweep_dir)
     rows = []
     for d in sorted(p for p in sweep_dir.iterdir() if p.is_dir() and not p.name.startswith((".", "_"))):
         params, _ = _read_json(d / PARAMETERS_FILE)
@@ -86,6 +181,8 @@ def collect_runs(sweep_dir: str | os.PathLike) -> list[dict]:
         st, why = _read_json(d / STATUS_FILE)
         if st is None and not (d / STATUS_FILE).exists():
             row.update(status=INCOMPLETE, problem="no run.json (interrupted, or still running)")
+        elif isinstance(st, dict) and st.get("status") == "running":
+            row.update(status=INCOMPLETE, problem="not finished (interrupted, or still running)")
         elif not isinstance(st, dict):
             row.update(status=UNREADABLE, problem=why or "run.json does not hold a JSON object")
         else:
@@ -94,12 +191,21 @@ def collect_runs(sweep_dir: str | os.PathLike) -> list[dict]:
             )
             if row["status"] == "complete":
                 metrics, why = _read_json(d / METRICS_FILE)
-                if isinstance(metrics, dict):
+                if isinstance(metrics, dict) and metrics_problem(metrics):
+                    row.update(status=NONFINITE, problem=metrics_problem(metrics))
+                elif isinstance(metrics, dict):
                     row["metrics"] = _flatten(metrics)
                 else:
                     row.update(status=BAD_METRICS, problem=why or "metrics.json does not hold a JSON object")
         rows.append(row)
     return rows
+
+
+def _hashable(value):
+    """A parameter's value as a dict key: lists and mappings (``variables: [t, position]``) by their JSON text."""
+    if isinstance(value, (list, dict)):
+        return json.dumps(value, sort_keys=True)
+    return value
 
 
 def _sort_key(value):
@@ -110,7 +216,7 @@ def summarize(rows: list[dict], group_by: tuple[str, ...]) -> list[dict]:
     """Mean and sample std (ddof=1; NaN for one run) over runs of every metric, per ``group_by`` values."""
     groups: dict[tuple, list[dict]] = {}
     for r in rows:
-        key = tuple(r["parameters"].get(g) for g in group_by)
+        key = tuple(_hashable(r["parameters"].get(g)) for g in group_by)
         groups.setdefault(key, []).append(r)
     out = []
     for key in sorted(groups, key=lambda k: tuple(_sort_key(v) for v in k)):
@@ -159,6 +265,33 @@ def select_runs(rows: list[dict], info: dict, include_all: bool = False) -> tupl
     return (rows if include_all else [r for r in rows if r["name"] in grid]), others, missing
 
 
+def run_problems(sweep_dir: str | os.PathLike, *, include_all: bool = False) -> list[str]:
+    """One line per run of the sweep's grid (every folder with ``include_all``) that is not complete with finite
+    metrics: ``<run folder>: <what is wrong>``, sorted by run; empty when every run is usable.
+
+    Raises
+    ------
+    SweepError
+        ``sweep_dir`` is not a sweep folder (:func:`check_sweep_folder`).
+    """
+    sweep_dir = Path(sweep_dir)
+    rows, _, missing = select_runs(collect_runs(sweep_dir), read_sweep_info(sweep_dir), include_all)
+    lines = []
+    for r in rows:
+        where = sweep_dir / r["name"]
+        if r["status"] == "complete":
+            continue
+        if r["status"] == "failed":
+            e = r.get("error") or {}
+            at = f"{e.get('notebook')} cell {e.get('cell')}" if e.get("notebook") else "the runner"
+            evalue = str(e.get("evalue") or "").strip().splitlines()
+            lines.append(f"{where}: failed in {at}: {e.get('ename')}: {evalue[0] if evalue else ''}".rstrip(": "))
+        else:
+            lines.append(f"{where}: {r['problem'] or r['status']}")
+    lines += [f"{sweep_dir / name}: not run yet" for name in missing]
+    return sorted(lines)
+
+
 def write_report(sweep_dir: str | os.PathLike, *, include_all: bool = False) -> list[Path]:
     """Aggregate a sweep folder into ``summary.csv``, ``summary.md`` and the plots its report spec asks for.
 
@@ -168,21 +301,31 @@ def write_report(sweep_dir: str | os.PathLike, *, include_all: bool = False) -> 
 
     Only the runs of the last sweep's grid are tabulated; folders of other grids are listed as such
     (``include_all`` tabulates them too). A run that cannot be read (no or corrupt ``run.json``, a complete run
-    with a missing or corrupt ``metrics.json``) is a line under "Problems", and counts as failed in its row.
+    with a missing or corrupt ``metrics.json``, or metrics that are not finite) is a line under "Problems", and
+    counts as failed in its row. The files land together or not at all (:func:`lfd.io.all_or_nothing`).
 
     Returns
     -------
     list of Path
         The files written.
+
+    Raises
+    ------
+    SweepError
+        ``sweep_dir`` is not a sweep folder (:func:`check_sweep_folder`), or holds no runs.
     """
-    sweep_dir = Path(sweep_dir)
+    with all_or_nothing():
+        return _write_report(Path(sweep_dir), include_all)
+
+
+def _write_report(sweep_dir: Path, include_all: bool) -> list[Path]:
     every = collect_runs(sweep_dir)
     info = read_sweep_info(sweep_dir)
     rows, others, missing = select_runs(every, info, include_all)
     if not every and not missing:
         raise SweepError(f"{sweep_dir}: holds no runs")
     spec = report_spec(info)
-    grid_axes = info.get("grid_axes") or sorted({k for r in every for k in r["parameters"]})
+    grid_axes = info["grid_axes"] if "grid_axes" in info else sorted({k for r in every for k in r["parameters"]})
     group_by = spec.axes(grid_axes)
     tabulated = [r for r in rows if r["status"] != INCOMPLETE]
     summary = summarize(tabulated, group_by)
@@ -209,6 +352,9 @@ def write_report(sweep_dir: str | os.PathLike, *, include_all: bool = False) -> 
         + f"; mean ± std (sample, ddof=1) over {spec.over}."
     )
     lines.append("")
+    state = sweep_state(sweep_dir, info)
+    if state:
+        lines += [f"**Not finished:** {state}; `lfd sweep` with the same file finishes it.", ""]
     lines += _table(summary, group_by, cols)
     failed = [r for r in tabulated if r["status"] == "failed"]
     if failed:

@@ -645,7 +645,7 @@ CLI = (
         ("report-nothing", ["report"], ["required: sweep_dir"]),
         ("report-missing", ["report", "{out}/nosweep"], ["nosweep"]),
         ("report-file", ["report", "{file}"], ["a_file"]),
-        ("report-empty", ["report", "{empty_sweep}"], ["empty_sweep", "no runs"]),
+        ("report-empty", ["report", "{empty_sweep}"], ["empty_sweep", "not a sweep folder (no sweep.json"]),
         ("view-nothing", ["view"], ["required: run_dir"]),
         ("view-missing", ["view", "{out}/norun"], ["norun", "no such run folder"]),
         ("view-file", ["view", "{file}"], ["a_file"]),

@@ -180,3 +180,111 @@ def test_compare_flags_differences_beyond_the_seed_spread(tmp_path):
 
     assert beyond_spread(1.0, 0.1, 3, 1.25, 0.1, 3) == "yes" and beyond_spread(1.0, 0.1, 3, 1.15, 0.1, 3) == ""
     assert beyond_spread(1.0, float("nan"), 1, 3.0, 0.1, 3) == "n < 2"
+
+
+# --------------------------------------------------------------------------------------------- lfd report
+def _report(capsys, *args) -> tuple[int, list[str], list[str]]:
+    from lfd.cli.main import main
+
+    capsys.readouterr()
+    code = main(["report", *map(str, args)])
+    captured = capsys.readouterr()
+    return code, captured.out.splitlines(), captured.err.splitlines()
+
+
+def test_report_refuses_what_is_not_a_sweep_folder_and_writes_nothing_there(tmp_path, capsys):
+    results = tmp_path / "results"
+    sweep_dir = results / "s"
+    three_seeds(sweep_dir)
+    fake_sweep(sweep_dir, GRID, ReportSpec())
+    stage = sweep_dir / "_cache" / "t1-s0-abc"
+    stage.mkdir(parents=True)
+    (stage / "run.json").write_text(json.dumps({"status": "complete"}))
+    (results / "t").mkdir()
+    (results / "t" / "sweep.json").write_text("{}")
+    (tmp_path / "empty").mkdir()
+    (sweep_dir / "broken").mkdir()
+    run = sweep_dir / "t1-k2-s0"
+    for folder, message in [
+        (run, f"{run}: is a run folder (it holds run.json), not a sweep folder; give its sweep folder {sweep_dir}"),
+        (
+            stage,
+            f"{stage}: is a shared stage of a sweep (it holds run.json), not a sweep folder; give its sweep folder "
+            f"{sweep_dir}",
+        ),
+        (
+            sweep_dir / "_cache",
+            f"{sweep_dir / '_cache'}: is a sweep's cache of shared stages, not a sweep folder; give its sweep "
+            f"folder {sweep_dir}",
+        ),
+        (
+            results,
+            f"{results}: is a results folder of 2 sweep(s) (s, t), not a sweep folder; give one of them, e.g. "
+            f"{sweep_dir}",
+        ),
+        (
+            tmp_path / "empty",
+            f"{tmp_path / 'empty'}: not a sweep folder (no sweep.json, which `lfd sweep` writes when it starts)",
+        ),
+        (tmp_path / "none", f"{tmp_path / 'none'}: no such sweep folder"),
+        (run / "metrics.json", f"{run / 'metrics.json'}: is a file, not a sweep folder"),
+    ]:
+        before = sorted(p.relative_to(tmp_path) for p in tmp_path.rglob("*"))
+        assert _report(capsys, folder) == (2, [], [f"lfd report: error: {message}"])
+        assert sorted(p.relative_to(tmp_path) for p in tmp_path.rglob("*")) == before
+    (results / "t" / "sweep.json").write_text('{"name": ')
+    assert _report(capsys, results / "t") == (
+        2,
+        [],
+        [
+            f"lfd report: error: {results / 't' / 'sweep.json'}: sweep.json is not valid JSON "
+            "(Expecting value: line 1 column 10 (char 9)); run `lfd sweep` again"
+        ],
+    )
+
+
+def test_report_exits_with_the_number_of_unusable_runs_one_line_each(tmp_path, capsys):
+    sweep_dir = tmp_path / "s"
+    three_seeds(sweep_dir)
+    names = [f"t1-k{k}-s{s}" for k in (2, 3) for s in range(3)]
+    fake_sweep(sweep_dir, GRID, ReportSpec(), runs=names)
+    files = [str(sweep_dir / "summary.csv"), str(sweep_dir / "summary.md")]
+    assert _report(capsys, sweep_dir) == (0, files, [])
+    fake_sweep(sweep_dir, GRID, ReportSpec(), runs=names + ["t1-k4-s0", "t1-k5-s0"])
+    assert _report(capsys, sweep_dir) == (
+        2,
+        files,
+        [f"lfd report: {sweep_dir / 't1-k4-s0'}: not run yet", f"lfd report: {sweep_dir / 't1-k5-s0'}: not run yet"],
+    )
+
+    (sweep_dir / "t1-k2-s0" / "metrics.json").unlink()
+    (sweep_dir / "t1-k2-s1" / "metrics.json").write_text('{"fit": ')
+    (sweep_dir / "t1-k2-s2" / "metrics.json").write_text("[1, 2]")
+    (sweep_dir / "t1-k3-s0" / "metrics.json").write_text('{"fit": {"score": NaN}, "zz_custom": {"value": 1.0}}')
+    (sweep_dir / "t1-k3-s1" / "metrics.json").write_text('{"fit": {"score": null}, "zz_custom": {"value": null}}')
+    fake_run(sweep_dir, "t1-k4-s0", {"task": "t1", "seed": 0, "k": 4}, None, status="failed")
+    st = json.loads((sweep_dir / "t1-k4-s0" / "run.json").read_text())
+    st["error"] = {"notebook": "nb", "cell": 3, "ename": "RuntimeError", "evalue": "no luck\nsecond line"}
+    (sweep_dir / "t1-k4-s0" / "run.json").write_text(json.dumps(st))
+    fake_run(sweep_dir, "t1-k5-s0", {"task": "t1", "seed": 0, "k": 5}, None, status="running")
+    code, out, err = _report(capsys, sweep_dir)
+    s = lambda name: sweep_dir / name  # noqa: E731
+    assert err == [
+        f"lfd report: {s('t1-k2-s0')}: metrics.json is missing",
+        f"lfd report: {s('t1-k2-s1')}: metrics.json is not valid JSON (Expecting value: line 1 column 9 (char 8))",
+        f"lfd report: {s('t1-k2-s2')}: metrics.json does not hold a JSON object",
+        f"lfd report: {s('t1-k3-s0')}: metrics.json: fit.score is nan, not a finite number (an undefined metric is "
+        "written as null)",
+        f"lfd report: {s('t1-k3-s1')}: metrics.json holds no number",
+        f"lfd report: {s('t1-k4-s0')}: failed in nb cell 3: RuntimeError: no luck",
+        f"lfd report: {s('t1-k5-s0')}: not finished (interrupted, or still running)",
+    ]
+    assert code == 7 and out == files
+    md = (sweep_dir / "summary.md").read_text()
+    # the NaN run counts as failed in its row, not as complete
+    assert [r[:3] for r in table(md)[1:]] == [
+        ["t1", "2", "0 (+3 failed)"],
+        ["t1", "3", "1 (+2 failed)"],
+        ["t1", "4", "0 (+1 failed)"],
+    ]
+    assert "`t1-k3-s0`: metrics.json: fit.score is nan" in md
