@@ -291,12 +291,19 @@ def read_npz(path: str | os.PathLike, schema: str) -> tuple[dict[str, np.ndarray
         ) from None
     if "__schema__" not in arrays:
         raise LfdFileError(f"{path}: no schema field; expected schema {schema!r}")
-    found = _scalar_string(arrays.pop("__schema__"))
+    raw_schema = arrays.pop("__schema__")
+    found = _scalar_string(raw_schema)
+    if found is None:
+        raise LfdFileError(
+            f"{path}: field __schema__ must hold one text, the schema's name, got {_describe_array(raw_schema)}; "
+            f"expected schema {schema!r}"
+        )
     if found != schema:
         raise LfdFileError(f"{path}: schema is {found!r}, expected {schema!r}")
-    raw_meta = _scalar_string(arrays.pop("__meta__", np.array("{}")))
+    meta_array = arrays.pop("__meta__", np.array("{}"))
+    raw_meta = _scalar_string(meta_array)
     if raw_meta is None:
-        raise LfdFileError(f"{path}: field __meta__ must hold one JSON text")
+        raise LfdFileError(f"{path}: field __meta__ must hold one JSON text, got {_describe_array(meta_array)}")
     try:
         meta = json.loads(raw_meta)
     except (json.JSONDecodeError, RecursionError) as exc:
@@ -309,6 +316,14 @@ def read_npz(path: str | os.PathLike, schema: str) -> tuple[dict[str, np.ndarray
 def _first_line(exc: BaseException) -> str:
     text = str(exc).strip()
     return text.splitlines()[0] if text else type(exc).__name__
+
+
+def _describe_array(arr: np.ndarray) -> str:
+    """``a float64 array of shape (2,)``, ``one int64 number``: what an array holds, for an error message."""
+    kind = "text" if arr.dtype.kind in "US" else str(arr.dtype)
+    if arr.shape == ():
+        return f"one {kind} value" if kind != "text" else "one text"
+    return f"a {kind} array of shape {arr.shape}"
 
 
 def _scalar_string(arr: np.ndarray) -> str | None:

@@ -131,6 +131,11 @@ def fit_command(
 
     prepare_output(out_path)
     demos = load_any_demos(demos_path)
+    if len(demos) < (PARAMS["n_demos"].low or 2):
+        raise ParameterError(
+            f"{demos_path}: holds {len(demos)} demonstration(s); a fit needs at least {PARAMS['n_demos'].low} "
+            f"(model selection holds demonstrations out; allowed: {PARAMS['n_demos'].allowed()})"
+        )
     try:
         processed = preprocess(demos, n_samples=n_samples, filter=filter, idle=idle, window=window)
         result = fit(

@@ -23,6 +23,7 @@ before anything runs.
 from __future__ import annotations
 
 import os
+import warnings
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -411,7 +412,9 @@ def check_model(mixture, map: Map, source: str = "the model", *, allow_other_map
     """Refuse a model that cannot run on ``map``: fitted on another map's demonstrations (its
     ``info["map_names"]``, when recorded; unless ``allow_other_map``), or whose time axis (``info["duration"]``) is
     not a positive number of at most :data:`MAX_DURATION` seconds, or whose means are not within
-    :data:`lfd.io.MAX_ABS_VALUE`, or whose positions are not in metres (a user's own data in its units)."""
+    :data:`lfd.io.MAX_ABS_VALUE`, or whose positions are not in metres (a user's own data in its units). A model
+    that records no map (a user's demonstrations off any map, a file whose metadata was lost) is run with a warning
+    saying it could not be checked."""
 
     info = mixture.info
     duration = info.get("duration")
@@ -434,6 +437,12 @@ def check_model(mixture, map: Map, source: str = "the model", *, allow_other_map
     names = info.get("map_names")
     if names is not None and not (isinstance(names, list) and all(isinstance(n, str) for n in names)):
         raise ParameterError(f"{source}: info.map_names must be a list of map names, got {names!r}")
+    if not names and not allow_other_map:
+        warnings.warn(
+            f"{source}: records no map its demonstrations were recorded on (info.map_names), so it is not checked "
+            f"against {map.name}: fit it on {map.name}'s demonstrations to have it checked",
+            stacklevel=2,
+        )
     if names and map.name not in names and not allow_other_map:
         fitted_on = ", ".join(names)
         raise ParameterError(

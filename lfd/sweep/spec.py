@@ -34,6 +34,7 @@ import hashlib
 import itertools
 import os
 import re
+import string
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -423,6 +424,24 @@ def _default_run_name(grid: dict) -> str:
     return "-".join(parts) or "run"
 
 
+def _check_run_name(template: str, grid: dict, source: str) -> None:
+    """A run name template may name only the grid's axes, each as ``{axis}`` or ``{axis:spec}``: anything else
+    (``{task.__class__.__name__}``, ``{0}``, ``{seed!r}``, a fixed parameter) names no grid point."""
+    axes = ", ".join(f"{{{a}}}" for a in grid) or "none: the sweep has no grid"
+    allowed = f"allowed: {axes}; each may take a format spec, e.g. {{seed:03d}}"
+    where = f"{source}: field 'run_name'"
+    try:
+        parts = list(string.Formatter().parse(template))
+    except ValueError as exc:
+        raise SweepError(f"{where}: {template!r} is not a format string ({exc}; {allowed})") from None
+    for _, name, spec, conversion in parts:
+        if name is None:
+            continue
+        shown = "{" + name + (f"!{conversion}" if conversion else "") + (f":{spec}" if spec else "") + "}"
+        if name not in grid or conversion or "{" in (spec or ""):
+            raise SweepError(f"{where}: placeholder {shown!r} of {template!r} is not an axis of the grid ({allowed})")
+
+
 def load_sweep(path: str | os.PathLike, *, results_root: str | os.PathLike | None = None) -> Sweep:
     """Read and validate a sweep file; every run's parameters and folder are resolved here.
 
@@ -518,7 +537,12 @@ def load_sweep(path: str | os.PathLike, *, results_root: str | os.PathLike | Non
         raise SweepError(f"{source}: field 'parameters': must be a mapping, got {type(fixed).__name__}")
     for k, v in fixed.items():
         check(f"parameters.{k}", k, v)
-    grid = data.get("grid", {}) or {}
+    grid = data.get("grid", {})
+    if "grid" in data and not grid:
+        raise SweepError(
+            f"{source}: field 'grid': is empty; give each parameter to vary and its values (e.g. seed: [0, 1, 2]), "
+            f"or leave 'grid' out for one run of 'parameters'"
+        )
     if not isinstance(grid, dict):
         raise SweepError(f"{source}: field 'grid': must be a mapping of parameter to list of values")
     for k, values in grid.items():
@@ -549,6 +573,7 @@ def load_sweep(path: str | os.PathLike, *, results_root: str | os.PathLike | Non
     template = data.get("run_name", _default_run_name(grid))
     if not isinstance(template, str):
         raise SweepError(f"{source}: field 'run_name': must be a format string, got {template!r}")
+    _check_run_name(template, grid, source)
 
     sweep_dir = results_path(name, root=root)
     defaults = {}

@@ -32,6 +32,8 @@ __all__ = [
     "MAX_GRID_CELLS",
     "MAX_RAYS",
     "MAX_STEPS",
+    "ROBOT_LIMITS",
+    "SENSOR_LIMITS",
 ]
 
 PARAMS_DIR = Path(__file__).resolve().parents[2] / "params"
@@ -47,6 +49,24 @@ DRIVES = ("velocity", "wheels")
 MAX_STEPS = 1_000_000
 #: Longest idle time before or after a demonstration [s].
 MAX_IDLE = 600.0
+#: Physical bounds of the robot's and the sensor's fields: field -> (largest value, unit, what the bound is). A
+#: value beyond one is a slip (millimetres for metres, a missing decimal point), not a robot the simulator, the
+#: demonstrator and the policies were made for: a 1e9 m/s top speed would be accepted and then never reached.
+ROBOT_LIMITS = {
+    "radius": (1.0, "m", "a mobile base of at most 1 m radius"),
+    "height": (2.0, "m", "a mobile base of at most 2 m height"),
+    "mass": (1000.0, "kg", "at most a tonne"),
+    "wheel_radius": (0.5, "m", "wheels of at most 0.5 m radius"),
+    "wheel_separation": (2.0, "m", "wheels at most 2 m apart, inside the base"),
+    "v_max": (5.0, "m/s", "a ground robot's top speed, at most 5 m/s"),
+    "omega_max": (4 * math.pi, "rad/s", "at most two turns a second"),
+}
+SENSOR_LIMITS = {
+    "range_min": (100.0, "m", "a depth sensor's range, at most 100 m"),
+    "range_max": (100.0, "m", "a depth sensor's range, at most 100 m"),
+    "rate": (1000.0, "Hz", "at most 1 kHz"),
+    "height": (2.0, "m", "mounted at most 2 m above the floor"),
+}
 
 
 class MapError(ValueError):
@@ -323,7 +343,12 @@ class _Reader:
         nonnegative=False,
         integer=False,
         maximum: float | None = None,
+        limit: tuple[float, str, str] | None = None,
     ) -> float:
+        """A number field; ``limit`` is ``(largest value, unit, what it bounds)`` of a physical quantity (its
+        message says the allowed range)."""
+        if limit is not None:
+            maximum = limit[0]
         if key not in data:
             if default is None:
                 raise self.fail(field, "missing")
@@ -340,6 +365,13 @@ class _Reader:
         if nonnegative and value < 0:
             raise self.fail(field, f"must not be negative, got {value!r}")
         if maximum is not None and value > maximum:
+            if limit is not None:
+                low = "(0" if positive else "[0" if nonnegative else "(-inf"
+                raise self.fail(
+                    field,
+                    f"{value!r} is above the limit of {maximum:g} {limit[1]} "
+                    f"(allowed: {low}, {maximum:g}] {limit[1]}: {limit[2]})",
+                )
             raise self.fail(field, f"{value!r} is above the limit of {maximum:g}")
         return int(value) if integer else float(value)
 
@@ -482,7 +514,12 @@ def map_from_dict(data, source: str, default_name: str = "map") -> Map:
     start_region = r.box(data["start_region"], "start_region", with_height=False)
 
     rob = r.section(data, "robot", {f.name for f in fields(Robot)}, set())
-    robot = Robot(**{f.name: r.number(rob, f.name, f"robot.{f.name}", f.default, positive=True) for f in fields(Robot)})
+    robot = Robot(
+        **{
+            f.name: r.number(rob, f.name, f"robot.{f.name}", f.default, positive=True, limit=ROBOT_LIMITS[f.name])
+            for f in fields(Robot)
+        }
+    )
     if robot.wheel_separation >= 2 * robot.radius:
         raise r.fail(
             "robot.wheel_separation", f"{robot.wheel_separation} m does not fit in a base of radius {robot.radius} m"
@@ -494,14 +531,18 @@ def map_from_dict(data, source: str, default_name: str = "map") -> Map:
         raise r.fail("sensor.full_circle", f"must be true or false, got {full_circle!r}")
     sensor = Sensor(
         fov=r.number(sen, "fov", "sensor.fov", Sensor.fov, positive=True),
-        range_min=r.number(sen, "range_min", "sensor.range_min", Sensor.range_min, nonnegative=True),
-        range_max=r.number(sen, "range_max", "sensor.range_max", Sensor.range_max, positive=True),
+        range_min=r.number(
+            sen, "range_min", "sensor.range_min", Sensor.range_min, nonnegative=True, limit=SENSOR_LIMITS["range_min"]
+        ),
+        range_max=r.number(
+            sen, "range_max", "sensor.range_max", Sensor.range_max, positive=True, limit=SENSOR_LIMITS["range_max"]
+        ),
         n_rays=int(
             r.number(sen, "n_rays", "sensor.n_rays", Sensor.n_rays, positive=True, integer=True, maximum=MAX_RAYS)
         ),
         full_circle=full_circle,
-        rate=r.number(sen, "rate", "sensor.rate", Sensor.rate, positive=True),
-        height=r.number(sen, "height", "sensor.height", Sensor.height, positive=True),
+        rate=r.number(sen, "rate", "sensor.rate", Sensor.rate, positive=True, limit=SENSOR_LIMITS["rate"]),
+        height=r.number(sen, "height", "sensor.height", Sensor.height, positive=True, limit=SENSOR_LIMITS["height"]),
     )
     if sensor.fov > 2 * math.pi:
         raise r.fail("sensor.fov", f"must be at most 2*pi rad, got {sensor.fov}")
@@ -554,6 +595,13 @@ def map_from_dict(data, source: str, default_name: str = "map") -> Map:
         cost_decay=r.number(dem, "cost_decay", "demonstration.cost_decay", 0.4, positive=True),
         cost_weight=r.number(dem, "cost_weight", "demonstration.cost_weight", 5.0, nonnegative=True),
     )
+    if demo.grid_resolution > robot.radius:
+        raise r.fail(
+            "demonstration.grid_resolution",
+            f"{demo.grid_resolution:g} m cells are coarser than the robot radius {robot.radius:g} m: the "
+            f"demonstrator's planner inflates the obstacles by the radius and a cell, and would find no way "
+            f"(allowed: (0, {robot.radius:g}] m)",
+        )
     cells = (width / demo.grid_resolution) * (height / demo.grid_resolution)  # float: never overflows
     if cells > MAX_GRID_CELLS:
         raise r.fail(

@@ -171,6 +171,7 @@ FILES = {
         lambda a: a.update(starts=np.zeros((0, 3)), seeds=np.zeros(0, int), map_names=np.array([], dtype=str))
     ),
     "never_moving": _never_moving,
+    "one_demo": lambda p, c: RawDemos(c.demos[:1]).save(p),
     # model files
     "weights_sum": _mixture_variant(weights=lambda m: m.weights * 2),
     "negative_weight": _mixture_variant(weights=lambda m: np.r_[-m.weights[:1], m.weights[1:] + 2 * m.weights[:1]]),
@@ -189,6 +190,8 @@ FILES = {
     "text_duration": _mixture_variant(info=lambda m: {**m.info, "duration": "long"}),
     "map_names_text": _mixture_variant(info=lambda m: {**m.info, "map_names": "task1"}),
     "task2_model": _mixture_variant(info=lambda m: {**m.info, "map_names": ["task2"]}),
+    "no_map_model": _mixture_variant(info=lambda m: {k: v for k, v in m.info.items() if k != "map_names"}),
+    "empty_info_model": _mixture_variant(info=lambda m: {}),
 }
 
 
@@ -221,6 +224,38 @@ MAPS = {
     "negative_radius": (_map_file(_sub("robot", radius=-0.1)), ["'robot.radius'"]),
     "zero_vmax": (_map_file(_sub("robot", v_max=0)), ["'robot.v_max'"]),
     "wide_wheels": (_map_file(_sub("robot", wheel_separation=0.5)), ["'robot.wheel_separation'"]),
+    # physical bounds: a slip of units or of a decimal point, not a robot
+    "vmax_huge": (
+        _map_file(_sub("robot", v_max=1e9)),
+        [
+            "field 'robot.v_max': 1000000000.0 is above the limit of 5 m/s (allowed: (0, 5] m/s: a ground robot's "
+            "top speed, at most 5 m/s)"
+        ],
+    ),
+    "radius_huge": (
+        _map_file(_sub("robot", radius=2.5)),
+        [
+            "field 'robot.radius': 2.5 is above the limit of 1 m (allowed: (0, 1] m: a mobile base of at most 1 m "
+            "radius)"
+        ],
+    ),
+    "omega_huge": (_map_file(_sub("robot", omega_max=100.0)), ["'robot.omega_max': 100.0", "rad/s"]),
+    "mass_huge": (_map_file(_sub("robot", mass=6000.0)), ["'robot.mass': 6000.0 is above the limit of 1000 kg"]),
+    "wheel_radius_mm": (_map_file(_sub("robot", wheel_radius=35.0)), ["'robot.wheel_radius': 35.0", "(0, 0.5] m"]),
+    "range_max_huge": (
+        _map_file(_sub("sensor", range_max=4000.0)),
+        ["'sensor.range_max': 4000.0 is above the limit of 100 m (allowed: (0, 100] m"],
+    ),
+    "range_min_huge": (_map_file(_sub("sensor", range_min=450.0)), ["'sensor.range_min': 450.0", "[0, 100] m"]),
+    "sensor_height_huge": (_map_file(_sub("sensor", height=30.0)), ["'sensor.height': 30.0", "(0, 2] m"]),
+    "grid_coarse": (
+        _map_file(_sub("demonstration", grid_resolution=10)),
+        [
+            "field 'demonstration.grid_resolution': 10 m cells are coarser than the robot radius 0.177 m: the "
+            "demonstrator's planner inflates the obstacles by the radius and a cell, and would find no way "
+            "(allowed: (0, 0.177] m)"
+        ],
+    ),
     "box_inverted": (_map_file(lambda d: d["obstacles"][0].update(xmax=2.9)), ["'obstacles[0].xmax'"]),
     "box_text": (_map_file(lambda d: d["obstacles"][0].update(xmin="a")), ["'obstacles[0].xmin'"]),
     "box_missing_side": (_map_file(lambda d: d["obstacles"][0].pop("ymax")), ["'obstacles[0].ymax'"]),
@@ -513,9 +548,15 @@ CLI = (
             ("pickled", ["pickled objects, which are never loaded"]),
             ("zip_of_text", ["no schema field"]),
             ("no_schema", ["no schema field"]),
-            ("numeric_schema", ["schema is None"]),
+            (
+                "numeric_schema",
+                [
+                    "field __schema__ must hold one text, the schema's name, got a float64 array of shape (2,); "
+                    "expected schema 'lfd.raw-demos/1'"
+                ],
+            ),
             ("meta_list", ["__meta__ must be a JSON object"]),
-            ("meta_number_array", ["__meta__ must hold one JSON"]),
+            ("meta_number_array", ["field __meta__ must hold one JSON text, got a float64 array of shape (3,)"]),
             ("meta_bad_json", ["__meta__ is not valid JSON"]),
             ("meta_deep_json", ["__meta__"]),
             ("demo_info_not_list", ["demo_info must be a list"]),
@@ -537,6 +578,13 @@ CLI = (
             ("count_mismatch", ["disagree on the number of demos"]),
             ("no_demos", ["holds no demonstrations"]),
             ("never_moving", ["never moves"]),
+            (
+                "one_demo",
+                [
+                    "holds 1 demonstration(s); a fit needs at least 2 (model selection holds demonstrations out; "
+                    "allowed: a whole number from 2 to 500)"
+                ],
+            ),
         ]
     ]
     + [
@@ -698,7 +746,7 @@ def test_bad_map_file_is_one_line(name, ctx, tmp_path, capsys):
     path = ctx.map(name)
     code = main(["demos", "--task", str(path), "--out", str(tmp_path / "out")])
     assert_one_line_error(capsys, code, "lfd demos", [str(path)] + MAPS[name][1])
-    assert not (tmp_path / "out").exists() or not list((tmp_path / "out").iterdir())
+    assert list(tmp_path.iterdir()) == []  # not even the --out folder
 
 
 @pytest.mark.parametrize("name", ["grid_too_fine", "rays_huge", "duplicate_goal", "parked_on_goal", "yaml_syntax"])
@@ -764,6 +812,19 @@ def test_empty_lfd_results_is_an_error(capsys, monkeypatch, tmp_path):
     assert list(tmp_path.iterdir()) == []
     with pytest.raises(ValueError, match="LFD_RESULTS"):
         lfd_io.results_path("x")
+
+
+@pytest.mark.parametrize("name", ["no_map_model", "empty_info_model"])
+def test_model_that_records_no_map_runs_with_a_one_line_warning(name, ctx, capsys):
+    """Its map cannot be checked: said in one line, not silently."""
+    path = ctx.bad(name)
+    code = main(["rollout", "--task", "task1", "--model", str(path), "--starts", "1", "--regions", "demo"])
+    captured = capsys.readouterr()
+    assert code == 0 and json.loads(captured.out)["n_starts"] == 1
+    assert captured.err.splitlines() == [
+        f"lfd rollout: warning: {path}: records no map its demonstrations were recorded on (info.map_names), so it "
+        "is not checked against task1: fit it on task1's demonstrations to have it checked"
+    ]
 
 
 def test_model_of_task1_on_task2_is_refused_unless_asked(ctx, capsys):
@@ -857,6 +918,38 @@ SWEEPS = [
     ("notebook-unknown", lambda d: d["notebooks"].append("99_nothing"), ["99_nothing"]),
     ("grid-not-list", _grid(seed=3), ["'grid.seed'", "list"]),
     ("n_demos-text", _params(n_demos="ten"), ["n_demos='ten'", "int"]),
+    # the run name may name only the grid's axes: anything else names no grid point
+    (
+        "run-name-attribute",
+        lambda d: d.update(run_name="{task.__class__.__name__}-K{n_components}"),
+        [
+            "field 'run_name': placeholder '{task.__class__.__name__}' of '{task.__class__.__name__}-K{n_components}' "
+            "is not an axis of the grid (allowed: {n_components}, {seed}, {task}; each may take a format spec, "
+            "e.g. {seed:03d})"
+        ],
+    ),
+    ("run-name-index", lambda d: d.update(run_name="{task[0]}-{seed}"), ["placeholder '{task[0]}'"]),
+    (
+        "run-name-positional",
+        lambda d: d.update(run_name="{0}-{seed}"),
+        ["placeholder '{0}'", "allowed: {n_components}, {seed}, {task}"],
+    ),
+    ("run-name-conversion", lambda d: d.update(run_name="{task!r}-{seed}"), ["placeholder '{task!r}'"]),
+    ("run-name-fixed-parameter", lambda d: d.update(run_name="{task}-{n_demos}"), ["placeholder '{n_demos}'"]),
+    (
+        "run-name-unbalanced",
+        lambda d: d.update(run_name="{task-{seed}"),
+        ["field 'run_name': '{task-{seed}' is not a format string"],
+    ),
+    (
+        "grid-empty",
+        lambda d: d.update(grid={}),
+        [
+            "field 'grid': is empty; give each parameter to vary and its values (e.g. seed: [0, 1, 2]), or leave "
+            "'grid' out for one run of 'parameters'"
+        ],
+    ),
+    ("grid-null", lambda d: d.update(grid=None), ["field 'grid': is empty"]),
 ]
 
 

@@ -151,7 +151,8 @@ def test_a_model_runs_only_on_its_own_map(tmp_path):
     with pytest.raises(ParameterError, match="m.npz: fitted on demonstrations of task1, not of task2"):
         pipeline.check_model(mix, load_map("task2"), "m.npz")
     pipeline.check_model(mix, load_map("task2"), allow_other_map=True)
-    pipeline.check_model(Mixture(np.ones(1), np.zeros((1, 2)), np.eye(2)[None]), load_map("task2"))
+    with pytest.warns(UserWarning, match="^the model: records no map its demonstrations were recorded on"):
+        pipeline.check_model(Mixture(np.ones(1), np.zeros((1, 2)), np.eye(2)[None]), load_map("task2"))
     for info in ({"duration": 1e12}, {"duration": -1.0}, {"duration": "long"}):
         with pytest.raises(ParameterError, match="info.duration"):
             pipeline.check_model(
