@@ -71,3 +71,116 @@ def wait_for(predicate, timeout: float, what: str):
             return value
         time.sleep(0.05)
     raise AssertionError(f"timed out after {timeout} s waiting for {what}")
+
+
+# --------------------------------------------------------------------------------------------- in-process sweeps
+#: Four stages over lfd.io only (tests/notebooks_fixtures/s_*.ipynb), each importing one module no other does:
+#: s_data (shared; nothing else), s_model (lfd.metrics), s_plot (lfd.viz.control, figures only), s_eval
+#: (lfd.params, and the parameter n_eval).
+STAGES = """
+notebooks: [s_data, s_model, s_plot, s_eval]
+shared: [s_data]
+run_name: "k{k}-s{seed}"
+grid:
+  seed: [0, 1]
+  k: [2, 3]
+"""
+
+
+class FakeKernel:
+    """In place of :class:`lfd.sweep.job.Kernel`: no process; the notebooks run in this one (:func:`run_inline`)."""
+
+    def __init__(self, name, cwd, threads, start_timeout=120, log=None, on_start=None):
+        self.km = self.kc = None
+        self.pid = None
+
+    def reset(self):
+        pass
+
+    def shutdown(self):
+        pass
+
+    def kill(self):
+        pass
+
+
+def run_inline(executed: list):
+    """In place of :func:`lfd.sweep.job.run_notebook`: the notebook's code cells executed in this process (its
+    parameters cell, then the job's parameters, then the rest), the output notebook written through lfd.io;
+    ``executed`` gets ``(folder name, notebook)`` for each."""
+    import json
+
+    from lfd.io import atomic_write_text
+    from lfd.sweep.notebooks import read_cells
+
+    def run_notebook(nb, folder, kernel, job):
+        executed.append((Path(folder).name, nb["name"]))
+        namespace: dict = {"__name__": "__main__"}
+        error = None
+        for i, cell in enumerate(read_cells(nb["path"])):
+            if cell.cell_type != "code":
+                continue
+            try:
+                exec(compile(cell.source, f"{nb['name']} cell {i}", "exec"), namespace)
+                if "parameters" in cell.tags:
+                    namespace.update(nb["parameters"])
+            except Exception as exc:
+                error = {"notebook": nb["name"], "cell": i, "ename": type(exc).__name__, "evalue": str(exc)}
+                error["traceback"] = ""
+                break
+        source = json.loads(Path(nb["path"]).read_text())
+        atomic_write_text(Path(folder) / f"{nb['name']}.ipynb", json.dumps(source))
+        return error
+
+    return run_notebook
+
+
+class InlinePool:
+    """In place of :class:`lfd.sweep.worker.LocalPool`: each job runs in this process when the runner waits."""
+
+    description = "in-process (tests)"
+
+    def __init__(self, size: int):
+        self.size = size
+        self.queue: list[dict] = []
+
+    @property
+    def busy(self) -> int:
+        return len(self.queue)
+
+    def has_room(self) -> bool:
+        return self.busy < self.size
+
+    def submit(self, job: dict) -> None:
+        self.queue.append(job)
+
+    def wait(self, timeout: float):
+        from lfd.sweep.job import run_job
+
+        jobs, self.queue = self.queue, []
+        return [(job, run_job(job)) for job in jobs]
+
+    def stop(self, grace: float = 0.0) -> None:
+        self.queue = []
+
+    def kill(self) -> None:
+        pass
+
+    def close(self) -> None:
+        pass
+
+
+def inline_sweeps(monkeypatch) -> list:
+    """Make every sweep of the test run in-process (no worker, no kernel, no papermill: milliseconds a stage);
+    returns the list of ``(folder name, notebook)`` executed, in order."""
+    from lfd import io as lfd_io
+    from lfd.sweep import job, provenance, runner
+
+    executed: list = []
+    monkeypatch.setattr(lfd_io.os, "fsync", lambda fd: None)  # durability is not what these tests are about
+    monkeypatch.setattr(runner, "LocalPool", InlinePool)
+    monkeypatch.setattr(runner, "_check_kernel", lambda name: None)
+    monkeypatch.setattr(job, "Kernel", FakeKernel)
+    monkeypatch.setattr(job, "run_notebook", run_inline(executed))
+    monkeypatch.setattr(provenance, "git_state", lambda *a: {"commit": "test", "dirty": False})
+    return executed

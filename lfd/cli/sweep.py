@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 import argparse
+import json
+import sys
 from collections.abc import Callable
 
 from lfd.cli.options import note, positive_int
@@ -10,13 +12,21 @@ from lfd.sweep import run_sweep, write_report
 from lfd.sweep.compare import compare_sweeps
 from lfd.sweep.publish import publish_results
 from lfd.sweep.report import run_problems
-from lfd.sweep.runner import SweepInterrupted
+from lfd.sweep.runner import SweepInterrupted, collect_garbage
 
 
 def cmd_sweep(args) -> int:
+    if args.gc:
+        print(json.dumps(collect_garbage(args.sweep, results_root=args.results), indent=2))
+        return 0
     try:
         failed = run_sweep(
-            args.sweep, jobs=args.jobs, scheduler=args.scheduler, results_root=args.results, exit_after_interrupt=True
+            args.sweep,
+            jobs=args.jobs,
+            scheduler=args.scheduler,
+            results_root=args.results,
+            exit_after_interrupt=True,
+            progress=sys.stderr.isatty(),  # a bar for a person at a terminal, not in a log
         )
     except SweepInterrupted as exc:
         return 128 + exc.signum  # 130 for SIGINT, 143 for SIGTERM, as a shell reports them
@@ -60,6 +70,12 @@ def add_parsers(add: Callable[..., argparse.ArgumentParser]) -> None:
     p.add_argument("--jobs", type=positive_int, default=2, help="parallel runs (default 2)")
     p.add_argument("--scheduler", default=None, help="address of a Dask scheduler to run on instead")
     p.add_argument("--results", default=None, help="results folder (default results/)")
+    p.add_argument(
+        "--gc",
+        action="store_true",
+        help="run nothing: remove the _cache entries this sweep file's grid no longer uses (older code, parameters "
+        "or versions) and what an interrupted sweep left, and print what was removed",
+    )
     p.set_defaults(func=cmd_sweep)
 
     p = add(

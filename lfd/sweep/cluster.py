@@ -16,7 +16,7 @@ import uuid
 from pathlib import Path
 
 from lfd.optional import require
-from lfd.sweep.job import execute_job, write_failed
+from lfd.sweep.job import fail_job, run_job
 
 __all__ = ["DaskPool"]
 
@@ -47,7 +47,7 @@ class DaskPool:
     def submit(self, job: dict) -> None:
         # pure=False: a job has side effects (its folder), it must run even if an identical one ran before.
         future = self.client.submit(
-            execute_job,
+            run_job,
             {**job, "stop_event": self.stop_event},
             pure=False,
             key=f"lfd-{Path(job['final_dir']).name}-{uuid.uuid4().hex}",
@@ -74,7 +74,7 @@ class DaskPool:
                     "evalue": str(exc).strip().splitlines()[-1] if str(exc).strip() else "",
                     "traceback": "",
                 }
-                result = write_failed(job, error, clear=False)
+                result = fail_job(job, error)
             done.append((job, result))
         return done
 

@@ -17,7 +17,16 @@ from pathlib import Path
 from lfd.io import all_or_nothing, atomic_write_text
 from lfd.optional import require
 from lfd.pipeline.artifacts import save_figure
-from lfd.sweep.layout import CACHE_DIR, METRICS_FILE, PARAMETERS_FILE, STATUS_FILE, SWEEP_FILE, try_status
+from lfd.sweep.layout import (
+    CACHE_DIR,
+    METRICS_FILE,
+    PARAMETERS_FILE,
+    RUNNING_FILE,
+    STATUS_FILE,
+    SWEEP_FILE,
+    metrics_problem,
+    try_status,
+)
 from lfd.sweep.lock import live_holder
 from lfd.sweep.spec import Column, ReportSpec, SweepError
 
@@ -48,32 +57,6 @@ def _flatten(d: dict, prefix: str = "") -> dict:
 #: still running), an unreadable run.json, a complete run whose metrics.json is missing or unreadable, and one whose
 #: metrics are not finite numbers (NaN or infinite: lfd writes an undefined metric as null) or hold no number.
 INCOMPLETE, UNREADABLE, BAD_METRICS, NONFINITE = "incomplete", "unreadable", "metrics unreadable", "metrics not finite"
-
-
-def _leaves(d: dict, prefix: str = ""):
-    for k, v in d.items():
-        if isinstance(v, dict):
-            yield from _leaves(v, f"{prefix}{k}.")
-        elif isinstance(v, list):
-            for i, item in enumerate(v):
-                yield from _leaves({f"{k}[{i}]": item}, prefix)
-        else:
-            yield f"{prefix}{k}", v
-
-
-def metrics_problem(metrics: dict) -> str | None:
-    """What is wrong with a run's metrics, in words, or None: a value that is NaN or infinite (strict JSON has
-    neither; ``json.loads`` reads them), or no number at all."""
-    bad = [(k, v) for k, v in _leaves(metrics) if isinstance(v, float) and not math.isfinite(v)]
-    if bad:
-        more = f" (and {len(bad) - 1} more)" if len(bad) > 1 else ""
-        return (
-            f"{METRICS_FILE}: {bad[0][0]} is {bad[0][1]!r}{more}, not a finite number "
-            f"(an undefined metric is written as null)"
-        )
-    if not _flatten(metrics):
-        return f"{METRICS_FILE} holds no number"
-    return None
 
 
 def _read_json(path: Path):
@@ -165,6 +148,7 @@ def collect_runs(sweep_dir: str | os.PathLike) -> list[dict]:
         :data:`BAD_METRICS`, with ``problem`` saying what is wrong.
     """
     sweep_dir = check_sweep_folder(sweep_dir)
+    running = live_holder(sweep_dir) is not None
     rows = []
     for d in sorted(p for p in sweep_dir.iterdir() if p.is_dir() and not p.name.startswith((".", "_"))):
         params, _ = _read_json(d / PARAMETERS_FILE)
@@ -179,10 +163,15 @@ def collect_runs(sweep_dir: str | os.PathLike) -> list[dict]:
             "problem": None,
         }
         st, why = _read_json(d / STATUS_FILE)
-        if st is None and not (d / STATUS_FILE).exists():
+        if (d / RUNNING_FILE).exists():
+            row.update(
+                status=INCOMPLETE,
+                problem="still running"
+                if running
+                else "interrupted before it finished (the next `lfd sweep` removes it and redoes the run)",
+            )
+        elif st is None and not (d / STATUS_FILE).exists():
             row.update(status=INCOMPLETE, problem="no run.json (interrupted, or still running)")
-        elif isinstance(st, dict) and st.get("status") == "running":
-            row.update(status=INCOMPLETE, problem="not finished (interrupted, or still running)")
         elif not isinstance(st, dict):
             row.update(status=UNREADABLE, problem=why or "run.json does not hold a JSON object")
         else:
@@ -191,12 +180,12 @@ def collect_runs(sweep_dir: str | os.PathLike) -> list[dict]:
             )
             if row["status"] == "complete":
                 metrics, why = _read_json(d / METRICS_FILE)
-                if isinstance(metrics, dict) and metrics_problem(metrics):
+                if not isinstance(metrics, dict):
+                    row.update(status=BAD_METRICS, problem=why or metrics_problem(metrics))
+                elif metrics_problem(metrics):
                     row.update(status=NONFINITE, problem=metrics_problem(metrics))
-                elif isinstance(metrics, dict):
-                    row["metrics"] = _flatten(metrics)
                 else:
-                    row.update(status=BAD_METRICS, problem=why or "metrics.json does not hold a JSON object")
+                    row["metrics"] = _flatten(metrics)
         rows.append(row)
     return rows
 

@@ -369,12 +369,14 @@ class NotebookSpec:
 
 @dataclass(frozen=True)
 class Run:
-    """One grid point: its folder name, full parameters, and the shared stage it reuses (or None)."""
+    """One grid point: its folder name, full parameters, the shared stage it reuses (or None), its key, and the
+    static part of the stage key of each of its own notebooks (:mod:`lfd.sweep.reuse`), by notebook name."""
 
     name: str
     parameters: dict
     shared_key: str | None
     key: str
+    stage_keys: dict = field(default_factory=dict)
 
 
 @dataclass
@@ -391,6 +393,7 @@ class Sweep:
     grid: dict
     runs: tuple[Run, ...]
     shared_stages: dict = field(default_factory=dict)  # key -> parameters of the shared notebooks
+    shared_stage_keys: dict = field(default_factory=dict)  # key -> {notebook: static stage key}
     results_root: Path | None = None
     report: ReportSpec = field(default_factory=ReportSpec)
 
@@ -585,8 +588,9 @@ def load_sweep(path: str | os.PathLike, *, results_root: str | os.PathLike | Non
     # The package code each part can run: the import closure of its notebooks (see lfd.sweep.cache).
     shared_code = cache.code_hash([s.path for s in shared_specs]) if shared_specs else ""
     all_code = cache.code_hash([s.path for s in specs])
+    own_code = {s.name: cache.code_hash([s.path]) for s in specs}  # each notebook's own closure: its stage key
     versions = provenance.pinned_versions()  # a new numpy or pybullet may change results too
-    runs, seen, stages = [], {}, {}
+    runs, seen, stages, stage_keys = [], {}, {}, {}
     for combo in itertools.product(*grid.values()) if grid else [()]:
         params = {k: v for k, v in defaults.items() if k not in RUNNER_PARAMETERS}
         params.update(fixed)
@@ -630,6 +634,21 @@ def load_sweep(path: str | os.PathLike, *, results_root: str | os.PathLike | Non
                 }
             )[:16]
             stages.setdefault(shared_key, stage_params)
+        static = {
+            spec.name: cache.hash_object(
+                {
+                    "notebook": spec.code_hash,
+                    "code": own_code[spec.name],
+                    "parameters": {k: v for k, v in params.items() if k in spec.parameters},
+                    "map": map_hash,
+                    "reuse_kernel": reuse,
+                    "versions": versions,
+                }
+            )
+            for spec in specs
+        }
+        if shared_key is not None:
+            stage_keys.setdefault(shared_key, {s.name: static[s.name] for s in shared_specs})
         key = cache.hash_object(
             {
                 "parameters": params,
@@ -641,7 +660,7 @@ def load_sweep(path: str | os.PathLike, *, results_root: str | os.PathLike | Non
                 "versions": versions,
             }
         )[:16]
-        runs.append(Run(run_name, params, shared_key, key))
+        runs.append(Run(run_name, params, shared_key, key, {s.name: static[s.name] for s in specs[len(shared) :]}))
     check_sweep_runs(source, runs, sweep_dir)
     return Sweep(
         name=name,
@@ -654,6 +673,7 @@ def load_sweep(path: str | os.PathLike, *, results_root: str | os.PathLike | Non
         grid=grid,
         runs=tuple(runs),
         shared_stages=stages,
+        shared_stage_keys=stage_keys,
         results_root=root,
         report=report,
     )

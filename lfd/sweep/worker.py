@@ -14,7 +14,8 @@ No process outlives the sweep:
 - a kernel exits within a second when its worker dies (ipykernel's parent poller), and the pool also kills it
   when it sees the worker die;
 - a worker that dies fails only the job it was running (``WorkerDied``; its partial outputs are kept) and is
-  replaced for the next job.
+  replaced for the next job;
+- a job that fails outside its notebooks (its folder cannot be written) fails alone (:func:`lfd.sweep.job.run_job`).
 """
 
 from __future__ import annotations
@@ -29,7 +30,7 @@ import sys
 import threading
 import time
 
-from lfd.sweep.job import execute_job, kill_group, write_failed
+from lfd.sweep.job import fail_job, kill_group, run_job
 
 __all__ = ["LocalPool", "main"]
 
@@ -148,7 +149,7 @@ class LocalPool:
                         f" while running this job" + (f" (its kernel {kernel} was killed too)" if kernel else ""),
                         "traceback": "",
                     }
-                    done.append((job, write_failed(job, error, clear=False)))
+                    done.append((job, fail_job(job, error)))
                 continue
             worker.buffer += data
             *lines, worker.buffer = worker.buffer.split(b"\n")
@@ -252,22 +253,7 @@ def main(argv: list[str] | None = None) -> None:
 
 
 def _run_job(job: dict, on_kernel, outcome: list) -> None:
-    try:
-        outcome.append(execute_job(job, on_kernel=on_kernel))
-    except Exception as exc:  # outside the notebooks (e.g. the folder cannot be written): this job fails
-        error = {"notebook": None, "cell": None, "ename": type(exc).__name__, "evalue": str(exc), "traceback": ""}
-        try:
-            outcome.append(write_failed(job, error, clear=False))
-        except Exception:
-            outcome.append(
-                {
-                    "name": os.path.basename(job["final_dir"]),
-                    "kind": job["kind"],
-                    "status": "failed",
-                    "error": error,
-                    "timing": {},
-                }
-            )
+    outcome.append(run_job(job, on_kernel=on_kernel))
 
 
 if __name__ == "__main__":

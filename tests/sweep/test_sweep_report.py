@@ -266,7 +266,8 @@ def test_report_exits_with_the_number_of_unusable_runs_one_line_each(tmp_path, c
     st = json.loads((sweep_dir / "t1-k4-s0" / "run.json").read_text())
     st["error"] = {"notebook": "nb", "cell": 3, "ename": "RuntimeError", "evalue": "no luck\nsecond line"}
     (sweep_dir / "t1-k4-s0" / "run.json").write_text(json.dumps(st))
-    fake_run(sweep_dir, "t1-k5-s0", {"task": "t1", "seed": 0, "k": 5}, None, status="running")
+    (sweep_dir / "t1-k5-s0").mkdir()
+    (sweep_dir / "t1-k5-s0" / ".running").write_text("{}")  # a job stopped before it wrote its status
     code, out, err = _report(capsys, sweep_dir)
     s = lambda name: sweep_dir / name  # noqa: E731
     assert err == [
@@ -277,7 +278,8 @@ def test_report_exits_with_the_number_of_unusable_runs_one_line_each(tmp_path, c
         "written as null)",
         f"lfd report: {s('t1-k3-s1')}: metrics.json holds no number",
         f"lfd report: {s('t1-k4-s0')}: failed in nb cell 3: RuntimeError: no luck",
-        f"lfd report: {s('t1-k5-s0')}: not finished (interrupted, or still running)",
+        f"lfd report: {s('t1-k5-s0')}: interrupted before it finished (the next `lfd sweep` removes it and redoes "
+        "the run)",
     ]
     assert code == 7 and out == files
     md = (sweep_dir / "summary.md").read_text()
