@@ -152,7 +152,8 @@ def test_editing_a_module_changes_exactly_the_keys_whose_closure_holds_it(packag
 
 def test_sweep_keys_follow_the_closure(package_copy, tmp_path):
     """Through load_sweep: a change in metrics recomputes the shared stage; one in a module only 03-06 import only
-    the runs; one in the sweep engine nothing."""
+    the runs; one in the sweep engine nothing. The stage keys of the per-stage cache (lfd.sweep.reuse) follow each
+    notebook's own closure: a figure module changes the keys of the notebooks that import it, and no other's."""
     sweep_file = tmp_path / "s.yaml"
     sweep_file.write_text(
         f"notebooks: {ALL}\nshared: {SHARED}\ngrid: {{task: [task1], seed: [0], n_components: [2, 3]}}\n"
@@ -160,23 +161,28 @@ def test_sweep_keys_follow_the_closure(package_copy, tmp_path):
 
     def keys():
         sweep = load_sweep(sweep_file, results_root=tmp_path / "results")
-        return [(r.shared_key, r.key) for r in sweep.runs]
+        stages = [{**sweep.shared_stage_keys[r.shared_key], **r.stage_keys} for r in sweep.runs]
+        return [(r.shared_key, r.key) for r in sweep.runs], stages
 
     shared = set(cache.import_closure(cache.notebook_imports(notebooks(SHARED)), package_copy))
     runs_only = sorted(set(cache.import_closure(cache.notebook_imports(notebooks(ALL)), package_copy)) - shared)
-    assert runs_only
-    base = keys()
-    for rel, shared_changes, run_changes in (
-        ("metrics.py", True, True),
-        (str(runs_only[0].relative_to(package_copy)), False, True),
-        ("sweep/runner.py", False, False),
+    assert package_copy / "viz" / "control.py" in runs_only
+    base, base_stages = keys()
+    assert all(sorted(s) == sorted(ALL) for s in base_stages)
+    for rel, shared_changes, run_changes, stages_changed in (
+        ("metrics.py", True, True, set(ALL)),
+        ("viz/control.py", False, True, {"05_control_policy"}),  # figures of notebook 05 only
+        ("viz/learning.py", True, True, {"02_preprocessing", "03_gmm_encoding", "04_gmr_retrieval"}),
+        ("sweep/runner.py", False, False, set()),
     ):
         path = package_copy / rel
         original = path.read_text()
         path.write_text(original + "\n# edited\n")
         try:
-            now = keys()
+            now, now_stages = keys()
         finally:
             path.write_text(original)
         for (s0, k0), (s1, k1) in zip(base, now):
             assert ((s0 != s1), (k0 != k1)) == (shared_changes, run_changes), rel
+        for before, after in zip(base_stages, now_stages):
+            assert {nb for nb in ALL if before[nb] != after[nb]} == stages_changed, rel

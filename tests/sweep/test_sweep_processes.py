@@ -63,7 +63,7 @@ def assert_nothing_left(tmp_path: Path, within: float = 5.0) -> None:
 def test_signals_stop_the_sweep_and_every_process_it_started(tmp_path, signals, status):
     proc = start_sweep(tmp_path, LONG)
     try:
-        wait_for(lambda: len(kernels_in(tmp_path)) == 2, 60, "two kernels running")
+        kernels_started = wait_for(lambda: len(kernels_in(tmp_path)) == 2 and kernels_in(tmp_path), 60, "two kernels")
         started = [p.pid for p in processes_in(tmp_path)]
         assert len(started) >= 5  # the sweep, two workers, two kernels
         t0 = time.monotonic()
@@ -79,8 +79,19 @@ def test_signals_stop_the_sweep_and_every_process_it_started(tmp_path, signals, 
     assert elapsed < 5.0, f"took {elapsed:.1f} s to exit"
     assert "Traceback" not in err and "resume" in err
     assert_nothing_left(tmp_path)
-    # The interrupted runs have no status: the next sweep redoes them.
-    assert not any((tmp_path / "results" / "p" / f"s{i}" / "run.json").exists() for i in range(4))
+    # The interrupted runs have no status: the next sweep redoes them. A stop that had its few seconds removed
+    # their folders and says so in sweep.json; one at once (a second SIGINT before the first stop finished) leaves
+    # them marked for the next sweep to remove, and sweep.json saying "running" with no sweep holding the lock.
+    sweep_dir = tmp_path / "results" / "p"
+    assert not any((sweep_dir / f"s{i}" / "run.json").exists() for i in range(4))
+    info = json.loads((sweep_dir / "sweep.json").read_text())
+    if info["state"] == "interrupted":
+        assert info["error"] == f"stopped by {signals[0].name}"
+        assert sorted(p.name for p in sweep_dir.iterdir()) == ["sweep.json"]
+    else:
+        assert len(signals) == 2 and info["state"] == "running"
+        for name in kernels_started:  # removed by the first stop before the second one came, or still marked
+            assert not (sweep_dir / name).exists() or (sweep_dir / name / ".running").is_file()
 
 
 def test_sigkill_of_the_sweep_takes_its_workers_and_kernels_along(tmp_path):
