@@ -690,6 +690,11 @@ CLI = (
             ["/sys/lfd-results", "not permitted"],
         ),
         ("sweep-unknown-option", ["sweep", "{smoke}", "--fast"], ["unrecognized arguments: --fast"]),
+        (
+            "sweep-gc-never-run",
+            ["sweep", "{smoke}", "--gc", "--results", "{out}/r"],
+            ["{out}/r/smoke: no such sweep folder (nothing to collect)"],
+        ),
         ("report-nothing", ["report"], ["required: sweep_dir"]),
         ("report-missing", ["report", "{out}/nosweep"], ["nosweep"]),
         ("report-file", ["report", "{file}"], ["a_file"]),
