@@ -15,7 +15,8 @@ What can go wrong, and what happens:
   job starts, the running ones finish, ``sweep.json`` says ``failed`` and why, and the sweep ends with that line
   as its error;
 - SIGINT or SIGTERM: no new job starts, the workers kill their kernels and exit, the interrupted runs' folders are
-  removed (the previous ones put back), ``sweep.json`` says ``interrupted``, and the sweep exits (130 or 143)
+  removed (the previous ones put back; on a Dask cluster, by the next sweep), ``sweep.json`` says ``interrupted``,
+  and the sweep exits (130 or 143)
   within a few seconds; a second SIGINT exits at once after SIGKILLing every worker and kernel, leaving the
   interrupted folders marked ``.running`` for the next sweep to remove;
 - the sweep itself is killed (SIGKILL): its workers notice and exit (see :mod:`lfd.sweep.worker`), the lock
@@ -477,12 +478,14 @@ def _run_locked(
                     file=sys.stderr,
                 )
                 pool.stop(STOP_GRACE)
-                _clean_stale(sweep_dir)
+                if scheduler is None:  # the workers are gone; a Dask task may still write until it sees the stop
+                    _clean_stale(sweep_dir)
                 _try_write_info(sweep_dir, stopped("interrupted", error=f"stopped by {name}"))
                 raise
             except BaseException as exc:
                 pool.stop(STOP_GRACE)
-                _clean_stale(sweep_dir)
+                if scheduler is None:
+                    _clean_stale(sweep_dir)
                 _try_write_info(sweep_dir, stopped("failed", error=f"{type(exc).__name__}: {exc}"))
                 raise
     finally:
