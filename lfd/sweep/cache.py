@@ -24,6 +24,7 @@ import ast
 import functools
 import hashlib
 import json
+import os
 from collections.abc import Iterable
 from pathlib import Path
 
@@ -149,15 +150,23 @@ def _string_constants(tree: ast.AST) -> set[str]:
 
 
 def _data_files(package: _Package, named: set[str]) -> set[Path]:
-    """The package's non-Python files named in ``named``: files by name, data folders by name (all inside)."""
+    """The package's non-Python files named in ``named``: files by name, data folders by name (all inside).
+
+    ``os.walk`` rather than ``Path.rglob``: a sweep file's keys walk the package once per notebook, and building a
+    ``Path`` for every entry took most of the time of loading a small sweep."""
     out: set[Path] = set()
-    for path in package.dir.rglob("*"):
-        if "__pycache__" in path.parts or path.suffix in (".py", ".pyc"):
-            continue
-        if path.is_file() and path.name in named:
-            out.add(path)
-        elif path.is_dir() and path.name in named and not (path / "__init__.py").exists():
-            out.update(p for p in path.rglob("*") if p.is_file() and p.suffix not in (".py", ".pyc"))
+    for root, dirs, files in os.walk(package.dir):
+        dirs[:] = [d for d in dirs if d != "__pycache__"]
+        out.update(Path(root, f) for f in files if f in named and not f.endswith((".py", ".pyc")))
+        for d in dirs:
+            if (
+                d in named
+                and not d.endswith((".py", ".pyc"))
+                and not os.path.exists(os.path.join(root, d, "__init__.py"))
+            ):
+                for sub, subdirs, subfiles in os.walk(os.path.join(root, d)):
+                    subdirs[:] = [x for x in subdirs if x != "__pycache__"]
+                    out.update(Path(sub, f) for f in subfiles if not f.endswith((".py", ".pyc")))
     return out
 
 

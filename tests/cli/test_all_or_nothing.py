@@ -14,6 +14,7 @@ import pytest
 import yaml
 from faults import DiskFull, tree
 from helpers import write_strokes
+from matplotlib.figure import Figure
 from synthetic import make_demos
 
 from lfd import io as lfd_io
@@ -126,6 +127,8 @@ def test_demos_on_a_full_disk_at_every_write(tmp_path, capsys, monkeypatch):
         return recorded[0]
 
     monkeypatch.setattr(cli_pipeline, "record_demos", record_once)
+    # A blank figure: what is tested is that demos.png lands with the demos or not at all, not its drawing.
+    monkeypatch.setattr(cli_pipeline, "demos_figure", lambda *args, **kwargs: Figure(figsize=(1, 1)))
     n_writes = _writes(argv)
     written = tree(out)
     assert sorted(written) == ["demos.npz", "demos.png", "heldout.npz"] and n_writes == 3

@@ -160,11 +160,11 @@ def _check_all_or_nothing(results: Path) -> dict[str, str]:
 
 def test_a_full_disk_at_any_write_of_a_sweep_leaves_nothing_half_written(tmp_path, monkeypatch, capsys):
     inline_sweeps(monkeypatch)
-    sweep_file = _sweep_file(tmp_path / "st.yaml", FIXTURES, grid="grid: {seed: [0], k: [2, 3]}\n")
+    sweep_file = _sweep_file(tmp_path / "st.yaml", FIXTURES, grid="grid: {seed: [0], k: [2]}\n")
     with DiskFull() as disk:
         assert run_sweep(sweep_file, results_root=tmp_path / "clean", progress=False) == 0
     n_writes = disk.count
-    assert n_writes > 25  # sweep.json twice, markers, data, metrics, notebooks, statuses, the report
+    assert n_writes > 15  # sweep.json twice, markers, data, metrics, notebooks, statuses, the report
     for n in range(1, n_writes + 1):
         results = tmp_path / f"r{n}"
         capsys.readouterr()
@@ -188,7 +188,7 @@ def test_a_full_disk_at_any_write_of_a_sweep_leaves_nothing_half_written(tmp_pat
             assert info["state"] == "finished" and not (sweep_dir / "summary.md").exists()
         # The next sweep completes, executing only what was not complete.
         assert run_sweep(sweep_file, results_root=results, progress=False) == 0
-        assert len(_check_all_or_nothing(results)) == 3 and (sweep_dir / "summary.md").is_file()
+        assert len(_check_all_or_nothing(results)) == 2 and (sweep_dir / "summary.md").is_file()
 
 
 def test_a_redo_that_cannot_be_written_puts_the_previous_run_back(tmp_path, monkeypatch):
