@@ -16,7 +16,7 @@ import os
 from collections.abc import Callable, Sequence
 
 from lfd.cli.layouts import family_demos_command, fit_layouts_command, rollout_layouts_command
-from lfd.cli.options import note, parameter, parameter_help, positive_int
+from lfd.cli.options import note, parameter, parameter_help, positive_int, writes_outputs
 from lfd.data import DemoError
 from lfd.data.loading import load_any_demos
 from lfd.data.preprocess import PreprocessError, describe_preprocessing
@@ -131,6 +131,11 @@ def fit_command(
 
     prepare_output(out_path)
     demos = load_any_demos(demos_path)
+    if len(demos) < (PARAMS["n_demos"].low or 2):
+        raise ParameterError(
+            f"{demos_path}: holds {len(demos)} demonstration(s); a fit needs at least {PARAMS['n_demos'].low} "
+            f"(model selection holds demonstrations out; allowed: {PARAMS['n_demos'].allowed()})"
+        )
     try:
         processed = preprocess(demos, n_samples=n_samples, filter=filter, idle=idle, window=window)
         result = fit(
@@ -329,6 +334,7 @@ def _print_summary(summary: dict) -> int:
     return 0
 
 
+@writes_outputs
 def cmd_demos(args) -> int:
     if args.layouts is not None:
         summary = family_demos_command(
@@ -412,6 +418,7 @@ def _fit_dynamics(args) -> int:
     return _print_summary(summary)
 
 
+@writes_outputs
 def cmd_fit(args) -> int:
     if args.model != "gmm":
         return _fit_dynamics(args)
@@ -456,6 +463,7 @@ def cmd_fit(args) -> int:
     return _print_summary(summary)
 
 
+@writes_outputs
 def cmd_update(args) -> int:
     summary = update_command(
         args.model,
@@ -471,6 +479,7 @@ def cmd_update(args) -> int:
     return _print_summary(summary)
 
 
+@writes_outputs
 def cmd_rollout(args) -> int:
     if args.layouts is not None:
         summary = rollout_layouts_command(
