@@ -136,9 +136,9 @@ def test_demonstrations_not_at_rest_are_warned_about_with_the_numbers():
         data = dynamics_data(demos)
     (message,) = [str(w.message) for w in record]
     assert message == (
-        f"the demonstrations end at up to {max(speeds):.3g} mm/s (3 of 3 above 5 % of their peak speed, whose median is "
-        f"{np.median(speeds):.3g} mm/s): the field comes to rest at the target, so it will not reproduce their "
-        f"final motion; CLF-DM may overshoot"
+        f"the demonstrations end at up to {max(speeds):.3g} mm/s (3 of 3 above 5 % of their peak speed, whose "
+        f"median is {np.median(speeds):.3g} mm/s): the field comes to rest at the target, so it will not "
+        f"reproduce their final motion; CLF-DM may overshoot"
     )
     assert "\n" not in message
     assert data.info["n_not_at_rest"] == 3 and data.info["end_speed"] == pytest.approx(max(speeds))
