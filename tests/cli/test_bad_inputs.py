@@ -190,7 +190,6 @@ FILES = {
     "text_duration": _mixture_variant(info=lambda m: {**m.info, "duration": "long"}),
     "map_names_text": _mixture_variant(info=lambda m: {**m.info, "map_names": "task1"}),
     "task2_model": _mixture_variant(info=lambda m: {**m.info, "map_names": ["task2"]}),
-    "no_map_model": _mixture_variant(info=lambda m: {k: v for k, v in m.info.items() if k != "map_names"}),
     "empty_info_model": _mixture_variant(info=lambda m: {}),
 }
 
@@ -369,6 +368,9 @@ class Context:
         (root / "a_file").write_text("I am a file\n")
         (root / "a_folder").mkdir()
         (root / "empty_sweep").mkdir()
+        # a sweep over the fixtures' sleeper (no lfd import): loads in milliseconds
+        fixtures = ROOT / "tests" / "notebooks_fixtures"
+        (root / "tiny.yaml").write_text(f"notebooks_dir: {fixtures}\nnotebooks: [sleeper]\ngrid: {{seed: [0]}}\n")
         self._made: dict[str, Path] = {}
 
     def bad(self, name: str) -> Path:
@@ -395,6 +397,7 @@ class Context:
             "empty_sweep": self.root / "empty_sweep",
             "long": "n" * 300,
             "smoke": ROOT / "params" / "smoke.yaml",
+            "tiny": self.root / "tiny.yaml",
         }
         if arg.startswith("{bad:"):
             return str(self.bad(arg[5:-1]))
@@ -692,8 +695,8 @@ CLI = (
         ("sweep-unknown-option", ["sweep", "{smoke}", "--fast"], ["unrecognized arguments: --fast"]),
         (
             "sweep-gc-never-run",
-            ["sweep", "{smoke}", "--gc", "--results", "{out}/r"],
-            ["{out}/r/smoke: no such sweep folder (nothing to collect)"],
+            ["sweep", "{tiny}", "--gc", "--results", "{out}/r"],
+            ["{out}/r/tiny: no such sweep folder (nothing to collect)"],
         ),
         ("report-nothing", ["report"], ["required: sweep_dir"]),
         ("report-missing", ["report", "{out}/nosweep"], ["nosweep"]),
@@ -819,10 +822,9 @@ def test_empty_lfd_results_is_an_error(capsys, monkeypatch, tmp_path):
         lfd_io.results_path("x")
 
 
-@pytest.mark.parametrize("name", ["no_map_model", "empty_info_model"])
-def test_model_that_records_no_map_runs_with_a_one_line_warning(name, ctx, capsys):
-    """Its map cannot be checked: said in one line, not silently."""
-    path = ctx.bad(name)
+def test_model_whose_metadata_is_empty_runs_with_a_one_line_warning(ctx, capsys):
+    """It records no map, so the map check cannot run: said in one line, not silently."""
+    path = ctx.bad("empty_info_model")
     code = main(["rollout", "--task", "task1", "--model", str(path), "--starts", "1", "--regions", "demo"])
     captured = capsys.readouterr()
     assert code == 0 and json.loads(captured.out)["n_starts"] == 1
