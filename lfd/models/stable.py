@@ -645,11 +645,8 @@ class _Gating:
         return (self.w + logdet)[:, None] - 0.5 * np.sum(u * u, axis=2), delta, u
 
     def responsibilities(self, X) -> np.ndarray:
-        # A softmax over components in numpy: scipy's logsumexp costs ten times the rest of predict on the few
-        # points an integration step evaluates.
         ell = self.logits(X)[0]
-        h = np.exp(ell - ell.max(axis=0, keepdims=True))
-        return (h / h.sum(axis=0, keepdims=True)).T
+        return np.exp(ell - logsumexp(ell, axis=0, keepdims=True)).T
 
 
 def _em_gating(z, zd, K, reg_covar, seed):
