@@ -145,7 +145,7 @@ def test_notebooks_01_to_05_on_a_csv_source_in_millimetres(strokes, tmp_path, lf
     params = {"source": source, "n_demos": 4, "n_heldout": 1, "n_samples": 40, "n_components": 3}
     names = ["01_demonstrations", "02_preprocessing", "03_gmm_encoding", "04_gmr_retrieval", "05_control_policy"]
     sweep_file = tmp_path / "own.yaml"
-    sweep_file.write_text(yaml.safe_dump({"notebooks": names, "run_name": "run", "parameters": params, "grid": {}}))
+    sweep_file.write_text(yaml.safe_dump({"notebooks": names, "run_name": "run", "parameters": params}))
     failed = run_sweep(sweep_file, jobs=1, results_root=tmp_path, progress=False, report=False)
     run = tmp_path / "own" / "run"
     assert failed == 0, json.loads((run / "run.json").read_text())["error"]
