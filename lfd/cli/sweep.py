@@ -3,19 +3,30 @@
 from __future__ import annotations
 
 import argparse
+import json
+import sys
 from collections.abc import Callable
 
-from lfd.cli.options import positive_int
+from lfd.cli.options import note, positive_int
 from lfd.sweep import run_sweep, write_report
 from lfd.sweep.compare import compare_sweeps
 from lfd.sweep.publish import publish_results
-from lfd.sweep.runner import SweepInterrupted
+from lfd.sweep.report import run_problems
+from lfd.sweep.runner import SweepInterrupted, collect_garbage
 
 
 def cmd_sweep(args) -> int:
+    if args.gc:
+        print(json.dumps(collect_garbage(args.sweep, results_root=args.results), indent=2))
+        return 0
     try:
         failed = run_sweep(
-            args.sweep, jobs=args.jobs, scheduler=args.scheduler, results_root=args.results, exit_after_interrupt=True
+            args.sweep,
+            jobs=args.jobs,
+            scheduler=args.scheduler,
+            results_root=args.results,
+            exit_after_interrupt=True,
+            progress=sys.stderr.isatty(),  # a bar for a person at a terminal, not in a log
         )
     except SweepInterrupted as exc:
         return 128 + exc.signum  # 130 for SIGINT, 143 for SIGTERM, as a shell reports them
@@ -23,6 +34,9 @@ def cmd_sweep(args) -> int:
 
 
 def cmd_report(args) -> int:
+    """The report's files on stdout; then one line on stderr per run that is not complete with finite metrics (failed,
+    interrupted, not run, unreadable), and as many as the exit status (capped at 125), as ``lfd sweep`` counts its
+    failed runs."""
     if args.compare:
         print(compare_sweeps(*args.compare, include_all=args.all))
         return 0
@@ -38,7 +52,10 @@ def cmd_report(args) -> int:
         paths = write_report(args.sweep_dir, include_all=args.all)
     for path in paths:
         print(path)
-    return 0
+    problems = run_problems(args.sweep_dir, include_all=args.all)
+    for line in problems:
+        note("report", line)
+    return min(len(problems), 125)
 
 
 def add_parsers(add: Callable[..., argparse.ArgumentParser]) -> None:
@@ -53,12 +70,19 @@ def add_parsers(add: Callable[..., argparse.ArgumentParser]) -> None:
     p.add_argument("--jobs", type=positive_int, default=2, help="parallel runs (default 2)")
     p.add_argument("--scheduler", default=None, help="address of a Dask scheduler to run on instead")
     p.add_argument("--results", default=None, help="results folder (default results/)")
+    p.add_argument(
+        "--gc",
+        action="store_true",
+        help="run nothing: remove the _cache entries this sweep file's grid no longer uses (older code, parameters "
+        "or versions) and what an interrupted sweep left, and print what was removed",
+    )
     p.set_defaults(func=cmd_sweep)
 
     p = add(
         "report",
         description="Mean and std over seeds per task and K of a sweep's metrics (the runs of "
-        "its current grid), or two sweeps side by side with --compare.",
+        "its current grid), or two sweeps side by side with --compare. Only a sweep folder (one with sweep.json); "
+        "the exit code is the number of runs that are not complete with finite metrics, each named on stderr.",
     )
     p.add_argument("sweep_dir", nargs="?", default=None, help="results/<sweep>")
     p.add_argument("--all", action="store_true", help="include run folders that are not in the sweep's current grid")

@@ -217,6 +217,11 @@ class WSAQF:
             mu = mu * (self.max_center / np.sqrt(1.0 + np.sum(mu * mu, axis=1, keepdims=True)))
         return P0, P, mu
 
+    def _value(self, z, P0, P, mu):
+        """V (n,) alone in scaled coordinates z (n, d): what the integration's level checks need."""
+        s = np.einsum("nj,lij,ni->nl", z, P, z) - z @ np.einsum("lij,lj->li", P, mu).T  # (n, L)
+        return np.einsum("ni,ij,nj->n", z, P0, z) + np.sum(_switch_value(s, float(self.smooth)), axis=1)
+
     def _value_grad(self, z, P0, P, mu):
         """V (n,) and ∇V (n, d) in scaled coordinates z (n, d)."""
         Pz = np.einsum("lij,nj->nli", P, z)  # (n, L, d)
@@ -304,7 +309,9 @@ class WSAQF:
         return V, G / self.scale_
 
     def __call__(self, X) -> np.ndarray:
-        return self.value_and_gradient(X)[0]
+        """V(x) (n,)."""
+        X = self._check_X(X)
+        return self._value((X - self.target_) / self.scale_, self.P0_, self.P_, self.centers_)
 
     def constraints(self) -> dict[str, dict]:
         """The conditions of the module docstring with their values (slack ≥ 0 when they hold)."""
@@ -762,6 +769,12 @@ class CLFDM:
         model.info_ = dict(meta.get("info", {}))
         model._prepare()
         return model
+
+
+def _switch_value(s: np.ndarray, delta: float) -> np.ndarray:
+    """ψ(s) of :func:`_switch` alone."""
+    sp = np.maximum(s, 0.0)
+    return sp * sp if delta <= 0 else sp**3 / (sp + delta)
 
 
 def _switch(s: np.ndarray, delta: float) -> tuple[np.ndarray, np.ndarray]:

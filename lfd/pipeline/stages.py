@@ -23,6 +23,7 @@ before anything runs.
 from __future__ import annotations
 
 import os
+import warnings
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -155,6 +156,7 @@ def preprocess(
     idle: str = default("idle"),
     window: float | None = default("window"),
     duration: float | None = None,
+    keep_end: bool = False,
 ) -> ProcessedDemos:
     """Filter, trim the idle ends and resample every demo onto one time axis
     (:func:`lfd.data.preprocess.preprocess_demos`).
@@ -163,7 +165,9 @@ def preprocess(
     ``"auto"`` chooses from the channels present (the controls v, omega when there are any, else the positions
     x, y, else nothing), ``"controls"``, ``"position"`` or ``"none"``; ``window`` [s] is the savgol window
     (None: 0.9 s, or a tenth of the shortest demonstration). ``duration`` [s], when given, is the time axis (an
-    existing model's: :func:`preprocess_onto`) instead of the demos' mean duration.
+    existing model's: :func:`preprocess_onto`) instead of the demos' mean duration. ``keep_end`` trims only the
+    idle start and keeps every demo's end as recorded (a dynamical system's demonstrations come to rest at its
+    target, and the trim would cut their approach there: :mod:`lfd.pipeline.dynamics`).
     :func:`lfd.data.preprocess.describe_preprocessing` of ``meta["preprocessing"]`` says in one line what was done.
 
     Returns
@@ -183,6 +187,7 @@ def preprocess(
         idle_source=idle,
         window=window,
         duration=duration,
+        pad=(0.0, None) if keep_end else 0.0,
     )
     set_meta = dict(demos.meta) if isinstance(demos, DemoSet) else {}
     return ProcessedDemos(processed, {**set_meta, "preprocessing": processed[0].meta["preprocess"]})
@@ -407,7 +412,9 @@ def check_model(mixture, map: Map, source: str = "the model", *, allow_other_map
     """Refuse a model that cannot run on ``map``: fitted on another map's demonstrations (its
     ``info["map_names"]``, when recorded; unless ``allow_other_map``), or whose time axis (``info["duration"]``) is
     not a positive number of at most :data:`MAX_DURATION` seconds, or whose means are not within
-    :data:`lfd.io.MAX_ABS_VALUE`, or whose positions are not in metres (a user's own data in its units)."""
+    :data:`lfd.io.MAX_ABS_VALUE`, or whose positions are not in metres (a user's own data in its units). A model
+    that records no map (a user's demonstrations off any map, a file whose metadata was lost) is run with a warning
+    saying it could not be checked."""
 
     info = mixture.info
     duration = info.get("duration")
@@ -430,6 +437,12 @@ def check_model(mixture, map: Map, source: str = "the model", *, allow_other_map
     names = info.get("map_names")
     if names is not None and not (isinstance(names, list) and all(isinstance(n, str) for n in names)):
         raise ParameterError(f"{source}: info.map_names must be a list of map names, got {names!r}")
+    if not names and not allow_other_map:
+        warnings.warn(
+            f"{source}: records no map its demonstrations were recorded on (info.map_names), so it is not checked "
+            f"against {map.name}: fit it on {map.name}'s demonstrations to have it checked",
+            stacklevel=2,
+        )
     if names and map.name not in names and not allow_other_map:
         fitted_on = ", ".join(names)
         raise ParameterError(
