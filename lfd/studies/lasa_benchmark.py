@@ -18,7 +18,7 @@ integrates from any start and (if it is a field over positions) gives the veloci
 One integrator for every field: :func:`integrate_field`, plain RK4 at the benchmark's step (5 demonstration
 samples), for ``state_gmr``, ``gmr``, ``seds``, ``lpv`` and ``clf_dm`` alike (the time-driven ``time_gmr`` and
 ``dmp`` follow their own clocks). CLF-DM's projecting integrator (:meth:`lfd.models.clf.CLFDM.integrate`, which
-pulls every step back onto a decrease of its Lyapunov function) is a separate row, ``clf_dm (projected)``
+pulls every step back onto a decrease of its Lyapunov function) is a separate row, ``clf_dm_projected``
 (:data:`PROJECTED`, :func:`projected`): a discrete-time safeguard, not the learned field's behaviour.
 
 Metrics (:func:`evaluate_shape`) per method and shape, every reproduction integrated from the start for
@@ -83,6 +83,8 @@ __all__ = [
     "projected_name",
     "PROJECTED",
     "summary_table",
+    "markdown_table",
+    "REFERENCE",
     "lasa_shapes",
     "workspace_box",
     "HORIZON",
@@ -288,7 +290,7 @@ def _fit_clf_dm(
 ) -> Reproducer:
     """CLF-DM's corrected field, integrated by :func:`integrate_field` like every other field, with one rate λ
     everywhere: the bound's rate for the evaluation's own rule (:func:`evaluate_shape`), under which the
-    projecting integrator (:func:`projected`, the table's separate ``clf_dm (projected)`` row) brings every
+    projecting integrator (:func:`projected`, the table's separate ``clf_dm_projected`` row) brings every
     start in the workspace box home by construction, not by sampling.
 
     The box is :func:`workspace_box` (where the random starts are drawn, which holds every demonstration start),
@@ -383,13 +385,28 @@ METHODS: dict[str, Callable[..., Reproducer]] = {
 PEER_METHODS = ("gmr", "dmp")
 #: Methods whose fit takes the evaluation's rule (horizon, reach tolerance, workspace) to guarantee reach.
 REACH_BY_CONSTRUCTION = ("clf_dm",)
-#: Methods that also have a projecting integrator: :func:`run_benchmark` adds its row, ``"<method> (projected)"``.
+#: Methods that also have a projecting integrator: :func:`run_benchmark` adds its row, ``"<method>_projected"``.
 PROJECTED = ("clf_dm",)
+#: The method the table's area ratios are taken against: the unconstrained field CLF-DM corrects.
+REFERENCE = "state_gmr"
+
+
+#: How :func:`markdown_table` names each method's row (the key in backticks after it).
+LABELS = {
+    "time_gmr": "time-driven GMR (tracking its path)",
+    "state_gmr": "state-driven GMR",
+    "gmr": "the `gmr` package's GMR (peer)",
+    "seds": "SEDS (V = \\|x\\|²)",
+    "lpv": "LPV-DS (learned P)",
+    "clf_dm": "CLF-DM, plain RK4",
+    "clf_dm_projected": "CLF-DM, projecting integrator (safeguard)",
+    "dmp": "DMP (`movement_primitives`, peer)",
+}
 
 
 def projected_name(method: str) -> str:
     """The table's label of ``method`` integrated by its projecting safeguard."""
-    return f"{method} (projected)"
+    return f"{method}_projected"
 
 
 def fit_method(name: str, shape: Shape, **options) -> Reproducer:
@@ -560,6 +577,7 @@ def summary_table(
     rows: Sequence[dict],
     *,
     single_pattern_only: bool = False,
+    reference: str = REFERENCE,
     metrics_: Sequence[str] = (
         "position_rmse",
         "swept_area",
@@ -570,17 +588,31 @@ def summary_table(
         "fit_time",
     ),
 ) -> dict[str, dict]:
-    """Per method: the median of every metric over shapes, the mean reach fractions (``mean_random_unprojected``:
-    of random starts home without any projection), the mean share of steps a projection pulled, the number of
-    shapes where every start reached the target, and the worst shape by swept area."""
+    """Per method: the median of every metric over shapes, the mean reach fractions, the number of shapes where
+    every start reached the target, and the worst shape by swept area; besides:
+
+    - ``median_area_ratio``: the median over shapes of the method's swept area divided by ``reference``'s on the
+      same shape (NaN without ``reference`` rows): a median of per-shape ratios, not a ratio of medians;
+    - ``mean_random_unprojected``, ``min_random_unprojected``: the mean and the worst shape's share of random
+      starts home without any projection (``worst_unprojected_shape`` names it);
+    - ``mean_pulled_steps``, ``max_pull``: the mean share of steps a projection pulled and the farthest pull, in
+      extents (0 for a method that does not project).
+    """
     out: dict[str, dict] = {}
+    ref_area = {r["shape"]: r["swept_area"] for r in rows if r["method"] == reference}
     for method in dict.fromkeys(r["method"] for r in rows):
         sel = [r for r in rows if r["method"] == method and not (single_pattern_only and r["shape"] in MULTI_PATTERN)]
         entry = {f"median_{m}": float(np.nanmedian([r[m] for r in sel])) for m in metrics_}
+        ratios = [r["swept_area"] / ref_area[r["shape"]] for r in sel if r["shape"] in ref_area]
+        entry["median_area_ratio"] = float(np.nanmedian(ratios)) if ratios else math.nan
         entry["mean_demo_reach"] = float(np.mean([r["demo_reach"] for r in sel]))
         entry["mean_random_reach"] = float(np.mean([r["random_reach"] for r in sel]))
-        entry["mean_random_unprojected"] = float(np.mean([r.get("random_unprojected", r["random_reach"]) for r in sel]))
+        unprojected = [r.get("random_unprojected", r["random_reach"]) for r in sel]
+        entry["mean_random_unprojected"] = float(np.mean(unprojected))
+        entry["min_random_unprojected"] = float(np.min(unprojected))
+        entry["worst_unprojected_shape"] = sel[int(np.argmin(unprojected))]["shape"]
         entry["mean_pulled_steps"] = float(np.mean([r.get("pulled_steps", 0.0) for r in sel]))
+        entry["max_pull"] = float(np.max([r.get("max_pull", 0.0) for r in sel]))
         entry["shapes_all_reach"] = int(sum(r["demo_reach"] == 1.0 and r["random_reach"] == 1.0 for r in sel))
         worst = max(sel, key=lambda r: r["swept_area"] if np.isfinite(r["swept_area"]) else np.inf)
         entry["worst_shape"] = worst["shape"]
@@ -588,3 +620,51 @@ def summary_table(
         entry["n_shapes"] = len(sel)
         out[method] = entry
     return out
+
+
+def markdown_table(rows: Sequence[dict], *, reference: str = REFERENCE) -> str:
+    """The LASA table as Markdown, one line per method (a projected row apart, under its own label): swept area
+    (median, and the median per-shape ratio to ``reference``), RMSE and DTW over the single-pattern shapes, reach
+    and projection over every shape in ``rows`` (each header says which); what notebook 08 writes to
+    ``lasa_table.md``."""
+    single = summary_table(rows, single_pattern_only=True, reference=reference)
+    every = summary_table(rows, reference=reference)
+    n_single = next(iter(single.values()))["n_shapes"] if single else 0
+    n_all = next(iter(every.values()))["n_shapes"] if every else 0
+
+    def pct(x: float) -> str:
+        return f"{100 * x:.1f} %" if np.isfinite(x) else "—"
+
+    head = [
+        "method",
+        f"median swept area ({n_single} single-pattern)",
+        f"median area / {reference}'s (per shape)",
+        f"median RMSE ({n_single})",
+        f"median DTW ({n_single})",
+        f"shapes where every start is home (of {n_all})",
+        f"demo / random starts home ({n_all})",
+        f"random starts home without projection: mean (worst shape) ({n_all})",
+        f"steps a projection pulled (farthest, in extents) ({n_all})",
+    ]
+    lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
+    for method, s in single.items():
+        e = every[method]
+        pulled = f"{pct(e['mean_pulled_steps'])} ({e['max_pull']:.2g})" if e["max_pull"] > 0 else "0"
+        cells = [
+            f"{LABELS[method]} `{method}`" if method in LABELS else f"`{method}`",
+            f"{s['median_swept_area']:.1f}",
+            f"{s['median_area_ratio']:.3f}" if np.isfinite(s["median_area_ratio"]) else "—",
+            f"{s['median_position_rmse']:.2f}",
+            f"{s['median_dtw']:.2f}",
+            f"{e['shapes_all_reach']}",
+            f"{pct(e['mean_demo_reach'])} / {pct(e['mean_random_reach'])}",
+            pct(e["mean_random_unprojected"])
+            + (
+                f" ({pct(e['min_random_unprojected'])}, {e['worst_unprojected_shape']})"
+                if e["min_random_unprojected"] < 1
+                else ""
+            ),
+            pulled,
+        ]
+        lines.append("| " + " | ".join(cells) + " |")
+    return "\n".join(lines) + "\n"

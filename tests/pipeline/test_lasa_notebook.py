@@ -45,12 +45,12 @@ def test_smoke_run_on_one_shape_has_every_method_and_figure(tmp_path):
     metrics = json.loads((run_dir / "metrics.json").read_text())["08_lasa_stability"]
     methods = ["time_gmr", "state_gmr", "seds", "clf_dm", "gmr", "dmp"]
     # every method's row, and CLF-DM's projecting integrator as a row apart
-    assert metrics["shapes"] == ["Angle"] and set(metrics["summary"]) == {*methods, "clf_dm (projected)"}
+    assert metrics["shapes"] == ["Angle"] and set(metrics["summary"]) == {*methods, "clf_dm_projected"}
     assert {f"lasa_{m}.png" for m in methods} <= {p.name for p in (run_dir / "figures").iterdir()}
     rows = (run_dir / "lasa_rows.csv").read_text().splitlines()
     assert len(rows) == 1 + len(methods) + 1
     # the stable methods bring every start home, CLF-DM's field by plain RK4 without any projection
-    for m in ("seds", "clf_dm", "clf_dm (projected)"):
+    for m in ("seds", "clf_dm", "clf_dm_projected"):
         assert metrics["summary"][m]["shapes_all_reach"] == 1
     assert metrics["summary"]["clf_dm"]["mean_random_unprojected"] == 1.0
     assert metrics["summary"]["clf_dm"]["mean_pulled_steps"] == 0.0

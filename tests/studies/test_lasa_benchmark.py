@@ -145,3 +145,24 @@ def test_time_home_against_a_flow_with_a_known_arrival():
         fit_time=0.0,
     )
     assert B.evaluate_shape(shape, stuck, n_random=5)["random_time_home"] == np.inf
+
+
+@pytest.mark.parametrize("name", ["Sshape", "NShape"])
+def test_clf_dm_field_alone_decreases_v_under_plain_rk4(name):
+    """Issue 21's headline: CLF-DM's corrected field, fitted to real LASA demonstrations with the benchmark's rule
+    (its rate from the workspace bound) and integrated by the benchmark's plain RK4 at its step, with no
+    projection, decreases V at every step from every start of a grid over the workspace box, and brings each
+    home. Cheap: the 7 demonstrations at every 4th sample, one WSAQF start of 100 iterations."""
+    full = B.lasa_shapes([name])[0]
+    shape = B.Shape(
+        name, [p[::4] for p in full.positions], [v[::4] for v in full.velocities], [t[::4] for t in full.times]
+    )
+    rep = B.fit_method("clf_dm", shape, wsaqf={"max_iter": 100, "n_starts": 0})
+    model = rep.model
+    lo, hi = B.workspace_box(shape)
+    starts = np.stack(np.meshgrid(*(np.linspace(a, b, 5) for a, b in zip(lo, hi))), axis=-1).reshape(-1, 2)
+    paths = B.integrate_field(rep.field, starts, B.HORIZON * shape.duration, 5.0 * full.dt)
+    V = np.stack([model.lyapunov_(x) for x in paths])  # (n_steps + 1, 25)
+    assert np.all(V[0] > 0) and np.all(np.isfinite(V))
+    assert np.all(V[1:] < V[:-1]), "a plain RK4 step of the corrected field raised V"
+    assert np.all(np.linalg.norm(paths[-1] - shape.target, axis=1) <= B.REACH_TOLERANCE * shape.extent)
