@@ -1,16 +1,24 @@
 """CLF-DM (Khansari-Zadeh & Billard, RAS 2014): a learned control-Lyapunov function and the minimal run-time
-correction of an unconstrained GMR field that makes it provably reach the target.
+correction of an unconstrained GMR field that makes the corrected field, in continuous time, provably reach the
+target.
 
 The Lyapunov function (WSAQF)
 -----------------------------
-A weighted sum of asymmetric quadratic functions of ``e = x − x*`` (target x*):
+A weighted sum of asymmetric quadratic functions of ``e = x − x*`` (target x*), in the scaled coordinates
+``e / scale`` (scale: the data's RMS distance from the target):
 
-    V(x) = eᵀP₀e + Σ_{l=1..L} β_l(e) s_l(e)²,   s_l(e) = eᵀP_l(e − μ_l),   β_l = 1 if s_l ≥ 0 else 0,
+    V(x) = eᵀP₀e + Σ_{l=1..L} ψ(s_l(e)),   s_l(e) = eᵀP_l(e − μ_l),
 
-i.e. ``V = eᵀP₀e + Σ_l max(0, s_l)²``, with symmetric ``P₀ ≻ 0`` and ``P_l ⪰ 0`` and free centres ``μ_l`` (d,).
-``max(0, s)²`` has the continuous derivative ``2 max(0, s)``, so V is C¹ with
+with symmetric ``P₀ ≻ 0`` and ``P_l ⪰ 0`` and centres ``μ_l`` (d,). The paper's switch is ``β_l s_l²`` with
+``β_l = 1`` if ``s_l ≥ 0`` else 0, i.e. ``ψ(s) = max(0, s)²`` (``smooth`` δ = 0 here), whose derivative
+``2 max(0, s)`` has a kink at s = 0. By default ψ is smoothed to ``ψ(s) = s³ / (s + δ)`` for s > 0 and 0
+otherwise (δ = ``smooth``): C² (ψ' and ψ'' vanish at 0), convex, non-decreasing, ``≤ max(0, s)²`` and
+``→ max(0, s)²`` as s grows. And the asymmetric terms are bounded by construction (a smooth reparametrisation,
+:class:`WSAQF`'s ``max_asymmetry``, ``max_center``): ``tr P_l < max_asymmetry`` and ``|μ_l| < max_center`` in
+scaled units, so V is not stiff where the data are (unbounded, the fit made P_l large and the corrected field
+too stiff for a fixed-step integrator: ``docs/notes/lasa-benchmark.md``). V is C¹ (C² for δ > 0) with
 
-    ∇V(x) = 2P₀e + Σ_l 2 max(0, s_l) (2P_l e − P_l μ_l).
+    ∇V(x) = 2P₀e + Σ_l ψ'(s_l) (2P_l e − P_l μ_l).
 
 What the fit must satisfy, and why it then is a Lyapunov candidate with a unique minimum at the target
 (named constraints ``p0_positive``: λ_min(P₀) > 0, and ``pl_psd_l``: λ_min(P_l) ≥ 0, both true by construction:
@@ -18,9 +26,10 @@ What the fit must satisfy, and why it then is a Lyapunov candidate with a unique
 
 1. ``V(x*) = 0`` and ``V(x) ≥ eᵀP₀e ≥ λ_min(P₀)|e|² > 0`` off the target: positive definite, radially unbounded,
    the target its unique (global) minimum.
-2. No other stationary point. Where ``s_l > 0``: ``eᵀ(2P_l e − P_l μ_l) = eᵀP_l e + s_l > 0``; so
+2. No other stationary point. Where ``s_l > 0``: ``eᵀ(2P_l e − P_l μ_l) = eᵀP_l e + s_l > 0``, and ψ' ≥ 0
+   (ψ' = 0 where ``s_l ≤ 0``); so
 
-       eᵀ∇V(x) = 2eᵀP₀e + Σ_l 2 max(0, s_l)(eᵀP_l e + s_l) ≥ 2 λ_min(P₀) |e|²,
+       eᵀ∇V(x) = 2eᵀP₀e + Σ_l ψ'(s_l)(eᵀP_l e + s_l) ≥ 2 λ_min(P₀) |e|²,
 
    V increases strictly along every ray from the target (its sublevel sets are star-shaped about it) and
    ``|∇V(x)| ≥ 2 λ_min(P₀) |e| > 0`` off the target: the correction below is finite everywhere.
@@ -39,15 +48,18 @@ distance from the target). The demonstrations end at rest at the target, where t
 the last samples left (not zero, and rough at the scale of a millimetre in LASA): a fixed integration step there
 chatters round a point instead of following the flow. Far from the data the GMR extrapolates its linear
 pieces without bound, so its speed is also capped at ``speed_cap`` times the fastest demonstrated speed (a
-continuous rescaling; the guarantee does not depend on f̂). Near the target the WSAQF is homogeneous of degree two
-(``s_l ≈ −eᵀP_lμ_l`` is linear there), so ``∇Vᵀe = 2V`` and the sink needs no correction. With
-``ρ(x) = λ(x) V(x)`` (λ(x) ≥ λ > 0 [1/s], continuous in x: along the demonstrations, near the target and away
-from the data it may differ, :meth:`CLFDM.rate_at`; in the bounds below λ is the smallest, ``min_rate_``)
+continuous rescaling; the guarantee does not depend on f̂). Near the target V is ``eᵀP₀e`` to leading order
+(``s_l ≈ −eᵀP_lμ_l`` is linear there, and ψ(s) = O(s²), O(s³) when smoothed), so ``∇Vᵀe ≈ 2V`` and the sink needs
+no correction. The correction is the paper's, in continuous time:
 
-    ẋ = f̂(x) + u(x),   u = −max(0, ∇Vᵀf̂ + ρ) / |∇V|² ∇V,
+    ẋ = f̂(x) + u(x),   u = −max(0, ∇Vᵀf̂ + ρ(x)) / |∇V|² ∇V,
 
-the smallest (Euclidean) change of f̂ with ``∇Vᵀẋ ≤ −ρ``: where the GMR already decreases V fast enough it is used
-unchanged; elsewhere only its component along ∇V is changed, to ``V̇ = −ρ``. So everywhere
+the smallest (Euclidean) change of f̂ with ``∇Vᵀẋ ≤ −ρ(x)``: where the GMR already decreases V fast enough it is
+used unchanged; elsewhere only its component along ∇V is changed, to ``V̇ = −ρ``. The paper takes
+``ρ(x) = ρ₀ (1 − exp(−κ |e|))`` (``CLFDM(rho0=..., kappa=...)``): asymptotic stability, no rate. The default is a
+variant, ``ρ(x) = λ(x) V(x)`` (λ(x) ≥ λ > 0 [1/s], continuous in x: along the demonstrations, near the target
+and away from the data it may differ, :meth:`CLFDM.rate_at`; in the bounds below λ is the smallest,
+``min_rate_``), which makes the stability exponential and gives the bounds below. With it, everywhere
 
     V̇ = ∇Vᵀ(f̂ + u) ≤ −λ V   ⇒   V(x(t)) ≤ V(x(0)) e^{−λt},
     |x(t) − x*|² ≤ V(x(0)) e^{−λt} / λ_min(P₀),
@@ -57,18 +69,25 @@ global exponential stability of the target, and a bound on the time to come with
 ∇V ≠ 0 off the target), so solutions exist; λ trades the guaranteed rate against how much the demonstrations'
 own (GMR) motion is changed, which is why it may be larger away from the data, where there is no motion to keep.
 
+The guarantee is of the continuous-time flow. The learned field's own behaviour is a plain integration of
+:meth:`CLFDM.predict` (the LASA benchmark's ``clf_dm`` row, RK4 at a fixed step, where the bounded, smoothed WSAQF
+keeps the field smooth enough for V to decrease at every step on the shapes tested); a fixed step can still
+raise V where the corrected field is stiff, which is what the projecting integrator below guards against.
+
 Reach from a whole workspace, by construction (:meth:`CLFDM.integrate`, :meth:`CLFDM.rate_to_reach`)
 ------------------------------------------------------------------------------------------------------
-:meth:`CLFDM.integrate` is RK4 with every step held to the discrete form of the guarantee,
+:meth:`CLFDM.integrate`, a discrete-time safeguard, is RK4 with every step held to the discrete form of the
+guarantee,
 ``V(x_{k+1}) ≤ V(x_k) e^{−λh}`` (λ = :attr:`CLFDM.min_rate_`, h the step): a step that misses it (the correction
 has a kink where it switches on, and where the WSAQF's level sets are elongated the corrected field is stiff for
 a fixed step) is pulled back along its ray from the target onto the level ``V(x_k) e^{−λh}``; V grows strictly
 along every ray (``eᵀ∇V > 0``, property 2), so that point exists, is unique, and bisection finds it from below.
-By induction every sampled point satisfies ``V(x_k) ≤ V(x_0) e^{−λkh}``, whatever f̂ and h. With the two bounds
+By induction every sampled point satisfies ``V(x_k) ≤ V(x_0) e^{−λkh}``, whatever f̂, ρ and h; it reports how
+often and how far it pulled (``integrate(..., pulls=True)``). With the two bounds
 of property 1 in the data's units, ``c₁|e|² ≤ V(e)`` with ``c₁ = λ_min(P₀) / scale²``, and ``V ≤ V_max`` on a
 box B of starts, where ``V_max`` is V's largest value at B's 2^d corners (V is convex: ``eᵀP₀e`` is, and so is
-each ``max(0, s_l)²``, the square of a non-negative convex function, as ``s_l`` is a convex quadratic for
-``P_l ⪰ 0``; a convex function's maximum over a box is at a vertex), every trajectory from every start in B
+each ``ψ(s_l)``, a convex non-decreasing ψ of ``s_l``, a convex quadratic for ``P_l ⪰ 0``; a convex function's
+maximum over a box is at a vertex), every trajectory from every start in B
 satisfies ``c₁|x_k − x*|² ≤ V(x_k) ≤ V_max e^{−λkh}``. So it is within r of the target at every sample time
 ``kh ≥ T`` once
 
@@ -141,6 +160,13 @@ class WSAQF:
     max_samples : int
         The fit uses at most this many samples (evenly strided).
     random_state : int
+    max_asymmetry : float or None
+        Bound c on each ``tr P_l`` (scaled units: ``P_l = c L_lL_lᵀ / (1 + tr L_lL_lᵀ)``,
+        so ``tr P_l < c``); None: unbounded (the paper's, and files saved before the bound existed).
+    max_center : float or None
+        Bound on each ``|μ_l|`` (scaled units, ``μ_l = R m / sqrt(1 + |m|²)``); None: unbounded.
+    smooth : float
+        δ of the switch ``ψ(s) = s³ / (s + δ)`` (s > 0; module docstring); 0: the paper's ``max(0, s)²``.
 
     Attributes
     ----------
@@ -361,6 +387,12 @@ class CLFDM:
     random_state : int
     columns : sequence of str, optional
         The position channels when :meth:`fit` is given demonstrations (default ``x``, ``y``).
+    rho0 : float, optional
+        ρ₀ [1/s, V being dimensionless] of the paper's decrease ``ρ(x) = ρ₀ (1 − exp(−κ |x − x*|))``
+        (:meth:`decrease`). Default None: the exponential-rate variant ``ρ = λ(x) V(x)``, which the bounds of
+        :meth:`rate_to_reach` and :meth:`time_to_reach` assume for the field itself (module docstring).
+    kappa : float, optional
+        κ [1/units of x] of the paper's ρ; default 1 / the data's RMS distance from the target.
 
     Attributes
     ----------

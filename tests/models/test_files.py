@@ -40,6 +40,29 @@ def test_clfdm_round_trip_is_bit_identical(fitted, tmp_path):
     assert again.info_ == loaded.info_
 
 
+def test_clfdm_file_saved_before_the_bounded_smoothed_wsaqf_loads_with_its_old_behaviour(fitted, tmp_path):
+    """A file without max_asymmetry, max_center, smooth (WSAQF) and rho0, kappa (CLFDM) was fitted and evaluated
+    with the paper's max(0, s)² switch and ρ = λV: it loads with both, V as the stored matrices give it."""
+
+    def legacy(arrays, meta):
+        for key in ("max_asymmetry", "max_center", "smooth"):
+            del meta["wsaqf_params"][key]
+        for key in ("rho0", "kappa"):
+            del meta["params"][key]
+
+    model = fitted[0]
+    old = CLFDM.load(_tampered(model.save(tmp_path / "clf.npz"), tmp_path, legacy))
+    w = old.lyapunov_
+    assert w.smooth == 0.0 and w.max_asymmetry is None and w.max_center is None and old.rho0 is None
+    assert model.lyapunov_.smooth > 0  # today's default differs, so the test would see the wrong switch
+    pts = np.random.default_rng(2).normal(0, 4, (100, 2))
+    z = (pts - w.target_) / w.scale_
+    s = np.einsum("ni,lij,nj->nl", z, w.P_, z) - np.einsum("ni,lij,lj->nl", z, w.P_, w.centers_)
+    v_paper = np.einsum("ni,ij,nj->n", z, w.P0_, z) + np.sum(np.maximum(s, 0.0) ** 2, axis=1)
+    np.testing.assert_allclose(w(pts), v_paper, rtol=1e-12)
+    np.testing.assert_allclose(old.decrease(pts), old.rate_at(pts) * v_paper, rtol=1e-12)
+
+
 def _tampered(path, tmp_path, change):
     arrays, meta = read_npz(path, CLFDM_SCHEMA)
     change(arrays, meta)
