@@ -382,8 +382,9 @@ def test_a_clfdm_fitted_on_lasa_answers_with_its_own_field(lasa_clfdm, capsys):
     np.testing.assert_allclose(paths, np.swapaxes(model.integrate(starts, 10.0, 0.1), 0, 1), rtol=1e-12)
     V = model.lyapunov_(paths.reshape(-1, 2)).reshape(paths.shape[:2])
     assert np.all(np.diff(V, axis=1) < 0)
-    # every path reaches the demonstrations' common end, which the model took as its target
-    assert np.linalg.norm(paths[:, -1] - model.target_, axis=1).max() < 0.1  # mm, from 60 mm away
+    # every path reaches the demonstrations' common end, which the model took as its target: home by the LASA
+    # benchmark's rule, within 1 % of Sshape's 51 mm extent (from 60 mm away; not a guarantee at 10 s, a measure)
+    assert np.linalg.norm(paths[:, -1] - model.target_, axis=1).max() < 0.5  # mm
 
     code, out, _ = run(["predict", "--model", path, "--at", at[0], "--duration", "1", "--format", "csv"], capsys)
     assert code == 0 and out.splitlines()[0] == "start,t [s],x [mm],y [mm]"
