@@ -16,10 +16,7 @@ clock) at the map's fixed ``time_step``; a command ``(v, omega)`` is held for on
     Full rigid-body physics of the URDF (``lfd/urdf/turtlebot.urdf``): two velocity-servoed wheel joints found by
     name, frictionless casters, gravity and friction, contact response. For studies of the drive itself.
 
-The depth scan is cast analytically against the map's boxes (walls, obstacles, the moving box where it is):
-a slab-method ray/box intersection in numpy for all rays of all robots at once, exactly what pybullet's
-``rayTestBatch`` returns on the same scene (``tests/world/test_sim.py`` checks it against ``rayTestBatch``) at ~1/30
-of its cost per ray.
+The depth scan is cast analytically against the map's boxes (:mod:`lfd.world.scan`).
 
 Frames follow ROS: the world's x, y span the arena from its lower-left corner, z is up, theta is the heading
 counter-clockwise from +x; the robot's x points forward. Units SI.
@@ -46,6 +43,7 @@ import numpy as np
 
 from lfd.optional import lazy
 from lfd.world.maps import DRIVES, Box, Map
+from lfd.world.scan import ScanBoxes, cast_rays, nearest_obstacle, ray_angles, scan_boxes, sense
 
 pb = lazy("pybullet")
 
@@ -59,8 +57,6 @@ WHEEL_JOINTS = ("wheel_left_joint", "wheel_right_joint")
 # Wheel motors are stiff velocity servos; this torque limit [N m] is far above what a 6 kg base needs for the
 # demonstrator's accelerations (~0.1 N m per wheel), so the wheels track their targets.
 _MOTOR_FORCE = 2.0
-# Rays start just outside the robot's body so they never hit the robot itself.
-_RAY_START_CLEARANCE = 0.005
 _GEOMETRY_TOL = 1e-6
 #: Time constant [s] of the velocity drive's first-order response to a command. The wheeled model's servos reach
 #: 68 % of a step in v after 0.05 s and 93 % after 0.1 s (tau 0.037-0.044 s), 64 % / 89 % in omega (0.041-0.049
@@ -108,17 +104,6 @@ def _command_steps(map: Map) -> int:
             f"command period 1/{map.command_rate} s is not a whole number of time steps of {map.time_step} s"
         )
     return int(round(steps))
-
-
-def _ray_angles(map: Map, full_circle: bool, n_rays: int) -> np.ndarray:
-    if n_rays < 1:
-        raise ValueError(f"n_rays must be at least 1, got {n_rays!r}")
-    if full_circle:
-        # n rays evenly around the circle, none duplicated at +-pi
-        return -math.pi + 2.0 * math.pi * np.arange(n_rays) / n_rays
-    if n_rays == 1:
-        return np.zeros(1)
-    return np.linspace(-0.5 * map.sensor.fov, 0.5 * map.sensor.fov, n_rays)
 
 
 def _connect() -> int:
@@ -365,81 +350,6 @@ def _base_state(c: int, body: int) -> tuple[float, float, float, float, float]:
     return pos[0], pos[1], theta, lin[0] * math.cos(theta) + lin[1] * math.sin(theta), ang[2]
 
 
-class _ScanBoxes(NamedTuple):
-    """Boxes a horizontal scan at the sensor's height can hit, as arrays (b,): centre, half extents, cos/sin yaw."""
-
-    cx: np.ndarray
-    cy: np.ndarray
-    hx: np.ndarray
-    hy: np.ndarray
-    cos: np.ndarray
-    sin: np.ndarray
-
-
-def _scan_boxes(m: Map, boxes) -> _ScanBoxes:
-    tall = [b for b in boxes if b.height > m.sensor.height]
-    arr = np.array([[*b.center, *b.half_extents, math.cos(b.yaw), math.sin(b.yaw)] for b in tall], dtype=float).reshape(
-        -1, 6
-    )
-    return _ScanBoxes(*arr.T)
-
-
-def _scan(m: Map, boxes: _ScanBoxes, poses: np.ndarray, cos_sin: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """The scans of all robots at ``poses`` (m, 3) against ``boxes``, by the slab method.
-
-    Each ray runs from ``radius + 5 mm`` off the robot's centre (never inside its own body) to ``range_max``, the
-    segment pybullet's ``rayTestBatch`` would cast; the range is the distance from the centre to the first box
-    face it crosses (a ray that starts inside a box reads its start). Elementwise only, so a robot's scan does not
-    depend on the others in the batch.
-
-    Returns
-    -------
-    ranges : ndarray (m, n_rays)
-        Noise-free distances [m] from each robot's centre, ``range_max`` where nothing is hit (not yet clipped
-        to the sensor's range).
-    hit : ndarray of bool (m, n_rays)
-    """
-    s = m.sensor
-    ct = np.cos(poses[:, 2])[:, None]
-    st = np.sin(poses[:, 2])[:, None]
-    # ray directions in the world frame, (m, n_rays) each
-    dx = cos_sin[:, 0] * ct - cos_sin[:, 1] * st
-    dy = cos_sin[:, 0] * st + cos_sin[:, 1] * ct
-    r0 = m.robot.radius + _RAY_START_CLEARANCE
-    r1 = max(s.range_max, r0 + 1e-3)
-    # everything (m, n_rays, b): the ray of each robot in the frame of each box, origin (ox, oy), direction (ux, uy)
-    c, sn = boxes.cos, boxes.sin
-    rx, ry = poses[:, 0, None] - boxes.cx, poses[:, 1, None] - boxes.cy
-    ox, oy = (c * rx + sn * ry)[:, None, :], (-sn * rx + c * ry)[:, None, :]
-    dx, dy = dx[..., None], dy[..., None]
-    ux, uy = c * dx + sn * dy, -sn * dx + c * dy
-    with np.errstate(divide="ignore", invalid="ignore"):
-        ax, bx = (-boxes.hx - ox) / ux, (boxes.hx - ox) / ux
-        ay, by = (-boxes.hy - oy) / uy, (boxes.hy - oy) / uy
-        # fmin/fmax skip the nan of a ray lying exactly on a face's line (0 / 0): the other axis decides
-        near = np.fmax(np.fmin(ax, bx), np.fmin(ay, by))
-        far = np.fmin(np.fmax(ax, bx), np.fmax(ay, by))
-    crosses = (near <= far) & (far >= r0) & (near <= r1)
-    best = np.where(crosses, np.maximum(near, r0), np.inf).min(axis=2, initial=np.inf)
-    hit = np.isfinite(best)
-    return np.where(hit, best, s.range_max), hit
-
-
-def _sense(m: Map, ranges: np.ndarray, hit: np.ndarray, noise: float, rng: np.random.Generator) -> np.ndarray:
-    """One robot's scan (n_rays,) with its depth noise drawn from ``rng``, clipped to the sensor's range."""
-    if noise > 0:
-        ranges = np.where(hit, ranges + rng.normal(0.0, noise, len(ranges)), ranges)
-    return np.clip(ranges, m.sensor.range_min, m.sensor.range_max)
-
-
-def _nearest(m: Map, ranges: np.ndarray, angles: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Shortest ranges (m,) [m] of scans (m, n_rays) and their bearings [rad]; nothing in range: range_max, 0."""
-    i = np.argmin(ranges, axis=1)
-    d = ranges[np.arange(len(ranges)), i]
-    none = d >= m.sensor.range_max
-    return np.where(none, m.sensor.range_max, d), np.where(none, 0.0, angles[i])
-
-
 def _noise_std(name: str, value) -> float:
     value = float(value)
     if not math.isfinite(value) or value < 0:
@@ -507,11 +417,11 @@ class _Simulation:
         #: "velocity" or "wheels" (:data:`DRIVES`).
         self.drive = _check_drive(map, drive)
         self._alpha = math.exp(-map.time_step / DRIVE_TIME_CONSTANT)
-        self._static_scan_boxes = _scan_boxes(map, map.walls + map.boxes)
+        self._static_scan_boxes = scan_boxes(map, map.walls + map.boxes)
         self.moving_obstacle = bool(moving_obstacle)
         self.full_circle = bool(map.sensor.full_circle if full_circle is None else full_circle)
         self.n_rays = int(map.sensor.n_rays if n_rays is None else n_rays)
-        self.angles = _ray_angles(map, self.full_circle, self.n_rays)
+        self.angles = ray_angles(map, self.full_circle, self.n_rays)
         self._cos_sin = np.column_stack([np.cos(self.angles), np.sin(self.angles)])
         #: Physics steps per command period.
         self.steps_per_command = _command_steps(map)
@@ -534,13 +444,13 @@ class _Simulation:
             return None
         return self.map.moving_obstacle.box_at(self.time)
 
-    def _scan_boxes_now(self) -> _ScanBoxes:
+    def _scan_boxes_now(self) -> ScanBoxes:
         """The boxes a scan can hit now: walls, obstacles and the moving box where pybullet has it."""
         if not self.moving_obstacle:
             return self._static_scan_boxes
         box = self.moving_box()
-        moving = _scan_boxes(self.map, (dataclasses.replace(box, height=self._scene.moving_height),))
-        return _ScanBoxes(*(np.concatenate([a, b]) for a, b in zip(self._static_scan_boxes, moving)))
+        moving = scan_boxes(self.map, (dataclasses.replace(box, height=self._scene.moving_height),))
+        return ScanBoxes(*(np.concatenate([a, b]) for a, b in zip(self._static_scan_boxes, moving)))
 
     def _body_clearance(self, xy: np.ndarray) -> np.ndarray:
         """Distance (m,) [m] between the bodies of robots at ``xy`` (m, 2) and the nearest obstacle, wall or the
@@ -838,8 +748,8 @@ class World(_Simulation):
         """
         if self._scan_cache is not None and self._scan_cache[0] == self._steps:
             return self._scan_cache[1].copy(), self.angles.copy()
-        ranges, hit = _scan(self.map, self._scan_boxes_now(), self.pose()[None, :], self._cos_sin)
-        ranges = _sense(self.map, ranges[0], hit[0], self.depth_noise, self.rng)
+        ranges, hit = cast_rays(self.map, self._scan_boxes_now(), self.pose()[None, :], self._cos_sin)
+        ranges = sense(self.map, ranges[0], hit[0], self.depth_noise, self.rng)
         self._scan_cache = (self._steps, ranges)
         return ranges.copy(), self.angles.copy()
 
@@ -849,7 +759,7 @@ class World(_Simulation):
         With nothing in range the distance is ``range_max`` and the bearing 0 (straight ahead).
         """
         ranges, _ = self.depth_scan()
-        d, bearing = _nearest(self.map, ranges[None, :], self.angles)
+        d, bearing = nearest_obstacle(self.map, ranges[None, :], self.angles)
         return float(d[0]), float(bearing[0])
 
     def in_contact(self) -> bool:
@@ -1074,14 +984,14 @@ class MultiRobotWorld(_Simulation):
     def depth_scan(self) -> np.ndarray:
         """Scans (m, n_rays) of the active robots [m], noise and clipping as :meth:`World.depth_scan`; the ray
         angles are :attr:`angles`. Every call draws new noise."""
-        ranges, hit = _scan(self.map, self._scan_boxes_now(), self._true_state()[:, :3], self._cos_sin)
+        ranges, hit = cast_rays(self.map, self._scan_boxes_now(), self._true_state()[:, :3], self._cos_sin)
         sigma = self.depth_noise[self._active]
         out = np.clip(ranges, self.map.sensor.range_min, self.map.sensor.range_max)
         for row in np.flatnonzero(sigma > 0).tolist():
-            out[row] = _sense(self.map, ranges[row], hit[row], sigma[row], self.rngs[self._active[row]])
+            out[row] = sense(self.map, ranges[row], hit[row], sigma[row], self.rngs[self._active[row]])
         return out
 
     def obstacle_distance(self) -> tuple[np.ndarray, np.ndarray]:
         """Shortest range (m,) [m] of each active robot's scan and its bearing [rad], as
         :meth:`World.obstacle_distance`."""
-        return _nearest(self.map, self.depth_scan(), self.angles)
+        return nearest_obstacle(self.map, self.depth_scan(), self.angles)

@@ -206,7 +206,7 @@ def test_depth_scan_is_what_pybullet_ray_casts_see(task):
     of either lies within 2 mm of the other's box outline)."""
     import pybullet as pb
 
-    from lfd.world import sim
+    from lfd.world import scan, sim
 
     m = load_map(task)
     rng = np.random.default_rng(0)
@@ -216,11 +216,11 @@ def test_depth_scan_is_what_pybullet_ray_casts_see(task):
         boxes = m.boxes + m.walls + (w.moving_box(),)
         poses = rng.uniform([0, 0, -np.pi], [*m.arena_size, np.pi], (3000, 3))
         poses = poses[m.clearance(poses[:, :2], boxes=boxes[: len(m.boxes)] + boxes[-1:]) > m.robot.radius + 0.01][:300]
-        ours, hit = sim._scan(m, w._scan_boxes_now(), poses, w._cos_sin)
+        ours, hit = scan.cast_rays(m, w._scan_boxes_now(), poses, w._cos_sin)
         # the segments the scan stands for, cast by pybullet
         world_angle = poses[:, 2:] + w.angles
         u = np.stack([np.cos(world_angle), np.sin(world_angle)], axis=-1)
-        r0, r1 = m.robot.radius + 0.005, m.sensor.range_max
+        r0, r1 = m.robot.radius + scan.RAY_START_CLEARANCE, m.sensor.range_max
         z = np.full(u.shape[:2] + (1,), m.sensor.height)
         a = np.concatenate([poses[:, None, :2] + r0 * u, z], axis=-1).reshape(-1, 3)
         b = np.concatenate([poses[:, None, :2] + r1 * u, z], axis=-1).reshape(-1, 3)
