@@ -139,6 +139,10 @@ class GMR:
         self._A, self._A2, self._b, self._cond = A, A.reshape(K * do, di), b, cond
         self._cond_flat = cond.reshape(K, do * do)
         self._x_c, self._y_c = x_c, y_c
+        # predict_rows / predict_row: the whitening W_k and the regression A_k as one map of d_k = x - mu_i,k,
+        # (di, di + do, K) with the components last, and the means and conditionals laid out alike.
+        maps = np.concatenate([white, A], axis=1).transpose(2, 1, 0)
+        self._row_t = tuple(np.ascontiguousarray(a) for a in (maps, mu_i.T, mu_o.T, cond.transpose(1, 2, 0)))
         self._x_scale = float(
             np.sqrt(np.max(np.diagonal(s_ii, axis1=1, axis2=2))) + np.max(np.abs(mu_i - x_c)) + 1e-300
         )
@@ -343,26 +347,61 @@ class GMR:
         """Mean (n, d_out) and covariance (n, d_out, d_out) of each query row by the direct (centred) forms.
 
         For the batched control loop: every row's result is the same, bit for bit, whichever other rows are in
-        the batch (no BLAS product, whose rounding can depend on the batch size, and no batch-wide choice of
-        form as in :meth:`predict`). Agrees with :meth:`predict_one` to rounding.
+        the batch, and the same as :meth:`predict_row` gives for that row on floats. So the arithmetic is
+        elementwise in a fixed order: loops over the few input and output dimensions, sums over the components
+        in index order (``np.add.accumulate`` along them), no BLAS product and no ``einsum`` (whose reductions
+        group their terms by the machine's vector width), no batch-wide choice of form as in :meth:`predict`.
+        With d_k = x − μ_i,k, the whitened input W_k d_k and the component's mean μ_o,k + A_k d_k come from one
+        pass. Agrees with :meth:`predict_one` to rounding.
 
         Parameters
         ----------
         X : array_like, shape (n, d_in)
         """
         X = self._check_queries(X)
-        d = X[:, None, :] - self._mu_i  # (n, K, di)
-        z = np.einsum("kij,nkj->nki", self._white, d)
-        logp = self._lognorm - 0.5 * np.einsum("nki,nki->nk", z, z)
-        logp -= logp.max(axis=1, keepdims=True)
-        h = np.exp(logp)
-        h /= h.sum(axis=1, keepdims=True)
-        comp = np.einsum("koi,ni->nko", self._A, X - self._x_c) + self._b  # (n, K, do)
-        mean = np.einsum("nk,nko->no", h, comp)
-        dev = comp - mean[:, None, :]
-        cov = np.einsum("nk,nko,nkp->nop", h, dev, dev) + np.einsum("nk,kop->nop", h, self._cond)
-        cov = 0.5 * (cov + cov.transpose(0, 2, 1))
-        return mean + self._y_c, cov
+        di = self._di
+        maps, mu_i, mu_o, cond = self._row_t
+        # Queries on the last axis: every step is an elementwise pass over arrays (..., K, n).
+        prod = maps[:, :, :, None] * (X.T[:, None, :] - mu_i[:, :, None])[:, None]  # (di, di + do, K, n)
+        s = prod[0]
+        for j in range(1, di):
+            s = s + prod[j]
+        zz = s[:di] * s[:di]
+        q = zz[0]
+        for i in range(1, di):
+            q = q + zz[i]
+        logp = self._lognorm[:, None] - 0.5 * q
+        h = np.exp(logp - logp.max(axis=0))
+        h = h / np.add.accumulate(h, axis=0)[-1]
+        comp = s[di:] + mu_o[:, :, None]  # (do, K, n)
+        mean = np.add.accumulate(h * comp, axis=1)[:, -1]
+        dev = comp - mean[:, None]
+        # h_k (S_k|i + d_k d_k^T) summed over k; exactly symmetric (S_k|i is, and d_o d_p = d_p d_o)
+        cov = np.add.accumulate(h * (cond[:, :, :, None] + dev[:, None] * dev[None, :]), axis=2)[:, :, -1]
+        return np.ascontiguousarray(mean.T), np.ascontiguousarray(cov.transpose(2, 0, 1))
+
+    def predict_row(self, x) -> tuple[list[float], list[list[float]]]:
+        """:meth:`predict_rows` of one query (d_in floats): mean (d_out,) and covariance (d_out, d_out) as lists
+        of floats, the same operations on arrays of the K components, so the same numbers bit for bit (the
+        one-robot control step). No checks: the caller passes finite floats."""
+        di = self._di
+        maps, mu_i, mu_o, cond = self._row_t
+        prod = maps * (np.array(x)[:, None] - mu_i)[:, None]  # (di, di + do, K)
+        s = prod[0]
+        for j in range(1, di):
+            s = s + prod[j]
+        zz = s[:di] * s[:di]
+        q = zz[0]
+        for i in range(1, di):
+            q = q + zz[i]
+        logp = self._lognorm - 0.5 * q
+        h = np.exp(logp - max(logp.tolist()))
+        h = h / np.add.accumulate(h)[-1]
+        comp = s[di:] + mu_o  # (do, K)
+        mean = np.add.accumulate(h * comp, axis=1)[:, -1]
+        dev = comp - mean[:, None]
+        cov = np.add.accumulate(h * (cond + dev[:, None] * dev[None, :]), axis=2)[:, :, -1]
+        return mean.tolist(), cov.tolist()
 
     def predict_one(self, x) -> tuple[np.ndarray, np.ndarray]:
         """Fast path for one query (the control loop): mean (d_out,) and covariance (d_out, d_out).
