@@ -52,7 +52,11 @@ Everything is vectorised over points: arrays (n, d).
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
+
+from lfd.policies.unicycle import fclip, fhypot, fmax
 
 __all__ = [
     "modulation_matrices",
@@ -380,3 +384,118 @@ def sensed_gamma(position, heading, distance, bearing, safe_distance: float) -> 
     a = float(heading) + float(bearing)
     normal = -np.array([np.cos(a), np.sin(a)])
     return float(distance) / safe_distance, normal
+
+
+# --------------------------------------------------------------------------------------------- one point on floats
+# The planar functions above for one point, on Python floats with the same operations in the same order: the same
+# numbers bit for bit (the stable policy's one-robot command; tests/policies/test_stable_policy.py).
+
+
+def fsign(x: float) -> float:
+    """``np.sign`` of a finite float (+0.0 for either zero)."""
+    return 1.0 if x > 0 else (-1.0 if x < 0 else 0.0)
+
+
+def fpower(x: float, exponent: float) -> float:
+    """``array ** exponent`` for one element: numpy's shortcuts for the exponents 1, 2, 0.5, -1 and 0, its power
+    ufunc otherwise."""
+    if exponent == 1.0:
+        return x
+    if exponent == 2.0:
+        return x * x
+    if exponent == 0.5:
+        return math.sqrt(x)
+    if exponent == -1.0:
+        return 1.0 / x
+    if exponent == 0.0:
+        return 1.0
+    return float(np.power(x, exponent))
+
+
+def obstacle_weights_one(gamma: list[float]) -> list[float]:
+    """:func:`obstacle_weights` of one point's Γ of m obstacles."""
+    g = [fmax(v - 1.0, 0.0) for v in gamma]
+    m = len(g)
+    if m == 1:
+        return [1.0]
+    w = [1.0] * m
+    for i in range(m):
+        for j in range(m):
+            if i != j:
+                den = g[i] + g[j]
+                factor = g[j] / den if math.isfinite(den) and den > 0 else 0.5
+                w[i] = w[i] * (0.0 if math.isinf(g[i]) else (1.0 if math.isinf(g[j]) else factor))
+    touching = [v <= 0 for v in g]
+    if any(touching):
+        count = float(sum(touching))
+        w = [(1.0 if t else 0.0) / count for t in touching]
+    return w
+
+
+def modulate_planar_one(f, gamma, normal, obstacle_velocity, reference, *, reactivity=1.0, cutoff=None):
+    """:func:`modulate_planar` of one point: ``f`` (2,) and, per obstacle, Γ, a normal (2,), a velocity (2,)
+    and a reference direction (2,) (lists of m); returns (u1, u2)."""
+    if reactivity < 1:
+        raise ValueError(f"reactivity must be at least 1, got {reactivity!r}")
+    m = len(gamma)
+    active = [math.isfinite(g) if cutoff is None else g < 1.0 + cutoff for g in gamma]
+    w = obstacle_weights_one([g if a else math.inf for g, a in zip(gamma, active)])
+    w = [wi if a else 0.0 for wi, a in zip(w, active)]
+    o1 = o2 = 0.0
+    for i in range(m):
+        o1 = o1 + w[i] * obstacle_velocity[i][0]
+        o2 = o2 + w[i] * obstacle_velocity[i][1]
+    u1, u2 = f[0] - o1, f[1] - o2
+    exponent = 1.0 / reactivity
+    for i in range(m):
+        n1, n2 = normal[i]
+        t1, t2 = -n2, n1
+        r1, r2 = reference[i]
+        rn = r1 * n1 + r2 * n2
+        if not rn > 1e-6:  # r on the outer side of the tangent (else: the normal)
+            r1, r2, rn = n1, n2, 1.0
+        inv = w[i] / fpower(fmax(gamma[i] if active[i] else 1.0, _GAMMA_FLOOR), exponent)
+        un = u1 * n1 + u2 * n2
+        ut = u1 * t1 + u2 * t2
+        a = un / rn
+        b = ut - a * (r1 * t1 + r2 * t2)
+        lam_n, lam_e = 1.0 - inv, 1.0 + inv
+        if un < 0:
+            m1, m2 = lam_n * a * r1 + lam_e * b * t1, lam_n * a * r2 + lam_e * b * t2
+        else:
+            m1, m2 = un * n1 + lam_e * ut * t1, un * n2 + lam_e * ut * t2
+        if active[i]:
+            u1, u2 = m1, m2
+    return u1 + o1, u2 + o2
+
+
+def side_reference_one(n1: float, n2: float, side: float, tan_angle: float) -> tuple[float, float]:
+    """:func:`side_reference` of one normal, with ``tan_angle`` = ``np.tan(angle)``."""
+    k = side * tan_angle
+    r1 = n1 - k * n2
+    r2 = n2 + k * n1
+    norm = fhypot(r1, r2)
+    return r1 / norm, r2 / norm
+
+
+def orient_tangent_one(f1: float, f2: float, n1: float, n2: float, side: float) -> tuple[float, float]:
+    """:func:`orient_tangent` of one velocity."""
+    fn = f1 * n1 + f2 * n2
+    ft = -f1 * n2 + f2 * n1
+    ft2 = ft + abs(side) * (fsign(side) * abs(ft) - ft)
+    return fn * n1 - ft2 * n2, fn * n2 + ft2 * n1
+
+
+def box_gamma_one(p1: float, p2: float, box, safe_distance: float) -> tuple[float, tuple[float, float]]:
+    """:func:`box_gamma` of one point."""
+    if hasattr(box, "xmin"):
+        box = (box.xmin, box.xmax, box.ymin, box.ymax)
+    xmin, xmax, ymin, ymax = map(float, box)
+    d1, d2 = p1 - fclip(p1, xmin, xmax), p2 - fclip(p2, ymin, ymax)
+    dist = fhypot(d1, d2)
+    if dist > 1e-12:
+        return dist / safe_distance, (d1 / dist, d2 / dist)
+    gaps = (p1 - xmin, xmax - p1, p2 - ymin, ymax - p2)
+    face = min(range(4), key=gaps.__getitem__)  # the first smallest, as argmin
+    normal = ((-1.0, 0.0), (1.0, 0.0), (0.0, -1.0), (0.0, 1.0))[face]
+    return -gaps[face] / safe_distance, normal
