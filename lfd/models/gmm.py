@@ -1,11 +1,11 @@
 """Gaussian mixture models of demonstrations (paper §3, §4.3): EM fitting and initialisation.
 
-EM runs in scikit-learn's :class:`~sklearn.mixture.GaussianMixture` (full covariances, ``reg_covar`` added to every
-covariance diagonal, stop when the mean log-likelihood changes by less than ``tol``); this module supplies the
-initialisation -- scikit-learn's k-means, or the time-sliced k-bins of Calinon et al. (every demo cut into K equal
-time bins, bin k of all demos starting component k) -- reads the per-iteration log-likelihood that scikit-learn
-keeps in ``lower_bounds_`` (for a GaussianMixture the lower bound *is* the mean log-likelihood), and wraps the
-result in a plain :class:`Mixture` that saves to ``.npz``.
+EM is scikit-learn's for full covariances (:class:`~sklearn.mixture.GaussianMixture`: ``reg_covar`` added to every
+covariance diagonal, stop when the mean log-likelihood changes by less than ``tol``) step for step, written with
+every component in one array operation (:func:`em`); scikit-learn's estimator is the oracle it is tested against
+(the same log-likelihoods from the same start). This module also supplies the initialisation -- scikit-learn's
+k-means, or the time-sliced k-bins of Calinon et al. (every demo cut into K equal time bins, bin k of all demos
+starting component k) -- and wraps the result in a plain :class:`Mixture` that saves to ``.npz``.
 
 Model selection over K lives in :mod:`lfd.models.selection`.
 """
@@ -13,18 +13,16 @@ Model selection over K lives in :mod:`lfd.models.selection`.
 from __future__ import annotations
 
 import math
-import warnings
 from collections.abc import Sequence
 
 import numpy as np
-from scipy.special import logsumexp
 from sklearn.base import BaseEstimator, DensityMixin
-from sklearn.exceptions import ConvergenceWarning
-from sklearn.mixture import GaussianMixture
+from sklearn.cluster import KMeans
 
 from lfd.data.matrix import DataMatrix
 from lfd.models import incremental
 from lfd.models.mixture import (
+    LOG_2PI,
     SUMMARY_BINS,
     SUMMARY_CELLS_PER_BIN,
     GMMError,
@@ -90,8 +88,8 @@ def refine_assignments(X: np.ndarray, resp: np.ndarray, n_iter: int) -> np.ndarr
     z2 = np.einsum("ij,ij->i", Z, Z)
     for _ in range(n_iter):
         counts = np.bincount(labels, minlength=k)
-        centres = np.zeros((k, Z.shape[1]))
-        np.add.at(centres, labels, Z)
+        # sums in row order, as np.add.at adds them, column by column
+        centres = np.column_stack([np.bincount(labels, weights=z, minlength=k) for z in Z.T])
         centres /= np.maximum(counts, 1)[:, None]
         dist = z2[:, None] - 2.0 * Z @ centres.T + np.einsum("ij,ij->i", centres, centres)[None, :]
         new = dist.argmin(axis=1)
@@ -101,6 +99,103 @@ def refine_assignments(X: np.ndarray, resp: np.ndarray, n_iter: int) -> np.ndarr
     out = np.zeros_like(resp)
     out[np.arange(len(X)), labels] = 1.0
     return out
+
+
+def precision_cholesky(covariances: np.ndarray, k: int | None = None) -> np.ndarray:
+    """scikit-learn's precision Cholesky factors P_k (K, D, D) of covariances (K, D, D): upper triangular with
+    P_k P_kᵀ = Σ_k⁻¹, i.e. the transposed inverse of Σ_k's lower Cholesky factor. A covariance that is not
+    positive definite is refused in one line."""
+    try:
+        chol = np.linalg.cholesky(covariances)
+    except np.linalg.LinAlgError:
+        k = len(covariances) if k is None else k
+        raise GMMError(f"EM with K={k}: a component's covariance became singular; raise reg_covar") from None
+    # the inverse of a lower triangular matrix is lower triangular: drop LU's rounding above the diagonal
+    return np.swapaxes(np.tril(np.linalg.inv(chol)), 1, 2)
+
+
+def e_step(X: np.ndarray, weights: np.ndarray, means: np.ndarray, prec_chol: np.ndarray):
+    """Responsibilities, transposed (K, N), and the log-likelihood of every row (N,) under a full-covariance
+    mixture, as scikit-learn's E-step computes them (``y = X P_k − μ_k P_k`` through the precision Cholesky
+    factors, a max-shifted log-sum-exp), for all components in one matrix product. Components on the first
+    axis: the sums over them are elementwise passes over rows of N."""
+    n, d = X.shape
+    k = len(weights)
+    P = prec_chol.transpose(0, 2, 1).reshape(k * d, d)  # rows: the columns of P_1 ... P_K
+    y = (P @ X.T).reshape(k, d, n) - np.einsum("kd,kde->ke", means, prec_chol)[:, :, None]
+    y *= y
+    maha = y[:, 0]
+    for j in range(1, d):
+        maha = maha + y[:, j]
+    log_det = np.log(np.diagonal(prec_chol, axis1=1, axis2=2)).sum(axis=1)
+    weighted = (log_det + np.log(weights) - 0.5 * d * LOG_2PI)[:, None] - 0.5 * maha
+    top = weighted.max(axis=0)
+    scaled = np.exp(weighted - top)
+    total = scaled.sum(axis=0)
+    return scaled / total, np.log(total) + top
+
+
+def m_step(X: np.ndarray, outer: np.ndarray, resp_t: np.ndarray, reg_covar: float):
+    """scikit-learn's M-step for full covariances from responsibilities ``resp_t`` (K, N): weights (K,), means
+    (K, D) and covariances (K, D, D), with ``10 eps`` added to every count and ``reg_covar`` to every variance.
+    The scatter comes from one product with the rows' outer products ``outer`` (N, D·D):
+    ``Σ_n r_nk x_n x_nᵀ / N_k − μ_k μ_kᵀ``, which on rows centred on their mean (see :func:`em`) loses nothing
+    measurable to the subtraction."""
+    k, d = resp_t.shape[0], X.shape[1]
+    nk = resp_t.sum(axis=1) + 10 * np.finfo(float).eps
+    means = resp_t @ X / nk[:, None]
+    covariances = (resp_t @ outer).reshape(k, d, d) / nk[:, None, None] - means[:, :, None] * means[:, None, :]
+    covariances[:, np.arange(d), np.arange(d)] += reg_covar
+    return nk / nk.sum(), means, covariances
+
+
+def em(X: np.ndarray, weights, means, covariances, *, reg_covar: float, tol: float, max_iter: int) -> dict:
+    """EM for a full-covariance Gaussian mixture from the given start: scikit-learn's ``GaussianMixture``
+    step for step (the same E-step, M-step and stopping rule: the mean log-likelihood of an E-step changes by
+    less than ``tol``), with every component in one array operation instead of a Python loop over them; the
+    results agree with scikit-learn's to rounding (``tests/models/test_gmm.py``).
+
+    The rows are centred on their mean first: EM is translation-equivariant and ``reg_covar`` is added to
+    variances, so nothing changes but the rounding of the products.
+
+    Returns
+    -------
+    dict
+        ``weights`` (K,), ``means`` (K, D), ``covariances`` (K, D, D); ``history``: the mean log-likelihood per
+        row of the parameters entering every iteration (scikit-learn's ``lower_bounds_``); ``n_iter``,
+        ``converged``; ``resp`` (N, K) and ``log_likelihood`` (N,) of the final E-step, on the final parameters.
+    """
+    X = np.asarray(X, dtype=float)
+    k = len(weights)
+    shift = X.mean(axis=0)
+    X = X - shift
+    means = np.asarray(means, dtype=float) - shift
+    weights = np.asarray(weights, dtype=float)
+    covariances = np.asarray(covariances, dtype=float)
+    prec_chol = precision_cholesky(covariances, k)
+    outer = (X[:, :, None] * X[:, None, :]).reshape(len(X), -1)
+    history: list[float] = []
+    lower_bound, converged, n_iter = -np.inf, False, 0
+    for n_iter in range(1, int(max_iter) + 1):
+        resp, log_norm = e_step(X, weights, means, prec_chol)
+        previous, lower_bound = lower_bound, float(log_norm.mean())
+        history.append(lower_bound)
+        weights, means, covariances = m_step(X, outer, resp, reg_covar)
+        prec_chol = precision_cholesky(covariances, k)
+        if abs(lower_bound - previous) < tol:
+            converged = True
+            break
+    resp, log_norm = e_step(X, weights, means, prec_chol)
+    return dict(
+        weights=weights,
+        means=means + shift,
+        covariances=covariances,
+        history=np.array(history),
+        n_iter=n_iter,
+        converged=converged,
+        resp=resp.T,
+        log_likelihood=log_norm,
+    )
 
 
 def _params_from_resp(X: np.ndarray, resp: np.ndarray, reg_covar: float):
@@ -252,42 +347,28 @@ class GMMEstimator(DensityMixin, BaseEstimator):
         if time_column is not None and not -d <= time_column < d:
             raise GMMError(f"time_column {time_column} out of range for {d} columns")
 
-        gm_kwargs = dict(
-            n_components=k,
-            covariance_type="full",
-            tol=self.tol,
-            reg_covar=self.reg_covar,
-            max_iter=int(self.max_iter),
-            random_state=self.random_state,
-        )
-        if self.init == "kbins":
-            w0, m0, c0 = self._kbins_start(X, demo_index, time_column)
-            inv_chol = np.linalg.inv(np.linalg.cholesky(c0))
-            prec = inv_chol.transpose(0, 2, 1) @ inv_chol
-            gm_kwargs.update(weights_init=w0, means_init=m0, precisions_init=0.5 * (prec + prec.transpose(0, 2, 1)))
-        gm = GaussianMixture(**gm_kwargs)
-        with warnings.catch_warnings(), threadpools().limit(limits=1):
-            # Not converging within max_iter is reported through converged_, not as a warning per fit.
-            warnings.simplefilter("ignore", ConvergenceWarning)
-            gm.fit(X)
+        with threadpools().limit(limits=1):
+            if self.init == "kbins":
+                w0, m0, c0 = self._kbins_start(X, demo_index, time_column)
+            else:
+                w0, m0, c0 = self._kmeans_start(X)
+            fit = em(X, w0, m0, c0, reg_covar=self.reg_covar, tol=self.tol, max_iter=int(self.max_iter))
         info = dict(info or {})
         info.update(
             init=self.init,
             reg_covar=float(self.reg_covar),
             tol=float(self.tol),
-            n_iter=int(gm.n_iter_),
-            converged=bool(gm.converged_),
+            n_iter=int(fit["n_iter"]),
+            converged=bool(fit["converged"]),
         )
-        self.mixture_ = Mixture(gm.weights_, gm.means_, gm.covariances_, columns, info)
-        self.log_likelihood_history_ = np.asarray(gm.lower_bounds_, dtype=float)
-        self.n_iter_ = int(gm.n_iter_)
-        self.converged_ = bool(gm.converged_)
+        self.mixture_ = Mixture(fit["weights"], fit["means"], fit["covariances"], columns, info)
+        self.log_likelihood_history_ = fit["history"]
+        self.n_iter_ = int(fit["n_iter"])
+        self.converged_ = bool(fit["converged"])
         # The statistics of the final E-step and the summary of the rows: what partial_fit builds on instead of
         # the rows themselves.
-        lj = self.mixture_._log_joint(X)
-        ll = logsumexp(lj, axis=1)
-        resp = np.exp(lj - ll[:, None])
-        self.mixture_.statistics = SufficientStatistics.from_data(X, resp)
+        ll = fit["log_likelihood"]
+        self.mixture_.statistics = SufficientStatistics.from_data(X, fit["resp"])
         t_col = None if time_column is None else int(time_column) % d
         t_range = [0.0, 1.0] if t_col is None else [float(X[:, t_col].min()), float(X[:, t_col].max())]
         n_bins = SUMMARY_BINS if t_col is not None else 1
@@ -317,6 +398,15 @@ class GMMEstimator(DensityMixin, BaseEstimator):
         except np.linalg.LinAlgError:
             raise GMMError("k-bins initialisation gave a singular covariance; raise reg_covar") from None
         return w0, m0, c0
+
+    def _kmeans_start(self, X: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """scikit-learn's default start (``GaussianMixture(init_params="kmeans")``): one k-means run seeded by
+        ``random_state``, its labels as hard responsibilities, the M-step of those."""
+        k = int(self.n_components)
+        labels = KMeans(n_clusters=k, n_init=1, random_state=self.random_state).fit(X).labels_
+        resp = np.zeros((len(X), k))
+        resp[np.arange(len(X)), labels] = 1.0
+        return _params_from_resp(X, resp, self.reg_covar)
 
     def score_samples(self, X) -> np.ndarray:
         """Log-likelihood (N,) of every row under the fitted mixture."""

@@ -32,6 +32,10 @@ class GMMError(ValueError):
 SUMMARY_BINS = 100
 #: Cells per time bin of that summary: up to this many demos (with one row per bin) it holds the rows themselves.
 SUMMARY_CELLS_PER_BIN = 8
+#: Up to this many cells in the fullest bin, :func:`summarise` merges all bins at once in padded arrays (a fit on
+#: tens of demos: 20 rows a bin for 10 demos of 200 samples); beyond, bin by bin with scipy's Ward linkage, whose
+#: fixed cost per call (~0.4 ms) is then small beside the work.
+WARD_PADDED_WIDTH = 40
 
 
 @dataclass(frozen=True)
@@ -241,7 +245,8 @@ def summarise(
     var = np.diagonal(cells.outer.sum(axis=0)) / n - (s / n) ** 2
     scale = np.sqrt(np.maximum(var, 0.0))
     scale = np.where(scale > 1e-12 * max(scale.max(), 1e-300), scale, 1.0)
-    if np.all(cells.counts == 1.0) and np.bincount(bins).max() > cells_per_bin:
+    widest = np.bincount(bins).max()
+    if np.all(cells.counts == 1.0) and widest > WARD_PADDED_WIDTH:
         labels = _ward_labels_of_rows(cells.sums / scale, bins, cells_per_bin)
     else:
         labels = _ward_labels(cells.counts, cells.means / scale, bins, cells_per_bin)
@@ -294,8 +299,9 @@ def _ward_labels(counts: np.ndarray, Z: np.ndarray, bins: np.ndarray, cap: int) 
     z = np.where(valid[..., None], Z[np.maximum(slot, 0)], 0.0)
 
     def cost(za, na, zb, nb):
+        diff = za - zb
         with np.errstate(invalid="ignore", divide="ignore"):
-            return na * nb / (na + nb) * np.sum((za - zb) ** 2, axis=-1)
+            return na * nb / (na + nb) * np.einsum("...d,...d->...", diff, diff)
 
     d = cost(z[:, :, None], n[:, :, None], z[:, None, :], n[:, None, :])
     alive = valid.copy()
@@ -303,11 +309,13 @@ def _ward_labels(counts: np.ndarray, Z: np.ndarray, bins: np.ndarray, cap: int) 
     diag = np.arange(width)
     d[:, diag, diag] = np.inf
     remaining = size[full].copy()
+    flat_d = d.reshape(len(full), -1)
     while True:
         active = np.flatnonzero(remaining > cap)
         if not active.size:
             break
-        flat = d[active].reshape(len(active), -1).argmin(axis=1)
+        every = active.size == len(full)  # most steps: no bin done yet, no copies of the distances
+        flat = (flat_d if every else flat_d[active]).argmin(axis=1)
         i, j = np.minimum(flat // width, flat % width), np.maximum(flat // width, flat % width)
         ni, nj = n[active, i], n[active, j]
         z[active, i] = (ni[:, None] * z[active, i] + nj[:, None] * z[active, j]) / (ni + nj)[:, None]
@@ -315,8 +323,9 @@ def _ward_labels(counts: np.ndarray, Z: np.ndarray, bins: np.ndarray, cap: int) 
         n[active, j] = 0.0
         alive[active, j] = False
         labels[slot[active, j]] = slot[active, i]  # a forest: every merged point points at its survivor
-        new = cost(z[active, i][:, None, :], n[active, i][:, None], z[active], n[active])
-        new[~alive[active]] = np.inf
+        za, na = (z, n) if every else (z[active], n[active])
+        new = cost(z[active, i][:, None, :], n[active, i][:, None], za, na)
+        new[~(alive if every else alive[active])] = np.inf
         new[np.arange(len(active)), i] = np.inf
         d[active, i, :] = new
         d[active, :, i] = new

@@ -77,6 +77,34 @@ def test_em_likelihood_is_monotone_and_converges(data):
         assert est.mixture_.columns == data.columns
 
 
+@pytest.mark.parametrize("k", [1, 3, 6])
+def test_em_is_scikit_learns_em_from_the_same_start(data, k):
+    """lfd's vectorised EM against scikit-learn's GaussianMixture started from the same k-bins parameters, on
+    data with exactly collinear columns (goal delta = goal − position): every iteration's log-likelihood, the
+    iteration count, the final parameters and the fitted model's log-likelihood, each to rounding."""
+    est = GMMEstimator(k, init="kbins", tol=1e-6, max_iter=200).fit(data)
+    w0, m0, c0 = est._kbins_start(data.X, data.demo_index, 0)
+    prec = np.linalg.inv(c0)
+    peer = GaussianMixture(
+        k,
+        covariance_type="full",
+        reg_covar=1e-6,
+        tol=1e-6,
+        max_iter=200,
+        weights_init=w0,
+        means_init=m0,
+        precisions_init=0.5 * (prec + prec.transpose(0, 2, 1)),
+    ).fit(data.X)
+    assert est.n_iter_ == peer.n_iter_ and est.converged_ == peer.converged_
+    np.testing.assert_allclose(est.log_likelihood_history_, peer.lower_bounds_, rtol=0, atol=1e-8)
+    assert est.log_likelihood_ == pytest.approx(peer.score(data.X), abs=1e-8)
+    np.testing.assert_allclose(est.mixture_.weights, peer.weights_, atol=1e-8)
+    np.testing.assert_allclose(est.mixture_.means, peer.means_, atol=1e-6)
+    np.testing.assert_allclose(est.mixture_.covariances, peer.covariances_, atol=1e-8)
+    h = est.log_likelihood_history_
+    assert np.all(np.diff(h) >= -1e-9 * np.abs(h[1:]))  # EM never lowers the likelihood (to reg_covar's dip)
+
+
 def test_kmeans_init_is_scikit_learns_default(data):
     est = GMMEstimator(5, init="kmeans", random_state=3).fit(data.X)
     ref = GaussianMixture(5, covariance_type="full", reg_covar=1e-6, tol=1e-3, random_state=3).fit(data.X)

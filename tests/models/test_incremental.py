@@ -73,22 +73,29 @@ def test_statistics_reproduce_the_batch_m_step(task1, model):
     assert np.abs(m - model.means).max() < 0.05 and np.abs(w - model.weights).max() < 0.01
 
 
-def test_summary_keeps_rows_up_to_its_cells_per_bin_and_merges_by_ward_beyond():
-    """Lossless while a time bin holds no more rows than cells_per_bin; beyond, the greedy weighted agglomeration
-    makes the same cells as scipy's Ward linkage (the fast path for rows), and the totals are kept."""
+@pytest.mark.parametrize("rows_per_bin", [6, 50])
+def test_summary_keeps_rows_up_to_its_cells_per_bin_and_merges_by_ward_beyond(monkeypatch, rows_per_bin):
+    """Lossless while a time bin holds no more rows than cells_per_bin; beyond, the greedy agglomeration of all
+    bins at once (rows, and weighted cells) makes the same cells as scipy's Ward linkage bin by bin, and the
+    totals are kept."""
 
     rng = np.random.default_rng(3)
-    X = np.column_stack([np.repeat(np.arange(20) + 0.5, 6), rng.normal(size=(120, 3))])  # 20 bins x 6 rows
+    n = 20 * rows_per_bin
+    X = np.column_stack([np.repeat(np.arange(20) + 0.5, rows_per_bin), rng.normal(size=(n, 3))])  # 20 bins
     rows = SufficientStatistics.of_rows(X)
-    kept = mixture.summarise(rows, 0, [0.0, 20.0], 20, cells_per_bin=6)
-    assert kept.n_groups == 120
+    kept = mixture.summarise(rows, 0, [0.0, 20.0], 20, cells_per_bin=rows_per_bin)
+    assert kept.n_groups == n
     np.testing.assert_allclose(np.sort(kept.sums, axis=0), np.sort(X, axis=0))
-    fast = mixture.summarise(rows, 0, [0.0, 20.0], 20, cells_per_bin=3)  # scipy's linkage
-    weighted = SufficientStatistics(np.ones(120) * 2.0, 2.0 * X, 2.0 * rows.outer)
-    slow = mixture.summarise(weighted, 0, [0.0, 20.0], 20, cells_per_bin=3)  # the greedy loop, same merges
-    assert fast.n_groups == slow.n_groups == 60
+    cap = rows_per_bin // 2
+    padded = mixture.summarise(rows, 0, [0.0, 20.0], 20, cells_per_bin=cap)  # all bins at once
+    weighted = SufficientStatistics(np.ones(n) * 2.0, 2.0 * X, 2.0 * rows.outer)
+    slow = mixture.summarise(weighted, 0, [0.0, 20.0], 20, cells_per_bin=cap)  # weighted cells, the same loop
+    monkeypatch.setattr(mixture, "WARD_PADDED_WIDTH", 0)
+    fast = mixture.summarise(rows, 0, [0.0, 20.0], 20, cells_per_bin=cap)  # scipy's linkage, bin by bin
+    assert fast.n_groups == slow.n_groups == padded.n_groups == 20 * cap
     key = lambda c: np.lexsort(c.means.T[::-1])
     np.testing.assert_allclose(fast.means[key(fast)], slow.means[key(slow)], atol=1e-12)
+    np.testing.assert_allclose(fast.means[key(fast)], padded.means[key(padded)], atol=1e-12)
     for name in ("counts", "sums", "outer"):
         np.testing.assert_allclose(getattr(fast, name).sum(axis=0), getattr(rows, name).sum(axis=0), rtol=1e-12)
     # Every bin keeps its own rows: no cell mixes two bins.
