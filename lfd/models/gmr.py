@@ -39,6 +39,8 @@ __all__ = ["GMR", "GMRError"]
 _MAX_RANGE = 1e100
 # Queries per block in batch prediction.
 _CHUNK = 1024
+# Below this sum of shifted densities a query's terms may have lost precision to underflow (see _features).
+_TINY_TOTAL = 1e-280
 
 
 class GMRError(GMMError):
@@ -167,6 +169,9 @@ class GMR:
         for q, (j, l) in enumerate(pairs):
             Q[:, 1 + di + q] = -0.5 * prec[:, j, j] if j == l else -prec[:, j, l]
         self._Q, self._Q_abs = Q, np.abs(Q)
+        # Q with the highest peak of the log-densities (log w_k N(mu_k; mu_k, S_ii,k) = lognorm_k) taken out
+        self._Q_peak = Q.copy()
+        self._Q_peak[:, 0] -= lognorm.max()
         Pm = np.zeros((1 + di + len(pairs), K, do))
         Ps = np.zeros((1 + di + len(pairs), K, do, do))
         Pm[0] = b
@@ -260,28 +265,52 @@ class GMR:
         bound = float(np.max(self._cond_trace + (self._b_norm + self._A_norm * m * math.sqrt(self._di)) ** 2))
         return quadratic, bound > 1e9 * self._cond_floor
 
-    def _features(self, X: np.ndarray, second: bool, quadratic: bool) -> np.ndarray:
+    def _features(self, X: np.ndarray, second: bool, quadratic: bool, work: dict | None = None) -> np.ndarray:
         """h_k(x) times the basis functions [1, x_j, x_j x_l] of the centred inputs, stacked: (nb * K, n).
 
-        Filled in place in one buffer: fresh large temporaries cost more in page faults than the arithmetic."""
+        Filled in place in buffers (``work``: reused across the blocks of one call, see :meth:`_work`): fresh
+        large temporaries cost more in page faults than the arithmetic."""
         K, n, di = self._K, len(X), self._di
         nb = self._nb if second else 1 + di
-        basis = np.empty((self._nb, n))
+        work = self._work(n) if work is None else work
+        basis = work["basis"][:, :n]
         basis[0] = 1.0
         np.subtract(X.T, self._x_c[:, None], out=basis[1 : 1 + di])
         for q, (j, l) in enumerate(self._pairs):
             np.multiply(basis[1 + j], basis[1 + l], out=basis[1 + di + q])
-        F = np.empty((nb * K, n))
+        F = work["F"][: nb * K, :n]
         if quadratic:
-            h = np.matmul(self._Q, basis, out=F[:K])
-            h -= h.max(axis=0)
+            # Shifted by the highest peak of all log-densities, not by each query's largest: one pass fewer, and
+            # nothing overflows. A query far from every component can underflow all of its terms; those columns
+            # are redone with their own shift.
+            h = np.matmul(self._Q_peak, basis, out=F[:K])
             np.exp(h, out=h)
-            h *= 1.0 / h.sum(axis=0)
+            total = np.add.reduce(h, axis=0, out=work["total"][:n])
+            low = np.flatnonzero(total < _TINY_TOTAL)
+            if low.size:
+                lh = self._Q @ basis[:, low]
+                lh -= lh.max(axis=0)
+                np.exp(lh, out=lh)
+                h[:, low] = lh
+                total[low] = lh.sum(axis=0)
+            np.divide(1.0, total, out=total)
+            h *= total
         else:
             h = self._resp_t(X, out=F[:K])
         for f in range(1, nb):
             np.multiply(h, basis[f], out=F[f * K : (f + 1) * K])
         return F
+
+    def _work(self, n: int) -> dict:
+        """Buffers for blocks of up to n queries."""
+        K, nu = self._K, len(self._upper)
+        return dict(
+            basis=np.empty((self._nb, n)),
+            F=np.empty((self._nb * K, n)),
+            total=np.empty(n),
+            out=np.empty((self._do + nu, n)),
+            products=np.empty((2, nu, n)),
+        )
 
     def predict(self, X) -> tuple[np.ndarray, np.ndarray]:
         """Mean and covariance of the outputs for a batch of queries.
@@ -302,22 +331,28 @@ class GMR:
         means = np.empty((n, do))
         covs = np.empty((n, do, do))
         quadratic, check_rows = self._precision_checks(X)
-        # Chunks keep the temporaries small enough to stay in cache and in reused heap memory.
+        # Blocks keep the temporaries small enough to stay in cache, in buffers reused from block to block.
+        work = self._work(min(n, _CHUNK))
         for a in range(0, n, _CHUNK):
-            self._predict_chunk(X[a : a + _CHUNK], means[a : a + _CHUNK], covs[a : a + _CHUNK], quadratic, check_rows)
+            b = min(a + _CHUNK, n)
+            self._predict_chunk(X[a:b], means[a:b], covs[a:b], quadratic, check_rows, work)
         return means, covs
 
     def _predict_chunk(
-        self, X: np.ndarray, means: np.ndarray, covs: np.ndarray, quadratic: bool, check_rows: bool
+        self, X: np.ndarray, means: np.ndarray, covs: np.ndarray, quadratic: bool, check_rows: bool, work: dict
     ) -> None:
         n, do = len(X), self._do
-        F = self._features(X, True, quadratic)
-        out = self._P_all @ F  # (do + do (do + 1) / 2, n): mean, upper triangle
+        F = self._features(X, True, quadratic, work)
+        out = np.matmul(self._P_all, F, out=work["out"][:, :n])  # (do + do (do + 1) / 2, n): mean, upper triangle
         mean, upper = out[:do], out[do:]
         # The expanded form subtracts two numbers of size |m|^2; its rounding error (a few eps |m|^2) must stay
         # well below the smallest conditional variance, else those rows are redone in the centred form.
         risky = upper[self._diag_rows].sum(axis=0) > 1e9 * self._cond_floor if check_rows else None
-        upper -= mean[self._upper_a] * mean[self._upper_c]
+        ma, mc = work["products"][:, :, :n]
+        np.take(mean, self._upper_a, axis=0, out=ma)
+        np.take(mean, self._upper_c, axis=0, out=mc)
+        ma *= mc
+        upper -= ma
         covs.reshape(n, do * do)[...] = upper[self._full_from_upper].T
         if risky is not None and risky.any():
             covs[risky] = self._centred_cov(X[risky], F[: self._K, risky].T)
@@ -329,8 +364,9 @@ class GMR:
         X = self._check_queries(X)
         means = np.empty((len(X), self._do))
         quadratic, _ = self._precision_checks(X)
+        work = self._work(min(len(X), _CHUNK))
         for a in range(0, len(X), _CHUNK):
-            mean = self._Pm_all @ self._features(X[a : a + _CHUNK], False, quadratic)
+            mean = self._Pm_all @ self._features(X[a : a + _CHUNK], False, quadratic, work)
             mean += self._y_c[:, None]
             means[a : a + _CHUNK] = mean.T
         return means
