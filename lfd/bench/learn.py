@@ -2,19 +2,22 @@
 
 - GMR with K=10, one input (t), four outputs (x, y, vx, vy), on a mixture fitted to synthetic demonstrations:
   one query with covariance against ``gmr``'s ``GMM.condition(...).to_mvn()`` (target: at least 30x faster), and
-  10,000 queries with covariances against ``gmr``'s means-only ``GMM.predict`` (target: at least 5x faster).
-- EM on 10 demos x 200 samples x 5 dimensions (three such data sets, times summed), K=6 and K=10: our fit (k-bins
-  initialisation, scikit-learn EM) against scikit-learn's ``GaussianMixture`` with its default k-means
-  initialisation, same tolerance (target: no slower).
+  10,000 queries with covariances against ``gmr``'s means-only ``GMM.predict`` (target: at least 10x faster).
+- EM on 10 demos x 200 samples x 5 dimensions (three such data sets, times summed), K=6 and K=10, both sides from
+  the same start (the k-bins initialisation, given to scikit-learn as ``weights_init``, ``means_init``,
+  ``precisions_init``), same tolerance: our fit (:meth:`GMMEstimator.fit`: the start, EM, the statistics and the
+  summary it keeps) against scikit-learn's ``GaussianMixture.fit`` (target: at least 2x faster), each data set's
+  log-likelihood checked equal both ways first; a last row times the EM iterations alone (:func:`lfd.models.gmm.em`).
 
 Every timing is the minimum over repeats that alternate between the two sides, with BLAS and OpenMP limited to one
-thread for both sides (on a shared 2-core
-machine a second thread mostly measures contention).
+thread for both sides (on a shared 2-core machine a second thread mostly measures contention), in CPU time of this
+process (``time.process_time``): both sides are single-threaded, and on a shared machine wall time adds whatever
+else runs, more to the side whose calls are longer.
 """
 
 from __future__ import annotations
 
-import timeit
+import time
 import warnings
 
 import numpy as np
@@ -23,7 +26,7 @@ from sklearn.exceptions import ConvergenceWarning
 from sklearn.mixture import GaussianMixture
 from threadpoolctl import threadpool_limits
 
-from lfd.models.gmm import GMMEstimator
+from lfd.models.gmm import GMMEstimator, em
 from lfd.models.gmr import GMR
 from lfd.optional import require
 
@@ -56,9 +59,17 @@ def synthetic_data(n_demos: int = 10, n_samples: int = 200, seed: int = 0) -> tu
     return np.vstack(rows), np.concatenate(index)
 
 
+def _seconds(fn, number: int) -> float:
+    """CPU time of ``number`` calls [s]."""
+    t0 = time.process_time()
+    for _ in range(number):
+        fn()
+    return time.process_time() - t0
+
+
 def _best(fn, number: int, repeat: int) -> float:
     """Seconds per call: the minimum over ``repeat`` runs of ``number`` calls."""
-    return min(timeit.repeat(fn, number=number, repeat=repeat)) / number
+    return min(_seconds(fn, number) for _ in range(repeat)) / number
 
 
 def paired(ours, peer, number_ours: int, number_peer: int, repeat: int) -> tuple[float, float]:
@@ -66,8 +77,8 @@ def paired(ours, peer, number_ours: int, number_peer: int, repeat: int) -> tuple
     change in the machine's load hits both alike."""
     t_ours, t_peer = np.inf, np.inf
     for _ in range(repeat):
-        t_ours = min(t_ours, timeit.timeit(ours, number=number_ours) / number_ours)
-        t_peer = min(t_peer, timeit.timeit(peer, number=number_peer) / number_peer)
+        t_ours = min(t_ours, _seconds(ours, number_ours) / number_ours)
+        t_peer = min(t_peer, _seconds(peer, number_peer) / number_peer)
     return t_ours, t_peer
 
 
@@ -118,7 +129,7 @@ def _gmr_rows(quick: bool) -> list[dict]:
             ours_s=t_batch,
             peer="gmr GMM.predict (means only)",
             peer_s=t_peer_batch,
-            target=5.0,
+            target=10.0,
         ),
         dict(
             benchmark="GMR 10,000 queries, means only",
@@ -132,39 +143,71 @@ def _gmr_rows(quick: bool) -> list[dict]:
 
 
 def _em_rows(quick: bool) -> list[dict]:
-    # Iteration counts depend on the data set as much as on the initialisation, so both sides fit the same three
-    # data sets and the times are summed.
+    # Iteration counts depend on the data set as much as on the start, so both sides fit the same three data sets
+    # from the same start and the times are summed.
     datasets = [synthetic_data(seed=seed) for seed in (0, 1, 2)]
     rows = []
-    rep = 2 if quick else 5
+    rep = 3 if quick else 7
     for k in (6, 10):
-        t_ours = t_peer = 0.0
+        t_ours = t_peer = t_loop = t_loop_peer = t_summary = 0.0
         it_ours, it_peer, ll_ours, ll_peer = [], [], [], []
         for X, demo_index in datasets:
-            ours = GMMEstimator(k, init="kbins", random_state=0)
-            peer = GaussianMixture(k, covariance_type="full", reg_covar=1e-6, tol=1e-3, max_iter=100, random_state=0)
+            ours = GMMEstimator(k, init="kbins", reg_covar=1e-6, tol=1e-3, max_iter=100)
+            w0, m0, c0 = ours.initial_parameters(X, demo_index, time_column=0)
+            prec = np.linalg.inv(c0)
+            peer = GaussianMixture(
+                k,
+                covariance_type="full",
+                reg_covar=1e-6,
+                tol=1e-3,
+                max_iter=100,
+                weights_init=w0,
+                means_init=m0,
+                precisions_init=0.5 * (prec + prec.transpose(0, 2, 1)),
+            )
 
             def fit_peer():
                 with warnings.catch_warnings():
                     warnings.simplefilter("ignore", ConvergenceWarning)
                     peer.fit(X)
 
+            def loop():
+                em(X, w0, m0, c0, reg_covar=1e-6, tol=1e-3, max_iter=100)
+
+            # The same fit both ways before timing anything.
+            ours.fit(X, demo_index, time_column=0)
+            fit_peer()
+            assert ours.n_iter_ == peer.n_iter_ and abs(ours.log_likelihood_ - peer.score(X)) < 1e-8
             a, b = paired(lambda: ours.fit(X, demo_index, time_column=0), fit_peer, 1, 1, rep)
-            t_ours, t_peer = t_ours + a, t_peer + b
+            c, e = paired(loop, fit_peer, 1, 1, rep)
+            t_ours, t_peer, t_loop, t_loop_peer = t_ours + a, t_peer + b, t_loop + c, t_loop_peer + e
+            # the summary partial_fit and save need, made when first asked for: what it costs then
+            t_summary += _best(lambda: ours.fit(X, demo_index, time_column=0).mixture_.summary, 1, rep) - a
             it_ours.append(ours.n_iter_)
             it_peer.append(peer.n_iter_)
             ll_ours.append(ours.log_likelihood_)
             ll_peer.append(peer.score(X))
         rows.append(
             dict(
-                benchmark=f"EM K={k}, 3 x (10 demos x 200 x 5)",
-                ours="GMMEstimator kbins",
+                benchmark=f"EM K={k}, 3 x (10 demos x 200 x 5), same start",
+                ours="GMMEstimator.fit (kbins)",
                 ours_s=t_ours,
-                peer="sklearn GaussianMixture (kmeans)",
+                peer="sklearn GaussianMixture.fit",
                 peer_s=t_peer,
-                target=1.0,
-                note=f"iterations {it_ours} vs {it_peer}; mean log-lik "
-                f"{np.round(ll_ours, 3).tolist()} vs {np.round(ll_peer, 3).tolist()}",
+                target=2.0,
+                note=f"iterations {it_ours} vs {it_peer}; mean log-lik {np.round(ll_ours, 6).tolist()}, largest "
+                f"difference {np.abs(np.subtract(ll_ours, ll_peer)).max():.1e}; the data summary for partial_fit, "
+                f"made on first use (save, partial_fit), {_fmt_time(max(t_summary, 0.0))} more",
+            )
+        )
+        rows.append(
+            dict(
+                benchmark=f"  of which the EM iterations, K={k}",
+                ours="lfd.models.gmm.em",
+                ours_s=t_loop,
+                peer="sklearn GaussianMixture.fit",
+                peer_s=t_loop_peer,
+                target=None,
             )
         )
     return rows
@@ -219,5 +262,5 @@ def format_table(rows: list[dict]) -> str:
     notes = [f"  {r['benchmark']}: {r['note']}" for r in rows if r.get("note")]
     if notes:
         out += ["", "notes:"] + notes
-    out.append("(minimum over repeats alternating between the sides; BLAS and OpenMP at 1 thread for both)")
+    out.append("(CPU time, minimum over repeats alternating between the sides; BLAS and OpenMP at 1 thread for both)")
     return "\n".join(out)

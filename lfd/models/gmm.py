@@ -31,7 +31,6 @@ from lfd.models.mixture import (
     check_fit_data,
     is_demo_list,
     stack_demos,
-    summarise,
     threadpools,
 )
 
@@ -372,7 +371,7 @@ class GMMEstimator(DensityMixin, BaseEstimator):
         t_col = None if time_column is None else int(time_column) % d
         t_range = [0.0, 1.0] if t_col is None else [float(X[:, t_col].min()), float(X[:, t_col].max())]
         n_bins = SUMMARY_BINS if t_col is not None else 1
-        self.mixture_.summary = summarise(SufficientStatistics.of_rows(X), t_col, t_range, n_bins)
+        self.mixture_.summarise_rows(X, t_col, t_range, n_bins)
         self.mixture_.info["summary"] = dict(
             n_bins=n_bins, t_range=t_range, time_column=t_col, cells_per_bin=SUMMARY_CELLS_PER_BIN
         )
@@ -398,6 +397,20 @@ class GMMEstimator(DensityMixin, BaseEstimator):
         except np.linalg.LinAlgError:
             raise GMMError("k-bins initialisation gave a singular covariance; raise reg_covar") from None
         return w0, m0, c0
+
+    def initial_parameters(
+        self, X, demo_index=None, time_column: int | None = None
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """The start :meth:`fit` runs EM from on rows ``X`` (N, D): weights (K,), means (K, D) and covariances
+        (K, D, D) of this estimator's ``init`` (k-bins with ``demo_index`` and ``time_column`` as in :meth:`fit`,
+        or k-means). What a reference EM needs to start from the same place (``lfd bench learn``, the tests)."""
+        self._validate_params()
+        X = np.asarray(X, dtype=float)
+        check_fit_data(X, int(self.n_components))
+        with threadpools().limit(limits=1):
+            if self.init == "kbins":
+                return self._kbins_start(X, demo_index, time_column)
+            return self._kmeans_start(X)
 
     def _kmeans_start(self, X: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """scikit-learn's default start (``GaussianMixture(init_params="kmeans")``): one k-means run seeded by

@@ -39,6 +39,8 @@ __all__ = ["GMR", "GMRError"]
 _MAX_RANGE = 1e100
 # Queries per block in batch prediction.
 _CHUNK = 1024
+# Up to this many queries, predict takes the direct forms of predict_rows: fewer passes than the blocks'.
+_FEW = 8
 # Below this sum of shifted densities a query's terms may have lost precision to underflow (see _features).
 _TINY_TOTAL = 1e-280
 
@@ -313,7 +315,8 @@ class GMR:
         )
 
     def predict(self, X) -> tuple[np.ndarray, np.ndarray]:
-        """Mean and covariance of the outputs for a batch of queries.
+        """Mean and covariance of the outputs for a batch of queries: up to 8 by the direct forms of
+        :meth:`predict_rows` (a handful of queries costs fewer passes so), more in blocks by the expanded forms.
 
         Parameters
         ----------
@@ -328,6 +331,8 @@ class GMR:
         """
         X = self._check_queries(X)
         n, do = len(X), self._do
+        if n <= _FEW:
+            return self._rows(X)
         means = np.empty((n, do))
         covs = np.empty((n, do, do))
         quadratic, check_rows = self._precision_checks(X)
@@ -394,7 +399,10 @@ class GMR:
         ----------
         X : array_like, shape (n, d_in)
         """
-        X = self._check_queries(X)
+        return self._rows(self._check_queries(X))
+
+    def _rows(self, X: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """:meth:`predict_rows` of checked queries."""
         di = self._di
         maps, mu_i, mu_o, cond = self._row_t
         # Queries on the last axis: every step is an elementwise pass over arrays (..., K, n).

@@ -287,13 +287,14 @@ def _ward_labels(counts: np.ndarray, Z: np.ndarray, bins: np.ndarray, cap: int) 
         return labels
     width = int(size[full].max())
     slot = np.full((len(full), width), -1)
-    where = np.isin(bins, full)
-    idx = np.flatnonzero(where)
-    row = np.searchsorted(full, bins[idx])
-    order = np.lexsort((idx, row))
+    position = np.full(len(size), -1)
+    position[full] = np.arange(len(full))
+    idx = np.flatnonzero(position[bins] >= 0)  # the points of over-full bins, in order
+    row = position[bins[idx]]
+    order = np.argsort(row, kind="stable")  # by bin, each bin's points in their order
     idx, row = idx[order], row[order]
-    col = np.arange(len(idx)) - np.searchsorted(row, row)
-    slot[row, col] = idx
+    starts = np.concatenate([[0], np.cumsum(size[full])[:-1]])
+    slot[row, np.arange(len(idx)) - starts[row]] = idx
     valid = slot >= 0
     n = np.where(valid, counts[np.maximum(slot, 0)], 0.0)
     z = np.where(valid[..., None], Z[np.maximum(slot, 0)], 0.0)
@@ -310,23 +311,27 @@ def _ward_labels(counts: np.ndarray, Z: np.ndarray, bins: np.ndarray, cap: int) 
     d[:, diag, diag] = np.inf
     remaining = size[full].copy()
     flat_d = d.reshape(len(full), -1)
+    every_row = np.arange(len(full))
     while True:
         active = np.flatnonzero(remaining > cap)
         if not active.size:
             break
         every = active.size == len(full)  # most steps: no bin done yet, no copies of the distances
-        flat = (flat_d if every else flat_d[active]).argmin(axis=1)
-        i, j = np.minimum(flat // width, flat % width), np.maximum(flat // width, flat % width)
+        rows = every_row[: active.size]
+        q, r = np.divmod((flat_d if every else flat_d[active]).argmin(axis=1), width)
+        i, j = np.minimum(q, r), np.maximum(q, r)
         ni, nj = n[active, i], n[active, j]
-        z[active, i] = (ni[:, None] * z[active, i] + nj[:, None] * z[active, j]) / (ni + nj)[:, None]
-        n[active, i] = ni + nj
+        nn = ni + nj
+        z[active, i] = (ni[:, None] * z[active, i] + nj[:, None] * z[active, j]) / nn[:, None]
+        n[active, i] = nn
         n[active, j] = 0.0
         alive[active, j] = False
         labels[slot[active, j]] = slot[active, i]  # a forest: every merged point points at its survivor
         za, na = (z, n) if every else (z[active], n[active])
-        new = cost(z[active, i][:, None, :], n[active, i][:, None], za, na)
+        diff = za - z[active, i][:, None, :]
+        new = nn[:, None] * na / (nn[:, None] + na) * np.einsum("bwd,bwd->bw", diff, diff)  # cost(), n_i > 0
         new[~(alive if every else alive[active])] = np.inf
-        new[np.arange(len(active)), i] = np.inf
+        new[rows, i] = np.inf
         d[active, i, :] = new
         d[active, :, i] = new
         d[active, j, :] = np.inf
@@ -415,6 +420,28 @@ class Mixture:
         if summary is not None and summary.n_features != d:
             raise GMMError(f"summary cells have {summary.n_features} features, the mixture has {d}")
         self.summary = summary
+
+    @property
+    def summary(self) -> SufficientStatistics | None:
+        """The summary of the model's data (see the class docstring); one registered by :meth:`summarise_rows`
+        is built here, the first time it is asked for."""
+        if self._summary_rows is not None:
+            rows, args = self._summary_rows
+            self._summary, self._summary_rows = summarise(SufficientStatistics.of_rows(rows), *args), None
+        return self._summary
+
+    @summary.setter
+    def summary(self, value: SufficientStatistics | None) -> None:
+        self._summary, self._summary_rows = value, None
+
+    def summarise_rows(self, X: np.ndarray, time_column: int | None, t_range, n_bins: int) -> None:
+        """Make the summary :func:`summarise` of the rows ``X`` (N, D), kept (a copy) until the summary is first
+        asked for (:meth:`save`, an incremental update): a model that is only fitted and queried never pays for
+        the agglomeration."""
+        X = np.array(X, dtype=float)
+        if X.ndim != 2 or X.shape[1] != self.n_features:
+            raise GMMError(f"summary rows must have shape (N, {self.n_features}), got {X.shape}")
+        self._summary, self._summary_rows = None, (X, (time_column, t_range, n_bins))
 
     @property
     def n_components(self) -> int:

@@ -83,7 +83,7 @@ def test_em_is_scikit_learns_em_from_the_same_start(data, k):
     data with exactly collinear columns (goal delta = goal − position): every iteration's log-likelihood, the
     iteration count, the final parameters and the fitted model's log-likelihood, each to rounding."""
     est = GMMEstimator(k, init="kbins", tol=1e-6, max_iter=200).fit(data)
-    w0, m0, c0 = est._kbins_start(data.X, data.demo_index, 0)
+    w0, m0, c0 = est.initial_parameters(data.X, data.demo_index, 0)
     prec = np.linalg.inv(c0)
     peer = GaussianMixture(
         k,
