@@ -39,10 +39,6 @@ __all__ = ["GMR", "GMRError"]
 _MAX_RANGE = 1e100
 # Queries per block in batch prediction.
 _CHUNK = 1024
-# Up to this many queries, predict takes the direct forms of predict_rows: fewer passes than the blocks'.
-_FEW = 8
-# Below this sum of shifted densities a query's terms may have lost precision to underflow (see _features).
-_TINY_TOTAL = 1e-280
 
 
 class GMRError(GMMError):
@@ -171,9 +167,6 @@ class GMR:
         for q, (j, l) in enumerate(pairs):
             Q[:, 1 + di + q] = -0.5 * prec[:, j, j] if j == l else -prec[:, j, l]
         self._Q, self._Q_abs = Q, np.abs(Q)
-        # Q with the highest peak of the log-densities (log w_k N(mu_k; mu_k, S_ii,k) = lognorm_k) taken out
-        self._Q_peak = Q.copy()
-        self._Q_peak[:, 0] -= lognorm.max()
         Pm = np.zeros((1 + di + len(pairs), K, do))
         Ps = np.zeros((1 + di + len(pairs), K, do, do))
         Pm[0] = b
@@ -282,19 +275,10 @@ class GMR:
             np.multiply(basis[1 + j], basis[1 + l], out=basis[1 + di + q])
         F = work["F"][: nb * K, :n]
         if quadratic:
-            # Shifted by the highest peak of all log-densities, not by each query's largest: one pass fewer, and
-            # nothing overflows. A query far from every component can underflow all of its terms; those columns
-            # are redone with their own shift.
-            h = np.matmul(self._Q_peak, basis, out=F[:K])
+            h = np.matmul(self._Q, basis, out=F[:K])
+            h -= h.max(axis=0)
             np.exp(h, out=h)
             total = np.add.reduce(h, axis=0, out=work["total"][:n])
-            low = np.flatnonzero(total < _TINY_TOTAL)
-            if low.size:
-                lh = self._Q @ basis[:, low]
-                lh -= lh.max(axis=0)
-                np.exp(lh, out=lh)
-                h[:, low] = lh
-                total[low] = lh.sum(axis=0)
             np.divide(1.0, total, out=total)
             h *= total
         else:
@@ -315,8 +299,7 @@ class GMR:
         )
 
     def predict(self, X) -> tuple[np.ndarray, np.ndarray]:
-        """Mean and covariance of the outputs for a batch of queries: up to 8 by the direct forms of
-        :meth:`predict_rows` (a handful of queries costs fewer passes so), more in blocks by the expanded forms.
+        """Mean and covariance of the outputs for a batch of queries.
 
         Parameters
         ----------
@@ -331,8 +314,6 @@ class GMR:
         """
         X = self._check_queries(X)
         n, do = len(X), self._do
-        if n <= _FEW:
-            return self._rows(X)
         means = np.empty((n, do))
         covs = np.empty((n, do, do))
         quadratic, check_rows = self._precision_checks(X)
@@ -399,10 +380,7 @@ class GMR:
         ----------
         X : array_like, shape (n, d_in)
         """
-        return self._rows(self._check_queries(X))
-
-    def _rows(self, X: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """:meth:`predict_rows` of checked queries."""
+        X = self._check_queries(X)
         di = self._di
         maps, mu_i, mu_o, cond = self._row_t
         # Queries on the last axis: every step is an elementwise pass over arrays (..., K, n).

@@ -84,23 +84,6 @@ def test_covariances_symmetric_positive_definite(cond):
     assert np.isfinite(mean).all() and np.isfinite(cov).all()
 
 
-def test_queries_between_narrow_components_match_the_direct_form():
-    """Midway between components 100 standard deviations apart every density underflows once shifted by the
-    highest peak (exp(-1000)): those queries are redone with their own shift, and agree with the direct form."""
-    mix = Mixture([0.3, 0.7], [[0.0, 0.0], [1.0, 2.0]], [np.diag([1e-4, 1e-2]), np.diag([1e-4, 1e-2])])
-    gmr = GMR(mix, [0], [1])
-    queries = np.array([[0.0], [0.3], [0.45], [0.5], [0.55], [0.7], [1.0]])
-    basis = np.vstack([np.ones(len(queries)), queries[:, 0] - gmr._x_c[0], (queries[:, 0] - gmr._x_c[0]) ** 2])
-    assert (np.exp(gmr._Q_peak @ basis).sum(axis=0)[2:5] == 0).all()  # the case the fallback is for
-    assert gmr._precision_checks(queries)[0]  # the expanded (quadratic) form is used for these
-    mean, cov = gmr.predict(queries)
-    for q, m, c in zip(queries, mean, cov):
-        m1, c1 = gmr.predict_one(q)
-        np.testing.assert_allclose(m, m1, rtol=1e-12, atol=1e-12)
-        np.testing.assert_allclose(c, c1, rtol=1e-9, atol=1e-15)
-    assert mean[0, 0] == pytest.approx(0.0) and mean[-1, 0] == pytest.approx(2.0)
-
-
 def test_no_nan_far_from_the_data():
     # narrow components: far queries underflow every density to 0 unless responsibilities stay in log space
     mix = Mixture([0.5, 0.5], [[0.0, 0.0], [1.0, 2.0]], [np.eye(2) * 1e-4, np.eye(2) * 1e-4])
