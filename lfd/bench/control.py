@@ -7,7 +7,8 @@ state-driven one a GMR query on the sensed state, the tube term, the fusion, the
 field, the scan memory, the modulation, the side rule and the approach cap. Each policy's ``command`` runs its
 law on Python floats; the peer in the same run is the same step through the batched path with a batch of one
 (:meth:`Policy.commands` of an :class:`~lfd.policies.base.Observation` of one row), and every command of the
-sequence is checked to be the same, bit for bit, both ways. The simulator's own cost for that period
+sequence is checked to be the same, bit for bit, both ways. The live-GMR row (a setting that queries GMR every
+period instead of the table, to check the table) has no target. The simulator's own cost for that period
 (:meth:`lfd.world.sim.World.step`, five physics steps at 100 Hz with contact checks) is the last peer, so the
 table also says how much of a closed-loop run the controller is. Target: a step under 100 µs.
 
@@ -116,11 +117,15 @@ def run(quick: bool = False) -> list[dict]:
         odo, obstacle = _states(m, n, seed=k)
         t_query = np.linspace(0, mixture.info["duration"], n)
         steps = [(float(t_query[i]), odo[i], float(obstacle[i, 0]), float(obstacle[i, 1])) for i in range(n)]
-        for name, policy in (
-            ("time-driven step", TimeDrivenPolicy.for_map(mixture, m)),
-            ("time-driven step, live GMR", TimeDrivenPolicy.for_map(mixture, m, TimeDrivenSettings(retrieval="live"))),
-            ("state-driven step", StateDrivenPolicy.for_map(mixture, m)),
-            ("stable step", StablePolicy.for_map(mixture, m)),
+        for name, policy, target in (
+            ("time-driven step", TimeDrivenPolicy.for_map(mixture, m), TARGET_US),
+            (
+                "time-driven step, live GMR",
+                TimeDrivenPolicy.for_map(mixture, m, TimeDrivenSettings(retrieval="live")),
+                None,
+            ),
+            ("state-driven step", StateDrivenPolicy.for_map(mixture, m), TARGET_US),
+            ("stable step", StablePolicy.for_map(mixture, m), TARGET_US),
         ):
             same = _same_both_ways(policy, steps)
 
@@ -145,8 +150,8 @@ def run(quick: bool = False) -> list[dict]:
                     "same": same,
                     "period_ms": period * 1e3,
                     "fraction_of_period": sec / period,
-                    "target_us": TARGET_US,
-                    "met": bool(sec * 1e6 <= TARGET_US),
+                    "target_us": target,
+                    "met": None if target is None else bool(sec * 1e6 <= target),
                 }
             )
         gmr = TimeDrivenPolicy.for_map(mixture, m).gmr
@@ -178,7 +183,7 @@ def run(quick: bool = False) -> list[dict]:
                 }
             )
     for row in rows:
-        if "target_us" in row:
+        if "batch_us" in row:
             row["vs_sim_step"] = row["us_per_step"] / sim_us
     return rows
 
@@ -193,13 +198,13 @@ def format_table(rows: list[dict]) -> str:
     lines = [head, "-" * len(head)]
     for r in rows:
         k = "" if r["K"] is None else str(r["K"])
-        policy = "target_us" in r
+        policy = "batch_us" in r
         batch = f"{r['batch_us']:10.1f}" if policy else " " * 10
         ratio = f"{r['batch_us'] / r['us_per_step']:5.1f}x" if policy else " " * 6
         same = ("yes" if r["same"] else "NO") if policy else ""
         sim = f"{r['vs_sim_step']:6.3f}" if policy else ""
-        target = f"<= {r['target_us']:g} µs" if policy else ""
-        met = ("yes" if r["met"] else "NO") if policy else ""
+        target = f"<= {r['target_us']:g} µs" if policy and r["target_us"] is not None else ""
+        met = ("yes" if r["met"] else "NO") if policy and r["met"] is not None else ""
         lines.append(
             f"{r['what']:30s} {r['task']:5s} {k:>2s} {r['us_per_step']:8.1f} {batch} {ratio} {same:>4s} "
             f"{100 * r['fraction_of_period']:7.3f}% {sim:>6s} {target:>9s} {met:>3s}"
