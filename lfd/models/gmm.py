@@ -88,7 +88,7 @@ def refine_assignments(X: np.ndarray, resp: np.ndarray, n_iter: int) -> np.ndarr
     for _ in range(n_iter):
         counts = np.bincount(labels, minlength=k)
         # sums in row order, as np.add.at adds them, column by column
-        centres = np.column_stack([np.bincount(labels, weights=z, minlength=k) for z in Z.T])
+        centres: np.ndarray = np.column_stack([np.bincount(labels, weights=z, minlength=k) for z in Z.T]).astype(float)
         centres /= np.maximum(counts, 1)[:, None]
         dist = z2[:, None] - 2.0 * Z @ centres.T + np.einsum("ij,ij->i", centres, centres)[None, :]
         new = dist.argmin(axis=1)

@@ -419,7 +419,9 @@ class Mixture:
         self.statistics = statistics
         if summary is not None and summary.n_features != d:
             raise GMMError(f"summary cells have {summary.n_features} features, the mixture has {d}")
-        self.summary = summary
+        self._summary: SufficientStatistics | None = summary
+        # rows to summarise on first use, and summarise's other arguments (summarise_rows)
+        self._summary_rows: tuple[np.ndarray, tuple] | None = None
 
     @property
     def summary(self) -> SufficientStatistics | None:
