@@ -16,6 +16,8 @@ import math
 from collections.abc import Sequence
 
 import numpy as np
+from scipy.linalg import lapack
+from scipy.special import logsumexp
 from sklearn.base import BaseEstimator, DensityMixin
 from sklearn.cluster import KMeans
 
@@ -100,100 +102,191 @@ def refine_assignments(X: np.ndarray, resp: np.ndarray, n_iter: int) -> np.ndarr
     return out
 
 
-def precision_cholesky(covariances: np.ndarray, k: int | None = None) -> np.ndarray:
-    """scikit-learn's precision Cholesky factors P_k (K, D, D) of covariances (K, D, D): upper triangular with
-    P_k P_kᵀ = Σ_k⁻¹, i.e. the transposed inverse of Σ_k's lower Cholesky factor. A covariance that is not
-    positive definite is refused in one line."""
-    try:
-        chol = np.linalg.cholesky(covariances)
-    except np.linalg.LinAlgError:
-        k = len(covariances) if k is None else k
-        raise GMMError(f"EM with K={k}: a component's covariance became singular; raise reg_covar") from None
-    # the inverse of a lower triangular matrix is lower triangular: drop LU's rounding above the diagonal
-    return np.swapaxes(np.tril(np.linalg.inv(chol)), 1, 2)
+def precision_cholesky(covariances: np.ndarray) -> np.ndarray:
+    """scikit-learn's precision Cholesky factors P_k (K, D, D) of covariances Σ_k (K, D, D): upper triangular
+    with P_k P_kᵀ = Σ_k⁻¹, the transposed inverse of Σ_k's lower Cholesky factor, by the LAPACK calls scikit-learn
+    makes (``potrf`` of the lower half, ``trtrs`` against the identity), so the same numbers bit for bit. A
+    covariance that is not positive definite is refused in one line."""
+    k, d, _ = covariances.shape
+    out = np.empty((k, d, d))
+    eye = np.eye(d)
+    for j in range(k):
+        chol, info = lapack.dpotrf(covariances[j], lower=1, clean=1)
+        if info == 0:
+            inv, info = lapack.dtrtrs(chol, eye, lower=1)
+        if info != 0:
+            raise GMMError(f"EM with K={k}: a component's covariance became singular; raise reg_covar")
+        out[j] = inv.T
+    return out
+
+
+def precision_cholesky_of_precisions(precisions: np.ndarray) -> np.ndarray:
+    """scikit-learn's precision Cholesky factors (K, D, D) of precision matrices (K, D, D) given as a start
+    (``GaussianMixture(precisions_init=...)``): the lower Cholesky factor of each matrix with its rows and columns
+    reversed, reversed back, by the same LAPACK call and stacked as scikit-learn stacks them (each factor in
+    Fortran order: the products with it round as scikit-learn's do)."""
+    factors = []
+    for precision in precisions:
+        chol, info = lapack.dpotrf(np.flip(np.flip(precision, axis=1), axis=0), lower=1, clean=1)
+        if info != 0:
+            raise GMMError(f"EM with K={len(precisions)}: a start's precision matrix is not positive definite")
+        factors.append(np.flip(np.flip(chol, axis=1), axis=0))
+    return np.stack(factors)
+
+
+def ordered_sum(terms: np.ndarray) -> np.ndarray:
+    """The sum over the first axis of ``terms`` (n, ...) in the order ``np.sum`` adds a contiguous last axis of
+    n terms (one by one below 8 terms, else eight running sums combined pairwise and the rest added one by one:
+    numpy's pairwise summation up to its block of 128 terms), bit for bit, as elementwise passes: a reduction
+    over a short contiguous axis costs numpy a loop per row."""
+    n = len(terms)
+    if n > 128:
+        return np.sum(np.moveaxis(terms, 0, -1), axis=-1)
+    if n < 8:
+        out = terms[0].copy()
+        for j in range(1, n):
+            out += terms[j]
+        return out
+    r = [terms[j] for j in range(8)]
+    i = 8
+    while i < n - n % 8:
+        r = [r[j] + terms[i + j] for j in range(8)]
+        i += 8
+    out = ((r[0] + r[1]) + (r[2] + r[3])) + ((r[4] + r[5]) + (r[6] + r[7]))
+    for j in range(i, n):
+        out += terms[j]
+    return out
+
+
+def log_sum_exp(a: np.ndarray) -> np.ndarray:
+    """The log-sum-exp over the first axis of ``a`` (K, N) by scikit-learn's operations
+    (``sklearn.utils._array_api._logsumexp``, after scipy's: the largest term left out of the sum and added back
+    by ``log1p``, the sum divided by how many tie for largest), bit for bit, as elementwise passes over rows."""
+    top = a[0].copy()
+    for row in a[1:]:
+        np.maximum(top, row, out=top)
+    at_top = a == top
+    ties = at_top[0].astype(float)
+    for row in at_top[1:]:
+        ties += row
+    e = a - np.where(np.isfinite(top), top, 0.0)
+    np.copyto(e, -np.inf, where=at_top)
+    s = ordered_sum(np.exp(e, out=e))
+    s = np.where(s == 0, s, s / ties)
+    return np.log1p(s) + np.log(ties) + top
 
 
 def e_step(X: np.ndarray, weights: np.ndarray, means: np.ndarray, prec_chol: np.ndarray):
-    """Responsibilities, transposed (K, N), and the log-likelihood of every row (N,) under a full-covariance
-    mixture, as scikit-learn's E-step computes them (``y = X P_k − μ_k P_k`` through the precision Cholesky
-    factors, a max-shifted log-sum-exp), for all components in one matrix product. Components on the first
-    axis: the sums over them are elementwise passes over rows of N."""
-    n, d = X.shape
+    """scikit-learn's E-step for full covariances, bit for bit: the log-likelihood of every row (N,) and the log
+    responsibilities (N, K) under the mixture with precision Cholesky factors ``prec_chol`` (K, D, D).
+
+    The same operations (``y = X P_k − μ_k P_k`` by the same matrix products, ``Σ_j y_j²``, :func:`log_sum_exp`),
+    with the components on the first axis: the sums over D and over K become elementwise passes."""
+    d = X.shape[1]
     k = len(weights)
-    P = prec_chol.transpose(0, 2, 1).reshape(k * d, d)  # rows: the columns of P_1 ... P_K
-    y = (P @ X.T).reshape(k, d, n) - np.einsum("kd,kde->ke", means, prec_chol)[:, :, None]
+    log_det = np.sum(np.log(prec_chol.reshape(k, -1)[:, :: d + 1]), axis=1)
+    y = np.matmul(X[None], prec_chol)  # (K, N, D): one product per component, each the one scikit-learn makes
+    y -= np.stack([means[j] @ prec_chol[j] for j in range(k)])[:, None, :]
     y *= y
-    maha = y[:, 0]
-    for j in range(1, d):
-        maha = maha + y[:, j]
-    log_det = np.log(np.diagonal(prec_chol, axis1=1, axis2=2)).sum(axis=1)
-    weighted = (log_det + np.log(weights) - 0.5 * d * LOG_2PI)[:, None] - 0.5 * maha
-    top = weighted.max(axis=0)
-    scaled = np.exp(weighted - top)
-    total = scaled.sum(axis=0)
-    return scaled / total, np.log(total) + top
+    weighted = ordered_sum(np.moveaxis(y, 2, 0))  # (K, N)
+    weighted += d * math.log(2 * math.pi)
+    weighted *= -0.5
+    weighted += log_det[:, None]
+    weighted += np.log(weights)[:, None]
+    log_norm = log_sum_exp(weighted)
+    with np.errstate(under="ignore"):
+        weighted -= log_norm
+    return log_norm, np.ascontiguousarray(weighted.T)
 
 
-def m_step(X: np.ndarray, outer: np.ndarray, resp_t: np.ndarray, reg_covar: float):
-    """scikit-learn's M-step for full covariances from responsibilities ``resp_t`` (K, N): weights (K,), means
-    (K, D) and covariances (K, D, D), with ``10 eps`` added to every count and ``reg_covar`` to every variance.
-    The scatter comes from one product with the rows' outer products ``outer`` (N, D·D):
-    ``Σ_n r_nk x_n x_nᵀ / N_k − μ_k μ_kᵀ``, which on rows centred on their mean (see :func:`em`) loses nothing
-    measurable to the subtraction."""
-    k, d = resp_t.shape[0], X.shape[1]
-    nk = resp_t.sum(axis=1) + 10 * np.finfo(float).eps
-    means = resp_t @ X / nk[:, None]
-    covariances = (resp_t @ outer).reshape(k, d, d) / nk[:, None, None] - means[:, :, None] * means[:, None, :]
+def m_step(X: np.ndarray, resp: np.ndarray, reg_covar: float):
+    """scikit-learn's M-step for full covariances from responsibilities ``resp`` (N, K), bit for bit: weights
+    (K,), means (K, D) and covariances (K, D, D), ``10 eps`` added to every count and ``reg_covar`` to every
+    variance. The K products ``(r_k ∘ (X − μ_k))ᵀ (X − μ_k)`` in one batched call on operands laid out as
+    scikit-learn's are (rows in C or Fortran order)."""
+    n, d = X.shape
+    k = resp.shape[1]
+    nk = np.sum(resp, axis=0) + 10 * np.finfo(float).eps
+    means = (resp.T @ X) / nk[:, None]
+    if X.flags.c_contiguous:
+        diff = np.subtract(X[None], means[:, None, :], out=np.empty((k, n, d)))
+        scaled = np.multiply(diff, resp.T[:, :, None], out=np.empty((k, n, d))).transpose(0, 2, 1)
+    else:  # Fortran order (em copies any other layout)
+        diff = np.subtract(X[None], means[:, None, :], out=np.empty((k, d, n)).transpose(0, 2, 1))
+        scaled = np.multiply(diff.transpose(0, 2, 1), resp.T[:, None, :], out=np.empty((k, d, n)))
+    covariances = np.matmul(scaled, diff)
+    covariances /= nk[:, None, None]
     covariances[:, np.arange(d), np.arange(d)] += reg_covar
-    return nk / nk.sum(), means, covariances
+    return nk / np.sum(nk), means, covariances
 
 
-def em(X: np.ndarray, weights, means, covariances, *, reg_covar: float, tol: float, max_iter: int) -> dict:
-    """EM for a full-covariance Gaussian mixture from the given start: scikit-learn's ``GaussianMixture``
-    step for step (the same E-step, M-step and stopping rule: the mean log-likelihood of an E-step changes by
-    less than ``tol``), with every component in one array operation instead of a Python loop over them; the
-    results agree with scikit-learn's to rounding (``tests/models/test_gmm.py``).
+def em(
+    X: np.ndarray,
+    weights,
+    means,
+    covariances=None,
+    *,
+    precisions=None,
+    reg_covar: float,
+    tol: float,
+    max_iter: int,
+) -> dict:
+    """EM for a full-covariance Gaussian mixture from the given start: scikit-learn's ``GaussianMixture`` step
+    for step and bit for bit (the same E-step, M-step, LAPACK calls and stopping rule: the mean log-likelihood of
+    an E-step changes by less than ``tol``), with every component in one array operation where scikit-learn loops
+    over them and without its validation and dispatch in every step (``tests/models/test_gmm.py`` checks the
+    equality, ``lfd bench learn`` the speed).
 
-    The rows are centred on their mean first: EM is translation-equivariant and ``reg_covar`` is added to
-    variances, so nothing changes but the rounding of the products.
+    Parameters
+    ----------
+    X : ndarray, shape (N, D)
+        Rows in C or Fortran order, as scikit-learn's products read them (another layout is copied to C order
+        first, where scikit-learn would read it as it is).
+    weights : (K,), means : (K, D)
+        The start.
+    covariances : ndarray (K, D, D), optional
+        The start's covariances, or instead
+    precisions : ndarray (K, D, D), optional
+        its precision matrices (scikit-learn's ``precisions_init``).
 
     Returns
     -------
     dict
-        ``weights`` (K,), ``means`` (K, D), ``covariances`` (K, D, D); ``history``: the mean log-likelihood per
-        row of the parameters entering every iteration (scikit-learn's ``lower_bounds_``); ``n_iter``,
-        ``converged``; ``resp`` (N, K) and ``log_likelihood`` (N,) of the final E-step, on the final parameters.
+        ``weights`` (K,), ``means`` (K, D), ``covariances`` (K, D, D), ``precisions_cholesky`` (K, D, D);
+        ``history``: the mean log-likelihood per row of the parameters entering every iteration (scikit-learn's
+        ``lower_bounds_``); ``n_iter``, ``converged``.
     """
     X = np.asarray(X, dtype=float)
-    k = len(weights)
-    shift = X.mean(axis=0)
-    X = X - shift
-    means = np.asarray(means, dtype=float) - shift
+    if not (X.flags.c_contiguous or X.flags.f_contiguous):
+        X = np.ascontiguousarray(X)
     weights = np.asarray(weights, dtype=float)
-    covariances = np.asarray(covariances, dtype=float)
-    prec_chol = precision_cholesky(covariances, k)
-    outer = (X[:, :, None] * X[:, None, :]).reshape(len(X), -1)
+    means = np.asarray(means, dtype=float)
+    if (covariances is None) == (precisions is None):
+        raise GMMError("EM needs the start's covariances or its precisions, one of them")
+    if precisions is not None:
+        prec_chol = precision_cholesky_of_precisions(np.asarray(precisions, dtype=float))
+    else:
+        covariances = np.asarray(covariances, dtype=float)
+        prec_chol = precision_cholesky(covariances)
     history: list[float] = []
     lower_bound, converged, n_iter = -np.inf, False, 0
     for n_iter in range(1, int(max_iter) + 1):
-        resp, log_norm = e_step(X, weights, means, prec_chol)
-        previous, lower_bound = lower_bound, float(log_norm.mean())
+        log_norm, log_resp = e_step(X, weights, means, prec_chol)
+        previous, lower_bound = lower_bound, float(np.mean(log_norm))
         history.append(lower_bound)
-        weights, means, covariances = m_step(X, outer, resp, reg_covar)
-        prec_chol = precision_cholesky(covariances, k)
+        weights, means, covariances = m_step(X, np.exp(log_resp, out=log_resp), reg_covar)
+        prec_chol = precision_cholesky(covariances)
         if abs(lower_bound - previous) < tol:
             converged = True
             break
-    resp, log_norm = e_step(X, weights, means, prec_chol)
     return dict(
         weights=weights,
-        means=means + shift,
+        means=means,
         covariances=covariances,
+        precisions_cholesky=prec_chol,
         history=np.array(history),
         n_iter=n_iter,
         converged=converged,
-        resp=resp.T,
-        log_likelihood=log_norm,
     )
 
 
@@ -348,10 +441,15 @@ class GMMEstimator(DensityMixin, BaseEstimator):
 
         with threadpools().limit(limits=1):
             if self.init == "kbins":
+                # the start as scikit-learn's GaussianMixture(precisions_init=...) took it, so the same fit
                 w0, m0, c0 = self._kbins_start(X, demo_index, time_column)
+                inv_chol = np.linalg.inv(np.linalg.cholesky(c0))
+                prec = inv_chol.transpose(0, 2, 1) @ inv_chol
+                start = dict(precisions=0.5 * (prec + prec.transpose(0, 2, 1)))
             else:
                 w0, m0, c0 = self._kmeans_start(X)
-            fit = em(X, w0, m0, c0, reg_covar=self.reg_covar, tol=self.tol, max_iter=int(self.max_iter))
+                start = dict(covariances=c0)
+            fit = em(X, w0, m0, **start, reg_covar=self.reg_covar, tol=self.tol, max_iter=int(self.max_iter))
         info = dict(info or {})
         info.update(
             init=self.init,
@@ -366,8 +464,9 @@ class GMMEstimator(DensityMixin, BaseEstimator):
         self.converged_ = bool(fit["converged"])
         # The statistics of the final E-step and the summary of the rows: what partial_fit builds on instead of
         # the rows themselves.
-        ll = fit["log_likelihood"]
-        self.mixture_.statistics = SufficientStatistics.from_data(X, fit["resp"])
+        lj = self.mixture_._log_joint(X)
+        ll = logsumexp(lj, axis=1)
+        self.mixture_.statistics = SufficientStatistics.from_data(X, np.exp(lj - ll[:, None]))
         t_col = None if time_column is None else int(time_column) % d
         t_range = [0.0, 1.0] if t_col is None else [float(X[:, t_col].min()), float(X[:, t_col].max())]
         n_bins = SUMMARY_BINS if t_col is not None else 1

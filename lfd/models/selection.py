@@ -16,9 +16,9 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from lfd.data.matrix import DataMatrix
-from lfd.models.gmm import GMMEstimator, em
+from lfd.models.gmm import GMMEstimator
 from lfd.models.gmr import GMR
-from lfd.models.mixture import GMMError, Mixture, check_fit_data, is_demo_list, single_threaded, stack_demos
+from lfd.models.mixture import LOG_2PI, GMMError, Mixture, check_fit_data, is_demo_list, single_threaded, stack_demos
 
 __all__ = ["Selection", "select_n_components"]
 
@@ -127,11 +127,56 @@ def apply_rule(loss: np.ndarray, se: np.ndarray, k_values: np.ndarray, rule: str
 
 
 def refit(mixture: Mixture, X: np.ndarray, *, reg_covar: float, tol: float, max_iter: int) -> Mixture:
-    """EM on ``X`` (n, D) started from ``mixture``: :func:`lfd.models.gmm.em`, scikit-learn's EM for full
-    covariances step for step with every component in one array operation (the same numbers to rounding;
-    ``tests/models/test_selection.py``). Model selection runs this for every fold."""
-    fit = em(X, mixture.weights, mixture.means, mixture.covariances, reg_covar=reg_covar, tol=tol, max_iter=max_iter)
-    return Mixture(fit["weights"], fit["means"], fit["covariances"], mixture.columns)
+    """EM on ``X`` (n, D) started from ``mixture``: scikit-learn's EM for full covariances, step for step.
+
+    The same E-step (log-densities through the precision Cholesky factors, log-sum-exp), M-step (weights,
+    means, covariances plus ``reg_covar``, then the precision factors) and stopping rule (the mean
+    log-likelihood of an E-step changes by less than ``tol``) as :class:`sklearn.mixture.GaussianMixture`, with
+    every component handled in one array operation instead of a Python loop over them; the results agree with
+    scikit-learn's to rounding (``tests/models/test_selection.py``). Model selection runs this for every fold.
+
+    Three rearrangements keep it cheap without changing the numbers beyond rounding: the rows are centred on
+    their mean first (EM is translation-equivariant and ``reg_covar`` is added to variances, so nothing
+    changes but the cancellation in the next steps), which lets both the Mahalanobis distances and the
+    covariances come from matrix products with the rows' outer products ``x_n x_nᵀ`` (``<x xᵀ, P_k> −
+    2 xᵀP_kμ_k + μ_kᵀP_kμ_k`` and ``Σ_k = Σ_n r_nk x_n x_nᵀ / N_k − μ_k μ_kᵀ``); and the responsibilities reuse the
+    exponentials of the log-sum-exp instead of a second ``exp``.
+    """
+    n, d = X.shape
+    k = mixture.n_components
+    shift = X.mean(axis=0)
+    X = X - shift
+    outer = (X[:, :, None] * X[:, None, :]).reshape(n, d * d)
+    weights, means = mixture.weights, mixture.means - shift
+    prec_chol = np.swapaxes(np.linalg.inv(np.linalg.cholesky(mixture.covariances)), 1, 2)
+    diag = np.arange(d)
+    lower_bound = -np.inf
+    for _ in range(int(max_iter)):
+        # E-step: (x - mu_k)^T P_k (x - mu_k) = <x x^T, P_k> - 2 x^T P_k mu_k + mu_k^T P_k mu_k, two products
+        # for all components (the centred rows keep the cancellation at rounding: tests/models/test_selection.py)
+        precision = prec_chol @ np.swapaxes(prec_chol, 1, 2)
+        p_mu = np.einsum("kde,ke->kd", precision, means)
+        maha = outer @ precision.reshape(k, d * d).T - 2.0 * (X @ p_mu.T) + np.einsum("kd,kd->k", means, p_mu)
+        log_det = np.log(prec_chol[:, diag, diag]).sum(axis=1)
+        weighted = -0.5 * (d * LOG_2PI + maha) + log_det + np.log(weights)
+        top = weighted.max(axis=1, keepdims=True)
+        scaled = np.exp(weighted - top)
+        total = scaled.sum(axis=1, keepdims=True)
+        resp = scaled / total
+        previous, lower_bound = lower_bound, float((np.log(total) + top).mean())
+        # M-step
+        nk = resp.sum(axis=0) + 10 * np.finfo(float).eps
+        means = resp.T @ X / nk[:, None]
+        covariances = (resp.T @ outer).reshape(k, d, d) / nk[:, None, None] - means[:, :, None] * means[:, None, :]
+        covariances[:, diag, diag] += reg_covar
+        weights = nk / nk.sum()
+        try:
+            prec_chol = np.swapaxes(np.linalg.inv(np.linalg.cholesky(covariances)), 1, 2)
+        except np.linalg.LinAlgError:
+            raise GMMError(f"EM with K={k}: a component's covariance became singular; raise reg_covar") from None
+        if abs(lower_bound - previous) < tol:
+            break
+    return Mixture(weights, means + shift, covariances, mixture.columns)
 
 
 @single_threaded
