@@ -84,13 +84,14 @@ def refine_assignments(X: np.ndarray, resp: np.ndarray, n_iter: int) -> np.ndarr
         return resp
     scale = X.std(axis=0)
     Z = (X - X.mean(axis=0)) / np.where(scale > 0, scale, 1.0)
-    k = resp.shape[1]
+    k, d = resp.shape[1], Z.shape[1]
     labels = resp.argmax(axis=1)
     z2 = np.einsum("ij,ij->i", Z, Z)
+    cols = np.arange(d)
     for _ in range(n_iter):
         counts = np.bincount(labels, minlength=k)
-        # sums in row order, as np.add.at adds them, column by column
-        centres: np.ndarray = np.column_stack([np.bincount(labels, weights=z, minlength=k) for z in Z.T]).astype(float)
+        # sums in row order, as np.add.at adds them: one bincount over (component, column) pairs
+        centres = np.bincount((labels[:, None] * d + cols).ravel(), weights=Z.ravel(), minlength=k * d).reshape(k, d)
         centres /= np.maximum(counts, 1)[:, None]
         dist = z2[:, None] - 2.0 * Z @ centres.T + np.einsum("ij,ij->i", centres, centres)[None, :]
         new = dist.argmin(axis=1)
@@ -158,6 +159,21 @@ def ordered_sum(terms: np.ndarray) -> np.ndarray:
     return out
 
 
+def subtract_rows(a: np.ndarray, rows: np.ndarray, out: np.ndarray) -> np.ndarray:
+    """``out = a − rows[:, None, :]`` for C-ordered ``a`` (K or 1, N, D) and ``out`` (K, N, D), ``rows`` (K, D): the
+    same elementwise differences as numpy's broadcast, taken over blocks of 32 rows against ``rows`` tiled 32
+    times, so that numpy's inner loop runs over 32 D numbers instead of D."""
+    k, n, d = out.shape
+    block = 32
+    full = n - n % block
+    if full:
+        shape = (k, full // block, block * d)
+        tiled = np.tile(rows, (1, block))[:, None, :]
+        np.subtract(a[:, :full].reshape(len(a), *shape[1:]), tiled, out=out[:, :full].reshape(shape))
+    np.subtract(a[:, full:], rows[:, None, :], out=out[:, full:])
+    return out
+
+
 def log_sum_exp(a: np.ndarray) -> np.ndarray:
     """The log-sum-exp over the first axis of ``a`` (K, N) by scikit-learn's operations
     (``sklearn.utils._array_api._logsumexp``, after scipy's: the largest term left out of the sum and added back
@@ -166,12 +182,15 @@ def log_sum_exp(a: np.ndarray) -> np.ndarray:
     for row in a[1:]:
         np.maximum(top, row, out=top)
     at_top = a == top
-    ties = at_top[0].astype(float)
-    for row in at_top[1:]:
-        ties += row
     e = a - np.where(np.isfinite(top), top, 0.0)
     np.copyto(e, -np.inf, where=at_top)
     s = ordered_sum(np.exp(e, out=e))
+    if np.count_nonzero(at_top) == a.shape[1]:
+        # one largest term in every row: dividing by 1 and adding log 1 = 0 change no number (s >= 0)
+        return np.log1p(s) + top
+    ties = at_top[0].astype(float)
+    for row in at_top[1:]:
+        ties += row
     s = np.where(s == 0, s, s / ties)
     return np.log1p(s) + np.log(ties) + top
 
@@ -186,7 +205,7 @@ def e_step(X: np.ndarray, weights: np.ndarray, means: np.ndarray, prec_chol: np.
     k = len(weights)
     log_det = np.sum(np.log(prec_chol.reshape(k, -1)[:, :: d + 1]), axis=1)
     y = np.matmul(X[None], prec_chol)  # (K, N, D): one product per component, each the one scikit-learn makes
-    y -= np.stack([means[j] @ prec_chol[j] for j in range(k)])[:, None, :]
+    subtract_rows(y, np.stack([means[j] @ prec_chol[j] for j in range(k)]), out=y)
     y *= y
     weighted = ordered_sum(np.moveaxis(y, 2, 0))  # (K, N)
     weighted += d * math.log(2 * math.pi)
@@ -199,17 +218,17 @@ def e_step(X: np.ndarray, weights: np.ndarray, means: np.ndarray, prec_chol: np.
     return log_norm, np.ascontiguousarray(weighted.T)
 
 
-def m_step(X: np.ndarray, resp: np.ndarray, reg_covar: float):
-    """scikit-learn's M-step for full covariances from responsibilities ``resp`` (N, K), bit for bit: weights
-    (K,), means (K, D) and covariances (K, D, D), ``10 eps`` added to every count and ``reg_covar`` to every
-    variance. The K products ``(r_k ∘ (X − μ_k))ᵀ (X − μ_k)`` in one batched call on operands laid out as
+def gaussian_parameters(X: np.ndarray, resp: np.ndarray, reg_covar: float):
+    """scikit-learn's Gaussian parameters for full covariances from responsibilities ``resp`` (N, K), bit for
+    bit: counts (K,) with ``10 eps`` added, means (K, D) and covariances (K, D, D) with ``reg_covar`` added to
+    every variance. The K products ``(r_k ∘ (X − μ_k))ᵀ (X − μ_k)`` in one batched call on operands laid out as
     scikit-learn's are (rows in C or Fortran order)."""
     n, d = X.shape
     k = resp.shape[1]
     nk = np.sum(resp, axis=0) + 10 * np.finfo(float).eps
     means = (resp.T @ X) / nk[:, None]
     if X.flags.c_contiguous:
-        diff = np.subtract(X[None], means[:, None, :], out=np.empty((k, n, d)))
+        diff = subtract_rows(X[None], means, out=np.empty((k, n, d)))
         scaled = np.multiply(diff, resp.T[:, :, None], out=np.empty((k, n, d))).transpose(0, 2, 1)
     else:  # Fortran order (em copies any other layout)
         diff = np.subtract(X[None], means[:, None, :], out=np.empty((k, d, n)).transpose(0, 2, 1))
@@ -217,6 +236,13 @@ def m_step(X: np.ndarray, resp: np.ndarray, reg_covar: float):
     covariances = np.matmul(scaled, diff)
     covariances /= nk[:, None, None]
     covariances[:, np.arange(d), np.arange(d)] += reg_covar
+    return nk, means, covariances
+
+
+def m_step(X: np.ndarray, resp: np.ndarray, reg_covar: float):
+    """scikit-learn's M-step for full covariances: weights (K,), means (K, D) and covariances (K, D, D) from
+    responsibilities ``resp`` (N, K) (:func:`gaussian_parameters`, the counts normalised)."""
+    nk, means, covariances = gaussian_parameters(X, resp, reg_covar)
     return nk / np.sum(nk), means, covariances
 
 
@@ -291,14 +317,12 @@ def em(
 
 
 def _params_from_resp(X: np.ndarray, resp: np.ndarray, reg_covar: float):
-    nk = resp.sum(axis=0) + 10 * np.finfo(float).eps
-    means = resp.T @ X / nk[:, None]
-    covs = np.empty((resp.shape[1], X.shape[1], X.shape[1]))
-    for k in range(resp.shape[1]):
-        diff = X - means[k]
-        covs[k] = (resp[:, k, None] * diff).T @ diff / nk[k]
-        covs[k].flat[:: X.shape[1] + 1] += reg_covar
-    return nk / len(X), means, covs
+    """The start of hard (or soft) assignments ``resp`` (N, K): weights nk / N, means, covariances, as
+    scikit-learn's ``GaussianMixture`` initialises from its k-means labels."""
+    if not (X.flags.c_contiguous or X.flags.f_contiguous):
+        X = np.ascontiguousarray(X)
+    nk, means, covariances = gaussian_parameters(X, resp, reg_covar)
+    return nk / len(X), means, covariances
 
 
 class GMMEstimator(DensityMixin, BaseEstimator):
@@ -465,7 +489,8 @@ class GMMEstimator(DensityMixin, BaseEstimator):
         # The statistics of the final E-step and the summary of the rows: what partial_fit builds on instead of
         # the rows themselves.
         lj = self.mixture_._log_joint(X)
-        ll = logsumexp(lj, axis=1)
+        # scipy's logsumexp by the same operations, without its dispatch (the same numbers: finite terms)
+        ll = log_sum_exp(lj.T) if np.isfinite(lj).all() else logsumexp(lj, axis=1)
         self.mixture_.statistics = SufficientStatistics.from_data(X, np.exp(lj - ll[:, None]))
         t_col = None if time_column is None else int(time_column) % d
         t_range = [0.0, 1.0] if t_col is None else [float(X[:, t_col].min()), float(X[:, t_col].max())]
