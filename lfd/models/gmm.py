@@ -161,16 +161,18 @@ def ordered_sum(terms: np.ndarray) -> np.ndarray:
 
 def subtract_rows(a: np.ndarray, rows: np.ndarray, out: np.ndarray) -> np.ndarray:
     """``out = a − rows[:, None, :]`` for C-ordered ``a`` (K or 1, N, D) and ``out`` (K, N, D), ``rows`` (K, D): the
-    same elementwise differences as numpy's broadcast, taken over blocks of 32 rows against ``rows`` tiled 32
-    times, so that numpy's inner loop runs over 32 D numbers instead of D."""
+    same elementwise differences as numpy's broadcast, taken over blocks of rows against ``rows`` tiled as many
+    times, so that numpy's inner loop runs over ~2000 numbers instead of D."""
     k, n, d = out.shape
-    block = 32
+    block = max(1, min(n, 2048 // d))
     full = n - n % block
+    tiled = np.tile(rows, (1, block))
     if full:
         shape = (k, full // block, block * d)
-        tiled = np.tile(rows, (1, block))[:, None, :]
-        np.subtract(a[:, :full].reshape(len(a), *shape[1:]), tiled, out=out[:, :full].reshape(shape))
-    np.subtract(a[:, full:], rows[:, None, :], out=out[:, full:])
+        np.subtract(a[:, :full].reshape(len(a), *shape[1:]), tiled[:, None, :], out=out[:, :full].reshape(shape))
+    if full < n:
+        rest = (n - full) * d
+        np.subtract(a[:, full:].reshape(len(a), rest), tiled[:, :rest], out=out[:, full:].reshape(k, rest))
     return out
 
 
@@ -229,7 +231,9 @@ def gaussian_parameters(X: np.ndarray, resp: np.ndarray, reg_covar: float):
     means = (resp.T @ X) / nk[:, None]
     if X.flags.c_contiguous:
         diff = subtract_rows(X[None], means, out=np.empty((k, n, d)))
-        scaled = np.multiply(diff, resp.T[:, :, None], out=np.empty((k, n, d))).transpose(0, 2, 1)
+        # each responsibility repeated D times: an elementwise product without numpy's inner loop over D
+        repeated = np.repeat(resp.T, d, axis=1).reshape(k, n, d)
+        scaled = np.multiply(diff, repeated, out=repeated).transpose(0, 2, 1)
     else:  # Fortran order (em copies any other layout)
         diff = np.subtract(X[None], means[:, None, :], out=np.empty((k, d, n)).transpose(0, 2, 1))
         scaled = np.multiply(diff.transpose(0, 2, 1), resp.T[:, None, :], out=np.empty((k, d, n)))

@@ -10,7 +10,7 @@ from dataclasses import dataclass
 
 import numpy as np
 from scipy.cluster.hierarchy import linkage
-from scipy.linalg import solve_triangular
+from scipy.linalg import lapack
 from scipy.special import logsumexp
 from threadpoolctl import ThreadpoolController
 
@@ -506,7 +506,7 @@ class Mixture:
         n, d = X.shape
         out = np.empty((n, self.n_components))
         for k in range(self.n_components):  # K is small; each step is vectorised over the samples
-            z = solve_triangular(self._chol[k], (X - self.means[k]).T, lower=True, check_finite=False)
+            z = _solve_lower(self._chol[k], (X - self.means[k]).T)
             logdet = 2.0 * np.log(np.diag(self._chol[k])).sum()
             out[:, k] = -0.5 * (np.einsum("ij,ij->j", z, z) + d * LOG_2PI + logdet)
         return out + np.log(np.maximum(self.weights, 1e-300))
@@ -633,6 +633,18 @@ def check_fit_data(X: np.ndarray, n_components: int, columns: Sequence[str] | No
         raise GMMError(
             f"data column {name!r} is constant ({X[0, const[0]]:g}); drop it, a Gaussian over it is degenerate"
         )
+
+
+def _solve_lower(chol: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """``scipy.linalg.solve_triangular(chol, b, lower=True, check_finite=False)`` by the LAPACK call it makes
+    (the same numbers), without its validation: ~60 us a call, as much as the solve of a few thousand rows."""
+    if chol.flags.f_contiguous:
+        x, info = lapack.dtrtrs(chol, b, lower=1)
+    else:  # scipy solves the transposed system, trtrs reading Fortran order
+        x, info = lapack.dtrtrs(chol.T, b, lower=0, trans=1)
+    if info != 0:
+        raise np.linalg.LinAlgError(f"singular matrix: resolution failed at diagonal {info - 1}")
+    return x
 
 
 @functools.cache
