@@ -176,6 +176,17 @@ def subtract_rows(a: np.ndarray, rows: np.ndarray, out: np.ndarray) -> np.ndarra
     return out
 
 
+#: exp(x) is exactly 0 below about -745.13 (half the smallest subnormal): terms under this are not computed.
+EXP_ZERO_BELOW = -750.0
+
+
+def exp_or_zero(x: np.ndarray) -> np.ndarray:
+    """``np.exp(x)``, the same numbers, with exp taken only where it does not underflow to 0 (and at NaN): a
+    responsibility of a far component is exactly 0 already, and libm's underflow path is its slowest."""
+    out = np.zeros_like(x)
+    return np.exp(x, out=out, where=~(x < EXP_ZERO_BELOW))
+
+
 def log_sum_exp(a: np.ndarray) -> np.ndarray:
     """The log-sum-exp over the first axis of ``a`` (K, N) by scikit-learn's operations
     (``sklearn.utils._array_api._logsumexp``, after scipy's: the largest term left out of the sum and added back
@@ -186,7 +197,7 @@ def log_sum_exp(a: np.ndarray) -> np.ndarray:
     at_top = a == top
     e = a - np.where(np.isfinite(top), top, 0.0)
     np.copyto(e, -np.inf, where=at_top)
-    s = ordered_sum(np.exp(e, out=e))
+    s = ordered_sum(exp_or_zero(e))
     if np.count_nonzero(at_top) == a.shape[1]:
         # one largest term in every row: dividing by 1 and adding log 1 = 0 change no number (s >= 0)
         return np.log1p(s) + top
@@ -199,7 +210,7 @@ def log_sum_exp(a: np.ndarray) -> np.ndarray:
 
 def e_step(X: np.ndarray, weights: np.ndarray, means: np.ndarray, prec_chol: np.ndarray):
     """scikit-learn's E-step for full covariances, bit for bit: the log-likelihood of every row (N,) and the log
-    responsibilities (N, K) under the mixture with precision Cholesky factors ``prec_chol`` (K, D, D).
+    responsibilities, transposed (K, N), under the mixture with precision Cholesky factors ``prec_chol`` (K, D, D).
 
     The same operations (``y = X P_k − μ_k P_k`` by the same matrix products, ``Σ_j y_j²``, :func:`log_sum_exp`),
     with the components on the first axis: the sums over D and over K become elementwise passes."""
@@ -217,36 +228,38 @@ def e_step(X: np.ndarray, weights: np.ndarray, means: np.ndarray, prec_chol: np.
     log_norm = log_sum_exp(weighted)
     with np.errstate(under="ignore"):
         weighted -= log_norm
-    return log_norm, np.ascontiguousarray(weighted.T)
+    return log_norm, weighted
 
 
-def gaussian_parameters(X: np.ndarray, resp: np.ndarray, reg_covar: float):
-    """scikit-learn's Gaussian parameters for full covariances from responsibilities ``resp`` (N, K), bit for
-    bit: counts (K,) with ``10 eps`` added, means (K, D) and covariances (K, D, D) with ``reg_covar`` added to
-    every variance. The K products ``(r_k ∘ (X − μ_k))ᵀ (X − μ_k)`` in one batched call on operands laid out as
-    scikit-learn's are (rows in C or Fortran order)."""
+def gaussian_parameters(X: np.ndarray, resp: np.ndarray, reg_covar: float, resp_t: np.ndarray | None = None):
+    """scikit-learn's Gaussian parameters for full covariances from responsibilities ``resp`` (N, K), C-ordered,
+    bit for bit: counts (K,) with ``10 eps`` added, means (K, D) and covariances (K, D, D) with ``reg_covar``
+    added to every variance. The K products ``(r_k ∘ (X − μ_k))ᵀ (X − μ_k)`` in one batched call on operands
+    laid out as scikit-learn's are (rows in C or Fortran order). ``resp_t``: the same numbers transposed (K, N)
+    and C-ordered, when at hand."""
     n, d = X.shape
     k = resp.shape[1]
+    resp_t = np.ascontiguousarray(resp.T) if resp_t is None else resp_t
     nk = np.sum(resp, axis=0) + 10 * np.finfo(float).eps
     means = (resp.T @ X) / nk[:, None]
     if X.flags.c_contiguous:
         diff = subtract_rows(X[None], means, out=np.empty((k, n, d)))
         # each responsibility repeated D times: an elementwise product without numpy's inner loop over D
-        repeated = np.repeat(resp.T, d, axis=1).reshape(k, n, d)
+        repeated = np.repeat(resp_t, d, axis=1).reshape(k, n, d)
         scaled = np.multiply(diff, repeated, out=repeated).transpose(0, 2, 1)
     else:  # Fortran order (em copies any other layout)
         diff = np.subtract(X[None], means[:, None, :], out=np.empty((k, d, n)).transpose(0, 2, 1))
-        scaled = np.multiply(diff.transpose(0, 2, 1), resp.T[:, None, :], out=np.empty((k, d, n)))
+        scaled = np.multiply(diff.transpose(0, 2, 1), resp_t[:, None, :], out=np.empty((k, d, n)))
     covariances = np.matmul(scaled, diff)
     covariances /= nk[:, None, None]
     covariances[:, np.arange(d), np.arange(d)] += reg_covar
     return nk, means, covariances
 
 
-def m_step(X: np.ndarray, resp: np.ndarray, reg_covar: float):
+def m_step(X: np.ndarray, resp: np.ndarray, reg_covar: float, resp_t: np.ndarray | None = None):
     """scikit-learn's M-step for full covariances: weights (K,), means (K, D) and covariances (K, D, D) from
     responsibilities ``resp`` (N, K) (:func:`gaussian_parameters`, the counts normalised)."""
-    nk, means, covariances = gaussian_parameters(X, resp, reg_covar)
+    nk, means, covariances = gaussian_parameters(X, resp, reg_covar, resp_t)
     return nk / np.sum(nk), means, covariances
 
 
@@ -301,10 +314,11 @@ def em(
     history: list[float] = []
     lower_bound, converged, n_iter = -np.inf, False, 0
     for n_iter in range(1, int(max_iter) + 1):
-        log_norm, log_resp = e_step(X, weights, means, prec_chol)
+        log_norm, log_resp_t = e_step(X, weights, means, prec_chol)
         previous, lower_bound = lower_bound, float(np.mean(log_norm))
         history.append(lower_bound)
-        weights, means, covariances = m_step(X, np.exp(log_resp, out=log_resp), reg_covar)
+        resp_t = exp_or_zero(log_resp_t)
+        weights, means, covariances = m_step(X, np.ascontiguousarray(resp_t.T), reg_covar, resp_t)
         prec_chol = precision_cholesky(covariances)
         if abs(lower_bound - previous) < tol:
             converged = True
