@@ -33,6 +33,7 @@ from lfd.models.mixture import (
     check_fit_data,
     is_demo_list,
     stack_demos,
+    subtract_rows,
     threadpools,
 )
 
@@ -82,8 +83,9 @@ def refine_assignments(X: np.ndarray, resp: np.ndarray, n_iter: int) -> np.ndarr
     X = np.asarray(X, dtype=float)
     if n_iter <= 0:
         return resp
-    scale = X.std(axis=0)
-    Z = (X - X.mean(axis=0)) / np.where(scale > 0, scale, 1.0)
+    centred = X - X.mean(axis=0)
+    scale = np.sqrt(np.sum(centred * centred, axis=0) / len(X))  # X.std(axis=0), the same operations
+    Z = centred / np.where(scale > 0, scale, 1.0)
     k, d = resp.shape[1], Z.shape[1]
     labels = resp.argmax(axis=1)
     z2 = np.einsum("ij,ij->i", Z, Z)
@@ -156,23 +158,6 @@ def ordered_sum(terms: np.ndarray) -> np.ndarray:
     out = ((r[0] + r[1]) + (r[2] + r[3])) + ((r[4] + r[5]) + (r[6] + r[7]))
     for j in range(i, n):
         out += terms[j]
-    return out
-
-
-def subtract_rows(a: np.ndarray, rows: np.ndarray, out: np.ndarray) -> np.ndarray:
-    """``out = a − rows[:, None, :]`` for C-ordered ``a`` (K or 1, N, D) and ``out`` (K, N, D), ``rows`` (K, D): the
-    same elementwise differences as numpy's broadcast, taken over blocks of rows against ``rows`` tiled as many
-    times, so that numpy's inner loop runs over ~2000 numbers instead of D."""
-    k, n, d = out.shape
-    block = max(1, min(n, 2048 // d))
-    full = n - n % block
-    tiled = np.tile(rows, (1, block))
-    if full:
-        shape = (k, full // block, block * d)
-        np.subtract(a[:, :full].reshape(len(a), *shape[1:]), tiled[:, None, :], out=out[:, :full].reshape(shape))
-    if full < n:
-        rest = (n - full) * d
-        np.subtract(a[:, full:].reshape(len(a), rest), tiled[:, :rest], out=out[:, full:].reshape(k, rest))
     return out
 
 
@@ -509,7 +494,7 @@ class GMMEstimator(DensityMixin, BaseEstimator):
         lj = self.mixture_._log_joint(X)
         # scipy's logsumexp by the same operations, without its dispatch (the same numbers: finite terms)
         ll = log_sum_exp(lj.T) if np.isfinite(lj).all() else logsumexp(lj, axis=1)
-        self.mixture_.statistics = SufficientStatistics.from_data(X, np.exp(lj - ll[:, None]))
+        self.mixture_.defer_statistics(X, lj, ll)
         t_col = None if time_column is None else int(time_column) % d
         t_range = [0.0, 1.0] if t_col is None else [float(X[:, t_col].min()), float(X[:, t_col].max())]
         n_bins = SUMMARY_BINS if t_col is not None else 1

@@ -416,12 +416,38 @@ class Mixture:
                 f"statistics are for {statistics.n_components} components x {statistics.n_features} "
                 f"features, the mixture has {k} x {d}"
             )
-        self.statistics = statistics
+        self._statistics = statistics
+        # the rows, log-joint and log-likelihood of a final E-step whose statistics are made on first use
+        self._statistics_rows: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None
         if summary is not None and summary.n_features != d:
             raise GMMError(f"summary cells have {summary.n_features} features, the mixture has {d}")
         self._summary: SufficientStatistics | None = summary
         # rows to summarise on first use, and summarise's other arguments (summarise_rows)
         self._summary_rows: tuple[np.ndarray, tuple] | None = None
+
+    @property
+    def statistics(self) -> SufficientStatistics | None:
+        """The sufficient statistics of the model's data (see the class docstring); those of an E-step
+        registered by :meth:`defer_statistics` are made here, the first time they are asked for."""
+        if self._statistics_rows is not None:
+            X, log_joint, log_norm = self._statistics_rows
+            resp = np.exp(log_joint - log_norm[:, None])
+            self._statistics, self._statistics_rows = SufficientStatistics.from_data(X, resp), None
+        return self._statistics
+
+    @statistics.setter
+    def statistics(self, value: SufficientStatistics | None) -> None:
+        self._statistics, self._statistics_rows = value, None
+
+    def defer_statistics(self, X: np.ndarray, log_joint: np.ndarray, log_norm: np.ndarray) -> None:
+        """Register the statistics of rows ``X`` (N, D) under the responsibilities ``exp(log_joint − log_norm)``
+        (log_joint (N, K) as :meth:`_log_joint` gives it, log_norm (N,) its log-sum-exp), made (from a copy of
+        the rows) when first asked for: a model that is only fitted and queried never pays for them."""
+        X = np.array(X, dtype=float)
+        n, k = np.shape(log_joint)
+        if X.shape != (n, self.n_features) or k != self.n_components or np.shape(log_norm) != (n,):
+            raise GMMError(f"statistics rows {X.shape}, log-joint {np.shape(log_joint)} do not fit this mixture")
+        self._statistics, self._statistics_rows = None, (X, log_joint, log_norm)
 
     @property
     def summary(self) -> SufficientStatistics | None:
@@ -505,8 +531,15 @@ class Mixture:
         """log w_k + log N(x; mu_k, S_k), shape (n, K)."""
         n, d = X.shape
         out = np.empty((n, self.n_components))
+        # every component's differences in one pass (each laid out as X) while that is small
+        diff = None
+        if X.size * self.n_components <= 1 << 20:
+            if X.flags.c_contiguous:
+                diff = subtract_rows(X[None], self.means, out=np.empty((self.n_components, *X.shape)))
+            else:
+                diff = X[None] - self.means[:, None, :]
         for k in range(self.n_components):  # K is small; each step is vectorised over the samples
-            z = _solve_lower(self._chol[k], (X - self.means[k]).T)
+            z = _solve_lower(self._chol[k], (X - self.means[k] if diff is None else diff[k]).T)
             logdet = 2.0 * np.log(np.diag(self._chol[k])).sum()
             out[:, k] = -0.5 * (np.einsum("ij,ij->j", z, z) + d * LOG_2PI + logdet)
         return out + np.log(np.maximum(self.weights, 1e-300))
@@ -633,6 +666,23 @@ def check_fit_data(X: np.ndarray, n_components: int, columns: Sequence[str] | No
         raise GMMError(
             f"data column {name!r} is constant ({X[0, const[0]]:g}); drop it, a Gaussian over it is degenerate"
         )
+
+
+def subtract_rows(a: np.ndarray, rows: np.ndarray, out: np.ndarray) -> np.ndarray:
+    """``out = a − rows[:, None, :]`` for C-ordered ``a`` (K or 1, N, D) and ``out`` (K, N, D), ``rows`` (K, D): the
+    same elementwise differences as numpy's broadcast, taken over blocks of rows against ``rows`` tiled as many
+    times, so that numpy's inner loop runs over ~2000 numbers instead of D."""
+    k, n, d = out.shape
+    block = max(1, min(n, 2048 // d))
+    full = n - n % block
+    tiled = np.tile(rows, (1, block))
+    if full:
+        shape = (k, full // block, block * d)
+        np.subtract(a[:, :full].reshape(len(a), *shape[1:]), tiled[:, None, :], out=out[:, :full].reshape(shape))
+    if full < n:
+        rest = (n - full) * d
+        np.subtract(a[:, full:].reshape(len(a), rest), tiled[:, :rest], out=out[:, full:].reshape(k, rest))
+    return out
 
 
 def _solve_lower(chol: np.ndarray, b: np.ndarray) -> np.ndarray:
