@@ -88,14 +88,18 @@ def refine_assignments(X: np.ndarray, resp: np.ndarray, n_iter: int) -> np.ndarr
     Z = centred / np.where(scale > 0, scale, 1.0)
     k, d = resp.shape[1], Z.shape[1]
     labels = resp.argmax(axis=1)
-    z2 = np.einsum("ij,ij->i", Z, Z)
-    cols = np.arange(d)
+    z2 = np.einsum("ij,ij->i", Z, Z)[:, None]
+    twice, flat, cols = 2.0 * Z, Z.ravel(), np.tile(np.arange(d), len(Z))
     for _ in range(n_iter):
         counts = np.bincount(labels, minlength=k)
         # sums in row order, as np.add.at adds them: one bincount over (component, column) pairs
-        centres = np.bincount((labels[:, None] * d + cols).ravel(), weights=Z.ravel(), minlength=k * d).reshape(k, d)
+        pairs = np.repeat(labels * d, d)
+        pairs += cols
+        centres = np.bincount(pairs, weights=flat, minlength=k * d).reshape(k, d)
         centres /= np.maximum(counts, 1)[:, None]
-        dist = z2[:, None] - 2.0 * Z @ centres.T + np.einsum("ij,ij->i", centres, centres)[None, :]
+        dist = twice @ centres.T  # |z|² − 2 z·c + |c|², the product of 2 Z (exact) as (2 Z) @ cᵀ
+        np.subtract(z2, dist, out=dist)
+        dist += np.einsum("ij,ij->i", centres, centres)
         new = dist.argmin(axis=1)
         if np.array_equal(new, labels) or np.bincount(new, minlength=k).min() <= Z.shape[1]:
             break
