@@ -207,7 +207,7 @@ def e_step(X: np.ndarray, weights: np.ndarray, means: np.ndarray, prec_chol: np.
     k = len(weights)
     log_det = np.sum(np.log(prec_chol.reshape(k, -1)[:, :: d + 1]), axis=1)
     y = np.matmul(X[None], prec_chol)  # (K, N, D): one product per component, each the one scikit-learn makes
-    subtract_rows(y, np.stack([means[j] @ prec_chol[j] for j in range(k)]), out=y)
+    subtract_rows(y, np.matmul(means[:, None, :], prec_chol)[:, 0], out=y)  # μ_k P_k as scikit-learn's products
     y *= y
     weighted = ordered_sum(np.moveaxis(y, 2, 0))  # (K, N)
     weighted += d * math.log(2 * math.pi)

@@ -668,12 +668,19 @@ def check_fit_data(X: np.ndarray, n_components: int, columns: Sequence[str] | No
         )
 
 
+@functools.cache
+def _row_block(n: int, d: int) -> int:
+    """Rows per block of :func:`subtract_rows`: about 2000 numbers, a divisor of ``n`` when one is near."""
+    cap = max(1, min(n, 2048 // d))
+    return next((b for b in range(cap, cap // 2, -1) if n % b == 0), cap)
+
+
 def subtract_rows(a: np.ndarray, rows: np.ndarray, out: np.ndarray) -> np.ndarray:
     """``out = a − rows[:, None, :]`` for C-ordered ``a`` (K or 1, N, D) and ``out`` (K, N, D), ``rows`` (K, D): the
     same elementwise differences as numpy's broadcast, taken over blocks of rows against ``rows`` tiled as many
     times, so that numpy's inner loop runs over ~2000 numbers instead of D."""
     k, n, d = out.shape
-    block = max(1, min(n, 2048 // d))
+    block = _row_block(n, d)
     full = n - n % block
     tiled = np.tile(rows, (1, block))
     if full:
