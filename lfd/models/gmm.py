@@ -33,7 +33,7 @@ from lfd.models.mixture import (
     check_fit_data,
     is_demo_list,
     stack_demos,
-    subtract_rows,
+    rowwise,
     threadpools,
 )
 
@@ -88,7 +88,7 @@ def refine_assignments(X: np.ndarray, resp: np.ndarray, n_iter: int) -> np.ndarr
     Z = centred / np.where(scale > 0, scale, 1.0)
     k, d = resp.shape[1], Z.shape[1]
     labels = resp.argmax(axis=1)
-    z2 = np.einsum("ij,ij->i", Z, Z)[:, None]
+    z2 = np.repeat(np.einsum("ij,ij->i", Z, Z), k).reshape(-1, k)  # |z|² in every column: flat passes below
     twice, flat, cols = 2.0 * Z, Z.ravel(), np.tile(np.arange(d), len(Z))
     for _ in range(n_iter):
         counts = np.bincount(labels, minlength=k)
@@ -99,7 +99,7 @@ def refine_assignments(X: np.ndarray, resp: np.ndarray, n_iter: int) -> np.ndarr
         centres /= np.maximum(counts, 1)[:, None]
         dist = twice @ centres.T  # |z|² − 2 z·c + |c|², the product of 2 Z (exact) as (2 Z) @ cᵀ
         np.subtract(z2, dist, out=dist)
-        dist += np.einsum("ij,ij->i", centres, centres)
+        rowwise(np.add, dist[None], np.einsum("ij,ij->i", centres, centres)[None], out=dist[None])
         new = dist.argmin(axis=1)
         if np.array_equal(new, labels) or np.bincount(new, minlength=k).min() <= Z.shape[1]:
             break
@@ -207,7 +207,7 @@ def e_step(X: np.ndarray, weights: np.ndarray, means: np.ndarray, prec_chol: np.
     k = len(weights)
     log_det = np.sum(np.log(prec_chol.reshape(k, -1)[:, :: d + 1]), axis=1)
     y = np.matmul(X[None], prec_chol)  # (K, N, D): one product per component, each the one scikit-learn makes
-    subtract_rows(y, np.matmul(means[:, None, :], prec_chol)[:, 0], out=y)  # μ_k P_k as scikit-learn's products
+    rowwise(np.subtract, y, np.matmul(means[:, None, :], prec_chol)[:, 0], out=y)  # μ_k P_k as scikit-learn's products
     y *= y
     weighted = ordered_sum(np.moveaxis(y, 2, 0))  # (K, N)
     weighted += d * math.log(2 * math.pi)
@@ -232,7 +232,7 @@ def gaussian_parameters(X: np.ndarray, resp: np.ndarray, reg_covar: float, resp_
     nk = np.sum(resp, axis=0) + 10 * np.finfo(float).eps
     means = (resp.T @ X) / nk[:, None]
     if X.flags.c_contiguous:
-        diff = subtract_rows(X[None], means, out=np.empty((k, n, d)))
+        diff = rowwise(np.subtract, X[None], means, out=np.empty((k, n, d)))
         # each responsibility repeated D times: an elementwise product without numpy's inner loop over D
         repeated = np.repeat(resp_t, d, axis=1).reshape(k, n, d)
         scaled = np.multiply(diff, repeated, out=repeated).transpose(0, 2, 1)

@@ -535,7 +535,7 @@ class Mixture:
         diff = None
         if X.size * self.n_components <= 1 << 20:
             if X.flags.c_contiguous:
-                diff = subtract_rows(X[None], self.means, out=np.empty((self.n_components, *X.shape)))
+                diff = rowwise(np.subtract, X[None], self.means, out=np.empty((self.n_components, *X.shape)))
             else:
                 diff = X[None] - self.means[:, None, :]
         for k in range(self.n_components):  # K is small; each step is vectorised over the samples
@@ -670,25 +670,25 @@ def check_fit_data(X: np.ndarray, n_components: int, columns: Sequence[str] | No
 
 @functools.cache
 def _row_block(n: int, d: int) -> int:
-    """Rows per block of :func:`subtract_rows`: about 2000 numbers, a divisor of ``n`` when one is near."""
+    """Rows per block of :func:`rowwise`: about 2000 numbers, a divisor of ``n`` when one is near."""
     cap = max(1, min(n, 2048 // d))
     return next((b for b in range(cap, cap // 2, -1) if n % b == 0), cap)
 
 
-def subtract_rows(a: np.ndarray, rows: np.ndarray, out: np.ndarray) -> np.ndarray:
-    """``out = a − rows[:, None, :]`` for C-ordered ``a`` (K or 1, N, D) and ``out`` (K, N, D), ``rows`` (K, D): the
-    same elementwise differences as numpy's broadcast, taken over blocks of rows against ``rows`` tiled as many
-    times, so that numpy's inner loop runs over ~2000 numbers instead of D."""
+def rowwise(op, a: np.ndarray, rows: np.ndarray, out: np.ndarray) -> np.ndarray:
+    """``op(a, rows[:, None, :], out=out)`` for a binary ufunc ``op``, C-ordered ``a`` (K or 1, N, D) and ``out``
+    (K, N, D), ``rows`` (K, D): the same elementwise results as numpy's broadcast, taken over blocks of rows
+    against ``rows`` tiled as many times, so that numpy's inner loop runs over ~2000 numbers instead of D."""
     k, n, d = out.shape
     block = _row_block(n, d)
     full = n - n % block
     tiled = np.tile(rows, (1, block))
     if full:
         shape = (k, full // block, block * d)
-        np.subtract(a[:, :full].reshape(len(a), *shape[1:]), tiled[:, None, :], out=out[:, :full].reshape(shape))
+        op(a[:, :full].reshape(len(a), *shape[1:]), tiled[:, None, :], out=out[:, :full].reshape(shape))
     if full < n:
         rest = (n - full) * d
-        np.subtract(a[:, full:].reshape(len(a), rest), tiled[:, :rest], out=out[:, full:].reshape(k, rest))
+        op(a[:, full:].reshape(len(a), rest), tiled[:, :rest], out=out[:, full:].reshape(k, rest))
     return out
 
 
