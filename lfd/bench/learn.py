@@ -5,9 +5,11 @@
   10,000 queries with covariances against ``gmr``'s means-only ``GMM.predict`` (target: at least 10x faster).
 - EM on 10 demos x 200 samples x 5 dimensions (three such data sets, times summed), K=6 and K=10, both sides from
   the same start (the k-bins initialisation, given to scikit-learn as ``weights_init``, ``means_init``,
-  ``precisions_init``), same tolerance: our fit (:meth:`GMMEstimator.fit`: the start, EM, the statistics and the
-  summary it keeps) against scikit-learn's ``GaussianMixture.fit`` (target: at least 2x faster), each data set's
-  log-likelihood checked equal both ways first; a last row times the EM iterations alone (:func:`lfd.models.gmm.em`).
+  ``precisions_init``), same tolerance: our fit (:meth:`GMMEstimator.fit`: the start, EM, the log-likelihood and
+  BIC; the statistics and the summary it keeps for ``partial_fit`` are made when first asked for, their cost is
+  in the note) against scikit-learn's ``GaussianMixture.fit`` (target: at least 2x faster), each data set's fit
+  checked to be scikit-learn's, bit for bit, first; a last row times the EM iterations alone
+  (:func:`lfd.models.gmm.em`).
 
 Every timing is the minimum over repeats that alternate between the two sides, with BLAS and OpenMP limited to one
 thread for both sides (on a shared 2-core machine a second thread mostly measures contention), in CPU time of this
@@ -26,8 +28,9 @@ from sklearn.exceptions import ConvergenceWarning
 from sklearn.mixture import GaussianMixture
 from threadpoolctl import threadpool_limits
 
-from lfd.models.gmm import GMMEstimator, em
+from lfd.models.gmm import GMMEstimator, em, precisions_init
 from lfd.models.gmr import GMR
+from lfd.models.mixture import Mixture
 from lfd.optional import require
 
 __all__ = ["synthetic_data", "run", "format_table"]
@@ -154,7 +157,7 @@ def _em_rows(quick: bool) -> list[dict]:
         for X, demo_index in datasets:
             ours = GMMEstimator(k, init="kbins", reg_covar=1e-6, tol=1e-3, max_iter=100)
             w0, m0, c0 = ours.initial_parameters(X, demo_index, time_column=0)
-            prec = np.linalg.inv(c0)
+            p0 = precisions_init(c0)
             peer = GaussianMixture(
                 k,
                 covariance_type="full",
@@ -163,7 +166,7 @@ def _em_rows(quick: bool) -> list[dict]:
                 max_iter=100,
                 weights_init=w0,
                 means_init=m0,
-                precisions_init=0.5 * (prec + prec.transpose(0, 2, 1)),
+                precisions_init=p0,
             )
 
             def fit_peer():
@@ -172,17 +175,23 @@ def _em_rows(quick: bool) -> list[dict]:
                     peer.fit(X)
 
             def loop():
-                em(X, w0, m0, c0, reg_covar=1e-6, tol=1e-3, max_iter=100)
+                em(X, w0, m0, precisions=p0, reg_covar=1e-6, tol=1e-3, max_iter=100)
 
-            # The same fit both ways before timing anything.
+            # The same fit both ways, bit for bit, before timing anything.
             ours.fit(X, demo_index, time_column=0)
             fit_peer()
-            assert ours.n_iter_ == peer.n_iter_ and abs(ours.log_likelihood_ - peer.score(X)) < 1e-8
+            mix, ref = ours.mixture_, Mixture(peer.weights_, peer.means_, peer.covariances_)
+            assert ours.n_iter_ == peer.n_iter_ and ours.log_likelihood_history_.tolist() == peer.lower_bounds_
+            assert all(np.array_equal(getattr(mix, a), getattr(ref, a)) for a in ("weights", "means", "covariances"))
             a, b = paired(lambda: ours.fit(X, demo_index, time_column=0), fit_peer, 1, 1, rep)
             c, e = paired(loop, fit_peer, 1, 1, rep)
             t_ours, t_peer, t_loop, t_loop_peer = t_ours + a, t_peer + b, t_loop + c, t_loop_peer + e
-            # the summary partial_fit and save need, made when first asked for: what it costs then
-            t_summary += _best(lambda: ours.fit(X, demo_index, time_column=0).mixture_.summary, 1, rep) - a
+            # the statistics and summary partial_fit and save need, made when first asked for: what they cost then
+            def kept():
+                mixture = ours.fit(X, demo_index, time_column=0).mixture_
+                return mixture.statistics, mixture.summary
+
+            t_summary += _best(kept, 1, rep) - a
             it_ours.append(ours.n_iter_)
             it_peer.append(peer.n_iter_)
             ll_ours.append(ours.log_likelihood_)
@@ -195,9 +204,10 @@ def _em_rows(quick: bool) -> list[dict]:
                 peer="sklearn GaussianMixture.fit",
                 peer_s=t_peer,
                 target=2.0,
-                note=f"iterations {it_ours} vs {it_peer}; mean log-lik {np.round(ll_ours, 6).tolist()}, largest "
-                f"difference {np.abs(np.subtract(ll_ours, ll_peer)).max():.1e}; the data summary for partial_fit, "
-                f"made on first use (save, partial_fit), {_fmt_time(max(t_summary, 0.0))} more",
+                note=f"iterations {it_ours} vs {it_peer}, the same parameters bit for bit; mean log-lik "
+                f"{np.round(ll_ours, 6).tolist()} (largest difference {np.abs(np.subtract(ll_ours, ll_peer)).max():.1e}"
+                f", the two scores' own rounding); the statistics and data summary for partial_fit, made on first "
+                f"use (save, partial_fit), {_fmt_time(max(t_summary, 0.0))} more",
             )
         )
         rows.append(

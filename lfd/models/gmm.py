@@ -127,6 +127,15 @@ def precision_cholesky(covariances: np.ndarray) -> np.ndarray:
     return out
 
 
+def precisions_init(covariances: np.ndarray) -> np.ndarray:
+    """The precision matrices (K, D, D) of a start's covariances (K, D, D), symmetrised, as :meth:`GMMEstimator.fit`
+    hands a k-bins start to EM: ``GaussianMixture(precisions_init=precisions_init(c0))`` fits the same model bit for
+    bit (what the tests and ``lfd bench learn`` compare with)."""
+    inv_chol = np.linalg.inv(np.linalg.cholesky(covariances))
+    prec = inv_chol.transpose(0, 2, 1) @ inv_chol
+    return 0.5 * (prec + prec.transpose(0, 2, 1))
+
+
 def precision_cholesky_of_precisions(precisions: np.ndarray) -> np.ndarray:
     """scikit-learn's precision Cholesky factors (K, D, D) of precision matrices (K, D, D) given as a start
     (``GaussianMixture(precisions_init=...)``): the lower Cholesky factor of each matrix with its rows and columns
@@ -472,11 +481,9 @@ class GMMEstimator(DensityMixin, BaseEstimator):
 
         with threadpools().limit(limits=1):
             if self.init == "kbins":
-                # the start as scikit-learn's GaussianMixture(precisions_init=...) took it, so the same fit
+                # the start as scikit-learn's GaussianMixture(precisions_init=...) takes it: the same fit
                 w0, m0, c0 = self._kbins_start(X, demo_index, time_column)
-                inv_chol = np.linalg.inv(np.linalg.cholesky(c0))
-                prec = inv_chol.transpose(0, 2, 1) @ inv_chol
-                start = dict(precisions=0.5 * (prec + prec.transpose(0, 2, 1)))
+                start = dict(precisions=precisions_init(c0))
             else:
                 w0, m0, c0 = self._kmeans_start(X)
                 start = dict(covariances=c0)
