@@ -186,6 +186,7 @@ def _em_rows(quick: bool) -> list[dict]:
             a, b = paired(lambda: ours.fit(X, demo_index, time_column=0), fit_peer, 1, 1, rep)
             c, e = paired(loop, fit_peer, 1, 1, rep)
             t_ours, t_peer, t_loop, t_loop_peer = t_ours + a, t_peer + b, t_loop + c, t_loop_peer + e
+
             # the statistics and summary partial_fit and save need, made when first asked for: what they cost then
             def kept():
                 mixture = ours.fit(X, demo_index, time_column=0).mixture_

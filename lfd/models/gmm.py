@@ -1,9 +1,11 @@
 """Gaussian mixture models of demonstrations (paper §3, §4.3): EM fitting and initialisation.
 
 EM is scikit-learn's for full covariances (:class:`~sklearn.mixture.GaussianMixture`: ``reg_covar`` added to every
-covariance diagonal, stop when the mean log-likelihood changes by less than ``tol``) step for step, written with
-every component in one array operation (:func:`em`); scikit-learn's estimator is the oracle it is tested against
-(the same log-likelihoods from the same start). This module also supplies the initialisation -- scikit-learn's
+covariance diagonal, stop when the mean log-likelihood changes by less than ``tol``), bit for bit: :func:`em` makes
+the same floating-point operations in the same order (the same LAPACK calls, the same matrix products, numpy's
+summation order and scikit-learn's log-sum-exp as elementwise passes), with every component in one array operation
+where scikit-learn loops over them; scikit-learn's estimator is the oracle it is tested against (the same
+iterations and parameters from the same start). This module also supplies the initialisation -- scikit-learn's
 k-means, or the time-sliced k-bins of Calinon et al. (every demo cut into K equal time bins, bin k of all demos
 starting component k) -- and wraps the result in a plain :class:`Mixture` that saves to ``.npz``.
 
@@ -24,16 +26,14 @@ from sklearn.cluster import KMeans
 from lfd.data.matrix import DataMatrix
 from lfd.models import incremental
 from lfd.models.mixture import (
-    LOG_2PI,
     SUMMARY_BINS,
     SUMMARY_CELLS_PER_BIN,
     GMMError,
     Mixture,
-    SufficientStatistics,
     check_fit_data,
     is_demo_list,
-    stack_demos,
     rowwise,
+    stack_demos,
     threadpools,
 )
 
@@ -156,8 +156,8 @@ def ordered_sum(terms: np.ndarray) -> np.ndarray:
     numpy's pairwise summation up to its block of 128 terms), bit for bit, as elementwise passes: a reduction
     over a short contiguous axis costs numpy a loop per row."""
     n = len(terms)
-    if n > 128:
-        return np.sum(np.moveaxis(terms, 0, -1), axis=-1)
+    if n > 128:  # numpy's blocks of 128: the sum itself, over a contiguous copy
+        return np.sum(np.ascontiguousarray(np.moveaxis(terms, 0, -1)), axis=-1)
     if n < 8:
         out = terms[0].copy()
         for j in range(1, n):

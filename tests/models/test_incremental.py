@@ -103,15 +103,21 @@ def test_summary_keeps_rows_up_to_its_cells_per_bin_and_merges_by_ward_beyond(mo
     assert np.all(np.abs(fast.outer[:, 0, 0] / fast.counts - fast.means[:, 0] ** 2) < 1e-9 * t.max() ** 2)
 
 
-def test_a_fits_summary_is_made_when_first_asked_for_from_the_rows_as_they_were():
-    """The fit keeps a copy of its rows and agglomerates them the first time the summary is needed: changing the
-    caller's array afterwards changes nothing, and the summary is made once."""
+def test_a_fits_summary_and_statistics_are_made_when_first_asked_for_from_the_rows_as_they_were():
+    """The fit keeps a copy of its rows and agglomerates them the first time the summary is needed, and makes the
+    statistics of its final E-step when they are first needed: changing the caller's array afterwards changes
+    nothing, and each is made once."""
     rng = np.random.default_rng(4)
     X = np.column_stack([np.tile(np.linspace(0.0, 10.0, 60), 12), rng.normal(size=(720, 2))])
     demo = np.repeat(np.arange(12), 60)
     rows = X.copy()
     model = GMMEstimator(3).fit(X, demo, time_column=0).mixture_
     X[:] = 0.0
+    stats = model.statistics
+    expected = SufficientStatistics.from_data(rows, model.responsibilities(rows))
+    for name in ("counts", "sums", "outer"):
+        np.testing.assert_array_equal(getattr(stats, name), getattr(expected, name))
+    assert model.statistics is stats
     summary = model.summary
     spec = model.info["summary"]
     expected = mixture.summarise(SufficientStatistics.of_rows(rows), 0, spec["t_range"], spec["n_bins"])
