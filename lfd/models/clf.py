@@ -1,16 +1,24 @@
 """CLF-DM (Khansari-Zadeh & Billard, RAS 2014): a learned control-Lyapunov function and the minimal run-time
-correction of an unconstrained GMR field that makes it provably reach the target.
+correction of an unconstrained GMR field that makes the corrected field, in continuous time, provably reach the
+target.
 
 The Lyapunov function (WSAQF)
 -----------------------------
-A weighted sum of asymmetric quadratic functions of ``e = x − x*`` (target x*):
+A weighted sum of asymmetric quadratic functions of ``e = x − x*`` (target x*), in the scaled coordinates
+``e / scale`` (scale: the data's RMS distance from the target):
 
-    V(x) = eᵀP₀e + Σ_{l=1..L} β_l(e) s_l(e)²,   s_l(e) = eᵀP_l(e − μ_l),   β_l = 1 if s_l ≥ 0 else 0,
+    V(x) = eᵀP₀e + Σ_{l=1..L} ψ(s_l(e)),   s_l(e) = eᵀP_l(e − μ_l),
 
-i.e. ``V = eᵀP₀e + Σ_l max(0, s_l)²``, with symmetric ``P₀ ≻ 0`` and ``P_l ⪰ 0`` and free centres ``μ_l`` (d,).
-``max(0, s)²`` has the continuous derivative ``2 max(0, s)``, so V is C¹ with
+with symmetric ``P₀ ≻ 0`` and ``P_l ⪰ 0`` and centres ``μ_l`` (d,). The paper's switch is ``β_l s_l²`` with
+``β_l = 1`` if ``s_l ≥ 0`` else 0, i.e. ``ψ(s) = max(0, s)²`` (``smooth`` δ = 0 here), whose derivative
+``2 max(0, s)`` has a kink at s = 0. By default ψ is smoothed to ``ψ(s) = s³ / (s + δ)`` for s > 0 and 0
+otherwise (δ = ``smooth``): C² (ψ' and ψ'' vanish at 0), convex, non-decreasing, ``≤ max(0, s)²`` and
+``→ max(0, s)²`` as s grows. And the asymmetric terms are bounded by construction (a smooth reparametrisation,
+:class:`WSAQF`'s ``max_asymmetry``, ``max_center``): ``tr P_l < max_asymmetry`` and ``|μ_l| < max_center`` in
+scaled units, so V is not stiff where the data are (unbounded, the fit made P_l large and the corrected field
+too stiff for a fixed-step integrator: ``docs/notes/lasa-benchmark.md``). V is C¹ (C² for δ > 0) with
 
-    ∇V(x) = 2P₀e + Σ_l 2 max(0, s_l) (2P_l e − P_l μ_l).
+    ∇V(x) = 2P₀e + Σ_l ψ'(s_l) (2P_l e − P_l μ_l).
 
 What the fit must satisfy, and why it then is a Lyapunov candidate with a unique minimum at the target
 (named constraints ``p0_positive``: λ_min(P₀) > 0, and ``pl_psd_l``: λ_min(P_l) ≥ 0, both true by construction:
@@ -18,9 +26,10 @@ What the fit must satisfy, and why it then is a Lyapunov candidate with a unique
 
 1. ``V(x*) = 0`` and ``V(x) ≥ eᵀP₀e ≥ λ_min(P₀)|e|² > 0`` off the target: positive definite, radially unbounded,
    the target its unique (global) minimum.
-2. No other stationary point. Where ``s_l > 0``: ``eᵀ(2P_l e − P_l μ_l) = eᵀP_l e + s_l > 0``; so
+2. No other stationary point. Where ``s_l > 0``: ``eᵀ(2P_l e − P_l μ_l) = eᵀP_l e + s_l > 0``, and ψ' ≥ 0
+   (ψ' = 0 where ``s_l ≤ 0``); so
 
-       eᵀ∇V(x) = 2eᵀP₀e + Σ_l 2 max(0, s_l)(eᵀP_l e + s_l) ≥ 2 λ_min(P₀) |e|²,
+       eᵀ∇V(x) = 2eᵀP₀e + Σ_l ψ'(s_l)(eᵀP_l e + s_l) ≥ 2 λ_min(P₀) |e|²,
 
    V increases strictly along every ray from the target (its sublevel sets are star-shaped about it) and
    ``|∇V(x)| ≥ 2 λ_min(P₀) |e| > 0`` off the target: the correction below is finite everywhere.
@@ -39,15 +48,18 @@ distance from the target). The demonstrations end at rest at the target, where t
 the last samples left (not zero, and rough at the scale of a millimetre in LASA): a fixed integration step there
 chatters round a point instead of following the flow. Far from the data the GMR extrapolates its linear
 pieces without bound, so its speed is also capped at ``speed_cap`` times the fastest demonstrated speed (a
-continuous rescaling; the guarantee does not depend on f̂). Near the target the WSAQF is homogeneous of degree two
-(``s_l ≈ −eᵀP_lμ_l`` is linear there), so ``∇Vᵀe = 2V`` and the sink needs no correction. With
-``ρ(x) = λ(x) V(x)`` (λ(x) ≥ λ > 0 [1/s], continuous in x: along the demonstrations, near the target and away
-from the data it may differ, :meth:`CLFDM.rate_at`; in the bounds below λ is the smallest, ``min_rate_``)
+continuous rescaling; the guarantee does not depend on f̂). Near the target V is ``eᵀP₀e`` to leading order
+(``s_l ≈ −eᵀP_lμ_l`` is linear there, and ψ(s) = O(s²), O(s³) when smoothed), so ``∇Vᵀe ≈ 2V`` and the sink needs
+no correction. The correction is the paper's, in continuous time:
 
-    ẋ = f̂(x) + u(x),   u = −max(0, ∇Vᵀf̂ + ρ) / |∇V|² ∇V,
+    ẋ = f̂(x) + u(x),   u = −max(0, ∇Vᵀf̂ + ρ(x)) / |∇V|² ∇V,
 
-the smallest (Euclidean) change of f̂ with ``∇Vᵀẋ ≤ −ρ``: where the GMR already decreases V fast enough it is used
-unchanged; elsewhere only its component along ∇V is changed, to ``V̇ = −ρ``. So everywhere
+the smallest (Euclidean) change of f̂ with ``∇Vᵀẋ ≤ −ρ(x)``: where the GMR already decreases V fast enough it is
+used unchanged; elsewhere only its component along ∇V is changed, to ``V̇ = −ρ``. The paper takes
+``ρ(x) = ρ₀ (1 − exp(−κ |e|))`` (``CLFDM(rho0=..., kappa=...)``): asymptotic stability, no rate. The default is a
+variant, ``ρ(x) = λ(x) V(x)`` (λ(x) ≥ λ > 0 [1/s], continuous in x: along the demonstrations, near the target
+and away from the data it may differ, :meth:`CLFDM.rate_at`; in the bounds below λ is the smallest,
+``min_rate_``), which makes the stability exponential and gives the bounds below. With it, everywhere
 
     V̇ = ∇Vᵀ(f̂ + u) ≤ −λ V   ⇒   V(x(t)) ≤ V(x(0)) e^{−λt},
     |x(t) − x*|² ≤ V(x(0)) e^{−λt} / λ_min(P₀),
@@ -57,18 +69,25 @@ global exponential stability of the target, and a bound on the time to come with
 ∇V ≠ 0 off the target), so solutions exist; λ trades the guaranteed rate against how much the demonstrations'
 own (GMR) motion is changed, which is why it may be larger away from the data, where there is no motion to keep.
 
+The guarantee is of the continuous-time flow. The learned field's own behaviour is a plain integration of
+:meth:`CLFDM.predict` (the LASA benchmark's ``clf_dm`` row, RK4 at a fixed step, where the bounded, smoothed WSAQF
+keeps the field smooth enough for V to decrease at every step on the shapes tested); a fixed step can still
+raise V where the corrected field is stiff, which is what the projecting integrator below guards against.
+
 Reach from a whole workspace, by construction (:meth:`CLFDM.integrate`, :meth:`CLFDM.rate_to_reach`)
 ------------------------------------------------------------------------------------------------------
-:meth:`CLFDM.integrate` is RK4 with every step held to the discrete form of the guarantee,
+:meth:`CLFDM.integrate`, a discrete-time safeguard, is RK4 with every step held to the discrete form of the
+guarantee,
 ``V(x_{k+1}) ≤ V(x_k) e^{−λh}`` (λ = :attr:`CLFDM.min_rate_`, h the step): a step that misses it (the correction
 has a kink where it switches on, and where the WSAQF's level sets are elongated the corrected field is stiff for
 a fixed step) is pulled back along its ray from the target onto the level ``V(x_k) e^{−λh}``; V grows strictly
 along every ray (``eᵀ∇V > 0``, property 2), so that point exists, is unique, and bisection finds it from below.
-By induction every sampled point satisfies ``V(x_k) ≤ V(x_0) e^{−λkh}``, whatever f̂ and h. With the two bounds
+By induction every sampled point satisfies ``V(x_k) ≤ V(x_0) e^{−λkh}``, whatever f̂, ρ and h; it reports how
+often and how far it pulled (``integrate(..., pulls=True)``). With the two bounds
 of property 1 in the data's units, ``c₁|e|² ≤ V(e)`` with ``c₁ = λ_min(P₀) / scale²``, and ``V ≤ V_max`` on a
 box B of starts, where ``V_max`` is V's largest value at B's 2^d corners (V is convex: ``eᵀP₀e`` is, and so is
-each ``max(0, s_l)²``, the square of a non-negative convex function, as ``s_l`` is a convex quadratic for
-``P_l ⪰ 0``; a convex function's maximum over a box is at a vertex), every trajectory from every start in B
+each ``ψ(s_l)``, a convex non-decreasing ψ of ``s_l``, a convex quadratic for ``P_l ⪰ 0``; a convex function's
+maximum over a box is at a vertex), every trajectory from every start in B
 satisfies ``c₁|x_k − x*|² ≤ V(x_k) ≤ V_max e^{−λkh}``. So it is within r of the target at every sample time
 ``kh ≥ T`` once
 
@@ -141,6 +160,13 @@ class WSAQF:
     max_samples : int
         The fit uses at most this many samples (evenly strided).
     random_state : int
+    max_asymmetry : float or None
+        Bound c on each ``tr P_l`` (scaled units: ``P_l = c L_lL_lᵀ / (1 + tr L_lL_lᵀ)``,
+        so ``tr P_l < c``); None: unbounded (the paper's, and files saved before the bound existed).
+    max_center : float or None
+        Bound on each ``|μ_l|`` (scaled units, ``μ_l = R m / sqrt(1 + |m|²)``); None: unbounded.
+    smooth : float
+        δ of the switch ``ψ(s) = s³ / (s + δ)`` (s > 0; module docstring); 0: the paper's ``max(0, s)²``.
 
     Attributes
     ----------
@@ -153,14 +179,20 @@ class WSAQF:
         self,
         n_asymmetric: int = 3,
         *,
-        p_floor: float = 0.02,
+        p_floor: float = 0.1,
         reward: float = 1e-3,
         max_iter: int = 300,
         n_starts: int = 2,
         max_samples: int = 1000,
         random_state: int = 0,
+        max_asymmetry: float | None = 1.0,
+        max_center: float | None = 2.0,
+        smooth: float = 0.3,
     ):
+        self.max_center = max_center
         self.n_asymmetric = n_asymmetric
+        self.max_asymmetry = max_asymmetry
+        self.smooth = smooth
         self.p_floor = p_floor
         self.reward = reward
         self.max_iter = max_iter
@@ -177,12 +209,16 @@ class WSAQF:
             v = getattr(self, name)
             if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or v < 1:
                 raise CLFDMError(f"{name} must be a positive integer, got {v!r}")
-        for name in ("p_floor", "reward"):
+        for name in ("p_floor", "reward", "smooth"):
             v = getattr(self, name)
             if not (isinstance(v, (int, float)) and math.isfinite(v) and v >= 0):
                 raise CLFDMError(f"{name} must be a non-negative number, got {v!r}")
         if not self.p_floor > 0:
             raise CLFDMError("p_floor must be positive: it keeps P₀ positive definite")
+        for name in ("max_asymmetry", "max_center"):
+            v = getattr(self, name)
+            if v is not None and not (isinstance(v, (int, float)) and not isinstance(v, bool) and 0 < v < math.inf):
+                raise CLFDMError(f"{name} must be a positive number or None (unbounded), got {v!r}")
 
     # -------------------------------------------------------------- parameters <-> matrices
     def _unpack(self, theta, d):
@@ -196,24 +232,30 @@ class WSAQF:
         rest = theta[m:].reshape(self.n_asymmetric, m + d)
         Ls = np.zeros((self.n_asymmetric, d, d))
         Ls[:, tril[0], tril[1]] = rest[:, :m]
-        return P0, Ls @ np.swapaxes(Ls, 1, 2), rest[:, m:]
+        P = Ls @ np.swapaxes(Ls, 1, 2)
+        if self.max_asymmetry is not None:
+            # tr P_l = c t / (1 + t) < c with t = tr(L_l L_lᵀ): bounded by construction, smooth in θ
+            t = np.trace(P, axis1=1, axis2=2)
+            P = P * (self.max_asymmetry / (1.0 + t))[:, None, None]
+        mu = rest[:, m:]
+        if self.max_center is not None:
+            # |μ_l| = R |m| / sqrt(1 + |m|²) < R: the centres stay near the data (scaled units)
+            mu = mu * (self.max_center / np.sqrt(1.0 + np.sum(mu * mu, axis=1, keepdims=True)))
+        return P0, P, mu
 
-    @staticmethod
-    def _value(z, P0, P, mu):
+    def _value(self, z, P0, P, mu):
         """V (n,) alone in scaled coordinates z (n, d): what the integration's level checks need."""
         s = np.einsum("nj,lij,ni->nl", z, P, z) - z @ np.einsum("lij,lj->li", P, mu).T  # (n, L)
-        sp = np.maximum(s, 0.0)
-        return np.einsum("ni,ij,nj->n", z, P0, z) + np.sum(sp * sp, axis=1)
+        return np.einsum("ni,ij,nj->n", z, P0, z) + np.sum(_switch_value(s, float(self.smooth)), axis=1)
 
-    @staticmethod
-    def _value_grad(z, P0, P, mu):
+    def _value_grad(self, z, P0, P, mu):
         """V (n,) and ∇V (n, d) in scaled coordinates z (n, d)."""
         Pz = np.einsum("lij,nj->nli", P, z)  # (n, L, d)
         Pmu = np.einsum("lij,lj->li", P, mu)  # (L, d)
         s = np.einsum("nli,ni->nl", Pz, z) - z @ Pmu.T  # (n, L)
-        sp = np.maximum(s, 0.0)
-        V = np.einsum("ni,ij,nj->n", z, P0, z) + np.sum(sp * sp, axis=1)
-        G = 2.0 * z @ P0 + 2.0 * np.einsum("nl,nli->ni", sp, 2.0 * Pz - Pmu[None])
+        psi, dpsi = _switch(s, float(self.smooth))
+        V = np.einsum("ni,ij,nj->n", z, P0, z) + np.sum(psi, axis=1)
+        G = 2.0 * z @ P0 + np.einsum("nl,nli->ni", dpsi, 2.0 * Pz - Pmu[None])
         return V, G
 
     @single_threaded
@@ -254,7 +296,12 @@ class WSAQF:
                 if k == 0
                 else rng.choice(len(z), size=L, replace=len(z) < L)
             )
-            rest = np.hstack([np.tile(0.3 * eye, (L, 1)), z[idx]]) if L else np.empty((0, m + d))
+            c0 = z[idx]
+            if self.max_center is not None:  # the parameters whose (squashed) centres are these points
+                r = np.linalg.norm(c0, axis=1, keepdims=True)
+                c0 = c0 * np.minimum(1.0, 0.9 * self.max_center / np.maximum(r, 1e-300))
+                c0 = c0 / np.sqrt(self.max_center**2 - np.sum(c0 * c0, axis=1, keepdims=True))
+            rest = np.hstack([np.tile(0.3 * eye, (L, 1)), c0]) if L else np.empty((0, m + d))
             starts.append(np.concatenate([eye, rest.ravel()]))
         best: tuple[float, np.ndarray] | None = None
         for theta0 in starts:
@@ -340,6 +387,12 @@ class CLFDM:
     random_state : int
     columns : sequence of str, optional
         The position channels when :meth:`fit` is given demonstrations (default ``x``, ``y``).
+    rho0 : float, optional
+        ρ₀ [1/s, V being dimensionless] of the paper's decrease ``ρ(x) = ρ₀ (1 − exp(−κ |x − x*|))``
+        (:meth:`decrease`). Default None: the exponential-rate variant ``ρ = λ(x) V(x)``, which the bounds of
+        :meth:`rate_to_reach` and :meth:`time_to_reach` assume for the field itself (module docstring).
+    kappa : float, optional
+        κ [1/units of x] of the paper's ρ; default 1 / the data's RMS distance from the target.
 
     Attributes
     ----------
@@ -370,6 +423,8 @@ class CLFDM:
         "wsaqf",
         "random_state",
         "columns",
+        "rho0",
+        "kappa",
     )
 
     def __init__(
@@ -387,7 +442,11 @@ class CLFDM:
         wsaqf: dict | None = None,
         random_state: int = 0,
         columns: Sequence[str] | None = None,
+        rho0: float | None = None,
+        kappa: float | None = None,
     ):
+        self.rho0 = rho0
+        self.kappa = kappa
         self.n_components = n_components
         self.n_asymmetric = n_asymmetric
         self.rate = rate
@@ -437,6 +496,10 @@ class CLFDM:
             isinstance(self.rate, (int, float)) and self.rate > 0 and math.isfinite(self.rate)
         ):
             raise CLFDMError(f"rate must be a positive number of 1/s, got {self.rate!r}")
+        for name in ("rho0", "kappa"):
+            v = getattr(self, name)
+            if v is not None and not (isinstance(v, (int, float)) and not isinstance(v, bool) and 0 < v < math.inf):
+                raise CLFDMError(f"{name} must be a positive number or None, got {v!r}")
         t0 = time.perf_counter()
         d = X.shape[1]
         est = GMMEstimator(k, init="kmeans", random_state=self.random_state).fit(np.hstack([X, y]), time_column=None)
@@ -493,10 +556,22 @@ class CLFDM:
         X = np.atleast_2d(np.asarray(X, dtype=float))
         f = self.unconstrained(X)
         V, G = self.lyapunov_.value_and_gradient(X)
-        excess = np.sum(G * f, axis=1) + self.rate_at(X) * V
+        excess = np.sum(G * f, axis=1) + self.decrease(X, V)
         g2 = np.sum(G * G, axis=1)
         fix = np.where(excess > 0, excess / np.where(g2 > 0, g2, 1.0), 0.0)
         return f - fix[:, None] * G
+
+    def decrease(self, X, V=None) -> np.ndarray:
+        """ρ(x) (n,) [1/s]: the least rate at which the corrected flow decreases V, ``V̇ ≤ −ρ(x)``.
+
+        The paper's ``ρ₀ (1 − exp(−κ |x − x*|))`` when ``rho0`` is set (κ = ``kappa``, default 1 / the data's
+        RMS distance from the target); otherwise the exponential-rate variant ``λ(x) V(x)`` (:meth:`rate_at`).
+        ``V`` (n,), if given, is V at X (saves evaluating it again)."""
+        X = np.atleast_2d(np.asarray(X, dtype=float))
+        if self.rho0 is not None:
+            kappa = 1.0 / self.lyapunov_.scale_ if self.kappa is None else float(self.kappa)
+            return float(self.rho0) * -np.expm1(-kappa * np.linalg.norm(X - self.target_, axis=1))
+        return self.rate_at(X) * (self.lyapunov_(X) if V is None else V)
 
     def rate_at(self, X) -> np.ndarray:
         """λ(x) (n,) [1/s]: ``rate_`` along the demonstrations, ``target_rate_`` near the target, ``far_rate_``
@@ -551,19 +626,28 @@ class CLFDM:
         self.rate_ = self.far_rate_ = self.target_rate_ = float(rate)
         return self
 
-    def integrate(self, starts, duration: float, dt: float) -> np.ndarray:
+    def integrate(self, starts, duration: float, dt: float, *, pulls: bool = False):
         """Trajectories (n_steps + 1, m, d) of the corrected flow from every start (m, d) at once, sampled
-        every ``dt`` [s] for ``duration``.
+        every ``dt`` [s] for ``duration``: the projecting integrator, a discrete-time safeguard.
 
         RK4, with every step held to ``V(x_{k+1}) ≤ V(x_k) e^{−λ dt}`` (λ = ``min_rate_``): a step that misses
         it is pulled back along its ray from the target onto that level (module docstring), so
-        ``V(x_k) ≤ V(x_0) e^{−λ k dt}`` on every returned sample, the bound :meth:`rate_to_reach` relies on.
+        ``V(x_k) ≤ V(x_0) e^{−λ k dt}`` on every returned sample, the bound :meth:`rate_to_reach` relies on,
+        whatever the field. Plain RK4 of :meth:`predict` is the learned field's own behaviour; this is not.
+
+        Parameters
+        ----------
+        pulls : bool
+            Also return how far each step was pulled back: ``(trajectories, pull)`` with ``pull``
+            (n_steps, m) the distance [units of x] the projection moved step k's end (0 where the RK4 step kept
+            the level by itself).
         """
         self._check_fitted()
         x = np.array(np.atleast_2d(starts), dtype=float)
         n = int(math.ceil(duration / dt))
         out = np.empty((n + 1,) + x.shape)
         out[0] = x
+        pull = np.zeros((n, len(x)))
         f, V = self.predict, self.lyapunov_
         decay = math.exp(-self.min_rate_ * float(dt))
         v_now = V(x)
@@ -576,11 +660,13 @@ class CLFDM:
             v_new = V(new)
             bad = ~(v_new <= v_now * decay)
             if bad.any():
-                new[bad] = self._onto_level(new[bad], v_now[bad] * decay)
+                pulled = self._onto_level(new[bad], v_now[bad] * decay)
+                pull[i, bad] = np.linalg.norm(pulled - new[bad], axis=1)
+                new[bad] = pulled
                 v_new[bad] = V(new[bad])
             x, v_now = new, v_new
             out[i + 1] = x
-        return out
+        return (out, pull) if pulls else out
 
     def _onto_level(self, X: np.ndarray, level: np.ndarray, n_bisect: int = 50) -> np.ndarray:
         """The points ``x* + c (x − x*)``, c ∈ (0, 1], on which V equals ``level`` (bisection on c)."""
@@ -677,7 +763,7 @@ class CLFDM:
             raise LfdFileError(f"{path}: {L} asymmetric terms stored, the parameters say {params['n_asymmetric']}")
         try:
             model = cls(**{k: v for k, v in params.items() if k in cls._PARAMS})
-            wsaqf = WSAQF(**{k: v for k, v in wparams.items() if k in _WSAQF_PARAMS})
+            wsaqf = WSAQF(**{**_WSAQF_LEGACY, **{k: v for k, v in wparams.items() if k in _WSAQF_PARAMS}})
             wsaqf._validate_params()
             mixture = Mixture(
                 arrays["weights"], arrays["means"], arrays["covariances"], [str(c) for c in arrays["columns"]]
@@ -717,8 +803,37 @@ class CLFDM:
         return model
 
 
+def _switch_value(s: np.ndarray, delta: float) -> np.ndarray:
+    """ψ(s) of :func:`_switch` alone."""
+    sp = np.maximum(s, 0.0)
+    return sp * sp if delta <= 0 else sp**3 / (sp + delta)
+
+
+def _switch(s: np.ndarray, delta: float) -> tuple[np.ndarray, np.ndarray]:
+    """The asymmetric terms' switch ψ(s) and ψ'(s): ``max(0, s)²`` (δ = 0), or ``s³ / (s + δ)`` for s > 0 and 0
+    otherwise, which is C² at s = 0 (ψ' and ψ'' vanish there), convex, non-decreasing and ``≤ max(0, s)²``."""
+    sp = np.maximum(s, 0.0)
+    if delta <= 0:
+        return sp * sp, 2.0 * sp
+    u = sp + delta
+    return sp**3 / u, sp * sp * (2.0 * sp + 3.0 * delta) / (u * u)
+
+
 #: The :class:`WSAQF` parameters a saved CLF-DM keeps.
-_WSAQF_PARAMS = ("n_asymmetric", "p_floor", "reward", "max_iter", "n_starts", "max_samples", "random_state")
+_WSAQF_PARAMS = (
+    "n_asymmetric",
+    "p_floor",
+    "reward",
+    "max_iter",
+    "n_starts",
+    "max_samples",
+    "random_state",
+    "max_asymmetry",
+    "max_center",
+    "smooth",
+)
+#: What a file written before a parameter existed was fitted and evaluated with (the parameter's old behaviour).
+_WSAQF_LEGACY = {"max_asymmetry": None, "max_center": None, "smooth": 0.0}
 
 
 def _one_line(exc: BaseException) -> str:
