@@ -1,13 +1,11 @@
 """Gaussian mixture models of demonstrations (paper §3, §4.3): EM fitting and initialisation.
 
-EM is scikit-learn's for full covariances (:class:`~sklearn.mixture.GaussianMixture`: ``reg_covar`` added to every
-covariance diagonal, stop when the mean log-likelihood changes by less than ``tol``), bit for bit: :func:`em` makes
-the same floating-point operations in the same order (the same LAPACK calls, the same matrix products, numpy's
-summation order and scikit-learn's log-sum-exp as elementwise passes), with every component in one array operation
-where scikit-learn loops over them; scikit-learn's estimator is the oracle it is tested against (the same
-iterations and parameters from the same start). This module also supplies the initialisation -- scikit-learn's
-k-means, or the time-sliced k-bins of Calinon et al. (every demo cut into K equal time bins, bin k of all demos
-starting component k) -- and wraps the result in a plain :class:`Mixture` that saves to ``.npz``.
+EM runs in scikit-learn's :class:`~sklearn.mixture.GaussianMixture` (full covariances, ``reg_covar`` added to every
+covariance diagonal, stop when the mean log-likelihood changes by less than ``tol``); this module supplies the
+initialisation -- scikit-learn's k-means, or the time-sliced k-bins of Calinon et al. (every demo cut into K equal
+time bins, bin k of all demos starting component k) -- reads the per-iteration log-likelihood that scikit-learn
+keeps in ``lower_bounds_`` (for a GaussianMixture the lower bound *is* the mean log-likelihood), and wraps the
+result in a plain :class:`Mixture` that saves to ``.npz``.
 
 Model selection over K lives in :mod:`lfd.models.selection`.
 """
@@ -15,13 +13,14 @@ Model selection over K lives in :mod:`lfd.models.selection`.
 from __future__ import annotations
 
 import math
+import warnings
 from collections.abc import Sequence
 
 import numpy as np
-from scipy.linalg import lapack
 from scipy.special import logsumexp
 from sklearn.base import BaseEstimator, DensityMixin
-from sklearn.cluster import KMeans
+from sklearn.exceptions import ConvergenceWarning
+from sklearn.mixture import GaussianMixture
 
 from lfd.data.matrix import DataMatrix
 from lfd.models import incremental
@@ -30,10 +29,11 @@ from lfd.models.mixture import (
     SUMMARY_CELLS_PER_BIN,
     GMMError,
     Mixture,
+    SufficientStatistics,
     check_fit_data,
     is_demo_list,
-    rowwise,
     stack_demos,
+    summarise,
     threadpools,
 )
 
@@ -83,23 +83,17 @@ def refine_assignments(X: np.ndarray, resp: np.ndarray, n_iter: int) -> np.ndarr
     X = np.asarray(X, dtype=float)
     if n_iter <= 0:
         return resp
-    centred = X - X.mean(axis=0)
-    scale = np.sqrt(np.sum(centred * centred, axis=0) / len(X))  # X.std(axis=0), the same operations
-    Z = centred / np.where(scale > 0, scale, 1.0)
-    k, d = resp.shape[1], Z.shape[1]
+    scale = X.std(axis=0)
+    Z = (X - X.mean(axis=0)) / np.where(scale > 0, scale, 1.0)
+    k = resp.shape[1]
     labels = resp.argmax(axis=1)
-    z2 = np.repeat(np.einsum("ij,ij->i", Z, Z), k).reshape(-1, k)  # |z|² in every column: flat passes below
-    twice, flat, cols = 2.0 * Z, Z.ravel(), np.tile(np.arange(d), len(Z))
+    z2 = np.einsum("ij,ij->i", Z, Z)
     for _ in range(n_iter):
         counts = np.bincount(labels, minlength=k)
-        # sums in row order, as np.add.at adds them: one bincount over (component, column) pairs
-        pairs = np.repeat(labels * d, d)
-        pairs += cols
-        centres = np.bincount(pairs, weights=flat, minlength=k * d).reshape(k, d)
+        centres = np.zeros((k, Z.shape[1]))
+        np.add.at(centres, labels, Z)
         centres /= np.maximum(counts, 1)[:, None]
-        dist = twice @ centres.T  # |z|² − 2 z·c + |c|², the product of 2 Z (exact) as (2 Z) @ cᵀ
-        np.subtract(z2, dist, out=dist)
-        rowwise(np.add, dist[None], np.einsum("ij,ij->i", centres, centres)[None], out=dist[None])
+        dist = z2[:, None] - 2.0 * Z @ centres.T + np.einsum("ij,ij->i", centres, centres)[None, :]
         new = dist.argmin(axis=1)
         if np.array_equal(new, labels) or np.bincount(new, minlength=k).min() <= Z.shape[1]:
             break
@@ -109,236 +103,15 @@ def refine_assignments(X: np.ndarray, resp: np.ndarray, n_iter: int) -> np.ndarr
     return out
 
 
-def precision_cholesky(covariances: np.ndarray) -> np.ndarray:
-    """scikit-learn's precision Cholesky factors P_k (K, D, D) of covariances Σ_k (K, D, D): upper triangular
-    with P_k P_kᵀ = Σ_k⁻¹, the transposed inverse of Σ_k's lower Cholesky factor, by the LAPACK calls scikit-learn
-    makes (``potrf`` of the lower half, ``trtrs`` against the identity), so the same numbers bit for bit. A
-    covariance that is not positive definite is refused in one line."""
-    k, d, _ = covariances.shape
-    out = np.empty((k, d, d))
-    eye = np.eye(d)
-    for j in range(k):
-        chol, info = lapack.dpotrf(covariances[j], lower=1, clean=1)
-        if info == 0:
-            inv, info = lapack.dtrtrs(chol, eye, lower=1)
-        if info != 0:
-            raise GMMError(f"EM with K={k}: a component's covariance became singular; raise reg_covar")
-        out[j] = inv.T
-    return out
-
-
-def precisions_init(covariances: np.ndarray) -> np.ndarray:
-    """The precision matrices (K, D, D) of a start's covariances (K, D, D), symmetrised, as :meth:`GMMEstimator.fit`
-    hands a k-bins start to EM: ``GaussianMixture(precisions_init=precisions_init(c0))`` fits the same model bit for
-    bit (what the tests and ``lfd bench learn`` compare with)."""
-    inv_chol = np.linalg.inv(np.linalg.cholesky(covariances))
-    prec = inv_chol.transpose(0, 2, 1) @ inv_chol
-    return 0.5 * (prec + prec.transpose(0, 2, 1))
-
-
-def precision_cholesky_of_precisions(precisions: np.ndarray) -> np.ndarray:
-    """scikit-learn's precision Cholesky factors (K, D, D) of precision matrices (K, D, D) given as a start
-    (``GaussianMixture(precisions_init=...)``): the lower Cholesky factor of each matrix with its rows and columns
-    reversed, reversed back, by the same LAPACK call and stacked as scikit-learn stacks them (each factor in
-    Fortran order: the products with it round as scikit-learn's do)."""
-    factors = []
-    for precision in precisions:
-        chol, info = lapack.dpotrf(np.flip(np.flip(precision, axis=1), axis=0), lower=1, clean=1)
-        if info != 0:
-            raise GMMError(f"EM with K={len(precisions)}: a start's precision matrix is not positive definite")
-        factors.append(np.flip(np.flip(chol, axis=1), axis=0))
-    return np.stack(factors)
-
-
-def ordered_sum(terms: np.ndarray) -> np.ndarray:
-    """The sum over the first axis of ``terms`` (n, ...) in the order ``np.sum`` adds a contiguous last axis of
-    n terms (one by one below 8 terms, else eight running sums combined pairwise and the rest added one by one:
-    numpy's pairwise summation up to its block of 128 terms), bit for bit, as elementwise passes: a reduction
-    over a short contiguous axis costs numpy a loop per row."""
-    n = len(terms)
-    if n > 128:  # numpy's blocks of 128: the sum itself, over a contiguous copy
-        return np.sum(np.ascontiguousarray(np.moveaxis(terms, 0, -1)), axis=-1)
-    if n < 8:
-        out = terms[0].copy()
-        for j in range(1, n):
-            out += terms[j]
-        return out
-    r = [terms[j] for j in range(8)]
-    i = 8
-    while i < n - n % 8:
-        r = [r[j] + terms[i + j] for j in range(8)]
-        i += 8
-    out = ((r[0] + r[1]) + (r[2] + r[3])) + ((r[4] + r[5]) + (r[6] + r[7]))
-    for j in range(i, n):
-        out += terms[j]
-    return out
-
-
-#: exp(x) is exactly 0 below about -745.13 (half the smallest subnormal): terms under this are not computed.
-EXP_ZERO_BELOW = -750.0
-
-
-def exp_or_zero(x: np.ndarray) -> np.ndarray:
-    """``np.exp(x)``, the same numbers, with exp taken only where it does not underflow to 0 (and at NaN): a
-    responsibility of a far component is exactly 0 already, and libm's underflow path is its slowest."""
-    out = np.zeros_like(x)
-    return np.exp(x, out=out, where=~(x < EXP_ZERO_BELOW))
-
-
-def log_sum_exp(a: np.ndarray) -> np.ndarray:
-    """The log-sum-exp over the first axis of ``a`` (K, N) by scikit-learn's operations
-    (``sklearn.utils._array_api._logsumexp``, after scipy's: the largest term left out of the sum and added back
-    by ``log1p``, the sum divided by how many tie for largest), bit for bit, as elementwise passes over rows."""
-    top = a[0].copy()
-    for row in a[1:]:
-        np.maximum(top, row, out=top)
-    at_top = a == top
-    e = a - np.where(np.isfinite(top), top, 0.0)
-    np.copyto(e, -np.inf, where=at_top)
-    s = ordered_sum(exp_or_zero(e))
-    if np.count_nonzero(at_top) == a.shape[1]:
-        # one largest term in every row: dividing by 1 and adding log 1 = 0 change no number (s >= 0)
-        return np.log1p(s) + top
-    ties = at_top[0].astype(float)
-    for row in at_top[1:]:
-        ties += row
-    s = np.where(s == 0, s, s / ties)
-    return np.log1p(s) + np.log(ties) + top
-
-
-def e_step(X: np.ndarray, weights: np.ndarray, means: np.ndarray, prec_chol: np.ndarray):
-    """scikit-learn's E-step for full covariances, bit for bit: the log-likelihood of every row (N,) and the log
-    responsibilities, transposed (K, N), under the mixture with precision Cholesky factors ``prec_chol`` (K, D, D).
-
-    The same operations (``y = X P_k − μ_k P_k`` by the same matrix products, ``Σ_j y_j²``, :func:`log_sum_exp`),
-    with the components on the first axis: the sums over D and over K become elementwise passes."""
-    d = X.shape[1]
-    k = len(weights)
-    log_det = np.sum(np.log(prec_chol.reshape(k, -1)[:, :: d + 1]), axis=1)
-    y = np.matmul(X[None], prec_chol)  # (K, N, D): one product per component, each the one scikit-learn makes
-    rowwise(np.subtract, y, np.matmul(means[:, None, :], prec_chol)[:, 0], out=y)  # μ_k P_k as scikit-learn's products
-    y *= y
-    weighted = ordered_sum(np.moveaxis(y, 2, 0))  # (K, N)
-    weighted += d * math.log(2 * math.pi)
-    weighted *= -0.5
-    weighted += log_det[:, None]
-    weighted += np.log(weights)[:, None]
-    log_norm = log_sum_exp(weighted)
-    with np.errstate(under="ignore"):
-        weighted -= log_norm
-    return log_norm, weighted
-
-
-def gaussian_parameters(X: np.ndarray, resp: np.ndarray, reg_covar: float, resp_t: np.ndarray | None = None):
-    """scikit-learn's Gaussian parameters for full covariances from responsibilities ``resp`` (N, K), C-ordered,
-    bit for bit: counts (K,) with ``10 eps`` added, means (K, D) and covariances (K, D, D) with ``reg_covar``
-    added to every variance. The K products ``(r_k ∘ (X − μ_k))ᵀ (X − μ_k)`` in one batched call on operands
-    laid out as scikit-learn's are (rows in C or Fortran order). ``resp_t``: the same numbers transposed (K, N)
-    and C-ordered, when at hand."""
-    n, d = X.shape
-    k = resp.shape[1]
-    resp_t = np.ascontiguousarray(resp.T) if resp_t is None else resp_t
-    nk = np.sum(resp, axis=0) + 10 * np.finfo(float).eps
-    means = (resp.T @ X) / nk[:, None]
-    if X.flags.c_contiguous:
-        diff = rowwise(np.subtract, X[None], means, out=np.empty((k, n, d)))
-        # each responsibility repeated D times: an elementwise product without numpy's inner loop over D
-        repeated = np.repeat(resp_t, d, axis=1).reshape(k, n, d)
-        scaled = np.multiply(diff, repeated, out=repeated).transpose(0, 2, 1)
-    else:  # Fortran order (em copies any other layout)
-        diff = np.subtract(X[None], means[:, None, :], out=np.empty((k, d, n)).transpose(0, 2, 1))
-        scaled = np.multiply(diff.transpose(0, 2, 1), resp_t[:, None, :], out=np.empty((k, d, n)))
-    covariances = np.matmul(scaled, diff)
-    covariances /= nk[:, None, None]
-    covariances[:, np.arange(d), np.arange(d)] += reg_covar
-    return nk, means, covariances
-
-
-def m_step(X: np.ndarray, resp: np.ndarray, reg_covar: float, resp_t: np.ndarray | None = None):
-    """scikit-learn's M-step for full covariances: weights (K,), means (K, D) and covariances (K, D, D) from
-    responsibilities ``resp`` (N, K) (:func:`gaussian_parameters`, the counts normalised)."""
-    nk, means, covariances = gaussian_parameters(X, resp, reg_covar, resp_t)
-    return nk / np.sum(nk), means, covariances
-
-
-def em(
-    X: np.ndarray,
-    weights,
-    means,
-    covariances=None,
-    *,
-    precisions=None,
-    reg_covar: float,
-    tol: float,
-    max_iter: int,
-) -> dict:
-    """EM for a full-covariance Gaussian mixture from the given start: scikit-learn's ``GaussianMixture`` step
-    for step and bit for bit (the same E-step, M-step, LAPACK calls and stopping rule: the mean log-likelihood of
-    an E-step changes by less than ``tol``), with every component in one array operation where scikit-learn loops
-    over them and without its validation and dispatch in every step (``tests/models/test_gmm.py`` checks the
-    equality, ``lfd bench learn`` the speed).
-
-    Parameters
-    ----------
-    X : ndarray, shape (N, D)
-        Rows in C or Fortran order, as scikit-learn's products read them (another layout is copied to C order
-        first, where scikit-learn would read it as it is).
-    weights : (K,), means : (K, D)
-        The start.
-    covariances : ndarray (K, D, D), optional
-        The start's covariances, or instead
-    precisions : ndarray (K, D, D), optional
-        its precision matrices (scikit-learn's ``precisions_init``).
-
-    Returns
-    -------
-    dict
-        ``weights`` (K,), ``means`` (K, D), ``covariances`` (K, D, D), ``precisions_cholesky`` (K, D, D);
-        ``history``: the mean log-likelihood per row of the parameters entering every iteration (scikit-learn's
-        ``lower_bounds_``); ``n_iter``, ``converged``.
-    """
-    X = np.asarray(X, dtype=float)
-    if not (X.flags.c_contiguous or X.flags.f_contiguous):
-        X = np.ascontiguousarray(X)
-    weights = np.asarray(weights, dtype=float)
-    means = np.asarray(means, dtype=float)
-    if (covariances is None) == (precisions is None):
-        raise GMMError("EM needs the start's covariances or its precisions, one of them")
-    if precisions is not None:
-        prec_chol = precision_cholesky_of_precisions(np.asarray(precisions, dtype=float))
-    else:
-        covariances = np.asarray(covariances, dtype=float)
-        prec_chol = precision_cholesky(covariances)
-    history: list[float] = []
-    lower_bound, converged, n_iter = -np.inf, False, 0
-    for n_iter in range(1, int(max_iter) + 1):
-        log_norm, log_resp_t = e_step(X, weights, means, prec_chol)
-        previous, lower_bound = lower_bound, float(np.mean(log_norm))
-        history.append(lower_bound)
-        resp_t = exp_or_zero(log_resp_t)
-        weights, means, covariances = m_step(X, np.ascontiguousarray(resp_t.T), reg_covar, resp_t)
-        prec_chol = precision_cholesky(covariances)
-        if abs(lower_bound - previous) < tol:
-            converged = True
-            break
-    return dict(
-        weights=weights,
-        means=means,
-        covariances=covariances,
-        precisions_cholesky=prec_chol,
-        history=np.array(history),
-        n_iter=n_iter,
-        converged=converged,
-    )
-
-
 def _params_from_resp(X: np.ndarray, resp: np.ndarray, reg_covar: float):
-    """The start of hard (or soft) assignments ``resp`` (N, K): weights nk / N, means, covariances, as
-    scikit-learn's ``GaussianMixture`` initialises from its k-means labels."""
-    if not (X.flags.c_contiguous or X.flags.f_contiguous):
-        X = np.ascontiguousarray(X)
-    nk, means, covariances = gaussian_parameters(X, resp, reg_covar)
-    return nk / len(X), means, covariances
+    nk = resp.sum(axis=0) + 10 * np.finfo(float).eps
+    means = resp.T @ X / nk[:, None]
+    covs = np.empty((resp.shape[1], X.shape[1], X.shape[1]))
+    for k in range(resp.shape[1]):
+        diff = X - means[k]
+        covs[k] = (resp[:, k, None] * diff).T @ diff / nk[k]
+        covs[k].flat[:: X.shape[1] + 1] += reg_covar
+    return nk / len(X), means, covs
 
 
 class GMMEstimator(DensityMixin, BaseEstimator):
@@ -479,37 +252,46 @@ class GMMEstimator(DensityMixin, BaseEstimator):
         if time_column is not None and not -d <= time_column < d:
             raise GMMError(f"time_column {time_column} out of range for {d} columns")
 
-        with threadpools().limit(limits=1):
-            if self.init == "kbins":
-                # the start as scikit-learn's GaussianMixture(precisions_init=...) takes it: the same fit
-                w0, m0, c0 = self._kbins_start(X, demo_index, time_column)
-                start = dict(precisions=precisions_init(c0))
-            else:
-                w0, m0, c0 = self._kmeans_start(X)
-                start = dict(covariances=c0)
-            fit = em(X, w0, m0, **start, reg_covar=self.reg_covar, tol=self.tol, max_iter=int(self.max_iter))
+        gm_kwargs = dict(
+            n_components=k,
+            covariance_type="full",
+            tol=self.tol,
+            reg_covar=self.reg_covar,
+            max_iter=int(self.max_iter),
+            random_state=self.random_state,
+        )
+        if self.init == "kbins":
+            w0, m0, c0 = self._kbins_start(X, demo_index, time_column)
+            inv_chol = np.linalg.inv(np.linalg.cholesky(c0))
+            prec = inv_chol.transpose(0, 2, 1) @ inv_chol
+            gm_kwargs.update(weights_init=w0, means_init=m0, precisions_init=0.5 * (prec + prec.transpose(0, 2, 1)))
+        gm = GaussianMixture(**gm_kwargs)
+        with warnings.catch_warnings(), threadpools().limit(limits=1):
+            # Not converging within max_iter is reported through converged_, not as a warning per fit.
+            warnings.simplefilter("ignore", ConvergenceWarning)
+            gm.fit(X)
         info = dict(info or {})
         info.update(
             init=self.init,
             reg_covar=float(self.reg_covar),
             tol=float(self.tol),
-            n_iter=int(fit["n_iter"]),
-            converged=bool(fit["converged"]),
+            n_iter=int(gm.n_iter_),
+            converged=bool(gm.converged_),
         )
-        self.mixture_ = Mixture(fit["weights"], fit["means"], fit["covariances"], columns, info)
-        self.log_likelihood_history_ = fit["history"]
-        self.n_iter_ = int(fit["n_iter"])
-        self.converged_ = bool(fit["converged"])
+        self.mixture_ = Mixture(gm.weights_, gm.means_, gm.covariances_, columns, info)
+        self.log_likelihood_history_ = np.asarray(gm.lower_bounds_, dtype=float)
+        self.n_iter_ = int(gm.n_iter_)
+        self.converged_ = bool(gm.converged_)
         # The statistics of the final E-step and the summary of the rows: what partial_fit builds on instead of
         # the rows themselves.
         lj = self.mixture_._log_joint(X)
-        # scipy's logsumexp by the same operations, without its dispatch (the same numbers: finite terms)
-        ll = log_sum_exp(lj.T) if np.isfinite(lj).all() else logsumexp(lj, axis=1)
-        self.mixture_.defer_statistics(X, lj, ll)
+        ll = logsumexp(lj, axis=1)
+        resp = np.exp(lj - ll[:, None])
+        self.mixture_.statistics = SufficientStatistics.from_data(X, resp)
         t_col = None if time_column is None else int(time_column) % d
         t_range = [0.0, 1.0] if t_col is None else [float(X[:, t_col].min()), float(X[:, t_col].max())]
         n_bins = SUMMARY_BINS if t_col is not None else 1
-        self.mixture_.summarise_rows(X, t_col, t_range, n_bins)
+        self.mixture_.summary = summarise(SufficientStatistics.of_rows(X), t_col, t_range, n_bins)
         self.mixture_.info["summary"] = dict(
             n_bins=n_bins, t_range=t_range, time_column=t_col, cells_per_bin=SUMMARY_CELLS_PER_BIN
         )
@@ -535,29 +317,6 @@ class GMMEstimator(DensityMixin, BaseEstimator):
         except np.linalg.LinAlgError:
             raise GMMError("k-bins initialisation gave a singular covariance; raise reg_covar") from None
         return w0, m0, c0
-
-    def initial_parameters(
-        self, X, demo_index=None, time_column: int | None = None
-    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """The start :meth:`fit` runs EM from on rows ``X`` (N, D): weights (K,), means (K, D) and covariances
-        (K, D, D) of this estimator's ``init`` (k-bins with ``demo_index`` and ``time_column`` as in :meth:`fit`,
-        or k-means). What a reference EM needs to start from the same place (``lfd bench learn``, the tests)."""
-        self._validate_params()
-        X = np.asarray(X, dtype=float)
-        check_fit_data(X, int(self.n_components))
-        with threadpools().limit(limits=1):
-            if self.init == "kbins":
-                return self._kbins_start(X, demo_index, time_column)
-            return self._kmeans_start(X)
-
-    def _kmeans_start(self, X: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """scikit-learn's default start (``GaussianMixture(init_params="kmeans")``): one k-means run seeded by
-        ``random_state``, its labels as hard responsibilities, the M-step of those."""
-        k = int(self.n_components)
-        labels = KMeans(n_clusters=k, n_init=1, random_state=self.random_state).fit(X).labels_
-        resp = np.zeros((len(X), k))
-        resp[np.arange(len(X)), labels] = 1.0
-        return _params_from_resp(X, resp, self.reg_covar)
 
     def score_samples(self, X) -> np.ndarray:
         """Log-likelihood (N,) of every row under the fitted mixture."""

@@ -139,10 +139,6 @@ class GMR:
         self._A, self._A2, self._b, self._cond = A, A.reshape(K * do, di), b, cond
         self._cond_flat = cond.reshape(K, do * do)
         self._x_c, self._y_c = x_c, y_c
-        # predict_rows / predict_row: the whitening W_k and the regression A_k as one map of d_k = x - mu_i,k,
-        # (di, di + do, K) with the components last, and the means and conditionals laid out alike.
-        maps = np.concatenate([white, A], axis=1).transpose(2, 1, 0)
-        self._row_t = tuple(np.ascontiguousarray(a) for a in (maps, mu_i.T, mu_o.T, cond.transpose(1, 2, 0)))
         self._x_scale = float(
             np.sqrt(np.max(np.diagonal(s_ii, axis1=1, axis2=2))) + np.max(np.abs(mu_i - x_c)) + 1e-300
         )
@@ -260,43 +256,28 @@ class GMR:
         bound = float(np.max(self._cond_trace + (self._b_norm + self._A_norm * m * math.sqrt(self._di)) ** 2))
         return quadratic, bound > 1e9 * self._cond_floor
 
-    def _features(self, X: np.ndarray, second: bool, quadratic: bool, work: dict | None = None) -> np.ndarray:
+    def _features(self, X: np.ndarray, second: bool, quadratic: bool) -> np.ndarray:
         """h_k(x) times the basis functions [1, x_j, x_j x_l] of the centred inputs, stacked: (nb * K, n).
 
-        Filled in place in buffers (``work``: reused across the blocks of one call, see :meth:`_work`): fresh
-        large temporaries cost more in page faults than the arithmetic."""
+        Filled in place in one buffer: fresh large temporaries cost more in page faults than the arithmetic."""
         K, n, di = self._K, len(X), self._di
         nb = self._nb if second else 1 + di
-        work = self._work(n) if work is None else work
-        basis = work["basis"][:, :n]
+        basis = np.empty((self._nb, n))
         basis[0] = 1.0
         np.subtract(X.T, self._x_c[:, None], out=basis[1 : 1 + di])
         for q, (j, l) in enumerate(self._pairs):
             np.multiply(basis[1 + j], basis[1 + l], out=basis[1 + di + q])
-        F = work["F"][: nb * K, :n]
+        F = np.empty((nb * K, n))
         if quadratic:
             h = np.matmul(self._Q, basis, out=F[:K])
             h -= h.max(axis=0)
             np.exp(h, out=h)
-            total = np.add.reduce(h, axis=0, out=work["total"][:n])
-            np.divide(1.0, total, out=total)
-            h *= total
+            h *= 1.0 / h.sum(axis=0)
         else:
             h = self._resp_t(X, out=F[:K])
         for f in range(1, nb):
             np.multiply(h, basis[f], out=F[f * K : (f + 1) * K])
         return F
-
-    def _work(self, n: int) -> dict:
-        """Buffers for blocks of up to n queries."""
-        K, nu = self._K, len(self._upper)
-        return dict(
-            basis=np.empty((self._nb, n)),
-            F=np.empty((self._nb * K, n)),
-            total=np.empty(n),
-            out=np.empty((self._do + nu, n)),
-            products=np.empty((2, nu, n)),
-        )
 
     def predict(self, X) -> tuple[np.ndarray, np.ndarray]:
         """Mean and covariance of the outputs for a batch of queries.
@@ -317,28 +298,22 @@ class GMR:
         means = np.empty((n, do))
         covs = np.empty((n, do, do))
         quadratic, check_rows = self._precision_checks(X)
-        # Blocks keep the temporaries small enough to stay in cache, in buffers reused from block to block.
-        work = self._work(min(n, _CHUNK))
+        # Chunks keep the temporaries small enough to stay in cache and in reused heap memory.
         for a in range(0, n, _CHUNK):
-            b = min(a + _CHUNK, n)
-            self._predict_chunk(X[a:b], means[a:b], covs[a:b], quadratic, check_rows, work)
+            self._predict_chunk(X[a : a + _CHUNK], means[a : a + _CHUNK], covs[a : a + _CHUNK], quadratic, check_rows)
         return means, covs
 
     def _predict_chunk(
-        self, X: np.ndarray, means: np.ndarray, covs: np.ndarray, quadratic: bool, check_rows: bool, work: dict
+        self, X: np.ndarray, means: np.ndarray, covs: np.ndarray, quadratic: bool, check_rows: bool
     ) -> None:
         n, do = len(X), self._do
-        F = self._features(X, True, quadratic, work)
-        out = np.matmul(self._P_all, F, out=work["out"][:, :n])  # (do + do (do + 1) / 2, n): mean, upper triangle
+        F = self._features(X, True, quadratic)
+        out = self._P_all @ F  # (do + do (do + 1) / 2, n): mean, upper triangle
         mean, upper = out[:do], out[do:]
         # The expanded form subtracts two numbers of size |m|^2; its rounding error (a few eps |m|^2) must stay
         # well below the smallest conditional variance, else those rows are redone in the centred form.
         risky = upper[self._diag_rows].sum(axis=0) > 1e9 * self._cond_floor if check_rows else None
-        ma, mc = work["products"][:, :, :n]
-        np.take(mean, self._upper_a, axis=0, out=ma)
-        np.take(mean, self._upper_c, axis=0, out=mc)
-        ma *= mc
-        upper -= ma
+        upper -= mean[self._upper_a] * mean[self._upper_c]
         covs.reshape(n, do * do)[...] = upper[self._full_from_upper].T
         if risky is not None and risky.any():
             covs[risky] = self._centred_cov(X[risky], F[: self._K, risky].T)
@@ -350,9 +325,8 @@ class GMR:
         X = self._check_queries(X)
         means = np.empty((len(X), self._do))
         quadratic, _ = self._precision_checks(X)
-        work = self._work(min(len(X), _CHUNK))
         for a in range(0, len(X), _CHUNK):
-            mean = self._Pm_all @ self._features(X[a : a + _CHUNK], False, quadratic, work)
+            mean = self._Pm_all @ self._features(X[a : a + _CHUNK], False, quadratic)
             mean += self._y_c[:, None]
             means[a : a + _CHUNK] = mean.T
         return means
@@ -369,61 +343,26 @@ class GMR:
         """Mean (n, d_out) and covariance (n, d_out, d_out) of each query row by the direct (centred) forms.
 
         For the batched control loop: every row's result is the same, bit for bit, whichever other rows are in
-        the batch, and the same as :meth:`predict_row` gives for that row on floats. So the arithmetic is
-        elementwise in a fixed order: loops over the few input and output dimensions, sums over the components
-        in index order (``np.add.accumulate`` along them), no BLAS product and no ``einsum`` (whose reductions
-        group their terms by the machine's vector width), no batch-wide choice of form as in :meth:`predict`.
-        With d_k = x − μ_i,k, the whitened input W_k d_k and the component's mean μ_o,k + A_k d_k come from one
-        pass. Agrees with :meth:`predict_one` to rounding.
+        the batch (no BLAS product, whose rounding can depend on the batch size, and no batch-wide choice of
+        form as in :meth:`predict`). Agrees with :meth:`predict_one` to rounding.
 
         Parameters
         ----------
         X : array_like, shape (n, d_in)
         """
         X = self._check_queries(X)
-        di = self._di
-        maps, mu_i, mu_o, cond = self._row_t
-        # Queries on the last axis: every step is an elementwise pass over arrays (..., K, n).
-        prod = maps[:, :, :, None] * (X.T[:, None, :] - mu_i[:, :, None])[:, None]  # (di, di + do, K, n)
-        s = prod[0]
-        for j in range(1, di):
-            s = s + prod[j]
-        zz = s[:di] * s[:di]
-        q = zz[0]
-        for i in range(1, di):
-            q = q + zz[i]
-        logp = self._lognorm[:, None] - 0.5 * q
-        h = np.exp(logp - logp.max(axis=0))
-        h = h / np.add.accumulate(h, axis=0)[-1]
-        comp = s[di:] + mu_o[:, :, None]  # (do, K, n)
-        mean = np.add.accumulate(h * comp, axis=1)[:, -1]
-        dev = comp - mean[:, None]
-        # h_k (S_k|i + d_k d_k^T) summed over k; exactly symmetric (S_k|i is, and d_o d_p = d_p d_o)
-        cov = np.add.accumulate(h * (cond[:, :, :, None] + dev[:, None] * dev[None, :]), axis=2)[:, :, -1]
-        return np.ascontiguousarray(mean.T), np.ascontiguousarray(cov.transpose(2, 0, 1))
-
-    def predict_row(self, x) -> tuple[list[float], list[list[float]]]:
-        """:meth:`predict_rows` of one query (d_in floats): mean (d_out,) and covariance (d_out, d_out) as lists
-        of floats, the same operations on arrays of the K components, so the same numbers bit for bit (the
-        one-robot control step). No checks: the caller passes finite floats."""
-        di = self._di
-        maps, mu_i, mu_o, cond = self._row_t
-        prod = maps * (np.array(x)[:, None] - mu_i)[:, None]  # (di, di + do, K)
-        s = prod[0]
-        for j in range(1, di):
-            s = s + prod[j]
-        zz = s[:di] * s[:di]
-        q = zz[0]
-        for i in range(1, di):
-            q = q + zz[i]
-        logp = self._lognorm - 0.5 * q
-        h = np.exp(logp - max(logp.tolist()))
-        h = h / np.add.accumulate(h)[-1]
-        comp = s[di:] + mu_o  # (do, K)
-        mean = np.add.accumulate(h * comp, axis=1)[:, -1]
-        dev = comp - mean[:, None]
-        cov = np.add.accumulate(h * (cond + dev[:, None] * dev[None, :]), axis=2)[:, :, -1]
-        return mean.tolist(), cov.tolist()
+        d = X[:, None, :] - self._mu_i  # (n, K, di)
+        z = np.einsum("kij,nkj->nki", self._white, d)
+        logp = self._lognorm - 0.5 * np.einsum("nki,nki->nk", z, z)
+        logp -= logp.max(axis=1, keepdims=True)
+        h = np.exp(logp)
+        h /= h.sum(axis=1, keepdims=True)
+        comp = np.einsum("koi,ni->nko", self._A, X - self._x_c) + self._b  # (n, K, do)
+        mean = np.einsum("nk,nko->no", h, comp)
+        dev = comp - mean[:, None, :]
+        cov = np.einsum("nk,nko,nkp->nop", h, dev, dev) + np.einsum("nk,kop->nop", h, self._cond)
+        cov = 0.5 * (cov + cov.transpose(0, 2, 1))
+        return mean + self._y_c, cov
 
     def predict_one(self, x) -> tuple[np.ndarray, np.ndarray]:
         """Fast path for one query (the control loop): mean (d_out,) and covariance (d_out, d_out).

@@ -10,7 +10,7 @@ from dataclasses import dataclass
 
 import numpy as np
 from scipy.cluster.hierarchy import linkage
-from scipy.linalg import lapack
+from scipy.linalg import solve_triangular
 from scipy.special import logsumexp
 from threadpoolctl import ThreadpoolController
 
@@ -32,10 +32,6 @@ class GMMError(ValueError):
 SUMMARY_BINS = 100
 #: Cells per time bin of that summary: up to this many demos (with one row per bin) it holds the rows themselves.
 SUMMARY_CELLS_PER_BIN = 8
-#: Up to this many cells in the fullest bin, :func:`summarise` merges all bins at once in padded arrays (a fit on
-#: tens of demos: 20 rows a bin for 10 demos of 200 samples); beyond, bin by bin with scipy's Ward linkage, whose
-#: fixed cost per call (~0.4 ms) is then small beside the work.
-WARD_PADDED_WIDTH = 40
 
 
 @dataclass(frozen=True)
@@ -245,8 +241,7 @@ def summarise(
     var = np.diagonal(cells.outer.sum(axis=0)) / n - (s / n) ** 2
     scale = np.sqrt(np.maximum(var, 0.0))
     scale = np.where(scale > 1e-12 * max(scale.max(), 1e-300), scale, 1.0)
-    widest = np.bincount(bins).max()
-    if np.all(cells.counts == 1.0) and widest > WARD_PADDED_WIDTH:
+    if np.all(cells.counts == 1.0) and np.bincount(bins).max() > cells_per_bin:
         labels = _ward_labels_of_rows(cells.sums / scale, bins, cells_per_bin)
     else:
         labels = _ward_labels(cells.counts, cells.means / scale, bins, cells_per_bin)
@@ -287,22 +282,20 @@ def _ward_labels(counts: np.ndarray, Z: np.ndarray, bins: np.ndarray, cap: int) 
         return labels
     width = int(size[full].max())
     slot = np.full((len(full), width), -1)
-    position = np.full(len(size), -1)
-    position[full] = np.arange(len(full))
-    idx = np.flatnonzero(position[bins] >= 0)  # the points of over-full bins, in order
-    row = position[bins[idx]]
-    order = np.argsort(row, kind="stable")  # by bin, each bin's points in their order
+    where = np.isin(bins, full)
+    idx = np.flatnonzero(where)
+    row = np.searchsorted(full, bins[idx])
+    order = np.lexsort((idx, row))
     idx, row = idx[order], row[order]
-    starts = np.concatenate([[0], np.cumsum(size[full])[:-1]])
-    slot[row, np.arange(len(idx)) - starts[row]] = idx
+    col = np.arange(len(idx)) - np.searchsorted(row, row)
+    slot[row, col] = idx
     valid = slot >= 0
     n = np.where(valid, counts[np.maximum(slot, 0)], 0.0)
     z = np.where(valid[..., None], Z[np.maximum(slot, 0)], 0.0)
 
     def cost(za, na, zb, nb):
-        diff = za - zb
         with np.errstate(invalid="ignore", divide="ignore"):
-            return na * nb / (na + nb) * np.einsum("...d,...d->...", diff, diff)
+            return na * nb / (na + nb) * np.sum((za - zb) ** 2, axis=-1)
 
     d = cost(z[:, :, None], n[:, :, None], z[:, None, :], n[:, None, :])
     alive = valid.copy()
@@ -310,28 +303,21 @@ def _ward_labels(counts: np.ndarray, Z: np.ndarray, bins: np.ndarray, cap: int) 
     diag = np.arange(width)
     d[:, diag, diag] = np.inf
     remaining = size[full].copy()
-    flat_d = d.reshape(len(full), -1)
-    every_row = np.arange(len(full))
     while True:
         active = np.flatnonzero(remaining > cap)
         if not active.size:
             break
-        every = active.size == len(full)  # most steps: no bin done yet, no copies of the distances
-        rows = every_row[: active.size]
-        q, r = np.divmod((flat_d if every else flat_d[active]).argmin(axis=1), width)
-        i, j = np.minimum(q, r), np.maximum(q, r)
+        flat = d[active].reshape(len(active), -1).argmin(axis=1)
+        i, j = np.minimum(flat // width, flat % width), np.maximum(flat // width, flat % width)
         ni, nj = n[active, i], n[active, j]
-        nn = ni + nj
-        z[active, i] = (ni[:, None] * z[active, i] + nj[:, None] * z[active, j]) / nn[:, None]
-        n[active, i] = nn
+        z[active, i] = (ni[:, None] * z[active, i] + nj[:, None] * z[active, j]) / (ni + nj)[:, None]
+        n[active, i] = ni + nj
         n[active, j] = 0.0
         alive[active, j] = False
         labels[slot[active, j]] = slot[active, i]  # a forest: every merged point points at its survivor
-        za, na = (z, n) if every else (z[active], n[active])
-        diff = za - z[active, i][:, None, :]
-        new = nn[:, None] * na / (nn[:, None] + na) * np.einsum("bwd,bwd->bw", diff, diff)  # cost(), n_i > 0
-        new[~(alive if every else alive[active])] = np.inf
-        new[rows, i] = np.inf
+        new = cost(z[active, i][:, None, :], n[active, i][:, None], z[active], n[active])
+        new[~alive[active]] = np.inf
+        new[np.arange(len(active)), i] = np.inf
         d[active, i, :] = new
         d[active, :, i] = new
         d[active, j, :] = np.inf
@@ -416,60 +402,10 @@ class Mixture:
                 f"statistics are for {statistics.n_components} components x {statistics.n_features} "
                 f"features, the mixture has {k} x {d}"
             )
-        self._statistics = statistics
-        # the rows, log-joint and log-likelihood of a final E-step whose statistics are made on first use
-        self._statistics_rows: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None
+        self.statistics = statistics
         if summary is not None and summary.n_features != d:
             raise GMMError(f"summary cells have {summary.n_features} features, the mixture has {d}")
-        self._summary: SufficientStatistics | None = summary
-        # rows to summarise on first use, and summarise's other arguments (summarise_rows)
-        self._summary_rows: tuple[np.ndarray, tuple] | None = None
-
-    @property
-    def statistics(self) -> SufficientStatistics | None:
-        """The sufficient statistics of the model's data (see the class docstring); those of an E-step
-        registered by :meth:`defer_statistics` are made here, the first time they are asked for."""
-        if self._statistics_rows is not None:
-            X, log_joint, log_norm = self._statistics_rows
-            resp = np.exp(log_joint - log_norm[:, None])
-            self._statistics, self._statistics_rows = SufficientStatistics.from_data(X, resp), None
-        return self._statistics
-
-    @statistics.setter
-    def statistics(self, value: SufficientStatistics | None) -> None:
-        self._statistics, self._statistics_rows = value, None
-
-    def defer_statistics(self, X: np.ndarray, log_joint: np.ndarray, log_norm: np.ndarray) -> None:
-        """Register the statistics of rows ``X`` (N, D) under the responsibilities ``exp(log_joint − log_norm)``
-        (log_joint (N, K) as :meth:`_log_joint` gives it, log_norm (N,) its log-sum-exp), made (from a copy of
-        the rows) when first asked for: a model that is only fitted and queried never pays for them."""
-        X = np.array(X, dtype=float)
-        n, k = np.shape(log_joint)
-        if X.shape != (n, self.n_features) or k != self.n_components or np.shape(log_norm) != (n,):
-            raise GMMError(f"statistics rows {X.shape}, log-joint {np.shape(log_joint)} do not fit this mixture")
-        self._statistics, self._statistics_rows = None, (X, log_joint, log_norm)
-
-    @property
-    def summary(self) -> SufficientStatistics | None:
-        """The summary of the model's data (see the class docstring); one registered by :meth:`summarise_rows`
-        is built here, the first time it is asked for."""
-        if self._summary_rows is not None:
-            rows, args = self._summary_rows
-            self._summary, self._summary_rows = summarise(SufficientStatistics.of_rows(rows), *args), None
-        return self._summary
-
-    @summary.setter
-    def summary(self, value: SufficientStatistics | None) -> None:
-        self._summary, self._summary_rows = value, None
-
-    def summarise_rows(self, X: np.ndarray, time_column: int | None, t_range, n_bins: int) -> None:
-        """Make the summary :func:`summarise` of the rows ``X`` (N, D), kept (a copy) until the summary is first
-        asked for (:meth:`save`, an incremental update): a model that is only fitted and queried never pays for
-        the agglomeration."""
-        X = np.array(X, dtype=float)
-        if X.ndim != 2 or X.shape[1] != self.n_features:
-            raise GMMError(f"summary rows must have shape (N, {self.n_features}), got {X.shape}")
-        self._summary, self._summary_rows = None, (X, (time_column, t_range, n_bins))
+        self.summary = summary
 
     @property
     def n_components(self) -> int:
@@ -531,15 +467,8 @@ class Mixture:
         """log w_k + log N(x; mu_k, S_k), shape (n, K)."""
         n, d = X.shape
         out = np.empty((n, self.n_components))
-        # every component's differences in one pass (each laid out as X) while that is small
-        diff = None
-        if X.size * self.n_components <= 1 << 20:
-            if X.flags.c_contiguous:
-                diff = rowwise(np.subtract, X[None], self.means, out=np.empty((self.n_components, *X.shape)))
-            else:
-                diff = X[None] - self.means[:, None, :]
         for k in range(self.n_components):  # K is small; each step is vectorised over the samples
-            z = _solve_lower(self._chol[k], (X - self.means[k] if diff is None else diff[k]).T)
+            z = solve_triangular(self._chol[k], (X - self.means[k]).T, lower=True, check_finite=False)
             logdet = 2.0 * np.log(np.diag(self._chol[k])).sum()
             out[:, k] = -0.5 * (np.einsum("ij,ij->j", z, z) + d * LOG_2PI + logdet)
         return out + np.log(np.maximum(self.weights, 1e-300))
@@ -666,42 +595,6 @@ def check_fit_data(X: np.ndarray, n_components: int, columns: Sequence[str] | No
         raise GMMError(
             f"data column {name!r} is constant ({X[0, const[0]]:g}); drop it, a Gaussian over it is degenerate"
         )
-
-
-@functools.cache
-def _row_block(n: int, d: int) -> int:
-    """Rows per block of :func:`rowwise`: about 2000 numbers, a divisor of ``n`` when one is near."""
-    cap = max(1, min(n, 2048 // d))
-    return next((b for b in range(cap, cap // 2, -1) if n % b == 0), cap)
-
-
-def rowwise(op, a: np.ndarray, rows: np.ndarray, out: np.ndarray) -> np.ndarray:
-    """``op(a, rows[:, None, :], out=out)`` for a binary ufunc ``op``, C-ordered ``a`` (K or 1, N, D) and ``out``
-    (K, N, D), ``rows`` (K, D): the same elementwise results as numpy's broadcast, taken over blocks of rows
-    against ``rows`` tiled as many times, so that numpy's inner loop runs over ~2000 numbers instead of D."""
-    k, n, d = out.shape
-    block = _row_block(n, d)
-    full = n - n % block
-    tiled = np.tile(rows, (1, block))
-    if full:
-        shape = (k, full // block, block * d)
-        op(a[:, :full].reshape(len(a), *shape[1:]), tiled[:, None, :], out=out[:, :full].reshape(shape))
-    if full < n:
-        rest = (n - full) * d
-        op(a[:, full:].reshape(len(a), rest), tiled[:, :rest], out=out[:, full:].reshape(k, rest))
-    return out
-
-
-def _solve_lower(chol: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """``scipy.linalg.solve_triangular(chol, b, lower=True, check_finite=False)`` by the LAPACK call it makes
-    (the same numbers), without its validation: ~60 us a call, as much as the solve of a few thousand rows."""
-    if chol.flags.f_contiguous:
-        x, info = lapack.dtrtrs(chol, b, lower=1)
-    else:  # scipy solves the transposed system, trtrs reading Fortran order
-        x, info = lapack.dtrtrs(chol.T, b, lower=0, trans=1)
-    if info != 0:
-        raise np.linalg.LinAlgError(f"singular matrix: resolution failed at diagonal {info - 1}")
-    return x
 
 
 @functools.cache

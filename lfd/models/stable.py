@@ -362,8 +362,6 @@ class StableDS:
         self._R = np.linalg.cholesky(self.P_).T
         g = self._gating
         self._logit0 = g.w + np.log(np.abs(np.diagonal(g.U, axis1=1, axis2=2))).sum(axis=1)
-        # predict_row's numbers as lists of floats
-        self._row = (self.target_.tolist(), g.means.tolist(), g.U.tolist(), self._logit0.tolist(), self.A_.tolist())
 
     def predict_one(self, x) -> np.ndarray:
         """:meth:`predict` for one position (d,) without validation: the control loop's fast path."""
@@ -405,59 +403,6 @@ class StableDS:
                     Ae = Ae + self.A_[k, i, j] * e[j]
                 out[i] = out[i] + h * Ae
         return np.column_stack([o / total for o in out])
-
-    def predict_row(self, x) -> list[float]:
-        """:meth:`predict_rows` of one position (d floats), on Python floats: the same operations in the same
-        order, so the same velocity bit for bit (the one-robot control step). No validation."""
-        target, means, Us, logit0, As = self._row
-        d = len(x)
-        if d == 2:
-            return self._predict_row2(x[0], x[1])
-        e = [x[j] - target[j] for j in range(d)]
-        logits = []
-        for mean, U, l0 in zip(means, Us, logit0):
-            delta = [x[j] - mean[j] for j in range(d)]
-            q = 0.0
-            for i in range(d):
-                ui = 0.0
-                for j in range(i, d):
-                    ui = ui + U[i][j] * delta[j]
-                q = q + ui * ui
-            logits.append(l0 - 0.5 * q)
-        top = logits[0]
-        for ell in logits[1:]:
-            top = top if top > ell else ell  # np.maximum's choice on a tie
-        total = 0.0
-        out = [0.0] * d
-        for h, A in zip(np.exp([ell - top for ell in logits]).tolist(), As):
-            total = total + h
-            for i in range(d):
-                Ae = 0.0
-                for j in range(d):
-                    Ae = Ae + A[i][j] * e[j]
-                out[i] = out[i] + h * Ae
-        return [o / total for o in out]
-
-    def _predict_row2(self, x0: float, x1: float) -> list[float]:
-        """:meth:`predict_row` in the plane, its loops written out (every sum still starts from 0.0)."""
-        (t0, t1), means, Us, logit0, As = self._row
-        e0, e1 = x0 - t0, x1 - t1
-        logits = []
-        for (m0, m1), ((u00, u01), (_, u11)), l0 in zip(means, Us, logit0):
-            d0, d1 = x0 - m0, x1 - m1
-            ui = (0.0 + u00 * d0) + u01 * d1
-            q = 0.0 + ui * ui
-            ui = 0.0 + u11 * d1
-            logits.append(l0 - 0.5 * (q + ui * ui))
-        top = logits[0]
-        for ell in logits[1:]:
-            top = top if top > ell else ell
-        total = out0 = out1 = 0.0
-        for h, ((a00, a01), (a10, a11)) in zip(np.exp([ell - top for ell in logits]).tolist(), As):
-            total = total + h
-            out0 = out0 + h * ((0.0 + a00 * e0) + a01 * e1)
-            out1 = out1 + h * ((0.0 + a10 * e0) + a11 * e1)
-        return [out0 / total, out1 / total]
 
     def _check_fitted(self) -> None:
         if not hasattr(self, "A_"):

@@ -22,7 +22,7 @@ from typing import Any, ClassVar
 import numpy as np
 
 from lfd.models.gmr import GMR
-from lfd.policies.unicycle import Fusion, fcos, fsin, unicycle_command, unicycle_one
+from lfd.policies.unicycle import Fusion, unicycle_command
 
 #: The one robot of :meth:`Policy.command`.
 ROBOT_0 = np.zeros(1, dtype=int)
@@ -97,34 +97,6 @@ def robot_count(robots) -> int:
     if len(shape) == 2 and shape[1] == 3:
         return shape[0]
     raise ValueError(f"reset takes a number of robots or start poses (n, 3), got {robots!r}")
-
-
-#: Number types a one-robot command takes on its float path (anything else goes through :class:`Observation`).
-_NUMBERS = (float, int, np.float64, np.float32, np.int64, np.int32)
-
-
-def one_robot(n_robots: int, t, odometry, obstacle_distance, obstacle_bearing):
-    """The floats ``(t, (x, y, theta, v, omega), distance, bearing)`` of one robot's observation, or None when
-    the general path must take it: robot 0 missing, inputs other than plain numbers and an odometry row (5,) of
-    floats, a time, odometry or bearing not finite, a NaN distance. That path checks them and says what is wrong.
-    """
-    if n_robots < 1:
-        return None
-    if type(t) not in _NUMBERS or type(obstacle_distance) not in _NUMBERS or type(obstacle_bearing) not in _NUMBERS:
-        return None
-    if type(odometry) is np.ndarray:
-        if odometry.shape != (5,) or odometry.dtype != np.float64:
-            return None
-        odo = odometry.tolist()
-    elif type(odometry) in (list, tuple) and len(odometry) == 5 and all(type(x) in _NUMBERS for x in odometry):
-        odo = [float(x) for x in odometry]
-    else:
-        return None
-    t, d, b = float(t), float(obstacle_distance), float(obstacle_bearing)
-    # inf − inf is NaN: one sum tells every value finite (a finite sum that overflows takes the general path too)
-    if not (math.isfinite(t + b + odo[0] + odo[1] + odo[2] + odo[3] + odo[4]) and not math.isnan(d)):
-        return None
-    return t, odo, d, b
 
 
 def first_row(info: dict) -> dict:
@@ -274,11 +246,6 @@ class UnicyclePolicy(Policy):
         lim = self.settings.limits
         return unicycle_command(u, theta, v_max=lim.v_max, omega_max=lim.omega_max, k_heading=self.settings.k_heading)
 
-    def to_unicycle_one(self, u1: float, u2: float, theta: float) -> tuple[float, float]:
-        """:meth:`to_unicycle` of one robot, on floats."""
-        lim = self.settings.limits
-        return unicycle_one(u1, u2, theta, v_max=lim.v_max, omega_max=lim.omega_max, k_heading=self.settings.k_heading)
-
 
 # ---------------------------------------------------------------------------------------------------------------
 # Shared by the two GMR policies
@@ -333,17 +300,3 @@ def add_obstacle_term(fusion: Fusion, settings, d_mean, d_var, obstacle_distance
     n1, n2 = -np.cos(a), -np.sin(a)
     fusion.add_row(n1, n2, settings.obstacle_weight / var, floor, d - n1 * x1 - n2 * x2, where=active)
     return active
-
-
-def add_obstacle_term_one(
-    fusion: Fusion, settings, d_mean: float, d_var: float, obstacle_distance, obstacle_bearing, theta, x1, x2
-) -> bool:
-    """:func:`add_obstacle_term` of one robot, on floats (the same operations in the same order)."""
-    var = d_var + settings.obstacle_noise**2
-    floor = d_mean - settings.obstacle_sigmas * math.sqrt(var)
-    if not (math.isfinite(obstacle_distance) and obstacle_distance < floor):
-        return False
-    a = theta + obstacle_bearing
-    n1, n2 = -fcos(a), -fsin(a)
-    fusion.add_row(n1, n2, settings.obstacle_weight / var, floor, obstacle_distance - n1 * x1 - n2 * x2)
-    return True

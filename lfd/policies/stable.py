@@ -31,18 +31,8 @@ import numpy as np
 from lfd.models.gmr import GMR
 from lfd.models.mixture import Mixture
 from lfd.models.stable import StableDS
-from lfd.policies.base import Limits, Observation, UnicyclePolicy, check_fields, one_robot
-from lfd.policies.modulation import (
-    box_gamma,
-    box_gamma_one,
-    modulate_planar,
-    modulate_planar_one,
-    orient_tangent,
-    orient_tangent_one,
-    side_reference,
-    side_reference_one,
-)
-from lfd.policies.unicycle import fclip, fcos, fhypot, fmax, fmin, fsin
+from lfd.policies.base import Limits, Observation, UnicyclePolicy, check_fields
+from lfd.policies.modulation import box_gamma, modulate_planar, orient_tangent, side_reference
 from lfd.world.maps import Sensor
 
 __all__ = ["StablePolicy", "StableSettings", "stable_from_mixture"]
@@ -206,7 +196,6 @@ class StablePolicy(UnicyclePolicy):
                 raise ValueError(f"path must be at least 2 finite points (N, 2), got shape {self.path.shape}")
             step = np.hypot(*np.diff(self.path, axis=0).T)
             self._arc = np.concatenate([[0.0], np.cumsum(step)])
-            self._path_one = _path_tables(self.path, self._arc, self.settings)
         if moving_obstacle is not None and not hasattr(moving_obstacle, "box_at"):
             raise ValueError(f"moving_obstacle must be a map's MovingObstacle, got {type(moving_obstacle).__name__}")
         self.moving_obstacle = moving_obstacle
@@ -508,184 +497,6 @@ class StablePolicy(UnicyclePolicy):
             refs.append(np.column_stack([r1 / dist, r2 / dist]))
             vels.append(np.broadcast_to(velocity, x.shape))
         return gammas, normals, refs, vels
-
-    # ------------------------------------------------------------------------------------ one robot on floats
-    def command(
-        self, t: float, odometry, obstacle_distance: float = math.inf, obstacle_bearing: float = 0.0
-    ) -> tuple[float, float]:
-        """(v [m/s], ω [rad/s]) of one robot (robot 0 of the last :meth:`reset`): :meth:`commands` of a batch of
-        one, computed on Python floats (and numpy passes over the robot's own remembered points and the path)
-        with the same operations in the same order: the same numbers and the same memory, bit for bit
-        (``tests/policies/test_stable_policy.py``), for a robot driven one command at a time."""
-        obs = one_robot(self.n_robots, t, odometry, obstacle_distance, obstacle_bearing)
-        if obs is None:
-            return super().command(t, odometry, obstacle_distance, obstacle_bearing)
-        t, (x1, x2, theta, _, _), d_obs, bearing = obs
-        cfg = self.settings
-        l1, l2 = self._last_x[0].tolist()
-        step = fhypot(x1 - l1, x2 - l2)
-        self._odometer[0] = float(self._odometer[0]) + (step if math.isfinite(step) else 0.0)
-        self._last_x[0] = (x1, x2)
-        g1, g2 = self.goal.tolist()
-        z1, z2 = x1 - g1, x2 - g2
-        row = getattr(self.model, "predict_row", None)
-        if row is not None and self._field == getattr(self.model, "predict_rows", None):
-            F1, F2 = row([z1, z2])
-        else:
-            F1, F2 = np.asarray(self._field(np.array([[z1, z2]])), float).reshape(2).tolist()
-        f1, f2 = self._speed_floor_one(cfg.speed_gain * F1, cfg.speed_gain * F2, z1, z2)
-        field = (f1, f2)
-
-        # the sensed point, its approach speed, and the memory
-        seen = math.isfinite(d_obs) and (self._range_max is None or d_obs < self._range_max)
-        blind = seen and d_obs <= self._range_min if self._range_min is not None else False
-        d = d_obs if seen else 1.0
-        a = theta + bearing
-        c1, c2 = -fcos(a), -fsin(a)  # from the obstacle point to the robot
-        p1, p2 = x1 - d * c1, x2 - d * c2
-        boxes = self._boxes_at(t)
-        on_box = seen and any(
-            fhypot(p1 - fclip(p1, b.xmin, b.xmax), p2 - fclip(p2, b.ymin, b.ymax)) <= BOX_MATCH for b, _, _, _ in boxes
-        )
-        speed = self._update_speed_one(t, seen, d, p1, p2, c1, c2, bearing, blind)
-        vn = 0.0 if on_box else fmax(speed, 0.0)
-        pts = self._points[0]
-        odometer = float(self._odometer[0])
-        valid = (pts[:, 0] >= t - cfg.memory) & (odometer - pts[:, 4] <= cfg.memory_distance)  # as _valid
-        q1, q2 = x1 - pts[:, 1], x2 - pts[:, 2]
-        dist = np.hypot(q1, q2)
-        if seen and not on_box:  # _remember, and the new point's offset and distance for _nearest_point
-            at = int(np.argmax(np.where(valid, dist, np.inf)))
-            pts[at] = (t, p1, p2, float(blind), odometer)
-            valid[at] = True  # a point stored now is remembered now (memory, memory_distance >= 0)
-            q1[at], q2[at] = x1 - p1, x2 - p2
-            dist[at] = fhypot(float(q1[at]), float(q2[at]))
-        gamma, s1, s2, guessed = self._nearest_point_one(pts, valid, q1, q2, dist)
-        ahead = self._path_ahead_one(z1, z2)
-
-        # every known box (static boxes first, then the moving one), as in commands
-        gammas, normals, refs, vels = [], [], [], []
-        for box, ref, velocity, scale in boxes:
-            gb, nb = box_gamma_one(x1, x2, box, scale)
-            r1, r2 = x1 - float(ref[0]), x2 - float(ref[1])
-            dist = fhypot(r1, r2)
-            dist = dist if dist > 1e-12 else 1.0
-            gammas.append(gb)
-            normals.append(nb)
-            refs.append((r1 / dist, r2 / dist))
-            vels.append(np.asarray(velocity, float).tolist())
-        for gb, (n1, n2) in zip(gammas[: len(self.known_boxes)], normals):
-            gs = gb * cfg.box_distance / cfg.safe_distance
-            side = self._side_one(ahead, n1, n2, gs < 1.0 + cfg.cutoff) * self._fade_one(gs)
-            f1, f2 = orient_tangent_one(f1, f2, n1, n2, side)
-        side = self._side_one(ahead, s1, s2, math.isfinite(gamma))
-        f1, f2 = orient_tangent_one(f1, f2, s1, s2, side * self._fade_one(gamma))
-        lean = side if gamma >= 1.0 and not guessed else 0.0
-        gammas.append(gamma)
-        normals.append((s1, s2))
-        refs.append(side_reference_one(s1, s2, lean, float(np.tan(cfg.side_angle))))
-        vels.append((vn * s1, vn * s2))
-        active = [1.0 + cfg.cutoff > g for g in gammas]
-        if any(active):
-            u1, u2 = modulate_planar_one(
-                (f1, f2), gammas, normals, vels, refs, reactivity=cfg.reactivity, cutoff=cfg.cutoff
-            )
-        else:
-            u1, u2 = f1, f2
-        v, w = self.to_unicycle_one(u1, u2, theta)
-        scales = [scale for _, _, _, scale in boxes] + [cfg.safe_distance]
-        gaps = [(g - 1.0) * scale for g, scale in zip(gammas, scales)]
-        v = self._cap_approach_one(v, theta, u1, u2, normals, active, gaps)
-        self.last_ = dict(
-            phase=t, u=(u1, u2), field=field, modulated=any(active), obstacle_speed=float(self._speed[0]), side=side
-        )
-        return v, w
-
-    def _speed_floor_one(self, f1, f2, z1, z2):
-        if self.settings.min_speed == 0:
-            return f1, f2
-        floor = self.settings.min_speed * fmin(fhypot(z1, z2) / self.settings.goal_radius, 1.0)
-        speed = fhypot(f1, f2)
-        alpha = fmax(floor / speed, 1.0) if speed > 0 else 1.0
-        return f1 * alpha, f2 * alpha
-
-    def _update_speed_one(self, t, seen, d, p1, p2, c1, c2, bearing, blind) -> float:
-        """:meth:`_update_speed` of robot 0."""
-        last_d, last_t = float(self._last_d[0]), float(self._last_t[0])
-        new = seen and d != last_d
-        prev = new and math.isfinite(last_d) and t > last_t
-        inner = not blind if self._edge is None else (not blind and abs(bearing) < self._edge)
-        q1, q2 = self._last_p[0].tolist()
-        dn = c1 * (p1 - q1) + c2 * (p2 - q2)
-        if prev and inner and bool(self._last_inner[0]) and abs(dn) <= self.settings.jump:
-            m = self.settings.max_obstacle_speed
-            speed = fclip(dn / (t - last_t), -m, m)
-        else:
-            speed = 0.0 if prev or not seen else float(self._speed[0])
-        self._speed[0] = speed
-        if new:
-            self._last_t[0], self._last_d[0], self._last_p[0], self._last_inner[0] = t, d, (p1, p2), inner
-        elif not seen:
-            self._last_d[0] = np.nan
-        return speed
-
-    def _nearest_point_one(self, pts, valid, q1, q2, dist):
-        """:meth:`_nearest_point` of robot 0 from its points, which are remembered, the offsets to them and their
-        distances: Γ, the unit normal (two floats) and whether the point is a guess."""
-        dist = np.where(valid, dist, np.inf)
-        i = int(np.argmin(dist))
-        dmin = float(dist[i])
-        if not (dmin / self.settings.safe_distance < 1.0 + self.settings.cutoff and dmin > 1e-9):
-            return math.inf, 1.0, 0.0, False
-        return dmin / self.settings.safe_distance, float(q1[i]) / dmin, float(q2[i]) / dmin, bool(pts[i, 3] > 0)
-
-    def _path_ahead_one(self, z1, z2):
-        """:meth:`_path_ahead` of robot 0 (None without a path), from the tables of :func:`_path_tables`: the
-        nearest point among those of the window, the first of equals as argmin takes it."""
-        if self.path is None:
-            return None
-        P1, P2, lo, hi, ahead, points = self._path_one
-        i = int(self._path_index[0])
-        a, b = lo[i], hi[i]
-        k = a + int(np.argmin(np.hypot(z1 - P1[a:b], z2 - P2[a:b])))
-        self._path_index[0] = k
-        j1, j2 = points[ahead[k]]
-        return j1 - z1, j2 - z2
-
-    def _side_one(self, ahead, n1, n2, near) -> float:
-        if ahead is None or not near:
-            return 0.0
-        return fclip((-n2 * ahead[0] + n1 * ahead[1]) / self.settings.side_scale, -1.0, 1.0)
-
-    def _fade_one(self, gamma) -> float:
-        g = gamma if math.isfinite(gamma) else 1e9
-        return fclip((1.0 + self.settings.cutoff - g) / (0.5 * self.settings.cutoff), 0.0, 1.0)
-
-    def _cap_approach_one(self, v, theta, u1, u2, normals, active, gaps) -> float:
-        """:meth:`_cap_approach` of robot 0."""
-        h1, h2 = fcos(theta), fsin(theta)
-        rate = self.settings.approach_rate
-        for (n1, n2), on, gap in zip(normals, active, gaps):
-            hn = h1 * n1 + h2 * n2
-            if on and hn < -HEADING_SLACK:
-                allowed = fmax(-(u1 * n1 + u2 * n2), 0.0) + rate * fmax(gap, 0.0)
-                v = fmin(v, allowed / (-hn - HEADING_SLACK))
-        return v
-
-
-def _path_tables(path: np.ndarray, arc: np.ndarray, settings: StableSettings):
-    """What :meth:`StablePolicy._path_ahead` computes of the path alone, for the one-robot path: the path's
-    columns, for every place i on it the index range [lo, hi) of its window (the points within
-    ``side_lookahead`` + 0.5 m along the path, by the same test: one range, the arc length being monotone) and for
-    every place k the index of the point ``side_lookahead`` past it, and the points as floats."""
-    window = np.abs(arc[None, :] - arc[:, None]) <= settings.side_lookahead + 0.5
-    lo = window.argmax(axis=1)
-    hi = len(arc) - window[:, ::-1].argmax(axis=1)
-    if not all(window[i, lo[i] : hi[i]].all() for i in range(len(arc))):
-        raise AssertionError("a path window is not one range of points")  # cannot happen: arc is monotone
-    ahead = np.minimum(np.searchsorted(arc, arc + settings.side_lookahead), len(path) - 1)
-    P1, P2 = np.ascontiguousarray(path[:, 0]), np.ascontiguousarray(path[:, 1])
-    return P1, P2, lo.tolist(), hi.tolist(), ahead.tolist(), path.tolist()
 
 
 def reference_point(box, arena_size) -> np.ndarray:

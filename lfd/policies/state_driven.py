@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import math
 from collections.abc import Sequence
 from dataclasses import dataclass
 
@@ -14,14 +13,12 @@ from lfd.policies.base import (
     Observation,
     UnicyclePolicy,
     add_obstacle_term,
-    add_obstacle_term_one,
     check_fields,
     check_names,
     fused_velocity,
     gmr_of,
-    one_robot,
 )
-from lfd.policies.unicycle import Fusion, fhypot, inv2
+from lfd.policies.unicycle import Fusion, inv2
 from lfd.world.maps import Sensor
 
 #: The sensed variables GMR can condition on.
@@ -29,11 +26,7 @@ INPUTS = ("position", "goal_delta", "obstacle_distance")
 
 
 class _PositionMarginal:
-    """The mixture's marginal over position (from its ``x, y`` or its ``goal_dx, goal_dy`` columns).
-
-    Elementwise arithmetic in a fixed order (sums over the components in index order), so that a robot's numbers
-    are the same in a batch and on the float path of one robot (:meth:`responsibilities_one`,
-    :meth:`mean_shift_one`)."""
+    """The mixture's marginal over position (from its ``x, y`` or its ``goal_dx, goal_dy`` columns)."""
 
     def __init__(self, weights, means, covariances):
         self.log_w = np.log(np.maximum(weights, 1e-300))
@@ -42,63 +35,22 @@ class _PositionMarginal:
         self.prec_means = np.einsum("kij,kj->ki", self.prec, means)
         self.log_norm = -0.5 * np.linalg.slogdet(covariances)[1]
         self.goal_component = 0
-        self._offset = self.log_w + self.log_norm
-        # per component: mean (2), precision entries (00, 01, 10, 11), offset, precision-weighted mean (2)
-        self._one = [
-            (*m, *p.ravel(), c, *pm)
-            for m, p, c, pm in zip(means.tolist(), self.prec, self._offset.tolist(), self.prec_means.tolist())
-        ]
-        self._one = [tuple(float(v) for v in row) for row in self._one]
 
     def responsibilities(self, x: np.ndarray) -> np.ndarray:
         """Responsibilities (n, K) of the components for positions x (n, 2)."""
-        x = np.asarray(x, dtype=float)
-        d0 = x[:, 0, None] - self.means[:, 0]
-        d1 = x[:, 1, None] - self.means[:, 1]
-        P = self.prec
-        q = (d0 * P[:, 0, 0]) * d0 + (d0 * P[:, 0, 1]) * d1 + (d1 * P[:, 1, 0]) * d0 + (d1 * P[:, 1, 1]) * d1
-        logp = self._offset - 0.5 * q
-        h = np.exp(logp - logp.max(axis=1, keepdims=True))
-        return h / np.add.accumulate(h, axis=1)[:, -1:]
+        d = np.asarray(x, dtype=float)[:, None, :] - self.means
+        logp = self.log_w + self.log_norm - 0.5 * np.einsum("nki,kij,nkj->nk", d, self.prec, d)
+        logp -= logp.max(axis=1, keepdims=True)
+        h = np.exp(logp)
+        return h / h.sum(axis=1, keepdims=True)
 
     def mean_shift(self, h: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Mean-shift targets (n, 2) and their precisions (n, 2, 2) for responsibilities h (n, K)."""
-
-        def total(a):
-            return np.add.accumulate(h * a, axis=1)[:, -1]
-
-        a11, a12, a21, a22 = (total(self.prec[:, i, j]) for i, j in ((0, 0), (0, 1), (1, 0), (1, 1)))
-        b1, b2 = total(self.prec_means[:, 0]), total(self.prec_means[:, 1])
+        A = np.einsum("nk,kij->nij", h, self.prec)
+        b = np.einsum("nk,ki->ni", h, self.prec_means)
+        a11, a12, a22 = A[:, 0, 0], A[:, 0, 1], A[:, 1, 1]
         det = a11 * a22 - a12 * a12
-        target = np.column_stack([(a22 * b1 - a12 * b2) / det, (a11 * b2 - a12 * b1) / det])
-        return target, np.stack([np.column_stack([a11, a12]), np.column_stack([a21, a22])], axis=1)
-
-    def responsibilities_one(self, x1: float, x2: float) -> list[float]:
-        """:meth:`responsibilities` of one position, on floats."""
-        logp = []
-        for m1, m2, p00, p01, p10, p11, c, _, _ in self._one:
-            d0, d1 = x1 - m1, x2 - m2
-            logp.append(c - 0.5 * ((d0 * p00) * d0 + (d0 * p01) * d1 + (d1 * p10) * d0 + (d1 * p11) * d1))
-        top = max(logp)
-        h = np.exp([v - top for v in logp]).tolist()
-        total = h[0]
-        for v in h[1:]:
-            total = total + v
-        return [v / total for v in h]
-
-    def mean_shift_one(self, h: list[float]) -> tuple[tuple[float, float], tuple[float, float, float]]:
-        """:meth:`mean_shift` of one robot's responsibilities, on floats: the target and the precision's
-        entries (11, 12, 22)."""
-        first = True
-        for hk, (_, _, p00, p01, _, p11, _, pm1, pm2) in zip(h, self._one):
-            if first:
-                a11, a12, a22, b1, b2 = hk * p00, hk * p01, hk * p11, hk * pm1, hk * pm2
-                first = False
-            else:
-                a11, a12, a22 = a11 + hk * p00, a12 + hk * p01, a22 + hk * p11
-                b1, b2 = b1 + hk * pm1, b2 + hk * pm2
-        det = a11 * a22 - a12 * a12
-        return ((a22 * b1 - a12 * b2) / det, (a11 * b2 - a12 * b1) / det), (a11, a12, a22)
+        return np.column_stack([(a22 * b[:, 0] - a12 * b[:, 1]) / det, (a11 * b[:, 1] - a12 * b[:, 0]) / det]), A
 
 
 def _position_marginal(mixture, goal) -> _PositionMarginal:
@@ -300,56 +252,3 @@ class StateDrivenPolicy(UnicyclePolicy):
         for name in self._where:
             out.extend((x1, x2) if name == "position" else (g1 - x1, g2 - x2))
         return np.column_stack(out)
-
-    def command(
-        self, t: float, odometry, obstacle_distance: float = math.inf, obstacle_bearing: float = 0.0
-    ) -> tuple[float, float]:
-        """(v [m/s], ω [rad/s]) of one robot: :meth:`commands` of a batch of one, computed on Python floats with
-        the same operations in the same order (the same numbers, bit for bit; ``tests/policies/test_interface.py``),
-        for a robot driven one command at a time."""
-        obs = one_robot(self.n_robots, t, odometry, obstacle_distance, obstacle_bearing)
-        if obs is None:
-            return super().command(t, odometry, obstacle_distance, obstacle_bearing)
-        t, (x1, x2, theta, _, _), d_obs, bearing = obs
-        settings = self.settings
-        g1, g2 = self.goal.tolist()
-        state: list[float] = []
-        for name in self.inputs:
-            if name == "position":
-                state += (x1, x2)
-            elif name == "goal_delta":
-                state += (g1 - x1, g2 - x2)
-            else:
-                state.append(d_obs if math.isfinite(d_obs) else self._fill)
-        mean, cov = self.gmr.predict_row(state)
-        m1, m2 = mean
-        h = settings.horizon
-        fusion = Fusion()
-        fusion.add_isotropic(1.0 / h, inv2(cov[0][0], cov[0][1], cov[1][1]), (m1, m2), (-x1 / h, -x2 / h))
-        if self._tube is not None:
-            tube = self._tube
-            resp = tube.responsibilities_one(x1, x2)
-            speed = fhypot(m1, m2)
-            if speed > settings.min_flow:
-                (c1, c2), (a11, a12, a22) = tube.mean_shift_one(resp)
-                n1, n2 = -m2 / speed, m1 / speed
-                w_n = settings.tube_weight * (n1 * n1 * a11 + 2 * n1 * n2 * a12 + n2 * n2 * a22)
-                fusion.add_row(n1, n2, w_n, n1 * c1 + n2 * c2, 0.0)
-            g = tube.goal_component
-            wg = settings.tube_weight * resp[g]
-            (p11, p12), (_, p22) = tube.prec[g].tolist()
-            fusion.add_isotropic(1.0, (wg * p11, wg * p12, wg * p22), (g1, g2))
-        obstacle_active = False
-        if self._obstacle_gmr is not None:
-            place: list[float] = []
-            for name in self._where:
-                place += (x1, x2) if name == "position" else (g1 - x1, g2 - x2)
-            d_mean, d_cov = self._obstacle_gmr.predict_row(place)
-            obstacle_active = add_obstacle_term_one(
-                fusion, settings, d_mean[0], d_cov[0][0], d_obs, bearing, theta, x1, x2
-            )
-        xs1, xs2 = fusion.solve()
-        u1, u2 = (xs1 - x1) / h, (xs2 - x2) / h
-        v, w = self.to_unicycle_one(u1, u2, theta)
-        self.last_ = dict(phase=t, target=(xs1, xs2), u=(u1, u2), obstacle_active=obstacle_active)
-        return v, w

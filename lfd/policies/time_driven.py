@@ -12,17 +12,15 @@ from lfd.policies.base import (
     Observation,
     UnicyclePolicy,
     add_obstacle_term,
-    add_obstacle_term_one,
     check_choice,
     check_fields,
     check_names,
     fused_velocity,
     gmr_of,
     mixture_duration,
-    one_robot,
     output_slices,
 )
-from lfd.policies.unicycle import Fusion, fclip, fhypot, fmax, fmin, inv2
+from lfd.policies.unicycle import Fusion, inv2
 
 #: The GMR outputs the metric can use.
 VARIABLES = ("position", "velocity", "goal_delta", "obstacle_distance")
@@ -129,36 +127,7 @@ class TimeDrivenPolicy(UnicyclePolicy):
             means, covs = self.gmr.predict(grid[:, None])
             self._grid_step = self.duration / (n - 1) if n > 1 else 1.0
             self._table = np.hstack([means, covs.reshape(n, -1)])
-        self._one_robot_columns()
         self.reset()
-
-    def _one_robot_columns(self) -> None:
-        """What the float path of :meth:`command` reads of the retrieval at s, s + h/2 and s + h: for each of the
-        three, the table columns it needs, and where each variable's mean and covariance entries sit among them."""
-        d, sl = self._d_out, self._slices
-
-        def entries(var, cov):
-            i = sl[var].start
-            if var == "obstacle_distance":
-                return [d + i * d + i] if cov else [i]
-            return [d + i * d + i, d + i * d + i + 1, d + (i + 1) * d + i + 1] if cov else [i, i + 1]
-
-        wanted: list[list[tuple[str, bool]]] = [[("position", False), ("velocity", False)], [], []]
-        if "velocity" in self.variables:
-            wanted[1] += [("velocity", False), ("velocity", True)]
-        for var in ("position", "goal_delta", "obstacle_distance"):
-            if var in self.variables:
-                wanted[2] += [(var, False), (var, True)]
-        self._one_cols, self._one_at = [], []
-        for row in wanted:
-            cols, at = [], {}
-            for var, cov in row:
-                at[var, cov] = len(cols)
-                cols += entries(var, cov)
-            self._one_cols.append(cols)
-            self._one_at.append(at)
-        if self.settings.retrieval == "precomputed":
-            self._one_table = [self._table[:, cols].tolist() for cols in self._one_cols]
 
     def reset(self, robots=1) -> None:
         """Start an episode for ``robots`` (a count, or start poses (n, 3)): every phase at 0."""
@@ -246,77 +215,3 @@ class TimeDrivenPolicy(UnicyclePolicy):
             self._phase[robots] = np.minimum(phase + rate * settings.limits.command_period, self.duration)
         self.last_ = dict(phase=s, target=target, u=u, lag=lag, rate=rate, obstacle_active=obstacle_active)
         return v, w
-
-    def command(
-        self, t: float, odometry, obstacle_distance: float = math.inf, obstacle_bearing: float = 0.0
-    ) -> tuple[float, float]:
-        """(v [m/s], ω [rad/s]) of one robot (robot 0 of the last :meth:`reset`): :meth:`commands` of a batch of
-        one, computed on Python floats with the same operations in the same order (the same numbers, bit for bit;
-        ``tests/policies/test_interface.py``), for a robot driven one command at a time."""
-        obs = one_robot(self.n_robots, t, odometry, obstacle_distance, obstacle_bearing)
-        if obs is None:
-            return super().command(t, odometry, obstacle_distance, obstacle_bearing)
-        t, (x1, x2, theta, _, _), d_obs, bearing = obs
-        settings = self.settings
-        clock = settings.phase == "clock"
-        phase = t if clock else float(self._phase[0])
-        s = fmin(phase, self.duration)
-        h = settings.horizon
-        r0, r1, r2 = self._retrieve_one((s, s + h / 2, s + h))
-        at0, at1, at2 = self._one_at
-
-        # How well the robot keeps up with the retrieved path sets the phase rate ds/dt (as in commands).
-        i = at0["position", False]
-        p1, p2 = r0[i], r0[i + 1]
-        i = at0["velocity", False]
-        v1, v2 = r0[i], r0[i + 1]
-        speed = fhypot(v1, v2)
-        lag = ((p1 - x1) * v1 + (p2 - x2) * v2) / speed if speed > 1e-6 else 0.0
-        if clock:
-            rate = 1.0
-        elif lag >= 0:
-            rate = 1.0 / (1.0 + fmax(lag, 0.0) / settings.lag_scale)
-        else:
-            rate = fmin(1.0 - lag / settings.lag_scale, settings.max_rate)
-
-        fusion = Fusion()
-        if "position" in self.variables:
-            i, j = at2["position", True], at2["position", False]
-            fusion.add_isotropic(1.0, inv2(r2[i], r2[i + 1], r2[i + 2]), (r2[j], r2[j + 1]))
-        if "velocity" in self.variables:
-            k = fmin(rate, 1.0)
-            i, j = at1["velocity", True], at1["velocity", False]
-            w = inv2(r1[i], r1[i + 1], r1[i + 2])
-            fusion.add_isotropic(1.0 / h, w, (k * r1[j], k * r1[j + 1]), (-x1 / h, -x2 / h))
-        if "goal_delta" in self.variables:
-            g1, g2 = self.goal.tolist()
-            i, j = at2["goal_delta", True], at2["goal_delta", False]
-            fusion.add_isotropic(-1.0, inv2(r2[i], r2[i + 1], r2[i + 2]), (r2[j], r2[j + 1]), (g1, g2))
-        obstacle_active = False
-        if "obstacle_distance" in self.variables:
-            i, j = at2["obstacle_distance", True], at2["obstacle_distance", False]
-            obstacle_active = add_obstacle_term_one(fusion, settings, r2[j], r2[i], d_obs, bearing, theta, x1, x2)
-        xs1, xs2 = fusion.solve()
-        u1, u2 = (xs1 - x1) / h, (xs2 - x2) / h
-        v, w = self.to_unicycle_one(u1, u2, theta)
-        if not clock:
-            self._phase[0] = fmin(phase + rate * settings.limits.command_period, self.duration)
-        self.last_ = dict(phase=s, target=(xs1, xs2), u=(u1, u2), lag=lag, rate=rate, obstacle_active=obstacle_active)
-        return v, w
-
-    def _retrieve_one(self, phases) -> list[list[float]]:
-        """:meth:`retrieve` at three phases [s], as floats: for each, the values of ``_one_cols``."""
-        if self.settings.retrieval == "live":
-            means, covs = self.retrieve(np.array(phases))
-            rows = np.hstack([means, covs.reshape(len(means), -1)])
-            return [rows[r, cols].tolist() for r, cols in enumerate(self._one_cols)]
-        last = len(self._table) - 1
-        out = []
-        for s, table in zip(phases, self._one_table):
-            x = fclip(s, 0.0, self.duration) / self._grid_step
-            i = min(int(x), last - 1) if last > 0 else 0
-            f = x - i
-            a, b = table[i], table[min(i + 1, last)]
-            g = 1.0 - f
-            out.append([a[c] * g + b[c] * f for c in range(len(a))])
-        return out

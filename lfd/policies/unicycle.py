@@ -47,7 +47,6 @@ direction of ``u``, ``ω = k_θ e``, with ``e`` the heading error; both clipped 
 
 from __future__ import annotations
 
-import math
 from collections.abc import Sequence
 from typing import NamedTuple
 
@@ -221,7 +220,7 @@ def unicycle_step(poses: np.ndarray, v, omega, dt: float) -> np.ndarray:
 def inv2(p, q, r, jitter: float = 1e-9):
     """(w11, w12, w22) of the inverses of [[p, q], [q, r]] (floats or arrays (n,)), regularised as
     :func:`precision` does."""
-    j = jitter * (fmax(0.5 * (p + r), 1e-12) if type(p) is float else np.maximum(0.5 * (p + r), 1e-12))
+    j = jitter * np.maximum(0.5 * (p + r), 1e-12)
     p = p + j
     r = r + j
     det = p * r - q * q
@@ -264,61 +263,3 @@ class Fusion:
     def solve(self):
         det = self.a * self.c - self.b * self.b
         return (self.c * self.u - self.b * self.v) / det, (self.a * self.v - self.b * self.u) / det
-
-
-# ---------------------------------------------------------------------------------------------------------------
-# The same arithmetic on Python floats, for one robot
-#
-# A policy's one-robot ``command`` runs its law on floats: a numpy call on arrays of one element costs about a
-# microsecond whatever it computes, and a step is a few hundred of them. These functions give, for every finite
-# input, the very number numpy gives for that element of an array (ties and signed zeros included), so the float
-# path and the batched path agree bit for bit. Transcendental functions go through numpy's own ufuncs (a scalar
-# call runs the same loop as an array's element), + - * / and sqrt are IEEE operations either way.
-
-
-def fmax(a: float, b: float) -> float:
-    """``np.maximum(a, b)`` of two finite floats (b on a tie, as numpy returns)."""
-    return a if a > b else b
-
-
-def fmin(a: float, b: float) -> float:
-    """``np.minimum(a, b)`` of two finite floats (b on a tie)."""
-    return a if a < b else b
-
-
-def fclip(x: float, lo: float, hi: float) -> float:
-    """``np.clip(x, lo, hi)`` of a finite float (x itself on a tie with a bound)."""
-    return lo if x < lo else (hi if x > hi else x)
-
-
-def fhypot(a: float, b: float) -> float:
-    """``np.hypot(a, b)`` (``math.hypot`` rounds differently)."""
-    return float(np.hypot(a, b))
-
-
-def fcos(a: float) -> float:
-    return float(np.cos(a))
-
-
-def fsin(a: float) -> float:
-    return float(np.sin(a))
-
-
-def fatan2(y: float, x: float) -> float:
-    return float(np.arctan2(y, x))
-
-
-def fwrap(a: float) -> float:
-    """:func:`lfd.metrics.wrap_angle` of a float (Python's ``%`` on floats is numpy's ``remainder``)."""
-    return (a + math.pi) % (2 * math.pi) - math.pi
-
-
-def unicycle_one(
-    u1: float, u2: float, theta: float, *, v_max: float, omega_max: float, k_heading: float = 4.0, min_speed=1e-3
-) -> tuple[float, float]:
-    """:func:`unicycle_command` of one planar velocity (u1, u2) [m/s] and heading [rad], on floats."""
-    speed = fhypot(u1, u2)
-    err = fwrap(fatan2(u2, u1) - theta)
-    if not speed >= min_speed:
-        return 0.0, 0.0
-    return fclip(speed * fcos(err), 0.0, v_max), fclip(k_heading * err, -omega_max, omega_max)

@@ -73,57 +73,27 @@ def test_statistics_reproduce_the_batch_m_step(task1, model):
     assert np.abs(m - model.means).max() < 0.05 and np.abs(w - model.weights).max() < 0.01
 
 
-@pytest.mark.parametrize("rows_per_bin", [6, 50])
-def test_summary_keeps_rows_up_to_its_cells_per_bin_and_merges_by_ward_beyond(monkeypatch, rows_per_bin):
-    """Lossless while a time bin holds no more rows than cells_per_bin; beyond, the greedy agglomeration of all
-    bins at once (rows, and weighted cells) makes the same cells as scipy's Ward linkage bin by bin, and the
-    totals are kept."""
+def test_summary_keeps_rows_up_to_its_cells_per_bin_and_merges_by_ward_beyond():
+    """Lossless while a time bin holds no more rows than cells_per_bin; beyond, the greedy weighted agglomeration
+    makes the same cells as scipy's Ward linkage (the fast path for rows), and the totals are kept."""
 
     rng = np.random.default_rng(3)
-    n = 20 * rows_per_bin
-    X = np.column_stack([np.repeat(np.arange(20) + 0.5, rows_per_bin), rng.normal(size=(n, 3))])  # 20 bins
+    X = np.column_stack([np.repeat(np.arange(20) + 0.5, 6), rng.normal(size=(120, 3))])  # 20 bins x 6 rows
     rows = SufficientStatistics.of_rows(X)
-    kept = mixture.summarise(rows, 0, [0.0, 20.0], 20, cells_per_bin=rows_per_bin)
-    assert kept.n_groups == n
+    kept = mixture.summarise(rows, 0, [0.0, 20.0], 20, cells_per_bin=6)
+    assert kept.n_groups == 120
     np.testing.assert_allclose(np.sort(kept.sums, axis=0), np.sort(X, axis=0))
-    cap = rows_per_bin // 2
-    padded = mixture.summarise(rows, 0, [0.0, 20.0], 20, cells_per_bin=cap)  # all bins at once
-    weighted = SufficientStatistics(np.ones(n) * 2.0, 2.0 * X, 2.0 * rows.outer)
-    slow = mixture.summarise(weighted, 0, [0.0, 20.0], 20, cells_per_bin=cap)  # weighted cells, the same loop
-    monkeypatch.setattr(mixture, "WARD_PADDED_WIDTH", 0)
-    fast = mixture.summarise(rows, 0, [0.0, 20.0], 20, cells_per_bin=cap)  # scipy's linkage, bin by bin
-    assert fast.n_groups == slow.n_groups == padded.n_groups == 20 * cap
+    fast = mixture.summarise(rows, 0, [0.0, 20.0], 20, cells_per_bin=3)  # scipy's linkage
+    weighted = SufficientStatistics(np.ones(120) * 2.0, 2.0 * X, 2.0 * rows.outer)
+    slow = mixture.summarise(weighted, 0, [0.0, 20.0], 20, cells_per_bin=3)  # the greedy loop, same merges
+    assert fast.n_groups == slow.n_groups == 60
     key = lambda c: np.lexsort(c.means.T[::-1])
     np.testing.assert_allclose(fast.means[key(fast)], slow.means[key(slow)], atol=1e-12)
-    np.testing.assert_allclose(fast.means[key(fast)], padded.means[key(padded)], atol=1e-12)
     for name in ("counts", "sums", "outer"):
         np.testing.assert_allclose(getattr(fast, name).sum(axis=0), getattr(rows, name).sum(axis=0), rtol=1e-12)
     # Every bin keeps its own rows: no cell mixes two bins.
     t = X[:, 0]
     assert np.all(np.abs(fast.outer[:, 0, 0] / fast.counts - fast.means[:, 0] ** 2) < 1e-9 * t.max() ** 2)
-
-
-def test_a_fits_summary_and_statistics_are_made_when_first_asked_for_from_the_rows_as_they_were():
-    """The fit keeps a copy of its rows and agglomerates them the first time the summary is needed, and makes the
-    statistics of its final E-step when they are first needed: changing the caller's array afterwards changes
-    nothing, and each is made once."""
-    rng = np.random.default_rng(4)
-    X = np.column_stack([np.tile(np.linspace(0.0, 10.0, 60), 12), rng.normal(size=(720, 2))])
-    demo = np.repeat(np.arange(12), 60)
-    rows = X.copy()
-    model = GMMEstimator(3).fit(X, demo, time_column=0).mixture_
-    X[:] = 0.0
-    stats = model.statistics
-    expected = SufficientStatistics.from_data(rows, model.responsibilities(rows))
-    for name in ("counts", "sums", "outer"):
-        np.testing.assert_array_equal(getattr(stats, name), getattr(expected, name))
-    assert model.statistics is stats
-    summary = model.summary
-    spec = model.info["summary"]
-    expected = mixture.summarise(SufficientStatistics.of_rows(rows), 0, spec["t_range"], spec["n_bins"])
-    for name in ("counts", "sums", "outer"):
-        np.testing.assert_array_equal(getattr(summary, name), getattr(expected, name))
-    assert model.summary is summary and summary.n_groups < len(rows)
 
 
 def test_grown_summary_is_the_batch_summary_while_it_holds_every_row(task1):
