@@ -12,7 +12,6 @@ from __future__ import annotations
 import errno
 import io
 import json
-import os
 import subprocess
 import sys
 import zipfile
@@ -989,37 +988,31 @@ def test_the_table_has_at_least_200_probes():
 
 
 # --------------------------------------------------------------------------------------------- real processes
-def _run(args, env=None):
-    return subprocess.run(
-        [sys.executable, "-m", "lfd", *args],
-        capture_output=True,
-        text=True,
-        timeout=120,
-        env={**os.environ, **(env or {})},
-    )
-
-
 def test_real_process_exit_code_and_no_traceback(ctx, tmp_path):
+    """Real ``python -m lfd`` processes of the commands that import the models and the simulator: exit code 2 and a
+    stderr of one line, nothing printed at import (each message itself is checked in-process above)."""
     for args in (
         ["fit", "--demos", str(ctx.demos_path), "--out", str(tmp_path / "m.npz"), "--samples", "10000000"],
-        ["fit", "--demos", str(ctx.bad("corrupt")), "--out", str(tmp_path / "m.npz")],
         ["demos", "--task", str(ctx.map("grid_too_fine")), "--out", str(tmp_path / "d")],
         ["rollout", "--task", "task1", "--model", str(ctx.bad("huge_duration"))],
     ):
-        proc = _run(args)
+        proc = subprocess.run([sys.executable, "-m", "lfd", *args], capture_output=True, text=True, timeout=120)
         assert proc.returncode == 2, proc.stderr
         lines = proc.stderr.strip().splitlines()
         assert len(lines) == 1 and lines[0].startswith(f"lfd {args[0]}: error: "), proc.stderr
         assert "Traceback" not in proc.stderr
 
 
-def test_debug_shows_the_traceback(ctx, tmp_path):
+def test_debug_shows_the_traceback(ctx, tmp_path, capsys, monkeypatch):
+    """In-process: main prints the traceback itself (the real processes above show the exit code and stderr)."""
     args = ["fit", "--demos", str(ctx.bad("corrupt")), "--out", str(tmp_path / "m.npz")]
-    for extra, env in ((["--debug"], None), ([], {"LFD_DEBUG": "1"})):
-        proc = _run(args + extra, env)
-        assert proc.returncode == 2
-        assert "Traceback (most recent call last)" in proc.stderr
-        assert proc.stderr.strip().splitlines()[-1].startswith("lfd fit: error: ")
+    for extra, env in ((["--debug"], None), ([], "1")):
+        if env is not None:
+            monkeypatch.setenv("LFD_DEBUG", env)
+        assert main(args + extra) == 2
+        err = capsys.readouterr().err
+        assert "Traceback (most recent call last)" in err
+        assert err.strip().splitlines()[-1].startswith("lfd fit: error: ")
 
 
 @pytest.mark.parametrize(
