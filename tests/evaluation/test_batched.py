@@ -36,18 +36,15 @@ def stable_model(model):
     return stable_from_mixture(model[1], max_iter=60)
 
 
-@pytest.mark.parametrize("condition", rollout.CONDITIONS)
-@pytest.mark.parametrize("kind", ["time", "state", "stable"])
-def test_batched_equals_one_at_a_time(model, kind, condition, request):
-    m, mixture = model
+@pytest.mark.parametrize("condition", ["moving", "moving+noise"])
+def test_batched_equals_one_at_a_time_for_the_stable_policy_that_knows_the_box(model, stable_model, condition):
+    """Every policy under every condition is run batched against one robot at a time by
+    test_conditions_at_once_equal_each_run_alone; this adds the stable policy given the map's moving box, with its
+    per-robot memory (remembered scan points, last range), on a batch of a demo and a wide start."""
+    m, _ = model
     starts = np.vstack([rollout.sample_starts(m, 1, "demo", seed=3), rollout.sample_starts(m, 1, "wide", seed=4)])
-    if kind == "stable":
-        # its per-robot memory (remembered scan points, last range) and, where the box moves, the map's box
-        options = {"moving_obstacle": m.moving_obstacle} if "moving" in condition else {}
-        policy = registry.make_policy(kind, request.getfixturevalue("stable_model"), m, **options)
-        assert hasattr(policy, "commands")
-    else:
-        policy = registry.make_policy(kind, mixture, m)
+    policy = registry.make_policy("stable", stable_model, m, moving_obstacle=m.moving_obstacle)
+    assert hasattr(policy, "commands")
     # 12 s: past the moving box's start (4 s), not to the goal; every robot runs the whole batch long
     kw = dict(seed=5, condition=condition, reference=False, time_limit=12.0)
     _, batched = rollout.evaluate(m, policy, starts, **kw)
@@ -76,7 +73,9 @@ def test_every_outcome_in_one_batch():
 @pytest.mark.parametrize("kind", ["time", "state", "stable"])
 def test_conditions_at_once_equal_each_run_alone(model, kind, request):
     """evaluate_conditions puts the static and noise runs in one world and the moving-box runs in another, one
-    policy call per period for all: every rollout is the one its own run gives, one robot at a time."""
+    policy call per period for all: every rollout is the one its own run gives, one robot at a time. The runs
+    cover every condition (:data:`rollout.CONDITIONS`) and both regions, so this is also ``evaluate``'s batch
+    (one run: ``evaluate_conditions`` of it) against one robot at a time for every policy and condition."""
     m, mixture = model
     source = request.getfixturevalue("stable_model") if kind == "stable" else mixture
     policy = registry.make_policy(kind, source, m)
