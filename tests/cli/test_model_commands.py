@@ -375,11 +375,12 @@ def test_a_clfdm_fitted_on_lasa_answers_with_its_own_field(lasa_clfdm, capsys):
     assert result["units"] == {"x": "mm", "y": "mm", "vx": "mm/s", "vy": "mm/s"}
     np.testing.assert_allclose(result["velocity"], model.predict(starts), rtol=1e-12, atol=1e-12)
 
-    code, out, err = run(["predict", "--model", path, "--at", *at, "--duration", "10", "--dt", "0.1"], capsys)
+    # 20 s: at this small fit's guaranteed rate (~0.5/s) V falls by e^-10 or more, the distance by e^-5 or more
+    code, out, err = run(["predict", "--model", path, "--at", *at, "--duration", "20", "--dt", "0.1"], capsys)
     assert code == 0, err
     result = json.loads(out)
     paths = np.array(result["paths"])  # (starts, samples, 2)
-    np.testing.assert_allclose(paths, np.swapaxes(model.integrate(starts, 10.0, 0.1), 0, 1), rtol=1e-12)
+    np.testing.assert_allclose(paths, np.swapaxes(model.integrate(starts, 20.0, 0.1), 0, 1), rtol=1e-12)
     V = model.lyapunov_(paths.reshape(-1, 2)).reshape(paths.shape[:2])
     assert np.all(np.diff(V, axis=1) < 0)
     # every path reaches the demonstrations' common end, which the model took as its target

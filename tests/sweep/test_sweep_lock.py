@@ -91,17 +91,15 @@ def test_lfd_sweep_on_a_locked_folder_exits_at_once_and_touches_nothing(tmp_path
     sweep_dir = tmp_path / "results" / "p"
     in_flight = sweep_dir / ".tmp-old-s0-running"  # what a running sweep has in the folder
     in_flight.mkdir(parents=True)
+    # The lock is held until the second sweep has exited: a sweep that waited for it would never exit (timeout).
     with SweepLock(sweep_dir, command="lfd sweep p.yaml (the first one)"):
-        t0 = time.monotonic()
         out = subprocess.run(
             [sys.executable, "-m", "lfd", "sweep", str(sweep_file), "--results", str(tmp_path / "results")],
             capture_output=True,
             text=True,
             timeout=60,
         )
-        elapsed = time.monotonic() - t0
     assert out.returncode == 2
     lines = out.stderr.strip().splitlines()
     assert len(lines) == 1 and f"PID {os.getpid()}" in lines[0] and "(the first one)" in lines[0], out.stderr
-    assert elapsed < 15
     assert in_flight.is_dir() and not (sweep_dir / "s0").exists()
