@@ -26,6 +26,7 @@ component means spread by much less than their size for the second); there the c
 
 from __future__ import annotations
 
+import functools
 import math
 
 import numpy as np
@@ -139,10 +140,6 @@ class GMR:
         self._A, self._A2, self._b, self._cond = A, A.reshape(K * do, di), b, cond
         self._cond_flat = cond.reshape(K, do * do)
         self._x_c, self._y_c = x_c, y_c
-        # predict_rows / predict_row: the whitening W_k and the regression A_k as one map of d_k = x - mu_i,k,
-        # (di, di + do, K) with the components last, and the means and conditionals laid out alike.
-        maps = np.concatenate([white, A], axis=1).transpose(2, 1, 0)
-        self._row_t = tuple(np.ascontiguousarray(a) for a in (maps, mu_i.T, mu_o.T, cond.transpose(1, 2, 0)))
         self._x_scale = float(
             np.sqrt(np.max(np.diagonal(s_ii, axis1=1, axis2=2))) + np.max(np.abs(mu_i - x_c)) + 1e-300
         )
@@ -369,61 +366,59 @@ class GMR:
         """Mean (n, d_out) and covariance (n, d_out, d_out) of each query row by the direct (centred) forms.
 
         For the batched control loop: every row's result is the same, bit for bit, whichever other rows are in
-        the batch, and the same as :meth:`predict_row` gives for that row on floats. So the arithmetic is
-        elementwise in a fixed order: loops over the few input and output dimensions, sums over the components
-        in index order (``np.add.accumulate`` along them), no BLAS product and no ``einsum`` (whose reductions
-        group their terms by the machine's vector width), no batch-wide choice of form as in :meth:`predict`.
-        With d_k = x − μ_i,k, the whitened input W_k d_k and the component's mean μ_o,k + A_k d_k come from one
-        pass. Agrees with :meth:`predict_one` to rounding.
+        the batch (no BLAS product, whose rounding can depend on the batch size, and no batch-wide choice of
+        form as in :meth:`predict`). Agrees with :meth:`predict_one` to rounding.
 
         Parameters
         ----------
         X : array_like, shape (n, d_in)
         """
         X = self._check_queries(X)
-        di = self._di
-        maps, mu_i, mu_o, cond = self._row_t
-        # Queries on the last axis: every step is an elementwise pass over arrays (..., K, n).
-        prod = maps[:, :, :, None] * (X.T[:, None, :] - mu_i[:, :, None])[:, None]  # (di, di + do, K, n)
-        s = prod[0]
-        for j in range(1, di):
-            s = s + prod[j]
-        zz = s[:di] * s[:di]
-        q = zz[0]
-        for i in range(1, di):
-            q = q + zz[i]
-        logp = self._lognorm[:, None] - 0.5 * q
-        h = np.exp(logp - logp.max(axis=0))
-        h = h / np.add.accumulate(h, axis=0)[-1]
-        comp = s[di:] + mu_o[:, :, None]  # (do, K, n)
-        mean = np.add.accumulate(h * comp, axis=1)[:, -1]
-        dev = comp - mean[:, None]
-        # h_k (S_k|i + d_k d_k^T) summed over k; exactly symmetric (S_k|i is, and d_o d_p = d_p d_o)
-        cov = np.add.accumulate(h * (cond[:, :, :, None] + dev[:, None] * dev[None, :]), axis=2)[:, :, -1]
-        return np.ascontiguousarray(mean.T), np.ascontiguousarray(cov.transpose(2, 0, 1))
+        d = X[:, None, :] - self._mu_i  # (n, K, di)
+        z = np.einsum("kij,nkj->nki", self._white, d)
+        logp = self._lognorm - 0.5 * np.einsum("nki,nki->nk", z, z)
+        logp -= logp.max(axis=1, keepdims=True)
+        h = np.exp(logp)
+        h /= h.sum(axis=1, keepdims=True)
+        comp = np.einsum("koi,ni->nko", self._A, X - self._x_c) + self._b  # (n, K, do)
+        mean = np.einsum("nk,nko->no", h, comp)
+        dev = comp - mean[:, None, :]
+        cov = np.einsum("nk,nko,nkp->nop", h, dev, dev) + np.einsum("nk,kop->nop", h, self._cond)
+        cov = 0.5 * (cov + cov.transpose(0, 2, 1))
+        return mean + self._y_c, cov
 
     def predict_row(self, x) -> tuple[list[float], list[list[float]]]:
-        """:meth:`predict_rows` of one query (d_in floats): mean (d_out,) and covariance (d_out, d_out) as lists
-        of floats, the same operations on arrays of the K components, so the same numbers bit for bit (the
-        one-robot control step). No checks: the caller passes finite floats."""
-        di = self._di
-        maps, mu_i, mu_o, cond = self._row_t
-        prod = maps * (np.array(x)[:, None] - mu_i)[:, None]  # (di, di + do, K)
-        s = prod[0]
-        for j in range(1, di):
-            s = s + prod[j]
-        zz = s[:di] * s[:di]
-        q = zz[0]
-        for i in range(1, di):
-            q = q + zz[i]
-        logp = self._lognorm - 0.5 * q
-        h = np.exp(logp - max(logp.tolist()))
-        h = h / np.add.accumulate(h)[-1]
-        comp = s[di:] + mu_o  # (do, K)
-        mean = np.add.accumulate(h * comp, axis=1)[:, -1]
-        dev = comp - mean[:, None]
-        cov = np.add.accumulate(h * (cond + dev[:, None] * dev[None, :]), axis=2)[:, :, -1]
-        return mean.tolist(), cov.tolist()
+        """:meth:`predict_rows` of one query (d_in floats): mean (d_out,) and covariance (d_out, d_out) as lists of
+        floats, the same numbers bit for bit, for the one-robot control step. The same operations on the K
+        components' small arrays, every sum in the order numpy's ``einsum`` and ``sum`` add a batch of one
+        (:func:`einsum_sum`, :func:`numpy_sum`); where a self-check finds this build of numpy adding otherwise,
+        the batch of one itself. No checks: the caller passes finite floats."""
+        if not _float_path_matches():
+            mean, cov = self.predict_rows(np.asarray(x, dtype=float)[None])
+            return mean[0].tolist(), cov[0].tolist()
+        return self._predict_row_unchecked(x)
+
+    def _predict_row_unchecked(self, x) -> tuple[list[float], list[list[float]]]:
+        di, do = self._di, self._do
+        x = np.asarray(x, dtype=float)
+        products = self._white * (x - self._mu_i)[:, None, :]  # (K, di, di): W_k,ij d_k,j
+        # einsum sums over j in two lanes where W_k's rows are contiguous, else (W from eigh's transposed
+        # eigenvectors: its columns are) one by one
+        over_j = einsum_sum if self._white.strides[2] == self._white.itemsize or di == 1 else ordered_add
+        z = over_j([products[:, :, j] for j in range(di)])
+        z2 = z * z
+        logp = self._lognorm - 0.5 * einsum_sum([z2[:, i] for i in range(di)])
+        h = np.exp(logp - logp.max())
+        h /= numpy_sum(h.tolist())
+        reg = self._A * (x - self._x_c)  # (K, do, di)
+        comp = einsum_sum([reg[:, :, i] for i in range(di)]) + self._b  # (K, do)
+        over_k = einsum_sum if do == 1 else ordered_add  # a single output: einsum reduces over k in two lanes
+        mean = over_k(list(h[:, None] * comp))
+        dev = comp - mean
+        hd = h[:, None] * dev
+        cov = ordered_add(list(hd[:, :, None] * dev[:, None, :])) + over_k(list(h[:, None, None] * self._cond))
+        cov = 0.5 * (cov + cov.T)
+        return (mean + self._y_c).tolist(), cov.tolist()
 
     def predict_one(self, x) -> tuple[np.ndarray, np.ndarray]:
         """Fast path for one query (the control loop): mean (d_out,) and covariance (d_out, d_out).
@@ -465,3 +460,70 @@ class GMR:
         cov *= 0.5
         mean += self._y_c
         return mean, cov
+
+
+def einsum_sum(terms: list):
+    """The sum of ``terms`` (floats or arrays alike, the products of one contraction) in the order numpy's
+    ``einsum`` reduces a contiguous axis of them: two SIMD lanes (even and odd terms, each accumulated from 0,
+    eight terms a round in the order 6, 4, 2, 0), then lane 0 + lane 1, added to the zero output. The order of
+    numpy's x86-64 build (SSE2, no fused multiply-add); :func:`_float_path_matches` checks it."""
+    n = len(terms)
+    lane0 = lane1 = 0.0
+    i = 0
+    while n - i >= 8:
+        for j in (6, 4, 2, 0):
+            lane0 = terms[i + j] + lane0
+            lane1 = terms[i + j + 1] + lane1
+        i += 8
+    while i < n:
+        lane0 = terms[i] + lane0
+        lane1 = (terms[i + 1] if i + 1 < n else 0.0) + lane1
+        i += 2
+    return 0.0 + (lane0 + lane1)
+
+
+def ordered_add(terms: list):
+    """``((0 + t_0) + t_1) + ...``: how ``einsum`` sums over an axis that is not its innermost loop."""
+    out = 0.0 + terms[0]
+    for t in terms[1:]:
+        out = out + t
+    return out
+
+
+def numpy_sum(terms: list) -> float:
+    """``np.sum`` of a contiguous array of these floats, in numpy's order: one by one below 8 terms, else eight
+    running sums combined pairwise and the rest added one by one (numpy's pairwise summation, up to 128 terms)."""
+    n = len(terms)
+    if n > 128:
+        return float(np.sum(np.array(terms)))
+    if n < 8:
+        out = terms[0]
+        for t in terms[1:]:
+            out = out + t
+        return out
+    r = terms[:8]
+    i = 8
+    while i < n - n % 8:
+        r = [r[j] + terms[i + j] for j in range(8)]
+        i += 8
+    out = ((r[0] + r[1]) + (r[2] + r[3])) + ((r[4] + r[5]) + (r[6] + r[7]))
+    for t in terms[i:]:
+        out = out + t
+    return out
+
+
+@functools.cache
+def _float_path_matches() -> bool:
+    """Whether :meth:`GMR.predict_row` gives :meth:`GMR.predict_rows`'s numbers on this build of numpy: checked once,
+    on mixtures of one to ten components with one to three inputs and one or two outputs."""
+    rng = np.random.default_rng(0)
+    for k, d in ((1, 2), (3, 3), (4, 4), (10, 5)):
+        a = rng.normal(size=(k, d, d))
+        mixture = Mixture(np.full(k, 1.0 / k), rng.normal(size=(k, d)), a @ a.transpose(0, 2, 1) + np.eye(d))
+        for inputs in ([0], list(range(1, d)), list(range(min(3, d - 1)))):
+            gmr = GMR(mixture, inputs)
+            for x in rng.normal(size=(3, len(inputs))):
+                mean, cov = gmr.predict_rows(x[None])
+                if gmr._predict_row_unchecked(x) != (mean[0].tolist(), cov[0].tolist()):
+                    return False
+    return True

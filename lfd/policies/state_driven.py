@@ -9,6 +9,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from lfd.data.preprocess import VARIABLES
+from lfd.models.gmr import numpy_sum
 from lfd.policies.base import (
     Limits,
     Observation,
@@ -29,11 +30,8 @@ INPUTS = ("position", "goal_delta", "obstacle_distance")
 
 
 class _PositionMarginal:
-    """The mixture's marginal over position (from its ``x, y`` or its ``goal_dx, goal_dy`` columns).
-
-    Elementwise arithmetic in a fixed order (sums over the components in index order), so that a robot's numbers
-    are the same in a batch and on the float path of one robot (:meth:`responsibilities_one`,
-    :meth:`mean_shift_one`)."""
+    """The mixture's marginal over position (from its ``x, y`` or its ``goal_dx, goal_dy`` columns); the float
+    path of one robot (:meth:`responsibilities_one`, :meth:`mean_shift_one`) gives a batch of one's numbers."""
 
     def __init__(self, weights, means, covariances):
         self.log_w = np.log(np.maximum(weights, 1e-300))
@@ -52,51 +50,43 @@ class _PositionMarginal:
 
     def responsibilities(self, x: np.ndarray) -> np.ndarray:
         """Responsibilities (n, K) of the components for positions x (n, 2)."""
-        x = np.asarray(x, dtype=float)
-        d0 = x[:, 0, None] - self.means[:, 0]
-        d1 = x[:, 1, None] - self.means[:, 1]
-        P = self.prec
-        q = (d0 * P[:, 0, 0]) * d0 + (d0 * P[:, 0, 1]) * d1 + (d1 * P[:, 1, 0]) * d0 + (d1 * P[:, 1, 1]) * d1
-        logp = self._offset - 0.5 * q
-        h = np.exp(logp - logp.max(axis=1, keepdims=True))
-        return h / np.add.accumulate(h, axis=1)[:, -1:]
+        d = np.asarray(x, dtype=float)[:, None, :] - self.means
+        logp = self.log_w + self.log_norm - 0.5 * np.einsum("nki,kij,nkj->nk", d, self.prec, d)
+        logp -= logp.max(axis=1, keepdims=True)
+        h = np.exp(logp)
+        return h / h.sum(axis=1, keepdims=True)
 
     def mean_shift(self, h: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Mean-shift targets (n, 2) and their precisions (n, 2, 2) for responsibilities h (n, K)."""
-
-        def total(a):
-            return np.add.accumulate(h * a, axis=1)[:, -1]
-
-        a11, a12, a21, a22 = (total(self.prec[:, i, j]) for i, j in ((0, 0), (0, 1), (1, 0), (1, 1)))
-        b1, b2 = total(self.prec_means[:, 0]), total(self.prec_means[:, 1])
+        A = np.einsum("nk,kij->nij", h, self.prec)
+        b = np.einsum("nk,ki->ni", h, self.prec_means)
+        a11, a12, a22 = A[:, 0, 0], A[:, 0, 1], A[:, 1, 1]
         det = a11 * a22 - a12 * a12
-        target = np.column_stack([(a22 * b1 - a12 * b2) / det, (a11 * b2 - a12 * b1) / det])
-        return target, np.stack([np.column_stack([a11, a12]), np.column_stack([a21, a22])], axis=1)
+        return np.column_stack([(a22 * b[:, 0] - a12 * b[:, 1]) / det, (a11 * b[:, 1] - a12 * b[:, 0]) / det]), A
 
     def responsibilities_one(self, x1: float, x2: float) -> list[float]:
-        """:meth:`responsibilities` of one position, on floats."""
+        """:meth:`responsibilities` of one position, on floats, in the order numpy's ``einsum`` and ``sum`` add a
+        batch of one: the quadratic form's four terms (d_i P_ij) d_j one by one (in two pairs when there is one
+        component), the normaliser by :func:`lfd.models.gmr.numpy_sum`."""
+        one = len(self._one) == 1
         logp = []
         for m1, m2, p00, p01, p10, p11, c, _, _ in self._one:
             d0, d1 = x1 - m1, x2 - m2
-            logp.append(c - 0.5 * ((d0 * p00) * d0 + (d0 * p01) * d1 + (d1 * p10) * d0 + (d1 * p11) * d1))
+            t00, t01, t10, t11 = (d0 * p00) * d0, (d0 * p01) * d1, (d1 * p10) * d0, (d1 * p11) * d1
+            q = (0.0 + (0.0 + t00 + t01)) + (0.0 + t10 + t11) if one else 0.0 + t00 + t01 + t10 + t11
+            logp.append(c - 0.5 * q)
         top = max(logp)
         h = np.exp([v - top for v in logp]).tolist()
-        total = h[0]
-        for v in h[1:]:
-            total = total + v
+        total = numpy_sum(h)
         return [v / total for v in h]
 
     def mean_shift_one(self, h: list[float]) -> tuple[tuple[float, float], tuple[float, float, float]]:
-        """:meth:`mean_shift` of one robot's responsibilities, on floats: the target and the precision's
-        entries (11, 12, 22)."""
-        first = True
+        """:meth:`mean_shift` of one robot's responsibilities, on floats (the sums over the components one by
+        one from 0, as ``einsum`` adds them): the target and the precision's entries (11, 12, 22)."""
+        a11 = a12 = a22 = b1 = b2 = 0.0
         for hk, (_, _, p00, p01, _, p11, _, pm1, pm2) in zip(h, self._one):
-            if first:
-                a11, a12, a22, b1, b2 = hk * p00, hk * p01, hk * p11, hk * pm1, hk * pm2
-                first = False
-            else:
-                a11, a12, a22 = a11 + hk * p00, a12 + hk * p01, a22 + hk * p11
-                b1, b2 = b1 + hk * pm1, b2 + hk * pm2
+            a11, a12, a22 = a11 + hk * p00, a12 + hk * p01, a22 + hk * p11
+            b1, b2 = b1 + hk * pm1, b2 + hk * pm2
         det = a11 * a22 - a12 * a12
         return ((a22 * b1 - a12 * b2) / det, (a11 * b2 - a12 * b1) / det), (a11, a12, a22)
 
