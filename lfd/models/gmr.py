@@ -33,7 +33,7 @@ import numpy as np
 
 from lfd.models.mixture import LOG_2PI, GMMError, Mixture
 
-__all__ = ["GMR", "GMRError"]
+__all__ = ["GMR", "GMRError", "einsum_sum", "float_path_matches", "numpy_sum"]
 
 # Inputs beyond this distance from the data centre, in units of the input scale, are refused: squared
 # distances and features would overflow. Closer queries, however far outside the data, give finite results.
@@ -140,6 +140,12 @@ class GMR:
         self._A, self._A2, self._b, self._cond = A, A.reshape(K * do, di), b, cond
         self._cond_flat = cond.reshape(K, do * do)
         self._x_c, self._y_c = x_c, y_c
+        # predict_row's numbers as floats, per component: mu_i,k, W_k's rows, log-normaliser, A_k's rows, b_k, the
+        # conditional's rows; einsum sums W_k d_k over j in two lanes where W_k's rows are contiguous, else (W from
+        # eigh's transposed eigenvectors: its columns are) one by one
+        self._rows = list(zip(mu_i.tolist(), white.tolist(), lognorm.tolist(), A.tolist(), b.tolist(), cond.tolist()))
+        self._lanes_over_j = bool(white.strides[2] == white.itemsize or di == 1)
+        self._x_c_list, self._y_c_list = x_c.tolist(), y_c.tolist()
         self._x_scale = float(
             np.sqrt(np.max(np.diagonal(s_ii, axis1=1, axis2=2))) + np.max(np.abs(mu_i - x_c)) + 1e-300
         )
@@ -389,36 +395,18 @@ class GMR:
 
     def predict_row(self, x) -> tuple[list[float], list[list[float]]]:
         """:meth:`predict_rows` of one query (d_in floats): mean (d_out,) and covariance (d_out, d_out) as lists of
-        floats, the same numbers bit for bit, for the one-robot control step. The same operations on the K
-        components' small arrays, every sum in the order numpy's ``einsum`` and ``sum`` add a batch of one
-        (:func:`einsum_sum`, :func:`numpy_sum`); where a self-check finds this build of numpy adding otherwise,
-        the batch of one itself. No checks: the caller passes finite floats."""
-        if not _float_path_matches():
+        floats, the same numbers bit for bit, for the one-robot control step: the same operations on floats,
+        every sum in the order numpy's ``einsum`` and ``sum`` add a batch of one (:func:`_row_function`); where
+        a self-check finds this build of numpy adding otherwise, the batch of one itself. No checks: the caller
+        passes finite floats."""
+        if not float_path_matches():
             mean, cov = self.predict_rows(np.asarray(x, dtype=float)[None])
             return mean[0].tolist(), cov[0].tolist()
         return self._predict_row_unchecked(x)
 
     def _predict_row_unchecked(self, x) -> tuple[list[float], list[list[float]]]:
-        di, do = self._di, self._do
-        x = np.asarray(x, dtype=float)
-        products = self._white * (x - self._mu_i)[:, None, :]  # (K, di, di): W_k,ij d_k,j
-        # einsum sums over j in two lanes where W_k's rows are contiguous, else (W from eigh's transposed
-        # eigenvectors: its columns are) one by one
-        over_j = einsum_sum if self._white.strides[2] == self._white.itemsize or di == 1 else ordered_add
-        z = over_j([products[:, :, j] for j in range(di)])
-        z2 = z * z
-        logp = self._lognorm - 0.5 * einsum_sum([z2[:, i] for i in range(di)])
-        h = np.exp(logp - logp.max())
-        h /= numpy_sum(h.tolist())
-        reg = self._A * (x - self._x_c)  # (K, do, di)
-        comp = einsum_sum([reg[:, :, i] for i in range(di)]) + self._b  # (K, do)
-        over_k = einsum_sum if do == 1 else ordered_add  # a single output: einsum reduces over k in two lanes
-        mean = over_k(list(h[:, None] * comp))
-        dev = comp - mean
-        hd = h[:, None] * dev
-        cov = ordered_add(list(hd[:, :, None] * dev[:, None, :])) + over_k(list(h[:, None, None] * self._cond))
-        cov = 0.5 * (cov + cov.T)
-        return (mean + self._y_c).tolist(), cov.tolist()
+        row = _row_function(self._di, self._do, self._lanes_over_j)
+        return row([float(v) for v in x], self._rows, self._x_c_list, self._y_c_list)
 
     def predict_one(self, x) -> tuple[np.ndarray, np.ndarray]:
         """Fast path for one query (the control loop): mean (d_out,) and covariance (d_out, d_out).
@@ -466,7 +454,7 @@ def einsum_sum(terms: list):
     """The sum of ``terms`` (floats or arrays alike, the products of one contraction) in the order numpy's
     ``einsum`` reduces a contiguous axis of them: two SIMD lanes (even and odd terms, each accumulated from 0,
     eight terms a round in the order 6, 4, 2, 0), then lane 0 + lane 1, added to the zero output. The order of
-    numpy's x86-64 build (SSE2, no fused multiply-add); :func:`_float_path_matches` checks it."""
+    numpy's x86-64 build (SSE2, no fused multiply-add); :func:`float_path_matches` checks it."""
     n = len(terms)
     lane0 = lane1 = 0.0
     i = 0
@@ -480,14 +468,6 @@ def einsum_sum(terms: list):
         lane1 = (terms[i + 1] if i + 1 < n else 0.0) + lane1
         i += 2
     return 0.0 + (lane0 + lane1)
-
-
-def ordered_add(terms: list):
-    """``((0 + t_0) + t_1) + ...``: how ``einsum`` sums over an axis that is not its innermost loop."""
-    out = 0.0 + terms[0]
-    for t in terms[1:]:
-        out = out + t
-    return out
 
 
 def numpy_sum(terms: list) -> float:
@@ -512,8 +492,78 @@ def numpy_sum(terms: list) -> float:
     return out
 
 
+def _lanes_source(terms: list[str]) -> str:
+    """Source of :func:`einsum_sum` of the terms (expressions), unrolled. The zeros that start each lane are
+    left out: they change nothing but the sign of a zero, and the final ``0.0 +`` makes every zero +0.0 as
+    theirs does."""
+    lanes: list[str | None] = [None, None]
+
+    def add(lane: int, term: str) -> None:
+        lanes[lane] = term if lanes[lane] is None else f"({term} + {lanes[lane]})"
+
+    n, i = len(terms), 0
+    while n - i >= 8:
+        for j in (6, 4, 2, 0):
+            add(0, terms[i + j])
+            add(1, terms[i + j + 1])
+        i += 8
+    while i < n:
+        add(0, terms[i])
+        if i + 1 < n:
+            add(1, terms[i + 1])
+        i += 2
+    return f"(0.0 + {lanes[0]})" if lanes[1] is None else f"(0.0 + ({lanes[0]} + {lanes[1]}))"
+
+
+def _ordered_source(terms: list[str]) -> str:
+    """Source of ``((0 + t_0) + t_1) + ...``, how ``einsum`` sums over an axis that is not its innermost loop,
+    unrolled (the leading 0.0 as a final + 0.0: the same number)."""
+    return "((" + " + ".join(terms) + ") + 0.0)"
+
+
 @functools.cache
-def _float_path_matches() -> bool:
+def _row_function(di: int, do: int, lanes_over_j: bool):
+    """:meth:`GMR.predict_row` for d_in = ``di`` inputs and d_out = ``do`` outputs as straight-line float
+    arithmetic per component, generated once per shape: every sum written out in the order of
+    :meth:`GMR.predict_rows`'s ``einsum`` (:func:`einsum_sum`, or one by one from 0), a few times faster than loops
+    over the dimensions in Python or numpy calls on arrays of K. Arguments: the query (di floats),
+    ``GMR._rows``, the input and output centres as lists."""
+    over_j = _lanes_source if lanes_over_j else _ordered_source
+    outs, pairs = range(do), [(o, p) for o in range(do) for p in range(do)]
+    src = ["def row(x, rows, x_c, y_c):"]
+    src += [f"    x{i} = x[{i}]; xc{i} = x{i} - x_c[{i}]" for i in range(di)]
+    src += ["    logp = []; comp = []", "    for mu, W, ln, A, b, _ in rows:"]
+    src += ["        " + "; ".join(f"d{j} = x{j} - mu[{j}]" for j in range(di))]
+    src += [f"        w = W[{i}]; z{i} = " + over_j([f"w[{j}] * d{j}" for j in range(di)]) for i in range(di)]
+    src += ["        logp.append(ln - 0.5 * " + _lanes_source([f"z{i} * z{i}" for i in range(di)]) + ")"]
+    regression = _lanes_source([f"a[{i}] * xc{i}" for i in range(di)])
+    src += [f"        a = A[{o}]; c{o} = {regression} + b[{o}]" for o in outs]
+    src += ["        comp.append((" + "".join(f"c{o}, " for o in outs) + "))"]
+    src += ["    top = max(logp)", "    h = exp([v - top for v in logp]).tolist()", "    total = numpy_sum(h)"]
+    src += ["    h = [v / total for v in h]"]
+    if do == 1:  # einsum reduces a single output over the components in two lanes
+        src += ["    m0 = einsum_sum([hk * c[0] for hk, c in zip(h, comp)])", "    cl = []"]
+    else:
+        src += ["    " + "; ".join(f"m{o} = 0.0" for o in outs), "    for hk, c in zip(h, comp):"]
+        src += ["        " + "; ".join(f"m{o} = m{o} + hk * c[{o}]" for o in outs)]
+        src += ["    " + "; ".join(f"g{o}{p} = 0.0" for o, p in pairs)]
+    src += ["    " + "; ".join(f"s{o}{p} = 0.0" for o, p in pairs), "    for hk, c, row in zip(h, comp, rows):"]
+    src += ["        C = row[5]; " + "; ".join(f"e{o} = c[{o}] - m{o}; he{o} = hk * e{o}" for o in outs)]
+    src += [f"        s{o}{p} = s{o}{p} + he{o} * e{p}" for o, p in pairs]
+    if do == 1:
+        src += ["        cl.append(hk * C[0][0])", "    g00 = einsum_sum(cl)"]
+    else:
+        src += [f"        g{o}{p} = g{o}{p} + hk * C[{o}][{p}]" for o, p in pairs]
+    src += [f"    v{o}{p} = s{o}{p} + g{o}{p}" for o, p in pairs]
+    cov = ", ".join("[" + ", ".join(f"0.5 * (v{o}{p} + v{p}{o})" for p in outs) + "]" for o in outs)
+    src += ["    return [" + ", ".join(f"m{o} + y_c[{o}]" for o in outs) + "], [" + cov + "]"]
+    namespace = {"exp": np.exp, "numpy_sum": numpy_sum, "einsum_sum": einsum_sum}
+    exec("\n".join(src), namespace)  # our own template: no outside input
+    return namespace["row"]
+
+
+@functools.cache
+def float_path_matches() -> bool:
     """Whether :meth:`GMR.predict_row` gives :meth:`GMR.predict_rows`'s numbers on this build of numpy: checked once,
     on mixtures of one to ten components with one to three inputs and one or two outputs."""
     rng = np.random.default_rng(0)

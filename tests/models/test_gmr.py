@@ -10,7 +10,7 @@ from synthetic import make_demos
 from lfd.data.matrix import build_data_matrix
 from lfd.data.preprocess import preprocess_demos
 from lfd.models.gmm import GMMEstimator
-from lfd.models.gmr import GMR, GMRError
+from lfd.models.gmr import GMR, GMRError, float_path_matches
 from lfd.models.mixture import Mixture
 
 
@@ -173,3 +173,20 @@ def test_learning_figures(task_model, tmp_path):
     fig = plot_model_selection(sel, paper_k=6)
     fig.savefig(tmp_path / "selection.png", dpi=40)
     assert (tmp_path / "selection.png").stat().st_size > 0
+
+
+def test_one_query_on_floats_is_a_batch_of_one_bit_for_bit():
+    """GMR.predict_row (the one-robot control step, float arithmetic in einsum's summation order) against
+    predict_rows of the same query alone, on mixtures of 1 to 12 components with 1 to 4 inputs and 1 to 3
+    outputs: the same numbers, and the float path is the one taken (numpy's summation order as this build has it)."""
+    assert float_path_matches()
+    rng = np.random.default_rng(8)
+    for k, d in ((1, 2), (2, 3), (6, 5), (10, 5), (12, 7)):
+        a = rng.normal(size=(k, d, d))
+        covariances = a @ a.transpose(0, 2, 1) + 1e-2 * np.eye(d)
+        mix = Mixture(rng.dirichlet(np.ones(k)), rng.normal(size=(k, d)) * 3, covariances)
+        for inputs in ([0], [0, 1][: d - 1], list(range(1, d)), list(range(min(4, d - 1)))):
+            gmr = GMR(mix, inputs)
+            for x in mix.means[rng.integers(0, k, 4)][:, inputs] + rng.normal(size=(4, len(inputs))):
+                mean, cov = gmr.predict_rows(x[None])
+                assert gmr.predict_row(x.tolist()) == (mean[0].tolist(), cov[0].tolist()), (k, d, inputs)
