@@ -95,7 +95,7 @@ def refine_assignments(X: np.ndarray, resp: np.ndarray, n_iter: int) -> np.ndarr
         # sums in row order, as np.add.at adds them: one bincount over (component, column) pairs
         pairs = np.repeat(labels * d, d)
         pairs += cols
-        centres = np.bincount(pairs, weights=flat, minlength=k * d).reshape(k, d)
+        centres: np.ndarray = np.bincount(pairs, weights=flat, minlength=k * d).reshape(k, d)
         centres /= np.maximum(counts, 1)[:, None]
         dist = twice @ centres.T  # |z|² − 2 z·c + |c|², the product of 2 Z (exact) as (2 Z) @ cᵀ
         np.subtract(z2, dist, out=dist)
