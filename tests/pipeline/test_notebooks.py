@@ -70,10 +70,10 @@ def test_sweep_files_load():
 
 
 def test_smoke_sweep_executes_every_notebook(smoke_sweep):
-    """params/smoke.yaml end to end: one shared stage (01, 02) and two runs (K=auto, K=2) of 03-06."""
+    """params/smoke.yaml end to end (its K = auto run): the shared stage (01, 02) and the run of 03-06."""
     failed, sweep_dir = smoke_sweep
     assert failed == 0
-    for run in ("task1-Kauto-s0", "task1-K2-s0"):
+    for run in ("task1-Kauto-s0",):
         run_dir = sweep_dir / run
         status = json.loads((run_dir / "run.json").read_text())
         assert status["status"] == "complete", status["error"]
@@ -127,10 +127,10 @@ def test_smoke_sweep_executes_every_notebook(smoke_sweep):
         # Commands at 20 Hz, recorded odometry at 10 Hz (the paper's rate mismatch).
         assert abs(computed[1] - computed[0] - 0.05) < 1e-6 and abs(recorded[1] - recorded[0] - 0.1) < 1e-6
         assert max(len(rec.times(e)) for e in rec.entities if e.startswith("world/rollouts/static/demo/")) > 10
-    # The report covers both runs.
+    # The report covers the run.
     with open(sweep_dir / "summary.csv") as fh:
         rows = {r["n_components"]: r for r in csv.DictReader(fh)}
-    assert set(rows) == {"2", "auto"} and all(r["n_runs"] == "1" for r in rows.values())
+    assert set(rows) == {"auto"} and all(r["n_runs"] == "1" for r in rows.values())
     assert "| task1 | auto |" in (sweep_dir / "summary.md").read_text()
 
 
