@@ -26,13 +26,14 @@ component means spread by much less than their size for the second); there the c
 
 from __future__ import annotations
 
+import functools
 import math
 
 import numpy as np
 
 from lfd.models.mixture import LOG_2PI, GMMError, Mixture
 
-__all__ = ["GMR", "GMRError"]
+__all__ = ["GMR", "GMRError", "einsum_sum", "float_path_matches", "numpy_sum"]
 
 # Inputs beyond this distance from the data centre, in units of the input scale, are refused: squared
 # distances and features would overflow. Closer queries, however far outside the data, give finite results.
@@ -139,6 +140,12 @@ class GMR:
         self._A, self._A2, self._b, self._cond = A, A.reshape(K * do, di), b, cond
         self._cond_flat = cond.reshape(K, do * do)
         self._x_c, self._y_c = x_c, y_c
+        # predict_row's numbers as floats, per component: mu_i,k, W_k's rows, log-normaliser, A_k's rows, b_k, the
+        # conditional's rows; einsum sums W_k d_k over j in two lanes where W_k's rows are contiguous, else (W from
+        # eigh's transposed eigenvectors: its columns are) one by one
+        self._rows = list(zip(mu_i.tolist(), white.tolist(), lognorm.tolist(), A.tolist(), b.tolist(), cond.tolist()))
+        self._lanes_over_j = bool(white.strides[2] == white.itemsize or di == 1)
+        self._x_c_list, self._y_c_list = x_c.tolist(), y_c.tolist()
         self._x_scale = float(
             np.sqrt(np.max(np.diagonal(s_ii, axis1=1, axis2=2))) + np.max(np.abs(mu_i - x_c)) + 1e-300
         )
@@ -256,28 +263,43 @@ class GMR:
         bound = float(np.max(self._cond_trace + (self._b_norm + self._A_norm * m * math.sqrt(self._di)) ** 2))
         return quadratic, bound > 1e9 * self._cond_floor
 
-    def _features(self, X: np.ndarray, second: bool, quadratic: bool) -> np.ndarray:
+    def _features(self, X: np.ndarray, second: bool, quadratic: bool, work: dict | None = None) -> np.ndarray:
         """h_k(x) times the basis functions [1, x_j, x_j x_l] of the centred inputs, stacked: (nb * K, n).
 
-        Filled in place in one buffer: fresh large temporaries cost more in page faults than the arithmetic."""
+        Filled in place in buffers (``work``: reused across the blocks of one call, see :meth:`_work`): fresh
+        large temporaries cost more in page faults than the arithmetic."""
         K, n, di = self._K, len(X), self._di
         nb = self._nb if second else 1 + di
-        basis = np.empty((self._nb, n))
+        work = self._work(n) if work is None else work
+        basis = work["basis"][:, :n]
         basis[0] = 1.0
         np.subtract(X.T, self._x_c[:, None], out=basis[1 : 1 + di])
         for q, (j, l) in enumerate(self._pairs):
             np.multiply(basis[1 + j], basis[1 + l], out=basis[1 + di + q])
-        F = np.empty((nb * K, n))
+        F = work["F"][: nb * K, :n]
         if quadratic:
             h = np.matmul(self._Q, basis, out=F[:K])
             h -= h.max(axis=0)
             np.exp(h, out=h)
-            h *= 1.0 / h.sum(axis=0)
+            total = np.add.reduce(h, axis=0, out=work["total"][:n])
+            np.divide(1.0, total, out=total)
+            h *= total
         else:
             h = self._resp_t(X, out=F[:K])
         for f in range(1, nb):
             np.multiply(h, basis[f], out=F[f * K : (f + 1) * K])
         return F
+
+    def _work(self, n: int) -> dict:
+        """Buffers for blocks of up to n queries."""
+        K, nu = self._K, len(self._upper)
+        return dict(
+            basis=np.empty((self._nb, n)),
+            F=np.empty((self._nb * K, n)),
+            total=np.empty(n),
+            out=np.empty((self._do + nu, n)),
+            products=np.empty((2, nu, n)),
+        )
 
     def predict(self, X) -> tuple[np.ndarray, np.ndarray]:
         """Mean and covariance of the outputs for a batch of queries.
@@ -298,22 +320,28 @@ class GMR:
         means = np.empty((n, do))
         covs = np.empty((n, do, do))
         quadratic, check_rows = self._precision_checks(X)
-        # Chunks keep the temporaries small enough to stay in cache and in reused heap memory.
+        # Blocks keep the temporaries small enough to stay in cache, in buffers reused from block to block.
+        work = self._work(min(n, _CHUNK))
         for a in range(0, n, _CHUNK):
-            self._predict_chunk(X[a : a + _CHUNK], means[a : a + _CHUNK], covs[a : a + _CHUNK], quadratic, check_rows)
+            b = min(a + _CHUNK, n)
+            self._predict_chunk(X[a:b], means[a:b], covs[a:b], quadratic, check_rows, work)
         return means, covs
 
     def _predict_chunk(
-        self, X: np.ndarray, means: np.ndarray, covs: np.ndarray, quadratic: bool, check_rows: bool
+        self, X: np.ndarray, means: np.ndarray, covs: np.ndarray, quadratic: bool, check_rows: bool, work: dict
     ) -> None:
         n, do = len(X), self._do
-        F = self._features(X, True, quadratic)
-        out = self._P_all @ F  # (do + do (do + 1) / 2, n): mean, upper triangle
+        F = self._features(X, True, quadratic, work)
+        out = np.matmul(self._P_all, F, out=work["out"][:, :n])  # (do + do (do + 1) / 2, n): mean, upper triangle
         mean, upper = out[:do], out[do:]
         # The expanded form subtracts two numbers of size |m|^2; its rounding error (a few eps |m|^2) must stay
         # well below the smallest conditional variance, else those rows are redone in the centred form.
         risky = upper[self._diag_rows].sum(axis=0) > 1e9 * self._cond_floor if check_rows else None
-        upper -= mean[self._upper_a] * mean[self._upper_c]
+        ma, mc = work["products"][:, :, :n]
+        np.take(mean, self._upper_a, axis=0, out=ma)
+        np.take(mean, self._upper_c, axis=0, out=mc)
+        ma *= mc
+        upper -= ma
         covs.reshape(n, do * do)[...] = upper[self._full_from_upper].T
         if risky is not None and risky.any():
             covs[risky] = self._centred_cov(X[risky], F[: self._K, risky].T)
@@ -325,8 +353,9 @@ class GMR:
         X = self._check_queries(X)
         means = np.empty((len(X), self._do))
         quadratic, _ = self._precision_checks(X)
+        work = self._work(min(len(X), _CHUNK))
         for a in range(0, len(X), _CHUNK):
-            mean = self._Pm_all @ self._features(X[a : a + _CHUNK], False, quadratic)
+            mean = self._Pm_all @ self._features(X[a : a + _CHUNK], False, quadratic, work)
             mean += self._y_c[:, None]
             means[a : a + _CHUNK] = mean.T
         return means
@@ -363,6 +392,21 @@ class GMR:
         cov = np.einsum("nk,nko,nkp->nop", h, dev, dev) + np.einsum("nk,kop->nop", h, self._cond)
         cov = 0.5 * (cov + cov.transpose(0, 2, 1))
         return mean + self._y_c, cov
+
+    def predict_row(self, x) -> tuple[list[float], list[list[float]]]:
+        """:meth:`predict_rows` of one query (d_in floats): mean (d_out,) and covariance (d_out, d_out) as lists of
+        floats, the same numbers bit for bit, for the one-robot control step: the same operations on floats,
+        every sum in the order numpy's ``einsum`` and ``sum`` add a batch of one (:func:`_row_function`); where
+        a self-check finds this build of numpy adding otherwise, the batch of one itself. No checks: the caller
+        passes finite floats."""
+        if not float_path_matches():
+            mean, cov = self.predict_rows(np.asarray(x, dtype=float)[None])
+            return mean[0].tolist(), cov[0].tolist()
+        return self._predict_row_unchecked(x)
+
+    def _predict_row_unchecked(self, x) -> tuple[list[float], list[list[float]]]:
+        row = _row_function(self._di, self._do, self._lanes_over_j)
+        return row([float(v) for v in x], self._rows, self._x_c_list, self._y_c_list)
 
     def predict_one(self, x) -> tuple[np.ndarray, np.ndarray]:
         """Fast path for one query (the control loop): mean (d_out,) and covariance (d_out, d_out).
@@ -404,3 +448,132 @@ class GMR:
         cov *= 0.5
         mean += self._y_c
         return mean, cov
+
+
+def einsum_sum(terms: list):
+    """The sum of ``terms`` (floats or arrays alike, the products of one contraction) in the order numpy's
+    ``einsum`` reduces a contiguous axis of them: two SIMD lanes (even and odd terms, each accumulated from 0,
+    eight terms a round in the order 6, 4, 2, 0), then lane 0 + lane 1, added to the zero output. The order of
+    numpy's x86-64 build (SSE2, no fused multiply-add); :func:`float_path_matches` checks it."""
+    n = len(terms)
+    lane0 = lane1 = 0.0
+    i = 0
+    while n - i >= 8:
+        for j in (6, 4, 2, 0):
+            lane0 = terms[i + j] + lane0
+            lane1 = terms[i + j + 1] + lane1
+        i += 8
+    while i < n:
+        lane0 = terms[i] + lane0
+        lane1 = (terms[i + 1] if i + 1 < n else 0.0) + lane1
+        i += 2
+    return 0.0 + (lane0 + lane1)
+
+
+def numpy_sum(terms: list) -> float:
+    """``np.sum`` of a contiguous array of these floats, in numpy's order: one by one below 8 terms, else eight
+    running sums combined pairwise and the rest added one by one (numpy's pairwise summation, up to 128 terms)."""
+    n = len(terms)
+    if n > 128:
+        return float(np.sum(np.array(terms)))
+    if n < 8:
+        out = terms[0]
+        for t in terms[1:]:
+            out = out + t
+        return out
+    r = terms[:8]
+    i = 8
+    while i < n - n % 8:
+        r = [r[j] + terms[i + j] for j in range(8)]
+        i += 8
+    out = ((r[0] + r[1]) + (r[2] + r[3])) + ((r[4] + r[5]) + (r[6] + r[7]))
+    for t in terms[i:]:
+        out = out + t
+    return out
+
+
+def _lanes_source(terms: list[str]) -> str:
+    """Source of :func:`einsum_sum` of the terms (expressions), unrolled. The zeros that start each lane are
+    left out: they change nothing but the sign of a zero, and the final ``0.0 +`` makes every zero +0.0 as
+    theirs does."""
+    lanes: list[str | None] = [None, None]
+
+    def add(lane: int, term: str) -> None:
+        lanes[lane] = term if lanes[lane] is None else f"({term} + {lanes[lane]})"
+
+    n, i = len(terms), 0
+    while n - i >= 8:
+        for j in (6, 4, 2, 0):
+            add(0, terms[i + j])
+            add(1, terms[i + j + 1])
+        i += 8
+    while i < n:
+        add(0, terms[i])
+        if i + 1 < n:
+            add(1, terms[i + 1])
+        i += 2
+    return f"(0.0 + {lanes[0]})" if lanes[1] is None else f"(0.0 + ({lanes[0]} + {lanes[1]}))"
+
+
+def _ordered_source(terms: list[str]) -> str:
+    """Source of ``((0 + t_0) + t_1) + ...``, how ``einsum`` sums over an axis that is not its innermost loop,
+    unrolled (the leading 0.0 as a final + 0.0: the same number)."""
+    return "((" + " + ".join(terms) + ") + 0.0)"
+
+
+@functools.cache
+def _row_function(di: int, do: int, lanes_over_j: bool):
+    """:meth:`GMR.predict_row` for d_in = ``di`` inputs and d_out = ``do`` outputs as straight-line float
+    arithmetic per component, generated once per shape: every sum written out in the order of
+    :meth:`GMR.predict_rows`'s ``einsum`` (:func:`einsum_sum`, or one by one from 0), a few times faster than loops
+    over the dimensions in Python or numpy calls on arrays of K. Arguments: the query (di floats),
+    ``GMR._rows``, the input and output centres as lists."""
+    over_j = _lanes_source if lanes_over_j else _ordered_source
+    outs, pairs = range(do), [(o, p) for o in range(do) for p in range(do)]
+    src = ["def row(x, rows, x_c, y_c):"]
+    src += [f"    x{i} = x[{i}]; xc{i} = x{i} - x_c[{i}]" for i in range(di)]
+    src += ["    logp = []; comp = []", "    for mu, W, ln, A, b, _ in rows:"]
+    src += ["        " + "; ".join(f"d{j} = x{j} - mu[{j}]" for j in range(di))]
+    src += [f"        w = W[{i}]; z{i} = " + over_j([f"w[{j}] * d{j}" for j in range(di)]) for i in range(di)]
+    src += ["        logp.append(ln - 0.5 * " + _lanes_source([f"z{i} * z{i}" for i in range(di)]) + ")"]
+    regression = _lanes_source([f"a[{i}] * xc{i}" for i in range(di)])
+    src += [f"        a = A[{o}]; c{o} = {regression} + b[{o}]" for o in outs]
+    src += ["        comp.append((" + "".join(f"c{o}, " for o in outs) + "))"]
+    src += ["    top = max(logp)", "    h = exp([v - top for v in logp]).tolist()", "    total = numpy_sum(h)"]
+    src += ["    h = [v / total for v in h]"]
+    if do == 1:  # einsum reduces a single output over the components in two lanes
+        src += ["    m0 = einsum_sum([hk * c[0] for hk, c in zip(h, comp)])", "    cl = []"]
+    else:
+        src += ["    " + "; ".join(f"m{o} = 0.0" for o in outs), "    for hk, c in zip(h, comp):"]
+        src += ["        " + "; ".join(f"m{o} = m{o} + hk * c[{o}]" for o in outs)]
+        src += ["    " + "; ".join(f"g{o}{p} = 0.0" for o, p in pairs)]
+    src += ["    " + "; ".join(f"s{o}{p} = 0.0" for o, p in pairs), "    for hk, c, row in zip(h, comp, rows):"]
+    src += ["        C = row[5]; " + "; ".join(f"e{o} = c[{o}] - m{o}; he{o} = hk * e{o}" for o in outs)]
+    src += [f"        s{o}{p} = s{o}{p} + he{o} * e{p}" for o, p in pairs]
+    if do == 1:
+        src += ["        cl.append(hk * C[0][0])", "    g00 = einsum_sum(cl)"]
+    else:
+        src += [f"        g{o}{p} = g{o}{p} + hk * C[{o}][{p}]" for o, p in pairs]
+    src += [f"    v{o}{p} = s{o}{p} + g{o}{p}" for o, p in pairs]
+    cov = ", ".join("[" + ", ".join(f"0.5 * (v{o}{p} + v{p}{o})" for p in outs) + "]" for o in outs)
+    src += ["    return [" + ", ".join(f"m{o} + y_c[{o}]" for o in outs) + "], [" + cov + "]"]
+    namespace = {"exp": np.exp, "numpy_sum": numpy_sum, "einsum_sum": einsum_sum}
+    exec("\n".join(src), namespace)  # our own template: no outside input
+    return namespace["row"]
+
+
+@functools.cache
+def float_path_matches() -> bool:
+    """Whether :meth:`GMR.predict_row` gives :meth:`GMR.predict_rows`'s numbers on this build of numpy: checked once,
+    on mixtures of one to ten components with one to three inputs and one or two outputs."""
+    rng = np.random.default_rng(0)
+    for k, d in ((1, 2), (3, 3), (4, 4), (10, 5)):
+        a = rng.normal(size=(k, d, d))
+        mixture = Mixture(np.full(k, 1.0 / k), rng.normal(size=(k, d)), a @ a.transpose(0, 2, 1) + np.eye(d))
+        for inputs in ([0], list(range(1, d)), list(range(min(3, d - 1)))):
+            gmr = GMR(mixture, inputs)
+            for x in rng.normal(size=(3, len(inputs))):
+                mean, cov = gmr.predict_rows(x[None])
+                if gmr._predict_row_unchecked(x) != (mean[0].tolist(), cov[0].tolist()):
+                    return False
+    return True
