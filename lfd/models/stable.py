@@ -1,4 +1,5 @@
-"""A state-driven dynamical system learned from demonstrations whose flow provably reaches the target.
+"""A state-driven dynamical system learned from demonstrations whose continuous-time flow provably reaches the target
+(the planar field itself, without obstacles; what a discrete integrator or a robot does with it is measured).
 
 SEDS (Khansari-Zadeh & Billard, IEEE T-RO 2011), optionally with the learned quadratic Lyapunov function of
 LPV-DS (Figueroa & Billard, CoRL 2018, "P-QLF").
