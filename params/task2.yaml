@@ -20,6 +20,7 @@ robot:
   v_max: 0.7             # m/s
   omega_max: 3.141592653589793  # rad/s
 sensor:
+  kind: depth            # "depth": Kinect v1, the values below; "lidar": 360°, 0.12-3.5 m, 5 Hz (task1_lidar.yaml)
   fov: 0.994837673636768 # rad (57 degrees, Kinect v1)
   range_min: 0.45        # m
   range_max: 4.0         # m

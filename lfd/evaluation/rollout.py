@@ -9,10 +9,19 @@ Conditions
 ----------
 ``static``  the map as recorded;
 ``moving``  plus ``map.moving_obstacle``, a box crossing the corridor the demonstrations use;
-``noise``   noisy odometry and depth: the robot localises by integrating its noisy (v, ω) from the known start
-            (the world's noise is on v and ω only, its sensed pose is the true one, so the noise would otherwise
+``noise``   noisy odometry and depth: the robot localises against the known map with a particle filter fed by
+            its noisy (v, ω) and its scan (or, as an option, integrates the noisy (v, ω) from the known start;
+            the world's noise is on v and ω only, its sensed pose is the true one, so the noise would otherwise
             never reach a policy that reads positions), and every depth range carries Gaussian noise;
 ``moving+noise`` both.
+
+What the robot knows
+--------------------
+Its pose (``localisation``, for the noise conditions) and the moving obstacles (``obstacles``: tracked from the
+scan, or the map's box for studies) come from :mod:`lfd.evaluation.onboard`; every observation carries the scan
+and the tracks beside the nearest reading. The traces record the pose the robot used and the dead-reckoned one
+beside the true pose, and the nearest track; the summaries, the pose errors and (with the moving box) how well
+the box was tracked.
 
 Start regions
 -------------
@@ -31,12 +40,17 @@ from pathlib import Path
 import numpy as np
 
 from lfd import metrics
+from lfd.evaluation.onboard import (
+    Onboard,
+    check_localisation,
+    check_obstacles,
+    perception_seeds,
+)
 from lfd.io import atomic_write_npz
 from lfd.policies.base import Observation, Policy
-from lfd.policies.unicycle import unicycle_step
 from lfd.world.maps import Box, Map
 from lfd.world.references import reference_lengths
-from lfd.world.sim import MultiRobotWorld
+from lfd.world.sim import MultiRobotWorld, nearest_reading
 
 CONDITIONS = ("static", "moving", "noise", "moving+noise")
 REGIONS = ("demo", "wide")
@@ -63,6 +77,13 @@ TRACE_FIELDS = (
     "obstacle_bearing",
     "phase",
     "clearance",
+    "x_dr",
+    "y_dr",
+    "theta_dr",
+    "track_x",
+    "track_y",
+    "track_vx",
+    "track_vy",
 )
 
 
@@ -167,17 +188,36 @@ def _world(map: Map, starts: np.ndarray, seeds, *, moving_obstacle: bool, odomet
     )
 
 
-def _closed_loop(world, policy: Policy, *, dead_reckoning: bool, time_limit: float) -> list[tuple]:
+def _closed_loop(
+    world,
+    policy: Policy,
+    *,
+    time_limit: float,
+    seeds=None,
+    localisation: str = "particles",
+    obstacles: str = "sensed",
+    onboard: Onboard | None = None,
+) -> list[tuple]:
     """Run ``policy`` from all starts of ``world`` (an :class:`lfd.world.sim.MultiRobotWorld` just reset) at once.
 
     Every robot goes through exactly the steps of a rollout of its own (see the module docstring); it leaves the
-    world when it reaches the goal, touches anything, or at the time limit. ``dead_reckoning`` is one flag or
-    one per start. Returns per start ``(trace, outcome, contact_steps)``.
+    world when it reaches the goal, touches anything, or at the time limit. The robots with odometry noise
+    localise by ``localisation`` and every robot knows the moving obstacles by ``obstacles``
+    (:mod:`lfd.evaluation.onboard`), from its perception stream :func:`lfd.evaluation.onboard.perception_seeds` of
+    its noise seed ``seeds``. Returns per start ``(trace, outcome, contact_steps)``.
     """
     map, starts = world.map, world.starts
     n = len(starts)
     if not callable(getattr(policy, "commands", None)) or not callable(getattr(policy, "reset", None)):
         raise TypeError(f"a rollout needs an lfd.policies.base.Policy (reset, commands), got {type(policy).__name__}")
+    if onboard is None:
+        onboard = Onboard(map, localisation=localisation, obstacles=obstacles, moving_obstacle=world.moving_obstacle)
+    onboard.reset(
+        starts,
+        perception_seeds(range(n) if seeds is None else seeds),
+        odometry_noise=world.odometry_noise,
+        depth_noise=world.depth_noise,
+    )
     policy.reset(starts)
     n_fields = len(TRACE_FIELDS)
     dt = world.command_period
@@ -187,11 +227,20 @@ def _closed_loop(world, policy: Policy, *, dead_reckoning: bool, time_limit: flo
     lengths = np.full(n, n_max + 1)
     outcomes = ["timeout"] * n
     used_phase = np.zeros(n)
-    est = starts.copy()
-    d_obs, bearing = np.empty(n), np.empty(n)
-    d_obs[:], bearing[:] = world.obstacle_distance()
-    reckons = np.broadcast_to(np.asarray(dead_reckoning, dtype=bool), (n,))
-    any_reckon = bool(reckons.any())
+    angles = world.angles
+    scan = np.empty((n, len(angles)))
+    scan[:] = world.depth_scan()
+    d_obs, bearing = nearest_reading(map, scan, angles)
+    track_cols = np.full((n, 4), np.nan)
+
+    def nearest_track(tracks, poses: np.ndarray) -> np.ndarray:
+        """x, y, vx, vy (k, 4) of each robot's nearest confirmed track (nan: none)."""
+        d = np.hypot(tracks.position[..., 0] - poses[:, None, 0], tracks.position[..., 1] - poses[:, None, 1])
+        d = np.where(tracks.valid, d, np.inf)
+        j = np.argmin(d, axis=1)
+        rows = np.arange(len(j))
+        out = np.column_stack([tracks.position[rows, j], tracks.velocity[rows, j]])
+        return np.where(np.isfinite(d[rows, j])[:, None], out, np.nan)
 
     def finish(rows: np.ndarray, poses: np.ndarray, clearance: np.ndarray) -> None:
         """The last trace row of robots whose run ends now: at rest, as sensed last."""
@@ -199,12 +248,14 @@ def _closed_loop(world, policy: Policy, *, dead_reckoning: bool, time_limit: flo
             [
                 np.full(len(rows), world.time),
                 poses,
-                np.where(reckons[rows, None], est[rows], poses),
+                np.where(onboard.modes[rows, None] != "odometry", onboard.estimate[rows], poses),
                 np.zeros((len(rows), 2)),
                 d_obs[rows],
                 bearing[rows],
                 used_phase[rows],
                 clearance,
+                np.where(onboard.modes[rows, None] != "odometry", onboard.reckoned[rows], poses),
+                track_cols[rows],
             ]
         )
         traces[rows, lengths[rows] - 1] = last
@@ -214,15 +265,17 @@ def _closed_loop(world, policy: Policy, *, dead_reckoning: bool, time_limit: flo
         if len(act) == 0:
             break
         t = world.time
-        odo = world.odometry()
-        if any_reckon:
-            rows = np.flatnonzero(reckons[act])
-            if k > 0:
-                est[act[rows]] = unicycle_step(est[act[rows]], odo[rows, 3], odo[rows, 4], dt)
-            odo[rows, :3] = est[act[rows]]
+        odo = onboard.localise(act, world.odometry(), dt, first=k == 0)
         if k > 0 and k % sensor_every == 0:  # k = 0 reads the scan taken at the start
-            d_obs[act], bearing[act] = world.obstacle_distance()
-        v, w = policy.commands(Observation(t, odo, d_obs[act], bearing[act], robots=act))
+            scan[act] = world.depth_scan()
+            d_obs[act], bearing[act] = nearest_reading(map, scan[act], angles)
+        if k % sensor_every == 0:
+            odo = onboard.sense(t, act, odo, scan[act], angles)
+        tracks = onboard.tracks(t, act)
+        track_cols[act] = nearest_track(tracks, odo[:, :2])
+        v, w = policy.commands(
+            Observation(t, odo, d_obs[act], bearing[act], robots=act, tracks=tracks, scan=scan[act], scan_angles=angles)
+        )
         # the phase each command was made for (the clock for a policy without one)
         used_phase[act] = policy.last_.get("phase", t)
         poses = world.poses()
@@ -237,6 +290,8 @@ def _closed_loop(world, policy: Policy, *, dead_reckoning: bool, time_limit: flo
                 bearing[act],
                 used_phase[act],
                 world.clearance(),
+                np.where(onboard.modes[act, None] != "odometry", onboard.reckoned[act], poses),
+                track_cols[act],
             ]
         )
         world.step(v, w)
@@ -258,22 +313,73 @@ def _closed_loop(world, policy: Policy, *, dead_reckoning: bool, time_limit: flo
 
 
 def _rollout(
-    map: Map, start: np.ndarray, trace: np.ndarray, outcome: str, contact_steps: int, *, reference_length: float
+    map: Map,
+    start: np.ndarray,
+    trace: np.ndarray,
+    outcome: str,
+    contact_steps: int,
+    *,
+    reference_length: float,
+    moving_obstacle: bool = False,
 ) -> Rollout:
     min_clearance = float(trace[:, TRACE_FIELDS.index("clearance")].min())
     if outcome == "contact":
         min_clearance = min(min_clearance, 0.0)
+    col = {name: i for i, name in enumerate(TRACE_FIELDS)}
+    true, est, dr = (
+        trace[:, [col["x"], col["y"]]],
+        trace[:, [col["x_est"], col["y_est"]]],
+        trace[:, [col["x_dr"], col["y_dr"]]],
+    )
+    error, dr_error = np.hypot(*(est - true).T), np.hypot(*(dr - true).T)
+    info = {
+        "contact_steps": contact_steps,
+        # how far the robot's own pose was from the true one [m]: at the end, and on average over the run
+        "pose_error_end": float(error[-1]),
+        "pose_error_mean": float(error.mean()),
+        "dead_reckoning_error_end": float(dr_error[-1]),
+        "dead_reckoning_error_mean": float(dr_error.mean()),
+    }
+    if moving_obstacle and map.moving_obstacle is not None:
+        info.update(_tracking_errors(map, trace))
     return Rollout(
         start=start,
         success=outcome == "goal",
         outcome=outcome,
         min_clearance=min_clearance,
-        path_length=metrics.path_length(trace[:, [TRACE_FIELDS.index("x"), TRACE_FIELDS.index("y")]]),
+        path_length=metrics.path_length(trace[:, [col["x"], col["y"]]]),
         reference_length=float(reference_length),
-        time_to_goal=float(trace[-1, TRACE_FIELDS.index("t")]) if outcome == "goal" else float("nan"),
+        time_to_goal=float(trace[-1, col["t"]]) if outcome == "goal" else float("nan"),
         trace=trace,
-        info={"contact_steps": contact_steps},
+        info=info,
     )
+
+
+#: A track whose centre is within this distance [m] of the moving box's is taken as the box's when the tracking
+#: error is measured.
+TRACK_MATCH = 0.5
+
+
+def _tracking_errors(map: Map, trace: np.ndarray) -> dict:
+    """The error of the nearest track against the moving box (where that track is the box's): median centre and
+    velocity errors [m, m/s] and the fraction of the run the box was tracked while within the sensor's range."""
+    col = {name: i for i, name in enumerate(TRACE_FIELDS)}
+    mo = map.moving_obstacle
+    t = trace[:, col["t"]]
+    centre = mo.center_at(t)
+    moving = (t >= mo.t_start) & (t < mo.t_end)
+    velocity = np.where(moving[:, None], np.asarray(mo.velocity, float), 0.0)
+    track = trace[:, [col["track_x"], col["track_y"]]]
+    err = np.hypot(*(track - centre).T)
+    mine = np.isfinite(err) & (err < TRACK_MATCH)
+    near = np.hypot(*(centre - trace[:, [col["x"], col["y"]]]).T) < map.sensor.range_max
+    verr = np.hypot(*(trace[:, [col["track_vx"], col["track_vy"]]] - velocity).T)
+    # None, not nan, where there is nothing to measure: rollouts compare equal (nan != nan)
+    return {
+        "track_position_error": float(np.median(err[mine])) if mine.any() else None,
+        "track_velocity_error": float(np.median(verr[mine])) if mine.any() else None,
+        "tracked_fraction": float(mine[near].mean()) if near.any() else None,
+    }
 
 
 def run_rollout(
@@ -285,7 +391,8 @@ def run_rollout(
     moving_obstacle: bool = False,
     odometry_noise: float = 0.0,
     depth_noise: float = 0.0,
-    dead_reckoning: bool | None = None,
+    localisation: str = "particles",
+    obstacles: str = "sensed",
     time_limit: float | None = None,
     costmap=None,
     reference: bool = True,
@@ -304,9 +411,10 @@ def run_rollout(
         Add the map's moving box.
     odometry_noise, depth_noise : float
         Noise std [m/s and rad/s; m].
-    dead_reckoning : bool, optional
-        Localise by integrating the sensed (v, ω) instead of reading the true pose; default: when there is
-        odometry noise.
+    localisation : {"particles", "dead_reckoning", "odometry"}
+        How a robot with odometry noise knows its pose (:mod:`lfd.evaluation.onboard`).
+    obstacles : {"sensed", "map"}
+        Where the moving obstacles the policy sees come from (:mod:`lfd.evaluation.onboard`).
     time_limit : float, optional
         Seconds; default ``map.time_limit``.
     costmap : optional
@@ -320,6 +428,8 @@ def run_rollout(
         If the start is outside the arena or inside an obstacle.
     """
     start = np.asarray(start, dtype=float)
+    check_localisation(localisation)
+    check_obstacles(obstacles)
     with _world(
         map,
         start[None, :],
@@ -331,11 +441,13 @@ def run_rollout(
         ((trace, outcome, contact_steps),) = _closed_loop(
             world,
             policy,
-            dead_reckoning=odometry_noise > 0 if dead_reckoning is None else dead_reckoning,
             time_limit=float(map.time_limit if time_limit is None else time_limit),
+            seeds=[seed],
+            localisation=localisation,
+            obstacles=obstacles,
         )
     ref = reference_lengths(map, start[None, :2], costmap=costmap)[0] if reference else np.nan
-    return _rollout(map, start, trace, outcome, contact_steps, reference_length=ref)
+    return _rollout(map, start, trace, outcome, contact_steps, reference_length=ref, moving_obstacle=moving_obstacle)
 
 
 def condition_settings(condition: str) -> dict:
@@ -369,6 +481,8 @@ def evaluate(
     time_limit: float | None = None,
     batch_size: int | None = None,
     reference_store=None,
+    localisation: str = "particles",
+    obstacles: str = "sensed",
 ) -> tuple[dict, list[Rollout]]:
     """Run ``policy`` from every start (n, 3) under ``condition``; returns the summary and the rollouts.
 
@@ -377,9 +491,12 @@ def evaluate(
     1 runs them one at a time); every rollout's outcome and trace are the same whatever the batch size.
     :func:`evaluate_conditions` runs several conditions at once. ``reference`` plans the demonstrator's path
     from each start for the path ratio (:func:`lfd.world.references.reference_lengths`, kept in the folder
-    ``reference_store`` when given).
+    ``reference_store`` when given). ``localisation`` (for the noise conditions) and ``obstacles`` (the moving
+    ones): :mod:`lfd.evaluation.onboard`.
     """
     settings = condition_settings(condition)
+    check_localisation(localisation)
+    check_obstacles(obstacles)
     starts = np.asarray(starts, dtype=float).reshape(-1, 3)
     if batch_size is not None and int(batch_size) < 1:
         raise ValueError(f"batch_size must be at least 1, got {batch_size!r}")
@@ -392,25 +509,31 @@ def evaluate(
             reference=reference,
             time_limit=time_limit,
             reference_store=reference_store,
+            localisation=localisation,
+            obstacles=obstacles,
         )[0]
     seeds = _noise_seeds(seed, len(starts))
     size = int(batch_size)
     limit = float(map.time_limit if time_limit is None else time_limit)
-    dead_reckoning = settings["odometry_noise"] > 0
     rollouts = []
-    world = None
+    world = onboard = None
     try:
         for a in range(0, len(starts), size):
             batch, batch_seeds = starts[a : a + size], seeds[a : a + size]
             if world is None:
                 world = _world(map, batch, batch_seeds, **settings)
+                onboard = Onboard(
+                    map, localisation=localisation, obstacles=obstacles, moving_obstacle=settings["moving_obstacle"]
+                )
             else:
                 world.reset(batch, batch_seeds)
             refs = _references(map, batch, reference, reference_store)
             for start, ref, run in zip(
-                batch, refs, _closed_loop(world, policy, dead_reckoning=dead_reckoning, time_limit=limit)
+                batch, refs, _closed_loop(world, policy, time_limit=limit, seeds=batch_seeds, onboard=onboard)
             ):
-                rollouts.append(_rollout(map, start, *run, reference_length=ref))
+                rollouts.append(
+                    _rollout(map, start, *run, reference_length=ref, moving_obstacle=settings["moving_obstacle"])
+                )
     finally:
         if world is not None:
             world.close()
@@ -426,13 +549,15 @@ def evaluate_conditions(
     reference: bool = True,
     time_limit: float | None = None,
     reference_store=None,
+    localisation: str = "particles",
+    obstacles: str = "sensed",
 ) -> list[tuple[dict, list[Rollout]]]:
     """:func:`evaluate` for several (condition, starts) at once; returns its (summary, rollouts) per run.
 
     A batched rollout's cost is mostly per command period (the policy's and the world's numpy calls), not per
     robot, so runs whose conditions share a world share one simulation and one policy call per period: the
     static and noise conditions in one world, the moving-box conditions in another. Each robot keeps its own
-    noise (none, or :data:`NOISE` with dead reckoning) and its stream ``(seed, i)`` with ``i`` its index in
+    noise (none, or :data:`NOISE` with its localisation) and its stream ``(seed, i)`` with ``i`` its index in
     its own run, so every rollout is exactly the one ``evaluate(map, policy, starts, seed=seed,
     condition=condition)`` gives (``tests/evaluation/test_batched.py``).
 
@@ -440,9 +565,11 @@ def evaluate_conditions(
     ----------
     runs : sequence of (str, array-like (n, 3))
         Condition (:data:`CONDITIONS`) and start poses of each run.
-    reference, reference_store
+    reference, reference_store, localisation, obstacles
         As for :func:`evaluate`.
     """
+    check_localisation(localisation)
+    check_obstacles(obstacles)
     jobs = [(condition, np.asarray(starts, dtype=float).reshape(-1, 3)) for condition, starts in runs]
     if not jobs:
         return []
@@ -463,18 +590,15 @@ def evaluate_conditions(
                 key: np.concatenate([np.full(k, settings[j][key]) for j, k in zip(group, sizes)])
                 for key in ("odometry_noise", "depth_noise")
             }
-            with _world(
-                map,
-                np.vstack([jobs[j][1] for j in group]),
-                [s for j, k in zip(group, sizes) for s in _noise_seeds(seed, k)],
-                moving_obstacle=moving,
-                **noise,
-            ) as world:
-                traces = _closed_loop(world, policy, dead_reckoning=noise["odometry_noise"] > 0, time_limit=limit)
+            seeds = [s for j, k in zip(group, sizes) for s in _noise_seeds(seed, k)]
+            with _world(map, np.vstack([jobs[j][1] for j in group]), seeds, moving_obstacle=moving, **noise) as world:
+                traces = _closed_loop(
+                    world, policy, time_limit=limit, seeds=seeds, localisation=localisation, obstacles=obstacles
+                )
         first = np.cumsum([0, *sizes])
         for j, a, b in zip(group, first[:-1], first[1:]):
             rollouts = [
-                _rollout(map, start, *run, reference_length=ref)
+                _rollout(map, start, *run, reference_length=ref, moving_obstacle=moving)
                 for start, ref, run in zip(jobs[j][1], refs[j], traces[a:b])
             ]
             out[j] = (summarize(rollouts), rollouts)
@@ -482,7 +606,7 @@ def evaluate_conditions(
 
 
 def _stats(values) -> dict | None:
-    v = np.asarray([x for x in values if np.isfinite(x)], dtype=float)
+    v = np.asarray([x for x in values if x is not None and np.isfinite(x)], dtype=float)
     if len(v) == 0:
         return None
     return {"mean": float(v.mean()), "median": float(np.median(v)), "min": float(v.min()), "max": float(v.max())}
@@ -502,6 +626,19 @@ def summarize(rollouts: list[Rollout]) -> dict:
         "path_length": _stats([r.path_length for r in ok]),
         "time_to_goal": _stats([r.time_to_goal for r in ok]),
         "failed_starts": [[round(float(c), 3) for c in r.start] + [r.outcome] for r in rollouts if not r.success],
+        # the robot's own pose against the true one [m]: at the end of each run and averaged over it, and what
+        # dead reckoning would have had on the same runs
+        "pose_error_end": _stats([r.info.get("pose_error_end", np.nan) for r in rollouts]),
+        "pose_error_mean": _stats([r.info.get("pose_error_mean", np.nan) for r in rollouts]),
+        "dead_reckoning_error_end": _stats([r.info.get("dead_reckoning_error_end", np.nan) for r in rollouts]),
+        **(
+            {
+                key: _stats([r.info[key] for r in rollouts])
+                for key in ("track_position_error", "track_velocity_error", "tracked_fraction")
+            }
+            if rollouts and all("tracked_fraction" in r.info for r in rollouts)
+            else {}
+        ),
     }
 
 

@@ -7,6 +7,7 @@ from collections.abc import Mapping, Sequence
 
 from lfd.data.preprocess import IDLE_SOURCES, VARIABLES
 from lfd.data.sources.lasa import SHAPES as LASA_SHAPES
+from lfd.evaluation.onboard import LOCALISATION, OBSTACLES
 from lfd.params import Param, Relation, check
 from lfd.pipeline.artifacts import is_plain_name
 from lfd.policies import registry
@@ -265,6 +266,22 @@ _declare(
     ),
     Param("n_moving_noise", 0, int, "starts with the moving obstacle and sensor noise", low=0, high=MAX_STARTS),
     Param("more_policies", [], list, "further policies run on the same starts", choices=POLICIES),
+    Param(
+        "obstacles",
+        "sensed",
+        str,
+        "what the policies know of the obstacles: 'sensed' (the scan, moving ones tracked from it) or 'map' "
+        "(for studies: the map's moving box for every policy, its static boxes too for the stable one)",
+        choices=OBSTACLES,
+    ),
+    Param(
+        "localisation",
+        "particles",
+        str,
+        "how a robot with noisy odometry knows its pose: 'particles' (a particle filter against the map), "
+        "'dead_reckoning' or 'odometry' (the exact pose, for studies)",
+        choices=LOCALISATION,
+    ),
     Param(
         "reference_store",
         "_references",

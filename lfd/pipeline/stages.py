@@ -555,6 +555,8 @@ def closed_loop(
     time_limit: float | None = None,
     allow_other_map: bool = False,
     reference_store=None,
+    obstacles: str = default("obstacles"),
+    localisation: str = default("localisation"),
 ) -> dict:
     """Run the policy in closed loop for every (condition, region, n) of ``plan``.
 
@@ -562,8 +564,13 @@ def closed_loop(
     (with the same n), so conditions are compared on the same starts. Rollout i's sensor noise comes from the
     stream ``(seed, i)`` (:func:`lfd.evaluation.rollout.evaluate`). ``reference_store``: a folder that keeps the
     demonstrator's planned path length per start across runs (:mod:`lfd.world.references`).
-    ``policy_options``: keyword arguments of :func:`lfd.policies.registry.make_policy` (``settings``; for the
-    stable policy also ``obstacles``, ``moving_obstacle``).
+    ``policy_options``: keyword arguments of :func:`lfd.policies.registry.make_policy` (``settings``, ...).
+
+    What the robot knows (:mod:`lfd.evaluation.onboard`): ``obstacles="sensed"`` (default) the moving obstacles it
+    tracks from its scan and the static ones its scan sees; ``"map"`` (for studies) the map's moving box for
+    every policy and, for the stable policy, the map's static boxes too. ``localisation``: how a robot with
+    noisy odometry knows its pose (``"particles"`` against the map, default; ``"dead_reckoning"``).
+    :func:`obstacle_sources` says it in words for each policy.
 
     Returns
     -------
@@ -572,7 +579,7 @@ def closed_loop(
     """
 
     plan = list(plan)
-    check_parameters(dict(policy=policy, seed=seed), "closed_loop")
+    check_parameters(dict(policy=policy, seed=seed, obstacles=obstacles, localisation=localisation), "closed_loop")
     for condition, region, n in plan:
         if condition not in CONDITIONS or region not in REGIONS:
             raise ParameterError(
@@ -581,46 +588,42 @@ def closed_loop(
             )
         check_parameters(dict(n_starts=n), f"closed_loop {condition}/{region}")
     check_model(mixture, map, allow_other_map=allow_other_map)
-    controller = make_policy(policy, mixture, map, **dict(policy_options or {}))
-    # The stable policy modulates by the map's moving box where there is one (its known footprint and velocity:
-    # the 57° scan does not see a box crossing from the side); the same field, no second fit.
-    knows_box = (
-        policy == "stable" and map.moving_obstacle is not None and "moving_obstacle" not in (policy_options or {})
-    )
-    with_box = (
-        make_policy(
-            policy, controller.model, map, **{**dict(policy_options or {}), "moving_obstacle": map.moving_obstacle}
-        )
-        if knows_box and any("moving" in c for c, _, _ in plan)
-        else None
-    )
+    options = dict(policy_options or {})
+    if policy == "stable":
+        options.setdefault("obstacles", obstacles)
+    controller = make_policy(policy, mixture, map, **options)
     starts: dict[tuple[str, int], np.ndarray] = {}
     for condition, region, n in plan:
         if (region, n) not in starts:
             starts[region, n] = sample_starts(map, n, region, seed=start_seed(seed, region))
+    # All runs at once (evaluate_conditions: one simulation per world, one policy call per period for all of
+    # them); each rollout is the one a run of its own would give.
+    done = evaluate_conditions(
+        map,
+        controller,
+        [(c, starts[r, n]) for c, r, n in plan],
+        seed=seed,
+        time_limit=time_limit,
+        reference_store=reference_store,
+        localisation=localisation,
+        obstacles=obstacles,
+    )
+    return {(c, r): result for (c, r, _), result in zip(plan, done)}
 
-    # All runs of one controller at once (evaluate_conditions: one simulation per world, one policy call per
-    # period for all of them); each rollout is the one a run of its own would give.
-    def uses_box(condition: str) -> bool:
-        return with_box is not None and "moving" in condition
 
-    results = {}
-    for ctrl, mine in (
-        (controller, [run for run in plan if not uses_box(run[0])]),
-        (with_box, [run for run in plan if uses_box(run[0])]),
-    ):
-        if not mine:
-            continue
-        done = evaluate_conditions(
-            map,
-            ctrl,
-            [(c, starts[r, n]) for c, r, n in mine],
-            seed=seed,
-            time_limit=time_limit,
-            reference_store=reference_store,
-        )
-        results.update({(c, r): result for (c, r, _), result in zip(mine, done)})
-    return {(c, r): results[c, r] for c, r, _ in plan}
+def obstacle_sources(policy: str, map: Map, *, obstacles: str = "sensed", localisation: str = "particles") -> dict:
+    """Where a closed loop's policy took its knowledge from, in words (JSON-ready): the sensor, the static and the
+    moving obstacles, and the pose under noise."""
+    return {
+        "sensor": map.sensor.label,
+        "static_obstacles": "map boxes" if obstacles == "map" and policy == "stable" else "scan",
+        "moving_obstacles": "map (exact box)" if obstacles == "map" else "tracked from the scan",
+        "pose_under_noise": {
+            "particles": "particle filter against the map",
+            "dead_reckoning": "dead reckoning",
+            "odometry": "odometry (exact)",
+        }[localisation],
+    }
 
 
 def _stat(summary: dict, key: str, field: str = "mean"):
@@ -647,6 +650,10 @@ def closed_loop_metrics(results: dict, policy: str, n_components: int) -> dict:
     if ("moving", "demo") in results:
         values["moving_success_rate"] = results["moving", "demo"][0]["success_rate"]
     values["conditions"] = {f"{c}/{r}": s for (c, r), (s, _) in results.items()}
+    noisy = [s for (c, _), (s, _) in results.items() if "noise" in c]
+    if noisy:
+        ends = [s["pose_error_end"]["median"] for s in noisy if s.get("pose_error_end")]
+        values["pose_error_end"] = float(np.median(ends)) if ends else None
     return values
 
 

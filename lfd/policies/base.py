@@ -23,6 +23,7 @@ import numpy as np
 
 from lfd.models.gmr import GMR
 from lfd.policies.unicycle import Fusion, unicycle_command
+from lfd.world.perception.tracking import Tracks
 
 #: The one robot of :meth:`Policy.command`.
 ROBOT_0 = np.zeros(1, dtype=int)
@@ -46,6 +47,11 @@ class Observation:
     robots : ndarray (n,) of int
         Which robots of the last :meth:`Policy.reset` the rows are; default all of them, in order. The rollout
         engine passes the robots still running, so each keeps its own state while others leave the batch.
+    tracks : lfd.world.perception.tracking.Tracks, optional
+        The moving obstacles tracked from the scan (or, for studies, the map's), one row per robot; None: none.
+    scan : ndarray (n, n_rays), optional
+        The last depth scan [m] (clipped to the sensor's range), at ray angles ``scan_angles`` (n_rays,) [rad,
+        robot frame]; None: only the nearest reading above.
     """
 
     t: float
@@ -53,6 +59,9 @@ class Observation:
     obstacle_distance: Any = math.inf
     obstacle_bearing: Any = 0.0
     robots: Any = None
+    tracks: Tracks | None = None
+    scan: Any = None
+    scan_angles: Any = None
 
     def __post_init__(self):
         t = float(self.t)
@@ -76,6 +85,18 @@ class Observation:
         if robots.shape != (n,) or (n and robots.dtype.kind not in "iu"):
             raise ValueError(f"robots must be {n} robot indices (one per odometry row), got {self.robots!r}")
         rows["robots"] = robots
+        if self.tracks is not None and (not isinstance(self.tracks, Tracks) or self.tracks.n != n):
+            raise ValueError(f"tracks must be lfd Tracks with one row per robot ({n}), got {self.tracks!r}")
+        if self.scan is not None:
+            scan = np.asarray(self.scan, dtype=float)
+            scan = scan.reshape(1, -1) if scan.ndim == 1 and n == 1 else scan
+            angles = np.asarray(self.scan_angles, dtype=float).reshape(-1)
+            if scan.ndim != 2 or len(scan) != n or scan.shape[1] != len(angles):
+                raise ValueError(
+                    f"scan must be ranges (n={n}, n_rays) with scan_angles (n_rays,), got shapes "
+                    f"{np.shape(self.scan)} and {np.shape(self.scan_angles)}"
+                )
+            rows["scan"], rows["scan_angles"] = scan, angles
         for name, value in rows.items():
             object.__setattr__(self, name, value)
 

@@ -61,6 +61,7 @@ __all__ = [
     "side_reference",
     "orient_tangent",
     "box_gamma",
+    "boxes_gamma",
     "circle_gamma",
     "sensed_gamma",
     "obstacle_weights",
@@ -344,6 +345,28 @@ def box_gamma(points, box, safe_distance: float) -> tuple[np.ndarray, np.ndarray
         dist = dist.copy()
         dist[~outside] = -gaps[np.arange(len(q)), face]
     return dist / safe_distance, normal
+
+
+def boxes_gamma(points, boxes, safe_distance: float) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`box_gamma` with one box per point: ``boxes`` (n, 4) as xmin, xmax, ymin, ymax (a row of nan: no box,
+    Γ = inf). Elementwise, so each row's result depends on that row alone."""
+    p = np.atleast_2d(np.asarray(points, float))
+    b = np.asarray(boxes, float).reshape(len(p), 4)
+    ok = np.all(np.isfinite(b), axis=1)
+    b = np.where(ok[:, None], b, 0.0)
+    nx = np.clip(p[:, 0], b[:, 0], b[:, 1])
+    ny = np.clip(p[:, 1], b[:, 2], b[:, 3])
+    dx, dy = p[:, 0] - nx, p[:, 1] - ny
+    dist = np.hypot(dx, dy)
+    outside = dist > 1e-12
+    gaps = np.column_stack([p[:, 0] - b[:, 0], b[:, 1] - p[:, 0], p[:, 1] - b[:, 2], b[:, 3] - p[:, 1]])
+    face = np.argmin(gaps, axis=1)
+    dirs = np.array([[-1.0, 0.0], [1.0, 0.0], [0.0, -1.0], [0.0, 1.0]])
+    safe = np.where(outside, dist, 1.0)
+    normal = np.where(outside[:, None], np.column_stack([dx / safe, dy / safe]), dirs[face])
+    depth = -gaps[np.arange(len(p)), face]
+    gamma = np.where(outside, dist, depth) / safe_distance
+    return np.where(ok, gamma, np.inf), np.where(ok[:, None], normal, np.array([1.0, 0.0]))
 
 
 def circle_gamma(points, centre, radius: float, safe_distance: float = 0.0) -> tuple[np.ndarray, np.ndarray]:

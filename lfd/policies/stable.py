@@ -32,7 +32,7 @@ from lfd.models.gmr import GMR
 from lfd.models.mixture import Mixture
 from lfd.models.stable import StableDS
 from lfd.policies.base import Limits, Observation, UnicyclePolicy, check_fields
-from lfd.policies.modulation import box_gamma, modulate_planar, orient_tangent, side_reference
+from lfd.policies.modulation import box_gamma, boxes_gamma, modulate_planar, orient_tangent, side_reference
 from lfd.world.maps import Sensor
 
 __all__ = ["StablePolicy", "StableSettings", "stable_from_mixture"]
@@ -78,8 +78,12 @@ class StableSettings:
         [1/s] The v cap lets the heading approach an obstacle this many times the gap [m] to its margin faster
         than the modulated flow does (see :meth:`StablePolicy.commands`).
     max_obstacle_speed, jump : float
-        Clip [m/s] of the obstacle's estimated normal speed, and the change [m] of its normal position between
-        two scans beyond which the estimate is dropped (another face became the nearest).
+        Clip [m/s] of the sensed surface's normal speed estimated from successive nearest readings, and the
+        change [m] of its normal position between two scans beyond which the estimate is dropped (another face
+        became the nearest). 0 (default): the sensed surface is static and what moves comes from the
+        observation's tracks (:mod:`lfd.world.perception.tracking`), with their velocity: under depth noise and
+        a filtered pose the reading-to-reading estimate is mostly noise (an approach of up to the clip, which
+        held robots still: task 1's noise cells 0.94 / 0.98 with 0.5 m/s, 0.98 / 0.98 with 0).
     memory, memory_distance : float
         A sensed point is remembered for ``memory`` [s] (0: only the current reading) and until the robot has
         driven ``memory_distance`` [m] since (odometry drifts with distance; a robot turning on the spot must not
@@ -105,7 +109,7 @@ class StableSettings:
     reactivity: float = 1.0
     cutoff: float = 2.0
     approach_rate: float = 1.0
-    max_obstacle_speed: float = 0.5
+    max_obstacle_speed: float = 0.0
     jump: float = 0.15
     memory: float = 10.0
     memory_distance: float = 1.5
@@ -153,7 +157,9 @@ class StablePolicy(UnicyclePolicy):
         side to pass a sensed surface; without it the modulation is symmetric.
     moving_obstacle : lfd.world.maps.MovingObstacle, optional
         The map's moving box, known (footprint and velocity at every t of the rollout's clock): a second obstacle
-        with its centre as reference point. Scan points on it are not remembered. Map knowledge, for studies.
+        with its centre as reference point. Scan points on it are not remembered. Map knowledge, for studies;
+        by default the moving obstacles are the observation's tracks (:attr:`Observation.tracks`), each modulating
+        the field the same way with its tracked footprint and velocity.
     known_boxes : sequence of lfd.world.maps.Box
         The map's static boxes, known (for studies; default none: they are sensed). Each modulates the field with
         a reference point: its centre, or for a box that touches the arena's border the middle of the face on
@@ -293,7 +299,8 @@ class StablePolicy(UnicyclePolicy):
         a = theta + bearing
         c1, c2 = -np.cos(a), -np.sin(a)  # from the obstacle point to the robot
         p1, p2 = x1 - d * c1, x2 - d * c2
-        on_box = self._on_known_box(t, p1, p2) & seen
+        tracks = observation.tracks
+        on_box = (self._on_known_box(t, p1, p2) | self._on_track(tracks, p1, p2)) & seen
         speed = self._update_speed(slot, t, seen, d, p1, p2, c1, c2, bearing, blind)
         vn = np.where(on_box, 0.0, np.maximum(speed, 0.0))  # only an approach counts; known boxes: their own
         valid = self._valid(self._points[slot], t, self._odometer[slot])
@@ -302,6 +309,9 @@ class StablePolicy(UnicyclePolicy):
         ahead = self._path_ahead(slot, x1 - g1, x2 - g2)
         # every known box (static boxes first, then the moving one)
         gammas, normals, refs, vels = self._known_obstacles(t, x1, x2)
+        n_known = len(gammas)
+        for obstacle, more in zip((gammas, normals, refs, vels), self._track_obstacles(tracks, x1, x2)):
+            obstacle.extend(more)
         # within the cutoff the flow along a surface goes the path's way (fully up to half the cutoff, fading to
         # nothing at it): each known static box's (its reference point already sends the blocked part round its
         # free end), then the sensed one's, whose blocked part goes that way too (the leaning reference)
@@ -335,7 +345,11 @@ class StablePolicy(UnicyclePolicy):
         modulated = active.any(axis=1)
         u = np.where(modulated[:, None], u, f)
         v, w = self.to_unicycle(u, theta)
-        scales = [scale for _, _, _, scale in self._boxes_at(t)] + [cfg.safe_distance]
+        scales = (
+            [scale for _, _, _, scale in self._boxes_at(t)]
+            + [cfg.moving_distance] * (len(gammas) - 1 - n_known)
+            + [cfg.safe_distance]
+        )
         gaps = [(g - 1.0) * scale for g, scale in zip(gammas, scales)]
         v = self._cap_approach(v, theta, u, np.stack(normals, axis=1), active, np.column_stack(gaps))
         self.last_ = dict(
@@ -482,6 +496,39 @@ class StablePolicy(UnicyclePolicy):
         for b, _, _, _ in self._boxes_at(t):
             out |= np.hypot(p1 - np.clip(p1, b.xmin, b.xmax), p2 - np.clip(p2, b.ymin, b.ymax)) <= BOX_MATCH
         return out
+
+    def _on_track(self, tracks, p1, p2) -> np.ndarray:
+        """Whether sensed points (one per robot) lie on one of that robot's tracks (within ``BOX_MATCH`` of its
+        footprint)."""
+        out = np.zeros(len(p1), bool)
+        if tracks is None:
+            return out
+        boxes = tracks.boxes()
+        for j in range(boxes.shape[1]):
+            b = boxes[:, j]
+            near = np.hypot(p1 - np.clip(p1, b[:, 0], b[:, 1]), p2 - np.clip(p2, b[:, 2], b[:, 3])) <= BOX_MATCH
+            out |= tracks.valid[:, j] & near
+        return out
+
+    def _track_obstacles(self, tracks, x1, x2):
+        """Lists of Γ (n,), normals, reference directions and velocities (n, 2) of each slot of the robots' tracks
+        (a slot without a track: Γ = inf): the tracked footprint (grown by two standard deviations of its centre)
+        moving at the tracked velocity, with its centre as reference point and Γ = 1 at ``moving_distance``."""
+        gammas, normals, refs, vels = [], [], [], []
+        if tracks is None:
+            return gammas, normals, refs, vels
+        x = np.column_stack([x1, x2])
+        boxes = tracks.boxes()
+        for j in range(boxes.shape[1]):
+            gamma, normal = boxes_gamma(x, boxes[:, j], self.settings.moving_distance)
+            r1, r2 = x1 - tracks.position[:, j, 0], x2 - tracks.position[:, j, 1]
+            dist = np.hypot(r1, r2)
+            dist = np.where(dist > 1e-12, dist, 1.0)
+            gammas.append(gamma)
+            normals.append(normal)
+            refs.append(np.column_stack([r1 / dist, r2 / dist]))
+            vels.append(np.where(tracks.valid[:, j, None], tracks.velocity[:, j], 0.0))
+        return gammas, normals, refs, vels
 
     def _known_obstacles(self, t: float, x1, x2):
         """Lists of Γ (n,), normals, reference directions and velocities (n, 2) of every known box at time t."""

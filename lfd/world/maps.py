@@ -19,6 +19,7 @@ from lfd.io import LfdFileError, load_yaml
 __all__ = [
     "MapError",
     "DRIVES",
+    "SENSOR_KINDS",
     "Box",
     "Robot",
     "Sensor",
@@ -126,7 +127,12 @@ class Robot:
 
 @dataclass(frozen=True)
 class Sensor:
-    """Kinect-like depth scan: ``n_rays`` rays over ``fov`` (or 360° when ``full_circle``), clipped ranges."""
+    """A planar range scan: ``n_rays`` rays over ``fov`` (or 360° when ``full_circle``), clipped ranges.
+
+    ``kind`` names the sensor model whose values every field not given in the map file takes
+    (:data:`SENSOR_KINDS`): ``"depth"``, the Kinect v1 of the paper's Turtlebot (the defaults here), or
+    ``"lidar"``, a 360° laser scanner as on a Turtlebot 3 or a Kobuki with an RPLidar.
+    """
 
     fov: float = math.radians(57.0)
     range_min: float = 0.45
@@ -135,6 +141,22 @@ class Sensor:
     full_circle: bool = False
     rate: float = 10.0
     height: float = 0.3
+    kind: str = "depth"
+
+    @property
+    def label(self) -> str:
+        """What a table says about the sensor: its kind, field of view [deg], rays, range [m] and rate [Hz]."""
+        fov = 360 if self.full_circle else round(math.degrees(self.fov))
+        return f"{self.kind} ({fov}°, {self.n_rays} rays, {self.range_min:g}-{self.range_max:g} m, {self.rate:g} Hz)"
+
+
+#: The sensor models a map file's ``sensor.kind`` chooses, and the values they give the fields it leaves out:
+#: ``depth`` the Kinect v1 (57°, 0.45-4 m, 10 Hz); ``lidar`` a 360° scanner of the Turtlebot 3's LDS-01 /
+#: RPLidar A1 class (360 rays, 0.12-3.5 m, 5 Hz) at the height of a Turtlebot 3's scanner.
+SENSOR_KINDS: dict[str, dict] = {
+    "depth": {},
+    "lidar": dict(fov=2 * math.pi, range_min=0.12, range_max=3.5, n_rays=360, full_circle=True, rate=5.0, height=0.2),
+}
 
 
 @dataclass(frozen=True)
@@ -261,7 +283,11 @@ def available_maps(params_dir: str | os.PathLike | None = None) -> list[str]:
             data = load_yaml(f)
         except LfdFileError:
             continue
-        if isinstance(data, dict) and "obstacles" in data and "arena" in data and "family" not in data:
+        if (
+            isinstance(data, dict)
+            and ("extends" in data or ("obstacles" in data and "arena" in data))
+            and "family" not in data
+        ):
             names.append(f.stem)
     return names
 
@@ -437,11 +463,41 @@ def load_map(name_or_path: str | os.PathLike, params_dir: str | os.PathLike | No
     if not path.exists():
         known = ", ".join(available_maps(params_dir)) or "none"
         raise MapError(f"{source}: no such map file (maps in params/: {known})")
+    return map_from_dict(read_map_data(path, params_dir), source, default_name=path.stem)
+
+
+def read_map_data(path: Path, params_dir: str | os.PathLike | None = None, _seen: tuple[Path, ...] = ()) -> dict:
+    """The fields of a map file, with those of the map it ``extends`` underneath.
+
+    A map file may begin with ``extends: task1`` (a map name, or a path relative to the file's folder): it then
+    holds only what differs from that map, e.g. ``sensor: {kind: lidar}``. Sections (mappings) are merged key by
+    key, except a ``sensor`` section that names a ``kind``, which replaces the base's (another sensor model: none
+    of the base sensor's values apply); anything else (a list of obstacles, a goal) replaces the base's; the name
+    defaults to the file's own.
+    """
     try:
         data = load_yaml(path)
     except LfdFileError as exc:
         raise MapError(str(exc)) from None
-    return map_from_dict(data, source, default_name=path.stem)
+    if not isinstance(data, dict) or "extends" not in data:
+        return data
+    base_name = data.pop("extends")
+    if not isinstance(base_name, str) or not base_name:
+        raise MapError(f"{path}: field 'extends': must name a map or a map file, got {base_name!r}")
+    local = path.parent / base_name
+    base_path = local if local.suffix in (".yaml", ".yml") and local.is_file() else resolve_map(base_name, params_dir)
+    if base_path.resolve() in _seen or base_path.resolve() == path.resolve():
+        raise MapError(f"{path}: field 'extends': {base_name!r} extends this file again (a circle)")
+    base = read_map_data(base_path, params_dir, (*_seen, path.resolve()))
+    if not isinstance(base, dict):
+        raise MapError(f"{path}: field 'extends': {base_path} does not hold a mapping of fields")
+    merged = {k: v for k, v in base.items() if k != "name"}
+    for key, value in data.items():
+        if isinstance(value, dict) and isinstance(merged.get(key), dict) and not (key == "sensor" and "kind" in value):
+            merged[key] = {**merged[key], **value}
+        else:
+            merged[key] = value
+    return merged
 
 
 def map_from_dict(data, source: str, default_name: str = "map") -> Map:
@@ -489,19 +545,24 @@ def map_from_dict(data, source: str, default_name: str = "map") -> Map:
         )
 
     sen = r.section(data, "sensor", {f.name for f in fields(Sensor)}, set())
-    full_circle = sen.get("full_circle", False)
+    kind = sen.get("kind", Sensor.kind)
+    if kind not in SENSOR_KINDS:
+        raise r.fail("sensor.kind", f"must be one of {', '.join(map(repr, SENSOR_KINDS))}, got {kind!r}")
+    base = Sensor(kind=kind, **SENSOR_KINDS[kind])
+    full_circle = sen.get("full_circle", base.full_circle)
     if not isinstance(full_circle, bool):
         raise r.fail("sensor.full_circle", f"must be true or false, got {full_circle!r}")
     sensor = Sensor(
-        fov=r.number(sen, "fov", "sensor.fov", Sensor.fov, positive=True),
-        range_min=r.number(sen, "range_min", "sensor.range_min", Sensor.range_min, nonnegative=True),
-        range_max=r.number(sen, "range_max", "sensor.range_max", Sensor.range_max, positive=True),
+        fov=r.number(sen, "fov", "sensor.fov", base.fov, positive=True),
+        range_min=r.number(sen, "range_min", "sensor.range_min", base.range_min, nonnegative=True),
+        range_max=r.number(sen, "range_max", "sensor.range_max", base.range_max, positive=True),
         n_rays=int(
-            r.number(sen, "n_rays", "sensor.n_rays", Sensor.n_rays, positive=True, integer=True, maximum=MAX_RAYS)
+            r.number(sen, "n_rays", "sensor.n_rays", base.n_rays, positive=True, integer=True, maximum=MAX_RAYS)
         ),
         full_circle=full_circle,
-        rate=r.number(sen, "rate", "sensor.rate", Sensor.rate, positive=True),
-        height=r.number(sen, "height", "sensor.height", Sensor.height, positive=True),
+        rate=r.number(sen, "rate", "sensor.rate", base.rate, positive=True),
+        height=r.number(sen, "height", "sensor.height", base.height, positive=True),
+        kind=kind,
     )
     if sensor.fov > 2 * math.pi:
         raise r.fail("sensor.fov", f"must be at most 2*pi rad, got {sensor.fov}")

@@ -46,8 +46,9 @@ def test_stable_field_is_goal_relative_and_drives_the_unicycle_home(task1_model)
 
 
 def test_obstacle_speed_from_successive_ranges(task1_model):
-    # A wall ahead (+x) approaches a robot standing still at 0.4 m/s: the range falls by 0.04 m per 0.1 s scan.
-    policy = StablePolicy(task1_model, (5.0, 3.0), StableSettings(memory=0.0))
+    # A wall ahead (+x) approaches a robot standing still at 0.4 m/s: the range falls by 0.04 m per 0.1 s scan
+    # (with the estimate switched on: by default sensed surfaces are static and moving ones come from tracks).
+    policy = StablePolicy(task1_model, (5.0, 3.0), StableSettings(memory=0.0, max_obstacle_speed=0.5))
     speeds = []
     for k in range(10):
         t = 0.1 * k

@@ -1,0 +1,82 @@
+"""The static map as the scan sees it: a likelihood field (distance to the nearest wall or box surface on a grid)
+and the world points of a scan.
+
+AMCL's sensor model and the tracker's test of "does the map explain this point" both ask one question of many
+points at once: how far is this point from the nearest static surface? :class:`LikelihoodField` answers it by
+looking the point up in a grid computed once per map (Thrun, Burgard & Fox, *Probabilistic Robotics*, §6.4).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from lfd.world.maps import Box, Map
+
+__all__ = ["LikelihoodField", "scan_points", "scan_boxes"]
+
+#: Default cell of the likelihood field [m]: its look-up errs by at most resolution / √2 ≈ 1.4 cm, below the
+#: depth noise of the noise conditions (3 cm) and the filter's σ_hit.
+RESOLUTION = 0.02
+#: How far beyond the arena the grid reaches [m] (scan points of a badly placed particle land outside it).
+MARGIN = 0.5
+
+
+def scan_boxes(map: Map) -> tuple[Box, ...]:
+    """The static boxes a scan at the sensor's height can hit: the walls and the boxes taller than the sensor."""
+    return tuple(b for b in map.walls + map.boxes if b.height > map.sensor.height)
+
+
+class LikelihoodField:
+    """Distance [m] from any point to the nearest surface of a map's walls and (scan-high) boxes, tabulated.
+
+    Parameters
+    ----------
+    map : lfd.world.maps.Map
+    resolution : float
+        Grid cell [m].
+    margin : float
+        How far beyond the arena the grid reaches [m]; points beyond read the nearest border cell.
+
+    Attributes
+    ----------
+    grid : ndarray (ny, nx)
+        Distance [m] at each cell centre: the unsigned distance to the nearest box surface (inside a box or wall,
+        the depth below its surface).
+    origin : ndarray (2,)
+        World position [m] of cell (0, 0)'s centre.
+    """
+
+    def __init__(self, map: Map, resolution: float = RESOLUTION, margin: float = MARGIN):
+        if not resolution > 0:
+            raise ValueError(f"likelihood field resolution must be positive, got {resolution!r}")
+        w, h = map.arena_size
+        self.resolution = float(resolution)
+        self.origin = np.array([-margin + resolution / 2, -margin + resolution / 2])
+        nx = int(np.ceil((w + 2 * margin) / resolution))
+        ny = int(np.ceil((h + 2 * margin) / resolution))
+        xs = self.origin[0] + resolution * np.arange(nx)
+        ys = self.origin[1] + resolution * np.arange(ny)
+        gx, gy = np.meshgrid(xs, ys)
+        centres = np.column_stack([gx.ravel(), gy.ravel()])
+        boxes = scan_boxes(map)
+        dist = (
+            np.min([np.abs(b.signed_distance(centres)) for b in boxes], axis=0)
+            if boxes
+            else np.full(len(centres), np.inf)
+        )
+        self.grid = dist.reshape(ny, nx)
+        self.shape = (ny, nx)
+
+    def distance(self, points: np.ndarray) -> np.ndarray:
+        """Distance [m] (...) from points (..., 2) to the nearest static surface (the nearest cell's value)."""
+        p = np.asarray(points, float)
+        j = np.clip(np.rint((p[..., 0] - self.origin[0]) / self.resolution), 0, self.shape[1] - 1).astype(np.intp)
+        i = np.clip(np.rint((p[..., 1] - self.origin[1]) / self.resolution), 0, self.shape[0] - 1).astype(np.intp)
+        return self.grid[i, j]
+
+
+def scan_points(poses: np.ndarray, ranges: np.ndarray, angles: np.ndarray) -> np.ndarray:
+    """World points (n, n_rays, 2) [m] of scans ``ranges`` (n, n_rays) [m] at ray ``angles`` (n_rays,) [rad, robot
+    frame] taken from ``poses`` (n, 3): x, y [m], theta [rad]."""
+    a = poses[:, 2, None] + angles[None, :]
+    return np.stack([poses[:, 0, None] + ranges * np.cos(a), poses[:, 1, None] + ranges * np.sin(a)], axis=-1)
