@@ -22,6 +22,7 @@ from typing import Any, ClassVar
 import numpy as np
 
 from lfd.models.gmr import GMR
+from lfd.policies.guard import Guard, SensedGuard
 from lfd.policies.unicycle import Fusion, unicycle_command
 from lfd.world.perception.tracking import Tracks
 
@@ -248,18 +249,42 @@ class UnicyclePolicy(Policy):
         if not isinstance(settings, self.Settings):
             raise ValueError(f"{type(self).__name__} takes {self.Settings.__name__}, got {type(settings).__name__}")
         self.settings = settings
+        guard = getattr(settings, "guard", None)
+        self._guard = SensedGuard(guard if isinstance(guard, Guard) else Guard(enabled=False))
+
+    def reset(self, robots=1) -> None:
+        """Start an episode for ``robots`` (a count, or start poses (n, 3)): the guard's memory afresh too."""
+        super().reset(robots)
+        self._guard.reset(self.n_robots)
+
+    def guarded(self, observation: Observation, v) -> np.ndarray:
+        """The policy's v (n,) [m/s] lowered by its :class:`lfd.policies.guard.SensedGuard` (the settings'
+        ``guard``): no commanded motion into what the observation's scan and tracks show."""
+        return self._guard.limit(
+            observation.t,
+            observation.robots,
+            observation.odometry,
+            v,
+            observation.scan,
+            observation.scan_angles,
+            observation.tracks,
+        )
 
     @classmethod
     def for_map(cls, model, map, settings=None, **options):
         """The policy toward ``map.goal`` (an :class:`lfd.world.maps.Map`): ``settings`` (default
-        ``cls.Settings()``) with the map's :class:`Limits` (and its depth sensor, for settings that have one);
-        ``options`` go to the constructor."""
+        ``cls.Settings()``) with the map's :class:`Limits` (and its depth sensor, for settings that have one; the
+        robot's radius and the sensor for the :class:`lfd.policies.guard.Guard`); ``options`` go to the
+        constructor."""
         settings = cls.Settings() if settings is None else settings
         if not isinstance(settings, cls.Settings):
             raise ValueError(f"{cls.__name__} takes {cls.Settings.__name__}, got {type(settings).__name__}")
-        changes = {"limits": Limits.of(map)}
-        if "sensor" in {f.name for f in fields(settings)}:
+        changes: dict = {"limits": Limits.of(map)}
+        names = {f.name for f in fields(settings)}
+        if "sensor" in names:
             changes["sensor"] = map.sensor
+        if "guard" in names and isinstance(settings.guard, Guard):
+            changes["guard"] = replace(settings.guard, radius=map.robot.radius, sensor=map.sensor)
         return cls(model, map.goal, replace(settings, **changes), **options)
 
     def to_unicycle(self, u, theta) -> tuple[np.ndarray, np.ndarray]:

@@ -32,6 +32,7 @@ from lfd.models.gmr import GMR
 from lfd.models.mixture import Mixture
 from lfd.models.stable import StableDS
 from lfd.policies.base import Limits, Observation, UnicyclePolicy, check_fields
+from lfd.policies.guard import Guard
 from lfd.policies.modulation import box_gamma, boxes_gamma, modulate_planar, orient_tangent, side_reference
 from lfd.world.maps import Sensor
 
@@ -97,6 +98,8 @@ class StableSettings:
     box_distance, moving_distance : float
         Distance [m] from the robot's centre to a known static box / to the known moving box at which its
         modulation stops any approach.
+    guard : lfd.policies.guard.Guard
+        The guard on v every command passes last: no motion into a sensed obstacle (:mod:`lfd.policies.guard`).
     """
 
     limits: Limits = Limits()
@@ -119,10 +122,13 @@ class StableSettings:
     side_scale: float = 0.05
     box_distance: float = 0.35
     moving_distance: float = 0.5
+    guard: Guard = Guard()
 
     def __post_init__(self):
         if not isinstance(self.limits, Limits):
             raise ValueError(f"StableSettings.limits must be a Limits, got {self.limits!r}")
+        if not isinstance(self.guard, Guard):
+            raise ValueError(f"StableSettings.guard must be a lfd.policies.guard.Guard, got {self.guard!r}")
         if self.sensor is not None and not isinstance(self.sensor, Sensor):
             raise ValueError(f"StableSettings.sensor must be a lfd.world.maps.Sensor, got {self.sensor!r}")
         positive = ("k_heading", "speed_gain", "goal_radius", "safe_distance", "cutoff", "jump", "side_scale")
@@ -281,6 +287,7 @@ class StablePolicy(UnicyclePolicy):
                 modulated=np.empty(0, bool),
                 obstacle_speed=empty,
                 side=empty,
+                guarded=np.empty(0, bool),
             )
             return empty, empty
         x1, x2, theta = odo[:, 0], odo[:, 1], odo[:, 2]
@@ -352,6 +359,8 @@ class StablePolicy(UnicyclePolicy):
         )
         gaps = [(g - 1.0) * scale for g, scale in zip(gammas, scales)]
         v = self._cap_approach(v, theta, u, np.stack(normals, axis=1), active, np.column_stack(gaps))
+        capped = v
+        v = self.guarded(observation, v)
         self.last_ = dict(
             phase=np.full(n, t),
             u=u,
@@ -359,6 +368,7 @@ class StablePolicy(UnicyclePolicy):
             modulated=modulated,
             obstacle_speed=np.asarray(self._speed[slot], float),
             side=side,
+            guarded=v < capped,
         )
         return v, w
 

@@ -18,6 +18,7 @@ from lfd.policies.base import (
     fused_velocity,
     gmr_of,
 )
+from lfd.policies.guard import Guard
 from lfd.policies.unicycle import Fusion, inv2
 from lfd.world.maps import Sensor
 
@@ -113,6 +114,8 @@ class StateDrivenSettings:
         place of the one at that time; ``obstacle_weight=0`` (the default) leaves it out: without a clock to slow
         down, the term and the velocity field can balance into standstills away from the demonstrations
         (``docs/notes/stable_policy.md`` has the numbers).
+    guard : lfd.policies.guard.Guard
+        The guard on v every command passes last: no motion into a sensed obstacle (:mod:`lfd.policies.guard`).
     """
 
     limits: Limits = Limits()
@@ -126,10 +129,13 @@ class StateDrivenSettings:
     obstacle_sigmas: float = 2.0
     obstacle_weight: float = 0.0
     obstacle_noise: float = 0.15
+    guard: Guard = Guard()
 
     def __post_init__(self):
         if not isinstance(self.limits, Limits):
             raise ValueError(f"StateDrivenSettings.limits must be a Limits, got {self.limits!r}")
+        if not isinstance(self.guard, Guard):
+            raise ValueError(f"StateDrivenSettings.guard must be a lfd.policies.guard.Guard, got {self.guard!r}")
         if self.sensor is not None and not isinstance(self.sensor, Sensor):
             raise ValueError(f"StateDrivenSettings.sensor must be a lfd.world.maps.Sensor, got {self.sensor!r}")
         check_fields(self, positive=("k_heading", "horizon"), finite=("obstacle_sigmas",))
@@ -243,7 +249,11 @@ class StateDrivenPolicy(UnicyclePolicy):
             )
         target, u = fused_velocity(fusion, x1, x2, h)
         v, w = self.to_unicycle(u, theta)
-        self.last_ = dict(phase=np.full(n, observation.t), target=target, u=u, obstacle_active=obstacle_active)
+        asked = v
+        v = self.guarded(observation, v)
+        self.last_ = dict(
+            phase=np.full(n, observation.t), target=target, u=u, obstacle_active=obstacle_active, guarded=v < asked
+        )
         return v, w
 
     def _place(self, x1, x2) -> np.ndarray:

@@ -20,6 +20,7 @@ from lfd.policies.base import (
     mixture_duration,
     output_slices,
 )
+from lfd.policies.guard import Guard
 from lfd.policies.unicycle import Fusion, inv2
 
 #: The GMR outputs the metric can use.
@@ -67,6 +68,8 @@ class TimeDrivenSettings:
         [s], see ``retrieval``.
     duration : float, optional
         Length [s] of the mixture's time axis; default :func:`lfd.policies.base.mixture_duration`.
+    guard : lfd.policies.guard.Guard
+        The guard on v every command passes last: no motion into a sensed obstacle (:mod:`lfd.policies.guard`).
     """
 
     limits: Limits = Limits()
@@ -82,10 +85,13 @@ class TimeDrivenSettings:
     retrieval: str = "precomputed"
     grid_step: float = 0.01
     duration: float | None = None
+    guard: Guard = Guard()
 
     def __post_init__(self):
         if not isinstance(self.limits, Limits):
             raise ValueError(f"TimeDrivenSettings.limits must be a Limits, got {self.limits!r}")
+        if not isinstance(self.guard, Guard):
+            raise ValueError(f"TimeDrivenSettings.guard must be a lfd.policies.guard.Guard, got {self.guard!r}")
         check_fields(self, positive=("k_heading", "horizon", "lag_scale", "max_rate", "grid_step"))
         check_fields(self, non_negative=("obstacle_weight", "obstacle_noise"), finite=("obstacle_sigmas",))
         if self.duration is not None:
@@ -211,7 +217,11 @@ class TimeDrivenPolicy(UnicyclePolicy):
             )
         target, u = fused_velocity(fusion, x1, x2, h)
         v, w = self.to_unicycle(u, theta)
+        asked = v
+        v = self.guarded(observation, v)
         if not clock:
             self._phase[robots] = np.minimum(phase + rate * settings.limits.command_period, self.duration)
-        self.last_ = dict(phase=s, target=target, u=u, lag=lag, rate=rate, obstacle_active=obstacle_active)
+        self.last_ = dict(
+            phase=s, target=target, u=u, lag=lag, rate=rate, obstacle_active=obstacle_active, guarded=v < asked
+        )
         return v, w

@@ -10,20 +10,15 @@ from __future__ import annotations
 
 import numpy as np
 
-from lfd.world.maps import Box, Map
+from lfd.world.maps import Map
 
-__all__ = ["LikelihoodField", "scan_points", "scan_boxes"]
+__all__ = ["LikelihoodField", "scan_points"]
 
 #: Default cell of the likelihood field [m]: its look-up errs by at most resolution / √2 ≈ 1.4 cm, below the
 #: depth noise of the noise conditions (3 cm) and the filter's σ_hit.
 RESOLUTION = 0.02
 #: How far beyond the arena the grid reaches [m] (scan points of a badly placed particle land outside it).
 MARGIN = 0.5
-
-
-def scan_boxes(map: Map) -> tuple[Box, ...]:
-    """The static boxes a scan at the sensor's height can hit: the walls and the boxes taller than the sensor."""
-    return tuple(b for b in map.walls + map.boxes if b.height > map.sensor.height)
 
 
 class LikelihoodField:
@@ -40,8 +35,9 @@ class LikelihoodField:
     Attributes
     ----------
     grid : ndarray (ny, nx)
-        Distance [m] at each cell centre: the unsigned distance to the nearest box surface (inside a box or wall,
-        the depth below its surface).
+        Distance [m] at each cell centre to the boundary of the free space (the arena less the scan-high boxes):
+        in free space the distance to the nearest wall or box, inside a box or beyond a wall how deep in it is
+        (a wall's or box's far side is no surface: no ray from the free space ends there).
     origin : ndarray (2,)
         World position [m] of cell (0, 0)'s centre.
     """
@@ -58,13 +54,10 @@ class LikelihoodField:
         ys = self.origin[1] + resolution * np.arange(ny)
         gx, gy = np.meshgrid(xs, ys)
         centres = np.column_stack([gx.ravel(), gy.ravel()])
-        boxes = scan_boxes(map)
-        dist = (
-            np.min([np.abs(b.signed_distance(centres)) for b in boxes], axis=0)
-            if boxes
-            else np.full(len(centres), np.inf)
-        )
-        self.grid = dist.reshape(ny, nx)
+        # the distance to the boundary of the free space (the arena less the scan-high boxes), whichever side the
+        # point is on: the far faces of the walls and boxes are no surface a ray could end on
+        tall = tuple(b for b in map.boxes if b.height > map.sensor.height)
+        self.grid = np.abs(map.clearance(centres, boxes=tall)).reshape(ny, nx)
         self.shape = (ny, nx)
 
     def distance(self, points: np.ndarray) -> np.ndarray:

@@ -57,7 +57,9 @@ class ParticleSettings:
     resample_threshold : float
         Resample a robot's cloud when its effective sample size is below this fraction of the particles.
     jitter : tuple of float
-        Least std [m, rad] of the roughening added to resampled particles.
+        Least and most std [m, rad] of the roughening added to resampled particles: (least position, least
+        heading, most position, most heading). The most keeps a direction the scan cannot see (along a flat wall)
+        from growing by the roughening at every resampling; the odometry's noise spreads it as it should.
     roughening : float
         The roughening's std is also at least this times the cloud's own std before resampling times the
         kernel bandwidth ``(4 / (N (d + 2)))^(1 / (d + 4))`` of a regularised particle filter (N particles, d = 3;
@@ -76,7 +78,7 @@ class ParticleSettings:
     motion_noise: float = 1.5
     motion_floor: tuple[float, float] = (0.005, 0.005)
     resample_threshold: float = 0.5
-    jitter: tuple[float, float] = (0.003, 0.003)
+    jitter: tuple[float, float, float, float] = (0.003, 0.003, 0.01, 0.01)
     roughening: float = 1.0
     init_spread: tuple[float, float, float] = (0.02, 0.02, 0.02)
 
@@ -97,7 +99,7 @@ class ParticleSettings:
                 raise ValueError(f"ParticleSettings.{name} must be in [0, 1], got {value!r}")
         if self.z_hit + self.z_rand <= 0:
             raise ValueError("ParticleSettings.z_hit + z_rand must be positive")
-        for name, size in (("motion_floor", 2), ("jitter", 2), ("init_spread", 3)):
+        for name, size in (("motion_floor", 2), ("jitter", 4), ("init_spread", 3)):
             value = tuple(getattr(self, name))
             if len(value) != size or not all(math.isfinite(float(x)) and float(x) >= 0 for x in value):
                 raise ValueError(f"ParticleSettings.{name} must be {size} numbers >= 0, got {value!r}")
@@ -208,8 +210,9 @@ class ParticleFilter:
         delta[:, 2] = wrap(delta[:, 2])
         std = np.sqrt(np.sum(w[:, None] * delta * delta, axis=0))
         floor = np.array([cfg.jitter[0], cfg.jitter[0], cfg.jitter[1]])
+        ceiling = np.maximum(floor, np.array([cfg.jitter[2], cfg.jitter[2], cfg.jitter[3]]))
         bandwidth = (4.0 / (p * 5.0)) ** (1.0 / 7.0)
-        scale = np.maximum(floor, cfg.roughening * bandwidth * std)
+        scale = np.clip(cfg.roughening * bandwidth * std, floor, ceiling)
         pts = old[idx] + rng.standard_normal((p, 3)) * scale
         pts[:, 2] = wrap(pts[:, 2])
         self.particles[i] = pts
