@@ -136,9 +136,11 @@ def rollout_layouts_command(
     methods: Sequence[str] = METHODS,
     baseline_path: str | os.PathLike | None = None,
     out_path: str | os.PathLike | None = None,
+    known_boxes: bool = False,
 ) -> dict:
     """``lfd rollout --task FAMILY --layouts N``: :func:`evaluate_layouts`; prints the summary, writes every
-    layout's rows (and runs) to ``out_path`` (JSON) when given.
+    layout's rows (and runs) to ``out_path`` (JSON) when given. ``known_boxes``: the guards know the layout's
+    boxes besides what their scans show.
 
     The seed of the drawn layouts must differ from the training layouts' seed: the same seed draws the same
     layouts (refused, with a message).
@@ -177,6 +179,7 @@ def rollout_layouts_command(
         conditions=conditions,
         methods=methods,
         progress=progress,
+        known_boxes=known_boxes,
     )
     if out_path is not None:
         atomic_write_text(out_path, json.dumps(_json_ready(result), indent=1))

@@ -34,6 +34,7 @@ from lfd.pipeline.stages import (
     demos_metrics,
     fit,
     fit_metrics,
+    obstacle_sources,
     preprocess,
     preprocess_onto,
     record_demos,
@@ -171,6 +172,8 @@ def rollout_command(
     policy_options: dict | None = None,
     time_limit: float | None = None,
     allow_other_map: bool = False,
+    obstacles: str = default("obstacles"),
+    localisation: str = default("localisation"),
 ) -> dict:
     """``lfd rollout``: :func:`closed_loop` of the policy (or ``"both"``) for every condition and region with
     ``n_starts`` starts each.
@@ -178,8 +181,10 @@ def rollout_command(
     Returns
     -------
     dict
-        JSON-ready: ``task``, ``model``, ``seed``, ``n_starts``, ``noise`` and ``results[policy][condition][region]``,
-        each a :func:`lfd.evaluation.rollout.summarize` dict; ``traces`` when written.
+        JSON-ready: ``task``, ``model``, ``seed``, ``n_starts``, ``noise``, ``sensor``, ``knows`` (per policy,
+        where its static and moving obstacles and its pose under noise came from: :func:`obstacle_sources`) and
+        ``results[policy][condition][region]``, each a :func:`lfd.evaluation.rollout.summarize` dict; ``traces``
+        when written.
     """
 
     kinds = BOTH_POLICIES if policy == "both" else (policy,)
@@ -200,6 +205,8 @@ def rollout_command(
         "seed": int(seed),
         "n_starts": int(n_starts),
         "noise": dict(NOISE),
+        "sensor": m.sensor.label,
+        "knows": {kind: obstacle_sources(kind, m, obstacles=obstacles, localisation=localisation) for kind in kinds},
         "results": {},
     }
     all_rollouts = {}
@@ -213,6 +220,8 @@ def rollout_command(
             policy_options=policy_options,
             time_limit=time_limit,
             allow_other_map=True,
+            obstacles=obstacles,
+            localisation=localisation,
         )
         summary["results"][kind] = {}
         for (condition, region), (s, rollouts) in results.items():
@@ -484,11 +493,10 @@ def cmd_rollout(args) -> int:
             methods=args.methods,
             baseline_path=args.baseline,
             out_path=args.out,
+            known_boxes=args.known_boxes,
         )
         return _print_summary(summary)
     _check_values(task=args.task)
-    if args.obstacles != "sensed" and args.policy != "stable":
-        raise ParameterError(f"--obstacles {args.obstacles} is an option of --policy stable only")
     summary = rollout_command(
         args.task,
         args.model,
@@ -499,7 +507,8 @@ def cmd_rollout(args) -> int:
         regions=args.regions,
         traces_out=args.traces,
         allow_other_map=args.allow_other_map,
-        policy_options={"obstacles": args.obstacles} if args.policy == "stable" else None,
+        obstacles=args.obstacles,
+        localisation=args.localisation,
     )
     return _print_summary(summary)
 
@@ -692,10 +701,18 @@ def add_parsers(add: Callable[..., argparse.ArgumentParser]) -> None:
     p.add_argument("--traces", default=None, help="write every trace to this .npz")
     p.add_argument(
         "--obstacles",
-        choices=("sensed", "map"),
-        default="sensed",
-        help="the stable policy's static obstacles: sensed by the depth scan (default) or the map's "
-        "boxes (for studies); with the moving box it always knows that box from the map",
+        choices=PARAMS["obstacles"].choices,
+        default=DEFAULTS["obstacles"],
+        help="what the policies know of the obstacles: 'sensed' (default: the scan; the moving box tracked from "
+        "it) or 'map' (for studies: the map's moving box for every policy, and the map's static boxes for the "
+        "stable one); the JSON's 'knows' says it per policy",
+    )
+    p.add_argument(
+        "--localisation",
+        choices=PARAMS["localisation"].choices,
+        default=DEFAULTS["localisation"],
+        help="how a robot with noisy odometry (the noise conditions) knows its pose: 'particles' (default: a "
+        "particle filter against the map), 'dead_reckoning', or 'odometry' (the exact pose, for studies)",
     )
     p.add_argument(
         "--allow-other-map",
@@ -714,6 +731,12 @@ def add_parsers(add: Callable[..., argparse.ArgumentParser]) -> None:
         choices=("state", "time"),
         default="state",
         help="with --layouts: the policy every method's mixture runs (default state: GMR of velocity on position)",
+    )
+    p.add_argument(
+        "--known-boxes",
+        action="store_true",
+        help="with --layouts: the policies' guards know the layout's boxes (which the TP-GMM is given as its task "
+        "parameters) besides what their scans show",
     )
     p.add_argument(
         "--methods",

@@ -197,6 +197,7 @@ def _closed_loop(
     localisation: str = "particles",
     obstacles: str = "sensed",
     onboard: Onboard | None = None,
+    observer=None,
 ) -> list[tuple]:
     """Run ``policy`` from all starts of ``world`` (an :class:`lfd.world.sim.MultiRobotWorld` just reset) at once.
 
@@ -204,7 +205,9 @@ def _closed_loop(
     world when it reaches the goal, touches anything, or at the time limit. The robots with odometry noise
     localise by ``localisation`` and every robot knows the moving obstacles by ``obstacles``
     (:mod:`lfd.evaluation.onboard`), from its perception stream :func:`lfd.evaluation.onboard.perception_seeds` of
-    its noise seed ``seeds``. Returns per start ``(trace, outcome, contact_steps)``.
+    its noise seed ``seeds``. ``observer(t, robots, onboard, tracks)``, when given, is called every command
+    period after the robots sensed (for recordings of what they know). Returns per start ``(trace, outcome,
+    contact_steps)``.
     """
     map, starts = world.map, world.starts
     n = len(starts)
@@ -273,6 +276,8 @@ def _closed_loop(
             odo = onboard.sense(t, act, odo, scan[act], angles)
         tracks = onboard.tracks(t, act)
         track_cols[act] = nearest_track(tracks, odo[:, :2])
+        if observer is not None:
+            observer(t, act, onboard, tracks)
         v, w = policy.commands(
             Observation(t, odo, d_obs[act], bearing[act], robots=act, tracks=tracks, scan=scan[act], scan_angles=angles)
         )
@@ -448,6 +453,80 @@ def run_rollout(
         )
     ref = reference_lengths(map, start[None, :2], costmap=costmap)[0] if reference else np.nan
     return _rollout(map, start, trace, outcome, contact_steps, reference_length=ref, moving_obstacle=moving_obstacle)
+
+
+def record_perception(
+    map: Map,
+    policy,
+    start,
+    *,
+    condition: str = "moving+noise",
+    seed: int = 0,
+    localisation: str = "particles",
+    obstacles: str = "sensed",
+    time_limit: float | None = None,
+    n_particles: int = 100,
+) -> tuple[Rollout, dict]:
+    """One rollout from ``start`` under ``condition`` with what the robot knows at every command period: its
+    particle cloud (the first ``n_particles`` particles, with their weights) and its tracks.
+
+    Returns
+    -------
+    rollout : Rollout
+    perception : dict of ndarray
+        ``t`` (k,) [s]; ``particles`` (k, p, 3) [m, m, rad] and ``weights`` (k, p) (empty p = 0 without the
+        filter); ``track_position``, ``track_velocity``, ``track_half_size`` (k, m, 2) [m, m/s, m] and
+        ``track_valid`` (k, m).
+    """
+    settings = condition_settings(condition)
+    check_localisation(localisation)
+    check_obstacles(obstacles)
+    start = np.asarray(start, dtype=float)
+    log: dict[str, list] = {k: [] for k in ("t", "particles", "weights", "position", "velocity", "half", "valid")}
+
+    def observer(t, robots, onboard, tracks):
+        if len(robots) == 0:
+            return
+        log["t"].append(t)
+        use = onboard.uses_particles
+        p = min(int(n_particles), onboard.filter.settings.n_particles) if use else 0
+        log["particles"].append(onboard.filter.particles[0, :p].copy() if use else np.empty((0, 3)))
+        log["weights"].append(onboard.filter.weights([0])[0, :p] if use else np.empty(0))
+        log["position"].append(tracks.position[0])
+        log["velocity"].append(tracks.velocity[0])
+        log["half"].append(tracks.half_size[0])
+        log["valid"].append(tracks.valid[0])
+
+    seeds = _noise_seeds(seed, 1)
+    with _world(map, start[None, :], seeds, **settings) as world:
+        ((trace, outcome, contact_steps),) = _closed_loop(
+            world,
+            policy,
+            time_limit=float(map.time_limit if time_limit is None else time_limit),
+            seeds=seeds,
+            localisation=localisation,
+            obstacles=obstacles,
+            observer=observer,
+        )
+    run = _rollout(
+        map, start, trace, outcome, contact_steps, reference_length=np.nan, moving_obstacle=settings["moving_obstacle"]
+    )
+    width = max((len(v) for v in log["valid"]), default=1)
+
+    def pad(rows, shape):
+        return np.array([np.pad(r, [(0, width - len(r))] + [(0, 0)] * (len(shape))) for r in rows]).reshape(
+            len(rows), width, *shape
+        )
+
+    return run, {
+        "t": np.array(log["t"]),
+        "particles": np.array(log["particles"]),
+        "weights": np.array(log["weights"]),
+        "track_position": pad(log["position"], (2,)),
+        "track_velocity": pad(log["velocity"], (2,)),
+        "track_half_size": pad(log["half"], (2,)),
+        "track_valid": pad(log["valid"], ()).astype(bool),
+    }
 
 
 def condition_settings(condition: str) -> dict:

@@ -23,6 +23,7 @@ import numpy as np
 
 from lfd.models.gmr import GMR
 from lfd.policies.guard import Guard, SensedGuard
+from lfd.policies.modulation import modulate_planar
 from lfd.policies.unicycle import Fusion, unicycle_command
 from lfd.world.perception.tracking import Tracks
 
@@ -257,6 +258,25 @@ class UnicyclePolicy(Policy):
         super().reset(robots)
         self._guard.reset(self.n_robots)
 
+    def modulated(self, observation: Observation, u) -> np.ndarray:
+        """The planar velocities u (n, 2) [m/s] modulated by each robot's nearest sensed point when the settings'
+        guard asks for it (:attr:`lfd.policies.guard.Guard.modulation`): Γ = 1 at ``modulation_gap`` from the
+        body, nothing beyond ``modulation_cutoff``."""
+        g = self._guard.guard
+        if not (g.enabled and g.modulation) or len(u) == 0:
+            return u
+        d, normal = self._guard.nearest(
+            observation.t,
+            observation.robots,
+            observation.odometry,
+            observation.scan,
+            observation.scan_angles,
+            observation.tracks,
+        )
+        gamma = d / (g.radius + g.modulation_gap)
+        out = modulate_planar(u, gamma[:, None], normal[:, None, :], cutoff=g.modulation_cutoff)
+        return np.where(np.isfinite(gamma)[:, None], out, u)
+
     def guarded(self, observation: Observation, v) -> np.ndarray:
         """The policy's v (n,) [m/s] lowered by its :class:`lfd.policies.guard.SensedGuard` (the settings'
         ``guard``): no commanded motion into what the observation's scan and tracks show."""
@@ -346,3 +366,46 @@ def add_obstacle_term(fusion: Fusion, settings, d_mean, d_var, obstacle_distance
     n1, n2 = -np.cos(a), -np.sin(a)
     fusion.add_row(n1, n2, settings.obstacle_weight / var, floor, d - n1 * x1 - n2 * x2, where=active)
     return active
+
+
+#: The fractions of its planar velocity a policy tries, fastest first, when it waits for a tracked obstacle.
+WAIT_LEVELS = (1.0, 0.5, 0.25, 0.0)
+
+
+#: Tracks slower than this [m/s] are not waited for: a standing box is in the way for good, and going round it is
+#: the obstacle terms' job.
+WAIT_SPEED = 0.05
+
+
+def wait_factor(u, x, tracks, *, radius: float, horizon: float, margin: float) -> np.ndarray:
+    """How much of its planar velocity each robot keeps (n,) in [0, 1] to let tracked obstacles pass.
+
+    Robot i at x (n, 2) [m] moving at u (n, 2) [m/s] and a confirmed track of ``tracks`` that moves (faster than
+    :data:`WAIT_SPEED`; its centre goes on at its velocity) are in conflict at the speed k·u when, both on
+    straight lines, they come within ``radius + margin`` plus the track's half diagonal of each other within
+    ``horizon`` [s]. The robot keeps the largest k of :data:`WAIT_LEVELS` free of conflict; where even standing
+    still is not (the obstacle comes at the robot), waiting helps nothing and k = 1: stepping aside is the
+    obstacle terms' and the guard's job."""
+    n = len(u)
+    if tracks is None:
+        return np.ones(n)
+    moving = tracks.valid & (np.hypot(tracks.velocity[..., 0], tracks.velocity[..., 1]) > WAIT_SPEED)
+    if not moving.any():
+        return np.ones(n)
+    d = tracks.position - x[:, None, :]  # (n, m, 2)
+    reach = radius + margin + np.hypot(tracks.half_size[..., 0], tracks.half_size[..., 1])
+
+    def conflict(k):
+        r = tracks.velocity - k * u[:, None, :]
+        rr = np.sum(r * r, axis=-1)
+        tau = np.clip(-np.sum(d * r, axis=-1) / np.where(rr > 1e-12, rr, 1.0), 0.0, horizon)
+        closest = np.hypot(d[..., 0] + r[..., 0] * tau, d[..., 1] + r[..., 1] * tau)
+        return np.any(moving & (closest < reach), axis=1)
+
+    keep = np.zeros(n)
+    found = np.zeros(n, bool)
+    for k in WAIT_LEVELS:
+        free = ~found & ~conflict(k)
+        keep = np.where(free, k, keep)
+        found |= free
+    return np.where(found, keep, 1.0)

@@ -18,8 +18,9 @@ a depth camera's blind zone stops forward motion toward whatever is in it), the 
 ``reach`` of the robot
 remembered in the world frame of the robot's pose estimate until the robot has driven ``memory_distance`` since
 (or for ``memory`` seconds at most: a narrow depth scan sees ahead only, and a box face the robot creeps up to at
-an angle, or a corner it turns past, leaves its view while it is still beside it), and the nearest point of every
-tracked footprint (:class:`lfd.world.perception.tracking.Tracks`).
+an angle, or a corner it turns past, leaves its view while it is still beside it) or a new scan sees through it
+(a box that moved on: the costmaps' ray clearing), and the nearest point of every tracked footprint
+(:class:`lfd.world.perception.tracking.Tracks`).
 """
 
 from __future__ import annotations
@@ -29,10 +30,13 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from lfd.world.maps import Sensor
+from lfd.world.maps import Box, Sensor
 from lfd.world.perception.tracking import Tracks
 
-__all__ = ["Guard", "SensedGuard", "approach_limit"]
+__all__ = ["Guard", "SensedGuard", "approach_limit", "box_points", "CLEAR"]
+
+#: A remembered point is forgotten when a new scan's ray toward it reads this much [m] beyond it.
+CLEAR = 0.1
 
 
 @dataclass(frozen=True)
@@ -51,14 +55,25 @@ class Guard:
     rate : float
         [1/s] How fast the gap above ``margin`` may close (times that gap).
     memory, memory_distance : float
-        Points of earlier scans are kept for at most ``memory`` [s] and until the robot has driven
-        ``memory_distance`` [m] since (either 0: the last scan only).
+        Points of earlier scans are kept for at most ``memory`` [s] (default: no limit; a point still there must
+        not be forgotten while the robot waits beside it) and until the robot has driven ``memory_distance`` [m]
+        since (either 0: the last scan only), unless a new scan sees through them.
     reach : float
         [m] Points farther than this from the robot's centre when they are seen are not remembered.
     memory_points : int
         Remembered points per robot (the oldest make way).
     blind_gap : float
         [m] Where a reading at the sensor's minimum range is taken to be: this far from the body along its ray.
+    modulation : bool
+        Whether the time- and state-driven policies modulate their planar velocity by the nearest sensed point
+        (:meth:`SensedGuard.nearest`; :func:`lfd.policies.modulation.modulate_planar`, the surface through it
+        facing the robot): the flow toward it stops at ``modulation_gap`` [m] from the body and goes round it,
+        within ``modulation_cutoff`` (Γ < 1 + cutoff). The guard's cap on v stays whatever the law asks.
+    boxes : tuple of lfd.world.maps.Box
+        Static boxes known beside what the scan shows (default none: the guard knows what the robot senses). The
+        layout study gives the TP-GMM policy its layout's boxes, which it is given anyway as its task parameters
+        (:func:`lfd.studies.new_layouts.evaluate_layouts`): a 57° scan that never looked at a box's corner
+        cannot keep the robot off it.
     sensor : lfd.world.maps.Sensor, optional
         The scan's range limits (a reading at either says nothing of where the obstacle is); None: every finite
         reading is a point. :meth:`~lfd.policies.base.UnicyclePolicy.for_map` puts the map's in.
@@ -68,27 +83,54 @@ class Guard:
     radius: float = 0.177
     margin: float = 0.03
     rate: float = 2.0
-    memory: float = 10.0
-    memory_distance: float = 0.5
+    memory: float = math.inf
+    memory_distance: float = 1.5
     reach: float = 1.0
-    memory_points: int = 192
+    memory_points: int = 256
     blind_gap: float = 0.0
+    modulation: bool = True
+    modulation_gap: float = 0.1
+    modulation_cutoff: float = 1.0
+    boxes: tuple = ()
     sensor: Sensor | None = None
 
     def __post_init__(self):
-        if not isinstance(self.enabled, bool):
-            raise ValueError(f"Guard.enabled must be true or false, got {self.enabled!r}")
+        for name in ("enabled", "modulation"):
+            if not isinstance(getattr(self, name), bool):
+                raise ValueError(f"Guard.{name} must be true or false, got {getattr(self, name)!r}")
+        for name in ("modulation_gap", "modulation_cutoff"):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value) or value <= 0:
+                raise ValueError(f"Guard.{name} must be a positive number, got {value!r}")
         for name in ("radius", "margin", "rate", "memory", "memory_distance", "reach", "blind_gap"):
             value = getattr(self, name)
-            if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value) or value < 0:
+            number = not isinstance(value, bool) and isinstance(value, (int, float)) and not math.isnan(value)
+            if not number or value < 0 or (math.isinf(value) and name != "memory"):
                 raise ValueError(f"Guard.{name} must be a number >= 0, got {value!r}")
         if self.rate <= 0:
             raise ValueError(f"Guard.rate must be positive, got {self.rate!r}")
         m = self.memory_points
         if isinstance(m, bool) or not isinstance(m, int) or m < 1:
             raise ValueError(f"Guard.memory_points must be a whole number >= 1, got {m!r}")
+        if not all(isinstance(b, Box) for b in self.boxes):
+            raise ValueError(f"Guard.boxes must be lfd.world.maps.Box, got {self.boxes!r}")
+        object.__setattr__(self, "boxes", tuple(self.boxes))
         if self.sensor is not None and not isinstance(self.sensor, Sensor):
             raise ValueError(f"Guard.sensor must be a lfd.world.maps.Sensor, got {self.sensor!r}")
+
+
+def box_points(boxes, xy: np.ndarray) -> np.ndarray:
+    """The nearest point (k, b, 2) [m] of each of the b boxes (turned by their yaw) to each of k points (k, 2)."""
+    out = np.empty((len(xy), len(boxes), 2))
+    for j, b in enumerate(boxes):
+        c, s = math.cos(b.yaw), math.sin(b.yaw)
+        d = xy - b.center
+        lx, ly = c * d[:, 0] + s * d[:, 1], -s * d[:, 0] + c * d[:, 1]
+        hx, hy = b.half_extents
+        lx, ly = np.clip(lx, -hx, hx), np.clip(ly, -hy, hy)
+        out[:, j, 0] = b.center[0] + c * lx - s * ly
+        out[:, j, 1] = b.center[1] + s * lx + c * ly
+    return out
 
 
 def approach_limit(poses: np.ndarray, points: np.ndarray, valid: np.ndarray, guard: Guard) -> np.ndarray:
@@ -118,13 +160,23 @@ class SensedGuard:
         self.points[..., 0] = -np.inf
         self.odometer = np.zeros(n)  # distance each robot has driven [m]
         self.last_x = np.full((n, 2), np.nan)
-        self.head = np.zeros(n, dtype=int)
         self.scan_t = np.full(n, -np.inf)  # when each robot's last new scan came
+        self.observed = np.full(n, np.nan)  # when each robot was last observed
         self._last_scan: np.ndarray | None = None
+
+    def _kept(self, robots, t: float) -> np.ndarray:
+        """Which remembered points (k, cap) robots still keep at time t: not older than ``memory``, not driven
+        ``memory_distance`` past, or of the last scan."""
+        g = self.guard
+        mem = self.points[robots]
+        recent = (mem[..., 0] >= t - g.memory) & (self.odometer[robots, None] - mem[..., 3] <= g.memory_distance)
+        return recent | (mem[..., 0] >= self.scan_t[robots, None])
 
     def _remember(self, rows, t, odometry, scan, angles) -> None:
         """Put the points of new scans (k, n_rays) of robots ``rows`` (k,), seen from their poses now, within
-        ``reach`` into the robots' rings (nearest first, at most half the ring per scan)."""
+        ``reach`` into the robots' memories (nearest first, at most half the memory per scan), each in place of a
+        forgotten point, else of the one farthest from the robot (a wall ahead must not push out the face beside
+        the robot)."""
         g = self.guard
         r = np.asarray(scan, float)
         lo = self.sensor.range_min if self.sensor is not None else 0.0
@@ -138,37 +190,75 @@ class SensedGuard:
         a = odometry[:, 2, None] + angles[order]
         x = odometry[:, 0, None] + rk * np.cos(a)
         y = odometry[:, 1, None] + rk * np.sin(a)
-        slots = (self.head[rows, None] + np.cumsum(ok, axis=1) - 1) % cap
+        mem = self.points[rows]
+        far = np.hypot(mem[..., 1] - odometry[:, 0, None], mem[..., 2] - odometry[:, 1, None])
+        kept = self._kept(rows, t)
+        # forgotten slots first, then the farthest: the new points (nearest first) take the first of them
+        order_slots = np.argsort(np.where(kept, -far, -np.inf), axis=1, kind="stable")[:, :k]
+        slots = np.take_along_axis(order_slots, np.maximum(np.cumsum(ok, axis=1) - 1, 0), axis=1)
         rr = np.repeat(rows[:, None], k, axis=1)
         odo = np.broadcast_to(self.odometer[rows, None], ok.shape)
         self.points[rr[ok], slots[ok]] = np.column_stack([np.full(int(ok.sum()), t), x[ok], y[ok], odo[ok]])
-        self.head[rows] = (self.head[rows] + ok.sum(axis=1)) % cap
         self.scan_t[rows] = t
+
+    def _clear(self, rows, odometry, scan, angles) -> None:
+        """Forget remembered points of robots ``rows`` that their new scans see through: inside the view, and the
+        ray toward the point reads ``CLEAR`` beyond it (a box that moved on, a point misplaced by the pose)."""
+        if self.sensor is None:
+            return
+        s = self.sensor
+        mem = self.points[rows]
+        dx, dy = mem[..., 1] - odometry[:, 0, None], mem[..., 2] - odometry[:, 1, None]
+        rho = np.hypot(dx, dy)
+        bearing = np.angle(np.exp(1j * (np.arctan2(dy, dx) - odometry[:, 2, None])))
+        n_rays = scan.shape[1]
+        if s.full_circle:
+            ray = np.rint((bearing + np.pi) / (2 * np.pi / n_rays)).astype(int) % n_rays
+            inside = np.ones(bearing.shape, bool)
+        else:
+            step = s.fov / max(n_rays - 1, 1)
+            ray = np.clip(np.rint((bearing + s.fov / 2) / step).astype(int), 0, n_rays - 1)
+            inside = np.abs(bearing) <= s.fov / 2
+        reading = np.take_along_axis(scan, ray, axis=1)
+        through = inside & (rho > s.range_min) & (reading > s.range_min + 1e-6) & (reading > rho + CLEAR)
+        self.points[rows, :, 0] = np.where(through, -np.inf, mem[..., 0])
+
+    def observe(self, t: float, robots, odometry, scan=None, angles=None) -> None:
+        """Take the robots' poses (k, 5 odometry rows) and last scans (k, n_rays) at ``angles`` at time ``t``: the
+        odometers advance; a scan that differs from the one a robot gave last is new: it clears what it sees
+        through and its points, placed from the pose now (the scan is as old as this command period), are
+        remembered."""
+        robots = np.asarray(robots, dtype=int)
+        odo = np.asarray(odometry, float)
+        step = np.hypot(*(odo[:, :2] - self.last_x[robots]).T)
+        self.odometer[robots] += np.where(np.isfinite(step), step, 0.0)
+        self.last_x[robots] = odo[:, :2]
+        if scan is None:
+            return
+        scan = np.asarray(scan, float)
+        if self._last_scan is None or self._last_scan.shape[1] != scan.shape[1]:
+            self._last_scan = np.full((len(self.odometer), scan.shape[1]), np.nan)
+        new = ~np.all(scan == self._last_scan[robots], axis=1)
+        rows = np.flatnonzero(new)
+        if len(rows):
+            angles = np.asarray(angles, float)
+            self._clear(robots[rows], odo[rows], scan[rows], angles)
+            self._remember(robots[rows], t, odo[rows], scan[rows], angles)
+            self._last_scan[robots[rows]] = scan[rows]
 
     def limit(self, t: float, robots, odometry, v, scan=None, angles=None, tracks: Tracks | None = None):
         """The guarded v (k,) of robots ``robots`` (k,) at time ``t`` [s] with poses ``odometry[:, :3]``, their
-        commanded ``v`` (k,) [m/s], the last scan (k, n_rays) [m] at ``angles`` (n_rays,) [rad] and their tracks.
-
-        A scan that differs from the one a robot gave the guard last is new: its points are placed from the pose
-        now (the scan is as old as this command period) and remembered."""
+        commanded ``v`` (k,) [m/s], the last scan (k, n_rays) [m] at ``angles`` (n_rays,) [rad] and their tracks
+        (:meth:`observe` first, unless done at this t)."""
         g = self.guard
         v = np.asarray(v, float)
         if not g.enabled or len(v) == 0:
             return v
         robots = np.asarray(robots, dtype=int)
         odo = np.asarray(odometry, float)
-        step = np.hypot(*(odo[:, :2] - self.last_x[robots]).T)
-        self.odometer[robots] += np.where(np.isfinite(step), step, 0.0)
-        self.last_x[robots] = odo[:, :2]
-        if scan is not None:
-            scan = np.asarray(scan, float)
-            if self._last_scan is None or self._last_scan.shape[1] != scan.shape[1]:
-                self._last_scan = np.full((len(self.head), scan.shape[1]), np.nan)
-            new = ~np.all(scan == self._last_scan[robots], axis=1)
-            rows = np.flatnonzero(new)
-            if len(rows):
-                self._remember(robots[rows], t, odo[rows], scan[rows], np.asarray(angles, float))
-                self._last_scan[robots[rows]] = scan[rows]
+        if not np.all(self.observed[robots] == t):
+            self.observe(t, robots, odo, scan, angles)
+            self.observed[robots] = t
         limit = np.full(len(v), np.inf)
         if scan is not None and self.sensor is not None and self.sensor.range_min > 0:
             # readings at the minimum range: an obstacle somewhere nearer along the ray, taken blind_gap off the body
@@ -177,10 +267,7 @@ class SensedGuard:
             a = odo[:, 2, None] + np.asarray(angles, float)[None, :]
             pts = np.stack([odo[:, 0, None] + rho * np.cos(a), odo[:, 1, None] + rho * np.sin(a)], axis=-1)
             limit = approach_limit(odo, pts, blind, g)
-        mem = self.points[robots]
-        recent = (mem[..., 0] >= t - g.memory) & (self.odometer[robots, None] - mem[..., 3] <= g.memory_distance)
-        keep = recent | (mem[..., 0] >= self.scan_t[robots, None])
-        limit = np.minimum(limit, approach_limit(odo, mem[..., 1:3], keep, g))
+        limit = np.minimum(limit, approach_limit(odo, self.points[robots][..., 1:3], self._kept(robots, t), g))
         if tracks is not None:
             boxes = tracks.boxes()
             near = np.stack(
@@ -191,4 +278,52 @@ class SensedGuard:
                 axis=-1,
             )
             limit = np.minimum(limit, approach_limit(odo, near, tracks.valid & np.isfinite(near[..., 0]), g))
+        if g.boxes:
+            known = box_points(g.boxes, odo[:, :2])
+            limit = np.minimum(limit, approach_limit(odo, known, np.ones(known.shape[:2], bool), g))
         return np.minimum(v, np.maximum(limit, 0.0))
+
+    def nearest(self, t: float, robots, odometry, scan=None, angles=None, tracks: Tracks | None = None):
+        """The nearest sensed point of each robot: distance (k,) [m] from its centre (inf: none) and the unit
+        normal (k, 2) from the point toward the robot; among the remembered points, the readings at the minimum
+        range (at that range along their rays) and the tracked footprints (:meth:`observe` first, unless done at
+        this t)."""
+        robots = np.asarray(robots, dtype=int)
+        odo = np.asarray(odometry, float)
+        if not np.all(self.observed[robots] == t):
+            self.observe(t, robots, odo, scan, angles)
+            self.observed[robots] = t
+        mem = self.points[robots]
+        pts, ok = [mem[..., 1:3]], [self._kept(robots, t)]
+        if scan is not None and self.sensor is not None and self.sensor.range_min > 0:
+            blind = np.isfinite(scan) & (scan <= self.sensor.range_min + 1e-6)
+            a = odo[:, 2, None] + np.asarray(angles, float)[None, :]
+            rho = self.sensor.range_min
+            pts.append(np.stack([odo[:, 0, None] + rho * np.cos(a), odo[:, 1, None] + rho * np.sin(a)], axis=-1))
+            ok.append(blind)
+        if tracks is not None:
+            boxes = tracks.boxes()
+            near = np.stack(
+                [
+                    np.clip(odo[:, None, 0], boxes[..., 0], boxes[..., 1]),
+                    np.clip(odo[:, None, 1], boxes[..., 2], boxes[..., 3]),
+                ],
+                axis=-1,
+            )
+            pts.append(near)
+            ok.append(tracks.valid & np.isfinite(near[..., 0]))
+        if self.guard.boxes:
+            known = box_points(self.guard.boxes, odo[:, :2])
+            pts.append(known)
+            ok.append(np.ones(known.shape[:2], bool))
+        p, valid = np.concatenate(pts, axis=1), np.concatenate(ok, axis=1)
+        dx, dy = odo[:, 0, None] - p[..., 0], odo[:, 1, None] - p[..., 1]
+        dist = np.where(valid, np.hypot(dx, dy), np.inf)
+        j = np.argmin(dist, axis=1)
+        rows = np.arange(len(j))
+        d = dist[rows, j]
+        safe = np.where(np.isfinite(d) & (d > 1e-9), d, 1.0)
+        normal = np.column_stack(
+            [np.where(np.isfinite(d), dx[rows, j] / safe, 1.0), np.where(np.isfinite(d), dy[rows, j] / safe, 0.0)]
+        )
+        return d, normal

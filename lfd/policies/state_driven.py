@@ -248,6 +248,7 @@ class StateDrivenPolicy(UnicyclePolicy):
                 fusion, settings, d_mean[:, 0], d_cov[:, 0, 0], d_obs, bearing, theta, x1, x2
             )
         target, u = fused_velocity(fusion, x1, x2, h)
+        u = self.modulated(observation, u)
         v, w = self.to_unicycle(u, theta)
         asked = v
         v = self.guarded(observation, v)

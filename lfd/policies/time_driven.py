@@ -19,6 +19,7 @@ from lfd.policies.base import (
     gmr_of,
     mixture_duration,
     output_slices,
+    wait_factor,
 )
 from lfd.policies.guard import Guard
 from lfd.policies.unicycle import Fusion, inv2
@@ -68,6 +69,10 @@ class TimeDrivenSettings:
         [s], see ``retrieval``.
     duration : float, optional
         Length [s] of the mixture's time axis; default :func:`lfd.policies.base.mixture_duration`.
+    wait_horizon, wait_margin : float
+        The wait for tracked obstacles (:func:`lfd.policies.base.wait_factor`): over ``wait_horizon`` [s] the
+        robot keeps the largest share of its velocity that passes no track within its radius plus
+        ``wait_margin`` [m] (plus the track's half diagonal), and its phase waits with it. 0 horizon: no wait.
     guard : lfd.policies.guard.Guard
         The guard on v every command passes last: no motion into a sensed obstacle (:mod:`lfd.policies.guard`).
     """
@@ -85,6 +90,8 @@ class TimeDrivenSettings:
     retrieval: str = "precomputed"
     grid_step: float = 0.01
     duration: float | None = None
+    wait_horizon: float = 3.0
+    wait_margin: float = 0.15
     guard: Guard = Guard()
 
     def __post_init__(self):
@@ -94,6 +101,7 @@ class TimeDrivenSettings:
             raise ValueError(f"TimeDrivenSettings.guard must be a lfd.policies.guard.Guard, got {self.guard!r}")
         check_fields(self, positive=("k_heading", "horizon", "lag_scale", "max_rate", "grid_step"))
         check_fields(self, non_negative=("obstacle_weight", "obstacle_noise"), finite=("obstacle_sigmas",))
+        check_fields(self, non_negative=("wait_horizon", "wait_margin"))
         if self.duration is not None:
             check_fields(self, positive=("duration",))
         check_choice(self, "phase", ("progress", "clock"))
@@ -216,12 +224,32 @@ class TimeDrivenPolicy(UnicyclePolicy):
                 fusion, settings, means[:, 2, i], covs[:, 2, i, i], d_obs, bearing, theta, x1, x2
             )
         target, u = fused_velocity(fusion, x1, x2, h)
+        wait = np.ones(n)
+        if settings.wait_horizon > 0:
+            # a tracked obstacle about to cross the way: slow down, the clock with the robot, and let it pass
+            wait = wait_factor(
+                u,
+                odo[:, :2],
+                observation.tracks,
+                radius=settings.guard.radius,
+                horizon=settings.wait_horizon,
+                margin=settings.wait_margin,
+            )
+            u = u * wait[:, None]
+        u = self.modulated(observation, u)
         v, w = self.to_unicycle(u, theta)
         asked = v
         v = self.guarded(observation, v)
         if not clock:
-            self._phase[robots] = np.minimum(phase + rate * settings.limits.command_period, self.duration)
+            self._phase[robots] = np.minimum(phase + wait * rate * settings.limits.command_period, self.duration)
         self.last_ = dict(
-            phase=s, target=target, u=u, lag=lag, rate=rate, obstacle_active=obstacle_active, guarded=v < asked
+            phase=s,
+            target=target,
+            u=u,
+            lag=lag,
+            rate=rate,
+            obstacle_active=obstacle_active,
+            guarded=v < asked,
+            wait=wait,
         )
         return v, w

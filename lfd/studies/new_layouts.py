@@ -29,7 +29,7 @@ from __future__ import annotations
 import fnmatch
 import math
 from collections.abc import Iterable, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
@@ -41,6 +41,7 @@ from lfd.evaluation.rollout import condition_settings, evaluate, sample_starts
 from lfd.models.gmm import GMMEstimator
 from lfd.models.mixture import Mixture
 from lfd.models.tpgmm import TaskParameterizedMixture, TPGMMError, TPGMMEstimator, demo_frames, select_tp_model
+from lfd.policies.guard import Guard
 from lfd.policies.registry import make_policy
 from lfd.policies.state_driven import StateDrivenSettings
 from lfd.policies.time_driven import TimeDrivenSettings
@@ -377,6 +378,7 @@ def evaluate_layouts(
     time_limit: float | None = None,
     keep_paths: bool = False,
     progress=None,
+    known_boxes: bool = False,
 ) -> dict:
     """Closed loop of the TP-GMM policy and its baselines on ``n_layouts`` layouts drawn with ``seed``.
 
@@ -397,6 +399,9 @@ def evaluate_layouts(
         :data:`LAYOUT_SETTINGS` ``[policy]``); the map's limits and sensor replace the settings'.
     keep_paths : bool
         Keep every run's path (x, y every 0.5 s) in its run entry, ``path``.
+    known_boxes : bool
+        Give every policy's guard (:class:`lfd.policies.guard.Guard`) the layout's boxes besides what its scan
+        shows: the TP-GMM is given them anyway, as its task parameters.
     progress : callable, optional
         Called with (layout index, rows of that layout) after each layout.
 
@@ -425,6 +430,11 @@ def evaluate_layouts(
     out = []
     for layout in layouts:
         m = layout.map
+        layout_settings = (
+            replace(settings, guard=replace(settings.guard, boxes=m.boxes))
+            if known_boxes and isinstance(getattr(settings, "guard", None), Guard)
+            else settings
+        )
         stream = np.random.SeedSequence([int(seed), layout.index])
         starts = sample_starts(m, n_starts, "demo", seed=int(stream.generate_state(1)[0]))
         mixtures = {}
@@ -459,7 +469,7 @@ def evaluate_layouts(
                     for mixture, start in zip(per_start, starts):
                         _, r = evaluate(
                             m,
-                            make_policy(policy, mixture, m, settings),
+                            make_policy(policy, mixture, m, layout_settings),
                             start[None],
                             seed=noise_seed,
                             condition=condition,
@@ -470,7 +480,7 @@ def evaluate_layouts(
                 else:
                     _, runs = evaluate(
                         m,
-                        make_policy(policy, mix, m, settings),
+                        make_policy(policy, mix, m, layout_settings),
                         starts,
                         seed=noise_seed,
                         condition=condition,
@@ -508,6 +518,8 @@ def evaluate_layouts(
         n_layouts=len(layouts),
         n_starts=int(n_starts),
         policy=policy,
+        sensor=layouts[0].map.sensor.label if layouts else None,
+        known_boxes=bool(known_boxes),
         conditions=list(conditions),
         methods=[m for m in METHODS if m in methods],
         draw_report=report,

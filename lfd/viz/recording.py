@@ -22,6 +22,9 @@ Entity tree (2-D world in metres, ROS frame: x forward/right on the map, y up)::
     world/rollouts/<group>/<outcome>/{paths, poses, headings}  a group of rollouts (notebook 06: one condition and
                                               start region), one entity per outcome; poses, headings on "time"
     world/rollouts/<group>/<i>/{path, pose, heading}  one rollout (notebook 05's reference run)
+    world/perception/<group>/{particles, estimate, truth, tracks, track_velocities}  what one robot knew over a
+                                              run (notebook 06): its particle cloud and estimate beside its true
+                                              pose, its tracked footprints and their velocities, on "time"
     notes/{legend, gmm}                       markdown: what each colour means; the components' priors
 
 Times are logged on the timeline ``time`` as durations in seconds (the demo's or rollout's own clock).
@@ -69,6 +72,10 @@ _COLORS = {
     "computed": (30, 110, 200),
     "recorded": (240, 140, 20),
     "unknown": (150, 150, 150),
+    "particles": (30, 110, 200),
+    "estimate": (10, 60, 160),
+    "truth": (20, 20, 20),
+    "track": (200, 60, 200),
 }
 #: Rollout outcomes (as :class:`lfd.evaluation.rollout.Rollout` names them), their colour and what the legend says.
 OUTCOMES = {"goal": ((20, 150, 60), "green"), "contact": ((215, 35, 35), "red"), "timeout": ((235, 150, 0), "amber")}
@@ -86,6 +93,9 @@ LEGEND = f"""\
 ({OUTCOMES["timeout"][1]}); path, robot position and heading at the time cursor; failures over successes.
 
 **Controls**: computed (blue) and recorded (orange) v [m/s] and \u03c9 [rad/s].
+
+**Perception**: one robot's particle cloud (blue dots) and pose estimate (dark blue) beside its true pose (black), \
+its tracked footprints (magenta boxes) and their velocities (arrows, the distance covered in 1 s).
 
 Each demonstration and rollout runs on its own clock from 0 on the `time` timeline [s].
 """
@@ -110,6 +120,7 @@ _MAP_VIEWS = {
     "GMM": ["/world/demos/processed/**", "/world/gmm/**"],
     "GMR": ["/world/demos/processed/**", "/world/gmr/**"],
     "Rollouts": ["/world/rollouts/**", "/world/demos/processed/**"],
+    "Perception": ["/world/perception/**"],
 }
 
 
@@ -141,7 +152,7 @@ def blueprint(active_tab: str = "Rollouts") -> rerun.blueprint.Blueprint:
             name=name,
             origin="/",
             contents=[f"+ {p}" for p in ["/world", "/world/map/**", *extra]]
-            + ([] if name == "Rollouts" else ["- /world/map/moving_obstacle"]),
+            + ([] if name in ("Rollouts", "Perception") else ["- /world/map/moving_obstacle"]),
         )
         for name, extra in _MAP_VIEWS.items()
     ]
@@ -561,6 +572,63 @@ class Recorder:
                 static=True,
             )
             self._series(f"{base}/headings", times, rr.Arrows2D.columns(origins=xy, vectors=heading).partition(lengths))
+
+    def log_perception(self, group: str, trace_columns, perception: dict) -> None:
+        """What one robot knew over a run (:func:`lfd.evaluation.rollout.record_perception`).
+
+        Parameters
+        ----------
+        group : str
+            E.g. ``"moving+noise/demo"``.
+        trace_columns : ndarray (n, 5)
+            The run's trace columns t, x, y, x_est, y_est (``Rollout.columns``).
+        perception : dict
+            ``t``, ``particles``, ``track_position``, ``track_velocity``, ``track_half_size``, ``track_valid``.
+
+        Logs ``world/perception/<group>/{particles, estimate, truth, tracks, track_velocities}`` on ``time``.
+        """
+        base = f"world/perception/{group}"
+        t_run = np.asarray(trace_columns[:, 0], float)
+        for name, cols, radius in (("truth", [1, 2], 0.03), ("estimate", [3, 4], 0.025)):
+            self.stream.log(
+                f"{base}/{name}",
+                rr.Points2D.from_fields(colors=[_COLORS[name]], radii=[radius], draw_order=_DRAW_ORDER["heading"] + 1),
+                static=True,
+            )
+            self._series(f"{base}/{name}", t_run, rr.Points2D.columns(positions=trace_columns[:, cols]))
+        t = np.asarray(perception["t"], float)
+        if len(t) == 0:
+            return
+        particles = np.asarray(perception["particles"], float)
+        if particles.size:
+            self.stream.log(
+                f"{base}/particles",
+                rr.Points2D.from_fields(colors=[_COLORS["particles"]], radii=[0.008], draw_order=_DRAW_ORDER["pose"]),
+                static=True,
+            )
+            lengths = np.full(len(t), particles.shape[1])
+            self._series(
+                f"{base}/particles",
+                t,
+                rr.Points2D.columns(positions=particles[..., :2].reshape(-1, 2)).partition(lengths),
+            )
+        valid = np.asarray(perception["track_valid"], bool)
+        pos = np.asarray(perception["track_position"], float)[valid]
+        half = np.asarray(perception["track_half_size"], float)[valid]
+        vel = np.asarray(perception["track_velocity"], float)[valid]
+        lengths = valid.sum(axis=1)
+        self.stream.log(
+            f"{base}/tracks",
+            rr.Boxes2D.from_fields(colors=[_COLORS["track"]], radii=[0.015], draw_order=_DRAW_ORDER["pose"]),
+            static=True,
+        )
+        self._series(f"{base}/tracks", t, rr.Boxes2D.columns(half_sizes=half, centers=pos).partition(lengths))
+        self.stream.log(
+            f"{base}/track_velocities",
+            rr.Arrows2D.from_fields(colors=[_COLORS["track"]], radii=[0.012], draw_order=_DRAW_ORDER["heading"]),
+            static=True,
+        )
+        self._series(f"{base}/track_velocities", t, rr.Arrows2D.columns(origins=pos, vectors=vel).partition(lengths))
 
 
 def _heading_arrows(theta: np.ndarray) -> np.ndarray:

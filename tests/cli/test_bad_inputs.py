@@ -574,9 +574,9 @@ CLI = (
         ("rollout-region", R + ["--regions", "everywhere"], ["--regions", "invalid choice", "'demo', 'wide'"]),
         ("rollout-obstacles", R + ["--obstacles", "psychic"], ["--obstacles", "invalid choice", "'sensed', 'map'"]),
         (
-            "rollout-obstacles-not-stable",
-            R + ["--policy", "time", "--obstacles", "map"],
-            ["--obstacles map is an option of --policy stable only"],
+            "rollout-localisation",
+            R + ["--localisation", "gps"],
+            ["--localisation", "invalid choice", "'particles', 'dead_reckoning', 'odometry'"],
         ),
         ("rollout-task-unknown", ["rollout", "--task", "nomap", "--model", "{model}"], ["--task", "no such map file"]),
         (

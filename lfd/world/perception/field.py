@@ -60,12 +60,17 @@ class LikelihoodField:
         self.grid = np.abs(map.clearance(centres, boxes=tall)).reshape(ny, nx)
         self.shape = (ny, nx)
 
+    def cells(self, x: np.ndarray, y: np.ndarray) -> np.ndarray:
+        """Flat indices (...) into ``grid`` of the cells nearest points x, y (...) [m] (points beyond the grid: its
+        border cells)."""
+        j = np.clip(np.rint((x - self.origin[0]) / self.resolution), 0, self.shape[1] - 1).astype(np.intp)
+        i = np.clip(np.rint((y - self.origin[1]) / self.resolution), 0, self.shape[0] - 1).astype(np.intp)
+        return i * self.shape[1] + j
+
     def distance(self, points: np.ndarray) -> np.ndarray:
         """Distance [m] (...) from points (..., 2) to the nearest static surface (the nearest cell's value)."""
         p = np.asarray(points, float)
-        j = np.clip(np.rint((p[..., 0] - self.origin[0]) / self.resolution), 0, self.shape[1] - 1).astype(np.intp)
-        i = np.clip(np.rint((p[..., 1] - self.origin[1]) / self.resolution), 0, self.shape[0] - 1).astype(np.intp)
-        return self.grid[i, j]
+        return self.grid.ravel()[self.cells(p[..., 0], p[..., 1])]
 
 
 def scan_points(poses: np.ndarray, ranges: np.ndarray, angles: np.ndarray) -> np.ndarray:

@@ -123,6 +123,7 @@ class ParticleFilter:
         self.settings = ParticleSettings() if settings is None else settings
         self.field = LikelihoodField(map) if field is None else field
         self.n_robots = 0
+        self._tables: dict[float, np.ndarray] = {}
 
     def reset(self, starts, seeds, *, odometry_noise=0.0, depth_noise=0.0, spread=None) -> None:
         """A cloud per robot around its start pose (n, 3) [m, m, rad], drawn from the robot's stream ``seeds``
@@ -181,13 +182,19 @@ class ParticleFilter:
         a = np.asarray(angles, float)[beams]
         valid = (r > sensor.range_min + 1e-6) & (r < sensor.range_max - 1e-6)
         pts = self.particles[robots]  # (m, P, 3)
-        heading = pts[..., 2, None] + a  # (m, P, B)
-        ex = pts[..., 0, None] + r[:, None, :] * np.cos(heading)
-        ey = pts[..., 1, None] + r[:, None, :] * np.sin(heading)
-        d = self.field.distance(np.stack([ex, ey], axis=-1))
-        sigma2 = cfg.sigma_hit**2 + self.depth_noise[robots] ** 2
-        like = cfg.z_hit * np.exp(-0.5 * d * d / sigma2[:, None, None]) + cfg.z_rand / sensor.range_max
-        loglik = np.sum(np.where(valid[:, None, :], np.log(like), 0.0), axis=2) * cfg.beam_weight
+        # the beams' ends seen from every particle, (m, P, B): the ray directions turned by the particle's heading
+        c, s = np.cos(pts[..., 2, None]), np.sin(pts[..., 2, None])
+        rc, rs = r * np.cos(a), r * np.sin(a)  # (m, B) in the robot frame
+        ex = pts[..., 0, None] + c * rc[:, None, :] - s * rs[:, None, :]
+        ey = pts[..., 1, None] + s * rc[:, None, :] + c * rs[:, None, :]
+        cells = self.field.cells(ex, ey)
+        loglik = np.empty(pts.shape[:2])
+        # each robot's beam log-likelihood of every cell, tabulated once per depth noise (one or two values)
+        for noise in np.unique(self.depth_noise[robots]).tolist():
+            rows = np.flatnonzero(self.depth_noise[robots] == noise)
+            table = self._table(noise)
+            loglik[rows] = np.sum(np.where(valid[rows, None, :], table[cells[rows]], 0.0), axis=2)
+        loglik *= cfg.beam_weight
         logw = self.log_weights[robots] + loglik
         logw = logw - logw.max(axis=1, keepdims=True)
         self.log_weights[robots] = logw
@@ -195,6 +202,18 @@ class ParticleFilter:
         neff = 1.0 / np.sum(w * w, axis=1)
         for row in np.flatnonzero(neff < cfg.resample_threshold * cfg.n_particles).tolist():
             self._resample(int(robots[row]), w[row])
+
+    def _table(self, noise: float) -> np.ndarray:
+        """log(z_hit exp(−d² / 2σ²) + z_rand / range_max) of every cell of the field (flat), σ² = σ_hit² +
+        ``noise``²."""
+        table = self._tables.get(noise)
+        if table is None:
+            cfg = self.settings
+            d = self.field.grid.ravel()
+            sigma2 = cfg.sigma_hit**2 + noise**2
+            table = np.log(cfg.z_hit * np.exp(-0.5 * d * d / sigma2) + cfg.z_rand / self.map.sensor.range_max)
+            self._tables[noise] = table
+        return table
 
     def _resample(self, i: int, w: np.ndarray) -> None:
         """Systematic resampling of robot i's cloud (weights w (P,)), then the roughening jitter."""
