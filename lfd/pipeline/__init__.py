@@ -35,6 +35,7 @@ _STAGES = (
     "fit_metrics",
     "fit_stable_from_demos",
     "make_policy",
+    "obstacle_sources",
     "on_map",
     "preprocess",
     "preprocess_metrics",

@@ -3,9 +3,11 @@ to (v, ω) by the unicycle mapping.
 
 Every command period the field ``f(x − g)`` of a :class:`lfd.models.stable.StableDS` fitted in goal-relative
 coordinates is scaled up to a speed floor, modulated (:mod:`lfd.policies.modulation`) by the nearest remembered
-scan point (a surface through it facing the robot, with its approach speed estimated from successive scans), by
-the map's boxes when they are known, and turned round a sensed surface on the side the learned path takes; then
-the unicycle's v is capped so its heading approaches no obstacle faster than the modulated flow does.
+scan point (a surface through it facing the robot), by the tracked moving obstacles (each footprint moving at its
+tracked velocity, :mod:`lfd.world.perception.tracking`), by the map's boxes when they are known (a study), and
+turned round a sensed surface on the side the learned path takes; then the unicycle's v is capped so its heading
+approaches no obstacle faster than the modulated flow does, and by the guard every policy has
+(:mod:`lfd.policies.guard`).
 ``docs/notes/stable_policy.md`` has the rules in full (memory, the side to pass, the moving box, the obstacle's
 speed) with the trials behind the defaults.
 
