@@ -62,6 +62,18 @@ def _write_run(run_dir, run_name):
     with record.open_recording(run_dir, "06_generalization", run_name, m) as rec:
         for i, outcome in enumerate(["goal", "contact", "timeout", "goal"]):
             rec.log_rollout("static/demo", i, t, np.column_stack([xy, np.zeros_like(t)]), outcome)
+        # one robot's particles and tracks (two slots, the second empty until half-way)
+        k = len(t)
+        valid = np.column_stack([np.ones(k, bool), t > 2.0])
+        perception = {
+            "t": t,
+            "particles": np.repeat(np.column_stack([xy, np.zeros_like(t)])[:, None, :], 5, axis=1),
+            "track_position": np.repeat(xy[:, None, :] + 1.0, 2, axis=1),
+            "track_velocity": np.full((k, 2, 2), 0.1),
+            "track_half_size": np.full((k, 2, 2), 0.2),
+            "track_valid": valid,
+        }
+        rec.log_perception("moving/demo", np.column_stack([t, xy, xy + 0.01]), perception)
     return t
 
 
@@ -105,12 +117,19 @@ def test_recordings_read_back_with_entities_times_and_one_id(tmp_path):
         "world/gmr/now": t,
         "world/rollouts/static/demo/3/pose": t,
         "world/rollouts/static/demo/3/heading": t,
+        "world/perception/moving/demo/particles": t,
+        "world/perception/moving/demo/truth": t,
+        "world/perception/moving/demo/estimate": t,
+        "world/perception/moving/demo/tracks": t,
+        "world/perception/moving/demo/track_velocities": t,
     }
     for entity, times in timed.items():
         np.testing.assert_allclose(rec.times(entity), times, atol=1e-9, err_msg=entity)
     assert "Scalars:scalars" in rec.components["controls/computed/v"]
     assert "Points2D:positions" in rec.components["world/rollouts/static/demo/3/pose"]
     assert "Boxes2D:half_sizes" in rec.components["world/map/obstacles"]
+    assert "Boxes2D:centers" in rec.components["world/perception/moving/demo/tracks"]
+    assert "Arrows2D:vectors" in rec.components["world/perception/moving/demo/track_velocities"]
 
 
 def test_every_file_opens_alone_with_map_y_up_transform_layout_and_name(tmp_path):
