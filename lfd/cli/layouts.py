@@ -136,7 +136,7 @@ def rollout_layouts_command(
     methods: Sequence[str] = METHODS,
     baseline_path: str | os.PathLike | None = None,
     out_path: str | os.PathLike | None = None,
-    known_boxes: bool = False,
+    known_boxes: bool = True,
 ) -> dict:
     """``lfd rollout --task FAMILY --layouts N``: :func:`evaluate_layouts`; prints the summary, writes every
     layout's rows (and runs) to ``out_path`` (JSON) when given. ``known_boxes``: the guards know the layout's

@@ -493,7 +493,7 @@ def cmd_rollout(args) -> int:
             methods=args.methods,
             baseline_path=args.baseline,
             out_path=args.out,
-            known_boxes=args.known_boxes,
+            known_boxes=not args.scan_only_guard,
         )
         return _print_summary(summary)
     _check_values(task=args.task)
@@ -733,10 +733,10 @@ def add_parsers(add: Callable[..., argparse.ArgumentParser]) -> None:
         help="with --layouts: the policy every method's mixture runs (default state: GMR of velocity on position)",
     )
     p.add_argument(
-        "--known-boxes",
+        "--scan-only-guard",
         action="store_true",
-        help="with --layouts: the policies' guards know the layout's boxes (which the TP-GMM is given as its task "
-        "parameters) besides what their scans show",
+        help="with --layouts: the policies' guards know only what their scans show (by default they also know the "
+        "layout's boxes, which the TP-GMM is given as its task parameters)",
     )
     p.add_argument(
         "--methods",

@@ -378,7 +378,7 @@ def evaluate_layouts(
     time_limit: float | None = None,
     keep_paths: bool = False,
     progress=None,
-    known_boxes: bool = False,
+    known_boxes: bool = True,
 ) -> dict:
     """Closed loop of the TP-GMM policy and its baselines on ``n_layouts`` layouts drawn with ``seed``.
 
@@ -401,7 +401,8 @@ def evaluate_layouts(
         Keep every run's path (x, y every 0.5 s) in its run entry, ``path``.
     known_boxes : bool
         Give every policy's guard (:class:`lfd.policies.guard.Guard`) the layout's boxes besides what its scan
-        shows: the TP-GMM is given them anyway, as its task parameters.
+        shows (default): the TP-GMM is given them anyway, as its task parameters, and a narrow scan that never
+        looked at a box's corner cannot keep the robot off it. False: the scan alone.
     progress : callable, optional
         Called with (layout index, rows of that layout) after each layout.
 
