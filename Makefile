@@ -4,21 +4,34 @@ PYTHON ?= python3.11
 VENV   := .venv
 PY     := $(VENV)/bin/python
 STAMP  := $(VENV)/.installed
+LOCK   := requirements.lock
 JOBS   ?= 2
 SWEEP  ?= params/paper.yaml
 RUN    ?=
 
-.PHONY: reproduce test venv demos view lab screenshots clean-results
+.PHONY: reproduce test venv lock demos view lab screenshots clean-results
+
+# Python caches the byte code of what it imports (.venv, lfd/__pycache__): where PYTHONDONTWRITEBYTECODE is set,
+# every process of the tests and sweeps (each kernel, worker and CLI call) would compile its imports from source.
+# Cached as they are first imported, not all 8,300 files of the venv at install (30 s).
+unexport PYTHONDONTWRITEBYTECODE
 
 venv: $(STAMP)
 
-# uv (from PyPI, into the venv) downloads and installs in parallel: about 35 s where pip took 70, and no pip
-# upgrade first. Byte-compiled at install: where PYTHONDONTWRITEBYTECODE is set, every process of the tests (each
-# kernel, sweep worker and CLI call) would otherwise compile its imports from source.
-$(STAMP): pyproject.toml
-	test -x $(PY) || $(PYTHON) -m venv $(VENV)
-	$(PY) -m pip install --quiet uv==0.13.15
-	$(VENV)/bin/uv pip install --quiet --compile-bytecode --python $(PY) -e '.[all,test]'
+# The venv without pip (its ensurepip took 6 s of CPU), uv into it by the Python's own pip; where that Python has no
+# pip, the venv's own.
+define UV_INTO_VENV
+test -x $(PY) || $(PYTHON) -m venv --without-pip $(VENV)
+test -x $(VENV)/bin/uv || $(PYTHON) -m pip --python $(PY) install --quiet uv==0.13.15 \
+    || { $(PY) -m ensurepip --default-pip && $(PY) -m pip install --quiet uv==0.13.15; }
+endef
+
+# uv (from PyPI, into the venv) installs the pinned set in requirements.lock as it is, in parallel: --no-deps, as
+# the lock lists every package, so nothing is resolved (1 s where resolving .[all,test] took 7 to 19 s, most of it
+# building movement-primitives' metadata from its sdist).
+$(STAMP): pyproject.toml $(LOCK)
+	$(UV_INTO_VENV)
+	$(VENV)/bin/uv pip install --quiet --python $(PY) --no-deps -r $(LOCK) -e .
 	$(PY) -m ipykernel install --sys-prefix --name lfd --display-name "Python (lfd)" \
 	    --env OMP_NUM_THREADS 1 --env OPENBLAS_NUM_THREADS 1 --env MKL_NUM_THREADS 1 >/dev/null
 	touch $(STAMP)
@@ -30,15 +43,24 @@ reproduce: $(STAMP)
 	$(PY) -m lfd sweep $(SWEEP) --jobs $(JOBS)
 	$(PY) -m lfd report results/$(basename $(notdir $(SWEEP))) $(PUBLISH)
 
-# Lint, format check, the static type check (files in pyproject.toml), then the tests on every core (pytest-xdist;
-# a worker that runs out of tests takes half of another's). lfd is byte-compiled first: where
-# PYTHONDONTWRITEBYTECODE is set, each of the tests' kernels, workers and CLI calls would otherwise compile it.
+# requirements.lock again after a change of pyproject.toml's dependencies (tests/test_lock.py checks that the two
+# agree): every package for Python 3.11 on any platform, at the versions uv resolves to now.
+lock:
+	$(UV_INTO_VENV)
+	$(VENV)/bin/uv pip compile --quiet pyproject.toml --extra all --extra test --universal --python-version 3.11 \
+	    --custom-compile-command 'make lock' -o $(LOCK)
+
+# Lint and format check, then the tests and the static type check (files in pyproject.toml) side by side: the tests
+# (pytest-xdist; a worker that runs out of tests takes half of another's) leave a core idle whenever a worker waits
+# for a kernel or a process, and mypy takes 15 s of one core from a fresh clone. Its report follows theirs.
+# TEST_JOBS workers, one more than JOBS (the cores) to use that idle time.
+TEST_JOBS ?= $(shell echo $$(($(JOBS) + 1)))
 test: $(STAMP)
 	$(VENV)/bin/ruff check lfd tests docs
 	$(VENV)/bin/ruff format --check lfd tests docs
-	$(VENV)/bin/mypy
-	$(PY) -m compileall -q lfd
-	$(PY) -m pytest -q -n $(JOBS) --dist worksteal
+	$(VENV)/bin/mypy > $(VENV)/mypy.log 2>&1 & mypy=$$!; \
+	$(PY) -m pytest -q -n $(TEST_JOBS) --dist worksteal; tests=$$?; \
+	wait $$mypy; types=$$?; echo "mypy: $$(cat $(VENV)/mypy.log)"; test $$tests = 0 && test $$types = 0
 
 # Record and plot 10 demonstrations per task into results/demos/<task>/.
 demos: $(STAMP)

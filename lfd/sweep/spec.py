@@ -34,6 +34,7 @@ import hashlib
 import itertools
 import os
 import re
+import string
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -368,12 +369,14 @@ class NotebookSpec:
 
 @dataclass(frozen=True)
 class Run:
-    """One grid point: its folder name, full parameters, and the shared stage it reuses (or None)."""
+    """One grid point: its folder name, full parameters, the shared stage it reuses (or None), its key, and the
+    static part of the stage key of each of its own notebooks (:mod:`lfd.sweep.reuse`), by notebook name."""
 
     name: str
     parameters: dict
     shared_key: str | None
     key: str
+    stage_keys: dict = field(default_factory=dict)
 
 
 @dataclass
@@ -390,6 +393,7 @@ class Sweep:
     grid: dict
     runs: tuple[Run, ...]
     shared_stages: dict = field(default_factory=dict)  # key -> parameters of the shared notebooks
+    shared_stage_keys: dict = field(default_factory=dict)  # key -> {notebook: static stage key}
     results_root: Path | None = None
     report: ReportSpec = field(default_factory=ReportSpec)
 
@@ -421,6 +425,24 @@ def _default_run_name(grid: dict) -> str:
     short = {"task": "{task}", "n_components": "K{n_components}", "seed": "s{seed}"}
     parts = [short[a] for a in short if a in grid] + [f"{a}{{{a}}}" for a in grid if a not in short]
     return "-".join(parts) or "run"
+
+
+def _check_run_name(template: str, grid: dict, source: str) -> None:
+    """A run name template may name only the grid's axes, each as ``{axis}`` or ``{axis:spec}``: anything else
+    (``{task.__class__.__name__}``, ``{0}``, ``{seed!r}``, a fixed parameter) names no grid point."""
+    axes = ", ".join(f"{{{a}}}" for a in grid) or "none: the sweep has no grid"
+    allowed = f"allowed: {axes}; each may take a format spec, e.g. {{seed:03d}}"
+    where = f"{source}: field 'run_name'"
+    try:
+        parts = list(string.Formatter().parse(template))
+    except ValueError as exc:
+        raise SweepError(f"{where}: {template!r} is not a format string ({exc}; {allowed})") from None
+    for _, name, spec, conversion in parts:
+        if name is None:
+            continue
+        shown = "{" + name + (f"!{conversion}" if conversion else "") + (f":{spec}" if spec else "") + "}"
+        if name not in grid or conversion or "{" in (spec or ""):
+            raise SweepError(f"{where}: placeholder {shown!r} of {template!r} is not an axis of the grid ({allowed})")
 
 
 def load_sweep(path: str | os.PathLike, *, results_root: str | os.PathLike | None = None) -> Sweep:
@@ -518,7 +540,12 @@ def load_sweep(path: str | os.PathLike, *, results_root: str | os.PathLike | Non
         raise SweepError(f"{source}: field 'parameters': must be a mapping, got {type(fixed).__name__}")
     for k, v in fixed.items():
         check(f"parameters.{k}", k, v)
-    grid = data.get("grid", {}) or {}
+    grid = data.get("grid", {})
+    if "grid" in data and not grid:
+        raise SweepError(
+            f"{source}: field 'grid': is empty; give each parameter to vary and its values (e.g. seed: [0, 1, 2]), "
+            f"or leave 'grid' out for one run of 'parameters'"
+        )
     if not isinstance(grid, dict):
         raise SweepError(f"{source}: field 'grid': must be a mapping of parameter to list of values")
     for k, values in grid.items():
@@ -549,6 +576,7 @@ def load_sweep(path: str | os.PathLike, *, results_root: str | os.PathLike | Non
     template = data.get("run_name", _default_run_name(grid))
     if not isinstance(template, str):
         raise SweepError(f"{source}: field 'run_name': must be a format string, got {template!r}")
+    _check_run_name(template, grid, source)
 
     sweep_dir = results_path(name, root=root)
     defaults = {}
@@ -560,8 +588,9 @@ def load_sweep(path: str | os.PathLike, *, results_root: str | os.PathLike | Non
     # The package code each part can run: the import closure of its notebooks (see lfd.sweep.cache).
     shared_code = cache.code_hash([s.path for s in shared_specs]) if shared_specs else ""
     all_code = cache.code_hash([s.path for s in specs])
+    own_code = {s.name: cache.code_hash([s.path]) for s in specs}  # each notebook's own closure: its stage key
     versions = provenance.pinned_versions()  # a new numpy or pybullet may change results too
-    runs, seen, stages = [], {}, {}
+    runs, seen, stages, stage_keys = [], {}, {}, {}
     for combo in itertools.product(*grid.values()) if grid else [()]:
         params = {k: v for k, v in defaults.items() if k not in RUNNER_PARAMETERS}
         params.update(fixed)
@@ -605,6 +634,21 @@ def load_sweep(path: str | os.PathLike, *, results_root: str | os.PathLike | Non
                 }
             )[:16]
             stages.setdefault(shared_key, stage_params)
+        static = {
+            spec.name: cache.hash_object(
+                {
+                    "notebook": spec.code_hash,
+                    "code": own_code[spec.name],
+                    "parameters": {k: v for k, v in params.items() if k in spec.parameters},
+                    "map": map_hash,
+                    "reuse_kernel": reuse,
+                    "versions": versions,
+                }
+            )
+            for spec in specs
+        }
+        if shared_key is not None:
+            stage_keys.setdefault(shared_key, {s.name: static[s.name] for s in shared_specs})
         key = cache.hash_object(
             {
                 "parameters": params,
@@ -616,7 +660,7 @@ def load_sweep(path: str | os.PathLike, *, results_root: str | os.PathLike | Non
                 "versions": versions,
             }
         )[:16]
-        runs.append(Run(run_name, params, shared_key, key))
+        runs.append(Run(run_name, params, shared_key, key, {s.name: static[s.name] for s in specs[len(shared) :]}))
     check_sweep_runs(source, runs, sweep_dir)
     return Sweep(
         name=name,
@@ -629,6 +673,7 @@ def load_sweep(path: str | os.PathLike, *, results_root: str | os.PathLike | Non
         grid=grid,
         runs=tuple(runs),
         shared_stages=stages,
+        shared_stage_keys=stage_keys,
         results_root=root,
         report=report,
     )
