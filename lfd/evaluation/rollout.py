@@ -49,8 +49,9 @@ from lfd.evaluation.onboard import (
 from lfd.io import atomic_write_npz
 from lfd.policies.base import Observation, Policy
 from lfd.world.maps import Box, Map
+from lfd.world.perception.field import nearest_reading
 from lfd.world.references import reference_lengths
-from lfd.world.sim import MultiRobotWorld, nearest_reading
+from lfd.world.sim import MultiRobotWorld
 
 CONDITIONS = ("static", "moving", "noise", "moving+noise")
 REGIONS = ("demo", "wide")

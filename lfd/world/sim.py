@@ -49,16 +49,7 @@ from lfd.world.maps import DRIVES, Box, Map
 
 pb = lazy("pybullet")
 
-__all__ = [
-    "World",
-    "MultiRobotWorld",
-    "nearest_reading",
-    "URDF_PATH",
-    "WHEEL_JOINTS",
-    "DRIVES",
-    "DRIVE_TIME_CONSTANT",
-    "wheel_speeds",
-]
+__all__ = ["World", "MultiRobotWorld", "URDF_PATH", "WHEEL_JOINTS", "DRIVES", "DRIVE_TIME_CONSTANT", "wheel_speeds"]
 
 #: The robot model shipped with the package.
 URDF_PATH = Path(__file__).resolve().parent / "urdf" / "turtlebot.urdf"
@@ -441,7 +432,7 @@ def _sense(m: Map, ranges: np.ndarray, hit: np.ndarray, noise: float, rng: np.ra
     return np.clip(ranges, m.sensor.range_min, m.sensor.range_max)
 
 
-def nearest_reading(m: Map, ranges: np.ndarray, angles: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+def _nearest(m: Map, ranges: np.ndarray, angles: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Shortest ranges (m,) [m] of scans (m, n_rays) and their bearings [rad]; nothing in range: range_max, 0."""
     i = np.argmin(ranges, axis=1)
     d = ranges[np.arange(len(ranges)), i]
@@ -858,7 +849,7 @@ class World(_Simulation):
         With nothing in range the distance is ``range_max`` and the bearing 0 (straight ahead).
         """
         ranges, _ = self.depth_scan()
-        d, bearing = nearest_reading(self.map, ranges[None, :], self.angles)
+        d, bearing = _nearest(self.map, ranges[None, :], self.angles)
         return float(d[0]), float(bearing[0])
 
     def in_contact(self) -> bool:
@@ -1093,4 +1084,4 @@ class MultiRobotWorld(_Simulation):
     def obstacle_distance(self) -> tuple[np.ndarray, np.ndarray]:
         """Shortest range (m,) [m] of each active robot's scan and its bearing [rad], as
         :meth:`World.obstacle_distance`."""
-        return nearest_reading(self.map, self.depth_scan(), self.angles)
+        return _nearest(self.map, self.depth_scan(), self.angles)

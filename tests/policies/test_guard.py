@@ -13,8 +13,9 @@ from lfd.policies.guard import Guard, SensedGuard, approach_limit
 from lfd.policies.stable import stable_from_mixture
 from lfd.studies.new_layouts import LAYOUT_SETTINGS
 from lfd.world.maps import load_map
+from lfd.world.perception.field import nearest_reading
 from lfd.world.perception.tracking import Tracks
-from lfd.world.sim import MultiRobotWorld, nearest_reading
+from lfd.world.sim import MultiRobotWorld
 
 
 @pytest.fixture(scope="module")

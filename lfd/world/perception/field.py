@@ -12,7 +12,7 @@ import numpy as np
 
 from lfd.world.maps import Map
 
-__all__ = ["LikelihoodField", "scan_points"]
+__all__ = ["LikelihoodField", "scan_points", "nearest_reading"]
 
 #: Default cell of the likelihood field [m]: its look-up errs by at most resolution / √2 ≈ 1.4 cm, below the
 #: depth noise of the noise conditions (3 cm) and the filter's σ_hit.
@@ -78,3 +78,13 @@ def scan_points(poses: np.ndarray, ranges: np.ndarray, angles: np.ndarray) -> np
     frame] taken from ``poses`` (n, 3): x, y [m], theta [rad]."""
     a = poses[:, 2, None] + angles[None, :]
     return np.stack([poses[:, 0, None] + ranges * np.cos(a), poses[:, 1, None] + ranges * np.sin(a)], axis=-1)
+
+
+def nearest_reading(m: Map, ranges: np.ndarray, angles: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Shortest ranges (m,) [m] of scans (m, n_rays) [m] with ray bearings ``angles`` (n_rays,) [rad, robot
+    frame], and their bearings [rad]; nothing in range: ``range_max`` and 0 (as the simulator's
+    ``obstacle_distance``)."""
+    i = np.argmin(ranges, axis=1)
+    d = ranges[np.arange(len(ranges)), i]
+    none = d >= m.sensor.range_max
+    return np.where(none, m.sensor.range_max, d), np.where(none, 0.0, angles[i])
