@@ -94,6 +94,8 @@ class Onboard:
         self.reckoned = starts.copy()
         self.filter.reset(starts, seeds, odometry_noise=noise, depth_noise=depth_noise)
         self.tracker.reset(n)
+        #: Per robot and ray of its last scan: a reading the static map does not explain (see :meth:`sense`).
+        self.unexplained = np.zeros((n, 0), bool)
 
     @property
     def uses_particles(self) -> bool:
@@ -121,7 +123,9 @@ class Onboard:
 
     def sense(self, t: float, robots, odometry: np.ndarray, ranges: np.ndarray, angles: np.ndarray) -> np.ndarray:
         """A scan (k, n_rays) of ``robots`` at time ``t``: the particle filters weigh it, the tracker takes it
-        from the updated poses. Returns the odometry (k, 5) with the updated poses."""
+        from the updated poses, and :attr:`unexplained` marks the readings the static map does not explain
+        (what may move: the policies' guards leave those to the tracks). Returns the odometry (k, 5) with the
+        updated poses."""
         odo = odometry.copy()
         part = np.flatnonzero(self._particles[robots])
         if len(part):
@@ -129,8 +133,12 @@ class Onboard:
             self.filter.update(ids, ranges[part], angles)
             self.estimate[ids] = self.filter.estimate(ids)
             odo[part, :3] = self.estimate[ids]
+        if self.unexplained.shape[1] != ranges.shape[1]:
+            self.unexplained = np.zeros((len(self.estimate), ranges.shape[1]), bool)
         if self.obstacles == "sensed":
-            self.tracker.update(t, robots, odo[:, :3], ranges, angles)
+            self.unexplained[robots] = self.tracker.update(t, robots, odo[:, :3], ranges, angles)
+        else:
+            self.unexplained[robots] = self.tracker.unexplained(odo[:, :3], ranges, angles)
         return odo
 
     def tracks(self, t: float, robots) -> Tracks:

@@ -280,7 +280,17 @@ def _closed_loop(
         if observer is not None:
             observer(t, act, onboard, tracks)
         v, w = policy.commands(
-            Observation(t, odo, d_obs[act], bearing[act], robots=act, tracks=tracks, scan=scan[act], scan_angles=angles)
+            Observation(
+                t,
+                odo,
+                d_obs[act],
+                bearing[act],
+                robots=act,
+                tracks=tracks,
+                scan=scan[act],
+                scan_angles=angles,
+                unexplained=onboard.unexplained[act],
+            )
         )
         # the phase each command was made for (the clock for a policy without one)
         used_phase[act] = policy.last_.get("phase", t)

@@ -54,6 +54,9 @@ class Observation:
     scan : ndarray (n, n_rays), optional
         The last depth scan [m] (clipped to the sensor's range), at ray angles ``scan_angles`` (n_rays,) [rad,
         robot frame]; None: only the nearest reading above.
+    unexplained : ndarray of bool (n, n_rays), optional
+        Which readings of ``scan`` the known static map does not explain (something that may move: the tracker's,
+        :meth:`lfd.world.perception.tracking.Tracker.unexplained`); None: not known.
     """
 
     t: float
@@ -64,6 +67,7 @@ class Observation:
     tracks: Tracks | None = None
     scan: Any = None
     scan_angles: Any = None
+    unexplained: Any = None
 
     def __post_init__(self):
         t = float(self.t)
@@ -99,6 +103,17 @@ class Observation:
                     f"{np.shape(self.scan)} and {np.shape(self.scan_angles)}"
                 )
             rows["scan"], rows["scan_angles"] = scan, angles
+            if self.unexplained is not None:
+                mask = (
+                    np.asarray(self.unexplained).reshape(scan.shape) if np.size(self.unexplained) == scan.size else None
+                )
+                if mask is None or mask.dtype != bool:
+                    raise ValueError(
+                        f"unexplained must be booleans shaped like the scan {scan.shape}, got {self.unexplained!r}"
+                    )
+                rows["unexplained"] = mask
+        elif self.unexplained is not None:
+            raise ValueError("unexplained needs the scan it marks")
         for name, value in rows.items():
             object.__setattr__(self, name, value)
 
@@ -272,6 +287,7 @@ class UnicyclePolicy(Policy):
             observation.scan,
             observation.scan_angles,
             observation.tracks,
+            unexplained=observation.unexplained,
         )
         gamma = d / (g.radius + g.modulation_gap)
         out = modulate_planar(u, gamma[:, None], normal[:, None, :], cutoff=g.modulation_cutoff)
@@ -288,6 +304,7 @@ class UnicyclePolicy(Policy):
             observation.scan,
             observation.scan_angles,
             observation.tracks,
+            unexplained=observation.unexplained,
         )
 
     @classmethod

@@ -223,11 +223,13 @@ class SensedGuard:
         through = inside & (rho > s.range_min) & (reading > s.range_min + 1e-6) & (reading > rho + CLEAR)
         self.points[rows, :, 0] = np.where(through, -np.inf, mem[..., 0])
 
-    def observe(self, t: float, robots, odometry, scan=None, angles=None) -> None:
+    def observe(self, t: float, robots, odometry, scan=None, angles=None, unexplained=None) -> None:
         """Take the robots' poses (k, 5 odometry rows) and last scans (k, n_rays) at ``angles`` at time ``t``: the
         odometers advance; a scan that differs from the one a robot gave last is new: it clears what it sees
         through and its points, placed from the pose now (the scan is as old as this command period), are
-        remembered."""
+        remembered, except those ``unexplained`` (k, n_rays) marks: readings the static map does not explain
+        are what may move, which the tracks cover (a point remembered where a box was would stop the robot
+        in its wake until a scan looked back at it)."""
         robots = np.asarray(robots, dtype=int)
         odo = np.asarray(odometry, float)
         step = np.hypot(*(odo[:, :2] - self.last_x[robots]).T)
@@ -243,13 +245,16 @@ class SensedGuard:
         if len(rows):
             angles = np.asarray(angles, float)
             self._clear(robots[rows], odo[rows], scan[rows], angles)
-            self._remember(robots[rows], t, odo[rows], scan[rows], angles)
+            keep = scan[rows] if unexplained is None else np.where(np.asarray(unexplained)[rows], np.inf, scan[rows])
+            self._remember(robots[rows], t, odo[rows], keep, angles)
             self._last_scan[robots[rows]] = scan[rows]
 
-    def limit(self, t: float, robots, odometry, v, scan=None, angles=None, tracks: Tracks | None = None):
+    def limit(
+        self, t: float, robots, odometry, v, scan=None, angles=None, tracks: Tracks | None = None, *, unexplained=None
+    ):
         """The guarded v (k,) of robots ``robots`` (k,) at time ``t`` [s] with poses ``odometry[:, :3]``, their
         commanded ``v`` (k,) [m/s], the last scan (k, n_rays) [m] at ``angles`` (n_rays,) [rad] and their tracks
-        (:meth:`observe` first, unless done at this t)."""
+        (:meth:`observe` first, unless done at this t; ``unexplained`` as there)."""
         g = self.guard
         v = np.asarray(v, float)
         if not g.enabled or len(v) == 0:
@@ -257,7 +262,7 @@ class SensedGuard:
         robots = np.asarray(robots, dtype=int)
         odo = np.asarray(odometry, float)
         if not np.all(self.observed[robots] == t):
-            self.observe(t, robots, odo, scan, angles)
+            self.observe(t, robots, odo, scan, angles, unexplained)
             self.observed[robots] = t
         limit = np.full(len(v), np.inf)
         if scan is not None and self.sensor is not None and self.sensor.range_min > 0:
@@ -283,15 +288,17 @@ class SensedGuard:
             limit = np.minimum(limit, approach_limit(odo, known, np.ones(known.shape[:2], bool), g))
         return np.minimum(v, np.maximum(limit, 0.0))
 
-    def nearest(self, t: float, robots, odometry, scan=None, angles=None, tracks: Tracks | None = None):
+    def nearest(
+        self, t: float, robots, odometry, scan=None, angles=None, tracks: Tracks | None = None, *, unexplained=None
+    ):
         """The nearest sensed point of each robot: distance (k,) [m] from its centre (inf: none) and the unit
         normal (k, 2) from the point toward the robot; among the remembered points, the readings at the minimum
         range (at that range along their rays) and the tracked footprints (:meth:`observe` first, unless done at
-        this t)."""
+        this t; ``unexplained`` as there)."""
         robots = np.asarray(robots, dtype=int)
         odo = np.asarray(odometry, float)
         if not np.all(self.observed[robots] == t):
-            self.observe(t, robots, odo, scan, angles)
+            self.observe(t, robots, odo, scan, angles, unexplained)
             self.observed[robots] = t
         mem = self.points[robots]
         pts, ok = [mem[..., 1:3]], [self._kept(robots, t)]

@@ -71,6 +71,12 @@ class TrackerSettings:
             raise ValueError(f"TrackerSettings.min_size {self.min_size} exceeds max_size {self.max_size}")
 
 
+#: The most [m] a footprint grows by its centre's uncertainty (:meth:`Tracks.boxes`). A track out of view
+#: coasts on its white-acceleration model, whose standard deviation passes 0.5 m within a second: a footprint
+#: grown by that would cover the robot that just turned away from a box standing still, and push it off its way.
+MAX_SPREAD = 0.1
+
+
 @dataclass(frozen=True, eq=False)
 class Tracks:
     """Tracked obstacles of n robots, ``m`` slots each (rows of the robots of an observation).
@@ -118,8 +124,9 @@ class Tracks:
 
     def boxes(self, grow: float = 0.0) -> np.ndarray:
         """Footprints (n, m, 4) as xmin, xmax, ymin, ymax [m], each side moved out by ``grow`` [m] plus two
-        standard deviations of the centre (nan for empty slots)."""
-        h = self.half_size + grow + 2.0 * np.sqrt(np.maximum(self.position_var, 0.0))
+        standard deviations of the centre, at most :data:`MAX_SPREAD` (nan for empty slots)."""
+        spread = np.minimum(2.0 * np.sqrt(np.maximum(self.position_var, 0.0)), MAX_SPREAD)
+        h = self.half_size + grow + spread
         c = self.position
         out = np.stack([c[..., 0] - h[..., 0], c[..., 0] + h[..., 0], c[..., 1] - h[..., 1], c[..., 1] + h[..., 1]], -1)
         return np.where(self.valid[..., None], out, np.nan)
@@ -190,6 +197,20 @@ class Tracker:
         self.p_vv[rows] = vv + q * dt
         self.t[rows] = t
 
+    def unexplained(self, poses: np.ndarray, ranges: np.ndarray, angles: np.ndarray) -> np.ndarray:
+        """Which readings (k, n_rays) of scans ``ranges`` (k, n_rays) [m] at ray ``angles`` (n_rays,) [rad] from
+        ``poses`` (k, 3) the static map does not explain (step 1 of the module docstring): inside the sensor's
+        range and the arena, and farther than the tolerance from every wall and box."""
+        return self._unexplained(scan_points(poses, ranges, angles), ranges)
+
+    def _unexplained(self, pts: np.ndarray, ranges: np.ndarray) -> np.ndarray:
+        cfg, sensor = self.settings, self.map.sensor
+        w, h = self.map.arena_size
+        inside = (pts[..., 0] > 0) & (pts[..., 0] < w) & (pts[..., 1] > 0) & (pts[..., 1] < h)
+        valid = (ranges > sensor.range_min + 1e-6) & (ranges < sensor.range_max - 1e-6) & inside
+        tol = cfg.static_tolerance + cfg.tolerance_per_metre * ranges
+        return valid & (self.field.distance(pts) > tol)
+
     def segments(self, poses: np.ndarray, ranges: np.ndarray, angles: np.ndarray):
         """The segments of unexplained points of scans ``ranges`` (k, n_rays) from ``poses`` (k, 3).
 
@@ -207,11 +228,7 @@ class Tracker:
         cfg, sensor = self.settings, self.map.sensor
         k, n_rays = ranges.shape
         pts = scan_points(poses, ranges, angles)
-        w, h = self.map.arena_size
-        inside = (pts[..., 0] > 0) & (pts[..., 0] < w) & (pts[..., 1] > 0) & (pts[..., 1] < h)
-        valid = (ranges > sensor.range_min + 1e-6) & (ranges < sensor.range_max - 1e-6) & inside
-        tol = cfg.static_tolerance + cfg.tolerance_per_metre * ranges
-        free = valid & (self.field.distance(pts) > tol)
+        free = self._unexplained(pts, ranges)
         step = np.zeros((k, n_rays))
         step[:, 1:] = np.hypot(*(pts[:, 1:] - pts[:, :-1]).transpose(2, 0, 1))
         joined = np.zeros((k, n_rays), bool)
@@ -244,18 +261,19 @@ class Tracker:
         hi = np.where(keep[:, None], hi, np.nan).reshape(k, c, 2)
         return lo, hi, np.where(keep, near, np.inf).reshape(k, c), edge.reshape(k, c), free
 
-    def update(self, t: float, robots, poses, ranges, angles) -> None:
+    def update(self, t: float, robots, poses, ranges, angles) -> np.ndarray:
         """One scan per robot: ``robots`` (k,) indices, their pose estimates (k, 3) [m, rad], their scans
-        ``ranges`` (k, n_rays) [m] at ray ``angles`` (n_rays,) [rad, robot frame], taken at time ``t`` [s]."""
+        ``ranges`` (k, n_rays) [m] at ray ``angles`` (n_rays,) [rad, robot frame], taken at time ``t`` [s].
+        Returns which readings (k, n_rays) the map does not explain (:meth:`unexplained`)."""
         rows = np.asarray(robots, dtype=int)
         if len(rows) == 0:
-            return
+            return np.zeros(np.shape(ranges), bool)
         cfg = self.settings
         poses = np.asarray(poses, float).reshape(-1, 3)
         ranges = np.asarray(ranges, float).reshape(len(rows), -1)
         angles = np.asarray(angles, float)
         self._predict(rows, t)
-        lo, hi, near, edge, _ = self.segments(poses, ranges, angles)
+        lo, hi, near, edge, unexplained = self.segments(poses, ranges, angles)
         k, c = near.shape
         seg_ok = np.isfinite(near)
         extent = np.where(seg_ok[..., None], hi - lo, 0.0)
@@ -322,6 +340,7 @@ class Tracker:
         self.hits[rows] = np.where(born, 1, np.where(alive, hits, 0))
         self.misses[rows] = np.where(born | ~alive, 0, misses)
         self.alive[rows] = alive | born
+        return unexplained
 
     @staticmethod
     def _centre(lo, hi, size, robot):
