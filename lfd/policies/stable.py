@@ -420,16 +420,19 @@ class StablePolicy(UnicyclePolicy):
         """Γ (inf: none within the cutoff), the unit normal of each robot's nearest remembered point, and
         whether that point is a guess (a blind reading).
 
-        Points that lie ``safe_distance`` or more beyond the ball round the goal through the robot
-        (``|p − g| − |x − g| ≥ safe_distance``) do not count: the way in to the goal need not pass them, and
-        near the goal a wall behind it would otherwise turn the small field's tangential part against itself
-        (:func:`~lfd.policies.modulation.orient_tangent` stops it at half the fade) and hold the robot short of
-        the goal."""
+        Within ``goal_radius`` of the goal, points that lie ``safe_distance`` or more beyond the ball round the
+        goal through the robot (``|p − g| − |x − g| ≥ safe_distance``) do not count: the last stretch in need
+        not pass them, and a wall behind the goal would otherwise turn the small field's tangential part against
+        itself (:func:`~lfd.policies.modulation.orient_tangent` stops it at half the fade) and hold the robot
+        short of the goal. Farther out the way in may lead away from the goal (round a box), so every point
+        counts."""
         pts = self._points[slot]  # (n, cap, 5)
         q1, q2 = x1[:, None] - pts[:, :, 1], x2[:, None] - pts[:, :, 2]
         g1, g2 = self.goal.tolist()
-        beyond = np.hypot(pts[:, :, 1] - g1, pts[:, :, 2] - g2) - np.hypot(x1 - g1, x2 - g2)[:, None]
-        in_play = self._valid(pts, t, self._odometer[slot]) & (beyond < self.settings.safe_distance)
+        r = np.hypot(x1 - g1, x2 - g2)
+        beyond = np.hypot(pts[:, :, 1] - g1, pts[:, :, 2] - g2) - r[:, None]
+        behind = (r < self.settings.goal_radius)[:, None] & (beyond >= self.settings.safe_distance)
+        in_play = self._valid(pts, t, self._odometer[slot]) & ~behind
         dist = np.where(in_play, np.hypot(q1, q2), np.inf)
         i = np.argmin(dist, axis=1)
         rows = np.arange(len(slot))
