@@ -14,8 +14,10 @@ parameters:
   # 50 in the wider region around it, 10 with the moving obstacle, 50 with sensor noise and 10 with the moving
   # obstacle and noise (all starts of a condition run at once in one pybullet world).
   # next to the paper's time-driven policy, on the same starts (06_generalization.policies): GMR on the sensed state,
-  # and the stable dynamical system distilled from the same model (it takes the moving box from the map)
+  # and the stable dynamical system distilled from the same model (the moving box tracked from the scan)
   more_policies: [state, stable]
+  # every policy again on the same starts with a 360-degree lidar in place of the Kinect (06_generalization.sensors)
+  more_sensors: [lidar]
   n_starts: 50
   n_wide: 50
   n_moving: 10
@@ -58,6 +60,14 @@ report:
     - {metric: "06_generalization.policies.stable.conditions.noise/demo.success_rate", header: stable (noise)}
     - {metric: "06_generalization.policies.stable.conditions.moving+noise/demo.success_rate",
        header: stable (moving + noise)}
+    - {metric: 06_generalization.sensors.lidar.success_rate, header: success (lidar)}
+    - {metric: 06_generalization.sensors.lidar.moving_success_rate, header: "success (moving, lidar)"}
+    - {metric: "06_generalization.sensors.lidar.conditions.noise/demo.success_rate", header: "success (noise, lidar)"}
+    - {metric: 06_generalization.sensors.lidar.policies.stable.success_rate, header: stable (lidar)}
+    - {metric: 06_generalization.sensors.lidar.policies.stable.moving_success_rate, header: "stable (moving, lidar)"}
+    - {metric: "06_generalization.sensors.lidar.policies.stable.conditions.noise/demo.success_rate",
+       header: "stable (noise, lidar)"}
+    - {metric: 06_generalization.pose_error_end, header: "pose error at the goal [m]"}
     - {metric: 06_generalization.min_clearance, header: "min clearance [m]"}
     - {metric: 06_generalization.path_length, header: "path length [m]"}
     - {metric: 06_generalization.relative_path_length, header: path / demonstrator's}

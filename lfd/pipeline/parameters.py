@@ -11,7 +11,7 @@ from lfd.evaluation.onboard import LOCALISATION, OBSTACLES
 from lfd.params import Param, Relation, check
 from lfd.pipeline.artifacts import is_plain_name
 from lfd.policies import registry
-from lfd.world.maps import MapError, load_map
+from lfd.world.maps import SENSOR_KINDS, MapError, load_map
 
 
 def _training_rows(n_demos: int, n_folds: int, n_samples: int) -> int:
@@ -266,6 +266,14 @@ _declare(
     ),
     Param("n_moving_noise", 0, int, "starts with the moving obstacle and sensor noise", low=0, high=MAX_STARTS),
     Param("more_policies", [], list, "further policies run on the same starts", choices=POLICIES),
+    Param(
+        "more_sensors",
+        [],
+        list,
+        "further sensor kinds every policy runs with on the same starts, the map's sensor replaced by the kind's "
+        "(lfd.world.maps.SENSOR_KINDS); each kind's metrics under sensors.<kind>",
+        choices=tuple(SENSOR_KINDS),
+    ),
     Param(
         "obstacles",
         "sensed",

@@ -666,6 +666,27 @@ def closed_loop_metrics(results: dict, policy: str, n_components: int) -> dict:
     return values
 
 
+def closed_loop_values(
+    results: dict,
+    policy: str,
+    map: Map,
+    n_components: int,
+    *,
+    obstacles: str = default("obstacles"),
+    localisation: str = default("localisation"),
+) -> dict:
+    """What notebook 06 reports of one sensor's closed loops: ``results`` maps each policy to its
+    :func:`closed_loop` results on ``map``; :func:`closed_loop_metrics` of ``policy`` at the top, every policy's
+    under ``policies`` (each with what it knew, :func:`obstacle_sources`), and the map's ``sensor``."""
+    values = closed_loop_metrics(results[policy], policy, n_components)
+    values["policies"] = {p: closed_loop_metrics(res, p, n_components) for p, res in results.items()}
+    for p in results:
+        values["policies"][p]["knows"] = obstacle_sources(p, map, obstacles=obstacles, localisation=localisation)
+    values["sensor"] = map.sensor.label
+    values["knows"] = values["policies"][policy]["knows"]
+    return values
+
+
 @dataclass
 class UpdateResult:
     """What :func:`update` produced: the updated ``mixture`` (with its statistics), the ``estimator``, the new

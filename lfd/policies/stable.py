@@ -96,7 +96,9 @@ class StableSettings:
     side_angle, side_lookahead, side_scale : float
         The side to pass a sensed surface: the reference direction leans ``side_angle`` [rad] toward the side
         where the learned path point ``side_lookahead`` [m] (along the path) past the robot's place on it lies;
-        ``side`` is that point's offset along the surface over ``side_scale`` [m], clipped to [−1, 1].
+        ``side`` is that point's offset along the surface over ``side_scale`` [m], clipped to [−1, 1]. Within
+        ``side_lookahead`` of the goal, remembered points beyond the ball round the goal through the robot do not
+        count (:meth:`StablePolicy._nearest_point`).
     box_distance, moving_distance : float
         Distance [m] from the robot's centre to a known static box / to the known moving box at which its
         modulation stops any approach.
@@ -420,18 +422,18 @@ class StablePolicy(UnicyclePolicy):
         """Γ (inf: none within the cutoff), the unit normal of each robot's nearest remembered point, and
         whether that point is a guess (a blind reading).
 
-        Within ``goal_radius`` of the goal, points that lie ``safe_distance`` or more beyond the ball round the
-        goal through the robot (``|p − g| − |x − g| ≥ safe_distance``) do not count: the last stretch in need
-        not pass them, and a wall behind the goal would otherwise turn the small field's tangential part against
-        itself (:func:`~lfd.policies.modulation.orient_tangent` stops it at half the fade) and hold the robot
-        short of the goal. Farther out the way in may lead away from the goal (round a box), so every point
-        counts."""
+        Within ``side_lookahead`` of the goal (where the learned path ahead is the goal itself), points that lie
+        ``safe_distance`` or more beyond the ball round the goal through the robot (``|p − g| − |x − g| ≥
+        safe_distance``) do not count: the last stretch in need not pass them, and a wall behind the goal, or a
+        box the robot has left behind, would otherwise turn the small field's tangential part against itself
+        (:func:`~lfd.policies.modulation.orient_tangent` stops it at half the fade) and hold the robot short of
+        the goal. Farther out the way in may lead away from the goal (round a box), so every point counts."""
         pts = self._points[slot]  # (n, cap, 5)
         q1, q2 = x1[:, None] - pts[:, :, 1], x2[:, None] - pts[:, :, 2]
         g1, g2 = self.goal.tolist()
         r = np.hypot(x1 - g1, x2 - g2)
         beyond = np.hypot(pts[:, :, 1] - g1, pts[:, :, 2] - g2) - r[:, None]
-        behind = (r < self.settings.goal_radius)[:, None] & (beyond >= self.settings.safe_distance)
+        behind = (r < self.settings.side_lookahead)[:, None] & (beyond >= self.settings.safe_distance)
         in_play = self._valid(pts, t, self._odometer[slot]) & ~behind
         dist = np.where(in_play, np.hypot(q1, q2), np.inf)
         i = np.argmin(dist, axis=1)

@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import math
 import os
-from dataclasses import dataclass, fields
+from dataclasses import dataclass, fields, replace
 from pathlib import Path
 
 import numpy as np
@@ -28,6 +28,7 @@ __all__ = [
     "Map",
     "load_map",
     "map_from_dict",
+    "with_sensor",
     "PARAMS_DIR",
     "available_maps",
     "MAX_GRID_CELLS",
@@ -496,6 +497,15 @@ def load_map(name_or_path: str | os.PathLike, params_dir: str | os.PathLike | No
         known = ", ".join(available_maps(params_dir)) or "none"
         raise MapError(f"{source}: no such map file (maps in params/: {known})")
     return map_from_dict(read_map_data(path, params_dir), source, default_name=path.stem)
+
+
+def with_sensor(m: Map, kind: str) -> Map:
+    """``m`` with the sensor model ``kind`` of :data:`SENSOR_KINDS` (all its defaults) in place of its own; the
+    name stays, so a model fitted on ``m``'s demonstrations runs on it unchecked. The robot's geometry and every
+    other field are ``m``'s."""
+    if kind not in SENSOR_KINDS:
+        raise ValueError(f"unknown sensor kind {kind!r}; choose from {', '.join(map(repr, SENSOR_KINDS))}")
+    return replace(m, sensor=Sensor(kind=kind, **SENSOR_KINDS[kind]))
 
 
 def read_map_data(path: Path, params_dir: str | os.PathLike | None = None, _seen: tuple[Path, ...] = ()) -> dict:
