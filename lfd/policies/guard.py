@@ -156,7 +156,8 @@ class SensedGuard:
     def reset(self, n: int) -> None:
         """Forget every robot's points; ``n`` robots."""
         cap = self.guard.memory_points
-        self.points = np.zeros((n, cap, 4))  # t, x, y in the world frame of the pose estimate, odometer
+        # t, x, y in the world frame of the pose estimate, odometer, whether the static map leaves it unexplained
+        self.points = np.zeros((n, cap, 5))
         self.points[..., 0] = -np.inf
         self.odometer = np.zeros(n)  # distance each robot has driven [m]
         self.last_x = np.full((n, 2), np.nan)
@@ -165,18 +166,19 @@ class SensedGuard:
         self._last_scan: np.ndarray | None = None
 
     def _kept(self, robots, t: float) -> np.ndarray:
-        """Which remembered points (k, cap) robots still keep at time t: not older than ``memory``, not driven
-        ``memory_distance`` past, or of the last scan."""
+        """Which remembered points (k, cap) robots still keep at time t: of the last scan, or explained by the
+        static map and neither older than ``memory`` nor driven ``memory_distance`` past."""
         g = self.guard
         mem = self.points[robots]
         recent = (mem[..., 0] >= t - g.memory) & (self.odometer[robots, None] - mem[..., 3] <= g.memory_distance)
+        recent &= mem[..., 4] == 0
         return recent | (mem[..., 0] >= self.scan_t[robots, None])
 
-    def _remember(self, rows, t, odometry, scan, angles) -> None:
+    def _remember(self, rows, t, odometry, scan, angles, unexplained=None) -> None:
         """Put the points of new scans (k, n_rays) of robots ``rows`` (k,), seen from their poses now, within
         ``reach`` into the robots' memories (nearest first, at most half the memory per scan), each in place of a
         forgotten point, else of the one farthest from the robot (a wall ahead must not push out the face beside
-        the robot)."""
+        the robot); ``unexplained`` (k, n_rays) flags the points kept for the last scan only."""
         g = self.guard
         r = np.asarray(scan, float)
         lo = self.sensor.range_min if self.sensor is not None else 0.0
@@ -198,7 +200,9 @@ class SensedGuard:
         slots = np.take_along_axis(order_slots, np.maximum(np.cumsum(ok, axis=1) - 1, 0), axis=1)
         rr = np.repeat(rows[:, None], k, axis=1)
         odo = np.broadcast_to(self.odometer[rows, None], ok.shape)
-        self.points[rr[ok], slots[ok]] = np.column_stack([np.full(int(ok.sum()), t), x[ok], y[ok], odo[ok]])
+        flag = np.zeros(r.shape) if unexplained is None else np.asarray(unexplained, float)
+        flag = np.take_along_axis(flag, order, axis=1)
+        self.points[rr[ok], slots[ok]] = np.column_stack([np.full(int(ok.sum()), t), x[ok], y[ok], odo[ok], flag[ok]])
         self.scan_t[rows] = t
 
     def _clear(self, rows, odometry, scan, angles) -> None:
@@ -227,9 +231,9 @@ class SensedGuard:
         """Take the robots' poses (k, 5 odometry rows) and last scans (k, n_rays) at ``angles`` at time ``t``: the
         odometers advance; a scan that differs from the one a robot gave last is new: it clears what it sees
         through and its points, placed from the pose now (the scan is as old as this command period), are
-        remembered, except those ``unexplained`` (k, n_rays) marks: readings the static map does not explain
-        are what may move, which the tracks cover (a point remembered where a box was would stop the robot
-        in its wake until a scan looked back at it)."""
+        remembered; those ``unexplained`` (k, n_rays) marks only until the next scan: readings the static map
+        does not explain are what may move, which the tracks cover (a point remembered where a box was would
+        stop the robot in its wake until a scan looked back at it)."""
         robots = np.asarray(robots, dtype=int)
         odo = np.asarray(odometry, float)
         step = np.hypot(*(odo[:, :2] - self.last_x[robots]).T)
@@ -245,8 +249,8 @@ class SensedGuard:
         if len(rows):
             angles = np.asarray(angles, float)
             self._clear(robots[rows], odo[rows], scan[rows], angles)
-            keep = scan[rows] if unexplained is None else np.where(np.asarray(unexplained)[rows], np.inf, scan[rows])
-            self._remember(robots[rows], t, odo[rows], keep, angles)
+            marks = None if unexplained is None else np.asarray(unexplained, bool)[rows]
+            self._remember(robots[rows], t, odo[rows], scan[rows], angles, marks)
             self._last_scan[robots[rows]] = scan[rows]
 
     def limit(

@@ -117,6 +117,30 @@ def test_blind_readings_stop_forward_motion_and_the_memory_keeps_what_left_the_v
     assert guard.limit(0.2, [0], back, [0.5], nothing, angles)[0] == 0.0
 
 
+def test_readings_the_map_does_not_explain_are_guarded_but_not_remembered():
+    """What the static map does not explain may move: the guard stops at it while it is in the scan, and forgets
+    it once it left the scan (a point kept where a box was would hold the robot in its wake)."""
+    m = load_map("task1")
+    guard = SensedGuard(Guard(radius=m.robot.radius, sensor=m.sensor))
+    angles = np.linspace(-m.sensor.fov / 2, m.sensor.fov / 2, m.sensor.n_rays)
+    odo = np.array([[2.0, 3.0, 0.0, 0.0, 0.0]])
+    wall = np.full((1, len(angles)), 0.6 / np.cos(angles))
+    nothing = np.full((1, len(angles)), m.sensor.range_max)
+    away, back = odo.copy(), odo.copy()
+    away[0, 2] = math.pi / 2
+    back[0, 0] = 2.0 + 0.6 - m.robot.radius - 0.02  # 2 cm from where the face was
+    for unexplained, remembered in ((np.zeros(wall.shape, bool), True), (np.ones(wall.shape, bool), False)):
+        guard.reset(1)
+        v = guard.limit(0.0, [0], odo, [1.0], wall, angles, unexplained=unexplained)[0]
+        assert v == pytest.approx(2.0 * (0.6 - m.robot.radius - 0.03), rel=1e-3)  # in the scan: guarded either way
+        guard.limit(0.1, [0], away, [0.5], nothing, angles, unexplained=np.zeros(wall.shape, bool))
+        assert (guard.limit(0.2, [0], back, [0.5], nothing, angles)[0] == 0.0) == remembered
+    with pytest.raises(ValueError, match=r"^unexplained must be booleans shaped like the scan \(1, 64\)"):
+        Observation(0.0, odo, 1.0, 0.0, scan=wall, scan_angles=angles, unexplained=np.ones((1, 3), bool))
+    with pytest.raises(ValueError, match=r"^unexplained needs the scan it marks$"):
+        Observation(0.0, odo, 1.0, 0.0, unexplained=np.ones((1, 64), bool))
+
+
 def test_the_barrier_is_the_closed_form_and_settings_are_checked():
     g = Guard(radius=0.2, margin=0.05, rate=2.0)
     poses = np.array([[0.0, 0.0, 0.0], [0.0, 0.0, math.pi / 3], [0.0, 0.0, math.pi]])

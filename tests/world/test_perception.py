@@ -9,7 +9,7 @@ import pytest
 from lfd.world.maps import Box, load_map, map_from_dict
 from lfd.world.perception.field import LikelihoodField, scan_points
 from lfd.world.perception.localisation import ParticleFilter, ParticleSettings
-from lfd.world.perception.tracking import Tracker, TrackerSettings, map_tracks
+from lfd.world.perception.tracking import MAX_SPREAD, Tracker, TrackerSettings, Tracks, map_tracks
 
 
 def ray_cast(m, boxes, poses, angles):
@@ -116,6 +116,34 @@ def test_no_tracks_on_the_static_map_and_batched_tracks_equal_each_alone():
         one = a.tracks(1.0, [0])
         np.testing.assert_array_equal(batch.position[i], one.position[0])
         np.testing.assert_array_equal(batch.valid[i], one.valid[0])
+
+
+def test_unexplained_readings_are_those_off_the_static_map_and_footprints_grow_a_bounded_spread():
+    """Readings of the map's walls and boxes are explained, those of a box the map lacks are not (the oracle: the
+    caster against the map alone); a footprint grows by two standard deviations of its centre, never more than
+    MAX_SPREAD (a track coasting out of view must not grow over the robot)."""
+    m = load_map("task2_lidar")
+    angles = angles_of(m)
+    poses = np.array([[1.5, 3.0, 0.3], [5.2, 2.0, -2.0]])
+    box = Box(2.0, 2.3, 2.8, 3.2)
+    ranges = ray_cast(m, (*m.walls, *m.boxes, box), poses, angles)
+    static = ray_cast(m, m.walls + m.boxes, poses, angles)
+    unexplained = Tracker(m).unexplained(poses, ranges, angles)
+    on_box = ranges < static - 0.2  # rays the extra box cut short
+    assert unexplained[0].any() and np.array_equal(unexplained[on_box], np.ones(on_box.sum(), bool))
+    assert not unexplained[~on_box].any()
+    z = np.zeros((1, 2, 2))
+    tracks = Tracks(
+        np.array([[[3.0, 3.0], [4.0, 1.0]]]),
+        z,
+        np.full((1, 2, 2), 0.2),
+        np.array([[[0.02**2, 0.02**2], [1.0, 1.0]]]),  # centre std 2 cm; 1 m (coasting long out of view)
+        z,
+        np.array([[True, True]]),
+    )
+    boxes = tracks.boxes()
+    np.testing.assert_allclose(boxes[0, 0], [3.0 - 0.24, 3.0 + 0.24, 3.0 - 0.24, 3.0 + 0.24])
+    np.testing.assert_allclose(boxes[0, 1, 1] - 4.0, 0.2 + MAX_SPREAD)
 
 
 def test_tracker_settings_and_map_tracks_are_checked():
