@@ -385,6 +385,30 @@ def add_obstacle_term(fusion: Fusion, settings, d_mean, d_var, obstacle_distance
     return active
 
 
+#: Field of view [rad] of the learned obstacle distance: the demonstrations recorded the nearest range of the
+#: Turtlebot's Kinect (57° ahead), so a policy that reads the variable from a wider scan takes it within that view.
+OBSTACLE_VIEW = math.radians(57.0)
+
+
+def reading_within(observation: Observation, view: float) -> tuple[np.ndarray, np.ndarray]:
+    """The nearest reading (n,) [m] of each robot's scan within ``view`` [rad] centred on its heading, and its
+    bearing [rad]: the observation's own nearest reading where it carries no scan, or where every ray lies within
+    the view (the depth camera's), so nothing changes there. A sector with every reading at the largest range
+    of the scan reads that range at bearing 0, as :func:`lfd.world.perception.field.nearest_reading` does."""
+    d, bearing = observation.obstacle_distance, observation.obstacle_bearing
+    if observation.scan is None:
+        return d, bearing
+    angles = observation.scan_angles
+    inside = np.abs(angles) <= 0.5 * view + 1e-9
+    if inside.all() or not inside.any():
+        return d, bearing
+    ranges = observation.scan[:, inside]
+    i = np.argmin(ranges, axis=1)
+    near = ranges[np.arange(len(ranges)), i]
+    far = near >= observation.scan.max(axis=1)
+    return near, np.where(far, 0.0, angles[inside][i])
+
+
 #: The fractions of its planar velocity a policy tries, fastest first, when it waits for a tracked obstacle.
 WAIT_LEVELS = (1.0, 0.5, 0.25, 0.0)
 

@@ -9,6 +9,7 @@ import numpy as np
 
 from lfd.data.preprocess import VARIABLES
 from lfd.policies.base import (
+    OBSTACLE_VIEW,
     Limits,
     Observation,
     UnicyclePolicy,
@@ -17,6 +18,7 @@ from lfd.policies.base import (
     check_names,
     fused_velocity,
     gmr_of,
+    reading_within,
 )
 from lfd.policies.guard import Guard
 from lfd.policies.unicycle import Fusion, inv2
@@ -114,6 +116,11 @@ class StateDrivenSettings:
         place of the one at that time; ``obstacle_weight=0`` (the default) leaves it out: without a clock to slow
         down, the term and the velocity field can balance into standstills away from the demonstrations
         (``docs/notes/stable_policy.md`` has the numbers).
+    obstacle_view : float
+        Field of view [rad] of the learned obstacle distance (default :data:`lfd.policies.base.OBSTACLE_VIEW`,
+        the demonstrations' Kinect): from a wider scan (a 360° lidar) the policy reads the nearest range within it
+        (:func:`lfd.policies.base.reading_within`); behind the robot a lidar sees what the demonstrations never
+        measured, and the one-sided term held robots off the goal beside a box they had passed.
     guard : lfd.policies.guard.Guard
         The guard on v every command passes last: no motion into a sensed obstacle (:mod:`lfd.policies.guard`).
     """
@@ -129,6 +136,7 @@ class StateDrivenSettings:
     obstacle_sigmas: float = 2.0
     obstacle_weight: float = 0.0
     obstacle_noise: float = 0.15
+    obstacle_view: float = OBSTACLE_VIEW
     guard: Guard = Guard()
 
     def __post_init__(self):
@@ -139,6 +147,7 @@ class StateDrivenSettings:
         if self.sensor is not None and not isinstance(self.sensor, Sensor):
             raise ValueError(f"StateDrivenSettings.sensor must be a lfd.world.maps.Sensor, got {self.sensor!r}")
         check_fields(self, positive=("k_heading", "horizon"), finite=("obstacle_sigmas",))
+        check_fields(self, positive=("obstacle_view",))
         check_fields(self, non_negative=("tube_weight", "min_flow", "input_floor", "obstacle_weight", "obstacle_noise"))
         check_names(self, "inputs", INPUTS)
 
@@ -213,7 +222,8 @@ class StateDrivenPolicy(UnicyclePolicy):
         """
         self.robot_rows(observation)
         settings = self.settings
-        odo, d_obs, bearing = observation.odometry, observation.obstacle_distance, observation.obstacle_bearing
+        odo = observation.odometry
+        d_obs, bearing = reading_within(observation, self.settings.obstacle_view)
         n = len(odo)
         x1, x2, theta = odo[:, 0], odo[:, 1], odo[:, 2]
         mean, cov = self.gmr.predict_rows(self.state(odo, d_obs))

@@ -8,6 +8,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from lfd.policies.base import (
+    OBSTACLE_VIEW,
     Limits,
     Observation,
     UnicyclePolicy,
@@ -19,6 +20,7 @@ from lfd.policies.base import (
     gmr_of,
     mixture_duration,
     output_slices,
+    reading_within,
     wait_factor,
 )
 from lfd.policies.guard import Guard
@@ -62,6 +64,11 @@ class TimeDrivenSettings:
         ``σ² = σ̂² + obstacle_noise²`` [m²]: the sensed distance is the shortest range of a narrow scan, so it
         depends on the heading as much as on the position; where all demonstrations arrive alike (at the goal)
         σ̂ is millimetres, and without the floor a robot arriving at another heading would be held off the goal.
+    obstacle_view : float
+        Field of view [rad] of the learned obstacle distance (default :data:`lfd.policies.base.OBSTACLE_VIEW`,
+        the demonstrations' Kinect): from a wider scan (a 360° lidar) the policy reads the nearest range within it
+        (:func:`lfd.policies.base.reading_within`); behind the robot a lidar sees what the demonstrations never
+        measured, and the one-sided term held robots off the goal beside a box they had passed.
     retrieval : {"precomputed", "live"}
         GMR on time does not depend on the robot: "precomputed" tabulates the retrieved means and covariances
         every ``grid_step`` [s] once and interpolates them linearly; "live" queries GMR every period.
@@ -87,6 +94,7 @@ class TimeDrivenSettings:
     obstacle_sigmas: float = 2.0
     obstacle_weight: float = 50.0
     obstacle_noise: float = 0.15
+    obstacle_view: float = OBSTACLE_VIEW
     retrieval: str = "precomputed"
     grid_step: float = 0.01
     duration: float | None = None
@@ -100,6 +108,7 @@ class TimeDrivenSettings:
         if not isinstance(self.guard, Guard):
             raise ValueError(f"TimeDrivenSettings.guard must be a lfd.policies.guard.Guard, got {self.guard!r}")
         check_fields(self, positive=("k_heading", "horizon", "lag_scale", "max_rate", "grid_step"))
+        check_fields(self, positive=("obstacle_view",))
         check_fields(self, non_negative=("obstacle_weight", "obstacle_noise"), finite=("obstacle_sigmas",))
         check_fields(self, non_negative=("wait_horizon", "wait_margin"))
         if self.duration is not None:
@@ -168,7 +177,8 @@ class TimeDrivenPolicy(UnicyclePolicy):
         """
         robots = self.robot_rows(observation)
         settings = self.settings
-        odo, d_obs, bearing = observation.odometry, observation.obstacle_distance, observation.obstacle_bearing
+        odo = observation.odometry
+        d_obs, bearing = reading_within(observation, self.settings.obstacle_view)
         n = len(odo)
         x1, x2, theta = odo[:, 0], odo[:, 1], odo[:, 2]
         clock = settings.phase == "clock"
