@@ -75,11 +75,13 @@ def _pieces(task: str, n: int, seconds: float) -> dict:
                 _, ms = _cpu(lambda: pf.update(robots, scan, world.angles))
                 times["update"].append(ms)
                 est = pf.estimate(robots)
-                _, ms = _cpu(lambda: tracker.update(world.time, robots, est, scan, world.angles))
+                unexplained, ms = _cpu(lambda: tracker.update(world.time, robots, est, scan, world.angles))
                 times["tracker"].append(ms)
             tracks = tracker.tracks(world.time, robots)
             v = np.full(n, 0.3)
-            _, ms = _cpu(lambda: guard.limit(world.time, robots, odo, v, scan, world.angles, tracks))
+            _, ms = _cpu(
+                lambda: guard.limit(world.time, robots, odo, v, scan, world.angles, tracks, unexplained=unexplained)
+            )
             times["guard"].append(ms)
             world.step(v, np.full(n, 0.3))
     per_scan = 1.0 / every

@@ -85,8 +85,8 @@ class StableSettings:
         change [m] of its normal position between two scans beyond which the estimate is dropped (another face
         became the nearest). 0 (default): the sensed surface is static and what moves comes from the
         observation's tracks (:mod:`lfd.world.perception.tracking`), with their velocity: under depth noise and
-        a filtered pose the reading-to-reading estimate is mostly noise (an approach of up to the clip, which
-        held robots still: task 1's noise cells 0.94 / 0.98 with 0.5 m/s, 0.98 / 0.98 with 0).
+        a filtered pose the reading-to-reading estimate is mostly noise, an approach of up to the clip that
+        holds robots still (``docs/notes/stable_policy.md``).
     memory, memory_distance : float
         A sensed point is remembered for ``memory`` [s] (0: only the current reading) and until the robot has
         driven ``memory_distance`` [m] since (odometry drifts with distance; a robot turning on the spot must not
