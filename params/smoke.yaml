@@ -16,6 +16,7 @@ parameters:
   n_starts: 1
   n_wide: 1
   n_moving: 1
+  more_sensors: [lidar]
 grid:
   task: [task1]
   seed: [0]

@@ -84,6 +84,10 @@ def test_smoke_sweep_executes_every_notebook(smoke_sweep):
         for section, keys in METRIC_KEYS.items():
             assert keys <= set(metrics[section]), (section, keys - set(metrics[section]))
         assert 0.0 <= metrics["06_generalization"]["success_rate"] <= 1.0
+        # the same starts with the lidar in place of the Kinect (more_sensors), reported beside it
+        closed = metrics["06_generalization"]
+        assert closed["sensor"].startswith("depth (57°") and closed["sensors"]["lidar"]["sensor"].startswith("lidar")
+        assert set(closed["sensors"]["lidar"]["conditions"]) == set(closed["conditions"])
         assert metrics["03_gmm_encoding"]["n_components"] in (2, 3)
         figures = {p.stem for p in (run_dir / "figures").glob("*.png")}
         assert {

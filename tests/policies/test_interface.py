@@ -99,3 +99,36 @@ def test_the_registry_names_every_policy_and_builds_it_from_settings(mixture_and
         registry.make_policy("state", mixture, m, TimeDrivenSettings())
     with pytest.raises(TypeError, match="abstract"):
         Policy()
+
+
+def test_the_learned_obstacle_distance_is_read_within_the_demonstrations_view():
+    """From a 360° scan the time- and state-driven policies read the nearest range within the Kinect's 57° (what
+    the demonstrations measured), not the box behind the robot; a scan within the view reads as the observation's
+    own nearest reading, so the depth camera's policies are unchanged."""
+    from lfd.policies.base import OBSTACLE_VIEW, reading_within
+    from lfd.world.maps import load_map
+    from lfd.world.perception.field import nearest_reading
+
+    for task in ("task1_lidar", "task1"):
+        m = load_map(task)
+        s = m.sensor
+        angles = (
+            -np.pi + 2 * np.pi * np.arange(s.n_rays) / s.n_rays
+            if s.full_circle
+            else np.linspace(-s.fov / 2, s.fov / 2, s.n_rays)
+        )
+        scan = np.full((2, len(angles)), s.range_max)
+        scan[0, np.argmin(np.abs(np.abs(angles) - np.pi))] = 0.3  # right behind
+        scan[0, np.argmin(np.abs(angles - 0.2))] = 1.2  # ahead, within the view
+        d, b = nearest_reading(m, scan, angles)
+        obs = Observation(0.0, np.zeros((2, 5)), d, b, scan=scan, scan_angles=angles)
+        near, bearing = reading_within(obs, OBSTACLE_VIEW)
+        if s.full_circle:
+            assert near[0] == pytest.approx(1.2) and abs(bearing[0] - 0.2) < np.pi / 180 and d[0] == 0.3
+            assert near[1] == s.range_max and bearing[1] == 0.0  # nothing in view: range_max at bearing 0
+        else:
+            assert np.array_equal(near, d) and np.array_equal(bearing, b)
+    with pytest.raises(ValueError, match="obstacle_view"):
+        TimeDrivenSettings(obstacle_view=0.0)
+    with pytest.raises(ValueError, match="obstacle_view"):
+        StateDrivenSettings(obstacle_view=-1.0)

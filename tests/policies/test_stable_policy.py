@@ -304,3 +304,15 @@ def test_many_robots_at_once_are_each_robot_alone_bit_for_bit(task2_field):
         pose[rows] = unicycle_step(pose[rows], v, w, 0.05)
     with pytest.raises(ValueError, match="not among the 7 robots"):
         policy.commands(Observation(t0, np.zeros((1, 5)), [1.0], [0.0], robots=[99]))
+
+
+def test_near_the_goal_a_surface_beyond_it_does_not_modulate_but_farther_out_it_does(task1_model):
+    """A wall 1.13 m ahead: 0.2 m before the goal it lies beyond the ball round the goal through the robot and
+    leaves the field as learned (the last stretch in need not pass it); 2.2 m before the goal it modulates."""
+    goal = np.array([5.0, 3.0])
+    for x, modulated in ((4.8, False), (2.8, True)):
+        policy = StablePolicy(task1_model, goal)
+        policy.command(0.0, np.array([x, 3.0, 0.0, 0.0, 0.0]), 1.13, 0.0)
+        assert bool(np.ravel(policy.last_["modulated"])[0]) is modulated, x
+        if not modulated:
+            np.testing.assert_array_equal(policy.last_["u"], policy.last_["field"])
