@@ -19,14 +19,22 @@ from lfd.sweep.publish import BEGIN, END, publish_results, replace_block
 from lfd.sweep.spec import SweepError
 
 #: The fixtures' report section, with K as a column as the default sweep has it.
-REPORT_WITH_K = REPORT.replace("  columns:\n", "  columns:\n    - {metric: 03_gmm_encoding.n_components, header: K}\n")
+REPORT_WITH_K = REPORT.replace(
+    "  columns:\n",
+    "  columns:\n    - {metric: 03_gmm_encoding.n_components, header: K}\n"
+    '    - {metric: 06_generalization.sensors.lidar.moving_success_rate, header: "moving, lidar"}\n',
+)
 README = f"# a project\n\nbefore\n\n{BEGIN}\nold numbers 0.5\n{END}\n\nafter\n"
 
 
 def _metrics(seed: int, k: int) -> dict:
     return {
         "03_gmm_encoding": {"score": seed + 0.1 * k + 1e-13, "n_components": k},
-        "06_generalization": {"success_rate": 1.0 / (1 + seed + k), "note": "text"},
+        "06_generalization": {
+            "success_rate": 1.0 / (1 + seed + k),
+            "note": "text",
+            "sensors": {"lidar": {"moving_success_rate": 0.5}},
+        },
     }
 
 
@@ -148,6 +156,8 @@ def test_publishing_writes_the_report_every_run_and_the_provenance(tmp_path):
     table = [line for line in headline.splitlines() if line.startswith("| task1")]
     assert table[0].split(" | ")[:3] == ["| task1", "2", "2 ± 0"]  # K asked, then K used (n_components)
     assert all(cell.strip() in (out / "summary.md").read_text() for line in table for cell in line.split("|"))
+    # a column of another sensor's runs is headed as such, and the text says what it is
+    assert "| (moving box, lidar) |" in headline and "Columns marked lidar ran the same starts" in headline
 
 
 def test_republishing_replaces_the_whole_folder_and_leaves_nothing_behind(tmp_path):
