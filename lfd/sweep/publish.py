@@ -61,7 +61,6 @@ HEADLINE = (
     Column("06_generalization.wide_success_rate", "(wide)"),
     Column("06_generalization.moving_success_rate", "(moving box)"),
     Column("06_generalization.conditions.noise/demo.success_rate", "(noise)"),
-    Column("06_generalization.sensors.lidar.moving_success_rate", "(moving box, lidar)"),
     Column("06_generalization.policies.state.success_rate", "state-driven"),
     Column("06_generalization.policies.stable.success_rate", "stable"),
     Column("06_generalization.policies.stable.moving_success_rate", "(moving box)"),
@@ -225,8 +224,7 @@ def _headline(summary_rows: list[dict], spec, group_by: tuple[str, ...], prov: d
             f"[summary.md]({summary_link}). Success is "
             "the closed-loop success rate from new starts: goal reached, no contact, within the time limit."
             + (
-                " Columns marked lidar ran the same starts with a 360° lidar in place of the map's sensor (on "
-                "task1 and task2 the Kinect's 57° depth scan, the other columns)."
+                " Columns marked lidar: the same starts with a 360° lidar in place of the Kinect's 57° scan."
                 if any(".sensors." in c.metric for c in cols)
                 else ""
             ),

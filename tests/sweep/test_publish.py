@@ -157,7 +157,7 @@ def test_publishing_writes_the_report_every_run_and_the_provenance(tmp_path):
     assert table[0].split(" | ")[:3] == ["| task1", "2", "2 ± 0"]  # K asked, then K used (n_components)
     assert all(cell.strip() in (out / "summary.md").read_text() for line in table for cell in line.split("|"))
     # a column of another sensor's runs is headed as such, and the text says what it is
-    assert "| (moving box, lidar) |" in headline and "Columns marked lidar ran the same starts" in headline
+    assert "| (moving box, lidar) |" in headline and "Columns marked lidar: the same starts" in headline
 
 
 def test_republishing_replaces_the_whole_folder_and_leaves_nothing_behind(tmp_path):
