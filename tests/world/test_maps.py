@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 import yaml
 
-from lfd.world.maps import PARAMS_DIR, Box, MapError, available_maps, load_map, resolve_map
+from lfd.world.maps import PARAMS_DIR, Box, MapError, available_maps, load_map, resolve_map, with_sensor
 
 
 def test_shipped_maps_have_design_numbers():
@@ -154,3 +154,13 @@ def test_a_map_name_is_found_in_the_working_folder(tmp_path, monkeypatch):
     assert "\n" not in message and "no such map file" in message
     for place in (repo / "absent.yaml", Path("params") / "absent.yaml", Path("absent.yaml")):
         assert str(place) in message
+
+
+def test_with_sensor_gives_the_kind_that_a_map_file_extending_another_gives():
+    """``with_sensor(task1, "lidar")`` is ``task1_lidar`` but for the name: the model check still sees task1."""
+    m = with_sensor(load_map("task1"), "lidar")
+    lidar = load_map("task1_lidar")
+    assert m.name == "task1" and m.sensor == lidar.sensor and m.boxes == lidar.boxes
+    assert with_sensor(m, "depth").sensor.label == load_map("task1").sensor.label  # the kind's defaults
+    with pytest.raises(ValueError, match=r"^unknown sensor kind 'sonar'; choose from 'depth', 'lidar'$"):
+        with_sensor(m, "sonar")
