@@ -444,6 +444,14 @@ _declare(
         choices=ON_OFF,
     ),
     Param(
+        "known_boxes",
+        "on",
+        str,
+        "the policies' guards also know the layout's boxes, which the TP-GMM is given as its task parameters "
+        "('on' or 'off': the scan alone)",
+        choices=ON_OFF,
+    ),
+    Param(
         "curve_layouts",
         [2, 5, 10],
         list,
