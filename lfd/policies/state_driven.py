@@ -11,6 +11,7 @@ import numpy as np
 from lfd.data.preprocess import VARIABLES
 from lfd.models.gmr import numpy_sum
 from lfd.policies.base import (
+    OBSTACLE_VIEW,
     Limits,
     Observation,
     UnicyclePolicy,
@@ -21,7 +22,9 @@ from lfd.policies.base import (
     fused_velocity,
     gmr_of,
     one_robot,
+    reading_within,
 )
+from lfd.policies.guard import Guard
 from lfd.policies.unicycle import Fusion, fhypot, inv2
 from lfd.world.maps import Sensor
 
@@ -151,6 +154,13 @@ class StateDrivenSettings:
         place of the one at that time; ``obstacle_weight=0`` (the default) leaves it out: without a clock to slow
         down, the term and the velocity field can balance into standstills away from the demonstrations
         (``docs/notes/stable_policy.md`` has the numbers).
+    obstacle_view : float
+        Field of view [rad] of the learned obstacle distance (default :data:`lfd.policies.base.OBSTACLE_VIEW`,
+        the demonstrations' Kinect): from a wider scan (a 360° lidar) the policy reads the nearest range within it
+        (:func:`lfd.policies.base.reading_within`); behind the robot a lidar sees what the demonstrations never
+        measured, and the one-sided term held robots off the goal beside a box they had passed.
+    guard : lfd.policies.guard.Guard
+        The guard on v every command passes last: no motion into a sensed obstacle (:mod:`lfd.policies.guard`).
     """
 
     limits: Limits = Limits()
@@ -164,13 +174,18 @@ class StateDrivenSettings:
     obstacle_sigmas: float = 2.0
     obstacle_weight: float = 0.0
     obstacle_noise: float = 0.15
+    obstacle_view: float = OBSTACLE_VIEW
+    guard: Guard = Guard()
 
     def __post_init__(self):
         if not isinstance(self.limits, Limits):
             raise ValueError(f"StateDrivenSettings.limits must be a Limits, got {self.limits!r}")
+        if not isinstance(self.guard, Guard):
+            raise ValueError(f"StateDrivenSettings.guard must be a lfd.policies.guard.Guard, got {self.guard!r}")
         if self.sensor is not None and not isinstance(self.sensor, Sensor):
             raise ValueError(f"StateDrivenSettings.sensor must be a lfd.world.maps.Sensor, got {self.sensor!r}")
         check_fields(self, positive=("k_heading", "horizon"), finite=("obstacle_sigmas",))
+        check_fields(self, positive=("obstacle_view",))
         check_fields(self, non_negative=("tube_weight", "min_flow", "input_floor", "obstacle_weight", "obstacle_noise"))
         check_names(self, "inputs", INPUTS)
 
@@ -245,7 +260,8 @@ class StateDrivenPolicy(UnicyclePolicy):
         """
         self.robot_rows(observation)
         settings = self.settings
-        odo, d_obs, bearing = observation.odometry, observation.obstacle_distance, observation.obstacle_bearing
+        odo = observation.odometry
+        d_obs, bearing = reading_within(observation, self.settings.obstacle_view)
         n = len(odo)
         x1, x2, theta = odo[:, 0], odo[:, 1], odo[:, 2]
         mean, cov = self.gmr.predict_rows(self.state(odo, d_obs))
@@ -280,8 +296,13 @@ class StateDrivenPolicy(UnicyclePolicy):
                 fusion, settings, d_mean[:, 0], d_cov[:, 0, 0], d_obs, bearing, theta, x1, x2
             )
         target, u = fused_velocity(fusion, x1, x2, h)
+        u = self.modulated(observation, u)
         v, w = self.to_unicycle(u, theta)
-        self.last_ = dict(phase=np.full(n, observation.t), target=target, u=u, obstacle_active=obstacle_active)
+        asked = v
+        v = self.guarded(observation, v)
+        self.last_ = dict(
+            phase=np.full(n, observation.t), target=target, u=u, obstacle_active=obstacle_active, guarded=v < asked
+        )
         return v, w
 
     def _place(self, x1, x2) -> np.ndarray:
@@ -298,9 +319,11 @@ class StateDrivenPolicy(UnicyclePolicy):
         the same operations in the same order (the same numbers, bit for bit; ``tests/policies/test_interface.py``),
         for a robot driven one command at a time."""
         obs = one_robot(self.n_robots, t, odometry, obstacle_distance, obstacle_bearing)
-        if obs is None:
+        if obs is None or not self.guard_idle_one():
             return super().command(t, odometry, obstacle_distance, obstacle_bearing)
+        # no scan and no tracks: the reading is the one given, and the guard has nothing to act on
         t, (x1, x2, theta, _, _), d_obs, bearing = obs
+        self.guard_observe_one(t, x1, x2)
         settings = self.settings
         g1, g2 = self.goal.tolist()
         state: list[float] = []
@@ -341,5 +364,5 @@ class StateDrivenPolicy(UnicyclePolicy):
         xs1, xs2 = fusion.solve()
         u1, u2 = (xs1 - x1) / h, (xs2 - x2) / h
         v, w = self.to_unicycle_one(u1, u2, theta)
-        self.last_ = dict(phase=t, target=(xs1, xs2), u=(u1, u2), obstacle_active=obstacle_active)
+        self.last_ = dict(phase=t, target=(xs1, xs2), u=(u1, u2), obstacle_active=obstacle_active, guarded=False)
         return v, w

@@ -63,6 +63,8 @@ HEADLINE = (
     Column("06_generalization.conditions.noise/demo.success_rate", "(noise)"),
     Column("06_generalization.policies.state.success_rate", "state-driven"),
     Column("06_generalization.policies.stable.success_rate", "stable"),
+    Column("06_generalization.policies.stable.moving_success_rate", "(moving box)"),
+    Column("06_generalization.sensors.lidar.policies.stable.moving_success_rate", "(moving box, lidar)"),
 )
 
 
@@ -220,7 +222,12 @@ def _headline(summary_rows: list[dict], spec, group_by: tuple[str, ...], prov: d
         [
             f"Mean ± sample std over the runs of a row, one per `{spec.over}`; every column is in "
             f"[summary.md]({summary_link}). Success is "
-            "the closed-loop success rate from new starts: goal reached, no contact, within the time limit.",
+            "the closed-loop success rate from new starts: goal reached, no contact, within the time limit."
+            + (
+                " Columns marked lidar: the same starts with a 360° lidar in place of the Kinect's 57° scan."
+                if any(".sensors." in c.metric for c in cols)
+                else ""
+            ),
             "",
             *lines,
             "",

@@ -460,7 +460,7 @@ CLI = (
         (
             "demos-task-unknown",
             ["demos", "--task", "nomap", "--out", "{out}"],
-            ["--task", "no such map file", "task1, task2"],
+            ["--task", "no such map file", "task1, task1_lidar, task2, task2_lidar"],
         ),
         ("demos-task-escape", ["demos", "--task", "../etc/passwd", "--out", "{out}"], ["--task", "plain map name"]),
         ("demos-task-empty", ["demos", "--task", "", "--out", "{out}"], ["--task"]),
@@ -624,9 +624,9 @@ CLI = (
         ("rollout-region", R + ["--regions", "everywhere"], ["--regions", "invalid choice", "'demo', 'wide'"]),
         ("rollout-obstacles", R + ["--obstacles", "psychic"], ["--obstacles", "invalid choice", "'sensed', 'map'"]),
         (
-            "rollout-obstacles-not-stable",
-            R + ["--policy", "time", "--obstacles", "map"],
-            ["--obstacles map is an option of --policy stable only"],
+            "rollout-localisation",
+            R + ["--localisation", "gps"],
+            ["--localisation", "invalid choice", "'particles', 'dead_reckoning', 'odometry'"],
         ),
         ("rollout-task-unknown", ["rollout", "--task", "nomap", "--model", "{model}"], ["--task", "no such map file"]),
         (
