@@ -349,9 +349,13 @@ def condition_settings(condition: str) -> dict:
     )
 
 
-def _noise_seeds(seed: int, n: int) -> list[int]:
-    """The sensor-noise seeds of rollouts 0..n-1 of a condition: the streams ``(seed, i)``."""
-    return [int(ss.generate_state(1)[0]) for ss in np.random.SeedSequence([int(seed), 0x5EED]).spawn(n)]
+def noise_seeds(seed: int, indices) -> list[int]:
+    """The sensor-noise seeds of rollouts ``indices`` (ints) of a condition: the streams ``(seed, i)``, children
+    ``i`` of one seed sequence, so a rollout's noise does not depend on which others run with it."""
+    root = np.random.SeedSequence([int(seed), 0x5EED])
+    return [
+        int(np.random.SeedSequence(root.entropy, spawn_key=(int(i),)).generate_state(1)[0]) for i in np.ravel(indices)
+    ]
 
 
 def _references(map: Map, starts: np.ndarray, reference: bool, store) -> np.ndarray:
@@ -393,7 +397,7 @@ def evaluate(
             time_limit=time_limit,
             reference_store=reference_store,
         )[0]
-    seeds = _noise_seeds(seed, len(starts))
+    seeds = noise_seeds(seed, np.arange(len(starts)))
     size = int(batch_size)
     limit = float(map.time_limit if time_limit is None else time_limit)
     dead_reckoning = settings["odometry_noise"] > 0
@@ -466,7 +470,7 @@ def evaluate_conditions(
             with _world(
                 map,
                 np.vstack([jobs[j][1] for j in group]),
-                [s for j, k in zip(group, sizes) for s in _noise_seeds(seed, k)],
+                [s for j, k in zip(group, sizes) for s in noise_seeds(seed, np.arange(k))],
                 moving_obstacle=moving,
                 **noise,
             ) as world:

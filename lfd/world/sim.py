@@ -7,17 +7,19 @@ clock) at the map's fixed ``time_step``; a command ``(v, omega)`` is held for on
 ``"velocity"`` (default)
     The base follows the command through a first-order response (time constant :data:`DRIVE_TIME_CONSTANT`,
     the wheeled model's measured step response) and moves on exact unicycle arcs, one per physics step,
-    integrated with numpy; pybullet places the robot's body (a cylinder of ``map.robot``'s radius and height)
-    there and detects its contacts with the walls, boxes and moving box (``performCollisionDetection``). There is
-    no contact response: in ``lfd`` a contact ends every episode (demonstrations, rollouts), so nothing past it is
-    simulated. Per robot and physics step this costs ~2 us against ~30 us for the wheeled multibody, which is
-    what makes batched closed-loop evaluation fast.
+    integrated with numpy. The body (a cylinder of ``map.robot``'s radius and height) touches a wall, box or the
+    moving box when its footprint meets the box's as Bullet sees it, corners rounded by Bullet's collision margin
+    (:mod:`lfd.world.geometry`, checked against pybullet's contact points); no pybullet body is made for it.
+    There is no contact response: in ``lfd`` a contact ends every episode (demonstrations, rollouts), so nothing
+    past it is simulated. Per robot and physics step this costs well under a microsecond in a batch against
+    ~30 us for the wheeled multibody, which is what makes batched closed-loop evaluation fast.
 ``"wheels"``
     Full rigid-body physics of the URDF (``lfd/urdf/turtlebot.urdf``): two velocity-servoed wheel joints found by
     name, frictionless casters, gravity and friction, contact response. For studies of the drive itself.
 
 The depth scan is cast analytically against the map's boxes (walls, obstacles, the moving box where it is):
-a slab-method ray/box intersection in numpy for all rays of all robots at once, exactly what pybullet's
+a slab-method ray/box intersection in numpy for all rays of all robots at once (:func:`lfd.world.geometry.cast_rays`,
+each robot's rays against the boxes in its view only), exactly what pybullet's
 ``rayTestBatch`` returns on the same scene (``tests/world/test_sim.py`` checks it against ``rayTestBatch``) at ~1/30
 of its cost per ray.
 
@@ -27,9 +29,9 @@ counter-clockwise from +x; the robot's x points forward. Units SI.
 :class:`World` simulates one robot; ``reset`` rebuilds the whole simulation, so an episode depends only on its
 start pose, its commands and its seed, never on the episodes run before it in the same world.
 :class:`MultiRobotWorld` puts many robots in one simulation, all started at the same instant, for batched
-closed-loop evaluation. Robots there ignore each other: collision filter groups keep every pair of robots out of
-the broadphase (robots still touch the walls, the boxes and the moving box; wheeled robots the ground too), and
-scans see obstacles only. The velocity drive's arithmetic is elementwise over robots, and Bullet solves bodies
+closed-loop evaluation. Robots there ignore each other: collision filter groups keep every pair of wheeled robots
+out of the broadphase (robots still touch the walls, the boxes and the moving box; wheeled robots the ground too),
+and scans see obstacles only. The velocity drive's arithmetic is elementwise over robots, and Bullet solves bodies
 that share no contact as separate islands, so every robot of a :class:`MultiRobotWorld` moves bit for bit as it
 would alone in a :class:`World` with either drive (``tests/world/test_sim.py`` checks it): the two share every piece
 of code that touches a number.
@@ -45,6 +47,7 @@ from typing import NamedTuple
 import numpy as np
 
 from lfd.optional import lazy
+from lfd.world.geometry import BoxArrays, box_arrays, cast_rays, clearance, concatenate, touching
 from lfd.world.maps import DRIVES, Box, Map
 
 pb = lazy("pybullet")
@@ -62,13 +65,17 @@ _MOTOR_FORCE = 2.0
 # Rays start just outside the robot's body so they never hit the robot itself.
 _RAY_START_CLEARANCE = 0.005
 _GEOMETRY_TOL = 1e-6
+# Standard normals drawn ahead per noisy robot of a MultiRobotWorld (at least four scans' worth).
+_NORMALS = 1024
+# Margin [m] on what a velocity-driven robot and the moving box can travel in a command period: robots farther
+# than that from everything skip the contact test.
+_NEAR_MARGIN = 0.02
+# Height [m] of the robot body's underside (the URDF's base link); boxes lower than this pass under it.
+_BODY_BOTTOM = 0.02
 #: Time constant [s] of the velocity drive's first-order response to a command. The wheeled model's servos reach
 #: 68 % of a step in v after 0.05 s and 93 % after 0.1 s (tau 0.037-0.044 s), 64 % / 89 % in omega (0.041-0.049
 #: s); tests/world/test_sim.py checks that the two drives end within 2 cm of each other on the same commands.
 DRIVE_TIME_CONSTANT = 0.04
-# Velocity-driven robots provably clear of everything for a command period wait this high above the arena (out of
-# every obstacle's bounding box, so Bullet skips them), with this much margin [m] on top of what they can travel.
-_PARKING_HEIGHT, _PARKING_MARGIN = 10.0, 0.02
 # Collision filter groups (bits). A pair of bodies collides when each one's group is in the other's mask. Rays
 # are cast with mask _OBSTACLES from pybullet's ray group _RAY (Bullet's default filter), so they see walls, boxes
 # and the moving box only. Robots leave their own bit out of their mask, so robots sharing a world pass through
@@ -175,16 +182,11 @@ def _build_scene(c: int, m: Map, moving_obstacle: bool) -> _Scene:
 
 
 def _load_robot(c: int, urdf: Path, m: Map, drive: str) -> _Robot:
-    """Load the robot (parked above the arena): the URDF with its wheel motors off, or for the velocity drive a
-    cylinder of the map's robot that touches obstacles only."""
+    """Load the robot: the URDF (above the arena) with its wheel motors off; the velocity drive has no pybullet
+    body (body -1)."""
     if drive == "velocity":
-        r = m.robot
-        # the URDF's body spans 0.02 m above the ground to the robot's height; the reference point is its centre
-        length = r.height - 0.02
-        shape = pb.createCollisionShape(pb.GEOM_CYLINDER, radius=r.radius, height=length, physicsClientId=c)
-        body = pb.createMultiBody(r.mass, shape, basePosition=[0, 0, 1.0 + r.height], physicsClientId=c)
-        pb.setCollisionFilterGroupMask(body, -1, _ROBOTS, _OBSTACLES, physicsClientId=c)
-        return _Robot(body, (), 0.02 + length / 2)
+        # the URDF's body spans _BODY_BOTTOM above the ground to the robot's height; the reference is its centre
+        return _Robot(-1, (), 0.5 * (_BODY_BOTTOM + m.robot.height))
     # Implicit cylinders: pybullet otherwise turns URDF cylinders into convex meshes.
     body = pb.loadURDF(
         str(urdf),
@@ -262,7 +264,6 @@ def _place_robot(c: int, robot: _Robot, pose: np.ndarray, m: Map) -> None:
     """The robot at rest at ``pose``, wheels commanded to stand still."""
     x, y, theta = pose
     if not robot.wheels:
-        _place_bodies(c, (robot,), np.asarray(pose, dtype=float)[None, :])
         return
     # The base frame sits at axle height, so the wheels rest exactly on the ground.
     pb.resetBasePositionAndOrientation(
@@ -272,23 +273,6 @@ def _place_robot(c: int, robot: _Robot, pose: np.ndarray, m: Map) -> None:
         physicsClientId=c,
     )
     _set_wheels(c, robot, m, 0.0, 0.0)
-
-
-def _place_bodies(c: int, robots, poses: np.ndarray) -> None:
-    """Put velocity-driven robots' bodies at ``poses`` (m, 3) (upright, turned by theta about z)."""
-    positions, quats = _body_frames(poses[None], robots)
-    for robot, position, quat in zip(robots, positions, quats):
-        pb.resetBasePositionAndOrientation(robot.body, position[0], quat[0], physicsClientId=c)
-
-
-def _body_frames(poses: np.ndarray, robots) -> tuple[list, list]:
-    """Positions and quaternions, as nested lists [robot][step], of bodies at ``poses`` (k, m, 3)."""
-    half = 0.5 * poses[..., 2]
-    z = np.broadcast_to(np.array([r.com_height for r in robots]), half.shape)
-    positions = np.stack([poses[..., 0], poses[..., 1], z], axis=-1).transpose(1, 0, 2).tolist()
-    zero = np.zeros_like(half)
-    quats = np.stack([zero, zero, np.sin(half), np.cos(half)], axis=-1).transpose(1, 0, 2).tolist()
-    return positions, quats
 
 
 def _drive(state: np.ndarray, v: np.ndarray, omega: np.ndarray, alpha: float, dt: float, n_steps: int) -> np.ndarray:
@@ -357,6 +341,11 @@ def _touching(points) -> bool:
     return any(p[8] <= 0.0 for p in points)
 
 
+def _contact_boxes(m: Map, boxes) -> BoxArrays:
+    """The boxes the robot's body can touch (those rising above its underside)."""
+    return box_arrays([b for b in boxes if b.height > _BODY_BOTTOM])
+
+
 def _base_state(c: int, body: int) -> tuple[float, float, float, float, float]:
     """True x, y [m], theta [rad], v along the heading [m/s] and yaw rate [rad/s] of a robot's base."""
     pos, orn = pb.getBasePositionAndOrientation(body, physicsClientId=c)
@@ -365,26 +354,12 @@ def _base_state(c: int, body: int) -> tuple[float, float, float, float, float]:
     return pos[0], pos[1], theta, lin[0] * math.cos(theta) + lin[1] * math.sin(theta), ang[2]
 
 
-class _ScanBoxes(NamedTuple):
-    """Boxes a horizontal scan at the sensor's height can hit, as arrays (b,): centre, half extents, cos/sin yaw."""
-
-    cx: np.ndarray
-    cy: np.ndarray
-    hx: np.ndarray
-    hy: np.ndarray
-    cos: np.ndarray
-    sin: np.ndarray
+def _scan_boxes(m: Map, boxes) -> BoxArrays:
+    """The boxes a horizontal scan at the sensor's height can hit."""
+    return box_arrays([b for b in boxes if b.height > m.sensor.height])
 
 
-def _scan_boxes(m: Map, boxes) -> _ScanBoxes:
-    tall = [b for b in boxes if b.height > m.sensor.height]
-    arr = np.array([[*b.center, *b.half_extents, math.cos(b.yaw), math.sin(b.yaw)] for b in tall], dtype=float).reshape(
-        -1, 6
-    )
-    return _ScanBoxes(*arr.T)
-
-
-def _scan(m: Map, boxes: _ScanBoxes, poses: np.ndarray, cos_sin: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+def _scan(m: Map, boxes: BoxArrays, poses: np.ndarray, cos_sin: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """The scans of all robots at ``poses`` (m, 3) against ``boxes``, by the slab method.
 
     Each ray runs from ``radius + 5 mm`` off the robot's centre (never inside its own body) to ``range_max``, the
@@ -399,30 +374,11 @@ def _scan(m: Map, boxes: _ScanBoxes, poses: np.ndarray, cos_sin: np.ndarray) -> 
         to the sensor's range).
     hit : ndarray of bool (m, n_rays)
     """
-    s = m.sensor
-    ct = np.cos(poses[:, 2])[:, None]
-    st = np.sin(poses[:, 2])[:, None]
-    # ray directions in the world frame, (m, n_rays) each
-    dx = cos_sin[:, 0] * ct - cos_sin[:, 1] * st
-    dy = cos_sin[:, 0] * st + cos_sin[:, 1] * ct
     r0 = m.robot.radius + _RAY_START_CLEARANCE
-    r1 = max(s.range_max, r0 + 1e-3)
-    # everything (m, n_rays, b): the ray of each robot in the frame of each box, origin (ox, oy), direction (ux, uy)
-    c, sn = boxes.cos, boxes.sin
-    rx, ry = poses[:, 0, None] - boxes.cx, poses[:, 1, None] - boxes.cy
-    ox, oy = (c * rx + sn * ry)[:, None, :], (-sn * rx + c * ry)[:, None, :]
-    dx, dy = dx[..., None], dy[..., None]
-    ux, uy = c * dx + sn * dy, -sn * dx + c * dy
-    with np.errstate(divide="ignore", invalid="ignore"):
-        ax, bx = (-boxes.hx - ox) / ux, (boxes.hx - ox) / ux
-        ay, by = (-boxes.hy - oy) / uy, (boxes.hy - oy) / uy
-        # fmin/fmax skip the nan of a ray lying exactly on a face's line (0 / 0): the other axis decides
-        near = np.fmax(np.fmin(ax, bx), np.fmin(ay, by))
-        far = np.fmin(np.fmax(ax, bx), np.fmax(ay, by))
-    crosses = (near <= far) & (far >= r0) & (near <= r1)
-    best = np.where(crosses, np.maximum(near, r0), np.inf).min(axis=2, initial=np.inf)
+    angles = np.arctan2(cos_sin[:, 1], cos_sin[:, 0])
+    best = cast_rays(boxes, poses, angles, cos_sin, r0, max(m.sensor.range_max, r0 + 1e-3))
     hit = np.isfinite(best)
-    return np.where(hit, best, s.range_max), hit
+    return np.where(hit, best, m.sensor.range_max), hit
 
 
 def _sense(m: Map, ranges: np.ndarray, hit: np.ndarray, noise: float, rng: np.random.Generator) -> np.ndarray:
@@ -508,6 +464,8 @@ class _Simulation:
         self.drive = _check_drive(map, drive)
         self._alpha = math.exp(-map.time_step / DRIVE_TIME_CONSTANT)
         self._static_scan_boxes = _scan_boxes(map, map.walls + map.boxes)
+        self._static_contact_boxes = _contact_boxes(map, map.walls + map.boxes)
+        self._obstacle_boxes = box_arrays(map.boxes)
         self.moving_obstacle = bool(moving_obstacle)
         self.full_circle = bool(map.sensor.full_circle if full_circle is None else full_circle)
         self.n_rays = int(map.sensor.n_rays if n_rays is None else n_rays)
@@ -534,31 +492,31 @@ class _Simulation:
             return None
         return self.map.moving_obstacle.box_at(self.time)
 
-    def _scan_boxes_now(self) -> _ScanBoxes:
+    def _scan_boxes_now(self) -> BoxArrays:
         """The boxes a scan can hit now: walls, obstacles and the moving box where pybullet has it."""
         if not self.moving_obstacle:
             return self._static_scan_boxes
         box = self.moving_box()
         moving = _scan_boxes(self.map, (dataclasses.replace(box, height=self._scene.moving_height),))
-        return _ScanBoxes(*(np.concatenate([a, b]) for a, b in zip(self._static_scan_boxes, moving)))
+        return concatenate(self._static_scan_boxes, moving)
+
+    def _contact_boxes_now(self) -> BoxArrays:
+        """The boxes the body can touch now: walls, obstacles and the moving box where it is."""
+        if not self.moving_obstacle:
+            return self._static_contact_boxes
+        box = dataclasses.replace(self.moving_box(), height=self._scene.moving_height)
+        return concatenate(self._static_contact_boxes, _contact_boxes(self.map, (box,)))
 
     def _body_clearance(self, xy: np.ndarray) -> np.ndarray:
         """Distance (m,) [m] between the bodies of robots at ``xy`` (m, 2) and the nearest obstacle, wall or the
         moving box now (negative when they overlap)."""
         m, box = self.map, self.moving_box()
-        return m.clearance(xy, boxes=m.boxes + ((box,) if box is not None else ())) - m.robot.radius
-
-    def _may_touch(self, clearance: np.ndarray, n_steps: int) -> np.ndarray:
-        """Whether robots whose bodies are ``clearance`` (m,) [m] from everything could touch an obstacle, a wall or
-        the moving box within ``n_steps`` physics steps: clearance within what robot and box can travel
-        meanwhile, plus 2 cm (bool (m,))."""
-        m = self.map
-        box_speed = math.hypot(*m.moving_obstacle.velocity) if self.moving_obstacle else 0.0
-        return clearance <= n_steps * m.time_step * (m.robot.v_max + box_speed) + _PARKING_MARGIN
+        boxes = self._obstacle_boxes if box is None else concatenate(self._obstacle_boxes, box_arrays((box,)))
+        # Map.clearance's numbers, all boxes at once
+        return clearance(boxes, m.arena_size, xy) - m.robot.radius
 
     def _velocity_period(
         self,
-        robots,
         state: np.ndarray,
         clearance: np.ndarray,
         v: np.ndarray,
@@ -566,41 +524,26 @@ class _Simulation:
         n_steps: int,
         *,
         contacts: bool = True,
-    ):
-        """``n_steps`` physics steps of velocity-driven ``robots`` (their ``state`` (m, 5) in place, their bodies
-        ``clearance`` (m,) from everything now) under a held command: per step the bodies placed, the moving box
-        moved, collision detection; yields each step's contact points (pybullet's; nothing when ``contacts`` is
-        false, the clock still advancing)."""
-        c, scene = self._client, self._scene
-        near = self._may_touch(clearance, n_steps)
-        poses = _drive(state, v, omega, self._alpha, self.map.time_step, n_steps)
-        # A robot that cannot reach any obstacle within the period is parked above the arena, out of every
-        # obstacle's bounding box, so Bullet has nothing to test for it; the others are placed at every step.
-        parked = self._parked
-        for robot, far in zip(robots, (~near).tolist()):
-            if far and robot.body not in parked:
-                pb.resetBasePositionAndOrientation(
-                    robot.body, [0.0, 0.0, _PARKING_HEIGHT], [0, 0, 0, 1], physicsClientId=c
-                )
-                parked.add(robot.body)
-            elif not far:
-                parked.discard(robot.body)
-        robots = [r for r, n in zip(robots, near.tolist()) if n]
-        positions, quats = _body_frames(poses[:, near], robots)
-        bodies = [r.body for r in robots]
+    ) -> np.ndarray:
+        """``n_steps`` physics steps of velocity-driven robots (their ``state`` (m, 5) advanced in place, their
+        bodies ``clearance`` (m,) [m] from everything now) under a held command; returns whether each robot
+        touched a wall, box or the moving box at the end of each step (bool (n_steps, m), all false when
+        ``contacts`` is false, the clock still advancing)."""
+        m = self.map
+        poses = _drive(state, v, omega, self._alpha, m.time_step, n_steps)
+        touched = np.zeros((n_steps, len(state)), dtype=bool)
+        # only robots that could reach a box within the period are tested: clearance within what robot and box
+        # can travel meanwhile, plus a margin
+        box_speed = math.hypot(*m.moving_obstacle.velocity) if self.moving_obstacle else 0.0
+        near = np.flatnonzero(clearance <= n_steps * m.time_step * (m.robot.v_max + box_speed) + _NEAR_MARGIN)
         for j in range(n_steps):
-            for body, position, quat in zip(bodies, positions, quats):
-                pb.resetBasePositionAndOrientation(body, position[j], quat[j], physicsClientId=c)
-            if scene.moving >= 0 and contacts:
-                _move_box(c, self.map, scene, self._steps)
-            self._steps += 1
-            if not contacts:
-                continue
-            pb.performCollisionDetection(physicsClientId=c)
-            points = pb.getContactPoints(bodyA=scene.static, physicsClientId=c)
-            if scene.moving >= 0:
-                points = points + pb.getContactPoints(bodyA=scene.moving, physicsClientId=c)
-            yield points
+            if contacts and self._scene.moving >= 0:
+                # pybullet's box kept where it is, for the scene's ray casts and contacts (the tests' oracles)
+                _move_box(self._client, m, self._scene, self._steps)
+            self._steps += 1  # the moving box where it is at the end of the step
+            if contacts and len(near):
+                touched[j, near] = touching(self._contact_boxes_now(), poses[j, near, :2], m.robot.radius)
+        return touched
 
     def close(self) -> None:
         """Disconnect from pybullet; safe to call twice."""
@@ -690,7 +633,6 @@ class World(_Simulation):
 
     def _build(self) -> None:
         self._scene = _build_scene(self._client, self.map, self.moving_obstacle)
-        self._parked: set[int] = set()
         self._robot = _load_robot(self._client, self.urdf, self.map, self.drive)
 
     # ------------------------------------------------------------------------------------------------ episodes
@@ -753,16 +695,15 @@ class World(_Simulation):
         v, omega = (float(x) for x in _clip_commands(self.map, v, omega))
         c, robot, scene = self._client, self._robot, self._scene
         if self.drive == "velocity":
-            for points in self._velocity_period(
-                (robot,),
+            touched = self._velocity_period(
                 self._state,
                 self._body_clearance(self._state[:, :2]),
                 np.full(1, v),
                 np.full(1, omega),
                 self.steps_per_command,
-            ):
-                self._contact_now = _touching(p for p in points if p[2] == robot.body)
-                self._contact_steps += self._contact_now
+            )
+            self._contact_now = bool(touched[-1, 0])
+            self._contact_steps += int(touched.sum())
             self._command = (v, omega)
             return v, omega
         if (v, omega) != self._command:
@@ -773,27 +714,19 @@ class World(_Simulation):
                 _move_box(c, self.map, scene, self._steps)
             pb.stepSimulation(physicsClientId=c)
             self._steps += 1
-            touching = _touching(pb.getContactPoints(robot.body, scene.static, physicsClientId=c))
-            if not touching and scene.moving >= 0:
-                touching = _touching(pb.getContactPoints(robot.body, scene.moving, physicsClientId=c))
-            self._contact_now = touching
-            self._contact_steps += touching
+            hit = _touching(pb.getContactPoints(robot.body, scene.static, physicsClientId=c))
+            if not hit and scene.moving >= 0:
+                hit = _touching(pb.getContactPoints(robot.body, scene.moving, physicsClientId=c))
+            self._contact_now = hit
+            self._contact_steps += hit
         return v, omega
 
     def advance_physics(self, n_steps: int) -> None:
         """Step physics ``n_steps`` times with the current command and no contact checks or moving box (bare
         stepping, for benchmarks); the clock advances."""
         if self.drive == "velocity":
-            for _ in self._velocity_period(
-                (self._robot,),
-                self._state,
-                self._body_clearance(self._state[:, :2]),
-                np.full(1, self._command[0]),
-                np.full(1, self._command[1]),
-                int(n_steps),
-                contacts=False,
-            ):
-                pass
+            command = np.asarray(self._command, dtype=float)[:, None]
+            self._velocity_period(self._state, np.zeros(1), command[0], command[1], int(n_steps), contacts=False)
             return
         for _ in range(int(n_steps)):
             pb.stepSimulation(physicsClientId=self._client)
@@ -948,7 +881,6 @@ class MultiRobotWorld(_Simulation):
         self.rngs = [np.random.default_rng(s) for s in seeds]
         c = self._client
         self._scene = _build_scene(c, m, self.moving_obstacle)
-        self._parked: set[int] = set()
         self._robots = [_load_robot(c, self.urdf, m, self.drive) for _ in starts]
         if self.drive == "wheels":
             _check_robot_geometry(c, self._robots[0], self.urdf, m)
@@ -959,6 +891,13 @@ class MultiRobotWorld(_Simulation):
         self._kinematics = np.column_stack([starts, np.zeros((n, 2))])
         self._active = np.arange(n)
         self._body_index = {r.body: i for i, r in enumerate(self._robots)}
+        # Each noisy robot's standard normals, drawn ahead from its generator in blocks and taken in order
+        # (sigma * z is what rng.normal(0, sigma) returns), so a batch's noise is drawn without a loop per robot.
+        noisy = (self.odometry_noise > 0) | (self.depth_noise > 0)
+        self._normal_row = np.where(noisy, np.cumsum(noisy) - 1, -1)
+        width = max(_NORMALS, 4 * (2 + self.n_rays))
+        self._normals = np.empty((int(noisy.sum()), width))
+        self._normal_at = np.full(len(self._normals), width)
         self._command = np.zeros((n, 2))
         self._contact_steps = np.zeros(n, dtype=int)
         self._steps = 0
@@ -990,8 +929,9 @@ class MultiRobotWorld(_Simulation):
         """Take robots out of the world: ``which`` is a boolean mask over :attr:`active` or start indices."""
         which = np.asarray(which)
         idx = self._active[which] if which.dtype == bool else which
-        for i in np.atleast_1d(idx):
-            pb.removeBody(self._robots[int(i)].body, physicsClientId=self._client)
+        if self.drive == "wheels":
+            for i in np.atleast_1d(idx):
+                pb.removeBody(self._robots[int(i)].body, physicsClientId=self._client)
         self._active = np.setdiff1d(self._active, idx)
         self._state_step = -1
 
@@ -1004,14 +944,9 @@ class MultiRobotWorld(_Simulation):
         touched = np.zeros(self.n_robots, dtype=bool)
         index = self._body_index
         if self.drive == "velocity":
-            robots = [self._robots[i] for i in act.tolist()]
             state = self._kinematics[act]
-            for points in self._velocity_period(robots, state, self.clearance(), v, omega, self.steps_per_command):
-                touched[:] = False
-                for p in points:
-                    if p[8] <= 0.0:
-                        touched[index[p[2]]] = True
-                self._contact_steps += touched
+            touched = self._velocity_period(state, self.clearance(), v, omega, self.steps_per_command)
+            self._contact_steps[act] += touched.sum(axis=0)
             self._kinematics[act] = state
             self._state_step = -1
             return
@@ -1050,8 +985,7 @@ class MultiRobotWorld(_Simulation):
 
     def clearance(self) -> np.ndarray:
         """Distance (m,) [m] between each active robot's body and the nearest obstacle, wall or the moving box now
-        (negative when they overlap; computed once per instant, for the parking of the velocity drive and for
-        whoever traces it)."""
+        (negative when they overlap; computed once per instant, for whoever traces it)."""
         state = self._true_state()
         if self._clearance is None:
             self._clearance = self._body_clearance(state[:, :2])
@@ -1065,10 +999,11 @@ class MultiRobotWorld(_Simulation):
         """Odometry (m, 5) of the active robots, each with its own noise draw, as :meth:`World.odometry`."""
         odo = self._true_state().copy()
         sigma = self.odometry_noise[self._active]
-        for row in np.flatnonzero(sigma > 0).tolist():
-            nv, nw = self.rngs[self._active[row]].normal(0.0, sigma[row], 2)
-            odo[row, 3] += nv
-            odo[row, 4] += nw
+        rows = np.flatnonzero(sigma > 0)
+        if len(rows):
+            z = self._standard_normals(self._active[rows], 2)
+            odo[rows, 3] += sigma[rows] * z[:, 0]
+            odo[rows, 4] += sigma[rows] * z[:, 1]
         return odo
 
     def depth_scan(self) -> np.ndarray:
@@ -1076,9 +1011,25 @@ class MultiRobotWorld(_Simulation):
         angles are :attr:`angles`. Every call draws new noise."""
         ranges, hit = _scan(self.map, self._scan_boxes_now(), self._true_state()[:, :3], self._cos_sin)
         sigma = self.depth_noise[self._active]
-        out = np.clip(ranges, self.map.sensor.range_min, self.map.sensor.range_max)
-        for row in np.flatnonzero(sigma > 0).tolist():
-            out[row] = _sense(self.map, ranges[row], hit[row], sigma[row], self.rngs[self._active[row]])
+        rows = np.flatnonzero(sigma > 0)
+        if len(rows):
+            z = self._standard_normals(self._active[rows], self.n_rays)
+            ranges[rows] = np.where(hit[rows], ranges[rows] + sigma[rows, None] * z, ranges[rows])
+        return np.clip(ranges, self.map.sensor.range_min, self.map.sensor.range_max)
+
+    def _standard_normals(self, robots: np.ndarray, k: int) -> np.ndarray:
+        """The next ``k`` standard normals (len(robots), k) of each noisy robot's stream, in the order its
+        generator gives them."""
+        rows = self._normal_row[robots]
+        buf, at = self._normals, self._normal_at
+        width = buf.shape[1]
+        for r, i in zip(*(a[at[rows] + k > width].tolist() for a in (rows, robots))):
+            left = width - at[r]
+            buf[r, :left] = buf[r, at[r] :]
+            buf[r, left:] = self.rngs[i].standard_normal(width - left)
+            at[r] = 0
+        out = buf[rows[:, None], at[rows, None] + np.arange(k)]
+        at[rows] += k
         return out
 
     def obstacle_distance(self) -> tuple[np.ndarray, np.ndarray]:
