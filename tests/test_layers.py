@@ -149,7 +149,8 @@ def test_only_the_core_lives_at_the_top_of_the_package():
 @pytest.mark.parametrize(
     "package, allowed",
     [
-        ("pybullet", {"lfd.world.sim"}),
+        # and the frozen copy of the engine before the analytic contacts, the peer of `lfd bench rollout`
+        ("pybullet", {"lfd.world.sim", "lfd.bench.rollout_baseline"}),
         ("rerun", {"lfd.viz.recording", "lfd.viz.viewer"}),
         ("rosbags", {"lfd.data.sources.rosbag", "lfd.bench.bag_import"}),
     ],

@@ -39,7 +39,7 @@ def add_parsers(add: Callable[..., argparse.ArgumentParser]) -> None:
         "import: bag import messages/s against reading the bag with rosbags alone; stable: SEDS and "
         "CLF-DM fit time and rollout steps/s against gmr and the DMP on LASA shapes; "
         "incremental: one model update against a batch refit; "
-        "rollout: closed-loop rollouts per second, batched against one at a time; "
+        "rollout: batched closed-loop rollouts per second against a copy of the engine before; "
         "selection: choosing K against the from-scratch reference; tpgmm: a TP-GMM's "
         "product for a new layout and a policy step on it against plain GMR.",
     )

@@ -14,13 +14,16 @@ import argparse
 import json
 import os
 from collections.abc import Callable, Sequence
+from pathlib import Path
 
+from lfd.cli.grid import rollout_grid_command
 from lfd.cli.layouts import family_demos_command, fit_layouts_command, rollout_layouts_command
 from lfd.cli.options import note, parameter, parameter_help, positive_int, writes_outputs
 from lfd.data import DemoError
 from lfd.data.loading import load_any_demos
 from lfd.data.preprocess import PreprocessError, describe_preprocessing
 from lfd.data.sources import sim
+from lfd.evaluation.grid import DEFAULT_CHUNK
 from lfd.evaluation.rollout import CONDITIONS, NOISE, REGIONS, save_traces
 from lfd.io import LfdFileError, prepare_output
 from lfd.models.mixture import GMMError, Mixture
@@ -44,6 +47,9 @@ from lfd.policies.registry import make_policy
 from lfd.viz.demos import demos_figure, save_figure
 from lfd.world.demonstrator import Costmap
 from lfd.world.maps import load_map
+
+#: The defaults of the options of ``lfd rollout --grid`` that nothing else takes.
+GRID_DEFAULTS = {"headings": DEFAULTS["grid_headings"], "figure": None, "demos": None, "scheduler": None}
 
 # ---------------------------------------------------------------------------------------------------------------
 # Commands: files in, files out (what the CLI runs)
@@ -163,6 +169,11 @@ def fit_command(
     }
 
 
+def _policy_names(policy: str) -> tuple[str, ...]:
+    """The policies ``--policy`` names: one, ``both`` (time and state) or ``all`` (every one)."""
+    return BOTH_POLICIES if policy == "both" else POLICIES if policy == "all" else (policy,)
+
+
 def rollout_command(
     task: str,
     model_path: str | os.PathLike,
@@ -187,7 +198,7 @@ def rollout_command(
         each a :func:`lfd.evaluation.rollout.summarize` dict; ``traces`` when written.
     """
 
-    kinds = BOTH_POLICIES if policy == "both" else (policy,)
+    kinds = _policy_names(policy)
     if traces_out is not None:
         prepare_output(traces_out)
     m = load_map(task)
@@ -496,6 +507,29 @@ def cmd_rollout(args) -> int:
         )
         return _print_summary(summary)
     _check_values(task=args.task)
+    if args.grid is not None:
+        policies = _policy_names("all" if args.policy is None else args.policy)
+        summary = rollout_grid_command(
+            args.task,
+            args.model,
+            spacing=args.grid,
+            headings=args.headings,
+            policies=policies,
+            conditions=args.conditions,
+            seed=args.seed,
+            out_path=args.out if args.out is not None else Path(args.model).with_name(f"grid-{args.task}.npz"),
+            figure_path=args.figure,
+            demos_path=args.demos,
+            reference=not args.no_reference,
+            chunk_size=args.chunk,
+            scheduler=args.scheduler,
+            allow_other_map=args.allow_other_map,
+        )
+        return _print_summary(summary)
+    for option in ("headings", "figure", "demos", "scheduler"):
+        if getattr(args, option) != GRID_DEFAULTS[option]:
+            raise ParameterError(f"--{option} is an option of --grid only")
+    args.policy = DEFAULTS["policy"] if args.policy is None else args.policy
     if args.obstacles != "sensed" and args.policy != "stable":
         raise ParameterError(f"--obstacles {args.obstacles} is an option of --policy stable only")
     summary = rollout_command(
@@ -686,9 +720,10 @@ def add_parsers(add: Callable[..., argparse.ArgumentParser]) -> None:
     p.add_argument("--seed", type=parameter("seed"), default=DEFAULTS["seed"], help=parameter_help("seed"))
     p.add_argument(
         "--policy",
-        choices=(*POLICIES, "both"),
-        default=DEFAULTS["policy"],
-        help=parameter_help("policy") + " (not with --layouts: see --layout-policy)",
+        choices=(*POLICIES, "both", "all"),
+        default=None,
+        help=parameter_help("policy") + "; 'both': time and state, 'all': the three; with --grid the default is all "
+        "(not with --layouts: see --layout-policy)",
     )
     p.add_argument(
         "--conditions",
@@ -737,5 +772,49 @@ def add_parsers(add: Callable[..., argparse.ArgumentParser]) -> None:
         default=None,
         help="with --layouts: the world-frame model (default the one 'lfd fit --layouts' wrote)",
     )
-    p.add_argument("--out", default=None, help="with --layouts: write every layout's rows and runs to this JSON")
+    p.add_argument(
+        "--out",
+        default=None,
+        help="with --layouts: write every layout's rows and runs to this JSON; with --grid: the success maps' .npz "
+        "(default grid-TASK.npz beside the model)",
+    )
+    p.add_argument(
+        "--grid",
+        type=parameter("grid_spacing"),
+        default=None,
+        metavar="SPACING",
+        help="success maps: start from every cell of this size [m] over the free space, --headings each; every "
+        "policy and the demonstrator from the same starts; writes --out (.npz), the maps (.png) and "
+        "recordings/grid.rrd beside it",
+    )
+    p.add_argument(
+        "--headings",
+        type=parameter("grid_headings"),
+        default=GRID_DEFAULTS["headings"],
+        help=parameter_help("grid_headings") + " (with --grid)",
+    )
+    p.add_argument(
+        "--figure", default=GRID_DEFAULTS["figure"], help="with --grid: the maps' image (default beside --out)"
+    )
+    p.add_argument(
+        "--demos",
+        default=GRID_DEFAULTS["demos"],
+        help="with --grid: demonstrations (.npz, bags, CSV) drawn over the maps",
+    )
+    p.add_argument(
+        "--no-reference", action="store_true", help="with --grid: without the demonstrator's map (the reference)"
+    )
+    p.add_argument(
+        "--chunk",
+        type=positive_int,
+        default=DEFAULT_CHUNK,
+        help=f"with --grid: starts per simulation and Dask task (default {DEFAULT_CHUNK})",
+    )
+    p.add_argument(
+        "--scheduler",
+        default=GRID_DEFAULTS["scheduler"],
+        metavar="ADDRESS",
+        help="with --grid: run the chunks of starts as tasks on this Dask cluster (tcp://HOST:8786); the same "
+        "result, bit for bit",
+    )
     p.set_defaults(func=cmd_rollout)

@@ -421,6 +421,30 @@ def evaluate(
     return summarize(rollouts), rollouts
 
 
+def evaluate_starts(
+    map: Map,
+    policy,
+    starts,
+    indices,
+    *,
+    seed: int = 0,
+    condition: str = "static",
+    time_limit: float | None = None,
+) -> list[Rollout]:
+    """Rollouts of ``starts`` (m, 3), which are starts ``indices`` (m,) of a larger set: each exactly the rollout
+    ``evaluate(map, policy, all_starts, seed=seed, condition=condition, reference=False)`` gives for it (its
+    noise from the stream ``(seed, index)``), all ``m`` in one simulation. For sets too large to run at once."""
+    settings = condition_settings(condition)
+    starts = np.asarray(starts, dtype=float).reshape(-1, 3)
+    indices = np.asarray(indices, dtype=int).reshape(-1)
+    if len(indices) != len(starts):
+        raise ValueError(f"{len(indices)} indices for {len(starts)} starts")
+    limit = float(map.time_limit if time_limit is None else time_limit)
+    with _world(map, starts, noise_seeds(seed, indices), **settings) as world:
+        runs = _closed_loop(world, policy, dead_reckoning=settings["odometry_noise"] > 0, time_limit=limit)
+    return [_rollout(map, start, *run, reference_length=np.nan) for start, run in zip(starts, runs)]
+
+
 def evaluate_conditions(
     map: Map,
     policy,

@@ -7,6 +7,7 @@ from collections.abc import Mapping, Sequence
 
 from lfd.data.preprocess import IDLE_SOURCES, VARIABLES
 from lfd.data.sources.lasa import SHAPES as LASA_SHAPES
+from lfd.evaluation.rollout import CONDITIONS
 from lfd.params import Param, Relation, check
 from lfd.pipeline.artifacts import is_plain_name
 from lfd.policies import registry
@@ -265,6 +266,20 @@ _declare(
     ),
     Param("n_moving_noise", 0, int, "starts with the moving obstacle and sensor noise", low=0, high=MAX_STARTS),
     Param("more_policies", [], list, "further policies run on the same starts", choices=POLICIES),
+    Param(
+        "grid_spacing",
+        0.0,
+        float,
+        "cell size [m] of the success map over the whole free space (lfd.evaluation.grid); 0: no map",
+        low=0.0,
+        high=100.0,
+        check=lambda v: None if v == 0 or v >= 0.01 else "must be 0 (no map) or at least 0.01 m",
+        allowed_text="0 (no map) or a cell size in [0.01, 100] m",
+    ),
+    Param(
+        "grid_headings", 8, int, "start headings per cell of the success map, evenly round the circle", low=1, high=64
+    ),
+    Param("grid_conditions", ["static"], list, "conditions of the success map", choices=CONDITIONS),
     Param(
         "reference_store",
         "_references",

@@ -22,6 +22,11 @@ Entity tree (2-D world in metres, ROS frame: x forward/right on the map, y up)::
     world/rollouts/<group>/<outcome>/{paths, poses, headings}  a group of rollouts (notebook 06: one condition and
                                               start region), one entity per outcome; poses, headings on "time"
     world/rollouts/<group>/<i>/{path, pose, heading}  one rollout (notebook 05's reference run)
+    world/grid/<policy>/<condition>           a success map (lfd.evaluation.grid): an image under the map, one
+                                              pixel per cell coloured by its success rate (the main policy's
+                                              static map on top)
+    world/rollouts/grid/<policy>/<condition>/<cell>/<outcome>/...  the rollouts of one cell of a success map
+                                              (``lfd view RUN --cell X Y``)
     notes/{legend, gmm}                       markdown: what each colour means; the components' priors
 
 Times are logged on the timeline ``time`` as durations in seconds (the demo's or rollout's own clock).
@@ -85,6 +90,10 @@ LEGEND = f"""\
 **Rollouts**: reached the goal ({OUTCOMES["goal"][1]}), collided ({OUTCOMES["contact"][1]}), timed out \
 ({OUTCOMES["timeout"][1]}); path, robot position and heading at the time cursor; failures over successes.
 
+**Success maps** (Rollouts tab): each cell of the free space coloured by the share of its start headings that \
+reached the goal, red 0 to green 1 (hide one in the entity tree to see the next); `lfd view RUN --cell X Y` adds \
+the rollouts from the cell at (X, Y) m.
+
 **Controls**: computed (blue) and recorded (orange) v [m/s] and \u03c9 [rad/s].
 
 Each demonstration and rollout runs on its own clock from 0 on the `time` timeline [s].
@@ -92,6 +101,7 @@ Each demonstration and rollout runs on its own clock from 0 on the `time` timeli
 # Larger draws on top: rollouts at the bottom (failures above successes), the demonstrations and the model over
 # them, the moving markers on top of everything.
 _DRAW_ORDER = {
+    "grid": 5.0,
     "map": 10.0,
     "rollout": 20.0,
     "rollout_failed": 21.0,
@@ -109,7 +119,7 @@ _MAP_VIEWS = {
     "Demonstrations": ["/world/demos/**"],
     "GMM": ["/world/demos/processed/**", "/world/gmm/**"],
     "GMR": ["/world/demos/processed/**", "/world/gmr/**"],
-    "Rollouts": ["/world/rollouts/**", "/world/demos/processed/**"],
+    "Rollouts": ["/world/grid/**", "/world/rollouts/**", "/world/demos/processed/**"],
 }
 
 
@@ -561,6 +571,50 @@ class Recorder:
                 static=True,
             )
             self._series(f"{base}/headings", times, rr.Arrows2D.columns(origins=xy, vectors=heading).partition(lengths))
+
+    def log_success_maps(self, result, *, main: str | None = None) -> None:
+        """Every success map of ``result`` (an :class:`lfd.evaluation.grid.GridResult`) as an image under the map,
+        ``world/grid/<policy>/<condition>``: one pixel per cell placed on its cell [m], coloured red (0) to green
+        (1) by the cell's success rate, cells outside the grid clear; ``main``'s static map drawn on top."""
+        g = result.grid
+        x0, _, y0, _ = g.extent()
+        for k, (policy, condition) in enumerate(result.runs):
+            top = policy == main and condition == "static"
+            entity = f"world/grid/{policy}/{condition}"
+            # pixel (column, row) covers the cell (ix, iy): scaled by the spacing, from the grid's corner; row 0 is
+            # the bottom row, which the world's mirrored y draws at the bottom
+            self.stream.log(
+                entity, rr.Transform3D(translation=[x0, y0, 0.0], scale=[g.spacing, g.spacing, 1.0]), static=True
+            )
+            self.stream.log(
+                entity,
+                rr.Image(
+                    success_rgba(result, policy, condition),
+                    color_model="RGBA",
+                    draw_order=_DRAW_ORDER["grid"] + (1.0 if top else -0.01 * k),
+                ),
+                static=True,
+            )
+
+    def log_grid_cell(self, result, cell: int, policy: str, condition: str, runs) -> None:
+        """The rollouts ``runs`` (:class:`lfd.evaluation.rollout.Rollout`) from cell ``cell`` of ``result``'s
+        grid, as :meth:`log_rollouts` under ``rollouts/grid/<policy>/<condition>/cell_<ix>_<iy>``."""
+        iy, ix = (int(v) for v in result.grid.cells[cell])
+        self.log_rollouts(
+            f"grid/{policy}/{condition}/cell_{ix}_{iy}",
+            [(r.column("t"), r.columns(["x", "y", "theta"]), r.outcome) for r in runs],
+        )
+
+
+def success_rgba(result, policy: str, condition: str = "static") -> np.ndarray:
+    """The success map as RGBA (ny, nx, 4) uint8, row 0 the bottom row of cells, red (0) to green (1) through
+    amber; cells outside the grid transparent."""
+    rate = result.cell_map(policy, condition)
+    low, mid, high = (np.array(c, dtype=float) for c in ((215, 35, 35), (245, 200, 60), (20, 150, 60)))
+    r = np.nan_to_num(rate)[..., None]
+    rgb = np.where(r < 0.5, low + (mid - low) * (2 * r), mid + (high - mid) * (2 * r - 1))
+    alpha = np.where(np.isfinite(rate), 200, 0)[..., None]
+    return np.concatenate([rgb, alpha], axis=-1).round().astype(np.uint8)
 
 
 def _heading_arrows(theta: np.ndarray) -> np.ndarray:

@@ -1,0 +1,185 @@
+"""Success maps over the whole free space, what ``lfd rollout --grid`` and notebook 06 run.
+
+:func:`success_grid` builds the policies of a model (the stable one distilled once; with the moving box it knows
+the map's box, as :func:`lfd.pipeline.stages.closed_loop` has it), adds the demonstrator as the reference
+(:class:`lfd.policies.demonstrator.DemonstratorPolicy`, name :data:`REFERENCE`), runs them all from the grid's
+starts (:func:`lfd.evaluation.grid.evaluate_grid`, here or on a Dask cluster) and keeps the start region and the
+demonstrations' paths with the result, for the maps. :func:`grid_metrics` is what notebook 06 reports of it.
+"""
+
+from __future__ import annotations
+
+import warnings
+from collections.abc import Callable, Sequence
+
+import numpy as np
+
+from lfd.evaluation.grid import DEFAULT_CHUNK, NOT_RUN, OUTCOMES, GridResult, evaluate_grid, free_space_grid
+from lfd.evaluation.rollout import CONDITIONS, Rollout, evaluate_starts
+from lfd.params import ParameterError
+from lfd.pipeline.parameters import POLICIES
+from lfd.pipeline.stages import check_model
+from lfd.policies.demonstrator import DemonstratorPolicy
+from lfd.policies.registry import make_policy
+from lfd.world.maps import Map
+
+__all__ = ["REFERENCE", "success_grid", "grid_metrics", "demo_paths", "cell_rollouts"]
+
+#: The name of the demonstrator's runs in a grid: the reference map.
+REFERENCE = "demonstrator"
+
+
+def _policy_makers(
+    map: Map, mixture, policies: Sequence[str], conditions: Sequence[str], policy_options: dict | None
+) -> dict[str, Callable[[str], object]]:
+    makers = {}
+    for name in policies:
+        options = dict(policy_options or {})
+        base = make_policy(name, mixture, map, **options)
+        moving = [c for c in conditions if "moving" in c]
+        knows_box = name == "stable" and map.moving_obstacle is not None and "moving_obstacle" not in options
+        with_box = (
+            make_policy(name, base.model, map, **{**options, "moving_obstacle": map.moving_obstacle})
+            if knows_box and moving
+            else None
+        )
+        makers[name] = lambda c, base=base, with_box=with_box: (
+            with_box if with_box is not None and "moving" in c else base
+        )
+    return makers
+
+
+def demo_paths(demos) -> tuple[np.ndarray, np.ndarray]:
+    """The x, y channels [m] of demonstrations, stacked (n, 2), and the demonstration of each row (n,)."""
+    xy = [np.column_stack([d["x"], d["y"]]) for d in demos]
+    if not xy:
+        return np.empty((0, 2)), np.empty(0, dtype=np.int64)
+    return np.vstack(xy), np.repeat(np.arange(len(xy)), [len(a) for a in xy]).astype(np.int64)
+
+
+def success_grid(
+    map: Map,
+    mixture,
+    *,
+    spacing: float,
+    headings: int = 8,
+    policies: Sequence[str] = POLICIES,
+    conditions: Sequence[str] = ("static",),
+    seed: int = 0,
+    reference: bool = True,
+    demos=None,
+    policy_options: dict | None = None,
+    chunk_size: int = DEFAULT_CHUNK,
+    time_limit: float | None = None,
+    scheduler=None,
+    progress: Callable[[str], None] | None = None,
+    allow_other_map: bool = False,
+) -> GridResult:
+    """Every policy of ``mixture`` (and the demonstrator, with ``reference``) from a grid of ``spacing`` [m] over
+    ``map``'s free space, ``headings`` each, under every condition.
+
+    Parameters
+    ----------
+    demos : sequence of Demonstration, optional
+        Their paths are kept with the result (``extra["demos_xy"]``, ``extra["demos_index"]``) for the maps.
+    scheduler : str or distributed cluster, optional
+        Run the chunks of starts on this Dask cluster; the same result as here.
+    Others
+        As :func:`lfd.evaluation.grid.evaluate_grid` and :func:`lfd.pipeline.stages.closed_loop`.
+
+    Raises
+    ------
+    ParameterError
+        For an unknown policy or condition, or a grid that cannot be laid (the spacing, the headings).
+    """
+    policies = list(dict.fromkeys(policies))
+    conditions = list(dict.fromkeys(conditions))
+    bad = [p for p in policies if p not in POLICIES] + [c for c in conditions if c not in CONDITIONS]
+    if bad or not policies or not conditions:
+        raise ParameterError(
+            f"success_grid: unknown policy or condition {bad[0]!r}" if bad else "success_grid: nothing to run"
+        )
+    check_model(mixture, map, allow_other_map=allow_other_map)
+    try:
+        grid = free_space_grid(map, spacing, headings)
+    except ValueError as exc:
+        raise ParameterError(f"success_grid: {exc}") from None
+    makers = _policy_makers(map, mixture, policies, conditions, policy_options)
+    if reference:
+        demonstrator = DemonstratorPolicy(map)
+        makers[REFERENCE] = lambda c: demonstrator
+    result = evaluate_grid(
+        map,
+        makers,
+        grid,
+        conditions=conditions,
+        seed=seed,
+        chunk_size=chunk_size,
+        time_limit=time_limit,
+        scheduler=scheduler,
+        progress=progress,
+    )
+    sr = map.start_region
+    result.extra["start_region"] = np.array([sr.xmin, sr.xmax, sr.ymin, sr.ymax])
+    if demos is not None:
+        result.extra["demos_xy"], result.extra["demos_index"] = demo_paths(demos)
+    result.meta.update(
+        policies=policies,
+        reference=REFERENCE if reference else None,
+        conditions=conditions,
+        spacing=grid.spacing,
+        headings=len(grid.headings),
+        n_components=int(mixture.n_components),
+        policy_options=dict(policy_options or {}),
+        time_limit=float(map.time_limit if time_limit is None else time_limit),
+    )
+    return result
+
+
+def grid_metrics(result: GridResult, policy: str, condition: str = "static") -> dict:
+    """What notebook 06 reports of a grid for ``policy``: the share of the free space's starts it succeeds from
+    (``grid_success_rate``), with the grid's spacing, headings and starts."""
+    summary = result.summary()[f"{policy}/{condition}"]
+    return {
+        "grid_success_rate": summary["success_share"],
+        "grid_starts": summary["starts"],
+        "grid_spacing": result.grid.spacing,
+        "grid_headings": len(result.grid.headings),
+    }
+
+
+def cell_rollouts(
+    map: Map, mixture, result: GridResult, cell: int, policy: str, condition: str = "static", *, reference=None
+) -> list[Rollout]:
+    """The rollouts, traces and all, from the starts of grid cell ``cell`` (an index into ``result.grid.cells``) of
+    ``policy`` under ``condition``, run again: each is the run the map counted (its start, its noise stream, the
+    same policy), so they reproduce its outcomes (a warning says where they do not: another model or code).
+    ``reference`` (default: ``policy`` is :data:`REFERENCE`) runs the demonstrator."""
+    h = len(result.grid.headings)
+    index = cell * h + np.arange(h)
+    stored = result.runs[policy, condition]["outcome"][index]
+    index = index[stored != NOT_RUN]
+    if reference is None:
+        reference = policy == REFERENCE
+    if reference:
+        controller = DemonstratorPolicy(map)
+    else:
+        options = result.meta.get("policy_options") or None
+        controller = _policy_makers(map, mixture, [policy], [condition], options)[policy](condition)
+    runs = evaluate_starts(
+        map,
+        controller,
+        result.grid.starts(index),
+        index,
+        seed=result.seed,
+        condition=condition,
+        time_limit=result.meta.get("time_limit"),
+    )
+    again = np.array([OUTCOMES.index(r.outcome) for r in runs])
+    if not np.array_equal(again, stored[stored != NOT_RUN]):
+        warnings.warn(
+            f"the cell's {policy} rollouts under {condition} end otherwise than the map has them "
+            f"({[r.outcome for r in runs]}): another model, map or code",
+            stacklevel=2,
+        )
+    return runs
