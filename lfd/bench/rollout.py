@@ -19,8 +19,7 @@ task 2):
     the demonstrations' start region, half in the wide region; ``--quick``: 6).
 ``free space``
     As a success map runs them (``lfd rollout --grid``, a chunk of its starts): each policy from 1000 starts
-    (``--quick``: 100) uniform over
-    the free space, headings uniform round the circle, static.
+    (``--quick``: 100) uniform over the free space, headings uniform round the circle, static.
 
 No reference paths are planned (``reference=False``): planning costs the same in both and is not part of the
 closed loop.

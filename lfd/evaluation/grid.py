@@ -18,6 +18,7 @@ starts from which it succeeds. :meth:`GridResult.save` writes all of it to one `
 
 from __future__ import annotations
 
+import copy
 import math
 import os
 from collections.abc import Callable, Sequence
@@ -29,7 +30,7 @@ import numpy as np
 from lfd.evaluation.rollout import condition_settings, evaluate_starts
 from lfd.io import LfdFileError, atomic_write_npz, read_npz
 from lfd.optional import require
-from lfd.world.maps import Map
+from lfd.world.maps import Box, Map
 
 __all__ = [
     "GRID_SCHEMA",
@@ -107,35 +108,43 @@ class Grid:
         return float(x0), float(x0 + nx * self.spacing), float(y0), float(y0 + ny * self.spacing)
 
 
-def free_space_grid(map: Map, spacing: float, headings: int) -> Grid:
-    """The grid of ``spacing`` [m] over ``map``'s arena, its cells where the robot fits, ``headings`` each.
+def free_space_grid(map: Map, spacing: float, headings, *, region: Box | None = None) -> Grid:
+    """The grid of ``spacing`` [m] over ``map``'s arena, its cells where the robot fits at the centre (clearance
+    above the robot radius; within ``region`` only, when given), each with ``headings``: a count, evenly round the
+    circle from -pi, or the angles [rad] themselves.
 
     Raises
     ------
     ValueError
-        For a spacing that is not positive or finite, under 1 cm or larger than the arena, a count of headings
-        under 1, or a grid of more than :data:`MAX_STARTS` starts.
+        For a spacing that is not finite, under 1 cm or larger than the arena, no headings, or a grid of no
+        cell or of more than :data:`MAX_STARTS` starts.
     """
     spacing = float(spacing)
     if not (math.isfinite(spacing) and 0.01 <= spacing <= min(map.arena_size)):
         raise ValueError(f"grid spacing must be between 0.01 m and the arena's size, got {spacing!r}")
-    if isinstance(headings, bool) or int(headings) != headings or headings < 1:
-        raise ValueError(f"headings must be a whole number >= 1, got {headings!r}")
-    headings = int(headings)
+    if np.ndim(headings) == 0:
+        if isinstance(headings, bool) or int(headings) != headings or headings < 1:
+            raise ValueError(f"headings must be a whole number >= 1 or angles, got {headings!r}")
+        angles = -math.pi + 2.0 * math.pi * np.arange(int(headings)) / int(headings)
+    else:
+        angles = np.asarray(headings, dtype=float).reshape(-1)
+        if not len(angles) or not np.all(np.isfinite(angles)):
+            raise ValueError(f"headings must be finite angles [rad], got {np.asarray(headings).tolist()}")
     centres, origin, shape = map.grid_centres(spacing)
-    n_free = int(np.count_nonzero(map.clearance(centres) > map.robot.radius))
-    if n_free * headings > MAX_STARTS:
-        raise ValueError(
-            f"grid of {spacing} m with {headings} headings is {n_free * headings} starts, above the limit of "
-            f"{MAX_STARTS}: choose a larger spacing or fewer headings"
-        )
     free = map.clearance(centres) > map.robot.radius
+    if region is not None:
+        free &= region.contains(centres)
+    if free.sum() * len(angles) > MAX_STARTS:
+        raise ValueError(
+            f"grid of {spacing} m with {len(angles)} headings is {free.sum() * len(angles)} starts, above the limit "
+            f"of {MAX_STARTS}: choose a larger spacing or fewer headings"
+        )
     if not free.any():
         raise ValueError(f"map {map.name!r}: no cell of a {spacing} m grid has room for the robot")
     nx = shape[1]
     index = np.flatnonzero(free)
     cells = np.column_stack([index // nx, index % nx])
-    return Grid(spacing, tuple(shape), origin, cells, -math.pi + 2.0 * math.pi * np.arange(headings) / headings)
+    return Grid(spacing, tuple(shape), origin, cells, angles)
 
 
 def _runnable(map: Map, grid: Grid, condition: str) -> np.ndarray:
@@ -154,7 +163,8 @@ def run_chunk(task: dict) -> dict:
     worker runs. Returns ``outcome`` (int8), ``time_to_goal`` [s] and ``min_clearance`` [m] (m,), ``indices``."""
     rollouts = evaluate_starts(
         task["map"],
-        task["policy"],
+        # a copy: a worker running tasks in threads shares one object between them, and a policy keeps state
+        copy.deepcopy(task["policy"]),
         task["starts"],
         task["indices"],
         seed=task["seed"],
@@ -423,7 +433,18 @@ def _run_tasks(tasks: list[dict], keys: list, scheduler, progress) -> list[dict]
         return out
     distributed = require("distributed")
     with distributed.Client(scheduler, timeout="20s") as client:
-        futures = [client.submit(run_chunk, task, pure=False) for task in tasks]
+        # the map and each policy go to the workers once, not with every chunk
+        shared: dict[int, object] = {}
+        for task in tasks:
+            for key in ("map", "policy"):
+                if id(task[key]) not in shared:
+                    shared[id(task[key])] = client.scatter(task[key], broadcast=True, hash=False)
+        futures = [
+            client.submit(
+                run_chunk, {**task, "map": shared[id(task["map"])], "policy": shared[id(task["policy"])]}, pure=False
+            )
+            for task in tasks
+        ]
         index = {f.key: i for i, f in enumerate(futures)}
         out: list = [None] * len(tasks)
         for future in distributed.as_completed(futures):

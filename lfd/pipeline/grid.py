@@ -62,7 +62,8 @@ def success_grid(
     mixture,
     *,
     spacing: float,
-    headings: int = 8,
+    headings=8,
+    region=None,
     policies: Sequence[str] = POLICIES,
     conditions: Sequence[str] = ("static",),
     seed: int = 0,
@@ -80,6 +81,8 @@ def success_grid(
 
     Parameters
     ----------
+    headings, region
+        As :func:`lfd.evaluation.grid.free_space_grid`: a count or the angles [rad]; a box the cells must lie in.
     demos : sequence of Demonstration, optional
         Their paths are kept with the result (``extra["demos_xy"]``, ``extra["demos_index"]``) for the maps.
     scheduler : str or distributed cluster, optional
@@ -101,7 +104,7 @@ def success_grid(
         )
     check_model(mixture, map, allow_other_map=allow_other_map)
     try:
-        grid = free_space_grid(map, spacing, headings)
+        grid = free_space_grid(map, spacing, headings, region=region)
     except ValueError as exc:
         raise ParameterError(f"success_grid: {exc}") from None
     makers = _policy_makers(map, mixture, policies, conditions, policy_options)
