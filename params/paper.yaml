@@ -21,6 +21,10 @@ parameters:
   n_moving: 10
   n_noise: 50
   n_moving_noise: 10
+  # every policy and the demonstrator from the whole free space too: the centre of every 0.5 m cell the robot fits
+  # in, facing +x, +y, -x and -y (06_generalization.grid_success_rate: the share that reaches the goal)
+  grid_spacing: 0.5
+  grid_headings: 4
 # Every other parameter is the pipeline's default (lfd.pipeline.parameters.DEFAULTS, the one place; the notebooks repeat
 # them literally and a test checks they agree): 10 training + 3 held-out demos, 100 samples per processed demo,
 # K by "cv" (held-out GMR error) over 2..12 with 10 folds (leave one demo out), the time-driven policy first.
@@ -58,6 +62,10 @@ report:
     - {metric: "06_generalization.policies.stable.conditions.noise/demo.success_rate", header: stable (noise)}
     - {metric: "06_generalization.policies.stable.conditions.moving+noise/demo.success_rate",
        header: stable (moving + noise)}
+    - {metric: 06_generalization.grid_success_rate, header: success (free space)}
+    - {metric: 06_generalization.policies.state.grid_success_rate, header: state-driven (free space)}
+    - {metric: 06_generalization.policies.stable.grid_success_rate, header: stable (free space)}
+    - {metric: 06_generalization.grid_reference_success_rate, header: demonstrator (free space)}
     - {metric: 06_generalization.min_clearance, header: "min clearance [m]"}
     - {metric: 06_generalization.path_length, header: "path length [m]"}
     - {metric: 06_generalization.relative_path_length, header: path / demonstrator's}

@@ -8,6 +8,7 @@ from collections.abc import Callable
 from lfd.cli.grid import view_cell_command
 from lfd.cli.options import note, writes_outputs
 from lfd.evaluation.rollout import CONDITIONS
+from lfd.params import ParameterError
 from lfd.viz.viewer import view
 
 
@@ -29,7 +30,7 @@ def cmd_view(args) -> int:
     if args.cell is None:
         for option in ("policy", "grid", "model"):
             if getattr(args, option) is not None:
-                raise SystemExit(f"lfd view: error: --{option} is an option of --cell only")
+                raise ParameterError(f"--{option} is an option of --cell only")
     else:
         _write_cell(args)
     return view(args.run_dir, web=args.web, dry_run=args.print_only) or 0

@@ -63,6 +63,9 @@ HEADLINE = (
     Column("06_generalization.conditions.noise/demo.success_rate", "(noise)"),
     Column("06_generalization.policies.state.success_rate", "state-driven"),
     Column("06_generalization.policies.stable.success_rate", "stable"),
+    Column("06_generalization.grid_success_rate", "time-driven (free space)"),
+    Column("06_generalization.policies.state.grid_success_rate", "state-driven (free space)"),
+    Column("06_generalization.policies.stable.grid_success_rate", "stable (free space)"),
 )
 
 
@@ -220,7 +223,13 @@ def _headline(summary_rows: list[dict], spec, group_by: tuple[str, ...], prov: d
         [
             f"Mean ± sample std over the runs of a row, one per `{spec.over}`; every column is in "
             f"[summary.md]({summary_link}). Success is "
-            "the closed-loop success rate from new starts: goal reached, no contact, within the time limit.",
+            "the closed-loop success rate from new starts: goal reached, no contact, within the time limit."
+            + (
+                " The free-space columns start from the whole free space, not the demonstrations' region: every "
+                "cell of notebook 06's success map, at each of its headings."
+                if any("grid_success_rate" in c.metric for c in cols)
+                else ""
+            ),
             "",
             *lines,
             "",

@@ -134,6 +134,40 @@ def test_rollout_command_json_and_traces(task1, tmp_path):
     assert arrays["time__static__demo__trace"].shape[1] == len(rollout.TRACE_FIELDS) + 1
 
 
+def test_rollout_grid_command_and_the_paths_of_a_cell(task1, tmp_path, capsys):
+    """lfd rollout --grid writes the map's file, figure and recording; lfd view --cell runs one cell's rollouts
+    again into the folder's recordings, ending as the map has them."""
+    from lfd.cli.main import main
+    from lfd.evaluation.grid import OUTCOMES, GridResult
+    from lfd.viz import viewer
+
+    m, demos, mixture = task1
+    model = mixture.save(tmp_path / "model.npz")
+    argv = ["rollout", "--task", "task1", "--model", str(model), "--grid", "2.0", "--headings", "2"]
+    assert main(argv + ["--policy", "time", "--out", str(tmp_path / "maps" / "grid.npz")]) == 0
+    summary = json.loads(capsys.readouterr().out)
+    assert summary["grid"] == {"spacing": 2.0, "headings": 2, "cells": 6, "starts": 12}
+    assert set(summary["results"]) == {"time/static", "demonstrator/static"}
+    result = GridResult.load(tmp_path / "maps" / "grid.npz")
+    assert result.meta["model"] == str(model) and (tmp_path / "maps" / "grid.png").is_file()
+    assert summary["results"]["time/static"]["success_share"] == result.success_share("time")
+    contents = viewer.read_recording(tmp_path / "maps")
+    assert {"world/grid/time/static", "world/grid/demonstrator/static"} <= set(contents.entities)
+
+    x, y = result.grid.centres[3]
+    assert main(["view", str(tmp_path / "maps"), "--cell", str(x + 0.4), str(y - 0.3), "--print-only"]) == 0
+    assert "grid_cell.rrd" in capsys.readouterr().out
+    contents = viewer.read_recording(tmp_path / "maps" / "recordings" / "grid_cell.rrd")
+    ix, iy = result.grid.cells[3][::-1]
+    ended = {
+        e.split("/")[-2]
+        for e in contents.entities
+        if e.startswith(f"world/rollouts/grid/time/static/cell_{ix}_{iy}/") and e.endswith("/paths")
+    }
+    assert ended == {OUTCOMES[k] for k in result.runs["time", "static"]["outcome"][6:8]}
+    assert contents.names == viewer.read_recording(tmp_path / "maps" / "recordings" / "grid.rrd").names
+
+
 def test_reference_check_reproduces_the_recorded_controls(task1):
     """Paper §5.2: controls computed for a demonstration correlate with the recorded ones after DTW.
 

@@ -150,6 +150,8 @@ def test_notebooks_run_standalone_with_their_default_folders(tmp_path, monkeypat
         "n_starts": 1,
         "n_wide": 0,
         "n_moving": 0,
+        "grid_spacing": 2.0,  # a success map of 9 cells, one heading each
+        "grid_headings": 1,
     }
     for name in NOTEBOOKS:
         params = {k: v for k, v in tiny.items() if k in notebook_parameters(ROOT / "notebooks" / f"{name}.ipynb")}
@@ -166,4 +168,10 @@ def test_notebooks_run_standalone_with_their_default_folders(tmp_path, monkeypat
     assert set(metrics) == set(NOTEBOOKS)
     assert metrics["03_gmm_encoding"]["n_components"] == 2
     assert set(metrics["06_generalization"]["conditions"]) == {"static/demo"}
-    assert viewer.read_recording(run_dir).recording_ids == {record.recording_id("task2-s1")}
+    loop = metrics["06_generalization"]
+    assert 0.0 <= loop["grid_success_rate"] <= 1.0 and loop["grid_starts"] == loop["policies"]["time"]["grid_starts"]
+    assert 0.0 <= loop["grid_reference_success_rate"] <= 1.0
+    assert (run_dir / "grid.npz").is_file() and (run_dir / "figures" / "success_maps.png").is_file()
+    contents = viewer.read_recording(run_dir)
+    assert contents.recording_ids == {record.recording_id("task2-s1")}
+    assert {"world/grid/time/static", "world/grid/demonstrator/static"} <= set(contents.entities)

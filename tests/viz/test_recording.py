@@ -431,3 +431,39 @@ def test_a_group_of_rollouts_is_one_entity_per_outcome(tmp_path):
     np.testing.assert_allclose(headings[6][1], 0.3 * np.array([np.cos(0.6), np.sin(0.6)]), atol=1e-6)
     with record.open_recording(tmp_path / "bad", "x", "s/x") as bad, pytest.raises(ValueError, match="'crashed'"):
         bad.log_rollouts("static/demo", [(runs[0][0], runs[0][1], "crashed")])
+
+
+def test_success_maps_are_images_on_their_cells_under_the_map(tmp_path):
+    """One image per (policy, condition), one pixel per cell: placed on the grid's cells in metres (row 0 the
+    bottom row, which the world's mirrored y draws at the bottom), under the map, the main policy's on top;
+    cells off the grid transparent; red for no success, green for all."""
+    from lfd.evaluation.grid import GridResult, free_space_grid
+
+    m = load_map("task1")
+    grid = free_space_grid(m, 1.0, 2)
+    outcome = np.zeros(grid.n_starts, dtype=np.int8)
+    outcome[grid.cells[:, 0].repeat(2) == 0] = 1  # the bottom row of cells fails
+    run = {
+        "outcome": outcome,
+        "time_to_goal": np.where(outcome == 0, 5.0, np.nan),
+        "min_clearance": np.ones(len(outcome)),
+    }
+    result = GridResult("task1", grid, 0, {("time", "static"): run, ("state", "static"): dict(run)})
+    with record.Recorder(tmp_path / "g.rrd", "g", m) as rec:
+        rec.log_success_maps(result, main="time")
+    rgba = record.success_rgba(result, "time")
+    assert rgba.shape == (6, 6, 4) and rgba.dtype == np.uint8
+    assert np.all(rgba[0, [c for c in range(6) if (0, c) in map(tuple, grid.cells)], :3] == (215, 35, 35))
+    iy, ix = grid.cells[-1]
+    assert tuple(rgba[iy, ix, :3]) == (20, 150, 60) and rgba[iy, ix, 3] > 0
+    off = np.ones((6, 6), dtype=bool)
+    off[grid.cells[:, 0], grid.cells[:, 1]] = False
+    assert off.any() and np.all(rgba[off, 3] == 0)
+    contents = viewer.read_recording(tmp_path / "g.rrd")
+    image = contents.static["world/grid/time/static"]
+    assert image["Image:format"][0]["width"] == 6 and image["Image:format"][0]["height"] == 6
+    assert image["Transform3D:translation"] == [[0.0, 0.0, 0.0]] and image["Transform3D:scale"] == [[1.0, 1.0, 1.0]]
+    below = contents.static["world/grid/state/static"]["Image:draw_order"][0]
+    assert below < image["Image:draw_order"][0] < contents.static["world/map/obstacles"]["Boxes2D:draw_order"][0]
+    views = {v.name: v for views in contents.views.values() for v in views}
+    assert "+ /world/grid/**" in views["Rollouts"].contents
