@@ -2,7 +2,7 @@
 
 A rollout starts the robot at rest at a pose, then every command period reads the robot's odometry (and, at the
 sensor rate, the depth scan), asks the policy for (v, ω) and steps the world. It ends when the robot is within
-``map.goal_tolerance`` of the goal (success), touches anything (pybullet contact points: failure), or runs out of
+``map.goal_tolerance`` of the goal (success), touches anything (the simulator's contacts: failure), or runs out of
 ``map.time_limit``.
 
 Conditions

@@ -21,7 +21,7 @@ mpl_figure = lazy("matplotlib.figure")
 if TYPE_CHECKING:
     from matplotlib.figure import Figure
 
-__all__ = ["success_maps_figure", "draw_success_map", "CMAP"]
+__all__ = ["success_maps_figure", "maps_of_tasks_figure", "draw_success_map", "CMAP"]
 
 #: Success rate 0 (red) to 1 (green).
 CMAP = "RdYlGn"
@@ -59,6 +59,8 @@ def draw_success_map(ax, result: GridResult, map: Map, policy: str, condition: s
     ax.set_title(f"{policy}, {condition}: {result.success_share(policy, condition):.0%} of the free space", fontsize=9)
     ax.set_xticks([])
     ax.set_yticks([])
+    ax.set_xlabel("")
+    ax.set_ylabel("")
     return image
 
 
@@ -83,4 +85,22 @@ def success_maps_figure(
     fig.suptitle(
         title or f"{map.name}: {g.n_starts} starts, {g.spacing:g} m cells x {len(g.headings)} headings", fontsize=10
     )
+    return fig
+
+
+def maps_of_tasks_figure(results, *, condition: str = "static", panel_size: float = 2.4) -> Figure:
+    """Several maps' success maps under one ``condition``: a row per (result, map) of ``results``, the reference
+    first in each."""
+    rows = [(r, m, _panels(r, None, [condition])) for r, m in results]
+    n_cols = max(len(p) for _, _, p in rows)
+    fig = mpl_figure.Figure(figsize=(panel_size * n_cols + 0.9, panel_size * len(rows) + 0.3), layout="constrained")
+    axes = np.atleast_2d(fig.subplots(len(rows), n_cols, squeeze=False))
+    image = None
+    for row, (result, m, panels) in zip(axes, rows):
+        for ax, (policy, cond) in zip(row, panels):
+            image = draw_success_map(ax, result, m, policy, cond)
+            ax.set_title(f"{m.name}, {policy}: {result.success_share(policy, cond):.0%}", fontsize=8)
+        for ax in row[len(panels) :]:
+            ax.set_visible(False)
+    fig.colorbar(image, ax=axes, shrink=0.8, label="success over the start headings")
     return fig
