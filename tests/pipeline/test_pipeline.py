@@ -91,12 +91,14 @@ def test_stage_and_command_defaults_come_from_the_table():
             "variables": "variables",
             "seed": "seed",
         },
-        "rollout": {"starts": "n_starts", "seed": "seed", "policy": "policy"},
+        "rollout": {"starts": "n_starts", "seed": "seed", "headings": "grid_headings"},
     }
     for command, names in options.items():
         defaults = {a.dest: a.default for a in sub[command]._actions}
         for dest, param in names.items():
             assert defaults[dest] == DEFAULTS[param], (command, dest)
+    # --policy not given: the table's policy, or every policy with --grid
+    assert {a.dest: a.default for a in sub["rollout"]._actions}["policy"] is None
 
 
 def test_start_seed_is_one_stream_per_seed_and_region():

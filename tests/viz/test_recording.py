@@ -62,7 +62,22 @@ def _write_run(run_dir, run_name):
     with record.open_recording(run_dir, "06_generalization", run_name, m) as rec:
         for i, outcome in enumerate(["goal", "contact", "timeout", "goal"]):
             rec.log_rollout("static/demo", i, t, np.column_stack([xy, np.zeros_like(t)]), outcome)
+        rec.log_success_maps(_success_map(m), main="time")
     return t
+
+
+def _success_map(m):
+    """A success map of one policy on 1 m cells, two headings each, every other start reaching the goal."""
+    from lfd.evaluation.grid import GridResult, free_space_grid
+
+    grid = free_space_grid(m, 1.0, 2)
+    outcome = (np.arange(grid.n_starts) % 2).astype(np.int8)
+    run = {
+        "outcome": outcome,
+        "time_to_goal": np.where(outcome == 0, 5.0, np.nan),
+        "min_clearance": np.ones(len(outcome)),
+    }
+    return GridResult(m.name, grid, 0, {("time", "static"): run})
 
 
 def _rgb(packed: int) -> int:
