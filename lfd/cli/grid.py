@@ -11,6 +11,7 @@ from pathlib import Path
 from lfd.cli.options import note
 from lfd.data.loading import load_any_demos
 from lfd.evaluation.grid import DEFAULT_CHUNK, GridResult
+from lfd.evaluation.rollout import CONDITIONS
 from lfd.io import LfdFileError, prepare_output
 from lfd.models.mixture import Mixture
 from lfd.params import ParameterError
@@ -68,7 +69,7 @@ def rollout_grid_command(
         allow_other_map=allow_other_map,
     )
     wall, cpu = time.perf_counter() - t0, time.process_time() - c0
-    result.meta.update(task=m.name, map_source=m.source, model=str(model_path))
+    result.meta.update(task=m.name, map_source=m.source, model=str(Path(model_path).resolve()))
     result.save(out)
     save_figure(success_maps_figure(result, m), figure)
     recording = out.parent / RECORDINGS_DIR / GRID_RECORDING
@@ -113,9 +114,13 @@ def view_cell_command(
     result = GridResult.load(grid_path)
     m = load_map(result.meta.get("map_source") or result.map_name)
     if model_path is None:
-        named = result.meta.get("model")
-        model_path = Path(named) if named and Path(named).is_file() else run_dir / "model.npz"
+        # the model the map names (relative: beside the map's file), else the run's
+        named = Path(result.meta.get("model") or "model.npz")
+        named = named if named.is_absolute() else grid_path.parent / named
+        model_path = named if named.is_file() else run_dir / "model.npz"
     mixture = Mixture.load(model_path)
+    if condition not in CONDITIONS:
+        raise ParameterError(f"--condition {condition!r}: choose from {', '.join(CONDITIONS)}")
     policies = [policy] if policy is not None else list(result.policies)
     missing = [p for p in policies if (p, condition) not in result.runs]
     if missing:

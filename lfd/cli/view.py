@@ -3,36 +3,34 @@
 from __future__ import annotations
 
 import argparse
+import importlib
+import sys
 from collections.abc import Callable
 
-from lfd.cli.grid import view_cell_command
-from lfd.cli.options import note, writes_outputs
-from lfd.evaluation.rollout import CONDITIONS
+from lfd.io import all_or_nothing
 from lfd.params import ParameterError
 from lfd.viz.viewer import view
 
 
-@writes_outputs
-def _write_cell(args) -> int:
-    path = view_cell_command(
-        args.run_dir,
-        args.cell,
-        policy=args.policy,
-        condition=args.condition,
-        grid_path=args.grid,
-        model_path=args.model,
-    )
-    note("view", f"the rollouts from the cell at ({args.cell[0]:g}, {args.cell[1]:g}) m are in {path}")
-    return 0
-
-
 def cmd_view(args) -> int:
     if args.cell is None:
-        for option in ("policy", "grid", "model"):
+        for option in ("policy", "condition", "grid", "model"):
             if getattr(args, option) is not None:
                 raise ParameterError(f"--{option} is an option of --cell only")
     else:
-        _write_cell(args)
+        # Imported when a cell is asked for: what runs the rollouts imports every layer, `lfd view` alone none.
+        cells = importlib.import_module("lfd.cli.grid")
+        with all_or_nothing():
+            path = cells.view_cell_command(
+                args.run_dir,
+                args.cell,
+                policy=args.policy,
+                condition=args.condition or "static",
+                grid_path=args.grid,
+                model_path=args.model,
+            )
+        x, y = args.cell
+        print(f"lfd view: the rollouts from the cell at ({x:g}, {y:g}) m are in {path}", file=sys.stderr, flush=True)
     return view(args.run_dir, web=args.web, dry_run=args.print_only) or 0
 
 
@@ -57,7 +55,7 @@ def add_parsers(add: Callable[..., argparse.ArgumentParser]) -> None:
         "show them with the run's recordings (written to recordings/grid_cell.rrd)",
     )
     p.add_argument("--policy", default=None, help="with --cell: one policy of the map (default every one)")
-    p.add_argument("--condition", default="static", choices=CONDITIONS, help="with --cell (default static)")
+    p.add_argument("--condition", default=None, help="with --cell: one condition of the map (default static)")
     p.add_argument("--grid", default=None, help="with --cell: the map's .npz (default RUN/grid.npz)")
     p.add_argument("--model", default=None, help="with --cell: the model (default the map's, or RUN/model.npz)")
     p.set_defaults(func=cmd_view)

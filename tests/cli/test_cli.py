@@ -49,7 +49,7 @@ def test_module_entry_point_runs():
         (None, set()),
         ("view", {"lfd.cli.view"}),
         ("bench", {"lfd.cli.bench"}),
-        ("fit", {"lfd.cli.pipeline", "lfd.cli.layouts", "lfd.cli.options"}),
+        ("fit", {"lfd.cli.pipeline", "lfd.cli.layouts", "lfd.cli.grid", "lfd.cli.options"}),
     ],
 )
 def test_help_imports_only_the_commands_group(command, group):
