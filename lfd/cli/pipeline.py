@@ -508,6 +508,14 @@ def cmd_rollout(args) -> int:
         return _print_summary(summary)
     _check_values(task=args.task)
     if args.grid is not None:
+        for option, given in (
+            ("starts", args.starts != DEFAULTS["n_starts"]),
+            ("regions", list(args.regions) != list(REGIONS)),
+            ("traces", args.traces is not None),
+            ("obstacles", args.obstacles != "sensed"),
+        ):
+            if given:
+                raise ParameterError(f"--{option} is not an option of --grid (a grid starts from every free cell)")
         policies = _policy_names("all" if args.policy is None else args.policy)
         summary = rollout_grid_command(
             args.task,
@@ -707,7 +715,8 @@ def add_parsers(add: Callable[..., argparse.ArgumentParser]) -> None:
     p = add(
         "rollout",
         description="Run the time-driven, state-driven or stable policy in pybullet from random "
-        "starts in the demo region and a wider one; prints a JSON summary.",
+        "starts in the demo region and a wider one, or (--grid) every policy and the demonstrator from the whole "
+        "free space; prints a JSON summary.",
     )
     p.add_argument("--task", required=True, help="map name or file")
     p.add_argument("--model", required=True, help="model .npz written by 'lfd fit'")

@@ -637,6 +637,8 @@ CLI = (
         ("rollout-headings-0", R + ["--grid", "1", "--headings", "0"], ["--headings", "below the minimum 1"]),
         ("rollout-headings-no-grid", R + ["--headings", "4"], ["--headings is an option of --grid only"]),
         ("rollout-scheduler-no-grid", R + ["--scheduler", "tcp://x:1"], ["--scheduler is an option of --grid only"]),
+        ("rollout-grid-traces", R + ["--grid", "1", "--traces", "{out}/t.npz"], ["--traces is not an option of"]),
+        ("rollout-grid-starts", R + ["--grid", "1", "--starts", "5"], ["--starts is not an option of --grid"]),
         ("rollout-task-unknown", ["rollout", "--task", "nomap", "--model", "{model}"], ["--task", "no such map file"]),
         (
             "rollout-task-bad-map",
