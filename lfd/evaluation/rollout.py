@@ -2,7 +2,7 @@
 
 A rollout starts the robot at rest at a pose, then every command period reads the robot's odometry (and, at the
 sensor rate, the depth scan), asks the policy for (v, ω) and steps the world. It ends when the robot is within
-``map.goal_tolerance`` of the goal (success), touches anything (pybullet contact points: failure), or runs out of
+``map.goal_tolerance`` of the goal (success), touches anything (the simulator's contacts: failure), or runs out of
 ``map.time_limit``.
 
 Conditions
@@ -398,6 +398,60 @@ def _tracking_errors(map: Map, trace: np.ndarray) -> dict:
     }
 
 
+def run_in_world(
+    world,
+    policy,
+    *,
+    time_limit: float | None = None,
+    seeds=None,
+    localisation: str = "particles",
+    obstacles: str = "sensed",
+    reference_lengths=None,
+) -> list[Rollout]:
+    """Run ``policy`` in closed loop from every start of ``world``, just reset: the loop of :func:`evaluate`, for a
+    caller that builds the world itself (the frozen engine of ``lfd bench rollout``).
+
+    Parameters
+    ----------
+    world : lfd.world.sim.MultiRobotWorld
+        Just reset (or anything with its interface: ``map``, ``starts``, ``moving_obstacle``, ``odometry_noise``
+        and ``depth_noise`` (n,), ``angles``, ``active``, ``time``, ``command_period``, ``odometry``,
+        ``depth_scan``, ``poses``, ``clearance``, ``step``, ``had_contact``, ``retire``, ``contact_steps``).
+    policy : lfd.policies.base.Policy
+    time_limit : float, optional
+        Seconds; default ``world.map.time_limit``.
+    seeds : sequence of int (n,), optional
+        The robots' noise seeds, from which their perception streams come (default 0..n-1).
+    localisation, obstacles : str
+        As for :func:`evaluate`.
+    reference_lengths : array-like (n,), optional
+        The demonstrator's planned path lengths [m] from the starts (nan without).
+
+    Returns
+    -------
+    list of Rollout
+        One per start of ``world``.
+    """
+    check_localisation(localisation)
+    check_obstacles(obstacles)
+    map = world.map
+    starts = np.asarray(world.starts, dtype=float).reshape(-1, 3)
+    refs = np.full(len(starts), np.nan) if reference_lengths is None else np.asarray(reference_lengths, dtype=float)
+    runs = _closed_loop(
+        world,
+        policy,
+        time_limit=float(map.time_limit if time_limit is None else time_limit),
+        seeds=seeds,
+        localisation=localisation,
+        obstacles=obstacles,
+    )
+    moving = bool(world.moving_obstacle)
+    return [
+        _rollout(map, start, *run, reference_length=ref, moving_obstacle=moving)
+        for start, ref, run in zip(starts, refs, runs)
+    ]
+
+
 def run_rollout(
     map: Map,
     policy,
@@ -508,7 +562,7 @@ def record_perception(
         log["half"].append(tracks.half_size[0])
         log["valid"].append(tracks.valid[0])
 
-    seeds = _noise_seeds(seed, 1)
+    seeds = noise_seeds(seed, [0])
     with _world(map, start[None, :], seeds, **settings) as world:
         ((trace, outcome, contact_steps),) = _closed_loop(
             world,
@@ -551,9 +605,13 @@ def condition_settings(condition: str) -> dict:
     )
 
 
-def _noise_seeds(seed: int, n: int) -> list[int]:
-    """The sensor-noise seeds of rollouts 0..n-1 of a condition: the streams ``(seed, i)``."""
-    return [int(ss.generate_state(1)[0]) for ss in np.random.SeedSequence([int(seed), 0x5EED]).spawn(n)]
+def noise_seeds(seed: int, indices) -> list[int]:
+    """The sensor-noise seeds of rollouts ``indices`` (ints) of a condition: the streams ``(seed, i)``, children
+    ``i`` of one seed sequence, so a rollout's noise does not depend on which others run with it."""
+    root = np.random.SeedSequence([int(seed), 0x5EED])
+    return [
+        int(np.random.SeedSequence(root.entropy, spawn_key=(int(i),)).generate_state(1)[0]) for i in np.ravel(indices)
+    ]
 
 
 def _references(map: Map, starts: np.ndarray, reference: bool, store) -> np.ndarray:
@@ -602,7 +660,7 @@ def evaluate(
             localisation=localisation,
             obstacles=obstacles,
         )[0]
-    seeds = _noise_seeds(seed, len(starts))
+    seeds = noise_seeds(seed, np.arange(len(starts)))
     size = int(batch_size)
     limit = float(map.time_limit if time_limit is None else time_limit)
     rollouts = []
@@ -628,6 +686,41 @@ def evaluate(
         if world is not None:
             world.close()
     return summarize(rollouts), rollouts
+
+
+def evaluate_starts(
+    map: Map,
+    policy,
+    starts,
+    indices,
+    *,
+    seed: int = 0,
+    condition: str = "static",
+    time_limit: float | None = None,
+    localisation: str = "particles",
+    obstacles: str = "sensed",
+) -> list[Rollout]:
+    """Rollouts of ``starts`` (m, 3), which are starts ``indices`` (m,) of a larger set: each exactly the rollout
+    ``evaluate(map, policy, all_starts, seed=seed, condition=condition, reference=False, localisation=...,
+    obstacles=...)`` gives for it (its noise and perception from the stream ``(seed, index)``), all ``m`` in one
+    simulation. For sets too large to run at once."""
+    settings = condition_settings(condition)
+    check_localisation(localisation)
+    check_obstacles(obstacles)
+    starts = np.asarray(starts, dtype=float).reshape(-1, 3)
+    indices = np.asarray(indices, dtype=int).reshape(-1)
+    if len(indices) != len(starts):
+        raise ValueError(f"{len(indices)} indices for {len(starts)} starts")
+    limit = float(map.time_limit if time_limit is None else time_limit)
+    seeds = noise_seeds(seed, indices)
+    with _world(map, starts, seeds, **settings) as world:
+        runs = _closed_loop(
+            world, policy, time_limit=limit, seeds=seeds, localisation=localisation, obstacles=obstacles
+        )
+    moving = settings["moving_obstacle"]
+    return [
+        _rollout(map, start, *run, reference_length=np.nan, moving_obstacle=moving) for start, run in zip(starts, runs)
+    ]
 
 
 def evaluate_conditions(
@@ -680,7 +773,7 @@ def evaluate_conditions(
                 key: np.concatenate([np.full(k, settings[j][key]) for j, k in zip(group, sizes)])
                 for key in ("odometry_noise", "depth_noise")
             }
-            seeds = [s for j, k in zip(group, sizes) for s in _noise_seeds(seed, k)]
+            seeds = [s for j, k in zip(group, sizes) for s in noise_seeds(seed, np.arange(k))]
             with _world(map, np.vstack([jobs[j][1] for j in group]), seeds, moving_obstacle=moving, **noise) as world:
                 traces = _closed_loop(
                     world, policy, time_limit=limit, seeds=seeds, localisation=localisation, obstacles=obstacles

@@ -65,6 +65,9 @@ HEADLINE = (
     Column("06_generalization.policies.stable.success_rate", "stable"),
     Column("06_generalization.policies.stable.moving_success_rate", "(moving box)"),
     Column("06_generalization.sensors.lidar.policies.stable.moving_success_rate", "(moving box, lidar)"),
+    Column("06_generalization.grid_success_rate", "time-driven (free space)"),
+    Column("06_generalization.policies.state.grid_success_rate", "state-driven (free space)"),
+    Column("06_generalization.policies.stable.grid_success_rate", "stable (free space)"),
 )
 
 
@@ -226,6 +229,12 @@ def _headline(summary_rows: list[dict], spec, group_by: tuple[str, ...], prov: d
             + (
                 " Columns marked lidar: the same starts with a 360° lidar in place of the Kinect's 57° scan."
                 if any(".sensors." in c.metric for c in cols)
+                else ""
+            )
+            + (
+                " The free-space columns start from the whole free space, not the demonstrations' region: every "
+                "cell of notebook 06's success map, at each of its headings."
+                if any("grid_success_rate" in c.metric for c in cols)
                 else ""
             ),
             "",
