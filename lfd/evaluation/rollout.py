@@ -167,12 +167,14 @@ def _world(map: Map, starts: np.ndarray, seeds, *, moving_obstacle: bool, odomet
     )
 
 
-def _closed_loop(world, policy: Policy, *, dead_reckoning: bool, time_limit: float) -> list[tuple]:
+def _closed_loop(
+    world, policy: Policy, *, dead_reckoning: bool, time_limit: float, stop_at_goal: bool = True
+) -> list[tuple]:
     """Run ``policy`` from all starts of ``world`` (an :class:`lfd.world.sim.MultiRobotWorld` just reset) at once.
 
     Every robot goes through exactly the steps of a rollout of its own (see the module docstring); it leaves the
-    world when it reaches the goal, touches anything, or at the time limit. ``dead_reckoning`` is one flag or
-    one per start. Returns per start ``(trace, outcome, contact_steps)``.
+    world when it reaches the goal (unless not ``stop_at_goal``), touches anything, or at the time limit.
+    ``dead_reckoning`` is one flag or one per start. Returns per start ``(trace, outcome, contact_steps)``.
     """
     map, starts = world.map, world.starts
     n = len(starts)
@@ -243,6 +245,7 @@ def _closed_loop(world, policy: Policy, *, dead_reckoning: bool, time_limit: flo
         contact = world.had_contact
         poses = world.poses()
         goal = ~contact & (np.hypot(poses[:, 0] - map.goal[0], poses[:, 1] - map.goal[1]) <= map.goal_tolerance)
+        goal &= stop_at_goal
         done = contact | goal
         if done.any():
             for i, hit in zip(act[done].tolist(), contact[done].tolist()):
@@ -257,9 +260,13 @@ def _closed_loop(world, policy: Policy, *, dead_reckoning: bool, time_limit: flo
     return [(traces[i, : lengths[i]], outcomes[i], int(contact_steps[i])) for i in range(n)]
 
 
-def _rollout(
-    map: Map, start: np.ndarray, trace: np.ndarray, outcome: str, contact_steps: int, *, reference_length: float
+def rollout_from_trace(
+    map: Map, start, trace: np.ndarray, outcome: str, contact_steps: int, *, reference_length: float = np.nan
 ) -> Rollout:
+    """The :class:`Rollout` of a run on ``map`` from its ``start`` (3,), ``trace`` (n, len(TRACE_FIELDS)),
+    ``outcome`` and number of contact steps (what the ROS sim node reports of an episode)."""
+    start = np.asarray(start, dtype=float)
+    trace = np.asarray(trace, dtype=float).reshape(-1, len(TRACE_FIELDS))
     min_clearance = float(trace[:, TRACE_FIELDS.index("clearance")].min())
     if outcome == "contact":
         min_clearance = min(min_clearance, 0.0)
@@ -274,6 +281,57 @@ def _rollout(
         trace=trace,
         info={"contact_steps": contact_steps},
     )
+
+
+def run_in_world(
+    world,
+    policy,
+    *,
+    dead_reckoning=False,
+    time_limit: float | None = None,
+    stop_at_goal: bool = True,
+    reference_lengths=None,
+) -> list[Rollout]:
+    """Run ``policy`` in closed loop from every start of ``world``, just reset: the loop of :func:`evaluate`.
+
+    For a caller that builds the world itself, or stands between it and the policy: the ROS sim node
+    (:mod:`lfd.ros.sim`) passes a view of a :class:`lfd.world.sim.MultiRobotWorld` that keeps the scans it takes
+    and a policy that is the ROS graph (each command period publishes the robot's odometry and scan and returns
+    the ``/cmd_vel`` it gets back), so a run on the graph is this loop, step for step.
+
+    Parameters
+    ----------
+    world : lfd.world.sim.MultiRobotWorld
+        Just reset (or anything with its interface: ``map``, ``starts``, ``active``, ``time``, ``command_period``,
+        ``odometry``, ``obstacle_distance``, ``poses``, ``clearance``, ``step``, ``had_contact``, ``retire``,
+        ``contact_steps``).
+    policy : lfd.policies.base.Policy
+    dead_reckoning : bool or array-like of bool (n,)
+        Localise by integrating the sensed (v, ω) from the start (the "noise" conditions).
+    time_limit : float, optional
+        Seconds; default ``world.map.time_limit``.
+    stop_at_goal : bool
+        End a run at the goal (the rollouts' rule); false runs until contact or the time limit (a demonstrator
+        that stops by itself).
+    reference_lengths : array-like (n,), optional
+        The demonstrator's planned path lengths [m] from the starts (nan without).
+
+    Returns
+    -------
+    list of Rollout
+        One per start of ``world``.
+    """
+    map = world.map
+    starts = np.asarray(world.starts, dtype=float).reshape(-1, 3)
+    refs = np.full(len(starts), np.nan) if reference_lengths is None else np.asarray(reference_lengths, dtype=float)
+    runs = _closed_loop(
+        world,
+        policy,
+        dead_reckoning=dead_reckoning,
+        time_limit=float(map.time_limit if time_limit is None else time_limit),
+        stop_at_goal=bool(stop_at_goal),
+    )
+    return [rollout_from_trace(map, start, *run, reference_length=ref) for start, ref, run in zip(starts, refs, runs)]
 
 
 def run_rollout(
@@ -335,7 +393,7 @@ def run_rollout(
             time_limit=float(map.time_limit if time_limit is None else time_limit),
         )
     ref = reference_lengths(map, start[None, :2], costmap=costmap)[0] if reference else np.nan
-    return _rollout(map, start, trace, outcome, contact_steps, reference_length=ref)
+    return rollout_from_trace(map, start, trace, outcome, contact_steps, reference_length=ref)
 
 
 def condition_settings(condition: str) -> dict:
@@ -349,7 +407,7 @@ def condition_settings(condition: str) -> dict:
     )
 
 
-def _noise_seeds(seed: int, n: int) -> list[int]:
+def noise_seeds(seed: int, n: int) -> list[int]:
     """The sensor-noise seeds of rollouts 0..n-1 of a condition: the streams ``(seed, i)``."""
     return [int(ss.generate_state(1)[0]) for ss in np.random.SeedSequence([int(seed), 0x5EED]).spawn(n)]
 
@@ -393,7 +451,7 @@ def evaluate(
             time_limit=time_limit,
             reference_store=reference_store,
         )[0]
-    seeds = _noise_seeds(seed, len(starts))
+    seeds = noise_seeds(seed, len(starts))
     size = int(batch_size)
     limit = float(map.time_limit if time_limit is None else time_limit)
     dead_reckoning = settings["odometry_noise"] > 0
@@ -410,7 +468,7 @@ def evaluate(
             for start, ref, run in zip(
                 batch, refs, _closed_loop(world, policy, dead_reckoning=dead_reckoning, time_limit=limit)
             ):
-                rollouts.append(_rollout(map, start, *run, reference_length=ref))
+                rollouts.append(rollout_from_trace(map, start, *run, reference_length=ref))
     finally:
         if world is not None:
             world.close()
@@ -466,7 +524,7 @@ def evaluate_conditions(
             with _world(
                 map,
                 np.vstack([jobs[j][1] for j in group]),
-                [s for j, k in zip(group, sizes) for s in _noise_seeds(seed, k)],
+                [s for j, k in zip(group, sizes) for s in noise_seeds(seed, k)],
                 moving_obstacle=moving,
                 **noise,
             ) as world:
@@ -474,7 +532,7 @@ def evaluate_conditions(
         first = np.cumsum([0, *sizes])
         for j, a, b in zip(group, first[:-1], first[1:]):
             rollouts = [
-                _rollout(map, start, *run, reference_length=ref)
+                rollout_from_trace(map, start, *run, reference_length=ref)
                 for start, ref, run in zip(jobs[j][1], refs[j], traces[a:b])
             ]
             out[j] = (summarize(rollouts), rollouts)

@@ -49,7 +49,16 @@ from lfd.world.maps import DRIVES, Box, Map
 
 pb = lazy("pybullet")
 
-__all__ = ["World", "MultiRobotWorld", "URDF_PATH", "WHEEL_JOINTS", "DRIVES", "DRIVE_TIME_CONSTANT", "wheel_speeds"]
+__all__ = [
+    "World",
+    "MultiRobotWorld",
+    "URDF_PATH",
+    "WHEEL_JOINTS",
+    "DRIVES",
+    "DRIVE_TIME_CONSTANT",
+    "nearest_obstacle",
+    "wheel_speeds",
+]
 
 #: The robot model shipped with the package.
 URDF_PATH = Path(__file__).resolve().parent / "urdf" / "turtlebot.urdf"
@@ -432,8 +441,11 @@ def _sense(m: Map, ranges: np.ndarray, hit: np.ndarray, noise: float, rng: np.ra
     return np.clip(ranges, m.sensor.range_min, m.sensor.range_max)
 
 
-def _nearest(m: Map, ranges: np.ndarray, angles: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Shortest ranges (m,) [m] of scans (m, n_rays) and their bearings [rad]; nothing in range: range_max, 0."""
+def nearest_obstacle(m: Map, ranges: np.ndarray, angles: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Shortest ranges (m,) [m] of scans (m, n_rays) and their bearings [rad]; nothing in range: range_max, 0.
+
+    What :meth:`MultiRobotWorld.obstacle_distance` gives of its scans (the first of equal ranges), for a caller
+    that holds the scan itself (the ROS sim node publishes the very scan the rollout engine reads)."""
     i = np.argmin(ranges, axis=1)
     d = ranges[np.arange(len(ranges)), i]
     none = d >= m.sensor.range_max
@@ -849,7 +861,7 @@ class World(_Simulation):
         With nothing in range the distance is ``range_max`` and the bearing 0 (straight ahead).
         """
         ranges, _ = self.depth_scan()
-        d, bearing = _nearest(self.map, ranges[None, :], self.angles)
+        d, bearing = nearest_obstacle(self.map, ranges[None, :], self.angles)
         return float(d[0]), float(bearing[0])
 
     def in_contact(self) -> bool:
@@ -1084,4 +1096,4 @@ class MultiRobotWorld(_Simulation):
     def obstacle_distance(self) -> tuple[np.ndarray, np.ndarray]:
         """Shortest range (m,) [m] of each active robot's scan and its bearing [rad], as
         :meth:`World.obstacle_distance`."""
-        return _nearest(self.map, self.depth_scan(), self.angles)
+        return nearest_obstacle(self.map, self.depth_scan(), self.angles)
