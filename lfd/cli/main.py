@@ -39,7 +39,10 @@ COMMANDS = {
     "import": ("lfd.cli.data", "import ROS bags, CSV files, LASA shapes or a map_server map"),
     "export": ("lfd.cli.data", "write demonstrations or rollouts as a ROS 1 .bag or ROS 2 bag"),
     "bench": ("lfd.cli.bench", "benchmarks against peers, measured in one run"),
+    "ros": ("lfd.cli.ros", "the learned policy on a ROS 1 graph: sim, drive, try, demonstrate"),
 }
+#: Commands with subcommands of their own: their errors and warnings name the subcommand too (``lfd ros try``).
+GROUPS_WITH_SUBCOMMANDS = {"ros"}
 
 
 class UsageError(Exception):
@@ -112,8 +115,11 @@ def main(argv: list[str] | None = None) -> int:
     argv = list(sys.argv[1:] if argv is None else argv)
     debug = "--debug" in argv or os.environ.get("LFD_DEBUG", "") not in ("", "0")
     # The command is the first word that is not an option (the only options before it are --debug and --help).
-    command = next((a for a in argv if not a.startswith("-")), None)
+    words = [a for a in argv if not a.startswith("-")]
+    command = words[0] if words else None
     prog = f"lfd {command}" if command in COMMANDS else "lfd"
+    if command in GROUPS_WITH_SUBCOMMANDS and len(words) > 1:
+        prog += f" {words[1]}"
     with warnings.catch_warnings():
         if not debug:
             warnings.showwarning = _one_line_warning(prog)

@@ -1,0 +1,291 @@
+"""``lfd ros``: the learned policy on a ROS 1 graph: ``sim``, ``drive``, ``try`` and ``demonstrate``.
+
+``sim``, ``drive`` and ``demonstrate`` are nodes: they need a master (``ROS_MASTER_URI``, or ROS's default) and
+take ROS remappings after their options (``odom:=/robot/odom``, ``__ns:=/robot``). They stop on SIGINT or SIGTERM
+(the drive node commanding zero first). ``try`` starts a master of its own unless ``ROS_MASTER_URI`` is set, and
+the nodes, and stops them all when it ends, whatever ends it.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import signal
+import tempfile
+import threading
+import time
+from collections.abc import Callable
+
+import numpy as np
+
+from lfd.cli.options import parameter, parameter_help, positive_int
+from lfd.evaluation.rollout import CONDITIONS, REGIONS
+from lfd.models.mixture import Mixture
+from lfd.pipeline.parameters import DEFAULTS, POLICIES
+from lfd.pipeline.stages import check_model
+from lfd.ros import graph
+from lfd.ros.demonstrate import Demonstrator, draws, record_bag, stop_bag
+from lfd.ros.drive import WATCHDOG, DriveNode
+from lfd.ros.graph import RosError, Say, rospy
+from lfd.ros.launch import ProcessGroup
+from lfd.ros.session import try_command
+from lfd.ros.sim import CLOCKS, COMMAND_TIMEOUT, Episode, SimNode
+from lfd.world.maps import load_map
+
+
+def _on_signals(stop: Callable[[], None]) -> None:
+    """SIGINT and SIGTERM call ``stop`` (a node's orderly end) instead of raising."""
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(sig, lambda *_: stop())
+
+
+def _raise_on_sigterm() -> None:
+    """SIGTERM ends the command as Ctrl-C does (its ``finally`` blocks stop what it started)."""
+
+    def interrupt(*_):
+        raise KeyboardInterrupt
+
+    signal.signal(signal.SIGTERM, interrupt)
+
+
+def _shutdown(reason: str) -> None:
+    if rospy.core.is_initialized():
+        rospy.signal_shutdown(reason)
+
+
+def cmd_sim(args) -> int:
+    m = load_map(args.task)
+    say = Say("lfd ros sim")
+    node = SimNode(
+        m,
+        clock=args.clock,
+        odometry_noise=args.odometry_noise,
+        depth_noise=args.depth_noise,
+        say=say,
+        command_timeout=args.command_timeout,
+    )
+    graph.init_node("lfd_sim", args.remap)
+    node.connect()
+    _on_signals(node.stop)
+    first = None
+    if args.start is not None or args.clock == "realtime":
+        sr = m.start_region
+        pose = args.start if args.start is not None else [(sr.xmin + sr.xmax) / 2, (sr.ymin + sr.ymax) / 2, 0.0]
+        first = Episode(0, np.asarray(pose, dtype=float), stop_at_goal=not args.no_stop_at_goal)
+    say.info(f"{m.name} on {graph.master_uri()} as {rospy.get_name()}, clock {args.clock}")
+    try:
+        node.run(first)
+    finally:
+        _shutdown("lfd ros sim stopped")
+    return 0
+
+
+def _param(args, name: str, default=None):
+    """An option's value, else the node's private ROS parameter ``~name``, else ``default``."""
+    value = getattr(args, name)
+    return rospy.get_param(f"~{name}", default) if value is None else value
+
+
+def cmd_drive(args) -> int:
+    say = Say("lfd ros drive")
+    graph.init_node("lfd_drive", args.remap)
+    task, model_path, kind = _param(args, "task"), _param(args, "model"), _param(args, "policy", DEFAULTS["policy"])
+    for name, value in (("--task (or ~task)", task), ("--model (or ~model)", model_path)):
+        if not value:
+            raise RosError(f"{name} is required: the map and the model to drive")
+    if kind not in POLICIES:
+        raise RosError(f"~policy must be one of {', '.join(POLICIES)}, got {kind!r}")
+    obstacles = _param(args, "obstacles", "sensed")
+    watchdog = float(_param(args, "watchdog", WATCHDOG))
+    m = load_map(task)
+    mixture = Mixture.load(model_path)
+    check_model(mixture, m, str(model_path), allow_other_map=args.allow_other_map)
+    options = {"obstacles": obstacles} if kind == "stable" else {}
+    try:
+        node = DriveNode(m, kind, mixture, options=options, watchdog=watchdog, say=say, rrd=args.rrd)
+    except ValueError as exc:
+        raise ValueError(f"{model_path}: the {kind}-driven policy cannot use this model: {exc}") from None
+    node.connect()
+    done = threading.Event()
+    _on_signals(done.set)
+    say.info(f"{kind} policy of {model_path} on {m.name}, as {rospy.get_name()} on {graph.master_uri()}")
+    try:
+        while not done.wait(0.2) and not rospy.is_shutdown():
+            pass
+    finally:
+        node.stop()
+        time.sleep(0.2)  # the zero command leaves before the connections close
+        _shutdown("lfd ros drive stopped")
+    return 0
+
+
+def cmd_try(args) -> int:
+    _raise_on_sigterm()
+    summary = try_command(
+        args.task,
+        args.model,
+        policy=args.policy,
+        n_starts=args.starts,
+        seed=args.seed,
+        conditions=args.conditions,
+        regions=args.regions,
+        clock=args.clock,
+        obstacles=args.obstacles,
+        allow_other_map=args.allow_other_map,
+        traces_out=args.traces,
+        port=args.port,
+        own_master=args.own_master,
+        namespace=args.namespace,
+    )
+    summary.pop("rollouts")
+    print(json.dumps(summary, indent=2))
+    _shutdown("lfd ros try done")
+    return 0
+
+
+def cmd_demonstrate(args) -> int:
+    _raise_on_sigterm()
+    say = Say("lfd ros demonstrate")
+    m = load_map(args.task)
+    demos, skipped = draws(m, args.n, args.seed)
+    graph.init_node("lfd_demonstrator", args.remap)
+    node = Demonstrator(m, demos, say=say)
+    node.connect()
+    logs = tempfile.TemporaryDirectory(prefix="lfd-ros-demonstrate-")
+    group = ProcessGroup(logs.name)
+    bag = None
+    try:
+        if args.bag:
+            bag = record_bag(group, args.bag)
+        node.wait_ready(recorder=bag is not None)
+        report = node.run()
+        files = [str(stop_bag(group, bag, args.bag))] if bag is not None else []
+    finally:
+        group.stop()
+        logs.cleanup()
+        _shutdown("lfd ros demonstrate done")
+    print(
+        json.dumps(
+            {"task": m.name, "n": args.n, "seed": args.seed, "skipped": skipped, "files": files, "demos": report},
+            indent=2,
+        )
+    )
+    return 0
+
+
+def _remaps(p: argparse.ArgumentParser) -> None:
+    p.add_argument("remap", nargs="*", metavar="NAME:=NEW", help="ROS remappings (odom:=/robot/odom, __ns:=/robot)")
+
+
+def add_parsers(add: Callable[..., argparse.ArgumentParser]) -> None:
+    """Add ``ros`` and its subcommands: ``add(name, **kwargs)`` returns a new subparser."""
+    ros = add(
+        "ros",
+        description="The learned policy on a ROS 1 graph (Noetic, from Debian: "
+        "apt-get install ros-core python3-rospy ...): the simulated Turtlebot as a node, the policy as a node, "
+        "both run from new starts in lockstep, and the costmap demonstrator over ROS.",
+    )
+    sub = ros.add_subparsers(dest="ros_command", required=True, metavar="SUBCOMMAND")
+
+    p = sub.add_parser(
+        "sim",
+        help="the pybullet world as a robot: /odom, /scan, /tf, /clock out, /cmd_vel in",
+        description="Publish the simulated Turtlebot's odom, scan, /tf and /clock and drive it by cmd_vel; "
+        "episodes start at --start, on initialpose (RViz) or on lfd/start, and end at the goal, a contact or "
+        "the time limit (reported on lfd/episode).",
+    )
+    p.add_argument("--task", required=True, help="map name in params/ or a map YAML file")
+    p.add_argument(
+        "--clock",
+        choices=CLOCKS,
+        default="realtime",
+        help="realtime: a command period per period of the wall clock; lockstep: every period waits for its "
+        "command (deterministic, as fast as the nodes go)",
+    )
+    p.add_argument(
+        "--start",
+        type=float,
+        nargs=3,
+        metavar=("X", "Y", "THETA"),
+        default=None,
+        help="start an episode there at once (realtime default: the start region's centre, heading 0)",
+    )
+    p.add_argument("--no-stop-at-goal", action="store_true", help="the first episode does not end at the goal")
+    p.add_argument(
+        "--odometry-noise",
+        type=float,
+        default=None,
+        help="std of v [m/s] and ω [rad/s] noise (default the map's demonstration noise)",
+    )
+    p.add_argument("--depth-noise", type=float, default=None, help="std of each range [m] (default the map's)")
+    p.add_argument(
+        "--command-timeout",
+        type=float,
+        default=COMMAND_TIMEOUT,
+        help=f"realtime: stop the robot after this many seconds without cmd_vel (default {COMMAND_TIMEOUT})",
+    )
+    _remaps(p)
+    p.set_defaults(func=cmd_sim)
+
+    p = sub.add_parser(
+        "drive",
+        help="a learned policy as a node: odom and scan in, cmd_vel out",
+        description="Drive a robot with a learned policy: odom and scan in, cmd_vel out at the command rate; "
+        "options or the node's private parameters (~task, ~model, ~policy, ~obstacles, ~watchdog).",
+    )
+    p.add_argument("--task", default=None, help="the robot's map (goal, limits, sensor)")
+    p.add_argument("--model", default=None, help="model .npz written by 'lfd fit'")
+    p.add_argument("--policy", choices=POLICIES, default=None, help=f"default {DEFAULTS['policy']}")
+    p.add_argument("--obstacles", choices=("sensed", "map"), default=None, help="the stable policy's obstacles")
+    p.add_argument(
+        "--watchdog",
+        type=float,
+        default=None,
+        help=f"seconds without odom or scan before zero velocity (default {WATCHDOG})",
+    )
+    p.add_argument("--allow-other-map", action="store_true", help="run a model fitted on another map")
+    p.add_argument("--rrd", default=None, help="log the run to this rerun recording (.rrd), written at the end")
+    _remaps(p)
+    p.set_defaults(func=cmd_drive)
+
+    p = sub.add_parser(
+        "try",
+        help="a master, the sim and drive nodes, N starts in lockstep; a JSON summary as lfd rollout's",
+        description="Start a master on 127.0.0.1 at a free port (or use ROS_MASTER_URI), the sim and drive nodes "
+        "as processes of their own, run --starts starts per region and condition, print the summary in the form "
+        "of 'lfd rollout''s, and stop every process it started.",
+    )
+    p.add_argument("--task", required=True, help="map name or file")
+    p.add_argument("--model", required=True, help="model .npz written by 'lfd fit'")
+    p.add_argument("--policy", choices=POLICIES, default=DEFAULTS["policy"], help=parameter_help("policy"))
+    p.add_argument(
+        "--starts",
+        type=parameter("n_starts"),
+        default=DEFAULTS["n_starts"],
+        help=parameter_help("n_starts", "starts per start region"),
+    )
+    p.add_argument("--seed", type=parameter("seed"), default=DEFAULTS["seed"], help=parameter_help("seed"))
+    p.add_argument("--regions", nargs="+", default=list(REGIONS), choices=REGIONS, help="start regions (default both)")
+    p.add_argument("--conditions", nargs="+", default=["static"], choices=CONDITIONS, help="default static")
+    p.add_argument("--clock", choices=CLOCKS, default="lockstep", help="the sim node's clock (default lockstep)")
+    p.add_argument("--obstacles", choices=("sensed", "map"), default="sensed", help="the stable policy's obstacles")
+    p.add_argument("--allow-other-map", action="store_true", help="run a model fitted on another map")
+    p.add_argument("--traces", default=None, help="write every trace to this .npz (as lfd rollout --traces)")
+    p.add_argument("--port", type=positive_int, default=None, help="the own master's port (default a free one)")
+    p.add_argument("--own-master", action="store_true", help="start a master even when ROS_MASTER_URI is set")
+    p.add_argument("--namespace", default="/", help="the nodes' namespace (to run beside another session)")
+    p.set_defaults(func=cmd_try)
+
+    p = sub.add_parser(
+        "demonstrate",
+        help="the costmap demonstrator as a node driving the sim node, recorded with rosbag",
+        description="Give --n demonstrations (lfd demos' draws from --seed) to a running sim node over ROS, "
+        "recorded into --bag with rosbag record (odom, scan, cmd_vel, a goal per demonstration, /tf); then "
+        "'lfd import BAG --split goal --map TASK' and 'lfd fit'.",
+    )
+    p.add_argument("--task", required=True, help="map name or file (the sim node's)")
+    p.add_argument("--n", type=positive_int, default=DEFAULTS["n_demos"], help="number of demonstrations")
+    p.add_argument("--seed", type=parameter("seed"), default=DEFAULTS["seed"], help=parameter_help("seed"))
+    p.add_argument("--bag", default=None, help="record the session into this ROS 1 .bag with rosbag record")
+    _remaps(p)
+    p.set_defaults(func=cmd_demonstrate)

@@ -1,0 +1,80 @@
+"""The whole loop through a real ROS master, per task: 6 demonstrations given by the costmap demonstrator node to
+the lockstep sim node and recorded with ``rosbag record``, imported (``lfd import``), fitted (``lfd fit``), then
+driven by ``lfd ros drive`` from 10 new starts (``lfd ros try``'s episodes), with the time-driven and the stable
+policy: every outcome is ``lfd rollout``'s on the same model, starts and seed, the paths agree to the LaserScan's
+float32 rounding, and at least 95 % of the starts reach the goal."""
+
+import json
+import re
+
+import numpy as np
+import pytest
+
+from lfd.cli.data import import_command
+from lfd.cli.pipeline import fit_command, rollout_command
+from lfd.evaluation.rollout import TRACE_FIELDS
+from lfd.ros.session import SIM, Session, try_command
+
+#: The paper's K per task.
+K = {"task1": 6, "task2": 10}
+#: Largest difference [m] allowed between a path on the graph and lfd rollout's: LaserScan carries float32 ranges
+#: and angles (relative rounding 6e-8), which the measured runs turn into at most ~1e-7 m.
+PATH_TOLERANCE = 1e-5
+
+
+def rollout_traces(path):
+    """Per start of lfd rollout's traces file: (outcome, trace)."""
+    with np.load(path, allow_pickle=False) as f:
+        key = next(k for k in f.files if k.endswith("__trace"))
+        trace, outcomes = f[key], f[key.replace("__trace", "__outcomes")]
+    return [(str(o), trace[trace[:, 0] == i][:, 1:]) for i, o in enumerate(outcomes)]
+
+
+@pytest.mark.parametrize("task", ["task1", "task2"])
+def test_the_loop_through_ros_drives_as_lfd_rollout(ros_master, tmp_path, task):
+    ns = f"/loop_{task}"
+    bag = tmp_path / "demos.bag"
+    with Session(master=ros_master, namespace=ns, log_dir=tmp_path) as session:
+        session.start_node(SIM, ["sim", "--task", task, "--clock", "lockstep"])
+        demonstrator = session.start_node(
+            "lfd_demonstrator",
+            ["demonstrate", "--task", task, "--n", "6", "--seed", "0", "--bag", str(bag)],
+            lasting=False,
+        )
+        session._wait(lambda: demonstrator.popen.poll() is not None, "the demonstrations did not end", 300.0)
+        assert demonstrator.popen.returncode == 0, demonstrator.last_line()
+        out = demonstrator.log.read_text()
+        given = json.loads(out[re.search(r"^\{$", out, re.M).start() :])  # its JSON, after any line of the node
+        assert [d["outcome"] for d in given["demos"]] == ["goal"] * 6
+        assert given["files"] == [str(bag)]
+
+        imported = import_command(
+            [str(bag)],
+            str(tmp_path / "demos.npz"),
+            odom_topic=f"{ns}/odom",
+            cmd_vel_topic=f"{ns}/cmd_vel_stamped",
+            scan_topic=f"{ns}/scan",
+            goal_topics=[f"{ns}/move_base_simple/goal"],
+            map=task,
+            split="goal",
+        )
+        assert imported["n_demos"] == 6
+        model = tmp_path / "model.npz"
+        fit_command(tmp_path / "demos.npz", model, n_components=K[task], seed=0)
+
+        for policy in ("time", "stable"):
+            ros = try_command(task, model, policy=policy, n_starts=10, seed=0, regions=("demo",), session=session)
+            ref = rollout_command(
+                task, model, n_starts=10, seed=0, policy=policy, regions=("demo",), traces_out=tmp_path / "t.npz"
+            )
+            mine = ros["results"][policy]["static"]["demo"]
+            theirs = ref["results"][policy]["static"]["demo"]
+            assert mine["failed_starts"] == theirs["failed_starts"]
+            xy = [TRACE_FIELDS.index("x"), TRACE_FIELDS.index("y")]
+            for run, (outcome, trace) in zip(ros["rollouts"]["static", "demo"], rollout_traces(tmp_path / "t.npz")):
+                assert run.outcome == outcome
+                assert run.trace.shape == trace.shape
+                np.testing.assert_allclose(run.trace[:, xy], trace[:, xy], rtol=0, atol=PATH_TOLERANCE)
+            assert mine["success_rate"] == theirs["success_rate"] >= 0.95, (policy, mine["failed_starts"])
+            latency = ros["ros"]["latency_ms"]
+            assert latency["n"] == sum(len(r.trace) - 1 for r in ros["rollouts"]["static", "demo"])
