@@ -8,7 +8,7 @@ JOBS   ?= 2
 SWEEP  ?= params/paper.yaml
 RUN    ?=
 
-.PHONY: reproduce test venv demos view lab screenshots clean-results
+.PHONY: reproduce test venv ros-deps demos view lab screenshots clean-results
 
 venv: $(STAMP)
 
@@ -30,10 +30,27 @@ reproduce: $(STAMP)
 	$(PY) -m lfd sweep $(SWEEP) --jobs $(JOBS)
 	$(PY) -m lfd report results/$(basename $(notdir $(SWEEP))) $(PUBLISH)
 
+# ROS 1 Noetic, as Debian packages it for the system's Python 3.11, for the ROS tests (tests/ros) and 'lfd ros':
+# installed when it is missing and this runs as root with apt-get (quietly; a no-op once installed). Otherwise the
+# ROS tests skip, each saying the apt-get command. lfd reaches rospy from the venv without Debian's numpy.
+ROS_DEBS := ros-core python3-rospy python3-nav-msgs python3-sensor-msgs python3-geometry-msgs python3-tf2-msgs \
+            python3-rosbag
+ROS_DIRS := $(addprefix /usr/lib/python3/dist-packages/,rospy nav_msgs sensor_msgs geometry_msgs tf2_msgs rosbag)
+ros-deps:
+	@if ! command -v rosmaster >/dev/null 2>&1 || ! ls -d $(ROS_DIRS) >/dev/null 2>&1; then \
+	    if [ "$$(id -u)" = 0 ] && command -v apt-get >/dev/null 2>&1; then \
+	        echo "installing ROS 1 Noetic (Debian: $(ROS_DEBS)) for the ROS tests"; \
+	        export DEBIAN_FRONTEND=noninteractive; \
+	        apt-get install -y -qq $(ROS_DEBS) >/dev/null 2>&1 || \
+	        { apt-get update -qq >/dev/null 2>&1 && apt-get install -y -qq $(ROS_DEBS) >/dev/null 2>&1; } || \
+	        echo "could not install ROS 1 Noetic: the ROS tests will skip"; \
+	    fi; \
+	fi
+
 # Lint, format check, the static type check (files in pyproject.toml), then the tests on every core (pytest-xdist;
 # a worker that runs out of tests takes half of another's). lfd is byte-compiled first: where
 # PYTHONDONTWRITEBYTECODE is set, each of the tests' kernels, workers and CLI calls would otherwise compile it.
-test: $(STAMP)
+test: $(STAMP) ros-deps
 	$(VENV)/bin/ruff check lfd tests docs
 	$(VENV)/bin/ruff format --check lfd tests docs
 	$(VENV)/bin/mypy

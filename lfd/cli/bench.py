@@ -17,6 +17,7 @@ BENCHMARKS = {
     "rollout": "rollout",
     "selection": "selection",
     "tpgmm": "tpgmm",
+    "ros": "ros",
 }
 
 
@@ -41,7 +42,9 @@ def add_parsers(add: Callable[..., argparse.ArgumentParser]) -> None:
         "incremental: one model update against a batch refit; "
         "rollout: closed-loop rollouts per second, batched against one at a time; "
         "selection: choosing K against the from-scratch reference; tpgmm: a TP-GMM's "
-        "product for a new layout and a policy step on it against plain GMR.",
+        "product for a new layout and a policy step on it against plain GMR; ros: per command period the "
+        "scan-to-cmd_vel latency of the drive node against the in-process policy step, and lockstep rollouts "
+        "per second through ROS against lfd rollout's.",
     )
     p.add_argument("what", choices=tuple(BENCHMARKS))
     p.add_argument("--quick", action="store_true", help="fewer repetitions")

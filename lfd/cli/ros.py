@@ -9,6 +9,7 @@ the nodes, and stops them all when it ends, whatever ends it.
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import signal
 import tempfile
@@ -39,13 +40,18 @@ def _on_signals(stop: Callable[[], None]) -> None:
         signal.signal(sig, lambda *_: stop())
 
 
-def _raise_on_sigterm() -> None:
+@contextlib.contextmanager
+def _sigterm_interrupts():
     """SIGTERM ends the command as Ctrl-C does (its ``finally`` blocks stop what it started)."""
 
     def interrupt(*_):
         raise KeyboardInterrupt
 
-    signal.signal(signal.SIGTERM, interrupt)
+    old = signal.signal(signal.SIGTERM, interrupt)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGTERM, old)
 
 
 def _shutdown(reason: str) -> None:
@@ -120,8 +126,15 @@ def cmd_drive(args) -> int:
 
 
 def cmd_try(args) -> int:
-    _raise_on_sigterm()
-    summary = try_command(
+    with _sigterm_interrupts():
+        summary = _try(args)
+    summary.pop("rollouts")
+    print(json.dumps(summary, indent=2))
+    return 0
+
+
+def _try(args) -> dict:
+    return try_command(
         args.task,
         args.model,
         policy=args.policy,
@@ -137,14 +150,16 @@ def cmd_try(args) -> int:
         own_master=args.own_master,
         namespace=args.namespace,
     )
-    summary.pop("rollouts")
-    print(json.dumps(summary, indent=2))
-    _shutdown("lfd ros try done")
-    return 0
 
 
 def cmd_demonstrate(args) -> int:
-    _raise_on_sigterm()
+    with _sigterm_interrupts():
+        summary = _demonstrate(args)
+    print(json.dumps(summary, indent=2))
+    return 0
+
+
+def _demonstrate(args) -> dict:
     say = Say("lfd ros demonstrate")
     m = load_map(args.task)
     demos, skipped = draws(m, args.n, args.seed)
@@ -163,14 +178,7 @@ def cmd_demonstrate(args) -> int:
     finally:
         group.stop()
         logs.cleanup()
-        _shutdown("lfd ros demonstrate done")
-    print(
-        json.dumps(
-            {"task": m.name, "n": args.n, "seed": args.seed, "skipped": skipped, "files": files, "demos": report},
-            indent=2,
-        )
-    )
-    return 0
+    return {"task": m.name, "n": args.n, "seed": args.seed, "skipped": skipped, "files": files, "demos": report}
 
 
 def _remaps(p: argparse.ArgumentParser) -> None:

@@ -41,14 +41,14 @@ from pathlib import Path
 import numpy as np
 
 from lfd.models.gmr import GMR
-from lfd.policies.base import Policy
+from lfd.policies.base import Observation, Policy
 from lfd.policies.registry import make_policy
 from lfd.ros import graph
 from lfd.ros.graph import NS, RosError, Say, rospy
 from lfd.viz.recording import Recorder
 from lfd.world.maps import Map
 
-__all__ = ["WATCHDOG", "DriveNode", "build_policies", "retrieved_path"]
+__all__ = ["WATCHDOG", "DriveNode", "ThroughMessages", "build_policies", "retrieved_path"]
 
 #: Seconds without odometry or scan after which the drive node commands zero (one warning).
 WATCHDOG = 0.5
@@ -63,6 +63,43 @@ def build_policies(kind: str, model, map: Map, options: dict | None = None) -> t
     if kind == "stable" and map.moving_obstacle is not None and "moving_obstacle" not in options:
         box = make_policy(kind, policy.model, map, **{**options, "moving_obstacle": map.moving_obstacle})
     return policy, box
+
+
+class ThroughMessages(Policy):
+    """``policy`` as the drive node runs it: each observation first becomes what it is after the sim node's
+    messages (:func:`lfd.ros.graph.received`: a stamp in nanoseconds, a quaternion, a float32 range and
+    bearing). A rollout of this policy (:func:`lfd.evaluation.rollout.evaluate`) is, step for step and bit for bit,
+    the lockstep episode on the graph: what is left between ``lfd ros try`` and ``lfd rollout`` is the encoding.
+
+    Parameters
+    ----------
+    policy : Policy
+    map : Map
+        Its sensor's limits.
+    angles : array-like (n_rays,)
+        The sim's ray angles [rad] (:attr:`lfd.world.sim.MultiRobotWorld.angles`).
+    """
+
+    def __init__(self, policy: Policy, map: Map, angles):
+        self.policy, self.map, self.angles = policy, map, np.asarray(angles, dtype=float)
+        self.last_ = {}
+
+    def reset(self, robots=1) -> None:
+        super().reset(robots)
+        self.policy.reset(robots)
+
+    def commands(self, observation):
+        t, odo, d, b = graph.received(
+            self.map,
+            observation.t,
+            observation.odometry,
+            observation.obstacle_distance,
+            observation.obstacle_bearing,
+            self.angles,
+        )
+        v, w = self.policy.commands(Observation(t, odo, d, b, robots=observation.robots))
+        self.last_ = self.policy.last_
+        return v, w
 
 
 def retrieved_path(policy: Policy, model, map: Map, n: int = 200) -> np.ndarray | None:

@@ -317,6 +317,33 @@ def nearest_of(msg, map: Map) -> tuple[int, float, float]:
     return nanoseconds(msg.header.stamp), float(d[0]), float(b[0])
 
 
+def received(map: Map, t: float, odometry, obstacle_distance, obstacle_bearing, angles) -> tuple:
+    """What the drive node makes of one command period the sim node publishes: ``(t, odometry (n, 5),
+    obstacle distance (n,), bearing (n,))`` after the messages, from the rollout's values (``angles``: the sim's
+    ray angles, (n_rays,)).
+
+    The time goes through an integer-nanosecond stamp, the heading through a quaternion and back, and the
+    nearest range and its bearing through a LaserScan's float32 range and float32 ``angle_min`` and
+    ``angle_increment`` (REP 117's infinities at the sensor's limits): what :func:`odometry_msg`,
+    :func:`scan_msg`, :func:`odometry_of` and :func:`nearest_of` do, for the shortest range alone (the scan's
+    others only matter to it by ties, which float32 can make where float64 had none)."""
+    s = map.sensor
+    t_ns = seconds_ns(t)
+    odo = np.array(odometry, dtype=float, copy=True).reshape(-1, 5)
+    half = 0.5 * odo[:, 2]
+    odo[:, 2] = yaw_from_quaternion(0.0, 0.0, np.sin(half), np.cos(half))
+    d = np.broadcast_to(np.asarray(obstacle_distance, dtype=float), (len(odo),))
+    b = np.broadcast_to(np.asarray(obstacle_bearing, dtype=float), (len(odo),))
+    angles = np.asarray(angles, dtype=float)
+    a0 = float(np.float32(angles[0]))
+    inc = float(np.float32((angles[-1] - angles[0]) / (len(angles) - 1))) if len(angles) > 1 else 0.0
+    index = np.abs(angles[None, :] - b.reshape(-1, 1)).argmin(axis=1)
+    nothing = d >= s.range_max
+    d_out = np.where(nothing, s.range_max, np.where(d <= s.range_min, s.range_min, d.astype(np.float32)))
+    b_out = np.where(nothing, 0.0, a0 + index * inc)
+    return t_ns / NS, odo, d_out.astype(float), b_out
+
+
 def twist_msg(v: float, w: float):
     msg = geometry_msgs.Twist()
     msg.linear.x = float(v)

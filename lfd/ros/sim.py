@@ -509,6 +509,8 @@ class SimNode:
                 "tag": episode.tag,
                 "outcome": "interrupted",
                 "start": episode.pose.tolist(),
+                "stamp": self._current.get("t0"),
+                "watchdog": self._current.get("watchdog", []),
             }
         finally:
             if self._last_odometry is not None:

@@ -7,7 +7,7 @@ import pytest
 
 from lfd.cli.main import UsageError, build_parser, main
 
-SUBCOMMANDS = ("demos", "fit", "update", "rollout", "sweep", "report", "view", "import", "export", "bench")
+SUBCOMMANDS = ("demos", "fit", "update", "rollout", "sweep", "report", "view", "import", "export", "bench", "ros")
 
 
 def test_every_subcommand_is_listed_and_has_help(capsys):

@@ -1,8 +1,15 @@
 """The whole loop through a real ROS master, per task: 6 demonstrations given by the costmap demonstrator node to
 the lockstep sim node and recorded with ``rosbag record``, imported (``lfd import``), fitted (``lfd fit``), then
-driven by ``lfd ros drive`` from 10 new starts (``lfd ros try``'s episodes), with the time-driven and the stable
-policy: every outcome is ``lfd rollout``'s on the same model, starts and seed, the paths agree to the LaserScan's
-float32 rounding, and at least 95 % of the starts reach the goal."""
+driven by ``lfd ros drive`` from 10 new starts (``lfd ros try``'s episodes) with the time-driven and the stable
+policy. Every outcome is ``lfd rollout``'s on the same model, starts and seed, and at least 95 % reach the goal.
+
+The paths cannot be ``lfd rollout``'s bit for bit: a LaserScan carries float32 ranges and angles, a stamp whole
+nanoseconds, Odometry a quaternion. They are, bit for bit, those of the rollout engine run with exactly that
+encoding put between the world and the policy (:class:`lfd.ros.drive.ThroughMessages`), so the graph adds nothing
+but the encoding; the time-driven policy's paths are within 1e-5 m of lfd rollout's. The stable policy's need not
+be: where it turns on the spot at full rate beside an obstacle (task 2), it amplifies the encoding's 1e-7 m into
+centimetres (its outcomes stay the same).
+"""
 
 import json
 import re
@@ -12,14 +19,21 @@ import pytest
 
 from lfd.cli.data import import_command
 from lfd.cli.pipeline import fit_command, rollout_command
-from lfd.evaluation.rollout import TRACE_FIELDS
+from lfd.evaluation.rollout import TRACE_FIELDS, evaluate, sample_starts
+from lfd.models.mixture import Mixture
+from lfd.pipeline.stages import start_seed
+from lfd.ros.drive import ThroughMessages, build_policies
 from lfd.ros.session import SIM, Session, try_command
+from lfd.world.maps import load_map
+from lfd.world.sim import MultiRobotWorld
 
 #: The paper's K per task.
 K = {"task1": 6, "task2": 10}
-#: Largest difference [m] allowed between a path on the graph and lfd rollout's: LaserScan carries float32 ranges
-#: and angles (relative rounding 6e-8), which the measured runs turn into at most ~1e-7 m.
+#: Largest difference [m] allowed between a time-driven path on the graph and lfd rollout's: the float32 scan's
+#: relative rounding of 6e-8 moved the measured runs' paths by at most 3e-8 m.
 PATH_TOLERANCE = 1e-5
+#: The trace columns the graph and the engine share (the sim node does not know a policy's phase).
+SHARED = [TRACE_FIELDS.index(c) for c in ("t", "x", "y", "theta", "v_cmd", "omega_cmd", "clearance")]
 
 
 def rollout_traces(path):
@@ -62,6 +76,10 @@ def test_the_loop_through_ros_drives_as_lfd_rollout(ros_master, tmp_path, task):
         model = tmp_path / "model.npz"
         fit_command(tmp_path / "demos.npz", model, n_components=K[task], seed=0)
 
+        m = load_map(task)
+        starts = sample_starts(m, 10, "demo", seed=start_seed(0, "demo"))
+        with MultiRobotWorld(m, starts[:1], [0]) as world:
+            angles = world.angles
         for policy in ("time", "stable"):
             ros = try_command(task, model, policy=policy, n_starts=10, seed=0, regions=("demo",), session=session)
             ref = rollout_command(
@@ -69,12 +87,22 @@ def test_the_loop_through_ros_drives_as_lfd_rollout(ros_master, tmp_path, task):
             )
             mine = ros["results"][policy]["static"]["demo"]
             theirs = ref["results"][policy]["static"]["demo"]
+            runs = ros["rollouts"]["static", "demo"]
+            assert [r.outcome for r in runs] == [o for o, _ in rollout_traces(tmp_path / "t.npz")]
             assert mine["failed_starts"] == theirs["failed_starts"]
-            xy = [TRACE_FIELDS.index("x"), TRACE_FIELDS.index("y")]
-            for run, (outcome, trace) in zip(ros["rollouts"]["static", "demo"], rollout_traces(tmp_path / "t.npz")):
-                assert run.outcome == outcome
-                assert run.trace.shape == trace.shape
-                np.testing.assert_allclose(run.trace[:, xy], trace[:, xy], rtol=0, atol=PATH_TOLERANCE)
             assert mine["success_rate"] == theirs["success_rate"] >= 0.95, (policy, mine["failed_starts"])
+
+            inner, _ = build_policies(
+                policy, Mixture.load(model), m, {"obstacles": "sensed"} if policy == "stable" else {}
+            )
+            _, encoded = evaluate(m, ThroughMessages(inner, m, angles), starts, seed=0, reference=False)
+            for run, same in zip(runs, encoded):
+                assert run.trace.shape == same.trace.shape
+                np.testing.assert_array_equal(run.trace[:, SHARED], same.trace[:, SHARED])
+            if policy == "time":
+                xy = [TRACE_FIELDS.index("x"), TRACE_FIELDS.index("y")]
+                for run, (_, trace) in zip(runs, rollout_traces(tmp_path / "t.npz")):
+                    assert run.trace.shape == trace.shape
+                    np.testing.assert_allclose(run.trace[:, xy], trace[:, xy], rtol=0, atol=PATH_TOLERANCE)
             latency = ros["ros"]["latency_ms"]
-            assert latency["n"] == sum(len(r.trace) - 1 for r in ros["rollouts"]["static", "demo"])
+            assert latency["n"] == sum(len(r.trace) - 1 for r in runs)

@@ -1,0 +1,257 @@
+"""Faults on a real ROS graph: the watchdogs (a killed drive node stops the simulated robot within 0.6 s of its
+last command, a killed sim node makes the drive node command zero), ``lfd ros try`` leaving no process behind on
+SIGTERM or when a node dies, and bad input as one line: no master, a model of another map, a port in use, a topic
+of another type, a goal that cannot be reached."""
+
+import os
+import signal
+import subprocess
+import sys
+import threading
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from lfd.cli.main import main
+from lfd.ros import graph
+from lfd.ros.drive import DriveNode
+from lfd.ros.session import DRIVE, SIM, Session
+from lfd.world.maps import load_map
+
+try:
+    import psutil
+except ImportError:  # the tests read /proc instead
+    psutil = None
+
+
+#: What reading a process that just ended raises.
+GONE = (OSError,) + ((psutil.Error,) if psutil is not None else ())
+
+
+def descendants(pid: int) -> list[int]:
+    """Every process below ``pid``."""
+    if psutil is not None:
+        return [p.pid for p in psutil.Process(pid).children(recursive=True)]
+    parents = {}
+    for entry in Path("/proc").iterdir():
+        if entry.name.isdigit():
+            try:
+                parents[int(entry.name)] = int((entry / "stat").read_text().rsplit(")", 1)[1].split()[1])
+            except (OSError, IndexError, ValueError):
+                pass
+    out, todo = [], [pid]
+    while todo:
+        kids = [p for p, parent in parents.items() if parent == todo.pop()]
+        out += kids
+        todo += kids
+    return out
+
+
+def cmdline(pid: int) -> str:
+    """The command line of ``pid`` ('' once it is gone)."""
+    try:
+        if psutil is not None:
+            return " ".join(psutil.Process(pid).cmdline())
+        return Path(f"/proc/{pid}/cmdline").read_text().replace("\0", " ")
+    except GONE:
+        return ""
+
+
+def alive(pid: int) -> bool:
+    """Whether ``pid`` runs (a zombie does not)."""
+    if psutil is not None:
+        try:
+            return psutil.Process(pid).status() != psutil.STATUS_ZOMBIE
+        except psutil.NoSuchProcess:
+            return False
+    try:
+        return Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0] != "Z"
+    except OSError:
+        return False
+
+
+class Listener:
+    """Records the Twists on ``cmd_vel`` (arrival [monotonic s], v, ω) and the Odometry on ``odom`` (stamp [ns],
+    v, ω) of a namespace."""
+
+    def __init__(self, ns: str):
+        rospy = graph.rospy
+        self.lock = threading.Lock()
+        self.cmds, self.odom = [], []
+        self.subs = [
+            rospy.Subscriber(f"{ns}/cmd_vel", graph.geometry_msgs.Twist, self._cmd, tcp_nodelay=True),
+            rospy.Subscriber(f"{ns}/odom", graph.nav_msgs.Odometry, self._odom, tcp_nodelay=True),
+        ]
+
+    def _cmd(self, msg):
+        with self.lock:
+            self.cmds.append((time.monotonic(), msg.linear.x, msg.angular.z))
+
+    def _odom(self, msg):
+        ns, odo = graph.odometry_of(msg)
+        with self.lock:
+            self.odom.append((time.monotonic(), ns, odo[3], odo[4]))
+
+    def wait(self, ready, what: str, timeout: float = 60.0):
+        deadline = time.monotonic() + timeout
+        while time.monotonic() < deadline:
+            with self.lock:
+                value = ready(self)
+            if value:
+                return value
+            time.sleep(0.02)
+        raise AssertionError(what)
+
+    def close(self):
+        for s in self.subs:
+            s.unregister()
+
+
+def moving(listener) -> bool:
+    return len(listener.odom) > 5 and listener.odom[-1][2] > 0.1
+
+
+def test_the_watchdogs_stop_the_robot_when_a_node_dies(ros_master, tmp_path, task1_model):
+    ns = "/watchdog"
+    drive = ["drive", "--task", "task1", "--model", str(task1_model), "--policy", "time"]
+    with Session(master=ros_master, namespace=ns, log_dir=tmp_path) as session:
+        listener = Listener(ns)
+        sim = session.start_node(SIM, ["sim", "--task", "task1", "--clock", "realtime"])
+        session.start_node(DRIVE, drive)
+        session.wait_ready()
+        start = {"pose": [1.0, 3.0, 0.0], "stop_at_goal": True}
+
+        # the drive node dies: the sim holds its last command for 0.6 s, then stops the robot
+        session.send({**start, "index": 1, "tag": "killed-drive"})
+        listener.wait(moving, "the robot never moved")
+        session.stop_node(DRIVE, kill=True)
+        listener.wait(lambda lst: len(lst.odom) > 0 and time.monotonic() - lst.odom[-1][0] < 0.1, "no odometry")
+        time.sleep(1.2)
+        session.send({"stop": True})
+        end = session._wait(lambda: session._ends.pop("killed-drive", None), "no end of the episode", 30.0)
+        ((last, stopped),) = end["watchdog"]
+        dt = 0.05
+        assert 0.6 - 1e-9 <= stopped - last <= 0.6 + dt + 1e-9
+        t0 = end["stamp"]
+        odom = np.array([(ns_ - t0) / 1e9, v, w] for _, ns_, v, w in listener.odom if ns_ >= t0)
+        before = odom[(odom[:, 0] > last - 0.3) & (odom[:, 0] <= last)]
+        after = odom[odom[:, 0] >= stopped + 0.25]
+        assert before[:, 1].max() > 0.1 and len(after) > 5
+        assert np.abs(after[:, 1]).max() < 0.01 and np.abs(after[:, 2]).max() < 0.01
+        assert "stopping the robot" in sim.log.read_text()
+
+        # the sim node dies: the drive node commands zero once odometry has been silent for 0.5 s
+        drive_node = session.start_node(DRIVE, drive)
+        session.wait_ready()
+        session.send({**start, "index": 2, "tag": "killed-sim"})
+        listener.wait(moving, "the robot never moved again")
+        listener.wait(lambda lst: lst.cmds and lst.cmds[-1][1] > 0.1, "no command")
+        killed = time.monotonic()
+        session.stop_node(SIM, kill=True)
+        zero = listener.wait(
+            lambda lst: next((c for c in lst.cmds if c[0] > killed and c[1] == 0.0 and c[2] == 0.0), None),
+            "the drive node never commanded zero",
+            5.0,
+        )
+        last_odom = listener.odom[-1][0]
+        # the watchdog's deadline is 0.5 s after the last odometry (which came before the kill); the slack is
+        # the scheduling of a loaded machine, not the watchdog's
+        assert zero[0] - last_odom >= 0.5 - 0.02
+        assert zero[0] - killed <= 0.5 + 0.5, zero[0] - killed
+        assert "zero velocity" in drive_node.log.read_text()
+        listener.close()
+        pids = session.group.pids()
+    assert not [p for p in pids if alive(p)]
+
+
+def lfd_try(model, tmp_path, *extra):
+    env = {k: v for k, v in os.environ.items() if k != "ROS_MASTER_URI"}
+    env["ROS_HOME"] = str(tmp_path)
+    return subprocess.Popen(
+        [sys.executable, "-m", "lfd", "ros", "try", "--task", "task1", "--model", str(model), "--policy", "time"]
+        # in real time: whatever kills it finds it in the middle of an episode
+        + ["--starts", "2", "--regions", "demo", "--clock", "realtime", *extra],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+        env=env,
+    )
+
+
+def wait_for_nodes(proc, n: int = 3, timeout: float = 120.0) -> list[int]:
+    """The processes below ``proc`` once the master and both nodes (each under its exec shim) run."""
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        kids = descendants(proc.pid)
+        if sum(any(w in cmdline(k) for w in ("rosmaster", "ros sim", "ros drive")) for k in kids) >= n:
+            return kids
+        assert proc.poll() is None, proc.communicate()
+        time.sleep(0.1)
+    raise AssertionError("lfd ros try did not start its nodes")
+
+
+@pytest.mark.parametrize("how", ["SIGTERM", "node death"])
+def test_lfd_ros_try_leaves_no_process_behind(ros_master, tmp_path, task1_model, how):
+    proc = lfd_try(task1_model, tmp_path)
+    kids = wait_for_nodes(proc)
+    time.sleep(1.0)
+    if how == "SIGTERM":
+        proc.send_signal(signal.SIGTERM)
+    else:
+        os.kill(next(k for k in kids if "ros drive" in cmdline(k)), signal.SIGKILL)
+    out, err = proc.communicate(timeout=60)
+    lines = [line for line in err.splitlines() if "error" in line or "interrupted" in line]
+    if how == "SIGTERM":
+        assert proc.returncode == 130 and lines == ["lfd ros try: interrupted"], err
+    else:
+        assert proc.returncode == 2 and len(lines) == 1, err
+        assert lines[0].startswith("lfd ros try: error: lfd_drive was killed by signal 9"), err
+    assert out == ""
+    assert not [k for k in kids if alive(k)]
+
+
+def test_bad_input_is_one_line(ros_master, tmp_path, task1_model, capsys, monkeypatch):
+    port = int(ros_master.rsplit(":", 1)[1])
+    base = ["ros", "try", "--task", "task1", "--model", str(task1_model), "--starts", "1", "--regions", "demo"]
+    # a master that is not there
+    monkeypatch.setenv("ROS_MASTER_URI", f"http://127.0.0.1:{graph.free_port()}")
+    assert main(base) == 2
+    monkeypatch.setenv("ROS_MASTER_URI", ros_master)
+    # a model of another map, a port in use: refused before anything starts
+    assert main(["ros", "try", "--task", "task2", "--model", str(task1_model), "--starts", "1"]) == 2
+    assert main([*base, "--own-master", "--port", str(port)]) == 2
+    err = capsys.readouterr().err.splitlines()
+    assert len(err) == 3, err
+    assert err[0].startswith("lfd ros try: error: no ROS master at http://127.0.0.1:") and "roscore" in err[0]
+    assert "fitted on demonstrations of task1, not of task2" in err[1]
+    assert err[2] == (
+        f"lfd ros try: error: port {port} is in use (another master? another 'lfd ros try'?): leave out --port for "
+        f"a free one, or set ROS_MASTER_URI=http://127.0.0.1:{port} to use the master there"
+    )
+
+    # a topic of another type, a goal off the map or in an obstacle
+    graph.init_node("lfd_test", anonymous=True)
+    wrong = graph.publisher("/odom", graph.std_msgs.String, latch=True, queue=1)
+    deadline = time.monotonic() + 10
+    while "/odom" not in graph.topic_types() and time.monotonic() < deadline:
+        time.sleep(0.05)
+    from lfd.models.mixture import Mixture
+
+    m = load_map("task1")
+    node = DriveNode(m, "time", Mixture.load(task1_model))
+    with pytest.raises(
+        graph.RosError, match=r"^topic /odom is published as std_msgs/String, expected nav_msgs/Odometry$"
+    ):
+        node.connect()
+    wrong.unregister()
+    for x, y in ((7.0, 3.0), (3.25, 3.0)):
+        node._on_goal(graph.pose_stamped(0, "map", x, y))
+    err = capsys.readouterr().err.splitlines()
+    assert err == [
+        "lfd ros drive: warning: /move_base_simple/goal: goal (7.000, 3.000) is outside map 'task1''s arena: ignored",
+        "lfd ros drive: warning: /move_base_simple/goal: goal (3.250, 3.000) is unreachable: 0.000 m from an "
+        "obstacle, less than the robot's radius 0.177 m: ignored",
+    ]
+    assert np.array_equal(node.policy.goal, m.goal)
