@@ -292,9 +292,10 @@ class DriveNode:
             return
         clearance = float(m.clearance(np.array([[x, y]]))[0])
         if clearance < m.robot.radius:
+            where = "inside an obstacle" if clearance <= 0 else f"{clearance:.3f} m from an obstacle"
             self.say.warning(
-                f"{topic}: goal ({x:.3f}, {y:.3f}) is unreachable: {clearance:.3f} m from an obstacle, "
-                f"less than the robot's radius {m.robot.radius} m: ignored"
+                f"{topic}: goal ({x:.3f}, {y:.3f}) is unreachable: {where}, closer than the robot's radius "
+                f"{m.robot.radius} m: ignored"
             )
             return
         with self._lock:

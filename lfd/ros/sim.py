@@ -465,7 +465,7 @@ class SimNode:
         if cur["silent"] * self.dt >= self.command_timeout - 1e-9:
             if not cur["stopped"]:
                 cur["stopped"] = True
-                last = t - (cur["silent"] - 1) * self.dt
+                last = t - cur["silent"] * self.dt  # the period the last command was for
                 cur["watchdog"].append([last, t])
                 self.say.warning(
                     f"no {self.topics['cmd_vel']} for {self.command_timeout:g} s (last at t = {last:.2f} s): "

@@ -73,21 +73,26 @@ def alive(pid: int) -> bool:
 
 
 class Listener:
-    """Records the Twists on ``cmd_vel`` (arrival [monotonic s], v, ω) and the Odometry on ``odom`` (stamp [ns],
-    v, ω) of a namespace."""
+    """Records the Twists on ``cmd_vel`` (arrival [monotonic s], v, ω), the Odometry on ``odom`` (arrival, stamp
+    [ns], v, ω) and the arrivals of the scans of a namespace."""
 
     def __init__(self, ns: str):
         rospy = graph.rospy
         self.lock = threading.Lock()
-        self.cmds, self.odom = [], []
+        self.cmds, self.odom, self.scans = [], [], []
         self.subs = [
             rospy.Subscriber(f"{ns}/cmd_vel", graph.geometry_msgs.Twist, self._cmd, tcp_nodelay=True),
             rospy.Subscriber(f"{ns}/odom", graph.nav_msgs.Odometry, self._odom, tcp_nodelay=True),
+            rospy.Subscriber(f"{ns}/scan", graph.sensor_msgs.LaserScan, self._scan, tcp_nodelay=True),
         ]
 
     def _cmd(self, msg):
         with self.lock:
             self.cmds.append((time.monotonic(), msg.linear.x, msg.angular.z))
+
+    def _scan(self, msg):
+        with self.lock:
+            self.scans.append(time.monotonic())
 
     def _odom(self, msg):
         ns, odo = graph.odometry_of(msg)
@@ -132,10 +137,10 @@ def test_the_watchdogs_stop_the_robot_when_a_node_dies(ros_master, tmp_path, tas
         session.send({"stop": True})
         end = session._wait(lambda: session._ends.pop("killed-drive", None), "no end of the episode", 30.0)
         ((last, stopped),) = end["watchdog"]
-        dt = 0.05
-        assert 0.6 - 1e-9 <= stopped - last <= 0.6 + dt + 1e-9
+        # the last command held for 0.6 s of the sim's clock (the periods are its own), then zero
+        assert abs(stopped - last - 0.6) < 1e-9
         t0 = end["stamp"]
-        odom = np.array([(ns_ - t0) / 1e9, v, w] for _, ns_, v, w in listener.odom if ns_ >= t0)
+        odom = np.array([[(ns_ - t0) / 1e9, v, w] for _, ns_, v, w in listener.odom if ns_ >= t0])
         before = odom[(odom[:, 0] > last - 0.3) & (odom[:, 0] <= last)]
         after = odom[odom[:, 0] >= stopped + 0.25]
         assert before[:, 1].max() > 0.1 and len(after) > 5
@@ -155,10 +160,10 @@ def test_the_watchdogs_stop_the_robot_when_a_node_dies(ros_master, tmp_path, tas
             "the drive node never commanded zero",
             5.0,
         )
-        last_odom = listener.odom[-1][0]
-        # the watchdog's deadline is 0.5 s after the last odometry (which came before the kill); the slack is
-        # the scheduling of a loaded machine, not the watchdog's
-        assert zero[0] - last_odom >= 0.5 - 0.02
+        silent = min(listener.odom[-1][0], listener.scans[-1])
+        # the watchdog's deadline is 0.5 s after the older of the last odometry and the last scan (both came
+        # before the kill); the slack is the scheduling of a loaded machine, not the watchdog's
+        assert zero[0] - silent >= 0.5 - 0.02
         assert zero[0] - killed <= 0.5 + 0.5, zero[0] - killed
         assert "zero velocity" in drive_node.log.read_text()
         listener.close()
@@ -246,12 +251,14 @@ def test_bad_input_is_one_line(ros_master, tmp_path, task1_model, capsys, monkey
     ):
         node.connect()
     wrong.unregister()
-    for x, y in ((7.0, 3.0), (3.25, 3.0)):
+    for x, y in ((7.0, 3.0), (3.25, 3.0), (3.6, 3.0)):
         node._on_goal(graph.pose_stamped(0, "map", x, y))
     err = capsys.readouterr().err.splitlines()
     assert err == [
         "lfd ros drive: warning: /move_base_simple/goal: goal (7.000, 3.000) is outside map 'task1''s arena: ignored",
-        "lfd ros drive: warning: /move_base_simple/goal: goal (3.250, 3.000) is unreachable: 0.000 m from an "
-        "obstacle, less than the robot's radius 0.177 m: ignored",
+        "lfd ros drive: warning: /move_base_simple/goal: goal (3.250, 3.000) is unreachable: inside an obstacle, "
+        "closer than the robot's radius 0.177 m: ignored",
+        "lfd ros drive: warning: /move_base_simple/goal: goal (3.600, 3.000) is unreachable: 0.100 m from an "
+        "obstacle, closer than the robot's radius 0.177 m: ignored",
     ]
     assert np.array_equal(node.policy.goal, m.goal)
