@@ -50,9 +50,8 @@ ROS_APT = (
     "python3-tf2-msgs python3-rosbag"
 )
 #: Optional top-level packages that come from the system's package manager, and the command that installs them.
-SYSTEM = {
-    name: ROS_APT
-    for name in (
+SYSTEM = dict.fromkeys(
+    (
         "rospy",
         "rosgraph",
         "rosgraph_msgs",
@@ -63,8 +62,9 @@ SYSTEM = {
         "geometry_msgs",
         "tf2_msgs",
         "rosbag",
-    )
-}
+    ),
+    ROS_APT,
+)
 
 # pybullet's C extension prints "pybullet build time: ..." on fd 2 when imported: a red stderr box in every
 # notebook that simulates.

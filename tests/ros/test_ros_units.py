@@ -38,7 +38,8 @@ def test_rospy_is_reached_after_the_environment_and_only_when_asked(ros):
         "graph.rospy.Time\n"
         "import numpy, yaml\n"
         "site = max(i for i, p in enumerate(sys.path) if p.endswith('site-packages'))\n"
-        "print(graph.rospy.__file__, numpy.__file__, yaml.__file__, sys.path.index('/usr/lib/python3/dist-packages'), site)\n"
+        "debian = sys.path.index('/usr/lib/python3/dist-packages')\n"
+        "print(graph.rospy.__file__, numpy.__file__, yaml.__file__, debian, site)\n"
     )
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout.split()
     assert out[0].startswith(SYSTEM_SITE)
