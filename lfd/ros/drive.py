@@ -254,10 +254,11 @@ class DriveNode:
             )
 
     def _heard(self, topic: str) -> None:
+        # (the watchdog is not woken: it sleeps until the deadline it computed, finds it moved, and sleeps on)
         if self._tripped is not None:
             self.say.info(f"{self.topics[self._tripped]} again: driving")
             self._tripped = None
-        self._wake.notify_all()
+            self._wake.notify_all()
 
     def _on_episode(self, msg) -> None:
         try:
@@ -388,7 +389,8 @@ class DriveNode:
         c0 = time.perf_counter()
         v, w = ep.policy.command(t, odo, d, b)
         c1 = time.perf_counter()
-        self.pub_cmd.publish(graph.twist_msg(v, w))
+        self._twist = graph.twist_msg(v, w, getattr(self, "_twist", None))
+        self.pub_cmd.publish(self._twist)
         done = time.monotonic()
         ep.last = ns
         ep.step.append((c1 - c0) * 1e3)

@@ -250,19 +250,32 @@ def quaternion(yaw: float):
     return geometry_msgs.Quaternion(0.0, 0.0, math.sin(half), math.cos(half))
 
 
+def _set_yaw(q, yaw: float) -> None:
+    half = 0.5 * float(yaw)
+    q.x, q.y, q.z, q.w = 0.0, 0.0, math.sin(half), math.cos(half)
+
+
+def _set_stamp(header, ns: int) -> None:
+    header.stamp.secs, header.stamp.nsecs = divmod(int(ns), NS)
+
+
 def yaw_of(q) -> float:
     return float(yaw_from_quaternion(q.x, q.y, q.z, q.w))
 
 
-def odometry_msg(ns: int, odometry, frame: str, child: str):
-    """nav_msgs/Odometry of one robot's odometry (5,): x, y [m], theta [rad], v [m/s], ω [rad/s] (body twist)."""
+def odometry_msg(ns: int, odometry, frame: str, child: str, msg=None):
+    """nav_msgs/Odometry of one robot's odometry (5,): x, y [m], theta [rad], v [m/s], ω [rad/s] (body twist);
+    ``msg`` (one of these, reused every period: a message costs more to build than to send) is filled instead
+    of a new one."""
     x, y, theta, v, w = (float(a) for a in odometry)
-    msg = nav_msgs.Odometry()
-    msg.header.stamp = stamp(ns)
+    if msg is None:
+        msg = nav_msgs.Odometry()
+        msg.header.stamp = rospy.Time(0, 0)
+    _set_stamp(msg.header, ns)
     msg.header.frame_id = frame
     msg.child_frame_id = child
     msg.pose.pose.position.x, msg.pose.pose.position.y = x, y
-    msg.pose.pose.orientation = quaternion(theta)
+    _set_yaw(msg.pose.pose.orientation, theta)
     msg.twist.twist.linear.x = v
     msg.twist.twist.angular.z = w
     return msg
@@ -276,14 +289,17 @@ def odometry_of(msg) -> tuple[int, np.ndarray]:
     return nanoseconds(msg.header.stamp), odo
 
 
-def scan_msg(ns: int, ranges: np.ndarray, angles: np.ndarray, map: Map, frame: str):
+def scan_msg(ns: int, ranges: np.ndarray, angles: np.ndarray, map: Map, frame: str, msg=None):
     """sensor_msgs/LaserScan of one scan (n,) [m] at ``angles`` (n,) [rad, evenly spaced], REP 117's conventions:
-    ranges at ``range_max`` (nothing hit) are ``+inf``, at ``range_min`` (clipped: nearer) ``-inf``."""
+    ranges at ``range_max`` (nothing hit) are ``+inf``, at ``range_min`` (clipped: nearer) ``-inf``; ``msg``
+    reused as for :func:`odometry_msg`."""
     s = map.sensor
     r = np.asarray(ranges, dtype=float)
     out = np.where(r >= s.range_max, np.inf, np.where(r <= s.range_min, -np.inf, r))
-    msg = sensor_msgs.LaserScan()
-    msg.header.stamp = stamp(ns)
+    if msg is None:
+        msg = sensor_msgs.LaserScan()
+        msg.header.stamp = rospy.Time(0, 0)
+    _set_stamp(msg.header, ns)
     msg.header.frame_id = frame
     msg.angle_min = float(angles[0])
     msg.angle_max = float(angles[-1])
@@ -344,8 +360,8 @@ def received(map: Map, t: float, odometry, obstacle_distance, obstacle_bearing, 
     return t_ns / NS, odo, d_out.astype(float), b_out
 
 
-def twist_msg(v: float, w: float):
-    msg = geometry_msgs.Twist()
+def twist_msg(v: float, w: float, msg=None):
+    msg = geometry_msgs.Twist() if msg is None else msg
     msg.linear.x = float(v)
     msg.angular.z = float(w)
     return msg
@@ -363,15 +379,20 @@ def twist_of(msg) -> tuple[float, float]:
     return float(msg.linear.x), float(msg.angular.z)
 
 
-def transform(ns: int, parent: str, child: str, x: float = 0.0, y: float = 0.0, yaw: float = 0.0, z: float = 0.0):
-    """geometry_msgs/TransformStamped: ``child`` in ``parent`` at (x, y, z) [m], turned by yaw [rad]."""
-    msg = geometry_msgs.TransformStamped()
-    msg.header.stamp = stamp(ns)
+def transform(
+    ns: int, parent: str, child: str, x: float = 0.0, y: float = 0.0, yaw: float = 0.0, z: float = 0.0, msg=None
+):
+    """geometry_msgs/TransformStamped: ``child`` in ``parent`` at (x, y, z) [m], turned by yaw [rad]; ``msg``
+    reused as for :func:`odometry_msg`."""
+    if msg is None:
+        msg = geometry_msgs.TransformStamped()
+        msg.header.stamp = rospy.Time(0, 0)
+    _set_stamp(msg.header, ns)
     msg.header.frame_id = parent
     msg.child_frame_id = child
     msg.transform.translation.x, msg.transform.translation.y = float(x), float(y)
     msg.transform.translation.z = float(z)
-    msg.transform.rotation = quaternion(yaw)
+    _set_yaw(msg.transform.rotation, yaw)
     return msg
 
 
@@ -379,8 +400,11 @@ def tf_msg(*transforms):
     return tf2_msgs.TFMessage(list(transforms))
 
 
-def clock_msg(ns: int):
-    return rosgraph_msgs.Clock(stamp(ns))
+def clock_msg(ns: int, msg=None):
+    if msg is None:
+        msg = rosgraph_msgs.Clock(rospy.Time(0, 0))
+    msg.clock.secs, msg.clock.nsecs = divmod(int(ns), NS)
+    return msg
 
 
 def path_msg(ns: int, frame: str, xy: np.ndarray):

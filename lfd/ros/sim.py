@@ -231,6 +231,7 @@ class SimNode:
         self._last_scan: np.ndarray | None = None
         self._last_odometry: np.ndarray | None = None
         self._angles = np.zeros(0)
+        self._msgs: dict = {}
         self._worlds: dict[bool, MultiRobotWorld] = {}
         self._current: dict = {}
         self.results: list[dict] = []
@@ -386,16 +387,24 @@ class SimNode:
         return int((time.monotonic() - self._wall0) * NS)
 
     def _send(self, ns: int, odometry: np.ndarray, scan: np.ndarray | None) -> None:
-        """One period's messages: clock, tf, the scan when one was taken, odometry (the drive node waits for it)."""
-        f = self.frames
+        """One period's messages: clock, tf, the scan when one was taken, odometry (the drive node waits for it).
+        Each message is one object filled anew every period, and only for a topic that has subscribers."""
+        f, m = self.frames, self._msgs
         self._clock_ns = ns
-        self.pub_clock.publish(graph.clock_msg(ns))
+        if self.pub_clock.get_num_connections():
+            m["clock"] = graph.clock_msg(ns, m.get("clock"))
+            self.pub_clock.publish(m["clock"])
         x, y, theta = odometry[:3]
-        self.pub_tf.publish(graph.tf_msg(graph.transform(ns, f.odom, f.base, x, y, theta)))
+        if self.pub_tf.get_num_connections():
+            m["tf"] = m.get("tf") or graph.tf_msg(graph.transform(ns, f.odom, f.base))
+            graph.transform(ns, f.odom, f.base, x, y, theta, msg=m["tf"].transforms[0])
+            self.pub_tf.publish(m["tf"])
         if scan is not None:
-            self.pub_scan.publish(graph.scan_msg(ns, scan, self._angles, self.map, f.scan))
+            m["scan"] = graph.scan_msg(ns, scan, self._angles, self.map, f.scan, msg=m.get("scan"))
+            self.pub_scan.publish(m["scan"])
             self._last_scan = scan
-        self.pub_odom.publish(graph.odometry_msg(ns, odometry, f.odom, f.base))
+        m["odom"] = graph.odometry_msg(ns, odometry, f.odom, f.base, msg=m.get("odom"))
+        self.pub_odom.publish(m["odom"])
 
     def _interrupted(self) -> bool:
         return self._stopping or bool(self._requests)
@@ -550,7 +559,7 @@ class SimNode:
                     return self._requests.popleft()
             idle_k += 1
             if self.clock == "lockstep" or self._final is None:
-                self.pub_clock.publish(graph.clock_msg(self._clock_ns))
+                self.pub_clock.publish(graph.clock_msg(self._clock_ns))  # (not per period: a new one)
                 pause = 0.25
             else:
                 ns = max(self._clock_ns + int(round(self.dt * NS)), self._wall_ns())
