@@ -43,8 +43,12 @@ def lfd_kernel(tmp_path_factory):
     mp.undo()
 
 
+#: Fixtures of the long tests: Jupyter kernels (the notebooks and the sweeps), a ROS master (tests/ros).
+LONG = {"lfd_kernel", "ros_master"}
+
+
 def pytest_collection_modifyitems(items):
-    """The tests that start Jupyter kernels (those using ``lfd_kernel``: the notebooks and the sweeps) run first,
-    each group in its own order: they take seconds to tens of seconds each, and one of them starting last would keep
-    one pytest-xdist worker busy long after the others ran out of tests."""
-    items.sort(key=lambda item: "lfd_kernel" not in item.fixturenames)
+    """The long tests (those using a fixture of :data:`LONG`) run first, each group in its own order: they take
+    seconds to tens of seconds each, and one of them starting last would keep one pytest-xdist worker busy long
+    after the others ran out of tests."""
+    items.sort(key=lambda item: not LONG.intersection(item.fixturenames))
