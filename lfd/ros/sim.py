@@ -387,7 +387,7 @@ class SimNode:
         return int((time.monotonic() - self._wall0) * NS)
 
     def _send(self, ns: int, odometry: np.ndarray, scan: np.ndarray | None) -> None:
-        """One period's messages: clock, tf, the scan when one was taken, odometry (the drive node waits for it).
+        """One period's messages: clock, tf, odometry, and the scan when one was taken.
         Each message is one object filled anew every period, and only for a topic that has subscribers."""
         f, m = self.frames, self._msgs
         self._clock_ns = ns
@@ -399,12 +399,13 @@ class SimNode:
             m["tf"] = m.get("tf") or graph.tf_msg(graph.transform(ns, f.odom, f.base))
             graph.transform(ns, f.odom, f.base, x, y, theta, msg=m["tf"].transforms[0])
             self.pub_tf.publish(m["tf"])
+        m["odom"] = graph.odometry_msg(ns, odometry, f.odom, f.base, msg=m.get("odom"))
+        self.pub_odom.publish(m["odom"])
+        # the scan last: a period with one is answered on its arrival (the time lfd bench ros measures)
         if scan is not None:
             m["scan"] = graph.scan_msg(ns, scan, self._angles, self.map, f.scan, msg=m.get("scan"))
             self.pub_scan.publish(m["scan"])
             self._last_scan = scan
-        m["odom"] = graph.odometry_msg(ns, odometry, f.odom, f.base, msg=m.get("odom"))
-        self.pub_odom.publish(m["odom"])
 
     def _interrupted(self) -> bool:
         return self._stopping or bool(self._requests)
