@@ -263,9 +263,16 @@ def record_bag(group: ProcessGroup, path: str | Path):
 
 
 def stop_bag(group: ProcessGroup, child, path: str | Path, timeout: float = 30.0) -> Path:
-    """Stop the recorder (SIGINT: it closes the bag) and return the bag, or a :class:`RosError` saying why not."""
+    """Stop the recorder (SIGINT: it closes the bag) and return the bag, or a :class:`RosError` saying why not.
+
+    ``rosbag record`` is a wrapper that hands SIGINT to the recorder and leaves without waiting for it; the bag is
+    complete when the recorder has renamed ``<bag>.active`` to ``<bag>``."""
     group.stop_child(child, 2, timeout)
     path = Path(path)
-    if not path.is_file():
+    active = path.with_name(path.name + ".active")
+    deadline = time.monotonic() + timeout
+    while (active.exists() or not path.is_file()) and time.monotonic() < deadline:
+        time.sleep(0.05)
+    if active.exists() or not path.is_file():
         raise RosError(f"rosbag record did not write {path}: {child.last_line() or 'no output'}")
     return path

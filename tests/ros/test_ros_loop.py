@@ -81,7 +81,9 @@ def test_the_loop_through_ros_drives_as_lfd_rollout(ros_master, tmp_path, task):
         with MultiRobotWorld(m, starts[:1], [0]) as world:
             angles = world.angles
         for policy in ("time", "stable"):
-            ros = try_command(task, model, policy=policy, n_starts=10, seed=0, regions=("demo",), session=session)
+            ros = try_command(
+                task, model, policy=policy, n_starts=10, seed=0, regions=("demo",), reference=False, session=session
+            )
             ref = rollout_command(
                 task, model, n_starts=10, seed=0, policy=policy, regions=("demo",), traces_out=tmp_path / "t.npz"
             )
