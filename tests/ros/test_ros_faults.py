@@ -25,6 +25,8 @@ try:
 except ImportError:  # the tests read /proc instead
     psutil = None
 
+pytestmark = pytest.mark.ros
+
 
 #: What reading a process that just ended raises.
 GONE = (OSError,) + ((psutil.Error,) if psutil is not None else ())

@@ -27,6 +27,8 @@ from lfd.ros.session import SIM, Session, try_command
 from lfd.world.maps import load_map
 from lfd.world.sim import MultiRobotWorld
 
+pytestmark = pytest.mark.ros
+
 #: The paper's K per task.
 K = {"task1": 6, "task2": 10}
 #: Largest difference [m] allowed between a time-driven path on the graph and lfd rollout's: the float32 scan's

@@ -15,6 +15,8 @@ from lfd.ros.sim import Episode
 from lfd.world.maps import load_map
 from lfd.world.sim import MultiRobotWorld
 
+pytestmark = pytest.mark.ros
+
 
 def wire(msg):
     """``msg`` as a subscriber gets it: serialized and read back (a LaserScan's ranges become float32)."""
