@@ -134,23 +134,29 @@ def test_the_watchdogs_stop_the_robot_when_a_node_dies(ros_master, tmp_path, tas
         session.send({**start, "index": 1, "tag": "killed-drive"})
         listener.wait(moving, "the robot never moved")
         session.stop_node(DRIVE, kill=True)
-        listener.wait(lambda lst: len(lst.odom) > 0 and time.monotonic() - lst.odom[-1][0] < 0.1, "no odometry")
-        time.sleep(1.2)
+        killed = listener.odom[-1][1]
+        # 1.2 s of the sim's clock (a loaded machine's sim falls behind the wall clock rather than skip periods)
+        listener.wait(lambda lst: lst.odom[-1][1] > killed + 1.2e9, "the sim stopped publishing")
         session.send({"stop": True})
         end = session._wait(lambda: session._ends.pop("killed-drive", None), "no end of the episode", 30.0)
-        ((last, stopped),) = end["watchdog"]
+        # (a drive node starved of the CPU for 0.6 s on a loaded machine trips the watchdog earlier too)
+        last, stopped = end["watchdog"][-1]
+        assert (end["stamp"] + last * 1e9 <= killed + 1e3) and (end["stamp"] + stopped * 1e9 > killed - 0.6e9)
         # the last command held for 0.6 s of the sim's clock (the periods are its own), then zero
         assert abs(stopped - last - 0.6) < 1e-9
         t0 = end["stamp"]
         odom = np.array([[(ns_ - t0) / 1e9, v, w] for _, ns_, v, w in listener.odom if ns_ >= t0])
-        before = odom[(odom[:, 0] > last - 0.3) & (odom[:, 0] <= last)]
+        held = odom[(odom[:, 0] > last) & (odom[:, 0] <= stopped)]  # on the last command
         after = odom[odom[:, 0] >= stopped + 0.25]
-        assert before[:, 1].max() > 0.1 and len(after) > 5
+        assert held[:, 1].max() > 0.1 and len(after) > 5
         assert np.abs(after[:, 1]).max() < 0.01 and np.abs(after[:, 2]).max() < 0.01
         assert "stopping the robot" in sim.log.read_text()
 
-        # the sim node dies: the drive node commands zero once odometry has been silent for 0.5 s
-        drive_node = session.start_node(DRIVE, drive)
+        # the sim node dies: the drive node commands zero once odometry has been silent for 0.5 s. This drive
+        # node takes its settings from its private ROS parameters, and logs the run to a rerun recording.
+        for name, value in (("task", "task1"), ("model", str(task1_model)), ("policy", "time")):
+            graph.rospy.set_param(f"{ns}/{DRIVE}/{name}", value)
+        drive_node = session.start_node(DRIVE, ["drive", "--rrd", str(tmp_path / "drive.rrd")])
         session.wait_ready()
         session.send({**start, "index": 2, "tag": "killed-sim"})
         listener.wait(moving, "the robot never moved again")
@@ -168,9 +174,11 @@ def test_the_watchdogs_stop_the_robot_when_a_node_dies(ros_master, tmp_path, tas
         assert zero[0] - silent >= 0.5 - 0.02
         assert zero[0] - killed <= 0.5 + 0.5, zero[0] - killed
         assert "zero velocity" in drive_node.log.read_text()
+        assert f"time policy of {task1_model} on task1" in drive_node.log.read_text()
         listener.close()
         pids = session.group.pids()
     assert not [p for p in pids if alive(p)]
+    assert (tmp_path / "drive.rrd").stat().st_size > 0  # written when the node stopped
 
 
 def lfd_try(model, tmp_path, *extra):
