@@ -4,12 +4,17 @@
 take ROS remappings after their options (``odom:=/robot/odom``, ``__ns:=/robot``). They stop on SIGINT or SIGTERM
 (the drive node commanding zero first). ``try`` starts a master of its own unless ``ROS_MASTER_URI`` is set, and
 the nodes, and stops them all when it ends, whatever ends it.
+
+Like the command groups (:func:`lfd.cli.main.build_parser`), each subcommand's module is named as a string and
+imported when it runs (:func:`_module`): the parser imports nothing but :mod:`lfd.ros.names`, so each node loads
+only what it runs (a sim node no policies, the demonstrator neither the simulator's policies nor the models).
 """
 
 from __future__ import annotations
 
 import argparse
 import contextlib
+import importlib
 import json
 import signal
 import tempfile
@@ -19,19 +24,41 @@ from collections.abc import Callable
 
 import numpy as np
 
-from lfd.cli.options import parameter, parameter_help, positive_int
-from lfd.evaluation.rollout import CONDITIONS, REGIONS
-from lfd.models.mixture import Mixture
-from lfd.pipeline.parameters import DEFAULTS, POLICIES
-from lfd.pipeline.stages import check_model
 from lfd.ros import graph
-from lfd.ros.demonstrate import Demonstrator, draws, record_bag, stop_bag
-from lfd.ros.drive import WATCHDOG, DriveNode
 from lfd.ros.graph import RosError, Say, rospy
-from lfd.ros.launch import ProcessGroup
-from lfd.ros.session import try_command
-from lfd.ros.sim import CLOCKS, COMMAND_TIMEOUT, Episode, SimNode
+from lfd.ros.names import (
+    CLOCKS,
+    COMMAND_TIMEOUT,
+    CONDITIONS,
+    DEFAULT_DEMOS,
+    DEFAULT_POLICY,
+    DEFAULT_STARTS,
+    MAX_STARTS,
+    POLICY_NAMES,
+    REGIONS,
+    WATCHDOG,
+)
 from lfd.world.maps import load_map
+
+
+def _module(name: str):
+    """``lfd.<name>``, imported when a subcommand needs it (see the module docstring)."""
+    return importlib.import_module(f"lfd.{name}")
+
+
+def _count(low: int, high: int | None = None) -> Callable[[str], int]:
+    """An argparse type: a whole number in [low, high]."""
+
+    def parse(text: str) -> int:
+        try:
+            n = int(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"{text!r} is not a whole number") from None
+        if n < low or (high is not None and n > high):
+            raise argparse.ArgumentTypeError(f"{n} is not in [{low}, {high if high is not None else 'any'}]")
+        return n
+
+    return parse
 
 
 def _on_signals(stop: Callable[[], None]) -> None:
@@ -60,9 +87,10 @@ def _shutdown(reason: str) -> None:
 
 
 def cmd_sim(args) -> int:
+    sim = _module("ros.sim")
     m = load_map(args.task)
     say = Say("lfd ros sim")
-    node = SimNode(
+    node = sim.SimNode(
         m,
         clock=args.clock,
         odometry_noise=args.odometry_noise,
@@ -77,7 +105,7 @@ def cmd_sim(args) -> int:
     if args.start is not None or args.clock == "realtime":
         sr = m.start_region
         pose = args.start if args.start is not None else [(sr.xmin + sr.xmax) / 2, (sr.ymin + sr.ymax) / 2, 0.0]
-        first = Episode(0, np.asarray(pose, dtype=float), stop_at_goal=not args.no_stop_at_goal)
+        first = sim.Episode(0, np.asarray(pose, dtype=float), stop_at_goal=not args.no_stop_at_goal)
     say.info(f"{m.name} on {graph.master_uri()} as {rospy.get_name()}, clock {args.clock}")
     try:
         node.run(first)
@@ -93,22 +121,23 @@ def _param(args, name: str, default=None):
 
 
 def cmd_drive(args) -> int:
+    drive = _module("ros.drive")
     say = Say("lfd ros drive")
     graph.init_node("lfd_drive", args.remap)
-    task, model_path, kind = _param(args, "task"), _param(args, "model"), _param(args, "policy", DEFAULTS["policy"])
+    task, model_path, kind = _param(args, "task"), _param(args, "model"), _param(args, "policy", DEFAULT_POLICY)
     for name, value in (("--task (or ~task)", task), ("--model (or ~model)", model_path)):
         if not value:
             raise RosError(f"{name} is required: the map and the model to drive")
-    if kind not in POLICIES:
-        raise RosError(f"~policy must be one of {', '.join(POLICIES)}, got {kind!r}")
+    if kind not in POLICY_NAMES:
+        raise RosError(f"~policy must be one of {', '.join(POLICY_NAMES)}, got {kind!r}")
     obstacles = _param(args, "obstacles", "sensed")
     watchdog = float(_param(args, "watchdog", WATCHDOG))
     m = load_map(task)
-    mixture = Mixture.load(model_path)
-    check_model(mixture, m, str(model_path), allow_other_map=args.allow_other_map)
+    mixture = _module("models.mixture").Mixture.load(model_path)
+    _module("pipeline.stages").check_model(mixture, m, str(model_path), allow_other_map=args.allow_other_map)
     options = {"obstacles": obstacles} if kind == "stable" else {}
     try:
-        node = DriveNode(m, kind, mixture, options=options, watchdog=watchdog, say=say, rrd=args.rrd)
+        node = drive.DriveNode(m, kind, mixture, options=options, watchdog=watchdog, say=say, rrd=args.rrd)
     except ValueError as exc:
         raise ValueError(f"{model_path}: the {kind}-driven policy cannot use this model: {exc}") from None
     node.connect()
@@ -134,7 +163,7 @@ def cmd_try(args) -> int:
 
 
 def _try(args) -> dict:
-    return try_command(
+    return _module("ros.session").try_command(
         args.task,
         args.model,
         policy=args.policy,
@@ -160,21 +189,22 @@ def cmd_demonstrate(args) -> int:
 
 
 def _demonstrate(args) -> dict:
+    demonstrate = _module("ros.demonstrate")
     say = Say("lfd ros demonstrate")
     m = load_map(args.task)
-    demos, skipped = draws(m, args.n, args.seed)
+    demos, skipped = demonstrate.draws(m, args.n, args.seed)
     graph.init_node("lfd_demonstrator", args.remap)
-    node = Demonstrator(m, demos, say=say)
+    node = demonstrate.Demonstrator(m, demos, say=say)
     node.connect()
     logs = tempfile.TemporaryDirectory(prefix="lfd-ros-demonstrate-")
-    group = ProcessGroup(logs.name)
+    group = _module("ros.launch").ProcessGroup(logs.name)
     bag = None
     try:
         if args.bag:
-            bag = record_bag(group, args.bag)
+            bag = demonstrate.record_bag(group, args.bag)
         node.wait_ready(recorder=bag is not None)
         report = node.run()
-        files = [str(stop_bag(group, bag, args.bag))] if bag is not None else []
+        files = [str(demonstrate.stop_bag(group, bag, args.bag))] if bag is not None else []
     finally:
         group.stop()
         logs.cleanup()
@@ -243,7 +273,7 @@ def add_parsers(add: Callable[..., argparse.ArgumentParser]) -> None:
     )
     p.add_argument("--task", default=None, help="the robot's map (goal, limits, sensor)")
     p.add_argument("--model", default=None, help="model .npz written by 'lfd fit'")
-    p.add_argument("--policy", choices=POLICIES, default=None, help=f"default {DEFAULTS['policy']}")
+    p.add_argument("--policy", choices=POLICY_NAMES, default=None, help=f"default {DEFAULT_POLICY}")
     p.add_argument("--obstacles", choices=("sensed", "map"), default=None, help="the stable policy's obstacles")
     p.add_argument(
         "--watchdog",
@@ -265,21 +295,21 @@ def add_parsers(add: Callable[..., argparse.ArgumentParser]) -> None:
     )
     p.add_argument("--task", required=True, help="map name or file")
     p.add_argument("--model", required=True, help="model .npz written by 'lfd fit'")
-    p.add_argument("--policy", choices=POLICIES, default=DEFAULTS["policy"], help=parameter_help("policy"))
+    p.add_argument("--policy", choices=POLICY_NAMES, default=DEFAULT_POLICY, help=f"default {DEFAULT_POLICY}")
     p.add_argument(
         "--starts",
-        type=parameter("n_starts"),
-        default=DEFAULTS["n_starts"],
-        help=parameter_help("n_starts", "starts per start region"),
+        type=_count(1, MAX_STARTS),
+        default=DEFAULT_STARTS,
+        help=f"starts per start region (default {DEFAULT_STARTS}, at most {MAX_STARTS})",
     )
-    p.add_argument("--seed", type=parameter("seed"), default=DEFAULTS["seed"], help=parameter_help("seed"))
+    p.add_argument("--seed", type=_count(0), default=0, help="seed of the starts and noise (default 0)")
     p.add_argument("--regions", nargs="+", default=list(REGIONS), choices=REGIONS, help="start regions (default both)")
     p.add_argument("--conditions", nargs="+", default=["static"], choices=CONDITIONS, help="default static")
     p.add_argument("--clock", choices=CLOCKS, default="lockstep", help="the sim node's clock (default lockstep)")
     p.add_argument("--obstacles", choices=("sensed", "map"), default="sensed", help="the stable policy's obstacles")
     p.add_argument("--allow-other-map", action="store_true", help="run a model fitted on another map")
     p.add_argument("--traces", default=None, help="write every trace to this .npz (as lfd rollout --traces)")
-    p.add_argument("--port", type=positive_int, default=None, help="the own master's port (default a free one)")
+    p.add_argument("--port", type=_count(1, 65535), default=None, help="the own master's port (default a free one)")
     p.add_argument("--own-master", action="store_true", help="start a master even when ROS_MASTER_URI is set")
     p.add_argument("--namespace", default="/", help="the nodes' namespace (to run beside another session)")
     p.set_defaults(func=cmd_try)
@@ -292,8 +322,8 @@ def add_parsers(add: Callable[..., argparse.ArgumentParser]) -> None:
         "'lfd import BAG --split goal --map TASK' and 'lfd fit'.",
     )
     p.add_argument("--task", required=True, help="map name or file (the sim node's)")
-    p.add_argument("--n", type=positive_int, default=DEFAULTS["n_demos"], help="number of demonstrations")
-    p.add_argument("--seed", type=parameter("seed"), default=DEFAULTS["seed"], help=parameter_help("seed"))
+    p.add_argument("--n", type=_count(1), default=DEFAULT_DEMOS, help=f"demonstrations (default {DEFAULT_DEMOS})")
+    p.add_argument("--seed", type=_count(0), default=0, help="seed of the demonstrations' draws (default 0)")
     p.add_argument("--bag", default=None, help="record the session into this ROS 1 .bag with rosbag record")
     _remaps(p)
     p.set_defaults(func=cmd_demonstrate)

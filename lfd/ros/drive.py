@@ -45,13 +45,11 @@ from lfd.policies.base import Observation, Policy
 from lfd.policies.registry import make_policy
 from lfd.ros import graph
 from lfd.ros.graph import NS, RosError, Say, rospy
+from lfd.ros.names import WATCHDOG
 from lfd.viz.recording import Recorder
 from lfd.world.maps import Map
 
 __all__ = ["WATCHDOG", "DriveNode", "ThroughMessages", "build_policies", "retrieved_path"]
-
-#: Seconds without odometry or scan after which the drive node commands zero (one warning).
-WATCHDOG = 0.5
 
 
 def build_policies(kind: str, model, map: Map, options: dict | None = None) -> tuple[Policy, Policy | None]:

@@ -39,13 +39,11 @@ from lfd.ros import graph
 from lfd.ros.drive import build_policies
 from lfd.ros.graph import RosError, Say, rospy
 from lfd.ros.launch import ProcessGroup, node_command, start_master
+from lfd.ros.names import DRIVE, SIM
 from lfd.world.maps import load_map
 from lfd.world.references import reference_lengths
 
 __all__ = ["Session", "try_command", "percentiles"]
-
-#: Node names of a session's sim and drive nodes (in its namespace).
-SIM, DRIVE = "lfd_sim", "lfd_drive"
 
 
 def percentiles(values, qs=(50, 99)) -> dict | None:

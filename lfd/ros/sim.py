@@ -49,14 +49,12 @@ from lfd.evaluation.rollout import CONDITIONS, NOISE, TRACE_FIELDS, Rollout, run
 from lfd.policies.base import Observation, Policy
 from lfd.ros import graph
 from lfd.ros.graph import NS, RosError, Say, rospy
+from lfd.ros.names import CLOCKS, COMMAND_TIMEOUT
 from lfd.world.maps import Map
 from lfd.world.sim import MultiRobotWorld, nearest_obstacle
 
 __all__ = ["CLOCKS", "COMMAND_TIMEOUT", "Frames", "Episode", "SimNode"]
 
-CLOCKS = ("realtime", "lockstep")
-#: Seconds without a command after which the real-time robot stops (the Kobuki base's cmd_vel timeout).
-COMMAND_TIMEOUT = 0.6
 #: Seconds a lockstep period waits for its command before it says so (and waits on).
 LOCKSTEP_PATIENCE = 10.0
 #: Seconds after which a lockstep period without its command is published again.

@@ -122,3 +122,20 @@ def test_a_start_request_is_read_whole():
     assert ep.index == 4 and ep.seed == 7 and ep.condition == "noise" and not ep.stop_at_goal and ep.tag == "3"
     np.testing.assert_array_equal(ep.pose, [1.0, 2.5, 0.1])
     assert Episode.from_payload({"pose": [0, 0, 0]}, 9, "t").index == 9
+
+
+def test_the_parsers_names_are_the_packages():
+    from lfd.evaluation import rollout
+    from lfd.pipeline.parameters import DEFAULTS, PARAMS
+    from lfd.policies.registry import POLICIES
+    from lfd.ros import names
+
+    assert names.POLICY_NAMES == tuple(POLICIES)
+    assert (names.CONDITIONS, names.REGIONS) == (rollout.CONDITIONS, rollout.REGIONS)
+    assert (names.DEFAULT_POLICY, names.DEFAULT_STARTS, names.DEFAULT_DEMOS) == (
+        DEFAULTS["policy"],
+        DEFAULTS["n_starts"],
+        DEFAULTS["n_demos"],
+    )
+    assert PARAMS["n_starts"].problem(names.MAX_STARTS) is None
+    assert PARAMS["n_starts"].problem(names.MAX_STARTS + 1) is not None
