@@ -54,8 +54,8 @@ ros-deps:
 	    if [ "$$(id -u)" = 0 ] && command -v apt-get >/dev/null 2>&1; then \
 	        echo "installing ROS 1 Noetic (Debian: $(ROS_DEBS)) for the ROS tests"; \
 	        export DEBIAN_FRONTEND=noninteractive; \
-	        apt-get install -y -qq $(ROS_DEBS) >/dev/null 2>&1 || \
-	        { apt-get update -qq >/dev/null 2>&1 && apt-get install -y -qq $(ROS_DEBS) >/dev/null 2>&1; } || \
+	        apt-get install -y -qq --no-install-recommends $(ROS_DEBS) >/dev/null 2>&1 || \
+	        { apt-get update -qq >/dev/null 2>&1 && apt-get install -y -qq --no-install-recommends $(ROS_DEBS) >/dev/null 2>&1; } || \
 	        echo "could not install ROS 1 Noetic: the ROS tests will skip"; \
 	    fi; \
 	fi

@@ -8,7 +8,8 @@ import numpy as np
 
 from lfd import metrics
 from lfd.data.preprocess import default_window, filter_demo, idle_window
-from lfd.policies.base import gmr_of, mixture_duration, output_slices
+from lfd.models.gmr import GMR
+from lfd.policies.base import mixture_duration, output_slices
 from lfd.policies.unicycle import fuse, imitation_terms, integrate_unicycle, unicycle_command
 
 # ---------------------------------------------------------------------------------------------------------------
@@ -92,7 +93,7 @@ def reference_check(
     start = np.array([ref_xy[0, 0], ref_xy[0, 1], theta0])
 
     gmr_vars = tuple(v for v in ("position", "velocity", "goal_delta") if v in variables)
-    gmr = gmr_of(mixture, ("t",), gmr_vars)
+    gmr = GMR(mixture, ("t",), gmr_vars)
     sl = output_slices(gmr, gmr_vars)
     T_mix = mixture_duration(mixture)
     scale = T_mix / T_demo  # mixture time per demo second

@@ -21,7 +21,6 @@ from typing import Any, ClassVar
 
 import numpy as np
 
-from lfd.models.gmr import GMR
 from lfd.policies.unicycle import Fusion, unicycle_command
 
 #: The one robot of :meth:`Policy.command`.
@@ -248,11 +247,8 @@ class UnicyclePolicy(Policy):
 
 
 # ---------------------------------------------------------------------------------------------------------------
-# Shared by the two GMR policies
-
-
-def gmr_of(mixture, inputs, outputs):
-    return GMR(mixture, inputs=inputs, outputs=outputs)
+# Shared by the two GMR policies (which import lfd.models.gmr themselves: a rollout without them, such as the ROS
+# sim node's, does not load the models)
 
 
 def output_slices(gmr, variables: Sequence[str]) -> dict[str, slice]:

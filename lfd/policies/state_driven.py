@@ -8,6 +8,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from lfd.data.preprocess import VARIABLES
+from lfd.models.gmr import GMR
 from lfd.policies.base import (
     Limits,
     Observation,
@@ -16,7 +17,6 @@ from lfd.policies.base import (
     check_fields,
     check_names,
     fused_velocity,
-    gmr_of,
 )
 from lfd.policies.unicycle import Fusion, inv2
 from lfd.world.maps import Sensor
@@ -173,14 +173,14 @@ class StateDrivenPolicy(UnicyclePolicy):
         super().__init__(goal, StateDrivenSettings() if settings is None else settings)
         settings = self.settings
         self.inputs = settings.inputs
-        self.gmr = gmr_of(_widen_inputs(mixture, self.inputs, settings.input_floor), self.inputs, ("velocity",))
+        self.gmr = GMR(_widen_inputs(mixture, self.inputs, settings.input_floor), self.inputs, ("velocity",))
         self._fill = (settings.sensor or Sensor()).range_max
         where = _widen_inputs(mixture, ("position", "goal_delta"), settings.input_floor)
         self._tube = _position_marginal(where, self.goal) if settings.tube_weight > 0 else None
         # The obstacle distance the demonstrations had at this place: GMR on where the robot is.
         self._where = tuple(v for v in self.inputs if v != "obstacle_distance") or ("goal_delta",)
         self._obstacle_gmr = (
-            gmr_of(where, self._where, ("obstacle_distance",))
+            GMR(where, self._where, ("obstacle_distance",))
             if settings.obstacle_weight > 0 and "obstacle_distance" in _columns_of(mixture)
             else None
         )

@@ -7,6 +7,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from lfd.models.gmr import GMR
 from lfd.policies.base import (
     Limits,
     Observation,
@@ -16,7 +17,6 @@ from lfd.policies.base import (
     check_fields,
     check_names,
     fused_velocity,
-    gmr_of,
     mixture_duration,
     output_slices,
 )
@@ -116,7 +116,7 @@ class TimeDrivenPolicy(UnicyclePolicy):
         self.variables = tuple(v for v in VARIABLES if v in settings.variables)
         # Phase and lag need the retrieved position and velocity even when the metric leaves one out.
         outputs = tuple(v for v in VARIABLES if v in self.variables or v in ("position", "velocity"))
-        self.gmr = gmr_of(mixture, ("t",), outputs)
+        self.gmr = GMR(mixture, ("t",), outputs)
         self._slices = output_slices(self.gmr, outputs)
         self.duration = float(mixture_duration(mixture) if settings.duration is None else settings.duration)
         self._d_out = len(self.gmr.output_columns)
