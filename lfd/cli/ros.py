@@ -175,6 +175,7 @@ def _try(args) -> dict:
         obstacles=args.obstacles,
         allow_other_map=args.allow_other_map,
         traces_out=args.traces,
+        rrd=args.rrd,
         port=args.port,
         own_master=args.own_master,
         namespace=args.namespace,
@@ -309,6 +310,7 @@ def add_parsers(add: Callable[..., argparse.ArgumentParser]) -> None:
     p.add_argument("--obstacles", choices=("sensed", "map"), default="sensed", help="the stable policy's obstacles")
     p.add_argument("--allow-other-map", action="store_true", help="run a model fitted on another map")
     p.add_argument("--traces", default=None, help="write every trace to this .npz (as lfd rollout --traces)")
+    p.add_argument("--rrd", default=None, help="the drive node logs the episodes to this rerun recording (.rrd)")
     p.add_argument("--port", type=_count(1, 65535), default=None, help="the own master's port (default a free one)")
     p.add_argument("--own-master", action="store_true", help="start a master even when ROS_MASTER_URI is set")
     p.add_argument("--namespace", default="/", help="the nodes' namespace (to run beside another session)")

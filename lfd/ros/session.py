@@ -106,6 +106,7 @@ class Session:
         self._ends: dict[int, dict] = {}
         self._stats: dict[int, dict] = {}
         self._pongs: list[dict] = []
+        self._pings = 0
         self._opened = False
 
     # ------------------------------------------------------------------------------------------------ lifecycle
@@ -248,10 +249,19 @@ class Session:
         its ``cmd_vel`` reaching the sim) and this coordinator, plus ``subscribers`` more on odom and scan (a
         bag recorder); returns the last pong's links."""
         need = {"odom": subscribers + drive, "scan": subscribers + drive, "episode": 1 + drive}
+        # only the answers to this call's pings count: an older one may tell of a node that has gone since
+        self._pongs.clear()
+        sent: set[str] = set()
+
+        def ping():
+            self._pings += 1
+            key = f"{os.getpid()}:{id(self)}:{self._pings}"
+            sent.add(key)
+            self.send({"ping": key})
 
         def ok():
             for pong in self._pongs:
-                if all(pong["links"].get(k, 0) >= n for k, n in need.items()):
+                if pong.get("ping") in sent and all(pong["links"].get(k, 0) >= n for k, n in need.items()):
                     if not drive or self._subs[1].get_num_connections() >= 1:
                         return pong["links"]
             self._pongs.clear()
@@ -261,7 +271,7 @@ class Session:
             ok,
             f"the nodes of {self.namespace} did not connect (is {_join(self.namespace, SIM)} up?)",
             timeout,
-            poll=lambda: self.send({"ping": True}),
+            poll=ping,
         )
 
     def run_episode(self, payload: dict, *, timeout: float = 300.0, stats: bool = True) -> dict:
@@ -301,6 +311,7 @@ def try_command(
     obstacles: str = "sensed",
     allow_other_map: bool = False,
     traces_out: str | os.PathLike | None = None,
+    rrd: str | os.PathLike | None = None,
     reference: bool = True,
     session: Session | None = None,
     port: int | None = None,
@@ -314,7 +325,8 @@ def try_command(
     The starts, noise seeds and summary are ``lfd rollout``'s (:func:`lfd.cli.pipeline.rollout_command`); the
     summary adds ``ros``: the master, the clock, the wall time of the episodes and the drive node's latencies
     [ms] (``latency_ms``: from the arrival of a period's last input to its command's publish; ``scan_latency_ms``:
-    from the scan's arrival, in the periods that have one; ``policy_step_ms``: the policy step alone).
+    from the scan's arrival, in the periods that have one; ``policy_step_ms``: the policy step alone). ``rrd``:
+    the drive node logs the episodes (paths, commands) to this rerun recording, written when the node stops.
 
     Returns
     -------
@@ -339,8 +351,9 @@ def try_command(
     for r in regions:
         if r not in REGIONS:
             raise ValueError(f"unknown start region {r!r}; choose from {', '.join(REGIONS)}")
-    if traces_out is not None:
-        prepare_output(traces_out)
+    for out in (traces_out, rrd):
+        if out is not None:
+            prepare_output(out)
     starts = {r: sample_starts(m, n_starts, r, seed=start_seed(seed, r)) for r in dict.fromkeys(regions)}
     task_arg = str(task)
     own = session is None
@@ -351,6 +364,8 @@ def try_command(
         drive_args += ["--obstacles", obstacles]
     if allow_other_map:
         drive_args += ["--allow-other-map"]
+    if rrd is not None:
+        drive_args += ["--rrd", str(Path(rrd).resolve())]
     results: dict = {}
     ends: list[dict] = []
     try:

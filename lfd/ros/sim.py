@@ -17,8 +17,8 @@ out ``lfd/episode``   std_msgs/String, JSON, latched: ``start`` (index, start po
 in  ``cmd_vel``       geometry_msgs/Twist, held for one command period;
 in  ``initialpose``   geometry_msgs/PoseWithCovarianceStamped (RViz's "2D Pose Estimate"): a new episode there;
 in  ``lfd/start``     std_msgs/String, JSON: a new episode ``{"pose": [x, y, theta], "index", "seed",
-                      "condition", "stop_at_goal", "time_limit"}``, ``{"stop": true}`` or ``{"ping": true}``
-                      (answered by ``{"event": "pong", "links": ...}`` on ``lfd/episode``).
+                      "condition", "stop_at_goal", "time_limit"}``, ``{"stop": true}`` or ``{"ping": ID}``
+                      (answered by ``{"event": "pong", "ping": ID, "links": ...}`` on ``lfd/episode``).
 
 Clocks
 ------
@@ -299,7 +299,8 @@ class SimNode:
         try:
             payload = graph.payload_of(msg)
             if payload.get("ping"):
-                self._publish({"event": "pong", "links": self.links(), "clock": self.clock})
+                # (the ping's value echoed: who asked tells its answers from older ones)
+                self._publish({"event": "pong", "ping": payload["ping"], "links": self.links(), "clock": self.clock})
                 return
             if payload.get("stop"):
                 self._request("stop")

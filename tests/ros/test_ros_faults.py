@@ -5,16 +5,16 @@ of another type, a goal that cannot be reached."""
 
 import os
 import signal
-import subprocess
-import sys
 import threading
 import time
+import warnings
 from pathlib import Path
 
 import numpy as np
 import pytest
 
 from lfd.cli.main import main
+from lfd.models.mixture import Mixture
 from lfd.ros import graph
 from lfd.ros.drive import DriveNode
 from lfd.ros.session import DRIVE, SIM, Session
@@ -35,7 +35,10 @@ GONE = (OSError,) + ((psutil.Error,) if psutil is not None else ())
 def descendants(pid: int) -> list[int]:
     """Every process below ``pid``."""
     if psutil is not None:
-        return [p.pid for p in psutil.Process(pid).children(recursive=True)]
+        try:
+            return [p.pid for p in psutil.Process(pid).children(recursive=True)]
+        except psutil.NoSuchProcess:
+            return []
     parents = {}
     for entry in Path("/proc").iterdir():
         if entry.name.isdigit():
@@ -76,13 +79,14 @@ def alive(pid: int) -> bool:
 
 class Listener:
     """Records the Twists on ``cmd_vel`` (arrival [monotonic s], v, ω), the Odometry on ``odom`` (arrival, stamp
-    [ns], v, ω) and the arrivals of the scans of a namespace."""
+    [ns], v, ω), the arrivals of the scans and the stamps of the episodes' starts (by tag) of a namespace."""
 
     def __init__(self, ns: str):
         rospy = graph.rospy
         self.lock = threading.Lock()
-        self.cmds, self.odom, self.scans = [], [], []
+        self.cmds, self.odom, self.scans, self.starts = [], [], [], {}
         self.subs = [
+            rospy.Subscriber(f"{ns}/lfd/episode", graph.std_msgs.String, self._episode),
             rospy.Subscriber(f"{ns}/cmd_vel", graph.geometry_msgs.Twist, self._cmd, tcp_nodelay=True),
             rospy.Subscriber(f"{ns}/odom", graph.nav_msgs.Odometry, self._odom, tcp_nodelay=True),
             rospy.Subscriber(f"{ns}/scan", graph.sensor_msgs.LaserScan, self._scan, tcp_nodelay=True),
@@ -91,6 +95,12 @@ class Listener:
     def _cmd(self, msg):
         with self.lock:
             self.cmds.append((time.monotonic(), msg.linear.x, msg.angular.z))
+
+    def _episode(self, msg):
+        payload = graph.payload_of(msg)
+        if payload.get("event") == "start":
+            with self.lock:
+                self.starts[payload.get("tag")] = payload["stamp"]
 
     def _scan(self, msg):
         with self.lock:
@@ -116,23 +126,57 @@ class Listener:
             s.unregister()
 
 
-def moving(listener) -> bool:
-    return len(listener.odom) > 5 and listener.odom[-1][2] > 0.1
+def moving(tag: str):
+    """Whether the robot moves in the episode ``tag``."""
+
+    def ready(listener) -> bool:
+        t0 = listener.starts.get(tag)
+        return t0 is not None and sum(o[1] >= t0 for o in listener.odom) > 5 and listener.odom[-1][2] > 0.1
+
+    return ready
 
 
 def test_the_watchdogs_stop_the_robot_when_a_node_dies(ros_master, tmp_path, task1_model):
     ns = "/watchdog"
-    drive = ["drive", "--task", "task1", "--model", str(task1_model), "--policy", "time"]
+    sim_args = ["sim", "--task", "task1", "--clock", "realtime"]
     with Session(master=ros_master, namespace=ns, log_dir=tmp_path) as session:
         listener = Listener(ns)
-        sim = session.start_node(SIM, ["sim", "--task", "task1", "--clock", "realtime"])
-        session.start_node(DRIVE, drive)
+        session.start_node(SIM, sim_args)
+        # the drive node takes its settings from its private ROS parameters
+        for name, value in (("task", "task1"), ("model", str(task1_model)), ("policy", "time")):
+            graph.rospy.set_param(f"{ns}/{DRIVE}/{name}", value)
+        drive = session.start_node(DRIVE, ["drive"])
         session.wait_ready()
         start = {"pose": [1.0, 3.0, 0.0], "stop_at_goal": True}
 
-        # the drive node dies: the sim holds its last command for 0.6 s, then stops the robot
-        session.send({**start, "index": 1, "tag": "killed-drive"})
-        listener.wait(moving, "the robot never moved")
+        # the sim node dies: the drive node commands zero once odometry has been silent for 0.5 s
+        session.send({**start, "index": 1, "tag": "killed-sim"})
+        listener.wait(moving("killed-sim"), "the robot never moved")
+        listener.wait(lambda lst: lst.cmds and lst.cmds[-1][1] > 0.1, "no command")
+        killed = time.monotonic()
+        session.stop_node(SIM, kill=True)
+        zero = listener.wait(
+            lambda lst: next((c for c in lst.cmds if c[0] > killed and c[1] == 0.0 and c[2] == 0.0), None),
+            "the drive node never commanded zero",
+            5.0,
+        )
+        silent = min(listener.odom[-1][0], listener.scans[-1])
+        # the watchdog's deadline is 0.5 s after the older of the last odometry and the last scan (both came
+        # before the kill); the slack is the scheduling of a loaded machine, not the watchdog's
+        assert zero[0] - silent >= 0.5 - 0.02
+        assert zero[0] - killed <= 0.5 + 0.5, zero[0] - killed
+        # (the warning follows the zero command)
+        listener.wait(lambda _: "zero velocity" in drive.log.read_text(), "no warning of the drive node", 5.0)
+        assert f"time policy of {task1_model} on task1" in drive.log.read_text()
+
+        # a new sim node, the same drive node: the drive node dies, the sim holds its last command for 0.6 s,
+        # then stops the robot
+        sim = session.start_node(SIM, sim_args)
+        session.wait_ready()
+        with listener.lock:  # (the new sim's clock starts again)
+            listener.cmds, listener.odom, listener.scans, listener.starts = [], [], [], {}
+        session.send({**start, "index": 2, "tag": "killed-drive"})
+        listener.wait(moving("killed-drive"), "the robot never moved again")
         session.stop_node(DRIVE, kill=True)
         killed = listener.odom[-1][1]
         # 1.2 s of the sim's clock (a loaded machine's sim falls behind the wall clock rather than skip periods)
@@ -151,84 +195,66 @@ def test_the_watchdogs_stop_the_robot_when_a_node_dies(ros_master, tmp_path, tas
         assert held[:, 1].max() > 0.1 and len(after) > 5
         assert np.abs(after[:, 1]).max() < 0.01 and np.abs(after[:, 2]).max() < 0.01
         assert "stopping the robot" in sim.log.read_text()
-
-        # the sim node dies: the drive node commands zero once odometry has been silent for 0.5 s. This drive
-        # node takes its settings from its private ROS parameters, and logs the run to a rerun recording.
-        for name, value in (("task", "task1"), ("model", str(task1_model)), ("policy", "time")):
-            graph.rospy.set_param(f"{ns}/{DRIVE}/{name}", value)
-        drive_node = session.start_node(DRIVE, ["drive", "--rrd", str(tmp_path / "drive.rrd")])
-        session.wait_ready()
-        session.send({**start, "index": 2, "tag": "killed-sim"})
-        listener.wait(moving, "the robot never moved again")
-        listener.wait(lambda lst: lst.cmds and lst.cmds[-1][1] > 0.1, "no command")
-        killed = time.monotonic()
-        session.stop_node(SIM, kill=True)
-        zero = listener.wait(
-            lambda lst: next((c for c in lst.cmds if c[0] > killed and c[1] == 0.0 and c[2] == 0.0), None),
-            "the drive node never commanded zero",
-            5.0,
-        )
-        silent = min(listener.odom[-1][0], listener.scans[-1])
-        # the watchdog's deadline is 0.5 s after the older of the last odometry and the last scan (both came
-        # before the kill); the slack is the scheduling of a loaded machine, not the watchdog's
-        assert zero[0] - silent >= 0.5 - 0.02
-        assert zero[0] - killed <= 0.5 + 0.5, zero[0] - killed
-        assert "zero velocity" in drive_node.log.read_text()
-        assert f"time policy of {task1_model} on task1" in drive_node.log.read_text()
         listener.close()
         pids = session.group.pids()
     assert not [p for p in pids if alive(p)]
-    assert (tmp_path / "drive.rrd").stat().st_size > 0  # written when the node stopped
 
 
-def lfd_try(model, tmp_path, *extra):
-    env = {k: v for k, v in os.environ.items() if k != "ROS_MASTER_URI"}
-    env["ROS_HOME"] = str(tmp_path)
-    return subprocess.Popen(
-        [sys.executable, "-m", "lfd", "ros", "try", "--task", "task1", "--model", str(model), "--policy", "time"]
-        # in real time: whatever kills it finds it in the middle of an episode
-        + ["--starts", "2", "--regions", "demo", "--clock", "realtime", *extra],
-        stdout=subprocess.PIPE,
-        stderr=subprocess.PIPE,
-        text=True,
-        env=env,
-    )
+def started_by(pid: int, before: set[int], names=("rosmaster", "ros sim", "ros drive")) -> list[int]:
+    """The processes below ``pid`` that are not in ``before`` and run one of ``names``."""
+    return [k for k in descendants(pid) if k not in before and any(n in cmdline(k) for n in names)]
 
 
-def wait_for_nodes(proc, n: int = 3, timeout: float = 120.0) -> list[int]:
-    """The processes below ``proc`` once the master and both nodes (each under its exec shim) run."""
+def wait_for(find, what: str, timeout: float = 120.0):
     deadline = time.monotonic() + timeout
     while time.monotonic() < deadline:
-        kids = descendants(proc.pid)
-        if sum(any(w in cmdline(k) for w in ("rosmaster", "ros sim", "ros drive")) for k in kids) >= n:
-            return kids
-        assert proc.poll() is None, proc.communicate()
-        time.sleep(0.1)
-    raise AssertionError("lfd ros try did not start its nodes")
+        found = find()
+        if found:
+            return found
+        time.sleep(0.02)
+    raise AssertionError(what)
 
 
 @pytest.mark.parametrize("how", ["SIGTERM", "node death"])
-def test_lfd_ros_try_leaves_no_process_behind(ros_master, tmp_path, task1_model, how):
-    proc = lfd_try(task1_model, tmp_path)
-    kids = wait_for_nodes(proc)
-    time.sleep(1.0)
+def test_lfd_ros_try_stops_everything_it_started(ros_master, capsys, task1_model, how):
+    """``lfd ros try`` (in this process) gets SIGTERM, or its drive node is killed, as soon as its nodes run (still
+    starting: they have no handlers of their own yet): one line, and no process left."""
+    me = os.getpid()
+    before = set(descendants(me))
+    done = threading.Event()
+    seen = []
+
+    def strike():
+        seen.extend(wait_for(lambda: len(k := started_by(me, before)) >= 2 and k, "lfd ros try started no nodes"))
+        if how == "node death":
+            os.kill(next(k for k in seen if "ros drive" in cmdline(k)), signal.SIGKILL)
+        # SIGTERM only while 'lfd ros try' handles it (its one start, in real time, lasts 20 s)
+        elif not done.is_set() and signal.getsignal(signal.SIGTERM) not in (signal.SIG_DFL, None, original):
+            os.kill(me, signal.SIGTERM)
+
+    original = signal.getsignal(signal.SIGTERM)
+    thread = threading.Thread(target=strike, daemon=True)
+    thread.start()
+    args = ["ros", "try", "--task", "task1", "--model", str(task1_model), "--starts", "1", "--regions", "demo"]
+    try:
+        with warnings.catch_warnings():  # (rospy's own, which pytest would show)
+            warnings.simplefilter("ignore", DeprecationWarning)
+            code = main([*args, "--clock", "realtime", "--namespace", f"/try_{how.replace(' ', '_')}"])
+    finally:
+        done.set()
+    thread.join(5)
+    err = capsys.readouterr().err.splitlines()
     if how == "SIGTERM":
-        proc.send_signal(signal.SIGTERM)
+        assert code == 130 and err == ["lfd ros try: interrupted"], err
     else:
-        os.kill(next(k for k in kids if "ros drive" in cmdline(k)), signal.SIGKILL)
-    out, err = proc.communicate(timeout=60)
-    lines = [line for line in err.splitlines() if "error" in line or "interrupted" in line]
-    if how == "SIGTERM":
-        assert proc.returncode == 130 and lines == ["lfd ros try: interrupted"], err
-    else:
-        assert proc.returncode == 2 and len(lines) == 1, err
-        assert lines[0].startswith("lfd ros try: error: lfd_drive was killed by signal 9"), err
-    assert out == ""
-    assert not [k for k in kids if alive(k)]
+        assert code == 2 and len(err) == 1, err
+        assert err[0].startswith("lfd ros try: error: lfd_drive was killed by signal 9"), err
+    assert len(seen) >= 2 and not [k for k in descendants(me) if k not in before]
 
 
 def test_bad_input_is_one_line(ros_master, tmp_path, task1_model, capsys, monkeypatch):
     port = int(ros_master.rsplit(":", 1)[1])
+    before = set(descendants(os.getpid()))
     base = ["ros", "try", "--task", "task1", "--model", str(task1_model), "--starts", "1", "--regions", "demo"]
     # a master that is not there
     monkeypatch.setenv("ROS_MASTER_URI", f"http://127.0.0.1:{graph.free_port()}")
@@ -239,6 +265,7 @@ def test_bad_input_is_one_line(ros_master, tmp_path, task1_model, capsys, monkey
     assert main([*base, "--own-master", "--port", str(port)]) == 2
     err = capsys.readouterr().err.splitlines()
     assert len(err) == 3, err
+    assert not [k for k in descendants(os.getpid()) if k not in before]  # nothing started, nothing left
     assert err[0].startswith("lfd ros try: error: no ROS master at http://127.0.0.1:") and "roscore" in err[0]
     assert "fitted on demonstrations of task1, not of task2" in err[1]
     assert err[2] == (
@@ -252,8 +279,6 @@ def test_bad_input_is_one_line(ros_master, tmp_path, task1_model, capsys, monkey
     deadline = time.monotonic() + 10
     while "/odom" not in graph.topic_types() and time.monotonic() < deadline:
         time.sleep(0.05)
-    from lfd.models.mixture import Mixture
-
     m = load_map("task1")
     node = DriveNode(m, "time", Mixture.load(task1_model))
     with pytest.raises(

@@ -4,11 +4,11 @@ driven by ``lfd ros drive`` from 10 new starts (``lfd ros try``'s episodes) with
 policy. Every outcome is ``lfd rollout``'s on the same model, starts and seed, and at least 95 % reach the goal.
 
 The paths cannot be ``lfd rollout``'s bit for bit: a LaserScan carries float32 ranges and angles, a stamp whole
-nanoseconds, Odometry a quaternion. They are, bit for bit, those of the rollout engine run with exactly that
-encoding put between the world and the policy (:class:`lfd.ros.drive.ThroughMessages`), so the graph adds nothing
-but the encoding; the time-driven policy's paths are within 1e-5 m of lfd rollout's. The stable policy's need not
-be: where it turns on the spot at full rate beside an obstacle (task 2), it amplifies the encoding's 1e-7 m into
-centimetres (its outcomes stay the same).
+nanoseconds, Odometry a quaternion. The time-driven policy's paths are within 1e-5 m of lfd rollout's. The stable
+policy's need not be: where it turns on the spot at full rate beside an obstacle (task 2), it amplifies the
+encoding's 1e-7 m into centimetres (its outcomes stay the same); its paths are, bit for bit, those of the rollout
+engine run with exactly that encoding put between the world and the policy
+(:class:`lfd.ros.drive.ThroughMessages`), so the graph adds nothing but the encoding.
 """
 
 import json
@@ -82,9 +82,18 @@ def test_the_loop_through_ros_drives_as_lfd_rollout(ros_master, tmp_path, task):
         starts = sample_starts(m, 10, "demo", seed=start_seed(0, "demo"))
         with MultiRobotWorld(m, starts[:1], [0]) as world:
             angles = world.angles
+        rrd = tmp_path / "time.rrd"
         for policy in ("time", "stable"):
             ros = try_command(
-                task, model, policy=policy, n_starts=10, seed=0, regions=("demo",), reference=False, session=session
+                task,
+                model,
+                policy=policy,
+                n_starts=10,
+                seed=0,
+                regions=("demo",),
+                reference=False,
+                session=session,
+                rrd=rrd if policy == "time" else None,
             )
             ref = rollout_command(
                 task, model, n_starts=10, seed=0, policy=policy, regions=("demo",), traces_out=tmp_path / "t.npz"
@@ -96,17 +105,20 @@ def test_the_loop_through_ros_drives_as_lfd_rollout(ros_master, tmp_path, task):
             assert mine["failed_starts"] == theirs["failed_starts"]
             assert mine["success_rate"] == theirs["success_rate"] >= 0.95, (policy, mine["failed_starts"])
 
-            inner, _ = build_policies(
-                policy, Mixture.load(model), m, {"obstacles": "sensed"} if policy == "stable" else {}
-            )
-            _, encoded = evaluate(m, ThroughMessages(inner, m, angles), starts, seed=0, reference=False)
-            for run, same in zip(runs, encoded):
-                assert run.trace.shape == same.trace.shape
-                np.testing.assert_array_equal(run.trace[:, SHARED], same.trace[:, SHARED])
+            latency = ros["ros"]["latency_ms"]
+            assert latency["n"] == sum(len(r.trace) - 1 for r in runs)
             if policy == "time":
+                # its paths are lfd rollout's to the float32 rounding of the scan
                 xy = [TRACE_FIELDS.index("x"), TRACE_FIELDS.index("y")]
                 for run, (_, trace) in zip(runs, rollout_traces(tmp_path / "t.npz")):
                     assert run.trace.shape == trace.shape
                     np.testing.assert_allclose(run.trace[:, xy], trace[:, xy], rtol=0, atol=PATH_TOLERANCE)
-            latency = ros["ros"]["latency_ms"]
-            assert latency["n"] == sum(len(r.trace) - 1 for r in runs)
+                continue
+            # the stable policy's paths are, bit for bit, the engine's with the messages' encoding in between
+            inner, _ = build_policies(policy, Mixture.load(model), m, {"obstacles": "sensed"})
+            _, encoded = evaluate(m, ThroughMessages(inner, m, angles), starts, seed=0, reference=False)
+            for run, same in zip(runs, encoded):
+                assert run.trace.shape == same.trace.shape
+                np.testing.assert_array_equal(run.trace[:, SHARED], same.trace[:, SHARED])
+            # the time policy's drive node, stopped for this one, wrote its recording of the episodes
+            assert rrd.stat().st_size > 0

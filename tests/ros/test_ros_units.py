@@ -9,8 +9,11 @@ import sys
 import numpy as np
 import pytest
 
+from lfd.evaluation import rollout
 from lfd.optional import SYSTEM_SITE
-from lfd.ros import graph
+from lfd.pipeline.parameters import DEFAULTS, PARAMS
+from lfd.policies.registry import POLICIES
+from lfd.ros import graph, names
 from lfd.ros.sim import Episode
 from lfd.world.maps import load_map
 from lfd.world.sim import MultiRobotWorld
@@ -34,7 +37,7 @@ def ros():
 
 def test_rospy_is_reached_after_the_environment_and_only_when_asked(ros):
     code = (
-        "import sys, lfd, lfd.ros.sim, lfd.ros.drive\n"
+        "import sys, lfd, lfd.cli.ros, lfd.ros.sim, lfd.ros.launch\n"
         "assert 'rospy' not in sys.modules and '/usr/lib/python3/dist-packages' not in sys.path\n"
         "from lfd.ros import graph\n"
         "graph.rospy.Time\n"
@@ -125,17 +128,9 @@ def test_a_start_request_is_read_whole():
 
 
 def test_the_parsers_names_are_the_packages():
-    from lfd.evaluation import rollout
-    from lfd.pipeline.parameters import DEFAULTS, PARAMS
-    from lfd.policies.registry import POLICIES
-    from lfd.ros import names
-
-    assert names.POLICY_NAMES == tuple(POLICIES)
-    assert (names.CONDITIONS, names.REGIONS) == (rollout.CONDITIONS, rollout.REGIONS)
-    assert (names.DEFAULT_POLICY, names.DEFAULT_STARTS, names.DEFAULT_DEMOS) == (
-        DEFAULTS["policy"],
-        DEFAULTS["n_starts"],
-        DEFAULTS["n_demos"],
-    )
+    assert tuple(POLICIES) == names.POLICY_NAMES
+    assert (rollout.CONDITIONS, rollout.REGIONS) == (names.CONDITIONS, names.REGIONS)
+    defaults = (DEFAULTS["policy"], DEFAULTS["n_starts"], DEFAULTS["n_demos"])
+    assert defaults == (names.DEFAULT_POLICY, names.DEFAULT_STARTS, names.DEFAULT_DEMOS)
     assert PARAMS["n_starts"].problem(names.MAX_STARTS) is None
     assert PARAMS["n_starts"].problem(names.MAX_STARTS + 1) is not None
