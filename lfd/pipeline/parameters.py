@@ -266,6 +266,13 @@ _declare(
     Param("n_moving_noise", 0, int, "starts with the moving obstacle and sensor noise", low=0, high=MAX_STARTS),
     Param("more_policies", [], list, "further policies run on the same starts", choices=POLICIES),
     Param(
+        "ros",
+        "off",
+        str,
+        "'on': the demonstrations' region's starts again on a ROS 1 graph, in lockstep (lfd ros try; Debian's ROS 1)",
+        choices=("on", "off"),
+    ),
+    Param(
         "reference_store",
         "_references",
         str,
