@@ -9,7 +9,10 @@ import os
 
 import pytest
 
+from lfd.data.sources import sim
+from lfd.pipeline.stages import fit_from_demos
 from lfd.ros import graph, launch
+from lfd.world.maps import load_map
 
 
 @pytest.fixture(scope="session")
@@ -39,10 +42,6 @@ def ros_master(tmp_path_factory):
 @pytest.fixture(scope="session")
 def task1_model(tmp_path_factory):
     """A small time-driven model of task 1 (5 simulator demonstrations, K = 6) saved as a model file."""
-    from lfd.data.sources import sim
-    from lfd.pipeline.stages import fit_from_demos
-    from lfd.world.maps import load_map
-
     path = tmp_path_factory.mktemp("ros_model") / "task1.npz"
     fit_from_demos(sim.record(load_map("task1"), 5, 1), 6, n_samples=60).mixture.save(path)
     return path
