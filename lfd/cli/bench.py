@@ -18,6 +18,7 @@ BENCHMARKS = {
     "selection": "selection",
     "tpgmm": "tpgmm",
     "perception": "perception",
+    "ros": "ros",
 }
 
 
@@ -44,7 +45,8 @@ def add_parsers(add: Callable[..., argparse.ArgumentParser]) -> None:
         "selection: choosing K against the from-scratch reference; tpgmm: a TP-GMM's "
         "product for a new layout and a policy step on it against plain GMR; perception: the particle filter, "
         "the tracker and the guard per command period for 1 and 50 robots, and rollouts per second with and "
-        "without them.",
+        "without them; ros: per command period the scan-to-cmd_vel latency of the drive node against the "
+        "in-process policy step, and lockstep rollouts per second through ROS against lfd rollout's.",
     )
     p.add_argument("what", choices=tuple(BENCHMARKS))
     p.add_argument("--quick", action="store_true", help="fewer repetitions")

@@ -199,16 +199,17 @@ def _closed_loop(
     obstacles: str = "sensed",
     onboard: Onboard | None = None,
     observer=None,
+    stop_at_goal: bool = True,
 ) -> list[tuple]:
     """Run ``policy`` from all starts of ``world`` (an :class:`lfd.world.sim.MultiRobotWorld` just reset) at once.
 
     Every robot goes through exactly the steps of a rollout of its own (see the module docstring); it leaves the
-    world when it reaches the goal, touches anything, or at the time limit. The robots with odometry noise
-    localise by ``localisation`` and every robot knows the moving obstacles by ``obstacles``
-    (:mod:`lfd.evaluation.onboard`), from its perception stream :func:`lfd.evaluation.onboard.perception_seeds` of
-    its noise seed ``seeds``. ``observer(t, robots, onboard, tracks)``, when given, is called every command
-    period after the robots sensed (for recordings of what they know). Returns per start ``(trace, outcome,
-    contact_steps)``.
+    world when it reaches the goal (unless not ``stop_at_goal``), touches anything, or at the time limit. The
+    robots with odometry noise localise by ``localisation`` and every robot knows the moving obstacles by
+    ``obstacles`` (:mod:`lfd.evaluation.onboard`), from its perception stream
+    :func:`lfd.evaluation.onboard.perception_seeds` of its noise seed ``seeds``. ``observer(t, robots, onboard,
+    tracks)``, when given, is called every command period after the robots sensed (for recordings of what they
+    know). Returns per start ``(trace, outcome, contact_steps)``.
     """
     map, starts = world.map, world.starts
     n = len(starts)
@@ -314,6 +315,7 @@ def _closed_loop(
         contact = world.had_contact
         poses = world.poses()
         goal = ~contact & (np.hypot(poses[:, 0] - map.goal[0], poses[:, 1] - map.goal[1]) <= map.goal_tolerance)
+        goal &= stop_at_goal
         done = contact | goal
         if done.any():
             for i, hit in zip(act[done].tolist(), contact[done].tolist()):
@@ -328,16 +330,20 @@ def _closed_loop(
     return [(traces[i, : lengths[i]], outcomes[i], int(contact_steps[i])) for i in range(n)]
 
 
-def _rollout(
+def rollout_from_trace(
     map: Map,
-    start: np.ndarray,
+    start,
     trace: np.ndarray,
     outcome: str,
     contact_steps: int,
     *,
-    reference_length: float,
+    reference_length: float = np.nan,
     moving_obstacle: bool = False,
 ) -> Rollout:
+    """The :class:`Rollout` of a run on ``map`` from its ``start`` (3,), ``trace`` (n, len(TRACE_FIELDS)),
+    ``outcome`` and number of contact steps (what the ROS sim node reports of an episode)."""
+    start = np.asarray(start, dtype=float)
+    trace = np.asarray(trace, dtype=float).reshape(-1, len(TRACE_FIELDS))
     min_clearance = float(trace[:, TRACE_FIELDS.index("clearance")].min())
     if outcome == "contact":
         min_clearance = min(min_clearance, 0.0)
@@ -406,10 +412,16 @@ def run_in_world(
     seeds=None,
     localisation: str = "particles",
     obstacles: str = "sensed",
+    stop_at_goal: bool = True,
     reference_lengths=None,
 ) -> list[Rollout]:
-    """Run ``policy`` in closed loop from every start of ``world``, just reset: the loop of :func:`evaluate`, for a
-    caller that builds the world itself (the frozen engine of ``lfd bench rollout``).
+    """Run ``policy`` in closed loop from every start of ``world``, just reset: the loop of :func:`evaluate`.
+
+    For a caller that builds the world itself, or stands between it and the policy: the frozen engine of
+    ``lfd bench rollout``, and the ROS sim node (:mod:`lfd.ros.sim`), which passes a view of a
+    :class:`lfd.world.sim.MultiRobotWorld` that keeps the scans it takes and a policy that is the ROS graph (each
+    command period publishes the robot's odometry and scan and returns the ``/cmd_vel`` it gets back), so a run
+    on the graph is this loop, step for step.
 
     Parameters
     ----------
@@ -424,6 +436,9 @@ def run_in_world(
         The robots' noise seeds, from which their perception streams come (default 0..n-1).
     localisation, obstacles : str
         As for :func:`evaluate`.
+    stop_at_goal : bool
+        End a run at the goal (the rollouts' rule); false runs until contact or the time limit (a demonstrator
+        that stops by itself).
     reference_lengths : array-like (n,), optional
         The demonstrator's planned path lengths [m] from the starts (nan without).
 
@@ -444,10 +459,11 @@ def run_in_world(
         seeds=seeds,
         localisation=localisation,
         obstacles=obstacles,
+        stop_at_goal=bool(stop_at_goal),
     )
     moving = bool(world.moving_obstacle)
     return [
-        _rollout(map, start, *run, reference_length=ref, moving_obstacle=moving)
+        rollout_from_trace(map, start, *run, reference_length=ref, moving_obstacle=moving)
         for start, ref, run in zip(starts, refs, runs)
     ]
 
@@ -517,7 +533,9 @@ def run_rollout(
             obstacles=obstacles,
         )
     ref = reference_lengths(map, start[None, :2], costmap=costmap)[0] if reference else np.nan
-    return _rollout(map, start, trace, outcome, contact_steps, reference_length=ref, moving_obstacle=moving_obstacle)
+    return rollout_from_trace(
+        map, start, trace, outcome, contact_steps, reference_length=ref, moving_obstacle=moving_obstacle
+    )
 
 
 def record_perception(
@@ -573,7 +591,7 @@ def record_perception(
             obstacles=obstacles,
             observer=observer,
         )
-    run = _rollout(
+    run = rollout_from_trace(
         map, start, trace, outcome, contact_steps, reference_length=np.nan, moving_obstacle=settings["moving_obstacle"]
     )
     width = max((len(v) for v in log["valid"]), default=1)
@@ -680,7 +698,9 @@ def evaluate(
                 batch, refs, _closed_loop(world, policy, time_limit=limit, seeds=batch_seeds, onboard=onboard)
             ):
                 rollouts.append(
-                    _rollout(map, start, *run, reference_length=ref, moving_obstacle=settings["moving_obstacle"])
+                    rollout_from_trace(
+                        map, start, *run, reference_length=ref, moving_obstacle=settings["moving_obstacle"]
+                    )
                 )
     finally:
         if world is not None:
@@ -719,7 +739,8 @@ def evaluate_starts(
         )
     moving = settings["moving_obstacle"]
     return [
-        _rollout(map, start, *run, reference_length=np.nan, moving_obstacle=moving) for start, run in zip(starts, runs)
+        rollout_from_trace(map, start, *run, reference_length=np.nan, moving_obstacle=moving)
+        for start, run in zip(starts, runs)
     ]
 
 
@@ -781,7 +802,7 @@ def evaluate_conditions(
         first = np.cumsum([0, *sizes])
         for j, a, b in zip(group, first[:-1], first[1:]):
             rollouts = [
-                _rollout(map, start, *run, reference_length=ref, moving_obstacle=moving)
+                rollout_from_trace(map, start, *run, reference_length=ref, moving_obstacle=moving)
                 for start, ref, run in zip(jobs[j][1], refs[j], traces[a:b])
             ]
             out[j] = (summarize(rollouts), rollouts)

@@ -306,6 +306,13 @@ _declare(
     ),
     Param("grid_conditions", ["static"], list, "conditions of the success map", choices=CONDITIONS),
     Param(
+        "ros",
+        "off",
+        str,
+        "'on': the demonstrations' region's starts again on a ROS 1 graph, in lockstep (lfd ros try; Debian's ROS 1)",
+        choices=("on", "off"),
+    ),
+    Param(
         "reference_store",
         "_references",
         str,

@@ -61,13 +61,13 @@ HEADLINE = (
     Column("06_generalization.wide_success_rate", "(wide)"),
     Column("06_generalization.moving_success_rate", "(moving box)"),
     Column("06_generalization.conditions.noise/demo.success_rate", "(noise)"),
+    Column("06_generalization.grid_success_rate", "(free space)"),
     Column("06_generalization.policies.state.success_rate", "state-driven"),
+    Column("06_generalization.policies.state.grid_success_rate", "(free space)"),
     Column("06_generalization.policies.stable.success_rate", "stable"),
     Column("06_generalization.policies.stable.moving_success_rate", "(moving box)"),
     Column("06_generalization.sensors.lidar.policies.stable.moving_success_rate", "(moving box, lidar)"),
-    Column("06_generalization.grid_success_rate", "time-driven (free space)"),
-    Column("06_generalization.policies.state.grid_success_rate", "state-driven (free space)"),
-    Column("06_generalization.policies.stable.grid_success_rate", "stable (free space)"),
+    Column("06_generalization.policies.stable.grid_success_rate", "(free space)"),
 )
 
 
