@@ -21,7 +21,9 @@ in  ``lfd/episode``             the sim node's episodes (:mod:`lfd.ros.sim`): ea
                                 the on-board perception at its start pose (with the episode's noise and noise
                                 seed, whose perception stream :func:`lfd.evaluation.onboard.perception_seeds`
                                 gives, and its moving box), its t = 0 the start's stamp; without a sim node (a
-                                real robot) an episode starts at the first odometry and scan, and at each goal;
+                                real robot) an episode starts at the first odometry and scan, and at each goal,
+                                and reads the odometry's pose (no noise is known to it: localise upstream, e.g.
+                                AMCL into the map's frame, ``docs/notes/ros.md``);
 out ``cmd_vel``                 geometry_msgs/Twist, one per command period; zero at the goal, at shutdown, and
                                 when odometry or scan stop for :data:`WATCHDOG` (0.5 s, one warning);
 out ``lfd/path``                nav_msgs/Path (latched): the path the model retrieves (the GMR mean) for RViz;
