@@ -68,17 +68,23 @@ def free_starts(m, n: int, seed: int) -> np.ndarray:
 
 
 def _compare(ours, before) -> tuple[int, bool, float]:
-    """Starts with the same outcome, whether every trace is bit-identical, the largest trace difference."""
+    """Starts with the same outcome, whether every trace is bit-identical, the largest trace difference (a trace's
+    NaN, such as a track column with no track, equals NaN)."""
     same = sum(a.outcome == b.outcome for a, b in zip(ours, before))
     equal = all(
-        a.trace.shape == b.trace.shape and np.array_equal(a.trace, b.trace) and a.info == b.info
+        a.trace.shape == b.trace.shape and np.array_equal(a.trace, b.trace, equal_nan=True) and a.info == b.info
         for a, b in zip(ours, before)
     )
-    diff = max(
-        float(np.abs(a.trace - b.trace).max()) if a.trace.shape == b.trace.shape else float("inf")
-        for a, b in zip(ours, before)
-    )
+    diff = max((_largest_difference(a.trace, b.trace) for a, b in zip(ours, before)), default=0.0)
     return same, equal, diff
+
+
+def _largest_difference(a: np.ndarray, b: np.ndarray) -> float:
+    """max |a - b| over two traces of one shape (NaN against NaN: 0; NaN against a number: inf)."""
+    if a.shape != b.shape:
+        return float("inf")
+    d = np.where(np.isnan(a) & np.isnan(b), 0.0, np.abs(a - b))
+    return float(np.where(np.isnan(d), np.inf, d).max(initial=0.0))
 
 
 def _cell(kind_of_cell: str, m, policy, kind: str, condition: str, starts) -> dict:
