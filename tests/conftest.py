@@ -44,21 +44,25 @@ def lfd_kernel(tmp_path_factory):
     mp.undo()
 
 
+#: Fixtures of the long tests: Jupyter kernels (the notebooks and the sweeps), a ROS master (tests/ros).
+LONG = {"lfd_kernel", "ros_master"}
+
+
 def pytest_collection_modifyitems(items):
-    """The tests that start Jupyter kernels (those using ``lfd_kernel``: the notebooks and the sweeps) run first,
+    """The long tests (those using a fixture of :data:`LONG`: Jupyter kernels, a ROS master) run first,
     each group in its own order: they take seconds to tens of seconds each, and one of them starting last would keep
     one pytest-xdist worker busy long after the others ran out of tests.
 
     pytest-xdist's worksteal hands worker ``w`` of ``n`` the ``w``-th of ``n`` contiguous slices of this list (then
-    moves tests from the end of a busy worker's queue to an idle one): every slice starts with its share of the kernel
+    moves tests from the end of a busy worker's queue to an idle one): every slice starts with its share of the long
     tests, so that they run on every worker at once instead of one after the other on the first."""
-    kernel = [item for item in items if "lfd_kernel" in item.fixturenames]
-    rest = [item for item in items if "lfd_kernel" not in item.fixturenames]
+    long = [item for item in items if LONG.intersection(item.fixturenames)]
+    rest = [item for item in items if not LONG.intersection(item.fixturenames)]
     n = int(os.environ.get("PYTEST_XDIST_WORKER_COUNT", "1"))
     ordered, left = [], len(items)
     for w in range(n):
         size = left // (n - w)  # worksteal's own split of what is left
-        share = kernel[w::n]
+        share = long[w::n]
         ordered += share + rest[: size - len(share)]
         rest, left = rest[size - len(share) :], left - size
     items[:] = ordered + rest

@@ -17,6 +17,8 @@ BENCHMARKS = {
     "rollout": "rollout",
     "selection": "selection",
     "tpgmm": "tpgmm",
+    "perception": "perception",
+    "ros": "ros",
 }
 
 
@@ -39,9 +41,12 @@ def add_parsers(add: Callable[..., argparse.ArgumentParser]) -> None:
         "import: bag import messages/s against reading the bag with rosbags alone; stable: SEDS and "
         "CLF-DM fit time and rollout steps/s against gmr and the DMP on LASA shapes; "
         "incremental: one model update against a batch refit; "
-        "rollout: closed-loop rollouts per second, batched against one at a time; "
+        "rollout: batched closed-loop rollouts per second against a copy of the engine before; "
         "selection: choosing K against the from-scratch reference; tpgmm: a TP-GMM's "
-        "product for a new layout and a policy step on it against plain GMR.",
+        "product for a new layout and a policy step on it against plain GMR; perception: the particle filter, "
+        "the tracker and the guard per command period for 1 and 50 robots, and rollouts per second with and "
+        "without them; ros: per command period the scan-to-cmd_vel latency of the drive node against the "
+        "in-process policy step, and lockstep rollouts per second through ROS against lfd rollout's.",
     )
     p.add_argument("what", choices=tuple(BENCHMARKS))
     p.add_argument("--quick", action="store_true", help="fewer repetitions")

@@ -7,10 +7,12 @@ from collections.abc import Mapping, Sequence
 
 from lfd.data.preprocess import IDLE_SOURCES, VARIABLES
 from lfd.data.sources.lasa import SHAPES as LASA_SHAPES
+from lfd.evaluation.onboard import LOCALISATION, OBSTACLES
+from lfd.evaluation.rollout import CONDITIONS
 from lfd.params import Param, Relation, check
 from lfd.pipeline.artifacts import is_plain_name
 from lfd.policies import registry
-from lfd.world.maps import MapError, load_map
+from lfd.world.maps import SENSOR_KINDS, MapError, load_map
 
 
 def _training_rows(n_demos: int, n_folds: int, n_samples: int) -> int:
@@ -266,6 +268,51 @@ _declare(
     Param("n_moving_noise", 0, int, "starts with the moving obstacle and sensor noise", low=0, high=MAX_STARTS),
     Param("more_policies", [], list, "further policies run on the same starts", choices=POLICIES),
     Param(
+        "more_sensors",
+        [],
+        list,
+        "further sensor kinds every policy runs with on the same starts, the map's sensor replaced by the kind's "
+        "(lfd.world.maps.SENSOR_KINDS); each kind's metrics under sensors.<kind>",
+        choices=tuple(SENSOR_KINDS),
+    ),
+    Param(
+        "obstacles",
+        "sensed",
+        str,
+        "what the policies know of the obstacles: 'sensed' (the scan, moving ones tracked from it) or 'map' "
+        "(for studies: the map's moving box for every policy, its static boxes too for the stable one)",
+        choices=OBSTACLES,
+    ),
+    Param(
+        "localisation",
+        "particles",
+        str,
+        "how a robot with noisy odometry knows its pose: 'particles' (a particle filter against the map), "
+        "'dead_reckoning' or 'odometry' (the exact pose, for studies)",
+        choices=LOCALISATION,
+    ),
+    Param(
+        "grid_spacing",
+        0.0,
+        float,
+        "cell size [m] of the success map over the whole free space (lfd.evaluation.grid); 0: no map",
+        low=0.0,
+        high=100.0,
+        check=lambda v: None if v == 0 or v >= 0.01 else "must be 0 (no map) or at least 0.01 m",
+        allowed_text="0 (no map) or a cell size in [0.01, 100] m",
+    ),
+    Param(
+        "grid_headings", 8, int, "start headings per cell of the success map, evenly round the circle", low=1, high=64
+    ),
+    Param("grid_conditions", ["static"], list, "conditions of the success map", choices=CONDITIONS),
+    Param(
+        "ros",
+        "off",
+        str,
+        "'on': the demonstrations' region's starts again on a ROS 1 graph, in lockstep (lfd ros try; Debian's ROS 1)",
+        choices=("on", "off"),
+    ),
+    Param(
         "reference_store",
         "_references",
         str,
@@ -416,6 +463,14 @@ _declare(
         "off",
         str,
         "also the GMM retrained on 2 demonstrations of each new layout ('on' or 'off')",
+        choices=ON_OFF,
+    ),
+    Param(
+        "known_boxes",
+        "on",
+        str,
+        "the policies' guards also know the layout's boxes, which the TP-GMM is given as its task parameters "
+        "('on' or 'off': the scan alone)",
         choices=ON_OFF,
     ),
     Param(

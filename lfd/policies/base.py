@@ -21,8 +21,10 @@ from typing import Any, ClassVar
 
 import numpy as np
 
-from lfd.models.gmr import GMR
+from lfd.policies.guard import Guard, SensedGuard
+from lfd.policies.modulation import modulate_planar
 from lfd.policies.unicycle import Fusion, fcos, fsin, unicycle_command, unicycle_one
+from lfd.world.perception.tracking import Tracks
 
 #: The one robot of :meth:`Policy.command`.
 ROBOT_0 = np.zeros(1, dtype=int)
@@ -46,6 +48,14 @@ class Observation:
     robots : ndarray (n,) of int
         Which robots of the last :meth:`Policy.reset` the rows are; default all of them, in order. The rollout
         engine passes the robots still running, so each keeps its own state while others leave the batch.
+    tracks : lfd.world.perception.tracking.Tracks, optional
+        The moving obstacles tracked from the scan (or, for studies, the map's), one row per robot; None: none.
+    scan : ndarray (n, n_rays), optional
+        The last depth scan [m] (clipped to the sensor's range), at ray angles ``scan_angles`` (n_rays,) [rad,
+        robot frame]; None: only the nearest reading above.
+    unexplained : ndarray of bool (n, n_rays), optional
+        Which readings of ``scan`` the known static map does not explain (something that may move: the tracker's,
+        :meth:`lfd.world.perception.tracking.Tracker.unexplained`); None: not known.
     """
 
     t: float
@@ -53,6 +63,10 @@ class Observation:
     obstacle_distance: Any = math.inf
     obstacle_bearing: Any = 0.0
     robots: Any = None
+    tracks: Tracks | None = None
+    scan: Any = None
+    scan_angles: Any = None
+    unexplained: Any = None
 
     def __post_init__(self):
         t = float(self.t)
@@ -76,6 +90,29 @@ class Observation:
         if robots.shape != (n,) or (n and robots.dtype.kind not in "iu"):
             raise ValueError(f"robots must be {n} robot indices (one per odometry row), got {self.robots!r}")
         rows["robots"] = robots
+        if self.tracks is not None and (not isinstance(self.tracks, Tracks) or self.tracks.n != n):
+            raise ValueError(f"tracks must be lfd Tracks with one row per robot ({n}), got {self.tracks!r}")
+        if self.scan is not None:
+            scan = np.asarray(self.scan, dtype=float)
+            scan = scan.reshape(1, -1) if scan.ndim == 1 and n == 1 else scan
+            angles = np.asarray(self.scan_angles, dtype=float).reshape(-1)
+            if scan.ndim != 2 or len(scan) != n or scan.shape[1] != len(angles):
+                raise ValueError(
+                    f"scan must be ranges (n={n}, n_rays) with scan_angles (n_rays,), got shapes "
+                    f"{np.shape(self.scan)} and {np.shape(self.scan_angles)}"
+                )
+            rows["scan"], rows["scan_angles"] = scan, angles
+            if self.unexplained is not None:
+                mask = (
+                    np.asarray(self.unexplained).reshape(scan.shape) if np.size(self.unexplained) == scan.size else None
+                )
+                if mask is None or mask.dtype != bool:
+                    raise ValueError(
+                        f"unexplained must be booleans shaped like the scan {scan.shape}, got {self.unexplained!r}"
+                    )
+                rows["unexplained"] = mask
+        elif self.unexplained is not None:
+            raise ValueError("unexplained needs the scan it marks")
         for name, value in rows.items():
             object.__setattr__(self, name, value)
 
@@ -255,18 +292,74 @@ class UnicyclePolicy(Policy):
         if not isinstance(settings, self.Settings):
             raise ValueError(f"{type(self).__name__} takes {self.Settings.__name__}, got {type(settings).__name__}")
         self.settings = settings
+        guard = getattr(settings, "guard", None)
+        self._guard = SensedGuard(guard if isinstance(guard, Guard) else Guard(enabled=False))
+
+    def reset(self, robots=1) -> None:
+        """Start an episode for ``robots`` (a count, or start poses (n, 3)): the guard's memory afresh too."""
+        super().reset(robots)
+        self._guard.reset(self.n_robots)
+
+    def modulated(self, observation: Observation, u) -> np.ndarray:
+        """The planar velocities u (n, 2) [m/s] modulated by each robot's nearest sensed point when the settings'
+        guard asks for it (:attr:`lfd.policies.guard.Guard.modulation`): Γ = 1 at ``modulation_gap`` from the
+        body, nothing beyond ``modulation_cutoff``."""
+        g = self._guard.guard
+        if not (g.enabled and g.modulation) or len(u) == 0:
+            return u
+        d, normal = self._guard.nearest(
+            observation.t,
+            observation.robots,
+            observation.odometry,
+            observation.scan,
+            observation.scan_angles,
+            observation.tracks,
+            unexplained=observation.unexplained,
+        )
+        gamma = d / (g.radius + g.modulation_gap)
+        out = modulate_planar(u, gamma[:, None], normal[:, None, :], cutoff=g.modulation_cutoff)
+        return np.where(np.isfinite(gamma)[:, None], out, u)
+
+    def guarded(self, observation: Observation, v) -> np.ndarray:
+        """The policy's v (n,) [m/s] lowered by its :class:`lfd.policies.guard.SensedGuard` (the settings'
+        ``guard``): no commanded motion into what the observation's scan and tracks show."""
+        return self._guard.limit(
+            observation.t,
+            observation.robots,
+            observation.odometry,
+            v,
+            observation.scan,
+            observation.scan_angles,
+            observation.tracks,
+            unexplained=observation.unexplained,
+        )
+
+    def guard_idle_one(self) -> bool:
+        """Whether the guard leaves robot 0's command as the law asks when it comes without a scan and tracks (a
+        one-robot :meth:`~Policy.command`): :meth:`lfd.policies.guard.SensedGuard.idle`. Where it does not, the
+        float path hands the command to the batched one."""
+        return self._guard.idle(0)
+
+    def guard_observe_one(self, t: float, x1: float, x2: float) -> None:
+        """The guard's bookkeeping of robot 0 at (x1, x2) [m] on the float path, as :meth:`modulated` and
+        :meth:`guarded` do it (:meth:`lfd.policies.guard.SensedGuard.observe_one`)."""
+        self._guard.observe_one(t, 0, x1, x2)
 
     @classmethod
     def for_map(cls, model, map, settings=None, **options):
         """The policy toward ``map.goal`` (an :class:`lfd.world.maps.Map`): ``settings`` (default
-        ``cls.Settings()``) with the map's :class:`Limits` (and its depth sensor, for settings that have one);
-        ``options`` go to the constructor."""
+        ``cls.Settings()``) with the map's :class:`Limits` (and its depth sensor, for settings that have one; the
+        robot's radius and the sensor for the :class:`lfd.policies.guard.Guard`); ``options`` go to the
+        constructor."""
         settings = cls.Settings() if settings is None else settings
         if not isinstance(settings, cls.Settings):
             raise ValueError(f"{cls.__name__} takes {cls.Settings.__name__}, got {type(settings).__name__}")
-        changes = {"limits": Limits.of(map)}
-        if "sensor" in {f.name for f in fields(settings)}:
+        changes: dict = {"limits": Limits.of(map)}
+        names = {f.name for f in fields(settings)}
+        if "sensor" in names:
             changes["sensor"] = map.sensor
+        if "guard" in names and isinstance(settings.guard, Guard):
+            changes["guard"] = replace(settings.guard, radius=map.robot.radius, sensor=map.sensor)
         return cls(model, map.goal, replace(settings, **changes), **options)
 
     def to_unicycle(self, u, theta) -> tuple[np.ndarray, np.ndarray]:
@@ -281,11 +374,8 @@ class UnicyclePolicy(Policy):
 
 
 # ---------------------------------------------------------------------------------------------------------------
-# Shared by the two GMR policies
-
-
-def gmr_of(mixture, inputs, outputs):
-    return GMR(mixture, inputs=inputs, outputs=outputs)
+# Shared by the two GMR policies (which import lfd.models.gmr themselves: a rollout without them, such as the ROS
+# sim node's, does not load the models)
 
 
 def output_slices(gmr, variables: Sequence[str]) -> dict[str, slice]:
@@ -347,3 +437,70 @@ def add_obstacle_term_one(
     n1, n2 = -fcos(a), -fsin(a)
     fusion.add_row(n1, n2, settings.obstacle_weight / var, floor, obstacle_distance - n1 * x1 - n2 * x2)
     return True
+
+
+#: Field of view [rad] of the learned obstacle distance: the demonstrations recorded the nearest range of the
+#: Turtlebot's Kinect (57° ahead), so a policy that reads the variable from a wider scan takes it within that view.
+OBSTACLE_VIEW = math.radians(57.0)
+
+
+def reading_within(observation: Observation, view: float) -> tuple[np.ndarray, np.ndarray]:
+    """The nearest reading (n,) [m] of each robot's scan within ``view`` [rad] centred on its heading, and its
+    bearing [rad]: the observation's own nearest reading where it carries no scan, or where every ray lies within
+    the view (the depth camera's), so nothing changes there. A sector with every reading at the largest range
+    of the scan reads that range at bearing 0, as :func:`lfd.world.perception.field.nearest_reading` does."""
+    d, bearing = observation.obstacle_distance, observation.obstacle_bearing
+    if observation.scan is None:
+        return d, bearing
+    angles = observation.scan_angles
+    inside = np.abs(angles) <= 0.5 * view + 1e-9
+    if inside.all() or not inside.any():
+        return d, bearing
+    ranges = observation.scan[:, inside]
+    i = np.argmin(ranges, axis=1)
+    near = ranges[np.arange(len(ranges)), i]
+    far = near >= observation.scan.max(axis=1)
+    return near, np.where(far, 0.0, angles[inside][i])
+
+
+#: The fractions of its planar velocity a policy tries, fastest first, when it waits for a tracked obstacle.
+WAIT_LEVELS = (1.0, 0.5, 0.25, 0.0)
+
+
+#: Tracks slower than this [m/s] are not waited for: a standing box is in the way for good, and going round it is
+#: the obstacle terms' job.
+WAIT_SPEED = 0.05
+
+
+def wait_factor(u, x, tracks, *, radius: float, horizon: float, margin: float) -> np.ndarray:
+    """How much of its planar velocity each robot keeps (n,) in [0, 1] to let tracked obstacles pass.
+
+    Robot i at x (n, 2) [m] moving at u (n, 2) [m/s] and a confirmed track of ``tracks`` that moves (faster than
+    :data:`WAIT_SPEED`; its centre goes on at its velocity) are in conflict at the speed k·u when, both on
+    straight lines, they come within ``radius + margin`` plus the track's half diagonal of each other within
+    ``horizon`` [s]. The robot keeps the largest k of :data:`WAIT_LEVELS` free of conflict; where even standing
+    still is not (the obstacle comes at the robot), waiting helps nothing and k = 1: stepping aside is the
+    obstacle terms' and the guard's job."""
+    n = len(u)
+    if tracks is None:
+        return np.ones(n)
+    moving = tracks.valid & (np.hypot(tracks.velocity[..., 0], tracks.velocity[..., 1]) > WAIT_SPEED)
+    if not moving.any():
+        return np.ones(n)
+    d = tracks.position - x[:, None, :]  # (n, m, 2)
+    reach = radius + margin + np.hypot(tracks.half_size[..., 0], tracks.half_size[..., 1])
+
+    def conflict(k):
+        r = tracks.velocity - k * u[:, None, :]
+        rr = np.sum(r * r, axis=-1)
+        tau = np.clip(-np.sum(d * r, axis=-1) / np.where(rr > 1e-12, rr, 1.0), 0.0, horizon)
+        closest = np.hypot(d[..., 0] + r[..., 0] * tau, d[..., 1] + r[..., 1] * tau)
+        return np.any(moving & (closest < reach), axis=1)
+
+    keep = np.zeros(n)
+    found = np.zeros(n, bool)
+    for k in WAIT_LEVELS:
+        free = ~found & ~conflict(k)
+        keep = np.where(free, k, keep)
+        found |= free
+    return np.where(found, keep, 1.0)

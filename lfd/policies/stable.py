@@ -3,9 +3,11 @@ to (v, ω) by the unicycle mapping.
 
 Every command period the field ``f(x − g)`` of a :class:`lfd.models.stable.StableDS` fitted in goal-relative
 coordinates is scaled up to a speed floor, modulated (:mod:`lfd.policies.modulation`) by the nearest remembered
-scan point (a surface through it facing the robot, with its approach speed estimated from successive scans), by
-the map's boxes when they are known, and turned round a sensed surface on the side the learned path takes; then
-the unicycle's v is capped so its heading approaches no obstacle faster than the modulated flow does.
+scan point (a surface through it facing the robot), by the tracked moving obstacles (each footprint moving at its
+tracked velocity, :mod:`lfd.world.perception.tracking`), by the map's boxes when they are known (a study), and
+turned round a sensed surface on the side the learned path takes; then the unicycle's v is capped so its heading
+approaches no obstacle faster than the modulated flow does, and by the guard every policy has
+(:mod:`lfd.policies.guard`).
 ``docs/notes/stable_policy.md`` has the rules in full (memory, the side to pass, the moving box, the obstacle's
 speed) with the trials behind the defaults.
 
@@ -32,9 +34,11 @@ from lfd.models.gmr import GMR
 from lfd.models.mixture import Mixture
 from lfd.models.stable import StableDS
 from lfd.policies.base import Limits, Observation, UnicyclePolicy, check_fields, one_robot
+from lfd.policies.guard import Guard
 from lfd.policies.modulation import (
     box_gamma,
     box_gamma_one,
+    boxes_gamma,
     modulate_planar,
     modulate_planar_one,
     orient_tangent,
@@ -88,8 +92,12 @@ class StableSettings:
         [1/s] The v cap lets the heading approach an obstacle this many times the gap [m] to its margin faster
         than the modulated flow does (see :meth:`StablePolicy.commands`).
     max_obstacle_speed, jump : float
-        Clip [m/s] of the obstacle's estimated normal speed, and the change [m] of its normal position between
-        two scans beyond which the estimate is dropped (another face became the nearest).
+        Clip [m/s] of the sensed surface's normal speed estimated from successive nearest readings, and the
+        change [m] of its normal position between two scans beyond which the estimate is dropped (another face
+        became the nearest). 0 (default): the sensed surface is static and what moves comes from the
+        observation's tracks (:mod:`lfd.world.perception.tracking`), with their velocity: under depth noise and
+        a filtered pose the reading-to-reading estimate is mostly noise, an approach of up to the clip that
+        holds robots still (``docs/notes/stable_policy.md``).
     memory, memory_distance : float
         A sensed point is remembered for ``memory`` [s] (0: only the current reading) and until the robot has
         driven ``memory_distance`` [m] since (odometry drifts with distance; a robot turning on the spot must not
@@ -99,10 +107,14 @@ class StableSettings:
     side_angle, side_lookahead, side_scale : float
         The side to pass a sensed surface: the reference direction leans ``side_angle`` [rad] toward the side
         where the learned path point ``side_lookahead`` [m] (along the path) past the robot's place on it lies;
-        ``side`` is that point's offset along the surface over ``side_scale`` [m], clipped to [−1, 1].
+        ``side`` is that point's offset along the surface over ``side_scale`` [m], clipped to [−1, 1]. Within
+        ``side_lookahead`` of the goal, remembered points beyond the ball round the goal through the robot do not
+        count (:meth:`StablePolicy._nearest_point`).
     box_distance, moving_distance : float
         Distance [m] from the robot's centre to a known static box / to the known moving box at which its
         modulation stops any approach.
+    guard : lfd.policies.guard.Guard
+        The guard on v every command passes last: no motion into a sensed obstacle (:mod:`lfd.policies.guard`).
     """
 
     limits: Limits = Limits()
@@ -115,7 +127,7 @@ class StableSettings:
     reactivity: float = 1.0
     cutoff: float = 2.0
     approach_rate: float = 1.0
-    max_obstacle_speed: float = 0.5
+    max_obstacle_speed: float = 0.0
     jump: float = 0.15
     memory: float = 10.0
     memory_distance: float = 1.5
@@ -125,10 +137,13 @@ class StableSettings:
     side_scale: float = 0.05
     box_distance: float = 0.35
     moving_distance: float = 0.5
+    guard: Guard = Guard()
 
     def __post_init__(self):
         if not isinstance(self.limits, Limits):
             raise ValueError(f"StableSettings.limits must be a Limits, got {self.limits!r}")
+        if not isinstance(self.guard, Guard):
+            raise ValueError(f"StableSettings.guard must be a lfd.policies.guard.Guard, got {self.guard!r}")
         if self.sensor is not None and not isinstance(self.sensor, Sensor):
             raise ValueError(f"StableSettings.sensor must be a lfd.world.maps.Sensor, got {self.sensor!r}")
         positive = ("k_heading", "speed_gain", "goal_radius", "safe_distance", "cutoff", "jump", "side_scale")
@@ -163,7 +178,9 @@ class StablePolicy(UnicyclePolicy):
         side to pass a sensed surface; without it the modulation is symmetric.
     moving_obstacle : lfd.world.maps.MovingObstacle, optional
         The map's moving box, known (footprint and velocity at every t of the rollout's clock): a second obstacle
-        with its centre as reference point. Scan points on it are not remembered. Map knowledge, for studies.
+        with its centre as reference point. Scan points on it are not remembered. Map knowledge, for studies;
+        by default the moving obstacles are the observation's tracks (:attr:`Observation.tracks`), each modulating
+        the field the same way with its tracked footprint and velocity.
     known_boxes : sequence of lfd.world.maps.Box
         The map's static boxes, known (for studies; default none: they are sensed). Each modulates the field with
         a reference point: its centre, or for a box that touches the arena's border the middle of the face on
@@ -286,6 +303,7 @@ class StablePolicy(UnicyclePolicy):
                 modulated=np.empty(0, bool),
                 obstacle_speed=empty,
                 side=empty,
+                guarded=np.empty(0, bool),
             )
             return empty, empty
         x1, x2, theta = odo[:, 0], odo[:, 1], odo[:, 2]
@@ -304,7 +322,8 @@ class StablePolicy(UnicyclePolicy):
         a = theta + bearing
         c1, c2 = -np.cos(a), -np.sin(a)  # from the obstacle point to the robot
         p1, p2 = x1 - d * c1, x2 - d * c2
-        on_box = self._on_known_box(t, p1, p2) & seen
+        tracks = observation.tracks
+        on_box = (self._on_known_box(t, p1, p2) | self._on_track(tracks, p1, p2)) & seen
         speed = self._update_speed(slot, t, seen, d, p1, p2, c1, c2, bearing, blind)
         vn = np.where(on_box, 0.0, np.maximum(speed, 0.0))  # only an approach counts; known boxes: their own
         valid = self._valid(self._points[slot], t, self._odometer[slot])
@@ -313,6 +332,9 @@ class StablePolicy(UnicyclePolicy):
         ahead = self._path_ahead(slot, x1 - g1, x2 - g2)
         # every known box (static boxes first, then the moving one)
         gammas, normals, refs, vels = self._known_obstacles(t, x1, x2)
+        n_known = len(gammas)
+        for obstacle, more in zip((gammas, normals, refs, vels), self._track_obstacles(tracks, x1, x2)):
+            obstacle.extend(more)
         # within the cutoff the flow along a surface goes the path's way (fully up to half the cutoff, fading to
         # nothing at it): each known static box's (its reference point already sends the blocked part round its
         # free end), then the sensed one's, whose blocked part goes that way too (the leaning reference)
@@ -346,9 +368,15 @@ class StablePolicy(UnicyclePolicy):
         modulated = active.any(axis=1)
         u = np.where(modulated[:, None], u, f)
         v, w = self.to_unicycle(u, theta)
-        scales = [scale for _, _, _, scale in self._boxes_at(t)] + [cfg.safe_distance]
+        scales = (
+            [scale for _, _, _, scale in self._boxes_at(t)]
+            + [cfg.moving_distance] * (len(gammas) - 1 - n_known)
+            + [cfg.safe_distance]
+        )
         gaps = [(g - 1.0) * scale for g, scale in zip(gammas, scales)]
         v = self._cap_approach(v, theta, u, np.stack(normals, axis=1), active, np.column_stack(gaps))
+        capped = v
+        v = self.guarded(observation, v)
         self.last_ = dict(
             phase=np.full(n, t),
             u=u,
@@ -356,6 +384,7 @@ class StablePolicy(UnicyclePolicy):
             modulated=modulated,
             obstacle_speed=np.asarray(self._speed[slot], float),
             side=side,
+            guarded=v < capped,
         )
         return v, w
 
@@ -403,10 +432,22 @@ class StablePolicy(UnicyclePolicy):
 
     def _nearest_point(self, slot, t, x1, x2):
         """Γ (inf: none within the cutoff), the unit normal of each robot's nearest remembered point, and
-        whether that point is a guess (a blind reading)."""
+        whether that point is a guess (a blind reading).
+
+        Within ``side_lookahead`` of the goal (where the learned path ahead is the goal itself), points that lie
+        ``safe_distance`` or more beyond the ball round the goal through the robot (``|p − g| − |x − g| ≥
+        safe_distance``) do not count: the last stretch in need not pass them, and a wall behind the goal, or a
+        box the robot has left behind, would otherwise turn the small field's tangential part against itself
+        (:func:`~lfd.policies.modulation.orient_tangent` stops it at half the fade) and hold the robot short of
+        the goal. Farther out the way in may lead away from the goal (round a box), so every point counts."""
         pts = self._points[slot]  # (n, cap, 5)
         q1, q2 = x1[:, None] - pts[:, :, 1], x2[:, None] - pts[:, :, 2]
-        dist = np.where(self._valid(pts, t, self._odometer[slot]), np.hypot(q1, q2), np.inf)
+        g1, g2 = self.goal.tolist()
+        r = np.hypot(x1 - g1, x2 - g2)
+        beyond = np.hypot(pts[:, :, 1] - g1, pts[:, :, 2] - g2) - r[:, None]
+        behind = (r < self.settings.side_lookahead)[:, None] & (beyond >= self.settings.safe_distance)
+        in_play = self._valid(pts, t, self._odometer[slot]) & ~behind
+        dist = np.where(in_play, np.hypot(q1, q2), np.inf)
         i = np.argmin(dist, axis=1)
         rows = np.arange(len(slot))
         dmin = dist[rows, i]
@@ -494,6 +535,39 @@ class StablePolicy(UnicyclePolicy):
             out |= np.hypot(p1 - np.clip(p1, b.xmin, b.xmax), p2 - np.clip(p2, b.ymin, b.ymax)) <= BOX_MATCH
         return out
 
+    def _on_track(self, tracks, p1, p2) -> np.ndarray:
+        """Whether sensed points (one per robot) lie on one of that robot's tracks (within ``BOX_MATCH`` of its
+        footprint)."""
+        out = np.zeros(len(p1), bool)
+        if tracks is None:
+            return out
+        boxes = tracks.boxes()
+        for j in range(boxes.shape[1]):
+            b = boxes[:, j]
+            near = np.hypot(p1 - np.clip(p1, b[:, 0], b[:, 1]), p2 - np.clip(p2, b[:, 2], b[:, 3])) <= BOX_MATCH
+            out |= tracks.valid[:, j] & near
+        return out
+
+    def _track_obstacles(self, tracks, x1, x2):
+        """Lists of Γ (n,), normals, reference directions and velocities (n, 2) of each slot of the robots' tracks
+        (a slot without a track: Γ = inf): the tracked footprint (grown by two standard deviations of its centre)
+        moving at the tracked velocity, with its centre as reference point and Γ = 1 at ``moving_distance``."""
+        gammas, normals, refs, vels = [], [], [], []
+        if tracks is None:
+            return gammas, normals, refs, vels
+        x = np.column_stack([x1, x2])
+        boxes = tracks.boxes()
+        for j in range(boxes.shape[1]):
+            gamma, normal = boxes_gamma(x, boxes[:, j], self.settings.moving_distance)
+            r1, r2 = x1 - tracks.position[:, j, 0], x2 - tracks.position[:, j, 1]
+            dist = np.hypot(r1, r2)
+            dist = np.where(dist > 1e-12, dist, 1.0)
+            gammas.append(gamma)
+            normals.append(normal)
+            refs.append(np.column_stack([r1 / dist, r2 / dist]))
+            vels.append(np.where(tracks.valid[:, j, None], tracks.velocity[:, j], 0.0))
+        return gammas, normals, refs, vels
+
     def _known_obstacles(self, t: float, x1, x2):
         """Lists of Γ (n,), normals, reference directions and velocities (n, 2) of every known box at time t."""
         gammas, normals, refs, vels = [], [], [], []
@@ -518,9 +592,11 @@ class StablePolicy(UnicyclePolicy):
         with the same operations in the same order: the same numbers and the same memory, bit for bit
         (``tests/policies/test_stable_policy.py``), for a robot driven one command at a time."""
         obs = one_robot(self.n_robots, t, odometry, obstacle_distance, obstacle_bearing)
-        if obs is None:
+        if obs is None or not self.guard_idle_one():
             return super().command(t, odometry, obstacle_distance, obstacle_bearing)
+        # no scan and no tracks: the moving obstacles are the known one only, and the guard has nothing to act on
         t, (x1, x2, theta, _, _), d_obs, bearing = obs
+        self.guard_observe_one(t, x1, x2)
         cfg = self.settings
         l1, l2 = self._last_x[0].tolist()
         step = fhypot(x1 - l1, x2 - l2)
@@ -560,7 +636,7 @@ class StablePolicy(UnicyclePolicy):
             valid[at] = True  # a point stored now is remembered now (memory, memory_distance >= 0)
             q1[at], q2[at] = x1 - p1, x2 - p2
             dist[at] = fhypot(float(q1[at]), float(q2[at]))
-        gamma, s1, s2, guessed = self._nearest_point_one(pts, valid, q1, q2, dist)
+        gamma, s1, s2, guessed = self._nearest_point_one(pts, valid, q1, q2, dist, z1, z2)
         ahead = self._path_ahead_one(z1, z2)
 
         # every known box (static boxes first, then the moving one), as in commands
@@ -597,7 +673,13 @@ class StablePolicy(UnicyclePolicy):
         gaps = [(g - 1.0) * scale for g, scale in zip(gammas, scales)]
         v = self._cap_approach_one(v, theta, u1, u2, normals, active, gaps)
         self.last_ = dict(
-            phase=t, u=(u1, u2), field=field, modulated=any(active), obstacle_speed=float(self._speed[0]), side=side
+            phase=t,
+            u=(u1, u2),
+            field=field,
+            modulated=any(active),
+            obstacle_speed=float(self._speed[0]),
+            side=side,
+            guarded=False,
         )
         return v, w
 
@@ -629,9 +711,14 @@ class StablePolicy(UnicyclePolicy):
             self._last_d[0] = np.nan
         return speed
 
-    def _nearest_point_one(self, pts, valid, q1, q2, dist):
-        """:meth:`_nearest_point` of robot 0 from its points, which are remembered, the offsets to them and their
-        distances: Γ, the unit normal (two floats) and whether the point is a guess."""
+    def _nearest_point_one(self, pts, valid, q1, q2, dist, z1, z2):
+        """:meth:`_nearest_point` of robot 0 at z = x − g from its points, which are remembered, the offsets to
+        them and their distances: Γ, the unit normal (two floats) and whether the point is a guess."""
+        r = fhypot(z1, z2)
+        if r < self.settings.side_lookahead:  # the points beyond the ball round the goal through the robot
+            g1, g2 = self.goal.tolist()
+            beyond = np.hypot(pts[:, 1] - g1, pts[:, 2] - g2) - r
+            valid = valid & ~(beyond >= self.settings.safe_distance)
         dist = np.where(valid, dist, np.inf)
         i = int(np.argmin(dist))
         dmin = float(dist[i])

@@ -1,8 +1,9 @@
 """The depth scan: a Kinect-like planar scan cast analytically against a map's boxes, in numpy.
 
 The rays of all robots at once are intersected with the walls, obstacles and the moving box where it is by the
-slab method, exactly what pybullet's ``rayTestBatch`` returns on the same scene (``tests/world/test_sim.py`` checks
-it against ``rayTestBatch``) at ~1/30 of its cost per ray. Each ray runs at the sensor's height from just outside
+slab method (:func:`lfd.world.geometry.cast_rays`, each robot's rays against the boxes in its view only), exactly
+what pybullet's ``rayTestBatch`` returns on the same scene (``tests/world/test_sim.py`` checks it against
+``rayTestBatch``) at ~1/30 of its cost per ray. Each ray runs at the sensor's height from just outside
 the robot's body (:data:`RAY_START_CLEARANCE`) to ``map.sensor.range_max``. :mod:`lfd.world.sim` scans with
 these functions; they need no pybullet.
 
@@ -15,10 +16,11 @@ clipped reading; :func:`nearest_obstacle` gives the shortest range of scans and 
 from __future__ import annotations
 
 import math
-from typing import NamedTuple
 
 import numpy as np
 
+from lfd.world import geometry
+from lfd.world.geometry import BoxArrays
 from lfd.world.maps import Map
 
 __all__ = ["RAY_START_CLEARANCE", "ScanBoxes", "cast_rays", "nearest_obstacle", "ray_angles", "scan_boxes", "sense"]
@@ -40,24 +42,14 @@ def ray_angles(map: Map, full_circle: bool, n_rays: int) -> np.ndarray:
     return np.linspace(-0.5 * map.sensor.fov, 0.5 * map.sensor.fov, n_rays)
 
 
-class ScanBoxes(NamedTuple):
-    """Boxes a horizontal scan at the sensor's height can hit, as arrays (b,): centre, half extents, cos/sin yaw."""
-
-    cx: np.ndarray
-    cy: np.ndarray
-    hx: np.ndarray
-    hy: np.ndarray
-    cos: np.ndarray
-    sin: np.ndarray
+#: Boxes a horizontal scan at the sensor's height can hit: :class:`lfd.world.geometry.BoxArrays` (centre, half
+#: extents, cos/sin yaw, arrays (b,)).
+ScanBoxes = BoxArrays
 
 
 def scan_boxes(m: Map, boxes) -> ScanBoxes:
     """The boxes of ``boxes`` (:class:`lfd.world.maps.Box`) taller than map ``m``'s sensor, which its scan can hit."""
-    tall = [b for b in boxes if b.height > m.sensor.height]
-    arr = np.array([[*b.center, *b.half_extents, math.cos(b.yaw), math.sin(b.yaw)] for b in tall], dtype=float).reshape(
-        -1, 6
-    )
-    return ScanBoxes(*arr.T)
+    return geometry.box_arrays([b for b in boxes if b.height > m.sensor.height])
 
 
 def cast_rays(m: Map, boxes: ScanBoxes, poses: np.ndarray, cos_sin: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -75,30 +67,11 @@ def cast_rays(m: Map, boxes: ScanBoxes, poses: np.ndarray, cos_sin: np.ndarray) 
         to the sensor's range).
     hit : ndarray of bool (m, n_rays)
     """
-    s = m.sensor
-    ct = np.cos(poses[:, 2])[:, None]
-    st = np.sin(poses[:, 2])[:, None]
-    # ray directions in the world frame, (m, n_rays) each
-    dx = cos_sin[:, 0] * ct - cos_sin[:, 1] * st
-    dy = cos_sin[:, 0] * st + cos_sin[:, 1] * ct
     r0 = m.robot.radius + RAY_START_CLEARANCE
-    r1 = max(s.range_max, r0 + 1e-3)
-    # everything (m, n_rays, b): the ray of each robot in the frame of each box, origin (ox, oy), direction (ux, uy)
-    c, sn = boxes.cos, boxes.sin
-    rx, ry = poses[:, 0, None] - boxes.cx, poses[:, 1, None] - boxes.cy
-    ox, oy = (c * rx + sn * ry)[:, None, :], (-sn * rx + c * ry)[:, None, :]
-    dx, dy = dx[..., None], dy[..., None]
-    ux, uy = c * dx + sn * dy, -sn * dx + c * dy
-    with np.errstate(divide="ignore", invalid="ignore"):
-        ax, bx = (-boxes.hx - ox) / ux, (boxes.hx - ox) / ux
-        ay, by = (-boxes.hy - oy) / uy, (boxes.hy - oy) / uy
-        # fmin/fmax skip the nan of a ray lying exactly on a face's line (0 / 0): the other axis decides
-        near = np.fmax(np.fmin(ax, bx), np.fmin(ay, by))
-        far = np.fmin(np.fmax(ax, bx), np.fmax(ay, by))
-    crosses = (near <= far) & (far >= r0) & (near <= r1)
-    best = np.where(crosses, np.maximum(near, r0), np.inf).min(axis=2, initial=np.inf)
+    angles = np.arctan2(cos_sin[:, 1], cos_sin[:, 0])
+    best = geometry.cast_rays(boxes, poses, angles, cos_sin, r0, max(m.sensor.range_max, r0 + 1e-3))
     hit = np.isfinite(best)
-    return np.where(hit, best, s.range_max), hit
+    return np.where(hit, best, m.sensor.range_max), hit
 
 
 def sense(m: Map, ranges: np.ndarray, hit: np.ndarray, noise: float, rng: np.random.Generator) -> np.ndarray:
