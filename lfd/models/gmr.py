@@ -39,7 +39,9 @@ __all__ = ["GMR", "GMRError", "einsum_sum", "float_path_matches", "numpy_sum"]
 # distances and features would overflow. Closer queries, however far outside the data, give finite results.
 _MAX_RANGE = 1e100
 # Queries per block in batch prediction.
-_CHUNK = 1024
+_CHUNK = 2048
+# Smallest sum of the shifted densities of a query taken as is (see GMR._features).
+_SHIFT_FLOOR = 1e-280
 
 
 class GMRError(GMMError):
@@ -169,7 +171,11 @@ class GMR:
         Q[:, 1 : 1 + di] = lu
         for q, (j, l) in enumerate(pairs):
             Q[:, 1 + di + q] = -0.5 * prec[:, j, j] if j == l else -prec[:, j, l]
-        self._Q, self._Q_abs = Q, np.abs(Q)
+        # Shifted by the largest log-normaliser, an upper bound of every log-density (the quadratic form is >= 0):
+        # exp never overflows, and the max over the components is not needed unless every one underflows.
+        Q_shifted = Q.copy()
+        Q_shifted[:, 0] -= lognorm.max()
+        self._Q, self._Q_shifted, self._Q_abs = Q, Q_shifted, np.maximum(np.abs(Q), np.abs(Q_shifted))
         Pm = np.zeros((1 + di + len(pairs), K, do))
         Ps = np.zeros((1 + di + len(pairs), K, do, do))
         Pm[0] = b
@@ -184,20 +190,21 @@ class GMR:
             Ps[1 + di + q] = outer + outer.transpose(0, 2, 1) if j != l else outer
         self._pairs = pairs
         self._nb = len(Pm)
-        # One (do + do (do + 1) / 2, nb * K) matrix: rows = [mean | second moment], column block f = basis
-        # function f. Only the upper triangle of the (symmetric) second moment is computed: fewer rows, exact symmetry.
-        self._upper = [(a, c) for a in range(do) for c in range(a, do)]
-        self._upper_a = np.array([a for a, _ in self._upper])
-        self._upper_c = np.array([c for _, c in self._upper])
-        self._diag_rows = np.flatnonzero(self._upper_a == self._upper_c)
-        # row of the upper triangle holding entry (a, c) of the flattened (do, do) covariance
-        self._full_from_upper = np.empty(do * do, dtype=int)
-        for r, (a, c) in enumerate(self._upper):
-            self._full_from_upper[[a * do + c, c * do + a]] = r
-        upper = Ps[:, :, [a for a, _ in self._upper], [c for _, c in self._upper]]  # (nb, K, n_upper)
-        both = np.concatenate([Pm, upper], axis=2)  # (nb, K, do + n_upper)
-        self._P_all = np.ascontiguousarray(both.reshape(len(Pm) * K, -1).T)
-        self._Pm_all = np.ascontiguousarray(self._P_all[:do, : (1 + di) * K])
+        # The means' matrix, (do, (1 + di) K): column block f = basis function f (the mean is affine in x).
+        self._Pm_all = np.ascontiguousarray(Pm[: 1 + di].transpose(2, 0, 1).reshape(do, (1 + di) * K))
+        # predict's covariance is one product of [features; mean_a mean_c] with a fixed matrix, written straight
+        # into the (n, do * do) result: the second moment minus the outer product of the mean. The products
+        # mean_a mean_(a+s mod do), shift s = 0 .. do // 2, hold every pair (a, c) once (the last do // 2 of them
+        # twice when do is even, and those are left out), and they come from one multiplication of two strided
+        # views of the mean rows followed by their first do - 1 rows again.
+        self._n_shift = do // 2 + 1
+        cyclic = [(a, (a + s) % do) for s in range(self._n_shift) for a in range(do)][: do * (do + 1) // 2]
+        self._cov_map = np.zeros((self._nb * K + len(cyclic), do * do))
+        self._cov_map[: self._nb * K] = Ps.reshape(self._nb * K, do * do)
+        for r, (a, c) in enumerate(cyclic):
+            self._cov_map[self._nb * K + r, [a * do + c, c * do + a]] = -1.0
+        # means = [1; mean] @ [y_c; I]: the centre added and the result transposed in one product
+        self._mean_map = np.vstack([y_c[None, :], np.eye(do)])
 
     # ------------------------------------------------------------------------------------------ queries
     def _check_queries(self, X) -> np.ndarray:
@@ -271,17 +278,21 @@ class GMR:
         K, n, di = self._K, len(X), self._di
         nb = self._nb if second else 1 + di
         work = self._work(n) if work is None else work
-        basis = work["basis"][:, :n]
-        basis[0] = 1.0
+        basis = work["basis"][:, :n]  # row 0 holds ones
         np.subtract(X.T, self._x_c[:, None], out=basis[1 : 1 + di])
         for q, (j, l) in enumerate(self._pairs):
             np.multiply(basis[1 + j], basis[1 + l], out=basis[1 + di + q])
         F = work["F"][: nb * K, :n]
         if quadratic:
-            h = np.matmul(self._Q, basis, out=F[:K])
-            h -= h.max(axis=0)
+            h = np.matmul(self._Q_shifted, basis, out=F[:K])
             np.exp(h, out=h)
             total = np.add.reduce(h, axis=0, out=work["total"][:n])
+            # Below 1e-280 a component that matters could be subnormal (or all of them 0): shift by the max.
+            if total.min() < _SHIFT_FLOOR:
+                h = np.matmul(self._Q, basis, out=F[:K])
+                h -= h.max(axis=0)
+                np.exp(h, out=h)
+                total = np.add.reduce(h, axis=0, out=work["total"][:n])
             np.divide(1.0, total, out=total)
             h *= total
         else:
@@ -292,14 +303,13 @@ class GMR:
 
     def _work(self, n: int) -> dict:
         """Buffers for blocks of up to n queries."""
-        K, nu = self._K, len(self._upper)
-        return dict(
-            basis=np.empty((self._nb, n)),
-            F=np.empty((self._nb * K, n)),
-            total=np.empty(n),
-            out=np.empty((self._do + nu, n)),
-            products=np.empty((2, nu, n)),
-        )
+        K, do = self._K, self._do
+        basis = np.empty((self._nb, n))
+        basis[0] = 1.0
+        means = np.empty((2 * do, n))  # [1, mean (do rows), mean's first do - 1 rows]
+        means[0] = 1.0
+        # rows: features (nb * K), then the products of the mean's components (see _precompute)
+        return dict(basis=basis, F=np.empty((self._nb * K + self._n_shift * do, n)), total=np.empty(n), means=means)
 
     def predict(self, X) -> tuple[np.ndarray, np.ndarray]:
         """Mean and covariance of the outputs for a batch of queries.
@@ -330,23 +340,35 @@ class GMR:
     def _predict_chunk(
         self, X: np.ndarray, means: np.ndarray, covs: np.ndarray, quadratic: bool, check_rows: bool, work: dict
     ) -> None:
-        n, do = len(X), self._do
+        n, do, K = len(X), self._do, self._K
         F = self._features(X, True, quadratic, work)
-        out = np.matmul(self._P_all, F, out=work["out"][:, :n])  # (do + do (do + 1) / 2, n): mean, upper triangle
-        mean, upper = out[:do], out[do:]
-        # The expanded form subtracts two numbers of size |m|^2; its rounding error (a few eps |m|^2) must stay
-        # well below the smallest conditional variance, else those rows are redone in the centred form.
-        risky = upper[self._diag_rows].sum(axis=0) > 1e9 * self._cond_floor if check_rows else None
-        ma, mc = work["products"][:, :, :n]
-        np.take(mean, self._upper_a, axis=0, out=ma)
-        np.take(mean, self._upper_c, axis=0, out=mc)
-        ma *= mc
-        upper -= ma
-        covs.reshape(n, do * do)[...] = upper[self._full_from_upper].T
-        if risky is not None and risky.any():
-            covs[risky] = self._centred_cov(X[risky], F[: self._K, risky].T)
-        mean += self._y_c[:, None]
-        means[...] = mean.T
+        nf = self._nb * K
+        rows = work["means"]
+        mean = np.matmul(self._Pm_all, F[: (1 + self._di) * K], out=rows[1 : 1 + do, :n])
+        rows[1 + do :, :n] = mean[: do - 1]
+        # mean_a and mean_(a+s): the rows from 1 + a, with a step of 0 rows per shift s for the first factor and
+        # of one row for the second; their product goes below the features in F.
+        step = rows.strides[0]
+        first = np.ndarray((self._n_shift, do, n), float, rows, step, (0, step, 8))
+        second = np.ndarray((self._n_shift, do, n), float, rows, step, (step, step, 8))
+        everything = work["F"][:, :n]
+        np.multiply(first, second, out=everything[nf : nf + self._n_shift * do].reshape(self._n_shift, do, n))
+        # The expanded form subtracts two numbers of size |m|^2 (in the product below); its rounding error (a few
+        # eps |m|^2) must stay well below the smallest conditional variance, else those rows are redone in the
+        # centred form.
+        flat = covs.reshape(n, do * do)
+        np.matmul(everything[: len(self._cov_map)].T, self._cov_map, out=flat)
+        np.matmul(rows[: 1 + do, :n].T, self._mean_map, out=means)
+        # Entries (a, c) and (c, a) come from equal columns of the product: equal bit for bit unless the BLAS
+        # kernel adds up some columns in another order, which a check made once per shape tells.
+        if not _product_symmetric(len(self._cov_map), do):
+            for a in range(do - 1):
+                covs[:, a + 1 :, a] = covs[:, a, a + 1 :]
+        if check_rows:
+            second_moment = np.einsum("naa->n", covs) + np.einsum("an,an->n", mean, mean)
+            risky = second_moment > 1e9 * self._cond_floor
+            if risky.any():
+                covs[risky] = self._centred_cov(X[risky], F[:K, risky].T)
 
     def predict_mean(self, X) -> np.ndarray:
         """Means only, shape (n, d_out)."""
@@ -560,6 +582,22 @@ def _row_function(di: int, do: int, lanes_over_j: bool):
     namespace = {"exp": np.exp, "numpy_sum": numpy_sum, "einsum_sum": einsum_sum}
     exec("\n".join(src), namespace)  # our own template: no outside input
     return namespace["row"]
+
+
+@functools.cache
+def _product_symmetric(n_rows: int, do: int) -> bool:
+    """Whether ``F.T @ M`` (F of ``n_rows`` rows in a buffer of :data:`_CHUNK` columns, as in
+    :meth:`GMR._predict_chunk`) gives equal results in the columns (a, c) and (c, a) of a matrix M of do x do
+    symmetric blocks, for a few batch sizes up to a block."""
+    rng = np.random.default_rng(0)
+    m = rng.normal(size=(n_rows, do, do))
+    m = (m + m.transpose(0, 2, 1)).reshape(n_rows, do * do)
+    buffer = rng.normal(size=(n_rows, _CHUNK))
+    for n in (1, 3, 67, _CHUNK):
+        out = np.matmul(buffer[:, :n].T, m).reshape(n, do, do)
+        if not np.array_equal(out, out.transpose(0, 2, 1)):
+            return False
+    return True
 
 
 @functools.cache
