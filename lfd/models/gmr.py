@@ -10,13 +10,17 @@ Gaussian with mean sum_k h_k mu_k(x) and covariance sum_k h_k (S_k|i + mu_k mu_k
 
 Everything that does not depend on the query is computed once in :class:`GMR`: whitening matrices and
 log-normalisers of the input marginals, the regressors A_k and offsets, the conditional covariances. A batch is then
-two small matrix products and a few elementwise passes, in blocks of queries:
+a few small matrix products and elementwise passes, in blocks of queries:
 
 - the log-densities log w_k N(x; mu_i,k, S_ii,k) are quadratic in x, so they are one product of a fixed (K, nb)
-  matrix with the basis [1, x_j, x_j x_l] of the centred inputs; responsibilities follow by a max-shifted
-  softmax (log space, so no query underflows to 0 / 0);
-- because mu_k(x) is affine in x, sum_k h_k mu_k and sum_k h_k (S_k|i + mu_k mu_k^T) are one product of a fixed
-  matrix with the features h_k * [1, x_j, x_j x_l].
+  matrix with the basis [1, x_j, x_j x_l] of the centred inputs; responsibilities follow by a softmax shifted by
+  the largest log-normaliser, which bounds every log-density (no overflow, no max over the components); a block
+  where some query's densities all but underflow (a sum below 1e-280) is redone shifted by each query's max
+  (log space, so no query underflows to 0 / 0);
+- because mu_k(x) is affine in x, sum_k h_k mu_k is one product of a fixed matrix with the features
+  h_k * [1, x_j], and the covariance sum_k h_k (S_k|i + mu_k mu_k^T) - mean mean^T one product of a fixed matrix
+  with the features h_k * [1, x_j, x_j x_l] stacked on the products mean_a mean_c, written straight into the
+  (n, d_out, d_out) result (as the means into theirs: no transposing copies).
 
 Both expanded forms lose precision in corner cases (queries far out or very narrow components for the first,
 component means spread by much less than their size for the second); there the code switches to the direct forms
@@ -225,10 +229,11 @@ class GMR:
             raise GMRError(
                 f"queries must have shape (n, {self._di}) for inputs {self.input_columns}, got {np.shape(X)}"
             )
-        if not np.all(np.isfinite(X)):
-            row = int(np.argmax(~np.all(np.isfinite(X), axis=1)))
-            raise GMRError(f"query row {row} is not finite: {X[row].tolist()}")
-        if X.size and (X.min() < self._lo or X.max() > self._hi):
+        # min and max are NaN if any value is: one test for both errors, the rows looked for only on failure
+        if X.size and not (self._lo <= X.min() and X.max() <= self._hi):
+            if not np.all(np.isfinite(X)):
+                row = int(np.argmax(~np.all(np.isfinite(X), axis=1)))
+                raise GMRError(f"query row {row} is not finite: {X[row].tolist()}")
             row = int(np.argmax(np.any((self._lo > X) | (self._hi < X), axis=1)))
             raise GMRError(f"query row {row} {X[row].tolist()} is more than 1e100 input scales from the data")
         return X
@@ -263,7 +268,7 @@ class GMR:
         used (else the direct (x - mu)^T S^-1 (x - mu)); ``check_rows``: some row's second moment could be large
         enough against the smallest conditional variance that its covariance must be checked (and maybe redone
         in the centred form)."""
-        m = float(np.abs(X - self._x_c).max()) if len(X) else 0.0
+        m = float(np.maximum(X.max(axis=0) - self._x_c, self._x_c - X.min(axis=0)).max()) if len(X) else 0.0
         mags = np.concatenate([[1.0], np.full(self._di, m), np.full(len(self._pairs), m * m)])
         quadratic = bool(8 * np.finfo(float).eps * float((self._Q_abs @ mags).max()) < 1e-9)
         # sum_k h_k (tr S_k|i + |m_k(x)|^2) <= max_k (tr S_k|i + (|b_k| + ||A_k|| |x - x_c|)^2)

@@ -190,3 +190,57 @@ def test_one_query_on_floats_is_a_batch_of_one_bit_for_bit():
             for x in mix.means[rng.integers(0, k, 4)][:, inputs] + rng.normal(size=(4, len(inputs))):
                 mean, cov = gmr.predict_rows(x[None])
                 assert gmr.predict_row(x.tolist()) == (mean[0].tolist(), cov[0].tolist()), (k, d, inputs)
+
+
+@pytest.mark.parametrize("n_out", [1, 2, 3, 4, 5, 6])
+def test_covariance_product_for_every_output_count(n_out, monkeypatch):
+    # the products mean_a mean_c come in a cyclic order whose last pairs repeat for an even count
+    mix = _random_mixture(20 + n_out, k=4, d=n_out + 1)
+    gmr = GMR(mix, [0])
+    X = np.random.default_rng(n_out).normal(size=(50, 1)) * 3
+    mean, cov = gmr.predict(X)
+    ref_mean, ref_cov = gmr.predict_rows(X)
+    scale = np.abs(ref_cov).max()
+    np.testing.assert_allclose(mean, ref_mean, rtol=1e-12, atol=1e-12 * np.abs(ref_mean).max())
+    np.testing.assert_allclose(cov, ref_cov, rtol=1e-9, atol=1e-12 * scale)
+    np.testing.assert_array_equal(cov, cov.transpose(0, 2, 1))
+    # with a BLAS that sums equal columns differently, the lower triangle is copied from the upper one
+    monkeypatch.setattr("lfd.models.gmr._product_symmetric", lambda rows, do: False)
+    np.testing.assert_array_equal(gmr.predict(X)[1], cov)
+
+
+def _smallest_shifted_total(gmr, X):
+    """The smallest sum over the components of a query's densities shifted by the largest log-normaliser."""
+    work = gmr._work(len(X))
+    gmr._features(X, False, True, work)
+    return np.exp(gmr._Q_shifted @ work["basis"][:, : len(X)]).sum(axis=0).min()
+
+
+@pytest.mark.parametrize(("inputs", "far"), [([0], 18.0), ([1, 3], 8.0)])
+def test_fixed_shift_agrees_with_the_max_shift(inputs, far, monkeypatch):
+    # narrow components, queries from the data's middle to where every shifted density is below 1e-230 (but
+    # above the fallback's floor)
+    base = _random_mixture(7, k=8, d=5)
+    gmr = GMR(Mixture(base.weights, base.means, base.covariances * 0.02), inputs)
+    line = np.linspace(-far, far, 41)[:, None] * np.ones(len(inputs))
+    X = np.vstack([np.random.default_rng(2).normal(size=(200, len(inputs))) * 3, line])
+    assert 1e-280 < _smallest_shifted_total(gmr, X) < 1e-230
+    mean, cov = gmr.predict(X)
+    monkeypatch.setattr("lfd.models.gmr._SHIFT_FLOOR", np.inf)  # every block shifted by each query's max
+    ref_mean, ref_cov = gmr.predict(X)
+    np.testing.assert_allclose(mean, ref_mean, rtol=0, atol=1e-14 * np.abs(ref_mean).max())
+    np.testing.assert_allclose(cov, ref_cov, rtol=1e-10, atol=1e-14 * np.abs(ref_cov).max())
+
+
+def test_fixed_shift_falls_back_far_from_the_data():
+    # one block with queries near the data and queries where the densities shifted by the largest normaliser
+    # all underflow: the block is redone shifted by each query's max, and agrees with the direct forms
+    mix = Mixture([0.3, 0.7], [[0.0, 0.0, 1.0], [1.0, 2.0, -1.0]], _spd(np.random.default_rng(4), 2, 3) * 1e-2)
+    gmr = GMR(mix, [0])
+    X = np.array([[0.3], [0.6], [5.0], [-8.0], [30.0], [1e4]])
+    assert _smallest_shifted_total(gmr, X) < 1e-280
+    mean, cov = gmr.predict(X)
+    ref_mean, ref_cov = gmr.predict_rows(X)
+    np.testing.assert_allclose(mean, ref_mean, rtol=1e-9, atol=1e-9)
+    np.testing.assert_allclose(cov, ref_cov, rtol=1e-7, atol=1e-12)
+    np.testing.assert_allclose(gmr.predict_mean(X), mean, rtol=1e-12, atol=1e-12)
