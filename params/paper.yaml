@@ -39,6 +39,11 @@ grid:
 report:
   # Rows: task, then K (whatever order the grid lists its axes in); mean ± std over the seeds.
   group_by: [task, n_components]
+  # The README's headline: the paper's K on each map (6 and 10) and the automatic choice; summary.md has every K.
+  headline:
+    - {task: task1, n_components: 6}
+    - {task: task2, n_components: 10}
+    - {n_components: auto}
   columns:
     - {metric: 03_gmm_encoding.score, header: CV/BIC score}
     - {metric: 03_gmm_encoding.n_components, header: K}

@@ -217,7 +217,8 @@ def _headline(summary_rows: list[dict], spec, group_by: tuple[str, ...], prov: d
     cols = [c for c in HEADLINE if c.metric in present]
     header = [{"n_components": "K asked"}.get(g, g) for g in group_by] + [c.header for c in cols]
     lines = ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
-    for s in summary_rows:
+    shown = [s for s in summary_rows if spec.in_headline(s)]
+    for s in shown:
         cells = [str(s[g]) for g in group_by]
         cells += [format_value(s.get(f"{c.metric}:mean", math.nan), s.get(f"{c.metric}:std", math.nan)) for c in cols]
         lines.append("| " + " | ".join(cells) + " |")
@@ -226,6 +227,7 @@ def _headline(summary_rows: list[dict], spec, group_by: tuple[str, ...], prov: d
             f"Mean ± sample std over the runs of a row, one per `{spec.over}`; every column is in "
             f"[summary.md]({summary_link}). Success is "
             "the closed-loop success rate from new starts: goal reached, no contact, within the time limit."
+            + (" Rows chosen by the sweep file's `report.headline`; summary.md has every row." if spec.headline else "")
             + (
                 " Columns marked lidar: the same starts with a 360° lidar in place of the Kinect's 57° scan."
                 if any(".sensors." in c.metric for c in cols)

@@ -241,12 +241,16 @@ class ReportSpec:
     columns : tuple of Column or None
         The table's columns; None: every numeric metric the runs wrote, headed by its key.
     plots : tuple of Plot
+    headline : tuple of tuple of (str, str)
+        The rows of the README's headline (``lfd report --publish``): a row is shown when it matches one of these
+        selections, each a few (parameter, value) pairs compared as text; empty: every row. summary.md has all.
     """
 
     group_by: tuple[str, ...] | None = None
     over: str = "seed"
     columns: tuple[Column, ...] | None = None
     plots: tuple[Plot, ...] = ()
+    headline: tuple[tuple[tuple[str, str], ...], ...] = ()
 
     def to_json(self) -> dict:
         return {
@@ -254,6 +258,7 @@ class ReportSpec:
             "over": self.over,
             "columns": None if self.columns is None else [vars(c) for c in self.columns],
             "plots": [vars(p) for p in self.plots],
+            "headline": [dict(sel) for sel in self.headline],
         }
 
     @classmethod
@@ -265,9 +270,14 @@ class ReportSpec:
                 over=data.get("over", "seed"),
                 columns=None if data.get("columns") is None else tuple(Column(**c) for c in data["columns"]),
                 plots=tuple(Plot(**p) for p in data.get("plots") or ()),
+                headline=tuple(tuple((str(k), str(v)) for k, v in sel.items()) for sel in data.get("headline") or ()),
             )
         except (AttributeError, TypeError, KeyError):
             return cls()
+
+    def in_headline(self, row: dict) -> bool:
+        """Whether a summary row (parameter values by name) is one of :attr:`headline`'s."""
+        return not self.headline or any(all(str(row.get(k)) == v for k, v in sel) for sel in self.headline)
 
     def axes(self, grid_axes) -> tuple[str, ...]:
         """The grouping parameters for a grid with these axes."""
@@ -276,7 +286,7 @@ class ReportSpec:
         return tuple(a for a in grid_axes if a != self.over)
 
 
-_REPORT_KEYS = {"group_by", "over", "columns", "plots"}
+_REPORT_KEYS = {"group_by", "over", "columns", "plots", "headline"}
 _PLOT_KEYS = {"metric", "x", "ylabel", "file", "x_metric"}
 _METRIC_RE = re.compile(r"^[^\s.][^\s]*\.[^\s]+$")
 
@@ -356,7 +366,23 @@ def _report_spec(data, source: str, known: set[str]) -> ReportSpec:
                 None if p.get("x_metric") is None else metric(p["x_metric"], f"plots[{i}].x_metric"),
             )
         )
-    return ReportSpec(group_by=group_by, over=over, columns=columns, plots=tuple(parsed_plots))
+    headline = data.get("headline") or []
+    rows = group_by if group_by is not None else tuple(sorted(known))
+    if not isinstance(headline, list):
+        raise SweepError(f"{where}.headline': must be a list of {{parameter: value}} selections, got {headline!r}")
+    selections = []
+    for i, sel in enumerate(headline):
+        if not isinstance(sel, dict) or not sel:
+            raise SweepError(f"{where}.headline[{i}]': must be a mapping {{parameter: value}}, got {sel!r}")
+        for k, v in sel.items():
+            if k not in rows:
+                raise SweepError(f"{where}.headline[{i}].{k}': not a parameter of the rows ({', '.join(rows)})")
+            if not isinstance(v, (str, int, float)) or isinstance(v, bool):
+                raise SweepError(f"{where}.headline[{i}].{k}': must be one value, got {v!r}")
+        selections.append(tuple((str(k), str(v)) for k, v in sel.items()))
+    return ReportSpec(
+        group_by=group_by, over=over, columns=columns, plots=tuple(parsed_plots), headline=tuple(selections)
+    )
 
 
 @dataclass(frozen=True)

@@ -160,6 +160,20 @@ def test_publishing_writes_the_report_every_run_and_the_provenance(tmp_path):
     assert "| (moving box, lidar) |" in headline and "Columns marked lidar: the same starts" in headline
 
 
+def test_the_headline_shows_the_rows_the_sweep_file_selects_and_summary_md_all(tmp_path):
+    sweep_dir, _ = laid_out_sweep(tmp_path, ks=(2, 3, 4))
+    info = json.loads((sweep_dir / SWEEP_FILE).read_text())
+    info["report"]["headline"] = [{"n_components": 3}, {"task": "task1", "n_components": 4}]
+    (sweep_dir / SWEEP_FILE).write_text(json.dumps(info))
+    out = tmp_path / "docs" / "results"
+    publish_results(sweep_dir, out, check_current=False)
+    headline = (out / "headline.md").read_text()
+    ks = [line.split(" | ")[1] for line in headline.splitlines() if line.startswith("| task1")]
+    assert ks == ["3", "4"] and "`report.headline`" in headline
+    summary = (out / "summary.md").read_text()
+    assert [line.split(" | ")[1] for line in summary.splitlines() if line.startswith("| task1")] == ["2", "3", "4"]
+
+
 def test_republishing_replaces_the_whole_folder_and_leaves_nothing_behind(tmp_path):
     sweep_dir, _ = laid_out_sweep(tmp_path)
     out = tmp_path / "results-published"

@@ -135,6 +135,10 @@ def test_report_section_is_read_and_defaults_come_from_the_grid(tmp_path):
         ("report: {plots: [{metric: a.b, x: n_components, file: ../x.png}]}", r"plots\[0\].file"),
         ("report: {plots: [{metric: a.b, x: K, file: x.png}]}", r"plots\[0\].x': 'K'"),
         ("report: {plots: [{metric: a.b, file: x.png}]}", r"field 'report.plots\[0\]': must be a mapping"),
+        ("report: {headline: {task: task1}}", "field 'report.headline': must be a list"),
+        ("report: {headline: [task1]}", r"field 'report.headline\[0\]': must be a mapping"),
+        ("report: {group_by: [task], headline: [{seed: 0}]}", r"headline\[0\].seed': not a parameter of the rows"),
+        ("report: {headline: [{task: [task1, task2]}]}", r"headline\[0\].task': must be one value"),
     ],
 )
 def test_bad_report_sections_are_one_line_errors(tmp_path, section, match):
