@@ -146,6 +146,22 @@ def approach_limit(poses: np.ndarray, points: np.ndarray, valid: np.ndarray, gua
     return limit.min(axis=1, initial=np.inf)
 
 
+def _approach_limit_flat(poses: np.ndarray, rows: np.ndarray, x: np.ndarray, y: np.ndarray, guard: Guard):
+    """:func:`approach_limit` over q points (x, y (q,) [m]) of robots ``rows`` (q,) into ``poses`` (k, 3), all valid:
+    the same arithmetic point by point, the same minimum per robot."""
+    dx = x - poses[rows, 0]
+    dy = y - poses[rows, 1]
+    r = np.hypot(dx, dy)
+    ahead = (dx * np.cos(poses[:, 2, None])[rows, 0] + dy * np.sin(poses[:, 2, None])[rows, 0]) / np.where(
+        r > 1e-9, r, 1.0
+    )
+    room = guard.rate * np.maximum(r - guard.radius - guard.margin, 0.0)
+    out = np.full(len(poses), np.inf)
+    go = ahead > 0
+    np.minimum.at(out, rows[go], room[go] / ahead[go])
+    return out
+
+
 class SensedGuard:
     """The guard of n robots, each with its memory of scan points (see the module docstring)."""
 
@@ -165,16 +181,29 @@ class SensedGuard:
         self.scan_t = np.full(n, -np.inf)  # when each robot's last new scan came
         self.observed = np.full(n, np.nan)  # when each robot was last observed
         self._last_scan: np.ndarray | None = None
+        self._memo: tuple | None = None
+
+    def _memory(self, robots: np.ndarray, t: float) -> tuple:
+        """The kept points of robots ``robots`` at ``t`` (:meth:`_kept`), once per period: the mask (k, cap) and
+        the kept points flat, their rows into ``robots`` (q,) and x, y (q,) [m] (row by row, slot order)."""
+        key = (t, robots.tobytes())
+        if self._memo is None or self._memo[0] != key:
+            kept = self._kept(robots, t)
+            rows, slots = np.nonzero(kept)
+            at = robots[rows]
+            self._memo = (key, kept, rows, self.points[at, slots, 1], self.points[at, slots, 2])
+        return self._memo[1:]
 
     def _kept(self, robots, t: float) -> np.ndarray:
         """Which remembered points (k, cap) robots still keep at time t: of the last scan, or explained by the
         static map and neither older than ``memory`` nor driven ``memory_distance`` past."""
         g = self.guard
-        mem = self.points[robots]
-        recent = (mem[..., 0] >= t - g.memory) & (self.odometer[robots, None] - mem[..., 3] <= g.memory_distance)
-        recent &= mem[..., 4] == 0
+        p = self.points
+        seen = p[robots, :, 0]
+        recent = (seen >= t - g.memory) & (self.odometer[robots, None] - p[robots, :, 3] <= g.memory_distance)
+        recent &= p[robots, :, 4] == 0
         # t = -inf marks a slot empty or forgotten (with memory = inf, -inf >= t - memory would hold)
-        return np.isfinite(mem[..., 0]) & (recent | (mem[..., 0] >= self.scan_t[robots, None]))
+        return np.isfinite(seen) & (recent | (seen >= self.scan_t[robots, None]))
 
     def _remember(self, rows, t, odometry, scan, angles, unexplained=None) -> None:
         """Put the points of new scans (k, n_rays) of robots ``rows`` (k,), seen from their poses now, within
@@ -194,8 +223,7 @@ class SensedGuard:
         a = odometry[:, 2, None] + angles[order]
         x = odometry[:, 0, None] + rk * np.cos(a)
         y = odometry[:, 1, None] + rk * np.sin(a)
-        mem = self.points[rows]
-        far = np.hypot(mem[..., 1] - odometry[:, 0, None], mem[..., 2] - odometry[:, 1, None])
+        far = np.hypot(self.points[rows, :, 1] - odometry[:, 0, None], self.points[rows, :, 2] - odometry[:, 1, None])
         kept = self._kept(rows, t)
         # forgotten slots first, then the farthest: the new points (nearest first) take the first of them
         order_slots = np.argsort(np.where(kept, -far, -np.inf), axis=1, kind="stable")[:, :k]
@@ -206,6 +234,7 @@ class SensedGuard:
         flag = np.take_along_axis(flag, order, axis=1)
         self.points[rr[ok], slots[ok]] = np.column_stack([np.full(int(ok.sum()), t), x[ok], y[ok], odo[ok], flag[ok]])
         self.scan_t[rows] = t
+        self._memo = None
 
     def _clear(self, rows, odometry, scan, angles) -> None:
         """Forget remembered points of robots ``rows`` that their new scans see through: inside the view, and the
@@ -213,10 +242,14 @@ class SensedGuard:
         if self.sensor is None:
             return
         s = self.sensor
-        mem = self.points[rows]
-        dx, dy = mem[..., 1] - odometry[:, 0, None], mem[..., 2] - odometry[:, 1, None]
+        # empty and forgotten slots (t = -inf) stay so whatever the scan reads
+        rr, slots = np.nonzero(np.isfinite(self.points[rows, :, 0]))
+        at = rows[rr]
+        dx, dy = self.points[at, slots, 1] - odometry[rr, 0], self.points[at, slots, 2] - odometry[rr, 1]
         rho = np.hypot(dx, dy)
-        bearing = np.angle(np.exp(1j * (np.arctan2(dy, dx) - odometry[:, 2, None])))
+        # the bearing wrapped to (-pi, pi]: arg(exp(i a)), as atan2(sin a, cos a) without the complex temporaries
+        a = np.arctan2(dy, dx) - odometry[rr, 2]
+        bearing = np.arctan2(np.sin(a), np.cos(a))
         n_rays = scan.shape[1]
         if s.full_circle:
             ray = np.rint((bearing + np.pi) / (2 * np.pi / n_rays)).astype(int) % n_rays
@@ -225,9 +258,10 @@ class SensedGuard:
             step = s.fov / max(n_rays - 1, 1)
             ray = np.clip(np.rint((bearing + s.fov / 2) / step).astype(int), 0, n_rays - 1)
             inside = np.abs(bearing) <= s.fov / 2
-        reading = np.take_along_axis(scan, ray, axis=1)
+        reading = scan[rr, ray]
         through = inside & (rho > s.range_min) & (reading > s.range_min + 1e-6) & (reading > rho + CLEAR)
-        self.points[rows, :, 0] = np.where(through, -np.inf, mem[..., 0])
+        self.points[at[through], slots[through], 0] = -np.inf
+        self._memo = None
 
     def observe(self, t: float, robots, odometry, scan=None, angles=None, unexplained=None) -> None:
         """Take the robots' poses (k, 5 odometry rows) and last scans (k, n_rays) at ``angles`` at time ``t``: the
@@ -241,6 +275,7 @@ class SensedGuard:
         step = np.hypot(*(odo[:, :2] - self.last_x[robots]).T)
         self.odometer[robots] += np.where(np.isfinite(step), step, 0.0)
         self.last_x[robots] = odo[:, :2]
+        self._memo = None
         if scan is None:
             return
         scan = np.asarray(scan, float)
@@ -254,6 +289,13 @@ class SensedGuard:
             marks = None if unexplained is None else np.asarray(unexplained, bool)[rows]
             self._remember(robots[rows], t, odo[rows], scan[rows], angles, marks)
             self._last_scan[robots[rows]] = scan[rows]
+
+    def _blind(self, scan) -> np.ndarray | None:
+        """Which readings (k, n_rays) of ``scan`` are at the sensor's minimum range (None: no scan, or no such
+        minimum)."""
+        if scan is None or self.sensor is None or not self.sensor.range_min > 0:
+            return None
+        return np.isfinite(scan) & (scan <= self.sensor.range_min + 1e-6)
 
     def idle(self, robot: int) -> bool:
         """Whether the guard leaves robot ``robot``'s command as its law asks when the observation has no scan
@@ -272,6 +314,7 @@ class SensedGuard:
         self.odometer[robot] = float(self.odometer[robot]) + (step if math.isfinite(step) else 0.0)
         self.last_x[robot] = (x1, x2)
         self.observed[robot] = t
+        self._memo = None
 
     def limit(
         self, t: float, robots, odometry, v, scan=None, angles=None, tracks: Tracks | None = None, *, unexplained=None
@@ -289,15 +332,17 @@ class SensedGuard:
             self.observe(t, robots, odo, scan, angles, unexplained)
             self.observed[robots] = t
         limit = np.full(len(v), np.inf)
-        if scan is not None and self.sensor is not None and self.sensor.range_min > 0:
-            # readings at the minimum range: an obstacle somewhere nearer along the ray, taken blind_gap off the body
-            blind = np.isfinite(scan) & (scan <= self.sensor.range_min + 1e-6)
+        # readings at the minimum range: an obstacle somewhere nearer along the ray, taken blind_gap off the body
+        # (none such, and no confirmed track, add nothing)
+        blind = self._blind(scan)
+        if blind is not None and blind.any():
             rho = g.radius + g.blind_gap
             a = odo[:, 2, None] + np.asarray(angles, float)[None, :]
             pts = np.stack([odo[:, 0, None] + rho * np.cos(a), odo[:, 1, None] + rho * np.sin(a)], axis=-1)
             limit = approach_limit(odo, pts, blind, g)
-        limit = np.minimum(limit, approach_limit(odo, self.points[robots][..., 1:3], self._kept(robots, t), g))
-        if tracks is not None:
+        _, rows, x, y = self._memory(robots, t)
+        limit = np.minimum(limit, _approach_limit_flat(odo, rows, x, y, g))
+        if tracks is not None and tracks.valid.any():
             boxes = tracks.boxes()
             near = np.stack(
                 [
@@ -324,15 +369,14 @@ class SensedGuard:
         if not np.all(self.observed[robots] == t):
             self.observe(t, robots, odo, scan, angles, unexplained)
             self.observed[robots] = t
-        mem = self.points[robots]
-        pts, ok = [mem[..., 1:3]], [self._kept(robots, t)]
-        if scan is not None and self.sensor is not None and self.sensor.range_min > 0:
-            blind = np.isfinite(scan) & (scan <= self.sensor.range_min + 1e-6)
+        pts, ok = [], []
+        blind = self._blind(scan)  # (none such, and no confirmed track, add nothing)
+        if blind is not None and blind.any():
             a = odo[:, 2, None] + np.asarray(angles, float)[None, :]
             rho = self.sensor.range_min
             pts.append(np.stack([odo[:, 0, None] + rho * np.cos(a), odo[:, 1, None] + rho * np.sin(a)], axis=-1))
             ok.append(blind)
-        if tracks is not None:
+        if tracks is not None and tracks.valid.any():
             boxes = tracks.boxes()
             near = np.stack(
                 [
@@ -347,14 +391,27 @@ class SensedGuard:
             known = box_points(self.guard.boxes, odo[:, :2])
             pts.append(known)
             ok.append(np.ones(known.shape[:2], bool))
-        p, valid = np.concatenate(pts, axis=1), np.concatenate(ok, axis=1)
-        dx, dy = odo[:, 0, None] - p[..., 0], odo[:, 1, None] - p[..., 1]
-        dist = np.where(valid, np.hypot(dx, dy), np.inf)
-        j = np.argmin(dist, axis=1)
-        rows = np.arange(len(j))
-        d = dist[rows, j]
+        n = len(odo)
+        rows_n = np.arange(n)
+        # the remembered points (the first of all points), flat: the nearest of each robot's, the first on a tie
+        _, rows, x, y = self._memory(robots, t)
+        mx, my = odo[rows, 0] - x, odo[rows, 1] - y
+        md = np.hypot(mx, my)
+        d = np.full(n, np.inf)
+        np.minimum.at(d, rows, md)
+        first = np.flatnonzero(md == d[rows])
+        if len(first) > 1:
+            first = first[np.concatenate([[True], rows[first[1:]] != rows[first[:-1]]])]
+        dx, dy = np.zeros(n), np.zeros(n)
+        dx[rows[first]], dy[rows[first]] = mx[first], my[first]
+        if pts:
+            p, valid = np.concatenate(pts, axis=1), np.concatenate(ok, axis=1)
+            ox, oy = odo[:, 0, None] - p[..., 0], odo[:, 1, None] - p[..., 1]
+            dist = np.where(valid, np.hypot(ox, oy), np.inf)
+            j = np.argmin(dist, axis=1)
+            other = dist[rows_n, j] < d
+            d = np.where(other, dist[rows_n, j], d)
+            dx, dy = np.where(other, ox[rows_n, j], dx), np.where(other, oy[rows_n, j], dy)
         safe = np.where(np.isfinite(d) & (d > 1e-9), d, 1.0)
-        normal = np.column_stack(
-            [np.where(np.isfinite(d), dx[rows, j] / safe, 1.0), np.where(np.isfinite(d), dy[rows, j] / safe, 0.0)]
-        )
+        normal = np.column_stack([np.where(np.isfinite(d), dx / safe, 1.0), np.where(np.isfinite(d), dy / safe, 0.0)])
         return d, normal

@@ -63,9 +63,16 @@ class LikelihoodField:
     def cells(self, x: np.ndarray, y: np.ndarray) -> np.ndarray:
         """Flat indices (...) into ``grid`` of the cells nearest points x, y (...) [m] (points beyond the grid: its
         border cells)."""
-        j = np.clip(np.rint((x - self.origin[0]) / self.resolution), 0, self.shape[1] - 1).astype(np.intp)
-        i = np.clip(np.rint((y - self.origin[1]) / self.resolution), 0, self.shape[0] - 1).astype(np.intp)
-        return i * self.shape[1] + j
+        ny, nx = self.shape
+        j, i = np.subtract(x, self.origin[0]), np.subtract(y, self.origin[1])
+        if not (isinstance(j, np.ndarray) and isinstance(i, np.ndarray) and j.shape == i.shape):
+            j = np.clip(np.rint(j / self.resolution), 0, nx - 1).astype(np.intp)
+            i = np.clip(np.rint(i / self.resolution), 0, ny - 1).astype(np.intp)
+            return i * nx + j
+        # the same steps in place, one temporary per axis: the particle filter asks for (robots, particles, beams)
+        j = np.clip(np.rint(np.divide(j, self.resolution, out=j), out=j), 0, nx - 1, out=j).astype(np.intp)
+        i = np.clip(np.rint(np.divide(i, self.resolution, out=i), out=i), 0, ny - 1, out=i).astype(np.intp)
+        return np.add(np.multiply(i, nx, out=i), j, out=i)
 
     def distance(self, points: np.ndarray) -> np.ndarray:
         """Distance [m] (...) from points (..., 2) to the nearest static surface (the nearest cell's value)."""

@@ -166,8 +166,9 @@ class ParticleFilter:
         th1 = th0 + w * dt
         small = np.abs(w) < 1e-9
         ws = np.where(small, 1.0, w)
-        dx = np.where(small, v * dt * np.cos(th0), v / ws * (np.sin(th1) - np.sin(th0)))
-        dy = np.where(small, v * dt * np.sin(th0), -v / ws * (np.cos(th1) - np.cos(th0)))
+        c0, s0 = np.cos(th0), np.sin(th0)
+        dx = np.where(small, v * dt * c0, v / ws * (np.sin(th1) - s0))
+        dy = np.where(small, v * dt * s0, -v / ws * (np.cos(th1) - c0))
         self.particles[robots] = np.stack([pts[..., 0] + dx, pts[..., 1] + dy, wrap(th1)], axis=-1)
 
     def update(self, robots, ranges, angles) -> None:
@@ -185,14 +186,21 @@ class ParticleFilter:
         # the beams' ends seen from every particle, (m, P, B): the ray directions turned by the particle's heading
         c, s = np.cos(pts[..., 2, None]), np.sin(pts[..., 2, None])
         rc, rs = r * np.cos(a), r * np.sin(a)  # (m, B) in the robot frame
-        ex = pts[..., 0, None] + c * rc[:, None, :] - s * rs[:, None, :]
-        ey = pts[..., 1, None] + s * rc[:, None, :] + c * rs[:, None, :]
+        rc, rs = rc[:, None, :], rs[:, None, :]
+        # x + c rc − s rs and y + s rc + c rs, in place (these arrays are the filter's largest)
+        ex, ey, tmp = c * rc, s * rc, s * rs
+        np.subtract(np.add(pts[..., 0, None], ex, out=ex), tmp, out=ex)
+        np.add(np.add(pts[..., 1, None], ey, out=ey), np.multiply(c, rs, out=tmp), out=ey)
         cells = self.field.cells(ex, ey)
         loglik = np.empty(pts.shape[:2])
         # each robot's beam log-likelihood of every cell, tabulated once per depth noise (one or two values)
-        for noise in np.unique(self.depth_noise[robots]).tolist():
-            rows = np.flatnonzero(self.depth_noise[robots] == noise)
+        noises = self.depth_noise[robots]
+        for noise in np.unique(noises).tolist():
             table = self._table(noise)
+            if noises[0] == noise and np.all(noises == noise):
+                loglik[:] = np.sum(np.where(valid[:, None, :], table[cells], 0.0), axis=2)
+                break
+            rows = np.flatnonzero(noises == noise)
             loglik[rows] = np.sum(np.where(valid[rows, None, :], table[cells[rows]], 0.0), axis=2)
         loglik *= cfg.beam_weight
         logw = self.log_weights[robots] + loglik

@@ -268,12 +268,25 @@ class Tracker:
         rows = np.asarray(robots, dtype=int)
         if len(rows) == 0:
             return np.zeros(np.shape(ranges), bool)
-        cfg = self.settings
         poses = np.asarray(poses, float).reshape(-1, 3)
         ranges = np.asarray(ranges, float).reshape(len(rows), -1)
         angles = np.asarray(angles, float)
         self._predict(rows, t)
         lo, hi, near, edge, unexplained = self.segments(poses, ranges, angles)
+        # a robot with no segment and no live track only has its counts cleared; the others' update is row by row
+        busy = np.isfinite(near).any(axis=1) | self.alive[rows].any(axis=1)
+        if not busy.all():
+            self.hits[rows[~busy]] = 0
+            self.misses[rows[~busy]] = 0
+            if busy.any():
+                self._assign(t, rows[busy], poses[busy], lo[busy], hi[busy], near[busy], edge[busy])
+        else:
+            self._assign(t, rows, poses, lo, hi, near, edge)
+        return unexplained
+
+    def _assign(self, t, rows, poses, lo, hi, near, edge) -> None:
+        """Steps 3-5 of the module docstring for robots ``rows`` with their segments (:meth:`segments`)."""
+        cfg = self.settings
         k, c = near.shape
         seg_ok = np.isfinite(near)
         extent = np.where(seg_ok[..., None], hi - lo, 0.0)
@@ -340,7 +353,6 @@ class Tracker:
         self.hits[rows] = np.where(born, 1, np.where(alive, hits, 0))
         self.misses[rows] = np.where(born | ~alive, 0, misses)
         self.alive[rows] = alive | born
-        return unexplained
 
     @staticmethod
     def _centre(lo, hi, size, robot):
