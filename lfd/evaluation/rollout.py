@@ -223,11 +223,14 @@ def _closed_loop(
         depth_noise=world.depth_noise,
     )
     policy.reset(starts)
+    # which robots trace their own estimate beside the true pose (fixed for the run)
+    estimated = onboard.modes != "odometry"
     n_fields = len(TRACE_FIELDS)
     dt = world.command_period
     sensor_every = max(1, int(round(1.0 / (map.sensor.rate * dt))))
     n_max = int(math.ceil(time_limit / dt))
     traces = np.empty((n, n_max + 1, n_fields))
+    rows_now = np.empty((n, n_fields))
     lengths = np.full(n, n_max + 1)
     outcomes = ["timeout"] * n
     used_phase = np.zeros(n)
@@ -239,6 +242,8 @@ def _closed_loop(
 
     def nearest_track(tracks, poses: np.ndarray) -> np.ndarray:
         """x, y, vx, vy (k, 4) of each robot's nearest confirmed track (nan: none)."""
+        if not tracks.valid.any():
+            return np.full((len(poses), 4), np.nan)
         d = np.hypot(tracks.position[..., 0] - poses[:, None, 0], tracks.position[..., 1] - poses[:, None, 1])
         d = np.where(tracks.valid, d, np.inf)
         j = np.argmin(d, axis=1)
@@ -252,13 +257,13 @@ def _closed_loop(
             [
                 np.full(len(rows), world.time),
                 poses,
-                np.where(onboard.modes[rows, None] != "odometry", onboard.estimate[rows], poses),
+                np.where(estimated[rows, None], onboard.estimate[rows], poses),
                 np.zeros((len(rows), 2)),
                 d_obs[rows],
                 bearing[rows],
                 used_phase[rows],
                 clearance,
-                np.where(onboard.modes[rows, None] != "odometry", onboard.reckoned[rows], poses),
+                np.where(estimated[rows, None], onboard.reckoned[rows], poses),
                 track_cols[rows],
             ]
         )
@@ -295,21 +300,17 @@ def _closed_loop(
         # the phase each command was made for (the clock for a policy without one)
         used_phase[act] = policy.last_.get("phase", t)
         poses = world.poses()
-        traces[act, k] = np.column_stack(
-            [
-                np.full(len(act), t),
-                poses,
-                odo[:, :3],
-                v,
-                w,
-                d_obs[act],
-                bearing[act],
-                used_phase[act],
-                world.clearance(),
-                np.where(onboard.modes[act, None] != "odometry", onboard.reckoned[act], poses),
-                track_cols[act],
-            ]
-        )
+        # this period's trace rows, columns TRACE_FIELDS, filled in place
+        row = rows_now[: len(act)]
+        row[:, 0] = t
+        row[:, 1:4] = poses
+        row[:, 4:7] = odo[:, :3]
+        row[:, 7], row[:, 8] = v, w
+        row[:, 9], row[:, 10], row[:, 11] = d_obs[act], bearing[act], used_phase[act]
+        row[:, 12] = world.clearance()
+        row[:, 13:16] = np.where(estimated[act, None], onboard.reckoned[act], poses)
+        row[:, 16:20] = track_cols[act]
+        traces[act, k] = row
         world.step(v, w)
         contact = world.had_contact
         poses = world.poses()

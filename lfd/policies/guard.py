@@ -215,6 +215,15 @@ class SensedGuard:
         lo = self.sensor.range_min if self.sensor is not None else 0.0
         hi = self.sensor.range_max if self.sensor is not None else np.inf
         near = np.isfinite(r) & (r > lo + 1e-6) & (r < hi - 1e-6) & (r <= g.reach)
+        some = near.any(axis=1)
+        if not some.all():
+            # a scan with no point to remember changes nothing else (each robot's memory is its own)
+            self.scan_t[rows[~some]] = t
+            self._memo = None
+            rows, odometry, r, near = rows[some], odometry[some], r[some], near[some]
+            unexplained = None if unexplained is None else np.asarray(unexplained)[some]
+            if not len(rows):
+                return
         cap = g.memory_points
         k = min(max(cap // 2, 1), r.shape[1])
         order = np.argsort(np.where(near, r, np.inf), axis=1, kind="stable")[:, :k]
