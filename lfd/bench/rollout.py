@@ -67,17 +67,24 @@ def free_starts(m, n: int, seed: int) -> np.ndarray:
     return np.column_stack([out[:n], rng.uniform(-np.pi, np.pi, n)])
 
 
+def _trace_diff(a: np.ndarray, b: np.ndarray) -> float:
+    """The largest difference of two traces; a nan in both (no track) is equal, in one only is inf."""
+    if a.shape != b.shape:
+        return float("inf")
+    both = np.isnan(a) & np.isnan(b)
+    d = np.where(both, 0.0, np.abs(a - b))
+    return float(np.where(np.isnan(d), np.inf, d).max(initial=0.0))
+
+
 def _compare(ours, before) -> tuple[int, bool, float]:
-    """Starts with the same outcome, whether every trace is bit-identical, the largest trace difference."""
+    """Starts with the same outcome, whether every trace is bit-identical (nan where the other has nan: the
+    columns of a track not there), the largest trace difference."""
     same = sum(a.outcome == b.outcome for a, b in zip(ours, before))
     equal = all(
-        a.trace.shape == b.trace.shape and np.array_equal(a.trace, b.trace) and a.info == b.info
+        a.trace.shape == b.trace.shape and np.array_equal(a.trace, b.trace, equal_nan=True) and a.info == b.info
         for a, b in zip(ours, before)
     )
-    diff = max(
-        float(np.abs(a.trace - b.trace).max()) if a.trace.shape == b.trace.shape else float("inf")
-        for a, b in zip(ours, before)
-    )
+    diff = max(_trace_diff(a.trace, b.trace) for a, b in zip(ours, before))
     return same, equal, diff
 
 
