@@ -1,15 +1,19 @@
-"""Named channel layouts: which channels a kind of demonstration carries, and their units.
+"""Named channel layouts: which channels a kind of demonstration carries, and their units; the data matrix's
+variables by the channels they name, and the channels the idle trim can read.
 
 A layout is only a convention a source follows (the simulator, a ROS bag import); the demonstration types in
 :mod:`lfd.data.demos` accept any channels. Units are SI strings as a person writes them (``m``, ``rad``,
 ``m/s``); LASA's are ``mm`` and ``mm/s``.
+
+Names only, no numpy: the declared parameters (:mod:`lfd.pipeline.parameters`), which every ``lfd sweep`` checks
+before anything runs, take their choices from here without loading scipy.
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass
 
-__all__ = ["Layout", "TURTLEBOT", "TURTLEBOT_COMMANDS", "LASA"]
+__all__ = ["Layout", "TURTLEBOT", "TURTLEBOT_COMMANDS", "LASA", "VARIABLES", "IDLE_SOURCES"]
 
 
 @dataclass(frozen=True)
@@ -44,3 +48,21 @@ TURTLEBOT_COMMANDS = Layout(names=("v", "omega"), units=("m/s", "rad/s"))
 
 #: The LASA handwriting dataset: pen position [mm], its velocity [mm/s] and acceleration [mm/s^2].
 LASA = Layout(names=("x", "y", "vx", "vy", "ax", "ay"), units=("mm", "mm", "mm/s", "mm/s", "mm/s^2", "mm/s^2"))
+
+#: Variable name -> the data-matrix columns it expands to. Units are the channels': for the Turtlebot t [s];
+#: x, y [m] (world frame); vx, vy [m/s] (world-frame planar velocity, the time derivative of the processed position
+#: on the common time axis); heading [rad, unwrapped]; obstacle_distance [m]; goal_dx, goal_dy [m] (goal minus
+#: position); v [m/s], omega [rad/s] (the recorded odometry controls). Any channel name of the demos is a variable
+#: too, taken as recorded (``("t", "x", "y")`` for a CSV of t, x, y).
+VARIABLES: dict[str, tuple[str, ...]] = {
+    "t": ("t",),
+    "position": ("x", "y"),
+    "velocity": ("vx", "vy"),
+    "heading": ("heading",),
+    "obstacle_distance": ("obstacle_distance",),
+    "goal_delta": ("goal_dx", "goal_dy"),
+    "controls": ("v", "omega"),
+}
+
+#: Values of ``idle_source`` besides None: ``"none"`` is None spelled as a string (for the CLI and the notebooks).
+IDLE_SOURCES = ("auto", "controls", "position", "none")

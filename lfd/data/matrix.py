@@ -7,11 +7,11 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from lfd.data.channels import VARIABLES
 from lfd.data.demos import Demonstration
 from lfd.data.preprocess import (
     DEFAULT_VARIABLES,
     VARIABLE_SOURCES,
-    VARIABLES,
     PreprocessError,
     checked_demo,
     require_channels,

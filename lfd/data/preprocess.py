@@ -37,24 +37,11 @@ import numpy as np
 from scipy import signal
 from scipy.ndimage import median_filter
 
-from lfd.data.channels import TURTLEBOT
+from lfd.data.channels import IDLE_SOURCES, TURTLEBOT
+from lfd.data.channels import VARIABLES as VARIABLES  # re-exported: the state-driven policy and TP-GMM read it here
 from lfd.data.demos import Channels, DemoError, Demonstration, DemoSet, ProcessedDemos, validate
 from lfd.metrics import dtw, wrap_angle
 
-#: Variable name -> the data-matrix columns it expands to. Units are the channels': for the Turtlebot t [s];
-#: x, y [m] (world frame); vx, vy [m/s] (world-frame planar velocity, the time derivative of the processed position
-#: on the common time axis); heading [rad, unwrapped]; obstacle_distance [m]; goal_dx, goal_dy [m] (goal minus
-#: position); v [m/s], omega [rad/s] (the recorded odometry controls). Any channel name of the demos is a variable
-#: too, taken as recorded (``("t", "x", "y")`` for a CSV of t, x, y).
-VARIABLES: dict[str, tuple[str, ...]] = {
-    "t": ("t",),
-    "position": ("x", "y"),
-    "velocity": ("vx", "vy"),
-    "heading": ("heading",),
-    "obstacle_distance": ("obstacle_distance",),
-    "goal_delta": ("goal_dx", "goal_dy"),
-    "controls": ("v", "omega"),
-}
 #: The channels each variable is computed from (velocity: the time derivative of the position channels).
 VARIABLE_SOURCES: dict[str, tuple[str, ...]] = {"velocity": ("x", "y"), "heading": ("theta",)}
 
@@ -75,8 +62,6 @@ _ANGLE_UNITS = {"rad": None, "deg": 360.0}
 _TO_SI = {"m": 1.0, "cm": 1e-2, "mm": 1e-3, "rad": 1.0, "deg": math.pi / 180.0}
 
 
-#: Values of ``idle_source`` besides None: ``"none"`` is None spelled as a string (for the CLI and the notebooks).
-IDLE_SOURCES = ("auto", "controls", "position", "none")
 #: The Savitzky-Golay window [s] of the robot's demonstrations (10 Hz odometry, 15-30 s each).
 ROBOT_WINDOW = 0.9
 #: The default window is at most this fraction of the shortest demonstration's duration.

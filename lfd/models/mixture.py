@@ -356,7 +356,7 @@ class Mixture:
     covariances : array_like, shape (K, D, D)
         Symmetric positive definite.
     columns : sequence of str, optional
-        Names of the D dimensions (see :data:`lfd.data.preprocess.VARIABLES`); ``x0 .. x{D-1}`` when omitted.
+        Names of the D dimensions (see :data:`lfd.data.channels.VARIABLES`); ``x0 .. x{D-1}`` when omitted.
     info : dict, optional
         JSON-serialisable metadata kept with the model (preprocessing, time horizon, selection scores).
     statistics : SufficientStatistics, optional

@@ -208,7 +208,7 @@ def column_kinds(
 ) -> ColumnKinds:
     """Point and vector column groups of a data matrix.
 
-    By default from the variable names of :data:`lfd.data.preprocess.VARIABLES`: ``position`` is a point,
+    By default from the variable names of :data:`lfd.data.channels.VARIABLES`: ``position`` is a point,
     ``velocity`` and ``goal_delta`` are vectors, every other column (``t``, ``obstacle_distance``, controls) is
     invariant. Give ``points``/``vectors`` (groups of column names, all of one length d) for other data, in any
     dimension.
@@ -313,7 +313,7 @@ class TaskParameterizedMixture:
     covariances : array_like, shape (K, P, D, D)
         Symmetric positive definite.
     columns : sequence of str
-        Names of the D columns (world meaning; see :data:`lfd.data.preprocess.VARIABLES`).
+        Names of the D columns (world meaning; see :data:`lfd.data.channels.VARIABLES`).
     frame_names : sequence of str
         Names of the P frames (``start``, ``goal``, ``box0``, ...).
     points, vectors : sequence of sequences of str, optional

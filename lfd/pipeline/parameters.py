@@ -5,11 +5,11 @@ from __future__ import annotations
 import math
 from collections.abc import Mapping, Sequence
 
-from lfd.data.preprocess import IDLE_SOURCES, VARIABLES
-from lfd.data.sources.lasa import SHAPES as LASA_SHAPES
+from lfd.data.channels import IDLE_SOURCES, VARIABLES
+from lfd.data.sources.lasa_shapes import SHAPES as LASA_SHAPES
 from lfd.params import Param, Relation, check
 from lfd.pipeline.artifacts import is_plain_name
-from lfd.policies import registry
+from lfd.policies import names as policy_names
 from lfd.world.maps import MapError, load_map
 
 
@@ -210,7 +210,7 @@ _declare(Param("n_std", 2.0, float, "width of the drawn band, in standard deviat
 # 5. The paper's reference check (§5.2)
 
 #: The policies of :mod:`lfd.policies.registry`, by name.
-POLICIES = tuple(registry.POLICIES)
+POLICIES = policy_names.NAMES
 #: What ``--policy both`` runs: the paper's policy and its state-driven GMR counterpart.
 BOTH_POLICIES = ("time", "state")
 

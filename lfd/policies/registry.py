@@ -3,17 +3,17 @@
 from __future__ import annotations
 
 from lfd.policies.base import UnicyclePolicy
+from lfd.policies.names import NAMES
 from lfd.policies.stable import StablePolicy
 from lfd.policies.state_driven import StateDrivenPolicy
 from lfd.policies.time_driven import TimeDrivenPolicy
 from lfd.world.maps import Map
 
-#: Policy name -> class. "stable" takes a :class:`lfd.models.stable.StableDS` or the mixture it is distilled from.
-POLICIES: dict[str, type[UnicyclePolicy]] = {
-    "time": TimeDrivenPolicy,
-    "state": StateDrivenPolicy,
-    "stable": StablePolicy,
-}
+#: Policy name (:data:`lfd.policies.names.NAMES`) -> class. "stable" takes a :class:`lfd.models.stable.StableDS` or
+#: the mixture it is distilled from.
+POLICIES: dict[str, type[UnicyclePolicy]] = dict(
+    zip(NAMES, (TimeDrivenPolicy, StateDrivenPolicy, StablePolicy), strict=True)
+)
 
 
 def policy_class(name: str) -> type[UnicyclePolicy]:

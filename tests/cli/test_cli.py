@@ -50,11 +50,14 @@ def test_module_entry_point_runs():
         ("view", {"lfd.cli.view"}),
         ("bench", {"lfd.cli.bench"}),
         ("fit", {"lfd.cli.pipeline", "lfd.cli.layouts", "lfd.cli.options"}),
+        ("sweep", {"lfd.cli.sweep", "lfd.cli.options"}),
     ],
 )
 def test_help_imports_only_the_commands_group(command, group):
     """``lfd --help`` imports no command group and ``lfd <command> --help`` only its own: the groups between them
-    import every layer of lfd (the simulator, scikit-learn, papermill)."""
+    import every layer of lfd (the simulator, scikit-learn, papermill). ``lfd sweep`` (the runner, the lock, the
+    parameter check) loads no scikit-learn: every sweep, each of its workers and the tests' many sweep processes
+    would pay its 1.5 s of CPU."""
     argv = [command, "--help"] if command else ["--help"]
     code = (
         f"import sys\nfrom lfd.cli.main import main\ntry:\n    main({argv!r})\nexcept SystemExit:\n    pass\n"
