@@ -6,6 +6,13 @@ import sys
 
 import pytest
 
+# One BLAS and OpenMP thread per test process, as the project kernel has (its kernelspec sets the same): the pytest
+# workers share the cores with each other and with the kernels and processes they start, and OpenBLAS's threads
+# spin while they wait for work (at two threads on two cores the in-process closed-loop and model tests took 1.2x
+# the CPU). Set before numpy is first imported; processes the tests start inherit it.
+for _var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
+    os.environ.setdefault(_var, "1")
+
 
 @pytest.fixture(scope="session")
 def lfd_kernel(tmp_path_factory):
