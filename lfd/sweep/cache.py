@@ -206,6 +206,9 @@ def import_closure(roots: Iterable[str], package_dir: str | Path | None = None) 
     named: set[str] = set()
     todo = list(roots)
     seen: set[str] = set()
+    # Every prefix of every name is looked up once: a.b of a.b.c and of a.b.d is the same file (or none), and the
+    # look-ups (two stats each) were most of the time of a sweep's keys.
+    looked_up: set[str] = set()
     while todo:
         name = todo.pop()
         if name in seen:
@@ -218,6 +221,9 @@ def import_closure(roots: Iterable[str], package_dir: str | Path | None = None) 
         # Importing a.b.c runs a, a.b and a.b.c; for an attribute (a.b.f) the longest module prefix is the one.
         for i in range(1, len(parts) + 1):
             module = ".".join(parts[:i])
+            if module in looked_up:
+                continue
+            looked_up.add(module)
             path = package.file(module)
             if path is None or path in files:
                 continue
