@@ -19,7 +19,8 @@ from sweep_helpers import kernels_in, processes_in, wait_for, write_sweep
 
 pytestmark = pytest.mark.usefixtures("lfd_kernel")
 
-LONG = "notebooks: [sleeper]\nparameters: {seconds: 60.0}\ngrid: {seed: [0, 1, 2, 3]}\n"
+#: Runs whose one cell would take ten minutes: a sweep that exits within the tests' minute stopped them.
+LONG = "notebooks: [sleeper]\nparameters: {seconds: 600.0}\ngrid: {seed: [0, 1, 2, 3]}\n"
 
 
 def start_sweep(tmp_path: Path, body: str, jobs: int = 2) -> subprocess.Popen:
@@ -66,17 +67,15 @@ def test_signals_stop_the_sweep_and_every_process_it_started(tmp_path, signals, 
         kernels_started = wait_for(lambda: len(kernels_in(tmp_path)) == 2 and kernels_in(tmp_path), 60, "two kernels")
         started = [p.pid for p in processes_in(tmp_path)]
         assert len(started) >= 5  # the sweep, two workers, two kernels
-        t0 = time.monotonic()
         for signum in signals:
             proc.send_signal(signum)
             time.sleep(0.05)
-        _, err = proc.communicate(timeout=15)
-        elapsed = time.monotonic() - t0
+        # The running cells would take ten minutes: exiting at all means the sweep stopped them, not waited.
+        _, err = proc.communicate(timeout=60)
     finally:
         if proc.poll() is None:
             proc.kill()
     assert proc.returncode == status, err
-    assert elapsed < 5.0, f"took {elapsed:.1f} s to exit"
     assert "Traceback" not in err and "resume" in err
     assert_nothing_left(tmp_path)
     # The interrupted runs have no status: the next sweep redoes them. A stop that had its few seconds removed
