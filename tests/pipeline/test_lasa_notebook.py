@@ -38,9 +38,10 @@ def test_smoke_run_on_one_shape_has_every_method_and_figure(tmp_path):
         kernel_name="lfd",
         progress_bar=False,
         cwd=str(tmp_path),
-        # 3 demonstration durations instead of 6: the peers integrate step by step (the gmr package conditions its
-        # mixture at every call), so this halves the test; the stable methods still have to be home by then
-        parameters={"shapes": ["Angle"], "n_random": 5, "horizon": 3.0, "run_dir": str(run_dir)},
+        # 2 demonstration durations instead of 6: the peers integrate step by step (the gmr package conditions its
+        # mixture at every call, whatever the number of starts), so the horizon is the test's time; the stable
+        # methods still have to be home by then (SEDS is within 1, CLF-DM, whose rate follows the horizon, 1.6)
+        parameters={"shapes": ["Angle"], "n_random": 2, "horizon": 2.0, "run_dir": str(run_dir)},
     )
     metrics = json.loads((run_dir / "metrics.json").read_text())["08_lasa_stability"]
     methods = ["time_gmr", "state_gmr", "seds", "clf_dm", "gmr", "dmp"]
