@@ -72,17 +72,20 @@ class _Package:
     def __init__(self, package_dir: Path):
         self.dir = Path(package_dir).resolve()
         self.name = self.dir.name
+        self._dir = str(self.dir)
 
     def file(self, module: str) -> Path | None:
         """The source file of a module or package of this package, None if it is not one."""
         parts = module.split(".")
         if parts[0] != self.name:
             return None
-        base = self.dir.joinpath(*parts[1:])
-        if (base / "__init__.py").is_file():
-            return base / "__init__.py"
-        if base.with_suffix(".py").is_file() and parts[1:]:
-            return base.with_suffix(".py")
+        # os.path on strings: a closure looks up hundreds of names, and building Paths for them took longer than
+        # the two stats
+        base = os.path.join(self._dir, *parts[1:])
+        if os.path.isfile(os.path.join(base, "__init__.py")):
+            return Path(base, "__init__.py")
+        if parts[1:] and os.path.isfile(base + ".py"):
+            return Path(base + ".py")
         return None
 
     def module_name(self, path: Path) -> str:
@@ -237,10 +240,10 @@ def import_closure(roots: Iterable[str], package_dir: str | Path | None = None) 
 
 def files_hash(files: Iterable[Path], root: Path | None = None) -> str:
     """Hash of files' contents and of their paths relative to ``root`` (default: the package's parent)."""
-    root = Path(root) if root is not None else PACKAGE_DIR.parent
+    root = (Path(root) if root is not None else PACKAGE_DIR.parent).resolve()
     h = hashlib.sha256()
     for f in sorted(files):
-        h.update(str(Path(f).resolve().relative_to(root.resolve())).encode())
+        h.update(str(Path(f).resolve().relative_to(root)).encode())
         h.update(b"\0")
         h.update(Path(f).read_bytes())
         h.update(b"\0")
