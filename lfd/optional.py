@@ -91,7 +91,11 @@ class _LazyModule(types.ModuleType):
         return module
 
     def __getattr__(self, attr: str):
-        return getattr(self._load(), attr)
+        # Kept in the proxy once read: Python calls __getattr__ only after the normal look-up has failed, which
+        # costs microseconds (the simulator reads pybullet's functions thousands of times a rollout).
+        value = getattr(self._load(), attr)
+        self.__dict__[attr] = value
+        return value
 
     def __dir__(self):
         return dir(self._load())
