@@ -9,7 +9,7 @@ JOBS   ?= 2
 SWEEP  ?= params/paper.yaml
 RUN    ?=
 
-.PHONY: reproduce test venv lock demos view lab screenshots clean-results
+.PHONY: reproduce test venv lock ros-deps demos view lab screenshots clean-results
 
 # Python caches the byte code of what it imports (.venv, lfd/__pycache__): where PYTHONDONTWRITEBYTECODE is set,
 # every process of the tests and sweeps (each kernel, worker and CLI call) would compile its imports from source.
@@ -43,6 +43,23 @@ reproduce: $(STAMP)
 	$(PY) -m lfd sweep $(SWEEP) --jobs $(JOBS)
 	$(PY) -m lfd report results/$(basename $(notdir $(SWEEP))) $(PUBLISH)
 
+# ROS 1 Noetic, as Debian packages it for the system's Python 3.11, for the ROS tests (tests/ros) and 'lfd ros':
+# installed when it is missing and this runs as root with apt-get (quietly; a no-op once installed). Otherwise the
+# ROS tests skip, each saying the apt-get command. lfd reaches rospy from the venv without Debian's numpy.
+ROS_DEBS := ros-core python3-rospy python3-nav-msgs python3-sensor-msgs python3-geometry-msgs python3-tf2-msgs \
+            python3-rosbag
+ROS_DIRS := $(addprefix /usr/lib/python3/dist-packages/,rospy nav_msgs sensor_msgs geometry_msgs tf2_msgs rosbag)
+ros-deps:
+	@if ! command -v rosmaster >/dev/null 2>&1 || ! ls -d $(ROS_DIRS) >/dev/null 2>&1; then \
+	    if [ "$$(id -u)" = 0 ] && command -v apt-get >/dev/null 2>&1; then \
+	        echo "installing ROS 1 Noetic (Debian: $(ROS_DEBS)) for the ROS tests"; \
+	        export DEBIAN_FRONTEND=noninteractive; \
+	        apt-get install -y -qq --no-install-recommends $(ROS_DEBS) >/dev/null 2>&1 || \
+	        { apt-get update -qq >/dev/null 2>&1 && apt-get install -y -qq --no-install-recommends $(ROS_DEBS) >/dev/null 2>&1; } || \
+	        echo "could not install ROS 1 Noetic: the ROS tests will skip"; \
+	    fi; \
+	fi
+
 # requirements.lock again after a change of pyproject.toml's dependencies (tests/test_lock.py checks that the two
 # agree): every package for Python 3.11 on any platform, at the versions uv resolves to now.
 lock:
@@ -55,7 +72,7 @@ lock:
 # for a kernel or a process, and mypy takes 15 s of one core from a fresh clone. Its report follows theirs.
 # TEST_JOBS workers, one more than JOBS (the cores) to use that idle time.
 TEST_JOBS ?= $(shell echo $$(($(JOBS) + 1)))
-test: $(STAMP)
+test: $(STAMP) ros-deps
 	$(VENV)/bin/ruff check lfd tests docs
 	$(VENV)/bin/ruff format --check lfd tests docs
 	$(VENV)/bin/mypy > $(VENV)/mypy.log 2>&1 & mypy=$$!; \

@@ -7,7 +7,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from lfd.models.gmr import GMR
 from lfd.policies.base import (
+    OBSTACLE_VIEW,
     Limits,
     Observation,
     UnicyclePolicy,
@@ -17,11 +19,13 @@ from lfd.policies.base import (
     check_fields,
     check_names,
     fused_velocity,
-    gmr_of,
     mixture_duration,
     one_robot,
     output_slices,
+    reading_within,
+    wait_factor,
 )
+from lfd.policies.guard import Guard
 from lfd.policies.unicycle import Fusion, fclip, fhypot, fmax, fmin, inv2
 
 #: The GMR outputs the metric can use.
@@ -62,6 +66,11 @@ class TimeDrivenSettings:
         ``σ² = σ̂² + obstacle_noise²`` [m²]: the sensed distance is the shortest range of a narrow scan, so it
         depends on the heading as much as on the position; where all demonstrations arrive alike (at the goal)
         σ̂ is millimetres, and without the floor a robot arriving at another heading would be held off the goal.
+    obstacle_view : float
+        Field of view [rad] of the learned obstacle distance (default :data:`lfd.policies.base.OBSTACLE_VIEW`,
+        the demonstrations' Kinect): from a wider scan (a 360° lidar) the policy reads the nearest range within it
+        (:func:`lfd.policies.base.reading_within`); behind the robot a lidar sees what the demonstrations never
+        measured, and the one-sided term held robots off the goal beside a box they had passed.
     retrieval : {"precomputed", "live"}
         GMR on time does not depend on the robot: "precomputed" tabulates the retrieved means and covariances
         every ``grid_step`` [s] once and interpolates them linearly; "live" queries GMR every period.
@@ -69,6 +78,12 @@ class TimeDrivenSettings:
         [s], see ``retrieval``.
     duration : float, optional
         Length [s] of the mixture's time axis; default :func:`lfd.policies.base.mixture_duration`.
+    wait_horizon, wait_margin : float
+        The wait for tracked obstacles (:func:`lfd.policies.base.wait_factor`): over ``wait_horizon`` [s] the
+        robot keeps the largest share of its velocity that passes no track within its radius plus
+        ``wait_margin`` [m] (plus the track's half diagonal), and its phase waits with it. 0 horizon: no wait.
+    guard : lfd.policies.guard.Guard
+        The guard on v every command passes last: no motion into a sensed obstacle (:mod:`lfd.policies.guard`).
     """
 
     limits: Limits = Limits()
@@ -81,15 +96,23 @@ class TimeDrivenSettings:
     obstacle_sigmas: float = 2.0
     obstacle_weight: float = 50.0
     obstacle_noise: float = 0.15
+    obstacle_view: float = OBSTACLE_VIEW
     retrieval: str = "precomputed"
     grid_step: float = 0.01
     duration: float | None = None
+    wait_horizon: float = 3.0
+    wait_margin: float = 0.15
+    guard: Guard = Guard()
 
     def __post_init__(self):
         if not isinstance(self.limits, Limits):
             raise ValueError(f"TimeDrivenSettings.limits must be a Limits, got {self.limits!r}")
+        if not isinstance(self.guard, Guard):
+            raise ValueError(f"TimeDrivenSettings.guard must be a lfd.policies.guard.Guard, got {self.guard!r}")
         check_fields(self, positive=("k_heading", "horizon", "lag_scale", "max_rate", "grid_step"))
+        check_fields(self, positive=("obstacle_view",))
         check_fields(self, non_negative=("obstacle_weight", "obstacle_noise"), finite=("obstacle_sigmas",))
+        check_fields(self, non_negative=("wait_horizon", "wait_margin"))
         if self.duration is not None:
             check_fields(self, positive=("duration",))
         check_choice(self, "phase", ("progress", "clock"))
@@ -118,7 +141,7 @@ class TimeDrivenPolicy(UnicyclePolicy):
         self.variables = tuple(v for v in VARIABLES if v in settings.variables)
         # Phase and lag need the retrieved position and velocity even when the metric leaves one out.
         outputs = tuple(v for v in VARIABLES if v in self.variables or v in ("position", "velocity"))
-        self.gmr = gmr_of(mixture, ("t",), outputs)
+        self.gmr = GMR(mixture, ("t",), outputs)
         self._slices = output_slices(self.gmr, outputs)
         self.duration = float(mixture_duration(mixture) if settings.duration is None else settings.duration)
         self._d_out = len(self.gmr.output_columns)
@@ -185,7 +208,8 @@ class TimeDrivenPolicy(UnicyclePolicy):
         """
         robots = self.robot_rows(observation)
         settings = self.settings
-        odo, d_obs, bearing = observation.odometry, observation.obstacle_distance, observation.obstacle_bearing
+        odo = observation.odometry
+        d_obs, bearing = reading_within(observation, self.settings.obstacle_view)
         n = len(odo)
         x1, x2, theta = odo[:, 0], odo[:, 1], odo[:, 2]
         clock = settings.phase == "clock"
@@ -241,10 +265,34 @@ class TimeDrivenPolicy(UnicyclePolicy):
                 fusion, settings, means[:, 2, i], covs[:, 2, i, i], d_obs, bearing, theta, x1, x2
             )
         target, u = fused_velocity(fusion, x1, x2, h)
+        wait = np.ones(n)
+        if settings.wait_horizon > 0:
+            # a tracked obstacle about to cross the way: slow down, the clock with the robot, and let it pass
+            wait = wait_factor(
+                u,
+                odo[:, :2],
+                observation.tracks,
+                radius=settings.guard.radius,
+                horizon=settings.wait_horizon,
+                margin=settings.wait_margin,
+            )
+            u = u * wait[:, None]
+        u = self.modulated(observation, u)
         v, w = self.to_unicycle(u, theta)
+        asked = v
+        v = self.guarded(observation, v)
         if not clock:
-            self._phase[robots] = np.minimum(phase + rate * settings.limits.command_period, self.duration)
-        self.last_ = dict(phase=s, target=target, u=u, lag=lag, rate=rate, obstacle_active=obstacle_active)
+            self._phase[robots] = np.minimum(phase + wait * rate * settings.limits.command_period, self.duration)
+        self.last_ = dict(
+            phase=s,
+            target=target,
+            u=u,
+            lag=lag,
+            rate=rate,
+            obstacle_active=obstacle_active,
+            guarded=v < asked,
+            wait=wait,
+        )
         return v, w
 
     def command(
@@ -254,9 +302,11 @@ class TimeDrivenPolicy(UnicyclePolicy):
         one, computed on Python floats with the same operations in the same order (the same numbers, bit for bit;
         ``tests/policies/test_interface.py``), for a robot driven one command at a time."""
         obs = one_robot(self.n_robots, t, odometry, obstacle_distance, obstacle_bearing)
-        if obs is None:
+        if obs is None or not self.guard_idle_one():
             return super().command(t, odometry, obstacle_distance, obstacle_bearing)
+        # no scan and no tracks: the reading is the one given, no wait, and the guard has nothing to act on
         t, (x1, x2, theta, _, _), d_obs, bearing = obs
+        self.guard_observe_one(t, x1, x2)
         settings = self.settings
         clock = settings.phase == "clock"
         phase = t if clock else float(self._phase[0])
@@ -299,9 +349,19 @@ class TimeDrivenPolicy(UnicyclePolicy):
         xs1, xs2 = fusion.solve()
         u1, u2 = (xs1 - x1) / h, (xs2 - x2) / h
         v, w = self.to_unicycle_one(u1, u2, theta)
+        wait = 1.0
         if not clock:
-            self._phase[0] = fmin(phase + rate * settings.limits.command_period, self.duration)
-        self.last_ = dict(phase=s, target=(xs1, xs2), u=(u1, u2), lag=lag, rate=rate, obstacle_active=obstacle_active)
+            self._phase[0] = fmin(phase + wait * rate * settings.limits.command_period, self.duration)
+        self.last_ = dict(
+            phase=s,
+            target=(xs1, xs2),
+            u=(u1, u2),
+            lag=lag,
+            rate=rate,
+            obstacle_active=obstacle_active,
+            guarded=False,
+            wait=wait,
+        )
         return v, w
 
     def _retrieve_one(self, phases) -> list[list[float]]:

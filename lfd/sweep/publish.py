@@ -61,8 +61,13 @@ HEADLINE = (
     Column("06_generalization.wide_success_rate", "(wide)"),
     Column("06_generalization.moving_success_rate", "(moving box)"),
     Column("06_generalization.conditions.noise/demo.success_rate", "(noise)"),
+    Column("06_generalization.grid_success_rate", "(free space)"),
     Column("06_generalization.policies.state.success_rate", "state-driven"),
+    Column("06_generalization.policies.state.grid_success_rate", "(free space)"),
     Column("06_generalization.policies.stable.success_rate", "stable"),
+    Column("06_generalization.policies.stable.moving_success_rate", "(moving box)"),
+    Column("06_generalization.sensors.lidar.policies.stable.moving_success_rate", "(moving box, lidar)"),
+    Column("06_generalization.policies.stable.grid_success_rate", "(free space)"),
 )
 
 
@@ -220,7 +225,18 @@ def _headline(summary_rows: list[dict], spec, group_by: tuple[str, ...], prov: d
         [
             f"Mean ± sample std over the runs of a row, one per `{spec.over}`; every column is in "
             f"[summary.md]({summary_link}). Success is "
-            "the closed-loop success rate from new starts: goal reached, no contact, within the time limit.",
+            "the closed-loop success rate from new starts: goal reached, no contact, within the time limit."
+            + (
+                " Columns marked lidar: the same starts with a 360° lidar in place of the Kinect's 57° scan."
+                if any(".sensors." in c.metric for c in cols)
+                else ""
+            )
+            + (
+                " The free-space columns start from the whole free space, not the demonstrations' region: every "
+                "cell of notebook 06's success map, at each of its headings."
+                if any("grid_success_rate" in c.metric for c in cols)
+                else ""
+            ),
             "",
             *lines,
             "",

@@ -7,7 +7,7 @@ import pytest
 
 from lfd.cli.main import UsageError, build_parser, main
 
-SUBCOMMANDS = ("demos", "fit", "update", "rollout", "sweep", "report", "view", "import", "export", "bench")
+SUBCOMMANDS = ("demos", "fit", "update", "rollout", "sweep", "report", "view", "import", "export", "bench", "ros")
 
 
 def test_every_subcommand_is_listed_and_has_help(capsys):
@@ -49,7 +49,7 @@ def test_module_entry_point_runs():
         (None, set()),
         ("view", {"lfd.cli.view"}),
         ("bench", {"lfd.cli.bench"}),
-        ("fit", {"lfd.cli.pipeline", "lfd.cli.layouts", "lfd.cli.options"}),
+        ("fit", {"lfd.cli.pipeline", "lfd.cli.layouts", "lfd.cli.grid", "lfd.cli.options"}),
         ("sweep", {"lfd.cli.sweep", "lfd.cli.options"}),
     ],
 )

@@ -12,6 +12,7 @@ import pytest
 
 from lfd.bench.control import synthetic_mixture
 from lfd.policies.base import Policy
+from lfd.policies.guard import Guard
 from lfd.policies.stable import StablePolicy, StableSettings, stable_from_mixture
 from lfd.policies.state_driven import StateDrivenPolicy, StateDrivenSettings
 from lfd.policies.time_driven import TimeDrivenPolicy, TimeDrivenSettings
@@ -55,9 +56,11 @@ def run_both_ways(policy: Policy, starts, steps: int, t0: float = 0.0) -> int:
             vw = np.array(got)
             pose = unicycle_step(pose[None], vw[:1], vw[1:], 0.05)[0]
             compared += 1
-        for name, value in vars(fast).items():  # the robot's state (phase, memory) ends the same too
+        # the robot's state (phase, memory, the guard's odometer) ends the same too
+        for name, value in [*vars(fast).items(), *(("guard." + k, v) for k, v in vars(fast._guard).items())]:
             if isinstance(value, np.ndarray):
-                np.testing.assert_array_equal(value, getattr(batch, name), err_msg=name)
+                other = getattr(batch._guard, name[6:]) if name.startswith("guard.") else getattr(batch, name)
+                np.testing.assert_array_equal(value, other, err_msg=name)
     return compared
 
 
@@ -72,8 +75,9 @@ STARTS = [(1.0, 2.5, 0.3), (2.0, 4.0, -2.5), (0.6, 1.2, 1.6)]
         TimeDrivenSettings(retrieval="live"),
         TimeDrivenSettings(variables=("position", "velocity"), horizon=0.05),
         TimeDrivenSettings(obstacle_sigmas=-1.0, obstacle_weight=200.0),
+        TimeDrivenSettings(guard=Guard(boxes=load_map("task2").boxes)),
     ],
-    ids=["default", "clock", "live", "position+velocity", "obstacle-always"],
+    ids=["default", "clock", "live", "position+velocity", "obstacle-always", "guard-knows-boxes"],
 )
 def test_time_driven(task, settings):
     m, mixture, _ = task

@@ -46,8 +46,9 @@ def test_stable_field_is_goal_relative_and_drives_the_unicycle_home(task1_model)
 
 
 def test_obstacle_speed_from_successive_ranges(task1_model):
-    # A wall ahead (+x) approaches a robot standing still at 0.4 m/s: the range falls by 0.04 m per 0.1 s scan.
-    policy = StablePolicy(task1_model, (5.0, 3.0), StableSettings(memory=0.0))
+    # A wall ahead (+x) approaches a robot standing still at 0.4 m/s: the range falls by 0.04 m per 0.1 s scan
+    # (with the estimate switched on: by default sensed surfaces are static and moving ones come from tracks).
+    policy = StablePolicy(task1_model, (5.0, 3.0), StableSettings(memory=0.0, max_obstacle_speed=0.5))
     speeds = []
     for k in range(10):
         t = 0.1 * k
@@ -303,3 +304,15 @@ def test_many_robots_at_once_are_each_robot_alone_bit_for_bit(task2_field):
         pose[rows] = unicycle_step(pose[rows], v, w, 0.05)
     with pytest.raises(ValueError, match="not among the 7 robots"):
         policy.commands(Observation(t0, np.zeros((1, 5)), [1.0], [0.0], robots=[99]))
+
+
+def test_near_the_goal_a_surface_beyond_it_does_not_modulate_but_farther_out_it_does(task1_model):
+    """A wall 1.13 m ahead: 0.2 m before the goal it lies beyond the ball round the goal through the robot and
+    leaves the field as learned (the last stretch in need not pass it); 2.2 m before the goal it modulates."""
+    goal = np.array([5.0, 3.0])
+    for x, modulated in ((4.8, False), (2.8, True)):
+        policy = StablePolicy(task1_model, goal)
+        policy.command(0.0, np.array([x, 3.0, 0.0, 0.0, 0.0]), 1.13, 0.0)
+        assert bool(np.ravel(policy.last_["modulated"])[0]) is modulated, x
+        if not modulated:
+            np.testing.assert_array_equal(policy.last_["u"], policy.last_["field"])

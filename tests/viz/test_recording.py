@@ -62,7 +62,34 @@ def _write_run(run_dir, run_name):
     with record.open_recording(run_dir, "06_generalization", run_name, m) as rec:
         for i, outcome in enumerate(["goal", "contact", "timeout", "goal"]):
             rec.log_rollout("static/demo", i, t, np.column_stack([xy, np.zeros_like(t)]), outcome)
+        # one robot's particles and tracks (two slots, the second empty until half-way)
+        k = len(t)
+        valid = np.column_stack([np.ones(k, bool), t > 2.0])
+        perception = {
+            "t": t,
+            "particles": np.repeat(np.column_stack([xy, np.zeros_like(t)])[:, None, :], 5, axis=1),
+            "track_position": np.repeat(xy[:, None, :] + 1.0, 2, axis=1),
+            "track_velocity": np.full((k, 2, 2), 0.1),
+            "track_half_size": np.full((k, 2, 2), 0.2),
+            "track_valid": valid,
+        }
+        rec.log_perception("moving/demo", np.column_stack([t, xy, xy + 0.01]), perception)
+        rec.log_success_maps(_success_map(m), main="time")
     return t
+
+
+def _success_map(m):
+    """A success map of one policy on 1 m cells, two headings each, every other start reaching the goal."""
+    from lfd.evaluation.grid import GridResult, free_space_grid
+
+    grid = free_space_grid(m, 1.0, 2)
+    outcome = (np.arange(grid.n_starts) % 2).astype(np.int8)
+    run = {
+        "outcome": outcome,
+        "time_to_goal": np.where(outcome == 0, 5.0, np.nan),
+        "min_clearance": np.ones(len(outcome)),
+    }
+    return GridResult(m.name, grid, 0, {("time", "static"): run})
 
 
 def _rgb(packed: int) -> int:
@@ -105,12 +132,19 @@ def test_recordings_read_back_with_entities_times_and_one_id(tmp_path):
         "world/gmr/now": t,
         "world/rollouts/static/demo/3/pose": t,
         "world/rollouts/static/demo/3/heading": t,
+        "world/perception/moving/demo/particles": t,
+        "world/perception/moving/demo/truth": t,
+        "world/perception/moving/demo/estimate": t,
+        "world/perception/moving/demo/tracks": t,
+        "world/perception/moving/demo/track_velocities": t,
     }
     for entity, times in timed.items():
         np.testing.assert_allclose(rec.times(entity), times, atol=1e-9, err_msg=entity)
     assert "Scalars:scalars" in rec.components["controls/computed/v"]
     assert "Points2D:positions" in rec.components["world/rollouts/static/demo/3/pose"]
     assert "Boxes2D:half_sizes" in rec.components["world/map/obstacles"]
+    assert "Boxes2D:centers" in rec.components["world/perception/moving/demo/tracks"]
+    assert "Arrows2D:vectors" in rec.components["world/perception/moving/demo/track_velocities"]
 
 
 def test_every_file_opens_alone_with_map_y_up_transform_layout_and_name(tmp_path):
@@ -431,3 +465,39 @@ def test_a_group_of_rollouts_is_one_entity_per_outcome(tmp_path):
     np.testing.assert_allclose(headings[6][1], 0.3 * np.array([np.cos(0.6), np.sin(0.6)]), atol=1e-6)
     with record.open_recording(tmp_path / "bad", "x", "s/x") as bad, pytest.raises(ValueError, match="'crashed'"):
         bad.log_rollouts("static/demo", [(runs[0][0], runs[0][1], "crashed")])
+
+
+def test_success_maps_are_images_on_their_cells_under_the_map(tmp_path):
+    """One image per (policy, condition), one pixel per cell: placed on the grid's cells in metres (row 0 the
+    bottom row, which the world's mirrored y draws at the bottom), under the map, the main policy's on top;
+    cells off the grid transparent; red for no success, green for all."""
+    from lfd.evaluation.grid import GridResult, free_space_grid
+
+    m = load_map("task1")
+    grid = free_space_grid(m, 1.0, 2)
+    outcome = np.zeros(grid.n_starts, dtype=np.int8)
+    outcome[grid.cells[:, 0].repeat(2) == 0] = 1  # the bottom row of cells fails
+    run = {
+        "outcome": outcome,
+        "time_to_goal": np.where(outcome == 0, 5.0, np.nan),
+        "min_clearance": np.ones(len(outcome)),
+    }
+    result = GridResult("task1", grid, 0, {("time", "static"): run, ("state", "static"): dict(run)})
+    with record.Recorder(tmp_path / "g.rrd", "g", m) as rec:
+        rec.log_success_maps(result, main="time")
+    rgba = record.success_rgba(result, "time")
+    assert rgba.shape == (6, 6, 4) and rgba.dtype == np.uint8
+    assert np.all(rgba[0, [c for c in range(6) if (0, c) in map(tuple, grid.cells)], :3] == (215, 35, 35))
+    iy, ix = grid.cells[-1]
+    assert tuple(rgba[iy, ix, :3]) == (20, 150, 60) and rgba[iy, ix, 3] > 0
+    off = np.ones((6, 6), dtype=bool)
+    off[grid.cells[:, 0], grid.cells[:, 1]] = False
+    assert off.any() and np.all(rgba[off, 3] == 0)
+    contents = viewer.read_recording(tmp_path / "g.rrd")
+    image = contents.static["world/grid/time/static"]
+    assert image["Image:format"][0]["width"] == 6 and image["Image:format"][0]["height"] == 6
+    assert image["Transform3D:translation"] == [[0.0, 0.0, 0.0]] and image["Transform3D:scale"] == [[1.0, 1.0, 1.0]]
+    below = contents.static["world/grid/state/static"]["Image:draw_order"][0]
+    assert below < image["Image:draw_order"][0] < contents.static["world/map/obstacles"]["Boxes2D:draw_order"][0]
+    views = {v.name: v for views in contents.views.values() for v in views}
+    assert "+ /world/grid/**" in views["Rollouts"].contents
