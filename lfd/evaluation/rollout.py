@@ -40,6 +40,7 @@ from pathlib import Path
 import numpy as np
 
 from lfd import metrics
+from lfd.evaluation.names import CONDITIONS, REGIONS
 from lfd.evaluation.onboard import (
     Onboard,
     check_localisation,
@@ -53,8 +54,6 @@ from lfd.world.perception.field import nearest_reading
 from lfd.world.references import reference_lengths
 from lfd.world.sim import MultiRobotWorld
 
-CONDITIONS = ("static", "moving", "noise", "moving+noise")
-REGIONS = ("demo", "wide")
 #: Sensor noise of the "noise" conditions: std of odometry v [m/s] and ω [rad/s], and of each depth range [m].
 NOISE = {"odometry": 0.03, "depth": 0.03}
 #: How far the wide region extends beyond the demonstrations' start region on each side [m].
