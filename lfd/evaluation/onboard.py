@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from lfd.evaluation.names import LOCALISATION, OBSTACLES
 from lfd.policies.unicycle import unicycle_step
 from lfd.world.maps import Map
 from lfd.world.perception.field import LikelihoodField
@@ -25,9 +26,6 @@ from lfd.world.perception.localisation import ParticleFilter, ParticleSettings
 from lfd.world.perception.tracking import Tracker, TrackerSettings, Tracks, map_tracks, no_tracks
 
 __all__ = ["LOCALISATION", "OBSTACLES", "Onboard", "perception_seeds"]
-
-LOCALISATION = ("particles", "dead_reckoning", "odometry")
-OBSTACLES = ("sensed", "map")
 
 
 def check_localisation(value: str) -> str:
