@@ -104,6 +104,8 @@ def test_one_run_of_the_default_sweep_gives_its_published_metrics(tmp_path, caps
         if v != "" and (any(f".conditions.{c}." in k for c in LEFT_OUT.values()) or k.endswith(".wide_success_rate"))
     }
     assert left_out and {k for k, v in published.items() if v != "" and mine.get(k, "") == ""} == left_out
+    # The pose error at the end is a median over every noisy condition's, noise/demo's among them.
+    left_out |= {k for k in published if k.endswith(".pose_error_end") and ".conditions." not in k}
     # repr of the same double is the same text: this compares the numbers bit for bit.
     compared = [k for k in published if k not in left_out]
     assert len(compared) > 200
