@@ -4,7 +4,7 @@ What is covered: one run of the default sweep (task 1, K = 6, seed 0), its six n
 machinery with the sweep file's parameters and published with ``lfd report --publish``. Every metric it gives must
 equal, bit for bit, that run's row of docs/results/runs.csv: all of notebooks 01-05, and of notebook 06 the three
 policies on the demo region's static, moving-box and moving-box + noise starts (the headline's static success of
-each policy among them), 317 of the row's 481 values. Two cuts keep it cheap without changing a number: 01-06 run
+each policy among them), 1,086 of the row's 1,614 values. Two cuts keep it cheap without changing a number: 01-06 run
 in one kernel (the sweep's cache of 01-02 only copies their files), and 06 leaves out the wide region's and the
 noise condition's starts (50 each): every condition draws its own starts and noise streams
 (``lfd.pipeline.start_seed``, one stream per start), so the others' numbers do not depend on them. The published
