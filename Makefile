@@ -69,7 +69,7 @@ lock:
 
 # Lint and format check, then the tests and the static type check (files in pyproject.toml) side by side: the tests
 # (pytest-xdist; a worker that runs out of tests takes half of another's) leave a core idle whenever a worker waits
-# for a kernel or a process, and mypy takes 15 s of one core from a fresh clone. Its report follows theirs.
+# for a kernel or a process, and mypy takes 8 s of one core from a fresh clone. Its report follows theirs.
 # TEST_JOBS workers, one more than JOBS (the cores) to use that idle time.
 TEST_JOBS ?= $(shell echo $$(($(JOBS) + 1)))
 test: $(STAMP) ros-deps
