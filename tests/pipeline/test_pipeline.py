@@ -1,9 +1,8 @@
-"""The one pipeline: its declared parameters, the notebooks' literal defaults, and the CLI and the notebooks giving
-the same numbers for the same parameters."""
+"""The one pipeline: its declared parameters and the notebooks' literal defaults (that the CLI and the notebooks give
+the same numbers for the same parameters: tests/pipeline/test_notebooks.py)."""
 
 from __future__ import annotations
 
-import json
 import math
 from pathlib import Path
 
@@ -191,67 +190,3 @@ def test_fit_from_demos_and_fit_command(tmp_path):
     with pytest.raises(ParameterError, match="n_components: 'six' is not a whole number"):
         cli_pipeline.fit_command(path, tmp_path / "x.npz", n_components="six")
     assert not (tmp_path / "x.npz").exists()
-
-
-# --------------------------------------------------------------------------------------------- CLI == notebooks
-def test_cli_and_notebooks_give_the_same_numbers(smoke_sweep, tmp_path, capsys):
-    """``lfd demos`` + ``lfd fit`` + ``lfd rollout`` with params/smoke.yaml's parameters against its K = auto run
-    (notebooks 01, 02, 03 and 06 under papermill, as the smoke sweep test executes them): the same demos, K,
-    scores, likelihood, model and closed-loop summary."""
-    from lfd.cli.main import main
-
-    failed, sweep_dir = smoke_sweep
-    assert failed == 0
-    smoke = yaml.safe_load((ROOT / "params" / "smoke.yaml").read_text())
-    params, (task,), (seed,) = smoke["parameters"], smoke["grid"]["task"], smoke["grid"]["seed"]
-    nb = sweep_dir / f"{task}-Kauto-s{seed}"
-    cli = tmp_path / "cli"
-
-    def run(argv):
-        assert main([str(a) for a in argv]) == 0, capsys.readouterr().err
-        return json.loads(capsys.readouterr().out)
-
-    demos = run(
-        ["demos", "--task", task, "--seed", seed, "--n", params["n_demos"], "--heldout", params["n_heldout"]]
-        + ["--out", cli]
-    )
-    fit = run(
-        ["fit", "--demos", cli / "demos.npz", "--out", cli / "model.npz", "--seed", seed]
-        + ["--samples", params["n_samples"], "--k-min", params["k_min"], "--k-max", params["k_max"]]
-        + ["--folds", params["n_folds"]]
-    )
-    rollout = run(
-        ["rollout", "--task", task, "--model", cli / "model.npz", "--seed", seed]
-        + ["--starts", params["n_starts"], "--regions", "demo"]
-    )
-    metrics = json.loads((nb / "metrics.json").read_text())
-
-    assert metrics["01_demonstrations"] == demos["metrics"]
-    for name in ("demos.npz", "heldout.npz"):
-        for a, b in zip(RawDemos.load(cli / name), RawDemos.load(nb / name)):
-            np.testing.assert_array_equal(a.time, b.time)
-            np.testing.assert_array_equal(a.values, b.values)
-            assert a.meta == b.meta
-
-    enc = metrics["03_gmm_encoding"]
-    assert enc["n_components"] == fit["n_components"] and enc["chosen"] == fit["chosen"]
-    assert enc["k_values"] == fit["k_values"] == list(range(params["k_min"], params["k_max"] + 1))
-    for key in ("log_likelihood", "bic", "score", "score_std"):
-        assert enc[key] == pytest.approx(fit[key], rel=1e-9, abs=1e-12), key
-    for key in ("scores", "heldout_rmse", "heldout_loglik", "bic_curve"):
-        np.testing.assert_allclose(enc[key], fit[key], rtol=1e-9)
-    np.testing.assert_allclose(
-        Mixture.load(nb / "model.npz").means, Mixture.load(cli / "model.npz").means, rtol=1e-9, atol=1e-12
-    )
-
-    loop = metrics["06_generalization"]["conditions"]
-    assert "static/demo" in loop
-    cli_loop = rollout["results"]["time"]["static"]["demo"]
-    assert loop["static/demo"]["failed_starts"] == cli_loop["failed_starts"]
-    assert loop["static/demo"]["n"] == cli_loop["n"] == params["n_starts"]
-    assert loop["static/demo"]["success_rate"] == cli_loop["success_rate"]
-    for key in ("min_clearance", "path_length", "time_to_goal"):
-        a, b = loop["static/demo"][key], cli_loop[key]
-        assert (a is None) == (b is None), key
-        if a is not None:
-            assert a["mean"] == pytest.approx(b["mean"], rel=1e-6), key

@@ -4,13 +4,15 @@ What is covered: one run of the default sweep (task 1, K = 6, seed 0), its six n
 machinery with the sweep file's parameters and published with ``lfd report --publish``. Every metric it gives must
 equal, bit for bit, that run's row of docs/results/runs.csv: all of notebooks 01-05, and of notebook 06 the three
 policies on the demo region's static, moving-box and moving-box + noise starts (the headline's static success of
-each policy among them), 317 of the row's 481 values. Two cuts keep it cheap without changing a number: 01-06 run
-in one kernel (the sweep's cache of 01-02 only copies their files), and 06 leaves out the wide region's and the
-noise condition's starts (50 each): every condition draws its own starts and noise streams
-(``lfd.pipeline.start_seed``, one stream per start), so the others' numbers do not depend on them. The published
-summary must be the mean and std of the published runs, so the one run ties the whole table to the code. When a
-change of the code moves a number on purpose, run ``make reproduce`` (it republishes docs/results/ and the
-README's block).
+each policy among them), with the Kinect and the lidar, and on the success maps of the free space: 1086 of the row's
+1614 values. One cut keeps it cheap without changing a number: 06 leaves out the wide region's and the noise
+condition's starts (50 each): every condition draws its own starts and noise streams (``lfd.pipeline.start_seed``,
+one stream per start), so the others' numbers do not depend on them. The run is also the suite's run of the six
+notebooks under the sweep: 01 and 02 as the sweep's shared stage (copied into the run folder, their recordings
+re-stamped), 03-06 in the run's kernel; every notebook's outputs, figures and recordings and the sweep's report are
+checked on its folder. The published summary must be the mean and std of the published runs, so the one run ties the
+whole table to the code. When a change of the code moves a number on purpose, run ``make reproduce`` (it republishes
+docs/results/ and the README's block).
 """
 
 from __future__ import annotations
@@ -21,16 +23,27 @@ import math
 import os
 from pathlib import Path
 
+import nbformat
 import pytest
 import yaml
 
 from lfd.cli.main import main
 from lfd.sweep import load_sweep, run_sweep, summarize
+from lfd.viz import recording as record
+from lfd.viz import viewer
 
 ROOT = Path(__file__).resolve().parents[2]
 RESULTS = ROOT / "docs" / "results"
 DEFAULT_SWEEP = ROOT / "params" / "paper.yaml"
 RUN = {"task": "task1", "n_components": 6, "seed": 0}
+NOTEBOOKS = [
+    "01_demonstrations",
+    "02_preprocessing",
+    "03_gmm_encoding",
+    "04_gmr_retrieval",
+    "05_control_policy",
+    "06_generalization",
+]
 #: Notebook 06's conditions left out, as the sweep parameters that set their starts to none, and their metrics.
 LEFT_OUT = {"n_wide": "static/wide", "n_noise": "noise/demo"}
 
@@ -83,13 +96,13 @@ def test_one_run_of_the_default_sweep_gives_its_published_metrics(tmp_path, caps
     assert set(data["grid"]) == set(RUN) and all(RUN[k] in v for k, v in data["grid"].items())
     data["grid"] = {k: [RUN[k]] for k in data["grid"]}  # the sweep file's axis order: the same run name
     data["notebooks_dir"] = str(ROOT / "notebooks")
-    del data["shared"]
     assert all(data["parameters"][k] > 0 for k in LEFT_OUT)
     data["parameters"].update(dict.fromkeys(LEFT_OUT, 0))
     sweep_file = tmp_path / "paper.yaml"
     sweep_file.write_text(yaml.safe_dump(data, sort_keys=False))
     results = tmp_path / "results"
     assert run_sweep(sweep_file, jobs=1, results_root=results, progress=False) == 0
+    check_the_run_folder(results / "paper")
     out = tmp_path / "published"
     assert main(["report", str(results / "paper"), "--publish", str(out)]) == 0, capsys.readouterr().err
 
@@ -116,3 +129,52 @@ def test_one_run_of_the_default_sweep_gives_its_published_metrics(tmp_path, caps
     )
     prov = json.loads((out / "provenance.json").read_text())
     assert prov["cpu_seconds"] > 0 and prov["machine"]["cpu_count"] == len(os.sched_getaffinity(0))
+
+
+def check_the_run_folder(sweep_dir: Path) -> None:
+    """The run as the sweep left it: 01 and 02 executed once as the shared stage, every notebook without an error,
+    its figures, data files and recordings (the shared stage's re-stamped with the run's id), and the report."""
+    info = json.loads((sweep_dir / "sweep.json").read_text())
+    assert (info["shared_executed"], info["executed"], info["failed"]) == (1, 1, 0)
+    run = f"{RUN['task']}-K{RUN['n_components']}-s{RUN['seed']}"
+    run_dir = sweep_dir / run
+    status = json.loads((run_dir / "run.json").read_text())
+    assert status["status"] == "complete", status["error"]
+    for name in NOTEBOOKS:
+        nb = nbformat.read(run_dir / f"{name}.ipynb", as_version=4)
+        assert not [o for c in nb.cells for o in c.get("outputs", []) if o.get("output_type") == "error"], name
+    assert {
+        "fig05_06_demos",
+        "fig04_preprocessing",
+        "em_convergence",
+        "gmm_components",
+        "gmr_tube",
+        "fig07_position_velocity",
+        "fig11_integrated_path",
+        "fig12_controls",
+        "closed_loop_paths",
+    } <= {p.stem for p in (run_dir / "figures").glob("*.png")}
+    for data in ("demos.npz", "processed.npz", "model.npz", "rollouts.npz"):
+        assert (run_dir / data).is_file(), data
+    files = record.recording_files(run_dir)
+    assert [f.stem for f in files] == NOTEBOOKS
+    rec = viewer.read_recording(files)
+    assert rec.recording_ids == {record.recording_id(f"paper/{run}")}
+    expected = {
+        "world/map/obstacles",
+        "world/map/moving_obstacle",
+        "world/demos/raw/0",
+        "world/demos/processed/9",
+        "world/gmm/components/5",
+        "world/gmr/tube",
+        "controls/computed/v",
+        "controls/recorded/v",
+    }
+    assert expected <= set(rec.entities), expected - set(rec.entities)
+    for group in ("static/demo", "moving/demo"):  # each condition's rollouts: one entity per outcome
+        poses = [e for e in rec.entities if e.startswith(f"world/rollouts/{group}/") and e.endswith("/poses")]
+        assert poses and all(e.split("/")[-2] in record.OUTCOMES for e in poses), (group, poses)
+    with open(sweep_dir / "summary.csv") as fh:
+        (row,) = csv.DictReader(fh)
+    assert (row["task"], row["n_components"], row["n_runs"]) == (RUN["task"], str(RUN["n_components"]), "1")
+    assert f"| {RUN['task']} | {RUN['n_components']} |" in (sweep_dir / "summary.md").read_text()
