@@ -45,9 +45,9 @@ def cmd_report(args) -> int:
     if args.publish is not None and args.all:
         raise ValueError("--all does not go with --publish: a publication is of the sweep's current grid")
     if args.publish is not None:
-        paths = publish_results(args.sweep_dir, args.publish, readme=args.readme)
-    elif args.readme is not None:
-        raise ValueError("--readme goes with --publish DIR")
+        paths = publish_results(args.sweep_dir, args.publish, readme=args.readme, check_current=not args.older_runs)
+    elif args.readme is not None or args.older_runs:
+        raise ValueError(f"{'--readme' if args.readme is not None else '--older-runs'} goes with --publish DIR")
     else:
         paths = write_report(args.sweep_dir, include_all=args.all)
     for path in paths:
@@ -102,4 +102,10 @@ def add_parsers(add: Callable[..., argparse.ArgumentParser]) -> None:
         "finished sweep whose runs are all complete and current",
     )
     p.add_argument("--readme", metavar="FILE", default=None, help="with --publish: rewrite FILE's results block")
+    p.add_argument(
+        "--older-runs",
+        action="store_true",
+        help="with --publish: publish runs made with older code too, knowingly (the provenance says their commit and "
+        "that they were not checked against the code of this one)",
+    )
     p.set_defaults(func=cmd_report)

@@ -4,7 +4,8 @@
 the map's box, as :func:`lfd.pipeline.stages.closed_loop` has it), adds the demonstrator as the reference
 (:class:`lfd.policies.demonstrator.DemonstratorPolicy`, name :data:`REFERENCE`), runs them all from the grid's
 starts (:func:`lfd.evaluation.grid.evaluate_grid`, here or on a Dask cluster) and keeps the start region and the
-demonstrations' paths with the result, for the maps. :func:`grid_metrics` is what notebook 06 reports of it.
+demonstrations' paths with the result, for the maps. :func:`grid_values` is what notebook 06 reports of it;
+:func:`rerun_starts` runs any of its starts again, as the map counted them.
 """
 
 from __future__ import annotations
@@ -23,7 +24,7 @@ from lfd.policies.demonstrator import DemonstratorPolicy
 from lfd.policies.registry import make_policy
 from lfd.world.maps import Map
 
-__all__ = ["REFERENCE", "success_grid", "grid_metrics", "demo_paths", "cell_rollouts"]
+__all__ = ["REFERENCE", "success_grid", "grid_metrics", "grid_values", "demo_paths", "rerun_starts", "cell_rollouts"]
 
 #: The name of the demonstrator's runs in a grid: the reference map.
 REFERENCE = "demonstrator"
@@ -151,17 +152,27 @@ def grid_metrics(result: GridResult, policy: str, condition: str = "static") -> 
     }
 
 
-def cell_rollouts(
-    map: Map, mixture, result: GridResult, cell: int, policy: str, condition: str = "static", *, reference=None
+def grid_values(result: GridResult, policy: str, policies: Sequence[str], condition: str = "static") -> dict:
+    """Notebook 06's metrics of a grid: :func:`grid_metrics` of the run's main ``policy`` at the top, of each of
+    ``policies`` under ``"policies"``, and the demonstrator's share (``grid_reference_success_rate``) when the grid
+    has the reference; ``condition`` is the one they report."""
+    values: dict = {**grid_metrics(result, policy, condition), "policies": {}}
+    for p in policies:
+        values["policies"][p] = grid_metrics(result, p, condition)
+    if (REFERENCE, condition) in result.runs:
+        values["grid_reference_success_rate"] = result.success_share(REFERENCE, condition)
+    return values
+
+
+def rerun_starts(
+    map: Map, mixture, result: GridResult, index, policy: str, condition: str = "static", *, reference=None
 ) -> list[Rollout]:
-    """The rollouts, traces and all, from the starts of grid cell ``cell`` (an index into ``result.grid.cells``) of
-    ``policy`` under ``condition``, run again: each is the run the map counted (its start, its noise stream, the
-    same policy), so they reproduce its outcomes (a warning says where they do not: another model or code).
-    ``reference`` (default: ``policy`` is :data:`REFERENCE`) runs the demonstrator."""
-    h = len(result.grid.headings)
-    index = cell * h + np.arange(h)
-    stored = result.runs[policy, condition]["outcome"][index]
-    index = index[stored != NOT_RUN]
+    """The rollouts, traces and all, from starts ``index`` (indices into ``result.grid.starts()``, each run under
+    ``condition``) of ``policy``, run again in one simulation: each is the run the map counted (its start, its noise
+    stream, the same policy), so its outcome, time to goal and clearance are the map's, to the last bit, where the
+    model and the code are those that made it. ``reference`` (default: ``policy`` is :data:`REFERENCE`) runs the
+    demonstrator."""
+    index = np.asarray(index, dtype=int).reshape(-1)
     if reference is None:
         reference = policy == REFERENCE
     if reference:
@@ -169,7 +180,7 @@ def cell_rollouts(
     else:
         options = result.meta.get("policy_options") or None
         controller = _policy_makers(map, mixture, [policy], [condition], options)[policy](condition)
-    runs = evaluate_starts(
+    return evaluate_starts(
         map,
         controller,
         result.grid.starts(index),
@@ -178,6 +189,19 @@ def cell_rollouts(
         condition=condition,
         time_limit=result.meta.get("time_limit"),
     )
+
+
+def cell_rollouts(
+    map: Map, mixture, result: GridResult, cell: int, policy: str, condition: str = "static", *, reference=None
+) -> list[Rollout]:
+    """The rollouts, traces and all, from the starts of grid cell ``cell`` (an index into ``result.grid.cells``) of
+    ``policy`` under ``condition``, run again (:func:`rerun_starts`); a warning says where they do not end as the
+    map has them (another model or code)."""
+    h = len(result.grid.headings)
+    index = cell * h + np.arange(h)
+    stored = result.runs[policy, condition]["outcome"][index]
+    index = index[stored != NOT_RUN]
+    runs = rerun_starts(map, mixture, result, index, policy, condition, reference=reference)
     again = np.array([OUTCOMES.index(r.outcome) for r in runs])
     if not np.array_equal(again, stored[stored != NOT_RUN]):
         warnings.warn(

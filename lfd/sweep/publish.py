@@ -9,6 +9,7 @@
         runs.csv         one row per run: its grid values and every numeric metric, as the run wrote it
         provenance.json  commit (dirty or not), dates, machine, wall and CPU time, versions, commands
         sweep.yaml       the sweep file the runs were made from
+        grids/RUN.npz    the success maps (every start over the free space) of the headline's runs that have one
 
 and replaces the block between :data:`BEGIN` and :data:`END` of ``--readme`` with ``headline.md``, so that every
 number the README quotes is one of these files. Only a sweep whose every run of the grid is complete and is the
@@ -42,7 +43,16 @@ from lfd.sweep.report import (
 )
 from lfd.sweep.spec import Column, SweepError, load_sweep
 
-__all__ = ["publish_results", "replace_block", "HEADLINE", "BEGIN", "END", "PROVENANCE_FILE", "RUNS_FILE"]
+__all__ = [
+    "publish_results",
+    "replace_block",
+    "HEADLINE",
+    "BEGIN",
+    "END",
+    "PROVENANCE_FILE",
+    "RUNS_FILE",
+    "GRIDS_DIR",
+]
 
 #: The README's results block: the lines between these two are :data:`HEADLINE_FILE`, rewritten on publishing.
 BEGIN = "<!-- results: written by `lfd report --publish` (headline.md of the published folder); do not edit -->"
@@ -51,6 +61,9 @@ PROVENANCE_FILE = "provenance.json"
 RUNS_FILE = "runs.csv"
 HEADLINE_FILE = "headline.md"
 SWEEP_COPY = "sweep.yaml"
+#: The folder of the headline runs' success maps (notebook 06's ``grid.npz``), one ``RUN.npz`` each.
+GRIDS_DIR = "grids"
+GRID_FILE = "grid.npz"
 
 #: The headline's columns (those the sweep has): what a reader of the README needs first. The rest is in
 #: summary.md.
@@ -274,6 +287,8 @@ def _folder_readme(prov: dict, files: list[str], plots: list[str]) -> str:
         PROVENANCE_FILE: "commit, dates, machine, wall and CPU time, dependency versions, commands",
         SWEEP_COPY: "the sweep file the runs were made from",
         HEADLINE_FILE: "the block the project README quotes",
+        GRIDS_DIR: "the success maps of the headline's runs, per start over the free space (`lfd.evaluation.grid."
+        "GridResult.load`): the runs' free-space columns are their shares",
     }
     lines += [f"| [`{f}`]({f}) | {what.get(f, 'a plot of the report')} |" for f in files]
     lines.append("")
@@ -335,6 +350,10 @@ def publish_results(
         for p in report:
             shutil.copy2(p, tmp / p.name)
         atomic_write_text(tmp / RUNS_FILE, _runs_csv(grid, axes))
+        maps = [sweep_dir / r["name"] / GRID_FILE for r in grid if spec.in_headline(r["parameters"])]
+        for path in (p for p in maps if p.is_file()):
+            (tmp / GRIDS_DIR).mkdir(exist_ok=True)
+            shutil.copy2(path, tmp / GRIDS_DIR / f"{path.parent.name}.npz")
         atomic_write_text(tmp / PROVENANCE_FILE, json.dumps(prov, indent=2, sort_keys=True) + "\n")
         if prov["sweep_file"] and Path(prov["sweep_file"]).is_file():
             shutil.copy2(prov["sweep_file"], tmp / SWEEP_COPY)

@@ -165,8 +165,15 @@ def test_the_headline_shows_the_rows_the_sweep_file_selects_and_summary_md_all(t
     info = json.loads((sweep_dir / SWEEP_FILE).read_text())
     info["report"]["headline"] = [{"n_components": 3}, {"task": "task1", "n_components": 4}]
     (sweep_dir / SWEEP_FILE).write_text(json.dumps(info))
+    for run in ("task1-K2-s0", "task1-K3-s0", "task1-K4-s1"):  # success maps: published for the headline's runs
+        (sweep_dir / run / "grid.npz").write_bytes(run.encode())
     out = tmp_path / "docs" / "results"
     publish_results(sweep_dir, out, check_current=False)
+    assert {p.name: p.read_bytes() for p in (out / "grids").iterdir()} == {
+        "task1-K3-s0.npz": b"task1-K3-s0",
+        "task1-K4-s1.npz": b"task1-K4-s1",
+    }
+    assert "[`grids`](grids)" in (out / "README.md").read_text()
     headline = (out / "headline.md").read_text()
     ks = [line.split(" | ")[1] for line in headline.splitlines() if line.startswith("| task1")]
     assert ks == ["3", "4"] and "`report.headline`" in headline
@@ -244,9 +251,10 @@ def test_a_changed_sweep_file_makes_every_run_stale(tmp_path):
     sweep_file.write_text(sweep_file.read_text().replace("n_components: [2, 3]", "n_components: [2, 4]"))
     with pytest.raises(SweepError, match=r"not those .*pub.yaml gives with the code as it is now"):
         publish_results(sweep_dir, tmp_path / "pub")
-    prov_free = publish_results(sweep_dir, tmp_path / "pub", check_current=False)  # knowingly: it says so
+    # knowingly (lfd report --older-runs): it says so
+    assert main(["report", str(sweep_dir), "--publish", str(tmp_path / "pub"), "--older-runs"]) == 0
     assert json.loads((tmp_path / "pub" / "provenance.json").read_text())["runs_checked_current"] is False
-    assert "not checked" in (tmp_path / "pub" / "README.md").read_text() and prov_free
+    assert "not checked" in (tmp_path / "pub" / "README.md").read_text()
 
 
 def test_a_folder_not_written_by_publishing_is_not_replaced_nor_a_readme_without_a_block(tmp_path):
@@ -286,6 +294,8 @@ def test_the_cli_publishes_and_refuses_options_that_do_not_go_with_publishing(tm
     assert (out / "headline.md").read_text().rstrip() in readme.read_text()
     assert main(["report", str(sweep_dir), "--readme", str(readme)]) == 2
     assert "--readme goes with --publish" in capsys.readouterr().err
+    assert main(["report", str(sweep_dir), "--older-runs"]) == 2
+    assert "--older-runs goes with --publish" in capsys.readouterr().err
     assert main(["report", str(sweep_dir), "--publish", str(out), "--all"]) == 2
     assert "--all does not go with --publish" in capsys.readouterr().err
     (sweep_dir / "task1-K2-s0" / "run.json").unlink()

@@ -4,15 +4,17 @@ What is covered: one run of the default sweep (task 1, K = 6, seed 0), its six n
 machinery with the sweep file's parameters and published with ``lfd report --publish``. Every metric it gives must
 equal, bit for bit, that run's row of docs/results/runs.csv: all of notebooks 01-05, and of notebook 06 the three
 policies on the demo region's static, moving-box and moving-box + noise starts (the headline's static success of
-each policy among them), with the Kinect and the lidar, and on the success maps of the free space: 1,086 of the row's
-1614 values. One cut keeps it cheap without changing a number: 06 leaves out the wide region's and the noise
-condition's starts (50 each): every condition draws its own starts and noise streams (``lfd.pipeline.start_seed``,
-one stream per start), so the others' numbers do not depend on them. The run is also the suite's run of the six
-notebooks under the sweep: 01 and 02 as the sweep's shared stage (copied into the run folder, their recordings
-re-stamped), 03-06 in the run's kernel; every notebook's outputs, figures and recordings and the sweep's report are
-checked on its folder. The published summary must be the mean and std of the published runs, so the one run ties the
-whole table to the code. When a change of the code moves a number on purpose, run ``make reproduce`` (it republishes
-docs/results/ and the README's block).
+each policy among them), with the Kinect and the lidar. Two cuts keep it cheap without changing a number: 06 leaves
+out the wide region's and the noise condition's starts (50 each), and the success maps of the free space (2,144
+rollouts) are checked on the published maps (docs/results/grids/): their shares are the row's free-space columns,
+and one start in eight of each map, run again with this run's model, ends as the file has it. Every condition and
+every grid start draws its own start and noise stream (``lfd.pipeline.start_seed``, one stream per start), so no
+number depends on what else runs. The run is also the suite's run of the six notebooks under the sweep: 01 and 02
+as the sweep's shared stage (copied into the run folder, their recordings re-stamped), 03-06 in the run's kernel;
+every notebook's outputs, figures and recordings and the sweep's report are checked on its folder. The published
+summary must be the mean and std of the published runs, so the one run ties the whole table to the code. When a
+change of the code moves a number on purpose, run ``make reproduce`` (it republishes docs/results/ and the
+README's block).
 """
 
 from __future__ import annotations
@@ -24,13 +26,18 @@ import os
 from pathlib import Path
 
 import nbformat
+import numpy as np
 import pytest
 import yaml
 
 from lfd.cli.main import main
+from lfd.evaluation.grid import NOT_RUN, OUTCOMES, GridResult
+from lfd.models.mixture import Mixture
+from lfd.pipeline.grid import grid_values, rerun_starts
 from lfd.sweep import load_sweep, run_sweep, summarize
 from lfd.viz import recording as record
 from lfd.viz import viewer
+from lfd.world.maps import load_map
 
 ROOT = Path(__file__).resolve().parents[2]
 RESULTS = ROOT / "docs" / "results"
@@ -46,6 +53,8 @@ NOTEBOOKS = [
 ]
 #: Notebook 06's conditions left out, as the sweep parameters that set their starts to none, and their metrics.
 LEFT_OUT = {"n_wide": "static/wide", "n_noise": "noise/demo"}
+#: One start in this many of the published success maps is run again (and the first of each outcome).
+GRID_EVERY = 8
 
 
 def _rows(path: Path) -> list[dict]:
@@ -98,6 +107,8 @@ def test_one_run_of_the_default_sweep_gives_its_published_metrics(tmp_path, caps
     data["notebooks_dir"] = str(ROOT / "notebooks")
     assert all(data["parameters"][k] > 0 for k in LEFT_OUT)
     data["parameters"].update(dict.fromkeys(LEFT_OUT, 0))
+    assert data["parameters"]["grid_spacing"] > 0
+    data["parameters"]["grid_spacing"] = 0  # the success maps: checked on the published grid file below
     sweep_file = tmp_path / "paper.yaml"
     sweep_file.write_text(yaml.safe_dump(data, sort_keys=False))
     results = tmp_path / "results"
@@ -116,6 +127,9 @@ def test_one_run_of_the_default_sweep_gives_its_published_metrics(tmp_path, caps
         for k, v in published.items()
         if v != "" and (any(f".conditions.{c}." in k for c in LEFT_OUT.values()) or k.endswith(".wide_success_rate"))
     }
+    grid_columns = {k for k, v in published.items() if v != "" and ".grid_" in k}
+    assert grid_columns and left_out.isdisjoint(grid_columns)
+    left_out |= grid_columns
     assert left_out and {k for k, v in published.items() if v != "" and mine.get(k, "") == ""} == left_out
     # The pose error at the end is a median over every noisy condition's, noise/demo's among them.
     left_out |= {k for k in published if k.endswith(".pose_error_end") and ".conditions." not in k}
@@ -129,6 +143,32 @@ def test_one_run_of_the_default_sweep_gives_its_published_metrics(tmp_path, caps
     )
     prov = json.loads((out / "provenance.json").read_text())
     assert prov["cpu_seconds"] > 0 and prov["machine"]["cpu_count"] == len(os.sched_getaffinity(0))
+    check_the_published_grid(results / "paper" / mine["name"] / "model.npz", published, grid_columns)
+
+
+def check_the_published_grid(model_path: Path, published: dict, grid_columns: set) -> None:
+    """The run's success maps as published (grids/RUN.npz): its free-space columns are the file's shares, and a
+    share of its starts (one in :data:`GRID_EVERY`, and the first of each outcome) run again with the model this
+    test fitted end as the file has them: outcome, time to goal and clearance, bit for bit. Each start's run is
+    its own (its start, its noise stream), so any of them can be run alone."""
+    result = GridResult.load(RESULTS / "grids" / f"{published['name']}.npz")
+    policies = result.meta["policies"]
+    assert result.meta["spacing"] == yaml.safe_load(DEFAULT_SWEEP.read_text())["parameters"]["grid_spacing"]
+    values = grid_values(result, policies[0], policies, "static")
+    flat = {f"06_generalization.policies.{p}.{k}": v for p, d in values.pop("policies").items() for k, v in d.items()}
+    flat |= {f"06_generalization.{k}": v for k, v in values.items()}
+    assert set(flat) == grid_columns
+    assert all(float(published[k]) == v for k, v in flat.items()), {k: (published[k], v) for k, v in flat.items()}
+
+    m, mixture = load_map(RUN["task"]), Mixture.load(model_path)
+    for (policy, condition), stored in result.runs.items():
+        ran = np.flatnonzero(stored["outcome"] != NOT_RUN)
+        firsts = [ran[stored["outcome"][ran] == o][:1] for o in range(len(OUTCOMES))]
+        index = np.union1d(ran[::GRID_EVERY], np.concatenate(firsts))
+        runs = rerun_starts(m, mixture, result, index, policy, condition)
+        np.testing.assert_array_equal([OUTCOMES.index(r.outcome) for r in runs], stored["outcome"][index])
+        np.testing.assert_array_equal([r.time_to_goal for r in runs], stored["time_to_goal"][index])
+        np.testing.assert_array_equal([r.min_clearance for r in runs], stored["min_clearance"][index])
 
 
 def check_the_run_folder(sweep_dir: Path) -> None:
