@@ -75,14 +75,14 @@ def test_sweep_files_load():
 
 
 #: params/smoke.yaml's parameters (K chosen by cross-validation over 2..3, a start per region and condition, the lidar
-#: beside the Kinect) on task 2, with a success map of 9 cells, one heading each.
+#: beside the Kinect) on task 2, with a success map of 3 m cells (two free ones on task 2), one heading each.
 SMOKE = yaml.safe_load((ROOT / "params" / "smoke.yaml").read_text())
 STANDALONE = {
     **SMOKE["parameters"],
     "task": "task2",
     "seed": 1,
     "n_components": "auto",
-    "grid_spacing": 2.0,
+    "grid_spacing": 3.0,
     "grid_headings": 1,
 }
 
