@@ -40,9 +40,7 @@ def test_notebook_runs_on_tiny_parameters(tmp_path):
         n_components=2,
         n_orders=2,
         n_starts=1,
-        # one demonstration after the map change: its failed starts run to the map's 60 s time limit (a closed loop
-        # of 2 s of CPU each, 4 of them per new demonstration), and one update per factor shows the curve's shape
-        n_new_demos=1,
+        n_new_demos=2,
         run_dir=str(tmp_path),
     )
     pm.execute_notebook(
@@ -70,8 +68,7 @@ def test_notebook_runs_on_tiny_parameters(tmp_path):
         "old_model_success_new",
     ):
         assert key in metrics, key
-    # the old model, then one entry per new demonstration
-    assert len(metrics["success_new_0_001"]) == 2 and all(0.0 <= s <= 1.0 for s in metrics["success_old_1"])
+    assert len(metrics["success_new_0_001"]) == 3 and all(0.0 <= s <= 1.0 for s in metrics["success_old_1"])
     assert {p.stem for p in (tmp_path / "figures").glob("*.png")} == {
         "growth",
         "map_change_success",
