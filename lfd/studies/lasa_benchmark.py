@@ -171,6 +171,11 @@ class Reproducer:
     projecting : bool
         The rollout is a projecting integrator: it returns ``(trajectories, pull)``, with ``pull``
         (n_steps, m) the distance each step's end was moved by the projection (0 where it was not).
+    one_rollout : bool
+        :func:`evaluate_shape` integrates the demonstrations' and the random starts in one rollout rather than
+        two: for a model whose cost is per call, not per start (the gmr package conditions its mixture at every
+        call), and whose rows come out bit for bit as in a rollout of their own. Not for lfd's own models, whose
+        last bits follow the batch size (BLAS), so that their numbers stay those of two rollouts.
     """
 
     rollout: Callable
@@ -179,6 +184,7 @@ class Reproducer:
     fit_time: float
     model: object = None
     projecting: bool = False
+    one_rollout: bool = False
 
 
 def integrate_field(f: Callable, starts: np.ndarray, duration: float, dt: float) -> np.ndarray:
@@ -270,7 +276,9 @@ def _fit_gmr_package(shape: Shape, n_components: int = 8, random_state: int = 0)
     d = X.shape[1]
     gmm = GMM(n_components=n_components, random_state=random_state).from_samples(np.hstack([X, V]))
     idx = np.arange(d)
-    return _state_reproducer(lambda P: gmm.predict(idx, P), time.perf_counter() - t0, gmm)
+    rep = _state_reproducer(lambda P: gmm.predict(idx, P), time.perf_counter() - t0, gmm)
+    rep.one_rollout = True
+    return rep
 
 
 def _fit_stable(shape: Shape, lyapunov: str, n_components: int = 8, **kwargs) -> Reproducer:
@@ -465,7 +473,16 @@ def evaluate_shape(
         out = rep.rollout(x0, duration, dt)
         return out if rep.projecting else (out, np.zeros((len(out) - 1, len(x0))))
 
-    traj, demo_pull = rollout(starts)
+    lo, hi = workspace_box(shape, workspace_margin)
+    rng = np.random.default_rng(seed)
+    random_starts = rng.uniform(lo, hi, (n_random, len(lo)))
+    if rep.one_rollout:
+        both, both_pull = rollout(np.vstack([starts, random_starts]))
+        k = len(starts)
+        traj, demo_pull, random_traj, random_pull = both[:, :k], both_pull[:, :k], both[:, k:], both_pull[:, k:]
+    else:
+        traj, demo_pull = rollout(starts)
+        random_traj, random_pull = rollout(random_starts) if n_random else (np.empty((1, 0, len(lo))), np.empty((0, 0)))
     rmse, area, dtw, repro = [], [], [], []
     for j, (t, p) in enumerate(zip(shape.times, shape.positions)):
         r = _resample_at(traj[:, j], dt, t - t[0])
@@ -479,10 +496,6 @@ def evaluate_shape(
         for t, p, v in zip(shape.times, shape.positions, shape.velocities)
     ]
     demo_ends = traj[-1]
-    lo, hi = workspace_box(shape, workspace_margin)
-    rng = np.random.default_rng(seed)
-    random_starts = rng.uniform(lo, hi, (n_random, len(lo)))
-    random_traj, random_pull = rollout(random_starts) if n_random else (np.empty((1, 0, len(lo))), np.empty((0, 0)))
     random_ends = random_traj[-1]
 
     def time_home(tr) -> float:
