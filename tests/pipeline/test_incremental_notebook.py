@@ -7,6 +7,7 @@ from pathlib import Path
 
 import nbformat
 import pytest
+import yaml
 
 from lfd.pipeline import artifacts as notebook
 from lfd.sweep import notebook_parameters
@@ -31,8 +32,13 @@ def test_notebook_runs_on_tiny_parameters(tmp_path):
     import papermill as pm
 
     logging.getLogger("papermill").setLevel(logging.ERROR)
+    # Task 1 with a 30 s time limit instead of 60: the robot reaches its goal in 13 to 19 s when it does, and the
+    # map change's failed starts (the old model on the moved box, most of its closed loops) run to the limit.
+    task = yaml.safe_load((ROOT / "params" / "task1.yaml").read_text())
+    task["simulation"]["time_limit"] = 30.0
+    (tmp_path / "task1_30s.yaml").write_text(yaml.safe_dump(task))
     tiny = dict(
-        task="task1",
+        task=str(tmp_path / "task1_30s.yaml"),
         seed=1,
         n_demos=3,
         n_heldout=1,
