@@ -3,6 +3,7 @@ a lower layer into a higher one and no private name imported across modules; onl
 ``lfd/``; the optional dependencies are reached only through :mod:`lfd.optional` and only where they belong."""
 
 import ast
+import functools
 from pathlib import Path
 
 import pytest
@@ -70,9 +71,21 @@ def layer(module: str) -> str:
     return "core"
 
 
+@functools.cache
+def source(path: Path) -> str:
+    return path.read_text()
+
+
+@functools.cache
+def nodes(path: Path) -> tuple[ast.AST, ...]:
+    """Every node of the file's syntax tree (``ast.walk`` order), parsed once for all the tests of the session:
+    parsing the package and the tests was most of these tests' time, five times over."""
+    return tuple(ast.walk(ast.parse(source(path))))
+
+
 def imports(path: Path):
     """(line, imported module, imported names) of every import statement, at any depth."""
-    for node in ast.walk(ast.parse(path.read_text())):
+    for node in nodes(path):
         if isinstance(node, ast.Import):
             for alias in node.names:
                 yield node.lineno, alias.name, ()
@@ -171,9 +184,9 @@ def test_only_the_core_lives_at_the_top_of_the_package():
 def test_an_optional_dependency_is_loaded_only_where_it_belongs(package, allowed):
     users = set()
     for path in PACKAGE.rglob("*.py"):
-        text = path.read_text()
+        text = source(path)
         if f'"{package}' in text or f"'{package}" in text:
-            for node in ast.walk(ast.parse(text)):
+            for node in nodes(path):
                 if (
                     isinstance(node, ast.Call)
                     and getattr(node.func, "id", None) in ("lazy", "require")
@@ -188,14 +201,13 @@ def test_an_optional_dependency_is_loaded_only_where_it_belongs(package, allowed
 def test_optional_dependencies_are_never_imported_directly():
     direct = []
     for path in PACKAGE.rglob("*.py"):
-        tree = ast.parse(path.read_text())
         type_only = {
             id(n)
-            for node in ast.walk(tree)
+            for node in nodes(path)
             if isinstance(node, ast.If) and ast.unparse(node.test) == "TYPE_CHECKING"
             for n in ast.walk(node)
         }
-        for node in ast.walk(tree):
+        for node in nodes(path):
             if isinstance(node, (ast.Import, ast.ImportFrom)) and id(node) not in type_only:
                 mod = node.module if isinstance(node, ast.ImportFrom) else node.names[0].name
                 if mod and mod.split(".")[0] in OPTIONAL:
@@ -207,7 +219,7 @@ def test_lfd_imports_only_at_module_level():
     """Imports sit at the top of modules (the optional dependencies go through lfd.optional instead)."""
     inside = []
     for path in PACKAGE.rglob("*.py"):
-        for fn in ast.walk(ast.parse(path.read_text())):
+        for fn in nodes(path):
             if isinstance(fn, (ast.FunctionDef, ast.AsyncFunctionDef)):
                 inside += [
                     f"{path.relative_to(ROOT)}:{n.lineno} {ast.unparse(n)}"
