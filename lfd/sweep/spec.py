@@ -610,13 +610,7 @@ def load_sweep(path: str | os.PathLike, *, results_root: str | os.PathLike | Non
         for p in spec.parameters.values():
             defaults.setdefault(p.name, p.default)
     tasks_checked: dict[str, str] = {}
-    shared_specs = specs[: len(shared)]
-    # The package code each part can run: the import closure of its notebooks (see lfd.sweep.cache).
-    shared_code = cache.code_hash([s.path for s in shared_specs]) if shared_specs else ""
-    all_code = cache.code_hash([s.path for s in specs])
-    own_code = {s.name: cache.code_hash([s.path]) for s in specs}  # each notebook's own closure: its stage key
-    versions = provenance.pinned_versions()  # a new numpy or pybullet may change results too
-    runs, seen, stages, stage_keys = [], {}, {}, {}
+    points, seen = [], {}
     for combo in itertools.product(*grid.values()) if grid else [()]:
         params = {k: v for k, v in defaults.items() if k not in RUNNER_PARAMETERS}
         params.update(fixed)
@@ -647,6 +641,19 @@ def load_sweep(path: str | os.PathLike, *, results_root: str | os.PathLike | Non
                 except MapError as exc:
                     raise SweepError(f"{source}: parameter task={task!r}: {exc}") from None
             map_hash = tasks_checked[task]
+        points.append((run_name, params, map_hash))
+    # Every run's parameters are checked before any key is computed: a bad sweep file is refused at once, not
+    # after hashing the package code of every notebook.
+    check_sweep_runs(source, [(run_name, params) for run_name, params, _ in points], sweep_dir)
+
+    shared_specs = specs[: len(shared)]
+    # The package code each part can run: the import closure of its notebooks (see lfd.sweep.cache).
+    shared_code = cache.code_hash([s.path for s in shared_specs]) if shared_specs else ""
+    all_code = cache.code_hash([s.path for s in specs])
+    own_code = {s.name: cache.code_hash([s.path]) for s in specs}  # each notebook's own closure: its stage key
+    versions = provenance.pinned_versions()  # a new numpy or pybullet may change results too
+    runs, stages, stage_keys = [], {}, {}
+    for run_name, params, map_hash in points:
         shared_key = None
         if shared_specs:
             stage_params = {k: v for k, v in params.items() if any(k in s.parameters for s in shared_specs)}
@@ -687,7 +694,6 @@ def load_sweep(path: str | os.PathLike, *, results_root: str | os.PathLike | Non
             }
         )[:16]
         runs.append(Run(run_name, params, shared_key, key, {s.name: static[s.name] for s in specs[len(shared) :]}))
-    check_sweep_runs(source, runs, sweep_dir)
     return Sweep(
         name=name,
         source=source,

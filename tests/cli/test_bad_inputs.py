@@ -1007,18 +1007,16 @@ def test_the_table_has_at_least_200_probes():
 
 # --------------------------------------------------------------------------------------------- real processes
 def test_real_process_exit_code_and_no_traceback(ctx, tmp_path):
-    """Real ``python -m lfd`` processes of the commands that import the models and the simulator: exit code 2 and a
-    stderr of one line, nothing printed at import (each message itself is checked in-process above)."""
-    for args in (
-        ["fit", "--demos", str(ctx.demos_path), "--out", str(tmp_path / "m.npz"), "--samples", "10000000"],
-        ["demos", "--task", str(ctx.map("grid_too_fine")), "--out", str(tmp_path / "d")],
-        ["rollout", "--task", "task1", "--model", str(ctx.bad("huge_duration"))],
-    ):
-        proc = subprocess.run([sys.executable, "-m", "lfd", *args], capture_output=True, text=True, timeout=120)
-        assert proc.returncode == 2, proc.stderr
-        lines = proc.stderr.strip().splitlines()
-        assert len(lines) == 1 and lines[0].startswith(f"lfd {args[0]}: error: "), proc.stderr
-        assert "Traceback" not in proc.stderr
+    """A real ``python -m lfd`` process of a command that imports the models and the simulator: exit code 2 and a
+    stderr of one line, nothing printed at import (each message itself is checked in-process above). One process
+    stands for the group: ``demos``, ``fit`` and ``rollout`` (lfd.cli.pipeline) import the same modules, and
+    ``rollout`` with a bad model goes furthest, through the parser, the map and the model file."""
+    args = ["rollout", "--task", "task1", "--model", str(ctx.bad("huge_duration"))]
+    proc = subprocess.run([sys.executable, "-m", "lfd", *args], capture_output=True, text=True, timeout=120)
+    assert proc.returncode == 2, proc.stderr
+    lines = proc.stderr.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith("lfd rollout: error: "), proc.stderr
+    assert "huge_duration" in lines[0] and "Traceback" not in proc.stderr and proc.stdout == ""
 
 
 def test_debug_shows_the_traceback(ctx, tmp_path, capsys, monkeypatch):
