@@ -37,6 +37,18 @@ def write_sweep(path: Path, body: str) -> Path:
     return path
 
 
+def write_notebook(path: Path, parameters: str, *cells: str) -> Path:
+    """A notebook at ``path``: a cell tagged ``parameters`` (which must declare ``run_dir``), then ``cells``."""
+    import nbformat
+
+    nb = nbformat.v4.new_notebook()
+    nb.metadata["kernelspec"] = {"name": "lfd", "display_name": "Python (lfd)", "language": "python"}
+    nb.cells = [nbformat.v4.new_code_cell(parameters, metadata={"tags": ["parameters"]})]
+    nb.cells += [nbformat.v4.new_code_cell(c) for c in cells]
+    nbformat.write(nb, path)
+    return path
+
+
 def processes_in(folder: Path) -> list[psutil.Process]:
     """Every process whose working directory is ``folder`` or inside it."""
     prefix = str(folder.resolve())

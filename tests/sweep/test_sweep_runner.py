@@ -11,7 +11,7 @@ from pathlib import Path
 import nbformat
 import numpy as np
 import pytest
-from sweep_helpers import GOOD, REPORT, write_sweep
+from sweep_helpers import FIXTURES, GOOD, REPORT, inline_sweeps, write_notebook, write_sweep
 
 from lfd.pipeline import artifacts as notebook
 from lfd.sweep import cache, run_sweep, write_report
@@ -26,7 +26,10 @@ def _status(run_dir: Path) -> dict:
 
 
 def test_sweep_failing_run_resume_and_report(tmp_path, monkeypatch):
-    # Other work on lfd/ while the test runs must not change the runs' keys between the three sweeps.
+    """A sweep on real kernels (two workers) in which one run fails; then resumed with the failure fixed, in this
+    process (``inline_sweeps``: which runs are skipped, redone or reused is the runner's decision, not the
+    kernel's); then its report, checked against the metrics files."""
+    # Other work on lfd/ while the test runs must not change the runs' keys between the two sweeps.
     monkeypatch.setattr(cache, "code_hash", lambda notebooks: "fixed")
     results = tmp_path / "results"
     sweep_file = write_sweep(
@@ -72,17 +75,15 @@ def test_sweep_failing_run_resume_and_report(tmp_path, monkeypatch):
     (stale / "run.json").write_text(json.dumps({"status": "complete"}))
     before = (ok / "run.json").read_text()
     sweep_file.write_text(sweep_file.read_text().replace("fail: true", "fail: false"))
-    assert run_sweep(sweep_file, jobs=2, results_root=results, progress=False) == 0
+    executed = inline_sweeps(monkeypatch)
+    assert run_sweep(sweep_file, jobs=2, results_root=results, progress=False, report=False) == 0
+    assert executed == [("task1-K2-s1", "b_model")]
     info = json.loads((sweep_dir / "sweep.json").read_text())
     assert (info["executed"], info["shared_executed"], info["skipped"]) == (1, 0, 1)
     assert (ok / "run.json").read_text() == before
     assert _status(bad)["status"] == "complete" and not stale.exists()
-
-    # A run folder without a complete status (e.g. copied in by hand) is redone.
-    (ok / "run.json").unlink()
-    assert run_sweep(sweep_file, jobs=1, results_root=results, progress=False, report=False) == 0
-    assert json.loads((sweep_dir / "sweep.json").read_text())["executed"] == 1
-    assert _status(ok)["status"] == "complete"
+    rec = viewer.read_recording(bad)  # the shared stage's recording copied in anew, with this run's id
+    assert rec.recording_ids == {record.recording_id("two/task1-K2-s1")}
 
     # The report, checked against the metrics files it was built from.
     paths = write_report(sweep_dir)
@@ -119,36 +120,56 @@ def test_metrics_helpers(tmp_path):
     assert notebook.run_directory(str(tmp_path / "r")).is_dir()
 
 
-def test_runs_with_missing_or_corrupt_outputs_are_redone(tmp_path):
-    sweep_file = write_sweep(tmp_path / "r.yaml", "notebooks: [sleeper]\ngrid: {seed: [0, 1, 2]}\n")
+def test_runs_with_missing_or_corrupt_outputs_are_redone(tmp_path, monkeypatch):
+    """A run whose output was deleted, whose metrics are corrupt or whose folder has no status (e.g. copied in by
+    hand) is redone; a complete one is skipped. In-process (``inline_sweeps``): what is complete is the runner's
+    decision, made on the folders, whatever executed them."""
+    executed = inline_sweeps(monkeypatch)
+    sweep_file = write_sweep(tmp_path / "r.yaml", "notebooks: [sleeper]\ngrid: {seed: [0, 1, 2, 3]}\n")
     assert run_sweep(sweep_file, jobs=2, results_root=tmp_path, progress=False, report=False) == 0
+    assert len(executed) == 4
     sweep_dir = tmp_path / "r"
     (sweep_dir / "s0" / "metrics.json").unlink()  # a complete run's output deleted
     (sweep_dir / "s1" / "metrics.json").write_text('{"sleeper": ')  # corrupt metrics
-    kept = (sweep_dir / "s2" / "run.json").read_text()
+    (sweep_dir / "s2" / "run.json").unlink()  # no status
+    kept = (sweep_dir / "s3" / "run.json").read_text()
     assert run_sweep(sweep_file, jobs=2, results_root=tmp_path, progress=False) == 0
+    assert sorted(run for run, _ in executed[4:]) == ["s0", "s1", "s2"]
     info = json.loads((sweep_dir / "sweep.json").read_text())
-    assert (info["executed"], info["skipped"]) == (2, 1)
-    assert (sweep_dir / "s2" / "run.json").read_text() == kept
-    for i in range(2):
+    assert (info["executed"], info["skipped"]) == (3, 1)
+    assert (sweep_dir / "s3" / "run.json").read_text() == kept
+    for i in range(3):
         assert json.loads((sweep_dir / f"s{i}" / "run.json").read_text())["status"] == "complete"
         assert json.loads((sweep_dir / f"s{i}" / "metrics.json").read_text())["sleeper"]["seed"] == i
 
 
 def test_executed_notebooks_name_their_folder_and_number_cells_from_one_and_provenance(tmp_path):
-    """Three notebooks in one kernel: each one's cells count from 1, and the run folder they print is the final
-    one (the kernel runs there), not a temporary folder. The run's provenance is in its run.json."""
+    """Three notebooks in one kernel: each one's cells count from 1, none sees the names of the one before, and
+    the run folder they print is the final one (the kernel runs there), not a temporary folder. The run's
+    provenance is in its run.json. (Tiny notebooks: the kernel's reset is what is tested, not their imports.)"""
     import platform
+    import shutil
     import subprocess
 
     import papermill
 
     from lfd.sweep import provenance
 
-    sweep_file = write_sweep(tmp_path / "n.yaml", "notebooks: [a_data, b_model, sleeper]\ngrid: {seed: [0]}\n")
+    notebooks = tmp_path / "notebooks"
+    notebooks.mkdir()
+    write_notebook(notebooks / "first.ipynb", 'run_dir: str = ""', "secret_of_first = 42", "x = 1")
+    write_notebook(
+        notebooks / "second.ipynb",
+        'run_dir: str = ""',
+        'assert "secret_of_first" not in globals(), "namespace leaked from the previous notebook"',
+        "y = 2",
+    )
+    shutil.copy(FIXTURES / "sleeper.ipynb", notebooks)
+    sweep_file = tmp_path / "n.yaml"
+    sweep_file.write_text(f"notebooks_dir: {notebooks}\nnotebooks: [first, second, sleeper]\ngrid: {{seed: [0]}}\n")
     assert run_sweep(sweep_file, jobs=1, results_root=tmp_path, progress=False, report=False) == 0
     run = tmp_path / "n" / "s0"
-    for name in ("a_data", "b_model", "sleeper"):
+    for name in ("first", "second", "sleeper"):
         nb = nbformat.read(run / f"{name}.ipynb", as_version=4)
         counts = [c.execution_count for c in nb.cells if c.cell_type == "code"]
         assert counts == list(range(1, len(counts) + 1)), (name, counts)
@@ -171,12 +192,14 @@ def test_executed_notebooks_name_their_folder_and_number_cells_from_one_and_prov
 
 
 def test_importing_the_simulator_prints_nothing(tmp_path):
-    """pybullet's build-time line would be a stderr box in notebooks 01 and 05."""
+    """pybullet's build-time line would be a stderr box in notebooks 01 and 05 (lfd.world.sim loads pybullet on
+    first use: the test uses it)."""
     import subprocess
     import sys
 
+    code = "import lfd.world.sim as sim, sys; sim.pb.getAPIVersion(); print('after', file=sys.stderr)"
     out = subprocess.run(
-        [sys.executable, "-c", "import lfd.world.sim, sys; print('after', file=sys.stderr)"],
+        [sys.executable, "-c", code],
         capture_output=True,
         text=True,
         cwd=tmp_path,
