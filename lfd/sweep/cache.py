@@ -74,7 +74,7 @@ class _Package:
         self.name = self.dir.name
         self._dir = str(self.dir)
 
-    def file(self, module: str) -> Path | None:
+    def file(self, module: str) -> str | None:
         """The source file of a module or package of this package, None if it is not one."""
         parts = module.split(".")
         if parts[0] != self.name:
@@ -82,10 +82,11 @@ class _Package:
         # os.path on strings: a closure looks up hundreds of names, and building Paths for them took longer than
         # the two stats
         base = os.path.join(self._dir, *parts[1:])
-        if os.path.isfile(os.path.join(base, "__init__.py")):
-            return Path(base, "__init__.py")
+        init = os.path.join(base, "__init__.py")
+        if os.path.isfile(init):
+            return init
         if parts[1:] and os.path.isfile(base + ".py"):
-            return Path(base + ".py")
+            return base + ".py"
         return None
 
     def module_name(self, path: Path) -> str:
@@ -104,7 +105,7 @@ class _Package:
         )
 
 
-def _imported_names(tree: ast.AST, module: str | None, is_package: bool) -> set[str]:
+def _imported_names(nodes: Iterable[ast.AST], module: str | None, is_package: bool) -> set[str]:
     """Dotted names a module (``module``; None for a notebook) may import, relative imports resolved.
 
     ``from a import b`` yields both ``a`` and ``a.b`` (``b`` may be a submodule); names that are not modules of the
@@ -113,7 +114,7 @@ def _imported_names(tree: ast.AST, module: str | None, is_package: bool) -> set[
     names: set[str] = set()
     here = module.split(".") if module else []
     package = here if is_package else here[:-1]
-    for node in ast.walk(tree):
+    for node in nodes:
         if isinstance(node, ast.Import):
             names.update(alias.name for alias in node.names)
         elif isinstance(node, ast.ImportFrom):
@@ -142,14 +143,16 @@ def _imported_names(tree: ast.AST, module: str | None, is_package: bool) -> set[
 
 
 @functools.lru_cache(maxsize=512)
-def _module_facts(path: Path, mtime_ns: int, size: int, module: str) -> tuple[frozenset, frozenset]:
+def _module_facts(path: str, mtime_ns: int, size: int, module: str) -> tuple[frozenset, frozenset]:
     """(imported names, string constants) of one source file; cached on its modification time and size."""
-    tree = ast.parse(path.read_bytes(), filename=str(path))
-    return frozenset(_imported_names(tree, module, path.name == "__init__.py")), frozenset(_string_constants(tree))
+    with open(path, "rb") as fh:
+        nodes = list(ast.walk(ast.parse(fh.read(), filename=path)))  # walked once for both
+    is_package = os.path.basename(path) == "__init__.py"
+    return frozenset(_imported_names(nodes, module, is_package)), frozenset(_string_constants(nodes))
 
 
-def _string_constants(tree: ast.AST) -> set[str]:
-    return {n.value for n in ast.walk(tree) if isinstance(n, ast.Constant) and isinstance(n.value, str)}
+def _string_constants(nodes: Iterable[ast.AST]) -> set[str]:
+    return {n.value for n in nodes if isinstance(n, ast.Constant) and isinstance(n.value, str)}
 
 
 def _data_files(package: _Package, named: set[str]) -> set[Path]:
@@ -189,7 +192,7 @@ def _notebook_imports(path: Path, mtime_ns: int, size: int) -> frozenset:
         if cell.cell_type == "code":
             tree = _cell_tree(cell.source)
             if tree is not None:
-                names |= _imported_names(tree, None, False)
+                names |= _imported_names(ast.walk(tree), None, False)
     return frozenset(names)
 
 
@@ -205,7 +208,7 @@ def import_closure(roots: Iterable[str], package_dir: str | Path | None = None) 
         The package's folder (default: the installed ``lfd``).
     """
     package = _Package(Path(package_dir) if package_dir is not None else PACKAGE_DIR)
-    files: set[Path] = set()
+    files: set[str] = set()
     named: set[str] = set()
     todo = list(roots)
     seen: set[str] = set()
@@ -231,21 +234,26 @@ def import_closure(roots: Iterable[str], package_dir: str | Path | None = None) 
             if path is None or path in files:
                 continue
             files.add(path)
-            st = path.stat()
+            st = os.stat(path)
             imported, constants = _module_facts(path, st.st_mtime_ns, st.st_size, module)
             todo.extend(imported)
             named |= constants
-    return sorted(files | _data_files(package, named))
+    return sorted({Path(f) for f in files} | _data_files(package, named))
 
 
 def files_hash(files: Iterable[Path], root: Path | None = None) -> str:
     """Hash of files' contents and of their paths relative to ``root`` (default: the package's parent)."""
     root = (Path(root) if root is not None else PACKAGE_DIR.parent).resolve()
+    prefix = os.path.join(str(root), "")
     h = hashlib.sha256()
     for f in sorted(files):
-        h.update(str(Path(f).resolve().relative_to(root)).encode())
+        # os.path on strings, as in _Package.file: Path's resolve and relative_to were half of a key's time
+        real = os.path.realpath(f)
+        rel = real[len(prefix) :] if real.startswith(prefix) else str(Path(real).relative_to(root))
+        h.update(rel.encode())
         h.update(b"\0")
-        h.update(Path(f).read_bytes())
+        with open(f, "rb") as fh:
+            h.update(fh.read())
         h.update(b"\0")
     return h.hexdigest()
 

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import ast
 import json
+import os
 import shutil
 import subprocess
 import sys
@@ -138,12 +139,14 @@ def test_editing_a_module_changes_exactly_the_keys_whose_closure_holds_it(packag
 
     base = cache.code_hash(notebooks(SHARED)), cache.code_hash(notebooks(ALL))
     for path in sorted(p for p in package_copy.rglob("*") if p.is_file() and "__pycache__" not in p.parts):
-        original = path.read_bytes()
+        original, st = path.read_bytes(), path.stat()
         path.write_bytes(original + b"\n# edited\n")
         try:
             shared, every = cache.code_hash(notebooks(SHARED)), cache.code_hash(notebooks(ALL))
         finally:
             path.write_bytes(original)
+            # the file as it was, its times too (what the closure read of it is then still good: not parsed again)
+            os.utime(path, ns=(st.st_atime_ns, st.st_mtime_ns))
         name = path.relative_to(package_copy)
         assert (shared != base[0]) == (path in shared_closure), name
         assert (every != base[1]) == (path in all_closure), name
