@@ -1,5 +1,11 @@
 """Scale-out for real: ``dask scheduler`` and two ``dask worker`` processes from the venv's CLI on 127.0.0.1,
-``lfd sweep --scheduler``, and one worker killed mid-run."""
+``lfd sweep --scheduler`` interrupted, then with one worker killed mid-run.
+
+One test on one cluster: the cluster's processes take more CPU to start than the sweeps they run, and two tests of
+a module-scoped cluster run on two pytest-xdist workers would each start one. The workers run without a nanny
+(``--no-nanny``, 1.7 s of CPU less to start): a killed worker then stays dead, and the sweep goes on with the
+other one, which is what the scheduler does with a worker lost for good too. So the interrupt comes first, while
+both workers are up."""
 
 from __future__ import annotations
 
@@ -25,9 +31,9 @@ def free_port() -> int:
         return s.getsockname()[1]
 
 
-@pytest.fixture(scope="module")
+@pytest.fixture
 def cluster(tmp_path_factory):
-    """A scheduler and two single-threaded workers, each its own ``dask`` process group, for this module."""
+    """A scheduler and two single-threaded workers without nannies, each its own ``dask`` process group."""
     tmp_path = tmp_path_factory.mktemp("cluster")
     address = f"tcp://127.0.0.1:{free_port()}"
     common = dict(cwd=tmp_path, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True)
@@ -50,6 +56,7 @@ def cluster(tmp_path_factory):
                 "--host",
                 "127.0.0.1",
                 "--no-dashboard",
+                "--no-nanny",
                 "--name",
                 f"w{i}",
             ],
@@ -64,7 +71,7 @@ def cluster(tmp_path_factory):
             client.wait_for_workers(2, timeout=60)
         yield address
     finally:
-        for p in procs:  # each CLI with what it started (a nanny's worker) is one process group
+        for p in procs:  # each CLI with what it started is one process group
             try:
                 os.killpg(p.pid, signal.SIGKILL)
             except ProcessLookupError:
@@ -73,7 +80,14 @@ def cluster(tmp_path_factory):
         wait_for(lambda: not processes_in(tmp_path), 15, f"no process left in {tmp_path}")
 
 
-def test_sweep_on_a_dask_cluster_survives_a_killed_worker(tmp_path, cluster):
+def test_a_dask_sweep_interrupted_stops_its_kernels_and_one_survives_a_killed_worker(tmp_path, cluster):
+    (tmp_path / "interrupted").mkdir()
+    (tmp_path / "killed").mkdir()
+    interrupting_stops_its_kernels_on_the_workers(tmp_path / "interrupted", cluster)
+    survives_a_killed_worker(tmp_path / "killed", cluster)
+
+
+def survives_a_killed_worker(tmp_path: Path, cluster: str) -> None:
     sweep_file = write_sweep(
         tmp_path / "d.yaml", "notebooks: [sleeper]\nparameters: {seconds: 2.0}\ngrid: {seed: [0, 1, 2, 3]}\n"
     )
@@ -99,11 +113,11 @@ def test_sweep_on_a_dask_cluster_survives_a_killed_worker(tmp_path, cluster):
         start_new_session=True,
     )
     try:
-        # Once run s1 is executing, kill the Dask worker process that runs its kernel (its nanny restarts it).
+        # Once run s1 is executing, kill the Dask worker process that runs its kernel.
         wait_for(lambda: (sweep_dir / "s1" / "sleeper.ipynb").exists(), 60, "run s1 executing")
         kernel = kernels_in(tmp_path)["s1"]
         worker = kernel.parent()
-        assert "worker" in worker.parent().cmdline(), worker.parent().cmdline()  # under a `dask worker` nanny
+        assert "worker" in worker.cmdline(), worker.cmdline()  # a `dask worker` process
         worker.kill()
         _, err = proc.communicate(timeout=120)
     finally:
@@ -113,7 +127,7 @@ def test_sweep_on_a_dask_cluster_survives_a_killed_worker(tmp_path, cluster):
     assert set(status.values()) <= {"complete", "failed"}  # every run accounted for
     assert proc.returncode == sum(s == "failed" for s in status.values()), err
     assert status[0] == status[2] == status[3] == "complete"
-    # The scheduler gave s1 to a worker again: it completed there, or failed as a killed worker's job.
+    # The scheduler gave s1 to the other worker: it completed there, or failed as a killed worker's job.
     info = json.loads((sweep_dir / "sweep.json").read_text())
     assert info["executor"].startswith("dask scheduler tcp://127.0.0.1:") and info["executed"] == 4
     assert json.loads((sweep_dir / "s0" / "metrics.json").read_text())["sleeper"]["seed"] == 0
@@ -121,7 +135,7 @@ def test_sweep_on_a_dask_cluster_survives_a_killed_worker(tmp_path, cluster):
     wait_for(lambda: not processes_in(tmp_path), 10, "the sweep's processes and the killed worker's kernel")
 
 
-def test_interrupting_a_dask_sweep_stops_its_kernels_on_the_workers(tmp_path, cluster):
+def interrupting_stops_its_kernels_on_the_workers(tmp_path: Path, cluster: str) -> None:
     sweep_file = write_sweep(
         tmp_path / "i.yaml", "notebooks: [sleeper]\nparameters: {seconds: 60.0}\ngrid: {seed: [0, 1, 2]}\n"
     )
