@@ -341,8 +341,8 @@ class _DuplicateKeyError(yaml.constructor.ConstructorError):
     problem_mark: yaml.Mark  # always given: where the repeated key is
 
 
-class _StrictLoader(yaml.SafeLoader):
-    """``yaml.SafeLoader`` that refuses a mapping key given twice (PyYAML keeps the last one silently)."""
+class _NoDuplicateKeys(yaml.constructor.SafeConstructor):
+    """A constructor that refuses a mapping key given twice (PyYAML keeps the last one silently)."""
 
     def construct_mapping(self, node, deep=False):
         if isinstance(node, yaml.MappingNode):
@@ -363,6 +363,18 @@ class _StrictLoader(yaml.SafeLoader):
                 except TypeError:  # an unhashable key: the base class says so
                     pass
         return super().construct_mapping(node, deep=deep)
+
+
+class _StrictLoader(_NoDuplicateKeys, yaml.SafeLoader):
+    """``yaml.SafeLoader`` that refuses a mapping key given twice."""
+
+
+# libyaml's parser, when PyYAML was built with it: the same documents, nine times faster (a map file 5 -> 0.55 ms;
+# the tests and the sweeps read the maps hundreds of times). What it refuses is said by the pure-Python parser,
+# whose messages name the line and the problem as users have always seen them.
+_FastStrictLoader = (
+    type("_FastStrictLoader", (_NoDuplicateKeys, yaml.CSafeLoader), {}) if hasattr(yaml, "CSafeLoader") else None
+)
 
 
 def load_yaml(path: str | os.PathLike):
@@ -390,6 +402,11 @@ def load_yaml(path: str | os.PathLike):
         text = raw.decode("utf-8")
     except UnicodeDecodeError as exc:
         raise LfdFileError(f"{path}: not a UTF-8 text file (byte {exc.start})") from None
+    if _FastStrictLoader is not None:
+        try:
+            return yaml.load(text, Loader=_FastStrictLoader)
+        except (yaml.YAMLError, RecursionError):
+            pass  # refused: read again below, for the message
     try:
         return yaml.load(text, Loader=_StrictLoader)
     except _DuplicateKeyError as exc:

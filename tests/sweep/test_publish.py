@@ -38,10 +38,13 @@ def _metrics(seed: int, k: int) -> dict:
     }
 
 
-def laid_out_sweep(tmp_path: Path, *, seeds=(0, 1), ks=(2, 3)) -> tuple[Path, Path]:
-    """A finished sweep folder as the runner leaves it, with the run keys its sweep file gives: (folder, file)."""
+def laid_out_sweep(tmp_path: Path, *, seeds=(0, 1), ks=(2, 3), plots: bool = False) -> tuple[Path, Path]:
+    """A finished sweep folder as the runner leaves it, with the run keys its sweep file gives: (folder, file).
+    Its report draws the plots only when asked (``plots``): drawing them was most of a publication's time, and only
+    the first test looks at them."""
     grid = f"grid:\n  task: [task1]\n  seed: {list(seeds)}\n  n_components: {list(ks)}\n"
-    sweep_file = write_sweep(tmp_path / "pub.yaml", GOOD.split("grid:")[0] + grid + REPORT_WITH_K)
+    report = REPORT_WITH_K if plots else REPORT_WITH_K.split("  plots:\n")[0]
+    sweep_file = write_sweep(tmp_path / "pub.yaml", GOOD.split("grid:")[0] + grid + report)
     results = tmp_path / "results"
     sweep = load_sweep(sweep_file, results_root=results)
     sweep_dir = sweep.directory
@@ -105,7 +108,7 @@ def _csv(path: Path) -> list[dict]:
 
 
 def test_publishing_writes_the_report_every_run_and_the_provenance(tmp_path):
-    sweep_dir, sweep_file = laid_out_sweep(tmp_path)
+    sweep_dir, sweep_file = laid_out_sweep(tmp_path, plots=True)
     readme = tmp_path / "README.md"
     readme.write_text(README)
     out = tmp_path / "docs" / "results"
