@@ -1,5 +1,6 @@
 """The command line: every subcommand has --help; user mistakes are one line on stderr and exit code 2."""
 
+import json
 import subprocess
 import sys
 
@@ -43,29 +44,47 @@ def test_module_entry_point_runs():
     assert "usage: lfd" in out.stdout
 
 
-@pytest.mark.parametrize(
-    "command, group",
-    [
-        (None, set()),
-        ("view", {"lfd.cli.view"}),
-        ("bench", {"lfd.cli.bench"}),
-        ("fit", {"lfd.cli.pipeline", "lfd.cli.layouts", "lfd.cli.grid", "lfd.cli.options"}),
-        ("sweep", {"lfd.cli.sweep", "lfd.cli.options"}),
-    ],
-)
-def test_help_imports_only_the_commands_group(command, group):
+#: Each command and the groups its ``--help`` imports: in this order in one process (``fit`` last: it is the one
+#: that loads scikit-learn).
+HELP_GROUPS = [
+    (None, set()),
+    ("view", {"lfd.cli.view"}),
+    ("bench", {"lfd.cli.bench"}),
+    ("sweep", {"lfd.cli.sweep", "lfd.cli.options"}),
+    ("fit", {"lfd.cli.pipeline", "lfd.cli.layouts", "lfd.cli.grid", "lfd.cli.options"}),
+]
+
+
+@pytest.fixture(scope="module")
+def help_imports() -> dict:
+    """What ``lfd --help`` and each ``lfd <command> --help`` of :data:`HELP_GROUPS` import, one after the other in
+    one fresh interpreter: before each, every command group (``lfd.cli.*`` but ``lfd.cli.main``) is dropped from
+    ``sys.modules``, so that each ``--help`` imports its groups anew, as in a process of its own (five processes
+    were 1 s of CPU more)."""
+    code = (
+        "import json, sys\nfrom lfd.cli.main import main\nout = {}\n"
+        f"for command in {[c for c, _ in HELP_GROUPS]!r}:\n"
+        "    for m in [m for m in sys.modules if m.startswith('lfd.cli.') and m != 'lfd.cli.main']:\n"
+        "        del sys.modules[m]\n"
+        "    before = set(sys.modules)\n"
+        "    try:\n        main([command, '--help'] if command else ['--help'])\n    except SystemExit:\n        pass\n"
+        "    new = sorted(m for m in set(sys.modules) - before if m.startswith('lfd.cli.'))\n"
+        "    out[str(command)] = {'groups': new, 'sklearn': [m for m in sys.modules if m.startswith('sklearn')]}\n"
+        "print(json.dumps(out), file=sys.stderr)"
+    )
+    done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    return json.loads(done.stderr.splitlines()[-1])
+
+
+@pytest.mark.parametrize("command, group", HELP_GROUPS)
+def test_help_imports_only_the_commands_group(command, group, help_imports):
     """``lfd --help`` imports no command group and ``lfd <command> --help`` only its own: the groups between them
     import every layer of lfd (the simulator, scikit-learn, papermill). ``lfd sweep`` (the runner, the lock, the
     parameter check) loads no scikit-learn: every sweep, each of its workers and the tests' many sweep processes
     would pay its 1.5 s of CPU."""
-    argv = [command, "--help"] if command else ["--help"]
-    code = (
-        f"import sys\nfrom lfd.cli.main import main\ntry:\n    main({argv!r})\nexcept SystemExit:\n    pass\n"
-        "print(' '.join(m for m in sys.modules if m.startswith(('lfd.cli.', 'sklearn'))))"
-    )
-    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout.split()
-    assert {m for m in out if m.startswith("lfd.cli.")} == {"lfd.cli.main", *group}
-    assert command == "fit" or not [m for m in out if m.startswith("sklearn")]
+    out = help_imports[str(command)]
+    assert set(out["groups"]) == group
+    assert command == "fit" or not out["sklearn"]
 
 
 def test_a_missing_optional_dependency_is_one_line(monkeypatch, capsys):
