@@ -73,19 +73,29 @@ class _Package:
         self.dir = Path(package_dir).resolve()
         self.name = self.dir.name
         self._dir = str(self.dir)
+        self._listed: dict[str, frozenset[str]] = {}
+
+    def _files_in(self, folder: str) -> frozenset[str]:
+        """The names of the files in ``folder`` (symbolic links followed, as ``os.path.isfile`` does), listed once
+        for the life of this object: a closure looks up hundreds of names in a few dozen folders."""
+        if folder not in self._listed:
+            try:
+                with os.scandir(folder) as entries:
+                    self._listed[folder] = frozenset(e.name for e in entries if e.is_file())
+            except OSError:
+                self._listed[folder] = frozenset()
+        return self._listed[folder]
 
     def file(self, module: str) -> str | None:
         """The source file of a module or package of this package, None if it is not one."""
         parts = module.split(".")
         if parts[0] != self.name:
             return None
-        # os.path on strings: a closure looks up hundreds of names, and building Paths for them took longer than
-        # the two stats
+        # os.path on strings: building Paths for hundreds of names took longer than looking them up
         base = os.path.join(self._dir, *parts[1:])
-        init = os.path.join(base, "__init__.py")
-        if os.path.isfile(init):
-            return init
-        if parts[1:] and os.path.isfile(base + ".py"):
+        if "__init__.py" in self._files_in(base):
+            return os.path.join(base, "__init__.py")
+        if parts[1:] and parts[-1] + ".py" in self._files_in(os.path.dirname(base)):
             return base + ".py"
         return None
 
@@ -245,10 +255,15 @@ def files_hash(files: Iterable[Path], root: Path | None = None) -> str:
     """Hash of files' contents and of their paths relative to ``root`` (default: the package's parent)."""
     root = (Path(root) if root is not None else PACKAGE_DIR.parent).resolve()
     prefix = os.path.join(str(root), "")
+    real_dirs: dict[str, str] = {}
     h = hashlib.sha256()
     for f in sorted(files):
-        # os.path on strings, as in _Package.file: Path's resolve and relative_to were half of a key's time
-        real = os.path.realpath(f)
+        # os.path on strings, as in _Package.file: Path's resolve and relative_to were half of a key's time. A
+        # file's real path is its folder's (resolved once per folder) and its name, unless the file is a link.
+        folder, name = os.path.split(os.path.abspath(f))
+        if folder not in real_dirs:
+            real_dirs[folder] = os.path.realpath(folder)
+        real = os.path.realpath(f) if os.path.islink(f) else os.path.join(real_dirs[folder], name)
         rel = real[len(prefix) :] if real.startswith(prefix) else str(Path(real).relative_to(root))
         h.update(rel.encode())
         h.update(b"\0")

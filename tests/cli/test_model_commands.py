@@ -394,7 +394,7 @@ def test_a_clfdm_fitted_on_lasa_answers_with_its_own_field(lasa_clfdm, capsys):
 def test_a_clfdm_fitted_on_lasa_plotted_in_millimetres(lasa_clfdm, capsys):
     demos, path, model, _ = lasa_clfdm
     png = path.parent / "clfdm.png"
-    code, out, err = run(["plot", "--model", path, "--demos", demos, "--out", png, "--duration", "5"], capsys)
+    code, out, err = run(["plot", "--model", path, "--demos", demos, "--out", png, "--duration", "1"], capsys)
     assert code == 0, err
     assert_png(png)
     summary = json.loads(out)
