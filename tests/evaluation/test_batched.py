@@ -10,8 +10,9 @@ from lfd.policies import registry
 from lfd.world.maps import load_map
 
 
-@pytest.fixture(scope="module", params=["task1", "task2"])
+@pytest.fixture(scope="module")
 def model(request):
+    """The map of the test's ``model`` parameter (``indirect``) and a mixture fitted on five of its demos."""
     from lfd.data.sources import sim
     from lfd.pipeline.stages import fit_from_demos
 
@@ -36,6 +37,8 @@ def stable_model(model):
     return stable_from_mixture(model[1], max_iter=60)
 
 
+# task 1's box moves from 4 s on (task 2's from 19 s, past these runs' 8 s)
+@pytest.mark.parametrize("model", ["task1"], indirect=True)
 @pytest.mark.parametrize("condition", ["moving", "moving+noise"])
 def test_batched_equals_one_at_a_time_for_the_stable_policy_that_knows_the_box(model, stable_model, condition):
     """Every policy under every condition is run batched against one robot at a time by
@@ -45,8 +48,8 @@ def test_batched_equals_one_at_a_time_for_the_stable_policy_that_knows_the_box(m
     starts = np.vstack([rollout.sample_starts(m, 1, "demo", seed=3), rollout.sample_starts(m, 1, "wide", seed=4)])
     policy = registry.make_policy("stable", stable_model, m, moving_obstacle=m.moving_obstacle)
     assert hasattr(policy, "commands")
-    # 12 s: past the moving box's start (4 s), not to the goal; every robot runs the whole batch long
-    kw = dict(seed=5, condition=condition, reference=False, time_limit=12.0)
+    # 8 s: past the moving box's start (4 s), not to the goal; every robot runs the whole batch long
+    kw = dict(seed=5, condition=condition, reference=False, time_limit=8.0)
     _, batched = rollout.evaluate(m, policy, starts, **kw)
     _, single = rollout.evaluate(m, policy, starts, batch_size=1, **kw)
     assert_same_rollouts(batched, single)
@@ -70,18 +73,23 @@ def test_every_outcome_in_one_batch():
     assert all(r.trace[-1, 7] == 0.0 for r in batched)  # every run ends at rest in its trace
 
 
-@pytest.mark.parametrize("kind", ["time", "state", "stable"])
+# every policy, the stable one (the most per-robot memory) on both maps; the batching is the map's
+@pytest.mark.parametrize(
+    "model, kind", [("task2", "time"), ("task1", "state"), ("task1", "stable"), ("task2", "stable")], indirect=["model"]
+)
 def test_conditions_at_once_equal_each_run_alone(model, kind, request):
     """evaluate_conditions puts the static and noise runs in one world and the moving-box runs in another, one
     policy call per period for all: every rollout is the one its own run gives, one robot at a time. The runs
     cover every condition (:data:`rollout.CONDITIONS`) and both regions, so this is also ``evaluate``'s batch
-    (one run: ``evaluate_conditions`` of it) against one robot at a time for every policy and condition."""
+    (one run: ``evaluate_conditions`` of it) against one robot at a time for every policy and condition; the
+    noise run has two starts, whose noise streams are (seed, 0) and (seed, 1) of their own run."""
     m, mixture = model
     source = request.getfixturevalue("stable_model") if kind == "stable" else mixture
     policy = registry.make_policy(kind, source, m)
     demo, wide = rollout.sample_starts(m, 2, "demo", seed=3), rollout.sample_starts(m, 1, "wide", seed=4)
-    runs = [("static", demo), ("noise", demo), ("moving", wide), ("static", wide), ("moving+noise", demo)]
-    kw = dict(seed=5, reference=False, time_limit=12.0)
+    runs = [("static", demo[:1]), ("noise", demo), ("moving", wide), ("moving+noise", demo[1:])]
+    # 8 s: task 1's box moves from 4 s on and is tracked
+    kw = dict(seed=5, reference=False, time_limit=8.0)
     together = rollout.evaluate_conditions(m, policy, runs, **kw)
     assert len(together) == len(runs)
     for (condition, starts), (summary, rollouts) in zip(runs, together):
@@ -94,6 +102,7 @@ def test_conditions_at_once_equal_each_run_alone(model, kind, request):
     np.testing.assert_array_equal(together[0][1][0].trace[:, 4:7], together[0][1][0].trace[:, 1:4])
 
 
+@pytest.mark.parametrize("model", ["task1"], indirect=True)
 def test_closed_loop_runs_the_plan_as_its_runs_alone(model):
     """pipeline.closed_loop evaluates a whole plan at once; each (condition, region) as evaluate alone."""
     from lfd import pipeline

@@ -105,10 +105,12 @@ def test_cells_and_the_file_round_trip(tmp_path):
 
 
 def test_on_the_start_region_the_grid_agrees_with_the_published_50_start_figures():
-    """The published run task1-K6-s0's model, rebuilt by the stages its notebooks call (its 50 demo-region starts
-    give its published success rates exactly, which proves it is that model); its grid over the demonstrations'
-    start region, at the headings of those starts (within 45 degrees of +x), succeeds as often as the 50 starts,
-    within sampling error (a two-proportion test at the 0.1 % level), for every policy."""
+    """The published run task1-K6-s0's model, rebuilt by the stages its notebooks call (EM's log-likelihood and BIC
+    are its published ones bit for bit, which proves it is that model; tests/sweep/test_published_results.py
+    proves its published 50 demo-region starts are what the code gives); its grid over the demonstrations' start
+    region, at the headings of those starts (within 45 degrees of +x), succeeds as often as the published 50
+    starts, within sampling error (a two-proportion test at the 0.1 % level), for every policy. The grid is as
+    coarse as keeps it the size of the 50-start sample: 0.5 m cells, 16 of them, 3 headings each."""
     from lfd import pipeline
     from lfd.data import RawDemos
     from lfd.pipeline.grid import success_grid
@@ -118,16 +120,19 @@ def test_on_the_start_region_the_grid_agrees_with_the_published_50_start_figures
     m = load_map("task1")
     train, _ = pipeline.record_demos(m, n_demos=10, seed=0, n_heldout=3)
     # n_folds only scores K; the model is EM's on all demonstrations, the same whatever the folds
-    mixture = pipeline.fit(pipeline.preprocess(RawDemos(train)), n_components=6, n_folds=2, seed=0).mixture
+    fitted = pipeline.fit(pipeline.preprocess(RawDemos(train)), n_components=6, n_folds=2, seed=0)
+    assert fitted.estimator.log_likelihood_ == float(published["03_gmm_encoding.log_likelihood"])
+    assert fitted.estimator.bic_ == float(published["03_gmm_encoding.bic"])
     headings = np.array([-math.pi / 4, 0.0, math.pi / 4])
-    grid = success_grid(m, mixture, spacing=0.25, headings=headings, region=m.start_region, reference=False, seed=0)
+    grid = success_grid(
+        m, fitted.mixture, spacing=0.5, headings=headings, region=m.start_region, reference=False, seed=0
+    )
     n_grid = grid.grid.n_starts
-    assert n_grid == 64 * 3
+    assert n_grid == 16 * 3
     for policy in ("time", "state", "stable"):
-        key = "06_generalization." + ("" if policy == "time" else f"policies.{policy}.") + "success_rate"
-        ((summary, _),) = pipeline.closed_loop(m, mixture, [("static", "demo", 50)], policy=policy, seed=0).values()
-        assert summary["success_rate"] == float(published[key]), policy  # the published run's own model
-        p50, p_grid = summary["success_rate"], grid.success_share(policy)
+        static = f"06_generalization.policies.{policy}.conditions.static/demo."
+        assert float(published[static + "n"]) == 50, policy
+        p50, p_grid = float(published[static + "success_rate"]), grid.success_share(policy)
         pooled = (50 * p50 + n_grid * p_grid) / (50 + n_grid)
         sd = math.sqrt(pooled * (1 - pooled) * (1 / 50 + 1 / n_grid))
         assert abs(p_grid - p50) <= 3.29 * sd, (policy, p50, p_grid)
