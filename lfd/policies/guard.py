@@ -256,6 +256,17 @@ class SensedGuard:
         at = rows[rr]
         dx, dy = self.points[at, slots, 1] - odometry[rr, 0], self.points[at, slots, 2] - odometry[rr, 1]
         rho = np.hypot(dx, dy)
+        # Only points a ray could see through are looked at further: farther than range_min, nearer than the
+        # scan's largest reading less CLEAR, and (a limited view) within a hair more than half the field of view
+        # of the heading, tested by the cosine. Each of these holds for every point the test below clears, so the
+        # points it clears are the same, with the trigonometry of the few.
+        near = (rho > s.range_min) & (rho + CLEAR < np.fmax.reduce(scan, axis=1)[rr])
+        if not s.full_circle and s.fov / 2 + 1e-6 < np.pi:
+            theta = odometry[:, 2]
+            ahead = dx * np.cos(theta)[rr] + dy * np.sin(theta)[rr]
+            near &= ahead >= rho * math.cos(s.fov / 2 + 1e-6)
+        look = np.flatnonzero(near)
+        rr, at, slots, dx, dy, rho = rr[look], at[look], slots[look], dx[look], dy[look], rho[look]
         # the bearing wrapped to (-pi, pi]: arg(exp(i a)), as atan2(sin a, cos a) without the complex temporaries
         a = np.arctan2(dy, dx) - odometry[rr, 2]
         bearing = np.arctan2(np.sin(a), np.cos(a))

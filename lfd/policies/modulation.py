@@ -104,14 +104,19 @@ def obstacle_weights(gamma: np.ndarray) -> np.ndarray:
         return np.ones((n, 1))
     w = np.ones((n, m))
     absent = np.isinf(g)
-    for i in range(m):
-        for j in range(m):
+    # An obstacle absent at every point multiplies the others' weights by exactly 1 and gets 0 itself: only the
+    # obstacles present somewhere take part in the products (the same numbers, with fewer operations).
+    present = np.flatnonzero(~absent.all(axis=0)).tolist()
+    w[:, absent.all(axis=0)] = 0.0
+    for i in present:
+        for j in present:
             if i != j:
                 den = g[:, i] + g[:, j]
                 finite = np.isfinite(den) & (den > 0)
                 factor = np.where(finite, g[:, j] / np.where(finite, den, 1.0), 0.5)
                 # an absent obstacle j does not share; an absent obstacle i gets nothing
                 w[:, i] *= np.where(absent[:, i], 0.0, np.where(absent[:, j], 1.0, factor))
+        w[:, i] = np.where(absent[:, i], 0.0, w[:, i])
     touching = g <= 0
     any_touch = touching.any(axis=1)
     w[any_touch] = touching[any_touch] / touching[any_touch].sum(axis=1, keepdims=True)
@@ -264,7 +269,7 @@ def modulate_planar(
         o1 = o1 + w[:, i] * vo[:, i, 0]
         o2 = o2 + w[:, i] * vo[:, i, 1]
     u1, u2 = f[:, 0] - o1, f[:, 1] - o2
-    for i in range(m):
+    for i in np.flatnonzero(active.any(axis=0)).tolist():  # an obstacle active nowhere leaves u as it is
         n1, n2 = normal[:, i, 0], normal[:, i, 1]
         t1, t2 = -n2, n1
         r1, r2 = ref[:, i, 0], ref[:, i, 1]
