@@ -501,7 +501,7 @@ class StablePolicy(UnicyclePolicy):
         does not vanish at zero gap, so a robot can still reach the margin at up to ``HEADING_SLACK`` v (what
         keeps it off in practice is measured, not proven)."""
         h1, h2 = np.cos(theta), np.sin(theta)
-        for i in range(normals.shape[1]):
+        for i in np.flatnonzero(active.any(axis=0)).tolist():  # an obstacle active for none caps none
             n1, n2 = normals[:, i, 0], normals[:, i, 1]
             hn = h1 * n1 + h2 * n2
             allowed = np.maximum(-(u[:, 0] * n1 + u[:, 1] * n2), 0.0) + self.settings.approach_rate * np.maximum(
@@ -557,8 +557,12 @@ class StablePolicy(UnicyclePolicy):
             return gammas, normals, refs, vels
         x = np.column_stack([x1, x2])
         boxes = tracks.boxes()
+        n = len(x)
         for j in range(boxes.shape[1]):
-            gamma, normal = boxes_gamma(x, boxes[:, j], self.settings.moving_distance)
+            if tracks.valid[:, j].any():
+                gamma, normal = boxes_gamma(x, boxes[:, j], self.settings.moving_distance)
+            else:  # what boxes_gamma gives for rows without a box, for all of them
+                gamma, normal = np.full(n, np.inf), np.tile(np.array([1.0, 0.0]), (n, 1))
             r1, r2 = x1 - tracks.position[:, j, 0], x2 - tracks.position[:, j, 1]
             dist = np.hypot(r1, r2)
             dist = np.where(dist > 1e-12, dist, 1.0)
