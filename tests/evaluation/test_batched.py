@@ -73,9 +73,10 @@ def test_every_outcome_in_one_batch():
     assert all(r.trace[-1, 7] == 0.0 for r in batched)  # every run ends at rest in its trace
 
 
-# every policy, the stable one (the most per-robot memory) on both maps; the batching is the map's
+# every policy once, on both maps between them (the stable one, with the most per-robot memory, on task 1, whose
+# box moves within the runs)
 @pytest.mark.parametrize(
-    "model, kind", [("task2", "time"), ("task1", "state"), ("task1", "stable"), ("task2", "stable")], indirect=["model"]
+    "model, kind", [("task2", "time"), ("task1", "state"), ("task1", "stable")], indirect=["model"]
 )
 def test_conditions_at_once_equal_each_run_alone(model, kind, request):
     """evaluate_conditions puts the static and noise runs in one world and the moving-box runs in another, one

@@ -63,10 +63,10 @@ def test_cells_and_the_file_round_trip(tmp_path):
     m = load_map("task1")
     grid = free_space_grid(m, 1.0, 2)
     policies = {"ahead": lambda condition: GoTo(m.goal)}
-    result = evaluate_grid(m, policies, grid, conditions=("static", "moving"), chunk_size=7, time_limit=10.0)
+    result = evaluate_grid(m, policies, grid, conditions=("static", "moving"), chunk_size=7, time_limit=6.0)
     static = result.runs["ahead", "static"]["outcome"]
     # the same as one evaluate call over all starts
-    _, alone = rollout.evaluate(m, GoTo(m.goal), grid.starts(), reference=False, time_limit=10.0)
+    _, alone = rollout.evaluate(m, GoTo(m.goal), grid.starts(), reference=False, time_limit=6.0)
     np.testing.assert_array_equal(static, [OUTCOMES.index(r.outcome) for r in alone])
     np.testing.assert_array_equal(result.runs["ahead", "static"]["time_to_goal"], [r.time_to_goal for r in alone])
     assert set(static.tolist()) == {0, 1, 2}

@@ -105,8 +105,9 @@ def test_same_seed_same_summary(task1):
     m, _, mixture = task1
     policy = registry.make_policy("time", mixture, m)
     starts = rollout.sample_starts(m, 2, "demo", seed=11)
-    a, _ = rollout.evaluate(m, policy, starts, seed=3, condition="noise", reference=False)
-    b, _ = rollout.evaluate(m, policy, starts, seed=3, condition="noise", reference=False)
+    # 6 s: a third of the way, the particle filters and the noise well under way
+    a, _ = rollout.evaluate(m, policy, starts, seed=3, condition="noise", reference=False, time_limit=6.0)
+    b, _ = rollout.evaluate(m, policy, starts, seed=3, condition="noise", reference=False, time_limit=6.0)
     assert a == b
 
 

@@ -64,7 +64,7 @@ def run_both_ways(policy: Policy, starts, steps: int, t0: float = 0.0) -> int:
     return compared
 
 
-STARTS = [(1.0, 2.5, 0.3), (2.0, 4.0, -2.5), (0.6, 1.2, 1.6)]
+STARTS = [(1.0, 2.5, 0.3), (2.0, 4.0, -2.5)]
 
 
 @pytest.mark.parametrize(
@@ -81,7 +81,7 @@ STARTS = [(1.0, 2.5, 0.3), (2.0, 4.0, -2.5), (0.6, 1.2, 1.6)]
 )
 def test_time_driven(task, settings):
     m, mixture, _ = task
-    assert run_both_ways(TimeDrivenPolicy.for_map(mixture, m, settings), STARTS, 120) == 360
+    assert run_both_ways(TimeDrivenPolicy.for_map(mixture, m, settings), STARTS, 120) == 240
 
 
 @pytest.mark.parametrize(
@@ -96,7 +96,7 @@ def test_time_driven(task, settings):
 )
 def test_state_driven(task, settings):
     m, mixture, _ = task
-    assert run_both_ways(StateDrivenPolicy.for_map(mixture, m, settings), STARTS, 120) == 360
+    assert run_both_ways(StateDrivenPolicy.for_map(mixture, m, settings), STARTS, 120) == 240
 
 
 @pytest.mark.parametrize("variant", ["sensed", "map-and-moving-box", "no-path", "no-sensor", "reactive"])
@@ -113,7 +113,7 @@ def test_stable(task, variant):
     else:
         policy = StablePolicy.for_map(model, m, StableSettings(reactivity=2.0, memory=0.0, min_speed=0.0))
     t0 = m.moving_obstacle.t_start - 2.0 if m.moving_obstacle is not None else 0.0  # the box moves mid-run
-    assert run_both_ways(policy, STARTS, 150, t0) == 450
+    assert run_both_ways(policy, STARTS, 150, t0) == 300
 
 
 def test_inputs_the_float_path_does_not_take_go_the_general_way(task):

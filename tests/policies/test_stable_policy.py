@@ -255,14 +255,15 @@ def test_a_start_that_failed_beside_the_face_now_reaches_the_goal(task2_field):
 
     m, model = task2_field
     start = [2.0, 4.2, 0.0]
-    with_path = run_rollout(m, StablePolicy.for_map(model, m), start, reference=False, time_limit=45.0)
+    # 30 s: the side from the path reaches the goal in 25 s; without it the robot is in the dead end by then
+    with_path = run_rollout(m, StablePolicy.for_map(model, m), start, reference=False, time_limit=30.0)
     assert with_path.outcome == "goal"
     symmetric = run_rollout(
         m,
         StablePolicy.for_map(model, m, path=False),
         start,
         reference=False,
-        time_limit=45.0,
+        time_limit=30.0,
     )
     assert symmetric.outcome != "goal" and symmetric.column("x").max() < 2.5
     assert symmetric.column("y").max() > 5.0
