@@ -24,8 +24,12 @@ What is proven and what is measured
 
 from __future__ import annotations
 
+import copy
+import hashlib
+import json
 import math
 import numbers
+from collections import OrderedDict
 from dataclasses import dataclass
 
 import numpy as np
@@ -246,7 +250,7 @@ class StablePolicy(UnicyclePolicy):
             options.setdefault("known_boxes", map.boxes)
             options.setdefault("arena_size", map.arena_size)
         if isinstance(model, Mixture):
-            model = stable_from_mixture(model)
+            model = _distilled(model)
         return super().for_map(model, map, settings, **options)
 
     # ------------------------------------------------------------------------------------------ per-robot memory
@@ -796,6 +800,34 @@ def reference_point(box, arena_size) -> np.ndarray:
     if box.xmin <= tol:
         return np.array([box.xmin, c[1]])
     return c
+
+
+#: The last few fields :meth:`StablePolicy.for_map` distilled, by the mixture's content: notebook 06 builds the
+#: stable policy of one model for each sensor and for the success maps, a second or more of EM each time.
+_DISTILLED: OrderedDict[str, StableDS] = OrderedDict()
+_DISTILLED_SIZE = 4
+
+
+def _mixture_key(mixture: Mixture) -> str:
+    h = hashlib.sha256()
+    for a in (mixture.weights, mixture.means, mixture.covariances):
+        a = np.ascontiguousarray(a, dtype=float)
+        h.update(repr(a.shape).encode())
+        h.update(a.tobytes())
+    h.update(json.dumps([list(mixture.columns), mixture.info], sort_keys=True, default=repr).encode())
+    return h.hexdigest()
+
+
+def _distilled(mixture: Mixture) -> StableDS:
+    """:func:`stable_from_mixture` of ``mixture`` with its defaults (deterministic), a copy of the one distilled
+    before when the same mixture comes again."""
+    key = _mixture_key(mixture)
+    if key not in _DISTILLED:
+        _DISTILLED[key] = stable_from_mixture(mixture)
+        while len(_DISTILLED) > _DISTILLED_SIZE:
+            _DISTILLED.popitem(last=False)
+    _DISTILLED.move_to_end(key)
+    return copy.deepcopy(_DISTILLED[key])
 
 
 def stable_from_mixture(mixture, n_samples: int = 200, *, tube: float = 1.5, k_track: float = 1.0, **options):
