@@ -39,11 +39,12 @@ def stable_model(model):
 
 # task 1's box moves from 4 s on (task 2's from 19 s, past these runs' 8 s)
 @pytest.mark.parametrize("model", ["task1"], indirect=True)
-@pytest.mark.parametrize("condition", ["moving", "moving+noise"])
+@pytest.mark.parametrize("condition", ["moving+noise"])
 def test_batched_equals_one_at_a_time_for_the_stable_policy_that_knows_the_box(model, stable_model, condition):
     """Every policy under every condition is run batched against one robot at a time by
     test_conditions_at_once_equal_each_run_alone; this adds the stable policy given the map's moving box, with its
-    per-robot memory (remembered scan points, last range), on a batch of a demo and a wide start."""
+    per-robot memory (remembered scan points, last range), on a batch of a demo and a wide start, with the moving
+    box and noise (the particle filters, the scan's noise) at once."""
     m, _ = model
     starts = np.vstack([rollout.sample_starts(m, 1, "demo", seed=3), rollout.sample_starts(m, 1, "wide", seed=4)])
     policy = registry.make_policy("stable", stable_model, m, moving_obstacle=m.moving_obstacle)

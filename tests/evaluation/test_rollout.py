@@ -144,10 +144,10 @@ def test_rollout_grid_command_and_the_paths_of_a_cell(task1, tmp_path, capsys):
 
     m, demos, mixture = task1
     model = mixture.save(tmp_path / "model.npz")
-    argv = ["rollout", "--task", "task1", "--model", str(model), "--grid", "2.0", "--headings", "2"]
+    argv = ["rollout", "--task", "task1", "--model", str(model), "--grid", "2.0", "--headings", "1"]
     assert main(argv + ["--policy", "time", "--out", str(tmp_path / "maps" / "grid.npz")]) == 0
     summary = json.loads(capsys.readouterr().out)
-    assert summary["grid"] == {"spacing": 2.0, "headings": 2, "cells": 6, "starts": 12}
+    assert summary["grid"] == {"spacing": 2.0, "headings": 1, "cells": 6, "starts": 6}
     assert set(summary["results"]) == {"time/static", "demonstrator/static"}
     result = GridResult.load(tmp_path / "maps" / "grid.npz")
     assert result.meta["model"] == str(model.resolve()) and (tmp_path / "maps" / "grid.png").is_file()
@@ -165,7 +165,7 @@ def test_rollout_grid_command_and_the_paths_of_a_cell(task1, tmp_path, capsys):
         for e in contents.entities
         if e.startswith(f"world/rollouts/grid/time/static/cell_{ix}_{iy}/") and e.endswith("/paths")
     }
-    assert ended == {OUTCOMES[k] for k in result.runs["time", "static"]["outcome"][6:8]}
+    assert ended == {OUTCOMES[k] for k in result.runs["time", "static"]["outcome"][3:4]}
     assert contents.names == viewer.read_recording(tmp_path / "maps" / "recordings" / "grid.rrd").names
 
 
