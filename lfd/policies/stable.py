@@ -24,8 +24,12 @@ What is proven and what is measured
 
 from __future__ import annotations
 
+import copy
+import hashlib
+import json
 import math
 import numbers
+from collections import OrderedDict
 from dataclasses import dataclass
 
 import numpy as np
@@ -246,7 +250,7 @@ class StablePolicy(UnicyclePolicy):
             options.setdefault("known_boxes", map.boxes)
             options.setdefault("arena_size", map.arena_size)
         if isinstance(model, Mixture):
-            model = stable_from_mixture(model)
+            model = _distilled(model)
         return super().for_map(model, map, settings, **options)
 
     # ------------------------------------------------------------------------------------------ per-robot memory
@@ -501,7 +505,7 @@ class StablePolicy(UnicyclePolicy):
         does not vanish at zero gap, so a robot can still reach the margin at up to ``HEADING_SLACK`` v (what
         keeps it off in practice is measured, not proven)."""
         h1, h2 = np.cos(theta), np.sin(theta)
-        for i in range(normals.shape[1]):
+        for i in np.flatnonzero(active.any(axis=0)).tolist():  # an obstacle active for none caps none
             n1, n2 = normals[:, i, 0], normals[:, i, 1]
             hn = h1 * n1 + h2 * n2
             allowed = np.maximum(-(u[:, 0] * n1 + u[:, 1] * n2), 0.0) + self.settings.approach_rate * np.maximum(
@@ -557,8 +561,12 @@ class StablePolicy(UnicyclePolicy):
             return gammas, normals, refs, vels
         x = np.column_stack([x1, x2])
         boxes = tracks.boxes()
+        n = len(x)
         for j in range(boxes.shape[1]):
-            gamma, normal = boxes_gamma(x, boxes[:, j], self.settings.moving_distance)
+            if tracks.valid[:, j].any():
+                gamma, normal = boxes_gamma(x, boxes[:, j], self.settings.moving_distance)
+            else:  # what boxes_gamma gives for rows without a box, for all of them
+                gamma, normal = np.full(n, np.inf), np.tile(np.array([1.0, 0.0]), (n, 1))
             r1, r2 = x1 - tracks.position[:, j, 0], x2 - tracks.position[:, j, 1]
             dist = np.hypot(r1, r2)
             dist = np.where(dist > 1e-12, dist, 1.0)
@@ -792,6 +800,34 @@ def reference_point(box, arena_size) -> np.ndarray:
     if box.xmin <= tol:
         return np.array([box.xmin, c[1]])
     return c
+
+
+#: The last few fields :meth:`StablePolicy.for_map` distilled, by the mixture's content: notebook 06 builds the
+#: stable policy of one model for each sensor and for the success maps, a second or more of EM each time.
+_DISTILLED: OrderedDict[str, StableDS] = OrderedDict()
+_DISTILLED_SIZE = 4
+
+
+def _mixture_key(mixture: Mixture) -> str:
+    h = hashlib.sha256()
+    for a in (mixture.weights, mixture.means, mixture.covariances):
+        a = np.ascontiguousarray(a, dtype=float)
+        h.update(repr(a.shape).encode())
+        h.update(a.tobytes())
+    h.update(json.dumps([list(mixture.columns), mixture.info], sort_keys=True, default=repr).encode())
+    return h.hexdigest()
+
+
+def _distilled(mixture: Mixture) -> StableDS:
+    """:func:`stable_from_mixture` of ``mixture`` with its defaults (deterministic), a copy of the one distilled
+    before when the same mixture comes again."""
+    key = _mixture_key(mixture)
+    if key not in _DISTILLED:
+        _DISTILLED[key] = stable_from_mixture(mixture)
+        while len(_DISTILLED) > _DISTILLED_SIZE:
+            _DISTILLED.popitem(last=False)
+    _DISTILLED.move_to_end(key)
+    return copy.deepcopy(_DISTILLED[key])
 
 
 def stable_from_mixture(mixture, n_samples: int = 200, *, tube: float = 1.5, k_track: float = 1.0, **options):

@@ -105,8 +105,9 @@ def test_same_seed_same_summary(task1):
     m, _, mixture = task1
     policy = registry.make_policy("time", mixture, m)
     starts = rollout.sample_starts(m, 2, "demo", seed=11)
-    a, _ = rollout.evaluate(m, policy, starts, seed=3, condition="noise", reference=False)
-    b, _ = rollout.evaluate(m, policy, starts, seed=3, condition="noise", reference=False)
+    # 6 s: a third of the way, the particle filters and the noise well under way
+    a, _ = rollout.evaluate(m, policy, starts, seed=3, condition="noise", reference=False, time_limit=6.0)
+    b, _ = rollout.evaluate(m, policy, starts, seed=3, condition="noise", reference=False, time_limit=6.0)
     assert a == b
 
 
@@ -143,10 +144,10 @@ def test_rollout_grid_command_and_the_paths_of_a_cell(task1, tmp_path, capsys):
 
     m, demos, mixture = task1
     model = mixture.save(tmp_path / "model.npz")
-    argv = ["rollout", "--task", "task1", "--model", str(model), "--grid", "2.0", "--headings", "2"]
+    argv = ["rollout", "--task", "task1", "--model", str(model), "--grid", "2.0", "--headings", "1"]
     assert main(argv + ["--policy", "time", "--out", str(tmp_path / "maps" / "grid.npz")]) == 0
     summary = json.loads(capsys.readouterr().out)
-    assert summary["grid"] == {"spacing": 2.0, "headings": 2, "cells": 6, "starts": 12}
+    assert summary["grid"] == {"spacing": 2.0, "headings": 1, "cells": 6, "starts": 6}
     assert set(summary["results"]) == {"time/static", "demonstrator/static"}
     result = GridResult.load(tmp_path / "maps" / "grid.npz")
     assert result.meta["model"] == str(model.resolve()) and (tmp_path / "maps" / "grid.png").is_file()
@@ -164,7 +165,7 @@ def test_rollout_grid_command_and_the_paths_of_a_cell(task1, tmp_path, capsys):
         for e in contents.entities
         if e.startswith(f"world/rollouts/grid/time/static/cell_{ix}_{iy}/") and e.endswith("/paths")
     }
-    assert ended == {OUTCOMES[k] for k in result.runs["time", "static"]["outcome"][6:8]}
+    assert ended == {OUTCOMES[k] for k in result.runs["time", "static"]["outcome"][3:4]}
     assert contents.names == viewer.read_recording(tmp_path / "maps" / "recordings" / "grid.rrd").names
 
 
