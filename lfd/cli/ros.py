@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import argparse
 import contextlib
+import gc
 import importlib
 import json
 import signal
@@ -83,6 +84,14 @@ def _sigterm_interrupts():
         signal.signal(signal.SIGTERM, old)
 
 
+def _settled() -> None:
+    """A node set up (its imports, model, policy and connections): what exists now lives as long as the node, so
+    the garbage collector's full passes, which would walk it all (a pause of milliseconds in a command period),
+    leave it alone from now on."""
+    gc.collect()
+    gc.freeze()
+
+
 def _shutdown(reason: str) -> None:
     if rospy.core.is_initialized():
         rospy.signal_shutdown(reason)
@@ -103,6 +112,7 @@ def cmd_sim(args) -> int:
     graph.init_node("lfd_sim", args.remap)
     node.connect()
     _on_signals(node.stop)
+    _settled()
     first = None
     if args.start is not None or args.clock == "realtime":
         sr = m.start_region
@@ -159,6 +169,7 @@ def cmd_drive(args) -> int:
     node.connect()
     done = threading.Event()
     _on_signals(done.set)
+    _settled()
     say.info(f"{kind} policy of {model_path} on {m.name}, as {rospy.get_name()} on {graph.master_uri()}")
     try:
         while not done.wait(0.2) and not rospy.is_shutdown():

@@ -51,6 +51,13 @@ from lfd.world.maps import Sensor
 
 __all__ = ["StablePolicy", "StableSettings", "stable_from_mixture"]
 
+
+def _used_slots(tracks) -> list[int]:
+    """The track slots that hold a track for some robot. An empty slot is an obstacle at Γ = inf for every robot:
+    no weight, no modulation, no cap, and (its weight factor 1 exactly) no change to the others', so leaving it
+    out gives the same numbers and spares a robot alone the modulation of four absent boxes every period."""
+    return np.flatnonzero(tracks.valid.any(axis=0)).tolist()
+
 #: The v cap lets the robot approach an obstacle at this fraction of its speed on top of what it allows (a
 #: heading 3° off a wall the field slides along): exactly along the modulated flow, which is tangential on the
 #: margin, the heading's approach is nil only to rounding, and a cap of 0 there held robots still for good.
@@ -542,7 +549,7 @@ class StablePolicy(UnicyclePolicy):
         if tracks is None:
             return out
         boxes = tracks.boxes()
-        for j in range(boxes.shape[1]):
+        for j in _used_slots(tracks):
             b = boxes[:, j]
             near = np.hypot(p1 - np.clip(p1, b[:, 0], b[:, 1]), p2 - np.clip(p2, b[:, 2], b[:, 3])) <= BOX_MATCH
             out |= tracks.valid[:, j] & near
@@ -557,7 +564,7 @@ class StablePolicy(UnicyclePolicy):
             return gammas, normals, refs, vels
         x = np.column_stack([x1, x2])
         boxes = tracks.boxes()
-        for j in range(boxes.shape[1]):
+        for j in _used_slots(tracks):
             gamma, normal = boxes_gamma(x, boxes[:, j], self.settings.moving_distance)
             r1, r2 = x1 - tracks.position[:, j, 0], x2 - tracks.position[:, j, 1]
             dist = np.hypot(r1, r2)

@@ -139,6 +139,7 @@ class Demonstrator:
         this node's commands (and goals) the sim node (and the recorder)."""
         extra = 1 if recorder else 0
         deadline = time.monotonic() + timeout
+        pinged = -math.inf
         with self._cv:
             while True:
                 links = next(
@@ -164,12 +165,15 @@ class Demonstrator:
                         f"the sim node (on {rospy.resolve_name('lfd/start')}) did not answer within {timeout:g} s: "
                         "start one with 'lfd ros sim'"
                     )
-                self._cv.release()
-                try:
-                    self._send({"ping": True})
-                finally:
-                    self._cv.acquire()
-                self._cv.wait(0.2)
+                # one ping per 0.2 s: each pong wakes this wait, and a ping per pong keeps the sim node answering
+                if time.monotonic() - pinged >= 0.2:
+                    pinged = time.monotonic()
+                    self._cv.release()
+                    try:
+                        self._send({"ping": True})
+                    finally:
+                        self._cv.acquire()
+                self._cv.wait(max(0.0, pinged + 0.2 - time.monotonic()))
 
     def _wait_event(self, key, timeout: float):
         deadline = time.monotonic() + timeout

@@ -13,6 +13,7 @@ paths agree to the float32 rounding of the LaserScan (``docs/notes/ros.md``).
 
 from __future__ import annotations
 
+import math
 import os
 import tempfile
 import threading
@@ -45,6 +46,9 @@ from lfd.world.maps import load_map
 from lfd.world.references import reference_lengths
 
 __all__ = ["Session", "try_command", "percentiles"]
+
+#: Seconds between two pings of the sim node while :meth:`Session.wait_ready` waits for the nodes to connect.
+POLL_EVERY = 0.1
 
 
 def percentiles(values, qs=(50, 99)) -> dict | None:
@@ -226,24 +230,29 @@ class Session:
         """Publish ``payload`` on the sim's ``lfd/start``."""
         self._pub_start.publish(graph.string_msg(payload))
 
-    def _wait(self, ready, what: str, timeout: float, poll=None):
-        """Wait until ``ready()`` (under the lock) is truthy; :class:`RosError` when a node dies or on timeout."""
+    def _wait(self, ready, what: str, timeout: float, poll=None, every: float = POLL_EVERY):
+        """Wait until ``ready()`` (under the lock) is truthy; :class:`RosError` when a node dies or on timeout.
+        ``poll`` is called at most once every ``every`` seconds: each answer wakes the wait, and a poll per answer
+        would keep the nodes busy answering while the one being waited for starts up."""
         deadline = time.monotonic() + timeout
+        polled = -math.inf
         with self._cv:
             while True:
                 value = ready()
                 if value:
                     return value
                 self.group.check()
-                if time.monotonic() > deadline:
+                now = time.monotonic()
+                if now > deadline:
                     raise RosError(f"{what} within {timeout:g} s (logs: {self.group.log_dir})")
-                if poll is not None:
+                if poll is not None and now - polled >= every:
+                    polled = now
                     self._cv.release()
                     try:
                         poll()
                     finally:
                         self._cv.acquire()
-                self._cv.wait(0.1)
+                self._cv.wait(0.1 if poll is None else max(0.0, polled + every - time.monotonic()))
 
     def wait_ready(self, *, drive: bool = True, subscribers: int = 0, timeout: float = 120.0) -> dict:
         """Ping the sim node until its publishers reach who they should: the drive node (odom, scan, episode;
