@@ -215,6 +215,9 @@ class StablePolicy(UnicyclePolicy):
             raise ValueError("the stable policy needs a fitted 2-D lfd.models.stable.StableDS")
         self.model = model
         self._field = getattr(model, "predict_rows", None) or model.predict
+        # predict_rows of one row on Python floats, the same bits (a robot alone: no numpy pass per component)
+        row = getattr(model, "predict_row", None)
+        self._field_row = row if row is not None and self._field == getattr(model, "predict_rows", None) else None
         sensor = settings.sensor
         self._range_max = None if sensor is None else sensor.range_max
         self._range_min = None if sensor is None else sensor.range_min
@@ -319,7 +322,11 @@ class StablePolicy(UnicyclePolicy):
         self._odometer[slot] = self._odometer[slot] + np.where(np.isfinite(step), step, 0.0)
         self._last_x[slot] = np.column_stack([x1, x2])
         g1, g2 = self.goal.tolist()
-        f = cfg.speed_gain * np.asarray(self._field(np.column_stack([x1 - g1, x2 - g2])), float).reshape(n, 2)
+        z = np.column_stack([x1 - g1, x2 - g2])
+        if n == 1 and self._field_row is not None:
+            f = cfg.speed_gain * np.array([self._field_row(z[0].tolist())], float)
+        else:
+            f = cfg.speed_gain * np.asarray(self._field(z), float).reshape(n, 2)
         f = field = self._speed_floor(f, x1 - g1, x2 - g2)
 
         # the sensed point, its approach speed, and the memory
