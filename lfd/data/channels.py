@@ -11,9 +11,10 @@ before anything runs, take their choices from here without loading scipy.
 
 from __future__ import annotations
 
+from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
 
-__all__ = ["Layout", "TURTLEBOT", "TURTLEBOT_COMMANDS", "LASA", "VARIABLES", "IDLE_SOURCES"]
+__all__ = ["Layout", "TURTLEBOT", "TURTLEBOT_COMMANDS", "LASA", "VARIABLES", "IDLE_SOURCES", "resolve_columns"]
 
 
 @dataclass(frozen=True)
@@ -66,3 +67,31 @@ VARIABLES: dict[str, tuple[str, ...]] = {
 
 #: Values of ``idle_source`` besides None: ``"none"`` is None spelled as a string (for the CLI and the notebooks).
 IDLE_SOURCES = ("auto", "controls", "position", "none")
+
+
+def resolve_columns(names: str | Iterable[str], available: Sequence[str] | None = None) -> list[str]:
+    """Expand variable names (keys of :data:`VARIABLES`) and plain column names into a flat list of columns.
+
+    Raises
+    ------
+    ValueError
+        For a name that is neither a variable nor (when ``available`` is given) one of ``available``.
+    """
+    if isinstance(names, str):
+        names = [names]
+    cols: list[str] = []
+    for name in names:
+        if available is not None and name in available:
+            cols.append(name)
+        elif name in VARIABLES:
+            cols.extend(VARIABLES[name])
+        elif available is None and name in {c for v in VARIABLES.values() for c in v}:
+            cols.append(name)
+        else:
+            known = list(VARIABLES) + ([c for c in available if c not in VARIABLES] if available else [])
+            raise ValueError(f"unknown variable or column {name!r}; known: {', '.join(known)}")
+    if available is not None:
+        missing = [c for c in cols if c not in available]
+        if missing:
+            raise ValueError(f"column(s) {missing} not among the available columns {tuple(available)}")
+    return cols

@@ -7,7 +7,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from lfd.data.channels import VARIABLES
+from lfd.data.channels import VARIABLES, resolve_columns
 from lfd.data.demos import Demonstration
 from lfd.data.preprocess import (
     DEFAULT_VARIABLES,
@@ -19,34 +19,6 @@ from lfd.data.preprocess import (
 
 
 # --------------------------------------------------------------------------------------------- data matrix
-def resolve_columns(names: str | Iterable[str], available: Sequence[str] | None = None) -> list[str]:
-    """Expand variable names (keys of :data:`VARIABLES`) and plain column names into a flat list of columns.
-
-    Raises
-    ------
-    ValueError
-        For a name that is neither a variable nor (when ``available`` is given) one of ``available``.
-    """
-    if isinstance(names, str):
-        names = [names]
-    cols: list[str] = []
-    for name in names:
-        if available is not None and name in available:
-            cols.append(name)
-        elif name in VARIABLES:
-            cols.extend(VARIABLES[name])
-        elif available is None and name in {c for v in VARIABLES.values() for c in v}:
-            cols.append(name)
-        else:
-            known = list(VARIABLES) + ([c for c in available if c not in VARIABLES] if available else [])
-            raise ValueError(f"unknown variable or column {name!r}; known: {', '.join(known)}")
-    if available is not None:
-        missing = [c for c in cols if c not in available]
-        if missing:
-            raise ValueError(f"column(s) {missing} not among the available columns {tuple(available)}")
-    return cols
-
-
 @dataclass
 class DataMatrix:
     """Rows of all processed demos stacked, as the GMM sees them.

@@ -14,7 +14,7 @@ from scipy.linalg import lapack
 from scipy.special import logsumexp
 from threadpoolctl import ThreadpoolController
 
-from lfd.data.matrix import resolve_columns
+from lfd.data.channels import resolve_columns
 from lfd.io import LfdFileError, atomic_write_npz, read_npz
 
 #: log(2π), the constant of every Gaussian log-density in models/.
