@@ -111,6 +111,9 @@ def test_the_loop_through_ros_drives_as_lfd_rollout(ros_master, tmp_path, task):
                 for run, (_, trace) in zip(runs, rollout_traces(tmp_path / "t.npz")):
                     assert run.trace.shape == trace.shape
                     np.testing.assert_allclose(run.trace[:, xy], trace[:, xy], rtol=0, atol=PATH_TOLERANCE)
+                if task == "task1":
+                    # (in the same drive node: the same arguments, its recording too)
+                    moving_noise_is_the_engine(session, task, model, rrd)
                 continue
             # the stable policy's paths are, bit for bit, the engine's with the messages' encoding in between
             inner = build_policy(policy, Mixture.load(model), m, {"obstacles": "sensed"})
@@ -121,32 +124,36 @@ def test_the_loop_through_ros_drives_as_lfd_rollout(ros_master, tmp_path, task):
                 np.testing.assert_array_equal(run.trace[:, SHARED], same.trace[:, SHARED])
             # the time policy's drive node, stopped for this one, wrote its recording of the episodes
             assert rrd.stat().st_size > 0
-        if task == "task1":
-            # the moving box with noise: the drive node localises with its particle filter and tracks the box on
-            # board, as lfd rollout's robots do, and the graph is again the engine with the messages' encoding
-            cond = "moving+noise"
-            ros = try_command(
-                task,
-                model,
-                policy="time",
-                n_starts=1,
-                seed=0,
-                conditions=(cond,),
-                regions=("demo",),
-                reference=False,
-                session=session,
-            )
-            ref = rollout_command(task, model, n_starts=1, seed=0, policy="time", conditions=(cond,), regions=("demo",))
-            runs = ros["rollouts"][cond, "demo"]
-            assert (
-                ros["results"]["time"][cond]["demo"]["failed_starts"]
-                == ref["results"]["time"][cond]["demo"]["failed_starts"]
-            )
-            st = condition_settings(cond)
-            inner = build_policy("time", Mixture.load(model), m)
-            one = sample_starts(m, 1, "demo", seed=start_seed(0, "demo"))  # (not starts[:1]: n sets the draw)
-            with MultiRobotWorld(m, one, seeds[:1], **st) as world:
-                encoded = run_in_world(ThroughMessages(world), inner, seeds=seeds[:1])
-            for run, same in zip(runs, encoded):
-                assert run.outcome == same.outcome and run.trace.shape == same.trace.shape
-                np.testing.assert_array_equal(run.trace[:, SHARED], same.trace[:, SHARED])
+
+
+def moving_noise_is_the_engine(session, task, model, rrd):
+    """The moving box with noise: the drive node localises with its particle filter and tracks the box on board,
+    as lfd rollout's robots do, and the graph is again the engine with the messages' encoding."""
+    m = load_map(task)
+    cond = "moving+noise"
+    ros = try_command(
+        task,
+        model,
+        policy="time",
+        n_starts=1,
+        seed=0,
+        conditions=(cond,),
+        regions=("demo",),
+        reference=False,
+        session=session,
+        rrd=rrd,
+    )
+    ref = rollout_command(task, model, n_starts=1, seed=0, policy="time", conditions=(cond,), regions=("demo",))
+    runs = ros["rollouts"][cond, "demo"]
+    assert (
+        ros["results"]["time"][cond]["demo"]["failed_starts"] == ref["results"]["time"][cond]["demo"]["failed_starts"]
+    )
+    st = condition_settings(cond)
+    inner = build_policy("time", Mixture.load(model), m)
+    one = sample_starts(m, 1, "demo", seed=start_seed(0, "demo"))  # (not starts[:1]: n sets the draw)
+    seeds = noise_seeds(0, np.arange(1))
+    with MultiRobotWorld(m, one, seeds, **st) as world:
+        encoded = run_in_world(ThroughMessages(world), inner, seeds=seeds)
+    for run, same in zip(runs, encoded):
+        assert run.outcome == same.outcome and run.trace.shape == same.trace.shape
+        np.testing.assert_array_equal(run.trace[:, SHARED], same.trace[:, SHARED])
