@@ -414,6 +414,7 @@ def run_in_world(
     obstacles: str = "sensed",
     stop_at_goal: bool = True,
     reference_lengths=None,
+    onboard: Onboard | None = None,
 ) -> list[Rollout]:
     """Run ``policy`` in closed loop from every start of ``world``, just reset: the loop of :func:`evaluate`.
 
@@ -441,6 +442,9 @@ def run_in_world(
         that stops by itself).
     reference_lengths : array-like (n,), optional
         The demonstrator's planned path lengths [m] from the starts (nan without).
+    onboard : Onboard, optional
+        What runs on board (default: an :class:`lfd.evaluation.onboard.Onboard` of ``localisation`` and
+        ``obstacles``), reset by the loop.
 
     Returns
     -------
@@ -459,6 +463,7 @@ def run_in_world(
         seeds=seeds,
         localisation=localisation,
         obstacles=obstacles,
+        onboard=onboard,
         stop_at_goal=bool(stop_at_goal),
     )
     moving = bool(world.moving_obstacle)

@@ -58,6 +58,7 @@ def _used_slots(tracks) -> list[int]:
     out gives the same numbers and spares a robot alone the modulation of four absent boxes every period."""
     return np.flatnonzero(tracks.valid.any(axis=0)).tolist()
 
+
 #: The v cap lets the robot approach an obstacle at this fraction of its speed on top of what it allows (a
 #: heading 3° off a wall the field slides along): exactly along the modulated flow, which is tangential on the
 #: margin, the heading's approach is nil only to rounding, and a cap of 0 there held robots still for good.

@@ -49,12 +49,14 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from lfd.evaluation.onboard import Onboard
 from lfd.evaluation.rollout import CONDITIONS, NOISE, TRACE_FIELDS, Rollout, run_in_world
 from lfd.policies.base import Observation, Policy
 from lfd.ros import graph
 from lfd.ros.graph import NS, RosError, Say, rospy
 from lfd.ros.names import CLOCKS, COMMAND_TIMEOUT
 from lfd.world.maps import Map
+from lfd.world.perception.tracking import no_tracks
 from lfd.world.sim import MultiRobotWorld
 
 __all__ = ["CLOCKS", "COMMAND_TIMEOUT", "Frames", "Episode", "SimNode"]
@@ -171,6 +173,23 @@ class _View:
         return ranges
 
 
+class _Wheels(Onboard):
+    """What the sim's own loop keeps on board: the wheel odometry (dead reckoning under noise), which it publishes.
+    Sensing and tracking are the drive node's (their trace columns the sim leaves NaN): the scan is not weighed
+    here, and no track is kept."""
+
+    def __init__(self, map: Map, moving_obstacle: bool):
+        super().__init__(map, localisation="dead_reckoning", obstacles="map", moving_obstacle=moving_obstacle)
+
+    def sense(self, t, robots, odometry, ranges, angles):
+        if self.unexplained.shape != (len(self.estimate), ranges.shape[1]):
+            self.unexplained = np.zeros((len(self.estimate), ranges.shape[1]), bool)
+        return odometry.copy()
+
+    def tracks(self, t, robots):
+        return no_tracks(len(robots), 1, "map")
+
+
 class _Link(Policy):
     """The ROS graph as the episode's policy: publish the observation, return the command it gets back."""
 
@@ -250,6 +269,7 @@ class SimNode:
         self._angles = np.zeros(0)
         self._msgs: dict = {}
         self._worlds: dict[bool, MultiRobotWorld] = {}
+        self._onboard: dict[bool, _Wheels] = {}
         self._current: dict = {}
         self.results: list[dict] = []
 
@@ -361,6 +381,12 @@ class SimNode:
         else:
             world.reset(starts, seeds, odometry_noise=odo, depth_noise=depth)
         return _View(world), (float(odo), float(depth))
+
+    def _wheels(self, moving: bool) -> _Wheels:
+        """The loop's on-board odometry for a world with or without the moving box (one each, reused)."""
+        if moving not in self._onboard:
+            self._onboard[moving] = _Wheels(self.map, moving)
+        return self._onboard[moving]
 
     def _begin(self, episode: Episode) -> None:
         """Announce the episode and fix the stamp of its t = 0."""
@@ -541,6 +567,7 @@ class SimNode:
                 localisation="dead_reckoning",
                 obstacles="map",
                 stop_at_goal=episode.stop_at_goal,
+                onboard=self._wheels(bool(view.moving_obstacle)),
             )
         except EpisodeInterrupted:
             return {
