@@ -257,8 +257,9 @@ class Session:
     def wait_ready(self, *, drive: bool = True, subscribers: int = 0, timeout: float = 120.0) -> dict:
         """Ping the sim node until its publishers reach who they should: the drive node (odom, scan, episode;
         its ``cmd_vel`` reaching the sim) and this coordinator, plus ``subscribers`` more on odom and scan (a
-        bag recorder); returns the last pong's links."""
-        need = {"odom": subscribers + drive, "scan": subscribers + drive, "episode": 1 + drive}
+        bag recorder); returns the last pong's links. (A lockstep period's command that goes out before the sim
+        hears ``cmd_vel`` is lost, and the drive node answers each stamp once: the sim would wait for good.)"""
+        need = {"odom": subscribers + drive, "scan": subscribers + drive, "episode": 1 + drive, "cmd_vel": drive}
         # only the answers to this call's pings count: an older one may tell of a node that has gone since
         self._pongs.clear()
         sent: set[str] = set()

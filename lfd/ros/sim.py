@@ -285,7 +285,9 @@ class SimNode:
         self.pub_tf = pub("/tf", graph.tf2_msgs.TFMessage)
         self.pub_static = pub("/tf_static", graph.tf2_msgs.TFMessage, latch=True, queue=1)
         self.pub_episode = pub("lfd/episode", graph.std_msgs.String, latch=True)
-        rospy.Subscriber("cmd_vel", graph.geometry_msgs.Twist, self._on_cmd, queue_size=10, tcp_nodelay=True)
+        self.sub_cmd = rospy.Subscriber(
+            "cmd_vel", graph.geometry_msgs.Twist, self._on_cmd, queue_size=10, tcp_nodelay=True
+        )
         rospy.Subscriber(
             "initialpose", graph.geometry_msgs.PoseWithCovarianceStamped, self._on_initialpose, queue_size=5
         )
@@ -310,6 +312,7 @@ class SimNode:
             "scan": self.pub_scan.get_num_connections(),
             "episode": self.pub_episode.get_num_connections(),
             "clock": self.pub_clock.get_num_connections(),
+            "cmd_vel": self.sub_cmd.get_num_connections(),
         }
 
     def _on_cmd(self, msg) -> None:
