@@ -55,6 +55,14 @@ from lfd.world.maps import Sensor
 
 __all__ = ["StablePolicy", "StableSettings", "stable_from_mixture"]
 
+
+def _used_slots(tracks) -> list[int]:
+    """The track slots that hold a track for some robot. An empty slot is an obstacle at Γ = inf for every robot:
+    no weight, no modulation, no cap, and (its weight factor 1 exactly) no change to the others', so leaving it
+    out gives the same numbers and spares a robot alone the modulation of four absent boxes every period."""
+    return np.flatnonzero(tracks.valid.any(axis=0)).tolist()
+
+
 #: The v cap lets the robot approach an obstacle at this fraction of its speed on top of what it allows (a
 #: heading 3° off a wall the field slides along): exactly along the modulated flow, which is tangential on the
 #: margin, the heading's approach is nil only to rounding, and a cap of 0 there held robots still for good.
@@ -212,6 +220,9 @@ class StablePolicy(UnicyclePolicy):
             raise ValueError("the stable policy needs a fitted 2-D lfd.models.stable.StableDS")
         self.model = model
         self._field = getattr(model, "predict_rows", None) or model.predict
+        # predict_rows of one row on Python floats, the same bits (a robot alone: no numpy pass per component)
+        row = getattr(model, "predict_row", None)
+        self._field_row = row if row is not None and self._field == getattr(model, "predict_rows", None) else None
         sensor = settings.sensor
         self._range_max = None if sensor is None else sensor.range_max
         self._range_min = None if sensor is None else sensor.range_min
@@ -316,7 +327,11 @@ class StablePolicy(UnicyclePolicy):
         self._odometer[slot] = self._odometer[slot] + np.where(np.isfinite(step), step, 0.0)
         self._last_x[slot] = np.column_stack([x1, x2])
         g1, g2 = self.goal.tolist()
-        f = cfg.speed_gain * np.asarray(self._field(np.column_stack([x1 - g1, x2 - g2])), float).reshape(n, 2)
+        z = np.column_stack([x1 - g1, x2 - g2])
+        if n == 1 and self._field_row is not None:
+            f = cfg.speed_gain * np.array([self._field_row(z[0].tolist())], float)
+        else:
+            f = cfg.speed_gain * np.asarray(self._field(z), float).reshape(n, 2)
         f = field = self._speed_floor(f, x1 - g1, x2 - g2)
 
         # the sensed point, its approach speed, and the memory
@@ -546,7 +561,7 @@ class StablePolicy(UnicyclePolicy):
         if tracks is None:
             return out
         boxes = tracks.boxes()
-        for j in range(boxes.shape[1]):
+        for j in _used_slots(tracks):
             b = boxes[:, j]
             near = np.hypot(p1 - np.clip(p1, b[:, 0], b[:, 1]), p2 - np.clip(p2, b[:, 2], b[:, 3])) <= BOX_MATCH
             out |= tracks.valid[:, j] & near
@@ -561,12 +576,8 @@ class StablePolicy(UnicyclePolicy):
             return gammas, normals, refs, vels
         x = np.column_stack([x1, x2])
         boxes = tracks.boxes()
-        n = len(x)
-        for j in range(boxes.shape[1]):
-            if tracks.valid[:, j].any():
-                gamma, normal = boxes_gamma(x, boxes[:, j], self.settings.moving_distance)
-            else:  # what boxes_gamma gives for rows without a box, for all of them
-                gamma, normal = np.full(n, np.inf), np.tile(np.array([1.0, 0.0]), (n, 1))
+        for j in _used_slots(tracks):
+            gamma, normal = boxes_gamma(x, boxes[:, j], self.settings.moving_distance)
             r1, r2 = x1 - tracks.position[:, j, 0], x2 - tracks.position[:, j, 1]
             dist = np.hypot(r1, r2)
             dist = np.where(dist > 1e-12, dist, 1.0)
