@@ -307,15 +307,7 @@ class UnicyclePolicy(Policy):
         g = self._guard.guard
         if not (g.enabled and g.modulation) or len(u) == 0:
             return u
-        d, normal = self._guard.nearest(
-            observation.t,
-            observation.robots,
-            observation.odometry,
-            observation.scan,
-            observation.scan_angles,
-            observation.tracks,
-            unexplained=observation.unexplained,
-        )
+        d, normal = self._guard.nearest(observation.t, observation.robots, observation.odometry, **_sensed(observation))
         gamma = d / (g.radius + g.modulation_gap)
         out = modulate_planar(u, gamma[:, None], normal[:, None, :], cutoff=g.modulation_cutoff)
         return np.where(np.isfinite(gamma)[:, None], out, u)
@@ -323,16 +315,7 @@ class UnicyclePolicy(Policy):
     def guarded(self, observation: Observation, v) -> np.ndarray:
         """The policy's v (n,) [m/s] lowered by its :class:`lfd.policies.guard.SensedGuard` (the settings'
         ``guard``): no commanded motion into what the observation's scan and tracks show."""
-        return self._guard.limit(
-            observation.t,
-            observation.robots,
-            observation.odometry,
-            v,
-            observation.scan,
-            observation.scan_angles,
-            observation.tracks,
-            unexplained=observation.unexplained,
-        )
+        return self._guard.limit(observation.t, observation.robots, observation.odometry, v, **_sensed(observation))
 
     def guard_idle_one(self) -> bool:
         """Whether the guard leaves robot 0's command as the law asks when it comes without a scan and tracks (a
@@ -442,6 +425,16 @@ def add_obstacle_term_one(
 #: Field of view [rad] of the learned obstacle distance: the demonstrations recorded the nearest range of the
 #: Turtlebot's Kinect (57° ahead), so a policy that reads the variable from a wider scan takes it within that view.
 OBSTACLE_VIEW = math.radians(57.0)
+
+
+def _sensed(observation: Observation) -> dict:
+    """What a :class:`lfd.policies.guard.SensedGuard` reads of an observation besides its time and poses."""
+    return {
+        "scan": observation.scan,
+        "angles": observation.scan_angles,
+        "tracks": observation.tracks,
+        "unexplained": observation.unexplained,
+    }
 
 
 def reading_within(observation: Observation, view: float) -> tuple[np.ndarray, np.ndarray]:
