@@ -29,7 +29,7 @@ import numpy as np
 from lfd.ros import graph
 from lfd.ros.graph import NS, RosError, Say, rospy
 from lfd.ros.launch import ProcessGroup
-from lfd.world.demonstrator import Costmap, DemonstrationError, PathFollower, plan_path
+from lfd.world.demonstrator import Costmap, DemonstrationError, PathFollower, draw_attempt, plan_path
 from lfd.world.maps import Map
 
 __all__ = ["Draw", "draws", "Demonstrator", "RECORDED"]
@@ -54,17 +54,10 @@ def draws(map: Map, n: int, seed: int, *, heading_spread: float = math.pi / 4, m
     ``default_rng(seed)`` stream, a start without a path skipped); the number of skipped starts."""
     rng = np.random.default_rng(seed)
     cm = Costmap(map)
-    region = map.start_region
     out: list[Draw] = []
     skipped = 0
     while len(out) < n:
-        x = rng.uniform(region.xmin, region.xmax)
-        y = rng.uniform(region.ymin, region.ymax)
-        theta = rng.uniform(-heading_spread, heading_spread)
-        idle_before = rng.uniform(*map.demo.idle_before)
-        idle_after = rng.uniform(*map.demo.idle_after)
-        noise_seed = int(rng.integers(2**32))
-        start = np.array([x, y, theta])
+        start, idle_before, idle_after, noise_seed = draw_attempt(rng, map, heading_spread)
         try:
             path = plan_path(map, start[:2], costmap=cm)
         except DemonstrationError as exc:

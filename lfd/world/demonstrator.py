@@ -33,6 +33,7 @@ __all__ = [
     "PathFollower",
     "record_demonstration",
     "record_demonstrations",
+    "draw_attempt",
 ]
 
 # Lethal inflation beyond the robot radius: one grid cell, so the straight segment between two free cell centres
@@ -559,6 +560,19 @@ def record_demonstration(
     )
 
 
+def draw_attempt(rng: np.random.Generator, map: Map, heading_spread: float = math.pi / 4):
+    """One attempt's draws from ``rng``, in :func:`record_demonstrations`' order: the start (x, y, θ) (3,) [m, m,
+    rad] uniform in the map's start region with θ within ``heading_spread`` of +x, the idle times before and after
+    [s] (uniform in ``map.demo.idle_before`` / ``idle_after``) and the sensor-noise seed."""
+    region = map.start_region
+    x = rng.uniform(region.xmin, region.xmax)
+    y = rng.uniform(region.ymin, region.ymax)
+    theta = rng.uniform(-heading_spread, heading_spread)
+    idle_before = rng.uniform(*map.demo.idle_before)
+    idle_after = rng.uniform(*map.demo.idle_after)
+    return np.array([x, y, theta]), idle_before, idle_after, int(rng.integers(2**32))
+
+
 def record_demonstrations(
     map: Map | str,
     n: int,
@@ -616,23 +630,17 @@ def record_demonstrations(
         raise ValueError(f"max_retries must not be negative, got {max_retries!r}")
     rng = np.random.default_rng(seed)
     cm = costmap if costmap is not None else Costmap(m)
-    region = m.start_region
     demos: list[Recording] = []
     failures: list[str] = []
     total_failures = 0
     with World(m, seed=seed, odometry_noise=odometry_noise, depth_noise=depth_noise) as world:
         attempt = 0
         while len(demos) < n:
-            x = rng.uniform(region.xmin, region.xmax)
-            y = rng.uniform(region.ymin, region.ymax)
-            theta = rng.uniform(-heading_spread, heading_spread)
-            idle_before = rng.uniform(*m.demo.idle_before)
-            idle_after = rng.uniform(*m.demo.idle_after)
-            noise_seed = int(rng.integers(2**32))
+            start, idle_before, idle_after, noise_seed = draw_attempt(rng, m, heading_spread)
             try:
                 demo = record_demonstration(
                     world,
-                    [x, y, theta],
+                    start,
                     costmap=cm,
                     idle_before=idle_before,
                     idle_after=idle_after,
