@@ -24,7 +24,7 @@ from lfd.data.loading import load_any_demos
 from lfd.data.preprocess import PreprocessError, describe_preprocessing
 from lfd.data.sources import sim
 from lfd.evaluation.grid import DEFAULT_CHUNK
-from lfd.evaluation.rollout import CONDITIONS, NOISE, REGIONS, save_traces
+from lfd.evaluation.rollout import CONDITIONS, REGIONS, save_traces
 from lfd.io import LfdFileError, prepare_output
 from lfd.models.mixture import GMMError, Mixture
 from lfd.params import ParameterError, check
@@ -34,10 +34,10 @@ from lfd.pipeline.parameters import BOTH_POLICIES, DEFAULTS, PARAMS, POLICIES, R
 from lfd.pipeline.stages import (
     check_model,
     closed_loop,
+    closed_loop_header,
     demos_metrics,
     fit,
     fit_metrics,
-    obstacle_sources,
     preprocess,
     preprocess_onto,
     record_demos,
@@ -215,16 +215,9 @@ def rollout_command(
         except ValueError as exc:
             raise ParameterError(f"{model_path}: the {kind}-driven policy cannot use this model: {exc}") from None
     plan = [(c, r, n_starts) for c in dict.fromkeys(conditions) for r in dict.fromkeys(regions)]
-    summary = {
-        "task": m.name,
-        "model": str(model_path),
-        "seed": int(seed),
-        "n_starts": int(n_starts),
-        "noise": dict(NOISE),
-        "sensor": m.sensor.label,
-        "knows": {kind: obstacle_sources(kind, m, obstacles=obstacles, localisation=localisation) for kind in kinds},
-        "results": {},
-    }
+    summary = closed_loop_header(
+        m, model_path, kinds, seed=seed, n_starts=n_starts, obstacles=obstacles, localisation=localisation
+    )
     all_rollouts = {}
     for kind in kinds:
         results = closed_loop(

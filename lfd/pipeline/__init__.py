@@ -37,6 +37,7 @@ _STAGES = (
     "fit_stable_from_demos",
     "make_policy",
     "obstacle_sources",
+    "closed_loop_header",
     "on_map",
     "preprocess",
     "preprocess_metrics",

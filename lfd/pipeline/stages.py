@@ -36,7 +36,7 @@ from lfd.data.matrix import build_data_matrix, default_variables
 from lfd.data.preprocess import ROBOT_WINDOW, preprocess_demos
 from lfd.data.sources import sim
 from lfd.evaluation.control_check import reference_check
-from lfd.evaluation.rollout import CONDITIONS, REGIONS, evaluate_conditions, run_rollout, sample_starts
+from lfd.evaluation.rollout import CONDITIONS, NOISE, REGIONS, evaluate_conditions, run_rollout, sample_starts
 from lfd.io import MAX_ABS_VALUE
 from lfd.models.gmm import GMMEstimator
 from lfd.models.gmr import GMR
@@ -632,6 +632,31 @@ def obstacle_sources(policy: str, map: Map, *, obstacles: str = "sensed", locali
             "dead_reckoning": "dead reckoning",
             "odometry": "odometry (exact)",
         }[localisation],
+    }
+
+
+def closed_loop_header(
+    map: Map,
+    model_path,
+    policies,
+    *,
+    seed: int,
+    n_starts: int,
+    obstacles: str = "sensed",
+    localisation: str = "particles",
+) -> dict:
+    """The head of a closed loop's JSON summary (``lfd rollout``, ``lfd ros try``): the task, the model file, the
+    seed, the starts per region, the odometry noise, the sensor and, per policy, :func:`obstacle_sources`; its
+    ``results`` to fill."""
+    return {
+        "task": map.name,
+        "model": str(model_path),
+        "seed": int(seed),
+        "n_starts": int(n_starts),
+        "noise": dict(NOISE),
+        "sensor": map.sensor.label,
+        "knows": {p: obstacle_sources(p, map, obstacles=obstacles, localisation=localisation) for p in policies},
+        "results": {},
     }
 
 

@@ -26,7 +26,6 @@ import numpy as np
 from lfd.evaluation.onboard import check_localisation, check_obstacles
 from lfd.evaluation.rollout import (
     CONDITIONS,
-    NOISE,
     REGIONS,
     noise_seeds,
     rollout_from_trace,
@@ -36,7 +35,7 @@ from lfd.evaluation.rollout import (
 )
 from lfd.io import prepare_output
 from lfd.models.mixture import Mixture
-from lfd.pipeline.stages import check_model, obstacle_sources, start_seed
+from lfd.pipeline.stages import check_model, closed_loop_header, start_seed
 from lfd.ros import graph
 from lfd.ros.drive import build_policy
 from lfd.ros.graph import RosError, Say, rospy
@@ -413,16 +412,10 @@ def try_command(
     finally:
         if own:  # (a session given keeps its nodes: the next call with the same sim reuses it)
             session.close()
-    summary = {
-        "task": m.name,
-        "model": str(model_path),
-        "seed": int(seed),
-        "n_starts": int(n_starts),
-        "noise": dict(NOISE),
-        "sensor": m.sensor.label,
-        "knows": {policy: obstacle_sources(policy, m, obstacles=obstacles, localisation=localisation)},
-        "results": {policy: {}},
-    }
+    summary = closed_loop_header(
+        m, model_path, [policy], seed=seed, n_starts=n_starts, obstacles=obstacles, localisation=localisation
+    )
+    summary["results"][policy] = {}
     rollouts = {}
     for (condition, region), runs in results.items():
         xy = starts[region]
