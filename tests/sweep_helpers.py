@@ -2,6 +2,12 @@
 
 from __future__ import annotations
 
+import contextlib
+import os
+import signal
+import socket
+import subprocess
+import sys
 import time
 from pathlib import Path
 
@@ -196,3 +202,42 @@ def inline_sweeps(monkeypatch) -> list:
     monkeypatch.setattr(job, "run_notebook", run_inline(executed))
     monkeypatch.setattr(provenance, "git_state", lambda *a: {"commit": "test", "dirty": False})
     return executed
+
+
+#: The venv's ``dask`` command line.
+DASK = Path(sys.executable).parent / "dask"
+
+
+def free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+@contextlib.contextmanager
+def dask_cluster(folder: Path):
+    """A ``dask scheduler`` and two single-threaded ``dask worker`` processes without nannies on 127.0.0.1, each CLI
+    with what it starts one process group, run in ``folder``: their address, once both workers are up; every process
+    killed and gone from ``folder`` after."""
+    from distributed import Client
+
+    address = f"tcp://127.0.0.1:{free_port()}"
+    common = dict(cwd=folder, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True)
+    scheduler = [str(DASK), "scheduler", "--host", "127.0.0.1", "--port", address.rsplit(":", 1)[1], "--no-dashboard"]
+    worker = [str(DASK), "worker", address, "--nworkers", "1", "--nthreads", "1", "--host", "127.0.0.1"]
+    procs = [subprocess.Popen(scheduler, **common)]
+    procs += [
+        subprocess.Popen([*worker, "--no-dashboard", "--no-nanny", "--name", f"w{i}"], **common) for i in range(2)
+    ]
+    try:
+        with Client(address, timeout="60s") as client:
+            client.wait_for_workers(2, timeout=60)
+        yield address
+    finally:
+        for p in procs:
+            try:
+                os.killpg(p.pid, signal.SIGKILL)
+            except ProcessLookupError:
+                pass
+            p.wait(timeout=15)
+        wait_for(lambda: not processes_in(folder), 15, f"no process left in {folder}")

@@ -3,64 +3,20 @@ processes from the venv's CLI on 127.0.0.1): the same result, bit for bit, as on
 
 from __future__ import annotations
 
-import os
-import signal
-import socket
-import subprocess
-import sys
-from pathlib import Path
-
 import numpy as np
 import pytest
-from sweep_helpers import processes_in, wait_for
+from sweep_helpers import dask_cluster
 
 from lfd.evaluation.grid import evaluate_grid, free_space_grid
 from lfd.policies.demonstrator import DemonstratorPolicy
 from lfd.world.maps import load_map
 
-DASK = Path(sys.executable).parent / "dask"
-
-
-def free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
-
 
 @pytest.fixture(scope="module")
 def cluster(tmp_path_factory):
-    """A scheduler and two single-threaded workers, each its own ``dask`` process group."""
-    tmp_path = tmp_path_factory.mktemp("grid-cluster")
-    address = f"tcp://127.0.0.1:{free_port()}"
-    common = dict(cwd=tmp_path, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True)
-    procs = [
-        subprocess.Popen(
-            [str(DASK), "scheduler", "--host", "127.0.0.1", "--port", address.rsplit(":", 1)[1], "--no-dashboard"],
-            **common,
-        )
-    ]
-    procs += [
-        subprocess.Popen(
-            [str(DASK), "worker", address, "--nworkers", "1", "--nthreads", "1", "--host", "127.0.0.1"]
-            + ["--no-dashboard", "--name", f"w{i}"],
-            **common,
-        )
-        for i in range(2)
-    ]
-    try:
-        from distributed import Client
-
-        with Client(address, timeout="60s") as client:
-            client.wait_for_workers(2, timeout=60)
+    """A scheduler and two single-threaded workers without nannies (:func:`sweep_helpers.dask_cluster`)."""
+    with dask_cluster(tmp_path_factory.mktemp("grid-cluster")) as address:
         yield address
-    finally:
-        for p in procs:
-            try:
-                os.killpg(p.pid, signal.SIGKILL)
-            except ProcessLookupError:
-                pass
-            p.wait(timeout=15)
-        wait_for(lambda: not processes_in(tmp_path), 15, f"no process left in {tmp_path}")
 
 
 def test_a_grid_on_two_dask_workers_is_the_grid_of_one_machine(cluster):

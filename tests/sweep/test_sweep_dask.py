@@ -10,74 +10,22 @@ both workers are up."""
 from __future__ import annotations
 
 import json
-import os
 import signal
-import socket
 import subprocess
 import sys
 from pathlib import Path
 
 import pytest
-from sweep_helpers import kernels_in, processes_in, wait_for, write_sweep
+from sweep_helpers import dask_cluster, kernels_in, processes_in, wait_for, write_sweep
 
 pytestmark = pytest.mark.usefixtures("lfd_kernel")
-
-DASK = Path(sys.executable).parent / "dask"
-
-
-def free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
 
 
 @pytest.fixture
 def cluster(tmp_path_factory):
-    """A scheduler and two single-threaded workers without nannies, each its own ``dask`` process group."""
-    tmp_path = tmp_path_factory.mktemp("cluster")
-    address = f"tcp://127.0.0.1:{free_port()}"
-    common = dict(cwd=tmp_path, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True)
-    procs = [
-        subprocess.Popen(
-            [str(DASK), "scheduler", "--host", "127.0.0.1", "--port", address.rsplit(":", 1)[1], "--no-dashboard"],
-            **common,
-        )
-    ]
-    procs += [
-        subprocess.Popen(
-            [
-                str(DASK),
-                "worker",
-                address,
-                "--nworkers",
-                "1",
-                "--nthreads",
-                "1",
-                "--host",
-                "127.0.0.1",
-                "--no-dashboard",
-                "--no-nanny",
-                "--name",
-                f"w{i}",
-            ],
-            **common,
-        )
-        for i in range(2)
-    ]
-    try:
-        from distributed import Client
-
-        with Client(address, timeout="60s") as client:
-            client.wait_for_workers(2, timeout=60)
+    """A scheduler and two single-threaded workers without nannies (:func:`sweep_helpers.dask_cluster`)."""
+    with dask_cluster(tmp_path_factory.mktemp("cluster")) as address:
         yield address
-    finally:
-        for p in procs:  # each CLI with what it started is one process group
-            try:
-                os.killpg(p.pid, signal.SIGKILL)
-            except ProcessLookupError:
-                pass
-            p.wait(timeout=15)
-        wait_for(lambda: not processes_in(tmp_path), 15, f"no process left in {tmp_path}")
 
 
 def test_a_dask_sweep_interrupted_stops_its_kernels_and_one_survives_a_killed_worker(tmp_path, cluster):
