@@ -131,53 +131,51 @@ class Demonstrator:
         """Ping the sim node until its odometry reaches this node (and the recorder), its episodes this node, and
         this node's commands (and goals) the sim node (and the recorder)."""
         extra = 1 if recorder else 0
-        deadline = time.monotonic() + timeout
-        pinged = -math.inf
+
+        def ready():
+            links = next(
+                (
+                    p
+                    for p in self._pongs
+                    if p.get("odom", 0) >= 1 + extra and p.get("scan", 0) >= extra and p.get("episode", 0) >= 1
+                ),
+                None,
+            )
+            if (
+                links is not None
+                and self.pub_cmd.get_num_connections() >= 1 + extra
+                and self.pub_goal.get_num_connections() >= extra
+                and self.pub_stamped.get_num_connections() >= extra
+            ):
+                return True
+            self._pongs.clear()
+            return False
+
         with self._cv:
-            while True:
-                links = next(
-                    (
-                        p
-                        for p in self._pongs
-                        if p.get("odom", 0) >= 1 + extra and p.get("scan", 0) >= extra and p.get("episode", 0) >= 1
-                    ),
-                    None,
-                )
-                if (
-                    links is not None
-                    and self.pub_cmd.get_num_connections() >= 1 + extra
-                    and self.pub_goal.get_num_connections() >= extra
-                    and self.pub_stamped.get_num_connections() >= extra
-                ):
-                    return
-                self._pongs.clear()
-                if self._stopping:
-                    raise KeyboardInterrupt
-                if time.monotonic() > deadline:
-                    raise RosError(
-                        f"the sim node (on {rospy.resolve_name('lfd/start')}) did not answer within {timeout:g} s: "
-                        "start one with 'lfd ros sim'"
-                    )
-                # one ping per 0.2 s: each pong wakes this wait, and a ping per pong keeps the sim node answering
-                if time.monotonic() - pinged >= 0.2:
-                    pinged = time.monotonic()
-                    self._cv.release()
-                    try:
-                        self._send({"ping": True})
-                    finally:
-                        self._cv.acquire()
-                self._cv.wait(max(0.0, pinged + 0.2 - time.monotonic()))
+            graph.wait_polled(
+                self._cv,
+                ready,
+                timeout=timeout,
+                timed_out=f"the sim node (on {rospy.resolve_name('lfd/start')}) did not answer within {timeout:g} s: "
+                "start one with 'lfd ros sim'",
+                check=self._check_stopping,
+                poll=lambda: self._send({"ping": True}),
+                every=0.2,  # the demonstrator's pings: one per 0.2 s
+            )
+
+    def _check_stopping(self) -> None:
+        if self._stopping:
+            raise KeyboardInterrupt
 
     def _wait_event(self, key, timeout: float):
-        deadline = time.monotonic() + timeout
         with self._cv:
-            while key not in self._events:
-                if self._stopping:
-                    raise KeyboardInterrupt
-                if time.monotonic() > deadline:
-                    raise RosError(f"no {key[0]} of episode {key[1]} from the sim node within {timeout:g} s")
-                self._cv.wait(0.1)
-            return self._events.pop(key)
+            return graph.wait_polled(
+                self._cv,
+                lambda: self._events.pop(key, None),
+                timeout=timeout,
+                timed_out=f"no {key[0]} of episode {key[1]} from the sim node within {timeout:g} s",
+                check=self._check_stopping,
+            )
 
     def run(self) -> list[dict]:
         """Give every demonstration; per demonstration its start, idle times, arrival time [s] and outcome."""

@@ -26,6 +26,7 @@ import math
 import os
 import socket
 import sys
+import time
 import warnings
 import xmlrpc.client
 
@@ -46,6 +47,7 @@ rosgraph_msgs = lazy("rosgraph_msgs.msg")
 
 __all__ = [
     "RosError",
+    "wait_polled",
     "DEFAULT_MASTER",
     "master_uri",
     "master_online",
@@ -71,6 +73,35 @@ NS = 1_000_000_000
 class RosError(ValueError):
     """A ROS graph lfd cannot work with: no master, a node or topic that is missing or of another type, a port in
     use, a node that died. The message is one line naming the master, topic, node or port."""
+
+
+def wait_polled(cv, ready, *, timeout: float, timed_out: str, check=None, poll=None, every: float = 0.1):
+    """Wait on ``cv`` (a :class:`threading.Condition` the caller holds) until ``ready()`` is truthy; its value.
+
+    ``check()`` runs at every wake before the deadline is looked at (it raises to end the wait: a node that died, a
+    stop asked); past ``timeout`` [s], :class:`RosError` with ``timed_out``. ``poll()`` (a ping) is called with the
+    lock released, at most once every ``every`` seconds: each answer wakes the wait, and a poll per answer would
+    keep the nodes busy answering while the one waited for starts up. Without ``poll`` the wait wakes every 0.1 s.
+    """
+    deadline = time.monotonic() + timeout
+    polled = -math.inf
+    while True:
+        value = ready()
+        if value:
+            return value
+        if check is not None:
+            check()
+        now = time.monotonic()
+        if now > deadline:
+            raise RosError(timed_out)
+        if poll is not None and now - polled >= every:
+            polled = now
+            cv.release()
+            try:
+                poll()
+            finally:
+                cv.acquire()
+        cv.wait(0.1 if poll is None else max(0.0, polled + every - time.monotonic()))
 
 
 # ----------------------------------------------------------------------------------------------------- the master

@@ -13,7 +13,6 @@ paths agree to the float32 rounding of the LaserScan (``docs/notes/ros.md``).
 
 from __future__ import annotations
 
-import math
 import os
 import tempfile
 import threading
@@ -233,25 +232,16 @@ class Session:
         """Wait until ``ready()`` (under the lock) is truthy; :class:`RosError` when a node dies or on timeout.
         ``poll`` is called at most once every ``every`` seconds: each answer wakes the wait, and a poll per answer
         would keep the nodes busy answering while the one being waited for starts up."""
-        deadline = time.monotonic() + timeout
-        polled = -math.inf
         with self._cv:
-            while True:
-                value = ready()
-                if value:
-                    return value
-                self.group.check()
-                now = time.monotonic()
-                if now > deadline:
-                    raise RosError(f"{what} within {timeout:g} s (logs: {self.group.log_dir})")
-                if poll is not None and now - polled >= every:
-                    polled = now
-                    self._cv.release()
-                    try:
-                        poll()
-                    finally:
-                        self._cv.acquire()
-                self._cv.wait(0.1 if poll is None else max(0.0, polled + every - time.monotonic()))
+            return graph.wait_polled(
+                self._cv,
+                ready,
+                timeout=timeout,
+                timed_out=f"{what} within {timeout:g} s (logs: {self.group.log_dir})",
+                check=self.group.check,
+                poll=poll,
+                every=every,
+            )
 
     def wait_ready(self, *, drive: bool = True, subscribers: int = 0, timeout: float = 120.0) -> dict:
         """Ping the sim node until its publishers reach who they should: the drive node (odom, scan, episode;
