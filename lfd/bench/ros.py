@@ -3,8 +3,8 @@
 For both tasks (a model of 10 simulator demonstrations, the paper's K: 6 for task 1, 10 for task 2) and each
 policy (time, state, stable), the same starts of the demonstrations' region run twice:
 
-- through ROS: ``lfd ros try``'s episodes in lockstep (one master of the bench's own, the sim node kept for both
-  policies of a task, one drive node per policy), with the drive node's own timing of every command period: from
+- through ROS: ``lfd ros try``'s episodes in lockstep (one master of the bench's own, one sim and one drive node
+  for the three policies of a task), with the drive node's own timing of every command period: from
   the arrival of the period's last input to the publish of its ``cmd_vel`` (all periods), from the scan's arrival
   (the periods with a scan), and its policy step alone;
 - in the process: :func:`lfd.evaluation.rollout.evaluate` one robot at a time, the policy step timed around each

@@ -126,51 +126,101 @@ def cmd_sim(args) -> int:
     return 0
 
 
-def _param(args, name: str, default=None):
-    """An option's value, else the node's private ROS parameter ``~name``, else ``default``."""
+def _param(args, name: str, private: dict, default=None):
+    """An option's value, else the node's private ROS parameter ``name`` (in ``private``), else ``default``."""
     value = getattr(args, name)
-    return rospy.get_param(f"~{name}", default) if value is None else value
+    return private.get(name, default) if value is None else value
+
+
+def _drive_settings(args) -> dict:
+    """The drive node's settings: each option given, else its private ROS parameter (``~task``, ``~model``, ...,
+    read in one call to the master), else the default; a :class:`RosError` naming a missing or bad one."""
+    private = rospy.get_param("~", {})
+    private = private if isinstance(private, dict) else {}
+    s = {
+        "task": _param(args, "task", private),
+        "model": _param(args, "model", private),
+        "policy": _param(args, "policy", private, DEFAULT_POLICY),
+        "obstacles": _param(args, "obstacles", private, OBSTACLES[0]),
+        "localisation": _param(args, "localisation", private, LOCALISATION[0]),
+        "watchdog": float(_param(args, "watchdog", private, WATCHDOG)),
+        "rrd": _param(args, "rrd", private) or None,
+    }
+    for name in ("task", "model"):
+        if not s[name]:
+            raise RosError(f"--{name} (or ~{name}) is required: the map and the model to drive")
+    if s["policy"] not in POLICY_NAMES:
+        raise RosError(f"~policy must be one of {', '.join(POLICY_NAMES)}, got {s['policy']!r}")
+    for name, known in (("obstacles", OBSTACLES), ("localisation", LOCALISATION)):
+        if s[name] not in known:
+            raise RosError(f"~{name} must be one of {', '.join(known)}, got {s[name]!r}")
+    return s
+
+
+def _policy_of(settings: dict, args, map) -> dict:
+    """The :meth:`lfd.ros.drive.DriveNode.use` arguments of ``settings``: its model loaded and checked against
+    ``map``."""
+    model_path, kind = settings["model"], settings["policy"]
+    mixture = _module("models.mixture").Mixture.load(model_path)
+    _module("pipeline.stages").check_model(mixture, map, str(model_path), allow_other_map=args.allow_other_map)
+    return dict(
+        kind=kind,
+        model=mixture,
+        options={"obstacles": settings["obstacles"]} if kind == "stable" else {},
+        obstacles=settings["obstacles"],
+        localisation=settings["localisation"],
+        rrd=settings["rrd"],
+    )
+
+
+@contextlib.contextmanager
+def _naming_the_model(settings: dict):
+    """A model the policy cannot use: one line naming the file and the policy."""
+    try:
+        yield
+    except ValueError as exc:
+        raise ValueError(
+            f"{settings['model']}: the {settings['policy']}-driven policy cannot use this model: {exc}"
+        ) from None
+
+
+#: The settings a drive node takes anew between episodes (:meth:`lfd.ros.drive.DriveNode.use`); the map and the
+#: watchdog are the node's for its life.
+FOLLOWED = ("model", "policy", "obstacles", "localisation", "rrd")
 
 
 def cmd_drive(args) -> int:
     drive = _module("ros.drive")
     say = Say("lfd ros drive")
     graph.init_node("lfd_drive", args.remap)
-    task, model_path, kind = _param(args, "task"), _param(args, "model"), _param(args, "policy", DEFAULT_POLICY)
-    for name, value in (("--task (or ~task)", task), ("--model (or ~model)", model_path)):
-        if not value:
-            raise RosError(f"{name} is required: the map and the model to drive")
-    if kind not in POLICY_NAMES:
-        raise RosError(f"~policy must be one of {', '.join(POLICY_NAMES)}, got {kind!r}")
-    obstacles = _param(args, "obstacles", OBSTACLES[0])
-    localisation = _param(args, "localisation", LOCALISATION[0])
-    for name, value, known in (("obstacles", obstacles, OBSTACLES), ("localisation", localisation, LOCALISATION)):
-        if value not in known:
-            raise RosError(f"~{name} must be one of {', '.join(known)}, got {value!r}")
-    watchdog = float(_param(args, "watchdog", WATCHDOG))
-    m = load_map(task)
-    mixture = _module("models.mixture").Mixture.load(model_path)
-    _module("pipeline.stages").check_model(mixture, m, str(model_path), allow_other_map=args.allow_other_map)
-    options = {"obstacles": obstacles} if kind == "stable" else {}
-    try:
-        node = drive.DriveNode(
-            m,
-            kind,
-            mixture,
-            options=options,
-            obstacles=obstacles,
-            localisation=localisation,
-            watchdog=watchdog,
-            say=say,
-            rrd=args.rrd,
-        )
-    except ValueError as exc:
-        raise ValueError(f"{model_path}: the {kind}-driven policy cannot use this model: {exc}") from None
+    settings = _drive_settings(args)
+    m = load_map(settings["task"])
+    use = _policy_of(settings, args, m)
+    with _naming_the_model(settings):
+        node = drive.DriveNode(m, use.pop("kind"), use.pop("model"), watchdog=settings["watchdog"], say=say, **use)
+    current = {k: settings[k] for k in FOLLOWED}
+
+    def follow() -> None:
+        # a sim episode starts: settings changed on the master since (lfd ros try's next policy) apply to it
+        try:
+            now = _drive_settings(args)
+            wanted = {k: now[k] for k in FOLLOWED}
+            if wanted != current:
+                with _naming_the_model(now):
+                    node.use(**_policy_of(now, args, m))
+                current.update(wanted)
+                say.info(f"{wanted['policy']} policy of {wanted['model']} from this episode on")
+        except (OSError, ValueError) as exc:  # (RosError is a ValueError)
+            say.warning(f"{exc}: keeping the {current['policy']} policy of {current['model']}")
+
+    node.before_episode = follow
     node.connect()
     done = threading.Event()
     _on_signals(done.set)
     _settled()
-    say.info(f"{kind} policy of {model_path} on {m.name}, as {rospy.get_name()} on {graph.master_uri()}")
+    say.info(
+        f"{settings['policy']} policy of {settings['model']} on {m.name}, as {rospy.get_name()} on {graph.master_uri()}"
+    )
     try:
         while not done.wait(0.2) and not rospy.is_shutdown():
             pass
@@ -298,7 +348,9 @@ def add_parsers(add: Callable[..., argparse.ArgumentParser]) -> None:
         "drive",
         help="a learned policy as a node: odom and scan in, cmd_vel out",
         description="Drive a robot with a learned policy: odom and scan in, cmd_vel out at the command rate; "
-        "options or the node's private parameters (~task, ~model, ~policy, ~obstacles, ~localisation, ~watchdog).",
+        "options or the node's private parameters (~task, ~model, ~policy, ~obstacles, ~localisation, ~watchdog, "
+        "~rrd); the parameters no option fixes, but for ~task and ~watchdog, are read again at each start of a sim "
+        "node's episode.",
     )
     p.add_argument("--task", default=None, help="the robot's map (goal, limits, sensor)")
     p.add_argument("--model", default=None, help="model .npz written by 'lfd fit'")

@@ -31,6 +31,10 @@ out ``lfd/drive_stats``         std_msgs/String, JSON, after each episode: per c
                                 arrival of its last input (and of its scan) to the publish of its command, and
                                 the on-board step alone (perception and policy) [ms].
 
+Settings: the map is the node's for its life; the model, the policy, what the robot knows and the recording can
+change between episodes (:meth:`DriveNode.use`): ``lfd ros drive`` re-reads those of its private ROS parameters
+that no option fixes at each start of a sim node's episode, so one node drives ``lfd ros try``'s policies in turn.
+
 Lockstep: when the sim node's episode says ``"clock": "lockstep"``, a period's command waits for the scan stamped
 with its odometry when the map's sensor takes one then (the rollout's schedule: every ``command_rate /
 sensor.rate`` periods from t = 0), and an odometry that does not follow the last one by a command period belongs
@@ -158,7 +162,8 @@ class DriveNode:
         Seconds of silence of odometry or scan before zero is commanded.
     say : Say, optional
     rrd : path, optional
-        Write the run (each episode's path and commands) to this rerun recording, closed at shutdown.
+        Write the run (each episode's path and commands) to this rerun recording, closed at shutdown (or when
+        :meth:`use` names another).
     """
 
     def __init__(
@@ -175,11 +180,12 @@ class DriveNode:
         rrd: str | Path | None = None,
     ):
         self.map = map
-        self.kind = kind
-        self.model = model
-        self.options = dict(options or {})
-        self.policy = build_policy(kind, model, map, self.options)
-        self.onboard = Onboard(map, localisation=check_localisation(localisation), obstacles=check_obstacles(obstacles))
+        self.pub_path = None
+        self.rrd = None
+        self.rrd_path: str | None = None
+        self._perception: tuple | None = None
+        self._lock = threading.RLock()
+        self.use(kind, model, options=options, obstacles=obstacles, localisation=localisation, rrd=rrd)
         s = map.sensor
         #: The map's ray angles, exactly the simulator's (a scan of another ray count is read at its own angles).
         self.angles = ray_angles(map, s.full_circle, s.n_rays)
@@ -187,7 +193,6 @@ class DriveNode:
         self.say = say or Say("lfd ros drive")
         self.period_ns = int(round(NS / map.command_rate))
         self.sensor_every = max(1, int(round(map.command_rate / map.sensor.rate)))
-        self._lock = threading.RLock()
         self._wake = threading.Condition(self._lock)
         self._odom: tuple | None = None  # arrival [s, monotonic], stamp [ns], odometry (5,)
         self._scan: tuple | None = None  # arrival, stamp, ranges (n_rays,) [m], angles (n_rays,) [rad]
@@ -198,7 +203,43 @@ class DriveNode:
         self._stopping = False
         self._scan_checked = False
         self._episodes = 0
-        self.rrd = Recorder(rrd, "lfd ros drive", map) if rrd else None
+        #: Called (without arguments, outside the node's lock) when a sim node's episode starts, before the node
+        #: takes it: the place to :meth:`use` other settings from that episode on (``lfd ros drive`` re-reads its
+        #: ROS parameters there).
+        self.before_episode = None
+
+    def use(
+        self,
+        kind: str,
+        model,
+        *,
+        options: dict | None = None,
+        obstacles: str = "sensed",
+        localisation: str = "particles",
+        rrd: str | Path | None = None,
+    ) -> None:
+        """Drive with the policy ``kind`` of ``model`` (``options``, ``obstacles``, ``localisation``, ``rrd`` as
+        the constructor's) from the next episode on; a recording of other episodes is closed (written) when
+        ``rrd`` names another file or none. The policy is built before anything changes: a model it cannot use
+        raises ValueError and leaves the node as it was."""
+        options = dict(options or {})
+        perception = (check_localisation(localisation), check_obstacles(obstacles))
+        policy = build_policy(kind, model, self.map, options)
+        onboard = None
+        if perception != self._perception:
+            onboard = Onboard(self.map, localisation=perception[0], obstacles=perception[1])
+        path = None if not rrd else str(rrd)
+        recorder = Recorder(path, "lfd ros drive", self.map) if path is not None and path != self.rrd_path else None
+        with self._lock:
+            self.kind, self.model, self.options, self.policy = kind, model, options, policy
+            if onboard is not None:
+                self.onboard, self._perception = onboard, perception
+            old = None
+            if path != self.rrd_path:
+                old, self.rrd, self.rrd_path = self.rrd, recorder, path
+        if old is not None:
+            old.close()
+        self._publish_path(policy)
 
     # ------------------------------------------------------------------------------------------------ the graph
     def connect(self) -> None:
@@ -225,6 +266,8 @@ class DriveNode:
         threading.Thread(target=self._watch, name="lfd-drive-watchdog", daemon=True).start()
 
     def _publish_path(self, policy: Policy) -> None:
+        if self.pub_path is None:  # (not connected yet: connect publishes it)
+            return
         xy = retrieved_path(policy, self.model, self.map)
         if xy is not None:
             self.pub_path.publish(graph.path_msg(0, "odom", xy))
@@ -279,6 +322,8 @@ class DriveNode:
             self.say.warning(f"{self.topics['lfd/episode']}: {exc}: ignored")
             return
         event = payload.get("event")
+        if event == "start" and self.before_episode is not None:
+            self.before_episode()
         with self._lock:
             self._own_episodes = False
             if event == "start":
@@ -482,4 +527,4 @@ class DriveNode:
         self._zero()
         if self.rrd is not None:
             self.rrd.close()
-            self.rrd = None
+            self.rrd, self.rrd_path = None, None

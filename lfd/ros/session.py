@@ -190,6 +190,10 @@ class Session:
         self.nodes[name] = child
         return child
 
+    def set_params(self, name: str, params: dict) -> None:
+        """Set the private ROS parameters of node ``name`` of the session (``<namespace>/<name>/<key>``)."""
+        rospy.set_param(_join(self.namespace, name), params)
+
     def next_index(self) -> int:
         """A new episode index (unique in the session)."""
         self._index = getattr(self, "_index", -1) + 1
@@ -364,17 +368,22 @@ def try_command(
     own = session is None
     session = session or Session(own_master=own_master, port=port, namespace=namespace, say=say)
     sim_args = ["sim", "--task", task_arg, "--clock", clock]
-    drive_args = ["drive", "--task", task_arg, "--model", str(Path(model_path).resolve()), "--policy", policy]
-    drive_args += ["--obstacles", obstacles, "--localisation", localisation]
-    if allow_other_map:
-        drive_args += ["--allow-other-map"]
-    if rrd is not None:
-        drive_args += ["--rrd", str(Path(rrd).resolve())]
+    # the rest of the drive node's settings are its private parameters, which it reads again at each episode's
+    # start: a session's drive node drives one call's policy after another's without a new process
+    drive_args = ["drive", "--task", task_arg] + (["--allow-other-map"] if allow_other_map else [])
+    drive_params = {
+        "model": str(Path(model_path).resolve()),
+        "policy": policy,
+        "obstacles": obstacles,
+        "localisation": localisation,
+        "rrd": "" if rrd is None else str(Path(rrd).resolve()),
+    }
     results: dict = {}
     ends: list[dict] = []
     try:
         if own:
             session.open()
+        session.set_params(DRIVE, drive_params)
         session.start_node(SIM, sim_args)
         session.start_node(DRIVE, drive_args)
         session.wait_ready()

@@ -122,7 +122,7 @@ def test_the_loop_through_ros_drives_as_lfd_rollout(ros_master, tmp_path, task):
             for run, same in zip(runs, encoded):
                 assert run.trace.shape == same.trace.shape
                 np.testing.assert_array_equal(run.trace[:, SHARED], same.trace[:, SHARED])
-            # the time policy's drive node, stopped for this one, wrote its recording of the episodes
+            # the drive node closed (wrote) the time policy's recording when the stable policy's episodes began
             assert rrd.stat().st_size > 0
 
 
