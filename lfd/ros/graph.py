@@ -55,6 +55,7 @@ __all__ = [
     "system_state",
     "topic_types",
     "node_alive",
+    "writes_to",
     "free_port",
     "port_free",
     "ros_available",
@@ -171,6 +172,17 @@ def node_alive(node: str, uri: str | None = None, timeout: float = 1.0) -> bool:
         return True
     except (OSError, xmlrpc.client.Error, RosError):
         return False
+
+
+def writes_to(node: str, topic: str, uri: str | None = None, timeout: float = 1.0) -> list[str]:
+    """The nodes to which ``node``'s publisher of ``topic`` writes now (its connections, as the node's own
+    ``getBusInfo`` lists them; empty when the node is not registered or does not answer)."""
+    try:
+        api = _call(uri or master_uri(), "lookupNode", node, timeout=timeout)
+        info = _call(api, "getBusInfo", timeout=timeout)
+    except (OSError, xmlrpc.client.Error, RosError):
+        return []
+    return [str(c[1]) for c in info if len(c) > 4 and c[4] == topic]
 
 
 def port_free(port: int, host: str = "127.0.0.1") -> bool:

@@ -251,7 +251,9 @@ class Session:
         """Ping the sim node until its publishers reach who they should: the drive node (odom, scan, episode;
         its ``cmd_vel`` reaching the sim) and this coordinator, plus ``subscribers`` more on odom and scan (a
         bag recorder); returns the last pong's links. (A lockstep period's command that goes out before the sim
-        hears ``cmd_vel`` is lost, and the drive node answers each stamp once: the sim would wait for good.)"""
+        hears ``cmd_vel`` is lost, and the drive node answers each stamp once: the sim would wait for good. So
+        the drive node's own publisher must write to the sim too: the sim's side of a connection can count it
+        before the drive's does.)"""
         need = {"odom": subscribers + drive, "scan": subscribers + drive, "episode": 1 + drive, "cmd_vel": drive}
         # only the answers to this call's pings count: an older one may tell of a node that has gone since
         self._pongs.clear()
@@ -263,10 +265,15 @@ class Session:
             sent.add(key)
             self.send({"ping": key})
 
+        sim, cmd_vel = _join(self.namespace, SIM), _join(self.namespace, "cmd_vel")
+
         def ok():
             for pong in self._pongs:
                 if pong.get("ping") in sent and all(pong["links"].get(k, 0) >= n for k, n in need.items()):
-                    if not drive or self._subs[1].get_num_connections() >= 1:
+                    if not drive or (
+                        self._subs[1].get_num_connections() >= 1
+                        and sim in graph.writes_to(_join(self.namespace, DRIVE), cmd_vel, self.uri)
+                    ):
                         return pong["links"]
             self._pongs.clear()
             return None
