@@ -190,6 +190,10 @@ class Session:
         self.nodes[name] = child
         return child
 
+    def set_params(self, name: str, params: dict) -> None:
+        """Set the private ROS parameters of node ``name`` of the session (``<namespace>/<name>/<key>``)."""
+        rospy.set_param(_join(self.namespace, name), params)
+
     def next_index(self) -> int:
         """A new episode index (unique in the session)."""
         self._index = getattr(self, "_index", -1) + 1
@@ -247,7 +251,9 @@ class Session:
         """Ping the sim node until its publishers reach who they should: the drive node (odom, scan, episode;
         its ``cmd_vel`` reaching the sim) and this coordinator, plus ``subscribers`` more on odom and scan (a
         bag recorder); returns the last pong's links. (A lockstep period's command that goes out before the sim
-        hears ``cmd_vel`` is lost, and the drive node answers each stamp once: the sim would wait for good.)"""
+        hears ``cmd_vel`` is lost, and the drive node answers each stamp once: the sim would wait for good. So
+        the drive node's own publisher must write to the sim too: the sim's side of a connection can count it
+        before the drive's does.)"""
         need = {"odom": subscribers + drive, "scan": subscribers + drive, "episode": 1 + drive, "cmd_vel": drive}
         # only the answers to this call's pings count: an older one may tell of a node that has gone since
         self._pongs.clear()
@@ -259,10 +265,15 @@ class Session:
             sent.add(key)
             self.send({"ping": key})
 
+        sim, cmd_vel = _join(self.namespace, SIM), _join(self.namespace, "cmd_vel")
+
         def ok():
             for pong in self._pongs:
                 if pong.get("ping") in sent and all(pong["links"].get(k, 0) >= n for k, n in need.items()):
-                    if not drive or self._subs[1].get_num_connections() >= 1:
+                    if not drive or (
+                        self._subs[1].get_num_connections() >= 1
+                        and sim in graph.writes_to(_join(self.namespace, DRIVE), cmd_vel, self.uri)
+                    ):
                         return pong["links"]
             self._pongs.clear()
             return None
@@ -364,17 +375,22 @@ def try_command(
     own = session is None
     session = session or Session(own_master=own_master, port=port, namespace=namespace, say=say)
     sim_args = ["sim", "--task", task_arg, "--clock", clock]
-    drive_args = ["drive", "--task", task_arg, "--model", str(Path(model_path).resolve()), "--policy", policy]
-    drive_args += ["--obstacles", obstacles, "--localisation", localisation]
-    if allow_other_map:
-        drive_args += ["--allow-other-map"]
-    if rrd is not None:
-        drive_args += ["--rrd", str(Path(rrd).resolve())]
+    # the rest of the drive node's settings are its private parameters, which it reads again at each episode's
+    # start: a session's drive node drives one call's policy after another's without a new process
+    drive_args = ["drive", "--task", task_arg] + (["--allow-other-map"] if allow_other_map else [])
+    drive_params = {
+        "model": str(Path(model_path).resolve()),
+        "policy": policy,
+        "obstacles": obstacles,
+        "localisation": localisation,
+        "rrd": "" if rrd is None else str(Path(rrd).resolve()),
+    }
     results: dict = {}
     ends: list[dict] = []
     try:
         if own:
             session.open()
+        session.set_params(DRIVE, drive_params)
         session.start_node(SIM, sim_args)
         session.start_node(DRIVE, drive_args)
         session.wait_ready()
