@@ -777,11 +777,87 @@ def evaluate_conditions(
     reference, reference_store, localisation, obstacles
         As for :func:`evaluate`.
     """
+    return evaluate_policies(
+        map,
+        [policy],
+        runs,
+        seed=seed,
+        reference=reference,
+        time_limit=time_limit,
+        reference_store=reference_store,
+        localisation=localisation,
+        obstacles=obstacles,
+    )[0]
+
+
+class _Together:
+    """Several policies driving the robots of one world, robot ``i`` by policy ``owner[i]``: each policy sees its
+    own robots only, numbered as in a world of its own (in the order of ``owner``), so each drives them exactly
+    as there."""
+
+    def __init__(self, policies, owner: np.ndarray):
+        self.policies = list(policies)
+        self.owner = np.asarray(owner, dtype=int)
+        self.local = np.empty(len(self.owner), dtype=int)
+        for j in range(len(self.policies)):
+            mine = np.flatnonzero(self.owner == j)
+            self.local[mine] = np.arange(len(mine))
+        self.last_: dict = {}
+
+    def reset(self, starts) -> None:
+        starts = np.asarray(starts, dtype=float).reshape(-1, 3)
+        for j, policy in enumerate(self.policies):
+            policy.reset(starts[self.owner == j])
+
+    def commands(self, obs: Observation):
+        n = obs.n
+        v, w, phase = np.empty(n), np.empty(n), np.full(n, float(obs.t))
+        who = self.owner[obs.robots]
+        for j, policy in enumerate(self.policies):
+            rows = np.flatnonzero(who == j)
+            if not len(rows):
+                continue  # all its robots are done: a world of its own would have ended
+            part = Observation(
+                obs.t,
+                obs.odometry[rows],
+                obs.obstacle_distance[rows],
+                obs.obstacle_bearing[rows],
+                robots=self.local[obs.robots[rows]],
+                tracks=None if obs.tracks is None else obs.tracks.rows(rows),
+                scan=None if obs.scan is None else obs.scan[rows],
+                scan_angles=obs.scan_angles,
+                unexplained=None if obs.unexplained is None else obs.unexplained[rows],
+            )
+            v[rows], w[rows] = policy.commands(part)
+            phase[rows] = policy.last_.get("phase", obs.t)
+        self.last_ = {"phase": phase}
+        return v, w
+
+
+def evaluate_policies(
+    map: Map,
+    policies,
+    runs,
+    *,
+    seed: int = 0,
+    reference: bool = True,
+    time_limit: float | None = None,
+    reference_store=None,
+    localisation: str = "particles",
+    obstacles: str = "sensed",
+) -> list[list[tuple[dict, list[Rollout]]]]:
+    """:func:`evaluate_conditions` for each of several policies on the same runs; returns its list per policy.
+
+    The policies' robots share the worlds (one simulation, one sensing of the world per period for all of them;
+    each policy is asked for the commands of its own robots), and every robot keeps the noise stream it has in
+    its own policy's run, so each policy's rollouts are exactly those :func:`evaluate_conditions` gives it alone.
+    """
     check_localisation(localisation)
     check_obstacles(obstacles)
+    policies = list(policies)
     jobs = [(condition, np.asarray(starts, dtype=float).reshape(-1, 3)) for condition, starts in runs]
-    if not jobs:
-        return []
+    if not jobs or not policies:
+        return [[] for _ in policies]
     settings = [condition_settings(condition) for condition, _ in jobs]
     limit = float(map.time_limit if time_limit is None else time_limit)
     # every run's starts at once: one look-up (and at most one store write) for all of them
@@ -789,28 +865,34 @@ def evaluate_conditions(
         _references(map, np.vstack([starts for _, starts in jobs]).reshape(-1, 3), reference, reference_store),
         np.cumsum([len(starts) for _, starts in jobs])[:-1],
     )
-    out: list = [None] * len(jobs)
+    out: list = [[None] * len(jobs) for _ in policies]
     for moving in (False, True):
         group = [j for j, st in enumerate(settings) if st["moving_obstacle"] == moving]
         sizes = [len(jobs[j][1]) for j in group]
+        per_policy = sum(sizes)
         traces = []
-        if sum(sizes):
+        if per_policy:
             noise = {
-                key: np.concatenate([np.full(k, settings[j][key]) for j, k in zip(group, sizes)])
+                key: np.tile(np.concatenate([np.full(k, settings[j][key]) for j, k in zip(group, sizes)]), len(policies))
                 for key in ("odometry_noise", "depth_noise")
             }
-            seeds = [s for j, k in zip(group, sizes) for s in noise_seeds(seed, np.arange(k))]
-            with _world(map, np.vstack([jobs[j][1] for j in group]), seeds, moving_obstacle=moving, **noise) as world:
+            seeds = [s for j, k in zip(group, sizes) for s in noise_seeds(seed, np.arange(k))] * len(policies)
+            starts = np.tile(np.vstack([jobs[j][1] for j in group]), (len(policies), 1))
+            owner = np.repeat(np.arange(len(policies)), per_policy)
+            driver = policies[0] if len(policies) == 1 else _Together(policies, owner)
+            with _world(map, starts, seeds, moving_obstacle=moving, **noise) as world:
                 traces = _closed_loop(
-                    world, policy, time_limit=limit, seeds=seeds, localisation=localisation, obstacles=obstacles
+                    world, driver, time_limit=limit, seeds=seeds, localisation=localisation, obstacles=obstacles
                 )
         first = np.cumsum([0, *sizes])
-        for j, a, b in zip(group, first[:-1], first[1:]):
-            rollouts = [
-                rollout_from_trace(map, start, *run, reference_length=ref, moving_obstacle=moving)
-                for start, ref, run in zip(jobs[j][1], refs[j], traces[a:b])
-            ]
-            out[j] = (summarize(rollouts), rollouts)
+        for p in range(len(policies)):
+            mine = traces[p * per_policy : (p + 1) * per_policy]
+            for j, a, b in zip(group, first[:-1], first[1:]):
+                rollouts = [
+                    rollout_from_trace(map, start, *run, reference_length=ref, moving_obstacle=moving)
+                    for start, ref, run in zip(jobs[j][1], refs[j], mine[a:b])
+                ]
+                out[p][j] = (summarize(rollouts), rollouts)
     return out
 
 

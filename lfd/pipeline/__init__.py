@@ -26,6 +26,7 @@ _STAGES = (
     "check_model",
     "check_reference",
     "closed_loop",
+    "closed_loops",
     "closed_loop_metrics",
     "closed_loop_values",
     "closed_loop_plan",

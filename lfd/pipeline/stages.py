@@ -36,7 +36,7 @@ from lfd.data.matrix import build_data_matrix, default_variables
 from lfd.data.preprocess import ROBOT_WINDOW, preprocess_demos
 from lfd.data.sources import sim
 from lfd.evaluation.control_check import reference_check
-from lfd.evaluation.rollout import CONDITIONS, NOISE, REGIONS, evaluate_conditions, run_rollout, sample_starts
+from lfd.evaluation.rollout import CONDITIONS, NOISE, REGIONS, evaluate_policies, run_rollout, sample_starts
 from lfd.io import MAX_ABS_VALUE
 from lfd.models.gmm import GMMEstimator
 from lfd.models.gmr import GMR
@@ -587,8 +587,44 @@ def closed_loop(
         (condition, region) -> (summary, rollouts): :func:`lfd.evaluation.rollout.summarize` and the runs.
     """
 
+    return closed_loops(
+        map,
+        mixture,
+        plan,
+        policies=[policy],
+        seed=seed,
+        policy_options=policy_options,
+        time_limit=time_limit,
+        allow_other_map=allow_other_map,
+        reference_store=reference_store,
+        obstacles=obstacles,
+        localisation=localisation,
+    )[policy]
+
+
+def closed_loops(
+    map: Map,
+    mixture,
+    plan: Iterable[tuple[str, str, int]],
+    *,
+    policies: Sequence[str],
+    seed: int = default("seed"),
+    policy_options: dict | None = None,
+    time_limit: float | None = None,
+    allow_other_map: bool = False,
+    reference_store=None,
+    obstacles: str = default("obstacles"),
+    localisation: str = default("localisation"),
+) -> dict:
+    """:func:`closed_loop` of each of ``policies`` (names) on the same starts: policy -> its (condition, region)
+    -> (summary, rollouts), each exactly what :func:`closed_loop` gives it alone. The policies' robots share the
+    simulations (:func:`lfd.evaluation.rollout.evaluate_policies`), so the world is stepped and sensed once per
+    period for all of them."""
+
     plan = list(plan)
-    check_parameters(dict(policy=policy, seed=seed, obstacles=obstacles, localisation=localisation), "closed_loop")
+    policies = list(dict.fromkeys(policies))
+    for policy in policies:
+        check_parameters(dict(policy=policy, seed=seed, obstacles=obstacles, localisation=localisation), "closed_loop")
     for condition, region, n in plan:
         if condition not in CONDITIONS or region not in REGIONS:
             raise ParameterError(
@@ -597,19 +633,21 @@ def closed_loop(
             )
         check_parameters(dict(n_starts=n), f"closed_loop {condition}/{region}")
     check_model(mixture, map, allow_other_map=allow_other_map)
-    options = dict(policy_options or {})
-    if policy == "stable":
-        options.setdefault("obstacles", obstacles)
-    controller = make_policy(policy, mixture, map, **options)
+    controllers = []
+    for policy in policies:
+        options = dict(policy_options or {})
+        if policy == "stable":
+            options.setdefault("obstacles", obstacles)
+        controllers.append(make_policy(policy, mixture, map, **options))
     starts: dict[tuple[str, int], np.ndarray] = {}
     for condition, region, n in plan:
         if (region, n) not in starts:
             starts[region, n] = sample_starts(map, n, region, seed=start_seed(seed, region))
-    # All runs at once (evaluate_conditions: one simulation per world, one policy call per period for all of
-    # them); each rollout is the one a run of its own would give.
-    done = evaluate_conditions(
+    # All runs at once (evaluate_policies: one simulation per world, one call of each policy per period for all
+    # of its robots); each rollout is the one a run of its own would give.
+    done = evaluate_policies(
         map,
-        controller,
+        controllers,
         [(c, starts[r, n]) for c, r, n in plan],
         seed=seed,
         time_limit=time_limit,
@@ -617,7 +655,7 @@ def closed_loop(
         localisation=localisation,
         obstacles=obstacles,
     )
-    return {(c, r): result for (c, r, _), result in zip(plan, done)}
+    return {policy: {(c, r): result for (c, r, _), result in zip(plan, runs)} for policy, runs in zip(policies, done)}
 
 
 def obstacle_sources(policy: str, map: Map, *, obstacles: str = "sensed", localisation: str = "particles") -> dict:
