@@ -728,25 +728,59 @@ def evaluate_starts(
     """Rollouts of ``starts`` (m, 3), which are starts ``indices`` (m,) of a larger set: each exactly the rollout
     ``evaluate(map, policy, all_starts, seed=seed, condition=condition, reference=False, localisation=...,
     obstacles=...)`` gives for it (its noise and perception from the stream ``(seed, index)``), all ``m`` in one
-    simulation. For sets too large to run at once."""
+    simulation. For sets too large to run at once; :func:`evaluate_starts_of` for several policies at once."""
+    return evaluate_starts_of(
+        map,
+        [(policy, starts, indices)],
+        seed=seed,
+        condition=condition,
+        time_limit=time_limit,
+        localisation=localisation,
+        obstacles=obstacles,
+    )[0]
+
+
+def evaluate_starts_of(
+    map: Map,
+    jobs,
+    *,
+    seed: int = 0,
+    condition: str = "static",
+    time_limit: float | None = None,
+    localisation: str = "particles",
+    obstacles: str = "sensed",
+) -> list[list[Rollout]]:
+    """:func:`evaluate_starts` of each (policy, starts (m, 3), indices (m,)) of ``jobs``, all in one simulation
+    (each policy drives its own robots); returns each job's rollouts, each exactly what
+    :func:`evaluate_starts` gives it alone."""
     settings = condition_settings(condition)
     check_localisation(localisation)
     check_obstacles(obstacles)
-    starts = np.asarray(starts, dtype=float).reshape(-1, 3)
-    indices = np.asarray(indices, dtype=int).reshape(-1)
-    if len(indices) != len(starts):
-        raise ValueError(f"{len(indices)} indices for {len(starts)} starts")
+    jobs = [
+        (policy, np.asarray(starts, dtype=float).reshape(-1, 3), np.asarray(indices, dtype=int).reshape(-1))
+        for policy, starts, indices in jobs
+    ]
+    for _, starts, indices in jobs:
+        if len(indices) != len(starts):
+            raise ValueError(f"{len(indices)} indices for {len(starts)} starts")
+    if not jobs:
+        return []
     limit = float(map.time_limit if time_limit is None else time_limit)
-    seeds = noise_seeds(seed, indices)
+    seeds = [s for _, _, indices in jobs for s in noise_seeds(seed, indices)]
+    starts = np.vstack([starts for _, starts, _ in jobs])
+    owner = np.repeat(np.arange(len(jobs)), [len(st) for _, st, _ in jobs])
+    driver = jobs[0][0] if len(jobs) == 1 else _Together([policy for policy, _, _ in jobs], owner)
     with _world(map, starts, seeds, **settings) as world:
         runs = _closed_loop(
-            world, policy, time_limit=limit, seeds=seeds, localisation=localisation, obstacles=obstacles
+            world, driver, time_limit=limit, seeds=seeds, localisation=localisation, obstacles=obstacles
         )
     moving = settings["moving_obstacle"]
-    return [
+    rollouts = [
         rollout_from_trace(map, start, *run, reference_length=np.nan, moving_obstacle=moving)
         for start, run in zip(starts, runs)
     ]
+    ends = np.cumsum([len(st) for _, st, _ in jobs])
+    return [rollouts[e - len(st) : e] for e, (_, st, _) in zip(ends, jobs)]
 
 
 def evaluate_conditions(

@@ -16,7 +16,7 @@ from collections.abc import Callable, Sequence
 import numpy as np
 
 from lfd.evaluation.grid import DEFAULT_CHUNK, NOT_RUN, OUTCOMES, GridResult, evaluate_grid, free_space_grid
-from lfd.evaluation.rollout import CONDITIONS, Rollout, evaluate_starts
+from lfd.evaluation.rollout import CONDITIONS, Rollout, evaluate_starts, evaluate_starts_of
 from lfd.params import ParameterError
 from lfd.pipeline.parameters import POLICIES
 from lfd.pipeline.stages import check_model
@@ -24,7 +24,7 @@ from lfd.policies.demonstrator import DemonstratorPolicy
 from lfd.policies.registry import make_policy
 from lfd.world.maps import Map
 
-__all__ = ["REFERENCE", "success_grid", "grid_metrics", "grid_values", "demo_paths", "rerun_starts", "cell_rollouts"]
+__all__ = ["REFERENCE", "success_grid", "grid_metrics", "grid_values", "demo_paths", "rerun_starts", "rerun_runs", "cell_rollouts"]
 
 #: The name of the demonstrator's runs in a grid: the reference map.
 REFERENCE = "demonstrator"
@@ -189,6 +189,27 @@ def rerun_starts(
         condition=condition,
         time_limit=result.meta.get("time_limit"),
     )
+
+
+def rerun_runs(map: Map, mixture, result: GridResult, runs: dict) -> dict:
+    """:func:`rerun_starts` of each (policy, condition) -> starts ``index`` of ``runs``: every condition's runs in
+    one simulation (each policy drives its own robots, :func:`lfd.evaluation.rollout.evaluate_starts_of`), each
+    rollout the one :func:`rerun_starts` gives. Returns (policy, condition) -> rollouts."""
+    options = result.meta.get("policy_options") or None
+    out = {}
+    for condition in dict.fromkeys(c for _, c in runs):
+        keys = [key for key in runs if key[1] == condition]
+        makers = _policy_makers(map, mixture, [p for p, _ in keys if p != REFERENCE], [condition], options)
+        jobs = []
+        for policy, _ in keys:
+            index = np.asarray(runs[policy, condition], dtype=int).reshape(-1)
+            controller = DemonstratorPolicy(map) if policy == REFERENCE else makers[policy](condition)
+            jobs.append((controller, result.grid.starts(index), index))
+        done = evaluate_starts_of(
+            map, jobs, seed=result.seed, condition=condition, time_limit=result.meta.get("time_limit")
+        )
+        out.update(zip(keys, done))
+    return out
 
 
 def cell_rollouts(

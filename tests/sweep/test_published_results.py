@@ -33,7 +33,7 @@ import yaml
 from lfd.cli.main import main
 from lfd.evaluation.grid import NOT_RUN, OUTCOMES, GridResult
 from lfd.models.mixture import Mixture
-from lfd.pipeline.grid import grid_values, rerun_starts
+from lfd.pipeline.grid import grid_values, rerun_runs
 from lfd.sweep import load_sweep, run_sweep, summarize
 from lfd.viz import recording as record
 from lfd.viz import viewer
@@ -161,11 +161,15 @@ def check_the_published_grid(model_path: Path, published: dict, grid_columns: se
     assert all(float(published[k]) == v for k, v in flat.items()), {k: (published[k], v) for k, v in flat.items()}
 
     m, mixture = load_map(RUN["task"]), Mixture.load(model_path)
-    for (policy, condition), stored in result.runs.items():
+    chosen = {}
+    for key, stored in result.runs.items():
         ran = np.flatnonzero(stored["outcome"] != NOT_RUN)
         firsts = [ran[stored["outcome"][ran] == o][:1] for o in range(len(OUTCOMES))]
-        index = np.union1d(ran[::GRID_EVERY], np.concatenate(firsts))
-        runs = rerun_starts(m, mixture, result, index, policy, condition)
+        chosen[key] = np.union1d(ran[::GRID_EVERY], np.concatenate(firsts))
+    # every policy's starts in one simulation per condition: each run is the one rerun_starts gives alone
+    again = rerun_runs(m, mixture, result, chosen)
+    for key, stored in result.runs.items():
+        index, runs = chosen[key], again[key]
         np.testing.assert_array_equal([OUTCOMES.index(r.outcome) for r in runs], stored["outcome"][index])
         np.testing.assert_array_equal([r.time_to_goal for r in runs], stored["time_to_goal"][index])
         np.testing.assert_array_equal([r.min_clearance for r in runs], stored["min_clearance"][index])
