@@ -27,6 +27,7 @@ _STAGES = (
     "check_reference",
     "closed_loop",
     "closed_loops",
+    "closed_loop_models",
     "closed_loop_metrics",
     "closed_loop_values",
     "closed_loop_plan",

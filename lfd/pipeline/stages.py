@@ -623,6 +623,66 @@ def closed_loops(
 
     plan = list(plan)
     policies = list(dict.fromkeys(policies))
+    _check_plan(plan, policies, seed, obstacles, localisation)
+    check_model(mixture, map, allow_other_map=allow_other_map)
+    controllers = []
+    for policy in policies:
+        options = dict(policy_options or {})
+        if policy == "stable":
+            options.setdefault("obstacles", obstacles)
+        controllers.append(make_policy(policy, mixture, map, **options))
+    done = _closed_loop_runs(
+        map,
+        controllers,
+        plan,
+        seed=seed,
+        time_limit=time_limit,
+        reference_store=reference_store,
+        obstacles=obstacles,
+        localisation=localisation,
+    )
+    return dict(zip(policies, done))
+
+
+def closed_loop_models(
+    map: Map,
+    mixtures: Sequence,
+    plan: Iterable[tuple[str, str, int]],
+    *,
+    policy: str = default("policy"),
+    seed: int = default("seed"),
+    policy_options: dict | None = None,
+    time_limit: float | None = None,
+    allow_other_map: bool = False,
+    reference_store=None,
+    obstacles: str = default("obstacles"),
+    localisation: str = default("localisation"),
+) -> list[dict]:
+    """:func:`closed_loop` of ``policy`` made from each of ``mixtures`` on the same starts (a list of its
+    results, one per mixture, each exactly what :func:`closed_loop` gives that mixture alone), their robots in
+    the same simulations."""
+    plan = list(plan)
+    _check_plan(plan, [policy], seed, obstacles, localisation)
+    controllers = []
+    for mixture in mixtures:
+        check_model(mixture, map, allow_other_map=allow_other_map)
+        options = dict(policy_options or {})
+        if policy == "stable":
+            options.setdefault("obstacles", obstacles)
+        controllers.append(make_policy(policy, mixture, map, **options))
+    return _closed_loop_runs(
+        map,
+        controllers,
+        plan,
+        seed=seed,
+        time_limit=time_limit,
+        reference_store=reference_store,
+        obstacles=obstacles,
+        localisation=localisation,
+    )
+
+
+def _check_plan(plan: list, policies: Sequence[str], seed: int, obstacles: str, localisation: str) -> None:
     for policy in policies:
         check_parameters(dict(policy=policy, seed=seed, obstacles=obstacles, localisation=localisation), "closed_loop")
     for condition, region, n in plan:
@@ -632,13 +692,11 @@ def closed_loops(
                 f"{', '.join(CONDITIONS)}; regions: {', '.join(REGIONS)})"
             )
         check_parameters(dict(n_starts=n), f"closed_loop {condition}/{region}")
-    check_model(mixture, map, allow_other_map=allow_other_map)
-    controllers = []
-    for policy in policies:
-        options = dict(policy_options or {})
-        if policy == "stable":
-            options.setdefault("obstacles", obstacles)
-        controllers.append(make_policy(policy, mixture, map, **options))
+
+
+def _closed_loop_runs(
+    map: Map, controllers: list, plan: list, *, seed, time_limit, reference_store, obstacles, localisation
+) -> list[dict]:
     starts: dict[tuple[str, int], np.ndarray] = {}
     for condition, region, n in plan:
         if (region, n) not in starts:
@@ -655,7 +713,7 @@ def closed_loops(
         localisation=localisation,
         obstacles=obstacles,
     )
-    return {policy: {(c, r): result for (c, r, _), result in zip(plan, runs)} for policy, runs in zip(policies, done)}
+    return [{(c, r): result for (c, r, _), result in zip(plan, runs)} for runs in done]
 
 
 def obstacle_sources(policy: str, map: Map, *, obstacles: str = "sensed", localisation: str = "particles") -> dict:

@@ -98,8 +98,15 @@ def heldout_scores(mixture, held, columns: Sequence[str] | None = None) -> tuple
 def success_rate(map: Map, mixture, n_starts: int, seed: int) -> float:
     """Closed-loop success rate of the time-driven policy from ``n_starts`` starts of the demo region (the same
     starts for every model of a run: :func:`lfd.pipeline.stages.start_seed`)."""
-    results = pipeline.closed_loop(map, mixture, [("static", "demo", n_starts)], seed=seed, allow_other_map=True)
-    return float(results["static", "demo"][0]["success_rate"])
+    return float(success_rates(map, [mixture], n_starts, seed)[0])
+
+
+def success_rates(map: Map, mixtures: Sequence, n_starts: int, seed: int) -> np.ndarray:
+    """:func:`success_rate` of each of ``mixtures`` (n,), all in one simulation (each the rate it has alone)."""
+    results = pipeline.closed_loop_models(
+        map, list(mixtures), [("static", "demo", n_starts)], seed=seed, allow_other_map=True
+    )
+    return np.array([r["static", "demo"][0]["success_rate"] for r in results], dtype=float)
 
 
 @dataclass
@@ -255,9 +262,8 @@ def grow(
     success = np.full(n, np.nan)
     batch_success = np.full(n, np.nan)
     if n_starts:
-        for step in range(n):
-            success[step] = success_rate(map, models[step], n_starts, seed)
-            batch_success[step] = success_rate(map, batch_models[step], n_starts, seed)
+        rates = success_rates(map, [*models[:n], *batch_models[:n]], n_starts, seed)
+        success[:], batch_success[:] = rates[:n], rates[n:]
     return Growth(
         orders,
         loglik,
@@ -349,11 +355,9 @@ def map_change(
 
     lams = [float(v) for v in forgetting_factors]
     processed = pipeline.preprocess_onto(model, new_demos)
-    before_new = success_rate(new_map, model, n_starts, seed)
-    before_old = success_rate(old_map, model, n_starts, seed)
     success_new, success_old, ks, models, reports = {}, {}, {}, {}, {}
     for lam in lams:
-        mixture, sn, so, k, rep = model, [before_new], [before_old], [model.n_components], []
+        mixture, k, rep = model, [model.n_components], []
         chain = [model]
         for demo in processed:
             result = pipeline.update(
@@ -370,17 +374,16 @@ def map_change(
             chain.append(mixture)
             rep.append(result.report)
             k.append(mixture.n_components)
-            sn.append(success_rate(new_map, mixture, n_starts, seed))
-            so.append(success_rate(old_map, mixture, n_starts, seed))
-        success_new[lam], success_old[lam], ks[lam], models[lam], reports[lam] = (
-            np.array(sn),
-            np.array(so),
-            k,
-            chain,
-            rep,
-        )
+        ks[lam], models[lam], reports[lam] = k, chain, rep
     data = build_data_matrix(processed, list(model.info.get("variables") or DEFAULT_VARIABLES))
     batch = GMMEstimator(model.n_components, random_state=seed).fit(data, info=dict(model.info)).mixture_
-    return MapChange(
-        lams, success_new, success_old, ks, models, reports, success_rate(new_map, batch, n_starts, seed), forget
-    )
+    # every model's closed loops on each map in one simulation (each its own rate): the models do not depend on them
+    chains = [models[lam][1:] for lam in lams]
+    new_rates = success_rates(new_map, [model, *[m for c in chains for m in c], batch], n_starts, seed)
+    old_rates = success_rates(old_map, [model, *[m for c in chains for m in c]], n_starts, seed)
+    at = 1
+    for lam, c in zip(lams, chains):
+        success_new[lam] = np.concatenate([new_rates[:1], new_rates[at : at + len(c)]])
+        success_old[lam] = np.concatenate([old_rates[:1], old_rates[at : at + len(c)]])
+        at += len(c)
+    return MapChange(lams, success_new, success_old, ks, models, reports, float(new_rates[-1]), forget)
