@@ -907,7 +907,9 @@ def evaluate_policies(
         traces = []
         if per_policy:
             noise = {
-                key: np.tile(np.concatenate([np.full(k, settings[j][key]) for j, k in zip(group, sizes)]), len(policies))
+                key: np.tile(
+                    np.concatenate([np.full(k, settings[j][key]) for j, k in zip(group, sizes)]), len(policies)
+                )
                 for key in ("odometry_noise", "depth_noise")
             }
             seeds = [s for j, k in zip(group, sizes) for s in noise_seeds(seed, np.arange(k))] * len(policies)

@@ -24,7 +24,16 @@ from lfd.policies.demonstrator import DemonstratorPolicy
 from lfd.policies.registry import make_policy
 from lfd.world.maps import Map
 
-__all__ = ["REFERENCE", "success_grid", "grid_metrics", "grid_values", "demo_paths", "rerun_starts", "rerun_runs", "cell_rollouts"]
+__all__ = [
+    "REFERENCE",
+    "success_grid",
+    "grid_metrics",
+    "grid_values",
+    "demo_paths",
+    "rerun_starts",
+    "rerun_runs",
+    "cell_rollouts",
+]
 
 #: The name of the demonstrator's runs in a grid: the reference map.
 REFERENCE = "demonstrator"
