@@ -119,3 +119,30 @@ def test_closed_loop_runs_the_plan_as_its_runs_alone(model):
         summary, alone = rollout.evaluate(m, policy, starts, seed=2, condition=condition, time_limit=8.0)
         assert_same_rollouts(results[condition, region][1], alone)
         assert results[condition, region][0] == summary
+
+
+@pytest.mark.parametrize("model", ["task1"], indirect=True)
+def test_policies_sharing_the_simulations_drive_as_alone(model):
+    """pipeline.closed_loops runs several policies' robots in the same worlds, closed_loop_models several
+    mixtures', evaluate_starts_of several policies' chosen starts: each policy's rollouts are those it gives
+    alone (its robots numbered as alone, their own noise streams)."""
+    from lfd import pipeline
+
+    m, mixture = model
+    plan = [("static", "demo", 1), ("moving+noise", "demo", 1)]
+    kw = dict(seed=2, time_limit=2.0)
+    together = pipeline.closed_loops(m, mixture, plan, policies=["time", "state"], **kw)
+    assert list(together) == ["time", "state"]
+    for policy in ("time", "state"):
+        alone = pipeline.closed_loop(m, mixture, plan, policy=policy, **kw)
+        for key in alone:
+            assert_same_rollouts(together[policy][key][1], alone[key][1])
+    (first, second) = pipeline.closed_loop_models(m, [mixture, mixture], plan, **kw)
+    for key in first:
+        assert_same_rollouts(first[key][1], together["time"][key][1])
+        assert_same_rollouts(second[key][1], together["time"][key][1])
+    starts = rollout.sample_starts(m, 3, "wide", seed=1)
+    time_policy, state_policy = (registry.make_policy(p, mixture, m) for p in ("time", "state"))
+    jobs = [(time_policy, starts[:2], [4, 0]), (state_policy, starts[1:], [0, 7])]
+    for (policy, st, idx), runs in zip(jobs, rollout.evaluate_starts_of(m, jobs, seed=3, time_limit=2.0)):
+        assert_same_rollouts(runs, rollout.evaluate_starts(m, policy, st, idx, seed=3, time_limit=2.0))
