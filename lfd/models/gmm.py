@@ -14,6 +14,7 @@ Model selection over K lives in :mod:`lfd.models.selection`.
 
 from __future__ import annotations
 
+import functools
 import math
 from collections.abc import Sequence
 
@@ -36,6 +37,7 @@ from lfd.models.mixture import (
     stack_demos,
     threadpools,
 )
+from lfd.models.summary import summarise_rows
 
 
 def kbins_responsibilities(
@@ -509,7 +511,7 @@ class GMMEstimator(DensityMixin, BaseEstimator):
         t_col = None if time_column is None else int(time_column) % d
         t_range = [0.0, 1.0] if t_col is None else [float(X[:, t_col].min()), float(X[:, t_col].max())]
         n_bins = SUMMARY_BINS if t_col is not None else 1
-        self.mixture_.summarise_rows(X, t_col, t_range, n_bins)
+        self.mixture_.defer_summary(functools.partial(summarise_rows, np.array(X, dtype=float), t_col, t_range, n_bins))
         self.mixture_.info["summary"] = dict(
             n_bins=n_bins, t_range=t_range, time_column=t_col, cells_per_bin=SUMMARY_CELLS_PER_BIN
         )

@@ -5,7 +5,7 @@ of the data it has seen -- per component the soft count N_k, the sum S_k of the 
 products, all the M-step of EM needs -- and a finer *summary* of the same kind: the rows grouped into cells, at
 most :data:`~lfd.models.mixture.SUMMARY_CELLS_PER_BIN` (8) in each of :data:`~lfd.models.mixture.SUMMARY_BINS` (100)
 time bins over the model's time span, the closest rows of a bin merged by Ward's criterion, each cell's count, sum
-and outer-product sum (:func:`~lfd.models.mixture.summarise`). Neither grows with the number of demonstrations; the
+and outer-product sum (:func:`~lfd.models.summary.summarise`). Neither grows with the number of demonstrations; the
 rows themselves are never needed again. The cells depend on the data alone, not on a model, so they do not go stale
 as the components move (the summary tried before it: ``docs/notes/incremental-learning.md``).
 
@@ -91,8 +91,8 @@ from lfd.models.mixture import (
     SufficientStatistics,
     check_finite,
     single_threaded,
-    summarise,
 )
+from lfd.models.summary import summarise
 
 __all__ = [
     "NOVELTY_ALPHA",

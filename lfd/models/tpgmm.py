@@ -56,9 +56,9 @@ from typing import NamedTuple
 import numpy as np
 from scipy.special import logsumexp
 
+from lfd.data.channels import VARIABLES
 from lfd.data.demos import Demonstration
 from lfd.data.matrix import DataMatrix, build_data_matrix
-from lfd.data.preprocess import VARIABLES
 from lfd.io import LfdFileError, atomic_write_npz, read_npz
 from lfd.models.demos import is_demonstrations
 from lfd.models.gmm import kbins_responsibilities, refine_assignments

@@ -8,7 +8,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from lfd.data.preprocess import VARIABLES
+from lfd.data.channels import VARIABLES
 from lfd.models.gmr import GMR, numpy_sum
 from lfd.policies.base import (
     OBSTACLE_VIEW,

@@ -11,7 +11,7 @@ from lfd.data.matrix import build_data_matrix
 from lfd.data.preprocess import preprocess_demos, rescale_time
 from lfd.io import LfdFileError, atomic_write_npz
 from lfd.models import incremental as inc
-from lfd.models import mixture
+from lfd.models import summary as summaries
 from lfd.models.gmm import GMMEstimator, kbins_responsibilities
 from lfd.models.gmr import GMR
 from lfd.models.mixture import GMMError, Mixture, SufficientStatistics
@@ -83,15 +83,15 @@ def test_summary_keeps_rows_up_to_its_cells_per_bin_and_merges_by_ward_beyond(mo
     n = 20 * rows_per_bin
     X = np.column_stack([np.repeat(np.arange(20) + 0.5, rows_per_bin), rng.normal(size=(n, 3))])  # 20 bins
     rows = SufficientStatistics.of_rows(X)
-    kept = mixture.summarise(rows, 0, [0.0, 20.0], 20, cells_per_bin=rows_per_bin)
+    kept = summaries.summarise(rows, 0, [0.0, 20.0], 20, cells_per_bin=rows_per_bin)
     assert kept.n_groups == n
     np.testing.assert_allclose(np.sort(kept.sums, axis=0), np.sort(X, axis=0))
     cap = rows_per_bin // 2
-    padded = mixture.summarise(rows, 0, [0.0, 20.0], 20, cells_per_bin=cap)  # all bins at once
+    padded = summaries.summarise(rows, 0, [0.0, 20.0], 20, cells_per_bin=cap)  # all bins at once
     weighted = SufficientStatistics(np.ones(n) * 2.0, 2.0 * X, 2.0 * rows.outer)
-    slow = mixture.summarise(weighted, 0, [0.0, 20.0], 20, cells_per_bin=cap)  # weighted cells, the same loop
-    monkeypatch.setattr(mixture, "WARD_PADDED_WIDTH", 0)
-    fast = mixture.summarise(rows, 0, [0.0, 20.0], 20, cells_per_bin=cap)  # scipy's linkage, bin by bin
+    slow = summaries.summarise(weighted, 0, [0.0, 20.0], 20, cells_per_bin=cap)  # weighted cells, the same loop
+    monkeypatch.setattr(summaries, "WARD_PADDED_WIDTH", 0)
+    fast = summaries.summarise(rows, 0, [0.0, 20.0], 20, cells_per_bin=cap)  # scipy's linkage, bin by bin
     assert fast.n_groups == slow.n_groups == padded.n_groups == 20 * cap
     key = lambda c: np.lexsort(c.means.T[::-1])
     np.testing.assert_allclose(fast.means[key(fast)], slow.means[key(slow)], atol=1e-12)
@@ -120,7 +120,7 @@ def test_a_fits_summary_and_statistics_are_made_when_first_asked_for_from_the_ro
     assert model.statistics is stats
     summary = model.summary
     spec = model.info["summary"]
-    expected = mixture.summarise(SufficientStatistics.of_rows(rows), 0, spec["t_range"], spec["n_bins"])
+    expected = summaries.summarise(SufficientStatistics.of_rows(rows), 0, spec["t_range"], spec["n_bins"])
     for name in ("counts", "sums", "outer"):
         np.testing.assert_array_equal(getattr(summary, name), getattr(expected, name))
     assert model.summary is summary and summary.n_groups < len(rows)
