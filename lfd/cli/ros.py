@@ -150,7 +150,7 @@ def cmd_drive(args) -> int:
     watchdog = float(_param(args, "watchdog", WATCHDOG))
     m = load_map(task)
     mixture = _module("models.mixture").Mixture.load(model_path)
-    _module("pipeline.stages").check_model(mixture, m, str(model_path), allow_other_map=args.allow_other_map)
+    _module("pipeline.rollouts").check_model(mixture, m, str(model_path), allow_other_map=args.allow_other_map)
     options = {"obstacles": obstacles} if kind == "stable" else {}
     try:
         node = drive.DriveNode(

@@ -8,14 +8,14 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from lfd.data.channels import VARIABLES, resolve_columns
-from lfd.data.demos import Demonstration
-from lfd.data.preprocess import (
+from lfd.data.checks import (
     DEFAULT_VARIABLES,
     VARIABLE_SOURCES,
     PreprocessError,
     checked_demo,
     require_channels,
 )
+from lfd.data.demos import Demonstration
 
 
 # --------------------------------------------------------------------------------------------- data matrix

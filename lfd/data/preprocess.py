@@ -38,20 +38,16 @@ from scipy import signal
 from scipy.ndimage import median_filter
 
 from lfd.data.channels import IDLE_SOURCES, TURTLEBOT
-from lfd.data.channels import VARIABLES as VARIABLES  # re-exported: the state-driven policy and TP-GMM read it here
-from lfd.data.demos import Channels, DemoError, Demonstration, DemoSet, ProcessedDemos, validate
+from lfd.data.channels import VARIABLES as VARIABLES  # re-exported, as it always was
+from lfd.data.checks import BEARINGS as BEARINGS
+from lfd.data.checks import DEFAULT_VARIABLES as DEFAULT_VARIABLES
+from lfd.data.checks import VARIABLE_SOURCES as VARIABLE_SOURCES
+from lfd.data.checks import PreprocessError as PreprocessError
+from lfd.data.checks import checked_demo as checked_demo
+from lfd.data.checks import demo_label
+from lfd.data.checks import require_channels as require_channels
+from lfd.data.demos import Channels, Demonstration, DemoSet, ProcessedDemos
 from lfd.metrics import dtw, wrap_angle
-
-#: The channels each variable is computed from (velocity: the time derivative of the position channels).
-VARIABLE_SOURCES: dict[str, tuple[str, ...]] = {"velocity": ("x", "y"), "heading": ("theta",)}
-
-#: The variables of the paper's encoding (§4.3, Fig. 7-10).
-DEFAULT_VARIABLES = ("t", "position", "velocity", "obstacle_distance", "goal_delta")
-
-#: Angle channels that are bearings: wrapped to (-pi, pi] after interpolation and never smoothed by default. The
-#: bearing of the nearest scan point jumps whenever another obstacle point becomes the nearest one, and smoothing
-#: would invent bearings in between.
-BEARINGS = ("obstacle_bearing",)
 
 #: The Turtlebot channels that :func:`filter_demo` smooths by default: every channel but the bearings.
 FILTERED_FIELDS = tuple(n for n in TURTLEBOT.names if n not in BEARINGS)
@@ -68,37 +64,8 @@ ROBOT_WINDOW = 0.9
 WINDOW_FRACTION = 0.1
 
 
-class PreprocessError(ValueError):
-    """Input that preprocessing cannot work with (non-finite values, too short, never moving, ...)."""
-
-
-# --------------------------------------------------------------------------------------------- checks
-def _label(demo, index: int | None) -> str:
-    if index is not None:
-        return f"demo {index}"
-    seed = demo.meta.get("seed") if isinstance(demo, Demonstration) else None
-    return f"demo (seed {seed})" if seed is not None else "demo"
-
-
-def checked_demo(demo, index: int | None = None, min_samples: int = 2) -> Demonstration:
-    """``demo`` once :func:`lfd.data.validate` has passed it, or a :class:`PreprocessError` naming the demo."""
-    if not isinstance(demo, Demonstration):
-        raise PreprocessError(f"{_label(demo, index)}: expected an lfd.data.Demonstration, got {type(demo).__name__}")
-    try:
-        validate([demo], min_samples=min_samples)
-    except DemoError as exc:
-        raise PreprocessError(str(exc).replace("demo 0", _label(demo, index), 1)) from None
-    return demo
-
-
 def _with_meta(demo: Demonstration, **meta) -> dict:
     return {**demo.meta, **meta}
-
-
-def require_channels(demo: Demonstration, names: Sequence[str], label: str, what: str) -> None:
-    missing = [n for n in names if n not in demo.names]
-    if missing:
-        raise PreprocessError(f"{label}: {what} needs channel(s) {missing}; the demo has {list(demo.names)}")
 
 
 def _si(demo: Demonstration, name: str, label: str) -> float:
@@ -263,7 +230,7 @@ def filter_demo(
     Demonstration
         A filtered copy; angle channels are returned unwrapped.
     """
-    label = _label(demo, index)
+    label = demo_label(demo, index)
     return _filter(
         checked_demo(demo, index),
         method,
@@ -358,7 +325,7 @@ def idle_window(
         Sample times [s] of the first and last kept sample.
     """
     return _idle_window(
-        checked_demo(demo, index, min_samples=3), idle_speed, idle_omega, pad, source, median, _label(demo, index)
+        checked_demo(demo, index, min_samples=3), idle_speed, idle_omega, pad, source, median, demo_label(demo, index)
     )
 
 
@@ -434,7 +401,7 @@ def trim_idle(
         kept when none is inside) and their times shifted alike. ``meta["trim"]`` holds the kept window
         ``[t_first, t_last]`` in the original times [s], ``meta["raw_duration"]`` the demo's duration before.
     """
-    label = _label(demo, index)
+    label = demo_label(demo, index)
     if window is None:
         window = idle_window(demo, idle_speed, idle_omega, pad, source, index=index)
     return _trim(checked_demo(demo, index), window, label)
@@ -479,7 +446,7 @@ def resample(demo, n_samples: int, duration: float | None = None, index: int | N
     Demonstration
         ``n_samples`` samples; angles interpolated unwrapped (``theta`` stays unwrapped).
     """
-    label = _label(demo, index)
+    label = demo_label(demo, index)
     return _resample(checked_demo(demo, index), n_samples, duration, label)
 
 
@@ -500,7 +467,7 @@ def rescale_time(demo, duration: float, index: int | None = None):
     Only the time changes: ``v`` and ``omega`` keep their recorded physical values, while the velocity of
     the data matrix is differentiated on the new axis. ``meta["time_scale"]`` accumulates the factor applied.
     """
-    label = _label(demo, index)
+    label = demo_label(demo, index)
     if not np.isfinite(duration) or duration <= 0:
         raise PreprocessError(f"{label}: duration must be a positive number of seconds, got {duration!r}")
     return _rescale(checked_demo(demo, index), duration, label)
@@ -654,7 +621,7 @@ def preprocess_demos(
     trimmed = []
     for k, raw in enumerate(raws):
         demo = demos[k]
-        label = _label(demo, k)
+        label = demo_label(demo, k)
         filtered = _filter(raw, filter, label, **opts)
         # The odometry twist is exactly zero while standing, so the motion window is found on the raw demo;
         # noisy positions have to be filtered before their differences say anything.
@@ -680,7 +647,7 @@ def preprocess_demos(
         params["idle_reason"] = idle_reason
     out = []
     for k, demo in enumerate(trimmed):
-        r = _resample(demo, n_samples, common, _label(demos[k], k))
+        r = _resample(demo, n_samples, common, demo_label(demos[k], k))
         out.append(
             r.replace(meta=_with_meta(r, duration=float(durations[k]), common_duration=common, preprocess=dict(params)))
         )

@@ -18,38 +18,36 @@ _PARAMETERS = (
     "check_parameters",
     "default",
 )
-_STAGES = (
-    "FitResult",
-    "ReferenceCheck",
-    "Retrieval",
-    "UpdateResult",
+#: Each stage's names by the module that defines them: a notebook that only retrieves or runs the closed loop does not
+#: import the fitting's scikit-learn (lfd.pipeline.stages, which also re-exports all of them), nor one that only
+#: records demonstrations the preprocessing's scipy.signal.
+_DEMONSTRATIONS = ("demos_metrics", "describe_demo", "on_map", "record_demos", "save_demo_files")
+_PREPROCESSING = ("preprocess", "preprocess_metrics")
+_RETRIEVAL = ("Retrieval", "retrieval_rmse", "retrieve")
+_REFERENCE = ("ReferenceCheck", "check_reference")
+_ROLLOUTS = (
     "check_model",
-    "check_reference",
     "closed_loop",
+    "closed_loop_header",
     "closed_loop_metrics",
-    "closed_loop_values",
     "closed_loop_plan",
-    "demos_metrics",
-    "describe_demo",
+    "closed_loop_values",
+    "make_policy",
+    "obstacle_sources",
+    "start_seed",
+)
+_FITTING = (
+    "FitResult",
+    "UpdateResult",
     "fit",
     "fit_from_demos",
     "fit_metrics",
     "fit_stable_from_demos",
-    "make_policy",
-    "obstacle_sources",
-    "closed_loop_header",
-    "on_map",
-    "preprocess",
-    "preprocess_metrics",
     "preprocess_onto",
-    "record_demos",
-    "retrieval_rmse",
-    "retrieve",
-    "save_demo_files",
-    "start_seed",
     "units_info",
     "update",
 )
+_STAGES = (*_DEMONSTRATIONS, *_PREPROCESSING, *_RETRIEVAL, *_REFERENCE, *_ROLLOUTS, *_FITTING)
 
 __all__ = [*_PARAMETERS, *_STAGES]
 
@@ -58,7 +56,17 @@ def __getattr__(name):
     # Constant module names, so that lfd.sweep.cache's import closure still sees both modules.
     if name in _PARAMETERS:
         return getattr(importlib.import_module("lfd.pipeline.parameters"), name)
-    if name in _STAGES:
+    if name in _DEMONSTRATIONS:
+        return getattr(importlib.import_module("lfd.pipeline.demonstrations"), name)
+    if name in _PREPROCESSING:
+        return getattr(importlib.import_module("lfd.pipeline.preprocessing"), name)
+    if name in _RETRIEVAL:
+        return getattr(importlib.import_module("lfd.pipeline.retrieval"), name)
+    if name in _REFERENCE:
+        return getattr(importlib.import_module("lfd.pipeline.reference"), name)
+    if name in _ROLLOUTS:
+        return getattr(importlib.import_module("lfd.pipeline.rollouts"), name)
+    if name in _FITTING:
         return getattr(importlib.import_module("lfd.pipeline.stages"), name)
     raise AttributeError(f"module 'lfd.pipeline' has no attribute {name!r}")
 

@@ -54,7 +54,7 @@ from lfd.models.demos import DynamicsDataError
 from lfd.models.stable import StableDS
 from lfd.params import ParameterError
 from lfd.pipeline.parameters import default
-from lfd.pipeline.stages import preprocess
+from lfd.pipeline.preprocessing import preprocess
 
 __all__ = [
     "METHODS",

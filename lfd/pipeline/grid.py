@@ -19,7 +19,7 @@ from lfd.evaluation.grid import DEFAULT_CHUNK, NOT_RUN, OUTCOMES, GridResult, ev
 from lfd.evaluation.rollout import CONDITIONS, Rollout, evaluate_starts
 from lfd.params import ParameterError
 from lfd.pipeline.parameters import POLICIES
-from lfd.pipeline.stages import check_model
+from lfd.pipeline.rollouts import check_model
 from lfd.policies.demonstrator import DemonstratorPolicy
 from lfd.policies.registry import make_policy
 from lfd.world.maps import Map

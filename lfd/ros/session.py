@@ -34,7 +34,7 @@ from lfd.evaluation.rollout import (
 )
 from lfd.io import prepare_output
 from lfd.models.mixture import Mixture
-from lfd.pipeline.stages import check_model, closed_loop_header, start_seed
+from lfd.pipeline.rollouts import check_model, closed_loop_header, start_seed
 from lfd.ros import graph
 from lfd.ros.drive import build_policy
 from lfd.ros.graph import RosError, Say, rospy

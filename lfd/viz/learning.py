@@ -12,19 +12,20 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
+from lfd.data.checks import BEARINGS
 from lfd.data.matrix import DataMatrix
-from lfd.data.preprocess import BEARINGS
-from lfd.models.gmm import GMMEstimator
 from lfd.models.gmr import GMR
 from lfd.models.mixture import Mixture
-from lfd.models.selection import Selection
 from lfd.optional import lazy
 from lfd.viz.ellipses import ellipse
 
 mpl_figure = lazy("matplotlib.figure")
 
-if TYPE_CHECKING:
+if TYPE_CHECKING:  # for the annotations: the figures only read the fitted objects' attributes (no scikit-learn)
     from matplotlib.figure import Figure
+
+    from lfd.models.gmm import GMMEstimator
+    from lfd.models.selection import Selection
 
 __all__ = ["column_label", "plot_preprocessing", "plot_gmm_gmr", "plot_em_convergence", "plot_model_selection"]
 
@@ -149,7 +150,7 @@ def plot_em_convergence(
     fig = mpl_figure.Figure(figsize=figsize, layout="constrained")
     ax = fig.subplots()
     for label, h in history.items():
-        h = h.log_likelihood_history_ if isinstance(h, GMMEstimator) else np.asarray(h)
+        h = np.asarray(getattr(h, "log_likelihood_history_", h))  # a fitted GMMEstimator or its history
         ax.plot(np.arange(1, len(h) + 1), h, marker=".", label=label or None)
     ax.set_xlabel("EM iteration")
     ax.set_ylabel("mean log-likelihood [nats / sample]")
