@@ -1,7 +1,6 @@
 """Fixtures shared by the test modules."""
 
 import os
-import subprocess
 import sys
 
 import pytest
@@ -14,39 +13,44 @@ for _var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
     os.environ.setdefault(_var, "1")
 
 
+#: What the tests' copy of the "lfd" kernel runs instead of ``-m ipykernel_launcher``: the launcher's own two lines
+#: (the working folder off sys.path, then the kernel app), with debugpy blocked. ipykernel imports debugpy at start
+#: for the debugger, which no test uses: 0.25 s of a kernel start's 0.8 s of CPU, over the ~40 kernels of a run.
+#: Everything else is the registered kernelspec's: the same Python, flags, sys.path and environment, so the
+#: notebooks run as they do in a user's kernel (only ``sys.argv[0]`` reads ``-c``).
+NO_DEBUGGER = (
+    "import sys; sys.modules['debugpy'] = None\n"
+    "if sys.path[0] == '': del sys.path[0]\n"
+    "from ipykernel import kernelapp; kernelapp.launch_new_instance()"
+)
+
+
 @pytest.fixture(scope="session")
 def lfd_kernel(tmp_path_factory):
-    """The project kernel "lfd" (registered by the set-up command); registered in a temporary prefix if missing."""
+    """The project kernel "lfd" (registered by the set-up command; as ``make venv`` does it when missing), as a
+    copy without the debugger (:data:`NO_DEBUGGER`) first on a temporary JUPYTER_PATH, which the processes the
+    tests start (the sweep's workers, ``lfd sweep``) inherit."""
+    import json
+
     from jupyter_client.kernelspec import KernelSpecManager, NoSuchKernel
 
     try:
-        KernelSpecManager().get_kernel_spec("lfd")
-        yield
-        return
+        spec = KernelSpecManager().get_kernel_spec("lfd").to_dict()
     except NoSuchKernel:
-        pass
-    prefix = tmp_path_factory.mktemp("kernel")
-    subprocess.run(
-        [
-            sys.executable,
-            "-m",
-            "ipykernel",
-            "install",
-            "--prefix",
-            str(prefix),
-            "--name",
-            "lfd",
-            "--display-name",
-            "Python (lfd)",
-            "--env",
-            "OMP_NUM_THREADS",
-            "1",
-        ],
-        check=True,
-        capture_output=True,
-    )
+        threads = dict.fromkeys(("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"), "1")
+        argv = [sys.executable, "-Xfrozen_modules=off", "-m", "ipykernel_launcher", "-f", "{connection_file}"]
+        spec = dict(argv=argv, display_name="Python (lfd)", language="python", env=threads, metadata={})
+    argv = list(spec["argv"])
+    for i in range(len(argv) - 1):
+        if argv[i : i + 2] == ["-m", "ipykernel_launcher"]:
+            argv[i : i + 2] = ["-c", NO_DEBUGGER]
+            break
+    spec.update(argv=argv, metadata={**spec.get("metadata", {}), "debugger": False})
+    path = tmp_path_factory.mktemp("jupyter")
+    (path / "kernels" / "lfd").mkdir(parents=True)
+    (path / "kernels" / "lfd" / "kernel.json").write_text(json.dumps(spec, indent=1))
     mp = pytest.MonkeyPatch()
-    mp.setenv("JUPYTER_PATH", str(prefix / "share" / "jupyter"))
+    mp.setenv("JUPYTER_PATH", os.pathsep.join([str(path), *filter(None, [os.environ.get("JUPYTER_PATH")])]))
     yield
     mp.undo()
 
