@@ -12,6 +12,11 @@ demonstrations can come in at the second one:
 7. :func:`update` -- new demonstrations (:func:`preprocess_onto` the model's time base) into an existing model,
    from its statistics alone (``lfd update``, notebook 10).
 
+Each stage is in its own module, which imports only what that stage runs: :mod:`.demonstrations` (1),
+:mod:`.preprocessing` (2, scipy.signal), :mod:`.retrieval` (4), :mod:`.reference` (5), :mod:`.rollouts` (6, with the
+checks of a model against the map), and here the fitting (3, 7, scikit-learn), with every stage's names re-exported:
+a kernel that runs notebook 04 or 06, or a ROS node, does not import scikit-learn (1.5 s of CPU in every process).
+
 Each stage's parameters are declared with :class:`lfd.params.Param` in :mod:`lfd.pipeline.parameters`: the
 default (the only one: the stage functions, the CLI options and the notebooks' ``parameters`` cells take it from
 there, and a test checks the notebooks' literal defaults equal it), the allowed values, the limits that keep memory
