@@ -162,7 +162,7 @@ def _policy_of(settings: dict, args, map) -> dict:
     ``map``."""
     model_path, kind = settings["model"], settings["policy"]
     mixture = _module("models.mixture").Mixture.load(model_path)
-    _module("pipeline.stages").check_model(mixture, map, str(model_path), allow_other_map=args.allow_other_map)
+    _module("pipeline.rollouts").check_model(mixture, map, str(model_path), allow_other_map=args.allow_other_map)
     return dict(
         kind=kind,
         model=mixture,
