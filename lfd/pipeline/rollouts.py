@@ -164,12 +164,7 @@ def closed_loops(
     policies = list(dict.fromkeys(policies))
     _check_plan(plan, policies, seed, obstacles, localisation)
     check_model(mixture, map, allow_other_map=allow_other_map)
-    controllers = []
-    for policy in policies:
-        options = dict(policy_options or {})
-        if policy == "stable":
-            options.setdefault("obstacles", obstacles)
-        controllers.append(make_policy(policy, mixture, map, **options))
+    controllers = [_controller(policy, mixture, map, policy_options, obstacles) for policy in policies]
     done = _closed_loop_runs(
         map,
         controllers,
@@ -202,13 +197,9 @@ def closed_loop_models(
     the same simulations."""
     plan = list(plan)
     _check_plan(plan, [policy], seed, obstacles, localisation)
-    controllers = []
     for mixture in mixtures:
         check_model(mixture, map, allow_other_map=allow_other_map)
-        options = dict(policy_options or {})
-        if policy == "stable":
-            options.setdefault("obstacles", obstacles)
-        controllers.append(make_policy(policy, mixture, map, **options))
+    controllers = [_controller(policy, mixture, map, policy_options, obstacles) for mixture in mixtures]
     return _closed_loop_runs(
         map,
         controllers,
@@ -219,6 +210,15 @@ def closed_loop_models(
         obstacles=obstacles,
         localisation=localisation,
     )
+
+
+def _controller(policy: str, mixture, map: Map, policy_options: dict | None, obstacles: str):
+    """The policy ``policy`` of ``mixture`` for a closed loop: the stable policy modulates around the obstacles the
+    loop gives the robots (``obstacles``) unless its options say otherwise."""
+    options = dict(policy_options or {})
+    if policy == "stable":
+        options.setdefault("obstacles", obstacles)
+    return make_policy(policy, mixture, map, **options)
 
 
 def _check_plan(plan: list, policies: Sequence[str], seed: int, obstacles: str, localisation: str) -> None:
