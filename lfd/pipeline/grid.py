@@ -16,7 +16,7 @@ from collections.abc import Callable, Sequence
 import numpy as np
 
 from lfd.evaluation.grid import DEFAULT_CHUNK, NOT_RUN, OUTCOMES, GridResult, evaluate_grid, free_space_grid
-from lfd.evaluation.rollout import CONDITIONS, Rollout, evaluate_starts, evaluate_starts_of
+from lfd.evaluation.rollout import CONDITIONS, Rollout, evaluate_starts_of
 from lfd.params import ParameterError
 from lfd.pipeline.parameters import POLICIES
 from lfd.pipeline.rollouts import check_model
@@ -181,44 +181,36 @@ def rerun_starts(
     stream, the same policy), so its outcome, time to goal and clearance are the map's, to the last bit, where the
     model and the code are those that made it. ``reference`` (default: ``policy`` is :data:`REFERENCE`) runs the
     demonstrator."""
-    index = np.asarray(index, dtype=int).reshape(-1)
     if reference is None:
         reference = policy == REFERENCE
-    if reference:
-        controller = DemonstratorPolicy(map)
-    else:
-        options = result.meta.get("policy_options") or None
-        controller = _policy_makers(map, mixture, [policy], [condition], options)[policy](condition)
-    return evaluate_starts(
-        map,
-        controller,
-        result.grid.starts(index),
-        index,
-        seed=result.seed,
-        condition=condition,
-        time_limit=result.meta.get("time_limit"),
-    )
+    return _rerun(map, mixture, result, condition, [(policy, index, reference)])[0]
 
 
 def rerun_runs(map: Map, mixture, result: GridResult, runs: dict) -> dict:
     """:func:`rerun_starts` of each (policy, condition) -> starts ``index`` of ``runs``: every condition's runs in
     one simulation (each policy drives its own robots, :func:`lfd.evaluation.rollout.evaluate_starts_of`), each
     rollout the one :func:`rerun_starts` gives. Returns (policy, condition) -> rollouts."""
-    options = result.meta.get("policy_options") or None
     out = {}
     for condition in dict.fromkeys(c for _, c in runs):
         keys = [key for key in runs if key[1] == condition]
-        makers = _policy_makers(map, mixture, [p for p, _ in keys if p != REFERENCE], [condition], options)
-        jobs = []
-        for policy, _ in keys:
-            index = np.asarray(runs[policy, condition], dtype=int).reshape(-1)
-            controller = DemonstratorPolicy(map) if policy == REFERENCE else makers[policy](condition)
-            jobs.append((controller, result.grid.starts(index), index))
-        done = evaluate_starts_of(
-            map, jobs, seed=result.seed, condition=condition, time_limit=result.meta.get("time_limit")
-        )
-        out.update(zip(keys, done))
+        jobs = [(policy, runs[policy, condition], policy == REFERENCE) for policy, _ in keys]
+        out.update(zip(keys, _rerun(map, mixture, result, condition, jobs)))
     return out
+
+
+def _rerun(map: Map, mixture, result: GridResult, condition: str, jobs: list) -> list[list[Rollout]]:
+    """Each (policy, starts ``index``, whether it is the demonstrator) of ``jobs`` under ``condition``, run again
+    in one simulation as the grid ran it (its policy options, seed and time limit)."""
+    options = result.meta.get("policy_options") or None
+    makers = _policy_makers(map, mixture, [policy for policy, _, ref in jobs if not ref], [condition], options)
+    work = []
+    for policy, index, ref in jobs:
+        index = np.asarray(index, dtype=int).reshape(-1)
+        controller = DemonstratorPolicy(map) if ref else makers[policy](condition)
+        work.append((controller, result.grid.starts(index), index))
+    return evaluate_starts_of(
+        map, work, seed=result.seed, condition=condition, time_limit=result.meta.get("time_limit")
+    )
 
 
 def cell_rollouts(
