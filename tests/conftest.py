@@ -1,5 +1,6 @@
 """Fixtures shared by the test modules."""
 
+import json
 import os
 import sys
 
@@ -30,8 +31,6 @@ def lfd_kernel(tmp_path_factory):
     """The project kernel "lfd" (registered by the set-up command; as ``make venv`` does it when missing), as a
     copy without the debugger (:data:`NO_DEBUGGER`) first on a temporary JUPYTER_PATH, which the processes the
     tests start (the sweep's workers, ``lfd sweep``) inherit."""
-    import json
-
     from jupyter_client.kernelspec import KernelSpecManager, NoSuchKernel
 
     try:
