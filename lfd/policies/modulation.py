@@ -56,7 +56,7 @@ import math
 
 import numpy as np
 
-from lfd.policies.unicycle import fclip, fhypot, fmax
+from lfd.policies.unicycle import clip, fclip, fhypot, fmax
 
 __all__ = [
     "modulation_matrices",
@@ -66,6 +66,9 @@ __all__ = [
     "orient_tangent",
     "box_gamma",
     "boxes_gamma",
+    "boxes_gamma_columns",
+    "orient_tangent_columns",
+    "side_reference_columns",
     "circle_gamma",
     "sensed_gamma",
     "obstacle_weights",
@@ -98,10 +101,11 @@ def obstacle_weights(gamma: np.ndarray) -> np.ndarray:
     Points on or inside an obstacle's boundary give that obstacle weight 1 (shared equally if several). An
     obstacle with Γ = inf (absent, or beyond a cutoff) has weight 0 and leaves the others' weights alone.
     Elementwise arithmetic: each point's weights depend on that point's Γ only."""
-    g = np.maximum(np.asarray(gamma, float) - 1.0, 0.0)
-    n, m = g.shape
+    gamma = np.asarray(gamma, float)
+    n, m = gamma.shape
     if m == 1:
         return np.ones((n, 1))
+    g = np.maximum(gamma - 1.0, 0.0)
     w = np.ones((n, m))
     absent = np.isinf(g)
     # An obstacle absent at every point multiplies the others' weights by exactly 1 and gets 0 itself: only the
@@ -254,29 +258,40 @@ def modulate_planar(
     gamma = np.asarray(gamma, float).reshape(n, -1)
     m = gamma.shape[1]
     normal = np.asarray(normal, float).reshape(n, m, 2)
-    ref = normal if reference is None else np.asarray(reference, float).reshape(n, m, 2)
-    vo = (
-        np.zeros((n, m, 2))
-        if obstacle_velocity is None
-        else np.broadcast_to(np.asarray(obstacle_velocity, float), (n, m, 2))
-    )
+    ref = None if reference is None else np.asarray(reference, float).reshape(n, m, 2)
     if reactivity < 1:
         raise ValueError(f"reactivity must be at least 1, got {reactivity!r}")
     active = np.isfinite(gamma) if cutoff is None else gamma < 1.0 + cutoff
-    w = np.where(active, obstacle_weights(np.where(active, gamma, np.inf)), 0.0)
-    o1 = o2 = 0.0
-    for i in range(m):
-        o1 = o1 + w[:, i] * vo[:, i, 0]
-        o2 = o2 + w[:, i] * vo[:, i, 1]
+    # (one obstacle: weight 1 where active)
+    w = np.where(active, 1.0 if m == 1 else obstacle_weights(np.where(active, gamma, np.inf)), 0.0)
+    if obstacle_velocity is None:
+        # every weight is a finite number >= 0, so each w · 0 is +0 and their sum +0: u − 0 is u, and the + 0 at
+        # the end makes a −0 +0, as with the sum
+        o1 = o2 = 0.0
+    else:
+        vo = np.broadcast_to(np.asarray(obstacle_velocity, float), (n, m, 2))
+        o1 = o2 = 0.0
+        for i in range(m):
+            o1 = o1 + w[:, i] * vo[:, i, 0]
+            o2 = o2 + w[:, i] * vo[:, i, 1]
     u1, u2 = f[:, 0] - o1, f[:, 1] - o2
-    for i in np.flatnonzero(active.any(axis=0)).tolist():  # an obstacle active nowhere leaves u as it is
+    exponent = 1.0 / reactivity
+    for i in active.any(axis=0).nonzero()[0].tolist():  # an obstacle active nowhere leaves u as it is
+        on = active[:, i]
+        every = bool(on.all())
         n1, n2 = normal[:, i, 0], normal[:, i, 1]
         t1, t2 = -n2, n1
-        r1, r2 = ref[:, i, 0], ref[:, i, 1]
-        rn = r1 * n1 + r2 * n2
-        outer = rn > 1e-6  # r on the outer side of the tangent (else: the normal)
-        r1, r2, rn = np.where(outer, r1, n1), np.where(outer, r2, n2), np.where(outer, rn, 1.0)
-        inv = w[:, i] / np.maximum(np.where(active[:, i], gamma[:, i], 1.0), _GAMMA_FLOOR) ** (1.0 / reactivity)
+        if ref is None:  # r = n
+            rn = n1 * n1 + n2 * n2
+            r1, r2, rn = n1, n2, np.where(rn > 1e-6, rn, 1.0)
+        else:
+            r1, r2 = ref[:, i, 0], ref[:, i, 1]
+            rn = r1 * n1 + r2 * n2
+            outer = rn > 1e-6  # r on the outer side of the tangent (else: the normal)
+            r1, r2, rn = np.where(outer, r1, n1), np.where(outer, r2, n2), np.where(outer, rn, 1.0)
+        scale = np.maximum(gamma[:, i] if every else np.where(on, gamma[:, i], 1.0), _GAMMA_FLOOR)
+        # (x ** 1.0 is x)
+        inv = w[:, i] / (scale if exponent == 1.0 else scale**exponent)
         un = u1 * n1 + u2 * n2
         ut = u1 * t1 + u2 * t2
         a = un / rn
@@ -286,8 +301,11 @@ def modulate_planar(
         # approaching: λ_n a r + λ_e b t; moving away: the normal part kept, the tangential one sped up
         m1 = np.where(approach, lam_n * a * r1 + lam_e * b * t1, un * n1 + lam_e * ut * t1)
         m2 = np.where(approach, lam_n * a * r2 + lam_e * b * t2, un * n2 + lam_e * ut * t2)
-        u1, u2 = np.where(active[:, i], m1, u1), np.where(active[:, i], m2, u2)
-    return np.column_stack([u1 + o1, u2 + o2])
+        u1, u2 = (m1, m2) if every else (np.where(on, m1, u1), np.where(on, m2, u2))
+    out = np.empty((n, 2))
+    np.add(u1, o1, out=out[:, 0])
+    np.add(u2, o2, out=out[:, 1])
+    return out
 
 
 def side_reference(normal, side, angle: float) -> np.ndarray:
@@ -301,11 +319,19 @@ def side_reference(normal, side, angle: float) -> np.ndarray:
     flow head-on goes, and on the boundary every approaching flow within ``angle`` of head-on passes round the
     end ``side`` names. The normal part is untouched (:func:`modulate_planar`)."""
     normal = np.asarray(normal, float)
-    k = np.asarray(side, float) * np.tan(angle)
-    r1 = normal[:, 0] - k * normal[:, 1]
-    r2 = normal[:, 1] + k * normal[:, 0]
+    out = np.empty(normal.shape)
+    out[:, 0], out[:, 1] = side_reference_columns(normal[:, 0], normal[:, 1], side, np.tan(angle))
+    return out
+
+
+def side_reference_columns(n1, n2, side, tan_angle):
+    """:func:`side_reference` of normals given as their two columns (n,), with ``tan_angle`` = ``np.tan(angle)``:
+    the two columns of the reference directions."""
+    k = np.asarray(side, float) * tan_angle
+    r1 = n1 - k * n2
+    r2 = n2 + k * n1
     norm = np.hypot(r1, r2)
-    return np.column_stack([r1 / norm, r2 / norm])
+    return r1 / norm, r2 / norm
 
 
 def orient_tangent(velocity, normal, side) -> np.ndarray:
@@ -315,11 +341,18 @@ def orient_tangent(velocity, normal, side) -> np.ndarray:
     ``f·n`` is left exactly as it is, so whatever the modulation guarantees about entering still holds."""
     f = np.asarray(velocity, float)
     n1, n2 = np.asarray(normal, float).T
+    out = np.empty(f.shape)
+    out[:, 0], out[:, 1] = orient_tangent_columns(f[:, 0], f[:, 1], n1, n2, side)
+    return out
+
+
+def orient_tangent_columns(f1, f2, n1, n2, side):
+    """:func:`orient_tangent` of velocities and normals given as their columns (n,): the two columns."""
     s = np.asarray(side, float)
-    fn = f[:, 0] * n1 + f[:, 1] * n2
-    ft = -f[:, 0] * n2 + f[:, 1] * n1
+    fn = f1 * n1 + f2 * n2
+    ft = -f1 * n2 + f2 * n1
     ft2 = ft + np.abs(s) * (np.sign(s) * np.abs(ft) - ft)
-    return np.column_stack([fn * n1 - ft2 * n2, fn * n2 + ft2 * n1])
+    return fn * n1 - ft2 * n2, fn * n2 + ft2 * n1
 
 
 # --------------------------------------------------------------------------------------------- distance functions
@@ -361,21 +394,34 @@ def boxes_gamma(points, boxes, safe_distance: float) -> tuple[np.ndarray, np.nda
     Γ = inf). Elementwise, so each row's result depends on that row alone."""
     p = np.atleast_2d(np.asarray(points, float))
     b = np.asarray(boxes, float).reshape(len(p), 4)
-    ok = np.all(np.isfinite(b), axis=1)
-    b = np.where(ok[:, None], b, 0.0)
-    nx = np.clip(p[:, 0], b[:, 0], b[:, 1])
-    ny = np.clip(p[:, 1], b[:, 2], b[:, 3])
-    dx, dy = p[:, 0] - nx, p[:, 1] - ny
+    gamma, n1, n2 = boxes_gamma_columns(p[:, 0], p[:, 1], b, safe_distance)
+    normal = np.empty((len(p), 2))
+    normal[:, 0], normal[:, 1] = n1, n2
+    return gamma, normal
+
+
+#: The outward normals of a box's faces xmin, xmax, ymin, ymax.
+_FACE_NORMALS = np.array([[-1.0, 0.0], [1.0, 0.0], [0.0, -1.0], [0.0, 1.0]])
+
+
+def boxes_gamma_columns(p1, p2, boxes: np.ndarray, safe_distance: float):
+    """:func:`boxes_gamma` of points given as their columns (n,), ``boxes`` (n, 4): Γ (n,) and the normal's two
+    columns (n,)."""
+    ok = np.isfinite(boxes).all(axis=1)
+    b = np.where(ok[:, None], boxes, 0.0)
+    b0, b1, b2, b3 = b[:, 0], b[:, 1], b[:, 2], b[:, 3]
+    dx, dy = p1 - clip(p1, b0, b1), p2 - clip(p2, b2, b3)
     dist = np.hypot(dx, dy)
     outside = dist > 1e-12
-    gaps = np.column_stack([p[:, 0] - b[:, 0], b[:, 1] - p[:, 0], p[:, 1] - b[:, 2], b[:, 3] - p[:, 1]])
-    face = np.argmin(gaps, axis=1)
-    dirs = np.array([[-1.0, 0.0], [1.0, 0.0], [0.0, -1.0], [0.0, 1.0]])
+    gaps = np.empty((len(p1), 4))
+    gaps[:, 0], gaps[:, 1], gaps[:, 2], gaps[:, 3] = p1 - b0, b1 - p1, p2 - b2, b3 - p2
+    face = gaps.argmin(axis=1)
     safe = np.where(outside, dist, 1.0)
-    normal = np.where(outside[:, None], np.column_stack([dx / safe, dy / safe]), dirs[face])
-    depth = -gaps[np.arange(len(p)), face]
+    n1 = np.where(outside, dx / safe, _FACE_NORMALS[face, 0])
+    n2 = np.where(outside, dy / safe, _FACE_NORMALS[face, 1])
+    depth = -gaps[np.arange(len(p1)), face]
     gamma = np.where(outside, dist, depth) / safe_distance
-    return np.where(ok, gamma, np.inf), np.where(ok[:, None], normal, np.array([1.0, 0.0]))
+    return np.where(ok, gamma, np.inf), np.where(ok, n1, 1.0), np.where(ok, n2, 0.0)
 
 
 def circle_gamma(points, centre, radius: float, safe_distance: float = 0.0) -> tuple[np.ndarray, np.ndarray]:

@@ -52,8 +52,13 @@ from collections.abc import Sequence
 from typing import NamedTuple
 
 import numpy as np
+from numpy._core.umath import clip as _clip_ufunc
 
 from lfd.metrics import wrap_angle
+
+#: ``np.clip`` of a float array is this ufunc behind two layers of Python dispatch, which cost more than the clip
+#: of the few hundred numbers a command period has: the same loop, the same numbers, called directly.
+clip = _clip_ufunc
 
 
 class Term(NamedTuple):
@@ -172,13 +177,18 @@ def unicycle_command(
     """
     u = np.asarray(u, dtype=float)
     single = u.ndim == 1
-    u = np.atleast_2d(u)
-    theta = np.broadcast_to(np.asarray(theta, dtype=float), (len(u),))
-    speed = np.hypot(u[:, 0], u[:, 1])
-    err = wrap_angle(np.arctan2(u[:, 1], u[:, 0]) - theta)
+    if single:
+        u = u.reshape(1, -1)
+    theta = np.asarray(theta, dtype=float)
+    if theta.shape != (len(u),):
+        theta = np.broadcast_to(theta, (len(u),))
+    u1, u2 = u[:, 0], u[:, 1]
+    speed = np.hypot(u1, u2)
+    # wrap_angle's operations
+    err = (np.arctan2(u2, u1) - theta + np.pi) % (2 * np.pi) - np.pi
     moving = speed >= min_speed
-    v = np.where(moving, np.clip(speed * np.cos(err), 0.0, v_max), 0.0)
-    omega = np.where(moving, np.clip(k_heading * err, -omega_max, omega_max), 0.0)
+    v = np.where(moving, clip(speed * np.cos(err), 0.0, v_max), 0.0)
+    omega = np.where(moving, clip(k_heading * err, -omega_max, omega_max), 0.0)
     if single:
         return float(v[0]), float(omega[0])
     return v, omega
