@@ -30,7 +30,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from lfd.policies.unicycle import fhypot
+from lfd.policies.unicycle import clip, fhypot
 from lfd.world.maps import Box, Sensor
 from lfd.world.perception.tracking import Tracks
 
@@ -146,20 +146,39 @@ def approach_limit(poses: np.ndarray, points: np.ndarray, valid: np.ndarray, gua
     return limit.min(axis=1, initial=np.inf)
 
 
-def _approach_limit_flat(poses: np.ndarray, rows: np.ndarray, x: np.ndarray, y: np.ndarray, guard: Guard):
+def _approach_limit_flat(
+    poses: np.ndarray, rows: np.ndarray, x: np.ndarray, y: np.ndarray, guard: Guard, offsets: tuple | None = None
+):
     """:func:`approach_limit` over q points (x, y (q,) [m]) of robots ``rows`` (q,) into ``poses`` (k, 3), all valid:
-    the same arithmetic point by point, the same minimum per robot."""
-    dx = x - poses[rows, 0]
-    dy = y - poses[rows, 1]
-    r = np.hypot(dx, dy)
-    ahead = (dx * np.cos(poses[:, 2, None])[rows, 0] + dy * np.sin(poses[:, 2, None])[rows, 0]) / np.where(
-        r > 1e-9, r, 1.0
-    )
+    the same arithmetic point by point, the same minimum per robot. ``offsets``: the robots' positions less the
+    points' (two (q,)) and their lengths (q,), where the caller has them."""
+    theta = poses[:, 2]
+    if offsets is None:
+        dx = x - poses[rows, 0]
+        dy = y - poses[rows, 1]
+    else:
+        # x − p is −(p − x) but for the sign of a zero, which changes no sum below that is tested or used (a zero
+        # term adds nothing to a term that is not zero)
+        dx, dy = -offsets[0], -offsets[1]
+    along = dx * np.cos(theta)[rows] + dy * np.sin(theta)[rows]
+    # ahead = along / r' (r' > 0) is positive only where along is: the other points never limit, and the
+    # distances (hypot, a tenth of a microsecond a point) are taken of the rest only
+    some = (along > 0).nonzero()[0]
+    r = np.hypot(dx[some], dy[some]) if offsets is None else offsets[2][some]
+    ahead = along[some] / np.where(r > 1e-9, r, 1.0)
     room = guard.rate * np.maximum(r - guard.radius - guard.margin, 0.0)
     out = np.full(len(poses), np.inf)
     go = ahead > 0
-    np.minimum.at(out, rows[go], room[go] / ahead[go])
+    np.minimum.at(out, rows[some][go], room[go] / ahead[go])
     return out
+
+
+def _track_points(odo: np.ndarray, boxes: np.ndarray) -> np.ndarray:
+    """The nearest point (k, m, 2) [m] of each footprint of ``boxes`` (k, m, 4: tracks' boxes) to each robot."""
+    near = np.empty((*boxes.shape[:2], 2))
+    clip(odo[:, None, 0], boxes[..., 0], boxes[..., 1], out=near[..., 0])
+    clip(odo[:, None, 1], boxes[..., 2], boxes[..., 3], out=near[..., 1])
+    return near
 
 
 class SensedGuard:
@@ -173,15 +192,18 @@ class SensedGuard:
     def reset(self, n: int) -> None:
         """Forget every robot's points; ``n`` robots."""
         cap = self.guard.memory_points
-        # t, x, y in the world frame of the pose estimate, odometer, whether the static map leaves it unexplained
-        self.points = np.zeros((n, cap, 5))
-        self.points[..., 0] = -np.inf
+        # per robot and slot (5, n, cap): t, x, y in the world frame of the pose estimate, odometer, whether the
+        # static map leaves it unexplained; each field's slots of a robot one row, so that a field of some robots
+        # is one gather of whole rows
+        self.points = np.zeros((5, n, cap))
+        self.points[0] = -np.inf
         self.odometer = np.zeros(n)  # distance each robot has driven [m]
         self.last_x = np.full((n, 2), np.nan)
         self.scan_t = np.full(n, -np.inf)  # when each robot's last new scan came
         self.observed = np.full(n, np.nan)  # when each robot was last observed
         self._last_scan: np.ndarray | None = None
         self._memo: tuple | None = None
+        self._offsets_memo: tuple | None = None
 
     def _memory(self, robots: np.ndarray, t: float) -> tuple:
         """The kept points of robots ``robots`` at ``t`` (:meth:`_kept`), once per period: the mask (k, cap) and
@@ -189,19 +211,41 @@ class SensedGuard:
         key = (t, robots.tobytes())
         if self._memo is None or self._memo[0] != key:
             kept = self._kept(robots, t)
-            rows, slots = np.nonzero(kept)
-            at = robots[rows]
-            self._memo = (key, kept, rows, self.points[at, slots, 1], self.points[at, slots, 2])
+            # (row-major: rows and slots as kept.nonzero() gives them; a 2-d nonzero costs several times this)
+            flat = kept.ravel().nonzero()[0]
+            p = self.points
+            x, y = p[1][robots].ravel().take(flat), p[2][robots].ravel().take(flat)
+            self._memo = (key, kept, flat // kept.shape[1], x, y)
         return self._memo[1:]
+
+    def _offsets(self, robots: np.ndarray, t: float, odometry: np.ndarray, make: bool = True) -> tuple | None:
+        """The robots' positions (``odometry`` (k, 5)) less their kept points' (:meth:`_memory`), mx, my (q,) [m],
+        and the distances (q,): made once per period and poses (:meth:`nearest` makes them, :meth:`limit` reads
+        them); None where not made yet and ``make`` is false."""
+        memo = self._memory(robots, t)
+        xy = odometry[:, :2].tobytes()
+        done = self._offsets_memo
+        if done is not None and done[0] is self._memo and done[1] == xy:
+            return done[2]
+        if not make:
+            return None
+        _, rows, x, y = memo
+        mx, my = odometry[rows, 0] - x, odometry[rows, 1] - y
+        offsets = (mx, my, np.hypot(mx, my))
+        self._offsets_memo = (self._memo, xy, offsets)
+        return offsets
 
     def _kept(self, robots, t: float) -> np.ndarray:
         """Which remembered points (k, cap) robots still keep at time t: of the last scan, or explained by the
         static map and neither older than ``memory`` nor driven ``memory_distance`` past."""
         g = self.guard
         p = self.points
-        seen = p[robots, :, 0]
-        recent = (seen >= t - g.memory) & (self.odometer[robots, None] - p[robots, :, 3] <= g.memory_distance)
-        recent &= p[robots, :, 4] == 0
+        seen = p[0][robots]
+        recent = self.odometer[robots, None] - p[3][robots] <= g.memory_distance
+        oldest = t - g.memory
+        if oldest != -math.inf:  # (seen >= -inf holds for every slot isfinite keeps)
+            recent &= seen >= oldest
+        recent &= p[4][robots] == 0
         # t = -inf marks a slot empty or forgotten (with memory = inf, -inf >= t - memory would hold)
         return np.isfinite(seen) & (recent | (seen >= self.scan_t[robots, None]))
 
@@ -214,7 +258,10 @@ class SensedGuard:
         r = np.asarray(scan, float)
         lo = self.sensor.range_min if self.sensor is not None else 0.0
         hi = self.sensor.range_max if self.sensor is not None else np.inf
-        near = np.isfinite(r) & (r > lo + 1e-6) & (r < hi - 1e-6) & (r <= g.reach)
+        # (r <= reach, a finite reach, leaves out inf and nan; below hi it is the range test too)
+        near = (r > lo + 1e-6) & (r <= g.reach)
+        if not g.reach < hi - 1e-6:
+            near &= r < hi - 1e-6
         some = near.any(axis=1)
         if not some.all():
             # a scan with no point to remember changes nothing else (each robot's memory is its own)
@@ -226,22 +273,29 @@ class SensedGuard:
                 return
         cap = g.memory_points
         k = min(max(cap // 2, 1), r.shape[1])
-        order = np.argsort(np.where(near, r, np.inf), axis=1, kind="stable")[:, :k]
+        ranges = np.where(near, r, np.inf)
+        order = np.argsort(ranges, axis=1, kind="stable")[:, :k]
         ok = np.take_along_axis(near, order, axis=1)
-        rk = np.take_along_axis(np.where(near, r, 0.0), order, axis=1)
-        a = odometry[:, 2, None] + angles[order]
-        x = odometry[:, 0, None] + rk * np.cos(a)
-        y = odometry[:, 1, None] + rk * np.sin(a)
-        far = np.hypot(self.points[rows, :, 1] - odometry[:, 0, None], self.points[rows, :, 2] - odometry[:, 1, None])
+        # the points to store, (row, place in order) row by row; their positions from those alone
+        flat = ok.ravel().nonzero()[0]
+        okr = flat // k
+        ray = order.ravel().take(flat)
+        at = okr * r.shape[1] + ray  # (row, ray) flat
+        rk = ranges.ravel().take(at)
+        a = odometry[okr, 2] + angles[ray]
+        p = self.points
+        far = np.hypot(p[1][rows] - odometry[:, 0, None], p[2][rows] - odometry[:, 1, None])
         kept = self._kept(rows, t)
         # forgotten slots first, then the farthest: the new points (nearest first) take the first of them
         order_slots = np.argsort(np.where(kept, -far, -np.inf), axis=1, kind="stable")[:, :k]
-        slots = np.take_along_axis(order_slots, np.maximum(np.cumsum(ok, axis=1) - 1, 0), axis=1)
-        rr = np.repeat(rows[:, None], k, axis=1)
-        odo = np.broadcast_to(self.odometer[rows, None], ok.shape)
-        flag = np.zeros(r.shape) if unexplained is None else np.asarray(unexplained, float)
-        flag = np.take_along_axis(flag, order, axis=1)
-        self.points[rr[ok], slots[ok]] = np.column_stack([np.full(int(ok.sum()), t), x[ok], y[ok], odo[ok], flag[ok]])
+        slots = order_slots.ravel().take(okr * k + (np.cumsum(ok, axis=1) - 1).ravel().take(flat))
+        new = np.empty((5, len(flat)))
+        new[0] = t
+        new[1] = odometry[okr, 0] + rk * np.cos(a)
+        new[2] = odometry[okr, 1] + rk * np.sin(a)
+        new[3] = self.odometer[rows][okr]
+        new[4] = 0.0 if unexplained is None else np.asarray(unexplained, float).ravel().take(at)
+        p[:, rows[okr], slots] = new
         self.scan_t[rows] = t
         self._memo = None
 
@@ -252,9 +306,14 @@ class SensedGuard:
             return
         s = self.sensor
         # empty and forgotten slots (t = -inf) stay so whatever the scan reads
-        rr, slots = np.nonzero(np.isfinite(self.points[rows, :, 0]))
+        p = self.points
+        finite = np.isfinite(p[0][rows])
+        cap = finite.shape[1]
+        flat = finite.ravel().nonzero()[0]
+        rr, slots = flat // cap, flat % cap
         at = rows[rr]
-        dx, dy = self.points[at, slots, 1] - odometry[rr, 0], self.points[at, slots, 2] - odometry[rr, 1]
+        dx = p[1][rows].ravel().take(flat) - odometry[rr, 0]
+        dy = p[2][rows].ravel().take(flat) - odometry[rr, 1]
         rho = np.hypot(dx, dy)
         # Only points a ray could see through are looked at further: farther than range_min, nearer than the
         # scan's largest reading less CLEAR, and (a limited view) within a hair more than half the field of view
@@ -265,23 +324,26 @@ class SensedGuard:
             theta = odometry[:, 2]
             ahead = dx * np.cos(theta)[rr] + dy * np.sin(theta)[rr]
             near &= ahead >= rho * math.cos(s.fov / 2 + 1e-6)
-        look = np.flatnonzero(near)
+        look = near.nonzero()[0]
+        self._memo = None
+        if not len(look):
+            return
         rr, at, slots, dx, dy, rho = rr[look], at[look], slots[look], dx[look], dy[look], rho[look]
         # the bearing wrapped to (-pi, pi]: arg(exp(i a)), as atan2(sin a, cos a) without the complex temporaries
         a = np.arctan2(dy, dx) - odometry[rr, 2]
         bearing = np.arctan2(np.sin(a), np.cos(a))
         n_rays = scan.shape[1]
+        # (every point looked at is farther than range_min)
         if s.full_circle:
             ray = np.rint((bearing + np.pi) / (2 * np.pi / n_rays)).astype(int) % n_rays
-            inside = np.ones(bearing.shape, bool)
+            reading = scan[rr, ray]
+            through = (reading > s.range_min + 1e-6) & (reading > rho + CLEAR)
         else:
             step = s.fov / max(n_rays - 1, 1)
-            ray = np.clip(np.rint((bearing + s.fov / 2) / step).astype(int), 0, n_rays - 1)
-            inside = np.abs(bearing) <= s.fov / 2
-        reading = scan[rr, ray]
-        through = inside & (rho > s.range_min) & (reading > s.range_min + 1e-6) & (reading > rho + CLEAR)
-        self.points[at[through], slots[through], 0] = -np.inf
-        self._memo = None
+            ray = clip(np.rint((bearing + s.fov / 2) / step).astype(int), 0, n_rays - 1)
+            reading = scan[rr, ray]
+            through = (np.abs(bearing) <= s.fov / 2) & (reading > s.range_min + 1e-6) & (reading > rho + CLEAR)
+        p[0][at[through], slots[through]] = -np.inf
 
     def observe(self, t: float, robots, odometry, scan=None, angles=None, unexplained=None) -> None:
         """Take the robots' poses (k, 5 odometry rows) and last scans (k, n_rays) at ``angles`` at time ``t``: the
@@ -292,23 +354,27 @@ class SensedGuard:
         stop the robot in its wake until a scan looked back at it)."""
         robots = np.asarray(robots, dtype=int)
         odo = np.asarray(odometry, float)
-        step = np.hypot(*(odo[:, :2] - self.last_x[robots]).T)
+        xy = odo[:, :2]
+        moved = xy - self.last_x[robots]
+        step = np.hypot(moved[:, 0], moved[:, 1])
         self.odometer[robots] += np.where(np.isfinite(step), step, 0.0)
-        self.last_x[robots] = odo[:, :2]
+        self.last_x[robots] = xy
         self._memo = None
         if scan is None:
             return
         scan = np.asarray(scan, float)
         if self._last_scan is None or self._last_scan.shape[1] != scan.shape[1]:
             self._last_scan = np.full((len(self.odometer), scan.shape[1]), np.nan)
-        new = ~np.all(scan == self._last_scan[robots], axis=1)
-        rows = np.flatnonzero(new)
+        rows = (~(scan == self._last_scan[robots]).all(axis=1)).nonzero()[0]
         if len(rows):
             angles = np.asarray(angles, float)
-            self._clear(robots[rows], odo[rows], scan[rows], angles)
-            marks = None if unexplained is None else np.asarray(unexplained, bool)[rows]
-            self._remember(robots[rows], t, odo[rows], scan[rows], angles, marks)
-            self._last_scan[robots[rows]] = scan[rows]
+            marks = None if unexplained is None else np.asarray(unexplained, bool)
+            if len(rows) < len(robots):  # (else every row, in order)
+                robots, odo, scan = robots[rows], odo[rows], scan[rows]
+                marks = None if marks is None else marks[rows]
+            self._clear(robots, odo, scan, angles)
+            self._remember(robots, t, odo, scan, angles, marks)
+            self._last_scan[robots] = scan
 
     def _blind(self, scan) -> np.ndarray | None:
         """Which readings (k, n_rays) of ``scan`` are at the sensor's minimum range (None: no scan, or no such
@@ -321,7 +387,7 @@ class SensedGuard:
         """Whether the guard leaves robot ``robot``'s command as its law asks when the observation has no scan
         and no tracks: off, or with no known box and no point remembered (nothing to guard against)."""
         g = self.guard
-        return not g.enabled or (not g.boxes and not np.isfinite(self.points[robot, :, 0]).any())
+        return not g.enabled or (not g.boxes and not np.isfinite(self.points[0][robot]).any())
 
     def observe_one(self, t: float, robot: int, x1: float, x2: float) -> None:
         """What :meth:`limit` and :meth:`nearest` do first for one robot at (x1, x2) [m] without a scan, on floats
@@ -337,40 +403,46 @@ class SensedGuard:
         self._memo = None
 
     def limit(
-        self, t: float, robots, odometry, v, scan=None, angles=None, tracks: Tracks | None = None, *, unexplained=None
+        self,
+        t: float,
+        robots,
+        odometry,
+        v,
+        scan=None,
+        angles=None,
+        tracks: Tracks | None = None,
+        *,
+        unexplained=None,
+        boxes=None,
     ):
         """The guarded v (k,) of robots ``robots`` (k,) at time ``t`` [s] with poses ``odometry[:, :3]``, their
         commanded ``v`` (k,) [m/s], the last scan (k, n_rays) [m] at ``angles`` (n_rays,) [rad] and their tracks
-        (:meth:`observe` first, unless done at this t; ``unexplained`` as there)."""
+        (:meth:`observe` first, unless done at this t; ``unexplained`` as there; ``boxes``: the tracks'
+        ``boxes()`` where the caller has them)."""
         g = self.guard
         v = np.asarray(v, float)
         if not g.enabled or len(v) == 0:
             return v
         robots = np.asarray(robots, dtype=int)
         odo = np.asarray(odometry, float)
-        if not np.all(self.observed[robots] == t):
+        if not (self.observed[robots] == t).all():
             self.observe(t, robots, odo, scan, angles, unexplained)
             self.observed[robots] = t
-        limit = np.full(len(v), np.inf)
+        _, rows, x, y = self._memory(robots, t)
+        # (the remembered points' limit is inf or a number, never nan: the minimum with inf is itself)
+        limit = _approach_limit_flat(odo, rows, x, y, g, self._offsets(robots, t, odo, make=False))
         # readings at the minimum range: an obstacle somewhere nearer along the ray, taken blind_gap off the body
         # (none such, and no confirmed track, add nothing)
         blind = self._blind(scan)
         if blind is not None and blind.any():
             rho = g.radius + g.blind_gap
             a = odo[:, 2, None] + np.asarray(angles, float)[None, :]
-            pts = np.stack([odo[:, 0, None] + rho * np.cos(a), odo[:, 1, None] + rho * np.sin(a)], axis=-1)
-            limit = approach_limit(odo, pts, blind, g)
-        _, rows, x, y = self._memory(robots, t)
-        limit = np.minimum(limit, _approach_limit_flat(odo, rows, x, y, g))
+            pts = np.empty((*a.shape, 2))
+            pts[..., 0] = odo[:, 0, None] + rho * np.cos(a)
+            pts[..., 1] = odo[:, 1, None] + rho * np.sin(a)
+            limit = np.minimum(approach_limit(odo, pts, blind, g), limit)
         if tracks is not None and tracks.valid.any():
-            boxes = tracks.boxes()
-            near = np.stack(
-                [
-                    np.clip(odo[:, None, 0], boxes[..., 0], boxes[..., 1]),
-                    np.clip(odo[:, None, 1], boxes[..., 2], boxes[..., 3]),
-                ],
-                axis=-1,
-            )
+            near = _track_points(odo, tracks.boxes() if boxes is None else boxes)
             limit = np.minimum(limit, approach_limit(odo, near, tracks.valid & np.isfinite(near[..., 0]), g))
         if g.boxes:
             known = box_points(g.boxes, odo[:, :2])
@@ -378,15 +450,24 @@ class SensedGuard:
         return np.minimum(v, np.maximum(limit, 0.0))
 
     def nearest(
-        self, t: float, robots, odometry, scan=None, angles=None, tracks: Tracks | None = None, *, unexplained=None
+        self,
+        t: float,
+        robots,
+        odometry,
+        scan=None,
+        angles=None,
+        tracks: Tracks | None = None,
+        *,
+        unexplained=None,
+        boxes=None,
     ):
         """The nearest sensed point of each robot: distance (k,) [m] from its centre (inf: none) and the unit
         normal (k, 2) from the point toward the robot; among the remembered points, the readings at the minimum
         range (at that range along their rays) and the tracked footprints (:meth:`observe` first, unless done at
-        this t; ``unexplained`` as there)."""
+        this t; ``unexplained`` and ``boxes`` as in :meth:`limit`)."""
         robots = np.asarray(robots, dtype=int)
         odo = np.asarray(odometry, float)
-        if not np.all(self.observed[robots] == t):
+        if not (self.observed[robots] == t).all():
             self.observe(t, robots, odo, scan, angles, unexplained)
             self.observed[robots] = t
         pts, ok = [], []
@@ -394,17 +475,13 @@ class SensedGuard:
         if blind is not None and blind.any():
             a = odo[:, 2, None] + np.asarray(angles, float)[None, :]
             rho = self.sensor.range_min
-            pts.append(np.stack([odo[:, 0, None] + rho * np.cos(a), odo[:, 1, None] + rho * np.sin(a)], axis=-1))
+            p = np.empty((*a.shape, 2))
+            p[..., 0] = odo[:, 0, None] + rho * np.cos(a)
+            p[..., 1] = odo[:, 1, None] + rho * np.sin(a)
+            pts.append(p)
             ok.append(blind)
         if tracks is not None and tracks.valid.any():
-            boxes = tracks.boxes()
-            near = np.stack(
-                [
-                    np.clip(odo[:, None, 0], boxes[..., 0], boxes[..., 1]),
-                    np.clip(odo[:, None, 1], boxes[..., 2], boxes[..., 3]),
-                ],
-                axis=-1,
-            )
+            near = _track_points(odo, tracks.boxes() if boxes is None else boxes)
             pts.append(near)
             ok.append(tracks.valid & np.isfinite(near[..., 0]))
         if self.guard.boxes:
@@ -412,26 +489,36 @@ class SensedGuard:
             pts.append(known)
             ok.append(np.ones(known.shape[:2], bool))
         n = len(odo)
-        rows_n = np.arange(n)
         # the remembered points (the first of all points), flat: the nearest of each robot's, the first on a tie
-        _, rows, x, y = self._memory(robots, t)
-        mx, my = odo[rows, 0] - x, odo[rows, 1] - y
-        md = np.hypot(mx, my)
+        _, rows, _, _ = self._memory(robots, t)
+        mx, my, md = self._offsets(robots, t, odo)
         d = np.full(n, np.inf)
         np.minimum.at(d, rows, md)
-        first = np.flatnonzero(md == d[rows])
+        first = (md == d[rows]).nonzero()[0]
         if len(first) > 1:
-            first = first[np.concatenate([[True], rows[first[1:]] != rows[first[:-1]]])]
+            of = rows[first]
+            one = np.empty(len(first), bool)
+            one[0] = True
+            np.not_equal(of[1:], of[:-1], out=one[1:])
+            first = first[one]
         dx, dy = np.zeros(n), np.zeros(n)
-        dx[rows[first]], dy[rows[first]] = mx[first], my[first]
+        of = rows[first]
+        dx[of], dy[of] = mx[first], my[first]
         if pts:
-            p, valid = np.concatenate(pts, axis=1), np.concatenate(ok, axis=1)
+            rows_n = np.arange(n)
+            if len(pts) == 1:
+                p, valid = pts[0], ok[0]
+            else:
+                p, valid = np.concatenate(pts, axis=1), np.concatenate(ok, axis=1)
             ox, oy = odo[:, 0, None] - p[..., 0], odo[:, 1, None] - p[..., 1]
             dist = np.where(valid, np.hypot(ox, oy), np.inf)
             j = np.argmin(dist, axis=1)
             other = dist[rows_n, j] < d
             d = np.where(other, dist[rows_n, j], d)
             dx, dy = np.where(other, ox[rows_n, j], dx), np.where(other, oy[rows_n, j], dy)
-        safe = np.where(np.isfinite(d) & (d > 1e-9), d, 1.0)
-        normal = np.column_stack([np.where(np.isfinite(d), dx / safe, 1.0), np.where(np.isfinite(d), dy / safe, 0.0)])
+        finite = np.isfinite(d)
+        safe = np.where(finite & (d > 1e-9), d, 1.0)
+        normal = np.empty((n, 2))
+        normal[:, 0] = np.where(finite, dx / safe, 1.0)
+        normal[:, 1] = np.where(finite, dy / safe, 0.0)
         return d, normal
