@@ -26,6 +26,9 @@ from lfd.policies.modulation import modulate_planar
 from lfd.policies.unicycle import Fusion, fcos, fsin, unicycle_command, unicycle_one
 from lfd.world.perception.tracking import Tracks
 
+_FLOAT = np.dtype(float)
+_UNSET = object()
+
 #: The one robot of :meth:`Policy.command`.
 ROBOT_0 = np.zeros(1, dtype=int)
 ROBOT_0.setflags(write=False)
@@ -69,57 +72,83 @@ class Observation:
     unexplained: Any = None
 
     def __post_init__(self):
+        # Arrays of the right type and shape are taken as they are (the batched engine gives those every
+        # period); anything else is converted and checked.
         t = float(self.t)
         if not math.isfinite(t):
             raise ValueError(f"observation time must be a finite number of seconds, got {self.t!r}")
-        odo = np.asarray(self.odometry, dtype=float)
-        if odo.ndim == 1:
-            odo = odo.reshape(1, -1)
-        if odo.ndim != 2 or odo.shape[1] != 5:
-            raise ValueError(
-                f"odometry must be rows (n, 5) of x, y, theta, v, omega, got shape {np.shape(self.odometry)}"
-            )
+        odo = self.odometry
+        if type(odo) is not np.ndarray or odo.dtype is not _FLOAT or odo.ndim != 2 or odo.shape[1] != 5:
+            odo = np.asarray(odo, dtype=float)
+            if odo.ndim == 1:
+                odo = odo.reshape(1, -1)
+            if odo.ndim != 2 or odo.shape[1] != 5:
+                raise ValueError(
+                    f"odometry must be rows (n, 5) of x, y, theta, v, omega, got shape {np.shape(self.odometry)}"
+                )
         n = len(odo)
-        rows = {"odometry": odo, "t": t}
+        set_ = object.__setattr__
+        set_(self, "t", t)
+        set_(self, "odometry", odo)
         for name in ("obstacle_distance", "obstacle_bearing"):
-            value = np.asarray(getattr(self, name), dtype=float)
+            value = getattr(self, name)
+            if type(value) is np.ndarray and value.dtype is _FLOAT and value.shape == (n,):
+                continue
+            value = np.asarray(value, dtype=float)
             if value.shape not in ((), (1,), (n,)):
                 raise ValueError(f"{name} must be one value or one per robot ({n},), got shape {value.shape}")
-            rows[name] = np.broadcast_to(value, (n,))
-        robots = np.arange(n) if self.robots is None else np.asarray(self.robots)
+            set_(self, name, np.broadcast_to(value, (n,)))
+        robots = self.robots
+        if type(robots) is not np.ndarray:
+            robots = np.arange(n) if robots is None else np.asarray(robots)
         if robots.shape != (n,) or (n and robots.dtype.kind not in "iu"):
             raise ValueError(f"robots must be {n} robot indices (one per odometry row), got {self.robots!r}")
-        rows["robots"] = robots
+        set_(self, "robots", robots)
         if self.tracks is not None and (not isinstance(self.tracks, Tracks) or self.tracks.n != n):
             raise ValueError(f"tracks must be lfd Tracks with one row per robot ({n}), got {self.tracks!r}")
         if self.scan is not None:
-            scan = np.asarray(self.scan, dtype=float)
+            scan = self.scan
+            if type(scan) is not np.ndarray or scan.dtype is not _FLOAT:
+                scan = np.asarray(scan, dtype=float)
             scan = scan.reshape(1, -1) if scan.ndim == 1 and n == 1 else scan
-            angles = np.asarray(self.scan_angles, dtype=float).reshape(-1)
+            angles = self.scan_angles
+            if type(angles) is not np.ndarray or angles.dtype is not _FLOAT or angles.ndim != 1:
+                angles = np.asarray(angles, dtype=float).reshape(-1)
             if scan.ndim != 2 or len(scan) != n or scan.shape[1] != len(angles):
                 raise ValueError(
                     f"scan must be ranges (n={n}, n_rays) with scan_angles (n_rays,), got shapes "
                     f"{np.shape(self.scan)} and {np.shape(self.scan_angles)}"
                 )
-            rows["scan"], rows["scan_angles"] = scan, angles
-            if self.unexplained is not None:
-                mask = (
-                    np.asarray(self.unexplained).reshape(scan.shape) if np.size(self.unexplained) == scan.size else None
-                )
+            set_(self, "scan", scan)
+            set_(self, "scan_angles", angles)
+            mask = self.unexplained
+            if mask is not None:
+                if type(mask) is not np.ndarray or mask.shape != scan.shape:
+                    mask = np.asarray(mask).reshape(scan.shape) if np.size(mask) == scan.size else None
                 if mask is None or mask.dtype != bool:
                     raise ValueError(
                         f"unexplained must be booleans shaped like the scan {scan.shape}, got {self.unexplained!r}"
                     )
-                rows["unexplained"] = mask
+                set_(self, "unexplained", mask)
         elif self.unexplained is not None:
             raise ValueError("unexplained needs the scan it marks")
-        for name, value in rows.items():
-            object.__setattr__(self, name, value)
 
     @property
     def n(self) -> int:
         """Number of robots (rows)."""
         return len(self.odometry)
+
+    @property
+    def track_boxes(self) -> np.ndarray | None:
+        """The footprints (n, m, 4) of :attr:`tracks` (:meth:`lfd.world.perception.tracking.Tracks.boxes`), made
+        once per observation (the policy, its guard and its modulation read them); None without a confirmed
+        track."""
+        boxes = self.__dict__.get("_track_boxes", _UNSET)
+        if boxes is _UNSET:
+            tracks = self.tracks
+            boxes = tracks.boxes() if tracks is not None and tracks.valid.any() else None
+            object.__setattr__(self, "_track_boxes", boxes)
+        return boxes
 
 
 def robot_count(robots) -> int:
@@ -309,12 +338,17 @@ class UnicyclePolicy(Policy):
             return u
         d, normal = self._guard.nearest(observation.t, observation.robots, observation.odometry, **_sensed(observation))
         gamma = d / (g.radius + g.modulation_gap)
+        finite = np.isfinite(gamma)
+        if not finite.any():  # (no robot near a sensed point: u as it is)
+            return u
         out = modulate_planar(u, gamma[:, None], normal[:, None, :], cutoff=g.modulation_cutoff)
-        return np.where(np.isfinite(gamma)[:, None], out, u)
+        return np.where(finite[:, None], out, u)
 
     def guarded(self, observation: Observation, v) -> np.ndarray:
         """The policy's v (n,) [m/s] lowered by its :class:`lfd.policies.guard.SensedGuard` (the settings'
         ``guard``): no commanded motion into what the observation's scan and tracks show."""
+        if not self._guard.guard.enabled:
+            return np.asarray(v, float)
         return self._guard.limit(observation.t, observation.robots, observation.odometry, v, **_sensed(observation))
 
     def guard_idle_one(self) -> bool:
@@ -388,7 +422,10 @@ def mixture_duration(mixture) -> float:
 def fused_velocity(fusion: Fusion, x1, x2, horizon: float) -> tuple[np.ndarray, np.ndarray]:
     """The fused target x* (n, 2) [m] of the imitation metric and the planar velocity ``(x* − x_t) / h`` (n, 2)."""
     xs1, xs2 = fusion.solve()
-    return np.column_stack([xs1, xs2]), np.column_stack([(xs1 - x1) / horizon, (xs2 - x2) / horizon])
+    target, u = np.empty((len(x1), 2)), np.empty((len(x1), 2))
+    target[:, 0], target[:, 1] = xs1, xs2
+    u[:, 0], u[:, 1] = (xs1 - x1) / horizon, (xs2 - x2) / horizon
+    return target, u
 
 
 def add_obstacle_term(fusion: Fusion, settings, d_mean, d_var, obstacle_distance, obstacle_bearing, theta, x1, x2):
@@ -434,6 +471,7 @@ def _sensed(observation: Observation) -> dict:
         "angles": observation.scan_angles,
         "tracks": observation.tracks,
         "unexplained": observation.unexplained,
+        "boxes": observation.track_boxes,
     }
 
 
