@@ -42,15 +42,15 @@ from lfd.policies.guard import Guard
 from lfd.policies.modulation import (
     box_gamma,
     box_gamma_one,
-    boxes_gamma,
+    boxes_gamma_columns,
     modulate_planar,
     modulate_planar_one,
-    orient_tangent,
+    orient_tangent_columns,
     orient_tangent_one,
-    side_reference,
+    side_reference_columns,
     side_reference_one,
 )
-from lfd.policies.unicycle import fclip, fcos, fhypot, fmax, fmin, fsin
+from lfd.policies.unicycle import clip, fclip, fcos, fhypot, fmax, fmin, fsin
 from lfd.world.maps import Sensor
 
 __all__ = ["StablePolicy", "StableSettings", "stable_from_mixture"]
@@ -239,11 +239,13 @@ class StablePolicy(UnicyclePolicy):
             step = np.hypot(*np.diff(self.path, axis=0).T)
             self._arc = np.concatenate([[0.0], np.cumsum(step)])
             self._path_one = _path_tables(self.path, self._arc, self.settings)
+            self._ahead_index = np.asarray(self._path_one[4], dtype=int)
         if moving_obstacle is not None and not hasattr(moving_obstacle, "box_at"):
             raise ValueError(f"moving_obstacle must be a map's MovingObstacle, got {type(moving_obstacle).__name__}")
         self.moving_obstacle = moving_obstacle
         self.known_boxes = tuple(known_boxes)
         self._references = [reference_point(b, arena_size) for b in self.known_boxes]
+        self._tan_side = np.tan(settings.side_angle)
         self.reset()
 
     @classmethod
@@ -325,14 +327,17 @@ class StablePolicy(UnicyclePolicy):
         last = self._last_x[slot]
         step = np.hypot(x1 - last[:, 0], x2 - last[:, 1])
         self._odometer[slot] = self._odometer[slot] + np.where(np.isfinite(step), step, 0.0)
-        self._last_x[slot] = np.column_stack([x1, x2])
+        self._last_x[slot] = odo[:, :2]
         g1, g2 = self.goal.tolist()
-        z = np.column_stack([x1 - g1, x2 - g2])
+        z = np.empty((n, 2))
+        z1 = np.subtract(x1, g1, out=z[:, 0])
+        z2 = np.subtract(x2, g2, out=z[:, 1])
         if n == 1 and self._field_row is not None:
             f = cfg.speed_gain * np.array([self._field_row(z[0].tolist())], float)
         else:
             f = cfg.speed_gain * np.asarray(self._field(z), float).reshape(n, 2)
-        f = field = self._speed_floor(f, x1 - g1, x2 - g2)
+        to_goal = np.hypot(z1, z2)
+        f = field = self._speed_floor(f, to_goal)
 
         # the sensed point, its approach speed, and the memory
         seen = np.isfinite(d_obs) & ((d_obs < self._range_max) if self._range_max is not None else True)
@@ -342,58 +347,62 @@ class StablePolicy(UnicyclePolicy):
         c1, c2 = -np.cos(a), -np.sin(a)  # from the obstacle point to the robot
         p1, p2 = x1 - d * c1, x2 - d * c2
         tracks = observation.tracks
-        on_box = (self._on_known_box(t, p1, p2) | self._on_track(tracks, p1, p2)) & seen
+        boxes = self._boxes_at(t)
+        used = [] if tracks is None else _used_slots(tracks)
+        footprints = observation.track_boxes if used else None
+        on_box = self._on_track(tracks, footprints, used, p1, p2)
+        if boxes:
+            on_box |= self._on_known_box(boxes, p1, p2)
+        on_box &= seen
         speed = self._update_speed(slot, t, seen, d, p1, p2, c1, c2, bearing, blind)
         vn = np.where(on_box, 0.0, np.maximum(speed, 0.0))  # only an approach counts; known boxes: their own
-        valid = self._valid(self._points[slot], t, self._odometer[slot])
-        self._remember(slot, t, seen & ~on_box, p1, p2, blind, valid, x1, x2)
-        gamma, s1, s2, guessed = self._nearest_point(slot, t, x1, x2)
-        ahead = self._path_ahead(slot, x1 - g1, x2 - g2)
-        # every known box (static boxes first, then the moving one)
-        gammas, normals, refs, vels = self._known_obstacles(t, x1, x2)
-        n_known = len(gammas)
-        for obstacle, more in zip((gammas, normals, refs, vels), self._track_obstacles(tracks, x1, x2)):
-            obstacle.extend(more)
+        pts = self._points[slot]
+        valid = self._valid(pts, t, self._odometer[slot])
+        self._remember(slot, t, seen & ~on_box, p1, p2, blind, valid, x1, x2, pts)
+        gamma, s1, s2, guessed = self._nearest_point(slot, t, x1, x2, to_goal)
+        ahead = self._path_ahead(slot, z1, z2)
+        # every known box (static boxes first, then the moving one), then the tracks: (Γ, n1, n2, r1, r2, velocity)
+        obstacles = self._known_obstacles(boxes, x1, x2)
+        obstacles += self._track_obstacles(tracks, used, footprints, x1, x2)
         # within the cutoff the flow along a surface goes the path's way (fully up to half the cutoff, fading to
         # nothing at it): each known static box's (its reference point already sends the blocked part round its
         # free end), then the sensed one's, whose blocked part goes that way too (the leaning reference)
         # (the same reach as for a sensed surface: distances over safe_distance, not over box_distance)
-        for gb, nb in zip(gammas[: len(self.known_boxes)], normals):
+        f1, f2 = f[:, 0], f[:, 1]
+        for gb, nb1, nb2, _, _, _ in obstacles[: len(self.known_boxes)]:
             gs = gb * cfg.box_distance / cfg.safe_distance
-            f = orient_tangent(f, nb, self._side(ahead, nb[:, 0], nb[:, 1], gs < 1.0 + cfg.cutoff) * self._fade(gs))
+            side = self._side(ahead, nb1, nb2, gs < 1.0 + cfg.cutoff) * self._fade(gs)
+            f1, f2 = orient_tangent_columns(f1, f2, nb1, nb2, side)
         side = self._side(ahead, s1, s2, np.isfinite(gamma))
-        f = orient_tangent(f, np.column_stack([s1, s2]), side * self._fade(gamma))
+        f1, f2 = orient_tangent_columns(f1, f2, s1, s2, side * self._fade(gamma))
+        f = np.empty((n, 2))
+        f[:, 0], f[:, 1] = f1, f2
         # the lean only outside the margin and for a point seen (inside, getting out along the normal comes first;
         # a guessed point's normal may be far off the surface's)
         lean = np.where((gamma >= 1.0) & ~guessed, side, 0.0)
-        ref = side_reference(np.column_stack([s1, s2]), lean, cfg.side_angle)
 
-        # every obstacle: known boxes, then the sensed surface
-        gammas.append(gamma)
-        normals.append(np.column_stack([s1, s2]))
-        refs.append(ref)
-        vels.append(np.column_stack([vn * s1, vn * s2]))
-        G = np.column_stack(gammas)
+        # every obstacle: known boxes, tracks, then the sensed surface, as columns of Γ (n, m), normals,
+        # reference directions and velocities (n, m, 2)
+        m = len(obstacles) + 1
+        G, N, R, V = np.empty((n, m)), np.empty((n, m, 2)), np.empty((n, m, 2)), np.empty((n, m, 2))
+        for j, (gj, n1, n2, r1, r2, vj) in enumerate(obstacles):
+            G[:, j], N[:, j, 0], N[:, j, 1], R[:, j, 0], R[:, j, 1], V[:, j] = gj, n1, n2, r1, r2, vj
+        G[:, -1], N[:, -1, 0], N[:, -1, 1] = gamma, s1, s2
+        R[:, -1, 0], R[:, -1, 1] = side_reference_columns(s1, s2, lean, self._tan_side)
+        V[:, -1, 0], V[:, -1, 1] = vn * s1, vn * s2
         active = 1.0 + cfg.cutoff > G
-        u = modulate_planar(
-            f,
-            G,
-            np.stack(normals, axis=1),
-            np.stack(vels, axis=1),
-            reference=np.stack(refs, axis=1),
-            reactivity=cfg.reactivity,
-            cutoff=cfg.cutoff,
-        )
         modulated = active.any(axis=1)
-        u = np.where(modulated[:, None], u, f)
+        some = bool(modulated.any())
+        if some:
+            u = modulate_planar(f, G, N, V, reference=R, reactivity=cfg.reactivity, cutoff=cfg.cutoff)
+            u = np.where(modulated[:, None], u, f)
+        else:  # (no obstacle within the cutoff of any robot: the field as it is, and no cap)
+            u = f
         v, w = self.to_unicycle(u, theta)
-        scales = (
-            [scale for _, _, _, scale in self._boxes_at(t)]
-            + [cfg.moving_distance] * (len(gammas) - 1 - n_known)
-            + [cfg.safe_distance]
-        )
-        gaps = [(g - 1.0) * scale for g, scale in zip(gammas, scales)]
-        v = self._cap_approach(v, theta, u, np.stack(normals, axis=1), active, np.column_stack(gaps))
+        if some:
+            scales = [scale for _, _, _, scale in boxes] + [cfg.moving_distance] * (m - 1 - len(boxes))
+            gaps = (G - 1.0) * np.array([*scales, cfg.safe_distance])
+            v = self._cap_approach(v, theta, u, N, active, gaps)
         capped = v
         v = self.guarded(observation, v)
         self.last_ = dict(
@@ -407,10 +416,11 @@ class StablePolicy(UnicyclePolicy):
         )
         return v, w
 
-    def _speed_floor(self, f, z1, z2):
+    def _speed_floor(self, f, to_goal):
+        """The field f (n, 2) scaled up to the speed floor at distances ``to_goal`` (n,) [m] from the goal."""
         if self.settings.min_speed == 0:
             return f
-        floor = self.settings.min_speed * np.minimum(np.hypot(z1, z2) / self.settings.goal_radius, 1.0)
+        floor = self.settings.min_speed * np.minimum(to_goal / self.settings.goal_radius, 1.0)
         speed = np.hypot(f[:, 0], f[:, 1])
         alpha = np.where(speed > 0, np.maximum(floor / np.where(speed > 0, speed, 1.0), 1.0), 1.0)
         return f * alpha[:, None]
@@ -420,38 +430,45 @@ class StablePolicy(UnicyclePolicy):
         ``n·(p_t − p_prev) / Δt`` (a flat face that only slides through the view as the robot turns does not
         move along its normal). Readings at the view's edge, jumps (another face became the nearest) and
         nothing seen give 0."""
-        last_d, last_t = self._last_d[slot], self._last_t[slot]
-        new = seen & ~(d == last_d)
+        last_d, last_t, last_p = self._last_d[slot], self._last_t[slot], self._last_p[slot]
+        last_inner = self._last_inner[slot]
+        new = seen & (d != last_d)
         prev = new & np.isfinite(last_d) & (t > last_t)
         inner = ~blind if self._edge is None else ~blind & (np.abs(bearing) < self._edge)
-        dn = c1 * (p1 - self._last_p[slot, 0]) + c2 * (p2 - self._last_p[slot, 1])
-        ok = prev & inner & self._last_inner[slot] & (np.abs(dn) <= self.settings.jump)
+        dn = c1 * (p1 - last_p[:, 0]) + c2 * (p2 - last_p[:, 1])
+        ok = prev & inner & last_inner & (np.abs(dn) <= self.settings.jump)
         dt = np.where(prev, t - last_t, 1.0)
-        estimate = np.clip(dn / dt, -self.settings.max_obstacle_speed, self.settings.max_obstacle_speed)
+        estimate = clip(dn / dt, -self.settings.max_obstacle_speed, self.settings.max_obstacle_speed)
         speed = np.where(ok, estimate, np.where(prev | ~seen, 0.0, self._speed[slot]))
         self._speed[slot] = speed
         self._last_t[slot] = np.where(new, t, last_t)
         self._last_d[slot] = np.where(new, d, np.where(seen, last_d, np.nan))
-        self._last_p[slot] = np.where(new[:, None], np.column_stack([p1, p2]), self._last_p[slot])
-        self._last_inner[slot] = np.where(new, inner, self._last_inner[slot])
+        p = np.empty((len(p1), 2))
+        p[:, 0], p[:, 1] = p1, p2
+        self._last_p[slot] = np.where(new[:, None], p, last_p)
+        self._last_inner[slot] = np.where(new, inner, last_inner)
         return speed
 
-    def _remember(self, slot, t, keep, p1, p2, blind, valid, x1, x2) -> None:
+    def _remember(self, slot, t, keep, p1, p2, blind, valid, x1, x2, pts) -> None:
         """Store the new points (those of blind readings, at the minimum range, flagged as guesses) in place of
-        a forgotten point, else of the one farthest from the robot."""
+        a forgotten point, else of the one farthest from the robot; ``pts`` (n, cap, 5) are the robots' points
+        now and ``valid`` which of them are remembered."""
         if not keep.any():
             return
-        rows = slot[keep]
-        pts = self._points[rows]
-        far = np.where(valid[keep], np.hypot(x1[keep, None] - pts[:, :, 1], x2[keep, None] - pts[:, :, 2]), np.inf)
-        at = np.argmax(far, axis=1)
-        self._points[rows, at] = np.column_stack(
-            [np.full(len(rows), t), p1[keep], p2[keep], blind[keep].astype(float), self._odometer[rows]]
-        )
+        if keep.all():
+            rows = slot
+        else:
+            rows, pts, valid = slot[keep], pts[keep], valid[keep]
+            p1, p2, blind, x1, x2 = p1[keep], p2[keep], blind[keep], x1[keep], x2[keep]
+        far = np.where(valid, np.hypot(x1[:, None] - pts[:, :, 1], x2[:, None] - pts[:, :, 2]), np.inf)
+        at = far.argmax(axis=1)
+        new = np.empty((len(rows), 5))
+        new[:, 0], new[:, 1], new[:, 2], new[:, 3], new[:, 4] = t, p1, p2, blind, self._odometer[rows]
+        self._points[rows, at] = new
 
-    def _nearest_point(self, slot, t, x1, x2):
+    def _nearest_point(self, slot, t, x1, x2, to_goal):
         """Γ (inf: none within the cutoff), the unit normal of each robot's nearest remembered point, and
-        whether that point is a guess (a blind reading).
+        whether that point is a guess (a blind reading); ``to_goal`` (n,) the robots' distances [m] to the goal.
 
         Within ``side_lookahead`` of the goal (where the learned path ahead is the goal itself), points that lie
         ``safe_distance`` or more beyond the ball round the goal through the robot (``|p − g| − |x − g| ≥
@@ -459,54 +476,57 @@ class StablePolicy(UnicyclePolicy):
         box the robot has left behind, would otherwise turn the small field's tangential part against itself
         (:func:`~lfd.policies.modulation.orient_tangent` stops it at half the fade) and hold the robot short of
         the goal. Farther out the way in may lead away from the goal (round a box), so every point counts."""
+        settings = self.settings
         pts = self._points[slot]  # (n, cap, 5)
         q1, q2 = x1[:, None] - pts[:, :, 1], x2[:, None] - pts[:, :, 2]
-        g1, g2 = self.goal.tolist()
-        r = np.hypot(x1 - g1, x2 - g2)
-        beyond = np.hypot(pts[:, :, 1] - g1, pts[:, :, 2] - g2) - r[:, None]
-        behind = (r < self.settings.side_lookahead)[:, None] & (beyond >= self.settings.safe_distance)
-        in_play = self._valid(pts, t, self._odometer[slot]) & ~behind
+        in_play = self._valid(pts, t, self._odometer[slot])
+        close = to_goal < settings.side_lookahead
+        if close.any():  # (else no point is behind)
+            g1, g2 = self.goal.tolist()
+            beyond = np.hypot(pts[:, :, 1] - g1, pts[:, :, 2] - g2) - to_goal[:, None]
+            in_play &= ~(close[:, None] & (beyond >= settings.safe_distance))
         dist = np.where(in_play, np.hypot(q1, q2), np.inf)
-        i = np.argmin(dist, axis=1)
+        i = dist.argmin(axis=1)
         rows = np.arange(len(slot))
         dmin = dist[rows, i]
-        ok = (dmin / self.settings.safe_distance < 1.0 + self.settings.cutoff) & (dmin > 1e-9)
+        gamma = dmin / settings.safe_distance
+        ok = (gamma < 1.0 + settings.cutoff) & (dmin > 1e-9)
         safe = np.where(ok, dmin, 1.0)
         return (
-            np.where(ok, dmin / self.settings.safe_distance, np.inf),
+            np.where(ok, gamma, np.inf),
             np.where(ok, q1[rows, i] / safe, 1.0),
             np.where(ok, q2[rows, i] / safe, 0.0),
             ok & (pts[rows, i, 3] > 0),
         )
 
     def _path_ahead(self, slot, z1, z2):
-        """Offsets (n, 2) from the robots to the path point ``side_lookahead`` m past their place on the path
-        (None without a path). Each robot's place is the nearest path point within ``side_lookahead`` + 0.5 m
-        (along the path) of its place at the last command, starting from the path's start (as the time-driven
-        policy's phase does): the straight-line nearest point of the whole path can lie on the far side of a
-        wall (beside box A's upper half: the path's climb behind it)."""
+        """Offsets (two arrays (n,)) from the robots to the path point ``side_lookahead`` m past their place on
+        the path (None without a path). Each robot's place is the nearest path point within ``side_lookahead`` +
+        0.5 m (along the path) of its place at the last command, starting from the path's start (as the
+        time-driven policy's phase does): the straight-line nearest point of the whole path can lie on the far side
+        of a wall (beside box A's upper half: the path's climb behind it)."""
         if self.path is None:
             return None
         P, arc = self.path, self._arc
         dist = np.hypot(z1[:, None] - P[None, :, 0], z2[:, None] - P[None, :, 1])
         window = np.abs(arc[None, :] - arc[self._path_index[slot]][:, None]) <= self.settings.side_lookahead + 0.5
-        k = np.argmin(np.where(window, dist, np.inf), axis=1)
+        k = np.where(window, dist, np.inf).argmin(axis=1)
         self._path_index[slot] = k
-        j = np.minimum(np.searchsorted(arc, arc[k] + self.settings.side_lookahead), len(P) - 1)
-        return np.column_stack([P[j, 0] - z1, P[j, 1] - z2])
+        j = self._ahead_index[k]
+        return P[j, 0] - z1, P[j, 1] - z2
 
     def _side(self, ahead, n1, n2, near):
         """Which end of a surface (unit normals n) to pass, in [−1, 1] along its tangent (−n₂, n₁): the offset of
         the path point ahead along it, over ``side_scale`` (0 without a path, or where not ``near``)."""
         if ahead is None:
             return np.zeros(len(n1))
-        along = -n2 * ahead[:, 0] + n1 * ahead[:, 1]
-        return np.where(near, np.clip(along / self.settings.side_scale, -1.0, 1.0), 0.0)
+        along = -n2 * ahead[0] + n1 * ahead[1]
+        return np.where(near, clip(along / self.settings.side_scale, -1.0, 1.0), 0.0)
 
     def _fade(self, gamma):
         """1 up to Γ = 1 + cutoff / 2, 0 from Γ = 1 + cutoff on (and for no obstacle), linear between."""
         g = np.where(np.isfinite(gamma), gamma, 1e9)
-        return np.clip((1.0 + self.settings.cutoff - g) / (0.5 * self.settings.cutoff), 0.0, 1.0)
+        return clip((1.0 + self.settings.cutoff - g) / (0.5 * self.settings.cutoff), 0.0, 1.0)
 
     def _cap_approach(self, v, theta, u, normals, active, gaps):
         """v, lowered so the robot's own velocity ``v h`` (h its heading) approaches no obstacle faster than the
@@ -520,15 +540,17 @@ class StablePolicy(UnicyclePolicy):
         does not vanish at zero gap, so a robot can still reach the margin at up to ``HEADING_SLACK`` v (what
         keeps it off in practice is measured, not proven)."""
         h1, h2 = np.cos(theta), np.sin(theta)
-        for i in np.flatnonzero(active.any(axis=0)).tolist():  # an obstacle active for none caps none
+        u1, u2 = u[:, 0], u[:, 1]
+        for i in active.any(axis=0).nonzero()[0].tolist():  # an obstacle active for none caps none
             n1, n2 = normals[:, i, 0], normals[:, i, 1]
+            on = active[:, i]
             hn = h1 * n1 + h2 * n2
-            allowed = np.maximum(-(u[:, 0] * n1 + u[:, 1] * n2), 0.0) + self.settings.approach_rate * np.maximum(
-                np.where(active[:, i], gaps[:, i], 0.0), 0.0
+            allowed = np.maximum(-(u1 * n1 + u2 * n2), 0.0) + self.settings.approach_rate * np.maximum(
+                np.where(on, gaps[:, i], 0.0), 0.0
             )
             toward = hn < -HEADING_SLACK
             cap = allowed / np.where(toward, -hn - HEADING_SLACK, 1.0)
-            v = np.where(active[:, i] & toward, np.minimum(v, cap), v)
+            v = np.where(on & toward, np.minimum(v, cap), v)
         return v
 
     def _boxes_at(self, t: float):
@@ -547,60 +569,53 @@ class StablePolicy(UnicyclePolicy):
             )
         return out
 
-    def _on_known_box(self, t: float, p1, p2) -> np.ndarray:
-        """Whether sensed points lie on a known box (within ``BOX_MATCH`` of its footprint at t)."""
+    def _on_known_box(self, boxes, p1, p2) -> np.ndarray:
+        """Whether sensed points lie on a known box (within ``BOX_MATCH`` of its footprint): ``boxes`` as
+        :meth:`_boxes_at` gives them."""
         out = np.zeros(len(p1), bool)
-        for b, _, _, _ in self._boxes_at(t):
-            out |= np.hypot(p1 - np.clip(p1, b.xmin, b.xmax), p2 - np.clip(p2, b.ymin, b.ymax)) <= BOX_MATCH
+        for b, _, _, _ in boxes:
+            out |= np.hypot(p1 - clip(p1, b.xmin, b.xmax), p2 - clip(p2, b.ymin, b.ymax)) <= BOX_MATCH
         return out
 
-    def _on_track(self, tracks, p1, p2) -> np.ndarray:
+    def _on_track(self, tracks, boxes, used, p1, p2) -> np.ndarray:
         """Whether sensed points (one per robot) lie on one of that robot's tracks (within ``BOX_MATCH`` of its
-        footprint)."""
+        footprint): the track slots ``used`` of ``boxes``, the tracks' footprints (n, m, 4)."""
         out = np.zeros(len(p1), bool)
-        if tracks is None:
-            return out
-        boxes = tracks.boxes()
-        for j in _used_slots(tracks):
+        for j in used:
             b = boxes[:, j]
-            near = np.hypot(p1 - np.clip(p1, b[:, 0], b[:, 1]), p2 - np.clip(p2, b[:, 2], b[:, 3])) <= BOX_MATCH
+            near = np.hypot(p1 - clip(p1, b[:, 0], b[:, 1]), p2 - clip(p2, b[:, 2], b[:, 3])) <= BOX_MATCH
             out |= tracks.valid[:, j] & near
         return out
 
-    def _track_obstacles(self, tracks, x1, x2):
-        """Lists of Γ (n,), normals, reference directions and velocities (n, 2) of each slot of the robots' tracks
-        (a slot without a track: Γ = inf): the tracked footprint (grown by two standard deviations of its centre)
-        moving at the tracked velocity, with its centre as reference point and Γ = 1 at ``moving_distance``."""
-        gammas, normals, refs, vels = [], [], [], []
-        if tracks is None:
-            return gammas, normals, refs, vels
-        x = np.column_stack([x1, x2])
-        boxes = tracks.boxes()
-        for j in _used_slots(tracks):
-            gamma, normal = boxes_gamma(x, boxes[:, j], self.settings.moving_distance)
+    def _track_obstacles(self, tracks, used, boxes, x1, x2) -> list:
+        """(Γ (n,), normal (two (n,)), reference direction (two (n,)), velocity (n, 2)) of the track slots ``used``
+        (a slot without a track for a robot: Γ = inf there), ``boxes`` the tracks' footprints (n, m, 4): the
+        tracked footprint (grown by two standard deviations of its centre) moving at the tracked velocity, with its
+        centre as reference point and Γ = 1 at ``moving_distance``."""
+        out = []
+        for j in used:
+            gamma, n1, n2 = boxes_gamma_columns(x1, x2, boxes[:, j], self.settings.moving_distance)
             r1, r2 = x1 - tracks.position[:, j, 0], x2 - tracks.position[:, j, 1]
             dist = np.hypot(r1, r2)
             dist = np.where(dist > 1e-12, dist, 1.0)
-            gammas.append(gamma)
-            normals.append(normal)
-            refs.append(np.column_stack([r1 / dist, r2 / dist]))
-            vels.append(np.where(tracks.valid[:, j, None], tracks.velocity[:, j], 0.0))
-        return gammas, normals, refs, vels
+            velocity = np.where(tracks.valid[:, j, None], tracks.velocity[:, j], 0.0)
+            out.append((gamma, n1, n2, r1 / dist, r2 / dist, velocity))
+        return out
 
-    def _known_obstacles(self, t: float, x1, x2):
-        """Lists of Γ (n,), normals, reference directions and velocities (n, 2) of every known box at time t."""
-        gammas, normals, refs, vels = [], [], [], []
+    def _known_obstacles(self, boxes, x1, x2) -> list:
+        """(Γ (n,), normal (two (n,)), reference direction (two (n,)), velocity (2,)) of every known box
+        (``boxes`` as :meth:`_boxes_at` gives them)."""
+        out = []
+        if not boxes:
+            return out
         x = np.column_stack([x1, x2])
-        for box, ref, velocity, scale in self._boxes_at(t):
+        for box, ref, velocity, scale in boxes:
             gamma, normal = box_gamma(x, box, scale)
             r1, r2 = x1 - ref[0], x2 - ref[1]
             dist = np.hypot(r1, r2)
             dist = np.where(dist > 1e-12, dist, 1.0)
-            gammas.append(gamma)
-            normals.append(normal)
-            refs.append(np.column_stack([r1 / dist, r2 / dist]))
-            vels.append(np.broadcast_to(velocity, x.shape))
-        return gammas, normals, refs, vels
+            out.append((gamma, normal[:, 0], normal[:, 1], r1 / dist, r2 / dist, velocity))
+        return out
 
     # ------------------------------------------------------------------------------------ one robot on floats
     def command(
