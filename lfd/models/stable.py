@@ -382,30 +382,34 @@ class StableDS:
         g = self._gating
         K, d = g.means.shape
         e = [X[:, j] - self.target_[j] for j in range(d)]
-        logits = []
-        for k in range(K):
-            delta = [X[:, j] - g.means[k, j] for j in range(d)]
-            q = 0.0
-            for i in range(d):
-                ui = 0.0
-                for j in range(i, d):  # U is upper triangular
-                    ui = ui + g.U[k, i, j] * delta[j]
-                q = q + ui * ui
-            logits.append(self._logit0[k] - 0.5 * q)
+        # every component at once, (K, n) arrays, with the operations of a loop over the components in its
+        # order; the sums over the components stay one by one from 0
+        delta = [X[:, j] - g.means[:, j, None] for j in range(d)]
+        q = 0.0
+        for i in range(d):
+            ui = 0.0
+            for j in range(i, d):  # U is upper triangular
+                ui = ui + g.U[:, i, j, None] * delta[j]
+            q = q + ui * ui
+        logits = self._logit0[:, None] - 0.5 * q
         top = logits[0]
-        for ell in logits[1:]:
-            top = np.maximum(top, ell)
+        for k in range(1, K):
+            top = np.maximum(top, logits[k])
+        h = np.exp(logits - top)
         total = 0.0
-        out = [0.0] * d
         for k in range(K):
-            h = np.exp(logits[k] - top)
-            total = total + h
-            for i in range(d):
-                Ae = 0.0
-                for j in range(d):
-                    Ae = Ae + self.A_[k, i, j] * e[j]
-                out[i] = out[i] + h * Ae
-        return np.column_stack([o / total for o in out])
+            total = total + h[k]
+        out = np.empty((len(X), d))
+        for i in range(d):
+            Ae = 0.0
+            for j in range(d):
+                Ae = Ae + self.A_[:, i, j, None] * e[j]
+            hAe = h * Ae
+            o = 0.0
+            for k in range(K):
+                o = o + hAe[k]
+            out[:, i] = o / total
+        return out
 
     def predict_row(self, x) -> list[float]:
         """:meth:`predict_rows` of one position (d floats), on Python floats: the same operations in the same
