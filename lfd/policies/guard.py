@@ -262,12 +262,13 @@ class SensedGuard:
         near = (r > lo + 1e-6) & (r <= g.reach)
         if not g.reach < hi - 1e-6:
             near &= r < hi - 1e-6
-        some = near.any(axis=1)
+        count = near.sum(axis=1)
+        some = count > 0
         if not some.all():
             # a scan with no point to remember changes nothing else (each robot's memory is its own)
             self.scan_t[rows[~some]] = t
             self._memo = None
-            rows, odometry, r, near = rows[some], odometry[some], r[some], near[some]
+            rows, odometry, r, near, count = rows[some], odometry[some], r[some], near[some], count[some]
             unexplained = None if unexplained is None else np.asarray(unexplained)[some]
             if not len(rows):
                 return
@@ -275,20 +276,27 @@ class SensedGuard:
         k = min(max(cap // 2, 1), r.shape[1])
         ranges = np.where(near, r, np.inf)
         order = np.argsort(ranges, axis=1, kind="stable")[:, :k]
-        ok = np.take_along_axis(near, order, axis=1)
-        # the points to store, (row, place in order) row by row; their positions from those alone
-        flat = ok.ravel().nonzero()[0]
+        # the near readings sort first (finite before inf), so a row's new points are the first min(count, k) of
+        # its order: (row, place in order) row by row; their positions from those alone
+        new_count = np.minimum(count, k)
+        flat = (np.arange(k) < new_count[:, None]).ravel().nonzero()[0]
         okr = flat // k
         ray = order.ravel().take(flat)
         at = okr * r.shape[1] + ray  # (row, ray) flat
         rk = ranges.ravel().take(at)
         a = odometry[okr, 2] + angles[ray]
         p = self.points
-        far = np.hypot(p[1][rows] - odometry[:, 0, None], p[2][rows] - odometry[:, 1, None])
         kept = self._kept(rows, t)
-        # forgotten slots first, then the farthest: the new points (nearest first) take the first of them
-        order_slots = np.argsort(np.where(kept, -far, -np.inf), axis=1, kind="stable")[:, :k]
-        slots = order_slots.ravel().take(okr * k + (np.cumsum(ok, axis=1) - 1).ravel().take(flat))
+        # forgotten slots first (in slot order), then the farthest: the new points (nearest first) take the first
+        # of them. Where a row's new points fit in its forgotten slots, a stable sort of the booleans puts those
+        # first in that order; the other rows are sorted by distance.
+        order_slots = np.argsort(kept, axis=1, kind="stable")[:, :k]
+        short = (new_count > cap - kept.sum(axis=1)).nonzero()[0]
+        if len(short):
+            at_short = rows[short]
+            far = np.hypot(p[1][at_short] - odometry[short, 0, None], p[2][at_short] - odometry[short, 1, None])
+            order_slots[short] = np.argsort(np.where(kept[short], -far, -np.inf), axis=1, kind="stable")[:, :k]
+        slots = order_slots.ravel().take(flat)
         new = np.empty((5, len(flat)))
         new[0] = t
         new[1] = odometry[okr, 0] + rk * np.cos(a)
