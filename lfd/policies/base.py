@@ -29,6 +29,12 @@ from lfd.world.perception.tracking import Tracks
 _FLOAT = np.dtype(float)
 _UNSET = object()
 
+
+def _floats(a) -> bool:
+    """Whether ``a`` is a plain ndarray of native float64 (the dtype of most arrays is that very object)."""
+    return type(a) is np.ndarray and (a.dtype is _FLOAT or a.dtype == _FLOAT)
+
+
 #: The one robot of :meth:`Policy.command`.
 ROBOT_0 = np.zeros(1, dtype=int)
 ROBOT_0.setflags(write=False)
@@ -78,7 +84,7 @@ class Observation:
         if not math.isfinite(t):
             raise ValueError(f"observation time must be a finite number of seconds, got {self.t!r}")
         odo = self.odometry
-        if type(odo) is not np.ndarray or odo.dtype is not _FLOAT or odo.ndim != 2 or odo.shape[1] != 5:
+        if not (_floats(odo) and odo.ndim == 2 and odo.shape[1] == 5):
             odo = np.asarray(odo, dtype=float)
             if odo.ndim == 1:
                 odo = odo.reshape(1, -1)
@@ -92,7 +98,7 @@ class Observation:
         set_(self, "odometry", odo)
         for name in ("obstacle_distance", "obstacle_bearing"):
             value = getattr(self, name)
-            if type(value) is np.ndarray and value.dtype is _FLOAT and value.shape == (n,):
+            if _floats(value) and value.shape == (n,):
                 continue
             value = np.asarray(value, dtype=float)
             if value.shape not in ((), (1,), (n,)):
@@ -108,11 +114,11 @@ class Observation:
             raise ValueError(f"tracks must be lfd Tracks with one row per robot ({n}), got {self.tracks!r}")
         if self.scan is not None:
             scan = self.scan
-            if type(scan) is not np.ndarray or scan.dtype is not _FLOAT:
+            if not _floats(scan):
                 scan = np.asarray(scan, dtype=float)
             scan = scan.reshape(1, -1) if scan.ndim == 1 and n == 1 else scan
             angles = self.scan_angles
-            if type(angles) is not np.ndarray or angles.dtype is not _FLOAT or angles.ndim != 1:
+            if not (_floats(angles) and angles.ndim == 1):
                 angles = np.asarray(angles, dtype=float).reshape(-1)
             if scan.ndim != 2 or len(scan) != n or scan.shape[1] != len(angles):
                 raise ValueError(
@@ -239,10 +245,13 @@ class Policy(abc.ABC):
     def robot_rows(self, observation: Observation) -> np.ndarray:
         """``observation.robots``, checked against the robots of the last :meth:`reset`."""
         robots = observation.robots
-        if len(robots) and (robots.min() < 0 or robots.max() >= self.n_robots):
-            raise ValueError(
-                f"observation robots {robots.tolist()} are not among the {self.n_robots} robots of the last reset"
-            )
+        key = (self.n_robots, robots.tobytes())  # (the engine passes the same robots period after period)
+        if getattr(self, "_rows_checked", None) != key:
+            if len(robots) and (robots.min() < 0 or robots.max() >= self.n_robots):
+                raise ValueError(
+                    f"observation robots {robots.tolist()} are not among the {self.n_robots} robots of the last reset"
+                )
+            self._rows_checked = key
         return robots
 
 
@@ -484,14 +493,36 @@ def reading_within(observation: Observation, view: float) -> tuple[np.ndarray, n
     if observation.scan is None:
         return d, bearing
     angles = observation.scan_angles
-    inside = np.abs(angles) <= 0.5 * view + 1e-9
-    if inside.all() or not inside.any():
+    sector = _sector(angles, view)
+    if sector is None:
         return d, bearing
-    ranges = observation.scan[:, inside]
-    i = np.argmin(ranges, axis=1)
+    columns, inside_angles = sector
+    ranges = observation.scan[:, columns]
+    i = ranges.argmin(axis=1)
     near = ranges[np.arange(len(ranges)), i]
     far = near >= observation.scan.max(axis=1)
-    return near, np.where(far, 0.0, angles[inside][i])
+    return near, np.where(far, 0.0, inside_angles[i])
+
+
+#: The sectors of the last few ray layouts :func:`reading_within` was given, by angles and view.
+_SECTORS: dict = {}
+
+
+def _sector(angles: np.ndarray, view: float):
+    """The rays (a slice where they are consecutive, else their indices) and their angles within ``view`` [rad]
+    centred on the heading, or None where that is every ray or none."""
+    key = (view, angles.tobytes())
+    if key not in _SECTORS:
+        inside = np.abs(angles) <= 0.5 * view + 1e-9
+        sector = None
+        if not (inside.all() or not inside.any()):
+            idx = inside.nonzero()[0]
+            consecutive = idx[-1] - idx[0] + 1 == len(idx)
+            sector = (slice(int(idx[0]), int(idx[-1]) + 1) if consecutive else idx, angles[idx])
+        if len(_SECTORS) >= 8:
+            _SECTORS.clear()
+        _SECTORS[key] = sector
+    return _SECTORS[key]
 
 
 #: The fractions of its planar velocity a policy tries, fastest first, when it waits for a tracked obstacle.

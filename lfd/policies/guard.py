@@ -385,11 +385,15 @@ class SensedGuard:
             self._last_scan[robots] = scan
 
     def _blind(self, scan) -> np.ndarray | None:
-        """Which readings (k, n_rays) of ``scan`` are at the sensor's minimum range (None: no scan, or no such
-        minimum)."""
+        """Which readings (k, n_rays) of ``scan`` are at the sensor's minimum range (None: no scan, no such
+        minimum, or no such reading)."""
         if scan is None or self.sensor is None or not self.sensor.range_min > 0:
             return None
-        return np.isfinite(scan) & (scan <= self.sensor.range_min + 1e-6)
+        below = self.sensor.range_min + 1e-6
+        # (none: the smallest reading, nan left out, above; one reduction where the mask takes three passes)
+        if scan.size == 0 or not np.fmin.reduce(scan.ravel()) <= below:
+            return None
+        return np.isfinite(scan) & (scan <= below)
 
     def idle(self, robot: int) -> bool:
         """Whether the guard leaves robot ``robot``'s command as its law asks when the observation has no scan

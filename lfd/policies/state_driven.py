@@ -64,7 +64,10 @@ class _PositionMarginal:
         b = np.einsum("nk,ki->ni", h, self.prec_means)
         a11, a12, a22 = A[:, 0, 0], A[:, 0, 1], A[:, 1, 1]
         det = a11 * a22 - a12 * a12
-        return np.column_stack([(a22 * b[:, 0] - a12 * b[:, 1]) / det, (a11 * b[:, 1] - a12 * b[:, 0]) / det]), A
+        target = np.empty((len(h), 2))
+        target[:, 0] = (a22 * b[:, 0] - a12 * b[:, 1]) / det
+        target[:, 1] = (a11 * b[:, 1] - a12 * b[:, 0]) / det
+        return target, A
 
     def responsibilities_one(self, x1: float, x2: float) -> list[float]:
         """:meth:`responsibilities` of one position, on floats, in the order numpy's ``einsum`` and ``sum`` add a
@@ -241,15 +244,18 @@ class StateDrivenPolicy(UnicyclePolicy):
     def state(self, odometry, obstacle_distance) -> np.ndarray:
         """The GMR inputs (n, d_in) for sensed states: odometry (n, 5), obstacle distances (n,) [m]."""
         odo, d_obs = odometry, obstacle_distance
-        parts = []
+        out = np.empty((len(odo), sum(1 if name == "obstacle_distance" else 2 for name in self.inputs)))
+        j = 0
         for name in self.inputs:
             if name == "position":
-                parts.append(odo[:, :2])
+                out[:, j : j + 2] = odo[:, :2]
             elif name == "goal_delta":
-                parts.append(self.goal - odo[:, :2])
+                np.subtract(self.goal, odo[:, :2], out=out[:, j : j + 2])
             else:
-                parts.append(np.where(np.isfinite(d_obs), d_obs, self._fill)[:, None])
-        return np.hstack(parts)
+                out[:, j] = np.where(np.isfinite(d_obs), d_obs, self._fill)
+                j -= 1
+            j += 2
+        return out
 
     def commands(self, observation: Observation) -> tuple[np.ndarray, np.ndarray]:
         """(v [m/s], ω [rad/s]) (n,) for the robots of ``observation`` (no state: each row alone).

@@ -26,7 +26,7 @@ from lfd.policies.base import (
     wait_factor,
 )
 from lfd.policies.guard import Guard
-from lfd.policies.unicycle import Fusion, fclip, fhypot, fmax, fmin, inv2
+from lfd.policies.unicycle import Fusion, clip, fclip, fhypot, fmax, fmin, inv2
 
 #: The GMR outputs the metric can use.
 VARIABLES = ("position", "velocity", "goal_delta", "obstacle_distance")
@@ -190,7 +190,8 @@ class TimeDrivenPolicy(UnicyclePolicy):
 
     def retrieve(self, s) -> tuple[np.ndarray, np.ndarray]:
         """GMR means (n, d_out) and covariances (n, d_out, d_out) at phases s (n,) [s], clipped to [0, T]."""
-        s = np.clip(np.atleast_1d(np.asarray(s, dtype=float)), 0.0, self.duration)
+        s = np.asarray(s, dtype=float)
+        s = clip(s.reshape(1) if s.ndim == 0 else s, 0.0, self.duration)
         if self.settings.retrieval == "live":
             return self.gmr.predict(s[:, None])
         x = s / self._grid_step
@@ -216,7 +217,9 @@ class TimeDrivenPolicy(UnicyclePolicy):
         phase = np.full(n, observation.t) if clock else self._phase[robots]
         s = np.minimum(phase, self.duration)
         h = settings.horizon
-        means, covs = self.retrieve(np.column_stack([s, s + h / 2, s + h]).ravel())
+        phases = np.empty((n, 3))
+        phases[:, 0], phases[:, 1], phases[:, 2] = s, s + h / 2, s + h
+        means, covs = self.retrieve(phases.ravel())
         d = self._d_out
         means, covs = means.reshape(n, 3, d), covs.reshape(n, 3, d, d)
         sl = self._slices

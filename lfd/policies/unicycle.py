@@ -221,7 +221,11 @@ def unicycle_step(poses: np.ndarray, v, omega, dt: float) -> np.ndarray:
     w = np.where(small, 1.0, omega)
     dx = np.where(small, v * dt * np.cos(th0), v / w * (np.sin(th1) - np.sin(th0)))
     dy = np.where(small, v * dt * np.sin(th0), -v / w * (np.cos(th1) - np.cos(th0)))
-    return np.column_stack([poses[:, 0] + dx, poses[:, 1] + dy, wrap_angle(th1)])
+    out = np.empty((len(poses), 3))
+    np.add(poses[:, 0], dx, out=out[:, 0])
+    np.add(poses[:, 1], dy, out=out[:, 1])
+    out[:, 2] = (th1 + np.pi) % (2 * np.pi) - np.pi  # wrap_angle's operations
+    return out
 
 
 # ---------------------------------------------------------------------------------------------------------------
