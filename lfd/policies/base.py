@@ -245,7 +245,8 @@ class Policy(abc.ABC):
     def robot_rows(self, observation: Observation) -> np.ndarray:
         """``observation.robots``, checked against the robots of the last :meth:`reset`."""
         robots = observation.robots
-        key = (self.n_robots, robots.tobytes())  # (the engine passes the same robots period after period)
+        # (the engine passes the same robots period after period)
+        key = (self.n_robots, robots.dtype.str, len(robots), robots.tobytes())
         if getattr(self, "_rows_checked", None) != key:
             if len(robots) and (robots.min() < 0 or robots.max() >= self.n_robots):
                 raise ValueError(
