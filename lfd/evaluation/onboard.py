@@ -99,24 +99,30 @@ class Onboard:
     def uses_particles(self) -> bool:
         return bool(self._particles.any())
 
-    def localise(self, robots, odometry: np.ndarray, dt: float, *, first: bool) -> np.ndarray:
+    def localise(self, robots, odometry: np.ndarray, dt: float, *, first: bool, sensing: bool = False) -> np.ndarray:
         """The odometry (k, 5) of ``robots`` (k,) with each pose replaced by what the robot knows of it, after
-        moving the estimates by the period's (v, ω) (not on the ``first`` period: the robots start at rest)."""
+        moving the estimates by the period's (v, ω) (not on the ``first`` period: the robots start at rest).
+        ``sensing``: :meth:`sense` of the same robots follows (a scan came), which estimates the particle filters'
+        poses anew: their rows are left to it."""
         odo = odometry.copy()
-        reckon = np.flatnonzero(self._reckon[robots])
+        reckon = self._reckon[robots].nonzero()[0]
         if len(reckon):
+            # every robot that reckons localises by self.localisation (the others read their odometry)
             ids = robots[reckon]
             if not first:
                 self.reckoned[ids] = unicycle_step(self.reckoned[ids], odo[reckon, 3], odo[reckon, 4], dt)
-            part = self._particles[ids]
-            if not first and part.any():
-                self.filter.predict(ids[part], odo[reckon[part], 3], odo[reckon[part], 4], dt)
-            self.estimate[ids] = np.where(
-                part[:, None], self.filter.estimate(ids) if part.any() else 0.0, self.reckoned[ids]
-            )
-            dead = self.modes[ids] == "odometry"
-            self.estimate[ids[dead]] = odo[reckon[dead], :3]
-            odo[reckon, :3] = self.estimate[ids]
+            if self.localisation == "particles":
+                if not first:
+                    self.filter.predict(ids, odo[reckon, 3], odo[reckon, 4], dt)
+                if sensing:
+                    return odo
+                estimate = self.filter.estimate(ids)
+            elif self.localisation == "odometry":
+                estimate = odo[reckon, :3]
+            else:
+                estimate = self.reckoned[ids]
+            self.estimate[ids] = estimate
+            odo[reckon, :3] = estimate
         return odo
 
     def sense(self, t: float, robots, odometry: np.ndarray, ranges: np.ndarray, angles: np.ndarray) -> np.ndarray:
@@ -125,12 +131,13 @@ class Onboard:
         (what may move: the policies' guards leave those to the tracks). Returns the odometry (k, 5) with the
         updated poses."""
         odo = odometry.copy()
-        part = np.flatnonzero(self._particles[robots])
+        part = self._particles[robots].nonzero()[0]
         if len(part):
             ids = robots[part]
-            self.filter.update(ids, ranges[part], angles)
-            self.estimate[ids] = self.filter.estimate(ids)
-            odo[part, :3] = self.estimate[ids]
+            self.filter.update(ids, ranges if len(part) == len(robots) else ranges[part], angles)
+            estimate = self.filter.estimate(ids)
+            self.estimate[ids] = estimate
+            odo[part, :3] = estimate
         if self.unexplained.shape[1] != ranges.shape[1]:
             self.unexplained = np.zeros((len(self.estimate), ranges.shape[1]), bool)
         if self.obstacles == "sensed":

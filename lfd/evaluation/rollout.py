@@ -269,36 +269,50 @@ def _closed_loop(
         )
         traces[rows, lengths[rows] - 1] = last
 
+    any_estimated = bool(estimated.any())
+    goal_x, goal_y = float(map.goal[0]), float(map.goal[1])
+    # the active robots' rows of the scan, its nearest reading and its unexplained points, taken anew when a scan
+    # comes or robots leave (in between they are the same numbers)
+    sensed_for = -1
     for k in range(n_max):
         act = world.active
         if len(act) == 0:
             break
         t = world.time
-        odo = onboard.localise(act, world.odometry(), dt, first=k == 0)
-        if k > 0 and k % sensor_every == 0:  # k = 0 reads the scan taken at the start
-            scan[act] = world.depth_scan()
-            d_obs[act], bearing[act] = nearest_reading(map, scan[act], angles)
-        if k % sensor_every == 0:
-            odo = onboard.sense(t, act, odo, scan[act], angles)
+        sensing = k % sensor_every == 0
+        odo = onboard.localise(act, world.odometry(), dt, first=k == 0, sensing=sensing)
+        if sensing:
+            if k > 0:  # k = 0 reads the scan taken at the start
+                scan[act] = world.depth_scan()
+                d_obs[act], bearing[act] = nearest_reading(map, scan[act], angles)
+            scan_act = scan[act]
+            odo = onboard.sense(t, act, odo, scan_act, angles)
+        elif sensed_for != len(act):
+            scan_act = scan[act]
+        if sensing or sensed_for != len(act):
+            d_act, b_act, unexplained_act = d_obs[act], bearing[act], onboard.unexplained[act]
+            sensed_for = len(act)
         tracks = onboard.tracks(t, act)
-        track_cols[act] = nearest_track(tracks, odo[:, :2])
+        near_track = nearest_track(tracks, odo[:, :2])
+        track_cols[act] = near_track
         if observer is not None:
             observer(t, act, onboard, tracks)
         v, w = policy.commands(
             Observation(
                 t,
                 odo,
-                d_obs[act],
-                bearing[act],
+                d_act,
+                b_act,
                 robots=act,
                 tracks=tracks,
-                scan=scan[act],
+                scan=scan_act,
                 scan_angles=angles,
-                unexplained=onboard.unexplained[act],
+                unexplained=unexplained_act,
             )
         )
         # the phase each command was made for (the clock for a policy without one)
-        used_phase[act] = policy.last_.get("phase", t)
+        phase = policy.last_.get("phase", t)
+        used_phase[act] = phase
         poses = world.poses()
         # this period's trace rows, columns TRACE_FIELDS, filled in place
         row = rows_now[: len(act)]
@@ -306,15 +320,15 @@ def _closed_loop(
         row[:, 1:4] = poses
         row[:, 4:7] = odo[:, :3]
         row[:, 7], row[:, 8] = v, w
-        row[:, 9], row[:, 10], row[:, 11] = d_obs[act], bearing[act], used_phase[act]
+        row[:, 9], row[:, 10], row[:, 11] = d_act, b_act, phase
         row[:, 12] = world.clearance()
-        row[:, 13:16] = np.where(estimated[act, None], onboard.reckoned[act], poses)
-        row[:, 16:20] = track_cols[act]
+        row[:, 13:16] = np.where(estimated[act, None], onboard.reckoned[act], poses) if any_estimated else poses
+        row[:, 16:20] = near_track
         traces[act, k] = row
         world.step(v, w)
         contact = world.had_contact
         poses = world.poses()
-        goal = ~contact & (np.hypot(poses[:, 0] - map.goal[0], poses[:, 1] - map.goal[1]) <= map.goal_tolerance)
+        goal = ~contact & (np.hypot(poses[:, 0] - goal_x, poses[:, 1] - goal_y) <= map.goal_tolerance)
         goal &= stop_at_goal
         done = contact | goal
         if done.any():

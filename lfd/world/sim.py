@@ -37,6 +37,7 @@ of code that touches a number.
 from __future__ import annotations
 
 import dataclasses
+import functools
 import math
 from pathlib import Path
 from typing import NamedTuple
@@ -61,6 +62,8 @@ WHEEL_JOINTS = ("wheel_left_joint", "wheel_right_joint")
 # demonstrator's accelerations (~0.1 N m per wheel), so the wheels track their targets.
 _MOTOR_FORCE = 2.0
 _GEOMETRY_TOL = 1e-6
+# What np.sinc puts in place of 0 (float64 epsilon).
+_EPS = float(np.finfo(float).eps)
 # Standard normals drawn ahead per noisy robot of a MultiRobotWorld (at least four scans' worth).
 _NORMALS = 1024
 # Margin [m] on what a velocity-driven robot and the moving box can travel in a command period: robots farther
@@ -260,31 +263,42 @@ def _place_robot(c: int, robot: _Robot, pose: np.ndarray, m: Map) -> None:
     _set_wheels(c, robot, m, 0.0, 0.0)
 
 
+@functools.lru_cache(maxsize=16)
+def _decay(alpha: float, n_steps: int) -> np.ndarray:
+    """``alpha ** j`` (n_steps, 1) for j = 1 .. n_steps, read-only (the same every command period)."""
+    decay = alpha ** np.arange(1, n_steps + 1)[:, None]
+    decay.flags.writeable = False
+    return decay
+
+
 def _drive(state: np.ndarray, v: np.ndarray, omega: np.ndarray, alpha: float, dt: float, n_steps: int) -> np.ndarray:
     """``n_steps`` physics steps of the velocity drive under a held command; ``state`` (m, 5) = x, y, theta, v,
-    omega is advanced in place and the poses (n_steps, m, 3) after each step are returned.
+    omega is advanced in place and the positions (n_steps, m, 2) after each step are returned.
 
     Over step j the speeds relax towards the command, ``s_j = c + (s_0 - c) alpha^j`` with ``alpha = exp(-dt /
     tau)`` (the exact first-order response, the command held), and the pose follows the exact unicycle arc at
     ``s_j``: a chord of length ``v_j dt sinc(omega_j dt / 2)`` along the mean heading of the step. Elementwise
     and per-column sums only, so a robot's numbers do not depend on the others in the batch.
     """
-    decay = alpha ** np.arange(1, n_steps + 1)[:, None]
+    decay = _decay(alpha, n_steps)
     speed = v + (state[:, 3] - v) * decay
     rate = omega + (state[:, 4] - omega) * decay
     turn = rate * dt
-    heading = state[:, 2] + np.cumsum(turn, axis=0)
+    heading = state[:, 2] + turn.cumsum(axis=0)
     mid = heading - 0.5 * turn
-    chord = speed * dt * np.sinc(turn / (2.0 * math.pi))
-    poses = np.empty((n_steps, len(state), 3))
-    poses[..., 0] = state[:, 0] + np.cumsum(chord * np.cos(mid), axis=0)
-    poses[..., 1] = state[:, 1] + np.cumsum(chord * np.sin(mid), axis=0)
+    # np.sinc(turn / 2 pi) as numpy computes it (pi x, 0 replaced by eps, sin(y) / y), without its wrapper
+    y = math.pi * (turn / (2.0 * math.pi))
+    y = np.where(y, y, _EPS)
+    chord = speed * dt * (np.sin(y) / y)
+    xy = np.empty((n_steps, len(state), 2))
+    xy[..., 0] = state[:, 0] + (chord * np.cos(mid)).cumsum(axis=0)
+    xy[..., 1] = state[:, 1] + (chord * np.sin(mid)).cumsum(axis=0)
+    state[:, :2] = xy[-1]
     # heading kept in (-pi, pi], as pybullet's Euler angles are
-    poses[..., 2] = math.pi - np.remainder(math.pi - heading, 2.0 * math.pi)
-    state[:, :3] = poses[-1]
+    state[:, 2] = math.pi - np.remainder(math.pi - heading[-1], 2.0 * math.pi)
     state[:, 3] = speed[-1]
     state[:, 4] = rate[-1]
-    return poses
+    return xy
 
 
 def _set_wheels(c: int, robot: _Robot, m: Map, v, omega) -> None:
@@ -302,11 +316,16 @@ def _set_wheels(c: int, robot: _Robot, m: Map, v, omega) -> None:
 def _clip_commands(m: Map, v, omega) -> tuple[np.ndarray, np.ndarray]:
     """Commands (arrays) clipped to the robot's limits; a ValueError for any that is not finite."""
     v, omega = np.asarray(v, dtype=float), np.asarray(omega, dtype=float)
-    if not (np.all(np.isfinite(v)) and np.all(np.isfinite(omega))):
-        bad = int(np.argmax(~(np.isfinite(v) & np.isfinite(omega)).ravel()))
+    ok_v, ok_omega = np.isfinite(v), np.isfinite(omega)
+    if not (ok_v.all() and ok_omega.all()):
+        bad = int(np.argmax(~(ok_v & ok_omega).ravel()))
         raise ValueError(f"command must be finite, got v={v.ravel()[bad]!r}, omega={omega.ravel()[bad]!r}")
     r = m.robot
-    return np.clip(v, -r.v_max, r.v_max), np.clip(omega, -r.omega_max, r.omega_max)
+    # np.clip's values (no NaN gets here) by its two ufuncs, without its wrapper
+    return (
+        np.minimum(np.maximum(v, -r.v_max), r.v_max),
+        np.minimum(np.maximum(omega, -r.omega_max), r.omega_max),
+    )
 
 
 def _move_box(c: int, m: Map, scene: _Scene, step: int) -> None:
@@ -417,6 +436,12 @@ class _Simulation:
         #: Physics steps per command period.
         self.steps_per_command = _command_steps(map)
         self._steps = 0
+        # the static boxes a scan can hit, the body can touch, and the body's clearance is to (in that order), and
+        # whether the moving box is among the first two (tall enough)
+        self._static_boxes = (self._static_scan_boxes, self._static_contact_boxes, self._obstacle_boxes)
+        self._boxes: tuple | None = None
+        # the most the moving box travels per second [m/s] (0 without it)
+        self._box_speed = math.hypot(*map.moving_obstacle.velocity) if self.moving_obstacle else 0.0
         self._client = _connect()
 
     @property
@@ -435,28 +460,42 @@ class _Simulation:
             return None
         return self.map.moving_obstacle.box_at(self.time)
 
+    def _boxes_now(self, kind: int) -> BoxArrays:
+        """The boxes of this instant (the moving box where it is) a scan can hit (``kind`` 0), the body can touch
+        (1) or the body's clearance is measured to (2), made once per physics step."""
+        if not self.moving_obstacle:
+            return self._static_boxes[kind]
+        if self._boxes is None or self._boxes[0] != self._steps:
+            box = self.moving_box()
+            # box_arrays' numbers of the moving box (as tall as pybullet has it)
+            column = [*box.center, *box.half_extents, math.cos(box.yaw), math.sin(box.yaw)]
+            self._boxes = (self._steps, column, [None, None, None])
+        _, column, made = self._boxes
+        if made[kind] is None:
+            boxes = self._static_boxes[kind]
+            height = self._scene.moving_height
+            if kind == 2 or height > (self.map.sensor.height if kind == 0 else _BODY_BOTTOM):
+                arr = np.empty((6, len(boxes.cx) + 1))
+                arr[:, :-1] = boxes
+                arr[:, -1] = column
+                boxes = BoxArrays(*arr)
+            made[kind] = boxes
+        return made[kind]
+
     def _scan_boxes_now(self) -> ScanBoxes:
         """The boxes a scan can hit now: walls, obstacles and the moving box where pybullet has it."""
-        if not self.moving_obstacle:
-            return self._static_scan_boxes
-        box = self.moving_box()
-        moving = scan_boxes(self.map, (dataclasses.replace(box, height=self._scene.moving_height),))
-        return concatenate(self._static_scan_boxes, moving)
+        return self._boxes_now(0)
 
     def _contact_boxes_now(self) -> BoxArrays:
         """The boxes the body can touch now: walls, obstacles and the moving box where it is."""
-        if not self.moving_obstacle:
-            return self._static_contact_boxes
-        box = dataclasses.replace(self.moving_box(), height=self._scene.moving_height)
-        return concatenate(self._static_contact_boxes, _contact_boxes(self.map, (box,)))
+        return self._boxes_now(1)
 
     def _body_clearance(self, xy: np.ndarray) -> np.ndarray:
         """Distance (m,) [m] between the bodies of robots at ``xy`` (m, 2) and the nearest obstacle, wall or the
         moving box now (negative when they overlap)."""
-        m, box = self.map, self.moving_box()
-        boxes = self._obstacle_boxes if box is None else concatenate(self._obstacle_boxes, box_arrays((box,)))
+        m = self.map
         # Map.clearance's numbers, all boxes at once
-        return clearance(boxes, m.arena_size, xy) - m.robot.radius
+        return clearance(self._boxes_now(2), m.arena_size, xy) - m.robot.radius
 
     def _velocity_period(
         self,
@@ -473,19 +512,22 @@ class _Simulation:
         touched a wall, box or the moving box at the end of each step (bool (n_steps, m), all false when
         ``contacts`` is false, the clock still advancing)."""
         m = self.map
-        poses = _drive(state, v, omega, self._alpha, m.time_step, n_steps)
+        xy = _drive(state, v, omega, self._alpha, m.time_step, n_steps)
         touched = np.zeros((n_steps, len(state)), dtype=bool)
         # only robots that could reach a box within the period are tested: clearance within what robot and box
         # can travel meanwhile, plus a margin
-        box_speed = math.hypot(*m.moving_obstacle.velocity) if self.moving_obstacle else 0.0
-        near = np.flatnonzero(clearance <= n_steps * m.time_step * (m.robot.v_max + box_speed) + _NEAR_MARGIN)
+        near = (clearance <= n_steps * m.time_step * (m.robot.v_max + self._box_speed) + _NEAR_MARGIN).nonzero()[0]
+        move = contacts and self._scene.moving >= 0
+        if not move and not (contacts and len(near)):
+            self._steps += n_steps
+            return touched
         for j in range(n_steps):
-            if contacts and self._scene.moving >= 0:
+            if move:
                 # pybullet's box kept where it is, for the scene's ray casts and contacts (the tests' oracles)
                 _move_box(self._client, m, self._scene, self._steps)
             self._steps += 1  # the moving box where it is at the end of the step
             if contacts and len(near):
-                touched[j, near] = touching(self._contact_boxes_now(), poses[j, near, :2], m.robot.radius)
+                touched[j, near] = touching(self._contact_boxes_now(), xy[j, near], m.robot.radius)
         return touched
 
     def close(self) -> None:
@@ -614,6 +656,7 @@ class World(_Simulation):
         self._state = np.array([[*pose, 0.0, 0.0]])
         self._command = (0.0, 0.0)
         self._steps = 0
+        self._boxes = None
         self._contact_now = False
         self._contact_steps = 0
         self._scan_cache = None
@@ -833,6 +876,7 @@ class MultiRobotWorld(_Simulation):
         # velocity drive: x, y, theta, v, omega of every robot (n, 5)
         self._kinematics = np.column_stack([starts, np.zeros((n, 2))])
         self._active = np.arange(n)
+        self._noisy: tuple | None = None
         self._body_index = {r.body: i for i, r in enumerate(self._robots)}
         # Each noisy robot's standard normals, drawn ahead from its generator in blocks and taken in order
         # (sigma * z is what rng.normal(0, sigma) returns), so a batch's noise is drawn without a loop per robot.
@@ -844,6 +888,7 @@ class MultiRobotWorld(_Simulation):
         self._command = np.zeros((n, 2))
         self._contact_steps = np.zeros(n, dtype=int)
         self._steps = 0
+        self._boxes = None
         self._state_step = -1
         self._state = np.empty((0, 5))
         self._clearance: np.ndarray | None = None
@@ -877,22 +922,29 @@ class MultiRobotWorld(_Simulation):
                 pb.removeBody(self._robots[int(i)].body, physicsClientId=self._client)
         self._active = np.setdiff1d(self._active, idx)
         self._state_step = -1
+        self._noisy = None
 
     def step(self, v, omega) -> None:
         """Hold the commands (one per active robot, clipped as :meth:`World.step` clips) for one command period."""
         if self._client < 0:
             raise RuntimeError("MultiRobotWorld is closed")
         c, m, scene, act = self._client, self.map, self._scene, self._active
-        v, omega = _clip_commands(m, np.broadcast_to(v, act.shape), np.broadcast_to(omega, act.shape))
-        touched = np.zeros(self.n_robots, dtype=bool)
-        index = self._body_index
+        if not (isinstance(v, np.ndarray) and v.shape == act.shape):
+            v = np.broadcast_to(v, act.shape)
+        if not (isinstance(omega, np.ndarray) and omega.shape == act.shape):
+            omega = np.broadcast_to(omega, act.shape)
+        v, omega = _clip_commands(m, v, omega)
         if self.drive == "velocity":
-            state = self._kinematics[act]
-            touched = self._velocity_period(state, self.clearance(), v, omega, self.steps_per_command)
+            clearance = self.clearance()
+            # this instant's state (a copy of the active robots' rows) moved in place, then put back
+            state = self._true_state()
+            self._state_step = -1
+            touched = self._velocity_period(state, clearance, v, omega, self.steps_per_command)
             self._contact_steps[act] += touched.sum(axis=0)
             self._kinematics[act] = state
-            self._state_step = -1
             return
+        touched = np.zeros(self.n_robots, dtype=bool)
+        index = self._body_index
         changed = (v != self._command[act, 0]) | (omega != self._command[act, 1])
         for i, vi, wi in zip(act[changed].tolist(), v[changed], omega[changed]):
             _set_wheels(c, self._robots[i], m, vi, wi)
@@ -941,24 +993,37 @@ class MultiRobotWorld(_Simulation):
     def odometry(self) -> np.ndarray:
         """Odometry (m, 5) of the active robots, each with its own noise draw, as :meth:`World.odometry`."""
         odo = self._true_state().copy()
-        sigma = self.odometry_noise[self._active]
-        rows = np.flatnonzero(sigma > 0)
+        rows, ids, sigma = self._noisy_rows()[0]
         if len(rows):
-            z = self._standard_normals(self._active[rows], 2)
-            odo[rows, 3] += sigma[rows] * z[:, 0]
-            odo[rows, 4] += sigma[rows] * z[:, 1]
+            z = self._standard_normals(ids, 2)
+            odo[rows, 3] += sigma * z[:, 0]
+            odo[rows, 4] += sigma * z[:, 1]
         return odo
+
+    def _noisy_rows(self) -> tuple[tuple[np.ndarray, np.ndarray, np.ndarray], ...]:
+        """For odometry and depth: the rows (into :attr:`active`) of the robots with that noise, their indices
+        and noise std (kept until the active robots change)."""
+        if self._noisy is None:
+            act = self._active
+            out = []
+            for noise in (self.odometry_noise, self.depth_noise):
+                sigma = noise[act]
+                rows = (sigma > 0).nonzero()[0]
+                out.append((rows, act[rows], sigma[rows]))
+            self._noisy = tuple(out)
+        return self._noisy
 
     def depth_scan(self) -> np.ndarray:
         """Scans (m, n_rays) of the active robots [m], noise and clipping as :meth:`World.depth_scan`; the ray
         angles are :attr:`angles`. Every call draws new noise."""
         ranges, hit = cast_rays(self.map, self._scan_boxes_now(), self._true_state()[:, :3], self._cos_sin)
-        sigma = self.depth_noise[self._active]
-        rows = np.flatnonzero(sigma > 0)
+        rows, ids, sigma = self._noisy_rows()[1]
         if len(rows):
-            z = self._standard_normals(self._active[rows], self.n_rays)
-            ranges[rows] = np.where(hit[rows], ranges[rows] + sigma[rows, None] * z, ranges[rows])
-        return np.clip(ranges, self.map.sensor.range_min, self.map.sensor.range_max)
+            z = self._standard_normals(ids, self.n_rays)
+            ranges[rows] = np.where(hit[rows], ranges[rows] + sigma[:, None] * z, ranges[rows])
+        # np.clip's values (ranges are never NaN) by its two ufuncs, in place
+        s = self.map.sensor
+        return np.minimum(np.maximum(ranges, s.range_min, out=ranges), s.range_max, out=ranges)
 
     def _standard_normals(self, robots: np.ndarray, k: int) -> np.ndarray:
         """The next ``k`` standard normals (len(robots), k) of each noisy robot's stream, in the order its

@@ -70,8 +70,10 @@ class LikelihoodField:
             i = np.clip(np.rint(i / self.resolution), 0, ny - 1).astype(np.intp)
             return i * nx + j
         # the same steps in place, one temporary per axis: the particle filter asks for (robots, particles, beams)
-        j = np.clip(np.rint(np.divide(j, self.resolution, out=j), out=j), 0, nx - 1, out=j).astype(np.intp)
-        i = np.clip(np.rint(np.divide(i, self.resolution, out=i), out=i), 0, ny - 1, out=i).astype(np.intp)
+        # (np.clip's values by its two ufuncs)
+        for a, most in ((j, nx - 1), (i, ny - 1)):
+            np.minimum(np.maximum(np.rint(np.divide(a, self.resolution, out=a), out=a), 0, out=a), most, out=a)
+        j, i = j.astype(np.intp), i.astype(np.intp)
         return np.add(np.multiply(i, nx, out=i), j, out=i)
 
     def distance(self, points: np.ndarray) -> np.ndarray:
@@ -84,7 +86,11 @@ def scan_points(poses: np.ndarray, ranges: np.ndarray, angles: np.ndarray) -> np
     """World points (n, n_rays, 2) [m] of scans ``ranges`` (n, n_rays) [m] at ray ``angles`` (n_rays,) [rad, robot
     frame] taken from ``poses`` (n, 3): x, y [m], theta [rad]."""
     a = poses[:, 2, None] + angles[None, :]
-    return np.stack([poses[:, 0, None] + ranges * np.cos(a), poses[:, 1, None] + ranges * np.sin(a)], axis=-1)
+    along = ranges * np.cos(a)
+    out = np.empty((*along.shape, 2))
+    np.add(poses[:, 0, None], along, out=out[..., 0])
+    np.add(poses[:, 1, None], ranges * np.sin(a), out=out[..., 1])
+    return out
 
 
 def nearest_reading(m: Map, ranges: np.ndarray, angles: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

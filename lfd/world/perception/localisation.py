@@ -124,6 +124,8 @@ class ParticleFilter:
         self.field = LikelihoodField(map) if field is None else field
         self.n_robots = 0
         self._tables: dict[float, np.ndarray] = {}
+        # the resampling's constants: particle steps, least and most roughening, kernel bandwidth
+        self._jitter: tuple | None = None
 
     def reset(self, starts, seeds, *, odometry_noise=0.0, depth_noise=0.0, spread=None) -> None:
         """A cloud per robot around its start pose (n, 3) [m, m, rad], drawn from the robot's stream ``seeds``
@@ -156,7 +158,9 @@ class ParticleFilter:
             return
         cfg = self.settings
         p = cfg.n_particles
-        draws = np.stack([self._rngs[i].standard_normal((p, 2)) for i in robots.tolist()])
+        draws = np.empty((len(robots), p, 2))
+        for row, i in enumerate(robots.tolist()):
+            self._rngs[i].standard_normal((p, 2), out=draws[row])
         sigma = cfg.motion_noise * self.odometry_noise[robots]
         v = np.asarray(v, float)[:, None] + np.maximum(sigma, cfg.motion_floor[0])[:, None] * draws[..., 0]
         w = np.asarray(omega, float)[:, None] + np.maximum(sigma, cfg.motion_floor[1])[:, None] * draws[..., 1]
@@ -164,12 +168,20 @@ class ParticleFilter:
         # the exact arc of a held (v, ω), as the dead reckoning of lfd.policies.unicycle.unicycle_step
         th0 = pts[..., 2]
         th1 = th0 + w * dt
-        small = np.abs(w) < 1e-9
-        ws = np.where(small, 1.0, w)
         c0, s0 = np.cos(th0), np.sin(th0)
-        dx = np.where(small, v * dt * c0, v / ws * (np.sin(th1) - s0))
-        dy = np.where(small, v * dt * s0, -v / ws * (np.cos(th1) - c0))
-        self.particles[robots] = np.stack([pts[..., 0] + dx, pts[..., 1] + dy, wrap(th1)], axis=-1)
+        small = np.abs(w) < 1e-9
+        if small.any():
+            ws = np.where(small, 1.0, w)
+            dx = np.where(small, v * dt * c0, v / ws * (np.sin(th1) - s0))
+            dy = np.where(small, v * dt * s0, -v / ws * (np.cos(th1) - c0))
+        else:  # (the arcs np.where would choose everywhere)
+            dx = v / w * (np.sin(th1) - s0)
+            dy = -v / w * (np.cos(th1) - c0)
+        # the new poses written into the gathered rows, then back
+        pts[..., 0] += dx
+        pts[..., 1] += dy
+        pts[..., 2] = wrap(th1)
+        self.particles[robots] = pts
 
     def update(self, robots, ranges, angles) -> None:
         """Weigh the clouds of ``robots`` (m,) by their scans ``ranges`` (m, n_rays) [m] at ray ``angles``
@@ -195,20 +207,19 @@ class ParticleFilter:
         loglik = np.empty(pts.shape[:2])
         # each robot's beam log-likelihood of every cell, tabulated once per depth noise (one or two values)
         noises = self.depth_noise[robots]
-        for noise in np.unique(noises).tolist():
-            table = self._table(noise)
-            if noises[0] == noise and np.all(noises == noise):
-                loglik[:] = np.sum(np.where(valid[:, None, :], table[cells], 0.0), axis=2)
-                break
-            rows = np.flatnonzero(noises == noise)
-            loglik[rows] = np.sum(np.where(valid[rows, None, :], table[cells[rows]], 0.0), axis=2)
+        if (noises == noises[0]).all():
+            loglik[:] = np.where(valid[:, None, :], self._table(float(noises[0]))[cells], 0.0).sum(axis=2)
+        else:
+            for noise in np.unique(noises).tolist():
+                rows = (noises == noise).nonzero()[0]
+                loglik[rows] = np.where(valid[rows, None, :], self._table(noise)[cells[rows]], 0.0).sum(axis=2)
         loglik *= cfg.beam_weight
         logw = self.log_weights[robots] + loglik
         logw = logw - logw.max(axis=1, keepdims=True)
         self.log_weights[robots] = logw
         w = self.weights(robots)
-        neff = 1.0 / np.sum(w * w, axis=1)
-        for row in np.flatnonzero(neff < cfg.resample_threshold * cfg.n_particles).tolist():
+        neff = 1.0 / (w * w).sum(axis=1)
+        for row in (neff < cfg.resample_threshold * cfg.n_particles).nonzero()[0].tolist():
             self._resample(int(robots[row]), w[row])
 
     def _table(self, noise: float) -> np.ndarray:
@@ -227,7 +238,12 @@ class ParticleFilter:
         """Systematic resampling of robot i's cloud (weights w (P,)), then the roughening jitter."""
         cfg, rng = self.settings, self._rngs[i]
         p = cfg.n_particles
-        positions = (rng.random() + np.arange(p)) / p
+        if self._jitter is None:
+            floor = np.array([cfg.jitter[0], cfg.jitter[0], cfg.jitter[1]])
+            ceiling = np.maximum(floor, np.array([cfg.jitter[2], cfg.jitter[2], cfg.jitter[3]]))
+            self._jitter = (np.arange(p), floor, ceiling, (4.0 / (p * 5.0)) ** (1.0 / 7.0))
+        steps, floor, ceiling, bandwidth = self._jitter
+        positions = (rng.random() + steps) / p
         cum = np.cumsum(w)
         cum[-1] = 1.0
         idx = np.minimum(np.searchsorted(cum, positions), p - 1)
@@ -236,10 +252,8 @@ class ParticleFilter:
         delta = old - mean
         delta[:, 2] = wrap(delta[:, 2])
         std = np.sqrt(np.sum(w[:, None] * delta * delta, axis=0))
-        floor = np.array([cfg.jitter[0], cfg.jitter[0], cfg.jitter[1]])
-        ceiling = np.maximum(floor, np.array([cfg.jitter[2], cfg.jitter[2], cfg.jitter[3]]))
-        bandwidth = (4.0 / (p * 5.0)) ** (1.0 / 7.0)
-        scale = np.clip(cfg.roughening * bandwidth * std, floor, ceiling)
+        # np.clip's values by its two ufuncs
+        scale = np.minimum(np.maximum(cfg.roughening * bandwidth * std, floor), ceiling)
         pts = old[idx] + rng.standard_normal((p, 3)) * scale
         pts[:, 2] = wrap(pts[:, 2])
         self.particles[i] = pts
@@ -250,17 +264,18 @@ class ParticleFilter:
     def weights(self, robots) -> np.ndarray:
         """Normalised weights (m, P) of the clouds of ``robots``."""
         w = np.exp(self.log_weights[np.asarray(robots, dtype=int)])
-        return w / np.sum(w, axis=1, keepdims=True)
+        return np.divide(w, w.sum(axis=1, keepdims=True), out=w)
 
     def estimate(self, robots) -> np.ndarray:
         """Pose estimates (m, 3) of ``robots``: the weighted mean position and the circular mean heading."""
         robots = np.asarray(robots, dtype=int)
         w = self.weights(robots)
         pts = self.particles[robots]
-        x = np.sum(w * pts[..., 0], axis=1)
-        y = np.sum(w * pts[..., 1], axis=1)
-        th = np.arctan2(np.sum(w * np.sin(pts[..., 2]), axis=1), np.sum(w * np.cos(pts[..., 2]), axis=1))
-        return np.column_stack([x, y, th])
+        out = np.empty((len(robots), 3))
+        out[:, 0] = (w * pts[..., 0]).sum(axis=1)
+        out[:, 1] = (w * pts[..., 1]).sum(axis=1)
+        np.arctan2((w * np.sin(pts[..., 2])).sum(axis=1), (w * np.cos(pts[..., 2])).sum(axis=1), out=out[:, 2])
+        return out
 
     def spread(self, robots) -> np.ndarray:
         """Weighted std (m, 2) of the clouds' positions [m] (how sure each filter is)."""

@@ -125,11 +125,21 @@ class Tracks:
     def boxes(self, grow: float = 0.0) -> np.ndarray:
         """Footprints (n, m, 4) as xmin, xmax, ymin, ymax [m], each side moved out by ``grow`` [m] plus two
         standard deviations of the centre, at most :data:`MAX_SPREAD` (nan for empty slots)."""
-        spread = np.minimum(2.0 * np.sqrt(np.maximum(self.position_var, 0.0)), MAX_SPREAD)
-        h = self.half_size + grow + spread
-        c = self.position
-        out = np.stack([c[..., 0] - h[..., 0], c[..., 0] + h[..., 0], c[..., 1] - h[..., 1], c[..., 1] + h[..., 1]], -1)
-        return np.where(self.valid[..., None], out, np.nan)
+        # made once per grow (the policies ask again within a command), a copy handed out each time
+        made = self.__dict__.setdefault("_boxes", {})
+        out = made.get(grow)
+        if out is None:
+            spread = np.minimum(2.0 * np.sqrt(np.maximum(self.position_var, 0.0)), MAX_SPREAD)
+            h = self.half_size + grow + spread
+            c = self.position
+            out = np.empty((*self.valid.shape, 4))
+            np.subtract(c[..., 0], h[..., 0], out=out[..., 0])
+            np.add(c[..., 0], h[..., 0], out=out[..., 1])
+            np.subtract(c[..., 1], h[..., 1], out=out[..., 2])
+            np.add(c[..., 1], h[..., 1], out=out[..., 3])
+            out[~self.valid] = np.nan
+            made[grow] = out
+        return out.copy()
 
 
 def no_tracks(n: int, m: int = 1, source: str = "scan") -> Tracks:
@@ -229,6 +239,14 @@ class Tracker:
         k, n_rays = ranges.shape
         pts = scan_points(poses, ranges, angles)
         free = self._unexplained(pts, ranges)
+        if not free.any():  # no segment (what the steps below give then)
+            return (
+                np.full((k, 1, 2), np.nan),
+                np.full((k, 1, 2), np.nan),
+                np.full((k, 1), np.inf),
+                np.zeros((k, 1), bool),
+                free,
+            )
         step = np.zeros((k, n_rays))
         step[:, 1:] = np.hypot(*(pts[:, 1:] - pts[:, :-1]).transpose(2, 0, 1))
         joined = np.zeros((k, n_rays), bool)
@@ -400,9 +418,10 @@ class Tracker:
         dt = (t - self.t[rows])[..., None]
         q = self.settings.acceleration_noise**2
         vv = self.p_vv[rows]
+        vel = self.vel[rows]
         return Tracks(
-            self.pos[rows] + self.vel[rows] * dt,
-            self.vel[rows].copy(),
+            self.pos[rows] + vel * dt,
+            vel,
             self.size[rows] / 2,
             self.p_pp[rows] + 2.0 * dt * self.p_pv[rows] + dt * dt * vv + q * dt**3 / 3.0,
             vv + q * dt,
