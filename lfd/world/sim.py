@@ -36,7 +36,6 @@ of code that touches a number.
 
 from __future__ import annotations
 
-import dataclasses
 import functools
 import math
 from pathlib import Path
@@ -45,7 +44,7 @@ from typing import NamedTuple
 import numpy as np
 
 from lfd.optional import lazy
-from lfd.world.geometry import BoxArrays, box_arrays, clearance, concatenate, touching
+from lfd.world.geometry import BoxArrays, box_arrays, clearance, touching
 from lfd.world.maps import DRIVES, Box, Map
 from lfd.world.scan import ScanBoxes, cast_rays, nearest_obstacle, ray_angles, scan_boxes, sense
 
