@@ -452,8 +452,9 @@ class DriveNode:
         c0 = time.perf_counter()
         onboard = self.onboard
         dt = ep.steps * self.map.time_step if ep.steps else 1.0 / self.map.command_rate
-        pose = onboard.localise(ROBOT_0, odo[None, :], dt, first=ep.last is None)
-        if scan is not None and scan[1] >= ep.t0 and scan[1] != ep.sensed:
+        new_scan = scan is not None and scan[1] >= ep.t0 and scan[1] != ep.sensed
+        pose = onboard.localise(ROBOT_0, odo[None, :], dt, first=ep.last is None, sensing=new_scan)
+        if new_scan:
             # a new scan: the particle filter and the tracker take it once, the policy has it until the next
             ep.sensed, ep.ranges, ep.angles = scan[1], scan[2], scan[3]
             d, b = nearest_reading(self.map, ep.ranges[None, :], ep.angles)

@@ -312,7 +312,7 @@ def odometry_msg(ns: int, odometry, frame: str, child: str, msg=None):
     """nav_msgs/Odometry of one robot's odometry (5,): x, y [m], theta [rad], v [m/s], ω [rad/s] (body twist);
     ``msg`` (one of these, reused every period: a message costs more to build than to send) is filled instead
     of a new one."""
-    x, y, theta, v, w = (float(a) for a in odometry)
+    x, y, theta, v, w = odometry.tolist() if isinstance(odometry, np.ndarray) else (float(a) for a in odometry)
     if msg is None:
         msg = nav_msgs.Odometry()
         msg.header.stamp = rospy.Time(0, 0)
@@ -363,9 +363,10 @@ def scan_ranges(msg, map: Map) -> tuple[np.ndarray, np.ndarray]:
     the map's sensor range."""
     s = map.sensor
     r = np.asarray(msg.ranges, dtype=float)
-    r = np.where(np.isneginf(r), s.range_min, np.where(np.isfinite(r), r, s.range_max))
+    r = np.where(r == -np.inf, s.range_min, np.where(np.isfinite(r), r, s.range_max))
     angles = float(msg.angle_min) + np.arange(len(r)) * float(msg.angle_increment)
-    return np.clip(r, s.range_min, s.range_max), angles
+    # np.clip's values (no NaN is left) by its two ufuncs, in place
+    return np.minimum(np.maximum(r, s.range_min, out=r), s.range_max, out=r), angles
 
 
 def nearest_of(msg, map: Map) -> tuple[int, float, float]:

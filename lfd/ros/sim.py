@@ -162,6 +162,28 @@ class _View:
         self._world = world
         self.scan: np.ndarray | None = None
         self.scan_step = -1
+        # what the loop reads every period, looked up once (the world was just reset: these stay for the episode)
+        self.map, self.starts, self.angles = world.map, world.starts, world.angles
+        self.moving_obstacle, self.command_period = world.moving_obstacle, world.command_period
+        self.odometry_noise, self.depth_noise = world.odometry_noise, world.depth_noise
+        self.odometry, self.poses, self.clearance = world.odometry, world.poses, world.clearance
+        self.step, self.retire = world.step, world.retire
+
+    @property
+    def time(self) -> float:
+        return self._world.time
+
+    @property
+    def active(self) -> np.ndarray:
+        return self._world.active
+
+    @property
+    def had_contact(self) -> np.ndarray:
+        return self._world.had_contact
+
+    @property
+    def contact_steps(self) -> np.ndarray:
+        return self._world.contact_steps
 
     def __getattr__(self, name):
         return getattr(self._world, name)
