@@ -248,8 +248,10 @@ def _closed_loop(
         d = np.where(tracks.valid, d, np.inf)
         j = np.argmin(d, axis=1)
         rows = np.arange(len(j))
-        out = np.column_stack([tracks.position[rows, j], tracks.velocity[rows, j]])
-        return np.where(np.isfinite(d[rows, j])[:, None], out, np.nan)
+        out = np.empty((len(j), 4))
+        out[:, :2], out[:, 2:] = tracks.position[rows, j], tracks.velocity[rows, j]
+        out[~np.isfinite(d[rows, j])] = np.nan
+        return out
 
     def finish(rows: np.ndarray, poses: np.ndarray, clearance: np.ndarray) -> None:
         """The last trace row of robots whose run ends now: at rest, as sensed last."""
@@ -862,7 +864,7 @@ class _Together:
         v, w, phase = np.empty(n), np.empty(n), np.full(n, float(obs.t))
         who = self.owner[obs.robots]
         for j, policy in enumerate(self.policies):
-            rows = np.flatnonzero(who == j)
+            rows = (who == j).nonzero()[0]
             if not len(rows):
                 continue  # all its robots are done: a world of its own would have ended
             part = Observation(
