@@ -101,7 +101,8 @@ def clearance(boxes: BoxArrays, arena_size, xy: np.ndarray) -> np.ndarray:
     (negative inside a box): :meth:`lfd.world.maps.Map.clearance` with the same arithmetic, all boxes at once."""
     w, h = arena_size
     x, y = xy[:, 0], xy[:, 1]
-    walls = np.minimum.reduce([x, w - x, y, h - y])
+    # np.minimum.reduce of the four, in its order, without stacking them
+    walls = np.minimum(np.minimum(np.minimum(x, w - x), y), h - y)
     if len(boxes.cx) == 0:
         return walls
     lx, ly = _local(boxes, xy)
@@ -182,7 +183,10 @@ def cast_rays(
             far = np.fmin(np.fmax(ax, bx), np.fmax(ay, by))
             crosses = (near <= far) & (far >= start) & (near <= reach)
             value = np.where(crosses, np.maximum(near, start), np.inf)
-            first = np.flatnonzero(np.concatenate([[True], i[1:] != i[:-1]]))
+            new = np.empty(len(i), bool)
+            new[0] = True
+            np.not_equal(i[1:], i[:-1], out=new[1:])
+            first = new.nonzero()[0]
             rows = i[first]
             best[rows] = np.minimum(best[rows], np.minimum.reduceat(value, first, axis=0))
     return best
