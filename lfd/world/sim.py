@@ -465,10 +465,7 @@ class _Simulation:
         if not self.moving_obstacle:
             return self._static_boxes[kind]
         if self._boxes is None or self._boxes[0] != self._steps:
-            box = self.moving_box()
-            # box_arrays' numbers of the moving box (as tall as pybullet has it)
-            column = [*box.center, *box.half_extents, math.cos(box.yaw), math.sin(box.yaw)]
-            self._boxes = (self._steps, column, [None, None, None])
+            self._boxes = (self._steps, self._moving_column(self.map.moving_obstacle.center_at(self.time)), [None] * 3)
         _, column, made = self._boxes
         if made[kind] is None:
             boxes = self._static_boxes[kind]
@@ -480,6 +477,14 @@ class _Simulation:
                 boxes = BoxArrays(*arr)
             made[kind] = boxes
         return made[kind]
+
+    def _moving_column(self, centre) -> list[float]:
+        """:func:`lfd.world.geometry.box_arrays`' numbers (centre, half extents, cos and sin of the yaw) of the
+        moving box centred at ``centre`` (2,), as the Box of ``MovingObstacle.box_at`` gives them."""
+        hx, hy = self.map.moving_obstacle.size[0] / 2, self.map.moving_obstacle.size[1] / 2
+        x, y = float(centre[0]), float(centre[1])
+        xmin, xmax, ymin, ymax = x - hx, x + hx, y - hy, y + hy
+        return [(xmin + xmax) / 2, (ymin + ymax) / 2, (xmax - xmin) / 2, (ymax - ymin) / 2, 1.0, 0.0]
 
     def _scan_boxes_now(self) -> ScanBoxes:
         """The boxes a scan can hit now: walls, obstacles and the moving box where pybullet has it."""
@@ -520,12 +525,26 @@ class _Simulation:
         if not move and not (contacts and len(near)):
             self._steps += n_steps
             return touched
+        if move:
+            # where the moving box is at the end of each step, as MovingObstacle.center_at gives it for each time
+            mo, dt = m.moving_obstacle, m.time_step
+            centres = mo.center_at((self._steps + 1 + np.arange(n_steps)) * dt)
         for j in range(n_steps):
             if move:
-                # pybullet's box kept where it is, for the scene's ray casts and contacts (the tests' oracles)
-                _move_box(self._client, m, self._scene, self._steps)
+                # pybullet's box kept where it is, for the scene's ray casts and contacts (the tests' oracles), as
+                # _move_box puts it
+                if mo.t_start <= (self._steps + 1) * dt <= mo.t_end + dt:
+                    c = centres[j]
+                    pb.resetBasePositionAndOrientation(
+                        self._scene.moving,
+                        [c[0], c[1], self._scene.moving_height / 2],
+                        [0, 0, 0, 1],
+                        physicsClientId=self._client,
+                    )
             self._steps += 1  # the moving box where it is at the end of the step
             if contacts and len(near):
+                if move:
+                    self._boxes = (self._steps, self._moving_column(centres[j]), [None] * 3)
                 touched[j, near] = touching(self._contact_boxes_now(), xy[j, near], m.robot.radius)
         return touched
 
