@@ -445,11 +445,18 @@ def _run_tasks(tasks: list[dict], keys: list, scheduler, progress) -> list[dict]
             for key in ("map", "policy"):
                 if id(task[key]) not in shared:
                     shared[id(task[key])] = client.scatter(task[key], broadcast=True, hash=False)
+        # The chunks dealt round the workers as they are now (a hint: any worker may take a chunk later), so that
+        # every worker starts at once instead of the scheduler learning from the first chunks how long one takes.
+        workers = sorted(client.scheduler_info()["workers"]) or [None]
         futures = [
             client.submit(
-                run_chunk, {**task, "map": shared[id(task["map"])], "policy": shared[id(task["policy"])]}, pure=False
+                run_chunk,
+                {**task, "map": shared[id(task["map"])], "policy": shared[id(task["policy"])]},
+                pure=False,
+                workers=None if workers[i % len(workers)] is None else [workers[i % len(workers)]],
+                allow_other_workers=True,
             )
-            for task in tasks
+            for i, task in enumerate(tasks)
         ]
         index = {f.key: i for i, f in enumerate(futures)}
         out: list = [None] * len(tasks)
