@@ -248,6 +248,52 @@ class WSAQF:
         s = np.einsum("nj,lij,ni->nl", z, P, z) - z @ np.einsum("lij,lj->li", P, mu).T  # (n, L)
         return np.einsum("ni,ij,nj->n", z, P0, z) + np.sum(_switch_value(s, float(self.smooth)), axis=1)
 
+    def _terms(self) -> tuple:
+        """The fitted arrays and what :meth:`_value` and :meth:`_value_grad` make of them at every call (P_l μ_l
+        and its transposed view, δ), made once per set of fitted arrays: a fit, a load or arrays assigned anew
+        (the cache is keyed by the arrays' identity)."""
+        t = self.__dict__.get("_terms_cache")
+        if t is None or t[0] is not self.P0_ or t[1] is not self.P_ or t[2] is not self.centers_ or t[3] != self.smooth:
+            Pmu = np.einsum("lij,lj->li", self.P_, self.centers_)
+            t = (self.P0_, self.P_, self.centers_, self.smooth, Pmu, Pmu.T, Pmu[None], float(self.smooth))
+            self._terms_cache = t
+        return t
+
+    def _v(self, X: np.ndarray) -> np.ndarray:
+        """V (n,) of positions X (n, d) [data units], unchecked: :meth:`__call__`'s arithmetic."""
+        P0, P, _, _, _, PmuT, _, delta = self._terms()
+        z = X - self.target_
+        z /= self.scale_
+        s = np.einsum("nj,lij,ni->nl", z, P, z)
+        s -= z @ PmuT
+        # ψ(s) of _switch_value, in place
+        np.maximum(s, 0.0, out=s)
+        if delta <= 0:
+            s *= s
+        else:
+            s = np.divide(s**3, s + delta, out=s)
+        V = np.einsum("ni,ij,nj->n", z, P0, z)
+        V += s.sum(axis=1)
+        return V
+
+    def _v_grad(self, X: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """V (n,) and ∇V (n, d) [data units], unchecked: :meth:`value_and_gradient`'s arithmetic."""
+        P0, P, _, _, Pmu, PmuT, Pmu_row, delta = self._terms()
+        z = X - self.target_
+        z /= self.scale_
+        Pz = np.einsum("lij,nj->nli", P, z)  # (n, L, d)
+        s = np.einsum("nli,ni->nl", Pz, z)
+        s -= z @ PmuT
+        psi, dpsi = _switch(s, delta)
+        V = np.einsum("ni,ij,nj->n", z, P0, z)
+        V += psi.sum(axis=1)
+        Pz *= 2.0
+        Pz -= Pmu_row
+        G = 2.0 * z @ P0
+        G += np.einsum("nl,nli->ni", dpsi, Pz)
+        G /= self.scale_
+        return V, G
+
     def _value_grad(self, z, P0, P, mu):
         """V (n,) and ∇V (n, d) in scaled coordinates z (n, d)."""
         Pz = np.einsum("lij,nj->nli", P, z)  # (n, L, d)
@@ -330,14 +376,11 @@ class WSAQF:
 
     def value_and_gradient(self, X) -> tuple[np.ndarray, np.ndarray]:
         """V(x) (n,) and ∇V(x) (n, d) in the data's units (V of ``(x − x*) / scale_``)."""
-        X = self._check_X(X)
-        V, G = self._value_grad((X - self.target_) / self.scale_, self.P0_, self.P_, self.centers_)
-        return V, G / self.scale_
+        return self._v_grad(self._check_X(X))
 
     def __call__(self, X) -> np.ndarray:
         """V(x) (n,)."""
-        X = self._check_X(X)
-        return self._value((X - self.target_) / self.scale_, self.P0_, self.P_, self.centers_)
+        return self._v(self._check_X(X))
 
     def constraints(self) -> dict[str, dict]:
         """The conditions of the module docstring with their values (slack ≥ 0 when they hold)."""
@@ -539,27 +582,47 @@ class CLFDM:
     def unconstrained(self, X) -> np.ndarray:
         """f̂(x) (n, d): the GMR velocity, speed-capped, blended into the sink ``−λ e`` near the target."""
         self._check_fitted()
-        X = np.atleast_2d(np.asarray(X, dtype=float))
+        return self._unconstrained(np.atleast_2d(np.asarray(X, dtype=float)))
+
+    def _unconstrained(self, X: np.ndarray) -> np.ndarray:
+        """:meth:`unconstrained` of positions X (n, d) as floats (the GMR checks them)."""
         f = self.gmr_.predict_mean(X)
-        speed = np.linalg.norm(f, axis=1, keepdims=True)
-        f = f * np.minimum(1.0, self.max_speed_ / np.maximum(speed, 1e-300))
+        # |f| as np.linalg.norm(f, axis=1, keepdims=True) makes it
+        speed = f * f
+        speed = np.sqrt(np.add.reduce(speed, axis=1, keepdims=True), out=speed[:, :1])
+        np.maximum(speed, 1e-300, out=speed)
+        np.divide(self.max_speed_, speed, out=speed)
+        f *= np.minimum(1.0, speed, out=speed)
         r0 = self.blend_radius * self.lyapunov_.scale_
         if r0 > 0:
             e = X - self.target_
-            alpha = -np.expm1(-np.sum(e * e, axis=1) / r0**2)[:, None]
+            alpha = e * e
+            alpha = alpha.sum(axis=1)
+            np.negative(alpha, out=alpha)
+            alpha /= r0**2
+            np.expm1(alpha, out=alpha)
+            np.negative(alpha, out=alpha)
+            alpha = alpha[:, None]
             f = alpha * f - (1.0 - alpha) * self.target_rate_ * e
         return f
 
     def predict(self, X) -> np.ndarray:
         """The corrected velocity ``f̂ + u`` (n, d) (module docstring)."""
         self._check_fitted()
-        X = np.atleast_2d(np.asarray(X, dtype=float))
-        f = self.unconstrained(X)
-        V, G = self.lyapunov_.value_and_gradient(X)
-        excess = np.sum(G * f, axis=1) + self.decrease(X, V)
-        g2 = np.sum(G * G, axis=1)
+        return self._predict(np.atleast_2d(np.asarray(X, dtype=float)))
+
+    def _predict(self, X: np.ndarray) -> np.ndarray:
+        """:meth:`predict` of positions X (n, d) as floats: the GMR checks them, the rest is unchecked."""
+        f = self._unconstrained(X)
+        V, G = self.lyapunov_._v_grad(X)
+        excess = G * f
+        excess = excess.sum(axis=1)
+        excess += self._decrease(X, V)
+        g2 = G * G
+        g2 = g2.sum(axis=1)
         fix = np.where(excess > 0, excess / np.where(g2 > 0, g2, 1.0), 0.0)
-        return f - fix[:, None] * G
+        fix = fix[:, None] * G
+        return np.subtract(f, fix, out=fix)
 
     def decrease(self, X, V=None) -> np.ndarray:
         """ρ(x) (n,) [1/s]: the least rate at which the corrected flow decreases V, ``V̇ ≤ −ρ(x)``.
@@ -572,6 +635,13 @@ class CLFDM:
             kappa = 1.0 / self.lyapunov_.scale_ if self.kappa is None else float(self.kappa)
             return float(self.rho0) * -np.expm1(-kappa * np.linalg.norm(X - self.target_, axis=1))
         return self.rate_at(X) * (self.lyapunov_(X) if V is None else V)
+
+    def _decrease(self, X: np.ndarray, V: np.ndarray) -> np.ndarray:
+        """:meth:`decrease` of positions X (n, d) as floats and V (n,) float64 at X."""
+        if self.rho0 is None and self.target_rate_ == self.rate_ and self.far_rate_ == self.rate_:
+            # rate_at's λ(x) is rate_ everywhere: rate_ · V, the products of np.full(n, rate_) · V
+            return self.rate_ * V
+        return self.decrease(X, V)
 
     def rate_at(self, X) -> np.ndarray:
         """λ(x) (n,) [1/s]: ``rate_`` along the demonstrations, ``target_rate_`` near the target, ``far_rate_``
@@ -648,7 +718,8 @@ class CLFDM:
         out = np.empty((n + 1,) + x.shape)
         out[0] = x
         pull = np.zeros((n, len(x)))
-        f, V = self.predict, self.lyapunov_
+        self.lyapunov_._check_X(x)
+        f, V = self._predict, self.lyapunov_._v
         decay = math.exp(-self.min_rate_ * float(dt))
         v_now = V(x)
         for i in range(n):
@@ -672,11 +743,17 @@ class CLFDM:
         """The points ``x* + c (x − x*)``, c ∈ (0, 1], on which V equals ``level`` (bisection on c)."""
         e = X - self.target_
         lo, hi = np.zeros(len(X)), np.ones(len(X))
+        V, target = self.lyapunov_._v, self.target_
+        c = np.empty(len(X))
+        c_col, point = c[:, None], np.empty_like(e)
         for _ in range(n_bisect):
-            c = 0.5 * (lo + hi)
-            above = self.lyapunov_(self.target_ + c[:, None] * e) > level
-            hi = np.where(above, c, hi)
-            lo = np.where(above, lo, c)
+            np.add(lo, hi, out=c)
+            c *= 0.5
+            np.multiply(c_col, e, out=point)
+            point += target
+            above = V(point) > level
+            np.copyto(hi, c, where=above)
+            np.copyto(lo, c, where=~above)
         return self.target_ + lo[:, None] * e
 
     # -------------------------------------------------------------- io

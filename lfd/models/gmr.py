@@ -46,6 +46,8 @@ _MAX_RANGE = 1e100
 _CHUNK = 2048
 # Smallest sum of the shifted densities of a query taken as is (see GMR._features).
 _SHIFT_FLOOR = 1e-280
+# The rounding allowance of the expanded log-densities (GMR._quadratic)
+_EIGHT_EPS = 8 * np.finfo(float).eps
 
 
 class GMRError(GMMError):
@@ -146,6 +148,7 @@ class GMR:
         self._A, self._A2, self._b, self._cond = A, A.reshape(K * do, di), b, cond
         self._cond_flat = cond.reshape(K, do * do)
         self._x_c, self._y_c = x_c, y_c
+        self._y_c_col = y_c[:, None]
         # predict_row's numbers as floats, per component: mu_i,k, W_k's rows, log-normaliser, A_k's rows, b_k, the
         # conditional's rows; einsum sums W_k d_k over j in two lanes where W_k's rows are contiguous, else (W from
         # eigh's transposed eigenvectors: its columns are) one by one
@@ -268,12 +271,22 @@ class GMR:
         used (else the direct (x - mu)^T S^-1 (x - mu)); ``check_rows``: some row's second moment could be large
         enough against the smallest conditional variance that its covariance must be checked (and maybe redone
         in the centred form)."""
-        m = float(np.maximum(X.max(axis=0) - self._x_c, self._x_c - X.min(axis=0)).max()) if len(X) else 0.0
-        mags = np.concatenate([[1.0], np.full(self._di, m), np.full(len(self._pairs), m * m)])
-        quadratic = bool(8 * np.finfo(float).eps * float((self._Q_abs @ mags).max()) < 1e-9)
+        m = self._spread(X)
         # sum_k h_k (tr S_k|i + |m_k(x)|^2) <= max_k (tr S_k|i + (|b_k| + ||A_k|| |x - x_c|)^2)
         bound = float(np.max(self._cond_trace + (self._b_norm + self._A_norm * m * math.sqrt(self._di)) ** 2))
-        return quadratic, bound > 1e9 * self._cond_floor
+        return self._quadratic(m), bound > 1e9 * self._cond_floor
+
+    def _spread(self, X: np.ndarray) -> float:
+        """The largest |x_j - x_c,j| of the queries (0 for none)."""
+        return float(np.maximum(X.max(axis=0) - self._x_c, self._x_c - X.min(axis=0)).max()) if len(X) else 0.0
+
+    def _quadratic(self, m: float) -> bool:
+        """``quadratic`` of :meth:`_precision_checks` for queries within m of the centre."""
+        mags = np.empty(self._nb)
+        mags[0] = 1.0
+        mags[1 : 1 + self._di] = m
+        mags[1 + self._di :] = m * m
+        return bool(_EIGHT_EPS * float((self._Q_abs @ mags).max()) < 1e-9)
 
     def _features(self, X: np.ndarray, second: bool, quadratic: bool, work: dict | None = None) -> np.ndarray:
         """h_k(x) times the basis functions [1, x_j, x_j x_l] of the centred inputs, stacked: (nb * K, n).
@@ -305,6 +318,13 @@ class GMR:
         for f in range(1, nb):
             np.multiply(h, basis[f], out=F[f * K : (f + 1) * K])
         return F
+
+    def _mean_work(self, n: int) -> dict:
+        """:meth:`_work`'s buffers for the means of one block of n queries: the basis, the mean's features (the
+        first (1 + d_in) K rows of ``F``, the same C layout) and the sums."""
+        basis = np.empty((self._nb, n))
+        basis[0] = 1.0
+        return dict(basis=basis, F=np.empty(((1 + self._di) * self._K, n)), total=np.empty(n))
 
     def _work(self, n: int) -> dict:
         """Buffers for blocks of up to n queries."""
@@ -378,6 +398,12 @@ class GMR:
     def predict_mean(self, X) -> np.ndarray:
         """Means only, shape (n, d_out)."""
         X = self._check_queries(X)
+        n = len(X)
+        if 0 < n <= _CHUNK:
+            # one block (a rollout's step): what the loop below does for it, with buffers of the mean's size
+            mean = self._Pm_all @ self._features(X, False, self._quadratic(self._spread(X)), self._mean_work(n))
+            mean += self._y_c_col
+            return mean.T.copy()
         means = np.empty((len(X), self._do))
         quadratic, _ = self._precision_checks(X)
         work = self._work(min(len(X), _CHUNK))

@@ -113,6 +113,32 @@ def project_lyapunov(A: np.ndarray, eps: float) -> np.ndarray:
     return np.einsum("kij,kj,klj->kil", v, w, v) + W
 
 
+def _logsumexp_columns(a: np.ndarray) -> np.ndarray:
+    """``scipy.special.logsumexp(a, axis=0, keepdims=True)`` (1, n) of a real float array a (K, n), bit for bit.
+
+    scipy's own operations in its order: the column's largest term left out of the sum of exponentials and added
+    back by ``log1p`` (ties counted in ``m``, ``log1p(s / m) + log m + max``), and its direct
+    ``log(sum(exp(a)))`` where that is not finite (a column of -inf, +inf or NaN); without its array-API dispatch
+    and the passes that cannot change a real result (the sign of a sum of exponentials, and so its NaN mask, is
+    never negative; s == 0 gives s / m == s for m >= 1, and m = 0 only in a NaN column, where s is NaN already):
+    ~25 numpy calls and wrappers fewer a call, which is most of the cost for the few hundred points of a
+    rollout step.
+    """
+    with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
+        a_max = a.max(axis=0, keepdims=True)
+        top = a == a_max
+        m = top.sum(axis=0, keepdims=True, dtype=float)
+        s = np.exp(np.where(top, -np.inf, a) - a_max).sum(axis=0, keepdims=True)
+        s /= m
+        out = np.log1p(s)
+        out += np.log(m)
+        out += a_max
+        finite = np.isfinite(out)
+        if not finite.all():
+            out = np.where(finite, out, np.log(np.exp(a).sum(axis=0, keepdims=True)))
+    return out
+
+
 # --------------------------------------------------------------------------------------------- the model
 class StableDS:
     """SEDS / LPV-DS: a globally exponentially stable mixture of linear systems, learned from demonstrations.
@@ -363,6 +389,11 @@ class StableDS:
         self._R = np.linalg.cholesky(self.P_).T
         g = self._gating
         self._logit0 = g.w + np.log(np.abs(np.diagonal(g.U, axis1=1, axis2=2))).sum(axis=1)
+        # predict's constants: the views its products were made with (the same strides, so the same BLAS calls)
+        self._logit0_col = self._logit0[:, None]
+        self._means_col = g.means[:, None, :]
+        self._U_T = np.swapaxes(g.U, 1, 2)
+        self._A_T = np.swapaxes(self.A_, 1, 2)
         # predict_row's numbers as lists of floats
         self._row = (self.target_.tolist(), g.means.tolist(), g.U.tolist(), self._logit0.tolist(), self.A_.tolist())
 
@@ -472,11 +503,12 @@ class StableDS:
         self._check_fitted()
         X = np.asarray(X, dtype=float)
         single = X.ndim == 1
-        X = np.atleast_2d(X)
+        if X.ndim < 2:
+            X = np.atleast_2d(X)
         d = self.target_.shape[0]
         if X.ndim != 2 or X.shape[1] != d:
             raise StableDSError(f"positions must have shape (n, {d}) or ({d},), got {np.shape(X)}")
-        if not np.all(np.isfinite(X)):
+        if not np.isfinite(X).all():
             raise StableDSError("positions hold non-finite values")
         return X, single
 
@@ -488,14 +520,23 @@ class StableDS:
     def responsibilities(self, X) -> np.ndarray:
         """Gating h_k(x), shape (n, K)."""
         X, _ = self._check_X(X)
-        return self._gating.responsibilities(X)
+        return self._responsibilities_t(X).T
+
+    def _responsibilities_t(self, X: np.ndarray) -> np.ndarray:
+        """h (K, n) of checked positions: :meth:`_Gating.responsibilities`' operations with the per-model
+        constants made once (:meth:`_prepare`)."""
+        u = np.matmul(X[None, :, :] - self._means_col, self._U_T)
+        u *= u
+        ell = self._logit0_col - 0.5 * u.sum(axis=2)
+        ell -= _logsumexp_columns(ell)
+        return np.exp(ell, out=ell)
 
     def predict(self, X) -> np.ndarray:
         """Velocities f(x) [units/s], shape (n, d) for X (n, d), or (d,) for one position."""
         X, single = self._check_X(X)
         e = X - self.target_
-        h = self._gating.responsibilities(X)
-        out = np.sum(h.T[:, :, None] * np.matmul(e[None], np.swapaxes(self.A_, 1, 2)), axis=0)
+        h = self._responsibilities_t(X)
+        out = (h[:, :, None] * np.matmul(e[None], self._A_T)).sum(axis=0)
         return out[0] if single else out
 
     def lyapunov_function(self, X) -> np.ndarray:
@@ -706,7 +747,7 @@ class _Gating:
 
     def responsibilities(self, X) -> np.ndarray:
         ell = self.logits(X)[0]
-        return np.exp(ell - logsumexp(ell, axis=0, keepdims=True)).T
+        return np.exp(ell - _logsumexp_columns(ell)).T
 
 
 def _em_gating(z, zd, K, reg_covar, seed):
@@ -829,7 +870,7 @@ class _SEDSProblem:
             return self._cache
         A, gating = self.unpack(theta)
         ell, delta, u = gating.logits(self.y)  # (K, n), (K, n, d), (K, n, d)
-        h = np.exp(ell - logsumexp(ell, axis=0, keepdims=True))  # (K, n)
+        h = np.exp(ell - _logsumexp_columns(ell))  # (K, n)
         g = np.matmul(self.y[None], np.swapaxes(A, 1, 2))  # A_k y_n, (K, n, d)
         err = np.sum(h[:, :, None] * g, axis=0) - self.yd
         We = err @ self.W
