@@ -102,6 +102,7 @@ along one of the two directions of P₀'s weakest axis there (so on the LASA fit
 
 from __future__ import annotations
 
+import functools
 import math
 import time
 from collections.abc import Sequence
@@ -222,12 +223,12 @@ class WSAQF:
 
     # -------------------------------------------------------------- parameters <-> matrices
     def _unpack(self, theta, d):
-        tril = np.tril_indices(d)
+        tril, eye = _tril_and_eye(d)
         m = len(tril[0])
         L0 = np.zeros((d, d))
         L0[tril] = theta[:m]
         P0 = L0 @ L0.T
-        P0 = P0 + self.p_floor * np.trace(P0) * np.eye(d)
+        P0 = P0 + self.p_floor * np.trace(P0) * eye
         P0 = P0 / np.trace(P0)  # V's scale is free: fix it
         rest = theta[m:].reshape(self.n_asymmetric, m + d)
         Ls = np.zeros((self.n_asymmetric, d, d))
@@ -878,6 +879,15 @@ class CLFDM:
         model.info_ = dict(meta.get("info", {}))
         model._prepare()
         return model
+
+
+@functools.cache
+def _tril_and_eye(d: int) -> tuple[tuple[np.ndarray, np.ndarray], np.ndarray]:
+    """``np.tril_indices(d)`` and ``np.eye(d)``, made once per d (the fit unpacks its parameters at every step)."""
+    tril, eye = np.tril_indices(d), np.eye(d)
+    for a in (*tril, eye):
+        a.flags.writeable = False
+    return tril, eye
 
 
 def _switch_value(s: np.ndarray, delta: float) -> np.ndarray:

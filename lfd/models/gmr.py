@@ -148,7 +148,7 @@ class GMR:
         self._A, self._A2, self._b, self._cond = A, A.reshape(K * do, di), b, cond
         self._cond_flat = cond.reshape(K, do * do)
         self._x_c, self._y_c = x_c, y_c
-        self._y_c_col = y_c[:, None]
+        self._x_c_col, self._y_c_col = x_c[:, None], y_c[:, None]
         # predict_row's numbers as floats, per component: mu_i,k, W_k's rows, log-normaliser, A_k's rows, b_k, the
         # conditional's rows; einsum sums W_k d_k over j in two lanes where W_k's rows are contiguous, else (W from
         # eigh's transposed eigenvectors: its columns are) one by one
@@ -196,6 +196,8 @@ class GMR:
             outer = aj[:, :, None] * al[:, None, :]
             Ps[1 + di + q] = outer + outer.transpose(0, 2, 1) if j != l else outer
         self._pairs = pairs
+        # the rows of basis that x_j x_l, l = j .. di - 1, fill (pairs are in that order)
+        self._pair_rows = [(j, 1 + di + pairs.index((j, j)), 1 + di + pairs.index((j, j)) + di - j) for j in range(di)]
         self._nb = len(Pm)
         # The means' matrix, (do, (1 + di) K): column block f = basis function f (the mean is affine in x).
         self._Pm_all = np.ascontiguousarray(Pm[: 1 + di].transpose(2, 0, 1).reshape(do, (1 + di) * K))
@@ -297,16 +299,16 @@ class GMR:
         nb = self._nb if second else 1 + di
         work = self._work(n) if work is None else work
         basis = work["basis"][:, :n]  # row 0 holds ones
-        np.subtract(X.T, self._x_c[:, None], out=basis[1 : 1 + di])
-        for q, (j, l) in enumerate(self._pairs):
-            np.multiply(basis[1 + j], basis[1 + l], out=basis[1 + di + q])
+        np.subtract(X.T, self._x_c_col, out=basis[1 : 1 + di])
+        for j, a, b in self._pair_rows:  # x_j x_l for every l >= j at once
+            np.multiply(basis[1 + j], basis[1 + j : 1 + di], out=basis[a:b])
         F = work["F"][: nb * K, :n]
         if quadratic:
             h = np.matmul(self._Q_shifted, basis, out=F[:K])
             np.exp(h, out=h)
             total = np.add.reduce(h, axis=0, out=work["total"][:n])
             # Below 1e-280 a component that matters could be subnormal (or all of them 0): shift by the max.
-            if total.min() < _SHIFT_FLOOR:
+            if np.minimum.reduce(total) < _SHIFT_FLOOR:
                 h = np.matmul(self._Q, basis, out=F[:K])
                 h -= h.max(axis=0)
                 np.exp(h, out=h)
@@ -315,8 +317,8 @@ class GMR:
             h *= total
         else:
             h = self._resp_t(X, out=F[:K])
-        for f in range(1, nb):
-            np.multiply(h, basis[f], out=F[f * K : (f + 1) * K])
+        # h times every basis function f >= 1 at once, into the rows f K .. (f + 1) K - 1 (a view: the rows split)
+        np.multiply(h, basis[1:nb, None, :], out=F[K:].reshape(nb - 1, K, n))
         return F
 
     def _mean_work(self, n: int) -> dict:

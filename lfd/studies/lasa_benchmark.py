@@ -195,19 +195,24 @@ def integrate_field(f: Callable, starts: np.ndarray, duration: float, dt: float)
     out = np.empty((n + 1,) + x.shape)
     out[0] = x
     alive = np.ones(len(x), bool)
+    every = True  # every trajectory alive: x itself is the batch, the step's end the new x
     with np.errstate(over="ignore", invalid="ignore"):
         for i in range(n):
-            xa = x[alive]
+            xa = x if every else x[alive]
             if len(xa):
                 k1 = f(xa)
                 k2 = f(xa + 0.5 * dt * k1)
                 k3 = f(xa + 0.5 * dt * k2)
                 k4 = f(xa + dt * k3)
                 new = xa + dt / 6.0 * (k1 + 2 * k2 + 2 * k3 + k4)
-                ok = np.all(np.isfinite(new), axis=1) & (np.abs(new).max(axis=1) < 1e12)
-                idx = np.flatnonzero(alive)
-                x[idx[ok]] = new[ok]
-                alive[idx[~ok]] = False
+                ok = np.isfinite(new).all(axis=1) & (np.abs(new).max(axis=1) < 1e12)
+                if every and ok.all():
+                    x = new
+                else:
+                    idx = np.flatnonzero(alive)
+                    x[idx[ok]] = new[ok]
+                    alive[idx[~ok]] = False
+                    every = False
             out[i + 1] = x
     return out
 
