@@ -4,6 +4,7 @@ import numpy as np
 import pytest
 from helpers import curved_demos
 from scipy.optimize import approx_fprime
+from scipy.special import logsumexp
 
 from lfd.io import LfdFileError
 from lfd.models import stable as S
@@ -23,6 +24,32 @@ def test_projection_is_feasible_and_nearest():
     for _ in range(200):
         B = project_lyapunov(Ap + 0.3 * rng.normal(size=Ap.shape), eps)
         assert np.all(np.linalg.norm(B - A, axis=(1, 2)) >= np.linalg.norm(Ap - A, axis=(1, 2)) - 1e-9)
+
+
+def test_logsumexp_columns_is_scipys_bit_for_bit():
+    """The gating's log-sum-exp is scipy's operations without its dispatch: the same bits, ties, infinities and NaN
+    included (the responsibilities, the SEDS fit and every rollout of a StableDS rest on it)."""
+    rng = np.random.default_rng(5)
+    for trial in range(400):
+        K, n = int(rng.integers(1, 9)), int(rng.integers(1, 20))
+        a = rng.normal(size=(K, n)) * 10.0 ** rng.uniform(-3, 3) - rng.uniform(0, 800)
+        kind = trial % 6
+        if kind == 1:  # ties, and a duplicated component
+            a[rng.integers(0, K, n), np.arange(n)] = a.max(axis=0)
+            a[-1] = a[0]
+        elif kind == 2:  # -inf entries and whole -inf columns
+            a[rng.random((K, n)) < 0.3] = -np.inf
+            a[:, rng.random(n) < 0.3] = -np.inf
+        elif kind == 3:
+            a[rng.random((K, n)) < 0.1] = np.inf
+        elif kind == 4:
+            a[rng.random((K, n)) < 0.1] = np.nan
+        elif kind == 5:
+            a *= 1e300
+        with np.errstate(all="ignore"):
+            expected = logsumexp(a, axis=0, keepdims=True)
+        got = S._logsumexp_columns(a)
+        assert got.shape == expected.shape and got.tobytes() == expected.tobytes(), (trial, a)
 
 
 @pytest.mark.parametrize("optimize_gating", [False, True])
