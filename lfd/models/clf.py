@@ -719,7 +719,7 @@ class CLFDM:
         out = np.empty((n + 1,) + x.shape)
         out[0] = x
         pull = np.zeros((n, len(x)))
-        self.lyapunov_._check_X(x)
+        self.lyapunov_._check_X(x)  # a start of the wrong shape: V's error, as before the unchecked paths below
         f, V = self._predict, self.lyapunov_._v
         decay = math.exp(-self.min_rate_ * float(dt))
         v_now = V(x)
