@@ -8,6 +8,7 @@ before their correlation is taken.
 from __future__ import annotations
 
 import numpy as np
+from numpy._core.umath import clip as _clip_ufunc  # type: ignore[attr-defined]  # (not in numpy's stubs)
 
 __all__ = [
     "dtw",
@@ -141,6 +142,11 @@ def rmse(a: np.ndarray, b: np.ndarray) -> float:
         raise ValueError(f"rmse needs equal shapes, got {a.shape} and {b.shape}")
     err = (a - b) ** 2
     return float(np.sqrt(err.reshape(len(a), -1).sum(axis=1).mean()))
+
+
+#: ``np.clip``'s values (NaN kept) by the ufunc it calls behind two layers of Python dispatch, which cost more than
+#: the clip itself of the few hundred numbers a command period has: the same loop, called directly (``out=`` too).
+clip = _clip_ufunc
 
 
 def wrap_angle(a):

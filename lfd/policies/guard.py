@@ -30,7 +30,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from lfd.policies.unicycle import clip, fhypot
+from lfd.metrics import clip
+from lfd.policies.unicycle import fhypot
 from lfd.world.maps import Box, Sensor
 from lfd.world.perception.tracking import Tracks
 

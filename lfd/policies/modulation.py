@@ -56,7 +56,8 @@ import math
 
 import numpy as np
 
-from lfd.policies.unicycle import clip, fclip, fhypot, fmax
+from lfd.metrics import clip
+from lfd.policies.unicycle import fclip, fhypot, fmax
 
 __all__ = [
     "modulation_matrices",

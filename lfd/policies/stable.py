@@ -34,6 +34,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from lfd.metrics import clip
 from lfd.models.gmr import GMR
 from lfd.models.mixture import Mixture
 from lfd.models.stable import StableDS
@@ -50,7 +51,7 @@ from lfd.policies.modulation import (
     side_reference_columns,
     side_reference_one,
 )
-from lfd.policies.unicycle import clip, fclip, fcos, fhypot, fmax, fmin, fsin
+from lfd.policies.unicycle import fclip, fcos, fhypot, fmax, fmin, fsin
 from lfd.world.maps import Sensor
 
 __all__ = ["StablePolicy", "StableSettings", "stable_from_mixture"]

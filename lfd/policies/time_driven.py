@@ -7,6 +7,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from lfd.metrics import clip
 from lfd.models.gmr import GMR
 from lfd.policies.base import (
     OBSTACLE_VIEW,
@@ -26,7 +27,7 @@ from lfd.policies.base import (
     wait_factor,
 )
 from lfd.policies.guard import Guard
-from lfd.policies.unicycle import Fusion, clip, fclip, fhypot, fmax, fmin, inv2
+from lfd.policies.unicycle import Fusion, fclip, fhypot, fmax, fmin, inv2
 
 #: The GMR outputs the metric can use.
 VARIABLES = ("position", "velocity", "goal_delta", "obstacle_distance")

@@ -52,13 +52,8 @@ from collections.abc import Sequence
 from typing import NamedTuple
 
 import numpy as np
-from numpy._core.umath import clip as _clip_ufunc
 
-from lfd.metrics import wrap_angle
-
-#: ``np.clip`` of a float array is this ufunc behind two layers of Python dispatch, which cost more than the clip
-#: of the few hundred numbers a command period has: the same loop, the same numbers, called directly.
-clip = _clip_ufunc
+from lfd.metrics import clip, wrap_angle
 
 
 class Term(NamedTuple):

@@ -33,6 +33,7 @@ import xmlrpc.client
 import numpy as np
 
 from lfd.data.sources.rosbag import yaw_from_quaternion
+from lfd.metrics import clip
 from lfd.optional import ROS_APT, lazy, require
 from lfd.world.maps import Map
 from lfd.world.scan import nearest_obstacle
@@ -365,8 +366,7 @@ def scan_ranges(msg, map: Map) -> tuple[np.ndarray, np.ndarray]:
     r = np.asarray(msg.ranges, dtype=float)
     r = np.where(r == -np.inf, s.range_min, np.where(np.isfinite(r), r, s.range_max))
     angles = float(msg.angle_min) + np.arange(len(r)) * float(msg.angle_increment)
-    # np.clip's values (no NaN is left) by its two ufuncs, in place
-    return np.minimum(np.maximum(r, s.range_min, out=r), s.range_max, out=r), angles
+    return clip(r, s.range_min, s.range_max, out=r), angles
 
 
 def nearest_of(msg, map: Map) -> tuple[int, float, float]:

@@ -43,6 +43,7 @@ from typing import NamedTuple
 
 import numpy as np
 
+from lfd.metrics import clip
 from lfd.optional import lazy
 from lfd.world.geometry import BoxArrays, box_arrays, clearance, touching
 from lfd.world.maps import DRIVES, Box, Map
@@ -320,20 +321,17 @@ def _clip_commands(m: Map, v, omega) -> tuple[np.ndarray, np.ndarray]:
         bad = int(np.argmax(~(ok_v & ok_omega).ravel()))
         raise ValueError(f"command must be finite, got v={v.ravel()[bad]!r}, omega={omega.ravel()[bad]!r}")
     r = m.robot
-    # np.clip's values (no NaN gets here) by its two ufuncs, without its wrapper
-    return (
-        np.minimum(np.maximum(v, -r.v_max), r.v_max),
-        np.minimum(np.maximum(omega, -r.omega_max), r.omega_max),
-    )
+    return clip(v, -r.v_max, r.v_max), clip(omega, -r.omega_max, r.omega_max)
 
 
-def _move_box(c: int, m: Map, scene: _Scene, step: int) -> None:
-    """Put the moving box where it is at the end of physics step ``step + 1``."""
+def _move_box(c: int, m: Map, scene: _Scene, step: int, centre=None) -> None:
+    """Put the moving box where it is at the end of physics step ``step + 1`` (``centre``: that place, where the
+    caller has it)."""
     mo = m.moving_obstacle
     dt = m.time_step
     t_next = (step + 1) * dt
     if mo.t_start <= t_next <= mo.t_end + dt:
-        centre = mo.center_at(t_next)
+        centre = mo.center_at(t_next) if centre is None else centre
         pb.resetBasePositionAndOrientation(
             scene.moving, [centre[0], centre[1], scene.moving_height / 2], [0, 0, 0, 1], physicsClientId=c
         )
@@ -527,20 +525,11 @@ class _Simulation:
             return touched
         if move:
             # where the moving box is at the end of each step, as MovingObstacle.center_at gives it for each time
-            mo, dt = m.moving_obstacle, m.time_step
-            centres = mo.center_at((self._steps + 1 + np.arange(n_steps)) * dt)
+            centres = m.moving_obstacle.center_at((self._steps + 1 + np.arange(n_steps)) * m.time_step)
         for j in range(n_steps):
             if move:
-                # pybullet's box kept where it is, for the scene's ray casts and contacts (the tests' oracles), as
-                # _move_box puts it
-                if mo.t_start <= (self._steps + 1) * dt <= mo.t_end + dt:
-                    c = centres[j]
-                    pb.resetBasePositionAndOrientation(
-                        self._scene.moving,
-                        [c[0], c[1], self._scene.moving_height / 2],
-                        [0, 0, 0, 1],
-                        physicsClientId=self._client,
-                    )
+                # pybullet's box kept where it is, for the scene's ray casts and contacts (the tests' oracles)
+                _move_box(self._client, m, self._scene, self._steps, centres[j])
             self._steps += 1  # the moving box where it is at the end of the step
             if contacts and len(near):
                 if move:
@@ -1039,9 +1028,8 @@ class MultiRobotWorld(_Simulation):
         if len(rows):
             z = self._standard_normals(ids, self.n_rays)
             ranges[rows] = np.where(hit[rows], ranges[rows] + sigma[:, None] * z, ranges[rows])
-        # np.clip's values (ranges are never NaN) by its two ufuncs, in place
         s = self.map.sensor
-        return np.minimum(np.maximum(ranges, s.range_min, out=ranges), s.range_max, out=ranges)
+        return clip(ranges, s.range_min, s.range_max, out=ranges)
 
     def _standard_normals(self, robots: np.ndarray, k: int) -> np.ndarray:
         """The next ``k`` standard normals (len(robots), k) of each noisy robot's stream, in the order its

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from lfd.metrics import clip
 from lfd.world.maps import Map
 
 __all__ = ["LikelihoodField", "scan_points", "nearest_reading"]
@@ -70,9 +71,8 @@ class LikelihoodField:
             i = np.clip(np.rint(i / self.resolution), 0, ny - 1).astype(np.intp)
             return i * nx + j
         # the same steps in place, one temporary per axis: the particle filter asks for (robots, particles, beams)
-        # (np.clip's values by its two ufuncs)
         for a, most in ((j, nx - 1), (i, ny - 1)):
-            np.minimum(np.maximum(np.rint(np.divide(a, self.resolution, out=a), out=a), 0, out=a), most, out=a)
+            clip(np.rint(np.divide(a, self.resolution, out=a), out=a), 0, most, out=a)
         j, i = j.astype(np.intp), i.astype(np.intp)
         return np.add(np.multiply(i, nx, out=i), j, out=i)
 

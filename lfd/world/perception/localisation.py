@@ -21,6 +21,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from lfd.metrics import clip
 from lfd.world.maps import Map
 from lfd.world.perception.field import LikelihoodField
 
@@ -252,8 +253,7 @@ class ParticleFilter:
         delta = old - mean
         delta[:, 2] = wrap(delta[:, 2])
         std = np.sqrt(np.sum(w[:, None] * delta * delta, axis=0))
-        # np.clip's values by its two ufuncs
-        scale = np.minimum(np.maximum(cfg.roughening * bandwidth * std, floor), ceiling)
+        scale = clip(cfg.roughening * bandwidth * std, floor, ceiling)
         pts = old[idx] + rng.standard_normal((p, 3)) * scale
         pts[:, 2] = wrap(pts[:, 2])
         self.particles[i] = pts
