@@ -27,7 +27,6 @@ from lfd.policies.unicycle import Fusion, fcos, fsin, unicycle_command, unicycle
 from lfd.world.perception.tracking import Tracks
 
 _FLOAT = np.dtype(float)
-_UNSET = object()
 
 
 def _floats(a) -> bool:
@@ -143,18 +142,6 @@ class Observation:
     def n(self) -> int:
         """Number of robots (rows)."""
         return len(self.odometry)
-
-    @property
-    def track_boxes(self) -> np.ndarray | None:
-        """The footprints (n, m, 4) of :attr:`tracks` (:meth:`lfd.world.perception.tracking.Tracks.boxes`), made
-        once per observation (the policy, its guard and its modulation read them); None without a confirmed
-        track."""
-        boxes = self.__dict__.get("_track_boxes", _UNSET)
-        if boxes is _UNSET:
-            tracks = self.tracks
-            boxes = tracks.boxes() if tracks is not None and tracks.valid.any() else None
-            object.__setattr__(self, "_track_boxes", boxes)
-        return boxes
 
 
 def robot_count(robots) -> int:
@@ -481,7 +468,6 @@ def _sensed(observation: Observation) -> dict:
         "angles": observation.scan_angles,
         "tracks": observation.tracks,
         "unexplained": observation.unexplained,
-        "boxes": observation.track_boxes,
     }
 
 

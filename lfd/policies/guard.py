@@ -426,12 +426,10 @@ class SensedGuard:
         tracks: Tracks | None = None,
         *,
         unexplained=None,
-        boxes=None,
     ):
         """The guarded v (k,) of robots ``robots`` (k,) at time ``t`` [s] with poses ``odometry[:, :3]``, their
         commanded ``v`` (k,) [m/s], the last scan (k, n_rays) [m] at ``angles`` (n_rays,) [rad] and their tracks
-        (:meth:`observe` first, unless done at this t; ``unexplained`` as there; ``boxes``: the tracks'
-        ``boxes()`` where the caller has them)."""
+        (:meth:`observe` first, unless done at this t; ``unexplained`` as there)."""
         g = self.guard
         v = np.asarray(v, float)
         if not g.enabled or len(v) == 0:
@@ -455,7 +453,7 @@ class SensedGuard:
             pts[..., 1] = odo[:, 1, None] + rho * np.sin(a)
             limit = np.minimum(approach_limit(odo, pts, blind, g), limit)
         if tracks is not None and tracks.valid.any():
-            near = _track_points(odo, tracks.boxes() if boxes is None else boxes)
+            near = _track_points(odo, tracks.boxes())
             limit = np.minimum(limit, approach_limit(odo, near, tracks.valid & np.isfinite(near[..., 0]), g))
         if g.boxes:
             known = box_points(g.boxes, odo[:, :2])
@@ -472,12 +470,11 @@ class SensedGuard:
         tracks: Tracks | None = None,
         *,
         unexplained=None,
-        boxes=None,
     ):
         """The nearest sensed point of each robot: distance (k,) [m] from its centre (inf: none) and the unit
         normal (k, 2) from the point toward the robot; among the remembered points, the readings at the minimum
         range (at that range along their rays) and the tracked footprints (:meth:`observe` first, unless done at
-        this t; ``unexplained`` and ``boxes`` as in :meth:`limit`)."""
+        this t; ``unexplained`` as in :meth:`limit`)."""
         robots = np.asarray(robots, dtype=int)
         odo = np.asarray(odometry, float)
         if not (self.observed[robots] == t).all():
@@ -494,7 +491,7 @@ class SensedGuard:
             pts.append(p)
             ok.append(blind)
         if tracks is not None and tracks.valid.any():
-            near = _track_points(odo, tracks.boxes() if boxes is None else boxes)
+            near = _track_points(odo, tracks.boxes())
             pts.append(near)
             ok.append(tracks.valid & np.isfinite(near[..., 0]))
         if self.guard.boxes:

@@ -350,7 +350,7 @@ class StablePolicy(UnicyclePolicy):
         tracks = observation.tracks
         boxes = self._boxes_at(t)
         used = [] if tracks is None else _used_slots(tracks)
-        footprints = observation.track_boxes if used else None
+        footprints = tracks.boxes() if used else None
         on_box = self._on_track(tracks, footprints, used, p1, p2)
         if boxes:
             on_box |= self._on_known_box(boxes, p1, p2)
