@@ -32,6 +32,7 @@ from __future__ import annotations
 
 import functools
 import math
+import threading
 
 import numpy as np
 
@@ -48,6 +49,10 @@ _CHUNK = 2048
 _SHIFT_FLOOR = 1e-280
 # The rounding allowance of the expanded log-densities (GMR._quadratic)
 _EIGHT_EPS = 8 * np.finfo(float).eps
+# predict's block buffers, per thread and shape: fresh buffers of a block's size cost more in page faults than the
+# block's arithmetic, so a batch reuses those of the last few batches (their contents are never returned).
+_BUFFERS = threading.local()
+_KEPT_BUFFERS = 4
 
 
 class GMRError(GMMError):
@@ -329,7 +334,17 @@ class GMR:
         return dict(basis=basis, F=np.empty(((1 + self._di) * self._K, n)), total=np.empty(n))
 
     def _work(self, n: int) -> dict:
-        """Buffers for blocks of up to n queries."""
+        """Buffers for blocks of up to n queries, this thread's for the shape if it has them."""
+        key = (self._nb, self._K, self._do, n)
+        kept = _BUFFERS.__dict__.setdefault("work", {})
+        work = kept.get(key)
+        if work is None:
+            if len(kept) >= _KEPT_BUFFERS:
+                del kept[next(iter(kept))]
+            work = kept[key] = self._new_work(n)
+        return work
+
+    def _new_work(self, n: int) -> dict:
         K, do = self._K, self._do
         basis = np.empty((self._nb, n))
         basis[0] = 1.0

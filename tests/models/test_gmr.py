@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from concurrent.futures import ThreadPoolExecutor
+
 import numpy as np
 import pytest
 from gmr import GMM
@@ -244,3 +246,23 @@ def test_fixed_shift_falls_back_far_from_the_data():
     np.testing.assert_allclose(mean, ref_mean, rtol=1e-9, atol=1e-9)
     np.testing.assert_allclose(cov, ref_cov, rtol=1e-7, atol=1e-12)
     np.testing.assert_allclose(gmr.predict_mean(X), mean, rtol=1e-12, atol=1e-12)
+
+
+def test_batches_reuse_block_buffers_but_never_share_results():
+    """Two models of one shape and threads at once: every batch is its own, as computed alone in a fresh process's
+    order (the block buffers a thread keeps are scratch, never returned)."""
+    g1 = GMR(_random_mixture(3, k=4, d=3), [0])
+    g2 = GMR(_random_mixture(4, k=4, d=3), [0])
+    rng = np.random.default_rng(5)
+    X = [rng.normal(size=(3000, 1)) for _ in range(8)]  # two blocks each
+    alone = [(g1 if i % 2 else g2).predict_rows(x) for i, x in enumerate(X)]
+    first = g1.predict(X[1])
+    g2.predict(X[0])  # same shape: the same buffers
+    for got, want in zip(first, alone[1]):
+        np.testing.assert_allclose(got, want, rtol=1e-9, atol=1e-12)
+    with ThreadPoolExecutor(4) as pool:
+        out = list(pool.map(lambda i: (g1 if i % 2 else g2).predict(X[i]), range(8)))
+    for (m, c), (m0, c0) in zip(out, alone):
+        np.testing.assert_allclose(m, m0, rtol=1e-9, atol=1e-12)
+        np.testing.assert_allclose(c, c0, rtol=1e-9, atol=1e-12)
+    np.testing.assert_array_equal(g1.predict(X[3])[1], out[3][1])  # the same numbers as in its thread
