@@ -27,7 +27,8 @@ import time
 import numpy as np
 
 from lfd.data.sources import sim
-from lfd.evaluation.rollout import NOISE, evaluate, sample_starts
+from lfd.evaluation.conditions import NOISE, sample_starts
+from lfd.evaluation.rollout import evaluate
 from lfd.pipeline.stages import fit_from_demos
 from lfd.policies.guard import Guard, SensedGuard
 from lfd.policies.registry import make_policy

@@ -33,7 +33,9 @@ import numpy as np
 
 from lfd.bench import rollout_baseline
 from lfd.data.sources import sim
-from lfd.evaluation.rollout import CONDITIONS, evaluate, sample_starts
+from lfd.evaluation.conditions import sample_starts
+from lfd.evaluation.names import CONDITIONS
+from lfd.evaluation.rollout import evaluate
 from lfd.pipeline.stages import fit_from_demos
 from lfd.policies.registry import make_policy
 from lfd.world.maps import load_map

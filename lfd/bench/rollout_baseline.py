@@ -18,10 +18,11 @@ from typing import NamedTuple
 
 import numpy as np
 
-from lfd.evaluation.rollout import Rollout, condition_settings, noise_seeds, run_in_world
+from lfd.evaluation.conditions import condition_settings, noise_seeds
+from lfd.evaluation.rollout import Rollout, run_in_world
 from lfd.optional import lazy
+from lfd.world.drive import DRIVE_TIME_CONSTANT
 from lfd.world.maps import Box, Map
-from lfd.world.sim import DRIVE_TIME_CONSTANT
 
 pb = lazy("pybullet")
 

@@ -23,7 +23,8 @@ import time
 from pathlib import Path
 
 from lfd.data.sources import sim
-from lfd.evaluation.rollout import evaluate, sample_starts
+from lfd.evaluation.conditions import sample_starts
+from lfd.evaluation.rollout import evaluate
 from lfd.pipeline.stages import fit_from_demos, start_seed
 from lfd.policies.base import Policy
 from lfd.ros.drive import build_policy

@@ -11,7 +11,7 @@ from pathlib import Path
 from lfd.cli.options import note
 from lfd.data.loading import load_any_demos
 from lfd.evaluation.grid import DEFAULT_CHUNK, GridResult
-from lfd.evaluation.rollout import CONDITIONS
+from lfd.evaluation.names import CONDITIONS
 from lfd.io import LfdFileError, prepare_output
 from lfd.models.mixture import Mixture
 from lfd.params import ParameterError

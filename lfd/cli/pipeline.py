@@ -24,7 +24,8 @@ from lfd.data.loading import load_any_demos
 from lfd.data.preprocess import PreprocessError, describe_preprocessing
 from lfd.data.sources import sim
 from lfd.evaluation.grid import DEFAULT_CHUNK
-from lfd.evaluation.rollout import CONDITIONS, REGIONS, save_traces
+from lfd.evaluation.names import CONDITIONS, REGIONS
+from lfd.evaluation.rollout import save_traces
 from lfd.io import LfdFileError, prepare_output
 from lfd.models.mixture import GMMError, Mixture
 from lfd.params import ParameterError, check

@@ -4,7 +4,7 @@ The arena is cut into square cells of ``spacing``; a cell takes part when the ro
 (clearance above the robot radius), and from its centre the robot starts at rest facing each of ``headings``
 directions, evenly round the circle from -pi. Every policy and condition runs from the same starts, start ``i``
 (cell ``i // H``, heading ``i % H``) with the sensor-noise stream ``(seed, i)`` of
-:func:`lfd.evaluation.rollout.noise_seeds`, so a rollout depends on nothing but its start, its stream, the policy,
+:func:`lfd.evaluation.conditions.noise_seeds`, so a rollout depends on nothing but its start, its stream, the policy,
 the map and the condition: the grid can be cut into chunks of starts in any way, run on one machine or as tasks
 of a Dask cluster (:func:`evaluate_grid`'s ``scheduler``), and every rollout comes out the same, bit for bit. With a
 moving box, the cells its footprint covers at the start are not run for that condition.
@@ -27,7 +27,8 @@ from pathlib import Path
 
 import numpy as np
 
-from lfd.evaluation.rollout import condition_settings, evaluate_starts
+from lfd.evaluation.conditions import condition_settings
+from lfd.evaluation.rollout import evaluate_starts
 from lfd.io import LfdFileError, atomic_write_npz, read_npz
 from lfd.optional import require
 from lfd.world.maps import Box, Map
@@ -368,7 +369,7 @@ def evaluate_grid(
     policies : dict
         Name -> a function of the condition giving the policy to run under it (a policy may know the moving box).
     conditions : sequence of str
-        Of :data:`lfd.evaluation.rollout.CONDITIONS`.
+        Of :data:`lfd.evaluation.names.CONDITIONS`.
     chunk_size : int
         Starts per simulation (and per Dask task).
     scheduler : str or distributed cluster, optional

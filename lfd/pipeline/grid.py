@@ -16,7 +16,8 @@ from collections.abc import Callable, Sequence
 import numpy as np
 
 from lfd.evaluation.grid import DEFAULT_CHUNK, NOT_RUN, OUTCOMES, GridResult, evaluate_grid, free_space_grid
-from lfd.evaluation.rollout import CONDITIONS, Rollout, evaluate_starts_of
+from lfd.evaluation.names import CONDITIONS
+from lfd.evaluation.rollout import Rollout, evaluate_starts_of
 from lfd.params import ParameterError
 from lfd.pipeline.parameters import POLICIES
 from lfd.pipeline.rollouts import check_model

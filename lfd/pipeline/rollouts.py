@@ -11,7 +11,9 @@ from collections.abc import Iterable, Sequence
 
 import numpy as np
 
-from lfd.evaluation.rollout import CONDITIONS, NOISE, REGIONS, evaluate_policies, sample_starts
+from lfd.evaluation.conditions import NOISE, sample_starts
+from lfd.evaluation.names import CONDITIONS, REGIONS
+from lfd.evaluation.rollout import evaluate_policies
 from lfd.io import MAX_ABS_VALUE
 from lfd.params import ParameterError
 from lfd.pipeline.parameters import MAX_DURATION, check_parameters, default

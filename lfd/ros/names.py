@@ -37,7 +37,7 @@ WATCHDOG = 0.5
 SIM, DRIVE = "lfd_sim", "lfd_drive"
 #: :data:`lfd.policies.registry.POLICIES`' names.
 POLICY_NAMES = ("time", "state", "stable")
-#: :data:`lfd.evaluation.rollout.CONDITIONS` and ``REGIONS``.
+#: :data:`lfd.evaluation.names.CONDITIONS` and ``REGIONS``.
 CONDITIONS = ("static", "moving", "noise", "moving+noise")
 REGIONS = ("demo", "wide")
 #: The pipeline's defaults (:data:`lfd.pipeline.parameters.DEFAULTS`) of the policy, the starts per region (and

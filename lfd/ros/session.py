@@ -22,16 +22,10 @@ from pathlib import Path
 
 import numpy as np
 
+from lfd.evaluation.conditions import noise_seeds, sample_starts
+from lfd.evaluation.names import CONDITIONS, REGIONS
 from lfd.evaluation.onboard import check_localisation, check_obstacles
-from lfd.evaluation.rollout import (
-    CONDITIONS,
-    REGIONS,
-    noise_seeds,
-    rollout_from_trace,
-    sample_starts,
-    save_traces,
-    summarize,
-)
+from lfd.evaluation.rollout import rollout_from_trace, save_traces, summarize
 from lfd.io import prepare_output
 from lfd.models.mixture import Mixture
 from lfd.pipeline.rollouts import check_model, closed_loop_header, start_seed

@@ -49,8 +49,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from lfd.evaluation.conditions import NOISE
+from lfd.evaluation.names import CONDITIONS
 from lfd.evaluation.onboard import Onboard
-from lfd.evaluation.rollout import CONDITIONS, NOISE, TRACE_FIELDS, Rollout, run_in_world
+from lfd.evaluation.rollout import TRACE_FIELDS, Rollout, run_in_world
 from lfd.policies.base import Observation, Policy
 from lfd.ros import graph
 from lfd.ros.graph import NS, RosError, Say, rospy
@@ -88,9 +90,9 @@ class Episode:
     pose : ndarray (3,)
         Start x, y [m], theta [rad].
     seed : int
-        Seed of the sensor-noise stream (:func:`lfd.evaluation.rollout.noise_seeds` gives ``lfd rollout``'s).
+        Seed of the sensor-noise stream (:func:`lfd.evaluation.conditions.noise_seeds` gives ``lfd rollout``'s).
     condition : str, optional
-        One of :data:`lfd.evaluation.rollout.CONDITIONS` (its moving box and noise); None: the node's noise.
+        One of :data:`lfd.evaluation.names.CONDITIONS` (its moving box and noise); None: the node's noise.
     stop_at_goal : bool
         End at the goal (``lfd rollout``'s rule); false: only at contact, the time limit, or the next start.
     time_limit : float, optional

@@ -37,7 +37,8 @@ from lfd.data.demos import Demonstration
 from lfd.data.matrix import build_data_matrix
 from lfd.data.preprocess import preprocess_demos
 from lfd.data.sources import sim
-from lfd.evaluation.rollout import condition_settings, evaluate, sample_starts
+from lfd.evaluation.conditions import condition_settings, sample_starts
+from lfd.evaluation.rollout import evaluate
 from lfd.models.gmm import GMMEstimator
 from lfd.models.mixture import Mixture
 from lfd.models.tpgmm import TaskParameterizedMixture, TPGMMError, TPGMMEstimator, demo_frames, select_tp_model

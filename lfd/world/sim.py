@@ -5,11 +5,12 @@ clock) at the map's fixed ``time_step``; a command ``(v, omega)`` is held for on
 (``1 / map.command_rate`` s). Two drives (the map's ``simulation.drive``):
 
 ``"velocity"`` (default)
-    The base follows the command through a first-order response (time constant :data:`DRIVE_TIME_CONSTANT`,
-    the wheeled model's measured step response) and moves on exact unicycle arcs, one per physics step,
-    integrated with numpy. The body (a cylinder of ``map.robot``'s radius and height) touches a wall, box or the
-    moving box when its footprint meets the box's as Bullet sees it, corners rounded by Bullet's collision margin
-    (:mod:`lfd.world.geometry`, checked against pybullet's contact points); no pybullet body is made for it.
+    The base follows the command through a first-order response (time constant
+    :data:`lfd.world.drive.DRIVE_TIME_CONSTANT`, the wheeled model's measured step response) and moves on exact
+    unicycle arcs, one per physics step (:mod:`lfd.world.drive`). The body (a cylinder of ``map.robot``'s radius
+    and height) touches a wall, box or the moving box when its footprint meets the box's as Bullet sees it, corners
+    rounded by Bullet's collision margin (:mod:`lfd.world.geometry`, checked against pybullet's contact points); no
+    pybullet body is made for it.
     There is no contact response: in ``lfd`` a contact ends every episode (demonstrations, rollouts), so nothing
     past it is simulated. Per robot and physics step this costs well under a microsecond in a batch against
     ~30 us for the wheeled multibody, which is what makes batched closed-loop evaluation fast.
@@ -36,7 +37,6 @@ of code that touches a number.
 
 from __future__ import annotations
 
-import functools
 import math
 from pathlib import Path
 from typing import NamedTuple
@@ -45,13 +45,14 @@ import numpy as np
 
 from lfd.metrics import clip
 from lfd.optional import lazy
+from lfd.world.drive import DRIVE_TIME_CONSTANT, clip_commands, velocity_drive, wheel_speeds
 from lfd.world.geometry import BoxArrays, box_arrays, clearance, touching
 from lfd.world.maps import DRIVES, Box, Map
 from lfd.world.scan import ScanBoxes, cast_rays, nearest_obstacle, ray_angles, scan_boxes, sense
 
 pb = lazy("pybullet")
 
-__all__ = ["World", "MultiRobotWorld", "URDF_PATH", "WHEEL_JOINTS", "DRIVES", "DRIVE_TIME_CONSTANT", "wheel_speeds"]
+__all__ = ["World", "MultiRobotWorld", "URDF_PATH", "WHEEL_JOINTS", "DRIVES"]
 
 #: The robot model shipped with the package.
 URDF_PATH = Path(__file__).resolve().parent / "urdf" / "turtlebot.urdf"
@@ -62,8 +63,6 @@ WHEEL_JOINTS = ("wheel_left_joint", "wheel_right_joint")
 # demonstrator's accelerations (~0.1 N m per wheel), so the wheels track their targets.
 _MOTOR_FORCE = 2.0
 _GEOMETRY_TOL = 1e-6
-# What np.sinc puts in place of 0 (float64 epsilon).
-_EPS = float(np.finfo(float).eps)
 # Standard normals drawn ahead per noisy robot of a MultiRobotWorld (at least four scans' worth).
 _NORMALS = 1024
 # Margin [m] on what a velocity-driven robot and the moving box can travel in a command period: robots farther
@@ -71,22 +70,11 @@ _NORMALS = 1024
 _NEAR_MARGIN = 0.02
 # Height [m] of the robot body's underside (the URDF's base link); boxes lower than this pass under it.
 _BODY_BOTTOM = 0.02
-#: Time constant [s] of the velocity drive's first-order response to a command. The wheeled model's servos reach
-#: 68 % of a step in v after 0.05 s and 93 % after 0.1 s (tau 0.037-0.044 s), 64 % / 89 % in omega (0.041-0.049
-#: s); tests/world/test_sim.py checks that the two drives end within 2 cm of each other on the same commands.
-DRIVE_TIME_CONSTANT = 0.04
 # Collision filter groups (bits). A pair of bodies collides when each one's group is in the other's mask. Rays
 # are cast with mask _OBSTACLES from pybullet's ray group _RAY (Bullet's default filter), so they see walls, boxes
 # and the moving box only. Robots leave their own bit out of their mask, so robots sharing a world pass through
 # each other; the static bodies leave each other out (no pairs to test).
 _RAY, _GROUND, _OBSTACLES, _ROBOTS = 1, 2, 4, 8
-
-
-def wheel_speeds(v, omega, wheel_radius: float, wheel_separation: float):
-    """Wheel angular speeds (left, right) [rad/s] of a differential drive for body speeds v [m/s], omega [rad/s]
-    (floats or arrays)."""
-    half = 0.5 * wheel_separation
-    return (v - omega * half) / wheel_radius, (v + omega * half) / wheel_radius
 
 
 # ---------------------------------------------------------------------------------------------------- shared
@@ -263,44 +251,6 @@ def _place_robot(c: int, robot: _Robot, pose: np.ndarray, m: Map) -> None:
     _set_wheels(c, robot, m, 0.0, 0.0)
 
 
-@functools.lru_cache(maxsize=16)
-def _decay(alpha: float, n_steps: int) -> np.ndarray:
-    """``alpha ** j`` (n_steps, 1) for j = 1 .. n_steps, read-only (the same every command period)."""
-    decay = alpha ** np.arange(1, n_steps + 1)[:, None]
-    decay.flags.writeable = False
-    return decay
-
-
-def _drive(state: np.ndarray, v: np.ndarray, omega: np.ndarray, alpha: float, dt: float, n_steps: int) -> np.ndarray:
-    """``n_steps`` physics steps of the velocity drive under a held command; ``state`` (m, 5) = x, y, theta, v,
-    omega is advanced in place and the positions (n_steps, m, 2) after each step are returned.
-
-    Over step j the speeds relax towards the command, ``s_j = c + (s_0 - c) alpha^j`` with ``alpha = exp(-dt /
-    tau)`` (the exact first-order response, the command held), and the pose follows the exact unicycle arc at
-    ``s_j``: a chord of length ``v_j dt sinc(omega_j dt / 2)`` along the mean heading of the step. Elementwise
-    and per-column sums only, so a robot's numbers do not depend on the others in the batch.
-    """
-    decay = _decay(alpha, n_steps)
-    speed = v + (state[:, 3] - v) * decay
-    rate = omega + (state[:, 4] - omega) * decay
-    turn = rate * dt
-    heading = state[:, 2] + turn.cumsum(axis=0)
-    mid = heading - 0.5 * turn
-    # np.sinc(turn / 2 pi) as numpy computes it (pi x, 0 replaced by eps, sin(y) / y), without its wrapper
-    y = math.pi * (turn / (2.0 * math.pi))
-    y = np.where(y, y, _EPS)
-    chord = speed * dt * (np.sin(y) / y)
-    xy = np.empty((n_steps, len(state), 2))
-    xy[..., 0] = state[:, 0] + (chord * np.cos(mid)).cumsum(axis=0)
-    xy[..., 1] = state[:, 1] + (chord * np.sin(mid)).cumsum(axis=0)
-    state[:, :2] = xy[-1]
-    # heading kept in (-pi, pi], as pybullet's Euler angles are
-    state[:, 2] = math.pi - np.remainder(math.pi - heading[-1], 2.0 * math.pi)
-    state[:, 3] = speed[-1]
-    state[:, 4] = rate[-1]
-    return xy
-
-
 def _set_wheels(c: int, robot: _Robot, m: Map, v, omega) -> None:
     left, right = wheel_speeds(v, omega, m.robot.wheel_radius, m.robot.wheel_separation)
     pb.setJointMotorControlArray(
@@ -311,17 +261,6 @@ def _set_wheels(c: int, robot: _Robot, m: Map, v, omega) -> None:
         forces=[_MOTOR_FORCE, _MOTOR_FORCE],
         physicsClientId=c,
     )
-
-
-def _clip_commands(m: Map, v, omega) -> tuple[np.ndarray, np.ndarray]:
-    """Commands (arrays) clipped to the robot's limits; a ValueError for any that is not finite."""
-    v, omega = np.asarray(v, dtype=float), np.asarray(omega, dtype=float)
-    ok_v, ok_omega = np.isfinite(v), np.isfinite(omega)
-    if not (ok_v.all() and ok_omega.all()):
-        bad = int(np.argmax(~(ok_v & ok_omega).ravel()))
-        raise ValueError(f"command must be finite, got v={v.ravel()[bad]!r}, omega={omega.ravel()[bad]!r}")
-    r = m.robot
-    return clip(v, -r.v_max, r.v_max), clip(omega, -r.omega_max, r.omega_max)
 
 
 def _move_box(c: int, m: Map, scene: _Scene, step: int, centre=None) -> None:
@@ -514,7 +453,7 @@ class _Simulation:
         touched a wall, box or the moving box at the end of each step (bool (n_steps, m), all false when
         ``contacts`` is false, the clock still advancing)."""
         m = self.map
-        xy = _drive(state, v, omega, self._alpha, m.time_step, n_steps)
+        xy = velocity_drive(state, v, omega, self._alpha, m.time_step, n_steps)
         touched = np.zeros((n_steps, len(state)), dtype=bool)
         # only robots that could reach a box within the period are tested: clearance within what robot and box
         # can travel meanwhile, plus a margin
@@ -685,7 +624,7 @@ class World(_Simulation):
         """
         if self._client < 0:
             raise RuntimeError("World is closed")
-        v, omega = (float(x) for x in _clip_commands(self.map, v, omega))
+        v, omega = (float(x) for x in clip_commands(self.map, v, omega))
         c, robot, scene = self._client, self._robot, self._scene
         if self.drive == "velocity":
             touched = self._velocity_period(
@@ -940,7 +879,7 @@ class MultiRobotWorld(_Simulation):
             v = np.broadcast_to(v, act.shape)
         if not (isinstance(omega, np.ndarray) and omega.shape == act.shape):
             omega = np.broadcast_to(omega, act.shape)
-        v, omega = _clip_commands(m, v, omega)
+        v, omega = clip_commands(m, v, omega)
         if self.drive == "velocity":
             clearance = self.clearance()
             # this instant's state (a copy of the active robots' rows) moved in place, then put back

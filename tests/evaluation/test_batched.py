@@ -5,7 +5,7 @@ import numpy as np
 import pytest
 from helpers import Constant
 
-from lfd.evaluation import rollout
+from lfd.evaluation import conditions, rollout
 from lfd.policies import registry
 from lfd.world.maps import load_map
 
@@ -46,7 +46,7 @@ def test_batched_equals_one_at_a_time_for_the_stable_policy_that_knows_the_box(m
     per-robot memory (remembered scan points, last range), on a batch of a demo and a wide start, with the moving
     box and noise (the particle filters, the scan's noise) at once."""
     m, _ = model
-    starts = np.vstack([rollout.sample_starts(m, 1, "demo", seed=3), rollout.sample_starts(m, 1, "wide", seed=4)])
+    starts = np.vstack([conditions.sample_starts(m, 1, "demo", seed=3), conditions.sample_starts(m, 1, "wide", seed=4)])
     policy = registry.make_policy("stable", stable_model, m, moving_obstacle=m.moving_obstacle)
     assert hasattr(policy, "commands")
     # 8 s: past the moving box's start (4 s), not to the goal; every robot runs the whole batch long
@@ -82,13 +82,13 @@ def test_every_outcome_in_one_batch():
 def test_conditions_at_once_equal_each_run_alone(model, kind, request):
     """evaluate_conditions puts the static and noise runs in one world and the moving-box runs in another, one
     policy call per period for all: every rollout is the one its own run gives, one robot at a time. The runs
-    cover every condition (:data:`rollout.CONDITIONS`) and both regions, so this is also ``evaluate``'s batch
+    cover every condition (:data:`names.CONDITIONS`) and both regions, so this is also ``evaluate``'s batch
     (one run: ``evaluate_conditions`` of it) against one robot at a time for every policy and condition; the
     noise run has two starts, whose noise streams are (seed, 0) and (seed, 1) of their own run."""
     m, mixture = model
     source = request.getfixturevalue("stable_model") if kind == "stable" else mixture
     policy = registry.make_policy(kind, source, m)
-    demo, wide = rollout.sample_starts(m, 2, "demo", seed=3), rollout.sample_starts(m, 1, "wide", seed=4)
+    demo, wide = conditions.sample_starts(m, 2, "demo", seed=3), conditions.sample_starts(m, 1, "wide", seed=4)
     runs = [("static", demo[:1]), ("noise", demo), ("moving", wide), ("moving+noise", demo[1:])]
     # 8 s: task 1's box moves from 4 s on and is tracked
     kw = dict(seed=5, reference=False, time_limit=8.0)
@@ -115,7 +115,7 @@ def test_closed_loop_runs_the_plan_as_its_runs_alone(model):
     assert list(results) == [(c, r) for c, r, _ in plan]
     policy = registry.make_policy("time", mixture, m)
     for condition, region, n in plan:
-        starts = rollout.sample_starts(m, n, region, seed=pipeline.start_seed(2, region))
+        starts = conditions.sample_starts(m, n, region, seed=pipeline.start_seed(2, region))
         summary, alone = rollout.evaluate(m, policy, starts, seed=2, condition=condition, time_limit=8.0)
         assert_same_rollouts(results[condition, region][1], alone)
         assert results[condition, region][0] == summary
@@ -141,7 +141,7 @@ def test_policies_sharing_the_simulations_drive_as_alone(model):
     for key in first:
         assert_same_rollouts(first[key][1], together["time"][key][1])
         assert_same_rollouts(second[key][1], together["time"][key][1])
-    starts = rollout.sample_starts(m, 3, "wide", seed=1)
+    starts = conditions.sample_starts(m, 3, "wide", seed=1)
     time_policy, state_policy = (registry.make_policy(p, mixture, m) for p in ("time", "state"))
     jobs = [(time_policy, starts[:2], [4, 0]), (state_policy, starts[1:], [0, 7])]
     for (policy, st, idx), runs in zip(jobs, rollout.evaluate_starts_of(m, jobs, seed=3, time_limit=2.0)):

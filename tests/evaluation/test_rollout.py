@@ -7,7 +7,7 @@ import pytest
 from helpers import Constant
 
 from lfd.cli import pipeline as cli_pipeline
-from lfd.evaluation import control_check, rollout
+from lfd.evaluation import conditions, control_check, rollout
 from lfd.io import read_npz
 from lfd.policies import registry
 from lfd.world.maps import load_map
@@ -53,21 +53,21 @@ def test_impossible_starts_are_clear_errors(task1):
     with pytest.raises(ValueError, match="unknown condition"):
         rollout.evaluate(m, policy, np.array([[1.0, 3.0, 0.0]]), condition="windy")
     with pytest.raises(ValueError, match="unknown start region"):
-        rollout.sample_starts(m, 3, "everywhere")
+        conditions.sample_starts(m, 3, "everywhere")
 
 
 def test_start_sampling():
     m = load_map("task1")
-    demo = rollout.sample_starts(m, 40, "demo", seed=5)
+    demo = conditions.sample_starts(m, 40, "demo", seed=5)
     sr = m.start_region
     assert demo.shape == (40, 3) and np.all(sr.contains(demo[:, :2]))
-    assert np.all(np.abs(demo[:, 2]) <= rollout.START_HEADING)
-    np.testing.assert_array_equal(demo, rollout.sample_starts(m, 40, "demo", seed=5))
-    wide = rollout.sample_starts(m, 200, "wide", seed=5)
+    assert np.all(np.abs(demo[:, 2]) <= conditions.START_HEADING)
+    np.testing.assert_array_equal(demo, conditions.sample_starts(m, 40, "demo", seed=5))
+    wide = conditions.sample_starts(m, 200, "wide", seed=5)
     assert not np.any(sr.contains(wide[:, :2]))
-    assert np.all(m.clearance(wide[:, :2]) > m.robot.radius + rollout.START_MARGIN)
-    assert wide[:, 0].min() >= sr.xmin - rollout.WIDE_MARGIN and wide[:, 0].max() <= sr.xmax + rollout.WIDE_MARGIN
-    assert wide[:, 1].min() >= sr.ymin - rollout.WIDE_MARGIN and wide[:, 1].max() <= sr.ymax + rollout.WIDE_MARGIN
+    assert np.all(m.clearance(wide[:, :2]) > m.robot.radius + conditions.START_MARGIN)
+    assert wide[:, 0].min() >= sr.xmin - conditions.WIDE_MARGIN and wide[:, 0].max() <= sr.xmax + conditions.WIDE_MARGIN
+    assert wide[:, 1].min() >= sr.ymin - conditions.WIDE_MARGIN and wide[:, 1].max() <= sr.ymax + conditions.WIDE_MARGIN
 
 
 def test_moving_box_contact_is_a_collision():
@@ -104,7 +104,7 @@ def test_noisy_odometry_drives_the_pose_estimate_off():
 def test_same_seed_same_summary(task1):
     m, _, mixture = task1
     policy = registry.make_policy("time", mixture, m)
-    starts = rollout.sample_starts(m, 2, "demo", seed=11)
+    starts = conditions.sample_starts(m, 2, "demo", seed=11)
     # 6 s: a third of the way, the particle filters and the noise well under way
     a, _ = rollout.evaluate(m, policy, starts, seed=3, condition="noise", reference=False, time_limit=6.0)
     b, _ = rollout.evaluate(m, policy, starts, seed=3, condition="noise", reference=False, time_limit=6.0)

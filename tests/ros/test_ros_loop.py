@@ -18,7 +18,8 @@ import pytest
 
 from lfd.cli.data import import_command
 from lfd.cli.pipeline import fit_command, rollout_command
-from lfd.evaluation.rollout import TRACE_FIELDS, condition_settings, noise_seeds, run_in_world, sample_starts
+from lfd.evaluation.conditions import condition_settings, noise_seeds, sample_starts
+from lfd.evaluation.rollout import TRACE_FIELDS, run_in_world
 from lfd.models.mixture import Mixture
 from lfd.pipeline.stages import start_seed
 from lfd.ros.drive import ThroughMessages, build_policy

@@ -9,7 +9,8 @@ import sys
 import numpy as np
 import pytest
 
-from lfd.evaluation import onboard, rollout
+from lfd.evaluation import names as evaluation_names
+from lfd.evaluation import onboard
 from lfd.optional import SYSTEM_SITE
 from lfd.pipeline.parameters import DEFAULTS, PARAMS
 from lfd.policies.registry import POLICIES
@@ -128,7 +129,7 @@ def test_a_start_request_is_read_whole():
 
 def test_the_parsers_names_are_the_packages():
     assert tuple(POLICIES) == names.POLICY_NAMES
-    assert (rollout.CONDITIONS, rollout.REGIONS) == (names.CONDITIONS, names.REGIONS)
+    assert (evaluation_names.CONDITIONS, evaluation_names.REGIONS) == (names.CONDITIONS, names.REGIONS)
     assert (onboard.OBSTACLES, onboard.LOCALISATION) == (names.OBSTACLES, names.LOCALISATION)
     assert (DEFAULTS["obstacles"], DEFAULTS["localisation"]) == (names.OBSTACLES[0], names.LOCALISATION[0])
     defaults = (DEFAULTS["policy"], DEFAULTS["n_starts"], DEFAULTS["n_demos"])

@@ -82,10 +82,10 @@ def test_evaluate_keeps_its_yardstick_in_the_store(fresh, tmp_path, monkeypatch)
     """A rollout's path ratio is the same with and without the store, and the second process plans nothing."""
     from helpers import Constant
 
-    from lfd.evaluation import rollout
+    from lfd.evaluation import conditions, rollout
 
     m = load_map("task1")
-    starts = rollout.sample_starts(m, 2, "demo", seed=1)
+    starts = conditions.sample_starts(m, 2, "demo", seed=1)
     kw = dict(condition="static", time_limit=2.0)
     _, plain = rollout.evaluate(m, Constant(0.3, 0.0), starts, **kw)
     monkeypatch.setattr(references, "_LENGTHS", {})

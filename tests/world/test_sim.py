@@ -13,8 +13,9 @@ import math
 import numpy as np
 import pytest
 
+from lfd.world.drive import DRIVE_TIME_CONSTANT, wheel_speeds
 from lfd.world.maps import load_map
-from lfd.world.sim import DRIVE_TIME_CONSTANT, DRIVES, WHEEL_JOINTS, World, wheel_speeds
+from lfd.world.sim import DRIVES, WHEEL_JOINTS, World
 
 
 @pytest.fixture(scope="module")
