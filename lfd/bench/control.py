@@ -154,18 +154,20 @@ def run(quick: bool = False) -> list[dict]:
                     "met": None if target is None else bool(sec * 1e6 <= target),
                 }
             )
-        gmr = TimeDrivenPolicy.for_map(mixture, m).gmr
-        sec = time_per_call(lambda i: gmr.predict(np.array([[t_query[i]], [t_query[i]], [t_query[i]]])), n, repeats)
-        rows.append(
-            {
-                "what": "  of which GMR on t (3 rows)",
-                "task": task,
-                "K": k,
-                "us_per_step": sec * 1e6,
-                "period_ms": period * 1e3,
-                "fraction_of_period": sec / period,
-            }
-        )
+            if name == "time-driven step, live GMR":
+                # the live step's GMR of its three phases (s, s + h / 2, s + h) alone, in the row below it
+                gmr = policy.gmr
+                sec = time_per_call(lambda i: gmr.predict(np.array([[t_query[i]]] * 3)), n, repeats)
+                rows.append(
+                    {
+                        "what": "  of which GMR on t (3 rows)",
+                        "task": task,
+                        "K": k,
+                        "us_per_step": sec * 1e6,
+                        "period_ms": period * 1e3,
+                        "fraction_of_period": sec / period,
+                    }
+                )
         if sim_us is None:
             with World(m) as world:
                 world.reset([*m.start_region.center, 0.0])
