@@ -20,7 +20,7 @@ from lfd.viz.demos import save_figure
 from lfd.viz.grid import success_maps_figure
 from lfd.viz.recording import RECORDINGS_DIR, Recorder, recording_files
 from lfd.viz.viewer import read_recording
-from lfd.world.maps import load_map
+from lfd.world.maps import load_map, map_reference
 
 #: The recording ``lfd rollout --grid`` writes beside its file, and the one ``lfd view --cell`` (re)writes.
 GRID_RECORDING = "grid.rrd"
@@ -69,7 +69,7 @@ def rollout_grid_command(
         allow_other_map=allow_other_map,
     )
     wall, cpu = time.perf_counter() - t0, time.process_time() - c0
-    result.meta.update(task=m.name, map_source=m.source, model=str(Path(model_path).resolve()))
+    result.meta.update(task=m.name, map_source=map_reference(m), model=str(Path(model_path).resolve()))
     result.save(out)
     save_figure(success_maps_figure(result, m), figure)
     recording = out.parent / RECORDINGS_DIR / GRID_RECORDING

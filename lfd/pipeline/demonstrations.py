@@ -16,7 +16,7 @@ from lfd.data.demos import Demonstration, RawDemos
 from lfd.data.sources import sim
 from lfd.pipeline.parameters import check_parameters, default
 from lfd.world.demonstrator import Costmap
-from lfd.world.maps import Map
+from lfd.world.maps import Map, map_reference
 
 
 def record_demos(
@@ -59,7 +59,7 @@ def save_demo_files(
     (:class:`lfd.data.RawDemos`, schema ``lfd.raw-demos/1``); ``map`` None for a user's data off any map."""
 
     out = Path(out_dir)
-    meta = {"task": map.name if map else "", "seed": int(seed), "map_source": map.source if map else ""}
+    meta = {"task": map.name if map else "", "seed": int(seed), "map_source": map_reference(map) if map else ""}
     files = [RawDemos(train, {**meta, "role": "train"}).save(out / "demos.npz")]
     if heldout:
         files.append(RawDemos(heldout, {**meta, "role": "heldout"}).save(out / "heldout.npz"))

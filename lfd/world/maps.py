@@ -29,6 +29,7 @@ __all__ = [
     "load_map",
     "map_from_dict",
     "with_sensor",
+    "map_reference",
     "PARAMS_DIR",
     "available_maps",
     "MAX_GRID_CELLS",
@@ -497,6 +498,21 @@ def load_map(name_or_path: str | os.PathLike, params_dir: str | os.PathLike | No
         known = ", ".join(available_maps(params_dir)) or "none"
         raise MapError(f"{source}: no such map file (maps in params/: {known})")
     return map_from_dict(read_map_data(path, params_dir), source, default_name=path.stem)
+
+
+def map_reference(m: Map) -> str:
+    """How a file records the map it was made on, so that ``load_map`` of it gives the map back on any machine: the
+    map's name where that name loads the same file from the project's ``params/`` with the same sensor (a run
+    folder, or a published one, then reads in another clone), else the absolute path of the map's file; a map not
+    read from a file (a family's layout, one made in code) as its ``source`` says."""
+    source = Path(m.source) if m.source else None
+    if source is None or not source.is_file():
+        return m.source
+    try:
+        same = resolve_map(m.name, None).resolve() == source.resolve()
+    except MapError:
+        same = False
+    return m.name if same and load_map(m.name).sensor == m.sensor else str(source.resolve())
 
 
 def with_sensor(m: Map, kind: str) -> Map:

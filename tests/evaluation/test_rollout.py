@@ -151,6 +151,7 @@ def test_rollout_grid_command_and_the_paths_of_a_cell(task1, tmp_path, capsys):
     assert set(summary["results"]) == {"time/static", "demonstrator/static"}
     result = GridResult.load(tmp_path / "maps" / "grid.npz")
     assert result.meta["model"] == str(model.resolve()) and (tmp_path / "maps" / "grid.png").is_file()
+    assert result.meta["map_source"] == "task1"  # the project's map by name: the folder reads in any clone
     assert summary["results"]["time/static"]["success_share"] == result.success_share("time")
     contents = viewer.read_recording(tmp_path / "maps")
     assert {"world/grid/time/static", "world/grid/demonstrator/static"} <= set(contents.entities)

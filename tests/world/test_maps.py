@@ -2,13 +2,23 @@
 naming it."""
 
 import math
+import shutil
 from pathlib import Path
 
 import numpy as np
 import pytest
 import yaml
 
-from lfd.world.maps import PARAMS_DIR, Box, MapError, available_maps, load_map, resolve_map, with_sensor
+from lfd.world.maps import (
+    PARAMS_DIR,
+    Box,
+    MapError,
+    available_maps,
+    load_map,
+    map_reference,
+    resolve_map,
+    with_sensor,
+)
 
 
 def test_shipped_maps_have_design_numbers():
@@ -164,3 +174,15 @@ def test_with_sensor_gives_the_kind_that_a_map_file_extending_another_gives():
     assert with_sensor(m, "depth").sensor.label == load_map("task1").sensor.label  # the kind's defaults
     with pytest.raises(ValueError, match=r"^unknown sensor kind 'sonar'; choose from 'depth', 'lidar'$"):
         with_sensor(m, "sonar")
+
+
+def test_a_file_names_a_project_map_by_its_name_and_any_other_by_its_path(tmp_path):
+    m = load_map("task1")
+    assert map_reference(m) == "task1" and map_reference(load_map("task1_lidar")) == "task1_lidar"
+    # the same file's map with another sensor, and copies of project maps elsewhere, are named by their file
+    assert map_reference(with_sensor(m, "lidar")) == str(Path(m.source).resolve())
+    shutil.copy(m.source, tmp_path / "task1.yaml")
+    assert map_reference(load_map(tmp_path / "task1.yaml")) == str((tmp_path / "task1.yaml").resolve())
+    for ref in ("task1", str((tmp_path / "task1.yaml").resolve())):
+        again = load_map(ref)
+        assert (again.name, again.sensor, again.boxes, again.robot) == (m.name, m.sensor, m.boxes, m.robot)
