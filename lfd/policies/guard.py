@@ -174,6 +174,16 @@ def _approach_limit_flat(
     return out
 
 
+def _ray_points(odo: np.ndarray, angles, rho: float) -> np.ndarray:
+    """The points (k, n_rays, 2) [m] at ``rho`` [m] from each robot's centre along its rays (``angles`` (n_rays,)
+    [rad] from the heading of ``odo`` (k, 3+))."""
+    a = odo[:, 2, None] + np.asarray(angles, float)[None, :]
+    pts = np.empty((*a.shape, 2))
+    pts[..., 0] = odo[:, 0, None] + rho * np.cos(a)
+    pts[..., 1] = odo[:, 1, None] + rho * np.sin(a)
+    return pts
+
+
 def _track_points(odo: np.ndarray, boxes: np.ndarray) -> np.ndarray:
     """The nearest point (k, m, 2) [m] of each footprint of ``boxes`` (k, m, 4: tracks' boxes) to each robot."""
     near = np.empty((*boxes.shape[:2], 2))
@@ -385,6 +395,13 @@ class SensedGuard:
             self._remember(robots, t, odo, scan, angles, marks)
             self._last_scan[robots] = scan
 
+    def _observe_once(self, t: float, robots: np.ndarray, odo: np.ndarray, scan, angles, unexplained) -> None:
+        """:meth:`observe`, unless every one of ``robots`` was observed at ``t`` already (:meth:`limit` and
+        :meth:`nearest` both start so, in either order)."""
+        if not (self.observed[robots] == t).all():
+            self.observe(t, robots, odo, scan, angles, unexplained)
+            self.observed[robots] = t
+
     def _blind(self, scan) -> np.ndarray | None:
         """Which readings (k, n_rays) of ``scan`` are at the sensor's minimum range (None: no scan, no such
         minimum, or no such reading)."""
@@ -436,9 +453,7 @@ class SensedGuard:
             return v
         robots = np.asarray(robots, dtype=int)
         odo = np.asarray(odometry, float)
-        if not (self.observed[robots] == t).all():
-            self.observe(t, robots, odo, scan, angles, unexplained)
-            self.observed[robots] = t
+        self._observe_once(t, robots, odo, scan, angles, unexplained)
         _, rows, x, y = self._memory(robots, t)
         # (the remembered points' limit is inf or a number, never nan: the minimum with inf is itself)
         limit = _approach_limit_flat(odo, rows, x, y, g, self._offsets(robots, t, odo, make=False))
@@ -446,11 +461,7 @@ class SensedGuard:
         # (none such, and no confirmed track, add nothing)
         blind = self._blind(scan)
         if blind is not None and blind.any():
-            rho = g.radius + g.blind_gap
-            a = odo[:, 2, None] + np.asarray(angles, float)[None, :]
-            pts = np.empty((*a.shape, 2))
-            pts[..., 0] = odo[:, 0, None] + rho * np.cos(a)
-            pts[..., 1] = odo[:, 1, None] + rho * np.sin(a)
+            pts = _ray_points(odo, angles, g.radius + g.blind_gap)
             limit = np.minimum(approach_limit(odo, pts, blind, g), limit)
         if tracks is not None and tracks.valid.any():
             near = _track_points(odo, tracks.boxes())
@@ -477,18 +488,11 @@ class SensedGuard:
         this t; ``unexplained`` as in :meth:`limit`)."""
         robots = np.asarray(robots, dtype=int)
         odo = np.asarray(odometry, float)
-        if not (self.observed[robots] == t).all():
-            self.observe(t, robots, odo, scan, angles, unexplained)
-            self.observed[robots] = t
+        self._observe_once(t, robots, odo, scan, angles, unexplained)
         pts, ok = [], []
         blind = self._blind(scan)  # (none such, and no confirmed track, add nothing)
         if blind is not None and blind.any():
-            a = odo[:, 2, None] + np.asarray(angles, float)[None, :]
-            rho = self.sensor.range_min
-            p = np.empty((*a.shape, 2))
-            p[..., 0] = odo[:, 0, None] + rho * np.cos(a)
-            p[..., 1] = odo[:, 1, None] + rho * np.sin(a)
-            pts.append(p)
+            pts.append(_ray_points(odo, angles, self.sensor.range_min))
             ok.append(blind)
         if tracks is not None and tracks.valid.any():
             near = _track_points(odo, tracks.boxes())
