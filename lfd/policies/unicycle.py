@@ -179,8 +179,7 @@ def unicycle_command(
         theta = np.broadcast_to(theta, (len(u),))
     u1, u2 = u[:, 0], u[:, 1]
     speed = np.hypot(u1, u2)
-    # wrap_angle's operations
-    err = (np.arctan2(u2, u1) - theta + np.pi) % (2 * np.pi) - np.pi
+    err = wrap_angle(np.arctan2(u2, u1) - theta)
     moving = speed >= min_speed
     v = np.where(moving, clip(speed * np.cos(err), 0.0, v_max), 0.0)
     omega = np.where(moving, clip(k_heading * err, -omega_max, omega_max), 0.0)
@@ -219,7 +218,7 @@ def unicycle_step(poses: np.ndarray, v, omega, dt: float) -> np.ndarray:
     out = np.empty((len(poses), 3))
     np.add(poses[:, 0], dx, out=out[:, 0])
     np.add(poses[:, 1], dy, out=out[:, 1])
-    out[:, 2] = (th1 + np.pi) % (2 * np.pi) - np.pi  # wrap_angle's operations
+    out[:, 2] = wrap_angle(th1)
     return out
 
 

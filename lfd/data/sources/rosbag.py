@@ -41,6 +41,7 @@ import numpy as np
 from lfd.data.channels import TURTLEBOT, TURTLEBOT_COMMANDS
 from lfd.data.demos import Channels, Demonstration, RawDemos
 from lfd.io import LfdFileError
+from lfd.metrics import wrap_angle
 from lfd.optional import require
 
 __all__ = [
@@ -91,10 +92,6 @@ class Topics:
 def yaw_from_quaternion(x, y, z, w):
     """Yaw [rad] of quaternions (arrays or floats), in (-pi, pi]."""
     return np.arctan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z))
-
-
-def _wrap(a):
-    return (np.asarray(a) + np.pi) % (2 * np.pi) - np.pi
 
 
 def typestore(ros: int):
@@ -353,7 +350,7 @@ def _compose(tf: np.ndarray, pose: np.ndarray) -> np.ndarray:
     c, s = np.cos(tf[:, 2]), np.sin(tf[:, 2])
     x = tf[:, 0] + c * pose[:, 0] - s * pose[:, 1]
     y = tf[:, 1] + s * pose[:, 0] + c * pose[:, 1]
-    return np.column_stack([x, y, _wrap(tf[:, 2] + pose[:, 2])])
+    return np.column_stack([x, y, wrap_angle(tf[:, 2] + pose[:, 2])])
 
 
 def _interp_odom(t_ns: np.ndarray, odom_t: np.ndarray, odom: np.ndarray) -> np.ndarray:
@@ -362,7 +359,7 @@ def _interp_odom(t_ns: np.ndarray, odom_t: np.ndarray, odom: np.ndarray) -> np.n
     cols = [
         np.interp(t, ot, odom[:, 0]),
         np.interp(t, ot, odom[:, 1]),
-        _wrap(np.interp(t, ot, np.unwrap(odom[:, 2]))),
+        wrap_angle(np.interp(t, ot, np.unwrap(odom[:, 2]))),
         np.interp(t, ot, odom[:, 3]),
         np.interp(t, ot, odom[:, 4]),
     ]
@@ -617,7 +614,7 @@ def _scans(demo: Demonstration, sensor: _Sensor, boxes) -> np.ndarray:
     world = pose[:, 2:3] + angles[None, :]
     ranges = raycast(pose[:, :2], world, boxes, sensor.range_max) if boxes else np.full(world.shape, sensor.range_max)
     ranges = np.clip(np.maximum(ranges, dist[:, None]), sensor.range_min, sensor.range_max)
-    nearest = np.argmin(np.abs(_wrap(angles[None, :] - bearing[:, None])), axis=1)
+    nearest = np.argmin(np.abs(wrap_angle(angles[None, :] - bearing[:, None])), axis=1)
     seen = dist < sensor.range_max
     ranges[np.flatnonzero(seen), nearest[seen]] = dist[seen]
     return ranges
@@ -852,7 +849,7 @@ def _demo_messages(
     yaw = np.interp(to, t, np.unwrap(pose[:, 2]))
     v, w = np.interp(to, t, twist[:, 0]), np.interp(to, t, twist[:, 1])
     dx, dy = px - ox, py - oy
-    qx, qy, qyaw = c * dx + s * dy, -s * dx + c * dy, _wrap(yaw - oyaw)
+    qx, qy, qyaw = c * dx + s * dy, -s * dx + c * dy, wrap_angle(yaw - oyaw)
     cov = np.zeros(36)
     stamps, keep = _jittered(t_base + to, rng, jitter, drop)
     for i in keep:
