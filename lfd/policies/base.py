@@ -13,6 +13,7 @@ unicycle mapping, and :meth:`UnicyclePolicy.for_map`.
 from __future__ import annotations
 
 import abc
+import functools
 import math
 import numbers
 from collections.abc import Sequence
@@ -491,25 +492,22 @@ def reading_within(observation: Observation, view: float) -> tuple[np.ndarray, n
     return near, np.where(far, 0.0, inside_angles[i])
 
 
-#: The sectors of the last few ray layouts :func:`reading_within` was given, by angles and view.
-_SECTORS: dict = {}
-
-
 def _sector(angles: np.ndarray, view: float):
     """The rays (a slice where they are consecutive, else their indices) and their angles within ``view`` [rad]
     centred on the heading, or None where that is every ray or none."""
-    key = (view, angles.tobytes())
-    if key not in _SECTORS:
-        inside = np.abs(angles) <= 0.5 * view + 1e-9
-        sector = None
-        if not (inside.all() or not inside.any()):
-            idx = inside.nonzero()[0]
-            consecutive = idx[-1] - idx[0] + 1 == len(idx)
-            sector = (slice(int(idx[0]), int(idx[-1]) + 1) if consecutive else idx, angles[idx])
-        if len(_SECTORS) >= 8:
-            _SECTORS.clear()
-        _SECTORS[key] = sector
-    return _SECTORS[key]
+    return _sector_of(view, angles.tobytes())
+
+
+@functools.lru_cache(maxsize=8)
+def _sector_of(view: float, raw: bytes):
+    """:func:`_sector` of the ray layout whose float64 angles are ``raw``: the last few layouts' (made once each)."""
+    angles = np.frombuffer(raw, dtype=float)
+    inside = np.abs(angles) <= 0.5 * view + 1e-9
+    if inside.all() or not inside.any():
+        return None
+    idx = inside.nonzero()[0]
+    consecutive = idx[-1] - idx[0] + 1 == len(idx)
+    return (slice(int(idx[0]), int(idx[-1]) + 1) if consecutive else idx, angles[idx])
 
 
 #: The fractions of its planar velocity a policy tries, fastest first, when it waits for a tracked obstacle.
