@@ -694,7 +694,7 @@ class StablePolicy(UnicyclePolicy):
         lean = side if gamma >= 1.0 and not guessed else 0.0
         gammas.append(gamma)
         normals.append((s1, s2))
-        refs.append(side_reference_one(s1, s2, lean, float(np.tan(cfg.side_angle))))
+        refs.append(side_reference_one(s1, s2, lean, float(self._tan_side)))
         vels.append((vn * s1, vn * s2))
         active = [1.0 + cfg.cutoff > g for g in gammas]
         if any(active):
